@@ -1,0 +1,62 @@
+//! Command-line interface: argument parsing and the subcommands.
+
+mod shape;
+
+use std::path::Path;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use rodshape::Rod;
+
+const CONVENTIONS: &str = "\
+Units are SI: length m, force N, moment N·m, stiffness N·m².
+Base frame: origin at the clamped base point p0, x along the rod's tangent at the
+base, y and z its principal bending axes. Every shape is given in the base frame.
+The base wrench (fx,fy,fz,mx,my,mz) is the force and moment the rod applies to its
+base, in the base frame, the moment taken about p0. For a rod loaded only at its tip
+by (f_t, m_t): f = f_t and m = m_t + (p_tip - p0) x f_t. A sensor's reading must be
+mounted (rotated, offset, sign-corrected) to this convention first.";
+
+/// Real-time shape estimation of elastic rods from a base force/torque sensor.
+#[derive(Parser, Debug)]
+#[command(name = "rodshape", version, about, after_long_help = CONVENTIONS)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Compute the rod shape for one base wrench and print it (JSON or CSV).
+    #[command(after_long_help = CONVENTIONS)]
+    Shape(shape::ShapeArgs),
+}
+
+/// Runs the CLI; errors are printed with their causes, exit code 1.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Shape(args) => shape::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        // A closed pipe (`| head`) is the reader's choice, not an error.
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("rodshape: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Reads and validates a rod file.
+fn read_rod(path: &Path) -> anyhow::Result<Rod> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read rod file {}", path.display()))?;
+    Rod::from_toml_str(&text).with_context(|| format!("in {}", path.display()))
+}
+
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.downcast_ref::<std::io::Error>()
+        .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+}

@@ -1,0 +1,279 @@
+//! The base-to-tip passes, one per scheme. Each is a single flat loop over
+//! preallocated output buffers; no allocation, no branch on effects the rod
+//! does not have (`G` and the law types are resolved at compile time).
+
+use glam::{DMat3, DVec3};
+
+use super::law::{Compliance, Intrinsic, strain};
+use crate::shape::RodShape;
+use crate::wrench::BaseWrench;
+
+/// Joint rotation `R_J(theta) = Rx(theta_t) Ry(theta_n) Rz(theta_b)` (paper eq. 23),
+/// multiplied out.
+#[inline(always)]
+pub(crate) fn joint_rotation(theta: DVec3) -> DMat3 {
+    let (st, ct) = theta.x.sin_cos();
+    let (sn, cn) = theta.y.sin_cos();
+    let (sb, cb) = theta.z.sin_cos();
+    DMat3::from_cols(
+        DVec3::new(cn * cb, ct * sb + st * sn * cb, st * sb - ct * sn * cb),
+        DVec3::new(-cn * sb, ct * cb - st * sn * sb, st * cb + ct * sn * sb),
+        DVec3::new(sn, -st * cn, ct * cn),
+    )
+}
+
+/// `F [theta x]`: the derivative of a frame along the rod (paper eq. 1).
+#[inline(always)]
+fn frame_rate(f: &DMat3, th: DVec3) -> DMat3 {
+    DMat3::from_cols(
+        th.z * f.y_axis - th.y * f.z_axis,
+        th.x * f.z_axis - th.z * f.x_axis,
+        th.y * f.x_axis - th.x * f.y_axis,
+    )
+}
+
+/// Gram-Schmidt on the columns, tangent first (the tangent carries the positions).
+#[inline(always)]
+pub(crate) fn reorthonormalise(f: &DMat3) -> DMat3 {
+    let x = f.x_axis.normalize();
+    let y = (f.y_axis - x * x.dot(f.y_axis)).normalize();
+    DMat3::from_cols(x, y, x.cross(y))
+}
+
+/// Passing a straight segment `d` (from A to B = A + d) whose weight `w` acts at
+/// its centre: the running internal force `n` and moment `m` (about the current
+/// point) become those at B (THEORY.md section 2, chain form of `m' = -p' x n`).
+#[inline(always)]
+fn pass_segment(m: &mut DVec3, n: &mut DVec3, d: DVec3, w: DVec3) {
+    *m += (0.5 * d).cross(w) - d.cross(*n);
+    *n -= w;
+}
+
+/// `chain`: paper eqs. 20-23 with eq. 34. Joint i (0-based) sits at the start of
+/// link i, at `p_i`; `theta_i = diag(k_d)^-1 F_i^T tau_i` with
+/// `tau_i = (p0 - p_i) x f_b + m_b`; then `F_{i+1} = F_i R_J(theta_i)`,
+/// `p_{i+1} = p_i + l F_{i+1} e_x`. With weight (`G`), `w` per link at its centre.
+pub(crate) fn chain<K: Compliance, H: Intrinsic, const G: bool>(
+    k: &K,
+    h: &H,
+    l: f64,
+    w: DVec3,
+    load: &BaseWrench,
+    out: &mut RodShape,
+) {
+    let (f, mb) = (load.force, load.moment);
+    let mut rot = DMat3::IDENTITY;
+    let mut p = DVec3::ZERO;
+    let (mut n, mut m) = (f, mb);
+    out.positions[0] = p;
+    out.rotations[0] = rot;
+    let points = out.positions[1..].iter_mut().zip(out.rotations[1..].iter_mut());
+    for (j, (pos, frame)) in points.enumerate() {
+        let tau = if G { m } else { mb - p.cross(f) };
+        let theta = strain(k, h, j, rot.transpose() * tau);
+        rot *= joint_rotation(theta);
+        let d = rot.x_axis * l;
+        if G {
+            pass_segment(&mut m, &mut n, d, w);
+        }
+        p += d;
+        *pos = p;
+        *frame = rot;
+    }
+}
+
+/// Newton steps taken by `chain-exact` from the eq. 34 value. On a 3-D
+/// anisotropic case one step leaves a relative residual of about 1e-8 and two
+/// reach round-off (measured in `tests/chain_exact.rs`).
+pub const CORRECTOR_STEPS: usize = 2;
+
+/// The exact joint balance of eq. 22 in the joint's parent frame:
+/// `g(theta) = B(theta) diag(k_d) (theta - theta_hat) - b`, with the joint axes
+/// `B = [e_x, Rx(t) e_y, Rx(t) Ry(n) e_z]` (eqs. 24-26 without the parent frame)
+/// and `b = F^T tau`. Returns g and its Jacobian.
+#[inline(always)]
+fn joint_balance(theta: DVec3, kd: DVec3, hat: DVec3, b: DVec3) -> (DVec3, DMat3) {
+    let (st, ct) = theta.x.sin_cos();
+    let (sn, cn) = theta.y.sin_cos();
+    let u = kd * (theta - hat);
+    let a_n = DVec3::new(0.0, ct, st);
+    let a_b = DVec3::new(sn, -st * cn, ct * cn);
+    let g = DVec3::new(u.x, 0.0, 0.0) + u.y * a_n + u.z * a_b - b;
+    let da_n_dt = DVec3::new(0.0, -st, ct);
+    let da_b_dt = DVec3::new(0.0, -ct * cn, -st * cn);
+    let da_b_dn = DVec3::new(cn, st * sn, -ct * sn);
+    let jac = DMat3::from_cols(
+        DVec3::new(kd.x, 0.0, 0.0) + u.y * da_n_dt + u.z * da_b_dt,
+        kd.y * a_n + u.z * da_b_dn,
+        kd.z * a_b,
+    );
+    (g, jac)
+}
+
+/// Solves the exact joint balance by [`CORRECTOR_STEPS`] Newton steps from
+/// eq. 34's `theta0 = hat + kinv b`. Returns the angles and the relative residual
+/// `|g| / |b|`. Where the Jacobian is singular (Euler joint at theta_n = +-pi/2)
+/// the step is skipped, and the residual says so.
+#[inline(always)]
+pub(crate) fn exact_joint(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, f64) {
+    let kd = kinv.recip();
+    let mut theta = hat + kinv * b;
+    for _ in 0..CORRECTOR_STEPS {
+        let (g, jac) = joint_balance(theta, kd, hat, b);
+        let det = jac.determinant();
+        let scale = jac.x_axis.length() * jac.y_axis.length() * jac.z_axis.length();
+        if det.abs() > 1e-12 * scale && det.is_finite() {
+            theta -= jac.inverse() * g;
+        }
+    }
+    let (g, _) = joint_balance(theta, kd, hat, b);
+    let residual = g.length() / (b.length() + f64::MIN_POSITIVE);
+    (theta, residual)
+}
+
+/// `chain-exact`: the chain of [`chain`] with the exact joint balance of eq. 22.
+/// Returns the largest relative joint residual.
+pub(crate) fn chain_exact<K: Compliance, H: Intrinsic, const G: bool>(
+    k: &K,
+    h: &H,
+    l: f64,
+    w: DVec3,
+    load: &BaseWrench,
+    out: &mut RodShape,
+) -> f64 {
+    let (f, mb) = (load.force, load.moment);
+    let mut rot = DMat3::IDENTITY;
+    let mut p = DVec3::ZERO;
+    let (mut n, mut m) = (f, mb);
+    let mut worst: f64 = 0.0;
+    out.positions[0] = p;
+    out.rotations[0] = rot;
+    let points = out.positions[1..].iter_mut().zip(out.rotations[1..].iter_mut());
+    for (j, (pos, frame)) in points.enumerate() {
+        let tau = if G { m } else { mb - p.cross(f) };
+        let hat = if H::PRESENT { h.at(j) } else { DVec3::ZERO };
+        let (theta, residual) = exact_joint(k.at(j), hat, rot.transpose() * tau);
+        worst = worst.max(residual);
+        rot *= joint_rotation(theta);
+        let d = rot.x_axis * l;
+        if G {
+            pass_segment(&mut m, &mut n, d, w);
+        }
+        p += d;
+        *pos = p;
+        *frame = rot;
+    }
+    worst
+}
+
+/// `chain-mid`: joints at the link middles. Joint i (0-based) sits at arc length
+/// `(i + 1/2) l`; the first and last links are `l/2`. The reported point i + 1 is
+/// the middle of the link after joint i (arc length `(i + 1) l`, the tip for the
+/// last), with that link's frame. With weight, each link's weight at its centre.
+pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, const G: bool>(
+    k: &K,
+    h: &H,
+    l: f64,
+    w: DVec3,
+    load: &BaseWrench,
+    out: &mut RodShape,
+) {
+    let (f, mb) = (load.force, load.moment);
+    let half = 0.5 * l;
+    let mut rot = DMat3::IDENTITY;
+    let mut joint = DVec3::new(half, 0.0, 0.0);
+    let (mut n, mut m) = (f, mb);
+    if G {
+        pass_segment(&mut m, &mut n, joint, 0.5 * w);
+    }
+    out.positions[0] = DVec3::ZERO;
+    out.rotations[0] = rot;
+    let points = out.positions[1..].iter_mut().zip(out.rotations[1..].iter_mut());
+    for (j, (pos, frame)) in points.enumerate() {
+        let tau = if G { m } else { mb - joint.cross(f) };
+        let theta = strain(k, h, j, rot.transpose() * tau);
+        rot *= joint_rotation(theta);
+        let d = rot.x_axis * half;
+        *pos = joint + d;
+        *frame = rot;
+        // After the last joint this prepares a joint past the tip; it is not used.
+        if G {
+            pass_segment(&mut m, &mut n, 2.0 * d, w);
+        }
+        joint += 2.0 * d;
+    }
+}
+
+/// `rk4`: the continuous rod `F' = F [theta x]`, `p' = F e_x` with
+/// `theta = theta_hat + diag(k)^-1 F^T tau` (THEORY.md section 2), classic RK4 with
+/// step `h`, F re-orthonormalised after each step. Without weight
+/// `tau = (p0 - p) x f_b + m_b`; with weight (`q` per unit length) the internal
+/// moment m is integrated (`m' = -p' x n`, `n = f_b - q s` exactly).
+/// Sample points of the law: `j = 2 i + {0, 1, 2}` at `s_i, s_i + h/2, s_i + h`.
+pub(crate) fn rk4<K: Compliance, H: Intrinsic, const G: bool>(
+    k: &K,
+    hat: &H,
+    h: f64,
+    q: DVec3,
+    load: &BaseWrench,
+    out: &mut RodShape,
+) {
+    let (f, mb) = (load.force, load.moment);
+    // Derivatives of (F, p, m) at sample point j, arc length s.
+    let rate = |rot: &DMat3, p: DVec3, m: DVec3, j: usize, s: f64| -> (DMat3, DVec3, DVec3) {
+        let tau = if G { m } else { mb - p.cross(f) };
+        let theta = strain(k, hat, j, rot.transpose() * tau);
+        let dp = rot.x_axis;
+        let dm = if G { (f - q * s).cross(dp) } else { DVec3::ZERO };
+        (frame_rate(rot, theta), dp, dm)
+    };
+    let half = 0.5 * h;
+    let sixth = h / 6.0;
+    let mut rot = DMat3::IDENTITY;
+    let mut p = DVec3::ZERO;
+    let mut m = mb;
+    out.positions[0] = p;
+    out.rotations[0] = rot;
+    let points = out.positions[1..].iter_mut().zip(out.rotations[1..].iter_mut());
+    for (i, (pos, frame)) in points.enumerate() {
+        let (j, s) = (2 * i, i as f64 * h);
+        let (r1, p1, m1) = rate(&rot, p, m, j, s);
+        let (r2, p2, m2) = rate(&(rot + r1 * half), p + p1 * half, m + m1 * half, j + 1, s + half);
+        let (r3, p3, m3) = rate(&(rot + r2 * half), p + p2 * half, m + m2 * half, j + 1, s + half);
+        let (r4, p4, m4) = rate(&(rot + r3 * h), p + p3 * h, m + m3 * h, j + 2, s + h);
+        rot = reorthonormalise(&(rot + (r1 + (r2 + r3) * 2.0 + r4) * sixth));
+        p += (p1 + (p2 + p3) * 2.0 + p4) * sixth;
+        if G {
+            m += (m1 + (m2 + m3) * 2.0 + m4) * sixth;
+        }
+        *pos = p;
+        *frame = rot;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn joint_rotation_is_rx_ry_rz() {
+        let th = DVec3::new(0.3, -1.1, 2.0);
+        let want = DMat3::from_rotation_x(th.x) * DMat3::from_rotation_y(th.y) * DMat3::from_rotation_z(th.z);
+        let got = joint_rotation(th);
+        assert!((got - want).abs().to_cols_array().iter().all(|e| *e < 1e-15));
+    }
+
+    #[test]
+    fn corrector_solves_the_exact_balance() {
+        let kinv = DVec3::new(1.0 / 0.7, 1.0, 0.5) * 0.1;
+        let b = DVec3::new(0.4, -2.0, 3.0);
+        let (theta, residual) = exact_joint(kinv, DVec3::ZERO, b);
+        // Independent check with the paper's axes built from glam rotations.
+        let a_n = DMat3::from_rotation_x(theta.x) * DVec3::Y;
+        let a_b = DMat3::from_rotation_x(theta.x) * DMat3::from_rotation_y(theta.y) * DVec3::Z;
+        let kd = kinv.recip();
+        let lhs = DVec3::X * kd.x * theta.x + a_n * kd.y * theta.y + a_b * kd.z * theta.z;
+        assert!((lhs - b).length() / b.length() < 1e-13, "{}", (lhs - b).length());
+        assert!(residual < 1e-13);
+    }
+}

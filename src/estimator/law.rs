@@ -1,0 +1,132 @@
+//! The constitutive law per sample point, monomorphised so that effects a rod
+//! does not have cost nothing: a uniform rod stores no per-point arrays, and a
+//! rod without intrinsic strain never adds it.
+
+use glam::DVec3;
+
+/// Compliance (inverse stiffness, already scaled to the scheme's segment or step)
+/// at the scheme's sample point `j`.
+pub(crate) trait Compliance {
+    /// `diag(k)^-1` as a vector, at sample point `j`.
+    fn at(&self, j: usize) -> DVec3;
+}
+
+/// Intrinsic strain (already scaled like the compliance) at sample point `j`.
+pub(crate) trait Intrinsic {
+    /// False for [`NoIntrinsic`]: the kernels then skip the addition at compile time.
+    const PRESENT: bool;
+    /// The intrinsic strain at sample point `j`.
+    fn at(&self, j: usize) -> DVec3;
+}
+
+/// The same compliance everywhere.
+#[derive(Clone, Debug)]
+pub(crate) struct UniformCompliance(pub DVec3);
+
+/// Compliance per sample point (tapered rods).
+#[derive(Clone, Debug)]
+pub(crate) struct TableCompliance(pub Vec<DVec3>);
+
+/// A naturally straight rod.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct NoIntrinsic;
+
+/// The same intrinsic strain everywhere.
+#[derive(Clone, Debug)]
+pub(crate) struct UniformIntrinsic(pub DVec3);
+
+/// Intrinsic strain per sample point.
+#[derive(Clone, Debug)]
+pub(crate) struct TableIntrinsic(pub Vec<DVec3>);
+
+impl Compliance for UniformCompliance {
+    #[inline(always)]
+    fn at(&self, _j: usize) -> DVec3 {
+        self.0
+    }
+}
+
+impl Compliance for TableCompliance {
+    #[inline(always)]
+    fn at(&self, j: usize) -> DVec3 {
+        self.0[j]
+    }
+}
+
+impl Intrinsic for NoIntrinsic {
+    const PRESENT: bool = false;
+    #[inline(always)]
+    fn at(&self, _j: usize) -> DVec3 {
+        DVec3::ZERO
+    }
+}
+
+impl Intrinsic for UniformIntrinsic {
+    const PRESENT: bool = true;
+    #[inline(always)]
+    fn at(&self, _j: usize) -> DVec3 {
+        self.0
+    }
+}
+
+impl Intrinsic for TableIntrinsic {
+    const PRESENT: bool = true;
+    #[inline(always)]
+    fn at(&self, j: usize) -> DVec3 {
+        self.0[j]
+    }
+}
+
+/// Strain from the local moment: `theta = theta_hat + diag(k)^-1 (F^T tau)`
+/// (THEORY.md section 2, eq. 15 solved for theta).
+#[inline(always)]
+pub(crate) fn strain<K: Compliance, H: Intrinsic>(k: &K, h: &H, j: usize, local_moment: DVec3) -> DVec3 {
+    if H::PRESENT {
+        h.at(j) + k.at(j) * local_moment
+    } else {
+        k.at(j) * local_moment
+    }
+}
+
+/// The compliance data of an estimator, chosen once when it is built.
+#[derive(Clone, Debug)]
+pub(crate) enum ComplianceData {
+    Uniform(UniformCompliance),
+    Table(TableCompliance),
+}
+
+/// The intrinsic-strain data of an estimator, chosen once when it is built.
+#[derive(Clone, Debug)]
+pub(crate) enum IntrinsicData {
+    None,
+    Uniform(UniformIntrinsic),
+    Table(TableIntrinsic),
+}
+
+impl ComplianceData {
+    /// `scale / k(s_j)` at the given sample points, stored only when the rod is tapered.
+    pub(crate) fn build(rod: &crate::Rod, points: &[f64], scale: f64) -> Self {
+        if rod.has_uniform_stiffness() {
+            Self::Uniform(UniformCompliance(scale / rod.stiffness_at(0.0)))
+        } else {
+            Self::Table(TableCompliance(
+                points.iter().map(|s| scale / rod.stiffness_at(*s)).collect(),
+            ))
+        }
+    }
+}
+
+impl IntrinsicData {
+    /// `scale * theta_hat(s_j)` at the given sample points; nothing when the rod has none.
+    pub(crate) fn build(rod: &crate::Rod, points: &[f64], scale: f64) -> Self {
+        if rod.active_intrinsic().is_none() {
+            Self::None
+        } else if rod.has_uniform_intrinsic() {
+            Self::Uniform(UniformIntrinsic(rod.intrinsic_at(0.0) * scale))
+        } else {
+            Self::Table(TableIntrinsic(
+                points.iter().map(|s| rod.intrinsic_at(*s) * scale).collect(),
+            ))
+        }
+    }
+}

@@ -1,0 +1,29 @@
+//! rodshape: real-time shape estimation of elastic rods (soft and continuum
+//! robots) from the wrench measured at the clamped base.
+//!
+//! The rod is a Kirchhoff rod (inextensible, unshearable, linear elastic).
+//! Given the base wrench, its shape follows from one explicit integration from
+//! base to tip, no iteration (`../shared/THEORY.md`; Takano's elastic rod
+//! system theory, sections 3-5). This crate's math core ([`rod`], [`estimator`],
+//! [`reference`]) does no I/O; the CLI and the daemon are layers around it.
+//!
+//! Conventions: SI units; the base frame has its origin at the clamped base
+//! point p0, x along the base tangent, y and z the principal bending axes.
+//! Stiffness `[twist, bend_y, bend_z]` = `[GJ, EI_y, EI_z]` in N·m². The base
+//! wrench is what the rod applies to its base, moment about p0.
+
+#![warn(missing_docs)]
+
+pub mod estimator;
+pub mod reference;
+pub mod rod;
+pub mod scheme;
+pub mod sensor;
+pub mod shape;
+pub mod wrench;
+
+pub use estimator::{Diagnostics, EstimateError, Estimator};
+pub use rod::{Profile, Rod, RodError};
+pub use scheme::Scheme;
+pub use shape::RodShape;
+pub use wrench::BaseWrench;

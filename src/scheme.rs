@@ -1,0 +1,89 @@
+//! The integration schemes of the base-to-tip map (THEORY.md sections 3-4).
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+/// How the rod is discretised and integrated from base to tip.
+/// All are explicit: a fixed amount of work per segment, no open-ended iteration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scheme {
+    /// The paper's serial chain (eqs. 20-23) with the explicit joint balance of
+    /// eq. 34, joints at the start of each link. First order in 1/n.
+    Chain,
+    /// The same chain solving the exact joint balance of eq. 22 (joint axes of
+    /// eqs. 24-26) by [`crate::estimator::CORRECTOR_STEPS`] Newton steps from
+    /// the eq. 34 value. First order as an approximation of the continuum.
+    ChainExact,
+    /// The chain with its joints at the link middles (first and last links l/2).
+    /// Second order at the cost of `chain`.
+    ChainMid,
+    /// The continuous rod integrated by classic RK4 on (F, p) (and the internal
+    /// moment when weight is on), F re-orthonormalised after each step. Fourth order.
+    Rk4,
+}
+
+impl Scheme {
+    /// Every scheme, cheapest-per-segment first.
+    pub const ALL: [Scheme; 4] = [Scheme::Chain, Scheme::ChainMid, Scheme::ChainExact, Scheme::Rk4];
+
+    /// The name used in files, flags and output.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Scheme::Chain => "chain",
+            Scheme::ChainExact => "chain-exact",
+            Scheme::ChainMid => "chain-mid",
+            Scheme::Rk4 => "rk4",
+        }
+    }
+
+    /// The order of convergence to the continuous rod, measured in
+    /// `tests/convergence.rs` (error ratio when the segment count doubles = 2^order).
+    pub const fn order(self) -> u32 {
+        match self {
+            Scheme::Chain | Scheme::ChainExact => 1,
+            Scheme::ChainMid => 2,
+            Scheme::Rk4 => 4,
+        }
+    }
+}
+
+impl fmt::Display for Scheme {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A scheme name that is not one of [`Scheme::ALL`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown scheme {given:?}; expected one of: chain, chain-exact, chain-mid, rk4")]
+pub struct UnknownScheme {
+    /// The name given.
+    pub given: String,
+}
+
+impl FromStr for Scheme {
+    type Err = UnknownScheme;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Scheme::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| UnknownScheme { given: s.to_owned() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for s in Scheme::ALL {
+            assert_eq!(s.name().parse::<Scheme>().unwrap(), s);
+            assert_eq!(s.to_string(), s.name());
+        }
+        assert!("euler".parse::<Scheme>().is_err());
+    }
+}
