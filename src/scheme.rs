@@ -17,8 +17,9 @@ pub enum Scheme {
     /// eqs. 24-26) by [`crate::estimator::CORRECTOR_STEPS`] Newton steps from
     /// the eq. 34 value. First order as an approximation of the continuum.
     ChainExact,
-    /// The chain with its joints at the link middles (first and last links l/2).
-    /// Second order at the cost of `chain`.
+    /// The chain with its joints at the link middles (first and last links l/2),
+    /// rotation-vector joints and the moment taken at the joint's half rotation.
+    /// Second order, at about the cost of `chain`.
     ChainMid,
     /// The continuous rod integrated by classic RK4 on (F, p) (and the internal
     /// moment when weight is on), F re-orthonormalised after each step. Fourth order.

@@ -22,6 +22,27 @@ pub(crate) fn joint_rotation(theta: DVec3) -> DMat3 {
     )
 }
 
+/// The rotation `exp([theta x])` by a rotation vector (Rodrigues' formula),
+/// with its series near zero.
+#[inline(always)]
+pub(crate) fn exp_rotation(theta: DVec3) -> DMat3 {
+    let phi2 = theta.length_squared();
+    let (a, b, c) = if phi2 < 1e-8 {
+        // sin(phi)/phi, (1 - cos phi)/phi^2, cos phi to O(phi^4) (relative error < 1e-17).
+        (1.0 - phi2 / 6.0, 0.5 - phi2 / 24.0, 1.0 - 0.5 * phi2)
+    } else {
+        let phi = phi2.sqrt();
+        let (s, c) = phi.sin_cos();
+        (s / phi, (1.0 - c) / phi2, c)
+    };
+    let (x, y, z) = (theta.x, theta.y, theta.z);
+    DMat3::from_cols(
+        DVec3::new(c + b * x * x, b * x * y + a * z, b * x * z - a * y),
+        DVec3::new(b * x * y - a * z, c + b * y * y, b * y * z + a * x),
+        DVec3::new(b * x * z + a * y, b * y * z - a * x, c + b * z * z),
+    )
+}
+
 /// `F [theta x]`: the derivative of a frame along the rod (paper eq. 1).
 #[inline(always)]
 fn frame_rate(f: &DMat3, th: DVec3) -> DMat3 {
@@ -170,6 +191,15 @@ pub(crate) fn chain_exact<K: Compliance, H: Intrinsic, const G: bool>(
 /// `(i + 1/2) l`; the first and last links are `l/2`. The reported point i + 1 is
 /// the middle of the link after joint i (arc length `(i + 1) l`, the tip for the
 /// last), with that link's frame. With weight, each link's weight at its centre.
+///
+/// Two details make it second order in 3-D, not only in the plane (where
+/// THEORY.md section 3 measured it): the joint is a rotation vector
+/// (`exp([theta x])`: an Euler-angle joint `Rx Ry Rz` differs from it by
+/// `(theta_n theta_b, -theta_t theta_b, theta_t theta_n) / 2`, an O(l^2) error per
+/// joint), and the moment is taken in the frame at the joint, half-way through
+/// its rotation, `exp(-theta/2) F^T tau ~ b - theta0 x b / 2` with eq. 34's
+/// `theta0`, explicitly (one cross product). Both are exponential-midpoint steps
+/// of the continuous rod; each alone leaves an O(l) global error.
 pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, const G: bool>(
     k: &K,
     h: &H,
@@ -191,8 +221,10 @@ pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, const G: bool>(
     let points = out.positions[1..].iter_mut().zip(out.rotations[1..].iter_mut());
     for (j, (pos, frame)) in points.enumerate() {
         let tau = if G { m } else { mb - joint.cross(f) };
-        let theta = strain(k, h, j, rot.transpose() * tau);
-        rot *= joint_rotation(theta);
+        let b = rot.transpose() * tau;
+        let theta0 = strain(k, h, j, b);
+        let theta = strain(k, h, j, b - 0.5 * theta0.cross(b));
+        rot *= exp_rotation(theta);
         let d = rot.x_axis * half;
         *pos = joint + d;
         *frame = rot;
@@ -261,6 +293,19 @@ mod tests {
         let want = DMat3::from_rotation_x(th.x) * DMat3::from_rotation_y(th.y) * DMat3::from_rotation_z(th.z);
         let got = joint_rotation(th);
         assert!((got - want).abs().to_cols_array().iter().all(|e| *e < 1e-15));
+    }
+
+    #[test]
+    fn exp_rotation_is_rodrigues() {
+        for th in [DVec3::new(0.3, -1.1, 2.0), DVec3::new(1e-5, 2e-5, -3e-6), DVec3::ZERO] {
+            let want = if th == DVec3::ZERO {
+                DMat3::IDENTITY
+            } else {
+                DMat3::from_axis_angle(th.normalize(), th.length())
+            };
+            let got = exp_rotation(th);
+            assert!((got - want).abs().to_cols_array().iter().all(|e| *e < 1e-15), "{th}");
+        }
     }
 
     #[test]

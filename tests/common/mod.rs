@@ -1,0 +1,76 @@
+//! Cases and measures shared by the integration tests.
+#![allow(dead_code)]
+
+use glam::DVec3;
+use rodshape::reference::{DEFAULT_TOLERANCE, reference_shape};
+use rodshape::{BaseWrench, Estimator, Profile, Rod, RodShape, Scheme};
+
+/// THEORY.md section 4's 3-D case, with anisotropic bending.
+pub fn anisotropic_rod() -> Rod {
+    Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap()
+}
+
+/// A 3-D wrench that bends the tip by about half the length.
+pub fn wrench_3d() -> BaseWrench {
+    BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0])
+}
+
+/// The anisotropic rod with a heavy self-weight.
+pub fn heavy_rod() -> Rod {
+    anisotropic_rod().with_gravity(0.5, DVec3::new(0.0, -3.0, -9.81)).unwrap()
+}
+
+/// The anisotropic rod with intrinsic twist and curvature.
+pub fn curved_rod() -> Rod {
+    anisotropic_rod()
+        .with_intrinsic(Profile::Uniform(0.5), Profile::Uniform(1.0), Profile::Uniform(-0.8))
+        .unwrap()
+}
+
+/// A linearly tapered rod (two stations: smooth along the rod) with a tapered intrinsic curvature.
+pub fn tapered_rod() -> Rod {
+    anisotropic_rod()
+        .with_stiffness(
+            Profile::Stations(vec![1.4, 0.7]),
+            Profile::Stations(vec![2.0, 0.5]),
+            Profile::Stations(vec![3.0, 1.0]),
+        )
+        .unwrap()
+        .with_intrinsic(Profile::Uniform(0.0), Profile::Stations(vec![0.0, 1.5]), Profile::Uniform(0.0))
+        .unwrap()
+}
+
+/// Shape by a scheme.
+pub fn shape(rod: &Rod, scheme: Scheme, segments: usize, w: &BaseWrench) -> RodShape {
+    let mut est = Estimator::new(rod, scheme, segments).unwrap();
+    let mut out = est.new_shape();
+    est.estimate(w, &mut out).unwrap();
+    out
+}
+
+/// The high-accuracy reference at the same points.
+pub fn reference(rod: &Rod, segments: usize, w: &BaseWrench) -> RodShape {
+    reference_shape(rod, w, segments, DEFAULT_TOLERANCE).unwrap().0
+}
+
+/// Tip error and worst position error along the rod, both divided by L.
+pub fn errors(a: &RodShape, b: &RodShape, length: f64) -> (f64, f64) {
+    let tip = (a.tip() - b.tip()).length() / length;
+    let max = a
+        .positions
+        .iter()
+        .zip(&b.positions)
+        .map(|(p, q)| (*p - *q).length())
+        .fold(0.0, f64::max)
+        / length;
+    (tip, max)
+}
+
+/// Largest entrywise difference of two shapes' frames.
+pub fn frame_error(a: &RodShape, b: &RodShape) -> f64 {
+    a.rotations
+        .iter()
+        .zip(&b.rotations)
+        .map(|(r, s)| (*r - *s).abs().to_cols_array().into_iter().fold(0.0, f64::max))
+        .fold(0.0, f64::max)
+}
