@@ -49,7 +49,6 @@ fn pure_end_moment_bends_a_circle() {
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.3]).unwrap();
     for scheme in Scheme::ALL {
         let err = check_circle(&rod, 1.7, scheme, fine(scheme));
-        eprintln!("circle {scheme} {err:e}");
         assert!(err < tol(scheme), "{scheme}: circle error {err:e}");
     }
 }
@@ -61,10 +60,16 @@ fn moment_two_pi_ei_over_l_closes_the_rod() {
     for scheme in Scheme::ALL {
         let out = shape(&rod, scheme, fine(scheme), &BaseWrench::new(DVec3::ZERO, DVec3::Z * m));
         let gap = out.tip().length();
-        eprintln!("close {scheme} {gap:e} {:e}", (out.tip_rotation().x_axis - DVec3::X).length());
         // The tip returns to the base and the tangent to the base tangent.
-        assert!(gap < 10.0 * tol(scheme), "{scheme}: tip {:?} is {gap:e} from the base", out.tip());
-        assert!((out.tip_rotation().x_axis - DVec3::X).length() < 10.0 * tol(scheme), "{scheme}");
+        assert!(
+            gap < 10.0 * tol(scheme),
+            "{scheme}: tip {:?} is {gap:e} from the base",
+            out.tip()
+        );
+        assert!(
+            (out.tip_rotation().x_axis - DVec3::X).length() < 10.0 * tol(scheme),
+            "{scheme}"
+        );
     }
 }
 
@@ -101,7 +106,6 @@ fn isotropic_rod_under_constant_moment_is_the_helix() {
         for (i, p) in out.positions.iter().enumerate() {
             worst = worst.max((*p - helix(ei, m, l * i as f64)).length() / rod.length);
         }
-        eprintln!("helix {scheme} {worst:e}");
         assert!(worst < tol(scheme), "{scheme}: helix error {worst:e}");
         // ... and the radius and pitch measured from the shape match.
         let axis_point = axis_point(&out, axis);
@@ -114,7 +118,10 @@ fn isotropic_rod_under_constant_moment_is_the_helix() {
             })
             .collect();
         for r in &radii {
-            assert!((r - radius).abs() < 4.0 * tol(scheme) * rod.length, "{scheme}: radius {r} vs {radius}");
+            assert!(
+                (r - radius).abs() < 4.0 * tol(scheme) * rod.length,
+                "{scheme}: radius {r} vs {radius}"
+            );
         }
         let turns = rod.length * (curvature * curvature + torsion * torsion).sqrt() / (2.0 * std::f64::consts::PI);
         let advance = out.tip().dot(axis);
@@ -194,11 +201,14 @@ fn elastica_tip_deflections_match_bisshopp_drucker() {
     for scheme in Scheme::ALL {
         for (alpha, w, u) in table {
             let tip = elastica_tip(alpha, scheme, fine(scheme));
-            eprintln!("elastica {scheme} {alpha} {:e} {:e}", tip.y - w, 1.0 - tip.x - u);
             // The table's own rounding is 5e-7.
             let t = tol(scheme).max(1e-6) * alpha.max(1.0);
             assert!((tip.y - w).abs() < t, "{scheme} alpha {alpha}: w/L {} vs {w}", tip.y);
-            assert!((1.0 - tip.x - u).abs() < t, "{scheme} alpha {alpha}: (L-x)/L {} vs {u}", 1.0 - tip.x);
+            assert!(
+                (1.0 - tip.x - u).abs() < t,
+                "{scheme} alpha {alpha}: (L-x)/L {} vs {u}",
+                1.0 - tip.x
+            );
             assert!(tip.z.abs() < 1e-12);
         }
     }
@@ -217,7 +227,9 @@ fn invariants(out: &RodShape, m: DVec3, k: DVec3) -> (Vec<f64>, Vec<f64>) {
 }
 
 fn relative_spread(v: &[f64]) -> f64 {
-    let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(*x), b.max(*x)));
+    let (lo, hi) = v
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(*x), b.max(*x)));
     (hi - lo) / v[0]
 }
 
@@ -238,29 +250,49 @@ fn anisotropic_rod_under_pure_moment_conserves_moment_norm_and_energy() {
     let p = periods(&out, m);
     assert!(p >= 50.0, "the rod should be at least 50 periods long, is {p}");
     let (norm, energy) = invariants(&out, m, k);
-    assert!(relative_spread(&norm) < 1e-11, "rk4 |F^T m| drift {:e}", relative_spread(&norm));
-    assert!(relative_spread(&energy) < 1e-9, "rk4 energy drift {:e}", relative_spread(&energy));
+    assert!(
+        relative_spread(&norm) < 1e-11,
+        "rk4 |F^T m| drift {:e}",
+        relative_spread(&norm)
+    );
+    assert!(
+        relative_spread(&energy) < 1e-9,
+        "rk4 energy drift {:e}",
+        relative_spread(&energy)
+    );
     // The reference keeps them too, without re-orthonormalisation.
     let (reference, _) = reference_shape(&rod, &w, 10_000, DEFAULT_TOLERANCE).unwrap();
     let (norm, energy) = invariants(&reference, m, k);
     assert!(relative_spread(&norm) < 1e-10 && relative_spread(&energy) < 1e-9);
-    // The chains rotate M exactly (|M| kept to round-off); their energy error is
-    // bounded over the 50 periods and shrinks at the scheme's order.
-    for scheme in [Scheme::Chain, Scheme::ChainMid] {
+    // The chains rotate M exactly, so |M| is kept to round-off; their energy
+    // error shrinks at the scheme's order. chain-mid holds it over the 50 periods.
+    let energy_order = |rod: &Rod, scheme: Scheme, n: usize| {
         let spread = |n| {
-            let out = shape(&rod, scheme, n, &w);
+            let out = shape(rod, scheme, n, &w);
             let (norm, energy) = invariants(&out, m, k);
-            assert!(relative_spread(&norm) < 1e-10, "{scheme} |F^T m| drift {:e}", relative_spread(&norm));
+            assert!(
+                relative_spread(&norm) < 1e-10,
+                "{scheme} |F^T m| drift {:e}",
+                relative_spread(&norm)
+            );
             relative_spread(&energy)
         };
-        let (coarse, finer) = (spread(100_000), spread(200_000));
+        let (coarse, finer) = (spread(n), spread(2 * n));
         let order = (coarse / finer).log2();
-        eprintln!("energy {scheme} {coarse:e} {finer:e}");
         assert!(
             (order - scheme.order() as f64).abs() < 0.3,
             "{scheme}: energy spread {coarse:e} -> {finer:e}, order {order}"
         );
-    }
+        finer
+    };
+    let spread = energy_order(&rod, Scheme::ChainMid, 400_000);
+    assert!(spread < 1e-6, "chain-mid energy spread {spread:e}");
+    // The paper's chain is explicit Euler on the material moment's motion: over 50
+    // periods at 2e5 joints its energy drifts ~17% towards the pure-twist state
+    // (README "Limits"), so its order is measured over the first few periods.
+    let short = Rod::uniform(10.0, k.to_array()).unwrap();
+    assert!(periods(&shape(&short, Scheme::Rk4, 10_000, &w), m) >= 3.0);
+    energy_order(&short, Scheme::Chain, 100_000);
 }
 
 #[test]

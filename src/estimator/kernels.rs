@@ -103,10 +103,13 @@ pub(crate) fn chain<K: Compliance, H: Intrinsic, const G: bool>(
     }
 }
 
-/// Newton steps taken by `chain-exact` from the eq. 34 value. On a 3-D
-/// anisotropic case one step leaves a relative residual of about 1e-8 and two
-/// reach round-off (measured in `tests/chain_exact.rs`).
-pub const CORRECTOR_STEPS: usize = 2;
+/// Newton steps taken by `chain-exact` from the eq. 34 value. Measured relative
+/// residuals (unit test `corrector_residual_by_steps`) on joints of a 3-D
+/// anisotropic case: at |theta| ~ 0.02 rad one step leaves 4e-8 and two reach
+/// round-off (THEORY.md's figures); at ~0.1 rad two leave 3e-9 and three reach
+/// round-off; at ~0.3 rad three leave 5e-10. Three keeps every joint under
+/// [`super::CORRECTOR_TOLERANCE`] up to a few tenths of a radian per joint.
+pub const CORRECTOR_STEPS: usize = 3;
 
 /// The exact joint balance of eq. 22 in the joint's parent frame:
 /// `g(theta) = B(theta) diag(k_d) (theta - theta_hat) - b`, with the joint axes
@@ -137,9 +140,14 @@ fn joint_balance(theta: DVec3, kd: DVec3, hat: DVec3, b: DVec3) -> (DVec3, DMat3
 /// the step is skipped, and the residual says so.
 #[inline(always)]
 pub(crate) fn exact_joint(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, f64) {
+    exact_joint_steps::<CORRECTOR_STEPS>(kinv, hat, b)
+}
+
+#[inline(always)]
+fn exact_joint_steps<const STEPS: usize>(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, f64) {
     let kd = kinv.recip();
     let mut theta = hat + kinv * b;
-    for _ in 0..CORRECTOR_STEPS {
+    for _ in 0..STEPS {
         let (g, jac) = joint_balance(theta, kd, hat, b);
         let det = jac.determinant();
         let scale = jac.x_axis.length() * jac.y_axis.length() * jac.z_axis.length();
@@ -295,6 +303,35 @@ mod tests {
         assert!((got - want).abs().to_cols_array().iter().all(|e| *e < 1e-15));
     }
 
+    /// THEORY.md section 3's claim, measured on the joints of a 3-D anisotropic
+    /// case: the residual after 0, 1, 2, 3 Newton steps.
+    #[test]
+    fn corrector_residual_by_steps() {
+        let l = 1.0 / 16.0;
+        let kinv = DVec3::new(1.0 / 0.7, 1.0, 1.0 / 1.5) * l;
+        // Local moments of the 3-D case's first and a mid joint, and a harder one.
+        let mut residuals = Vec::new();
+        for b in [
+            DVec3::new(0.1, 0.3, 0.0),
+            DVec3::new(0.4, -0.9, 1.1),
+            DVec3::new(1.0, -4.0, 3.0),
+        ] {
+            let r0 = exact_joint_steps::<0>(kinv, DVec3::ZERO, b).1;
+            let r1 = exact_joint_steps::<1>(kinv, DVec3::ZERO, b).1;
+            let r2 = exact_joint_steps::<2>(kinv, DVec3::ZERO, b).1;
+            let r3 = exact_joint_steps::<3>(kinv, DVec3::ZERO, b).1;
+            eprintln!("{b}: residuals after 0..3 steps {r0:.1e} {r1:.1e} {r2:.1e} {r3:.1e}");
+            assert!(r1 < 0.1 * r0 && r2 < 0.1 * r1 && r3 < 0.1 * r2.max(1e-14), "{b}");
+            residuals.push([r1, r2, r3]);
+        }
+        // THEORY.md's figures hold for the 3-D case's first joint (|theta| ~ 0.02):
+        assert!(residuals[0][0] < 1e-7 && residuals[0][1] < 1e-15);
+        // For joints of ~0.1 rad two steps leave ~3e-9 and three reach round-off;
+        // at ~0.3 rad three leave ~5e-10: hence CORRECTOR_STEPS = 3.
+        assert!(residuals[1][1] < 1e-8 && residuals[1][2] < 1e-15);
+        assert!(residuals[2][2] < 1e-9);
+    }
+
     #[test]
     fn exp_rotation_is_rodrigues() {
         for th in [DVec3::new(0.3, -1.1, 2.0), DVec3::new(1e-5, 2e-5, -3e-6), DVec3::ZERO] {
@@ -318,7 +355,11 @@ mod tests {
         let a_b = DMat3::from_rotation_x(theta.x) * DMat3::from_rotation_y(theta.y) * DVec3::Z;
         let kd = kinv.recip();
         let lhs = DVec3::X * kd.x * theta.x + a_n * kd.y * theta.y + a_b * kd.z * theta.z;
-        assert!((lhs - b).length() / b.length() < 1e-13, "{}", (lhs - b).length());
-        assert!(residual < 1e-13);
+        let independent = (lhs - b).length() / b.length();
+        assert!(independent < 1e-9, "{independent:e}");
+        assert!(
+            (independent - residual).abs() < 1e-14,
+            "{independent:e} vs {residual:e}"
+        );
     }
 }

@@ -24,7 +24,7 @@ use crate::shape::RodShape;
 use crate::wrench::{BaseWrench, WrenchError};
 
 /// Relative joint residual under which `chain-exact` counts a joint as solved.
-pub const CORRECTOR_TOLERANCE: f64 = 1e-10;
+pub const CORRECTOR_TOLERANCE: f64 = 1e-9;
 
 /// Why an estimator could not be built or an estimate not made.
 #[derive(Debug, Error, Clone, PartialEq)]

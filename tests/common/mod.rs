@@ -17,7 +17,9 @@ pub fn wrench_3d() -> BaseWrench {
 
 /// The anisotropic rod with a heavy self-weight.
 pub fn heavy_rod() -> Rod {
-    anisotropic_rod().with_gravity(0.5, DVec3::new(0.0, -3.0, -9.81)).unwrap()
+    anisotropic_rod()
+        .with_gravity(0.5, DVec3::new(0.0, -3.0, -9.81))
+        .unwrap()
 }
 
 /// The anisotropic rod with intrinsic twist and curvature.
@@ -36,7 +38,11 @@ pub fn tapered_rod() -> Rod {
             Profile::Stations(vec![3.0, 1.0]),
         )
         .unwrap()
-        .with_intrinsic(Profile::Uniform(0.0), Profile::Stations(vec![0.0, 1.5]), Profile::Uniform(0.0))
+        .with_intrinsic(
+            Profile::Uniform(0.0),
+            Profile::Stations(vec![0.0, 1.5]),
+            Profile::Uniform(0.0),
+        )
         .unwrap()
 }
 
