@@ -53,11 +53,17 @@ fn frame_rate(f: &DMat3, th: DVec3) -> DMat3 {
     )
 }
 
-/// Gram-Schmidt on the columns, tangent first (the tangent carries the positions).
+/// Re-orthonormalisation, tangent first (the tangent carries the positions),
+/// then y and z treated alike: `y = normalize(u + v x t)` with u, v the parts of y,
+/// z normal to the tangent t, `z = t x y`. Unlike Gram-Schmidt on y then z this
+/// commutes with rotations about the tangent, so an isotropic rod keeps its
+/// axial symmetry exactly (tests/invariants.rs).
 #[inline(always)]
 pub(crate) fn reorthonormalise(f: &DMat3) -> DMat3 {
     let x = f.x_axis.normalize();
-    let y = (f.y_axis - x * x.dot(f.y_axis)).normalize();
+    let u = f.y_axis - x * x.dot(f.y_axis);
+    let v = f.z_axis - x * x.dot(f.z_axis);
+    let y = (u + v.cross(x)).normalize();
     DMat3::from_cols(x, y, x.cross(y))
 }
 
