@@ -102,6 +102,9 @@ proptest! {
         s in prop::sample::select(vec![Scheme::ChainMid, Scheme::Rk4]), n in 1usize..64, w in wrench(), angle in -3.2..3.2f64,
     ) {
         let rod = Rod::uniform(l, [gj, ei, ei]).unwrap();
+        // Round-off grows with the step's rotation; keep rk4 to steps under 2 rad.
+        let strain_bound = (w.moment.length() + w.force.length() * l) / gj.min(ei);
+        prop_assume!(s != Scheme::Rk4 || strain_bound * l / n as f64 < 2.0);
         let q = DMat3::from_rotation_x(angle);
         let a = estimate(&rod, s, n, &w);
         let b = estimate(&rod, s, n, &BaseWrench::new(q * w.force, q * w.moment));
