@@ -104,7 +104,7 @@ proptest! {
         let rod = Rod::uniform(l, [gj, ei, ei]).unwrap();
         // Round-off grows with the step's rotation; keep rk4 to steps under 2 rad.
         let strain_bound = (w.moment.length() + w.force.length() * l) / gj.min(ei);
-        prop_assume!(s != Scheme::Rk4 || strain_bound * l / n as f64 < 2.0);
+        prop_assume!(s != Scheme::Rk4 || strain_bound * l < 2.0 * n as f64);
         let q = DMat3::from_rotation_x(angle);
         let a = estimate(&rod, s, n, &w);
         let b = estimate(&rod, s, n, &BaseWrench::new(q * w.force, q * w.moment));
