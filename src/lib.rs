@@ -15,6 +15,7 @@
 #![warn(missing_docs)]
 
 pub mod estimator;
+pub mod identify;
 pub mod reference;
 pub mod rod;
 pub mod scheme;

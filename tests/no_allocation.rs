@@ -39,7 +39,11 @@ fn estimate_allocates_nothing() {
             Profile::Uniform(1.0),
         )
         .unwrap()
-        .with_intrinsic(Profile::Uniform(0.1), Profile::Stations(vec![0.0, 1.0]), Profile::Uniform(0.0))
+        .with_intrinsic(
+            Profile::Uniform(0.1),
+            Profile::Stations(vec![0.0, 1.0]),
+            Profile::Uniform(0.0),
+        )
         .unwrap()
         .with_gravity(0.1, DVec3::new(0.0, 0.0, -9.81))
         .unwrap();
@@ -59,7 +63,12 @@ fn estimate_allocates_nothing() {
             }
             let after = ALLOCATIONS.load(Ordering::SeqCst);
             assert_eq!(ok, 667);
-            assert_eq!(after - before, 0, "{scheme}: {} allocations in 1000 estimates", after - before);
+            assert_eq!(
+                after - before,
+                0,
+                "{scheme}: {} allocations in 1000 estimates",
+                after - before
+            );
         }
     }
     // The counter does count: building an estimator allocates.

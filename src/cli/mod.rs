@@ -1,5 +1,6 @@
 //! Command-line interface: argument parsing and the subcommands.
 
+mod calibrate;
 mod shape;
 
 use std::path::Path;
@@ -31,6 +32,8 @@ enum Command {
     /// Compute the rod shape for one base wrench and print it (JSON or CSV).
     #[command(after_long_help = CONVENTIONS)]
     Shape(shape::ShapeArgs),
+    /// Offline calibration from recordings: tare, stiffness identification, checks.
+    Calibrate(calibrate::CalibrateArgs),
 }
 
 /// Runs the CLI; errors are printed with their causes, exit code 1.
@@ -38,6 +41,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Shape(args) => shape::run(args),
+        Command::Calibrate(args) => calibrate::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
