@@ -16,6 +16,7 @@
 
 pub mod estimator;
 pub mod identify;
+pub mod plan;
 pub mod reference;
 pub mod rod;
 pub mod scheme;

@@ -2,6 +2,7 @@
 
 mod calibrate;
 mod shape;
+mod sweep;
 
 use std::path::Path;
 use std::process::ExitCode;
@@ -34,6 +35,8 @@ enum Command {
     Shape(shape::ShapeArgs),
     /// Offline calibration from recordings: tare, stiffness identification, checks.
     Calibrate(calibrate::CalibrateArgs),
+    /// Measure what accuracy costs in time: error and time per sample of each scheme and segment count.
+    Sweep(sweep::SweepArgs),
 }
 
 /// Runs the CLI; errors are printed with their causes, exit code 1.
@@ -42,6 +45,7 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Shape(args) => shape::run(args),
         Command::Calibrate(args) => calibrate::run(args),
+        Command::Sweep(args) => sweep::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

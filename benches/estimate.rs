@@ -1,0 +1,39 @@
+//! Time per sample of `Estimator::estimate`, every scheme, segments 4..1024, on
+//! THEORY.md section 4's 3-D case with anisotropic bending, with and without weight.
+//! `cargo bench --bench estimate`; results in README "What accuracy costs in time".
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use glam::DVec3;
+use rodshape::{BaseWrench, Estimator, Rod, Scheme};
+
+const SEGMENTS: [usize; 8] = [4, 8, 16, 32, 64, 128, 256, 1024];
+
+fn bench(c: &mut Criterion) {
+    let plain = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
+    let heavy = plain.clone().with_gravity(0.05, DVec3::new(0.0, 0.0, -9.81)).unwrap();
+    let wrench = BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]);
+    for (case, rod) in [("plain", &plain), ("gravity", &heavy)] {
+        for scheme in Scheme::ALL {
+            let mut group = c.benchmark_group(format!("estimate/{case}/{scheme}"));
+            for n in SEGMENTS {
+                let mut est = Estimator::new(rod, scheme, n).unwrap();
+                let mut shape = est.new_shape();
+                group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+                    b.iter(|| est.estimate(black_box(&wrench), &mut shape).unwrap())
+                });
+            }
+            group.finish();
+        }
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default()
+        .warm_up_time(std::time::Duration::from_millis(300))
+        .measurement_time(std::time::Duration::from_secs(1));
+    targets = bench
+}
+criterion_main!(benches);

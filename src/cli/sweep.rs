@@ -1,0 +1,210 @@
+//! `rodshape sweep`: what accuracy costs in time, for one rod on this machine.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use plotters::prelude::*;
+use rodshape::plan::{Measurement, TimingOptions, design_wrenches, pareto_front, sweep};
+use rodshape::{BaseWrench, Rod, Scheme};
+use serde_json::json;
+
+/// The rod used when `--rod` is not given (calib/example-rod.toml, embedded).
+pub const EXAMPLE_ROD: &str = include_str!("../../calib/example-rod.toml");
+
+#[derive(Args, Debug)]
+pub struct SweepArgs {
+    /// Rod file [default: the embedded calib/example-rod.toml].
+    #[arg(long)]
+    rod: Option<PathBuf>,
+    /// Base wrench fx,fy,fz,mx,my,mz (N, N·m); repeat for several. Errors are the
+    /// worst over them [default: two 3-D loads bending the tip by about half the length].
+    #[arg(long, allow_hyphen_values = true)]
+    wrench: Vec<BaseWrench>,
+    /// Schemes, comma-separated [default: all].
+    #[arg(long, value_delimiter = ',')]
+    schemes: Vec<Scheme>,
+    /// Segment counts, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "2,4,8,16,32,64,128,256,1024")]
+    segments: Vec<usize>,
+    /// Also write accuracy_vs_time.svg and accuracy_vs_time.csv into this directory.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Output format on stdout.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    format: Format,
+    /// Time each configuration for 20 ms instead of 250 ms (noisier tails).
+    #[arg(long)]
+    quick: bool,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Format {
+    /// Aligned columns.
+    Table,
+    /// scheme,segments,tip_error,max_error,ns_median,ns_p99
+    Csv,
+    /// An array of objects with the CSV's keys.
+    Json,
+}
+
+pub fn run(args: SweepArgs) -> anyhow::Result<()> {
+    let rod = match &args.rod {
+        Some(path) => super::read_rod(path)?,
+        None => Rod::from_toml_str(EXAMPLE_ROD).context("the embedded example rod")?,
+    };
+    let wrenches = if args.wrench.is_empty() {
+        design_wrenches(&rod)
+    } else {
+        args.wrench.clone()
+    };
+    let schemes = if args.schemes.is_empty() {
+        Scheme::ALL.to_vec()
+    } else {
+        args.schemes.clone()
+    };
+    if let Some(n) = args.segments.iter().find(|n| **n == 0) {
+        anyhow::bail!("--segments contains {n}: every segment count must be 1 or more");
+    }
+    let timing = if args.quick {
+        TimingOptions {
+            warmup: std::time::Duration::from_millis(5),
+            duration: std::time::Duration::from_millis(20),
+            ..TimingOptions::THOROUGH
+        }
+    } else {
+        TimingOptions::THOROUGH
+    };
+    let bar = ProgressBar::new((schemes.len() * args.segments.len()) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} sweep [{bar:30}] {pos}/{len} {msg} ({elapsed})")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    let rows = sweep(&rod, &wrenches, &schemes, &args.segments, &timing, |m| {
+        bar.set_message(m.label());
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+
+    let text = match args.format {
+        Format::Table => table(&rows),
+        Format::Csv => csv(&rows),
+        Format::Json => serde_json::to_string_pretty(&rows.iter().map(row_json).collect::<Vec<_>>())? + "\n",
+    };
+    print!("{text}");
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let csv_path = dir.join("accuracy_vs_time.csv");
+        std::fs::write(&csv_path, csv(&rows)).with_context(|| format!("cannot write {}", csv_path.display()))?;
+        let svg_path = dir.join("accuracy_vs_time.svg");
+        plot(&rows, &svg_path, &rod).with_context(|| format!("cannot write {}", svg_path.display()))?;
+        eprintln!("rodshape: wrote {} and {}", svg_path.display(), csv_path.display());
+    }
+    Ok(())
+}
+
+fn row_json(m: &Measurement) -> serde_json::Value {
+    json!({
+        "scheme": m.scheme.name(), "segments": m.segments, "tip_error": m.tip_error,
+        "max_error": m.max_error, "ns_median": m.ns_median, "ns_p99": m.ns_p99,
+    })
+}
+
+fn csv(rows: &[Measurement]) -> String {
+    let mut s = String::from("scheme,segments,tip_error,max_error,ns_median,ns_p99\n");
+    for m in rows {
+        let _ = writeln!(
+            s,
+            "{},{},{:e},{:e},{:.1},{:.1}",
+            m.scheme, m.segments, m.tip_error, m.max_error, m.ns_median, m.ns_p99
+        );
+    }
+    s
+}
+
+fn table(rows: &[Measurement]) -> String {
+    let front = pareto_front(rows);
+    let mut s = format!(
+        "{:<12} {:>8} {:>11} {:>11} {:>12} {:>12}  {}\n",
+        "scheme", "segments", "tip_error", "max_error", "ns_median", "ns_p99", "pareto"
+    );
+    for m in rows {
+        let on_front = front.iter().any(|f| f.scheme == m.scheme && f.segments == m.segments);
+        let _ = writeln!(
+            s,
+            "{:<12} {:>8} {:>11.2e} {:>11.2e} {:>12.0} {:>12.0}  {}",
+            m.scheme.name(),
+            m.segments,
+            m.tip_error,
+            m.max_error,
+            m.ns_median,
+            m.ns_p99,
+            if on_front { "*" } else { "" }
+        );
+    }
+    s
+}
+
+/// Tip error (log) against median time per sample (log), a line per scheme,
+/// the Pareto front circled.
+fn plot(rows: &[Measurement], path: &Path, rod: &Rod) -> anyhow::Result<()> {
+    let positive = |v: f64| v.max(1e-17);
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for m in rows {
+        x0 = x0.min(m.ns_median);
+        x1 = x1.max(m.ns_median);
+        y0 = y0.min(positive(m.tip_error));
+        y1 = y1.max(positive(m.tip_error));
+    }
+    let root = SVGBackend::new(path, (900, 600)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let caption = format!("rodshape: tip error vs time per sample (L = {} m)", rod.length);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(caption, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d((x0 / 1.5..x1 * 1.5).log_scale(), (y0 / 3.0..y1 * 3.0).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc("median time per sample (ns)")
+        .y_desc("tip error / L")
+        .y_label_formatter(&|v| format!("{v:.0e}"))
+        .draw()?;
+    let palette = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
+    let mut schemes: Vec<Scheme> = rows.iter().map(|m| m.scheme).collect();
+    schemes.dedup();
+    for (i, scheme) in schemes.iter().enumerate() {
+        let color = palette[i % palette.len()];
+        let points: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|m| m.scheme == *scheme)
+            .map(|m| (m.ns_median, positive(m.tip_error)))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(points.clone(), color.stroke_width(2)))?
+            .label(scheme.name())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        chart.draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled())))?;
+    }
+    let front = pareto_front(rows);
+    chart
+        .draw_series(
+            front
+                .iter()
+                .map(|m| Circle::new((m.ns_median, positive(m.tip_error)), 8, BLACK.stroke_width(1))),
+        )?
+        .label("Pareto front")
+        .legend(|(x, y)| Circle::new((x + 10, y), 6, BLACK.stroke_width(1)));
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.9))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}

@@ -1,0 +1,521 @@
+//! What accuracy costs in time, measured on this machine: the accuracy and the
+//! per-sample time of each (scheme, segments), and a planner that picks the most
+//! accurate configuration fitting a per-sample budget (or the cheapest reaching
+//! a tip error).
+//!
+//! Not part of the pure math core: it reads the clock. Accuracy comes from the
+//! adaptive [`crate::reference`]; time from a short in-process run of the real
+//! estimator (batches of samples timed with `Instant`, warm-up first).
+
+use std::time::{Duration, Instant};
+
+use hdrhistogram::Histogram;
+use thiserror::Error;
+
+use crate::estimator::{EstimateError, Estimator};
+use crate::reference::{DEFAULT_TOLERANCE, ReferenceError, reference_shape};
+use crate::rod::Rod;
+use crate::scheme::Scheme;
+use crate::shape::RodShape;
+use crate::wrench::BaseWrench;
+
+/// Why a plan could not be made or answered.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum PlanError {
+    /// No measured configuration fits the budget.
+    #[error(
+        "no configuration fits a budget of {budget_ns:.0} ns per sample with safety factor {safety}: the cheapest measured \
+         ({cheapest}) takes {cheapest_p99_ns:.0} ns at p99; raise the budget or use a faster machine"
+    )]
+    NothingFits {
+        /// The budget asked for, ns.
+        budget_ns: f64,
+        /// The safety factor applied to the measured p99.
+        safety: f64,
+        /// The cheapest configuration measured.
+        cheapest: String,
+        /// Its p99, ns.
+        cheapest_p99_ns: f64,
+    },
+    /// No measured configuration reaches the tip error asked for.
+    #[error(
+        "no measured configuration reaches a tip error of {target:e} L; the best measured is {best} with {best_error:e} L"
+    )]
+    Unreachable {
+        /// The tip error asked for, fraction of L.
+        target: f64,
+        /// The most accurate configuration measured.
+        best: String,
+        /// Its tip error, fraction of L.
+        best_error: f64,
+    },
+    /// A budget, safety factor or target that is not a positive finite number.
+    #[error("{what} = {value}: must be a positive finite number")]
+    BadArgument {
+        /// Which argument.
+        what: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The estimator rejected the rod, segments or a wrench.
+    #[error(transparent)]
+    Estimate(#[from] EstimateError),
+    /// The reference could not be computed.
+    #[error(transparent)]
+    Reference(#[from] ReferenceError),
+    /// Nothing to measure.
+    #[error("no design wrenches or no candidates given")]
+    Empty,
+}
+
+/// One measured configuration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Measurement {
+    /// The scheme.
+    pub scheme: Scheme,
+    /// Segments.
+    pub segments: usize,
+    /// Tip position error / L against the reference, worst over the design wrenches.
+    pub tip_error: f64,
+    /// Worst position error along the rod / L, worst over the design wrenches.
+    pub max_error: f64,
+    /// Median time per sample, ns.
+    pub ns_median: f64,
+    /// 99th percentile time per sample, ns.
+    pub ns_p99: f64,
+}
+
+impl Measurement {
+    /// `scheme/segments`, as used in messages.
+    pub fn label(&self) -> String {
+        format!("{}/{}", self.scheme, self.segments)
+    }
+}
+
+/// How long to time each configuration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TimingOptions {
+    /// Warm-up before timing, per configuration.
+    pub warmup: Duration,
+    /// Timing duration per configuration (at least 50 batches are timed).
+    pub duration: Duration,
+    /// Each timed batch runs at least this long, so the clock's own cost
+    /// (tens of ns per read on a VM) stays a small part of it.
+    pub min_batch: Duration,
+}
+
+impl TimingOptions {
+    /// For the start-up calibration of the daemon: a few ms per configuration.
+    pub const QUICK: Self = Self {
+        warmup: Duration::from_micros(500),
+        duration: Duration::from_millis(4),
+        min_batch: Duration::from_micros(2),
+    };
+    /// For `rodshape sweep`: a quarter of a second per configuration.
+    pub const THOROUGH: Self = Self {
+        warmup: Duration::from_millis(50),
+        duration: Duration::from_millis(250),
+        min_batch: Duration::from_micros(2),
+    };
+}
+
+/// Median and p99 time per sample of an estimator, ns, cycling through `wrenches`.
+///
+/// Samples are timed in batches of `b` consecutive estimates (b chosen so a batch
+/// takes at least `min_batch`); each batch gives one per-sample time, batch / b.
+pub fn time_estimator(
+    est: &mut Estimator,
+    wrenches: &[BaseWrench],
+    options: &TimingOptions,
+) -> Result<(f64, f64), PlanError> {
+    if wrenches.is_empty() {
+        return Err(PlanError::Empty);
+    }
+    let mut shape = est.new_shape();
+    let mut k = 0usize;
+    let mut run = |est: &mut Estimator, shape: &mut RodShape, count: usize| -> Result<(), PlanError> {
+        for _ in 0..count {
+            est.estimate(&wrenches[k % wrenches.len()], shape)?;
+            k = k.wrapping_add(1);
+        }
+        Ok(())
+    };
+    // Warm up, and size the batch.
+    let start = Instant::now();
+    let mut count = 0usize;
+    while start.elapsed() < options.warmup || count == 0 {
+        run(est, &mut shape, 1)?;
+        count += 1;
+    }
+    let per_sample = start.elapsed().as_secs_f64() / count as f64;
+    let batch = ((options.min_batch.as_secs_f64() / per_sample).ceil() as usize).max(1);
+    // Per-sample time in picoseconds, 3 significant figures.
+    let mut hist = Histogram::<u64>::new_with_bounds(1, 3_600_000_000_000_000, 3).expect("valid histogram bounds");
+    let start = Instant::now();
+    let mut batches = 0;
+    while start.elapsed() < options.duration || batches < 50 {
+        let t0 = Instant::now();
+        run(est, &mut shape, batch)?;
+        let ps = (t0.elapsed().as_nanos() as f64 * 1000.0 / batch as f64).max(1.0);
+        hist.saturating_record(ps as u64);
+        batches += 1;
+    }
+    std::hint::black_box(&shape);
+    Ok((
+        hist.value_at_quantile(0.5) as f64 / 1000.0,
+        hist.value_at_quantile(0.99) as f64 / 1000.0,
+    ))
+}
+
+/// Design wrenches for a rod when the user gives none: loads that bend the
+/// tip by about half the length in 3-D (tip force `P = 2 EI / L^2`, so
+/// alpha = P L^2 / EI = 2), with moments of a tenth of `P L`. For L = 1, EI = 1
+/// the first is THEORY.md section 4's case.
+pub fn design_wrenches(rod: &Rod) -> Vec<BaseWrench> {
+    let l = rod.length;
+    let k = rod.stiffness_at(0.0);
+    let p = 2.0 * k.y.min(k.z) / (l * l);
+    vec![
+        BaseWrench::from_array([0.0, p, 0.25 * p, 0.05 * p * l, 0.15 * p * l, 0.0]),
+        BaseWrench::from_array([0.1 * p, -0.5 * p, p, 0.1 * p * l, 0.0, 0.2 * p * l]),
+    ]
+}
+
+/// Reference shapes at each segment count, computed once.
+struct References<'a> {
+    rod: &'a Rod,
+    wrenches: &'a [BaseWrench],
+    cache: Vec<(usize, Vec<RodShape>)>,
+}
+
+impl References<'_> {
+    fn get(&mut self, segments: usize) -> Result<&[RodShape], PlanError> {
+        if let Some(i) = self.cache.iter().position(|(n, _)| *n == segments) {
+            return Ok(&self.cache[i].1);
+        }
+        let shapes = self
+            .wrenches
+            .iter()
+            .map(|w| reference_shape(self.rod, w, segments, DEFAULT_TOLERANCE).map(|(s, _)| s))
+            .collect::<Result<Vec<_>, _>>()?;
+        self.cache.push((segments, shapes));
+        Ok(&self.cache.last().expect("just pushed").1)
+    }
+}
+
+/// Tip and worst-point position errors of `a` against `b`, both / L.
+pub fn shape_errors(a: &RodShape, b: &RodShape, length: f64) -> (f64, f64) {
+    let tip = (a.tip() - b.tip()).length() / length;
+    let max = a
+        .positions
+        .iter()
+        .zip(&b.positions)
+        .map(|(p, q)| (*p - *q).length())
+        .fold(0.0, f64::max)
+        / length;
+    (tip, max)
+}
+
+/// Measures one configuration: its errors (worst over the wrenches) and its time.
+fn measure(
+    rod: &Rod,
+    refs: &mut References,
+    scheme: Scheme,
+    segments: usize,
+    timing: &TimingOptions,
+) -> Result<Measurement, PlanError> {
+    let mut est = Estimator::new(rod, scheme, segments)?;
+    let mut shape = est.new_shape();
+    let (mut tip_error, mut max_error) = (0.0f64, 0.0f64);
+    let wrenches = refs.wrenches;
+    for (w, r) in wrenches.iter().zip(refs.get(segments)?) {
+        est.estimate(w, &mut shape)?;
+        let (t, m) = shape_errors(&shape, r, rod.length);
+        tip_error = tip_error.max(t);
+        max_error = max_error.max(m);
+    }
+    let (ns_median, ns_p99) = time_estimator(&mut est, wrenches, timing)?;
+    Ok(Measurement {
+        scheme,
+        segments,
+        tip_error,
+        max_error,
+        ns_median,
+        ns_p99,
+    })
+}
+
+/// Measures every (scheme, segments) pair, in order; `progress` is called after each.
+pub fn sweep(
+    rod: &Rod,
+    wrenches: &[BaseWrench],
+    schemes: &[Scheme],
+    segments: &[usize],
+    timing: &TimingOptions,
+    mut progress: impl FnMut(&Measurement),
+) -> Result<Vec<Measurement>, PlanError> {
+    if wrenches.is_empty() || schemes.is_empty() || segments.is_empty() {
+        return Err(PlanError::Empty);
+    }
+    let mut refs = References {
+        rod,
+        wrenches,
+        cache: Vec::new(),
+    };
+    let mut out = Vec::with_capacity(schemes.len() * segments.len());
+    for &scheme in schemes {
+        for &n in segments {
+            let m = measure(rod, &mut refs, scheme, n, timing)?;
+            progress(&m);
+            out.push(m);
+        }
+    }
+    Ok(out)
+}
+
+/// The measurements not beaten in both tip error and p99 time by another.
+pub fn pareto_front(measurements: &[Measurement]) -> Vec<Measurement> {
+    let mut front: Vec<Measurement> = measurements
+        .iter()
+        .filter(|m| {
+            !measurements.iter().any(|o| {
+                o.ns_p99 <= m.ns_p99 && o.tip_error <= m.tip_error && (o.ns_p99 < m.ns_p99 || o.tip_error < m.tip_error)
+            })
+        })
+        .copied()
+        .collect();
+    front.sort_by(|a, b| a.ns_p99.total_cmp(&b.ns_p99));
+    front
+}
+
+/// Segment counts the planner tries: roughly x1.5 apart, 1 to 4096.
+pub const PLAN_SEGMENTS: [usize; 22] = [
+    1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 1024, 1536, 2048, 4096,
+];
+
+/// The accuracy and cost of the candidate configurations for one rod, measured
+/// on this machine. Build it at start-up with [`Plan::calibrate`].
+#[derive(Clone, Debug)]
+pub struct Plan {
+    measurements: Vec<Measurement>,
+}
+
+impl Plan {
+    /// Measures every scheme at [`PLAN_SEGMENTS`], stopping a scheme's ladder once
+    /// its median time exceeds `max_ns` (nothing slower can be chosen). With
+    /// [`TimingOptions::QUICK`] this takes a fraction of a second.
+    pub fn calibrate(
+        rod: &Rod,
+        wrenches: &[BaseWrench],
+        max_ns: f64,
+        timing: &TimingOptions,
+    ) -> Result<Self, PlanError> {
+        if wrenches.is_empty() {
+            return Err(PlanError::Empty);
+        }
+        let mut refs = References {
+            rod,
+            wrenches,
+            cache: Vec::new(),
+        };
+        let mut measurements = Vec::new();
+        for scheme in Scheme::ALL {
+            for n in PLAN_SEGMENTS {
+                let m = measure(rod, &mut refs, scheme, n, timing)?;
+                measurements.push(m);
+                if m.ns_median > max_ns {
+                    break;
+                }
+            }
+        }
+        Ok(Self { measurements })
+    }
+
+    /// A plan from measurements made elsewhere (e.g. by [`sweep`]).
+    pub fn from_measurements(measurements: Vec<Measurement>) -> Result<Self, PlanError> {
+        if measurements.is_empty() {
+            return Err(PlanError::Empty);
+        }
+        Ok(Self { measurements })
+    }
+
+    /// Every measurement.
+    pub fn measurements(&self) -> &[Measurement] {
+        &self.measurements
+    }
+
+    /// The Pareto front, cheapest first: what a daemon steps along.
+    pub fn front(&self) -> Vec<Measurement> {
+        pareto_front(&self.measurements)
+    }
+
+    /// The most accurate configuration (least tip error) whose p99 times `safety`
+    /// fits in `budget_ns`; ties go to the cheaper.
+    pub fn best_within(&self, budget_ns: f64, safety: f64) -> Result<Measurement, PlanError> {
+        positive("budget_ns", budget_ns)?;
+        positive("safety", safety)?;
+        self.measurements
+            .iter()
+            .filter(|m| m.ns_p99 * safety <= budget_ns)
+            .min_by(|a, b| a.tip_error.total_cmp(&b.tip_error).then(a.ns_p99.total_cmp(&b.ns_p99)))
+            .copied()
+            .ok_or_else(|| {
+                let cheapest = self.cheapest();
+                PlanError::NothingFits {
+                    budget_ns,
+                    safety,
+                    cheapest: cheapest.label(),
+                    cheapest_p99_ns: cheapest.ns_p99,
+                }
+            })
+    }
+
+    /// The cheapest configuration (least p99) whose tip error is at most `tip_error` (/ L).
+    pub fn cheapest_reaching(&self, tip_error: f64) -> Result<Measurement, PlanError> {
+        positive("tip_error", tip_error)?;
+        self.measurements
+            .iter()
+            .filter(|m| m.tip_error <= tip_error)
+            .min_by(|a, b| a.ns_p99.total_cmp(&b.ns_p99))
+            .copied()
+            .ok_or_else(|| {
+                let best = self
+                    .measurements
+                    .iter()
+                    .min_by(|a, b| a.tip_error.total_cmp(&b.tip_error))
+                    .expect("a plan is never empty");
+                PlanError::Unreachable {
+                    target: tip_error,
+                    best: best.label(),
+                    best_error: best.tip_error,
+                }
+            })
+    }
+
+    fn cheapest(&self) -> &Measurement {
+        self.measurements
+            .iter()
+            .min_by(|a, b| a.ns_p99.total_cmp(&b.ns_p99))
+            .expect("a plan is never empty")
+    }
+}
+
+fn positive(what: &'static str, value: f64) -> Result<(), PlanError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(PlanError::BadArgument { what, value })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn m(scheme: Scheme, segments: usize, tip_error: f64, ns_p99: f64) -> Measurement {
+        Measurement {
+            scheme,
+            segments,
+            tip_error,
+            max_error: tip_error,
+            ns_median: ns_p99 * 0.8,
+            ns_p99,
+        }
+    }
+
+    fn synthetic() -> Plan {
+        Plan::from_measurements(vec![
+            m(Scheme::Chain, 100, 1e-3, 5000.0),
+            m(Scheme::Chain, 1000, 1e-4, 50000.0),
+            m(Scheme::ChainMid, 100, 2e-5, 5500.0),
+            m(Scheme::Rk4, 4, 1e-3, 400.0),
+            m(Scheme::Rk4, 8, 1e-5, 800.0),
+            m(Scheme::Rk4, 16, 6e-7, 1600.0),
+        ])
+        .unwrap()
+    }
+
+    #[test]
+    fn budget_too_small_is_an_error_naming_the_cheapest() {
+        let err = synthetic().best_within(300.0, 1.0).unwrap_err();
+        assert!(
+            matches!(err, PlanError::NothingFits { ref cheapest, .. } if cheapest == "rk4/4"),
+            "{err}"
+        );
+        assert!(err.to_string().contains("400"));
+        // The safety factor counts.
+        assert!(synthetic().best_within(700.0, 2.0).is_err());
+        assert!(synthetic().best_within(-1.0, 1.0).is_err());
+        assert!(synthetic().best_within(f64::NAN, 1.0).is_err());
+    }
+
+    #[test]
+    fn picks_the_most_accurate_that_fits() {
+        let plan = synthetic();
+        assert_eq!(plan.best_within(1000.0, 1.0).unwrap().segments, 8);
+        assert_eq!(plan.best_within(1000.0, 2.0).unwrap().segments, 4);
+        assert_eq!(plan.best_within(1e9, 1.0).unwrap().tip_error, 6e-7);
+    }
+
+    #[test]
+    fn a_larger_budget_is_never_less_accurate() {
+        let plan = synthetic();
+        let mut last = f64::INFINITY;
+        for budget in (1..2000).map(|i| i as f64 * 50.0) {
+            if let Ok(c) = plan.best_within(budget, 1.5) {
+                assert!(c.tip_error <= last, "budget {budget}: {c:?}");
+                last = c.tip_error;
+            }
+        }
+        assert_eq!(last, 6e-7);
+    }
+
+    #[test]
+    fn cheapest_reaching_a_tip_error() {
+        let plan = synthetic();
+        assert_eq!(plan.cheapest_reaching(1e-3).unwrap().label(), "rk4/4");
+        assert_eq!(plan.cheapest_reaching(1e-6).unwrap().label(), "rk4/16");
+        let err = plan.cheapest_reaching(1e-9).unwrap_err();
+        assert!(
+            matches!(err, PlanError::Unreachable { ref best, .. } if best == "rk4/16"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn pareto_front_drops_dominated_configurations() {
+        let front = synthetic().front();
+        let labels: Vec<String> = front.iter().map(|m| m.label()).collect();
+        assert_eq!(labels, ["rk4/4", "rk4/8", "rk4/16"]);
+    }
+
+    #[test]
+    fn calibration_on_this_machine_measures_real_errors_and_times() {
+        // No timing thresholds (machines are noisy): only that it measured, and
+        // that the errors it reports are the real ones.
+        let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
+        let wrenches = design_wrenches(&rod);
+        let plan = Plan::calibrate(&rod, &wrenches, 20_000.0, &TimingOptions::QUICK).unwrap();
+        assert!(
+            plan.measurements()
+                .iter()
+                .all(|m| m.ns_median > 0.0 && m.ns_p99 >= m.ns_median)
+        );
+        let rk4_16 = plan
+            .measurements()
+            .iter()
+            .find(|m| m.scheme == Scheme::Rk4 && m.segments == 16)
+            .unwrap();
+        let mut est = Estimator::new(&rod, Scheme::Rk4, 16).unwrap();
+        let mut shape = est.new_shape();
+        est.estimate(&wrenches[0], &mut shape).unwrap();
+        let (reference, _) = reference_shape(&rod, &wrenches[0], 16, DEFAULT_TOLERANCE).unwrap();
+        let (tip, _) = shape_errors(&shape, &reference, 1.0);
+        assert!(rk4_16.tip_error >= tip && tip > 0.0);
+        // A plan answers both questions.
+        let best = plan.best_within(1e9, 1.0).unwrap();
+        assert!(best.tip_error <= rk4_16.tip_error);
+        assert!(plan.cheapest_reaching(1e-3).is_ok());
+    }
+}

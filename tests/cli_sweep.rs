@@ -1,0 +1,79 @@
+//! `rodshape sweep` end to end: rows, keys, files, and errors that are the real ones.
+
+use std::process::Command;
+
+use rodshape::plan::{design_wrenches, shape_errors};
+use rodshape::reference::{DEFAULT_TOLERANCE, reference_shape};
+use rodshape::{Estimator, Rod, Scheme};
+
+#[test]
+fn sweep_writes_rows_csv_and_svg() {
+    let dir = std::env::temp_dir().join(format!("rodshape-sweep-{}", std::process::id()));
+    let out = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+        .args([
+            "sweep",
+            "--quick",
+            "--schemes",
+            "chain,rk4",
+            "--segments",
+            "4,8,16",
+            "--format",
+            "json",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(rows.len(), 6);
+    for row in &rows {
+        for key in ["scheme", "segments", "tip_error", "max_error", "ns_median", "ns_p99"] {
+            assert!(row.get(key).is_some(), "{row} lacks {key}");
+        }
+        assert!(row["ns_p99"].as_f64().unwrap() >= row["ns_median"].as_f64().unwrap());
+        assert!(row["max_error"].as_f64().unwrap() >= row["tip_error"].as_f64().unwrap());
+    }
+    // The errors are the estimator's against the reference, worst over the design wrenches.
+    let rod = Rod::from_toml_str(
+        &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/calib/example-rod.toml")).unwrap(),
+    )
+    .unwrap();
+    let mut worst: f64 = 0.0;
+    for w in design_wrenches(&rod) {
+        let mut est = Estimator::new(&rod, Scheme::Rk4, 8).unwrap();
+        let mut shape = est.new_shape();
+        est.estimate(&w, &mut shape).unwrap();
+        let (reference, _) = reference_shape(&rod, &w, 8, DEFAULT_TOLERANCE).unwrap();
+        worst = worst.max(shape_errors(&shape, &reference, rod.length).0);
+    }
+    let rk4_8 = rows
+        .iter()
+        .find(|r| r["scheme"] == "rk4" && r["segments"] == 8)
+        .unwrap();
+    assert_eq!(rk4_8["tip_error"].as_f64().unwrap(), worst);
+    // rk4's error falls with its segments, the chain's too, and rk4 beats the chain.
+    let tip = |s: &str, n: u64| {
+        rows.iter().find(|r| r["scheme"] == s && r["segments"] == n).unwrap()["tip_error"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(tip("rk4", 16) < tip("rk4", 8) && tip("chain", 16) < tip("chain", 8) && tip("rk4", 4) < tip("chain", 16));
+
+    let csv = std::fs::read_to_string(dir.join("accuracy_vs_time.csv")).unwrap();
+    assert!(csv.starts_with("scheme,segments,tip_error,max_error,ns_median,ns_p99\n"));
+    assert_eq!(csv.lines().count(), 7);
+    let svg = std::fs::read_to_string(dir.join("accuracy_vs_time.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("rk4") && svg.contains("chain") && svg.contains("Pareto front"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn sweep_rejects_zero_segments() {
+    let out = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+        .args(["sweep", "--quick", "--segments", "4,0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--segments contains 0"));
+}
