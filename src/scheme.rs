@@ -24,11 +24,20 @@ pub enum Scheme {
     /// The continuous rod integrated by classic RK4 on (F, p) (and the internal
     /// moment when weight is on), F re-orthonormalised after each step. Fourth order.
     Rk4,
+    /// `rk4` with the frame carried as a unit quaternion (normalised each step):
+    /// the same order, fewer operations per stage.
+    Rk4Quat,
 }
 
 impl Scheme {
     /// Every scheme, cheapest-per-segment first.
-    pub const ALL: [Scheme; 4] = [Scheme::Chain, Scheme::ChainMid, Scheme::ChainExact, Scheme::Rk4];
+    pub const ALL: [Scheme; 5] = [
+        Scheme::Chain,
+        Scheme::ChainMid,
+        Scheme::ChainExact,
+        Scheme::Rk4,
+        Scheme::Rk4Quat,
+    ];
 
     /// The name used in files, flags and output.
     pub const fn name(self) -> &'static str {
@@ -37,6 +46,7 @@ impl Scheme {
             Scheme::ChainExact => "chain-exact",
             Scheme::ChainMid => "chain-mid",
             Scheme::Rk4 => "rk4",
+            Scheme::Rk4Quat => "rk4-quat",
         }
     }
 
@@ -46,7 +56,7 @@ impl Scheme {
         match self {
             Scheme::Chain | Scheme::ChainExact => 1,
             Scheme::ChainMid => 2,
-            Scheme::Rk4 => 4,
+            Scheme::Rk4 | Scheme::Rk4Quat => 4,
         }
     }
 }
@@ -59,7 +69,7 @@ impl fmt::Display for Scheme {
 
 /// A scheme name that is not one of [`Scheme::ALL`].
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown scheme {given:?}; expected one of: chain, chain-exact, chain-mid, rk4")]
+#[error("unknown scheme {given:?}; expected one of: chain, chain-exact, chain-mid, rk4, rk4-quat")]
 pub struct UnknownScheme {
     /// The name given.
     pub given: String,

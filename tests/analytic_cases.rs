@@ -13,7 +13,7 @@ fn fine(scheme: Scheme) -> usize {
     match scheme {
         Scheme::Chain | Scheme::ChainExact => 20_000,
         Scheme::ChainMid => 2_000,
-        Scheme::Rk4 => 400,
+        Scheme::Rk4 | Scheme::Rk4Quat => 400,
     }
 }
 
@@ -22,7 +22,7 @@ fn tol(scheme: Scheme) -> f64 {
     match scheme {
         Scheme::Chain | Scheme::ChainExact => 5e-4,
         Scheme::ChainMid => 5e-6,
-        Scheme::Rk4 => 1e-9,
+        Scheme::Rk4 | Scheme::Rk4Quat => 1e-9,
     }
 }
 
@@ -246,20 +246,22 @@ fn anisotropic_rod_under_pure_moment_conserves_moment_norm_and_energy() {
     let w = BaseWrench::new(DVec3::ZERO, m);
     let rod = Rod::uniform(150.0, k.to_array()).unwrap();
     // rk4: both invariants to near round-off over the whole rod.
-    let out = shape(&rod, Scheme::Rk4, 150_000, &w);
-    let p = periods(&out, m);
-    assert!(p >= 50.0, "the rod should be at least 50 periods long, is {p}");
-    let (norm, energy) = invariants(&out, m, k);
-    assert!(
-        relative_spread(&norm) < 1e-11,
-        "rk4 |F^T m| drift {:e}",
-        relative_spread(&norm)
-    );
-    assert!(
-        relative_spread(&energy) < 1e-9,
-        "rk4 energy drift {:e}",
-        relative_spread(&energy)
-    );
+    for scheme in [Scheme::Rk4, Scheme::Rk4Quat] {
+        let out = shape(&rod, scheme, 150_000, &w);
+        let p = periods(&out, m);
+        assert!(p >= 50.0, "the rod should be at least 50 periods long, is {p}");
+        let (norm, energy) = invariants(&out, m, k);
+        assert!(
+            relative_spread(&norm) < 1e-11,
+            "{scheme} |F^T m| drift {:e}",
+            relative_spread(&norm)
+        );
+        assert!(
+            relative_spread(&energy) < 1e-9,
+            "{scheme} energy drift {:e}",
+            relative_spread(&energy)
+        );
+    }
     // The reference keeps them too, without re-orthonormalisation.
     let (reference, _) = reference_shape(&rod, &w, 10_000, DEFAULT_TOLERANCE).unwrap();
     let (norm, energy) = invariants(&reference, m, k);

@@ -15,7 +15,7 @@ fn ladder(scheme: Scheme) -> [usize; 4] {
     match scheme {
         Scheme::Chain | Scheme::ChainExact => [64, 128, 256, 512],
         Scheme::ChainMid => [32, 64, 128, 256],
-        Scheme::Rk4 => [8, 16, 32, 64],
+        Scheme::Rk4 | Scheme::Rk4Quat => [8, 16, 32, 64],
     }
 }
 

@@ -40,7 +40,7 @@ proptest! {
         let l = rod.length / n as f64;
         let k_min = rod.stiffness_at(0.0).min_element();
         let strain_bound = (w.moment.length() + w.force.length() * rod.length) / k_min;
-        prop_assume!(s != Scheme::Rk4 || strain_bound * l < 0.5);
+        prop_assume!(!matches!(s, Scheme::Rk4 | Scheme::Rk4Quat) || strain_bound * l < 0.5);
         let out = estimate(&rod, s, n, &w);
         let chords: Vec<f64> = out.positions.windows(2).map(|p| (p[1] - p[0]).length()).collect();
         let total: f64 = chords.iter().sum();
@@ -99,12 +99,12 @@ proptest! {
     #[test]
     fn rotating_the_wrench_about_x_rotates_the_shape(
         l in 0.1..3.0f64, gj in 0.2..5.0f64, ei in 0.2..5.0f64,
-        s in prop::sample::select(vec![Scheme::ChainMid, Scheme::Rk4]), n in 1usize..64, w in wrench(), angle in -3.2..3.2f64,
+        s in prop::sample::select(vec![Scheme::ChainMid, Scheme::Rk4, Scheme::Rk4Quat]), n in 1usize..64, w in wrench(), angle in -3.2..3.2f64,
     ) {
         let rod = Rod::uniform(l, [gj, ei, ei]).unwrap();
         // Round-off grows with the step's rotation; keep rk4 to steps under 2 rad.
         let strain_bound = (w.moment.length() + w.force.length() * l) / gj.min(ei);
-        prop_assume!(s != Scheme::Rk4 || strain_bound * l < 2.0 * n as f64);
+        prop_assume!(!matches!(s, Scheme::Rk4 | Scheme::Rk4Quat) || strain_bound * l < 2.0 * n as f64);
         let q = DMat3::from_rotation_x(angle);
         let a = estimate(&rod, s, n, &w);
         let b = estimate(&rod, s, n, &BaseWrench::new(q * w.force, q * w.moment));

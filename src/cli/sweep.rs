@@ -172,6 +172,7 @@ fn plot(rows: &[Measurement], path: &Path, rod: &Rod) -> anyhow::Result<()> {
         .configure_mesh()
         .x_desc("median time per sample (ns)")
         .y_desc("tip error / L")
+        .x_label_formatter(&|v| format!("{v:.0}"))
         .y_label_formatter(&|v| format!("{v:.0e}"))
         .draw()?;
     let palette = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];

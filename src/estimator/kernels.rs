@@ -2,7 +2,7 @@
 //! preallocated output buffers; no allocation, no branch on effects the rod
 //! does not have (`G` and the law types are resolved at compile time).
 
-use glam::{DMat3, DVec3};
+use glam::{DMat3, DQuat, DVec3};
 
 use super::law::{Compliance, Intrinsic, strain};
 use crate::shape::RodShape;
@@ -297,6 +297,69 @@ pub(crate) fn rk4<K: Compliance, H: Intrinsic, const G: bool>(
     }
 }
 
+/// The rotation of a non-zero quaternion of any norm: `R(q / |q|)`.
+#[inline(always)]
+fn rotation_of(q: DQuat) -> DMat3 {
+    let s = 2.0 / q.length_squared();
+    let (x, y, z, w) = (q.x, q.y, q.z, q.w);
+    let (xx, yy, zz) = (s * x * x, s * y * y, s * z * z);
+    let (xy, xz, yz) = (s * x * y, s * x * z, s * y * z);
+    let (wx, wy, wz) = (s * w * x, s * w * y, s * w * z);
+    DMat3::from_cols(
+        DVec3::new(1.0 - yy - zz, xy + wz, xz - wy),
+        DVec3::new(xy - wz, 1.0 - xx - zz, yz + wx),
+        DVec3::new(xz + wy, yz - wx, 1.0 - xx - yy),
+    )
+}
+
+/// `rk4-quat`: the same continuous rod and RK4 as [`rk4`], the frame carried as a
+/// quaternion `q' = q (0, theta) / 2` instead of a matrix: 4 numbers to update per
+/// stage instead of 9, normalised after each step. The rotation matrix of a
+/// stage is the unit-quaternion formula applied to the (slightly non-unit)
+/// stage quaternion; the flow `q (0, theta) / 2` is tangent to the unit sphere
+/// for any theta, so the exact solution stays on it and RK4 keeps order 4.
+pub(crate) fn rk4_quat<K: Compliance, H: Intrinsic, const G: bool>(
+    k: &K,
+    hat: &H,
+    h: f64,
+    q_load: DVec3,
+    load: &BaseWrench,
+    out: &mut RodShape,
+) {
+    let (f, mb) = (load.force, load.moment);
+    let rate = |q: DQuat, p: DVec3, m: DVec3, j: usize, s: f64| -> (DQuat, DVec3, DVec3) {
+        let rot = rotation_of(q);
+        let tau = if G { m } else { mb - p.cross(f) };
+        let theta = strain(k, hat, j, rot.transpose() * tau);
+        let dq = q * DQuat::from_xyzw(0.5 * theta.x, 0.5 * theta.y, 0.5 * theta.z, 0.0);
+        let dp = rot.x_axis;
+        let dm = if G { (f - q_load * s).cross(dp) } else { DVec3::ZERO };
+        (dq, dp, dm)
+    };
+    let half = 0.5 * h;
+    let sixth = h / 6.0;
+    let mut q = DQuat::IDENTITY;
+    let mut p = DVec3::ZERO;
+    let mut m = mb;
+    out.positions[0] = p;
+    out.rotations[0] = DMat3::IDENTITY;
+    let points = out.positions[1..].iter_mut().zip(out.rotations[1..].iter_mut());
+    for (i, (pos, frame)) in points.enumerate() {
+        let (j, s) = (2 * i, i as f64 * h);
+        let (q1, p1, m1) = rate(q, p, m, j, s);
+        let (q2, p2, m2) = rate(q + q1 * half, p + p1 * half, m + m1 * half, j + 1, s + half);
+        let (q3, p3, m3) = rate(q + q2 * half, p + p2 * half, m + m2 * half, j + 1, s + half);
+        let (q4, p4, m4) = rate(q + q3 * h, p + p3 * h, m + m3 * h, j + 2, s + h);
+        q = (q + (q1 + (q2 + q3) * 2.0 + q4) * sixth).normalize();
+        p += (p1 + (p2 + p3) * 2.0 + p4) * sixth;
+        if G {
+            m += (m1 + (m2 + m3) * 2.0 + m4) * sixth;
+        }
+        *pos = p;
+        *frame = DMat3::from_quat(q);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -336,6 +399,16 @@ mod tests {
         // at ~0.3 rad three leave ~5e-10: hence CORRECTOR_STEPS = 3.
         assert!(residuals[1][1] < 1e-8 && residuals[1][2] < 1e-15);
         assert!(residuals[2][2] < 1e-9);
+    }
+
+    #[test]
+    fn rotation_of_any_quaternion_is_its_unit_rotation() {
+        let q = DQuat::from_xyzw(0.3, -1.2, 0.5, 2.0);
+        let want = DMat3::from_quat(q.normalize());
+        for scale in [1e-3, 1.0, 7.0] {
+            let got = rotation_of(q * scale);
+            assert!((got - want).abs().to_cols_array().iter().all(|e| *e < 1e-15), "{scale}");
+        }
     }
 
     #[test]

@@ -100,11 +100,11 @@ impl Estimator {
         let (points, scale): (Vec<f64>, f64) = match scheme {
             Scheme::Chain | Scheme::ChainExact => ((0..segments).map(|i| i as f64 * step).collect(), step),
             Scheme::ChainMid => ((0..segments).map(|i| (i as f64 + 0.5) * step).collect(), step),
-            Scheme::Rk4 => ((0..=2 * segments).map(|j| j as f64 * 0.5 * step).collect(), 1.0),
+            Scheme::Rk4 | Scheme::Rk4Quat => ((0..=2 * segments).map(|j| j as f64 * 0.5 * step).collect(), 1.0),
         };
         let weight = rod.active_gravity().map(|q| match scheme {
-            Scheme::Rk4 => q,
-            _ => q * step,
+            Scheme::Rk4 | Scheme::Rk4Quat => q,
+            Scheme::Chain | Scheme::ChainExact | Scheme::ChainMid => q * step,
         });
         Ok(Self {
             scheme,
@@ -175,7 +175,7 @@ impl Estimator {
     /// Dispatches to the scheme's kernel, monomorphised for the law and for weight.
     #[inline(always)]
     fn run<K: law::Compliance, H: law::Intrinsic>(&self, k: &K, h: &H, w: &BaseWrench, out: &mut RodShape) -> f64 {
-        use kernels::{chain, chain_exact, chain_mid, rk4};
+        use kernels::{chain, chain_exact, chain_mid, rk4, rk4_quat};
         let l = self.step;
         match (self.scheme, self.weight) {
             (Scheme::Chain, None) => chain::<K, H, false>(k, h, l, DVec3::ZERO, w, out),
@@ -186,6 +186,8 @@ impl Estimator {
             (Scheme::ChainMid, Some(q)) => chain_mid::<K, H, true>(k, h, l, q, w, out),
             (Scheme::Rk4, None) => rk4::<K, H, false>(k, h, l, DVec3::ZERO, w, out),
             (Scheme::Rk4, Some(q)) => rk4::<K, H, true>(k, h, l, q, w, out),
+            (Scheme::Rk4Quat, None) => rk4_quat::<K, H, false>(k, h, l, DVec3::ZERO, w, out),
+            (Scheme::Rk4Quat, Some(q)) => rk4_quat::<K, H, true>(k, h, l, q, w, out),
         }
         0.0
     }
