@@ -14,11 +14,13 @@
 
 #![warn(missing_docs)]
 
+pub mod daemon;
 pub mod estimator;
 pub mod identify;
 pub mod plan;
 pub mod reference;
 pub mod rod;
+pub mod scene;
 pub mod scheme;
 pub mod sensor;
 pub mod shape;

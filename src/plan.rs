@@ -303,12 +303,14 @@ pub struct Plan {
 
 impl Plan {
     /// Measures every scheme at [`PLAN_SEGMENTS`], stopping a scheme's ladder once
-    /// its median time exceeds `max_ns` (nothing slower can be chosen). With
-    /// [`TimingOptions::QUICK`] this takes a fraction of a second.
+    /// its median time exceeds `max_ns` (nothing slower can be chosen) or its tip
+    /// error falls below `min_error` (nothing more accurate is wanted; 0 for no
+    /// limit). With [`TimingOptions::QUICK`] this takes a fraction of a second.
     pub fn calibrate(
         rod: &Rod,
         wrenches: &[BaseWrench],
         max_ns: f64,
+        min_error: f64,
         timing: &TimingOptions,
     ) -> Result<Self, PlanError> {
         if wrenches.is_empty() {
@@ -324,7 +326,7 @@ impl Plan {
             for n in PLAN_SEGMENTS {
                 let m = measure(rod, &mut refs, scheme, n, timing)?;
                 measurements.push(m);
-                if m.ns_median > max_ns {
+                if m.ns_median > max_ns || m.tip_error < min_error {
                     break;
                 }
             }
@@ -496,7 +498,7 @@ mod tests {
         // that the errors it reports are the real ones.
         let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
         let wrenches = design_wrenches(&rod);
-        let plan = Plan::calibrate(&rod, &wrenches, 20_000.0, &TimingOptions::QUICK).unwrap();
+        let plan = Plan::calibrate(&rod, &wrenches, 20_000.0, 0.0, &TimingOptions::QUICK).unwrap();
         assert!(
             plan.measurements()
                 .iter()

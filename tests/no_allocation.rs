@@ -1,26 +1,39 @@
 //! The per-sample hot path allocates nothing: a counting global allocator sees
 //! zero allocations across many estimates, for every scheme and every effect.
+//! It counts per thread, so the test harness's own threads do not count.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use glam::DVec3;
 use rodshape::{BaseWrench, Estimator, Profile, Rod, Scheme};
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    // A const initialiser: reading it never allocates (no lazy initialisation).
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count() {
+    // `try_with`: during thread teardown the slot may be gone; nothing to count then.
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(|c| c.get())
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -56,12 +69,12 @@ fn estimate_allocates_nothing() {
         for scheme in Scheme::ALL {
             let mut est = Estimator::new(rod, scheme, 64).unwrap();
             let mut shape = est.new_shape();
-            let before = ALLOCATIONS.load(Ordering::SeqCst);
+            let before = allocations();
             let mut ok = 0;
             for i in 0..1000 {
                 ok += est.estimate(&wrenches[i % 3], &mut shape).is_ok() as usize;
             }
-            let after = ALLOCATIONS.load(Ordering::SeqCst);
+            let after = allocations();
             assert_eq!(ok, 667);
             assert_eq!(
                 after - before,
@@ -72,8 +85,8 @@ fn estimate_allocates_nothing() {
         }
     }
     // The counter does count: building an estimator allocates.
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     let est = Estimator::new(&plain, Scheme::Rk4, 8).unwrap();
     let _shape = est.new_shape();
-    assert!(ALLOCATIONS.load(Ordering::SeqCst) > before);
+    assert!(allocations() > before);
 }

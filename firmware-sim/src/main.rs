@@ -1,10 +1,153 @@
-//! firmware-sim: plays a force/torque sensor's firmware on a pseudo-terminal.
-//! (Its protocols and scenes are built in the sensor issue.)
+//! firmware-sim: plays a force/torque sensor's firmware on a pseudo-terminal,
+//! so the rodshape reader can be run and tested without hardware.
+//!
+//! ```text
+//! firmware-sim --scene calib/scenes/bota-sine.toml --link /tmp/ttyFT
+//! rodshape ... --port /tmp/ttyFT --protocol bota
+//! ```
+//!
+//! The first line on stdout is the pty's path (for scripts); everything else
+//! goes to stderr. It runs until Ctrl-C (or `--seconds`), keeping the pty open
+//! so a reader can close and reconnect.
 
-fn main() {
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::{Parser, ValueEnum};
+use rodshape::scene::pty::PtySimulator;
+use rodshape::scene::{Firmware, Scene, SceneProtocol, TruthSink};
+
+/// Plays a Bota or Robotiq sensor's firmware on a pseudo-terminal.
+#[derive(Parser, Debug)]
+#[command(name = "firmware-sim", version, about)]
+struct Args {
+    /// Scene file (TOML): rod file, tip-load program, sensor and its effects (calib/scenes/).
+    #[arg(long)]
+    scene: PathBuf,
+    /// Protocol [default: the scene's `sensor.protocol`].
+    #[arg(long, value_enum)]
+    protocol: Option<ProtocolArg>,
+    /// Also make this path a symlink to the pty (removed on exit).
+    #[arg(long)]
+    link: Option<PathBuf>,
+    /// Stop after this many seconds [default: run until Ctrl-C].
+    #[arg(long)]
+    seconds: Option<f64>,
+    /// Write the truth of every sample (time, timestamp, sent, tip load, base wrench,
+    /// shape points) to this CSV file.
+    #[arg(long)]
+    truth: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ProtocolArg {
+    Bota,
+    Robotiq,
+}
+
+fn main() -> std::process::ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("firmware-sim: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn truth_sink(path: &PathBuf, segments: usize) -> anyhow::Result<TruthSink> {
+    let file = std::fs::File::create(path).with_context(|| format!("cannot create truth file {}", path.display()))?;
+    let out = Arc::new(Mutex::new(std::io::BufWriter::new(file)));
+    let mut header =
+        String::from("time_s,timestamp_us,sent,tip_fx,tip_fy,tip_fz,tip_mx,tip_my,tip_mz,fx,fy,fz,mx,my,mz");
+    for i in 0..=segments {
+        header.push_str(&format!(",x{i},y{i},z{i}"));
+    }
+    writeln!(out.lock().expect("fresh lock"), "{header}")?;
+    Ok(TruthSink(Box::new(move |t| {
+        let mut line = format!("{:.9},{},{}", t.time, t.timestamp_us, u8::from(t.sent));
+        for v in [t.tip_load.0, t.tip_load.1, t.wrench.force, t.wrench.moment] {
+            line.push_str(&format!(",{:e},{:e},{:e}", v.x, v.y, v.z));
+        }
+        for p in &t.shape.positions {
+            line.push_str(&format!(",{:e},{:e},{:e}", p.x, p.y, p.z));
+        }
+        // A failing side file must not stop the sensor; the error shows as a short file.
+        if let Ok(mut w) = out.lock() {
+            let _ = writeln!(w, "{line}");
+        }
+    })))
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let mut scene = Scene::from_file(&args.scene)?;
+    if let Some(p) = args.protocol {
+        scene.sensor.protocol = match p {
+            ProtocolArg::Bota => SceneProtocol::Bota,
+            ProtocolArg::Robotiq => SceneProtocol::Robotiq,
+        };
+    }
+    let segments = scene.segments;
+    let protocol = scene.sensor.protocol;
+    let mut firmware = Firmware::new(scene)?;
+    if let Some(path) = &args.truth {
+        firmware.set_truth_sink(truth_sink(path, segments)?);
+    }
+    let rate = 1.0 / firmware.sample_period();
+    let mut sim = PtySimulator::start(firmware)?;
+    if let Some(link) = &args.link {
+        sim = sim.with_symlink(link)?;
+    }
+    println!("{}", sim.slave_path());
+    std::io::stdout().flush()?;
     eprintln!(
-        "firmware-sim {}: not yet implemented (see the sensor issue)",
-        env!("CARGO_PKG_VERSION")
+        "firmware-sim: {protocol:?} sensor at {rate:.1} Hz on {}{} (Ctrl-C to stop)",
+        sim.slave_path(),
+        args.link
+            .as_ref()
+            .map(|l| format!(" = {}", l.display()))
+            .unwrap_or_default()
     );
-    std::process::exit(2);
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = Arc::clone(&stop);
+        ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed)).context("cannot set the Ctrl-C handler")?;
+    }
+    let start = Instant::now();
+    let mut last_report = Instant::now();
+    while !stop.load(Ordering::Relaxed) && sim.is_running() {
+        if args.seconds.is_some_and(|s| start.elapsed().as_secs_f64() >= s) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+        if last_report.elapsed() >= Duration::from_secs(10) {
+            last_report = Instant::now();
+            let s = sim.stats();
+            eprintln!(
+                "firmware-sim: {} frames generated, {} bytes written, {} discarded (no reader), streaming: {}",
+                s.firmware.total().frames_generated,
+                s.bytes_written,
+                s.bytes_discarded,
+                s.streaming
+            );
+        }
+    }
+    let s = sim.stop()?;
+    let t = s.firmware.total();
+    eprintln!(
+        "firmware-sim: stopped: {} streams, {} frames generated ({} dropped, {} corrupted, {} garbage bytes), \
+         {} bytes written, {} discarded",
+        s.firmware.streams,
+        t.frames_generated,
+        t.dropped,
+        t.corrupted,
+        t.garbage_bytes,
+        s.bytes_written,
+        s.bytes_discarded
+    );
+    Ok(())
 }

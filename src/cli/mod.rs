@@ -1,6 +1,8 @@
 //! Command-line interface: argument parsing and the subcommands.
 
 mod calibrate;
+mod replay;
+mod run;
 mod shape;
 mod sweep;
 
@@ -30,6 +32,11 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Run the real-time daemon: read a sensor (or a simulated one), estimate every sample, publish.
+    #[command(after_long_help = CONVENTIONS)]
+    Run(run::RunArgs),
+    /// Recompute the shapes of a recording made by `run --record` (and check the published ones).
+    Replay(replay::ReplayArgs),
     /// Compute the rod shape for one base wrench and print it (JSON or CSV).
     #[command(after_long_help = CONVENTIONS)]
     Shape(shape::ShapeArgs),
@@ -43,6 +50,8 @@ enum Command {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Run(args) => run::run(args),
+        Command::Replay(args) => replay::run(args),
         Command::Shape(args) => shape::run(args),
         Command::Calibrate(args) => calibrate::run(args),
         Command::Sweep(args) => sweep::run(args),

@@ -1,0 +1,60 @@
+//! The firmware-sim binary itself: prints its pty path first, makes the symlink,
+//! serves a real reader, writes the truth file, cleans up on exit.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use rodshape::sensor::{Protocol, ReaderConfig, SerialReader};
+
+#[test]
+fn serves_a_reader_on_its_pty_and_writes_the_truth() {
+    let dir = std::env::temp_dir().join(format!("firmware-sim-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let link = dir.join("ttyFT");
+    let truth = dir.join("truth.csv");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../calib/scenes/bota-sine.toml");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .arg("--scene")
+        .arg(&scene)
+        .arg("--link")
+        .arg(&link)
+        .arg("--truth")
+        .arg(&truth)
+        .args(["--seconds", "3"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut first_line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first_line)
+        .unwrap();
+    let pty = first_line.trim();
+    assert!(pty.starts_with("/dev/"), "{pty:?}");
+    assert_eq!(std::fs::read_link(&link).unwrap(), Path::new(pty));
+
+    let reader = SerialReader::open(ReaderConfig::new(link.to_str().unwrap(), Protocol::Bota)).unwrap();
+    for _ in 0..200 {
+        reader
+            .next_sample(Duration::from_secs(10))
+            .unwrap()
+            .wrench
+            .validate()
+            .unwrap();
+    }
+    let counters = reader.close().unwrap();
+    assert!(counters.faults.is_clean(), "{}", counters.faults);
+
+    assert!(child.wait().unwrap().success());
+    assert!(!link.exists(), "the symlink is removed on exit");
+    let text = std::fs::read_to_string(&truth).unwrap();
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().starts_with("time_s,timestamp_us,sent,"));
+    let rows: Vec<&str> = lines.collect();
+    assert!(rows.len() as u64 >= counters.faults.frames, "{} rows", rows.len());
+    // 15 leading columns, then 33 points of 3 coordinates (rk4, 32 segments).
+    assert_eq!(rows[0].split(',').count(), 15 + 33 * 3);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,0 +1,263 @@
+//! `rodshape run`: the real-time daemon.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use clap::{Args, ValueEnum};
+use rodshape::daemon::source::{SerialSource, SimSource, Source};
+use rodshape::daemon::{self, DaemonConfig};
+use rodshape::plan::{Measurement, Plan, TimingOptions, design_wrenches};
+use rodshape::scene::load::LoadProgram;
+use rodshape::scene::{Effects, Scene, SensorTable};
+use rodshape::sensor::mounting::Mounting;
+use rodshape::sensor::serial::{Protocol, ReaderConfig};
+use rodshape::{Rod, Scheme};
+
+use super::sweep::EXAMPLE_ROD;
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// The sensor: bota:PORT[@BAUD], robotiq:PORT, or sim:SCENE.toml
+    /// [default: a simulated Bota sensor at 800 Hz under calib/example-rod.toml, the tip swung sideways].
+    #[arg(long)]
+    sensor: Option<String>,
+    /// Rod file [default: the scene's rod for sim:, else calib/example-rod.toml].
+    #[arg(long)]
+    rod: Option<PathBuf>,
+    /// Calibration file: the sensor's mounting under the rod base and its tare (see calib/README.md).
+    #[arg(long)]
+    calib: Option<PathBuf>,
+    /// Per-sample compute budget, µs [default: half the sensor's sample period].
+    #[arg(long)]
+    budget_us: Option<f64>,
+    /// Tip error to aim for, as a fraction of the length: the planner takes the cheapest
+    /// configuration reaching it, or the most accurate that fits the budget.
+    #[arg(long, default_value_t = 1e-6)]
+    accuracy: f64,
+    /// Pin the scheme (with --segments): no planning, no stepping (misses still counted).
+    #[arg(long, requires = "segments")]
+    scheme: Option<Scheme>,
+    /// Pin the segments (with --scheme).
+    #[arg(long, requires = "scheme")]
+    segments: Option<usize>,
+    /// Send every estimate as a JSON datagram: udp://HOST:PORT (decimated to --publish-hz).
+    #[arg(long)]
+    publish: Option<String>,
+    /// Datagrams per second at most.
+    #[arg(long, default_value_t = 60.0)]
+    publish_hz: f64,
+    /// Record the raw wrench stream and the published shapes (JSON lines; `rodshape replay` reads it).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// What goes to stdout [default: jsonl when stdout is not a terminal, else none].
+    #[arg(long, value_enum)]
+    output: Option<Output>,
+    /// Stop after this many seconds [default: run until Ctrl-C].
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Print a status line on stderr every this many seconds (0: never).
+    #[arg(long, default_value_t = 1.0)]
+    stats_every: f64,
+    /// Ask for real-time priority (SCHED_FIFO) and pin the estimator thread to the last CPU.
+    #[arg(long)]
+    realtime: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+enum Output {
+    /// One JSON object per estimate: seq, host_time, sensor_time, wrench, scheme,
+    /// segments, compute_ns, positions, tip, flags.
+    Jsonl,
+    /// Nothing (status on stderr only).
+    None,
+}
+
+/// The built-in scene: a Bota sensor at 800 Hz under the example rod, the tip
+/// pushed sideways and swung up and down at 0.5 Hz; no sensor effects.
+fn default_scene() -> anyhow::Result<Scene> {
+    let rod = Rod::from_toml_str(EXAMPLE_ROD)?;
+    let load = LoadProgram::Sine {
+        mean_force: [0.0, 0.5, 0.0],
+        mean_moment: [0.0; 3],
+        amplitude_force: [0.0, 0.0, 0.4],
+        amplitude_moment: [0.0; 3],
+        frequency_hz: 0.5,
+        phase: 0.0,
+    };
+    Ok(Scene::new(rod, SensorTable::default(), load, Effects::default())?)
+}
+
+/// A sensor to open once the plan is made (a simulated one starts its clock when opened).
+enum SensorSpec {
+    Sim(Box<Scene>, String),
+    Serial(Box<ReaderConfig>),
+}
+
+impl SensorSpec {
+    fn open(self) -> anyhow::Result<Box<dyn Source>> {
+        Ok(match self {
+            SensorSpec::Sim(scene, name) => Box::new(SimSource::new(*scene, name)?),
+            SensorSpec::Serial(config) => Box::new(SerialSource::open(*config)?),
+        })
+    }
+
+    fn sample_period(&self) -> f64 {
+        match self {
+            SensorSpec::Sim(scene, _) => SimSource::sample_period_of(scene),
+            SensorSpec::Serial(config) => config.sample_period_us().map_or(0.01, |us| us * 1e-6),
+        }
+    }
+}
+
+fn parse_sensor(spec: &str, calib: Option<&Path>) -> anyhow::Result<(SensorSpec, Option<Rod>)> {
+    let Some((kind, rest)) = spec.split_once(':') else {
+        bail!("--sensor {spec:?}: expected bota:PORT[@BAUD], robotiq:PORT or sim:SCENE.toml");
+    };
+    if kind == "sim" {
+        let scene = Scene::from_file(Path::new(rest)).with_context(|| format!("scene {rest}"))?;
+        let rod = scene.rod.clone();
+        return Ok((SensorSpec::Sim(Box::new(scene), rest.to_owned()), Some(rod)));
+    }
+    let protocol: Protocol = kind.parse()?;
+    let (port, baud) = match rest.split_once('@') {
+        Some((port, baud)) => {
+            let baud: u32 = baud
+                .parse()
+                .with_context(|| format!("--sensor {spec:?}: baud {baud:?} is not a number"))?;
+            (port, baud)
+        }
+        None => (rest, protocol.default_baud()),
+    };
+    let mut config = ReaderConfig::new(port, protocol);
+    config.baud = baud;
+    if let Some(path) = calib {
+        config.mounting = Mounting::from_file(path).with_context(|| format!("calibration {}", path.display()))?;
+    }
+    Ok((SensorSpec::Serial(Box::new(config)), None))
+}
+
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let (sensor, scene_rod) = match &args.sensor {
+        Some(spec) => parse_sensor(spec, args.calib.as_deref())?,
+        None => {
+            let scene = default_scene()?;
+            let rod = scene.rod.clone();
+            (SensorSpec::Sim(Box::new(scene), "built-in scene".into()), Some(rod))
+        }
+    };
+    let rod = match (&args.rod, scene_rod) {
+        (Some(path), _) => super::read_rod(path)?,
+        (None, Some(rod)) => rod,
+        (None, None) => {
+            eprintln!("rodshape: no --rod given: using the example rod (calib/example-rod.toml)");
+            Rod::from_toml_str(EXAMPLE_ROD)?
+        }
+    };
+    let period = sensor.sample_period();
+    let budget_ns = match args.budget_us {
+        Some(b) if b.is_finite() && b > 0.0 => b * 1e3,
+        Some(b) => bail!("--budget-us {b}: must be a positive number of microseconds"),
+        None => period * 0.5 * 1e9,
+    };
+    let (front, start, pinned) = match (args.scheme, args.segments) {
+        (Some(scheme), Some(segments)) => {
+            let m = Measurement {
+                scheme,
+                segments,
+                tip_error: f64::NAN,
+                max_error: f64::NAN,
+                ns_median: f64::NAN,
+                ns_p99: f64::NAN,
+            };
+            (vec![m], 0, true)
+        }
+        _ => plan(&rod, budget_ns, args.accuracy)?,
+    };
+    let output = args.output.unwrap_or(if std::io::stdout().is_terminal() {
+        Output::None
+    } else {
+        Output::Jsonl
+    });
+    let udp = match &args.publish {
+        None => None,
+        Some(url) => Some(
+            url.strip_prefix("udp://")
+                .with_context(|| format!("--publish {url:?}: expected udp://HOST:PORT"))?
+                .to_owned(),
+        ),
+    };
+    let duration = match args.duration {
+        Some(d) if d.is_finite() && d > 0.0 => Some(Duration::from_secs_f64(d)),
+        Some(d) => bail!("--duration {d}: must be a positive number of seconds"),
+        None => None,
+    };
+    let config = DaemonConfig {
+        budget_ns,
+        front,
+        start,
+        pinned,
+        jsonl: output == Output::Jsonl,
+        udp,
+        publish_hz: args.publish_hz,
+        record: args.record.clone(),
+        duration,
+        stats_every: (args.stats_every > 0.0).then(|| Duration::from_secs_f64(args.stats_every)),
+        realtime: args.realtime,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = Arc::clone(&stop);
+        ctrlc::set_handler(move || stop.store(true, Ordering::Release)).context("cannot install the Ctrl-C handler")?;
+    }
+    let source = sensor.open()?;
+    let summary = daemon::run(&rod, source, config, stop)?;
+    eprintln!("{summary}");
+    Ok(())
+}
+
+/// Measures this machine and picks the configuration: the cheapest reaching
+/// `accuracy` if it fits the budget, else the most accurate that fits.
+/// Returns the Pareto front up to the choice, cheapest first, and the choice's index.
+fn plan(rod: &Rod, budget_ns: f64, accuracy: f64) -> anyhow::Result<(Vec<Measurement>, usize, bool)> {
+    const SAFETY: f64 = 2.0;
+    let t0 = std::time::Instant::now();
+    let plan = Plan::calibrate(
+        rod,
+        &design_wrenches(rod),
+        budget_ns,
+        accuracy * 0.1,
+        &TimingOptions::QUICK,
+    )?;
+    let fits = plan.best_within(budget_ns, SAFETY)?;
+    let choice = match plan.cheapest_reaching(accuracy) {
+        Ok(c) if c.ns_p99 * SAFETY <= budget_ns => c,
+        _ => fits,
+    };
+    let mut front: Vec<Measurement> = plan
+        .front()
+        .into_iter()
+        .filter(|m| m.ns_p99 <= choice.ns_p99 && m.tip_error >= choice.tip_error)
+        .collect();
+    if !front
+        .iter()
+        .any(|m| m.scheme == choice.scheme && m.segments == choice.segments)
+    {
+        front.push(choice);
+    }
+    front.sort_by(|a, b| a.ns_p99.total_cmp(&b.ns_p99));
+    let start = front.len() - 1;
+    eprintln!(
+        "rodshape: planned in {:.2} s: {}/{} (tip error {:.1e} L, p99 {:.0} ns; budget {:.0} ns, safety x{SAFETY})",
+        t0.elapsed().as_secs_f64(),
+        choice.scheme,
+        choice.segments,
+        choice.tip_error,
+        choice.ns_p99,
+        budget_ns
+    );
+    Ok((front, start, false))
+}

@@ -1,0 +1,264 @@
+//! What the daemon publishes: one JSON object per estimate (stdout lines, UDP
+//! datagrams, recorder lines), written into a reused buffer without serde.
+
+use std::fmt::Write as _;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use glam::{DMat3, DVec3};
+
+use crate::scheme::Scheme;
+use crate::sensor::{SensorStatus, WrenchSample};
+use crate::wrench::BaseWrench;
+
+/// Flags of a published estimate.
+pub mod flags {
+    /// Its compute time was over the budget.
+    pub const DEADLINE_MISS: u32 = 1 << 0;
+    /// `chain-exact` left a joint above its residual tolerance.
+    pub const CORRECTOR_RESIDUAL: u32 = 1 << 1;
+    /// Sensor status: the sensor skipped samples.
+    pub const APP_TOOK_TOO_LONG: u32 = 1 << 8;
+    /// Sensor status: over range.
+    pub const OVERRANGE: u32 = 1 << 9;
+    /// Sensor status: invalid measurements (saturation, short, open circuit).
+    pub const INVALID_MEASUREMENTS: u32 = 1 << 10;
+    /// Sensor status: raw gauge values, not forces.
+    pub const RAW_MEASUREMENTS: u32 = 1 << 11;
+    /// Sensor status bits not known here.
+    pub const OTHER_STATUS: u32 = 1 << 12;
+
+    /// Names, in output order.
+    pub const NAMES: [(u32, &str); 7] = [
+        (DEADLINE_MISS, "deadline_miss"),
+        (CORRECTOR_RESIDUAL, "corrector_residual"),
+        (APP_TOOK_TOO_LONG, "app_took_too_long"),
+        (OVERRANGE, "overrange"),
+        (INVALID_MEASUREMENTS, "invalid_measurements"),
+        (RAW_MEASUREMENTS, "raw_measurements"),
+        (OTHER_STATUS, "status_other"),
+    ];
+}
+
+/// The flags a sensor status sets.
+pub fn status_flags(status: SensorStatus) -> u32 {
+    let mut f = 0;
+    let known = [
+        (SensorStatus::APP_TOOK_TOO_LONG, flags::APP_TOOK_TOO_LONG),
+        (SensorStatus::OVERRANGE, flags::OVERRANGE),
+        (SensorStatus::INVALID_MEASUREMENTS, flags::INVALID_MEASUREMENTS),
+        (SensorStatus::RAW_MEASUREMENTS, flags::RAW_MEASUREMENTS),
+    ];
+    let mut rest = status.0;
+    for (bit, flag) in known {
+        if status.has(bit) {
+            f |= flag;
+            rest &= !bit;
+        }
+    }
+    if rest != 0 {
+        f |= flags::OTHER_STATUS;
+    }
+    f
+}
+
+/// One estimate on its way to the publishers. Preallocated in a pool and reused:
+/// the estimator thread fills it without allocating.
+#[derive(Clone, Debug)]
+pub struct Estimate {
+    /// The sample it was computed from.
+    pub sample: WrenchSample,
+    /// Scheme used.
+    pub scheme: Scheme,
+    /// Segments used.
+    pub segments: usize,
+    /// Compute time, ns.
+    pub compute_ns: u64,
+    /// Positions p_0..p_n, m, base frame (capacity for the largest configuration).
+    pub positions: Vec<DVec3>,
+    /// Tip frame.
+    pub tip_rotation: DMat3,
+    /// [`flags`] bits.
+    pub flags: u32,
+    /// For a simulated source, the true tip.
+    pub true_tip: Option<DVec3>,
+}
+
+impl Estimate {
+    /// An empty record with room for `max_segments`.
+    pub fn with_capacity(max_segments: usize) -> Self {
+        Self {
+            sample: WrenchSample {
+                host_time: Instant::now(),
+                sensor_time_us: None,
+                wrench: BaseWrench::ZERO,
+                status: SensorStatus(0),
+                sequence: 0,
+            },
+            scheme: Scheme::Rk4,
+            segments: 0,
+            compute_ns: 0,
+            positions: Vec::with_capacity(max_segments + 1),
+            tip_rotation: DMat3::IDENTITY,
+            flags: 0,
+            true_tip: None,
+        }
+    }
+}
+
+/// Turns the host's monotonic sample times into Unix time, s.
+#[derive(Clone, Copy, Debug)]
+pub struct Clock {
+    start: Instant,
+    start_unix: f64,
+}
+
+impl Clock {
+    /// Now.
+    pub fn new() -> Self {
+        Self {
+            start: Instant::now(),
+            start_unix: SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .unwrap_or(Duration::ZERO)
+                .as_secs_f64(),
+        }
+    }
+
+    /// Unix time of `t`, s.
+    pub fn unix(&self, t: Instant) -> f64 {
+        if t >= self.start {
+            self.start_unix + (t - self.start).as_secs_f64()
+        } else {
+            self.start_unix - (self.start - t).as_secs_f64()
+        }
+    }
+}
+
+impl Default for Clock {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+fn push_vec(out: &mut String, v: DVec3) {
+    let _ = write!(out, "[{:?},{:?},{:?}]", v.x, v.y, v.z);
+}
+
+fn push_wrench(out: &mut String, w: &BaseWrench) {
+    out.push('[');
+    for (i, v) in w.to_array().iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        let _ = write!(out, "{v:?}");
+    }
+    out.push(']');
+}
+
+fn push_sensor_time(out: &mut String, t: Option<u32>) {
+    match t {
+        Some(t) => {
+            let _ = write!(out, "{t}");
+        }
+        None => out.push_str("null"),
+    }
+}
+
+/// Writes the estimate as one JSON object (no newline) into `out`, replacing it:
+/// `seq, host_time, sensor_time, wrench, scheme, segments, compute_ns, positions,
+/// tip {position, rotation (rows)}, flags`, and `true_tip` for simulated sources.
+/// Numbers are written so that they parse back to the same f64.
+pub fn estimate_json(out: &mut String, e: &Estimate, host_time_unix: f64) {
+    out.clear();
+    let _ = write!(
+        out,
+        "{{\"seq\":{},\"host_time\":{:?},\"sensor_time\":",
+        e.sample.sequence, host_time_unix
+    );
+    push_sensor_time(out, e.sample.sensor_time_us);
+    out.push_str(",\"wrench\":");
+    push_wrench(out, &e.sample.wrench);
+    let _ = write!(
+        out,
+        ",\"scheme\":\"{}\",\"segments\":{},\"compute_ns\":{},\"positions\":[",
+        e.scheme, e.segments, e.compute_ns
+    );
+    for (i, p) in e.positions.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        push_vec(out, *p);
+    }
+    out.push_str("],\"tip\":{\"position\":");
+    push_vec(out, *e.positions.last().unwrap_or(&DVec3::ZERO));
+    out.push_str(",\"rotation\":[");
+    let rows = e.tip_rotation.transpose();
+    for (i, r) in [rows.x_axis, rows.y_axis, rows.z_axis].into_iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        push_vec(out, r);
+    }
+    out.push_str("]},\"flags\":[");
+    let mut first = true;
+    for (bit, name) in flags::NAMES {
+        if e.flags & bit != 0 {
+            if !first {
+                out.push(',');
+            }
+            first = false;
+            let _ = write!(out, "\"{name}\"");
+        }
+    }
+    out.push(']');
+    if let Some(t) = e.true_tip {
+        out.push_str(",\"true_tip\":");
+        push_vec(out, t);
+    }
+    out.push('}');
+}
+
+/// A raw sample as a recorder line: `{"type":"wrench", seq, host_time, sensor_time, wrench, status}`.
+pub fn wrench_json(out: &mut String, s: &WrenchSample, clock: &Clock) {
+    out.clear();
+    let _ = write!(
+        out,
+        "{{\"type\":\"wrench\",\"seq\":{},\"host_time\":{:?},\"sensor_time\":",
+        s.sequence,
+        clock.unix(s.host_time)
+    );
+    push_sensor_time(out, s.sensor_time_us);
+    out.push_str(",\"wrench\":");
+    push_wrench(out, &s.wrench);
+    let _ = write!(out, ",\"status\":{}}}", s.status.0);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn estimate_json_parses_back_exactly() {
+        let clock = Clock::new();
+        let mut e = Estimate::with_capacity(4);
+        e.sample.wrench = BaseWrench::from_array([0.1, -2.5e-7, 3.0, 1e300, 0.0, -0.0]);
+        e.sample.sensor_time_us = Some(123456);
+        e.sample.status = SensorStatus(SensorStatus::OVERRANGE);
+        e.positions
+            .extend([DVec3::ZERO, DVec3::new(0.3333333333333333, 1e-20, -4.0)]);
+        e.tip_rotation = DMat3::from_rotation_z(0.3);
+        e.flags = status_flags(e.sample.status) | flags::DEADLINE_MISS;
+        e.segments = 1;
+        let mut s = String::new();
+        estimate_json(&mut s, &e, clock.unix(e.sample.host_time));
+        let v: serde_json::Value = serde_json::from_str(&s).unwrap();
+        assert_eq!(v["wrench"][1].as_f64().unwrap(), -2.5e-7);
+        assert_eq!(v["wrench"][3].as_f64().unwrap(), 1e300);
+        assert_eq!(v["positions"][1][0].as_f64().unwrap(), 0.3333333333333333);
+        assert_eq!(v["tip"]["position"][2].as_f64().unwrap(), -4.0);
+        assert_eq!(v["tip"]["rotation"][0][1].as_f64().unwrap(), e.tip_rotation.y_axis.x);
+        assert_eq!(v["sensor_time"], 123456);
+        assert_eq!(v["flags"], serde_json::json!(["deadline_miss", "overrange"]));
+        assert!(v.get("true_tip").is_none());
+    }
+}

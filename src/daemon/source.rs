@@ -1,0 +1,222 @@
+//! Where the daemon's samples come from: a sensor on a serial port (reopened
+//! with back-off when it goes away) or a simulated scene in process.
+
+use std::sync::mpsc::Sender;
+use std::time::{Duration, Instant};
+
+use crate::scene::source::{Pace, SimulatedSource};
+use crate::scene::{Scene, SceneError};
+use crate::sensor::serial::{ReaderConfig, ReaderCounters, ReaderError, SerialReader};
+use crate::sensor::{FaultCounters, WrenchSample};
+
+/// What a source has counted so far (all readers of a port summed over reconnects).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SourceCounters {
+    /// The decoders' fault counters.
+    pub faults: FaultCounters,
+    /// Valid frames the source itself did not hand on (a newer one came first).
+    pub skipped: u64,
+    /// Reads that delivered several frames at once (USB adapter latency).
+    pub bursts: u64,
+    /// Times the sensor was lost (error, silence) and the source reopened it.
+    pub reconnects: u64,
+}
+
+/// A stream of wrench samples.
+pub trait Source: Send {
+    /// The next sample, waiting at most about `timeout`; `None` when none came.
+    /// Faults are logged to `log` and handled inside (reconnect with back-off).
+    fn next(&mut self, timeout: Duration, log: &Sender<String>) -> Option<WrenchSample>;
+    /// The counts so far.
+    fn counters(&self) -> SourceCounters;
+    /// The sensor's sample period, s.
+    fn sample_period(&self) -> f64;
+    /// A name for messages.
+    fn describe(&self) -> String;
+    /// For a simulated source, the true base wrench and tip of the last sample.
+    fn truth(&self) -> Option<(crate::BaseWrench, glam::DVec3)> {
+        None
+    }
+}
+
+/// A sensor on a serial port.
+pub struct SerialSource {
+    config: ReaderConfig,
+    reader: Option<SerialReader>,
+    /// Counters of readers already closed.
+    closed: SourceCounters,
+    backoff: Duration,
+    retry_at: Instant,
+    last_error: Option<String>,
+}
+
+/// Longest wait between two attempts to reopen a lost sensor.
+pub const MAX_BACKOFF: Duration = Duration::from_secs(2);
+
+impl SerialSource {
+    /// Opens the sensor now; fails with the reader's message (port, baud, what was received).
+    pub fn open(config: ReaderConfig) -> Result<Self, ReaderError> {
+        let reader = SerialReader::open(config.clone())?;
+        Ok(Self {
+            config,
+            reader: Some(reader),
+            closed: SourceCounters::default(),
+            backoff: Duration::from_millis(100),
+            retry_at: Instant::now(),
+            last_error: None,
+        })
+    }
+
+    fn add_closed(&mut self, c: ReaderCounters) {
+        add_reader_counters(&mut self.closed, c);
+    }
+}
+
+/// Adds one reader's counts to a running total.
+fn add_reader_counters(total: &mut SourceCounters, c: ReaderCounters) {
+    {
+        let f = &mut total.faults;
+        let g = c.faults;
+        f.bytes_received += g.bytes_received;
+        f.frames += g.frames;
+        f.crc_errors += g.crc_errors;
+        f.bytes_skipped += g.bytes_skipped;
+        f.sync_losses += g.sync_losses;
+        f.lost_samples += g.lost_samples;
+        f.timestamp_irregular += g.timestamp_irregular;
+        f.non_finite += g.non_finite;
+        f.status_flagged += g.status_flagged;
+        f.status_bits_seen |= g.status_bits_seen;
+    }
+    total.skipped += c.skipped;
+    total.bursts += c.bursts;
+}
+
+impl Source for SerialSource {
+    fn next(&mut self, timeout: Duration, log: &Sender<String>) -> Option<WrenchSample> {
+        if let Some(reader) = &self.reader {
+            match reader.next_sample(timeout) {
+                Ok(s) => {
+                    self.backoff = Duration::from_millis(100);
+                    return Some(s);
+                }
+                Err(e) => {
+                    let _ = log.send(format!("sensor lost: {e}; reconnecting"));
+                    let reader = self.reader.take().expect("checked above");
+                    let counters = reader.counters();
+                    // Closing a vanished port may fail; its counts are kept either way.
+                    let _ = reader.close();
+                    self.add_closed(counters);
+                    self.closed.reconnects += 1;
+                    self.retry_at = Instant::now() + self.backoff;
+                    return None;
+                }
+            }
+        }
+        let now = Instant::now();
+        if now < self.retry_at {
+            std::thread::sleep((self.retry_at - now).min(timeout));
+            return None;
+        }
+        match SerialReader::open(self.config.clone()) {
+            Ok(reader) => {
+                let _ = log.send(format!("sensor on {} is back", self.config.port));
+                self.reader = Some(reader);
+                self.last_error = None;
+                self.backoff = Duration::from_millis(100);
+            }
+            Err(e) => {
+                let message = e.to_string();
+                if self.last_error.as_deref() != Some(message.as_str()) {
+                    let _ = log.send(format!(
+                        "{message}; retrying every {} ms at most",
+                        MAX_BACKOFF.as_millis()
+                    ));
+                    self.last_error = Some(message);
+                }
+                self.backoff = (self.backoff * 2).min(MAX_BACKOFF);
+                self.retry_at = Instant::now() + self.backoff;
+            }
+        }
+        None
+    }
+
+    fn counters(&self) -> SourceCounters {
+        let mut c = self.closed;
+        if let Some(r) = &self.reader {
+            add_reader_counters(&mut c, r.counters());
+        }
+        c
+    }
+
+    fn sample_period(&self) -> f64 {
+        // Robotiq streams at 100 Hz.
+        self.config.sample_period_us().map_or(0.01, |us| us * 1e-6)
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "{} sensor on {} at {} baud",
+            self.config.protocol.name(),
+            self.config.port,
+            self.config.baud
+        )
+    }
+}
+
+/// A scene played in process at the sensor's rate (the daemon's embedded default).
+pub struct SimSource {
+    source: SimulatedSource,
+    period: f64,
+    name: String,
+}
+
+impl SimSource {
+    /// The scene, in real time.
+    pub fn new(scene: Scene, name: String) -> Result<Self, SceneError> {
+        let period = Self::sample_period_of(&scene);
+        let mounting = scene.mounting;
+        Ok(Self {
+            source: SimulatedSource::new(scene, mounting, Pace::RealTime)?,
+            period,
+            name,
+        })
+    }
+}
+
+impl SimSource {
+    /// The sample period a scene's sensor streams at, s.
+    pub fn sample_period_of(scene: &Scene) -> f64 {
+        match scene.sensor.protocol {
+            crate::scene::SceneProtocol::Bota => crate::sensor::bota::sample_period_us(scene.sensor.sinc) * 1e-6,
+            crate::scene::SceneProtocol::Robotiq => 1.0 / scene.sensor.rate_hz,
+        }
+    }
+}
+
+impl Source for SimSource {
+    fn next(&mut self, _timeout: Duration, _log: &Sender<String>) -> Option<WrenchSample> {
+        Some(self.source.next_sample())
+    }
+
+    fn counters(&self) -> SourceCounters {
+        SourceCounters {
+            faults: *self.source.counters(),
+            skipped: self.source.skipped(),
+            ..SourceCounters::default()
+        }
+    }
+
+    fn sample_period(&self) -> f64 {
+        self.period
+    }
+
+    fn describe(&self) -> String {
+        format!("simulated sensor ({})", self.name)
+    }
+
+    fn truth(&self) -> Option<(crate::BaseWrench, glam::DVec3)> {
+        let fw = self.source.firmware();
+        Some((fw.last_wrench(), fw.last_shape().tip()))
+    }
+}

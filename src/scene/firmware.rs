@@ -1,0 +1,681 @@
+//! The simulated sensor firmware, sans-I/O: bytes from the host in, bytes to
+//! the host out, driven by the caller's clock (seconds since boot). The same
+//! machine runs on a pseudo-terminal ([`super::pty`]) and in-process
+//! ([`super::source`]), and in tests with a made-up clock.
+//!
+//! Bota: boot text, the ASCII command/acknowledge protocol (`C`, `R`, `I`, `#`,
+//! `c`, `f`, `b`, `m`, `s`, `l`, `w`), binary frames at the sinc filter's rate.
+//! Robotiq: the Modbus start request and its reply, the stream at `rate_hz`,
+//! stopped by any 0xFF byte.
+
+use super::rng::SplitMix64;
+use super::solver::TipLoadSolver;
+use super::{Scene, SceneError};
+use crate::sensor::bota::{self, BotaAck, BotaCommand, BotaFrame, CommandCollector, DataFormat};
+use crate::sensor::robotiq::{self, RobotiqFrame};
+use crate::sensor::{Protocol, SensorStatus, SensorWrench};
+use crate::wrench::BaseWrench;
+
+/// After this long without a byte, a partly received `b` or `m` command (whose last
+/// value has no terminator) is taken as complete, s. Long, because a busy host's
+/// pauses between characters stretch; `c` and `f` end by their field count instead.
+pub const COMMAND_IDLE_S: f64 = 0.25;
+/// At most this many samples are generated in one poll after the caller fell behind
+/// (older ones are skipped as if the sensor had been off).
+pub const MAX_CATCH_UP: u64 = 10_000;
+
+/// Return code the simulator acknowledges a command with when it cannot do it.
+pub const RC_NOT_SIMULATED: i32 = 1;
+/// Return code for a setup command sent outside configuration mode.
+pub const RC_NOT_IN_CONFIG_MODE: i32 = 2;
+
+/// Counts of one stream (from start to stop) or of all streams together.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StreamStats {
+    /// Samples the sensor produced while streaming (written, dropped or corrupted).
+    pub frames_generated: u64,
+    /// Frames dropped on purpose (effect `dropped_frames`): never sent.
+    pub dropped: u64,
+    /// Frames sent with a flipped bit (effect `bit_flips`).
+    pub corrupted: u64,
+    /// Garbage bytes sent between frames (effect `garbage`).
+    pub garbage_bytes: u64,
+    /// Frames with a clamped channel (effect `saturation`).
+    pub saturated: u64,
+    /// Frames not sent because the output was full (the host did not read): like a
+    /// UART's full FIFO, a new frame is dropped whole, never cut.
+    pub undelivered: u64,
+    /// Timestamp of the first sample generated, µs (Bota).
+    pub first_timestamp_us: Option<u32>,
+    /// Timestamp of the last sample generated, µs (Bota).
+    pub last_timestamp_us: Option<u32>,
+}
+
+impl StreamStats {
+    fn add(&mut self, o: &StreamStats) {
+        self.frames_generated += o.frames_generated;
+        self.dropped += o.dropped;
+        self.corrupted += o.corrupted;
+        self.garbage_bytes += o.garbage_bytes;
+        self.saturated += o.saturated;
+        self.undelivered += o.undelivered;
+        self.first_timestamp_us = self.first_timestamp_us.or(o.first_timestamp_us);
+        self.last_timestamp_us = o.last_timestamp_us.or(self.last_timestamp_us);
+    }
+}
+
+/// What the firmware did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FirmwareStats {
+    /// The stream running now, or the last one.
+    pub last_stream: StreamStats,
+    /// All earlier streams (not including `last_stream`).
+    pub earlier_streams: StreamStats,
+    /// Times streaming started.
+    pub streams: u64,
+    /// Commands received (Bota) or start requests (Robotiq).
+    pub commands: u64,
+    /// Command texts that were not understood.
+    pub bad_commands: u64,
+}
+
+impl FirmwareStats {
+    /// All streams together.
+    pub fn total(&self) -> StreamStats {
+        let mut t = self.earlier_streams;
+        t.add(&self.last_stream);
+        t
+    }
+}
+
+/// The truth of one generated sample, for judging accuracy end to end.
+#[derive(Clone, Copy, Debug)]
+pub struct Truth<'a> {
+    /// Time since boot, s.
+    pub time: f64,
+    /// The sensor timestamp the frame carries, µs (Bota; the sample's clock for Robotiq).
+    pub timestamp_us: u32,
+    /// False when the frame was dropped on purpose; a corrupted frame counts as sent.
+    pub sent: bool,
+    /// The tip force and moment applied, N and N·m, base frame.
+    pub tip_load: (glam::DVec3, glam::DVec3),
+    /// The true base wrench (before mounting and sensor effects).
+    pub wrench: BaseWrench,
+    /// The true shape, base frame.
+    pub shape: &'a crate::shape::RodShape,
+}
+
+/// Receives the [`Truth`] of every sample generated while streaming.
+pub struct TruthSink(pub Box<dyn FnMut(&Truth<'_>) + Send>);
+
+impl std::fmt::Debug for TruthSink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("TruthSink")
+    }
+}
+
+/// The firmware of one simulated sensor.
+#[derive(Debug)]
+pub struct Firmware {
+    truth: Option<TruthSink>,
+    scene: Scene,
+    protocol: Protocol,
+    solver: TipLoadSolver,
+    rng: SplitMix64,
+    streaming: bool,
+    /// Sample period, s.
+    period: f64,
+    /// The sensor clock: sample `index` is at `origin_time + (index - origin_index) * period`.
+    origin_time: f64,
+    origin_index: u64,
+    next_index: u64,
+    timestamp_origin: u32,
+    collector: CommandCollector,
+    last_rx: f64,
+    modbus_rx: [u8; 11],
+    offsets: [f64; 6],
+    held: Vec<u8>,
+    next_burst: f64,
+    stats: FirmwareStats,
+    last_wrench: BaseWrench,
+    output_cap: Option<usize>,
+}
+
+impl Firmware {
+    /// The firmware for a scene; call [`Firmware::boot`] first.
+    pub fn new(scene: Scene) -> Result<Self, SceneError> {
+        let solver = TipLoadSolver::new(&scene.rod, scene.scheme, scene.segments)?;
+        let protocol = scene.sensor.protocol.into();
+        let period = match protocol {
+            Protocol::Bota => bota::sample_period_us(scene.sensor.sinc) * 1e-6,
+            Protocol::Robotiq => 1.0 / scene.sensor.rate_hz,
+        };
+        Ok(Self {
+            truth: None,
+            rng: SplitMix64::new(scene.seed),
+            timestamp_origin: scene.effects.timestamp_wrap.map_or(0, |w| w.start_us),
+            protocol,
+            solver,
+            streaming: false,
+            period,
+            origin_time: 0.0,
+            origin_index: 0,
+            next_index: 0,
+            collector: CommandCollector::new(),
+            last_rx: 0.0,
+            modbus_rx: [0; 11],
+            offsets: [0.0; 6],
+            held: Vec::new(),
+            next_burst: 0.0,
+            stats: FirmwareStats::default(),
+            last_wrench: BaseWrench::ZERO,
+            output_cap: None,
+            scene,
+        })
+    }
+
+    /// Calls `sink` with the truth of every sample generated from now on.
+    pub fn set_truth_sink(&mut self, sink: TruthSink) {
+        self.truth = Some(sink);
+    }
+
+    /// Frames are not sent (counted [`StreamStats::undelivered`]) while the output
+    /// buffer holds this many bytes or more. `None` (the default): no limit.
+    pub fn set_output_cap(&mut self, cap: Option<usize>) {
+        self.output_cap = cap;
+    }
+
+    /// The protocol the firmware speaks.
+    pub fn protocol(&self) -> Protocol {
+        self.protocol
+    }
+
+    /// True while streaming frames.
+    pub fn is_streaming(&self) -> bool {
+        self.streaming
+    }
+
+    /// The sample period, s.
+    pub fn sample_period(&self) -> f64 {
+        self.period
+    }
+
+    /// What the firmware did so far.
+    pub fn stats(&self) -> FirmwareStats {
+        self.stats
+    }
+
+    /// The true base wrench of the last sample generated.
+    pub fn last_wrench(&self) -> BaseWrench {
+        self.last_wrench
+    }
+
+    /// The true shape of the last sample generated (base frame).
+    pub fn last_shape(&self) -> &crate::shape::RodShape {
+        self.solver.shape()
+    }
+
+    /// Powers on at time `now` (s): Bota prints its boot text and, if the scene
+    /// says so, starts streaming; Robotiq waits for the start request.
+    pub fn boot(&mut self, now: f64, out: &mut Vec<u8>) {
+        self.set_streaming(false, out);
+        self.reanchor(now);
+        if self.protocol == Protocol::Bota {
+            out.extend_from_slice(
+                format!(
+                    "App Init\r\nname: rodshape firmware-sim\r\nS/N: SIM{:08}\r\nFW version: sim-{}\r\n",
+                    self.scene.seed % 100_000_000,
+                    env!("CARGO_PKG_VERSION")
+                )
+                .as_bytes(),
+            );
+            if self.scene.sensor.stream_at_boot {
+                self.set_streaming(true, out);
+            }
+        }
+    }
+
+    /// Restarts the sensor clock at `now` with the current period.
+    fn reanchor(&mut self, now: f64) {
+        self.origin_time = now;
+        self.origin_index = self.next_index;
+    }
+
+    fn sample_time(&self, index: u64) -> f64 {
+        self.origin_time + (index - self.origin_index) as f64 * self.period
+    }
+
+    fn set_streaming(&mut self, on: bool, out: &mut Vec<u8>) {
+        if on && !self.streaming {
+            self.stats.earlier_streams.add(&self.stats.last_stream);
+            self.stats.last_stream = StreamStats::default();
+            self.stats.streams += 1;
+        }
+        if !on {
+            out.append(&mut self.held);
+        }
+        self.streaming = on;
+    }
+
+    /// Bytes from the host, received at `now` (s); replies go to `out`.
+    pub fn receive(&mut self, bytes: &[u8], now: f64, out: &mut Vec<u8>) {
+        if bytes.is_empty() {
+            return;
+        }
+        // Samples due before these bytes arrived go out first.
+        self.poll(now, out);
+        self.last_rx = now;
+        for &b in bytes {
+            match self.protocol {
+                Protocol::Bota => {
+                    if let Some(cmd) = self.collector.push(b) {
+                        self.handle_bota(cmd, now, out);
+                    }
+                }
+                Protocol::Robotiq => self.receive_robotiq(b, out),
+            }
+        }
+    }
+
+    fn receive_robotiq(&mut self, b: u8, out: &mut Vec<u8>) {
+        if self.streaming {
+            if b == 0xFF {
+                self.set_streaming(false, out);
+            }
+            return;
+        }
+        self.modbus_rx.copy_within(1.., 0);
+        self.modbus_rx[10] = b;
+        if self.modbus_rx == robotiq::start_stream_request() {
+            self.stats.commands += 1;
+            out.extend_from_slice(&robotiq::start_stream_reply());
+            self.modbus_rx = [0; 11];
+            self.set_streaming(true, out);
+        }
+    }
+
+    fn handle_bota(&mut self, cmd: Result<BotaCommand, bota::BotaError>, now: f64, out: &mut Vec<u8>) {
+        let Ok(cmd) = cmd else {
+            self.stats.bad_commands += 1;
+            return;
+        };
+        self.stats.commands += 1;
+        let configuring = !self.streaming;
+        let code = match cmd {
+            BotaCommand::ConfigMode => {
+                self.set_streaming(false, out);
+                0
+            }
+            BotaCommand::RunMode => {
+                self.set_streaming(true, out);
+                0
+            }
+            BotaCommand::SoftReset => {
+                out.extend_from_slice(BotaAck::ok('I').to_ascii().as_bytes());
+                self.boot(now, out);
+                return;
+            }
+            BotaCommand::HardReset => {
+                self.boot(now, out);
+                return;
+            }
+            _ if !configuring => RC_NOT_IN_CONFIG_MODE,
+            BotaCommand::CommSetup { format, .. } => {
+                if format == DataFormat::Binary {
+                    0
+                } else {
+                    RC_NOT_SIMULATED
+                }
+            }
+            BotaCommand::FilterSetup { sinc, .. } => {
+                self.period = bota::sample_period_us(sinc) * 1e-6;
+                self.reanchor(now.max(self.sample_time(self.next_index)));
+                0
+            }
+            BotaCommand::Offsets(v) => {
+                self.offsets = v;
+                0
+            }
+            BotaCommand::PrintConfig => {
+                out.extend_from_slice(
+                    format!(
+                        "sinc period: {} us\r\noffsets: {:?}\r\n",
+                        self.period * 1e6,
+                        self.offsets
+                    )
+                    .as_bytes(),
+                );
+                0
+            }
+            BotaCommand::CalibrationRow { .. } | BotaCommand::Save | BotaCommand::Load => 0,
+        };
+        out.extend_from_slice(
+            BotaAck {
+                device: 0,
+                letter: cmd.letter(),
+                code,
+            }
+            .to_ascii()
+            .as_bytes(),
+        );
+    }
+
+    /// The time of the next thing the firmware will do by itself, s.
+    pub fn next_deadline(&self) -> f64 {
+        let mut t = self.sample_time(self.next_index);
+        if self.collector.awaits_idle() {
+            t = t.min(self.last_rx + COMMAND_IDLE_S);
+        }
+        if !self.held.is_empty() {
+            t = t.min(self.next_burst);
+        }
+        t
+    }
+
+    /// Advances to `now` (s): generates every sample due, writes frames to `out`.
+    pub fn poll(&mut self, now: f64, out: &mut Vec<u8>) {
+        if self.collector.awaits_idle()
+            && now - self.last_rx >= COMMAND_IDLE_S
+            && let Some(cmd) = self.collector.flush()
+        {
+            self.handle_bota(cmd, now, out);
+        }
+        // The epsilon makes a clock standing exactly on a sample time count that sample as due.
+        let due = ((now - self.origin_time) / self.period + 1e-9).floor();
+        let due = if due < 0.0 {
+            0
+        } else {
+            self.origin_index + due as u64 + 1
+        };
+        if due > self.next_index + MAX_CATCH_UP || !self.streaming {
+            // Not streaming (or far behind): the clock runs on without frames.
+            self.next_index = self
+                .next_index
+                .max(due.saturating_sub(if self.streaming { MAX_CATCH_UP } else { 0 }));
+        }
+        while self.next_index < due && self.streaming {
+            let index = self.next_index;
+            self.next_index += 1;
+            self.generate(index, out);
+        }
+        if let Some(b) = self.scene.effects.burst {
+            let p = b.period_ms * 1e-3;
+            if now >= self.next_burst {
+                out.append(&mut self.held);
+                self.next_burst = (now / p).floor() * p + p;
+            }
+        }
+    }
+
+    /// One sample: true wrench, sensor effects, frame, frame faults.
+    fn generate(&mut self, index: u64, out: &mut Vec<u8>) {
+        let t = self.sample_time(index);
+        let timestamp = self.timestamp_origin.wrapping_add((t * 1e6).round() as u64 as u32);
+        let s = &mut self.stats.last_stream;
+        s.frames_generated += 1;
+        s.first_timestamp_us = s.first_timestamp_us.or(Some(timestamp));
+        s.last_timestamp_us = Some(timestamp);
+
+        let (f_t, m_t) = self.scene.load.at(t);
+        let mut status = 0u16;
+        let wrench = match self.solver.solve(f_t, m_t) {
+            Ok(w) => w,
+            Err(_) => {
+                status |= SensorStatus::INVALID_MEASUREMENTS;
+                BaseWrench::ZERO
+            }
+        };
+        self.last_wrench = wrench;
+        let (reading, temperature, saturated) = self.apply_effects(&wrench, t);
+        if saturated {
+            status |= SensorStatus::OVERRANGE;
+            self.stats.last_stream.saturated += 1;
+        }
+        let e = &self.scene.effects;
+        let (drop_p, flip_p, garbage) = (
+            e.dropped_frames.map_or(0.0, |p| p.probability),
+            e.bit_flips.map_or(0.0, |p| p.probability),
+            e.garbage,
+        );
+        let burst = e.burst.is_some();
+        let dropped = self.rng.chance(drop_p);
+        if let Some(sink) = &mut self.truth {
+            (sink.0)(&Truth {
+                time: t,
+                timestamp_us: timestamp,
+                sent: !dropped,
+                tip_load: (f_t, m_t),
+                wrench,
+                shape: self.solver.shape(),
+            });
+        }
+        if dropped {
+            self.stats.last_stream.dropped += 1;
+            return;
+        }
+        let mut frame = [0u8; bota::FRAME_LEN];
+        let len = match self.protocol {
+            Protocol::Bota => {
+                let a = reading.to_array().map(|x| x as f32);
+                frame.copy_from_slice(
+                    &BotaFrame {
+                        status,
+                        force: [a[0], a[1], a[2]],
+                        moment: [a[3], a[4], a[5]],
+                        timestamp_us: timestamp,
+                        temperature: temperature as f32,
+                    }
+                    .encode(),
+                );
+                bota::FRAME_LEN
+            }
+            Protocol::Robotiq => {
+                let (f, _) = RobotiqFrame::quantise(&reading);
+                frame[..robotiq::FRAME_LEN].copy_from_slice(&f.encode());
+                robotiq::FRAME_LEN
+            }
+        };
+        if self.rng.chance(flip_p) {
+            let bit = self.rng.below(len * 8);
+            frame[bit / 8] ^= 1 << (bit % 8);
+            self.stats.last_stream.corrupted += 1;
+        }
+        let sink = if burst { &mut self.held } else { &mut *out };
+        if self.output_cap.is_some_and(|cap| sink.len() >= cap) {
+            self.stats.last_stream.undelivered += 1;
+            return;
+        }
+        sink.extend_from_slice(&frame[..len]);
+        if let Some(g) = garbage
+            && self.rng.chance(g.probability)
+        {
+            let n = 1 + self.rng.below(g.max_len);
+            for _ in 0..n {
+                let b = self.rng.next_u64() as u8;
+                sink.push(b);
+            }
+            self.stats.last_stream.garbage_bytes += n as u64;
+        }
+    }
+
+    /// Mounting, bias, drift, temperature, noise, offsets, saturation and
+    /// quantisation; returns the reading, the temperature and whether it saturated.
+    fn apply_effects(&mut self, wrench: &BaseWrench, t: f64) -> (SensorWrench, f64, bool) {
+        let e = &self.scene.effects;
+        let mut a = self.scene.mounting.reading_for(wrench).to_array();
+        let add = |a: &mut [f64; 6], c: &super::Channels, k: f64| {
+            for i in 0..3 {
+                a[i] += c.force[i] * k;
+                a[i + 3] += c.moment[i] * k;
+            }
+        };
+        if let Some(b) = &e.bias {
+            add(&mut a, b, 1.0);
+        }
+        if let Some(d) = &e.bias_drift {
+            add(&mut a, d, t);
+        }
+        let mut temperature = 25.0;
+        if let Some(tc) = &e.temperature {
+            temperature = tc.start_c + tc.rise_c_per_s * t;
+            add(&mut a, &tc.drift_per_c, tc.rise_c_per_s * t);
+        }
+        if let Some(n) = e.noise {
+            for i in 0..3 {
+                a[i] += n.force[i] * self.rng.normal();
+                a[i + 3] += n.moment[i] * self.rng.normal();
+            }
+        }
+        for (x, o) in a.iter_mut().zip(self.offsets) {
+            *x -= o;
+        }
+        let mut saturated = false;
+        if let Some(s) = &e.saturation {
+            for (i, x) in a.iter_mut().enumerate() {
+                let limit = if i < 3 { s.force[i] } else { s.moment[i - 3] };
+                if x.abs() > limit {
+                    *x = x.clamp(-limit, limit);
+                    saturated = true;
+                }
+            }
+        }
+        if let Some(q) = &e.quantisation {
+            for (i, x) in a.iter_mut().enumerate() {
+                let step = if i < 3 { q.force[i] } else { q.moment[i - 3] };
+                if step > 0.0 {
+                    *x = (*x / step).round() * step;
+                }
+            }
+        }
+        (SensorWrench::from_array(a), temperature, saturated)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rod::Rod;
+    use crate::scene::{Effects, LoadProgram, SceneProtocol, SensorTable};
+    use crate::sensor::FrameDecoder;
+    use crate::sensor::bota::{AckScanner, BotaDecoder};
+    use crate::sensor::robotiq::RobotiqDecoder;
+
+    fn scene(protocol: SceneProtocol, effects: Effects) -> Scene {
+        let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
+        let sensor = SensorTable {
+            protocol,
+            stream_at_boot: false,
+            rate_hz: 800.0,
+            ..SensorTable::default()
+        };
+        let load = LoadProgram::Constant {
+            force: [0.0, 0.5, 0.0],
+            moment: [0.0; 3],
+        };
+        Scene::new(rod, sensor, load, effects).unwrap()
+    }
+
+    #[test]
+    fn bota_commands_are_acknowledged_and_the_stream_follows() {
+        let mut fw = Firmware::new(scene(SceneProtocol::Bota, Effects::default())).unwrap();
+        let mut out = Vec::new();
+        fw.boot(0.0, &mut out);
+        assert!(String::from_utf8_lossy(&out).contains("App Init"));
+        out.clear();
+        for (i, cmd) in ["C", "c,0,1,0,3", "f,64,0,1,0", "R"].iter().enumerate() {
+            fw.receive(cmd.as_bytes(), 0.001 * i as f64, &mut out);
+        }
+        let mut acks = AckScanner::new();
+        let letters: String = out.iter().filter_map(|b| acks.push(*b)).map(|a| a.letter).collect();
+        assert_eq!(letters, "CcfR");
+        out.clear();
+        fw.poll(0.1, &mut out);
+        let mut d = BotaDecoder::with_sample_period_us(1250.0);
+        let mut frames = Vec::new();
+        d.push_slice(&out, |f| frames.push(f));
+        assert_eq!(frames.len() as u64, fw.stats().last_stream.frames_generated);
+        assert!((75..=80).contains(&frames.len()), "{}", frames.len());
+        // The tip force bends the rod about z: the base moment has a z-component near 0.5 N·m, less than L f.
+        let m = frames[0].wrench.moment.z;
+        assert!(m > 0.3 && m < 0.5, "{m}");
+        assert!(d.counters().is_clean(), "{}", d.counters());
+        out.clear();
+        fw.receive(b"C", 0.1, &mut out);
+        fw.poll(0.2, &mut out);
+        assert_eq!(out, BotaAck::ok('C').to_ascii().as_bytes());
+        // A setup command while streaming is refused.
+        fw.receive(b"R", 0.2, &mut out);
+        out.clear();
+        fw.receive(b"f,256,0,1,0", 0.2, &mut out);
+        let mut acks = AckScanner::new();
+        let codes: Vec<i32> = out.iter().filter_map(|b| acks.push(*b)).map(|a| a.code).collect();
+        assert_eq!(codes, [RC_NOT_IN_CONFIG_MODE]);
+    }
+
+    #[test]
+    fn slow_characters_do_not_split_a_setup_command() {
+        let mut fw = Firmware::new(scene(SceneProtocol::Bota, Effects::default())).unwrap();
+        let mut out = Vec::new();
+        fw.boot(0.0, &mut out);
+        out.clear();
+        for (i, b) in b"c,0,1,0,3".iter().enumerate() {
+            let t = i as f64 * 10.0 * COMMAND_IDLE_S;
+            fw.poll(t, &mut out);
+            fw.receive(&[*b], t, &mut out);
+        }
+        let mut acks = AckScanner::new();
+        let got: Vec<_> = out.iter().filter_map(|b| acks.push(*b)).collect();
+        assert_eq!(got, [BotaAck::ok('c')]);
+        assert_eq!(fw.stats().bad_commands, 0);
+    }
+
+    #[test]
+    fn robotiq_starts_on_request_and_stops_on_ff() {
+        let mut fw = Firmware::new(scene(SceneProtocol::Robotiq, Effects::default())).unwrap();
+        let mut out = Vec::new();
+        fw.boot(0.0, &mut out);
+        fw.poll(0.5, &mut out);
+        assert!(out.is_empty());
+        fw.receive(&robotiq::start_stream_request(), 0.5, &mut out);
+        assert_eq!(out, robotiq::start_stream_reply());
+        out.clear();
+        fw.poll(0.6, &mut out);
+        let mut d = RobotiqDecoder::new();
+        let mut n = 0;
+        d.push_slice(&out, |_| n += 1);
+        assert_eq!(n, fw.stats().last_stream.frames_generated);
+        assert!(n >= 79);
+        fw.receive(&robotiq::STOP, 0.6, &mut out);
+        out.clear();
+        fw.poll(1.0, &mut out);
+        assert!(out.is_empty() && !fw.is_streaming());
+    }
+
+    #[test]
+    fn faults_are_what_the_decoder_counts() {
+        let effects: Effects = toml::from_str(
+            "[dropped_frames]\nprobability = 0.05\n[bit_flips]\nprobability = 0.05\n\
+             [timestamp_wrap]\nstart_us = 4294000000\n[noise]\nforce = [0.01, 0.01, 0.01]\n",
+        )
+        .unwrap();
+        let mut fw = Firmware::new(scene(SceneProtocol::Bota, effects)).unwrap();
+        let mut out = Vec::new();
+        fw.boot(0.0, &mut out);
+        fw.receive(b"R", 0.0, &mut out);
+        fw.poll(3.0, &mut out);
+        fw.receive(b"C", 3.0, &mut out);
+        let mut d = BotaDecoder::with_sample_period_us(1250.0);
+        let mut frames = Vec::new();
+        d.push_slice(&out, |f| frames.push(f));
+        let s = fw.stats().last_stream;
+        let c = d.counters();
+        assert!(s.dropped > 50 && s.corrupted > 50, "{s:?}");
+        // Every sample generated is a frame or a counted gap, across the timestamp wrap.
+        let first = frames[0].sensor_time_us.unwrap();
+        let last = frames.last().unwrap().sensor_time_us.unwrap();
+        let head = u64::from(first.wrapping_sub(s.first_timestamp_us.unwrap())) / 1250;
+        let tail = u64::from(s.last_timestamp_us.unwrap().wrapping_sub(last)) / 1250;
+        assert_eq!(c.frames + c.lost_samples + head + tail, s.frames_generated, "{c} {s:?}");
+        assert_eq!(c.timestamp_irregular, 0);
+    }
+}

@@ -1,0 +1,547 @@
+//! Simulated sensors: a scene (rod, tip-load program, sensor effects) played as
+//! the firmware of a Bota or Robotiq sensor, on a pseudo-terminal
+//! ([`pty::PtySimulator`], what `firmware-sim` runs) or in-process without one
+//! ([`source::SimulatedSource`], the daemon's embedded default).
+//!
+//! The true base wrench of each sample comes from the tip load by solving the
+//! small boundary problem `m_b = m_t + p_tip(w) x f_t (+ weight)` with a few
+//! warm-started Newton steps around the estimator ([`solver::TipLoadSolver`]).
+//! Every sensor effect is off unless the scene file names it.
+
+pub mod firmware;
+pub mod load;
+pub mod pty;
+pub mod rng;
+pub mod solver;
+pub mod source;
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use thiserror::Error;
+
+pub use firmware::{Firmware, FirmwareStats, Truth, TruthSink};
+pub use load::LoadProgram;
+pub use solver::TipLoadSolver;
+
+use crate::estimator::EstimateError;
+use crate::rod::{Rod, RodError};
+use crate::scheme::Scheme;
+use crate::sensor::Protocol;
+use crate::sensor::mounting::{Mounting, MountingError};
+
+/// A scene file or value that cannot be used.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum SceneError {
+    /// A file could not be read.
+    #[error("{what} {path}: {message}")]
+    Io {
+        /// Which file (`scene file`, `rod file`, `calibration file`).
+        what: &'static str,
+        /// The path.
+        path: String,
+        /// The operating system's message.
+        message: String,
+    },
+    /// Not valid TOML, an unknown key, a missing key or a value of the wrong type.
+    #[error("scene file: {0}")]
+    Syntax(String),
+    /// A key has a value outside what it can be.
+    #[error("scene file: `{key}` = {value}: {expected}")]
+    Invalid {
+        /// The key, dotted.
+        key: String,
+        /// The value found.
+        value: String,
+        /// What it must be.
+        expected: String,
+    },
+    /// The rod file named by the scene.
+    #[error("rod file {path}: {source}")]
+    Rod {
+        /// The path.
+        path: String,
+        /// What was wrong.
+        source: RodError,
+    },
+    /// The calibration file named by the scene.
+    #[error("calibration file {path}: {source}")]
+    Mounting {
+        /// The path.
+        path: String,
+        /// What was wrong.
+        source: MountingError,
+    },
+    /// The estimator could not be built or the boundary problem not solved.
+    #[error("tip-load solve: {0}")]
+    Solve(#[from] EstimateError),
+    /// Opening or running the pseudo-terminal.
+    #[error("pseudo-terminal: {0}")]
+    Pty(String),
+}
+
+/// Which protocol the simulated sensor speaks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SceneProtocol {
+    /// Bota Systems serial.
+    Bota,
+    /// Robotiq FT 300.
+    Robotiq,
+}
+
+impl From<SceneProtocol> for Protocol {
+    fn from(p: SceneProtocol) -> Self {
+        match p {
+            SceneProtocol::Bota => Protocol::Bota,
+            SceneProtocol::Robotiq => Protocol::Robotiq,
+        }
+    }
+}
+
+/// The `[sensor]` table: what the simulated device is.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorTable {
+    /// Protocol, `bota` or `robotiq`. Default `bota`.
+    #[serde(default = "default_protocol")]
+    pub protocol: SceneProtocol,
+    /// Bota: sinc filter length at boot (64: 800 Hz); the `f` command changes it. Default 64.
+    #[serde(default = "default_sinc")]
+    pub sinc: u16,
+    /// Robotiq: stream rate, Hz (the real sensor: 100). Default 100.
+    #[serde(default = "default_rate")]
+    pub rate_hz: f64,
+    /// Bota: whether the device streams right after boot, as the real one does. Default true.
+    #[serde(default = "yes")]
+    pub stream_at_boot: bool,
+    /// Calibration file (relative to the scene file) whose mounting the sensor sits in:
+    /// it reports the reading that mounting maps to the true base wrench. Default: identity.
+    #[serde(default)]
+    pub calibration: Option<PathBuf>,
+}
+
+fn default_protocol() -> SceneProtocol {
+    SceneProtocol::Bota
+}
+fn default_sinc() -> u16 {
+    64
+}
+fn default_rate() -> f64 {
+    100.0
+}
+fn yes() -> bool {
+    true
+}
+
+impl Default for SensorTable {
+    fn default() -> Self {
+        Self {
+            protocol: default_protocol(),
+            sinc: default_sinc(),
+            rate_hz: default_rate(),
+            stream_at_boot: true,
+            calibration: None,
+        }
+    }
+}
+
+/// Per-channel triple for forces (N) and moments (N·m).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Channels {
+    /// Forces, N (or N per unit of the effect).
+    #[serde(default)]
+    pub force: [f64; 3],
+    /// Moments, N·m (or N·m per unit of the effect).
+    #[serde(default)]
+    pub moment: [f64; 3],
+}
+
+/// Sensor effects; each is off unless its table is present.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Effects {
+    /// The rod's weight: present = on. Its keys default to the rod file's `[gravity]`.
+    pub gravity: Option<GravityEffect>,
+    /// White noise, standard deviation per channel (N, N·m).
+    pub noise: Option<Channels>,
+    /// Constant bias per channel (N, N·m), sensor frame.
+    pub bias: Option<Channels>,
+    /// Bias drift per channel, per second (N/s, N·m/s).
+    pub bias_drift: Option<Channels>,
+    /// Temperature drift.
+    pub temperature: Option<TemperatureEffect>,
+    /// Quantisation step per channel (N, N·m); 0 leaves a channel alone.
+    pub quantisation: Option<Channels>,
+    /// Saturation: a channel beyond this magnitude is clamped and the frame flagged overrange.
+    pub saturation: Option<Channels>,
+    /// Frames dropped (never sent) with this probability.
+    pub dropped_frames: Option<Probability>,
+    /// Garbage bytes inserted after a frame with this probability.
+    pub garbage: Option<GarbageEffect>,
+    /// One bit of a frame flipped (bad CRC) with this probability.
+    pub bit_flips: Option<Probability>,
+    /// Frames held back and delivered in bursts (a USB adapter's latency timer).
+    pub burst: Option<BurstEffect>,
+    /// Bota: the timestamp starts here (µs), to exercise its wrap at 2³².
+    pub timestamp_wrap: Option<TimestampWrap>,
+}
+
+/// `[effects.gravity]`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GravityEffect {
+    /// Mass per length, kg/m. Default: the rod file's.
+    pub linear_density: Option<f64>,
+    /// Acceleration, m/s², base frame. Default: the rod file's, else `[0, 0, -9.81]`.
+    pub acceleration: Option<[f64; 3]>,
+}
+
+/// `[effects.temperature]`: temperature rises linearly; readings drift with it.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TemperatureEffect {
+    /// Temperature at start, °C. Default 25.
+    #[serde(default = "default_temperature")]
+    pub start_c: f64,
+    /// Rise rate, °C/s. Default 0.
+    #[serde(default)]
+    pub rise_c_per_s: f64,
+    /// Drift per channel per °C above the start (N/°C, N·m/°C).
+    #[serde(default)]
+    pub drift_per_c: Channels,
+}
+
+fn default_temperature() -> f64 {
+    25.0
+}
+
+/// A probability per frame.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Probability {
+    /// In [0, 1].
+    pub probability: f64,
+}
+
+/// `[effects.garbage]`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GarbageEffect {
+    /// Probability per frame, in [0, 1].
+    pub probability: f64,
+    /// Longest run of garbage bytes. Default 40.
+    #[serde(default = "default_garbage_len")]
+    pub max_len: usize,
+}
+
+fn default_garbage_len() -> usize {
+    40
+}
+
+/// `[effects.burst]`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BurstEffect {
+    /// Frames are delivered once every this many ms (FTDI default: 16).
+    pub period_ms: f64,
+}
+
+/// `[effects.timestamp_wrap]`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimestampWrap {
+    /// First timestamp, µs (e.g. 4294000000, about a second before the wrap at 800 Hz).
+    pub start_us: u32,
+}
+
+/// What the scene file holds, as written.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneFile {
+    rod: PathBuf,
+    #[serde(default)]
+    seed: u64,
+    #[serde(default = "default_scheme")]
+    scheme: Scheme,
+    #[serde(default = "default_segments")]
+    segments: usize,
+    #[serde(default)]
+    sensor: SensorTable,
+    load: LoadProgram,
+    #[serde(default)]
+    effects: Effects,
+}
+
+fn default_scheme() -> Scheme {
+    Scheme::Rk4
+}
+fn default_segments() -> usize {
+    32
+}
+
+/// A validated scene with its rod and mounting loaded.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// The rod, weight set as the scene says (none unless `[effects.gravity]`).
+    pub rod: Rod,
+    /// Seed of the effects' random numbers. Default 0.
+    pub seed: u64,
+    /// Scheme of the tip-load solve. Default rk4.
+    pub scheme: Scheme,
+    /// Segments of the tip-load solve. Default 32.
+    pub segments: usize,
+    /// The device.
+    pub sensor: SensorTable,
+    /// The mounting the sensor sits in (identity unless `sensor.calibration`).
+    pub mounting: Mounting,
+    /// The tip-load program.
+    pub load: LoadProgram,
+    /// The sensor effects.
+    pub effects: Effects,
+}
+
+fn read(what: &'static str, path: &Path) -> Result<String, SceneError> {
+    std::fs::read_to_string(path).map_err(|e| SceneError::Io {
+        what,
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })
+}
+
+impl Scene {
+    /// Reads a scene file; its paths are relative to the file's folder.
+    pub fn from_file(path: &Path) -> Result<Self, SceneError> {
+        let text = read("scene file", path)?;
+        Self::from_toml_str(&text, path.parent().unwrap_or(Path::new(".")))
+    }
+
+    /// Parses a scene; paths in it are relative to `dir`.
+    pub fn from_toml_str(text: &str, dir: &Path) -> Result<Self, SceneError> {
+        let file: SceneFile = toml::from_str(text).map_err(|e| SceneError::Syntax(e.to_string()))?;
+        let rod_path = dir.join(&file.rod);
+        let rod = Rod::from_toml_str(&read("rod file", &rod_path)?).map_err(|source| SceneError::Rod {
+            path: rod_path.display().to_string(),
+            source,
+        })?;
+        let mounting = match &file.sensor.calibration {
+            None => Mounting::IDENTITY,
+            Some(p) => {
+                let p = dir.join(p);
+                Mounting::from_file(&p).map_err(|source| SceneError::Mounting {
+                    path: p.display().to_string(),
+                    source,
+                })?
+            }
+        };
+        Self::build(file, rod, mounting)
+    }
+
+    /// A scene in code: a rod, a protocol, a load program, effects.
+    pub fn new(rod: Rod, sensor: SensorTable, load: LoadProgram, effects: Effects) -> Result<Self, SceneError> {
+        let file = SceneFile {
+            rod: PathBuf::new(),
+            seed: 0,
+            scheme: default_scheme(),
+            segments: default_segments(),
+            sensor,
+            load,
+            effects,
+        };
+        Self::build(file, rod, Mounting::IDENTITY)
+    }
+
+    fn build(file: SceneFile, mut rod: Rod, mounting: Mounting) -> Result<Self, SceneError> {
+        let gravity = file.effects.gravity.map(|g| {
+            let from_rod = rod.gravity;
+            (
+                g.linear_density.or(from_rod.map(|r| r.linear_density)),
+                g.acceleration
+                    .or(from_rod.map(|r| r.acceleration))
+                    .unwrap_or([0.0, 0.0, -9.81]),
+            )
+        });
+        rod.gravity = None;
+        if let Some((density, acceleration)) = gravity {
+            let density = density.ok_or_else(|| SceneError::Invalid {
+                key: "effects.gravity.linear_density".into(),
+                value: "(absent)".into(),
+                expected: "needed when the rod file has no [gravity] table (kg/m)".into(),
+            })?;
+            rod = rod
+                .with_gravity(density, glam::DVec3::from_array(acceleration))
+                .map_err(|source| SceneError::Rod {
+                    path: "(scene effects.gravity)".into(),
+                    source,
+                })?;
+        }
+        let scene = Scene {
+            rod,
+            seed: file.seed,
+            scheme: file.scheme,
+            segments: file.segments,
+            sensor: file.sensor,
+            mounting,
+            load: file.load,
+            effects: file.effects,
+        };
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// Checks every value; the error names the key and the value.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        let invalid = |key: &str, value: String, expected: &str| SceneError::Invalid {
+            key: key.to_owned(),
+            value,
+            expected: expected.to_owned(),
+        };
+        if self.segments == 0 {
+            return Err(invalid("segments", "0".into(), "must be 1 or more"));
+        }
+        let s = &self.sensor;
+        if !(crate::sensor::bota::SINC_RANGE.0..=crate::sensor::bota::SINC_RANGE.1).contains(&s.sinc) {
+            return Err(invalid(
+                "sensor.sinc",
+                s.sinc.to_string(),
+                "must be a sinc length in 8..=4096 (64: 800 Hz)",
+            ));
+        }
+        if !(s.rate_hz.is_finite() && s.rate_hz > 0.0 && s.rate_hz <= 10_000.0) {
+            return Err(invalid(
+                "sensor.rate_hz",
+                s.rate_hz.to_string(),
+                "must be in (0, 10000] Hz",
+            ));
+        }
+        self.load.validate()?;
+        let e = &self.effects;
+        let channels = [
+            ("effects.noise", e.noise, true),
+            ("effects.bias", e.bias, false),
+            ("effects.bias_drift", e.bias_drift, false),
+            ("effects.quantisation", e.quantisation, true),
+            ("effects.saturation", e.saturation, true),
+        ];
+        for (key, c, non_negative) in channels {
+            if let Some(c) = c {
+                for (sub, v) in [("force", c.force), ("moment", c.moment)] {
+                    if !v.iter().all(|x| x.is_finite() && (!non_negative || *x >= 0.0)) {
+                        return Err(invalid(
+                            &format!("{key}.{sub}"),
+                            format!("{v:?}"),
+                            if non_negative {
+                                "must be finite and 0 or more"
+                            } else {
+                                "must be finite"
+                            },
+                        ));
+                    }
+                }
+            }
+        }
+        if let Some(sat) = e.saturation
+            && sat.force.iter().chain(&sat.moment).any(|x| *x == 0.0)
+        {
+            return Err(invalid(
+                "effects.saturation",
+                format!("{sat:?}"),
+                "every channel's limit must be greater than 0",
+            ));
+        }
+        if let Some(t) = e.temperature {
+            let d = t.drift_per_c;
+            let all_finite = t.start_c.is_finite()
+                && t.rise_c_per_s.is_finite()
+                && d.force.iter().chain(&d.moment).all(|x| x.is_finite());
+            if !all_finite {
+                return Err(invalid(
+                    "effects.temperature",
+                    format!("{t:?}"),
+                    "every value must be finite",
+                ));
+            }
+        }
+        let probability = |key: &str, p: f64| {
+            if (0.0..=1.0).contains(&p) {
+                Ok(())
+            } else {
+                Err(invalid(key, p.to_string(), "must be a probability in [0, 1]"))
+            }
+        };
+        if let Some(p) = e.dropped_frames {
+            probability("effects.dropped_frames.probability", p.probability)?;
+        }
+        if let Some(p) = e.bit_flips {
+            probability("effects.bit_flips.probability", p.probability)?;
+        }
+        if let Some(g) = e.garbage {
+            probability("effects.garbage.probability", g.probability)?;
+            if g.max_len == 0 || g.max_len > 4096 {
+                return Err(invalid(
+                    "effects.garbage.max_len",
+                    g.max_len.to_string(),
+                    "must be in 1..=4096 bytes",
+                ));
+            }
+        }
+        if let Some(b) = e.burst
+            && !(b.period_ms.is_finite() && b.period_ms > 0.0 && b.period_ms <= 1000.0)
+        {
+            return Err(invalid(
+                "effects.burst.period_ms",
+                b.period_ms.to_string(),
+                "must be in (0, 1000] ms",
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir() -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("calib/scenes")
+    }
+
+    #[test]
+    fn the_example_scenes_are_valid() {
+        for entry in std::fs::read_dir(dir()).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                Scene::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            }
+        }
+    }
+
+    fn err(text: &str) -> String {
+        Scene::from_toml_str(text, &dir()).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn errors_name_the_key_and_value() {
+        let head = "rod = \"../example-rod.toml\"\n";
+        let load = "[load]\nkind = \"constant\"\nforce = [0, 1, 0]\n";
+        let e = err(&format!("{head}colour = 1\n{load}"));
+        assert!(e.contains("unknown field `colour`"), "{e}");
+        let e = err(&format!("{head}{load}[effects.noise]\nforce = [0, -1, 0]\n"));
+        assert!(e.contains("effects.noise.force") && e.contains("-1"), "{e}");
+        let e = err(&format!("{head}{load}[effects.dropped_frames]\nprobability = 2\n"));
+        assert!(
+            e.contains("effects.dropped_frames.probability") && e.contains('2'),
+            "{e}"
+        );
+        let e = err(&format!("{head}{load}[effects.wind]\nspeed = 2\n"));
+        assert!(e.contains("wind"), "{e}");
+        let e = err(&format!("{head}{load}[effects.gravity]\n"));
+        assert!(e.contains("effects.gravity.linear_density"), "{e}");
+        let e = err(&format!("{head}[load]\nkind = \"constant\"\nforce = [0, nan, 0]\n"));
+        assert!(e.contains("load.force"), "{e}");
+        let e = err("rod = \"nope.toml\"\n[load]\nkind = \"constant\"\n");
+        assert!(e.contains("nope.toml"), "{e}");
+    }
+}

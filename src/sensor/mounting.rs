@@ -1,0 +1,326 @@
+//! Sensor-to-rod mounting: the tare, the sign convention, and the rigid
+//! transform from the sensor's origin and axes to the rod base p0 and its
+//! axes (THEORY.md section 1), read from a calibration file (`calib/README.md`).
+//!
+//! Per sample, in this order (no allocation):
+//!
+//! 1. tare: `f = f_s - tare.force`, `m = m_s - tare.moment` (sensor frame);
+//! 2. sign: both negated when the sensor reports the wrench it applies to the rod;
+//! 3. moment about p0: `m_p0 = m - r x f`, with `r` = p0 - sensor origin (sensor axes);
+//! 4. rotation into base axes: `f_b = R f`, `m_b = R m_p0`.
+
+use std::path::Path;
+
+use glam::{DMat3, DVec3};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::sample::SensorWrench;
+use crate::wrench::BaseWrench;
+
+/// How far from orthonormal (max entry of |RᵀR - I|) a rotation may be.
+pub const ROTATION_TOLERANCE: f64 = 1e-6;
+
+/// A calibration file or value that cannot be used.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum MountingError {
+    /// The file could not be read.
+    #[error("calibration file {path}: {message}")]
+    Io {
+        /// The path given.
+        path: String,
+        /// The operating system's message.
+        message: String,
+    },
+    /// Not valid TOML, an unknown key, a missing key or a value of the wrong type.
+    #[error("calibration file: {0}")]
+    Syntax(String),
+    /// A key has a value outside what it can be.
+    #[error("calibration file: `{key}` = {value}: {expected}")]
+    Invalid {
+        /// The key, dotted (`mounting.rotation`).
+        key: String,
+        /// The value found.
+        value: String,
+        /// What it must be.
+        expected: String,
+    },
+}
+
+/// Which wrench the sensor reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SignConvention {
+    /// The wrench the rod (and its clamp) applies to the sensor: same sign as [`BaseWrench`].
+    OnSensor,
+    /// The wrench the sensor applies to the rod: negated.
+    OnRod,
+}
+
+/// The `[mounting]` table.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct MountingTable {
+    /// Rotation R from sensor axes to base axes, as three rows: `v_base = R v_sensor`
+    /// (so row i is base axis i in sensor coordinates). Proper orthonormal. Default identity.
+    #[serde(default = "identity_rows")]
+    pub rotation: [[f64; 3]; 3],
+    /// Position of the rod base point p0 relative to the sensor origin, m, sensor axes. Default 0.
+    #[serde(default)]
+    pub offset: [f64; 3],
+    /// Which wrench the sensor reports (`on-sensor` or `on-rod`). Required: a wrong sign
+    /// mirrors every shape, so it is never guessed.
+    pub sign: SignConvention,
+}
+
+fn identity_rows() -> [[f64; 3]; 3] {
+    [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+}
+
+/// The `[tare]` table: the sensor's reading with nothing the estimator models on it
+/// (bias), subtracted from every reading before anything else.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TareTable {
+    /// Force bias, N, sensor axes. Default 0.
+    #[serde(default)]
+    pub force: [f64; 3],
+    /// Moment bias about the sensor origin, N·m, sensor axes. Default 0.
+    #[serde(default)]
+    pub moment: [f64; 3],
+}
+
+/// A calibration file: `[mounting]` (required) and `[tare]` (optional).
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Calibration {
+    /// The sensor-to-base transform and sign.
+    pub mounting: MountingTable,
+    /// The bias; all zero when absent.
+    #[serde(default)]
+    pub tare: TareTable,
+}
+
+impl Calibration {
+    /// Parses and validates a calibration file's text.
+    pub fn from_toml_str(text: &str) -> Result<Self, MountingError> {
+        let c: Calibration = toml::from_str(text).map_err(|e| MountingError::Syntax(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Checks every value; the error names the key and the value.
+    pub fn validate(&self) -> Result<(), MountingError> {
+        let invalid = |key: &str, value: String, expected: &str| MountingError::Invalid {
+            key: key.to_owned(),
+            value,
+            expected: expected.to_owned(),
+        };
+        let m = &self.mounting;
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !m.rotation.iter().all(|r| finite(r)) {
+            return Err(invalid(
+                "mounting.rotation",
+                format!("{:?}", m.rotation),
+                "must be finite",
+            ));
+        }
+        let r = rows_to_mat(&m.rotation);
+        let e = r.transpose() * r - DMat3::IDENTITY;
+        let err = e.x_axis.abs().max(e.y_axis.abs()).max(e.z_axis.abs()).max_element();
+        if err > ROTATION_TOLERANCE || r.determinant() <= 0.0 {
+            return Err(invalid(
+                "mounting.rotation",
+                format!("{:?}", m.rotation),
+                &format!(
+                    "must be a rotation: orthonormal rows (within {ROTATION_TOLERANCE:e}) and determinant +1 \
+                     (found |RᵀR - I| = {err:.1e}, det = {:.6}); a mirrored sensor is a sign or axis error",
+                    r.determinant()
+                ),
+            ));
+        }
+        for (key, v) in [
+            ("mounting.offset", &m.offset),
+            ("tare.force", &self.tare.force),
+            ("tare.moment", &self.tare.moment),
+        ] {
+            if !finite(v) {
+                return Err(invalid(key, format!("{v:?}"), "must be three finite numbers"));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn rows_to_mat(rows: &[[f64; 3]; 3]) -> DMat3 {
+    DMat3::from_cols_array_2d(rows).transpose()
+}
+
+/// The mounting applied per sample: [`SensorWrench`] in, [`BaseWrench`] out.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Mounting {
+    rotation: DMat3,
+    offset: DVec3,
+    sign: f64,
+    tare: SensorWrench,
+}
+
+impl Default for Mounting {
+    fn default() -> Self {
+        Self::IDENTITY
+    }
+}
+
+impl Mounting {
+    /// The sensor is at p0 with the base's axes, reports the wrench on itself, no bias.
+    pub const IDENTITY: Self = Self {
+        rotation: DMat3::IDENTITY,
+        offset: DVec3::ZERO,
+        sign: 1.0,
+        tare: SensorWrench::ZERO,
+    };
+
+    /// The mounting of a validated calibration.
+    pub fn from_calibration(c: &Calibration) -> Result<Self, MountingError> {
+        c.validate()?;
+        Ok(Self {
+            rotation: rows_to_mat(&c.mounting.rotation),
+            offset: DVec3::from_array(c.mounting.offset),
+            sign: match c.mounting.sign {
+                SignConvention::OnSensor => 1.0,
+                SignConvention::OnRod => -1.0,
+            },
+            tare: SensorWrench {
+                force: DVec3::from_array(c.tare.force),
+                moment: DVec3::from_array(c.tare.moment),
+            },
+        })
+    }
+
+    /// Parses a calibration file's text.
+    pub fn from_toml_str(text: &str) -> Result<Self, MountingError> {
+        Self::from_calibration(&Calibration::from_toml_str(text)?)
+    }
+
+    /// Reads a calibration file.
+    pub fn from_file(path: &Path) -> Result<Self, MountingError> {
+        let text = std::fs::read_to_string(path).map_err(|e| MountingError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text)
+    }
+
+    /// Replaces the tare (e.g. the mean of readings taken with the rod unloaded and weightless).
+    pub fn with_tare(mut self, tare: SensorWrench) -> Self {
+        self.tare = tare;
+        self
+    }
+
+    /// The tare, sensor frame.
+    pub fn tare(&self) -> SensorWrench {
+        self.tare
+    }
+
+    /// Turns one reading into the base wrench. Allocates nothing; a non-finite
+    /// reading gives a non-finite wrench, which [`BaseWrench::validate`] rejects.
+    pub fn apply(&self, reading: &SensorWrench) -> BaseWrench {
+        let f = (reading.force - self.tare.force) * self.sign;
+        let m = (reading.moment - self.tare.moment) * self.sign;
+        let m_p0 = m - self.offset.cross(f);
+        BaseWrench::new(self.rotation * f, self.rotation * m_p0)
+    }
+
+    /// The reading a sensor mounted like this would report for a base wrench
+    /// (the inverse of [`Mounting::apply`]; used by the simulator).
+    pub fn reading_for(&self, wrench: &BaseWrench) -> SensorWrench {
+        let rt = self.rotation.transpose();
+        let f = rt * wrench.force;
+        let m = rt * wrench.moment + self.offset.cross(f);
+        SensorWrench {
+            force: f * self.sign + self.tare.force,
+            moment: m * self.sign + self.tare.moment,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXAMPLE: &str = include_str!("../../calib/example-calib.toml");
+
+    #[test]
+    fn the_example_file_is_valid() {
+        Mounting::from_toml_str(EXAMPLE).unwrap();
+    }
+
+    #[test]
+    fn identity_passes_readings_through() {
+        let w = SensorWrench::from_array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        assert_eq!(Mounting::IDENTITY.apply(&w).to_array(), w.to_array());
+    }
+
+    #[test]
+    fn offset_moves_the_moment_to_p0() {
+        // p0 sits 0.1 m along the sensor z-axis; a force along x at p0 reads as a moment about y at the sensor.
+        let m = Mounting::from_toml_str("[mounting]\noffset = [0, 0, 0.1]\nsign = \"on-sensor\"\n").unwrap();
+        let at_sensor = SensorWrench::from_array([2.0, 0.0, 0.0, 0.0, 0.2, 0.0]);
+        let b = m.apply(&at_sensor);
+        assert!((b.moment - DVec3::ZERO).length() < 1e-15, "{b:?}");
+        assert_eq!(b.force, DVec3::new(2.0, 0.0, 0.0));
+    }
+
+    #[test]
+    fn rotation_sign_and_tare_in_order_and_inverse() {
+        let text = r#"
+[mounting]
+rotation = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]
+offset = [0.01, -0.02, 0.05]
+sign = "on-rod"
+[tare]
+force = [0.3, -0.1, 0.2]
+moment = [0.01, 0.0, -0.02]
+"#;
+        let m = Mounting::from_toml_str(text).unwrap();
+        let reading = SensorWrench::from_array([0.3, -0.1, 5.2, 0.01, 0.0, -0.02]);
+        let b = m.apply(&reading);
+        // Tare leaves f_s = (0, 0, 5); sign gives (0, 0, -5); R maps sensor z to base x.
+        assert!((b.force - DVec3::new(-5.0, 0.0, 0.0)).length() < 1e-12, "{b:?}");
+        let w = BaseWrench::from_array([0.5, -1.0, 2.0, 0.1, -0.2, 0.3]);
+        let back = m.apply(&m.reading_for(&w));
+        assert!((back.force - w.force).length() < 1e-12 && (back.moment - w.moment).length() < 1e-12);
+    }
+
+    fn err(text: &str) -> String {
+        Mounting::from_toml_str(text).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn errors_name_the_key_and_value() {
+        let e = err("[mounting]\nsign = \"on-sensor\"\nrotation = [[1, 0, 0], [0, 1, 0], [0, 0, -1]]\n");
+        assert!(
+            e.contains("mounting.rotation") && e.contains("-1.0") && e.contains("det"),
+            "{e}"
+        );
+        let e = err("[mounting]\nsign = \"on-sensor\"\nrotation = [[1, 0.1, 0], [0, 1, 0], [0, 0, 1]]\n");
+        assert!(e.contains("mounting.rotation") && e.contains("orthonormal"), "{e}");
+        let e = err("[mounting]\nsign = \"on-sensor\"\noffset = [0, nan, 0]\n");
+        assert!(e.contains("mounting.offset") && e.contains("NaN"), "{e}");
+        let e = err("[mounting]\nsign = \"on-sensor\"\n[tare]\nforce = [0, 0, inf]\n");
+        assert!(e.contains("tare.force"), "{e}");
+        let e = err("[mounting]\nsign = \"up\"\n");
+        assert!(e.contains("up") && e.contains("on-sensor"), "{e}");
+        let e = err("[mounting]\n");
+        assert!(e.contains("sign"), "{e}");
+        let e = err("[mounting]\nsign = \"on-rod\"\nofset = [0, 0, 0]\n");
+        assert!(e.contains("unknown field `ofset`"), "{e}");
+        let e = err("[mounting]\nsign = \"on-rod\"\noffset = [0, 0]\n");
+        assert!(e.contains("offset") || e.contains("3"), "{e}");
+        let e = Mounting::from_file(Path::new("/nonexistent/calib.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("/nonexistent/calib.toml"), "{e}");
+    }
+}

@@ -1,0 +1,213 @@
+//! The daemon end to end on simulated sensors in process: every sample
+//! accounted for, estimates that follow the true tip, flags and rejections
+//! counted, recordings that replay bit for bit. (Through a real pseudo-terminal:
+//! tests/daemon_pty.rs.)
+
+use std::path::Path;
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use rodshape::daemon::source::SimSource;
+use rodshape::daemon::{DaemonConfig, Summary, run};
+use rodshape::plan::Measurement;
+use rodshape::scene::Scene;
+use rodshape::{Rod, Scheme};
+
+fn pinned(scheme: Scheme, segments: usize) -> Vec<Measurement> {
+    vec![Measurement {
+        scheme,
+        segments,
+        tip_error: f64::NAN,
+        max_error: f64::NAN,
+        ns_median: f64::NAN,
+        ns_p99: f64::NAN,
+    }]
+}
+
+fn run_scene(scene_file: &str, seconds: f64) -> (Rod, Summary) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("calib/scenes")
+        .join(scene_file);
+    let scene = Scene::from_file(&path).unwrap();
+    let rod = scene.rod.clone();
+    let source = SimSource::new(scene, scene_file.into()).unwrap();
+    let config = DaemonConfig {
+        budget_ns: 625_000.0,
+        front: pinned(Scheme::Rk4, 16),
+        start: 0,
+        pinned: true,
+        jsonl: false,
+        udp: None,
+        publish_hz: 60.0,
+        record: None,
+        duration: Some(Duration::from_secs_f64(seconds)),
+        stats_every: None,
+        realtime: false,
+    };
+    let summary = run(&rod, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap();
+    (rod, summary)
+}
+
+/// received = estimated + skipped in the slot; estimated = published + rejected + publish-dropped;
+/// the decoder's frames = received + those the source skipped.
+fn assert_accounted(s: &Summary) {
+    assert_eq!(s.received, s.estimated + s.skipped, "{s}");
+    assert_eq!(
+        s.estimated,
+        s.published + s.rejected_wrench + s.non_finite_shape + s.publish_dropped,
+        "{s}"
+    );
+    assert_eq!(s.source.faults.frames, s.received + s.source.skipped, "{s}");
+}
+
+#[test]
+fn clean_stream_every_sample_accounted_and_on_the_true_tip() {
+    let (_, s) = run_scene("bota-sine.toml", 2.0);
+    assert_accounted(&s);
+    // 800 Hz for 2 s (the first and last sample may fall either side).
+    assert!((1590..=1610).contains(&s.source.faults.frames), "{s}");
+    assert!(s.source.faults.is_clean(), "{s}");
+    assert_eq!(s.rejected_wrench + s.non_finite_shape, 0);
+    // The stream is the true wrench in f32: the tip is the truth to f32 round-off
+    // times the map's sensitivity, far under the scheme's own error (rk4/16 ~ 1e-6 L).
+    let d = s.max_tip_deviation.unwrap();
+    assert!(d < 2e-6, "tip {d:e} m from the truth");
+    // Misses are measured, not asserted away: a loaded machine may preempt a thread.
+    assert!(s.misses <= s.estimated);
+}
+
+#[test]
+fn faulty_stream_counts_every_fault_and_never_publishes_nan() {
+    let (_, s) = run_scene("bota-faults.toml", 3.0);
+    assert_accounted(&s);
+    let f = &s.source.faults;
+    assert!(f.crc_errors > 0 && f.bytes_skipped > 0 && f.lost_samples > 0, "{s}");
+    assert!(s.max_tip_deviation.unwrap().is_finite());
+}
+
+#[test]
+fn cli_runs_on_the_embedded_default_records_and_replays() {
+    let dir = std::env::temp_dir().join(format!("rodshape-daemon-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let record = dir.join("run.jsonl");
+    let out = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+        .args([
+            "run",
+            "--duration",
+            "1.5",
+            "--output",
+            "jsonl",
+            "--stats-every",
+            "0.5",
+            "--record",
+        ])
+        .arg(&record)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("planned in") && stderr.contains("rodshape run summary"),
+        "{stderr}"
+    );
+    assert!(stderr.contains(" Hz | tip ["), "no status line: {stderr}");
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(lines.len() > 1000, "{} estimates in 1.5 s at 800 Hz", lines.len());
+    let mut last_seq = None;
+    for v in &lines {
+        for key in [
+            "seq",
+            "host_time",
+            "sensor_time",
+            "wrench",
+            "scheme",
+            "segments",
+            "compute_ns",
+            "positions",
+            "tip",
+            "flags",
+        ] {
+            assert!(v.get(key).is_some(), "{v} lacks {key}");
+        }
+        let n = v["segments"].as_u64().unwrap() as usize;
+        assert_eq!(v["positions"].as_array().unwrap().len(), n + 1);
+        assert_eq!(v["tip"]["position"], v["positions"][n]);
+        let seq = v["seq"].as_u64().unwrap();
+        assert!(last_seq.is_none_or(|l| seq > l), "sequence goes forward");
+        last_seq = Some(seq);
+        let tip: Vec<f64> = v["tip"]["position"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let truth: Vec<f64> = v["true_tip"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let d = tip.iter().zip(&truth).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+        assert!(
+            d < 1e-5,
+            "seq {seq}: {d} m off the true tip with {}/{}; {stderr}",
+            v["scheme"],
+            v["segments"]
+        );
+    }
+    // The recording replays to the same shapes, bit for bit.
+    let replay = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+        .arg("replay")
+        .arg(&record)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&replay.stderr);
+    assert!(replay.status.success(), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "{0} of {0} published shapes reproduced bit for bit",
+            lines.len()
+        )),
+        "{stderr}"
+    );
+    // Replay recomputes every recorded sample, the skipped ones too.
+    let replayed = String::from_utf8(replay.stdout).unwrap();
+    let recorded = std::fs::read_to_string(&record).unwrap();
+    let raw = recorded
+        .lines()
+        .filter(|l| l.starts_with("{\"type\":\"wrench\""))
+        .count();
+    assert_eq!(replayed.lines().count(), raw);
+    assert!(raw >= lines.len());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_arguments_are_clear_errors() {
+    for (args, needle) in [
+        (&["run", "--sensor", "usb0"][..], "expected bota:PORT"),
+        (
+            &["run", "--sensor", "bota:/dev/rodshape-no-such-port", "--duration", "1"][..],
+            "cannot open /dev/rodshape-no-such-port",
+        ),
+        (
+            &["run", "--budget-us", "0.001", "--duration", "1"][..],
+            "no configuration fits a budget",
+        ),
+        (
+            &["run", "--publish", "tcp://x:1", "--duration", "1"][..],
+            "expected udp://HOST:PORT",
+        ),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    }
+}
