@@ -19,7 +19,7 @@
 //! `tau_i = m_b - p_i x f_b` (with weight: each link's weight at its centre,
 //! THEORY.md section 2). The joint spring is `k_d = k(s_i) / l` with `s_i = i l`.
 //! On shapes made by [`crate::Scheme::Chain`] this recovers the chain's stiffness
-//! to round-off. On shapes of the continuous rod (`rk4`, [`crate::reference`], a
+//! to round-off. On shapes of the continuous rod (`rk4`, [`reference`](mod@crate::reference), a
 //! real rod) the same formula is only first order in `1/n` (a few percent at
 //! n = 32, see `tests/identification.rs`): use it as a starting guess and
 //! [`profile_by_forward_fit`] where accuracy matters.

@@ -1,0 +1,335 @@
+//! The recording format read by `rodshape calibrate` (JSON lines; calib/IDENTIFICATION.md).
+//!
+//! Line 1 may be a header, every other non-blank line is one sample:
+//!
+//! ```text
+//! {"rodshape_recording": 1, "length": 1.0, "marker_s": [0.25, 0.5, 0.75, 1.0]}
+//! {"t": 0.0, "wrench": [0, 1, 0, 0, 0, 0.5], "tip": {"position": [0.9, 0.3, 0], "rotation": [1,0,0, 0,1,0, 0,0,1]}}
+//! {"wrench": [...], "positions": [[0,0,0], ...], "rotations": [[1,0,0,0,1,0,0,0,1], ...]}
+//! {"wrench": [...], "markers": [[0.25,0,0], ...]}
+//! ```
+//!
+//! Units SI, everything in the base frame (THEORY.md section 1): `wrench` is
+//! `[fx, fy, fz, mx, my, mz]` the rod applies to its base, moment about p0. Rotations
+//! are row-major 3x3 (9 numbers) with the local axes as columns; a tip rotation may
+//! also be three rows `[[r00, r01, r02], [...], [...]]` as `rodshape shape` prints it.
+//! Unknown keys are errors (new keys come with a new version number).
+
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use glam::{DMat3, DVec3};
+use rodshape::BaseWrench;
+use rodshape::identify::{MarkerSample, ShapeSample, TipSample};
+use rodshape::shape::RodShape;
+use serde::{Deserialize, Serialize};
+
+/// The format version this build reads and writes.
+pub const VERSION: u32 = 1;
+
+/// The header line.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Header {
+    /// Format version (1).
+    pub rodshape_recording: u32,
+    /// Rod length, m (used when no rod file is given).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub length: Option<f64>,
+    /// Arc length of each marker from the base, m, increasing (needed with `markers`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub marker_s: Option<Vec<f64>>,
+    /// Free text: where the recording comes from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+}
+
+/// A rotation: 9 numbers row-major, or three rows.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(untagged)]
+pub enum Rotation {
+    /// `[r00, r01, r02, r10, ..., r22]`.
+    Flat([f64; 9]),
+    /// `[[r00, r01, r02], [r10, r11, r12], [r20, r21, r22]]`.
+    Rows([[f64; 3]; 3]),
+}
+
+impl Rotation {
+    /// The matrix (glam is column-major: transpose of the rows).
+    pub fn matrix(&self) -> DMat3 {
+        match self {
+            Rotation::Flat(a) => DMat3::from_cols_array(a).transpose(),
+            Rotation::Rows(r) => DMat3::from_cols_array_2d(r).transpose(),
+        }
+    }
+
+    /// Row-major, flat.
+    pub fn from_matrix(m: &DMat3) -> Self {
+        Rotation::Flat(m.transpose().to_cols_array())
+    }
+}
+
+/// The tip pose of a sample.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tip {
+    /// Tip position, m.
+    pub position: [f64; 3],
+    /// Tip frame, if the tracker gives it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation: Option<Rotation>,
+}
+
+/// One sample line.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sample {
+    /// Time, s (informative).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub t: Option<f64>,
+    /// Base wrench `[fx, fy, fz, mx, my, mz]`, N and N·m.
+    pub wrench: [f64; 6],
+    /// Full shape: `n + 1` evenly spaced points base (first) to tip, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub positions: Option<Vec<[f64; 3]>>,
+    /// The frames at those points, row-major.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotations: Option<Vec<[f64; 9]>>,
+    /// Tip pose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tip: Option<Tip>,
+    /// Marker positions, m, in the order of the header's `marker_s`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub markers: Option<Vec<[f64; 3]>>,
+    /// Relative weight (inverse variance), default 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight: Option<f64>,
+}
+
+/// A recording read from a file: header and samples, with their line numbers.
+#[derive(Clone, Debug, Default)]
+pub struct Recording {
+    /// The header (a default one when the file has none).
+    pub header: Header,
+    /// The samples.
+    pub samples: Vec<Sample>,
+    /// Line number (1-based) of each sample, for messages.
+    pub lines: Vec<usize>,
+}
+
+impl Recording {
+    /// Parses the text of a recording.
+    pub fn parse(text: &str) -> anyhow::Result<Self> {
+        let mut rec = Recording {
+            header: Header {
+                rodshape_recording: VERSION,
+                ..Header::default()
+            },
+            ..Recording::default()
+        };
+        for (i, line) in text.lines().enumerate() {
+            let number = i + 1;
+            let line = line.trim();
+            if line.is_empty() {
+                continue;
+            }
+            if rec.samples.is_empty() && line.contains("\"rodshape_recording\"") {
+                let header: Header =
+                    serde_json::from_str(line).with_context(|| format!("line {number}: bad header"))?;
+                if header.rodshape_recording != VERSION {
+                    bail!(
+                        "line {number}: recording format version {} (this rodshape reads version {VERSION})",
+                        header.rodshape_recording
+                    );
+                }
+                rec.header = header;
+                continue;
+            }
+            let sample: Sample = serde_json::from_str(line).with_context(|| {
+                format!("line {number}: not a sample (expected an object with \"wrench\": [6 numbers], see calib/IDENTIFICATION.md)")
+            })?;
+            if !sample.wrench.iter().all(|v| v.is_finite()) {
+                bail!(
+                    "line {number}: wrench {:?} has a value that is not finite",
+                    sample.wrench
+                );
+            }
+            rec.samples.push(sample);
+            rec.lines.push(number);
+        }
+        if rec.samples.is_empty() {
+            bail!("the recording has no samples");
+        }
+        Ok(rec)
+    }
+
+    /// Reads and parses a recording file.
+    pub fn read(path: &Path) -> anyhow::Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("cannot read recording {}", path.display()))?;
+        Self::parse(&text).with_context(|| format!("in recording {}", path.display()))
+    }
+
+    /// The text of a recording (header line, then one line per sample).
+    pub fn to_jsonl(&self) -> String {
+        let mut out = serde_json::to_string(&self.header).expect("a header serialises");
+        out.push('\n');
+        for s in &self.samples {
+            out.push_str(&serde_json::to_string(s).expect("a sample serialises"));
+            out.push('\n');
+        }
+        out
+    }
+
+    /// True when every sample has a full shape.
+    pub fn all_have_shapes(&self) -> bool {
+        self.samples
+            .iter()
+            .all(|s| s.positions.is_some() && s.rotations.is_some())
+    }
+
+    /// True when every sample has a tip pose (or a full shape, whose tip it is).
+    pub fn all_have_tips(&self) -> bool {
+        self.samples.iter().all(|s| s.tip.is_some())
+    }
+
+    /// True when every sample has markers.
+    pub fn all_have_markers(&self) -> bool {
+        self.samples.iter().all(|s| s.markers.is_some())
+    }
+
+    fn weight(&self, i: usize) -> f64 {
+        self.samples[i].weight.unwrap_or(1.0)
+    }
+
+    /// The sample's wrench minus the bias.
+    pub fn wrench(&self, i: usize, bias: &[f64; 6]) -> BaseWrench {
+        let w = self.samples[i].wrench;
+        BaseWrench::from_array(std::array::from_fn(|k| w[k] - bias[k]))
+    }
+
+    /// The sample's full shape, if it has one.
+    pub fn shape(&self, i: usize) -> anyhow::Result<Option<RodShape>> {
+        let s = &self.samples[i];
+        match (&s.positions, &s.rotations) {
+            (None, None) => Ok(None),
+            (Some(p), Some(r)) if p.len() == r.len() && p.len() >= 2 => Ok(Some(RodShape {
+                positions: p.iter().map(|v| DVec3::from_array(*v)).collect(),
+                rotations: r.iter().map(|m| Rotation::Flat(*m).matrix()).collect(),
+            })),
+            (Some(p), Some(r)) => bail!(
+                "line {}: {} positions and {} rotations: a shape needs as many of each, at least 2",
+                self.lines[i],
+                p.len(),
+                r.len()
+            ),
+            _ => bail!(
+                "line {}: a full shape needs both \"positions\" and \"rotations\"",
+                self.lines[i]
+            ),
+        }
+    }
+
+    /// Full-shape samples (every sample must have one).
+    pub fn shape_samples(&self, bias: &[f64; 6]) -> anyhow::Result<Vec<ShapeSample>> {
+        (0..self.samples.len())
+            .map(|i| {
+                let shape = self.shape(i)?.with_context(|| {
+                    format!(
+                        "line {}: no full shape (\"positions\" and \"rotations\")",
+                        self.lines[i]
+                    )
+                })?;
+                Ok(ShapeSample {
+                    wrench: self.wrench(i, bias),
+                    shape,
+                    weight: self.weight(i),
+                })
+            })
+            .collect()
+    }
+
+    /// Tip samples (every sample must have a tip).
+    pub fn tip_samples(&self, bias: &[f64; 6]) -> anyhow::Result<Vec<TipSample>> {
+        (0..self.samples.len())
+            .map(|i| {
+                let tip = self.samples[i]
+                    .tip
+                    .as_ref()
+                    .with_context(|| format!("line {}: no \"tip\"", self.lines[i]))?;
+                Ok(TipSample {
+                    wrench: self.wrench(i, bias),
+                    position: DVec3::from_array(tip.position),
+                    rotation: tip.rotation.as_ref().map(Rotation::matrix),
+                    weight: self.weight(i),
+                })
+            })
+            .collect()
+    }
+
+    /// Marker samples and the marker arc lengths (every sample must have markers).
+    pub fn marker_samples(&self, bias: &[f64; 6]) -> anyhow::Result<(Vec<f64>, Vec<MarkerSample>)> {
+        let s = self
+            .header
+            .marker_s
+            .clone()
+            .context("markers need the header's \"marker_s\" (arc length of each marker, m)")?;
+        let samples = (0..self.samples.len())
+            .map(|i| {
+                let m = self.samples[i]
+                    .markers
+                    .as_ref()
+                    .with_context(|| format!("line {}: no \"markers\"", self.lines[i]))?;
+                Ok(MarkerSample {
+                    wrench: self.wrench(i, bias),
+                    positions: m.iter().map(|p| DVec3::from_array(*p)).collect(),
+                    weight: self.weight(i),
+                })
+            })
+            .collect::<anyhow::Result<_>>()?;
+        Ok((s, samples))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_header_samples_and_both_rotation_forms() {
+        let text = r#"{"rodshape_recording": 1, "length": 0.5, "marker_s": [0.25, 0.5]}
+{"wrench": [0, 1, 0, 0, 0, 0.5], "tip": {"position": [0.4, 0.1, 0], "rotation": [[1,0,0],[0,1,0],[0,0,1]]}}
+
+{"t": 0.1, "wrench": [0, 1, 0, 0, 0, 0.5], "markers": [[0.2,0,0],[0.4,0,0]], "weight": 2}
+"#;
+        let rec = Recording::parse(text).unwrap();
+        assert_eq!(rec.header.length, Some(0.5));
+        assert_eq!(rec.samples.len(), 2);
+        assert_eq!(rec.lines, vec![2, 4]);
+        assert_eq!(
+            rec.samples[0].tip.as_ref().unwrap().rotation.as_ref().unwrap().matrix(),
+            DMat3::IDENTITY
+        );
+        let back = Recording::parse(&rec.to_jsonl()).unwrap();
+        assert_eq!(back.samples, rec.samples);
+    }
+
+    #[test]
+    fn row_major_means_rows() {
+        let m = Rotation::Flat([0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]).matrix();
+        // Row 0 is (0, -1, 0): the local y-axis (column 1) has base x component -1.
+        assert_eq!(m.y_axis.x, -1.0);
+        assert_eq!(Rotation::from_matrix(&m).matrix(), m);
+    }
+
+    #[test]
+    fn errors_name_the_line() {
+        let e = Recording::parse("{\"wrench\": [1,2,3]}\n").unwrap_err();
+        assert!(format!("{e:#}").contains("line 1"), "{e:#}");
+        let e = Recording::parse("{\"wrench\": [0,0,0,0,0,0], \"colour\": 1}\n").unwrap_err();
+        assert!(format!("{e:#}").contains("colour"), "{e:#}");
+        let e = Recording::parse("{\"rodshape_recording\": 2}\n{\"wrench\": [0,0,0,0,0,0]}").unwrap_err();
+        assert!(format!("{e:#}").contains("version 2"), "{e:#}");
+        assert!(Recording::parse("\n").is_err());
+    }
+}
