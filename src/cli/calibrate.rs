@@ -414,6 +414,8 @@ fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
         )?;
         let joints = identify::joints(&prior, &samples, &settings)?;
         report_joints(&mut report, &joints)?;
+        eprint!("{report}");
+        report.clear();
         let rod = joints_rod(&prior, has_prior, &joints, &mut kept_note)?;
         (rod, (Scheme::Chain, segments))
     } else {
@@ -497,6 +499,9 @@ fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
         };
         bar.finish();
         report_fit(&mut report, &fit)?;
+        // The report first: if no rod can be built, it says why.
+        eprint!("{report}");
+        report.clear();
         // Without a rod file only twist from positions (never identifiable there) falls back
         // to the starting guess; anything else not identified is an error.
         let twist_by_design = Component::ALL.iter().all(|c| {
