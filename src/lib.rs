@@ -24,6 +24,7 @@ pub mod scene;
 pub mod scheme;
 pub mod sensor;
 pub mod shape;
+pub mod viewer;
 pub mod wrench;
 
 pub use estimator::{Diagnostics, EstimateError, Estimator};

@@ -5,6 +5,7 @@ mod replay;
 mod run;
 mod shape;
 mod sweep;
+mod viewer;
 
 use std::path::Path;
 use std::process::ExitCode;

@@ -65,6 +65,10 @@ pub struct RunArgs {
     /// Ask for real-time priority (SCHED_FIFO) and pin the estimator thread to the last CPU.
     #[arg(long)]
     realtime: bool,
+    /// Serve a live 3-D view on HOST:PORT (open http://HOST:PORT/ in a browser)
+    /// [default address with the flag alone: 127.0.0.1:8080, loopback only].
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
+    viewer: Option<String>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
@@ -103,6 +107,13 @@ impl SensorSpec {
             SensorSpec::Sim(scene, name) => Box::new(SimSource::new(*scene, name)?),
             SensorSpec::Serial(config) => Box::new(SerialSource::open(*config)?),
         })
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            SensorSpec::Sim(_, name) => format!("simulated sensor ({name})"),
+            SensorSpec::Serial(config) => format!("{} sensor on {}", config.protocol.name(), config.port),
+        }
     }
 
     fn sample_period(&self) -> f64 {
@@ -213,8 +224,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         let stop = Arc::clone(&stop);
         ctrlc::set_handler(move || stop.store(true, Ordering::Release)).context("cannot install the Ctrl-C handler")?;
     }
+    let mut viewer = match &args.viewer {
+        None => None,
+        Some(address) => Some(super::viewer::start(address, &rod, &sensor.describe(), &config)?),
+    };
+    let sinks = daemon::Sinks {
+        viewer: viewer.as_mut().and_then(|v| v.take_tap()),
+    };
     let source = sensor.open()?;
-    let summary = daemon::run(&rod, source, config, stop)?;
+    let summary = daemon::run_with(&rod, source, config, sinks, stop)?;
+    drop(viewer);
     eprintln!("{summary}");
     Ok(())
 }

@@ -237,12 +237,30 @@ enum Event {
     Rejected { seq: u64, non_finite_shape: bool },
 }
 
+/// Sinks beside [`DaemonConfig`]'s, off the real-time path.
+#[derive(Default)]
+pub struct Sinks {
+    /// The live viewer's tap (`rodshape run --viewer`).
+    pub viewer: Option<crate::viewer::ViewerTap>,
+}
+
 /// Runs the daemon until `stop` is set or the duration ends; prints the summary
-/// to stderr and returns it. `tip_truth` asks simulated sources for the true tip.
+/// to stderr and returns it.
 pub fn run(
+    rod: &Rod,
+    source: Box<dyn Source>,
+    config: DaemonConfig,
+    stop: Arc<AtomicBool>,
+) -> Result<Summary, DaemonError> {
+    run_with(rod, source, config, Sinks::default(), stop)
+}
+
+/// [`run`] with extra sinks.
+pub fn run_with(
     rod: &Rod,
     mut source: Box<dyn Source>,
     config: DaemonConfig,
+    sinks: Sinks,
     stop: Arc<AtomicBool>,
 ) -> Result<Summary, DaemonError> {
     let mut estimators: Vec<Estimator> = config
@@ -262,6 +280,13 @@ pub fn run(
     let events: Arc<ArrayQueue<Event>> = Arc::new(ArrayQueue::new(256));
     let raw: Arc<ArrayQueue<WrenchSample>> = Arc::new(ArrayQueue::new(8192));
     let recording = config.record.is_some();
+    let (mut viewer, true_shapes) = match sinks.viewer {
+        Some(tap) => {
+            let (sink, shapes) = crate::viewer::ViewerSink::new(tap, source.true_shape().map_or(0, |s| s.len()));
+            (Some(sink), Some(shapes))
+        }
+        None => (None, None),
+    };
     let (log_tx, log_rx) = mpsc::channel::<String>();
     let clock = Clock::new();
     let start = Instant::now();
@@ -384,6 +409,9 @@ pub fn run(
                     if let Some((_, tip)) = source.truth() {
                         tips.force_push((sample.sequence, tip));
                     }
+                    if let (Some(shapes), Some(shape)) = (&true_shapes, source.true_shape()) {
+                        shapes.put(sample.sequence, shape);
+                    }
                     if recording && raw.push(sample).is_err() {
                         shared.record_dropped.fetch_add(1, Ordering::Relaxed);
                     }
@@ -447,6 +475,9 @@ pub fn run(
         while let Some(rec) = ready.pop() {
             busy = true;
             let rec = truth.publish(rec, &true_tips, &mut publisher, &mut interval)?;
+            if let Some(v) = &mut viewer {
+                v.publish(&rec, shared.misses.load(Ordering::Relaxed));
+            }
             let _ = free.push(rec);
         }
         publisher.tick()?;

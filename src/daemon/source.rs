@@ -37,6 +37,10 @@ pub trait Source: Send {
     fn truth(&self) -> Option<(crate::BaseWrench, glam::DVec3)> {
         None
     }
+    /// For a simulated source, the true shape of the last sample (base frame).
+    fn true_shape(&self) -> Option<&[glam::DVec3]> {
+        None
+    }
 }
 
 /// A sensor on a serial port.
@@ -218,5 +222,9 @@ impl Source for SimSource {
     fn truth(&self) -> Option<(crate::BaseWrench, glam::DVec3)> {
         let fw = self.source.firmware();
         Some((fw.last_wrench(), fw.last_shape().tip()))
+    }
+
+    fn true_shape(&self) -> Option<&[glam::DVec3]> {
+        Some(&self.source.firmware().last_shape().positions)
     }
 }

@@ -1,0 +1,683 @@
+//! The live viewer: one self-contained page (embedded in the binary) that draws
+//! the published shapes in 3-D from a WebSocket stream (`rodshape run --viewer`).
+//!
+//! It runs off the real-time path. The publisher thread offers the newest
+//! estimate, decimated to [`VIEWER_HZ`], through [`ViewerTap`]: a single
+//! lock-free slot with a small pool of preallocated frames. When the viewer is
+//! behind, the offer replaces the unsent frame (or is dropped when no frame is
+//! free); the publisher never waits. The viewer's own threads turn frames into
+//! JSON and send them to each browser; a slow browser only misses frames.
+//!
+//!     publisher ──offer──► slot(1) ──► viewer thread (JSON) ──► latest ──► one thread per browser
+
+use std::fmt::Write as _;
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::{self, JoinHandle};
+use std::time::{Duration, Instant};
+
+use crossbeam_queue::ArrayQueue;
+use glam::{DMat3, DVec3};
+use tungstenite::protocol::Role;
+use tungstenite::{Message, Utf8Bytes, WebSocket};
+
+use crate::daemon::output::{Clock, Estimate, flags};
+
+/// The page, embedded in the binary: plain JavaScript on a 2-D canvas, no external fetch.
+pub const PAGE: &str = include_str!("../../assets/viewer.html");
+
+/// Frames a second sent to the browsers at most.
+pub const VIEWER_HZ: f64 = 60.0;
+
+/// Browsers served at once at most.
+const MAX_CLIENTS: usize = 16;
+
+/// Frames in the pool between the publisher and the viewer thread.
+const FRAME_POOL: usize = 3;
+
+/// Points of a true shape sent at most (a fine reference shape is thinned).
+const MAX_TRUE_POINTS: usize = 256;
+
+/// Why the viewer could not start.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ViewerError {
+    /// The address is not `HOST:PORT`.
+    #[error("viewer address {address:?}: {message} (expected HOST:PORT, e.g. 127.0.0.1:8080)")]
+    BadAddress {
+        /// What was given.
+        address: String,
+        /// Why it was refused.
+        message: String,
+    },
+    /// The address could not be bound.
+    #[error("cannot serve the viewer on {address}: {message}")]
+    Bind {
+        /// The address.
+        address: String,
+        /// The system's message.
+        message: String,
+    },
+    /// A thread could not be started.
+    #[error("cannot start the viewer's {0} thread")]
+    Thread(&'static str),
+}
+
+/// What the page shows beside the stream, sent once per connection.
+#[derive(Clone, Debug)]
+pub struct ViewerInfo {
+    /// Rod length, m (sets the page's scale).
+    pub rod_length: f64,
+    /// The source, for the title.
+    pub source: String,
+    /// Per-sample compute budget, ns.
+    pub budget_ns: f64,
+}
+
+/// One frame for the page: an estimate and the counters of the overlay.
+#[derive(Clone, Debug)]
+pub struct ViewerFrame {
+    /// Sample sequence number.
+    pub seq: u64,
+    /// Host time of the sample, Unix s.
+    pub host_time: f64,
+    /// Base wrench `fx, fy, fz, mx, my, mz`, N and N·m.
+    pub wrench: [f64; 6],
+    /// Scheme name.
+    pub scheme: &'static str,
+    /// Segments.
+    pub segments: usize,
+    /// Compute time of this estimate, ns.
+    pub compute_ns: u64,
+    /// Largest compute time since the previous frame, ns.
+    pub compute_max_ns: u64,
+    /// Estimates published a second, over the time since the previous frame.
+    pub rate_hz: f64,
+    /// Deadline misses so far.
+    pub misses: u64,
+    /// This estimate missed its deadline.
+    pub deadline_miss: bool,
+    /// Estimated positions p_0..p_n, m, base frame.
+    pub positions: Vec<DVec3>,
+    /// Tip frame.
+    pub tip_rotation: DMat3,
+    /// For a simulated source, the true shape (empty when not known).
+    pub true_positions: Vec<DVec3>,
+    /// For a simulated source, the true tip.
+    pub true_tip: Option<DVec3>,
+}
+
+impl ViewerFrame {
+    fn with_capacity(points: usize) -> Self {
+        Self {
+            seq: 0,
+            host_time: 0.0,
+            wrench: [0.0; 6],
+            scheme: "",
+            segments: 0,
+            compute_ns: 0,
+            compute_max_ns: 0,
+            rate_hz: 0.0,
+            misses: 0,
+            deadline_miss: false,
+            positions: Vec::with_capacity(points),
+            tip_rotation: DMat3::IDENTITY,
+            true_positions: Vec::with_capacity(MAX_TRUE_POINTS + 1),
+            true_tip: None,
+        }
+    }
+
+    /// The frame as the page's JSON message (numbers parse back to the same f64).
+    pub fn write_json(&self, out: &mut String) {
+        out.clear();
+        let _ = write!(
+            out,
+            "{{\"type\":\"frame\",\"seq\":{},\"host_time\":{:?},\"wrench\":[",
+            self.seq, self.host_time
+        );
+        for (i, v) in self.wrench.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            let _ = write!(out, "{v:?}");
+        }
+        let _ = write!(
+            out,
+            "],\"scheme\":\"{}\",\"segments\":{},\"compute_ns\":{},\"compute_max_ns\":{},\"rate_hz\":{:?},\"misses\":{},\"deadline_miss\":{},\"positions\":",
+            self.scheme,
+            self.segments,
+            self.compute_ns,
+            self.compute_max_ns,
+            self.rate_hz,
+            self.misses,
+            self.deadline_miss
+        );
+        push_points(out, &self.positions);
+        out.push_str(",\"tip\":{\"position\":");
+        push_vec(out, self.positions.last().copied().unwrap_or(DVec3::ZERO));
+        // Columns: the tip frame's x, y, z axes in base coordinates.
+        out.push_str(",\"axes\":[");
+        for (i, c) in [
+            self.tip_rotation.x_axis,
+            self.tip_rotation.y_axis,
+            self.tip_rotation.z_axis,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            if i > 0 {
+                out.push(',');
+            }
+            push_vec(out, c);
+        }
+        out.push_str("]}");
+        if !self.true_positions.is_empty() {
+            out.push_str(",\"true_positions\":");
+            push_points(out, &self.true_positions);
+        }
+        if let Some(t) = self.true_tip {
+            out.push_str(",\"true_tip\":");
+            push_vec(out, t);
+        }
+        out.push('}');
+    }
+}
+
+fn push_vec(out: &mut String, v: DVec3) {
+    let _ = write!(out, "[{:?},{:?},{:?}]", v.x, v.y, v.z);
+}
+
+fn push_points(out: &mut String, points: &[DVec3]) {
+    out.push('[');
+    for (i, p) in points.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        push_vec(out, *p);
+    }
+    out.push(']');
+}
+
+/// The publisher's end: offers the newest estimate, never waits.
+pub struct ViewerTap {
+    slot: Arc<ArrayQueue<Box<ViewerFrame>>>,
+    free: Arc<ArrayQueue<Box<ViewerFrame>>>,
+    viewer: thread::Thread,
+    clock: Clock,
+    period: Duration,
+    last: Option<Instant>,
+    published_since: u64,
+    compute_max_since: u64,
+}
+
+impl ViewerTap {
+    /// True when the viewer wants this estimate (once per 1/[`VIEWER_HZ`]); counts it either way.
+    pub fn due(&mut self, e: &Estimate) -> bool {
+        self.published_since += 1;
+        self.compute_max_since = self.compute_max_since.max(e.compute_ns);
+        self.last
+            .is_none_or(|t| e.sample.host_time.saturating_duration_since(t) >= self.period)
+    }
+
+    /// Hands the estimate (and the true shape of its sample, if known) to the viewer
+    /// thread; replaces an unsent frame, or drops this one when the viewer holds every frame.
+    pub fn offer(&mut self, e: &Estimate, true_shape: Option<&[DVec3]>, misses: u64) {
+        let now = e.sample.host_time;
+        let window = self.last.map(|t| now.saturating_duration_since(t).as_secs_f64());
+        self.last = Some(now);
+        let Some(mut f) = self.free.pop() else {
+            return;
+        };
+        f.seq = e.sample.sequence;
+        f.host_time = self.clock.unix(now);
+        f.wrench = e.sample.wrench.to_array();
+        f.scheme = e.scheme.name();
+        f.segments = e.segments;
+        f.compute_ns = e.compute_ns;
+        f.compute_max_ns = self.compute_max_since;
+        f.rate_hz = match window {
+            Some(w) if w > 0.0 => self.published_since as f64 / w,
+            _ => 0.0,
+        };
+        f.misses = misses;
+        f.deadline_miss = e.flags & flags::DEADLINE_MISS != 0;
+        f.positions.clear();
+        f.positions.extend_from_slice(&e.positions);
+        f.tip_rotation = e.tip_rotation;
+        f.true_positions.clear();
+        if let Some(shape) = true_shape {
+            let stride = shape.len().div_ceil(MAX_TRUE_POINTS).max(1);
+            f.true_positions.extend(shape.iter().step_by(stride));
+            if (shape.len() - 1) % stride != 0 {
+                f.true_positions.extend(shape.last());
+            }
+        }
+        f.true_tip = e.true_tip;
+        self.published_since = 0;
+        self.compute_max_since = 0;
+        if let Some(old) = self.slot.force_push(f) {
+            let _ = self.free.push(old);
+        }
+        self.viewer.unpark();
+    }
+}
+
+/// The newest frame's JSON, for the browsers' threads.
+#[derive(Default)]
+struct Latest {
+    frame: Mutex<(u64, Option<Utf8Bytes>)>,
+    changed: Condvar,
+}
+
+/// The running viewer: its address and threads. Dropping it stops them.
+pub struct Viewer {
+    address: SocketAddr,
+    stop: Arc<AtomicBool>,
+    tap: Option<ViewerTap>,
+    threads: Vec<JoinHandle<()>>,
+    latest: Arc<Latest>,
+}
+
+impl Viewer {
+    /// Binds `address` (`HOST:PORT`) and starts serving the page; frames come
+    /// through [`Viewer::take_tap`]. `max_points` is the most points of an estimate.
+    pub fn start(address: &str, info: ViewerInfo, max_points: usize) -> Result<Self, ViewerError> {
+        let parsed: SocketAddr = address
+            .parse()
+            .map_err(|e: std::net::AddrParseError| ViewerError::BadAddress {
+                address: address.to_owned(),
+                message: e.to_string(),
+            })?;
+        let listener = TcpListener::bind(parsed).map_err(|e| ViewerError::Bind {
+            address: address.to_owned(),
+            message: e.to_string(),
+        })?;
+        let bound = listener.local_addr().unwrap_or(parsed);
+        listener.set_nonblocking(true).map_err(|e| ViewerError::Bind {
+            address: address.to_owned(),
+            message: e.to_string(),
+        })?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let latest = Arc::new(Latest::default());
+        let slot = Arc::new(ArrayQueue::new(1));
+        let free = Arc::new(ArrayQueue::new(FRAME_POOL));
+        for _ in 0..FRAME_POOL {
+            let _ = free.push(Box::new(ViewerFrame::with_capacity(max_points)));
+        }
+        let hello = hello_json(&info);
+
+        let distributor = {
+            let (stop, latest, slot, free) = (
+                Arc::clone(&stop),
+                Arc::clone(&latest),
+                Arc::clone(&slot),
+                Arc::clone(&free),
+            );
+            thread::Builder::new()
+                .name("rodshape-viewer".into())
+                .spawn(move || distribute(&stop, &latest, &slot, &free))
+                .map_err(|_| ViewerError::Thread("viewer"))?
+        };
+        let tap = ViewerTap {
+            slot,
+            free,
+            viewer: distributor.thread().clone(),
+            clock: Clock::new(),
+            period: Duration::from_secs_f64(1.0 / VIEWER_HZ),
+            last: None,
+            published_since: 0,
+            compute_max_since: 0,
+        };
+        let acceptor = {
+            let (stop, latest) = (Arc::clone(&stop), Arc::clone(&latest));
+            thread::Builder::new()
+                .name("rodshape-viewer-accept".into())
+                .spawn(move || accept(&listener, &stop, &latest, &hello))
+                .map_err(|_| ViewerError::Thread("viewer accept"))?
+        };
+        Ok(Self {
+            address: bound,
+            stop,
+            tap: Some(tap),
+            threads: vec![distributor, acceptor],
+            latest,
+        })
+    }
+
+    /// The address served (with the port the system chose for port 0).
+    pub fn address(&self) -> SocketAddr {
+        self.address
+    }
+
+    /// The publisher's end (once).
+    pub fn take_tap(&mut self) -> Option<ViewerTap> {
+        self.tap.take()
+    }
+}
+
+impl Drop for Viewer {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        self.latest.changed.notify_all();
+        for t in self.threads.drain(..) {
+            t.thread().unpark();
+            let _ = t.join();
+        }
+    }
+}
+
+fn hello_json(info: &ViewerInfo) -> String {
+    serde_json::json!({
+        "type": "hello",
+        "rod_length": info.rod_length,
+        "source": info.source,
+        "budget_ns": info.budget_ns,
+        "viewer_hz": VIEWER_HZ,
+    })
+    .to_string()
+}
+
+/// The viewer thread: frames out of the slot, JSON into `latest`.
+fn distribute(
+    stop: &AtomicBool,
+    latest: &Latest,
+    slot: &ArrayQueue<Box<ViewerFrame>>,
+    free: &ArrayQueue<Box<ViewerFrame>>,
+) {
+    let mut json = String::with_capacity(16 * 1024);
+    let mut n = 0u64;
+    while !stop.load(Ordering::Acquire) {
+        let Some(frame) = slot.pop() else {
+            thread::park_timeout(Duration::from_millis(100));
+            continue;
+        };
+        frame.write_json(&mut json);
+        let _ = free.push(frame);
+        n += 1;
+        let text = Utf8Bytes::from(json.clone());
+        if let Ok(mut l) = latest.frame.lock() {
+            *l = (n, Some(text));
+        }
+        latest.changed.notify_all();
+    }
+}
+
+/// Accepts browsers: one thread each, at most [`MAX_CLIENTS`].
+fn accept(listener: &TcpListener, stop: &Arc<AtomicBool>, latest: &Arc<Latest>, hello: &str) {
+    let clients = Arc::new(AtomicUsize::new(0));
+    let mut handles: Vec<JoinHandle<()>> = Vec::new();
+    while !stop.load(Ordering::Acquire) {
+        match listener.accept() {
+            Ok((stream, _)) => {
+                handles.retain(|h| !h.is_finished());
+                if clients.load(Ordering::Acquire) >= MAX_CLIENTS {
+                    let _ = respond(stream, "503 Service Unavailable", "text/plain", b"too many viewers\n");
+                    continue;
+                }
+                clients.fetch_add(1, Ordering::AcqRel);
+                let (stop, latest, count) = (Arc::clone(stop), Arc::clone(latest), Arc::clone(&clients));
+                let hello = hello.to_owned();
+                let spawned = thread::Builder::new()
+                    .name("rodshape-viewer-client".into())
+                    .spawn(move || {
+                        serve(stream, &stop, &latest, &hello);
+                        count.fetch_sub(1, Ordering::AcqRel);
+                    });
+                match spawned {
+                    Ok(h) => handles.push(h),
+                    Err(_) => {
+                        clients.fetch_sub(1, Ordering::AcqRel);
+                    }
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => thread::sleep(Duration::from_millis(20)),
+            Err(_) => thread::sleep(Duration::from_millis(20)),
+        }
+    }
+    latest.changed.notify_all();
+    for h in handles {
+        let _ = h.join();
+    }
+}
+
+fn respond(mut stream: TcpStream, status: &str, content_type: &str, body: &[u8]) -> std::io::Result<()> {
+    write!(
+        stream,
+        "HTTP/1.1 {status}\r\nContent-Type: {content_type}\r\nContent-Length: {}\r\nCache-Control: no-store\r\nConnection: close\r\n\r\n",
+        body.len()
+    )?;
+    stream.write_all(body)?;
+    stream.flush()
+}
+
+/// A GET request's path and its WebSocket key (if it asks for an upgrade).
+fn read_request(stream: &mut TcpStream) -> Option<(String, Option<String>)> {
+    let mut head = Vec::with_capacity(1024);
+    let mut buf = [0u8; 1024];
+    while !head.windows(4).any(|w| w == b"\r\n\r\n") {
+        if head.len() > 16 * 1024 {
+            return None;
+        }
+        let n = stream.read(&mut buf).ok()?;
+        if n == 0 {
+            return None;
+        }
+        head.extend_from_slice(&buf[..n]);
+    }
+    let text = String::from_utf8_lossy(&head);
+    let mut lines = text.split("\r\n");
+    let mut first = lines.next()?.split(' ');
+    if first.next()? != "GET" {
+        return Some((String::new(), None));
+    }
+    let path = first.next()?.to_owned();
+    let key = lines
+        .filter_map(|l| l.split_once(':'))
+        .find(|(name, _)| name.trim().eq_ignore_ascii_case("sec-websocket-key"))
+        .map(|(_, v)| v.trim().to_owned());
+    Some((path, key))
+}
+
+/// One browser connection: the page, or the WebSocket stream of frames.
+fn serve(mut stream: TcpStream, stop: &AtomicBool, latest: &Latest, hello: &str) {
+    let _ = stream.set_nonblocking(false);
+    let _ = stream.set_read_timeout(Some(Duration::from_secs(5)));
+    let _ = stream.set_write_timeout(Some(Duration::from_secs(2)));
+    let _ = stream.set_nodelay(true);
+    let Some((path, key)) = read_request(&mut stream) else {
+        return;
+    };
+    let path = path.split('?').next().unwrap_or("");
+    match (path, key) {
+        ("/ws", Some(key)) => {
+            let accept = tungstenite::handshake::derive_accept_key(key.as_bytes());
+            let upgraded = write!(
+                stream,
+                "HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Accept: {accept}\r\n\r\n"
+            )
+            .and_then(|_| stream.flush());
+            if upgraded.is_ok() {
+                stream_frames(
+                    WebSocket::from_raw_socket(stream, Role::Server, None),
+                    stop,
+                    latest,
+                    hello,
+                );
+            }
+        }
+        ("/" | "/index.html", _) => {
+            let _ = respond(stream, "200 OK", "text/html; charset=utf-8", PAGE.as_bytes());
+        }
+        _ => {
+            let _ = respond(stream, "404 Not Found", "text/plain", b"not found\n");
+        }
+    }
+}
+
+/// Sends the hello, then each newer frame; a frame published while this one was
+/// being sent is skipped for the newest. Ends on a write error or at stop.
+fn stream_frames(mut ws: WebSocket<TcpStream>, stop: &AtomicBool, latest: &Latest, hello: &str) {
+    if ws.send(Message::text(hello)).is_err() {
+        return;
+    }
+    let mut sent = 0u64;
+    while !stop.load(Ordering::Acquire) {
+        let next = {
+            let Ok(guard) = latest.frame.lock() else {
+                return;
+            };
+            let Ok((guard, _)) = latest
+                .changed
+                .wait_timeout_while(guard, Duration::from_millis(500), |(n, _)| {
+                    *n == sent && !stop.load(Ordering::Acquire)
+                })
+            else {
+                return;
+            };
+            match &*guard {
+                (n, Some(text)) if *n != sent => Some((*n, text.clone())),
+                _ => None,
+            }
+        };
+        let result = match next {
+            Some((n, text)) => {
+                sent = n;
+                ws.send(Message::Text(text))
+            }
+            // Keeps idle connections alive and finds closed ones.
+            None => ws.send(Message::Ping(Default::default())),
+        };
+        if result.is_err() {
+            return;
+        }
+    }
+    let _ = ws.close(None);
+    let _ = ws.flush();
+}
+
+/// True shapes of a simulated source, matched to estimates by sequence number:
+/// the source thread fills pooled buffers, the publisher keeps the newest few.
+pub struct TrueShapes {
+    free: ArrayQueue<Box<(u64, Vec<DVec3>)>>,
+    ready: ArrayQueue<Box<(u64, Vec<DVec3>)>>,
+}
+
+/// Buffers of true shapes in flight.
+const TRUE_POOL: usize = 32;
+
+impl TrueShapes {
+    /// A pool of buffers with room for `points` points each.
+    pub fn new(points: usize) -> Self {
+        let free = ArrayQueue::new(TRUE_POOL);
+        for _ in 0..TRUE_POOL {
+            let _ = free.push(Box::new((0, Vec::with_capacity(points))));
+        }
+        Self {
+            free,
+            ready: ArrayQueue::new(TRUE_POOL),
+        }
+    }
+
+    /// Source thread: stores the true shape of sample `seq` (dropped when no buffer is free).
+    pub fn put(&self, seq: u64, positions: &[DVec3]) {
+        let Some(mut b) = self.free.pop() else {
+            return;
+        };
+        b.0 = seq;
+        b.1.clear();
+        b.1.extend_from_slice(positions);
+        if let Err(b) = self.ready.push(b) {
+            let _ = self.free.push(b);
+        }
+    }
+
+    /// Publisher thread: moves what arrived into `recent` (keeping its newest `keep`).
+    pub fn collect(&self, recent: &mut std::collections::VecDeque<Box<(u64, Vec<DVec3>)>>, keep: usize) {
+        while let Some(b) = self.ready.pop() {
+            if recent.len() >= keep {
+                if let Some(old) = recent.pop_front() {
+                    let _ = self.free.push(old);
+                }
+            }
+            recent.push_back(b);
+        }
+    }
+}
+
+/// The daemon's viewer sink: the tap and the true shapes it pairs with estimates.
+pub struct ViewerSink {
+    tap: ViewerTap,
+    true_shapes: Arc<TrueShapes>,
+    recent: std::collections::VecDeque<Box<(u64, Vec<DVec3>)>>,
+}
+
+/// True shapes kept to match with estimates (the source runs a few samples ahead).
+const TRUE_KEEP: usize = 16;
+
+impl ViewerSink {
+    /// The sink, and the true shapes' pool for the source thread.
+    pub fn new(tap: ViewerTap, true_points: usize) -> (Self, Arc<TrueShapes>) {
+        let true_shapes = Arc::new(TrueShapes::new(true_points));
+        let sink = Self {
+            tap,
+            true_shapes: Arc::clone(&true_shapes),
+            recent: std::collections::VecDeque::with_capacity(TRUE_KEEP + 1),
+        };
+        (sink, true_shapes)
+    }
+
+    /// Publisher thread, for every published estimate: offers it to the viewer when due.
+    pub fn publish(&mut self, e: &Estimate, misses: u64) {
+        self.true_shapes.collect(&mut self.recent, TRUE_KEEP);
+        if self.tap.due(e) {
+            let seq = e.sample.sequence;
+            let truth = self.recent.iter().rev().find(|b| b.0 == seq).map(|b| b.1.as_slice());
+            self.tap.offer(e, truth, misses);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_json_parses_back_exactly() {
+        let mut f = ViewerFrame::with_capacity(3);
+        f.seq = 7;
+        f.scheme = "rk4";
+        f.positions.extend([DVec3::ZERO, DVec3::new(0.1, 1.0 / 3.0, -2e-9)]);
+        f.true_positions.extend([DVec3::ZERO, DVec3::new(0.1, 0.3, 0.0)]);
+        f.true_tip = Some(DVec3::new(0.1, 0.3, 0.0));
+        let mut s = String::new();
+        f.write_json(&mut s);
+        let v: serde_json::Value = serde_json::from_str(&s).unwrap();
+        assert_eq!(v["seq"], 7);
+        assert_eq!(v["tip"]["position"][1].as_f64().unwrap(), 1.0 / 3.0);
+        assert_eq!(v["tip"]["axes"][0][0].as_f64().unwrap(), 1.0);
+        assert_eq!(v["true_positions"].as_array().unwrap().len(), 2);
+    }
+
+    #[test]
+    fn serves_the_page_and_a_404() {
+        let info = ViewerInfo {
+            rod_length: 1.0,
+            source: "test".into(),
+            budget_ns: 1e5,
+        };
+        let viewer = Viewer::start("127.0.0.1:0", info, 33).unwrap();
+        let get = |path: &str| {
+            let mut s = TcpStream::connect(viewer.address()).unwrap();
+            write!(s, "GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+            let mut out = String::new();
+            s.read_to_string(&mut out).unwrap();
+            out
+        };
+        let page = get("/");
+        assert!(page.starts_with("HTTP/1.1 200"), "{page}");
+        assert!(page.contains("<canvas"));
+        assert!(get("/nothing").starts_with("HTTP/1.1 404"));
+    }
+}
