@@ -1,0 +1,358 @@
+//! The live viewer end to end in a real browser: the daemon binary on the embedded
+//! simulated sensor with `--viewer`, headless Chromium driven over the DevTools
+//! protocol, and the page's test hook (`window.rodshapeLastDrawn`, mirrored into
+//! `#hook`) compared with what the daemon published on stdout for the same seq.
+//! The page must also reconnect by itself when the daemon restarts.
+//! A screenshot goes to the test output directory (target/tmp/viewer_browser.png).
+//!
+//! Needs Debian's Chromium at /usr/bin/chromium (`.ci/run` installs it).
+
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+use tungstenite::{Message, WebSocket};
+
+const CHROMIUM: &str = "/usr/bin/chromium";
+
+/// What the daemon published, by seq: the tip and the true tip.
+type Published = Arc<Mutex<HashMap<u64, ([f64; 3], Option<[f64; 3]>)>>>;
+
+struct Daemon {
+    child: Child,
+    published: Published,
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn vec3(v: &Value) -> [f64; 3] {
+    let a = v.as_array().expect("a 3-vector");
+    [a[0].as_f64().unwrap(), a[1].as_f64().unwrap(), a[2].as_f64().unwrap()]
+}
+
+/// Starts `rodshape run --viewer` and waits until it serves the page.
+fn start_daemon(port: u16) -> Daemon {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+        .args(["run", "--viewer", &format!("127.0.0.1:{port}")])
+        .args(["--scheme", "rk4", "--segments", "16", "--output", "jsonl"])
+        .args(["--duration", "120", "--stats-every", "0"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start rodshape run");
+    let published: Published = Arc::default();
+    {
+        let published = Arc::clone(&published);
+        let stdout = child.stdout.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                let v: Value = serde_json::from_str(&line).expect("a JSON line");
+                let seq = v["seq"].as_u64().unwrap();
+                let tip = vec3(&v["tip"]["position"]);
+                let true_tip = v.get("true_tip").map(vec3);
+                published.lock().unwrap().insert(seq, (tip, true_tip));
+            }
+        });
+    }
+    let (tx, rx) = std::sync::mpsc::channel();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines() {
+            let Ok(line) = line else { break };
+            eprintln!("[daemon] {line}");
+            if line.contains("viewer on http://") {
+                let _ = tx.send(());
+            }
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(30))
+        .expect("the daemon said where the viewer is");
+    Daemon { child, published }
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// A plain HTTP GET on loopback, the body (read up to its Content-Length: the
+/// DevTools server keeps the connection open).
+fn http_get(port: u16, path: &str) -> String {
+    let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut data = Vec::new();
+    let mut buf = [0u8; 4096];
+    loop {
+        let text = String::from_utf8_lossy(&data).into_owned();
+        if let Some((head, body)) = text.split_once("\r\n\r\n") {
+            let length = head
+                .lines()
+                .filter_map(|l| l.split_once(':'))
+                .find(|(k, _)| k.trim().eq_ignore_ascii_case("content-length"))
+                .and_then(|(_, v)| v.trim().parse::<usize>().ok());
+            if length.is_some_and(|n| body.len() >= n) {
+                return body.to_owned();
+            }
+        }
+        match s.read(&mut buf) {
+            Ok(0) | Err(_) => {
+                return text
+                    .split_once("\r\n\r\n")
+                    .map(|(_, b)| b.to_owned())
+                    .unwrap_or_default();
+            }
+            Ok(n) => data.extend_from_slice(&buf[..n]),
+        }
+    }
+}
+
+struct Browser {
+    child: Child,
+    ws: WebSocket<TcpStream>,
+    next_id: u64,
+    _profile: TempDir,
+}
+
+impl Drop for Browser {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+impl Browser {
+    fn launch() -> Self {
+        let profile =
+            TempDir(Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("chromium-profile-{}", std::process::id())));
+        let _ = std::fs::remove_dir_all(&profile.0);
+        std::fs::create_dir_all(&profile.0).unwrap();
+        let child = Command::new(CHROMIUM)
+            .args([
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-quic",
+                "--no-first-run",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--window-size=1000,700",
+                "--remote-debugging-port=0",
+                "--remote-allow-origins=*",
+            ])
+            .arg(format!("--user-data-dir={}", profile.0.display()))
+            .arg("about:blank")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start chromium");
+        // Chromium writes the port it chose into the profile.
+        let port_file = profile.0.join("DevToolsActivePort");
+        let t0 = Instant::now();
+        let port: u16 = loop {
+            if let Some(p) = std::fs::read_to_string(&port_file)
+                .ok()
+                .and_then(|s| s.lines().next().and_then(|l| l.trim().parse().ok()))
+            {
+                break p;
+            }
+            assert!(
+                t0.elapsed() < Duration::from_secs(30),
+                "Chromium did not open its DevTools port"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        };
+        let url = loop {
+            let list: Value = serde_json::from_str(&http_get(port, "/json/list")).unwrap_or(Value::Null);
+            let page = list
+                .as_array()
+                .and_then(|l| l.iter().find(|t| t["type"] == "page"))
+                .and_then(|t| t["webSocketDebuggerUrl"].as_str().map(str::to_owned));
+            if let Some(u) = page {
+                break u;
+            }
+            assert!(t0.elapsed() < Duration::from_secs(30), "Chromium has no page target");
+            std::thread::sleep(Duration::from_millis(100));
+        };
+        let stream = TcpStream::connect(("127.0.0.1", port)).unwrap();
+        stream.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+        let (ws, _) = tungstenite::client(url.as_str(), stream).expect("DevTools WebSocket");
+        Self {
+            child,
+            ws,
+            next_id: 1,
+            _profile: profile,
+        }
+    }
+
+    /// One DevTools command, its result (events in between are skipped).
+    fn call(&mut self, method: &str, params: Value) -> Value {
+        let id = self.next_id;
+        self.next_id += 1;
+        let msg = json!({"id": id, "method": method, "params": params}).to_string();
+        self.ws.send(Message::text(msg)).unwrap();
+        loop {
+            let reply = self.ws.read().expect("a DevTools reply");
+            let Message::Text(text) = reply else { continue };
+            let v: Value = serde_json::from_str(text.as_str()).unwrap();
+            if v["id"].as_u64() == Some(id) {
+                assert!(v.get("error").is_none(), "{method}: {v}");
+                return v["result"].clone();
+            }
+        }
+    }
+
+    /// Evaluates a JavaScript expression in the page, its JSON value.
+    fn eval(&mut self, expression: &str) -> Value {
+        let r = self.call(
+            "Runtime.evaluate",
+            json!({"expression": expression, "returnByValue": true}),
+        );
+        r["result"]["value"].clone()
+    }
+
+    /// The page's hook once `pred` holds of it.
+    fn wait_hook(&mut self, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
+        let t0 = Instant::now();
+        loop {
+            let hook = self.eval("JSON.stringify(window.rodshapeLastDrawn || null)");
+            let hook: Value = hook.as_str().map_or(Value::Null, |s| serde_json::from_str(s).unwrap());
+            if !hook.is_null() && pred(&hook) {
+                return hook;
+            }
+            assert!(
+                t0.elapsed() < Duration::from_secs(40),
+                "the page never {what}; last hook {hook}"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+/// The hook's tips against the daemon's published line of the same seq.
+fn assert_matches_published(hook: &Value, daemon: &Daemon) {
+    let seq = hook["seq"].as_u64().unwrap();
+    let t0 = Instant::now();
+    let (tip, true_tip) = loop {
+        if let Some(p) = daemon.published.lock().unwrap().get(&seq) {
+            break *p;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the daemon never published seq {seq}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let drawn = vec3(&hook["tip"]);
+    // The page gets the same f64s (written to round-trip), so equal, not close.
+    assert_eq!(drawn, tip, "seq {seq}: drawn tip vs published tip");
+    let drawn_true = vec3(&hook["true_tip"]);
+    assert_eq!(Some(drawn_true), true_tip, "seq {seq}: drawn true tip vs published");
+    assert_eq!(hook["points"], 17, "rk4/16 has 17 points: {hook}");
+    assert!(
+        hook["true_points"].as_u64().unwrap() >= 2,
+        "the true shape is drawn: {hook}"
+    );
+    let px = vec3(&json!([hook["tip_px"][0], hook["tip_px"][1], 0.0]));
+    assert!(
+        (0.0..1000.0).contains(&px[0]) && (0.0..700.0).contains(&px[1]),
+        "the tip is drawn inside the canvas: {hook}"
+    );
+}
+
+fn decode_base64(s: &str) -> Vec<u8> {
+    let value = |c: u8| match c {
+        b'A'..=b'Z' => c - b'A',
+        b'a'..=b'z' => c - b'a' + 26,
+        b'0'..=b'9' => c - b'0' + 52,
+        b'+' => 62,
+        b'/' => 63,
+        _ => panic!("not base64: {c}"),
+    };
+    let bytes: Vec<u8> = s.bytes().filter(|&c| c != b'=' && !c.is_ascii_whitespace()).collect();
+    let mut out = Vec::with_capacity(bytes.len() * 3 / 4);
+    for chunk in bytes.chunks(4) {
+        let mut n = 0u32;
+        for (i, &c) in chunk.iter().enumerate() {
+            n |= (value(c) as u32) << (18 - 6 * i);
+        }
+        out.extend_from_slice(&n.to_be_bytes()[1..chunk.len()]);
+    }
+    out
+}
+
+#[test]
+fn page_draws_what_the_daemon_publishes_and_reconnects() {
+    assert!(
+        Path::new(CHROMIUM).exists(),
+        "{CHROMIUM} is missing: this test needs Debian's Chromium \
+         (as root: apt-get update && apt-get install -y chromium chromium-driver; .ci/run does it)"
+    );
+    let port = free_port();
+    let daemon = start_daemon(port);
+    let mut browser = Browser::launch();
+    browser.call("Page.enable", json!({}));
+    browser.call("Page.navigate", json!({"url": format!("http://127.0.0.1:{port}/")}));
+
+    let hook = browser.wait_hook("drew 30 frames", |h| h["frames"].as_u64().unwrap_or(0) >= 30);
+    assert_matches_published(&hook, &daemon);
+    assert_eq!(hook["scheme"], "rk4");
+    // The DOM copy of the hook says the same.
+    let dom = browser.eval("document.getElementById('hook').textContent");
+    let dom: Value = serde_json::from_str(dom.as_str().unwrap()).unwrap();
+    assert!(dom["frames"].as_u64().unwrap() >= 30, "{dom}");
+    let overlay = browser.eval("document.getElementById('overlay').textContent");
+    let overlay = overlay.as_str().unwrap();
+    for word in ["rk4", "segments 16", "Hz", "compute", "deadline misses"] {
+        assert!(overlay.contains(word), "overlay lacks {word:?}: {overlay}");
+    }
+
+    let shot = browser.call("Page.captureScreenshot", json!({"format": "png"}));
+    let png = decode_base64(shot["data"].as_str().unwrap());
+    assert!(png.starts_with(b"\x89PNG"), "a PNG screenshot");
+    let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("viewer_browser.png");
+    std::fs::write(&path, &png).unwrap();
+    eprintln!("screenshot: {}", path.display());
+
+    // The daemon restarts on the same port: the page reconnects by itself.
+    drop(daemon);
+    let t0 = Instant::now();
+    while browser.eval("window.rodshapeConnected") != Value::Bool(false) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the page never noticed the daemon stopped"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let daemon = start_daemon(port);
+    let before = hook["frames"].as_u64().unwrap();
+    let hook = browser.wait_hook("reconnected", |h| {
+        h["connections"].as_u64().unwrap_or(0) >= 2 && h["frames"].as_u64().unwrap_or(0) >= before + 30
+    });
+    assert_matches_published(&hook, &daemon);
+}
