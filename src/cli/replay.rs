@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::Args;
+use rodshape::daemon::mcap_record::read_recording;
 use rodshape::daemon::output::{Estimate, estimate_json, status_flags};
 use rodshape::sensor::{SensorStatus, WrenchSample};
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
@@ -14,7 +15,7 @@ use serde_json::Value;
 
 #[derive(Args, Debug)]
 pub struct ReplayArgs {
-    /// The recording (JSON lines written by `rodshape run --record`).
+    /// The recording written by `rodshape run --record` (JSON lines, or MCAP for a `.mcap` file).
     recording: PathBuf,
     /// Rod file [default: the rod stored in the recording's header].
     #[arg(long)]
@@ -46,20 +47,70 @@ fn numbers<const N: usize>(v: &Value, key: &str, line: usize) -> anyhow::Result<
     Ok(out)
 }
 
+/// Recorded samples: seq, wrench, status, host time (Unix s), sensor time.
+type Wrenches = Vec<(u64, BaseWrench, u16, f64, Option<u32>)>;
+/// Published shapes by seq: configuration and positions.
+type Published = HashMap<u64, (Scheme, usize, Vec<[f64; 3]>)>;
+
+/// Reads an MCAP recording (`run --record FILE.mcap`).
+fn read_mcap(path: &std::path::Path, rod: &mut Option<Rod>) -> anyhow::Result<(Wrenches, Published)> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read recording {}", path.display()))?;
+    let recording = read_recording(&bytes, &path.display().to_string())?;
+    if rod.is_none() {
+        let toml = recording
+            .rod
+            .as_deref()
+            .context("the recording has no /rodshape/header with a rod; give --rod")?;
+        *rod = Some(Rod::from_toml_str(toml).context("the header's rod")?);
+    }
+    let wrenches = recording
+        .wrenches
+        .iter()
+        .map(|w| {
+            (
+                w.seq,
+                BaseWrench::from_array(w.wrench),
+                w.status,
+                w.host_time,
+                w.sensor_time,
+            )
+        })
+        .collect();
+    let mut published = Published::new();
+    for s in recording.shapes {
+        let scheme: Scheme = s.scheme.parse()?;
+        published.insert(s.seq, (scheme, s.segments, s.positions));
+    }
+    Ok((wrenches, published))
+}
+
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
-    let file = std::fs::File::open(&args.recording)
-        .with_context(|| format!("cannot open recording {}", args.recording.display()))?;
     let mut rod: Option<Rod> = match &args.rod {
         Some(p) => Some(super::read_rod(p)?),
         None => None,
     };
-    // First pass: the configuration each sample was published with, and its positions.
+    let is_mcap = args
+        .recording
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    let (wrenches, published) = if is_mcap {
+        read_mcap(&args.recording, &mut rod)?
+    } else {
+        read_jsonl(&args.recording, &mut rod)?
+    };
+    replay(&args, rod, &wrenches, &published)
+}
+
+/// Reads a JSON-lines recording (`run --record FILE`).
+fn read_jsonl(path: &std::path::Path, rod: &mut Option<Rod>) -> anyhow::Result<(Wrenches, Published)> {
+    let file = std::fs::File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
+    // The configuration each sample was published with, and its positions.
     let lines: Vec<String> = BufReader::new(file)
         .lines()
         .collect::<Result<_, _>>()
-        .with_context(|| format!("cannot read {}", args.recording.display()))?;
-    let mut published: HashMap<u64, (Scheme, usize, Vec<[f64; 3]>)> = HashMap::new();
-    let mut wrenches = Vec::new();
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let mut published = Published::new();
+    let mut wrenches = Wrenches::new();
     for (i, text) in lines.iter().enumerate() {
         let n = i + 1;
         if text.trim().is_empty() {
@@ -72,7 +123,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
                     let toml = v["rod"]
                         .as_str()
                         .with_context(|| format!("line {n}: header without a rod"))?;
-                    rod = Some(Rod::from_toml_str(toml).with_context(|| format!("line {n}: the header's rod"))?);
+                    *rod = Some(Rod::from_toml_str(toml).with_context(|| format!("line {n}: the header's rod"))?);
                 }
             }
             Some("wrench") => {
@@ -119,12 +170,17 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
             other => bail!("line {n}: unknown record type {other:?}"),
         }
     }
+    Ok((wrenches, published))
+}
+
+/// Recomputes every sample; checks the published shapes reproduce bit for bit.
+fn replay(args: &ReplayArgs, rod: Option<Rod>, wrenches: &Wrenches, published: &Published) -> anyhow::Result<()> {
     let rod = rod.context("the recording has no header with a rod; give --rod")?;
     let mut estimators: HashMap<(Scheme, usize), (Estimator, rodshape::RodShape)> = HashMap::new();
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     let mut line = String::new();
     let (mut computed, mut rejected, mut compared, mut identical) = (0u64, 0u64, 0u64, 0u64);
-    for (seq, w, status, host_time, sensor_time) in &wrenches {
+    for (seq, w, status, host_time, sensor_time) in wrenches {
         let recorded = published.get(seq);
         let config = match (args.scheme, args.segments, recorded) {
             (Some(s), Some(n), _) => (s, n),

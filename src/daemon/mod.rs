@@ -13,6 +13,7 @@
 //!   status line and the summary, and ends the run.
 
 mod controller;
+pub mod mcap_record;
 pub mod output;
 pub mod source;
 
@@ -654,7 +655,16 @@ struct Publisher {
     last_udp: Option<Instant>,
     udp_errors: u64,
     record: Option<(std::io::BufWriter<std::fs::File>, String)>,
+    /// The recorder when the file ends in `.mcap`.
+    mcap: Option<mcap_record::McapRecorder>,
     last_flush: Instant,
+}
+
+fn mcap_error(e: mcap_record::McapRecordError) -> DaemonError {
+    DaemonError::Io {
+        what: "cannot record".into(),
+        message: e.to_string(),
+    }
 }
 
 impl Publisher {
@@ -675,9 +685,21 @@ impl Publisher {
                 Some((socket, addr.clone()))
             }
         };
+        let is_mcap = |p: &std::path::Path| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+        let mcap = match &config.record {
+            Some(path) if is_mcap(path) => Some(
+                mcap_record::McapRecorder::create(
+                    path,
+                    &rod.to_toml_string(),
+                    config.budget_ns,
+                    clock.unix(Instant::now()),
+                )
+                .map_err(mcap_error)?,
+            ),
+            _ => None,
+        };
         let record = match &config.record {
-            None => None,
-            Some(path) => {
+            Some(path) if !is_mcap(path) => {
                 let file = std::fs::File::create(path).map_err(io(format!("cannot create {}", path.display())))?;
                 let mut w = std::io::BufWriter::new(file);
                 let header = serde_json::json!({
@@ -688,6 +710,7 @@ impl Publisher {
                 writeln!(w, "{header}").map_err(io(format!("cannot write {}", path.display())))?;
                 Some((w, path.display().to_string()))
             }
+            _ => None,
         };
         Ok(Self {
             clock,
@@ -698,12 +721,16 @@ impl Publisher {
             last_udp: None,
             udp_errors: 0,
             record,
+            mcap,
             last_flush: Instant::now(),
         })
     }
 
     fn publish(&mut self, e: &Estimate) -> Result<(), DaemonError> {
         output::estimate_json(&mut self.line, e, self.clock.unix(e.sample.host_time));
+        if let Some(m) = &mut self.mcap {
+            m.shape(e, self.clock.unix(e.sample.host_time)).map_err(mcap_error)?;
+        }
         if let Some(out) = &mut self.stdout {
             // A closed stdout (`| head`) ends the output, not the daemon.
             if writeln!(out, "{}", self.line).and_then(|_| out.flush()).is_err() {
@@ -732,6 +759,9 @@ impl Publisher {
     }
 
     fn record_raw(&mut self, s: &WrenchSample) -> Result<(), DaemonError> {
+        if let Some(m) = &mut self.mcap {
+            m.wrench(s, &self.clock).map_err(mcap_error)?;
+        }
         if let Some((w, path)) = &mut self.record {
             output::wrench_json(&mut self.line, s, &self.clock);
             writeln!(w, "{}", self.line).map_err(|err| DaemonError::Io {
@@ -752,6 +782,9 @@ impl Publisher {
     }
 
     fn flush(&mut self) -> Result<(), DaemonError> {
+        if let Some(m) = &mut self.mcap {
+            m.flush().map_err(mcap_error)?;
+        }
         if let Some((w, path)) = &mut self.record {
             w.flush().map_err(|err| DaemonError::Io {
                 what: format!("cannot write {path}"),
@@ -765,7 +798,11 @@ impl Publisher {
         if self.udp_errors > 0 {
             eprintln!("rodshape: {} UDP datagrams could not be sent", self.udp_errors);
         }
-        self.flush()
+        self.flush()?;
+        if let Some(m) = &mut self.mcap {
+            m.finish().map_err(mcap_error)?;
+        }
+        Ok(())
     }
 }
 

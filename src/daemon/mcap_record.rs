@@ -1,0 +1,457 @@
+//! Recordings as MCAP (`rodshape run --record FILE.mcap`), for Foxglove and for
+//! `rodshape replay`. Every message is JSON with a JSON-schema:
+//!
+//! | topic | schema | what |
+//! |---|---|---|
+//! | `/rodshape/header` | `rodshape.RecordingHeader` | once: the rod (TOML), the budget, the start time |
+//! | `/wrench` | `rodshape.WrenchStamped` | every raw sample: `wrench.force`, `wrench.torque` (as geometry_msgs/WrenchStamped), seq, status |
+//! | `/shape` | `rodshape.Shape` | every published estimate: positions (base frame), scheme, segments, compute time, flags |
+//! | `/shape/scene` | `foxglove.SceneUpdate` | the centreline as a line strip (and the true tip as a sphere), for the 3-D panel |
+//! | `/shape/tip` | `foxglove.PoseInFrame` | the tip pose |
+//!
+//! Numbers are written so that they parse back to the same f64: a replay of the
+//! `/wrench` stream reproduces `/shape` bit for bit.
+
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::Path;
+
+use glam::{DMat3, DQuat, DVec3};
+use mcap::records::MessageHeader;
+use serde_json::{Value, json};
+
+use super::output::{Clock, Estimate, flags};
+use crate::sensor::WrenchSample;
+
+/// The frame every shape is in.
+pub const FRAME_ID: &str = "base";
+
+/// Why a recording could not be written or read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum McapRecordError {
+    /// The file could not be created, written or read.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The system's or the MCAP library's message.
+        message: String,
+    },
+    /// A message is not what its topic's schema says.
+    #[error("{topic} message {index}: {message}")]
+    BadMessage {
+        /// The topic.
+        topic: String,
+        /// Its position among the file's messages (0-based).
+        index: usize,
+        /// What was wrong.
+        message: String,
+    },
+}
+
+/// Topic names.
+pub mod topics {
+    /// The recording's header (one message).
+    pub const HEADER: &str = "/rodshape/header";
+    /// Raw wrench samples.
+    pub const WRENCH: &str = "/wrench";
+    /// Published estimates.
+    pub const SHAPE: &str = "/shape";
+    /// The centreline for Foxglove's 3-D panel.
+    pub const SCENE: &str = "/shape/scene";
+    /// The tip pose.
+    pub const TIP: &str = "/shape/tip";
+}
+
+const VEC3_SCHEMA: &str =
+    r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#;
+const TIME_SCHEMA: &str = r#"{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}}"#;
+const QUAT_SCHEMA: &str = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}"#;
+
+fn schema_header() -> String {
+    r#"{"title":"rodshape.RecordingHeader","type":"object","properties":{"format":{"type":"string"},"version":{"type":"integer"},"rod":{"type":"string","description":"rod file (TOML)"},"budget_ns":{"type":"number"},"start_unix":{"type":"number"}}}"#.to_owned()
+}
+
+fn schema_wrench() -> String {
+    format!(
+        r#"{{"title":"rodshape.WrenchStamped","description":"base wrench (what the rod applies to its base, base frame, moment about p0), N and N·m; laid out as geometry_msgs/WrenchStamped","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"seq":{{"type":"integer"}},"sensor_time":{{"type":["integer","null"]}},"status":{{"type":"integer"}},"wrench":{{"type":"object","properties":{{"force":{VEC3_SCHEMA},"torque":{VEC3_SCHEMA}}}}}}}}}"#
+    )
+}
+
+fn schema_shape() -> String {
+    format!(
+        r#"{{"title":"rodshape.Shape","description":"estimated centreline p_0..p_n, m, base frame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"seq":{{"type":"integer"}},"scheme":{{"type":"string"}},"segments":{{"type":"integer"}},"compute_ns":{{"type":"integer"}},"flags":{{"type":"array","items":{{"type":"string"}}}},"positions":{{"type":"array","items":{VEC3_SCHEMA}}},"tip":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}},"true_tip":{VEC3_SCHEMA}}}}}"#
+    )
+}
+
+fn schema_pose_in_frame() -> String {
+    format!(
+        r#"{{"title":"foxglove.PoseInFrame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"pose":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}}}}}}"#
+    )
+}
+
+fn schema_scene_update() -> String {
+    let color = r#"{"type":"object","properties":{"r":{"type":"number"},"g":{"type":"number"},"b":{"type":"number"},"a":{"type":"number"}}}"#;
+    let pose = format!(r#"{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}}"#);
+    format!(
+        r#"{{"title":"foxglove.SceneUpdate","type":"object","properties":{{"deletions":{{"type":"array"}},"entities":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"id":{{"type":"string"}},"lifetime":{TIME_SCHEMA},"frame_locked":{{"type":"boolean"}},"metadata":{{"type":"array"}},"arrows":{{"type":"array"}},"cubes":{{"type":"array"}},"spheres":{{"type":"array","items":{{"type":"object","properties":{{"pose":{pose},"size":{VEC3_SCHEMA},"color":{color}}}}}}},"cylinders":{{"type":"array"}},"lines":{{"type":"array","items":{{"type":"object","properties":{{"type":{{"type":"integer","description":"0 line strip"}},"pose":{pose},"thickness":{{"type":"number"}},"scale_invariant":{{"type":"boolean"}},"points":{{"type":"array","items":{VEC3_SCHEMA}}},"color":{color},"colors":{{"type":"array"}},"indices":{{"type":"array"}}}}}}}},"triangles":{{"type":"array"}},"texts":{{"type":"array"}},"models":{{"type":"array"}}}}}}}}}}}}"#
+    )
+}
+
+fn stamp(unix: f64) -> Value {
+    let sec = unix.floor();
+    let nsec = ((unix - sec) * 1e9).round().min(999_999_999.0);
+    json!({"sec": sec as i64, "nsec": nsec as u32})
+}
+
+fn xyz(v: DVec3) -> Value {
+    json!({"x": v.x, "y": v.y, "z": v.z})
+}
+
+fn quat(m: DMat3) -> Value {
+    let q = DQuat::from_mat3(&m).normalize();
+    json!({"x": q.x, "y": q.y, "z": q.z, "w": q.w})
+}
+
+fn nanos(unix: f64) -> u64 {
+    (unix.max(0.0) * 1e9) as u64
+}
+
+struct Channels {
+    header: u16,
+    wrench: u16,
+    shape: u16,
+    scene: u16,
+    tip: u16,
+}
+
+/// Writes a recording as MCAP.
+pub struct McapRecorder {
+    writer: Option<mcap::Writer<BufWriter<std::fs::File>>>,
+    channels: Channels,
+    path: String,
+    sequence: u32,
+    buf: Vec<u8>,
+}
+
+impl McapRecorder {
+    /// Creates `path` and writes the header: the rod (TOML), the budget, the start time.
+    pub fn create(path: &Path, rod_toml: &str, budget_ns: f64, start_unix: f64) -> Result<Self, McapRecordError> {
+        let shown = path.display().to_string();
+        let err = |e: &dyn std::fmt::Display| McapRecordError::Io {
+            path: shown.clone(),
+            message: e.to_string(),
+        };
+        let file = std::fs::File::create(path).map_err(|e| err(&e))?;
+        let mut writer = mcap::WriteOptions::new()
+            .compression(None)
+            .profile("")
+            .library(concat!("rodshape ", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(file))
+            .map_err(|e| err(&e))?;
+        let none = BTreeMap::new();
+        let mut channel = |topic: &str, name: &str, schema: String| -> Result<u16, McapRecordError> {
+            let id = writer
+                .add_schema(name, "jsonschema", schema.as_bytes())
+                .map_err(|e| err(&e))?;
+            writer.add_channel(id, topic, "json", &none).map_err(|e| err(&e))
+        };
+        let channels = Channels {
+            header: channel(topics::HEADER, "rodshape.RecordingHeader", schema_header())?,
+            wrench: channel(topics::WRENCH, "rodshape.WrenchStamped", schema_wrench())?,
+            shape: channel(topics::SHAPE, "rodshape.Shape", schema_shape())?,
+            scene: channel(topics::SCENE, "foxglove.SceneUpdate", schema_scene_update())?,
+            tip: channel(topics::TIP, "foxglove.PoseInFrame", schema_pose_in_frame())?,
+        };
+        let mut rec = Self {
+            writer: Some(writer),
+            channels,
+            path: shown,
+            sequence: 0,
+            buf: Vec::with_capacity(16 * 1024),
+        };
+        let header = json!({
+            "format": "rodshape-recording", "version": 1, "rod": rod_toml,
+            "budget_ns": budget_ns, "start_unix": start_unix,
+        });
+        rec.write(rec.channels.header, start_unix, &header)?;
+        Ok(rec)
+    }
+
+    fn write(&mut self, channel: u16, unix: f64, value: &Value) -> Result<(), McapRecordError> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, value).map_err(|e| McapRecordError::Io {
+            path: self.path.clone(),
+            message: e.to_string(),
+        })?;
+        self.sequence = self.sequence.wrapping_add(1);
+        let header = MessageHeader {
+            channel_id: channel,
+            sequence: self.sequence,
+            log_time: nanos(unix),
+            publish_time: nanos(unix),
+        };
+        let Some(writer) = &mut self.writer else {
+            return Ok(());
+        };
+        writer
+            .write_to_known_channel(&header, &self.buf)
+            .map_err(|e| McapRecordError::Io {
+                path: self.path.clone(),
+                message: e.to_string(),
+            })
+    }
+
+    /// One raw sample.
+    pub fn wrench(&mut self, s: &WrenchSample, clock: &Clock) -> Result<(), McapRecordError> {
+        let unix = clock.unix(s.host_time);
+        let w = s.wrench.to_array();
+        let msg = json!({
+            "timestamp": stamp(unix), "frame_id": FRAME_ID, "seq": s.sequence,
+            "host_time": unix, "sensor_time": s.sensor_time_us, "status": s.status.0,
+            "wrench": {"force": {"x": w[0], "y": w[1], "z": w[2]}, "torque": {"x": w[3], "y": w[4], "z": w[5]}},
+        });
+        self.write(self.channels.wrench, unix, &msg)
+    }
+
+    /// One published estimate: the shape, the scene line strip and the tip pose.
+    pub fn shape(&mut self, e: &Estimate, unix: f64) -> Result<(), McapRecordError> {
+        let tip = e.positions.last().copied().unwrap_or(DVec3::ZERO);
+        let points: Vec<Value> = e.positions.iter().map(|p| xyz(*p)).collect();
+        let names: Vec<&str> = flags::NAMES
+            .iter()
+            .filter(|(bit, _)| e.flags & bit != 0)
+            .map(|(_, n)| *n)
+            .collect();
+        let mut shape = json!({
+            "timestamp": stamp(unix), "frame_id": FRAME_ID, "seq": e.sample.sequence,
+            "scheme": e.scheme.name(), "segments": e.segments, "compute_ns": e.compute_ns,
+            "flags": names, "positions": points,
+            "tip": {"position": xyz(tip), "orientation": quat(e.tip_rotation)},
+        });
+        if let Some(t) = e.true_tip {
+            shape["true_tip"] = xyz(t);
+        }
+        self.write(self.channels.shape, unix, &shape)?;
+        let identity = json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
+        let spheres = match e.true_tip {
+            Some(t) => vec![json!({
+                "pose": {"position": xyz(t), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                "size": {"x": 0.02, "y": 0.02, "z": 0.02}, "color": {"r": 1.0, "g": 0.7, "b": 0.3, "a": 1.0},
+            })],
+            None => vec![],
+        };
+        let scene = json!({
+            "deletions": [],
+            "entities": [{
+                "timestamp": stamp(unix), "frame_id": FRAME_ID, "id": "rod",
+                "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false, "metadata": [],
+                "arrows": [], "cubes": [], "spheres": spheres, "cylinders": [],
+                "lines": [{
+                    "type": 0, "pose": identity, "thickness": 0.01, "scale_invariant": false,
+                    "points": shape["positions"], "color": {"r": 0.3, "g": 0.76, "b": 0.97, "a": 1.0},
+                    "colors": [], "indices": [],
+                }],
+                "triangles": [], "texts": [], "models": [],
+            }],
+        });
+        self.write(self.channels.scene, unix, &scene)?;
+        let pose = json!({
+            "timestamp": stamp(unix), "frame_id": FRAME_ID,
+            "pose": {"position": xyz(tip), "orientation": shape["tip"]["orientation"]},
+        });
+        self.write(self.channels.tip, unix, &pose)
+    }
+
+    /// Ends the current chunk and flushes it to the file.
+    pub fn flush(&mut self) -> Result<(), McapRecordError> {
+        if let Some(w) = &mut self.writer {
+            w.flush().map_err(|e| McapRecordError::Io {
+                path: self.path.clone(),
+                message: e.to_string(),
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Writes the summary and closes the file.
+    pub fn finish(&mut self) -> Result<(), McapRecordError> {
+        if let Some(mut w) = self.writer.take() {
+            w.finish().map_err(|e| McapRecordError::Io {
+                path: self.path.clone(),
+                message: e.to_string(),
+            })?;
+        }
+        Ok(())
+    }
+}
+
+/// A raw sample read back.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordedWrench {
+    /// Sequence number.
+    pub seq: u64,
+    /// Host time, Unix s.
+    pub host_time: f64,
+    /// Sensor time, µs.
+    pub sensor_time: Option<u32>,
+    /// `fx, fy, fz, mx, my, mz`.
+    pub wrench: [f64; 6],
+    /// Sensor status bits.
+    pub status: u16,
+}
+
+/// A published shape read back.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordedShape {
+    /// Sequence number of its sample.
+    pub seq: u64,
+    /// Scheme name.
+    pub scheme: String,
+    /// Segments.
+    pub segments: usize,
+    /// Positions, m, base frame.
+    pub positions: Vec<[f64; 3]>,
+}
+
+/// What an MCAP recording holds.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct McapRecording {
+    /// The rod file (TOML) of the header.
+    pub rod: Option<String>,
+    /// Raw samples, in file order.
+    pub wrenches: Vec<RecordedWrench>,
+    /// Published shapes, in file order.
+    pub shapes: Vec<RecordedShape>,
+}
+
+fn number(v: &Value, what: &str) -> Result<f64, String> {
+    v.as_f64().ok_or_else(|| format!("`{what}` is {v}, not a number"))
+}
+
+fn point(v: &Value) -> Result<[f64; 3], String> {
+    Ok([number(&v["x"], "x")?, number(&v["y"], "y")?, number(&v["z"], "z")?])
+}
+
+fn parse_wrench(v: &Value) -> Result<RecordedWrench, String> {
+    let (f, t) = (&v["wrench"]["force"], &v["wrench"]["torque"]);
+    let (f, t) = (point(f)?, point(t)?);
+    Ok(RecordedWrench {
+        seq: v["seq"].as_u64().ok_or("no `seq`")?,
+        host_time: v["host_time"].as_f64().unwrap_or(f64::NAN),
+        sensor_time: v["sensor_time"].as_u64().map(|t| t as u32),
+        wrench: [f[0], f[1], f[2], t[0], t[1], t[2]],
+        status: v["status"].as_u64().unwrap_or(0) as u16,
+    })
+}
+
+fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
+    Ok(RecordedShape {
+        seq: v["seq"].as_u64().ok_or("no `seq`")?,
+        scheme: v["scheme"].as_str().ok_or("no `scheme`")?.to_owned(),
+        segments: v["segments"].as_u64().ok_or("no `segments`")? as usize,
+        positions: v["positions"]
+            .as_array()
+            .ok_or("no `positions`")?
+            .iter()
+            .map(point)
+            .collect::<Result<_, _>>()?,
+    })
+}
+
+/// Reads a recording written by [`McapRecorder`] (other topics are ignored).
+pub fn read_recording(bytes: &[u8], path: &str) -> Result<McapRecording, McapRecordError> {
+    let mut out = McapRecording::default();
+    let stream = mcap::MessageStream::new(bytes).map_err(|e| McapRecordError::Io {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    for (index, message) in stream.enumerate() {
+        let message = message.map_err(|e| McapRecordError::Io {
+            path: path.to_owned(),
+            message: format!("message {index}: {e}"),
+        })?;
+        let topic = message.channel.topic.as_str();
+        if ![topics::HEADER, topics::WRENCH, topics::SHAPE].contains(&topic) {
+            continue;
+        }
+        let bad = |message: String| McapRecordError::BadMessage {
+            topic: topic.to_owned(),
+            index,
+            message,
+        };
+        let v: Value = serde_json::from_slice(&message.data).map_err(|e| bad(format!("not JSON: {e}")))?;
+        match topic {
+            topics::HEADER => out.rod = v["rod"].as_str().map(str::to_owned),
+            topics::WRENCH => out.wrenches.push(parse_wrench(&v).map_err(bad)?),
+            _ => out.shapes.push(parse_shape(&v).map_err(bad)?),
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::BaseWrench;
+    use crate::scheme::Scheme;
+    use crate::sensor::SensorStatus;
+    use std::time::{Duration, Instant};
+
+    #[test]
+    fn samples_and_shapes_read_back_the_same() {
+        let dir = std::env::temp_dir().join(format!("rodshape-mcap-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("roundtrip.mcap");
+        let clock = Clock::new();
+        let t0 = Instant::now();
+        let mut rec = McapRecorder::create(&path, "length = 1.0\n", 5e5, clock.unix(t0)).unwrap();
+        let mut expected = McapRecording {
+            rod: Some("length = 1.0\n".into()),
+            ..Default::default()
+        };
+        for i in 0..50u64 {
+            let s = WrenchSample {
+                host_time: t0 + Duration::from_micros(1250 * i),
+                sensor_time_us: (i % 2 == 0).then_some(i as u32 * 1250),
+                wrench: BaseWrench::from_array([0.1 * i as f64, 1.0 / 3.0, -2.5e-7, 1e-300, 0.0, -0.0]),
+                status: SensorStatus((i % 3) as u16),
+                sequence: i,
+            };
+            rec.wrench(&s, &clock).unwrap();
+            expected.wrenches.push(RecordedWrench {
+                seq: i,
+                host_time: clock.unix(s.host_time),
+                sensor_time: s.sensor_time_us,
+                wrench: s.wrench.to_array(),
+                status: s.status.0,
+            });
+            if i % 5 == 0 {
+                let mut e = Estimate::with_capacity(2);
+                e.sample = s;
+                e.scheme = Scheme::ChainMid;
+                e.segments = 2;
+                e.positions.extend([
+                    DVec3::ZERO,
+                    DVec3::new(0.5, 0.1 / 3.0, 1e-17),
+                    DVec3::new(0.9, 0.3, -0.2),
+                ]);
+                e.tip_rotation = DMat3::from_rotation_z(0.4);
+                e.true_tip = Some(DVec3::new(0.9, 0.3, -0.2));
+                rec.shape(&e, clock.unix(s.host_time)).unwrap();
+                expected.shapes.push(RecordedShape {
+                    seq: i,
+                    scheme: "chain-mid".into(),
+                    segments: 2,
+                    positions: e.positions.iter().map(|p| p.to_array()).collect(),
+                });
+            }
+        }
+        rec.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let back = read_recording(&bytes, "roundtrip.mcap").unwrap();
+        assert_eq!(back, expected);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
