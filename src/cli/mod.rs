@@ -4,6 +4,7 @@ mod calibrate;
 mod replay;
 mod run;
 mod shape;
+mod svg;
 mod sweep;
 mod viewer;
 

@@ -29,6 +29,9 @@ pub struct ShapeArgs {
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Json)]
     format: Format,
+    /// Also draw the shape into this SVG file: top, side and front views at one scale.
+    #[arg(long, value_name = "FILE")]
+    svg: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -54,6 +57,14 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
             "rodshape: warning: the chain-exact corrector left a joint residual of {:.1e} (near an Euler-joint singularity?)",
             diagnostics.max_joint_residual
         );
+    }
+    if let Some(path) = &args.svg {
+        let title = format!(
+            "rodshape: {scheme}/{segments}, wrench [{}] (N, N·m); base black, tip red",
+            args.wrench.to_array().map(|v| format!("{v}")).join(", ")
+        );
+        super::svg::write_shape_svg(path, &shape.positions, &title)?;
+        eprintln!("rodshape: wrote {}", path.display());
     }
     let mut stdout = std::io::stdout().lock();
     let rows = |m: glam::DMat3| m.transpose().to_cols_array();
