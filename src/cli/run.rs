@@ -50,7 +50,8 @@ pub struct RunArgs {
     /// Datagrams per second at most.
     #[arg(long, default_value_t = 60.0)]
     publish_hz: f64,
-    /// Record the raw wrench stream and the published shapes (JSON lines; `rodshape replay` reads it).
+    /// Record the raw wrench stream and the published shapes (JSON lines, or MCAP for
+    /// Foxglove when FILE ends in .mcap; `rodshape replay` reads both).
     #[arg(long)]
     record: Option<PathBuf>,
     /// What goes to stdout [default: jsonl when stdout is not a terminal, else none].

@@ -8,7 +8,9 @@
 //! free); the publisher never waits. The viewer's own threads turn frames into
 //! JSON and send them to each browser; a slow browser only misses frames.
 //!
-//!     publisher ──offer──► slot(1) ──► viewer thread (JSON) ──► latest ──► one thread per browser
+//! ```text
+//! publisher ──offer──► slot(1) ──► viewer thread (JSON) ──► latest ──► one thread per browser
+//! ```
 
 use std::fmt::Write as _;
 use std::io::{Read, Write};
@@ -247,7 +249,7 @@ impl ViewerTap {
         f.positions.extend_from_slice(&e.positions);
         f.tip_rotation = e.tip_rotation;
         f.true_positions.clear();
-        if let Some(shape) = true_shape {
+        if let Some(shape) = true_shape.filter(|s| !s.is_empty()) {
             let stride = shape.len().div_ceil(MAX_TRUE_POINTS).max(1);
             f.true_positions.extend(shape.iter().step_by(stride));
             if (shape.len() - 1) % stride != 0 {
