@@ -6,7 +6,7 @@
 //! | `/rodshape/header` | `rodshape.RecordingHeader` | once: the rod (TOML), the budget, the start time |
 //! | `/wrench` | `rodshape.WrenchStamped` | every raw sample: `wrench.force`, `wrench.torque` (as geometry_msgs/WrenchStamped), seq, status |
 //! | `/shape` | `rodshape.Shape` | every published estimate: positions (base frame), scheme, segments, compute time, flags |
-//! | `/shape/scene` | `foxglove.SceneUpdate` | the centreline as a line strip (and the true tip as a sphere), for the 3-D panel |
+//! | `/shape/scene` | `foxglove.SceneUpdate` | the centreline as a line strip, the base wrench as arrows, the true tip as a sphere, for the 3-D panel |
 //! | `/shape/tip` | `foxglove.PoseInFrame` | the tip pose |
 //!
 //! Numbers are written so that they parse back to the same f64: a replay of the
@@ -242,12 +242,31 @@ impl McapRecorder {
             })],
             None => vec![],
         };
+        // The base wrench as arrows from the base (force red, moment purple), 0.3 m per unit.
+        let w = e.sample.wrench.to_array();
+        let arrows: Vec<Value> = [
+            (DVec3::new(w[0], w[1], w[2]), [0.94, 0.33, 0.31]),
+            (DVec3::new(w[3], w[4], w[5]), [0.73, 0.41, 0.78]),
+        ]
+        .into_iter()
+        .filter(|(v, _)| v.length() > 1e-12)
+        .map(|(v, [r, g, b])| {
+            let length = 0.3 * v.length();
+            let q = DQuat::from_rotation_arc(DVec3::X, v.normalize());
+            json!({
+                "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": q.x, "y": q.y, "z": q.z, "w": q.w}},
+                "shaft_length": 0.8 * length, "shaft_diameter": 0.01,
+                "head_length": 0.2 * length, "head_diameter": 0.03,
+                "color": {"r": r, "g": g, "b": b, "a": 1.0},
+            })
+        })
+        .collect();
         let scene = json!({
             "deletions": [],
             "entities": [{
                 "timestamp": stamp(unix), "frame_id": FRAME_ID, "id": "rod",
                 "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false, "metadata": [],
-                "arrows": [], "cubes": [], "spheres": spheres, "cylinders": [],
+                "arrows": arrows, "cubes": [], "spheres": spheres, "cylinders": [],
                 "lines": [{
                     "type": 0, "pose": identity, "thickness": 0.01, "scale_invariant": false,
                     "points": shape["positions"], "color": {"r": 0.3, "g": 0.76, "b": 0.97, "a": 1.0},
