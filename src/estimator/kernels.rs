@@ -142,27 +142,50 @@ fn joint_balance(theta: DVec3, kd: DVec3, hat: DVec3, b: DVec3) -> (DVec3, DMat3
 
 /// Solves the exact joint balance by [`CORRECTOR_STEPS`] Newton steps from
 /// eq. 34's `theta0 = hat + kinv b`. Returns the angles and the relative residual
-/// `|g| / |b|`. Where the Jacobian is singular (Euler joint at theta_n = +-pi/2)
-/// the step is skipped, and the residual says so.
+/// `|g| / |b|`.
+///
+/// The steps are guarded: a step is taken only if it lowers `|g|`, else it is
+/// halved (up to [`CORRECTOR_HALVINGS`] times) and the corrector stops when no
+/// halving helps. Near the Euler joint's singularity (theta_n = +-pi/2, where the
+/// joint axes e_x and a_b align) and for joints turning more than about a radian,
+/// a plain Newton step can throw the angles far away (measured: residuals from 1e-2
+/// to 1e3 and a tip that jumps across the rod, tests/hard_large_deformation.rs);
+/// with the guard the result is never worse than eq. 34's, and the residual says how
+/// far from the exact balance it is. Where the Jacobian is singular the step is skipped.
 #[inline(always)]
 pub(crate) fn exact_joint(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, f64) {
     exact_joint_steps::<CORRECTOR_STEPS>(kinv, hat, b)
 }
 
+/// Most halvings of a Newton step that does not lower the residual (see [`exact_joint`]).
+pub const CORRECTOR_HALVINGS: usize = 4;
+
 #[inline(always)]
 fn exact_joint_steps<const STEPS: usize>(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, f64) {
     let kd = kinv.recip();
     let mut theta = hat + kinv * b;
-    for _ in 0..STEPS {
-        let (g, jac) = joint_balance(theta, kd, hat, b);
+    let (mut g, mut jac) = joint_balance(theta, kd, hat, b);
+    let mut norm = g.length();
+    'steps: for _ in 0..STEPS {
         let det = jac.determinant();
         let scale = jac.x_axis.length() * jac.y_axis.length() * jac.z_axis.length();
-        if det.abs() > 1e-12 * scale && det.is_finite() {
-            theta -= jac.inverse() * g;
+        if !(det.abs() > 1e-12 * scale && det.is_finite()) {
+            break;
         }
+        let mut step = jac.inverse() * g;
+        for _ in 0..=CORRECTOR_HALVINGS {
+            let trial = theta - step;
+            let (g_t, jac_t) = joint_balance(trial, kd, hat, b);
+            let norm_t = g_t.length();
+            if norm_t < norm {
+                (theta, g, jac, norm) = (trial, g_t, jac_t, norm_t);
+                continue 'steps;
+            }
+            step *= 0.5;
+        }
+        break;
     }
-    let (g, _) = joint_balance(theta, kd, hat, b);
-    let residual = g.length() / (b.length() + f64::MIN_POSITIVE);
+    let residual = norm / (b.length() + f64::MIN_POSITIVE);
     (theta, residual)
 }
 

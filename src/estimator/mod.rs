@@ -15,7 +15,7 @@ mod law;
 use glam::DVec3;
 use thiserror::Error;
 
-pub use kernels::CORRECTOR_STEPS;
+pub use kernels::{CORRECTOR_HALVINGS, CORRECTOR_STEPS};
 use law::{ComplianceData, IntrinsicData, NoIntrinsic};
 
 use crate::rod::Rod;
