@@ -381,13 +381,15 @@ impl Firmware {
             self.handle_bota(cmd, now, out);
         }
         // The epsilon makes a clock standing exactly on a sample time count that sample as due.
+        // Saturating: a clock at inf (or 1e300 s at a 1e-300 Hz rate) must not overflow
+        // (found by tests/fuzz_long.rs).
         let due = ((now - self.origin_time) / self.period + 1e-9).floor();
-        let due = if due < 0.0 {
+        let due = if due < 0.0 || due.is_nan() {
             0
         } else {
-            self.origin_index + due as u64 + 1
+            self.origin_index.saturating_add(due as u64).saturating_add(1)
         };
-        if due > self.next_index + MAX_CATCH_UP || !self.streaming {
+        if due > self.next_index.saturating_add(MAX_CATCH_UP) || !self.streaming {
             // Not streaming (or far behind): the clock runs on without frames.
             self.next_index = self
                 .next_index
