@@ -162,7 +162,9 @@ pub const CORRECTOR_HALVINGS: usize = 4;
 
 #[inline(always)]
 fn exact_joint_steps<const STEPS: usize>(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, f64) {
-    let kd = kinv.recip();
+    // A compliance that underflowed (stiffness near f64::MAX, found by
+    // tests/fuzz_long.rs) would make k_d infinite and the residual inf * 0 = NaN.
+    let kd = kinv.recip().min(DVec3::splat(f64::MAX));
     let mut theta = hat + kinv * b;
     let (mut g, mut jac) = joint_balance(theta, kd, hat, b);
     let mut norm = g.length();
