@@ -426,6 +426,37 @@ mod tests {
         assert!(residuals[2][2] < 1e-9);
     }
 
+    /// The guard: on joints near the Euler singularity and beyond a radian, the
+    /// corrector's residual never exceeds eq. 34's (zero steps) and stays finite.
+    #[test]
+    fn guarded_corrector_is_never_worse_than_eq34() {
+        let kinv = DVec3::new(1.0 / 0.7, 1.0, 1.0 / 1.5);
+        let mut worse_unguarded = 0;
+        for i in 0..=40 {
+            for side in [0.0, 1e-8, 0.01, 0.3, 1.0, -2.0] {
+                let b = DVec3::new(side, std::f64::consts::FRAC_PI_2 * (0.8 + 0.01 * i as f64), 0.5 * side);
+                let r0 = exact_joint_steps::<0>(kinv, DVec3::ZERO, b).1;
+                let (theta, r3) = exact_joint(kinv, DVec3::ZERO, b);
+                assert!(theta.is_finite() && r3.is_finite(), "{b}");
+                assert!(r3 <= r0, "{b}: {r3:e} > eq. 34's {r0:e}");
+                // What plain Newton steps would have done from the same start.
+                let kd = kinv.recip();
+                let mut t = kinv * b;
+                for _ in 0..CORRECTOR_STEPS {
+                    let (g, jac) = joint_balance(t, kd, DVec3::ZERO, b);
+                    if jac.determinant().abs() > 1e-12 {
+                        t -= jac.inverse() * g;
+                    }
+                }
+                if joint_balance(t, kd, DVec3::ZERO, b).0.length() / b.length() > r0 {
+                    worse_unguarded += 1;
+                }
+            }
+        }
+        // Unguarded Newton made some of these joints worse than where it started.
+        assert!(worse_unguarded > 0);
+    }
+
     #[test]
     fn rotation_of_any_quaternion_is_its_unit_rotation() {
         let q = DQuat::from_xyzw(0.3, -1.2, 0.5, 2.0);
