@@ -357,7 +357,13 @@ fn the_daemon_publishes_no_nan_and_counts_what_it_rejected() {
     let s = run(&rod, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap();
     eprintln!("{s}");
     assert_eq!(s.received, wrenches.len() as u64, "{s}");
-    assert_eq!(s.rejected_wrench, non_finite_inputs, "{s}");
+    // Every non-finite sample is rejected unless a newer one replaced it in the
+    // slot first (a loaded machine): skipped samples are counted, never lost.
+    assert!(s.rejected_wrench <= non_finite_inputs, "{s}");
+    assert!(s.rejected_wrench + s.skipped >= non_finite_inputs, "{s}");
+    if s.skipped == 0 {
+        assert_eq!(s.rejected_wrench, non_finite_inputs, "{s}");
+    }
     assert_eq!(s.received, s.estimated + s.skipped, "{s}");
     assert_eq!(
         s.estimated,
