@@ -33,6 +33,10 @@ fn check_estimate(est: &mut Estimator, a: [f64; 6]) -> Result<(), EstimateError>
         Ok(()) => {
             assert!(s.is_finite(), "{}: Ok but not finite for {a:?}", est.scheme());
             assert!(s.max_orthonormality_error() < 1e-9, "{}: {a:?}", est.scheme());
+            // chain-exact's residual too (regression: |b| overflowed to inf for
+            // components above 1.3e154 and the residual was inf / inf = NaN).
+            let r = est.diagnostics().max_joint_residual;
+            assert!(r.is_finite(), "{}: residual {r} for {a:?}", est.scheme());
         }
         Err(EstimateError::Wrench(WrenchError::NonFinite { .. })) => assert!(a.iter().any(|v| !v.is_finite())),
         Err(EstimateError::NonFiniteShape { .. }) => assert!(a.iter().all(|v| v.is_finite())),

@@ -165,8 +165,14 @@ fn exact_joint_steps<const STEPS: usize>(kinv: DVec3, hat: DVec3, b: DVec3) -> (
     // A compliance that underflowed (stiffness near f64::MAX, found by
     // tests/fuzz_long.rs) would make k_d infinite and the residual inf * 0 = NaN.
     let kd = kinv.recip().min(DVec3::splat(f64::MAX));
+    // The balance is solved scaled by 1 / max|b| when |b| > 1 (k_d and b alike: the
+    // Newton steps are the same): unscaled, g and |b| overflow for components above
+    // ~1.3e154 and the residual was inf / inf = NaN (found by tests/fuzz_long.rs).
+    let s = b.abs().max_element();
+    let inv = if s > 1.0 { s.recip() } else { 1.0 };
+    let (kd_s, b_s) = (kd * inv, b * inv);
     let mut theta = hat + kinv * b;
-    let (mut g, mut jac) = joint_balance(theta, kd, hat, b);
+    let (mut g, mut jac) = joint_balance(theta, kd_s, hat, b_s);
     let mut norm = g.length();
     'steps: for _ in 0..STEPS {
         let det = jac.determinant();
@@ -177,7 +183,7 @@ fn exact_joint_steps<const STEPS: usize>(kinv: DVec3, hat: DVec3, b: DVec3) -> (
         let mut step = jac.inverse() * g;
         for _ in 0..=CORRECTOR_HALVINGS {
             let trial = theta - step;
-            let (g_t, jac_t) = joint_balance(trial, kd, hat, b);
+            let (g_t, jac_t) = joint_balance(trial, kd_s, hat, b_s);
             let norm_t = g_t.length();
             if norm_t < norm {
                 (theta, g, jac, norm) = (trial, g_t, jac_t, norm_t);
@@ -187,7 +193,7 @@ fn exact_joint_steps<const STEPS: usize>(kinv: DVec3, hat: DVec3, b: DVec3) -> (
         }
         break;
     }
-    let residual = norm / (b.length() + f64::MIN_POSITIVE);
+    let residual = norm / (b_s.length() + f64::MIN_POSITIVE);
     (theta, residual)
 }
 
