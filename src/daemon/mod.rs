@@ -392,9 +392,10 @@ pub fn run(
                     }
                     estimator.unpark();
                 }
+                let counters = source.finish();
                 shared.source_done.store(true, Ordering::Release);
                 estimator.unpark();
-                source.counters()
+                counters
             })
             .map_err(|_| DaemonError::Thread("source"))?;
         (handle, true_tips)

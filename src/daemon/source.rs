@@ -20,6 +20,10 @@ pub struct SourceCounters {
     pub bursts: u64,
     /// Times the sensor was lost (error, silence) and the source reopened it.
     pub reconnects: u64,
+    /// Sensor timestamp of the first valid frame, µs (Bota).
+    pub first_sensor_time_us: Option<u32>,
+    /// Sensor timestamp of the last valid frame, µs (Bota).
+    pub last_sensor_time_us: Option<u32>,
 }
 
 /// A stream of wrench samples.
@@ -29,6 +33,11 @@ pub trait Source: Send {
     fn next(&mut self, timeout: Duration, log: &Sender<String>) -> Option<WrenchSample>;
     /// The counts so far.
     fn counters(&self) -> SourceCounters;
+    /// Stops the sensor (a serial sensor: its stream stopped and its port closed,
+    /// frames still on the way counted) and returns the final counts.
+    fn finish(&mut self) -> SourceCounters {
+        self.counters()
+    }
     /// The sensor's sample period, s.
     fn sample_period(&self) -> f64;
     /// A name for messages.
@@ -90,6 +99,8 @@ fn add_reader_counters(total: &mut SourceCounters, c: ReaderCounters) {
     }
     total.skipped += c.skipped;
     total.bursts += c.bursts;
+    total.first_sensor_time_us = total.first_sensor_time_us.or(c.first_sensor_time_us);
+    total.last_sensor_time_us = c.last_sensor_time_us.or(total.last_sensor_time_us);
 }
 
 impl Source for SerialSource {
@@ -105,8 +116,7 @@ impl Source for SerialSource {
                     let reader = self.reader.take().expect("checked above");
                     let counters = reader.counters();
                     // Closing a vanished port may fail; its counts are kept either way.
-                    let _ = reader.close();
-                    self.add_closed(counters);
+                    self.add_closed(reader.close().unwrap_or(counters));
                     self.closed.reconnects += 1;
                     self.retry_at = Instant::now() + self.backoff;
                     return None;
@@ -147,6 +157,18 @@ impl Source for SerialSource {
             add_reader_counters(&mut c, r.counters());
         }
         c
+    }
+
+    fn finish(&mut self) -> SourceCounters {
+        if let Some(reader) = self.reader.take() {
+            let counters = reader.counters();
+            match reader.close() {
+                Ok(last) => self.add_closed(last),
+                // The port went away while closing: keep what was counted before.
+                Err(_) => self.add_closed(counters),
+            }
+        }
+        self.closed
     }
 
     fn sample_period(&self) -> f64 {

@@ -1,0 +1,267 @@
+//! The daemon against a sensor firmware on a real pseudo-terminal (the serial
+//! reader, the pty, the firmware simulator; nothing mocked): every sample the
+//! sensor made is accounted for, the estimated tip follows the true one, faults are
+//! counted and never published as NaN, and an unplugged sensor is found again.
+//! No timing thresholds: the counts must add up however loaded the machine is.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use glam::DVec3;
+use rodshape::daemon::source::SerialSource;
+use rodshape::daemon::{DaemonConfig, Summary, run};
+use rodshape::plan::Measurement;
+use rodshape::scene::firmware::TruthSink;
+use rodshape::scene::pty::PtySimulator;
+use rodshape::scene::{Firmware, Scene};
+use rodshape::sensor::{Protocol, ReaderConfig};
+use rodshape::{Rod, Scheme};
+
+const PERIOD_US: u32 = 1250; // sinc 64: 800 Hz
+const BUDGET_NS: f64 = 625_000.0; // the default: half the sample period
+
+type TrueTips = Arc<Mutex<HashMap<u32, DVec3>>>;
+
+fn scene(name: &str) -> Scene {
+    Scene::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes").join(name)).unwrap()
+}
+
+/// Starts the scene's firmware on a pty, keeping the true tip of every sample by its timestamp.
+fn start(scene: Scene, link: Option<&Path>) -> (PtySimulator, TrueTips) {
+    let tips: TrueTips = Arc::default();
+    let mut firmware = Firmware::new(scene).unwrap();
+    let sink = Arc::clone(&tips);
+    firmware.set_truth_sink(TruthSink(Box::new(move |t| {
+        sink.lock().unwrap().insert(t.timestamp_us, t.shape.tip());
+    })));
+    let mut sim = PtySimulator::start(firmware).unwrap();
+    if let Some(link) = link {
+        sim = sim.with_symlink(link).unwrap();
+    }
+    (sim, tips)
+}
+
+fn temp(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("rodshape-pty-{}-{name}", std::process::id()))
+}
+
+fn config(seconds: f64, record: &Path) -> DaemonConfig {
+    DaemonConfig {
+        budget_ns: BUDGET_NS,
+        front: vec![Measurement {
+            scheme: Scheme::Rk4,
+            segments: 16,
+            tip_error: f64::NAN,
+            max_error: f64::NAN,
+            ns_median: f64::NAN,
+            ns_p99: f64::NAN,
+        }],
+        start: 0,
+        pinned: true,
+        jsonl: false,
+        udp: None,
+        publish_hz: 60.0,
+        record: Some(record.to_owned()),
+        duration: Some(Duration::from_secs_f64(seconds)),
+        stats_every: None,
+        realtime: false,
+    }
+}
+
+fn reader_config(port: &str) -> ReaderConfig {
+    let mut c = ReaderConfig::new(port, Protocol::Bota);
+    // A safety net, not a threshold: a loaded machine may starve the reader for seconds.
+    c.watchdog = Duration::from_secs(60);
+    c
+}
+
+/// The shape lines of a recording: (sensor time, tip, flags, compute_ns, wrench finite).
+fn shapes(record: &Path) -> Vec<(u32, DVec3, Vec<String>, f64)> {
+    let text = std::fs::read_to_string(record).unwrap();
+    text.lines()
+        .filter(|l| l.starts_with("{\"type\":\"shape\""))
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            let tip: Vec<f64> = v["tip"]["position"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            let wrench = v["wrench"].as_array().unwrap();
+            assert!(wrench.iter().all(|x| x.as_f64().is_some_and(f64::is_finite)), "{l}");
+            let flags = v["flags"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|f| f.as_str().unwrap().to_owned())
+                .collect();
+            (
+                v["sensor_time"].as_u64().unwrap() as u32,
+                DVec3::from_slice(&tip),
+                flags,
+                v["compute_ns"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// Sensor-made = decoded (handed on + skipped by the reader) + rejected + lost by the
+/// timestamps + the samples before the first and after the last valid frame.
+fn assert_accounted(sim: &PtySimulator, s: &Summary) {
+    // The reader configures the sensor, which restarts its stream: count the last stream.
+    let stream = sim.stats().firmware.last_stream;
+    let gap = |a: u32, b: u32| u64::from(b.wrapping_sub(a)) / u64::from(PERIOD_US);
+    let c = &s.source;
+    let head = gap(stream.first_timestamp_us.unwrap(), c.first_sensor_time_us.unwrap());
+    let tail = gap(c.last_sensor_time_us.unwrap(), stream.last_timestamp_us.unwrap());
+    let f = &c.faults;
+    assert_eq!(s.received, s.estimated + s.skipped, "{s}");
+    assert_eq!(f.frames, s.received + c.skipped, "{s}");
+    assert_eq!(
+        f.frames + f.non_finite + f.lost_samples + head + tail,
+        stream.frames_generated,
+        "{s}\n{stream:?}"
+    );
+}
+
+/// Deadline misses are counted, and flagged on exactly the estimates over budget.
+/// (Not asserted zero: a thread preempted on a loaded 2-core machine misses, and
+/// the count is what the daemon must report, not hide.)
+fn assert_misses_flagged(lines: &[(u32, DVec3, Vec<String>, f64)], s: &Summary) {
+    for (_, _, flags, ns) in lines {
+        assert_eq!(flags.iter().any(|f| f == "deadline_miss"), *ns > BUDGET_NS);
+    }
+    let flagged = lines.iter().filter(|l| l.3 > BUDGET_NS).count() as u64;
+    assert!(flagged <= s.misses, "{s}");
+}
+
+#[test]
+fn pty_800hz_every_sample_accounted_tip_on_the_truth() {
+    let (sim, tips) = start(scene("bota-sine.toml"), None);
+    let record = temp("clean.jsonl");
+    let rod: Rod = scene("bota-sine.toml").rod;
+    let source = SerialSource::open(reader_config(sim.slave_path())).unwrap();
+    let summary = run(
+        &rod,
+        Box::new(source),
+        config(3.0, &record),
+        Arc::new(AtomicBool::new(false)),
+    )
+    .unwrap();
+    eprintln!("{summary}");
+    assert_accounted(&sim, &summary);
+    assert!(summary.source.faults.is_clean(), "{summary}");
+    let lines = shapes(&record);
+    assert!(lines.len() > 1000, "{summary}");
+    assert_misses_flagged(&lines, &summary);
+    // The stream is the true wrench in f32, so the tip is the truth up to rk4/16's
+    // error (~1e-6 L) and f32 rounding; no sensor noise in this scene.
+    let tips = tips.lock().unwrap();
+    let worst = lines
+        .iter()
+        .map(|(t, tip, _, _)| (*tip - tips[t]).length())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-5, "estimated tip {worst:e} m from the truth");
+    sim.stop().unwrap();
+    std::fs::remove_file(&record).unwrap();
+}
+
+#[test]
+fn pty_faults_are_counted_and_never_published_as_nan() {
+    let (sim, tips) = start(scene("bota-faults.toml"), None);
+    let record = temp("faults.jsonl");
+    let scene = scene("bota-faults.toml");
+    let mut reader = reader_config(sim.slave_path());
+    reader.mounting = scene.mounting; // the sensor sits in the scene's mounting
+    let source = SerialSource::open(reader).unwrap();
+    let summary = run(
+        &scene.rod,
+        Box::new(source),
+        config(3.0, &record),
+        Arc::new(AtomicBool::new(false)),
+    )
+    .unwrap();
+    eprintln!("{summary}");
+    assert_accounted(&sim, &summary);
+    let f = &summary.source.faults;
+    assert!(
+        f.crc_errors > 0 && f.bytes_skipped > 0 && f.lost_samples > 0,
+        "{summary}"
+    );
+    let lines = shapes(&record);
+    assert!(!lines.is_empty());
+    assert_misses_flagged(&lines, &summary);
+    // With noise, bias and drift on, the tip is near the truth, not on it: the
+    // scene's bias (0.31 N, 4e-3 N·m on a 1 m rod of EI 1) moves it by a few cm at most.
+    let tips = tips.lock().unwrap();
+    for (t, tip, _, _) in &lines {
+        assert!(tip.is_finite());
+        assert!((*tip - tips[t]).length() < 0.2, "{tip} vs {}", tips[t]);
+    }
+    sim.stop().unwrap();
+    std::fs::remove_file(&record).unwrap();
+}
+
+#[test]
+fn unplugged_sensor_is_found_again() {
+    let link = temp("sensor-link");
+    let (first, _) = start(scene("bota-sine.toml"), Some(&link));
+    let record = temp("replug.jsonl");
+    let rod = scene("bota-sine.toml").rod;
+    let source = SerialSource::open(reader_config(link.to_str().unwrap())).unwrap();
+    let daemon = {
+        let record = record.clone();
+        std::thread::spawn(move || {
+            run(
+                &rod,
+                Box::new(source),
+                config(5.0, &record),
+                Arc::new(AtomicBool::new(false)),
+            )
+        })
+    };
+    std::thread::sleep(Duration::from_millis(1500));
+    first.stop().unwrap(); // unplugged: the pty and the link are gone
+    std::thread::sleep(Duration::from_millis(700));
+    let (second, _) = start(scene("bota-sine.toml"), Some(&link)); // plugged in again, same path
+    let summary = daemon.join().unwrap().unwrap();
+    eprintln!("{summary}");
+    assert!(summary.source.reconnects >= 1, "{summary}");
+    // Samples came from both sensors: the second one's clock starts again at 0.
+    let lines = shapes(&record);
+    let restarts = lines.windows(2).filter(|w| w[1].0 < w[0].0).count();
+    assert!(restarts >= 1, "no samples after the replug: {summary}");
+    second.stop().unwrap();
+    std::fs::remove_file(&record).unwrap();
+}
+
+#[test]
+fn cli_against_a_pty_exits_zero_with_the_summary() {
+    let (sim, _) = start(scene("bota-sine.toml"), None);
+    let out = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+        .args([
+            "run",
+            "--sensor",
+            &format!("bota:{}", sim.slave_path()),
+            "--duration",
+            "1.5",
+            "--output",
+            "jsonl",
+        ])
+        .args(["--rod", concat!(env!("CARGO_MANIFEST_DIR"), "/calib/example-rod.toml")])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("bota sensor on /dev/pts/") && stderr.contains("rodshape run summary"),
+        "{stderr}"
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).lines().count() > 500, "{stderr}");
+    sim.stop().unwrap();
+}
