@@ -83,6 +83,10 @@ struct TareArgs {
     /// Write the tare file here [default: print it on stdout].
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Also fold the bias into this sensor calibration file's `[tare]` (sensor axes),
+    /// rewriting it: the recording's wrenches must have been mounted with this file.
+    #[arg(long)]
+    calib: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -313,7 +317,36 @@ fn tare(args: TareArgs) -> anyhow::Result<()> {
         args.recording.display(),
         toml::to_string(&file).expect("a tare serialises")
     );
-    write_out(args.out.as_deref(), &text, "tare file")
+    write_out(args.out.as_deref(), &text, "tare file")?;
+    if let Some(path) = &args.calib {
+        fold_into_calibration(path, &mean)?;
+    }
+    Ok(())
+}
+
+/// The recorded wrenches were mounted with `path`'s tare t0 subtracted:
+/// `w = M(r - t0)`. A remaining base-frame bias `b` means the sensor's bias is
+/// `t0 + M^-1 b`, which is exactly the reading the mounting maps to `b`.
+fn fold_into_calibration(path: &Path, bias: &[f64; 6]) -> anyhow::Result<()> {
+    use rodshape::sensor::mounting::{Calibration, Mounting};
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut calibration = Calibration::from_toml_str(&text).with_context(|| format!("in {}", path.display()))?;
+    let mounting = Mounting::from_calibration(&calibration)?;
+    let sensor_bias = mounting.reading_for(&rodshape::BaseWrench::from_array(*bias));
+    calibration.tare.force = sensor_bias.force.to_array();
+    calibration.tare.moment = sensor_bias.moment.to_array();
+    let out = format!(
+        "# Sensor calibration (calib/README.md); [tare] rewritten by `rodshape calibrate tare`.\n{}",
+        toml::to_string(&calibration).expect("a calibration serialises")
+    );
+    std::fs::write(path, out).with_context(|| format!("cannot write {}", path.display()))?;
+    eprintln!(
+        "rodshape: the tare in {} is now force {:?} N, moment {:?} N·m (sensor axes)",
+        path.display(),
+        calibration.tare.force,
+        calibration.tare.moment
+    );
+    Ok(())
 }
 
 fn write_out(path: Option<&Path>, text: &str, what: &str) -> anyhow::Result<()> {

@@ -28,6 +28,9 @@ pub struct RunArgs {
     /// Rod file [default: the scene's rod for sim:, else calib/example-rod.toml].
     #[arg(long)]
     rod: Option<PathBuf>,
+    /// Bota: the sinc filter length, which sets the rate (64: 800 Hz, 8: 6.4 kHz, the fastest).
+    #[arg(long, default_value_t = 64)]
+    sinc: u16,
     /// Calibration file: the sensor's mounting under the rod base and its tare (see calib/README.md).
     #[arg(long)]
     calib: Option<PathBuf>,
@@ -113,7 +116,7 @@ impl SensorSpec {
     }
 }
 
-fn parse_sensor(spec: &str, calib: Option<&Path>) -> anyhow::Result<(SensorSpec, Option<Rod>)> {
+fn parse_sensor(spec: &str, calib: Option<&Path>, sinc: u16) -> anyhow::Result<(SensorSpec, Option<Rod>)> {
     let Some((kind, rest)) = spec.split_once(':') else {
         bail!("--sensor {spec:?}: expected bota:PORT[@BAUD], robotiq:PORT or sim:SCENE.toml");
     };
@@ -134,6 +137,7 @@ fn parse_sensor(spec: &str, calib: Option<&Path>) -> anyhow::Result<(SensorSpec,
     };
     let mut config = ReaderConfig::new(port, protocol);
     config.baud = baud;
+    config.sinc = sinc;
     if let Some(path) = calib {
         config.mounting = Mounting::from_file(path).with_context(|| format!("calibration {}", path.display()))?;
     }
@@ -142,7 +146,7 @@ fn parse_sensor(spec: &str, calib: Option<&Path>) -> anyhow::Result<(SensorSpec,
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let (sensor, scene_rod) = match &args.sensor {
-        Some(spec) => parse_sensor(spec, args.calib.as_deref())?,
+        Some(spec) => parse_sensor(spec, args.calib.as_deref(), args.sinc)?,
         None => {
             let scene = default_scene()?;
             let rod = scene.rod.clone();

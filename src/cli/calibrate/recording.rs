@@ -117,6 +117,43 @@ pub struct Recording {
     pub lines: Vec<usize>,
 }
 
+/// One line of a `rodshape run --record` recording: a sample for a raw wrench
+/// line, the header's length for its header, nothing for a published shape.
+fn daemon_line(line: &str, number: usize, header: &mut Header) -> anyhow::Result<Option<Sample>> {
+    let v: serde_json::Value = serde_json::from_str(line).with_context(|| format!("line {number} is not JSON"))?;
+    match v["type"].as_str() {
+        Some("header") => {
+            let toml = v["rod"]
+                .as_str()
+                .with_context(|| format!("line {number}: header without a rod"))?;
+            let rod = rodshape::Rod::from_toml_str(toml).with_context(|| format!("line {number}: the header's rod"))?;
+            header.length = Some(rod.length);
+            header.source = Some("rodshape run --record".into());
+            Ok(None)
+        }
+        Some("wrench") => {
+            let w = v["wrench"]
+                .as_array()
+                .filter(|a| a.len() == 6)
+                .with_context(|| format!("line {number}: `wrench` must be six numbers"))?;
+            let mut wrench = [0.0; 6];
+            for (o, x) in wrench.iter_mut().zip(w) {
+                *o = x
+                    .as_f64()
+                    .filter(|x| x.is_finite())
+                    .with_context(|| format!("line {number}: wrench value {x} is not a finite number"))?;
+            }
+            Ok(Some(Sample {
+                t: v["host_time"].as_f64(),
+                wrench,
+                ..Sample::default()
+            }))
+        }
+        Some("shape") => Ok(None),
+        other => bail!("line {number}: unknown record type {other:?}"),
+    }
+}
+
 impl Recording {
     /// Parses the text of a recording.
     pub fn parse(text: &str) -> anyhow::Result<Self> {
@@ -131,6 +168,15 @@ impl Recording {
             let number = i + 1;
             let line = line.trim();
             if line.is_empty() {
+                continue;
+            }
+            // A recording of `rodshape run --record`: its header gives the length, its raw
+            // wrench lines are samples; its shape lines are estimates, not measurements.
+            if line.starts_with("{\"type\":") {
+                if let Some(sample) = daemon_line(line, number, &mut rec.header)? {
+                    rec.samples.push(sample);
+                    rec.lines.push(number);
+                }
                 continue;
             }
             if rec.samples.is_empty() && line.contains("\"rodshape_recording\"") {
@@ -163,7 +209,7 @@ impl Recording {
         Ok(rec)
     }
 
-    /// Reads and parses a recording file.
+    /// Reads and parses a recording file (this format, or one written by `rodshape run --record`).
     pub fn read(path: &Path) -> anyhow::Result<Self> {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("cannot read recording {}", path.display()))?;
