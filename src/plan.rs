@@ -276,16 +276,21 @@ pub fn sweep(
 
 /// The measurements not beaten in both tip error and p99 time by another.
 pub fn pareto_front(measurements: &[Measurement]) -> Vec<Measurement> {
+    pareto_front_by(measurements, |m| m.ns_p99)
+}
+
+/// The measurements not beaten in both tip error and `time(m)` by another, cheapest first.
+pub fn pareto_front_by(measurements: &[Measurement], time: impl Fn(&Measurement) -> f64) -> Vec<Measurement> {
     let mut front: Vec<Measurement> = measurements
         .iter()
         .filter(|m| {
             !measurements.iter().any(|o| {
-                o.ns_p99 <= m.ns_p99 && o.tip_error <= m.tip_error && (o.ns_p99 < m.ns_p99 || o.tip_error < m.tip_error)
+                time(o) <= time(m) && o.tip_error <= m.tip_error && (time(o) < time(m) || o.tip_error < m.tip_error)
             })
         })
         .copied()
         .collect();
-    front.sort_by(|a, b| a.ns_p99.total_cmp(&b.ns_p99));
+    front.sort_by(|a, b| time(a).total_cmp(&time(b)));
     front
 }
 

@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
-use rodshape::plan::{Measurement, TimingOptions, design_wrenches, pareto_front, sweep};
+use rodshape::plan::{Measurement, TimingOptions, design_wrenches, pareto_front, pareto_front_by, sweep};
 use rodshape::{BaseWrench, Rod, Scheme};
 use serde_json::json;
 
@@ -129,7 +129,7 @@ fn table(rows: &[Measurement]) -> String {
     let front = pareto_front(rows);
     let mut s = format!(
         "{:<12} {:>8} {:>11} {:>11} {:>12} {:>12}  {}\n",
-        "scheme", "segments", "tip_error", "max_error", "ns_median", "ns_p99", "pareto"
+        "scheme", "segments", "tip_error", "max_error", "ns_median", "ns_p99", "pareto (p99)"
     );
     for m in rows {
         let on_front = front.iter().any(|f| f.scheme == m.scheme && f.segments == m.segments);
@@ -149,7 +149,7 @@ fn table(rows: &[Measurement]) -> String {
 }
 
 /// Tip error (log) against median time per sample (log), a line per scheme,
-/// the Pareto front circled.
+/// the Pareto front (by median time, as plotted) circled.
 fn plot(rows: &[Measurement], path: &Path, rod: &Rod) -> anyhow::Result<()> {
     let positive = |v: f64| v.max(1e-17);
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
@@ -191,7 +191,7 @@ fn plot(rows: &[Measurement], path: &Path, rod: &Rod) -> anyhow::Result<()> {
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
         chart.draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled())))?;
     }
-    let front = pareto_front(rows);
+    let front = pareto_front_by(rows, |m| m.ns_median);
     chart
         .draw_series(
             front
