@@ -4,6 +4,9 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Duration;
 
 use glam::DVec3;
 use rodshape::{BaseWrench, Estimator, Profile, Rod, Scheme};
@@ -15,9 +18,26 @@ thread_local! {
     static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
+thread_local! {
+    /// Set on a thread whose allocations also go to WATCHED.
+    static IS_WATCHED: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Allocations made on watched threads (the daemon's estimator thread).
+static WATCHED: AtomicUsize = AtomicUsize::new(0);
+static WATCHED_STARTED: AtomicBool = AtomicBool::new(false);
+
 fn count() {
     // `try_with`: during thread teardown the slot may be gone; nothing to count then.
     let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+    if IS_WATCHED.try_with(|w| w.get()).unwrap_or(false) {
+        WATCHED.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
+fn watch_this_thread() {
+    IS_WATCHED.with(|w| w.set(true));
+    WATCHED_STARTED.store(true, Ordering::SeqCst);
 }
 
 fn allocations() -> usize {
@@ -89,4 +109,54 @@ fn estimate_allocates_nothing() {
     let est = Estimator::new(&plain, Scheme::Rk4, 8).unwrap();
     let _shape = est.new_shape();
     assert!(allocations() > before);
+}
+
+/// The daemon's estimator thread, from its first sample to the end of the run,
+/// allocates nothing: on the embedded simulated sensor for a second, with the
+/// planner's front (so the controller may switch configurations).
+#[test]
+fn daemon_estimator_thread_allocates_nothing() {
+    use rodshape::daemon::source::SimSource;
+    use rodshape::daemon::{DaemonConfig, ESTIMATOR_LOOP_START, run};
+    use rodshape::plan::Measurement;
+    use rodshape::scene::Scene;
+
+    ESTIMATOR_LOOP_START.set(watch_this_thread).unwrap();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes/bota-sine.toml");
+    let scene = Scene::from_file(&path).unwrap();
+    let rod = scene.rod.clone();
+    let m = |scheme, segments| Measurement {
+        scheme,
+        segments,
+        tip_error: 0.0,
+        max_error: 0.0,
+        ns_median: 1000.0,
+        ns_p99: 1000.0,
+    };
+    let config = DaemonConfig {
+        // A budget so small every sample misses: the controller steps down the front.
+        budget_ns: 1.0,
+        front: vec![m(Scheme::Rk4, 4), m(Scheme::ChainMid, 16), m(Scheme::Rk4, 32)],
+        start: 2,
+        pinned: false,
+        jsonl: false,
+        udp: None,
+        publish_hz: 60.0,
+        record: None,
+        duration: Some(Duration::from_secs(1)),
+        stats_every: None,
+        realtime: false,
+    };
+    let source = SimSource::new(scene, "bota-sine".into()).unwrap();
+    let summary = run(&rod, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap();
+    assert!(
+        WATCHED_STARTED.load(Ordering::SeqCst),
+        "the hook ran on the estimator thread"
+    );
+    assert!(summary.estimated > 500 && summary.changes >= 2, "{summary}");
+    assert_eq!(
+        WATCHED.load(Ordering::SeqCst),
+        0,
+        "the estimator thread allocated; {summary}"
+    );
 }

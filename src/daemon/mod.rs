@@ -230,6 +230,11 @@ pub enum DaemonError {
 
 const POOL: usize = 64;
 
+/// Called on the estimator thread just before its loop, when set. A test hook:
+/// `tests/no_allocation.rs` marks the thread with it to count its allocations.
+#[doc(hidden)]
+pub static ESTIMATOR_LOOP_START: std::sync::OnceLock<fn()> = std::sync::OnceLock::new();
+
 /// Events the estimator thread reports (Copy: no allocation on the hot path).
 #[derive(Clone, Copy, Debug)]
 enum Event {
@@ -295,6 +300,10 @@ pub fn run(
             .spawn(move || {
                 if realtime {
                     let _ = log.send(make_realtime());
+                }
+                drop(log);
+                if let Some(hook) = ESTIMATOR_LOOP_START.get() {
+                    hook();
                 }
                 loop {
                     let Some(sample) = slot.pop() else {
