@@ -79,6 +79,9 @@ struct Shared {
     changes: AtomicU64,
     /// Set by the source thread when it has handed on its last sample.
     source_done: AtomicBool,
+    /// The source's CRC errors and lost samples so far (for the status line).
+    crc_errors: AtomicU64,
+    lost: AtomicU64,
 }
 
 /// What happened in a run, for the summary and for tests.
@@ -390,6 +393,9 @@ pub fn run(
                         continue;
                     };
                     shared.received.fetch_add(1, Ordering::Relaxed);
+                    let faults = source.counters().faults;
+                    shared.crc_errors.store(faults.crc_errors, Ordering::Relaxed);
+                    shared.lost.store(faults.lost_samples, Ordering::Relaxed);
                     if let Some((_, tip)) = source.truth() {
                         tips.force_push((sample.sequence, tip));
                     }
@@ -604,7 +610,7 @@ impl Interval {
         let e = Percentiles::of(&self.e2e_window);
         let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
         format!(
-            "rodshape: {:.0} Hz | tip [{:+.3} {:+.3} {:+.3}] m | compute p50 {} p99 {} max {} | e2e p50 {} p99 {} max {} | misses {} | skipped {} | rejected {} | dropped {}",
+            "rodshape: {:.0} Hz | tip [{:+.3} {:+.3} {:+.3}] m | compute p50 {} p99 {} max {} | e2e p50 {} p99 {} max {} | misses {} | skipped {} | rejected {} | dropped {} | CRC errors {} | lost {}",
             self.window_published as f64 / window.as_secs_f64().max(1e-9),
             self.last_tip.x,
             self.last_tip.y,
@@ -619,6 +625,8 @@ impl Interval {
             load(&shared.skipped),
             load(&shared.rejected_wrench) + load(&shared.non_finite_shape),
             load(&shared.publish_dropped),
+            load(&shared.crc_errors),
+            load(&shared.lost),
         )
     }
 }
