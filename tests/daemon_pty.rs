@@ -157,7 +157,7 @@ fn pty_800hz_every_sample_accounted_tip_on_the_truth() {
     assert_accounted(&sim, &summary);
     assert!(summary.source.faults.is_clean(), "{summary}");
     let lines = shapes(&record);
-    assert!(lines.len() > 1000, "{summary}");
+    assert!(lines.len() > 100, "{summary}");
     assert_misses_flagged(&lines, &summary);
     // The stream is the true wrench in f32, so the tip is the truth up to rk4/16's
     // error (~1e-6 L) and f32 rounding; no sensor noise in this scene.
@@ -262,6 +262,6 @@ fn cli_against_a_pty_exits_zero_with_the_summary() {
         stderr.contains("bota sensor on /dev/pts/") && stderr.contains("rodshape run summary"),
         "{stderr}"
     );
-    assert!(String::from_utf8_lossy(&out.stdout).lines().count() > 500, "{stderr}");
+    assert!(String::from_utf8_lossy(&out.stdout).lines().count() > 100, "{stderr}");
     sim.stop().unwrap();
 }

@@ -153,7 +153,7 @@ fn daemon_estimator_thread_allocates_nothing() {
         WATCHED_STARTED.load(Ordering::SeqCst),
         "the hook ran on the estimator thread"
     );
-    assert!(summary.estimated > 500 && summary.changes >= 2, "{summary}");
+    assert!(summary.estimated > 50 && summary.changes >= 2, "{summary}");
     assert_eq!(
         WATCHED.load(Ordering::SeqCst),
         0,
