@@ -60,17 +60,7 @@ pub fn reference(rod: &Rod, segments: usize, w: &BaseWrench) -> RodShape {
 }
 
 /// Tip error and worst position error along the rod, both divided by L.
-pub fn errors(a: &RodShape, b: &RodShape, length: f64) -> (f64, f64) {
-    let tip = (a.tip() - b.tip()).length() / length;
-    let max = a
-        .positions
-        .iter()
-        .zip(&b.positions)
-        .map(|(p, q)| (*p - *q).length())
-        .fold(0.0, f64::max)
-        / length;
-    (tip, max)
-}
+pub use rodshape::plan::shape_errors as errors;
 
 /// Largest entrywise difference of two shapes' frames.
 pub fn frame_error(a: &RodShape, b: &RodShape) -> f64 {
