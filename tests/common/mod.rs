@@ -60,6 +60,7 @@ pub fn reference(rod: &Rod, segments: usize, w: &BaseWrench) -> RodShape {
 }
 
 /// Tip error and worst position error along the rod, both divided by L.
+#[allow(unused_imports)]
 pub use rodshape::plan::shape_errors as errors;
 
 /// Largest entrywise difference of two shapes' frames.
