@@ -245,8 +245,9 @@ enum Event {
     Rejected { seq: u64, non_finite_shape: bool },
 }
 
-/// Runs the daemon until `stop` is set or the duration ends; prints the summary
-/// to stderr and returns it. `tip_truth` asks simulated sources for the true tip.
+/// Runs the daemon until `stop` is set or the duration ends and returns the
+/// summary (logs and the status line go to stderr). For simulated sources the
+/// summary has the largest distance between the estimated and the true tip.
 pub fn run(
     rod: &Rod,
     mut source: Box<dyn Source>,
@@ -273,7 +274,7 @@ pub fn run(
     let (log_tx, log_rx) = mpsc::channel::<String>();
     let clock = Clock::new();
     let start = Instant::now();
-    let publisher = thread::current();
+    let publisher_thread = thread::current();
     eprintln!(
         "rodshape: {} -> {}/{} (budget {}{}){}",
         source.describe(),
@@ -297,7 +298,7 @@ pub fn run(
         let budget = config.budget_ns;
         let realtime = config.realtime;
         let log = log_tx.clone();
-        let publisher = publisher.clone();
+        let publisher_thread = publisher_thread.clone();
         thread::Builder::new()
             .name("rodshape-estimator".into())
             .spawn(move || {
@@ -366,7 +367,7 @@ pub fn run(
                         };
                     // `ready` has the pool's capacity: this push cannot fail.
                     let _ = ready.push(rec);
-                    publisher.unpark();
+                    publisher_thread.unpark();
                 }
                 controller.current()
             })
