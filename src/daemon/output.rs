@@ -144,13 +144,19 @@ fn push_vec(out: &mut String, v: DVec3) {
     let _ = write!(out, "[{:?},{:?},{:?}]", v.x, v.y, v.z);
 }
 
+/// A wrench as six numbers; a non-finite value (possible only in a raw sample,
+/// which the estimator then rejects) is written `null`, so the line stays JSON.
 fn push_wrench(out: &mut String, w: &BaseWrench) {
     out.push('[');
     for (i, v) in w.to_array().iter().enumerate() {
         if i > 0 {
             out.push(',');
         }
-        let _ = write!(out, "{v:?}");
+        if v.is_finite() {
+            let _ = write!(out, "{v:?}");
+        } else {
+            out.push_str("null");
+        }
     }
     out.push(']');
 }
@@ -260,5 +266,22 @@ mod tests {
         assert_eq!(v["sensor_time"], 123456);
         assert_eq!(v["flags"], serde_json::json!(["deadline_miss", "overrange"]));
         assert!(v.get("true_tip").is_none());
+    }
+
+    #[test]
+    fn a_non_finite_raw_wrench_is_written_as_null() {
+        let clock = Clock::new();
+        let s = WrenchSample {
+            host_time: Instant::now(),
+            sensor_time_us: None,
+            wrench: BaseWrench::from_array([f64::NAN, f64::INFINITY, 0.5, 0.0, 0.0, 0.0]),
+            status: SensorStatus(0),
+            sequence: 7,
+        };
+        let mut line = String::new();
+        wrench_json(&mut line, &s, &clock);
+        let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+        assert_eq!(v["wrench"], serde_json::json!([null, null, 0.5, 0.0, 0.0, 0.0]));
+        assert_eq!(v["sensor_time"], serde_json::Value::Null);
     }
 }
