@@ -79,7 +79,15 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
                 let seq = v["seq"]
                     .as_u64()
                     .with_context(|| format!("line {n}: wrench without seq"))?;
-                let w = BaseWrench::from_array(numbers::<6>(&v, "wrench", n)?);
+                // A non-finite value was recorded as null: the daemon rejected that sample too.
+                let recorded_null = v["wrench"]
+                    .as_array()
+                    .is_some_and(|a| a.len() == 6 && a.iter().any(Value::is_null));
+                let w = if recorded_null {
+                    BaseWrench::from_array([f64::NAN; 6])
+                } else {
+                    BaseWrench::from_array(numbers::<6>(&v, "wrench", n)?)
+                };
                 let status = v["status"].as_u64().unwrap_or(0) as u16;
                 let host_time = v["host_time"].as_f64().unwrap_or(f64::NAN);
                 let sensor_time = v["sensor_time"].as_u64().map(|t| t as u32);
