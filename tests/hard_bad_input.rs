@@ -390,8 +390,10 @@ fn the_daemon_publishes_no_nan_and_counts_what_it_rejected() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Regression: raw wrench lines printed NaN/inf with `{:?}`, which is not JSON, so
+/// `rodshape replay` could not read a recording that saw a rejected sample (fixed on
+/// main by 7150587: a non-finite component is written `null`).
 #[test]
-#[ignore = "daemon fix pending (src/daemon/output.rs, see the hard-cases report): raw wrench lines print NaN/inf with {:?}, which is not JSON"]
 fn the_recording_of_a_nan_sample_is_valid_json() {
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
     let dir = std::env::temp_dir().join(format!("rodshape-hard-rec-{}", std::process::id()));
@@ -422,8 +424,16 @@ fn the_recording_of_a_nan_sample_is_valid_json() {
         next: 0,
     };
     run(&rod, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap();
-    for line in std::fs::read_to_string(&record).unwrap().lines() {
+    let text = std::fs::read_to_string(&record).unwrap();
+    for line in text.lines() {
         serde_json::from_str::<serde_json::Value>(line).unwrap_or_else(|e| panic!("{e}: {line}"));
     }
+    // And `rodshape replay` reads it back, the NaN sample counted as rejected.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rodshape"))
+        .args(["replay", "--quiet"])
+        .arg(&record)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let _ = std::fs::remove_dir_all(&dir);
 }
