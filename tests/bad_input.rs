@@ -118,3 +118,20 @@ fn malformed_rod_files_give_errors_naming_the_problem() {
         );
     }
 }
+
+#[test]
+fn unresolved_steps_are_flagged_not_passed_off_as_a_shape() {
+    // One rk4 step for 8 radians of bending: finite, but its tip lands beyond the rod.
+    let rod = Rod::uniform(1.0, [1.0, 1.0, 1.0]).unwrap();
+    let w = BaseWrench::from_array([0.0, 0.0, 0.0, 0.0, 0.0, 8.0]);
+    let mut est = Estimator::new(&rod, Scheme::Rk4, 1).unwrap();
+    let mut shape = est.new_shape();
+    est.estimate(&w, &mut shape).unwrap();
+    assert!(shape.tip().length() > 1.0, "{}", shape.tip());
+    assert!(est.diagnostics().unresolved);
+    // Resolved, the same load is a closed-form circle and is not flagged.
+    let mut est = Estimator::new(&rod, Scheme::Rk4, 64).unwrap();
+    let mut shape = est.new_shape();
+    est.estimate(&w, &mut shape).unwrap();
+    assert!(!est.diagnostics().unresolved);
+}

@@ -364,6 +364,11 @@ pub fn run(
                             0
                         } else {
                             flags::CORRECTOR_RESIDUAL
+                        }
+                        | if est.diagnostics().unresolved {
+                            flags::UNRESOLVED
+                        } else {
+                            0
                         };
                     // `ready` has the pool's capacity: this push cannot fail.
                     let _ = ready.push(rec);
@@ -595,7 +600,7 @@ impl Interval {
         }
         self.total_published += 1;
         self.window_published += 1;
-        if flag_bits & !(flags::DEADLINE_MISS | flags::CORRECTOR_RESIDUAL) != 0 {
+        if flag_bits & !(flags::DEADLINE_MISS | flags::CORRECTOR_RESIDUAL | flags::UNRESOLVED) != 0 {
             self.total_flagged += 1;
         }
     }

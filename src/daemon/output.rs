@@ -16,6 +16,8 @@ pub mod flags {
     pub const DEADLINE_MISS: u32 = 1 << 0;
     /// `chain-exact` left a joint above its residual tolerance.
     pub const CORRECTOR_RESIDUAL: u32 = 1 << 1;
+    /// The tip ended farther than the rod's length: the steps did not resolve the bending.
+    pub const UNRESOLVED: u32 = 1 << 2;
     /// Sensor status: the sensor skipped samples.
     pub const APP_TOOK_TOO_LONG: u32 = 1 << 8;
     /// Sensor status: over range.
@@ -28,9 +30,10 @@ pub mod flags {
     pub const OTHER_STATUS: u32 = 1 << 12;
 
     /// Names, in output order.
-    pub const NAMES: [(u32, &str); 7] = [
+    pub const NAMES: [(u32, &str); 8] = [
         (DEADLINE_MISS, "deadline_miss"),
         (CORRECTOR_RESIDUAL, "corrector_residual"),
+        (UNRESOLVED, "unresolved"),
         (APP_TOOK_TOO_LONG, "app_took_too_long"),
         (OVERRANGE, "overrange"),
         (INVALID_MEASUREMENTS, "invalid_measurements"),

@@ -61,6 +61,11 @@ pub struct Diagnostics {
     /// `chain-exact` only: the largest relative residual `|A diag(k_d) theta - tau| / |tau|`
     /// over the joints after the corrector (0 for other schemes).
     pub max_joint_residual: f64,
+    /// True when the tip ended farther from the base than the rod is long: impossible
+    /// for an inextensible rod, so the steps did not resolve the bending (an
+    /// integrator of the continuous rod far outside its stability bound). The shape
+    /// is finite but meaningless; use more segments.
+    pub unresolved: bool,
 }
 
 impl Diagnostics {
@@ -169,6 +174,8 @@ impl Estimator {
                 wrench: wrench.to_array(),
             });
         }
+        // Chords of an inextensible rod are never longer than its arc (1e-9: round-off).
+        self.diagnostics.unresolved = out.tip().length() > self.length * (1.0 + 1e-9);
         Ok(())
     }
 
