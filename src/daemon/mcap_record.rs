@@ -353,9 +353,20 @@ fn point(v: &Value) -> Result<[f64; 3], String> {
     Ok([number(&v["x"], "x")?, number(&v["y"], "y")?, number(&v["z"], "z")?])
 }
 
+/// A wrench component: a non-finite value was written as null (JSON has no NaN) and reads back NaN.
+fn component(v: &Value, what: &str) -> Result<f64, String> {
+    if v.is_null() { Ok(f64::NAN) } else { number(v, what) }
+}
+
 fn parse_wrench(v: &Value) -> Result<RecordedWrench, String> {
-    let (f, t) = (&v["wrench"]["force"], &v["wrench"]["torque"]);
-    let (f, t) = (point(f)?, point(t)?);
+    let xyz = |p: &Value| -> Result<[f64; 3], String> {
+        Ok([
+            component(&p["x"], "x")?,
+            component(&p["y"], "y")?,
+            component(&p["z"], "z")?,
+        ])
+    };
+    let (f, t) = (xyz(&v["wrench"]["force"])?, xyz(&v["wrench"]["torque"])?);
     Ok(RecordedWrench {
         seq: v["seq"].as_u64().ok_or("no `seq`")?,
         host_time: v["host_time"].as_f64().unwrap_or(f64::NAN),

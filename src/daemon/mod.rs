@@ -80,6 +80,9 @@ struct Shared {
     changes: AtomicU64,
     /// Set by the source thread when it has handed on its last sample.
     source_done: AtomicBool,
+    /// The source's CRC errors and lost samples so far (for the status line).
+    crc_errors: AtomicU64,
+    lost: AtomicU64,
 }
 
 /// What happened in a run, for the summary and for tests.
@@ -231,6 +234,11 @@ pub enum DaemonError {
 
 const POOL: usize = 64;
 
+/// Called on the estimator thread just before its loop, when set. A test hook:
+/// `tests/no_allocation.rs` marks the thread with it to count its allocations.
+#[doc(hidden)]
+pub static ESTIMATOR_LOOP_START: std::sync::OnceLock<fn()> = std::sync::OnceLock::new();
+
 /// Events the estimator thread reports (Copy: no allocation on the hot path).
 #[derive(Clone, Copy, Debug)]
 enum Event {
@@ -245,8 +253,9 @@ pub struct Sinks {
     pub viewer: Option<crate::viewer::ViewerTap>,
 }
 
-/// Runs the daemon until `stop` is set or the duration ends; prints the summary
-/// to stderr and returns it.
+/// Runs the daemon until `stop` is set or the duration ends and returns the
+/// summary (logs and the status line go to stderr). For simulated sources the
+/// summary has the largest distance between the estimated and the true tip.
 pub fn run(
     rod: &Rod,
     source: Box<dyn Source>,
@@ -291,7 +300,7 @@ pub fn run_with(
     let (log_tx, log_rx) = mpsc::channel::<String>();
     let clock = Clock::new();
     let start = Instant::now();
-    let publisher = thread::current();
+    let publisher_thread = thread::current();
     eprintln!(
         "rodshape: {} -> {}/{} (budget {}{}){}",
         source.describe(),
@@ -315,12 +324,16 @@ pub fn run_with(
         let budget = config.budget_ns;
         let realtime = config.realtime;
         let log = log_tx.clone();
-        let publisher = publisher.clone();
+        let publisher_thread = publisher_thread.clone();
         thread::Builder::new()
             .name("rodshape-estimator".into())
             .spawn(move || {
                 if realtime {
                     let _ = log.send(make_realtime());
+                }
+                drop(log);
+                if let Some(hook) = ESTIMATOR_LOOP_START.get() {
+                    hook();
                 }
                 loop {
                     let Some(sample) = slot.pop() else {
@@ -377,10 +390,15 @@ pub fn run_with(
                             0
                         } else {
                             flags::CORRECTOR_RESIDUAL
+                        }
+                        | if est.diagnostics().unresolved {
+                            flags::UNRESOLVED
+                        } else {
+                            0
                         };
                     // `ready` has the pool's capacity: this push cannot fail.
                     let _ = ready.push(rec);
-                    publisher.unpark();
+                    publisher_thread.unpark();
                 }
                 controller.current()
             })
@@ -407,6 +425,9 @@ pub fn run_with(
                         continue;
                     };
                     shared.received.fetch_add(1, Ordering::Relaxed);
+                    let faults = source.counters().faults;
+                    shared.crc_errors.store(faults.crc_errors, Ordering::Relaxed);
+                    shared.lost.store(faults.lost_samples, Ordering::Relaxed);
                     if let Some((_, tip)) = source.truth() {
                         tips.force_push((sample.sequence, tip));
                     }
@@ -421,9 +442,10 @@ pub fn run_with(
                     }
                     estimator.unpark();
                 }
+                let counters = source.finish();
                 shared.source_done.store(true, Ordering::Release);
                 estimator.unpark();
-                source.counters()
+                counters
             })
             .map_err(|_| DaemonError::Thread("source"))?;
         (handle, true_tips)
@@ -610,7 +632,7 @@ impl Interval {
         }
         self.total_published += 1;
         self.window_published += 1;
-        if flag_bits & !(flags::DEADLINE_MISS | flags::CORRECTOR_RESIDUAL) != 0 {
+        if flag_bits & !(flags::DEADLINE_MISS | flags::CORRECTOR_RESIDUAL | flags::UNRESOLVED) != 0 {
             self.total_flagged += 1;
         }
     }
@@ -626,7 +648,7 @@ impl Interval {
         let e = Percentiles::of(&self.e2e_window);
         let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
         format!(
-            "rodshape: {:.0} Hz | tip [{:+.3} {:+.3} {:+.3}] m | compute p50 {} p99 {} max {} | e2e p50 {} p99 {} max {} | misses {} | skipped {} | rejected {} | dropped {}",
+            "rodshape: {:.0} Hz | tip [{:+.3} {:+.3} {:+.3}] m | compute p50 {} p99 {} max {} | e2e p50 {} p99 {} max {} | misses {} | skipped {} | rejected {} | dropped {} | CRC errors {} | lost {}",
             self.window_published as f64 / window.as_secs_f64().max(1e-9),
             self.last_tip.x,
             self.last_tip.y,
@@ -641,6 +663,8 @@ impl Interval {
             load(&shared.skipped),
             load(&shared.rejected_wrench) + load(&shared.non_finite_shape),
             load(&shared.publish_dropped),
+            load(&shared.crc_errors),
+            load(&shared.lost),
         )
     }
 }

@@ -16,6 +16,8 @@ pub mod flags {
     pub const DEADLINE_MISS: u32 = 1 << 0;
     /// `chain-exact` left a joint above its residual tolerance.
     pub const CORRECTOR_RESIDUAL: u32 = 1 << 1;
+    /// The tip ended farther than the rod's length: the steps did not resolve the bending.
+    pub const UNRESOLVED: u32 = 1 << 2;
     /// Sensor status: the sensor skipped samples.
     pub const APP_TOOK_TOO_LONG: u32 = 1 << 8;
     /// Sensor status: over range.
@@ -28,9 +30,10 @@ pub mod flags {
     pub const OTHER_STATUS: u32 = 1 << 12;
 
     /// Names, in output order.
-    pub const NAMES: [(u32, &str); 7] = [
+    pub const NAMES: [(u32, &str); 8] = [
         (DEADLINE_MISS, "deadline_miss"),
         (CORRECTOR_RESIDUAL, "corrector_residual"),
+        (UNRESOLVED, "unresolved"),
         (APP_TOOK_TOO_LONG, "app_took_too_long"),
         (OVERRANGE, "overrange"),
         (INVALID_MEASUREMENTS, "invalid_measurements"),
@@ -144,13 +147,19 @@ fn push_vec(out: &mut String, v: DVec3) {
     let _ = write!(out, "[{:?},{:?},{:?}]", v.x, v.y, v.z);
 }
 
+/// A wrench as six numbers; a non-finite value (possible only in a raw sample,
+/// which the estimator then rejects) is written `null`, so the line stays JSON.
 fn push_wrench(out: &mut String, w: &BaseWrench) {
     out.push('[');
     for (i, v) in w.to_array().iter().enumerate() {
         if i > 0 {
             out.push(',');
         }
-        let _ = write!(out, "{v:?}");
+        if v.is_finite() {
+            let _ = write!(out, "{v:?}");
+        } else {
+            out.push_str("null");
+        }
     }
     out.push(']');
 }
@@ -260,5 +269,22 @@ mod tests {
         assert_eq!(v["sensor_time"], 123456);
         assert_eq!(v["flags"], serde_json::json!(["deadline_miss", "overrange"]));
         assert!(v.get("true_tip").is_none());
+    }
+
+    #[test]
+    fn a_non_finite_raw_wrench_is_written_as_null() {
+        let clock = Clock::new();
+        let s = WrenchSample {
+            host_time: Instant::now(),
+            sensor_time_us: None,
+            wrench: BaseWrench::from_array([f64::NAN, f64::INFINITY, 0.5, 0.0, 0.0, 0.0]),
+            status: SensorStatus(0),
+            sequence: 7,
+        };
+        let mut line = String::new();
+        wrench_json(&mut line, &s, &clock);
+        let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+        assert_eq!(v["wrench"], serde_json::json!([null, null, 0.5, 0.0, 0.0, 0.0]));
+        assert_eq!(v["sensor_time"], serde_json::Value::Null);
     }
 }

@@ -142,27 +142,58 @@ fn joint_balance(theta: DVec3, kd: DVec3, hat: DVec3, b: DVec3) -> (DVec3, DMat3
 
 /// Solves the exact joint balance by [`CORRECTOR_STEPS`] Newton steps from
 /// eq. 34's `theta0 = hat + kinv b`. Returns the angles and the relative residual
-/// `|g| / |b|`. Where the Jacobian is singular (Euler joint at theta_n = +-pi/2)
-/// the step is skipped, and the residual says so.
+/// `|g| / |b|`.
+///
+/// The steps are guarded: a step is taken only if it lowers `|g|`, else it is
+/// halved (up to [`CORRECTOR_HALVINGS`] times) and the corrector stops when no
+/// halving helps. Near the Euler joint's singularity (theta_n = +-pi/2, where the
+/// joint axes e_x and a_b align) and for joints turning more than about a radian,
+/// a plain Newton step can throw the angles far away (measured: residuals from 1e-2
+/// to 1e3 and a tip that jumps across the rod, tests/hard_large_deformation.rs);
+/// with the guard the result is never worse than eq. 34's, and the residual says how
+/// far from the exact balance it is. Where the Jacobian is singular the step is skipped.
 #[inline(always)]
 pub(crate) fn exact_joint(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, f64) {
     exact_joint_steps::<CORRECTOR_STEPS>(kinv, hat, b)
 }
 
+/// Most halvings of a Newton step that does not lower the residual (see [`exact_joint`]).
+pub const CORRECTOR_HALVINGS: usize = 4;
+
 #[inline(always)]
 fn exact_joint_steps<const STEPS: usize>(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, f64) {
-    let kd = kinv.recip();
+    // A compliance that underflowed (stiffness near f64::MAX, found by
+    // tests/fuzz_long.rs) would make k_d infinite and the residual inf * 0 = NaN.
+    let kd = kinv.recip().min(DVec3::splat(f64::MAX));
+    // The balance is solved scaled by 1 / max|b| when |b| > 1 (k_d and b alike: the
+    // Newton steps are the same): unscaled, g and |b| overflow for components above
+    // ~1.3e154 and the residual was inf / inf = NaN (found by tests/fuzz_long.rs).
+    let s = b.abs().max_element();
+    let inv = if s > 1.0 { s.recip() } else { 1.0 };
+    let (kd_s, b_s) = (kd * inv, b * inv);
     let mut theta = hat + kinv * b;
-    for _ in 0..STEPS {
-        let (g, jac) = joint_balance(theta, kd, hat, b);
+    let (mut g, mut jac) = joint_balance(theta, kd_s, hat, b_s);
+    let mut norm = g.length();
+    'steps: for _ in 0..STEPS {
         let det = jac.determinant();
         let scale = jac.x_axis.length() * jac.y_axis.length() * jac.z_axis.length();
-        if det.abs() > 1e-12 * scale && det.is_finite() {
-            theta -= jac.inverse() * g;
+        if !(det.abs() > 1e-12 * scale && det.is_finite()) {
+            break;
         }
+        let mut step = jac.inverse() * g;
+        for _ in 0..=CORRECTOR_HALVINGS {
+            let trial = theta - step;
+            let (g_t, jac_t) = joint_balance(trial, kd_s, hat, b_s);
+            let norm_t = g_t.length();
+            if norm_t < norm {
+                (theta, g, jac, norm) = (trial, g_t, jac_t, norm_t);
+                continue 'steps;
+            }
+            step *= 0.5;
+        }
+        break;
     }
-    let (g, _) = joint_balance(theta, kd, hat, b);
-    let residual = g.length() / (b.length() + f64::MIN_POSITIVE);
+    let residual = norm / (b_s.length() + f64::MIN_POSITIVE);
     (theta, residual)
 }
 
@@ -399,6 +430,37 @@ mod tests {
         // at ~0.3 rad three leave ~5e-10: hence CORRECTOR_STEPS = 3.
         assert!(residuals[1][1] < 1e-8 && residuals[1][2] < 1e-15);
         assert!(residuals[2][2] < 1e-9);
+    }
+
+    /// The guard: on joints near the Euler singularity and beyond a radian, the
+    /// corrector's residual never exceeds eq. 34's (zero steps) and stays finite.
+    #[test]
+    fn guarded_corrector_is_never_worse_than_eq34() {
+        let kinv = DVec3::new(1.0 / 0.7, 1.0, 1.0 / 1.5);
+        let mut worse_unguarded = 0;
+        for i in 0..=40 {
+            for side in [0.0, 1e-8, 0.01, 0.3, 1.0, -2.0] {
+                let b = DVec3::new(side, std::f64::consts::FRAC_PI_2 * (0.8 + 0.01 * i as f64), 0.5 * side);
+                let r0 = exact_joint_steps::<0>(kinv, DVec3::ZERO, b).1;
+                let (theta, r3) = exact_joint(kinv, DVec3::ZERO, b);
+                assert!(theta.is_finite() && r3.is_finite(), "{b}");
+                assert!(r3 <= r0, "{b}: {r3:e} > eq. 34's {r0:e}");
+                // What plain Newton steps would have done from the same start.
+                let kd = kinv.recip();
+                let mut t = kinv * b;
+                for _ in 0..CORRECTOR_STEPS {
+                    let (g, jac) = joint_balance(t, kd, DVec3::ZERO, b);
+                    if jac.determinant().abs() > 1e-12 {
+                        t -= jac.inverse() * g;
+                    }
+                }
+                if joint_balance(t, kd, DVec3::ZERO, b).0.length() / b.length() > r0 {
+                    worse_unguarded += 1;
+                }
+            }
+        }
+        // Unguarded Newton made some of these joints worse than where it started.
+        assert!(worse_unguarded > 0);
     }
 
     #[test]
