@@ -484,4 +484,27 @@ mod tests {
         assert_eq!(back, expected);
         let _ = std::fs::remove_dir_all(&dir);
     }
+
+    #[test]
+    fn a_non_finite_wrench_reads_back_as_nan() {
+        let dir = std::env::temp_dir().join(format!("rodshape-mcap-nan-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("nan.mcap");
+        let clock = Clock::new();
+        let mut rec = McapRecorder::create(&path, "", 5e5, clock.unix(Instant::now())).unwrap();
+        let s = WrenchSample {
+            host_time: Instant::now(),
+            sensor_time_us: None,
+            wrench: BaseWrench::from_array([f64::NAN, 1.0, f64::INFINITY, 0.0, 0.0, 0.0]),
+            status: SensorStatus(0),
+            sequence: 3,
+        };
+        rec.wrench(&s, &clock).unwrap();
+        rec.finish().unwrap();
+        let back = read_recording(&std::fs::read(&path).unwrap(), "nan.mcap").unwrap();
+        let w = back.wrenches[0].wrench;
+        assert!(w[0].is_nan() && w[2].is_nan(), "{w:?}");
+        assert_eq!(w[1], 1.0);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
