@@ -87,6 +87,18 @@ pub struct Measurement {
 }
 
 impl Measurement {
+    /// A configuration that was not measured (pinned by the user): errors and times NaN.
+    pub fn unmeasured(scheme: Scheme, segments: usize) -> Self {
+        Self {
+            scheme,
+            segments,
+            tip_error: f64::NAN,
+            max_error: f64::NAN,
+            ns_median: f64::NAN,
+            ns_p99: f64::NAN,
+        }
+    }
+
     /// `scheme/segments`, as used in messages.
     pub fn label(&self) -> String {
         format!("{}/{}", self.scheme, self.segments)

@@ -11,20 +11,8 @@ use std::time::Duration;
 
 use rodshape::daemon::source::SimSource;
 use rodshape::daemon::{DaemonConfig, Summary, run};
-use rodshape::plan::Measurement;
 use rodshape::scene::Scene;
 use rodshape::{Rod, Scheme};
-
-fn pinned(scheme: Scheme, segments: usize) -> Vec<Measurement> {
-    vec![Measurement {
-        scheme,
-        segments,
-        tip_error: f64::NAN,
-        max_error: f64::NAN,
-        ns_median: f64::NAN,
-        ns_p99: f64::NAN,
-    }]
-}
 
 fn run_scene(scene_file: &str, seconds: f64) -> (Rod, Summary) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -34,17 +22,8 @@ fn run_scene(scene_file: &str, seconds: f64) -> (Rod, Summary) {
     let rod = scene.rod.clone();
     let source = SimSource::new(scene, scene_file.into()).unwrap();
     let config = DaemonConfig {
-        budget_ns: 625_000.0,
-        front: pinned(Scheme::Rk4, 16),
-        start: 0,
-        pinned: true,
-        jsonl: false,
-        udp: None,
-        publish_hz: 60.0,
-        record: None,
         duration: Some(Duration::from_secs_f64(seconds)),
-        stats_every: None,
-        realtime: false,
+        ..DaemonConfig::pinned(Scheme::Rk4, 16, 625_000.0)
     };
     let summary = run(&rod, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap();
     (rod, summary)

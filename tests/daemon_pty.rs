@@ -14,7 +14,6 @@ use std::time::Duration;
 use glam::DVec3;
 use rodshape::daemon::source::SerialSource;
 use rodshape::daemon::{DaemonConfig, Summary, run};
-use rodshape::plan::Measurement;
 use rodshape::scene::firmware::TruthSink;
 use rodshape::scene::pty::PtySimulator;
 use rodshape::scene::{Firmware, Scene};
@@ -51,31 +50,18 @@ fn temp(name: &str) -> PathBuf {
 
 fn config(seconds: f64, record: &Path) -> DaemonConfig {
     DaemonConfig {
-        budget_ns: BUDGET_NS,
-        front: vec![Measurement {
-            scheme: Scheme::Rk4,
-            segments: 16,
-            tip_error: f64::NAN,
-            max_error: f64::NAN,
-            ns_median: f64::NAN,
-            ns_p99: f64::NAN,
-        }],
-        start: 0,
-        pinned: true,
-        jsonl: false,
-        udp: None,
-        publish_hz: 60.0,
         record: Some(record.to_owned()),
         duration: Some(Duration::from_secs_f64(seconds)),
-        stats_every: None,
-        realtime: false,
+        ..DaemonConfig::pinned(Scheme::Rk4, 16, BUDGET_NS)
     }
 }
 
 fn reader_config(port: &str) -> ReaderConfig {
     let mut c = ReaderConfig::new(port, Protocol::Bota);
-    // A safety net, not a threshold: a loaded machine may starve the reader for seconds.
+    // Safety nets, not thresholds: a loaded machine may starve the reader for seconds,
+    // and the stop at the end must be acknowledged for the counts to be final.
     c.watchdog = Duration::from_secs(60);
+    c.ack_timeout = Duration::from_secs(20);
     c
 }
 
@@ -113,6 +99,7 @@ fn shapes(record: &Path) -> Vec<(u32, DVec3, Vec<String>, f64)> {
 /// Sensor-made = decoded (handed on + skipped by the reader) + rejected + lost by the
 /// timestamps + the samples before the first and after the last valid frame.
 fn assert_accounted(sim: &PtySimulator, s: &Summary) {
+    assert!(!sim.stats().streaming, "the daemon's close stopped the stream: {s}");
     // The reader configures the sensor, which restarts its stream: count the last stream.
     let stream = sim.stats().firmware.last_stream;
     let gap = |a: u32, b: u32| u64::from(b.wrapping_sub(a)) / u64::from(PERIOD_US);

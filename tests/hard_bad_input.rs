@@ -336,14 +336,7 @@ fn the_daemon_publishes_no_nan_and_counts_what_it_rejected() {
     let record = dir.join("bad.jsonl");
     let config = DaemonConfig {
         budget_ns: 1e9,
-        front: vec![Measurement {
-            scheme: Scheme::Rk4,
-            segments: 16,
-            tip_error: f64::NAN,
-            max_error: f64::NAN,
-            ns_median: f64::NAN,
-            ns_p99: f64::NAN,
-        }],
+        front: vec![Measurement::unmeasured(Scheme::Rk4, 16)],
         start: 0,
         pinned: true,
         jsonl: false,
@@ -401,14 +394,7 @@ fn the_recording_of_a_nan_sample_is_valid_json() {
     let record = dir.join("nan.jsonl");
     let config = DaemonConfig {
         budget_ns: 1e9,
-        front: vec![Measurement {
-            scheme: Scheme::Rk4,
-            segments: 8,
-            tip_error: f64::NAN,
-            max_error: f64::NAN,
-            ns_median: f64::NAN,
-            ns_p99: f64::NAN,
-        }],
+        front: vec![Measurement::unmeasured(Scheme::Rk4, 8)],
         start: 0,
         pinned: true,
         jsonl: false,

@@ -91,14 +91,7 @@ fn the_daemons_published_shapes_are_rodshape_shapes_bit_for_bit() {
     let (scheme, segments) = (Scheme::ChainMid, 24);
     let config = DaemonConfig {
         budget_ns: 625_000.0,
-        front: vec![Measurement {
-            scheme,
-            segments,
-            tip_error: f64::NAN,
-            max_error: f64::NAN,
-            ns_median: f64::NAN,
-            ns_p99: f64::NAN,
-        }],
+        front: vec![Measurement::unmeasured(scheme, segments)],
         start: 0,
         pinned: true,
         jsonl: false,

@@ -181,14 +181,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     };
     let (front, start, pinned) = match (args.scheme, args.segments) {
         (Some(scheme), Some(segments)) => {
-            let m = Measurement {
-                scheme,
-                segments,
-                tip_error: f64::NAN,
-                max_error: f64::NAN,
-                ns_median: f64::NAN,
-                ns_p99: f64::NAN,
-            };
+            let m = Measurement::unmeasured(scheme, segments);
             (vec![m], 0, true)
         }
         _ => plan(&rod, budget_ns, args.accuracy)?,

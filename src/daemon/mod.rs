@@ -66,6 +66,26 @@ pub struct DaemonConfig {
     pub realtime: bool,
 }
 
+impl DaemonConfig {
+    /// One pinned configuration and a budget; no sinks, no duration, no status line.
+    /// Set the other fields with struct update syntax.
+    pub fn pinned(scheme: Scheme, segments: usize, budget_ns: f64) -> Self {
+        Self {
+            budget_ns,
+            front: vec![Measurement::unmeasured(scheme, segments)],
+            start: 0,
+            pinned: true,
+            jsonl: false,
+            udp: None,
+            publish_hz: 60.0,
+            record: None,
+            duration: None,
+            stats_every: None,
+            realtime: false,
+        }
+    }
+}
+
 /// Counts the threads share (atomics: no locks on the hot path).
 #[derive(Debug, Default)]
 struct Shared {

@@ -168,8 +168,12 @@ impl Source for SerialSource {
             let counters = reader.counters();
             match reader.close() {
                 Ok(last) => self.add_closed(last),
-                // The port went away while closing: keep what was counted before.
-                Err(_) => self.add_closed(counters),
+                // The port went away or did not acknowledge the stop: keep what was
+                // counted before, and say so (frames after it are not counted).
+                Err(e) => {
+                    eprintln!("rodshape: closing the sensor: {e}");
+                    self.add_closed(counters);
+                }
             }
         }
         self.closed
