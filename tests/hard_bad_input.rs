@@ -13,7 +13,6 @@ use std::time::{Duration, Instant};
 use rodshape::daemon::source::{Source, SourceCounters};
 use rodshape::daemon::{DaemonConfig, run};
 use rodshape::estimator::EstimateError;
-use rodshape::plan::Measurement;
 use rodshape::scene::rng::SplitMix64;
 use rodshape::sensor::bota::{self, BotaDecoder, BotaFrame};
 use rodshape::sensor::robotiq::{self, RobotiqDecoder, RobotiqFrame};
@@ -335,17 +334,9 @@ fn the_daemon_publishes_no_nan_and_counts_what_it_rejected() {
     std::fs::create_dir_all(&dir).unwrap();
     let record = dir.join("bad.jsonl");
     let config = DaemonConfig {
-        budget_ns: 1e9,
-        front: vec![Measurement::unmeasured(Scheme::Rk4, 16)],
-        start: 0,
-        pinned: true,
-        jsonl: false,
-        udp: None,
-        publish_hz: 60.0,
         record: Some(record.clone()),
         duration: Some(Duration::from_millis(800)),
-        stats_every: None,
-        realtime: false,
+        ..DaemonConfig::pinned(Scheme::Rk4, 16, 1e9)
     };
     let source = ListSource {
         wrenches: wrenches.clone(),
@@ -393,17 +384,9 @@ fn the_recording_of_a_nan_sample_is_valid_json() {
     std::fs::create_dir_all(&dir).unwrap();
     let record = dir.join("nan.jsonl");
     let config = DaemonConfig {
-        budget_ns: 1e9,
-        front: vec![Measurement::unmeasured(Scheme::Rk4, 8)],
-        start: 0,
-        pinned: true,
-        jsonl: false,
-        udp: None,
-        publish_hz: 60.0,
         record: Some(record.clone()),
         duration: Some(Duration::from_millis(300)),
-        stats_every: None,
-        realtime: false,
+        ..DaemonConfig::pinned(Scheme::Rk4, 8, 1e9)
     };
     let source = ListSource {
         wrenches: vec![[f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0; 6]],

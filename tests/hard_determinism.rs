@@ -14,7 +14,6 @@ use std::time::Duration;
 use common::{anisotropic_rod, curved_rod, heavy_rod, tapered_rod};
 use rodshape::daemon::source::SimSource;
 use rodshape::daemon::{DaemonConfig, run};
-use rodshape::plan::Measurement;
 use rodshape::scene::Scene;
 use rodshape::{BaseWrench, Estimator, RodShape, Scheme};
 
@@ -90,17 +89,9 @@ fn the_daemons_published_shapes_are_rodshape_shapes_bit_for_bit() {
     let record = dir.join("run.jsonl");
     let (scheme, segments) = (Scheme::ChainMid, 24);
     let config = DaemonConfig {
-        budget_ns: 625_000.0,
-        front: vec![Measurement::unmeasured(scheme, segments)],
-        start: 0,
-        pinned: true,
-        jsonl: false,
-        udp: None,
-        publish_hz: 60.0,
         record: Some(record.clone()),
         duration: Some(Duration::from_millis(400)),
-        stats_every: None,
-        realtime: false,
+        ..DaemonConfig::pinned(scheme, segments, 625_000.0)
     };
     let summary = run(&rod, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap();
     assert!(summary.published > 10, "{summary}");
