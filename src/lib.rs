@@ -18,6 +18,8 @@ pub mod daemon;
 pub mod estimator;
 pub mod identify;
 pub mod plan;
+pub mod publish;
+pub mod recording;
 pub mod reference;
 pub mod rod;
 pub mod scene;

@@ -29,25 +29,20 @@ fn run_scene(scene_file: &str, seconds: f64) -> (Rod, Summary) {
     (rod, summary)
 }
 
-/// received = estimated + skipped in the slot; estimated = published + rejected + publish-dropped;
-/// the decoder's frames = received + those the source skipped.
+/// decoded = estimated + shed + rejected; the decoder's frames = decoded + those the
+/// source still held when it closed.
 fn assert_accounted(s: &Summary) {
-    assert_eq!(s.received, s.estimated + s.skipped, "{s}");
-    assert_eq!(
-        s.estimated,
-        s.published + s.rejected_wrench + s.non_finite_shape + s.publish_dropped,
-        "{s}"
-    );
-    assert_eq!(s.source.faults.frames, s.received + s.source.skipped, "{s}");
+    assert!(rodshape::daemon::accounting_holds(s), "{s}");
+    assert_eq!(s.source.faults.frames, s.decoded + s.source.skipped, "{s}");
 }
 
 #[test]
 fn clean_stream_every_sample_accounted_and_on_the_true_tip() {
     let (_, s) = run_scene("bota-sine.toml", 2.0);
     assert_accounted(&s);
-    // 800 Hz for 2 s: how many of the 1600 reach the decoder depends on how often a
-    // loaded machine lets the source thread run (the rest are counted skipped).
-    assert!(s.source.faults.frames > 100, "{s}");
+    // 800 Hz for 2 s: every frame is decoded and estimated, none skipped.
+    assert!(s.source.faults.frames > 1000, "{s}");
+    assert_eq!(s.shed, 0, "{s}");
     assert!(s.source.faults.is_clean(), "{s}");
     assert_eq!(s.rejected_wrench + s.non_finite_shape, 0);
     // The stream is the true wrench in f32: the tip is the truth to f32 round-off

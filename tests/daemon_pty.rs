@@ -13,7 +13,9 @@ use std::time::Duration;
 
 use glam::DVec3;
 use rodshape::daemon::source::SerialSource;
-use rodshape::daemon::{DaemonConfig, Summary, run};
+use rodshape::daemon::output::Clock;
+use rodshape::daemon::{DaemonConfig, Sink, Summary, run_with};
+use rodshape::recording::Recorder;
 use rodshape::scene::firmware::TruthSink;
 use rodshape::scene::pty::PtySimulator;
 use rodshape::scene::{Firmware, Scene};
@@ -48,12 +50,25 @@ fn temp(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("rodshape-pty-{}-{name}", std::process::id()))
 }
 
-fn config(seconds: f64, record: &Path) -> DaemonConfig {
+fn config(seconds: f64) -> DaemonConfig {
     DaemonConfig {
-        record: Some(record.to_owned()),
         duration: Some(Duration::from_secs_f64(seconds)),
         ..DaemonConfig::pinned(Scheme::Rk4, 16, BUDGET_NS)
     }
+}
+
+/// Runs the daemon with a recorder on `record` (and nothing else) for `seconds`.
+fn run_recorded(rod: &Rod, source: SerialSource, seconds: f64, record: &Path) -> Summary {
+    let recorder = Recorder::create(record, &rod.to_toml_string(), BUDGET_NS, Clock::new()).unwrap();
+    let sinks: Vec<Box<dyn Sink>> = vec![Box::new(recorder)];
+    run_with(
+        rod,
+        Box::new(source),
+        config(seconds),
+        sinks,
+        Arc::new(AtomicBool::new(false)),
+    )
+    .unwrap()
 }
 
 fn reader_config(port: &str) -> ReaderConfig {
@@ -63,6 +78,23 @@ fn reader_config(port: &str) -> ReaderConfig {
     c.watchdog = Duration::from_secs(60);
     c.ack_timeout = Duration::from_secs(20);
     c
+}
+
+/// The raw wrench lines of a recording: (seq, host time, read time, sensor time).
+fn wrenches(record: &Path) -> Vec<(u64, f64, f64, u32)> {
+    let text = std::fs::read_to_string(record).unwrap();
+    text.lines()
+        .filter(|l| l.starts_with("{\"type\":\"wrench\""))
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            (
+                v["seq"].as_u64().unwrap(),
+                v["host_time"].as_f64().unwrap(),
+                v["read_time"].as_f64().unwrap(),
+                v["sensor_time"].as_u64().unwrap() as u32,
+            )
+        })
+        .collect()
 }
 
 /// The shape lines of a recording: (sensor time, tip, flags, compute_ns, wrench finite).
@@ -96,9 +128,10 @@ fn shapes(record: &Path) -> Vec<(u32, DVec3, Vec<String>, f64)> {
         .collect()
 }
 
-/// Sensor-made = decoded (handed on + skipped by the reader) + rejected + lost by the
-/// timestamps + the samples before the first and after the last valid frame.
-fn assert_accounted(sim: &PtySimulator, s: &Summary) {
+/// Sensor-made = decoded + rejected by the decoder + lost by the timestamps + the
+/// samples before the first and after the last valid frame; decoded = estimated +
+/// shed + rejected; every decoded frame recorded, every estimate recorded.
+fn assert_accounted(sim: &PtySimulator, s: &Summary, record: &Path) {
     assert!(!sim.stats().streaming, "the daemon's close stopped the stream: {s}");
     // The reader configures the sensor, which restarts its stream: count the last stream.
     let stream = sim.stats().firmware.last_stream;
@@ -107,8 +140,16 @@ fn assert_accounted(sim: &PtySimulator, s: &Summary) {
     let head = gap(stream.first_timestamp_us.unwrap(), c.first_sensor_time_us.unwrap());
     let tail = gap(c.last_sensor_time_us.unwrap(), stream.last_timestamp_us.unwrap());
     let f = &c.faults;
-    assert_eq!(s.received, s.estimated + s.skipped, "{s}");
-    assert_eq!(f.frames, s.received + c.skipped, "{s}");
+    assert!(rodshape::daemon::accounting_holds(s), "{s}");
+    assert_eq!(f.frames, s.decoded + c.skipped, "{s}");
+    let recorder = s.sink("recorder").unwrap();
+    assert_eq!((recorder.raw, recorder.raw_dropped), (s.decoded, 0), "{s}");
+    assert_eq!((recorder.estimates, recorder.dropped), (s.estimated, 0), "{s}");
+    // The file holds them all, in order, with sample numbers counting up by one.
+    let raw = wrenches(record);
+    assert_eq!(raw.len() as u64, s.decoded, "{s}");
+    assert!(raw.windows(2).all(|w| w[1].0 == w[0].0 + 1), "{s}");
+    assert_eq!(shapes(record).len() as u64, s.estimated, "{s}");
     assert_eq!(
         f.frames + f.non_finite + f.lost_samples + head + tail,
         stream.frames_generated,
@@ -116,15 +157,15 @@ fn assert_accounted(sim: &PtySimulator, s: &Summary) {
     );
 }
 
-/// Deadline misses are counted, and flagged on exactly the estimates over budget.
-/// (Not asserted zero: a thread preempted on a loaded 2-core machine misses, and
-/// the count is what the daemon must report, not hide.)
+/// Deadline misses (arrival to hand-off over the budget) are counted, and flagged on
+/// exactly as many estimates. (Not asserted zero: a thread preempted on a loaded
+/// 2-core machine misses, and the count is what the daemon must report, not hide.)
 fn assert_misses_flagged(lines: &[(u32, DVec3, Vec<String>, f64)], s: &Summary) {
-    for (_, _, flags, ns) in lines {
-        assert_eq!(flags.iter().any(|f| f == "deadline_miss"), *ns > BUDGET_NS);
-    }
-    let flagged = lines.iter().filter(|l| l.3 > BUDGET_NS).count() as u64;
-    assert!(flagged <= s.misses, "{s}");
+    let flagged = lines
+        .iter()
+        .filter(|l| l.2.iter().any(|f| f == "deadline_miss"))
+        .count() as u64;
+    assert_eq!(flagged, s.misses, "{s}");
 }
 
 #[test]
@@ -133,15 +174,9 @@ fn pty_800hz_every_sample_accounted_tip_on_the_truth() {
     let record = temp("clean.jsonl");
     let rod: Rod = scene("bota-sine.toml").rod;
     let source = SerialSource::open(reader_config(sim.slave_path())).unwrap();
-    let summary = run(
-        &rod,
-        Box::new(source),
-        config(3.0, &record),
-        Arc::new(AtomicBool::new(false)),
-    )
-    .unwrap();
+    let summary = run_recorded(&rod, source, 3.0, &record);
     eprintln!("{summary}");
-    assert_accounted(&sim, &summary);
+    assert_accounted(&sim, &summary, &record);
     assert!(summary.source.faults.is_clean(), "{summary}");
     let lines = shapes(&record);
     assert!(lines.len() > 100, "{summary}");
@@ -166,15 +201,10 @@ fn pty_faults_are_counted_and_never_published_as_nan() {
     let mut reader = reader_config(sim.slave_path());
     reader.mounting = scene.mounting; // the sensor sits in the scene's mounting
     let source = SerialSource::open(reader).unwrap();
-    let summary = run(
-        &scene.rod,
-        Box::new(source),
-        config(3.0, &record),
-        Arc::new(AtomicBool::new(false)),
-    )
-    .unwrap();
+    let summary = run_recorded(&scene.rod, source, 3.0, &record);
     eprintln!("{summary}");
-    assert_accounted(&sim, &summary);
+    assert_accounted(&sim, &summary, &record);
+    assert!(summary.source.bursts > 0, "the scene's bursts: {summary}");
     let f = &summary.source.faults;
     assert!(
         f.crc_errors > 0 && f.bytes_skipped > 0 && f.lost_samples > 0,
@@ -194,6 +224,49 @@ fn pty_faults_are_counted_and_never_published_as_nan() {
     std::fs::remove_file(&record).unwrap();
 }
 
+/// The USB adapter's 16 ms bursts (13 frames a read at 800 Hz): every frame is
+/// decoded, estimated and recorded, and each gets its own host time from the sensor's
+/// clock, a period apart, though the frames of one read share their read time.
+#[test]
+fn pty_bursts_every_frame_estimated_each_with_its_own_time() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes");
+    let text = std::fs::read_to_string(dir.join("bota-sine.toml")).unwrap() + "\n[effects.burst]\nperiod_ms = 16.0\n";
+    let scene = Scene::from_toml_str(&text, &dir).unwrap();
+    let rod = scene.rod.clone();
+    let (sim, tips) = start(scene, None);
+    let record = temp("bursts.jsonl");
+    let source = SerialSource::open(reader_config(sim.slave_path())).unwrap();
+    let summary = run_recorded(&rod, source, 3.0, &record);
+    eprintln!("{summary}");
+    assert_accounted(&sim, &summary, &record);
+    assert!(summary.source.faults.is_clean(), "{summary}");
+    assert!(summary.source.bursts > 50, "{summary}");
+    assert_eq!(summary.shed, 0, "13 frames of 2 us each do not overload a 625 us budget: {summary}");
+    let raw = wrenches(&record);
+    let shared_read = raw.windows(2).filter(|w| w[1].2 == w[0].2).count();
+    assert!(shared_read > raw.len() / 2, "most frames share a read: {shared_read} of {}", raw.len());
+    // Host times: increasing, never after the read, and a sensor period apart within a burst
+    // once the fit has seen the least-delayed frame (the first bursts).
+    for w in raw.windows(2) {
+        assert!(w[1].1 >= w[0].1 && w[1].1 <= w[1].2 + 1e-9, "{w:?}");
+    }
+    let late: Vec<_> = raw[raw.len() / 2..].windows(2).filter(|w| w[1].2 == w[0].2).collect();
+    for w in &late {
+        let dt = w[1].1 - w[0].1;
+        let ds = f64::from(w[1].3.wrapping_sub(w[0].3)) * 1e-6;
+        assert!((dt - ds).abs() < 2e-5, "host {dt} s vs sensor {ds} s apart");
+    }
+    let lines = shapes(&record);
+    let tips = tips.lock().unwrap();
+    let worst = lines
+        .iter()
+        .map(|(t, tip, _, _)| (*tip - tips[t]).length())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-5, "estimated tip {worst:e} m from the truth");
+    sim.stop().unwrap();
+    std::fs::remove_file(&record).unwrap();
+}
+
 #[test]
 fn unplugged_sensor_is_found_again() {
     let link = temp("sensor-link");
@@ -203,22 +276,18 @@ fn unplugged_sensor_is_found_again() {
     let source = SerialSource::open(reader_config(link.to_str().unwrap())).unwrap();
     let daemon = {
         let record = record.clone();
-        std::thread::spawn(move || {
-            run(
-                &rod,
-                Box::new(source),
-                config(5.0, &record),
-                Arc::new(AtomicBool::new(false)),
-            )
-        })
+        std::thread::spawn(move || run_recorded(&rod, source, 5.0, &record))
     };
     std::thread::sleep(Duration::from_millis(1500));
     first.stop().unwrap(); // unplugged: the pty and the link are gone
     std::thread::sleep(Duration::from_millis(700));
     let (second, _) = start(scene("bota-sine.toml"), Some(&link)); // plugged in again, same path
-    let summary = daemon.join().unwrap().unwrap();
+    let summary = daemon.join().unwrap();
     eprintln!("{summary}");
     assert!(summary.source.reconnects >= 1, "{summary}");
+    // Sample numbers keep counting across the reconnect: they identify samples in the run.
+    let raw = wrenches(&record);
+    assert!(raw.windows(2).all(|w| w[1].0 == w[0].0 + 1), "{summary}");
     // Samples came from both sensors: the second one's clock starts again at 0.
     let lines = shapes(&record);
     let restarts = lines.windows(2).filter(|w| w[1].0 < w[0].0).count();

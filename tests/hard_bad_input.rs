@@ -7,16 +7,17 @@
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
-use std::sync::mpsc::Sender;
 use std::time::{Duration, Instant};
 
-use rodshape::daemon::source::{Source, SourceCounters};
-use rodshape::daemon::{DaemonConfig, run};
+use rodshape::daemon::output::Clock;
+use rodshape::daemon::source::{Log, Source, SourceCounters};
+use rodshape::daemon::{DaemonConfig, Sink, Summary, run_with};
+use rodshape::recording::Recorder;
 use rodshape::estimator::EstimateError;
 use rodshape::scene::rng::SplitMix64;
 use rodshape::sensor::bota::{self, BotaDecoder, BotaFrame};
 use rodshape::sensor::robotiq::{self, RobotiqDecoder, RobotiqFrame};
-use rodshape::sensor::{FrameDecoder, SensorStatus, WrenchSample};
+use rodshape::sensor::{FrameDecoder, WrenchSample};
 use rodshape::wrench::WrenchError;
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
 
@@ -282,6 +283,13 @@ fn a_valid_crc_over_a_nan_payload_is_counted_not_handed_on() {
     assert!(got[0].temperature.is_none_or(f32::is_finite));
 }
 
+/// Runs the daemon on `source` with a recorder on `record`.
+fn run_recorded(rod: &Rod, source: ListSource, config: DaemonConfig, record: &std::path::Path) -> Summary {
+    let recorder = Recorder::create(record, &rod.to_toml_string(), config.budget_ns, Clock::new()).unwrap();
+    let sinks: Vec<Box<dyn Sink>> = vec![Box::new(recorder)];
+    run_with(rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap()
+}
+
 /// A source that plays a fixed list of base wrenches, one every 2 ms, then nothing.
 struct ListSource {
     wrenches: Vec<[f64; 6]>,
@@ -289,20 +297,19 @@ struct ListSource {
 }
 
 impl Source for ListSource {
-    fn next(&mut self, timeout: Duration, _log: &Sender<String>) -> Option<WrenchSample> {
+    fn poll(&mut self, timeout: Duration, out: &mut Vec<WrenchSample>, _log: &Log) -> usize {
         let Some(a) = self.wrenches.get(self.next) else {
             std::thread::sleep(timeout.min(Duration::from_millis(20)));
-            return None;
+            return 0;
         };
         std::thread::sleep(Duration::from_millis(2));
         self.next += 1;
-        Some(WrenchSample {
-            host_time: Instant::now(),
+        out.push(WrenchSample {
             sensor_time_us: Some(self.next as u32),
-            wrench: BaseWrench::from_array(*a),
-            status: SensorStatus(0),
             sequence: self.next as u64,
-        })
+            ..WrenchSample::at(Instant::now(), BaseWrench::from_array(*a))
+        });
+        1
     }
     fn counters(&self) -> SourceCounters {
         SourceCounters::default()
@@ -334,7 +341,6 @@ fn the_daemon_publishes_no_nan_and_counts_what_it_rejected() {
     std::fs::create_dir_all(&dir).unwrap();
     let record = dir.join("bad.jsonl");
     let config = DaemonConfig {
-        record: Some(record.clone()),
         duration: Some(Duration::from_millis(800)),
         ..DaemonConfig::pinned(Scheme::Rk4, 16, 1e9)
     };
@@ -342,22 +348,12 @@ fn the_daemon_publishes_no_nan_and_counts_what_it_rejected() {
         wrenches: wrenches.clone(),
         next: 0,
     };
-    let s = run(&rod, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap();
+    let s = run_recorded(&rod, source, config, &record);
     eprintln!("{s}");
-    assert_eq!(s.received, wrenches.len() as u64, "{s}");
-    // Every non-finite sample is rejected unless a newer one replaced it in the
-    // slot first (a loaded machine): skipped samples are counted, never lost.
-    assert!(s.rejected_wrench <= non_finite_inputs, "{s}");
-    assert!(s.rejected_wrench + s.skipped >= non_finite_inputs, "{s}");
-    if s.skipped == 0 {
-        assert_eq!(s.rejected_wrench, non_finite_inputs, "{s}");
-    }
-    assert_eq!(s.received, s.estimated + s.skipped, "{s}");
-    assert_eq!(
-        s.estimated,
-        s.published + s.rejected_wrench + s.non_finite_shape + s.publish_dropped,
-        "{s}"
-    );
+    assert_eq!(s.decoded, wrenches.len() as u64, "{s}");
+    // Every non-finite sample is rejected, every other one estimated.
+    assert_eq!(s.rejected_wrench, non_finite_inputs, "{s}");
+    assert!(rodshape::daemon::accounting_holds(&s), "{s}");
     // Every published shape is finite and parses as JSON.
     let text = std::fs::read_to_string(&record).unwrap();
     let mut shapes = 0;
@@ -370,7 +366,7 @@ fn the_daemon_publishes_no_nan_and_counts_what_it_rejected() {
         }
         shapes += 1;
     }
-    assert_eq!(shapes as u64, s.published);
+    assert_eq!(shapes as u64, s.estimated);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -384,7 +380,6 @@ fn the_recording_of_a_nan_sample_is_valid_json() {
     std::fs::create_dir_all(&dir).unwrap();
     let record = dir.join("nan.jsonl");
     let config = DaemonConfig {
-        record: Some(record.clone()),
         duration: Some(Duration::from_millis(300)),
         ..DaemonConfig::pinned(Scheme::Rk4, 8, 1e9)
     };
@@ -392,7 +387,7 @@ fn the_recording_of_a_nan_sample_is_valid_json() {
         wrenches: vec![[f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0; 6]],
         next: 0,
     };
-    run(&rod, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap();
+    run_recorded(&rod, source, config, &record);
     let text = std::fs::read_to_string(&record).unwrap();
     for line in text.lines() {
         serde_json::from_str::<serde_json::Value>(line).unwrap_or_else(|e| panic!("{e}: {line}"));

@@ -13,7 +13,9 @@ use std::time::Duration;
 
 use common::{anisotropic_rod, curved_rod, heavy_rod, tapered_rod};
 use rodshape::daemon::source::SimSource;
-use rodshape::daemon::{DaemonConfig, run};
+use rodshape::daemon::output::Clock;
+use rodshape::daemon::{DaemonConfig, Sink, run_with};
+use rodshape::recording::Recorder;
 use rodshape::scene::Scene;
 use rodshape::{BaseWrench, Estimator, RodShape, Scheme};
 
@@ -89,12 +91,13 @@ fn the_daemons_published_shapes_are_rodshape_shapes_bit_for_bit() {
     let record = dir.join("run.jsonl");
     let (scheme, segments) = (Scheme::ChainMid, 24);
     let config = DaemonConfig {
-        record: Some(record.clone()),
         duration: Some(Duration::from_millis(400)),
         ..DaemonConfig::pinned(scheme, segments, 625_000.0)
     };
-    let summary = run(&rod, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap();
-    assert!(summary.published > 10, "{summary}");
+    let recorder = Recorder::create(&record, &rod.to_toml_string(), 625_000.0, Clock::new()).unwrap();
+    let sinks: Vec<Box<dyn Sink>> = vec![Box::new(recorder)];
+    let summary = run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap();
+    assert!(summary.estimated > 10, "{summary}");
     let text = std::fs::read_to_string(&record).unwrap();
     let shapes: Vec<serde_json::Value> = text
         .lines()

@@ -6,7 +6,7 @@
 use std::collections::HashMap;
 use std::process::Command;
 
-use rodshape::daemon::mcap_record::{read_recording, topics};
+use rodshape::recording::mcap::{read_recording, topics};
 use serde_json::Value;
 
 fn positions(v: &Value) -> Vec<[f64; 3]> {

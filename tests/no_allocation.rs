@@ -111,19 +111,25 @@ fn estimate_allocates_nothing() {
     assert!(allocations() > before);
 }
 
-/// The daemon's estimator thread, from its first sample to the end of the run,
-/// allocates nothing: on the embedded simulated sensor for a second, with the
-/// planner's front (so the controller may switch configurations).
+/// The daemon's estimating thread (which reads the simulated sensor, decodes,
+/// mounts, estimates and feeds every sink), from its first sample to the end of
+/// the run, allocates nothing: on a simulated sensor delivering 16 ms bursts, for
+/// a second, with JSON lines, a recorder and a decimated sink on, and the
+/// planner's front (so the controller switches configurations).
 #[test]
 fn daemon_estimator_thread_allocates_nothing() {
+    use rodshape::daemon::output::Clock;
     use rodshape::daemon::source::SimSource;
-    use rodshape::daemon::{DaemonConfig, ESTIMATOR_LOOP_START, run};
+    use rodshape::daemon::{DaemonConfig, ESTIMATOR_LOOP_START, Sink, run_with};
     use rodshape::plan::Measurement;
+    use rodshape::publish::{JsonLines, Udp};
+    use rodshape::recording::Recorder;
     use rodshape::scene::Scene;
 
     ESTIMATOR_LOOP_START.set(watch_this_thread).unwrap();
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes/bota-sine.toml");
-    let scene = Scene::from_file(&path).unwrap();
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes");
+    let text = std::fs::read_to_string(dir.join("bota-sine.toml")).unwrap() + "\n[effects.burst]\nperiod_ms = 16.0\n";
+    let scene = Scene::from_toml_str(&text, &dir).unwrap();
     let rod = scene.rod.clone();
     let m = |scheme, segments| Measurement {
         scheme,
@@ -134,21 +140,29 @@ fn daemon_estimator_thread_allocates_nothing() {
         ns_p99: 1000.0,
     };
     let config = DaemonConfig {
-        // A budget so small every sample misses: the controller steps down the front.
+        // A budget so small every sample misses (the controller steps down the front) and
+        // most of each burst is shed (the backlog cannot clear in it).
         budget_ns: 1.0,
         front: vec![m(Scheme::Rk4, 4), m(Scheme::ChainMid, 16), m(Scheme::Rk4, 32)],
         start: 2,
         pinned: false,
-        jsonl: false,
-        udp: None,
-        publish_hz: 60.0,
-        record: None,
         duration: Some(Duration::from_secs(1)),
         stats_every: None,
         realtime: false,
+        ring_seconds: 1.0,
     };
+    let clock = Clock::new();
+    let record = std::env::temp_dir().join(format!("rodshape-noalloc-{}.jsonl", std::process::id()));
+    let sinks: Vec<Box<dyn Sink>> = vec![
+        Box::new(JsonLines::new(std::io::sink(), clock)),
+        Box::new(Recorder::create(&record, &rod.to_toml_string(), 1.0, clock).unwrap()),
+        Box::new(Udp::new("127.0.0.1:9".parse().unwrap(), 60.0, clock).unwrap()),
+    ];
     let source = SimSource::new(scene, "bota-sine".into()).unwrap();
-    let summary = run(&rod, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap();
+    let summary = run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap();
+    let _ = std::fs::remove_file(&record);
+    assert!(summary.source.bursts > 10 && summary.estimated > 50, "{summary}");
+    assert_eq!(summary.sink("recorder").unwrap().raw, summary.decoded, "{summary}");
     assert!(
         WATCHED_STARTED.load(Ordering::SeqCst),
         "the hook ran on the estimator thread"

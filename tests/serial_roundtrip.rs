@@ -31,16 +31,22 @@ fn read_for(sim: &PtySimulator, protocol: Protocol, seconds: f64) -> (u64, Reade
     let mut config = ReaderConfig::new(sim.slave_path(), protocol);
     // A safety net, not a threshold: a loaded machine may starve the reading thread for seconds.
     config.watchdog = Duration::from_secs(60);
-    let reader = SerialReader::open(config).unwrap();
+    let mut reader = SerialReader::open(config).unwrap();
     let start = Instant::now();
     let mut received = 0u64;
     let mut last_sequence = None;
+    let mut batch = Vec::with_capacity(256);
     while start.elapsed().as_secs_f64() < seconds {
-        let s = reader.next_sample(Duration::from_secs(10)).unwrap();
-        s.wrench.validate().unwrap();
-        assert!(last_sequence.is_none_or(|l| s.sequence > l), "sequence must grow");
-        last_sequence = Some(s.sequence);
-        received += 1;
+        batch.clear();
+        reader.poll(Duration::from_millis(20), &mut batch).unwrap();
+        for s in &batch {
+            s.wrench.validate().unwrap();
+            // Every frame, in order: none skipped to hand on a newer one.
+            assert!(last_sequence.is_none_or(|l| s.sequence == l + 1), "sequence must count up by one");
+            assert!(s.host_time <= s.read_time);
+            last_sequence = Some(s.sequence);
+            received += 1;
+        }
     }
     let counters = reader.close().unwrap();
     assert_eq!(counters.handed_on, received);
@@ -119,8 +125,8 @@ fn bota_at_800_hz_with_faults_every_sample_accounted_for() {
         "{s:?}"
     );
     assert!(c.faults.crc_errors > 0 && c.faults.lost_samples >= s.dropped, "{c:?}");
-    // Bursts of 16 ms hold about 13 frames: the reader hands on the newest and counts the rest.
-    assert!(c.bursts > 0 && c.skipped > 0, "{c:?}");
+    // Bursts of 16 ms hold about 13 frames: the reader counts the bursts and hands on every frame.
+    assert!(c.bursts > 0, "{c:?}");
     assert!(c.burst_hint().unwrap().contains("latency_timer"));
 }
 

@@ -63,9 +63,8 @@ fn a_stalled_browser_delays_neither_the_publisher_nor_other_browsers() {
     while t0.elapsed() < Duration::from_secs(3) {
         e.sample.sequence = offered;
         e.sample.host_time = t0 + Duration::from_millis(20 * offered);
-        if tap.due(&e) {
-            tap.offer(&e, None, 0);
-        }
+        // Every 20 ms of sample time: what the daemon's 60 Hz decimation lets through.
+        tap.offer(&e, None, 0);
         offered += 1;
         received.extend(rx.try_iter());
         std::thread::sleep(Duration::from_millis(2));

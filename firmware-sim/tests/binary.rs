@@ -35,7 +35,7 @@ fn serves_a_reader_on_its_pty_and_writes_the_truth() {
     assert!(pty.starts_with("/dev/"), "{pty:?}");
     assert_eq!(std::fs::read_link(&link).unwrap(), Path::new(pty));
 
-    let reader = SerialReader::open(ReaderConfig::new(link.to_str().unwrap(), Protocol::Bota)).unwrap();
+    let mut reader = SerialReader::open(ReaderConfig::new(link.to_str().unwrap(), Protocol::Bota)).unwrap();
     for _ in 0..200 {
         reader
             .next_sample(Duration::from_secs(10))

@@ -1,7 +1,7 @@
 //! `rodshape calibrate`: tare, stiffness identification, checks. Formats and a worked
 //! example: calib/IDENTIFICATION.md.
 
-mod recording;
+use rodshape::recording::calibration as recording;
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

@@ -1,17 +1,15 @@
 //! `rodshape replay`: recompute the shapes of a recording made by `rodshape run --record`.
 
 use std::collections::HashMap;
-use std::io::{BufRead, BufReader, Write};
+use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use rodshape::daemon::mcap_record::read_recording;
 use rodshape::daemon::output::{Estimate, estimate_json, status_flags};
 use rodshape::sensor::{SensorStatus, WrenchSample};
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
-use serde_json::Value;
 
 #[derive(Args, Debug)]
 pub struct ReplayArgs {
@@ -31,39 +29,25 @@ pub struct ReplayArgs {
     quiet: bool,
 }
 
-fn numbers<const N: usize>(v: &Value, key: &str, line: usize) -> anyhow::Result<[f64; N]> {
-    let arr = v[key]
-        .as_array()
-        .with_context(|| format!("line {line}: `{key}` is missing or not an array"))?;
-    if arr.len() != N {
-        bail!("line {line}: `{key}` has {} values, expected {N}", arr.len());
-    }
-    let mut out = [0.0; N];
-    for (o, x) in out.iter_mut().zip(arr) {
-        *o = x
-            .as_f64()
-            .with_context(|| format!("line {line}: `{key}` holds {x}, not a number"))?;
-    }
-    Ok(out)
-}
-
 /// Recorded samples: seq, wrench, status, host time (Unix s), sensor time.
 type Wrenches = Vec<(u64, BaseWrench, u16, f64, Option<u32>)>;
 /// Published shapes by seq: configuration and positions.
 type Published = HashMap<u64, (Scheme, usize, Vec<[f64; 3]>)>;
 
-/// Reads an MCAP recording (`run --record FILE.mcap`).
-fn read_mcap(path: &std::path::Path, rod: &mut Option<Rod>) -> anyhow::Result<(Wrenches, Published)> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read recording {}", path.display()))?;
-    let recording = read_recording(&bytes, &path.display().to_string())?;
+pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
+    let mut rod: Option<Rod> = match &args.rod {
+        Some(p) => Some(super::read_rod(p)?),
+        None => None,
+    };
+    let recording = rodshape::recording::read(&args.recording)?;
     if rod.is_none() {
         let toml = recording
             .rod
             .as_deref()
-            .context("the recording has no /rodshape/header with a rod; give --rod")?;
-        *rod = Some(Rod::from_toml_str(toml).context("the header's rod")?);
+            .context("the recording has no header with a rod; give --rod")?;
+        rod = Some(Rod::from_toml_str(toml).context("the recording header's rod")?);
     }
-    let wrenches = recording
+    let wrenches: Wrenches = recording
         .wrenches
         .iter()
         .map(|w| {
@@ -81,104 +65,7 @@ fn read_mcap(path: &std::path::Path, rod: &mut Option<Rod>) -> anyhow::Result<(W
         let scheme: Scheme = s.scheme.parse()?;
         published.insert(s.seq, (scheme, s.segments, s.positions));
     }
-    Ok((wrenches, published))
-}
-
-pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
-    let mut rod: Option<Rod> = match &args.rod {
-        Some(p) => Some(super::read_rod(p)?),
-        None => None,
-    };
-    let is_mcap = args
-        .recording
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
-    let (wrenches, published) = if is_mcap {
-        read_mcap(&args.recording, &mut rod)?
-    } else {
-        read_jsonl(&args.recording, &mut rod)?
-    };
     replay(&args, rod, &wrenches, &published)
-}
-
-/// Reads a JSON-lines recording (`run --record FILE`).
-fn read_jsonl(path: &std::path::Path, rod: &mut Option<Rod>) -> anyhow::Result<(Wrenches, Published)> {
-    let file = std::fs::File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
-    // The configuration each sample was published with, and its positions.
-    let lines: Vec<String> = BufReader::new(file)
-        .lines()
-        .collect::<Result<_, _>>()
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    let mut published = Published::new();
-    let mut wrenches = Wrenches::new();
-    for (i, text) in lines.iter().enumerate() {
-        let n = i + 1;
-        if text.trim().is_empty() {
-            continue;
-        }
-        let v: Value = serde_json::from_str(text).with_context(|| format!("line {n} is not JSON"))?;
-        match v["type"].as_str() {
-            Some("header") => {
-                if rod.is_none() {
-                    let toml = v["rod"]
-                        .as_str()
-                        .with_context(|| format!("line {n}: header without a rod"))?;
-                    *rod = Some(Rod::from_toml_str(toml).with_context(|| format!("line {n}: the header's rod"))?);
-                }
-            }
-            Some("wrench") => {
-                let seq = v["seq"]
-                    .as_u64()
-                    .with_context(|| format!("line {n}: wrench without seq"))?;
-                // A non-finite value was recorded as null: the daemon rejected that sample too.
-                let recorded_null = v["wrench"]
-                    .as_array()
-                    .is_some_and(|a| a.len() == 6 && a.iter().any(Value::is_null));
-                let w = if recorded_null {
-                    BaseWrench::from_array([f64::NAN; 6])
-                } else {
-                    BaseWrench::from_array(numbers::<6>(&v, "wrench", n)?)
-                };
-                let status = v["status"].as_u64().unwrap_or(0) as u16;
-                let host_time = v["host_time"].as_f64().unwrap_or(f64::NAN);
-                let sensor_time = v["sensor_time"].as_u64().map(|t| t as u32);
-                wrenches.push((seq, w, status, host_time, sensor_time));
-            }
-            Some("shape") => {
-                let seq = v["seq"]
-                    .as_u64()
-                    .with_context(|| format!("line {n}: shape without seq"))?;
-                let scheme: Scheme = v["scheme"]
-                    .as_str()
-                    .with_context(|| format!("line {n}: shape without scheme"))?
-                    .parse()?;
-                let segments = v["segments"]
-                    .as_u64()
-                    .with_context(|| format!("line {n}: shape without segments"))?
-                    as usize;
-                let positions = v["positions"]
-                    .as_array()
-                    .with_context(|| format!("line {n}: shape without positions"))?
-                    .iter()
-                    .map(|p| {
-                        let a = p
-                            .as_array()
-                            .filter(|a| a.len() == 3)
-                            .context("a position is not [x, y, z]")?;
-                        Ok([
-                            a[0].as_f64().unwrap_or(f64::NAN),
-                            a[1].as_f64().unwrap_or(f64::NAN),
-                            a[2].as_f64().unwrap_or(f64::NAN),
-                        ])
-                    })
-                    .collect::<anyhow::Result<Vec<_>>>()
-                    .with_context(|| format!("line {n}"))?;
-                published.insert(seq, (scheme, segments, positions));
-            }
-            other => bail!("line {n}: unknown record type {other:?}"),
-        }
-    }
-    Ok((wrenches, published))
 }
 
 /// Recomputes every sample; checks the published shapes reproduce bit for bit.
@@ -219,11 +106,10 @@ fn replay(args: &ReplayArgs, rod: Option<Rod>, wrenches: &Wrenches, published: &
         if !args.quiet {
             let mut e = Estimate::with_capacity(shape.segments());
             e.sample = WrenchSample {
-                host_time: Instant::now(),
                 sensor_time_us: *sensor_time,
-                wrench: *w,
                 status: SensorStatus(*status),
                 sequence: *seq,
+                ..WrenchSample::at(Instant::now(), *w)
             };
             e.scheme = config.0;
             e.segments = config.1;

@@ -8,8 +8,13 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
+use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::{SerialSource, SimSource, Source};
-use rodshape::daemon::{self, DaemonConfig};
+use rodshape::daemon::config::MAX_SECONDS;
+use rodshape::daemon::{self, DaemonConfig, Sink};
+use rodshape::publish::{JsonLines, Udp};
+use rodshape::recording::Recorder;
+use rodshape::viewer::ViewerSink;
 use rodshape::plan::{Measurement, Plan, TimingOptions, design_wrenches};
 use rodshape::scene::load::LoadProgram;
 use rodshape::scene::{Effects, Scene, SensorTable};
@@ -184,7 +189,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             let m = Measurement::unmeasured(scheme, segments);
             (vec![m], 0, true)
         }
-        _ => plan(&rod, budget_ns, args.accuracy)?,
+        _ => {
+            if !(args.accuracy.is_finite() && args.accuracy > 0.0 && args.accuracy < 1.0) {
+                bail!("--accuracy {}: must be a tip error in (0, 1) as a fraction of the rod's length", args.accuracy);
+            }
+            plan(&rod, budget_ns, args.accuracy)?
+        }
     };
     let output = args.output.unwrap_or(if std::io::stdout().is_terminal() {
         Output::None
@@ -193,15 +203,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     });
     let udp = match &args.publish {
         None => None,
-        Some(url) => Some(
-            url.strip_prefix("udp://")
-                .with_context(|| format!("--publish {url:?}: expected udp://HOST:PORT"))?
-                .to_owned(),
-        ),
+        Some(url) => Some(parse_udp(url)?),
     };
+    if !(args.publish_hz.is_finite() && args.publish_hz > 0.0) {
+        bail!("--publish-hz {}: must be a positive number of datagrams a second", args.publish_hz);
+    }
     let duration = match args.duration {
-        Some(d) if d.is_finite() && d > 0.0 => Some(Duration::from_secs_f64(d)),
-        Some(d) => bail!("--duration {d}: must be a positive number of seconds"),
+        Some(d) if d.is_finite() && d > 0.0 && d <= MAX_SECONDS => Some(Duration::from_secs_f64(d)),
+        Some(d) => bail!("--duration {d}: must be a positive number of seconds, at most {MAX_SECONDS:e}"),
         None => None,
     };
     let config = DaemonConfig {
@@ -209,14 +218,31 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         front,
         start,
         pinned,
-        jsonl: output == Output::Jsonl,
-        udp,
-        publish_hz: args.publish_hz,
-        record: args.record.clone(),
         duration,
-        stats_every: (args.stats_every > 0.0).then(|| Duration::from_secs_f64(args.stats_every)),
+        stats_every: match args.stats_every {
+            0.0 => None,
+            s if s.is_finite() && s > 0.0 && s <= MAX_SECONDS => Some(Duration::from_secs_f64(s)),
+            s => bail!("--stats-every {s}: must be 0 (never) or a positive number of seconds, at most {MAX_SECONDS:e}"),
+        },
         realtime: args.realtime,
+        ring_seconds: 1.0,
     };
+    config.validate()?;
+    let clock = Clock::new();
+    let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
+    if output == Output::Jsonl {
+        sinks.push(Box::new(JsonLines::stdout(clock)));
+    }
+    if let Some(target) = udp {
+        sinks.push(Box::new(
+            Udp::new(target, args.publish_hz, clock).context("--publish: cannot open a UDP socket")?,
+        ));
+    }
+    if let Some(path) = &args.record {
+        sinks.push(Box::new(
+            Recorder::create(path, &rod.to_toml_string(), budget_ns, clock).context("--record")?,
+        ));
+    }
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = Arc::clone(&stop);
@@ -226,14 +252,30 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         None => None,
         Some(address) => Some(super::viewer::start(address, &rod, &sensor.describe(), &config)?),
     };
-    let sinks = daemon::Sinks {
-        viewer: viewer.as_mut().and_then(|v| v.take_tap()),
-    };
+    if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
+        sinks.push(Box::new(ViewerSink::new(tap)));
+    }
     let source = sensor.open()?;
     let summary = daemon::run_with(&rod, source, config, sinks, stop)?;
     drop(viewer);
     eprintln!("{summary}");
     Ok(())
+}
+
+/// `udp://HOST:PORT`, resolved once, here (a name that does not resolve is an error now,
+/// not a dropped datagram per sample later).
+fn parse_udp(url: &str) -> anyhow::Result<std::net::SocketAddr> {
+    use std::net::ToSocketAddrs;
+    let rest = url
+        .strip_prefix("udp://")
+        .with_context(|| format!("--publish {url:?}: expected udp://HOST:PORT"))?;
+    if !rest.rsplit_once(':').is_some_and(|(_, p)| p.parse::<u16>().is_ok()) {
+        bail!("--publish {url:?}: expected udp://HOST:PORT (the port is missing or not a number)");
+    }
+    rest.to_socket_addrs()
+        .with_context(|| format!("--publish {url:?}: cannot resolve {rest}"))?
+        .next()
+        .with_context(|| format!("--publish {url:?}: {rest} resolves to no address"))
 }
 
 /// Measures this machine and picks the configuration: the cheapest reaching

@@ -84,19 +84,18 @@ pub struct Estimate {
     pub flags: u32,
     /// For a simulated source, the true tip.
     pub true_tip: Option<DVec3>,
+    /// For a simulated source, the true shape, when a sink asked for it
+    /// ([`crate::daemon::Sink::wants_true_shape`]); else empty.
+    pub true_positions: Vec<DVec3>,
+    /// Deadline misses in the run so far, this one included.
+    pub misses: u64,
 }
 
 impl Estimate {
     /// An empty record with room for `max_segments`.
     pub fn with_capacity(max_segments: usize) -> Self {
         Self {
-            sample: WrenchSample {
-                host_time: Instant::now(),
-                sensor_time_us: None,
-                wrench: BaseWrench::ZERO,
-                status: SensorStatus(0),
-                sequence: 0,
-            },
+            sample: WrenchSample::at(Instant::now(), BaseWrench::ZERO),
             scheme: Scheme::Rk4,
             segments: 0,
             compute_ns: 0,
@@ -104,7 +103,27 @@ impl Estimate {
             tip_rotation: DMat3::IDENTITY,
             flags: 0,
             true_tip: None,
+            true_positions: Vec::new(),
+            misses: 0,
         }
+    }
+
+    /// Copies `other` into `self` without allocating when `self` has the capacity.
+    pub fn copy_from(&mut self, other: &Estimate, with_true_shape: bool) {
+        self.sample = other.sample;
+        self.scheme = other.scheme;
+        self.segments = other.segments;
+        self.compute_ns = other.compute_ns;
+        self.positions.clear();
+        self.positions.extend_from_slice(&other.positions);
+        self.tip_rotation = other.tip_rotation;
+        self.flags = other.flags;
+        self.true_tip = other.true_tip;
+        self.true_positions.clear();
+        if with_true_shape {
+            self.true_positions.extend_from_slice(&other.true_positions);
+        }
+        self.misses = other.misses;
     }
 }
 
@@ -227,14 +246,16 @@ pub fn estimate_json(out: &mut String, e: &Estimate, host_time_unix: f64) {
     out.push('}');
 }
 
-/// A raw sample as a recorder line: `{"type":"wrench", seq, host_time, sensor_time, wrench, status}`.
+/// A raw sample as a recorder line:
+/// `{"type":"wrench", seq, host_time, read_time, sensor_time, wrench, status}`.
 pub fn wrench_json(out: &mut String, s: &WrenchSample, clock: &Clock) {
     out.clear();
     let _ = write!(
         out,
-        "{{\"type\":\"wrench\",\"seq\":{},\"host_time\":{:?},\"sensor_time\":",
+        "{{\"type\":\"wrench\",\"seq\":{},\"host_time\":{:?},\"read_time\":{:?},\"sensor_time\":",
         s.sequence,
-        clock.unix(s.host_time)
+        clock.unix(s.host_time),
+        clock.unix(s.read_time)
     );
     push_sensor_time(out, s.sensor_time_us);
     out.push_str(",\"wrench\":");
@@ -275,11 +296,11 @@ mod tests {
     fn a_non_finite_raw_wrench_is_written_as_null() {
         let clock = Clock::new();
         let s = WrenchSample {
-            host_time: Instant::now(),
-            sensor_time_us: None,
-            wrench: BaseWrench::from_array([f64::NAN, f64::INFINITY, 0.5, 0.0, 0.0, 0.0]),
-            status: SensorStatus(0),
             sequence: 7,
+            ..WrenchSample::at(
+                Instant::now(),
+                BaseWrench::from_array([f64::NAN, f64::INFINITY, 0.5, 0.0, 0.0, 0.0]),
+            )
         };
         let mut line = String::new();
         wrench_json(&mut line, &s, &clock);

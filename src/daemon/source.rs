@@ -1,7 +1,6 @@
 //! Where the daemon's samples come from: a sensor on a serial port (reopened
 //! with back-off when it goes away) or a simulated scene in process.
 
-use std::sync::mpsc::Sender;
 use std::time::{Duration, Instant};
 
 use crate::scene::source::{Pace, SimulatedSource};
@@ -14,7 +13,7 @@ use crate::sensor::{FaultCounters, WrenchSample};
 pub struct SourceCounters {
     /// The decoders' fault counters.
     pub faults: FaultCounters,
-    /// Valid frames the source itself did not hand on (a newer one came first).
+    /// Valid frames decoded but not handed on (still waiting when the sensor closed).
     pub skipped: u64,
     /// Reads that delivered several frames at once (USB adapter latency).
     pub bursts: u64,
@@ -26,11 +25,23 @@ pub struct SourceCounters {
     pub last_sensor_time_us: Option<u32>,
 }
 
-/// A stream of wrench samples.
+/// Where a source's messages go (faults, reconnects): a bounded queue the daemon
+/// prints from another thread, so the reading thread never writes to a terminal.
+pub type Log = crossbeam_queue::ArrayQueue<String>;
+
+/// Sends a message to the log; the oldest is dropped when nobody reads it.
+pub fn log(log: &Log, message: String) {
+    log.force_push(message);
+}
+
+/// A stream of wrench samples, read on the daemon's one estimating thread.
 pub trait Source: Send {
-    /// The next sample, waiting at most about `timeout`; `None` when none came.
+    /// Waits at most about `timeout` for the sensor and appends every sample it
+    /// delivered, in arrival order, to `out` (at most `out`'s spare capacity: a source
+    /// reads no more than fits, so nothing decoded is lost). Returns how many.
     /// Faults are logged to `log` and handled inside (reconnect with back-off).
-    fn next(&mut self, timeout: Duration, log: &Sender<String>) -> Option<WrenchSample>;
+    /// Sample numbers keep counting across reconnects.
+    fn poll(&mut self, timeout: Duration, out: &mut Vec<WrenchSample>, log: &Log) -> usize;
     /// The counts so far.
     fn counters(&self) -> SourceCounters;
     /// Stops the sensor (a serial sensor: its stream stopped and its port closed,
@@ -42,11 +53,11 @@ pub trait Source: Send {
     fn sample_period(&self) -> f64;
     /// A name for messages.
     fn describe(&self) -> String;
-    /// For a simulated source, the true base wrench and tip of the last sample.
-    fn truth(&self) -> Option<(crate::BaseWrench, glam::DVec3)> {
+    /// For a simulated source, the true tip of sample `i` of the last poll (base frame).
+    fn true_tip(&self, _i: usize) -> Option<glam::DVec3> {
         None
     }
-    /// For a simulated source, the true shape of the last sample (base frame).
+    /// For a simulated source, the true shape of the newest sample (base frame).
     fn true_shape(&self) -> Option<&[glam::DVec3]> {
         None
     }
@@ -56,11 +67,15 @@ pub trait Source: Send {
 pub struct SerialSource {
     config: ReaderConfig,
     reader: Option<SerialReader>,
+    /// The number the next sample gets (counts across reconnects).
+    next_sequence: u64,
     /// Counters of readers already closed.
     closed: SourceCounters,
     backoff: Duration,
     retry_at: Instant,
     last_error: Option<String>,
+    /// Since when polls returned no frame.
+    quiet_since: Option<Instant>,
 }
 
 /// Longest wait between two attempts to reopen a lost sensor.
@@ -73,10 +88,12 @@ impl SerialSource {
         Ok(Self {
             config,
             reader: Some(reader),
+            next_sequence: 0,
             closed: SourceCounters::default(),
             backoff: Duration::from_millis(100),
             retry_at: Instant::now(),
             last_error: None,
+            quiet_since: None,
         })
     }
 
@@ -108,33 +125,53 @@ fn add_reader_counters(total: &mut SourceCounters, c: ReaderCounters) {
 }
 
 impl Source for SerialSource {
-    fn next(&mut self, timeout: Duration, log: &Sender<String>) -> Option<WrenchSample> {
-        if let Some(reader) = &self.reader {
-            match reader.next_sample(timeout) {
-                Ok(s) => {
-                    self.backoff = Duration::from_millis(100);
-                    return Some(s);
+    fn poll(&mut self, timeout: Duration, out: &mut Vec<WrenchSample>, log: &Log) -> usize {
+        if let Some(reader) = &mut self.reader {
+            let before = out.len();
+            match reader.poll(timeout, out) {
+                Ok(n) => {
+                    for s in &mut out[before..] {
+                        s.sequence = self.next_sequence;
+                        self.next_sequence += 1;
+                    }
+                    if n > 0 {
+                        self.backoff = Duration::from_millis(100);
+                        self.quiet_since = None;
+                        return n;
+                    }
+                    // A line that stays quiet is a lost sensor (unplugged, powered off).
+                    let since = *self.quiet_since.get_or_insert_with(Instant::now);
+                    if since.elapsed() < self.config.watchdog {
+                        return 0;
+                    }
+                    super::source::log(
+                        log,
+                        format!(
+                            "sensor lost: no valid frame on {} for {} ms; reconnecting",
+                            self.config.port,
+                            since.elapsed().as_millis()
+                        ),
+                    );
                 }
-                Err(e) => {
-                    let _ = log.send(format!("sensor lost: {e}; reconnecting"));
-                    let reader = self.reader.take().expect("checked above");
-                    let counters = reader.counters();
-                    // Closing a vanished port may fail; its counts are kept either way.
-                    self.add_closed(reader.close().unwrap_or(counters));
-                    self.closed.reconnects += 1;
-                    self.retry_at = Instant::now() + self.backoff;
-                    return None;
-                }
+                Err(e) => super::source::log(log, format!("sensor lost: {e}; reconnecting")),
             }
+            self.quiet_since = None;
+            let reader = self.reader.take().expect("checked above");
+            let counters = reader.counters();
+            // Closing a vanished port may fail; its counts are kept either way.
+            self.add_closed(reader.close().unwrap_or(counters));
+            self.closed.reconnects += 1;
+            self.retry_at = Instant::now() + self.backoff;
+            return 0;
         }
         let now = Instant::now();
         if now < self.retry_at {
             std::thread::sleep((self.retry_at - now).min(timeout));
-            return None;
+            return 0;
         }
         match SerialReader::open(self.config.clone()) {
             Ok(reader) => {
-                let _ = log.send(format!("sensor on {} is back", self.config.port));
+                super::source::log(log, format!("sensor on {} is back", self.config.port));
                 self.reader = Some(reader);
                 self.last_error = None;
                 self.backoff = Duration::from_millis(100);
@@ -142,17 +179,17 @@ impl Source for SerialSource {
             Err(e) => {
                 let message = e.to_string();
                 if self.last_error.as_deref() != Some(message.as_str()) {
-                    let _ = log.send(format!(
-                        "{message}; retrying every {} ms at most",
-                        MAX_BACKOFF.as_millis()
-                    ));
+                    super::source::log(
+                        log,
+                        format!("{message}; retrying every {} ms at most", MAX_BACKOFF.as_millis()),
+                    );
                     self.last_error = Some(message);
                 }
                 self.backoff = (self.backoff * 2).min(MAX_BACKOFF);
                 self.retry_at = Instant::now() + self.backoff;
             }
         }
-        None
+        0
     }
 
     fn counters(&self) -> SourceCounters {
@@ -225,14 +262,15 @@ impl SimSource {
 }
 
 impl Source for SimSource {
-    fn next(&mut self, _timeout: Duration, _log: &Sender<String>) -> Option<WrenchSample> {
-        Some(self.source.next_sample())
+    fn poll(&mut self, _timeout: Duration, out: &mut Vec<WrenchSample>, _log: &Log) -> usize {
+        self.source.poll(out)
     }
 
     fn counters(&self) -> SourceCounters {
         SourceCounters {
             faults: *self.source.counters(),
             skipped: self.source.skipped(),
+            bursts: self.source.bursts(),
             ..SourceCounters::default()
         }
     }
@@ -245,9 +283,8 @@ impl Source for SimSource {
         format!("simulated sensor ({})", self.name)
     }
 
-    fn truth(&self) -> Option<(crate::BaseWrench, glam::DVec3)> {
-        let fw = self.source.firmware();
-        Some((fw.last_wrench(), fw.last_shape().tip()))
+    fn true_tip(&self, i: usize) -> Option<glam::DVec3> {
+        self.source.true_tip(i)
     }
 
     fn true_shape(&self) -> Option<&[glam::DVec3]> {

@@ -165,7 +165,9 @@ impl Firmware {
             last_rx: 0.0,
             modbus_rx: [0; 11],
             offsets: [0.0; 6],
-            held: Vec::new(),
+            // Room for a burst: held frames never reallocate on the way (the daemon's estimating
+            // thread runs the in-process simulator, and allocates nothing).
+            held: Vec::with_capacity(if scene.effects.burst.is_some() { 64 * 1024 } else { 0 }),
             next_burst: 0.0,
             stats: FirmwareStats::default(),
             last_wrench: BaseWrench::ZERO,

@@ -1,13 +1,20 @@
 //! A scene as an in-process sensor, no pty: the firmware's bytes go straight
 //! into the decoder, so every effect of the scene (faults included) is seen
-//! exactly as over a serial line. The daemon's embedded default source.
+//! exactly as over a serial line, bursts too: a burst of k frames is k samples.
+//! The daemon's embedded default source.
 
+use std::collections::VecDeque;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use super::firmware::{Firmware, FirmwareStats};
+use crossbeam_queue::ArrayQueue;
+use glam::DVec3;
+
+use super::firmware::{Firmware, FirmwareStats, Truth, TruthSink};
 use super::{Scene, SceneError};
 use crate::sensor::bota::BotaCommand;
 use crate::sensor::mounting::Mounting;
+use crate::sensor::timing::HostTimeMapper;
 use crate::sensor::{AnyDecoder, FaultCounters, Protocol, WrenchSample, robotiq};
 
 /// How the simulated clock runs.
@@ -19,7 +26,10 @@ pub enum Pace {
     AsFastAsPossible,
 }
 
-/// A simulated sensor that hands on one sample per call.
+/// Most samples one [`SimulatedSource::poll`] hands on (a burst of the scene's).
+pub const MAX_BATCH: usize = 4096;
+
+/// A simulated sensor: every frame its firmware sends is decoded and handed on.
 #[derive(Debug)]
 pub struct SimulatedSource {
     firmware: Firmware,
@@ -31,6 +41,14 @@ pub struct SimulatedSource {
     bytes: Vec<u8>,
     sequence: u64,
     skipped: u64,
+    bursts: u64,
+    timing: HostTimeMapper,
+    /// Truths of generated samples not yet matched to a decoded frame: (timestamp, sent, tip).
+    truths: Arc<ArrayQueue<(u32, bool, DVec3)>>,
+    /// The true tip of each sample of the last poll, in order.
+    batch_truth: Vec<Option<DVec3>>,
+    /// Samples decoded but not yet handed on by [`SimulatedSource::next_sample`].
+    pending: VecDeque<WrenchSample>,
 }
 
 impl SimulatedSource {
@@ -39,7 +57,14 @@ impl SimulatedSource {
     pub fn new(scene: Scene, mounting: Mounting, pace: Pace) -> Result<Self, SceneError> {
         let protocol: Protocol = scene.sensor.protocol.into();
         let mut firmware = Firmware::new(scene)?;
-        let mut bytes = Vec::new();
+        let truths = Arc::new(ArrayQueue::new(MAX_BATCH));
+        {
+            let truths = Arc::clone(&truths);
+            firmware.set_truth_sink(TruthSink(Box::new(move |t: &Truth<'_>| {
+                truths.force_push((t.timestamp_us, t.sent, t.shape.tip()));
+            })));
+        }
+        let mut bytes = Vec::with_capacity(64 * 1024);
         firmware.boot(0.0, &mut bytes);
         match protocol {
             Protocol::Bota => {
@@ -49,9 +74,9 @@ impl SimulatedSource {
             Protocol::Robotiq => firmware.receive(&robotiq::start_stream_request(), 0.0, &mut bytes),
         }
         bytes.clear();
-        let period_us = firmware.sample_period() * 1e6;
+        let period = firmware.sample_period();
         Ok(Self {
-            decoder: AnyDecoder::new(protocol, (protocol == Protocol::Bota).then_some(period_us)),
+            decoder: AnyDecoder::new(protocol, (protocol == Protocol::Bota).then_some(period * 1e6)),
             firmware,
             mounting,
             pace,
@@ -60,12 +85,21 @@ impl SimulatedSource {
             bytes,
             sequence: 0,
             skipped: 0,
+            bursts: 0,
+            timing: HostTimeMapper::new(period),
+            truths,
+            batch_truth: Vec::with_capacity(MAX_BATCH),
+            pending: VecDeque::with_capacity(MAX_BATCH),
         })
     }
 
-    /// The next sample: the newest complete frame once at least one is due.
-    /// Frames decoded together before it are counted in [`SimulatedSource::skipped`].
-    pub fn next_sample(&mut self) -> WrenchSample {
+    /// Advances the firmware until at least one frame is decoded (real time: sleeping
+    /// until it is due) and appends every frame decoded, in order, to `out` (at most
+    /// its spare capacity; frames beyond it are counted in [`SimulatedSource::skipped`]).
+    /// Returns how many. Each sample's true tip is then [`SimulatedSource::true_tip`].
+    pub fn poll(&mut self, out: &mut Vec<WrenchSample>) -> usize {
+        let before = out.len();
+        self.batch_truth.clear();
         loop {
             match self.pace {
                 Pace::RealTime => {
@@ -80,26 +114,59 @@ impl SimulatedSource {
             }
             self.bytes.clear();
             self.firmware.poll(self.clock, &mut self.bytes);
-            let host_time = Instant::now();
-            let mut newest = None;
+            let read_time = Instant::now();
             for &b in &self.bytes {
-                if let Some(frame) = self.decoder.push(b) {
-                    if newest.is_some() {
-                        self.skipped += 1;
+                let Some(frame) = self.decoder.push(b) else {
+                    continue;
+                };
+                let sample = WrenchSample {
+                    host_time: read_time,
+                    read_time,
+                    sensor_time_us: frame.sensor_time_us,
+                    wrench: self.mounting.apply(&frame.wrench),
+                    status: frame.status,
+                    sequence: self.sequence,
+                };
+                self.sequence += 1;
+                // The truth of this frame: the next one sent (with its timestamp when it has one).
+                let mut tip = None;
+                while let Some((ts, sent, t)) = self.truths.pop() {
+                    if sent && frame.sensor_time_us.is_none_or(|s| s == ts) {
+                        tip = Some(t);
+                        break;
                     }
-                    newest = Some(WrenchSample {
-                        host_time,
-                        sensor_time_us: frame.sensor_time_us,
-                        wrench: self.mounting.apply(&frame.wrench),
-                        status: frame.status,
-                        sequence: self.sequence,
-                    });
-                    self.sequence += 1;
+                }
+                if out.len() < out.capacity() && self.batch_truth.len() < self.batch_truth.capacity() {
+                    out.push(sample);
+                    self.batch_truth.push(tip);
+                } else {
+                    self.skipped += 1;
                 }
             }
-            if let Some(s) = newest {
+            if out.len() > before {
+                if out.len() - before >= crate::sensor::serial::BURST_FRAMES {
+                    self.bursts += 1;
+                }
+                self.timing.map_batch(&mut out[before..]);
+                return out.len() - before;
+            }
+        }
+    }
+
+    /// The true tip of sample `i` of the last [`SimulatedSource::poll`], base frame.
+    pub fn true_tip(&self, i: usize) -> Option<DVec3> {
+        self.batch_truth.get(i).copied().flatten()
+    }
+
+    /// The next sample, in order (frames decoded together wait their turn).
+    pub fn next_sample(&mut self) -> WrenchSample {
+        loop {
+            if let Some(s) = self.pending.pop_front() {
                 return s;
             }
+            let mut batch = Vec::with_capacity(MAX_BATCH);
+            self.poll(&mut batch);
+            self.pending.extend(batch);
         }
     }
 
@@ -108,7 +175,12 @@ impl SimulatedSource {
         self.decoder.counters()
     }
 
-    /// Samples decoded but not handed on (a newer one came in the same step).
+    /// Polls that delivered [`crate::sensor::serial::BURST_FRAMES`] or more frames at once.
+    pub fn bursts(&self) -> u64 {
+        self.bursts
+    }
+
+    /// Samples decoded but not handed on (more than the caller had room for).
     pub fn skipped(&self) -> u64 {
         self.skipped
     }

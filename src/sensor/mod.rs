@@ -10,8 +10,10 @@
 //! - [`mounting`]: the sensor-to-base transform and the tare, from a calibration
 //!   file (`calib/README.md`), applied once per sample: [`SensorWrench`] in,
 //!   [`crate::BaseWrench`] out.
-//! - [`serial`]: the reader over a real serial port, which turns frames into
-//!   [`WrenchSample`]s and always hands on the newest one.
+//! - [`serial`]: the reader over a real serial port, which turns every frame into
+//!   a [`WrenchSample`], in arrival order, on the caller's thread.
+//! - [`timing`]: a host-time estimate per frame from the sensor's timestamps, for
+//!   frames that arrive together.
 
 pub mod bota;
 pub mod counters;
@@ -20,6 +22,7 @@ pub mod mounting;
 pub mod robotiq;
 pub mod sample;
 pub mod serial;
+pub mod timing;
 
 pub use counters::FaultCounters;
 pub use mounting::{Mounting, MountingError};

@@ -93,15 +93,36 @@ pub struct SensorFrame {
 /// One sample as the reader hands it on.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WrenchSample {
-    /// When the host received the bytes that completed this frame (monotonic clock).
+    /// The host's best estimate of when the sensor took this sample (monotonic clock):
+    /// the read time mapped through the sensor's own timestamps
+    /// ([`crate::sensor::timing::HostTimeMapper`]), so frames of one burst each get their own.
+    /// Never later than `read_time`.
     pub host_time: Instant,
+    /// When the read that delivered this frame's last byte returned (monotonic clock):
+    /// the frame's arrival. Frames decoded from one read share it.
+    pub read_time: Instant,
     /// The sensor's own timestamp, µs, wrapping; `None` when the protocol has none.
     pub sensor_time_us: Option<u32>,
     /// The wrench after mounting and tare: N and N·m, base frame, moment about p0.
     pub wrench: BaseWrench,
     /// The sensor's status word; non-zero: do not trust `wrench`.
     pub status: SensorStatus,
-    /// Number of this frame among all valid frames the reader decoded since it
-    /// opened, from 0. A jump means frames were skipped to hand on the newest.
+    /// Number of this frame among all valid frames decoded, from 0, in arrival order.
+    /// Readers count from 0 when they open; the daemon's sources keep counting across
+    /// reconnects, so a sample's number is its identity for the whole run.
     pub sequence: u64,
+}
+
+impl WrenchSample {
+    /// A sample read now (host and read time both `at`).
+    pub fn at(at: Instant, wrench: BaseWrench) -> Self {
+        Self {
+            host_time: at,
+            read_time: at,
+            sensor_time_us: None,
+            wrench,
+            status: SensorStatus(0),
+            sequence: 0,
+        }
+    }
 }

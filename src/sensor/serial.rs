@@ -1,15 +1,13 @@
-//! The reader over a real serial port: configures the sensor, then reads on its
-//! own thread and always hands on the newest complete frame as a [`WrenchSample`].
+//! The reader over a real serial port: configures the sensor, then reads on the
+//! caller's thread and hands on every complete frame as a [`WrenchSample`], in
+//! arrival order, each with its own host-time estimate ([`super::timing`]).
 //!
-//! The reading thread drains the port as fast as bytes come and keeps only the
-//! newest sample; a consumer slower than the sensor gets the latest one and the
-//! older ones are counted in [`ReaderCounters::skipped`], so no backlog builds.
-//! A read may ignore its timeout (some USB adapters), so the consumer side keeps
-//! a watchdog on the thread's progress and reports [`ReaderError::Stalled`].
+//! There is no reading thread and no slot: the daemon reads, decodes, mounts and
+//! estimates on one thread, so a burst of k frames gives k samples. A read may
+//! ignore its timeout (some USB adapters): the daemon keeps a watchdog on its
+//! reading thread's progress and reports [`ReaderError::Stalled`].
 
 use std::io::Read;
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use serialport::{ClearBuffer, SerialPort};
@@ -21,6 +19,7 @@ use super::counters::FaultCounters;
 use super::mounting::Mounting;
 use super::robotiq;
 use super::sample::WrenchSample;
+use super::timing::HostTimeMapper;
 
 /// How many of the last bytes received an error message shows.
 pub const LAST_BYTES: usize = 48;
@@ -227,7 +226,8 @@ pub struct ReaderCounters {
     pub faults: FaultCounters,
     /// Samples handed on by [`SerialReader::next_sample`].
     pub handed_on: u64,
-    /// Valid frames not handed on: replaced by a newer one first, or still waiting when the reader closed.
+    /// Valid frames not handed on: still waiting when the reader closed (or, never in
+    /// normal use, more than [`PENDING_CAP`] decoded while commanding).
     pub skipped: u64,
     /// Reads that completed [`BURST_FRAMES`] or more frames at once (USB adapter latency).
     pub bursts: u64,
@@ -300,21 +300,7 @@ impl LastBytes {
     }
 }
 
-/// State shared by the reading thread and the consumer.
-struct Shared {
-    /// The newest sample not yet handed on.
-    slot: Option<WrenchSample>,
-    counters: ReaderCounters,
-    last: LastBytes,
-    /// When the thread last returned from a read.
-    progress: Instant,
-    /// Set by the consumer to end the thread.
-    stop: bool,
-    /// Set by the thread when it ends on an error.
-    error: Option<ReaderError>,
-}
-
-/// Everything the thread needs besides the shared state, handed back when it ends.
+/// Everything a reader reads with.
 struct Link {
     port: Box<dyn SerialPort>,
     decoder: AnyDecoder,
@@ -323,12 +309,35 @@ struct Link {
     skip_line_end: bool,
 }
 
-/// A running reader: a configured sensor streaming on its own thread.
+/// Samples decoded but not yet handed on, and what was counted.
+struct State {
+    /// Decoded samples waiting for [`SerialReader::poll`] (only while commanding:
+    /// frames that arrive around an acknowledgement), in arrival order.
+    pending: std::collections::VecDeque<WrenchSample>,
+    counters: ReaderCounters,
+    last: LastBytes,
+    timing: HostTimeMapper,
+}
+
+/// Most samples held between two polls (frames decoded while commanding); more are shed, counted.
+pub const PENDING_CAP: usize = 1024;
+
+/// A configured sensor streaming on a serial port, read on the caller's thread.
+///
+/// [`SerialReader::poll`] waits for bytes, decodes every complete frame and hands
+/// each on in arrival order: nothing is skipped, and there is no thread or slot
+/// between the port and the caller. A read may ignore its timeout (some USB
+/// adapters): the caller keeps a watchdog on its own progress.
 pub struct SerialReader {
     config: ReaderConfig,
-    shared: Arc<(Mutex<Shared>, Condvar)>,
-    thread: Option<JoinHandle<Link>>,
+    link: Link,
+    state: State,
+    buf: Box<[u8; READ_LEN]>,
+    closed: bool,
 }
+
+/// Bytes asked for in one read.
+pub const READ_LEN: usize = 4096;
 
 impl std::fmt::Debug for SerialReader {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -339,9 +348,9 @@ impl std::fmt::Debug for SerialReader {
 }
 
 impl SerialReader {
-    /// Opens the port exclusively, configures the sensor (Bota: config mode,
+    /// Opens the port exclusively and configures the sensor (Bota: config mode,
     /// binary at the baud rate, filter, run mode, each acknowledged; Robotiq: stop,
-    /// then the start request and its reply) and starts the reading thread.
+    /// then the start request and its reply).
     pub fn open(config: ReaderConfig) -> Result<Self, ReaderError> {
         let port = serialport::new(config.port.as_str(), config.baud)
             .timeout(config.read_timeout)
@@ -358,18 +367,16 @@ impl SerialReader {
             sequence: 0,
             skip_line_end: false,
         };
-        let mut shared = Shared {
-            slot: None,
+        let mut state = State {
+            pending: std::collections::VecDeque::with_capacity(PENDING_CAP),
             counters: ReaderCounters::default(),
             last: LastBytes::new(),
-            progress: Instant::now(),
-            stop: false,
-            error: None,
+            timing: HostTimeMapper::new(config.sample_period_us().map_or(0.01, |us| us * 1e-6)),
         };
         let mut session = Session {
             config: &config,
             link: &mut link,
-            shared: &mut shared,
+            state: &mut state,
         };
         session.io(|p| p.clear(ClearBuffer::Input).map_err(std::io::Error::from))?;
         let leftover = match config.protocol {
@@ -377,26 +384,12 @@ impl SerialReader {
             Protocol::Robotiq => session.start_robotiq()?,
         };
         session.feed(&leftover, Instant::now());
-        // The watchdog counts from here: configuring may take long on a busy host.
-        shared.progress = Instant::now();
-        let shared = Arc::new((Mutex::new(shared), Condvar::new()));
-        let thread = {
-            let shared = Arc::clone(&shared);
-            let thread_config = config.clone();
-            std::thread::Builder::new()
-                .name(format!("rodshape-reader {}", config.port))
-                .spawn(move || read_loop(&thread_config, link, &shared))
-                .map_err(|e| ReaderError::Io {
-                    port: config.port.clone(),
-                    baud: config.baud,
-                    message: format!("cannot start the reading thread: {e}"),
-                    last_received: String::new(),
-                })?
-        };
         Ok(Self {
             config,
-            shared,
-            thread: Some(thread),
+            link,
+            state,
+            buf: Box::new([0u8; READ_LEN]),
+            closed: false,
         })
     }
 
@@ -405,105 +398,130 @@ impl SerialReader {
         &self.config
     }
 
-    fn lock(&self) -> MutexGuard<'_, Shared> {
-        // A poisoned lock means the thread panicked; its state is still plain data.
-        self.shared.0.lock().unwrap_or_else(|e| e.into_inner())
+    /// Waits up to `timeout` for bytes and appends every sample they complete to
+    /// `out`, in arrival order; returns how many. Reads no more than `out`'s spare
+    /// capacity can hold, so it never allocates and never drops a decoded frame.
+    /// `Ok(0)` on a quiet line; an error when the port fails.
+    pub fn poll(&mut self, timeout: Duration, out: &mut Vec<WrenchSample>) -> Result<usize, ReaderError> {
+        let before = out.len();
+        while out.len() < out.capacity()
+            && let Some(s) = self.state.pending.pop_front()
+        {
+            out.push(s);
+            self.state.counters.handed_on += 1;
+        }
+        let room = out.capacity() - out.len();
+        if room == 0 || out.len() > before {
+            return Ok(out.len() - before);
+        }
+        // A frame needs at least this many bytes: `room` frames fit in this many.
+        let min_frame = match self.config.protocol {
+            Protocol::Bota => bota::FRAME_LEN,
+            Protocol::Robotiq => robotiq::FRAME_LEN,
+        };
+        let want = (room * min_frame).min(READ_LEN);
+        if self.link.port.timeout() != timeout {
+            self.link
+                .port
+                .set_timeout(timeout)
+                .map_err(|e| self.io_error(&std::io::Error::from(e)))?;
+        }
+        let result = self.link.port.read(&mut self.buf[..want]);
+        let now = Instant::now();
+        match result {
+            Ok(n) => {
+                self.state.last.push(&self.buf[..n]);
+                let frames = decode(
+                    &self.config,
+                    &mut self.link,
+                    &mut self.state,
+                    &self.buf[..n],
+                    now,
+                    out,
+                );
+                if frames >= BURST_FRAMES {
+                    self.state.counters.bursts += 1;
+                }
+                self.state.timing.map_batch(&mut out[before..]);
+                self.state.counters.handed_on += frames as u64;
+                Ok(frames)
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut || e.kind() == std::io::ErrorKind::WouldBlock => {
+                self.state.counters.read_timeouts += 1;
+                Ok(0)
+            }
+            Err(e) => Err(self.io_error(&e)),
+        }
     }
 
-    /// The newest sample not yet handed on, waiting up to `timeout` for one.
-    /// Samples that arrived before it and were not taken are counted skipped.
-    pub fn next_sample(&self, timeout: Duration) -> Result<WrenchSample, ReaderError> {
+    /// The next sample, waiting up to `timeout` for one (for tools and tests; the
+    /// daemon uses [`SerialReader::poll`]). Samples come in arrival order, none skipped.
+    pub fn next_sample(&mut self, timeout: Duration) -> Result<WrenchSample, ReaderError> {
         let deadline = Instant::now() + timeout;
-        let (_, cv) = &*self.shared;
-        let mut s = self.lock();
         loop {
-            if let Some(sample) = s.slot.take() {
-                s.counters.handed_on += 1;
-                return Ok(sample);
-            }
-            if let Some(e) = &s.error {
-                return Err(e.clone());
+            if let Some(s) = self.state.pending.pop_front() {
+                self.state.counters.handed_on += 1;
+                return Ok(s);
             }
             let now = Instant::now();
-            let stalled = now.saturating_duration_since(s.progress);
-            if stalled > self.config.watchdog {
-                return Err(ReaderError::Stalled {
-                    port: self.config.port.clone(),
-                    baud: self.config.baud,
-                    stalled_ms: stalled.as_millis() as u64,
-                });
-            }
             if now >= deadline {
                 return Err(ReaderError::NoData {
                     port: self.config.port.clone(),
                     baud: self.config.baud,
                     protocol: self.config.protocol.name(),
                     waited_ms: timeout.as_millis() as u64,
-                    counters: Box::new(s.counters.faults),
-                    last_received: s.last.describe(),
+                    counters: Box::new(self.state.counters.faults),
+                    last_received: self.state.last.describe(),
                 });
             }
-            let wait = (deadline - now).min(self.config.watchdog);
-            s = cv.wait_timeout(s, wait).unwrap_or_else(|e| e.into_inner()).0;
+            // Frames beyond the first of a read wait in `pending`, in order.
+            let mut batch = Vec::with_capacity(READ_LEN / robotiq::FRAME_LEN + 1);
+            let handed_on = self.state.counters.handed_on;
+            self.poll((deadline - now).min(self.config.read_timeout), &mut batch)?;
+            self.state.counters.handed_on = handed_on;
+            self.state.pending.extend(batch);
         }
     }
 
     /// The counters so far.
     pub fn counters(&self) -> ReaderCounters {
-        self.lock().counters
+        self.state.counters
+    }
+
+    fn io_error(&self, e: &std::io::Error) -> ReaderError {
+        ReaderError::Io {
+            port: self.config.port.clone(),
+            baud: self.config.baud,
+            message: e.to_string(),
+            last_received: self.state.last.describe(),
+        }
     }
 
     /// Stops the stream (Bota: config mode, acknowledged; Robotiq: the 0xFF stop
     /// and silence), decodes what was still on the way, and closes the port.
-    /// Frames decoded after the last [`SerialReader::next_sample`] are counted skipped.
+    /// Frames decoded after the last poll are counted skipped.
     pub fn close(mut self) -> Result<ReaderCounters, ReaderError> {
         self.shutdown()
     }
 
     fn shutdown(&mut self) -> Result<ReaderCounters, ReaderError> {
-        let Some(thread) = self.thread.take() else {
-            return Ok(self.counters());
-        };
-        self.lock().stop = true;
-        // The thread checks `stop` after every read, which returns within the read
-        // timeout unless the driver hangs: then the watchdog gives up on it.
-        let deadline = Instant::now() + self.config.watchdog + self.config.read_timeout;
-        while !thread.is_finished() {
-            if Instant::now() > deadline {
-                return Err(ReaderError::Stalled {
-                    port: self.config.port.clone(),
-                    baud: self.config.baud,
-                    stalled_ms: self.config.watchdog.as_millis() as u64,
-                });
-            }
-            std::thread::sleep(Duration::from_millis(1));
+        if self.closed {
+            return Ok(self.state.counters);
         }
-        let mut link = thread.join().map_err(|_| ReaderError::Io {
-            port: self.config.port.clone(),
-            baud: self.config.baud,
-            message: "the reading thread panicked".to_owned(),
-            last_received: String::new(),
-        })?;
-        let mut shared = self.lock();
-        let error = shared.error.take();
+        self.closed = true;
         let mut session = Session {
             config: &self.config,
-            link: &mut link,
-            shared: &mut shared,
+            link: &mut self.link,
+            state: &mut self.state,
         };
         let stopped = match session.config.protocol {
             Protocol::Bota => session.command(&BotaCommand::ConfigMode).map(|_| ()),
             Protocol::Robotiq => session.stop_robotiq(),
         };
-        if shared.slot.take().is_some() {
-            shared.counters.skipped += 1;
-        }
-        let counters = shared.counters;
-        drop(shared);
-        match error {
-            Some(e) => Err(e),
-            None => stopped.map(|()| counters),
-        }
+        let left = self.state.pending.len() as u64;
+        self.state.pending.clear();
+        self.state.counters.skipped += left;
+        stopped.map(|()| self.state.counters)
     }
 }
 
@@ -518,7 +536,7 @@ impl Drop for SerialReader {
 struct Session<'a> {
     config: &'a ReaderConfig,
     link: &'a mut Link,
-    shared: &'a mut Shared,
+    state: &'a mut State,
 }
 
 impl Session<'_> {
@@ -527,7 +545,7 @@ impl Session<'_> {
             port: self.config.port.clone(),
             baud: self.config.baud,
             message: e.to_string(),
-            last_received: self.shared.last.describe(),
+            last_received: self.state.last.describe(),
         }
     }
 
@@ -535,16 +553,26 @@ impl Session<'_> {
         f(self.link.port.as_mut()).map_err(|e| self.io_error(&e))
     }
 
-    /// Decodes bytes into the shared slot (frames that arrive while commanding).
-    fn feed(&mut self, bytes: &[u8], host_time: Instant) -> usize {
-        feed(self.config, self.link, self.shared, bytes, host_time)
+    /// Decodes bytes into the pending queue (frames that arrive while commanding).
+    fn feed(&mut self, bytes: &[u8], read_time: Instant) -> usize {
+        let mut batch = Vec::with_capacity(bytes.len() / robotiq::FRAME_LEN.min(bota::FRAME_LEN) + 1);
+        let n = decode(self.config, self.link, self.state, bytes, read_time, &mut batch);
+        self.state.timing.map_batch(&mut batch);
+        for s in batch {
+            if self.state.pending.len() == PENDING_CAP {
+                self.state.pending.pop_front();
+                self.state.counters.skipped += 1;
+            }
+            self.state.pending.push_back(s);
+        }
+        n
     }
 
     /// Reads once; `Ok(0)` on a timeout.
     fn read(&mut self, buf: &mut [u8]) -> Result<usize, ReaderError> {
         match self.link.port.read(buf) {
             Ok(n) => {
-                self.shared.last.push(&buf[..n]);
+                self.state.last.push(&buf[..n]);
                 Ok(n)
             }
             Err(e) if e.kind() == std::io::ErrorKind::TimedOut || e.kind() == std::io::ErrorKind::WouldBlock => Ok(0),
@@ -618,7 +646,7 @@ impl Session<'_> {
                     baud: self.config.baud,
                     command: text,
                     waited_ms: start.elapsed().as_millis() as u64,
-                    last_received: self.shared.last.describe(),
+                    last_received: self.state.last.describe(),
                 });
             }
         }
@@ -644,8 +672,8 @@ impl Session<'_> {
     fn reset_stream(&mut self) {
         self.link.decoder = AnyDecoder::new(self.config.protocol, self.config.sample_period_us());
         self.link.sequence = 0;
-        self.shared.slot = None;
-        self.shared.counters = ReaderCounters::default();
+        self.state.pending.clear();
+        self.state.counters = ReaderCounters::default();
     }
 
     /// Sends the 0xFF stop and waits for the line to fall silent.
@@ -672,7 +700,7 @@ impl Session<'_> {
                     port: self.config.port.clone(),
                     baud: self.config.baud,
                     waited_ms: (now - start).as_millis() as u64,
-                    last_received: self.shared.last.describe(),
+                    last_received: self.state.last.describe(),
                 });
             }
         }
@@ -709,15 +737,24 @@ impl Session<'_> {
                     baud: self.config.baud,
                     command: describe_bytes(&request),
                     waited_ms: start.elapsed().as_millis() as u64,
-                    last_received: self.shared.last.describe(),
+                    last_received: self.state.last.describe(),
                 });
             }
         }
     }
 }
 
-/// Decodes bytes; each frame replaces the one in the slot (counted skipped if not taken).
-fn feed(config: &ReaderConfig, link: &mut Link, shared: &mut Shared, bytes: &[u8], host_time: Instant) -> usize {
+/// Decodes bytes; appends each completed frame's sample to `out` (the caller
+/// guarantees room: at most one frame per frame length of bytes). Host times are
+/// the read time until the caller maps them.
+fn decode(
+    config: &ReaderConfig,
+    link: &mut Link,
+    state: &mut State,
+    bytes: &[u8],
+    read_time: Instant,
+    out: &mut Vec<WrenchSample>,
+) -> usize {
     let mut frames = 0;
     for &b in bytes {
         if link.skip_line_end {
@@ -728,63 +765,30 @@ fn feed(config: &ReaderConfig, link: &mut Link, shared: &mut Shared, bytes: &[u8
         }
         if let Some(frame) = link.decoder.push(b) {
             frames += 1;
-            let c = &mut shared.counters;
+            let c = &mut state.counters;
             if frame.sensor_time_us.is_some() {
                 c.first_sensor_time_us = c.first_sensor_time_us.or(frame.sensor_time_us);
                 c.last_sensor_time_us = frame.sensor_time_us;
             }
             let sample = WrenchSample {
-                host_time,
+                host_time: read_time,
+                read_time,
                 sensor_time_us: frame.sensor_time_us,
                 wrench: config.mounting.apply(&frame.wrench),
                 status: frame.status,
                 sequence: link.sequence,
             };
             link.sequence += 1;
-            if shared.slot.replace(sample).is_some() {
+            if out.len() < out.capacity() {
+                out.push(sample);
+            } else {
+                // Cannot happen with the read sizes above; counted, never silent.
                 c.skipped += 1;
             }
         }
     }
-    shared.counters.faults = *link.decoder.counters();
+    state.counters.faults = *link.decoder.counters();
     frames
-}
-
-/// The reading thread: drain the port, keep the newest sample, until told to stop.
-fn read_loop(config: &ReaderConfig, mut link: Link, shared: &(Mutex<Shared>, Condvar)) -> Link {
-    let (lock, cv) = shared;
-    let mut buf = [0u8; 4096];
-    loop {
-        let result = link.port.read(&mut buf);
-        let now = Instant::now();
-        let mut s = lock.lock().unwrap_or_else(|e| e.into_inner());
-        s.progress = now;
-        match result {
-            Ok(n) => {
-                s.last.push(&buf[..n]);
-                if feed(config, &mut link, &mut s, &buf[..n], now) >= BURST_FRAMES {
-                    s.counters.bursts += 1;
-                }
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::TimedOut || e.kind() == std::io::ErrorKind::WouldBlock => {
-                s.counters.read_timeouts += 1;
-            }
-            Err(e) => {
-                s.error = Some(ReaderError::Io {
-                    port: config.port.clone(),
-                    baud: config.baud,
-                    message: e.to_string(),
-                    last_received: s.last.describe(),
-                });
-            }
-        }
-        let done = s.stop || s.error.is_some();
-        drop(s);
-        cv.notify_all();
-        if done {
-            return link;
-        }
-    }
 }
 
 #[cfg(test)]

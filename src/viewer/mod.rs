@@ -208,27 +208,20 @@ pub struct ViewerTap {
     free: Arc<ArrayQueue<Box<ViewerFrame>>>,
     viewer: thread::Thread,
     clock: Clock,
-    period: Duration,
     last: Option<Instant>,
-    published_since: u64,
-    compute_max_since: u64,
+    /// Sequence number of the last frame offered.
+    last_seq: Option<u64>,
 }
 
 impl ViewerTap {
-    /// True when the viewer wants this estimate (once per 1/[`VIEWER_HZ`]); counts it either way.
-    pub fn due(&mut self, e: &Estimate) -> bool {
-        self.published_since += 1;
-        self.compute_max_since = self.compute_max_since.max(e.compute_ns);
-        self.last
-            .is_none_or(|t| e.sample.host_time.saturating_duration_since(t) >= self.period)
-    }
-
     /// Hands the estimate (and the true shape of its sample, if known) to the viewer
     /// thread; replaces an unsent frame, or drops this one when the viewer holds every frame.
     pub fn offer(&mut self, e: &Estimate, true_shape: Option<&[DVec3]>, misses: u64) {
         let now = e.sample.host_time;
         let window = self.last.map(|t| now.saturating_duration_since(t).as_secs_f64());
+        let samples = self.last_seq.map_or(0, |s| e.sample.sequence.saturating_sub(s));
         self.last = Some(now);
+        self.last_seq = Some(e.sample.sequence);
         let Some(mut f) = self.free.pop() else {
             return;
         };
@@ -238,9 +231,9 @@ impl ViewerTap {
         f.scheme = e.scheme.name();
         f.segments = e.segments;
         f.compute_ns = e.compute_ns;
-        f.compute_max_ns = self.compute_max_since;
+        f.compute_max_ns = e.compute_ns;
         f.rate_hz = match window {
-            Some(w) if w > 0.0 => self.published_since as f64 / w,
+            Some(w) if w > 0.0 => samples as f64 / w,
             _ => 0.0,
         };
         f.misses = misses;
@@ -257,8 +250,6 @@ impl ViewerTap {
             }
         }
         f.true_tip = e.true_tip;
-        self.published_since = 0;
-        self.compute_max_since = 0;
         if let Some(old) = self.slot.force_push(f) {
             let _ = self.free.push(old);
         }
@@ -327,10 +318,8 @@ impl Viewer {
             free,
             viewer: distributor.thread().clone(),
             clock: Clock::new(),
-            period: Duration::from_secs_f64(1.0 / VIEWER_HZ),
             last: None,
-            published_since: 0,
-            compute_max_since: 0,
+            last_seq: None,
         };
         let acceptor = {
             let (stop, latest) = (Arc::clone(&stop), Arc::clone(&latest));
@@ -559,85 +548,36 @@ fn stream_frames(mut ws: WebSocket<TcpStream>, stop: &AtomicBool, latest: &Lates
     let _ = ws.flush();
 }
 
-/// True shapes of a simulated source, matched to estimates by sequence number:
-/// the source thread fills pooled buffers, the publisher keeps the newest few.
-pub struct TrueShapes {
-    free: ArrayQueue<Box<(u64, Vec<DVec3>)>>,
-    ready: ArrayQueue<Box<(u64, Vec<DVec3>)>>,
-}
-
-/// Buffers of true shapes in flight.
-const TRUE_POOL: usize = 32;
-
-impl TrueShapes {
-    /// A pool of buffers with room for `points` points each.
-    pub fn new(points: usize) -> Self {
-        let free = ArrayQueue::new(TRUE_POOL);
-        for _ in 0..TRUE_POOL {
-            let _ = free.push(Box::new((0, Vec::with_capacity(points))));
-        }
-        Self {
-            free,
-            ready: ArrayQueue::new(TRUE_POOL),
-        }
-    }
-
-    /// Source thread: stores the true shape of sample `seq` (dropped when no buffer is free).
-    pub fn put(&self, seq: u64, positions: &[DVec3]) {
-        let Some(mut b) = self.free.pop() else {
-            return;
-        };
-        b.0 = seq;
-        b.1.clear();
-        b.1.extend_from_slice(positions);
-        if let Err(b) = self.ready.push(b) {
-            let _ = self.free.push(b);
-        }
-    }
-
-    /// Publisher thread: moves what arrived into `recent` (keeping its newest `keep`).
-    pub fn collect(&self, recent: &mut std::collections::VecDeque<Box<(u64, Vec<DVec3>)>>, keep: usize) {
-        while let Some(b) = self.ready.pop() {
-            if recent.len() >= keep {
-                if let Some(old) = recent.pop_front() {
-                    let _ = self.free.push(old);
-                }
-            }
-            recent.push_back(b);
-        }
-    }
-}
-
-/// The daemon's viewer sink: the tap and the true shapes it pairs with estimates.
+/// The daemon's viewer sink: offers estimates (decimated to [`VIEWER_HZ`] by the
+/// daemon) to the viewer's thread, never waiting.
 pub struct ViewerSink {
     tap: ViewerTap,
-    true_shapes: Arc<TrueShapes>,
-    recent: std::collections::VecDeque<Box<(u64, Vec<DVec3>)>>,
 }
 
-/// True shapes kept to match with estimates (the source runs a few samples ahead).
-const TRUE_KEEP: usize = 16;
-
 impl ViewerSink {
-    /// The sink, and the true shapes' pool for the source thread.
-    pub fn new(tap: ViewerTap, true_points: usize) -> (Self, Arc<TrueShapes>) {
-        let true_shapes = Arc::new(TrueShapes::new(true_points));
-        let sink = Self {
-            tap,
-            true_shapes: Arc::clone(&true_shapes),
-            recent: std::collections::VecDeque::with_capacity(TRUE_KEEP + 1),
-        };
-        (sink, true_shapes)
+    /// The sink over a viewer's tap.
+    pub fn new(tap: ViewerTap) -> Self {
+        Self { tap }
+    }
+}
+
+impl crate::daemon::Sink for ViewerSink {
+    fn name(&self) -> &str {
+        "viewer"
     }
 
-    /// Publisher thread, for every published estimate: offers it to the viewer when due.
-    pub fn publish(&mut self, e: &Estimate, misses: u64) {
-        self.true_shapes.collect(&mut self.recent, TRUE_KEEP);
-        if self.tap.due(e) {
-            let seq = e.sample.sequence;
-            let truth = self.recent.iter().rev().find(|b| b.0 == seq).map(|b| b.1.as_slice());
-            self.tap.offer(e, truth, misses);
-        }
+    fn max_rate_hz(&self) -> Option<f64> {
+        Some(VIEWER_HZ)
+    }
+
+    fn wants_true_shape(&self) -> bool {
+        true
+    }
+
+    fn estimate(&mut self, e: &Estimate) -> Result<(), crate::daemon::SinkError> {
+        let truth = (!e.true_positions.is_empty()).then_some(e.true_positions.as_slice());
+        self.tap.offer(e, truth, e.misses);
+        Ok(())
     }
 }
 

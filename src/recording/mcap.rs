@@ -1,5 +1,5 @@
 //! Recordings as MCAP (`rodshape run --record FILE.mcap`), for Foxglove and for
-//! `rodshape replay`. Every message is JSON with a JSON-schema:
+//! `rodshape replay` and `rodshape calibrate`. Every message is JSON with a JSON-schema:
 //!
 //! | topic | schema | what |
 //! |---|---|---|
@@ -20,7 +20,8 @@ use glam::{DMat3, DQuat, DVec3};
 use mcap::records::MessageHeader;
 use serde_json::{Value, json};
 
-use super::output::{Clock, Estimate, flags};
+use super::{RecordedShape, RecordedWrench, Recording};
+use crate::daemon::output::{Clock, Estimate, flags};
 use crate::sensor::WrenchSample;
 
 /// The frame every shape is in.
@@ -306,45 +307,6 @@ impl McapRecorder {
     }
 }
 
-/// A raw sample read back.
-#[derive(Clone, Debug, PartialEq)]
-pub struct RecordedWrench {
-    /// Sequence number.
-    pub seq: u64,
-    /// Host time, Unix s.
-    pub host_time: f64,
-    /// Sensor time, µs.
-    pub sensor_time: Option<u32>,
-    /// `fx, fy, fz, mx, my, mz`.
-    pub wrench: [f64; 6],
-    /// Sensor status bits.
-    pub status: u16,
-}
-
-/// A published shape read back.
-#[derive(Clone, Debug, PartialEq)]
-pub struct RecordedShape {
-    /// Sequence number of its sample.
-    pub seq: u64,
-    /// Scheme name.
-    pub scheme: String,
-    /// Segments.
-    pub segments: usize,
-    /// Positions, m, base frame.
-    pub positions: Vec<[f64; 3]>,
-}
-
-/// What an MCAP recording holds.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct McapRecording {
-    /// The rod file (TOML) of the header.
-    pub rod: Option<String>,
-    /// Raw samples, in file order.
-    pub wrenches: Vec<RecordedWrench>,
-    /// Published shapes, in file order.
-    pub shapes: Vec<RecordedShape>,
-}
-
 fn number(v: &Value, what: &str) -> Result<f64, String> {
     v.as_f64().ok_or_else(|| format!("`{what}` is {v}, not a number"))
 }
@@ -391,8 +353,8 @@ fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
 }
 
 /// Reads a recording written by [`McapRecorder`] (other topics are ignored).
-pub fn read_recording(bytes: &[u8], path: &str) -> Result<McapRecording, McapRecordError> {
-    let mut out = McapRecording::default();
+pub fn read_recording(bytes: &[u8], path: &str) -> Result<Recording, McapRecordError> {
+    let mut out = Recording::default();
     let stream = mcap::MessageStream::new(bytes).map_err(|e| McapRecordError::Io {
         path: path.to_owned(),
         message: e.to_string(),
@@ -413,7 +375,10 @@ pub fn read_recording(bytes: &[u8], path: &str) -> Result<McapRecording, McapRec
         };
         let v: Value = serde_json::from_slice(&message.data).map_err(|e| bad(format!("not JSON: {e}")))?;
         match topic {
-            topics::HEADER => out.rod = v["rod"].as_str().map(str::to_owned),
+            topics::HEADER => {
+                out.rod = v["rod"].as_str().map(str::to_owned);
+                out.budget_ns = v["budget_ns"].as_f64();
+            }
             topics::WRENCH => out.wrenches.push(parse_wrench(&v).map_err(bad)?),
             _ => out.shapes.push(parse_shape(&v).map_err(bad)?),
         }
@@ -437,17 +402,20 @@ mod tests {
         let clock = Clock::new();
         let t0 = Instant::now();
         let mut rec = McapRecorder::create(&path, "length = 1.0\n", 5e5, clock.unix(t0)).unwrap();
-        let mut expected = McapRecording {
+        let mut expected = Recording {
             rod: Some("length = 1.0\n".into()),
+            budget_ns: Some(5e5),
             ..Default::default()
         };
         for i in 0..50u64 {
             let s = WrenchSample {
-                host_time: t0 + Duration::from_micros(1250 * i),
                 sensor_time_us: (i % 2 == 0).then_some(i as u32 * 1250),
-                wrench: BaseWrench::from_array([0.1 * i as f64, 1.0 / 3.0, -2.5e-7, 1e-300, 0.0, -0.0]),
                 status: SensorStatus((i % 3) as u16),
                 sequence: i,
+                ..WrenchSample::at(
+                    t0 + Duration::from_micros(1250 * i),
+                    BaseWrench::from_array([0.1 * i as f64, 1.0 / 3.0, -2.5e-7, 1e-300, 0.0, -0.0]),
+                )
             };
             rec.wrench(&s, &clock).unwrap();
             expected.wrenches.push(RecordedWrench {
@@ -493,11 +461,11 @@ mod tests {
         let clock = Clock::new();
         let mut rec = McapRecorder::create(&path, "", 5e5, clock.unix(Instant::now())).unwrap();
         let s = WrenchSample {
-            host_time: Instant::now(),
-            sensor_time_us: None,
-            wrench: BaseWrench::from_array([f64::NAN, 1.0, f64::INFINITY, 0.0, 0.0, 0.0]),
-            status: SensorStatus(0),
             sequence: 3,
+            ..WrenchSample::at(
+                Instant::now(),
+                BaseWrench::from_array([f64::NAN, 1.0, f64::INFINITY, 0.0, 0.0, 0.0]),
+            )
         };
         rec.wrench(&s, &clock).unwrap();
         rec.finish().unwrap();

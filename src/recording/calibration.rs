@@ -1,4 +1,5 @@
-//! The recording format read by `rodshape calibrate` (JSON lines; calib/IDENTIFICATION.md).
+//! The sample format `rodshape calibrate` reads (JSON lines; calib/IDENTIFICATION.md),
+//! and the daemon's recordings as samples.
 //!
 //! Line 1 may be a header, every other non-blank line is one sample:
 //!
@@ -19,9 +20,9 @@ use std::path::Path;
 
 use anyhow::{Context, bail};
 use glam::{DMat3, DVec3};
-use rodshape::BaseWrench;
-use rodshape::identify::{MarkerSample, ShapeSample, TipSample};
-use rodshape::shape::RodShape;
+use crate::BaseWrench;
+use crate::identify::{MarkerSample, ShapeSample, TipSample};
+use crate::shape::RodShape;
 use serde::{Deserialize, Serialize};
 
 /// The format version this build reads and writes.
@@ -117,43 +118,6 @@ pub struct Recording {
     pub lines: Vec<usize>,
 }
 
-/// One line of a `rodshape run --record` recording: a sample for a raw wrench
-/// line, the header's length for its header, nothing for a published shape.
-fn daemon_line(line: &str, number: usize, header: &mut Header) -> anyhow::Result<Option<Sample>> {
-    let v: serde_json::Value = serde_json::from_str(line).with_context(|| format!("line {number} is not JSON"))?;
-    match v["type"].as_str() {
-        Some("header") => {
-            let toml = v["rod"]
-                .as_str()
-                .with_context(|| format!("line {number}: header without a rod"))?;
-            let rod = rodshape::Rod::from_toml_str(toml).with_context(|| format!("line {number}: the header's rod"))?;
-            header.length = Some(rod.length);
-            header.source = Some("rodshape run --record".into());
-            Ok(None)
-        }
-        Some("wrench") => {
-            let w = v["wrench"]
-                .as_array()
-                .filter(|a| a.len() == 6)
-                .with_context(|| format!("line {number}: `wrench` must be six numbers"))?;
-            let mut wrench = [0.0; 6];
-            for (o, x) in wrench.iter_mut().zip(w) {
-                *o = x
-                    .as_f64()
-                    .filter(|x| x.is_finite())
-                    .with_context(|| format!("line {number}: wrench value {x} is not a finite number"))?;
-            }
-            Ok(Some(Sample {
-                t: v["host_time"].as_f64(),
-                wrench,
-                ..Sample::default()
-            }))
-        }
-        Some("shape") => Ok(None),
-        other => bail!("line {number}: unknown record type {other:?}"),
-    }
-}
-
 impl Recording {
     /// Parses the text of a recording.
     pub fn parse(text: &str) -> anyhow::Result<Self> {
@@ -164,19 +128,15 @@ impl Recording {
             },
             ..Recording::default()
         };
+        // A recording of `rodshape run --record`: its header gives the length, its raw
+        // wrench lines are samples; its shape lines are estimates, not measurements.
+        if text.trim_start().starts_with("{\"type\":") {
+            return Self::from_daemon(&super::jsonl::parse(text, "the recording")?);
+        }
         for (i, line) in text.lines().enumerate() {
             let number = i + 1;
             let line = line.trim();
             if line.is_empty() {
-                continue;
-            }
-            // A recording of `rodshape run --record`: its header gives the length, its raw
-            // wrench lines are samples; its shape lines are estimates, not measurements.
-            if line.starts_with("{\"type\":") {
-                if let Some(sample) = daemon_line(line, number, &mut rec.header)? {
-                    rec.samples.push(sample);
-                    rec.lines.push(number);
-                }
                 continue;
             }
             if rec.samples.is_empty() && line.contains("\"rodshape_recording\"") {
@@ -209,11 +169,53 @@ impl Recording {
         Ok(rec)
     }
 
-    /// Reads and parses a recording file (this format, or one written by `rodshape run --record`).
+    /// Reads and parses a recording file (this format, or one written by
+    /// `rodshape run --record`, JSON lines or MCAP).
     pub fn read(path: &Path) -> anyhow::Result<Self> {
+        if super::Format::of(path) == super::Format::Mcap {
+            let rec = super::read(path)?;
+            return Self::from_daemon(&rec).with_context(|| format!("in recording {}", path.display()));
+        }
         let text =
             std::fs::read_to_string(path).with_context(|| format!("cannot read recording {}", path.display()))?;
         Self::parse(&text).with_context(|| format!("in recording {}", path.display()))
+    }
+
+    /// The samples of a daemon recording: its raw wrenches (a non-finite one is an
+    /// error: the daemon rejected it), the length from its rod.
+    pub fn from_daemon(daemon: &super::Recording) -> anyhow::Result<Self> {
+        let mut rec = Recording {
+            header: Header {
+                rodshape_recording: VERSION,
+                source: Some("rodshape run --record".into()),
+                ..Header::default()
+            },
+            ..Recording::default()
+        };
+        if let Some(toml) = &daemon.rod {
+            let rod = crate::Rod::from_toml_str(toml).context("the recording header's rod")?;
+            rec.header.length = Some(rod.length);
+        }
+        for (i, w) in daemon.wrenches.iter().enumerate() {
+            if !w.wrench.iter().all(|x| x.is_finite()) {
+                bail!(
+                    "raw sample {} (seq {}): wrench {:?} has a value that is not finite",
+                    i + 1,
+                    w.seq,
+                    w.wrench
+                );
+            }
+            rec.samples.push(Sample {
+                t: Some(w.host_time),
+                wrench: w.wrench,
+                ..Sample::default()
+            });
+            rec.lines.push(i + 1);
+        }
+        if rec.samples.is_empty() {
+            bail!("the recording has no samples");
+        }
+        Ok(rec)
     }
 
     /// The text of a recording (header line, then one line per sample).

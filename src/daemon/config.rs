@@ -1,0 +1,89 @@
+//! How the daemon runs, and the checks on it.
+
+use std::time::Duration;
+
+use crate::plan::Measurement;
+use crate::scheme::Scheme;
+
+/// How the daemon runs. Sinks are given separately ([`super::Sink`]).
+#[derive(Clone, Debug)]
+pub struct DaemonConfig {
+    /// Per-sample budget, ns: from the frame's arrival (the read that delivered its
+    /// last byte) to its shape handed to the sinks.
+    pub budget_ns: f64,
+    /// What to step along, cheapest first (the planner's front up to its choice,
+    /// or one pinned configuration).
+    pub front: Vec<Measurement>,
+    /// Start at this index of `front`.
+    pub start: usize,
+    /// True when the configuration is pinned (`--scheme/--segments`).
+    pub pinned: bool,
+    /// Stop after this long.
+    pub duration: Option<Duration>,
+    /// Print a status line this often.
+    pub stats_every: Option<Duration>,
+    /// Ask for real-time priority and pin the estimating thread to the last CPU.
+    pub realtime: bool,
+    /// Each sink's ring holds this many seconds of samples at the sensor's rate (at least 1).
+    pub ring_seconds: f64,
+}
+
+/// A configuration the daemon cannot run with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field} = {value}: {expected}")]
+pub struct ConfigError {
+    /// The field.
+    pub field: &'static str,
+    /// Its value.
+    pub value: String,
+    /// What it must be.
+    pub expected: &'static str,
+}
+
+/// Longest `duration` or `stats_every` accepted, s (a century: larger values overflow timers).
+pub const MAX_SECONDS: f64 = 100.0 * 365.25 * 86400.0;
+
+impl DaemonConfig {
+    /// One pinned configuration and a budget; no duration, no status line.
+    /// Set the other fields with struct update syntax.
+    pub fn pinned(scheme: Scheme, segments: usize, budget_ns: f64) -> Self {
+        Self {
+            budget_ns,
+            front: vec![Measurement::unmeasured(scheme, segments)],
+            start: 0,
+            pinned: true,
+            duration: None,
+            stats_every: None,
+            realtime: false,
+            ring_seconds: 1.0,
+        }
+    }
+
+    /// Checks every field; the daemon runs only a valid configuration.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let err = |field, value: String, expected| Err(ConfigError { field, value, expected });
+        if !(self.budget_ns.is_finite() && self.budget_ns > 0.0) {
+            return err("budget_ns", self.budget_ns.to_string(), "must be a positive number of ns");
+        }
+        if self.front.is_empty() {
+            return err("front", "[]".into(), "must hold at least one configuration");
+        }
+        if self.start >= self.front.len() {
+            return err("start", self.start.to_string(), "must index the front");
+        }
+        if let Some(m) = self.front.iter().find(|m| m.segments == 0) {
+            return err("front", format!("{}/{}", m.scheme, m.segments), "segments must be 1 or more");
+        }
+        for (field, d) in [("duration", self.duration), ("stats_every", self.stats_every)] {
+            if let Some(d) = d
+                && (d.is_zero() || d.as_secs_f64() > MAX_SECONDS)
+            {
+                return err(field, format!("{d:?}"), "must be more than 0 and at most a century");
+            }
+        }
+        if !(self.ring_seconds.is_finite() && (1.0..=60.0).contains(&self.ring_seconds)) {
+            return err("ring_seconds", self.ring_seconds.to_string(), "must be in [1, 60] s");
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,396 @@
+//! Where estimates go: the [`Sink`] trait, and the thread and ring each sink runs on.
+//!
+//! The daemon knows no concrete sink. Each sink runs on its own thread behind its
+//! own bounded lock-free ring (at least a second of samples), fed by the estimating
+//! thread, which never waits: when a ring is full the item is dropped and counted
+//! for that sink, so a slow sink (a stdout pipe nobody reads) costs only itself.
+//! Records come from a pool per sink, so the estimating thread allocates nothing.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::{self, JoinHandle};
+use std::time::{Duration, Instant};
+
+use crossbeam_queue::ArrayQueue;
+use hdrhistogram::Histogram;
+
+use super::output::Estimate;
+use super::summary::Percentiles;
+use crate::sensor::WrenchSample;
+
+/// Why a sink failed. The sink is then stopped (the run goes on) and the message reported.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct SinkError(pub String);
+
+impl SinkError {
+    /// From anything printable.
+    pub fn new(message: impl std::fmt::Display) -> Self {
+        Self(message.to_string())
+    }
+}
+
+/// What a sink says about itself when it finishes (besides the counts the runner keeps).
+#[derive(Clone, Debug, Default)]
+pub struct SinkReport {
+    /// Lines for the summary (e.g. "recorded 4816 raw samples to rec.jsonl").
+    pub lines: Vec<String>,
+}
+
+/// A consumer of the daemon's output, run on its own thread.
+///
+/// Calls come in the order the estimating thread produced them: for each sample its
+/// raw wrench (when [`Sink::wants_raw`]), then its estimate (unless it was rejected,
+/// shed or decimated away).
+pub trait Sink: Send {
+    /// A short name for messages and counts ("stdout", "udp", "recorder", "viewer").
+    fn name(&self) -> &str;
+    /// True when the sink wants every raw sample (the recorder).
+    fn wants_raw(&self) -> bool {
+        false
+    }
+    /// At most this many estimates a second (the rest are decimated, not dropped);
+    /// `None`: every estimate.
+    fn max_rate_hz(&self) -> Option<f64> {
+        None
+    }
+    /// True when the sink wants the true shape of simulated sources in its estimates.
+    fn wants_true_shape(&self) -> bool {
+        false
+    }
+    /// One raw sample as the source delivered it (before estimation).
+    fn raw(&mut self, _sample: &WrenchSample) -> Result<(), SinkError> {
+        Ok(())
+    }
+    /// One estimate.
+    fn estimate(&mut self, e: &Estimate) -> Result<(), SinkError>;
+    /// Called at least every [`TICK`] (flushes, keep-alives).
+    fn tick(&mut self, _now: Instant) -> Result<(), SinkError> {
+        Ok(())
+    }
+    /// The run ended: write out everything and close.
+    fn finish(&mut self) -> Result<SinkReport, SinkError> {
+        Ok(SinkReport::default())
+    }
+    /// How long the daemon waits, at the end of a run, for this sink to write out what
+    /// it holds before it gives up on it (a stdout pipe nobody reads must not hold the
+    /// run; a recording on a slow disk may take longer).
+    fn finish_within(&self) -> Duration {
+        Duration::from_secs(2)
+    }
+}
+
+/// The longest a sink thread sleeps between two [`Sink::tick`]s.
+pub const TICK: Duration = Duration::from_millis(50);
+
+enum Item {
+    Raw(WrenchSample),
+    Estimate(Box<Estimate>),
+}
+
+/// Counts a sink's runner keeps (atomics: read by the status line while running).
+#[derive(Debug, Default)]
+pub struct SinkCounters {
+    /// Raw samples handed to the sink.
+    pub raw: AtomicU64,
+    /// Raw samples dropped: the sink's ring was full.
+    pub raw_dropped: AtomicU64,
+    /// Estimates handed to the sink.
+    pub estimates: AtomicU64,
+    /// Estimates dropped: the sink's ring (or pool) was full.
+    pub dropped: AtomicU64,
+    /// Estimates not offered because of the sink's rate limit.
+    pub decimated: AtomicU64,
+    /// Items the sink thread has written out (raw and estimates).
+    pub written: AtomicU64,
+}
+
+/// What became of one sink in a run.
+#[derive(Clone, Debug, Default)]
+pub struct SinkSummary {
+    /// The sink's name.
+    pub name: String,
+    /// Raw samples it received.
+    pub raw: u64,
+    /// Raw samples dropped because its ring was full.
+    pub raw_dropped: u64,
+    /// Estimates it received.
+    pub estimates: u64,
+    /// Estimates dropped because its ring was full.
+    pub dropped: u64,
+    /// Estimates decimated away by its rate limit.
+    pub decimated: u64,
+    /// Frame arrival to the sink having written the estimate, ns.
+    pub published: Percentiles,
+    /// The error that stopped it, if one did.
+    pub error: Option<String>,
+    /// What the sink itself reported.
+    pub report: SinkReport,
+}
+
+/// The estimating thread's end of one sink.
+pub(crate) struct SinkFeed {
+    ring: Arc<ArrayQueue<Item>>,
+    free: Arc<ArrayQueue<Box<Estimate>>>,
+    counters: Arc<SinkCounters>,
+    thread: thread::Thread,
+    wants_raw: bool,
+    wants_true_shape: bool,
+    period: Option<Duration>,
+    last: Option<Instant>,
+}
+
+impl SinkFeed {
+    /// Hands a raw sample on (when the sink wants them); never waits.
+    pub(crate) fn raw(&self, s: &WrenchSample) {
+        if !self.wants_raw {
+            return;
+        }
+        if self.ring.push(Item::Raw(*s)).is_ok() {
+            self.counters.raw.fetch_add(1, Ordering::Relaxed);
+        } else {
+            self.counters.raw_dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Hands a copy of an estimate on (unless decimated); never waits, never allocates.
+    pub(crate) fn estimate(&mut self, e: &Estimate) {
+        if let Some(p) = self.period {
+            let t = e.sample.host_time;
+            if self.last.is_some_and(|l| t.saturating_duration_since(l) < p) {
+                self.counters.decimated.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
+            self.last = Some(t);
+        }
+        let Some(mut rec) = self.free.pop() else {
+            self.counters.dropped.fetch_add(1, Ordering::Relaxed);
+            return;
+        };
+        rec.copy_from(e, self.wants_true_shape);
+        match self.ring.push(Item::Estimate(rec)) {
+            Ok(()) => {
+                self.counters.estimates.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(Item::Estimate(rec)) => {
+                let _ = self.free.push(rec);
+                self.counters.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(Item::Raw(_)) => unreachable!("pushed an estimate"),
+        }
+    }
+
+    /// Wakes the sink's thread (after a batch).
+    pub(crate) fn wake(&self) {
+        self.thread.unpark();
+    }
+
+}
+
+/// A sink running on its thread.
+pub(crate) struct SinkThread {
+    handle: JoinHandle<(Option<String>, SinkReport, Percentiles)>,
+    counters: Arc<SinkCounters>,
+    done: Arc<AtomicBool>,
+    name: String,
+    grace: Duration,
+}
+
+/// Starts `sink` on its own thread with a ring of `capacity` items and a pool of
+/// estimate records with room for `max_points` points (and `true_points` true points).
+pub(crate) fn start(
+    mut sink: Box<dyn Sink>,
+    capacity: usize,
+    max_points: usize,
+    true_points: usize,
+) -> Result<(SinkFeed, SinkThread), super::DaemonError> {
+    let name = sink.name().to_owned();
+    let grace = sink.finish_within();
+    let wants_raw = sink.wants_raw();
+    let wants_true_shape = sink.wants_true_shape();
+    let period = sink
+        .max_rate_hz()
+        .filter(|hz| hz.is_finite() && *hz > 0.0)
+        .map(|hz| Duration::from_secs_f64(1.0 / hz));
+    // A decimated sink needs only a few records in flight.
+    let pool = if period.is_some() { 64.min(capacity) } else { capacity };
+    let ring: Arc<ArrayQueue<Item>> = Arc::new(ArrayQueue::new(capacity * if wants_raw { 2 } else { 1 }));
+    let free: Arc<ArrayQueue<Box<Estimate>>> = Arc::new(ArrayQueue::new(pool));
+    for _ in 0..pool {
+        let mut e = Estimate::with_capacity(max_points.saturating_sub(1));
+        if wants_true_shape {
+            e.true_positions.reserve_exact(true_points);
+        }
+        let _ = free.push(Box::new(e));
+    }
+    let counters = Arc::new(SinkCounters::default());
+    let done = Arc::new(AtomicBool::new(false));
+    let handle = {
+        let (ring, free, counters, done) = (
+            Arc::clone(&ring),
+            Arc::clone(&free),
+            Arc::clone(&counters),
+            Arc::clone(&done),
+        );
+        thread::Builder::new()
+            .name(format!("rodshape-sink-{name}"))
+            .spawn(move || {
+                let mut published =
+                    Histogram::<u64>::new_with_bounds(1, 600_000_000_000, 3).expect("valid histogram bounds");
+                let mut error: Option<String> = None;
+                let mut last_tick = Instant::now();
+                loop {
+                    let finishing = done.load(Ordering::Acquire);
+                    let mut any = false;
+                    while let Some(item) = ring.pop() {
+                        any = true;
+                        let result = match &item {
+                            Item::Raw(s) => {
+                                if error.is_none() {
+                                    sink.raw(s)
+                                } else {
+                                    Ok(())
+                                }
+                            }
+                            Item::Estimate(e) => {
+                                let r = if error.is_none() { sink.estimate(e) } else { Ok(()) };
+                                if r.is_ok() && error.is_none() {
+                                    let ns = Instant::now().saturating_duration_since(e.sample.read_time).as_nanos();
+                                    published.saturating_record((ns as u64).max(1));
+                                }
+                                r
+                            }
+                        };
+                        if result.is_ok() && error.is_none() {
+                            counters.written.fetch_add(1, Ordering::Relaxed);
+                        }
+                        if let Item::Estimate(e) = item {
+                            let _ = free.push(e);
+                        }
+                        if let Err(e) = result {
+                            error.get_or_insert(e.0);
+                        }
+                        if last_tick.elapsed() >= TICK {
+                            break;
+                        }
+                    }
+                    if last_tick.elapsed() >= TICK {
+                        last_tick = Instant::now();
+                        if error.is_none()
+                            && let Err(e) = sink.tick(last_tick)
+                        {
+                            error = Some(e.0);
+                        }
+                    }
+                    if finishing && ring.is_empty() {
+                        break;
+                    }
+                    if !any {
+                        thread::park_timeout(TICK);
+                    }
+                }
+                let report = if error.is_none() {
+                    match sink.finish() {
+                        Ok(r) => r,
+                        Err(e) => {
+                            error = Some(e.0);
+                            SinkReport::default()
+                        }
+                    }
+                } else {
+                    // Still close what can be closed; the first error is the one reported.
+                    sink.finish().unwrap_or_default()
+                };
+                (error, report, Percentiles::of(&published))
+            })
+            .map_err(|_| super::DaemonError::Thread("sink"))?
+    };
+    let feed = SinkFeed {
+        ring,
+        free,
+        counters: Arc::clone(&counters),
+        thread: handle.thread().clone(),
+        wants_raw,
+        wants_true_shape,
+        period,
+        last: None,
+    };
+    Ok((
+        feed,
+        SinkThread {
+            handle,
+            counters,
+            done,
+            name,
+            grace,
+        },
+    ))
+}
+
+impl SinkThread {
+    /// The sink's name.
+    pub(crate) fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Estimates and raw samples dropped so far (its ring was full).
+    pub(crate) fn dropped(&self) -> (u64, u64) {
+        (
+            self.counters.dropped.load(Ordering::Relaxed),
+            self.counters.raw_dropped.load(Ordering::Relaxed),
+        )
+    }
+
+    /// Tells the thread to finish once its ring is empty.
+    pub(crate) fn finish(&self) {
+        self.done.store(true, Ordering::Release);
+        self.handle.thread().unpark();
+    }
+
+    /// Waits (at most the sink's [`Sink::finish_within`]) for the thread and returns
+    /// what became of the sink. A sink still blocked then is left behind, and said so.
+    pub(crate) fn join(self) -> SinkSummary {
+        self.finish();
+        let deadline = Instant::now() + self.grace;
+        while !self.handle.is_finished() && Instant::now() < deadline {
+            thread::sleep(Duration::from_millis(2));
+        }
+        let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        let (error, report, published) = if self.handle.is_finished() {
+            self.handle.join().unwrap_or_else(|_| {
+                (
+                    Some("the sink's thread panicked".into()),
+                    SinkReport::default(),
+                    Percentiles::default(),
+                )
+            })
+        } else {
+            let waiting = self.handle_len_hint();
+            (
+                Some(format!(
+                    "still blocked writing after {:.1} s ({waiting} items not written): left behind",
+                    self.grace.as_secs_f64()
+                )),
+                SinkReport::default(),
+                Percentiles::default(),
+            )
+        };
+        SinkSummary {
+            name: self.name,
+            raw: load(&self.counters.raw),
+            raw_dropped: load(&self.counters.raw_dropped),
+            estimates: load(&self.counters.estimates),
+            dropped: load(&self.counters.dropped),
+            decimated: load(&self.counters.decimated),
+            published,
+            error,
+            report,
+        }
+    }
+
+    fn handle_len_hint(&self) -> u64 {
+        let c = &self.counters;
+        let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        (load(&c.raw) + load(&c.estimates)).saturating_sub(load(&c.written))
+    }
+}

@@ -1,0 +1,176 @@
+//! JSON-lines recordings: the writer and the reader.
+//!
+//! ```text
+//! {"type":"header","format":"rodshape-recording","version":1,"rod":"...TOML...","budget_ns":625000.0,"start_unix":1765000000.0}
+//! {"type":"wrench","seq":0,"host_time":1765000000.001,"read_time":1765000000.0012,"sensor_time":1250,"wrench":[fx,fy,fz,mx,my,mz],"status":0}
+//! {"type":"shape","seq":0,"host_time":...,"sensor_time":1250,"wrench":[...],"scheme":"rk4","segments":16,...}
+//! ```
+//!
+//! Times are Unix seconds (`host_time` the host's estimate of when the sensor took the
+//! sample, `read_time` when the read delivering it returned), `sensor_time` the
+//! sensor's own clock in µs (wrapping at 2³², `null` when it has none). A shape line
+//! is a published JSON line (`daemon::output::estimate_json`) with its type first.
+
+use std::fmt::Write as _;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use serde_json::Value;
+
+use super::{RecordedShape, RecordedWrench, Recording, RecordingError};
+use crate::daemon::output::{Clock, Estimate, estimate_json, wrench_json};
+use crate::sensor::WrenchSample;
+
+/// The format name and version in the header.
+pub const FORMAT: &str = "rodshape-recording";
+/// The version this build writes and reads.
+pub const VERSION: u64 = 1;
+
+/// Writes a JSON-lines recording.
+pub struct JsonlWriter {
+    out: BufWriter<std::fs::File>,
+    path: String,
+    line: String,
+}
+
+impl JsonlWriter {
+    /// Creates `path` and writes the header line.
+    pub fn create(path: &Path, rod_toml: &str, budget_ns: f64, start_unix: f64) -> Result<Self, RecordingError> {
+        let shown = path.display().to_string();
+        let file = std::fs::File::create(path).map_err(|e| RecordingError::Io {
+            path: shown.clone(),
+            message: format!("cannot create: {e}"),
+        })?;
+        let mut w = Self {
+            out: BufWriter::with_capacity(256 * 1024, file),
+            path: shown,
+            line: String::with_capacity(64 * 1024),
+        };
+        let header = serde_json::json!({
+            "type": "header", "format": FORMAT, "version": VERSION,
+            "rod": rod_toml, "budget_ns": budget_ns, "start_unix": start_unix,
+        });
+        w.line = header.to_string();
+        w.write_line()?;
+        Ok(w)
+    }
+
+    fn write_line(&mut self) -> Result<(), RecordingError> {
+        self.out
+            .write_all(self.line.as_bytes())
+            .and_then(|()| self.out.write_all(b"\n"))
+            .map_err(|e| RecordingError::Io {
+                path: self.path.clone(),
+                message: format!("cannot write: {e}"),
+            })
+    }
+
+    /// One raw sample.
+    pub fn wrench(&mut self, s: &WrenchSample, clock: &Clock) -> Result<(), RecordingError> {
+        wrench_json(&mut self.line, s, clock);
+        self.write_line()
+    }
+
+    /// One published estimate (`unix`: its host time).
+    pub fn shape(&mut self, e: &Estimate, unix: f64) -> Result<(), RecordingError> {
+        estimate_json(&mut self.line, e, unix);
+        // Shape lines carry their type first, like every recorder line.
+        self.line.replace_range(..1, "{\"type\":\"shape\",");
+        self.write_line()
+    }
+
+    /// Writes what is buffered to the file.
+    pub fn flush(&mut self) -> Result<(), RecordingError> {
+        self.out.flush().map_err(|e| RecordingError::Io {
+            path: self.path.clone(),
+            message: format!("cannot write: {e}"),
+        })
+    }
+}
+
+fn numbers<const N: usize>(v: &Value, key: &str, nulls_are_nan: bool) -> Result<[f64; N], String> {
+    let arr = v[key]
+        .as_array()
+        .ok_or_else(|| format!("`{key}` is missing or not an array"))?;
+    if arr.len() != N {
+        return Err(format!("`{key}` has {} values, expected {N}", arr.len()));
+    }
+    let mut out = [0.0; N];
+    for (o, x) in out.iter_mut().zip(arr) {
+        *o = match x.as_f64() {
+            Some(x) => x,
+            None if x.is_null() && nulls_are_nan => f64::NAN,
+            None => return Err(format!("`{key}` holds {x}, not a number")),
+        };
+    }
+    Ok(out)
+}
+
+/// Parses a JSON-lines recording (`path` only names it in messages).
+pub fn parse(text: &str, path: &str) -> Result<Recording, RecordingError> {
+    let mut out = Recording::default();
+    for (i, line) in text.lines().enumerate() {
+        let n = i + 1;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let bad = |message: String| RecordingError::BadLine {
+            path: path.to_owned(),
+            line: n,
+            message,
+        };
+        let v: Value = serde_json::from_str(line).map_err(|e| bad(format!("not JSON ({e})")))?;
+        match v["type"].as_str() {
+            Some("header") => {
+                let version = v["version"].as_u64();
+                if v["format"].as_str() != Some(FORMAT) || version != Some(VERSION) {
+                    let mut m = String::new();
+                    let _ = write!(
+                        m,
+                        "a header of format {} version {}: this rodshape reads {FORMAT} version {VERSION}",
+                        v["format"], v["version"]
+                    );
+                    return Err(bad(m));
+                }
+                out.rod = v["rod"].as_str().map(str::to_owned);
+                out.budget_ns = v["budget_ns"].as_f64();
+            }
+            Some("wrench") => out.wrenches.push(RecordedWrench {
+                seq: v["seq"].as_u64().ok_or_else(|| bad("a wrench without `seq`".into()))?,
+                host_time: v["host_time"].as_f64().unwrap_or(f64::NAN),
+                sensor_time: v["sensor_time"].as_u64().map(|t| t as u32),
+                // A non-finite value was recorded as null: the daemon rejected that sample too.
+                wrench: numbers::<6>(&v, "wrench", true).map_err(bad)?,
+                status: v["status"].as_u64().unwrap_or(0) as u16,
+            }),
+            Some("shape") => {
+                let positions = v["positions"]
+                    .as_array()
+                    .ok_or_else(|| bad("a shape without `positions`".into()))?
+                    .iter()
+                    .map(|p| match p.as_array().map(Vec::as_slice) {
+                        Some([x, y, z]) => Ok([
+                            x.as_f64().unwrap_or(f64::NAN),
+                            y.as_f64().unwrap_or(f64::NAN),
+                            z.as_f64().unwrap_or(f64::NAN),
+                        ]),
+                        _ => Err(bad(format!("a position {p} is not [x, y, z]"))),
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                out.shapes.push(RecordedShape {
+                    seq: v["seq"].as_u64().ok_or_else(|| bad("a shape without `seq`".into()))?,
+                    scheme: v["scheme"]
+                        .as_str()
+                        .ok_or_else(|| bad("a shape without `scheme`".into()))?
+                        .to_owned(),
+                    segments: v["segments"]
+                        .as_u64()
+                        .ok_or_else(|| bad("a shape without `segments`".into()))? as usize,
+                    positions,
+                });
+            }
+            other => return Err(bad(format!("unknown record type {other:?}"))),
+        }
+    }
+    Ok(out)
+}

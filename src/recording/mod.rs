@@ -1,0 +1,229 @@
+//! Recordings: one writer and one reader per format, used by `rodshape run --record`,
+//! `rodshape replay` and `rodshape calibrate`.
+//!
+//! - [`jsonl`]: JSON lines (`FILE.jsonl` or any other name): a header line with the
+//!   rod and the budget, then one line per raw sample (`"type":"wrench"`) and one per
+//!   published estimate (`"type":"shape"`), in the order the daemon produced them.
+//! - [`mcap`]: MCAP for Foxglove (`FILE.mcap`), the same content on topics.
+//! - [`calibration`]: the sample format `rodshape calibrate` reads (tips, shapes,
+//!   markers beside the wrenches), which also reads both recordings above.
+//!
+//! One rule for non-finite values everywhere: JSON has no NaN or infinity, so a
+//! non-finite number is written `null` and reads back as NaN (a raw sample the
+//! daemon then rejected); nothing non-finite is ever written as a number.
+//!
+//! [`Recorder`] is the daemon's recording sink: it records every raw sample and every
+//! estimate handed to it, and flushes once a second (a kill loses at most that).
+
+pub mod calibration;
+pub mod jsonl;
+pub mod mcap;
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use crate::daemon::output::{Clock, Estimate};
+use crate::daemon::{Sink, SinkError, SinkReport};
+use crate::sensor::WrenchSample;
+
+/// The format of a recording file, from its name: `.mcap` is MCAP, anything else JSON lines.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// JSON lines.
+    Jsonl,
+    /// MCAP.
+    Mcap,
+}
+
+impl Format {
+    /// The format a file name asks for.
+    pub fn of(path: &Path) -> Self {
+        if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap")) {
+            Format::Mcap
+        } else {
+            Format::Jsonl
+        }
+    }
+}
+
+/// A raw sample read back.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordedWrench {
+    /// Sequence number.
+    pub seq: u64,
+    /// Host time, Unix s.
+    pub host_time: f64,
+    /// Sensor time, µs.
+    pub sensor_time: Option<u32>,
+    /// `fx, fy, fz, mx, my, mz`; NaN where a non-finite value was recorded (`null`).
+    pub wrench: [f64; 6],
+    /// Sensor status bits.
+    pub status: u16,
+}
+
+/// A published shape read back.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordedShape {
+    /// Sequence number of its sample.
+    pub seq: u64,
+    /// Scheme name.
+    pub scheme: String,
+    /// Segments.
+    pub segments: usize,
+    /// Positions, m, base frame.
+    pub positions: Vec<[f64; 3]>,
+}
+
+/// What a recording holds, in file order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Recording {
+    /// The rod file (TOML) of the header.
+    pub rod: Option<String>,
+    /// The budget the daemon ran with, ns.
+    pub budget_ns: Option<f64>,
+    /// Raw samples, in file order.
+    pub wrenches: Vec<RecordedWrench>,
+    /// Published shapes, in file order.
+    pub shapes: Vec<RecordedShape>,
+}
+
+/// Why a recording could not be written or read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RecordingError {
+    /// The file could not be created, written or read.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The system's message.
+        message: String,
+    },
+    /// A line of a JSON-lines recording is not what the format says.
+    #[error("{path} line {line}: {message}")]
+    BadLine {
+        /// The file.
+        path: String,
+        /// The line number, 1-based.
+        line: usize,
+        /// What was wrong.
+        message: String,
+    },
+    /// An MCAP recording is not what the format says.
+    #[error(transparent)]
+    Mcap(#[from] mcap::McapRecordError),
+}
+
+/// Reads a recording of either format (by its name).
+pub fn read(path: &Path) -> Result<Recording, RecordingError> {
+    let shown = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| RecordingError::Io {
+        path: shown.clone(),
+        message: format!("cannot read: {e}"),
+    })?;
+    match Format::of(path) {
+        Format::Mcap => Ok(mcap::read_recording(&bytes, &shown)?),
+        Format::Jsonl => {
+            let text = String::from_utf8_lossy(&bytes);
+            jsonl::parse(&text, &shown)
+        }
+    }
+}
+
+enum Writer {
+    Jsonl(jsonl::JsonlWriter),
+    Mcap(Box<mcap::McapRecorder>),
+}
+
+/// The daemon's recording sink (JSON lines or MCAP by the file's name).
+pub struct Recorder {
+    writer: Writer,
+    clock: Clock,
+    path: String,
+    raw: u64,
+    shapes: u64,
+    last_flush: Instant,
+}
+
+/// How often the recorder flushes to the file.
+pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
+
+impl Recorder {
+    /// Creates `path` and writes the header (the rod, the budget, the start time).
+    pub fn create(path: &Path, rod_toml: &str, budget_ns: f64, clock: Clock) -> Result<Self, RecordingError> {
+        let start_unix = clock.unix(Instant::now());
+        let writer = match Format::of(path) {
+            Format::Jsonl => Writer::Jsonl(jsonl::JsonlWriter::create(path, rod_toml, budget_ns, start_unix)?),
+            Format::Mcap => Writer::Mcap(Box::new(mcap::McapRecorder::create(
+                path, rod_toml, budget_ns, start_unix,
+            )?)),
+        };
+        Ok(Self {
+            writer,
+            clock,
+            path: path.display().to_string(),
+            raw: 0,
+            shapes: 0,
+            last_flush: Instant::now(),
+        })
+    }
+
+    fn flush(&mut self) -> Result<(), SinkError> {
+        self.last_flush = Instant::now();
+        match &mut self.writer {
+            Writer::Jsonl(w) => w.flush().map_err(SinkError::new),
+            Writer::Mcap(w) => w.flush().map_err(SinkError::new),
+        }
+    }
+}
+
+impl Sink for Recorder {
+    fn name(&self) -> &str {
+        "recorder"
+    }
+
+    fn wants_raw(&self) -> bool {
+        true
+    }
+
+    fn raw(&mut self, s: &WrenchSample) -> Result<(), SinkError> {
+        self.raw += 1;
+        match &mut self.writer {
+            Writer::Jsonl(w) => w.wrench(s, &self.clock).map_err(SinkError::new),
+            Writer::Mcap(w) => w.wrench(s, &self.clock).map_err(SinkError::new),
+        }
+    }
+
+    fn estimate(&mut self, e: &Estimate) -> Result<(), SinkError> {
+        self.shapes += 1;
+        let unix = self.clock.unix(e.sample.host_time);
+        match &mut self.writer {
+            Writer::Jsonl(w) => w.shape(e, unix).map_err(SinkError::new),
+            Writer::Mcap(w) => w.shape(e, unix).map_err(SinkError::new),
+        }
+    }
+
+    fn tick(&mut self, _now: Instant) -> Result<(), SinkError> {
+        if self.last_flush.elapsed() >= FLUSH_EVERY {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Result<SinkReport, SinkError> {
+        self.flush()?;
+        if let Writer::Mcap(w) = &mut self.writer {
+            w.finish().map_err(SinkError::new)?;
+        }
+        Ok(SinkReport {
+            lines: vec![format!(
+                "recorded {} raw samples and {} shapes to {}",
+                self.raw, self.shapes, self.path
+            )],
+        })
+    }
+
+    fn finish_within(&self) -> Duration {
+        Duration::from_secs(30)
+    }
+}
