@@ -12,8 +12,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use glam::DVec3;
-use rodshape::daemon::source::SerialSource;
 use rodshape::daemon::output::Clock;
+use rodshape::daemon::source::SerialSource;
 use rodshape::daemon::{DaemonConfig, Sink, Summary, run_with};
 use rodshape::recording::Recorder;
 use rodshape::scene::firmware::TruthSink;
@@ -241,10 +241,17 @@ fn pty_bursts_every_frame_estimated_each_with_its_own_time() {
     assert_accounted(&sim, &summary, &record);
     assert!(summary.source.faults.is_clean(), "{summary}");
     assert!(summary.source.bursts > 50, "{summary}");
-    assert_eq!(summary.shed, 0, "13 frames of 2 us each do not overload a 625 us budget: {summary}");
+    assert_eq!(
+        summary.shed, 0,
+        "13 frames of 2 us each do not overload a 625 us budget: {summary}"
+    );
     let raw = wrenches(&record);
     let shared_read = raw.windows(2).filter(|w| w[1].2 == w[0].2).count();
-    assert!(shared_read > raw.len() / 2, "most frames share a read: {shared_read} of {}", raw.len());
+    assert!(
+        shared_read > raw.len() / 2,
+        "most frames share a read: {shared_read} of {}",
+        raw.len()
+    );
     // Host times: increasing, never after the read, and a sensor period apart within a burst
     // once the fit has seen the least-delayed frame (the first bursts).
     for w in raw.windows(2) {

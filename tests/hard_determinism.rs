@@ -12,8 +12,8 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use common::{anisotropic_rod, curved_rod, heavy_rod, tapered_rod};
-use rodshape::daemon::source::SimSource;
 use rodshape::daemon::output::Clock;
+use rodshape::daemon::source::SimSource;
 use rodshape::daemon::{DaemonConfig, Sink, run_with};
 use rodshape::recording::Recorder;
 use rodshape::scene::Scene;

@@ -42,7 +42,10 @@ fn read_for(sim: &PtySimulator, protocol: Protocol, seconds: f64) -> (u64, Reade
         for s in &batch {
             s.wrench.validate().unwrap();
             // Every frame, in order: none skipped to hand on a newer one.
-            assert!(last_sequence.is_none_or(|l| s.sequence == l + 1), "sequence must count up by one");
+            assert!(
+                last_sequence.is_none_or(|l| s.sequence == l + 1),
+                "sequence must count up by one"
+            );
             assert!(s.host_time <= s.read_time);
             last_sequence = Some(s.sequence);
             received += 1;

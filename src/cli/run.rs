@@ -8,18 +8,18 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
+use rodshape::daemon::config::MAX_SECONDS;
 use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::{SerialSource, SimSource, Source};
-use rodshape::daemon::config::MAX_SECONDS;
 use rodshape::daemon::{self, DaemonConfig, Sink};
+use rodshape::plan::{Measurement, Plan, TimingOptions, design_wrenches};
 use rodshape::publish::{JsonLines, Udp};
 use rodshape::recording::Recorder;
-use rodshape::viewer::ViewerSink;
-use rodshape::plan::{Measurement, Plan, TimingOptions, design_wrenches};
 use rodshape::scene::load::LoadProgram;
 use rodshape::scene::{Effects, Scene, SensorTable};
 use rodshape::sensor::mounting::Mounting;
 use rodshape::sensor::serial::{Protocol, ReaderConfig};
+use rodshape::viewer::ViewerSink;
 use rodshape::{Rod, Scheme};
 
 use super::sweep::EXAMPLE_ROD;
@@ -191,7 +191,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         }
         _ => {
             if !(args.accuracy.is_finite() && args.accuracy > 0.0 && args.accuracy < 1.0) {
-                bail!("--accuracy {}: must be a tip error in (0, 1) as a fraction of the rod's length", args.accuracy);
+                bail!(
+                    "--accuracy {}: must be a tip error in (0, 1) as a fraction of the rod's length",
+                    args.accuracy
+                );
             }
             plan(&rod, budget_ns, args.accuracy)?
         }
@@ -206,7 +209,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         Some(url) => Some(parse_udp(url)?),
     };
     if !(args.publish_hz.is_finite() && args.publish_hz > 0.0) {
-        bail!("--publish-hz {}: must be a positive number of datagrams a second", args.publish_hz);
+        bail!(
+            "--publish-hz {}: must be a positive number of datagrams a second",
+            args.publish_hz
+        );
     }
     let duration = match args.duration {
         Some(d) if d.is_finite() && d > 0.0 && d <= MAX_SECONDS => Some(Duration::from_secs_f64(d)),
@@ -269,7 +275,7 @@ fn parse_udp(url: &str) -> anyhow::Result<std::net::SocketAddr> {
     let rest = url
         .strip_prefix("udp://")
         .with_context(|| format!("--publish {url:?}: expected udp://HOST:PORT"))?;
-    if !rest.rsplit_once(':').is_some_and(|(_, p)| p.parse::<u16>().is_ok()) {
+    if rest.rsplit_once(':').is_none_or(|(_, p)| p.parse::<u16>().is_err()) {
         bail!("--publish {url:?}: expected udp://HOST:PORT (the port is missing or not a number)");
     }
     rest.to_socket_addrs()

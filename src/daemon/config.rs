@@ -63,7 +63,11 @@ impl DaemonConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let err = |field, value: String, expected| Err(ConfigError { field, value, expected });
         if !(self.budget_ns.is_finite() && self.budget_ns > 0.0) {
-            return err("budget_ns", self.budget_ns.to_string(), "must be a positive number of ns");
+            return err(
+                "budget_ns",
+                self.budget_ns.to_string(),
+                "must be a positive number of ns",
+            );
         }
         if self.front.is_empty() {
             return err("front", "[]".into(), "must hold at least one configuration");
@@ -72,7 +76,11 @@ impl DaemonConfig {
             return err("start", self.start.to_string(), "must index the front");
         }
         if let Some(m) = self.front.iter().find(|m| m.segments == 0) {
-            return err("front", format!("{}/{}", m.scheme, m.segments), "segments must be 1 or more");
+            return err(
+                "front",
+                format!("{}/{}", m.scheme, m.segments),
+                "segments must be 1 or more",
+            );
         }
         for (field, d) in [("duration", self.duration), ("stats_every", self.stats_every)] {
             if let Some(d) = d

@@ -108,7 +108,12 @@ const POLL_TIMEOUT: Duration = Duration::from_millis(50);
 const STALL_REPORT: Duration = Duration::from_secs(2);
 
 /// Runs the daemon with no sinks (see [`run_with`]).
-pub fn run(rod: &Rod, source: Box<dyn Source>, config: DaemonConfig, stop: Arc<AtomicBool>) -> Result<Summary, DaemonError> {
+pub fn run(
+    rod: &Rod,
+    source: Box<dyn Source>,
+    config: DaemonConfig,
+    stop: Arc<AtomicBool>,
+) -> Result<Summary, DaemonError> {
     run_with(rod, source, config, Vec::new(), stop)
 }
 
@@ -133,7 +138,11 @@ pub fn run_with(
     let max_segments = config.front.iter().map(|m| m.segments).max().unwrap_or(1);
     let mut shapes: Vec<_> = estimators.iter().map(|e| e.new_shape()).collect();
     let period = source.sample_period();
-    let rate = if period.is_finite() && period > 0.0 { 1.0 / period } else { 1000.0 };
+    let rate = if period.is_finite() && period > 0.0 {
+        1.0 / period
+    } else {
+        1000.0
+    };
     let capacity = ((rate * config.ring_seconds).ceil() as usize).clamp(1024, 1 << 20);
     let true_points = source.true_shape().map_or(0, <[_]>::len);
     let mut feeds = Vec::with_capacity(sinks.len());
@@ -195,9 +204,10 @@ pub fn run_with(
                     batch.clear();
                     let n = source.poll(POLL_TIMEOUT, &mut batch, &log);
                     let decoded_at = Instant::now();
-                    shared
-                        .progress_ns
-                        .store(decoded_at.saturating_duration_since(start).as_nanos() as u64, Ordering::Relaxed);
+                    shared.progress_ns.store(
+                        decoded_at.saturating_duration_since(start).as_nanos() as u64,
+                        Ordering::Relaxed,
+                    );
                     if n == 0 {
                         continue;
                     }
@@ -257,7 +267,8 @@ pub fn run_with(
                             && i + 1 == n
                             && let Some(truth) = source.true_shape()
                         {
-                            rec.true_positions.extend_from_slice(&truth[..truth.len().min(true_points)]);
+                            rec.true_positions
+                                .extend_from_slice(&truth[..truth.len().min(true_points)]);
                         }
                         let diagnostics = est.diagnostics();
                         let mut bits = status_flags(sample.status);
@@ -330,7 +341,10 @@ pub fn run_with(
         if let Some(every) = config.stats_every
             && last_status.elapsed() >= every
         {
-            eprintln!("{}", status_line(&stages, last_status.elapsed(), &shared, &sink_threads));
+            eprintln!(
+                "{}",
+                status_line(&stages, last_status.elapsed(), &shared, &sink_threads)
+            );
             stages.reset_window();
             last_status = Instant::now();
         }
@@ -457,6 +471,5 @@ fn status_line(stages: &Stages, window: Duration, shared: &Shared, sinks: &[sink
 /// True when every decoded sample is accounted for:
 /// `decoded = estimated + shed + rejected_wrench + non_finite_shape`.
 pub fn accounting_holds(summary: &Summary) -> bool {
-    summary.decoded
-        == summary.estimated + summary.shed + summary.rejected_wrench + summary.non_finite_shape
+    summary.decoded == summary.estimated + summary.shed + summary.rejected_wrench + summary.non_finite_shape
 }

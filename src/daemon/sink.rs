@@ -184,7 +184,6 @@ impl SinkFeed {
     pub(crate) fn wake(&self) {
         self.thread.unpark();
     }
-
 }
 
 /// A sink running on its thread.

@@ -18,11 +18,11 @@
 
 use std::path::Path;
 
-use anyhow::{Context, bail};
-use glam::{DMat3, DVec3};
 use crate::BaseWrench;
 use crate::identify::{MarkerSample, ShapeSample, TipSample};
 use crate::shape::RodShape;
+use anyhow::{Context, bail};
+use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
 /// The format version this build reads and writes.

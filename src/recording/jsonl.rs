@@ -165,7 +165,8 @@ pub fn parse(text: &str, path: &str) -> Result<Recording, RecordingError> {
                         .to_owned(),
                     segments: v["segments"]
                         .as_u64()
-                        .ok_or_else(|| bad("a shape without `segments`".into()))? as usize,
+                        .ok_or_else(|| bad("a shape without `segments`".into()))?
+                        as usize,
                     positions,
                 });
             }

@@ -431,14 +431,7 @@ impl SerialReader {
         match result {
             Ok(n) => {
                 self.state.last.push(&self.buf[..n]);
-                let frames = decode(
-                    &self.config,
-                    &mut self.link,
-                    &mut self.state,
-                    &self.buf[..n],
-                    now,
-                    out,
-                );
+                let frames = decode(&self.config, &mut self.link, &mut self.state, &self.buf[..n], now, out);
                 if frames >= BURST_FRAMES {
                     self.state.counters.bursts += 1;
                 }

@@ -43,7 +43,11 @@ impl HostTimeMapper {
     pub fn new(period_s: f64) -> Self {
         Self {
             base: Instant::now(),
-            period_s: if period_s.is_finite() && period_s > 0.0 { period_s } else { 0.0 },
+            period_s: if period_s.is_finite() && period_s > 0.0 {
+                period_s
+            } else {
+                0.0
+            },
             last_sensor: None,
             offset: 0.0,
             last_estimate: f64::NEG_INFINITY,
@@ -67,9 +71,7 @@ impl HostTimeMapper {
         if s >= 0.0 {
             self.base + Duration::from_secs_f64(s)
         } else {
-            self.base
-                .checked_sub(Duration::from_secs_f64(-s))
-                .unwrap_or(self.base)
+            self.base.checked_sub(Duration::from_secs_f64(-s)).unwrap_or(self.base)
         }
     }
 
