@@ -294,8 +294,14 @@ pub fn run_with(
                         }
                         let t2 = Instant::now();
                         shared.estimated.fetch_add(1, Ordering::Relaxed);
-                        // The measured cost of one sample, smoothed.
-                        cost += ((t2 - t0).as_nanos() as f64 - cost) * 0.05;
+                        // The measured cost of one sample, smoothed; a preempted sample (a spike
+                        // that says nothing of the next ones) moves it by at most 5%.
+                        let took = (t2 - t0).as_nanos() as f64;
+                        cost = if cost > 0.0 {
+                            cost + (took.min(2.0 * cost) - cost) * 0.05
+                        } else {
+                            took
+                        };
                         if let Some(change) = controller.observe(latency as f64) {
                             shared.changes.fetch_add(1, Ordering::Relaxed);
                             let _ = events.push(Event::Changed(change));

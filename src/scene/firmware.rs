@@ -28,6 +28,9 @@ pub const MAX_CATCH_UP: u64 = 10_000;
 pub const RC_NOT_SIMULATED: i32 = 1;
 /// Return code for a setup command sent outside configuration mode.
 pub const RC_NOT_IN_CONFIG_MODE: i32 = 2;
+/// Return code for a filter or baud setting whose stream the serial line cannot carry
+/// (scenes with `[effects.link]`).
+pub const RC_LINE_TOO_SLOW: i32 = 3;
 
 /// Counts of one stream (from start to stop) or of all streams together.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -139,6 +142,11 @@ pub struct Firmware {
     stats: FirmwareStats,
     last_wrench: BaseWrench,
     output_cap: Option<usize>,
+    /// With `[effects.link]`: the line's baud rate, the bytes waiting to go out on it,
+    /// and the time up to which the line has sent.
+    link_baud: Option<u32>,
+    line: std::collections::VecDeque<u8>,
+    line_time: f64,
 }
 
 impl Firmware {
@@ -172,6 +180,9 @@ impl Firmware {
             stats: FirmwareStats::default(),
             last_wrench: BaseWrench::ZERO,
             output_cap: None,
+            link_baud: scene.effects.link.map(|l| l.baud.unwrap_or(protocol.default_baud())),
+            line: std::collections::VecDeque::with_capacity(if scene.effects.link.is_some() { 64 * 1024 } else { 0 }),
+            line_time: 0.0,
             scene,
         })
     }
@@ -266,6 +277,7 @@ impl Firmware {
         }
         // Samples due before these bytes arrived go out first.
         self.poll(now, out);
+        let start = out.len();
         self.last_rx = now;
         for &b in bytes {
             match self.protocol {
@@ -277,6 +289,7 @@ impl Firmware {
                 Protocol::Robotiq => self.receive_robotiq(b, out),
             }
         }
+        self.pace(start, now, out);
     }
 
     fn receive_robotiq(&mut self, b: u8, out: &mut Vec<u8>) {
@@ -322,17 +335,33 @@ impl Firmware {
                 return;
             }
             _ if !configuring => RC_NOT_IN_CONFIG_MODE,
-            BotaCommand::CommSetup { format, .. } => {
-                if format == DataFormat::Binary {
-                    0
-                } else {
+            BotaCommand::CommSetup { format, baud_code, .. } => {
+                let baud = bota::BAUD_RATES.get(usize::from(baud_code)).copied();
+                if format != DataFormat::Binary {
                     RC_NOT_SIMULATED
+                } else if let (Some(link), Some(baud)) = (self.scene.effects.link, baud) {
+                    // The line runs at the baud the host sets, unless the scene fixes it.
+                    let previous = self.link_baud;
+                    self.link_baud = Some(link.baud.unwrap_or(baud));
+                    if self.line_carries(self.period) {
+                        0
+                    } else {
+                        self.link_baud = previous;
+                        RC_LINE_TOO_SLOW
+                    }
+                } else {
+                    0
                 }
             }
             BotaCommand::FilterSetup { sinc, .. } => {
-                self.period = bota::sample_period_us(sinc) * 1e-6;
-                self.reanchor(now.max(self.sample_time(self.next_index)));
-                0
+                let period = bota::sample_period_us(sinc) * 1e-6;
+                if self.line_carries(period) {
+                    self.period = period;
+                    self.reanchor(now.max(self.sample_time(self.next_index)));
+                    0
+                } else {
+                    RC_LINE_TOO_SLOW
+                }
             }
             BotaCommand::Offsets(v) => {
                 self.offsets = v;
@@ -362,9 +391,51 @@ impl Firmware {
         );
     }
 
+    /// The line's baud rate (`[effects.link]`), `None` without the link effect.
+    pub fn link_baud(&self) -> Option<u32> {
+        self.link_baud
+    }
+
+    /// Moves what was written to `out` from `start` on onto the line, then lets out
+    /// what the line has carried by `now`. Without the link effect: nothing to do.
+    fn pace(&mut self, start: usize, now: f64, out: &mut Vec<u8>) {
+        let Some(baud) = self.link_baud else {
+            return;
+        };
+        let rate = crate::scene::line_bytes_per_second(baud);
+        if self.line.is_empty() {
+            // An idle line starts sending when the bytes come.
+            self.line_time = self.line_time.max(now);
+        }
+        self.line.extend(out.drain(start..));
+        let due = ((now - self.line_time) * rate + 1e-9).floor().max(0.0);
+        let n = (due as usize).min(self.line.len());
+        out.extend(self.line.drain(..n));
+        self.line_time += n as f64 / rate;
+        if self.line.is_empty() {
+            self.line_time = self.line_time.min(now);
+        }
+    }
+
+    /// True when `period_s` frames fit on the line (or there is no link effect).
+    fn line_carries(&self, period_s: f64) -> bool {
+        let len = match self.protocol {
+            Protocol::Bota => bota::FRAME_LEN,
+            Protocol::Robotiq => robotiq::FRAME_LEN,
+        };
+        self.link_baud
+            .is_none_or(|baud| crate::scene::check_link(len, period_s, baud).is_ok())
+    }
+
     /// The time of the next thing the firmware will do by itself, s.
     pub fn next_deadline(&self) -> f64 {
         let mut t = self.sample_time(self.next_index);
+        if let Some(baud) = self.link_baud
+            && !self.line.is_empty()
+        {
+            let rate = crate::scene::line_bytes_per_second(baud);
+            t = t.min(self.line_time + self.line.len().min(bota::FRAME_LEN) as f64 / rate);
+        }
         if self.collector.awaits_idle() {
             t = t.min(self.last_rx + COMMAND_IDLE_S);
         }
@@ -374,8 +445,15 @@ impl Firmware {
         t
     }
 
-    /// Advances to `now` (s): generates every sample due, writes frames to `out`.
+    /// Advances to `now` (s): generates every sample due, writes frames to `out`
+    /// (with `[effects.link]`: what the line has carried by `now`).
     pub fn poll(&mut self, now: f64, out: &mut Vec<u8>) {
+        let start = out.len();
+        self.poll_unpaced(now, out);
+        self.pace(start, now, out);
+    }
+
+    fn poll_unpaced(&mut self, now: f64, out: &mut Vec<u8>) {
         if self.collector.awaits_idle()
             && now - self.last_rx >= COMMAND_IDLE_S
             && let Some(cmd) = self.collector.flush()

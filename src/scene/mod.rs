@@ -185,6 +185,8 @@ pub struct Effects {
     pub bit_flips: Option<Probability>,
     /// Frames held back and delivered in bursts (a USB adapter's latency timer).
     pub burst: Option<BurstEffect>,
+    /// A serial line that carries bytes at its baud rate, 10 bits a byte (a pty has no such limit).
+    pub link: Option<LinkEffect>,
     /// Bota: the timestamp starts here (µs), to exercise its wrap at 2³².
     pub timestamp_wrap: Option<TimestampWrap>,
 }
@@ -247,6 +249,37 @@ fn default_garbage_len() -> usize {
 pub struct BurstEffect {
     /// Frames are delivered once every this many ms (FTDI default: 16).
     pub period_ms: f64,
+}
+
+/// `[effects.link]`: bytes go out at the line's rate, 10 bits a byte (8N1), as on a
+/// real UART; a stream the line cannot carry is refused.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkEffect {
+    /// The line's baud rate. Default: what the host sets (Bota's `c` command), else
+    /// the protocol's usual one (Bota 230400, Robotiq 19200).
+    #[serde(default)]
+    pub baud: Option<u32>,
+}
+
+/// Bytes a second a line of `baud` carries (8N1: 10 bits a byte).
+pub fn line_bytes_per_second(baud: u32) -> f64 {
+    f64::from(baud) / 10.0
+}
+
+/// `Err` with what to do when a sensor streaming `frame_len`-byte frames every
+/// `period_s` cannot be carried by a line of `baud`.
+pub fn check_link(frame_len: usize, period_s: f64, baud: u32) -> Result<(), String> {
+    let need = frame_len as f64 / period_s;
+    let have = line_bytes_per_second(baud);
+    if need > have {
+        return Err(format!(
+            "{:.0} frames/s of {frame_len} bytes need {need:.0} bytes/s; {baud} baud carries {have:.0} bytes/s              (at most {:.0} frames/s)",
+            1.0 / period_s,
+            have / frame_len as f64
+        ));
+    }
+    Ok(())
 }
 
 /// `[effects.timestamp_wrap]`.
@@ -495,6 +528,38 @@ impl Scene {
                 b.period_ms.to_string(),
                 "must be in (0, 1000] ms",
             ));
+        }
+        if let Some(link) = e.link {
+            let protocol: Protocol = s.protocol.into();
+            let baud = link.baud.unwrap_or(protocol.default_baud());
+            if protocol == Protocol::Bota && crate::sensor::bota::baud_code(baud).is_none() {
+                return Err(invalid(
+                    "effects.link.baud",
+                    baud.to_string(),
+                    "must be a Bota baud rate: 9600, 57600, 115200, 230400 or 460800",
+                ));
+            }
+            if !(300..=10_000_000).contains(&baud) {
+                return Err(invalid(
+                    "effects.link.baud",
+                    baud.to_string(),
+                    "must be in 300..=10000000",
+                ));
+            }
+            let (len, period) = match protocol {
+                Protocol::Bota => (
+                    crate::sensor::bota::FRAME_LEN,
+                    crate::sensor::bota::sample_period_us(s.sinc) * 1e-6,
+                ),
+                Protocol::Robotiq => (crate::sensor::robotiq::FRAME_LEN, 1.0 / s.rate_hz),
+            };
+            if let Err(why) = check_link(len, period, baud) {
+                return Err(SceneError::Invalid {
+                    key: "effects.link".to_owned(),
+                    value: format!("{baud} baud with this sensor's rate"),
+                    expected: format!("a rate the line can carry: {why}; a real sensor could not stream this"),
+                });
+            }
         }
         Ok(())
     }
