@@ -12,6 +12,7 @@ use crate::daemon::{Sink, SinkError, SinkReport};
 
 /// Every estimate as one JSON line (`daemon::output::estimate_json`) on a stream.
 pub struct JsonLines<W: Write + Send> {
+    name: &'static str,
     out: std::io::BufWriter<W>,
     clock: Clock,
     line: String,
@@ -30,6 +31,7 @@ impl<W: Write + Send> JsonLines<W> {
     /// JSON lines on `out`.
     pub fn new(out: W, clock: Clock) -> Self {
         Self {
+            name: "stdout",
             out: std::io::BufWriter::with_capacity(256 * 1024, out),
             clock,
             line: String::with_capacity(64 * 1024),
@@ -39,9 +41,17 @@ impl<W: Write + Send> JsonLines<W> {
     }
 }
 
+impl<W: Write + Send> JsonLines<W> {
+    /// The same sink under another name (default `stdout`).
+    pub fn named(mut self, name: &'static str) -> Self {
+        self.name = name;
+        self
+    }
+}
+
 impl<W: Write + Send> Sink for JsonLines<W> {
     fn name(&self) -> &str {
-        "stdout"
+        self.name
     }
 
     fn estimate(&mut self, e: &Estimate) -> Result<(), SinkError> {

@@ -1,5 +1,6 @@
 //! Command-line interface: argument parsing and the subcommands.
 
+mod bench;
 mod calibrate;
 mod replay;
 mod run;
@@ -46,6 +47,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Measure what accuracy costs in time: error and time per sample of each scheme and segment count.
     Sweep(sweep::SweepArgs),
+    /// Benchmarks of the real per-sample path (`bench latency`).
+    Bench(bench::BenchArgs),
 }
 
 /// Runs the CLI; errors are printed with their causes, exit code 1.
@@ -57,6 +60,7 @@ pub fn main() -> ExitCode {
         Command::Shape(args) => shape::run(args),
         Command::Calibrate(args) => calibrate::run(args),
         Command::Sweep(args) => sweep::run(args),
+        Command::Bench(args) => bench::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -302,7 +302,10 @@ pub fn run_with(
                         } else {
                             took
                         };
-                        if let Some(change) = controller.observe(latency as f64) {
+                        // The controller steps on compute time: a cheaper scheme shortens only that.
+                        // A miss from arrival (a late wake-up, a long read) is flagged and counted
+                        // above, and stepping down would not have prevented it.
+                        if let Some(change) = controller.observe(compute_ns as f64) {
                             shared.changes.fetch_add(1, Ordering::Relaxed);
                             let _ = events.push(Event::Changed(change));
                         }
@@ -389,6 +392,16 @@ pub fn run_with(
     }
     let sinks: Vec<SinkSummary> = sink_threads.into_iter().map(sink::SinkThread::join).collect();
     let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
+    let mut histograms: Vec<(String, hdrhistogram::Histogram<u64>)> = ["decoded", "estimated", "handed", "compute"]
+        .into_iter()
+        .zip([summary::DECODED, summary::ESTIMATED, summary::HANDED, summary::COMPUTE])
+        .map(|(name, i)| (name.to_owned(), stages.total[i].clone()))
+        .collect();
+    for k in &sinks {
+        if let Some(h) = &k.published_histogram {
+            histograms.push((format!("written by {}", k.name), h.clone()));
+        }
+    }
     Ok(Summary {
         elapsed: start.elapsed(),
         decoded: load(&shared.decoded),
@@ -410,6 +423,7 @@ pub fn run_with(
         source: source_counters,
         max_tip_deviation,
         timings_dropped: load(&shared.timings_dropped),
+        histograms,
     })
 }
 

@@ -122,6 +122,8 @@ pub struct SinkSummary {
     pub decimated: u64,
     /// Frame arrival to the sink having written the estimate, ns.
     pub published: Percentiles,
+    /// The histogram behind `published`, ns.
+    pub published_histogram: Option<Histogram<u64>>,
     /// The error that stopped it, if one did.
     pub error: Option<String>,
     /// What the sink itself reported.
@@ -188,7 +190,7 @@ impl SinkFeed {
 
 /// A sink running on its thread.
 pub(crate) struct SinkThread {
-    handle: JoinHandle<(Option<String>, SinkReport, Percentiles)>,
+    handle: JoinHandle<(Option<String>, SinkReport, Histogram<u64>)>,
     counters: Arc<SinkCounters>,
     done: Arc<AtomicBool>,
     name: String,
@@ -300,7 +302,7 @@ pub(crate) fn start(
                     // Still close what can be closed; the first error is the one reported.
                     sink.finish().unwrap_or_default()
                 };
-                (error, report, Percentiles::of(&published))
+                (error, report, published)
             })
             .map_err(|_| super::DaemonError::Thread("sink"))?
     };
@@ -356,13 +358,10 @@ impl SinkThread {
         }
         let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
         let (error, report, published) = if self.handle.is_finished() {
-            self.handle.join().unwrap_or_else(|_| {
-                (
-                    Some("the sink's thread panicked".into()),
-                    SinkReport::default(),
-                    Percentiles::default(),
-                )
-            })
+            match self.handle.join() {
+                Ok((e, r, h)) => (e, r, Some(h)),
+                Err(_) => (Some("the sink's thread panicked".into()), SinkReport::default(), None),
+            }
         } else {
             let waiting = self.handle_len_hint();
             (
@@ -371,7 +370,7 @@ impl SinkThread {
                     self.grace.as_secs_f64()
                 )),
                 SinkReport::default(),
-                Percentiles::default(),
+                None,
             )
         };
         SinkSummary {
@@ -381,7 +380,8 @@ impl SinkThread {
             estimates: load(&self.counters.estimates),
             dropped: load(&self.counters.dropped),
             decimated: load(&self.counters.decimated),
-            published,
+            published: published.as_ref().map(Percentiles::of).unwrap_or_default(),
+            published_histogram: published,
             error,
             report,
         }

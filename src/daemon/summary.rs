@@ -172,6 +172,9 @@ pub struct Summary {
     pub max_tip_deviation: Option<f64>,
     /// Timing records lost on their way to the histograms (the stats thread was behind).
     pub timings_dropped: u64,
+    /// The whole histograms (ns) behind the percentiles, by stage: `decoded`,
+    /// `estimated`, `handed`, `compute`, and `written by NAME` for each sink.
+    pub histograms: Vec<(String, Histogram<u64>)>,
 }
 
 impl Summary {

@@ -694,6 +694,68 @@ mod tests {
         assert_eq!(codes, [RC_NOT_IN_CONFIG_MODE]);
     }
 
+    /// `[effects.link]`: bytes leave at the baud rate (10 bits a byte), and a filter
+    /// whose stream the line cannot carry is refused with its own return code.
+    #[test]
+    fn the_link_paces_bytes_at_its_baud_rate_and_refuses_what_it_cannot_carry() {
+        let effects = Effects {
+            link: Some(crate::scene::LinkEffect { baud: Some(460_800) }),
+            ..Effects::default()
+        };
+        let mut fw = Firmware::new(scene(SceneProtocol::Bota, effects.clone())).unwrap();
+        let mut out = Vec::new();
+        fw.boot(0.0, &mut out);
+        fw.receive(b"C", 0.0, &mut out);
+        out.clear();
+        // 6.4 kHz of 37-byte frames is 236800 bytes/s: 460800 baud carries 46080.
+        fw.receive(b"f,8,0,1,0", 0.01, &mut out);
+        // The acknowledgements take their time on the line too.
+        fw.poll(0.015, &mut out);
+        let mut acks = AckScanner::new();
+        let codes: Vec<(char, i32)> = out
+            .iter()
+            .filter_map(|b| acks.push(*b))
+            .map(|a| (a.letter, a.code))
+            .collect();
+        assert_eq!(codes, [('C', 0), ('f', RC_LINE_TOO_SLOW)]);
+        // 800 Hz fits (29600 bytes/s); then the line carries exactly what its rate allows.
+        out.clear();
+        fw.receive(b"f,64,0,1,0", 0.02, &mut out);
+        fw.receive(b"R", 0.03, &mut out);
+        let mut total = 0usize;
+        let mut t = 0.03;
+        while t < 1.0 {
+            t += 0.0005;
+            out.clear();
+            fw.poll(t, &mut out);
+            total += out.len();
+            assert!(total as f64 <= (t - 0.0) * 46_080.0 + 1.0, "{total} bytes by {t} s");
+        }
+        // Everything generated went out (the line is not saturated at 800 Hz) ...
+        let frames = fw.stats().last_stream.frames_generated as usize;
+        assert!(total + fw.line.len() >= frames * bota::FRAME_LEN);
+        // ... and never faster than the line: a frame takes 37 / 46080 s = 0.8 ms.
+        assert!(fw.line.len() <= 2 * bota::FRAME_LEN, "{} bytes waiting", fw.line.len());
+        // The scene itself is refused at a rate its line cannot carry.
+        let mut sensor = crate::scene::SensorTable::default();
+        sensor.sinc = 8;
+        let err = Scene::new(
+            crate::rod::Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap(),
+            sensor,
+            LoadProgram::Constant {
+                force: [0.0, 0.1, 0.0],
+                moment: [0.0; 3],
+            },
+            effects,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("46080 bytes/s") && err.contains("a real sensor could not"),
+            "{err}"
+        );
+    }
+
     #[test]
     fn slow_characters_do_not_split_a_setup_command() {
         let mut fw = Firmware::new(scene(SceneProtocol::Bota, Effects::default())).unwrap();

@@ -1,0 +1,318 @@
+//! `rodshape bench latency`: the daemon's real per-sample path, end to end, against a
+//! sensor firmware on a pseudo-terminal, stage by stage.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use clap::{Args, Subcommand};
+use hdrhistogram::Histogram;
+use plotters::prelude::*;
+use rodshape::Scheme;
+use rodshape::daemon::output::Clock;
+use rodshape::daemon::source::SerialSource;
+use rodshape::daemon::{self, DaemonConfig, Percentiles, Sink, Summary};
+use rodshape::publish::JsonLines;
+use rodshape::scene::pty::PtySimulator;
+use rodshape::scene::{BurstEffect, Firmware, LinkEffect, Scene};
+use rodshape::sensor::bota;
+use rodshape::sensor::serial::{Protocol, ReaderConfig};
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    what: BenchWhat,
+}
+
+#[derive(Subcommand, Debug)]
+enum BenchWhat {
+    /// End-to-end latency of every sample: a simulated sensor's firmware on a pty (its own
+    /// thread), the serial reader, the estimate and a JSON-lines sink, as `rodshape run`
+    /// does it. Prints each stage's latency from the frame's arrival (the read that
+    /// delivered its last byte): decoded, estimated, handed to the sinks, written as a
+    /// JSON line; p50/p99/p99.9/max from hdrhistogram, in µs.
+    Latency(LatencyArgs),
+}
+
+#[derive(Args, Debug)]
+struct LatencyArgs {
+    /// Scene file [default: calib/scenes/bota-sine.toml's content: a Bota sensor at 800 Hz].
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Sample rate, Hz (Bota: the nearest sinc filter, 19.53125 us x sinc; Robotiq: exact)
+    /// [default: the scene's].
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Deliver frames in bursts of this many ms, as a USB serial adapter does (FTDI: 16).
+    #[arg(long)]
+    burst_ms: Option<f64>,
+    /// Pace bytes at the baud rate, as a real serial line does (10 bits a byte); a rate the
+    /// line cannot carry is refused. Without it the pty carries any rate (unphysical past
+    /// the baud limit: say so when you quote it).
+    #[arg(long)]
+    link: bool,
+    /// Baud rate the reader sets [default: 460800 for Bota, 19200 for Robotiq].
+    #[arg(long)]
+    baud: Option<u32>,
+    /// Seconds to measure.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Scheme (with --segments) [default: rk4/16, what the planner picks for 1e-6 L here].
+    #[arg(long, requires = "segments")]
+    scheme: Option<Scheme>,
+    /// Segments (with --scheme).
+    #[arg(long, requires = "scheme")]
+    segments: Option<usize>,
+    /// Per-sample budget from arrival to the sinks, µs [default: half the sample period].
+    #[arg(long)]
+    budget_us: Option<f64>,
+    /// Write latency.csv (each stage's histogram) and latency_cdf.svg (its CDF) into DIR.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+}
+
+pub fn run(args: BenchArgs) -> anyhow::Result<()> {
+    match args.what {
+        BenchWhat::Latency(a) => latency(a),
+    }
+}
+
+fn scene(args: &LatencyArgs) -> anyhow::Result<(Scene, String)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes");
+    let (mut scene, mut name) = match &args.scene {
+        Some(p) => (
+            Scene::from_file(p).with_context(|| format!("scene {}", p.display()))?,
+            p.display().to_string(),
+        ),
+        None => (
+            Scene::from_toml_str(include_str!("../../calib/scenes/bota-sine.toml"), &dir)
+                .context("the built-in scene")?,
+            "bota-sine".to_owned(),
+        ),
+    };
+    let protocol: Protocol = scene.sensor.protocol.into();
+    if let Some(rate) = args.rate {
+        if !(rate.is_finite() && rate > 0.0) {
+            bail!("--rate {rate}: must be a positive number of Hz");
+        }
+        match protocol {
+            Protocol::Bota => {
+                let sinc = (1e6 / (rate * bota::SINC_PERIOD_STEP_US)).round();
+                let sinc = sinc.clamp(f64::from(bota::SINC_RANGE.0), f64::from(bota::SINC_RANGE.1)) as u16;
+                scene.sensor.sinc = sinc;
+            }
+            Protocol::Robotiq => scene.sensor.rate_hz = rate,
+        }
+    }
+    if let Some(ms) = args.burst_ms {
+        scene.effects.burst = Some(BurstEffect { period_ms: ms });
+        name.push_str(&format!(", {ms} ms bursts"));
+    }
+    if args.link {
+        scene.effects.link = Some(LinkEffect {
+            baud: Some(baud(args, protocol)),
+        });
+        name.push_str(", link paced");
+    }
+    scene.validate().context("--rate, --burst-ms or --link")?;
+    Ok((scene, name))
+}
+
+fn baud(args: &LatencyArgs, protocol: Protocol) -> u32 {
+    args.baud.unwrap_or(match protocol {
+        Protocol::Bota => 460_800,
+        Protocol::Robotiq => protocol.default_baud(),
+    })
+}
+
+/// The machine, for the record: CPU model, CPUs, kernel, date.
+pub fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, m)| m.trim().to_owned())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_owned());
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap_or_default();
+    let date = std::process::Command::new("date")
+        .args(["-u", "+%Y-%m-%d %H:%M UTC"])
+        .output()
+        .ok()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+        .unwrap_or_default();
+    format!("{cpu}, {cpus} CPUs, Linux {}, {date}", kernel.trim())
+}
+
+fn latency(args: LatencyArgs) -> anyhow::Result<()> {
+    if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 3600.0) {
+        bail!("--seconds {}: must be in (0, 3600]", args.seconds);
+    }
+    let (scene, name) = scene(&args)?;
+    let protocol: Protocol = scene.sensor.protocol.into();
+    let rod = scene.rod.clone();
+    let mounting = scene.mounting;
+    let sinc = scene.sensor.sinc;
+    let firmware = Firmware::new(scene.clone())?;
+    let period = firmware.sample_period();
+    let sim = PtySimulator::start(firmware)?;
+    let mut reader = ReaderConfig::new(sim.slave_path(), protocol);
+    reader.baud = baud(&args, protocol);
+    reader.sinc = sinc;
+    reader.mounting = mounting;
+    let source = SerialSource::open(reader).context("the simulated sensor on its pty")?;
+    let budget_ns = match args.budget_us {
+        Some(b) if b.is_finite() && b > 0.0 => b * 1e3,
+        Some(b) => bail!("--budget-us {b}: must be a positive number of microseconds"),
+        None => period * 0.5e9,
+    };
+    let (scheme, segments) = (args.scheme.unwrap_or(Scheme::Rk4), args.segments.unwrap_or(16));
+    let config = DaemonConfig {
+        duration: Some(Duration::from_secs_f64(args.seconds)),
+        stats_every: None,
+        ..DaemonConfig::pinned(scheme, segments, budget_ns)
+    };
+    let sinks: Vec<Box<dyn Sink>> = vec![Box::new(
+        JsonLines::new(std::io::sink(), Clock::new()).named("json-lines"),
+    )];
+    let rate = 1.0 / period;
+    let header = format!(
+        "rodshape bench latency: {name}: {} at {rate:.0} Hz{}, {} baud; {scheme}/{segments}, budget {:.0} us; {} s",
+        protocol.name(),
+        if protocol == Protocol::Bota {
+            format!(" (sinc {sinc})")
+        } else {
+            String::new()
+        },
+        baud(&args, protocol),
+        budget_ns * 1e-3,
+        args.seconds
+    );
+    eprintln!("{header}");
+    let summary = daemon::run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false)))?;
+    let stats = sim.stop()?;
+    let generated = stats.firmware.total().frames_generated;
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{header}")?;
+    writeln!(out, "machine: {}", machine())?;
+    writeln!(
+        out,
+        "frames: {generated} made by the sensor, {} decoded, {} estimated, {} shed, {} rejected; {} deadline misses; {} bursts read",
+        summary.decoded,
+        summary.estimated,
+        summary.shed,
+        summary.rejected_wrench + summary.non_finite_shape,
+        summary.misses,
+        summary.source.bursts
+    )?;
+    let sink = summary.sink("json-lines");
+    writeln!(
+        out,
+        "json lines: {} written, {} dropped",
+        sink.map_or(0, |s| s.estimates),
+        sink.map_or(0, |s| s.dropped)
+    )?;
+    writeln!(
+        out,
+        "{:<28} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "stage (from arrival)", "p50 us", "p99 us", "p99.9 us", "max us", "n"
+    )?;
+    let rows = [
+        ("compute (estimate alone)", summary.compute),
+        ("decoded", summary.stages.decoded),
+        ("estimated", summary.stages.estimated),
+        ("handed to the sinks", summary.stages.handed),
+        ("written as a JSON line", sink.map(|s| s.published).unwrap_or_default()),
+    ];
+    for (stage, p) in rows {
+        writeln!(out, "{}", row(stage, &p))?;
+    }
+    if let Some(dir) = &args.out {
+        write_out(dir, &summary, &header)?;
+        writeln!(
+            out,
+            "wrote {} and {}",
+            dir.join("latency.csv").display(),
+            dir.join("latency_cdf.svg").display()
+        )?;
+    }
+    Ok(())
+}
+
+fn row(stage: &str, p: &Percentiles) -> String {
+    format!(
+        "{stage:<28} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9}",
+        p.p50 * 1e-3,
+        p.p99 * 1e-3,
+        p.p999 * 1e-3,
+        p.max * 1e-3,
+        p.count
+    )
+}
+
+fn write_out(dir: &Path, summary: &Summary, title: &str) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut csv = String::from("stage,latency_ns,quantile,count\n");
+    for (stage, h) in &summary.histograms {
+        for v in h.iter_recorded() {
+            csv.push_str(&format!(
+                "{stage},{},{:.6},{}\n",
+                v.value_iterated_to(),
+                v.quantile_iterated_to(),
+                v.count_at_value()
+            ));
+        }
+    }
+    let path = dir.join("latency.csv");
+    std::fs::write(&path, csv).with_context(|| format!("cannot write {}", path.display()))?;
+    plot_cdf(&dir.join("latency_cdf.svg"), &summary.histograms, title)
+}
+
+fn plot_cdf(path: &Path, histograms: &[(String, Histogram<u64>)], title: &str) -> anyhow::Result<()> {
+    let shown: Vec<&(String, Histogram<u64>)> = histograms
+        .iter()
+        .filter(|(n, h)| n != "compute" && !h.is_empty())
+        .collect();
+    let lo = shown.iter().map(|(_, h)| h.min()).min().unwrap_or(1).max(1) as f64;
+    let hi = shown.iter().map(|(_, h)| h.max()).max().unwrap_or(10).max(10) as f64;
+    let root = SVGBackend::new(path, (900, 600)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 14))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d((lo / 1.5 * 1e-3..hi * 1.5 * 1e-3).log_scale(), 0.0..1.0)?;
+    chart
+        .configure_mesh()
+        .x_desc("latency from the frame's arrival (us)")
+        .y_desc("fraction of samples at or below")
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .draw()?;
+    let palette = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
+    for (i, (name, h)) in shown.iter().enumerate() {
+        let color = palette[i % palette.len()];
+        let points: Vec<(f64, f64)> = h
+            .iter_recorded()
+            .map(|v| (v.value_iterated_to() as f64 * 1e-3, v.quantile_iterated_to()))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(points, color.stroke_width(2)))?
+            .label(name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.9))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
