@@ -737,8 +737,10 @@ mod tests {
         // ... and never faster than the line: a frame takes 37 / 46080 s = 0.8 ms.
         assert!(fw.line.len() <= 2 * bota::FRAME_LEN, "{} bytes waiting", fw.line.len());
         // The scene itself is refused at a rate its line cannot carry.
-        let mut sensor = crate::scene::SensorTable::default();
-        sensor.sinc = 8;
+        let sensor = crate::scene::SensorTable {
+            sinc: 8,
+            ..Default::default()
+        };
         let err = Scene::new(
             crate::rod::Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap(),
             sensor,
