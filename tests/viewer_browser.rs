@@ -5,7 +5,10 @@
 //! The page must also reconnect by itself when the daemon restarts.
 //! A screenshot goes to the test output directory (target/tmp/viewer_browser.png).
 //!
-//! Needs Debian's Chromium at /usr/bin/chromium (`.ci/run` installs it).
+//! Needs Debian's Chromium at /usr/bin/chromium (`RODSHAPE_CHROMIUM` names another
+//! binary). Where it is missing the test says so on stderr and skips the browser
+//! part, unless `RODSHAPE_REQUIRE_BROWSER=1` (set by `.ci/run`, which installs
+//! Chromium): then a missing browser is a failure.
 
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Read, Write};
@@ -18,7 +21,36 @@ use std::time::{Duration, Instant};
 use serde_json::{Value, json};
 use tungstenite::{Message, WebSocket};
 
+/// Debian's Chromium; `RODSHAPE_CHROMIUM` overrides the path.
 const CHROMIUM: &str = "/usr/bin/chromium";
+
+/// The browser to drive, or `None` (after saying so on stderr) when it is missing
+/// and `RODSHAPE_REQUIRE_BROWSER` is not `1`; with it, a missing browser panics.
+fn chromium() -> Option<PathBuf> {
+    let path = PathBuf::from(std::env::var_os("RODSHAPE_CHROMIUM").unwrap_or_else(|| CHROMIUM.into()));
+    if path.is_file() {
+        return Some(path);
+    }
+    let how = "install it (as root: apt-get update && apt-get install -y chromium chromium-driver), \
+               or point RODSHAPE_CHROMIUM at a Chromium binary, then run \
+               `cargo test --test viewer_browser -- --nocapture`";
+    if std::env::var("RODSHAPE_REQUIRE_BROWSER").is_ok_and(|v| v == "1") {
+        panic!(
+            "{} is missing and RODSHAPE_REQUIRE_BROWSER=1 requires the browser test: {how}",
+            path.display()
+        );
+    }
+    // Written to stderr directly, not through eprintln!, so that the test
+    // harness's output capture does not hide it in a passing run.
+    let _ = writeln!(
+        std::io::stderr(),
+        "\n*** viewer_browser: SKIPPED, the browser part did not run: {} is missing.\n\
+         *** To run it: {how}.\n\
+         *** (RODSHAPE_REQUIRE_BROWSER=1, as .ci/run sets, makes a missing browser a failure.)\n",
+        path.display()
+    );
+    None
+}
 
 /// What the daemon published, by seq: the tip and the true tip.
 type Published = Arc<Mutex<HashMap<u64, ([f64; 3], Option<[f64; 3]>)>>>;
@@ -145,12 +177,12 @@ impl Drop for TempDir {
 }
 
 impl Browser {
-    fn launch() -> Self {
+    fn launch(chromium: &Path) -> Self {
         let profile =
             TempDir(Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("chromium-profile-{}", std::process::id())));
         let _ = std::fs::remove_dir_all(&profile.0);
         std::fs::create_dir_all(&profile.0).unwrap();
-        let child = Command::new(CHROMIUM)
+        let child = Command::new(chromium)
             .args([
                 "--headless",
                 "--no-sandbox",
@@ -308,14 +340,10 @@ fn decode_base64(s: &str) -> Vec<u8> {
 
 #[test]
 fn page_draws_what_the_daemon_publishes_and_reconnects() {
-    assert!(
-        Path::new(CHROMIUM).exists(),
-        "{CHROMIUM} is missing: this test needs Debian's Chromium \
-         (as root: apt-get update && apt-get install -y chromium chromium-driver; .ci/run does it)"
-    );
+    let Some(chromium) = chromium() else { return };
     let port = free_port();
     let daemon = start_daemon(port);
-    let mut browser = Browser::launch();
+    let mut browser = Browser::launch(&chromium);
     browser.call("Page.enable", json!({}));
     browser.call("Page.navigate", json!({"url": format!("http://127.0.0.1:{port}/")}));
 
