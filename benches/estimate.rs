@@ -1,5 +1,5 @@
 //! Time per sample of `Estimator::estimate`, every scheme, segments 4..1024, on
-//! THEORY.md section 4's 3-D case with anisotropic bending, with and without weight.
+//! The standard 3-D case (docs/MODEL.md) with anisotropic bending, with and without weight.
 //! `cargo bench --bench estimate`; results in README "What accuracy costs in time".
 
 use std::hint::black_box;

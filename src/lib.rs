@@ -3,7 +3,7 @@
 //!
 //! The rod is a Kirchhoff rod (inextensible, unshearable, linear elastic).
 //! Given the base wrench, its shape follows from one explicit integration from
-//! base to tip, no iteration (`../shared/THEORY.md`; Takano's elastic rod
+//! base to tip, no iteration (`docs/MODEL.md`; Takano's elastic rod
 //! system theory, sections 3-5). This crate's math core ([`rod`], [`estimator`],
 //! [`reference`]) does no I/O; the CLI and the daemon are layers around it.
 //!

@@ -183,7 +183,7 @@ pub fn time_estimator(
 /// Design wrenches for a rod when the user gives none: loads that bend the
 /// tip by about half the length in 3-D (tip force `P = 2 EI / L^2`, so
 /// alpha = P L^2 / EI = 2), with moments of a tenth of `P L`. For L = 1, EI = 1
-/// the first is THEORY.md section 4's case.
+/// the first is the standard 3-D case (docs/MODEL.md).
 pub fn design_wrenches(rod: &Rod) -> Vec<BaseWrench> {
     let l = rod.length;
     let k = rod.stiffness_at(0.0);

@@ -1,5 +1,5 @@
 //! A high-accuracy reference for the base-to-tip map, independent of the
-//! estimator's schemes: the continuous rod (THEORY.md section 2) with state
+//! estimator's schemes: the continuous rod (docs/MODEL.md, internal force and moment) with state
 //! (F, p, m) integrated by the adaptive Dormand-Prince 5(4) pair with tight
 //! tolerances, F not re-orthonormalised, landing exactly on every output point
 //! and every kink of a tapered profile. Offline use only (tests, `sweep`,

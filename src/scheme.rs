@@ -1,4 +1,4 @@
-//! The integration schemes of the base-to-tip map (THEORY.md sections 3-4).
+//! The integration schemes of the base-to-tip map (docs/MODEL.md, the schemes).
 
 use std::fmt;
 use std::str::FromStr;

@@ -7,7 +7,7 @@ use thiserror::Error;
 pub const COMPONENT_NAMES: [&str; 6] = ["fx", "fy", "fz", "mx", "my", "mz"];
 
 /// The force (N) and moment (N·m) the rod applies to its base, expressed in the
-/// base frame, the moment taken about the base point p0 (THEORY.md section 1).
+/// base frame, the moment taken about the base point p0 (docs/MODEL.md, frames and signs).
 ///
 /// For a rod loaded only at its tip by `(f_t, m_t)`: `force = f_t` and
 /// `moment = m_t + (p_tip - p0) x f_t` (paper eqs. 13-14).

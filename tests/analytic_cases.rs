@@ -1,4 +1,4 @@
-//! Every scheme against exact solutions (THEORY.md section 6).
+//! Every scheme against exact solutions (docs/MODEL.md, exact solutions).
 
 mod common;
 

@@ -94,10 +94,11 @@ fn orders_on_a_tapered_rod() {
 
 #[test]
 fn chain_exact_and_chain_are_both_first_order_with_a_fixed_ratio() {
-    // THEORY.md section 3 says the exact joint balance is not more accurate than
-    // eq. 34 as an approximation of the continuum, "within a few percent". Measured
+    // The exact joint balance is not more accurate than eq. 34 as an approximation
+    // of the continuum; it was expected "within a few percent" of it. Measured
     // here: both first order with an error ratio fixed in n, but chain-exact's
-    // error is 0.73 of chain's on THEORY's case and 0.52 on the anisotropic one.
+    // error is 0.73 of chain's on the standard 3-D case and 0.52 on the anisotropic
+    // one (docs/MODEL.md, chain-exact).
     let cases = [
         ("theory", Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap(), (0.70, 0.75)),
         ("anisotropic", common::anisotropic_rod(), (0.45, 0.60)),

@@ -22,7 +22,7 @@ fn run(scheme: Scheme, n: usize) -> (RodShape, f64) {
 
 #[test]
 fn hundred_thousand_joints_stay_orthonormal_and_accurate() {
-    // Measured (THEORY.md's 3-D case, anisotropic bending):
+    // Measured (the standard 3-D case of docs/MODEL.md, anisotropic bending):
     //   scheme       n=1e3 tip err   n=1e5 tip err   orthonormality drift at 1e5
     //   chain        1.82e-4 L       1.82e-6 L       2.1e-12 (no re-orthonormalisation)
     //   chain-exact  9.43e-5 L       9.44e-7 L       2.1e-12

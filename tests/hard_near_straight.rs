@@ -49,7 +49,7 @@ fn zero_wrench_gives_the_straight_rod_with_identity_frames() {
 
 #[test]
 fn axial_force_and_pure_twist_are_on_w0_and_stay_straight() {
-    // W0 (THEORY.md section 5): no bending strain anywhere. An axial force, of
+    // W0 (docs/MODEL.md, identification): no bending strain anywhere. An axial force, of
     // either sign and any size, and a twist moment of up to several turns.
     let rod = anisotropic_rod();
     let cases = [

@@ -230,7 +230,7 @@ fn chain_shapes_with_noise_within_reported_error() {
     }
 }
 
-/// THEORY.md section 5's formula is first order on the continuous rod: a few
+/// The per-joint formula (docs/MODEL.md, identification) is first order on the continuous rod: a few
 /// percent at n = 32, falling as 1/n. The forward fit removes it.
 #[test]
 fn continuous_rod_shapes_linear_first_order_forward_fit_exact() {

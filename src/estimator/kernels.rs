@@ -69,7 +69,7 @@ pub(crate) fn reorthonormalise(f: &DMat3) -> DMat3 {
 
 /// Passing a straight segment `d` (from A to B = A + d) whose weight `w` acts at
 /// its centre: the running internal force `n` and moment `m` (about the current
-/// point) become those at B (THEORY.md section 2, chain form of `m' = -p' x n`).
+/// point) become those at B (docs/MODEL.md, passing a link with weight: chain form of `m' = -p' x n`).
 #[inline(always)]
 fn pass_segment(m: &mut DVec3, n: &mut DVec3, d: DVec3, w: DVec3) {
     *m += (0.5 * d).cross(w) - d.cross(*n);
@@ -112,7 +112,7 @@ pub(crate) fn chain<K: Compliance, H: Intrinsic, const G: bool>(
 /// Newton steps taken by `chain-exact` from the eq. 34 value. Measured relative
 /// residuals (unit test `corrector_residual_by_steps`) on joints of a 3-D
 /// anisotropic case: at |theta| ~ 0.02 rad one step leaves 4e-8 and two reach
-/// round-off (THEORY.md's figures); at ~0.1 rad two leave 3e-9 and three reach
+/// round-off (docs/MODEL.md's figures); at ~0.1 rad two leave 3e-9 and three reach
 /// round-off; at ~0.3 rad three leave 5e-10. Three keeps every joint under
 /// [`super::CORRECTOR_TOLERANCE`] up to a few tenths of a radian per joint.
 pub const CORRECTOR_STEPS: usize = 3;
@@ -238,7 +238,7 @@ pub(crate) fn chain_exact<K: Compliance, H: Intrinsic, const G: bool>(
 /// last), with that link's frame. With weight, each link's weight at its centre.
 ///
 /// Two details make it second order in 3-D, not only in the plane (where
-/// THEORY.md section 3 measured it): the joint is a rotation vector
+/// it was first measured; docs/MODEL.md, chain-mid): the joint is a rotation vector
 /// (`exp([theta x])`: an Euler-angle joint `Rx Ry Rz` differs from it by
 /// `(theta_n theta_b, -theta_t theta_b, theta_t theta_n) / 2`, an O(l^2) error per
 /// joint), and the moment is taken in the frame at the joint, half-way through
@@ -282,7 +282,7 @@ pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, const G: bool>(
 }
 
 /// `rk4`: the continuous rod `F' = F [theta x]`, `p' = F e_x` with
-/// `theta = theta_hat + diag(k)^-1 F^T tau` (THEORY.md section 2), classic RK4 with
+/// `theta = theta_hat + diag(k)^-1 F^T tau` (docs/MODEL.md, internal force and moment), classic RK4 with
 /// step `h`, F re-orthonormalised after each step. Without weight
 /// `tau = (p0 - p) x f_b + m_b`; with weight (`q` per unit length) the internal
 /// moment m is integrated (`m' = -p' x n`, `n = f_b - q s` exactly).
@@ -403,7 +403,7 @@ mod tests {
         assert!((got - want).abs().to_cols_array().iter().all(|e| *e < 1e-15));
     }
 
-    /// THEORY.md section 3's claim, measured on the joints of a 3-D anisotropic
+    /// docs/MODEL.md's claim (chain-exact), measured on the joints of a 3-D anisotropic
     /// case: the residual after 0, 1, 2, 3 Newton steps.
     #[test]
     fn corrector_residual_by_steps() {
@@ -424,7 +424,7 @@ mod tests {
             assert!(r1 < 0.1 * r0 && r2 < 0.1 * r1 && r3 < 0.1 * r2.max(1e-14), "{b}");
             residuals.push([r1, r2, r3]);
         }
-        // THEORY.md's figures hold for the 3-D case's first joint (|theta| ~ 0.02):
+        // docs/MODEL.md's figures hold for the 3-D case's first joint (|theta| ~ 0.02):
         assert!(residuals[0][0] < 1e-7 && residuals[0][1] < 1e-15);
         // For joints of ~0.1 rad two steps leave ~3e-9 and three reach round-off;
         // at ~0.3 rad three leave ~5e-10: hence CORRECTOR_STEPS = 3.

@@ -78,7 +78,7 @@ impl Intrinsic for TableIntrinsic {
 }
 
 /// Strain from the local moment: `theta = theta_hat + diag(k)^-1 (F^T tau)`
-/// (THEORY.md section 2, eq. 15 solved for theta).
+/// (docs/MODEL.md, the rod: eq. 15 solved for theta).
 #[inline(always)]
 pub(crate) fn strain<K: Compliance, H: Intrinsic>(k: &K, h: &H, j: usize, local_moment: DVec3) -> DVec3 {
     if H::PRESENT {

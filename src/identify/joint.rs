@@ -1,4 +1,4 @@
-//! Per-joint identification in the chain convention (THEORY.md sections 3 and 5):
+//! Per-joint identification in the chain convention (docs/MODEL.md: chain, identification):
 //! `k_d,i = diag(theta_i)^-1 F_i^T tau_i`.
 
 use glam::{DMat3, DVec3};
@@ -70,7 +70,7 @@ fn joint_geometry_of(
             moment: f_parent.transpose() * tau,
         });
         if let Some(w) = weight {
-            // The chain's pass over link i: its weight at its centre (THEORY.md section 2).
+            // The chain's pass over link i: its weight at its centre (docs/MODEL.md, internal force and moment).
             let d = shape.positions[i + 1] - shape.positions[i];
             moment += (0.5 * d).cross(w) - d.cross(force);
             force -= w;

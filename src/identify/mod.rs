@@ -1,9 +1,9 @@
-//! Stiffness identification: the inverse of the shape map (THEORY.md section 5,
+//! Stiffness identification: the inverse of the shape map (docs/MODEL.md, identification,
 //! paper section 5.4).
 //!
 //! Shape and stiffness commute, `diag(k) theta = diag(theta) k`, so from an
 //! equilibrium shape and its base wrench each joint of a chain gives
-//! `k_d,i = diag(theta_i)^-1 F_i^T tau_i` (THEORY.md section 5). Four ways in:
+//! `k_d,i = diag(theta_i)^-1 F_i^T tau_i` (docs/MODEL.md, identification). Four ways in:
 //!
 //! | function | data | method | exact for |
 //! |---|---|---|---|
@@ -17,7 +17,7 @@
 //! (0-based) sits at `p_i` with parent frame `F_i`, its angles are the Euler angles
 //! of `F_i^T F_(i+1) = Rx(theta_t) Ry(theta_n) Rz(theta_b)` (eq. 23) and its moment is
 //! `tau_i = m_b - p_i x f_b` (with weight: each link's weight at its centre,
-//! THEORY.md section 2). The joint spring is `k_d = k(s_i) / l` with `s_i = i l`.
+//! docs/MODEL.md, internal force and moment). The joint spring is `k_d = k(s_i) / l` with `s_i = i l`.
 //! On shapes made by [`crate::Scheme::Chain`] this recovers the chain's stiffness
 //! to round-off. On shapes of the continuous rod (`rk4`, [`reference`](mod@crate::reference), a
 //! real rod) the same formula is only first order in `1/n` (a few percent at

@@ -2,7 +2,7 @@
 //! carrying `(f_t, m_t)` at its tip (and maybe its weight) put on its base?
 //!
 //! The force is known at once, `f_b = f_t + q L`. The moment depends on the
-//! shape: `m_b = m_t + p_tip x f_t + ∫ p(s) x q ds` (THEORY.md section 1), and
+//! shape: `m_b = m_t + p_tip x f_t + ∫ p(s) x q ds` (docs/MODEL.md, frames and signs), and
 //! the shape depends on `m_b` through the estimator. Newton's method on the
 //! three moment components, the Jacobian by finite differences, warm-started
 //! from the previous sample's moment: a few steps per sample.

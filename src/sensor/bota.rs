@@ -1,5 +1,5 @@
 //! Bota Systems serial sensors (SensONE, Rokubi): the 37-byte binary frame,
-//! its decoder, and the ASCII command/acknowledge protocol (PROTOCOLS.md).
+//! its decoder, and the ASCII command/acknowledge protocol (docs/PROTOCOLS.md).
 //!
 //! Frame, little-endian: `0xAA`, u16 status, 6 x f32 (Fx Fy Fz N, Mx My Mz N·m,
 //! sensor frame), u32 timestamp µs (wraps), f32 temperature °C, u16

@@ -6,7 +6,7 @@
 //! - [`bota`] and [`robotiq`]: codecs. Bytes in, [`SensorFrame`]s out (and frames
 //!   or commands in, bytes out). They do no I/O, allocate nothing per byte, never
 //!   panic on any input and never hand on a non-finite wrench; every fault they
-//!   see is counted in [`FaultCounters`]. Facts: `../shared/PROTOCOLS.md`.
+//!   see is counted in [`FaultCounters`]. Facts: `docs/PROTOCOLS.md`.
 //! - [`mounting`]: the sensor-to-base transform and the tare, from a calibration
 //!   file (`calib/README.md`), applied once per sample: [`SensorWrench`] in,
 //!   [`crate::BaseWrench`] out.

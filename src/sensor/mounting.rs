@@ -1,6 +1,6 @@
 //! Sensor-to-rod mounting: the tare, the sign convention, and the rigid
 //! transform from the sensor's origin and axes to the rod base p0 and its
-//! axes (THEORY.md section 1), read from a calibration file (`calib/README.md`).
+//! axes (docs/MODEL.md, frames and signs), read from a calibration file (`calib/README.md`).
 //!
 //! Per sample, in this order (no allocation):
 //!

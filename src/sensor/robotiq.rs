@@ -1,5 +1,5 @@
 //! Robotiq FT 300 / FT 300-S: the 16-byte stream frame, its decoder, and the
-//! Modbus RTU start-stream request and 0xFF stop (PROTOCOLS.md).
+//! Modbus RTU start-stream request and 0xFF stop (docs/PROTOCOLS.md).
 //!
 //! Frame: `20 4E`, 6 x i16 little-endian (Fx Fy Fz in 1/100 N, Mx My Mz in
 //! 1/1000 N·m), CRC-16/Modbus over bytes 0..=13, low byte first. No status, no

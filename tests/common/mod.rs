@@ -5,7 +5,7 @@ use glam::DVec3;
 use rodshape::reference::{DEFAULT_TOLERANCE, reference_shape};
 use rodshape::{BaseWrench, Estimator, Profile, Rod, RodShape, Scheme};
 
-/// THEORY.md section 4's 3-D case, with anisotropic bending.
+/// The standard 3-D case (docs/MODEL.md), with anisotropic bending.
 pub fn anisotropic_rod() -> Rod {
     Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap()
 }

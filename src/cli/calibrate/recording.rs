@@ -9,7 +9,7 @@
 //! {"wrench": [...], "markers": [[0.25,0,0], ...]}
 //! ```
 //!
-//! Units SI, everything in the base frame (THEORY.md section 1): `wrench` is
+//! Units SI, everything in the base frame (docs/MODEL.md, frames and signs): `wrench` is
 //! `[fx, fy, fz, mx, my, mz]` the rod applies to its base, moment about p0. Rotations
 //! are row-major 3x3 (9 numbers) with the local axes as columns; a tip rotation may
 //! also be three rows `[[r00, r01, r02], [...], [...]]` as `rodshape shape` prints it.
