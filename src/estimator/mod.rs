@@ -78,6 +78,21 @@ impl Diagnostics {
 
 /// A reusable estimator for one rod, scheme and segment count. Build once, then
 /// call [`Estimator::estimate`] per sample: it allocates nothing.
+///
+/// A rod from rod-file text under a pure moment `m_z = EI_z / R`: an exact circle of
+/// radius R bending towards +y (`docs/MODEL.md`), which `rk4` with 16 steps meets to
+/// better than 1e-6 L.
+///
+/// ```
+/// use rodshape::{BaseWrench, Estimator, Rod, Scheme};
+/// let rod = Rod::from_toml_str("length = 1.0\n[stiffness]\ntwist = 0.7\nbend_y = 1.0\nbend_z = 2.0\n")?;
+/// let mut est = Estimator::new(&rod, Scheme::Rk4, 16)?;
+/// let mut shape = est.new_shape();
+/// est.estimate(&BaseWrench::from_array([0.0, 0.0, 0.0, 0.0, 0.0, 2.0]), &mut shape)?;
+/// let (r, tip) = (1.0, shape.tip()); // R = EI_z / m_z = 1 m; the arc is L / R = 1 rad
+/// assert!((tip - glam::DVec3::new(r * 1f64.sin(), r * (1.0 - 1f64.cos()), 0.0)).length() < 1e-6);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct Estimator {
     scheme: Scheme,

@@ -12,6 +12,29 @@
 //! | [`profile_from_shapes`] | many full shapes | linear least squares of a [`ProfileModel`] | the `chain` scheme |
 //! | [`profile_by_forward_fit`] | full shapes, tip poses or markers | Levenberg-Marquardt over the `rk4` forward map | the continuous rod |
 //!
+//! Shapes made by the `chain` scheme under two 3-D wrenches give the stiffness back
+//! to round-off (`examples/identify.rs` fits tip poses of the continuous rod):
+//!
+//! ```
+//! use rodshape::identify::{Component, IdentifySettings, ProfileModel, ShapeSample, profile_from_shapes};
+//! use rodshape::{BaseWrench, Estimator, Rod, Scheme};
+//! let truth = Rod::uniform(1.0, [0.7, 1.0, 1.5])?;
+//! let mut est = Estimator::new(&truth, Scheme::Chain, 16)?;
+//! let mut samples = Vec::new();
+//! for w in [[0.0, 2.0, 0.5, 0.1, 0.3, 0.0], [0.0, -0.5, 1.0, -0.4, 0.2, 0.6]] {
+//!     let (wrench, mut shape) = (BaseWrench::from_array(w), est.new_shape());
+//!     est.estimate(&wrench, &mut shape)?;
+//!     samples.push(ShapeSample { wrench, shape, weight: 1.0 });
+//! }
+//! let prior = Rod::uniform(1.0, [1.0, 1.0, 1.0])?; // length (and weight) only
+//! let fit = profile_from_shapes(&prior, &samples, ProfileModel::Uniform, &IdentifySettings::default())?;
+//! for (c, k) in Component::ALL.into_iter().zip([0.7, 1.0, 1.5]) {
+//!     let found = fit.component(c).parameters[0].value().expect("identified");
+//!     assert!((found - k).abs() < 1e-9 * k, "{c:?}: {found} vs {k}");
+//! }
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
 //! **Chain convention.** The linear methods read a shape as the paper's chain: the
 //! `n + 1` points are the joints `p_0 .. p_n` (link length `l = L/n`), joint `i`
 //! (0-based) sits at `p_i` with parent frame `F_i`, its angles are the Euler angles

@@ -109,6 +109,26 @@ fn crc_ok(b: &[u8; FRAME_LEN]) -> bool {
 /// counts samples lost by the sensor timestamps. A CRC-valid frame with a
 /// non-finite value is counted in [`FaultCounters::non_finite`] and not handed on
 /// (its timestamp still counts, so it is not also counted lost).
+///
+/// The test vector of `docs/PROTOCOLS.md`, behind two bytes of noise:
+///
+/// ```
+/// use rodshape::sensor::{FrameDecoder, bota::BotaDecoder};
+/// let frame = [
+///     0xaa, 0x00, 0x00, 0x00, 0x00, 0x80, 0x3f, 0x00, 0x00, 0x00, 0xc0, 0x00, 0x00, 0x40, 0x40, 0xcd, 0xcc, 0xcc, 0x3d,
+///     0xcd, 0xcc, 0x4c, 0x3e, 0x9a, 0x99, 0x99, 0x3e, 0x40, 0xe2, 0x01, 0x00, 0x00, 0x00, 0xc8, 0x41, 0xb0, 0x7f,
+/// ];
+/// let mut decoder = BotaDecoder::new();
+/// let mut frames = Vec::new();
+/// decoder.push_slice(&[0x13, 0xaa], |f| frames.push(f));
+/// decoder.push_slice(&frame, |f| frames.push(f));
+/// assert_eq!(frames.len(), 1);
+/// let w = frames[0].wrench.to_array().map(|v| v as f32); // the wire carries f32
+/// assert_eq!(w, [1.0, -2.0, 3.0, 0.1, 0.2, 0.3]);
+/// assert_eq!(frames[0].sensor_time_us, Some(123_456));
+/// assert_eq!(frames[0].temperature, Some(25.0));
+/// assert_eq!(decoder.counters().bytes_skipped, 2);
+/// ```
 #[derive(Clone, Debug)]
 pub struct BotaDecoder {
     framer: Framer<FRAME_LEN>,

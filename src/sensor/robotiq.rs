@@ -127,6 +127,19 @@ fn crc_ok(b: &[u8; FRAME_LEN]) -> bool {
 
 /// Decodes a Robotiq stream into frames, resynchronising byte by byte.
 /// The values are integers, so every CRC-valid frame is finite.
+///
+/// The test vector of `docs/PROTOCOLS.md`:
+///
+/// ```
+/// use rodshape::sensor::{FrameDecoder, robotiq::RobotiqDecoder};
+/// let bytes = [0x20, 0x4e, 0x64, 0x00, 0x06, 0xff, 0xe8, 0x03, 0x64, 0x00, 0xce, 0xff, 0x01, 0x00, 0x8d, 0x89];
+/// let mut decoder = RobotiqDecoder::new();
+/// let frame = bytes.iter().find_map(|b| decoder.push(*b)).expect("one frame");
+/// let w = frame.wrench.to_array();
+/// let want = [1.0, -2.5, 10.0, 0.1, -0.05, 0.001];
+/// assert!(w.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12), "{w:?}");
+/// assert_eq!(frame.sensor_time_us, None); // no timestamp on this wire
+/// ```
 #[derive(Clone, Debug, Default)]
 pub struct RobotiqDecoder {
     framer: Framer<FRAME_LEN>,
