@@ -2,7 +2,9 @@
 //! simulated sensor with `--viewer`, headless Chromium driven over the DevTools
 //! protocol, and the page's test hook (`window.rodshapeLastDrawn`, mirrored into
 //! `#hook`) compared with what the daemon published on stdout for the same seq.
-//! The page must also reconnect by itself when the daemon restarts.
+//! The page must also reconnect by itself when the daemon restarts, fit the view to
+//! the shape on start, and switch to top, side and front views by one key each,
+//! drawing those as exact orthographic projections of the published shape.
 //! A screenshot goes to the test output directory (target/tmp/viewer_browser.png).
 //!
 //! Needs Debian's Chromium at /usr/bin/chromium (`RODSHAPE_CHROMIUM` names another
@@ -52,8 +54,17 @@ fn chromium() -> Option<PathBuf> {
     None
 }
 
-/// What the daemon published, by seq: the tip and the true tip.
-type Published = Arc<Mutex<HashMap<u64, ([f64; 3], Option<[f64; 3]>)>>>;
+/// What the daemon published for one seq.
+#[derive(Clone)]
+struct Line {
+    tip: [f64; 3],
+    true_tip: Option<[f64; 3]>,
+    positions: Vec<[f64; 3]>,
+    wrench: [f64; 6],
+}
+
+/// What the daemon published, by seq.
+type Published = Arc<Mutex<HashMap<u64, Line>>>;
 
 struct Daemon {
     child: Child,
@@ -92,9 +103,13 @@ fn start_daemon(port: u16) -> Daemon {
                 let Ok(line) = line else { break };
                 let v: Value = serde_json::from_str(&line).expect("a JSON line");
                 let seq = v["seq"].as_u64().unwrap();
-                let tip = vec3(&v["tip"]["position"]);
-                let true_tip = v.get("true_tip").map(vec3);
-                published.lock().unwrap().insert(seq, (tip, true_tip));
+                let line = Line {
+                    tip: vec3(&v["tip"]["position"]),
+                    true_tip: v.get("true_tip").map(vec3),
+                    positions: v["positions"].as_array().unwrap().iter().map(vec3).collect(),
+                    wrench: std::array::from_fn(|i| v["wrench"][i].as_f64().unwrap()),
+                };
+                published.lock().unwrap().insert(seq, line);
             }
         });
     }
@@ -268,6 +283,21 @@ impl Browser {
         r["result"]["value"].clone()
     }
 
+    /// One key press as a keyboard sends it (keyDown with its text, keyUp).
+    fn press(&mut self, key: &str) {
+        let upper = key.to_uppercase();
+        let code = format!("Key{upper}");
+        let vk = upper.as_bytes()[0];
+        self.call(
+            "Input.dispatchKeyEvent",
+            json!({"type": "keyDown", "key": key, "code": code, "text": key, "windowsVirtualKeyCode": vk}),
+        );
+        self.call(
+            "Input.dispatchKeyEvent",
+            json!({"type": "keyUp", "key": key, "code": code, "windowsVirtualKeyCode": vk}),
+        );
+    }
+
     /// The page's hook once `pred` holds of it.
     fn wait_hook(&mut self, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
         let t0 = Instant::now();
@@ -286,20 +316,33 @@ impl Browser {
     }
 }
 
-/// The hook's tips against the daemon's published line of the same seq.
-fn assert_matches_published(hook: &Value, daemon: &Daemon) {
-    let seq = hook["seq"].as_u64().unwrap();
+/// The daemon's published line of this seq (waiting for it a little).
+fn published(daemon: &Daemon, seq: u64) -> Line {
     let t0 = Instant::now();
-    let (tip, true_tip) = loop {
+    loop {
         if let Some(p) = daemon.published.lock().unwrap().get(&seq) {
-            break *p;
+            return p.clone();
         }
         assert!(
             t0.elapsed() < Duration::from_secs(10),
             "the daemon never published seq {seq}"
         );
         std::thread::sleep(Duration::from_millis(20));
-    };
+    }
+}
+
+fn f64s(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap_or_else(|| panic!("an array: {v}"))
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// The hook's tips against the daemon's published line of the same seq.
+fn assert_matches_published(hook: &Value, daemon: &Daemon) {
+    let seq = hook["seq"].as_u64().unwrap();
+    let Line { tip, true_tip, .. } = published(daemon, seq);
     let drawn = vec3(&hook["tip"]);
     // The page gets the same f64s (written to round-trip), so equal, not close.
     assert_eq!(drawn, tip, "seq {seq}: drawn tip vs published tip");
@@ -314,6 +357,178 @@ fn assert_matches_published(hook: &Value, daemon: &Daemon) {
     assert!(
         (0.0..1000.0).contains(&px[0]) && (0.0..700.0).contains(&px[1]),
         "the tip is drawn inside the canvas: {hook}"
+    );
+}
+
+/// The part of the canvas a fit uses (not under the overlay and the legend): the
+/// whole width, at least 40% of the height.
+fn free_area(fit: &Value) -> Vec<f64> {
+    let (area, canvas) = (f64s(&fit["area"]), f64s(&fit["canvas"]));
+    assert!(
+        area[0] == 0.0 && area[2] == canvas[0] && area[1] >= 0.0 && area[3] <= canvas[1],
+        "free area {area:?} in canvas {canvas:?}"
+    );
+    assert!(
+        area[3] - area[1] >= 0.4 * canvas[1],
+        "free area {area:?} in canvas {canvas:?}"
+    );
+    area
+}
+
+/// On start the page fits its (perspective, orbit) view to the shape: projected
+/// here from the published shape of the seq it fitted on, with the camera the page
+/// reports, the shape (and the base) lies inside 80% of the free area and touches
+/// that bound; and the shape drawn now lies inside the canvas.
+fn assert_fitted_on_start(hook: &Value, daemon: &Daemon) {
+    assert_eq!(hook["view"], "orbit", "{hook}");
+    assert_eq!(hook["ortho"], false, "{hook}");
+    let fit = &hook["fit"];
+    assert!(
+        fit["seq"].is_u64() && fit["grown"] == false,
+        "the start view was fitted to a shape: {hook}"
+    );
+    let area = free_area(fit);
+    let [right, up, back, target] = ["right", "up", "back", "target"].map(|k| vec3(&fit[k]));
+    let d = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    for (x, y, want) in [
+        (right, right, 1.0),
+        (up, up, 1.0),
+        (back, back, 1.0),
+        (right, up, 0.0),
+        (up, back, 0.0),
+    ] {
+        assert!((d(x, y) - want).abs() < 1e-12, "the camera basis is orthonormal: {fit}");
+    }
+    let (focal, dist) = (fit["focal"].as_f64().unwrap(), fit["dist"].as_f64().unwrap());
+    let centre = f64s(&fit["centre"]);
+    assert_eq!(
+        centre,
+        [0.5 * (area[0] + area[2]), 0.5 * (area[1] + area[3])],
+        "centred in the free area"
+    );
+    let (hw, hh) = (0.4 * (area[2] - area[0]), 0.4 * (area[3] - area[1]));
+    let shape = published(daemon, fit["seq"].as_u64().unwrap()).positions;
+    let mut worst: f64 = 0.0;
+    for p in std::iter::once([0.0; 3]).chain(shape) {
+        let v = [p[0] - target[0], p[1] - target[1], p[2] - target[2]];
+        let depth = dist - d(v, back);
+        let (x, y) = (focal * d(v, right) / depth, focal * d(v, up) / depth);
+        worst = worst.max(x.abs() / hw).max(y.abs() / hh);
+    }
+    assert!(
+        (worst - 1.0).abs() < 1e-9,
+        "the fitted shape spans {worst} of 80% of the free area (1 when fitted): {hook}"
+    );
+    let (b, canvas) = (f64s(&hook["bbox_px"]), f64s(&hook["canvas"]));
+    assert!(
+        b[0] >= 0.0 && b[1] >= 0.0 && b[2] <= canvas[0] && b[3] <= canvas[1],
+        "the shape lies inside the canvas: {hook}"
+    );
+}
+
+/// The magnitude labels beside the force and moment arrows, against the published wrench.
+fn assert_wrench_labels(hook: &Value, daemon: &Daemon) {
+    let w = published(daemon, hook["seq"].as_u64().unwrap()).wrench;
+    for (key, unit, v) in [("force", " N", &w[0..3]), ("moment", " N·m", &w[3..6])] {
+        let text = hook["labels"][key]
+            .as_str()
+            .unwrap_or_else(|| panic!("no {key} label: {hook}"));
+        let number = text
+            .strip_prefix(if key == "force" { "|f| " } else { "|m| " })
+            .and_then(|t| t.strip_suffix(unit))
+            .and_then(|t| t.parse::<f64>().ok())
+            .unwrap_or_else(|| panic!("{key} label {text:?} is not '|.| value{unit}'"));
+        let magnitude = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!(
+            (number - magnitude).abs() <= 5e-3 * magnitude,
+            "{key} label {text:?} vs published magnitude {magnitude}"
+        );
+    }
+}
+
+/// The grid: a round spacing (1, 2 or 5 x 10^k m), shown in the overlay.
+fn assert_grid(hook: &Value, overlay: &str) {
+    let step = hook["grid"]["step"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no grid: {hook}"));
+    let mantissa = step / 10f64.powf(step.log10().floor());
+    assert!(
+        [1.0, 2.0, 5.0, 10.0].iter().any(|m| (mantissa - m).abs() < 1e-9),
+        "grid step {step}"
+    );
+    let shown: f64 = overlay
+        .split("grid ")
+        .nth(1)
+        .and_then(|t| t.split(" m").next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("the overlay does not show the grid spacing: {overlay}"));
+    assert!((shown - step).abs() < 1e-9 * step, "overlay grid {shown} vs {step}");
+}
+
+/// A key for an axis view: the page then draws the published shape as the exact
+/// orthographic projection onto the axes (a, b) of the base frame, fitted to the
+/// bounding box (with the base) of the shape of the seq it fitted on.
+fn check_axis_view(browser: &mut Browser, daemon: &Daemon, key: &str, view: &str, (a, b): (usize, usize)) {
+    let before = browser.wait_hook("drew", |_| true)["frames"].as_u64().unwrap();
+    browser.press(key);
+    let hook = browser.wait_hook(&format!("switched to the {view} view on '{key}'"), |h| {
+        h["view"] == view && h["fit"]["view"] == view && h["frames"].as_u64().unwrap_or(0) > before + 2
+    });
+    assert_matches_published(&hook, daemon);
+    assert_eq!(hook["ortho"], true, "{view} is orthographic: {hook}");
+    let ppm = hook["px_per_m"].as_f64().unwrap();
+    let tip = published(daemon, hook["seq"].as_u64().unwrap()).tip;
+    let (tip_px, base_px) = (f64s(&hook["tip_px"]), f64s(&hook["base_px"]));
+    // Screen y grows downwards.
+    let got = [tip_px[0] - base_px[0], tip_px[1] - base_px[1]];
+    let want = [ppm * tip[a], -ppm * tip[b]];
+    assert!(
+        (got[0] - want[0]).abs() < 1e-6 && (got[1] - want[1]).abs() < 1e-6,
+        "{view}: the tip is drawn {got:?} px from the base, the published tip projects to {want:?}"
+    );
+
+    // The fit: the bounding box of the shape it fitted on (with the base), or, where
+    // the shape later moved out of the canvas, that box grown to hold it too.
+    let fit = &hook["fit"];
+    let shape = published(daemon, fit["seq"].as_u64().unwrap()).positions;
+    let (lo, hi) = (f64s(&fit["lo"]), f64s(&fit["hi"]));
+    let mut bbox = ([0.0f64; 3], [0.0f64; 3]);
+    for p in &shape {
+        for c in 0..3 {
+            bbox.0[c] = bbox.0[c].min(p[c]);
+            bbox.1[c] = bbox.1[c].max(p[c]);
+        }
+    }
+    for c in 0..3 {
+        assert!(
+            lo[c] <= bbox.0[c] && bbox.1[c] <= hi[c],
+            "{view}: the fitted box {lo:?}..{hi:?} does not hold the shape of seq {}: {bbox:?}",
+            fit["seq"]
+        );
+        if fit["grown"] == false {
+            assert!(
+                lo[c] == bbox.0[c] && hi[c] == bbox.1[c],
+                "{view}: the fitted box {lo:?}..{hi:?} is not the shape's {bbox:?}"
+            );
+        }
+    }
+    let area = free_area(fit);
+    let floor = 1e-3 * hook["rod_length"].as_f64().unwrap();
+    let (ex, ey) = ((0.5 * (hi[a] - lo[a])).max(floor), (0.5 * (hi[b] - lo[b])).max(floor));
+    // 80% of the free area in the tighter direction: half-extent x ppm = 0.4 x size.
+    let want_ppm = (0.4 * (area[2] - area[0]) / ex).min(0.4 * (area[3] - area[1]) / ey);
+    assert!(
+        (fit["px_per_m"].as_f64().unwrap() - want_ppm).abs() < 1e-9 * want_ppm
+            && ppm == fit["px_per_m"].as_f64().unwrap(),
+        "{view}: drawn at {ppm} px/m, the fitted box asks for {want_ppm}: {hook}"
+    );
+    // The box's centre is the free area's centre.
+    let (cx, cy) = (0.5 * (lo[a] + hi[a]), 0.5 * (lo[b] + hi[b]));
+    let centre = [base_px[0] + ppm * cx, base_px[1] - ppm * cy];
+    let want = [0.5 * (area[0] + area[2]), 0.5 * (area[1] + area[3])];
+    assert!(
+        (centre[0] - want[0]).abs() < 1e-6 && (centre[1] - want[1]).abs() < 1e-6,
+        "{view}: the fitted box is centred at {centre:?} px, the free area {area:?} at {want:?}"
     );
 }
 
@@ -356,9 +571,20 @@ fn page_draws_what_the_daemon_publishes_and_reconnects() {
     assert!(dom["frames"].as_u64().unwrap() >= 30, "{dom}");
     let overlay = browser.eval("document.getElementById('overlay').textContent");
     let overlay = overlay.as_str().unwrap();
-    for word in ["rk4", "segments 16", "Hz", "compute", "deadline misses"] {
+    for word in [
+        "rk4",
+        "segments 16",
+        "Hz",
+        "compute",
+        "deadline misses",
+        "view orbit",
+        " N·m",
+    ] {
         assert!(overlay.contains(word), "overlay lacks {word:?}: {overlay}");
     }
+    assert_fitted_on_start(&hook, &daemon);
+    assert_wrench_labels(&hook, &daemon);
+    assert_grid(&hook, overlay);
 
     let shot = browser.call("Page.captureScreenshot", json!({"format": "png"}));
     let png = decode_base64(shot["data"].as_str().unwrap());
@@ -366,6 +592,20 @@ fn page_draws_what_the_daemon_publishes_and_reconnects() {
     let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("viewer_browser.png");
     std::fs::write(&path, &png).unwrap();
     eprintln!("screenshot: {}", path.display());
+
+    // One key per view: top (x-y), side (x-z), front (y-z); then back to the orbit.
+    for (key, view, axes) in [("t", "top", (0, 1)), ("s", "side", (0, 2)), ("f", "front", (1, 2))] {
+        check_axis_view(&mut browser, &daemon, key, view, axes);
+        let shot = browser.call("Page.captureScreenshot", json!({"format": "png"}));
+        let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("viewer_browser_{view}.png"));
+        std::fs::write(&path, decode_base64(shot["data"].as_str().unwrap())).unwrap();
+    }
+    browser.press("o");
+    let hook = browser.wait_hook("went back to the orbit view on 'o'", |h| {
+        h["view"] == "orbit" && h["fit"]["view"] == "orbit"
+    });
+    assert_eq!(hook["ortho"], false, "{hook}");
+    assert_matches_published(&hook, &daemon);
 
     // The daemon restarts on the same port: the page reconnects by itself.
     drop(daemon);
