@@ -494,9 +494,9 @@ fn check_axis_view(browser: &mut Browser, daemon: &Daemon, key: &str, view: &str
     let (lo, hi) = (f64s(&fit["lo"]), f64s(&fit["hi"]));
     let mut bbox = ([0.0f64; 3], [0.0f64; 3]);
     for p in &shape {
-        for c in 0..3 {
-            bbox.0[c] = bbox.0[c].min(p[c]);
-            bbox.1[c] = bbox.1[c].max(p[c]);
+        for (c, &x) in p.iter().enumerate() {
+            bbox.0[c] = bbox.0[c].min(x);
+            bbox.1[c] = bbox.1[c].max(x);
         }
     }
     for c in 0..3 {
