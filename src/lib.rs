@@ -5,7 +5,7 @@
 //! Given the base wrench, its shape follows from one explicit integration from
 //! base to tip, no iteration (`docs/MODEL.md`; Takano's elastic rod
 //! system theory, sections 3-5). This crate's math core ([`rod`], [`estimator`],
-//! [`reference`]) does no I/O; the CLI and the daemon are layers around it.
+//! [`reference`](mod@reference)) does no I/O; the CLI and the daemon are layers around it.
 //!
 //! Conventions: SI units; the base frame has its origin at the clamped base
 //! point p0, x along the base tangent, y and z the principal bending axes.

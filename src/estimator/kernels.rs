@@ -157,7 +157,7 @@ pub(crate) fn exact_joint(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, f64) {
     exact_joint_steps::<CORRECTOR_STEPS>(kinv, hat, b)
 }
 
-/// Most halvings of a Newton step that does not lower the residual (see [`exact_joint`]).
+/// Most halvings of a Newton step that does not lower the residual (see `exact_joint` in `src/estimator/kernels.rs`).
 pub const CORRECTOR_HALVINGS: usize = 4;
 
 #[inline(always)]
