@@ -1,9 +1,9 @@
-//! Stiffness identification: the inverse of the shape map (THEORY.md section 5,
+//! Stiffness identification: the inverse of the shape map (docs/MODEL.md, identification,
 //! paper section 5.4).
 //!
 //! Shape and stiffness commute, `diag(k) theta = diag(theta) k`, so from an
 //! equilibrium shape and its base wrench each joint of a chain gives
-//! `k_d,i = diag(theta_i)^-1 F_i^T tau_i` (THEORY.md section 5). Four ways in:
+//! `k_d,i = diag(theta_i)^-1 F_i^T tau_i` (docs/MODEL.md, identification). Four ways in:
 //!
 //! | function | data | method | exact for |
 //! |---|---|---|---|
@@ -12,12 +12,35 @@
 //! | [`profile_from_shapes`] | many full shapes | linear least squares of a [`ProfileModel`] | the `chain` scheme |
 //! | [`profile_by_forward_fit`] | full shapes, tip poses or markers | Levenberg-Marquardt over the `rk4` forward map | the continuous rod |
 //!
+//! Shapes made by the `chain` scheme under two 3-D wrenches give the stiffness back
+//! to round-off (`examples/identify.rs` fits tip poses of the continuous rod):
+//!
+//! ```
+//! use rodshape::identify::{Component, IdentifySettings, ProfileModel, ShapeSample, profile_from_shapes};
+//! use rodshape::{BaseWrench, Estimator, Rod, Scheme};
+//! let truth = Rod::uniform(1.0, [0.7, 1.0, 1.5])?;
+//! let mut est = Estimator::new(&truth, Scheme::Chain, 16)?;
+//! let mut samples = Vec::new();
+//! for w in [[0.0, 2.0, 0.5, 0.1, 0.3, 0.0], [0.0, -0.5, 1.0, -0.4, 0.2, 0.6]] {
+//!     let (wrench, mut shape) = (BaseWrench::from_array(w), est.new_shape());
+//!     est.estimate(&wrench, &mut shape)?;
+//!     samples.push(ShapeSample { wrench, shape, weight: 1.0 });
+//! }
+//! let prior = Rod::uniform(1.0, [1.0, 1.0, 1.0])?; // length (and weight) only
+//! let fit = profile_from_shapes(&prior, &samples, ProfileModel::Uniform, &IdentifySettings::default())?;
+//! for (c, k) in Component::ALL.into_iter().zip([0.7, 1.0, 1.5]) {
+//!     let found = fit.component(c).parameters[0].value().expect("identified");
+//!     assert!((found - k).abs() < 1e-9 * k, "{c:?}: {found} vs {k}");
+//! }
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
 //! **Chain convention.** The linear methods read a shape as the paper's chain: the
 //! `n + 1` points are the joints `p_0 .. p_n` (link length `l = L/n`), joint `i`
 //! (0-based) sits at `p_i` with parent frame `F_i`, its angles are the Euler angles
 //! of `F_i^T F_(i+1) = Rx(theta_t) Ry(theta_n) Rz(theta_b)` (eq. 23) and its moment is
 //! `tau_i = m_b - p_i x f_b` (with weight: each link's weight at its centre,
-//! THEORY.md section 2). The joint spring is `k_d = k(s_i) / l` with `s_i = i l`.
+//! docs/MODEL.md, internal force and moment). The joint spring is `k_d = k(s_i) / l` with `s_i = i l`.
 //! On shapes made by [`crate::Scheme::Chain`] this recovers the chain's stiffness
 //! to round-off. On shapes of the continuous rod (`rk4`, [`reference`](mod@crate::reference), a
 //! real rod) the same formula is only first order in `1/n` (a few percent at
