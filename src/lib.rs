@@ -16,12 +16,14 @@
 
 pub mod daemon;
 pub mod estimator;
+pub mod foxglove;
 pub mod identify;
 pub mod plan;
 pub mod publish;
 pub mod recording;
 pub mod reference;
 pub mod rod;
+pub mod ros2;
 pub mod scene;
 pub mod scheme;
 pub mod sensor;

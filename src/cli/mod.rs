@@ -3,6 +3,7 @@
 mod bench;
 mod calibrate;
 mod replay;
+mod ros;
 mod run;
 mod shape;
 mod svg;

@@ -26,7 +26,9 @@ use super::sweep::EXAMPLE_ROD;
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// The sensor: bota:PORT[@BAUD], robotiq:PORT, or sim:SCENE.toml
+    /// The sensor: bota:PORT[@BAUD], robotiq:PORT, sim:SCENE.toml, or ros2:/TOPIC[@HZ]
+    /// (a geometry_msgs/msg/WrenchStamped topic in the calibration's sensor frame; HZ, the
+    /// rate to plan for, default 1000)
     /// [default: a simulated Bota sensor at 800 Hz under calib/example-rod.toml, the tip swung sideways].
     #[arg(long)]
     sensor: Option<String>,
@@ -78,6 +80,30 @@ pub struct RunArgs {
     /// [default address with the flag alone: 127.0.0.1:8080, loopback only].
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
     viewer: Option<String>,
+    /// Publish on ROS 2 over DDS (no ROS install needed): NAMESPACE/shape (nav_msgs/msg/Path),
+    /// NAMESPACE/tip (geometry_msgs/msg/PoseStamped), NAMESPACE/wrench
+    /// (geometry_msgs/msg/WrenchStamped), /tf_static (the base frame in the calibration's
+    /// sensor frame); the domain is ROS_DOMAIN_ID; QoS: ROS 2's sensor-data profile.
+    #[arg(long)]
+    ros2: bool,
+    /// The namespace of the ROS 2 topics.
+    #[arg(long, default_value = rodshape::ros2::DEFAULT_NAMESPACE)]
+    ros2_namespace: String,
+    /// ROS 2 messages per second per topic at most [default: every estimate].
+    #[arg(long)]
+    ros2_hz: Option<f64>,
+    /// Use only this network interface (e.g. lo: this machine only, no multicast) for ROS 2
+    /// (--ros2 and --sensor ros2:) [default: every interface, as DDS does].
+    #[arg(long, value_name = "INTERFACE")]
+    ros2_interface: Option<String>,
+    /// Serve the Foxglove WebSocket protocol on HOST:PORT (open it in the Foxglove app:
+    /// "Open connection", Foxglove WebSocket, ws://HOST:PORT)
+    /// [default address with the flag alone: 127.0.0.1:8765, loopback only].
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    foxglove: Option<String>,
+    /// Foxglove messages per second per topic at most.
+    #[arg(long, default_value_t = 60.0)]
+    foxglove_hz: f64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
@@ -108,13 +134,15 @@ fn default_scene() -> anyhow::Result<Scene> {
 enum SensorSpec {
     Sim(Box<Scene>, String),
     Serial(Box<ReaderConfig>),
+    Ros2(Box<super::ros::Ros2Spec>),
 }
 
 impl SensorSpec {
-    fn open(self) -> anyhow::Result<Box<dyn Source>> {
+    fn open(self, clock: Clock) -> anyhow::Result<Box<dyn Source>> {
         Ok(match self {
             SensorSpec::Sim(scene, name) => Box::new(SimSource::new(*scene, name)?),
             SensorSpec::Serial(config) => Box::new(SerialSource::open(*config)?),
+            SensorSpec::Ros2(spec) => spec.open(clock)?,
         })
     }
 
@@ -122,6 +150,7 @@ impl SensorSpec {
         match self {
             SensorSpec::Sim(_, name) => format!("simulated sensor ({name})"),
             SensorSpec::Serial(config) => format!("{} sensor on {}", config.protocol.name(), config.port),
+            SensorSpec::Ros2(spec) => spec.describe(),
         }
     }
 
@@ -129,14 +158,33 @@ impl SensorSpec {
         match self {
             SensorSpec::Sim(scene, _) => SimSource::sample_period_of(scene),
             SensorSpec::Serial(config) => config.sample_period_us().map_or(0.01, |us| us * 1e-6),
+            SensorSpec::Ros2(spec) => spec.period,
+        }
+    }
+
+    /// The sensor's mounting under the base (the scene's for a simulated sensor).
+    fn mounting(&self) -> Mounting {
+        match self {
+            SensorSpec::Sim(scene, _) => scene.mounting,
+            SensorSpec::Serial(config) => config.mounting,
+            SensorSpec::Ros2(spec) => spec.mounting,
         }
     }
 }
 
-fn parse_sensor(spec: &str, calib: Option<&Path>, sinc: u16) -> anyhow::Result<(SensorSpec, Option<Rod>)> {
+fn parse_sensor(
+    spec: &str,
+    calib: Option<&Path>,
+    sinc: u16,
+    ros2: &super::ros::Ros2Args,
+) -> anyhow::Result<(SensorSpec, Option<Rod>)> {
     let Some((kind, rest)) = spec.split_once(':') else {
-        bail!("--sensor {spec:?}: expected bota:PORT[@BAUD], robotiq:PORT or sim:SCENE.toml");
+        bail!("--sensor {spec:?}: expected bota:PORT[@BAUD], robotiq:PORT, sim:SCENE.toml or ros2:/TOPIC[@HZ]");
     };
+    if kind == "ros2" {
+        let spec = super::ros::Ros2Spec::parse(spec, rest, calib, ros2)?;
+        return Ok((SensorSpec::Ros2(Box::new(spec)), None));
+    }
     if kind == "sim" {
         let scene = Scene::from_file(Path::new(rest)).with_context(|| format!("scene {rest}"))?;
         let rod = scene.rod.clone();
@@ -162,8 +210,13 @@ fn parse_sensor(spec: &str, calib: Option<&Path>, sinc: u16) -> anyhow::Result<(
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let ros2 = super::ros::Ros2Args {
+        namespace: args.ros2_namespace.clone(),
+        hz: args.ros2_hz,
+        interface: args.ros2_interface.clone(),
+    };
     let (sensor, scene_rod) = match &args.sensor {
-        Some(spec) => parse_sensor(spec, args.calib.as_deref(), args.sinc)?,
+        Some(spec) => parse_sensor(spec, args.calib.as_deref(), args.sinc, &ros2)?,
         None => {
             let scene = default_scene()?;
             let rod = scene.rod.clone();
@@ -245,14 +298,37 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         ));
     }
     if let Some(path) = &args.record {
+        let (frame, mounting) = super::ros::calibration(args.calib.as_deref(), sensor.mounting())?;
         sinks.push(Box::new(
-            Recorder::create(path, &rod.to_toml_string(), budget_ns, clock).context("--record")?,
+            Recorder::create(path, &rod.to_toml_string(), budget_ns, clock)
+                .and_then(|r| r.with_frames(&frame, mounting.base_in_sensor()))
+                .context("--record")?,
         ));
     }
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = Arc::clone(&stop);
         ctrlc::set_handler(move || stop.store(true, Ordering::Release)).context("cannot install the Ctrl-C handler")?;
+    }
+    if args.ros2 {
+        let mounting = sensor.mounting();
+        sinks.push(Box::new(super::ros::sink(
+            &ros2,
+            args.calib.as_deref(),
+            mounting,
+            clock,
+        )?));
+    }
+    if let Some(address) = &args.foxglove {
+        sinks.push(Box::new(super::ros::foxglove(
+            address,
+            args.foxglove_hz,
+            &rod,
+            &sensor.describe(),
+            args.calib.as_deref(),
+            sensor.mounting(),
+            clock,
+        )?));
     }
     let mut viewer = match &args.viewer {
         None => None,
@@ -261,7 +337,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
         sinks.push(Box::new(ViewerSink::new(tap)));
     }
-    let source = sensor.open()?;
+    let source = sensor.open(clock)?;
     let summary = daemon::run_with(&rod, source, config, sinks, stop)?;
     drop(viewer);
     eprintln!("{summary}");

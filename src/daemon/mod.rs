@@ -153,6 +153,7 @@ pub fn run_with(
         sink_threads.push(thread);
     }
     let wants_true_shape = true_points > 0;
+    let wants_frames = feeds.iter().any(sink::SinkFeed::wants_frames);
     let shared = Arc::new(Shared::default());
     let events: Arc<ArrayQueue<Event>> = Arc::new(ArrayQueue::new(256));
     let timings: Arc<ArrayQueue<Timing>> = Arc::new(ArrayQueue::new(capacity * 2));
@@ -195,6 +196,9 @@ pub fn run_with(
                 let mut rec = Estimate::with_capacity(max_segments);
                 if wants_true_shape {
                     rec.true_positions.reserve_exact(true_points);
+                }
+                if wants_frames {
+                    rec.rotations.reserve_exact(max_segments + 1);
                 }
                 let mut max_deviation: Option<f64> = None;
                 if let Some(hook) = ESTIMATOR_LOOP_START.get() {
@@ -256,6 +260,10 @@ pub fn run_with(
                         rec.positions.clear();
                         rec.positions.extend_from_slice(&shape.positions);
                         rec.tip_rotation = shape.tip_rotation();
+                        if wants_frames {
+                            rec.rotations.clear();
+                            rec.rotations.extend_from_slice(&shape.rotations);
+                        }
                         let tip = shape.tip();
                         rec.true_tip = source.true_tip(i);
                         if let Some(t) = rec.true_tip {

@@ -82,6 +82,9 @@ pub struct Estimate {
     pub tip_rotation: DMat3,
     /// [`flags`] bits.
     pub flags: u32,
+    /// Frames F_0..F_n (columns: tangent and the principal axes, base frame), when a
+    /// sink asked for them ([`crate::daemon::Sink::wants_frames`]); else empty.
+    pub rotations: Vec<DMat3>,
     /// For a simulated source, the true tip.
     pub true_tip: Option<DVec3>,
     /// For a simulated source, the true shape, when a sink asked for it
@@ -102,14 +105,16 @@ impl Estimate {
             positions: Vec::with_capacity(max_segments + 1),
             tip_rotation: DMat3::IDENTITY,
             flags: 0,
+            rotations: Vec::new(),
             true_tip: None,
             true_positions: Vec::new(),
             misses: 0,
         }
     }
 
-    /// Copies `other` into `self` without allocating when `self` has the capacity.
-    pub fn copy_from(&mut self, other: &Estimate, with_true_shape: bool) {
+    /// Copies `other` into `self` without allocating when `self` has the capacity
+    /// (the true shape when `with_true_shape`, the frames when `with_frames`).
+    pub fn copy_from(&mut self, other: &Estimate, with_true_shape: bool, with_frames: bool) {
         self.sample = other.sample;
         self.scheme = other.scheme;
         self.segments = other.segments;
@@ -118,6 +123,10 @@ impl Estimate {
         self.positions.extend_from_slice(&other.positions);
         self.tip_rotation = other.tip_rotation;
         self.flags = other.flags;
+        self.rotations.clear();
+        if with_frames {
+            self.rotations.extend_from_slice(&other.rotations);
+        }
         self.true_tip = other.true_tip;
         self.true_positions.clear();
         if with_true_shape {
@@ -143,6 +152,17 @@ impl Clock {
                 .duration_since(UNIX_EPOCH)
                 .unwrap_or(Duration::ZERO)
                 .as_secs_f64(),
+        }
+    }
+
+    /// The monotonic instant of Unix time `unix`, s (the inverse of [`Clock::unix`]);
+    /// `None` when the monotonic clock cannot represent it (before the machine booted).
+    pub fn instant(&self, unix: f64) -> Option<Instant> {
+        let d = unix - self.start_unix;
+        if d >= 0.0 {
+            self.start.checked_add(Duration::try_from_secs_f64(d).ok()?)
+        } else {
+            self.start.checked_sub(Duration::try_from_secs_f64(-d).ok()?)
         }
     }
 

@@ -58,6 +58,11 @@ pub trait Sink: Send {
     fn wants_true_shape(&self) -> bool {
         false
     }
+    /// True when the sink wants every point's frame in its estimates
+    /// ([`Estimate::rotations`]: a pose per point), not only the tip's.
+    fn wants_frames(&self) -> bool {
+        false
+    }
     /// One raw sample as the source delivered it (before estimation).
     fn raw(&mut self, _sample: &WrenchSample) -> Result<(), SinkError> {
         Ok(())
@@ -138,11 +143,17 @@ pub(crate) struct SinkFeed {
     thread: thread::Thread,
     wants_raw: bool,
     wants_true_shape: bool,
+    wants_frames: bool,
     period: Option<Duration>,
     last: Option<Instant>,
 }
 
 impl SinkFeed {
+    /// True when the sink wants every point's frame.
+    pub(crate) fn wants_frames(&self) -> bool {
+        self.wants_frames
+    }
+
     /// Hands a raw sample on (when the sink wants them); never waits.
     pub(crate) fn raw(&self, s: &WrenchSample) {
         if !self.wants_raw {
@@ -169,7 +180,7 @@ impl SinkFeed {
             self.counters.dropped.fetch_add(1, Ordering::Relaxed);
             return;
         };
-        rec.copy_from(e, self.wants_true_shape);
+        rec.copy_from(e, self.wants_true_shape, self.wants_frames);
         match self.ring.push(Item::Estimate(rec)) {
             Ok(()) => {
                 self.counters.estimates.fetch_add(1, Ordering::Relaxed);
@@ -209,6 +220,7 @@ pub(crate) fn start(
     let grace = sink.finish_within();
     let wants_raw = sink.wants_raw();
     let wants_true_shape = sink.wants_true_shape();
+    let wants_frames = sink.wants_frames();
     let period = sink
         .max_rate_hz()
         .filter(|hz| hz.is_finite() && *hz > 0.0)
@@ -221,6 +233,9 @@ pub(crate) fn start(
         let mut e = Estimate::with_capacity(max_points.saturating_sub(1));
         if wants_true_shape {
             e.true_positions.reserve_exact(true_points);
+        }
+        if wants_frames {
+            e.rotations.reserve_exact(max_points);
         }
         let _ = free.push(Box::new(e));
     }
@@ -313,6 +328,7 @@ pub(crate) fn start(
         thread: handle.thread().clone(),
         wants_raw,
         wants_true_shape,
+        wants_frames,
         period,
         last: None,
     };

@@ -1,13 +1,15 @@
 //! Recordings as MCAP (`rodshape run --record FILE.mcap`), for Foxglove and for
-//! `rodshape replay` and `rodshape calibrate`. Every message is JSON with a JSON-schema:
+//! `rodshape replay` and `rodshape calibrate`. Chunks are zstd-compressed (readers
+//! decompress them; `mcap` and Foxglove do). Every message is JSON with a JSON-schema:
 //!
 //! | topic | schema | what |
 //! |---|---|---|
 //! | `/rodshape/header` | `rodshape.RecordingHeader` | once: the rod (TOML), the budget, the start time |
-//! | `/wrench` | `rodshape.WrenchStamped` | every raw sample: `wrench.force`, `wrench.torque` (as geometry_msgs/WrenchStamped), seq, status |
+//! | `/wrench` | `rodshape.WrenchStamped` | every raw sample, laid out as geometry_msgs/msg/WrenchStamped (`header.stamp.sec`/`nanosec`, `header.frame_id`, `wrench.force`, `wrench.torque`), with seq, host time, sensor time, status |
 //! | `/shape` | `rodshape.Shape` | every published estimate: positions (base frame), scheme, segments, compute time, flags |
 //! | `/shape/scene` | `foxglove.SceneUpdate` | the centreline as a line strip, the base wrench as arrows, the true tip as a sphere, for the 3-D panel |
 //! | `/shape/tip` | `foxglove.PoseInFrame` | the tip pose |
+//! | `/tf` | `foxglove.FrameTransforms` | once at the start: the base frame in the sensor's frame (the calibration's mounting), when the recorder was given it |
 //!
 //! Numbers are written so that they parse back to the same f64: a replay of the
 //! `/wrench` stream reproduces `/shape` bit for bit.
@@ -63,11 +65,15 @@ pub mod topics {
     pub const SCENE: &str = "/shape/scene";
     /// The tip pose.
     pub const TIP: &str = "/shape/tip";
+    /// The base frame in the sensor's frame.
+    pub const TF: &str = "/tf";
 }
 
 const VEC3_SCHEMA: &str =
     r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#;
 const TIME_SCHEMA: &str = r#"{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}}"#;
+const ROS_TIME_SCHEMA: &str =
+    r#"{"type":"object","properties":{"sec":{"type":"integer"},"nanosec":{"type":"integer"}}}"#;
 const QUAT_SCHEMA: &str = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}"#;
 
 fn schema_header() -> String {
@@ -76,7 +82,7 @@ fn schema_header() -> String {
 
 fn schema_wrench() -> String {
     format!(
-        r#"{{"title":"rodshape.WrenchStamped","description":"base wrench (what the rod applies to its base, base frame, moment about p0), N and N·m; laid out as geometry_msgs/WrenchStamped","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"seq":{{"type":"integer"}},"sensor_time":{{"type":["integer","null"]}},"status":{{"type":"integer"}},"wrench":{{"type":"object","properties":{{"force":{VEC3_SCHEMA},"torque":{VEC3_SCHEMA}}}}}}}}}"#
+        r#"{{"title":"rodshape.WrenchStamped","description":"base wrench (what the rod applies to its base, base frame, moment about p0), N and N·m; laid out as geometry_msgs/msg/WrenchStamped","type":"object","properties":{{"header":{{"type":"object","properties":{{"stamp":{ROS_TIME_SCHEMA},"frame_id":{{"type":"string"}}}}}},"seq":{{"type":"integer"}},"host_time":{{"type":"number","description":"Unix s"}},"sensor_time":{{"type":["integer","null"]}},"status":{{"type":"integer"}},"wrench":{{"type":"object","properties":{{"force":{VEC3_SCHEMA},"torque":{VEC3_SCHEMA}}}}}}}}}"#
     )
 }
 
@@ -89,6 +95,12 @@ fn schema_shape() -> String {
 fn schema_pose_in_frame() -> String {
     format!(
         r#"{{"title":"foxglove.PoseInFrame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"pose":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}}}}}}"#
+    )
+}
+
+fn schema_frame_transforms() -> String {
+    format!(
+        r#"{{"title":"foxglove.FrameTransforms","type":"object","properties":{{"transforms":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME_SCHEMA},"parent_frame_id":{{"type":"string"}},"child_frame_id":{{"type":"string"}},"translation":{VEC3_SCHEMA},"rotation":{QUAT_SCHEMA}}}}}}}}}}}"#
     )
 }
 
@@ -125,6 +137,7 @@ struct Channels {
     shape: u16,
     scene: u16,
     tip: u16,
+    tf: u16,
 }
 
 /// Writes a recording as MCAP.
@@ -146,7 +159,7 @@ impl McapRecorder {
         };
         let file = std::fs::File::create(path).map_err(|e| err(&e))?;
         let mut writer = mcap::WriteOptions::new()
-            .compression(None)
+            .compression(Some(mcap::Compression::Zstd))
             .profile("")
             .library(concat!("rodshape ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
@@ -164,6 +177,7 @@ impl McapRecorder {
             shape: channel(topics::SHAPE, "rodshape.Shape", schema_shape())?,
             scene: channel(topics::SCENE, "foxglove.SceneUpdate", schema_scene_update())?,
             tip: channel(topics::TIP, "foxglove.PoseInFrame", schema_pose_in_frame())?,
+            tf: channel(topics::TF, "foxglove.FrameTransforms", schema_frame_transforms())?,
         };
         let mut rec = Self {
             writer: Some(writer),
@@ -208,12 +222,29 @@ impl McapRecorder {
     pub fn wrench(&mut self, s: &WrenchSample, clock: &Clock) -> Result<(), McapRecordError> {
         let unix = clock.unix(s.host_time);
         let w = s.wrench.to_array();
+        let t = stamp(unix);
         let msg = json!({
-            "timestamp": stamp(unix), "frame_id": FRAME_ID, "seq": s.sequence,
-            "host_time": unix, "sensor_time": s.sensor_time_us, "status": s.status.0,
+            "header": {"stamp": {"sec": t["sec"], "nanosec": t["nsec"]}, "frame_id": FRAME_ID},
+            "seq": s.sequence, "host_time": unix, "sensor_time": s.sensor_time_us, "status": s.status.0,
             "wrench": {"force": {"x": w[0], "y": w[1], "z": w[2]}, "torque": {"x": w[3], "y": w[4], "z": w[5]}},
         });
         self.write(self.channels.wrench, unix, &msg)
+    }
+
+    /// The frame `child` (the base) in `parent` at `unix`, on `/tf`:
+    /// `v_parent = rotation v_child + translation`.
+    pub fn frame_transform(
+        &mut self,
+        parent: &str,
+        child: &str,
+        (rotation, translation): (DMat3, DVec3),
+        unix: f64,
+    ) -> Result<(), McapRecordError> {
+        let msg = json!({"transforms": [{
+            "timestamp": stamp(unix), "parent_frame_id": parent, "child_frame_id": child,
+            "translation": xyz(translation), "rotation": quat(rotation),
+        }]});
+        self.write(self.channels.tf, unix, &msg)
     }
 
     /// One published estimate: the shape, the scene line strip and the tip pose.

@@ -168,6 +168,19 @@ impl Recorder {
         })
     }
 
+    /// Records where the base frame sits: `base` in `parent` (MCAP: on `/tf`, for
+    /// Foxglove; JSON lines have no place for it and are unchanged).
+    pub fn with_frames(
+        mut self,
+        parent: &str,
+        base_in_parent: (glam::DMat3, glam::DVec3),
+    ) -> Result<Self, RecordingError> {
+        if let Writer::Mcap(w) = &mut self.writer {
+            w.frame_transform(parent, mcap::FRAME_ID, base_in_parent, self.clock.unix(Instant::now()))?;
+        }
+        Ok(self)
+    }
+
     fn flush(&mut self) -> Result<(), SinkError> {
         self.last_flush = Instant::now();
         match &mut self.writer {

@@ -72,6 +72,18 @@ pub struct MountingTable {
     /// Which wrench the sensor reports (`on-sensor` or `on-rod`). Required: a wrong sign
     /// mirrors every shape, so it is never guessed.
     pub sign: SignConvention,
+    /// The sensor's frame name (ROS `frame_id`): the base frame's parent on
+    /// `/tf_static`, and the frame a `ros2:` sensor's messages must be in.
+    /// Default [`DEFAULT_SENSOR_FRAME`].
+    #[serde(default = "default_frame")]
+    pub frame: String,
+}
+
+/// The sensor's frame name when the calibration gives none.
+pub const DEFAULT_SENSOR_FRAME: &str = "ft_sensor";
+
+fn default_frame() -> String {
+    DEFAULT_SENSOR_FRAME.to_owned()
 }
 
 fn identity_rows() -> [[f64; 3]; 3] {
@@ -138,6 +150,14 @@ impl Calibration {
                      (found |RᵀR - I| = {err:.1e}, det = {:.6}); a mirrored sensor is a sign or axis error",
                     r.determinant()
                 ),
+            ));
+        }
+        let f = &m.frame;
+        if f.is_empty() || f.starts_with('/') || !f.chars().all(|c| c.is_ascii_alphanumeric() || "_/".contains(c)) {
+            return Err(invalid(
+                "mounting.frame",
+                format!("{f:?}"),
+                "must be a ROS frame id: letters, digits, _ and /, not starting with /",
             ));
         }
         for (key, v) in [
@@ -221,6 +241,22 @@ impl Mounting {
     /// The tare, sensor frame.
     pub fn tare(&self) -> SensorWrench {
         self.tare
+    }
+
+    /// R, from sensor axes to base axes (`v_base = R v_sensor`).
+    pub fn rotation(&self) -> DMat3 {
+        self.rotation
+    }
+
+    /// p0 relative to the sensor origin, m, sensor axes.
+    pub fn offset(&self) -> DVec3 {
+        self.offset
+    }
+
+    /// The base frame in the sensor frame, as a transform `v_sensor = Rᵀ v_base + offset`:
+    /// its rotation `Rᵀ` and translation `offset` (what `/tf_static` publishes).
+    pub fn base_in_sensor(&self) -> (DMat3, DVec3) {
+        (self.rotation.transpose(), self.offset)
     }
 
     /// Turns one reading into the base wrench. Allocates nothing; a non-finite
@@ -314,6 +350,8 @@ moment = [0.01, 0.0, -0.02]
         assert!(e.contains("up") && e.contains("on-sensor"), "{e}");
         let e = err("[mounting]\n");
         assert!(e.contains("sign"), "{e}");
+        let e = err("[mounting]\nsign = \"on-rod\"\nframe = \"/ft\"\n");
+        assert!(e.contains("mounting.frame") && e.contains("/ft"), "{e}");
         let e = err("[mounting]\nsign = \"on-rod\"\nofset = [0, 0, 0]\n");
         assert!(e.contains("unknown field `ofset`"), "{e}");
         let e = err("[mounting]\nsign = \"on-rod\"\noffset = [0, 0]\n");

@@ -1,0 +1,162 @@
+//! `rodshape run --ros2`, `--sensor ros2:/TOPIC` and `--foxglove`: building the sinks and
+//! the source from the flags and the calibration file.
+
+use std::net::SocketAddr;
+use std::path::Path;
+
+use anyhow::{Context as _, bail};
+use rodshape::Rod;
+use rodshape::daemon::output::Clock;
+use rodshape::daemon::source::Source;
+use rodshape::foxglove::{FoxgloveOptions, FoxgloveSink};
+use rodshape::ros2::{self, Network, Ros2Sink, Ros2SinkOptions, Ros2Source};
+use rodshape::sensor::mounting::{Calibration, DEFAULT_SENSOR_FRAME, Mounting};
+
+/// The ROS 2 flags of `rodshape run`.
+pub struct Ros2Args {
+    pub namespace: String,
+    pub hz: Option<f64>,
+    pub interface: Option<String>,
+}
+
+impl Ros2Args {
+    fn network(&self) -> anyhow::Result<Network> {
+        let network = Network {
+            domain_id: ros2::domain_id_from_env()?,
+            interface: self.interface.clone(),
+        };
+        if let Some(i) = &network.interface {
+            // Fails now, naming the interfaces there are, rather than in the DDS participant.
+            ros2::interface_addresses(i)?;
+        }
+        Ok(network)
+    }
+}
+
+/// The calibration's sensor frame and mounting (the default frame and `fallback` without a file).
+pub fn calibration(calib: Option<&Path>, fallback: Mounting) -> anyhow::Result<(String, Mounting)> {
+    let Some(path) = calib else {
+        return Ok((DEFAULT_SENSOR_FRAME.to_owned(), fallback));
+    };
+    let text = std::fs::read_to_string(path).with_context(|| format!("calibration {}", path.display()))?;
+    let c = Calibration::from_toml_str(&text).with_context(|| format!("calibration {}", path.display()))?;
+    let m = Mounting::from_calibration(&c)?;
+    Ok((c.mounting.frame, m))
+}
+
+/// `--sensor ros2:/TOPIC[@HZ]`, to open once the plan is made.
+pub struct Ros2Spec {
+    topic: String,
+    network: Network,
+    frame: String,
+    pub mounting: Mounting,
+    pub period: f64,
+}
+
+impl Ros2Spec {
+    pub fn parse(spec: &str, rest: &str, calib: Option<&Path>, args: &Ros2Args) -> anyhow::Result<Self> {
+        let (topic, hz) = match rest.rsplit_once('@') {
+            Some((topic, hz)) => {
+                let hz: f64 = hz
+                    .parse()
+                    .ok()
+                    .filter(|h: &f64| h.is_finite() && *h > 0.0)
+                    .with_context(|| format!("--sensor {spec:?}: the rate {hz:?} is not a positive number of Hz"))?;
+                (topic, hz)
+            }
+            None => (rest, 1000.0),
+        };
+        ros2::split_topic(topic).with_context(|| format!("--sensor {spec:?}"))?;
+        let (frame, mounting) = calibration(calib, Mounting::IDENTITY)?;
+        Ok(Self {
+            topic: topic.to_owned(),
+            network: args.network()?,
+            frame,
+            mounting,
+            period: 1.0 / hz,
+        })
+    }
+
+    pub fn open(self, clock: Clock) -> anyhow::Result<Box<dyn Source>> {
+        let source = Ros2Source::open(
+            &self.topic,
+            &self.network,
+            &self.frame,
+            self.mounting,
+            clock,
+            self.period,
+        )?;
+        eprintln!(
+            "rodshape: subscribed to {} (geometry_msgs/msg/WrenchStamped, frame {:?}) on ROS 2 domain {}",
+            self.topic, self.frame, self.network.domain_id
+        );
+        Ok(Box::new(source))
+    }
+
+    pub fn describe(&self) -> String {
+        format!("ROS 2 topic {}", self.topic)
+    }
+}
+
+/// The ROS 2 sink of `--ros2`.
+pub fn sink(args: &Ros2Args, calib: Option<&Path>, mounting: Mounting, clock: Clock) -> anyhow::Result<Ros2Sink> {
+    if let Some(hz) = args.hz
+        && !(hz.is_finite() && hz > 0.0)
+    {
+        bail!("--ros2-hz {hz}: must be a positive number of messages a second");
+    }
+    let (frame, mounting) = calibration(calib, mounting)?;
+    let options = Ros2SinkOptions {
+        network: args.network()?,
+        namespace: ros2::normalise_namespace(&args.namespace).context("--ros2-namespace")?,
+        parent_frame: frame,
+        base_in_parent: mounting.base_in_sensor(),
+        max_rate_hz: args.hz,
+    };
+    let sink = Ros2Sink::new(&options, clock).context("--ros2")?;
+    let ns = if options.namespace == "/" {
+        ""
+    } else {
+        options.namespace.as_str()
+    };
+    eprintln!(
+        "rodshape: ROS 2 on domain {}: {ns}/shape, {ns}/tip, {ns}/wrench, /tf_static ({} -> base)",
+        options.network.domain_id, options.parent_frame
+    );
+    Ok(sink)
+}
+
+/// The Foxglove sink of `--foxglove ADDR`.
+pub fn foxglove(
+    address: &str,
+    hz: f64,
+    rod: &Rod,
+    source: &str,
+    calib: Option<&Path>,
+    mounting: Mounting,
+    clock: Clock,
+) -> anyhow::Result<FoxgloveSink> {
+    let addr: SocketAddr = address
+        .parse()
+        .with_context(|| format!("--foxglove {address:?}: expected IP:PORT, e.g. 127.0.0.1:8765"))?;
+    let (frame, mounting) = calibration(calib, mounting)?;
+    let sink = FoxgloveSink::start(
+        FoxgloveOptions {
+            address: addr,
+            parent_frame: frame,
+            base_in_parent: mounting.base_in_sensor(),
+            rod_length: rod.length,
+            max_rate_hz: hz,
+            name: format!("rodshape: {source}"),
+        },
+        clock,
+    )?;
+    let bound = sink.address();
+    if !bound.ip().is_loopback() {
+        eprintln!(
+            "rodshape: warning: the Foxglove server is reachable from other machines on {bound} (no authentication)"
+        );
+    }
+    eprintln!("rodshape: Foxglove WebSocket on ws://{bound} (Foxglove app: Open connection, Foxglove WebSocket)");
+    Ok(sink)
+}

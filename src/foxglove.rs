@@ -1,0 +1,348 @@
+//! `rodshape run --foxglove`: the shape live in the Foxglove app, over the Foxglove
+//! WebSocket protocol (`foxglove.websocket.v1`), served by the official `foxglove` SDK.
+//!
+//! | topic | schema (encoding) | what |
+//! |---|---|---|
+//! | `/rodshape/scene` | `foxglove.SceneUpdate` (protobuf) | the centreline as a line strip, base and tip axes, the base force and moment as arrows |
+//! | `/tf` | `foxglove.FrameTransforms` (protobuf) | the base frame in the sensor's frame (the calibration's `frame`, default `ft_sensor`) |
+//! | `/rodshape/tip` | `foxglove.PoseInFrame` (protobuf) | the tip pose in `base` |
+//! | `/rodshape/wrench` | `rodshape.WrenchStamped` (JSON) | the base wrench, laid out as geometry_msgs/msg/WrenchStamped |
+//! | `/rodshape/status` | `rodshape.Status` (JSON) | seq, scheme, segments, compute time, flags, misses |
+//!
+//! The server runs on the SDK's own threads (a tokio runtime); the sink's thread
+//! encodes and hands each message to it, and a client that is slow or absent costs
+//! only this sink (the SDK drops for a client whose queue is full).
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use foxglove::messages::{
+    ArrowPrimitive, Color, FrameTransform, FrameTransforms, KeyValuePair, LinePrimitive, Point3, Pose, PoseInFrame,
+    Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3,
+};
+use foxglove::{Channel, Context, RawChannel, Schema, WebSocketServerHandle};
+use glam::{DMat3, DQuat, DVec3};
+
+use crate::daemon::output::{Clock, Estimate, flags};
+use crate::daemon::{Sink, SinkError, SinkReport};
+
+/// The frame every shape is in.
+pub const BASE_FRAME: &str = "base";
+
+/// Topic names.
+pub mod topics {
+    /// `foxglove.SceneUpdate`.
+    pub const SCENE: &str = "/rodshape/scene";
+    /// `foxglove.FrameTransforms`.
+    pub const TF: &str = "/tf";
+    /// `foxglove.PoseInFrame`.
+    pub const TIP: &str = "/rodshape/tip";
+    /// JSON, as geometry_msgs/msg/WrenchStamped.
+    pub const WRENCH: &str = "/rodshape/wrench";
+    /// JSON status.
+    pub const STATUS: &str = "/rodshape/status";
+}
+
+/// The JSON schema of `/rodshape/wrench` (the field names of geometry_msgs/msg/WrenchStamped).
+pub const WRENCH_SCHEMA: &str = r#"{"title":"rodshape.WrenchStamped","description":"base wrench: what the rod applies to its base, base frame, moment about p0; N and N·m; laid out as geometry_msgs/msg/WrenchStamped","type":"object","properties":{"header":{"type":"object","properties":{"stamp":{"type":"object","properties":{"sec":{"type":"integer"},"nanosec":{"type":"integer"}}},"frame_id":{"type":"string"}}},"wrench":{"type":"object","properties":{"force":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"torque":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}}},"seq":{"type":"integer"}}}"#;
+
+/// The JSON schema of `/rodshape/status`.
+pub const STATUS_SCHEMA: &str = r#"{"title":"rodshape.Status","type":"object","properties":{"seq":{"type":"integer"},"scheme":{"type":"string"},"segments":{"type":"integer"},"compute_ns":{"type":"integer"},"flags":{"type":"array","items":{"type":"string"}},"misses":{"type":"integer"}}}"#;
+
+/// Why the Foxglove server could not start.
+#[derive(Debug, thiserror::Error)]
+#[error("--foxglove {address}: {message}")]
+pub struct FoxgloveError {
+    address: String,
+    message: String,
+}
+
+/// What the Foxglove sink shows, and where.
+#[derive(Clone, Debug)]
+pub struct FoxgloveOptions {
+    /// Where to listen (port 0: any free port).
+    pub address: SocketAddr,
+    /// The base frame's parent (the calibration's sensor frame).
+    pub parent_frame: String,
+    /// The base frame in the parent: `v_parent = rotation v_base + translation`.
+    pub base_in_parent: (DMat3, DVec3),
+    /// The rod's length, m (sizes the axes and arrows).
+    pub rod_length: f64,
+    /// At most this many messages a second per topic.
+    pub max_rate_hz: f64,
+    /// Shown to clients as the server's name.
+    pub name: String,
+}
+
+/// The Foxglove WebSocket server as a [`Sink`] (see the module documentation).
+pub struct FoxgloveSink {
+    server: Option<WebSocketServerHandle>,
+    _context: Arc<Context>,
+    scene: Channel<SceneUpdate>,
+    tf: Channel<FrameTransforms>,
+    tip: Channel<PoseInFrame>,
+    wrench: Arc<RawChannel>,
+    status: Arc<RawChannel>,
+    options: FoxgloveOptions,
+    clock: Clock,
+    bound: SocketAddr,
+    json: Vec<u8>,
+    sent: u64,
+}
+
+impl FoxgloveSink {
+    /// Binds the server now (a taken port fails the run at once) and advertises the channels.
+    pub fn start(options: FoxgloveOptions, clock: Clock) -> Result<Self, FoxgloveError> {
+        let err = |message: String| FoxgloveError {
+            address: options.address.to_string(),
+            message,
+        };
+        if !(options.max_rate_hz.is_finite() && options.max_rate_hz > 0.0) {
+            return Err(err(format!(
+                "--foxglove-hz {}: must be a positive number of messages a second",
+                options.max_rate_hz
+            )));
+        }
+        let context = Context::new();
+        let scene = context.channel_builder(topics::SCENE).build::<SceneUpdate>();
+        let tf = context.channel_builder(topics::TF).build::<FrameTransforms>();
+        let tip = context.channel_builder(topics::TIP).build::<PoseInFrame>();
+        let json = |topic: &str, name: &str, schema: &'static str| {
+            context
+                .channel_builder(topic)
+                .message_encoding("json")
+                .schema(Schema::new(name, "jsonschema", schema.as_bytes()))
+                .build_raw()
+                .map_err(|e| err(e.to_string()))
+        };
+        let wrench = json(topics::WRENCH, "rodshape.WrenchStamped", WRENCH_SCHEMA)?;
+        let status = json(topics::STATUS, "rodshape.Status", STATUS_SCHEMA)?;
+        let server = context
+            .websocket_server()
+            .name(options.name.clone())
+            .bind(options.address.ip().to_string(), options.address.port())
+            .start_blocking()
+            .map_err(|e| err(e.to_string()))?;
+        let bound = SocketAddr::new(options.address.ip(), server.port());
+        Ok(Self {
+            server: Some(server),
+            _context: context,
+            scene,
+            tf,
+            tip,
+            wrench,
+            status,
+            options,
+            clock,
+            bound,
+            json: Vec::with_capacity(1024),
+            sent: 0,
+        })
+    }
+
+    /// Where the server listens.
+    pub fn address(&self) -> SocketAddr {
+        self.bound
+    }
+}
+
+fn stamp(unix: f64) -> Timestamp {
+    let sec = unix.floor().clamp(0.0, u32::MAX as f64);
+    let nsec = ((unix - sec) * 1e9).round().clamp(0.0, 999_999_999.0);
+    Timestamp::new(sec as u32, nsec as u32)
+}
+
+fn v3(v: DVec3) -> Vector3 {
+    Vector3 { x: v.x, y: v.y, z: v.z }
+}
+
+fn quat(q: DQuat) -> Quaternion {
+    Quaternion {
+        x: q.x,
+        y: q.y,
+        z: q.z,
+        w: q.w,
+    }
+}
+
+fn pose(position: DVec3, rotation: DQuat) -> Pose {
+    Pose {
+        position: Some(v3(position)),
+        orientation: Some(quat(rotation)),
+    }
+}
+
+fn color(r: f64, g: f64, b: f64) -> Color {
+    Color { r, g, b, a: 1.0 }
+}
+
+/// An arrow from `from` along `dir` (a unit vector), `length` long.
+fn arrow(from: DVec3, dir: DVec3, length: f64, c: Color) -> ArrowPrimitive {
+    ArrowPrimitive {
+        pose: Some(pose(from, DQuat::from_rotation_arc(DVec3::X, dir))),
+        shaft_length: 0.8 * length,
+        shaft_diameter: 0.08 * length.max(0.05),
+        head_length: 0.2 * length,
+        head_diameter: 0.2 * length.max(0.05),
+        color: Some(c),
+    }
+}
+
+/// The scene of one estimate: entity `rod` (the centreline as a line strip, base
+/// and tip axes as red/green/blue arrows), entity `wrench` (the force, white, and
+/// the moment, purple, from the base, `L/4` per N or N·m, at most `L`); the
+/// entities' metadata carry the sample's `seq`.
+pub fn scene(e: &Estimate, unix: f64, rod_length: f64) -> SceneUpdate {
+    let ts = Some(stamp(unix));
+    let identity = Some(pose(DVec3::ZERO, DQuat::IDENTITY));
+    let seq = vec![KeyValuePair {
+        key: "seq".into(),
+        value: e.sample.sequence.to_string(),
+    }];
+    let axis = 0.1 * rod_length;
+    let tip = e.positions.last().copied().unwrap_or(DVec3::ZERO);
+    let mut arrows = Vec::with_capacity(6);
+    for (origin, frame) in [(DVec3::ZERO, DMat3::IDENTITY), (tip, e.tip_rotation)] {
+        for (i, c) in [color(0.9, 0.2, 0.2), color(0.2, 0.8, 0.2), color(0.2, 0.4, 0.95)]
+            .into_iter()
+            .enumerate()
+        {
+            arrows.push(arrow(origin, frame.col(i).normalize(), axis, c));
+        }
+    }
+    let rod = SceneEntity {
+        timestamp: ts,
+        frame_id: BASE_FRAME.into(),
+        id: "rod".into(),
+        metadata: seq.clone(),
+        arrows,
+        lines: vec![LinePrimitive {
+            r#type: 0, // line strip
+            pose: identity,
+            thickness: 0.01 * rod_length,
+            scale_invariant: false,
+            points: e.positions.iter().map(|p| Point3 { x: p.x, y: p.y, z: p.z }).collect(),
+            color: Some(color(0.3, 0.76, 0.97)),
+            ..Default::default()
+        }],
+        ..Default::default()
+    };
+    let w = e.sample.wrench;
+    let wrench_arrows = [(w.force, color(1.0, 1.0, 1.0)), (w.moment, color(0.73, 0.41, 0.78))]
+        .into_iter()
+        .filter(|(v, _)| v.length() > 1e-12 && v.is_finite())
+        .map(|(v, c)| {
+            arrow(
+                DVec3::ZERO,
+                v.normalize(),
+                (0.25 * rod_length * v.length()).min(rod_length),
+                c,
+            )
+        })
+        .collect();
+    let wrench = SceneEntity {
+        timestamp: ts,
+        frame_id: BASE_FRAME.into(),
+        id: "wrench".into(),
+        metadata: seq,
+        arrows: wrench_arrows,
+        ..Default::default()
+    };
+    SceneUpdate {
+        deletions: Vec::new(),
+        entities: vec![rod, wrench],
+    }
+}
+
+fn push_xyz(out: &mut Vec<u8>, v: DVec3) {
+    use std::io::Write;
+    let f = |x: f64| if x.is_finite() { format!("{x:?}") } else { "null".into() };
+    let _ = write!(out, "{{\"x\":{},\"y\":{},\"z\":{}}}", f(v.x), f(v.y), f(v.z));
+}
+
+impl Sink for FoxgloveSink {
+    fn name(&self) -> &str {
+        "foxglove"
+    }
+
+    fn max_rate_hz(&self) -> Option<f64> {
+        Some(self.options.max_rate_hz)
+    }
+
+    fn estimate(&mut self, e: &Estimate) -> Result<(), SinkError> {
+        use std::io::Write;
+        let unix = self.clock.unix(e.sample.host_time);
+        let nanos = (unix.max(0.0) * 1e9) as u64;
+        self.scene
+            .log_with_time(&scene(e, unix, self.options.rod_length), nanos);
+        let (rotation, translation) = self.options.base_in_parent;
+        self.tf.log_with_time(
+            &FrameTransforms {
+                transforms: vec![FrameTransform {
+                    timestamp: Some(stamp(unix)),
+                    parent_frame_id: self.options.parent_frame.clone(),
+                    child_frame_id: BASE_FRAME.into(),
+                    translation: Some(v3(translation)),
+                    rotation: Some(quat(DQuat::from_mat3(&rotation).normalize())),
+                }],
+            },
+            nanos,
+        );
+        let tip = e.positions.last().copied().unwrap_or(DVec3::ZERO);
+        self.tip.log_with_time(
+            &PoseInFrame {
+                timestamp: Some(stamp(unix)),
+                frame_id: BASE_FRAME.into(),
+                pose: Some(pose(tip, DQuat::from_mat3(&e.tip_rotation).normalize())),
+            },
+            nanos,
+        );
+        let ts = stamp(unix);
+        self.json.clear();
+        let _ = write!(
+            self.json,
+            "{{\"header\":{{\"stamp\":{{\"sec\":{},\"nanosec\":{}}},\"frame_id\":\"{BASE_FRAME}\"}},\"wrench\":{{\"force\":",
+            ts.sec(),
+            ts.nsec()
+        );
+        push_xyz(&mut self.json, e.sample.wrench.force);
+        self.json.extend_from_slice(b",\"torque\":");
+        push_xyz(&mut self.json, e.sample.wrench.moment);
+        let _ = write!(self.json, "}},\"seq\":{}}}", e.sample.sequence);
+        self.wrench
+            .log_with_meta(&self.json, foxglove::PartialMetadata::with_log_time(nanos));
+        self.json.clear();
+        let _ = write!(
+            self.json,
+            "{{\"seq\":{},\"scheme\":\"{}\",\"segments\":{},\"compute_ns\":{},\"flags\":[",
+            e.sample.sequence, e.scheme, e.segments, e.compute_ns
+        );
+        let mut first = true;
+        for (bit, name) in flags::NAMES {
+            if e.flags & bit != 0 {
+                if !first {
+                    self.json.push(b',');
+                }
+                first = false;
+                let _ = write!(self.json, "\"{name}\"");
+            }
+        }
+        let _ = write!(self.json, "],\"misses\":{}}}", e.misses);
+        self.status
+            .log_with_meta(&self.json, foxglove::PartialMetadata::with_log_time(nanos));
+        self.sent += 1;
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Result<SinkReport, SinkError> {
+        if let Some(server) = self.server.take() {
+            server.stop().detach_all();
+        }
+        Ok(SinkReport {
+            lines: vec![format!(
+                "Foxglove WebSocket on ws://{}: {} estimates offered",
+                self.bound, self.sent
+            )],
+        })
+    }
+}
