@@ -1,7 +1,12 @@
-//! `--foxglove`: a WebSocket client speaking `foxglove.websocket.v1` (tungstenite, on
-//! loopback) gets the server info and the advertisements, subscribes to the scene,
+//! `--foxglove`: a WebSocket client speaking the Foxglove WebSocket protocol (tungstenite,
+//! on loopback) gets the server info and the advertisements, subscribes to the scene,
 //! decodes `foxglove.SceneUpdate` messages and checks their points against the daemon's
 //! shape of the same sample (the JSON line with the `seq` the scene carries), bit for bit.
+//!
+//! The subprotocol: the `foxglove` SDK (0.30) serves the protocol under its current name,
+//! `foxglove.sdk.v1` (and `v1.1`), which the Foxglove app offers; a client offering only
+//! the old name `foxglove.websocket.v1` is refused (checked below), so the client here
+//! offers both, as the app does, and must get `foxglove.sdk.v1`.
 
 use std::io::Write;
 use std::net::TcpStream;
@@ -12,13 +17,13 @@ use std::time::{Duration, Instant};
 use foxglove::Decode;
 use foxglove::messages::{FrameTransforms, SceneUpdate};
 use glam::{DMat3, DVec3};
+use rodshape::Scheme;
 use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::SimSource;
 use rodshape::daemon::{DaemonConfig, Sink, run_with};
 use rodshape::foxglove::{FoxgloveOptions, FoxgloveSink, topics};
 use rodshape::publish::JsonLines;
 use rodshape::scene::Scene;
-use rodshape::Scheme;
 use serde_json::Value;
 use tungstenite::client::IntoClientRequest;
 use tungstenite::{Message, WebSocket};
@@ -37,18 +42,27 @@ impl Write for Shared {
     }
 }
 
-fn connect(addr: std::net::SocketAddr) -> WebSocket<TcpStream> {
+fn handshake(addr: std::net::SocketAddr, protocols: &str) -> Result<(WebSocket<TcpStream>, String), String> {
     let mut request = format!("ws://{addr}/").into_client_request().unwrap();
     request
         .headers_mut()
-        .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
+        .insert("Sec-WebSocket-Protocol", protocols.parse().unwrap());
     let stream = TcpStream::connect(addr).unwrap();
     stream.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
-    let (ws, response) = tungstenite::client::client(request, stream).unwrap();
-    assert_eq!(
-        response.headers().get("Sec-WebSocket-Protocol").unwrap(),
-        "foxglove.websocket.v1"
-    );
+    match tungstenite::client::client(request, stream) {
+        Ok((ws, response)) => {
+            let p = response.headers().get("Sec-WebSocket-Protocol").unwrap();
+            Ok((ws, p.to_str().unwrap().to_owned()))
+        }
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+fn connect(addr: std::net::SocketAddr) -> WebSocket<TcpStream> {
+    let e = handshake(addr, "foxglove.websocket.v1").map(|(_, p)| p).unwrap_err();
+    assert!(e.contains("400"), "{e}");
+    let (ws, protocol) = handshake(addr, "foxglove.websocket.v1, foxglove.sdk.v1").unwrap();
+    assert_eq!(protocol, "foxglove.sdk.v1");
     ws
 }
 
@@ -76,16 +90,13 @@ fn a_foxglove_client_sees_the_daemons_shapes() {
     let mut channels: Vec<Value> = Vec::new();
     let mut info = None;
     while info.is_none() || channels.len() < 5 {
-        match ws.read().unwrap() {
-            Message::Text(t) => {
-                let j: Value = serde_json::from_str(&t).unwrap();
-                match j["op"].as_str().unwrap() {
-                    "serverInfo" => info = Some(j),
-                    "advertise" => channels.extend(j["channels"].as_array().unwrap().iter().cloned()),
-                    _ => {}
-                }
+        if let Message::Text(t) = ws.read().unwrap() {
+            let j: Value = serde_json::from_str(&t).unwrap();
+            match j["op"].as_str().unwrap() {
+                "serverInfo" => info = Some(j),
+                "advertise" => channels.extend(j["channels"].as_array().unwrap().iter().cloned()),
+                _ => {}
             }
-            _ => {}
         }
     }
     assert_eq!(info.unwrap()["name"], "rodshape test");
@@ -139,10 +150,16 @@ fn a_foxglove_client_sees_the_daemons_shapes() {
                 let t = FrameTransforms::decode(payload).unwrap();
                 assert_eq!(t.transforms.len(), 1);
                 let t = &t.transforms[0];
-                assert_eq!((t.parent_frame_id.as_str(), t.child_frame_id.as_str()), ("ft_sensor", "base"));
+                assert_eq!(
+                    (t.parent_frame_id.as_str(), t.child_frame_id.as_str()),
+                    ("ft_sensor", "base")
+                );
                 assert_eq!(t.translation.unwrap().z, 0.035);
                 let q = t.rotation.unwrap();
-                assert!((q.y - 0.25f64.sin()).abs() < 1e-15 && (q.w - 0.25f64.cos()).abs() < 1e-15, "{q:?}");
+                assert!(
+                    (q.y - 0.25f64.sin()).abs() < 1e-15 && (q.w - 0.25f64.cos()).abs() < 1e-15,
+                    "{q:?}"
+                );
                 transforms += 1;
             }
             3 => wrenches.push(serde_json::from_slice::<Value>(payload).unwrap()),
@@ -152,7 +169,10 @@ fn a_foxglove_client_sees_the_daemons_shapes() {
     let summary = daemon.join().unwrap();
     assert!(summary.estimated > 1000, "{summary}");
     let sink = summary.sink("foxglove").unwrap();
-    assert!(sink.error.is_none() && sink.decimated > 0, "decimated to 100 Hz: {summary}");
+    assert!(
+        sink.error.is_none() && sink.decimated > 0,
+        "decimated to 100 Hz: {summary}"
+    );
     let text = String::from_utf8(json.0.lock().unwrap().clone()).unwrap();
     let lines: std::collections::HashMap<u64, Value> = text
         .lines()
@@ -165,7 +185,14 @@ fn a_foxglove_client_sees_the_daemons_shapes() {
     for (log_time, s) in &scenes {
         let rod = s.entities.iter().find(|e| e.id == "rod").unwrap();
         assert_eq!(rod.frame_id, "base");
-        let seq: u64 = rod.metadata.iter().find(|k| k.key == "seq").unwrap().value.parse().unwrap();
+        let seq: u64 = rod
+            .metadata
+            .iter()
+            .find(|k| k.key == "seq")
+            .unwrap()
+            .value
+            .parse()
+            .unwrap();
         let line = &lines[&seq];
         let expected: Vec<[f64; 3]> = line["positions"]
             .as_array()
@@ -176,14 +203,20 @@ fn a_foxglove_client_sees_the_daemons_shapes() {
         let strip = &rod.lines[0];
         assert_eq!(strip.r#type, 0, "a line strip");
         let got: Vec<[f64; 3]> = strip.points.iter().map(|p| [p.x, p.y, p.z]).collect();
-        assert_eq!(got, expected, "seq {seq}: the scene's points are the shape's, bit for bit");
+        assert_eq!(
+            got, expected,
+            "seq {seq}: the scene's points are the shape's, bit for bit"
+        );
         assert_eq!(expected.len(), 17);
         // Base and tip axes (6 arrows), the tip's from the tip.
         assert_eq!(rod.arrows.len(), 6);
         let tip_x = rod.arrows[3].pose.unwrap().position.unwrap();
         assert_eq!([tip_x.x, tip_x.y, tip_x.z], expected[16]);
         let host = line["host_time"].as_f64().unwrap();
-        assert!((*log_time as f64 * 1e-9 - host).abs() < 1e-6, "seq {seq}: log time vs host time");
+        assert!(
+            (*log_time as f64 * 1e-9 - host).abs() < 1e-6,
+            "seq {seq}: log time vs host time"
+        );
         let wrench = s.entities.iter().find(|e| e.id == "wrench").unwrap();
         assert!(!wrench.arrows.is_empty());
     }
@@ -192,7 +225,12 @@ fn a_foxglove_client_sees_the_daemons_shapes() {
         let f = &w["wrench"]["force"];
         let t = &w["wrench"]["torque"];
         let got = [&f["x"], &f["y"], &f["z"], &t["x"], &t["y"], &t["z"]].map(|c| c.as_f64().unwrap());
-        let expected: Vec<f64> = line["wrench"].as_array().unwrap().iter().map(|c| c.as_f64().unwrap()).collect();
+        let expected: Vec<f64> = line["wrench"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_f64().unwrap())
+            .collect();
         assert_eq!(got.to_vec(), expected);
         assert_eq!(w["header"]["frame_id"], "base");
     }

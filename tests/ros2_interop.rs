@@ -159,7 +159,10 @@ fn ros2_topics_match_the_json_lines_field_by_field() {
                 let t = &m["transforms"].as_array().unwrap()[..];
                 assert_eq!(t.len(), 1);
                 let t = &t[0];
-                assert_eq!(t["header"]["frame_id"], "bota_ft", "the calibration's frame is the parent");
+                assert_eq!(
+                    t["header"]["frame_id"], "bota_ft",
+                    "the calibration's frame is the parent"
+                );
                 assert_eq!(t["child_frame_id"], "base");
                 // v_sensor = Rᵀ v_base + offset, with the file's rows of R and its offset.
                 assert_eq!(vec3(&t["translation"]), DVec3::new(0.0, 0.0, 0.035));
@@ -187,7 +190,14 @@ fn a_ros2_wrench_topic_is_estimated_message_for_message() {
     let domain = interop::domain(1);
     let (calib, calib_text) = calibration(&dir);
     let daemon = Command::new(env!("CARGO_BIN_EXE_rodshape"))
-        .args(["run", "--sensor", "ros2:/test/ft/wrench@200", "--ros2-interface", "lo", "--calib"])
+        .args([
+            "run",
+            "--sensor",
+            "ros2:/test/ft/wrench@200",
+            "--ros2-interface",
+            "lo",
+            "--calib",
+        ])
         .arg(&calib)
         .args(["--duration", "20", "--scheme", "rk4", "--segments", "8"])
         .args(["--stats-every", "0", "--output", "jsonl"])
@@ -223,9 +233,15 @@ fn a_ros2_wrench_topic_is_estimated_message_for_message() {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    assert_eq!(lines.len(), 400, "every message in the calibration's frame, and no other; {stderr}");
+    assert_eq!(
+        lines.len(),
+        400,
+        "every message in the calibration's frame, and no other; {stderr}"
+    );
     assert!(
-        stderr.contains("\"tool0\"") && stderr.contains("\"bota_ft\"") && stderr.contains("25 messages in another frame"),
+        stderr.contains("\"tool0\"")
+            && stderr.contains("\"bota_ft\"")
+            && stderr.contains("25 messages in another frame"),
         "the wrong frame is named: {stderr}"
     );
     let mounting = Mounting::from_toml_str(&calib_text).unwrap();
@@ -234,7 +250,11 @@ fn a_ros2_wrench_topic_is_estimated_message_for_message() {
         assert_eq!(line["seq"], i as u64);
         let f = i as f64;
         let reading = SensorWrench::from_array([f / 1000.0, 2.0 * f / 1000.0, -f / 1000.0, 0.5, -0.25, f / 1e4]);
-        assert_eq!(v(&line["wrench"]), mounting.apply(&reading).to_array().to_vec(), "message {i}");
+        assert_eq!(
+            v(&line["wrench"]),
+            mounting.apply(&reading).to_array().to_vec(),
+            "message {i}"
+        );
         let stamp = s["stamp"][0].as_f64().unwrap() + s["stamp"][1].as_f64().unwrap() * 1e-9;
         let host = line["host_time"].as_f64().unwrap();
         // The stamp is the host time (to the f64's resolution), unless it lies after the

@@ -164,6 +164,8 @@ def subscribe(namespace, count, timeout):
         for kind, reader in readers.items():
             for m in reader.take(N=256):
                 idle = False
+                if type(m).__name__ == "InvalidSample":
+                    continue  # an instance state change (the writer went away), no data
                 got[kind] += 1
                 if kind == "shape":
                     emit({"topic": kind, "header": header(m.header),
