@@ -1,5 +1,6 @@
 //! The independent Python side of the interop tests: Cyclone DDS (`cyclonedds`) and the
 //! `mcap` reader, in a virtual environment `.ci/run` creates (target/interop-venv).
+#![allow(dead_code)]
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
