@@ -150,14 +150,21 @@ fn with_ros2_and_foxglove_every_sample_is_estimated_and_the_thread_allocates_not
     let summary = run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap();
     let _ = std::fs::remove_file(&record);
     let received = client.join().unwrap();
-    assert!(WATCHED_STARTED.load(Ordering::SeqCst), "the hook ran on the estimating thread");
+    assert!(
+        WATCHED_STARTED.load(Ordering::SeqCst),
+        "the hook ran on the estimating thread"
+    );
     assert!(accounting_holds(&summary) && summary.source.bursts > 10, "{summary}");
     assert_eq!(summary.estimated, summary.decoded, "every sample estimated: {summary}");
     assert!(summary.estimated > 1000, "{summary}");
     for name in ["ros2", "foxglove", "recorder", "stdout"] {
         let s = summary.sink(name).unwrap();
         assert!(s.error.is_none(), "{name}: {summary}");
-        assert_eq!(s.estimates + s.dropped + s.decimated, summary.estimated, "{name}: {summary}");
+        assert_eq!(
+            s.estimates + s.dropped + s.decimated,
+            summary.estimated,
+            "{name}: {summary}"
+        );
     }
     assert!(summary.sink("ros2").unwrap().estimates > 0, "{summary}");
     assert!(received > 100, "the Foxglove client got {received} messages");

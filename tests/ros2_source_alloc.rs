@@ -1,0 +1,162 @@
+//! `--sensor ros2:` in process: a WrenchStamped publisher (ros2-client, on `lo`) and the
+//! daemon's ROS 2 source; every message in the calibration's frame is estimated, exactly
+//! the number sent, and the estimating thread allocates nothing (DDS deserialises on the
+//! source's own reader thread). The counting allocator follows tests/no_allocation.rs.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use rodshape::daemon::output::Clock;
+use rodshape::daemon::{DaemonConfig, ESTIMATOR_LOOP_START, accounting_holds, run};
+use rodshape::ros2::msg::{Header, Time, Vector3, Wrench, WrenchStamped};
+use rodshape::ros2::{Network, Ros2Source};
+use rodshape::sensor::mounting::Mounting;
+use rodshape::{Rod, Scheme};
+use ros2_client::qos::{History, QosProfile, Reliability, WhenFull};
+use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions};
+
+struct Counting;
+
+thread_local! {
+    static IS_WATCHED: Cell<bool> = const { Cell::new(false) };
+}
+
+static WATCHED: AtomicUsize = AtomicUsize::new(0);
+static WATCHED_STARTED: AtomicBool = AtomicBool::new(false);
+
+fn count() {
+    if IS_WATCHED.try_with(|w| w.get()).unwrap_or(false) {
+        WATCHED.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
+fn watch_this_thread() {
+    IS_WATCHED.with(|w| w.set(true));
+    WATCHED_STARTED.store(true, Ordering::SeqCst);
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn message(frame: &str, i: usize, clock: &Clock) -> WrenchStamped {
+    let f = i as f64;
+    WrenchStamped {
+        header: Header {
+            stamp: Time::from_unix(clock.unix(Instant::now())),
+            frame_id: frame.into(),
+        },
+        wrench: Wrench {
+            force: Vector3 {
+                x: 0.0,
+                y: 0.5 + f * 1e-3,
+                z: 0.1,
+            },
+            torque: Vector3 {
+                x: 0.0,
+                y: -0.1,
+                z: 0.4,
+            },
+        },
+    }
+}
+
+#[test]
+fn every_ros2_message_is_estimated_without_allocating() {
+    ESTIMATOR_LOOP_START.set(watch_this_thread).unwrap();
+    let domain = (200 + std::process::id() % 30) as u16;
+    let network = Network {
+        domain_id: domain,
+        interface: Some("lo".into()),
+    };
+    let clock = Clock::new();
+    let source = Ros2Source::open(
+        "/alloc_test/wrench",
+        &network,
+        "ft_sensor",
+        Mounting::IDENTITY,
+        clock,
+        1e-3,
+    )
+    .unwrap();
+
+    let dp = ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain)
+        .with_only_networks(["127.0.0.1".parse::<std::net::IpAddr>().unwrap()])
+        .build()
+        .unwrap();
+    let context = Context::from_domain_participant(dp).unwrap();
+    let mut node = context
+        .new_node(
+            NodeName::new("/test", "publisher").unwrap(),
+            NodeOptions::new().enable_rosout(false),
+        )
+        .unwrap();
+    let qos = QosProfile::subscription_default()
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_secs(1)),
+        })
+        .history(History::KeepLast { depth: 1000 });
+    let topic = node
+        .create_topic(
+            &Name::new("/alloc_test", "wrench").unwrap(),
+            MessageTypeName::new("geometry_msgs", "WrenchStamped"),
+            &qos,
+        )
+        .unwrap();
+    let publisher = node.create_publisher::<WrenchStamped>(&topic, None).unwrap();
+    // Matched once a probe in another frame arrives (it is counted there, not estimated).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut probes = 0;
+    while source.wrong_frame() == 0 {
+        assert!(Instant::now() < deadline, "the source never heard the publisher");
+        publisher.publish(message("probe", 0, &clock)).unwrap();
+        probes += 1;
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let daemon = {
+        let stop = Arc::clone(&stop);
+        std::thread::spawn(move || {
+            let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
+            let config = DaemonConfig {
+                stats_every: None,
+                ..DaemonConfig::pinned(Scheme::Rk4, 16, 500_000.0)
+            };
+            run(&rod, Box::new(source), config, stop).unwrap()
+        })
+    };
+    const N: usize = 500;
+    for i in 0..N {
+        publisher.publish(message("ft_sensor", i, &clock)).unwrap();
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    // Late probes still on the way are not estimated either; give the last messages time.
+    std::thread::sleep(Duration::from_secs(2));
+    stop.store(true, Ordering::Release);
+    let summary = daemon.join().unwrap();
+    assert!(WATCHED_STARTED.load(Ordering::SeqCst));
+    assert!(accounting_holds(&summary), "{summary}");
+    assert_eq!(summary.decoded, N as u64, "{probes} probes sent; {summary}");
+    assert_eq!(summary.estimated, N as u64, "{summary}");
+    assert_eq!(
+        WATCHED.load(Ordering::SeqCst),
+        0,
+        "the estimating thread allocated; {summary}"
+    );
+}
