@@ -150,6 +150,7 @@ fn daemon_estimator_thread_allocates_nothing() {
         stats_every: None,
         realtime: false,
         ring_seconds: 1.0,
+        stop_on_sink_error: false,
     };
     let clock = Clock::new();
     let record = std::env::temp_dir().join(format!("rodshape-noalloc-{}.jsonl", std::process::id()));

@@ -19,6 +19,15 @@ use serde::{Deserialize, Serialize};
 
 use recording::Recording;
 
+/// Reads a recording; says so when it was cut (its complete records are used).
+fn read_recording(path: &std::path::Path) -> anyhow::Result<Recording> {
+    let rec = Recording::read(path)?;
+    if let Some(t) = &rec.truncated {
+        eprintln!("rodshape calibrate: {}: {t}", path.display());
+    }
+    Ok(rec)
+}
+
 #[derive(Args, Debug)]
 pub struct CalibrateArgs {
     #[command(subcommand)]
@@ -273,7 +282,7 @@ fn parse_range(text: &str, len: usize) -> anyhow::Result<(usize, usize)> {
 }
 
 fn tare(args: TareArgs) -> anyhow::Result<()> {
-    let rec = Recording::read(&args.recording)?;
+    let rec = read_recording(&args.recording)?;
     let (start, end) = match &args.samples {
         Some(r) => parse_range(r, rec.samples.len())?,
         None => (0, rec.samples.len()),
@@ -394,7 +403,7 @@ fn with_uniform_guess(rod: &Rod, k: f64) -> anyhow::Result<Rod> {
 }
 
 fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
-    let rec = Recording::read(&args.recording)?;
+    let rec = read_recording(&args.recording)?;
     let bias = read_tare(args.tare.as_deref())?;
     let (mut prior, has_prior) = prior_rod(args.rod.as_deref(), &rec)?;
     let settings = IdentifySettings {
@@ -723,7 +732,7 @@ fn joints_rod(prior: &Rod, has_prior: bool, joints: &[JointEstimate], note: &mut
 
 fn check(args: CheckArgs) -> anyhow::Result<()> {
     let rod = super::read_rod(&args.rod)?;
-    let rec = Recording::read(&args.recording)?;
+    let rec = read_recording(&args.recording)?;
     let bias = read_tare(args.tare.as_deref())?;
     let file = rod.discretisation.unwrap_or_default();
     let recorded_segments = rec.shape(0)?.map(|s| s.segments());

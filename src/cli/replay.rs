@@ -40,6 +40,9 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         None => None,
     };
     let recording = rodshape::recording::read(&args.recording)?;
+    if let Some(t) = &recording.truncated {
+        eprintln!("rodshape replay: {}: {t}", args.recording.display());
+    }
     if rod.is_none() {
         let toml = recording
             .rod

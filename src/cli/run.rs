@@ -58,10 +58,17 @@ pub struct RunArgs {
     /// Datagrams per second at most.
     #[arg(long, default_value_t = 60.0)]
     publish_hz: f64,
-    /// Record the raw wrench stream and the published shapes (JSON lines, or MCAP for
-    /// Foxglove when FILE ends in .mcap; `rodshape replay` reads both).
+    /// Record every raw sample and every published shape (JSON lines, or MCAP for
+    /// Foxglove when FILE ends in .mcap; `rodshape replay` reads both). An existing
+    /// file is refused unless --overwrite; an input file (rod, calibration, scene) always.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Let --record replace an existing file.
+    #[arg(long, requires = "record")]
+    overwrite: bool,
+    /// End the run when recording fails (a full disk), instead of going on without it.
+    #[arg(long, requires = "record")]
+    stop_on_record_error: bool,
     /// What goes to stdout [default: jsonl when stdout is not a terminal, else none].
     #[arg(long, value_enum)]
     output: Option<Output>,
@@ -232,6 +239,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         },
         realtime: args.realtime,
         ring_seconds: 1.0,
+        stop_on_sink_error: args.stop_on_record_error,
     };
     config.validate()?;
     let clock = Clock::new();
@@ -245,8 +253,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         ));
     }
     if let Some(path) = &args.record {
+        refuse_inputs(path, &args)?;
         sinks.push(Box::new(
-            Recorder::create(path, &rod.to_toml_string(), budget_ns, clock).context("--record")?,
+            Recorder::create_with(path, &rod.to_toml_string(), budget_ns, clock, args.overwrite).context("--record")?,
         ));
     }
     let stop = Arc::new(AtomicBool::new(false));
@@ -265,6 +274,34 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let summary = daemon::run_with(&rod, source, config, sinks, stop)?;
     drop(viewer);
     eprintln!("{summary}");
+    Ok(())
+}
+
+/// `--record` never writes over a file this run reads, `--overwrite` or not.
+fn refuse_inputs(record: &Path, args: &RunArgs) -> anyhow::Result<()> {
+    let Ok(target) = record.canonicalize() else {
+        return Ok(()); // a new file: nothing to protect
+    };
+    let scene = args
+        .sensor
+        .as_deref()
+        .and_then(|s| s.strip_prefix("sim:"))
+        .map(PathBuf::from);
+    let inputs = [
+        ("--rod", args.rod.clone()),
+        ("--calib", args.calib.clone()),
+        ("--sensor sim:", scene),
+    ];
+    for (flag, input) in inputs {
+        if let Some(input) = input
+            && input.canonicalize().is_ok_and(|p| p == target)
+        {
+            bail!(
+                "--record {}: that is the {flag} file this run reads; record to another file",
+                record.display()
+            );
+        }
+    }
     Ok(())
 }
 

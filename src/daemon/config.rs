@@ -26,6 +26,8 @@ pub struct DaemonConfig {
     pub realtime: bool,
     /// Each sink's ring holds this many seconds of samples at the sensor's rate (at least 1).
     pub ring_seconds: f64,
+    /// End the run when a sink fails (a full disk under the recorder), instead of going on without it.
+    pub stop_on_sink_error: bool,
 }
 
 /// A configuration the daemon cannot run with.
@@ -56,6 +58,7 @@ impl DaemonConfig {
             stats_every: None,
             realtime: false,
             ring_seconds: 1.0,
+            stop_on_sink_error: false,
         }
     }
 

@@ -53,6 +53,7 @@ struct Shared {
     non_finite_shape: AtomicU64,
     changes: AtomicU64,
     timings_dropped: AtomicU64,
+    non_finite_truth: AtomicU64,
     /// The source's CRC errors and lost samples so far (for the status line).
     crc_errors: AtomicU64,
     lost: AtomicU64,
@@ -257,7 +258,14 @@ pub fn run_with(
                         rec.positions.extend_from_slice(&shape.positions);
                         rec.tip_rotation = shape.tip_rotation();
                         let tip = shape.tip();
-                        rec.true_tip = source.true_tip(i);
+                        // A simulated truth that overflowed is not a truth to compare with.
+                        rec.true_tip = source.true_tip(i).filter(|t| {
+                            let ok = t.is_finite();
+                            if !ok {
+                                shared.non_finite_truth.fetch_add(1, Ordering::Relaxed);
+                            }
+                            ok
+                        });
                         if let Some(t) = rec.true_tip {
                             let d = (t - tip).length();
                             max_deviation = Some(max_deviation.map_or(d, |m: f64| m.max(d)));
@@ -373,6 +381,12 @@ pub fn run_with(
         if config.duration.is_some_and(|d| start.elapsed() >= d) {
             stop.store(true, Ordering::Release);
         }
+        if config.stop_on_sink_error
+            && let Some(s) = sink_threads.iter().find(|s| s.failed())
+        {
+            eprintln!("rodshape: stopping: the {} failed", s.name());
+            stop.store(true, Ordering::Release);
+        }
         if stop.load(Ordering::Acquire) || estimating.is_finished() {
             break;
         }
@@ -423,6 +437,7 @@ pub fn run_with(
         source: source_counters,
         max_tip_deviation,
         timings_dropped: load(&shared.timings_dropped),
+        non_finite_truth: load(&shared.non_finite_truth),
         histograms,
     })
 }

@@ -162,8 +162,25 @@ impl Default for Clock {
     }
 }
 
-fn push_vec(out: &mut String, v: DVec3) {
-    let _ = write!(out, "[{:?},{:?},{:?}]", v.x, v.y, v.z);
+/// One number as JSON: written so it parses back to the same f64; JSON has no NaN
+/// or infinity, so a non-finite value is `null` (the project's one rule for them).
+pub fn push_number(out: &mut String, v: f64) {
+    if v.is_finite() {
+        let _ = write!(out, "{v:?}");
+    } else {
+        out.push_str("null");
+    }
+}
+
+/// `[x,y,z]` by [`push_number`].
+pub fn push_vec(out: &mut String, v: DVec3) {
+    out.push('[');
+    push_number(out, v.x);
+    out.push(',');
+    push_number(out, v.y);
+    out.push(',');
+    push_number(out, v.z);
+    out.push(']');
 }
 
 /// A wrench as six numbers; a non-finite value (possible only in a raw sample,
@@ -174,11 +191,7 @@ fn push_wrench(out: &mut String, w: &BaseWrench) {
         if i > 0 {
             out.push(',');
         }
-        if v.is_finite() {
-            let _ = write!(out, "{v:?}");
-        } else {
-            out.push_str("null");
-        }
+        push_number(out, *v);
     }
     out.push(']');
 }
@@ -198,11 +211,9 @@ fn push_sensor_time(out: &mut String, t: Option<u32>) {
 /// Numbers are written so that they parse back to the same f64.
 pub fn estimate_json(out: &mut String, e: &Estimate, host_time_unix: f64) {
     out.clear();
-    let _ = write!(
-        out,
-        "{{\"seq\":{},\"host_time\":{:?},\"sensor_time\":",
-        e.sample.sequence, host_time_unix
-    );
+    let _ = write!(out, "{{\"seq\":{},\"host_time\":", e.sample.sequence);
+    push_number(out, host_time_unix);
+    out.push_str(",\"sensor_time\":");
     push_sensor_time(out, e.sample.sensor_time_us);
     out.push_str(",\"wrench\":");
     push_wrench(out, &e.sample.wrench);
@@ -250,13 +261,11 @@ pub fn estimate_json(out: &mut String, e: &Estimate, host_time_unix: f64) {
 /// `{"type":"wrench", seq, host_time, read_time, sensor_time, wrench, status}`.
 pub fn wrench_json(out: &mut String, s: &WrenchSample, clock: &Clock) {
     out.clear();
-    let _ = write!(
-        out,
-        "{{\"type\":\"wrench\",\"seq\":{},\"host_time\":{:?},\"read_time\":{:?},\"sensor_time\":",
-        s.sequence,
-        clock.unix(s.host_time),
-        clock.unix(s.read_time)
-    );
+    let _ = write!(out, "{{\"type\":\"wrench\",\"seq\":{},\"host_time\":", s.sequence);
+    push_number(out, clock.unix(s.host_time));
+    out.push_str(",\"read_time\":");
+    push_number(out, clock.unix(s.read_time));
+    out.push_str(",\"sensor_time\":");
     push_sensor_time(out, s.sensor_time_us);
     out.push_str(",\"wrench\":");
     push_wrench(out, &s.wrench);
@@ -290,6 +299,12 @@ mod tests {
         assert_eq!(v["sensor_time"], 123456);
         assert_eq!(v["flags"], serde_json::json!(["deadline_miss", "overrange"]));
         assert!(v.get("true_tip").is_none());
+        // A non-finite number anywhere is written null, never as a bare NaN.
+        e.true_tip = Some(DVec3::new(f64::NAN, f64::INFINITY, 1.0));
+        estimate_json(&mut s, &e, f64::NAN);
+        let v: serde_json::Value = serde_json::from_str(&s).unwrap();
+        assert_eq!(v["true_tip"], serde_json::json!([null, null, 1.0]));
+        assert_eq!(v["host_time"], serde_json::Value::Null);
     }
 
     #[test]

@@ -103,6 +103,8 @@ pub struct SinkCounters {
     pub decimated: AtomicU64,
     /// Items the sink thread has written out (raw and estimates).
     pub written: AtomicU64,
+    /// Set when the sink failed (it is then stopped; the run goes on unless told otherwise).
+    pub failed: AtomicBool,
 }
 
 /// What became of one sink in a run.
@@ -227,6 +229,7 @@ pub(crate) fn start(
     let counters = Arc::new(SinkCounters::default());
     let done = Arc::new(AtomicBool::new(false));
     let handle = {
+        let name = name.clone();
         let (ring, free, counters, done) = (
             Arc::clone(&ring),
             Arc::clone(&free),
@@ -268,8 +271,16 @@ pub(crate) fn start(
                         if let Item::Estimate(e) = item {
                             let _ = free.push(e);
                         }
-                        if let Err(e) = result {
-                            error.get_or_insert(e.0);
+                        if let Err(e) = result
+                            && error.is_none()
+                        {
+                            // Said at once, not only in the summary: the user may want to stop.
+                            eprintln!(
+                                "rodshape: {name} stopped: {e}; {} records written before it",
+                                counters.written.load(Ordering::Relaxed)
+                            );
+                            counters.failed.store(true, Ordering::Release);
+                            error = Some(e.0);
                         }
                         if last_tick.elapsed() >= TICK {
                             break;
@@ -280,6 +291,11 @@ pub(crate) fn start(
                         if error.is_none()
                             && let Err(e) = sink.tick(last_tick)
                         {
+                            eprintln!(
+                                "rodshape: {name} stopped: {e}; {} records written before it",
+                                counters.written.load(Ordering::Relaxed)
+                            );
+                            counters.failed.store(true, Ordering::Release);
                             error = Some(e.0);
                         }
                     }
@@ -332,6 +348,11 @@ impl SinkThread {
     /// The sink's name.
     pub(crate) fn name(&self) -> &str {
         &self.name
+    }
+
+    /// True once the sink failed.
+    pub(crate) fn failed(&self) -> bool {
+        self.counters.failed.load(Ordering::Acquire)
     }
 
     /// Estimates and raw samples dropped so far (its ring was full).

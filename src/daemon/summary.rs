@@ -172,6 +172,9 @@ pub struct Summary {
     pub max_tip_deviation: Option<f64>,
     /// Timing records lost on their way to the histograms (the stats thread was behind).
     pub timings_dropped: u64,
+    /// True tips of a simulated source that were not finite (its truth overflowed): not
+    /// published, not compared.
+    pub non_finite_truth: u64,
     /// The whole histograms (ns) behind the percentiles, by stage: `decoded`,
     /// `estimated`, `handed`, `compute`, and `written by NAME` for each sink.
     pub histograms: Vec<(String, Histogram<u64>)>,
@@ -266,6 +269,13 @@ impl std::fmt::Display for Summary {
                 f,
                 "\n  {} timing records lost (the statistics are of the rest)",
                 self.timings_dropped
+            )?;
+        }
+        if self.non_finite_truth > 0 {
+            write!(
+                f,
+                "\n  {} true tips of the simulation were not finite (its solve overflowed): left out",
+                self.non_finite_truth
             )?;
         }
         if let Some(d) = self.max_tip_deviation {

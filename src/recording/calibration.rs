@@ -116,6 +116,8 @@ pub struct Recording {
     pub samples: Vec<Sample>,
     /// Line number (1-based) of each sample, for messages.
     pub lines: Vec<usize>,
+    /// Set when the file (a daemon recording) was cut: its incomplete last record was dropped.
+    pub truncated: Option<super::Truncation>,
 }
 
 impl Recording {
@@ -215,6 +217,7 @@ impl Recording {
         if rec.samples.is_empty() {
             bail!("the recording has no samples");
         }
+        rec.truncated = daemon.truncated.clone();
         Ok(rec)
     }
 

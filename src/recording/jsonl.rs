@@ -34,13 +34,15 @@ pub struct JsonlWriter {
 }
 
 impl JsonlWriter {
-    /// Creates `path` and writes the header line.
-    pub fn create(path: &Path, rod_toml: &str, budget_ns: f64, start_unix: f64) -> Result<Self, RecordingError> {
+    /// Writes the header line to `file`, the file at `path`.
+    pub fn new(
+        file: std::fs::File,
+        path: &Path,
+        rod_toml: &str,
+        budget_ns: f64,
+        start_unix: f64,
+    ) -> Result<Self, RecordingError> {
         let shown = path.display().to_string();
-        let file = std::fs::File::create(path).map_err(|e| RecordingError::Io {
-            path: shown.clone(),
-            message: format!("cannot create: {e}"),
-        })?;
         let mut w = Self {
             out: BufWriter::with_capacity(256 * 1024, file),
             path: shown,
@@ -52,6 +54,8 @@ impl JsonlWriter {
         });
         w.line = header.to_string();
         w.write_line()?;
+        // On disk at once: a recording killed in its first second still has its header.
+        w.flush()?;
         Ok(w)
     }
 
@@ -106,11 +110,19 @@ fn numbers<const N: usize>(v: &Value, key: &str, nulls_are_nan: bool) -> Result<
     Ok(out)
 }
 
-/// Parses a JSON-lines recording (`path` only names it in messages).
+/// Parses a JSON-lines recording (`path` only names it in messages). A file cut
+/// anywhere reads: an incomplete last line (no newline after it, and not a whole
+/// record) is dropped and reported in [`Recording::truncated`]; a bad line before
+/// the end is an error.
 pub fn parse(text: &str, path: &str) -> Result<Recording, RecordingError> {
     let mut out = Recording::default();
-    for (i, line) in text.lines().enumerate() {
+    let mut offset = 0usize;
+    for (i, line) in text.split_inclusive('\n').enumerate() {
         let n = i + 1;
+        let start = offset;
+        offset += line.len();
+        let complete = line.ends_with('\n');
+        let line = line.trim_end_matches(['\n', '\r']);
         if line.trim().is_empty() {
             continue;
         }
@@ -119,7 +131,17 @@ pub fn parse(text: &str, path: &str) -> Result<Recording, RecordingError> {
             line: n,
             message,
         };
-        let v: Value = serde_json::from_str(line).map_err(|e| bad(format!("not JSON ({e})")))?;
+        let v: Value = match serde_json::from_str(line) {
+            Ok(v) => v,
+            Err(_) if !complete => {
+                out.truncated = Some(super::Truncation {
+                    bytes: (text.len() - start) as u64,
+                    after_host_time: out.wrenches.last().map(|w| w.host_time),
+                });
+                break;
+            }
+            Err(e) => return Err(bad(format!("not JSON ({e})"))),
+        };
         match v["type"].as_str() {
             Some("header") => {
                 let version = v["version"].as_u64();

@@ -24,6 +24,18 @@ use super::{RecordedShape, RecordedWrench, Recording};
 use crate::daemon::output::{Clock, Estimate, flags};
 use crate::sensor::WrenchSample;
 
+/// An error with its causes ("I/O error from writing: No space left on device (os error 28)").
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    text
+}
+
 /// The frame every shape is in.
 pub const FRAME_ID: &str = "base";
 
@@ -137,14 +149,29 @@ pub struct McapRecorder {
 }
 
 impl McapRecorder {
-    /// Creates `path` and writes the header: the rod (TOML), the budget, the start time.
+    /// Creates `path` (replacing a file there) and writes the header: the rod (TOML),
+    /// the budget, the start time.
     pub fn create(path: &Path, rod_toml: &str, budget_ns: f64, start_unix: f64) -> Result<Self, McapRecordError> {
+        let file = std::fs::File::create(path).map_err(|e| McapRecordError::Io {
+            path: path.display().to_string(),
+            message: chain(&e),
+        })?;
+        Self::new(file, path, rod_toml, budget_ns, start_unix)
+    }
+
+    /// Writes the header to `file`, the file at `path`.
+    pub fn new(
+        file: std::fs::File,
+        path: &Path,
+        rod_toml: &str,
+        budget_ns: f64,
+        start_unix: f64,
+    ) -> Result<Self, McapRecordError> {
         let shown = path.display().to_string();
-        let err = |e: &dyn std::fmt::Display| McapRecordError::Io {
+        let err = |e: &dyn std::error::Error| McapRecordError::Io {
             path: shown.clone(),
-            message: e.to_string(),
+            message: chain(e),
         };
-        let file = std::fs::File::create(path).map_err(|e| err(&e))?;
         let mut writer = mcap::WriteOptions::new()
             .compression(None)
             .profile("")
@@ -177,6 +204,8 @@ impl McapRecorder {
             "budget_ns": budget_ns, "start_unix": start_unix,
         });
         rec.write(rec.channels.header, start_unix, &header)?;
+        // On disk at once: a recording killed in its first second still has its header.
+        rec.flush()?;
         Ok(rec)
     }
 
@@ -184,7 +213,7 @@ impl McapRecorder {
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, value).map_err(|e| McapRecordError::Io {
             path: self.path.clone(),
-            message: e.to_string(),
+            message: chain(&e),
         })?;
         self.sequence = self.sequence.wrapping_add(1);
         let header = MessageHeader {
@@ -200,7 +229,7 @@ impl McapRecorder {
             .write_to_known_channel(&header, &self.buf)
             .map_err(|e| McapRecordError::Io {
                 path: self.path.clone(),
-                message: e.to_string(),
+                message: chain(&e),
             })
     }
 
@@ -289,7 +318,7 @@ impl McapRecorder {
         if let Some(w) = &mut self.writer {
             w.flush().map_err(|e| McapRecordError::Io {
                 path: self.path.clone(),
-                message: e.to_string(),
+                message: chain(&e),
             })?;
         }
         Ok(())
@@ -300,7 +329,7 @@ impl McapRecorder {
         if let Some(mut w) = self.writer.take() {
             w.finish().map_err(|e| McapRecordError::Io {
                 path: self.path.clone(),
-                message: e.to_string(),
+                message: chain(&e),
             })?;
         }
         Ok(())
@@ -352,18 +381,56 @@ fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
     })
 }
 
-/// Reads a recording written by [`McapRecorder`] (other topics are ignored).
+/// The MCAP magic at the start (and end) of a file.
+const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+/// The end of the last whole top-level record (opcode, u64 length, body) in `bytes`,
+/// and whether the file is whole (its records end in the closing magic).
+fn complete_prefix(bytes: &[u8]) -> (usize, bool) {
+    let mut at = MAGIC.len();
+    loop {
+        // The closing magic: a whole file.
+        if bytes.len() - at == MAGIC.len() && &bytes[at..] == MAGIC {
+            return (bytes.len(), true);
+        }
+        let Some(head) = bytes.get(at..at + 9) else {
+            return (at, false);
+        };
+        let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        let Some(end) = usize::try_from(len).ok().and_then(|l| (at + 9).checked_add(l)) else {
+            return (at, false);
+        };
+        if end > bytes.len() {
+            return (at, false);
+        }
+        at = end;
+    }
+}
+
+/// Reads a recording written by [`McapRecorder`] (other topics are ignored). Chunk
+/// CRCs are verified. A file cut anywhere (a crash, a kill, a full disk) reads:
+/// whatever its whole chunks hold is used and the cut is reported in
+/// [`Recording::truncated`].
 pub fn read_recording(bytes: &[u8], path: &str) -> Result<Recording, McapRecordError> {
     let mut out = Recording::default();
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| McapRecordError::Io {
+    let io = |message: String| McapRecordError::Io {
         path: path.to_owned(),
-        message: e.to_string(),
-    })?;
+        message,
+    };
+    if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
+        return Err(io("not an MCAP file (no MCAP magic at its start)".into()));
+    }
+    let (whole, finished) = complete_prefix(bytes);
+    let cut = !finished;
+    let options = mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs;
+    let stream = mcap::MessageStream::new_with_options(&bytes[..whole], options).map_err(|e| io(e.to_string()))?;
     for (index, message) in stream.enumerate() {
-        let message = message.map_err(|e| McapRecordError::Io {
-            path: path.to_owned(),
-            message: format!("message {index}: {e}"),
-        })?;
+        let message = match message {
+            Ok(m) => m,
+            // A cut file ends without its data-end record: the stream's end, not damage.
+            Err(e) if cut && !matches!(e, mcap::McapError::BadChunkCrc { .. }) => break,
+            Err(e) => return Err(io(format!("message {index}: {e}"))),
+        };
         let topic = message.channel.topic.as_str();
         if ![topics::HEADER, topics::WRENCH, topics::SHAPE].contains(&topic) {
             continue;
@@ -376,12 +443,25 @@ pub fn read_recording(bytes: &[u8], path: &str) -> Result<Recording, McapRecordE
         let v: Value = serde_json::from_slice(&message.data).map_err(|e| bad(format!("not JSON: {e}")))?;
         match topic {
             topics::HEADER => {
+                let version = v["version"].as_u64();
+                if v["format"].as_str() != Some("rodshape-recording") || version != Some(1) {
+                    return Err(bad(format!(
+                        "a header of format {} version {}: this rodshape reads rodshape-recording version 1",
+                        v["format"], v["version"]
+                    )));
+                }
                 out.rod = v["rod"].as_str().map(str::to_owned);
                 out.budget_ns = v["budget_ns"].as_f64();
             }
             topics::WRENCH => out.wrenches.push(parse_wrench(&v).map_err(bad)?),
             _ => out.shapes.push(parse_shape(&v).map_err(bad)?),
         }
+    }
+    if cut {
+        out.truncated = Some(super::Truncation {
+            bytes: (bytes.len() - whole) as u64,
+            after_host_time: out.wrenches.last().map(|w| w.host_time),
+        });
     }
     Ok(out)
 }

@@ -74,9 +74,35 @@ pub struct RecordedShape {
     pub positions: Vec<[f64; 3]>,
 }
 
+/// Where a recording was cut (a crash, a kill, a full disk): the incomplete record at
+/// its end is dropped and everything before it is used.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Truncation {
+    /// Bytes of the incomplete record at the end (not used).
+    pub bytes: u64,
+    /// Host time (Unix s) of the last complete raw sample before the cut, if any.
+    pub after_host_time: Option<f64>,
+}
+
+impl std::fmt::Display for Truncation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "the recording was cut (a crash, a kill or a full disk?): {} bytes of an incomplete record at its end were dropped",
+            self.bytes
+        )?;
+        if let Some(t) = self.after_host_time {
+            write!(f, "; everything up to host time {t:.6} (Unix s) is used")?;
+        }
+        Ok(())
+    }
+}
+
 /// What a recording holds, in file order.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Recording {
+    /// Set when the file ends in an incomplete record.
+    pub truncated: Option<Truncation>,
     /// The rod file (TOML) of the header.
     pub rod: Option<String>,
     /// The budget the daemon ran with, ns.
@@ -114,6 +140,26 @@ pub enum RecordingError {
     Mcap(#[from] mcap::McapRecordError),
 }
 
+/// Creates a recording file: a new one, or (with `overwrite`) over an existing one.
+/// Without `overwrite` an existing file is an error naming it and the flag.
+pub fn create_file(path: &Path, overwrite: bool) -> Result<std::fs::File, RecordingError> {
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true);
+    if overwrite {
+        options.create(true).truncate(true);
+    } else {
+        options.create_new(true);
+    }
+    options.open(path).map_err(|e| RecordingError::Io {
+        path: path.display().to_string(),
+        message: if e.kind() == std::io::ErrorKind::AlreadyExists {
+            "the file exists; give --overwrite to replace it, or another name".to_owned()
+        } else {
+            format!("cannot create: {e}")
+        },
+    })
+}
+
 /// Reads a recording of either format (by its name).
 pub fn read(path: &Path) -> Result<Recording, RecordingError> {
     let shown = path.display().to_string();
@@ -149,13 +195,26 @@ pub struct Recorder {
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 
 impl Recorder {
-    /// Creates `path` and writes the header (the rod, the budget, the start time).
+    /// Creates `path` (replacing a file there) and writes the header (the rod, the
+    /// budget, the start time).
     pub fn create(path: &Path, rod_toml: &str, budget_ns: f64, clock: Clock) -> Result<Self, RecordingError> {
+        Self::create_with(path, rod_toml, budget_ns, clock, true)
+    }
+
+    /// [`Recorder::create`]; without `overwrite` an existing file is refused.
+    pub fn create_with(
+        path: &Path,
+        rod_toml: &str,
+        budget_ns: f64,
+        clock: Clock,
+        overwrite: bool,
+    ) -> Result<Self, RecordingError> {
         let start_unix = clock.unix(Instant::now());
+        let file = create_file(path, overwrite)?;
         let writer = match Format::of(path) {
-            Format::Jsonl => Writer::Jsonl(jsonl::JsonlWriter::create(path, rod_toml, budget_ns, start_unix)?),
-            Format::Mcap => Writer::Mcap(Box::new(mcap::McapRecorder::create(
-                path, rod_toml, budget_ns, start_unix,
+            Format::Jsonl => Writer::Jsonl(jsonl::JsonlWriter::new(file, path, rod_toml, budget_ns, start_unix)?),
+            Format::Mcap => Writer::Mcap(Box::new(mcap::McapRecorder::new(
+                file, path, rod_toml, budget_ns, start_unix,
             )?)),
         };
         Ok(Self {

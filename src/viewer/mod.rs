@@ -187,9 +187,7 @@ impl ViewerFrame {
     }
 }
 
-fn push_vec(out: &mut String, v: DVec3) {
-    let _ = write!(out, "[{:?},{:?},{:?}]", v.x, v.y, v.z);
-}
+use crate::daemon::output::push_vec;
 
 fn push_points(out: &mut String, points: &[DVec3]) {
     out.push('[');
