@@ -165,9 +165,39 @@ fn bad_arguments_are_clear_errors() {
     for (args, needle) in [
         (&["run", "--sensor", "usb0"][..], "expected bota:PORT"),
         (
-            &["run", "--sensor", "bota:/dev/rodshape-no-such-port", "--duration", "1"][..],
+            &[
+                "run",
+                "--sensor",
+                "bota:/dev/rodshape-no-such-port",
+                "--duration",
+                "1",
+                "--wait-for-sensor",
+                "0",
+            ][..],
             "cannot open /dev/rodshape-no-such-port",
         ),
+        (
+            &[
+                "run",
+                "--sensor",
+                "bota:/dev/rodshape-no-such-port",
+                "--wait-for-sensor",
+                "0.5",
+            ][..],
+            "no sensor after waiting",
+        ),
+        (&["run", "--duration", "1e30"][..], "at most"),
+        (&["run", "--stats-every", "1e30"][..], "--stats-every"),
+        (&["run", "--stats-every", "nan"][..], "--stats-every"),
+        (&["run", "--accuracy", "nan"][..], "--accuracy"),
+        (&["run", "--accuracy=-1"][..], "--accuracy"),
+        (
+            &["run", "--publish-hz", "0", "--publish", "udp://127.0.0.1:9"][..],
+            "--publish-hz",
+        ),
+        (&["run", "--publish", "udp://127.0.0.1"][..], "the port is missing"),
+        (&["run", "--sinc", "0"][..], "--sinc"),
+        (&["run", "--wait-for-sensor=-1"][..], "--wait-for-sensor"),
         (
             &["run", "--budget-us", "0.001", "--duration", "1"][..],
             "no configuration fits a budget",

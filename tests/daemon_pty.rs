@@ -303,6 +303,42 @@ fn unplugged_sensor_is_found_again() {
     std::fs::remove_file(&record).unwrap();
 }
 
+/// A sensor that is not there yet (plugged in a moment later) is waited for, with the
+/// reconnect's back-off, and then read.
+#[test]
+fn a_sensor_plugged_in_after_the_start_is_waited_for() {
+    let link = temp("later-link");
+    let _ = std::fs::remove_file(&link);
+    let daemon = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+        .args([
+            "run",
+            "--output",
+            "jsonl",
+            "--duration",
+            "4",
+            "--wait-for-sensor",
+            "60",
+            "--sensor",
+        ])
+        .arg(format!("bota:{}", link.display()))
+        .args(["--rod", concat!(env!("CARGO_MANIFEST_DIR"), "/calib/example-rod.toml")])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1200));
+    let (sim, _) = start(scene("bota-sine.toml"), Some(&link));
+    let out = daemon.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("waiting for the sensor") && stderr.contains("found"),
+        "{stderr}"
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).lines().count() > 100, "{stderr}");
+    sim.stop().unwrap();
+}
+
 #[test]
 fn cli_against_a_pty_exits_zero_with_the_summary() {
     let (sim, _) = start(scene("bota-sine.toml"), None);

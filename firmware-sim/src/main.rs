@@ -59,28 +59,39 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-fn truth_sink(path: &PathBuf, segments: usize) -> anyhow::Result<TruthSink> {
+/// The truth file's writer and its first write error (a full disk is said at the end
+/// and makes the exit code 1; it never stops the sensor).
+type TruthFile = Arc<Mutex<(std::io::BufWriter<std::fs::File>, Option<String>)>>;
+
+fn truth_sink(path: &PathBuf, segments: usize) -> anyhow::Result<(TruthSink, TruthFile)> {
     let file = std::fs::File::create(path).with_context(|| format!("cannot create truth file {}", path.display()))?;
-    let out = Arc::new(Mutex::new(std::io::BufWriter::new(file)));
+    let out: TruthFile = Arc::new(Mutex::new((std::io::BufWriter::new(file), None)));
     let mut header =
         String::from("time_s,timestamp_us,sent,tip_fx,tip_fy,tip_fz,tip_mx,tip_my,tip_mz,fx,fy,fz,mx,my,mz");
     for i in 0..=segments {
         header.push_str(&format!(",x{i},y{i},z{i}"));
     }
-    writeln!(out.lock().expect("fresh lock"), "{header}")?;
-    Ok(TruthSink(Box::new(move |t| {
-        let mut line = format!("{:.9},{},{}", t.time, t.timestamp_us, u8::from(t.sent));
-        for v in [t.tip_load.0, t.tip_load.1, t.wrench.force, t.wrench.moment] {
-            line.push_str(&format!(",{:e},{:e},{:e}", v.x, v.y, v.z));
-        }
-        for p in &t.shape.positions {
-            line.push_str(&format!(",{:e},{:e},{:e}", p.x, p.y, p.z));
-        }
-        // A failing side file must not stop the sensor; the error shows as a short file.
-        if let Ok(mut w) = out.lock() {
-            let _ = writeln!(w, "{line}");
-        }
-    })))
+    writeln!(out.lock().expect("fresh lock").0, "{header}")?;
+    let file = Arc::clone(&out);
+    Ok((
+        TruthSink(Box::new(move |t| {
+            let mut line = format!("{:.9},{},{}", t.time, t.timestamp_us, u8::from(t.sent));
+            for v in [t.tip_load.0, t.tip_load.1, t.wrench.force, t.wrench.moment] {
+                line.push_str(&format!(",{:e},{:e},{:e}", v.x, v.y, v.z));
+            }
+            for p in &t.shape.positions {
+                line.push_str(&format!(",{:e},{:e},{:e}", p.x, p.y, p.z));
+            }
+            // A failing side file must not stop the sensor; its first error is kept for the end.
+            if let Ok(mut w) = out.lock()
+                && w.1.is_none()
+                && let Err(e) = writeln!(w.0, "{line}")
+            {
+                w.1 = Some(e.to_string());
+            }
+        })),
+        file,
+    ))
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
@@ -93,9 +104,17 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     let segments = scene.segments;
     let protocol = scene.sensor.protocol;
+    if let Some(s) = args.seconds
+        && !(s.is_finite() && s > 0.0 && s <= 1e9)
+    {
+        anyhow::bail!("--seconds {s}: must be a positive number of seconds (at most 1e9)");
+    }
     let mut firmware = Firmware::new(scene)?;
+    let mut truth_file = None;
     if let Some(path) = &args.truth {
-        firmware.set_truth_sink(truth_sink(path, segments)?);
+        let (sink, file) = truth_sink(path, segments)?;
+        firmware.set_truth_sink(sink);
+        truth_file = Some(file);
     }
     let rate = 1.0 / firmware.sample_period();
     let mut sim = PtySimulator::start(firmware)?;
@@ -149,5 +168,12 @@ fn run(args: Args) -> anyhow::Result<()> {
         s.bytes_written,
         s.bytes_discarded
     );
+    if let (Some(file), Some(path)) = (truth_file, &args.truth) {
+        let mut w = file.lock().unwrap_or_else(|e| e.into_inner());
+        let flushed = w.0.flush();
+        if let Some(e) = w.1.take().or(flushed.err().map(|e| e.to_string())) {
+            anyhow::bail!("the truth file {} is incomplete: {e}", path.display());
+        }
+    }
     Ok(())
 }

@@ -128,9 +128,9 @@ struct StiffnessArgs {
     /// Stiffness profile to fit.
     #[arg(long, value_enum)]
     model: Model,
-    /// Stations of `--model stations`.
-    #[arg(long, default_value_t = 3)]
-    stations: usize,
+    /// Stations of `--model stations` (2 to 1000: three stiffnesses each, fitted together).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(2..=1000))]
+    stations: u16,
     /// What to fit to [default: shape if every sample has one, else tip, else markers].
     #[arg(long, value_enum)]
     from: Option<From>,
@@ -427,7 +427,7 @@ fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
     let model = match args.model {
         Model::Uniform => ProfileModel::Uniform,
         Model::Taper => ProfileModel::Taper,
-        Model::Stations => ProfileModel::Stations(args.stations),
+        Model::Stations => ProfileModel::Stations(usize::from(args.stations)),
         Model::PerJoint => ProfileModel::Uniform, // not used
     };
     model.validate()?;

@@ -73,8 +73,22 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// Largest rod file read, bytes: a rod with a station every 10 µm of a 10 m rod fits in it.
+pub const MAX_ROD_FILE: u64 = 16 << 20;
+
 /// Reads and validates a rod file.
 fn read_rod(path: &Path) -> anyhow::Result<Rod> {
+    let size = std::fs::metadata(path)
+        .with_context(|| format!("cannot read rod file {}", path.display()))?
+        .len();
+    if size > MAX_ROD_FILE {
+        anyhow::bail!(
+            "rod file {} is {} MiB: more than the limit of {} MiB for a rod file",
+            path.display(),
+            size >> 20,
+            MAX_ROD_FILE >> 20
+        );
+    }
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read rod file {}", path.display()))?;
     Rod::from_toml_str(&text).with_context(|| format!("in {}", path.display()))
 }

@@ -7,7 +7,8 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use rodshape::daemon::output::{Estimate, estimate_json, status_flags};
+use rodshape::daemon::output::{Estimate, estimate_json, flags, status_flags};
+use rodshape::recording::RecordedShape;
 use rodshape::sensor::{SensorStatus, WrenchSample};
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
 
@@ -31,8 +32,8 @@ pub struct ReplayArgs {
 
 /// Recorded samples: seq, wrench, status, host time (Unix s), sensor time.
 type Wrenches = Vec<(u64, BaseWrench, u16, f64, Option<u32>)>;
-/// Published shapes by seq: configuration and positions.
-type Published = HashMap<u64, (Scheme, usize, Vec<[f64; 3]>)>;
+/// Published shapes by seq: their scheme and the shape as recorded.
+type Published = HashMap<u64, (Scheme, RecordedShape)>;
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     let mut rod: Option<Rod> = match &args.rod {
@@ -40,6 +41,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         None => None,
     };
     let recording = rodshape::recording::read(&args.recording)?;
+    let mcap = rodshape::recording::Format::of(&args.recording) == rodshape::recording::Format::Mcap;
     if let Some(t) = &recording.truncated {
         eprintln!("rodshape replay: {}: {t}", args.recording.display());
     }
@@ -66,23 +68,95 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     let mut published = Published::new();
     for s in recording.shapes {
         let scheme: Scheme = s.scheme.parse()?;
-        published.insert(s.seq, (scheme, s.segments, s.positions));
+        if s.segments > rodshape::estimator::MAX_SEGMENTS {
+            bail!(
+                "a published shape (seq {}) claims {} segments: more than the limit of {} (the recording is damaged?)",
+                s.seq,
+                s.segments,
+                rodshape::estimator::MAX_SEGMENTS
+            );
+        }
+        published.insert(s.seq, (scheme, s));
     }
-    replay(&args, rod, &wrenches, &published)
+    replay(&args, rod, &wrenches, &published, mcap)
 }
 
 /// Recomputes every sample; checks the published shapes reproduce bit for bit.
-fn replay(args: &ReplayArgs, rod: Option<Rod>, wrenches: &Wrenches, published: &Published) -> anyhow::Result<()> {
+/// What differs between a recorded shape and its replay (empty: every published field is
+/// the same, bit for bit): positions, tip position and frame, the flags that do not
+/// depend on timing, the wrench the shape line carries.
+fn differences(
+    recorded: &RecordedShape,
+    shape: &rodshape::RodShape,
+    flags: u32,
+    wrench: &BaseWrench,
+    mcap: bool,
+) -> Vec<&'static str> {
+    let bits = |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+    let mut out = Vec::new();
+    let positions_same = recorded.positions.len() == shape.positions.len()
+        && recorded
+            .positions
+            .iter()
+            .zip(&shape.positions)
+            .all(|(a, b)| bits(a, &b.to_array()));
+    if !positions_same {
+        out.push("positions");
+    }
+    if recorded.tip_position.is_none_or(|t| !bits(&t, &shape.tip().to_array())) {
+        out.push("tip position");
+    }
+    let m = shape.tip_rotation();
+    let orientation: Vec<f64> = if mcap {
+        rodshape::recording::mcap::quaternion(m).to_vec()
+    } else {
+        m.transpose().to_cols_array().to_vec()
+    };
+    if !bits(&recorded.tip_orientation, &orientation) {
+        out.push("tip rotation");
+    }
+    // deadline_miss depends on the machine's timing: not a published result to reproduce.
+    let expected: Vec<&str> = flags::NAMES
+        .iter()
+        .filter(|(bit, name)| flags & bit != 0 && *name != "deadline_miss")
+        .map(|(_, n)| *n)
+        .collect();
+    let got: Vec<&str> = recorded
+        .flags
+        .iter()
+        .map(String::as_str)
+        .filter(|f| *f != "deadline_miss")
+        .collect();
+    if got != expected {
+        out.push("flags");
+    }
+    if recorded.wrench.is_none_or(|w| !bits(&w, &wrench.to_array())) {
+        out.push("wrench");
+    }
+    out
+}
+
+fn replay(
+    args: &ReplayArgs,
+    rod: Option<Rod>,
+    wrenches: &Wrenches,
+    published: &Published,
+    mcap: bool,
+) -> anyhow::Result<()> {
     let rod = rod.context("the recording has no header with a rod; give --rod")?;
     let mut estimators: HashMap<(Scheme, usize), (Estimator, rodshape::RodShape)> = HashMap::new();
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     let mut line = String::new();
     let (mut computed, mut rejected, mut compared, mut identical) = (0u64, 0u64, 0u64, 0u64);
+    let mut first_difference: Option<String> = None;
+    let raw_seqs: std::collections::HashSet<u64> = wrenches.iter().map(|w| w.0).collect();
+    // A published shape without its raw sample cannot be reproduced: it counts as different.
+    let orphans = published.keys().filter(|s| !raw_seqs.contains(s)).count() as u64;
     for (seq, w, status, host_time, sensor_time) in wrenches {
         let recorded = published.get(seq);
         let config = match (args.scheme, args.segments, recorded) {
             (Some(s), Some(n), _) => (s, n),
-            (_, _, Some((s, n, _))) => (*s, *n),
+            (_, _, Some((s, r))) => (*s, r.segments),
             _ => (Scheme::Rk4, 32),
         };
         let (est, shape) = match estimators.entry(config) {
@@ -98,12 +172,22 @@ fn replay(args: &ReplayArgs, rod: Option<Rod>, wrenches: &Wrenches, published: &
             continue;
         }
         computed += 1;
-        if let Some((s, n, positions)) = recorded {
-            if (*s, *n) == config {
-                compared += 1;
-                let same = positions.len() == shape.positions.len()
-                    && positions.iter().zip(&shape.positions).all(|(a, b)| *a == b.to_array());
-                identical += same as u64;
+        let mut bits = status_flags(SensorStatus(*status));
+        if !est.diagnostics().corrector_converged() {
+            bits |= flags::CORRECTOR_RESIDUAL;
+        }
+        if est.diagnostics().unresolved {
+            bits |= flags::UNRESOLVED;
+        }
+        if let Some((s, r)) = recorded
+            && (*s, r.segments) == config
+        {
+            compared += 1;
+            let diff = differences(r, shape, bits, w, mcap);
+            if diff.is_empty() {
+                identical += 1;
+            } else if first_difference.is_none() {
+                first_difference = Some(format!("seq {seq}: {} differ", diff.join(", ")));
             }
         }
         if !args.quiet {
@@ -118,7 +202,7 @@ fn replay(args: &ReplayArgs, rod: Option<Rod>, wrenches: &Wrenches, published: &
             e.segments = config.1;
             e.positions.extend_from_slice(&shape.positions);
             e.tip_rotation = shape.tip_rotation();
-            e.flags = status_flags(e.sample.status);
+            e.flags = bits;
             estimate_json(&mut line, &e, *host_time);
             writeln!(out, "{line}")?;
         }
@@ -126,11 +210,21 @@ fn replay(args: &ReplayArgs, rod: Option<Rod>, wrenches: &Wrenches, published: &
     out.flush()?;
     eprintln!(
         "rodshape replay: {} wrench samples, {computed} shapes computed, {rejected} rejected; \
-         {identical} of {compared} published shapes reproduced bit for bit",
-        wrenches.len()
+         {identical} of {} published shapes reproduced bit for bit (every published field)",
+        wrenches.len(),
+        compared + orphans
     );
-    if identical != compared {
-        bail!("{} published shapes differ from their replay", compared - identical);
+    if orphans > 0 {
+        eprintln!("rodshape replay: {orphans} published shapes have no raw sample in the recording");
+    }
+    if let Some(d) = &first_difference {
+        eprintln!("rodshape replay: first difference: {d}");
+    }
+    if identical != compared + orphans {
+        bail!(
+            "{} published shapes differ from their replay",
+            compared + orphans - identical
+        );
     }
     Ok(())
 }

@@ -33,8 +33,10 @@ pub struct RunArgs {
     /// Rod file [default: the scene's rod for sim:, else calib/example-rod.toml].
     #[arg(long)]
     rod: Option<PathBuf>,
-    /// Bota: the sinc filter length, which sets the rate (64: 800 Hz, 8: 6.4 kHz, the fastest).
-    #[arg(long, default_value_t = 64)]
+    /// Bota: the sinc filter length, which sets the rate: 19.53125 us x sinc (64: 800 Hz,
+    /// 8: 6.4 kHz, the fastest the filter allows; a 460800-baud line carries at most about
+    /// 1245 frames/s, so sinc 42 or more there).
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u16).range(8..=4096))]
     sinc: u16,
     /// Calibration file: the sensor's mounting under the rod base and its tare (see calib/README.md).
     #[arg(long)]
@@ -63,6 +65,10 @@ pub struct RunArgs {
     /// file is refused unless --overwrite; an input file (rod, calibration, scene) always.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Wait this many seconds for a serial sensor that is not there yet (plugged in or
+    /// powered later), retrying with back-off; 0: fail at once.
+    #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
+    wait_for_sensor: f64,
     /// Let --record replace an existing file.
     #[arg(long, requires = "record")]
     overwrite: bool,
@@ -118,10 +124,52 @@ enum SensorSpec {
 }
 
 impl SensorSpec {
-    fn open(self) -> anyhow::Result<Box<dyn Source>> {
+    /// Opens the sensor, waiting up to `wait` for one that is not there yet (the same
+    /// back-off as a reconnect), unless `stop` is set first.
+    fn open(self, wait: Duration, stop: &AtomicBool) -> anyhow::Result<Box<dyn Source>> {
         Ok(match self {
             SensorSpec::Sim(scene, name) => Box::new(SimSource::new(*scene, name)?),
-            SensorSpec::Serial(config) => Box::new(SerialSource::open(*config)?),
+            SensorSpec::Serial(config) => {
+                let start = std::time::Instant::now();
+                let mut backoff = Duration::from_millis(100);
+                let mut said: Option<String> = None;
+                let mut last_said = start;
+                loop {
+                    match SerialSource::open((*config).clone()) {
+                        Ok(source) => {
+                            if said.is_some() {
+                                eprintln!("rodshape: sensor on {} found", config.port);
+                            }
+                            break Box::new(source);
+                        }
+                        Err(e) if start.elapsed() < wait && !stop.load(Ordering::Acquire) => {
+                            let message = e.to_string();
+                            if said.as_deref() != Some(message.as_str())
+                                || last_said.elapsed() >= Duration::from_secs(5)
+                            {
+                                eprintln!(
+                                    "rodshape: waiting for the sensor ({:.0} of {:.0} s; --wait-for-sensor): {message}",
+                                    start.elapsed().as_secs_f64(),
+                                    wait.as_secs_f64()
+                                );
+                                said = Some(message);
+                                last_said = std::time::Instant::now();
+                            }
+                            std::thread::sleep(backoff);
+                            backoff = (backoff * 2).min(rodshape::daemon::source::MAX_BACKOFF);
+                        }
+                        Err(e) => {
+                            if wait.is_zero() {
+                                return Err(e.into());
+                            }
+                            return Err(anyhow::Error::from(e).context(format!(
+                                "no sensor after waiting {:.0} s",
+                                start.elapsed().as_secs_f64()
+                            )));
+                        }
+                    }
+                }
+            }
         })
     }
 
@@ -221,6 +269,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             args.publish_hz
         );
     }
+    let wait_for_sensor = match args.wait_for_sensor {
+        w if w.is_finite() && (0.0..=MAX_SECONDS).contains(&w) => Duration::from_secs_f64(w),
+        w => bail!("--wait-for-sensor {w}: must be 0 (do not wait) or a number of seconds"),
+    };
     let duration = match args.duration {
         Some(d) if d.is_finite() && d > 0.0 && d <= MAX_SECONDS => Some(Duration::from_secs_f64(d)),
         Some(d) => bail!("--duration {d}: must be a positive number of seconds, at most {MAX_SECONDS:e}"),
@@ -270,7 +322,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
         sinks.push(Box::new(ViewerSink::new(tap)));
     }
-    let source = sensor.open()?;
+    let source = sensor.open(wait_for_sensor, &stop)?;
     let summary = daemon::run_with(&rod, source, config, sinks, stop)?;
     drop(viewer);
     eprintln!("{summary}");

@@ -26,6 +26,14 @@ use crate::wrench::{BaseWrench, WrenchError};
 /// Relative joint residual under which `chain-exact` counts a joint as solved.
 pub const CORRECTOR_TOLERANCE: f64 = 1e-9;
 
+/// Most segments an estimator takes (2^21): a limit on memory, not on accuracy
+/// (rk4 reaches 1e-6 L with 16; the chains need about 2.6e5 for it).
+pub const MAX_SEGMENTS: usize = 1 << 21;
+
+/// About what one segment takes in an estimator and its shape, bytes (the shape's
+/// point and frame, the tables of a profiled rod at the scheme's sample points).
+pub const BYTES_PER_SEGMENT: usize = 96 + 2 * 200;
+
 /// Why an estimator could not be built or an estimate not made.
 #[derive(Debug, Error, Clone, PartialEq)]
 #[non_exhaustive]
@@ -33,6 +41,19 @@ pub enum EstimateError {
     /// Zero segments asked for.
     #[error("segments = 0: a rod needs at least one segment")]
     ZeroSegments,
+    /// More segments than [`MAX_SEGMENTS`].
+    #[error(
+        "segments = {given}: more than the limit of {max} (it would take about {mib} MiB); \
+         rk4 reaches 1e-6 L with 16 segments"
+    )]
+    TooManySegments {
+        /// Segments asked for.
+        given: usize,
+        /// The limit.
+        max: usize,
+        /// The memory it would take, MiB.
+        mib: usize,
+    },
     /// The wrench has a non-finite component; the shape was not touched.
     #[error(transparent)]
     Wrench(#[from] WrenchError),
@@ -113,6 +134,13 @@ impl Estimator {
     pub fn new(rod: &Rod, scheme: Scheme, segments: usize) -> Result<Self, EstimateError> {
         if segments == 0 {
             return Err(EstimateError::ZeroSegments);
+        }
+        if segments > MAX_SEGMENTS {
+            return Err(EstimateError::TooManySegments {
+                given: segments,
+                max: MAX_SEGMENTS,
+                mib: segments.saturating_mul(BYTES_PER_SEGMENT) >> 20,
+            });
         }
         let step = rod.length / segments as f64;
         // Arc lengths at which each scheme evaluates the constitutive law, and the

@@ -179,7 +179,34 @@ pub fn parse(text: &str, path: &str) -> Result<Recording, RecordingError> {
                         _ => Err(bad(format!("a position {p} is not [x, y, z]"))),
                     })
                     .collect::<Result<Vec<_>, _>>()?;
+                let tip = &v["tip"];
+                let tip_position = tip["position"]
+                    .as_array()
+                    .filter(|a| a.len() == 3)
+                    .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN)));
+                let tip_orientation = tip["rotation"]
+                    .as_array()
+                    .map(|rows| {
+                        rows.iter()
+                            .flat_map(|r| r.as_array().cloned().unwrap_or_default())
+                            .map(|x| x.as_f64().unwrap_or(f64::NAN))
+                            .collect()
+                    })
+                    .unwrap_or_default();
+                let flags = v["flags"]
+                    .as_array()
+                    .map(|a| a.iter().filter_map(|f| f.as_str().map(str::to_owned)).collect())
+                    .unwrap_or_default();
+                let wrench = if v["wrench"].is_null() {
+                    None
+                } else {
+                    Some(numbers::<6>(&v, "wrench", true).map_err(bad)?)
+                };
                 out.shapes.push(RecordedShape {
+                    tip_position,
+                    tip_orientation,
+                    flags,
+                    wrench,
                     seq: v["seq"].as_u64().ok_or_else(|| bad("a shape without `seq`".into()))?,
                     scheme: v["scheme"]
                         .as_str()

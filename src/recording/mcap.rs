@@ -94,7 +94,7 @@ fn schema_wrench() -> String {
 
 fn schema_shape() -> String {
     format!(
-        r#"{{"title":"rodshape.Shape","description":"estimated centreline p_0..p_n, m, base frame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"seq":{{"type":"integer"}},"scheme":{{"type":"string"}},"segments":{{"type":"integer"}},"compute_ns":{{"type":"integer"}},"flags":{{"type":"array","items":{{"type":"string"}}}},"positions":{{"type":"array","items":{VEC3_SCHEMA}}},"tip":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}},"true_tip":{VEC3_SCHEMA}}}}}"#
+        r#"{{"title":"rodshape.Shape","description":"estimated centreline p_0..p_n, m, base frame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"seq":{{"type":"integer"}},"scheme":{{"type":"string"}},"segments":{{"type":"integer"}},"compute_ns":{{"type":"integer"}},"flags":{{"type":"array","items":{{"type":"string"}}}},"positions":{{"type":"array","items":{VEC3_SCHEMA}}},"wrench":{{"type":"array","items":{{"type":"number"}},"description":"fx, fy, fz, mx, my, mz of its sample"}},"tip":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}},"true_tip":{VEC3_SCHEMA}}}}}"#
     )
 }
 
@@ -120,6 +120,12 @@ fn stamp(unix: f64) -> Value {
 
 fn xyz(v: DVec3) -> Value {
     json!({"x": v.x, "y": v.y, "z": v.z})
+}
+
+/// The tip orientation as MCAP writes it (a unit quaternion from the rotation).
+pub fn quaternion(m: DMat3) -> [f64; 4] {
+    let q = DQuat::from_mat3(&m).normalize();
+    [q.x, q.y, q.z, q.w]
 }
 
 fn quat(m: DMat3) -> Value {
@@ -257,7 +263,7 @@ impl McapRecorder {
         let mut shape = json!({
             "timestamp": stamp(unix), "frame_id": FRAME_ID, "seq": e.sample.sequence,
             "scheme": e.scheme.name(), "segments": e.segments, "compute_ns": e.compute_ns,
-            "flags": names, "positions": points,
+            "flags": names, "positions": points, "wrench": e.sample.wrench.to_array(),
             "tip": {"position": xyz(tip), "orientation": quat(e.tip_rotation)},
         });
         if let Some(t) = e.true_tip {
@@ -368,7 +374,27 @@ fn parse_wrench(v: &Value) -> Result<RecordedWrench, String> {
 }
 
 fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
+    let o = &v["tip"]["orientation"];
     Ok(RecordedShape {
+        tip_position: point(&v["tip"]["position"]).ok(),
+        tip_orientation: if o.is_object() {
+            vec![
+                number(&o["x"], "x")?,
+                number(&o["y"], "y")?,
+                number(&o["z"], "z")?,
+                number(&o["w"], "w")?,
+            ]
+        } else {
+            Vec::new()
+        },
+        flags: v["flags"]
+            .as_array()
+            .map(|a| a.iter().filter_map(|f| f.as_str().map(str::to_owned)).collect())
+            .unwrap_or_default(),
+        wrench: v["wrench"]
+            .as_array()
+            .filter(|a| a.len() == 6)
+            .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN))),
         seq: v["seq"].as_u64().ok_or("no `seq`")?,
         scheme: v["scheme"].as_str().ok_or("no `scheme`")?.to_owned(),
         segments: v["segments"].as_u64().ok_or("no `segments`")? as usize,
@@ -523,6 +549,10 @@ mod tests {
                     scheme: "chain-mid".into(),
                     segments: 2,
                     positions: e.positions.iter().map(|p| p.to_array()).collect(),
+                    tip_position: Some([0.9, 0.3, -0.2]),
+                    tip_orientation: quaternion(e.tip_rotation).to_vec(),
+                    flags: Vec::new(),
+                    wrench: Some(s.wrench.to_array()),
                 });
             }
         }

@@ -72,6 +72,15 @@ pub struct RecordedShape {
     pub segments: usize,
     /// Positions, m, base frame.
     pub positions: Vec<[f64; 3]>,
+    /// The tip position as published (m).
+    pub tip_position: Option<[f64; 3]>,
+    /// The tip frame as published: 9 numbers row-major (JSON lines) or a unit
+    /// quaternion `x, y, z, w` (MCAP).
+    pub tip_orientation: Vec<f64>,
+    /// The flags as published.
+    pub flags: Vec<String>,
+    /// The wrench the shape line carries (its sample's), if it carries one.
+    pub wrench: Option<[f64; 6]>,
 }
 
 /// Where a recording was cut (a crash, a kill, a full disk): the incomplete record at
