@@ -122,6 +122,43 @@ impl Udp {
     }
 }
 
+/// The largest UDP payload over IPv4.
+pub const MAX_DATAGRAM: usize = 65_507;
+
+impl Udp {
+    /// The longest datagram an estimate of `max_points` points can make, bytes (every
+    /// number at its longest).
+    pub fn largest_datagram(max_points: usize) -> usize {
+        let long = -1.000_000_000_000_000_2e-300;
+        let mut e = Estimate::with_capacity(max_points);
+        e.positions.resize(max_points.max(1), glam::DVec3::splat(long));
+        e.sample.wrench = crate::BaseWrench::from_array([long; 6]);
+        e.sample.sensor_time_us = Some(u32::MAX);
+        e.sample.sequence = u64::MAX;
+        e.compute_ns = u64::MAX;
+        e.flags = u32::MAX;
+        e.true_tip = Some(glam::DVec3::splat(long));
+        e.segments = max_points;
+        let mut line = String::new();
+        estimate_json(&mut line, &e, long);
+        line.len()
+    }
+
+    /// Refuses a configuration whose datagrams could exceed what UDP carries.
+    pub fn check_size(max_points: usize) -> Result<(), String> {
+        let size = Self::largest_datagram(max_points);
+        if size > MAX_DATAGRAM {
+            return Err(format!(
+                "a shape of {} segments makes datagrams of up to {size} bytes, more than the {MAX_DATAGRAM} UDP \
+                 carries: use fewer segments (--scheme S --segments N; about {} at most) or no --publish",
+                max_points - 1,
+                (MAX_DATAGRAM - Self::largest_datagram(1)) / (Self::largest_datagram(2) - Self::largest_datagram(1))
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Sink for Udp {
     fn name(&self) -> &str {
         "udp"
@@ -137,7 +174,14 @@ impl Sink for Udp {
             Ok(_) => self.sent += 1,
             Err(err) => {
                 self.errors += 1;
-                self.first_error.get_or_insert_with(|| err.to_string());
+                if self.first_error.is_none() {
+                    // Said at once; the rest are counted.
+                    eprintln!(
+                        "rodshape: UDP to {}: {err} (further send errors are counted)",
+                        self.target
+                    );
+                    self.first_error = Some(err.to_string());
+                }
             }
         }
         Ok(())

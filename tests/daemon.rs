@@ -197,6 +197,18 @@ fn bad_arguments_are_clear_errors() {
         ),
         (&["run", "--publish", "udp://127.0.0.1"][..], "the port is missing"),
         (&["run", "--sinc", "0"][..], "--sinc"),
+        (
+            &[
+                "run",
+                "--publish",
+                "udp://127.0.0.1:9",
+                "--scheme",
+                "rk4",
+                "--segments",
+                "2048",
+            ][..],
+            "more than the 65507 UDP",
+        ),
         (&["run", "--wait-for-sensor=-1"][..], "--wait-for-sensor"),
         (
             &["run", "--budget-us", "0.001", "--duration", "1"][..],

@@ -347,3 +347,59 @@ fn a_stdout_nobody_reads_stalls_only_itself() {
     assert_eq!(rec.wrenches.len() as u64, decoded);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// "Bit for bit" means every published field, and damage never passes as a clean
+/// replay: an edited tip in a JSON-lines recording fails the replay, and of random bit
+/// flips in an MCAP recording none passes unnoticed (a CRC fails, a field differs, or
+/// the file reads as cut and says so).
+#[test]
+fn damage_never_passes_as_a_clean_replay() {
+    let dir = temp_dir("damage");
+    let jsonl = dir.join("run.jsonl");
+    assert!(wait(daemon(&jsonl, "1", Stdio::null())).status.success());
+    let text = std::fs::read_to_string(&jsonl).unwrap();
+    // Edit the last digit of the tip's y in one shape line: positions stay as they were.
+    let i = text.find("{\"type\":\"shape\"").unwrap();
+    let line_end = i + text[i..].find('\n').unwrap();
+    let line = &text[i..line_end];
+    let tip_at = line.find("\"tip\":{\"position\":[").unwrap() + "\"tip\":{\"position\":[".len();
+    let comma = tip_at + line[tip_at..].find(',').unwrap();
+    // The last character of y, a digit (or the exponent's).
+    let digit = comma + 1 + line[comma + 1..].find([',', ']']).unwrap() - 1;
+    assert!(line.as_bytes()[digit].is_ascii_digit(), "{line}");
+    let mut edited = line.to_owned();
+    let d = edited.as_bytes()[digit];
+    let new = if d == b'1' { b'2' } else { b'1' };
+    edited.replace_range(digit..digit + 1, std::str::from_utf8(&[new]).unwrap());
+    let damaged = dir.join("edited.jsonl");
+    std::fs::write(&damaged, format!("{}{edited}{}", &text[..i], &text[line_end..])).unwrap();
+    let (ok, stderr) = replay(&damaged);
+    assert!(!ok && stderr.contains("tip position"), "{stderr}");
+
+    let mcap = dir.join("run.mcap");
+    assert!(wait(daemon(&mcap, "1", Stdio::null())).status.success());
+    let bytes = std::fs::read(&mcap).unwrap();
+    let (ok, stderr) = replay(&mcap);
+    assert!(ok, "{stderr}");
+    let mut seed = 0x5EED_u64 ^ std::process::id() as u64;
+    let mut unnoticed = Vec::new();
+    for k in 0..40 {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        // Past the magic: a flipped magic is "not an MCAP file", trivially noticed.
+        let at = 8 + (seed >> 20) as usize % (bytes.len() - 16);
+        let mut flipped = bytes.clone();
+        flipped[at] ^= 1 << ((seed >> 8) % 8);
+        let path = dir.join(format!("flip{k}.mcap"));
+        std::fs::write(&path, &flipped).unwrap();
+        let (ok, stderr) = replay(&path);
+        if ok && !stderr.contains("the recording was cut") {
+            unnoticed.push(at);
+        }
+    }
+    assert!(
+        unnoticed.is_empty(),
+        "flips at {unnoticed:?} of {} bytes passed as clean",
+        bytes.len()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -300,6 +300,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         sinks.push(Box::new(JsonLines::stdout(clock)));
     }
     if let Some(target) = udp {
+        let max_points = config.front.iter().map(|m| m.segments).max().unwrap_or(1) + 1;
+        Udp::check_size(max_points).map_err(|e| anyhow::anyhow!("--publish: {e}"))?;
         sinks.push(Box::new(
             Udp::new(target, args.publish_hz, clock).context("--publish: cannot open a UDP socket")?,
         ));

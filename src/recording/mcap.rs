@@ -411,23 +411,51 @@ fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
 const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 
 /// The end of the last whole top-level record (opcode, u64 length, body) in `bytes`,
-/// and whether the file is whole (its records end in the closing magic).
-fn complete_prefix(bytes: &[u8]) -> (usize, bool) {
+/// and whether the file is whole (its records end in the closing magic). Checks the
+/// data section's CRC (in its data-end record) and the summary section's (in the
+/// footer) where the writer computed them: a flipped byte anywhere is found.
+fn complete_prefix(bytes: &[u8]) -> Result<(usize, bool), String> {
+    const DATA_END: u8 = 0x0F;
+    const FOOTER: u8 = 0x02;
+    let crc32 = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
     let mut at = MAGIC.len();
     loop {
         // The closing magic: a whole file.
         if bytes.len() - at == MAGIC.len() && &bytes[at..] == MAGIC {
-            return (bytes.len(), true);
+            return Ok((bytes.len(), true));
         }
         let Some(head) = bytes.get(at..at + 9) else {
-            return (at, false);
+            return Ok((at, false));
         };
         let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
         let Some(end) = usize::try_from(len).ok().and_then(|l| (at + 9).checked_add(l)) else {
-            return (at, false);
+            return Ok((at, false));
         };
         if end > bytes.len() {
-            return (at, false);
+            return Ok((at, false));
+        }
+        let body = &bytes[at + 9..end];
+        if head[0] == DATA_END && body.len() >= 4 {
+            let saved = u32::from_le_bytes(body[..4].try_into().expect("4 bytes"));
+            let calculated = crc32.checksum(&bytes[..at]);
+            if saved != 0 && saved != calculated {
+                return Err(format!(
+                    "the data section's CRC fails (saved {saved:08X}, computed {calculated:08X}): the file is damaged"
+                ));
+            }
+        }
+        if head[0] == FOOTER && body.len() >= 20 {
+            let start = u64::from_le_bytes(body[..8].try_into().expect("8 bytes")) as usize;
+            let saved = u32::from_le_bytes(body[16..20].try_into().expect("4 bytes"));
+            // The summary CRC covers the summary section and the footer up to its CRC field.
+            if saved != 0 && start > 0 && start <= at {
+                let calculated = crc32.checksum(&bytes[start..at + 9 + 16]);
+                if saved != calculated {
+                    return Err(format!(
+                        "the summary section's CRC fails (saved {saved:08X}, computed {calculated:08X}): the file is damaged"
+                    ));
+                }
+            }
         }
         at = end;
     }
@@ -446,7 +474,7 @@ pub fn read_recording(bytes: &[u8], path: &str) -> Result<Recording, McapRecordE
     if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
         return Err(io("not an MCAP file (no MCAP magic at its start)".into()));
     }
-    let (whole, finished) = complete_prefix(bytes);
+    let (whole, finished) = complete_prefix(bytes).map_err(io)?;
     let cut = !finished;
     let options = mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs;
     let stream = mcap::MessageStream::new_with_options(&bytes[..whole], options).map_err(|e| io(e.to_string()))?;
