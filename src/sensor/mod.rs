@@ -13,6 +13,7 @@
 //! - [`serial`]: the reader over a real serial port, which turns frames into
 //!   [`WrenchSample`]s and always hands on the newest one.
 
+pub mod ati;
 pub mod bota;
 pub mod counters;
 mod framer;
