@@ -246,6 +246,19 @@ pub enum ScaleError {
     },
 }
 
+impl ScaleError {
+    /// The field or key the error is about, when it names one.
+    pub fn field(&self) -> Option<&'static str> {
+        match self {
+            ScaleError::NotPositive { field, .. }
+            | ScaleError::UnknownUnit { field, .. }
+            | ScaleError::Missing { field }
+            | ScaleError::Invalid { field, .. } => Some(field),
+            ScaleError::Xml(_) => None,
+        }
+    }
+}
+
 /// Force units the devices report (`scfgfu`), in newtons per unit.
 pub const FORCE_UNITS: [(&str, f64); 6] = [
     ("N", 1.0),

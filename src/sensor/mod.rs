@@ -12,12 +12,16 @@
 //!   [`crate::BaseWrench`] out.
 //! - [`serial`]: the reader over a real serial port, which turns frames into
 //!   [`WrenchSample`]s and always hands on the newest one.
+//! - [`ati`] and [`netft`]: ATI Net F/T and Axia over UDP (RDT): the sans-I/O codec
+//!   of datagrams and the device's XML configuration, and the reader, a plain struct
+//!   polled by the caller's thread that hands on every record.
 
 pub mod ati;
 pub mod bota;
 pub mod counters;
 mod framer;
 pub mod mounting;
+pub mod netft;
 pub mod robotiq;
 pub mod sample;
 pub mod serial;

@@ -91,7 +91,21 @@ pub struct TareTable {
     pub moment: [f64; 3],
 }
 
-/// A calibration file: `[mounting]` (required) and `[tare]` (optional).
+/// The `[ati]` table: the counts per unit of an ATI Net F/T or Axia (its `cfgcpf` and
+/// `cfgcpt` when its units are N and N·m), used instead of reading the device's
+/// `/netftapi2.xml`. Other sensors ignore it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct AtiTable {
+    /// Counts per newton, greater than 0. No default: a wrong value scales every force.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub counts_per_force: Option<f64>,
+    /// Counts per newton-metre, greater than 0. No default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub counts_per_torque: Option<f64>,
+}
+
+/// A calibration file: `[mounting]` (required), `[tare]` and `[ati]` (optional).
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Calibration {
@@ -100,6 +114,9 @@ pub struct Calibration {
     /// The bias; all zero when absent.
     #[serde(default)]
     pub tare: TareTable,
+    /// ATI counts per unit; absent: read from the device.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ati: Option<AtiTable>,
 }
 
 impl Calibration {
@@ -108,6 +125,38 @@ impl Calibration {
         let c: Calibration = toml::from_str(text).map_err(|e| MountingError::Syntax(e.to_string()))?;
         c.validate()?;
         Ok(c)
+    }
+
+    /// Reads and validates a calibration file.
+    pub fn from_file(path: &Path) -> Result<Self, MountingError> {
+        let text = std::fs::read_to_string(path).map_err(|e| MountingError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text)
+    }
+
+    /// The ATI counts per unit of the `[ati]` table: `None` without the table; an
+    /// error naming the key when only one of the two is given.
+    pub fn ati_counts(&self) -> Result<Option<crate::sensor::ati::CountsPerUnit>, MountingError> {
+        let Some(a) = self.ati else { return Ok(None) };
+        let missing = |key: &str| MountingError::Invalid {
+            key: key.to_owned(),
+            value: "(absent)".to_owned(),
+            expected: "needed with the other counts-per-unit value: both or neither".to_owned(),
+        };
+        let force = a.counts_per_force.ok_or_else(|| missing("ati.counts_per_force"))?;
+        let torque = a.counts_per_torque.ok_or_else(|| missing("ati.counts_per_torque"))?;
+        crate::sensor::ati::CountsPerUnit::new(force, torque)
+            .map(Some)
+            .map_err(|e| MountingError::Invalid {
+                key: format!("ati.{}", e.field().unwrap_or("counts")),
+                value: match e.field() {
+                    Some("counts_per_force") => force.to_string(),
+                    _ => torque.to_string(),
+                },
+                expected: "must be a finite number of counts per unit greater than 0 (never guessed)".to_owned(),
+            })
     }
 
     /// Checks every value; the error names the key and the value.
@@ -149,6 +198,7 @@ impl Calibration {
                 return Err(invalid(key, format!("{v:?}"), "must be three finite numbers"));
             }
         }
+        self.ati_counts()?;
         Ok(())
     }
 }
@@ -205,11 +255,7 @@ impl Mounting {
 
     /// Reads a calibration file.
     pub fn from_file(path: &Path) -> Result<Self, MountingError> {
-        let text = std::fs::read_to_string(path).map_err(|e| MountingError::Io {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
-        Self::from_toml_str(&text)
+        Self::from_calibration(&Calibration::from_file(path)?)
     }
 
     /// Replaces the tare (e.g. the mean of readings taken with the rod unloaded and weightless).
@@ -254,6 +300,18 @@ mod tests {
     #[test]
     fn the_example_file_is_valid() {
         Mounting::from_toml_str(EXAMPLE).unwrap();
+    }
+
+    #[test]
+    fn ati_counts_are_optional_and_round_trip() {
+        let c = Calibration::from_toml_str(EXAMPLE).unwrap();
+        assert_eq!(c.ati_counts().unwrap(), None);
+        let text = "[mounting]\nsign = \"on-sensor\"\n[ati]\ncounts_per_force = 1000000\ncounts_per_torque = 2e6\n";
+        let c = Calibration::from_toml_str(text).unwrap();
+        let counts = c.ati_counts().unwrap().unwrap();
+        assert_eq!((counts.counts_per_force(), counts.counts_per_torque()), (1e6, 2e6));
+        let back = Calibration::from_toml_str(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
     }
 
     #[test]
@@ -318,6 +376,12 @@ moment = [0.01, 0.0, -0.02]
         assert!(e.contains("unknown field `ofset`"), "{e}");
         let e = err("[mounting]\nsign = \"on-rod\"\noffset = [0, 0]\n");
         assert!(e.contains("offset") || e.contains("3"), "{e}");
+        let e = err("[mounting]\nsign = \"on-rod\"\n[ati]\ncounts_per_force = 0\ncounts_per_torque = 1e6\n");
+        assert!(e.contains("ati.counts_per_force") && e.contains("= 0"), "{e}");
+        let e = err("[mounting]\nsign = \"on-rod\"\n[ati]\ncounts_per_force = 1e6\n");
+        assert!(e.contains("ati.counts_per_torque") && e.contains("absent"), "{e}");
+        let e = err("[mounting]\nsign = \"on-rod\"\n[ati]\ncounts_per_newton = 1e6\n");
+        assert!(e.contains("counts_per_newton"), "{e}");
         let e = Mounting::from_file(Path::new("/nonexistent/calib.toml"))
             .unwrap_err()
             .to_string();
