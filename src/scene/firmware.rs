@@ -145,7 +145,7 @@ impl Firmware {
     /// The firmware for a scene; call [`Firmware::boot`] first.
     pub fn new(scene: Scene) -> Result<Self, SceneError> {
         let solver = TipLoadSolver::new(&scene.rod, scene.scheme, scene.segments)?;
-        let protocol = scene.sensor.protocol.into();
+        let protocol = Protocol::try_from(scene.sensor.protocol)?;
         let period = match protocol {
             Protocol::Bota => bota::sample_period_us(scene.sensor.sinc) * 1e-6,
             Protocol::Robotiq => 1.0 / scene.sensor.rate_hz,
@@ -503,54 +503,66 @@ impl Firmware {
     /// Mounting, bias, drift, temperature, noise, offsets, saturation and
     /// quantisation; returns the reading, the temperature and whether it saturated.
     fn apply_effects(&mut self, wrench: &BaseWrench, t: f64) -> (SensorWrench, f64, bool) {
-        let e = &self.scene.effects;
-        let mut a = self.scene.mounting.reading_for(wrench).to_array();
-        let add = |a: &mut [f64; 6], c: &super::Channels, k: f64| {
-            for i in 0..3 {
-                a[i] += c.force[i] * k;
-                a[i + 3] += c.moment[i] * k;
-            }
-        };
-        if let Some(b) = &e.bias {
-            add(&mut a, b, 1.0);
-        }
-        if let Some(d) = &e.bias_drift {
-            add(&mut a, d, t);
-        }
-        let mut temperature = 25.0;
-        if let Some(tc) = &e.temperature {
-            temperature = tc.start_c + tc.rise_c_per_s * t;
-            add(&mut a, &tc.drift_per_c, tc.rise_c_per_s * t);
-        }
-        if let Some(n) = e.noise {
-            for i in 0..3 {
-                a[i] += n.force[i] * self.rng.normal();
-                a[i + 3] += n.moment[i] * self.rng.normal();
-            }
-        }
-        for (x, o) in a.iter_mut().zip(self.offsets) {
-            *x -= o;
-        }
-        let mut saturated = false;
-        if let Some(s) = &e.saturation {
-            for (i, x) in a.iter_mut().enumerate() {
-                let limit = if i < 3 { s.force[i] } else { s.moment[i - 3] };
-                if x.abs() > limit {
-                    *x = x.clamp(-limit, limit);
-                    saturated = true;
-                }
-            }
-        }
-        if let Some(q) = &e.quantisation {
-            for (i, x) in a.iter_mut().enumerate() {
-                let step = if i < 3 { q.force[i] } else { q.moment[i - 3] };
-                if step > 0.0 {
-                    *x = (*x / step).round() * step;
-                }
-            }
-        }
-        (SensorWrench::from_array(a), temperature, saturated)
+        apply_effects(&self.scene, &mut self.rng, &self.offsets, wrench, t)
     }
+}
+
+/// Mounting, bias, drift, temperature, noise, offsets, saturation and
+/// quantisation (the sensor effects shared by every protocol); returns the reading, the temperature and whether it saturated.
+pub(crate) fn apply_effects(
+    scene: &Scene,
+    rng: &mut SplitMix64,
+    offsets: &[f64; 6],
+    wrench: &BaseWrench,
+    t: f64,
+) -> (SensorWrench, f64, bool) {
+    let e = &scene.effects;
+    let mut a = scene.mounting.reading_for(wrench).to_array();
+    let add = |a: &mut [f64; 6], c: &super::Channels, k: f64| {
+        for i in 0..3 {
+            a[i] += c.force[i] * k;
+            a[i + 3] += c.moment[i] * k;
+        }
+    };
+    if let Some(b) = &e.bias {
+        add(&mut a, b, 1.0);
+    }
+    if let Some(d) = &e.bias_drift {
+        add(&mut a, d, t);
+    }
+    let mut temperature = 25.0;
+    if let Some(tc) = &e.temperature {
+        temperature = tc.start_c + tc.rise_c_per_s * t;
+        add(&mut a, &tc.drift_per_c, tc.rise_c_per_s * t);
+    }
+    if let Some(n) = e.noise {
+        for i in 0..3 {
+            a[i] += n.force[i] * rng.normal();
+            a[i + 3] += n.moment[i] * rng.normal();
+        }
+    }
+    for (x, o) in a.iter_mut().zip(offsets) {
+        *x -= o;
+    }
+    let mut saturated = false;
+    if let Some(s) = &e.saturation {
+        for (i, x) in a.iter_mut().enumerate() {
+            let limit = if i < 3 { s.force[i] } else { s.moment[i - 3] };
+            if x.abs() > limit {
+                *x = x.clamp(-limit, limit);
+                saturated = true;
+            }
+        }
+    }
+    if let Some(q) = &e.quantisation {
+        for (i, x) in a.iter_mut().enumerate() {
+            let step = if i < 3 { q.force[i] } else { q.moment[i - 3] };
+            if step > 0.0 {
+                *x = (*x / step).round() * step;
+            }
+        }
+    }
+    (SensorWrench::from_array(a), temperature, saturated)
 }
 
 #[cfg(test)]

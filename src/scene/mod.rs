@@ -8,12 +8,14 @@
 //! warm-started Newton steps around the estimator ([`solver::TipLoadSolver`]).
 //! Every sensor effect is off unless the scene file names it.
 
+pub mod ati;
 pub mod firmware;
 pub mod load;
 pub mod pty;
 pub mod rng;
 pub mod solver;
 pub mod source;
+pub mod udp;
 
 use std::path::{Path, PathBuf};
 
@@ -89,13 +91,24 @@ pub enum SceneProtocol {
     Bota,
     /// Robotiq FT 300.
     Robotiq,
+    /// ATI Net F/T or Axia: RDT over UDP ([`ati::AtiDevice`], [`udp::UdpSimulator`]).
+    Ati,
 }
 
-impl From<SceneProtocol> for Protocol {
-    fn from(p: SceneProtocol) -> Self {
+impl TryFrom<SceneProtocol> for Protocol {
+    type Error = SceneError;
+    /// The serial protocol of a scene; an ATI scene has none (it is played over UDP).
+    fn try_from(p: SceneProtocol) -> Result<Self, SceneError> {
         match p {
-            SceneProtocol::Bota => Protocol::Bota,
-            SceneProtocol::Robotiq => Protocol::Robotiq,
+            SceneProtocol::Bota => Ok(Protocol::Bota),
+            SceneProtocol::Robotiq => Ok(Protocol::Robotiq),
+            SceneProtocol::Ati => Err(SceneError::Invalid {
+                key: "sensor.protocol".into(),
+                value: "\"ati\"".into(),
+                expected: "bota or robotiq for a serial sensor: an ATI Net F/T is played over UDP \
+                           (`firmware-sim --protocol ati --listen 127.0.0.1:PORT`, rodshape::scene::udp)"
+                    .into(),
+            }),
         }
     }
 }
@@ -110,9 +123,18 @@ pub struct SensorTable {
     /// Bota: sinc filter length at boot (64: 800 Hz); the `f` command changes it. Default 64.
     #[serde(default = "default_sinc")]
     pub sinc: u16,
-    /// Robotiq: stream rate, Hz (the real sensor: 100). Default 100.
+    /// Robotiq and ATI: stream rate, Hz (Robotiq: 100; ATI: its RDT rate, up to 7000). Default 100.
     #[serde(default = "default_rate")]
     pub rate_hz: f64,
+    /// ATI: records per datagram in buffered mode. Default 10.
+    #[serde(default = "default_rdt_buffer")]
+    pub rdt_buffer: usize,
+    /// ATI: counts per N (`cfgcpf`, served in `/netftapi2.xml` with unit N). Default 1000000.
+    #[serde(default = "default_counts")]
+    pub counts_per_force: f64,
+    /// ATI: counts per N·m (`cfgcpt`, unit Nm). Default 1000000.
+    #[serde(default = "default_counts")]
+    pub counts_per_torque: f64,
     /// Bota: whether the device streams right after boot, as the real one does. Default true.
     #[serde(default = "yes")]
     pub stream_at_boot: bool,
@@ -134,6 +156,12 @@ fn default_rate() -> f64 {
 fn yes() -> bool {
     true
 }
+fn default_rdt_buffer() -> usize {
+    10
+}
+fn default_counts() -> f64 {
+    1e6
+}
 
 impl Default for SensorTable {
     fn default() -> Self {
@@ -141,6 +169,9 @@ impl Default for SensorTable {
             protocol: default_protocol(),
             sinc: default_sinc(),
             rate_hz: default_rate(),
+            rdt_buffer: default_rdt_buffer(),
+            counts_per_force: default_counts(),
+            counts_per_torque: default_counts(),
             stream_at_boot: true,
             calibration: None,
         }
@@ -185,8 +216,27 @@ pub struct Effects {
     pub bit_flips: Option<Probability>,
     /// Frames held back and delivered in bursts (a USB adapter's latency timer).
     pub burst: Option<BurstEffect>,
-    /// Bota: the timestamp starts here (µs), to exercise its wrap at 2³².
+    /// Bota: the timestamp starts here (µs), to exercise its wrap at 2³²; ATI: the first
+    /// rdt_sequence and ft_sequence.
     pub timestamp_wrap: Option<TimestampWrap>,
+    /// ATI: the device reboots (stops streaming and falls silent, then waits for a new
+    /// start request with its sequences restarted).
+    pub reboot: Option<RebootEffect>,
+}
+
+/// `[effects.reboot]`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RebootEffect {
+    /// When it reboots, s since boot.
+    pub at_s: f64,
+    /// How long it is silent (answers nothing), s. Default 1.
+    #[serde(default = "default_down")]
+    pub down_s: f64,
+}
+
+fn default_down() -> f64 {
+    1.0
 }
 
 /// `[effects.gravity]`.
@@ -417,6 +467,7 @@ impl Scene {
             ));
         }
         self.load.validate()?;
+        self.validate_ati()?;
         let e = &self.effects;
         let channels = [
             ("effects.noise", e.noise, true),
@@ -498,6 +549,71 @@ impl Scene {
         }
         Ok(())
     }
+
+    /// The ATI keys, and the effects that exist only for one kind of link.
+    fn validate_ati(&self) -> Result<(), SceneError> {
+        let invalid = |key: &str, value: String, expected: &str| SceneError::Invalid {
+            key: key.to_owned(),
+            value,
+            expected: expected.to_owned(),
+        };
+        let (s, e) = (&self.sensor, &self.effects);
+        if s.protocol != SceneProtocol::Ati {
+            return match e.reboot {
+                Some(r) => Err(invalid(
+                    "effects.reboot",
+                    format!("{r:?}"),
+                    "is simulated for protocol = \"ati\" only",
+                )),
+                None => Ok(()),
+            };
+        }
+        if s.rate_hz > crate::sensor::ati::MAX_RATE_HZ {
+            return Err(invalid(
+                "sensor.rate_hz",
+                s.rate_hz.to_string(),
+                "must be at most 7000 Hz for an ATI Net F/T",
+            ));
+        }
+        if !(1..=1000).contains(&s.rdt_buffer) {
+            return Err(invalid(
+                "sensor.rdt_buffer",
+                s.rdt_buffer.to_string(),
+                "must be 1..=1000 records per datagram",
+            ));
+        }
+        crate::sensor::ati::CountsPerUnit::new(s.counts_per_force, s.counts_per_torque).map_err(|err| {
+            let key = err.field().unwrap_or("counts_per_force");
+            invalid(
+                &format!("sensor.{key}"),
+                err.to_string(),
+                "counts per N and per N·m, greater than 0",
+            )
+        })?;
+        for (key, present) in [
+            ("effects.bit_flips", e.bit_flips.is_some()),
+            ("effects.burst", e.burst.is_some()),
+        ] {
+            if present {
+                return Err(invalid(
+                    key,
+                    "(present)".into(),
+                    "is not simulated for protocol = \"ati\": UDP's checksum discards a corrupted \
+                     datagram (that is effects.dropped_frames) and there is no serial adapter",
+                ));
+            }
+        }
+        if let Some(r) = e.reboot
+            && !(r.at_s.is_finite() && r.at_s >= 0.0 && r.down_s.is_finite() && r.down_s > 0.0)
+        {
+            return Err(invalid(
+                "effects.reboot",
+                format!("{r:?}"),
+                "at_s must be 0 or more and down_s more than 0 (seconds)",
+            ));
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -543,5 +659,32 @@ mod tests {
         assert!(e.contains("load.force"), "{e}");
         let e = err("rod = \"nope.toml\"\n[load]\nkind = \"constant\"\n");
         assert!(e.contains("nope.toml"), "{e}");
+    }
+
+    #[test]
+    fn ati_keys_are_checked() {
+        let head = "[load]\nkind = \"constant\"\nforce = [0, 1, 0]\n";
+        let ati = "rod = \"../example-rod.toml\"\n[sensor]\nprotocol = \"ati\"\nrate_hz = 7000\n";
+        Scene::from_toml_str(&format!("{ati}{head}"), &dir()).unwrap();
+        let e = err(&format!("{}{head}", ati.replace("7000", "8000")));
+        assert!(
+            e.contains("sensor.rate_hz") && e.contains("8000") && e.contains("7000"),
+            "{e}"
+        );
+        let e = err(&format!("{ati}counts_per_torque = 0\n{head}"));
+        assert!(e.contains("sensor.counts_per_torque"), "{e}");
+        let e = err(&format!("{ati}rdt_buffer = 0\n{head}"));
+        assert!(e.contains("sensor.rdt_buffer"), "{e}");
+        let e = err(&format!("{ati}{head}[effects.bit_flips]\nprobability = 0.1\n"));
+        assert!(e.contains("effects.bit_flips") && e.contains("ati"), "{e}");
+        let e = err(&format!(
+            "rod = \"../example-rod.toml\"\n{head}[effects.reboot]\nat_s = 1\n"
+        ));
+        assert!(e.contains("effects.reboot") && e.contains("ati"), "{e}");
+        let e = err(&format!("{ati}{head}[effects.reboot]\nat_s = -1\n"));
+        assert!(e.contains("effects.reboot"), "{e}");
+        let scene = Scene::from_toml_str(&format!("{ati}{head}"), &dir()).unwrap();
+        let e = Protocol::try_from(scene.sensor.protocol).unwrap_err().to_string();
+        assert!(e.contains("UDP") && e.contains("firmware-sim --protocol ati"), "{e}");
     }
 }

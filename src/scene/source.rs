@@ -37,7 +37,7 @@ impl SimulatedSource {
     /// Boots the scene's firmware and starts its stream. `mounting` is what the
     /// reader applies (usually the scene's own, so the samples are base wrenches).
     pub fn new(scene: Scene, mounting: Mounting, pace: Pace) -> Result<Self, SceneError> {
-        let protocol: Protocol = scene.sensor.protocol.into();
+        let protocol = Protocol::try_from(scene.sensor.protocol)?;
         let mut firmware = Firmware::new(scene)?;
         let mut bytes = Vec::new();
         firmware.boot(0.0, &mut bytes);

@@ -28,6 +28,8 @@ pub const REQUEST_HEADER: u16 = 0x1234;
 pub const MAX_RATE_HZ: f64 = 7000.0;
 /// The largest UDP payload over IPv4: no datagram can be longer.
 pub const MAX_DATAGRAM: usize = 65_507;
+/// The most records one datagram can hold.
+pub const RDT_MAX_RECORDS: usize = MAX_DATAGRAM / RECORD_LEN;
 /// Forward steps of rdt_sequence up to this many records are counted as lost records;
 /// a longer jump (150 s at 7 kHz) is not a gap but a different stream.
 pub const MAX_COUNTED_GAP: u32 = 1 << 20;
