@@ -1,14 +1,16 @@
-//! firmware-sim: plays a force/torque sensor's firmware on a pseudo-terminal,
-//! so the rodshape reader can be run and tested without hardware.
+//! firmware-sim: plays a force/torque sensor's firmware on a pseudo-terminal
+//! (Bota, Robotiq) or on local UDP and HTTP (ATI Net F/T), so the rodshape reader
+//! can be run and tested without hardware.
 //!
 //! ```text
 //! firmware-sim --scene calib/scenes/bota-sine.toml --link /tmp/ttyFT
-//! rodshape ... --port /tmp/ttyFT --protocol bota
+//! firmware-sim --scene calib/scenes/ati-7khz.toml --listen 127.0.0.1:49152 --http 127.0.0.1:8080
 //! ```
 //!
-//! The first line on stdout is the pty's path (for scripts); everything else
-//! goes to stderr. It runs until Ctrl-C (or `--seconds`), keeping the pty open
-//! so a reader can close and reconnect.
+//! The first line on stdout is the pty's path, or for ATI the RDT address (a
+//! second line: the HTTP address), for scripts; everything else goes to stderr.
+//! It runs until Ctrl-C (or `--seconds`), keeping the pty or sockets open so a
+//! reader can close and reconnect.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -18,10 +20,12 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
+use rodshape::scene::ati::AtiDevice;
 use rodshape::scene::pty::PtySimulator;
+use rodshape::scene::udp::UdpSimulator;
 use rodshape::scene::{Firmware, Scene, SceneProtocol, TruthSink};
 
-/// Plays a Bota or Robotiq sensor's firmware on a pseudo-terminal.
+/// Plays a Bota or Robotiq sensor's firmware on a pseudo-terminal, or an ATI Net F/T on UDP.
 #[derive(Parser, Debug)]
 #[command(name = "firmware-sim", version, about)]
 struct Args {
@@ -31,9 +35,15 @@ struct Args {
     /// Protocol [default: the scene's `sensor.protocol`].
     #[arg(long, value_enum)]
     protocol: Option<ProtocolArg>,
-    /// Also make this path a symlink to the pty (removed on exit).
+    /// Also make this path a symlink to the pty (removed on exit). Bota and Robotiq.
     #[arg(long)]
     link: Option<PathBuf>,
+    /// ATI: the UDP address the device's RDT port listens on (port 0: any free one).
+    #[arg(long, default_value = "127.0.0.1:49152")]
+    listen: std::net::SocketAddr,
+    /// ATI: the HTTP address serving /netftapi2.xml [default: the --listen IP, any free port].
+    #[arg(long)]
+    http: Option<std::net::SocketAddr>,
     /// Stop after this many seconds [default: run until Ctrl-C].
     #[arg(long)]
     seconds: Option<f64>,
@@ -47,6 +57,7 @@ struct Args {
 enum ProtocolArg {
     Bota,
     Robotiq,
+    Ati,
 }
 
 fn main() -> std::process::ExitCode {
@@ -89,7 +100,12 @@ fn run(args: Args) -> anyhow::Result<()> {
         scene.sensor.protocol = match p {
             ProtocolArg::Bota => SceneProtocol::Bota,
             ProtocolArg::Robotiq => SceneProtocol::Robotiq,
+            ProtocolArg::Ati => SceneProtocol::Ati,
         };
+    }
+    if scene.sensor.protocol == SceneProtocol::Ati {
+        scene.validate()?;
+        return run_ati(&args, scene);
     }
     let segments = scene.segments;
     let protocol = scene.sensor.protocol;
@@ -112,11 +128,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             .map(|l| format!(" = {}", l.display()))
             .unwrap_or_default()
     );
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = Arc::clone(&stop);
-        ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed)).context("cannot set the Ctrl-C handler")?;
-    }
+    let stop = stop_flag()?;
     let start = Instant::now();
     let mut last_report = Instant::now();
     while !stop.load(Ordering::Relaxed) && sim.is_running() {
@@ -148,6 +160,71 @@ fn run(args: Args) -> anyhow::Result<()> {
         t.garbage_bytes,
         s.bytes_written,
         s.bytes_discarded
+    );
+    Ok(())
+}
+
+fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&stop);
+    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)).context("cannot set the Ctrl-C handler")?;
+    Ok(stop)
+}
+
+/// The ATI Net F/T on UDP (RDT) and HTTP (`/netftapi2.xml`).
+fn run_ati(args: &Args, scene: Scene) -> anyhow::Result<()> {
+    let segments = scene.segments;
+    let mut device = AtiDevice::new(scene)?;
+    if let Some(path) = &args.truth {
+        device.set_truth_sink(truth_sink(path, segments)?);
+    }
+    let rate = 1.0 / device.sample_period();
+    let http = args.http.unwrap_or(std::net::SocketAddr::new(args.listen.ip(), 0));
+    let sim = UdpSimulator::start(device, args.listen, Some(http))?;
+    let http = sim.http_addr().expect("asked for");
+    println!("{}", sim.udp_addr());
+    println!("{http}");
+    std::io::stdout().flush()?;
+    eprintln!(
+        "firmware-sim: ATI Net F/T at {rate:.1} Hz: RDT on udp {}, http://{http}/netftapi2.xml \
+         (rodshape: --sensor ati:{},http={}) (Ctrl-C to stop)",
+        sim.udp_addr(),
+        sim.udp_addr(),
+        http.port()
+    );
+    let stop = stop_flag()?;
+    let start = Instant::now();
+    let mut last_report = Instant::now();
+    while !stop.load(Ordering::Relaxed) && sim.is_running() {
+        if args.seconds.is_some_and(|s| start.elapsed().as_secs_f64() >= s) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+        if last_report.elapsed() >= Duration::from_secs(10) {
+            last_report = Instant::now();
+            let s = sim.stats();
+            eprintln!(
+                "firmware-sim: {} records generated, {} datagrams written, streaming: {}",
+                s.device.records_generated, s.datagrams_written, s.streaming
+            );
+        }
+    }
+    let s = sim.stop()?;
+    let d = s.device;
+    eprintln!(
+        "firmware-sim: stopped: {} starts, {} records generated ({} sent in {} datagrams, {} dropped, \
+         {} saturated), {} garbage datagrams, {} reboots, {} datagrams not taken by the socket, \
+         {} HTTP requests",
+        d.starts,
+        d.records_generated,
+        d.records_sent,
+        d.datagrams_sent,
+        d.dropped,
+        d.saturated,
+        d.garbage_datagrams,
+        d.reboots,
+        s.send_failures,
+        s.http_requests
     );
     Ok(())
 }

@@ -198,6 +198,10 @@ pub struct NetFtCounters {
     pub refused: u64,
     /// The kernel's receive buffer, bytes (as it reports it).
     pub receive_buffer: usize,
+    /// rdt_sequence of the first record decoded (pushed or shed).
+    pub first_rdt_sequence: Option<u32>,
+    /// rdt_sequence of the last record decoded (pushed or shed).
+    pub last_rdt_sequence: Option<u32>,
 }
 
 impl NetFtCounters {
@@ -205,6 +209,15 @@ impl NetFtCounters {
     pub fn not_estimated(&self) -> u64 {
         self.codec.faults.lost_samples + self.shed
     }
+}
+
+/// A sample with the record it came from (for callers that keep the device's sequence numbers).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NetFtSample {
+    /// The sample, as [`NetFtReader::poll`] hands it on.
+    pub sample: WrenchSample,
+    /// The record's fields as on the wire (sequence numbers, status, counts).
+    pub record: ati::RdtRecord,
 }
 
 /// A Net F/T or Axia streaming RDT to this host; owned by the caller's thread.
@@ -383,13 +396,30 @@ impl NetFtReader {
     /// is reported as [`NetFtError::NoAnswer`] (once per `answer_timeout`); the reader
     /// stays usable: the next call goes on waiting and re-requesting. Allocates nothing.
     pub fn poll(&mut self, timeout: Duration, out: &mut Vec<WrenchSample>) -> Result<usize, NetFtError> {
+        self.poll_into(timeout, out, |sample, _| sample)
+    }
+
+    /// [`NetFtReader::poll`], each sample with its record (sequence numbers, status, counts).
+    pub fn poll_records(&mut self, timeout: Duration, out: &mut Vec<NetFtSample>) -> Result<usize, NetFtError> {
+        self.poll_into(timeout, out, |sample, record| NetFtSample {
+            sample,
+            record: *record,
+        })
+    }
+
+    fn poll_into<T>(
+        &mut self,
+        timeout: Duration,
+        out: &mut Vec<T>,
+        make: impl Fn(WrenchSample, &ati::RdtRecord) -> T + Copy,
+    ) -> Result<usize, NetFtError> {
         let deadline = Instant::now() + timeout;
         let mut pushed = 0;
         loop {
             if out.len() >= out.capacity() {
                 return Ok(pushed);
             }
-            pushed += self.drain(out)?;
+            pushed += self.drain(out, make)?;
             if pushed > 0 {
                 return Ok(pushed);
             }
@@ -426,7 +456,11 @@ impl NetFtReader {
     }
 
     /// Receives every datagram waiting, while `out` has room.
-    fn drain(&mut self, out: &mut Vec<WrenchSample>) -> Result<usize, NetFtError> {
+    fn drain<T>(
+        &mut self,
+        out: &mut Vec<T>,
+        make: impl Fn(WrenchSample, &ati::RdtRecord) -> T,
+    ) -> Result<usize, NetFtError> {
         let mut pushed = 0;
         while out.len() < out.capacity() {
             let len = match self.socket.recv(&mut self.buf) {
@@ -451,14 +485,18 @@ impl NetFtReader {
                 ..
             } = self;
             decoder.push_datagram(&buf[..len], |f| {
+                let rdt = Some(f.record.rdt_sequence);
+                counters.first_rdt_sequence = counters.first_rdt_sequence.or(rdt);
+                counters.last_rdt_sequence = rdt;
                 if out.len() < out.capacity() {
-                    out.push(WrenchSample {
+                    let sample = WrenchSample {
                         host_time,
                         sensor_time_us: None,
                         wrench: config.mounting.apply(&f.frame.wrench),
                         status: f.frame.status,
                         sequence: *sequence,
-                    });
+                    };
+                    out.push(make(sample, &f.record));
                     *sequence += 1;
                     counters.samples += 1;
                     pushed += 1;
