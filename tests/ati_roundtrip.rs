@@ -320,3 +320,42 @@ fn the_simulator_s_garbage_is_what_the_reader_rejects() {
     assert_eq!(samples.len() as u64, c.samples);
     assert!(samples.iter().all(|s| s.sample.wrench.validate().is_ok()));
 }
+
+#[test]
+fn every_effect_at_7khz_across_the_sequence_wrap() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes/ati-faults.toml");
+    let (sim, _) = start(Scene::from_file(&path).unwrap());
+    let mut reader = NetFtReader::open(config(&sim, RdtMode::Buffered)).unwrap();
+    let mut errors = Vec::new();
+    // 2 s: the sequences wrap at 2^32 after about 1 s; the reboot (at 3 s) is not reached.
+    let samples = read_for(&mut reader, 2.0, &mut errors);
+    let c = reader.close().unwrap();
+    let s = sim.stop().unwrap();
+    assert!(errors.is_empty(), "{errors:?}");
+    assert_accounted(&c, &s);
+    let d = s.device;
+    let wrapped = samples
+        .windows(2)
+        .any(|w| w[1].record.rdt_sequence < w[0].record.rdt_sequence);
+    assert!(wrapped, "the sequence wrapped");
+    assert_eq!(c.codec.restarts, 0, "a wrap is not a restart");
+    let flagged = samples.iter().filter(|s| !s.sample.status.is_ok()).count() as u64;
+    assert_eq!(flagged, c.codec.faults.status_flagged);
+    assert!(
+        d.saturated > 0 && flagged > 0 && d.saturated < d.records_generated / 2,
+        "{d:?}"
+    );
+    assert!(d.dropped > 50 && d.garbage_datagrams > 0, "{d:?}");
+    println!(
+        "faults: generated {}, received {}, lost {} ({} dropped by the device), {} saturated, \
+         {} garbage datagrams -> {} bad length + {} out of sequence",
+        d.records_generated,
+        c.samples,
+        c.codec.faults.lost_samples,
+        d.dropped,
+        d.saturated,
+        d.garbage_datagrams,
+        c.codec.bad_length,
+        c.codec.out_of_sequence
+    );
+}

@@ -58,3 +58,44 @@ fn serves_a_reader_on_its_pty_and_writes_the_truth() {
     assert_eq!(rows[0].split(',').count(), 15 + 33 * 3);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn plays_an_ati_net_ft_on_loopback_udp_and_http() {
+    use rodshape::sensor::netft::{NetFtConfig, NetFtReader};
+    let dir = std::env::temp_dir().join(format!("firmware-sim-ati-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let truth = dir.join("truth.csv");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../calib/scenes/ati-7khz.toml");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .arg("--scene")
+        .arg(&scene)
+        .args(["--listen", "127.0.0.1:0", "--seconds", "3"])
+        .arg("--truth")
+        .arg(&truth)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let (mut udp, mut http) = (String::new(), String::new());
+    out.read_line(&mut udp).unwrap();
+    out.read_line(&mut http).unwrap();
+    let http: std::net::SocketAddr = http.trim().parse().unwrap();
+    let spec = format!("{},http={}", udp.trim(), http.port());
+    let mut reader = NetFtReader::open(NetFtConfig::from_spec(&spec).unwrap()).unwrap();
+    assert_eq!(reader.sample_period(), 1.0 / 7000.0);
+    let mut samples = Vec::with_capacity(8192);
+    while samples.len() < 3500 {
+        reader.poll(Duration::from_secs(1), &mut samples).unwrap();
+    }
+    let c = reader.close().unwrap();
+    assert!(samples.iter().all(|s| s.wrench.validate().is_ok() && s.status.is_ok()));
+    assert_eq!(c.codec.bad_length + c.codec.out_of_sequence, 0, "{}", c.codec);
+    assert!(child.wait().unwrap().success());
+    let text = std::fs::read_to_string(&truth).unwrap();
+    assert!(
+        text.lines().count() as u64 > c.samples,
+        "a truth row per record generated"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
