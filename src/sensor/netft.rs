@@ -221,7 +221,6 @@ pub struct NetFtSample {
 }
 
 /// A Net F/T or Axia streaming RDT to this host; owned by the caller's thread.
-#[derive(Debug)]
 pub struct NetFtReader {
     config: NetFtConfig,
     socket: UdpSocket,
@@ -235,6 +234,16 @@ pub struct NetFtReader {
     last_request: Instant,
     last_reported: Instant,
     streaming: bool,
+}
+
+impl std::fmt::Debug for NetFtReader {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NetFtReader")
+            .field("config", &self.config)
+            .field("counters", &self.counters())
+            .field("streaming", &self.streaming)
+            .finish_non_exhaustive()
+    }
 }
 
 fn io_err(address: SocketAddr) -> impl Fn(std::io::Error) -> NetFtError {
