@@ -138,6 +138,7 @@ fn seven_khz_real_time_and_buffered_every_record_accounted_and_the_tip_reproduce
         );
         assert!(d.records_generated > 9000, "{d:?}");
         assert_eq!(s.http_requests, 1);
+        assert_eq!((d.starts, d.stops), (1, 1), "one start request, one stop request");
         // Every record of every datagram decoded and handed on.
         let k = &c.codec;
         assert_eq!(k.faults.bytes_received, k.records_decoded * 36);
@@ -358,4 +359,46 @@ fn every_effect_at_7khz_across_the_sequence_wrap() {
         c.codec.bad_length,
         c.codec.out_of_sequence
     );
+}
+
+#[test]
+fn records_beyond_the_vector_s_capacity_are_shed_and_counted() {
+    let device = UdpSocket::bind("127.0.0.1:0").unwrap();
+    device.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut config = NetFtConfig::new(device.local_addr().unwrap());
+    config.counts = Some(CountsPerUnit::new(1e6, 1e6).unwrap());
+    config.rate_hz = Some(7000.0);
+    config.mode = RdtMode::Buffered;
+    let script = std::thread::spawn(move || {
+        let mut b = [0u8; 16];
+        let (n, host) = device.recv_from(&mut b).unwrap();
+        assert_eq!(
+            &b[..n],
+            [0x12, 0x34, 0x00, 0x03, 0, 0, 0, 0],
+            "the buffered start request"
+        );
+        let datagram: Vec<u8> = (0..10)
+            .flat_map(|seq| {
+                RdtRecord {
+                    rdt_sequence: seq,
+                    ft_sequence: seq,
+                    status: AtiStatus(0),
+                    counts: [0; 6],
+                }
+                .encode()
+            })
+            .collect();
+        device.send_to(&datagram, host).unwrap();
+    });
+    let mut reader = NetFtReader::open(config).unwrap();
+    script.join().unwrap();
+    let mut out = Vec::with_capacity(4);
+    assert_eq!(reader.poll(Duration::from_secs(1), &mut out).unwrap(), 4);
+    assert_eq!(out.len(), 4);
+    assert_eq!(out.capacity(), 4, "never grown");
+    // Full: returns at once, nothing read.
+    assert_eq!(reader.poll(Duration::from_secs(1), &mut out).unwrap(), 0);
+    let c = reader.close().unwrap();
+    assert_eq!((c.samples, c.shed, c.codec.faults.frames), (4, 6, 10));
+    assert_eq!(c.not_estimated(), 6);
 }

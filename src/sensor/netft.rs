@@ -570,9 +570,10 @@ impl NetFtReader {
         )
     }
 
-    /// Sends the stop request and closes the socket; returns the final counts.
+    /// Sends the stop request (unless [`NetFtReader::stop`] did) and closes the socket;
+    /// returns the final counts.
     pub fn close(mut self) -> Result<NetFtCounters, NetFtError> {
-        let stopped = self.stop();
+        let stopped = if self.streaming { self.stop() } else { Ok(()) };
         let counters = self.counters();
         stopped.map(|()| counters)
     }
