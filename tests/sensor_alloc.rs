@@ -181,3 +181,30 @@ fn the_net_ft_reader_s_poll_allocates_nothing() {
     );
     assert!(c.codec.bad_length > 0);
 }
+
+#[test]
+fn the_in_process_net_ft_allocates_nothing_per_poll() {
+    use rodshape::scene::Scene;
+    use rodshape::scene::ati::SimulatedNetFt;
+    use rodshape::scene::source::Pace;
+    use rodshape::sensor::ati::RdtMode;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes");
+    let scene = Scene::from_file(&dir.join("ati-7khz.toml")).unwrap();
+    let mounting = scene.mounting;
+    let mut sim = SimulatedNetFt::new(scene, mounting, RdtMode::Buffered, Pace::AsFastAsPossible).unwrap();
+    let mut out = Vec::with_capacity(64);
+    let mut n = 0;
+    for _ in 0..10 {
+        out.clear();
+        n += sim.poll(Duration::from_millis(1), &mut out);
+    }
+    let before = allocations();
+    for _ in 0..2000 {
+        out.clear();
+        n += sim.poll(Duration::from_millis(1), &mut out);
+    }
+    let after = allocations();
+    assert_eq!(after - before, 0, "the in-process Net F/T allocated");
+    assert_eq!(n as u64, sim.counters().faults.frames, "{}", sim.counters());
+    assert!(n > 1900, "{n}");
+}

@@ -16,13 +16,18 @@
 //! its sequences restarted from 0. The [`Truth`] of each record carries its
 //! rdt_sequence in `timestamp_us`.
 
+use std::time::{Duration, Instant};
+
 use super::firmware::{Truth, TruthSink, apply_effects};
 use super::rng::SplitMix64;
 use super::solver::TipLoadSolver;
+use super::source::Pace;
 use super::{Scene, SceneError, SceneProtocol};
 use crate::sensor::ati::{
-    AtiStatus, Command, CountsPerUnit, DeviceConfig, RDT_MAX_RECORDS, RdtMode, RdtRecord, Request,
+    AtiCounters, AtiDecoder, AtiStatus, Command, CountsPerUnit, DeviceConfig, RDT_MAX_RECORDS, RdtMode, RdtRecord,
+    Request,
 };
+use crate::sensor::{Mounting, WrenchSample};
 use crate::wrench::BaseWrench;
 
 /// The status bit the simulator sets when a channel saturated (the real device's
@@ -409,6 +414,123 @@ impl AtiDevice {
     }
 }
 
+/// A simulated Net F/T in process, no socket: the device's datagrams go straight into
+/// the decoder, every record handed on in order, with the poll of
+/// [`crate::sensor::netft::NetFtReader`] (for `sim:` scenes and deterministic tests).
+/// A device that stopped (a reboot, a sample count) is asked to start again once it is up.
+#[derive(Debug)]
+pub struct SimulatedNetFt {
+    device: AtiDevice,
+    decoder: AtiDecoder,
+    mounting: Mounting,
+    mode: RdtMode,
+    pace: Pace,
+    start: Instant,
+    clock: f64,
+    sequence: u64,
+    shed: u64,
+}
+
+impl SimulatedNetFt {
+    /// The scene's device, started in `mode`; `mounting` is what the reader applies
+    /// (usually the scene's own, so the samples are base wrenches).
+    pub fn new(scene: Scene, mounting: Mounting, mode: RdtMode, pace: Pace) -> Result<Self, SceneError> {
+        let mut device = AtiDevice::new(scene)?;
+        let decoder = AtiDecoder::new(device.config().counts_per_unit().map_err(|e| SceneError::Invalid {
+            key: "sensor.counts_per_force".into(),
+            value: e.to_string(),
+            expected: "counts per unit greater than 0".into(),
+        })?);
+        device.receive(&Request::start(mode).encode(), 0.0, &mut |_, _| {});
+        Ok(Self {
+            device,
+            decoder,
+            mounting,
+            mode,
+            pace,
+            start: Instant::now(),
+            clock: 0.0,
+            sequence: 0,
+            shed: 0,
+        })
+    }
+
+    /// Advances the clock (in real time: waits at most `timeout` for the next record;
+    /// as fast as possible: jumps to it) and pushes every record due to `out`, never
+    /// beyond its capacity (the excess counted in [`SimulatedNetFt::shed`]).
+    pub fn poll(&mut self, timeout: Duration, out: &mut Vec<WrenchSample>) -> usize {
+        if self.device.streaming().is_none() && !self.device.is_down() {
+            self.device
+                .receive(&Request::start(self.mode).encode(), self.clock, &mut |_, _| {});
+            self.decoder.expect_restart();
+        }
+        let due = self.device.next_deadline();
+        match self.pace {
+            Pace::RealTime => {
+                let now = self.start.elapsed().as_secs_f64();
+                if due > now {
+                    std::thread::sleep(Duration::from_secs_f64((due - now).min(timeout.as_secs_f64())));
+                }
+                self.clock = self.start.elapsed().as_secs_f64();
+            }
+            Pace::AsFastAsPossible => {
+                if due.is_finite() {
+                    self.clock = self.clock.max(due);
+                }
+            }
+        }
+        let host_time = Instant::now();
+        let Self {
+            device,
+            decoder,
+            mounting,
+            sequence,
+            shed,
+            clock,
+            ..
+        } = self;
+        let mut pushed = 0;
+        device.poll(*clock, &mut |datagram, _| {
+            decoder.push_datagram(datagram, |f| {
+                if out.len() < out.capacity() {
+                    out.push(WrenchSample {
+                        host_time,
+                        sensor_time_us: None,
+                        wrench: mounting.apply(&f.frame.wrench),
+                        status: f.frame.status,
+                        sequence: *sequence,
+                    });
+                    *sequence += 1;
+                    pushed += 1;
+                } else {
+                    *shed += 1;
+                }
+            });
+        });
+        pushed
+    }
+
+    /// The device (its counts, the true wrench and shape of its last record).
+    pub fn device(&self) -> &AtiDevice {
+        &self.device
+    }
+
+    /// The decoder's counts.
+    pub fn counters(&self) -> &AtiCounters {
+        self.decoder.counters()
+    }
+
+    /// Records decoded that did not fit in the caller's vector.
+    pub fn shed(&self) -> u64 {
+        self.shed
+    }
+
+    /// The record period, s.
+    pub fn sample_period(&self) -> f64 {
+        self.device.sample_period()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -544,5 +666,41 @@ mod tests {
         let r = RdtRecord::decode(out.last().unwrap().as_slice().try_into().unwrap());
         assert!(r.counts.iter().all(|c| c.abs() <= 1), "{r:?}");
         assert!(dev.xml().contains("<cfgcpf>1000000</cfgcpf>"));
+    }
+
+    #[test]
+    fn in_process_every_record_in_order_through_a_reboot() {
+        let effects: Effects =
+            toml::from_str("[dropped_frames]\nprobability = 0.01\n[reboot]\nat_s = 0.2\ndown_s = 0.1\n").unwrap();
+        let mut sim = SimulatedNetFt::new(
+            scene(7000.0, effects),
+            Mounting::IDENTITY,
+            RdtMode::Buffered,
+            Pace::AsFastAsPossible,
+        )
+        .unwrap();
+        let mut out = Vec::with_capacity(64);
+        let mut total = 0u64;
+        let mut worst: f64 = 0.0;
+        while sim.device().stats().records_generated < 3000 {
+            out.clear();
+            total += sim.poll(Duration::from_millis(10), &mut out) as u64;
+            // A constant load: every record's truth is the last one's, to the counts' resolution.
+            let truth = sim.device().last_wrench();
+            for s in &out {
+                worst = worst.max((s.wrench.moment - truth.moment).length() + (s.wrench.force - truth.force).length());
+            }
+        }
+        let (s, c) = (sim.device().stats(), sim.counters());
+        assert_eq!(s.reboots, 1);
+        assert_eq!(s.starts, 2, "asked again once it was up");
+        assert_eq!((c.restarts, c.out_of_sequence), (1, 0));
+        assert_eq!(total, c.faults.frames);
+        assert_eq!(sim.shed(), 0);
+        // Every record numbered is decoded or a counted gap, but the last dropped before
+        // the reboot (invisible: the new stream starts again at 0) and the trailing ones.
+        assert!(c.faults.frames + c.faults.lost_samples <= s.records_generated);
+        assert!(s.records_generated - c.faults.frames - c.faults.lost_samples <= s.dropped);
+        assert!(worst < 2e-6, "{worst}");
     }
 }
