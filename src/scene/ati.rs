@@ -162,6 +162,11 @@ impl AtiDevice {
         }
     }
 
+    /// The device's counts per N and per N·m.
+    pub fn counts_per_unit(&self) -> CountsPerUnit {
+        self.scale
+    }
+
     /// `/netftapi2.xml`.
     pub fn xml(&self) -> String {
         self.config().to_xml()
@@ -436,11 +441,7 @@ impl SimulatedNetFt {
     /// (usually the scene's own, so the samples are base wrenches).
     pub fn new(scene: Scene, mounting: Mounting, mode: RdtMode, pace: Pace) -> Result<Self, SceneError> {
         let mut device = AtiDevice::new(scene)?;
-        let decoder = AtiDecoder::new(device.config().counts_per_unit().map_err(|e| SceneError::Invalid {
-            key: "sensor.counts_per_force".into(),
-            value: e.to_string(),
-            expected: "counts per unit greater than 0".into(),
-        })?);
+        let decoder = AtiDecoder::new(device.counts_per_unit());
         device.receive(&Request::start(mode).encode(), 0.0, &mut |_, _| {});
         Ok(Self {
             device,

@@ -81,6 +81,9 @@ pub enum SceneError {
     /// Opening or running the pseudo-terminal.
     #[error("pseudo-terminal: {0}")]
     Pty(String),
+    /// Binding or running the simulated Net F/T's sockets.
+    #[error("simulated Net F/T: {0}")]
+    Socket(String),
 }
 
 /// Which protocol the simulated sensor speaks.

@@ -47,7 +47,7 @@ impl UdpStats {
 }
 
 fn sim_error(e: impl std::fmt::Display) -> SceneError {
-    SceneError::Pty(format!("simulated Net F/T: {e}"))
+    SceneError::Socket(e.to_string())
 }
 
 /// A simulated Net F/T on local sockets, on its own threads. Stops when dropped.
