@@ -93,7 +93,8 @@ impl FirmwareStats {
 pub struct Truth<'a> {
     /// Time since boot, s.
     pub time: f64,
-    /// The sensor timestamp the frame carries, µs (Bota; the sample's clock for Robotiq).
+    /// The sensor timestamp the frame carries, µs (Bota; the sample's clock for Robotiq;
+    /// ATI: the record's rdt_sequence).
     pub timestamp_us: u32,
     /// False when the frame was dropped on purpose; a corrupted frame counts as sent.
     pub sent: bool,
