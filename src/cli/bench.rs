@@ -13,12 +13,16 @@ use hdrhistogram::Histogram;
 use plotters::prelude::*;
 use rodshape::Scheme;
 use rodshape::daemon::output::Clock;
-use rodshape::daemon::source::SerialSource;
+use rodshape::daemon::source::{AtiSource, SerialSource, Source};
 use rodshape::daemon::{self, DaemonConfig, Percentiles, Sink, Summary};
 use rodshape::publish::JsonLines;
+use rodshape::scene::ati::AtiDevice;
 use rodshape::scene::pty::PtySimulator;
-use rodshape::scene::{BurstEffect, Firmware, LinkEffect, Scene};
+use rodshape::scene::udp::UdpSimulator;
+use rodshape::scene::{BurstEffect, Firmware, LinkEffect, Scene, SceneProtocol};
+use rodshape::sensor::ati::RdtMode;
 use rodshape::sensor::bota;
+use rodshape::sensor::netft::NetFtConfig;
 use rodshape::sensor::serial::{Protocol, ReaderConfig};
 
 #[derive(Args, Debug)]
@@ -46,6 +50,10 @@ struct LatencyArgs {
     /// [default: the scene's].
     #[arg(long)]
     rate: Option<f64>,
+    /// ATI scenes: stream buffered (several records a datagram, the scene's `rdt_buffer`)
+    /// instead of one record a datagram.
+    #[arg(long)]
+    buffered: bool,
     /// Deliver frames in bursts of this many ms, as a USB serial adapter does (FTDI: 16).
     #[arg(long)]
     burst_ms: Option<f64>,
@@ -93,18 +101,16 @@ fn scene(args: &LatencyArgs) -> anyhow::Result<(Scene, String)> {
             "bota-sine".to_owned(),
         ),
     };
-    let protocol: Protocol = scene.sensor.protocol.into();
     if let Some(rate) = args.rate {
         if !(rate.is_finite() && rate > 0.0) {
             bail!("--rate {rate}: must be a positive number of Hz");
         }
-        match protocol {
-            Protocol::Bota => {
-                let sinc = (1e6 / (rate * bota::SINC_PERIOD_STEP_US)).round();
-                let sinc = sinc.clamp(f64::from(bota::SINC_RANGE.0), f64::from(bota::SINC_RANGE.1)) as u16;
-                scene.sensor.sinc = sinc;
-            }
-            Protocol::Robotiq => scene.sensor.rate_hz = rate,
+        if scene.sensor.protocol == SceneProtocol::Bota {
+            let sinc = (1e6 / (rate * bota::SINC_PERIOD_STEP_US)).round();
+            let sinc = sinc.clamp(f64::from(bota::SINC_RANGE.0), f64::from(bota::SINC_RANGE.1)) as u16;
+            scene.sensor.sinc = sinc;
+        } else {
+            scene.sensor.rate_hz = rate;
         }
     }
     if let Some(ms) = args.burst_ms {
@@ -112,10 +118,17 @@ fn scene(args: &LatencyArgs) -> anyhow::Result<(Scene, String)> {
         name.push_str(&format!(", {ms} ms bursts"));
     }
     if args.link {
+        let protocol = Protocol::try_from(scene.sensor.protocol).ok().unwrap_or(Protocol::Bota);
         scene.effects.link = Some(LinkEffect {
             baud: Some(baud(args, protocol)),
         });
         name.push_str(", link paced");
+    }
+    if args.buffered {
+        if scene.sensor.protocol != SceneProtocol::Ati {
+            bail!("--buffered is for ATI scenes (protocol = \"ati\")");
+        }
+        name.push_str(&format!(", buffered ({} records a datagram)", scene.sensor.rdt_buffer));
     }
     scene.validate().context("--rate, --burst-ms or --link")?;
     Ok((scene, name))
@@ -155,18 +168,47 @@ fn latency(args: LatencyArgs) -> anyhow::Result<()> {
         bail!("--seconds {}: must be in (0, 3600]", args.seconds);
     }
     let (scene, name) = scene(&args)?;
-    let protocol: Protocol = scene.sensor.protocol.into();
     let rod = scene.rod.clone();
     let mounting = scene.mounting;
     let sinc = scene.sensor.sinc;
-    let firmware = Firmware::new(scene.clone())?;
-    let period = firmware.sample_period();
-    let sim = PtySimulator::start(firmware)?;
-    let mut reader = ReaderConfig::new(sim.slave_path(), protocol);
-    reader.baud = baud(&args, protocol);
-    reader.sinc = sinc;
-    reader.mounting = mounting;
-    let source = SerialSource::open(reader).context("the simulated sensor on its pty")?;
+    let (sim, source, period, link): (Simulator, Box<dyn Source>, f64, String) =
+        match Protocol::try_from(scene.sensor.protocol) {
+            Ok(protocol) => {
+                let firmware = Firmware::new(scene.clone())?;
+                let period = firmware.sample_period();
+                let sim = PtySimulator::start(firmware)?;
+                let mut reader = ReaderConfig::new(sim.slave_path(), protocol);
+                reader.baud = baud(&args, protocol);
+                reader.sinc = sinc;
+                reader.mounting = mounting;
+                let source = SerialSource::open(reader).context("the simulated sensor on its pty")?;
+                let link = format!(
+                    "{}{} on a pty at {} baud",
+                    protocol.name(),
+                    if protocol == Protocol::Bota {
+                        format!(" (sinc {sinc})")
+                    } else {
+                        String::new()
+                    },
+                    baud(&args, protocol)
+                );
+                (Simulator::Pty(sim), Box::new(source), period, link)
+            }
+            Err(_) => {
+                let period = 1.0 / scene.sensor.rate_hz;
+                let loopback = |port| std::net::SocketAddr::from(([127, 0, 0, 1], port));
+                let sim = UdpSimulator::start(AtiDevice::new(scene.clone())?, loopback(0), Some(loopback(0)))?;
+                let mut config = NetFtConfig::new(sim.udp_addr());
+                config.http_port = sim.http_addr().map_or(80, |a| a.port());
+                config.mounting = mounting;
+                if args.buffered {
+                    config.mode = RdtMode::Buffered;
+                }
+                let source = AtiSource::open(config).context("the simulated Net F/T on loopback")?;
+                let link = format!("ati over loopback UDP ({})", sim.udp_addr());
+                (Simulator::Udp(sim), Box::new(source), period, link)
+            }
+        };
     let budget_ns = match args.budget_us {
         Some(b) if b.is_finite() && b > 0.0 => b * 1e3,
         Some(b) => bail!("--budget-us {b}: must be a positive number of microseconds"),
@@ -183,27 +225,22 @@ fn latency(args: LatencyArgs) -> anyhow::Result<()> {
     )];
     let rate = 1.0 / period;
     let header = format!(
-        "rodshape bench latency: {name}: {} at {rate:.0} Hz{}, {} baud; {scheme}/{segments}, budget {:.0} us; {} s",
-        protocol.name(),
-        if protocol == Protocol::Bota {
-            format!(" (sinc {sinc})")
-        } else {
-            String::new()
-        },
-        baud(&args, protocol),
+        "rodshape bench latency: {name}: {rate:.0} Hz, {link}; {scheme}/{segments}, budget {:.0} us; {} s",
         budget_ns * 1e-3,
         args.seconds
     );
     eprintln!("{header}");
-    let summary = daemon::run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false)))?;
-    let stats = sim.stop()?;
-    let generated = stats.firmware.total().frames_generated;
+    let summary = daemon::run_with(&rod, source, config, sinks, Arc::new(AtomicBool::new(false)))?;
+    let generated = match sim {
+        Simulator::Pty(sim) => sim.stop()?.firmware.total().frames_generated,
+        Simulator::Udp(sim) => sim.stop()?.records_delivered(),
+    };
     let mut out = std::io::stdout().lock();
     writeln!(out, "{header}")?;
     writeln!(out, "machine: {}", machine())?;
     writeln!(
         out,
-        "frames: {generated} made by the sensor, {} decoded, {} estimated, {} shed, {} rejected; {} deadline misses; {} bursts read",
+        "frames: {generated} sent by the sensor, {} decoded, {} estimated, {} shed, {} rejected; {} deadline misses; {} bursts read",
         summary.decoded,
         summary.estimated,
         summary.shed,
@@ -243,6 +280,12 @@ fn latency(args: LatencyArgs) -> anyhow::Result<()> {
         )?;
     }
     Ok(())
+}
+
+/// The simulated sensor beside the daemon: a firmware on a pty, or a Net F/T on loopback UDP.
+enum Simulator {
+    Pty(PtySimulator),
+    Udp(UdpSimulator),
 }
 
 fn row(stage: &str, p: &Percentiles) -> String {

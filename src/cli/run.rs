@@ -10,14 +10,16 @@ use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use rodshape::daemon::config::MAX_SECONDS;
 use rodshape::daemon::output::Clock;
-use rodshape::daemon::source::{SerialSource, SimSource, Source};
+use rodshape::daemon::source::{AtiSource, SerialSource, SimSource, Source};
 use rodshape::daemon::{self, DaemonConfig, Sink};
 use rodshape::plan::{Measurement, Plan, TimingOptions, design_wrenches};
 use rodshape::publish::{JsonLines, Udp};
 use rodshape::recording::Recorder;
 use rodshape::scene::load::LoadProgram;
 use rodshape::scene::{Effects, Scene, SensorTable};
+use rodshape::sensor::mounting::Calibration;
 use rodshape::sensor::mounting::Mounting;
+use rodshape::sensor::netft::NetFtConfig;
 use rodshape::sensor::serial::{Protocol, ReaderConfig};
 use rodshape::viewer::ViewerSink;
 use rodshape::{Rod, Scheme};
@@ -26,7 +28,8 @@ use super::sweep::EXAMPLE_ROD;
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// The sensor: bota:PORT[@BAUD], robotiq:PORT, or sim:SCENE.toml
+    /// The sensor: bota:PORT[@BAUD], robotiq:PORT, ati:IP[:PORT][,buffered][,http=PORT]
+    /// (an ATI Net F/T or Axia over Ethernet), or sim:SCENE.toml
     /// [default: a simulated Bota sensor at 800 Hz under calib/example-rod.toml, the tip swung sideways].
     #[arg(long)]
     sensor: Option<String>,
@@ -121,6 +124,7 @@ fn default_scene() -> anyhow::Result<Scene> {
 enum SensorSpec {
     Sim(Box<Scene>, String),
     Serial(Box<ReaderConfig>),
+    Ati(Box<NetFtConfig>),
 }
 
 impl SensorSpec {
@@ -129,6 +133,7 @@ impl SensorSpec {
     fn open(self, wait: Duration, stop: &AtomicBool) -> anyhow::Result<Box<dyn Source>> {
         Ok(match self {
             SensorSpec::Sim(scene, name) => Box::new(SimSource::new(*scene, name)?),
+            SensorSpec::Ati(config) => Box::new(AtiSource::open(*config)?),
             SensorSpec::Serial(config) => {
                 let start = std::time::Instant::now();
                 let mut backoff = Duration::from_millis(100);
@@ -177,6 +182,7 @@ impl SensorSpec {
         match self {
             SensorSpec::Sim(_, name) => format!("simulated sensor ({name})"),
             SensorSpec::Serial(config) => format!("{} sensor on {}", config.protocol.name(), config.port),
+            SensorSpec::Ati(config) => format!("ATI Net F/T at {}", config.address),
         }
     }
 
@@ -184,18 +190,32 @@ impl SensorSpec {
         match self {
             SensorSpec::Sim(scene, _) => SimSource::sample_period_of(scene),
             SensorSpec::Serial(config) => config.sample_period_us().map_or(0.01, |us| us * 1e-6),
+            // Until the device says (its XML or --calib), the fastest it streams.
+            SensorSpec::Ati(config) => 1.0 / config.rate_hz.unwrap_or(rodshape::sensor::ati::MAX_RATE_HZ),
         }
     }
 }
 
 fn parse_sensor(spec: &str, calib: Option<&Path>, sinc: u16) -> anyhow::Result<(SensorSpec, Option<Rod>)> {
     let Some((kind, rest)) = spec.split_once(':') else {
-        bail!("--sensor {spec:?}: expected bota:PORT[@BAUD], robotiq:PORT or sim:SCENE.toml");
+        bail!("--sensor {spec:?}: expected bota:PORT[@BAUD], robotiq:PORT, ati:IP[:PORT] or sim:SCENE.toml");
     };
     if kind == "sim" {
         let scene = Scene::from_file(Path::new(rest)).with_context(|| format!("scene {rest}"))?;
         let rod = scene.rod.clone();
         return Ok((SensorSpec::Sim(Box::new(scene), rest.to_owned()), Some(rod)));
+    }
+    if kind == "ati" {
+        let mut config = NetFtConfig::from_spec(rest).with_context(|| format!("--sensor {spec:?}"))?;
+        if let Some(path) = calib {
+            let c = Calibration::from_file(path).with_context(|| format!("calibration {}", path.display()))?;
+            config.mounting =
+                Mounting::from_calibration(&c).with_context(|| format!("calibration {}", path.display()))?;
+            config.counts = c
+                .ati_counts()
+                .with_context(|| format!("calibration {}", path.display()))?;
+        }
+        return Ok((SensorSpec::Ati(Box::new(config)), None));
     }
     let protocol: Protocol = kind.parse()?;
     let (port, baud) = match rest.split_once('@') {
