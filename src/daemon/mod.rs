@@ -153,7 +153,7 @@ pub fn run_with(
         feeds.push(feed);
         sink_threads.push(thread);
     }
-    let wants_true_shape = true_points > 0;
+    let wants_true_shape = true_points > 0 && feeds.iter().any(sink::SinkFeed::wants_true_shape);
     let shared = Arc::new(Shared::default());
     let events: Arc<ArrayQueue<Event>> = Arc::new(ArrayQueue::new(256));
     let timings: Arc<ArrayQueue<Timing>> = Arc::new(ArrayQueue::new(capacity * 2));
@@ -270,11 +270,11 @@ pub fn run_with(
                             let d = (t - tip).length();
                             max_deviation = Some(max_deviation.map_or(d, |m: f64| m.max(d)));
                         }
+                        // The viewer's dashed true shape: the newest sample's of this read (the
+                        // source keeps one shape; its tip per sample is `true_tip`). Copied for
+                        // every sample, as any may be the one a decimated sink takes.
                         rec.true_positions.clear();
-                        if wants_true_shape
-                            && i + 1 == n
-                            && let Some(truth) = source.true_shape()
-                        {
+                        if wants_true_shape && let Some(truth) = source.true_shape() {
                             rec.true_positions
                                 .extend_from_slice(&truth[..truth.len().min(true_points)]);
                         }

@@ -184,6 +184,11 @@ impl SinkFeed {
         }
     }
 
+    /// True when the sink wants the true shape of simulated sources.
+    pub(crate) fn wants_true_shape(&self) -> bool {
+        self.wants_true_shape
+    }
+
     /// Wakes the sink's thread (after a batch).
     pub(crate) fn wake(&self) {
         self.thread.unpark();
