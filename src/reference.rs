@@ -1,5 +1,6 @@
 //! A high-accuracy reference for the base-to-tip map, independent of the
-//! estimator's schemes: the continuous rod (THEORY.md section 2) with state
+//! estimator's schemes: the continuous rod (THEORY.md section 2; with stretch and
+//! shear the Cosserat rod of docs/MODEL.md, `p' = F v`) with state
 //! (F, p, m) integrated by the adaptive Dormand-Prince 5(4) pair with tight
 //! tolerances, F not re-orthonormalised, landing exactly on every output point
 //! and every kink of a tapered profile. Offline use only (tests, `sweep`,
@@ -71,8 +72,10 @@ impl System<'_> {
             th.x * f.z_axis - th.z * f.x_axis,
             th.y * f.x_axis - th.x * f.y_axis,
         );
-        let dp = f.x_axis;
         let n = self.force - self.q * s;
+        // v = e_x + diag(EA, GA_y, GA_z)^-1 F^T n (zero compliance for an absent strain).
+        let v = DVec3::X + self.rod.extension_compliance_at(s) * (f.transpose() * n);
+        let dp = f * v;
         let dm = n.cross(dp) * (l / self.moment_scale);
         let mut out = [0.0; N];
         df.write_cols_to_slice(&mut out[0..9]);
@@ -94,6 +97,9 @@ fn axpy(y: &State, h: f64, terms: &[(f64, &State)]) -> State {
 
 /// The shape at `segments + 1` evenly spaced arc lengths, to about `tolerance`
 /// relative to the rod length (checked against exact solutions in `tests/`).
+///
+/// The rod's weight is taken under its file's acceleration; for a sample estimated
+/// under another gravity vector pass [`Rod::under_gravity`].
 pub fn reference_shape(
     rod: &Rod,
     wrench: &BaseWrench,

@@ -7,11 +7,16 @@
 //! twist  = 0.7                      # stations base..tip, linearly interpolated
 //! bend_y = 1.0
 //! bend_z = 1.0
+//! stretch = 50.0                    # optional, N: axial stiffness EA (absent: inextensible)
+//! shear_y = 20.0                    # optional, N: shear stiffness GA_y (absent: unshearable)
 //! [intrinsic]                       # optional, rad/m, default 0
 //! bend_z = 0.5
 //! [gravity]                         # optional: weight only if this table exists
 //! linear_density = 0.05             # kg/m
 //! acceleration = [0.0, 0.0, -9.81]  # m/s², base frame
+//! [section]                         # optional: for internal loads and strain
+//! radius = 0.01                     # m, outer radius of the cross-section
+//! max_strain = 0.3                  # optional, the material's strain limit
 //! [discretisation]                  # optional defaults for the CLI
 //! scheme = "rk4"
 //! segments = 32
@@ -194,6 +199,49 @@ pub struct Stiffness {
     pub bend_y: Profile,
     /// Bending stiffness EI_z about the local z-axis, N·m².
     pub bend_z: Profile,
+    /// Axial (stretch) stiffness EA, N; `None`: the rod is inextensible.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stretch: Option<Profile>,
+    /// Shear stiffness GA_y along the local y-axis (shear coefficient included), N;
+    /// `None`: no shear strain along y.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shear_y: Option<Profile>,
+    /// Shear stiffness GA_z along the local z-axis (shear coefficient included), N;
+    /// `None`: no shear strain along z.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shear_z: Option<Profile>,
+}
+
+impl Stiffness {
+    /// Twist and bending only: an inextensible, unshearable (Kirchhoff) rod.
+    pub fn kirchhoff(twist: Profile, bend_y: Profile, bend_z: Profile) -> Self {
+        Self {
+            twist,
+            bend_y,
+            bend_z,
+            stretch: None,
+            shear_y: None,
+            shear_z: None,
+        }
+    }
+
+    /// The stretch and shear stiffnesses `[EA, GA_y, GA_z]`, each `None` when absent.
+    pub fn extension(&self) -> [Option<&Profile>; 3] {
+        [self.stretch.as_ref(), self.shear_y.as_ref(), self.shear_z.as_ref()]
+    }
+}
+
+/// The cross-section, for internal loads and surface strain.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Section {
+    /// Outer radius of the cross-section, m (> 0): the surface strain is taken there.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius: Option<f64>,
+    /// The material's strain limit (dimensionless, > 0): a surface strain above it is
+    /// flagged ([`Rod::strain_exceeded`]). Needs `radius`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_strain: Option<f64>,
 }
 
 /// Unstressed strain of the rod (rad/m); each component defaults to 0.
@@ -262,6 +310,9 @@ pub struct Rod {
     /// Self-weight; `None` means weight is not simulated.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gravity: Option<Gravity>,
+    /// Cross-section (radius, strain limit); optional.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub section: Option<Section>,
     /// CLI defaults.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub discretisation: Option<Discretisation>,
@@ -285,22 +336,47 @@ impl Rod {
     pub fn uniform(length: f64, stiffness: [f64; 3]) -> Result<Self, RodError> {
         let rod = Rod {
             length,
-            stiffness: Stiffness {
-                twist: Profile::Uniform(stiffness[0]),
-                bend_y: Profile::Uniform(stiffness[1]),
-                bend_z: Profile::Uniform(stiffness[2]),
-            },
+            stiffness: Stiffness::kirchhoff(
+                Profile::Uniform(stiffness[0]),
+                Profile::Uniform(stiffness[1]),
+                Profile::Uniform(stiffness[2]),
+            ),
             intrinsic: None,
             gravity: None,
+            section: None,
             discretisation: None,
         };
         rod.validate()?;
         Ok(rod)
     }
 
-    /// Replaces the stiffness profile.
+    /// Replaces the twist and bending stiffness profiles (stretch and shear are kept).
     pub fn with_stiffness(mut self, twist: Profile, bend_y: Profile, bend_z: Profile) -> Result<Self, RodError> {
-        self.stiffness = Stiffness { twist, bend_y, bend_z };
+        self.stiffness.twist = twist;
+        self.stiffness.bend_y = bend_y;
+        self.stiffness.bend_z = bend_z;
+        self.validate()?;
+        Ok(self)
+    }
+
+    /// Sets the stretch and shear stiffnesses `EA`, `GA_y`, `GA_z` (N); `None` makes
+    /// that strain zero (inextensible, unshearable).
+    pub fn with_extension(
+        mut self,
+        stretch: Option<Profile>,
+        shear_y: Option<Profile>,
+        shear_z: Option<Profile>,
+    ) -> Result<Self, RodError> {
+        self.stiffness.stretch = stretch;
+        self.stiffness.shear_y = shear_y;
+        self.stiffness.shear_z = shear_z;
+        self.validate()?;
+        Ok(self)
+    }
+
+    /// Sets the cross-section: radius (m) and the strain limit.
+    pub fn with_section(mut self, radius: Option<f64>, max_strain: Option<f64>) -> Result<Self, RodError> {
+        self.section = Some(Section { radius, max_strain });
         self.validate()?;
         Ok(self)
     }
@@ -350,6 +426,48 @@ impl Rod {
                 ));
             }
         }
+        for (key, p) in [
+            ("stiffness.stretch", &k.stretch),
+            ("stiffness.shear_y", &k.shear_y),
+            ("stiffness.shear_z", &k.shear_z),
+        ] {
+            if let Some(p) = p
+                && !p.values().iter().all(|v| v.is_finite() && *v > 0.0)
+            {
+                return Err(invalid(
+                    key,
+                    p.describe(),
+                    "every stretch or shear stiffness must be a finite number of N greater than 0 (leave the key out for an inextensible or unshearable rod)",
+                ));
+            }
+        }
+        if let Some(sec) = &self.section {
+            if let Some(r) = sec.radius
+                && !(r.is_finite() && r > 0.0)
+            {
+                return Err(invalid(
+                    "section.radius",
+                    r.to_string(),
+                    "must be a finite radius in metres greater than 0",
+                ));
+            }
+            if let Some(e) = sec.max_strain {
+                if !(e.is_finite() && e > 0.0) {
+                    return Err(invalid(
+                        "section.max_strain",
+                        e.to_string(),
+                        "must be a finite strain (dimensionless, 0.05 = 5%) greater than 0",
+                    ));
+                }
+                if sec.radius.is_none() {
+                    return Err(invalid(
+                        "section.max_strain",
+                        e.to_string(),
+                        "needs `section.radius`: the surface strain is taken at that radius",
+                    ));
+                }
+            }
+        }
         if let Some(h) = &self.intrinsic {
             for (key, p) in [
                 ("intrinsic.twist", &h.twist),
@@ -390,6 +508,28 @@ impl Rod {
         DVec3::new(k.twist.at(u), k.bend_y.at(u), k.bend_z.at(u))
     }
 
+    /// Stretch and shear compliance `[1/EA, 1/GA_y, 1/GA_z]` (1/N) at arc length `s` (m);
+    /// 0 for a strain the rod does not have.
+    pub fn extension_compliance_at(&self, s: f64) -> DVec3 {
+        let u = s / self.length;
+        let c = |p: Option<&Profile>| p.map_or(0.0, |p| 1.0 / p.at(u));
+        let [a, b, d] = self.stiffness.extension();
+        DVec3::new(c(a), c(b), c(d))
+    }
+
+    /// True when the rod stretches or shears (any of `stretch`, `shear_y`, `shear_z` given).
+    pub fn has_extension(&self) -> bool {
+        self.stiffness.extension().iter().any(Option::is_some)
+    }
+
+    /// True when the stretch and shear stiffnesses are the same along the rod (or absent).
+    pub fn has_uniform_extension(&self) -> bool {
+        self.stiffness
+            .extension()
+            .iter()
+            .all(|p| p.is_none_or(Profile::is_uniform))
+    }
+
     /// Intrinsic strain (rad/m) at arc length `s` (m); zero when the rod has none.
     pub fn intrinsic_at(&self, s: f64) -> DVec3 {
         match &self.intrinsic {
@@ -425,11 +565,35 @@ impl Rod {
         self.gravity.map(|g| g.load_per_length()).filter(|q| *q != DVec3::ZERO)
     }
 
+    /// Mass per unit length (kg/m) when the rod has a `[gravity]` table.
+    pub fn linear_density(&self) -> Option<f64> {
+        self.gravity.map(|g| g.linear_density)
+    }
+
+    /// The gravitational acceleration of the rod file (m/s², base frame); zero without `[gravity]`.
+    pub fn default_acceleration(&self) -> DVec3 {
+        self.gravity.map_or(DVec3::ZERO, |g| DVec3::from_array(g.acceleration))
+    }
+
+    /// The same rod with its weight under another gravity vector `g` (m/s², base frame):
+    /// for an offline reference of a sample estimated with
+    /// [`crate::Estimator::estimate_with_gravity`]. A rod without `[gravity]` is returned unchanged.
+    pub fn under_gravity(&self, g: DVec3) -> Rod {
+        let mut rod = self.clone();
+        if let Some(grav) = &mut rod.gravity {
+            grav.acceleration = g.to_array();
+        }
+        rod
+    }
+
     /// Normalised positions `u = s/L` in `(0, 1)` where a profile has a kink.
     pub fn breakpoints(&self) -> Vec<f64> {
         let mut b: Vec<f64> = Vec::new();
         let k = &self.stiffness;
         for p in [&k.twist, &k.bend_y, &k.bend_z] {
+            b.extend(p.breakpoints());
+        }
+        for p in k.extension().into_iter().flatten() {
             b.extend(p.breakpoints());
         }
         if let Some(h) = &self.intrinsic {
@@ -509,5 +673,35 @@ linear_density = 0.05
         assert!(e.contains("stiffness"), "{e}");
         let e = err(&format!("length = nan\n{base}"));
         assert!(e.contains("`length` = NaN"), "{e}");
+        let e = err(&format!("length = 1\n{base}stretch = -5\n"));
+        assert!(e.contains("stiffness.stretch") && e.contains("-5"), "{e}");
+        let e = err(&format!("length = 1\n{base}shear_z = [1, 0]\n"));
+        assert!(e.contains("stiffness.shear_z") && e.contains("[1.0, 0.0]"), "{e}");
+        let e = err(&format!("length = 1\n{base}[section]\nradius = 0\n"));
+        assert!(e.contains("section.radius"), "{e}");
+        let e = err(&format!("length = 1\n{base}[section]\nmax_strain = 0.1\n"));
+        assert!(
+            e.contains("section.max_strain") && e.contains("needs `section.radius`"),
+            "{e}"
+        );
+        let e = err(&format!(
+            "length = 1\n{base}[section]\nradius = 0.01\nmax_strain = -1\n"
+        ));
+        assert!(e.contains("section.max_strain") && e.contains("-1"), "{e}");
+    }
+
+    #[test]
+    fn stretch_and_shear_keys_parse_and_round_trip() {
+        let text = "length = 2\n[stiffness]\ntwist = 1\nbend_y = 1\nbend_z = 1\nstretch = [100, 50]\nshear_y = 20\n[section]\nradius = 0.01\nmax_strain = 0.2\n";
+        let rod = Rod::from_toml_str(text).unwrap();
+        assert!(rod.has_extension() && !rod.has_uniform_extension());
+        let c = rod.extension_compliance_at(1.0);
+        assert!(
+            (c.x - 1.0 / 75.0).abs() < 1e-15 && c.y == 1.0 / 20.0 && c.z == 0.0,
+            "{c}"
+        );
+        assert_eq!(rod.breakpoints(), Vec::<f64>::new());
+        assert_eq!(Rod::from_toml_str(&rod.to_toml_string()).unwrap(), rod);
+        assert!(!Rod::uniform(1.0, [1.0; 3]).unwrap().has_extension());
     }
 }

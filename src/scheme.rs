@@ -17,6 +17,11 @@ pub enum Scheme {
     /// eqs. 24-26) by [`crate::estimator::CORRECTOR_STEPS`] Newton steps from
     /// the eq. 34 value. First order as an approximation of the continuum.
     ChainExact,
+    /// The chain whose joints are Cardan (gimbal) stacks `Rx Ry Rz` with a torsion
+    /// spring per axis, balanced stage by stage (`A^T tau = diag(k_d) theta`, virtual
+    /// work) in closed form, one angle after another: exact for such a chain, no
+    /// iteration. First order as an approximation of the continuum.
+    ChainCardan,
     /// The chain with its joints at the link middles (first and last links l/2),
     /// rotation-vector joints and the moment taken at the joint's half rotation.
     /// Second order, at about the cost of `chain`.
@@ -31,9 +36,10 @@ pub enum Scheme {
 
 impl Scheme {
     /// Every scheme, cheapest-per-segment first.
-    pub const ALL: [Scheme; 5] = [
+    pub const ALL: [Scheme; 6] = [
         Scheme::Chain,
         Scheme::ChainMid,
+        Scheme::ChainCardan,
         Scheme::ChainExact,
         Scheme::Rk4,
         Scheme::Rk4Quat,
@@ -44,6 +50,7 @@ impl Scheme {
         match self {
             Scheme::Chain => "chain",
             Scheme::ChainExact => "chain-exact",
+            Scheme::ChainCardan => "chain-cardan",
             Scheme::ChainMid => "chain-mid",
             Scheme::Rk4 => "rk4",
             Scheme::Rk4Quat => "rk4-quat",
@@ -54,7 +61,7 @@ impl Scheme {
     /// `tests/convergence.rs` (error ratio when the segment count doubles = 2^order).
     pub const fn order(self) -> u32 {
         match self {
-            Scheme::Chain | Scheme::ChainExact => 1,
+            Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => 1,
             Scheme::ChainMid => 2,
             Scheme::Rk4 | Scheme::Rk4Quat => 4,
         }
@@ -69,10 +76,17 @@ impl fmt::Display for Scheme {
 
 /// A scheme name that is not one of [`Scheme::ALL`].
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown scheme {given:?}; expected one of: chain, chain-exact, chain-mid, rk4, rk4-quat")]
+#[error("unknown scheme {given:?}; expected one of: {}", Scheme::names())]
 pub struct UnknownScheme {
     /// The name given.
     pub given: String,
+}
+
+impl Scheme {
+    /// Every scheme's name, comma-separated, in the order of [`Scheme::ALL`].
+    pub fn names() -> String {
+        Scheme::ALL.map(Scheme::name).join(", ")
+    }
 }
 
 impl FromStr for Scheme {

@@ -11,7 +11,7 @@ use common::shape;
 /// Segments per scheme giving errors well below the tolerances used here.
 fn fine(scheme: Scheme) -> usize {
     match scheme {
-        Scheme::Chain | Scheme::ChainExact => 20_000,
+        Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => 20_000,
         Scheme::ChainMid => 2_000,
         Scheme::Rk4 | Scheme::Rk4Quat => 400,
     }
@@ -20,7 +20,7 @@ fn fine(scheme: Scheme) -> usize {
 /// Tolerance on positions (/L) for `fine(scheme)` segments on these cases.
 fn tol(scheme: Scheme) -> f64 {
     match scheme {
-        Scheme::Chain | Scheme::ChainExact => 5e-4,
+        Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => 5e-4,
         Scheme::ChainMid => 5e-6,
         Scheme::Rk4 | Scheme::Rk4Quat => 1e-9,
     }

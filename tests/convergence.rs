@@ -13,7 +13,7 @@ use common::{errors, reference, shape};
 /// asymptotic, coarse enough that rk4's error stays far above the reference's.
 fn ladder(scheme: Scheme) -> [usize; 4] {
     match scheme {
-        Scheme::Chain | Scheme::ChainExact => [64, 128, 256, 512],
+        Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => [64, 128, 256, 512],
         Scheme::ChainMid => [32, 64, 128, 256],
         Scheme::Rk4 | Scheme::Rk4Quat => [8, 16, 32, 64],
     }
@@ -118,4 +118,34 @@ fn chain_exact_and_chain_are_both_first_order_with_a_fixed_ratio() {
         assert!((fine / coarse - 1.0).abs() < 0.05, "{case}: ratio {coarse} -> {fine}");
         assert!((lo..hi).contains(&fine), "{case}: chain-exact / chain = {fine}");
     }
+}
+
+#[test]
+fn orders_with_stretch_and_shear() {
+    // EA, GA_y, GA_z of 20, 10, 15 N under forces of 2 N: strains of 0.1 to 0.2.
+    let rod = common::anisotropic_rod()
+        .with_extension(
+            Some(rodshape::Profile::Uniform(20.0)),
+            Some(rodshape::Profile::Uniform(10.0)),
+            Some(rodshape::Profile::Uniform(15.0)),
+        )
+        .unwrap();
+    assert_order("cosserat", &rod, &common::wrench_3d());
+}
+
+#[test]
+fn orders_with_tapered_stretch_and_shear_and_gravity() {
+    use rodshape::Profile;
+    let rod = common::heavy_rod()
+        .with_extension(
+            Some(Profile::Stations(vec![30.0, 10.0])),
+            Some(Profile::Uniform(8.0)),
+            None,
+        )
+        .unwrap();
+    assert_order(
+        "cosserat+g",
+        &rod,
+        &BaseWrench::from_array([0.5, 1.0, 2.0, 0.1, -0.2, 0.3]),
+    );
 }

@@ -14,10 +14,11 @@ use rodshape::{BaseWrench, Profile, Rod, Scheme};
 
 /// Segments per scheme for the comparisons below (tolerances are per case, set
 /// from the measured errors the tests print).
-fn runs() -> [(Scheme, usize); 5] {
+fn runs() -> [(Scheme, usize); 6] {
     [
         (Scheme::Chain, 2_000),
         (Scheme::ChainExact, 2_000),
+        (Scheme::ChainCardan, 2_000),
         (Scheme::ChainMid, 400),
         (Scheme::Rk4, 128),
         (Scheme::Rk4Quat, 128),
@@ -59,7 +60,7 @@ fn lengths_and_stiffnesses_from_1e_minus_6_to_1e6_obey_the_scaling_law() {
 }
 
 /// Worst point error (fraction of L) of each of [`runs`]' schemes against the reference.
-fn against_reference(rod: &Rod, w: &BaseWrench, label: &str, tolerances: [f64; 5]) {
+fn against_reference(rod: &Rod, w: &BaseWrench, label: &str, tolerances: [f64; 6]) {
     for ((scheme, n), tol) in runs().into_iter().zip(tolerances) {
         let got = shape(rod, scheme, n, w);
         assert!(
@@ -83,17 +84,17 @@ fn stiffness_ratio_1e6_between_axes() {
         (
             [1e-3, 1.0, 1e3],
             [0.0, 3e-3, 1e-3, 1e-3, 5e-3, 5e-3],
-            [1e-5, 1e-5, 1e-7, 1e-11, 1e-11],
+            [1e-5, 1e-5, 1e-5, 1e-7, 1e-11, 1e-11],
         ),
         (
             [1.0, 1e-3, 1e3],
             [0.0, 1.0, 1e-3, 0.0, 1e-3, 1.0],
-            [2e-3, 2e-3, 3e-4, 5e-6, 5e-6],
+            [2e-3, 2e-3, 2e-3, 3e-4, 5e-6, 5e-6],
         ),
         (
             [1e3, 1e-3, 1.0],
             [0.0, 1.0, 1e-3, 0.0, 2e-3, 1.0],
-            [0.3, 0.3, 2e-3, 1e-3, 1e-3],
+            [0.3, 0.3, 0.3, 2e-3, 1e-3, 1e-3],
         ),
     ];
     for (k, w, tol) in cases {
@@ -155,11 +156,11 @@ fn stiffness_ratio_1e6_along_the_rod() {
     // there (3.2e-5 at 512, 7.7e-6 at 2048, 1.7e-6 at 8192): the compliance 1/k
     // changes by 7800x within its first step (k/k' = 1e-6 m at the base), and RK4's
     // Simpson weights put h/6 on the base value. README "Limits".
-    let cases: [(Vec<f64>, [f64; 5]); 3] = [
-        (vec![1e3, 1e-3], [1e-9, 1e-9, 1e-12, 1e-13, 1e-13]),
-        (vec![1e-3, 1e3], [1e-4, 1e-4, 2e-6, 3e-4, 3e-4]),
+    let cases: [(Vec<f64>, [f64; 6]); 3] = [
+        (vec![1e3, 1e-3], [1e-9, 1e-9, 1e-9, 1e-12, 1e-13, 1e-13]),
+        (vec![1e-3, 1e3], [1e-4, 1e-4, 1e-4, 2e-6, 3e-4, 3e-4]),
         // A near-hinge in the middle: measured chain 1.2e-2, chain-mid 1.6e-4, rk4 6.5e-2.
-        (vec![1.0, 1e-6, 1.0], [3e-2, 3e-2, 5e-4, 0.2, 0.2]),
+        (vec![1.0, 1e-6, 1.0], [3e-2, 3e-2, 3e-2, 5e-4, 0.2, 0.2]),
     ];
     for (stations, tol) in cases {
         let p = Profile::Stations(stations.clone());
@@ -184,6 +185,7 @@ fn intrinsic_curvature_of_many_turns_gives_the_circle() {
     for (scheme, n, tol) in [
         (Scheme::Chain, 20_000, 2e-4),
         (Scheme::ChainExact, 20_000, 2e-4),
+        (Scheme::ChainCardan, 20_000, 2e-4),
         (Scheme::ChainMid, 4_000, 3e-6),
         (Scheme::Rk4, 2_000, 3e-7),
         (Scheme::Rk4Quat, 2_000, 3e-7),
@@ -216,7 +218,7 @@ fn intrinsic_curvature_of_many_turns_gives_the_circle() {
         &rod,
         &wrench_3d(),
         "intrinsic helix + load",
-        [6e-3, 6e-3, 1.2e-4, 2e-5, 2e-5],
+        [6e-3, 6e-3, 6e-3, 1.2e-4, 2e-5, 2e-5],
     );
 }
 
@@ -239,7 +241,7 @@ fn heavy_rods_whose_weight_dominates_the_wrench() {
             &rod,
             &w,
             &format!("heavy, tip force {tip_force}"),
-            [5e-3, 5e-3, 6e-5, 1e-5, 1e-5],
+            [5e-3, 5e-3, 5e-3, 6e-5, 1e-5, 1e-5],
         );
     }
 }

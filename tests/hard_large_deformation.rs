@@ -51,6 +51,7 @@ fn moments_coiling_several_turns_follow_the_circle() {
         let runs = [
             (Scheme::Chain, 20_000, 2.0 / 20_000.0),
             (Scheme::ChainExact, 20_000, 2.0 / 20_000.0),
+            (Scheme::ChainCardan, 20_000, 2.0 / 20_000.0),
             (Scheme::ChainMid, 2_000, 1e-5 * turns * turns),
             (Scheme::Rk4, (80.0 * turns) as usize, 1e-6),
             (Scheme::Rk4Quat, (80.0 * turns) as usize, 1e-6),
@@ -140,6 +141,7 @@ fn forces_that_fold_the_rod_back_match_the_reference() {
         for (scheme, n, tol) in [
             (Scheme::Chain, 4096, 5e-3),
             (Scheme::ChainExact, 4096, 5e-3),
+            (Scheme::ChainCardan, 4096, 5e-3),
             (Scheme::ChainMid, 512, 1e-4),
             (Scheme::Rk4, 256, 1e-6),
             (Scheme::Rk4Quat, 256, 1e-6),

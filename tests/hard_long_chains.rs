@@ -38,7 +38,7 @@ fn hundred_thousand_joints_stay_orthonormal_and_accurate() {
         eprintln!("{scheme}: tip error n=1e3 {coarse:.2e} L, n=1e5 {fine:.2e} L; orthonormality drift {drift:.1e}");
         match scheme {
             // First order: 100 times the joints, 1/100 of the error (within 10%).
-            Scheme::Chain | Scheme::ChainExact => {
+            Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => {
                 let ratio = coarse / fine;
                 assert!((90.0..110.0).contains(&ratio), "{scheme}: ratio {ratio}");
                 // Explicit products of 1e5 rotations: drift like sqrt(n) to n times 1e-16.

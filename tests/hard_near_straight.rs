@@ -97,7 +97,7 @@ fn tiny_wrenches_deflect_as_linear_theory_says() {
     // (chain, chain-exact), 5e-5 (chain-mid), 2e-14 (rk4, rk4-quat); the linear
     // theory itself is off by O(|w|) (measured 2e-2 |w| relative).
     let tolerance = |s: Scheme| match s {
-        Scheme::Chain | Scheme::ChainExact => 2e-2,
+        Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => 2e-2,
         Scheme::ChainMid => 2e-4,
         Scheme::Rk4 | Scheme::Rk4Quat => 1e-12,
     };

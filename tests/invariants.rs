@@ -45,7 +45,7 @@ proptest! {
         let chords: Vec<f64> = out.positions.windows(2).map(|p| (p[1] - p[0]).length()).collect();
         let total: f64 = chords.iter().sum();
         prop_assert!(total <= rod.length * (1.0 + 1e-12), "chords sum to {} > {}", total, rod.length);
-        if matches!(s, Scheme::Chain | Scheme::ChainExact) {
+        if matches!(s, Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan) {
             for c in &chords {
                 prop_assert!((c - l).abs() < 1e-12 * rod.length, "link {} vs {}", c, l);
             }
@@ -117,19 +117,29 @@ proptest! {
     }
 }
 
-/// The Euler-angle joints `Rx Ry Rz` of `chain` and `chain-exact` are not
-/// equivariant under rotations about x, so an isotropic rod's axial symmetry
-/// holds for them only up to an error measured to fall as 1/n^2.
+/// The Euler-angle joints `Rx Ry Rz` of `chain`, `chain-exact` and `chain-cardan`
+/// are not equivariant under rotations about x, so an isotropic rod's axial
+/// symmetry holds for them only up to an error measured to fall as 1/n^2 (1/n for
+/// the Cardan balance).
 #[test]
 fn euler_joint_chains_keep_the_axial_symmetry_to_second_order() {
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
     let w = common::wrench_3d();
     let q = DMat3::from_rotation_x(1.0);
     let turned = BaseWrench::new(q * w.force, q * w.moment);
-    for s in [Scheme::Chain, Scheme::ChainExact] {
+    // (scheme, order of the asymmetry). A Cardan stack balanced stage by stage,
+    // `k_b theta_b = a_b . b` with `a_b = (sin n, -sin t cos n, cos t cos n)`, couples
+    // the axes at O(theta^2) per joint: its asymmetry is first order (measured
+    // 1.58e-4 -> 7.86e-5 L). That is the physical joint, not a discretisation defect.
+    for (s, order) in [
+        (Scheme::Chain, 2.0),
+        (Scheme::ChainExact, 2.0),
+        (Scheme::ChainCardan, 1.0),
+    ] {
         let asymmetry = |n| (q * estimate(&rod, s, n, &w).tip() - estimate(&rod, s, n, &turned).tip()).length();
         let (a, b) = (asymmetry(200), asymmetry(400));
+        eprintln!("{s}: asymmetry n = 200 {a:.3e}, 400 {b:.3e}");
         assert!(a > 1e-8, "{s}: {a:e}");
-        assert!(((a / b).log2() - 2.0).abs() < 0.1, "{s}: asymmetry {a:e} -> {b:e}");
+        assert!(((a / b).log2() - order).abs() < 0.1, "{s}: asymmetry {a:e} -> {b:e}");
     }
 }

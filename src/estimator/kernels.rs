@@ -4,7 +4,7 @@
 
 use glam::{DMat3, DQuat, DVec3};
 
-use super::law::{Compliance, Intrinsic, strain};
+use super::law::{Compliance, Extension, Intrinsic, strain, tangent};
 use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
 
@@ -12,9 +12,12 @@ use crate::wrench::BaseWrench;
 /// multiplied out.
 #[inline(always)]
 pub(crate) fn joint_rotation(theta: DVec3) -> DMat3 {
-    let (st, ct) = theta.x.sin_cos();
-    let (sn, cn) = theta.y.sin_cos();
-    let (sb, cb) = theta.z.sin_cos();
+    joint_rotation_sc(theta.x.sin_cos(), theta.y.sin_cos(), theta.z.sin_cos())
+}
+
+/// [`joint_rotation`] from the sines and cosines of its three angles.
+#[inline(always)]
+fn joint_rotation_sc((st, ct): (f64, f64), (sn, cn): (f64, f64), (sb, cb): (f64, f64)) -> DMat3 {
     DMat3::from_cols(
         DVec3::new(cn * cb, ct * sb + st * sn * cb, st * sb - ct * sn * cb),
         DVec3::new(-cn * sb, ct * cb - st * sn * sb, st * cb + ct * sn * sb),
@@ -80,9 +83,12 @@ fn pass_segment(m: &mut DVec3, n: &mut DVec3, d: DVec3, w: DVec3) {
 /// link i, at `p_i`; `theta_i = diag(k_d)^-1 F_i^T tau_i` with
 /// `tau_i = (p0 - p_i) x f_b + m_b`; then `F_{i+1} = F_i R_J(theta_i)`,
 /// `p_{i+1} = p_i + l F_{i+1} e_x`. With weight (`G`), `w` per link at its centre.
-pub(crate) fn chain<K: Compliance, H: Intrinsic, const G: bool>(
+/// A rod that stretches or shears (`E`) has the link `l F_{i+1} v` with
+/// `v = e_x + C F_{i+1}^T n_i`, the internal force `n_i` at the joint.
+pub(crate) fn chain<K: Compliance, H: Intrinsic, E: Extension, const G: bool>(
     k: &K,
     h: &H,
+    e: &E,
     l: f64,
     w: DVec3,
     load: &BaseWrench,
@@ -99,7 +105,7 @@ pub(crate) fn chain<K: Compliance, H: Intrinsic, const G: bool>(
         let tau = if G { m } else { mb - p.cross(f) };
         let theta = strain(k, h, j, rot.transpose() * tau);
         rot *= joint_rotation(theta);
-        let d = rot.x_axis * l;
+        let d = tangent(e, j, &rot, if G { n } else { f }) * l;
         if G {
             pass_segment(&mut m, &mut n, d, w);
         }
@@ -199,9 +205,10 @@ fn exact_joint_steps<const STEPS: usize>(kinv: DVec3, hat: DVec3, b: DVec3) -> (
 
 /// `chain-exact`: the chain of [`chain`] with the exact joint balance of eq. 22.
 /// Returns the largest relative joint residual.
-pub(crate) fn chain_exact<K: Compliance, H: Intrinsic, const G: bool>(
+pub(crate) fn chain_exact<K: Compliance, H: Intrinsic, E: Extension, const G: bool>(
     k: &K,
     h: &H,
+    e: &E,
     l: f64,
     w: DVec3,
     load: &BaseWrench,
@@ -221,7 +228,7 @@ pub(crate) fn chain_exact<K: Compliance, H: Intrinsic, const G: bool>(
         let (theta, residual) = exact_joint(k.at(j), hat, rot.transpose() * tau);
         worst = worst.max(residual);
         rot *= joint_rotation(theta);
-        let d = rot.x_axis * l;
+        let d = tangent(e, j, &rot, if G { n } else { f }) * l;
         if G {
             pass_segment(&mut m, &mut n, d, w);
         }
@@ -230,6 +237,57 @@ pub(crate) fn chain_exact<K: Compliance, H: Intrinsic, const G: bool>(
         *frame = rot;
     }
     worst
+}
+
+/// The Cardan joint balance solved in closed form (docs/MODEL.md, "Cardan joints
+/// solved exactly"): a gimbal stack `Rx(theta_t) Ry(theta_n) Rz(theta_b)` with a
+/// torsion spring on each axis balances stage by stage, `k_j (theta_j - hat_j) = a_j . b`
+/// (`A^T b = diag(k_d) (theta - hat)`, virtual work), with the axes in the parent frame
+/// `a_t = e_x`, `a_n = Rx(theta_t) e_y`, `a_b = Rx(theta_t) Ry(theta_n) e_z`. Each axis
+/// depends only on the angles before it, so the angles follow one after another.
+/// Returns the angles and the joint rotation `R_J(theta)` (sines and cosines shared).
+#[inline(always)]
+pub(crate) fn cardan_joint(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, DMat3) {
+    let t = hat.x + kinv.x * b.x;
+    let (st, ct) = t.sin_cos();
+    let n = hat.y + kinv.y * (ct * b.y + st * b.z);
+    let (sn, cn) = n.sin_cos();
+    let z = hat.z + kinv.z * (sn * b.x - st * cn * b.y + ct * cn * b.z);
+    let theta = DVec3::new(t, n, z);
+    (theta, joint_rotation_sc((st, ct), (sn, cn), z.sin_cos()))
+}
+
+/// `chain-cardan`: the chain of [`chain`] whose joints are Cardan stacks with a
+/// spring per axis, balanced exactly by [`cardan_joint`] (no iteration).
+pub(crate) fn chain_cardan<K: Compliance, H: Intrinsic, E: Extension, const G: bool>(
+    k: &K,
+    h: &H,
+    e: &E,
+    l: f64,
+    w: DVec3,
+    load: &BaseWrench,
+    out: &mut RodShape,
+) {
+    let (f, mb) = (load.force, load.moment);
+    let mut rot = DMat3::IDENTITY;
+    let mut p = DVec3::ZERO;
+    let (mut n, mut m) = (f, mb);
+    out.positions[0] = p;
+    out.rotations[0] = rot;
+    let points = out.positions[1..].iter_mut().zip(out.rotations[1..].iter_mut());
+    for (j, (pos, frame)) in points.enumerate() {
+        let tau = if G { m } else { mb - p.cross(f) };
+        let hat = if H::PRESENT { h.at(j) } else { DVec3::ZERO };
+        let (_, joint) = cardan_joint(k.at(j), hat, rot.transpose() * tau);
+        rot *= joint;
+        let d = tangent(e, j, &rot, if G { n } else { f }) * l;
+        if G {
+            pass_segment(&mut m, &mut n, d, w);
+        }
+        p += d;
+        *pos = p;
+        *frame = rot;
+    }
 }
 
 /// `chain-mid`: joints at the link middles. Joint i (0-based) sits at arc length
@@ -245,9 +303,14 @@ pub(crate) fn chain_exact<K: Compliance, H: Intrinsic, const G: bool>(
 /// its rotation, `exp(-theta/2) F^T tau ~ b - theta0 x b / 2` with eq. 34's
 /// `theta0`, explicitly (one cross product). Both are exponential-midpoint steps
 /// of the continuous rod; each alone leaves an O(l) global error.
-pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, const G: bool>(
+///
+/// A rod that stretches or shears (`E`): each link is `l F v` with `v` taken at the
+/// link's centre (sample point `j + 1` for the link after joint `j`, point 0 the
+/// first half link's centre `l/4`), the midpoint rule of `p' = F v`.
+pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, E: Extension, const G: bool>(
     k: &K,
     h: &H,
+    e: &E,
     l: f64,
     w: DVec3,
     load: &BaseWrench,
@@ -256,7 +319,7 @@ pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, const G: bool>(
     let (f, mb) = (load.force, load.moment);
     let half = 0.5 * l;
     let mut rot = DMat3::IDENTITY;
-    let mut joint = DVec3::new(half, 0.0, 0.0);
+    let mut joint = tangent(e, 0, &rot, if G { f - 0.25 * w } else { f }) * half;
     let (mut n, mut m) = (f, mb);
     if G {
         pass_segment(&mut m, &mut n, joint, 0.5 * w);
@@ -270,7 +333,7 @@ pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, const G: bool>(
         let theta0 = strain(k, h, j, b);
         let theta = strain(k, h, j, b - 0.5 * theta0.cross(b));
         rot *= exp_rotation(theta);
-        let d = rot.x_axis * half;
+        let d = tangent(e, j + 1, &rot, if G { n - 0.5 * w } else { f }) * half;
         *pos = joint + d;
         *frame = rot;
         // After the last joint this prepares a joint past the tip; it is not used.
@@ -287,9 +350,11 @@ pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, const G: bool>(
 /// `tau = (p0 - p) x f_b + m_b`; with weight (`q` per unit length) the internal
 /// moment m is integrated (`m' = -p' x n`, `n = f_b - q s` exactly).
 /// Sample points of the law: `j = 2 i + {0, 1, 2}` at `s_i, s_i + h/2, s_i + h`.
-pub(crate) fn rk4<K: Compliance, H: Intrinsic, const G: bool>(
+/// A rod that stretches or shears (`E`) has `p' = F v`, `v = e_x + C F^T n`.
+pub(crate) fn rk4<K: Compliance, H: Intrinsic, E: Extension, const G: bool>(
     k: &K,
     hat: &H,
+    e: &E,
     h: f64,
     q: DVec3,
     load: &BaseWrench,
@@ -300,8 +365,9 @@ pub(crate) fn rk4<K: Compliance, H: Intrinsic, const G: bool>(
     let rate = |rot: &DMat3, p: DVec3, m: DVec3, j: usize, s: f64| -> (DMat3, DVec3, DVec3) {
         let tau = if G { m } else { mb - p.cross(f) };
         let theta = strain(k, hat, j, rot.transpose() * tau);
-        let dp = rot.x_axis;
-        let dm = if G { (f - q * s).cross(dp) } else { DVec3::ZERO };
+        let n = if G { f - q * s } else { f };
+        let dp = tangent(e, j, rot, n);
+        let dm = if G { n.cross(dp) } else { DVec3::ZERO };
         (frame_rate(rot, theta), dp, dm)
     };
     let half = 0.5 * h;
@@ -349,9 +415,10 @@ fn rotation_of(q: DQuat) -> DMat3 {
 /// stage is the unit-quaternion formula applied to the (slightly non-unit)
 /// stage quaternion; the flow `q (0, theta) / 2` is tangent to the unit sphere
 /// for any theta, so the exact solution stays on it and RK4 keeps order 4.
-pub(crate) fn rk4_quat<K: Compliance, H: Intrinsic, const G: bool>(
+pub(crate) fn rk4_quat<K: Compliance, H: Intrinsic, E: Extension, const G: bool>(
     k: &K,
     hat: &H,
+    e: &E,
     h: f64,
     q_load: DVec3,
     load: &BaseWrench,
@@ -363,8 +430,9 @@ pub(crate) fn rk4_quat<K: Compliance, H: Intrinsic, const G: bool>(
         let tau = if G { m } else { mb - p.cross(f) };
         let theta = strain(k, hat, j, rot.transpose() * tau);
         let dq = q * DQuat::from_xyzw(0.5 * theta.x, 0.5 * theta.y, 0.5 * theta.z, 0.0);
-        let dp = rot.x_axis;
-        let dm = if G { (f - q_load * s).cross(dp) } else { DVec3::ZERO };
+        let n = if G { f - q_load * s } else { f };
+        let dp = tangent(e, j, &rot, n);
+        let dm = if G { n.cross(dp) } else { DVec3::ZERO };
         (dq, dp, dm)
     };
     let half = 0.5 * h;

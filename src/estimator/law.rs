@@ -1,8 +1,9 @@
 //! The constitutive law per sample point, monomorphised so that effects a rod
-//! does not have cost nothing: a uniform rod stores no per-point arrays, and a
-//! rod without intrinsic strain never adds it.
+//! does not have cost nothing: a uniform rod stores no per-point arrays, a
+//! rod without intrinsic strain never adds it, and an inextensible, unshearable
+//! rod never computes a stretch or shear strain.
 
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 
 /// Compliance (inverse stiffness, already scaled to the scheme's segment or step)
 /// at the scheme's sample point `j`.
@@ -17,6 +18,63 @@ pub(crate) trait Intrinsic {
     const PRESENT: bool;
     /// The intrinsic strain at sample point `j`.
     fn at(&self, j: usize) -> DVec3;
+}
+
+/// Stretch and shear compliance `[1/EA, 1/GA_y, 1/GA_z]` (1/N) at sample point `j`
+/// (Cosserat rod: the centreline rate `p' = F v`, `v = e_x + diag(EA, GA_y, GA_z)^-1 F^T n`).
+pub(crate) trait Extension {
+    /// False for [`NoExtension`]: the kernels then take `p' = F e_x` at compile time.
+    const PRESENT: bool;
+    /// The compliance at sample point `j`.
+    fn at(&self, j: usize) -> DVec3;
+}
+
+/// An inextensible, unshearable (Kirchhoff) rod.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct NoExtension;
+
+/// The same stretch and shear compliance everywhere.
+#[derive(Clone, Debug)]
+pub(crate) struct UniformExtension(pub DVec3);
+
+/// Stretch and shear compliance per sample point.
+#[derive(Clone, Debug)]
+pub(crate) struct TableExtension(pub Vec<DVec3>);
+
+impl Extension for NoExtension {
+    const PRESENT: bool = false;
+    #[inline(always)]
+    fn at(&self, _j: usize) -> DVec3 {
+        DVec3::ZERO
+    }
+}
+
+impl Extension for UniformExtension {
+    const PRESENT: bool = true;
+    #[inline(always)]
+    fn at(&self, _j: usize) -> DVec3 {
+        self.0
+    }
+}
+
+impl Extension for TableExtension {
+    const PRESENT: bool = true;
+    #[inline(always)]
+    fn at(&self, j: usize) -> DVec3 {
+        self.0[j]
+    }
+}
+
+/// The centreline rate in the base frame, `F v` with `v = e_x + C F^T n`
+/// (`C` the stretch and shear compliance at point `j`, `n` the internal force);
+/// `F e_x` when the rod neither stretches nor shears.
+#[inline(always)]
+pub(crate) fn tangent<E: Extension>(e: &E, j: usize, rot: &DMat3, n: DVec3) -> DVec3 {
+    if E::PRESENT {
+        *rot * (DVec3::X + e.at(j) * (rot.transpose() * n))
+    } else {
+        rot.x_axis
+    }
 }
 
 /// The same compliance everywhere.
@@ -127,6 +185,39 @@ impl IntrinsicData {
             Self::Table(TableIntrinsic(
                 points.iter().map(|s| rod.intrinsic_at(*s) * scale).collect(),
             ))
+        }
+    }
+}
+
+/// The stretch and shear data of an estimator, chosen once when it is built.
+#[derive(Clone, Debug)]
+pub(crate) enum ExtensionData {
+    None,
+    Uniform(UniformExtension),
+    Table(TableExtension),
+}
+
+impl ExtensionData {
+    /// `[1/EA, 1/GA_y, 1/GA_z](s_j)` at the given sample points (0 for an absent
+    /// strain); nothing when the rod neither stretches nor shears.
+    pub(crate) fn build(rod: &crate::Rod, points: &[f64]) -> Self {
+        if !rod.has_extension() {
+            Self::None
+        } else if rod.has_uniform_extension() {
+            Self::Uniform(UniformExtension(rod.extension_compliance_at(0.0)))
+        } else {
+            Self::Table(TableExtension(
+                points.iter().map(|s| rod.extension_compliance_at(*s)).collect(),
+            ))
+        }
+    }
+
+    /// The largest compliance over the rod, 1/N (0 when absent): bounds the stretch.
+    pub(crate) fn max_compliance(&self) -> f64 {
+        match self {
+            Self::None => 0.0,
+            Self::Uniform(UniformExtension(c)) => c.max_element(),
+            Self::Table(TableExtension(t)) => t.iter().map(|c| c.max_element()).fold(0.0, f64::max),
         }
     }
 }

@@ -8,6 +8,20 @@
 //! est.estimate(&BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]), &mut shape).unwrap();
 //! assert_eq!(shape.positions.len(), 17);
 //! ```
+//!
+//! A rod whose base turns relative to gravity (a soft arm on a robot flange) takes
+//! the gravity vector in the base frame per sample, with no rebuild:
+//!
+//! ```
+//! use glam::DVec3;
+//! use rodshape::{BaseWrench, Estimator, Rod, Scheme};
+//! let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap().with_gravity(0.05, DVec3::new(0.0, 0.0, -9.81)).unwrap();
+//! let mut est = Estimator::new(&rod, Scheme::Rk4, 16).unwrap();
+//! let mut shape = est.new_shape();
+//! let g = DVec3::new(-9.81, 0.0, 0.0); // the base turned so the rod hangs along its tangent
+//! est.estimate_with_gravity(&BaseWrench::from_array([-0.4905, 0.0, 0.0, 0.0, 0.0, 0.0]), g, &mut shape).unwrap();
+//! assert!(shape.tip().y.abs() < 1e-12 && shape.tip().z.abs() < 1e-12);
+//! ```
 
 mod kernels;
 mod law;
@@ -16,7 +30,7 @@ use glam::DVec3;
 use thiserror::Error;
 
 pub use kernels::{CORRECTOR_HALVINGS, CORRECTOR_STEPS};
-use law::{ComplianceData, IntrinsicData, NoIntrinsic};
+use law::{ComplianceData, ExtensionData, IntrinsicData, NoExtension, NoIntrinsic};
 
 use crate::rod::Rod;
 use crate::scheme::Scheme;
@@ -46,6 +60,17 @@ pub enum EstimateError {
         /// Points the buffer has.
         got: usize,
     },
+    /// The gravity vector given for a sample has a non-finite component.
+    #[error("gravity {gravity:?} m/s² is not finite: every component must be a finite number")]
+    NonFiniteGravity {
+        /// The vector given, base frame, m/s².
+        gravity: [f64; 3],
+    },
+    /// A gravity vector was given for a rod whose file has no mass.
+    #[error(
+        "a gravity vector was given but the rod has no mass: add a [gravity] table with linear_density (kg/m) to the rod file"
+    )]
+    NoMass,
     /// The pass overflowed (absurd wrench or rod values): the shape in the
     /// buffer is not valid and must not be used.
     #[error("the shape is not finite (wrench {wrench:?} overflowed the integration); the shape buffer is invalid")]
@@ -61,10 +86,11 @@ pub struct Diagnostics {
     /// `chain-exact` only: the largest relative residual `|A diag(k_d) theta - tau| / |tau|`
     /// over the joints after the corrector (0 for other schemes).
     pub max_joint_residual: f64,
-    /// True when the tip ended farther from the base than the rod is long: impossible
-    /// for an inextensible rod, so the steps did not resolve the bending (an
-    /// integrator of the continuous rod far outside its stability bound). The shape
-    /// is finite but meaningless; use more segments.
+    /// True when the tip ended farther from the base than the rod can reach: its
+    /// length (for a rod that stretches or shears, the length with the largest strain
+    /// the sample's forces can cause): impossible, so the steps did not resolve the
+    /// bending (an integrator of the continuous rod far outside its stability bound).
+    /// The shape is finite but meaningless; use more segments.
     pub unresolved: bool,
 }
 
@@ -87,8 +113,16 @@ pub struct Estimator {
     step: f64,
     compliance: ComplianceData,
     intrinsic: IntrinsicData,
-    /// Weight per link (chains) or per unit length (rk4), N or N/m; `None` when weightless.
-    weight: Option<DVec3>,
+    extension: ExtensionData,
+    /// Mass per link (chains) or per unit length (rk4), kg or kg/m; `None` when the
+    /// rod has no `[gravity]` table.
+    mass: Option<f64>,
+    /// The rod file's gravity (m/s², base frame), used by [`Estimator::estimate`].
+    default_gravity: DVec3,
+    /// The largest stretch or shear compliance, 1/N (0 for a Kirchhoff rod).
+    max_extension: f64,
+    /// Mass per unit length, kg/m (0 without `[gravity]`).
+    linear_density: f64,
     diagnostics: Diagnostics,
 }
 
@@ -103,14 +137,26 @@ impl Estimator {
         // Arc lengths at which each scheme evaluates the constitutive law, and the
         // factor turning a continuous strain (rad/m) into the scheme's unit.
         let (points, scale): (Vec<f64>, f64) = match scheme {
-            Scheme::Chain | Scheme::ChainExact => ((0..segments).map(|i| i as f64 * step).collect(), step),
+            Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => {
+                ((0..segments).map(|i| i as f64 * step).collect(), step)
+            }
             Scheme::ChainMid => ((0..segments).map(|i| (i as f64 + 0.5) * step).collect(), step),
             Scheme::Rk4 | Scheme::Rk4Quat => ((0..=2 * segments).map(|j| j as f64 * 0.5 * step).collect(), 1.0),
         };
-        let weight = rod.active_gravity().map(|q| match scheme {
-            Scheme::Rk4 | Scheme::Rk4Quat => q,
-            Scheme::Chain | Scheme::ChainExact | Scheme::ChainMid => q * step,
+        // Where the stretch and shear are taken: at the joints (chains), at the link
+        // centres (chain-mid: the first half link's at l/4, then link j's at (j + 1) l),
+        // at the stages (rk4).
+        let extension_points: Vec<f64> = match scheme {
+            Scheme::ChainMid => std::iter::once(0.25 * step)
+                .chain((1..=segments).map(|i| i as f64 * step))
+                .collect(),
+            _ => points.clone(),
+        };
+        let mass = rod.linear_density().map(|rho| match scheme {
+            Scheme::Rk4 | Scheme::Rk4Quat => rho,
+            Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan | Scheme::ChainMid => rho * step,
         });
+        let extension = ExtensionData::build(rod, &extension_points);
         Ok(Self {
             scheme,
             segments,
@@ -118,7 +164,11 @@ impl Estimator {
             step,
             compliance: ComplianceData::build(rod, &points, scale),
             intrinsic: IntrinsicData::build(rod, &points, scale),
-            weight,
+            max_extension: extension.max_compliance(),
+            linear_density: rod.linear_density().unwrap_or(0.0),
+            extension,
+            mass,
+            default_gravity: rod.default_acceleration(),
             diagnostics: Diagnostics::default(),
         })
     }
@@ -148,11 +198,48 @@ impl Estimator {
         RodShape::new(self.segments, self.length)
     }
 
-    /// Computes the shape for one base wrench into `out` (n + 1 points, base frame).
+    /// Computes the shape for one base wrench into `out` (n + 1 points, base frame),
+    /// the rod's weight (if it has a `[gravity]` table) under the rod file's acceleration.
     ///
     /// A non-finite wrench component or a wrongly sized buffer returns an error
     /// and leaves `out` untouched. Allocates nothing.
     pub fn estimate(&mut self, wrench: &BaseWrench, out: &mut RodShape) -> Result<(), EstimateError> {
+        self.estimate_under(wrench, self.default_gravity, out)
+    }
+
+    /// [`Estimator::estimate`] with this sample's gravity vector `g` (m/s², base frame):
+    /// for a base that turns relative to the world (gravity in the base frame is
+    /// `R_base^T g_world`). No rebuild, no allocation. The rod must have a mass (a
+    /// `[gravity]` table with `linear_density`): else [`EstimateError::NoMass`]; a
+    /// non-finite `g` is [`EstimateError::NonFiniteGravity`]. Either leaves `out` untouched.
+    pub fn estimate_with_gravity(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: DVec3,
+        out: &mut RodShape,
+    ) -> Result<(), EstimateError> {
+        if !gravity.is_finite() {
+            return Err(EstimateError::NonFiniteGravity {
+                gravity: gravity.to_array(),
+            });
+        }
+        if self.mass.is_none() {
+            return Err(EstimateError::NoMass);
+        }
+        self.estimate_under(wrench, gravity, out)
+    }
+
+    /// The rod file's gravity vector (m/s², base frame; zero without `[gravity]`).
+    pub fn default_gravity(&self) -> DVec3 {
+        self.default_gravity
+    }
+
+    /// True when the rod has a mass, so that [`Estimator::estimate_with_gravity`] applies.
+    pub fn has_mass(&self) -> bool {
+        self.mass.is_some()
+    }
+
+    fn estimate_under(&mut self, wrench: &BaseWrench, gravity: DVec3, out: &mut RodShape) -> Result<(), EstimateError> {
         wrench.validate()?;
         let expected = self.segments + 1;
         if out.positions.len() != expected || out.rotations.len() != expected {
@@ -161,40 +248,87 @@ impl Estimator {
                 got: out.positions.len().min(out.rotations.len()),
             });
         }
-        self.diagnostics.max_joint_residual = match (&self.compliance, &self.intrinsic) {
-            (ComplianceData::Uniform(k), IntrinsicData::None) => self.run(k, &NoIntrinsic, wrench, out),
-            (ComplianceData::Uniform(k), IntrinsicData::Uniform(h)) => self.run(k, h, wrench, out),
-            (ComplianceData::Uniform(k), IntrinsicData::Table(h)) => self.run(k, h, wrench, out),
-            (ComplianceData::Table(k), IntrinsicData::None) => self.run(k, &NoIntrinsic, wrench, out),
-            (ComplianceData::Table(k), IntrinsicData::Uniform(h)) => self.run(k, h, wrench, out),
-            (ComplianceData::Table(k), IntrinsicData::Table(h)) => self.run(k, h, wrench, out),
+        // Weight per link or per length; the weightless kernels when it is zero.
+        let weight = self.mass.map(|m| gravity * m).filter(|w| *w != DVec3::ZERO);
+        self.diagnostics.max_joint_residual = match &self.compliance {
+            ComplianceData::Uniform(k) => self.with_compliance(k, weight, wrench, out),
+            ComplianceData::Table(k) => self.with_compliance(k, weight, wrench, out),
         };
         if !out.is_finite() {
             return Err(EstimateError::NonFiniteShape {
                 wrench: wrench.to_array(),
             });
         }
-        // Chords of an inextensible rod are never longer than its arc (1e-9: round-off).
-        self.diagnostics.unresolved = out.tip().length() > self.length * (1.0 + 1e-9);
+        // Chords are never longer than the arc (1e-9: round-off); the arc of a rod that
+        // stretches or shears is at most L (1 + c_max max|n|), |n| <= |f| + |q| L.
+        let reach = if self.max_extension > 0.0 {
+            let total_weight = weight.map_or(0.0, |_| gravity.length() * self.linear_density * self.length);
+            1.0 + self.max_extension * (wrench.force.length() + total_weight)
+        } else {
+            1.0
+        };
+        self.diagnostics.unresolved = out.tip().length() > self.length * reach * (1.0 + 1e-9);
         Ok(())
+    }
+
+    #[inline(always)]
+    fn with_compliance<K: law::Compliance>(
+        &self,
+        k: &K,
+        weight: Option<DVec3>,
+        w: &BaseWrench,
+        out: &mut RodShape,
+    ) -> f64 {
+        match &self.intrinsic {
+            IntrinsicData::None => self.with_intrinsic(k, &NoIntrinsic, weight, w, out),
+            IntrinsicData::Uniform(h) => self.with_intrinsic(k, h, weight, w, out),
+            IntrinsicData::Table(h) => self.with_intrinsic(k, h, weight, w, out),
+        }
+    }
+
+    #[inline(always)]
+    fn with_intrinsic<K: law::Compliance, H: law::Intrinsic>(
+        &self,
+        k: &K,
+        h: &H,
+        weight: Option<DVec3>,
+        w: &BaseWrench,
+        out: &mut RodShape,
+    ) -> f64 {
+        match &self.extension {
+            ExtensionData::None => self.run(k, h, &NoExtension, weight, w, out),
+            ExtensionData::Uniform(e) => self.run(k, h, e, weight, w, out),
+            ExtensionData::Table(e) => self.run(k, h, e, weight, w, out),
+        }
     }
 
     /// Dispatches to the scheme's kernel, monomorphised for the law and for weight.
     #[inline(always)]
-    fn run<K: law::Compliance, H: law::Intrinsic>(&self, k: &K, h: &H, w: &BaseWrench, out: &mut RodShape) -> f64 {
-        use kernels::{chain, chain_exact, chain_mid, rk4, rk4_quat};
+    fn run<K: law::Compliance, H: law::Intrinsic, E: law::Extension>(
+        &self,
+        k: &K,
+        h: &H,
+        e: &E,
+        weight: Option<DVec3>,
+        w: &BaseWrench,
+        out: &mut RodShape,
+    ) -> f64 {
+        use kernels::{chain, chain_cardan, chain_exact, chain_mid, rk4, rk4_quat};
         let l = self.step;
-        match (self.scheme, self.weight) {
-            (Scheme::Chain, None) => chain::<K, H, false>(k, h, l, DVec3::ZERO, w, out),
-            (Scheme::Chain, Some(q)) => chain::<K, H, true>(k, h, l, q, w, out),
-            (Scheme::ChainExact, None) => return chain_exact::<K, H, false>(k, h, l, DVec3::ZERO, w, out),
-            (Scheme::ChainExact, Some(q)) => return chain_exact::<K, H, true>(k, h, l, q, w, out),
-            (Scheme::ChainMid, None) => chain_mid::<K, H, false>(k, h, l, DVec3::ZERO, w, out),
-            (Scheme::ChainMid, Some(q)) => chain_mid::<K, H, true>(k, h, l, q, w, out),
-            (Scheme::Rk4, None) => rk4::<K, H, false>(k, h, l, DVec3::ZERO, w, out),
-            (Scheme::Rk4, Some(q)) => rk4::<K, H, true>(k, h, l, q, w, out),
-            (Scheme::Rk4Quat, None) => rk4_quat::<K, H, false>(k, h, l, DVec3::ZERO, w, out),
-            (Scheme::Rk4Quat, Some(q)) => rk4_quat::<K, H, true>(k, h, l, q, w, out),
+        let z = DVec3::ZERO;
+        match (self.scheme, weight) {
+            (Scheme::Chain, None) => chain::<K, H, E, false>(k, h, e, l, z, w, out),
+            (Scheme::Chain, Some(q)) => chain::<K, H, E, true>(k, h, e, l, q, w, out),
+            (Scheme::ChainExact, None) => return chain_exact::<K, H, E, false>(k, h, e, l, z, w, out),
+            (Scheme::ChainExact, Some(q)) => return chain_exact::<K, H, E, true>(k, h, e, l, q, w, out),
+            (Scheme::ChainCardan, None) => chain_cardan::<K, H, E, false>(k, h, e, l, z, w, out),
+            (Scheme::ChainCardan, Some(q)) => chain_cardan::<K, H, E, true>(k, h, e, l, q, w, out),
+            (Scheme::ChainMid, None) => chain_mid::<K, H, E, false>(k, h, e, l, z, w, out),
+            (Scheme::ChainMid, Some(q)) => chain_mid::<K, H, E, true>(k, h, e, l, q, w, out),
+            (Scheme::Rk4, None) => rk4::<K, H, E, false>(k, h, e, l, z, w, out),
+            (Scheme::Rk4, Some(q)) => rk4::<K, H, E, true>(k, h, e, l, q, w, out),
+            (Scheme::Rk4Quat, None) => rk4_quat::<K, H, E, false>(k, h, e, l, z, w, out),
+            (Scheme::Rk4Quat, Some(q)) => rk4_quat::<K, H, E, true>(k, h, e, l, q, w, out),
         }
         0.0
     }
