@@ -80,12 +80,32 @@ fn estimate_allocates_nothing() {
         .unwrap()
         .with_gravity(0.1, DVec3::new(0.0, 0.0, -9.81))
         .unwrap();
+    // Stretch and shear, uniform and tapered.
+    let cosserat = plain
+        .clone()
+        .with_extension(Some(Profile::Uniform(50.0)), Some(Profile::Uniform(20.0)), None)
+        .unwrap();
+    let cosserat_everything = everything
+        .clone()
+        .with_extension(
+            Some(Profile::Stations(vec![50.0, 30.0])),
+            None,
+            Some(Profile::Uniform(20.0)),
+        )
+        .unwrap();
     let wrenches = [
         BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]),
         BaseWrench::ZERO,
         BaseWrench::from_array([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]), // rejected, also without allocating
     ];
-    for rod in [&plain, &everything] {
+    // Gravity per sample on the heavy rods: a base turning, and a rejected vector.
+    let gravities = [
+        DVec3::new(0.0, 0.0, -9.81),
+        DVec3::new(-9.81, 0.0, 0.0),
+        DVec3::new(f64::INFINITY, 0.0, 0.0),
+        DVec3::new(3.0, -4.0, 8.0),
+    ];
+    for rod in [&plain, &everything, &cosserat, &cosserat_everything] {
         for scheme in Scheme::ALL {
             let mut est = Estimator::new(rod, scheme, 64).unwrap();
             let mut shape = est.new_shape();
@@ -93,6 +113,16 @@ fn estimate_allocates_nothing() {
             let mut ok = 0;
             for i in 0..1000 {
                 ok += est.estimate(&wrenches[i % 3], &mut shape).is_ok() as usize;
+                if est.has_mass() {
+                    let g = gravities[i % gravities.len()];
+                    let _ = est.estimate_with_gravity(&wrenches[i % 3], g, &mut shape);
+                } else {
+                    // Rejected (no mass), also without allocating.
+                    assert!(
+                        est.estimate_with_gravity(&wrenches[0], gravities[0], &mut shape)
+                            .is_err()
+                    );
+                }
             }
             let after = allocations();
             assert_eq!(ok, 667);

@@ -1,5 +1,7 @@
 //! Per-joint identification in the chain convention (THEORY.md sections 3 and 5):
-//! `k_d,i = diag(theta_i)^-1 F_i^T tau_i`.
+//! `k_d,i = diag(theta_i)^-1 F_i^T tau_i` (eq. 34's balance), or for a chain of
+//! Cardan joints `k_j = (a_j . F_i^T tau_i) / theta_j` (the stage-by-stage balance of
+//! `chain-cardan`, docs/MODEL.md), exact for shapes of that scheme.
 
 use glam::{DMat3, DVec3};
 
@@ -34,6 +36,27 @@ pub struct JointGeometry {
     pub angles: DVec3,
     /// Local moment `F_i^T tau_i`, N·m.
     pub moment: DVec3,
+    /// The local moment about each Cardan stage's axis, `(a_t . b, a_n . b, a_b . b)`
+    /// with `b = F_i^T tau_i`, `a_t = e_x`, `a_n = Rx(theta_t) e_y`,
+    /// `a_b = Rx(theta_t) Ry(theta_n) e_z` (the measured angles), N·m.
+    pub cardan_moment: DVec3,
+}
+
+/// Which joint balance a per-joint identification inverts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum JointBalance {
+    /// Eq. 34, `k_d theta = F^T tau` per component: exact for `chain` shapes.
+    #[default]
+    Eq34,
+    /// The Cardan stack's `k_j theta_j = a_j . F^T tau`: exact for `chain-cardan` shapes.
+    Cardan,
+}
+
+/// The Cardan stage axes of a joint with angles `theta` (parent frame).
+pub fn cardan_axes(theta: DVec3) -> [DVec3; 3] {
+    let (st, ct) = theta.x.sin_cos();
+    let (sn, cn) = theta.y.sin_cos();
+    [DVec3::X, DVec3::new(0.0, ct, st), DVec3::new(sn, -st * cn, ct * cn)]
 }
 
 /// The joints of one measured shape under its wrench, in the chain convention (see
@@ -64,10 +87,14 @@ fn joint_geometry_of(
             None => wrench.moment - p.cross(wrench.force),
         };
         let relative = f_parent.transpose() * shape.rotations[i + 1];
-        let angles = joint_angles(&relative) - rod.intrinsic_at(i as f64 * l) * l;
+        let measured = joint_angles(&relative);
+        let angles = measured - rod.intrinsic_at(i as f64 * l) * l;
+        let b = f_parent.transpose() * tau;
+        let [a_t, a_n, a_b] = cardan_axes(measured);
         out.push(JointGeometry {
             angles,
-            moment: f_parent.transpose() * tau,
+            moment: b,
+            cardan_moment: DVec3::new(a_t.dot(b), a_n.dot(b), a_b.dot(b)),
         });
         if let Some(w) = weight {
             // The chain's pass over link i: its weight at its centre (THEORY.md section 2).
@@ -153,6 +180,17 @@ pub fn joints(
     samples: &[ShapeSample],
     settings: &IdentifySettings,
 ) -> Result<Vec<JointEstimate>, IdentifyError> {
+    joints_with(rod, samples, settings, JointBalance::Eq34)
+}
+
+/// [`joints`] inverting the given joint balance: with [`JointBalance::Cardan`],
+/// `k_j = (a_j . F_i^T tau_i) / theta_j` per stage (least squares over the samples).
+pub fn joints_with(
+    rod: &Rod,
+    samples: &[ShapeSample],
+    settings: &IdentifySettings,
+    balance: JointBalance,
+) -> Result<Vec<JointEstimate>, IdentifyError> {
     settings.validate()?;
     let geometry = all_geometry(rod, samples)?;
     let n = samples[0].shape.segments();
@@ -163,10 +201,14 @@ pub fn joints(
     for i in 0..n {
         let stiffness = Component::ALL.map(|c| {
             let c = c.index();
+            let moment = |g: &JointGeometry| match balance {
+                JointBalance::Eq34 => g.moment[c],
+                JointBalance::Cardan => g.cardan_moment[c],
+            };
             let (mut tt, mut tb) = (0.0, 0.0);
             for (g, w) in geometry.iter().zip(&weights) {
                 tt += w * g[i].angles[c] * g[i].angles[c];
-                tb += w * g[i].angles[c] * g[i].moment[c];
+                tb += w * g[i].angles[c] * moment(&g[i]);
             }
             let rms_strain = (tt / total_weight).sqrt() / l;
             if rms_strain.is_nan() || rms_strain < settings.min_strain {
@@ -180,7 +222,7 @@ pub fn joints(
                 let sse: f64 = geometry
                     .iter()
                     .zip(&weights)
-                    .map(|(g, w)| w * (g[i].moment[c] - kd * g[i].angles[c]).powi(2))
+                    .map(|(g, w)| w * (moment(&g[i]) - kd * g[i].angles[c]).powi(2))
                     .sum();
                 (sse / (samples.len() - 1) as f64 / tt).sqrt() * l
             });

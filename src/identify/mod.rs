@@ -61,7 +61,10 @@ use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
 
 pub use forward::{Observations, Progress, profile_by_forward_fit, rough_stiffness};
-pub use joint::{JointEstimate, JointGeometry, joint_angles, joint_geometry, joints, joints_from_shape};
+pub use joint::{
+    JointBalance, JointEstimate, JointGeometry, cardan_axes, joint_angles, joint_geometry, joints, joints_from_shape,
+    joints_with,
+};
 pub use linear::profile_from_shapes;
 pub use residuals::{
     Measured, SampleResidual, Summary, interpolate_positions, rotation_angle_between, sample_residual, summarise,
