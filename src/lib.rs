@@ -1,7 +1,8 @@
 //! rodshape: real-time shape estimation of elastic rods (soft and continuum
 //! robots) from the wrench measured at the clamped base.
 //!
-//! The rod is a Kirchhoff rod (inextensible, unshearable, linear elastic).
+//! The rod is a Kirchhoff rod (linear elastic; inextensible and unshearable unless
+//! its file gives stretch or shear stiffness: then a Cosserat rod, docs/MODEL.md).
 //! Given the base wrench, its shape follows from one explicit integration from
 //! base to tip, no iteration (`../shared/THEORY.md`; Takano's elastic rod
 //! system theory, sections 3-5). This crate's math core ([`rod`], [`estimator`],
@@ -17,6 +18,8 @@
 pub mod daemon;
 pub mod estimator;
 pub mod identify;
+pub mod internal;
+pub mod modal;
 pub mod plan;
 pub mod reference;
 pub mod rod;

@@ -148,3 +148,94 @@ fn help_explains_units_and_signs() {
         assert!(text.contains(needle), "help lacks {needle:?}: {text}");
     }
 }
+
+#[test]
+fn internal_loads_gravity_and_the_first_bending_frequency() {
+    let dir = std::env::temp_dir().join(format!("rodshape-cli-internal-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rod_path = dir.join("soft.toml");
+    std::fs::write(
+        &rod_path,
+        "length = 0.5\n[stiffness]\ntwist = 0.02\nbend_y = 0.03\nbend_z = 0.03\nstretch = 40\nshear_y = 20\nshear_z = 20\n[gravity]\nlinear_density = 0.2\n[section]\nradius = 0.01\nmax_strain = 0.02\n",
+    )
+    .unwrap();
+    let rod_file = rod_path.to_str().unwrap();
+    let wrench = "0.5,0.2,0,0,0,0.06";
+    let out = rodshape(&["shape", "--rod", rod_file, "--wrench", wrench, "--internal"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // The first bending frequency from EI and the density (the library's value).
+    let rod = Rod::from_toml_str(&std::fs::read_to_string(&rod_path).unwrap()).unwrap();
+    let f1 = rodshape::modal::first_bending_frequency(&rod).unwrap();
+    assert!(
+        stderr.contains(&format!("first bending frequency {f1:.3} Hz")),
+        "{stderr}"
+    );
+    assert!(stderr.contains("exceeds the rod's max_strain 0.02"), "{stderr}");
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let internal = doc["internal"].as_array().unwrap();
+    assert_eq!(internal.len(), 33);
+    // At the base: the base wrench itself, and the surface strain r |m| / EI + P/EA.
+    assert_eq!(internal[0]["force"][0], 0.5);
+    assert_eq!(internal[0]["moment"][2], 0.06);
+    let base_strain = internal[0]["surface_strain"].as_f64().unwrap();
+    assert!(
+        (base_strain - (0.01 * 0.06 / 0.03 + 0.5 / 40.0)).abs() < 1e-15,
+        "{base_strain}"
+    );
+    // The weight: the force at the tip is f_b - rho g L.
+    let tip_fz = internal[32]["force"][2].as_f64().unwrap();
+    assert!((tip_fz - 0.2 * 9.81 * 0.5).abs() < 1e-14, "{tip_fz}");
+
+    // --gravity: the base turned; the library gives the same shape.
+    let out = rodshape(&[
+        "shape",
+        "--rod",
+        rod_file,
+        "--wrench",
+        wrench,
+        "--gravity",
+        "-9.81,0,0",
+        "--format",
+        "csv",
+        "--internal",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let header = text.lines().next().unwrap();
+    assert!(
+        header.ends_with(",nx,ny,nz,mx,my,mz,axial_strain,bending_strain,surface_strain"),
+        "{header}"
+    );
+    let last: Vec<f64> = text
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let mut est = Estimator::new(&rod, Scheme::Rk4, 32).unwrap();
+    let mut shape = est.new_shape();
+    est.estimate_with_gravity(&wrench.parse().unwrap(), glam::DVec3::new(-9.81, 0.0, 0.0), &mut shape)
+        .unwrap();
+    assert_eq!(&last[2..5], &shape.tip().to_array());
+    // Tip force along x: 0.5 + 0.2 * 9.81 * 0.5.
+    assert!((last[14] - (0.5 + 0.981)).abs() < 1e-14, "{}", last[14]);
+
+    // Errors: a gravity vector for a massless rod, a bad vector.
+    let out = rodshape(&[
+        "shape",
+        "--rod",
+        &example(),
+        "--wrench",
+        wrench,
+        "--gravity",
+        "0,0,-9.81",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("linear_density"));
+    let out = rodshape(&["shape", "--rod", rod_file, "--wrench", wrench, "--gravity", "0,nan,1"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a finite number"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

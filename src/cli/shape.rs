@@ -3,7 +3,10 @@
 use std::io::Write;
 use std::path::PathBuf;
 
+use anyhow::bail;
 use clap::{Args, ValueEnum};
+use glam::DVec3;
+use rodshape::internal::{InternalLoad, internal_loads, strain_excess};
 use rodshape::{BaseWrench, Estimator, Scheme};
 use serde_json::json;
 
@@ -20,7 +23,7 @@ pub struct ShapeArgs {
     /// Base wrench fx,fy,fz,mx,my,mz in N and N·m (base frame, moment about p0).
     #[arg(long, allow_hyphen_values = true)]
     wrench: BaseWrench,
-    /// Scheme: chain, chain-exact, chain-mid or rk4 [default: the rod file's, else rk4].
+    /// Scheme: chain, chain-exact, chain-cardan, chain-mid, rk4 or rk4-quat [default: the rod file's, else rk4].
     #[arg(long)]
     scheme: Option<Scheme>,
     /// Number of segments (links or steps) [default: the rod file's, else 32].
@@ -32,6 +35,34 @@ pub struct ShapeArgs {
     /// Also draw the shape into this SVG file: top, side and front views at one scale.
     #[arg(long, value_name = "FILE")]
     svg: Option<PathBuf>,
+    /// Gravity gx,gy,gz in the base frame, m/s², for this wrench (a base turned relative to the
+    /// world) [default: the rod file's `[gravity] acceleration`]. Needs `[gravity] linear_density`.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_vector)]
+    gravity: Option<DVec3>,
+    /// Also give per point the internal force and moment (N, N·m, base frame), the axial
+    /// strain and, with `[section] radius`, the bending and surface strain; warns past
+    /// `[section] max_strain`.
+    #[arg(long)]
+    internal: bool,
+}
+
+/// Three comma-separated finite numbers.
+fn parse_vector(text: &str) -> Result<DVec3, String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err(format!(
+            "{text:?}: expected three comma-separated numbers gx,gy,gz (m/s²)"
+        ));
+    }
+    let mut v = [0.0; 3];
+    for (slot, part) in v.iter_mut().zip(&parts) {
+        *slot = part
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("{text:?}: {part:?} is not a finite number"))?;
+    }
+    Ok(DVec3::from_array(v))
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -48,10 +79,49 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
     let (scheme, scheme_from) = pick(args.scheme, file.scheme, DEFAULT_SCHEME);
     let (segments, segments_from) = pick(args.segments, file.segments, DEFAULT_SEGMENTS);
     eprintln!("rodshape: scheme {scheme} ({scheme_from}), {segments} segments ({segments_from})");
+    match rodshape::modal::first_bending_frequency(&rod) {
+        Some(f) => eprintln!(
+            "rodshape: first bending frequency {f:.3} Hz (quasi-static: loads must vary well below it, under {:.3} Hz for a dynamic error under 1%)",
+            f / 10.0
+        ),
+        None => {
+            eprintln!("rodshape: first bending frequency unknown: the rod file has no mass ([gravity] linear_density)")
+        }
+    }
     let mut estimator = Estimator::new(&rod, scheme, segments)?;
     let mut shape = estimator.new_shape();
-    estimator.estimate(&args.wrench, &mut shape)?;
+    let gravity = match args.gravity {
+        Some(g) if rod.linear_density().is_none() => {
+            bail!(
+                "--gravity {g}: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file"
+            )
+        }
+        Some(g) => {
+            estimator.estimate_with_gravity(&args.wrench, g, &mut shape)?;
+            g
+        }
+        None => {
+            estimator.estimate(&args.wrench, &mut shape)?;
+            rod.default_acceleration()
+        }
+    };
     let diagnostics = estimator.diagnostics();
+    let internal = if args.internal {
+        let mut loads = vec![InternalLoad::default(); shape.positions.len()];
+        internal_loads(&rod, &args.wrench, gravity, &shape, &mut loads)?;
+        if rod.section.and_then(|s| s.radius).is_none() {
+            eprintln!("rodshape: no [section] radius in the rod file: internal loads without the surface strain");
+        }
+        if let Some(e) = strain_excess(&rod, &loads) {
+            eprintln!(
+                "rodshape: warning: surface strain {:.4} at s = {:.4} m exceeds the rod's max_strain {}",
+                e.strain, e.arc_length, e.limit
+            );
+        }
+        Some(loads)
+    } else {
+        None
+    };
     if scheme == Scheme::ChainExact && !diagnostics.corrector_converged() {
         eprintln!(
             "rodshape: warning: the chain-exact corrector left a joint residual of {:.1e} (near an Euler-joint singularity?)",
@@ -71,7 +141,7 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
     match args.format {
         Format::Json => {
             let tip_rotation = shape.tip_rotation().transpose();
-            let doc = json!({
+            let mut doc = json!({
                 "scheme": scheme.name(),
                 "segments": segments,
                 "length": rod.length,
@@ -82,15 +152,48 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
                     "rotation": [tip_rotation.x_axis.to_array(), tip_rotation.y_axis.to_array(), tip_rotation.z_axis.to_array()],
                 },
             });
+            if let Some(loads) = &internal {
+                doc["internal"] = loads
+                    .iter()
+                    .map(|l| {
+                        json!({
+                            "s": l.arc_length,
+                            "force": l.force.to_array(),
+                            "moment": l.moment.to_array(),
+                            "axial_strain": l.axial_strain,
+                            "bending_strain": l.bending_strain,
+                            "surface_strain": l.surface_strain,
+                        })
+                    })
+                    .collect();
+            }
             writeln!(stdout, "{doc}")?;
         }
         Format::Csv => {
-            writeln!(stdout, "i,s,x,y,z,r00,r01,r02,r10,r11,r12,r20,r21,r22")?;
+            write!(stdout, "i,s,x,y,z,r00,r01,r02,r10,r11,r12,r20,r21,r22")?;
+            if internal.is_some() {
+                write!(stdout, ",nx,ny,nz,mx,my,mz,axial_strain,bending_strain,surface_strain")?;
+            }
+            writeln!(stdout)?;
             let l = rod.length / segments as f64;
             for (i, (p, r)) in shape.positions.iter().zip(&shape.rotations).enumerate() {
                 write!(stdout, "{i},{},{},{},{}", l * i as f64, p.x, p.y, p.z)?;
                 for v in rows(*r) {
                     write!(stdout, ",{v}")?;
+                }
+                if let Some(loads) = &internal {
+                    let x = &loads[i];
+                    for v in x.force.to_array().into_iter().chain(x.moment.to_array()) {
+                        write!(stdout, ",{v}")?;
+                    }
+                    let opt = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
+                    write!(
+                        stdout,
+                        ",{},{},{}",
+                        x.axial_strain,
+                        opt(x.bending_strain),
+                        opt(x.surface_strain)
+                    )?;
                 }
                 writeln!(stdout)?;
             }

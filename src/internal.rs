@@ -1,0 +1,158 @@
+//! Internal loads along an estimated rod: the internal force and moment at every
+//! point (base frame) and the strain they cause at the section's surface, to watch the
+//! material's strain limit (`[section] radius`, `max_strain`).
+//!
+//! The balance of the part beyond arc length `s` (THEORY.md section 2) gives them from
+//! the base wrench and the shape, with no further integration of the rod:
+//!
+//! ```text
+//! n(s) = f_b - q s
+//! m(s) = m_b - p(s) x f_b + (s p(s) - int_0^s p dx) x q
+//! ```
+//!
+//! (`q` the weight per unit length; the last term is zero without weight). The integral
+//! of the positions is taken by the cubic Hermite rule on the shape's points and
+//! tangents (fourth order, exact for a chain's straight links up to the tangent jump,
+//! so within each scheme's own error). Allocates nothing: the caller sizes the output.
+
+use glam::DVec3;
+use thiserror::Error;
+
+use crate::rod::Rod;
+use crate::shape::RodShape;
+use crate::wrench::{BaseWrench, WrenchError};
+
+/// The loads carried through the cross-section at one point.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct InternalLoad {
+    /// Arc length of the point on the unstressed rod, m.
+    pub arc_length: f64,
+    /// Internal force `n(s)`: what the part beyond `s` applies to the part before, N, base frame.
+    pub force: DVec3,
+    /// Internal moment `m(s)` about `p(s)`, N·m, base frame.
+    pub moment: DVec3,
+    /// Axial strain `(F^T n)_x / EA` (0 for an inextensible rod).
+    pub axial_strain: f64,
+    /// Bending strain at the surface, `r |(M_y / EI_y, M_z / EI_z)|` with `M = F^T m`;
+    /// `None` without `[section] radius`.
+    pub bending_strain: Option<f64>,
+    /// The largest normal strain on the surface, `|axial| + bending`; `None` without a radius.
+    pub surface_strain: Option<f64>,
+}
+
+/// Why internal loads could not be computed.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum InternalError {
+    /// The wrench has a non-finite component.
+    #[error(transparent)]
+    Wrench(#[from] WrenchError),
+    /// The gravity vector has a non-finite component.
+    #[error("gravity {gravity:?} m/s² is not finite")]
+    NonFiniteGravity {
+        /// The vector given.
+        gravity: [f64; 3],
+    },
+    /// The output does not have one entry per shape point, or the shape has no segment.
+    #[error("internal loads: the shape has {points} points and the output {out} entries; they must match (at least 2)")]
+    Size {
+        /// Points of the shape.
+        points: usize,
+        /// Entries of the output.
+        out: usize,
+    },
+}
+
+/// Internal loads at every point of `shape` (estimated for `wrench`, with the rod's
+/// weight under `gravity`, m/s² base frame; pass [`Rod::default_acceleration`] for the
+/// rod file's), into `out` (one entry per point).
+pub fn internal_loads(
+    rod: &Rod,
+    wrench: &BaseWrench,
+    gravity: DVec3,
+    shape: &RodShape,
+    out: &mut [InternalLoad],
+) -> Result<(), InternalError> {
+    wrench.validate()?;
+    if !gravity.is_finite() {
+        return Err(InternalError::NonFiniteGravity {
+            gravity: gravity.to_array(),
+        });
+    }
+    let points = shape.positions.len();
+    if points < 2 || out.len() != points || shape.rotations.len() != points {
+        return Err(InternalError::Size { points, out: out.len() });
+    }
+    let q = gravity * rod.linear_density().unwrap_or(0.0);
+    let h = rod.length / (points - 1) as f64;
+    let radius = rod.section.and_then(|s| s.radius);
+    let (f, mb) = (wrench.force, wrench.moment);
+    let tangent = |i: usize, n: DVec3| {
+        let rot = shape.rotations[i];
+        rot * (DVec3::X + rod.extension_compliance_at(i as f64 * h) * (rot.transpose() * n))
+    };
+    let mut integral = DVec3::ZERO;
+    let mut previous_tangent = tangent(0, f);
+    for (i, slot) in out.iter_mut().enumerate() {
+        let s = i as f64 * h;
+        let p = shape.positions[i] - shape.positions[0];
+        let n = f - q * s;
+        let t = tangent(i, n);
+        if i > 0 {
+            let p0 = shape.positions[i - 1] - shape.positions[0];
+            // Cubic Hermite: int p = h (p0 + p1) / 2 + h^2 (t0 - t1) / 12.
+            integral += (p0 + p) * (0.5 * h) + (previous_tangent - t) * (h * h / 12.0);
+        }
+        previous_tangent = t;
+        let m = mb - p.cross(f) + (p * s - integral).cross(q);
+        let rot = shape.rotations[i];
+        let local_n = rot.transpose() * n;
+        let local_m = rot.transpose() * m;
+        let k = rod.stiffness_at(s);
+        let axial_strain = rod.extension_compliance_at(s).x * local_n.x;
+        let curvature = (local_m.y / k.y).hypot(local_m.z / k.z);
+        let bending_strain = radius.map(|r| r * curvature);
+        *slot = InternalLoad {
+            arc_length: s,
+            force: n,
+            moment: m,
+            axial_strain,
+            bending_strain,
+            surface_strain: bending_strain.map(|b| b + axial_strain.abs()),
+        };
+    }
+    Ok(())
+}
+
+/// Where a rod's surface strain goes past its `[section] max_strain`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StrainExcess {
+    /// Index of the worst point.
+    pub point: usize,
+    /// Its arc length, m.
+    pub arc_length: f64,
+    /// Its surface strain.
+    pub strain: f64,
+    /// The rod file's `max_strain`.
+    pub limit: f64,
+}
+
+/// The worst point whose surface strain exceeds the rod's `max_strain`; `None` when
+/// every point is within it, or the rod has no limit (no allocation: for the daemon's
+/// `strain_limit` flag).
+pub fn strain_excess(rod: &Rod, loads: &[InternalLoad]) -> Option<StrainExcess> {
+    let limit = rod.section.and_then(|s| s.max_strain)?;
+    let (point, load) = loads
+        .iter()
+        .enumerate()
+        .filter_map(|(i, l)| l.surface_strain.map(|e| (i, l, e)))
+        .max_by(|a, b| a.2.total_cmp(&b.2))
+        .map(|(i, l, _)| (i, l))?;
+    let strain = load.surface_strain?;
+    (strain > limit).then_some(StrainExcess {
+        point,
+        arc_length: load.arc_length,
+        strain,
+        limit,
+    })
+}
