@@ -151,6 +151,10 @@ struct StiffnessArgs {
     /// Drop samples whose residual is more than this many scaled MADs above the median, and refit once.
     #[arg(long)]
     reject_outliers: Option<f64>,
+    /// Also identify a uniform axial stiffness `stretch` = EA (N) (forward fits: needs samples
+    /// under axial force; says so when the data do not identify it).
+    #[arg(long)]
+    stretch: bool,
     /// Write the calibrated rod file here [default: print it on stdout].
     #[arg(long)]
     out: Option<PathBuf>,
@@ -403,6 +407,7 @@ fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
         min_strain: args.min_strain,
         segments: args.segments,
         outlier_threshold: args.reject_outliers,
+        fit_stretch: args.stretch,
         ..IdentifySettings::default()
     };
     settings.validate()?;
@@ -431,6 +436,9 @@ fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
         (_, Some(s @ (Scheme::Chain | Scheme::Rk4))) => s,
         (_, Some(s)) => bail!("--scheme {s}: identification supports chain (linear) and rk4 (forward-map fit)"),
     };
+    if args.stretch && scheme == Scheme::Chain {
+        bail!("--stretch is identified by the forward-map fit (--scheme rk4), not by the linear chain formulas");
+    }
     if scheme == Scheme::Chain && from != From::Shape {
         bail!("--scheme chain (the linear per-joint formula) needs full shapes; tip poses and markers use rk4");
     }
@@ -561,6 +569,17 @@ fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
                 c.name()
             )?;
         }
+        if let Some(Estimate::NotIdentifiable(reason)) = &fit.stretch {
+            let kept = if prior.stiffness.stretch.is_some() {
+                "kept from the --rod file"
+            } else {
+                "the rod stays inextensible"
+            };
+            writeln!(
+                kept_note,
+                "# stretch is NOT identified from this recording ({reason}; load the rod along its axis): {kept}."
+            )?;
+        }
         (rod, discretisation)
     };
     eprint!("{report}");
@@ -604,6 +623,10 @@ fn report_fit(out: &mut String, fit: &ProfileFit) -> anyhow::Result<()> {
             };
             writeln!(out, "  {:<7}{at:<14} {}", c.name(), fmt_estimate(e))?;
         }
+    }
+    if let Some(e) = &fit.stretch {
+        writeln!(out, "stretch (N), value ± standard error:")?;
+        writeln!(out, "  {:<21} {}", "stretch", fmt_estimate(e))?;
     }
     let cond: Vec<String> = Component::ALL
         .iter()

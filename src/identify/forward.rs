@@ -17,7 +17,7 @@ use super::{
     ProfileFit, ProfileModel, ShapeSample, TipSample, check_wrench_weight, outliers,
 };
 use crate::estimator::Estimator;
-use crate::rod::Rod;
+use crate::rod::{Profile, Rod};
 use crate::scheme::Scheme;
 use crate::wrench::BaseWrench;
 
@@ -311,17 +311,58 @@ struct Evaluation {
     rotation_errors: Vec<f64>,
 }
 
-/// Builds the rod with stiffness `exp(log_k)` (3 components x model parameters).
+/// Builds the rod with stiffness `exp(log_k)` (3 components x model parameters, then
+/// the uniform stretch EA when it is fitted).
 fn rod_with(rod: &Rod, model: ProfileModel, log_k: &[f64]) -> Result<Rod, IdentifyError> {
     let m = model.parameter_count();
     let values: Vec<f64> = log_k.iter().map(|x| x.exp()).collect();
-    rod.clone()
+    let bad = |e| IdentifyError::ForwardMap(format!("stiffness left the valid range: {e}"));
+    let mut out = rod
+        .clone()
         .with_stiffness(
             model.profile(&values[0..m]),
             model.profile(&values[m..2 * m]),
             model.profile(&values[2 * m..3 * m]),
         )
-        .map_err(|e| IdentifyError::ForwardMap(format!("stiffness left the valid range: {e}")))
+        .map_err(bad)?;
+    if let Some(ea) = values.get(3 * m) {
+        let k = &out.stiffness;
+        out = out
+            .clone()
+            .with_extension(Some(Profile::Uniform(*ea)), k.shear_y.clone(), k.shear_z.clone())
+            .map_err(bad)?;
+    }
+    Ok(out)
+}
+
+/// A starting value of EA (N) for a stretch fit: the prior's, else from the measured
+/// tips' distance beyond L under axial force (`EA ~ sum (f_x L)^2 / sum f_x L (|p| - L)`),
+/// else 100 times the bending stiffness over L^2 (the Levenberg-Marquardt fit works in
+/// `ln EA`, so a rough start is enough).
+fn stretch_guess(rod: &Rod, observations: &Observations) -> f64 {
+    if let Some(p) = &rod.stiffness.stretch {
+        return p.at(0.5);
+    }
+    let l = rod.length;
+    let (mut num, mut den) = (0.0, 0.0);
+    let mut add = |w: &BaseWrench, tip: DVec3| {
+        let a = w.force.x * l;
+        num += a * a;
+        den += a * (tip.length() - l);
+    };
+    match observations {
+        Observations::Shapes(s) => s.iter().for_each(|x| add(&x.wrench, x.shape.tip())),
+        Observations::Tips(s) => s.iter().for_each(|x| add(&x.wrench, x.position)),
+        Observations::Markers { samples, .. } => samples
+            .iter()
+            .for_each(|x| add(&x.wrench, x.positions.last().copied().unwrap_or(DVec3::X * l))),
+    }
+    let ea = num / den;
+    if ea.is_finite() && ea > 0.0 {
+        ea
+    } else {
+        100.0 * rod.stiffness_at(0.0).max_element() / (l * l)
+    }
 }
 
 fn evaluate(
@@ -536,12 +577,16 @@ fn fit_subset(
     }
     let m = model.parameter_count();
     let k = &rod.stiffness;
-    let mut start: Vec<f64> = Vec::with_capacity(3 * m);
+    let extra = usize::from(settings.fit_stretch);
+    let mut start: Vec<f64> = Vec::with_capacity(3 * m + extra);
     for p in [&k.twist, &k.bend_y, &k.bend_z] {
         start.extend(model.sample(p).into_iter().map(f64::ln));
     }
-    let mut reasons: Vec<Option<NotIdentifiable>> = vec![None; 3 * m];
-    let mut candidates: Vec<usize> = (0..3 * m).collect();
+    if settings.fit_stretch {
+        start.push(stretch_guess(rod, &data.observations).ln());
+    }
+    let mut reasons: Vec<Option<NotIdentifiable>> = vec![None; 3 * m + extra];
+    let mut candidates: Vec<usize> = (0..3 * m + extra).collect();
     if !data.has_orientation() {
         for r in reasons.iter_mut().take(m) {
             *r = Some(NotIdentifiable::NoOrientation);
@@ -659,6 +704,25 @@ fn fit_subset(
             condition_number: per_component[ci],
         }
     });
+    let stretch = settings.fit_stretch.then(|| {
+        let j = 3 * m;
+        match identified.iter().position(|&x| x == j) {
+            Some(pos) => {
+                let value = full[j].exp();
+                Estimate::Identified {
+                    value,
+                    std_error: cov
+                        .as_ref()
+                        .map(|c: &DMatrix<f64>| value * c[(pos, pos)].max(0.0).sqrt()),
+                }
+            }
+            None => Estimate::NotIdentifiable(
+                reasons[j]
+                    .clone()
+                    .unwrap_or(NotIdentifiable::Uninformative { information: 0.0 }),
+            ),
+        }
+    });
     let mut per_sample = Vec::with_capacity(subset.len());
     let mut start_row = 0;
     for &i in subset {
@@ -679,6 +743,7 @@ fn fit_subset(
     let fit = ProfileFit {
         model,
         components,
+        stretch,
         condition_number: overall,
         residuals: FitResiduals {
             rms_moment: None,

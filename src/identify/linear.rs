@@ -214,6 +214,7 @@ fn fit_subset(
     let condition_number = (!all_singular_values.is_empty()).then(|| condition(&all_singular_values));
     let per_sample: Vec<f64> = sum_sq.iter().map(|s| (s / (3 * n) as f64).sqrt()).collect();
     let fit = ProfileFit {
+        stretch: None,
         model,
         components,
         condition_number,

@@ -283,6 +283,10 @@ pub struct IdentifySettings {
     /// Outlier rejection: drop samples whose RMS residual is more than this many scaled
     /// MADs above the median, then fit again (once). Default `None` (off).
     pub outlier_threshold: Option<f64>,
+    /// Forward fits: also fit a uniform axial stiffness `stretch` = EA (N) (Cosserat rod,
+    /// docs/MODEL.md). It needs samples with an axial force that moves the measured
+    /// points by more than their noise; else it is reported not identifiable. Default false.
+    pub fit_stretch: bool,
 }
 
 impl Default for IdentifySettings {
@@ -295,6 +299,7 @@ impl Default for IdentifySettings {
             segments: 32,
             max_evaluations: 400,
             outlier_threshold: None,
+            fit_stretch: false,
         }
     }
 }
@@ -513,6 +518,8 @@ pub struct ProfileFit {
     pub model: ProfileModel,
     /// Twist, bend_y, bend_z, in that order.
     pub components: [ComponentFit; 3],
+    /// The uniform axial stiffness EA (N), when [`IdentifySettings::fit_stretch`] asked for it.
+    pub stretch: Option<Estimate>,
     /// Column-scaled condition number of all identified parameters together.
     pub condition_number: Option<f64>,
     /// Residuals at the solution.
@@ -555,10 +562,18 @@ impl ProfileFit {
             }
         }
         let [t, y, z]: [Profile; 3] = profiles.try_into().expect("three components");
-        let rod = prior
+        let mut rod = prior
             .clone()
             .with_stiffness(t, y, z)
             .map_err(|e| IdentifyError::BadModel(format!("identified stiffness rejected: {e}")))?;
+        // An identified stretch replaces the prior's; one not identified keeps it.
+        if let Some(ea) = self.stretch.as_ref().and_then(Estimate::value) {
+            let k = &rod.stiffness;
+            rod = rod
+                .clone()
+                .with_extension(Some(Profile::Uniform(ea)), k.shear_y.clone(), k.shear_z.clone())
+                .map_err(|e| IdentifyError::BadModel(format!("identified stretch rejected: {e}")))?;
+        }
         Ok((rod, kept))
     }
 }
