@@ -99,6 +99,8 @@ pub struct Truth<'a> {
     pub sent: bool,
     /// The tip force and moment applied, N and N·m, base frame.
     pub tip_load: (glam::DVec3, glam::DVec3),
+    /// Gravity in the base frame, m/s² (turns with a `[base_tilt]`; zero without weight).
+    pub gravity: glam::DVec3,
     /// The true base wrench (before mounting and sensor effects).
     pub wrench: BaseWrench,
     /// The true shape, base frame.
@@ -138,6 +140,7 @@ pub struct Firmware {
     next_burst: f64,
     stats: FirmwareStats,
     last_wrench: BaseWrench,
+    last_gravity: glam::DVec3,
     output_cap: Option<usize>,
 }
 
@@ -169,6 +172,7 @@ impl Firmware {
             next_burst: 0.0,
             stats: FirmwareStats::default(),
             last_wrench: BaseWrench::ZERO,
+            last_gravity: glam::DVec3::ZERO,
             output_cap: None,
             scene,
         })
@@ -203,6 +207,12 @@ impl Firmware {
     /// What the firmware did so far.
     pub fn stats(&self) -> FirmwareStats {
         self.stats
+    }
+
+    /// Gravity in the base frame of the last sample generated, m/s² (with a `[base_tilt]`
+    /// it turns; what `Estimator::estimate_with_gravity` needs).
+    pub fn last_gravity(&self) -> glam::DVec3 {
+        self.last_gravity
     }
 
     /// The true base wrench of the last sample generated.
@@ -419,8 +429,9 @@ impl Firmware {
         s.last_timestamp_us = Some(timestamp);
 
         let (f_t, m_t) = self.scene.load.at(t);
+        let gravity = self.scene.gravity_at(t);
         let mut status = 0u16;
-        let wrench = match self.solver.solve(f_t, m_t) {
+        let wrench = match self.solver.solve_with_gravity(f_t, m_t, gravity) {
             Ok(w) => w,
             Err(_) => {
                 status |= SensorStatus::INVALID_MEASUREMENTS;
@@ -428,6 +439,7 @@ impl Firmware {
             }
         };
         self.last_wrench = wrench;
+        self.last_gravity = gravity;
         let (reading, temperature, saturated) = self.apply_effects(&wrench, t);
         if saturated {
             status |= SensorStatus::OVERRANGE;
@@ -447,6 +459,7 @@ impl Firmware {
                 timestamp_us: timestamp,
                 sent: !dropped,
                 tip_load: (f_t, m_t),
+                gravity,
                 wrench,
                 shape: self.solver.shape(),
             });

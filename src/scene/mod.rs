@@ -199,6 +199,34 @@ pub struct GravityEffect {
     pub acceleration: Option<[f64; 3]>,
 }
 
+/// `[base_tilt]`: the base turns relative to the world (a soft arm on a robot's
+/// flange), so the rod's weight turns in the base frame: base orientation
+/// `R(t) = rotation about axis by amplitude sin(2 pi f t + phase)`, gravity in the
+/// base frame `R(t)^T g` with `g` the scene's gravity at `R = I`. The tip load stays in
+/// the base frame. The simulator's truth (wrench and shape) includes it.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaseTilt {
+    /// Rotation axis, base frame (any length but zero).
+    pub axis: [f64; 3],
+    /// Amplitude of the angle, degrees.
+    pub amplitude_deg: f64,
+    /// Frequency, Hz (>= 0; 0 holds the base at `amplitude sin(phase)`).
+    pub frequency_hz: f64,
+    /// Phase, rad. Default 0.
+    #[serde(default)]
+    pub phase: f64,
+}
+
+impl BaseTilt {
+    /// The base orientation at time `t` (s): a rotation, base frame at rest to base now.
+    pub fn orientation_at(&self, t: f64) -> glam::DQuat {
+        let angle =
+            self.amplitude_deg.to_radians() * (std::f64::consts::TAU * self.frequency_hz * t + self.phase).sin();
+        glam::DQuat::from_axis_angle(glam::DVec3::from_array(self.axis).normalize(), angle)
+    }
+}
+
 /// `[effects.temperature]`: temperature rises linearly; readings drift with it.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -272,6 +300,8 @@ struct SceneFile {
     sensor: SensorTable,
     load: LoadProgram,
     #[serde(default)]
+    base_tilt: Option<BaseTilt>,
+    #[serde(default)]
     effects: Effects,
 }
 
@@ -299,6 +329,8 @@ pub struct Scene {
     pub mounting: Mounting,
     /// The tip-load program.
     pub load: LoadProgram,
+    /// The base's tilting program; `None`: the base holds still.
+    pub base_tilt: Option<BaseTilt>,
     /// The sensor effects.
     pub effects: Effects,
 }
@@ -348,9 +380,27 @@ impl Scene {
             segments: default_segments(),
             sensor,
             load,
+            base_tilt: None,
             effects,
         };
         Self::build(file, rod, Mounting::IDENTITY)
+    }
+
+    /// The same scene with the base tilting (needs the rod's weight, `[effects.gravity]`).
+    pub fn with_base_tilt(mut self, tilt: BaseTilt) -> Result<Self, SceneError> {
+        self.base_tilt = Some(tilt);
+        self.validate()?;
+        Ok(self)
+    }
+
+    /// Gravity in the base frame at time `t` (s), m/s²: the rod's acceleration turned by
+    /// the base tilt (zero when the rod has no weight).
+    pub fn gravity_at(&self, t: f64) -> glam::DVec3 {
+        let g = self.rod.default_acceleration();
+        match &self.base_tilt {
+            Some(tilt) => tilt.orientation_at(t).inverse() * g,
+            None => g,
+        }
     }
 
     fn build(file: SceneFile, mut rod: Rod, mounting: Mounting) -> Result<Self, SceneError> {
@@ -385,6 +435,7 @@ impl Scene {
             sensor: file.sensor,
             mounting,
             load: file.load,
+            base_tilt: file.base_tilt,
             effects: file.effects,
         };
         scene.validate()?;
@@ -417,6 +468,32 @@ impl Scene {
             ));
         }
         self.load.validate()?;
+        if let Some(t) = &self.base_tilt {
+            let axis = glam::DVec3::from_array(t.axis);
+            if !(axis.is_finite() && axis.length() > 0.0) {
+                return Err(invalid(
+                    "base_tilt.axis",
+                    format!("{:?}", t.axis),
+                    "must be three finite numbers, not all zero",
+                ));
+            }
+            for (key, v) in [
+                ("base_tilt.amplitude_deg", t.amplitude_deg),
+                ("base_tilt.frequency_hz", t.frequency_hz),
+                ("base_tilt.phase", t.phase),
+            ] {
+                if !v.is_finite() || (key == "base_tilt.frequency_hz" && v < 0.0) {
+                    return Err(invalid(key, v.to_string(), "must be finite (a frequency 0 or more)"));
+                }
+            }
+            if self.rod.active_gravity().is_none() {
+                return Err(invalid(
+                    "base_tilt",
+                    format!("{t:?}"),
+                    "a tilting base changes only the weight's direction: turn the weight on with [effects.gravity]",
+                ));
+            }
+        }
         let e = &self.effects;
         let channels = [
             ("effects.noise", e.noise, true),

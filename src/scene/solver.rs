@@ -28,7 +28,14 @@ pub struct TipLoadSolver {
     estimator: Estimator,
     shape: RodShape,
     probe: RodShape,
+    /// Mass per length, kg/m, when the rod has weight.
+    density: Option<f64>,
+    /// The rod file's gravity, m/s², base frame.
+    default_gravity: DVec3,
+    /// This sample's weight per length (N/m, base frame).
     weight: Option<DVec3>,
+    /// This sample's gravity, m/s², base frame.
+    gravity: DVec3,
     length: f64,
     warm: Option<DVec3>,
     residual: f64,
@@ -43,7 +50,10 @@ impl TipLoadSolver {
             probe: shape.clone(),
             shape,
             estimator,
+            density: rod.linear_density(),
+            default_gravity: rod.default_acceleration(),
             weight: rod.active_gravity(),
+            gravity: rod.default_acceleration(),
             length: rod.length,
             warm: None,
             residual: 0.0,
@@ -86,7 +96,13 @@ impl TipLoadSolver {
     ) -> Result<DVec3, EstimateError> {
         let w = BaseWrench::new(f_b, m);
         let out = if into_probe { &mut self.probe } else { &mut self.shape };
-        self.estimator.estimate(&w, out)?;
+        match self.density {
+            Some(_) => {
+                self.estimator
+                    .estimate_with_gravity(&w, self.weight.map_or(DVec3::ZERO, |_| self.gravity), out)?
+            }
+            None => self.estimator.estimate(&w, out)?,
+        }
         let shape = if into_probe { &self.probe } else { &self.shape };
         let implied = m_t + shape.tip().cross(f_t) + self.weight_moment(shape);
         Ok(m - implied)
@@ -95,6 +111,19 @@ impl TipLoadSolver {
     /// The base wrench of the tip load `(f_t, m_t)` (N, N·m, base frame); the
     /// true shape is then [`TipLoadSolver::shape`].
     pub fn solve(&mut self, f_t: DVec3, m_t: DVec3) -> Result<BaseWrench, EstimateError> {
+        self.solve_with_gravity(f_t, m_t, self.default_gravity)
+    }
+
+    /// [`TipLoadSolver::solve`] with the rod's weight under `gravity` (m/s², base frame):
+    /// a base that turns relative to the world. Without a mass the gravity is ignored.
+    pub fn solve_with_gravity(&mut self, f_t: DVec3, m_t: DVec3, gravity: DVec3) -> Result<BaseWrench, EstimateError> {
+        if !gravity.is_finite() {
+            return Err(EstimateError::NonFiniteGravity {
+                gravity: gravity.to_array(),
+            });
+        }
+        self.gravity = gravity;
+        self.weight = self.density.map(|rho| gravity * rho).filter(|q| *q != DVec3::ZERO);
         let f_b = f_t + self.weight.map_or(DVec3::ZERO, |q| q * self.length);
         let scale = 1.0 + m_t.length() + f_t.length() * self.length + f_b.length() * self.length;
         let (mut m, steps) = match self.warm {
@@ -156,6 +185,23 @@ mod tests {
         assert!(s.residual() < 1e-9);
         // A bent rod: the tip has moved off the x-axis.
         assert!(s.shape().tip().y > 0.1);
+    }
+
+    #[test]
+    fn gravity_per_sample_is_the_rod_rebuilt_under_it() {
+        let rod = Rod::uniform(0.5, [1.0, 1.0, 1.0])
+            .unwrap()
+            .with_gravity(0.3, DVec3::new(0.0, 0.0, -9.81))
+            .unwrap();
+        let g = DVec3::new(4.0, -3.0, -8.0);
+        let mut s = TipLoadSolver::new(&rod, Scheme::Rk4, 32).unwrap();
+        let (f_t, m_t) = (DVec3::new(0.0, 0.2, 0.1), DVec3::new(0.0, 0.05, 0.0));
+        let a = s.solve_with_gravity(f_t, m_t, g).unwrap();
+        let mut rebuilt = TipLoadSolver::new(&rod.under_gravity(g), Scheme::Rk4, 32).unwrap();
+        let b = rebuilt.solve(f_t, m_t).unwrap();
+        assert!((a.force - b.force).length() < 1e-15 && (a.moment - b.moment).length() < 1e-12);
+        assert!((a.force - (f_t + g * 0.3 * 0.5)).length() < 1e-15);
+        assert!(s.solve_with_gravity(f_t, m_t, DVec3::NAN).is_err());
     }
 
     #[test]
