@@ -61,7 +61,8 @@ struct SimulateArgs {
     /// Constant sensor bias added to every recorded wrench, fx,fy,fz,mx,my,mz.
     #[arg(long, allow_hyphen_values = true)]
     bias: Option<rodshape::BaseWrench>,
-    /// Record the unloaded rod (zero true wrench): a no-load segment for `calibrate tare`.
+    /// Record the unloaded rod (no tip load: the true wrench is zero, or the weight's for a
+    /// rod with `[gravity]`): a no-load segment for `calibrate tare`.
     #[arg(long)]
     unloaded: bool,
     /// Seed of the noise and of the wrenches.
@@ -87,6 +88,14 @@ struct TareArgs {
     /// rewriting it: the recording's wrenches must have been mounted with this file.
     #[arg(long)]
     calib: Option<PathBuf>,
+    /// Rod file: for a rod with `[gravity]`, the model's weight wrench at the tare
+    /// orientation is subtracted from the mean (the tare must not remove the rod's own weight).
+    #[arg(long)]
+    rod: Option<PathBuf>,
+    /// Gravity gx,gy,gz in the base frame during the no-load segment, m/s² (the base's
+    /// orientation at the tare) [default: the rod file's `[gravity] acceleration`].
+    #[arg(long, allow_hyphen_values = true, requires = "rod")]
+    gravity: Option<String>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -297,6 +306,43 @@ fn tare(args: TareArgs) -> anyhow::Result<()> {
         "rodshape: tare from samples {start}..{end} ({n}) of {}",
         args.recording.display()
     );
+    // The unloaded rod's own weight is a real load, not a sensor bias.
+    let mut mean = mean;
+    let mut weight_note = String::new();
+    if let Some(path) = &args.rod {
+        let rod = super::read_rod(path)?;
+        let gravity = match &args.gravity {
+            Some(text) => parse_gravity(text)?,
+            None => rod.default_acceleration(),
+        };
+        match rod.linear_density() {
+            Some(rho) if rho > 0.0 => {
+                let w = weight_wrench(&rod, gravity)?.to_array();
+                eprintln!(
+                    "rodshape: subtracting the rod's weight wrench at gravity {gravity} m/s² (base frame): {:?}",
+                    w.map(|v| (v * 1e9).round() / 1e9)
+                );
+                for k in 0..6 {
+                    mean[k] -= w[k];
+                }
+                weight_note = format!(
+                    "# The rod's own weight wrench {w:?} (at gravity {:?} m/s², from {}) is not part of the bias.\n",
+                    gravity.to_array(),
+                    path.display()
+                );
+            }
+            _ if args.gravity.is_some() => {
+                bail!(
+                    "--gravity: the rod file {} has no mass ([gravity] linear_density)",
+                    path.display()
+                )
+            }
+            _ => eprintln!(
+                "rodshape: the rod file {} has no mass: no weight to subtract",
+                path.display()
+            ),
+        }
+    }
     for k in 0..6 {
         eprintln!(
             "  {:>2}  bias {:>+12.6e}  std {:>10.3e}  (std of the mean {:.1e})",
@@ -317,7 +363,7 @@ fn tare(args: TareArgs) -> anyhow::Result<()> {
         },
     };
     let text = format!(
-        "# rodshape calibrate tare: sensor bias (mean wrench over a no-load segment), N and N·m,\n# in the recording's wrench frame; subtract it from every reading.\n# From {} samples {start}..{end}.\n{}",
+        "# rodshape calibrate tare: sensor bias (mean wrench over a no-load segment), N and N·m,\n# in the recording's wrench frame; subtract it from every reading.\n# From {} samples {start}..{end}.\n{weight_note}{}",
         args.recording.display(),
         toml::to_string(&file).expect("a tare serialises")
     );
@@ -326,6 +372,41 @@ fn tare(args: TareArgs) -> anyhow::Result<()> {
         fold_into_calibration(path, &mean)?;
     }
     Ok(())
+}
+
+/// The base wrench of the rod carrying nothing but its weight under `gravity` (m/s²,
+/// base frame): the boundary problem of the deflected rod (rk4, 64 steps, converged
+/// Newton), zero for a rod without mass.
+fn weight_wrench(rod: &Rod, gravity: glam::DVec3) -> anyhow::Result<rodshape::BaseWrench> {
+    if rod.linear_density().is_none_or(|r| r == 0.0) {
+        return Ok(rodshape::BaseWrench::ZERO);
+    }
+    let mut solver = rodshape::scene::TipLoadSolver::new(rod, Scheme::Rk4, 64)?;
+    let mut w = rodshape::BaseWrench::ZERO;
+    // A cold solve, then warm ones until the residual is at round-off.
+    for _ in 0..4 {
+        w = solver.solve_with_gravity(glam::DVec3::ZERO, glam::DVec3::ZERO, gravity)?;
+    }
+    let scale = gravity.length() * rod.linear_density().unwrap_or(0.0) * rod.length * rod.length;
+    let converged = solver.residual() <= 1e-9 * (1.0 + scale);
+    if !converged {
+        bail!(
+            "the rod's weight wrench did not converge (residual {:.1e} N·m): is the rod too soft to carry its own weight?",
+            solver.residual()
+        );
+    }
+    Ok(w)
+}
+
+fn parse_gravity(text: &str) -> anyhow::Result<glam::DVec3> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .ok()
+        .filter(|v: &Vec<f64>| v.len() == 3 && v.iter().all(|x| x.is_finite()))
+        .with_context(|| format!("--gravity {text:?}: expected three finite numbers gx,gy,gz (m/s²)"))?;
+    Ok(glam::DVec3::new(v[0], v[1], v[2]))
 }
 
 /// The recorded wrenches were mounted with `path`'s tare t0 subtracted:
@@ -885,13 +966,20 @@ fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
     let kb = 0.5 * (k.y + k.z);
     let l = rod.length;
     let full = [1.5 * kb / (l * l), 0.5 * kb / l];
+    // The unloaded rod still carries its weight: its base wrench is the weight's.
+    let unloaded = if args.unloaded {
+        weight_wrench(&rod, rod.default_acceleration())?
+    } else {
+        rodshape::BaseWrench::ZERO
+    };
     let true_wrenches: Vec<rodshape::BaseWrench> = (0..args.samples)
         .map(|_| {
-            let a: [f64; 6] = std::array::from_fn(|i| {
-                let v = full[i / 3] * (2.0 * rng.random::<f64>() - 1.0);
-                if args.unloaded { 0.0 } else { v }
-            });
-            rodshape::BaseWrench::from_array(a)
+            let a: [f64; 6] = std::array::from_fn(|i| full[i / 3] * (2.0 * rng.random::<f64>() - 1.0));
+            if args.unloaded {
+                unloaded
+            } else {
+                rodshape::BaseWrench::from_array(a)
+            }
         })
         .collect();
     let bias = args.bias.map(|b| b.to_array()).unwrap_or([0.0; 6]);
