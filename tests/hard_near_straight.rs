@@ -1,5 +1,6 @@
 //! Hard cases, near-straight family: zero and tiny wrenches (down to 1e-12) and
-//! wrenches on the set W0 (pure axial force, pure twist) give the straight rod,
+//! wrenches that leave the rod straight (a pure axial force: the paper's W0 of eq. 19,
+//! the straight untwisted set; a pure twist: straight but twisted) give the straight rod,
 //! for every scheme, with no NaN; the deflection of a tiny wrench is the linear
 //! cantilever theory's; and identification on such shapes says "not identifiable".
 
@@ -48,9 +49,10 @@ fn zero_wrench_gives_the_straight_rod_with_identity_frames() {
 }
 
 #[test]
-fn axial_force_and_pure_twist_are_on_w0_and_stay_straight() {
-    // W0 (THEORY.md section 5): no bending strain anywhere. An axial force, of
-    // either sign and any size, and a twist moment of up to several turns.
+fn axial_force_on_w0_and_pure_twist_stay_straight() {
+    // No bending strain anywhere: an axial force of either sign and any size (W0,
+    // THEORY.md section 5: straight and untwisted), and a twist moment of up to
+    // several turns (straight, but twisted: not on W0).
     let rod = anisotropic_rod();
     let cases = [
         [1e-12, 0.0, 0.0, 0.0, 0.0, 0.0],
@@ -173,8 +175,8 @@ fn identification_on_near_straight_shapes_says_not_identifiable() {
             j.stiffness
         );
     }
-    // Pure twist is also on W0 for bending: twist is identified (exactly, the
-    // shapes come from the chain itself), bending is not.
+    // Pure twist leaves bending unexcited (it is not on W0: the rod twists): twist is
+    // identified (exactly, the shapes come from the chain itself), bending is not.
     let twisted = samples(&rod, &[[0.0, 0.0, 0.0, 0.3, 0.0, 0.0], [1.0, 0.0, 0.0, -0.2, 0.0, 0.0]]);
     let fit = identify::profile_from_shapes(&rod, &twisted, ProfileModel::Uniform, &settings).unwrap();
     let twist = fit.component(Component::Twist).parameters[0].value().unwrap();

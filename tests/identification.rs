@@ -434,7 +434,8 @@ fn near_straight_data_are_not_identifiable_never_nan() {
 }
 
 /// All wrenches in the x-y plane: the rod bends about z only; twist and bend_y are
-/// not excited (the paper's W0, eq. 19).
+/// not excited (unexcited components; not the paper's W0 of eq. 19, the straight
+/// untwisted set).
 #[test]
 fn single_plane_data_identify_only_the_bending_in_that_plane() {
     let rod = uniform_rod();

@@ -38,7 +38,7 @@ struct Args {
     #[arg(long)]
     seconds: Option<f64>,
     /// Write the truth of every sample (time, timestamp, sent, tip load, base wrench,
-    /// shape points) to this CSV file.
+    /// gravity in the base frame, shape points) to this CSV file.
     #[arg(long)]
     truth: Option<PathBuf>,
 }
@@ -63,14 +63,14 @@ fn truth_sink(path: &PathBuf, segments: usize) -> anyhow::Result<TruthSink> {
     let file = std::fs::File::create(path).with_context(|| format!("cannot create truth file {}", path.display()))?;
     let out = Arc::new(Mutex::new(std::io::BufWriter::new(file)));
     let mut header =
-        String::from("time_s,timestamp_us,sent,tip_fx,tip_fy,tip_fz,tip_mx,tip_my,tip_mz,fx,fy,fz,mx,my,mz");
+        String::from("time_s,timestamp_us,sent,tip_fx,tip_fy,tip_fz,tip_mx,tip_my,tip_mz,fx,fy,fz,mx,my,mz,gx,gy,gz");
     for i in 0..=segments {
         header.push_str(&format!(",x{i},y{i},z{i}"));
     }
     writeln!(out.lock().expect("fresh lock"), "{header}")?;
     Ok(TruthSink(Box::new(move |t| {
         let mut line = format!("{:.9},{},{}", t.time, t.timestamp_us, u8::from(t.sent));
-        for v in [t.tip_load.0, t.tip_load.1, t.wrench.force, t.wrench.moment] {
+        for v in [t.tip_load.0, t.tip_load.1, t.wrench.force, t.wrench.moment, t.gravity] {
             line.push_str(&format!(",{:e},{:e},{:e}", v.x, v.y, v.z));
         }
         for p in &t.shape.positions {

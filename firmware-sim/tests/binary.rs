@@ -54,7 +54,7 @@ fn serves_a_reader_on_its_pty_and_writes_the_truth() {
     assert!(lines.next().unwrap().starts_with("time_s,timestamp_us,sent,"));
     let rows: Vec<&str> = lines.collect();
     assert!(rows.len() as u64 >= counters.faults.frames, "{} rows", rows.len());
-    // 15 leading columns, then 33 points of 3 coordinates (rk4, 32 segments).
-    assert_eq!(rows[0].split(',').count(), 15 + 33 * 3);
+    // 18 leading columns (gravity gx, gy, gz last), then 33 points of 3 coordinates (rk4, 32 segments).
+    assert_eq!(rows[0].split(',').count(), 18 + 33 * 3);
     std::fs::remove_dir_all(&dir).unwrap();
 }

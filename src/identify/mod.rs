@@ -25,8 +25,10 @@
 //! [`profile_by_forward_fit`] where accuracy matters.
 //!
 //! **Identifiability.** Nothing is divided by a strain that is too small: a
-//! component whose strain stays under [`IdentifySettings::min_strain`] (straight
-//! shapes, bending in one plane: the set W0 of the paper's eq. 19), a parameter the
+//! component whose strain stays under [`IdentifySettings::min_strain`] (an unexcited
+//! component: straight shapes, bending in one plane, no twist; not the paper's W0 of
+//! eq. 19, which is the narrower set of wrenches leaving the rod straight and
+//! untwisted, `f_b` along `e_x` and `m_b = 0`), a parameter the
 //! data do not inform (forward fits: doubling it would move the predictions by less
 //! than the stated noise), or parameters the data cannot tell apart (condition
 //! number above [`IdentifySettings::max_condition`]) come back as
