@@ -2,7 +2,8 @@
 //! point (base frame) and the strain they cause at the section's surface, to watch the
 //! material's strain limit (`[section] radius`, `max_strain`).
 //!
-//! The balance of the part beyond arc length `s` (THEORY.md section 2) gives them from
+//! The balance of the part beyond arc length `s` (docs/MODEL.md, internal force and
+//! moment) gives them from
 //! the base wrench and the shape, with no further integration of the rod:
 //!
 //! ```text

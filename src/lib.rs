@@ -4,9 +4,9 @@
 //! The rod is a Kirchhoff rod (linear elastic; inextensible and unshearable unless
 //! its file gives stretch or shear stiffness: then a Cosserat rod, docs/MODEL.md).
 //! Given the base wrench, its shape follows from one explicit integration from
-//! base to tip, no iteration (`../shared/THEORY.md`; Takano's elastic rod
+//! base to tip, no iteration (`docs/MODEL.md`; Takano's elastic rod
 //! system theory, sections 3-5). This crate's math core ([`rod`], [`estimator`],
-//! [`reference`]) does no I/O; the CLI and the daemon are layers around it.
+//! [`reference`](mod@reference)) does no I/O; the CLI and the daemon are layers around it.
 //!
 //! Conventions: SI units; the base frame has its origin at the clamped base
 //! point p0, x along the base tangent, y and z the principal bending axes.
@@ -21,6 +21,8 @@ pub mod identify;
 pub mod internal;
 pub mod modal;
 pub mod plan;
+pub mod publish;
+pub mod recording;
 pub mod reference;
 pub mod rod;
 pub mod scene;

@@ -51,8 +51,8 @@ fn zero_wrench_gives_the_straight_rod_with_identity_frames() {
 #[test]
 fn axial_force_on_w0_and_pure_twist_stay_straight() {
     // No bending strain anywhere: an axial force of either sign and any size (W0,
-    // THEORY.md section 5: straight and untwisted), and a twist moment of up to
-    // several turns (straight, but twisted: not on W0).
+    // docs/MODEL.md, identification: straight and untwisted), and a twist moment of up
+    // to several turns (straight, but twisted: not on W0).
     let rod = anisotropic_rod();
     let cases = [
         [1e-12, 0.0, 0.0, 0.0, 0.0, 0.0],

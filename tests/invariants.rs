@@ -102,9 +102,10 @@ proptest! {
         s in prop::sample::select(vec![Scheme::ChainMid, Scheme::Rk4, Scheme::Rk4Quat]), n in 1usize..64, w in wrench(), angle in -3.2..3.2f64,
     ) {
         let rod = Rod::uniform(l, [gj, ei, ei]).unwrap();
-        // Round-off grows with the step's rotation; keep rk4 to steps under 2 rad.
+        // Round-off grows with the step's rotation; keep steps and joints under 2 rad
+        // (chain-mid with joints of 37 to 75 rad, found by this property: 2e-8 and 4e-10 L).
         let strain_bound = (w.moment.length() + w.force.length() * l) / gj.min(ei);
-        prop_assume!(!matches!(s, Scheme::Rk4 | Scheme::Rk4Quat) || strain_bound * l < 2.0 * n as f64);
+        prop_assume!(strain_bound * l < 2.0 * n as f64);
         let q = DMat3::from_rotation_x(angle);
         let a = estimate(&rod, s, n, &w);
         let b = estimate(&rod, s, n, &BaseWrench::new(q * w.force, q * w.moment));

@@ -1,7 +1,7 @@
 //! `rodshape calibrate`: tare, stiffness identification, checks. Formats and a worked
 //! example: calib/IDENTIFICATION.md.
 
-mod recording;
+use rodshape::recording::calibration as recording;
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -18,6 +18,15 @@ use rodshape::{Estimator, Profile, Rod, Scheme};
 use serde::{Deserialize, Serialize};
 
 use recording::Recording;
+
+/// Reads a recording; says so when it was cut (its complete records are used).
+fn read_recording(path: &std::path::Path) -> anyhow::Result<Recording> {
+    let rec = Recording::read(path)?;
+    if let Some(t) = &rec.truncated {
+        eprintln!("rodshape calibrate: {}: {t}", path.display());
+    }
+    Ok(rec)
+}
 
 #[derive(Args, Debug)]
 pub struct CalibrateArgs {
@@ -128,9 +137,9 @@ struct StiffnessArgs {
     /// Stiffness profile to fit.
     #[arg(long, value_enum)]
     model: Model,
-    /// Stations of `--model stations`.
-    #[arg(long, default_value_t = 3)]
-    stations: usize,
+    /// Stations of `--model stations` (2 to 1000: three stiffnesses each, fitted together).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(2..=1000))]
+    stations: u16,
     /// What to fit to [default: shape if every sample has one, else tip, else markers].
     #[arg(long, value_enum)]
     from: Option<From>,
@@ -286,7 +295,7 @@ fn parse_range(text: &str, len: usize) -> anyhow::Result<(usize, usize)> {
 }
 
 fn tare(args: TareArgs) -> anyhow::Result<()> {
-    let rec = Recording::read(&args.recording)?;
+    let rec = read_recording(&args.recording)?;
     let (start, end) = match &args.samples {
         Some(r) => parse_range(r, rec.samples.len())?,
         None => (0, rec.samples.len()),
@@ -479,7 +488,7 @@ fn with_uniform_guess(rod: &Rod, k: f64) -> anyhow::Result<Rod> {
 }
 
 fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
-    let rec = Recording::read(&args.recording)?;
+    let rec = read_recording(&args.recording)?;
     let bias = read_tare(args.tare.as_deref())?;
     let (mut prior, has_prior) = prior_rod(args.rod.as_deref(), &rec)?;
     let settings = IdentifySettings {
@@ -504,7 +513,7 @@ fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
     let model = match args.model {
         Model::Uniform => ProfileModel::Uniform,
         Model::Taper => ProfileModel::Taper,
-        Model::Stations => ProfileModel::Stations(args.stations),
+        Model::Stations => ProfileModel::Stations(usize::from(args.stations)),
         Model::PerJoint => ProfileModel::Uniform, // not used
     };
     model.validate()?;
@@ -827,7 +836,7 @@ fn joints_rod(prior: &Rod, has_prior: bool, joints: &[JointEstimate], note: &mut
 
 fn check(args: CheckArgs) -> anyhow::Result<()> {
     let rod = super::read_rod(&args.rod)?;
-    let rec = Recording::read(&args.recording)?;
+    let rec = read_recording(&args.recording)?;
     let bias = read_tare(args.tare.as_deref())?;
     let file = rod.discretisation.unwrap_or_default();
     let recorded_segments = rec.shape(0)?.map(|s| s.segments());

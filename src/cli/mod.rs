@@ -1,5 +1,6 @@
 //! Command-line interface: argument parsing and the subcommands.
 
+mod bench;
 mod calibrate;
 mod replay;
 mod run;
@@ -46,6 +47,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Measure what accuracy costs in time: error and time per sample of each scheme and segment count.
     Sweep(sweep::SweepArgs),
+    /// Benchmarks of the real per-sample path (`bench latency`).
+    Bench(bench::BenchArgs),
 }
 
 /// Runs the CLI; errors are printed with their causes, exit code 1.
@@ -57,6 +60,7 @@ pub fn main() -> ExitCode {
         Command::Shape(args) => shape::run(args),
         Command::Calibrate(args) => calibrate::run(args),
         Command::Sweep(args) => sweep::run(args),
+        Command::Bench(args) => bench::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -69,8 +73,22 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// Largest rod file read, bytes: a rod with a station every 10 µm of a 10 m rod fits in it.
+pub const MAX_ROD_FILE: u64 = 16 << 20;
+
 /// Reads and validates a rod file.
 fn read_rod(path: &Path) -> anyhow::Result<Rod> {
+    let size = std::fs::metadata(path)
+        .with_context(|| format!("cannot read rod file {}", path.display()))?
+        .len();
+    if size > MAX_ROD_FILE {
+        anyhow::bail!(
+            "rod file {} is {} MiB: more than the limit of {} MiB for a rod file",
+            path.display(),
+            size >> 20,
+            MAX_ROD_FILE >> 20
+        );
+    }
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read rod file {}", path.display()))?;
     Rod::from_toml_str(&text).with_context(|| format!("in {}", path.display()))
 }

@@ -8,13 +8,18 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
+use rodshape::daemon::config::MAX_SECONDS;
+use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::{SerialSource, SimSource, Source};
-use rodshape::daemon::{self, DaemonConfig};
+use rodshape::daemon::{self, DaemonConfig, Sink};
 use rodshape::plan::{Measurement, Plan, TimingOptions, design_wrenches};
+use rodshape::publish::{JsonLines, Udp};
+use rodshape::recording::Recorder;
 use rodshape::scene::load::LoadProgram;
 use rodshape::scene::{Effects, Scene, SensorTable};
 use rodshape::sensor::mounting::Mounting;
 use rodshape::sensor::serial::{Protocol, ReaderConfig};
+use rodshape::viewer::ViewerSink;
 use rodshape::{Rod, Scheme};
 
 use super::sweep::EXAMPLE_ROD;
@@ -28,8 +33,10 @@ pub struct RunArgs {
     /// Rod file [default: the scene's rod for sim:, else calib/example-rod.toml].
     #[arg(long)]
     rod: Option<PathBuf>,
-    /// Bota: the sinc filter length, which sets the rate (64: 800 Hz, 8: 6.4 kHz, the fastest).
-    #[arg(long, default_value_t = 64)]
+    /// Bota: the sinc filter length, which sets the rate: 19.53125 us x sinc (64: 800 Hz,
+    /// 8: 6.4 kHz, the fastest the filter allows; a 460800-baud line carries at most about
+    /// 1245 frames/s, so sinc 42 or more there).
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u16).range(8..=4096))]
     sinc: u16,
     /// Calibration file: the sensor's mounting under the rod base and its tare (see calib/README.md).
     #[arg(long)]
@@ -53,10 +60,21 @@ pub struct RunArgs {
     /// Datagrams per second at most.
     #[arg(long, default_value_t = 60.0)]
     publish_hz: f64,
-    /// Record the raw wrench stream and the published shapes (JSON lines, or MCAP for
-    /// Foxglove when FILE ends in .mcap; `rodshape replay` reads both).
+    /// Record every raw sample and every published shape (JSON lines, or MCAP for
+    /// Foxglove when FILE ends in .mcap; `rodshape replay` reads both). An existing
+    /// file is refused unless --overwrite; an input file (rod, calibration, scene) always.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Wait this many seconds for a serial sensor that is not there yet (plugged in or
+    /// powered later), retrying with back-off; 0: fail at once.
+    #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
+    wait_for_sensor: f64,
+    /// Let --record replace an existing file.
+    #[arg(long, requires = "record")]
+    overwrite: bool,
+    /// End the run when recording fails (a full disk), instead of going on without it.
+    #[arg(long, requires = "record")]
+    stop_on_record_error: bool,
     /// What goes to stdout [default: jsonl when stdout is not a terminal, else none].
     #[arg(long, value_enum)]
     output: Option<Output>,
@@ -106,10 +124,52 @@ enum SensorSpec {
 }
 
 impl SensorSpec {
-    fn open(self) -> anyhow::Result<Box<dyn Source>> {
+    /// Opens the sensor, waiting up to `wait` for one that is not there yet (the same
+    /// back-off as a reconnect), unless `stop` is set first.
+    fn open(self, wait: Duration, stop: &AtomicBool) -> anyhow::Result<Box<dyn Source>> {
         Ok(match self {
             SensorSpec::Sim(scene, name) => Box::new(SimSource::new(*scene, name)?),
-            SensorSpec::Serial(config) => Box::new(SerialSource::open(*config)?),
+            SensorSpec::Serial(config) => {
+                let start = std::time::Instant::now();
+                let mut backoff = Duration::from_millis(100);
+                let mut said: Option<String> = None;
+                let mut last_said = start;
+                loop {
+                    match SerialSource::open((*config).clone()) {
+                        Ok(source) => {
+                            if said.is_some() {
+                                eprintln!("rodshape: sensor on {} found", config.port);
+                            }
+                            break Box::new(source);
+                        }
+                        Err(e) if start.elapsed() < wait && !stop.load(Ordering::Acquire) => {
+                            let message = e.to_string();
+                            if said.as_deref() != Some(message.as_str())
+                                || last_said.elapsed() >= Duration::from_secs(5)
+                            {
+                                eprintln!(
+                                    "rodshape: waiting for the sensor ({:.0} of {:.0} s; --wait-for-sensor): {message}",
+                                    start.elapsed().as_secs_f64(),
+                                    wait.as_secs_f64()
+                                );
+                                said = Some(message);
+                                last_said = std::time::Instant::now();
+                            }
+                            std::thread::sleep(backoff);
+                            backoff = (backoff * 2).min(rodshape::daemon::source::MAX_BACKOFF);
+                        }
+                        Err(e) => {
+                            if wait.is_zero() {
+                                return Err(e.into());
+                            }
+                            return Err(anyhow::Error::from(e).context(format!(
+                                "no sensor after waiting {:.0} s",
+                                start.elapsed().as_secs_f64()
+                            )));
+                        }
+                    }
+                }
+            }
         })
     }
 
@@ -184,7 +244,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             let m = Measurement::unmeasured(scheme, segments);
             (vec![m], 0, true)
         }
-        _ => plan(&rod, budget_ns, args.accuracy)?,
+        _ => {
+            if !(args.accuracy.is_finite() && args.accuracy > 0.0 && args.accuracy < 1.0) {
+                bail!(
+                    "--accuracy {}: must be a tip error in (0, 1) as a fraction of the rod's length",
+                    args.accuracy
+                );
+            }
+            plan(&rod, budget_ns, args.accuracy)?
+        }
     };
     let output = args.output.unwrap_or(if std::io::stdout().is_terminal() {
         Output::None
@@ -193,15 +261,21 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     });
     let udp = match &args.publish {
         None => None,
-        Some(url) => Some(
-            url.strip_prefix("udp://")
-                .with_context(|| format!("--publish {url:?}: expected udp://HOST:PORT"))?
-                .to_owned(),
-        ),
+        Some(url) => Some(parse_udp(url)?),
+    };
+    if !(args.publish_hz.is_finite() && args.publish_hz > 0.0) {
+        bail!(
+            "--publish-hz {}: must be a positive number of datagrams a second",
+            args.publish_hz
+        );
+    }
+    let wait_for_sensor = match args.wait_for_sensor {
+        w if w.is_finite() && (0.0..=MAX_SECONDS).contains(&w) => Duration::from_secs_f64(w),
+        w => bail!("--wait-for-sensor {w}: must be 0 (do not wait) or a number of seconds"),
     };
     let duration = match args.duration {
-        Some(d) if d.is_finite() && d > 0.0 => Some(Duration::from_secs_f64(d)),
-        Some(d) => bail!("--duration {d}: must be a positive number of seconds"),
+        Some(d) if d.is_finite() && d > 0.0 && d <= MAX_SECONDS => Some(Duration::from_secs_f64(d)),
+        Some(d) => bail!("--duration {d}: must be a positive number of seconds, at most {MAX_SECONDS:e}"),
         None => None,
     };
     let config = DaemonConfig {
@@ -209,14 +283,33 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         front,
         start,
         pinned,
-        jsonl: output == Output::Jsonl,
-        udp,
-        publish_hz: args.publish_hz,
-        record: args.record.clone(),
         duration,
-        stats_every: (args.stats_every > 0.0).then(|| Duration::from_secs_f64(args.stats_every)),
+        stats_every: match args.stats_every {
+            0.0 => None,
+            s if s.is_finite() && s > 0.0 && s <= MAX_SECONDS => Some(Duration::from_secs_f64(s)),
+            s => bail!("--stats-every {s}: must be 0 (never) or a positive number of seconds, at most {MAX_SECONDS:e}"),
+        },
         realtime: args.realtime,
+        ring_seconds: 1.0,
+        stop_on_sink_error: args.stop_on_record_error,
     };
+    config.validate()?;
+    let clock = Clock::new();
+    let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
+    if output == Output::Jsonl {
+        sinks.push(Box::new(JsonLines::stdout(clock)));
+    }
+    if let Some(target) = udp {
+        sinks.push(Box::new(
+            Udp::new(target, args.publish_hz, clock).context("--publish: cannot open a UDP socket")?,
+        ));
+    }
+    if let Some(path) = &args.record {
+        refuse_inputs(path, &args)?;
+        sinks.push(Box::new(
+            Recorder::create_with(path, &rod.to_toml_string(), budget_ns, clock, args.overwrite).context("--record")?,
+        ));
+    }
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = Arc::clone(&stop);
@@ -226,14 +319,58 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         None => None,
         Some(address) => Some(super::viewer::start(address, &rod, &sensor.describe(), &config)?),
     };
-    let sinks = daemon::Sinks {
-        viewer: viewer.as_mut().and_then(|v| v.take_tap()),
-    };
-    let source = sensor.open()?;
+    if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
+        sinks.push(Box::new(ViewerSink::new(tap)));
+    }
+    let source = sensor.open(wait_for_sensor, &stop)?;
     let summary = daemon::run_with(&rod, source, config, sinks, stop)?;
     drop(viewer);
     eprintln!("{summary}");
     Ok(())
+}
+
+/// `--record` never writes over a file this run reads, `--overwrite` or not.
+fn refuse_inputs(record: &Path, args: &RunArgs) -> anyhow::Result<()> {
+    let Ok(target) = record.canonicalize() else {
+        return Ok(()); // a new file: nothing to protect
+    };
+    let scene = args
+        .sensor
+        .as_deref()
+        .and_then(|s| s.strip_prefix("sim:"))
+        .map(PathBuf::from);
+    let inputs = [
+        ("--rod", args.rod.clone()),
+        ("--calib", args.calib.clone()),
+        ("--sensor sim:", scene),
+    ];
+    for (flag, input) in inputs {
+        if let Some(input) = input
+            && input.canonicalize().is_ok_and(|p| p == target)
+        {
+            bail!(
+                "--record {}: that is the {flag} file this run reads; record to another file",
+                record.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `udp://HOST:PORT`, resolved once, here (a name that does not resolve is an error now,
+/// not a dropped datagram per sample later).
+fn parse_udp(url: &str) -> anyhow::Result<std::net::SocketAddr> {
+    use std::net::ToSocketAddrs;
+    let rest = url
+        .strip_prefix("udp://")
+        .with_context(|| format!("--publish {url:?}: expected udp://HOST:PORT"))?;
+    if rest.rsplit_once(':').is_none_or(|(_, p)| p.parse::<u16>().is_err()) {
+        bail!("--publish {url:?}: expected udp://HOST:PORT (the port is missing or not a number)");
+    }
+    rest.to_socket_addrs()
+        .with_context(|| format!("--publish {url:?}: cannot resolve {rest}"))?
+        .next()
+        .with_context(|| format!("--publish {url:?}: {rest} resolves to no address"))
 }
 
 /// Measures this machine and picks the configuration: the cheapest reaching

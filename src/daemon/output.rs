@@ -84,19 +84,18 @@ pub struct Estimate {
     pub flags: u32,
     /// For a simulated source, the true tip.
     pub true_tip: Option<DVec3>,
+    /// For a simulated source, the true shape, when a sink asked for it
+    /// ([`crate::daemon::Sink::wants_true_shape`]); else empty.
+    pub true_positions: Vec<DVec3>,
+    /// Deadline misses in the run so far, this one included.
+    pub misses: u64,
 }
 
 impl Estimate {
     /// An empty record with room for `max_segments`.
     pub fn with_capacity(max_segments: usize) -> Self {
         Self {
-            sample: WrenchSample {
-                host_time: Instant::now(),
-                sensor_time_us: None,
-                wrench: BaseWrench::ZERO,
-                status: SensorStatus(0),
-                sequence: 0,
-            },
+            sample: WrenchSample::at(Instant::now(), BaseWrench::ZERO),
             scheme: Scheme::Rk4,
             segments: 0,
             compute_ns: 0,
@@ -104,7 +103,27 @@ impl Estimate {
             tip_rotation: DMat3::IDENTITY,
             flags: 0,
             true_tip: None,
+            true_positions: Vec::new(),
+            misses: 0,
         }
+    }
+
+    /// Copies `other` into `self` without allocating when `self` has the capacity.
+    pub fn copy_from(&mut self, other: &Estimate, with_true_shape: bool) {
+        self.sample = other.sample;
+        self.scheme = other.scheme;
+        self.segments = other.segments;
+        self.compute_ns = other.compute_ns;
+        self.positions.clear();
+        self.positions.extend_from_slice(&other.positions);
+        self.tip_rotation = other.tip_rotation;
+        self.flags = other.flags;
+        self.true_tip = other.true_tip;
+        self.true_positions.clear();
+        if with_true_shape {
+            self.true_positions.extend_from_slice(&other.true_positions);
+        }
+        self.misses = other.misses;
     }
 }
 
@@ -143,8 +162,25 @@ impl Default for Clock {
     }
 }
 
-fn push_vec(out: &mut String, v: DVec3) {
-    let _ = write!(out, "[{:?},{:?},{:?}]", v.x, v.y, v.z);
+/// One number as JSON: written so it parses back to the same f64; JSON has no NaN
+/// or infinity, so a non-finite value is `null` (the project's one rule for them).
+pub fn push_number(out: &mut String, v: f64) {
+    if v.is_finite() {
+        let _ = write!(out, "{v:?}");
+    } else {
+        out.push_str("null");
+    }
+}
+
+/// `[x,y,z]` by [`push_number`].
+pub fn push_vec(out: &mut String, v: DVec3) {
+    out.push('[');
+    push_number(out, v.x);
+    out.push(',');
+    push_number(out, v.y);
+    out.push(',');
+    push_number(out, v.z);
+    out.push(']');
 }
 
 /// A wrench as six numbers; a non-finite value (possible only in a raw sample,
@@ -155,11 +191,7 @@ fn push_wrench(out: &mut String, w: &BaseWrench) {
         if i > 0 {
             out.push(',');
         }
-        if v.is_finite() {
-            let _ = write!(out, "{v:?}");
-        } else {
-            out.push_str("null");
-        }
+        push_number(out, *v);
     }
     out.push(']');
 }
@@ -179,11 +211,9 @@ fn push_sensor_time(out: &mut String, t: Option<u32>) {
 /// Numbers are written so that they parse back to the same f64.
 pub fn estimate_json(out: &mut String, e: &Estimate, host_time_unix: f64) {
     out.clear();
-    let _ = write!(
-        out,
-        "{{\"seq\":{},\"host_time\":{:?},\"sensor_time\":",
-        e.sample.sequence, host_time_unix
-    );
+    let _ = write!(out, "{{\"seq\":{},\"host_time\":", e.sample.sequence);
+    push_number(out, host_time_unix);
+    out.push_str(",\"sensor_time\":");
     push_sensor_time(out, e.sample.sensor_time_us);
     out.push_str(",\"wrench\":");
     push_wrench(out, &e.sample.wrench);
@@ -227,15 +257,15 @@ pub fn estimate_json(out: &mut String, e: &Estimate, host_time_unix: f64) {
     out.push('}');
 }
 
-/// A raw sample as a recorder line: `{"type":"wrench", seq, host_time, sensor_time, wrench, status}`.
+/// A raw sample as a recorder line:
+/// `{"type":"wrench", seq, host_time, read_time, sensor_time, wrench, status}`.
 pub fn wrench_json(out: &mut String, s: &WrenchSample, clock: &Clock) {
     out.clear();
-    let _ = write!(
-        out,
-        "{{\"type\":\"wrench\",\"seq\":{},\"host_time\":{:?},\"sensor_time\":",
-        s.sequence,
-        clock.unix(s.host_time)
-    );
+    let _ = write!(out, "{{\"type\":\"wrench\",\"seq\":{},\"host_time\":", s.sequence);
+    push_number(out, clock.unix(s.host_time));
+    out.push_str(",\"read_time\":");
+    push_number(out, clock.unix(s.read_time));
+    out.push_str(",\"sensor_time\":");
     push_sensor_time(out, s.sensor_time_us);
     out.push_str(",\"wrench\":");
     push_wrench(out, &s.wrench);
@@ -269,17 +299,23 @@ mod tests {
         assert_eq!(v["sensor_time"], 123456);
         assert_eq!(v["flags"], serde_json::json!(["deadline_miss", "overrange"]));
         assert!(v.get("true_tip").is_none());
+        // A non-finite number anywhere is written null, never as a bare NaN.
+        e.true_tip = Some(DVec3::new(f64::NAN, f64::INFINITY, 1.0));
+        estimate_json(&mut s, &e, f64::NAN);
+        let v: serde_json::Value = serde_json::from_str(&s).unwrap();
+        assert_eq!(v["true_tip"], serde_json::json!([null, null, 1.0]));
+        assert_eq!(v["host_time"], serde_json::Value::Null);
     }
 
     #[test]
     fn a_non_finite_raw_wrench_is_written_as_null() {
         let clock = Clock::new();
         let s = WrenchSample {
-            host_time: Instant::now(),
-            sensor_time_us: None,
-            wrench: BaseWrench::from_array([f64::NAN, f64::INFINITY, 0.5, 0.0, 0.0, 0.0]),
-            status: SensorStatus(0),
             sequence: 7,
+            ..WrenchSample::at(
+                Instant::now(),
+                BaseWrench::from_array([f64::NAN, f64::INFINITY, 0.5, 0.0, 0.0, 0.0]),
+            )
         };
         let mut line = String::new();
         wrench_json(&mut line, &s, &clock);

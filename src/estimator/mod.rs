@@ -40,6 +40,14 @@ use crate::wrench::{BaseWrench, WrenchError};
 /// Relative joint residual under which `chain-exact` counts a joint as solved.
 pub const CORRECTOR_TOLERANCE: f64 = 1e-9;
 
+/// Most segments an estimator takes (2^21): a limit on memory, not on accuracy
+/// (rk4 reaches 1e-6 L with 16; the chains need about 2.6e5 for it).
+pub const MAX_SEGMENTS: usize = 1 << 21;
+
+/// About what one segment takes in an estimator and its shape, bytes (the shape's
+/// point and frame, the tables of a profiled rod at the scheme's sample points).
+pub const BYTES_PER_SEGMENT: usize = 96 + 2 * 200;
+
 /// Why an estimator could not be built or an estimate not made.
 #[derive(Debug, Error, Clone, PartialEq)]
 #[non_exhaustive]
@@ -47,6 +55,19 @@ pub enum EstimateError {
     /// Zero segments asked for.
     #[error("segments = 0: a rod needs at least one segment")]
     ZeroSegments,
+    /// More segments than [`MAX_SEGMENTS`].
+    #[error(
+        "segments = {given}: more than the limit of {max} (it would take about {mib} MiB); \
+         rk4 reaches 1e-6 L with 16 segments"
+    )]
+    TooManySegments {
+        /// Segments asked for.
+        given: usize,
+        /// The limit.
+        max: usize,
+        /// The memory it would take, MiB.
+        mib: usize,
+    },
     /// The wrench has a non-finite component; the shape was not touched.
     #[error(transparent)]
     Wrench(#[from] WrenchError),
@@ -104,6 +125,21 @@ impl Diagnostics {
 
 /// A reusable estimator for one rod, scheme and segment count. Build once, then
 /// call [`Estimator::estimate`] per sample: it allocates nothing.
+///
+/// A rod from rod-file text under a pure moment `m_z = EI_z / R`: an exact circle of
+/// radius R bending towards +y (`docs/MODEL.md`), which `rk4` with 16 steps meets to
+/// better than 1e-6 L.
+///
+/// ```
+/// use rodshape::{BaseWrench, Estimator, Rod, Scheme};
+/// let rod = Rod::from_toml_str("length = 1.0\n[stiffness]\ntwist = 0.7\nbend_y = 1.0\nbend_z = 2.0\n")?;
+/// let mut est = Estimator::new(&rod, Scheme::Rk4, 16)?;
+/// let mut shape = est.new_shape();
+/// est.estimate(&BaseWrench::from_array([0.0, 0.0, 0.0, 0.0, 0.0, 2.0]), &mut shape)?;
+/// let (r, tip) = (1.0, shape.tip()); // R = EI_z / m_z = 1 m; the arc is L / R = 1 rad
+/// assert!((tip - glam::DVec3::new(r * 1f64.sin(), r * (1.0 - 1f64.cos()), 0.0)).length() < 1e-6);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct Estimator {
     scheme: Scheme,
@@ -132,6 +168,13 @@ impl Estimator {
     pub fn new(rod: &Rod, scheme: Scheme, segments: usize) -> Result<Self, EstimateError> {
         if segments == 0 {
             return Err(EstimateError::ZeroSegments);
+        }
+        if segments > MAX_SEGMENTS {
+            return Err(EstimateError::TooManySegments {
+                given: segments,
+                max: MAX_SEGMENTS,
+                mib: segments.saturating_mul(BYTES_PER_SEGMENT) >> 20,
+            });
         }
         let step = rod.length / segments as f64;
         // Arc lengths at which each scheme evaluates the constitutive law, and the

@@ -1,7 +1,7 @@
-//! Per-joint identification in the chain convention (THEORY.md sections 3 and 5):
+//! Per-joint identification in the chain convention (docs/MODEL.md: chain, identification):
 //! `k_d,i = diag(theta_i)^-1 F_i^T tau_i` (eq. 34's balance), or for a chain of
 //! Cardan joints `k_j = (a_j . F_i^T tau_i) / theta_j` (the stage-by-stage balance of
-//! `chain-cardan`, docs/MODEL.md), exact for shapes of that scheme.
+//! `chain-cardan`, docs/MODEL.md "Cardan joints solved exactly"), exact for shapes of that scheme.
 
 use glam::{DMat3, DVec3};
 
@@ -97,7 +97,7 @@ fn joint_geometry_of(
             cardan_moment: DVec3::new(a_t.dot(b), a_n.dot(b), a_b.dot(b)),
         });
         if let Some(w) = weight {
-            // The chain's pass over link i: its weight at its centre (THEORY.md section 2).
+            // The chain's pass over link i: its weight at its centre (docs/MODEL.md, internal force and moment).
             let d = shape.positions[i + 1] - shape.positions[i];
             moment += (0.5 * d).cross(w) - d.cross(force);
             force -= w;
