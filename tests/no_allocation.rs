@@ -181,6 +181,7 @@ fn daemon_estimator_thread_allocates_nothing() {
         realtime: false,
         ring_seconds: 1.0,
         stop_on_sink_error: false,
+        gravity: None,
     };
     let clock = Clock::new();
     let record = std::env::temp_dir().join(format!("rodshape-noalloc-{}.jsonl", std::process::id()));

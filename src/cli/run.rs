@@ -87,6 +87,12 @@ pub struct RunArgs {
     /// Ask for real-time priority (SCHED_FIFO) and pin the estimator thread to the last CPU.
     #[arg(long)]
     realtime: bool,
+    /// The base's fixed orientation in the world, a unit quaternion w,x,y,z
+    /// (`v_world = R v_base`, world z up): every sample's gravity in the base frame is
+    /// `R^T (0, 0, -9.81)` m/s² instead of the rod file's acceleration. Needs the rod's
+    /// mass ([gravity] linear_density).
+    #[arg(long, value_name = "W,X,Y,Z", allow_hyphen_values = true)]
+    base_orientation: Option<String>,
     /// Serve a live 3-D view on HOST:PORT (open http://HOST:PORT/ in a browser)
     /// [default address with the flag alone: 127.0.0.1:8080, loopback only].
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
@@ -233,6 +239,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             Rod::from_toml_str(EXAMPLE_ROD)?
         }
     };
+    match rodshape::modal::first_bending_frequency(&rod) {
+        Some(f) => eprintln!(
+            "rodshape: the rod's first bending frequency is {f:.3} Hz: the estimate is quasi-static, loads must vary well below it (under {:.3} Hz for 1%)",
+            f / 10.0
+        ),
+        None => eprintln!(
+            "rodshape: the rod's first bending frequency is unknown (no [gravity] linear_density in the rod file)"
+        ),
+    }
     let period = sensor.sample_period();
     let budget_ns = match args.budget_us {
         Some(b) if b.is_finite() && b > 0.0 => b * 1e3,
@@ -292,6 +307,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         realtime: args.realtime,
         ring_seconds: 1.0,
         stop_on_sink_error: args.stop_on_record_error,
+        gravity: match &args.base_orientation {
+            Some(text) => Some(base_gravity(text, &rod)?),
+            None => None,
+        },
     };
     config.validate()?;
     let clock = Clock::new();
@@ -414,4 +433,32 @@ fn plan(rod: &Rod, budget_ns: f64, accuracy: f64) -> anyhow::Result<(Vec<Measure
         budget_ns
     );
     Ok((front, start, false))
+}
+
+/// Gravity in the base frame from `--base-orientation w,x,y,z`: `R^T (0, 0, -9.81)`.
+fn base_gravity(text: &str, rod: &Rod) -> anyhow::Result<glam::DVec3> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .ok()
+        .filter(|v: &Vec<f64>| v.len() == 4 && v.iter().all(|x| x.is_finite()))
+        .with_context(|| {
+            format!("--base-orientation {text:?}: expected four finite numbers w,x,y,z (a unit quaternion)")
+        })?;
+    let q = glam::DQuat::from_xyzw(v[1], v[2], v[3], v[0]);
+    if (q.length() - 1.0).abs() > 1e-6 {
+        bail!(
+            "--base-orientation {text:?}: |q| = {:.9}, a rotation's quaternion has norm 1 (within 1e-6)",
+            q.length()
+        );
+    }
+    if rod.linear_density().is_none() {
+        bail!(
+            "--base-orientation: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file"
+        );
+    }
+    let g = q.normalize().inverse() * glam::DVec3::new(0.0, 0.0, -9.81);
+    eprintln!("rodshape: base orientation {text}: gravity in the base frame {g} m/s²");
+    Ok(g)
 }

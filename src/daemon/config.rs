@@ -28,6 +28,10 @@ pub struct DaemonConfig {
     pub ring_seconds: f64,
     /// End the run when a sink fails (a full disk under the recorder), instead of going on without it.
     pub stop_on_sink_error: bool,
+    /// Gravity in the base frame (m/s²) for every sample, from a fixed base orientation
+    /// (`--base-orientation`); `None`: the rod file's `[gravity] acceleration`. Needs the
+    /// rod's mass.
+    pub gravity: Option<glam::DVec3>,
 }
 
 /// A configuration the daemon cannot run with.
@@ -59,6 +63,7 @@ impl DaemonConfig {
             realtime: false,
             ring_seconds: 1.0,
             stop_on_sink_error: false,
+            gravity: None,
         }
     }
 
@@ -91,6 +96,11 @@ impl DaemonConfig {
             {
                 return err(field, format!("{d:?}"), "must be more than 0 and at most a century");
             }
+        }
+        if let Some(g) = self.gravity
+            && !g.is_finite()
+        {
+            return err("gravity", format!("{g}"), "must be three finite numbers in m/s²");
         }
         if !(self.ring_seconds.is_finite() && (1.0..=60.0).contains(&self.ring_seconds)) {
             return err("ring_seconds", self.ring_seconds.to_string(), "must be in [1, 60] s");

@@ -138,6 +138,15 @@ pub fn run_with(
         .collect::<Result<_, _>>()?;
     let max_segments = config.front.iter().map(|m| m.segments).max().unwrap_or(1);
     let mut shapes: Vec<_> = estimators.iter().map(|e| e.new_shape()).collect();
+    // A fixed base orientation's gravity needs the rod's mass; checked once, not per sample.
+    if config.gravity.is_some() && rod.linear_density().is_none() {
+        return Err(EstimateError::NoMass.into());
+    }
+    let gravity = config.gravity;
+    // The strain limit costs a pass over the points only when the rod file sets one.
+    let strain_rod = rod.section.and_then(|s| s.max_strain).map(|_| rod.clone());
+    let mut loads =
+        vec![crate::internal::InternalLoad::default(); if strain_rod.is_some() { max_segments + 1 } else { 0 }];
     let period = source.sample_period();
     let rate = if period.is_finite() && period > 0.0 {
         1.0 / period
@@ -233,7 +242,10 @@ pub fn run_with(
                         let ci = controller.index();
                         let (est, shape) = (&mut estimators[ci], &mut shapes[ci]);
                         let t0 = Instant::now();
-                        let result = est.estimate(&sample.wrench, shape);
+                        let result = match gravity {
+                            Some(g) => est.estimate_with_gravity(&sample.wrench, g, shape),
+                            None => est.estimate(&sample.wrench, shape),
+                        };
                         let t1 = Instant::now();
                         let compute_ns = (t1 - t0).as_nanos() as u64;
                         if let Err(e) = result {
@@ -285,6 +297,15 @@ pub fn run_with(
                         }
                         if diagnostics.unresolved {
                             bits |= flags::UNRESOLVED;
+                        }
+                        if let Some(r) = &strain_rod {
+                            let out = &mut loads[..shape.positions.len()];
+                            let g = gravity.unwrap_or(r.default_acceleration());
+                            if crate::internal::internal_loads(r, &sample.wrench, g, shape, out).is_ok()
+                                && crate::internal::strain_excess(r, out).is_some()
+                            {
+                                bits |= flags::STRAIN_LIMIT;
+                            }
                         }
                         // The deadline runs from the frame's arrival to its hand-off; the
                         // hand-off itself is a few ring pushes, counted in the estimate below.

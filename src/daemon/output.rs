@@ -18,6 +18,8 @@ pub mod flags {
     pub const CORRECTOR_RESIDUAL: u32 = 1 << 1;
     /// The tip ended farther than the rod's length: the steps did not resolve the bending.
     pub const UNRESOLVED: u32 = 1 << 2;
+    /// The surface strain somewhere along the rod exceeds the rod file's `[section] max_strain`.
+    pub const STRAIN_LIMIT: u32 = 1 << 3;
     /// Sensor status: the sensor skipped samples.
     pub const APP_TOOK_TOO_LONG: u32 = 1 << 8;
     /// Sensor status: over range.
@@ -30,10 +32,11 @@ pub mod flags {
     pub const OTHER_STATUS: u32 = 1 << 12;
 
     /// Names, in output order.
-    pub const NAMES: [(u32, &str); 8] = [
+    pub const NAMES: [(u32, &str); 9] = [
         (DEADLINE_MISS, "deadline_miss"),
         (CORRECTOR_RESIDUAL, "corrector_residual"),
         (UNRESOLVED, "unresolved"),
+        (STRAIN_LIMIT, "strain_limit"),
         (APP_TOOK_TOO_LONG, "app_took_too_long"),
         (OVERRANGE, "overrange"),
         (INVALID_MEASUREMENTS, "invalid_measurements"),
