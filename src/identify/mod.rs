@@ -48,8 +48,10 @@
 //! [`profile_by_forward_fit`] where accuracy matters.
 //!
 //! **Identifiability.** Nothing is divided by a strain that is too small: a
-//! component whose strain stays under [`IdentifySettings::min_strain`] (straight
-//! shapes, bending in one plane: the set W0 of the paper's eq. 19), a parameter the
+//! component whose strain stays under [`IdentifySettings::min_strain`] (an unexcited
+//! component: straight shapes, bending in one plane, no twist; not the paper's W0 of
+//! eq. 19, which is the narrower set of wrenches leaving the rod straight and
+//! untwisted, `f_b` along `e_x` and `m_b = 0`), a parameter the
 //! data do not inform (forward fits: doubling it would move the predictions by less
 //! than the stated noise), or parameters the data cannot tell apart (condition
 //! number above [`IdentifySettings::max_condition`]) come back as
@@ -84,7 +86,10 @@ use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
 
 pub use forward::{Observations, Progress, profile_by_forward_fit, rough_stiffness};
-pub use joint::{JointEstimate, JointGeometry, joint_angles, joint_geometry, joints, joints_from_shape};
+pub use joint::{
+    JointBalance, JointEstimate, JointGeometry, cardan_axes, joint_angles, joint_geometry, joints, joints_from_shape,
+    joints_with,
+};
 pub use linear::profile_from_shapes;
 pub use residuals::{
     Measured, SampleResidual, Summary, interpolate_positions, rotation_angle_between, sample_residual, summarise,
@@ -303,6 +308,10 @@ pub struct IdentifySettings {
     /// Outlier rejection: drop samples whose RMS residual is more than this many scaled
     /// MADs above the median, then fit again (once). Default `None` (off).
     pub outlier_threshold: Option<f64>,
+    /// Forward fits: also fit a uniform axial stiffness `stretch` = EA (N) (Cosserat rod,
+    /// docs/MODEL.md). It needs samples with an axial force that moves the measured
+    /// points by more than their noise; else it is reported not identifiable. Default false.
+    pub fit_stretch: bool,
 }
 
 impl Default for IdentifySettings {
@@ -315,6 +324,7 @@ impl Default for IdentifySettings {
             segments: 32,
             max_evaluations: 400,
             outlier_threshold: None,
+            fit_stretch: false,
         }
     }
 }
@@ -533,6 +543,8 @@ pub struct ProfileFit {
     pub model: ProfileModel,
     /// Twist, bend_y, bend_z, in that order.
     pub components: [ComponentFit; 3],
+    /// The uniform axial stiffness EA (N), when [`IdentifySettings::fit_stretch`] asked for it.
+    pub stretch: Option<Estimate>,
     /// Column-scaled condition number of all identified parameters together.
     pub condition_number: Option<f64>,
     /// Residuals at the solution.
@@ -575,10 +587,18 @@ impl ProfileFit {
             }
         }
         let [t, y, z]: [Profile; 3] = profiles.try_into().expect("three components");
-        let rod = prior
+        let mut rod = prior
             .clone()
             .with_stiffness(t, y, z)
             .map_err(|e| IdentifyError::BadModel(format!("identified stiffness rejected: {e}")))?;
+        // An identified stretch replaces the prior's; one not identified keeps it.
+        if let Some(ea) = self.stretch.as_ref().and_then(Estimate::value) {
+            let k = &rod.stiffness;
+            rod = rod
+                .clone()
+                .with_extension(Some(Profile::Uniform(ea)), k.shear_y.clone(), k.shear_z.clone())
+                .map_err(|e| IdentifyError::BadModel(format!("identified stretch rejected: {e}")))?;
+        }
         Ok((rod, kept))
     }
 }

@@ -348,7 +348,9 @@ impl AtiDevice {
 
         let (f_t, m_t) = self.scene.load.at(t);
         let mut status = 0u32;
-        let wrench = match self.solver.solve(f_t, m_t) {
+        // The weight turns with a tilting base ([base_tilt]), as for the serial sensors.
+        let gravity = self.scene.gravity_at(t);
+        let wrench = match self.solver.solve_with_gravity(f_t, m_t, gravity) {
             Ok(w) => w,
             Err(_) => {
                 status |= SIM_INVALID_STATUS;
@@ -376,6 +378,7 @@ impl AtiDevice {
                 timestamp_us: rdt,
                 sent: !dropped,
                 tip_load: (f_t, m_t),
+                gravity,
                 wrench,
                 shape: self.solver.shape(),
             });
