@@ -17,7 +17,7 @@ fn bench(args: &[&str]) -> (bool, String, String) {
     )
 }
 
-/// "frames: G made by the sensor, D decoded, E estimated, S shed, R rejected; ..."
+/// "frames: G sent by the sensor, D decoded, E estimated, S shed, R rejected; ..."
 fn counts(stdout: &str) -> [u64; 5] {
     let line = stdout.lines().find(|l| l.starts_with("frames: ")).unwrap();
     let n: Vec<u64> = line

@@ -19,6 +19,15 @@ use serde::{Deserialize, Serialize};
 
 use recording::Recording;
 
+/// Reads a recording; says so when it was cut (its complete records are used).
+fn read_recording(path: &std::path::Path) -> anyhow::Result<Recording> {
+    let rec = Recording::read(path)?;
+    if let Some(t) = &rec.truncated {
+        eprintln!("rodshape calibrate: {}: {t}", path.display());
+    }
+    Ok(rec)
+}
+
 #[derive(Args, Debug)]
 pub struct CalibrateArgs {
     #[command(subcommand)]
@@ -61,7 +70,8 @@ struct SimulateArgs {
     /// Constant sensor bias added to every recorded wrench, fx,fy,fz,mx,my,mz.
     #[arg(long, allow_hyphen_values = true)]
     bias: Option<rodshape::BaseWrench>,
-    /// Record the unloaded rod (zero true wrench): a no-load segment for `calibrate tare`.
+    /// Record the unloaded rod (no tip load: the true wrench is zero, or the weight's for a
+    /// rod with `[gravity]`): a no-load segment for `calibrate tare`.
     #[arg(long)]
     unloaded: bool,
     /// Seed of the noise and of the wrenches.
@@ -87,6 +97,14 @@ struct TareArgs {
     /// rewriting it: the recording's wrenches must have been mounted with this file.
     #[arg(long)]
     calib: Option<PathBuf>,
+    /// Rod file: for a rod with `[gravity]`, the model's weight wrench at the tare
+    /// orientation is subtracted from the mean (the tare must not remove the rod's own weight).
+    #[arg(long)]
+    rod: Option<PathBuf>,
+    /// Gravity gx,gy,gz in the base frame during the no-load segment, m/s² (the base's
+    /// orientation at the tare) [default: the rod file's `[gravity] acceleration`].
+    #[arg(long, allow_hyphen_values = true, requires = "rod")]
+    gravity: Option<String>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -119,9 +137,9 @@ struct StiffnessArgs {
     /// Stiffness profile to fit.
     #[arg(long, value_enum)]
     model: Model,
-    /// Stations of `--model stations`.
-    #[arg(long, default_value_t = 3)]
-    stations: usize,
+    /// Stations of `--model stations` (2 to 1000: three stiffnesses each, fitted together).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(2..=1000))]
+    stations: u16,
     /// What to fit to [default: shape if every sample has one, else tip, else markers].
     #[arg(long, value_enum)]
     from: Option<From>,
@@ -151,6 +169,10 @@ struct StiffnessArgs {
     /// Drop samples whose residual is more than this many scaled MADs above the median, and refit once.
     #[arg(long)]
     reject_outliers: Option<f64>,
+    /// Also identify a uniform axial stiffness `stretch` = EA (N) (forward fits: needs samples
+    /// under axial force; says so when the data do not identify it).
+    #[arg(long)]
+    stretch: bool,
     /// Write the calibrated rod file here [default: print it on stdout].
     #[arg(long)]
     out: Option<PathBuf>,
@@ -273,7 +295,7 @@ fn parse_range(text: &str, len: usize) -> anyhow::Result<(usize, usize)> {
 }
 
 fn tare(args: TareArgs) -> anyhow::Result<()> {
-    let rec = Recording::read(&args.recording)?;
+    let rec = read_recording(&args.recording)?;
     let (start, end) = match &args.samples {
         Some(r) => parse_range(r, rec.samples.len())?,
         None => (0, rec.samples.len()),
@@ -293,6 +315,43 @@ fn tare(args: TareArgs) -> anyhow::Result<()> {
         "rodshape: tare from samples {start}..{end} ({n}) of {}",
         args.recording.display()
     );
+    // The unloaded rod's own weight is a real load, not a sensor bias.
+    let mut mean = mean;
+    let mut weight_note = String::new();
+    if let Some(path) = &args.rod {
+        let rod = super::read_rod(path)?;
+        let gravity = match &args.gravity {
+            Some(text) => parse_gravity(text)?,
+            None => rod.default_acceleration(),
+        };
+        match rod.linear_density() {
+            Some(rho) if rho > 0.0 => {
+                let w = weight_wrench(&rod, gravity)?.to_array();
+                eprintln!(
+                    "rodshape: subtracting the rod's weight wrench at gravity {gravity} m/s² (base frame): {:?}",
+                    w.map(|v| (v * 1e9).round() / 1e9)
+                );
+                for k in 0..6 {
+                    mean[k] -= w[k];
+                }
+                weight_note = format!(
+                    "# The rod's own weight wrench {w:?} (at gravity {:?} m/s², from {}) is not part of the bias.\n",
+                    gravity.to_array(),
+                    path.display()
+                );
+            }
+            _ if args.gravity.is_some() => {
+                bail!(
+                    "--gravity: the rod file {} has no mass ([gravity] linear_density)",
+                    path.display()
+                )
+            }
+            _ => eprintln!(
+                "rodshape: the rod file {} has no mass: no weight to subtract",
+                path.display()
+            ),
+        }
+    }
     for k in 0..6 {
         eprintln!(
             "  {:>2}  bias {:>+12.6e}  std {:>10.3e}  (std of the mean {:.1e})",
@@ -313,7 +372,7 @@ fn tare(args: TareArgs) -> anyhow::Result<()> {
         },
     };
     let text = format!(
-        "# rodshape calibrate tare: sensor bias (mean wrench over a no-load segment), N and N·m,\n# in the recording's wrench frame; subtract it from every reading.\n# From {} samples {start}..{end}.\n{}",
+        "# rodshape calibrate tare: sensor bias (mean wrench over a no-load segment), N and N·m,\n# in the recording's wrench frame; subtract it from every reading.\n# From {} samples {start}..{end}.\n{weight_note}{}",
         args.recording.display(),
         toml::to_string(&file).expect("a tare serialises")
     );
@@ -322,6 +381,41 @@ fn tare(args: TareArgs) -> anyhow::Result<()> {
         fold_into_calibration(path, &mean)?;
     }
     Ok(())
+}
+
+/// The base wrench of the rod carrying nothing but its weight under `gravity` (m/s²,
+/// base frame): the boundary problem of the deflected rod (rk4, 64 steps, converged
+/// Newton), zero for a rod without mass.
+fn weight_wrench(rod: &Rod, gravity: glam::DVec3) -> anyhow::Result<rodshape::BaseWrench> {
+    if rod.linear_density().is_none_or(|r| r == 0.0) {
+        return Ok(rodshape::BaseWrench::ZERO);
+    }
+    let mut solver = rodshape::scene::TipLoadSolver::new(rod, Scheme::Rk4, 64)?;
+    let mut w = rodshape::BaseWrench::ZERO;
+    // A cold solve, then warm ones until the residual is at round-off.
+    for _ in 0..4 {
+        w = solver.solve_with_gravity(glam::DVec3::ZERO, glam::DVec3::ZERO, gravity)?;
+    }
+    let scale = gravity.length() * rod.linear_density().unwrap_or(0.0) * rod.length * rod.length;
+    let converged = solver.residual() <= 1e-9 * (1.0 + scale);
+    if !converged {
+        bail!(
+            "the rod's weight wrench did not converge (residual {:.1e} N·m): is the rod too soft to carry its own weight?",
+            solver.residual()
+        );
+    }
+    Ok(w)
+}
+
+fn parse_gravity(text: &str) -> anyhow::Result<glam::DVec3> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .ok()
+        .filter(|v: &Vec<f64>| v.len() == 3 && v.iter().all(|x| x.is_finite()))
+        .with_context(|| format!("--gravity {text:?}: expected three finite numbers gx,gy,gz (m/s²)"))?;
+    Ok(glam::DVec3::new(v[0], v[1], v[2]))
 }
 
 /// The recorded wrenches were mounted with `path`'s tare t0 subtracted:
@@ -394,7 +488,7 @@ fn with_uniform_guess(rod: &Rod, k: f64) -> anyhow::Result<Rod> {
 }
 
 fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
-    let rec = Recording::read(&args.recording)?;
+    let rec = read_recording(&args.recording)?;
     let bias = read_tare(args.tare.as_deref())?;
     let (mut prior, has_prior) = prior_rod(args.rod.as_deref(), &rec)?;
     let settings = IdentifySettings {
@@ -403,6 +497,7 @@ fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
         min_strain: args.min_strain,
         segments: args.segments,
         outlier_threshold: args.reject_outliers,
+        fit_stretch: args.stretch,
         ..IdentifySettings::default()
     };
     settings.validate()?;
@@ -418,7 +513,7 @@ fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
     let model = match args.model {
         Model::Uniform => ProfileModel::Uniform,
         Model::Taper => ProfileModel::Taper,
-        Model::Stations => ProfileModel::Stations(args.stations),
+        Model::Stations => ProfileModel::Stations(usize::from(args.stations)),
         Model::PerJoint => ProfileModel::Uniform, // not used
     };
     model.validate()?;
@@ -431,6 +526,9 @@ fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
         (_, Some(s @ (Scheme::Chain | Scheme::Rk4))) => s,
         (_, Some(s)) => bail!("--scheme {s}: identification supports chain (linear) and rk4 (forward-map fit)"),
     };
+    if args.stretch && scheme == Scheme::Chain {
+        bail!("--stretch is identified by the forward-map fit (--scheme rk4), not by the linear chain formulas");
+    }
     if scheme == Scheme::Chain && from != From::Shape {
         bail!("--scheme chain (the linear per-joint formula) needs full shapes; tip poses and markers use rk4");
     }
@@ -561,6 +659,17 @@ fn stiffness(args: StiffnessArgs) -> anyhow::Result<()> {
                 c.name()
             )?;
         }
+        if let Some(Estimate::NotIdentifiable(reason)) = &fit.stretch {
+            let kept = if prior.stiffness.stretch.is_some() {
+                "kept from the --rod file"
+            } else {
+                "the rod stays inextensible"
+            };
+            writeln!(
+                kept_note,
+                "# stretch is NOT identified from this recording ({reason}; load the rod along its axis): {kept}."
+            )?;
+        }
         (rod, discretisation)
     };
     eprint!("{report}");
@@ -604,6 +713,10 @@ fn report_fit(out: &mut String, fit: &ProfileFit) -> anyhow::Result<()> {
             };
             writeln!(out, "  {:<7}{at:<14} {}", c.name(), fmt_estimate(e))?;
         }
+    }
+    if let Some(e) = &fit.stretch {
+        writeln!(out, "stretch (N), value ± standard error:")?;
+        writeln!(out, "  {:<21} {}", "stretch", fmt_estimate(e))?;
     }
     let cond: Vec<String> = Component::ALL
         .iter()
@@ -723,7 +836,7 @@ fn joints_rod(prior: &Rod, has_prior: bool, joints: &[JointEstimate], note: &mut
 
 fn check(args: CheckArgs) -> anyhow::Result<()> {
     let rod = super::read_rod(&args.rod)?;
-    let rec = Recording::read(&args.recording)?;
+    let rec = read_recording(&args.recording)?;
     let bias = read_tare(args.tare.as_deref())?;
     let file = rod.discretisation.unwrap_or_default();
     let recorded_segments = rec.shape(0)?.map(|s| s.segments());
@@ -862,13 +975,20 @@ fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
     let kb = 0.5 * (k.y + k.z);
     let l = rod.length;
     let full = [1.5 * kb / (l * l), 0.5 * kb / l];
+    // The unloaded rod still carries its weight: its base wrench is the weight's.
+    let unloaded = if args.unloaded {
+        weight_wrench(&rod, rod.default_acceleration())?
+    } else {
+        rodshape::BaseWrench::ZERO
+    };
     let true_wrenches: Vec<rodshape::BaseWrench> = (0..args.samples)
         .map(|_| {
-            let a: [f64; 6] = std::array::from_fn(|i| {
-                let v = full[i / 3] * (2.0 * rng.random::<f64>() - 1.0);
-                if args.unloaded { 0.0 } else { v }
-            });
-            rodshape::BaseWrench::from_array(a)
+            let a: [f64; 6] = std::array::from_fn(|i| full[i / 3] * (2.0 * rng.random::<f64>() - 1.0));
+            if args.unloaded {
+                unloaded
+            } else {
+                rodshape::BaseWrench::from_array(a)
+            }
         })
         .collect();
     let bias = args.bias.map(|b| b.to_array()).unwrap_or([0.0; 6]);

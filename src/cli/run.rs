@@ -10,14 +10,16 @@ use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use rodshape::daemon::config::MAX_SECONDS;
 use rodshape::daemon::output::Clock;
-use rodshape::daemon::source::{SerialSource, SimSource, Source};
+use rodshape::daemon::source::{AtiSource, SerialSource, SimSource, Source};
 use rodshape::daemon::{self, DaemonConfig, Sink};
 use rodshape::plan::{Measurement, Plan, TimingOptions, design_wrenches};
 use rodshape::publish::{JsonLines, Udp};
 use rodshape::recording::Recorder;
 use rodshape::scene::load::LoadProgram;
 use rodshape::scene::{Effects, Scene, SensorTable};
+use rodshape::sensor::mounting::Calibration;
 use rodshape::sensor::mounting::Mounting;
+use rodshape::sensor::netft::NetFtConfig;
 use rodshape::sensor::serial::{Protocol, ReaderConfig};
 use rodshape::viewer::ViewerSink;
 use rodshape::{Rod, Scheme};
@@ -26,7 +28,8 @@ use super::sweep::EXAMPLE_ROD;
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// The sensor: bota:PORT[@BAUD], robotiq:PORT, sim:SCENE.toml, or ros2:/TOPIC[@HZ]
+    /// The sensor: bota:PORT[@BAUD], robotiq:PORT, ati:IP[:PORT][,buffered][,http=PORT]
+    /// (an ATI Net F/T or Axia over Ethernet), sim:SCENE.toml, or ros2:/TOPIC[@HZ]
     /// (a geometry_msgs/msg/WrenchStamped topic in the calibration's sensor frame; HZ, the
     /// rate to plan for, default 1000)
     /// [default: a simulated Bota sensor at 800 Hz under calib/example-rod.toml, the tip swung sideways].
@@ -35,8 +38,10 @@ pub struct RunArgs {
     /// Rod file [default: the scene's rod for sim:, else calib/example-rod.toml].
     #[arg(long)]
     rod: Option<PathBuf>,
-    /// Bota: the sinc filter length, which sets the rate (64: 800 Hz, 8: 6.4 kHz, the fastest).
-    #[arg(long, default_value_t = 64)]
+    /// Bota: the sinc filter length, which sets the rate: 19.53125 us x sinc (64: 800 Hz,
+    /// 8: 6.4 kHz, the fastest the filter allows; a 460800-baud line carries at most about
+    /// 1245 frames/s, so sinc 42 or more there).
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u16).range(8..=4096))]
     sinc: u16,
     /// Calibration file: the sensor's mounting under the rod base and its tare (see calib/README.md).
     #[arg(long)]
@@ -60,10 +65,21 @@ pub struct RunArgs {
     /// Datagrams per second at most.
     #[arg(long, default_value_t = 60.0)]
     publish_hz: f64,
-    /// Record the raw wrench stream and the published shapes (JSON lines, or MCAP for
-    /// Foxglove when FILE ends in .mcap; `rodshape replay` reads both).
+    /// Record every raw sample and every published shape (JSON lines, or MCAP for
+    /// Foxglove when FILE ends in .mcap; `rodshape replay` reads both). An existing
+    /// file is refused unless --overwrite; an input file (rod, calibration, scene) always.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Wait this many seconds for a serial sensor that is not there yet (plugged in or
+    /// powered later), retrying with back-off; 0: fail at once.
+    #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
+    wait_for_sensor: f64,
+    /// Let --record replace an existing file.
+    #[arg(long, requires = "record")]
+    overwrite: bool,
+    /// End the run when recording fails (a full disk), instead of going on without it.
+    #[arg(long, requires = "record")]
+    stop_on_record_error: bool,
     /// What goes to stdout [default: jsonl when stdout is not a terminal, else none].
     #[arg(long, value_enum)]
     output: Option<Output>,
@@ -76,6 +92,12 @@ pub struct RunArgs {
     /// Ask for real-time priority (SCHED_FIFO) and pin the estimator thread to the last CPU.
     #[arg(long)]
     realtime: bool,
+    /// The base's fixed orientation in the world, a unit quaternion w,x,y,z
+    /// (`v_world = R v_base`, world z up): every sample's gravity in the base frame is
+    /// `R^T (0, 0, -9.81)` m/s² instead of the rod file's acceleration. Needs the rod's
+    /// mass ([gravity] linear_density).
+    #[arg(long, value_name = "W,X,Y,Z", allow_hyphen_values = true)]
+    base_orientation: Option<String>,
     /// Serve a live 3-D view on HOST:PORT (open http://HOST:PORT/ in a browser)
     /// [default address with the flag alone: 127.0.0.1:8080, loopback only].
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
@@ -134,15 +156,59 @@ fn default_scene() -> anyhow::Result<Scene> {
 enum SensorSpec {
     Sim(Box<Scene>, String),
     Serial(Box<ReaderConfig>),
+    Ati(Box<NetFtConfig>),
     Ros2(Box<super::ros::Ros2Spec>),
 }
 
 impl SensorSpec {
-    fn open(self, clock: Clock) -> anyhow::Result<Box<dyn Source>> {
+    /// Opens the sensor, waiting up to `wait` for one that is not there yet (the same
+    /// back-off as a reconnect), unless `stop` is set first.
+    fn open(self, wait: Duration, stop: &AtomicBool, clock: Clock) -> anyhow::Result<Box<dyn Source>> {
         Ok(match self {
             SensorSpec::Sim(scene, name) => Box::new(SimSource::new(*scene, name)?),
-            SensorSpec::Serial(config) => Box::new(SerialSource::open(*config)?),
+            SensorSpec::Ati(config) => Box::new(AtiSource::open(*config)?),
             SensorSpec::Ros2(spec) => spec.open(clock)?,
+            SensorSpec::Serial(config) => {
+                let start = std::time::Instant::now();
+                let mut backoff = Duration::from_millis(100);
+                let mut said: Option<String> = None;
+                let mut last_said = start;
+                loop {
+                    match SerialSource::open((*config).clone()) {
+                        Ok(source) => {
+                            if said.is_some() {
+                                eprintln!("rodshape: sensor on {} found", config.port);
+                            }
+                            break Box::new(source);
+                        }
+                        Err(e) if start.elapsed() < wait && !stop.load(Ordering::Acquire) => {
+                            let message = e.to_string();
+                            if said.as_deref() != Some(message.as_str())
+                                || last_said.elapsed() >= Duration::from_secs(5)
+                            {
+                                eprintln!(
+                                    "rodshape: waiting for the sensor ({:.0} of {:.0} s; --wait-for-sensor): {message}",
+                                    start.elapsed().as_secs_f64(),
+                                    wait.as_secs_f64()
+                                );
+                                said = Some(message);
+                                last_said = std::time::Instant::now();
+                            }
+                            std::thread::sleep(backoff);
+                            backoff = (backoff * 2).min(rodshape::daemon::source::MAX_BACKOFF);
+                        }
+                        Err(e) => {
+                            if wait.is_zero() {
+                                return Err(e.into());
+                            }
+                            return Err(anyhow::Error::from(e).context(format!(
+                                "no sensor after waiting {:.0} s",
+                                start.elapsed().as_secs_f64()
+                            )));
+                        }
+                    }
+                }
+            }
         })
     }
 
@@ -150,6 +216,7 @@ impl SensorSpec {
         match self {
             SensorSpec::Sim(_, name) => format!("simulated sensor ({name})"),
             SensorSpec::Serial(config) => format!("{} sensor on {}", config.protocol.name(), config.port),
+            SensorSpec::Ati(config) => format!("ATI Net F/T at {}", config.address),
             SensorSpec::Ros2(spec) => spec.describe(),
         }
     }
@@ -158,6 +225,8 @@ impl SensorSpec {
         match self {
             SensorSpec::Sim(scene, _) => SimSource::sample_period_of(scene),
             SensorSpec::Serial(config) => config.sample_period_us().map_or(0.01, |us| us * 1e-6),
+            // Until the device says (its XML or --calib), the fastest it streams.
+            SensorSpec::Ati(config) => 1.0 / config.rate_hz.unwrap_or(rodshape::sensor::ati::MAX_RATE_HZ),
             SensorSpec::Ros2(spec) => spec.period,
         }
     }
@@ -167,6 +236,7 @@ impl SensorSpec {
         match self {
             SensorSpec::Sim(scene, _) => scene.mounting,
             SensorSpec::Serial(config) => config.mounting,
+            SensorSpec::Ati(config) => config.mounting,
             SensorSpec::Ros2(spec) => spec.mounting,
         }
     }
@@ -179,7 +249,9 @@ fn parse_sensor(
     ros2: &super::ros::Ros2Args,
 ) -> anyhow::Result<(SensorSpec, Option<Rod>)> {
     let Some((kind, rest)) = spec.split_once(':') else {
-        bail!("--sensor {spec:?}: expected bota:PORT[@BAUD], robotiq:PORT, sim:SCENE.toml or ros2:/TOPIC[@HZ]");
+        bail!(
+            "--sensor {spec:?}: expected bota:PORT[@BAUD], robotiq:PORT, ati:IP[:PORT], sim:SCENE.toml or ros2:/TOPIC[@HZ]"
+        );
     };
     if kind == "ros2" {
         let spec = super::ros::Ros2Spec::parse(spec, rest, calib, ros2)?;
@@ -189,6 +261,18 @@ fn parse_sensor(
         let scene = Scene::from_file(Path::new(rest)).with_context(|| format!("scene {rest}"))?;
         let rod = scene.rod.clone();
         return Ok((SensorSpec::Sim(Box::new(scene), rest.to_owned()), Some(rod)));
+    }
+    if kind == "ati" {
+        let mut config = NetFtConfig::from_spec(rest).with_context(|| format!("--sensor {spec:?}"))?;
+        if let Some(path) = calib {
+            let c = Calibration::from_file(path).with_context(|| format!("calibration {}", path.display()))?;
+            config.mounting =
+                Mounting::from_calibration(&c).with_context(|| format!("calibration {}", path.display()))?;
+            config.counts = c
+                .ati_counts()
+                .with_context(|| format!("calibration {}", path.display()))?;
+        }
+        return Ok((SensorSpec::Ati(Box::new(config)), None));
     }
     let protocol: Protocol = kind.parse()?;
     let (port, baud) = match rest.split_once('@') {
@@ -231,6 +315,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             Rod::from_toml_str(EXAMPLE_ROD)?
         }
     };
+    match rodshape::modal::first_bending_frequency(&rod) {
+        Some(f) => eprintln!(
+            "rodshape: the rod's first bending frequency is {f:.3} Hz: the estimate is quasi-static, loads must vary well below it (under {:.3} Hz for 1%)",
+            f / 10.0
+        ),
+        None => eprintln!(
+            "rodshape: the rod's first bending frequency is unknown (no [gravity] linear_density in the rod file)"
+        ),
+    }
     let period = sensor.sample_period();
     let budget_ns = match args.budget_us {
         Some(b) if b.is_finite() && b > 0.0 => b * 1e3,
@@ -267,6 +360,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             args.publish_hz
         );
     }
+    let wait_for_sensor = match args.wait_for_sensor {
+        w if w.is_finite() && (0.0..=MAX_SECONDS).contains(&w) => Duration::from_secs_f64(w),
+        w => bail!("--wait-for-sensor {w}: must be 0 (do not wait) or a number of seconds"),
+    };
     let duration = match args.duration {
         Some(d) if d.is_finite() && d > 0.0 && d <= MAX_SECONDS => Some(Duration::from_secs_f64(d)),
         Some(d) => bail!("--duration {d}: must be a positive number of seconds, at most {MAX_SECONDS:e}"),
@@ -285,6 +382,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         },
         realtime: args.realtime,
         ring_seconds: 1.0,
+        stop_on_sink_error: args.stop_on_record_error,
+        gravity: match &args.base_orientation {
+            Some(text) => Some(base_gravity(text, &rod)?),
+            None => None,
+        },
     };
     config.validate()?;
     let clock = Clock::new();
@@ -293,14 +395,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         sinks.push(Box::new(JsonLines::stdout(clock)));
     }
     if let Some(target) = udp {
+        let max_points = config.front.iter().map(|m| m.segments).max().unwrap_or(1) + 1;
+        Udp::check_size(max_points).map_err(|e| anyhow::anyhow!("--publish: {e}"))?;
         sinks.push(Box::new(
             Udp::new(target, args.publish_hz, clock).context("--publish: cannot open a UDP socket")?,
         ));
     }
     if let Some(path) = &args.record {
+        refuse_inputs(path, &args)?;
         let (frame, mounting) = super::ros::calibration(args.calib.as_deref(), sensor.mounting())?;
         sinks.push(Box::new(
-            Recorder::create(path, &rod.to_toml_string(), budget_ns, clock)
+            Recorder::create_with(path, &rod.to_toml_string(), budget_ns, clock, args.overwrite)
                 .and_then(|r| r.with_frames(&frame, mounting.base_in_sensor()))
                 .context("--record")?,
         ));
@@ -337,10 +442,38 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
         sinks.push(Box::new(ViewerSink::new(tap)));
     }
-    let source = sensor.open(clock)?;
+    let source = sensor.open(wait_for_sensor, &stop, clock)?;
     let summary = daemon::run_with(&rod, source, config, sinks, stop)?;
     drop(viewer);
     eprintln!("{summary}");
+    Ok(())
+}
+
+/// `--record` never writes over a file this run reads, `--overwrite` or not.
+fn refuse_inputs(record: &Path, args: &RunArgs) -> anyhow::Result<()> {
+    let Ok(target) = record.canonicalize() else {
+        return Ok(()); // a new file: nothing to protect
+    };
+    let scene = args
+        .sensor
+        .as_deref()
+        .and_then(|s| s.strip_prefix("sim:"))
+        .map(PathBuf::from);
+    let inputs = [
+        ("--rod", args.rod.clone()),
+        ("--calib", args.calib.clone()),
+        ("--sensor sim:", scene),
+    ];
+    for (flag, input) in inputs {
+        if let Some(input) = input
+            && input.canonicalize().is_ok_and(|p| p == target)
+        {
+            bail!(
+                "--record {}: that is the {flag} file this run reads; record to another file",
+                record.display()
+            );
+        }
+    }
     Ok(())
 }
 
@@ -401,4 +534,32 @@ fn plan(rod: &Rod, budget_ns: f64, accuracy: f64) -> anyhow::Result<(Vec<Measure
         budget_ns
     );
     Ok((front, start, false))
+}
+
+/// Gravity in the base frame from `--base-orientation w,x,y,z`: `R^T (0, 0, -9.81)`.
+fn base_gravity(text: &str, rod: &Rod) -> anyhow::Result<glam::DVec3> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .ok()
+        .filter(|v: &Vec<f64>| v.len() == 4 && v.iter().all(|x| x.is_finite()))
+        .with_context(|| {
+            format!("--base-orientation {text:?}: expected four finite numbers w,x,y,z (a unit quaternion)")
+        })?;
+    let q = glam::DQuat::from_xyzw(v[1], v[2], v[3], v[0]);
+    if (q.length() - 1.0).abs() > 1e-6 {
+        bail!(
+            "--base-orientation {text:?}: |q| = {:.9}, a rotation's quaternion has norm 1 (within 1e-6)",
+            q.length()
+        );
+    }
+    if rod.linear_density().is_none() {
+        bail!(
+            "--base-orientation: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file"
+        );
+    }
+    let g = q.normalize().inverse() * glam::DVec3::new(0.0, 0.0, -9.81);
+    eprintln!("rodshape: base orientation {text}: gravity in the base frame {g} m/s²");
+    Ok(g)
 }

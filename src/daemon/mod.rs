@@ -53,6 +53,7 @@ struct Shared {
     non_finite_shape: AtomicU64,
     changes: AtomicU64,
     timings_dropped: AtomicU64,
+    non_finite_truth: AtomicU64,
     /// The source's CRC errors and lost samples so far (for the status line).
     crc_errors: AtomicU64,
     lost: AtomicU64,
@@ -137,6 +138,15 @@ pub fn run_with(
         .collect::<Result<_, _>>()?;
     let max_segments = config.front.iter().map(|m| m.segments).max().unwrap_or(1);
     let mut shapes: Vec<_> = estimators.iter().map(|e| e.new_shape()).collect();
+    // A fixed base orientation's gravity needs the rod's mass; checked once, not per sample.
+    if config.gravity.is_some() && rod.linear_density().is_none() {
+        return Err(EstimateError::NoMass.into());
+    }
+    let gravity = config.gravity;
+    // The strain limit costs a pass over the points only when the rod file sets one.
+    let strain_rod = rod.section.and_then(|s| s.max_strain).map(|_| rod.clone());
+    let mut loads =
+        vec![crate::internal::InternalLoad::default(); if strain_rod.is_some() { max_segments + 1 } else { 0 }];
     let period = source.sample_period();
     let rate = if period.is_finite() && period > 0.0 {
         1.0 / period
@@ -152,7 +162,7 @@ pub fn run_with(
         feeds.push(feed);
         sink_threads.push(thread);
     }
-    let wants_true_shape = true_points > 0;
+    let wants_true_shape = true_points > 0 && feeds.iter().any(sink::SinkFeed::wants_true_shape);
     let wants_frames = feeds.iter().any(sink::SinkFeed::wants_frames);
     let shared = Arc::new(Shared::default());
     let events: Arc<ArrayQueue<Event>> = Arc::new(ArrayQueue::new(256));
@@ -236,7 +246,10 @@ pub fn run_with(
                         let ci = controller.index();
                         let (est, shape) = (&mut estimators[ci], &mut shapes[ci]);
                         let t0 = Instant::now();
-                        let result = est.estimate(&sample.wrench, shape);
+                        let result = match gravity {
+                            Some(g) => est.estimate_with_gravity(&sample.wrench, g, shape),
+                            None => est.estimate(&sample.wrench, shape),
+                        };
                         let t1 = Instant::now();
                         let compute_ns = (t1 - t0).as_nanos() as u64;
                         if let Err(e) = result {
@@ -265,16 +278,23 @@ pub fn run_with(
                             rec.rotations.extend_from_slice(&shape.rotations);
                         }
                         let tip = shape.tip();
-                        rec.true_tip = source.true_tip(i);
+                        // A simulated truth that overflowed is not a truth to compare with.
+                        rec.true_tip = source.true_tip(i).filter(|t| {
+                            let ok = t.is_finite();
+                            if !ok {
+                                shared.non_finite_truth.fetch_add(1, Ordering::Relaxed);
+                            }
+                            ok
+                        });
                         if let Some(t) = rec.true_tip {
                             let d = (t - tip).length();
                             max_deviation = Some(max_deviation.map_or(d, |m: f64| m.max(d)));
                         }
+                        // The viewer's dashed true shape: the newest sample's of this read (the
+                        // source keeps one shape; its tip per sample is `true_tip`). Copied for
+                        // every sample, as any may be the one a decimated sink takes.
                         rec.true_positions.clear();
-                        if wants_true_shape
-                            && i + 1 == n
-                            && let Some(truth) = source.true_shape()
-                        {
+                        if wants_true_shape && let Some(truth) = source.true_shape() {
                             rec.true_positions
                                 .extend_from_slice(&truth[..truth.len().min(true_points)]);
                         }
@@ -285,6 +305,15 @@ pub fn run_with(
                         }
                         if diagnostics.unresolved {
                             bits |= flags::UNRESOLVED;
+                        }
+                        if let Some(r) = &strain_rod {
+                            let out = &mut loads[..shape.positions.len()];
+                            let g = gravity.unwrap_or(r.default_acceleration());
+                            if crate::internal::internal_loads(r, &sample.wrench, g, shape, out).is_ok()
+                                && crate::internal::strain_excess(r, out).is_some()
+                            {
+                                bits |= flags::STRAIN_LIMIT;
+                            }
                         }
                         // The deadline runs from the frame's arrival to its hand-off; the
                         // hand-off itself is a few ring pushes, counted in the estimate below.
@@ -381,6 +410,12 @@ pub fn run_with(
         if config.duration.is_some_and(|d| start.elapsed() >= d) {
             stop.store(true, Ordering::Release);
         }
+        if config.stop_on_sink_error
+            && let Some(s) = sink_threads.iter().find(|s| s.failed())
+        {
+            eprintln!("rodshape: stopping: the {} failed", s.name());
+            stop.store(true, Ordering::Release);
+        }
         if stop.load(Ordering::Acquire) || estimating.is_finished() {
             break;
         }
@@ -431,6 +466,7 @@ pub fn run_with(
         source: source_counters,
         max_tip_deviation,
         timings_dropped: load(&shared.timings_dropped),
+        non_finite_truth: load(&shared.non_finite_truth),
         histograms,
     })
 }

@@ -108,6 +108,8 @@ pub struct SinkCounters {
     pub decimated: AtomicU64,
     /// Items the sink thread has written out (raw and estimates).
     pub written: AtomicU64,
+    /// Set when the sink failed (it is then stopped; the run goes on unless told otherwise).
+    pub failed: AtomicBool,
 }
 
 /// What became of one sink in a run.
@@ -193,6 +195,11 @@ impl SinkFeed {
         }
     }
 
+    /// True when the sink wants the true shape of simulated sources.
+    pub(crate) fn wants_true_shape(&self) -> bool {
+        self.wants_true_shape
+    }
+
     /// Wakes the sink's thread (after a batch).
     pub(crate) fn wake(&self) {
         self.thread.unpark();
@@ -242,6 +249,7 @@ pub(crate) fn start(
     let counters = Arc::new(SinkCounters::default());
     let done = Arc::new(AtomicBool::new(false));
     let handle = {
+        let name = name.clone();
         let (ring, free, counters, done) = (
             Arc::clone(&ring),
             Arc::clone(&free),
@@ -283,8 +291,16 @@ pub(crate) fn start(
                         if let Item::Estimate(e) = item {
                             let _ = free.push(e);
                         }
-                        if let Err(e) = result {
-                            error.get_or_insert(e.0);
+                        if let Err(e) = result
+                            && error.is_none()
+                        {
+                            // Said at once, not only in the summary: the user may want to stop.
+                            eprintln!(
+                                "rodshape: {name} stopped: {e}; {} records written before it",
+                                counters.written.load(Ordering::Relaxed)
+                            );
+                            counters.failed.store(true, Ordering::Release);
+                            error = Some(e.0);
                         }
                         if last_tick.elapsed() >= TICK {
                             break;
@@ -295,6 +311,11 @@ pub(crate) fn start(
                         if error.is_none()
                             && let Err(e) = sink.tick(last_tick)
                         {
+                            eprintln!(
+                                "rodshape: {name} stopped: {e}; {} records written before it",
+                                counters.written.load(Ordering::Relaxed)
+                            );
+                            counters.failed.store(true, Ordering::Release);
                             error = Some(e.0);
                         }
                     }
@@ -348,6 +369,11 @@ impl SinkThread {
     /// The sink's name.
     pub(crate) fn name(&self) -> &str {
         &self.name
+    }
+
+    /// True once the sink failed.
+    pub(crate) fn failed(&self) -> bool {
+        self.counters.failed.load(Ordering::Acquire)
     }
 
     /// Estimates and raw samples dropped so far (its ring was full).

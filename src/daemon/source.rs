@@ -256,7 +256,7 @@ impl SimSource {
     pub fn sample_period_of(scene: &Scene) -> f64 {
         match scene.sensor.protocol {
             crate::scene::SceneProtocol::Bota => crate::sensor::bota::sample_period_us(scene.sensor.sinc) * 1e-6,
-            crate::scene::SceneProtocol::Robotiq => 1.0 / scene.sensor.rate_hz,
+            crate::scene::SceneProtocol::Robotiq | crate::scene::SceneProtocol::Ati => 1.0 / scene.sensor.rate_hz,
         }
     }
 }
@@ -289,5 +289,79 @@ impl Source for SimSource {
 
     fn true_shape(&self) -> Option<&[glam::DVec3]> {
         Some(&self.source.firmware().last_shape().positions)
+    }
+}
+
+/// An ATI Net F/T or Axia streaming RDT over UDP ([`crate::sensor::netft`]): every
+/// record of every datagram a sample, loss counted from the sequence gaps; a silent
+/// device is asked again and said once a second, never given up on.
+pub struct AtiSource {
+    reader: crate::sensor::netft::NetFtReader,
+    timing: crate::sensor::timing::HostTimeMapper,
+    next_sequence: u64,
+    last_error: Option<String>,
+}
+
+impl AtiSource {
+    /// Opens the device (reading `/netftapi2.xml` for what the configuration leaves out).
+    pub fn open(config: crate::sensor::netft::NetFtConfig) -> Result<Self, crate::sensor::netft::NetFtError> {
+        let reader = crate::sensor::netft::NetFtReader::open(config)?;
+        Ok(Self {
+            timing: crate::sensor::timing::HostTimeMapper::new(reader.sample_period()),
+            reader,
+            next_sequence: 0,
+            last_error: None,
+        })
+    }
+}
+
+impl Source for AtiSource {
+    fn poll(&mut self, timeout: Duration, out: &mut Vec<WrenchSample>, log: &Log) -> usize {
+        let before = out.len();
+        match self.reader.poll(timeout, out) {
+            Ok(n) => {
+                if n > 0 && self.last_error.take().is_some() {
+                    self::log(log, format!("{} is streaming again", self.reader.describe()));
+                }
+                // Records have no timestamp: a buffered datagram's are spread back at the period.
+                self.timing.map_batch(&mut out[before..]);
+                for s in &mut out[before..] {
+                    s.sequence = self.next_sequence;
+                    self.next_sequence += 1;
+                }
+                n
+            }
+            Err(e) => {
+                let message = e.to_string();
+                self::log(log, message.clone());
+                self.last_error = Some(message);
+                0
+            }
+        }
+    }
+
+    fn counters(&self) -> SourceCounters {
+        let c = self.reader.counters();
+        SourceCounters {
+            faults: c.codec.faults,
+            skipped: c.shed,
+            reconnects: c.silences,
+            ..SourceCounters::default()
+        }
+    }
+
+    fn finish(&mut self) -> SourceCounters {
+        if let Err(e) = self.reader.stop() {
+            eprintln!("rodshape: stopping the ATI stream: {e}");
+        }
+        self.counters()
+    }
+
+    fn sample_period(&self) -> f64 {
+        self.reader.sample_period()
+    }
+
+    fn describe(&self) -> String {
+        self.reader.describe()
     }
 }

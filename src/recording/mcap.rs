@@ -26,6 +26,18 @@ use super::{RecordedShape, RecordedWrench, Recording};
 use crate::daemon::output::{Clock, Estimate, flags};
 use crate::sensor::WrenchSample;
 
+/// An error with its causes ("I/O error from writing: No space left on device (os error 28)").
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    text
+}
+
 /// The frame every shape is in.
 pub const FRAME_ID: &str = "base";
 
@@ -88,7 +100,7 @@ fn schema_wrench() -> String {
 
 fn schema_shape() -> String {
     format!(
-        r#"{{"title":"rodshape.Shape","description":"estimated centreline p_0..p_n, m, base frame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"seq":{{"type":"integer"}},"scheme":{{"type":"string"}},"segments":{{"type":"integer"}},"compute_ns":{{"type":"integer"}},"flags":{{"type":"array","items":{{"type":"string"}}}},"positions":{{"type":"array","items":{VEC3_SCHEMA}}},"tip":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}},"true_tip":{VEC3_SCHEMA}}}}}"#
+        r#"{{"title":"rodshape.Shape","description":"estimated centreline p_0..p_n, m, base frame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"seq":{{"type":"integer"}},"scheme":{{"type":"string"}},"segments":{{"type":"integer"}},"compute_ns":{{"type":"integer"}},"flags":{{"type":"array","items":{{"type":"string"}}}},"positions":{{"type":"array","items":{VEC3_SCHEMA}}},"wrench":{{"type":"array","items":{{"type":"number"}},"description":"fx, fy, fz, mx, my, mz of its sample"}},"tip":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}},"true_tip":{VEC3_SCHEMA}}}}}"#
     )
 }
 
@@ -122,6 +134,12 @@ fn xyz(v: DVec3) -> Value {
     json!({"x": v.x, "y": v.y, "z": v.z})
 }
 
+/// The tip orientation as MCAP writes it (a unit quaternion from the rotation).
+pub fn quaternion(m: DMat3) -> [f64; 4] {
+    let q = DQuat::from_mat3(&m).normalize();
+    [q.x, q.y, q.z, q.w]
+}
+
 fn quat(m: DMat3) -> Value {
     let q = DQuat::from_mat3(&m).normalize();
     json!({"x": q.x, "y": q.y, "z": q.z, "w": q.w})
@@ -150,14 +168,29 @@ pub struct McapRecorder {
 }
 
 impl McapRecorder {
-    /// Creates `path` and writes the header: the rod (TOML), the budget, the start time.
+    /// Creates `path` (replacing a file there) and writes the header: the rod (TOML),
+    /// the budget, the start time.
     pub fn create(path: &Path, rod_toml: &str, budget_ns: f64, start_unix: f64) -> Result<Self, McapRecordError> {
+        let file = std::fs::File::create(path).map_err(|e| McapRecordError::Io {
+            path: path.display().to_string(),
+            message: chain(&e),
+        })?;
+        Self::new(file, path, rod_toml, budget_ns, start_unix)
+    }
+
+    /// Writes the header to `file`, the file at `path`.
+    pub fn new(
+        file: std::fs::File,
+        path: &Path,
+        rod_toml: &str,
+        budget_ns: f64,
+        start_unix: f64,
+    ) -> Result<Self, McapRecordError> {
         let shown = path.display().to_string();
-        let err = |e: &dyn std::fmt::Display| McapRecordError::Io {
+        let err = |e: &dyn std::error::Error| McapRecordError::Io {
             path: shown.clone(),
-            message: e.to_string(),
+            message: chain(e),
         };
-        let file = std::fs::File::create(path).map_err(|e| err(&e))?;
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .profile("")
@@ -191,6 +224,8 @@ impl McapRecorder {
             "budget_ns": budget_ns, "start_unix": start_unix,
         });
         rec.write(rec.channels.header, start_unix, &header)?;
+        // On disk at once: a recording killed in its first second still has its header.
+        rec.flush()?;
         Ok(rec)
     }
 
@@ -198,7 +233,7 @@ impl McapRecorder {
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, value).map_err(|e| McapRecordError::Io {
             path: self.path.clone(),
-            message: e.to_string(),
+            message: chain(&e),
         })?;
         self.sequence = self.sequence.wrapping_add(1);
         let header = MessageHeader {
@@ -214,7 +249,7 @@ impl McapRecorder {
             .write_to_known_channel(&header, &self.buf)
             .map_err(|e| McapRecordError::Io {
                 path: self.path.clone(),
-                message: e.to_string(),
+                message: chain(&e),
             })
     }
 
@@ -259,7 +294,7 @@ impl McapRecorder {
         let mut shape = json!({
             "timestamp": stamp(unix), "frame_id": FRAME_ID, "seq": e.sample.sequence,
             "scheme": e.scheme.name(), "segments": e.segments, "compute_ns": e.compute_ns,
-            "flags": names, "positions": points,
+            "flags": names, "positions": points, "wrench": e.sample.wrench.to_array(),
             "tip": {"position": xyz(tip), "orientation": quat(e.tip_rotation)},
         });
         if let Some(t) = e.true_tip {
@@ -320,7 +355,7 @@ impl McapRecorder {
         if let Some(w) = &mut self.writer {
             w.flush().map_err(|e| McapRecordError::Io {
                 path: self.path.clone(),
-                message: e.to_string(),
+                message: chain(&e),
             })?;
         }
         Ok(())
@@ -331,7 +366,7 @@ impl McapRecorder {
         if let Some(mut w) = self.writer.take() {
             w.finish().map_err(|e| McapRecordError::Io {
                 path: self.path.clone(),
-                message: e.to_string(),
+                message: chain(&e),
             })?;
         }
         Ok(())
@@ -370,7 +405,27 @@ fn parse_wrench(v: &Value) -> Result<RecordedWrench, String> {
 }
 
 fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
+    let o = &v["tip"]["orientation"];
     Ok(RecordedShape {
+        tip_position: point(&v["tip"]["position"]).ok(),
+        tip_orientation: if o.is_object() {
+            vec![
+                number(&o["x"], "x")?,
+                number(&o["y"], "y")?,
+                number(&o["z"], "z")?,
+                number(&o["w"], "w")?,
+            ]
+        } else {
+            Vec::new()
+        },
+        flags: v["flags"]
+            .as_array()
+            .map(|a| a.iter().filter_map(|f| f.as_str().map(str::to_owned)).collect())
+            .unwrap_or_default(),
+        wrench: v["wrench"]
+            .as_array()
+            .filter(|a| a.len() == 6)
+            .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN))),
         seq: v["seq"].as_u64().ok_or("no `seq`")?,
         scheme: v["scheme"].as_str().ok_or("no `scheme`")?.to_owned(),
         segments: v["segments"].as_u64().ok_or("no `segments`")? as usize,
@@ -383,18 +438,84 @@ fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
     })
 }
 
-/// Reads a recording written by [`McapRecorder`] (other topics are ignored).
+/// The MCAP magic at the start (and end) of a file.
+const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+/// The end of the last whole top-level record (opcode, u64 length, body) in `bytes`,
+/// and whether the file is whole (its records end in the closing magic). Checks the
+/// data section's CRC (in its data-end record) and the summary section's (in the
+/// footer) where the writer computed them: a flipped byte anywhere is found.
+fn complete_prefix(bytes: &[u8]) -> Result<(usize, bool), String> {
+    const DATA_END: u8 = 0x0F;
+    const FOOTER: u8 = 0x02;
+    let crc32 = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+    let mut at = MAGIC.len();
+    loop {
+        // The closing magic: a whole file.
+        if bytes.len() - at == MAGIC.len() && &bytes[at..] == MAGIC {
+            return Ok((bytes.len(), true));
+        }
+        let Some(head) = bytes.get(at..at + 9) else {
+            return Ok((at, false));
+        };
+        let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        let Some(end) = usize::try_from(len).ok().and_then(|l| (at + 9).checked_add(l)) else {
+            return Ok((at, false));
+        };
+        if end > bytes.len() {
+            return Ok((at, false));
+        }
+        let body = &bytes[at + 9..end];
+        if head[0] == DATA_END && body.len() >= 4 {
+            let saved = u32::from_le_bytes(body[..4].try_into().expect("4 bytes"));
+            let calculated = crc32.checksum(&bytes[..at]);
+            if saved != 0 && saved != calculated {
+                return Err(format!(
+                    "the data section's CRC fails (saved {saved:08X}, computed {calculated:08X}): the file is damaged"
+                ));
+            }
+        }
+        if head[0] == FOOTER && body.len() >= 20 {
+            let start = u64::from_le_bytes(body[..8].try_into().expect("8 bytes")) as usize;
+            let saved = u32::from_le_bytes(body[16..20].try_into().expect("4 bytes"));
+            // The summary CRC covers the summary section and the footer up to its CRC field.
+            if saved != 0 && start > 0 && start <= at {
+                let calculated = crc32.checksum(&bytes[start..at + 9 + 16]);
+                if saved != calculated {
+                    return Err(format!(
+                        "the summary section's CRC fails (saved {saved:08X}, computed {calculated:08X}): the file is damaged"
+                    ));
+                }
+            }
+        }
+        at = end;
+    }
+}
+
+/// Reads a recording written by [`McapRecorder`] (other topics are ignored). Chunk
+/// CRCs are verified. A file cut anywhere (a crash, a kill, a full disk) reads:
+/// whatever its whole chunks hold is used and the cut is reported in
+/// [`Recording::truncated`].
 pub fn read_recording(bytes: &[u8], path: &str) -> Result<Recording, McapRecordError> {
     let mut out = Recording::default();
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| McapRecordError::Io {
+    let io = |message: String| McapRecordError::Io {
         path: path.to_owned(),
-        message: e.to_string(),
-    })?;
+        message,
+    };
+    if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
+        return Err(io("not an MCAP file (no MCAP magic at its start)".into()));
+    }
+    let (whole, finished) = complete_prefix(bytes).map_err(io)?;
+    let cut = !finished;
+    let options = mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs;
+    let stream = mcap::MessageStream::new_with_options(&bytes[..whole], options).map_err(|e| io(e.to_string()))?;
     for (index, message) in stream.enumerate() {
-        let message = message.map_err(|e| McapRecordError::Io {
-            path: path.to_owned(),
-            message: format!("message {index}: {e}"),
-        })?;
+        let message = match message {
+            Ok(m) => m,
+            // A cut file ends without its data-end record: the stream's end, not damage.
+            Err(e) if cut && !matches!(e, mcap::McapError::BadChunkCrc { .. }) => break,
+            Err(e) => return Err(io(format!("message {index}: {e}"))),
+        };
         let topic = message.channel.topic.as_str();
         if ![topics::HEADER, topics::WRENCH, topics::SHAPE].contains(&topic) {
             continue;
@@ -407,12 +528,25 @@ pub fn read_recording(bytes: &[u8], path: &str) -> Result<Recording, McapRecordE
         let v: Value = serde_json::from_slice(&message.data).map_err(|e| bad(format!("not JSON: {e}")))?;
         match topic {
             topics::HEADER => {
+                let version = v["version"].as_u64();
+                if v["format"].as_str() != Some("rodshape-recording") || version != Some(1) {
+                    return Err(bad(format!(
+                        "a header of format {} version {}: this rodshape reads rodshape-recording version 1",
+                        v["format"], v["version"]
+                    )));
+                }
                 out.rod = v["rod"].as_str().map(str::to_owned);
                 out.budget_ns = v["budget_ns"].as_f64();
             }
             topics::WRENCH => out.wrenches.push(parse_wrench(&v).map_err(bad)?),
             _ => out.shapes.push(parse_shape(&v).map_err(bad)?),
         }
+    }
+    if cut {
+        out.truncated = Some(super::Truncation {
+            bytes: (bytes.len() - whole) as u64,
+            after_host_time: out.wrenches.last().map(|w| w.host_time),
+        });
     }
     Ok(out)
 }
@@ -474,6 +608,10 @@ mod tests {
                     scheme: "chain-mid".into(),
                     segments: 2,
                     positions: e.positions.iter().map(|p| p.to_array()).collect(),
+                    tip_position: Some([0.9, 0.3, -0.2]),
+                    tip_orientation: quaternion(e.tip_rotation).to_vec(),
+                    flags: Vec::new(),
+                    wrench: Some(s.wrench.to_array()),
                 });
             }
         }

@@ -96,12 +96,15 @@ impl FirmwareStats {
 pub struct Truth<'a> {
     /// Time since boot, s.
     pub time: f64,
-    /// The sensor timestamp the frame carries, µs (Bota; the sample's clock for Robotiq).
+    /// The sensor timestamp the frame carries, µs (Bota; the sample's clock for Robotiq;
+    /// ATI: the record's rdt_sequence).
     pub timestamp_us: u32,
     /// False when the frame was dropped on purpose; a corrupted frame counts as sent.
     pub sent: bool,
     /// The tip force and moment applied, N and N·m, base frame.
     pub tip_load: (glam::DVec3, glam::DVec3),
+    /// Gravity in the base frame, m/s² (turns with a `[base_tilt]`; zero without weight).
+    pub gravity: glam::DVec3,
     /// The true base wrench (before mounting and sensor effects).
     pub wrench: BaseWrench,
     /// The true shape, base frame.
@@ -141,6 +144,7 @@ pub struct Firmware {
     next_burst: f64,
     stats: FirmwareStats,
     last_wrench: BaseWrench,
+    last_gravity: glam::DVec3,
     output_cap: Option<usize>,
     /// With `[effects.link]`: the line's baud rate, the bytes waiting to go out on it,
     /// and the time up to which the line has sent.
@@ -153,7 +157,7 @@ impl Firmware {
     /// The firmware for a scene; call [`Firmware::boot`] first.
     pub fn new(scene: Scene) -> Result<Self, SceneError> {
         let solver = TipLoadSolver::new(&scene.rod, scene.scheme, scene.segments)?;
-        let protocol = scene.sensor.protocol.into();
+        let protocol = Protocol::try_from(scene.sensor.protocol)?;
         let period = match protocol {
             Protocol::Bota => bota::sample_period_us(scene.sensor.sinc) * 1e-6,
             Protocol::Robotiq => 1.0 / scene.sensor.rate_hz,
@@ -179,6 +183,7 @@ impl Firmware {
             next_burst: 0.0,
             stats: FirmwareStats::default(),
             last_wrench: BaseWrench::ZERO,
+            last_gravity: glam::DVec3::ZERO,
             output_cap: None,
             link_baud: scene.effects.link.map(|l| l.baud.unwrap_or(protocol.default_baud())),
             line: std::collections::VecDeque::with_capacity(if scene.effects.link.is_some() { 64 * 1024 } else { 0 }),
@@ -216,6 +221,12 @@ impl Firmware {
     /// What the firmware did so far.
     pub fn stats(&self) -> FirmwareStats {
         self.stats
+    }
+
+    /// Gravity in the base frame of the last sample generated, m/s² (with a `[base_tilt]`
+    /// it turns; what `Estimator::estimate_with_gravity` needs).
+    pub fn last_gravity(&self) -> glam::DVec3 {
+        self.last_gravity
     }
 
     /// The true base wrench of the last sample generated.
@@ -499,8 +510,9 @@ impl Firmware {
         s.last_timestamp_us = Some(timestamp);
 
         let (f_t, m_t) = self.scene.load.at(t);
+        let gravity = self.scene.gravity_at(t);
         let mut status = 0u16;
-        let wrench = match self.solver.solve(f_t, m_t) {
+        let wrench = match self.solver.solve_with_gravity(f_t, m_t, gravity) {
             Ok(w) => w,
             Err(_) => {
                 status |= SensorStatus::INVALID_MEASUREMENTS;
@@ -508,6 +520,7 @@ impl Firmware {
             }
         };
         self.last_wrench = wrench;
+        self.last_gravity = gravity;
         let (reading, temperature, saturated) = self.apply_effects(&wrench, t);
         if saturated {
             status |= SensorStatus::OVERRANGE;
@@ -527,6 +540,7 @@ impl Firmware {
                 timestamp_us: timestamp,
                 sent: !dropped,
                 tip_load: (f_t, m_t),
+                gravity,
                 wrench,
                 shape: self.solver.shape(),
             });
@@ -583,54 +597,66 @@ impl Firmware {
     /// Mounting, bias, drift, temperature, noise, offsets, saturation and
     /// quantisation; returns the reading, the temperature and whether it saturated.
     fn apply_effects(&mut self, wrench: &BaseWrench, t: f64) -> (SensorWrench, f64, bool) {
-        let e = &self.scene.effects;
-        let mut a = self.scene.mounting.reading_for(wrench).to_array();
-        let add = |a: &mut [f64; 6], c: &super::Channels, k: f64| {
-            for i in 0..3 {
-                a[i] += c.force[i] * k;
-                a[i + 3] += c.moment[i] * k;
-            }
-        };
-        if let Some(b) = &e.bias {
-            add(&mut a, b, 1.0);
-        }
-        if let Some(d) = &e.bias_drift {
-            add(&mut a, d, t);
-        }
-        let mut temperature = 25.0;
-        if let Some(tc) = &e.temperature {
-            temperature = tc.start_c + tc.rise_c_per_s * t;
-            add(&mut a, &tc.drift_per_c, tc.rise_c_per_s * t);
-        }
-        if let Some(n) = e.noise {
-            for i in 0..3 {
-                a[i] += n.force[i] * self.rng.normal();
-                a[i + 3] += n.moment[i] * self.rng.normal();
-            }
-        }
-        for (x, o) in a.iter_mut().zip(self.offsets) {
-            *x -= o;
-        }
-        let mut saturated = false;
-        if let Some(s) = &e.saturation {
-            for (i, x) in a.iter_mut().enumerate() {
-                let limit = if i < 3 { s.force[i] } else { s.moment[i - 3] };
-                if x.abs() > limit {
-                    *x = x.clamp(-limit, limit);
-                    saturated = true;
-                }
-            }
-        }
-        if let Some(q) = &e.quantisation {
-            for (i, x) in a.iter_mut().enumerate() {
-                let step = if i < 3 { q.force[i] } else { q.moment[i - 3] };
-                if step > 0.0 {
-                    *x = (*x / step).round() * step;
-                }
-            }
-        }
-        (SensorWrench::from_array(a), temperature, saturated)
+        apply_effects(&self.scene, &mut self.rng, &self.offsets, wrench, t)
     }
+}
+
+/// Mounting, bias, drift, temperature, noise, offsets, saturation and
+/// quantisation (the sensor effects shared by every protocol); returns the reading, the temperature and whether it saturated.
+pub(crate) fn apply_effects(
+    scene: &Scene,
+    rng: &mut SplitMix64,
+    offsets: &[f64; 6],
+    wrench: &BaseWrench,
+    t: f64,
+) -> (SensorWrench, f64, bool) {
+    let e = &scene.effects;
+    let mut a = scene.mounting.reading_for(wrench).to_array();
+    let add = |a: &mut [f64; 6], c: &super::Channels, k: f64| {
+        for i in 0..3 {
+            a[i] += c.force[i] * k;
+            a[i + 3] += c.moment[i] * k;
+        }
+    };
+    if let Some(b) = &e.bias {
+        add(&mut a, b, 1.0);
+    }
+    if let Some(d) = &e.bias_drift {
+        add(&mut a, d, t);
+    }
+    let mut temperature = 25.0;
+    if let Some(tc) = &e.temperature {
+        temperature = tc.start_c + tc.rise_c_per_s * t;
+        add(&mut a, &tc.drift_per_c, tc.rise_c_per_s * t);
+    }
+    if let Some(n) = e.noise {
+        for i in 0..3 {
+            a[i] += n.force[i] * rng.normal();
+            a[i + 3] += n.moment[i] * rng.normal();
+        }
+    }
+    for (x, o) in a.iter_mut().zip(offsets) {
+        *x -= o;
+    }
+    let mut saturated = false;
+    if let Some(s) = &e.saturation {
+        for (i, x) in a.iter_mut().enumerate() {
+            let limit = if i < 3 { s.force[i] } else { s.moment[i - 3] };
+            if x.abs() > limit {
+                *x = x.clamp(-limit, limit);
+                saturated = true;
+            }
+        }
+    }
+    if let Some(q) = &e.quantisation {
+        for (i, x) in a.iter_mut().enumerate() {
+            let step = if i < 3 { q.force[i] } else { q.moment[i - 3] };
+            if step > 0.0 {
+                *x = (*x / step).round() * step;
+            }
+        }
+    }
+    (SensorWrench::from_array(a), temperature, saturated)
 }
 
 #[cfg(test)]

@@ -14,11 +14,16 @@
 //!   a [`WrenchSample`], in arrival order, on the caller's thread.
 //! - [`timing`]: a host-time estimate per frame from the sensor's timestamps, for
 //!   frames that arrive together.
+//! - [`ati`] and [`netft`]: ATI Net F/T and Axia over UDP (RDT): the sans-I/O codec
+//!   of datagrams and the device's XML configuration, and the reader, a plain struct
+//!   polled by the caller's thread that hands on every record.
 
+pub mod ati;
 pub mod bota;
 pub mod counters;
 mod framer;
 pub mod mounting;
+pub mod netft;
 pub mod robotiq;
 pub mod sample;
 pub mod serial;
