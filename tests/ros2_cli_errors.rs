@@ -6,9 +6,19 @@ use std::process::Command;
 
 fn run(args: &[&str], env: &[(&str, &str)]) -> String {
     let mut c = Command::new(env!("CARGO_BIN_EXE_rodshape"));
-    c.args(["run", "--scheme", "rk4", "--segments", "8", "--duration", "1", "--output", "none"])
-        .args(args)
-        .env_remove("ROS_DOMAIN_ID");
+    c.args([
+        "run",
+        "--scheme",
+        "rk4",
+        "--segments",
+        "8",
+        "--duration",
+        "1",
+        "--output",
+        "none",
+    ])
+    .args(args)
+    .env_remove("ROS_DOMAIN_ID");
     for (k, v) in env {
         c.env(k, v);
     }
@@ -21,7 +31,10 @@ fn run(args: &[&str], env: &[(&str, &str)]) -> String {
 #[test]
 fn bad_ros2_and_foxglove_settings_are_named() {
     let e = run(&["--ros2", "--ros2-interface", "nosuch0"], &[]);
-    assert!(e.contains("--ros2-interface nosuch0") && e.contains("no such interface") && e.contains("lo"), "{e}");
+    assert!(
+        e.contains("--ros2-interface nosuch0") && e.contains("no such interface") && e.contains("lo"),
+        "{e}"
+    );
     let e = run(&["--ros2"], &[("ROS_DOMAIN_ID", "abc")]);
     assert!(e.contains("ROS_DOMAIN_ID=\"abc\"") && e.contains("0..=232"), "{e}");
     let e = run(&["--ros2"], &[("ROS_DOMAIN_ID", "300")]);
@@ -35,7 +48,10 @@ fn bad_ros2_and_foxglove_settings_are_named() {
     let e = run(&["--sensor", "ros2:/ft/wrench@fast"], &[]);
     assert!(e.contains("\"fast\"") && e.contains("Hz"), "{e}");
     let e = run(&["--foxglove", "localhost:8765"], &[]);
-    assert!(e.contains("--foxglove \"localhost:8765\"") && e.contains("IP:PORT"), "{e}");
+    assert!(
+        e.contains("--foxglove \"localhost:8765\"") && e.contains("IP:PORT"),
+        "{e}"
+    );
     let e = run(&["--foxglove", "--foxglove-hz=-1"], &[]);
     assert!(e.contains("--foxglove-hz -1"), "{e}");
     let calib = std::env::temp_dir().join(format!("rodshape-bad-frame-{}.toml", std::process::id()));

@@ -202,8 +202,9 @@ impl Ros2Source {
         let mut c = SourceCounters::default();
         c.faults.frames = load(&self.counts.received) - load(&self.counts.wrong_frame);
         c.faults.bytes_received = load(&self.counts.bytes);
-        // Messages not used: in another frame, or no room in the ring.
-        c.faults.lost_samples = load(&self.counts.wrong_frame) + load(&self.counts.ring_full);
+        // Samples lost because the ring was full (messages in another frame are not
+        // samples: they are said in the log and at the end, see `finish`).
+        c.faults.lost_samples = load(&self.counts.ring_full);
         c
     }
 
