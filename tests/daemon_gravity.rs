@@ -148,3 +148,55 @@ fn run_base_orientation_is_checked() {
     assert!(err.contains("first bending frequency is 1.251 Hz"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A run with a fixed base orientation and a strain limit replays bit for bit: the
+/// recording's header keeps the gravity, and the replay recomputes the strain flag.
+#[test]
+fn a_turned_and_strain_limited_run_replays_bit_for_bit() {
+    let dir = std::env::temp_dir().join(format!("rodshape-daemon-orient-replay-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let rod = dir.join("heavy.toml");
+    let heavy = heavy_rod().with_section(Some(0.01), Some(1e-3)).unwrap();
+    std::fs::write(&rod, heavy.to_toml_string()).unwrap();
+    let h = std::f64::consts::FRAC_1_SQRT_2.to_string();
+    for ext in ["jsonl", "mcap"] {
+        let record = dir.join(format!("turned.{ext}"));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_rodshape"))
+            .args([
+                "run",
+                "--duration",
+                "0.6",
+                "--output",
+                "none",
+                "--stats-every",
+                "0",
+                "--rod",
+            ])
+            .arg(&rod)
+            .args(["--base-orientation", &format!("{h},{h},0,0"), "--record"])
+            .arg(&record)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let rec = rodshape::recording::read(&record).unwrap();
+        assert!(rec.gravity.is_some(), "the header keeps the gravity");
+        assert!(
+            rec.shapes.iter().any(|s| s.flags.iter().any(|f| f == "strain_limit")),
+            "the example load bends past 1e-3 at r = 1 cm"
+        );
+        let r = std::process::Command::new(env!("CARGO_BIN_EXE_rodshape"))
+            .args(["replay", "--quiet"])
+            .arg(&record)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(r.status.success(), "{ext}: {err}");
+        let n = rec.shapes.len();
+        assert!(
+            err.contains(&format!("{n} of {n} published shapes reproduced")),
+            "{err}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

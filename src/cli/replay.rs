@@ -78,7 +78,11 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         }
         published.insert(s.seq, (scheme, s));
     }
-    replay(&args, rod, &wrenches, &published, mcap)
+    let gravity = recording.gravity.map(glam::DVec3::from_array);
+    if let Some(g) = gravity {
+        eprintln!("rodshape replay: the run fixed gravity at {g} m/s² (base frame); the replay uses it too");
+    }
+    replay(&args, rod, &wrenches, &published, mcap, gravity)
 }
 
 /// Recomputes every sample; checks the published shapes reproduce bit for bit.
@@ -142,6 +146,7 @@ fn replay(
     wrenches: &Wrenches,
     published: &Published,
     mcap: bool,
+    gravity: Option<glam::DVec3>,
 ) -> anyhow::Result<()> {
     let rod = rod.context("the recording has no header with a rod; give --rod")?;
     let mut estimators: HashMap<(Scheme, usize), (Estimator, rodshape::RodShape)> = HashMap::new();
@@ -149,6 +154,7 @@ fn replay(
     let mut line = String::new();
     let (mut computed, mut rejected, mut compared, mut identical) = (0u64, 0u64, 0u64, 0u64);
     let mut first_difference: Option<String> = None;
+    let mut loads: Vec<rodshape::internal::InternalLoad> = Vec::new();
     let raw_seqs: std::collections::HashSet<u64> = wrenches.iter().map(|w| w.0).collect();
     // A published shape without its raw sample cannot be reproduced: it counts as different.
     let orphans = published.keys().filter(|s| !raw_seqs.contains(s)).count() as u64;
@@ -167,7 +173,11 @@ fn replay(
                 e.insert((est, shape))
             }
         };
-        if est.estimate(w, shape).is_err() {
+        let result = match gravity {
+            Some(g) => est.estimate_with_gravity(w, g, shape),
+            None => est.estimate(w, shape),
+        };
+        if result.is_err() {
             rejected += 1;
             continue;
         }
@@ -178,6 +188,15 @@ fn replay(
         }
         if est.diagnostics().unresolved {
             bits |= flags::UNRESOLVED;
+        }
+        if rod.section.and_then(|s| s.max_strain).is_some() {
+            loads.resize(shape.positions.len(), Default::default());
+            let g = gravity.unwrap_or(rod.default_acceleration());
+            if rodshape::internal::internal_loads(&rod, w, g, shape, &mut loads).is_ok()
+                && rodshape::internal::strain_excess(&rod, &loads).is_some()
+            {
+                bits |= flags::STRAIN_LIMIT;
+            }
         }
         if let Some((s, r)) = recorded
             && (*s, r.segments) == config

@@ -348,7 +348,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if let Some(path) = &args.record {
         refuse_inputs(path, &args)?;
         sinks.push(Box::new(
-            Recorder::create_with(path, &rod.to_toml_string(), budget_ns, clock, args.overwrite).context("--record")?,
+            Recorder::create_with(
+                path,
+                &rod.to_toml_string(),
+                budget_ns,
+                clock,
+                args.overwrite,
+                config.gravity,
+            )
+            .context("--record")?,
         ));
     }
     let stop = Arc::new(AtomicBool::new(false));

@@ -35,24 +35,14 @@ pub struct JsonlWriter {
 
 impl JsonlWriter {
     /// Writes the header line to `file`, the file at `path`.
-    pub fn new(
-        file: std::fs::File,
-        path: &Path,
-        rod_toml: &str,
-        budget_ns: f64,
-        start_unix: f64,
-    ) -> Result<Self, RecordingError> {
+    pub fn new(file: std::fs::File, path: &Path, header: &super::Header<'_>) -> Result<Self, RecordingError> {
         let shown = path.display().to_string();
         let mut w = Self {
             out: BufWriter::with_capacity(256 * 1024, file),
             path: shown,
             line: String::with_capacity(64 * 1024),
         };
-        let header = serde_json::json!({
-            "type": "header", "format": FORMAT, "version": VERSION,
-            "rod": rod_toml, "budget_ns": budget_ns, "start_unix": start_unix,
-        });
-        w.line = header.to_string();
+        w.line = header.json().to_string();
         w.write_line()?;
         // On disk at once: a recording killed in its first second still has its header.
         w.flush()?;
@@ -156,6 +146,7 @@ pub fn parse(text: &str, path: &str) -> Result<Recording, RecordingError> {
                 }
                 out.rod = v["rod"].as_str().map(str::to_owned);
                 out.budget_ns = v["budget_ns"].as_f64();
+                out.gravity = super::header_gravity(&v);
             }
             Some("wrench") => out.wrenches.push(RecordedWrench {
                 seq: v["seq"].as_u64().ok_or_else(|| bad("a wrench without `seq`".into()))?,

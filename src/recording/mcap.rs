@@ -162,17 +162,18 @@ impl McapRecorder {
             path: path.display().to_string(),
             message: chain(&e),
         })?;
-        Self::new(file, path, rod_toml, budget_ns, start_unix)
+        let header = super::Header {
+            rod_toml,
+            budget_ns,
+            start_unix,
+            gravity: None,
+        };
+        Self::new(file, path, &header)
     }
 
     /// Writes the header to `file`, the file at `path`.
-    pub fn new(
-        file: std::fs::File,
-        path: &Path,
-        rod_toml: &str,
-        budget_ns: f64,
-        start_unix: f64,
-    ) -> Result<Self, McapRecordError> {
+    pub fn new(file: std::fs::File, path: &Path, header: &super::Header<'_>) -> Result<Self, McapRecordError> {
+        let start_unix = header.start_unix;
         let shown = path.display().to_string();
         let err = |e: &dyn std::error::Error| McapRecordError::Io {
             path: shown.clone(),
@@ -205,11 +206,11 @@ impl McapRecorder {
             sequence: 0,
             buf: Vec::with_capacity(16 * 1024),
         };
-        let header = json!({
-            "format": "rodshape-recording", "version": 1, "rod": rod_toml,
-            "budget_ns": budget_ns, "start_unix": start_unix,
-        });
-        rec.write(rec.channels.header, start_unix, &header)?;
+        let mut json = header.json();
+        if let Some(o) = json.as_object_mut() {
+            o.remove("type");
+        }
+        rec.write(rec.channels.header, start_unix, &json)?;
         // On disk at once: a recording killed in its first second still has its header.
         rec.flush()?;
         Ok(rec)
@@ -506,6 +507,7 @@ pub fn read_recording(bytes: &[u8], path: &str) -> Result<Recording, McapRecordE
                 }
                 out.rod = v["rod"].as_str().map(str::to_owned);
                 out.budget_ns = v["budget_ns"].as_f64();
+                out.gravity = super::header_gravity(&v);
             }
             topics::WRENCH => out.wrenches.push(parse_wrench(&v).map_err(bad)?),
             _ => out.shapes.push(parse_shape(&v).map_err(bad)?),

@@ -116,6 +116,9 @@ pub struct Recording {
     pub rod: Option<String>,
     /// The budget the daemon ran with, ns.
     pub budget_ns: Option<f64>,
+    /// The gravity every sample was estimated with (base frame, m/s²), when the run fixed
+    /// one (`--base-orientation`); `None`: the rod file's.
+    pub gravity: Option<[f64; 3]>,
     /// Raw samples, in file order.
     pub wrenches: Vec<RecordedWrench>,
     /// Published shapes, in file order.
@@ -185,6 +188,40 @@ pub fn read(path: &Path) -> Result<Recording, RecordingError> {
     }
 }
 
+/// What a recording's header holds.
+#[derive(Clone, Copy, Debug)]
+pub struct Header<'a> {
+    /// The rod file (TOML).
+    pub rod_toml: &'a str,
+    /// The budget, ns.
+    pub budget_ns: f64,
+    /// When the run started, Unix s.
+    pub start_unix: f64,
+    /// A fixed gravity the run estimates with (base frame, m/s²).
+    pub gravity: Option<[f64; 3]>,
+}
+
+impl Header<'_> {
+    /// As JSON (`type` and `format` included).
+    pub fn json(&self) -> serde_json::Value {
+        let mut v = serde_json::json!({
+            "type": "header", "format": jsonl::FORMAT, "version": jsonl::VERSION,
+            "rod": self.rod_toml, "budget_ns": self.budget_ns, "start_unix": self.start_unix,
+        });
+        if let Some(g) = self.gravity {
+            v["gravity"] = serde_json::json!(g);
+        }
+        v
+    }
+}
+
+/// The gravity of a header, if it has three finite numbers.
+pub(crate) fn header_gravity(v: &serde_json::Value) -> Option<[f64; 3]> {
+    let a = v["gravity"].as_array().filter(|a| a.len() == 3)?;
+    let g: [f64; 3] = std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN));
+    g.iter().all(|x| x.is_finite()).then_some(g)
+}
+
 enum Writer {
     Jsonl(jsonl::JsonlWriter),
     Mcap(Box<mcap::McapRecorder>),
@@ -207,24 +244,31 @@ impl Recorder {
     /// Creates `path` (replacing a file there) and writes the header (the rod, the
     /// budget, the start time).
     pub fn create(path: &Path, rod_toml: &str, budget_ns: f64, clock: Clock) -> Result<Self, RecordingError> {
-        Self::create_with(path, rod_toml, budget_ns, clock, true)
+        Self::create_with(path, rod_toml, budget_ns, clock, true, None)
     }
 
-    /// [`Recorder::create`]; without `overwrite` an existing file is refused.
+    /// [`Recorder::create`]; without `overwrite` an existing file is refused; `gravity`:
+    /// the fixed gravity the run estimates with (`DaemonConfig::gravity`), kept in the header
+    /// so that the replay uses it too.
     pub fn create_with(
         path: &Path,
         rod_toml: &str,
         budget_ns: f64,
         clock: Clock,
         overwrite: bool,
+        gravity: Option<glam::DVec3>,
     ) -> Result<Self, RecordingError> {
         let start_unix = clock.unix(Instant::now());
         let file = create_file(path, overwrite)?;
+        let header = Header {
+            rod_toml,
+            budget_ns,
+            start_unix,
+            gravity: gravity.map(|g| g.to_array()),
+        };
         let writer = match Format::of(path) {
-            Format::Jsonl => Writer::Jsonl(jsonl::JsonlWriter::new(file, path, rod_toml, budget_ns, start_unix)?),
-            Format::Mcap => Writer::Mcap(Box::new(mcap::McapRecorder::new(
-                file, path, rod_toml, budget_ns, start_unix,
-            )?)),
+            Format::Jsonl => Writer::Jsonl(jsonl::JsonlWriter::new(file, path, &header)?),
+            Format::Mcap => Writer::Mcap(Box::new(mcap::McapRecorder::new(file, path, &header)?)),
         };
         Ok(Self {
             writer,
