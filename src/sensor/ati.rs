@@ -1,5 +1,5 @@
 //! ATI Net F/T and Axia over Ethernet: RDT (raw data transfer) over UDP, sans-I/O
-//! (PROTOCOLS.md, "ATI Net F/T and Axia"): the 8-byte request, the 36-byte record,
+//! (docs/PROTOCOLS.md, "ATI Net F/T and Axia"): the 8-byte request, the 36-byte record,
 //! datagrams of one record (real-time) or several (buffered), counts-per-unit
 //! scaling, and the device's `/netftapi2.xml` configuration.
 //!
@@ -124,7 +124,7 @@ pub enum RdtMode {
     Buffered,
 }
 
-/// The record's status word. Only zero / non-zero is confirmed (PROTOCOLS.md):
+/// The record's status word. Only zero / non-zero is confirmed (docs/PROTOCOLS.md):
 /// non-zero means the counts are not to be trusted; the meaning of each bit is
 /// the device's (its manual's "system status code"), kept here as raw flags.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
