@@ -29,7 +29,7 @@ fn a_stalled_browser_delays_neither_the_publisher_nor_other_browsers() {
     let mut stalled = TcpStream::connect(address).unwrap();
     write!(
         stalled,
-        "GET /ws HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+        "GET /ws HTTP/1.1\r\nHost: {address}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
          Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"
     )
     .unwrap();

@@ -78,6 +78,11 @@ pub struct RunArgs {
     /// [default address with the flag alone: 127.0.0.1:8080, loopback only].
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
     viewer: Option<String>,
+    /// The token the viewer's page must present (`?token=TOKEN` in its URL): 16 to 256
+    /// of A-Z a-z 0-9 - . _ ~ [default: none on loopback; off loopback one is generated
+    /// and printed].
+    #[arg(long, value_name = "TOKEN", requires = "viewer", value_parser = super::viewer::parse_token)]
+    viewer_token: Option<rodshape::viewer::ViewerToken>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
@@ -256,7 +261,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let mut viewer = match &args.viewer {
         None => None,
-        Some(address) => Some(super::viewer::start(address, &rod, &sensor.describe(), &config)?),
+        Some(address) => Some(super::viewer::start(
+            address,
+            args.viewer_token.clone(),
+            &rod,
+            &sensor.describe(),
+            &config,
+        )?),
     };
     if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
         sinks.push(Box::new(ViewerSink::new(tap)));

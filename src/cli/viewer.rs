@@ -3,21 +3,48 @@
 use anyhow::Context;
 use rodshape::Rod;
 use rodshape::daemon::DaemonConfig;
-use rodshape::viewer::{Viewer, ViewerInfo};
+use rodshape::viewer::{Viewer, ViewerAddress, ViewerInfo, ViewerToken};
 
-/// Binds the viewer before the sensor opens, so a taken port fails the run at once.
-pub fn start(address: &str, rod: &Rod, source: &str, config: &DaemonConfig) -> anyhow::Result<Viewer> {
+/// `--viewer-token`, checked as it is parsed.
+pub fn parse_token(s: &str) -> Result<ViewerToken, String> {
+    ViewerToken::new(s).map_err(|e| e.to_string())
+}
+
+/// Resolves the address once and binds the viewer before the sensor opens, so a bad
+/// name or a taken port fails the run at once; off loopback, without `token`, one is
+/// generated. Prints the URL to open (with the token).
+pub fn start(
+    address: &str,
+    token: Option<ViewerToken>,
+    rod: &Rod,
+    source: &str,
+    config: &DaemonConfig,
+) -> anyhow::Result<Viewer> {
     let max_segments = config.front.iter().map(|m| m.segments).max().unwrap_or(1);
     let info = ViewerInfo {
         rod_length: rod.length,
         source: source.to_owned(),
         budget_ns: config.budget_ns,
     };
-    let viewer = Viewer::start(address, info, max_segments + 1).context("--viewer")?;
+    let resolved = ViewerAddress::resolve(address).context("--viewer")?;
+    let viewer = Viewer::start_with_token(&resolved, token, info, max_segments + 1).context("--viewer")?;
     let bound = viewer.address();
-    if !bound.ip().is_loopback() {
-        eprintln!("rodshape: warning: the viewer is reachable from other machines on {bound} (no authentication)");
+    if rodshape::viewer::token_required(&bound) {
+        let how = if viewer.token_generated() {
+            "a token generated for this run (--viewer-token TOKEN chooses it)"
+        } else {
+            "the token of --viewer-token"
+        };
+        eprintln!(
+            "rodshape: the viewer is reachable from other machines on {bound}; it serves only a page opened with {how}"
+        );
+        if bound.ip().is_unspecified() {
+            eprintln!(
+                "rodshape: {} is every interface: open the URL below with this machine's name or address in its place",
+                bound.ip()
+            );
+        }
     }
-    eprintln!("rodshape: viewer on http://{bound}/");
+    eprintln!("rodshape: viewer on {}", viewer.url());
     Ok(viewer)
 }

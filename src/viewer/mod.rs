@@ -11,19 +11,33 @@
 //! ```text
 //! publisher ──offer──► slot(1) ──► viewer thread (JSON) ──► latest ──► one thread per browser
 //! ```
+//!
+//! Only the viewer's own page is let in: a request must name a Host the viewer
+//! serves, a WebSocket from a browser must come from the viewer's own origin, and a
+//! viewer off loopback asks for a token (`?token=...`, [`token_required`]). One
+//! thread reads every request at once, so a slow client holds no thread: a request
+//! must be complete within [`REQUEST_TIMEOUT`], a client holds at most
+//! [`MAX_PENDING_PER_CLIENT`] incomplete ones, and at most [`MAX_CLIENTS`] are served
+//! at once ([`MAX_CLIENTS_PER_ADDRESS`] from one address).
 
 use std::fmt::Write as _;
-use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::{self, JoinHandle};
 use std::time::{Duration, Instant};
 
 use crossbeam_queue::ArrayQueue;
 use glam::{DMat3, DVec3};
-use tungstenite::protocol::Role;
 use tungstenite::{Message, Utf8Bytes, WebSocket};
+
+mod access;
+mod server;
+
+pub use access::{MAX_TOKEN_LEN, MIN_TOKEN_LEN, ViewerAddress, ViewerToken, token_required};
+pub use server::{
+    MAX_CLIENTS, MAX_CLIENTS_PER_ADDRESS, MAX_HEAD, MAX_PENDING, MAX_PENDING_PER_CLIENT, REQUEST_TIMEOUT, ViewerCounts,
+};
 
 use crate::daemon::output::{Clock, Estimate, flags};
 
@@ -32,9 +46,6 @@ pub const PAGE: &str = include_str!("../../assets/viewer.html");
 
 /// Frames a second sent to the browsers at most.
 pub const VIEWER_HZ: f64 = 60.0;
-
-/// Browsers served at once at most.
-const MAX_CLIENTS: usize = 16;
 
 /// Frames in the pool between the publisher and the viewer thread.
 const FRAME_POOL: usize = 3;
@@ -46,8 +57,8 @@ const MAX_TRUE_POINTS: usize = 256;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ViewerError {
-    /// The address is not `HOST:PORT`.
-    #[error("viewer address {address:?}: {message} (expected HOST:PORT, e.g. 127.0.0.1:8080)")]
+    /// The address is not `HOST:PORT`, or HOST does not resolve.
+    #[error("viewer address {address:?}: {message} (expected HOST:PORT, e.g. 127.0.0.1:8080 or localhost:8080)")]
     BadAddress {
         /// What was given.
         address: String,
@@ -62,6 +73,9 @@ pub enum ViewerError {
         /// The system's message.
         message: String,
     },
+    /// The token is not one the viewer can take, or none could be generated.
+    #[error("viewer token: {0}")]
+    BadToken(String),
     /// A thread could not be started.
     #[error("cannot start the viewer's {0} thread")]
     Thread(&'static str),
@@ -267,39 +281,60 @@ struct Latest {
 /// The running viewer: its address and threads. Dropping it stops them.
 pub struct Viewer {
     address: SocketAddr,
+    token: Option<ViewerToken>,
+    generated: bool,
     stop: Arc<AtomicBool>,
     tap: Option<ViewerTap>,
     threads: Vec<JoinHandle<()>>,
     latest: Arc<Latest>,
+    counters: Arc<server::Counters>,
 }
 
 impl Viewer {
-    /// Binds `address` (`HOST:PORT`) and starts serving the page; frames come
-    /// through [`Viewer::take_tap`]. `max_points` is the most points of an estimate.
+    /// Resolves `address` (`HOST:PORT`), binds it and starts serving the page; frames
+    /// come through [`Viewer::take_tap`]. `max_points` is the most points of an
+    /// estimate. Off loopback a token is generated ([`Viewer::start_with_token`]).
     pub fn start(address: &str, info: ViewerInfo, max_points: usize) -> Result<Self, ViewerError> {
-        let parsed: SocketAddr = address
-            .parse()
-            .map_err(|e: std::net::AddrParseError| ViewerError::BadAddress {
-                address: address.to_owned(),
-                message: e.to_string(),
-            })?;
-        let listener = TcpListener::bind(parsed).map_err(|e| ViewerError::Bind {
-            address: address.to_owned(),
-            message: e.to_string(),
-        })?;
-        let bound = listener.local_addr().unwrap_or(parsed);
-        listener.set_nonblocking(true).map_err(|e| ViewerError::Bind {
-            address: address.to_owned(),
-            message: e.to_string(),
-        })?;
+        Self::start_with_token(&ViewerAddress::resolve(address)?, None, info, max_points)
+    }
+
+    /// [`Viewer::start`] on an address resolved once, serving only requests that
+    /// present `token`; with `None`, a viewer bound to an address that is not loopback
+    /// ([`token_required`]) generates one (see [`Viewer::token`], [`Viewer::url`]).
+    pub fn start_with_token(
+        address: &ViewerAddress,
+        token: Option<ViewerToken>,
+        info: ViewerInfo,
+        max_points: usize,
+    ) -> Result<Self, ViewerError> {
+        let bind_error = |message: String| ViewerError::Bind {
+            address: address.given().to_owned(),
+            message,
+        };
+        let mut last = None;
+        let mut listener = None;
+        for candidate in address.candidates() {
+            match TcpListener::bind(candidate) {
+                Ok(l) => {
+                    listener = Some(l);
+                    break;
+                }
+                Err(e) => last = Some(e),
+            }
+        }
+        let listener =
+            listener.ok_or_else(|| bind_error(last.map_or_else(|| "no address".into(), |e| e.to_string())))?;
+        let bound = listener.local_addr().map_err(|e| bind_error(e.to_string()))?;
+        listener.set_nonblocking(true).map_err(|e| bind_error(e.to_string()))?;
+        let (token, generated) = choose_token(&bound, token)?;
         let stop = Arc::new(AtomicBool::new(false));
         let latest = Arc::new(Latest::default());
+        let counters = Arc::new(server::Counters::default());
         let slot = Arc::new(ArrayQueue::new(1));
         let free = Arc::new(ArrayQueue::new(FRAME_POOL));
         for _ in 0..FRAME_POOL {
             let _ = free.push(Box::new(ViewerFrame::with_capacity(max_points)));
         }
-        let hello = hello_json(&info);
 
         let distributor = {
             let (stop, latest, slot, free) = (
@@ -321,25 +356,62 @@ impl Viewer {
             last: None,
             last_seq: None,
         };
-        let acceptor = {
-            let (stop, latest) = (Arc::clone(&stop), Arc::clone(&latest));
-            thread::Builder::new()
-                .name("rodshape-viewer-accept".into())
-                .spawn(move || accept(&listener, &stop, &latest, &hello))
-                .map_err(|_| ViewerError::Thread("viewer accept"))?
+        let shared = Arc::new(server::Shared {
+            stop: Arc::clone(&stop),
+            latest: Arc::clone(&latest),
+            counters: Arc::clone(&counters),
+            hello: hello_json(&info),
+            served: address.served(bound),
+            bound,
+            token: token.clone(),
+        });
+        let acceptor = thread::Builder::new()
+            .name("rodshape-viewer-accept".into())
+            .spawn(move || server::accept(&listener, &shared));
+        let acceptor = match acceptor {
+            Ok(a) => a,
+            Err(_) => {
+                stop.store(true, Ordering::Release);
+                distributor.thread().unpark();
+                let _ = distributor.join();
+                return Err(ViewerError::Thread("viewer accept"));
+            }
         };
         Ok(Self {
             address: bound,
+            token,
+            generated,
             stop,
             tap: Some(tap),
             threads: vec![distributor, acceptor],
             latest,
+            counters,
         })
     }
 
     /// The address served (with the port the system chose for port 0).
     pub fn address(&self) -> SocketAddr {
         self.address
+    }
+
+    /// The token a request must present, if any.
+    pub fn token(&self) -> Option<&ViewerToken> {
+        self.token.as_ref()
+    }
+
+    /// Whether the token was generated here (none was given and the address is not loopback).
+    pub fn token_generated(&self) -> bool {
+        self.generated
+    }
+
+    /// The URL to open: `http://ADDRESS/`, with `?token=...` when a token is asked for.
+    pub fn url(&self) -> String {
+        access::url(self.address, self.token.as_ref())
+    }
+
+    /// What the viewer did with the connections so far.
+    pub fn counts(&self) -> ViewerCounts {
+        self.counters.snapshot()
     }
 
     /// The publisher's end (once).
@@ -357,6 +429,16 @@ impl Drop for Viewer {
             let _ = t.join();
         }
     }
+}
+
+/// The token a viewer bound to `bound` asks for: the one given; else, off loopback
+/// ([`token_required`]), a generated one (then `true`); else none.
+fn choose_token(bound: &SocketAddr, given: Option<ViewerToken>) -> Result<(Option<ViewerToken>, bool), ViewerError> {
+    Ok(match given {
+        Some(t) => (Some(t), false),
+        None if token_required(bound) => (Some(ViewerToken::generate()?), true),
+        None => (None, false),
+    })
 }
 
 fn hello_json(info: &ViewerInfo) -> String {
@@ -392,118 +474,6 @@ fn distribute(
             *l = (n, Some(text));
         }
         latest.changed.notify_all();
-    }
-}
-
-/// Accepts browsers: one thread each, at most [`MAX_CLIENTS`].
-fn accept(listener: &TcpListener, stop: &Arc<AtomicBool>, latest: &Arc<Latest>, hello: &str) {
-    let clients = Arc::new(AtomicUsize::new(0));
-    let mut handles: Vec<JoinHandle<()>> = Vec::new();
-    while !stop.load(Ordering::Acquire) {
-        match listener.accept() {
-            Ok((stream, _)) => {
-                handles.retain(|h| !h.is_finished());
-                if clients.load(Ordering::Acquire) >= MAX_CLIENTS {
-                    let _ = respond(stream, "503 Service Unavailable", "text/plain", b"too many viewers\n");
-                    continue;
-                }
-                clients.fetch_add(1, Ordering::AcqRel);
-                let (stop, latest, count) = (Arc::clone(stop), Arc::clone(latest), Arc::clone(&clients));
-                let hello = hello.to_owned();
-                let spawned = thread::Builder::new()
-                    .name("rodshape-viewer-client".into())
-                    .spawn(move || {
-                        serve(stream, &stop, &latest, &hello);
-                        count.fetch_sub(1, Ordering::AcqRel);
-                    });
-                match spawned {
-                    Ok(h) => handles.push(h),
-                    Err(_) => {
-                        clients.fetch_sub(1, Ordering::AcqRel);
-                    }
-                }
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => thread::sleep(Duration::from_millis(20)),
-            Err(_) => thread::sleep(Duration::from_millis(20)),
-        }
-    }
-    latest.changed.notify_all();
-    for h in handles {
-        let _ = h.join();
-    }
-}
-
-fn respond(mut stream: TcpStream, status: &str, content_type: &str, body: &[u8]) -> std::io::Result<()> {
-    write!(
-        stream,
-        "HTTP/1.1 {status}\r\nContent-Type: {content_type}\r\nContent-Length: {}\r\nCache-Control: no-store\r\nConnection: close\r\n\r\n",
-        body.len()
-    )?;
-    stream.write_all(body)?;
-    stream.flush()
-}
-
-/// A GET request's path and its WebSocket key (if it asks for an upgrade).
-fn read_request(stream: &mut TcpStream) -> Option<(String, Option<String>)> {
-    let mut head = Vec::with_capacity(1024);
-    let mut buf = [0u8; 1024];
-    while !head.windows(4).any(|w| w == b"\r\n\r\n") {
-        if head.len() > 16 * 1024 {
-            return None;
-        }
-        let n = stream.read(&mut buf).ok()?;
-        if n == 0 {
-            return None;
-        }
-        head.extend_from_slice(&buf[..n]);
-    }
-    let text = String::from_utf8_lossy(&head);
-    let mut lines = text.split("\r\n");
-    let mut first = lines.next()?.split(' ');
-    if first.next()? != "GET" {
-        return Some((String::new(), None));
-    }
-    let path = first.next()?.to_owned();
-    let key = lines
-        .filter_map(|l| l.split_once(':'))
-        .find(|(name, _)| name.trim().eq_ignore_ascii_case("sec-websocket-key"))
-        .map(|(_, v)| v.trim().to_owned());
-    Some((path, key))
-}
-
-/// One browser connection: the page, or the WebSocket stream of frames.
-fn serve(mut stream: TcpStream, stop: &AtomicBool, latest: &Latest, hello: &str) {
-    let _ = stream.set_nonblocking(false);
-    let _ = stream.set_read_timeout(Some(Duration::from_secs(5)));
-    let _ = stream.set_write_timeout(Some(Duration::from_secs(2)));
-    let _ = stream.set_nodelay(true);
-    let Some((path, key)) = read_request(&mut stream) else {
-        return;
-    };
-    let path = path.split('?').next().unwrap_or("");
-    match (path, key) {
-        ("/ws", Some(key)) => {
-            let accept = tungstenite::handshake::derive_accept_key(key.as_bytes());
-            let upgraded = write!(
-                stream,
-                "HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Accept: {accept}\r\n\r\n"
-            )
-            .and_then(|_| stream.flush());
-            if upgraded.is_ok() {
-                stream_frames(
-                    WebSocket::from_raw_socket(stream, Role::Server, None),
-                    stop,
-                    latest,
-                    hello,
-                );
-            }
-        }
-        ("/" | "/index.html", _) => {
-            let _ = respond(stream, "200 OK", "text/html; charset=utf-8", PAGE.as_bytes());
-        }
-        _ => {
-            let _ = respond(stream, "404 Not Found", "text/plain", b"not found\n");
-        }
     }
 }
 
@@ -603,6 +573,27 @@ mod tests {
     }
 
     #[test]
+    fn off_loopback_a_token_is_generated_unless_given() {
+        let addr = |s: &str| s.parse::<SocketAddr>().unwrap();
+        for open in ["127.0.0.1:8080", "[::1]:8080"] {
+            assert!(matches!(choose_token(&addr(open), None), Ok((None, false))), "{open}");
+        }
+        for guarded in ["0.0.0.0:8080", "192.168.1.20:8080", "[::]:8080"] {
+            let (token, generated) = choose_token(&addr(guarded), None).unwrap();
+            assert!(token.is_some() && generated, "{guarded}");
+            assert_eq!(
+                access::url(addr(guarded), token.as_ref()),
+                format!("http://{guarded}/?token={}", token.unwrap().as_str())
+            );
+        }
+        let given = ViewerToken::new("my-own-token-0123").unwrap();
+        for any in ["127.0.0.1:8080", "0.0.0.0:8080"] {
+            let (token, generated) = choose_token(&addr(any), Some(given.clone())).unwrap();
+            assert_eq!((token.as_ref(), generated), (Some(&given), false), "{any}");
+        }
+    }
+
+    #[test]
     fn serves_the_page_and_a_404() {
         let info = ViewerInfo {
             rod_length: 1.0,
@@ -610,9 +601,12 @@ mod tests {
             budget_ns: 1e5,
         };
         let viewer = Viewer::start("127.0.0.1:0", info, 33).unwrap();
+        assert!(viewer.token().is_none(), "loopback asks for no token");
+        assert_eq!(viewer.url(), format!("http://{}/", viewer.address()));
         let get = |path: &str| {
+            use std::io::{Read, Write};
             let mut s = TcpStream::connect(viewer.address()).unwrap();
-            write!(s, "GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+            write!(s, "GET {path} HTTP/1.1\r\nHost: {}\r\n\r\n", viewer.address()).unwrap();
             let mut out = String::new();
             s.read_to_string(&mut out).unwrap();
             out
@@ -621,5 +615,7 @@ mod tests {
         assert!(page.starts_with("HTTP/1.1 200"), "{page}");
         assert!(page.contains("<canvas"));
         assert!(get("/nothing").starts_with("HTTP/1.1 404"));
+        let counts = viewer.counts();
+        assert_eq!((counts.pages, counts.refused), (1, 1), "{counts:?}");
     }
 }
