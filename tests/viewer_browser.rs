@@ -6,6 +6,8 @@
 //! the shape on start, and switch to top, side and front views by one key each,
 //! drawing those as exact orthographic projections of the published shape.
 //! A screenshot goes to the test output directory (target/tmp/viewer_browser.png).
+//! With `--viewer-token`, the page opened with `?token=` carries the token into its
+//! WebSocket and draws; opened without it, the viewer refuses it.
 //!
 //! Needs Debian's Chromium at /usr/bin/chromium (`RODSHAPE_CHROMIUM` names another
 //! binary). Where it is missing the test says so on stderr and skips the browser
@@ -85,10 +87,16 @@ fn vec3(v: &Value) -> [f64; 3] {
 
 /// Starts `rodshape run --viewer` and waits until it serves the page.
 fn start_daemon(port: u16) -> Daemon {
+    start_daemon_with(port, &[])
+}
+
+/// [`start_daemon`] with more arguments.
+fn start_daemon_with(port: u16, more: &[&str]) -> Daemon {
     let mut child = Command::new(env!("CARGO_BIN_EXE_rodshape"))
         .args(["run", "--viewer", &format!("127.0.0.1:{port}")])
         .args(["--scheme", "rk4", "--segments", "16", "--output", "jsonl"])
         .args(["--duration", "120", "--stats-every", "0"])
+        .args(more)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -193,8 +201,12 @@ impl Drop for TempDir {
 
 impl Browser {
     fn launch(chromium: &Path) -> Self {
-        let profile =
-            TempDir(Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("chromium-profile-{}", std::process::id())));
+        // One profile per browser (the tests of this file run at once).
+        static BROWSERS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = BROWSERS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let profile = TempDir(
+            Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("chromium-profile-{}-{n}", std::process::id())),
+        );
         let _ = std::fs::remove_dir_all(&profile.0);
         std::fs::create_dir_all(&profile.0).unwrap();
         let child = Command::new(chromium)
@@ -623,4 +635,46 @@ fn page_draws_what_the_daemon_publishes_and_reconnects() {
         h["connections"].as_u64().unwrap_or(0) >= 2 && h["frames"].as_u64().unwrap_or(0) >= before + 30
     });
     assert_matches_published(&hook, &daemon);
+}
+
+#[test]
+fn page_presents_its_token() {
+    let Some(chromium) = chromium() else { return };
+    let port = free_port();
+    let token = "browser-test_token.0123456789~";
+    let daemon = start_daemon_with(port, &["--viewer-token", token]);
+    let mut browser = Browser::launch(&chromium);
+    browser.call("Page.enable", json!({}));
+
+    // Without the token: the refusal, not the page.
+    browser.call("Page.navigate", json!({"url": format!("http://127.0.0.1:{port}/")}));
+    let t0 = Instant::now();
+    loop {
+        let body = browser.eval("document.body ? document.body.innerText : ''");
+        if body.as_str().is_some_and(|b| b.contains("needs its token")) {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(40),
+            "the page without its token was not refused: {body}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert_eq!(browser.eval("typeof window.rodshapeLastDrawn"), "undefined");
+
+    // With it: the page opens its WebSocket with the token and draws what the daemon publishes.
+    browser.call(
+        "Page.navigate",
+        json!({"url": format!("http://127.0.0.1:{port}/?token={token}")}),
+    );
+    let hook = browser.wait_hook("drew 10 frames with its token", |h| {
+        h["frames"].as_u64().unwrap_or(0) >= 10
+    });
+    let seq = hook["seq"].as_u64().unwrap();
+    assert_eq!(
+        vec3(&hook["tip"]),
+        published(&daemon, seq).tip,
+        "seq {seq}: drawn tip vs published tip"
+    );
+    assert_eq!(browser.eval("window.rodshapeConnected"), Value::Bool(true));
 }
