@@ -42,6 +42,10 @@ fn a_free_loopback_port_serves_and_the_run_ends() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("viewer on http://127.0.0.1:"), "{stderr}");
+    assert!(
+        stderr.contains("viewer served 0 pages and 0 streams; refused 0 requests"),
+        "the run ends saying what the viewer served: {stderr}"
+    );
 }
 
 #[test]

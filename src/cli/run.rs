@@ -274,7 +274,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let source = sensor.open()?;
     let summary = daemon::run_with(&rod, source, config, sinks, stop)?;
-    drop(viewer);
+    if let Some(viewer) = viewer {
+        super::viewer::finish(viewer);
+    }
     eprintln!("{summary}");
     Ok(())
 }

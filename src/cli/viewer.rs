@@ -48,3 +48,14 @@ pub fn start(
     eprintln!("rodshape: viewer on {}", viewer.url());
     Ok(viewer)
 }
+
+/// Stops the viewer and says what it served and refused (one line on stderr).
+pub fn finish(viewer: Viewer) {
+    let c = viewer.counts();
+    drop(viewer);
+    eprintln!(
+        "rodshape: viewer served {} pages and {} streams; refused {} requests, timed out {}, \
+         closed {} incomplete for newer ones, turned {} away (busy)",
+        c.pages, c.streams, c.refused, c.timed_out, c.evicted, c.busy
+    );
+}

@@ -349,8 +349,13 @@ pub(crate) fn accept(listener: &TcpListener, shared: &Arc<Shared>) {
                         }
                     }
                     Err(e) if e.kind() == ErrorKind::Interrupted => {}
-                    // WouldBlock, or out of descriptors and the like: next turn.
-                    Err(_) => break,
+                    Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                    // Out of descriptors and the like: the listener stays readable, so
+                    // wait a little rather than spin.
+                    Err(_) => {
+                        thread::sleep(Duration::from_millis(20));
+                        break;
+                    }
                 }
             }
         }
