@@ -38,7 +38,7 @@ struct Cli {
 enum Command {
     /// Run the real-time daemon: read a sensor (or a simulated one), estimate every sample, publish.
     #[command(after_long_help = CONVENTIONS)]
-    Run(run::RunArgs),
+    Run(Box<run::RunArgs>),
     /// Recompute the shapes of a recording made by `run --record` (and check the published ones).
     Replay(replay::ReplayArgs),
     /// Compute the rod shape for one base wrench and print it (JSON or CSV).
@@ -56,7 +56,7 @@ enum Command {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run(args) => run::run(args),
+        Command::Run(args) => run::run(*args),
         Command::Replay(args) => replay::run(args),
         Command::Shape(args) => shape::run(args),
         Command::Calibrate(args) => calibrate::run(args),

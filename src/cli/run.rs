@@ -126,6 +126,11 @@ pub struct RunArgs {
     /// Foxglove messages per second per topic at most.
     #[arg(long, default_value_t = 60.0)]
     foxglove_hz: f64,
+    /// The token the viewer's page must present (`?token=TOKEN` in its URL): 16 to 256
+    /// of A-Z a-z 0-9 - . _ ~ [default: none on loopback; off loopback one is generated
+    /// and printed].
+    #[arg(long, value_name = "TOKEN", requires = "viewer", value_parser = super::viewer::parse_token)]
+    viewer_token: Option<rodshape::viewer::ViewerToken>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
@@ -405,9 +410,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         refuse_inputs(path, &args)?;
         let (frame, mounting) = super::ros::calibration(args.calib.as_deref(), sensor.mounting())?;
         sinks.push(Box::new(
-            Recorder::create_with(path, &rod.to_toml_string(), budget_ns, clock, args.overwrite)
-                .and_then(|r| r.with_frames(&frame, mounting.base_in_sensor()))
-                .context("--record")?,
+            Recorder::create_with(
+                path,
+                &rod.to_toml_string(),
+                budget_ns,
+                clock,
+                args.overwrite,
+                config.gravity,
+            )
+            .and_then(|r| r.with_frames(&frame, mounting.base_in_sensor()))
+            .context("--record")?,
         ));
     }
     let stop = Arc::new(AtomicBool::new(false));
@@ -437,14 +449,22 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let mut viewer = match &args.viewer {
         None => None,
-        Some(address) => Some(super::viewer::start(address, &rod, &sensor.describe(), &config)?),
+        Some(address) => Some(super::viewer::start(
+            address,
+            args.viewer_token.clone(),
+            &rod,
+            &sensor.describe(),
+            &config,
+        )?),
     };
     if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
         sinks.push(Box::new(ViewerSink::new(tap)));
     }
     let source = sensor.open(wait_for_sensor, &stop, clock)?;
     let summary = daemon::run_with(&rod, source, config, sinks, stop)?;
-    drop(viewer);
+    if let Some(viewer) = viewer {
+        super::viewer::finish(viewer);
+    }
     eprintln!("{summary}");
     Ok(())
 }
