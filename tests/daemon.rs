@@ -228,3 +228,103 @@ fn bad_arguments_are_clear_errors() {
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
     }
 }
+
+/// A source that delivers `batches` reads of `size` samples each, one read every `pause`,
+/// claiming a sample period of `period` s.
+struct BatchSource {
+    batches: usize,
+    size: usize,
+    period: f64,
+    pause: Duration,
+    next: u64,
+}
+
+impl rodshape::daemon::source::Source for BatchSource {
+    fn poll(
+        &mut self,
+        timeout: Duration,
+        out: &mut Vec<rodshape::sensor::WrenchSample>,
+        _log: &rodshape::daemon::source::Log,
+    ) -> usize {
+        if self.batches == 0 {
+            std::thread::sleep(timeout);
+            return 0;
+        }
+        std::thread::sleep(self.pause);
+        self.batches -= 1;
+        let now = std::time::Instant::now();
+        for _ in 0..self.size.min(out.capacity() - out.len()) {
+            let w = rodshape::BaseWrench::from_array([0.0, 0.3, 0.0, 0.0, 0.0, 0.3]);
+            out.push(rodshape::sensor::WrenchSample {
+                sequence: self.next,
+                ..rodshape::sensor::WrenchSample::at(now, w)
+            });
+            self.next += 1;
+        }
+        self.size
+    }
+    fn counters(&self) -> rodshape::daemon::source::SourceCounters {
+        Default::default()
+    }
+    fn sample_period(&self) -> f64 {
+        self.period
+    }
+    fn describe(&self) -> String {
+        "batches".into()
+    }
+}
+
+fn run_batches(source: BatchSource, budget_ns: f64) -> Summary {
+    use rodshape::daemon::output::Clock;
+    use rodshape::daemon::{Sink, run_with};
+    let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
+    let record = std::env::temp_dir().join(format!("rodshape-batches-{}-{budget_ns}.jsonl", std::process::id()));
+    let recorder = rodshape::recording::Recorder::create(&record, &rod.to_toml_string(), budget_ns, Clock::new()).unwrap();
+    let sinks: Vec<Box<dyn Sink>> = vec![Box::new(recorder)];
+    let config = DaemonConfig {
+        duration: Some(Duration::from_millis(1500)),
+        ..DaemonConfig::pinned(Scheme::Rk4, 16, budget_ns)
+    };
+    let s = run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap();
+    let _ = std::fs::remove_file(&record);
+    assert!(rodshape::daemon::accounting_holds(&s), "{s}");
+    assert_eq!(s.sink("recorder").unwrap().raw, s.decoded, "the recorder gets every sample: {s}");
+    s
+}
+
+/// Under real overload (samples claimed faster than one estimate takes) the oldest of
+/// each read are shed, counted, and the recorder still gets them all.
+#[test]
+fn overload_sheds_the_oldest_and_counts_them() {
+    let s = run_batches(
+        BatchSource {
+            batches: 20,
+            size: 1000,
+            period: 1e-8,
+            pause: Duration::from_millis(10),
+            next: 0,
+        },
+        20_000.0,
+    );
+    eprintln!("{s}");
+    assert_eq!(s.decoded, 20_000, "{s}");
+    assert!(s.shed > 10_000 && s.estimated > 0, "{s}");
+}
+
+/// A backlog left by a pause (a read of 800 samples at 1 kHz: under a second, but far
+/// over the budget to clear) while the machine keeps up is estimated whole, not shed.
+#[test]
+fn a_backlog_after_a_pause_is_cleared_not_shed() {
+    let s = run_batches(
+        BatchSource {
+            batches: 5,
+            size: 800,
+            period: 1e-3,
+            pause: Duration::from_millis(50),
+            next: 0,
+        },
+        500_000.0,
+    );
+    eprintln!("{s}");
+    assert_eq!((s.decoded, s.shed), (4000, 0), "{s}");
+}

@@ -96,7 +96,7 @@ pub static ESTIMATOR_LOOP_START: std::sync::OnceLock<fn()> = std::sync::OnceLock
 enum Event {
     Changed(Change),
     Rejected { seq: u64, non_finite_shape: bool },
-    Shed { seq: u64, backlog: usize },
+    Shed { seq: u64, backlog: usize, keeping_up: bool },
 }
 
 /// Most samples one poll of the source may deliver (a read's worth of frames).
@@ -195,6 +195,8 @@ pub fn run_with(
             cost = 0.0;
         }
         let budget = config.budget_ns;
+        let period_ns = period * 1e9;
+        let ring_ns = config.ring_seconds * 1e9;
         let realtime = config.realtime;
         thread::Builder::new()
             .name("rodshape-estimate".into())
@@ -233,13 +235,19 @@ pub fn run_with(
                         for f in &feeds {
                             f.raw(sample);
                         }
-                        // Shed the oldest only when the rest of this read would not clear in the budget.
+                        // Shed the oldest only under real overload: when this read's backlog would
+                        // not clear within the budget and the machine does not keep up with the
+                        // sensor (a sample costs about its period); a backlog left by a pause is
+                        // cleared, not shed, unless it would take longer than the rings hold.
                         let backlog = n - i;
-                        if backlog > 1 && backlog as f64 * cost > budget {
+                        let keeping_up = cost < 0.9 * period_ns;
+                        let limit = if keeping_up { ring_ns } else { budget };
+                        if backlog > 1 && backlog as f64 * cost > limit {
                             shared.shed.fetch_add(1, Ordering::Relaxed);
                             let _ = events.push(Event::Shed {
                                 seq: sample.sequence,
                                 backlog,
+                                keeping_up,
                             });
                             continue;
                         }
@@ -345,6 +353,12 @@ pub fn run_with(
                         if let Some(change) = controller.observe(compute_ns as f64) {
                             shared.changes.fetch_add(1, Ordering::Relaxed);
                             let _ = events.push(Event::Changed(change));
+                        }
+                        // A long read: wake the sinks on the way, so their rings drain meanwhile.
+                        if i % 64 == 63 {
+                            for f in &feeds {
+                                f.wake();
+                            }
                         }
                         let timing = Timing {
                             decoded_ns: decoded_at.saturating_duration_since(sample.read_time).as_nanos() as u64,
@@ -495,8 +509,13 @@ fn report_events(events: &ArrayQueue<Event>) {
                     "the wrench is not finite"
                 }
             ),
-            Event::Shed { seq, backlog } => eprintln!(
-                "rodshape: sample {seq} shed: {backlog} samples of one read would not clear within the budget"
+            Event::Shed { seq, backlog, keeping_up } => eprintln!(
+                "rodshape: sample {seq} shed: {backlog} samples of one read would not clear {}",
+                if keeping_up {
+                    "before the sinks' rings overflow"
+                } else {
+                    "within the budget, and a sample costs about the sample period (overload)"
+                }
             ),
         }
     }

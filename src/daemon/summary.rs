@@ -146,7 +146,7 @@ pub struct Summary {
     pub decoded: u64,
     /// Samples estimated (their shape handed to the sinks).
     pub estimated: u64,
-    /// Samples shed unestimated because the backlog would not clear within the budget.
+    /// Samples shed unestimated under overload (see the module documentation).
     pub shed: u64,
     /// Samples whose wrench was not finite (never published).
     pub rejected_wrench: u64,
@@ -210,7 +210,7 @@ impl std::fmt::Display for Summary {
         writeln!(f, "rodshape run summary ({:.1} s)", self.elapsed.as_secs_f64())?;
         writeln!(
             f,
-            "  samples: {} decoded = {} estimated + {} shed (backlog over budget) + {} rejected (non-finite wrench) + {} rejected (non-finite shape)",
+            "  samples: {} decoded = {} estimated + {} shed (overload) + {} rejected (non-finite wrench) + {} rejected (non-finite shape)",
             self.decoded, self.estimated, self.shed, self.rejected_wrench, self.non_finite_shape
         )?;
         writeln!(
