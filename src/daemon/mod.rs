@@ -6,9 +6,9 @@
 //! each sample's raw wrench and its estimate to every [`Sink`] through the sink's
 //! own bounded lock-free ring ([`sink`]), and wakes each sink thread once per read.
 //! It allocates nothing, takes no lock and never waits on a sink: a full ring is
-//! counted for that sink alone. Only under real overload (the frames of a read not
-//! yet estimated would take longer than the budget to clear) are the oldest shed,
-//! counted; the recorder still gets them.
+//! counted for that sink alone. Only under real overload (the machine does not keep
+//! up with the sensor, and the frames of a read not yet estimated would take longer
+//! than the budget to clear) are the oldest shed, counted; the recorder still gets them.
 //!
 //! The calling thread prints the log, the status line and the summary, and ends
 //! the run on `stop` or after the duration. Modules: [`config`] (what to run, and its
