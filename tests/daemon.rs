@@ -279,7 +279,8 @@ fn run_batches(source: BatchSource, budget_ns: f64) -> Summary {
     use rodshape::daemon::{Sink, run_with};
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
     let record = std::env::temp_dir().join(format!("rodshape-batches-{}-{budget_ns}.jsonl", std::process::id()));
-    let recorder = rodshape::recording::Recorder::create(&record, &rod.to_toml_string(), budget_ns, Clock::new()).unwrap();
+    let recorder =
+        rodshape::recording::Recorder::create(&record, &rod.to_toml_string(), budget_ns, Clock::new()).unwrap();
     let sinks: Vec<Box<dyn Sink>> = vec![Box::new(recorder)];
     let config = DaemonConfig {
         duration: Some(Duration::from_millis(1500)),
@@ -288,7 +289,11 @@ fn run_batches(source: BatchSource, budget_ns: f64) -> Summary {
     let s = run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap();
     let _ = std::fs::remove_file(&record);
     assert!(rodshape::daemon::accounting_holds(&s), "{s}");
-    assert_eq!(s.sink("recorder").unwrap().raw, s.decoded, "the recorder gets every sample: {s}");
+    assert_eq!(
+        s.sink("recorder").unwrap().raw,
+        s.decoded,
+        "the recorder gets every sample: {s}"
+    );
     s
 }
 

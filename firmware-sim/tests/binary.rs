@@ -99,3 +99,30 @@ fn plays_an_ati_net_ft_on_loopback_udp_and_http() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A non-finite `--seconds` is refused (it ran forever), and a truth file that could not
+/// be written (a full disk) fails the run, naming the file (it exited 0, the data lost).
+#[test]
+fn a_non_finite_duration_is_refused_and_a_lost_truth_file_fails_the_run() {
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/../calib/scenes/bota-sine.toml");
+    let exe = env!("CARGO_BIN_EXE_firmware-sim");
+    let out = std::process::Command::new(exe)
+        .args(["--scene", scene, "--seconds", "nan"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.to_lowercase().contains("--seconds nan"),
+        "{err}"
+    );
+    let out = std::process::Command::new(exe)
+        .args(["--scene", scene, "--seconds", "0.5", "--truth", "/dev/full"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a lost truth file must fail the run: {err}");
+    assert!(
+        err.contains("/dev/full") && err.contains("No space left on device"),
+        "{err}"
+    );
+}

@@ -509,7 +509,11 @@ fn report_events(events: &ArrayQueue<Event>) {
                     "the wrench is not finite"
                 }
             ),
-            Event::Shed { seq, backlog, keeping_up } => eprintln!(
+            Event::Shed {
+                seq,
+                backlog,
+                keeping_up,
+            } => eprintln!(
                 "rodshape: sample {seq} shed: {backlog} samples of one read would not clear {}",
                 if keeping_up {
                     "before the sinks' rings overflow"

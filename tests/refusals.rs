@@ -1,0 +1,90 @@
+//! Inputs that used to panic, run forever, eat the memory or be accepted silently:
+//! each is now a clear error naming what to change (issue "Nothing lost").
+
+use std::process::Command;
+
+fn rodshape(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+        .args(args)
+        .output()
+        .unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+fn temp(name: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("rodshape-refusals-{}-{name}", std::process::id()))
+}
+
+const ROD: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/calib/example-rod.toml");
+
+#[test]
+fn a_billion_segments_is_refused_with_the_limit_and_the_memory() {
+    let (ok, err) = rodshape(&[
+        "shape",
+        "--rod",
+        ROD,
+        "--wrench",
+        "0,1,0,0,0,0.5",
+        "--segments",
+        "1000000000",
+    ]);
+    assert!(!ok);
+    assert!(
+        err.contains("more than the limit of 2097152") && err.contains("MiB"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_rod_file_past_its_size_limit_is_refused_unread() {
+    let path = temp("huge.toml");
+    let mut text = std::fs::read_to_string(ROD).unwrap();
+    text.push_str(&"# padding\n".repeat(2 << 20));
+    std::fs::write(&path, text).unwrap();
+    let (ok, err) = rodshape(&["shape", "--rod", path.to_str().unwrap(), "--wrench", "0,1,0,0,0,0"]);
+    std::fs::remove_file(&path).unwrap();
+    assert!(!ok && err.contains("more than the limit of 16 MiB"), "{err}");
+}
+
+#[test]
+fn a_million_stations_is_refused() {
+    let (ok, err) = rodshape(&[
+        "calibrate",
+        "stiffness",
+        "--recording",
+        "/nonexistent",
+        "--model",
+        "stations",
+        "--stations",
+        "1000000",
+    ]);
+    assert!(!ok && err.contains("--stations") && err.contains("1000"), "{err}");
+}
+
+#[test]
+fn a_recording_of_another_version_or_with_absurd_segments_is_refused() {
+    let path = temp("v99.jsonl");
+    std::fs::write(
+        &path,
+        "{\"type\":\"header\",\"format\":\"rodshape-recording\",\"version\":99,\"rod\":\"length = 1.0\"}\n",
+    )
+    .unwrap();
+    let (ok, err) = rodshape(&["replay", path.to_str().unwrap()]);
+    assert!(
+        !ok && err.contains("version 99") && err.contains("reads rodshape-recording version 1"),
+        "{err}"
+    );
+    let rod = std::fs::read_to_string(ROD).unwrap();
+    let header = serde_json::json!({"type": "header", "format": "rodshape-recording", "version": 1, "rod": rod});
+    std::fs::write(
+        &path,
+        format!(
+            "{header}\n{{\"type\":\"wrench\",\"seq\":0,\"host_time\":1.0,\"sensor_time\":null,\"wrench\":[0,0,0,0,0,0],\"status\":0}}\n\
+             {{\"type\":\"shape\",\"seq\":0,\"scheme\":\"rk4\",\"segments\":1000000000,\"positions\":[]}}\n"
+        ),
+    )
+    .unwrap();
+    let (ok, err) = rodshape(&["replay", path.to_str().unwrap()]);
+    std::fs::remove_file(&path).unwrap();
+    assert!(!ok && err.contains("claims 1000000000 segments"), "{err}");
+}
