@@ -3,10 +3,8 @@
 //! the number sent, and the estimating thread allocates nothing (DDS deserialises on the
 //! source's own reader thread). The counting allocator follows tests/no_allocation.rs.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use rodshape::daemon::output::Clock;
@@ -18,42 +16,8 @@ use rodshape::{Rod, Scheme};
 use ros2_client::qos::{History, QosProfile, Reliability, WhenFull};
 use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions};
 
-struct Counting;
-
-thread_local! {
-    static IS_WATCHED: Cell<bool> = const { Cell::new(false) };
-}
-
-static WATCHED: AtomicUsize = AtomicUsize::new(0);
-static WATCHED_STARTED: AtomicBool = AtomicBool::new(false);
-
-fn count() {
-    if IS_WATCHED.try_with(|w| w.get()).unwrap_or(false) {
-        WATCHED.fetch_add(1, Ordering::SeqCst);
-    }
-}
-
-fn watch_this_thread() {
-    IS_WATCHED.with(|w| w.set(true));
-    WATCHED_STARTED.store(true, Ordering::SeqCst);
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+mod watched_alloc;
+use watched_alloc::{WATCHED, WATCHED_STARTED, watch_this_thread};
 
 fn message(frame: &str, i: usize, clock: &Clock) -> WrenchStamped {
     let f = i as f64;

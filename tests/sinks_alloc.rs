@@ -4,11 +4,9 @@
 //! (a counting allocator that counts on the marked thread only), in its own binary
 //! because the estimating-thread hook can be set once per process.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::net::TcpStream;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use glam::{DMat3, DVec3};
@@ -24,42 +22,8 @@ use rodshape::scene::Scene;
 use tungstenite::Message;
 use tungstenite::client::IntoClientRequest;
 
-struct Counting;
-
-thread_local! {
-    static IS_WATCHED: Cell<bool> = const { Cell::new(false) };
-}
-
-static WATCHED: AtomicUsize = AtomicUsize::new(0);
-static WATCHED_STARTED: AtomicBool = AtomicBool::new(false);
-
-fn count() {
-    if IS_WATCHED.try_with(|w| w.get()).unwrap_or(false) {
-        WATCHED.fetch_add(1, Ordering::SeqCst);
-    }
-}
-
-fn watch_this_thread() {
-    IS_WATCHED.with(|w| w.set(true));
-    WATCHED_STARTED.store(true, Ordering::SeqCst);
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+mod watched_alloc;
+use watched_alloc::{WATCHED, WATCHED_STARTED, watch_this_thread};
 
 #[test]
 fn with_ros2_and_foxglove_every_sample_is_estimated_and_the_thread_allocates_nothing() {

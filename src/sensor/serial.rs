@@ -482,12 +482,7 @@ impl SerialReader {
     }
 
     fn io_error(&self, e: &std::io::Error) -> ReaderError {
-        ReaderError::Io {
-            port: self.config.port.clone(),
-            baud: self.config.baud,
-            message: e.to_string(),
-            last_received: self.state.last.describe(),
-        }
+        io_error(&self.config, &self.state, e)
     }
 
     /// Stops the stream (Bota: config mode, acknowledged; Robotiq: the 0xFF stop
@@ -532,14 +527,19 @@ struct Session<'a> {
     state: &'a mut State,
 }
 
+/// A failed read or write, with the port, the baud rate and the last bytes received.
+fn io_error(config: &ReaderConfig, state: &State, e: &std::io::Error) -> ReaderError {
+    ReaderError::Io {
+        port: config.port.clone(),
+        baud: config.baud,
+        message: e.to_string(),
+        last_received: state.last.describe(),
+    }
+}
+
 impl Session<'_> {
     fn io_error(&self, e: &std::io::Error) -> ReaderError {
-        ReaderError::Io {
-            port: self.config.port.clone(),
-            baud: self.config.baud,
-            message: e.to_string(),
-            last_received: self.state.last.describe(),
-        }
+        io_error(self.config, self.state, e)
     }
 
     fn io<T>(&mut self, f: impl FnOnce(&mut dyn SerialPort) -> std::io::Result<T>) -> Result<T, ReaderError> {
