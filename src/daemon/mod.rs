@@ -218,7 +218,9 @@ pub fn run_with(
                 }
                 while !stop.load(Ordering::Acquire) {
                     batch.clear();
-                    let n = source.poll(POLL_TIMEOUT, &mut batch, &log);
+                    source.poll(POLL_TIMEOUT, &mut batch, &log);
+                    // What is in the batch counts, whatever a source says it delivered.
+                    let n = batch.len();
                     let decoded_at = Instant::now();
                     shared.progress_ns.store(
                         decoded_at.saturating_duration_since(start).as_nanos() as u64,
