@@ -206,6 +206,17 @@ impl SinkFeed {
     }
 }
 
+/// Marks a sink failed and says so at once (not only in the summary: the user may
+/// want to stop); returns the message.
+fn failed(name: &str, counters: &SinkCounters, e: SinkError) -> String {
+    eprintln!(
+        "rodshape: {name} stopped: {e}; {} records written before it",
+        counters.written.load(Ordering::Relaxed)
+    );
+    counters.failed.store(true, Ordering::Release);
+    e.0
+}
+
 /// A sink running on its thread.
 pub(crate) struct SinkThread {
     handle: JoinHandle<(Option<String>, SinkReport, Histogram<u64>)>,
@@ -294,13 +305,7 @@ pub(crate) fn start(
                         if let Err(e) = result
                             && error.is_none()
                         {
-                            // Said at once, not only in the summary: the user may want to stop.
-                            eprintln!(
-                                "rodshape: {name} stopped: {e}; {} records written before it",
-                                counters.written.load(Ordering::Relaxed)
-                            );
-                            counters.failed.store(true, Ordering::Release);
-                            error = Some(e.0);
+                            error = Some(failed(&name, &counters, e));
                         }
                         if last_tick.elapsed() >= TICK {
                             break;
@@ -311,12 +316,7 @@ pub(crate) fn start(
                         if error.is_none()
                             && let Err(e) = sink.tick(last_tick)
                         {
-                            eprintln!(
-                                "rodshape: {name} stopped: {e}; {} records written before it",
-                                counters.written.load(Ordering::Relaxed)
-                            );
-                            counters.failed.store(true, Ordering::Release);
-                            error = Some(e.0);
+                            error = Some(failed(&name, &counters, e));
                         }
                     }
                     if finishing && ring.is_empty() {
