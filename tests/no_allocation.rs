@@ -2,64 +2,15 @@
 //! zero allocations across many estimates, for every scheme and every effect.
 //! It counts per thread, so the test harness's own threads do not count.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use glam::DVec3;
 use rodshape::{BaseWrench, Estimator, Profile, Rod, Scheme};
 
-struct Counting;
-
-thread_local! {
-    // A const initialiser: reading it never allocates (no lazy initialisation).
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-thread_local! {
-    /// Set on a thread whose allocations also go to WATCHED.
-    static IS_WATCHED: Cell<bool> = const { Cell::new(false) };
-}
-
-/// Allocations made on watched threads (the daemon's estimator thread).
-static WATCHED: AtomicUsize = AtomicUsize::new(0);
-static WATCHED_STARTED: AtomicBool = AtomicBool::new(false);
-
-fn count() {
-    // `try_with`: during thread teardown the slot may be gone; nothing to count then.
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-    if IS_WATCHED.try_with(|w| w.get()).unwrap_or(false) {
-        WATCHED.fetch_add(1, Ordering::SeqCst);
-    }
-}
-
-fn watch_this_thread() {
-    IS_WATCHED.with(|w| w.set(true));
-    WATCHED_STARTED.store(true, Ordering::SeqCst);
-}
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(|c| c.get())
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+mod watched_alloc;
+use watched_alloc::{WATCHED, WATCHED_STARTED, allocations, watch_this_thread};
 
 #[test]
 fn estimate_allocates_nothing() {

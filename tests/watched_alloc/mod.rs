@@ -11,6 +11,8 @@ pub struct Counting;
 
 thread_local! {
     static IS_WATCHED: Cell<bool> = const { Cell::new(false) };
+    // A const initialiser: reading it never allocates (no lazy initialisation).
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
 /// Allocations made on watched threads.
@@ -19,9 +21,17 @@ pub static WATCHED: AtomicUsize = AtomicUsize::new(0);
 pub static WATCHED_STARTED: AtomicBool = AtomicBool::new(false);
 
 fn count() {
+    // `try_with`: during thread teardown the slot may be gone; nothing to count then.
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
     if IS_WATCHED.try_with(|w| w.get()).unwrap_or(false) {
         WATCHED.fetch_add(1, Ordering::SeqCst);
     }
+}
+
+/// Allocations made so far on the calling thread.
+#[allow(dead_code)] // not every test binary that includes this module counts its own thread
+pub fn allocations() -> usize {
+    ALLOCATIONS.with(|c| c.get())
 }
 
 /// Marks the calling thread: its allocations count from now on.
