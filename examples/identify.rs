@@ -9,7 +9,7 @@
 //! recording (`rodshape calibrate stiffness`).
 
 use rodshape::identify::{
-    Component, Estimate, IdentifySettings, Observations, ProfileModel, TipSample, profile_by_forward_fit,
+    Component, IdentifySettings, Observations, ProfileModel, StiffnessEstimate, TipSample, profile_by_forward_fit,
 };
 use rodshape::reference::{DEFAULT_TOLERANCE, reference_shape};
 use rodshape::{BaseWrench, Rod};
@@ -52,11 +52,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     for c in Component::ALL {
         match &fit.component(c).parameters[0] {
-            Estimate::Identified { value, std_error } => {
+            StiffnessEstimate::Identified { value, std_error } => {
                 let se = std_error.map_or("none".to_owned(), |e| format!("{e:.1e}"));
                 println!("{:7} {value:.6} N·m² (standard error {se})", c.name())
             }
-            Estimate::NotIdentifiable(why) => println!("{:7} not identifiable: {why}", c.name()),
+            StiffnessEstimate::NotIdentifiable(why) => println!("{:7} not identifiable: {why}", c.name()),
         }
     }
     println!("(true: twist 0.7, bend_y 1.0, bend_z 1.5)");

@@ -23,7 +23,7 @@ use foxglove::messages::{
 use foxglove::{Channel, Context, RawChannel, Schema, WebSocketServerHandle};
 use glam::{DMat3, DQuat, DVec3};
 
-use crate::daemon::output::{Clock, Estimate, flags};
+use crate::daemon::output::{Clock, ShapeRecord, flags};
 use crate::daemon::{Sink, SinkError, SinkReport};
 
 /// The frame every shape is in.
@@ -192,7 +192,7 @@ fn arrow(from: DVec3, dir: DVec3, length: f64, c: Color) -> ArrowPrimitive {
 /// and tip axes as red/green/blue arrows), entity `wrench` (the force, white, and
 /// the moment, purple, from the base, `L/4` per N or N·m, at most `L`); the
 /// entities' metadata carry the sample's `seq`.
-pub fn scene(e: &Estimate, unix: f64, rod_length: f64) -> SceneUpdate {
+pub fn scene(e: &ShapeRecord, unix: f64, rod_length: f64) -> SceneUpdate {
     let ts = Some(stamp(unix));
     let identity = Some(pose(DVec3::ZERO, DQuat::IDENTITY));
     let seq = vec![KeyValuePair {
@@ -269,7 +269,7 @@ impl Sink for FoxgloveSink {
         Some(self.options.max_rate_hz)
     }
 
-    fn estimate(&mut self, e: &Estimate) -> Result<(), SinkError> {
+    fn estimate(&mut self, e: &ShapeRecord) -> Result<(), SinkError> {
         use std::io::Write;
         let unix = self.clock.unix(e.sample.host_time);
         let nanos = (unix.max(0.0) * 1e9) as u64;

@@ -25,6 +25,7 @@ pub mod plan;
 pub mod publish;
 pub mod recording;
 pub mod reference;
+pub mod rng;
 pub mod rod;
 pub mod ros2;
 pub mod scene;

@@ -118,7 +118,7 @@ pub struct TimingOptions {
 }
 
 impl TimingOptions {
-    /// For the start-up calibration of the daemon: a few ms per configuration.
+    /// For the start-up measurement of the daemon: a few ms per configuration.
     pub const QUICK: Self = Self {
         warmup: Duration::from_micros(500),
         duration: Duration::from_millis(4),
@@ -312,7 +312,7 @@ pub const PLAN_SEGMENTS: [usize; 22] = [
 ];
 
 /// The accuracy and cost of the candidate configurations for one rod, measured
-/// on this machine. Build it at start-up with [`Plan::calibrate`].
+/// on this machine. Build it at start-up with [`Plan::measure`].
 #[derive(Clone, Debug)]
 pub struct Plan {
     measurements: Vec<Measurement>,
@@ -323,7 +323,7 @@ impl Plan {
     /// its median time exceeds `max_ns` (nothing slower can be chosen) or its tip
     /// error falls below `min_error` (nothing more accurate is wanted; 0 for no
     /// limit). With [`TimingOptions::QUICK`] this takes a fraction of a second.
-    pub fn calibrate(
+    pub fn measure(
         rod: &Rod,
         wrenches: &[BaseWrench],
         max_ns: f64,
@@ -510,12 +510,12 @@ mod tests {
     }
 
     #[test]
-    fn calibration_on_this_machine_measures_real_errors_and_times() {
+    fn measuring_on_this_machine_gives_real_errors_and_times() {
         // No timing thresholds (machines are noisy): only that it measured, and
         // that the errors it reports are the real ones.
         let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
         let wrenches = design_wrenches(&rod);
-        let plan = Plan::calibrate(&rod, &wrenches, 20_000.0, 0.0, &TimingOptions::QUICK).unwrap();
+        let plan = Plan::measure(&rod, &wrenches, 20_000.0, 0.0, &TimingOptions::QUICK).unwrap();
         assert!(
             plan.measurements()
                 .iter()

@@ -7,7 +7,7 @@ use std::io::Write;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Instant;
 
-use crate::daemon::output::{Clock, Estimate, estimate_json};
+use crate::daemon::output::{Clock, ShapeRecord, estimate_json};
 use crate::daemon::{Sink, SinkError, SinkReport};
 
 /// Every estimate as one JSON line (`daemon::output::estimate_json`) on a stream.
@@ -54,7 +54,7 @@ impl<W: Write + Send> Sink for JsonLines<W> {
         self.name
     }
 
-    fn estimate(&mut self, e: &Estimate) -> Result<(), SinkError> {
+    fn estimate(&mut self, e: &ShapeRecord) -> Result<(), SinkError> {
         if self.closed {
             return Ok(());
         }
@@ -130,7 +130,7 @@ impl Udp {
     /// number at its longest).
     pub fn largest_datagram(max_points: usize) -> usize {
         let long = -1.000_000_000_000_000_2e-300;
-        let mut e = Estimate::with_capacity(max_points);
+        let mut e = ShapeRecord::with_capacity(max_points);
         e.positions.resize(max_points.max(1), glam::DVec3::splat(long));
         e.sample.wrench = crate::BaseWrench::from_array([long; 6]);
         e.sample.sensor_time_us = Some(u32::MAX);
@@ -168,7 +168,7 @@ impl Sink for Udp {
         Some(self.rate_hz)
     }
 
-    fn estimate(&mut self, e: &Estimate) -> Result<(), SinkError> {
+    fn estimate(&mut self, e: &ShapeRecord) -> Result<(), SinkError> {
         estimate_json(&mut self.line, e, self.clock.unix(e.sample.host_time));
         match self.socket.send_to(self.line.as_bytes(), self.target) {
             Ok(_) => self.sent += 1,

@@ -48,14 +48,34 @@ impl RodShape {
         self.positions.iter().all(|p| p.is_finite()) && self.rotations.iter().all(|r| r.is_finite())
     }
 
-    /// The largest deviation of a frame from orthonormality, max |F^T F - I| (entrywise).
+    /// The largest deviation of a frame from orthonormality, max |F^T F - I| (entrywise;
+    /// NaN when a frame has a NaN).
     pub fn max_orthonormality_error(&self) -> f64 {
         self.rotations
             .iter()
-            .map(|r| {
-                let e = r.transpose() * *r - DMat3::IDENTITY;
-                e.x_axis.abs().max(e.y_axis.abs()).max(e.z_axis.abs()).max_element()
-            })
-            .fold(0.0, f64::max)
+            .map(orthonormality_error)
+            .fold(0.0, |a, e| if e.is_nan() || a.is_nan() { f64::NAN } else { a.max(e) })
     }
 }
+
+/// How far a matrix is from orthonormal: the largest entry of |RᵀR - I|; NaN when an
+/// entry of `r` is NaN (so a check must test `err.is_nan() || err > tolerance`). The one
+/// place the project measures it.
+pub fn orthonormality_error(r: &DMat3) -> f64 {
+    let e = r.transpose() * *r - DMat3::IDENTITY;
+    e.to_cols_array().into_iter().fold(0.0, |a: f64, x| {
+        if x.is_nan() || a.is_nan() {
+            f64::NAN
+        } else {
+            a.max(x.abs())
+        }
+    })
+}
+
+/// The tolerance on [`orthonormality_error`] for a rotation a person types into a file
+/// (a calibration's mounting): seven significant digits.
+pub const TYPED_ROTATION_TOLERANCE: f64 = 1e-6;
+
+/// The tolerance on [`orthonormality_error`] for a frame measured by an instrument (a
+/// motion tracker's frames in a recording): orthonormal to about 0.1%.
+pub const MEASURED_ROTATION_TOLERANCE: f64 = 1e-3;

@@ -451,7 +451,7 @@ fn the_daemon_estimates_and_records_every_ati_record() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_rodshape"))
         .args([
             "run",
-            "--output",
+            "--format",
             "jsonl",
             "--duration",
             "1.5",

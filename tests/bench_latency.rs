@@ -32,7 +32,7 @@ fn counts(stdout: &str) -> [u64; 5] {
 #[test]
 fn bursts_through_a_paced_line_every_frame_estimated_and_written() {
     let dir = std::env::temp_dir().join(format!("rodshape-bench-{}", std::process::id()));
-    let (ok, stdout, stderr) = bench(&["--burst-ms", "16", "--link", "--out", dir.to_str().unwrap()]);
+    let (ok, stdout, stderr) = bench(&["--burst-ms", "16", "--link", "--out-dir", dir.to_str().unwrap()]);
     assert!(ok, "{stderr}");
     let [made, decoded, estimated, shed, rejected] = counts(&stdout);
     assert_eq!(decoded, estimated + shed + rejected, "{stdout}");

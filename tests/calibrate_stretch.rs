@@ -8,7 +8,7 @@ use std::process::{Command, Output};
 
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
-use rodshape::identify::{self, Estimate, IdentifySettings, Observations, ProfileModel, TipSample};
+use rodshape::identify::{self, IdentifySettings, Observations, ProfileModel, StiffnessEstimate, TipSample};
 use rodshape::{BaseWrench, Estimator, Profile, Rod, Scheme};
 use serde_json::json;
 
@@ -92,7 +92,7 @@ fn stretch_is_identified_from_tips_under_axial_load_with_its_standard_error() {
         &mut |_| {},
     )
     .unwrap();
-    let Some(Estimate::Identified {
+    let Some(StiffnessEstimate::Identified {
         value,
         std_error: Some(se),
     }) = fit.stretch

@@ -183,7 +183,7 @@ fn cardan_identification_recovers_the_joint_springs_exactly() {
     for (jc, je) in cardan.iter().zip(&eq34) {
         let want = rod.stiffness_at(jc.arc_length);
         for c in 0..3 {
-            let rel = |e: &identify::Estimate| (e.value().unwrap() / want[c] - 1.0).abs();
+            let rel = |e: &identify::StiffnessEstimate| (e.value().unwrap() / want[c] - 1.0).abs();
             worst_cardan = worst_cardan.max(rel(&jc.stiffness[c]));
             worst_eq34 = worst_eq34.max(rel(&je.stiffness[c]));
         }

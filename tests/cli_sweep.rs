@@ -19,7 +19,7 @@ fn sweep_writes_rows_csv_and_svg() {
             "4,8,16",
             "--format",
             "json",
-            "--out",
+            "--out-dir",
         ])
         .arg(&dir)
         .output()

@@ -113,7 +113,7 @@ fn surface_strain_past_max_strain_is_flagged() {
 fn run_base_orientation_is_checked() {
     let run = |args: &[&str]| {
         std::process::Command::new(env!("CARGO_BIN_EXE_rodshape"))
-            .args(["run", "--duration", "0.3", "--output", "none", "--stats-every", "0"])
+            .args(["run", "--duration", "0.3", "--format", "none", "--stats-every", "0"])
             .args(args)
             .output()
             .unwrap()
@@ -167,7 +167,7 @@ fn a_turned_and_strain_limited_run_replays_bit_for_bit() {
                 "run",
                 "--duration",
                 "0.6",
-                "--output",
+                "--format",
                 "none",
                 "--stats-every",
                 "0",

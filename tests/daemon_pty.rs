@@ -312,7 +312,7 @@ fn a_sensor_plugged_in_after_the_start_is_waited_for() {
     let daemon = Command::new(env!("CARGO_BIN_EXE_rodshape"))
         .args([
             "run",
-            "--output",
+            "--format",
             "jsonl",
             "--duration",
             "4",
@@ -349,7 +349,7 @@ fn cli_against_a_pty_exits_zero_with_the_summary() {
             &format!("bota:{}", sim.slave_path()),
             "--duration",
             "1.5",
-            "--output",
+            "--format",
             "jsonl",
         ])
         .args(["--rod", concat!(env!("CARGO_MANIFEST_DIR"), "/calib/example-rod.toml")])

@@ -14,7 +14,7 @@ use rodshape::daemon::source::{Log, Source, SourceCounters};
 use rodshape::daemon::{DaemonConfig, Sink, Summary, run_with};
 use rodshape::estimator::EstimateError;
 use rodshape::recording::Recorder;
-use rodshape::scene::rng::SplitMix64;
+use rodshape::rng::Rng;
 use rodshape::sensor::bota::{self, BotaDecoder, BotaFrame};
 use rodshape::sensor::robotiq::{self, RobotiqDecoder, RobotiqFrame};
 use rodshape::sensor::{FrameDecoder, WrenchSample};
@@ -178,7 +178,7 @@ fn decode<D: FrameDecoder>(mut d: D, bytes: &[u8]) -> (D, usize) {
 
 #[test]
 fn sensor_streams_of_junk_give_no_frame_and_count_every_byte() {
-    let mut rng = SplitMix64::new(42);
+    let mut rng = Rng::new(42);
     let random: Vec<u8> = (0..200_000).map(|_| rng.next_u64() as u8).collect();
     let streams: [(&str, Vec<u8>); 4] = [
         ("random", random),

@@ -8,7 +8,7 @@ mod common;
 
 use common::anisotropic_rod;
 use glam::{DMat3, DVec3};
-use rodshape::identify::{self, Component, Estimate, IdentifySettings, ProfileModel, ShapeSample};
+use rodshape::identify::{self, Component, IdentifySettings, ProfileModel, ShapeSample, StiffnessEstimate};
 use rodshape::{BaseWrench, Estimator, Rod, RodShape, Scheme};
 
 const N: usize = 64;
@@ -139,8 +139,8 @@ fn samples(rod: &Rod, wrenches: &[[f64; 6]]) -> Vec<ShapeSample> {
         .collect()
 }
 
-fn identified(e: &Estimate) -> bool {
-    matches!(e, Estimate::Identified { .. })
+fn identified(e: &StiffnessEstimate) -> bool {
+    matches!(e, StiffnessEstimate::Identified { .. })
 }
 
 #[test]
@@ -162,8 +162,8 @@ fn identification_on_near_straight_shapes_says_not_identifiable() {
         let p = &fit.component(c).parameters[0];
         assert!(!identified(p), "{}: {p:?} from straight shapes", c.name());
         let text = match p {
-            Estimate::NotIdentifiable(why) => why.to_string(),
-            Estimate::Identified { .. } => unreachable!(),
+            StiffnessEstimate::NotIdentifiable(why) => why.to_string(),
+            StiffnessEstimate::Identified { .. } => unreachable!(),
         };
         assert!(text.contains("not identifiable"), "{text}");
     }

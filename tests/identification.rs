@@ -10,8 +10,8 @@ use glam::DVec3;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use rodshape::identify::{
-    self, Component, Estimate, IdentifySettings, MarkerSample, NotIdentifiable, Observations, ProfileFit, ProfileModel,
-    ShapeSample, TipSample,
+    self, Component, IdentifySettings, MarkerSample, NotIdentifiable, Observations, ProfileFit, ProfileModel,
+    ShapeSample, StiffnessEstimate, TipSample,
 };
 use rodshape::{BaseWrench, Estimator, Profile, Rod, Scheme};
 
@@ -146,8 +146,8 @@ fn assert_recovers(fit: &ProfileFit, truth: &Rod, components: &[Component], sigm
     }
 }
 
-fn not_identifiable(e: &Estimate) -> bool {
-    matches!(e, Estimate::NotIdentifiable(_))
+fn not_identifiable(e: &StiffnessEstimate) -> bool {
+    matches!(e, StiffnessEstimate::NotIdentifiable(_))
 }
 
 fn no_progress() -> impl FnMut(identify::Progress) {
@@ -333,7 +333,7 @@ fn tip_positions_without_orientation_fit_bending_not_twist() {
     .unwrap();
     assert_eq!(
         fit.component(Component::Twist).parameters[0],
-        Estimate::NotIdentifiable(NotIdentifiable::NoOrientation)
+        StiffnessEstimate::NotIdentifiable(NotIdentifiable::NoOrientation)
     );
     assert_recovers(
         &fit,
@@ -376,7 +376,7 @@ fn markers_give_back_bending_and_report_twist_not_identified() {
             .unwrap();
         let fit = identify::profile_by_forward_fit(&prior, obs, model, &settings, &mut no_progress()).unwrap();
         for e in &fit.component(Component::Twist).parameters {
-            assert_eq!(*e, Estimate::NotIdentifiable(NotIdentifiable::NoOrientation));
+            assert_eq!(*e, StiffnessEstimate::NotIdentifiable(NotIdentifiable::NoOrientation));
         }
         assert!(fit.residuals.rms_rotation.is_none());
         let floor = if noise > 0.0 { 0.0 } else { 1e-6 };
@@ -400,7 +400,7 @@ fn near_straight_data_are_not_identifiable_never_nan() {
     for c in Component::ALL {
         for e in &fit.component(c).parameters {
             assert!(
-                matches!(e, Estimate::NotIdentifiable(NotIdentifiable::SmallStrain { rms_strain, .. }) if rms_strain.is_finite()),
+                matches!(e, StiffnessEstimate::NotIdentifiable(NotIdentifiable::SmallStrain { rms_strain, .. }) if rms_strain.is_finite()),
                 "{e:?}"
             );
         }
@@ -427,7 +427,7 @@ fn near_straight_data_are_not_identifiable_never_nan() {
     for c in Component::ALL {
         let e = &fit.component(c).parameters[0];
         assert!(
-            matches!(e, Estimate::NotIdentifiable(NotIdentifiable::Uninformative { information }) if *information < 1.0),
+            matches!(e, StiffnessEstimate::NotIdentifiable(NotIdentifiable::Uninformative { information }) if *information < 1.0),
             "{e:?}"
         );
     }
@@ -452,7 +452,7 @@ fn single_plane_data_identify_only_the_bending_in_that_plane() {
                     "{label}: {}: {}",
                     c.name(),
                     match e {
-                        Estimate::NotIdentifiable(r) => r.to_string(),
+                        StiffnessEstimate::NotIdentifiable(r) => r.to_string(),
                         _ => unreachable!(),
                     }
                 );

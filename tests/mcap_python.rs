@@ -34,7 +34,7 @@ fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
     .unwrap();
     let run = Command::new(env!("CARGO_BIN_EXE_rodshape"))
         .args(["run", "--scheme", "rk4", "--segments", "16", "--duration", "2"])
-        .args(["--output", "jsonl", "--stats-every", "0", "--calib"])
+        .args(["--format", "jsonl", "--stats-every", "0", "--calib"])
         .arg(&calib)
         .arg("--record")
         .arg(&file)

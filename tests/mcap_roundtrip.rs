@@ -33,7 +33,7 @@ fn mcap_recording_replays_bit_for_bit() {
     let file = dir.join("run.mcap");
     let run = Command::new(env!("CARGO_BIN_EXE_rodshape"))
         .args(["run", "--scheme", "rk4", "--segments", "16", "--duration", "1.5"])
-        .args(["--output", "jsonl", "--stats-every", "0", "--record"])
+        .args(["--format", "jsonl", "--stats-every", "0", "--record"])
         .arg(&file)
         .output()
         .unwrap();

@@ -14,7 +14,7 @@ fn run(args: &[&str], env: &[(&str, &str)]) -> String {
         "8",
         "--duration",
         "1",
-        "--output",
+        "--format",
         "none",
     ])
     .args(args)

@@ -197,6 +197,7 @@ fn reader_reconnects_and_each_session_adds_up() {
                         "{c:?} {s:?}"
                     );
                 }
+                Protocol::Ati => unreachable!("only serial protocols are looped"),
             }
             assert_eq!(
                 sim.stats().firmware.streams,
@@ -242,4 +243,14 @@ fn wrong_protocol_errors_name_the_port_and_what_was_received() {
         text.contains("\"C\"") && text.contains("230400") && text.contains("nothing"),
         "{text}"
     );
+}
+
+#[test]
+fn the_serial_reader_refuses_ati_before_opening_a_port() {
+    use rodshape::sensor::{ReaderConfig, SerialReader};
+    let e = SerialReader::open(ReaderConfig::new("/dev/null", Protocol::Ati))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("not a serial protocol") && e.contains("ati:IP"), "{e}");
 }

@@ -94,7 +94,7 @@ fn start_daemon(port: u16) -> Daemon {
 fn start_daemon_with(port: u16, more: &[&str]) -> Daemon {
     let mut child = Command::new(env!("CARGO_BIN_EXE_rodshape"))
         .args(["run", "--viewer", &format!("127.0.0.1:{port}")])
-        .args(["--scheme", "rk4", "--segments", "16", "--output", "jsonl"])
+        .args(["--scheme", "rk4", "--segments", "16", "--format", "jsonl"])
         .args(["--duration", "120", "--stats-every", "0"])
         .args(more)
         .stdin(Stdio::null())

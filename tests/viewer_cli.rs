@@ -7,7 +7,7 @@ use std::process::Command;
 fn run_viewer(address: &str) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_rodshape"))
         .args(["run", "--scheme", "rk4", "--segments", "8", "--duration", "0.2"])
-        .args(["--output", "none", "--stats-every", "0", "--viewer", address])
+        .args(["--format", "none", "--stats-every", "0", "--viewer", address])
         .output()
         .unwrap()
 }
@@ -54,7 +54,7 @@ fn localhost_resolves_to_loopback_and_is_served_by_that_name() {
     use std::process::Stdio;
     let mut child = Command::new(env!("CARGO_BIN_EXE_rodshape"))
         .args(["run", "--scheme", "rk4", "--segments", "8", "--duration", "60"])
-        .args(["--output", "none", "--stats-every", "0", "--viewer", "localhost:0"])
+        .args(["--format", "none", "--stats-every", "0", "--viewer", "localhost:0"])
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())

@@ -7,7 +7,7 @@ use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
 use glam::DVec3;
-use rodshape::daemon::output::Estimate;
+use rodshape::daemon::output::ShapeRecord;
 use rodshape::viewer::{Viewer, ViewerInfo};
 use tungstenite::Message;
 
@@ -53,7 +53,7 @@ fn a_stalled_browser_delays_neither_the_publisher_nor_other_browsers() {
         }
     });
 
-    let mut e = Estimate::with_capacity(POINTS);
+    let mut e = ShapeRecord::with_capacity(POINTS);
     e.positions
         .extend((0..POINTS).map(|i| DVec3::new(i as f64 / POINTS as f64, 0.1, 0.2)));
     let t0 = Instant::now();

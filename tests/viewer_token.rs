@@ -19,7 +19,7 @@ const TOKEN: &str = "rodshape-test_token.0123~abcdef";
 fn daemon(args: &[&str]) -> (Kill, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_rodshape"))
         .args(["run", "--viewer", "127.0.0.1:0", "--scheme", "rk4", "--segments", "8"])
-        .args(["--output", "none", "--stats-every", "0", "--duration", "120"])
+        .args(["--format", "none", "--stats-every", "0", "--duration", "120"])
         .args(args)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
@@ -103,7 +103,7 @@ fn a_weak_or_unsafe_token_is_refused_with_the_rule() {
         "",
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_rodshape"))
-            .args(["run", "--duration", "0.2", "--output", "none", "--stats-every", "0"])
+            .args(["run", "--duration", "0.2", "--format", "none", "--stats-every", "0"])
             .args(["--viewer", "127.0.0.1:0", "--viewer-token", bad])
             .output()
             .unwrap();
@@ -115,7 +115,7 @@ fn a_weak_or_unsafe_token_is_refused_with_the_rule() {
         );
     }
     let out = Command::new(env!("CARGO_BIN_EXE_rodshape"))
-        .args(["run", "--duration", "0.2", "--output", "none", "--viewer-token", TOKEN])
+        .args(["run", "--duration", "0.2", "--format", "none", "--viewer-token", TOKEN])
         .output()
         .unwrap();
     assert!(!out.status.success(), "--viewer-token without --viewer is refused");

@@ -23,7 +23,7 @@ use clap::{Parser, ValueEnum};
 use rodshape::scene::ati::AtiDevice;
 use rodshape::scene::pty::PtySimulator;
 use rodshape::scene::udp::UdpSimulator;
-use rodshape::scene::{Firmware, Scene, SceneProtocol, TruthSink};
+use rodshape::scene::{Firmware, Protocol, Scene, TruthSink};
 
 /// Plays a Bota or Robotiq sensor's firmware on a pseudo-terminal, or an ATI Net F/T on UDP.
 #[derive(Parser, Debug)]
@@ -109,9 +109,9 @@ fn run(args: Args) -> anyhow::Result<()> {
     let mut scene = Scene::from_file(&args.scene)?;
     if let Some(p) = args.protocol {
         scene.sensor.protocol = match p {
-            ProtocolArg::Bota => SceneProtocol::Bota,
-            ProtocolArg::Robotiq => SceneProtocol::Robotiq,
-            ProtocolArg::Ati => SceneProtocol::Ati,
+            ProtocolArg::Bota => Protocol::Bota,
+            ProtocolArg::Robotiq => Protocol::Robotiq,
+            ProtocolArg::Ati => Protocol::Ati,
         };
     }
     if let Some(s) = args.seconds
@@ -119,7 +119,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     {
         anyhow::bail!("--seconds {s}: must be a positive number of seconds (at most 1e9)");
     }
-    if scene.sensor.protocol == SceneProtocol::Ati {
+    if scene.sensor.protocol == Protocol::Ati {
         scene.validate()?;
         return run_ati(&args, scene);
     }

@@ -19,11 +19,11 @@ use rodshape::publish::JsonLines;
 use rodshape::scene::ati::AtiDevice;
 use rodshape::scene::pty::PtySimulator;
 use rodshape::scene::udp::UdpSimulator;
-use rodshape::scene::{BurstEffect, Firmware, LinkEffect, Scene, SceneProtocol};
+use rodshape::scene::{BurstEffect, Firmware, LinkEffect, Protocol, Scene};
 use rodshape::sensor::ati::RdtMode;
 use rodshape::sensor::bota;
 use rodshape::sensor::netft::NetFtConfig;
-use rodshape::sensor::serial::{Protocol, ReaderConfig};
+use rodshape::sensor::serial::ReaderConfig;
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
@@ -38,6 +38,7 @@ enum BenchWhat {
     /// does it. Prints each stage's latency from the frame's arrival (the read that
     /// delivered its last byte): decoded, estimated, handed to the sinks, written as a
     /// JSON line; p50/p99/p99.9/max from hdrhistogram, in µs.
+    #[command(after_long_help = super::CONVENTIONS)]
     Latency(LatencyArgs),
 }
 
@@ -69,7 +70,7 @@ struct LatencyArgs {
     #[arg(long, default_value_t = 10.0)]
     seconds: f64,
     /// Scheme (with --segments) [default: rk4/16, what the planner picks for 1e-6 L here].
-    #[arg(long, requires = "segments")]
+    #[arg(long, requires = "segments", value_parser = super::scheme_parser())]
     scheme: Option<Scheme>,
     /// Segments (with --scheme).
     #[arg(long, requires = "scheme")]
@@ -78,8 +79,9 @@ struct LatencyArgs {
     #[arg(long)]
     budget_us: Option<f64>,
     /// Write latency.csv (each stage's histogram) and latency_cdf.svg (its CDF) into DIR.
-    #[arg(long, value_name = "DIR")]
-    out: Option<PathBuf>,
+    /// (Formerly --out, still accepted for one release.)
+    #[arg(long, value_name = "DIR", alias = "out")]
+    out_dir: Option<PathBuf>,
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
@@ -105,7 +107,7 @@ fn scene(args: &LatencyArgs) -> anyhow::Result<(Scene, String)> {
         if !(rate.is_finite() && rate > 0.0) {
             bail!("--rate {rate}: must be a positive number of Hz");
         }
-        if scene.sensor.protocol == SceneProtocol::Bota {
+        if scene.sensor.protocol == Protocol::Bota {
             let sinc = (1e6 / (rate * bota::SINC_PERIOD_STEP_US)).round();
             let sinc = sinc.clamp(f64::from(bota::SINC_RANGE.0), f64::from(bota::SINC_RANGE.1)) as u16;
             scene.sensor.sinc = sinc;
@@ -118,14 +120,16 @@ fn scene(args: &LatencyArgs) -> anyhow::Result<(Scene, String)> {
         name.push_str(&format!(", {ms} ms bursts"));
     }
     if args.link {
-        let protocol = Protocol::try_from(scene.sensor.protocol).ok().unwrap_or(Protocol::Bota);
+        let protocol = rodshape::scene::serial_protocol(scene.sensor.protocol)
+            .ok()
+            .unwrap_or(Protocol::Bota);
         scene.effects.link = Some(LinkEffect {
             baud: Some(baud(args, protocol)),
         });
         name.push_str(", link paced");
     }
     if args.buffered {
-        if scene.sensor.protocol != SceneProtocol::Ati {
+        if scene.sensor.protocol != Protocol::Ati {
             bail!("--buffered is for ATI scenes (protocol = \"ati\")");
         }
         name.push_str(&format!(", buffered ({} records a datagram)", scene.sensor.rdt_buffer));
@@ -137,7 +141,7 @@ fn scene(args: &LatencyArgs) -> anyhow::Result<(Scene, String)> {
 fn baud(args: &LatencyArgs, protocol: Protocol) -> u32 {
     args.baud.unwrap_or(match protocol {
         Protocol::Bota => 460_800,
-        Protocol::Robotiq => protocol.default_baud(),
+        Protocol::Robotiq | Protocol::Ati => protocol.default_baud().unwrap_or(0),
     })
 }
 
@@ -172,7 +176,7 @@ fn latency(args: LatencyArgs) -> anyhow::Result<()> {
     let mounting = scene.mounting;
     let sinc = scene.sensor.sinc;
     let (sim, source, period, link): (Simulator, Box<dyn Source>, f64, String) =
-        match Protocol::try_from(scene.sensor.protocol) {
+        match rodshape::scene::serial_protocol(scene.sensor.protocol) {
             Ok(protocol) => {
                 let firmware = Firmware::new(scene.clone())?;
                 let period = firmware.sample_period();
@@ -270,7 +274,7 @@ fn latency(args: LatencyArgs) -> anyhow::Result<()> {
     for (stage, p) in rows {
         writeln!(out, "{}", row(stage, &p))?;
     }
-    if let Some(dir) = &args.out {
+    if let Some(dir) = &args.out_dir {
         write_out(dir, &summary, &header)?;
         writeln!(
             out,

@@ -17,7 +17,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use rodshape::Rod;
 
-const CONVENTIONS: &str = "\
+pub(crate) const CONVENTIONS: &str = "\
 Units are SI: length m, force N, moment N·m, stiffness N·m².
 Base frame: origin at the clamped base point p0, x along the rod's tangent at the
 base, y and z its principal bending axes. Every shape is given in the base frame.
@@ -40,6 +40,7 @@ enum Command {
     #[command(after_long_help = CONVENTIONS)]
     Run(Box<run::RunArgs>),
     /// Recompute the shapes of a recording made by `run --record` (and check the published ones).
+    #[command(after_long_help = CONVENTIONS)]
     Replay(replay::ReplayArgs),
     /// Compute the rod shape for one base wrench and print it (JSON or CSV).
     #[command(after_long_help = CONVENTIONS)]
@@ -47,6 +48,7 @@ enum Command {
     /// Offline calibration from recordings: tare, stiffness identification, checks.
     Calibrate(calibrate::CalibrateArgs),
     /// Measure what accuracy costs in time: error and time per sample of each scheme and segment count.
+    #[command(after_long_help = CONVENTIONS)]
     Sweep(sweep::SweepArgs),
     /// Benchmarks of the real per-sample path (`bench latency`).
     Bench(bench::BenchArgs),
@@ -54,7 +56,9 @@ enum Command {
 
 /// Runs the CLI; errors are printed with their causes, exit code 1.
 pub fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    let cli = Cli::parse_from(&args);
+    deprecation_notes(&args);
     let result = match cli.command {
         Command::Run(args) => run::run(*args),
         Command::Replay(args) => replay::run(args),
@@ -70,6 +74,46 @@ pub fn main() -> ExitCode {
         Err(e) => {
             eprintln!("rodshape: error: {e:#}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+/// The `--scheme` parser: the names come from [`rodshape::Scheme::ALL`], so `--help` lists
+/// every scheme there is and nothing else.
+fn scheme_parser() -> impl clap::builder::TypedValueParser<Value = rodshape::Scheme> {
+    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+    PossibleValuesParser::new(rodshape::Scheme::ALL.map(|s| PossibleValue::new(s.name()))).map(|name| {
+        name.parse::<rodshape::Scheme>()
+            .expect("every possible value is a scheme's name")
+    })
+}
+
+/// Flags renamed for one convention across subcommands (`--format` for what is printed,
+/// `--out` for a file, `--out-dir` for a folder, `--tip-error` for the tip error), with the
+/// old spelling kept as an alias for one release: (subcommand, old, new).
+const DEPRECATED: [(&str, &str, &str); 4] = [
+    ("run", "--output", "--format"),
+    ("run", "--accuracy", "--tip-error"),
+    ("sweep", "--out", "--out-dir"),
+    ("bench", "--out", "--out-dir"),
+];
+
+/// A note on stderr for each deprecated spelling used.
+fn deprecation_notes(args: &[std::ffi::OsString]) {
+    let Some(command) = args
+        .iter()
+        .skip(1)
+        .find_map(|a| a.to_str().filter(|a| !a.starts_with('-')))
+    else {
+        return;
+    };
+    for (sub, old, new) in DEPRECATED {
+        let used = args
+            .iter()
+            .filter_map(|a| a.to_str())
+            .any(|a| a == old || a.starts_with(&format!("{old}=")));
+        if sub == command && used {
+            eprintln!("rodshape: note: `{sub} {old}` is now `{sub} {new}`; the old name goes in the next release");
         }
     }
 }

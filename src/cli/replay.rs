@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use rodshape::daemon::output::{Estimate, estimate_json, flags, status_flags};
+use rodshape::daemon::output::{ShapeRecord, estimate_json, flags, status_flags};
 use rodshape::recording::RecordedShape;
 use rodshape::sensor::{SensorStatus, WrenchSample};
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
@@ -20,7 +20,7 @@ pub struct ReplayArgs {
     #[arg(long)]
     rod: Option<PathBuf>,
     /// Scheme [default: the one each sample was published with, else rk4].
-    #[arg(long, requires = "segments")]
+    #[arg(long, requires = "segments", value_parser = super::scheme_parser())]
     scheme: Option<Scheme>,
     /// Segments [default: as the scheme].
     #[arg(long, requires = "scheme")]
@@ -210,7 +210,7 @@ fn replay(
             }
         }
         if !args.quiet {
-            let mut e = Estimate::with_capacity(shape.segments());
+            let mut e = ShapeRecord::with_capacity(shape.segments());
             e.sample = WrenchSample {
                 sensor_time_us: *sensor_time,
                 status: SensorStatus(*status),

@@ -17,10 +17,11 @@ use rodshape::publish::{JsonLines, Udp};
 use rodshape::recording::Recorder;
 use rodshape::scene::load::LoadProgram;
 use rodshape::scene::{Effects, Scene, SensorTable};
+use rodshape::sensor::Protocol;
 use rodshape::sensor::mounting::Calibration;
 use rodshape::sensor::mounting::Mounting;
 use rodshape::sensor::netft::NetFtConfig;
-use rodshape::sensor::serial::{Protocol, ReaderConfig};
+use rodshape::sensor::serial::ReaderConfig;
 use rodshape::viewer::ViewerSink;
 use rodshape::{Rod, Scheme};
 
@@ -51,10 +52,11 @@ pub struct RunArgs {
     budget_us: Option<f64>,
     /// Tip error to aim for, as a fraction of the length: the planner takes the cheapest
     /// configuration reaching it, or the most accurate that fits the budget.
-    #[arg(long, default_value_t = 1e-6)]
-    accuracy: f64,
+    /// (Formerly --accuracy, still accepted for one release.)
+    #[arg(long, default_value_t = 1e-6, alias = "accuracy", value_name = "FRACTION")]
+    tip_error: f64,
     /// Pin the scheme (with --segments): no planning, no stepping (misses still counted).
-    #[arg(long, requires = "segments")]
+    #[arg(long, requires = "segments", value_parser = super::scheme_parser())]
     scheme: Option<Scheme>,
     /// Pin the segments (with --scheme).
     #[arg(long, requires = "scheme")]
@@ -81,8 +83,9 @@ pub struct RunArgs {
     #[arg(long, requires = "record")]
     stop_on_record_error: bool,
     /// What goes to stdout [default: jsonl when stdout is not a terminal, else none].
-    #[arg(long, value_enum)]
-    output: Option<Output>,
+    /// (Formerly --output, still accepted for one release.)
+    #[arg(long, value_enum, alias = "output")]
+    format: Option<Output>,
     /// Stop after this many seconds [default: run until Ctrl-C].
     #[arg(long)]
     duration: Option<f64>,
@@ -135,8 +138,9 @@ pub struct RunArgs {
 
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
 enum Output {
-    /// One JSON object per estimate: seq, host_time, sensor_time, wrench, scheme,
-    /// segments, compute_ns, positions, tip, flags.
+    /// One JSON object per estimate: seq, host_time (s since the Unix epoch),
+    /// sensor_time (the sensor's µs counter, wrapping at 2^32; null without one), wrench
+    /// (N, N·m, base frame), scheme, segments, compute_ns (ns), positions (m), tip, flags.
     Jsonl,
     /// Nothing (status on stderr only).
     None,
@@ -280,6 +284,9 @@ fn parse_sensor(
         return Ok((SensorSpec::Ati(Box::new(config)), None));
     }
     let protocol: Protocol = kind.parse()?;
+    if !protocol.is_serial() {
+        bail!("--sensor {spec:?}: {protocol} is not a serial sensor: write ati:IP[:PORT]");
+    }
     let (port, baud) = match rest.split_once('@') {
         Some((port, baud)) => {
             let baud: u32 = baud
@@ -287,7 +294,7 @@ fn parse_sensor(
                 .with_context(|| format!("--sensor {spec:?}: baud {baud:?} is not a number"))?;
             (port, baud)
         }
-        None => (rest, protocol.default_baud()),
+        None => (rest, protocol.default_baud().unwrap_or(0)),
     };
     let mut config = ReaderConfig::new(port, protocol);
     config.baud = baud;
@@ -341,16 +348,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             (vec![m], 0, true)
         }
         _ => {
-            if !(args.accuracy.is_finite() && args.accuracy > 0.0 && args.accuracy < 1.0) {
+            if !(args.tip_error.is_finite() && args.tip_error > 0.0 && args.tip_error < 1.0) {
                 bail!(
-                    "--accuracy {}: must be a tip error in (0, 1) as a fraction of the rod's length",
-                    args.accuracy
+                    "--tip-error {}: must be a tip error in (0, 1) as a fraction of the rod's length",
+                    args.tip_error
                 );
             }
-            plan(&rod, budget_ns, args.accuracy)?
+            plan(&rod, budget_ns, args.tip_error)?
         }
     };
-    let output = args.output.unwrap_or(if std::io::stdout().is_terminal() {
+    let output = args.format.unwrap_or(if std::io::stdout().is_terminal() {
         Output::None
     } else {
         Output::Jsonl
@@ -514,20 +521,20 @@ fn parse_udp(url: &str) -> anyhow::Result<std::net::SocketAddr> {
 }
 
 /// Measures this machine and picks the configuration: the cheapest reaching
-/// `accuracy` if it fits the budget, else the most accurate that fits.
+/// `tip_error` if it fits the budget, else the most accurate that fits.
 /// Returns the Pareto front up to the choice, cheapest first, and the choice's index.
-fn plan(rod: &Rod, budget_ns: f64, accuracy: f64) -> anyhow::Result<(Vec<Measurement>, usize, bool)> {
+fn plan(rod: &Rod, budget_ns: f64, tip_error: f64) -> anyhow::Result<(Vec<Measurement>, usize, bool)> {
     const SAFETY: f64 = 2.0;
     let t0 = std::time::Instant::now();
-    let plan = Plan::calibrate(
+    let plan = Plan::measure(
         rod,
         &design_wrenches(rod),
         budget_ns,
-        accuracy * 0.1,
+        tip_error * 0.1,
         &TimingOptions::QUICK,
     )?;
     let fits = plan.best_within(budget_ns, SAFETY)?;
-    let choice = match plan.cheapest_reaching(accuracy) {
+    let choice = match plan.cheapest_reaching(tip_error) {
         Ok(c) if c.ns_p99 * SAFETY <= budget_ns => c,
         _ => fits,
     };

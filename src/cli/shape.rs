@@ -23,8 +23,8 @@ pub struct ShapeArgs {
     /// Base wrench fx,fy,fz,mx,my,mz in N and N·m (base frame, moment about p0).
     #[arg(long, allow_hyphen_values = true)]
     wrench: BaseWrench,
-    /// Scheme: chain, chain-exact, chain-cardan, chain-mid, rk4 or rk4-quat [default: the rod file's, else rk4].
-    #[arg(long)]
+    /// Scheme [default: the rod file's, else rk4].
+    #[arg(long, value_parser = super::scheme_parser())]
     scheme: Option<Scheme>,
     /// Number of segments (links or steps) [default: the rod file's, else 32].
     #[arg(long)]

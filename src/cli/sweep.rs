@@ -24,14 +24,15 @@ pub struct SweepArgs {
     #[arg(long, allow_hyphen_values = true)]
     wrench: Vec<BaseWrench>,
     /// Schemes, comma-separated [default: all].
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = super::scheme_parser())]
     schemes: Vec<Scheme>,
     /// Segment counts, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "2,4,8,16,32,64,128,256,1024")]
     segments: Vec<usize>,
     /// Also write accuracy_vs_time.svg and accuracy_vs_time.csv into this directory.
-    #[arg(long)]
-    out: Option<PathBuf>,
+    /// (Formerly --out, still accepted for one release.)
+    #[arg(long, value_name = "DIR", alias = "out")]
+    out_dir: Option<PathBuf>,
     /// Output format on stdout.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     format: Format,
@@ -95,7 +96,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
         Format::Json => serde_json::to_string_pretty(&rows.iter().map(row_json).collect::<Vec<_>>())? + "\n",
     };
     print!("{text}");
-    if let Some(dir) = &args.out {
+    if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let csv_path = dir.join("accuracy_vs_time.csv");
         std::fs::write(&csv_path, csv(&rows)).with_context(|| format!("cannot write {}", csv_path.display()))?;

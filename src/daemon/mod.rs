@@ -32,7 +32,7 @@ use crossbeam_queue::ArrayQueue;
 
 pub use config::{ConfigError, DaemonConfig};
 pub use controller::{Change, Controller};
-use output::{Estimate, flags, status_flags};
+use output::{ShapeRecord, flags, status_flags};
 pub use sink::{Sink, SinkError, SinkReport, SinkSummary};
 use source::{Log, Source};
 pub use summary::{Percentiles, StageLatency, Summary};
@@ -205,7 +205,7 @@ pub fn run_with(
                     source::log(&log, realtime::make_realtime());
                 }
                 let mut batch: Vec<WrenchSample> = Vec::with_capacity(MAX_BATCH);
-                let mut rec = Estimate::with_capacity(max_segments);
+                let mut rec = ShapeRecord::with_capacity(max_segments);
                 if wants_true_shape {
                     rec.true_positions.reserve_exact(true_points);
                 }

@@ -70,7 +70,7 @@ pub fn status_flags(status: SensorStatus) -> u32 {
 /// One estimate on its way to the publishers. Preallocated in a pool and reused:
 /// the estimator thread fills it without allocating.
 #[derive(Clone, Debug)]
-pub struct Estimate {
+pub struct ShapeRecord {
     /// The sample it was computed from.
     pub sample: WrenchSample,
     /// Scheme used.
@@ -97,7 +97,7 @@ pub struct Estimate {
     pub misses: u64,
 }
 
-impl Estimate {
+impl ShapeRecord {
     /// An empty record with room for `max_segments`.
     pub fn with_capacity(max_segments: usize) -> Self {
         Self {
@@ -117,7 +117,7 @@ impl Estimate {
 
     /// Copies `other` into `self` without allocating when `self` has the capacity
     /// (the true shape when `with_true_shape`, the frames when `with_frames`).
-    pub fn copy_from(&mut self, other: &Estimate, with_true_shape: bool, with_frames: bool) {
+    pub fn copy_from(&mut self, other: &ShapeRecord, with_true_shape: bool, with_frames: bool) {
         self.sample = other.sample;
         self.scheme = other.scheme;
         self.segments = other.segments;
@@ -232,7 +232,7 @@ fn push_sensor_time(out: &mut String, t: Option<u32>) {
 /// `seq, host_time, sensor_time, wrench, scheme, segments, compute_ns, positions,
 /// tip {position, rotation (rows)}, flags`, and `true_tip` for simulated sources.
 /// Numbers are written so that they parse back to the same f64.
-pub fn estimate_json(out: &mut String, e: &Estimate, host_time_unix: f64) {
+pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
     out.clear();
     let _ = write!(out, "{{\"seq\":{},\"host_time\":", e.sample.sequence);
     push_number(out, host_time_unix);
@@ -302,7 +302,7 @@ mod tests {
     #[test]
     fn estimate_json_parses_back_exactly() {
         let clock = Clock::new();
-        let mut e = Estimate::with_capacity(4);
+        let mut e = ShapeRecord::with_capacity(4);
         e.sample.wrench = BaseWrench::from_array([0.1, -2.5e-7, 3.0, 1e300, 0.0, -0.0]);
         e.sample.sensor_time_us = Some(123456);
         e.sample.status = SensorStatus(SensorStatus::OVERRANGE);

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use crossbeam_queue::ArrayQueue;
 use hdrhistogram::Histogram;
 
-use super::output::Estimate;
+use super::output::ShapeRecord;
 use super::summary::Percentiles;
 use crate::sensor::WrenchSample;
 
@@ -59,7 +59,7 @@ pub trait Sink: Send {
         false
     }
     /// True when the sink wants every point's frame in its estimates
-    /// ([`Estimate::rotations`]: a pose per point), not only the tip's.
+    /// ([`ShapeRecord::rotations`]: a pose per point), not only the tip's.
     fn wants_frames(&self) -> bool {
         false
     }
@@ -68,7 +68,7 @@ pub trait Sink: Send {
         Ok(())
     }
     /// One estimate.
-    fn estimate(&mut self, e: &Estimate) -> Result<(), SinkError>;
+    fn estimate(&mut self, e: &ShapeRecord) -> Result<(), SinkError>;
     /// Called at least every [`TICK`] (flushes, keep-alives).
     fn tick(&mut self, _now: Instant) -> Result<(), SinkError> {
         Ok(())
@@ -90,7 +90,7 @@ pub const TICK: Duration = Duration::from_millis(50);
 
 enum Item {
     Raw(WrenchSample),
-    Estimate(Box<Estimate>),
+    ShapeRecord(Box<ShapeRecord>),
 }
 
 /// Counts a sink's runner keeps (atomics: read by the status line while running).
@@ -140,7 +140,7 @@ pub struct SinkSummary {
 /// The estimating thread's end of one sink.
 pub(crate) struct SinkFeed {
     ring: Arc<ArrayQueue<Item>>,
-    free: Arc<ArrayQueue<Box<Estimate>>>,
+    free: Arc<ArrayQueue<Box<ShapeRecord>>>,
     counters: Arc<SinkCounters>,
     thread: thread::Thread,
     wants_raw: bool,
@@ -169,7 +169,7 @@ impl SinkFeed {
     }
 
     /// Hands a copy of an estimate on (unless decimated); never waits, never allocates.
-    pub(crate) fn estimate(&mut self, e: &Estimate) {
+    pub(crate) fn estimate(&mut self, e: &ShapeRecord) {
         if let Some(p) = self.period {
             let t = e.sample.host_time;
             if self.last.is_some_and(|l| t.saturating_duration_since(l) < p) {
@@ -183,11 +183,11 @@ impl SinkFeed {
             return;
         };
         rec.copy_from(e, self.wants_true_shape, self.wants_frames);
-        match self.ring.push(Item::Estimate(rec)) {
+        match self.ring.push(Item::ShapeRecord(rec)) {
             Ok(()) => {
                 self.counters.estimates.fetch_add(1, Ordering::Relaxed);
             }
-            Err(Item::Estimate(rec)) => {
+            Err(Item::ShapeRecord(rec)) => {
                 let _ = self.free.push(rec);
                 self.counters.dropped.fetch_add(1, Ordering::Relaxed);
             }
@@ -246,9 +246,9 @@ pub(crate) fn start(
     // A decimated sink needs only a few records in flight.
     let pool = if period.is_some() { 64.min(capacity) } else { capacity };
     let ring: Arc<ArrayQueue<Item>> = Arc::new(ArrayQueue::new(capacity * if wants_raw { 2 } else { 1 }));
-    let free: Arc<ArrayQueue<Box<Estimate>>> = Arc::new(ArrayQueue::new(pool));
+    let free: Arc<ArrayQueue<Box<ShapeRecord>>> = Arc::new(ArrayQueue::new(pool));
     for _ in 0..pool {
-        let mut e = Estimate::with_capacity(max_points.saturating_sub(1));
+        let mut e = ShapeRecord::with_capacity(max_points.saturating_sub(1));
         if wants_true_shape {
             e.true_positions.reserve_exact(true_points);
         }
@@ -287,7 +287,7 @@ pub(crate) fn start(
                                     Ok(())
                                 }
                             }
-                            Item::Estimate(e) => {
+                            Item::ShapeRecord(e) => {
                                 let r = if error.is_none() { sink.estimate(e) } else { Ok(()) };
                                 if r.is_ok() && error.is_none() {
                                     let ns = Instant::now().saturating_duration_since(e.sample.read_time).as_nanos();
@@ -299,7 +299,7 @@ pub(crate) fn start(
                         if result.is_ok() && error.is_none() {
                             counters.written.fetch_add(1, Ordering::Relaxed);
                         }
-                        if let Item::Estimate(e) = item {
+                        if let Item::ShapeRecord(e) = item {
                             let _ = free.push(e);
                         }
                         if let Err(e) = result

@@ -254,10 +254,7 @@ impl SimSource {
 impl SimSource {
     /// The sample period a scene's sensor streams at, s.
     pub fn sample_period_of(scene: &Scene) -> f64 {
-        match scene.sensor.protocol {
-            crate::scene::SceneProtocol::Bota => crate::sensor::bota::sample_period_us(scene.sensor.sinc) * 1e-6,
-            crate::scene::SceneProtocol::Robotiq | crate::scene::SceneProtocol::Ati => 1.0 / scene.sensor.rate_hz,
-        }
+        scene.sensor.sample_period()
     }
 }
 

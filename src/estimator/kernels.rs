@@ -48,7 +48,7 @@ pub(crate) fn exp_rotation(theta: DVec3) -> DMat3 {
 
 /// `F [theta x]`: the derivative of a frame along the rod (paper eq. 1).
 #[inline(always)]
-fn frame_rate(f: &DMat3, th: DVec3) -> DMat3 {
+fn frame_derivative(f: &DMat3, th: DVec3) -> DMat3 {
     DMat3::from_cols(
         th.z * f.y_axis - th.y * f.z_axis,
         th.x * f.z_axis - th.z * f.x_axis,
@@ -368,7 +368,7 @@ pub(crate) fn rk4<K: Compliance, H: Intrinsic, E: Extension, const G: bool>(
         let n = if G { f - q * s } else { f };
         let dp = tangent(e, j, rot, n);
         let dm = if G { n.cross(dp) } else { DVec3::ZERO };
-        (frame_rate(rot, theta), dp, dm)
+        (frame_derivative(rot, theta), dp, dm)
     };
     let half = 0.5 * h;
     let sixth = h / 6.0;

@@ -13,8 +13,8 @@ use nalgebra::{DMatrix, DVector};
 use super::linear::{condition, normal_inverse, sandwich, scaled_singular_values};
 use super::residuals::{interpolate_positions, rotation_vector};
 use super::{
-    Component, ComponentFit, Estimate, FitResiduals, IdentifyError, IdentifySettings, MarkerSample, NotIdentifiable,
-    ProfileFit, ProfileModel, ShapeSample, TipSample, check_wrench_weight, outliers,
+    Component, ComponentFit, FitResiduals, IdentifyError, IdentifySettings, MarkerSample, NotIdentifiable, ProfileFit,
+    ProfileModel, ShapeSample, StiffnessEstimate, TipSample, check_wrench_weight, outliers,
 };
 use crate::estimator::Estimator;
 use crate::rod::{Profile, Rod};
@@ -28,7 +28,7 @@ const DIFFERENCE_STEP: f64 = 1e-5;
 const REJECTED_STEP_RESIDUAL: f64 = 1e12;
 
 /// Largest accepted `|R^T R - I|` of a measured tip frame.
-const ORTHONORMALITY_TOLERANCE: f64 = 1e-3;
+use crate::shape::{MEASURED_ROTATION_TOLERANCE as ORTHONORMALITY_TOLERANCE, orthonormality_error};
 
 /// What a forward fit is fitted to.
 #[derive(Clone, Copy, Debug)]
@@ -289,8 +289,7 @@ fn check_finite_frames(sample: usize, field: &str, p: &[DVec3], r: &[DMat3]) -> 
         return Err(bad("has a position that is not finite".into()));
     }
     for m in r {
-        let e = m.transpose() * *m - DMat3::IDENTITY;
-        let err = e.x_axis.abs().max(e.y_axis.abs()).max(e.z_axis.abs()).max_element();
+        let err = orthonormality_error(m);
         if err.is_nan() || err > ORTHONORMALITY_TOLERANCE {
             return Err(bad(format!(
                 "has a frame that is not a rotation (|R^T R - I| = {err:.1e}, at most {ORTHONORMALITY_TOLERANCE:.0e})"
@@ -683,14 +682,14 @@ fn fit_subset(
                 match identified.iter().position(|&x| x == j) {
                     Some(pos) => {
                         let value = full[j].exp();
-                        Estimate::Identified {
+                        StiffnessEstimate::Identified {
                             value,
                             std_error: cov
                                 .as_ref()
                                 .map(|c: &DMatrix<f64>| value * c[(pos, pos)].max(0.0).sqrt()),
                         }
                     }
-                    None => Estimate::NotIdentifiable(
+                    None => StiffnessEstimate::NotIdentifiable(
                         reasons[j]
                             .clone()
                             .unwrap_or(NotIdentifiable::Uninformative { information: 0.0 }),
@@ -709,14 +708,14 @@ fn fit_subset(
         match identified.iter().position(|&x| x == j) {
             Some(pos) => {
                 let value = full[j].exp();
-                Estimate::Identified {
+                StiffnessEstimate::Identified {
                     value,
                     std_error: cov
                         .as_ref()
                         .map(|c: &DMatrix<f64>| value * c[(pos, pos)].max(0.0).sqrt()),
                 }
             }
-            None => Estimate::NotIdentifiable(
+            None => StiffnessEstimate::NotIdentifiable(
                 reasons[j]
                     .clone()
                     .unwrap_or(NotIdentifiable::Uninformative { information: 0.0 }),

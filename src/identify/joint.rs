@@ -5,13 +5,15 @@
 
 use glam::{DMat3, DVec3};
 
-use super::{Component, Estimate, IdentifyError, IdentifySettings, NotIdentifiable, ShapeSample, check_wrench_weight};
+use super::{
+    Component, IdentifyError, IdentifySettings, NotIdentifiable, ShapeSample, StiffnessEstimate, check_wrench_weight,
+};
 use crate::rod::Rod;
 use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
 
 /// Largest entrywise `|F^T F - I|` accepted in a measured frame.
-const ORTHONORMALITY_TOLERANCE: f64 = 1e-3;
+use crate::shape::{MEASURED_ROTATION_TOLERANCE as ORTHONORMALITY_TOLERANCE, orthonormality_error};
 
 /// Largest relative deviation of a measured link length from `L/n`.
 const LINK_LENGTH_TOLERANCE: f64 = 0.05;
@@ -138,8 +140,7 @@ fn check_shape(sample: usize, rod: &Rod, shape: &RodShape) -> Result<(), Identif
         }
     }
     for (i, r) in shape.rotations.iter().enumerate() {
-        let e = r.transpose() * *r - DMat3::IDENTITY;
-        let err = e.x_axis.abs().max(e.y_axis.abs()).max(e.z_axis.abs()).max_element();
+        let err = orthonormality_error(r);
         if err.is_nan() || err > ORTHONORMALITY_TOLERANCE {
             return Err(bad(
                 format!("rotations[{i}]"),
@@ -158,7 +159,7 @@ pub struct JointEstimate {
     /// Arc length of the joint, `s_i = i L / n`, m.
     pub arc_length: f64,
     /// `[twist, bend_y, bend_z]`; the joint spring is `k_d = value / l`.
-    pub stiffness: [Estimate; 3],
+    pub stiffness: [StiffnessEstimate; 3],
 }
 
 /// Per-joint stiffness from one shape: `k_d,i = diag(theta_i)^-1 F_i^T tau_i`,
@@ -212,7 +213,7 @@ pub fn joints_with(
             }
             let rms_strain = (tt / total_weight).sqrt() / l;
             if rms_strain.is_nan() || rms_strain < settings.min_strain {
-                return Estimate::NotIdentifiable(NotIdentifiable::SmallStrain {
+                return StiffnessEstimate::NotIdentifiable(NotIdentifiable::SmallStrain {
                     rms_strain,
                     min_strain: settings.min_strain,
                 });
@@ -226,7 +227,7 @@ pub fn joints_with(
                     .sum();
                 (sse / (samples.len() - 1) as f64 / tt).sqrt() * l
             });
-            Estimate::Identified {
+            StiffnessEstimate::Identified {
                 value: kd * l,
                 std_error,
             }

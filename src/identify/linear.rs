@@ -6,8 +6,8 @@ use nalgebra::{DMatrix, DVector};
 
 use super::joint::{JointGeometry, all_geometry};
 use super::{
-    Component, ComponentFit, Estimate, FitResiduals, IdentifyError, IdentifySettings, NotIdentifiable, ProfileFit,
-    ProfileModel, ShapeSample, outliers,
+    Component, ComponentFit, FitResiduals, IdentifyError, IdentifySettings, NotIdentifiable, ProfileFit, ProfileModel,
+    ShapeSample, StiffnessEstimate, outliers,
 };
 use crate::rod::Rod;
 
@@ -152,7 +152,7 @@ fn fit_subset(
                 y[r] = sw * g.moment[ci];
             }
         }
-        let mut parameters: Vec<Option<Estimate>> = vec![None; m];
+        let mut parameters: Vec<Option<StiffnessEstimate>> = vec![None; m];
         let mut kept = Vec::new();
         for j in 0..m {
             let rms_strain = if support[j] > 0.0 {
@@ -163,7 +163,7 @@ fn fit_subset(
             if rms_strain >= settings.min_strain {
                 kept.push(j);
             } else {
-                parameters[j] = Some(Estimate::NotIdentifiable(NotIdentifiable::SmallStrain {
+                parameters[j] = Some(StiffnessEstimate::NotIdentifiable(NotIdentifiable::SmallStrain {
                     rms_strain,
                     min_strain: settings.min_strain,
                 }));
@@ -177,7 +177,7 @@ fn fit_subset(
             condition_number = Some(cond);
             if cond.is_nan() || cond > settings.max_condition {
                 for &j in &kept {
-                    parameters[j] = Some(Estimate::NotIdentifiable(NotIdentifiable::IllConditioned {
+                    parameters[j] = Some(StiffnessEstimate::NotIdentifiable(NotIdentifiable::IllConditioned {
                         condition_number: cond,
                         max_condition: settings.max_condition,
                     }));
@@ -188,7 +188,7 @@ fn fit_subset(
                 let e = &y - &xk * &beta;
                 let cov = sandwich(&xk, &e, &bread, &clusters);
                 for (q, &j) in kept.iter().enumerate() {
-                    parameters[j] = Some(Estimate::Identified {
+                    parameters[j] = Some(StiffnessEstimate::Identified {
                         value: beta[q],
                         std_error: cov.as_ref().map(|c| c[(q, q)].max(0.0).sqrt()),
                     });

@@ -55,7 +55,7 @@
 //! data do not inform (forward fits: doubling it would move the predictions by less
 //! than the stated noise), or parameters the data cannot tell apart (condition
 //! number above [`IdentifySettings::max_condition`]) come back as
-//! [`Estimate::NotIdentifiable`] with the reason, never as inf or NaN.
+//! [`StiffnessEstimate::NotIdentifiable`] with the reason, never as inf or NaN.
 //!
 //! **Noise.** Each sample carries a weight (relative inverse variance, default 1).
 //! Standard errors are cluster-robust (sandwich) with one cluster per sample: the
@@ -252,7 +252,7 @@ impl std::fmt::Display for NotIdentifiable {
 
 /// An identified value or the reason it is not identifiable.
 #[derive(Clone, Debug, PartialEq)]
-pub enum Estimate {
+pub enum StiffnessEstimate {
     /// Identified, N·m².
     Identified {
         /// The value, N·m².
@@ -264,20 +264,20 @@ pub enum Estimate {
     NotIdentifiable(NotIdentifiable),
 }
 
-impl Estimate {
+impl StiffnessEstimate {
     /// The value, if identified.
     pub fn value(&self) -> Option<f64> {
         match self {
-            Estimate::Identified { value, .. } => Some(*value),
-            Estimate::NotIdentifiable(_) => None,
+            StiffnessEstimate::Identified { value, .. } => Some(*value),
+            StiffnessEstimate::NotIdentifiable(_) => None,
         }
     }
 
     /// The standard error, if identified and known.
     pub fn std_error(&self) -> Option<f64> {
         match self {
-            Estimate::Identified { std_error, .. } => *std_error,
-            Estimate::NotIdentifiable(_) => None,
+            StiffnessEstimate::Identified { std_error, .. } => *std_error,
+            StiffnessEstimate::NotIdentifiable(_) => None,
         }
     }
 }
@@ -507,7 +507,7 @@ pub struct ComponentFit {
     /// Which component.
     pub component: Component,
     /// One estimate per model parameter (stations base..tip), N·m².
-    pub parameters: Vec<Estimate>,
+    pub parameters: Vec<StiffnessEstimate>,
     /// Column-scaled condition number of this component's identified parameters
     /// (1 for a single parameter; `None` when none is identified).
     pub condition_number: Option<f64>,
@@ -516,7 +516,7 @@ pub struct ComponentFit {
 impl ComponentFit {
     /// The profile, if every parameter is identified.
     pub fn profile(&self, model: ProfileModel) -> Option<Profile> {
-        let values: Option<Vec<f64>> = self.parameters.iter().map(Estimate::value).collect();
+        let values: Option<Vec<f64>> = self.parameters.iter().map(StiffnessEstimate::value).collect();
         values.map(|v| model.profile(&v))
     }
 }
@@ -544,7 +544,7 @@ pub struct ProfileFit {
     /// Twist, bend_y, bend_z, in that order.
     pub components: [ComponentFit; 3],
     /// The uniform axial stiffness EA (N), when [`IdentifySettings::fit_stretch`] asked for it.
-    pub stretch: Option<Estimate>,
+    pub stretch: Option<StiffnessEstimate>,
     /// Column-scaled condition number of all identified parameters together.
     pub condition_number: Option<f64>,
     /// Residuals at the solution.
@@ -592,7 +592,7 @@ impl ProfileFit {
             .with_stiffness(t, y, z)
             .map_err(|e| IdentifyError::BadModel(format!("identified stiffness rejected: {e}")))?;
         // An identified stretch replaces the prior's; one not identified keeps it.
-        if let Some(ea) = self.stretch.as_ref().and_then(Estimate::value) {
+        if let Some(ea) = self.stretch.as_ref().and_then(StiffnessEstimate::value) {
             let k = &rod.stiffness;
             rod = rod
                 .clone()

@@ -18,7 +18,7 @@ use std::path::Path;
 use serde_json::Value;
 
 use super::{RecordedShape, RecordedWrench, Recording, RecordingError};
-use crate::daemon::output::{Clock, Estimate, estimate_json, wrench_json};
+use crate::daemon::output::{Clock, ShapeRecord, estimate_json, wrench_json};
 use crate::sensor::WrenchSample;
 
 /// The format name and version in the header.
@@ -66,7 +66,7 @@ impl JsonlWriter {
     }
 
     /// One published estimate (`unix`: its host time).
-    pub fn shape(&mut self, e: &Estimate, unix: f64) -> Result<(), RecordingError> {
+    pub fn shape(&mut self, e: &ShapeRecord, unix: f64) -> Result<(), RecordingError> {
         estimate_json(&mut self.line, e, unix);
         // Shape lines carry their type first, like every recorder line.
         self.line.replace_range(..1, "{\"type\":\"shape\",");

@@ -23,7 +23,7 @@ use mcap::records::MessageHeader;
 use serde_json::{Value, json};
 
 use super::{RecordedShape, RecordedWrench, Recording};
-use crate::daemon::output::{Clock, Estimate, flags};
+use crate::daemon::output::{Clock, ShapeRecord, flags};
 use crate::sensor::WrenchSample;
 
 /// An error with its causes ("I/O error from writing: No space left on device (os error 28)").
@@ -284,7 +284,7 @@ impl McapRecorder {
     }
 
     /// One published estimate: the shape, the scene line strip and the tip pose.
-    pub fn shape(&mut self, e: &Estimate, unix: f64) -> Result<(), McapRecordError> {
+    pub fn shape(&mut self, e: &ShapeRecord, unix: f64) -> Result<(), McapRecordError> {
         let tip = e.positions.last().copied().unwrap_or(DVec3::ZERO);
         let points: Vec<Value> = e.positions.iter().map(|p| xyz(*p)).collect();
         let names: Vec<&str> = flags::NAMES
@@ -593,7 +593,7 @@ mod tests {
                 status: s.status.0,
             });
             if i % 5 == 0 {
-                let mut e = Estimate::with_capacity(2);
+                let mut e = ShapeRecord::with_capacity(2);
                 e.sample = s;
                 e.scheme = Scheme::ChainMid;
                 e.segments = 2;

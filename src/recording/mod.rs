@@ -22,7 +22,7 @@ pub mod mcap;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use crate::daemon::output::{Clock, Estimate};
+use crate::daemon::output::{Clock, ShapeRecord};
 use crate::daemon::{Sink, SinkError, SinkReport};
 use crate::sensor::WrenchSample;
 
@@ -319,7 +319,7 @@ impl Sink for Recorder {
         }
     }
 
-    fn estimate(&mut self, e: &Estimate) -> Result<(), SinkError> {
+    fn estimate(&mut self, e: &ShapeRecord) -> Result<(), SinkError> {
         self.shapes += 1;
         let unix = self.clock.unix(e.sample.host_time);
         match &mut self.writer {

@@ -7,7 +7,7 @@ use ros2_client::{Context, Node};
 
 use super::msg::{self, Header, Pose, PoseStamped, Quaternion, Time, TransformStamped};
 use super::{BASE_FRAME, Network, Ros2Error};
-use crate::daemon::output::{Clock, Estimate};
+use crate::daemon::output::{Clock, ShapeRecord};
 use crate::daemon::{Sink, SinkError, SinkReport};
 
 /// ROS 2's sensor-data QoS profile (`rmw_qos_profile_sensor_data`): best effort,
@@ -139,7 +139,7 @@ impl Ros2Sink {
 
 /// The poses of an estimate, base to tip: a point's frame where the estimate has
 /// them, else (a record without frames) the tip's frame at the tip and identity elsewhere.
-fn poses(e: &Estimate, header: &Header) -> Vec<PoseStamped> {
+fn poses(e: &ShapeRecord, header: &Header) -> Vec<PoseStamped> {
     let n = e.positions.len();
     e.positions
         .iter()
@@ -174,7 +174,7 @@ impl Sink for Ros2Sink {
         true
     }
 
-    fn estimate(&mut self, e: &Estimate) -> Result<(), SinkError> {
+    fn estimate(&mut self, e: &ShapeRecord) -> Result<(), SinkError> {
         let header = Header {
             stamp: Time::from_unix(self.clock.unix(e.sample.host_time)),
             frame_id: BASE_FRAME.to_owned(),

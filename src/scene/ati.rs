@@ -19,10 +19,10 @@
 use std::time::{Duration, Instant};
 
 use super::firmware::{Truth, TruthSink, apply_effects};
-use super::rng::SplitMix64;
 use super::solver::TipLoadSolver;
 use super::source::Pace;
-use super::{Scene, SceneError, SceneProtocol};
+use super::{Protocol, Scene, SceneError};
+use crate::rng::Rng;
 use crate::sensor::ati::{
     AtiCounters, AtiDecoder, AtiStatus, Command, CountsPerUnit, DeviceConfig, RDT_MAX_RECORDS, RdtMode, RdtRecord,
     Request,
@@ -75,7 +75,7 @@ pub struct AtiDevice {
     truth: Option<TruthSink>,
     scene: Scene,
     solver: TipLoadSolver,
-    rng: SplitMix64,
+    rng: Rng,
     scale: CountsPerUnit,
     period: f64,
     /// Sample `index` is at `origin_time + (index - origin_index) * period`.
@@ -102,7 +102,7 @@ pub struct AtiDevice {
 impl AtiDevice {
     /// The device of an ATI scene, powered on at time 0 and not streaming.
     pub fn new(scene: Scene) -> Result<Self, SceneError> {
-        if scene.sensor.protocol != SceneProtocol::Ati {
+        if scene.sensor.protocol != Protocol::Ati {
             return Err(SceneError::Invalid {
                 key: "sensor.protocol".into(),
                 value: format!("{:?}", scene.sensor.protocol).to_lowercase(),
@@ -122,7 +122,7 @@ impl AtiDevice {
         let buffer_records = scene.sensor.rdt_buffer.clamp(1, RDT_MAX_RECORDS);
         Ok(Self {
             truth: None,
-            rng: SplitMix64::new(scene.seed),
+            rng: Rng::new(scene.seed),
             solver,
             scale,
             period: 1.0 / scene.sensor.rate_hz,
@@ -546,7 +546,7 @@ mod tests {
     fn scene(rate_hz: f64, effects: Effects) -> Scene {
         let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
         let sensor = SensorTable {
-            protocol: SceneProtocol::Ati,
+            protocol: Protocol::Ati,
             rate_hz,
             ..SensorTable::default()
         };

@@ -8,9 +8,9 @@
 //! Robotiq: the Modbus start request and its reply, the stream at `rate_hz`,
 //! stopped by any 0xFF byte.
 
-use super::rng::SplitMix64;
 use super::solver::TipLoadSolver;
 use super::{Scene, SceneError};
+use crate::rng::Rng;
 use crate::sensor::bota::{self, BotaAck, BotaCommand, BotaFrame, CommandCollector, DataFormat};
 use crate::sensor::robotiq::{self, RobotiqFrame};
 use crate::sensor::{Protocol, SensorStatus, SensorWrench};
@@ -127,7 +127,7 @@ pub struct Firmware {
     scene: Scene,
     protocol: Protocol,
     solver: TipLoadSolver,
-    rng: SplitMix64,
+    rng: Rng,
     streaming: bool,
     /// Sample period, s.
     period: f64,
@@ -157,14 +157,11 @@ impl Firmware {
     /// The firmware for a scene; call [`Firmware::boot`] first.
     pub fn new(scene: Scene) -> Result<Self, SceneError> {
         let solver = TipLoadSolver::new(&scene.rod, scene.scheme, scene.segments)?;
-        let protocol = Protocol::try_from(scene.sensor.protocol)?;
-        let period = match protocol {
-            Protocol::Bota => bota::sample_period_us(scene.sensor.sinc) * 1e-6,
-            Protocol::Robotiq => 1.0 / scene.sensor.rate_hz,
-        };
+        let protocol = crate::scene::serial_protocol(scene.sensor.protocol)?;
+        let period = scene.sensor.sample_period();
         Ok(Self {
             truth: None,
-            rng: SplitMix64::new(scene.seed),
+            rng: Rng::new(scene.seed),
             timestamp_origin: scene.effects.timestamp_wrap.map_or(0, |w| w.start_us),
             protocol,
             solver,
@@ -185,7 +182,10 @@ impl Firmware {
             last_wrench: BaseWrench::ZERO,
             last_gravity: glam::DVec3::ZERO,
             output_cap: None,
-            link_baud: scene.effects.link.map(|l| l.baud.unwrap_or(protocol.default_baud())),
+            link_baud: scene
+                .effects
+                .link
+                .map(|l| l.baud.or(protocol.default_baud()).unwrap_or(0)),
             line: std::collections::VecDeque::with_capacity(if scene.effects.link.is_some() { 64 * 1024 } else { 0 }),
             line_time: 0.0,
             scene,
@@ -298,6 +298,8 @@ impl Firmware {
                     }
                 }
                 Protocol::Robotiq => self.receive_robotiq(b, out),
+                // Refused by `Firmware::new`: an ATI device is `scene::ati::AtiDevice`.
+                Protocol::Ati => {}
             }
         }
         self.pace(start, now, out);
@@ -430,10 +432,7 @@ impl Firmware {
 
     /// True when `period_s` frames fit on the line (or there is no link effect).
     fn line_carries(&self, period_s: f64) -> bool {
-        let len = match self.protocol {
-            Protocol::Bota => bota::FRAME_LEN,
-            Protocol::Robotiq => robotiq::FRAME_LEN,
-        };
+        let len = self.protocol.frame_len();
         self.link_baud
             .is_none_or(|baud| crate::scene::check_link(len, period_s, baud).is_ok())
     }
@@ -570,6 +569,8 @@ impl Firmware {
                 frame[..robotiq::FRAME_LEN].copy_from_slice(&f.encode());
                 robotiq::FRAME_LEN
             }
+            // Refused by `Firmware::new`: an ATI device sends no serial frames.
+            Protocol::Ati => return,
         };
         if self.rng.chance(flip_p) {
             let bit = self.rng.below(len * 8);
@@ -605,7 +606,7 @@ impl Firmware {
 /// quantisation (the sensor effects shared by every protocol); returns the reading, the temperature and whether it saturated.
 pub(crate) fn apply_effects(
     scene: &Scene,
-    rng: &mut SplitMix64,
+    rng: &mut Rng,
     offsets: &[f64; 6],
     wrench: &BaseWrench,
     t: f64,
@@ -663,12 +664,12 @@ pub(crate) fn apply_effects(
 mod tests {
     use super::*;
     use crate::rod::Rod;
-    use crate::scene::{Effects, LoadProgram, SceneProtocol, SensorTable};
+    use crate::scene::{Effects, LoadProgram, Protocol, SensorTable};
     use crate::sensor::FrameDecoder;
     use crate::sensor::bota::{AckScanner, BotaDecoder};
     use crate::sensor::robotiq::RobotiqDecoder;
 
-    fn scene(protocol: SceneProtocol, effects: Effects) -> Scene {
+    fn scene(protocol: Protocol, effects: Effects) -> Scene {
         let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
         let sensor = SensorTable {
             protocol,
@@ -685,7 +686,7 @@ mod tests {
 
     #[test]
     fn bota_commands_are_acknowledged_and_the_stream_follows() {
-        let mut fw = Firmware::new(scene(SceneProtocol::Bota, Effects::default())).unwrap();
+        let mut fw = Firmware::new(scene(Protocol::Bota, Effects::default())).unwrap();
         let mut out = Vec::new();
         fw.boot(0.0, &mut out);
         assert!(String::from_utf8_lossy(&out).contains("App Init"));
@@ -728,7 +729,7 @@ mod tests {
             link: Some(crate::scene::LinkEffect { baud: Some(460_800) }),
             ..Effects::default()
         };
-        let mut fw = Firmware::new(scene(SceneProtocol::Bota, effects.clone())).unwrap();
+        let mut fw = Firmware::new(scene(Protocol::Bota, effects.clone())).unwrap();
         let mut out = Vec::new();
         fw.boot(0.0, &mut out);
         fw.receive(b"C", 0.0, &mut out);
@@ -786,7 +787,7 @@ mod tests {
 
     #[test]
     fn slow_characters_do_not_split_a_setup_command() {
-        let mut fw = Firmware::new(scene(SceneProtocol::Bota, Effects::default())).unwrap();
+        let mut fw = Firmware::new(scene(Protocol::Bota, Effects::default())).unwrap();
         let mut out = Vec::new();
         fw.boot(0.0, &mut out);
         out.clear();
@@ -803,7 +804,7 @@ mod tests {
 
     #[test]
     fn robotiq_starts_on_request_and_stops_on_ff() {
-        let mut fw = Firmware::new(scene(SceneProtocol::Robotiq, Effects::default())).unwrap();
+        let mut fw = Firmware::new(scene(Protocol::Robotiq, Effects::default())).unwrap();
         let mut out = Vec::new();
         fw.boot(0.0, &mut out);
         fw.poll(0.5, &mut out);
@@ -830,7 +831,7 @@ mod tests {
              [timestamp_wrap]\nstart_us = 4294000000\n[noise]\nforce = [0.01, 0.01, 0.01]\n",
         )
         .unwrap();
-        let mut fw = Firmware::new(scene(SceneProtocol::Bota, effects)).unwrap();
+        let mut fw = Firmware::new(scene(Protocol::Bota, effects)).unwrap();
         let mut out = Vec::new();
         fw.boot(0.0, &mut out);
         fw.receive(b"R", 0.0, &mut out);

@@ -12,7 +12,6 @@ pub mod ati;
 pub mod firmware;
 pub mod load;
 pub mod pty;
-pub mod rng;
 pub mod solver;
 pub mod source;
 pub mod udp;
@@ -29,7 +28,7 @@ pub use solver::TipLoadSolver;
 use crate::estimator::EstimateError;
 use crate::rod::{Rod, RodError};
 use crate::scheme::Scheme;
-use crate::sensor::Protocol;
+pub use crate::sensor::Protocol;
 use crate::sensor::mounting::{Mounting, MountingError};
 
 /// A scene file or value that cannot be used.
@@ -86,33 +85,18 @@ pub enum SceneError {
     Socket(String),
 }
 
-/// Which protocol the simulated sensor speaks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum SceneProtocol {
-    /// Bota Systems serial.
-    Bota,
-    /// Robotiq FT 300.
-    Robotiq,
-    /// ATI Net F/T or Axia: RDT over UDP ([`ati::AtiDevice`], [`udp::UdpSimulator`]).
-    Ati,
-}
-
-impl TryFrom<SceneProtocol> for Protocol {
-    type Error = SceneError;
-    /// The serial protocol of a scene; an ATI scene has none (it is played over UDP).
-    fn try_from(p: SceneProtocol) -> Result<Self, SceneError> {
-        match p {
-            SceneProtocol::Bota => Ok(Protocol::Bota),
-            SceneProtocol::Robotiq => Ok(Protocol::Robotiq),
-            SceneProtocol::Ati => Err(SceneError::Invalid {
-                key: "sensor.protocol".into(),
-                value: "\"ati\"".into(),
-                expected: "bota or robotiq for a serial sensor: an ATI Net F/T is played over UDP \
-                           (`firmware-sim --protocol ati --listen 127.0.0.1:PORT`, rodshape::scene::udp)"
-                    .into(),
-            }),
-        }
+/// The protocol of a serial scene: an ATI scene is played over UDP, not on a pty.
+pub fn serial_protocol(p: Protocol) -> Result<Protocol, SceneError> {
+    if p.is_serial() {
+        Ok(p)
+    } else {
+        Err(SceneError::Invalid {
+            key: "sensor.protocol".into(),
+            value: format!("\"{p}\""),
+            expected: "bota or robotiq for a serial sensor: an ATI Net F/T is played over UDP \
+                       (`firmware-sim --protocol ati --listen 127.0.0.1:PORT`, rodshape::scene::udp)"
+                .into(),
+        })
     }
 }
 
@@ -120,9 +104,9 @@ impl TryFrom<SceneProtocol> for Protocol {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorTable {
-    /// Protocol, `bota` or `robotiq`. Default `bota`.
+    /// Protocol, `bota`, `robotiq` or `ati`. Default `bota`.
     #[serde(default = "default_protocol")]
-    pub protocol: SceneProtocol,
+    pub protocol: Protocol,
     /// Bota: sinc filter length at boot (64: 800 Hz); the `f` command changes it. Default 64.
     #[serde(default = "default_sinc")]
     pub sinc: u16,
@@ -147,8 +131,19 @@ pub struct SensorTable {
     pub calibration: Option<PathBuf>,
 }
 
-fn default_protocol() -> SceneProtocol {
-    SceneProtocol::Bota
+impl SensorTable {
+    /// The sample period the sensor streams at, s: a Bota's from its sinc filter, the others'
+    /// from `rate_hz`.
+    pub fn sample_period(&self) -> f64 {
+        match self.protocol {
+            Protocol::Bota => crate::sensor::bota::sample_period_us(self.sinc) * 1e-6,
+            Protocol::Robotiq | Protocol::Ati => 1.0 / self.rate_hz,
+        }
+    }
+}
+
+fn default_protocol() -> Protocol {
+    Protocol::Bota
 }
 fn default_sinc() -> u16 {
     64
@@ -661,14 +656,14 @@ impl Scene {
             ));
         }
         if let Some(link) = e.link {
-            let Ok(protocol) = Protocol::try_from(s.protocol) else {
+            let Ok(protocol) = crate::scene::serial_protocol(s.protocol) else {
                 return Err(invalid(
                     "effects.link",
                     format!("{link:?}"),
                     "is a serial line's effect: not for protocol = \"ati\" (UDP)",
                 ));
             };
-            let baud = link.baud.unwrap_or(protocol.default_baud());
+            let baud = link.baud.or(protocol.default_baud()).unwrap_or(0);
             if protocol == Protocol::Bota && crate::sensor::bota::baud_code(baud).is_none() {
                 return Err(invalid(
                     "effects.link.baud",
@@ -683,13 +678,7 @@ impl Scene {
                     "must be in 300..=10000000",
                 ));
             }
-            let (len, period) = match protocol {
-                Protocol::Bota => (
-                    crate::sensor::bota::FRAME_LEN,
-                    crate::sensor::bota::sample_period_us(s.sinc) * 1e-6,
-                ),
-                Protocol::Robotiq => (crate::sensor::robotiq::FRAME_LEN, 1.0 / s.rate_hz),
-            };
+            let (len, period) = (protocol.frame_len(), s.sample_period());
             if let Err(why) = check_link(len, period, baud) {
                 return Err(SceneError::Invalid {
                     key: "effects.link".to_owned(),
@@ -709,7 +698,7 @@ impl Scene {
             expected: expected.to_owned(),
         };
         let (s, e) = (&self.sensor, &self.effects);
-        if s.protocol != SceneProtocol::Ati {
+        if s.protocol != Protocol::Ati {
             return match e.reboot {
                 Some(r) => Err(invalid(
                     "effects.reboot",
@@ -835,7 +824,9 @@ mod tests {
         let e = err(&format!("{ati}{head}[effects.reboot]\nat_s = -1\n"));
         assert!(e.contains("effects.reboot"), "{e}");
         let scene = Scene::from_toml_str(&format!("{ati}{head}"), &dir()).unwrap();
-        let e = Protocol::try_from(scene.sensor.protocol).unwrap_err().to_string();
+        let e = crate::scene::serial_protocol(scene.sensor.protocol)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("UDP") && e.contains("firmware-sim --protocol ati"), "{e}");
     }
 }

@@ -55,7 +55,7 @@ impl SimulatedSource {
     /// Boots the scene's firmware and starts its stream. `mounting` is what the
     /// reader applies (usually the scene's own, so the samples are base wrenches).
     pub fn new(scene: Scene, mounting: Mounting, pace: Pace) -> Result<Self, SceneError> {
-        let protocol = Protocol::try_from(scene.sensor.protocol)?;
+        let protocol = crate::scene::serial_protocol(scene.sensor.protocol)?;
         let mut firmware = Firmware::new(scene)?;
         let truths = Arc::new(ArrayQueue::new(MAX_BATCH));
         {
@@ -72,11 +72,14 @@ impl SimulatedSource {
                 firmware.receive(BotaCommand::RunMode.to_ascii().as_bytes(), 0.0, &mut bytes);
             }
             Protocol::Robotiq => firmware.receive(&robotiq::start_stream_request(), 0.0, &mut bytes),
+            // `serial_protocol` above refused it.
+            Protocol::Ati => {}
         }
         bytes.clear();
         let period = firmware.sample_period();
         Ok(Self {
-            decoder: AnyDecoder::new(protocol, (protocol == Protocol::Bota).then_some(period * 1e6)),
+            decoder: AnyDecoder::new(protocol, (protocol == Protocol::Bota).then_some(period * 1e6))
+                .ok_or_else(|| crate::scene::serial_protocol(protocol).unwrap_err())?,
             firmware,
             mounting,
             pace,
@@ -200,11 +203,11 @@ impl SimulatedSource {
 mod tests {
     use super::*;
     use crate::rod::Rod;
-    use crate::scene::{Effects, LoadProgram, SceneProtocol, SensorTable};
+    use crate::scene::{Effects, LoadProgram, Protocol, SensorTable};
 
     #[test]
     fn in_process_source_hands_on_the_true_wrench() {
-        for protocol in [SceneProtocol::Bota, SceneProtocol::Robotiq] {
+        for protocol in [Protocol::Bota, Protocol::Robotiq] {
             let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
             let sensor = SensorTable {
                 protocol,
@@ -224,7 +227,7 @@ mod tests {
                 let s = src.next_sample();
                 assert_eq!(s.sequence, i);
                 let truth = src.firmware().last_wrench();
-                let tol = if protocol == SceneProtocol::Bota { 1e-6 } else { 6e-3 };
+                let tol = if protocol == Protocol::Bota { 1e-6 } else { 6e-3 };
                 for (a, b) in s.wrench.to_array().iter().zip(truth.to_array()) {
                     assert!((a - b).abs() < tol, "{protocol:?}: {a} vs {b}");
                 }

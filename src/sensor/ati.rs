@@ -14,7 +14,7 @@ use std::fmt;
 use thiserror::Error;
 
 use super::counters::FaultCounters;
-use super::sample::{SensorFrame, SensorStatus, SensorWrench};
+use super::sample::{SensorReading, SensorStatus, SensorWrench};
 
 /// The device's RDT port.
 pub const DEFAULT_PORT: u16 = 49152;
@@ -558,7 +558,7 @@ pub struct AtiFrame {
     pub record: RdtRecord,
     /// Its reading, sensor frame (the status as [`AtiStatus::to_sensor_status`]; no
     /// timestamp: the device's clock is [`RdtRecord::ft_sequence`]).
-    pub frame: SensorFrame,
+    pub frame: SensorReading,
 }
 
 /// Decodes RDT datagrams into records, counting loss by sequence gaps.
@@ -657,7 +657,7 @@ impl AtiDecoder {
         }
         AtiFrame {
             record,
-            frame: SensorFrame {
+            frame: SensorReading {
                 wrench: self.scale.wrench(&record.counts),
                 status,
                 sensor_time_us: None,

@@ -3,7 +3,7 @@
 //!
 //! Layers, from the wire up:
 //!
-//! - [`bota`] and [`robotiq`]: codecs. Bytes in, [`SensorFrame`]s out (and frames
+//! - [`bota`] and [`robotiq`]: codecs. Bytes in, [`SensorReading`]s out (and frames
 //!   or commands in, bytes out). They do no I/O, allocate nothing per byte, never
 //!   panic on any input and never hand on a non-finite wrench; every fault they
 //!   see is counted in [`FaultCounters`]. Facts: `docs/PROTOCOLS.md`.
@@ -24,6 +24,7 @@ pub mod counters;
 mod framer;
 pub mod mounting;
 pub mod netft;
+pub mod protocol;
 pub mod robotiq;
 pub mod sample;
 pub mod serial;
@@ -31,8 +32,9 @@ pub mod timing;
 
 pub use counters::FaultCounters;
 pub use mounting::{Mounting, MountingError};
-pub use sample::{SensorFrame, SensorStatus, SensorWrench, WrenchSample};
-pub use serial::{Protocol, ReaderConfig, ReaderError, SerialReader};
+pub use protocol::{Protocol, UnknownProtocol};
+pub use sample::{SensorReading, SensorStatus, SensorWrench, WrenchSample};
+pub use serial::{ReaderConfig, ReaderError, SerialReader};
 
 /// A sans-I/O frame decoder: push bytes as they arrive, take frames out.
 ///
@@ -44,7 +46,7 @@ pub trait FrameDecoder {
 
     /// Pushes one received byte; returns a frame when this byte completed a
     /// valid one. Never panics, never returns a non-finite wrench.
-    fn push(&mut self, byte: u8) -> Option<SensorFrame>;
+    fn push(&mut self, byte: u8) -> Option<SensorReading>;
 
     /// Everything this decoder has counted so far.
     fn counters(&self) -> &FaultCounters;
@@ -57,7 +59,7 @@ pub trait FrameDecoder {
     fn buffered(&self) -> usize;
 
     /// Pushes a slice; calls `on_frame` for each frame completed, in order.
-    fn push_slice(&mut self, bytes: &[u8], mut on_frame: impl FnMut(SensorFrame))
+    fn push_slice(&mut self, bytes: &[u8], mut on_frame: impl FnMut(SensorReading))
     where
         Self: Sized,
     {
@@ -79,20 +81,34 @@ pub enum AnyDecoder {
 }
 
 impl AnyDecoder {
-    /// The decoder of a protocol; with a sample period (µs) a Bota decoder counts lost samples.
-    pub fn new(protocol: Protocol, sample_period_us: Option<f64>) -> Self {
+    /// The decoder of a serial protocol; with a sample period (µs) a Bota decoder counts
+    /// lost samples. `None` for ATI, whose records come in datagrams ([`ati::AtiDecoder`]).
+    pub fn new(protocol: Protocol, sample_period_us: Option<f64>) -> Option<Self> {
         match protocol {
             Protocol::Bota => {
                 let mut d = bota::BotaDecoder::new();
                 d.set_sample_period_us(sample_period_us);
-                AnyDecoder::Bota(d)
+                Some(AnyDecoder::Bota(d))
             }
-            Protocol::Robotiq => AnyDecoder::Robotiq(robotiq::RobotiqDecoder::new()),
+            Protocol::Robotiq => Some(AnyDecoder::Robotiq(robotiq::RobotiqDecoder::new())),
+            Protocol::Ati => None,
         }
     }
 
+    /// The same protocol's decoder, fresh (a new stream: nothing carried over).
+    pub fn reset(&mut self, sample_period_us: Option<f64>) {
+        *self = match self {
+            AnyDecoder::Bota(_) => {
+                let mut d = bota::BotaDecoder::new();
+                d.set_sample_period_us(sample_period_us);
+                AnyDecoder::Bota(d)
+            }
+            AnyDecoder::Robotiq(_) => AnyDecoder::Robotiq(robotiq::RobotiqDecoder::new()),
+        };
+    }
+
     /// Pushes one byte (see [`FrameDecoder::push`]).
-    pub fn push(&mut self, byte: u8) -> Option<SensorFrame> {
+    pub fn push(&mut self, byte: u8) -> Option<SensorReading> {
         match self {
             AnyDecoder::Bota(d) => d.push(byte),
             AnyDecoder::Robotiq(d) => d.push(byte),

@@ -18,8 +18,8 @@ use thiserror::Error;
 use super::sample::SensorWrench;
 use crate::wrench::BaseWrench;
 
-/// How far from orthonormal (max entry of |RᵀR - I|) a rotation may be.
-pub const ROTATION_TOLERANCE: f64 = 1e-6;
+/// How far from orthonormal (max entry of |RᵀR - I|) a mounting rotation may be.
+pub use crate::shape::TYPED_ROTATION_TOLERANCE as ROTATION_TOLERANCE;
 
 /// A calibration file or value that cannot be used.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -188,9 +188,8 @@ impl Calibration {
             ));
         }
         let r = rows_to_mat(&m.rotation);
-        let e = r.transpose() * r - DMat3::IDENTITY;
-        let err = e.x_axis.abs().max(e.y_axis.abs()).max(e.z_axis.abs()).max_element();
-        if err > ROTATION_TOLERANCE || r.determinant() <= 0.0 {
+        let err = crate::shape::orthonormality_error(&r);
+        if err.is_nan() || err > ROTATION_TOLERANCE || r.determinant() <= 0.0 {
             return Err(invalid(
                 "mounting.rotation",
                 format!("{:?}", m.rotation),

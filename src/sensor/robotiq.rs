@@ -10,7 +10,7 @@ use crc::{CRC_16_MODBUS, Crc};
 use super::FrameDecoder;
 use super::counters::FaultCounters;
 use super::framer::Framer;
-use super::sample::{SensorFrame, SensorStatus, SensorWrench};
+use super::sample::{SensorReading, SensorStatus, SensorWrench};
 
 /// Length of one stream frame, bytes.
 pub const FRAME_LEN: usize = 16;
@@ -156,10 +156,10 @@ impl RobotiqDecoder {
 impl FrameDecoder for RobotiqDecoder {
     const FRAME_LEN: usize = FRAME_LEN;
 
-    fn push(&mut self, byte: u8) -> Option<SensorFrame> {
+    fn push(&mut self, byte: u8) -> Option<SensorReading> {
         let bytes = self.framer.push(byte, &HEADER, crc_ok, &mut self.counters)?;
         self.counters.frames += 1;
-        Some(SensorFrame {
+        Some(SensorReading {
             wrench: RobotiqFrame::fields(&bytes).wrench(),
             status: SensorStatus(0),
             sensor_time_us: None,

@@ -79,7 +79,7 @@ impl SensorStatus {
 
 /// One decoded frame: a CRC-valid, finite reading in the sensor frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SensorFrame {
+pub struct SensorReading {
     /// The reading, sensor frame.
     pub wrench: SensorWrench,
     /// The sensor's status word.

@@ -20,7 +20,6 @@
 //! [`MAX_PENDING_PER_CLIENT`] incomplete ones, and at most [`MAX_CLIENTS`] are served
 //! at once ([`MAX_CLIENTS_PER_ADDRESS`] from one address).
 
-use std::fmt::Write as _;
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
@@ -28,18 +27,22 @@ use std::thread::{self, JoinHandle};
 use std::time::{Duration, Instant};
 
 use crossbeam_queue::ArrayQueue;
-use glam::{DMat3, DVec3};
+
 use tungstenite::{Message, Utf8Bytes, WebSocket};
 
 mod access;
 mod server;
+mod tap;
+mod update;
 
 pub use access::{MAX_TOKEN_LEN, MIN_TOKEN_LEN, ViewerAddress, ViewerToken, token_required};
 pub use server::{
     MAX_CLIENTS, MAX_CLIENTS_PER_ADDRESS, MAX_HEAD, MAX_PENDING, MAX_PENDING_PER_CLIENT, REQUEST_TIMEOUT, ViewerCounts,
 };
+pub use tap::{ViewerSink, ViewerTap};
+pub use update::ViewerUpdate;
 
-use crate::daemon::output::{Clock, Estimate, flags};
+use crate::daemon::output::{Clock, ShapeRecord, flags};
 
 /// The page, embedded in the binary: plain JavaScript on a 2-D canvas, no external fetch.
 pub const PAGE: &str = include_str!("../../assets/viewer.html");
@@ -90,183 +93,6 @@ pub struct ViewerInfo {
     pub source: String,
     /// Per-sample compute budget, ns.
     pub budget_ns: f64,
-}
-
-/// One frame for the page: an estimate and the counters of the overlay.
-#[derive(Clone, Debug)]
-pub struct ViewerFrame {
-    /// Sample sequence number.
-    pub seq: u64,
-    /// Host time of the sample, Unix s.
-    pub host_time: f64,
-    /// Base wrench `fx, fy, fz, mx, my, mz`, N and N·m.
-    pub wrench: [f64; 6],
-    /// Scheme name.
-    pub scheme: &'static str,
-    /// Segments.
-    pub segments: usize,
-    /// Compute time of this estimate, ns.
-    pub compute_ns: u64,
-    /// Largest compute time since the previous frame, ns.
-    pub compute_max_ns: u64,
-    /// Estimates published a second, over the time since the previous frame.
-    pub rate_hz: f64,
-    /// Deadline misses so far.
-    pub misses: u64,
-    /// This estimate missed its deadline.
-    pub deadline_miss: bool,
-    /// Estimated positions p_0..p_n, m, base frame.
-    pub positions: Vec<DVec3>,
-    /// Tip frame.
-    pub tip_rotation: DMat3,
-    /// For a simulated source, the true shape (empty when not known).
-    pub true_positions: Vec<DVec3>,
-    /// For a simulated source, the true tip.
-    pub true_tip: Option<DVec3>,
-}
-
-impl ViewerFrame {
-    fn with_capacity(points: usize) -> Self {
-        Self {
-            seq: 0,
-            host_time: 0.0,
-            wrench: [0.0; 6],
-            scheme: "",
-            segments: 0,
-            compute_ns: 0,
-            compute_max_ns: 0,
-            rate_hz: 0.0,
-            misses: 0,
-            deadline_miss: false,
-            positions: Vec::with_capacity(points),
-            tip_rotation: DMat3::IDENTITY,
-            true_positions: Vec::with_capacity(MAX_TRUE_POINTS + 1),
-            true_tip: None,
-        }
-    }
-
-    /// The frame as the page's JSON message (numbers parse back to the same f64).
-    pub fn write_json(&self, out: &mut String) {
-        out.clear();
-        let _ = write!(
-            out,
-            "{{\"type\":\"frame\",\"seq\":{},\"host_time\":{:?},\"wrench\":[",
-            self.seq, self.host_time
-        );
-        for (i, v) in self.wrench.iter().enumerate() {
-            if i > 0 {
-                out.push(',');
-            }
-            let _ = write!(out, "{v:?}");
-        }
-        let _ = write!(
-            out,
-            "],\"scheme\":\"{}\",\"segments\":{},\"compute_ns\":{},\"compute_max_ns\":{},\"rate_hz\":{:?},\"misses\":{},\"deadline_miss\":{},\"positions\":",
-            self.scheme,
-            self.segments,
-            self.compute_ns,
-            self.compute_max_ns,
-            self.rate_hz,
-            self.misses,
-            self.deadline_miss
-        );
-        push_points(out, &self.positions);
-        out.push_str(",\"tip\":{\"position\":");
-        push_vec(out, self.positions.last().copied().unwrap_or(DVec3::ZERO));
-        // Columns: the tip frame's x, y, z axes in base coordinates.
-        out.push_str(",\"axes\":[");
-        for (i, c) in [
-            self.tip_rotation.x_axis,
-            self.tip_rotation.y_axis,
-            self.tip_rotation.z_axis,
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            if i > 0 {
-                out.push(',');
-            }
-            push_vec(out, c);
-        }
-        out.push_str("]}");
-        if !self.true_positions.is_empty() {
-            out.push_str(",\"true_positions\":");
-            push_points(out, &self.true_positions);
-        }
-        if let Some(t) = self.true_tip {
-            out.push_str(",\"true_tip\":");
-            push_vec(out, t);
-        }
-        out.push('}');
-    }
-}
-
-use crate::daemon::output::push_vec;
-
-fn push_points(out: &mut String, points: &[DVec3]) {
-    out.push('[');
-    for (i, p) in points.iter().enumerate() {
-        if i > 0 {
-            out.push(',');
-        }
-        push_vec(out, *p);
-    }
-    out.push(']');
-}
-
-/// The publisher's end: offers the newest estimate, never waits.
-pub struct ViewerTap {
-    slot: Arc<ArrayQueue<Box<ViewerFrame>>>,
-    free: Arc<ArrayQueue<Box<ViewerFrame>>>,
-    viewer: thread::Thread,
-    clock: Clock,
-    last: Option<Instant>,
-    /// Sequence number of the last frame offered.
-    last_seq: Option<u64>,
-}
-
-impl ViewerTap {
-    /// Hands the estimate (and the true shape of its sample, if known) to the viewer
-    /// thread; replaces an unsent frame, or drops this one when the viewer holds every frame.
-    pub fn offer(&mut self, e: &Estimate, true_shape: Option<&[DVec3]>, misses: u64) {
-        let now = e.sample.host_time;
-        let window = self.last.map(|t| now.saturating_duration_since(t).as_secs_f64());
-        let samples = self.last_seq.map_or(0, |s| e.sample.sequence.saturating_sub(s));
-        self.last = Some(now);
-        self.last_seq = Some(e.sample.sequence);
-        let Some(mut f) = self.free.pop() else {
-            return;
-        };
-        f.seq = e.sample.sequence;
-        f.host_time = self.clock.unix(now);
-        f.wrench = e.sample.wrench.to_array();
-        f.scheme = e.scheme.name();
-        f.segments = e.segments;
-        f.compute_ns = e.compute_ns;
-        f.compute_max_ns = e.compute_ns;
-        f.rate_hz = match window {
-            Some(w) if w > 0.0 => samples as f64 / w,
-            _ => 0.0,
-        };
-        f.misses = misses;
-        f.deadline_miss = e.flags & flags::DEADLINE_MISS != 0;
-        f.positions.clear();
-        f.positions.extend_from_slice(&e.positions);
-        f.tip_rotation = e.tip_rotation;
-        f.true_positions.clear();
-        if let Some(shape) = true_shape.filter(|s| !s.is_empty()) {
-            let stride = shape.len().div_ceil(MAX_TRUE_POINTS).max(1);
-            f.true_positions.extend(shape.iter().step_by(stride));
-            if (shape.len() - 1) % stride != 0 {
-                f.true_positions.extend(shape.last());
-            }
-        }
-        f.true_tip = e.true_tip;
-        if let Some(old) = self.slot.force_push(f) {
-            let _ = self.free.push(old);
-        }
-        self.viewer.unpark();
-    }
 }
 
 /// The newest frame's JSON, for the browsers' threads.
@@ -331,7 +157,7 @@ impl Viewer {
         let slot = Arc::new(ArrayQueue::new(1));
         let free = Arc::new(ArrayQueue::new(FRAME_POOL));
         for _ in 0..FRAME_POOL {
-            let _ = free.push(Box::new(ViewerFrame::with_capacity(max_points)));
+            let _ = free.push(Box::new(ViewerUpdate::with_capacity(max_points)));
         }
 
         let distributor = {
@@ -454,8 +280,8 @@ fn hello_json(info: &ViewerInfo) -> String {
 fn distribute(
     stop: &AtomicBool,
     latest: &Latest,
-    slot: &ArrayQueue<Box<ViewerFrame>>,
-    free: &ArrayQueue<Box<ViewerFrame>>,
+    slot: &ArrayQueue<Box<ViewerUpdate>>,
+    free: &ArrayQueue<Box<ViewerUpdate>>,
 ) {
     let mut json = String::with_capacity(16 * 1024);
     let mut n = 0u64;
@@ -515,47 +341,14 @@ fn stream_frames(mut ws: WebSocket<TcpStream>, stop: &AtomicBool, latest: &Lates
     let _ = ws.close(None);
     let _ = ws.flush();
 }
-
-/// The daemon's viewer sink: offers estimates (decimated to [`VIEWER_HZ`] by the
-/// daemon) to the viewer's thread, never waiting.
-pub struct ViewerSink {
-    tap: ViewerTap,
-}
-
-impl ViewerSink {
-    /// The sink over a viewer's tap.
-    pub fn new(tap: ViewerTap) -> Self {
-        Self { tap }
-    }
-}
-
-impl crate::daemon::Sink for ViewerSink {
-    fn name(&self) -> &str {
-        "viewer"
-    }
-
-    fn max_rate_hz(&self) -> Option<f64> {
-        Some(VIEWER_HZ)
-    }
-
-    fn wants_true_shape(&self) -> bool {
-        true
-    }
-
-    fn estimate(&mut self, e: &Estimate) -> Result<(), crate::daemon::SinkError> {
-        let truth = (!e.true_positions.is_empty()).then_some(e.true_positions.as_slice());
-        self.tap.offer(e, truth, e.misses);
-        Ok(())
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::DVec3;
 
     #[test]
     fn frame_json_parses_back_exactly() {
-        let mut f = ViewerFrame::with_capacity(3);
+        let mut f = ViewerUpdate::with_capacity(3);
         f.seq = 7;
         f.scheme = "rk4";
         f.positions.extend([DVec3::ZERO, DVec3::new(0.1, 1.0 / 3.0, -2e-9)]);

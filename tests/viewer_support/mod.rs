@@ -11,7 +11,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use glam::DVec3;
-use rodshape::daemon::output::Estimate;
+use rodshape::daemon::output::ShapeRecord;
 use rodshape::viewer::{Viewer, ViewerInfo};
 use tungstenite::client::IntoClientRequest;
 use tungstenite::http::HeaderValue;
@@ -40,7 +40,7 @@ impl Fed {
         let feeder = {
             let stop = Arc::clone(&stop);
             std::thread::spawn(move || {
-                let mut e = Estimate::with_capacity(POINTS);
+                let mut e = ShapeRecord::with_capacity(POINTS);
                 e.positions
                     .extend((0..POINTS).map(|i| DVec3::new(0.0, 0.0, i as f64 / (POINTS - 1) as f64)));
                 let t0 = Instant::now();

@@ -13,56 +13,24 @@ use std::time::{Duration, Instant};
 use serialport::{ClearBuffer, SerialPort};
 use thiserror::Error;
 
-use super::AnyDecoder;
 use super::bota::{self, AckScanner, BotaCommand, BotaError};
 use super::counters::FaultCounters;
 use super::mounting::Mounting;
 use super::robotiq;
 use super::sample::WrenchSample;
 use super::timing::HostTimeMapper;
+use super::{AnyDecoder, Protocol};
+
+mod error;
+mod handshake;
+
+pub use error::*;
+use handshake::{Session, io_error};
 
 /// How many of the last bytes received an error message shows.
 pub const LAST_BYTES: usize = 48;
 /// A single read that completes at least this many frames counts as a burst.
 pub const BURST_FRAMES: usize = 4;
-
-/// Which wire protocol the sensor speaks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Protocol {
-    /// Bota Systems serial (SensONE, Rokubi): binary frames, ASCII configuration.
-    Bota,
-    /// Robotiq FT 300: Modbus RTU start, binary stream, 0xFF stop.
-    Robotiq,
-}
-
-impl Protocol {
-    /// The protocol's usual baud rate.
-    pub const fn default_baud(self) -> u32 {
-        match self {
-            Protocol::Bota => bota::DEFAULT_BAUD,
-            Protocol::Robotiq => robotiq::BAUD,
-        }
-    }
-
-    /// The protocol's name in flags and messages.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Protocol::Bota => "bota",
-            Protocol::Robotiq => "robotiq",
-        }
-    }
-}
-
-impl std::str::FromStr for Protocol {
-    type Err = ReaderError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "bota" => Ok(Protocol::Bota),
-            "robotiq" => Ok(Protocol::Robotiq),
-            _ => Err(ReaderError::UnknownProtocol { given: s.to_owned() }),
-        }
-    }
-}
 
 /// How to open and run a reader. Build with [`ReaderConfig::new`], then adjust fields.
 #[derive(Clone, Debug)]
@@ -93,7 +61,7 @@ impl ReaderConfig {
         Self {
             port: port.into(),
             protocol,
-            baud: protocol.default_baud(),
+            baud: protocol.default_baud().unwrap_or(0),
             sinc: 64,
             mounting: Mounting::IDENTITY,
             read_timeout: Duration::from_millis(20),
@@ -107,116 +75,9 @@ impl ReaderConfig {
     pub fn sample_period_us(&self) -> Option<f64> {
         match self.protocol {
             Protocol::Bota => Some(bota::sample_period_us(self.sinc)),
-            Protocol::Robotiq => None,
+            Protocol::Robotiq | Protocol::Ati => None,
         }
     }
-}
-
-/// Why the reader could not open, configure or read.
-#[derive(Debug, Error, Clone, PartialEq)]
-#[non_exhaustive]
-pub enum ReaderError {
-    /// A protocol name that is not known.
-    #[error("unknown protocol {given:?}: expected bota or robotiq")]
-    UnknownProtocol {
-        /// The name given.
-        given: String,
-    },
-    /// The port could not be opened.
-    #[error(
-        "cannot open {port} at {baud} baud: {message} (does it exist? is it in use by another program? \
-         on Linux the user must be in the group that owns it, usually dialout)"
-    )]
-    Open {
-        /// The port.
-        port: String,
-        /// The baud rate.
-        baud: u32,
-        /// The system's message.
-        message: String,
-    },
-    /// Reading or writing failed.
-    #[error("{port} at {baud} baud: {message}; last received: {last_received}")]
-    Io {
-        /// The port.
-        port: String,
-        /// The baud rate.
-        baud: u32,
-        /// The system's message.
-        message: String,
-        /// The last bytes received, hex and text.
-        last_received: String,
-    },
-    /// A value in the configuration cannot be sent to the sensor.
-    #[error(transparent)]
-    Config(#[from] BotaError),
-    /// The sensor did not acknowledge a command in time.
-    #[error(
-        "{port} at {baud} baud: no acknowledgement of {command:?} within {waited_ms} ms \
-         (wrong baud rate or protocol? sensor powered?); last received: {last_received}"
-    )]
-    NoAck {
-        /// The port.
-        port: String,
-        /// The baud rate.
-        baud: u32,
-        /// The command sent.
-        command: String,
-        /// How long the reader waited.
-        waited_ms: u64,
-        /// The last bytes received, hex and text.
-        last_received: String,
-    },
-    /// The sensor answered a command with a non-zero return code.
-    #[error("{port}: the sensor rejected {command:?} with return code {code}")]
-    Rejected {
-        /// The port.
-        port: String,
-        /// The command sent.
-        command: String,
-        /// The return code.
-        code: i32,
-    },
-    /// The stream did not stop (Robotiq: no silence after the stop bytes).
-    #[error("{port} at {baud} baud: the stream did not stop within {waited_ms} ms; last received: {last_received}")]
-    NoStop {
-        /// The port.
-        port: String,
-        /// The baud rate.
-        baud: u32,
-        /// How long the reader waited.
-        waited_ms: u64,
-        /// The last bytes received, hex and text.
-        last_received: String,
-    },
-    /// No valid frame arrived in time.
-    #[error(
-        "{port} at {baud} baud: no valid {protocol} frame within {waited_ms} ms ({counters}); last received: {last_received}"
-    )]
-    NoData {
-        /// The port.
-        port: String,
-        /// The baud rate.
-        baud: u32,
-        /// The protocol name.
-        protocol: &'static str,
-        /// How long the consumer waited.
-        waited_ms: u64,
-        /// The decoder's counters so far (boxed: keeps the error small).
-        counters: Box<FaultCounters>,
-        /// The last bytes received, hex and text.
-        last_received: String,
-    },
-    /// The reading thread made no progress: a read ignored its timeout.
-    #[error("{port} at {baud} baud: a read has not returned for {stalled_ms} ms (the driver ignores read timeouts?)")]
-    Stalled {
-        /// The port.
-        port: String,
-        /// The baud rate.
-        baud: u32,
-        /// Time since the thread last made progress.
-        stalled_ms: u64,
-    },
 }
 
 /// What the reader counted: the decoder's faults and its own hand-over.
@@ -301,7 +162,7 @@ impl LastBytes {
 }
 
 /// Everything a reader reads with.
-struct Link {
+struct Connection {
     port: Box<dyn SerialPort>,
     decoder: AnyDecoder,
     sequence: u64,
@@ -330,7 +191,7 @@ pub const PENDING_CAP: usize = 1024;
 /// adapters): the caller keeps a watchdog on its own progress.
 pub struct SerialReader {
     config: ReaderConfig,
-    link: Link,
+    conn: Connection,
     state: State,
     buf: Box<[u8; READ_LEN]>,
     closed: bool,
@@ -352,6 +213,10 @@ impl SerialReader {
     /// binary at the baud rate, filter, run mode, each acknowledged; Robotiq: stop,
     /// then the start request and its reply).
     pub fn open(config: ReaderConfig) -> Result<Self, ReaderError> {
+        let not_serial = ReaderError::NotSerial {
+            protocol: config.protocol,
+        };
+        let decoder = AnyDecoder::new(config.protocol, config.sample_period_us()).ok_or(not_serial)?;
         let port = serialport::new(config.port.as_str(), config.baud)
             .timeout(config.read_timeout)
             .exclusive(true)
@@ -361,9 +226,9 @@ impl SerialReader {
                 baud: config.baud,
                 message: e.to_string(),
             })?;
-        let mut link = Link {
+        let mut conn = Connection {
             port,
-            decoder: AnyDecoder::new(config.protocol, config.sample_period_us()),
+            decoder,
             sequence: 0,
             skip_line_end: false,
         };
@@ -375,18 +240,23 @@ impl SerialReader {
         };
         let mut session = Session {
             config: &config,
-            link: &mut link,
+            conn: &mut conn,
             state: &mut state,
         };
         session.io(|p| p.clear(ClearBuffer::Input).map_err(std::io::Error::from))?;
         let leftover = match config.protocol {
             Protocol::Bota => session.start_bota()?,
             Protocol::Robotiq => session.start_robotiq()?,
+            Protocol::Ati => {
+                return Err(ReaderError::NotSerial {
+                    protocol: Protocol::Ati,
+                });
+            }
         };
         session.feed(&leftover, Instant::now());
         Ok(Self {
             config,
-            link,
+            conn,
             state,
             buf: Box::new([0u8; READ_LEN]),
             closed: false,
@@ -415,23 +285,20 @@ impl SerialReader {
             return Ok(out.len() - before);
         }
         // A frame needs at least this many bytes: `room` frames fit in this many.
-        let min_frame = match self.config.protocol {
-            Protocol::Bota => bota::FRAME_LEN,
-            Protocol::Robotiq => robotiq::FRAME_LEN,
-        };
+        let min_frame = self.config.protocol.frame_len();
         let want = (room * min_frame).min(READ_LEN);
-        if self.link.port.timeout() != timeout {
-            self.link
+        if self.conn.port.timeout() != timeout {
+            self.conn
                 .port
                 .set_timeout(timeout)
                 .map_err(|e| self.io_error(&std::io::Error::from(e)))?;
         }
-        let result = self.link.port.read(&mut self.buf[..want]);
+        let result = self.conn.port.read(&mut self.buf[..want]);
         let now = Instant::now();
         match result {
             Ok(n) => {
                 self.state.last.push(&self.buf[..n]);
-                let frames = decode(&self.config, &mut self.link, &mut self.state, &self.buf[..n], now, out);
+                let frames = decode(&self.config, &mut self.conn, &mut self.state, &self.buf[..n], now, out);
                 if frames >= BURST_FRAMES {
                     self.state.counters.bursts += 1;
                 }
@@ -499,12 +366,13 @@ impl SerialReader {
         self.closed = true;
         let mut session = Session {
             config: &self.config,
-            link: &mut self.link,
+            conn: &mut self.conn,
             state: &mut self.state,
         };
         let stopped = match session.config.protocol {
             Protocol::Bota => session.command(&BotaCommand::ConfigMode).map(|_| ()),
             Protocol::Robotiq => session.stop_robotiq(),
+            Protocol::Ati => Ok(()),
         };
         let left = self.state.pending.len() as u64;
         self.state.pending.clear();
@@ -519,230 +387,12 @@ impl Drop for SerialReader {
     }
 }
 
-/// The synchronous part: commands, acknowledgements and stops, before the
-/// thread starts and after it ended.
-struct Session<'a> {
-    config: &'a ReaderConfig,
-    link: &'a mut Link,
-    state: &'a mut State,
-}
-
-/// A failed read or write, with the port, the baud rate and the last bytes received.
-fn io_error(config: &ReaderConfig, state: &State, e: &std::io::Error) -> ReaderError {
-    ReaderError::Io {
-        port: config.port.clone(),
-        baud: config.baud,
-        message: e.to_string(),
-        last_received: state.last.describe(),
-    }
-}
-
-impl Session<'_> {
-    fn io_error(&self, e: &std::io::Error) -> ReaderError {
-        io_error(self.config, self.state, e)
-    }
-
-    fn io<T>(&mut self, f: impl FnOnce(&mut dyn SerialPort) -> std::io::Result<T>) -> Result<T, ReaderError> {
-        f(self.link.port.as_mut()).map_err(|e| self.io_error(&e))
-    }
-
-    /// Decodes bytes into the pending queue (frames that arrive while commanding).
-    fn feed(&mut self, bytes: &[u8], read_time: Instant) -> usize {
-        let mut batch = Vec::with_capacity(bytes.len() / robotiq::FRAME_LEN.min(bota::FRAME_LEN) + 1);
-        let n = decode(self.config, self.link, self.state, bytes, read_time, &mut batch);
-        self.state.timing.map_batch(&mut batch);
-        for s in batch {
-            if self.state.pending.len() == PENDING_CAP {
-                self.state.pending.pop_front();
-                self.state.counters.skipped += 1;
-            }
-            self.state.pending.push_back(s);
-        }
-        n
-    }
-
-    /// Reads once; `Ok(0)` on a timeout.
-    fn read(&mut self, buf: &mut [u8]) -> Result<usize, ReaderError> {
-        match self.link.port.read(buf) {
-            Ok(n) => {
-                self.state.last.push(&buf[..n]);
-                Ok(n)
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::TimedOut || e.kind() == std::io::ErrorKind::WouldBlock => Ok(0),
-            Err(e) => Err(self.io_error(&e)),
-        }
-    }
-
-    fn write_slow(&mut self, bytes: &[u8]) -> Result<(), ReaderError> {
-        let gap = self.config.char_gap;
-        for b in bytes {
-            self.io(|p| {
-                p.write_all(std::slice::from_ref(b))?;
-                p.flush()
-            })?;
-            std::thread::sleep(gap);
-        }
-        Ok(())
-    }
-
-    /// Sends a Bota command and waits for its acknowledgement; returns the bytes
-    /// received after the acknowledgement (the start of the stream after `R`).
-    /// While streaming, frames before the acknowledgement are decoded as usual.
-    fn command(&mut self, cmd: &BotaCommand) -> Result<Vec<u8>, ReaderError> {
-        let text = cmd.to_ascii();
-        self.write_slow(text.as_bytes())?;
-        if !cmd.is_acknowledged() {
-            return Ok(Vec::new());
-        }
-        let start = Instant::now();
-        let mut scanner = AckScanner::new();
-        // Bytes that may be the start of an acknowledgement are held back from
-        // the frame decoder: an ack must not count as skipped bytes or a sync loss.
-        let mut held = [0u8; bota::MAX_ACK_LEN + 1];
-        let mut held_len = 0;
-        let mut buf = [0u8; 4096];
-        loop {
-            let n = self.read(&mut buf)?;
-            let now = Instant::now();
-            for i in 0..n {
-                let b = buf[i];
-                let ack = scanner.push(b);
-                held[held_len] = b;
-                held_len += 1;
-                if let Some(ack) = ack {
-                    held_len = 0;
-                    if ack.letter != cmd.letter() {
-                        continue;
-                    }
-                    if !ack.is_ok() {
-                        return Err(ReaderError::Rejected {
-                            port: self.config.port.clone(),
-                            command: text,
-                            code: ack.code,
-                        });
-                    }
-                    self.link.skip_line_end = true;
-                    return Ok(buf[i + 1..n].to_vec());
-                }
-                let keep = scanner.pending_len().min(held_len);
-                if keep < held_len {
-                    let done = held_len - keep;
-                    let chunk = held;
-                    self.feed(&chunk[..done], now);
-                    held.copy_within(done..held_len, 0);
-                    held_len = keep;
-                }
-            }
-            if start.elapsed() > self.config.ack_timeout {
-                return Err(ReaderError::NoAck {
-                    port: self.config.port.clone(),
-                    baud: self.config.baud,
-                    command: text,
-                    waited_ms: start.elapsed().as_millis() as u64,
-                    last_received: self.state.last.describe(),
-                });
-            }
-        }
-    }
-
-    fn start_bota(&mut self) -> Result<Vec<u8>, ReaderError> {
-        // The first `C` may land while the device is booting or streaming: try it a few times.
-        let mut tries = 0;
-        loop {
-            match self.command(&BotaCommand::ConfigMode) {
-                Ok(_) => break,
-                Err(ReaderError::NoAck { .. }) if tries < 2 => tries += 1,
-                Err(e) => return Err(e),
-            }
-        }
-        self.command(&BotaCommand::binary_at(self.config.baud)?)?;
-        self.command(&BotaCommand::filter(self.config.sinc)?)?;
-        // Frames decoded while in config mode are from an earlier stream: not this one.
-        self.reset_stream();
-        self.command(&BotaCommand::RunMode)
-    }
-
-    fn reset_stream(&mut self) {
-        self.link.decoder = AnyDecoder::new(self.config.protocol, self.config.sample_period_us());
-        self.link.sequence = 0;
-        self.state.pending.clear();
-        self.state.counters = ReaderCounters::default();
-    }
-
-    /// Sends the 0xFF stop and waits for the line to fall silent.
-    fn stop_robotiq(&mut self) -> Result<(), ReaderError> {
-        self.io(|p| {
-            p.write_all(&robotiq::STOP)?;
-            p.flush()
-        })?;
-        let silence = Duration::from_millis(robotiq::STOP_SILENCE_MS);
-        let start = Instant::now();
-        let mut last_byte = Instant::now();
-        let mut buf = [0u8; 4096];
-        loop {
-            let n = self.read(&mut buf)?;
-            let now = Instant::now();
-            if n > 0 {
-                self.feed(&buf[..n], now);
-                last_byte = now;
-            } else if now - last_byte >= silence {
-                return Ok(());
-            }
-            if now - start > self.config.ack_timeout + silence {
-                return Err(ReaderError::NoStop {
-                    port: self.config.port.clone(),
-                    baud: self.config.baud,
-                    waited_ms: (now - start).as_millis() as u64,
-                    last_received: self.state.last.describe(),
-                });
-            }
-        }
-    }
-
-    fn start_robotiq(&mut self) -> Result<Vec<u8>, ReaderError> {
-        self.stop_robotiq()?;
-        self.reset_stream();
-        let request = robotiq::start_stream_request();
-        let reply = robotiq::start_stream_reply();
-        self.io(|p| {
-            p.write_all(&request)?;
-            p.flush()
-        })?;
-        let start = Instant::now();
-        let mut matched = 0;
-        let mut buf = [0u8; 4096];
-        loop {
-            let n = self.read(&mut buf)?;
-            for (i, b) in buf[..n].iter().enumerate() {
-                // The reply has no repeated prefix, so a mismatch restarts at this byte.
-                matched = if *b == reply[matched] {
-                    matched + 1
-                } else {
-                    usize::from(*b == reply[0])
-                };
-                if matched == reply.len() {
-                    return Ok(buf[i + 1..n].to_vec());
-                }
-            }
-            if start.elapsed() > self.config.ack_timeout {
-                return Err(ReaderError::NoAck {
-                    port: self.config.port.clone(),
-                    baud: self.config.baud,
-                    command: describe_bytes(&request),
-                    waited_ms: start.elapsed().as_millis() as u64,
-                    last_received: self.state.last.describe(),
-                });
-            }
-        }
-    }
-}
-
 /// Decodes bytes; appends each completed frame's sample to `out` (the caller
 /// guarantees room: at most one frame per frame length of bytes). Host times are
 /// the read time until the caller maps them.
 fn decode(
     config: &ReaderConfig,
-    link: &mut Link,
+    conn: &mut Connection,
     state: &mut State,
     bytes: &[u8],
     read_time: Instant,
@@ -750,13 +400,13 @@ fn decode(
 ) -> usize {
     let mut frames = 0;
     for &b in bytes {
-        if link.skip_line_end {
+        if conn.skip_line_end {
             if b == b'\r' || b == b'\n' {
                 continue;
             }
-            link.skip_line_end = false;
+            conn.skip_line_end = false;
         }
-        if let Some(frame) = link.decoder.push(b) {
+        if let Some(frame) = conn.decoder.push(b) {
             frames += 1;
             let c = &mut state.counters;
             if frame.sensor_time_us.is_some() {
@@ -769,9 +419,9 @@ fn decode(
                 sensor_time_us: frame.sensor_time_us,
                 wrench: config.mounting.apply(&frame.wrench),
                 status: frame.status,
-                sequence: link.sequence,
+                sequence: conn.sequence,
             };
-            link.sequence += 1;
+            conn.sequence += 1;
             if out.len() < out.capacity() {
                 out.push(sample);
             } else {
@@ -780,7 +430,7 @@ fn decode(
             }
         }
     }
-    state.counters.faults = *link.decoder.counters();
+    state.counters.faults = *conn.decoder.counters();
     frames
 }
 

@@ -1,0 +1,139 @@
+//! `rodshape calibrate check`: how well a rod file explains a recording.
+
+use super::*;
+
+#[derive(Args, Debug)]
+pub(super) struct CheckArgs {
+    /// Rod file to check.
+    #[arg(long)]
+    rod: PathBuf,
+    /// Recording (JSON lines) with shapes, tip poses or markers.
+    #[arg(long)]
+    recording: PathBuf,
+    /// Scheme [default: the rod file's, else rk4].
+    #[arg(long, value_parser = crate::cli::scheme_parser())]
+    scheme: Option<Scheme>,
+    /// Segments [default: the rod file's, else the recorded shapes', else 32].
+    #[arg(long)]
+    segments: Option<usize>,
+    /// Tare file: its bias is subtracted from every wrench.
+    #[arg(long)]
+    tare: Option<PathBuf>,
+}
+
+pub(super) fn run(args: CheckArgs) -> anyhow::Result<()> {
+    let rod = crate::cli::read_rod(&args.rod)?;
+    let rec = read_recording(&args.recording)?;
+    let bias = read_tare(args.tare.as_deref())?;
+    let file = rod.discretisation.unwrap_or_default();
+    let recorded_segments = rec.shape(0)?.map(|s| s.segments());
+    let scheme = args.scheme.or(file.scheme).unwrap_or(Scheme::Rk4);
+    let segments = args.segments.or(file.segments).or(recorded_segments).unwrap_or(32);
+    let marker_s = rec.header.marker_s.clone();
+    let mut est = Estimator::new(&rod, scheme, segments)?;
+    let mut predicted = est.new_shape();
+    let n = rec.samples.len();
+    let mut bar = Progress::new(Some(n as u64), "{bar:40} {pos}/{len} samples [{elapsed}]");
+    let mut residuals = Vec::with_capacity(n);
+    for i in 0..n {
+        est.estimate(&rec.wrench(i, &bias), &mut predicted)
+            .with_context(|| format!("line {}", rec.lines[i]))?;
+        let shape = rec.shape(i)?;
+        let sample = &rec.samples[i];
+        let markers: Option<Vec<glam::DVec3>> = sample
+            .markers
+            .as_ref()
+            .map(|m| m.iter().map(|p| glam::DVec3::from_array(*p)).collect());
+        if let (Some(m), s) = (&markers, &marker_s) {
+            let s = s.as_ref().context("markers need the header's \"marker_s\"")?;
+            if s.len() != m.len() {
+                bail!(
+                    "line {}: {} markers, the header's marker_s has {}",
+                    rec.lines[i],
+                    m.len(),
+                    s.len()
+                );
+            }
+        }
+        let measured = Measured {
+            shape: shape.as_ref(),
+            tip_position: sample.tip.as_ref().map(|t| glam::DVec3::from_array(t.position)),
+            tip_rotation: sample
+                .tip
+                .as_ref()
+                .and_then(|t| t.rotation.as_ref().map(|r| r.matrix())),
+            markers: markers.as_deref().zip(marker_s.as_deref()).map(|(m, s)| (s, m)),
+        };
+        residuals.push(identify::sample_residual(&predicted, rod.length, &measured));
+        bar.tick(i as u64 + 1, String::new());
+    }
+    bar.finish();
+    println!(
+        "rodshape: {} explains {} ({n} samples) with {scheme}, {segments} segments:",
+        args.rod.display(),
+        args.recording.display()
+    );
+    let l = rod.length;
+    let rows: [(&str, &str, Vec<Option<f64>>, f64); 7] = [
+        (
+            "tip position",
+            "m",
+            residuals.iter().map(|r| r.tip_position).collect(),
+            l,
+        ),
+        (
+            "tip orientation",
+            "rad",
+            residuals.iter().map(|r| r.tip_rotation).collect(),
+            0.0,
+        ),
+        (
+            "shape position RMS",
+            "m",
+            residuals.iter().map(|r| r.shape_rms).collect(),
+            l,
+        ),
+        (
+            "shape position max",
+            "m",
+            residuals.iter().map(|r| r.shape_max).collect(),
+            l,
+        ),
+        (
+            "shape frame max",
+            "rad",
+            residuals.iter().map(|r| r.shape_rotation_max).collect(),
+            0.0,
+        ),
+        (
+            "marker position RMS",
+            "m",
+            residuals.iter().map(|r| r.markers_rms).collect(),
+            l,
+        ),
+        (
+            "marker position max",
+            "m",
+            residuals.iter().map(|r| r.markers_max).collect(),
+            l,
+        ),
+    ];
+    println!(
+        "  {:<20} {:>11} {:>11} {:>12}",
+        "residual", "RMS", "max", "worst sample"
+    );
+    for (name, unit, values, length) in rows {
+        if let Some(s) = identify::summarise(values) {
+            let rel = if length > 0.0 {
+                format!("  (RMS {:.2e} L)", s.rms / length)
+            } else {
+                String::new()
+            };
+            println!(
+                "  {:<20} {:>9.3e} {unit:<3} {:>9.3e} {unit:<3} {:>6}{rel}",
+                name, s.rms, s.max, s.worst_sample
+            );
+        }
+    }
+    Ok(())
+}

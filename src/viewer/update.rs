@@ -1,0 +1,130 @@
+//! What the viewer draws of one estimate: the shape, the tip frame, the wrench, the
+//! true shape of a simulated stream, as one JSON message.
+
+use std::fmt::Write as _;
+
+use glam::{DMat3, DVec3};
+
+use super::*;
+
+/// One frame for the page: an estimate and the counters of the overlay.
+#[derive(Clone, Debug)]
+pub struct ViewerUpdate {
+    /// Sample sequence number.
+    pub seq: u64,
+    /// Host time of the sample, Unix s.
+    pub host_time: f64,
+    /// Base wrench `fx, fy, fz, mx, my, mz`, N and N·m.
+    pub wrench: [f64; 6],
+    /// Scheme name.
+    pub scheme: &'static str,
+    /// Segments.
+    pub segments: usize,
+    /// Compute time of this estimate, ns.
+    pub compute_ns: u64,
+    /// Largest compute time since the previous frame, ns.
+    pub compute_max_ns: u64,
+    /// Estimates published a second, over the time since the previous frame.
+    pub rate_hz: f64,
+    /// Deadline misses so far.
+    pub misses: u64,
+    /// This estimate missed its deadline.
+    pub deadline_miss: bool,
+    /// Estimated positions p_0..p_n, m, base frame.
+    pub positions: Vec<DVec3>,
+    /// Tip frame.
+    pub tip_rotation: DMat3,
+    /// For a simulated source, the true shape (empty when not known).
+    pub true_positions: Vec<DVec3>,
+    /// For a simulated source, the true tip.
+    pub true_tip: Option<DVec3>,
+}
+
+impl ViewerUpdate {
+    pub(super) fn with_capacity(points: usize) -> Self {
+        Self {
+            seq: 0,
+            host_time: 0.0,
+            wrench: [0.0; 6],
+            scheme: "",
+            segments: 0,
+            compute_ns: 0,
+            compute_max_ns: 0,
+            rate_hz: 0.0,
+            misses: 0,
+            deadline_miss: false,
+            positions: Vec::with_capacity(points),
+            tip_rotation: DMat3::IDENTITY,
+            true_positions: Vec::with_capacity(MAX_TRUE_POINTS + 1),
+            true_tip: None,
+        }
+    }
+
+    /// The frame as the page's JSON message (numbers parse back to the same f64).
+    pub fn write_json(&self, out: &mut String) {
+        out.clear();
+        let _ = write!(
+            out,
+            "{{\"type\":\"frame\",\"seq\":{},\"host_time\":{:?},\"wrench\":[",
+            self.seq, self.host_time
+        );
+        for (i, v) in self.wrench.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            let _ = write!(out, "{v:?}");
+        }
+        let _ = write!(
+            out,
+            "],\"scheme\":\"{}\",\"segments\":{},\"compute_ns\":{},\"compute_max_ns\":{},\"rate_hz\":{:?},\"misses\":{},\"deadline_miss\":{},\"positions\":",
+            self.scheme,
+            self.segments,
+            self.compute_ns,
+            self.compute_max_ns,
+            self.rate_hz,
+            self.misses,
+            self.deadline_miss
+        );
+        push_points(out, &self.positions);
+        out.push_str(",\"tip\":{\"position\":");
+        push_vec(out, self.positions.last().copied().unwrap_or(DVec3::ZERO));
+        // Columns: the tip frame's x, y, z axes in base coordinates.
+        out.push_str(",\"axes\":[");
+        for (i, c) in [
+            self.tip_rotation.x_axis,
+            self.tip_rotation.y_axis,
+            self.tip_rotation.z_axis,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            if i > 0 {
+                out.push(',');
+            }
+            push_vec(out, c);
+        }
+        out.push_str("]}");
+        if !self.true_positions.is_empty() {
+            out.push_str(",\"true_positions\":");
+            push_points(out, &self.true_positions);
+        }
+        if let Some(t) = self.true_tip {
+            out.push_str(",\"true_tip\":");
+            push_vec(out, t);
+        }
+        out.push('}');
+    }
+}
+
+use crate::daemon::output::push_vec;
+
+pub(super) fn push_points(out: &mut String, points: &[DVec3]) {
+    out.push('[');
+    for (i, p) in points.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        push_vec(out, *p);
+    }
+    out.push(']');
+}
