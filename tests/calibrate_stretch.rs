@@ -181,5 +181,5 @@ fn stretch_without_axial_force_is_reported_not_identifiable() {
         "--stretch",
     ]);
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--stretch is identified by the forward-map fit"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("stretch is identified by the forward-map fit"));
 }

@@ -12,6 +12,10 @@
 //! | [`profile_from_shapes`] | many full shapes | linear least squares of a [`ProfileModel`] | the `chain` scheme |
 //! | [`profile_by_forward_fit`] | full shapes, tip poses or markers | Levenberg-Marquardt over the `rk4` forward map | the continuous rod |
 //!
+//! [`fit_stiffness`] chooses among them for the data and the model asked for, as
+//! `rodshape calibrate stiffness` does ([`method`]), and [`StiffnessFit::rod`] builds
+//! the rod file.
+//!
 //! Shapes made by the `chain` scheme under two 3-D wrenches give the stiffness back
 //! to round-off (`examples/identify.rs` fits tip poses of the continuous rod):
 //!
@@ -77,6 +81,7 @@
 mod forward;
 mod joint;
 mod linear;
+pub mod method;
 mod residuals;
 
 use thiserror::Error;
@@ -91,6 +96,7 @@ pub use joint::{
     joints_with,
 };
 pub use linear::profile_from_shapes;
+pub use method::{FitResult, IdentifiedRod, Method, StiffnessFit, StiffnessRequest, fit_stiffness};
 pub use residuals::{
     Measured, SampleResidual, Summary, interpolate_positions, rotation_angle_between, sample_residual, summarise,
 };
@@ -155,6 +161,9 @@ pub enum IdentifyError {
         /// The component (`twist`, `bend_y`, `bend_z`).
         component: &'static str,
     },
+    /// A combination of model, scheme and data the identification does not offer.
+    #[error("{0}")]
+    Unsupported(String),
 }
 
 /// One of the three stiffness components.

@@ -19,8 +19,8 @@ use rodshape::identify::{
     self, Component, IdentifySettings, JointEstimate, Measured, Observations, ProfileFit, ProfileModel,
     StiffnessEstimate,
 };
-use rodshape::rod::Discretisation;
-use rodshape::{Estimator, Profile, Rod, Scheme};
+
+use rodshape::{Estimator, Rod, Scheme};
 use serde::{Deserialize, Serialize};
 
 use recording::Recording;

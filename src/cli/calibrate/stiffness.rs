@@ -1,6 +1,7 @@
 //! `rodshape calibrate stiffness`: the rod's stiffness identified from a recording, written as a rod file.
 
 use super::*;
+use rodshape::identify::{FitResult, IdentifiedRod, Method, StiffnessRequest, fit_stiffness};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub(super) enum Model {
@@ -98,16 +99,10 @@ fn prior_rod(rod: Option<&Path>, rec: &Recording) -> anyhow::Result<(Rod, bool)>
     }
 }
 
-fn with_uniform_guess(rod: &Rod, k: f64) -> anyhow::Result<Rod> {
-    Ok(rod
-        .clone()
-        .with_stiffness(Profile::Uniform(k), Profile::Uniform(k), Profile::Uniform(k))?)
-}
-
 pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
     let rec = read_recording(&args.recording)?;
     let bias = read_tare(args.tare.as_deref())?;
-    let (mut prior, has_prior) = prior_rod(args.rod.as_deref(), &rec)?;
+    let (prior, has_prior) = prior_rod(args.rod.as_deref(), &rec)?;
     let settings = IdentifySettings {
         position_sigma: args.position_sigma,
         rotation_sigma: args.rotation_sigma,
@@ -127,183 +122,76 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
             bail!("not every sample has the same kind of data (full shape, tip or markers): choose one with --from")
         }
     };
-    let model = match args.model {
-        Model::Uniform => ProfileModel::Uniform,
-        Model::Taper => ProfileModel::Taper,
-        Model::Stations => ProfileModel::Stations(usize::from(args.stations)),
-        Model::PerJoint => ProfileModel::Uniform, // not used
+    let method = match args.model {
+        Model::Uniform => Method::Profile(ProfileModel::Uniform),
+        Model::Taper => Method::Profile(ProfileModel::Taper),
+        Model::Stations => Method::Profile(ProfileModel::Stations(usize::from(args.stations))),
+        Model::PerJoint => Method::PerJoint,
     };
-    model.validate()?;
-    let scheme = match (args.model, args.scheme) {
-        (Model::PerJoint, None | Some(Scheme::Chain)) => Scheme::Chain,
-        (Model::PerJoint, Some(s)) => bail!(
-            "--model per-joint identifies the springs of the paper's chain (--scheme chain); for the continuous rod ({s}) use --model stations --stations N"
-        ),
-        (_, None) => Scheme::Rk4,
-        (_, Some(s @ (Scheme::Chain | Scheme::Rk4))) => s,
-        (_, Some(s)) => bail!("--scheme {s}: identification supports chain (linear) and rk4 (forward-map fit)"),
-    };
-    if args.stretch && scheme == Scheme::Chain {
-        bail!("--stretch is identified by the forward-map fit (--scheme rk4), not by the linear chain formulas");
-    }
-    if scheme == Scheme::Chain && from != From::Shape {
-        bail!("--scheme chain (the linear per-joint formula) needs full shapes; tip poses and markers use rk4");
-    }
     let n = rec.samples.len();
     let source = args.recording.display();
-    let mut report = String::new();
-    let mut kept_note = String::new();
-    let (rod, discretisation) = if args.model == Model::PerJoint {
-        let samples = rec.shape_samples(&bias)?;
-        let segments = samples[0].shape.segments();
-        writeln!(
-            report,
-            "rodshape: {n} samples from {source}: full shapes, {segments} segments; model per-joint (chain, linear, exact for a chain of {segments} links)"
-        )?;
-        let joints = identify::joints(&prior, &samples, &settings)?;
-        report_joints(&mut report, &joints)?;
-        eprint!("{report}");
-        report.clear();
-        let rod = joints_rod(&prior, has_prior, &joints, &mut kept_note)?;
-        (rod, (Scheme::Chain, segments))
-    } else {
-        let mut bar = Progress::new(None, "{spinner} fitting: {msg} [{elapsed}]");
-        let mut on_progress = |p: identify::Progress| {
-            bar.tick(
-                p.evaluations as u64,
-                format!("{} evaluations of {} samples, cost {:.3e}", p.evaluations, n, p.cost),
-            );
-        };
-        let (fit, discretisation) = match from {
-            From::Shape => {
-                let samples = rec.shape_samples(&bias)?;
-                let segments = samples[0].shape.segments();
-                let linear = identify::profile_from_shapes(&prior, &samples, model, &settings)?;
-                if scheme == Scheme::Chain {
-                    writeln!(
-                        report,
-                        "rodshape: {n} samples from {source}: full shapes, {segments} segments; model {model}; linear fit, chain convention (exact for a chain of {segments} links)"
-                    )?;
-                    (linear, (Scheme::Chain, segments))
-                } else {
-                    writeln!(
-                        report,
-                        "rodshape: {n} samples from {source}: full shapes, {segments} segments; model {model}; Levenberg-Marquardt over the rk4 map, started from the linear chain fit"
-                    )?;
-                    if let Ok((start, _)) = linear.apply_to(&prior, true) {
-                        prior = start;
-                    }
-                    let fit = identify::profile_by_forward_fit(
-                        &prior,
-                        Observations::Shapes(&samples),
-                        model,
-                        &settings,
-                        &mut on_progress,
-                    )?;
-                    (fit, (Scheme::Rk4, settings.segments.div_ceil(segments) * segments))
-                }
-            }
-            From::Tip => {
-                let samples = rec.tip_samples(&bias)?;
-                let obs = Observations::Tips(&samples);
-                if !has_prior {
-                    let guess = identify::rough_stiffness(&prior, &obs)
-                        .context("the tips show no deflection: nothing to identify from")?;
-                    prior = with_uniform_guess(&prior, guess)?;
-                }
-                let orientation = if samples.iter().all(|s| s.rotation.is_some()) {
-                    "with orientation"
-                } else {
-                    "positions only"
-                };
-                writeln!(
-                    report,
-                    "rodshape: {n} samples from {source}: tip poses ({orientation}); model {model}; Levenberg-Marquardt over the rk4 map ({} steps)",
-                    settings.segments
-                )?;
-                let fit = identify::profile_by_forward_fit(&prior, obs, model, &settings, &mut on_progress)?;
-                (fit, (Scheme::Rk4, settings.segments))
-            }
-            From::Markers => {
-                let (arc_lengths, samples) = rec.marker_samples(&bias)?;
-                let obs = Observations::Markers {
-                    arc_lengths: &arc_lengths,
-                    samples: &samples,
-                };
-                if !has_prior {
-                    let guess = identify::rough_stiffness(&prior, &obs)
-                        .context("the markers show no deflection: nothing to identify from")?;
-                    prior = with_uniform_guess(&prior, guess)?;
-                }
-                writeln!(
-                    report,
-                    "rodshape: {n} samples from {source}: {} markers; model {model}; Levenberg-Marquardt over the rk4 map ({} steps)",
-                    arc_lengths.len(),
-                    settings.segments
-                )?;
-                let fit = identify::profile_by_forward_fit(&prior, obs, model, &settings, &mut on_progress)?;
-                (fit, (Scheme::Rk4, settings.segments))
-            }
-        };
-        bar.finish();
-        report_fit(&mut report, &fit)?;
-        // The report first: if no rod can be built, it says why.
-        eprint!("{report}");
-        report.clear();
-        // Without a rod file only twist from positions (never identifiable there) falls back
-        // to the starting guess; anything else not identified is an error.
-        let twist_by_design = Component::ALL.iter().all(|c| {
-            fit.component(*c).profile(fit.model).is_some()
-                || (*c == Component::Twist
-                    && fit.component(*c).parameters.iter().all(|e| {
-                        matches!(
-                            e,
-                            StiffnessEstimate::NotIdentifiable(identify::NotIdentifiable::NoOrientation)
-                        )
-                    }))
-        });
-        let (rod, kept) = fit
-            .apply_to(&prior, has_prior || twist_by_design)
-            .map_err(|e| anyhow::anyhow!("{e}; give --rod FILE to keep its value for what the data do not identify"))?;
-        for c in kept {
-            let source = if has_prior {
-                "the --rod file"
-            } else {
-                "the starting guess"
-            };
-            writeln!(
-                kept_note,
-                "# {} is NOT identified from this recording: kept from {source}.",
-                c.name()
-            )?;
-        }
-        if let Some(StiffnessEstimate::NotIdentifiable(reason)) = &fit.stretch {
-            let kept = if prior.stiffness.stretch.is_some() {
-                "kept from the --rod file"
-            } else {
-                "the rod stays inextensible"
-            };
-            writeln!(
-                kept_note,
-                "# stretch is NOT identified from this recording ({reason}; load the rod along its axis): {kept}."
-            )?;
-        }
-        (rod, discretisation)
+    let request = StiffnessRequest {
+        prior: &prior,
+        has_prior,
+        method,
+        scheme: args.scheme,
+        settings: &settings,
     };
+    let mut bar = Progress::new(None, "{spinner} fitting: {msg} [{elapsed}]");
+    let mut on_progress = |p: identify::Progress| {
+        bar.tick(
+            p.evaluations as u64,
+            format!("{} evaluations of {} samples, cost {:.3e}", p.evaluations, n, p.cost),
+        );
+    };
+    let fit = match from {
+        From::Shape => {
+            let samples = rec.shape_samples(&bias)?;
+            fit_stiffness(&request, Observations::Shapes(&samples), &mut on_progress)
+        }
+        From::Tip => {
+            let samples = rec.tip_samples(&bias)?;
+            fit_stiffness(&request, Observations::Tips(&samples), &mut on_progress)
+        }
+        From::Markers => {
+            let (arc_lengths, samples) = rec.marker_samples(&bias)?;
+            let obs = Observations::Markers {
+                arc_lengths: &arc_lengths,
+                samples: &samples,
+            };
+            fit_stiffness(&request, obs, &mut on_progress)
+        }
+    };
+    bar.finish();
+    let fit = fit?;
+    let mut report = String::new();
+    writeln!(report, "rodshape: {n} samples from {source}: {}", fit.how)?;
+    match &fit.result {
+        FitResult::Profile(f) => report_fit(&mut report, f)?,
+        FitResult::Joints(j) => report_joints(&mut report, j)?,
+    }
+    // The report first: if no rod can be built, it says why.
     eprint!("{report}");
+    let IdentifiedRod { rod, kept } = fit.rod().map_err(|e| match e {
+        identify::IdentifyError::NotIdentified { .. } => anyhow::anyhow!(
+            "{e}; give --rod FILE to keep its value for what the data do not identify{}",
+            if args.model == Model::PerJoint {
+                ", or use --model uniform/taper"
+            } else {
+                ""
+            }
+        ),
+        e => e.into(),
+    })?;
+    let kept_note: String = kept.iter().map(|k| format!("# {k}.\n")).collect();
     if !kept_note.is_empty() {
         eprint!("rodshape: warning:\n{}", kept_note.replace("# ", "  "));
     }
-    let mut rod = rod;
-    rod.discretisation = Some(Discretisation {
-        scheme: Some(discretisation.0),
-        segments: Some(discretisation.1),
-    });
     let mut text = format!(
         "# Calibrated by `rodshape calibrate stiffness` from {source} ({n} samples, model {}).\n# Uncertainties and residuals: see the command's report.\n{kept_note}",
-        match args.model {
-            Model::PerJoint => "per-joint".to_string(),
-            _ => model.to_string(),
+        match method {
+            Method::PerJoint => "per-joint".to_string(),
+            Method::Profile(model) => model.to_string(),
         }
     );
     text.push_str(&rod.to_toml_string());
@@ -413,39 +301,4 @@ fn report_joints(out: &mut String, joints: &[JointEstimate]) -> anyhow::Result<(
         }
     }
     Ok(())
-}
-
-/// The rod of a per-joint fit: stations at the joints `s_i = i L/n` and the tip (the tip
-/// station repeats the last joint; the chain never samples it), so that the chain with
-/// `n` links has exactly the identified springs.
-fn joints_rod(prior: &Rod, has_prior: bool, joints: &[JointEstimate], note: &mut String) -> anyhow::Result<Rod> {
-    let mut profiles = Vec::new();
-    for c in Component::ALL {
-        let values: Option<Vec<f64>> = joints.iter().map(|j| j.stiffness[c.index()].value()).collect();
-        match values {
-            Some(mut v) => {
-                v.push(*v.last().expect("at least one joint"));
-                profiles.push(Profile::Stations(v));
-            }
-            None if has_prior => {
-                writeln!(
-                    note,
-                    "# {} is NOT identified at every joint: kept from the --rod file.",
-                    c.name()
-                )?;
-                let k = &prior.stiffness;
-                profiles.push(match c {
-                    Component::Twist => k.twist.clone(),
-                    Component::BendY => k.bend_y.clone(),
-                    Component::BendZ => k.bend_z.clone(),
-                });
-            }
-            None => bail!(
-                "{} is not identifiable at every joint from this recording (see the table); give --rod FILE to keep its value, or use --model uniform/taper",
-                c.name()
-            ),
-        }
-    }
-    let [t, y, z]: [Profile; 3] = profiles.try_into().expect("three components");
-    Ok(prior.clone().with_stiffness(t, y, z)?)
 }
