@@ -17,6 +17,7 @@
 
 pub mod daemon;
 pub mod estimator;
+#[cfg(feature = "foxglove")]
 pub mod foxglove;
 pub mod identify;
 pub mod internal;
@@ -27,11 +28,13 @@ pub mod recording;
 pub mod reference;
 pub mod rng;
 pub mod rod;
+#[cfg(feature = "ros2")]
 pub mod ros2;
 pub mod scene;
 pub mod scheme;
 pub mod sensor;
 pub mod shape;
+#[cfg(feature = "viewer")]
 pub mod viewer;
 pub mod wrench;
 

@@ -428,6 +428,69 @@ fn positive(what: &'static str, value: f64) -> Result<(), PlanError> {
     }
 }
 
+/// How much slower than its measured p99 a configuration is assumed to run in the daemon
+/// (other load on a shared machine, cache misses between samples): the planner keeps this
+/// factor between a configuration's measured p99 and the budget.
+pub const SAFETY: f64 = 2.0;
+
+/// What the daemon starts with: the front it steps along and where on it it starts.
+#[derive(Clone, Debug)]
+pub struct StartPlan {
+    /// The front (the Pareto-optimal configurations), cheapest first, up to the chosen one.
+    pub front: Vec<Measurement>,
+    /// The chosen configuration: the cheapest reaching the asked tip error if it fits the
+    /// budget with [`SAFETY`], else the most accurate that fits.
+    pub choice: Measurement,
+    /// Its index in `front` (the last).
+    pub start: usize,
+    /// True when the asked tip error is reached within the budget.
+    pub reaches: bool,
+}
+
+impl Plan {
+    /// The daemon's start: measure this machine, then choose as [`StartPlan`] says. The
+    /// configurations are measured for errors down to a tenth of `tip_error` (so a cheaper
+    /// one can be stepped to without a new measurement).
+    pub fn for_daemon(rod: &Rod, budget_ns: f64, tip_error: f64) -> Result<StartPlan, PlanError> {
+        positive("tip_error", tip_error)?;
+        let plan = Plan::measure(
+            rod,
+            &design_wrenches(rod),
+            budget_ns,
+            tip_error * 0.1,
+            &TimingOptions::QUICK,
+        )?;
+        plan.start(budget_ns, tip_error)
+    }
+
+    /// The [`StartPlan`] of an already measured plan.
+    pub fn start(&self, budget_ns: f64, tip_error: f64) -> Result<StartPlan, PlanError> {
+        let fits = self.best_within(budget_ns, SAFETY)?;
+        let (choice, reaches) = match self.cheapest_reaching(tip_error) {
+            Ok(c) if c.ns_p99 * SAFETY <= budget_ns => (c, true),
+            _ => (fits, false),
+        };
+        let mut front: Vec<Measurement> = self
+            .front()
+            .into_iter()
+            .filter(|m| m.ns_p99 <= choice.ns_p99 && m.tip_error >= choice.tip_error)
+            .collect();
+        if !front
+            .iter()
+            .any(|m| m.scheme == choice.scheme && m.segments == choice.segments)
+        {
+            front.push(choice);
+        }
+        front.sort_by(|a, b| a.ns_p99.total_cmp(&b.ns_p99));
+        Ok(StartPlan {
+            start: front.len() - 1,
+            front,
+            choice,
+            reaches,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -453,6 +516,27 @@ mod tests {
             m(Scheme::Rk4, 16, 6e-7, 1600.0),
         ])
         .unwrap()
+    }
+
+    #[test]
+    fn the_daemon_starts_on_the_cheapest_reaching_the_error_else_the_best_that_fits() {
+        let plan = synthetic();
+        // rk4/16 reaches 1e-6 and fits 4000 ns with the safety factor: chosen, the front
+        // below it kept for stepping down, cheapest first.
+        let s = plan.start(4000.0, 1e-6).unwrap();
+        assert!(s.reaches);
+        assert_eq!((s.choice.scheme, s.choice.segments), (Scheme::Rk4, 16));
+        assert_eq!(s.start, s.front.len() - 1);
+        assert_eq!(s.front[s.start], s.choice);
+        assert!(s.front.windows(2).all(|w| w[0].ns_p99 <= w[1].ns_p99));
+        assert!(s.front.iter().all(|m| m.tip_error >= s.choice.tip_error));
+        // 2000 ns: rk4/16 (1600 ns p99) does not fit twice over; the most accurate that does.
+        let s = plan.start(2000.0, 1e-6).unwrap();
+        assert!(!s.reaches);
+        assert_eq!((s.choice.scheme, s.choice.segments), (Scheme::Rk4, 8));
+        assert!(s.choice.ns_p99 * SAFETY <= 2000.0);
+        // Nothing fits: the planner's error names the cheapest.
+        assert!(plan.start(500.0, 1e-6).is_err());
     }
 
     #[test]

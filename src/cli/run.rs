@@ -12,7 +12,7 @@ use rodshape::daemon::config::MAX_SECONDS;
 use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::{AtiSource, SerialSource, SimSource, Source};
 use rodshape::daemon::{self, DaemonConfig, Sink};
-use rodshape::plan::{Measurement, Plan, TimingOptions, design_wrenches};
+use rodshape::plan::{Measurement, Plan, SAFETY, StartPlan};
 use rodshape::publish::{JsonLines, Udp};
 use rodshape::recording::Recorder;
 use rodshape::scene::load::LoadProgram;
@@ -520,37 +520,12 @@ fn parse_udp(url: &str) -> anyhow::Result<std::net::SocketAddr> {
         .with_context(|| format!("--publish {url:?}: {rest} resolves to no address"))
 }
 
-/// Measures this machine and picks the configuration: the cheapest reaching
-/// `tip_error` if it fits the budget, else the most accurate that fits.
-/// Returns the Pareto front up to the choice, cheapest first, and the choice's index.
+/// The daemon's start from the planner (`Plan::for_daemon`), said on stderr.
 fn plan(rod: &Rod, budget_ns: f64, tip_error: f64) -> anyhow::Result<(Vec<Measurement>, usize, bool)> {
-    const SAFETY: f64 = 2.0;
     let t0 = std::time::Instant::now();
-    let plan = Plan::measure(
-        rod,
-        &design_wrenches(rod),
-        budget_ns,
-        tip_error * 0.1,
-        &TimingOptions::QUICK,
-    )?;
-    let fits = plan.best_within(budget_ns, SAFETY)?;
-    let choice = match plan.cheapest_reaching(tip_error) {
-        Ok(c) if c.ns_p99 * SAFETY <= budget_ns => c,
-        _ => fits,
-    };
-    let mut front: Vec<Measurement> = plan
-        .front()
-        .into_iter()
-        .filter(|m| m.ns_p99 <= choice.ns_p99 && m.tip_error >= choice.tip_error)
-        .collect();
-    if !front
-        .iter()
-        .any(|m| m.scheme == choice.scheme && m.segments == choice.segments)
-    {
-        front.push(choice);
-    }
-    front.sort_by(|a, b| a.ns_p99.total_cmp(&b.ns_p99));
-    let start = front.len() - 1;
+    let StartPlan {
+        front, choice, start, ..
+    } = Plan::for_daemon(rod, budget_ns, tip_error)?;
     eprintln!(
         "rodshape: planned in {:.2} s: {}/{} (tip error {:.1e} L, p99 {:.0} ns; budget {:.0} ns, safety x{SAFETY})",
         t0.elapsed().as_secs_f64(),

@@ -1,10 +1,13 @@
 //! Where the daemon's samples come from: a sensor on a serial port (reopened
 //! with back-off when it goes away) or a simulated scene in process.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
+#[cfg(any(feature = "serial", feature = "ati"))]
+use std::time::Instant;
 
 use crate::scene::source::{Pace, SimulatedSource};
 use crate::scene::{Scene, SceneError};
+#[cfg(feature = "serial")]
 use crate::sensor::serial::{ReaderConfig, ReaderCounters, ReaderError, SerialReader};
 use crate::sensor::{FaultCounters, WrenchSample};
 
@@ -63,6 +66,7 @@ pub trait Source: Send {
     }
 }
 
+#[cfg(feature = "serial")]
 /// A sensor on a serial port.
 pub struct SerialSource {
     config: ReaderConfig,
@@ -81,6 +85,7 @@ pub struct SerialSource {
 /// Longest wait between two attempts to reopen a lost sensor.
 pub const MAX_BACKOFF: Duration = Duration::from_secs(2);
 
+#[cfg(feature = "serial")]
 impl SerialSource {
     /// Opens the sensor now; fails with the reader's message (port, baud, what was received).
     pub fn open(config: ReaderConfig) -> Result<Self, ReaderError> {
@@ -102,6 +107,7 @@ impl SerialSource {
     }
 }
 
+#[cfg(feature = "serial")]
 /// Adds one reader's counts to a running total.
 fn add_reader_counters(total: &mut SourceCounters, c: ReaderCounters) {
     {
@@ -124,6 +130,7 @@ fn add_reader_counters(total: &mut SourceCounters, c: ReaderCounters) {
     total.last_sensor_time_us = c.last_sensor_time_us.or(total.last_sensor_time_us);
 }
 
+#[cfg(feature = "serial")]
 impl Source for SerialSource {
     fn poll(&mut self, timeout: Duration, out: &mut Vec<WrenchSample>, log: &Log) -> usize {
         if let Some(reader) = &mut self.reader {
@@ -289,6 +296,7 @@ impl Source for SimSource {
     }
 }
 
+#[cfg(feature = "ati")]
 /// An ATI Net F/T or Axia streaming RDT over UDP ([`crate::sensor::netft`]): every
 /// record of every datagram a sample, loss counted from the sequence gaps; a silent
 /// device is asked again and said once a second, never given up on.
@@ -299,6 +307,7 @@ pub struct AtiSource {
     last_error: Option<String>,
 }
 
+#[cfg(feature = "ati")]
 impl AtiSource {
     /// Opens the device (reading `/netftapi2.xml` for what the configuration leaves out).
     pub fn open(config: crate::sensor::netft::NetFtConfig) -> Result<Self, crate::sensor::netft::NetFtError> {
@@ -312,6 +321,7 @@ impl AtiSource {
     }
 }
 
+#[cfg(feature = "ati")]
 impl Source for AtiSource {
     fn poll(&mut self, timeout: Duration, out: &mut Vec<WrenchSample>, log: &Log) -> usize {
         let before = out.len();

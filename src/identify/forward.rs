@@ -1,13 +1,12 @@
 //! Forward-map fits: Levenberg-Marquardt over the `rk4` map of the continuous rod,
 //! in `ln k` (positive by construction, scale-free), from full shapes, tip poses or
-//! centreline markers. This is the only file that touches `levenberg-marquardt` and
-//! its nalgebra version (`lm_nalgebra`); everything else is nalgebra 0.35.
+//! centreline markers. This is the only file that touches `levenberg-marquardt`.
 
 use std::cell::{Cell, RefCell};
 
 use glam::{DMat3, DVec3};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt, TerminationReason};
-use lm_nalgebra as lm;
+use nalgebra as lm;
 use nalgebra::{DMatrix, DVector};
 
 use super::linear::{condition, normal_inverse, sandwich, scaled_singular_values};

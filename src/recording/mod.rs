@@ -17,6 +17,7 @@
 
 pub mod calibration;
 pub mod jsonl;
+#[cfg(feature = "mcap")]
 pub mod mcap;
 
 use std::path::Path;
@@ -148,8 +149,15 @@ pub enum RecordingError {
         message: String,
     },
     /// An MCAP recording is not what the format says.
+    #[cfg(feature = "mcap")]
     #[error(transparent)]
     Mcap(#[from] mcap::McapRecordError),
+    /// An MCAP file, in a build without MCAP (the `mcap` feature).
+    #[error("{path}: MCAP recordings need rodshape built with the `mcap` feature; use a .jsonl file")]
+    NoMcap {
+        /// The file.
+        path: String,
+    },
 }
 
 /// Creates a recording file: a new one, or (with `overwrite`) over an existing one.
@@ -180,7 +188,10 @@ pub fn read(path: &Path) -> Result<Recording, RecordingError> {
         message: format!("cannot read: {e}"),
     })?;
     match Format::of(path) {
+        #[cfg(feature = "mcap")]
         Format::Mcap => Ok(mcap::read_recording(&bytes, &shown)?),
+        #[cfg(not(feature = "mcap"))]
+        Format::Mcap => Err(RecordingError::NoMcap { path: shown }),
         Format::Jsonl => {
             let text = String::from_utf8_lossy(&bytes);
             jsonl::parse(&text, &shown)
@@ -224,6 +235,7 @@ pub(crate) fn header_gravity(v: &serde_json::Value) -> Option<[f64; 3]> {
 
 enum Writer {
     Jsonl(jsonl::JsonlWriter),
+    #[cfg(feature = "mcap")]
     Mcap(Box<mcap::McapRecorder>),
 }
 
@@ -268,7 +280,14 @@ impl Recorder {
         };
         let writer = match Format::of(path) {
             Format::Jsonl => Writer::Jsonl(jsonl::JsonlWriter::new(file, path, &header)?),
+            #[cfg(feature = "mcap")]
             Format::Mcap => Writer::Mcap(Box::new(mcap::McapRecorder::new(file, path, &header)?)),
+            #[cfg(not(feature = "mcap"))]
+            Format::Mcap => {
+                return Err(RecordingError::NoMcap {
+                    path: path.display().to_string(),
+                });
+            }
         };
         Ok(Self {
             writer,
@@ -282,11 +301,13 @@ impl Recorder {
 
     /// Records where the base frame sits: `base` in `parent` (MCAP: on `/tf`, for
     /// Foxglove; JSON lines have no place for it and are unchanged).
+    #[cfg_attr(not(feature = "mcap"), allow(unused_mut, unused_variables))]
     pub fn with_frames(
         mut self,
         parent: &str,
         base_in_parent: (glam::DMat3, glam::DVec3),
     ) -> Result<Self, RecordingError> {
+        #[cfg(feature = "mcap")]
         if let Writer::Mcap(w) = &mut self.writer {
             w.frame_transform(parent, mcap::FRAME_ID, base_in_parent, self.clock.unix(Instant::now()))?;
         }
@@ -297,6 +318,7 @@ impl Recorder {
         self.last_flush = Instant::now();
         match &mut self.writer {
             Writer::Jsonl(w) => w.flush().map_err(SinkError::new),
+            #[cfg(feature = "mcap")]
             Writer::Mcap(w) => w.flush().map_err(SinkError::new),
         }
     }
@@ -315,6 +337,7 @@ impl Sink for Recorder {
         self.raw += 1;
         match &mut self.writer {
             Writer::Jsonl(w) => w.wrench(s, &self.clock).map_err(SinkError::new),
+            #[cfg(feature = "mcap")]
             Writer::Mcap(w) => w.wrench(s, &self.clock).map_err(SinkError::new),
         }
     }
@@ -324,6 +347,7 @@ impl Sink for Recorder {
         let unix = self.clock.unix(e.sample.host_time);
         match &mut self.writer {
             Writer::Jsonl(w) => w.shape(e, unix).map_err(SinkError::new),
+            #[cfg(feature = "mcap")]
             Writer::Mcap(w) => w.shape(e, unix).map_err(SinkError::new),
         }
     }
@@ -337,6 +361,7 @@ impl Sink for Recorder {
 
     fn finish(&mut self) -> Result<SinkReport, SinkError> {
         self.flush()?;
+        #[cfg(feature = "mcap")]
         if let Writer::Mcap(w) = &mut self.writer {
             w.finish().map_err(SinkError::new)?;
         }

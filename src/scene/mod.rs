@@ -11,9 +11,11 @@
 pub mod ati;
 pub mod firmware;
 pub mod load;
+#[cfg(feature = "serial")]
 pub mod pty;
 pub mod solver;
 pub mod source;
+#[cfg(feature = "ati")]
 pub mod udp;
 
 use std::path::{Path, PathBuf};

@@ -147,7 +147,7 @@ impl SimulatedSource {
                 }
             }
             if out.len() > before {
-                if out.len() - before >= crate::sensor::serial::BURST_FRAMES {
+                if out.len() - before >= crate::sensor::BURST_FRAMES {
                     self.bursts += 1;
                 }
                 self.timing.map_batch(&mut out[before..]);
@@ -178,7 +178,7 @@ impl SimulatedSource {
         self.decoder.counters()
     }
 
-    /// Polls that delivered [`crate::sensor::serial::BURST_FRAMES`] or more frames at once.
+    /// Polls that delivered [`crate::sensor::BURST_FRAMES`] or more frames at once.
     pub fn bursts(&self) -> u64 {
         self.bursts
     }

@@ -23,17 +23,23 @@ pub mod bota;
 pub mod counters;
 mod framer;
 pub mod mounting;
+#[cfg(feature = "ati")]
 pub mod netft;
 pub mod protocol;
 pub mod robotiq;
 pub mod sample;
+#[cfg(feature = "serial")]
 pub mod serial;
 pub mod timing;
+
+/// A single read that completes at least this many frames counts as a burst.
+pub const BURST_FRAMES: usize = 4;
 
 pub use counters::FaultCounters;
 pub use mounting::{Mounting, MountingError};
 pub use protocol::{Protocol, UnknownProtocol};
 pub use sample::{SensorReading, SensorStatus, SensorWrench, WrenchSample};
+#[cfg(feature = "serial")]
 pub use serial::{ReaderConfig, ReaderError, SerialReader};
 
 /// A sans-I/O frame decoder: push bytes as they arrive, take frames out.

@@ -29,8 +29,7 @@ use handshake::{Session, io_error};
 
 /// How many of the last bytes received an error message shows.
 pub const LAST_BYTES: usize = 48;
-/// A single read that completes at least this many frames counts as a burst.
-pub const BURST_FRAMES: usize = 4;
+pub use super::BURST_FRAMES;
 
 /// How to open and run a reader. Build with [`ReaderConfig::new`], then adjust fields.
 #[derive(Clone, Debug)]
