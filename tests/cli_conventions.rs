@@ -102,3 +102,21 @@ fn every_subcommand_help_gives_units_and_signs() {
         );
     }
 }
+
+#[test]
+fn bad_addresses_are_refused_before_the_sensor_and_the_planner() {
+    for (flag, value, said) in [
+        ("--publish", "udp://127.0.0.1", "the port is missing"),
+        ("--publish", "tcp://127.0.0.1:9", "--publish"),
+        ("--viewer", "127.0.0.1:notaport", "--viewer"),
+        ("--foxglove", "nowhere", "expected IP:PORT"),
+    ] {
+        let (ok, _, stderr) = rodshape(&["run", "--duration", "5", "--stats-every", "0", flag, value]);
+        assert!(!ok, "{flag} {value} was accepted");
+        assert!(stderr.contains(said), "{flag} {value}: {stderr}");
+        assert!(
+            !stderr.contains("planned in"),
+            "{flag} {value} was refused only after planning: {stderr}"
+        );
+    }
+}

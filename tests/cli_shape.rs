@@ -117,7 +117,7 @@ fn bad_input_gives_a_message_and_a_failing_status() {
                 "--scheme",
                 "euler",
             ],
-            "unknown scheme",
+            "[possible values: chain,",
         ),
         (
             &[

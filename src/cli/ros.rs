@@ -126,9 +126,16 @@ pub fn sink(args: &Ros2Args, calib: Option<&Path>, mounting: Mounting, clock: Cl
     Ok(sink)
 }
 
+/// The address of `--foxglove ADDR` (checked before the planner runs).
+pub fn foxglove_address(address: &str) -> anyhow::Result<SocketAddr> {
+    address
+        .parse()
+        .with_context(|| format!("--foxglove {address:?}: expected IP:PORT, e.g. 127.0.0.1:8765"))
+}
+
 /// The Foxglove sink of `--foxglove ADDR`.
 pub fn foxglove(
-    address: &str,
+    addr: SocketAddr,
     hz: f64,
     rod: &Rod,
     source: &str,
@@ -136,9 +143,6 @@ pub fn foxglove(
     mounting: Mounting,
     clock: Clock,
 ) -> anyhow::Result<FoxgloveSink> {
-    let addr: SocketAddr = address
-        .parse()
-        .with_context(|| format!("--foxglove {address:?}: expected IP:PORT, e.g. 127.0.0.1:8765"))?;
     let (frame, mounting) = calibration(calib, mounting)?;
     let sink = FoxgloveSink::start(
         FoxgloveOptions {

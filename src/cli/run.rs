@@ -336,6 +336,19 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             "rodshape: the rod's first bending frequency is unknown (no [gravity] linear_density in the rod file)"
         ),
     }
+    // Every address is checked before the sensor is opened and the planner runs.
+    let udp = args.publish.as_deref().map(parse_udp).transpose()?;
+    if !(args.publish_hz.is_finite() && args.publish_hz > 0.0) {
+        bail!(
+            "--publish-hz {}: must be a positive number of datagrams a second",
+            args.publish_hz
+        );
+    }
+    let viewer_address = match &args.viewer {
+        Some(address) => Some(rodshape::viewer::ViewerAddress::resolve(address).context("--viewer")?),
+        None => None,
+    };
+    let foxglove_address = args.foxglove.as_deref().map(super::ros::foxglove_address).transpose()?;
     let period = sensor.sample_period();
     let budget_ns = match args.budget_us {
         Some(b) if b.is_finite() && b > 0.0 => b * 1e3,
@@ -362,16 +375,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     } else {
         Output::Jsonl
     });
-    let udp = match &args.publish {
-        None => None,
-        Some(url) => Some(parse_udp(url)?),
-    };
-    if !(args.publish_hz.is_finite() && args.publish_hz > 0.0) {
-        bail!(
-            "--publish-hz {}: must be a positive number of datagrams a second",
-            args.publish_hz
-        );
-    }
     let wait_for_sensor = match args.wait_for_sensor {
         w if w.is_finite() && (0.0..=MAX_SECONDS).contains(&w) => Duration::from_secs_f64(w),
         w => bail!("--wait-for-sensor {w}: must be 0 (do not wait) or a number of seconds"),
@@ -443,7 +446,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             clock,
         )?));
     }
-    if let Some(address) = &args.foxglove {
+    if let Some(address) = foxglove_address {
         sinks.push(Box::new(super::ros::foxglove(
             address,
             args.foxglove_hz,
@@ -454,7 +457,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             clock,
         )?));
     }
-    let mut viewer = match &args.viewer {
+    let mut viewer = match &viewer_address {
         None => None,
         Some(address) => Some(super::viewer::start(
             address,

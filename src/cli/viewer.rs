@@ -14,7 +14,7 @@ pub fn parse_token(s: &str) -> Result<ViewerToken, String> {
 /// name or a taken port fails the run at once; off loopback, without `token`, one is
 /// generated. Prints the URL to open (with the token).
 pub fn start(
-    address: &str,
+    resolved: &ViewerAddress,
     token: Option<ViewerToken>,
     rod: &Rod,
     source: &str,
@@ -26,8 +26,7 @@ pub fn start(
         source: source.to_owned(),
         budget_ns: config.budget_ns,
     };
-    let resolved = ViewerAddress::resolve(address).context("--viewer")?;
-    let viewer = Viewer::start_with_token(&resolved, token, info, max_segments + 1).context("--viewer")?;
+    let viewer = Viewer::start_with_token(resolved, token, info, max_segments + 1).context("--viewer")?;
     let bound = viewer.address();
     if rodshape::viewer::token_required(&bound) {
         let how = if viewer.token_generated() {

@@ -459,11 +459,11 @@ mod tests {
         );
         assert!(matches!(e, ReaderError::Open { .. }));
         assert!(
-            "ati"
+            "modbus"
                 .parse::<Protocol>()
                 .unwrap_err()
                 .to_string()
-                .contains("bota or robotiq")
+                .contains("bota, robotiq or ati")
         );
     }
 }
