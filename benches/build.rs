@@ -19,7 +19,7 @@ fn bench(c: &mut Criterion) {
     for (case, rod) in [("uniform", &uniform), ("tapered", &tapered)] {
         let mut group = c.benchmark_group(format!("build/{case}"));
         for n in [16, 1024] {
-            for scheme in [Scheme::Chain, Scheme::Rk4] {
+            for scheme in [Scheme::Chain, Scheme::Rk4, Scheme::Magnus4] {
                 group.bench_with_input(BenchmarkId::new(scheme.name(), n), &n, |b, &n| {
                     b.iter(|| Estimator::new(black_box(rod), scheme, n).unwrap())
                 });

@@ -1,4 +1,4 @@
-//! Time per sample of `Estimator::estimate`, every scheme, segments 4..1024, on
+//! Time per sample of `Estimator::estimate`, every scheme, segments 2..1024, on
 //! The standard 3-D case (docs/MODEL.md) with anisotropic bending, with and without weight.
 //! `cargo bench --bench estimate`; results in README "What accuracy costs in time".
 
@@ -8,7 +8,7 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use glam::DVec3;
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
 
-const SEGMENTS: [usize; 8] = [4, 8, 16, 32, 64, 128, 256, 1024];
+const SEGMENTS: [usize; 10] = [2, 4, 8, 10, 16, 32, 64, 128, 256, 1024];
 
 fn bench(c: &mut Criterion) {
     let plain = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();

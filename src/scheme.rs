@@ -32,17 +32,46 @@ pub enum Scheme {
     /// `rk4` with the frame carried as a unit quaternion (normalised each step):
     /// the same order, fewer operations per stage.
     Rk4Quat,
+    /// The frame advanced on the rotation group by the fourth-order Magnus step,
+    /// `F exp(Omega)` from the strain at two Gauss points, made explicit by the
+    /// body-frame moment (RK4, Hermite-interpolated); positions by Simpson's rule.
+    /// Fourth order; frames exact rotations.
+    Magnus4,
+    /// The continuous rod in its own (body) frame, the material moment and force
+    /// `F^T m`, `F^T n` with the frame as a quaternion (the law needs no transpose),
+    /// by Butcher's seven-stage sixth-order Runge-Kutta method. Sixth order.
+    Rk6,
+    /// `magnus4` in single precision (`glam::Vec3A`, SIMD lanes): fourth order
+    /// down to its round-off floor (about 1e-7 L times the steps); shapes published
+    /// in f64, frames exact rotations in f64.
+    Magnus4F32,
 }
 
 impl Scheme {
     /// Every scheme, cheapest-per-segment first.
-    pub const ALL: [Scheme; 6] = [
+    pub const ALL: [Scheme; 9] = [
         Scheme::Chain,
         Scheme::ChainMid,
         Scheme::ChainCardan,
         Scheme::ChainExact,
         Scheme::Rk4,
         Scheme::Rk4Quat,
+        Scheme::Magnus4,
+        Scheme::Magnus4F32,
+        Scheme::Rk6,
+    ];
+
+    /// Every double-precision scheme: those whose results hold to f64 round-off
+    /// (all but `magnus4-f32`, whose floor is about 1e-7 L per step).
+    pub const DOUBLE: [Scheme; 8] = [
+        Scheme::Chain,
+        Scheme::ChainMid,
+        Scheme::ChainCardan,
+        Scheme::ChainExact,
+        Scheme::Rk4,
+        Scheme::Rk4Quat,
+        Scheme::Magnus4,
+        Scheme::Rk6,
     ];
 
     /// The name used in files, flags and output.
@@ -54,6 +83,9 @@ impl Scheme {
             Scheme::ChainMid => "chain-mid",
             Scheme::Rk4 => "rk4",
             Scheme::Rk4Quat => "rk4-quat",
+            Scheme::Magnus4 => "magnus4",
+            Scheme::Rk6 => "rk6",
+            Scheme::Magnus4F32 => "magnus4-f32",
         }
     }
 
@@ -63,7 +95,17 @@ impl Scheme {
         match self {
             Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => 1,
             Scheme::ChainMid => 2,
-            Scheme::Rk4 | Scheme::Rk4Quat => 4,
+            Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Magnus4 | Scheme::Magnus4F32 => 4,
+            Scheme::Rk6 => 6,
+        }
+    }
+
+    /// The relative round-off floor of the scheme's arithmetic: its tip error does
+    /// not fall much below `floor * segments` (L). f64 schemes: 1e-16; `magnus4-f32`: 1e-7.
+    pub const fn round_off(self) -> f64 {
+        match self {
+            Scheme::Magnus4F32 => 1e-7,
+            _ => 1e-16,
         }
     }
 }
@@ -102,6 +144,17 @@ impl FromStr for Scheme {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn double_is_all_but_single_precision() {
+        let single: Vec<Scheme> = Scheme::ALL
+            .into_iter()
+            .filter(|s| !Scheme::DOUBLE.contains(s))
+            .collect();
+        assert_eq!(single, [Scheme::Magnus4F32]);
+        assert!(Scheme::DOUBLE.iter().all(|s| s.round_off() == 1e-16));
+        assert_eq!(Scheme::Magnus4F32.round_off(), 1e-7);
+    }
 
     #[test]
     fn names_round_trip() {

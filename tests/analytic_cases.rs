@@ -13,7 +13,7 @@ fn fine(scheme: Scheme) -> usize {
     match scheme {
         Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => 20_000,
         Scheme::ChainMid => 2_000,
-        Scheme::Rk4 | Scheme::Rk4Quat => 400,
+        Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Magnus4 | Scheme::Magnus4F32 | Scheme::Rk6 => 400,
     }
 }
 
@@ -22,7 +22,9 @@ fn tol(scheme: Scheme) -> f64 {
     match scheme {
         Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => 5e-4,
         Scheme::ChainMid => 5e-6,
-        Scheme::Rk4 | Scheme::Rk4Quat => 1e-9,
+        Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Magnus4 | Scheme::Rk6 => 1e-9,
+        // Its round-off floor: about 1e-7 L per step.
+        Scheme::Magnus4F32 => 1e-4,
     }
 }
 
@@ -47,7 +49,7 @@ fn check_circle(rod: &Rod, moment: f64, scheme: Scheme, n: usize) -> f64 {
 #[test]
 fn pure_end_moment_bends_a_circle() {
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.3]).unwrap();
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         let err = check_circle(&rod, 1.7, scheme, fine(scheme));
         assert!(err < tol(scheme), "{scheme}: circle error {err:e}");
     }
@@ -57,7 +59,7 @@ fn pure_end_moment_bends_a_circle() {
 fn moment_two_pi_ei_over_l_closes_the_rod() {
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.3]).unwrap();
     let m = 2.0 * std::f64::consts::PI * 1.3;
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         let out = shape(&rod, scheme, fine(scheme), &BaseWrench::new(DVec3::ZERO, DVec3::Z * m));
         let gap = out.tip().length();
         // The tip returns to the base and the tangent to the base tangent.
@@ -97,7 +99,7 @@ fn isotropic_rod_under_constant_moment_is_the_helix() {
     let radius = curvature / (curvature * curvature + torsion * torsion);
     let pitch = 2.0 * std::f64::consts::PI * torsion / (curvature * curvature + torsion * torsion);
     let axis = m.normalize();
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         let n = fine(scheme);
         let out = shape(&rod, scheme, n, &w);
         let l = rod.length / n as f64;
@@ -198,7 +200,7 @@ fn elastica_tip_deflections_match_bisshopp_drucker() {
         (5.0, 0.713792, 0.387628),
         (10.0, 0.810609, 0.554996),
     ];
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         for (alpha, w, u) in table {
             let tip = elastica_tip(alpha, scheme, fine(scheme));
             // The table's own rounding is 5e-7.
@@ -300,7 +302,7 @@ fn anisotropic_rod_under_pure_moment_conserves_moment_norm_and_energy() {
 #[test]
 fn zero_wrench_gives_the_straight_rod() {
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         let out = shape(&rod, scheme, 10, &BaseWrench::ZERO);
         for (i, p) in out.positions.iter().enumerate() {
             assert!((*p - DVec3::X * (0.1 * i as f64)).length() < 1e-15, "{scheme}: {p}");

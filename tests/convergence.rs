@@ -15,7 +15,10 @@ fn ladder(scheme: Scheme) -> [usize; 4] {
     match scheme {
         Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => [64, 128, 256, 512],
         Scheme::ChainMid => [32, 64, 128, 256],
-        Scheme::Rk4 | Scheme::Rk4Quat => [8, 16, 32, 64],
+        Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Magnus4 => [8, 16, 32, 64],
+        Scheme::Rk6 => [4, 8, 16, 32],
+        // Above its round-off floor (about 1e-7 L per step): tests/single_precision.rs.
+        Scheme::Magnus4F32 => [2, 4, 8, 16],
     }
 }
 
@@ -36,7 +39,7 @@ fn orders(rod: &Rod, w: &BaseWrench, scheme: Scheme) -> Vec<(usize, f64, f64, f6
 }
 
 fn assert_order(case: &str, rod: &Rod, w: &BaseWrench) {
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         let measured = orders(rod, w, scheme);
         let expected = scheme.order() as f64;
         // The finest pair decides; it must be within 0.25 of the theoretical order.

@@ -28,7 +28,7 @@ fn axial_load_stretches_the_rod_to_l_times_one_plus_p_over_ea_exactly() {
     for p in [5.0, -3.0, 1e-6] {
         let w = BaseWrench::from_array([p, 0.0, 0.0, 0.0, 0.0, 0.0]);
         let want = rod.length * (1.0 + p / ea);
-        for scheme in Scheme::ALL {
+        for scheme in Scheme::DOUBLE {
             for n in [1, 7, 64] {
                 let s = shape(&rod, scheme, n, &w);
                 let tip = s.tip();
@@ -61,7 +61,7 @@ fn tapered_stretch_gives_the_integral_of_one_plus_p_over_ea() {
     let r = reference(&rod, 4, &w);
     assert!((r.tip().x - want).abs() < 1e-12, "reference {} vs {want}", r.tip().x);
     // Each scheme's quadrature of the stretch converges at its order.
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         let err = |n| (shape(&rod, scheme, n, &w).tip().x - want).abs();
         let (n, e1, e2) = match scheme.order() {
             1 => (256, err(256), err(512)),
@@ -139,7 +139,7 @@ fn a_rod_without_stretch_or_shear_keys_is_the_kirchhoff_rod_bit_for_bit() {
     // and a huge EA/GA converges to it.
     let plain = common::anisotropic_rod();
     let w = common::wrench_3d();
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         let a = shape(&plain, scheme, 32, &w);
         let stiff = extensible(1e12, 1e12, 1e12);
         let b = shape(&stiff, scheme, 32, &w);

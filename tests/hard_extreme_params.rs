@@ -252,7 +252,7 @@ fn subnormal_and_huge_stiffness_in_a_rod_are_finite_or_an_error() {
     // or a NonFiniteShape error, never NaN, and chain-exact's residual is finite.
     for k in [1e-300, 1e-30, 1e30, 1e300, f64::MAX] {
         let rod = Rod::uniform(1.0, [k, 1.0, k]).unwrap();
-        for scheme in Scheme::ALL {
+        for scheme in Scheme::DOUBLE {
             let mut est = rodshape::Estimator::new(&rod, scheme, 8).unwrap();
             let mut s = est.new_shape();
             match est.estimate(&BaseWrench::from_array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6]), &mut s) {

@@ -31,7 +31,7 @@ fn hundred_thousand_joints_stay_orthonormal_and_accurate() {
     //   rk4-quat     7.3e-15 L       6.4e-15 L       4.4e-16
     // So at 1e5 every scheme is still on its order (1 or 2) or at round-off; the
     // products of 1e5 unnormalised rotations drift by 2e-12, far below the error.
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         let (_, coarse) = run(scheme, 1_000);
         let (s, fine) = run(scheme, 100_000);
         let drift = s.max_orthonormality_error();
@@ -50,10 +50,11 @@ fn hundred_thousand_joints_stay_orthonormal_and_accurate() {
                 assert!((9e3..1.1e4).contains(&ratio), "{scheme}: ratio {ratio}");
                 assert!(drift < 1e-10, "{scheme}: drift {drift:e}");
             }
-            Scheme::Rk4 | Scheme::Rk4Quat => {
+            Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Magnus4 | Scheme::Rk6 => {
                 assert!(fine < 1e-11, "{scheme}: {fine:e}");
                 assert!(drift < 1e-14, "{scheme}: drift {drift:e}");
             }
+            Scheme::Magnus4F32 => unreachable!("not a double-precision scheme"),
         }
     }
 }

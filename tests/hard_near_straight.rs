@@ -39,7 +39,7 @@ fn assert_straight(shape: &RodShape, length: f64, label: &str) {
 #[test]
 fn zero_wrench_gives_the_straight_rod_with_identity_frames() {
     let rod = anisotropic_rod();
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         for w in [BaseWrench::ZERO, BaseWrench::from_array([-0.0; 6])] {
             let s = estimate(&rod, scheme, N, &w);
             assert_straight(&s, rod.length, scheme.name());
@@ -63,7 +63,7 @@ fn axial_force_on_w0_and_pure_twist_stay_straight() {
         [0.0, 0.0, 0.0, 0.7 * 2.0 * std::f64::consts::TAU, 0.0, 0.0], // two turns of twist
         [-3.0, 0.0, 0.0, 0.4, 0.0, 0.0],
     ];
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         for a in cases {
             let w = BaseWrench::from_array(a);
             let s = estimate(&rod, scheme, N, &w);
@@ -101,9 +101,10 @@ fn tiny_wrenches_deflect_as_linear_theory_says() {
     let tolerance = |s: Scheme| match s {
         Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => 2e-2,
         Scheme::ChainMid => 2e-4,
-        Scheme::Rk4 | Scheme::Rk4Quat => 1e-12,
+        Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Magnus4 | Scheme::Rk6 => 1e-12,
+        Scheme::Magnus4F32 => 1e-5,
     };
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         for scale in [1e-12, 1e-9, 1e-6] {
             let w = BaseWrench::from_array(direction.map(|v| v * scale));
             let s = estimate(&rod, scheme, N, &w);
@@ -198,7 +199,7 @@ fn subnormal_wrenches_are_handled_as_tiny_ones() {
     // to round-off and finite.
     let rod = anisotropic_rod();
     let tiny = f64::from_bits(1);
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::DOUBLE {
         for a in [[tiny; 6], [-tiny, tiny, 0.0, f64::MIN_POSITIVE, -tiny, tiny]] {
             let s = estimate(&rod, scheme, N, &BaseWrench::from_array(a));
             let lateral = s.positions.iter().map(|p| p.y.abs().max(p.z.abs())).fold(0.0, f64::max);

@@ -7,7 +7,7 @@ use proptest::prelude::*;
 use rodshape::{BaseWrench, Estimator, Profile, Rod, Scheme};
 
 fn scheme() -> impl Strategy<Value = Scheme> {
-    prop::sample::select(Scheme::ALL.to_vec())
+    prop::sample::select(Scheme::DOUBLE.to_vec())
 }
 
 fn vec3(scale: f64) -> impl Strategy<Value = DVec3> {
@@ -32,15 +32,17 @@ fn estimate(rod: &Rod, scheme: Scheme, n: usize, w: &BaseWrench) -> rodshape::Ro
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(200))]
 
-    /// The chains keep every link exactly l long (sum L); chain-mid's and
-    /// rk4's points are on an inextensible curve, so their chords sum to at most
-    /// L (rk4 only where its steps resolve the bending: under 0.5 rad a step).
+    /// The chains keep every link exactly l long (sum L); chain-mid's, rk4's,
+    /// magnus4's and rk6's points are on an inextensible curve, so their chords sum
+    /// to at most L (rk4 and rk6 only where their steps resolve the bending: under
+    /// 0.5 rad a step; magnus4 always: each step is Simpson's rule, positive
+    /// weights, of unit tangents of exact rotations).
     #[test]
     fn link_lengths_sum_to_length(rod in rod(), s in scheme(), n in 1usize..64, w in wrench()) {
         let l = rod.length / n as f64;
         let k_min = rod.stiffness_at(0.0).min_element();
         let strain_bound = (w.moment.length() + w.force.length() * rod.length) / k_min;
-        prop_assume!(!matches!(s, Scheme::Rk4 | Scheme::Rk4Quat) || strain_bound * l < 0.5);
+        prop_assume!(!matches!(s, Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Rk6) || strain_bound * l < 0.5);
         let out = estimate(&rod, s, n, &w);
         let chords: Vec<f64> = out.positions.windows(2).map(|p| (p[1] - p[0]).length()).collect();
         let total: f64 = chords.iter().sum();
@@ -99,7 +101,7 @@ proptest! {
     #[test]
     fn rotating_the_wrench_about_x_rotates_the_shape(
         l in 0.1..3.0f64, gj in 0.2..5.0f64, ei in 0.2..5.0f64,
-        s in prop::sample::select(vec![Scheme::ChainMid, Scheme::Rk4, Scheme::Rk4Quat]), n in 1usize..64, w in wrench(), angle in -3.2..3.2f64,
+        s in prop::sample::select(vec![Scheme::ChainMid, Scheme::Rk4, Scheme::Rk4Quat, Scheme::Magnus4, Scheme::Rk6]), n in 1usize..64, w in wrench(), angle in -3.2..3.2f64,
     ) {
         let rod = Rod::uniform(l, [gj, ei, ei]).unwrap();
         // Round-off grows with the step's rotation; keep steps and joints under 2 rad
@@ -142,5 +144,38 @@ fn euler_joint_chains_keep_the_axial_symmetry_to_second_order() {
         eprintln!("{s}: asymmetry n = 200 {a:.3e}, 400 {b:.3e}");
         assert!(a > 1e-8, "{s}: {a:e}");
         assert!(((a / b).log2() - order).abs() < 0.1, "{s}: asymmetry {a:e} -> {b:e}");
+    }
+}
+
+/// The fused build (FMA and AVX2, where the CPU has them) and the portable one
+/// agree to round-off on every scheme and effect; a CPU without FMA runs the latter.
+#[test]
+fn fused_and_portable_kernels_agree() {
+    let w = common::wrench_3d();
+    let rods = [
+        common::anisotropic_rod(),
+        common::heavy_rod(),
+        common::curved_rod(),
+        common::tapered_rod(),
+        common::anisotropic_rod()
+            .with_extension(Some(Profile::Uniform(20.0)), Some(Profile::Uniform(10.0)), None)
+            .unwrap(),
+    ];
+    for rod in &rods {
+        for s in Scheme::ALL {
+            let mut fused = Estimator::new(rod, s, 16).unwrap();
+            let mut portable = fused.clone().portable();
+            assert!(!portable.fused());
+            let (mut a, mut b) = (fused.new_shape(), portable.new_shape());
+            fused.estimate(&w, &mut a).unwrap();
+            portable.estimate(&w, &mut b).unwrap();
+            let (tip, max) = common::errors(&a, &b, rod.length);
+            // f32 round-off is the tolerance of magnus4-f32, f64's of the others.
+            let tol = 1e3 * s.round_off();
+            assert!(
+                max < tol && common::frame_error(&a, &b) < tol.max(1e-12),
+                "{s}: {tip:e} {max:e}"
+            );
+        }
     }
 }

@@ -176,7 +176,18 @@ fn plot(rows: &[Measurement], path: &Path, rod: &Rod) -> anyhow::Result<()> {
         .x_label_formatter(&|v| format!("{v:.0}"))
         .y_label_formatter(&|v| format!("{v:.0e}"))
         .draw()?;
-    let palette = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
+    let palette = [
+        RED,
+        BLUE,
+        GREEN,
+        MAGENTA,
+        CYAN,
+        BLACK,
+        RGBColor(255, 140, 0),
+        RGBColor(128, 0, 128),
+        RGBColor(139, 69, 19),
+        RGBColor(128, 128, 128),
+    ];
     let mut schemes: Vec<Scheme> = rows.iter().map(|m| m.scheme).collect();
     schemes.dedup();
     for (i, scheme) in schemes.iter().enumerate() {

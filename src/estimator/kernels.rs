@@ -4,6 +4,7 @@
 
 use glam::{DMat3, DQuat, DVec3};
 
+use super::body::Madd;
 use super::law::{Compliance, Extension, Intrinsic, strain, tangent};
 use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
@@ -46,7 +47,13 @@ pub(crate) fn exp_rotation(theta: DVec3) -> DMat3 {
     )
 }
 
-/// `F [theta x]`: the derivative of a frame along the rod (paper eq. 1).
+/// `F^T v`, as three dot products (no transpose built).
+#[inline(always)]
+pub(crate) fn local(f: &DMat3, v: DVec3) -> DVec3 {
+    DVec3::new(f.x_axis.dot(v), f.y_axis.dot(v), f.z_axis.dot(v))
+}
+
+/// `F [theta x]`: the derivative of a frame along the rod, dF/ds (paper eq. 1).
 #[inline(always)]
 fn frame_derivative(f: &DMat3, th: DVec3) -> DMat3 {
     DMat3::from_cols(
@@ -94,6 +101,22 @@ pub(crate) fn chain<K: Compliance, H: Intrinsic, E: Extension, const G: bool>(
     load: &BaseWrench,
     out: &mut RodShape,
 ) {
+    links::<E, G>(e, l, w, load, out, |j, b| joint_rotation(strain(k, h, j, b)));
+}
+
+/// The serial chain shared by [`chain`] and [`chain_cardan`]: joint i at the start
+/// of link i, `F_(i+1) = F_i joint(i, F_i^T tau_i)`, `p_(i+1) = p_i + l F_(i+1) v`.
+/// `joint` maps a joint's index and local moment to its rotation (inlined: each
+/// chain is its own monomorphised loop).
+#[inline(always)]
+fn links<E: Extension, const G: bool>(
+    e: &E,
+    l: f64,
+    w: DVec3,
+    load: &BaseWrench,
+    out: &mut RodShape,
+    joint: impl Fn(usize, DVec3) -> DMat3,
+) {
     let (f, mb) = (load.force, load.moment);
     let mut rot = DMat3::IDENTITY;
     let mut p = DVec3::ZERO;
@@ -103,8 +126,7 @@ pub(crate) fn chain<K: Compliance, H: Intrinsic, E: Extension, const G: bool>(
     let points = out.positions[1..].iter_mut().zip(out.rotations[1..].iter_mut());
     for (j, (pos, frame)) in points.enumerate() {
         let tau = if G { m } else { mb - p.cross(f) };
-        let theta = strain(k, h, j, rot.transpose() * tau);
-        rot *= joint_rotation(theta);
+        rot *= joint(j, local(&rot, tau));
         let d = tangent(e, j, &rot, if G { n } else { f }) * l;
         if G {
             pass_segment(&mut m, &mut n, d, w);
@@ -225,7 +247,7 @@ pub(crate) fn chain_exact<K: Compliance, H: Intrinsic, E: Extension, const G: bo
     for (j, (pos, frame)) in points.enumerate() {
         let tau = if G { m } else { mb - p.cross(f) };
         let hat = if H::PRESENT { h.at(j) } else { DVec3::ZERO };
-        let (theta, residual) = exact_joint(k.at(j), hat, rot.transpose() * tau);
+        let (theta, residual) = exact_joint(k.at(j), hat, local(&rot, tau));
         worst = worst.max(residual);
         rot *= joint_rotation(theta);
         let d = tangent(e, j, &rot, if G { n } else { f }) * l;
@@ -268,26 +290,10 @@ pub(crate) fn chain_cardan<K: Compliance, H: Intrinsic, E: Extension, const G: b
     load: &BaseWrench,
     out: &mut RodShape,
 ) {
-    let (f, mb) = (load.force, load.moment);
-    let mut rot = DMat3::IDENTITY;
-    let mut p = DVec3::ZERO;
-    let (mut n, mut m) = (f, mb);
-    out.positions[0] = p;
-    out.rotations[0] = rot;
-    let points = out.positions[1..].iter_mut().zip(out.rotations[1..].iter_mut());
-    for (j, (pos, frame)) in points.enumerate() {
-        let tau = if G { m } else { mb - p.cross(f) };
+    links::<E, G>(e, l, w, load, out, |j, b| {
         let hat = if H::PRESENT { h.at(j) } else { DVec3::ZERO };
-        let (_, joint) = cardan_joint(k.at(j), hat, rot.transpose() * tau);
-        rot *= joint;
-        let d = tangent(e, j, &rot, if G { n } else { f }) * l;
-        if G {
-            pass_segment(&mut m, &mut n, d, w);
-        }
-        p += d;
-        *pos = p;
-        *frame = rot;
-    }
+        cardan_joint(k.at(j), hat, b).1
+    });
 }
 
 /// `chain-mid`: joints at the link middles. Joint i (0-based) sits at arc length
@@ -329,7 +335,7 @@ pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, E: Extension, const G: bool
     let points = out.positions[1..].iter_mut().zip(out.rotations[1..].iter_mut());
     for (j, (pos, frame)) in points.enumerate() {
         let tau = if G { m } else { mb - joint.cross(f) };
-        let b = rot.transpose() * tau;
+        let b = local(&rot, tau);
         let theta0 = strain(k, h, j, b);
         let theta = strain(k, h, j, b - 0.5 * theta0.cross(b));
         rot *= exp_rotation(theta);
@@ -351,7 +357,8 @@ pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, E: Extension, const G: bool
 /// moment m is integrated (`m' = -p' x n`, `n = f_b - q s` exactly).
 /// Sample points of the law: `j = 2 i + {0, 1, 2}` at `s_i, s_i + h/2, s_i + h`.
 /// A rod that stretches or shears (`E`) has `p' = F v`, `v = e_x + C F^T n`.
-pub(crate) fn rk4<K: Compliance, H: Intrinsic, E: Extension, const G: bool>(
+#[inline(always)]
+pub(crate) fn rk4<K: Compliance, H: Intrinsic, E: Extension, const G: bool, const FMA: bool>(
     k: &K,
     hat: &H,
     e: &E,
@@ -364,14 +371,23 @@ pub(crate) fn rk4<K: Compliance, H: Intrinsic, E: Extension, const G: bool>(
     // Derivatives of (F, p, m) at sample point j, arc length s.
     let rate = |rot: &DMat3, p: DVec3, m: DVec3, j: usize, s: f64| -> (DMat3, DVec3, DVec3) {
         let tau = if G { m } else { mb - p.cross(f) };
-        let theta = strain(k, hat, j, rot.transpose() * tau);
+        let theta = strain(k, hat, j, local(rot, tau));
         let n = if G { f - q * s } else { f };
         let dp = tangent(e, j, rot, n);
         let dm = if G { n.cross(dp) } else { DVec3::ZERO };
         (frame_derivative(rot, theta), dp, dm)
     };
     let half = 0.5 * h;
-    let sixth = h / 6.0;
+    let (hh, hs, two) = (DVec3::splat(half), DVec3::splat(h), DVec3::splat(2.0));
+    let sixth = DVec3::splat(h / 6.0);
+    // The stage state a + b c, column by column.
+    let stage = |a: &DMat3, b: DVec3, c: &DMat3| {
+        DMat3::from_cols(
+            a.x_axis.madd::<FMA>(b, c.x_axis),
+            a.y_axis.madd::<FMA>(b, c.y_axis),
+            a.z_axis.madd::<FMA>(b, c.z_axis),
+        )
+    };
     let mut rot = DMat3::IDENTITY;
     let mut p = DVec3::ZERO;
     let mut m = mb;
@@ -381,13 +397,32 @@ pub(crate) fn rk4<K: Compliance, H: Intrinsic, E: Extension, const G: bool>(
     for (i, (pos, frame)) in points.enumerate() {
         let (j, s) = (2 * i, i as f64 * h);
         let (r1, p1, m1) = rate(&rot, p, m, j, s);
-        let (r2, p2, m2) = rate(&(rot + r1 * half), p + p1 * half, m + m1 * half, j + 1, s + half);
-        let (r3, p3, m3) = rate(&(rot + r2 * half), p + p2 * half, m + m2 * half, j + 1, s + half);
-        let (r4, p4, m4) = rate(&(rot + r3 * h), p + p3 * h, m + m3 * h, j + 2, s + h);
-        rot = reorthonormalise(&(rot + (r1 + (r2 + r3) * 2.0 + r4) * sixth));
-        p += (p1 + (p2 + p3) * 2.0 + p4) * sixth;
+        let (r2, p2, m2) = rate(
+            &stage(&r1, hh, &rot),
+            p1.madd::<FMA>(hh, p),
+            m1.madd::<FMA>(hh, m),
+            j + 1,
+            s + half,
+        );
+        let (r3, p3, m3) = rate(
+            &stage(&r2, hh, &rot),
+            p2.madd::<FMA>(hh, p),
+            m2.madd::<FMA>(hh, m),
+            j + 1,
+            s + half,
+        );
+        let (r4, p4, m4) = rate(
+            &stage(&r3, hs, &rot),
+            p3.madd::<FMA>(hs, p),
+            m3.madd::<FMA>(hs, m),
+            j + 2,
+            s + h,
+        );
+        let sum = stage(&(r2 + r3), two, &(r1 + r4));
+        rot = reorthonormalise(&stage(&sum, sixth, &rot));
+        p = (p2 + p3).madd::<FMA>(two, p1 + p4).madd::<FMA>(sixth, p);
         if G {
-            m += (m1 + (m2 + m3) * 2.0 + m4) * sixth;
+            m = (m2 + m3).madd::<FMA>(two, m1 + m4).madd::<FMA>(sixth, m);
         }
         *pos = p;
         *frame = rot;
@@ -428,7 +463,7 @@ pub(crate) fn rk4_quat<K: Compliance, H: Intrinsic, E: Extension, const G: bool>
     let rate = |q: DQuat, p: DVec3, m: DVec3, j: usize, s: f64| -> (DQuat, DVec3, DVec3) {
         let rot = rotation_of(q);
         let tau = if G { m } else { mb - p.cross(f) };
-        let theta = strain(k, hat, j, rot.transpose() * tau);
+        let theta = strain(k, hat, j, local(&rot, tau));
         let dq = q * DQuat::from_xyzw(0.5 * theta.x, 0.5 * theta.y, 0.5 * theta.z, 0.0);
         let n = if G { f - q_load * s } else { f };
         let dp = tangent(e, j, &rot, n);

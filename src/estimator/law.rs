@@ -27,6 +27,8 @@ pub(crate) trait Extension {
     const PRESENT: bool;
     /// The compliance at sample point `j`.
     fn at(&self, j: usize) -> DVec3;
+    /// The largest compliance over the rod, 1/N (0 when absent).
+    fn max_compliance(&self) -> f64;
 }
 
 /// An inextensible, unshearable (Kirchhoff) rod.
@@ -37,15 +39,19 @@ pub(crate) struct NoExtension;
 #[derive(Clone, Debug)]
 pub(crate) struct UniformExtension(pub DVec3);
 
-/// Stretch and shear compliance per sample point.
+/// Stretch and shear compliance per sample point, and its largest component.
 #[derive(Clone, Debug)]
-pub(crate) struct TableExtension(pub Vec<DVec3>);
+pub(crate) struct TableExtension(pub Vec<DVec3>, pub f64);
 
 impl Extension for NoExtension {
     const PRESENT: bool = false;
     #[inline(always)]
     fn at(&self, _j: usize) -> DVec3 {
         DVec3::ZERO
+    }
+    #[inline(always)]
+    fn max_compliance(&self) -> f64 {
+        0.0
     }
 }
 
@@ -55,6 +61,10 @@ impl Extension for UniformExtension {
     fn at(&self, _j: usize) -> DVec3 {
         self.0
     }
+    #[inline(always)]
+    fn max_compliance(&self) -> f64 {
+        self.0.max_element()
+    }
 }
 
 impl Extension for TableExtension {
@@ -62,6 +72,10 @@ impl Extension for TableExtension {
     #[inline(always)]
     fn at(&self, j: usize) -> DVec3 {
         self.0[j]
+    }
+    #[inline(always)]
+    fn max_compliance(&self) -> f64 {
+        self.1
     }
 }
 
@@ -71,7 +85,7 @@ impl Extension for TableExtension {
 #[inline(always)]
 pub(crate) fn tangent<E: Extension>(e: &E, j: usize, rot: &DMat3, n: DVec3) -> DVec3 {
     if E::PRESENT {
-        *rot * (DVec3::X + e.at(j) * (rot.transpose() * n))
+        *rot * (DVec3::X + e.at(j) * super::kernels::local(rot, n))
     } else {
         rot.x_axis
     }
@@ -206,9 +220,9 @@ impl ExtensionData {
         } else if rod.has_uniform_extension() {
             Self::Uniform(UniformExtension(rod.extension_compliance_at(0.0)))
         } else {
-            Self::Table(TableExtension(
-                points.iter().map(|s| rod.extension_compliance_at(*s)).collect(),
-            ))
+            let table: Vec<DVec3> = points.iter().map(|s| rod.extension_compliance_at(*s)).collect();
+            let max = table.iter().map(|c| c.max_element()).fold(0.0, f64::max);
+            Self::Table(TableExtension(table, max))
         }
     }
 
@@ -216,8 +230,8 @@ impl ExtensionData {
     pub(crate) fn max_compliance(&self) -> f64 {
         match self {
             Self::None => 0.0,
-            Self::Uniform(UniformExtension(c)) => c.max_element(),
-            Self::Table(TableExtension(t)) => t.iter().map(|c| c.max_element()).fold(0.0, f64::max),
+            Self::Uniform(e) => e.max_compliance(),
+            Self::Table(e) => e.max_compliance(),
         }
     }
 }

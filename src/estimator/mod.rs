@@ -23,6 +23,7 @@
 //! assert!(shape.tip().y.abs() < 1e-12 && shape.tip().z.abs() < 1e-12);
 //! ```
 
+mod body;
 mod kernels;
 mod law;
 
@@ -45,8 +46,10 @@ pub const CORRECTOR_TOLERANCE: f64 = 1e-9;
 pub const MAX_SEGMENTS: usize = 1 << 21;
 
 /// About what one segment takes in an estimator and its shape, bytes (the shape's
-/// point and frame, the tables of a profiled rod at the scheme's sample points).
-pub const BYTES_PER_SEGMENT: usize = 96 + 2 * 200;
+/// point and frame, 96; the tables of a profiled rod at the scheme's sample points:
+/// up to six per segment (magnus4, rk6) of compliance, intrinsic strain and
+/// stretch and shear, 24 bytes each).
+pub const BYTES_PER_SEGMENT: usize = 96 + 6 * 3 * 24;
 
 /// Why an estimator could not be built or an estimate not made.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -160,6 +163,62 @@ pub struct Estimator {
     /// Mass per unit length, kg/m (0 without `[gravity]`).
     linear_density: f64,
     diagnostics: Diagnostics,
+    /// True when the kernels run with fused multiply-add (x86-64 with FMA and AVX2,
+    /// detected when built); false runs the portable kernels.
+    fused: bool,
+}
+
+/// The kernels that have a fused build, each behind a small wrapper so that it is
+/// compiled on its own: `portable` as plain x86-64 (or any target), `fused` with
+/// FMA and AVX2 enabled (`#[target_feature]`, the kernel inlined into it).
+macro_rules! kernel_builds {
+    ($($name:ident => $($kernel:ident)::+ $(<$t:ty>)?;)*) => {
+        mod portable {
+            use super::*;
+            $(
+                #[inline(never)]
+                pub(super) fn $name<K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool>(
+                    k: &K, h: &H, e: &E, l: f64, w: DVec3, load: &BaseWrench, out: &mut RodShape,
+                ) {
+                    $($kernel)::+::<$($t,)? K, H, E, G, false>(k, h, e, l, w, load, out)
+                }
+            )*
+        }
+        #[cfg(target_arch = "x86_64")]
+        mod fused {
+            use super::*;
+            $(
+                /// # Safety
+                /// The CPU must have FMA and AVX2.
+                #[target_feature(enable = "fma,avx2")]
+                #[inline(never)]
+                pub(super) unsafe fn $name<K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool>(
+                    k: &K, h: &H, e: &E, l: f64, w: DVec3, load: &BaseWrench, out: &mut RodShape,
+                ) {
+                    $($kernel)::+::<$($t,)? K, H, E, G, true>(k, h, e, l, w, load, out)
+                }
+            )*
+        }
+    };
+}
+
+kernel_builds! {
+    rk4 => kernels::rk4;
+    rk6 => body::body_rk<body::Butcher6>;
+    magnus4 => body::f64_passes::magnus4;
+    magnus4_f32 => body::f32_passes::magnus4;
+}
+
+/// True when this CPU runs the fused kernels (x86-64 with FMA and AVX2).
+fn fused_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("fma") && std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 impl Estimator {
@@ -185,6 +244,16 @@ impl Estimator {
             }
             Scheme::ChainMid => ((0..segments).map(|i| (i as f64 + 0.5) * step).collect(), step),
             Scheme::Rk4 | Scheme::Rk4Quat => ((0..=2 * segments).map(|j| j as f64 * 0.5 * step).collect(), 1.0),
+            Scheme::Rk6 => ((0..=6 * segments).map(|j| j as f64 * step / 6.0).collect(), 1.0),
+            Scheme::Magnus4 | Scheme::Magnus4F32 => {
+                let m = body::MAGNUS_POINTS.len();
+                (
+                    (0..=m * segments)
+                        .map(|j| ((j / m) as f64 + body::MAGNUS_POINTS[j % m]) * step)
+                        .collect(),
+                    1.0,
+                )
+            }
         };
         // Where the stretch and shear are taken: at the joints (chains), at the link
         // centres (chain-mid: the first half link's at l/4, then link j's at (j + 1) l),
@@ -196,7 +265,7 @@ impl Estimator {
             _ => points.clone(),
         };
         let mass = rod.linear_density().map(|rho| match scheme {
-            Scheme::Rk4 | Scheme::Rk4Quat => rho,
+            Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Magnus4 | Scheme::Magnus4F32 | Scheme::Rk6 => rho,
             Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan | Scheme::ChainMid => rho * step,
         });
         let extension = ExtensionData::build(rod, &extension_points);
@@ -213,7 +282,21 @@ impl Estimator {
             mass,
             default_gravity: rod.default_acceleration(),
             diagnostics: Diagnostics::default(),
+            fused: fused_available(),
         })
+    }
+
+    /// True when the kernels run with fused multiply-add (x86-64 CPUs with FMA and
+    /// AVX2, detected at run time; the default build stays portable).
+    pub fn fused(&self) -> bool {
+        self.fused
+    }
+
+    /// The same estimator on the portable kernels (no fused multiply-add), as a CPU
+    /// without FMA runs it: results agree with the fused ones to round-off.
+    pub fn portable(mut self) -> Self {
+        self.fused = false;
+        self
     }
 
     /// The scheme.
@@ -339,15 +422,16 @@ impl Estimator {
         out: &mut RodShape,
     ) -> f64 {
         match &self.extension {
-            ExtensionData::None => self.run(k, h, &NoExtension, weight, w, out),
-            ExtensionData::Uniform(e) => self.run(k, h, e, weight, w, out),
-            ExtensionData::Table(e) => self.run(k, h, e, weight, w, out),
+            ExtensionData::None => self.dispatch(k, h, &NoExtension, weight, w, out),
+            ExtensionData::Uniform(e) => self.dispatch(k, h, e, weight, w, out),
+            ExtensionData::Table(e) => self.dispatch(k, h, e, weight, w, out),
         }
     }
 
-    /// Dispatches to the scheme's kernel, monomorphised for the law and for weight.
+    /// Dispatches to the scheme's kernel, monomorphised for the law and for
+    /// weight; the fused build of a kernel where the CPU has FMA and AVX2.
     #[inline(always)]
-    fn run<K: law::Compliance, H: law::Intrinsic, E: law::Extension>(
+    fn dispatch<K: law::Compliance, H: law::Intrinsic, E: law::Extension>(
         &self,
         k: &K,
         h: &H,
@@ -356,9 +440,25 @@ impl Estimator {
         w: &BaseWrench,
         out: &mut RodShape,
     ) -> f64 {
-        use kernels::{chain, chain_cardan, chain_exact, chain_mid, rk4, rk4_quat};
+        use kernels::{chain, chain_cardan, chain_exact, chain_mid, rk4_quat};
         let l = self.step;
         let z = DVec3::ZERO;
+        let fused = self.fused;
+        // The fused build where the CPU has it (checked when the estimator was
+        // built), else the portable one.
+        macro_rules! pick {
+            ($kernel:ident, $g:literal, $q:expr) => {{
+                #[cfg(target_arch = "x86_64")]
+                if fused {
+                    // SAFETY: `fused` is true only on a CPU with FMA and AVX2 (`fused_available`).
+                    unsafe { fused::$kernel::<K, H, E, $g>(k, h, e, l, $q, w, out) }
+                } else {
+                    portable::$kernel::<K, H, E, $g>(k, h, e, l, $q, w, out)
+                }
+                #[cfg(not(target_arch = "x86_64"))]
+                portable::$kernel::<K, H, E, $g>(k, h, e, l, $q, w, out)
+            }};
+        }
         match (self.scheme, weight) {
             (Scheme::Chain, None) => chain::<K, H, E, false>(k, h, e, l, z, w, out),
             (Scheme::Chain, Some(q)) => chain::<K, H, E, true>(k, h, e, l, q, w, out),
@@ -368,10 +468,16 @@ impl Estimator {
             (Scheme::ChainCardan, Some(q)) => chain_cardan::<K, H, E, true>(k, h, e, l, q, w, out),
             (Scheme::ChainMid, None) => chain_mid::<K, H, E, false>(k, h, e, l, z, w, out),
             (Scheme::ChainMid, Some(q)) => chain_mid::<K, H, E, true>(k, h, e, l, q, w, out),
-            (Scheme::Rk4, None) => rk4::<K, H, E, false>(k, h, e, l, z, w, out),
-            (Scheme::Rk4, Some(q)) => rk4::<K, H, E, true>(k, h, e, l, q, w, out),
+            (Scheme::Rk4, None) => pick!(rk4, false, z),
+            (Scheme::Rk4, Some(q)) => pick!(rk4, true, q),
             (Scheme::Rk4Quat, None) => rk4_quat::<K, H, E, false>(k, h, e, l, z, w, out),
             (Scheme::Rk4Quat, Some(q)) => rk4_quat::<K, H, E, true>(k, h, e, l, q, w, out),
+            (Scheme::Magnus4, None) => pick!(magnus4, false, z),
+            (Scheme::Magnus4, Some(q)) => pick!(magnus4, true, q),
+            (Scheme::Rk6, None) => pick!(rk6, false, z),
+            (Scheme::Rk6, Some(q)) => pick!(rk6, true, q),
+            (Scheme::Magnus4F32, None) => pick!(magnus4_f32, false, z),
+            (Scheme::Magnus4F32, Some(q)) => pick!(magnus4_f32, true, q),
         }
         0.0
     }
