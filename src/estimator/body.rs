@@ -91,7 +91,29 @@ macro_rules! impl_madd {
         }
     )*};
 }
-impl_madd!(f64, f32, DVec3, DVec4, Vec3A, Vec4);
+impl_madd!(f64, f32, DVec3, DVec4);
+
+/// glam's four-lane f32 types: one `vfmadd` on the whole register when fused
+/// (glam's own `mul_add` splits the lanes unless built with `target-feature=+fma`).
+macro_rules! impl_madd_lanes {
+    ($($t:ty),*) => {$(
+        impl Madd for $t {
+            #[inline(always)]
+            fn madd<const FMA: bool>(self, a: Self, b: Self) -> Self {
+                #[cfg(target_arch = "x86_64")]
+                if FMA {
+                    use std::arch::x86_64::{__m128, _mm_fmadd_ps};
+                    let (x, y, z): (__m128, __m128, __m128) = (self.into(), a.into(), b.into());
+                    // SAFETY: `FMA` is true only inside the fused kernels, compiled with
+                    // FMA enabled and run only where the CPU has it (estimator/mod.rs).
+                    return unsafe { _mm_fmadd_ps(x, y, z) }.into();
+                }
+                self * a + b
+            }
+        }
+    )*};
+}
+impl_madd_lanes!(Vec3A, Vec4);
 
 /// The squared bounds of the body-frame moment and force, `|mu| = |m|` and
 /// `|nu| = |n|`: `|n| <= |f_b| + |q| L` and `|m| <= |m_b| + max|n| max|p|`, with
@@ -497,6 +519,7 @@ macro_rules! passes {
                             .madd::<FMA>(two, k1.nu + k4.nu)
                             .madd::<FMA>(six, nu)
                     };
+                    let (mu1, nu1) = (clamp(mu1, bound.0), if G { nu1 } else { clamp(nu1, bound.1) });
                     let g1 = strain::<K, H, FMA>(k, hat, j0 + 3, hermite_at(GAUSS_1, mu, k1.mu, mu1, k4.mu));
                     let g2 = strain::<K, H, FMA>(k, hat, j0 + 5, hermite_at(GAUSS_2, mu, k1.mu, mu1, k4.mu));
                     let q1 = qmul(q, exp_quat::<FMA>(magnus_omega::<FMA>(hr, g1, g2)));
