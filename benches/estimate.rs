@@ -1,5 +1,6 @@
 //! Time per sample of `Estimator::estimate`, every scheme, segments 2..1024, on
-//! The standard 3-D case (docs/MODEL.md) with anisotropic bending, with and without weight.
+//! The standard 3-D case (docs/MODEL.md) with anisotropic bending, with and without weight;
+//! and the portable build of the fused kernels (`estimate/portable/...`).
 //! `cargo bench --bench estimate`; results in README "What accuracy costs in time".
 
 use std::hint::black_box;
@@ -26,6 +27,18 @@ fn bench(c: &mut Criterion) {
             }
             group.finish();
         }
+    }
+    // The portable build (what a CPU without FMA and AVX2 runs) of the fused kernels.
+    for scheme in [Scheme::Rk4, Scheme::Magnus4, Scheme::Magnus4F32, Scheme::Rk6] {
+        let mut group = c.benchmark_group(format!("estimate/portable/{scheme}"));
+        for n in [2, 4, 10, 16] {
+            let mut est = Estimator::new(&plain, scheme, n).unwrap().portable();
+            let mut shape = est.new_shape();
+            group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+                b.iter(|| est.estimate(black_box(&wrench), &mut shape).unwrap())
+            });
+        }
+        group.finish();
     }
 }
 

@@ -161,6 +161,8 @@ mod tests {
         for s in Scheme::ALL {
             assert_eq!(s.name().parse::<Scheme>().unwrap(), s);
             assert_eq!(s.to_string(), s.name());
+            // Files (rod files, recordings) spell it the same way.
+            assert_eq!(serde_json::to_string(&s).unwrap(), format!("\"{}\"", s.name()));
         }
         assert!("euler".parse::<Scheme>().is_err());
     }

@@ -119,14 +119,15 @@ impl_madd_lanes!(Vec3A, Vec4);
 /// `|nu| = |n|`: `|n| <= |f_b| + |q| L` and `|m| <= |m_b| + max|n| max|p|`, with
 /// `|p| <= L (1 + C_max max|n|)`. The exact solution stays inside; a step that does
 /// not resolve the bending (several radians) can leave it, and RK4's growth there
-/// (`(h theta)^4 / 24` a step) would overflow within a few steps: such a state is
-/// brought back to the bound (never touched where the steps resolve the rod), so
+/// (`(h theta)^4 / 24` a step) would overflow within a few steps: a state beyond
+/// twice the bound is brought back to it (never where the steps resolve the rod), so
 /// the shape stays finite and is flagged `unresolved`, as `rk4`'s is.
 #[inline(always)]
 pub(crate) fn body_bounds<E: Extension>(e: &E, load: &BaseWrench, weight: DVec3, length: f64) -> (f64, f64) {
     let n = load.force.length() + weight.length() * length;
     let m = load.moment.length() + n * length * (1.0 + e.max_compliance() * n);
-    (m * m, n * n)
+    // Twice the bounds: RK4's drift of |nu| (at its truncation error) never reaches them.
+    (4.0 * m * m, 4.0 * n * n)
 }
 
 /// Between the law's f64 data and a pass's lanes.
