@@ -32,6 +32,7 @@ pub mod scene;
 pub mod scheme;
 pub mod sensor;
 pub mod shape;
+pub mod uncertainty;
 pub mod viewer;
 pub mod wrench;
 

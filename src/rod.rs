@@ -210,6 +210,13 @@ pub struct Stiffness {
     /// `None`: no shear strain along z.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shear_z: Option<Profile>,
+    /// Covariance of the stiffness parameters ([`Rod::stiffness_parameters`]: the values
+    /// of `twist`, then `bend_y`, then `bend_z`, one per station or one for a uniform
+    /// profile), (N·m²)², rows; symmetric positive semi-definite. `None`: not known.
+    /// Written by `rodshape calibrate stiffness`; used by the uncertainty propagation
+    /// (`rodshape::uncertainty`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub covariance: Option<Vec<Vec<f64>>>,
 }
 
 impl Stiffness {
@@ -222,6 +229,7 @@ impl Stiffness {
             stretch: None,
             shear_y: None,
             shear_z: None,
+            covariance: None,
         }
     }
 
@@ -350,13 +358,79 @@ impl Rod {
         Ok(rod)
     }
 
-    /// Replaces the twist and bending stiffness profiles (stretch and shear are kept).
+    /// Replaces the twist and bending stiffness profiles (stretch and shear are kept;
+    /// a stiffness covariance, which belonged to the old values, is dropped).
     pub fn with_stiffness(mut self, twist: Profile, bend_y: Profile, bend_z: Profile) -> Result<Self, RodError> {
         self.stiffness.twist = twist;
         self.stiffness.bend_y = bend_y;
         self.stiffness.bend_z = bend_z;
+        self.stiffness.covariance = None;
         self.validate()?;
         Ok(self)
+    }
+
+    /// Sets the covariance of the stiffness parameters ([`Rod::stiffness_parameters`]),
+    /// (N·m²)², as rows; it must be square of that size, symmetric and positive
+    /// semi-definite.
+    pub fn with_stiffness_covariance(mut self, covariance: Option<Vec<Vec<f64>>>) -> Result<Self, RodError> {
+        self.stiffness.covariance = covariance;
+        self.validate()?;
+        Ok(self)
+    }
+
+    /// The stiffness parameters, N·m²: the values of `twist`, then `bend_y`, then
+    /// `bend_z` (one for a uniform profile, one per station otherwise). The order of
+    /// `stiffness.covariance`'s rows.
+    pub fn stiffness_parameters(&self) -> Vec<f64> {
+        let k = &self.stiffness;
+        [&k.twist, &k.bend_y, &k.bend_z]
+            .iter()
+            .flat_map(|p| p.values().iter().copied())
+            .collect()
+    }
+
+    /// The names of [`Rod::stiffness_parameters`]: `twist`, or `twist[i]` for station i.
+    pub fn stiffness_parameter_names(&self) -> Vec<String> {
+        let k = &self.stiffness;
+        let mut names = Vec::new();
+        for (name, p) in [("twist", &k.twist), ("bend_y", &k.bend_y), ("bend_z", &k.bend_z)] {
+            match p {
+                Profile::Uniform(_) => names.push(name.to_owned()),
+                Profile::Stations(v) => names.extend((0..v.len()).map(|i| format!("{name}[{i}]"))),
+            }
+        }
+        names
+    }
+
+    /// The same rod with other values of its stiffness parameters (same layout as
+    /// [`Rod::stiffness_parameters`]); the stiffness covariance is kept.
+    pub fn with_stiffness_parameters(&self, values: &[f64]) -> Result<Rod, RodError> {
+        let mut rod = self.clone();
+        let mut rest = values;
+        let k = &mut rod.stiffness;
+        for p in [&mut k.twist, &mut k.bend_y, &mut k.bend_z] {
+            let n = p.values().len();
+            if rest.len() < n {
+                break;
+            }
+            let (head, tail) = rest.split_at(n);
+            *p = if matches!(p, Profile::Uniform(_)) {
+                Profile::Uniform(head[0])
+            } else {
+                Profile::Stations(head.to_vec())
+            };
+            rest = tail;
+        }
+        let expected = self.stiffness_parameters().len();
+        if values.len() != expected {
+            return Err(RodError::Invalid {
+                key: "stiffness".into(),
+                value: format!("{} parameters", values.len()),
+                expected: format!("{expected} parameters (twist, bend_y, bend_z values)"),
+            });
+        }
+        rod.validate()?;
+        Ok(rod)
     }
 
     /// Sets the stretch and shear stiffnesses `EA`, `GA_y`, `GA_z` (N); `None` makes
@@ -440,6 +514,19 @@ impl Rod {
                     "every stretch or shear stiffness must be a finite number of N greater than 0 (leave the key out for an inextensible or unshearable rod)",
                 ));
             }
+        }
+        if let Some(cov) = &k.covariance {
+            let n = self.stiffness_parameters().len();
+            crate::uncertainty::check_covariance(cov, n).map_err(|problem| {
+                invalid(
+                    "stiffness.covariance",
+                    format!("{cov:?}"),
+                    &format!(
+                        "{problem}: it must be the {n} x {n} covariance of the stiffness values \
+                         (twist, bend_y, bend_z, each per station), (N·m²)², symmetric positive semi-definite"
+                    ),
+                )
+            })?;
         }
         if let Some(sec) = &self.section {
             if let Some(r) = sec.radius

@@ -117,7 +117,30 @@ pub struct AtiTable {
     pub counts_per_torque: Option<f64>,
 }
 
-/// A calibration file: `[mounting]` (required), `[tare]` and `[ati]` (optional).
+/// The `[noise]` table: the covariance of one reading's noise, sensor axes, the moment
+/// about the sensor origin (rows and columns `fx, fy, fz, mx, my, mz`; N², N²·m, N²·m²).
+/// Either the full matrix or the standard deviations of independent components, not
+/// both. Written by `rodshape calibrate tare`, or by hand from the sensor's datasheet.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseTable {
+    /// The 6 x 6 covariance, rows; symmetric positive semi-definite.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub covariance: Option<[[f64; 6]; 6]>,
+    /// Standard deviations of independent components, N and N·m (>= 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma: Option<[f64; 6]>,
+}
+
+impl NoiseTable {
+    /// The covariance (sensor axes), from whichever key is given; `None` when neither.
+    pub fn matrix(&self) -> Option<[[f64; 6]; 6]> {
+        self.covariance
+            .or_else(|| self.sigma.map(crate::uncertainty::diagonal))
+    }
+}
+
+/// A calibration file: `[mounting]` (required), `[tare]`, `[noise]` and `[ati]` (optional).
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Calibration {
@@ -126,6 +149,9 @@ pub struct Calibration {
     /// The bias; all zero when absent.
     #[serde(default)]
     pub tare: TareTable,
+    /// The sensor's noise; absent: not known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<NoiseTable>,
     /// ATI counts per unit; absent: read from the device.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ati: Option<AtiTable>,
@@ -217,6 +243,42 @@ impl Calibration {
                 return Err(invalid(key, format!("{v:?}"), "must be three finite numbers"));
             }
         }
+        if let Some(noise) = &self.noise {
+            match (noise.covariance, noise.sigma) {
+                (Some(_), Some(_)) => {
+                    return Err(invalid(
+                        "noise",
+                        "covariance and sigma".into(),
+                        "give either `covariance` (6 x 6) or `sigma` (6 standard deviations), not both",
+                    ));
+                }
+                (None, None) => {
+                    return Err(invalid(
+                        "noise",
+                        "(empty)".into(),
+                        "needs `covariance` (6 x 6, N², N²·m, N²·m²) or `sigma` (6 standard deviations, N and N·m)",
+                    ));
+                }
+                (Some(c), None) => {
+                    crate::uncertainty::check_covariance6(&c).map_err(|problem| {
+                        invalid(
+                            "noise.covariance",
+                            format!("{c:?}"),
+                            &format!("{problem}: it must be a covariance (symmetric positive semi-definite)"),
+                        )
+                    })?;
+                }
+                (None, Some(s)) => {
+                    if !s.iter().all(|v| v.is_finite() && *v >= 0.0) {
+                        return Err(invalid(
+                            "noise.sigma",
+                            format!("{s:?}"),
+                            "must be six finite standard deviations, 0 or more (N, N·m)",
+                        ));
+                    }
+                }
+            }
+        }
         self.ati_counts()?;
         Ok(())
     }
@@ -304,6 +366,52 @@ impl Mounting {
         (self.rotation.transpose(), self.offset)
     }
 
+    /// The linear part of [`Mounting::apply`] as a 6 x 6 matrix `M` (rows of the base
+    /// wrench, columns of the reading; the tare does not enter):
+    /// `M = sign [[R, 0], [-R [r x], R]]`.
+    pub fn linear_map(&self) -> [[f64; 6]; 6] {
+        let mut m = [[0.0; 6]; 6];
+        for c in 0..6 {
+            let mut e = [0.0; 6];
+            e[c] = 1.0;
+            let unit = SensorWrench::from_array(e);
+            let zero = SensorWrench::ZERO;
+            let shifted = |w: SensorWrench| SensorWrench {
+                force: w.force + self.tare.force,
+                moment: w.moment + self.tare.moment,
+            };
+            let col = self.apply(&shifted(unit)).to_array();
+            let base = self.apply(&shifted(zero)).to_array();
+            for r in 0..6 {
+                m[r][c] = col[r] - base[r];
+            }
+        }
+        m
+    }
+
+    /// A covariance of readings (sensor axes, moment about the sensor origin) as the
+    /// covariance of the base wrench it gives: `M C M^T`.
+    pub fn base_covariance(&self, sensor: &[[f64; 6]; 6]) -> [[f64; 6]; 6] {
+        congruence(&self.linear_map(), sensor)
+    }
+
+    /// The inverse of [`Mounting::base_covariance`]: a base-wrench covariance (as
+    /// measured on mounted recordings) as the covariance of the readings.
+    pub fn sensor_covariance(&self, base: &[[f64; 6]; 6]) -> [[f64; 6]; 6] {
+        // M^-1 = sign [[R^T, 0], [[r x] R^T, R^T]]: the same map as reading_for without the tare.
+        let mut inv = [[0.0; 6]; 6];
+        for c in 0..6 {
+            let mut e = [0.0; 6];
+            e[c] = 1.0;
+            let w = self.reading_for(&BaseWrench::from_array(e)).to_array();
+            let z = self.reading_for(&BaseWrench::ZERO).to_array();
+            for r in 0..6 {
+                inv[r][c] = w[r] - z[r];
+            }
+        }
+        congruence(&inv, base)
+    }
+
     /// Turns one reading into the base wrench. Allocates nothing; a non-finite
     /// reading gives a non-finite wrench, which [`BaseWrench::validate`] rejects.
     pub fn apply(&self, reading: &SensorWrench) -> BaseWrench {
@@ -326,9 +434,53 @@ impl Mounting {
     }
 }
 
+/// `A C A^T`, symmetrised.
+fn congruence(a: &[[f64; 6]; 6], c: &[[f64; 6]; 6]) -> [[f64; 6]; 6] {
+    let mut out = [[0.0; 6]; 6];
+    for i in 0..6 {
+        for j in 0..6 {
+            out[i][j] = (0..6)
+                .map(|k| (0..6).map(|l| a[i][k] * c[k][l] * a[j][l]).sum::<f64>())
+                .sum();
+        }
+    }
+    for i in 0..6 {
+        for j in 0..i {
+            let v = 0.5 * (out[i][j] + out[j][i]);
+            out[i][j] = v;
+            out[j][i] = v;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn noise_maps_to_the_base_frame_and_back() {
+        let text = "[mounting]\nrotation = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]\noffset = [0.01, -0.02, 0.05]\nsign = \"on-rod\"\n[tare]\nforce = [0.3, 0, 0]\n[noise]\nsigma = [0.01, 0.02, 0.03, 0.001, 0.002, 0.003]\n";
+        let c = Calibration::from_toml_str(text).unwrap();
+        let m = Mounting::from_calibration(&c).unwrap();
+        let sensor = c.noise.unwrap().matrix().unwrap();
+        let base = m.base_covariance(&sensor);
+        // Independent check: the covariance of mapped samples is M C M^T; the base fx is
+        // minus the sensor z force (sign on-rod, R maps sensor z to base x).
+        assert!((base[0][0] - 0.03f64.powi(2)).abs() < 1e-18, "{:?}", base[0]);
+        let back = m.sensor_covariance(&base);
+        for i in 0..6 {
+            for j in 0..6 {
+                assert!((back[i][j] - sensor[i][j]).abs() < 1e-15, "{i}{j}");
+            }
+        }
+        let e = err("[mounting]\nsign = \"on-rod\"\n[noise]\ncovariance = [[1, 2, 0, 0, 0, 0], [2, 1, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0], [0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 1]]\n");
+        assert!(e.contains("noise.covariance") && e.contains("not positive semi-definite"), "{e}");
+        let e = err("[mounting]\nsign = \"on-rod\"\n[noise]\nsigma = [1, 1, 1, 1, 1, -1]\n");
+        assert!(e.contains("noise.sigma"), "{e}");
+        let e = err("[mounting]\nsign = \"on-rod\"\n[noise]\n");
+        assert!(e.contains("noise"), "{e}");
+    }
 
     const EXAMPLE: &str = include_str!("../../calib/example-calib.toml");
 

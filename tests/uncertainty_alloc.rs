@@ -1,0 +1,63 @@
+//! The per-sample covariance allocates nothing: a counting global allocator sees zero
+//! allocations across many estimates with uncertainty on, for every scheme, with
+//! wrench and stiffness sources, weight per sample, a tapered rod and rejected input.
+
+use glam::DVec3;
+use rodshape::uncertainty::{SigmaPointEstimator, Sources, diagonal};
+use rodshape::{BaseWrench, Profile, Rod, Scheme};
+
+mod watched_alloc;
+use watched_alloc::allocations;
+
+#[test]
+fn sigma_point_estimate_allocates_nothing() {
+    let plain = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
+    let tapered = plain
+        .clone()
+        .with_stiffness(
+            Profile::Stations(vec![1.4, 0.7]),
+            Profile::Stations(vec![2.0, 1.0, 0.5]),
+            Profile::Uniform(1.0),
+        )
+        .unwrap()
+        .with_gravity(0.1, DVec3::new(0.0, 0.0, -9.81))
+        .unwrap();
+    let wrenches = [
+        BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]),
+        BaseWrench::ZERO,
+        BaseWrench::from_array([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]), // rejected, also without allocating
+    ];
+    for rod in [&plain, &tapered] {
+        let n = rod.stiffness_parameters().len();
+        let stiffness: Vec<Vec<f64>> = (0..n)
+            .map(|i| (0..n).map(|j| if i == j { 1e-4 } else { 0.0 }).collect())
+            .collect();
+        let sources = Sources {
+            wrench: Some(diagonal([1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4])),
+            stiffness: Some(stiffness),
+        };
+        for scheme in Scheme::ALL {
+            let mut est = SigmaPointEstimator::new(rod, scheme, 32, &sources, Default::default()).unwrap();
+            assert_eq!(est.passes(), 1 + 2 * (6 + n));
+            let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
+            let before = allocations();
+            let mut ok = 0;
+            for i in 0..300 {
+                ok += est.estimate(&wrenches[i % 3], &mut shape, &mut cov).is_ok() as usize;
+                if est.estimator().has_mass() {
+                    let g = DVec3::new(-9.81, 0.0, 0.0);
+                    est.estimate_with_gravity(&wrenches[0], g, &mut shape, &mut cov).unwrap();
+                }
+                let _ = cov.tip_sigma();
+            }
+            let after = allocations();
+            assert_eq!(ok, 200);
+            assert!(cov.is_finite());
+            assert_eq!(after - before, 0, "{scheme}: {} allocations in 300 estimates", after - before);
+        }
+    }
+    // The counter does count: building one allocates.
+    let before = allocations();
+    let _ = SigmaPointEstimator::new(&plain, Scheme::Rk4, 8, &Sources::wrench_sigma([1e-3; 6]), Default::default()).unwrap();
+    assert!(allocations() > before);
+}
