@@ -1,6 +1,7 @@
 //! Command-line interface: argument parsing and the subcommands.
 
 mod bench;
+mod calib_edit;
 mod calibrate;
 mod replay;
 mod ros;

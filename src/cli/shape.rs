@@ -7,6 +7,7 @@ use anyhow::bail;
 use clap::{Args, ValueEnum};
 use glam::DVec3;
 use rodshape::internal::{InternalLoad, internal_loads, strain_excess};
+use rodshape::uncertainty::{self, Method, SigmaPointEstimator, SigmaPointSettings, Sources};
 use rodshape::{BaseWrench, Estimator, Scheme};
 use serde_json::json;
 
@@ -44,6 +45,49 @@ pub struct ShapeArgs {
     /// `[section] max_strain`.
     #[arg(long)]
     internal: bool,
+    /// Also give the covariance of every point's position (m², base frame) and of the tip
+    /// frame's rotation (rad², tip axes), by the sigma-point transform through the scheme,
+    /// from the sources given: `--wrench-sigma` or the `--calib` file's `[noise]`, and the rod
+    /// file's `stiffness.covariance`.
+    #[arg(long)]
+    uncertainty: bool,
+    /// Standard deviations of the base wrench's noise sfx,sfy,sfz,smx,smy,smz, N and N·m
+    /// (base frame; independent components). Turns on `--uncertainty`.
+    #[arg(long, value_parser = parse_sigma)]
+    wrench_sigma: Option<[f64; 6]>,
+    /// Calibration file whose `[noise]` (sensor axes) gives the wrench covariance, mapped to
+    /// the base frame by its mounting (`--wrench-sigma` takes precedence).
+    #[arg(long, value_name = "FILE")]
+    calib: Option<PathBuf>,
+}
+
+/// Six comma-separated finite standard deviations, 0 or more.
+pub(crate) fn parse_sigma(text: &str) -> Result<[f64; 6], String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    if parts.len() != 6 {
+        return Err(format!(
+            "{text:?}: expected six comma-separated standard deviations sfx,sfy,sfz,smx,smy,smz (N, N·m)"
+        ));
+    }
+    let mut v = [0.0; 6];
+    for (slot, part) in v.iter_mut().zip(&parts) {
+        *slot = part
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && *x >= 0.0)
+            .ok_or_else(|| format!("{text:?}: {part:?} is not a finite standard deviation, 0 or more"))?;
+    }
+    Ok(v)
+}
+
+/// The wrench covariance of a calibration file's `[noise]`, in the base frame (`None`
+/// without the table).
+pub(crate) fn calibration_noise(path: &std::path::Path) -> anyhow::Result<Option<rodshape::uncertainty::Matrix6>> {
+    use anyhow::Context;
+    use rodshape::sensor::mounting::{Calibration, Mounting};
+    let c = Calibration::from_file(path).with_context(|| format!("calibration {}", path.display()))?;
+    let m = Mounting::from_calibration(&c).with_context(|| format!("calibration {}", path.display()))?;
+    Ok(c.noise.and_then(|n| n.matrix()).map(|cov| m.base_covariance(&cov)))
 }
 
 /// Three comma-separated finite numbers.
@@ -90,22 +134,54 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
     }
     let mut estimator = Estimator::new(&rod, scheme, segments)?;
     let mut shape = estimator.new_shape();
-    let gravity = match args.gravity {
-        Some(g) if rod.linear_density().is_none() => {
-            bail!(
-                "--gravity {g}: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file"
-            )
-        }
-        Some(g) => {
-            estimator.estimate_with_gravity(&args.wrench, g, &mut shape)?;
-            g
-        }
-        None => {
-            estimator.estimate(&args.wrench, &mut shape)?;
-            rod.default_acceleration()
-        }
-    };
+    if args.gravity.is_some() && rod.linear_density().is_none() {
+        bail!(
+            "--gravity {}: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file",
+            args.gravity.unwrap_or_default()
+        )
+    }
+    let gravity = args.gravity.unwrap_or_else(|| rod.default_acceleration());
+    match args.gravity {
+        Some(g) => estimator.estimate_with_gravity(&args.wrench, g, &mut shape)?,
+        None => estimator.estimate(&args.wrench, &mut shape)?,
+    }
     let diagnostics = estimator.diagnostics();
+    let uncertainty = if args.uncertainty || args.wrench_sigma.is_some() {
+        let noise = match &args.calib {
+            Some(path) => calibration_noise(path)?,
+            None => None,
+        };
+        if args.calib.is_some() && noise.is_none() && args.wrench_sigma.is_none() {
+            eprintln!("rodshape: the calibration file has no [noise] table: the wrench is taken as exact");
+        }
+        let sources = Sources::gather(args.wrench_sigma, noise, &rod);
+        if sources.is_empty() {
+            bail!(
+                "--uncertainty: nothing is uncertain: give --wrench-sigma sfx,sfy,sfz,smx,smy,smz, a --calib file with [noise], \
+                 or a rod file with stiffness.covariance (rodshape calibrate stiffness writes it)"
+            );
+        }
+        let mut est = SigmaPointEstimator::new(&rod, scheme, segments, &sources, SigmaPointSettings::default())?;
+        let mut cov = est.new_covariance();
+        let mut nominal = est.new_shape();
+        match args.gravity {
+            Some(g) => est.estimate_with_gravity(&args.wrench, g, &mut nominal, &mut cov)?,
+            None => est.estimate(&args.wrench, &mut nominal, &mut cov)?,
+        }
+        if !cov.is_finite() {
+            bail!("a sigma point of this wrench overflowed the integration: no covariance (the noise is too large for this wrench)");
+        }
+        eprintln!(
+            "rodshape: uncertainty by sigma points ({} passes of {scheme}; sources {}): tip sigma {:.3e} m ({:.2e} L)",
+            est.passes(),
+            est.sources().join(", "),
+            cov.tip_sigma(),
+            cov.tip_sigma() / rod.length
+        );
+        Some((est.sources().to_vec(), est.passes(), est.directions(), cov))
+    } else {
+        None
+    };
     let internal = if args.internal {
         let mut loads = vec![InternalLoad::default(); shape.positions.len()];
         internal_loads(&rod, &args.wrench, gravity, &shape, &mut loads)?;
@@ -152,6 +228,22 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
                     "rotation": [tip_rotation.x_axis.to_array(), tip_rotation.y_axis.to_array(), tip_rotation.z_axis.to_array()],
                 },
             });
+            if let Some((sources, passes, directions, cov)) = &uncertainty {
+                let m3 = |m: &glam::DMat3| {
+                    let r = m.transpose();
+                    [r.x_axis.to_array(), r.y_axis.to_array(), r.z_axis.to_array()]
+                };
+                doc["tip"]["position_covariance"] = json!(m3(&cov.tip_position()));
+                doc["tip"]["rotation_covariance"] = json!(m3(&cov.tip_rotation));
+                doc["tip"]["sigma"] = json!(cov.tip_sigma());
+                doc["position_covariances"] = cov.positions.iter().map(|c| json!(uncertainty::rows(c))).collect();
+                doc["uncertainty"] = json!({
+                    "method": Method::SigmaPoint.name(),
+                    "sources": sources,
+                    "passes": passes,
+                    "directions": directions,
+                });
+            }
             if let Some(loads) = &internal {
                 doc["internal"] = loads
                     .iter()
@@ -174,6 +266,9 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
             if internal.is_some() {
                 write!(stdout, ",nx,ny,nz,mx,my,mz,axial_strain,bending_strain,surface_strain")?;
             }
+            if uncertainty.is_some() {
+                write!(stdout, ",c00,c01,c02,c10,c11,c12,c20,c21,c22")?;
+            }
             writeln!(stdout)?;
             let l = rod.length / segments as f64;
             for (i, (p, r)) in shape.positions.iter().zip(&shape.rotations).enumerate() {
@@ -194,6 +289,11 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
                         opt(x.bending_strain),
                         opt(x.surface_strain)
                     )?;
+                }
+                if let Some((_, _, _, cov)) = &uncertainty {
+                    for v in uncertainty::rows(&cov.positions[i]) {
+                        write!(stdout, ",{v}")?;
+                    }
                 }
                 writeln!(stdout)?;
             }

@@ -59,6 +59,22 @@ impl Sources {
         }
     }
 
+    /// What the command line and the files give: `wrench_sigma` (standard deviations,
+    /// base frame) if given, else `calibration_noise` (a calibration's `[noise]` already
+    /// mapped to the base frame, [`crate::sensor::Mounting::base_covariance`]); and the
+    /// rod file's `stiffness.covariance` when it has one.
+    pub fn gather(wrench_sigma: Option<[f64; 6]>, calibration_noise: Option<Matrix6>, rod: &Rod) -> Self {
+        Self {
+            wrench: wrench_sigma.map(diagonal).or(calibration_noise),
+            stiffness: rod.stiffness.covariance.clone(),
+        }
+    }
+
+    /// True when nothing is uncertain (no source given).
+    pub fn is_empty(&self) -> bool {
+        self.wrench.is_none() && self.stiffness.is_none()
+    }
+
     /// The names of the sources included (`"wrench"`, `"stiffness"`), for the output.
     pub fn names(&self) -> Vec<&'static str> {
         let mut v = Vec::new();

@@ -115,6 +115,16 @@ impl Progress {
 #[serde(deny_unknown_fields)]
 struct TareFile {
     tare: Tare,
+    /// The noise of one reading about the drift, in the recording's wrench frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    noise: Option<TareNoise>,
+}
+
+#[derive(Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct TareNoise {
+    /// The 6 x 6 covariance of one reading about the drift line, N², N²·m, N²·m².
+    covariance: [[f64; 6]; 6],
 }
 
 #[derive(Debug, Deserialize, Serialize)]

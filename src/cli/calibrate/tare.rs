@@ -1,6 +1,7 @@
 //! `rodshape calibrate tare`: the sensor bias (and its spread) from an unloaded segment of a recording.
 
 use super::*;
+use rodshape::uncertainty::noise::estimate_noise;
 
 #[derive(Args, Debug)]
 pub(super) struct TareArgs {
@@ -13,10 +14,16 @@ pub(super) struct TareArgs {
     /// Write the tare file here [default: print it on stdout].
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Also fold the bias into this sensor calibration file's `[tare]` (sensor axes),
-    /// rewriting it: the recording's wrenches must have been mounted with this file.
+    /// Also fold the bias into this sensor calibration file's `[tare]` and write the noise
+    /// covariance as its `[noise] covariance` (sensor axes), edited in place (comments and
+    /// layout kept, the old file kept as FILE.bak, every change printed): the recording's
+    /// wrenches must have been mounted with this file.
     #[arg(long)]
     calib: Option<PathBuf>,
+    /// Write even when the recording does not look like an unloaded rod (its wrench varies
+    /// far beyond the sensor's noise, or its mean is far from the model's weight wrench).
+    #[arg(long)]
+    force: bool,
     /// Rod file: for a rod with `[gravity]`, the model's weight wrench at the tare
     /// orientation is subtracted from the mean (the tare must not remove the rod's own weight).
     #[arg(long)]
@@ -26,6 +33,7 @@ pub(super) struct TareArgs {
     #[arg(long, allow_hyphen_values = true, requires = "rod")]
     gravity: Option<String>,
 }
+
 pub(super) fn run(args: TareArgs) -> anyhow::Result<()> {
     let rec = read_recording(&args.recording)?;
     let (start, end) = match &args.samples {
@@ -34,14 +42,12 @@ pub(super) fn run(args: TareArgs) -> anyhow::Result<()> {
     };
     let n = end - start;
     let segment = &rec.samples[start..end];
-    let mean: [f64; 6] = std::array::from_fn(|k| segment.iter().map(|s| s.wrench[k]).sum::<f64>() / n as f64);
-    let std: [f64; 6] = std::array::from_fn(|k| {
-        if n < 2 {
-            0.0
-        } else {
-            (segment.iter().map(|s| (s.wrench[k] - mean[k]).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
-        }
-    });
+    // The mean, a linear drift, and the noise about it (rodshape::uncertainty::noise).
+    let times: Vec<Option<f64>> = segment.iter().map(|s| s.t).collect();
+    let wrenches: Vec<[f64; 6]> = segment.iter().map(|s| s.wrench).collect();
+    let noise = estimate_noise(&times, &wrenches);
+    let mean = noise.mean;
+    let std = noise.sigma();
     let names = rodshape::wrench::COMPONENT_NAMES;
     eprintln!(
         "rodshape: tare from samples {start}..{end} ({n}) of {}",
@@ -93,8 +99,42 @@ pub(super) fn run(args: TareArgs) -> anyhow::Result<()> {
             std[k] / (n as f64).sqrt()
         );
     }
-    if n < 2 {
-        eprintln!("rodshape: warning: one sample gives no standard deviation");
+    let per = if times.iter().all(Option::is_some) { "s" } else { "sample" };
+    eprintln!(
+        "  drift removed (per {per}): {:?}",
+        noise.drift.map(|v| (v * 1e12).round() / 1e12)
+    );
+    if n < 3 {
+        eprintln!("rodshape: warning: fewer than three samples give no noise about a drift");
+    }
+    // Is it an unloaded rod? Its wrench must vary like noise, and, with a rod file, its
+    // variation and its mean (less the weight) must not be loads that bend the rod.
+    let mut doubts = Vec::new();
+    let ratio = noise.spread_ratio();
+    for k in 0..6 {
+        if ratio[k] > MAX_SPREAD_RATIO {
+            doubts.push(format!(
+                "{} varies {:.1} times more about its drift than sample-to-sample noise does (std {:.3e} against {:.3e}): the load changed during the recording",
+                names[k], ratio[k], std[k], noise.difference_sigma[k]
+            ));
+        }
+    }
+    if let Some(path) = &args.rod {
+        let rod = crate::cli::read_rod(path)?;
+        doubts.extend(load_doubts(&rod, &mean, &noise.covariance)?);
+    }
+    if !doubts.is_empty() {
+        eprintln!("rodshape: warning: this does not look like a recording of the unloaded rod:");
+        for d in &doubts {
+            eprintln!("  - {d}");
+        }
+        if !args.force {
+            bail!(
+                "refusing to write a tare from a loaded recording (nothing written); record the rod unloaded and still, \
+                 choose a quiet segment with --samples START..END, or give --force to write it anyway"
+            );
+        }
+        eprintln!("rodshape: --force: writing it anyway");
     }
     let file = TareFile {
         tare: Tare {
@@ -102,6 +142,9 @@ pub(super) fn run(args: TareArgs) -> anyhow::Result<()> {
             std: Some(std),
             samples: Some(n),
         },
+        noise: (n >= 3).then_some(TareNoise {
+            covariance: noise.covariance,
+        }),
     };
     let text = format!(
         "# rodshape calibrate tare: sensor bias (mean wrench over a no-load segment), N and N·m,\n# in the recording's wrench frame; subtract it from every reading.\n# From {} samples {start}..{end}.\n{weight_note}{}",
@@ -110,9 +153,59 @@ pub(super) fn run(args: TareArgs) -> anyhow::Result<()> {
     );
     write_out(args.out.as_deref(), &text, "tare file")?;
     if let Some(path) = &args.calib {
-        fold_into_calibration(path, &mean)?;
+        fold_into_calibration(path, &mean, (n >= 3).then_some(&noise.covariance))?;
     }
     Ok(())
+}
+
+/// A component whose spread about its drift is more than this many times its
+/// sample-to-sample noise is not noise (white noise gives 1).
+const MAX_SPREAD_RATIO: f64 = 4.0;
+
+/// Largest tip deflection, as a fraction of L, that the remaining bias (the mean less the
+/// weight wrench) may cause if it were a load: above it the mean is "far from the model's
+/// weight wrench".
+const MAX_BIAS_DEFLECTION: f64 = 0.1;
+
+/// Largest tip standard deviation, as a fraction of L, that the recording's spread may
+/// cause through the rod: the daemon's default `--max-tip-sigma`, above which a shape is
+/// not observable; a sensor's noise on an unloaded rod is far below it.
+const MAX_SPREAD_DEFLECTION: f64 = 0.05;
+
+/// What the rod model says against an unloaded recording: the bias (mean less weight,
+/// `bias`) would bend the rod like a load, or the spread (`covariance`) would move the tip.
+fn load_doubts(rod: &Rod, bias: &[f64; 6], covariance: &[[f64; 6]; 6]) -> anyhow::Result<Vec<String>> {
+    use rodshape::uncertainty::{SigmaPointEstimator, Sources};
+    let mut doubts = Vec::new();
+    let mut est = Estimator::new(rod, Scheme::Rk4, 32)?;
+    let mut shape = est.new_shape();
+    let mut straight = est.new_shape();
+    est.estimate(&rodshape::BaseWrench::ZERO, &mut straight)?;
+    if est.estimate(&rodshape::BaseWrench::from_array(*bias), &mut shape).is_ok() {
+        let moved = (shape.tip() - straight.tip()).length() / rod.length;
+        if moved > MAX_BIAS_DEFLECTION {
+            doubts.push(format!(
+                "its mean is far from the model's weight wrench: the difference {:?} (N, N·m) would move the tip by {moved:.2} L as a load",
+                bias.map(|v| (v * 1e6).round() / 1e6)
+            ));
+        }
+    }
+    let sources = Sources {
+        wrench: Some(*covariance),
+        stiffness: None,
+    };
+    if let Ok(mut est) = SigmaPointEstimator::new(rod, Scheme::Rk4, 32, &sources, Default::default()) {
+        let mut cov = est.new_covariance();
+        if est.estimate(&rodshape::BaseWrench::from_array(*bias), &mut shape, &mut cov).is_ok() {
+            let sigma = cov.tip_sigma() / rod.length;
+            if sigma > MAX_SPREAD_DEFLECTION {
+                doubts.push(format!(
+                    "its wrench varies far beyond a sensor's noise: that spread alone moves the tip by {sigma:.3} L (one standard deviation)"
+                ));
+            }
+        }
+    }
+    Ok(doubts)
 }
 
 fn parse_gravity(text: &str) -> anyhow::Result<glam::DVec3> {
@@ -128,25 +221,45 @@ fn parse_gravity(text: &str) -> anyhow::Result<glam::DVec3> {
 
 /// The recorded wrenches were mounted with `path`'s tare t0 subtracted:
 /// `w = M(r - t0)`. A remaining base-frame bias `b` means the sensor's bias is
-/// `t0 + M^-1 b`, which is exactly the reading the mounting maps to `b`.
-fn fold_into_calibration(path: &Path, bias: &[f64; 6]) -> anyhow::Result<()> {
+/// `t0 + M^-1 b`, which is exactly the reading the mounting maps to `b`. The noise
+/// covariance of the mounted wrenches `C_b` is that of the readings `M^-1 C_b M^-T`.
+/// The file is edited in place (comments kept), the old one kept as `FILE.bak`.
+fn fold_into_calibration(path: &Path, bias: &[f64; 6], covariance: Option<&[[f64; 6]; 6]>) -> anyhow::Result<()> {
     use rodshape::sensor::mounting::{Calibration, Mounting};
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut calibration = Calibration::from_toml_str(&text).with_context(|| format!("in {}", path.display()))?;
+    let calibration = Calibration::from_file(path).with_context(|| format!("calibration {}", path.display()))?;
     let mounting = Mounting::from_calibration(&calibration)?;
     let sensor_bias = mounting.reading_for(&rodshape::BaseWrench::from_array(*bias));
-    calibration.tare.force = sensor_bias.force.to_array();
-    calibration.tare.moment = sensor_bias.moment.to_array();
-    let out = format!(
-        "# Sensor calibration (calib/README.md); [tare] rewritten by `rodshape calibrate tare`.\n{}",
-        toml::to_string(&calibration).expect("a calibration serialises")
-    );
-    std::fs::write(path, out).with_context(|| format!("cannot write {}", path.display()))?;
+    let sensor_noise = covariance.map(|c| mounting.sensor_covariance(c));
+    let edits = crate::cli::calib_edit::Edits {
+        tare_force: Some(sensor_bias.force.to_array()),
+        tare_moment: Some(sensor_bias.moment.to_array()),
+        noise_covariance: sensor_noise,
+    };
+    let (backup, changes) = crate::cli::calib_edit::edit_file(path, &edits)?;
     eprintln!(
-        "rodshape: the tare in {} is now force {:?} N, moment {:?} N·m (sensor axes)",
+        "rodshape: {} edited in place (sensor axes; the old file kept as {}):",
         path.display(),
-        calibration.tare.force,
-        calibration.tare.moment
+        backup.display()
     );
+    for c in changes {
+        let new = match (c.key.as_str(), &sensor_noise) {
+            ("noise.covariance", Some(m)) => format!(
+                "6 x 6, standard deviations {:?} (N, N·m)",
+                std::array::from_fn::<f64, 6, _>(|i| m[i][i].max(0.0).sqrt()).map(|v| (v * 1e9).round() / 1e9)
+            ),
+            _ => c.new.replace('\n', " "),
+        };
+        let old = c.old.map(|o| {
+            if o.len() > 120 {
+                format!("{}...", &o[..o.char_indices().nth(100).map_or(o.len(), |(i, _)| i)])
+            } else {
+                o
+            }
+        });
+        match old {
+            Some(old) => eprintln!("  {}: {} -> {new}", c.key, old.replace('\n', " ")),
+            None => eprintln!("  {}: (absent) -> {new}", c.key),
+        }
+    }
     Ok(())
 }
