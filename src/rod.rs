@@ -103,6 +103,11 @@ impl Profile {
         }
     }
 
+    /// The values that define it: one for a uniform profile, one per station otherwise.
+    pub fn at_stations(&self) -> &[f64] {
+        self.values()
+    }
+
     fn values(&self) -> &[f64] {
         match self {
             Profile::Uniform(v) => std::slice::from_ref(v),

@@ -737,6 +737,18 @@ fn fit_subset(
             (Some(rms), Some(v.iter().copied().fold(0.0, f64::max)))
         }
     };
+    // The covariance of k from that of ln k: cov(k_a, k_b) = k_a k_b cov(ln k_a, ln k_b).
+    let covariance = cov.as_ref().map(|c: &DMatrix<f64>| {
+        let mut out = vec![vec![0.0; 3 * m]; 3 * m];
+        for (pa, &a) in identified.iter().enumerate() {
+            for (pb, &b) in identified.iter().enumerate() {
+                if a < 3 * m && b < 3 * m {
+                    out[a][b] = full[a].exp() * full[b].exp() * c[(pa, pb)];
+                }
+            }
+        }
+        out
+    });
     let (rms_position, max_position) = stat(&evaluation.position_errors);
     let (rms_rotation, max_rotation) = stat(&evaluation.rotation_errors);
     let fit = ProfileFit {
@@ -755,6 +767,7 @@ fn fit_subset(
         rejected: Vec::new(),
         evaluations: problem.evaluations.get(),
         converged,
+        covariance,
     };
     Ok((fit, per_sample))
 }

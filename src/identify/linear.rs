@@ -134,6 +134,8 @@ fn fit_subset(
     // The components are separate problems: the whole design is block diagonal, its
     // singular values are those of the blocks.
     let mut all_singular_values: Vec<f64> = Vec::new();
+    let mut covariance = vec![vec![0.0; 3 * m]; 3 * m];
+    let mut any_covariance = false;
     let components = Component::ALL.map(|c| {
         let ci = c.index();
         let mut x = DMatrix::zeros(rows, m);
@@ -187,6 +189,14 @@ fn fit_subset(
                 let beta = &bread * (xk.transpose() * &y);
                 let e = &y - &xk * &beta;
                 let cov = sandwich(&xk, &e, &bread, &clusters);
+                if let Some(cov) = &cov {
+                    any_covariance = true;
+                    for (qa, &a) in kept.iter().enumerate() {
+                        for (qb, &b) in kept.iter().enumerate() {
+                            covariance[ci * m + a][ci * m + b] = cov[(qa, qb)];
+                        }
+                    }
+                }
                 for (q, &j) in kept.iter().enumerate() {
                     parameters[j] = Some(StiffnessEstimate::Identified {
                         value: beta[q],
@@ -226,6 +236,7 @@ fn fit_subset(
         rejected: Vec::new(),
         evaluations: 0,
         converged: true,
+        covariance: any_covariance.then_some(covariance),
     };
     (fit, per_sample)
 }

@@ -557,6 +557,11 @@ pub struct ProfileFit {
     pub evaluations: usize,
     /// For forward fits: whether Levenberg-Marquardt reported convergence.
     pub converged: bool,
+    /// The covariance of the `3 m` stiffness parameters (twist's `m`, then bend_y's, then
+    /// bend_z's), (N·m²)², rows; the rows and columns of a parameter not identified (or
+    /// without a standard error) are zero. `None` when no standard error is known (one
+    /// sample). Linear fits have no terms between components (they are separate problems).
+    pub covariance: Option<Vec<Vec<f64>>>,
 }
 
 impl ProfileFit {
@@ -591,6 +596,49 @@ impl ProfileFit {
             .clone()
             .with_stiffness(t, y, z)
             .map_err(|e| IdentifyError::BadModel(format!("identified stiffness rejected: {e}")))?;
+        // The covariance in the rod's parameter layout: identified components take the fit's
+        // block, kept ones (whatever their station count) zero rows.
+        if let Some(cov) = &self.covariance {
+            let m = self.model.parameter_count();
+            let counts: Vec<usize> = Component::ALL
+                .iter()
+                .map(|c| {
+                    if kept.contains(c) {
+                        let k = &rod.stiffness;
+                        match c {
+                            Component::Twist => &k.twist,
+                            Component::BendY => &k.bend_y,
+                            Component::BendZ => &k.bend_z,
+                        }
+                        .at_stations()
+                        .len()
+                    } else {
+                        m
+                    }
+                })
+                .collect();
+            // The fit's parameter index of each rod parameter, or None for a kept one.
+            let mut from: Vec<Option<usize>> = Vec::new();
+            for (ci, c) in Component::ALL.iter().enumerate() {
+                for q in 0..counts[ci] {
+                    from.push((!kept.contains(c)).then_some(ci * m + q));
+                }
+            }
+            let n = from.len();
+            let mat: Vec<Vec<f64>> = (0..n)
+                .map(|i| {
+                    (0..n)
+                        .map(|j| match (from[i], from[j]) {
+                            (Some(a), Some(b)) => cov[a][b],
+                            _ => 0.0,
+                        })
+                        .collect()
+                })
+                .collect();
+            rod = rod
+                .with_stiffness_covariance(Some(mat))
+                .map_err(|e| IdentifyError::BadModel(format!("the stiffness covariance is rejected: {e}")))?;
+        }
         // An identified stretch replaces the prior's; one not identified keeps it.
         if let Some(ea) = self.stretch.as_ref().and_then(StiffnessEstimate::value) {
             let k = &rod.stiffness;

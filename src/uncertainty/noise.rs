@@ -29,13 +29,16 @@ impl NoiseEstimate {
     /// Per component, the standard deviation about the drift line over the white-noise
     /// one from successive differences: about 1 for a sensor reading noise alone, far
     /// above it when the wrench changes between samples more slowly than noise does
-    /// (a rod being loaded, touched or swinging). 1 where both are zero.
+    /// (a rod being loaded, touched or swinging). 1 where the spread is at round-off
+    /// (1e-12) of the mean.
     pub fn spread_ratio(&self) -> [f64; 6] {
         let s = self.sigma();
         std::array::from_fn(|i| {
-            if s[i] == 0.0 {
+            // Spreads at round-off of the values (a noiseless stream) count as none.
+            let floor = 1e-12 * self.mean[i].abs();
+            if s[i] <= floor {
                 1.0
-            } else if self.difference_sigma[i] == 0.0 {
+            } else if self.difference_sigma[i] <= floor {
                 f64::INFINITY
             } else {
                 s[i] / self.difference_sigma[i]

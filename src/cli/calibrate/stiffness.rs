@@ -300,10 +300,18 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
         segments: Some(discretisation.1),
     });
     let mut text = format!(
-        "# Calibrated by `rodshape calibrate stiffness` from {source} ({n} samples, model {}).\n# Uncertainties and residuals: see the command's report.\n{kept_note}",
+        "# Calibrated by `rodshape calibrate stiffness` from {source} ({n} samples, model {}).\n# Uncertainties and residuals: see the command's report.\n{}{kept_note}",
         match args.model {
             Model::PerJoint => "per-joint".to_string(),
             _ => model.to_string(),
+        },
+        match &rod.stiffness.covariance {
+            Some(_) => format!(
+                "# stiffness.covariance: the covariance of the stiffness values {:?}, (N·m²)², from the fit's\n\
+                 # cluster-robust standard errors (rows of zeros: not identified, held exact).\n",
+                rod.stiffness_parameter_names()
+            ),
+            None => String::new(),
         }
     );
     text.push_str(&rod.to_toml_string());
@@ -447,5 +455,43 @@ fn joints_rod(prior: &Rod, has_prior: bool, joints: &[JointEstimate], note: &mut
         }
     }
     let [t, y, z]: [Profile; 3] = profiles.try_into().expect("three components");
-    Ok(prior.clone().with_stiffness(t, y, z)?)
+    let rod = prior.clone().with_stiffness(t, y, z)?;
+    // The covariance of the station values: each joint's variance (the joints are
+    // separate fits), the tip station the last joint's copy (fully correlated with it);
+    // zero for a component kept from the prior.
+    let mut blocks: Vec<Vec<Option<f64>>> = Vec::new();
+    for (c, p) in Component::ALL
+        .iter()
+        .zip([&rod.stiffness.twist, &rod.stiffness.bend_y, &rod.stiffness.bend_z])
+    {
+        let count = p.at_stations().len();
+        let se: Option<Vec<f64>> = joints.iter().map(|j| j.stiffness[c.index()].std_error()).collect();
+        blocks.push(match se {
+            Some(mut v) if v.len() + 1 == count => {
+                v.push(*v.last().expect("at least one joint"));
+                v.into_iter().map(Some).collect()
+            }
+            _ => vec![None; count],
+        });
+    }
+    if blocks.iter().flatten().all(Option::is_none) {
+        return Ok(rod);
+    }
+    let n: usize = blocks.iter().map(Vec::len).sum();
+    let mut cov = vec![vec![0.0; n]; n];
+    let mut start = 0;
+    for b in &blocks {
+        for (i, se) in b.iter().enumerate() {
+            if let Some(se) = se {
+                cov[start + i][start + i] = se * se;
+            }
+        }
+        let last = start + b.len() - 1;
+        if let Some(se) = b[b.len() - 1] {
+            cov[last][last - 1] = se * se;
+            cov[last - 1][last] = se * se;
+        }
+        start += b.len();
+    }
+    Ok(rod.with_stiffness_covariance(Some(cov))?)
 }
