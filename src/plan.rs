@@ -180,6 +180,50 @@ pub fn time_estimator(
     ))
 }
 
+/// Median and p99 time per sample of a sigma-point estimate (shape and covariance,
+/// `--uncertainty`), ns, cycling through `wrenches`: [`time_estimator`]'s batches. Its
+/// ratio to the shape alone is the cost factor the daemon plans its budget with.
+pub fn time_sigma_points(
+    est: &mut crate::uncertainty::SigmaPointEstimator,
+    wrenches: &[BaseWrench],
+    options: &TimingOptions,
+) -> Result<(f64, f64), PlanError> {
+    if wrenches.is_empty() {
+        return Err(PlanError::Empty);
+    }
+    let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
+    let mut k = 0usize;
+    let mut run = |est: &mut crate::uncertainty::SigmaPointEstimator, count: usize| -> Result<(), PlanError> {
+        for _ in 0..count {
+            est.estimate(&wrenches[k % wrenches.len()], &mut shape, &mut cov)?;
+            k = k.wrapping_add(1);
+        }
+        Ok(())
+    };
+    let start = Instant::now();
+    let mut count = 0usize;
+    while start.elapsed() < options.warmup || count == 0 {
+        run(est, 1)?;
+        count += 1;
+    }
+    let per_sample = start.elapsed().as_secs_f64() / count as f64;
+    let batch = ((options.min_batch.as_secs_f64() / per_sample).ceil() as usize).max(1);
+    let mut hist = Histogram::<u64>::new_with_bounds(1, 3_600_000_000_000_000, 3).expect("valid histogram bounds");
+    let start = Instant::now();
+    let mut batches = 0;
+    while start.elapsed() < options.duration || batches < 50 {
+        let t0 = Instant::now();
+        run(est, batch)?;
+        let ps = (t0.elapsed().as_nanos() as f64 * 1000.0 / batch as f64).max(1.0);
+        hist.saturating_record(ps as u64);
+        batches += 1;
+    }
+    Ok((
+        hist.value_at_quantile(0.5) as f64 / 1000.0,
+        hist.value_at_quantile(0.99) as f64 / 1000.0,
+    ))
+}
+
 /// Design wrenches for a rod when the user gives none: loads that bend the
 /// tip by about half the length in 3-D (tip force `P = 2 EI / L^2`, so
 /// alpha = P L^2 / EI = 2), with moments of a tenth of `P L`. For L = 1, EI = 1

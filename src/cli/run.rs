@@ -134,6 +134,21 @@ pub struct RunArgs {
     /// and printed].
     #[arg(long, value_name = "TOKEN", requires = "viewer", value_parser = super::viewer::parse_token)]
     viewer_token: Option<rodshape::viewer::ViewerToken>,
+    /// Give every estimate its covariance (docs/MODEL.md, "Uncertainty"): per point the
+    /// position covariance (m², base frame), the tip frame's rotation covariance (rad², tip
+    /// axes) and `tip_sigma` (m, in the status line), by the sigma-point transform through
+    /// the scheme (2 n + 1 passes: the budget is planned for the measured cost), from
+    /// `--wrench-sigma` or the `--calib` file's `[noise]` and the rod file's `stiffness.covariance`.
+    #[arg(long)]
+    uncertainty: bool,
+    /// Standard deviations of the base wrench's noise sfx,sfy,sfz,smx,smy,smz, N and N·m (base
+    /// frame; independent components), instead of the calibration's `[noise]`. Turns on `--uncertainty`.
+    #[arg(long, value_parser = super::shape::parse_sigma, value_name = "SFX,SFY,SFZ,SMX,SMY,SMZ")]
+    wrench_sigma: Option<[f64; 6]>,
+    /// With `--uncertainty`: flag an estimate `unobservable` when its `tip_sigma` exceeds this, m
+    /// [default: 0.05 L].
+    #[arg(long, value_name = "METRES")]
+    max_tip_sigma: Option<f64>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
@@ -342,7 +357,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         Some(b) => bail!("--budget-us {b}: must be a positive number of microseconds"),
         None => period * 0.5 * 1e9,
     };
-    let (front, start, pinned) = match (args.scheme, args.segments) {
+    let uncertainty = uncertainty_config(&args, &rod)?;
+    // The covariance costs about 2 n + 1 passes: measured, and the budget planned for it.
+    let cost_factor = match &uncertainty {
+        Some(u) => uncertainty_cost_factor(&rod, u)?,
+        None => 1.0,
+    };
+    let (mut front, start, pinned) = match (args.scheme, args.segments) {
         (Some(scheme), Some(segments)) => {
             let m = Measurement::unmeasured(scheme, segments);
             (vec![m], 0, true)
@@ -354,9 +375,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                     args.tip_error
                 );
             }
-            plan(&rod, budget_ns, args.tip_error)?
+            plan(&rod, budget_ns / cost_factor, args.tip_error)?
         }
     };
+    for m in &mut front {
+        m.ns_median *= cost_factor;
+        m.ns_p99 *= cost_factor;
+    }
     let output = args.format.unwrap_or(if std::io::stdout().is_terminal() {
         Output::None
     } else {
@@ -468,12 +493,58 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         sinks.push(Box::new(ViewerSink::new(tap)));
     }
     let source = sensor.open(wait_for_sensor, &stop, clock)?;
-    let summary = daemon::run_with(&rod, source, config, sinks, stop)?;
+    let summary = daemon::run_with_uncertainty(&rod, source, config, uncertainty, sinks, stop)?;
     if let Some(viewer) = viewer {
         super::viewer::finish(viewer);
     }
     eprintln!("{summary}");
     Ok(())
+}
+
+/// `--uncertainty`'s sources and threshold; `None` without the flag (or `--wrench-sigma`).
+fn uncertainty_config(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<daemon::UncertaintyConfig>> {
+    if !args.uncertainty && args.wrench_sigma.is_none() {
+        if args.max_tip_sigma.is_some() {
+            bail!("--max-tip-sigma needs --uncertainty (or --wrench-sigma)");
+        }
+        return Ok(None);
+    }
+    let noise = match &args.calib {
+        Some(path) if args.wrench_sigma.is_none() => super::shape::calibration_noise(path)?,
+        _ => None,
+    };
+    let sources = rodshape::uncertainty::Sources::gather(args.wrench_sigma, noise, rod);
+    if sources.is_empty() {
+        bail!(
+            "--uncertainty: nothing is uncertain: give --wrench-sigma sfx,sfy,sfz,smx,smy,smz, a --calib file with [noise] \
+             (rodshape calibrate tare writes it), or a rod file with stiffness.covariance (rodshape calibrate stiffness writes it)"
+        );
+    }
+    let max_tip_sigma = args.max_tip_sigma.unwrap_or(0.05 * rod.length);
+    if !(max_tip_sigma.is_finite() && max_tip_sigma > 0.0) {
+        bail!("--max-tip-sigma {max_tip_sigma}: must be a positive length in metres");
+    }
+    Ok(Some(daemon::UncertaintyConfig { sources, max_tip_sigma }))
+}
+
+/// The time of a sample with its covariance over the shape alone, measured on this
+/// machine (rk4, 16 steps, the design wrenches): the factor the budget is planned with.
+fn uncertainty_cost_factor(rod: &Rod, u: &daemon::UncertaintyConfig) -> anyhow::Result<f64> {
+    let wrenches = design_wrenches(rod);
+    let mut plain = rodshape::Estimator::new(rod, Scheme::Rk4, 16)?;
+    let mut sigma =
+        rodshape::uncertainty::SigmaPointEstimator::new(rod, Scheme::Rk4, 16, &u.sources, Default::default())?;
+    let (shape_ns, _) = rodshape::plan::time_estimator(&mut plain, &wrenches, &TimingOptions::QUICK)?;
+    let (with_ns, _) = rodshape::plan::time_sigma_points(&mut sigma, &wrenches, &TimingOptions::QUICK)?;
+    let factor = (with_ns / shape_ns).max(1.0);
+    eprintln!(
+        "rodshape: uncertainty by sigma points ({}; {} passes a sample): measured x{factor:.1} the shape's time (rk4/16: {shape_ns:.0} ns -> {with_ns:.0} ns); \
+         the budget is planned for it; unobservable above tip_sigma {:.3e} m",
+        sigma.sources().join(" + "),
+        sigma.passes(),
+        u.max_tip_sigma
+    );
+    Ok(factor)
 }
 
 /// `--record` never writes over a file this run reads, `--overwrite` or not.

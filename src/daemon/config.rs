@@ -108,3 +108,36 @@ impl DaemonConfig {
         Ok(())
     }
 }
+
+/// The per-sample covariance (`rodshape run --uncertainty`), given to
+/// [`super::run_with_uncertainty`]: every configuration of the front gets a
+/// [`crate::uncertainty::SigmaPointEstimator`] with these sources.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UncertaintyConfig {
+    /// What is uncertain: the wrench's covariance (base frame) and the stiffness's.
+    pub sources: crate::uncertainty::Sources,
+    /// An estimate whose `tip_sigma` (m) is above this is flagged `unobservable`
+    /// (`--max-tip-sigma`, default 0.05 L).
+    pub max_tip_sigma: f64,
+}
+
+impl UncertaintyConfig {
+    /// Checks the threshold and that something is uncertain.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if !(self.max_tip_sigma.is_finite() && self.max_tip_sigma > 0.0) {
+            return Err(ConfigError {
+                field: "max_tip_sigma",
+                value: self.max_tip_sigma.to_string(),
+                expected: "must be a positive length in m",
+            });
+        }
+        if self.sources.is_empty() {
+            return Err(ConfigError {
+                field: "uncertainty.sources",
+                value: "none".into(),
+                expected: "needs a wrench covariance or a stiffness covariance",
+            });
+        }
+        Ok(())
+    }
+}

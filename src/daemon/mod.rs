@@ -30,9 +30,9 @@ use std::time::{Duration, Instant};
 
 use crossbeam_queue::ArrayQueue;
 
-pub use config::{ConfigError, DaemonConfig};
+pub use config::{ConfigError, DaemonConfig, UncertaintyConfig};
 pub use controller::{Change, Controller};
-use output::{ShapeRecord, flags, status_flags};
+use output::{ShapeRecord, Uncertainty, flags, status_flags};
 pub use sink::{Sink, SinkError, SinkReport, SinkSummary};
 use source::{Log, Source};
 pub use summary::{Percentiles, StageLatency, Summary};
@@ -54,6 +54,8 @@ struct Shared {
     changes: AtomicU64,
     timings_dropped: AtomicU64,
     non_finite_truth: AtomicU64,
+    /// Estimates flagged `unobservable` (`--uncertainty`).
+    unobservable: AtomicU64,
     /// The source's CRC errors and lost samples so far (for the status line).
     crc_errors: AtomicU64,
     lost: AtomicU64,
@@ -73,6 +75,9 @@ pub enum DaemonError {
     /// An estimator could not be built.
     #[error(transparent)]
     Estimator(#[from] EstimateError),
+    /// The uncertainty propagation could not be built (a covariance that is not one).
+    #[error(transparent)]
+    Uncertainty(#[from] crate::uncertainty::UncertaintyError),
     /// A file or socket could not be opened or written.
     #[error("{what}: {message}")]
     Io {
@@ -125,12 +130,46 @@ pub fn run(
 /// the estimated and the true tip.
 pub fn run_with(
     rod: &Rod,
-    mut source: Box<dyn Source>,
+    source: Box<dyn Source>,
     config: DaemonConfig,
     sinks: Vec<Box<dyn Sink>>,
     stop: Arc<AtomicBool>,
 ) -> Result<Summary, DaemonError> {
+    run_with_uncertainty(rod, source, config, None, sinks, stop)
+}
+
+/// [`run_with`], and with `uncertainty` each estimate also carries its covariance
+/// (the sigma-point transform through the configuration's scheme): the position
+/// covariance of every point, the tip frame's rotation covariance and `tip_sigma`,
+/// flagged `unobservable` above [`UncertaintyConfig::max_tip_sigma`]. Allocates
+/// nothing per sample either way.
+pub fn run_with_uncertainty(
+    rod: &Rod,
+    mut source: Box<dyn Source>,
+    config: DaemonConfig,
+    uncertainty: Option<UncertaintyConfig>,
+    sinks: Vec<Box<dyn Sink>>,
+    stop: Arc<AtomicBool>,
+) -> Result<Summary, DaemonError> {
     config.validate()?;
+    if let Some(u) = &uncertainty {
+        u.validate()?;
+    }
+    // With --uncertainty, one sigma-point estimator per configuration of the front.
+    let mut propagators: Vec<crate::uncertainty::SigmaPointEstimator> = match &uncertainty {
+        Some(u) => config
+            .front
+            .iter()
+            .map(|m| {
+                crate::uncertainty::SigmaPointEstimator::new(rod, m.scheme, m.segments, &u.sources, Default::default())
+            })
+            .collect::<Result<_, _>>()?,
+        None => Vec::new(),
+    };
+    let mut covariances: Vec<_> = propagators.iter().map(|p| p.new_covariance()).collect();
+    let source_bits = propagators.first().map_or(0, |p| Uncertainty::source_bits(p.sources()));
+    let max_tip_sigma = uncertainty.as_ref().map_or(f64::INFINITY, |u| u.max_tip_sigma);
+    let with_covariance = uncertainty.is_some();
     let mut estimators: Vec<Estimator> = config
         .front
         .iter()
@@ -158,7 +197,7 @@ pub fn run_with(
     let mut feeds = Vec::with_capacity(sinks.len());
     let mut sink_threads = Vec::with_capacity(sinks.len());
     for sink in sinks {
-        let (feed, thread) = sink::start(sink, capacity, max_segments + 1, true_points)?;
+        let (feed, thread) = sink::start(sink, capacity, max_segments + 1, true_points, with_covariance)?;
         feeds.push(feed);
         sink_threads.push(thread);
     }
@@ -212,6 +251,9 @@ pub fn run_with(
                 if wants_frames {
                     rec.rotations.reserve_exact(max_segments + 1);
                 }
+                if with_covariance {
+                    rec.position_covariances.reserve_exact(max_segments + 1);
+                }
                 let mut max_deviation: Option<f64> = None;
                 if let Some(hook) = ESTIMATOR_LOOP_START.get() {
                     hook();
@@ -256,11 +298,17 @@ pub fn run_with(
                         let ci = controller.index();
                         let (est, shape) = (&mut estimators[ci], &mut shapes[ci]);
                         let t0 = Instant::now();
-                        let result = match gravity {
-                            Some(g) => est.estimate_with_gravity(&sample.wrench, g, shape),
-                            None => est.estimate(&sample.wrench, shape),
+                        let result = match (propagators.get_mut(ci), gravity) {
+                            (Some(p), Some(g)) => {
+                                p.estimate_with_gravity(&sample.wrench, g, shape, &mut covariances[ci])
+                            }
+                            (Some(p), None) => p.estimate(&sample.wrench, shape, &mut covariances[ci]),
+                            (None, Some(g)) => est.estimate_with_gravity(&sample.wrench, g, shape),
+                            (None, None) => est.estimate(&sample.wrench, shape),
                         };
                         let t1 = Instant::now();
+                        // With --uncertainty the propagator's own estimator made the shape.
+                        let est: &Estimator = propagators.get(ci).map_or(&*est, |p| p.estimator());
                         let compute_ns = (t1 - t0).as_nanos() as u64;
                         if let Err(e) = result {
                             let non_finite_shape = matches!(e, EstimateError::NonFiniteShape { .. });
@@ -316,6 +364,26 @@ pub fn run_with(
                         if diagnostics.unresolved {
                             bits |= flags::UNRESOLVED;
                         }
+                        let mut tip_sigma = f64::NAN;
+                        rec.uncertainty = None;
+                        rec.position_covariances.clear();
+                        if let Some(cov) = covariances.get(ci)
+                            && with_covariance
+                        {
+                            tip_sigma = cov.tip_sigma();
+                            rec.position_covariances.extend_from_slice(&cov.positions);
+                            rec.uncertainty = Some(Uncertainty {
+                                method: crate::uncertainty::Method::SigmaPoint.name(),
+                                sources: source_bits,
+                                tip_rotation_covariance: cov.tip_rotation,
+                                tip_sigma,
+                            });
+                            // An infinite sigma (a sigma pass overflowed) is not observable either.
+                            if !(tip_sigma <= max_tip_sigma) {
+                                bits |= flags::UNOBSERVABLE;
+                                shared.unobservable.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
                         if let Some(r) = &strain_rod {
                             let out = &mut loads[..shape.positions.len()];
                             let g = gravity.unwrap_or(r.default_acceleration());
@@ -369,6 +437,7 @@ pub fn run_with(
                             compute_ns,
                             flags: bits,
                             tip,
+                            tip_sigma,
                         };
                         if timings.push(timing).is_err() {
                             shared.timings_dropped.fetch_add(1, Ordering::Relaxed);
@@ -483,6 +552,8 @@ pub fn run_with(
         max_tip_deviation,
         timings_dropped: load(&shared.timings_dropped),
         non_finite_truth: load(&shared.non_finite_truth),
+        unobservable: load(&shared.unobservable),
+        max_tip_sigma: stages.max_tip_sigma,
         histograms,
     })
 }
@@ -548,6 +619,13 @@ fn status_line(stages: &Stages, window: Duration, shared: &Shared, sinks: &[sink
         load(&shared.crc_errors),
         load(&shared.lost),
     );
+    if !stages.last_tip_sigma.is_nan() {
+        text.push_str(&format!(
+            " | tip_sigma {:.3e} m | unobservable {}",
+            stages.last_tip_sigma,
+            load(&shared.unobservable)
+        ));
+    }
     for s in sinks {
         let (dropped, raw_dropped) = s.dropped();
         if dropped + raw_dropped > 0 {

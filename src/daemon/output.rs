@@ -20,6 +20,9 @@ pub mod flags {
     pub const UNRESOLVED: u32 = 1 << 2;
     /// The surface strain somewhere along the rod exceeds the rod file's `[section] max_strain`.
     pub const STRAIN_LIMIT: u32 = 1 << 3;
+    /// With `--uncertainty`: the tip's standard deviation (`tip_sigma`) exceeds
+    /// `--max-tip-sigma`: the shape is not observable from this wrench (README "Limits").
+    pub const UNOBSERVABLE: u32 = 1 << 4;
     /// Sensor status: the sensor skipped samples.
     pub const APP_TOOK_TOO_LONG: u32 = 1 << 8;
     /// Sensor status: over range.
@@ -32,11 +35,12 @@ pub mod flags {
     pub const OTHER_STATUS: u32 = 1 << 12;
 
     /// Names, in output order.
-    pub const NAMES: [(u32, &str); 9] = [
+    pub const NAMES: [(u32, &str); 10] = [
         (DEADLINE_MISS, "deadline_miss"),
         (CORRECTOR_RESIDUAL, "corrector_residual"),
         (UNRESOLVED, "unresolved"),
         (STRAIN_LIMIT, "strain_limit"),
+        (UNOBSERVABLE, "unobservable"),
         (APP_TOOK_TOO_LONG, "app_took_too_long"),
         (OVERRANGE, "overrange"),
         (INVALID_MEASUREMENTS, "invalid_measurements"),
@@ -95,6 +99,41 @@ pub struct ShapeRecord {
     pub true_positions: Vec<DVec3>,
     /// Deadline misses in the run so far, this one included.
     pub misses: u64,
+    /// With `--uncertainty`, the covariance of this estimate; else `None` (and the
+    /// buffers below are empty).
+    pub uncertainty: Option<Uncertainty>,
+    /// With `--uncertainty`: per point p_0..p_n the position covariance, m², base frame.
+    pub position_covariances: Vec<DMat3>,
+}
+
+/// What an estimate with `--uncertainty` carries besides the position covariances.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Uncertainty {
+    /// The method (`"sigma-point"`).
+    pub method: &'static str,
+    /// Sources included: bit 0 the wrench's noise, bit 1 the stiffness's uncertainty.
+    pub sources: u8,
+    /// The tip frame's rotation covariance, rad², tip axes.
+    pub tip_rotation_covariance: DMat3,
+    /// The square root of the largest eigenvalue of the tip's position covariance, m
+    /// (infinite when a sigma pass overflowed).
+    pub tip_sigma: f64,
+}
+
+impl Uncertainty {
+    /// Bit of [`Uncertainty::sources`]: the wrench's noise.
+    pub const WRENCH: u8 = 1;
+    /// Bit of [`Uncertainty::sources`]: the stiffness's uncertainty.
+    pub const STIFFNESS: u8 = 2;
+
+    /// The bits of the sources named (`"wrench"`, `"stiffness"`).
+    pub fn source_bits(names: &[&str]) -> u8 {
+        names.iter().fold(0, |b, n| match *n {
+            "wrench" => b | Self::WRENCH,
+            "stiffness" => b | Self::STIFFNESS,
+            _ => b,
+        })
+    }
 }
 
 impl ShapeRecord {
@@ -112,6 +151,8 @@ impl ShapeRecord {
             true_tip: None,
             true_positions: Vec::new(),
             misses: 0,
+            uncertainty: None,
+            position_covariances: Vec::new(),
         }
     }
 
@@ -136,6 +177,11 @@ impl ShapeRecord {
             self.true_positions.extend_from_slice(&other.true_positions);
         }
         self.misses = other.misses;
+        self.uncertainty = other.uncertainty;
+        self.position_covariances.clear();
+        if other.uncertainty.is_some() {
+            self.position_covariances.extend_from_slice(&other.position_covariances);
+        }
     }
 }
 
@@ -193,6 +239,19 @@ pub fn push_number(out: &mut String, v: f64) {
     } else {
         out.push_str("null");
     }
+}
+
+/// A 3 x 3 matrix as three rows `[[..],[..],[..]]` by [`push_number`].
+pub fn push_matrix(out: &mut String, m: &DMat3) {
+    let rows = m.transpose();
+    out.push('[');
+    for (i, r) in [rows.x_axis, rows.y_axis, rows.z_axis].into_iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        push_vec(out, r);
+    }
+    out.push(']');
 }
 
 /// `[x,y,z]` by [`push_number`].
@@ -261,7 +320,16 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
         }
         push_vec(out, r);
     }
-    out.push_str("]},\"flags\":[");
+    out.push(']');
+    if let Some(u) = &e.uncertainty {
+        out.push_str(",\"position_covariance\":");
+        push_matrix(out, e.position_covariances.last().unwrap_or(&DMat3::ZERO));
+        out.push_str(",\"rotation_covariance\":");
+        push_matrix(out, &u.tip_rotation_covariance);
+        out.push_str(",\"sigma\":");
+        push_number(out, u.tip_sigma);
+    }
+    out.push_str("},\"flags\":[");
     let mut first = true;
     for (bit, name) in flags::NAMES {
         if e.flags & bit != 0 {
@@ -273,6 +341,34 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
         }
     }
     out.push(']');
+    if let Some(u) = &e.uncertainty {
+        out.push_str(",\"position_covariances\":[");
+        for (i, c) in e.position_covariances.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            out.push('[');
+            for (k, v) in crate::uncertainty::rows(c).iter().enumerate() {
+                if k > 0 {
+                    out.push(',');
+                }
+                push_number(out, *v);
+            }
+            out.push(']');
+        }
+        let _ = write!(out, "],\"uncertainty\":{{\"method\":\"{}\",\"sources\":[", u.method);
+        let mut first = true;
+        for (bit, name) in [(Uncertainty::WRENCH, "wrench"), (Uncertainty::STIFFNESS, "stiffness")] {
+            if u.sources & bit != 0 {
+                if !first {
+                    out.push(',');
+                }
+                first = false;
+                let _ = write!(out, "\"{name}\"");
+            }
+        }
+        out.push_str("]}");
+    }
     if let Some(t) = e.true_tip {
         out.push_str(",\"true_tip\":");
         push_vec(out, t);

@@ -65,6 +65,8 @@ pub(crate) struct Timing {
     pub flags: u32,
     /// The tip, for the status line.
     pub tip: glam::DVec3,
+    /// With `--uncertainty`, the tip's standard deviation (m), for the status line; NaN without.
+    pub tip_sigma: f64,
 }
 
 fn histogram() -> Histogram<u64> {
@@ -79,6 +81,10 @@ pub(crate) struct Stages {
     pub total_flagged: u64,
     pub window_estimates: u64,
     pub last_tip: glam::DVec3,
+    /// The last `tip_sigma`, m (NaN without `--uncertainty`).
+    pub last_tip_sigma: f64,
+    /// The largest `tip_sigma` of the run, m.
+    pub max_tip_sigma: Option<f64>,
 }
 
 /// Stage indices.
@@ -96,6 +102,8 @@ impl Stages {
             total_flagged: 0,
             window_estimates: 0,
             last_tip: glam::DVec3::ZERO,
+            last_tip_sigma: f64::NAN,
+            max_tip_sigma: None,
         }
     }
 
@@ -108,8 +116,13 @@ impl Stages {
         self.total_estimates += 1;
         self.window_estimates += 1;
         self.last_tip = t.tip;
+        self.last_tip_sigma = t.tip_sigma;
+        if !t.tip_sigma.is_nan() {
+            self.max_tip_sigma = Some(self.max_tip_sigma.map_or(t.tip_sigma, |m| m.max(t.tip_sigma)));
+        }
         use super::output::flags;
-        if t.flags & !(flags::DEADLINE_MISS | flags::CORRECTOR_RESIDUAL | flags::UNRESOLVED) != 0 {
+        if t.flags & !(flags::DEADLINE_MISS | flags::CORRECTOR_RESIDUAL | flags::UNRESOLVED | flags::UNOBSERVABLE) != 0
+        {
             self.total_flagged += 1;
         }
     }
@@ -175,6 +188,10 @@ pub struct Summary {
     /// True tips of a simulated source that were not finite (its truth overflowed): not
     /// published, not compared.
     pub non_finite_truth: u64,
+    /// With `--uncertainty`: estimates flagged `unobservable` (`tip_sigma` above `--max-tip-sigma`).
+    pub unobservable: u64,
+    /// With `--uncertainty`: the largest `tip_sigma` of the run, m.
+    pub max_tip_sigma: Option<f64>,
     /// The whole histograms (ns) behind the percentiles, by stage: `decoded`,
     /// `estimated`, `handed`, `compute`, and `written by NAME` for each sink.
     pub histograms: Vec<(String, Histogram<u64>)>,
@@ -280,6 +297,13 @@ impl std::fmt::Display for Summary {
         }
         if let Some(d) = self.max_tip_deviation {
             write!(f, "\n  largest distance from the true tip: {d:.3e} m")?;
+        }
+        if let Some(s) = self.max_tip_sigma {
+            write!(
+                f,
+                "\n  uncertainty: largest tip_sigma {s:.3e} m; {} estimates unobservable (tip_sigma above --max-tip-sigma)",
+                self.unobservable
+            )?;
         }
         Ok(())
     }

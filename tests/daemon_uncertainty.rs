@@ -1,0 +1,165 @@
+//! `rodshape run --uncertainty` through the library: every JSON line carries the
+//! covariance the sigma-point estimator gives for its wrench, `tip_sigma` and the
+//! `unobservable` flag follow README "Limits" (a rod under strong tension), and the
+//! estimating thread allocates nothing with the covariance on.
+
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use rodshape::daemon::output::Clock;
+use rodshape::daemon::source::SimSource;
+use rodshape::daemon::{DaemonConfig, ESTIMATOR_LOOP_START, Sink, UncertaintyConfig, run_with_uncertainty};
+use rodshape::publish::JsonLines;
+use rodshape::scene::Scene;
+use rodshape::uncertainty::{SigmaPointEstimator, Sources};
+use rodshape::{BaseWrench, Scheme};
+
+mod watched_alloc;
+use watched_alloc::{WATCHED, WATCHED_STARTED, watch_this_thread};
+
+/// A writer into shared memory (the JSON lines sink's stdout).
+#[derive(Clone, Default)]
+struct Shared(Arc<Mutex<Vec<u8>>>);
+
+impl Write for Shared {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+const SIGMA: [f64; 6] = [0.01, 0.01, 0.01, 1e-3, 1e-3, 1e-3];
+
+/// Runs the example rod under a constant tip load for 0.4 s with uncertainty on; the lines.
+fn run(force: [f64; 3]) -> (Vec<serde_json::Value>, rodshape::daemon::Summary) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes");
+    let text = format!(
+        "rod = \"../example-rod.toml\"\n[sensor]\nprotocol = \"bota\"\nsinc = 64\n[load]\nkind = \"constant\"\nforce = {force:?}\n"
+    );
+    let scene = Scene::from_toml_str(&text, &dir).unwrap();
+    let rod = scene.rod.clone();
+    let config = DaemonConfig {
+        duration: Some(Duration::from_millis(400)),
+        ..DaemonConfig::pinned(Scheme::Rk4, 64, 1e9)
+    };
+    let uncertainty = UncertaintyConfig {
+        sources: Sources::wrench_sigma(SIGMA),
+        max_tip_sigma: 0.05 * rod.length,
+    };
+    let out = Shared::default();
+    let sinks: Vec<Box<dyn Sink>> = vec![Box::new(JsonLines::new(out.clone(), Clock::new()))];
+    let source = SimSource::new(scene, "constant".into()).unwrap();
+    let summary = run_with_uncertainty(
+        &rod,
+        Box::new(source),
+        config,
+        Some(uncertainty),
+        sinks,
+        Arc::new(AtomicBool::new(false)),
+    )
+    .unwrap();
+    let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
+    let lines = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    (lines, summary)
+}
+
+fn matrix(v: &serde_json::Value) -> [[f64; 3]; 3] {
+    std::array::from_fn(|i| std::array::from_fn(|j| v[i][j].as_f64().unwrap()))
+}
+
+#[test]
+fn json_lines_carry_the_covariance_and_unobservable_follows_tension() {
+    let _ = ESTIMATOR_LOOP_START.set(watch_this_thread);
+    let rod = rodshape::Rod::from_toml_str(include_str!("../calib/example-rod.toml")).unwrap();
+    let mut reference =
+        SigmaPointEstimator::new(&rod, Scheme::Rk4, 64, &Sources::wrench_sigma(SIGMA), Default::default()).unwrap();
+    let (mut shape, mut cov) = (reference.new_shape(), reference.new_covariance());
+
+    // A sideways push: observable, every line with its covariance.
+    let (lines, summary) = run([0.0, 0.5, 0.0]);
+    assert!(
+        lines.len() > 100 && summary.estimated == lines.len() as u64,
+        "{summary}"
+    );
+    assert_eq!(summary.unobservable, 0, "{summary}");
+    for l in lines.iter().step_by(37) {
+        assert_eq!(l["uncertainty"]["method"], "sigma-point");
+        assert_eq!(l["uncertainty"]["sources"], serde_json::json!(["wrench"]));
+        let w: [f64; 6] = std::array::from_fn(|i| l["wrench"][i].as_f64().unwrap());
+        reference
+            .estimate(&BaseWrench::from_array(w), &mut shape, &mut cov)
+            .unwrap();
+        // The same computation on this wrench: bit for bit through the JSON.
+        let covs = l["position_covariances"].as_array().unwrap();
+        assert_eq!(covs.len(), 65);
+        for (c, want) in covs.iter().zip(&cov.positions) {
+            let got: Vec<f64> = c.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            assert_eq!(got, rodshape::uncertainty::rows(want).to_vec());
+        }
+        let tip = matrix(&l["tip"]["position_covariance"]);
+        assert_eq!(
+            tip,
+            matrix(&serde_json::json!([
+                cov.tip_position().row(0).to_array(),
+                cov.tip_position().row(1).to_array(),
+                cov.tip_position().row(2).to_array()
+            ]))
+        );
+        let rot = matrix(&l["tip"]["rotation_covariance"]);
+        assert_eq!(rot[2][2], cov.tip_rotation.z_axis.z);
+        assert_eq!(l["tip"]["sigma"].as_f64().unwrap(), cov.tip_sigma());
+        assert!(!l["flags"].as_array().unwrap().iter().any(|f| f == "unobservable"));
+    }
+    let sigma = lines[0]["tip"]["sigma"].as_f64().unwrap();
+    eprintln!("sideways push: tip_sigma {sigma:.3e} m");
+
+    // Strong tension, P L²/EI = 170 (EI = 1, L = 1): README "Limits" says a 1 mN·m moment
+    // error moves the tip by more than a metre; every sample is flagged.
+    let (lines, summary) = run([170.0, 0.01, 0.0]);
+    assert!(lines.len() > 100, "{summary}");
+    assert_eq!(summary.unobservable, lines.len() as u64, "{summary}");
+    let sigma = lines[0]["tip"]["sigma"].as_f64().unwrap();
+    eprintln!("tension P L²/EI = 170: tip_sigma {sigma:.3e} m; {summary}");
+    assert!(sigma > 0.05);
+    assert!(
+        lines
+            .iter()
+            .all(|l| l["flags"].as_array().unwrap().iter().any(|f| f == "unobservable"))
+    );
+    assert!(summary.to_string().contains("unobservable"), "{summary}");
+
+    // Neither run allocated on its estimating thread.
+    assert!(WATCHED_STARTED.load(Ordering::SeqCst));
+    assert_eq!(WATCHED.load(Ordering::SeqCst), 0, "the estimating thread allocated");
+}
+
+#[test]
+fn bad_uncertainty_configurations_are_refused() {
+    let rod = rodshape::Rod::from_toml_str(include_str!("../calib/example-rod.toml")).unwrap();
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes");
+    let scene = Scene::from_file(&dir.join("bota-sine.toml")).unwrap();
+    for (sources, max, what) in [
+        (Sources::default(), 0.05, "uncertainty.sources"),
+        (Sources::wrench_sigma(SIGMA), 0.0, "max_tip_sigma"),
+        (Sources::wrench_sigma(SIGMA), f64::NAN, "max_tip_sigma"),
+    ] {
+        let e = run_with_uncertainty(
+            &rod,
+            Box::new(SimSource::new(scene.clone(), "sine".into()).unwrap()),
+            DaemonConfig::pinned(Scheme::Rk4, 16, 1e9),
+            Some(UncertaintyConfig {
+                sources,
+                max_tip_sigma: max,
+            }),
+            Vec::new(),
+            Arc::new(AtomicBool::new(false)),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains(what), "{e}");
+    }
+}
