@@ -63,6 +63,8 @@ struct Line {
     true_tip: Option<[f64; 3]>,
     positions: Vec<[f64; 3]>,
     wrench: [f64; 6],
+    /// With `--uncertainty`: the tip's position covariance, rows.
+    tip_covariance: Option<[[f64; 3]; 3]>,
 }
 
 /// What the daemon published, by seq.
@@ -116,6 +118,9 @@ fn start_daemon_with(port: u16, more: &[&str]) -> Daemon {
                     true_tip: v.get("true_tip").map(vec3),
                     positions: v["positions"].as_array().unwrap().iter().map(vec3).collect(),
                     wrench: std::array::from_fn(|i| v["wrench"][i].as_f64().unwrap()),
+                    tip_covariance: v["tip"]
+                        .get("position_covariance")
+                        .map(|c| std::array::from_fn(|i| std::array::from_fn(|j| c[i][j].as_f64().unwrap()))),
                 };
                 published.lock().unwrap().insert(seq, line);
             }
@@ -563,6 +568,44 @@ fn decode_base64(s: &str) -> Vec<u8> {
         out.extend_from_slice(&n.to_be_bytes()[1..chunk.len()]);
     }
     out
+}
+
+/// With `--uncertainty` the page draws every point's 2-sigma ellipse; in the top view
+/// (orthographic, x right, y up) the tip's has the semi-axes `2 ppm sqrt(lambda)` of the
+/// x-y block of the published tip covariance.
+#[test]
+fn page_draws_the_two_sigma_ellipses() {
+    let Some(chromium) = chromium() else { return };
+    let port = free_port();
+    let daemon = start_daemon_with(port, &["--wrench-sigma", "0.02,0.02,0.02,0.005,0.005,0.005"]);
+    let mut browser = Browser::launch(&chromium);
+    browser.call("Page.enable", json!({}));
+    browser.call("Page.navigate", json!({"url": format!("http://127.0.0.1:{port}/")}));
+    browser.wait_hook("drew 10 frames", |h| h["frames"].as_u64().unwrap_or(0) >= 10);
+    browser.press("t");
+    let hook = browser.wait_hook("switched to the top view", |h| {
+        h["view"] == "top" && h["fit"]["view"] == "top" && h["ellipses"].as_u64().unwrap_or(0) == 16
+    });
+    let line = published(&daemon, hook["seq"].as_u64().unwrap());
+    let c = line.tip_covariance.expect("the published line has the tip covariance");
+    let ppm = hook["px_per_m"].as_f64().unwrap();
+    // The x-y block's eigenvalues (screen y is -y: the same eigenvalues).
+    let (a, b, d) = (c[0][0], c[0][1], c[1][1]);
+    let (tr, det) = (0.5 * (a + d), a * d - b * b);
+    let disc = (tr * tr - det).max(0.0).sqrt();
+    let want = [2.0 * ppm * (tr + disc).sqrt(), 2.0 * ppm * (tr - disc).max(0.0).sqrt()];
+    let got = f64s(&hook["tip_ellipse_px"]);
+    assert!(
+        (got[0] - want[0]).abs() < 1e-6 * want[0] && (got[1] - want[1]).abs() < 1e-6 * want[0],
+        "the tip's ellipse is drawn {got:?} px, the published covariance gives {want:?}: {hook}"
+    );
+    assert!(hook["tip_sigma"].as_f64().unwrap() > 0.0, "{hook}");
+    let overlay = browser.eval("document.getElementById('overlay').textContent");
+    assert!(overlay.as_str().unwrap().contains("tip sigma"), "{overlay}");
+    let shot = browser.call("Page.captureScreenshot", json!({"format": "png"}));
+    let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("viewer_browser_ellipses.png");
+    std::fs::write(&path, decode_base64(shot["data"].as_str().unwrap())).unwrap();
+    eprintln!("screenshot: {}", path.display());
 }
 
 #[test]

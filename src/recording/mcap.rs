@@ -124,6 +124,16 @@ fn schema_scene_update() -> String {
     )
 }
 
+/// The names of an estimate's uncertainty sources (`daemon::output::Uncertainty::sources`).
+fn source_names(bits: u8) -> Vec<&'static str> {
+    use crate::daemon::output::Uncertainty;
+    [(Uncertainty::WRENCH, "wrench"), (Uncertainty::STIFFNESS, "stiffness")]
+        .into_iter()
+        .filter(|(b, _)| bits & b != 0)
+        .map(|(_, n)| n)
+        .collect()
+}
+
 fn stamp(unix: f64) -> Value {
     let sec = unix.floor();
     let nsec = ((unix - sec) * 1e9).round().min(999_999_999.0);
@@ -301,15 +311,36 @@ impl McapRecorder {
         if let Some(t) = e.true_tip {
             shape["true_tip"] = xyz(t);
         }
+        if let Some(u) = &e.uncertainty {
+            let rows = |m: &DMat3| crate::uncertainty::rows(m).to_vec();
+            shape["position_covariances"] = e.position_covariances.iter().map(|c| json!(rows(c))).collect();
+            shape["tip"]["position_covariance"] = json!(rows(e.position_covariances.last().unwrap_or(&DMat3::ZERO)));
+            shape["tip"]["rotation_covariance"] = json!(rows(&u.tip_rotation_covariance));
+            shape["tip"]["sigma"] = json!(u.tip_sigma.is_finite().then_some(u.tip_sigma));
+            shape["uncertainty"] = json!({"method": u.method, "sources": source_names(u.sources)});
+        }
         self.write(self.channels.shape, unix, &shape)?;
         let identity = json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
-        let spheres = match e.true_tip {
+        let mut spheres = match e.true_tip {
             Some(t) => vec![json!({
                 "pose": {"position": xyz(t), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
                 "size": {"x": 0.02, "y": 0.02, "z": 0.02}, "color": {"r": 1.0, "g": 0.7, "b": 0.3, "a": 1.0},
             })],
             None => vec![],
         };
+        // With --uncertainty: the 2-sigma ellipsoid of every point (a sphere primitive's
+        // size is its diameters along the axes of its pose), translucent.
+        if e.uncertainty.is_some() {
+            for (p, c) in e.positions.iter().zip(&e.position_covariances).skip(1) {
+                if let Some((axes, semi)) = crate::uncertainty::ellipsoid(c, 2.0) {
+                    let d = semi * 2.0;
+                    spheres.push(json!({
+                        "pose": {"position": xyz(*p), "orientation": quat(axes)},
+                        "size": {"x": d.x, "y": d.y, "z": d.z}, "color": {"r": 0.3, "g": 0.76, "b": 0.97, "a": 0.25},
+                    }));
+                }
+            }
+        }
         // The base wrench as arrows from the base (force red, moment purple), 0.3 m per unit.
         let w = e.sample.wrench.to_array();
         let arrows: Vec<Value> = [

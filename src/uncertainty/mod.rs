@@ -28,7 +28,9 @@ pub mod noise;
 use glam::{DMat3, DQuat, DVec3};
 use thiserror::Error;
 
-pub use matrix::{CovarianceProblem, PSD_TOLERANCE, SYMMETRY_TOLERANCE, check_covariance, check_covariance6, largest_eigenvalue};
+pub use matrix::{
+    CovarianceProblem, PSD_TOLERANCE, SYMMETRY_TOLERANCE, check_covariance, check_covariance6, largest_eigenvalue,
+};
 
 use crate::estimator::{EstimateError, Estimator};
 use crate::rod::{Rod, RodError};
@@ -168,7 +170,9 @@ pub enum UncertaintyError {
         reason: String,
     },
     /// Settings outside their range.
-    #[error("sigma-point settings alpha = {alpha}, beta = {beta}, kappa = {kappa}: need alpha > 0, beta >= 0, n + kappa > 0 (n = {n})")]
+    #[error(
+        "sigma-point settings alpha = {alpha}, beta = {beta}, kappa = {kappa}: need alpha > 0, beta >= 0, n + kappa > 0 (n = {n})"
+    )]
     Settings {
         /// alpha.
         alpha: f64,
@@ -213,7 +217,11 @@ impl ShapeCovariance {
     /// the standard deviation of the tip along its worst direction.
     pub fn tip_sigma(&self) -> f64 {
         let lambda = largest_eigenvalue(&self.tip_position());
-        if lambda.is_nan() { f64::INFINITY } else { lambda.max(0.0).sqrt() }
+        if lambda.is_nan() {
+            f64::INFINITY
+        } else {
+            lambda.max(0.0).sqrt()
+        }
     }
 
     /// True when every entry is finite (a sigma pass that overflowed leaves infinities).
@@ -492,7 +500,13 @@ fn run(est: &mut Estimator, w: &BaseWrench, gravity: Option<DVec3>, out: &mut Ro
 
 /// Adds one sigma pass's deviations from the nominal shape.
 #[inline(always)]
-fn accumulate(nominal: &RodShape, pass: &RodShape, tip_inverse: &DMat3, points: &mut [Moments], rotation: &mut Moments) {
+fn accumulate(
+    nominal: &RodShape,
+    pass: &RodShape,
+    tip_inverse: &DMat3,
+    points: &mut [Moments],
+    rotation: &mut Moments,
+) {
     for ((m, p), q) in points.iter_mut().zip(&pass.positions).zip(&nominal.positions) {
         m.add(*p - *q);
     }
@@ -506,6 +520,25 @@ pub fn rotation_vector(r: &DMat3) -> DVec3 {
     // The shorter way round: w >= 0.
     let q = if q.w < 0.0 { -q } else { q };
     q.to_scaled_axis()
+}
+
+/// The ellipsoid of a position covariance at `k` standard deviations: its orientation
+/// (columns: the principal axes, a proper rotation) and its semi-axes `k sqrt(lambda_i)`
+/// along them, m. For drawing (MCAP scenes, the viewer); a non-finite covariance gives
+/// `None`.
+pub fn ellipsoid(cov: &DMat3, k: f64) -> Option<(DMat3, DVec3)> {
+    if !cov.is_finite() {
+        return None;
+    }
+    let m = nalgebra::Matrix3::from_fn(|i, j| 0.5 * (cov.col(j)[i] + cov.col(i)[j]));
+    let eig = nalgebra::SymmetricEigen::new(m);
+    let v = eig.eigenvectors;
+    let col = |j: usize| DVec3::new(v[(0, j)], v[(1, j)], v[(2, j)]);
+    let (a, b) = (col(0), col(1));
+    // A right-handed frame: the third axis from the first two.
+    let axes = DMat3::from_cols(a, b, a.cross(b));
+    let semi = DVec3::new(eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]).max(DVec3::ZERO);
+    Some((axes, DVec3::new(semi.x.sqrt(), semi.y.sqrt(), semi.z.sqrt()) * k))
 }
 
 /// The row-major 9 numbers of a 3 x 3 matrix (the output's layout).

@@ -56,6 +56,12 @@ impl ViewerTap {
             }
         }
         f.true_tip = e.true_tip;
+        f.position_covariances.clear();
+        f.tip_sigma = e.uncertainty.map(|u| u.tip_sigma);
+        if e.uncertainty.is_some() {
+            // The page's points are all of the estimate's: the covariances come with them.
+            f.position_covariances.extend_from_slice(&e.position_covariances);
+        }
         if let Some(old) = self.slot.force_push(f) {
             let _ = self.free.push(old);
         }

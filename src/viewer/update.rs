@@ -38,6 +38,11 @@ pub struct ViewerUpdate {
     pub true_positions: Vec<DVec3>,
     /// For a simulated source, the true tip.
     pub true_tip: Option<DVec3>,
+    /// With `--uncertainty`: per point the position covariance, m², base frame (the page
+    /// draws each point's 2-sigma ellipse); empty without.
+    pub position_covariances: Vec<DMat3>,
+    /// With `--uncertainty`: the tip's standard deviation, m.
+    pub tip_sigma: Option<f64>,
 }
 
 impl ViewerUpdate {
@@ -57,6 +62,8 @@ impl ViewerUpdate {
             tip_rotation: DMat3::IDENTITY,
             true_positions: Vec::with_capacity(MAX_TRUE_POINTS + 1),
             true_tip: None,
+            position_covariances: Vec::with_capacity(points),
+            tip_sigma: None,
         }
     }
 
@@ -111,6 +118,25 @@ impl ViewerUpdate {
         if let Some(t) = self.true_tip {
             out.push_str(",\"true_tip\":");
             push_vec(out, t);
+        }
+        if !self.position_covariances.is_empty() {
+            // Row-major 9 numbers a point, as in the JSON lines.
+            out.push_str(",\"covariances\":[");
+            for (i, c) in self.position_covariances.iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                out.push('[');
+                for (k, v) in crate::uncertainty::rows(c).iter().enumerate() {
+                    if k > 0 {
+                        out.push(',');
+                    }
+                    crate::daemon::output::push_number(out, *v);
+                }
+                out.push(']');
+            }
+            out.push_str("],\"tip_sigma\":");
+            crate::daemon::output::push_number(out, self.tip_sigma.unwrap_or(f64::NAN));
         }
         out.push('}');
     }
