@@ -4,7 +4,6 @@
 //! "Limits", where a base-moment error is amplified by `(cosh(sqrt(P/EI) L) - 1) / P`.
 
 use glam::{DMat3, DVec3};
-use rand::{RngExt, SeedableRng};
 use rodshape::reference::reference_shape;
 use rodshape::uncertainty::{
     Matrix6, ShapeCovariance, SigmaPointEstimator, SigmaPointSettings, Sources, UncertaintyError, diagonal,
@@ -12,16 +11,16 @@ use rodshape::uncertainty::{
 };
 use rodshape::{BaseWrench, Estimator, Profile, Rod, Scheme};
 
-type Rng = rand::rngs::Xoshiro256PlusPlus;
+use rodshape::rng::Rng;
 
 fn gaussian(rng: &mut Rng) -> f64 {
-    let (u1, u2): (f64, f64) = (1.0 - rng.random::<f64>(), rng.random::<f64>());
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    rng.normal()
 }
 
 /// A correlated 6 x 6 covariance `A A^T` with these scales per axis.
 fn correlated(scale: [f64; 6], rng: &mut Rng) -> Matrix6 {
-    let a: [[f64; 6]; 6] = std::array::from_fn(|i| std::array::from_fn(|j| if i == j { 1.0 } else { 0.3 * gaussian(rng) }));
+    let a: [[f64; 6]; 6] =
+        std::array::from_fn(|i| std::array::from_fn(|j| if i == j { 1.0 } else { 0.3 * gaussian(rng) }));
     std::array::from_fn(|i| {
         std::array::from_fn(|j| scale[i] * scale[j] * (0..6).map(|k| a[i][k] * a[j][k]).sum::<f64>())
     })
@@ -33,7 +32,11 @@ fn cholesky(m: &Matrix6) -> Matrix6 {
     for i in 0..6 {
         for j in 0..=i {
             let s: f64 = (0..j).map(|k| l[i][k] * l[j][k]).sum();
-            l[i][j] = if i == j { (m[i][i] - s).sqrt() } else { (m[i][j] - s) / l[j][j] };
+            l[i][j] = if i == j {
+                (m[i][i] - s).sqrt()
+            } else {
+                (m[i][j] - s) / l[j][j]
+            };
         }
     }
     l
@@ -82,7 +85,7 @@ fn sandwich(j: &[[f64; 6]; 3], s: &Matrix6) -> DMat3 {
 fn small_deflection_cantilever_matches_euler_bernoulli_exactly() {
     let k = [0.7, 1.0, 1.5];
     let rod = Rod::uniform(1.0, k).unwrap();
-    let mut rng = Rng::seed_from_u64(15);
+    let mut rng = Rng::new(15);
     let sigma_w = correlated([1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4], &mut rng);
     let sources = Sources {
         wrench: Some(sigma_w),
@@ -138,7 +141,12 @@ fn stiffness_covariance_of_a_small_deflection_is_exact() {
     assert_eq!((est.passes(), est.directions()), (7, 3));
     let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
     let mz = 1e-4;
-    est.estimate(&BaseWrench::from_array([0.0, 0.0, 0.0, 0.0, 0.0, mz]), &mut shape, &mut cov).unwrap();
+    est.estimate(
+        &BaseWrench::from_array([0.0, 0.0, 0.0, 0.0, 0.0, mz]),
+        &mut shape,
+        &mut cov,
+    )
+    .unwrap();
     let y = mz / (2.0 * 1.5);
     let want_y = (y / 1.5 * sigma[2]).powi(2);
     let got_y = cov.tip_position().y_axis.y;
@@ -156,7 +164,10 @@ fn stiffness_covariance_of_a_small_deflection_is_exact() {
 /// Tip position and rotation vector (in the nominal tip frame) of a reference shape.
 fn reference_tip(rod: &Rod, w: &BaseWrench, nominal_tip: &DMat3) -> (DVec3, DVec3) {
     let (shape, _) = reference_shape(rod, w, 4, 1e-11).unwrap();
-    (shape.tip(), rotation_vector(&(nominal_tip.transpose() * shape.tip_rotation())))
+    (
+        shape.tip(),
+        rotation_vector(&(nominal_tip.transpose() * shape.tip_rotation())),
+    )
 }
 
 /// 10^4 perturbed wrenches (and stiffnesses) through the reference integrator: the
@@ -166,11 +177,15 @@ fn reference_tip(rod: &Rod, w: &BaseWrench, nominal_tip: &DMat3) -> (DVec3, DVec
 fn covariance_matches_monte_carlo_through_the_reference() {
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
     let w0 = BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]);
-    let mut rng = Rng::seed_from_u64(1515);
+    let mut rng = Rng::new(1515);
     let sigma_w = correlated([0.01, 0.01, 0.01, 0.002, 0.002, 0.002], &mut rng);
     let sigma_k = [0.007, 0.01, 0.015]; // 1% of each stiffness
     let cov_k: Vec<Vec<f64>> = (0..3)
-        .map(|i| (0..3).map(|j| if i == j { sigma_k[i] * sigma_k[i] } else { 0.0 }).collect())
+        .map(|i| {
+            (0..3)
+                .map(|j| if i == j { sigma_k[i] * sigma_k[i] } else { 0.0 })
+                .collect()
+        })
         .collect();
     for (name, sources) in [
         (
@@ -198,9 +213,15 @@ fn covariance_matches_monte_carlo_through_the_reference() {
         for _ in 0..samples {
             let z: [f64; 6] = std::array::from_fn(|_| gaussian(&mut rng));
             let w = w0.to_array();
-            let w = BaseWrench::from_array(std::array::from_fn(|i| w[i] + (0..=i).map(|k| chol[i][k] * z[k]).sum::<f64>()));
+            let w = BaseWrench::from_array(std::array::from_fn(|i| {
+                w[i] + (0..=i).map(|k| chol[i][k] * z[k]).sum::<f64>()
+            }));
             let r = if sources.stiffness.is_some() {
-                let k: Vec<f64> = k0.iter().zip(sigma_k).map(|(k, s)| k + s * gaussian(&mut rng)).collect();
+                let k: Vec<f64> = k0
+                    .iter()
+                    .zip(sigma_k)
+                    .map(|(k, s)| k + s * gaussian(&mut rng))
+                    .collect();
                 rod.with_stiffness_parameters(&k).unwrap()
             } else {
                 rod.clone()
@@ -259,7 +280,7 @@ fn large_deflection_sigma_points_beat_linearisation() {
     let mut est = SigmaPointEstimator::new(&rod, Scheme::Rk4, 64, &sources, Default::default()).unwrap();
     let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
     est.estimate(&w0, &mut shape, &mut cov).unwrap();
-    let mut rng = Rng::seed_from_u64(7);
+    let mut rng = Rng::new(7);
     let sd = [0.4, 0.4, 0.4, 0.3, 0.3, 0.3];
     let tips: Vec<DVec3> = (0..10_000)
         .map(|_| {
@@ -294,7 +315,12 @@ fn tension_amplifies_moment_noise_like_cosh() {
     let limit = 0.05 * rod.length;
     for load in [0.5, 2.0, 8.0, 20.0, 40.0, 80.0, 170.0] {
         let p = load * ei; // P L²/EI with L = 1
-        est.estimate(&BaseWrench::from_array([p, 0.0, 0.0, 0.0, 0.0, 0.0]), &mut shape, &mut cov).unwrap();
+        est.estimate(
+            &BaseWrench::from_array([p, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            &mut shape,
+            &mut cov,
+        )
+        .unwrap();
         let want = ((p / ei).sqrt().cosh() - 1.0) / p * sigma_m;
         let got = cov.tip_sigma();
         eprintln!(
@@ -327,7 +353,16 @@ fn bad_covariances_are_refused() {
         Default::default(),
     )
     .unwrap_err();
-    assert!(matches!(e, UncertaintyError::Covariance { what: "wrench covariance", .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            UncertaintyError::Covariance {
+                what: "wrench covariance",
+                ..
+            }
+        ),
+        "{e}"
+    );
     assert!(e.to_string().contains("not positive semi-definite"), "{e}");
     // A stiffness covariance of the wrong size, and one too wide for the sigma points.
     let e = SigmaPointEstimator::new(
@@ -342,7 +377,9 @@ fn bad_covariances_are_refused() {
     )
     .unwrap_err();
     assert!(e.to_string().contains("expected 3 rows"), "{e}");
-    let wide: Vec<Vec<f64>> = (0..3).map(|i| (0..3).map(|j| if i == j { 0.25 } else { 0.0 }).collect()).collect();
+    let wide: Vec<Vec<f64>> = (0..3)
+        .map(|i| (0..3).map(|j| if i == j { 0.25 } else { 0.0 }).collect())
+        .collect();
     let e = SigmaPointEstimator::new(
         &rod,
         Scheme::Rk4,
@@ -361,14 +398,24 @@ fn bad_covariances_are_refused() {
     assert!(e.contains("stiffness.covariance") && e.contains("not symmetric"), "{e}");
     let ok = text.replace("[0, 0, 0, 1e-4]", "[0, 0, 1e-5, 1e-4]");
     let rod = Rod::from_toml_str(&ok).unwrap();
-    assert_eq!(rod.stiffness_parameter_names(), ["twist", "bend_y", "bend_z[0]", "bend_z[1]"]);
+    assert_eq!(
+        rod.stiffness_parameter_names(),
+        ["twist", "bend_y", "bend_z[0]", "bend_z[1]"]
+    );
     // Round trip through the file.
     assert_eq!(Rod::from_toml_str(&rod.to_toml_string()).unwrap(), rod);
     // A NaN wrench is rejected and the buffers are left alone.
     let sources = Sources::wrench_sigma([1e-3; 6]);
     let mut est = SigmaPointEstimator::new(&rod, Scheme::Rk4, 8, &sources, SigmaPointSettings::default()).unwrap();
     let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
-    assert!(est.estimate(&BaseWrench::from_array([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]), &mut shape, &mut cov).is_err());
+    assert!(
+        est.estimate(
+            &BaseWrench::from_array([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            &mut shape,
+            &mut cov
+        )
+        .is_err()
+    );
     assert_eq!(cov, ShapeCovariance::new(8));
     let _ = Profile::Uniform(1.0);
 }

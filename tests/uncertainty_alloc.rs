@@ -6,6 +6,7 @@ use glam::DVec3;
 use rodshape::uncertainty::{SigmaPointEstimator, Sources, diagonal};
 use rodshape::{BaseWrench, Profile, Rod, Scheme};
 
+#[allow(dead_code)] // this binary counts its own thread only
 mod watched_alloc;
 use watched_alloc::allocations;
 
@@ -46,18 +47,31 @@ fn sigma_point_estimate_allocates_nothing() {
                 ok += est.estimate(&wrenches[i % 3], &mut shape, &mut cov).is_ok() as usize;
                 if est.estimator().has_mass() {
                     let g = DVec3::new(-9.81, 0.0, 0.0);
-                    est.estimate_with_gravity(&wrenches[0], g, &mut shape, &mut cov).unwrap();
+                    est.estimate_with_gravity(&wrenches[0], g, &mut shape, &mut cov)
+                        .unwrap();
                 }
                 let _ = cov.tip_sigma();
             }
             let after = allocations();
             assert_eq!(ok, 200);
             assert!(cov.is_finite());
-            assert_eq!(after - before, 0, "{scheme}: {} allocations in 300 estimates", after - before);
+            assert_eq!(
+                after - before,
+                0,
+                "{scheme}: {} allocations in 300 estimates",
+                after - before
+            );
         }
     }
     // The counter does count: building one allocates.
     let before = allocations();
-    let _ = SigmaPointEstimator::new(&plain, Scheme::Rk4, 8, &Sources::wrench_sigma([1e-3; 6]), Default::default()).unwrap();
+    let _ = SigmaPointEstimator::new(
+        &plain,
+        Scheme::Rk4,
+        8,
+        &Sources::wrench_sigma([1e-3; 6]),
+        Default::default(),
+    )
+    .unwrap();
     assert!(allocations() > before);
 }

@@ -158,7 +158,13 @@ mod tests {
             noise_covariance: Some(cov),
         };
         let (out, changes) = edit_text(FILE, &edits).unwrap();
-        for comment in ["# My sensor", "# the rod leaves along z", "# checked with a push", "# N\n", "# N·m"] {
+        for comment in [
+            "# My sensor",
+            "# the rod leaves along z",
+            "# checked with a push",
+            "# N\n",
+            "# N·m",
+        ] {
             assert!(out.contains(comment), "{comment:?} lost:\n{out}");
         }
         let c = Calibration::from_toml_str(&out).unwrap();

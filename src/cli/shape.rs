@@ -169,7 +169,9 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
             None => est.estimate(&args.wrench, &mut nominal, &mut cov)?,
         }
         if !cov.is_finite() {
-            bail!("a sigma point of this wrench overflowed the integration: no covariance (the noise is too large for this wrench)");
+            bail!(
+                "a sigma point of this wrench overflowed the integration: no covariance (the noise is too large for this wrench)"
+            );
         }
         eprintln!(
             "rodshape: uncertainty by sigma points ({} passes of {scheme}; sources {}): tip sigma {:.3e} m ({:.2e} L)",

@@ -135,8 +135,7 @@ pub struct NoiseTable {
 impl NoiseTable {
     /// The covariance (sensor axes), from whichever key is given; `None` when neither.
     pub fn matrix(&self) -> Option<[[f64; 6]; 6]> {
-        self.covariance
-            .or_else(|| self.sigma.map(crate::uncertainty::diagonal))
+        self.covariance.or_else(|| self.sigma.map(crate::uncertainty::diagonal))
     }
 }
 
@@ -435,6 +434,7 @@ impl Mounting {
 }
 
 /// `A C A^T`, symmetrised.
+#[allow(clippy::needless_range_loop)] // indices as in the matrix formulas
 fn congruence(a: &[[f64; 6]; 6], c: &[[f64; 6]; 6]) -> [[f64; 6]; 6] {
     let mut out = [[0.0; 6]; 6];
     for i in 0..6 {
@@ -474,8 +474,13 @@ mod tests {
                 assert!((back[i][j] - sensor[i][j]).abs() < 1e-15, "{i}{j}");
             }
         }
-        let e = err("[mounting]\nsign = \"on-rod\"\n[noise]\ncovariance = [[1, 2, 0, 0, 0, 0], [2, 1, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0], [0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 1]]\n");
-        assert!(e.contains("noise.covariance") && e.contains("not positive semi-definite"), "{e}");
+        let e = err(
+            "[mounting]\nsign = \"on-rod\"\n[noise]\ncovariance = [[1, 2, 0, 0, 0, 0], [2, 1, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0], [0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 1]]\n",
+        );
+        assert!(
+            e.contains("noise.covariance") && e.contains("not positive semi-definite"),
+            "{e}"
+        );
         let e = err("[mounting]\nsign = \"on-rod\"\n[noise]\nsigma = [1, 1, 1, 1, 1, -1]\n");
         assert!(e.contains("noise.sigma"), "{e}");
         let e = err("[mounting]\nsign = \"on-rod\"\n[noise]\n");

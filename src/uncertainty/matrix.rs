@@ -78,6 +78,7 @@ pub fn check_covariance6(m: &[[f64; 6]; 6]) -> Result<(), CovarianceProblem> {
 }
 
 /// The checked matrix (square rows assumed), symmetrised.
+#[allow(clippy::needless_range_loop)] // indices as in the matrix formulas
 pub(crate) fn to_matrix(rows: &[Vec<f64>]) -> Result<DMatrix<f64>, CovarianceProblem> {
     let n = rows.len();
     for (i, r) in rows.iter().enumerate() {
@@ -214,11 +215,7 @@ mod tests {
 
     #[test]
     fn square_root_columns_rebuild_the_matrix() {
-        let rows = vec![
-            vec![4.0, 1.0, 0.5],
-            vec![1.0, 3.0, -0.2],
-            vec![0.5, -0.2, 2.0],
-        ];
+        let rows = vec![vec![4.0, 1.0, 0.5], vec![1.0, 3.0, -0.2], vec![0.5, -0.2, 2.0]];
         let m = to_matrix(&rows).unwrap();
         let cols = square_root_columns(&m);
         for i in 0..3 {

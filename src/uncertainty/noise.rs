@@ -50,6 +50,7 @@ impl NoiseEstimate {
 /// The mean, drift and noise covariance of wrenches `w` taken at times `t` (s; `None`
 /// for evenly spaced samples). At least three samples are needed for a covariance
 /// about a line; with fewer the covariance is zero.
+#[allow(clippy::needless_range_loop)] // indices as in the matrix formulas
 pub fn estimate_noise(t: &[Option<f64>], w: &[[f64; 6]]) -> NoiseEstimate {
     let n = w.len();
     let times: Vec<f64> = if t.len() == n && t.iter().all(Option::is_some) {
@@ -63,7 +64,12 @@ pub fn estimate_noise(t: &[Option<f64>], w: &[[f64; 6]]) -> NoiseEstimate {
     let stt: f64 = times.iter().map(|x| (x - t_mean).powi(2)).sum();
     let drift: [f64; 6] = std::array::from_fn(|k| {
         if stt > 0.0 {
-            times.iter().zip(w).map(|(x, s)| (x - t_mean) * (s[k] - mean[k])).sum::<f64>() / stt
+            times
+                .iter()
+                .zip(w)
+                .map(|(x, s)| (x - t_mean) * (s[k] - mean[k]))
+                .sum::<f64>()
+                / stt
         } else {
             0.0
         }
@@ -97,16 +103,15 @@ pub fn estimate_noise(t: &[Option<f64>], w: &[[f64; 6]]) -> NoiseEstimate {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{RngExt, SeedableRng};
+    use crate::rng::Rng;
 
-    fn gaussian(rng: &mut rand::rngs::Xoshiro256PlusPlus) -> f64 {
-        let (u1, u2): (f64, f64) = (1.0 - rng.random::<f64>(), rng.random::<f64>());
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    fn gaussian(rng: &mut Rng) -> f64 {
+        rng.normal()
     }
 
     #[test]
     fn noise_about_a_drift_is_recovered_and_a_slow_load_is_not_noise() {
-        let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(3);
+        let mut rng = Rng::new(3);
         let sigma = [0.01, 0.02, 0.03, 1e-3, 2e-3, 3e-3];
         let n = 20_000;
         let t: Vec<Option<f64>> = (0..n).map(|i| Some(i as f64 * 1e-3)).collect();
@@ -124,8 +129,16 @@ mod tests {
         assert!((e.drift[2] - 0.2).abs() < 1e-3, "{:?}", e.drift);
         assert!((e.sigma()[2] / sigma[2] - 1.0).abs() < 0.03, "{:?}", e.sigma());
         let want_01 = 0.5 * sigma[0] * sigma[0];
-        assert!((e.covariance[0][1] / want_01 - 1.0).abs() < 0.05, "{}", e.covariance[0][1]);
-        assert!(e.spread_ratio().iter().all(|r| (r - 1.0).abs() < 0.05), "{:?}", e.spread_ratio());
+        assert!(
+            (e.covariance[0][1] / want_01 - 1.0).abs() < 0.05,
+            "{}",
+            e.covariance[0][1]
+        );
+        assert!(
+            e.spread_ratio().iter().all(|r| (r - 1.0).abs() < 0.05),
+            "{:?}",
+            e.spread_ratio()
+        );
         // A load that comes and goes over the recording is far beyond the noise.
         let loaded: Vec<[f64; 6]> = w
             .iter()

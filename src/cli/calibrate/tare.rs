@@ -99,7 +99,11 @@ pub(super) fn run(args: TareArgs) -> anyhow::Result<()> {
             std[k] / (n as f64).sqrt()
         );
     }
-    let per = if times.iter().all(Option::is_some) { "s" } else { "sample" };
+    let per = if times.iter().all(Option::is_some) {
+        "s"
+    } else {
+        "sample"
+    };
     eprintln!(
         "  drift removed (per {per}): {:?}",
         noise.drift.map(|v| (v * 1e12).round() / 1e12)
@@ -181,7 +185,10 @@ fn load_doubts(rod: &Rod, bias: &[f64; 6], covariance: &[[f64; 6]; 6]) -> anyhow
     let mut shape = est.new_shape();
     let mut straight = est.new_shape();
     est.estimate(&rodshape::BaseWrench::ZERO, &mut straight)?;
-    if est.estimate(&rodshape::BaseWrench::from_array(*bias), &mut shape).is_ok() {
+    if est
+        .estimate(&rodshape::BaseWrench::from_array(*bias), &mut shape)
+        .is_ok()
+    {
         let moved = (shape.tip() - straight.tip()).length() / rod.length;
         if moved > MAX_BIAS_DEFLECTION {
             doubts.push(format!(
@@ -196,7 +203,10 @@ fn load_doubts(rod: &Rod, bias: &[f64; 6], covariance: &[[f64; 6]; 6]) -> anyhow
     };
     if let Ok(mut est) = SigmaPointEstimator::new(rod, Scheme::Rk4, 32, &sources, Default::default()) {
         let mut cov = est.new_covariance();
-        if est.estimate(&rodshape::BaseWrench::from_array(*bias), &mut shape, &mut cov).is_ok() {
+        if est
+            .estimate(&rodshape::BaseWrench::from_array(*bias), &mut shape, &mut cov)
+            .is_ok()
+        {
             let sigma = cov.tip_sigma() / rod.length;
             if sigma > MAX_SPREAD_DEFLECTION {
                 doubts.push(format!(

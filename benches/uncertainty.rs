@@ -1,0 +1,61 @@
+//! Time per sample of the shape with its covariance (`SigmaPointEstimator::estimate`)
+//! beside the shape alone (`Estimator::estimate`), on the standard 3-D case
+//! (docs/MODEL.md): rk4 at 4 (1e-3 L) and 16 (1e-6 L) steps, chain-mid at 64, with the
+//! wrench's covariance (13 passes) and with the stiffness's too (19 passes).
+//! `cargo bench --bench uncertainty`; results in README "Uncertainty".
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use rodshape::uncertainty::{SigmaPointEstimator, Sources, diagonal};
+use rodshape::{BaseWrench, Estimator, Rod, Scheme};
+
+fn bench(c: &mut Criterion) {
+    let rod = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
+    let wrench = BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]);
+    let noise = diagonal([0.01, 0.01, 0.01, 0.002, 0.002, 0.002]);
+    let stiffness: Vec<Vec<f64>> = (0..3)
+        .map(|i| (0..3).map(|j| if i == j { 1e-4 } else { 0.0 }).collect())
+        .collect();
+    let cases = [
+        (
+            "wrench",
+            Sources {
+                wrench: Some(noise),
+                stiffness: None,
+            },
+        ),
+        (
+            "wrench+stiffness",
+            Sources {
+                wrench: Some(noise),
+                stiffness: Some(stiffness),
+            },
+        ),
+    ];
+    for (scheme, n) in [(Scheme::Rk4, 4), (Scheme::Rk4, 16), (Scheme::ChainMid, 64)] {
+        let mut group = c.benchmark_group(format!("uncertainty/{scheme}"));
+        let mut est = Estimator::new(&rod, scheme, n).unwrap();
+        let mut shape = est.new_shape();
+        group.bench_with_input(BenchmarkId::new("shape", n), &n, |b, _| {
+            b.iter(|| est.estimate(black_box(&wrench), &mut shape).unwrap())
+        });
+        for (name, sources) in &cases {
+            let mut est = SigmaPointEstimator::new(&rod, scheme, n, sources, Default::default()).unwrap();
+            let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
+            group.bench_with_input(BenchmarkId::new(format!("shape+covariance/{name}"), n), &n, |b, _| {
+                b.iter(|| est.estimate(black_box(&wrench), &mut shape, &mut cov).unwrap())
+            });
+        }
+        group.finish();
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default()
+        .warm_up_time(std::time::Duration::from_millis(300))
+        .measurement_time(std::time::Duration::from_secs(1));
+    targets = bench
+}
+criterion_main!(benches);
