@@ -278,7 +278,7 @@ fn shape_gives_the_covariance_keys_and_stiffness_covariance_flows_from_the_calib
     assert_eq!(v["position_covariances"].as_array().unwrap().len(), points);
     assert_eq!(
         v["position_covariances"][0],
-        serde_json::json!([0.0; 9]),
+        serde_json::json!(vec![0.0; 9]),
         "the base is exact"
     );
     assert_eq!(v["uncertainty"]["method"], "sigma-point");

@@ -379,7 +379,7 @@ pub fn run_with_uncertainty(
                                 tip_sigma,
                             });
                             // An infinite sigma (a sigma pass overflowed) is not observable either.
-                            if !(tip_sigma <= max_tip_sigma) {
+                            if tip_sigma.is_nan() || tip_sigma > max_tip_sigma {
                                 bits |= flags::UNOBSERVABLE;
                                 shared.unobservable.fetch_add(1, Ordering::Relaxed);
                             }
