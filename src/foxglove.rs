@@ -18,7 +18,7 @@ use std::sync::Arc;
 
 use foxglove::messages::{
     ArrowPrimitive, Color, FrameTransform, FrameTransforms, KeyValuePair, LinePrimitive, Point3, Pose, PoseInFrame,
-    Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3,
+    Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3,
 };
 use foxglove::{Channel, Context, RawChannel, Schema, WebSocketServerHandle};
 use glam::{DMat3, DQuat, DVec3};
@@ -225,6 +225,31 @@ pub fn scene(e: &ShapeRecord, unix: f64, rod_length: f64) -> SceneUpdate {
             color: Some(color(0.3, 0.76, 0.97)),
             ..Default::default()
         }],
+        // With --uncertainty: each point's 2-sigma ellipsoid (a sphere's size is its
+        // diameters along the axes of its pose), translucent.
+        spheres: if e.uncertainty.is_some() {
+            e.positions
+                .iter()
+                .zip(&e.position_covariances)
+                .skip(1)
+                .filter_map(|(p, c)| {
+                    let (axes, semi) = crate::uncertainty::ellipsoid(c, 2.0)?;
+                    let d = semi * 2.0;
+                    Some(SpherePrimitive {
+                        pose: Some(pose(*p, DQuat::from_mat3(&axes).normalize())),
+                        size: Some(Vector3 { x: d.x, y: d.y, z: d.z }),
+                        color: Some(Color {
+                            r: 0.3,
+                            g: 0.76,
+                            b: 0.97,
+                            a: 0.25,
+                        }),
+                    })
+                })
+                .collect()
+        } else {
+            Vec::new()
+        },
         ..Default::default()
     };
     let w = e.sample.wrench;

@@ -33,7 +33,8 @@ impl Write for Shared {
     }
 }
 
-const SIGMA: [f64; 6] = [0.01, 0.01, 0.01, 1e-3, 1e-3, 1e-3];
+/// Sensor noise, N and N·m (1 sigma, base frame).
+const SIGMA: [f64; 6] = [0.01, 0.01, 0.01, 0.01, 0.01, 0.01];
 
 /// Runs the example rod under a constant tip load for 0.4 s with uncertainty on; the lines.
 fn run(force: [f64; 3]) -> (Vec<serde_json::Value>, rodshape::daemon::Summary) {
@@ -118,14 +119,20 @@ fn json_lines_carry_the_covariance_and_unobservable_follows_tension() {
     let sigma = lines[0]["tip"]["sigma"].as_f64().unwrap();
     eprintln!("sideways push: tip_sigma {sigma:.3e} m");
 
-    // Strong tension, P L²/EI = 170 (EI = 1, L = 1): README "Limits" says a 1 mN·m moment
-    // error moves the tip by more than a metre; every sample is flagged.
-    let (lines, summary) = run([170.0, 0.01, 0.0]);
+    // Tension, P L²/EI = 40 (EI = 1, L = 1): README "Limits": a base-moment error moves
+    // the tip by (cosh(sqrt(P/EI) L) - 1)/P per N·m, 6.9 m per N·m here, so 10 mN·m of
+    // noise puts tip_sigma past 0.05 L: every sample is flagged. (At P L²/EI = 170 the
+    // scene's own tip-load solve no longer finds the straight rod: that is how
+    // unobservable it is.)
+    let (lines, summary) = run([40.0, 0.01, 0.0]);
     assert!(lines.len() > 100, "{summary}");
     assert_eq!(summary.unobservable, lines.len() as u64, "{summary}");
     let sigma = lines[0]["tip"]["sigma"].as_f64().unwrap();
-    eprintln!("tension P L²/EI = 170: tip_sigma {sigma:.3e} m; {summary}");
-    assert!(sigma > 0.05);
+    let want = ((40.0f64).sqrt().cosh() - 1.0) / 40.0 * SIGMA[5];
+    eprintln!("tension P L²/EI = 40: tip_sigma {sigma:.4e} m (closed form {want:.4e}); {summary}");
+    // The sigma points sit at sqrt(6) sigma (0.17 m of tip motion), where the map is no
+    // longer linear: 6% below the closed form (tests/uncertainty.rs checks it linear at 1 mN·m).
+    assert!(sigma < want && sigma > 0.9 * want, "{sigma} vs {want}");
     assert!(
         lines
             .iter()
