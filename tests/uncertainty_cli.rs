@@ -359,3 +359,66 @@ fn shape_gives_the_covariance_keys_and_stiffness_covariance_flows_from_the_calib
     assert_eq!(v["uncertainty"]["passes"], 7);
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// A run with --uncertainty records the covariances (JSON lines and MCAP, where the scene
+/// carries a 2-sigma ellipsoid per point) and replays bit for bit.
+#[test]
+fn recordings_with_uncertainty_carry_it_and_replay_bit_for_bit() {
+    let d = dir("record");
+    for name in ["run.jsonl", "run.mcap"] {
+        let path = d.join(name);
+        let o = rodshape(&[
+            "run",
+            "--duration",
+            "0.5",
+            "--stats-every",
+            "0",
+            "--format",
+            "none",
+            "--scheme",
+            "rk4",
+            "--segments",
+            "16",
+            "--wrench-sigma",
+            "0.01,0.01,0.01,0.002,0.002,0.002",
+            "--record",
+            s(&path),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let o = rodshape(&["replay", s(&path), "--quiet"]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        if name.ends_with(".jsonl") {
+            let text = std::fs::read_to_string(&path).unwrap();
+            let shape = text
+                .lines()
+                .find(|l| l.contains("\"type\":\"shape\""))
+                .expect("a shape line");
+            let v: serde_json::Value = serde_json::from_str(shape).unwrap();
+            assert_eq!(v["position_covariances"].as_array().unwrap().len(), 17, "{shape}");
+            assert!(v["tip"]["sigma"].as_f64().unwrap() > 0.0);
+        } else {
+            let bytes = std::fs::read(&path).unwrap();
+            let mut scenes = 0;
+            for m in mcap::MessageStream::new(&bytes).unwrap() {
+                let m = m.unwrap();
+                if m.channel.topic == "/shape/scene" {
+                    let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                    let spheres = v["entities"][0]["spheres"].as_array().unwrap();
+                    // One ellipsoid per point past the base (the simulated truth adds one).
+                    assert!(spheres.len() >= 16, "{v}");
+                    let size = &spheres.last().unwrap()["size"];
+                    assert!(
+                        size["x"].as_f64().unwrap() >= 0.0 && size["z"].as_f64().unwrap() > 0.0,
+                        "{v}"
+                    );
+                    scenes += 1;
+                } else if m.channel.topic == "/shape" {
+                    let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                    assert_eq!(v["position_covariances"].as_array().unwrap().len(), 17);
+                }
+            }
+            assert!(scenes > 10);
+        }
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -119,17 +119,19 @@ fn differences(
     if !bits(&recorded.tip_orientation, &orientation) {
         out.push("tip rotation");
     }
-    // deadline_miss depends on the machine's timing: not a published result to reproduce.
+    // deadline_miss depends on the machine's timing, unobservable on the run's
+    // --uncertainty sources (not in the recording): not published results to reproduce.
+    let replayable = |name: &str| name != "deadline_miss" && name != "unobservable";
     let expected: Vec<&str> = flags::NAMES
         .iter()
-        .filter(|(bit, name)| flags & bit != 0 && *name != "deadline_miss")
+        .filter(|(bit, name)| flags & bit != 0 && replayable(name))
         .map(|(_, n)| *n)
         .collect();
     let got: Vec<&str> = recorded
         .flags
         .iter()
         .map(String::as_str)
-        .filter(|f| *f != "deadline_miss")
+        .filter(|f| replayable(f))
         .collect();
     if got != expected {
         out.push("flags");

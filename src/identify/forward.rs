@@ -743,7 +743,7 @@ fn fit_subset(
         for (pa, &a) in identified.iter().enumerate() {
             for (pb, &b) in identified.iter().enumerate() {
                 if a < 3 * m && b < 3 * m {
-                    out[a][b] = full[a].exp() * full[b].exp() * c[(pa, pb)];
+                    out[a][b] = full[a].exp() * full[b].exp() * 0.5 * (c[(pa, pb)] + c[(pb, pa)]);
                 }
             }
         }

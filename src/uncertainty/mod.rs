@@ -519,7 +519,15 @@ pub fn rotation_vector(r: &DMat3) -> DVec3 {
     let q = DQuat::from_mat3(r);
     // The shorter way round: w >= 0.
     let q = if q.w < 0.0 { -q } else { q };
-    q.to_scaled_axis()
+    let v = DVec3::new(q.x, q.y, q.z);
+    let n = v.length();
+    // angle = 2 atan2(|v|, w), accurate for small angles too (acos(w) is not: it loses
+    // half the digits near w = 1).
+    if n == 0.0 {
+        DVec3::ZERO
+    } else {
+        v * (2.0 * n.atan2(q.w) / n)
+    }
 }
 
 /// The ellipsoid of a position covariance at `k` standard deviations: its orientation
@@ -548,3 +556,44 @@ pub fn rows(m: &DMat3) -> [f64; 9] {
 
 /// Names of the wrench covariance's rows, `fx .. mz`.
 pub const WRENCH_COMPONENTS: [&str; 6] = COMPONENT_NAMES;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ellipsoid_axes_rebuild_the_covariance() {
+        let c = DMat3::from_cols(
+            DVec3::new(4e-6, 1e-6, -5e-7),
+            DVec3::new(1e-6, 3e-6, 2e-7),
+            DVec3::new(-5e-7, 2e-7, 1e-6),
+        );
+        let (axes, semi) = ellipsoid(&c, 2.0).unwrap();
+        assert!((axes.determinant() - 1.0).abs() < 1e-12);
+        assert!(
+            (axes.transpose() * axes - DMat3::IDENTITY)
+                .to_cols_array()
+                .iter()
+                .all(|e| e.abs() < 1e-12)
+        );
+        // axes diag((semi / k)²) axes^T = c.
+        let back = axes * DMat3::from_diagonal(semi * semi / 4.0) * axes.transpose();
+        assert!(
+            (back - c).to_cols_array().iter().all(|e| e.abs() < 1e-18),
+            "{back} vs {c}"
+        );
+        assert!(ellipsoid(&DMat3::from_diagonal(DVec3::splat(f64::INFINITY)), 2.0).is_none());
+    }
+
+    #[test]
+    fn rotation_vector_is_the_logarithm() {
+        for v in [
+            DVec3::new(0.3, -0.2, 0.1),
+            DVec3::new(1e-9, 0.0, -2e-9),
+            DVec3::new(0.0, 3.0, 0.0),
+        ] {
+            let r = DMat3::from_axis_angle(v.normalize(), v.length());
+            assert!((rotation_vector(&r) - v).length() < 1e-12 * v.length().max(1.0), "{v}");
+        }
+    }
+}
