@@ -34,6 +34,7 @@ pub mod scene;
 pub mod scheme;
 pub mod sensor;
 pub mod shape;
+pub mod uncertainty;
 #[cfg(feature = "viewer")]
 pub mod viewer;
 pub mod wrench;

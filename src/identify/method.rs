@@ -246,10 +246,12 @@ impl StiffnessFit {
                     }
                 }
                 let [t, y, z]: [Profile; 3] = profiles.try_into().expect("three components");
-                self.start
+                let rod = self
+                    .start
                     .clone()
                     .with_stiffness(t, y, z)
-                    .map_err(|e| IdentifyError::ForwardMap(e.to_string()))?
+                    .map_err(|e| IdentifyError::ForwardMap(e.to_string()))?;
+                joints_covariance(rod, joints)?
             }
             FitResult::Profile(fit) => {
                 let twist_by_design = Component::ALL.iter().all(|c| {
@@ -285,4 +287,49 @@ impl StiffnessFit {
         });
         Ok(IdentifiedRod { rod, kept })
     }
+}
+
+/// The rod of a per-joint fit with the covariance of its station values: each joint's
+/// variance (the joints are separate fits), the tip station the last joint's copy (fully
+/// correlated with it); zero for a component kept from the prior. Unchanged when no
+/// joint has a standard error (one sample).
+fn joints_covariance(rod: Rod, joints: &[JointEstimate]) -> Result<Rod, IdentifyError> {
+    let mut blocks: Vec<Vec<Option<f64>>> = Vec::new();
+    for (c, p) in Component::ALL
+        .iter()
+        .zip([&rod.stiffness.twist, &rod.stiffness.bend_y, &rod.stiffness.bend_z])
+    {
+        let count = p.at_stations().len();
+        let se: Option<Vec<f64>> = joints.iter().map(|j| j.stiffness[c.index()].std_error()).collect();
+        blocks.push(match se {
+            Some(mut v) if v.len() + 1 == count => {
+                v.push(*v.last().expect("at least one joint"));
+                v.into_iter().map(Some).collect()
+            }
+            _ => vec![None; count],
+        });
+    }
+    if blocks.iter().flatten().all(Option::is_none) {
+        return Ok(rod);
+    }
+    let n: usize = blocks.iter().map(Vec::len).sum();
+    let mut cov = vec![vec![0.0; n]; n];
+    let mut start = 0;
+    for b in &blocks {
+        for (i, se) in b.iter().enumerate() {
+            if let Some(se) = se {
+                cov[start + i][start + i] = se * se;
+            }
+        }
+        let last = start + b.len() - 1;
+        if let Some(se) = b[b.len() - 1]
+            && b.len() > 1
+        {
+            cov[last][last - 1] = se * se;
+            cov[last - 1][last] = se * se;
+        }
+        start += b.len();
+    }
+    rod.with_stiffness_covariance(Some(cov))
+        .map_err(|e| IdentifyError::BadModel(format!("the stiffness covariance is rejected: {e}")))
 }

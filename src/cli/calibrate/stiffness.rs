@@ -188,10 +188,18 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
         eprint!("rodshape: warning:\n{}", kept_note.replace("# ", "  "));
     }
     let mut text = format!(
-        "# Calibrated by `rodshape calibrate stiffness` from {source} ({n} samples, model {}).\n# Uncertainties and residuals: see the command's report.\n{kept_note}",
+        "# Calibrated by `rodshape calibrate stiffness` from {source} ({n} samples, model {}).\n# Uncertainties and residuals: see the command's report.\n{}{kept_note}",
         match method {
             Method::PerJoint => "per-joint".to_string(),
             Method::Profile(model) => model.to_string(),
+        },
+        match &rod.stiffness.covariance {
+            Some(_) => format!(
+                "# stiffness.covariance: the covariance of the stiffness values {:?}, (N·m²)², from the fit's\n\
+                 # cluster-robust standard errors (rows of zeros: not identified, held exact).\n",
+                rod.stiffness_parameter_names()
+            ),
+            None => String::new(),
         }
     );
     text.push_str(&rod.to_toml_string());
