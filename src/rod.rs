@@ -607,6 +607,16 @@ impl Rod {
     }
 }
 
+/// The world's gravity, m/s², along its -z (z up): what a base orientation turns into
+/// gravity in the base frame ([`gravity_in_base`]).
+pub const STANDARD_GRAVITY: f64 = 9.81;
+
+/// Gravity in the base frame of a base turned by `q` in a world with z up
+/// (`v_world = R v_base`): `R^T (0, 0, -9.81)` m/s² (`q` is normalised first).
+pub fn gravity_in_base(q: glam::DQuat) -> DVec3 {
+    q.normalize().inverse() * DVec3::new(0.0, 0.0, -STANDARD_GRAVITY)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

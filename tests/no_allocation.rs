@@ -133,6 +133,8 @@ fn daemon_estimator_thread_allocates_nothing() {
         ring_seconds: 1.0,
         stop_on_sink_error: false,
         gravity: None,
+        max_pose_age: Duration::from_millis(100),
+        internal: false,
     };
     let clock = Clock::new();
     let record = std::env::temp_dir().join(format!("rodshape-noalloc-{}.jsonl", std::process::id()));

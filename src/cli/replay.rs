@@ -119,17 +119,19 @@ fn differences(
     if !bits(&recorded.tip_orientation, &orientation) {
         out.push("tip rotation");
     }
-    // deadline_miss depends on the machine's timing: not a published result to reproduce.
+    // deadline_miss and stale_gravity depend on the machine's timing (when a sample and a
+    // base pose arrived): not published results to reproduce.
+    let timing = |name: &str| name == "deadline_miss" || name == "stale_gravity";
     let expected: Vec<&str> = flags::NAMES
         .iter()
-        .filter(|(bit, name)| flags & bit != 0 && *name != "deadline_miss")
+        .filter(|(bit, name)| flags & bit != 0 && !timing(name))
         .map(|(_, n)| *n)
         .collect();
     let got: Vec<&str> = recorded
         .flags
         .iter()
         .map(String::as_str)
-        .filter(|f| *f != "deadline_miss")
+        .filter(|f| !timing(f))
         .collect();
     if got != expected {
         out.push("flags");
@@ -173,6 +175,12 @@ fn replay(
                 e.insert((est, shape))
             }
         };
+        // A run with a live base pose recorded each shape's gravity: that one, else the
+        // run's fixed gravity, else the rod file's.
+        let gravity = recorded
+            .and_then(|(_, r)| r.gravity)
+            .map(glam::DVec3::from_array)
+            .or(gravity);
         let result = match gravity {
             Some(g) => est.estimate_with_gravity(w, g, shape),
             None => est.estimate(w, shape),
@@ -221,7 +229,13 @@ fn replay(
             e.segments = config.1;
             e.positions.extend_from_slice(&shape.positions);
             e.tip_rotation = shape.tip_rotation();
-            e.flags = bits;
+            // What depended on when a base pose came is the run's, as recorded.
+            if recorded.is_some_and(|(_, r)| r.flags.iter().any(|f| f == "stale_gravity")) {
+                e.flags = bits | flags::STALE_GRAVITY;
+            } else {
+                e.flags = bits;
+            }
+            e.gravity = recorded.and_then(|(_, r)| r.gravity).map(glam::DVec3::from_array);
             estimate_json(&mut line, &e, *host_time);
             writeln!(out, "{line}")?;
         }

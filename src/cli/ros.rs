@@ -160,3 +160,45 @@ pub fn foxglove(
     eprintln!("rodshape: Foxglove WebSocket on ws://{bound} (Foxglove app: Open connection, Foxglove WebSocket)");
     Ok(sink)
 }
+
+/// `--base-pose ros2:/TOPIC`: the base's orientation from the transforms of `topic` (and
+/// `/tf_static`), the chain from `world` down to `frame` (default: the calibration's sensor
+/// frame, turned to the rod's base by the mounting; `base`: the rod's base itself).
+pub fn base_pose(
+    args: &Ros2Args,
+    topic: &str,
+    calib: Option<&Path>,
+    mounting: Mounting,
+    frame: Option<&str>,
+    world: &str,
+) -> anyhow::Result<rodshape::daemon::base_pose::BasePoseStream> {
+    ros2::split_topic(topic).with_context(|| format!("--base-pose ros2:{topic}"))?;
+    let (sensor_frame, mounting) = calibration(calib, mounting)?;
+    let frame = frame.unwrap_or(&sensor_frame).to_owned();
+    // The rod's base in `frame`: the mounting's rotation when it is the sensor's frame.
+    let base_in_frame = if frame == ros2::BASE_FRAME {
+        glam::DMat3::IDENTITY
+    } else if frame == sensor_frame {
+        mounting.base_in_sensor().0
+    } else {
+        bail!(
+            "--base-frame {frame:?}: the rod's base is known in the calibration's sensor frame {sensor_frame:?} \
+             (its [mounting]) or as {:?} itself; give one of them (a robot's tf tree reaches either \
+             through /tf_static)",
+            ros2::BASE_FRAME
+        );
+    };
+    let options = ros2::TfOptions {
+        network: args.network()?,
+        topic: topic.to_owned(),
+        frame,
+        world: world.to_owned(),
+        base_in_frame,
+    };
+    let stream = ros2::base_pose_stream(&options).context("--base-pose")?;
+    eprintln!(
+        "rodshape: reading the base's orientation from ROS 2 {topic} and /tf_static: frame {:?} in {:?}, domain {}",
+        options.frame, options.world, options.network.domain_id
+    );
+    Ok(stream)
+}

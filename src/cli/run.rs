@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
+use rodshape::daemon::base_pose::{BasePoseSpec, BasePoseStream};
 use rodshape::daemon::config::MAX_SECONDS;
 use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::{AtiSource, SerialSource, SimSource, Source};
@@ -101,6 +102,34 @@ pub struct RunArgs {
     /// mass ([gravity] linear_density).
     #[arg(long, value_name = "W,X,Y,Z", allow_hyphen_values = true)]
     base_orientation: Option<String>,
+    /// A live stream of the base's orientation in the world (world z up): udp://127.0.0.1:PORT
+    /// (JSON datagrams {"t": seconds, "orientation": [w, x, y, z]}; loopback only, an IP
+    /// address, port 0: a free one) or ros2:/tf (the transforms from --world-frame down to
+    /// --base-frame). Each sample takes the newest orientation's gravity, R^T (0, 0, -9.81)
+    /// m/s²; one older than --max-pose-age-ms (or none yet: then --base-orientation's or the
+    /// rod file's gravity) flags it stale_gravity. Needs the rod's mass. With --sensor sim:
+    /// and a scene with [base_pose], the simulator publishes its base orientation there.
+    #[arg(long, value_name = "udp://127.0.0.1:PORT|ros2:/tf")]
+    base_pose: Option<String>,
+    /// A sample whose newest base pose arrived longer ago than this is flagged stale_gravity, ms.
+    #[arg(long, default_value_t = 100.0, value_name = "MS", requires = "base_pose")]
+    max_pose_age_ms: f64,
+    /// ros2:/tf: the frame whose orientation is taken [default: the calibration's sensor
+    /// frame (turned to the rod's base by the mounting); `base`: the rod's base itself].
+    #[arg(long, value_name = "FRAME", requires = "base_pose")]
+    base_frame: Option<String>,
+    /// ros2:/tf: the world frame, z up (REP 103), the chain's top.
+    #[arg(long, value_name = "FRAME", default_value = "world", requires = "base_pose")]
+    world_frame: String,
+    /// Also publish per point the internal force and moment (N, N·m, base frame), the axial
+    /// strain and, with a radius ([section] radius or --radius), the bending and surface
+    /// strain, in JSON lines and recordings (the keys of `rodshape shape --internal`).
+    #[arg(long)]
+    internal: bool,
+    /// The section's outer radius, m, for the surface strain (--internal, and the
+    /// strain_limit flag with [section] max_strain) [default: the rod file's [section] radius].
+    #[arg(long, value_name = "M")]
+    radius: Option<f64>,
     /// Serve a live 3-D view on HOST:PORT (open http://HOST:PORT/ in a browser)
     /// [default address with the flag alone: 127.0.0.1:8080, loopback only].
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
@@ -172,9 +201,25 @@ enum SensorSpec {
 impl SensorSpec {
     /// Opens the sensor, waiting up to `wait` for one that is not there yet (the same
     /// back-off as a reconnect), unless `stop` is set first.
-    fn open(self, wait: Duration, stop: &AtomicBool, clock: Clock) -> anyhow::Result<Box<dyn Source>> {
+    /// A simulated sensor also publishes its base orientations to `poses_to`, when given.
+    fn open(
+        self,
+        wait: Duration,
+        stop: &AtomicBool,
+        clock: Clock,
+        poses_to: Option<std::net::SocketAddr>,
+    ) -> anyhow::Result<Box<dyn Source>> {
         Ok(match self {
-            SensorSpec::Sim(scene, name) => Box::new(SimSource::new(*scene, name)?),
+            SensorSpec::Sim(scene, name) => {
+                let source = SimSource::new(*scene, name)?;
+                match poses_to {
+                    Some(to) => {
+                        eprintln!("rodshape: the simulator publishes its base orientation to udp://{to}");
+                        Box::new(source.with_base_pose(to)?)
+                    }
+                    None => Box::new(source),
+                }
+            }
             SensorSpec::Ati(config) => Box::new(AtiSource::open(*config)?),
             SensorSpec::Ros2(spec) => spec.open(clock)?,
             SensorSpec::Serial(config) => {
@@ -327,6 +372,35 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             Rod::from_toml_str(EXAMPLE_ROD)?
         }
     };
+    let rod = match args.radius {
+        None => rod,
+        Some(r) => rod
+            .clone()
+            .with_section(Some(r), rod.section.and_then(|s| s.max_strain))
+            .with_context(|| format!("--radius {r}"))?,
+    };
+    if args.internal && rod.section.and_then(|s| s.radius).is_none() {
+        eprintln!(
+            "rodshape: no [section] radius in the rod file (nor --radius): internal loads without the surface strain"
+        );
+    }
+    // Checked before planning: a bad address or a rod without mass is said at once.
+    let base_pose = match &args.base_pose {
+        None => None,
+        Some(text) => {
+            let spec = BasePoseSpec::parse(text)?;
+            if rod.linear_density().is_none() {
+                bail!(
+                    "--base-pose: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file"
+                );
+            }
+            Some(spec)
+        }
+    };
+    let max_pose_age = match args.max_pose_age_ms {
+        ms if ms.is_finite() && ms > 0.0 && ms <= 3.6e6 => Duration::from_secs_f64(ms * 1e-3),
+        ms => bail!("--max-pose-age-ms {ms}: must be a positive number of milliseconds, at most an hour"),
+    };
     match rodshape::modal::first_bending_frequency(&rod) {
         Some(f) => eprintln!(
             "rodshape: the rod's first bending frequency is {f:.3} Hz: the estimate is quasi-static, loads must vary well below it (under {:.3} Hz for 1%)",
@@ -399,6 +473,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             Some(text) => Some(base_gravity(text, &rod)?),
             None => None,
         },
+        max_pose_age,
+        internal: args.internal,
     };
     config.validate()?;
     let clock = Clock::new();
@@ -467,8 +543,34 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
         sinks.push(Box::new(ViewerSink::new(tap)));
     }
-    let source = sensor.open(wait_for_sensor, &stop, clock)?;
-    let summary = daemon::run_with(&rod, source, config, sinks, stop)?;
+    let poses = match base_pose {
+        None => None,
+        Some(BasePoseSpec::Udp(address)) => {
+            let stream = BasePoseStream::udp(address)?;
+            eprintln!(
+                "rodshape: reading the base's orientation on {} (stale after {} ms)",
+                stream.describe(),
+                args.max_pose_age_ms
+            );
+            Some(stream)
+        }
+        Some(BasePoseSpec::Ros2(topic)) => Some(super::ros::base_pose(
+            &ros2,
+            &topic,
+            args.calib.as_deref(),
+            sensor.mounting(),
+            args.base_frame.as_deref(),
+            &args.world_frame,
+        )?),
+    };
+    // A simulated sensor with a tilting base plays the robot too: it publishes the base's
+    // orientation to the daemon's UDP stream.
+    let poses_to = match &sensor {
+        SensorSpec::Sim(scene, _) if scene.base_pose.is_some() => poses.as_ref().and_then(BasePoseStream::udp_address),
+        _ => None,
+    };
+    let source = sensor.open(wait_for_sensor, &stop, clock, poses_to)?;
+    let summary = daemon::run_with_base_pose(&rod, source, config, sinks, poses, stop)?;
     if let Some(viewer) = viewer {
         super::viewer::finish(viewer);
     }
@@ -586,7 +688,7 @@ fn base_gravity(text: &str, rod: &Rod) -> anyhow::Result<glam::DVec3> {
             "--base-orientation: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file"
         );
     }
-    let g = q.normalize().inverse() * glam::DVec3::new(0.0, 0.0, -9.81);
+    let g = rodshape::rod::gravity_in_base(q);
     eprintln!("rodshape: base orientation {text}: gravity in the base frame {g} m/s²");
     Ok(g)
 }

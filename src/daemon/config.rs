@@ -32,6 +32,13 @@ pub struct DaemonConfig {
     /// (`--base-orientation`); `None`: the rod file's `[gravity] acceleration`. Needs the
     /// rod's mass.
     pub gravity: Option<glam::DVec3>,
+    /// With a live base pose (`run_with_base_pose`, `--base-pose`): a sample whose newest
+    /// orientation arrived longer than this before the sample did is flagged
+    /// `stale_gravity` (`--max-pose-age-ms`; default 100 ms).
+    pub max_pose_age: Duration,
+    /// Compute the internal force, moment and surface strain at every point of every
+    /// estimate and publish them (`--internal`; default off: no cost).
+    pub internal: bool,
 }
 
 /// A configuration the daemon cannot run with.
@@ -64,6 +71,8 @@ impl DaemonConfig {
             ring_seconds: 1.0,
             stop_on_sink_error: false,
             gravity: None,
+            max_pose_age: super::base_pose::DEFAULT_MAX_AGE,
+            internal: false,
         }
     }
 
@@ -101,6 +110,13 @@ impl DaemonConfig {
             && !g.is_finite()
         {
             return err("gravity", format!("{g}"), "must be three finite numbers in m/s²");
+        }
+        if self.max_pose_age.is_zero() || self.max_pose_age > Duration::from_secs(3600) {
+            return err(
+                "max_pose_age",
+                format!("{:?}", self.max_pose_age),
+                "must be more than 0 and at most an hour",
+            );
         }
         if !(self.ring_seconds.is_finite() && (1.0..=60.0).contains(&self.ring_seconds)) {
             return err("ring_seconds", self.ring_seconds.to_string(), "must be in [1, 60] s");

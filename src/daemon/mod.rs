@@ -15,6 +15,7 @@
 //! checks), [`source`] (where samples come from), [`sink`] (where they go), [`summary`]
 //! (status line and summary), [`controller`] (stepping along the planner's front).
 
+pub mod base_pose;
 pub mod config;
 mod controller;
 pub mod output;
@@ -57,6 +58,8 @@ struct Shared {
     /// The source's CRC errors and lost samples so far (for the status line).
     crc_errors: AtomicU64,
     lost: AtomicU64,
+    /// Estimates flagged `stale_gravity` (a live base pose too old, or none yet).
+    stale_gravity: AtomicU64,
     /// When the estimating thread last returned from its source, ns since the run's start.
     progress_ns: AtomicU64,
     /// Set by the estimating thread when it has stopped its source.
@@ -125,9 +128,26 @@ pub fn run(
 /// the estimated and the true tip.
 pub fn run_with(
     rod: &Rod,
+    source: Box<dyn Source>,
+    config: DaemonConfig,
+    sinks: Vec<Box<dyn Sink>>,
+    stop: Arc<AtomicBool>,
+) -> Result<Summary, DaemonError> {
+    run_with_base_pose(rod, source, config, sinks, None, stop)
+}
+
+/// [`run_with`], each sample estimated under the gravity of the newest base orientation
+/// of `base_pose` (`--base-pose`): taken from its slot per sample, without waiting or
+/// allocating. A sample whose newest orientation arrived more than
+/// [`DaemonConfig::max_pose_age`] before it, or that comes before the first, is flagged
+/// `stale_gravity` (before the first it takes [`DaemonConfig::gravity`], else the rod
+/// file's). Needs the rod's mass.
+pub fn run_with_base_pose(
+    rod: &Rod,
     mut source: Box<dyn Source>,
     config: DaemonConfig,
     sinks: Vec<Box<dyn Sink>>,
+    mut base_pose: Option<base_pose::BasePoseStream>,
     stop: Arc<AtomicBool>,
 ) -> Result<Summary, DaemonError> {
     config.validate()?;
@@ -139,14 +159,21 @@ pub fn run_with(
     let max_segments = config.front.iter().map(|m| m.segments).max().unwrap_or(1);
     let mut shapes: Vec<_> = estimators.iter().map(|e| e.new_shape()).collect();
     // A fixed base orientation's gravity needs the rod's mass; checked once, not per sample.
-    if config.gravity.is_some() && rod.linear_density().is_none() {
+    if (config.gravity.is_some() || base_pose.is_some()) && rod.linear_density().is_none() {
         return Err(EstimateError::NoMass.into());
     }
     let gravity = config.gravity;
-    // The strain limit costs a pass over the points only when the rod file sets one.
-    let strain_rod = rod.section.and_then(|s| s.max_strain).map(|_| rod.clone());
+    // Before the first base pose: the fixed orientation's gravity, else the rod file's.
+    let fallback_gravity = gravity.unwrap_or(rod.default_acceleration());
+    let max_pose_age = config.max_pose_age;
+    // The strain limit costs a pass over the points only when the rod file sets one, the
+    // internal loads only when asked for (`internal`).
+    let strain_limit = rod.section.and_then(|s| s.max_strain).is_some();
+    let internal = config.internal;
+    let loads_rod = (strain_limit || internal).then(|| rod.clone());
     let mut loads =
-        vec![crate::internal::InternalLoad::default(); if strain_rod.is_some() { max_segments + 1 } else { 0 }];
+        vec![crate::internal::InternalLoad::default(); if loads_rod.is_some() { max_segments + 1 } else { 0 }];
+    let internal_points = if internal { max_segments + 1 } else { 0 };
     let period = source.sample_period();
     let rate = if period.is_finite() && period > 0.0 {
         1.0 / period
@@ -158,7 +185,7 @@ pub fn run_with(
     let mut feeds = Vec::with_capacity(sinks.len());
     let mut sink_threads = Vec::with_capacity(sinks.len());
     for sink in sinks {
-        let (feed, thread) = sink::start(sink, capacity, max_segments + 1, true_points)?;
+        let (feed, thread) = sink::start(sink, capacity, max_segments + 1, true_points, internal_points)?;
         feeds.push(feed);
         sink_threads.push(thread);
     }
@@ -169,9 +196,12 @@ pub fn run_with(
     let timings: Arc<ArrayQueue<Timing>> = Arc::new(ArrayQueue::new(capacity * 2));
     let log: Arc<Log> = Arc::new(ArrayQueue::new(256));
     let start = Instant::now();
+    let pose_counts = base_pose.as_ref().map(|p| (p.describe().to_owned(), p.counters()));
+    let pose_messages = base_pose.as_ref().map(base_pose::BasePoseStream::message_queue);
     eprintln!(
-        "rodshape: {} -> {}/{} (budget {} from arrival to the sinks{}){}",
+        "rodshape: {}{} -> {}/{} (budget {} from arrival to the sinks{}){}",
         source.describe(),
+        pose_counts.as_ref().map(|(d, _)| format!(", {d}")).unwrap_or_default(),
         config.front[config.start].scheme,
         config.front[config.start].segments,
         us(config.budget_ns),
@@ -212,6 +242,7 @@ pub fn run_with(
                 if wants_frames {
                     rec.rotations.reserve_exact(max_segments + 1);
                 }
+                rec.internal.reserve_exact(internal_points);
                 let mut max_deviation: Option<f64> = None;
                 if let Some(hook) = ESTIMATOR_LOOP_START.get() {
                     hook();
@@ -255,8 +286,21 @@ pub fn run_with(
                         }
                         let ci = controller.index();
                         let (est, shape) = (&mut estimators[ci], &mut shapes[ci]);
+                        // This sample's gravity: the newest base pose's (stale when too old or
+                        // none yet), else the fixed orientation's, else the rod file's.
+                        let (sample_gravity, pose_t, stale) = match &mut base_pose {
+                            Some(poses) => match poses.newest() {
+                                Some(p) => (
+                                    Some(p.gravity),
+                                    Some(p.t),
+                                    sample.read_time.saturating_duration_since(p.arrival) > max_pose_age,
+                                ),
+                                None => (Some(fallback_gravity), None, true),
+                            },
+                            None => (gravity, None, false),
+                        };
                         let t0 = Instant::now();
-                        let result = match gravity {
+                        let result = match sample_gravity {
                             Some(g) => est.estimate_with_gravity(&sample.wrench, g, shape),
                             None => est.estimate(&sample.wrench, shape),
                         };
@@ -316,14 +360,26 @@ pub fn run_with(
                         if diagnostics.unresolved {
                             bits |= flags::UNRESOLVED;
                         }
-                        if let Some(r) = &strain_rod {
+                        rec.internal.clear();
+                        if let Some(r) = &loads_rod {
                             let out = &mut loads[..shape.positions.len()];
-                            let g = gravity.unwrap_or(r.default_acceleration());
-                            if crate::internal::internal_loads(r, &sample.wrench, g, shape, out).is_ok()
-                                && crate::internal::strain_excess(r, out).is_some()
-                            {
-                                bits |= flags::STRAIN_LIMIT;
+                            let g = sample_gravity.unwrap_or(r.default_acceleration());
+                            if crate::internal::internal_loads(r, &sample.wrench, g, shape, out).is_ok() {
+                                if strain_limit && crate::internal::strain_excess(r, out).is_some() {
+                                    bits |= flags::STRAIN_LIMIT;
+                                }
+                                if internal {
+                                    rec.internal.extend_from_slice(out);
+                                }
                             }
+                        }
+                        // With a live base pose every record says the gravity it was estimated
+                        // under (a replay needs it) and the orientation's time.
+                        rec.gravity = if base_pose.is_some() { sample_gravity } else { None };
+                        rec.base_pose_t = pose_t;
+                        if stale {
+                            bits |= flags::STALE_GRAVITY;
+                            shared.stale_gravity.fetch_add(1, Ordering::Relaxed);
                         }
                         // The deadline runs from the frame's arrival to its hand-off; the
                         // hand-off itself is a few ring pushes, counted in the estimate below.
@@ -379,8 +435,9 @@ pub fn run_with(
                     }
                 }
                 let counters = source.finish();
+                let poses = base_pose.as_mut().map(base_pose::BasePoseStream::finish);
                 shared.done.store(true, Ordering::Release);
-                (controller.current(), counters, max_deviation, feeds)
+                (controller.current(), counters, max_deviation, feeds, poses)
             })
             .map_err(|_| DaemonError::Thread("estimating"))?
     };
@@ -394,10 +451,18 @@ pub fn run_with(
             stages.record(&t);
         }
     };
+    let say_pose_messages = || {
+        if let Some(m) = &pose_messages {
+            while let Some(line) = m.pop() {
+                eprintln!("rodshape: {line}");
+            }
+        }
+    };
     loop {
         while let Some(line) = log.pop() {
             eprintln!("rodshape: {line}");
         }
+        say_pose_messages();
         report_events(&events);
         drain(&mut stages);
         if let Some(every) = config.stats_every
@@ -405,7 +470,13 @@ pub fn run_with(
         {
             eprintln!(
                 "{}",
-                status_line(&stages, last_status.elapsed(), &shared, &sink_threads)
+                status_line(
+                    &stages,
+                    last_status.elapsed(),
+                    &shared,
+                    &sink_threads,
+                    pose_counts.as_ref().map(|(_, c)| &**c)
+                )
             );
             stages.reset_window();
             last_status = Instant::now();
@@ -438,12 +509,13 @@ pub fn run_with(
         thread::sleep(Duration::from_millis(10));
     }
     stop.store(true, Ordering::Release);
-    let (final_config, source_counters, max_tip_deviation, feeds) =
+    let (final_config, source_counters, max_tip_deviation, feeds, base_pose_counts) =
         estimating.join().map_err(|_| DaemonError::Thread("estimating"))?;
     drop(feeds);
     while let Some(line) = log.pop() {
         eprintln!("rodshape: {line}");
     }
+    say_pose_messages();
     report_events(&events);
     drain(&mut stages);
     for t in &sink_threads {
@@ -483,6 +555,8 @@ pub fn run_with(
         max_tip_deviation,
         timings_dropped: load(&shared.timings_dropped),
         non_finite_truth: load(&shared.non_finite_truth),
+        stale_gravity: load(&shared.stale_gravity),
+        base_pose: base_pose_counts,
         histograms,
     })
 }
@@ -527,7 +601,13 @@ fn report_events(events: &ArrayQueue<Event>) {
     }
 }
 
-fn status_line(stages: &Stages, window: Duration, shared: &Shared, sinks: &[sink::SinkThread]) -> String {
+fn status_line(
+    stages: &Stages,
+    window: Duration,
+    shared: &Shared,
+    sinks: &[sink::SinkThread],
+    poses: Option<&base_pose::PoseCounters>,
+) -> String {
     let c = Percentiles::of(&stages.window[summary::COMPUTE]);
     let e = Percentiles::of(&stages.window[summary::HANDED]);
     let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
@@ -548,6 +628,14 @@ fn status_line(stages: &Stages, window: Duration, shared: &Shared, sinks: &[sink
         load(&shared.crc_errors),
         load(&shared.lost),
     );
+    if let Some(p) = poses {
+        text.push_str(&format!(
+            " | base poses {} (rejected {}), stale gravity {}",
+            p.accepted.load(Ordering::Relaxed),
+            p.rejected.load(Ordering::Relaxed),
+            load(&shared.stale_gravity)
+        ));
+    }
     for s in sinks {
         let (dropped, raw_dropped) = s.dropped();
         if dropped + raw_dropped > 0 {

@@ -6,6 +6,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use glam::{DMat3, DVec3};
 
+use crate::internal::InternalLoad;
 use crate::scheme::Scheme;
 use crate::sensor::{SensorStatus, WrenchSample};
 use crate::wrench::BaseWrench;
@@ -20,6 +21,9 @@ pub mod flags {
     pub const UNRESOLVED: u32 = 1 << 2;
     /// The surface strain somewhere along the rod exceeds the rod file's `[section] max_strain`.
     pub const STRAIN_LIMIT: u32 = 1 << 3;
+    /// The live base pose (`--base-pose`) was older than `--max-pose-age-ms`, or none had
+    /// come yet: the gravity may not be the base's now.
+    pub const STALE_GRAVITY: u32 = 1 << 4;
     /// Sensor status: the sensor skipped samples.
     pub const APP_TOOK_TOO_LONG: u32 = 1 << 8;
     /// Sensor status: over range.
@@ -32,11 +36,12 @@ pub mod flags {
     pub const OTHER_STATUS: u32 = 1 << 12;
 
     /// Names, in output order.
-    pub const NAMES: [(u32, &str); 9] = [
+    pub const NAMES: [(u32, &str); 10] = [
         (DEADLINE_MISS, "deadline_miss"),
         (CORRECTOR_RESIDUAL, "corrector_residual"),
         (UNRESOLVED, "unresolved"),
         (STRAIN_LIMIT, "strain_limit"),
+        (STALE_GRAVITY, "stale_gravity"),
         (APP_TOOK_TOO_LONG, "app_took_too_long"),
         (OVERRANGE, "overrange"),
         (INVALID_MEASUREMENTS, "invalid_measurements"),
@@ -95,6 +100,14 @@ pub struct ShapeRecord {
     pub true_positions: Vec<DVec3>,
     /// Deadline misses in the run so far, this one included.
     pub misses: u64,
+    /// The gravity it was estimated under (base frame, m/s²), when the run reads a live
+    /// base pose (`--base-pose`); else `None` (not published).
+    pub gravity: Option<DVec3>,
+    /// The sender's time of the base orientation it was estimated under (`--base-pose`;
+    /// `None` before the first).
+    pub base_pose_t: Option<f64>,
+    /// The internal loads at every point (`--internal`; else empty).
+    pub internal: Vec<InternalLoad>,
 }
 
 impl ShapeRecord {
@@ -112,6 +125,9 @@ impl ShapeRecord {
             true_tip: None,
             true_positions: Vec::new(),
             misses: 0,
+            gravity: None,
+            base_pose_t: None,
+            internal: Vec::new(),
         }
     }
 
@@ -136,6 +152,11 @@ impl ShapeRecord {
             self.true_positions.extend_from_slice(&other.true_positions);
         }
         self.misses = other.misses;
+        self.gravity = other.gravity;
+        self.base_pose_t = other.base_pose_t;
+        // Empty unless the run computes them, and then the pool's records have the room.
+        self.internal.clear();
+        self.internal.extend_from_slice(&other.internal);
     }
 }
 
@@ -277,7 +298,41 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
         out.push_str(",\"true_tip\":");
         push_vec(out, t);
     }
+    if let Some(g) = e.gravity {
+        out.push_str(",\"gravity\":");
+        push_vec(out, g);
+        out.push_str(",\"base_pose_t\":");
+        push_number(out, e.base_pose_t.unwrap_or(f64::NAN));
+    }
+    if !e.internal.is_empty() {
+        push_internal(out, &e.internal);
+    }
     out.push('}');
+}
+
+/// `,"internal":[{"s", "force", "moment", "axial_strain", "bending_strain",
+/// "surface_strain"}, ...]`, the keys of `rodshape shape --internal` (null without a radius).
+fn push_internal(out: &mut String, loads: &[InternalLoad]) {
+    out.push_str(",\"internal\":[");
+    for (i, l) in loads.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        out.push_str("{\"s\":");
+        push_number(out, l.arc_length);
+        out.push_str(",\"force\":");
+        push_vec(out, l.force);
+        out.push_str(",\"moment\":");
+        push_vec(out, l.moment);
+        out.push_str(",\"axial_strain\":");
+        push_number(out, l.axial_strain);
+        out.push_str(",\"bending_strain\":");
+        push_number(out, l.bending_strain.unwrap_or(f64::NAN));
+        out.push_str(",\"surface_strain\":");
+        push_number(out, l.surface_strain.unwrap_or(f64::NAN));
+        out.push('}');
+    }
+    out.push(']');
 }
 
 /// A raw sample as a recorder line:

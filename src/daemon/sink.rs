@@ -227,12 +227,14 @@ pub(crate) struct SinkThread {
 }
 
 /// Starts `sink` on its own thread with a ring of `capacity` items and a pool of
-/// estimate records with room for `max_points` points (and `true_points` true points).
+/// estimate records with room for `max_points` points (and `true_points` true points,
+/// `internal_points` internal loads).
 pub(crate) fn start(
     mut sink: Box<dyn Sink>,
     capacity: usize,
     max_points: usize,
     true_points: usize,
+    internal_points: usize,
 ) -> Result<(SinkFeed, SinkThread), super::DaemonError> {
     let name = sink.name().to_owned();
     let grace = sink.finish_within();
@@ -255,6 +257,7 @@ pub(crate) fn start(
         if wants_frames {
             e.rotations.reserve_exact(max_points);
         }
+        e.internal.reserve_exact(internal_points);
         let _ = free.push(Box::new(e));
     }
     let counters = Arc::new(SinkCounters::default());

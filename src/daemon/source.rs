@@ -252,6 +252,13 @@ impl SimSource {
 }
 
 impl SimSource {
+    /// Also publishes the scene's base orientations to `target` (a loopback address), as
+    /// `--base-pose udp://` reads them ([`SimulatedSource::with_base_pose`]).
+    pub fn with_base_pose(mut self, target: std::net::SocketAddr) -> Result<Self, SceneError> {
+        self.source = self.source.with_base_pose(target)?;
+        Ok(self)
+    }
+
     /// The sample period a scene's sensor streams at, s.
     pub fn sample_period_of(scene: &Scene) -> f64 {
         scene.sensor.sample_period()

@@ -109,7 +109,15 @@ impl Stages {
         self.window_estimates += 1;
         self.last_tip = t.tip;
         use super::output::flags;
-        if t.flags & !(flags::DEADLINE_MISS | flags::CORRECTOR_RESIDUAL | flags::UNRESOLVED) != 0 {
+        // Sensor status only: the estimate's own flags are counted apart.
+        if t.flags
+            & !(flags::DEADLINE_MISS
+                | flags::CORRECTOR_RESIDUAL
+                | flags::UNRESOLVED
+                | flags::STRAIN_LIMIT
+                | flags::STALE_GRAVITY)
+            != 0
+        {
             self.total_flagged += 1;
         }
     }
@@ -175,6 +183,11 @@ pub struct Summary {
     /// True tips of a simulated source that were not finite (its truth overflowed): not
     /// published, not compared.
     pub non_finite_truth: u64,
+    /// Estimates flagged `stale_gravity`: the live base pose was older than the limit, or
+    /// none had come yet (0 without `--base-pose`).
+    pub stale_gravity: u64,
+    /// What the base-pose stream received, used and refused (`--base-pose`; else `None`).
+    pub base_pose: Option<super::base_pose::PoseCounts>,
     /// The whole histograms (ns) behind the percentiles, by stage: `decoded`,
     /// `estimated`, `handed`, `compute`, and `written by NAME` for each sink.
     pub histograms: Vec<(String, Histogram<u64>)>,
@@ -218,6 +231,13 @@ impl std::fmt::Display for Summary {
             "  deadline misses: {}; flagged by sensor status: {}; configuration changes: {}; final {}/{}",
             self.misses, self.flagged, self.changes, self.final_config.0, self.final_config.1
         )?;
+        if let Some(p) = &self.base_pose {
+            writeln!(
+                f,
+                "  base poses: {} received, {} used, {} rejected; {} estimates flagged stale_gravity",
+                p.received, p.accepted, p.rejected, self.stale_gravity
+            )?;
+        }
         line(f, "compute", &self.compute)?;
         line(f, "arrival -> decoded", &self.stages.decoded)?;
         line(f, "arrival -> estimated", &self.stages.estimated)?;

@@ -193,7 +193,12 @@ pub fn parse(text: &str, path: &str) -> Result<Recording, RecordingError> {
                 } else {
                     Some(numbers::<6>(&v, "wrench", true).map_err(bad)?)
                 };
+                let gravity = v["gravity"]
+                    .as_array()
+                    .filter(|a| a.len() == 3)
+                    .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN)));
                 out.shapes.push(RecordedShape {
+                    gravity,
                     tip_position,
                     tip_orientation,
                     flags,

@@ -100,7 +100,7 @@ fn schema_wrench() -> String {
 
 fn schema_shape() -> String {
     format!(
-        r#"{{"title":"rodshape.Shape","description":"estimated centreline p_0..p_n, m, base frame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"seq":{{"type":"integer"}},"scheme":{{"type":"string"}},"segments":{{"type":"integer"}},"compute_ns":{{"type":"integer"}},"flags":{{"type":"array","items":{{"type":"string"}}}},"positions":{{"type":"array","items":{VEC3_SCHEMA}}},"wrench":{{"type":"array","items":{{"type":"number"}},"description":"fx, fy, fz, mx, my, mz of its sample"}},"tip":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}},"true_tip":{VEC3_SCHEMA}}}}}"#
+        r#"{{"title":"rodshape.Shape","description":"estimated centreline p_0..p_n, m, base frame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"seq":{{"type":"integer"}},"scheme":{{"type":"string"}},"segments":{{"type":"integer"}},"compute_ns":{{"type":"integer"}},"flags":{{"type":"array","items":{{"type":"string"}}}},"positions":{{"type":"array","items":{VEC3_SCHEMA}}},"wrench":{{"type":"array","items":{{"type":"number"}},"description":"fx, fy, fz, mx, my, mz of its sample"}},"tip":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}},"true_tip":{VEC3_SCHEMA},"gravity":{VEC3_SCHEMA},"base_pose_t":{{"type":["number","null"],"description":"the sender's time of the base orientation it was estimated under, s"}},"internal":{{"type":"array","description":"per point: arc length s (m), internal force (N) and moment (N·m) in the base frame, axial, bending and surface strain","items":{{"type":"object"}}}}}}}}"#
     )
 }
 
@@ -301,6 +301,21 @@ impl McapRecorder {
         if let Some(t) = e.true_tip {
             shape["true_tip"] = xyz(t);
         }
+        if let Some(g) = e.gravity {
+            shape["gravity"] = xyz(g);
+            shape["base_pose_t"] = json!(e.base_pose_t);
+        }
+        if !e.internal.is_empty() {
+            shape["internal"] = e
+                .internal
+                .iter()
+                .map(|l| {
+                    json!({"s": l.arc_length, "force": xyz(l.force), "moment": xyz(l.moment),
+                        "axial_strain": l.axial_strain, "bending_strain": l.bending_strain,
+                        "surface_strain": l.surface_strain})
+                })
+                .collect();
+        }
         self.write(self.channels.shape, unix, &shape)?;
         let identity = json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
         let spheres = match e.true_tip {
@@ -427,6 +442,7 @@ fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
             .as_array()
             .filter(|a| a.len() == 6)
             .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN))),
+        gravity: point(&v["gravity"]).ok(),
         seq: v["seq"].as_u64().ok_or("no `seq`")?,
         scheme: v["scheme"].as_str().ok_or("no `scheme`")?.to_owned(),
         segments: v["segments"].as_u64().ok_or("no `segments`")? as usize,
@@ -614,6 +630,7 @@ mod tests {
                     tip_orientation: quaternion(e.tip_rotation).to_vec(),
                     flags: Vec::new(),
                     wrench: Some(s.wrench.to_array()),
+                    gravity: None,
                 });
             }
         }

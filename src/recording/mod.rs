@@ -81,6 +81,9 @@ pub struct RecordedShape {
     pub flags: Vec<String>,
     /// The wrench the shape line carries (its sample's), if it carries one.
     pub wrench: Option<[f64; 6]>,
+    /// The gravity it was estimated under (base frame, m/s²), when the run read a live
+    /// base pose (`--base-pose`).
+    pub gravity: Option<[f64; 3]>,
 }
 
 /// Where a recording was cut (a crash, a kill, a full disk): the incomplete record at

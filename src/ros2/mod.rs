@@ -16,6 +16,7 @@
 pub mod msg;
 mod sink;
 mod source;
+mod tf;
 
 use std::net::IpAddr;
 
@@ -24,6 +25,7 @@ use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions};
 
 pub use sink::{Ros2Sink, Ros2SinkOptions};
 pub use source::Ros2Source;
+pub use tf::{TfOptions, base_pose_stream};
 
 /// The frame every shape is in.
 pub const BASE_FRAME: &str = "base";

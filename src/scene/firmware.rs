@@ -203,6 +203,11 @@ impl Firmware {
         self.output_cap = cap;
     }
 
+    /// The scene it plays.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
     /// The protocol the firmware speaks.
     pub fn protocol(&self) -> Protocol {
         self.protocol

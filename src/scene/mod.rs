@@ -11,6 +11,7 @@
 pub mod ati;
 pub mod firmware;
 pub mod load;
+pub mod pose;
 pub mod pty;
 pub mod solver;
 pub mod source;
@@ -383,6 +384,8 @@ struct SceneFile {
     #[serde(default)]
     base_tilt: Option<BaseTilt>,
     #[serde(default)]
+    base_pose: Option<pose::BasePoseTable>,
+    #[serde(default)]
     effects: Effects,
 }
 
@@ -412,6 +415,8 @@ pub struct Scene {
     pub load: LoadProgram,
     /// The base's tilting program; `None`: the base holds still.
     pub base_tilt: Option<BaseTilt>,
+    /// The simulated stream of base orientations (`[base_pose]`); `None`: none is published.
+    pub base_pose: Option<pose::BasePoseTable>,
     /// The sensor effects.
     pub effects: Effects,
 }
@@ -462,6 +467,7 @@ impl Scene {
             sensor,
             load,
             base_tilt: None,
+            base_pose: None,
             effects,
         };
         Self::build(file, rod, Mounting::IDENTITY)
@@ -517,6 +523,7 @@ impl Scene {
             mounting,
             load: file.load,
             base_tilt: file.base_tilt,
+            base_pose: file.base_pose,
             effects: file.effects,
         };
         scene.validate()?;
@@ -575,6 +582,9 @@ impl Scene {
                     "a tilting base changes only the weight's direction: turn the weight on with [effects.gravity]",
                 ));
             }
+        }
+        if let Some(t) = self.base_pose {
+            pose::PoseSchedule::new(self, t, self.sensor.sample_period())?;
         }
         let e = &self.effects;
         let channels = [

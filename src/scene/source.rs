@@ -49,6 +49,41 @@ pub struct SimulatedSource {
     batch_truth: Vec<Option<DVec3>>,
     /// Samples decoded but not yet handed on by [`SimulatedSource::next_sample`].
     pending: VecDeque<WrenchSample>,
+    /// The base orientations it publishes (`[base_pose]`), when asked to.
+    poses: Option<PosePublisher>,
+}
+
+/// The base orientations of a scene sent as UDP datagrams (`--base-pose`'s format) to one
+/// loopback address, on the simulator's clock.
+#[derive(Debug)]
+struct PosePublisher {
+    schedule: super::pose::PoseSchedule,
+    socket: std::net::UdpSocket,
+    target: std::net::SocketAddr,
+    line: String,
+    sent: u64,
+    failed: u64,
+}
+
+impl PosePublisher {
+    fn publish_due(&mut self, now: f64) {
+        let Self {
+            schedule,
+            socket,
+            target,
+            line,
+            sent,
+            failed,
+        } = self;
+        schedule.poll(now, |t, q| {
+            super::pose::datagram(line, t, q);
+            // Nobody listening (yet) is not the simulator's fault: counted.
+            match socket.send_to(line.as_bytes(), *target) {
+                Ok(_) => *sent += 1,
+                Err(_) => *failed += 1,
+            }
+        });
+    }
 }
 
 impl SimulatedSource {
@@ -93,7 +128,55 @@ impl SimulatedSource {
             truths,
             batch_truth: Vec::with_capacity(MAX_BATCH),
             pending: VecDeque::with_capacity(MAX_BATCH),
+            poses: None,
         })
+    }
+
+    /// Also sends the scene's base orientations (its `[base_pose]` table, else the
+    /// defaults: one per sample, 0.5 ms ahead) as JSON datagrams to `target`, a loopback
+    /// address (what `rodshape run --base-pose udp://...` reads), each when it is due on
+    /// the simulator's clock.
+    pub fn with_base_pose(mut self, target: std::net::SocketAddr) -> Result<Self, SceneError> {
+        let scene = self.firmware.scene();
+        let table = scene.base_pose.unwrap_or_default();
+        let schedule = super::pose::PoseSchedule::new(scene, table, self.firmware.sample_period())?;
+        if !target.ip().is_loopback() {
+            return Err(SceneError::Invalid {
+                key: "base_pose".into(),
+                value: target.to_string(),
+                expected: "the simulated base poses go to a loopback address only".into(),
+            });
+        }
+        let io = |e: std::io::Error| SceneError::Io {
+            what: "base-pose socket",
+            path: target.to_string(),
+            message: e.to_string(),
+        };
+        let bind: std::net::SocketAddr = if target.is_ipv4() {
+            "127.0.0.1:0".parse().expect("an address")
+        } else {
+            "[::1]:0".parse().expect("an address")
+        };
+        let socket = std::net::UdpSocket::bind(bind).map_err(io)?;
+        self.poses = Some(PosePublisher {
+            schedule,
+            socket,
+            target,
+            line: String::with_capacity(256),
+            sent: 0,
+            failed: 0,
+        });
+        Ok(self)
+    }
+
+    /// Base orientations sent and those the system refused (`with_base_pose`).
+    pub fn base_poses_sent(&self) -> (u64, u64) {
+        self.poses.as_ref().map_or((0, 0), |p| (p.sent, p.failed))
+    }
+
+    /// When the next base orientation is due, s (infinite without a pose stream).
+    fn next_pose_due(&self) -> f64 {
+        self.poses.as_ref().map_or(f64::INFINITY, |p| p.schedule.next_due())
     }
 
     /// Advances the firmware until at least one frame is decoded (real time: sleeping
@@ -106,14 +189,20 @@ impl SimulatedSource {
         loop {
             match self.pace {
                 Pace::RealTime => {
-                    let due = self.firmware.next_deadline();
+                    let due = self.firmware.next_deadline().min(self.next_pose_due());
                     let now = self.start.elapsed().as_secs_f64();
                     if due > now {
                         std::thread::sleep(Duration::from_secs_f64((due - now).min(0.1)));
                     }
                     self.clock = self.start.elapsed().as_secs_f64();
                 }
-                Pace::AsFastAsPossible => self.clock = self.clock.max(self.firmware.next_deadline()),
+                Pace::AsFastAsPossible => {
+                    self.clock = self.clock.max(self.firmware.next_deadline().min(self.next_pose_due()))
+                }
+            }
+            // The base orientations due go out before the frames of the same time.
+            if let Some(p) = &mut self.poses {
+                p.publish_due(self.clock);
             }
             self.bytes.clear();
             self.firmware.poll(self.clock, &mut self.bytes);

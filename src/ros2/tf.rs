@@ -1,0 +1,227 @@
+//! `--base-pose ros2:/tf`: the base's orientation from ROS 2's transforms
+//! (`tf2_msgs/msg/TFMessage` on `/tf`, and the fixed ones on `/tf_static`), into the
+//! daemon's base-pose slot ([`crate::daemon::base_pose`]).
+//!
+//! A robot publishes one hop per transform (world -> base_link -> ... -> tool0 on `/tf`
+//! for its moving joints, tool0 -> ft_sensor on `/tf_static` for fixed ones), so the
+//! reader keeps the newest rotation of every frame in its parent and composes the chain
+//! from the base frame (`--base-frame`, default the calibration's sensor frame, turned to
+//! the rod's base by the mounting) up to the world frame (`--world-frame`, default
+//! `world`, z up as REP 103 has it). The orientation is offered each time a transform on
+//! the chain changes; its time is the oldest stamp of the chain's moving transforms, and
+//! its arrival the oldest arrival of theirs, so a moving joint that stops being published
+//! makes the samples `stale_gravity`. Read on its own thread (DDS deserialises and
+//! allocates there), like the WrenchStamped source.
+
+use std::collections::HashMap;
+use std::sync::atomic::Ordering;
+use std::thread;
+use std::time::{Duration, Instant};
+
+use glam::{DMat3, DQuat};
+use ros2_client::dds::Subscription;
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::qos::{Durability, History, QosProfile, Reliability, WhenFull};
+
+use super::msg::TFMessage;
+use super::{Network, Ros2Error};
+use crate::daemon::base_pose::BasePoseStream;
+
+/// `/tf` as tf2 listens: best effort matches tf2's reliable broadcasters too; deep.
+const TF: QosProfile = QosProfile::subscription_default()
+    .reliability(Reliability::BestEffort)
+    .durability(Durability::Volatile)
+    .history(History::KeepLast { depth: 100 });
+
+/// `/tf_static` as tf2 listens: reliable and transient local, so the fixed transforms
+/// published before rodshape started arrive too.
+const TF_STATIC: QosProfile = QosProfile::subscription_default()
+    .reliability(Reliability::Reliable {
+        when_full: WhenFull::Wait(Duration::from_millis(100)),
+    })
+    .durability(Durability::TransientLocal)
+    .history(History::KeepLast { depth: 100 });
+
+/// Most hops from the base frame up to the world frame.
+const MAX_HOPS: usize = 64;
+
+/// Where the base's orientation is read from ROS 2.
+#[derive(Clone, Debug)]
+pub struct TfOptions {
+    /// Domain and interface.
+    pub network: Network,
+    /// The topic of the moving transforms (`/tf`); `/tf_static` is read beside it.
+    pub topic: String,
+    /// The frame whose orientation is taken (the child end of the chain).
+    pub frame: String,
+    /// The world frame, z up (the parent end of the chain).
+    pub world: String,
+    /// The rod's base in `frame` (the calibration's sensor-to-base rotation when `frame`
+    /// is the sensor's; identity when it is the base itself).
+    pub base_in_frame: DMat3,
+}
+
+/// One hop: the child's rotation in its parent.
+#[derive(Clone, Debug)]
+struct Hop {
+    parent: String,
+    rotation: DQuat,
+    stamp: f64,
+    arrival: Instant,
+    fixed: bool,
+}
+
+/// The newest hop of every child frame, composed on demand.
+#[derive(Default)]
+struct Tree {
+    hops: HashMap<String, Hop>,
+}
+
+/// The chain's composition from `frame` up to `world`: rotation (world from frame), the
+/// oldest stamp and arrival of its moving hops (`None` when every hop is fixed).
+type Chain = (DQuat, Option<(f64, Instant)>);
+
+impl Tree {
+    fn chain(&self, frame: &str, world: &str) -> Result<Chain, String> {
+        let mut rotation = DQuat::IDENTITY;
+        let mut oldest: Option<(f64, Instant)> = None;
+        let mut at = frame;
+        for _ in 0..MAX_HOPS {
+            if at == world {
+                return Ok((rotation, oldest));
+            }
+            let Some(hop) = self.hops.get(at) else {
+                return Err(format!("no transform of frame {at:?} in its parent yet"));
+            };
+            rotation = hop.rotation * rotation;
+            if !hop.fixed {
+                oldest = Some(match oldest {
+                    None => (hop.stamp, hop.arrival),
+                    Some((s, a)) => (s.min(hop.stamp), a.min(hop.arrival)),
+                });
+            }
+            at = &hop.parent;
+        }
+        Err(format!(
+            "more than {MAX_HOPS} hops from {frame:?} without reaching {world:?} (a loop?)"
+        ))
+    }
+}
+
+/// Subscribes to `/tf` and `/tf_static` and feeds the base's orientation into a
+/// base-pose stream.
+pub fn base_pose_stream(options: &TfOptions) -> Result<BasePoseStream, Ros2Error> {
+    let (ns, base) = super::split_topic(&options.topic)?;
+    let context = super::context(&options.network)?;
+    let mut node = super::node(&context, "/rodshape", "rodshape_base_pose")?;
+    let dds = |e: &dyn std::fmt::Debug| Ros2Error::Dds(format!("{e:?}"));
+    let ty = || super::type_name("tf2_msgs", "TFMessage");
+    let moving = node
+        .create_topic(&super::name(&ns, &base)?, ty(), &TF)
+        .map_err(|e| dds(&e))?;
+    let fixed = node
+        .create_topic(&super::name("/", "tf_static")?, ty(), &TF_STATIC)
+        .map_err(|e| dds(&e))?;
+    let mut moving: Subscription<TFMessage> = node.create_subscription(&moving, None).map_err(|e| dds(&e))?;
+    let mut fixed: Subscription<TFMessage> = node.create_subscription(&fixed, None).map_err(|e| dds(&e))?;
+    let mut poll = Poll::new().map_err(|e| dds(&e))?;
+    poll.registry()
+        .register(&mut moving, Token(0), Interest::READABLE)
+        .map_err(|e| dds(&e))?;
+    poll.registry()
+        .register(&mut fixed, Token(1), Interest::READABLE)
+        .map_err(|e| dds(&e))?;
+    let topic = if ns == "/" {
+        format!("/{base}")
+    } else {
+        format!("{ns}/{base}")
+    };
+    let (stream, mut input) = BasePoseStream::new(format!(
+        "base poses from ROS 2 {topic} (frame {:?} in {:?})",
+        options.frame, options.world
+    ));
+    let stop = stream.stop_flag();
+    let (frame, world, base_in_frame) = (
+        options.frame.clone(),
+        options.world.clone(),
+        DQuat::from_mat3(&options.base_in_frame).normalize(),
+    );
+    let thread = thread::Builder::new()
+        .name("rodshape-ros2-tf".into())
+        .spawn(move || {
+            let _keep = (context, node);
+            let mut events = Events::with_capacity(4);
+            let mut tree = Tree::default();
+            let mut said_missing: Option<String> = None;
+            let mut all_fixed = false;
+            while !stop.load(Ordering::Acquire) {
+                if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(50)))
+                    && e.kind() != std::io::ErrorKind::Interrupted
+                {
+                    input.say(format!("{topic}: waiting for transforms failed: {e}"));
+                    thread::sleep(Duration::from_millis(50));
+                }
+                let mut changed = false;
+                for (sub, is_fixed) in [(&mut fixed, true), (&mut moving, false)] {
+                    loop {
+                        let m = match sub.take() {
+                            Ok(Some((m, _))) => m,
+                            Ok(None) => break,
+                            Err(e) => {
+                                input.say(format!("{topic}: a TFMessage could not be read: {e:?}"));
+                                continue;
+                            }
+                        };
+                        let arrival = Instant::now();
+                        for t in m.transforms {
+                            let r = t.transform.rotation;
+                            let wxyz = [r.w, r.x, r.y, r.z];
+                            // Checked like a datagram; a bad one is counted when it is the base's own.
+                            let ours = t.child_frame_id == frame;
+                            match crate::daemon::base_pose::check(t.header.stamp.unix(), wxyz) {
+                                Ok((stamp, q)) => {
+                                    tree.hops.insert(
+                                        t.child_frame_id,
+                                        Hop {
+                                            parent: t.header.frame_id,
+                                            rotation: q,
+                                            stamp,
+                                            arrival,
+                                            fixed: is_fixed,
+                                        },
+                                    );
+                                    changed = true;
+                                }
+                                Err(e) if ours => {
+                                    input.reject(&format!("{topic}: the transform of {:?}: {e}", t.child_frame_id))
+                                }
+                                Err(_) => {}
+                            }
+                        }
+                    }
+                }
+                // A chain of fixed transforms only never goes stale: offered again each round.
+                if !changed && !all_fixed {
+                    continue;
+                }
+                match tree.chain(&frame, &world) {
+                    Ok((rotation, oldest)) => {
+                        said_missing = None;
+                        all_fixed = oldest.is_none();
+                        let (stamp, arrival) = oldest.unwrap_or((0.0, Instant::now()));
+                        let q = rotation * base_in_frame;
+                        input.offer(stamp, [q.w, q.x, q.y, q.z], arrival);
+                    }
+                    Err(why) => {
+                        all_fixed = false;
+                        if said_missing.as_deref() != Some(why.as_str()) {
+                            input.say(format!("{topic}: no orientation of {frame:?} in {world:?} yet: {why}"));
+                            said_missing = Some(why);
+                        }
+                    }
+                }
+            }
+        })
+        .map_err(|e| Ros2Error::Dds(format!("cannot start the ROS 2 /tf reader thread: {e}")))?;
+    Ok(stream.with_thread(thread))
+}
