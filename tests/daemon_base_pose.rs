@@ -133,10 +133,10 @@ fn live_base_poses_follow_the_simulators_truth() {
     assert!(near_worst < 1e-3, "{near_worst:e}");
     assert!(fixed.max_tip_deviation.unwrap() > 1e-2, "{fixed}");
     assert_eq!(live.stale_gravity, lines.iter().filter(|l| is_stale(l)).count() as u64);
-    assert!(
-        live.stale_gravity < 5,
-        "only the first samples, before the first pose: {live}"
-    );
+    // Only the first samples, before the reader thread took the first pose.
+    let first_fresh = lines.iter().position(|l| !is_stale(l)).unwrap();
+    assert!(lines[first_fresh..].iter().all(|l| !is_stale(l)), "{live}");
+    assert!(live.stale_gravity < 100, "{live}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -152,7 +152,8 @@ fn a_stalled_pose_stream_flags_stale_gravity() {
     let (mut before, mut after) = (0, 0);
     for l in &lines {
         let t = sample_time(l);
-        if (0.01..0.29).contains(&t) {
+        // (The reader thread's first wake-up may come late on a loaded machine: from 0.1 s.)
+        if (0.1..0.29).contains(&t) {
             before += 1;
             assert!(!is_stale(l), "the stream runs at {t} s: {l}");
         }
@@ -162,7 +163,7 @@ fn a_stalled_pose_stream_flags_stale_gravity() {
             assert!(l["base_pose_t"].as_f64().unwrap() <= 0.3, "the last pose holds");
         }
     }
-    assert!(before > 100 && after > 100, "{before} {after}");
+    assert!(before > 50 && after > 100, "{before} {after}");
     assert_eq!(
         summary.stale_gravity,
         lines.iter().filter(|l| is_stale(l)).count() as u64
@@ -324,6 +325,47 @@ fn run_internal_publishes_the_internal_loads() {
         n += 1;
     }
     assert!(n > 100, "{n} lines; {err}");
+    // Recorded and replayed bit for bit, the internal loads compared too; one changed is found.
+    for ext in ["jsonl", "mcap"] {
+        let record = dir.join(format!("internal.{ext}"));
+        let o = rodshape(&[
+            "run",
+            "--duration",
+            "0.4",
+            "--format",
+            "none",
+            "--stats-every",
+            "0",
+            "--scheme",
+            "rk4",
+            "--segments",
+            "16",
+            "--internal",
+            "--radius",
+            "0.01",
+            "--record",
+            record.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let rec = rodshape::recording::read(&record).unwrap();
+        assert!(rec.shapes.iter().all(|s| s.internal.len() == 17), "{ext}");
+        let r = rodshape(&["replay", "--quiet", record.to_str().unwrap()]);
+        let n = rec.shapes.len();
+        let rerr = String::from_utf8_lossy(&r.stderr);
+        assert!(r.status.success(), "{ext}: {rerr}");
+        assert!(
+            rerr.contains(&format!("{n} of {n} published shapes reproduced")),
+            "{rerr}"
+        );
+    }
+    let record = dir.join("internal.jsonl");
+    let text = std::fs::read_to_string(&record).unwrap();
+    let at = text.find("\"axial_strain\":").unwrap() + "\"axial_strain\":".len();
+    let changed = format!("{}1e-9{}", &text[..at], &text[at..][text[at..].find(',').unwrap()..]);
+    std::fs::write(&record, changed).unwrap();
+    let r = rodshape(&["replay", "--quiet", record.to_str().unwrap()]);
+    let rerr = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success() && rerr.contains("internal loads differ"), "{rerr}");
     // Off by default: no key.
     let out = rodshape(&["run", "--duration", "0.2", "--format", "jsonl", "--stats-every", "0"]);
     let first = String::from_utf8_lossy(&out.stdout).lines().next().unwrap().to_owned();

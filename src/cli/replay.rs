@@ -197,10 +197,14 @@ fn replay(
         if est.diagnostics().unresolved {
             bits |= flags::UNRESOLVED;
         }
-        if rod.section.and_then(|s| s.max_strain).is_some() {
+        let with_internal = recorded.is_some_and(|(_, r)| !r.internal.is_empty());
+        let mut loads_ok = false;
+        if rod.section.and_then(|s| s.max_strain).is_some() || with_internal {
             loads.resize(shape.positions.len(), Default::default());
             let g = gravity.unwrap_or(rod.default_acceleration());
-            if rodshape::internal::internal_loads(&rod, w, g, shape, &mut loads).is_ok()
+            loads_ok = rodshape::internal::internal_loads(&rod, w, g, shape, &mut loads).is_ok();
+            if loads_ok
+                && rod.section.and_then(|s| s.max_strain).is_some()
                 && rodshape::internal::strain_excess(&rod, &loads).is_some()
             {
                 bits |= flags::STRAIN_LIMIT;
@@ -210,7 +214,18 @@ fn replay(
             && (*s, r.segments) == config
         {
             compared += 1;
-            let diff = differences(r, shape, bits, w, mcap);
+            let mut diff = differences(r, shape, bits, w, mcap);
+            // The internal loads, when the run published them (`run --internal`).
+            let same = |a: &[f64; 10], b: &[f64; 10]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+            let reproduced = loads_ok
+                && r.internal.len() == loads.len()
+                && r.internal
+                    .iter()
+                    .zip(&loads)
+                    .all(|(a, l)| same(a, &rodshape::recording::internal_numbers(l)));
+            if !r.internal.is_empty() && !reproduced {
+                diff.push("internal loads");
+            }
             if diff.is_empty() {
                 identical += 1;
             } else if first_difference.is_none() {

@@ -197,7 +197,18 @@ pub fn parse(text: &str, path: &str) -> Result<Recording, RecordingError> {
                     .as_array()
                     .filter(|a| a.len() == 3)
                     .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN)));
+                let internal = match v["internal"].as_array() {
+                    None => Vec::new(),
+                    Some(points) => points
+                        .iter()
+                        .map(|p| {
+                            super::internal_point(p, |x, i| x[i].as_f64())
+                                .ok_or_else(|| bad(format!("an internal load {p} is not what the format says")))
+                        })
+                        .collect::<Result<_, _>>()?,
+                };
                 out.shapes.push(RecordedShape {
+                    internal,
                     gravity,
                     tip_position,
                     tip_orientation,

@@ -443,6 +443,16 @@ fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
             .filter(|a| a.len() == 6)
             .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN))),
         gravity: point(&v["gravity"]).ok(),
+        internal: match v["internal"].as_array() {
+            None => Vec::new(),
+            Some(points) => points
+                .iter()
+                .map(|p| {
+                    super::internal_point(p, |x, i| x[["x", "y", "z"][i]].as_f64())
+                        .ok_or_else(|| format!("an internal load {p} is not what the format says"))
+                })
+                .collect::<Result<_, _>>()?,
+        },
         seq: v["seq"].as_u64().ok_or("no `seq`")?,
         scheme: v["scheme"].as_str().ok_or("no `scheme`")?.to_owned(),
         segments: v["segments"].as_u64().ok_or("no `segments`")? as usize,
@@ -631,6 +641,7 @@ mod tests {
                     flags: Vec::new(),
                     wrench: Some(s.wrench.to_array()),
                     gravity: None,
+                    internal: Vec::new(),
                 });
             }
         }

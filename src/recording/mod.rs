@@ -84,6 +84,44 @@ pub struct RecordedShape {
     /// The gravity it was estimated under (base frame, m/s²), when the run read a live
     /// base pose (`--base-pose`).
     pub gravity: Option<[f64; 3]>,
+    /// The internal loads it carried (`--internal`), 10 numbers a point: `s`, force, moment,
+    /// axial, bending and surface strain (NaN where null); empty when it carried none.
+    pub internal: Vec<[f64; 10]>,
+}
+
+/// One point of a recorded `internal` array (`get`: a vector's component by index,
+/// 0..3, as each format writes it): `None` when it is not one.
+pub(crate) fn internal_point(
+    v: &serde_json::Value,
+    get: impl Fn(&serde_json::Value, usize) -> Option<f64>,
+) -> Option<[f64; 10]> {
+    let n = |x: &serde_json::Value| if x.is_null() { Some(f64::NAN) } else { x.as_f64() };
+    let mut out = [0.0; 10];
+    out[0] = n(&v["s"])?;
+    for i in 0..3 {
+        out[1 + i] = get(&v["force"], i)?;
+        out[4 + i] = get(&v["moment"], i)?;
+    }
+    out[7] = n(&v["axial_strain"])?;
+    out[8] = n(&v["bending_strain"])?;
+    out[9] = n(&v["surface_strain"])?;
+    Some(out)
+}
+
+/// The 10 numbers of one internal load, as [`RecordedShape::internal`] holds them.
+pub fn internal_numbers(l: &crate::internal::InternalLoad) -> [f64; 10] {
+    [
+        l.arc_length,
+        l.force.x,
+        l.force.y,
+        l.force.z,
+        l.moment.x,
+        l.moment.y,
+        l.moment.z,
+        l.axial_strain,
+        l.bending_strain.unwrap_or(f64::NAN),
+        l.surface_strain.unwrap_or(f64::NAN),
+    ]
 }
 
 /// Where a recording was cut (a crash, a kill, a full disk): the incomplete record at
