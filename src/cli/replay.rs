@@ -119,9 +119,10 @@ fn differences(
     if !bits(&recorded.tip_orientation, &orientation) {
         out.push("tip rotation");
     }
-    // deadline_miss depends on the machine's timing, unobservable on the run's
-    // --uncertainty sources (not in the recording): not published results to reproduce.
-    let replayable = |name: &str| name != "deadline_miss" && name != "unobservable";
+    // deadline_miss and stale_gravity depend on the machine's timing (when a sample and a
+    // base pose arrived), unobservable on the run's --uncertainty sources (not in the
+    // recording): not published results to reproduce.
+    let replayable = |name: &str| !matches!(name, "deadline_miss" | "stale_gravity" | "unobservable");
     let expected: Vec<&str> = flags::NAMES
         .iter()
         .filter(|(bit, name)| flags & bit != 0 && replayable(name))
@@ -175,6 +176,12 @@ fn replay(
                 e.insert((est, shape))
             }
         };
+        // A run with a live base pose recorded each shape's gravity: that one, else the
+        // run's fixed gravity, else the rod file's.
+        let gravity = recorded
+            .and_then(|(_, r)| r.gravity)
+            .map(glam::DVec3::from_array)
+            .or(gravity);
         let result = match gravity {
             Some(g) => est.estimate_with_gravity(w, g, shape),
             None => est.estimate(w, shape),
@@ -191,10 +198,14 @@ fn replay(
         if est.diagnostics().unresolved {
             bits |= flags::UNRESOLVED;
         }
-        if rod.section.and_then(|s| s.max_strain).is_some() {
+        let with_internal = recorded.is_some_and(|(_, r)| !r.internal.is_empty());
+        let mut loads_ok = false;
+        if rod.section.and_then(|s| s.max_strain).is_some() || with_internal {
             loads.resize(shape.positions.len(), Default::default());
             let g = gravity.unwrap_or(rod.default_acceleration());
-            if rodshape::internal::internal_loads(&rod, w, g, shape, &mut loads).is_ok()
+            loads_ok = rodshape::internal::internal_loads(&rod, w, g, shape, &mut loads).is_ok();
+            if loads_ok
+                && rod.section.and_then(|s| s.max_strain).is_some()
                 && rodshape::internal::strain_excess(&rod, &loads).is_some()
             {
                 bits |= flags::STRAIN_LIMIT;
@@ -204,7 +215,18 @@ fn replay(
             && (*s, r.segments) == config
         {
             compared += 1;
-            let diff = differences(r, shape, bits, w, mcap);
+            let mut diff = differences(r, shape, bits, w, mcap);
+            // The internal loads, when the run published them (`run --internal`).
+            let same = |a: &[f64; 10], b: &[f64; 10]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+            let reproduced = loads_ok
+                && r.internal.len() == loads.len()
+                && r.internal
+                    .iter()
+                    .zip(&loads)
+                    .all(|(a, l)| same(a, &rodshape::recording::internal_numbers(l)));
+            if !r.internal.is_empty() && !reproduced {
+                diff.push("internal loads");
+            }
             if diff.is_empty() {
                 identical += 1;
             } else if first_difference.is_none() {
@@ -223,7 +245,13 @@ fn replay(
             e.segments = config.1;
             e.positions.extend_from_slice(&shape.positions);
             e.tip_rotation = shape.tip_rotation();
-            e.flags = bits;
+            // What depended on when a base pose came is the run's, as recorded.
+            if recorded.is_some_and(|(_, r)| r.flags.iter().any(|f| f == "stale_gravity")) {
+                e.flags = bits | flags::STALE_GRAVITY;
+            } else {
+                e.flags = bits;
+            }
+            e.gravity = recorded.and_then(|(_, r)| r.gravity).map(glam::DVec3::from_array);
             estimate_json(&mut line, &e, *host_time);
             writeln!(out, "{line}")?;
         }

@@ -15,6 +15,7 @@
 //! checks), [`source`] (where samples come from), [`sink`] (where they go), [`summary`]
 //! (status line and summary), [`controller`] (stepping along the planner's front).
 
+pub mod base_pose;
 pub mod config;
 mod controller;
 pub mod output;
@@ -59,6 +60,8 @@ struct Shared {
     /// The source's CRC errors and lost samples so far (for the status line).
     crc_errors: AtomicU64,
     lost: AtomicU64,
+    /// Estimates flagged `stale_gravity` (a live base pose too old, or none yet).
+    stale_gravity: AtomicU64,
     /// When the estimating thread last returned from its source, ns since the run's start.
     progress_ns: AtomicU64,
     /// Set by the estimating thread when it has stopped its source.
@@ -135,22 +138,73 @@ pub fn run_with(
     sinks: Vec<Box<dyn Sink>>,
     stop: Arc<AtomicBool>,
 ) -> Result<Summary, DaemonError> {
-    run_with_uncertainty(rod, source, config, None, sinks, stop)
+    run_with_extras(rod, source, config, sinks, Extras::default(), stop)
 }
 
-/// [`run_with`], and with `uncertainty` each estimate also carries its covariance
-/// (the sigma-point transform through the configuration's scheme): the position
-/// covariance of every point, the tip frame's rotation covariance and `tip_sigma`,
-/// flagged `unobservable` above [`UncertaintyConfig::max_tip_sigma`]. Allocates
-/// nothing per sample either way.
+/// [`run_with`], each sample estimated under the gravity of the newest base orientation
+/// of `base_pose` (`--base-pose`; see [`Extras::base_pose`]).
+pub fn run_with_base_pose(
+    rod: &Rod,
+    source: Box<dyn Source>,
+    config: DaemonConfig,
+    sinks: Vec<Box<dyn Sink>>,
+    base_pose: Option<base_pose::BasePoseStream>,
+    stop: Arc<AtomicBool>,
+) -> Result<Summary, DaemonError> {
+    let extras = Extras {
+        base_pose,
+        ..Extras::default()
+    };
+    run_with_extras(rod, source, config, sinks, extras, stop)
+}
+
+/// [`run_with`], and with `uncertainty` each estimate also carries its covariance (see
+/// [`Extras::uncertainty`]).
 pub fn run_with_uncertainty(
     rod: &Rod,
-    mut source: Box<dyn Source>,
+    source: Box<dyn Source>,
     config: DaemonConfig,
     uncertainty: Option<UncertaintyConfig>,
     sinks: Vec<Box<dyn Sink>>,
     stop: Arc<AtomicBool>,
 ) -> Result<Summary, DaemonError> {
+    let extras = Extras {
+        uncertainty,
+        ..Extras::default()
+    };
+    run_with_extras(rod, source, config, sinks, extras, stop)
+}
+
+/// What a run computes or reads besides the shape, each only when asked for.
+#[derive(Default)]
+pub struct Extras {
+    /// `--uncertainty`: each estimate also carries its covariance (the sigma-point
+    /// transform through the configuration's scheme): the position covariance of every
+    /// point, the tip frame's rotation covariance and `tip_sigma`, flagged `unobservable`
+    /// above [`UncertaintyConfig::max_tip_sigma`]. Allocates nothing per sample either way.
+    pub uncertainty: Option<UncertaintyConfig>,
+    /// `--base-pose`: each sample is estimated under the gravity of the newest base
+    /// orientation of this stream, taken from its slot per sample without waiting or
+    /// allocating. A sample whose newest orientation arrived more than
+    /// [`DaemonConfig::max_pose_age`] before it, or that comes before the first, is flagged
+    /// `stale_gravity` (before the first it takes [`DaemonConfig::gravity`], else the rod
+    /// file's). Needs the rod's mass.
+    pub base_pose: Option<base_pose::BasePoseStream>,
+}
+
+/// [`run_with`] with the [`Extras`] a run asked for.
+pub fn run_with_extras(
+    rod: &Rod,
+    mut source: Box<dyn Source>,
+    config: DaemonConfig,
+    sinks: Vec<Box<dyn Sink>>,
+    extras: Extras,
+    stop: Arc<AtomicBool>,
+) -> Result<Summary, DaemonError> {
+    let Extras {
+        uncertainty,
+        mut base_pose,
+    } = extras;
     config.validate()?;
     if let Some(u) = &uncertainty {
         u.validate()?;
@@ -178,14 +232,21 @@ pub fn run_with_uncertainty(
     let max_segments = config.front.iter().map(|m| m.segments).max().unwrap_or(1);
     let mut shapes: Vec<_> = estimators.iter().map(|e| e.new_shape()).collect();
     // A fixed base orientation's gravity needs the rod's mass; checked once, not per sample.
-    if config.gravity.is_some() && rod.linear_density().is_none() {
+    if (config.gravity.is_some() || base_pose.is_some()) && rod.linear_density().is_none() {
         return Err(EstimateError::NoMass.into());
     }
     let gravity = config.gravity;
-    // The strain limit costs a pass over the points only when the rod file sets one.
-    let strain_rod = rod.section.and_then(|s| s.max_strain).map(|_| rod.clone());
+    // Before the first base pose: the fixed orientation's gravity, else the rod file's.
+    let fallback_gravity = gravity.unwrap_or(rod.default_acceleration());
+    let max_pose_age = config.max_pose_age;
+    // The strain limit costs a pass over the points only when the rod file sets one, the
+    // internal loads only when asked for (`internal`).
+    let strain_limit = rod.section.and_then(|s| s.max_strain).is_some();
+    let internal = config.internal;
+    let loads_rod = (strain_limit || internal).then(|| rod.clone());
     let mut loads =
-        vec![crate::internal::InternalLoad::default(); if strain_rod.is_some() { max_segments + 1 } else { 0 }];
+        vec![crate::internal::InternalLoad::default(); if loads_rod.is_some() { max_segments + 1 } else { 0 }];
+    let internal_points = if internal { max_segments + 1 } else { 0 };
     let period = source.sample_period();
     let rate = if period.is_finite() && period > 0.0 {
         1.0 / period
@@ -197,7 +258,14 @@ pub fn run_with_uncertainty(
     let mut feeds = Vec::with_capacity(sinks.len());
     let mut sink_threads = Vec::with_capacity(sinks.len());
     for sink in sinks {
-        let (feed, thread) = sink::start(sink, capacity, max_segments + 1, true_points, with_covariance)?;
+        let (feed, thread) = sink::start(
+            sink,
+            capacity,
+            max_segments + 1,
+            true_points,
+            internal_points,
+            with_covariance,
+        )?;
         feeds.push(feed);
         sink_threads.push(thread);
     }
@@ -208,9 +276,12 @@ pub fn run_with_uncertainty(
     let timings: Arc<ArrayQueue<Timing>> = Arc::new(ArrayQueue::new(capacity * 2));
     let log: Arc<Log> = Arc::new(ArrayQueue::new(256));
     let start = Instant::now();
+    let pose_counts = base_pose.as_ref().map(|p| (p.describe().to_owned(), p.counters()));
+    let pose_messages = base_pose.as_ref().map(base_pose::BasePoseStream::message_queue);
     eprintln!(
-        "rodshape: {} -> {}/{} (budget {} from arrival to the sinks{}){}",
+        "rodshape: {}{} -> {}/{} (budget {} from arrival to the sinks{}){}",
         source.describe(),
+        pose_counts.as_ref().map(|(d, _)| format!(", {d}")).unwrap_or_default(),
         config.front[config.start].scheme,
         config.front[config.start].segments,
         us(config.budget_ns),
@@ -254,6 +325,7 @@ pub fn run_with_uncertainty(
                 if with_covariance {
                     rec.position_covariances.reserve_exact(max_segments + 1);
                 }
+                rec.internal.reserve_exact(internal_points);
                 let mut max_deviation: Option<f64> = None;
                 if let Some(hook) = ESTIMATOR_LOOP_START.get() {
                     hook();
@@ -297,8 +369,21 @@ pub fn run_with_uncertainty(
                         }
                         let ci = controller.index();
                         let (est, shape) = (&mut estimators[ci], &mut shapes[ci]);
+                        // This sample's gravity: the newest base pose's (stale when too old or
+                        // none yet), else the fixed orientation's, else the rod file's.
+                        let (sample_gravity, pose_t, stale) = match &mut base_pose {
+                            Some(poses) => match poses.newest() {
+                                Some(p) => (
+                                    Some(p.gravity),
+                                    Some(p.t),
+                                    sample.read_time.saturating_duration_since(p.arrival) > max_pose_age,
+                                ),
+                                None => (Some(fallback_gravity), None, true),
+                            },
+                            None => (gravity, None, false),
+                        };
                         let t0 = Instant::now();
-                        let result = match (propagators.get_mut(ci), gravity) {
+                        let result = match (propagators.get_mut(ci), sample_gravity) {
                             (Some(p), Some(g)) => {
                                 p.estimate_with_gravity(&sample.wrench, g, shape, &mut covariances[ci])
                             }
@@ -384,14 +469,26 @@ pub fn run_with_uncertainty(
                                 shared.unobservable.fetch_add(1, Ordering::Relaxed);
                             }
                         }
-                        if let Some(r) = &strain_rod {
+                        rec.internal.clear();
+                        if let Some(r) = &loads_rod {
                             let out = &mut loads[..shape.positions.len()];
-                            let g = gravity.unwrap_or(r.default_acceleration());
-                            if crate::internal::internal_loads(r, &sample.wrench, g, shape, out).is_ok()
-                                && crate::internal::strain_excess(r, out).is_some()
-                            {
-                                bits |= flags::STRAIN_LIMIT;
+                            let g = sample_gravity.unwrap_or(r.default_acceleration());
+                            if crate::internal::internal_loads(r, &sample.wrench, g, shape, out).is_ok() {
+                                if strain_limit && crate::internal::strain_excess(r, out).is_some() {
+                                    bits |= flags::STRAIN_LIMIT;
+                                }
+                                if internal {
+                                    rec.internal.extend_from_slice(out);
+                                }
                             }
+                        }
+                        // With a live base pose every record says the gravity it was estimated
+                        // under (a replay needs it) and the orientation's time.
+                        rec.gravity = if base_pose.is_some() { sample_gravity } else { None };
+                        rec.base_pose_t = pose_t;
+                        if stale {
+                            bits |= flags::STALE_GRAVITY;
+                            shared.stale_gravity.fetch_add(1, Ordering::Relaxed);
                         }
                         // The deadline runs from the frame's arrival to its hand-off; the
                         // hand-off itself is a few ring pushes, counted in the estimate below.
@@ -448,8 +545,9 @@ pub fn run_with_uncertainty(
                     }
                 }
                 let counters = source.finish();
+                let poses = base_pose.as_mut().map(base_pose::BasePoseStream::finish);
                 shared.done.store(true, Ordering::Release);
-                (controller.current(), counters, max_deviation, feeds)
+                (controller.current(), counters, max_deviation, feeds, poses)
             })
             .map_err(|_| DaemonError::Thread("estimating"))?
     };
@@ -463,10 +561,18 @@ pub fn run_with_uncertainty(
             stages.record(&t);
         }
     };
+    let say_pose_messages = || {
+        if let Some(m) = &pose_messages {
+            while let Some(line) = m.pop() {
+                eprintln!("rodshape: {line}");
+            }
+        }
+    };
     loop {
         while let Some(line) = log.pop() {
             eprintln!("rodshape: {line}");
         }
+        say_pose_messages();
         report_events(&events);
         drain(&mut stages);
         if let Some(every) = config.stats_every
@@ -474,7 +580,13 @@ pub fn run_with_uncertainty(
         {
             eprintln!(
                 "{}",
-                status_line(&stages, last_status.elapsed(), &shared, &sink_threads)
+                status_line(
+                    &stages,
+                    last_status.elapsed(),
+                    &shared,
+                    &sink_threads,
+                    pose_counts.as_ref().map(|(_, c)| &**c)
+                )
             );
             stages.reset_window();
             last_status = Instant::now();
@@ -507,12 +619,13 @@ pub fn run_with_uncertainty(
         thread::sleep(Duration::from_millis(10));
     }
     stop.store(true, Ordering::Release);
-    let (final_config, source_counters, max_tip_deviation, feeds) =
+    let (final_config, source_counters, max_tip_deviation, feeds, base_pose_counts) =
         estimating.join().map_err(|_| DaemonError::Thread("estimating"))?;
     drop(feeds);
     while let Some(line) = log.pop() {
         eprintln!("rodshape: {line}");
     }
+    say_pose_messages();
     report_events(&events);
     drain(&mut stages);
     for t in &sink_threads {
@@ -554,6 +667,8 @@ pub fn run_with_uncertainty(
         non_finite_truth: load(&shared.non_finite_truth),
         unobservable: load(&shared.unobservable),
         max_tip_sigma: stages.max_tip_sigma,
+        stale_gravity: load(&shared.stale_gravity),
+        base_pose: base_pose_counts,
         histograms,
     })
 }
@@ -598,7 +713,13 @@ fn report_events(events: &ArrayQueue<Event>) {
     }
 }
 
-fn status_line(stages: &Stages, window: Duration, shared: &Shared, sinks: &[sink::SinkThread]) -> String {
+fn status_line(
+    stages: &Stages,
+    window: Duration,
+    shared: &Shared,
+    sinks: &[sink::SinkThread],
+    poses: Option<&base_pose::PoseCounters>,
+) -> String {
     let c = Percentiles::of(&stages.window[summary::COMPUTE]);
     let e = Percentiles::of(&stages.window[summary::HANDED]);
     let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
@@ -624,6 +745,14 @@ fn status_line(stages: &Stages, window: Duration, shared: &Shared, sinks: &[sink
             " | tip_sigma {:.3e} m | unobservable {}",
             stages.last_tip_sigma,
             load(&shared.unobservable)
+        ));
+    }
+    if let Some(p) = poses {
+        text.push_str(&format!(
+            " | base poses {} (rejected {}), stale gravity {}",
+            p.accepted.load(Ordering::Relaxed),
+            p.rejected.load(Ordering::Relaxed),
+            load(&shared.stale_gravity)
         ));
     }
     for s in sinks {

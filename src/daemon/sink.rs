@@ -227,13 +227,15 @@ pub(crate) struct SinkThread {
 }
 
 /// Starts `sink` on its own thread with a ring of `capacity` items and a pool of
-/// estimate records with room for `max_points` points (and `true_points` true points, and
-/// `max_points` position covariances `with_covariance`).
+/// estimate records with room for `max_points` points (and `true_points` true points,
+/// `internal_points` internal loads, and `max_points` position covariances
+/// `with_covariance`).
 pub(crate) fn start(
     mut sink: Box<dyn Sink>,
     capacity: usize,
     max_points: usize,
     true_points: usize,
+    internal_points: usize,
     with_covariance: bool,
 ) -> Result<(SinkFeed, SinkThread), super::DaemonError> {
     let name = sink.name().to_owned();
@@ -260,6 +262,7 @@ pub(crate) fn start(
         if with_covariance {
             e.position_covariances.reserve_exact(max_points);
         }
+        e.internal.reserve_exact(internal_points);
         let _ = free.push(Box::new(e));
     }
     let counters = Arc::new(SinkCounters::default());

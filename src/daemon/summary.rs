@@ -121,7 +121,15 @@ impl Stages {
             self.max_tip_sigma = Some(self.max_tip_sigma.map_or(t.tip_sigma, |m| m.max(t.tip_sigma)));
         }
         use super::output::flags;
-        if t.flags & !(flags::DEADLINE_MISS | flags::CORRECTOR_RESIDUAL | flags::UNRESOLVED | flags::UNOBSERVABLE) != 0
+        // Sensor status only: the estimate's own flags are counted apart.
+        if t.flags
+            & !(flags::DEADLINE_MISS
+                | flags::CORRECTOR_RESIDUAL
+                | flags::UNRESOLVED
+                | flags::STRAIN_LIMIT
+                | flags::STALE_GRAVITY
+                | flags::UNOBSERVABLE)
+            != 0
         {
             self.total_flagged += 1;
         }
@@ -192,6 +200,11 @@ pub struct Summary {
     pub unobservable: u64,
     /// With `--uncertainty`: the largest `tip_sigma` of the run, m.
     pub max_tip_sigma: Option<f64>,
+    /// Estimates flagged `stale_gravity`: the live base pose was older than the limit, or
+    /// none had come yet (0 without `--base-pose`).
+    pub stale_gravity: u64,
+    /// What the base-pose stream received, used and refused (`--base-pose`; else `None`).
+    pub base_pose: Option<super::base_pose::PoseCounts>,
     /// The whole histograms (ns) behind the percentiles, by stage: `decoded`,
     /// `estimated`, `handed`, `compute`, and `written by NAME` for each sink.
     pub histograms: Vec<(String, Histogram<u64>)>,
@@ -235,6 +248,13 @@ impl std::fmt::Display for Summary {
             "  deadline misses: {}; flagged by sensor status: {}; configuration changes: {}; final {}/{}",
             self.misses, self.flagged, self.changes, self.final_config.0, self.final_config.1
         )?;
+        if let Some(p) = &self.base_pose {
+            writeln!(
+                f,
+                "  base poses: {} received, {} used, {} rejected; {} estimates flagged stale_gravity",
+                p.received, p.accepted, p.rejected, self.stale_gravity
+            )?;
+        }
         line(f, "compute", &self.compute)?;
         line(f, "arrival -> decoded", &self.stages.decoded)?;
         line(f, "arrival -> estimated", &self.stages.estimated)?;

@@ -11,6 +11,7 @@
 pub mod ati;
 pub mod firmware;
 pub mod load;
+pub mod pose;
 #[cfg(feature = "serial")]
 pub mod pty;
 pub mod solver;
@@ -385,6 +386,8 @@ struct SceneFile {
     #[serde(default)]
     base_tilt: Option<BaseTilt>,
     #[serde(default)]
+    base_pose: Option<pose::BasePoseTable>,
+    #[serde(default)]
     effects: Effects,
 }
 
@@ -414,6 +417,8 @@ pub struct Scene {
     pub load: LoadProgram,
     /// The base's tilting program; `None`: the base holds still.
     pub base_tilt: Option<BaseTilt>,
+    /// The simulated stream of base orientations (`[base_pose]`); `None`: none is published.
+    pub base_pose: Option<pose::BasePoseTable>,
     /// The sensor effects.
     pub effects: Effects,
 }
@@ -464,6 +469,7 @@ impl Scene {
             sensor,
             load,
             base_tilt: None,
+            base_pose: None,
             effects,
         };
         Self::build(file, rod, Mounting::IDENTITY)
@@ -519,6 +525,7 @@ impl Scene {
             mounting,
             load: file.load,
             base_tilt: file.base_tilt,
+            base_pose: file.base_pose,
             effects: file.effects,
         };
         scene.validate()?;
@@ -577,6 +584,9 @@ impl Scene {
                     "a tilting base changes only the weight's direction: turn the weight on with [effects.gravity]",
                 ));
             }
+        }
+        if let Some(t) = self.base_pose {
+            pose::PoseSchedule::new(self, t, self.sensor.sample_period())?;
         }
         let e = &self.effects;
         let channels = [
