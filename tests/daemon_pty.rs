@@ -309,7 +309,7 @@ fn unplugged_sensor_is_found_again() {
 fn a_sensor_plugged_in_after_the_start_is_waited_for() {
     let link = temp("later-link");
     let _ = std::fs::remove_file(&link);
-    let daemon = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+    let mut daemon = Command::new(env!("CARGO_BIN_EXE_rodshape"))
         .args([
             "run",
             "--format",
@@ -326,15 +326,31 @@ fn a_sensor_plugged_in_after_the_start_is_waited_for() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(1200));
+    // The sensor is plugged in once the daemon says it waits (after its planning, which
+    // takes longer on a loaded machine), not after a fixed sleep: its stderr is read on a
+    // thread, line by line, and handed over.
+    let stderr_pipe = daemon.stderr.take().unwrap();
+    let (lines_tx, lines_rx) = std::sync::mpsc::channel::<String>();
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stderr_pipe).lines().map_while(Result::ok) {
+            let _ = lines_tx.send(line);
+        }
+    });
+    let mut stderr = String::new();
+    while !stderr.contains("waiting for the sensor") {
+        // A safety net, not a timing threshold: the daemon waits up to 60 s itself.
+        match lines_rx.recv_timeout(Duration::from_secs(60)) {
+            Ok(line) => stderr.push_str(&(line + "\n")),
+            Err(e) => panic!("the daemon never said it waits for the sensor ({e}): {stderr}"),
+        }
+    }
     let (sim, _) = start(scene("bota-sine.toml"), Some(&link));
     let out = daemon.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
+    reader.join().unwrap();
+    stderr.extend(lines_rx.try_iter().map(|l| l + "\n"));
     assert!(out.status.success(), "{stderr}");
-    assert!(
-        stderr.contains("waiting for the sensor") && stderr.contains("found"),
-        "{stderr}"
-    );
+    assert!(stderr.contains("found"), "{stderr}");
     assert!(String::from_utf8_lossy(&out.stdout).lines().count() > 100, "{stderr}");
     sim.stop().unwrap();
 }

@@ -70,11 +70,16 @@ fn axial_force_on_w0_and_pure_twist_stay_straight() {
             assert_straight(&s, rod.length, &format!("{scheme} {a:?}"));
             // The twist is the exact one, theta_t = m_x L / GJ, at the tip: the chains
             // add their joint twists exactly; RK4 on a constant rotation rate about x
-            // has its own error (measured 1.5e-4 rad for two turns in 64 steps).
+            // has its own error (measured 1.5e-4 rad for two turns in 64 steps), rk6 too
+            // (7.4e-9 rad).
             let twist = s.tip_rotation().y_axis.z.atan2(s.tip_rotation().y_axis.y);
             let want = (a[3] * rod.length / 0.7 + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
                 - std::f64::consts::PI;
-            let tol = if scheme.order() == 4 { 1e-3 } else { 1e-9 };
+            let tol = match scheme.order() {
+                4 => 1e-3,
+                6 => 1e-7,
+                _ => 1e-9,
+            };
             assert!((twist - want).abs() < tol, "{scheme} {a:?}: twist {twist} vs {want}");
         }
     }

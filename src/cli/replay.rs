@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use rodshape::daemon::output::{ShapeRecord, estimate_json, flags, status_flags};
+use rodshape::daemon::output::{ShapeRecord, estimate_flags, estimate_json, flags};
 use rodshape::recording::RecordedShape;
 use rodshape::sensor::{SensorStatus, WrenchSample};
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
@@ -191,13 +191,7 @@ fn replay(
             continue;
         }
         computed += 1;
-        let mut bits = status_flags(SensorStatus(*status));
-        if !est.diagnostics().corrector_converged() {
-            bits |= flags::CORRECTOR_RESIDUAL;
-        }
-        if est.diagnostics().unresolved {
-            bits |= flags::UNRESOLVED;
-        }
+        let mut bits = estimate_flags(SensorStatus(*status), &est.diagnostics());
         let with_internal = recorded.is_some_and(|(_, r)| !r.internal.is_empty());
         let mut loads_ok = false;
         if rod.section.and_then(|s| s.max_strain).is_some() || with_internal {

@@ -33,7 +33,7 @@ use crossbeam_queue::ArrayQueue;
 
 pub use config::{ConfigError, DaemonConfig, UncertaintyConfig};
 pub use controller::{Change, Controller};
-use output::{ShapeRecord, Uncertainty, flags, status_flags};
+use output::{ShapeRecord, Uncertainty, estimate_flags, flags};
 pub use sink::{Sink, SinkError, SinkReport, SinkSummary};
 use source::{Log, Source};
 pub use summary::{Percentiles, StageLatency, Summary};
@@ -442,13 +442,7 @@ pub fn run_with_extras(
                                 .extend_from_slice(&truth[..truth.len().min(true_points)]);
                         }
                         let diagnostics = est.diagnostics();
-                        let mut bits = status_flags(sample.status);
-                        if !diagnostics.corrector_converged() {
-                            bits |= flags::CORRECTOR_RESIDUAL;
-                        }
-                        if diagnostics.unresolved {
-                            bits |= flags::UNRESOLVED;
-                        }
+                        let mut bits = estimate_flags(sample.status, &diagnostics);
                         let mut tip_sigma = f64::NAN;
                         rec.uncertainty = None;
                         rec.position_covariances.clear();

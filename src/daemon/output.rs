@@ -76,6 +76,21 @@ pub fn status_flags(status: SensorStatus) -> u32 {
     f
 }
 
+/// The flags an estimate sets of itself, from its sensor status and the estimator's
+/// diagnostics (`corrector_residual`, `unresolved`): the one place the daemon and
+/// `rodshape replay` take them from. The strain limit, the uncertainty's and the base
+/// pose's flags are added where those are computed.
+pub fn estimate_flags(status: SensorStatus, diagnostics: &crate::estimator::Diagnostics) -> u32 {
+    let mut bits = status_flags(status);
+    if !diagnostics.corrector_converged() {
+        bits |= flags::CORRECTOR_RESIDUAL;
+    }
+    if diagnostics.unresolved {
+        bits |= flags::UNRESOLVED;
+    }
+    bits
+}
+
 /// One estimate on its way to the publishers. Preallocated in a pool and reused:
 /// the estimator thread fills it without allocating.
 #[derive(Clone, Debug)]
