@@ -252,7 +252,7 @@ pub struct Section {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub radius: Option<f64>,
     /// The material's strain limit (dimensionless, > 0): a surface strain above it is
-    /// flagged ([`Rod::strain_exceeded`]). Needs `radius`.
+    /// flagged ([`crate::internal::strain_excess`]). Needs `radius`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_strain: Option<f64>,
 }

@@ -13,7 +13,7 @@
 //! The calling thread prints the log, the status line and the summary, and ends
 //! the run on `stop` or after the duration. Modules: [`config`] (what to run, and its
 //! checks), [`source`] (where samples come from), [`sink`] (where they go), [`summary`]
-//! (status line and summary), [`controller`] (stepping along the planner's front).
+//! (status line and summary), `controller` (stepping along the planner's front).
 
 pub mod base_pose;
 pub mod config;
