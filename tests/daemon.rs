@@ -282,8 +282,13 @@ fn run_batches(source: BatchSource, budget_ns: f64) -> Summary {
     let recorder =
         rodshape::recording::Recorder::create(&record, &rod.to_toml_string(), budget_ns, Clock::new()).unwrap();
     let sinks: Vec<Box<dyn Sink>> = vec![Box::new(recorder)];
+    // The batches come far faster than their stated period (that is the test), so a
+    // ring of one second at that period holds little more than one batch:
+    // a recorder slowed by a loaded machine would drop (counted) what this test wants
+    // recorded. Its ring holds the whole run instead.
     let config = DaemonConfig {
         duration: Some(Duration::from_millis(1500)),
+        ring_seconds: 5.0,
         ..DaemonConfig::pinned(Scheme::Rk4, 16, budget_ns)
     };
     let s = run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap();
