@@ -271,6 +271,8 @@ fn shape_gives_the_covariance_keys_and_stiffness_covariance_flows_from_the_calib
         "0,1,0,0,0,0.5",
         "--wrench-sigma",
         "0.01,0.01,0.01,0.001,0.001,0.001",
+        "--uncertainty-method",
+        "sigma-point",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -356,7 +358,9 @@ fn shape_gives_the_covariance_keys_and_stiffness_covariance_flows_from_the_calib
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["uncertainty"]["sources"], serde_json::json!(["stiffness"]));
-    assert_eq!(v["uncertainty"]["passes"], 7);
+    // Linear by default: the shape's pass and one tangent pass for the three stiffnesses.
+    assert_eq!(v["uncertainty"]["method"], "linear");
+    assert_eq!(v["uncertainty"]["passes"], 2);
     std::fs::remove_dir_all(&d).unwrap();
 }
 
@@ -421,4 +425,55 @@ fn recordings_with_uncertainty_carry_it_and_replay_bit_for_bit() {
         }
     }
     std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// `shape --uncertainty` is linear by default (one tangent pass besides the shape's)
+/// and agrees with `--uncertainty-method sigma-point` at small noise; an unknown method
+/// is refused with the names of the known ones.
+#[test]
+fn shape_uncertainty_is_linear_by_default_and_agrees_with_sigma_points_at_small_noise() {
+    let rod = root().join("calib/example-rod.toml");
+    let run = |method: Option<&str>| {
+        let mut args = vec![
+            "shape",
+            "--rod",
+            s(&rod),
+            "--wrench",
+            "0,1,0,0,0,0.5",
+            "--wrench-sigma",
+            "0.001,0.001,0.001,0.0001,0.0001,0.0001",
+        ];
+        if let Some(m) = method {
+            args.extend(["--uncertainty-method", m]);
+        }
+        let o = rodshape(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+    };
+    let linear = run(None);
+    assert_eq!(linear["uncertainty"]["method"], "linear");
+    assert_eq!(linear["uncertainty"]["passes"], 2);
+    let sigma = run(Some("sigma-point"));
+    assert_eq!(sigma["uncertainty"]["method"], "sigma-point");
+    let (a, b) = (
+        linear["tip"]["sigma"].as_f64().unwrap(),
+        sigma["tip"]["sigma"].as_f64().unwrap(),
+    );
+    assert!(a > 0.0 && (a - b).abs() < 1e-3 * b, "linear {a:e} vs sigma-point {b:e}");
+    let o = rodshape(&[
+        "shape",
+        "--rod",
+        s(&rod),
+        "--wrench",
+        "0,1,0,0,0,0.5",
+        "--wrench-sigma",
+        "0.001,0.001,0.001,0.0001,0.0001,0.0001",
+        "--uncertainty-method",
+        "monte-carlo",
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("linear, sigma-point"),
+        "{}",
+        stderr(&o)
+    );
 }

@@ -7,7 +7,7 @@ use anyhow::bail;
 use clap::{Args, ValueEnum};
 use glam::DVec3;
 use rodshape::internal::{InternalLoad, internal_loads, strain_excess};
-use rodshape::uncertainty::{self, Method, SigmaPointEstimator, SigmaPointSettings, Sources};
+use rodshape::uncertainty::{self, CovarianceEstimator, Method, Sources};
 use rodshape::{BaseWrench, Estimator, Scheme};
 use serde_json::json;
 
@@ -46,11 +46,16 @@ pub struct ShapeArgs {
     #[arg(long)]
     internal: bool,
     /// Also give the covariance of every point's position (m², base frame) and of the tip
-    /// frame's rotation (rad², tip axes), by the sigma-point transform through the scheme,
+    /// frame's rotation (rad², tip axes), by `--uncertainty-method` through the scheme,
     /// from the sources given: `--wrench-sigma` or the `--calib` file's `[noise]`, and the rod
     /// file's `stiffness.covariance`.
     #[arg(long)]
     uncertainty: bool,
+    /// How the covariance is propagated: `linear` (J Sigma J^T, the scheme's Jacobian by
+    /// forward mode) or `sigma-point` (the unscented transform, 2 n + 1 passes; keeps the
+    /// second-order part where the shape is far from linear in the noise).
+    #[arg(long, default_value = "linear", value_parser = parse_method)]
+    uncertainty_method: Method,
     /// Standard deviations of the base wrench's noise sfx,sfy,sfz,smx,smy,smz, N and N·m
     /// (base frame; independent components). Turns on `--uncertainty`.
     #[arg(long, value_parser = parse_sigma)]
@@ -59,6 +64,11 @@ pub struct ShapeArgs {
     /// the base frame by its mounting (`--wrench-sigma` takes precedence).
     #[arg(long, value_name = "FILE")]
     calib: Option<PathBuf>,
+}
+
+/// An uncertainty method by name (`linear`, `sigma-point`).
+pub(crate) fn parse_method(text: &str) -> Result<Method, String> {
+    text.parse().map_err(|e: uncertainty::UnknownMethod| e.to_string())
 }
 
 /// Six comma-separated finite standard deviations, 0 or more.
@@ -161,7 +171,7 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
                  or a rod file with stiffness.covariance (rodshape calibrate stiffness writes it)"
             );
         }
-        let mut est = SigmaPointEstimator::new(&rod, scheme, segments, &sources, SigmaPointSettings::default())?;
+        let mut est = CovarianceEstimator::new(&rod, scheme, segments, &sources, args.uncertainty_method)?;
         let mut cov = est.new_covariance();
         let mut nominal = est.new_shape();
         match args.gravity {
@@ -169,18 +179,31 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
             None => est.estimate(&args.wrench, &mut nominal, &mut cov)?,
         }
         if !cov.is_finite() {
-            bail!(
-                "a sigma point of this wrench overflowed the integration: no covariance (the noise is too large for this wrench)"
-            );
+            bail!(match est.method() {
+                Method::SigmaPoint =>
+                    "a sigma point of this wrench overflowed the integration: no covariance \
+                                       (the noise is too large for this wrench)",
+                Method::Linear => "the tangents of this wrench overflowed the integration: no covariance",
+            });
         }
         eprintln!(
-            "rodshape: uncertainty by sigma points ({} passes of {scheme}; sources {}): tip sigma {:.3e} m ({:.2e} L)",
+            "rodshape: uncertainty by {} ({} passes of {scheme}; sources {}): tip sigma {:.3e} m ({:.2e} L)",
+            match est.method() {
+                Method::SigmaPoint => "sigma points",
+                Method::Linear => "linearisation",
+            },
             est.passes(),
             est.sources().join(", "),
             cov.tip_sigma(),
             cov.tip_sigma() / rod.length
         );
-        Some((est.sources().to_vec(), est.passes(), est.directions(), cov))
+        Some((
+            est.sources().to_vec(),
+            est.passes(),
+            est.directions(),
+            cov,
+            est.method(),
+        ))
     } else {
         None
     };
@@ -230,7 +253,7 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
                     "rotation": [tip_rotation.x_axis.to_array(), tip_rotation.y_axis.to_array(), tip_rotation.z_axis.to_array()],
                 },
             });
-            if let Some((sources, passes, directions, cov)) = &uncertainty {
+            if let Some((sources, passes, directions, cov, method)) = &uncertainty {
                 let m3 = |m: &glam::DMat3| {
                     let r = m.transpose();
                     [r.x_axis.to_array(), r.y_axis.to_array(), r.z_axis.to_array()]
@@ -240,7 +263,7 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
                 doc["tip"]["sigma"] = json!(cov.tip_sigma());
                 doc["position_covariances"] = cov.positions.iter().map(|c| json!(uncertainty::rows(c))).collect();
                 doc["uncertainty"] = json!({
-                    "method": Method::SigmaPoint.name(),
+                    "method": method.name(),
                     "sources": sources,
                     "passes": passes,
                     "directions": directions,
@@ -292,7 +315,7 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
                         opt(x.surface_strain)
                     )?;
                 }
-                if let Some((_, _, _, cov)) = &uncertainty {
+                if let Some((_, _, _, cov, _)) = &uncertainty {
                     for v in uncertainty::rows(&cov.positions[i]) {
                         write!(stdout, ",{v}")?;
                     }

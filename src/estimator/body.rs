@@ -201,7 +201,7 @@ pub(crate) const MAGNUS_POINTS: [f64; 6] = [
 ];
 
 /// sqrt(3) / 12: half the distance of a Gauss point from the middle of a unit interval, halved.
-const SQRT3_12: f64 = 0.144_337_567_297_406_43;
+pub(crate) const SQRT3_12: f64 = 0.144_337_567_297_406_43;
 
 /// The Hermite cubic through (0, y0, y0') and (1, y1, y1') at c: the weights of
 /// `y0`, `h y0'`, `y1`, `h y1'`.
@@ -216,7 +216,7 @@ pub(crate) const fn hermite(c: f64) -> [f64; 4] {
 }
 
 /// cos y as a polynomial in y^2 (Taylor to y^14), highest term first.
-const COS_SERIES: [f64; 8] = [
+pub(crate) const COS_SERIES: [f64; 8] = [
     -1.0 / 87_178_291_200.0,
     1.0 / 479_001_600.0,
     -1.0 / 3_628_800.0,
@@ -228,7 +228,7 @@ const COS_SERIES: [f64; 8] = [
 ];
 
 /// sin(y) / y as a polynomial in y^2 (Taylor to y^14), highest term first.
-const SINC_SERIES: [f64; 8] = [
+pub(crate) const SINC_SERIES: [f64; 8] = [
     -1.0 / 1_307_674_368_000.0,
     1.0 / 6_227_020_800.0,
     -1.0 / 39_916_800.0,

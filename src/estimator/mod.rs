@@ -23,9 +23,9 @@
 //! assert!(shape.tip().y.abs() < 1e-12 && shape.tip().z.abs() < 1e-12);
 //! ```
 
-mod body;
-mod kernels;
-mod law;
+pub(crate) mod body;
+pub(crate) mod kernels;
+pub(crate) mod law;
 
 use glam::DVec3;
 use thiserror::Error;
@@ -209,6 +209,29 @@ kernel_builds! {
     magnus4_f32 => body::f32_passes::magnus4;
 }
 
+/// Arc lengths (m) at which `scheme` with `segments` steps of `step` evaluates the
+/// constitutive law, and the factor turning a continuous strain (rad/m) into the
+/// scheme's unit (the step for the chains, 1 for the integrators).
+pub(crate) fn sample_points(scheme: Scheme, segments: usize, step: f64) -> (Vec<f64>, f64) {
+    match scheme {
+        Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => {
+            ((0..segments).map(|i| i as f64 * step).collect(), step)
+        }
+        Scheme::ChainMid => ((0..segments).map(|i| (i as f64 + 0.5) * step).collect(), step),
+        Scheme::Rk4 | Scheme::Rk4Quat => ((0..=2 * segments).map(|j| j as f64 * 0.5 * step).collect(), 1.0),
+        Scheme::Rk6 => ((0..=6 * segments).map(|j| j as f64 * step / 6.0).collect(), 1.0),
+        Scheme::Magnus4 | Scheme::Magnus4F32 => {
+            let m = body::MAGNUS_POINTS.len();
+            (
+                (0..=m * segments)
+                    .map(|j| ((j / m) as f64 + body::MAGNUS_POINTS[j % m]) * step)
+                    .collect(),
+                1.0,
+            )
+        }
+    }
+}
+
 /// True when this CPU runs the fused kernels (x86-64 with FMA and AVX2).
 fn fused_available() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -236,25 +259,7 @@ impl Estimator {
             });
         }
         let step = rod.length / segments as f64;
-        // Arc lengths at which each scheme evaluates the constitutive law, and the
-        // factor turning a continuous strain (rad/m) into the scheme's unit.
-        let (points, scale): (Vec<f64>, f64) = match scheme {
-            Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => {
-                ((0..segments).map(|i| i as f64 * step).collect(), step)
-            }
-            Scheme::ChainMid => ((0..segments).map(|i| (i as f64 + 0.5) * step).collect(), step),
-            Scheme::Rk4 | Scheme::Rk4Quat => ((0..=2 * segments).map(|j| j as f64 * 0.5 * step).collect(), 1.0),
-            Scheme::Rk6 => ((0..=6 * segments).map(|j| j as f64 * step / 6.0).collect(), 1.0),
-            Scheme::Magnus4 | Scheme::Magnus4F32 => {
-                let m = body::MAGNUS_POINTS.len();
-                (
-                    (0..=m * segments)
-                        .map(|j| ((j / m) as f64 + body::MAGNUS_POINTS[j % m]) * step)
-                        .collect(),
-                    1.0,
-                )
-            }
-        };
+        let (points, scale) = sample_points(scheme, segments, step);
         // Where the stretch and shear are taken: at the joints (chains), at the link
         // centres (chain-mid: the first half link's at l/4, then link j's at (j + 1) l),
         // at the stages (rk4).
@@ -297,6 +302,59 @@ impl Estimator {
     pub fn portable(mut self) -> Self {
         self.fused = false;
         self
+    }
+
+    /// Segment length (chains) or step (integrators), m.
+    pub(crate) fn step(&self) -> f64 {
+        self.step
+    }
+
+    /// The compliance at sample point `j`, in the scheme's unit (any `j` when uniform).
+    pub(crate) fn compliance_at(&self, j: usize) -> DVec3 {
+        match &self.compliance {
+            ComplianceData::Uniform(k) => k.0,
+            ComplianceData::Table(k) => k.0[j],
+        }
+    }
+
+    /// True when the compliance is one value for every sample point.
+    pub(crate) fn uniform_compliance(&self) -> bool {
+        matches!(self.compliance, ComplianceData::Uniform(_))
+    }
+
+    /// The intrinsic strain at sample point `j` (scheme's unit), `None` for a straight rod.
+    pub(crate) fn intrinsic_at(&self, j: usize) -> Option<DVec3> {
+        match &self.intrinsic {
+            IntrinsicData::None => None,
+            IntrinsicData::Uniform(h) => Some(h.0),
+            IntrinsicData::Table(h) => Some(h.0[j]),
+        }
+    }
+
+    /// The stretch and shear compliance at sample point `j` (1/N), `None` for a
+    /// Kirchhoff rod.
+    pub(crate) fn extension_at(&self, j: usize) -> Option<DVec3> {
+        match &self.extension {
+            ExtensionData::None => None,
+            ExtensionData::Uniform(e) => Some(e.0),
+            ExtensionData::Table(e) => Some(e.0[j]),
+        }
+    }
+
+    /// The largest stretch or shear compliance, 1/N (0 for a Kirchhoff rod).
+    pub(crate) fn max_extension(&self) -> f64 {
+        self.max_extension
+    }
+
+    /// The weight the kernels take under `gravity` (per link or per length; `None`
+    /// when zero or without mass), as [`Estimator::estimate`] does.
+    pub(crate) fn weight(&self, gravity: DVec3) -> Option<DVec3> {
+        self.mass.map(|m| gravity * m).filter(|w| *w != DVec3::ZERO)
+    }
+
+    /// The scheme's sample points (arc lengths, m) and its strain scale.
+    pub(crate) fn sample_points(&self) -> (Vec<f64>, f64) {
+        sample_points(self.scheme, self.segments, self.step)
     }
 
     /// The scheme.

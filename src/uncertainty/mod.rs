@@ -22,15 +22,21 @@
 //! assert!(cov.tip_sigma() > 0.0 && cov.tip_sigma() < 1e-3); // m
 //! ```
 
+pub mod jet;
+mod linear;
 mod matrix;
 pub mod noise;
+mod passes;
+pub mod tangent;
 
 use glam::{DMat3, DQuat, DVec3};
 use thiserror::Error;
 
+pub use linear::LinearEstimator;
 pub use matrix::{
     CovarianceProblem, PSD_TOLERANCE, SYMMETRY_TOLERANCE, check_covariance, check_covariance6, largest_eigenvalue,
 };
+pub use tangent::{Direction, LANES, ShapeTangents, TangentEstimator};
 
 use crate::estimator::{EstimateError, Estimator};
 use crate::rod::{Rod, RodError};
@@ -126,17 +132,156 @@ impl Default for SigmaPointSettings {
 }
 
 /// How a covariance is computed, named in the output.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Method {
-    /// The unscented transform through `2 n + 1` passes of the scheme.
+    /// Linearised: `J Sigma J^T` with the Jacobian of the scheme's own pass by forward
+    /// mode ([`LinearEstimator`]); the default (one tangent pass for up to
+    /// [`LANES`] noise directions).
+    #[default]
+    Linear,
+    /// The unscented transform through `2 n + 1` passes of the scheme ([`SigmaPointEstimator`]).
     SigmaPoint,
 }
 
 impl Method {
+    /// Every method, in the order of the command line's help.
+    pub const ALL: [Method; 2] = [Method::Linear, Method::SigmaPoint];
+
     /// The name in JSON and on the command line.
     pub fn name(self) -> &'static str {
         match self {
+            Method::Linear => "linear",
             Method::SigmaPoint => "sigma-point",
+        }
+    }
+}
+
+/// A method name that is not one of [`Method::ALL`].
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("unknown uncertainty method {given:?}; expected one of: linear, sigma-point")]
+pub struct UnknownMethod {
+    /// The name given.
+    pub given: String,
+}
+
+impl std::str::FromStr for Method {
+    type Err = UnknownMethod;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| UnknownMethod { given: s.to_owned() })
+    }
+}
+
+/// Either propagation behind one surface, chosen by [`Method`] when built (for the
+/// command line and the daemon).
+#[derive(Clone, Debug)]
+#[allow(clippy::large_enum_variant, reason = "built once and kept; never moved per sample")]
+pub enum CovarianceEstimator {
+    /// [`LinearEstimator`].
+    Linear(LinearEstimator),
+    /// [`SigmaPointEstimator`].
+    SigmaPoint(SigmaPointEstimator),
+}
+
+impl CovarianceEstimator {
+    /// Builds the estimator of `method` (sigma-point with the default settings).
+    pub fn new(
+        rod: &Rod,
+        scheme: Scheme,
+        segments: usize,
+        sources: &Sources,
+        method: Method,
+    ) -> Result<Self, UncertaintyError> {
+        Ok(match method {
+            Method::Linear => Self::Linear(LinearEstimator::new(rod, scheme, segments, sources)?),
+            Method::SigmaPoint => Self::SigmaPoint(SigmaPointEstimator::new(
+                rod,
+                scheme,
+                segments,
+                sources,
+                SigmaPointSettings::default(),
+            )?),
+        })
+    }
+
+    /// The nominal estimator (scheme, segments, the last sample's diagnostics).
+    pub fn estimator(&self) -> &Estimator {
+        match self {
+            Self::Linear(e) => e.estimator(),
+            Self::SigmaPoint(e) => e.estimator(),
+        }
+    }
+
+    /// Passes of the scheme per sample (tangent passes count as one each; a tangent
+    /// pass costs several plain ones: README, "Uncertainty").
+    pub fn passes(&self) -> usize {
+        match self {
+            Self::Linear(e) => e.passes(),
+            Self::SigmaPoint(e) => e.passes(),
+        }
+    }
+
+    /// The independent noise directions.
+    pub fn directions(&self) -> usize {
+        match self {
+            Self::Linear(e) => e.directions(),
+            Self::SigmaPoint(e) => e.directions(),
+        }
+    }
+
+    /// The method, for the output.
+    pub fn method(&self) -> Method {
+        match self {
+            Self::Linear(e) => e.method(),
+            Self::SigmaPoint(e) => e.method(),
+        }
+    }
+
+    /// The sources included (`"wrench"`, `"stiffness"`).
+    pub fn sources(&self) -> &[&'static str] {
+        match self {
+            Self::Linear(e) => e.sources(),
+            Self::SigmaPoint(e) => e.sources(),
+        }
+    }
+
+    /// A shape buffer sized for this estimator.
+    pub fn new_shape(&self) -> RodShape {
+        self.estimator().new_shape()
+    }
+
+    /// A covariance buffer sized for this estimator.
+    pub fn new_covariance(&self) -> ShapeCovariance {
+        ShapeCovariance::new(self.estimator().segments())
+    }
+
+    /// The shape and its covariance, as [`SigmaPointEstimator::estimate`].
+    pub fn estimate(
+        &mut self,
+        wrench: &BaseWrench,
+        shape: &mut RodShape,
+        cov: &mut ShapeCovariance,
+    ) -> Result<(), EstimateError> {
+        match self {
+            Self::Linear(e) => e.estimate(wrench, shape, cov),
+            Self::SigmaPoint(e) => e.estimate(wrench, shape, cov),
+        }
+    }
+
+    /// The shape and its covariance under this sample's gravity, as
+    /// [`SigmaPointEstimator::estimate_with_gravity`].
+    pub fn estimate_with_gravity(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: DVec3,
+        shape: &mut RodShape,
+        cov: &mut ShapeCovariance,
+    ) -> Result<(), EstimateError> {
+        match self {
+            Self::Linear(e) => e.estimate_with_gravity(wrench, gravity, shape, cov),
+            Self::SigmaPoint(e) => e.estimate_with_gravity(wrench, gravity, shape, cov),
         }
     }
 }

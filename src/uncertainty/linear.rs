@@ -1,0 +1,184 @@
+//! The linearised covariance: `Sigma_p = J_w Sigma_w J_w^T + J_k Sigma_k J_k^T` per point
+//! from the tangents of the scheme's own pass (docs/MODEL.md, "Uncertainty: linear").
+//!
+//! With `Sigma = S S^T` (the columns `s_i` of the square root of each source's
+//! covariance, wrench and stiffness independent), `J Sigma J^T = sum_i (J s_i)(J s_i)^T`:
+//! the tangent passes are seeded with the columns `s_i` themselves, so they give `J s_i`
+//! directly and the covariance is a sum of outer products, with no Jacobian formed.
+
+use glam::{DMat3, DVec3};
+
+use super::tangent::{Direction, ShapeTangents, TangentEstimator};
+use super::{Method, ShapeCovariance, Sources, UncertaintyError, check_covariance, matrix};
+use crate::estimator::{EstimateError, Estimator};
+use crate::rod::Rod;
+use crate::scheme::Scheme;
+use crate::shape::RodShape;
+use crate::wrench::BaseWrench;
+
+/// The linearised propagation of the wrench and stiffness covariance through the
+/// scheme: an [`Estimator`] that also gives each point's position covariance and the
+/// tip frame's rotation covariance, from one tangent pass per [`super::LANES`] noise
+/// directions. Build once; [`LinearEstimator::estimate`] allocates nothing.
+///
+/// Exact for the discrete map to first order: where the shape is far from linear in
+/// the noise (large deflection with wide noise, the tension case) the sigma-point
+/// variant ([`super::SigmaPointEstimator`]) keeps the second-order part.
+#[derive(Clone, Debug)]
+pub struct LinearEstimator {
+    tangents: TangentEstimator,
+    buffer: ShapeTangents,
+    sources: Vec<&'static str>,
+}
+
+impl LinearEstimator {
+    /// Builds the estimator and its noise directions from `sources` (checked: square,
+    /// symmetric, positive semi-definite, of the right size).
+    pub fn new(rod: &Rod, scheme: Scheme, segments: usize, sources: &Sources) -> Result<Self, UncertaintyError> {
+        let mut directions = Vec::new();
+        if let Some(w) = &sources.wrench {
+            let rows: Vec<Vec<f64>> = w.iter().map(|r| r.to_vec()).collect();
+            let m = matrix::to_matrix(&rows).map_err(|problem| UncertaintyError::Covariance {
+                what: "wrench covariance",
+                problem,
+            })?;
+            for c in matrix::square_root_columns(&m) {
+                directions.push(Direction {
+                    wrench: std::array::from_fn(|i| c[i]),
+                    stiffness: Vec::new(),
+                });
+            }
+        }
+        if let Some(rows) = &sources.stiffness {
+            let n = rod.stiffness_parameters().len();
+            check_covariance(rows, n).map_err(|problem| UncertaintyError::Covariance {
+                what: "stiffness covariance",
+                problem,
+            })?;
+            for c in matrix::square_root_columns(&matrix::to_matrix(rows).expect("checked")) {
+                directions.push(Direction {
+                    wrench: [0.0; 6],
+                    stiffness: c,
+                });
+            }
+        }
+        let tangents = TangentEstimator::with_directions(rod, scheme, segments, &directions)?;
+        Ok(Self {
+            buffer: tangents.new_tangents(),
+            tangents,
+            sources: sources.names(),
+        })
+    }
+
+    /// The plain estimator (scheme, segments, the last sample's diagnostics).
+    pub fn estimator(&self) -> &Estimator {
+        self.tangents.estimator()
+    }
+
+    /// The independent noise directions (the rank of the wrench covariance plus that of
+    /// the stiffness covariance).
+    pub fn directions(&self) -> usize {
+        self.tangents.directions()
+    }
+
+    /// Passes per sample: the shape's and one tangent pass per [`super::LANES`] directions.
+    pub fn passes(&self) -> usize {
+        1 + self.tangents.passes()
+    }
+
+    /// The method, for the output.
+    pub fn method(&self) -> Method {
+        Method::Linear
+    }
+
+    /// The sources included (`"wrench"`, `"stiffness"`).
+    pub fn sources(&self) -> &[&'static str] {
+        &self.sources
+    }
+
+    /// A shape buffer sized for this estimator.
+    pub fn new_shape(&self) -> RodShape {
+        self.tangents.new_shape()
+    }
+
+    /// A covariance buffer sized for this estimator.
+    pub fn new_covariance(&self) -> ShapeCovariance {
+        ShapeCovariance::new(self.tangents.estimator().segments())
+    }
+
+    /// The tangents of the last estimate along the noise directions (`J s_i`).
+    pub fn tangents(&self) -> &ShapeTangents {
+        &self.buffer
+    }
+
+    /// The shape at `wrench` into `shape` and its covariance into `cov`, under the rod
+    /// file's gravity. Errors as [`Estimator::estimate`] (then neither buffer is
+    /// touched). Tangents that overflow leave the shape valid and the covariance
+    /// infinite ([`ShapeCovariance::is_finite`]).
+    pub fn estimate(
+        &mut self,
+        wrench: &BaseWrench,
+        shape: &mut RodShape,
+        cov: &mut ShapeCovariance,
+    ) -> Result<(), EstimateError> {
+        self.estimate_under(wrench, None, shape, cov)
+    }
+
+    /// [`LinearEstimator::estimate`] with this sample's gravity vector (m/s², base
+    /// frame), as [`Estimator::estimate_with_gravity`].
+    pub fn estimate_with_gravity(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: DVec3,
+        shape: &mut RodShape,
+        cov: &mut ShapeCovariance,
+    ) -> Result<(), EstimateError> {
+        self.estimate_under(wrench, Some(gravity), shape, cov)
+    }
+
+    fn estimate_under(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: Option<DVec3>,
+        shape: &mut RodShape,
+        cov: &mut ShapeCovariance,
+    ) -> Result<(), EstimateError> {
+        let expected = self.tangents.estimator().segments() + 1;
+        if cov.positions.len() != expected {
+            return Err(EstimateError::ShapeSize {
+                expected,
+                got: cov.positions.len(),
+            });
+        }
+        match gravity {
+            Some(g) => self
+                .tangents
+                .estimate_with_gravity(wrench, g, shape, &mut self.buffer)?,
+            None => self.tangents.estimate(wrench, shape, &mut self.buffer)?,
+        }
+        let n = self.buffer.directions();
+        for (i, out) in cov.positions.iter_mut().enumerate() {
+            *out = outer_sum(&self.buffer.positions[i * n..(i + 1) * n]);
+        }
+        cov.tip_rotation = outer_sum(&self.buffer.rotations[(expected - 1) * n..expected * n]);
+        if !cov.is_finite() {
+            cov.fill(f64::INFINITY);
+        }
+        Ok(())
+    }
+}
+
+/// `sum_i t_i t_i^T`.
+#[inline(always)]
+fn outer_sum(t: &[DVec3]) -> DMat3 {
+    let (mut xx, mut xy, mut xz, mut yy, mut yz, mut zz) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for v in t {
+        xx += v.x * v.x;
+        xy += v.x * v.y;
+        xz += v.x * v.z;
+        yy += v.y * v.y;
+        yz += v.y * v.z;
+        zz += v.z * v.z;
+    }
+    DMat3::from_cols(DVec3::new(xx, xy, xz), DVec3::new(xy, yy, yz), DVec3::new(xz, yz, zz))
+}

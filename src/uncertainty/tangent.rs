@@ -1,0 +1,510 @@
+//! The sensitivities of the estimated shape: the derivative of every point's position
+//! and frame with respect to the base wrench and the stiffness parameters, by forward
+//! mode through the scheme's own pass (docs/MODEL.md, "Uncertainty: tangents").
+//!
+//! One pass of [`super::passes`] over [`Jet`]s with [`LANES`] derivative lanes gives
+//! the shape's derivative along up to [`LANES`] directions at once; more directions
+//! (a profiled rod's station values) take one more pass per [`LANES`]. A direction is a
+//! change of the wrench (6 numbers, base frame) and of the stiffness parameters
+//! ([`Rod::stiffness_parameters`]) together: [`TangentEstimator::new`] takes the unit
+//! directions (the Jacobian), the linearised covariance ([`super::LinearEstimator`])
+//! the columns of the covariance's square root (the Jacobian times them, which is all
+//! the covariance needs).
+
+use glam::{DMat3, DVec3};
+
+use super::jet::{Jet, M3, V3};
+use super::passes::{self, Law, Load};
+use crate::estimator::{EstimateError, Estimator};
+use crate::rod::{Profile, Rod};
+use crate::scheme::Scheme;
+use crate::shape::RodShape;
+use crate::wrench::BaseWrench;
+
+/// Derivative lanes per tangent pass: the six wrench components and the three uniform
+/// stiffnesses in one pass.
+pub const LANES: usize = 9;
+
+/// The jet of a tangent pass.
+type Lane = Jet<LANES>;
+
+/// One direction of change: of the base wrench (`fx .. mz`, N and N·m, base frame) and
+/// of the stiffness parameters (N·m², [`Rod::stiffness_parameters`]' layout).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Direction {
+    /// The wrench's change.
+    pub wrench: [f64; 6],
+    /// The stiffness parameters' change (empty: none).
+    pub stiffness: Vec<f64>,
+}
+
+/// The derivatives of a shape along each direction, preallocated
+/// ([`TangentEstimator::new_tangents`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ShapeTangents {
+    directions: usize,
+    /// Point i's position derivative along direction d at `i * directions + d`, m per
+    /// unit of the direction, base frame (zero at the clamped base).
+    pub positions: Vec<DVec3>,
+    /// Point i's frame derivative along direction d at `i * directions + d`, as the
+    /// rotation vector `delta` of `F(x + t e_d) = F(x) exp([t delta x]) + O(t²)`, in the
+    /// point's own frame (the convention of [`super::rotation_vector`] and of
+    /// [`super::ShapeCovariance::tip_rotation`]), rad per unit.
+    pub rotations: Vec<DVec3>,
+}
+
+impl ShapeTangents {
+    /// Zero tangents for `segments + 1` points and `directions` directions.
+    pub fn new(segments: usize, directions: usize) -> Self {
+        Self {
+            directions,
+            positions: vec![DVec3::ZERO; (segments + 1) * directions],
+            rotations: vec![DVec3::ZERO; (segments + 1) * directions],
+        }
+    }
+
+    /// The number of directions.
+    pub fn directions(&self) -> usize {
+        self.directions
+    }
+
+    /// The number of points (segments + 1).
+    pub fn points(&self) -> usize {
+        self.positions.len() / self.directions.max(1)
+    }
+
+    /// Point i's position derivative along direction d, m per unit.
+    pub fn position(&self, point: usize, direction: usize) -> DVec3 {
+        self.positions[point * self.directions + direction]
+    }
+
+    /// Point i's frame derivative along direction d (rotation vector, own frame), rad per unit.
+    pub fn rotation(&self, point: usize, direction: usize) -> DVec3 {
+        self.rotations[point * self.directions + direction]
+    }
+
+    /// True when every entry is finite.
+    pub fn is_finite(&self) -> bool {
+        self.positions.iter().all(|v| v.is_finite()) && self.rotations.iter().all(|v| v.is_finite())
+    }
+}
+
+/// Up to [`LANES`] directions done by one pass.
+#[derive(Clone, Debug)]
+struct Chunk {
+    /// The first direction.
+    first: usize,
+    /// Directions in this chunk.
+    lanes: usize,
+    /// Per wrench component, its derivative along each lane.
+    wrench: [[f64; LANES]; 6],
+    /// The compliance at the sample points (one entry for a uniform rod) with its
+    /// derivative along each lane.
+    compliance: Vec<V3<Lane>>,
+}
+
+/// An [`Estimator`] that also gives the derivative of the shape along chosen directions
+/// of the wrench and the stiffness. Build once; [`TangentEstimator::estimate`]
+/// allocates nothing.
+#[derive(Clone, Debug)]
+pub struct TangentEstimator {
+    nominal: Estimator,
+    chunks: Vec<Chunk>,
+    hat: Vec<DVec3>,
+    ext: Vec<DVec3>,
+    directions: usize,
+    fused: bool,
+}
+
+impl TangentEstimator {
+    /// The estimator with the unit directions: the six wrench components (`fx .. mz`)
+    /// then each stiffness parameter ([`Rod::stiffness_parameters`]): the tangents are
+    /// the Jacobian of the shape.
+    pub fn new(rod: &Rod, scheme: Scheme, segments: usize) -> Result<Self, EstimateError> {
+        let nk = rod.stiffness_parameters().len();
+        let mut dirs = Vec::with_capacity(6 + nk);
+        for i in 0..6 {
+            let mut w = [0.0; 6];
+            w[i] = 1.0;
+            dirs.push(Direction {
+                wrench: w,
+                stiffness: Vec::new(),
+            });
+        }
+        for i in 0..nk {
+            let mut k = vec![0.0; nk];
+            k[i] = 1.0;
+            dirs.push(Direction {
+                wrench: [0.0; 6],
+                stiffness: k,
+            });
+        }
+        Self::with_directions(rod, scheme, segments, &dirs)
+    }
+
+    /// The estimator with the given directions (a stiffness part, when not empty, has
+    /// one number per stiffness parameter).
+    pub fn with_directions(
+        rod: &Rod,
+        scheme: Scheme,
+        segments: usize,
+        directions: &[Direction],
+    ) -> Result<Self, EstimateError> {
+        let nominal = Estimator::new(rod, scheme, segments)?;
+        let (points, scale) = nominal.sample_points();
+        let nk = rod.stiffness_parameters().len();
+        // One compliance for all points only when every direction keeps it uniform.
+        let profiled = nk > 3;
+        let count = if profiled || !nominal.uniform_compliance() {
+            points.len()
+        } else {
+            1
+        };
+        let mut chunks = Vec::new();
+        for (c, group) in directions.chunks(LANES).enumerate() {
+            let mut wrench = [[0.0; LANES]; 6];
+            for (l, d) in group.iter().enumerate() {
+                for (i, w) in d.wrench.iter().enumerate() {
+                    wrench[i][l] = *w;
+                }
+            }
+            let compliance = (0..count)
+                .map(|j| {
+                    let c = nominal.compliance_at(j);
+                    let u = points[j] / rod.length;
+                    // c = scale / k(s_j): dc = -(c² / scale) dk, dk the profile of the
+                    // direction's stiffness change at s_j (the profile is linear in its values).
+                    let mut d = [[0.0; LANES]; 3];
+                    for (l, dir) in group.iter().enumerate() {
+                        if dir.stiffness.len() == nk {
+                            let dk = profile_change(rod, &dir.stiffness, u);
+                            for a in 0..3 {
+                                d[a][l] = -c[a] * c[a] / scale * dk[a];
+                            }
+                        }
+                    }
+                    V3::new(Jet::new(c.x, d[0]), Jet::new(c.y, d[1]), Jet::new(c.z, d[2]))
+                })
+                .collect();
+            chunks.push(Chunk {
+                first: c * LANES,
+                lanes: group.len(),
+                wrench,
+                compliance,
+            });
+        }
+        let table = |f: &dyn Fn(usize) -> Option<DVec3>, len: usize| -> Vec<DVec3> {
+            match f(0) {
+                None => Vec::new(),
+                Some(_) => (0..len).map(|j| f(j).expect("present at every point")).collect(),
+            }
+        };
+        // chain-mid takes the stretch and shear at the link centres, one more than its joints.
+        let ext_len = points.len() + usize::from(scheme == Scheme::ChainMid);
+        let hat = table(&|j| nominal.intrinsic_at(j), points.len());
+        let ext = table(&|j| nominal.extension_at(j), ext_len);
+        Ok(Self {
+            fused: nominal.fused(),
+            nominal,
+            chunks,
+            hat,
+            ext,
+            directions: directions.len(),
+        })
+    }
+
+    /// The same estimator on the portable build (no fused multiply-add), shape and tangents.
+    pub fn portable(mut self) -> Self {
+        self.nominal = self.nominal.portable();
+        self.fused = false;
+        self
+    }
+
+    /// The plain estimator (scheme, segments, the last sample's diagnostics).
+    pub fn estimator(&self) -> &Estimator {
+        &self.nominal
+    }
+
+    /// The number of directions.
+    pub fn directions(&self) -> usize {
+        self.directions
+    }
+
+    /// Tangent passes per sample (one per [`LANES`] directions), besides the shape's.
+    pub fn passes(&self) -> usize {
+        self.chunks.len()
+    }
+
+    /// A shape buffer sized for this estimator.
+    pub fn new_shape(&self) -> RodShape {
+        self.nominal.new_shape()
+    }
+
+    /// A tangent buffer sized for this estimator.
+    pub fn new_tangents(&self) -> ShapeTangents {
+        ShapeTangents::new(self.nominal.segments(), self.directions)
+    }
+
+    /// The shape at `wrench` (the plain estimator's, bit for bit) and its tangents,
+    /// under the rod file's gravity. Errors as [`Estimator::estimate`], or
+    /// [`EstimateError::ShapeSize`] for a tangent buffer of another size; then neither
+    /// buffer is touched. Tangents that overflow are left non-finite
+    /// ([`ShapeTangents::is_finite`]).
+    pub fn estimate(
+        &mut self,
+        wrench: &BaseWrench,
+        shape: &mut RodShape,
+        tangents: &mut ShapeTangents,
+    ) -> Result<(), EstimateError> {
+        self.estimate_under(wrench, None, shape, tangents)
+    }
+
+    /// [`TangentEstimator::estimate`] with this sample's gravity vector (m/s², base
+    /// frame), as [`Estimator::estimate_with_gravity`].
+    pub fn estimate_with_gravity(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: DVec3,
+        shape: &mut RodShape,
+        tangents: &mut ShapeTangents,
+    ) -> Result<(), EstimateError> {
+        self.estimate_under(wrench, Some(gravity), shape, tangents)
+    }
+
+    fn estimate_under(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: Option<DVec3>,
+        shape: &mut RodShape,
+        tangents: &mut ShapeTangents,
+    ) -> Result<(), EstimateError> {
+        let expected = self.nominal.segments() + 1;
+        if tangents.directions != self.directions || tangents.positions.len() != expected * self.directions {
+            return Err(EstimateError::ShapeSize {
+                expected,
+                got: tangents.points(),
+            });
+        }
+        let g = match gravity {
+            Some(g) => {
+                self.nominal.estimate_with_gravity(wrench, g, shape)?;
+                g
+            }
+            None => {
+                self.nominal.estimate(wrench, shape)?;
+                self.nominal.default_gravity()
+            }
+        };
+        self.tangents(wrench, g, tangents);
+        Ok(())
+    }
+
+    /// The tangent passes, fused where the CPU has FMA and AVX2.
+    fn tangents(&self, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
+        #[cfg(target_arch = "x86_64")]
+        if self.fused {
+            // SAFETY: `fused` is true only where the CPU has FMA and AVX2 (`Estimator::fused`).
+            unsafe { tangents_fused(self, wrench, gravity, out) };
+            return;
+        }
+        tangents_portable(self, wrench, gravity, out);
+    }
+}
+
+/// The change of the rod's three stiffness profiles at normalised arc length `u` along
+/// a change `dk` of its parameters (the profiles are linear in their values).
+fn profile_change(rod: &Rod, dk: &[f64], u: f64) -> DVec3 {
+    let k = &rod.stiffness;
+    let mut rest = dk;
+    let mut out = [0.0; 3];
+    for (a, p) in [&k.twist, &k.bend_y, &k.bend_z].into_iter().enumerate() {
+        let n = match p {
+            Profile::Uniform(_) => 1,
+            Profile::Stations(v) => v.len(),
+        };
+        let (head, tail) = rest.split_at(n);
+        out[a] = match p {
+            Profile::Uniform(_) => head[0],
+            Profile::Stations(_) => Profile::Stations(head.to_vec()).at(u),
+        };
+        rest = tail;
+    }
+    DVec3::from_array(out)
+}
+
+/// The squared bounds of the body-frame moment and force (`body_bounds` in
+/// `src/estimator/body.rs`, the same formula).
+fn body_bounds(est: &Estimator, wrench: &BaseWrench, weight: DVec3) -> (f64, f64) {
+    let length = est.length();
+    let n = wrench.force.length() + weight.length() * length;
+    let m = wrench.moment.length() + n * length * (1.0 + est.max_extension() * n);
+    (4.0 * m * m, 4.0 * n * n)
+}
+
+#[inline(always)]
+fn run_tangents(est: &TangentEstimator, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
+    let weight = est.nominal.weight(gravity);
+    let bounds = body_bounds(&est.nominal, wrench, weight.unwrap_or(DVec3::ZERO));
+    let w = wrench.to_array();
+    let dirs = out.directions;
+    for m in 0..dirs {
+        out.positions[m] = DVec3::ZERO;
+        out.rotations[m] = DVec3::ZERO;
+    }
+    for chunk in &est.chunks {
+        let jet = |i: usize| Lane::new(w[i], chunk.wrench[i]);
+        let load = Load {
+            force: V3::new(jet(0), jet(1), jet(2)),
+            moment: V3::new(jet(3), jet(4), jet(5)),
+            weight,
+            step: est.nominal.step(),
+            segments: est.nominal.segments(),
+            bounds,
+        };
+        let law = Law {
+            comp: &chunk.compliance,
+            hat: &est.hat,
+            ext: &est.ext,
+        };
+        let (first, lanes) = (chunk.first, chunk.lanes);
+        let (positions, rotations) = (&mut out.positions, &mut out.rotations);
+        passes::run(
+            est.nominal.scheme(),
+            &law,
+            &load,
+            &mut |i, p: &V3<Lane>, r: &M3<Lane>| {
+                let base = i * dirs + first;
+                let rv = r.value();
+                for l in 0..lanes {
+                    positions[base + l] = DVec3::new(p.x.d[l], p.y.d[l], p.z.d[l]);
+                    rotations[base + l] = frame_tangent(&rv, r, l);
+                }
+            },
+        );
+    }
+}
+
+/// The rotation vector `delta = vee(F^T dF)` of a frame's derivative along lane `l`, in
+/// the frame's own axes (the skew part: `F^T dF` is skew to round-off).
+#[inline(always)]
+fn frame_tangent(f: &DMat3, r: &M3<Lane>, l: usize) -> DVec3 {
+    let d = |c: &V3<Lane>| DVec3::new(c.x.d[l], c.y.d[l], c.z.d[l]);
+    let (dx, dy, dz) = (d(&r.x), d(&r.y), d(&r.z));
+    0.5 * DVec3::new(
+        f.z_axis.dot(dy) - f.y_axis.dot(dz),
+        f.x_axis.dot(dz) - f.z_axis.dot(dx),
+        f.y_axis.dot(dx) - f.x_axis.dot(dy),
+    )
+}
+
+#[inline(never)]
+fn tangents_portable(est: &TangentEstimator, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
+    run_tangents(est, wrench, gravity, out)
+}
+
+/// # Safety
+/// The CPU must have FMA and AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "fma,avx2")]
+#[inline(never)]
+unsafe fn tangents_fused(est: &TangentEstimator, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
+    run_tangents(est, wrench, gravity, out)
+}
+
+/// The value part of a jet pass at `wrench`, for the tests: the shape the tangent
+/// passes follow.
+#[cfg(test)]
+pub(crate) fn value_shape(est: &TangentEstimator, wrench: &BaseWrench, out: &mut RodShape) {
+    let gravity = est.nominal.default_gravity();
+    let weight = est.nominal.weight(gravity);
+    let chunk = &est.chunks[0];
+    let w = wrench.to_array();
+    let jet = |i: usize| Lane::new(w[i], chunk.wrench[i]);
+    let load = Load {
+        force: V3::new(jet(0), jet(1), jet(2)),
+        moment: V3::new(jet(3), jet(4), jet(5)),
+        weight,
+        step: est.nominal.step(),
+        segments: est.nominal.segments(),
+        bounds: body_bounds(&est.nominal, wrench, weight.unwrap_or(DVec3::ZERO)),
+    };
+    let law = Law {
+        comp: &chunk.compliance,
+        hat: &est.hat,
+        ext: &est.ext,
+    };
+    out.positions[0] = DVec3::ZERO;
+    out.rotations[0] = DMat3::IDENTITY;
+    passes::run(
+        est.nominal.scheme(),
+        &law,
+        &load,
+        &mut |i, p: &V3<Lane>, r: &M3<Lane>| {
+            out.positions[i] = p.value();
+            out.rotations[i] = r.value();
+        },
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rods() -> Vec<(&'static str, Rod)> {
+        let plain = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
+        let heavy = plain.clone().with_gravity(0.5, DVec3::new(0.0, -3.0, -9.81)).unwrap();
+        let curved = plain
+            .clone()
+            .with_intrinsic(Profile::Uniform(0.5), Profile::Uniform(1.0), Profile::Uniform(-0.8))
+            .unwrap();
+        let tapered = plain
+            .clone()
+            .with_stiffness(
+                Profile::Stations(vec![1.4, 0.7]),
+                Profile::Stations(vec![2.0, 1.0, 0.5]),
+                Profile::Uniform(1.5),
+            )
+            .unwrap();
+        let cosserat = plain
+            .clone()
+            .with_extension(Some(Profile::Uniform(50.0)), Some(Profile::Uniform(30.0)), None)
+            .unwrap();
+        vec![
+            ("plain", plain),
+            ("heavy", heavy),
+            ("curved", curved),
+            ("tapered", tapered),
+            ("cosserat", cosserat),
+        ]
+    }
+
+    /// The value part of every jet pass is the plain estimator's shape to round-off:
+    /// the tangent passes differentiate the same map the estimator computes.
+    #[test]
+    fn value_part_is_the_plain_shape() {
+        let w = BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]);
+        for (name, rod) in rods() {
+            for scheme in Scheme::ALL {
+                for fused in [true, false] {
+                    let mut est = TangentEstimator::new(&rod, scheme, 12).unwrap();
+                    if !fused {
+                        est = est.portable();
+                    }
+                    let (mut shape, mut value) = (est.new_shape(), est.new_shape());
+                    let mut t = est.new_tangents();
+                    est.estimate(&w, &mut shape, &mut t).unwrap();
+                    value_shape(&est, &w, &mut value);
+                    let tol = if scheme == Scheme::Magnus4F32 { 1e-5 } else { 1e-13 };
+                    for (a, b) in shape.positions.iter().zip(&value.positions) {
+                        assert!((*a - *b).length() < tol, "{name} {scheme:?} {fused}: {a} vs {b}");
+                    }
+                    for (a, b) in shape.rotations.iter().zip(&value.rotations) {
+                        let e = (*a - *b).to_cols_array().iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                        assert!(e < tol, "{name} {scheme:?} {fused}: frames differ by {e:e}");
+                    }
+                    assert!(t.is_finite());
+                }
+            }
+        }
+    }
+}
