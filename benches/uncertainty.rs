@@ -1,13 +1,16 @@
-//! Time per sample of the shape with its covariance (`SigmaPointEstimator::estimate`)
-//! beside the shape alone (`Estimator::estimate`), on the standard 3-D case
-//! (docs/MODEL.md): rk4 at 4 (1e-3 L) and 16 (1e-6 L) steps, chain-mid at 64, with the
-//! wrench's covariance (13 passes) and with the stiffness's too (19 passes).
+//! Time per sample of the shape with its covariance, linear (`LinearEstimator::estimate`:
+//! the shape and one tangent pass) and sigma-point (`SigmaPointEstimator::estimate`),
+//! and of the tangents alone (`TangentEstimator::estimate`, the Jacobian along the six
+//! wrench components and three stiffnesses), beside the shape alone
+//! (`Estimator::estimate`), on the standard 3-D case (docs/MODEL.md): rk4 at 4 (1e-3 L)
+//! and 16 (1e-6 L) steps, magnus4 at 10 (1e-6 L), chain-mid at 64, with the wrench's
+//! covariance (13 sigma passes) and with the stiffness's too (19).
 //! `cargo bench --bench uncertainty`; results in README "Uncertainty".
 
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use rodshape::uncertainty::{SigmaPointEstimator, Sources, diagonal};
+use rodshape::uncertainty::{LinearEstimator, SigmaPointEstimator, Sources, TangentEstimator, diagonal};
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
 
 fn bench(c: &mut Criterion) {
@@ -33,14 +36,31 @@ fn bench(c: &mut Criterion) {
             },
         ),
     ];
-    for (scheme, n) in [(Scheme::Rk4, 4), (Scheme::Rk4, 16), (Scheme::ChainMid, 64)] {
+    for (scheme, n) in [
+        (Scheme::Rk4, 4),
+        (Scheme::Rk4, 16),
+        (Scheme::Magnus4, 10),
+        (Scheme::ChainMid, 64),
+    ] {
         let mut group = c.benchmark_group(format!("uncertainty/{scheme}"));
         let mut est = Estimator::new(&rod, scheme, n).unwrap();
         let mut shape = est.new_shape();
         group.bench_with_input(BenchmarkId::new("shape", n), &n, |b, _| {
             b.iter(|| est.estimate(black_box(&wrench), &mut shape).unwrap())
         });
+        let mut tangents = TangentEstimator::new(&rod, scheme, n).unwrap();
+        let (mut shape, mut tan) = (tangents.new_shape(), tangents.new_tangents());
+        group.bench_with_input(BenchmarkId::new("shape+tangents", n), &n, |b, _| {
+            b.iter(|| tangents.estimate(black_box(&wrench), &mut shape, &mut tan).unwrap())
+        });
         for (name, sources) in &cases {
+            let mut est = LinearEstimator::new(&rod, scheme, n, sources).unwrap();
+            let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
+            group.bench_with_input(
+                BenchmarkId::new(format!("shape+covariance/linear/{name}"), n),
+                &n,
+                |b, _| b.iter(|| est.estimate(black_box(&wrench), &mut shape, &mut cov).unwrap()),
+            );
             let mut est = SigmaPointEstimator::new(&rod, scheme, n, sources, Default::default()).unwrap();
             let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
             group.bench_with_input(BenchmarkId::new(format!("shape+covariance/{name}"), n), &n, |b, _| {

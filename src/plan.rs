@@ -193,17 +193,47 @@ pub fn time_sigma_points(
     }
     let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
     let mut k = 0usize;
-    let mut run = |est: &mut crate::uncertainty::SigmaPointEstimator, count: usize| -> Result<(), PlanError> {
+    time_batches(options, |count| {
         for _ in 0..count {
             est.estimate(&wrenches[k % wrenches.len()], &mut shape, &mut cov)?;
             k = k.wrapping_add(1);
         }
         Ok(())
-    };
+    })
+}
+
+/// Median and p99 time per sample of a shape and its covariance by either method
+/// ([`crate::uncertainty::CovarianceEstimator`]: linear or sigma-point), ns, cycling
+/// through `wrenches`: [`time_estimator`]'s batches.
+pub fn time_covariance(
+    est: &mut crate::uncertainty::CovarianceEstimator,
+    wrenches: &[BaseWrench],
+    options: &TimingOptions,
+) -> Result<(f64, f64), PlanError> {
+    if wrenches.is_empty() {
+        return Err(PlanError::Empty);
+    }
+    let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
+    let mut k = 0usize;
+    time_batches(options, |count| {
+        for _ in 0..count {
+            est.estimate(&wrenches[k % wrenches.len()], &mut shape, &mut cov)?;
+            k = k.wrapping_add(1);
+        }
+        Ok(())
+    })
+}
+
+/// Warm up, then time batches of `run(count)` samples long enough for the clock: the
+/// median and p99 of the per-sample time over the batches, ns.
+fn time_batches(
+    options: &TimingOptions,
+    mut run: impl FnMut(usize) -> Result<(), PlanError>,
+) -> Result<(f64, f64), PlanError> {
     let start = Instant::now();
     let mut count = 0usize;
     while start.elapsed() < options.warmup || count == 0 {
-        run(est, 1)?;
+        run(1)?;
         count += 1;
     }
     let per_sample = start.elapsed().as_secs_f64() / count as f64;
@@ -213,7 +243,7 @@ pub fn time_sigma_points(
     let mut batches = 0;
     while start.elapsed() < options.duration || batches < 50 {
         let t0 = Instant::now();
-        run(est, batch)?;
+        run(batch)?;
         let ps = (t0.elapsed().as_nanos() as f64 * 1000.0 / batch as f64).max(1.0);
         hist.saturating_record(ps as u64);
         batches += 1;

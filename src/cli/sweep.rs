@@ -7,7 +7,10 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
-use rodshape::plan::{Measurement, TimingOptions, design_wrenches, pareto_front, pareto_front_by, sweep};
+use rodshape::plan::{
+    Measurement, TimingOptions, design_wrenches, pareto_front, pareto_front_by, sweep, time_covariance,
+};
+use rodshape::uncertainty::{CovarianceEstimator, Method, Sources};
 use rodshape::{BaseWrench, Rod, Scheme};
 use serde_json::json;
 
@@ -39,6 +42,23 @@ pub struct SweepArgs {
     /// Time each configuration for 20 ms instead of 250 ms (noisier tails).
     #[arg(long)]
     quick: bool,
+    /// Also time the shape with its covariance per sample, by both methods (linear:
+    /// the tangent pass; sigma-point: 2 n + 1 passes), from `--wrench-sigma` and the rod
+    /// file's `stiffness.covariance`: columns `linear_median`, `linear_p99`,
+    /// `sigma_median`, `sigma_p99` (ns).
+    #[arg(long)]
+    uncertainty: bool,
+    /// Standard deviations of the wrench noise for `--uncertainty`, sfx,sfy,sfz,smx,smy,smz
+    /// (N, N·m, base frame).
+    #[arg(long, value_parser = super::shape::parse_sigma, default_value = "0.01,0.01,0.01,0.001,0.001,0.001")]
+    wrench_sigma: [f64; 6],
+}
+
+/// The time per sample with the covariance, by both methods, ns (median, p99).
+#[derive(Clone, Copy, Debug)]
+struct CovarianceTimes {
+    linear: (f64, f64),
+    sigma_point: (f64, f64),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -89,17 +109,45 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
         bar.inc(1);
     })?;
     bar.finish_and_clear();
-
+    let covariance = if args.uncertainty {
+        let sources = Sources::gather(Some(args.wrench_sigma), None, &rod);
+        let bar = ProgressBar::new(rows.len() as u64);
+        let mut times = Vec::with_capacity(rows.len());
+        for m in &rows {
+            bar.set_message(format!("{} with covariance", m.label()));
+            let time = |method| -> anyhow::Result<(f64, f64)> {
+                let mut est = CovarianceEstimator::new(&rod, m.scheme, m.segments, &sources, method)?;
+                Ok(time_covariance(&mut est, &wrenches, &timing)?)
+            };
+            times.push(CovarianceTimes {
+                linear: time(Method::Linear)?,
+                sigma_point: time(Method::SigmaPoint)?,
+            });
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        Some(times)
+    } else {
+        None
+    };
+    let cov = covariance.as_deref();
     let text = match args.format {
-        Format::Table => table(&rows),
-        Format::Csv => csv(&rows),
-        Format::Json => serde_json::to_string_pretty(&rows.iter().map(row_json).collect::<Vec<_>>())? + "\n",
+        Format::Table => table(&rows, cov),
+        Format::Csv => csv(&rows, cov),
+        Format::Json => {
+            let docs: Vec<_> = rows
+                .iter()
+                .enumerate()
+                .map(|(i, m)| row_json(m, cov.map(|c| &c[i])))
+                .collect();
+            serde_json::to_string_pretty(&docs)? + "\n"
+        }
     };
     print!("{text}");
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let csv_path = dir.join("accuracy_vs_time.csv");
-        std::fs::write(&csv_path, csv(&rows)).with_context(|| format!("cannot write {}", csv_path.display()))?;
+        std::fs::write(&csv_path, csv(&rows, cov)).with_context(|| format!("cannot write {}", csv_path.display()))?;
         let svg_path = dir.join("accuracy_vs_time.svg");
         plot(&rows, &svg_path, &rod).with_context(|| format!("cannot write {}", svg_path.display()))?;
         eprintln!("rodshape: wrote {} and {}", svg_path.display(), csv_path.display());
@@ -107,44 +155,80 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn row_json(m: &Measurement) -> serde_json::Value {
-    json!({
+fn row_json(m: &Measurement, cov: Option<&CovarianceTimes>) -> serde_json::Value {
+    let mut v = json!({
         "scheme": m.scheme.name(), "segments": m.segments, "tip_error": m.tip_error,
         "max_error": m.max_error, "ns_median": m.ns_median, "ns_p99": m.ns_p99,
-    })
+    });
+    if let Some(c) = cov {
+        v["linear_median"] = json!(c.linear.0);
+        v["linear_p99"] = json!(c.linear.1);
+        v["sigma_median"] = json!(c.sigma_point.0);
+        v["sigma_p99"] = json!(c.sigma_point.1);
+    }
+    v
 }
 
-fn csv(rows: &[Measurement]) -> String {
-    let mut s = String::from("scheme,segments,tip_error,max_error,ns_median,ns_p99\n");
-    for m in rows {
-        let _ = writeln!(
+fn csv(rows: &[Measurement], cov: Option<&[CovarianceTimes]>) -> String {
+    let mut s = String::from("scheme,segments,tip_error,max_error,ns_median,ns_p99");
+    if cov.is_some() {
+        s.push_str(",linear_median,linear_p99,sigma_median,sigma_p99");
+    }
+    s.push('\n');
+    for (i, m) in rows.iter().enumerate() {
+        let _ = write!(
             s,
             "{},{},{:e},{:e},{:.1},{:.1}",
             m.scheme, m.segments, m.tip_error, m.max_error, m.ns_median, m.ns_p99
         );
+        if let Some(c) = cov {
+            let c = &c[i];
+            let _ = write!(
+                s,
+                ",{:.1},{:.1},{:.1},{:.1}",
+                c.linear.0, c.linear.1, c.sigma_point.0, c.sigma_point.1
+            );
+        }
+        s.push('\n');
     }
     s
 }
 
-fn table(rows: &[Measurement]) -> String {
+fn table(rows: &[Measurement], cov: Option<&[CovarianceTimes]>) -> String {
     let front = pareto_front(rows);
     let mut s = format!(
-        "{:<12} {:>8} {:>11} {:>11} {:>12} {:>12}  {}\n",
-        "scheme", "segments", "tip_error", "max_error", "ns_median", "ns_p99", "pareto (p99)"
+        "{:<12} {:>8} {:>11} {:>11} {:>12} {:>12}",
+        "scheme", "segments", "tip_error", "max_error", "ns_median", "ns_p99"
     );
-    for m in rows {
-        let on_front = front.iter().any(|f| f.scheme == m.scheme && f.segments == m.segments);
-        let _ = writeln!(
+    if cov.is_some() {
+        let _ = write!(
             s,
-            "{:<12} {:>8} {:>11.2e} {:>11.2e} {:>12.0} {:>12.0}  {}",
+            " {:>13} {:>11} {:>12} {:>10}",
+            "linear_median", "linear_p99", "sigma_median", "sigma_p99"
+        );
+    }
+    s.push_str("  pareto (p99)\n");
+    for (i, m) in rows.iter().enumerate() {
+        let on_front = front.iter().any(|f| f.scheme == m.scheme && f.segments == m.segments);
+        let _ = write!(
+            s,
+            "{:<12} {:>8} {:>11.2e} {:>11.2e} {:>12.0} {:>12.0}",
             m.scheme.name(),
             m.segments,
             m.tip_error,
             m.max_error,
             m.ns_median,
             m.ns_p99,
-            if on_front { "*" } else { "" }
         );
+        if let Some(c) = cov {
+            let c = &c[i];
+            let _ = write!(
+                s,
+                " {:>13.0} {:>11.0} {:>12.0} {:>10.0}",
+                c.linear.0, c.linear.1, c.sigma_point.0, c.sigma_point.1
+            );
+        }
+        let _ = writeln!(s, "  {}", if on_front { "*" } else { "" });
     }
     s
 }
