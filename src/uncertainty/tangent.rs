@@ -2,7 +2,7 @@
 //! and frame with respect to the base wrench and the stiffness parameters, by forward
 //! mode through the scheme's own pass (docs/MODEL.md, "Uncertainty: tangents").
 //!
-//! One pass of [`super::passes`] over [`Jet`]s with [`LANES`] derivative lanes gives
+//! One pass of `uncertainty::passes` (private) over [`Jet`]s with [`LANES`] derivative lanes gives
 //! the shape's derivative along up to [`LANES`] directions at once; more directions
 //! (a profiled rod's station values) take one more pass per [`LANES`]. A direction is a
 //! change of the wrench (6 numbers, base frame) and of the stiffness parameters
