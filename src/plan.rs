@@ -61,6 +61,9 @@ pub enum PlanError {
     /// The estimator rejected the rod, segments or a wrench.
     #[error(transparent)]
     Estimate(#[from] EstimateError),
+    /// The covariance could not be propagated (its sources do not fit the rod).
+    #[error(transparent)]
+    Uncertainty(#[from] crate::uncertainty::UncertaintyError),
     /// The reference could not be computed.
     #[error(transparent)]
     Reference(#[from] ReferenceError),
@@ -146,60 +149,15 @@ pub fn time_estimator(
     }
     let mut shape = est.new_shape();
     let mut k = 0usize;
-    let mut run = |est: &mut Estimator, shape: &mut RodShape, count: usize| -> Result<(), PlanError> {
+    let timed = time_batches(options, |count| {
         for _ in 0..count {
-            est.estimate(&wrenches[k % wrenches.len()], shape)?;
+            est.estimate(&wrenches[k % wrenches.len()], &mut shape)?;
             k = k.wrapping_add(1);
         }
         Ok(())
-    };
-    // Warm up, and size the batch.
-    let start = Instant::now();
-    let mut count = 0usize;
-    while start.elapsed() < options.warmup || count == 0 {
-        run(est, &mut shape, 1)?;
-        count += 1;
-    }
-    let per_sample = start.elapsed().as_secs_f64() / count as f64;
-    let batch = ((options.min_batch.as_secs_f64() / per_sample).ceil() as usize).max(1);
-    // Per-sample time in picoseconds, 3 significant figures.
-    let mut hist = Histogram::<u64>::new_with_bounds(1, 3_600_000_000_000_000, 3).expect("valid histogram bounds");
-    let start = Instant::now();
-    let mut batches = 0;
-    while start.elapsed() < options.duration || batches < 50 {
-        let t0 = Instant::now();
-        run(est, &mut shape, batch)?;
-        let ps = (t0.elapsed().as_nanos() as f64 * 1000.0 / batch as f64).max(1.0);
-        hist.saturating_record(ps as u64);
-        batches += 1;
-    }
+    });
     std::hint::black_box(&shape);
-    Ok((
-        hist.value_at_quantile(0.5) as f64 / 1000.0,
-        hist.value_at_quantile(0.99) as f64 / 1000.0,
-    ))
-}
-
-/// Median and p99 time per sample of a sigma-point estimate (shape and covariance,
-/// `--uncertainty`), ns, cycling through `wrenches`: [`time_estimator`]'s batches. Its
-/// ratio to the shape alone is the cost factor the daemon plans its budget with.
-pub fn time_sigma_points(
-    est: &mut crate::uncertainty::SigmaPointEstimator,
-    wrenches: &[BaseWrench],
-    options: &TimingOptions,
-) -> Result<(f64, f64), PlanError> {
-    if wrenches.is_empty() {
-        return Err(PlanError::Empty);
-    }
-    let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
-    let mut k = 0usize;
-    time_batches(options, |count| {
-        for _ in 0..count {
-            est.estimate(&wrenches[k % wrenches.len()], &mut shape, &mut cov)?;
-            k = k.wrapping_add(1);
-        }
-        Ok(())
-    })
+    timed
 }
 
 /// Median and p99 time per sample of a shape and its covariance by either method
@@ -222,6 +180,51 @@ pub fn time_covariance(
         }
         Ok(())
     })
+}
+
+/// What a sample with its covariance costs over the shape alone, for one scheme.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CovarianceCost {
+    /// The scheme.
+    pub scheme: Scheme,
+    /// The shape alone, median ns a sample.
+    pub shape_ns: f64,
+    /// The shape and its covariance, median ns a sample.
+    pub with_ns: f64,
+}
+
+impl CovarianceCost {
+    /// `with_ns / shape_ns`, at least 1: the factor the scheme's measured times are
+    /// multiplied by when the daemon plans with `--uncertainty`.
+    pub fn factor(&self) -> f64 {
+        (self.with_ns / self.shape_ns).max(1.0)
+    }
+}
+
+/// [`CovarianceCost`] of every scheme of [`Scheme::ALL`] at `segments`, measured on this
+/// machine over `wrenches` with the covariance of `sources` by `method`: the methods'
+/// costs differ by scheme (`rk4`'s tangent pass is its own, the others' the generic
+/// jet pass; README "Uncertainty"), so the daemon plans each scheme with its own.
+pub fn covariance_costs(
+    rod: &Rod,
+    wrenches: &[BaseWrench],
+    sources: &crate::uncertainty::Sources,
+    method: crate::uncertainty::Method,
+    segments: usize,
+    timing: &TimingOptions,
+) -> Result<Vec<CovarianceCost>, PlanError> {
+    Scheme::ALL
+        .into_iter()
+        .map(|scheme| {
+            let mut plain = Estimator::new(rod, scheme, segments)?;
+            let mut with = crate::uncertainty::CovarianceEstimator::new(rod, scheme, segments, sources, method)?;
+            Ok(CovarianceCost {
+                scheme,
+                shape_ns: time_estimator(&mut plain, wrenches, timing)?.0,
+                with_ns: time_covariance(&mut with, wrenches, timing)?.0,
+            })
+        })
+        .collect()
 }
 
 /// Warm up, then time batches of `run(count)` samples long enough for the clock: the
@@ -534,6 +537,37 @@ impl Plan {
             tip_error * 0.1,
             &TimingOptions::QUICK,
         )?;
+        plan.start(budget_ns, tip_error)
+    }
+
+    /// [`Plan::for_daemon`] for a sample that also carries its covariance: each scheme's
+    /// times multiplied by its [`CovarianceCost::factor`] (a scheme missing from `costs`
+    /// by the largest of them) before choosing.
+    pub fn for_daemon_with_costs(
+        rod: &Rod,
+        budget_ns: f64,
+        tip_error: f64,
+        costs: &[CovarianceCost],
+    ) -> Result<StartPlan, PlanError> {
+        positive("tip_error", tip_error)?;
+        let least = costs.iter().map(CovarianceCost::factor).fold(f64::INFINITY, f64::min);
+        let most = costs.iter().map(CovarianceCost::factor).fold(1.0, f64::max);
+        let least = if least.is_finite() { least } else { 1.0 };
+        let mut plan = Plan::measure(
+            rod,
+            &design_wrenches(rod),
+            budget_ns / least,
+            tip_error * 0.1,
+            &TimingOptions::QUICK,
+        )?;
+        for m in &mut plan.measurements {
+            let f = costs
+                .iter()
+                .find(|c| c.scheme == m.scheme)
+                .map_or(most, CovarianceCost::factor);
+            m.ns_median *= f;
+            m.ns_p99 *= f;
+        }
         plan.start(budget_ns, tip_error)
     }
 

@@ -4,7 +4,7 @@
 
 use glam::{DMat3, DVec3};
 use rodshape::reference::reference_shape;
-use rodshape::uncertainty::{TangentEstimator, rotation_vector};
+use rodshape::uncertainty::{Direction, TangentEstimator, rotation_vector};
 use rodshape::{BaseWrench, Estimator, Profile, Rod, RodShape, Scheme};
 
 fn rods() -> Vec<(&'static str, Rod)> {
@@ -218,4 +218,86 @@ fn bad_input_is_refused() {
     let mut wrong = TangentEstimator::new(&rod, Scheme::Rk4, 4).unwrap().new_tangents();
     let e = est.estimate(&wrench(), &mut shape, &mut wrong).unwrap_err();
     assert!(e.to_string().contains("points"), "{e}");
+}
+
+/// `rk4`'s own tangent pass (the directions as SIMD lanes) against the generic jet pass
+/// of the same map, on every rod above and on one with many stations (several passes
+/// of twelve lanes), with eight lanes (the wrench alone) and twelve, on the fused and
+/// the portable build, and under a sample's own gravity: the same derivative to 1e-11.
+#[test]
+fn rk4_lane_pass_equals_the_jet_pass() {
+    let w = wrench();
+    let mut all = rods();
+    all.push((
+        "stations",
+        Rod::uniform(1.0, [0.7, 1.0, 1.5])
+            .unwrap()
+            .with_stiffness(
+                Profile::Stations(vec![1.4, 0.7, 0.9, 1.1, 0.6, 0.8, 1.0]),
+                Profile::Stations(vec![2.0, 1.0, 0.5, 0.7, 1.3, 0.9]),
+                Profile::Stations(vec![1.5, 1.2, 0.8, 1.6, 1.1]),
+            )
+            .unwrap(),
+    ));
+    let wrench_only: Vec<Direction> = (0..6)
+        .map(|i| Direction {
+            wrench: std::array::from_fn(|j| if i == j { 1.0 } else { 0.3 * j as f64 }),
+            stiffness: Vec::new(),
+        })
+        .collect();
+    let mut worst: f64 = 0.0;
+    for (name, rod) in &all {
+        for segments in [1, 5, 16] {
+            for fused in [true, false] {
+                for unit in [true, false] {
+                    let build = |jets: bool| {
+                        let e = if unit {
+                            TangentEstimator::new(rod, Scheme::Rk4, segments).unwrap()
+                        } else {
+                            TangentEstimator::with_directions(rod, Scheme::Rk4, segments, &wrench_only).unwrap()
+                        };
+                        let e = if jets { e.with_jets() } else { e };
+                        if fused { e } else { e.portable() }
+                    };
+                    let (mut lanes, mut jets) = (build(false), build(true));
+                    // A sample's own gravity needs the rod's mass (the heavy rod).
+                    let mut gravities = vec![None];
+                    if rod.linear_density().is_some() {
+                        gravities.push(Some(DVec3::new(2.0, -9.0, 1.0)));
+                    }
+                    for gravity in gravities {
+                        let (mut s1, mut t1) = (lanes.new_shape(), lanes.new_tangents());
+                        let (mut s2, mut t2) = (jets.new_shape(), jets.new_tangents());
+                        match gravity {
+                            Some(g) => {
+                                lanes.estimate_with_gravity(&w, g, &mut s1, &mut t1).unwrap();
+                                jets.estimate_with_gravity(&w, g, &mut s2, &mut t2).unwrap();
+                            }
+                            None => {
+                                lanes.estimate(&w, &mut s1, &mut t1).unwrap();
+                                jets.estimate(&w, &mut s2, &mut t2).unwrap();
+                            }
+                        }
+                        assert_eq!(s1, s2, "{name}: the shape is the plain estimator's either way");
+                        for d in 0..t1.directions() {
+                            let along = |t: &rodshape::uncertainty::ShapeTangents, rot: bool| -> Vec<DVec3> {
+                                (0..=segments)
+                                    .map(|i| if rot { t.rotation(i, d) } else { t.position(i, d) })
+                                    .collect()
+                            };
+                            let ep = relative(&along(&t1, false), &along(&t2, false));
+                            let er = relative(&along(&t1, true), &along(&t2, true));
+                            worst = worst.max(ep).max(er);
+                            assert!(
+                                ep < 1e-11 && er < 1e-11,
+                                "{name} rk4/{segments} fused {fused} unit {unit} gravity {gravity:?} \
+                                 direction {d}: positions {ep:.2e}, frames {er:.2e} apart (relative)"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+    eprintln!("largest relative difference, lane pass from jet pass: {worst:.2e}");
 }

@@ -165,11 +165,17 @@ pub struct RunArgs {
     viewer_token: Option<rodshape::viewer::ViewerToken>,
     /// Give every estimate its covariance (docs/MODEL.md, "Uncertainty"): per point the
     /// position covariance (m², base frame), the tip frame's rotation covariance (rad², tip
-    /// axes) and `tip_sigma` (m, in the status line), by the sigma-point transform through
-    /// the scheme (2 n + 1 passes: the budget is planned for the measured cost), from
+    /// axes) and `tip_sigma` (m, in the status line), propagated through the scheme by
+    /// `--uncertainty-method` (the budget is planned for each scheme's measured cost), from
     /// `--wrench-sigma` or the `--calib` file's `[noise]` and the rod file's `stiffness.covariance`.
     #[arg(long)]
     uncertainty: bool,
+    /// How the covariance is propagated: `linear` (J Sigma J^T, the scheme's Jacobian by
+    /// forward mode; rk4 has its own fast tangent pass) or `sigma-point` (the unscented
+    /// transform, 2 n + 1 passes; keeps the second-order part where the shape is far from
+    /// linear in the noise).
+    #[arg(long, default_value = "linear", value_parser = super::shape::parse_method)]
+    uncertainty_method: rodshape::uncertainty::Method,
     /// Standard deviations of the base wrench's noise sfx,sfy,sfz,smx,smy,smz, N and N·m (base
     /// frame; independent components), instead of the calibration's `[noise]`. Turns on `--uncertainty`.
     #[arg(long, value_parser = super::shape::parse_sigma, value_name = "SFX,SFY,SFZ,SMX,SMY,SMZ")]
@@ -445,12 +451,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         None => period * 0.5 * 1e9,
     };
     let uncertainty = uncertainty_config(&args, &rod)?;
-    // The covariance costs about 2 n + 1 passes: measured, and the budget planned for it.
-    let cost_factor = match &uncertainty {
-        Some(u) => uncertainty_cost_factor(&rod, u)?,
-        None => 1.0,
+    // The covariance's cost differs by scheme and method: measured, and the budget
+    // planned for each scheme's.
+    let costs = match &uncertainty {
+        Some(u) => uncertainty_costs(&rod, u)?,
+        None => Vec::new(),
     };
-    let (mut front, start, pinned) = match (args.scheme, args.segments) {
+    let (front, start, pinned) = match (args.scheme, args.segments) {
         (Some(scheme), Some(segments)) => {
             let m = Measurement::unmeasured(scheme, segments);
             (vec![m], 0, true)
@@ -462,13 +469,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                     args.tip_error
                 );
             }
-            plan(&rod, budget_ns / cost_factor, args.tip_error)?
+            plan(&rod, budget_ns, args.tip_error, &costs)?
         }
     };
-    for m in &mut front {
-        m.ns_median *= cost_factor;
-        m.ns_p99 *= cost_factor;
-    }
     let output = args.format.unwrap_or(if std::io::stdout().is_terminal() {
         Output::None
     } else {
@@ -633,27 +636,38 @@ fn uncertainty_config(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<daemon
     if !(max_tip_sigma.is_finite() && max_tip_sigma > 0.0) {
         bail!("--max-tip-sigma {max_tip_sigma}: must be a positive length in metres");
     }
-    Ok(Some(daemon::UncertaintyConfig { sources, max_tip_sigma }))
+    Ok(Some(daemon::UncertaintyConfig {
+        sources,
+        method: args.uncertainty_method,
+        max_tip_sigma,
+    }))
 }
 
-/// The time of a sample with its covariance over the shape alone, measured on this
-/// machine (rk4, 16 steps, the design wrenches): the factor the budget is planned with.
-fn uncertainty_cost_factor(rod: &Rod, u: &daemon::UncertaintyConfig) -> anyhow::Result<f64> {
-    let wrenches = design_wrenches(rod);
-    let mut plain = rodshape::Estimator::new(rod, Scheme::Rk4, 16)?;
-    let mut sigma =
-        rodshape::uncertainty::SigmaPointEstimator::new(rod, Scheme::Rk4, 16, &u.sources, Default::default())?;
-    let (shape_ns, _) = rodshape::plan::time_estimator(&mut plain, &wrenches, &TimingOptions::QUICK)?;
-    let (with_ns, _) = rodshape::plan::time_sigma_points(&mut sigma, &wrenches, &TimingOptions::QUICK)?;
-    let factor = (with_ns / shape_ns).max(1.0);
+/// The time of a sample with its covariance over the shape alone, per scheme, measured
+/// on this machine (16 steps, the design wrenches): what the budget is planned with.
+fn uncertainty_costs(rod: &Rod, u: &daemon::UncertaintyConfig) -> anyhow::Result<Vec<rodshape::plan::CovarianceCost>> {
+    let costs = rodshape::plan::covariance_costs(
+        rod,
+        &design_wrenches(rod),
+        &u.sources,
+        u.method,
+        16,
+        &TimingOptions::QUICK,
+    )?;
+    let names: Vec<&str> = u.sources.names();
+    let listed: Vec<String> = costs
+        .iter()
+        .map(|c| format!("{} x{:.1}", c.scheme, c.factor()))
+        .collect();
     eprintln!(
-        "rodshape: uncertainty by sigma points ({}; {} passes a sample): measured x{factor:.1} the shape's time (rk4/16: {shape_ns:.0} ns -> {with_ns:.0} ns); \
+        "rodshape: uncertainty ({}; {}): measured cost over the shape alone at 16 segments: {}; \
          the budget is planned for it; unobservable above tip_sigma {:.3e} m",
-        sigma.sources().join(" + "),
-        sigma.passes(),
+        u.method.name(),
+        names.join(" + "),
+        listed.join(", "),
         u.max_tip_sigma
     );
-    Ok(factor)
+    Ok(costs)
 }
 
 /// `--record` never writes over a file this run reads, `--overwrite` or not.
@@ -701,11 +715,20 @@ fn parse_udp(url: &str) -> anyhow::Result<std::net::SocketAddr> {
 }
 
 /// The daemon's start from the planner (`Plan::for_daemon`), said on stderr.
-fn plan(rod: &Rod, budget_ns: f64, tip_error: f64) -> anyhow::Result<(Vec<Measurement>, usize, bool)> {
+fn plan(
+    rod: &Rod,
+    budget_ns: f64,
+    tip_error: f64,
+    costs: &[rodshape::plan::CovarianceCost],
+) -> anyhow::Result<(Vec<Measurement>, usize, bool)> {
     let t0 = std::time::Instant::now();
     let StartPlan {
         front, choice, start, ..
-    } = Plan::for_daemon(rod, budget_ns, tip_error)?;
+    } = if costs.is_empty() {
+        Plan::for_daemon(rod, budget_ns, tip_error)?
+    } else {
+        Plan::for_daemon_with_costs(rod, budget_ns, tip_error, costs)?
+    };
     eprintln!(
         "rodshape: planned in {:.2} s: {}/{} (tip error {:.1e} L, p99 {:.0} ns; budget {:.0} ns, safety x{SAFETY})",
         t0.elapsed().as_secs_f64(),

@@ -127,11 +127,13 @@ impl DaemonConfig {
 
 /// The per-sample covariance (`rodshape run --uncertainty`), given to
 /// [`super::run_with_uncertainty`]: every configuration of the front gets a
-/// [`crate::uncertainty::SigmaPointEstimator`] with these sources.
+/// [`crate::uncertainty::CovarianceEstimator`] of `method` with these sources.
 #[derive(Clone, Debug, PartialEq)]
 pub struct UncertaintyConfig {
     /// What is uncertain: the wrench's covariance (base frame) and the stiffness's.
     pub sources: crate::uncertainty::Sources,
+    /// How the covariance is propagated (`--uncertainty-method`; default linear).
+    pub method: crate::uncertainty::Method,
     /// An estimate whose `tip_sigma` (m) is above this is flagged `unobservable`
     /// (`--max-tip-sigma`, default 0.05 L).
     pub max_tip_sigma: f64,

@@ -178,8 +178,8 @@ pub fn run_with_uncertainty(
 /// What a run computes or reads besides the shape, each only when asked for.
 #[derive(Default)]
 pub struct Extras {
-    /// `--uncertainty`: each estimate also carries its covariance (the sigma-point
-    /// transform through the configuration's scheme): the position covariance of every
+    /// `--uncertainty`: each estimate also carries its covariance (linearised through the
+    /// configuration's scheme, or by its sigma points): the position covariance of every
     /// point, the tip frame's rotation covariance and `tip_sigma`, flagged `unobservable`
     /// above [`UncertaintyConfig::max_tip_sigma`]. Allocates nothing per sample either way.
     pub uncertainty: Option<UncertaintyConfig>,
@@ -209,17 +209,16 @@ pub fn run_with_extras(
     if let Some(u) = &uncertainty {
         u.validate()?;
     }
-    // With --uncertainty, one sigma-point estimator per configuration of the front.
-    let mut propagators: Vec<crate::uncertainty::SigmaPointEstimator> = match &uncertainty {
+    // With --uncertainty, one propagator (of the run's method) per configuration of the front.
+    let mut propagators: Vec<crate::uncertainty::CovarianceEstimator> = match &uncertainty {
         Some(u) => config
             .front
             .iter()
-            .map(|m| {
-                crate::uncertainty::SigmaPointEstimator::new(rod, m.scheme, m.segments, &u.sources, Default::default())
-            })
+            .map(|m| crate::uncertainty::CovarianceEstimator::new(rod, m.scheme, m.segments, &u.sources, u.method))
             .collect::<Result<_, _>>()?,
         None => Vec::new(),
     };
+    let method_name = uncertainty.as_ref().map_or("", |u| u.method.name());
     let mut covariances: Vec<_> = propagators.iter().map(|p| p.new_covariance()).collect();
     let source_bits = propagators.first().map_or(0, |p| Uncertainty::source_bits(p.sources()));
     let max_tip_sigma = uncertainty.as_ref().map_or(f64::INFINITY, |u| u.max_tip_sigma);
@@ -452,7 +451,7 @@ pub fn run_with_extras(
                             tip_sigma = cov.tip_sigma();
                             rec.position_covariances.extend_from_slice(&cov.positions);
                             rec.uncertainty = Some(Uncertainty {
-                                method: crate::uncertainty::Method::SigmaPoint.name(),
+                                method: method_name,
                                 sources: source_bits,
                                 tip_rotation_covariance: cov.tip_rotation,
                                 tip_sigma,

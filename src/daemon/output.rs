@@ -137,7 +137,7 @@ pub struct ShapeRecord {
 /// What an estimate with `--uncertainty` carries besides the position covariances.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Uncertainty {
-    /// The method (`"sigma-point"`).
+    /// The method (`"linear"`, `"sigma-point"`).
     pub method: &'static str,
     /// Sources included: bit 0 the wrench's noise, bit 1 the stiffness's uncertainty.
     pub sources: u8,

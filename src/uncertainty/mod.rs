@@ -23,6 +23,7 @@
 //! ```
 
 pub mod jet;
+mod lanes;
 mod linear;
 mod matrix;
 pub mod noise;

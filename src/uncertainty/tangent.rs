@@ -14,6 +14,7 @@
 use glam::{DMat3, DVec3};
 
 use super::jet::{Jet, M3, V3};
+use super::lanes::{self, Build};
 use super::passes::{self, Law, Load};
 use crate::estimator::{EstimateError, Estimator};
 use crate::rod::{Profile, Rod};
@@ -103,17 +104,45 @@ struct Chunk {
     compliance: Vec<V3<Lane>>,
 }
 
+/// Up to `N` directions done by one pass of `rk4`'s lane pass (`uncertainty::lanes`).
+#[derive(Clone, Debug)]
+struct LaneChunk<const N: usize> {
+    first: usize,
+    lanes: usize,
+    force: lanes::V<N>,
+    moment: lanes::V<N>,
+    /// The compliance's derivative at the sample points (one entry: uniform).
+    comp: Vec<lanes::V<N>>,
+}
+
+/// `rk4`'s lane passes: eight lanes for up to eight directions (the wrench's six, one
+/// AVX-512 register a number), twelve a pass beyond (the wrench and the three uniform
+/// stiffnesses in one pass).
+#[derive(Clone, Debug)]
+enum LanePasses {
+    Eight(Vec<LaneChunk<8>>),
+    Twelve(Vec<LaneChunk<12>>),
+}
+
 /// An [`Estimator`] that also gives the derivative of the shape along chosen directions
 /// of the wrench and the stiffness. Build once; [`TangentEstimator::estimate`]
 /// allocates nothing.
+///
+/// `rk4` runs its own tangent pass with the directions as SIMD lanes; every other
+/// scheme (and `rk4` after [`TangentEstimator::with_jets`]) the generic jet pass. The
+/// two differentiate the same map.
 #[derive(Clone, Debug)]
 pub struct TangentEstimator {
     nominal: Estimator,
     chunks: Vec<Chunk>,
+    lane_passes: Option<LanePasses>,
+    /// The compliance at the sample points (one entry: uniform), for the lane passes.
+    comp: Vec<DVec3>,
     hat: Vec<DVec3>,
     ext: Vec<DVec3>,
     directions: usize,
     fused: bool,
+    build: Build,
 }
 
 impl TangentEstimator {
@@ -171,16 +200,11 @@ impl TangentEstimator {
             let compliance = (0..count)
                 .map(|j| {
                     let c = nominal.compliance_at(j);
-                    let u = points[j] / rod.length;
-                    // c = scale / k(s_j): dc = -(c² / scale) dk, dk the profile of the
-                    // direction's stiffness change at s_j (the profile is linear in its values).
                     let mut d = [[0.0; LANES]; 3];
                     for (l, dir) in group.iter().enumerate() {
-                        if dir.stiffness.len() == nk {
-                            let dk = profile_change(rod, &dir.stiffness, u);
-                            for a in 0..3 {
-                                d[a][l] = -c[a] * c[a] / scale * dk[a];
-                            }
+                        let dc = compliance_change(rod, &nominal, points[j], scale, j, dir);
+                        for a in 0..3 {
+                            d[a][l] = dc[a];
                         }
                     }
                     V3::new(Jet::new(c.x, d[0]), Jet::new(c.y, d[1]), Jet::new(c.z, d[2]))
@@ -203,20 +227,40 @@ impl TangentEstimator {
         let ext_len = points.len() + usize::from(scheme == Scheme::ChainMid);
         let hat = table(&|j| nominal.intrinsic_at(j), points.len());
         let ext = table(&|j| nominal.extension_at(j), ext_len);
+        let comp = (0..count).map(|j| nominal.compliance_at(j)).collect();
+        let lane_passes = (scheme == Scheme::Rk4).then(|| {
+            let at = |j: usize, dir: &Direction| compliance_change(rod, &nominal, points[j], scale, j, dir);
+            if directions.len() <= 8 {
+                LanePasses::Eight(lane_chunks::<8>(directions, count, &at))
+            } else {
+                LanePasses::Twelve(lane_chunks::<12>(directions, count, &at))
+            }
+        });
         Ok(Self {
             fused: nominal.fused(),
+            build: Build::detect(),
             nominal,
             chunks,
+            lane_passes,
+            comp,
             hat,
             ext,
             directions: directions.len(),
         })
     }
 
+    /// The same estimator with the generic jet pass for every scheme, `rk4` included
+    /// (the reference its lane pass is tested against).
+    pub fn with_jets(mut self) -> Self {
+        self.lane_passes = None;
+        self
+    }
+
     /// The same estimator on the portable build (no fused multiply-add), shape and tangents.
     pub fn portable(mut self) -> Self {
         self.nominal = self.nominal.portable();
         self.fused = false;
+        self.build = Build::Portable;
         self
     }
 
@@ -230,9 +274,14 @@ impl TangentEstimator {
         self.directions
     }
 
-    /// Tangent passes per sample (one per [`LANES`] directions), besides the shape's.
+    /// Tangent passes per sample (one per [`LANES`] directions; `rk4`: one per 8 or 12),
+    /// besides the shape's.
     pub fn passes(&self) -> usize {
-        self.chunks.len()
+        match &self.lane_passes {
+            Some(LanePasses::Eight(c)) => c.len(),
+            Some(LanePasses::Twelve(c)) => c.len(),
+            None => self.chunks.len(),
+        }
     }
 
     /// A shape buffer sized for this estimator.
@@ -301,6 +350,11 @@ impl TangentEstimator {
 
     /// The tangent passes, fused where the CPU has FMA and AVX2.
     fn tangents(&self, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
+        match &self.lane_passes {
+            Some(LanePasses::Eight(c)) => return run_lanes(self, c, wrench, gravity, out),
+            Some(LanePasses::Twelve(c)) => return run_lanes(self, c, wrench, gravity, out),
+            None => {}
+        }
         #[cfg(target_arch = "x86_64")]
         if self.fused {
             // SAFETY: `fused` is true only where the CPU has FMA and AVX2 (`Estimator::fused`).
@@ -308,6 +362,91 @@ impl TangentEstimator {
             return;
         }
         tangents_portable(self, wrench, gravity, out);
+    }
+}
+
+/// The change of the compliance at sample point `j` (arc length `s`) along `dir`:
+/// `c = scale / k(s_j)`, so `dc = -(c² / scale) dk`, `dk` the profile of the direction's
+/// stiffness change at `s_j` (the profile is linear in its values); zero without one.
+fn compliance_change(rod: &Rod, nominal: &Estimator, s: f64, scale: f64, j: usize, dir: &Direction) -> DVec3 {
+    if dir.stiffness.len() != rod.stiffness_parameters().len() {
+        return DVec3::ZERO;
+    }
+    let c = nominal.compliance_at(j);
+    let dk = profile_change(rod, &dir.stiffness, s / rod.length);
+    -c * c / scale * dk
+}
+
+/// The lane passes' seeds: `N` directions a chunk, the compliance's derivative at each
+/// of `count` sample points by `at`.
+fn lane_chunks<const N: usize>(
+    directions: &[Direction],
+    count: usize,
+    at: &dyn Fn(usize, &Direction) -> DVec3,
+) -> Vec<LaneChunk<N>> {
+    directions
+        .chunks(N)
+        .enumerate()
+        .map(|(c, group)| {
+            let (mut force, mut moment) = (lanes::V::ZERO, lanes::V::ZERO);
+            let mut comp = vec![lanes::V::ZERO; count];
+            for (l, d) in group.iter().enumerate() {
+                force.set_lane(l, DVec3::new(d.wrench[0], d.wrench[1], d.wrench[2]));
+                moment.set_lane(l, DVec3::new(d.wrench[3], d.wrench[4], d.wrench[5]));
+                for (j, v) in comp.iter_mut().enumerate() {
+                    v.set_lane(l, at(j, d));
+                }
+            }
+            LaneChunk {
+                first: c * N,
+                lanes: group.len(),
+                force,
+                moment,
+                comp,
+            }
+        })
+        .collect()
+}
+
+/// `rk4`'s lane passes into `out`.
+fn run_lanes<const N: usize>(
+    est: &TangentEstimator,
+    chunks: &[LaneChunk<N>],
+    wrench: &BaseWrench,
+    gravity: DVec3,
+    out: &mut ShapeTangents,
+) {
+    let dirs = out.directions;
+    for m in 0..dirs {
+        out.positions[m] = DVec3::ZERO;
+        out.rotations[m] = DVec3::ZERO;
+    }
+    for chunk in chunks {
+        let law = lanes::Law {
+            comp: &est.comp,
+            dcomp: &chunk.comp,
+            hat: &est.hat,
+            ext: &est.ext,
+        };
+        let load = lanes::Load {
+            force: wrench.force,
+            moment: wrench.moment,
+            dforce: chunk.force,
+            dmoment: chunk.moment,
+            weight: est.nominal.weight(gravity),
+            step: est.nominal.step(),
+            segments: est.nominal.segments(),
+        };
+        let (first, count) = (chunk.first, chunk.lanes);
+        let (positions, rotations) = (&mut out.positions, &mut out.rotations);
+        lanes::run_rk4(est.build, &law, &load, &mut |i, dp, rot, drot| {
+            let base = i * dirs + first;
+            let dr = lanes::frame_tangent::<false, N>(rot, drot);
+            for l in 0..count {
+                positions[base + l] = dp.lane(l);
+                rotations[base + l] = dr.lane(l);
+            }
+        });
     }
 }
 
