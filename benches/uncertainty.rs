@@ -1,7 +1,8 @@
 //! Time per sample of the shape with its covariance, linear (`LinearEstimator::estimate`:
 //! the shape and one tangent pass) and sigma-point (`SigmaPointEstimator::estimate`),
 //! and of the tangents alone (`TangentEstimator::estimate`, the Jacobian along the six
-//! wrench components and three stiffnesses), beside the shape alone
+//! wrench components and three stiffnesses; for rk4 its lane pass and the generic jet
+//! pass, `shape+tangents/jets`), beside the shape alone
 //! (`Estimator::estimate`), on the standard 3-D case (docs/MODEL.md): rk4 at 4 (1e-3 L)
 //! and 16 (1e-6 L) steps, magnus4 at 10 (1e-6 L), chain-mid at 64, with the wrench's
 //! covariance (13 sigma passes) and with the stiffness's too (19).
@@ -53,6 +54,13 @@ fn bench(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("shape+tangents", n), &n, |b, _| {
             b.iter(|| tangents.estimate(black_box(&wrench), &mut shape, &mut tan).unwrap())
         });
+        if scheme == Scheme::Rk4 {
+            // rk4's lane pass against the generic jet pass of the same map.
+            let mut jets = TangentEstimator::new(&rod, scheme, n).unwrap().with_jets();
+            group.bench_with_input(BenchmarkId::new("shape+tangents/jets", n), &n, |b, _| {
+                b.iter(|| jets.estimate(black_box(&wrench), &mut shape, &mut tan).unwrap())
+            });
+        }
         for (name, sources) in &cases {
             let mut est = LinearEstimator::new(&rod, scheme, n, sources).unwrap();
             let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());

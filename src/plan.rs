@@ -551,16 +551,23 @@ impl Plan {
     ) -> Result<StartPlan, PlanError> {
         positive("tip_error", tip_error)?;
         let least = costs.iter().map(CovarianceCost::factor).fold(f64::INFINITY, f64::min);
-        let most = costs.iter().map(CovarianceCost::factor).fold(1.0, f64::max);
         let least = if least.is_finite() { least } else { 1.0 };
-        let mut plan = Plan::measure(
+        Plan::measure(
             rod,
             &design_wrenches(rod),
             budget_ns / least,
             tip_error * 0.1,
             &TimingOptions::QUICK,
-        )?;
-        for m in &mut plan.measurements {
+        )?
+        .with_costs(costs)
+        .start(budget_ns, tip_error)
+    }
+
+    /// The plan with each measurement's times multiplied by its scheme's
+    /// [`CovarianceCost::factor`] (a scheme missing from `costs` by the largest of them).
+    pub fn with_costs(mut self, costs: &[CovarianceCost]) -> Self {
+        let most = costs.iter().map(CovarianceCost::factor).fold(1.0, f64::max);
+        for m in &mut self.measurements {
             let f = costs
                 .iter()
                 .find(|c| c.scheme == m.scheme)
@@ -568,7 +575,7 @@ impl Plan {
             m.ns_median *= f;
             m.ns_p99 *= f;
         }
-        plan.start(budget_ns, tip_error)
+        self
     }
 
     /// The [`StartPlan`] of an already measured plan.
@@ -624,6 +631,30 @@ mod tests {
             m(Scheme::Rk4, 16, 6e-7, 1600.0),
         ])
         .unwrap()
+    }
+
+    /// With the covariance on, each scheme is planned at its own cost: a cheap shape
+    /// whose covariance is dear loses to one whose covariance is cheap.
+    #[test]
+    fn covariance_costs_scale_each_scheme_by_its_own_factor() {
+        let cost = |scheme, with_ns| CovarianceCost {
+            scheme,
+            shape_ns: 100.0,
+            with_ns,
+        };
+        // Without costs, rk4/16 (6e-7 L, 1600 ns) is the most accurate within 12000 ns.
+        assert_eq!(synthetic().best_within(12000.0, 2.0).unwrap().segments, 16);
+        // rk4's covariance at x5 (rk4/16: 8000 ns, over 6000 with the safety factor):
+        // rk4/8 (4000 ns) is the best that fits; chain-mid at x20 far beyond.
+        let plan = synthetic().with_costs(&[cost(Scheme::Rk4, 500.0), cost(Scheme::ChainMid, 2000.0)]);
+        let best = plan.best_within(12000.0, 2.0).unwrap();
+        assert_eq!((best.scheme, best.segments), (Scheme::Rk4, 8));
+        assert_eq!(best.ns_p99, 4000.0);
+        // chain, missing from the costs, takes the largest factor (x20).
+        let chain = plan.measurements().iter().find(|m| m.scheme == Scheme::Chain).unwrap();
+        assert_eq!(chain.ns_p99, 5000.0 * 20.0);
+        // A factor below 1 (noise in the timing) counts as 1.
+        assert_eq!(cost(Scheme::Rk4, 90.0).factor(), 1.0);
     }
 
     #[test]

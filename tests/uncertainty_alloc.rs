@@ -104,7 +104,13 @@ fn tangent_and_linear_estimates_allocate_nothing() {
             let mut linear = LinearEstimator::new(rod, scheme, 32, sources).unwrap();
             let mut either = CovarianceEstimator::new(rod, scheme, 32, sources, Method::Linear).unwrap();
             assert_eq!(linear.directions(), 6 + n);
-            assert_eq!(tangents.passes(), (6 + n).div_ceil(rodshape::uncertainty::LANES));
+            // rk4's lane pass takes 8 directions a pass up to 8, 12 beyond; the jets 9.
+            let lanes = match scheme {
+                Scheme::Rk4 if 6 + n <= 8 => 8,
+                Scheme::Rk4 => 12,
+                _ => rodshape::uncertainty::LANES,
+            };
+            assert_eq!(tangents.passes(), (6 + n).div_ceil(lanes), "{scheme:?}");
             let (mut shape, mut tan) = (tangents.new_shape(), tangents.new_tangents());
             let mut cov = linear.new_covariance();
             let before = allocations();

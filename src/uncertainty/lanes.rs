@@ -236,9 +236,8 @@ fn frame_rate<const F: bool, const N: usize>(f: &DMat3, df: &M<N>, th: DVec3, dt
     );
     // Column a b - c d of the value: the same of the lanes, and a dth_b - c dth_d.
     let col = |dy: V<N>, sy: f64, dz: V<N>, sz: f64, y: DVec3, ty: L<N>, z: DVec3, tz: L<N>| {
-        let one = |dyc: L<N>, dzc: L<N>, yc: f64, zc: f64| {
-            ty.madd::<F>(yc, tz.madd::<F>(-zc, dzc.madd::<F>(-sz, dyc.s(sy))))
-        };
+        let one =
+            |dyc: L<N>, dzc: L<N>, yc: f64, zc: f64| ty.madd::<F>(yc, tz.madd::<F>(-zc, dzc.madd::<F>(-sz, dyc.s(sy))));
         V {
             x: one(dy.x, dz.x, y.x, z.x),
             y: one(dy.y, dz.y, y.y, z.y),
@@ -393,14 +392,23 @@ fn rate<const F: bool, const N: usize>(law: &Law<N>, load: &Load<N>, y: &State<N
         Some(e) => {
             // F (e_x + e ∘ F^T n): d = dF v + F (e ∘ (dF^T n + F^T dn))
             let v = e * (y.rot.transpose() * n) + DVec3::X;
-            let dv = y.drot.local_add::<F>(n, local_add::<F, N>(&y.rot, df, V::ZERO)).mul_elem(e);
-            (y.rot * v, y.drot.mul_vec_add::<F>(v, mul_vec_add::<F, N>(&y.rot, dv, V::ZERO)))
+            let dv = y
+                .drot
+                .local_add::<F>(n, local_add::<F, N>(&y.rot, df, V::ZERO))
+                .mul_elem(e);
+            (
+                y.rot * v,
+                y.drot.mul_vec_add::<F>(v, mul_vec_add::<F, N>(&y.rot, dv, V::ZERO)),
+            )
         }
         None => (y.rot.x_axis, y.drot.x),
     };
     // n x dp: d = dn x dp + n x ddp = -(dp x dn) + n x ddp
     let (km, dkm) = if g {
-        (n.cross(kp), V::cross_left_add::<F>(-kp, df, V::cross_left_add::<F>(n, dkp, V::ZERO)))
+        (
+            n.cross(kp),
+            V::cross_left_add::<F>(-kp, df, V::cross_left_add::<F>(n, dkp, V::ZERO)),
+        )
     } else {
         (DVec3::ZERO, V::ZERO)
     };
@@ -436,30 +444,19 @@ pub(crate) fn rk4<const F: bool, const N: usize>(
     };
     for i in 0..load.segments {
         let (j, s) = (2 * i, i as f64 * h);
+        // The stages' rates summed as they come, `k1 + 2 k2 + 2 k3 + k4` (fewer live
+        // registers than keeping all four), then `y + sum h/6`.
         let k1 = rate::<F, N>(law, load, &y, j, s);
+        let mut acc = k1;
         let k2 = rate::<F, N>(law, load, &y.stage::<F>(&k1, half, g), j + 1, s + half);
+        acc = acc.stage::<F>(&k2, 2.0, g);
         let k3 = rate::<F, N>(law, load, &y.stage::<F>(&k2, half, g), j + 1, s + half);
+        acc = acc.stage::<F>(&k3, 2.0, g);
         let k4 = rate::<F, N>(law, load, &y.stage::<F>(&k3, h, g), j + 2, s + h);
-        // ((k2 + k3) 2 + (k1 + k4)) h/6 + y, in the order of the jet pass.
-        let sum = (k2.rot + k3.rot) * 2.0 + (k1.rot + k4.rot);
-        let dsum = k2.drot.add(&k3.drot).madd::<F>(2.0, &k1.drot.add(&k4.drot));
-        let a = sum * sixth + y.rot;
-        let da = dsum.madd::<F>(sixth, &y.drot);
-        (y.rot, y.drot) = reorthonormalise::<F, N>(&a, &da);
-        y.p = ((k2.p + k3.p) * 2.0 + (k1.p + k4.p)) * sixth + y.p;
-        y.dp = k2
-            .dp
-            .add(k3.dp)
-            .madd::<F>(2.0, k1.dp.add(k4.dp))
-            .madd::<F>(sixth, y.dp);
-        if g {
-            y.m = ((k2.m + k3.m) * 2.0 + (k1.m + k4.m)) * sixth + y.m;
-            y.dm = k2
-                .dm
-                .add(k3.dm)
-                .madd::<F>(2.0, k1.dm.add(k4.dm))
-                .madd::<F>(sixth, y.dm);
-        }
+        acc = acc.stage::<F>(&k4, 1.0, g);
+        let next = y.stage::<F>(&acc, sixth, g);
+        (y.rot, y.drot) = reorthonormalise::<F, N>(&next.rot, &next.drot);
+        (y.p, y.dp, y.m, y.dm) = (next.p, next.dp, next.m, next.dm);
         out(i + 1, &y.dp, &y.rot, &y.drot);
     }
 }

@@ -109,9 +109,12 @@ pub(crate) struct Load<T> {
     pub bounds: (f64, f64),
 }
 
+/// What a pass hands each point to: `out(i, p_i, F_i)`. A trait object, so that each
+/// scheme's pass is compiled once per scalar, whoever reads its points.
+pub(crate) type Out<'a, T> = dyn FnMut(usize, &V3<T>, &M3<T>) + 'a;
+
 /// Runs `scheme`'s pass; `out(i, p_i, F_i)` for each point i = 1..=segments.
-#[inline(always)]
-pub(crate) fn run<T: Real>(scheme: Scheme, law: &Law<T>, load: &Load<T>, out: &mut impl FnMut(usize, &V3<T>, &M3<T>)) {
+pub(crate) fn run<T: Real>(scheme: Scheme, law: &Law<T>, load: &Load<T>, out: &mut Out<T>) {
     match scheme {
         Scheme::Chain => links(law, load, out, |j, b| joint_rotation(law.strain(j, b))),
         Scheme::ChainCardan => links(law, load, out, |j, b| cardan_joint(law.k(j), law.hat(j), b)),
@@ -174,14 +177,9 @@ fn pass_segment<T: Real>(m: &mut V3<T>, n: &mut V3<T>, d: V3<T>, w: DVec3) {
     *n -= wv;
 }
 
-/// The serial chain of `chain`, `chain-cardan` and `chain-exact`.
-#[inline(always)]
-fn links<T: Real>(
-    law: &Law<T>,
-    load: &Load<T>,
-    out: &mut impl FnMut(usize, &V3<T>, &M3<T>),
-    joint: impl Fn(usize, V3<T>) -> M3<T>,
-) {
+/// The serial chain of `chain`, `chain-cardan` and `chain-exact` (one function each).
+#[inline(never)]
+fn links<T: Real>(law: &Law<T>, load: &Load<T>, out: &mut Out<T>, joint: impl Fn(usize, V3<T>) -> M3<T>) {
     let (f, mb) = (load.force, load.moment);
     let g = load.weight.is_some();
     let w = load.weight.unwrap_or(DVec3::ZERO);
@@ -274,8 +272,10 @@ fn exact_joint<T: Real>(kinv: V3<T>, hat: DVec3, b: V3<T>) -> V3<T> {
 }
 
 /// `chain-mid` (kernels.rs): rotation-vector joints at the link middles.
-#[inline(always)]
-fn chain_mid<T: Real>(law: &Law<T>, load: &Load<T>, out: &mut impl FnMut(usize, &V3<T>, &M3<T>)) {
+// Its own function (not inlined into `run`): the passes of all schemes in one body
+// took LLVM minutes to optimise.
+#[inline(never)]
+fn chain_mid<T: Real>(law: &Law<T>, load: &Load<T>, out: &mut Out<T>) {
     let (f, mb) = (load.force, load.moment);
     let g = load.weight.is_some();
     let w = load.weight.unwrap_or(DVec3::ZERO);
@@ -326,8 +326,10 @@ fn reorthonormalise<T: Real>(f: &M3<T>) -> M3<T> {
 }
 
 /// `rk4` (kernels.rs): classic RK4 on `(F, p, m)`, F re-orthonormalised after each step.
-#[inline(always)]
-fn rk4<T: Real>(law: &Law<T>, load: &Load<T>, out: &mut impl FnMut(usize, &V3<T>, &M3<T>)) {
+// Its own function (not inlined into `run`): the passes of all schemes in one body
+// took LLVM minutes to optimise.
+#[inline(never)]
+fn rk4<T: Real>(law: &Law<T>, load: &Load<T>, out: &mut Out<T>) {
     let (f, mb) = (load.force, load.moment);
     let g = load.weight.is_some();
     let q = load.weight.unwrap_or(DVec3::ZERO);
@@ -390,8 +392,10 @@ fn rotation_unit<T: Real>(q: &Q4<T>) -> M3<T> {
 }
 
 /// `rk4-quat` (kernels.rs): RK4 with the frame as a quaternion, normalised each step.
-#[inline(always)]
-fn rk4_quat<T: Real>(law: &Law<T>, load: &Load<T>, out: &mut impl FnMut(usize, &V3<T>, &M3<T>)) {
+// Its own function (not inlined into `run`): the passes of all schemes in one body
+// took LLVM minutes to optimise.
+#[inline(never)]
+fn rk4_quat<T: Real>(law: &Law<T>, load: &Load<T>, out: &mut Out<T>) {
     let (f, mb) = (load.force, load.moment);
     let g = load.weight.is_some();
     let ql = load.weight.unwrap_or(DVec3::ZERO);
@@ -502,8 +506,10 @@ fn clamp<T: Real>(v: V3<T>, bound2: f64) -> V3<T> {
 }
 
 /// `rk6` (body.rs `body_rk`): an explicit tableau on the body-frame state.
-#[inline(always)]
-fn body_rk<Tb: Tableau, T: Real>(law: &Law<T>, load: &Load<T>, out: &mut impl FnMut(usize, &V3<T>, &M3<T>)) {
+// Its own function (not inlined into `run`): the passes of all schemes in one body
+// took LLVM minutes to optimise.
+#[inline(never)]
+fn body_rk<Tb: Tableau, T: Real>(law: &Law<T>, load: &Load<T>, out: &mut Out<T>) {
     let h = load.step;
     let g = load.weight.is_some();
     let mut mu = load.moment;
@@ -578,8 +584,10 @@ fn magnus_omega<T: Real>(h: f64, t1: V3<T>, t2: V3<T>) -> V3<T> {
 
 /// `magnus4` (body.rs): RK4 on `(mu, nu)`, the frame by the fourth-order Magnus step
 /// from Hermite-interpolated strains, the position by Simpson's rule.
-#[inline(always)]
-fn magnus4<T: Real>(law: &Law<T>, load: &Load<T>, out: &mut impl FnMut(usize, &V3<T>, &M3<T>)) {
+// Its own function (not inlined into `run`): the passes of all schemes in one body
+// took LLVM minutes to optimise.
+#[inline(never)]
+fn magnus4<T: Real>(law: &Law<T>, load: &Load<T>, out: &mut Out<T>) {
     const M: usize = MAGNUS_POINTS.len();
     const MID: [f64; 4] = hermite(0.5);
     const HALF_1: [f64; 4] = hermite(MAGNUS_POINTS[1]);

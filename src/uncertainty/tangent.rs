@@ -141,7 +141,6 @@ pub struct TangentEstimator {
     hat: Vec<DVec3>,
     ext: Vec<DVec3>,
     directions: usize,
-    fused: bool,
     build: Build,
 }
 
@@ -237,8 +236,11 @@ impl TangentEstimator {
             }
         });
         Ok(Self {
-            fused: nominal.fused(),
-            build: Build::detect(),
+            build: if nominal.fused() {
+                Build::detect()
+            } else {
+                Build::Portable
+            },
             nominal,
             chunks,
             lane_passes,
@@ -259,7 +261,6 @@ impl TangentEstimator {
     /// The same estimator on the portable build (no fused multiply-add), shape and tangents.
     pub fn portable(mut self) -> Self {
         self.nominal = self.nominal.portable();
-        self.fused = false;
         self.build = Build::Portable;
         self
     }
@@ -348,20 +349,14 @@ impl TangentEstimator {
         Ok(())
     }
 
-    /// The tangent passes, fused where the CPU has FMA and AVX2.
+    /// The tangent passes: `rk4`'s lane pass (fused where the CPU has FMA), else the jet
+    /// pass.
     fn tangents(&self, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
         match &self.lane_passes {
-            Some(LanePasses::Eight(c)) => return run_lanes(self, c, wrench, gravity, out),
-            Some(LanePasses::Twelve(c)) => return run_lanes(self, c, wrench, gravity, out),
-            None => {}
+            Some(LanePasses::Eight(c)) => run_lanes(self, c, wrench, gravity, out),
+            Some(LanePasses::Twelve(c)) => run_lanes(self, c, wrench, gravity, out),
+            None => run_tangents(self, wrench, gravity, out),
         }
-        #[cfg(target_arch = "x86_64")]
-        if self.fused {
-            // SAFETY: `fused` is true only where the CPU has FMA and AVX2 (`Estimator::fused`).
-            unsafe { tangents_fused(self, wrench, gravity, out) };
-            return;
-        }
-        tangents_portable(self, wrench, gravity, out);
     }
 }
 
@@ -480,7 +475,8 @@ fn body_bounds(est: &Estimator, wrench: &BaseWrench, weight: DVec3) -> (f64, f64
     (4.0 * m * m, 4.0 * n * n)
 }
 
-#[inline(always)]
+/// The jet passes (plain x86-64: without FMA contraction a fused build of the jets gained
+/// little and doubled their compile time).
 fn run_tangents(est: &TangentEstimator, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
     let weight = est.nominal.weight(gravity);
     let bounds = body_bounds(&est.nominal, wrench, weight.unwrap_or(DVec3::ZERO));
@@ -534,20 +530,6 @@ fn frame_tangent(f: &DMat3, r: &M3<Lane>, l: usize) -> DVec3 {
         f.x_axis.dot(dz) - f.z_axis.dot(dx),
         f.y_axis.dot(dx) - f.x_axis.dot(dy),
     )
-}
-
-#[inline(never)]
-fn tangents_portable(est: &TangentEstimator, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
-    run_tangents(est, wrench, gravity, out)
-}
-
-/// # Safety
-/// The CPU must have FMA and AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "fma,avx2")]
-#[inline(never)]
-unsafe fn tangents_fused(est: &TangentEstimator, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
-    run_tangents(est, wrench, gravity, out)
 }
 
 /// The value part of a jet pass at `wrench`, for the tests: the shape the tangent
