@@ -96,15 +96,6 @@ impl<const N: usize> V<N> {
         (self.x.0[l], self.y.0[l], self.z.0[l]) = (v.x, v.y, v.z);
     }
 
-    #[inline(always)]
-    fn add(self, b: Self) -> Self {
-        Self {
-            x: self.x.add(b.x),
-            y: self.y.add(b.y),
-            z: self.z.add(b.z),
-        }
-    }
-
     /// `self s + c`.
     #[inline(always)]
     fn madd<const F: bool>(self, s: f64, c: Self) -> Self {
@@ -188,15 +179,6 @@ impl<const N: usize> M<N> {
         y: V::ZERO,
         z: V::ZERO,
     };
-
-    #[inline(always)]
-    fn add(&self, b: &Self) -> Self {
-        Self {
-            x: self.x.add(b.x),
-            y: self.y.add(b.y),
-            z: self.z.add(b.z),
-        }
-    }
 
     /// `self s + c`.
     #[inline(always)]
