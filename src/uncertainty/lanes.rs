@@ -454,6 +454,21 @@ pub(crate) fn frame_tangent<const F: bool, const N: usize>(f: &DMat3, df: &M<N>)
     }
 }
 
+/// `sum_l v_l v_l^T` over the lanes (the lanes' outer products summed, a symmetric 3 x 3).
+#[inline(always)]
+pub(crate) fn outer_sum<const N: usize>(v: &V<N>) -> DMat3 {
+    let dot = |a: &L<N>, b: &L<N>| {
+        let mut s = 0.0;
+        for (x, y) in a.0.iter().zip(&b.0) {
+            s += x * y;
+        }
+        s
+    };
+    let (xx, xy, xz) = (dot(&v.x, &v.x), dot(&v.x, &v.y), dot(&v.x, &v.z));
+    let (yy, yz, zz) = (dot(&v.y, &v.y), dot(&v.y, &v.z), dot(&v.z, &v.z));
+    DMat3::from_cols(DVec3::new(xx, xy, xz), DVec3::new(xy, yy, yz), DVec3::new(xz, yz, zz))
+}
+
 /// Which build of the pass runs, chosen once from the CPU.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum Build {

@@ -106,11 +106,6 @@ impl LinearEstimator {
         ShapeCovariance::new(self.tangents.estimator().segments())
     }
 
-    /// The tangents of the last estimate along the noise directions (`J s_i`).
-    pub fn tangents(&self) -> &ShapeTangents {
-        &self.buffer
-    }
-
     /// The shape at `wrench` into `shape` and its covariance into `cov`, under the rod
     /// file's gravity. Errors as [`Estimator::estimate`] (then neither buffer is
     /// touched). Tangents that overflow leave the shape valid and the covariance
@@ -150,17 +145,23 @@ impl LinearEstimator {
                 got: cov.positions.len(),
             });
         }
-        match gravity {
-            Some(g) => self
-                .tangents
-                .estimate_with_gravity(wrench, g, shape, &mut self.buffer)?,
-            None => self.tangents.estimate(wrench, shape, &mut self.buffer)?,
+        if self.tangents.has_lanes() {
+            // rk4: summed straight from the lanes, no tangent buffer.
+            self.tangents
+                .estimate_outer(wrench, gravity, shape, &mut cov.positions, &mut cov.tip_rotation)?;
+        } else {
+            match gravity {
+                Some(g) => self
+                    .tangents
+                    .estimate_with_gravity(wrench, g, shape, &mut self.buffer)?,
+                None => self.tangents.estimate(wrench, shape, &mut self.buffer)?,
+            }
+            let n = self.buffer.directions();
+            for (i, out) in cov.positions.iter_mut().enumerate() {
+                *out = outer_sum(&self.buffer.positions[i * n..(i + 1) * n]);
+            }
+            cov.tip_rotation = outer_sum(&self.buffer.rotations[(expected - 1) * n..expected * n]);
         }
-        let n = self.buffer.directions();
-        for (i, out) in cov.positions.iter_mut().enumerate() {
-            *out = outer_sum(&self.buffer.positions[i * n..(i + 1) * n]);
-        }
-        cov.tip_rotation = outer_sum(&self.buffer.rotations[(expected - 1) * n..expected * n]);
         if !cov.is_finite() {
             cov.fill(f64::INFINITY);
         }

@@ -349,6 +349,45 @@ impl TangentEstimator {
         Ok(())
     }
 
+    /// True when the tangents come from `rk4`'s lane pass (then
+    /// [`TangentEstimator::estimate_outer`] sums straight from the lanes).
+    pub(crate) fn has_lanes(&self) -> bool {
+        self.lane_passes.is_some()
+    }
+
+    /// The shape and, for each point, `sum_d t_d t_d^T` of its position tangents, and of
+    /// the tip frame's rotation tangents, summed straight from the lanes (no tangent
+    /// buffer): the linearised covariance when the directions are the covariance's
+    /// square-root columns. Only with the lane pass ([`TangentEstimator::has_lanes`]);
+    /// `positions` holds `segments + 1` matrices (checked by the caller).
+    pub(crate) fn estimate_outer(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: Option<DVec3>,
+        shape: &mut RodShape,
+        positions: &mut [DMat3],
+        tip_rotation: &mut DMat3,
+    ) -> Result<(), EstimateError> {
+        let g = match gravity {
+            Some(g) => {
+                self.nominal.estimate_with_gravity(wrench, g, shape)?;
+                g
+            }
+            None => {
+                self.nominal.estimate(wrench, shape)?;
+                self.nominal.default_gravity()
+            }
+        };
+        positions.fill(DMat3::ZERO);
+        *tip_rotation = DMat3::ZERO;
+        match &self.lane_passes {
+            Some(LanePasses::Eight(c)) => outer_lanes(self, c, wrench, g, positions, tip_rotation),
+            Some(LanePasses::Twelve(c)) => outer_lanes(self, c, wrench, g, positions, tip_rotation),
+            None => unreachable!("estimate_outer is called only with the lane pass"),
+        }
+        Ok(())
+    }
+
     /// The tangent passes: `rk4`'s lane pass (fused where the CPU has FMA), else the jet
     /// pass.
     fn tangents(&self, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
@@ -417,21 +456,7 @@ fn run_lanes<const N: usize>(
         out.rotations[m] = DVec3::ZERO;
     }
     for chunk in chunks {
-        let law = lanes::Law {
-            comp: &est.comp,
-            dcomp: &chunk.comp,
-            hat: &est.hat,
-            ext: &est.ext,
-        };
-        let load = lanes::Load {
-            force: wrench.force,
-            moment: wrench.moment,
-            dforce: chunk.force,
-            dmoment: chunk.moment,
-            weight: est.nominal.weight(gravity),
-            step: est.nominal.step(),
-            segments: est.nominal.segments(),
-        };
+        let (law, load) = lane_inputs(est, chunk, wrench, gravity);
         let (first, count) = (chunk.first, chunk.lanes);
         let (positions, rotations) = (&mut out.positions, &mut out.rotations);
         lanes::run_rk4(est.build, &law, &load, &mut |i, dp, rot, drot| {
@@ -440,6 +465,53 @@ fn run_lanes<const N: usize>(
             for l in 0..count {
                 positions[base + l] = dp.lane(l);
                 rotations[base + l] = dr.lane(l);
+            }
+        });
+    }
+}
+
+/// The lane passes' law and load for one chunk.
+fn lane_inputs<'a, const N: usize>(
+    est: &'a TangentEstimator,
+    chunk: &'a LaneChunk<N>,
+    wrench: &BaseWrench,
+    gravity: DVec3,
+) -> (lanes::Law<'a, N>, lanes::Load<N>) {
+    (
+        lanes::Law {
+            comp: &est.comp,
+            dcomp: &chunk.comp,
+            hat: &est.hat,
+            ext: &est.ext,
+        },
+        lanes::Load {
+            force: wrench.force,
+            moment: wrench.moment,
+            dforce: chunk.force,
+            dmoment: chunk.moment,
+            weight: est.nominal.weight(gravity),
+            step: est.nominal.step(),
+            segments: est.nominal.segments(),
+        },
+    )
+}
+
+/// `rk4`'s lane passes summed into `sum_d t_d t_d^T` per point (unused lanes are zero).
+fn outer_lanes<const N: usize>(
+    est: &TangentEstimator,
+    chunks: &[LaneChunk<N>],
+    wrench: &BaseWrench,
+    gravity: DVec3,
+    positions: &mut [DMat3],
+    tip_rotation: &mut DMat3,
+) {
+    let last = est.nominal.segments();
+    for chunk in chunks {
+        let (law, load) = lane_inputs(est, chunk, wrench, gravity);
+        lanes::run_rk4(est.build, &law, &load, &mut |i, dp, rot, drot| {
+            positions[i] += lanes::outer_sum(dp);
+            if i == last {
+                *tip_rotation += lanes::outer_sum(&lanes::frame_tangent::<false, N>(rot, drot));
             }
         });
     }
