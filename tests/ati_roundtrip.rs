@@ -425,8 +425,10 @@ fn the_daemon_estimates_and_records_every_ati_record() {
         let source = AtiSource::open(config(&sim, mode)).unwrap();
         let config = DaemonConfig {
             duration: Some(Duration::from_secs_f64(1.5)),
-            // A budget that a loaded machine's pauses do not overrun: nothing is shed.
-            ..DaemonConfig::pinned(Scheme::Rk4, 16, 5e6)
+            // A budget that a loaded machine's pauses do not overrun: nothing is shed. (At
+            // 5 ms a cold start on a loaded VM once shed the first ~80 samples: the first
+            // estimates are slow and the overload rule judged the cost from them.)
+            ..DaemonConfig::pinned(Scheme::Rk4, 16, 5e7)
         };
         let s = run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap();
         eprintln!("{mode:?}: {s}");
