@@ -18,6 +18,8 @@
 
 use glam::{DMat3, DVec3};
 
+use super::passes::pick;
+
 /// `a b + c`, fused when `F`.
 #[inline(always)]
 fn fma<const F: bool>(a: f64, b: f64, c: f64) -> f64 {
@@ -290,15 +292,6 @@ pub(crate) struct Law<'a, const N: usize> {
     pub hat: &'a [DVec3],
     /// Stretch and shear compliance: none, uniform or one per point.
     pub ext: &'a [DVec3],
-}
-
-#[inline(always)]
-fn pick<X: Copy>(v: &[X], j: usize) -> Option<X> {
-    match v.len() {
-        0 => None,
-        1 => Some(v[0]),
-        _ => Some(v[j]),
-    }
 }
 
 /// The load of a pass and its lanes.

@@ -31,8 +31,9 @@ pub(crate) struct Law<'a, T> {
     pub ext: &'a [DVec3],
 }
 
+/// The entry of a per-point table at `j`: none (empty), uniform (one) or `v[j]`.
 #[inline(always)]
-fn pick<X: Copy>(v: &[X], j: usize) -> Option<X> {
+pub(crate) fn pick<X: Copy>(v: &[X], j: usize) -> Option<X> {
     match v.len() {
         0 => None,
         1 => Some(v[0]),

@@ -335,18 +335,29 @@ impl TangentEstimator {
                 got: tangents.points(),
             });
         }
-        let g = match gravity {
+        let g = self.nominal_shape(wrench, gravity, shape)?;
+        self.tangents(wrench, g, tangents);
+        Ok(())
+    }
+
+    /// The plain estimator's shape under `gravity` (the rod file's when `None`); the
+    /// gravity the tangents are taken under.
+    fn nominal_shape(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: Option<DVec3>,
+        shape: &mut RodShape,
+    ) -> Result<DVec3, EstimateError> {
+        match gravity {
             Some(g) => {
                 self.nominal.estimate_with_gravity(wrench, g, shape)?;
-                g
+                Ok(g)
             }
             None => {
                 self.nominal.estimate(wrench, shape)?;
-                self.nominal.default_gravity()
+                Ok(self.nominal.default_gravity())
             }
-        };
-        self.tangents(wrench, g, tangents);
-        Ok(())
+        }
     }
 
     /// True when the tangents come from `rk4`'s lane pass (then
@@ -368,16 +379,7 @@ impl TangentEstimator {
         positions: &mut [DMat3],
         tip_rotation: &mut DMat3,
     ) -> Result<(), EstimateError> {
-        let g = match gravity {
-            Some(g) => {
-                self.nominal.estimate_with_gravity(wrench, g, shape)?;
-                g
-            }
-            None => {
-                self.nominal.estimate(wrench, shape)?;
-                self.nominal.default_gravity()
-            }
-        };
+        let g = self.nominal_shape(wrench, gravity, shape)?;
         positions.fill(DMat3::ZERO);
         *tip_rotation = DMat3::ZERO;
         match &self.lane_passes {
