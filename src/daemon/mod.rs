@@ -9,6 +9,9 @@
 //! counted for that sink alone. Only under real overload (the machine does not keep
 //! up with the sensor, and the frames of a read not yet estimated would take longer
 //! than the budget to clear) are the oldest shed, counted; the recorder still gets them.
+//! Overload is judged from warm estimates only: the run's first [`WARM_UP_ESTIMATES`]
+//! are a warm-up (a cold start's slow first estimates are cleared, late, not shed), then
+//! a sample's cost is the median of the newest [`COST_WINDOW`] (`overload`).
 //!
 //! The calling thread prints the log, the status line and the summary, and ends
 //! the run on `stop` or after the duration. Modules: [`config`] (what to run, and its
@@ -19,6 +22,7 @@ pub mod base_pose;
 pub mod config;
 mod controller;
 pub mod output;
+mod overload;
 mod realtime;
 pub mod sink;
 pub mod source;
@@ -34,6 +38,7 @@ use crossbeam_queue::ArrayQueue;
 pub use config::{ConfigError, DaemonConfig, UncertaintyConfig};
 pub use controller::{Change, Controller};
 use output::{ShapeRecord, Uncertainty, estimate_flags, flags};
+pub use overload::{COST_WINDOW, WARM_UP_ESTIMATES};
 pub use sink::{Sink, SinkError, SinkReport, SinkSummary};
 use source::{Log, Source};
 pub use summary::{Percentiles, StageLatency, Summary};
@@ -103,8 +108,17 @@ pub static ESTIMATOR_LOOP_START: std::sync::OnceLock<fn()> = std::sync::OnceLock
 #[derive(Clone, Copy, Debug)]
 enum Event {
     Changed(Change),
-    Rejected { seq: u64, non_finite_shape: bool },
-    Shed { seq: u64, backlog: usize, keeping_up: bool },
+    Rejected {
+        seq: u64,
+        non_finite_shape: bool,
+    },
+    Shed {
+        seq: u64,
+        backlog: usize,
+        keeping_up: bool,
+        /// The cost of a sample the backlog was judged by, ns.
+        cost_ns: u64,
+    },
 }
 
 /// Most samples one poll of the source may deliver (a read's worth of frames).
@@ -298,14 +312,10 @@ pub fn run_with_extras(
             Arc::clone(&stop),
         );
         let mut controller = Controller::new(config.front.clone(), config.start, config.budget_ns, config.pinned);
-        // The cost of one more sample of a backlog, ns: seeded by the plan, then measured.
-        let mut cost = config.front[config.start].ns_median;
-        if !cost.is_finite() {
-            cost = 0.0;
-        }
+        // The measured cost of a sample, and whether to shed (overload.rs: judged only
+        // after the warm-up, from the median of the newest estimates).
+        let mut overload = overload::Overload::new(period * 1e9, config.budget_ns, config.ring_seconds * 1e9);
         let budget = config.budget_ns;
-        let period_ns = period * 1e9;
-        let ring_ns = config.ring_seconds * 1e9;
         let realtime = config.realtime;
         thread::Builder::new()
             .name("rodshape-estimate".into())
@@ -352,17 +362,17 @@ pub fn run_with_extras(
                         }
                         // Shed the oldest only under real overload: when this read's backlog would
                         // not clear within the budget and the machine does not keep up with the
-                        // sensor (a sample costs about its period); a backlog left by a pause is
-                        // cleared, not shed, unless it would take longer than the rings hold.
-                        let backlog = n - i;
-                        let keeping_up = cost < 0.9 * period_ns;
-                        let limit = if keeping_up { ring_ns } else { budget };
-                        if backlog > 1 && backlog as f64 * cost > limit {
+                        // sensor (a warm sample costs about its period: the median of the newest,
+                        // after a warm-up of the run's first estimates); a backlog left by a pause
+                        // or a cold start is cleared, not shed, unless it would take longer than
+                        // the rings hold.
+                        if let Some(shed) = overload.judge(n - i) {
                             shared.shed.fetch_add(1, Ordering::Relaxed);
                             let _ = events.push(Event::Shed {
                                 seq: sample.sequence,
-                                backlog,
-                                keeping_up,
+                                backlog: n - i,
+                                keeping_up: shed.keeping_up,
+                                cost_ns: shed.cost_ns,
                             });
                             continue;
                         }
@@ -499,14 +509,9 @@ pub fn run_with_extras(
                         }
                         let t2 = Instant::now();
                         shared.estimated.fetch_add(1, Ordering::Relaxed);
-                        // The measured cost of one sample, smoothed; a preempted sample (a spike
-                        // that says nothing of the next ones) moves it by at most 5%.
-                        let took = (t2 - t0).as_nanos() as f64;
-                        cost = if cost > 0.0 {
-                            cost + (took.min(2.0 * cost) - cost) * 0.05
-                        } else {
-                            took
-                        };
+                        // The measured cost of this sample (its median over the newest judges
+                        // the backlog: a preempted sample says nothing of the next ones).
+                        overload.record((t2 - t0).as_nanos() as u64);
                         // The controller steps on compute time: a cheaper scheme shortens only that.
                         // A miss from arrival (a late wake-up, a long read) is flagged and counted
                         // above, and stepping down would not have prevented it.
@@ -566,7 +571,7 @@ pub fn run_with_extras(
             eprintln!("rodshape: {line}");
         }
         say_pose_messages();
-        report_events(&events);
+        report_events(&events, period);
         drain(&mut stages);
         if let Some(every) = config.stats_every
             && last_status.elapsed() >= every
@@ -619,7 +624,7 @@ pub fn run_with_extras(
         eprintln!("rodshape: {line}");
     }
     say_pose_messages();
-    report_events(&events);
+    report_events(&events, period);
     drain(&mut stages);
     for t in &sink_threads {
         t.finish();
@@ -666,7 +671,23 @@ pub fn run_with_extras(
     })
 }
 
-fn report_events(events: &ArrayQueue<Event>) {
+/// The message for a shed sample; `period` is the sensor's sample period, s.
+fn shed_message(seq: u64, backlog: usize, keeping_up: bool, cost_ns: u64, period: f64) -> String {
+    if keeping_up {
+        format!(
+            "sample {seq} shed: {backlog} samples of one read would not clear before the sinks' rings overflow (at {} a sample)",
+            us(cost_ns as f64)
+        )
+    } else {
+        format!(
+            "sample {seq} shed: {backlog} samples of one read would not clear within the budget, and a sample costs {} against a sample period of {} (overload)",
+            us(cost_ns as f64),
+            us(period * 1e9)
+        )
+    }
+}
+
+fn report_events(events: &ArrayQueue<Event>, period: f64) {
     while let Some(ev) = events.pop() {
         match ev {
             Event::Changed(c) => eprintln!(
@@ -694,14 +715,8 @@ fn report_events(events: &ArrayQueue<Event>) {
                 seq,
                 backlog,
                 keeping_up,
-            } => eprintln!(
-                "rodshape: sample {seq} shed: {backlog} samples of one read would not clear {}",
-                if keeping_up {
-                    "before the sinks' rings overflow"
-                } else {
-                    "within the budget, and a sample costs about the sample period (overload)"
-                }
-            ),
+                cost_ns,
+            } => eprintln!("rodshape: {}", shed_message(seq, backlog, keeping_up, cost_ns, period)),
         }
     }
 }
@@ -761,4 +776,23 @@ fn status_line(
 /// `decoded = estimated + shed + rejected_wrench + non_finite_shape`.
 pub fn accounting_holds(summary: &Summary) -> bool {
     summary.decoded == summary.estimated + summary.shed + summary.rejected_wrench + summary.non_finite_shape
+}
+
+#[cfg(test)]
+mod tests {
+    use super::shed_message;
+
+    #[test]
+    fn a_shed_sample_says_why_with_the_cost_it_was_judged_by() {
+        assert_eq!(
+            shed_message(7, 81, false, 150_000, 1.0 / 7000.0),
+            "sample 7 shed: 81 samples of one read would not clear within the budget, and a sample \
+             costs 150.0us against a sample period of 142.9us (overload)"
+        );
+        assert_eq!(
+            shed_message(8, 5000, true, 300_000, 1e-3),
+            "sample 8 shed: 5000 samples of one read would not clear before the sinks' rings overflow \
+             (at 300.0us a sample)"
+        );
+    }
 }
