@@ -104,6 +104,13 @@ pub enum DaemonError {
 #[doc(hidden)]
 pub static ESTIMATOR_LOOP_START: std::sync::OnceLock<fn()> = std::sync::OnceLock::new();
 
+/// Called on the estimating thread right after each estimate, inside its timed span (so
+/// what it spends counts as the estimate's compute time and cost), with the sample's
+/// number, when set. A test hook: `tests/daemon_cold_start.rs` makes the first estimates of
+/// a run slow with it, as a cold start's are, or every estimate (a real overload).
+#[doc(hidden)]
+pub static AFTER_ESTIMATE: std::sync::OnceLock<fn(u64)> = std::sync::OnceLock::new();
+
 /// Events the estimating thread reports (Copy: no allocation on the hot path).
 #[derive(Clone, Copy, Debug)]
 enum Event {
@@ -400,6 +407,9 @@ pub fn run_with_extras(
                             (None, Some(g)) => est.estimate_with_gravity(&sample.wrench, g, shape),
                             (None, None) => est.estimate(&sample.wrench, shape),
                         };
+                        if let Some(hook) = AFTER_ESTIMATE.get() {
+                            hook(sample.sequence);
+                        }
                         let t1 = Instant::now();
                         // With --uncertainty the propagator's own estimator made the shape.
                         let est: &Estimator = propagators.get(ci).map_or(&*est, |p| p.estimator());
