@@ -53,20 +53,12 @@ impl<const N: usize> L<N> {
         Self(o)
     }
 
+    /// `self s - c`.
     #[inline(always)]
-    fn add(self, b: Self) -> Self {
-        let mut o = self.0;
-        for (x, y) in o.iter_mut().zip(&b.0) {
-            *x += *y;
-        }
-        Self(o)
-    }
-
-    #[inline(always)]
-    fn sub(self, b: Self) -> Self {
-        let mut o = self.0;
-        for (x, y) in o.iter_mut().zip(&b.0) {
-            *x -= *y;
+    fn msub<const F: bool>(self, s: f64, c: Self) -> Self {
+        let mut o = c.0;
+        for (x, a) in o.iter_mut().zip(&self.0) {
+            *x = fma::<F>(*a, s, -*x);
         }
         Self(o)
     }
@@ -112,6 +104,12 @@ impl<const N: usize> V<N> {
     #[inline(always)]
     fn dot<const F: bool>(self, b: DVec3) -> L<N> {
         self.z.madd::<F>(b.z, self.y.madd::<F>(b.y, self.x.s(b.x)))
+    }
+
+    /// `self . b + c`, `b` a value.
+    #[inline(always)]
+    fn dot_add<const F: bool>(self, b: DVec3, c: L<N>) -> L<N> {
+        self.z.madd::<F>(b.z, self.y.madd::<F>(b.y, self.x.madd::<F>(b.x, c)))
     }
 
     /// Component by component with a value.
@@ -176,22 +174,6 @@ pub(crate) struct M<const N: usize> {
 }
 
 impl<const N: usize> M<N> {
-    const ZERO: Self = Self {
-        x: V::ZERO,
-        y: V::ZERO,
-        z: V::ZERO,
-    };
-
-    /// `self s + c`.
-    #[inline(always)]
-    fn madd<const F: bool>(&self, s: f64, c: &Self) -> Self {
-        Self {
-            x: self.x.madd::<F>(s, c.x),
-            y: self.y.madd::<F>(s, c.y),
-            z: self.z.madd::<F>(s, c.z),
-        }
-    }
-
     /// `self^T v + c`, `v` a value.
     #[inline(always)]
     fn local_add<const F: bool>(&self, v: DVec3, c: V<N>) -> V<N> {
@@ -236,58 +218,78 @@ fn frame_rate<const F: bool, const N: usize>(f: &DMat3, df: &M<N>, th: DVec3, dt
     (value, d)
 }
 
-/// `v / |v|` and its derivative `(dv - u (u . dv)) / |v|`.
+/// `rk4`'s re-orthonormalisation `Q` of `a` (`reorthonormalise` in kernels.rs: the first
+/// axis normalised, the other two rejected from it, `y` the normalised `u + v x x`,
+/// `z = x x y`) and the rotation vector `vee(Q^T dQ)` of its derivative along `da`, in
+/// `Q`'s axes.
+///
+/// With `r = |a_x|` and `w = u + v x x`: `y . dx = y . da_x / r` and
+/// `z . dx = z . da_x / r` (y and z are normal to x), and `z . dy = z . dw / |w|` with
+/// `z . dw = z . da_y - y . da_z + (c_z y - c_y z + (z x v)_perp) . da_x / r`
+/// (`c_y = x . a_y`, `c_z = x . a_z`, `_perp` the part normal to x): each component of
+/// the rotation vector is one dot product of the lanes with value vectors.
 #[inline(always)]
-fn normalize<const F: bool, const N: usize>(v: DVec3, dv: V<N>) -> (DVec3, V<N>) {
-    let r = v.length_squared().sqrt().recip();
-    let u = v * r;
-    let t = dv.dot::<F>(u).s(-1.0);
-    // (dv + u (-(u . dv))) r
-    let d = V {
-        x: t.madd::<F>(u.x, dv.x).s(r),
-        y: t.madd::<F>(u.y, dv.y).s(r),
-        z: t.madd::<F>(u.z, dv.z).s(r),
-    };
-    (u, d)
-}
-
-/// `u - x (x . u)` (u's part orthogonal to the unit x) and its derivative.
-#[inline(always)]
-fn reject<const F: bool, const N: usize>(x: DVec3, dx: V<N>, u: DVec3, du: V<N>) -> (DVec3, V<N>) {
-    let c = x.dot(u);
-    // d(x . u) = dx . u + x . du
-    let dc = du.dot::<F>(x).add(dx.dot::<F>(u));
-    let d = V {
-        x: dc.madd::<F>(-x.x, dx.x.madd::<F>(-c, du.x)),
-        y: dc.madd::<F>(-x.y, dx.y.madd::<F>(-c, du.y)),
-        z: dc.madd::<F>(-x.z, dx.z.madd::<F>(-c, du.z)),
-    };
-    (u - x * c, d)
-}
-
-/// `rk4`'s re-orthonormalisation (tangent first, then y and z alike; `reorthonormalise`
-/// in kernels.rs) and its derivative.
-#[inline(always)]
-fn reorthonormalise<const F: bool, const N: usize>(a: &DMat3, da: &M<N>) -> (DMat3, M<N>) {
-    let (x, dx) = normalize::<F, N>(a.x_axis, da.x);
-    let (u, du) = reject::<F, N>(x, dx, a.y_axis, da.y);
-    let (v, dv) = reject::<F, N>(x, dx, a.z_axis, da.z);
-    // w = u + v x x: dw = du + dv x x + v x dx = du - x x dv + v x dx
+fn reorthonormalise<const F: bool, const N: usize>(a: &DMat3, da: &M<N>) -> (DMat3, V<N>) {
+    let ir = a.x_axis.length().recip();
+    let x = a.x_axis * ir;
+    let (cy, cz) = (x.dot(a.y_axis), x.dot(a.z_axis));
+    let (u, v) = (a.y_axis - x * cy, a.z_axis - x * cz);
     let w = u + v.cross(x);
-    let dw = V::cross_left_add::<F>(v, dx, V::cross_left_add::<F>(-x, dv, du));
-    let (y, dy) = normalize::<F, N>(w, dw);
-    // z = x x y: dz = dx x y + x x dy = -(y x dx) + x x dy
+    let iw = w.length().recip();
+    let y = w * iw;
     let z = x.cross(y);
-    let dz = V::cross_left_add::<F>(-y, dx, V::cross_left_add::<F>(x, dy, V::ZERO));
-    (DMat3::from_cols(x, y, z), M { x: dx, y: dy, z: dz })
+    let zv = z.cross(v);
+    let alpha = (y * cz - z * cy + zv - x * x.dot(zv)) * (ir * iw);
+    let phi = V {
+        x: da
+            .z
+            .dot_add::<F>(y * -iw, da.y.dot_add::<F>(z * iw, da.x.dot::<F>(alpha))),
+        y: da.x.dot::<F>(z * -ir),
+        z: da.x.dot::<F>(y * ir),
+    };
+    (DMat3::from_cols(x, y, z), phi)
+}
+
+/// `[phi x] + c g` (a stage's frame lanes `L` from the step's rotation vector and a rate).
+#[inline(always)]
+fn skew_add<const F: bool, const N: usize>(phi: &V<N>, c: f64, g: &M<N>) -> M<N> {
+    M {
+        x: V {
+            x: g.x.x.s(c),
+            y: g.x.y.madd::<F>(c, phi.z),
+            z: g.x.z.msub::<F>(c, phi.y),
+        },
+        y: V {
+            x: g.y.x.msub::<F>(c, phi.z),
+            y: g.y.y.s(c),
+            z: g.y.z.madd::<F>(c, phi.x),
+        },
+        z: V {
+            x: g.z.x.madd::<F>(c, phi.y),
+            y: g.z.y.msub::<F>(c, phi.x),
+            z: g.z.z.s(c),
+        },
+    }
+}
+
+/// `[theta x]`.
+#[inline(always)]
+fn skew(t: DVec3) -> DMat3 {
+    DMat3::from_cols(
+        DVec3::new(0.0, t.z, -t.y),
+        DVec3::new(-t.z, 0.0, t.x),
+        DVec3::new(t.y, -t.x, 0.0),
+    )
 }
 
 /// The law's values at the sample points, and the lanes' compliance derivatives.
 pub(crate) struct Law<'a, const N: usize> {
     /// Compliance: one entry (uniform) or one per sample point.
     pub comp: &'a [DVec3],
-    /// Its derivative along the lanes, the same layout (all zero: no stiffness direction).
+    /// Its derivative along the lanes, the same layout.
     pub dcomp: &'a [V<N>],
+    /// False when `dcomp` is all zero (no lane changes the stiffness): then it is not read.
+    pub stiff: bool,
     /// Intrinsic strain: none (empty), uniform (one) or one per point.
     pub hat: &'a [DVec3],
     /// Stretch and shear compliance: none, uniform or one per point.
@@ -306,144 +308,305 @@ pub(crate) struct Load<const N: usize> {
     pub segments: usize,
 }
 
-/// The state of `rk4`, value and lanes.
+/// What one step starts from, in the axes of its first frame `F` (each vector `F^T` of
+/// the world one): the base force, the base moment (weightless) or the running moment
+/// (with weight), the weight per length, the position; and the lanes: the frame's
+/// rotation vector `phi` (`dF = F [phi x]`: after the re-orthonormalisation the frame's
+/// derivative is tangent to the rotations), the position's and the moment's, the base
+/// force's and the base moment's.
+struct Start<const N: usize> {
+    f: DVec3,
+    mb: DVec3,
+    m: DVec3,
+    q: DVec3,
+    p: DVec3,
+    phi: V<N>,
+    dp: V<N>,
+    dm: V<N>,
+    df: V<N>,
+    dmb: V<N>,
+}
+
+/// A stage's input (frame `F A`, position and moment, in the step's axes, with their
+/// lanes, `L = F^T dF_stage`), or a stage's rates in the same axes (`A [theta x]`,
+/// `p'`, `m'` and their lanes).
 #[derive(Clone, Copy)]
 struct State<const N: usize> {
-    rot: DMat3,
+    a: DMat3,
     p: DVec3,
     m: DVec3,
-    drot: M<N>,
+    da: M<N>,
     dp: V<N>,
     dm: V<N>,
 }
 
-impl<const N: usize> State<N> {
-    /// `self + k c` (a stage; `m` only under weight).
-    #[inline(always)]
-    fn stage<const F: bool>(&self, k: &Self, c: f64, g: bool) -> Self {
-        Self {
-            rot: DMat3::from_cols(
-                k.rot.x_axis * c + self.rot.x_axis,
-                k.rot.y_axis * c + self.rot.y_axis,
-                k.rot.z_axis * c + self.rot.z_axis,
-            ),
-            p: k.p * c + self.p,
-            m: if g { k.m * c + self.m } else { self.m },
-            drot: k.drot.madd::<F>(c, &self.drot),
-            dp: k.dp.madd::<F>(c, self.dp),
-            dm: if g { k.dm.madd::<F>(c, self.dm) } else { self.dm },
-        }
-    }
+/// The strain at sample point `j` from the local moment `b`, and its lanes.
+#[inline(always)]
+fn strain<const F: bool, const N: usize>(law: &Law<N>, j: usize, b: DVec3, db: V<N>) -> (DVec3, V<N>) {
+    let j = if law.comp.len() == 1 { 0 } else { j };
+    let c = law.comp[j];
+    let theta = c * b + pick(law.hat, j).unwrap_or(DVec3::ZERO);
+    let dtheta = if law.stiff {
+        db.mul_elem_add::<F>(c, law.dcomp[j].mul_elem(b))
+    } else {
+        db.mul_elem(c)
+    };
+    (theta, dtheta)
 }
 
-/// The rates of `(F, p, m)` at sample point `j` (arc length `s`) and their lanes.
+/// `m' = n x p'` (with weight) and its lanes `dn x p' + n x dp'`.
 #[inline(always)]
-fn rate<const F: bool, const N: usize>(law: &Law<N>, load: &Load<N>, y: &State<N>, j: usize, s: f64) -> State<N> {
-    let g = load.weight.is_some();
-    let (f, df) = (load.force, load.dforce);
-    let (tau, dtau) = if g {
-        (y.m, y.dm)
-    } else {
-        // mb - p x f: d = dmb - p x df + f x dp
-        (
-            load.moment - y.p.cross(f),
-            V::cross_left_add::<F>(f, y.dp, V::cross_left_add::<F>(-y.p, df, load.dmoment)),
-        )
-    };
-    let b = y.rot.transpose() * tau;
-    let db = y.drot.local_add::<F>(tau, local_add::<F, N>(&y.rot, dtau, V::ZERO));
-    let (c, dc) = if law.comp.len() == 1 {
-        (law.comp[0], law.dcomp[0])
-    } else {
-        (law.comp[j], law.dcomp[j])
-    };
-    let theta = c * b + pick(law.hat, j).unwrap_or(DVec3::ZERO);
-    let dtheta = db.mul_elem_add::<F>(c, dc.mul_elem(b));
-    let n = match load.weight {
-        Some(q) => f - q * s,
-        None => f,
-    };
-    let (kp, dkp) = match pick(law.ext, j) {
-        Some(e) => {
-            // F (e_x + e ∘ F^T n): d = dF v + F (e ∘ (dF^T n + F^T dn))
-            let v = e * (y.rot.transpose() * n) + DVec3::X;
-            let dv = y
-                .drot
-                .local_add::<F>(n, local_add::<F, N>(&y.rot, df, V::ZERO))
-                .mul_elem(e);
-            (
-                y.rot * v,
-                y.drot.mul_vec_add::<F>(v, mul_vec_add::<F, N>(&y.rot, dv, V::ZERO)),
-            )
-        }
-        None => (y.rot.x_axis, y.drot.x),
-    };
-    // n x dp: d = dn x dp + n x ddp = -(dp x dn) + n x ddp
-    let (km, dkm) = if g {
+fn moment_rate<const F: bool, const N: usize>(g: bool, n: DVec3, kp: DVec3, dn: V<N>, dkp: V<N>) -> (DVec3, V<N>) {
+    if g {
         (
             n.cross(kp),
-            V::cross_left_add::<F>(-kp, df, V::cross_left_add::<F>(n, dkp, V::ZERO)),
+            V::cross_left_add::<F>(-kp, dn, V::cross_left_add::<F>(n, dkp, V::ZERO)),
         )
     } else {
         (DVec3::ZERO, V::ZERO)
+    }
+}
+
+/// The first stage's rates, where `A = I` and `L = [phi x]`: the general [`rate`] with
+/// those put in (`L^T u = u x phi`, `L u = phi x u`,
+/// `L [theta x] + [dtheta x] = theta phi^T - (phi . theta) I + [dtheta x]`).
+#[inline(always)]
+fn first_rate<const F: bool, const N: usize>(law: &Law<N>, load: &Load<N>, k: &Start<N>, j: usize, s: f64) -> State<N> {
+    let g = load.weight.is_some();
+    let phi = k.phi;
+    let (tau, dtau) = if g {
+        (k.m, k.dm)
+    } else {
+        // mb - p x f: d = dmb - p x df + f x dp
+        (
+            k.mb - k.p.cross(k.f),
+            V::cross_left_add::<F>(k.f, k.dp, V::cross_left_add::<F>(-k.p, k.df, k.dmb)),
+        )
     };
-    let (krot, dkrot) = frame_rate::<F, N>(&y.rot, &y.drot, theta, dtheta);
+    let db = V::cross_left_add::<F>(tau, phi, dtau);
+    let (th, dth) = strain::<F, N>(law, j, tau, db);
+    let n = k.f - k.q * s;
+    let (kp, dkp) = match pick(law.ext, j) {
+        Some(e) => {
+            // v = e_x + e ∘ n: d = phi x v + e ∘ (n x phi + dn)
+            let v = e * n + DVec3::X;
+            let dv = V::cross_left_add::<F>(n, phi, k.df).mul_elem(e);
+            (v, V::cross_left_add::<F>(-v, phi, dv))
+        }
+        None => (
+            DVec3::X,
+            V {
+                x: L::ZERO,
+                y: phi.z,
+                z: phi.y.s(-1.0),
+            },
+        ),
+    };
+    let (km, dkm) = moment_rate::<F, N>(g, n, kp, k.df, dkp);
+    let (p, t, d) = (&phi, th, &dth);
+    let da = M {
+        x: V {
+            x: p.z.madd::<F>(-t.z, p.y.s(-t.y)),
+            y: p.x.madd::<F>(t.y, d.z),
+            z: p.x.msub::<F>(t.z, d.y),
+        },
+        y: V {
+            x: p.y.msub::<F>(t.x, d.z),
+            y: p.z.madd::<F>(-t.z, p.x.s(-t.x)),
+            z: p.y.madd::<F>(t.z, d.x),
+        },
+        z: V {
+            x: p.z.madd::<F>(t.x, d.y),
+            y: p.z.msub::<F>(t.y, d.x),
+            z: p.y.madd::<F>(-t.y, p.x.s(-t.x)),
+        },
+    };
     State {
-        rot: krot,
+        a: skew(th),
         p: kp,
         m: km,
-        drot: dkrot,
+        da,
         dp: dkp,
         dm: dkm,
     }
 }
 
-/// `rk4`'s pass (`rk4` in `uncertainty::passes`, the same map) with the derivative along
-/// the lanes; `out(i, p_i, dp_i, F_i, dF_i)` for each point i = 1..=segments.
+/// The rates of a later stage `y` at sample point `j` (arc length `s`), in the step's
+/// axes, and their lanes.
+#[inline(always)]
+fn rate<const F: bool, const N: usize>(
+    law: &Law<N>,
+    load: &Load<N>,
+    k: &Start<N>,
+    y: &State<N>,
+    j: usize,
+    s: f64,
+) -> State<N> {
+    let g = load.weight.is_some();
+    let (tau, dtau) = if g {
+        (y.m, y.dm)
+    } else {
+        (
+            k.mb - y.p.cross(k.f),
+            V::cross_left_add::<F>(k.f, y.dp, V::cross_left_add::<F>(-y.p, k.df, k.dmb)),
+        )
+    };
+    let b = y.a.transpose() * tau;
+    let db = y.da.local_add::<F>(tau, local_add::<F, N>(&y.a, dtau, V::ZERO));
+    let (th, dth) = strain::<F, N>(law, j, b, db);
+    let n = k.f - k.q * s;
+    let (kp, dkp) = match pick(law.ext, j) {
+        Some(e) => {
+            // A v, v = e_x + e ∘ A^T n: d = L v + A (e ∘ (L^T n + A^T dn))
+            let v = e * (y.a.transpose() * n) + DVec3::X;
+            let dv =
+                y.da.local_add::<F>(n, local_add::<F, N>(&y.a, k.df, V::ZERO))
+                    .mul_elem(e);
+            (
+                y.a * v,
+                y.da.mul_vec_add::<F>(v, mul_vec_add::<F, N>(&y.a, dv, V::ZERO)),
+            )
+        }
+        None => (y.a.x_axis, y.da.x),
+    };
+    let (km, dkm) = moment_rate::<F, N>(g, n, kp, k.df, dkp);
+    let (ka, dka) = frame_rate::<F, N>(&y.a, &y.da, th, dth);
+    State {
+        a: ka,
+        p: kp,
+        m: km,
+        da: dka,
+        dp: dkp,
+        dm: dkm,
+    }
+}
+
+/// The stage input `start + c rate` (the position only without weight, the moment only
+/// with: each is read by the rates only then).
+#[inline(always)]
+fn stage<const F: bool, const N: usize>(k: &Start<N>, r: &State<N>, c: f64, g: bool) -> State<N> {
+    State {
+        a: DMat3::from_cols(
+            r.a.x_axis * c + DVec3::X,
+            r.a.y_axis * c + DVec3::Y,
+            r.a.z_axis * c + DVec3::Z,
+        ),
+        p: if g { DVec3::ZERO } else { r.p * c + k.p },
+        m: if g { r.m * c + k.m } else { DVec3::ZERO },
+        da: skew_add::<F, N>(&k.phi, c, &r.da),
+        dp: if g { V::ZERO } else { r.dp.madd::<F>(c, k.dp) },
+        dm: if g { r.dm.madd::<F>(c, k.dm) } else { V::ZERO },
+    }
+}
+
+/// `acc + w r` (the stages' rates summed as they come; the moment only with weight).
+#[inline(always)]
+fn accumulate<const F: bool, const N: usize>(acc: &mut State<N>, r: &State<N>, w: f64, g: bool) {
+    acc.a = DMat3::from_cols(
+        r.a.x_axis * w + acc.a.x_axis,
+        r.a.y_axis * w + acc.a.y_axis,
+        r.a.z_axis * w + acc.a.z_axis,
+    );
+    acc.p = r.p * w + acc.p;
+    acc.da = M {
+        x: r.da.x.madd::<F>(w, acc.da.x),
+        y: r.da.y.madd::<F>(w, acc.da.y),
+        z: r.da.z.madd::<F>(w, acc.da.z),
+    };
+    acc.dp = r.dp.madd::<F>(w, acc.dp);
+    if g {
+        acc.m = r.m * w + acc.m;
+        acc.dm = r.dm.madd::<F>(w, acc.dm);
+    }
+}
+
+/// The step's start at frame `rot`, position `p`, moment `m` (world) with the lanes
+/// `phi`, `dp`, `dm` (already in `rot`'s axes).
+#[inline(always)]
+fn start<const F: bool, const N: usize>(
+    load: &Load<N>,
+    rot: &DMat3,
+    p: DVec3,
+    m: DVec3,
+    lanes: (V<N>, V<N>, V<N>),
+) -> Start<N> {
+    let g = load.weight.is_some();
+    let t = rot.transpose();
+    Start {
+        f: t * load.force,
+        mb: if g { DVec3::ZERO } else { t * load.moment },
+        m: if g { t * m } else { DVec3::ZERO },
+        q: t * load.weight.unwrap_or(DVec3::ZERO),
+        p: if g { DVec3::ZERO } else { t * p },
+        phi: lanes.0,
+        dp: lanes.1,
+        dm: lanes.2,
+        df: local_add::<F, N>(rot, load.dforce, V::ZERO),
+        dmb: if g {
+            V::ZERO
+        } else {
+            local_add::<F, N>(rot, load.dmoment, V::ZERO)
+        },
+    }
+}
+
+/// `rk4`'s pass (`rk4` in `uncertainty::passes`, the same map) with its derivative along
+/// the lanes, each step in the axes of its first frame (docs/MODEL.md, "Uncertainty:
+/// tangents"): `out(i, F_i, F_i^T dp_i, phi_i)` for each point i = 1..=segments, with
+/// `dF_i = F_i [phi_i x]`.
+///
+/// A stage's frame is `F A` with `A = I + c A_prev [theta x]`, and the re-orthonormalised
+/// frame of the step's end is `F Q` with `Q` that of `A` (the re-orthonormalisation is
+/// the same in any rotated axes), so the lanes of a stage's frame are `L = F^T dF_stage`:
+/// `[phi x]` for the first stage (three lanes, not nine), and the step's end returns to
+/// three by [`reorthonormalise`].
 #[inline(always)]
 pub(crate) fn rk4<const F: bool, const N: usize>(
     law: &Law<N>,
     load: &Load<N>,
-    out: &mut impl FnMut(usize, &V<N>, &DMat3, &M<N>),
+    out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>),
 ) {
     let g = load.weight.is_some();
     let h = load.step;
     let (half, sixth) = (0.5 * h, h / 6.0);
-    let mut y = State {
-        rot: DMat3::IDENTITY,
-        p: DVec3::ZERO,
-        m: load.moment,
-        drot: M::ZERO,
-        dp: V::ZERO,
-        dm: load.dmoment,
-    };
+    let mut rot = DMat3::IDENTITY;
+    let (mut p, mut m) = (DVec3::ZERO, load.moment);
+    let mut k = start::<F, N>(
+        load,
+        &rot,
+        p,
+        m,
+        (V::ZERO, V::ZERO, if g { load.dmoment } else { V::ZERO }),
+    );
     for i in 0..load.segments {
         let (j, s) = (2 * i, i as f64 * h);
-        // The stages' rates summed as they come, `k1 + 2 k2 + 2 k3 + k4` (fewer live
-        // registers than keeping all four), then `y + sum h/6`.
-        let k1 = rate::<F, N>(law, load, &y, j, s);
+        let k1 = first_rate::<F, N>(law, load, &k, j, s);
         let mut acc = k1;
-        let k2 = rate::<F, N>(law, load, &y.stage::<F>(&k1, half, g), j + 1, s + half);
-        acc = acc.stage::<F>(&k2, 2.0, g);
-        let k3 = rate::<F, N>(law, load, &y.stage::<F>(&k2, half, g), j + 1, s + half);
-        acc = acc.stage::<F>(&k3, 2.0, g);
-        let k4 = rate::<F, N>(law, load, &y.stage::<F>(&k3, h, g), j + 2, s + h);
-        acc = acc.stage::<F>(&k4, 1.0, g);
-        let next = y.stage::<F>(&acc, sixth, g);
-        (y.rot, y.drot) = reorthonormalise::<F, N>(&next.rot, &next.drot);
-        (y.p, y.dp, y.m, y.dm) = (next.p, next.dp, next.m, next.dm);
-        out(i + 1, &y.dp, &y.rot, &y.drot);
-    }
-}
-
-/// The rotation vectors `vee(F^T dF)` of a frame's derivative along the lanes (the skew
-/// part, in the frame's own axes; `frame_tangent` in tangent.rs), as lanes.
-#[inline(always)]
-pub(crate) fn frame_tangent<const F: bool, const N: usize>(f: &DMat3, df: &M<N>) -> V<N> {
-    V {
-        x: df.y.dot::<F>(f.z_axis).sub(df.z.dot::<F>(f.y_axis)).s(0.5),
-        y: df.z.dot::<F>(f.x_axis).sub(df.x.dot::<F>(f.z_axis)).s(0.5),
-        z: df.x.dot::<F>(f.y_axis).sub(df.y.dot::<F>(f.x_axis)).s(0.5),
+        let k2 = rate::<F, N>(law, load, &k, &stage::<F, N>(&k, &k1, half, g), j + 1, s + half);
+        accumulate::<F, N>(&mut acc, &k2, 2.0, g);
+        let k3 = rate::<F, N>(law, load, &k, &stage::<F, N>(&k, &k2, half, g), j + 1, s + half);
+        accumulate::<F, N>(&mut acc, &k3, 2.0, g);
+        let k4 = rate::<F, N>(law, load, &k, &stage::<F, N>(&k, &k3, h, g), j + 2, s + h);
+        accumulate::<F, N>(&mut acc, &k4, 1.0, g);
+        let a = DMat3::from_cols(
+            acc.a.x_axis * sixth + DVec3::X,
+            acc.a.y_axis * sixth + DVec3::Y,
+            acc.a.z_axis * sixth + DVec3::Z,
+        );
+        let (q, phi) = reorthonormalise::<F, N>(&a, &skew_add::<F, N>(&k.phi, sixth, &acc.da));
+        p += rot * (acc.p * sixth);
+        if g {
+            m += rot * (acc.m * sixth);
+        }
+        rot *= q;
+        let dp = local_add::<F, N>(&q, acc.dp.madd::<F>(sixth, k.dp), V::ZERO);
+        let dm = if g {
+            local_add::<F, N>(&q, acc.dm.madd::<F>(sixth, k.dm), V::ZERO)
+        } else {
+            V::ZERO
+        };
+        out(i + 1, &rot, &dp, &phi);
+        k = start::<F, N>(load, &rot, p, m, (phi, dp, dm));
     }
 }
 
@@ -496,7 +659,7 @@ pub(crate) fn run_rk4<const N: usize>(
     build: Build,
     law: &Law<N>,
     load: &Load<N>,
-    out: &mut impl FnMut(usize, &V<N>, &DMat3, &M<N>),
+    out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>),
 ) {
     #[cfg(target_arch = "x86_64")]
     match build {
@@ -510,7 +673,7 @@ pub(crate) fn run_rk4<const N: usize>(
 }
 
 #[inline(never)]
-fn rk4_portable<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl FnMut(usize, &V<N>, &DMat3, &M<N>)) {
+fn rk4_portable<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>)) {
     rk4::<false, N>(law, load, out)
 }
 
@@ -519,7 +682,7 @@ fn rk4_portable<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl FnM
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "fma,avx2")]
 #[inline(never)]
-unsafe fn rk4_avx2<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl FnMut(usize, &V<N>, &DMat3, &M<N>)) {
+unsafe fn rk4_avx2<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>)) {
     rk4::<true, N>(law, load, out)
 }
 
@@ -528,6 +691,6 @@ unsafe fn rk4_avx2<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "fma,avx2,avx512f")]
 #[inline(never)]
-unsafe fn rk4_avx512<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl FnMut(usize, &V<N>, &DMat3, &M<N>)) {
+unsafe fn rk4_avx512<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>)) {
     rk4::<true, N>(law, load, out)
 }

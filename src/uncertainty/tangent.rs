@@ -113,6 +113,8 @@ struct LaneChunk<const N: usize> {
     moment: lanes::V<N>,
     /// The compliance's derivative at the sample points (one entry: uniform).
     comp: Vec<lanes::V<N>>,
+    /// False when `comp` is all zero (no direction of the chunk changes the stiffness).
+    stiff: bool,
 }
 
 /// `rk4`'s lane passes: eight lanes for up to eight directions (the wrench's six, one
@@ -433,11 +435,13 @@ fn lane_chunks<const N: usize>(
                     v.set_lane(l, at(j, d));
                 }
             }
+            let zero = |l: &lanes::L<N>| l.0.iter().all(|x| *x == 0.0);
             LaneChunk {
                 first: c * N,
                 lanes: group.len(),
                 force,
                 moment,
+                stiff: !comp.iter().all(|v| zero(&v.x) && zero(&v.y) && zero(&v.z)),
                 comp,
             }
         })
@@ -461,12 +465,11 @@ fn run_lanes<const N: usize>(
         let (law, load) = lane_inputs(est, chunk, wrench, gravity);
         let (first, count) = (chunk.first, chunk.lanes);
         let (positions, rotations) = (&mut out.positions, &mut out.rotations);
-        lanes::run_rk4(est.build, &law, &load, &mut |i, dp, rot, drot| {
+        lanes::run_rk4(est.build, &law, &load, &mut |i, rot, dp, phi| {
             let base = i * dirs + first;
-            let dr = lanes::frame_tangent::<false, N>(rot, drot);
             for l in 0..count {
-                positions[base + l] = dp.lane(l);
-                rotations[base + l] = dr.lane(l);
+                positions[base + l] = *rot * dp.lane(l);
+                rotations[base + l] = phi.lane(l);
             }
         });
     }
@@ -483,6 +486,7 @@ fn lane_inputs<'a, const N: usize>(
         lanes::Law {
             comp: &est.comp,
             dcomp: &chunk.comp,
+            stiff: chunk.stiff,
             hat: &est.hat,
             ext: &est.ext,
         },
@@ -510,10 +514,11 @@ fn outer_lanes<const N: usize>(
     let last = est.nominal.segments();
     for chunk in chunks {
         let (law, load) = lane_inputs(est, chunk, wrench, gravity);
-        lanes::run_rk4(est.build, &law, &load, &mut |i, dp, rot, drot| {
-            positions[i] += lanes::outer_sum(dp);
+        lanes::run_rk4(est.build, &law, &load, &mut |i, rot, dp, phi| {
+            // The lanes are in the point's frame: F (sum dp dp^T) F^T in the base's axes.
+            positions[i] += *rot * lanes::outer_sum(dp) * rot.transpose();
             if i == last {
-                *tip_rotation += lanes::outer_sum(&lanes::frame_tangent::<false, N>(rot, drot));
+                *tip_rotation += lanes::outer_sum(phi);
             }
         });
     }
