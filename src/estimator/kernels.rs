@@ -350,6 +350,167 @@ pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, E: Extension, const G: bool
     }
 }
 
+/// What `rk4`'s tangent pass (`uncertainty::lanes`) reads of one stage's value, in the
+/// axes of its step's first frame `F` (each vector `F^T` of the world one): the stage's
+/// frame `F a`, the moment `tau` and its local `b = a^T tau`, the strain, the position
+/// (weightless), the internal force `n`, the position's rate `a v` and `v`, the
+/// compliance and the stretch and shear compliance (zero without) at its sample point.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Rk4Stage {
+    pub a: DMat3,
+    pub tau: DVec3,
+    pub b: DVec3,
+    pub theta: DVec3,
+    pub p: DVec3,
+    pub n: DVec3,
+    pub kp: DVec3,
+    pub v: DVec3,
+    pub c: DVec3,
+    pub e: DVec3,
+}
+
+/// What `rk4`'s tangent pass reads of one step's value: its first frame `F` and last
+/// `F q` (world), `q`, the base force in `F`'s axes, and the coefficients of the
+/// re-orthonormalisation's derivative (`uncertainty::lanes`: the rotation vector of
+/// `dq` along `da` is `(da_x . alpha + da_y . beta + da_z . gamma, da_x . zr, da_x . yr)`).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Rk4Step {
+    pub start: DMat3,
+    pub end: DMat3,
+    pub q: DMat3,
+    pub f: DVec3,
+    pub alpha: DVec3,
+    pub beta: DVec3,
+    pub gamma: DVec3,
+    pub zr: DVec3,
+    pub yr: DVec3,
+}
+
+impl Rk4Step {
+    /// The step from `start` to `end` (`start q`, `q` the re-orthonormalisation of `a`).
+    ///
+    /// With `r = |a_x|` and `w = u + v x x` ([`reorthonormalise`]): `y . dx = y . da_x / r`
+    /// and `z . dx = z . da_x / r` (y and z are normal to x), and `z . dy = z . dw / |w|`
+    /// with `z . dw = z . da_y - y . da_z + (c_z y - c_y z + (z x v)_perp) . da_x / r`
+    /// (`c_y = x . a_y`, `c_z = x . a_z`, `_perp` the part normal to x).
+    #[inline(always)]
+    fn new(a: &DMat3, start: DMat3, end: DMat3, f: DVec3) -> Self {
+        let q = reorthonormalise(a);
+        let (x, y, z) = (q.x_axis, q.y_axis, q.z_axis);
+        let ir = a.x_axis.length().recip();
+        let (cy, cz) = (x.dot(a.y_axis), x.dot(a.z_axis));
+        let v = a.z_axis - x * cz;
+        let iw = (a.y_axis - x * cy + v.cross(x)).length().recip();
+        let zv = z.cross(v);
+        Self {
+            start,
+            end,
+            q,
+            f,
+            alpha: (y * cz - z * cy + zv - x * x.dot(zv)) * (ir * iw),
+            beta: z * iw,
+            gamma: y * -iw,
+            zr: z * -ir,
+            yr: y * ir,
+        }
+    }
+}
+
+/// Where `rk4` records its value for the tangent pass, or nothing ([`NoRecord`]: the
+/// plain estimate, the recording compiled away).
+pub(crate) trait Rk4Record {
+    /// False for [`NoRecord`].
+    const ON: bool;
+    /// Stage `k` (0..4) of step `i`.
+    fn stage(&mut self, i: usize, k: usize, v: Rk4Stage);
+    /// Step `i`.
+    fn step(&mut self, i: usize, v: Rk4Step);
+}
+
+/// Records nothing.
+pub(crate) struct NoRecord;
+
+impl Rk4Record for NoRecord {
+    const ON: bool = false;
+    #[inline(always)]
+    fn stage(&mut self, _: usize, _: usize, _: Rk4Stage) {}
+    #[inline(always)]
+    fn step(&mut self, _: usize, _: Rk4Step) {}
+}
+
+/// `[theta x]`.
+#[inline(always)]
+fn skew(t: DVec3) -> DMat3 {
+    DMat3::from_cols(
+        DVec3::new(0.0, t.z, -t.y),
+        DVec3::new(-t.z, 0.0, t.x),
+        DVec3::new(t.y, -t.x, 0.0),
+    )
+}
+
+/// A step of [`rk4`] in the axes of its first frame: the law, the base force, the base
+/// moment (weightless) and the weight per length in those axes, and the step's number.
+struct Rk4Axes<'a, K, H, E> {
+    k: &'a K,
+    hat: &'a H,
+    e: &'a E,
+    f: DVec3,
+    mb: DVec3,
+    q: DVec3,
+    step: usize,
+}
+
+/// [`rk4`]'s derivatives of `(a, p, m)` at stage `idx` (frame `a` in the step's axes,
+/// `None` for I; position `p`, moment `m`), sample point `j`, arc length `s`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn rk4_rate<K: Compliance, H: Intrinsic, E: Extension, const G: bool, R: Rk4Record>(
+    c: &Rk4Axes<K, H, E>,
+    a: Option<&DMat3>,
+    p: DVec3,
+    m: DVec3,
+    j: usize,
+    s: f64,
+    idx: usize,
+    rec: &mut R,
+) -> (DMat3, DVec3, DVec3) {
+    let tau = if G { m } else { c.mb - p.cross(c.f) };
+    let b = a.map_or(tau, |a| local(a, tau));
+    let theta = strain(c.k, c.hat, j, b);
+    let n = if G { c.f - c.q * s } else { c.f };
+    let v = if E::PRESENT {
+        DVec3::X + c.e.at(j) * a.map_or(n, |a| local(a, n))
+    } else {
+        DVec3::X
+    };
+    let kp = match (E::PRESENT, a) {
+        (true, Some(a)) => *a * v,
+        (true, None) => v,
+        (false, Some(a)) => a.x_axis,
+        (false, None) => DVec3::X,
+    };
+    let km = if G { n.cross(kp) } else { DVec3::ZERO };
+    if R::ON {
+        rec.stage(
+            c.step,
+            idx,
+            Rk4Stage {
+                a: a.copied().unwrap_or(DMat3::IDENTITY),
+                tau,
+                b,
+                theta,
+                p,
+                n,
+                kp,
+                v,
+                c: c.k.at(j),
+                e: if E::PRESENT { c.e.at(j) } else { DVec3::ZERO },
+            },
+        );
+    }
+    (a.map_or_else(|| skew(theta), |a| frame_derivative(a, theta)), kp, km)
+}
+
 /// `rk4`: the continuous rod `F' = F [theta x]`, `p' = F e_x` with
 /// `theta = theta_hat + diag(k)^-1 F^T tau` (docs/MODEL.md, internal force and moment), classic RK4 with
 /// step `h`, F re-orthonormalised after each step. Without weight
@@ -357,8 +518,17 @@ pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, E: Extension, const G: bool
 /// moment m is integrated (`m' = -p' x n`, `n = f_b - q s` exactly).
 /// Sample points of the law: `j = 2 i + {0, 1, 2}` at `s_i, s_i + h/2, s_i + h`.
 /// A rod that stretches or shears (`E`) has `p' = F v`, `v = e_x + C F^T n`.
+///
+/// Each step is taken in the axes of its first frame `F`: a stage's frame is `F a` with
+/// `a = I + c a_prev [theta x]` (`I` for the first stage), the loads and the position are
+/// `F^T` of the world ones, and the step ends at `F q`, `q` the re-orthonormalisation of
+/// `I + h/6 (k1 + 2 k2 + 2 k3 + k4)` (the same map as stepping `F` itself: the
+/// re-orthonormalisation is the same in any rotated axes; computed as that of `F a`, so
+/// that F's round-off does not compound). `rec` gets what the tangent pass reads
+/// (`uncertainty::lanes`).
 #[inline(always)]
-pub(crate) fn rk4<K: Compliance, H: Intrinsic, E: Extension, const G: bool, const FMA: bool>(
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn rk4<K: Compliance, H: Intrinsic, E: Extension, const G: bool, const FMA: bool, R: Rk4Record>(
     k: &K,
     hat: &H,
     e: &E,
@@ -366,64 +536,101 @@ pub(crate) fn rk4<K: Compliance, H: Intrinsic, E: Extension, const G: bool, cons
     q: DVec3,
     load: &BaseWrench,
     out: &mut RodShape,
+    rec: &mut R,
 ) {
     let (f, mb) = (load.force, load.moment);
-    // Derivatives of (F, p, m) at sample point j, arc length s.
-    let rate = |rot: &DMat3, p: DVec3, m: DVec3, j: usize, s: f64| -> (DMat3, DVec3, DVec3) {
-        let tau = if G { m } else { mb - p.cross(f) };
-        let theta = strain(k, hat, j, local(rot, tau));
-        let n = if G { f - q * s } else { f };
-        let dp = tangent(e, j, rot, n);
-        let dm = if G { n.cross(dp) } else { DVec3::ZERO };
-        (frame_derivative(rot, theta), dp, dm)
-    };
+    let zero = DVec3::ZERO;
     let half = 0.5 * h;
     let (hh, hs, two) = (DVec3::splat(half), DVec3::splat(h), DVec3::splat(2.0));
     let sixth = DVec3::splat(h / 6.0);
-    // The stage state a + b c, column by column.
-    let stage = |a: &DMat3, b: DVec3, c: &DMat3| {
+    // The stage frame I + c a, column by column.
+    let stage = |c: DVec3, a: &DMat3| {
         DMat3::from_cols(
-            a.x_axis.madd::<FMA>(b, c.x_axis),
-            a.y_axis.madd::<FMA>(b, c.y_axis),
-            a.z_axis.madd::<FMA>(b, c.z_axis),
+            a.x_axis.madd::<FMA>(c, DVec3::X),
+            a.y_axis.madd::<FMA>(c, DVec3::Y),
+            a.z_axis.madd::<FMA>(c, DVec3::Z),
         )
     };
     let mut rot = DMat3::IDENTITY;
-    let mut p = DVec3::ZERO;
+    let mut p = zero;
     let mut m = mb;
     out.positions[0] = p;
     out.rotations[0] = rot;
     let points = out.positions[1..].iter_mut().zip(out.rotations[1..].iter_mut());
     for (i, (pos, frame)) in points.enumerate() {
         let (j, s) = (2 * i, i as f64 * h);
-        let (r1, p1, m1) = rate(&rot, p, m, j, s);
-        let (r2, p2, m2) = rate(
-            &stage(&r1, hh, &rot),
-            p1.madd::<FMA>(hh, p),
-            m1.madd::<FMA>(hh, m),
+        // The loads, the position and the moment in the step's axes.
+        let fl = local(&rot, f);
+        let (mbl, ml) = if G {
+            (zero, local(&rot, m))
+        } else {
+            (local(&rot, mb), zero)
+        };
+        let (ql, pl) = if G {
+            (local(&rot, q), zero)
+        } else {
+            (zero, local(&rot, p))
+        };
+        let c = Rk4Axes {
+            k,
+            hat,
+            e,
+            f: fl,
+            mb: mbl,
+            q: ql,
+            step: i,
+        };
+        let (r1, p1, m1) = rk4_rate::<K, H, E, G, R>(&c, None, pl, ml, j, s, 0, rec);
+        let (r2, p2, m2) = rk4_rate::<K, H, E, G, R>(
+            &c,
+            Some(&stage(hh, &r1)),
+            p1.madd::<FMA>(hh, pl),
+            m1.madd::<FMA>(hh, ml),
             j + 1,
             s + half,
+            1,
+            rec,
         );
-        let (r3, p3, m3) = rate(
-            &stage(&r2, hh, &rot),
-            p2.madd::<FMA>(hh, p),
-            m2.madd::<FMA>(hh, m),
+        let (r3, p3, m3) = rk4_rate::<K, H, E, G, R>(
+            &c,
+            Some(&stage(hh, &r2)),
+            p2.madd::<FMA>(hh, pl),
+            m2.madd::<FMA>(hh, ml),
             j + 1,
             s + half,
+            2,
+            rec,
         );
-        let (r4, p4, m4) = rate(
-            &stage(&r3, hs, &rot),
-            p3.madd::<FMA>(hs, p),
-            m3.madd::<FMA>(hs, m),
+        let (r4, p4, m4) = rk4_rate::<K, H, E, G, R>(
+            &c,
+            Some(&stage(hs, &r3)),
+            p3.madd::<FMA>(hs, pl),
+            m3.madd::<FMA>(hs, ml),
             j + 2,
             s + h,
+            3,
+            rec,
         );
-        let sum = stage(&(r2 + r3), two, &(r1 + r4));
-        rot = reorthonormalise(&stage(&sum, sixth, &rot));
-        p = (p2 + p3).madd::<FMA>(two, p1 + p4).madd::<FMA>(sixth, p);
-        if G {
-            m = (m2 + m3).madd::<FMA>(two, m1 + m4).madd::<FMA>(sixth, m);
+        let sum = |a: DVec3, b: DVec3, c: DVec3, d: DVec3| (b + c).madd::<FMA>(two, a + d);
+        let a = stage(
+            sixth,
+            &DMat3::from_cols(
+                sum(r1.x_axis, r2.x_axis, r3.x_axis, r4.x_axis),
+                sum(r1.y_axis, r2.y_axis, r3.y_axis, r4.y_axis),
+                sum(r1.z_axis, r2.z_axis, r3.z_axis, r4.z_axis),
+            ),
+        );
+        // The frame re-orthonormalised in the world's axes (the same as `F q`, q that of
+        // `a`, but without the round-off of `F` compounding over the steps).
+        let next = reorthonormalise(&(rot * a));
+        if R::ON {
+            rec.step(i, Rk4Step::new(&a, rot, next, fl));
         }
+        p += rot * (sum(p1, p2, p3, p4) * sixth);
+        if G {
+            m += rot * (sum(m1, m2, m3, m4) * sixth);
+        }
+        rot = next;
         *pos = p;
         *frame = rot;
     }

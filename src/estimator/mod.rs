@@ -30,6 +30,7 @@ pub(crate) mod law;
 use glam::DVec3;
 use thiserror::Error;
 
+use kernels::NoRecord;
 pub use kernels::{CORRECTOR_HALVINGS, CORRECTOR_STEPS};
 use law::{ComplianceData, ExtensionData, IntrinsicData, NoExtension, NoIntrinsic};
 
@@ -203,10 +204,56 @@ macro_rules! kernel_builds {
 }
 
 kernel_builds! {
-    rk4 => kernels::rk4;
     rk6 => body::body_rk<body::Butcher6>;
     magnus4 => body::f64_passes::magnus4;
     magnus4_f32 => body::f32_passes::magnus4;
+}
+
+/// `rk4`'s builds as [`kernel_builds`]'s, with the recorder of its value for the tangent
+/// pass (`kernels::Rk4Record`; `NoRecord` for the plain estimate).
+mod rk4_builds {
+    use super::*;
+    use kernels::Rk4Record;
+
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn portable<K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool, R: Rk4Record>(
+        k: &K,
+        h: &H,
+        e: &E,
+        l: f64,
+        w: DVec3,
+        load: &BaseWrench,
+        out: &mut RodShape,
+        rec: &mut R,
+    ) {
+        kernels::rk4::<K, H, E, G, false, R>(k, h, e, l, w, load, out, rec)
+    }
+
+    /// # Safety
+    /// The CPU must have FMA and AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "fma,avx2")]
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn fused<
+        K: law::Compliance,
+        H: law::Intrinsic,
+        E: law::Extension,
+        const G: bool,
+        R: Rk4Record,
+    >(
+        k: &K,
+        h: &H,
+        e: &E,
+        l: f64,
+        w: DVec3,
+        load: &BaseWrench,
+        out: &mut RodShape,
+        rec: &mut R,
+    ) {
+        kernels::rk4::<K, H, E, G, true, R>(k, h, e, l, w, load, out, rec)
+    }
 }
 
 /// Arc lengths (m) at which `scheme` with `segments` steps of `step` evaluates the
@@ -388,7 +435,7 @@ impl Estimator {
     /// A non-finite wrench component or a wrongly sized buffer returns an error
     /// and leaves `out` untouched. Allocates nothing.
     pub fn estimate(&mut self, wrench: &BaseWrench, out: &mut RodShape) -> Result<(), EstimateError> {
-        self.estimate_under(wrench, self.default_gravity, out)
+        self.estimate_under(wrench, self.default_gravity, out, &mut NoRecord)
     }
 
     /// [`Estimator::estimate`] with this sample's gravity vector `g` (m/s², base frame):
@@ -410,7 +457,33 @@ impl Estimator {
         if self.mass.is_none() {
             return Err(EstimateError::NoMass);
         }
-        self.estimate_under(wrench, gravity, out)
+        self.estimate_under(wrench, gravity, out, &mut NoRecord)
+    }
+
+    /// [`Estimator::estimate`] (`gravity` `None`) or [`Estimator::estimate_with_gravity`],
+    /// `rk4` recording its value on `rec` for the tangent pass (`uncertainty::lanes`);
+    /// the gravity taken. The same shape, bit for bit.
+    pub(crate) fn estimate_recorded<R: kernels::Rk4Record>(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: Option<DVec3>,
+        out: &mut RodShape,
+        rec: &mut R,
+    ) -> Result<DVec3, EstimateError> {
+        let g = match gravity {
+            None => self.default_gravity,
+            Some(g) => {
+                if !g.is_finite() {
+                    return Err(EstimateError::NonFiniteGravity { gravity: g.to_array() });
+                }
+                if self.mass.is_none() {
+                    return Err(EstimateError::NoMass);
+                }
+                g
+            }
+        };
+        self.estimate_under(wrench, g, out, rec)?;
+        Ok(g)
     }
 
     /// The rod file's gravity vector (m/s², base frame; zero without `[gravity]`).
@@ -423,7 +496,13 @@ impl Estimator {
         self.mass.is_some()
     }
 
-    fn estimate_under(&mut self, wrench: &BaseWrench, gravity: DVec3, out: &mut RodShape) -> Result<(), EstimateError> {
+    fn estimate_under<R: kernels::Rk4Record>(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: DVec3,
+        out: &mut RodShape,
+        rec: &mut R,
+    ) -> Result<(), EstimateError> {
         wrench.validate()?;
         let expected = self.segments + 1;
         if out.positions.len() != expected || out.rotations.len() != expected {
@@ -435,8 +514,8 @@ impl Estimator {
         // Weight per link or per length; the weightless kernels when it is zero.
         let weight = self.mass.map(|m| gravity * m).filter(|w| *w != DVec3::ZERO);
         self.diagnostics.max_joint_residual = match &self.compliance {
-            ComplianceData::Uniform(k) => self.with_compliance(k, weight, wrench, out),
-            ComplianceData::Table(k) => self.with_compliance(k, weight, wrench, out),
+            ComplianceData::Uniform(k) => self.with_compliance(k, weight, wrench, out, rec),
+            ComplianceData::Table(k) => self.with_compliance(k, weight, wrench, out, rec),
         };
         if !out.is_finite() {
             return Err(EstimateError::NonFiniteShape {
@@ -456,40 +535,44 @@ impl Estimator {
     }
 
     #[inline(always)]
-    fn with_compliance<K: law::Compliance>(
+    fn with_compliance<K: law::Compliance, R: kernels::Rk4Record>(
         &self,
         k: &K,
         weight: Option<DVec3>,
         w: &BaseWrench,
         out: &mut RodShape,
+        rec: &mut R,
     ) -> f64 {
         match &self.intrinsic {
-            IntrinsicData::None => self.with_intrinsic(k, &NoIntrinsic, weight, w, out),
-            IntrinsicData::Uniform(h) => self.with_intrinsic(k, h, weight, w, out),
-            IntrinsicData::Table(h) => self.with_intrinsic(k, h, weight, w, out),
+            IntrinsicData::None => self.with_intrinsic(k, &NoIntrinsic, weight, w, out, rec),
+            IntrinsicData::Uniform(h) => self.with_intrinsic(k, h, weight, w, out, rec),
+            IntrinsicData::Table(h) => self.with_intrinsic(k, h, weight, w, out, rec),
         }
     }
 
     #[inline(always)]
-    fn with_intrinsic<K: law::Compliance, H: law::Intrinsic>(
+    #[allow(clippy::too_many_arguments)]
+    fn with_intrinsic<K: law::Compliance, H: law::Intrinsic, R: kernels::Rk4Record>(
         &self,
         k: &K,
         h: &H,
         weight: Option<DVec3>,
         w: &BaseWrench,
         out: &mut RodShape,
+        rec: &mut R,
     ) -> f64 {
         match &self.extension {
-            ExtensionData::None => self.dispatch(k, h, &NoExtension, weight, w, out),
-            ExtensionData::Uniform(e) => self.dispatch(k, h, e, weight, w, out),
-            ExtensionData::Table(e) => self.dispatch(k, h, e, weight, w, out),
+            ExtensionData::None => self.dispatch(k, h, &NoExtension, weight, w, out, rec),
+            ExtensionData::Uniform(e) => self.dispatch(k, h, e, weight, w, out, rec),
+            ExtensionData::Table(e) => self.dispatch(k, h, e, weight, w, out, rec),
         }
     }
 
     /// Dispatches to the scheme's kernel, monomorphised for the law and for
     /// weight; the fused build of a kernel where the CPU has FMA and AVX2.
     #[inline(always)]
-    fn dispatch<K: law::Compliance, H: law::Intrinsic, E: law::Extension>(
+    #[allow(clippy::too_many_arguments)]
+    fn dispatch<K: law::Compliance, H: law::Intrinsic, E: law::Extension, R: kernels::Rk4Record>(
         &self,
         k: &K,
         h: &H,
@@ -497,6 +580,7 @@ impl Estimator {
         weight: Option<DVec3>,
         w: &BaseWrench,
         out: &mut RodShape,
+        rec: &mut R,
     ) -> f64 {
         use kernels::{chain, chain_cardan, chain_exact, chain_mid, rk4_quat};
         let l = self.step;
@@ -526,8 +610,8 @@ impl Estimator {
             (Scheme::ChainCardan, Some(q)) => chain_cardan::<K, H, E, true>(k, h, e, l, q, w, out),
             (Scheme::ChainMid, None) => chain_mid::<K, H, E, false>(k, h, e, l, z, w, out),
             (Scheme::ChainMid, Some(q)) => chain_mid::<K, H, E, true>(k, h, e, l, q, w, out),
-            (Scheme::Rk4, None) => pick!(rk4, false, z),
-            (Scheme::Rk4, Some(q)) => pick!(rk4, true, q),
+            (Scheme::Rk4, None) => self.rk4::<K, H, E, false, R>(k, h, e, z, w, out, rec),
+            (Scheme::Rk4, Some(q)) => self.rk4::<K, H, E, true, R>(k, h, e, q, w, out, rec),
             (Scheme::Rk4Quat, None) => rk4_quat::<K, H, E, false>(k, h, e, l, z, w, out),
             (Scheme::Rk4Quat, Some(q)) => rk4_quat::<K, H, E, true>(k, h, e, l, q, w, out),
             (Scheme::Magnus4, None) => pick!(magnus4, false, z),
@@ -538,5 +622,26 @@ impl Estimator {
             (Scheme::Magnus4F32, Some(q)) => pick!(magnus4_f32, true, q),
         }
         0.0
+    }
+
+    /// `rk4`'s fused build where the CPU has it, else the portable one.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn rk4<K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool, R: kernels::Rk4Record>(
+        &self,
+        k: &K,
+        h: &H,
+        e: &E,
+        q: DVec3,
+        w: &BaseWrench,
+        out: &mut RodShape,
+        rec: &mut R,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if self.fused {
+            // SAFETY: `fused` is true only on a CPU with FMA and AVX2 (`fused_available`).
+            return unsafe { rk4_builds::fused::<K, H, E, G, R>(k, h, e, self.step, q, w, out, rec) };
+        }
+        rk4_builds::portable::<K, H, E, G, R>(k, h, e, self.step, q, w, out, rec)
     }
 }

@@ -18,7 +18,7 @@
 
 use glam::{DMat3, DVec3};
 
-use super::passes::pick;
+use crate::estimator::kernels::{Rk4Record, Rk4Stage, Rk4Step};
 
 /// `a b + c`, fused when `F`.
 #[inline(always)]
@@ -192,14 +192,9 @@ impl<const N: usize> M<N> {
     }
 }
 
-/// `F [theta x]` (the frame's rate) and its derivative `dF [theta x] + F [dtheta x]`.
+/// `dF [theta x] + F [dtheta x]`, the lanes of the frame's rate `F [theta x]`.
 #[inline(always)]
-fn frame_rate<const F: bool, const N: usize>(f: &DMat3, df: &M<N>, th: DVec3, dth: V<N>) -> (DMat3, M<N>) {
-    let value = DMat3::from_cols(
-        f.y_axis * th.z - f.z_axis * th.y,
-        f.z_axis * th.x - f.x_axis * th.z,
-        f.x_axis * th.y - f.y_axis * th.x,
-    );
+fn frame_rate<const F: bool, const N: usize>(f: &DMat3, df: &M<N>, th: DVec3, dth: V<N>) -> M<N> {
     // Column a b - c d of the value: the same of the lanes, and a dth_b - c dth_d.
     let col = |dy: V<N>, sy: f64, dz: V<N>, sz: f64, y: DVec3, ty: L<N>, z: DVec3, tz: L<N>| {
         let one =
@@ -210,44 +205,11 @@ fn frame_rate<const F: bool, const N: usize>(f: &DMat3, df: &M<N>, th: DVec3, dt
             z: one(dy.z, dz.z, y.z, z.z),
         }
     };
-    let d = M {
+    M {
         x: col(df.y, th.z, df.z, th.y, f.y_axis, dth.z, f.z_axis, dth.y),
         y: col(df.z, th.x, df.x, th.z, f.z_axis, dth.x, f.x_axis, dth.z),
         z: col(df.x, th.y, df.y, th.x, f.x_axis, dth.y, f.y_axis, dth.x),
-    };
-    (value, d)
-}
-
-/// `rk4`'s re-orthonormalisation `Q` of `a` (`reorthonormalise` in kernels.rs: the first
-/// axis normalised, the other two rejected from it, `y` the normalised `u + v x x`,
-/// `z = x x y`) and the rotation vector `vee(Q^T dQ)` of its derivative along `da`, in
-/// `Q`'s axes.
-///
-/// With `r = |a_x|` and `w = u + v x x`: `y . dx = y . da_x / r` and
-/// `z . dx = z . da_x / r` (y and z are normal to x), and `z . dy = z . dw / |w|` with
-/// `z . dw = z . da_y - y . da_z + (c_z y - c_y z + (z x v)_perp) . da_x / r`
-/// (`c_y = x . a_y`, `c_z = x . a_z`, `_perp` the part normal to x): each component of
-/// the rotation vector is one dot product of the lanes with value vectors.
-#[inline(always)]
-fn reorthonormalise<const F: bool, const N: usize>(a: &DMat3, da: &M<N>) -> (DMat3, V<N>) {
-    let ir = a.x_axis.length().recip();
-    let x = a.x_axis * ir;
-    let (cy, cz) = (x.dot(a.y_axis), x.dot(a.z_axis));
-    let (u, v) = (a.y_axis - x * cy, a.z_axis - x * cz);
-    let w = u + v.cross(x);
-    let iw = w.length().recip();
-    let y = w * iw;
-    let z = x.cross(y);
-    let zv = z.cross(v);
-    let alpha = (y * cz - z * cy + zv - x * x.dot(zv)) * (ir * iw);
-    let phi = V {
-        x: da
-            .z
-            .dot_add::<F>(y * -iw, da.y.dot_add::<F>(z * iw, da.x.dot::<F>(alpha))),
-        y: da.x.dot::<F>(z * -ir),
-        z: da.x.dot::<F>(y * ir),
-    };
-    (DMat3::from_cols(x, y, z), phi)
+    }
 }
 
 /// `[phi x] + c g` (a stage's frame lanes `L` from the step's rotation vector and a rate).
@@ -272,34 +234,27 @@ fn skew_add<const F: bool, const N: usize>(phi: &V<N>, c: f64, g: &M<N>) -> M<N>
     }
 }
 
-/// `[theta x]`.
-#[inline(always)]
-fn skew(t: DVec3) -> DMat3 {
-    DMat3::from_cols(
-        DVec3::new(0.0, t.z, -t.y),
-        DVec3::new(-t.z, 0.0, t.x),
-        DVec3::new(t.y, -t.x, 0.0),
-    )
-}
-
-/// The law's values at the sample points, and the lanes' compliance derivatives.
+/// The lanes' compliance derivatives, and what the rod's law has.
 pub(crate) struct Law<'a, const N: usize> {
-    /// Compliance: one entry (uniform) or one per sample point.
-    pub comp: &'a [DVec3],
-    /// Its derivative along the lanes, the same layout.
+    /// The compliance's derivative along the lanes: one entry (uniform) or one per
+    /// sample point.
     pub dcomp: &'a [V<N>],
     /// False when `dcomp` is all zero (no lane changes the stiffness): then it is not read.
     pub stiff: bool,
-    /// Intrinsic strain: none (empty), uniform (one) or one per point.
-    pub hat: &'a [DVec3],
-    /// Stretch and shear compliance: none, uniform or one per point.
-    pub ext: &'a [DVec3],
+    /// True when the rod stretches or shears.
+    pub ext: bool,
 }
 
-/// The load of a pass and its lanes.
+impl<const N: usize> Law<'_, N> {
+    /// The compliance derivative's entry for sample point `j`.
+    #[inline(always)]
+    fn at(&self, j: usize) -> usize {
+        if self.dcomp.len() == 1 { 0 } else { j }
+    }
+}
+
+/// The load's lanes of a pass, and its steps.
 pub(crate) struct Load<const N: usize> {
-    pub force: DVec3,
-    pub moment: DVec3,
     pub dforce: V<N>,
     pub dmoment: V<N>,
     /// Weight per length; `None` without.
@@ -308,18 +263,44 @@ pub(crate) struct Load<const N: usize> {
     pub segments: usize,
 }
 
-/// What one step starts from, in the axes of its first frame `F` (each vector `F^T` of
-/// the world one): the base force, the base moment (weightless) or the running moment
-/// (with weight), the weight per length, the position; and the lanes: the frame's
-/// rotation vector `phi` (`dF = F [phi x]`: after the re-orthonormalisation the frame's
-/// derivative is tangent to the rotations), the position's and the moment's, the base
-/// force's and the base moment's.
+/// The plain pass's record of its value for the lane passes (`4 segments` stages,
+/// `segments` steps; `Estimator::estimate_recorded`), sized once: the value is stepped
+/// once, by the plain kernel itself (so the published shape is the plain one, bit for
+/// bit), for every chunk of lanes, and the lanes read it from memory instead of
+/// competing for the vector registers with it.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Tape {
+    stages: Vec<Rk4Stage>,
+    steps: Vec<Rk4Step>,
+}
+
+impl Tape {
+    /// A tape for passes of `segments` steps.
+    pub(crate) fn new(segments: usize) -> Self {
+        Self {
+            stages: vec![Rk4Stage::default(); 4 * segments],
+            steps: vec![Rk4Step::default(); segments],
+        }
+    }
+}
+
+impl Rk4Record for Tape {
+    const ON: bool = true;
+    #[inline(always)]
+    fn stage(&mut self, i: usize, k: usize, v: Rk4Stage) {
+        self.stages[4 * i + k] = v;
+    }
+    #[inline(always)]
+    fn step(&mut self, i: usize, v: Rk4Step) {
+        self.steps[i] = v;
+    }
+}
+
+/// What the lanes of one step start from, in the axes of its first frame `F`: the
+/// frame's rotation vector `phi` (`dF = F [phi x]`: after the re-orthonormalisation the
+/// frame's derivative is tangent to the rotations), the position's and the moment's
+/// lanes, the base force's and the base moment's.
 struct Start<const N: usize> {
-    f: DVec3,
-    mb: DVec3,
-    m: DVec3,
-    q: DVec3,
-    p: DVec3,
     phi: V<N>,
     dp: V<N>,
     dm: V<N>,
@@ -327,83 +308,79 @@ struct Start<const N: usize> {
     dmb: V<N>,
 }
 
-/// A stage's input (frame `F A`, position and moment, in the step's axes, with their
-/// lanes, `L = F^T dF_stage`), or a stage's rates in the same axes (`A [theta x]`,
-/// `p'`, `m'` and their lanes).
+/// The lanes of a stage's input (`L = F^T dF_stage`, position, moment) or of a stage's
+/// rates, in the step's axes.
 #[derive(Clone, Copy)]
-struct State<const N: usize> {
-    a: DMat3,
-    p: DVec3,
-    m: DVec3,
+struct Lanes<const N: usize> {
     da: M<N>,
     dp: V<N>,
     dm: V<N>,
 }
 
-/// The strain at sample point `j` from the local moment `b`, and its lanes.
+/// The strain's lanes at sample point `j` from the local moment's `db`.
 #[inline(always)]
-fn strain<const F: bool, const N: usize>(law: &Law<N>, j: usize, b: DVec3, db: V<N>) -> (DVec3, V<N>) {
-    let j = if law.comp.len() == 1 { 0 } else { j };
-    let c = law.comp[j];
-    let theta = c * b + pick(law.hat, j).unwrap_or(DVec3::ZERO);
-    let dtheta = if law.stiff {
-        db.mul_elem_add::<F>(c, law.dcomp[j].mul_elem(b))
+fn strain<const F: bool, const N: usize>(law: &Law<N>, j: usize, sv: &Rk4Stage, db: V<N>) -> V<N> {
+    if law.stiff {
+        db.mul_elem_add::<F>(sv.c, law.dcomp[law.at(j)].mul_elem(sv.b))
     } else {
-        db.mul_elem(c)
-    };
-    (theta, dtheta)
-}
-
-/// `m' = n x p'` (with weight) and its lanes `dn x p' + n x dp'`.
-#[inline(always)]
-fn moment_rate<const F: bool, const N: usize>(g: bool, n: DVec3, kp: DVec3, dn: V<N>, dkp: V<N>) -> (DVec3, V<N>) {
-    if g {
-        (
-            n.cross(kp),
-            V::cross_left_add::<F>(-kp, dn, V::cross_left_add::<F>(n, dkp, V::ZERO)),
-        )
-    } else {
-        (DVec3::ZERO, V::ZERO)
+        db.mul_elem(sv.c)
     }
 }
 
-/// The first stage's rates, where `A = I` and `L = [phi x]`: the general [`rate`] with
-/// those put in (`L^T u = u x phi`, `L u = phi x u`,
+/// The lanes of `m' = n x p'` (with weight): `dn x p' + n x dp'`.
+#[inline(always)]
+fn moment_rate<const F: bool, const N: usize>(g: bool, sv: &Rk4Stage, dn: V<N>, dkp: V<N>) -> V<N> {
+    if g {
+        V::cross_left_add::<F>(-sv.kp, dn, V::cross_left_add::<F>(sv.n, dkp, V::ZERO))
+    } else {
+        V::ZERO
+    }
+}
+
+/// The lanes of `tau`: `dm` with weight, else `d(mb - p x f) = dmb - p x df + f x dp`.
+#[inline(always)]
+fn moment_lanes<const F: bool, const N: usize>(
+    g: bool,
+    k: &Start<N>,
+    sv: &Rk4Stage,
+    f: DVec3,
+    dp: V<N>,
+    dm: V<N>,
+) -> V<N> {
+    if g {
+        dm
+    } else {
+        V::cross_left_add::<F>(f, dp, V::cross_left_add::<F>(-sv.p, k.df, k.dmb))
+    }
+}
+
+/// The first stage's rate lanes, where `A = I` and `L = [phi x]`: the general
+/// [`rate`] with those put in (`L^T u = u x phi`, `L u = phi x u`,
 /// `L [theta x] + [dtheta x] = theta phi^T - (phi . theta) I + [dtheta x]`).
 #[inline(always)]
-fn first_rate<const F: bool, const N: usize>(law: &Law<N>, load: &Load<N>, k: &Start<N>, j: usize, s: f64) -> State<N> {
-    let g = load.weight.is_some();
+fn first_rate<const F: bool, const N: usize>(
+    law: &Law<N>,
+    g: bool,
+    k: &Start<N>,
+    sv: &Rk4Stage,
+    f: DVec3,
+    j: usize,
+) -> Lanes<N> {
     let phi = k.phi;
-    let (tau, dtau) = if g {
-        (k.m, k.dm)
-    } else {
-        // mb - p x f: d = dmb - p x df + f x dp
-        (
-            k.mb - k.p.cross(k.f),
-            V::cross_left_add::<F>(k.f, k.dp, V::cross_left_add::<F>(-k.p, k.df, k.dmb)),
-        )
+    let dtau = moment_lanes::<F, N>(g, k, sv, f, k.dp, k.dm);
+    let db = V::cross_left_add::<F>(sv.tau, phi, dtau);
+    let dth = strain::<F, N>(law, j, sv, db);
+    let dkp = match law.ext {
+        // v = e_x + e ∘ n: d = phi x v + e ∘ (n x phi + dn)
+        true => V::cross_left_add::<F>(-sv.v, phi, V::cross_left_add::<F>(sv.n, phi, k.df).mul_elem(sv.e)),
+        false => V {
+            x: L::ZERO,
+            y: phi.z,
+            z: phi.y.s(-1.0),
+        },
     };
-    let db = V::cross_left_add::<F>(tau, phi, dtau);
-    let (th, dth) = strain::<F, N>(law, j, tau, db);
-    let n = k.f - k.q * s;
-    let (kp, dkp) = match pick(law.ext, j) {
-        Some(e) => {
-            // v = e_x + e ∘ n: d = phi x v + e ∘ (n x phi + dn)
-            let v = e * n + DVec3::X;
-            let dv = V::cross_left_add::<F>(n, phi, k.df).mul_elem(e);
-            (v, V::cross_left_add::<F>(-v, phi, dv))
-        }
-        None => (
-            DVec3::X,
-            V {
-                x: L::ZERO,
-                y: phi.z,
-                z: phi.y.s(-1.0),
-            },
-        ),
-    };
-    let (km, dkm) = moment_rate::<F, N>(g, n, kp, k.df, dkp);
-    let (p, t, d) = (&phi, th, &dth);
+    let dm = moment_rate::<F, N>(g, sv, k.df, dkp);
+    let (p, t, d) = (&phi, sv.theta, &dth);
     let da = M {
         x: V {
             x: p.z.madd::<F>(-t.z, p.y.s(-t.y)),
@@ -421,93 +398,56 @@ fn first_rate<const F: bool, const N: usize>(law: &Law<N>, load: &Load<N>, k: &S
             z: p.y.madd::<F>(-t.y, p.x.s(-t.x)),
         },
     };
-    State {
-        a: skew(th),
-        p: kp,
-        m: km,
-        da,
-        dp: dkp,
-        dm: dkm,
-    }
+    Lanes { da, dp: dkp, dm }
 }
 
-/// The rates of a later stage `y` at sample point `j` (arc length `s`), in the step's
-/// axes, and their lanes.
+/// The rate lanes of a later stage with input lanes `y` at sample point `j`, in the
+/// step's axes.
 #[inline(always)]
 fn rate<const F: bool, const N: usize>(
     law: &Law<N>,
-    load: &Load<N>,
+    g: bool,
     k: &Start<N>,
-    y: &State<N>,
+    sv: &Rk4Stage,
+    f: DVec3,
+    y: &Lanes<N>,
     j: usize,
-    s: f64,
-) -> State<N> {
-    let g = load.weight.is_some();
-    let (tau, dtau) = if g {
-        (y.m, y.dm)
+) -> Lanes<N> {
+    let a = &sv.a;
+    let dtau = moment_lanes::<F, N>(g, k, sv, f, y.dp, y.dm);
+    let db = y.da.local_add::<F>(sv.tau, local_add::<F, N>(a, dtau, V::ZERO));
+    let dth = strain::<F, N>(law, j, sv, db);
+    let dkp = if law.ext {
+        // A v, v = e_x + e ∘ A^T n: d = L v + A (e ∘ (L^T n + A^T dn))
+        let dv =
+            y.da.local_add::<F>(sv.n, local_add::<F, N>(a, k.df, V::ZERO))
+                .mul_elem(sv.e);
+        y.da.mul_vec_add::<F>(sv.v, mul_vec_add::<F, N>(a, dv, V::ZERO))
     } else {
-        (
-            k.mb - y.p.cross(k.f),
-            V::cross_left_add::<F>(k.f, y.dp, V::cross_left_add::<F>(-y.p, k.df, k.dmb)),
-        )
+        y.da.x
     };
-    let b = y.a.transpose() * tau;
-    let db = y.da.local_add::<F>(tau, local_add::<F, N>(&y.a, dtau, V::ZERO));
-    let (th, dth) = strain::<F, N>(law, j, b, db);
-    let n = k.f - k.q * s;
-    let (kp, dkp) = match pick(law.ext, j) {
-        Some(e) => {
-            // A v, v = e_x + e ∘ A^T n: d = L v + A (e ∘ (L^T n + A^T dn))
-            let v = e * (y.a.transpose() * n) + DVec3::X;
-            let dv =
-                y.da.local_add::<F>(n, local_add::<F, N>(&y.a, k.df, V::ZERO))
-                    .mul_elem(e);
-            (
-                y.a * v,
-                y.da.mul_vec_add::<F>(v, mul_vec_add::<F, N>(&y.a, dv, V::ZERO)),
-            )
-        }
-        None => (y.a.x_axis, y.da.x),
-    };
-    let (km, dkm) = moment_rate::<F, N>(g, n, kp, k.df, dkp);
-    let (ka, dka) = frame_rate::<F, N>(&y.a, &y.da, th, dth);
-    State {
-        a: ka,
-        p: kp,
-        m: km,
-        da: dka,
+    let dm = moment_rate::<F, N>(g, sv, k.df, dkp);
+    Lanes {
+        da: frame_rate::<F, N>(a, &y.da, sv.theta, dth),
         dp: dkp,
-        dm: dkm,
+        dm,
     }
 }
 
-/// The stage input `start + c rate` (the position only without weight, the moment only
-/// with: each is read by the rates only then).
+/// The stage input's lanes `start + c rate` (the position's only without weight, the
+/// moment's only with: each is read by the rates only then).
 #[inline(always)]
-fn stage<const F: bool, const N: usize>(k: &Start<N>, r: &State<N>, c: f64, g: bool) -> State<N> {
-    State {
-        a: DMat3::from_cols(
-            r.a.x_axis * c + DVec3::X,
-            r.a.y_axis * c + DVec3::Y,
-            r.a.z_axis * c + DVec3::Z,
-        ),
-        p: if g { DVec3::ZERO } else { r.p * c + k.p },
-        m: if g { r.m * c + k.m } else { DVec3::ZERO },
+fn stage<const F: bool, const N: usize>(k: &Start<N>, r: &Lanes<N>, c: f64, g: bool) -> Lanes<N> {
+    Lanes {
         da: skew_add::<F, N>(&k.phi, c, &r.da),
         dp: if g { V::ZERO } else { r.dp.madd::<F>(c, k.dp) },
         dm: if g { r.dm.madd::<F>(c, k.dm) } else { V::ZERO },
     }
 }
 
-/// `acc + w r` (the stages' rates summed as they come; the moment only with weight).
+/// `acc + w r` (the stages' rates summed as they come; the moment's only with weight).
 #[inline(always)]
-fn accumulate<const F: bool, const N: usize>(acc: &mut State<N>, r: &State<N>, w: f64, g: bool) {
-    acc.a = DMat3::from_cols(
-        r.a.x_axis * w + acc.a.x_axis,
-        r.a.y_axis * w + acc.a.y_axis,
-        r.a.z_axis * w + acc.a.z_axis,
-    );
-    acc.p = r.p * w + acc.p;
+fn accumulate<const F: bool, const N: usize>(acc: &mut Lanes<N>, r: &Lanes<N>, w: f64, g: bool) {
     acc.da = M {
         x: r.da.x.madd::<F>(w, acc.da.x),
         y: r.da.y.madd::<F>(w, acc.da.y),
@@ -515,98 +455,64 @@ fn accumulate<const F: bool, const N: usize>(acc: &mut State<N>, r: &State<N>, w
     };
     acc.dp = r.dp.madd::<F>(w, acc.dp);
     if g {
-        acc.m = r.m * w + acc.m;
         acc.dm = r.dm.madd::<F>(w, acc.dm);
     }
 }
 
-/// The step's start at frame `rot`, position `p`, moment `m` (world) with the lanes
-/// `phi`, `dp`, `dm` (already in `rot`'s axes).
+/// The derivative of `rk4`'s pass along the lanes, from the value on `tape`,
+/// each step in the axes of its first frame (docs/MODEL.md, "Uncertainty: tangents"):
+/// `out(i, F_i, F_i^T dp_i, phi_i)` for each point i = 1..=segments, with
+/// `dF_i = F_i [phi_i x]`. The lanes of a stage's frame are `L = F^T dF_stage`: `[phi x]`
+/// for the first stage (three lanes, not nine), and the step's end returns to three by
+/// the re-orthonormalisation's derivative.
 #[inline(always)]
-fn start<const F: bool, const N: usize>(
-    load: &Load<N>,
-    rot: &DMat3,
-    p: DVec3,
-    m: DVec3,
-    lanes: (V<N>, V<N>, V<N>),
-) -> Start<N> {
-    let g = load.weight.is_some();
-    let t = rot.transpose();
-    Start {
-        f: t * load.force,
-        mb: if g { DVec3::ZERO } else { t * load.moment },
-        m: if g { t * m } else { DVec3::ZERO },
-        q: t * load.weight.unwrap_or(DVec3::ZERO),
-        p: if g { DVec3::ZERO } else { t * p },
-        phi: lanes.0,
-        dp: lanes.1,
-        dm: lanes.2,
-        df: local_add::<F, N>(rot, load.dforce, V::ZERO),
-        dmb: if g {
-            V::ZERO
-        } else {
-            local_add::<F, N>(rot, load.dmoment, V::ZERO)
-        },
-    }
-}
-
-/// `rk4`'s pass (`rk4` in `uncertainty::passes`, the same map) with its derivative along
-/// the lanes, each step in the axes of its first frame (docs/MODEL.md, "Uncertainty:
-/// tangents"): `out(i, F_i, F_i^T dp_i, phi_i)` for each point i = 1..=segments, with
-/// `dF_i = F_i [phi_i x]`.
-///
-/// A stage's frame is `F A` with `A = I + c A_prev [theta x]`, and the re-orthonormalised
-/// frame of the step's end is `F Q` with `Q` that of `A` (the re-orthonormalisation is
-/// the same in any rotated axes), so the lanes of a stage's frame are `L = F^T dF_stage`:
-/// `[phi x]` for the first stage (three lanes, not nine), and the step's end returns to
-/// three by [`reorthonormalise`].
-#[inline(always)]
-pub(crate) fn rk4<const F: bool, const N: usize>(
+fn lanes<const F: bool, const N: usize>(
     law: &Law<N>,
     load: &Load<N>,
+    tape: &Tape,
     out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>),
 ) {
     let g = load.weight.is_some();
     let h = load.step;
     let (half, sixth) = (0.5 * h, h / 6.0);
-    let mut rot = DMat3::IDENTITY;
-    let (mut p, mut m) = (DVec3::ZERO, load.moment);
-    let mut k = start::<F, N>(
-        load,
-        &rot,
-        p,
-        m,
-        (V::ZERO, V::ZERO, if g { load.dmoment } else { V::ZERO }),
-    );
-    for i in 0..load.segments {
-        let (j, s) = (2 * i, i as f64 * h);
-        let k1 = first_rate::<F, N>(law, load, &k, j, s);
+    let (mut phi, mut dp, mut dm) = (V::ZERO, V::ZERO, if g { load.dmoment } else { V::ZERO });
+    for (i, (sv, st)) in tape.stages.chunks_exact(4).zip(&tape.steps).enumerate() {
+        let j = 2 * i;
+        let k = Start {
+            phi,
+            dp,
+            dm,
+            df: local_add::<F, N>(&st.start, load.dforce, V::ZERO),
+            dmb: if g {
+                V::ZERO
+            } else {
+                local_add::<F, N>(&st.start, load.dmoment, V::ZERO)
+            },
+        };
+        let f = st.f;
+        let k1 = first_rate::<F, N>(law, g, &k, &sv[0], f, j);
         let mut acc = k1;
-        let k2 = rate::<F, N>(law, load, &k, &stage::<F, N>(&k, &k1, half, g), j + 1, s + half);
+        let k2 = rate::<F, N>(law, g, &k, &sv[1], f, &stage::<F, N>(&k, &k1, half, g), j + 1);
         accumulate::<F, N>(&mut acc, &k2, 2.0, g);
-        let k3 = rate::<F, N>(law, load, &k, &stage::<F, N>(&k, &k2, half, g), j + 1, s + half);
+        let k3 = rate::<F, N>(law, g, &k, &sv[2], f, &stage::<F, N>(&k, &k2, half, g), j + 1);
         accumulate::<F, N>(&mut acc, &k3, 2.0, g);
-        let k4 = rate::<F, N>(law, load, &k, &stage::<F, N>(&k, &k3, h, g), j + 2, s + h);
+        let k4 = rate::<F, N>(law, g, &k, &sv[3], f, &stage::<F, N>(&k, &k3, h, g), j + 2);
         accumulate::<F, N>(&mut acc, &k4, 1.0, g);
-        let a = DMat3::from_cols(
-            acc.a.x_axis * sixth + DVec3::X,
-            acc.a.y_axis * sixth + DVec3::Y,
-            acc.a.z_axis * sixth + DVec3::Z,
-        );
-        let (q, phi) = reorthonormalise::<F, N>(&a, &skew_add::<F, N>(&k.phi, sixth, &acc.da));
-        p += rot * (acc.p * sixth);
-        if g {
-            m += rot * (acc.m * sixth);
-        }
-        rot *= q;
-        let dp = local_add::<F, N>(&q, acc.dp.madd::<F>(sixth, k.dp), V::ZERO);
-        let dm = if g {
-            local_add::<F, N>(&q, acc.dm.madd::<F>(sixth, k.dm), V::ZERO)
+        let da = skew_add::<F, N>(&k.phi, sixth, &acc.da);
+        phi = V {
+            x: da
+                .z
+                .dot_add::<F>(st.gamma, da.y.dot_add::<F>(st.beta, da.x.dot::<F>(st.alpha))),
+            y: da.x.dot::<F>(st.zr),
+            z: da.x.dot::<F>(st.yr),
+        };
+        dp = local_add::<F, N>(&st.q, acc.dp.madd::<F>(sixth, k.dp), V::ZERO);
+        dm = if g {
+            local_add::<F, N>(&st.q, acc.dm.madd::<F>(sixth, k.dm), V::ZERO)
         } else {
             V::ZERO
         };
-        out(i + 1, &rot, &dp, &phi);
-        k = start::<F, N>(load, &rot, p, m, (phi, dp, dm));
+        out(i + 1, &st.end, &dp, &phi);
     }
 }
 
@@ -653,28 +559,35 @@ impl Build {
     }
 }
 
-/// Runs [`rk4`] on `build`.
+/// Runs `rk4`'s lane pass on `build`, from the value on `tape` (`out` as [`lanes`]).
 #[inline(always)]
 pub(crate) fn run_rk4<const N: usize>(
     build: Build,
     law: &Law<N>,
     load: &Load<N>,
+    tape: &Tape,
     out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>),
 ) {
+    debug_assert_eq!(tape.steps.len(), load.segments, "a tape for this many steps");
     #[cfg(target_arch = "x86_64")]
     match build {
         // SAFETY: `Build::detect` chose these only where the CPU has the features.
-        Build::Avx512 => return unsafe { rk4_avx512(law, load, out) },
-        Build::Avx2 => return unsafe { rk4_avx2(law, load, out) },
+        Build::Avx512 => return unsafe { rk4_avx512(law, load, tape, out) },
+        Build::Avx2 => return unsafe { rk4_avx2(law, load, tape, out) },
         Build::Portable => {}
     }
     let _ = build;
-    rk4_portable(law, load, out)
+    rk4_portable(law, load, tape, out)
 }
 
 #[inline(never)]
-fn rk4_portable<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>)) {
-    rk4::<false, N>(law, load, out)
+fn rk4_portable<const N: usize>(
+    law: &Law<N>,
+    load: &Load<N>,
+    tape: &Tape,
+    out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>),
+) {
+    lanes::<false, N>(law, load, tape, out)
 }
 
 /// # Safety
@@ -682,8 +595,13 @@ fn rk4_portable<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl FnM
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "fma,avx2")]
 #[inline(never)]
-unsafe fn rk4_avx2<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>)) {
-    rk4::<true, N>(law, load, out)
+unsafe fn rk4_avx2<const N: usize>(
+    law: &Law<N>,
+    load: &Load<N>,
+    tape: &Tape,
+    out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>),
+) {
+    lanes::<true, N>(law, load, tape, out)
 }
 
 /// # Safety
@@ -691,6 +609,11 @@ unsafe fn rk4_avx2<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "fma,avx2,avx512f")]
 #[inline(never)]
-unsafe fn rk4_avx512<const N: usize>(law: &Law<N>, load: &Load<N>, out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>)) {
-    rk4::<true, N>(law, load, out)
+unsafe fn rk4_avx512<const N: usize>(
+    law: &Law<N>,
+    load: &Load<N>,
+    tape: &Tape,
+    out: &mut impl FnMut(usize, &DMat3, &V<N>, &V<N>),
+) {
+    lanes::<true, N>(law, load, tape, out)
 }

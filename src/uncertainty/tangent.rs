@@ -138,8 +138,8 @@ pub struct TangentEstimator {
     nominal: Estimator,
     chunks: Vec<Chunk>,
     lane_passes: Option<LanePasses>,
-    /// The compliance at the sample points (one entry: uniform), for the lane passes.
-    comp: Vec<DVec3>,
+    /// The lane passes' record of the value (sized once; empty without them).
+    tape: lanes::Tape,
     hat: Vec<DVec3>,
     ext: Vec<DVec3>,
     directions: usize,
@@ -228,7 +228,6 @@ impl TangentEstimator {
         let ext_len = points.len() + usize::from(scheme == Scheme::ChainMid);
         let hat = table(&|j| nominal.intrinsic_at(j), points.len());
         let ext = table(&|j| nominal.extension_at(j), ext_len);
-        let comp = (0..count).map(|j| nominal.compliance_at(j)).collect();
         let lane_passes = (scheme == Scheme::Rk4).then(|| {
             let at = |j: usize, dir: &Direction| compliance_change(rod, &nominal, points[j], scale, j, dir);
             if directions.len() <= 8 {
@@ -243,10 +242,14 @@ impl TangentEstimator {
             } else {
                 Build::Portable
             },
+            tape: if lane_passes.is_some() {
+                lanes::Tape::new(nominal.segments())
+            } else {
+                lanes::Tape::default()
+            },
             nominal,
             chunks,
             lane_passes,
-            comp,
             hat,
             ext,
             directions: directions.len(),
@@ -342,14 +345,18 @@ impl TangentEstimator {
         Ok(())
     }
 
-    /// The plain estimator's shape under `gravity` (the rod file's when `None`); the
-    /// gravity the tangents are taken under.
+    /// The plain estimator's shape under `gravity` (the rod file's when `None`), its value
+    /// recorded for the lane passes when they run; the gravity the tangents are taken
+    /// under.
     fn nominal_shape(
         &mut self,
         wrench: &BaseWrench,
         gravity: Option<DVec3>,
         shape: &mut RodShape,
     ) -> Result<DVec3, EstimateError> {
+        if self.lane_passes.is_some() {
+            return self.nominal.estimate_recorded(wrench, gravity, shape, &mut self.tape);
+        }
         match gravity {
             Some(g) => {
                 self.nominal.estimate_with_gravity(wrench, g, shape)?;
@@ -385,8 +392,8 @@ impl TangentEstimator {
         positions.fill(DMat3::ZERO);
         *tip_rotation = DMat3::ZERO;
         match &self.lane_passes {
-            Some(LanePasses::Eight(c)) => outer_lanes(self, c, wrench, g, positions, tip_rotation),
-            Some(LanePasses::Twelve(c)) => outer_lanes(self, c, wrench, g, positions, tip_rotation),
+            Some(LanePasses::Eight(c)) => outer_lanes(self, c, g, positions, tip_rotation),
+            Some(LanePasses::Twelve(c)) => outer_lanes(self, c, g, positions, tip_rotation),
             None => unreachable!("estimate_outer is called only with the lane pass"),
         }
         Ok(())
@@ -396,8 +403,8 @@ impl TangentEstimator {
     /// pass.
     fn tangents(&self, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
         match &self.lane_passes {
-            Some(LanePasses::Eight(c)) => run_lanes(self, c, wrench, gravity, out),
-            Some(LanePasses::Twelve(c)) => run_lanes(self, c, wrench, gravity, out),
+            Some(LanePasses::Eight(c)) => run_lanes(self, c, gravity, out),
+            Some(LanePasses::Twelve(c)) => run_lanes(self, c, gravity, out),
             None => run_tangents(self, wrench, gravity, out),
         }
     }
@@ -448,24 +455,18 @@ fn lane_chunks<const N: usize>(
         .collect()
 }
 
-/// `rk4`'s lane passes into `out`.
-fn run_lanes<const N: usize>(
-    est: &TangentEstimator,
-    chunks: &[LaneChunk<N>],
-    wrench: &BaseWrench,
-    gravity: DVec3,
-    out: &mut ShapeTangents,
-) {
+/// `rk4`'s lane passes into `out`, from the value recorded by [`TangentEstimator::nominal_shape`].
+fn run_lanes<const N: usize>(est: &TangentEstimator, chunks: &[LaneChunk<N>], gravity: DVec3, out: &mut ShapeTangents) {
     let dirs = out.directions;
     for m in 0..dirs {
         out.positions[m] = DVec3::ZERO;
         out.rotations[m] = DVec3::ZERO;
     }
     for chunk in chunks {
-        let (law, load) = lane_inputs(est, chunk, wrench, gravity);
+        let (law, load) = lane_inputs(est, chunk, gravity);
         let (first, count) = (chunk.first, chunk.lanes);
         let (positions, rotations) = (&mut out.positions, &mut out.rotations);
-        lanes::run_rk4(est.build, &law, &load, &mut |i, rot, dp, phi| {
+        lanes::run_rk4(est.build, &law, &load, &est.tape, &mut |i, rot, dp, phi| {
             let base = i * dirs + first;
             for l in 0..count {
                 positions[base + l] = *rot * dp.lane(l);
@@ -479,20 +480,15 @@ fn run_lanes<const N: usize>(
 fn lane_inputs<'a, const N: usize>(
     est: &'a TangentEstimator,
     chunk: &'a LaneChunk<N>,
-    wrench: &BaseWrench,
     gravity: DVec3,
 ) -> (lanes::Law<'a, N>, lanes::Load<N>) {
     (
         lanes::Law {
-            comp: &est.comp,
             dcomp: &chunk.comp,
             stiff: chunk.stiff,
-            hat: &est.hat,
-            ext: &est.ext,
+            ext: !est.ext.is_empty(),
         },
         lanes::Load {
-            force: wrench.force,
-            moment: wrench.moment,
             dforce: chunk.force,
             dmoment: chunk.moment,
             weight: est.nominal.weight(gravity),
@@ -502,19 +498,19 @@ fn lane_inputs<'a, const N: usize>(
     )
 }
 
-/// `rk4`'s lane passes summed into `sum_d t_d t_d^T` per point (unused lanes are zero).
+/// `rk4`'s lane passes summed into `sum_d t_d t_d^T` per point (unused lanes are zero),
+/// from the value recorded by [`TangentEstimator::nominal_shape`].
 fn outer_lanes<const N: usize>(
     est: &TangentEstimator,
     chunks: &[LaneChunk<N>],
-    wrench: &BaseWrench,
     gravity: DVec3,
     positions: &mut [DMat3],
     tip_rotation: &mut DMat3,
 ) {
     let last = est.nominal.segments();
     for chunk in chunks {
-        let (law, load) = lane_inputs(est, chunk, wrench, gravity);
-        lanes::run_rk4(est.build, &law, &load, &mut |i, rot, dp, phi| {
+        let (law, load) = lane_inputs(est, chunk, gravity);
+        lanes::run_rk4(est.build, &law, &load, &est.tape, &mut |i, rot, dp, phi| {
             // The lanes are in the point's frame: F (sum dp dp^T) F^T in the base's axes.
             positions[i] += *rot * lanes::outer_sum(dp) * rot.transpose();
             if i == last {
