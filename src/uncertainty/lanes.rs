@@ -3,12 +3,14 @@
 //!
 //! The jet pass (`uncertainty::passes` over [`super::jet::Jet`]) carries every scalar of
 //! the scheme as a value and its derivatives side by side, for every scheme. This pass
-//! is `rk4`'s alone and is written out by hand: the state's value is stepped once in
-//! glam's `DVec3`/`DMat3`, and next to it its derivative along `N` directions, each
-//! derivative component an array of `N` lanes (`[f64; N]`). The derivative of a step is
-//! linear in the derivative of the state, with coefficients from the value, so every
-//! lane operation is a lane times a value plus a lane: one loop over the lanes that the
-//! compiler keeps in vector registers (8 lanes are one AVX-512 register, two AVX2
+//! is `rk4`'s alone and is written out by hand. The value is the plain kernel's own
+//! pass, which records what the derivative reads on a [`Tape`]
+//! (`Estimator::estimate_recorded`); this pass then steps the derivative along `N`
+//! directions, each derivative component an array of `N` lanes (`[f64; N]`), each step
+//! in the axes of its first frame like the value. The derivative of a step is linear in
+//! the derivative of the state, with coefficients from the value, so every lane
+//! operation is a lane times a recorded value plus a lane: one loop over the lanes that
+//! the compiler keeps in vector registers (8 lanes are one AVX-512 register, two AVX2
 //! registers), stepped with fused multiply-add.
 //!
 //! It is the derivative of the same discrete map as the jet pass (the stages, the sum,
