@@ -421,8 +421,8 @@ impl Rk4Step {
 pub(crate) trait Rk4Record {
     /// False for [`NoRecord`].
     const ON: bool;
-    /// Stage `k` (0..4) of step `i`.
-    fn stage(&mut self, i: usize, k: usize, v: Rk4Stage);
+    /// Stage `k` (0..4) of step `i`, to be written (`None`: not recorded).
+    fn stage(&mut self, i: usize, k: usize) -> Option<&mut Rk4Stage>;
     /// Step `i`.
     fn step(&mut self, i: usize, v: Rk4Step);
 }
@@ -433,7 +433,9 @@ pub(crate) struct NoRecord;
 impl Rk4Record for NoRecord {
     const ON: bool = false;
     #[inline(always)]
-    fn stage(&mut self, _: usize, _: usize, _: Rk4Stage) {}
+    fn stage(&mut self, _: usize, _: usize) -> Option<&mut Rk4Stage> {
+        None
+    }
     #[inline(always)]
     fn step(&mut self, _: usize, _: Rk4Step) {}
 }
@@ -490,23 +492,22 @@ fn rk4_rate<K: Compliance, H: Intrinsic, E: Extension, const G: bool, R: Rk4Reco
         (false, None) => DVec3::X,
     };
     let km = if G { n.cross(kp) } else { DVec3::ZERO };
-    if R::ON {
-        rec.stage(
-            c.step,
-            idx,
-            Rk4Stage {
-                a: a.copied().unwrap_or(DMat3::IDENTITY),
-                tau,
-                b,
-                theta,
-                p,
-                n,
-                kp,
-                v,
-                c: c.k.at(j),
-                e: if E::PRESENT { c.e.at(j) } else { DVec3::ZERO },
-            },
-        );
+    if R::ON
+        && let Some(r) = rec.stage(c.step, idx)
+    {
+        // Only what the tangent pass reads for this rod (the first stage's frame is I).
+        (r.tau, r.b, r.theta, r.c) = (tau, b, theta, c.k.at(j));
+        if let Some(a) = a {
+            r.a = *a;
+        }
+        if G {
+            (r.n, r.kp) = (n, kp);
+        } else {
+            r.p = p;
+        }
+        if E::PRESENT {
+            (r.n, r.v, r.e) = (n, v, c.e.at(j));
+        }
     }
     (a.map_or_else(|| skew(theta), |a| frame_derivative(a, theta)), kp, km)
 }

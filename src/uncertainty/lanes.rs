@@ -289,8 +289,8 @@ impl Tape {
 impl Rk4Record for Tape {
     const ON: bool = true;
     #[inline(always)]
-    fn stage(&mut self, i: usize, k: usize, v: Rk4Stage) {
-        self.stages[4 * i + k] = v;
+    fn stage(&mut self, i: usize, k: usize) -> Option<&mut Rk4Stage> {
+        self.stages.get_mut(4 * i + k)
     }
     #[inline(always)]
     fn step(&mut self, i: usize, v: Rk4Step) {
