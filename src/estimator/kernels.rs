@@ -354,7 +354,10 @@ pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, E: Extension, const G: bool
 /// axes of its step's first frame `F` (each vector `F^T` of the world one): the stage's
 /// frame `F a`, the moment `tau` and its local `b = a^T tau`, the strain, the position
 /// (weightless), the internal force `n`, the position's rate `a v` and `v`, the
-/// compliance and the stretch and shear compliance (zero without) at its sample point.
+/// compliance and the stretch and shear compliance at its sample point. [`rk4`] writes
+/// only what the tangent pass reads for the rod: the frame from the second stage on (the
+/// first's is I), the position without weight, the force and the position's rate with
+/// weight, the force, `v` and the stretch compliance with stretch.
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct Rk4Stage {
     pub a: DMat3,
