@@ -171,17 +171,24 @@ pub struct Estimator {
 
 /// The kernels that have a fused build, each behind a small wrapper so that it is
 /// compiled on its own: `portable` as plain x86-64 (or any target), `fused` with
-/// FMA and AVX2 enabled (`#[target_feature]`, the kernel inlined into it).
+/// FMA and AVX2 enabled (`#[target_feature]`, the kernel inlined into it). A kernel
+/// declared `with rec: R` also takes the recorder of its value (`rk4`:
+/// `kernels::Rk4Record`, `NoRecord` for the plain estimate).
 macro_rules! kernel_builds {
-    ($($name:ident => $($kernel:ident)::+ $(<$t:ty>)?;)*) => {
+    ($($name:ident => $($kernel:ident)::+ $(<$t:ty>)? $(, with $rec:ident: $r:ident)?;)*) => {
         mod portable {
             use super::*;
             $(
                 #[inline(never)]
-                pub(super) fn $name<K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool>(
+                #[allow(clippy::too_many_arguments)]
+                pub(super) fn $name<
+                    K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool
+                    $(, $r: kernels::Rk4Record)?
+                >(
                     k: &K, h: &H, e: &E, l: f64, w: DVec3, load: &BaseWrench, out: &mut RodShape,
+                    $($rec: &mut $r)?
                 ) {
-                    $($kernel)::+::<$($t,)? K, H, E, G, false>(k, h, e, l, w, load, out)
+                    $($kernel)::+::<$($t,)? K, H, E, G, false $(, $r)?>(k, h, e, l, w, load, out $(, $rec)?)
                 }
             )*
         }
@@ -193,10 +200,15 @@ macro_rules! kernel_builds {
                 /// The CPU must have FMA and AVX2.
                 #[target_feature(enable = "fma,avx2")]
                 #[inline(never)]
-                pub(super) unsafe fn $name<K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool>(
+                #[allow(clippy::too_many_arguments)]
+                pub(super) unsafe fn $name<
+                    K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool
+                    $(, $r: kernels::Rk4Record)?
+                >(
                     k: &K, h: &H, e: &E, l: f64, w: DVec3, load: &BaseWrench, out: &mut RodShape,
+                    $($rec: &mut $r)?
                 ) {
-                    $($kernel)::+::<$($t,)? K, H, E, G, true>(k, h, e, l, w, load, out)
+                    $($kernel)::+::<$($t,)? K, H, E, G, true $(, $r)?>(k, h, e, l, w, load, out $(, $rec)?)
                 }
             )*
         }
@@ -204,56 +216,10 @@ macro_rules! kernel_builds {
 }
 
 kernel_builds! {
+    rk4 => kernels::rk4, with rec: R;
     rk6 => body::body_rk<body::Butcher6>;
     magnus4 => body::f64_passes::magnus4;
     magnus4_f32 => body::f32_passes::magnus4;
-}
-
-/// `rk4`'s builds as [`kernel_builds`]'s, with the recorder of its value for the tangent
-/// pass (`kernels::Rk4Record`; `NoRecord` for the plain estimate).
-mod rk4_builds {
-    use super::*;
-    use kernels::Rk4Record;
-
-    #[inline(never)]
-    #[allow(clippy::too_many_arguments)]
-    pub(super) fn portable<K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool, R: Rk4Record>(
-        k: &K,
-        h: &H,
-        e: &E,
-        l: f64,
-        w: DVec3,
-        load: &BaseWrench,
-        out: &mut RodShape,
-        rec: &mut R,
-    ) {
-        kernels::rk4::<K, H, E, G, false, R>(k, h, e, l, w, load, out, rec)
-    }
-
-    /// # Safety
-    /// The CPU must have FMA and AVX2.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "fma,avx2")]
-    #[inline(never)]
-    #[allow(clippy::too_many_arguments)]
-    pub(super) unsafe fn fused<
-        K: law::Compliance,
-        H: law::Intrinsic,
-        E: law::Extension,
-        const G: bool,
-        R: Rk4Record,
-    >(
-        k: &K,
-        h: &H,
-        e: &E,
-        l: f64,
-        w: DVec3,
-        load: &BaseWrench,
-        out: &mut RodShape,
-        rec: &mut R,
-    ) {
-        kernels::rk4::<K, H, E, G, true, R>(k, h, e, l, w, load, out, rec)
-    }
 }
 
 /// Arc lengths (m) at which `scheme` with `segments` steps of `step` evaluates the
@@ -588,17 +554,18 @@ impl Estimator {
         let fused = self.fused;
         // The fused build where the CPU has it (checked when the estimator was
         // built), else the portable one.
+        // `rec: R` passes the recorder to a kernel that takes one (`kernel_builds`).
         macro_rules! pick {
-            ($kernel:ident, $g:literal, $q:expr) => {{
+            ($kernel:ident, $g:literal, $q:expr $(, $rec:ident: $r:ty)?) => {{
                 #[cfg(target_arch = "x86_64")]
                 if fused {
                     // SAFETY: `fused` is true only on a CPU with FMA and AVX2 (`fused_available`).
-                    unsafe { fused::$kernel::<K, H, E, $g>(k, h, e, l, $q, w, out) }
+                    unsafe { fused::$kernel::<K, H, E, $g $(, $r)?>(k, h, e, l, $q, w, out $(, $rec)?) }
                 } else {
-                    portable::$kernel::<K, H, E, $g>(k, h, e, l, $q, w, out)
+                    portable::$kernel::<K, H, E, $g $(, $r)?>(k, h, e, l, $q, w, out $(, $rec)?)
                 }
                 #[cfg(not(target_arch = "x86_64"))]
-                portable::$kernel::<K, H, E, $g>(k, h, e, l, $q, w, out)
+                portable::$kernel::<K, H, E, $g $(, $r)?>(k, h, e, l, $q, w, out $(, $rec)?)
             }};
         }
         match (self.scheme, weight) {
@@ -610,8 +577,8 @@ impl Estimator {
             (Scheme::ChainCardan, Some(q)) => chain_cardan::<K, H, E, true>(k, h, e, l, q, w, out),
             (Scheme::ChainMid, None) => chain_mid::<K, H, E, false>(k, h, e, l, z, w, out),
             (Scheme::ChainMid, Some(q)) => chain_mid::<K, H, E, true>(k, h, e, l, q, w, out),
-            (Scheme::Rk4, None) => self.rk4::<K, H, E, false, R>(k, h, e, z, w, out, rec),
-            (Scheme::Rk4, Some(q)) => self.rk4::<K, H, E, true, R>(k, h, e, q, w, out, rec),
+            (Scheme::Rk4, None) => pick!(rk4, false, z, rec: R),
+            (Scheme::Rk4, Some(q)) => pick!(rk4, true, q, rec: R),
             (Scheme::Rk4Quat, None) => rk4_quat::<K, H, E, false>(k, h, e, l, z, w, out),
             (Scheme::Rk4Quat, Some(q)) => rk4_quat::<K, H, E, true>(k, h, e, l, q, w, out),
             (Scheme::Magnus4, None) => pick!(magnus4, false, z),
@@ -622,26 +589,5 @@ impl Estimator {
             (Scheme::Magnus4F32, Some(q)) => pick!(magnus4_f32, true, q),
         }
         0.0
-    }
-
-    /// `rk4`'s fused build where the CPU has it, else the portable one.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn rk4<K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool, R: kernels::Rk4Record>(
-        &self,
-        k: &K,
-        h: &H,
-        e: &E,
-        q: DVec3,
-        w: &BaseWrench,
-        out: &mut RodShape,
-        rec: &mut R,
-    ) {
-        #[cfg(target_arch = "x86_64")]
-        if self.fused {
-            // SAFETY: `fused` is true only on a CPU with FMA and AVX2 (`fused_available`).
-            return unsafe { rk4_builds::fused::<K, H, E, G, R>(k, h, e, self.step, q, w, out, rec) };
-        }
-        rk4_builds::portable::<K, H, E, G, R>(k, h, e, self.step, q, w, out, rec)
     }
 }
