@@ -2,7 +2,10 @@
 //! map (true stiffness known, seeded 0.5% wrench noise), the binary run on it, the rod
 //! file it writes read back and compared with the truth.
 
-use std::path::{Path, PathBuf};
+mod common;
+use common::ScratchFile;
+
+use std::path::Path;
 use std::process::{Command, Output};
 
 use rand::rngs::Xoshiro256PlusPlus;
@@ -21,10 +24,8 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rodshape-calibrate-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+fn scratch(name: &str) -> ScratchFile {
+    ScratchFile::new("calibrate-cli", name)
 }
 
 fn tapered_rod() -> Rod {

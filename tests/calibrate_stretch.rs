@@ -3,7 +3,10 @@
 //! the recording has no force that stretches the rod. Recordings written here from the
 //! library's forward map (true values known), with seeded position noise.
 
-use std::path::{Path, PathBuf};
+mod common;
+use common::ScratchFile;
+
+use std::path::Path;
 use std::process::{Command, Output};
 
 use rand::rngs::Xoshiro256PlusPlus;
@@ -19,10 +22,8 @@ fn rodshape(args: &[&str]) -> Output {
         .unwrap()
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rodshape-calibrate-stretch-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+fn scratch(name: &str) -> ScratchFile {
+    ScratchFile::new("calibrate-stretch", name)
 }
 
 const EA: f64 = 30.0;

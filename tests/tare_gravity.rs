@@ -3,7 +3,10 @@
 //! true wrench is the weight's, plus a known sensor bias) gives back the bias alone,
 //! at the tare orientation given by `--gravity`.
 
-use std::path::{Path, PathBuf};
+mod common;
+use common::ScratchFile;
+
+use std::path::Path;
 use std::process::{Command, Output};
 
 use glam::DVec3;
@@ -19,10 +22,8 @@ fn rodshape(args: &[&str]) -> Output {
         .unwrap()
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rodshape-tare-gravity-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+fn scratch(name: &str) -> ScratchFile {
+    ScratchFile::new("tare-gravity", name)
 }
 
 fn heavy(acceleration: DVec3) -> Rod {

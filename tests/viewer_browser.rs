@@ -187,6 +187,7 @@ struct Browser {
     ws: WebSocket<TcpStream>,
     next_id: u64,
     _profile: TempDir,
+    _tmp: TempDir,
 }
 
 impl Drop for Browser {
@@ -214,7 +215,12 @@ impl Browser {
         );
         let _ = std::fs::remove_dir_all(&profile.0);
         std::fs::create_dir_all(&profile.0).unwrap();
+        // Chromium's own temporary directories (its singleton socket, left behind when it
+        // is killed) go here and not into /tmp; a short path, for the socket's name.
+        let tmp = TempDir(std::env::temp_dir().join(format!("rodshape-chromium-{}-{n}", std::process::id())));
+        std::fs::create_dir_all(&tmp.0).unwrap();
         let child = Command::new(chromium)
+            .env("TMPDIR", &tmp.0)
             .args([
                 "--headless",
                 "--no-sandbox",
@@ -271,6 +277,7 @@ impl Browser {
             ws,
             next_id: 1,
             _profile: profile,
+            _tmp: tmp,
         }
     }
 

@@ -71,3 +71,45 @@ pub fn frame_error(a: &RodShape, b: &RodShape) -> f64 {
         .map(|(r, s)| (*r - *s).abs().to_cols_array().into_iter().fold(0.0, f64::max))
         .fold(0.0, f64::max)
 }
+
+/// A scratch file in the temporary directory, `rodshape-{prefix}-{pid}-{name}`, removed
+/// when dropped; kept and named on stderr when the test is failing, to look at.
+pub struct ScratchFile(std::path::PathBuf);
+
+impl ScratchFile {
+    /// The file (not created).
+    pub fn new(prefix: &str, name: &str) -> Self {
+        Self(std::env::temp_dir().join(format!("rodshape-{prefix}-{}-{name}", std::process::id())))
+    }
+}
+
+impl std::ops::Deref for ScratchFile {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for ScratchFile {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for ScratchFile {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
+    }
+}
+
+impl Drop for ScratchFile {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            if self.0.exists() {
+                eprintln!("kept {} for the failing test", self.0.display());
+            }
+        } else {
+            let _ = std::fs::remove_file(&self.0);
+        }
+    }
+}
