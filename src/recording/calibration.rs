@@ -16,17 +16,140 @@
 //! also be three rows `[[r00, r01, r02], [...], [...]]` as `rodshape shape` prints it.
 //! Unknown keys are errors (new keys come with a new version number).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::BaseWrench;
 use crate::identify::{MarkerSample, ShapeSample, TipSample};
 use crate::shape::RodShape;
-use anyhow::{Context, bail};
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
 /// The format version this build reads and writes.
 pub const VERSION: u32 = 1;
+
+/// Why a recording could not be read as samples, or a sample lacks what is asked of it.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SampleError {
+    /// The header line is not a header.
+    #[error("line {line}: bad header")]
+    BadHeader {
+        /// The line, 1-based.
+        line: usize,
+        /// What the JSON reader said.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The header names another format version.
+    #[error("line {line}: recording format version {found} (this rodshape reads version {VERSION})")]
+    Version {
+        /// The line, 1-based.
+        line: usize,
+        /// The version the header names.
+        found: u32,
+    },
+    /// A line is not a sample.
+    #[error("line {line}: not a sample (expected an object with \"wrench\": [6 numbers], see calib/IDENTIFICATION.md)")]
+    NotASample {
+        /// The line, 1-based.
+        line: usize,
+        /// What the JSON reader said.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// A sample's wrench has a NaN or an infinity.
+    #[error("line {line}: wrench {wrench:?} has a value that is not finite")]
+    NonFiniteWrench {
+        /// The line, 1-based.
+        line: usize,
+        /// The wrench.
+        wrench: [f64; 6],
+    },
+    /// A daemon recording's raw wrench has a NaN or an infinity.
+    #[error("raw sample {index} (seq {seq}): wrench {wrench:?} has a value that is not finite")]
+    NonFiniteRawWrench {
+        /// The raw sample's place in the recording, 1-based.
+        index: usize,
+        /// Its sequence number.
+        seq: u64,
+        /// The wrench.
+        wrench: [f64; 6],
+    },
+    /// No sample at all.
+    #[error("the recording has no samples")]
+    NoSamples,
+    /// A daemon recording that could not be read.
+    #[error(transparent)]
+    Recording(#[from] super::RecordingError),
+    /// A daemon recording whose header's rod is not a rod.
+    #[error("the recording header's rod")]
+    HeaderRod(#[source] crate::rod::RodError),
+    /// The file could not be read.
+    #[error("cannot read recording {}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// What was wrong in a recording file.
+    #[error("in recording {}", path.display())]
+    In {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        #[source]
+        source: Box<SampleError>,
+    },
+    /// A shape with as many positions as rotations, at least 2, it is not.
+    #[error("line {line}: {positions} positions and {rotations} rotations: a shape needs as many of each, at least 2")]
+    ShapeSizes {
+        /// The line, 1-based.
+        line: usize,
+        /// Positions given.
+        positions: usize,
+        /// Rotations given.
+        rotations: usize,
+    },
+    /// Positions without rotations or the other way round.
+    #[error("line {line}: a full shape needs both \"positions\" and \"rotations\"")]
+    HalfShape {
+        /// The line, 1-based.
+        line: usize,
+    },
+    /// A sample without the full shape asked for.
+    #[error("line {line}: no full shape (\"positions\" and \"rotations\")")]
+    NoShape {
+        /// The line, 1-based.
+        line: usize,
+    },
+    /// A sample without the tip asked for.
+    #[error("line {line}: no \"tip\"")]
+    NoTip {
+        /// The line, 1-based.
+        line: usize,
+    },
+    /// Markers, but no marker arc lengths in the header.
+    #[error("markers need the header's \"marker_s\" (arc length of each marker, m)")]
+    NoMarkerArcLengths,
+    /// A sample without the markers asked for.
+    #[error("line {line}: no \"markers\"")]
+    NoMarkers {
+        /// The line, 1-based.
+        line: usize,
+    },
+}
+
+impl SampleError {
+    /// This error in the file `path`.
+    fn in_file(self, path: &Path) -> Self {
+        SampleError::In {
+            path: path.to_path_buf(),
+            source: Box::new(self),
+        }
+    }
+}
 
 /// The header line.
 #[derive(Clone, Debug, Default, PartialEq, Deserialize, Serialize)]
@@ -122,7 +245,7 @@ pub struct Recording {
 
 impl Recording {
     /// Parses the text of a recording.
-    pub fn parse(text: &str) -> anyhow::Result<Self> {
+    pub fn parse(text: &str) -> Result<Self, SampleError> {
         let mut rec = Recording {
             header: Header {
                 rodshape_recording: VERSION,
@@ -143,49 +266,50 @@ impl Recording {
             }
             if rec.samples.is_empty() && line.contains("\"rodshape_recording\"") {
                 let header: Header =
-                    serde_json::from_str(line).with_context(|| format!("line {number}: bad header"))?;
+                    serde_json::from_str(line).map_err(|source| SampleError::BadHeader { line: number, source })?;
                 if header.rodshape_recording != VERSION {
-                    bail!(
-                        "line {number}: recording format version {} (this rodshape reads version {VERSION})",
-                        header.rodshape_recording
-                    );
+                    return Err(SampleError::Version {
+                        line: number,
+                        found: header.rodshape_recording,
+                    });
                 }
                 rec.header = header;
                 continue;
             }
-            let sample: Sample = serde_json::from_str(line).with_context(|| {
-                format!("line {number}: not a sample (expected an object with \"wrench\": [6 numbers], see calib/IDENTIFICATION.md)")
-            })?;
+            let sample: Sample =
+                serde_json::from_str(line).map_err(|source| SampleError::NotASample { line: number, source })?;
             if !sample.wrench.iter().all(|v| v.is_finite()) {
-                bail!(
-                    "line {number}: wrench {:?} has a value that is not finite",
-                    sample.wrench
-                );
+                return Err(SampleError::NonFiniteWrench {
+                    line: number,
+                    wrench: sample.wrench,
+                });
             }
             rec.samples.push(sample);
             rec.lines.push(number);
         }
         if rec.samples.is_empty() {
-            bail!("the recording has no samples");
+            return Err(SampleError::NoSamples);
         }
         Ok(rec)
     }
 
     /// Reads and parses a recording file (this format, or one written by
     /// `rodshape run --record`, JSON lines or MCAP).
-    pub fn read(path: &Path) -> anyhow::Result<Self> {
+    pub fn read(path: &Path) -> Result<Self, SampleError> {
         if super::Format::of(path) == super::Format::Mcap {
             let rec = super::read(path)?;
-            return Self::from_daemon(&rec).with_context(|| format!("in recording {}", path.display()));
+            return Self::from_daemon(&rec).map_err(|e| e.in_file(path));
         }
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("cannot read recording {}", path.display()))?;
-        Self::parse(&text).with_context(|| format!("in recording {}", path.display()))
+        let text = std::fs::read_to_string(path).map_err(|source| SampleError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text).map_err(|e| e.in_file(path))
     }
 
     /// The samples of a daemon recording: its raw wrenches (a non-finite one is an
     /// error: the daemon rejected it), the length from its rod.
-    pub fn from_daemon(daemon: &super::Recording) -> anyhow::Result<Self> {
+    pub fn from_daemon(daemon: &super::Recording) -> Result<Self, SampleError> {
         let mut rec = Recording {
             header: Header {
                 rodshape_recording: VERSION,
@@ -195,17 +319,16 @@ impl Recording {
             ..Recording::default()
         };
         if let Some(toml) = &daemon.rod {
-            let rod = crate::Rod::from_toml_str(toml).context("the recording header's rod")?;
+            let rod = crate::Rod::from_toml_str(toml).map_err(SampleError::HeaderRod)?;
             rec.header.length = Some(rod.length);
         }
         for (i, w) in daemon.wrenches.iter().enumerate() {
             if !w.wrench.iter().all(|x| x.is_finite()) {
-                bail!(
-                    "raw sample {} (seq {}): wrench {:?} has a value that is not finite",
-                    i + 1,
-                    w.seq,
-                    w.wrench
-                );
+                return Err(SampleError::NonFiniteRawWrench {
+                    index: i + 1,
+                    seq: w.seq,
+                    wrench: w.wrench,
+                });
             }
             rec.samples.push(Sample {
                 t: Some(w.host_time),
@@ -215,7 +338,7 @@ impl Recording {
             rec.lines.push(i + 1);
         }
         if rec.samples.is_empty() {
-            bail!("the recording has no samples");
+            return Err(SampleError::NoSamples);
         }
         rec.truncated = daemon.truncated.clone();
         Ok(rec)
@@ -260,7 +383,7 @@ impl Recording {
     }
 
     /// The sample's full shape, if it has one.
-    pub fn shape(&self, i: usize) -> anyhow::Result<Option<RodShape>> {
+    pub fn shape(&self, i: usize) -> Result<Option<RodShape>, SampleError> {
         let s = &self.samples[i];
         match (&s.positions, &s.rotations) {
             (None, None) => Ok(None),
@@ -268,29 +391,20 @@ impl Recording {
                 positions: p.iter().map(|v| DVec3::from_array(*v)).collect(),
                 rotations: r.iter().map(|m| Rotation::Flat(*m).matrix()).collect(),
             })),
-            (Some(p), Some(r)) => bail!(
-                "line {}: {} positions and {} rotations: a shape needs as many of each, at least 2",
-                self.lines[i],
-                p.len(),
-                r.len()
-            ),
-            _ => bail!(
-                "line {}: a full shape needs both \"positions\" and \"rotations\"",
-                self.lines[i]
-            ),
+            (Some(p), Some(r)) => Err(SampleError::ShapeSizes {
+                line: self.lines[i],
+                positions: p.len(),
+                rotations: r.len(),
+            }),
+            _ => Err(SampleError::HalfShape { line: self.lines[i] }),
         }
     }
 
     /// Full-shape samples (every sample must have one).
-    pub fn shape_samples(&self, bias: &[f64; 6]) -> anyhow::Result<Vec<ShapeSample>> {
+    pub fn shape_samples(&self, bias: &[f64; 6]) -> Result<Vec<ShapeSample>, SampleError> {
         (0..self.samples.len())
             .map(|i| {
-                let shape = self.shape(i)?.with_context(|| {
-                    format!(
-                        "line {}: no full shape (\"positions\" and \"rotations\")",
-                        self.lines[i]
-                    )
-                })?;
+                let shape = self.shape(i)?.ok_or(SampleError::NoShape { line: self.lines[i] })?;
                 Ok(ShapeSample {
                     wrench: self.wrench(i, bias),
                     shape,
@@ -301,13 +415,13 @@ impl Recording {
     }
 
     /// Tip samples (every sample must have a tip).
-    pub fn tip_samples(&self, bias: &[f64; 6]) -> anyhow::Result<Vec<TipSample>> {
+    pub fn tip_samples(&self, bias: &[f64; 6]) -> Result<Vec<TipSample>, SampleError> {
         (0..self.samples.len())
             .map(|i| {
                 let tip = self.samples[i]
                     .tip
                     .as_ref()
-                    .with_context(|| format!("line {}: no \"tip\"", self.lines[i]))?;
+                    .ok_or(SampleError::NoTip { line: self.lines[i] })?;
                 Ok(TipSample {
                     wrench: self.wrench(i, bias),
                     position: DVec3::from_array(tip.position),
@@ -319,25 +433,21 @@ impl Recording {
     }
 
     /// Marker samples and the marker arc lengths (every sample must have markers).
-    pub fn marker_samples(&self, bias: &[f64; 6]) -> anyhow::Result<(Vec<f64>, Vec<MarkerSample>)> {
-        let s = self
-            .header
-            .marker_s
-            .clone()
-            .context("markers need the header's \"marker_s\" (arc length of each marker, m)")?;
+    pub fn marker_samples(&self, bias: &[f64; 6]) -> Result<(Vec<f64>, Vec<MarkerSample>), SampleError> {
+        let s = self.header.marker_s.clone().ok_or(SampleError::NoMarkerArcLengths)?;
         let samples = (0..self.samples.len())
             .map(|i| {
                 let m = self.samples[i]
                     .markers
                     .as_ref()
-                    .with_context(|| format!("line {}: no \"markers\"", self.lines[i]))?;
+                    .ok_or(SampleError::NoMarkers { line: self.lines[i] })?;
                 Ok(MarkerSample {
                     wrench: self.wrench(i, bias),
                     positions: m.iter().map(|p| DVec3::from_array(*p)).collect(),
                     weight: self.weight(i),
                 })
             })
-            .collect::<anyhow::Result<_>>()?;
+            .collect::<Result<_, SampleError>>()?;
         Ok((s, samples))
     }
 }
@@ -375,12 +485,43 @@ mod tests {
 
     #[test]
     fn errors_name_the_line() {
-        let e = Recording::parse("{\"wrench\": [1,2,3]}\n").unwrap_err();
-        assert!(format!("{e:#}").contains("line 1"), "{e:#}");
-        let e = Recording::parse("{\"wrench\": [0,0,0,0,0,0], \"colour\": 1}\n").unwrap_err();
-        assert!(format!("{e:#}").contains("colour"), "{e:#}");
-        let e = Recording::parse("{\"rodshape_recording\": 2}\n{\"wrench\": [0,0,0,0,0,0]}").unwrap_err();
-        assert!(format!("{e:#}").contains("version 2"), "{e:#}");
+        let text = |e: SampleError| super::super::chain(&e);
+        let e = text(Recording::parse("{\"wrench\": [1,2,3]}\n").unwrap_err());
+        assert!(e.contains("line 1"), "{e}");
+        let e = text(Recording::parse("{\"wrench\": [0,0,0,0,0,0], \"colour\": 1}\n").unwrap_err());
+        assert!(e.contains("colour"), "{e}");
+        let e = text(Recording::parse("{\"rodshape_recording\": 2}\n{\"wrench\": [0,0,0,0,0,0]}").unwrap_err());
+        assert!(e.contains("version 2"), "{e}");
         assert!(Recording::parse("\n").is_err());
+    }
+
+    /// The errors are typed: a caller can tell what is missing, and where.
+    #[test]
+    fn errors_are_typed() {
+        let e = Recording::parse("{\"rodshape_recording\": 2}\n{\"wrench\": [0,0,0,0,0,0]}").unwrap_err();
+        assert!(matches!(e, SampleError::Version { line: 1, found: 2 }), "{e:?}");
+        assert!(matches!(Recording::parse("\n"), Err(SampleError::NoSamples)));
+        let e = Recording::parse("{\"wrench\": [0,0,0,0,0,NaN]}\n").unwrap_err();
+        assert!(matches!(e, SampleError::NotASample { line: 1, .. }), "{e:?}");
+        let text = "{\"rodshape_recording\": 1}\n\n{\"wrench\": [0,0,0,0,0,0]}\n";
+        let rec = Recording::parse(text).unwrap();
+        let bias = [0.0; 6];
+        assert!(matches!(rec.tip_samples(&bias), Err(SampleError::NoTip { line: 3 })));
+        assert!(matches!(
+            rec.shape_samples(&bias),
+            Err(SampleError::NoShape { line: 3 })
+        ));
+        assert!(matches!(
+            rec.marker_samples(&bias),
+            Err(SampleError::NoMarkerArcLengths)
+        ));
+        let half = "{\"wrench\": [0,0,0,0,0,0], \"positions\": [[0,0,0],[1,0,0]]}\n";
+        let rec = Recording::parse(half).unwrap();
+        assert!(matches!(rec.shape(0), Err(SampleError::HalfShape { line: 1 })));
+        let e = Recording::read(Path::new("/nonexistent/rodshape-recording.jsonl")).unwrap_err();
+        assert!(
+            matches!(&e, SampleError::Read { path, .. } if path.ends_with("rodshape-recording.jsonl")),
+            "{e:?}"
+        );
     }
 }

@@ -22,21 +22,9 @@ use glam::{DMat3, DQuat, DVec3};
 use mcap::records::MessageHeader;
 use serde_json::{Value, json};
 
-use super::{RecordedShape, RecordedWrench, Recording};
+use super::{RecordedShape, RecordedWrench, Recording, chain};
 use crate::daemon::output::{Clock, ShapeRecord, flags};
 use crate::sensor::WrenchSample;
-
-/// An error with its causes ("I/O error from writing: No space left on device (os error 28)").
-fn chain(e: &dyn std::error::Error) -> String {
-    let mut text = e.to_string();
-    let mut source = e.source();
-    while let Some(s) = source {
-        text.push_str(": ");
-        text.push_str(&s.to_string());
-        source = s.source();
-    }
-    text
-}
 
 /// The frame every shape is in.
 pub const FRAME_ID: &str = "base";

@@ -167,6 +167,19 @@ pub struct Recording {
     pub shapes: Vec<RecordedShape>,
 }
 
+/// An error with its causes ("I/O error from writing: No space left on device (os error 28)").
+#[cfg(any(feature = "mcap", test))]
+pub(crate) fn chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    text
+}
+
 /// Why a recording could not be written or read.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
