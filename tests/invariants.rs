@@ -55,10 +55,23 @@ proptest! {
         }
     }
 
-    /// Frames are rotations to 1e-12.
+    /// Frames are rotations to 1e-12, even where a step turns by more than 2 rad and
+    /// `rk4`, `rk4-quat` and `rk6` resolve nothing (their stage frames grow like the
+    /// step's angle to the fourth power or more before the re-orthonormalisation):
+    /// there an estimate may also be refused as not finite.
     #[test]
     fn frames_stay_orthonormal(rod in rod(), s in scheme(), n in 1usize..200, w in wrench()) {
-        let out = estimate(&rod, s, n, &w);
+        let l = rod.length / n as f64;
+        let k_min = rod.stiffness_at(0.0).min_element();
+        let strain_bound = (w.moment.length() + w.force.length() * rod.length) / k_min;
+        let unresolved = matches!(s, Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Rk6) && strain_bound * l > 2.0;
+        let mut est = Estimator::new(&rod, s, n).unwrap();
+        let mut out = est.new_shape();
+        match est.estimate(&w, &mut out) {
+            Ok(()) => {}
+            Err(rodshape::EstimateError::NonFiniteShape { .. }) if unresolved => return Ok(()),
+            Err(e) => return Err(TestCaseError::fail(format!("{e}"))),
+        }
         prop_assert!(out.max_orthonormality_error() < 1e-12, "{}", out.max_orthonormality_error());
         for r in &out.rotations {
             prop_assert!((r.determinant() - 1.0).abs() < 1e-12);
