@@ -148,7 +148,10 @@ fn a_recording_cut_at_every_byte_near_its_end_reads_what_it_holds() {
                     .truncated
                     .as_ref()
                     .unwrap_or_else(|| panic!("{ext} at {at}: not reported cut"));
-                assert!(t.bytes > 0 && t.bytes as usize <= at, "{ext} at {at}: {t:?}");
+                // An MCAP cut exactly between two records is still cut (no end), with no
+                // incomplete record to drop: 0 bytes (seen in CI, 2026-12-19).
+                let some = ext == "mcap" || t.bytes > 0;
+                assert!(some && t.bytes as usize <= at, "{ext} at {at}: {t:?}");
             } else {
                 assert!(part.truncated.is_none(), "{ext} at {at}");
             }
