@@ -22,6 +22,11 @@ fn rod() -> impl Strategy<Value = Rod> {
     (0.1..3.0f64, prop::array::uniform3(0.2..5.0f64)).prop_map(|(l, k)| Rod::uniform(l, k).unwrap())
 }
 
+/// A bound on the strain (rad/m) anywhere along a uniform rod under `w`.
+fn strain_bound(rod: &Rod, w: &BaseWrench) -> f64 {
+    (w.moment.length() + w.force.length() * rod.length) / rod.stiffness_at(0.0).min_element()
+}
+
 fn estimate(rod: &Rod, scheme: Scheme, n: usize, w: &BaseWrench) -> rodshape::RodShape {
     let mut est = Estimator::new(rod, scheme, n).unwrap();
     let mut out = est.new_shape();
@@ -40,9 +45,7 @@ proptest! {
     #[test]
     fn link_lengths_sum_to_length(rod in rod(), s in scheme(), n in 1usize..64, w in wrench()) {
         let l = rod.length / n as f64;
-        let k_min = rod.stiffness_at(0.0).min_element();
-        let strain_bound = (w.moment.length() + w.force.length() * rod.length) / k_min;
-        prop_assume!(!matches!(s, Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Rk6) || strain_bound * l < 0.5);
+        prop_assume!(!matches!(s, Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Rk6) || strain_bound(&rod, &w) * l < 0.5);
         let out = estimate(&rod, s, n, &w);
         let chords: Vec<f64> = out.positions.windows(2).map(|p| (p[1] - p[0]).length()).collect();
         let total: f64 = chords.iter().sum();
@@ -62,9 +65,7 @@ proptest! {
     #[test]
     fn frames_stay_orthonormal(rod in rod(), s in scheme(), n in 1usize..200, w in wrench()) {
         let l = rod.length / n as f64;
-        let k_min = rod.stiffness_at(0.0).min_element();
-        let strain_bound = (w.moment.length() + w.force.length() * rod.length) / k_min;
-        let unresolved = matches!(s, Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Rk6) && strain_bound * l > 2.0;
+        let unresolved = matches!(s, Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Rk6) && strain_bound(&rod, &w) * l > 2.0;
         let mut est = Estimator::new(&rod, s, n).unwrap();
         let mut out = est.new_shape();
         match est.estimate(&w, &mut out) {

@@ -78,17 +78,13 @@ pub(crate) fn reorthonormalise(f: &DMat3) -> DMat3 {
     let w = u + v.cross(x);
     let lw = w.length();
     let y = w * lw.recip();
-    // A matrix far from any rotation (an RK4 step of many radians: README "Limits"):
-    // - lengths past f64's range would give zero axes, a finite frame that is no
-    //   rotation: NaN instead, so that the estimate is refused as not finite;
-    // - `u + v x t` can be little more than round-off, not normal to the tangent: then
-    //   y is made normal to it once more, so that the frame is still a rotation.
-    // Neither is taken otherwise (x . y is then round-off, about 1e-16): the same bits.
+    // A matrix far from any rotation (an RK4 step of many radians: README "Limits") can
+    // have lengths past f64's range, which would give zero axes, a finite frame that is
+    // no rotation: NaN instead, so that the estimate is refused as not finite. Never
+    // taken for a finite frame: the same bits.
     if !(lx.is_finite() && lw.is_finite()) {
         return DMat3::NAN;
     }
-    let xy = x.dot(y);
-    let y = if xy.abs() > 1e-12 { (y - x * xy).normalize() } else { y };
     DMat3::from_cols(x, y, x.cross(y))
 }
 

@@ -96,12 +96,6 @@ impl AsRef<std::path::Path> for ScratchFile {
     }
 }
 
-impl AsRef<std::ffi::OsStr> for ScratchFile {
-    fn as_ref(&self) -> &std::ffi::OsStr {
-        self.0.as_os_str()
-    }
-}
-
 impl Drop for ScratchFile {
     fn drop(&mut self) {
         if std::thread::panicking() {
