@@ -92,11 +92,17 @@ fn live_base_poses_follow_the_simulators_truth() {
     eprintln!("{live}");
     let poses = live.base_pose.unwrap();
     assert!(poses.accepted > 1000 && poses.rejected == 0, "{live}");
-    // Every sample is paired with an orientation; count those paired with their own instant's.
+    // Every sample is paired with the newest orientation the reader thread had taken. Which
+    // one that is depends on how soon the machine woke that thread (on a loaded machine the
+    // sample often comes first and the previous pose holds), so what is checked is what
+    // holds at any load: the poses never go back, and every shape is as far from the truth
+    // as its pose's age explains. How many had their own instant's pose is printed.
     let mut own = 0;
     let mut own_worst: f64 = 0.0;
     let mut worst: f64 = 0.0;
     let mut near_worst: f64 = 0.0;
+    let mut oldest: f64 = 0.0;
+    let mut last_pose = f64::NEG_INFINITY;
     for l in &lines {
         let deviation = (vec3(&l["tip"]["position"]) - vec3(&l["true_tip"])).length();
         worst = worst.max(deviation);
@@ -106,31 +112,40 @@ fn live_base_poses_follow_the_simulators_truth() {
             continue;
         }
         let t_pose = l["base_pose_t"].as_f64().unwrap();
-        let t = sample_time(l);
-        // The newest pose holds: one of this sample's instant, or (when the simulator fell
-        // behind and caught up with a burst of samples, whose poses all went out first) a
-        // pose of a few samples later, or one a little older.
-        if (t_pose - t).abs() < 1e-6 {
+        assert!(
+            t_pose >= last_pose,
+            "the newest pose never goes back: {t_pose} after {last_pose}"
+        );
+        last_pose = t_pose;
+        let age = t_pose - sample_time(l);
+        oldest = oldest.max(-age);
+        // The truth's own gravity to the f32 of the sensor frames, and past that the gravity
+        // turning at most 40 deg x 2 pi 0.5 Hz = 2.2 rad/s, which moves this tip by under
+        // 0.4 m/s x the age (at 2.5 ms: 0.31 deg, 1e-3 m).
+        assert!(
+            deviation < 2e-6 + 0.4 * age.abs(),
+            "{deviation:e} m with a pose {age:e} s away: {l}"
+        );
+        if age.abs() < 1e-6 {
             own += 1;
             own_worst = own_worst.max(deviation);
-        } else if (t_pose - t).abs() < 2.6e-3 {
+        } else if age.abs() < 2.6e-3 {
             near_worst = near_worst.max(deviation);
         }
     }
     let fraction = own as f64 / lines.len() as f64;
     eprintln!(
         "{} estimates: {:.1}% with their own instant's orientation (tip within {own_worst:.1e} m of the truth); \
-         within 2 samples {near_worst:.1e} m; worst of all {worst:.1e} m; with the rod file's gravity {:.1e} m",
+         within 2 samples {near_worst:.1e} m; the oldest pose {:.1} ms; worst of all {worst:.1e} m; \
+         with the rod file's gravity {:.1e} m",
         lines.len(),
         100.0 * fraction,
+        oldest * 1e3,
         fixed.max_tip_deviation.unwrap()
     );
     assert!(lines.len() > 1000, "{live}");
-    assert!(fraction > 0.8, "{fraction}");
-    // The truth's own gravity: to the f32 of the sensor frames.
+    assert!(own > 0, "some sample met its own instant's pose: {live}");
     assert!(own_worst < 2e-6, "{own_worst:e}");
-    // A pose two samples away turns gravity by at most 40 deg x 2 pi 0.5 Hz x 2.5 ms = 0.31 deg.
-    assert!(near_worst < 1e-3, "{near_worst:e}");
     assert!(fixed.max_tip_deviation.unwrap() > 1e-2, "{fixed}");
     assert_eq!(live.stale_gravity, lines.iter().filter(|l| is_stale(l)).count() as u64);
     // Only the first samples, before the reader thread took the first pose.
@@ -149,17 +164,40 @@ fn a_stalled_pose_stream_flags_stale_gravity() {
     };
     let (summary, lines) = run_scene(tilting(Some(table)), true, 0.8, &dir);
     eprintln!("{summary}");
+    // Staleness runs on the host's clock: a sample is stale when it arrived over 100 ms after
+    // the newest pose did. On a loaded machine the simulator may fall behind its own clock
+    // and catch up, so the samples' arrivals (their host_time: the in-process source has no
+    // mapping) are what the windows are drawn on. The last pose arrived no later than the
+    // first estimate that took it, shortly after that sample's arrival.
+    let last_pose = lines
+        .iter()
+        .filter_map(|l| l["base_pose_t"].as_f64())
+        .fold(0.0, f64::max);
+    assert!(
+        (0.29..=0.3).contains(&last_pose),
+        "the stream stalls at 0.3 s: {last_pose}"
+    );
+    let first_with_last = lines
+        .iter()
+        .position(|l| l["base_pose_t"].as_f64() == Some(last_pose))
+        .unwrap();
+    let last_arrival = lines[first_with_last]["host_time"].as_f64().unwrap();
     let (mut before, mut after) = (0, 0);
     for l in &lines {
         let t = sample_time(l);
+        let since_last = l["host_time"].as_f64().unwrap() - last_arrival;
         // (The reader thread's first wake-up may come late on a loaded machine: from 0.1 s.)
         if (0.1..0.29).contains(&t) {
             before += 1;
             assert!(!is_stale(l), "the stream runs at {t} s: {l}");
         }
-        if t > 0.3 + 0.1 + 0.02 {
+        // (50 ms for the estimate of that sample to come after its arrival.)
+        if since_last > 0.1 + 0.05 {
             after += 1;
-            assert!(is_stale(l), "the last pose is over 100 ms old at {t} s: {l}");
+            assert!(
+                is_stale(l),
+                "the last pose is over 100 ms old at {t} s ({since_last} s after its sample): {l}"
+            );
             assert!(l["base_pose_t"].as_f64().unwrap() <= 0.3, "the last pose holds");
         }
     }
