@@ -7,40 +7,8 @@ use rodshape::reference::reference_shape;
 use rodshape::uncertainty::{Direction, TangentEstimator, rotation_vector};
 use rodshape::{BaseWrench, Estimator, Profile, Rod, RodShape, Scheme};
 
-fn rods() -> Vec<(&'static str, Rod)> {
-    let plain = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
-    vec![
-        ("plain", plain.clone()),
-        (
-            "heavy",
-            plain.clone().with_gravity(0.5, DVec3::new(0.0, -3.0, -9.81)).unwrap(),
-        ),
-        (
-            "curved",
-            plain
-                .clone()
-                .with_intrinsic(Profile::Uniform(0.5), Profile::Uniform(1.0), Profile::Uniform(-0.8))
-                .unwrap(),
-        ),
-        (
-            "tapered",
-            plain
-                .clone()
-                .with_stiffness(
-                    Profile::Stations(vec![1.4, 0.7]),
-                    Profile::Stations(vec![2.0, 1.0, 0.5]),
-                    Profile::Uniform(1.5),
-                )
-                .unwrap(),
-        ),
-        (
-            "cosserat",
-            plain
-                .with_extension(Some(Profile::Uniform(50.0)), Some(Profile::Uniform(30.0)), None)
-                .unwrap(),
-        ),
-    ]
-}
+mod uncertainty_support;
+use uncertainty_support::rods;
 
 fn wrench() -> BaseWrench {
     BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0])

@@ -17,7 +17,8 @@ use uncertainty_support::*;
 /// (for a tip load `(f, m)`: `f L³/3EI + m L²/2EI`); the tip rotation vector
 /// `(m_x L / GJ, (m_y L + f_z L²/2) / EI_y, (m_z L - f_y L²/2) / EI_z)`. At zero wrench
 /// the linearisation is the linear theory itself, so every scheme meets it to its
-/// discretisation error (rk4 and the body-frame schemes integrate the cubic exactly).
+/// discretisation error (rk4 and the body-frame schemes integrate the cubic exactly;
+/// rk4's covariance to its f32 lane pass's round-off).
 #[test]
 fn small_deflection_cantilever_matches_euler_bernoulli_for_every_scheme() {
     let k = [0.7, 1.0, 1.5];
@@ -35,7 +36,10 @@ fn small_deflection_cantilever_matches_euler_bernoulli_for_every_scheme() {
         let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
         est.estimate(&BaseWrench::ZERO, &mut shape, &mut cov).unwrap();
         let tol = match scheme {
-            Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Rk6 | Scheme::Magnus4 | Scheme::Magnus4F32 => 1e-9,
+            // rk4's covariance comes from its f32 lane pass (about 2e-7 here; the test
+            // below holds it to the f64 jet pass).
+            Scheme::Rk4 => 1e-6,
+            Scheme::Rk4Quat | Scheme::Rk6 | Scheme::Magnus4 | Scheme::Magnus4F32 => 1e-9,
             Scheme::ChainMid => 4.0 / (segments * segments) as f64,
             _ => 8.0 / segments as f64,
         };
@@ -68,6 +72,81 @@ fn small_deflection_cantilever_matches_euler_bernoulli_for_every_scheme() {
         // The base is clamped: exactly zero.
         assert_eq!(cov.positions[0], DMat3::ZERO);
     }
+}
+
+/// `rk4`'s covariance comes from its f32 lane pass (eight directions a pass, on a tape
+/// the kernel records in f32, the seeds scaled to their largest): against the f64 jet
+/// pass of the same map on every rod kind, with 1, 5 and 16 steps, fused and portable,
+/// the wrench alone (one pass) and with the stiffness (two to four passes), under the
+/// rod file's and a sample's own gravity, and with the noise scaled by 1e-30 and 1e30:
+/// every point's position covariance and the tip's rotation covariance within 2e-6
+/// (Frobenius, relative to the f64 one's).
+#[test]
+fn rk4_f32_covariance_matches_the_f64_jet_pass() {
+    let w = BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]);
+    let mut rng = Rng::new(7);
+    let sigma_w = correlated([1e-2, 1e-2, 1e-2, 1e-3, 1e-3, 1e-3], &mut rng);
+    let scaled = |s: f64| sigma_w.map(|r| r.map(|x| x * s * s));
+    let mut worst: f64 = 0.0;
+    for (name, rod) in rods() {
+        let k = rod.stiffness_parameters();
+        let stiffness: Vec<Vec<f64>> = (0..k.len())
+            .map(|i| {
+                (0..k.len())
+                    .map(|j| if i == j { (0.01 * k[i]).powi(2) } else { 0.0 })
+                    .collect()
+            })
+            .collect();
+        let cases = [
+            ("wrench", Some(sigma_w), None),
+            ("wrench+stiffness", Some(sigma_w), Some(stiffness)),
+            ("wrench x 1e-30", Some(scaled(1e-30)), None),
+            ("wrench x 1e30", Some(scaled(1e30)), None),
+        ];
+        for (what, wrench, stiffness) in cases {
+            let sources = Sources { wrench, stiffness };
+            for segments in [1, 5, 16] {
+                for fused in [true, false] {
+                    let build = |jets: bool| {
+                        let e = LinearEstimator::new(&rod, Scheme::Rk4, segments, &sources).unwrap();
+                        let e = if jets { e.with_jets() } else { e };
+                        if fused { e } else { e.portable() }
+                    };
+                    let (mut lanes, mut jets) = (build(false), build(true));
+                    let mut gravities = vec![None];
+                    if rod.linear_density().is_some() {
+                        gravities.push(Some(DVec3::new(2.0, -9.0, 1.0)));
+                    }
+                    for gravity in gravities {
+                        let (mut s1, mut c1) = (lanes.new_shape(), lanes.new_covariance());
+                        let (mut s2, mut c2) = (jets.new_shape(), jets.new_covariance());
+                        match gravity {
+                            Some(g) => {
+                                lanes.estimate_with_gravity(&w, g, &mut s1, &mut c1).unwrap();
+                                jets.estimate_with_gravity(&w, g, &mut s2, &mut c2).unwrap();
+                            }
+                            None => {
+                                lanes.estimate(&w, &mut s1, &mut c1).unwrap();
+                                jets.estimate(&w, &mut s2, &mut c2).unwrap();
+                            }
+                        }
+                        assert_eq!(s1, s2, "{name}: the shape is the plain estimator's either way");
+                        assert_eq!(c1.positions[0], DMat3::ZERO, "the clamped base");
+                        let mut e = relative(&c1.tip_rotation, &c2.tip_rotation);
+                        for (a, b) in c1.positions.iter().zip(&c2.positions).skip(1) {
+                            e = e.max(relative(a, b));
+                        }
+                        worst = worst.max(e);
+                        assert!(
+                            e < 2e-6,
+                            "{name} rk4/{segments} {what} fused {fused} gravity {gravity:?}: {e:.2e} from the f64 pass"
+                        );
+                    }
+                }
+            }
+        }
+    }
+    eprintln!("rk4's f32 covariance against the f64 jet pass: worst {worst:.2e} (relative Frobenius)");
 }
 
 /// 10^4 perturbed wrenches and stiffnesses through the reference integrator: the sample

@@ -361,26 +361,26 @@ pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, E: Extension, const G: bool
     }
 }
 
-/// What `rk4`'s tangent pass (`uncertainty::lanes`) reads of one stage's value, in the
-/// axes of its step's first frame `F` (each vector `F^T` of the world one): the stage's
-/// frame `F a`, the moment `tau` and its local `b = a^T tau`, the strain, the position
-/// (weightless), the internal force `n`, the position's rate `a v` and `v`, the
-/// compliance and the stretch and shear compliance at its sample point. [`rk4`] writes
-/// only what the tangent pass reads for the rod: the frame from the second stage on (the
-/// first's is I), the position without weight, the force and the position's rate with
-/// weight, the force, `v` and the stretch compliance with stretch.
-#[derive(Clone, Copy, Debug, Default)]
-pub(crate) struct Rk4Stage {
-    pub a: DMat3,
-    pub tau: DVec3,
-    pub b: DVec3,
-    pub theta: DVec3,
-    pub p: DVec3,
-    pub n: DVec3,
-    pub kp: DVec3,
-    pub v: DVec3,
-    pub c: DVec3,
-    pub e: DVec3,
+/// Where [`rk4`] writes what `rk4`'s tangent pass (`uncertainty::lanes`) reads of one
+/// stage's value, in the axes of its step's first frame `F` (each vector `F^T` of the
+/// world one), each tape in its own precision: the stage's frame `F a`, the moment
+/// `tau` and its local `b = a^T tau`, the strain, the position (weightless), the
+/// internal force `n`, the position's rate `a v` and `v`, the compliance and the stretch
+/// and shear compliance at its sample point. [`rk4`] writes only what the tangent pass
+/// reads for the rod: the frame from the second stage on (the first's is I), the
+/// position without weight, the force and the position's rate with weight, the force,
+/// `v` and the stretch compliance with stretch.
+pub(crate) trait Rk4Slot {
+    /// The moment, its local, the strain and the compliance.
+    fn law(&mut self, tau: DVec3, b: DVec3, theta: DVec3, c: DVec3);
+    /// The stage's frame `a`.
+    fn frame(&mut self, a: &DMat3);
+    /// The position (weightless).
+    fn position(&mut self, p: DVec3);
+    /// The internal force and the position's rate (with weight).
+    fn weighted(&mut self, n: DVec3, kp: DVec3);
+    /// The internal force, `v` and the stretch and shear compliance (with stretch).
+    fn stretch(&mut self, n: DVec3, v: DVec3, e: DVec3);
 }
 
 /// What `rk4`'s tangent pass reads of one step's value: its first frame `F` and last
@@ -435,8 +435,10 @@ impl Rk4Step {
 pub(crate) trait Rk4Record {
     /// False for [`NoRecord`].
     const ON: bool;
+    /// Where a stage is written.
+    type Slot: Rk4Slot;
     /// Stage `k` (0..4) of step `i`, to be written (`None`: not recorded).
-    fn stage(&mut self, i: usize, k: usize) -> Option<&mut Rk4Stage>;
+    fn stage(&mut self, i: usize, k: usize) -> Option<&mut Self::Slot>;
     /// Step `i`.
     fn step(&mut self, i: usize, v: Rk4Step);
 }
@@ -444,10 +446,19 @@ pub(crate) trait Rk4Record {
 /// Records nothing.
 pub(crate) struct NoRecord;
 
+impl Rk4Slot for NoRecord {
+    fn law(&mut self, _: DVec3, _: DVec3, _: DVec3, _: DVec3) {}
+    fn frame(&mut self, _: &DMat3) {}
+    fn position(&mut self, _: DVec3) {}
+    fn weighted(&mut self, _: DVec3, _: DVec3) {}
+    fn stretch(&mut self, _: DVec3, _: DVec3, _: DVec3) {}
+}
+
 impl Rk4Record for NoRecord {
     const ON: bool = false;
+    type Slot = NoRecord;
     #[inline(always)]
-    fn stage(&mut self, _: usize, _: usize) -> Option<&mut Rk4Stage> {
+    fn stage(&mut self, _: usize, _: usize) -> Option<&mut NoRecord> {
         None
     }
     #[inline(always)]
@@ -510,17 +521,17 @@ fn rk4_rate<K: Compliance, H: Intrinsic, E: Extension, const G: bool, R: Rk4Reco
         && let Some(r) = rec.stage(c.step, idx)
     {
         // Only what the tangent pass reads for this rod (the first stage's frame is I).
-        (r.tau, r.b, r.theta, r.c) = (tau, b, theta, c.k.at(j));
+        r.law(tau, b, theta, c.k.at(j));
         if let Some(a) = a {
-            r.a = *a;
+            r.frame(a);
         }
         if G {
-            (r.n, r.kp) = (n, kp);
+            r.weighted(n, kp);
         } else {
-            r.p = p;
+            r.position(p);
         }
         if E::PRESENT {
-            (r.n, r.v, r.e) = (n, v, c.e.at(j));
+            r.stretch(n, v, c.e.at(j));
         }
     }
     (a.map_or_else(|| skew(theta), |a| frame_derivative(a, theta)), kp, km)

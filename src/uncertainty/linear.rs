@@ -70,6 +70,20 @@ impl LinearEstimator {
         })
     }
 
+    /// The same estimator with the generic f64 jet pass for every scheme, `rk4` included
+    /// (the reference its f32 lane pass is tested against).
+    pub fn with_jets(mut self) -> Self {
+        self.tangents = self.tangents.with_jets();
+        self.buffer = self.tangents.new_tangents();
+        self
+    }
+
+    /// The same estimator on the portable build (no fused multiply-add).
+    pub fn portable(mut self) -> Self {
+        self.tangents = self.tangents.portable();
+        self
+    }
+
     /// The plain estimator (scheme, segments, the last sample's diagnostics).
     pub fn estimator(&self) -> &Estimator {
         self.tangents.estimator()
@@ -81,9 +95,10 @@ impl LinearEstimator {
         self.tangents.directions()
     }
 
-    /// Passes per sample: the shape's and one tangent pass per [`super::LANES`] directions.
+    /// Passes per sample: the shape's and one tangent pass per [`super::LANES`] directions
+    /// (`rk4`: one f32 lane pass per eight).
     pub fn passes(&self) -> usize {
-        1 + self.tangents.passes()
+        1 + self.tangents.covariance_passes()
     }
 
     /// The method, for the output.

@@ -14,7 +14,7 @@
 use glam::{DMat3, DVec3};
 
 use super::jet::{Jet, M3, V3};
-use super::lanes::{self, Build};
+use super::lanes::{self, Build, SINGLE_LANES, double, single};
 use super::passes::{self, Law, Load};
 use crate::estimator::{EstimateError, Estimator};
 use crate::rod::{Profile, Rod};
@@ -109,12 +109,25 @@ struct Chunk {
 struct LaneChunk<const N: usize> {
     first: usize,
     lanes: usize,
-    force: lanes::V<N>,
-    moment: lanes::V<N>,
+    force: double::V<double::L<N>>,
+    moment: double::V<double::L<N>>,
     /// The compliance's derivative at the sample points (one entry: uniform).
-    comp: Vec<lanes::V<N>>,
+    comp: Vec<double::V<double::L<N>>>,
     /// False when `comp` is all zero (no direction of the chunk changes the stiffness).
     stiff: bool,
+}
+
+/// Up to eight directions done by one pass of `rk4`'s f32 lane pass, for the
+/// covariance: the seeds divided by `scale` (the largest of them), so that the lanes
+/// stay near 1 in f32 whatever the units, and the outer products multiplied by
+/// `scale²` in f64.
+#[derive(Clone, Debug)]
+struct SingleChunk {
+    force: single::V<single::L<SINGLE_LANES>>,
+    moment: single::V<single::L<SINGLE_LANES>>,
+    comp: Vec<single::V<single::L<SINGLE_LANES>>>,
+    stiff: bool,
+    scale2: f64,
 }
 
 /// `rk4`'s lane passes: eight lanes for up to eight directions (the wrench's six, one
@@ -138,8 +151,12 @@ pub struct TangentEstimator {
     nominal: Estimator,
     chunks: Vec<Chunk>,
     lane_passes: Option<LanePasses>,
-    /// The lane passes' record of the value (sized once; empty without them).
-    tape: lanes::Tape,
+    /// The covariance's f32 lane passes (`rk4`; empty otherwise).
+    single: Vec<SingleChunk>,
+    /// The lane passes' record of the value (sized once; empty without them), in f64
+    /// for the tangents and in f32 for the covariance.
+    tape: double::Tape,
+    tape32: single::Tape,
     hat: Vec<DVec3>,
     ext: Vec<DVec3>,
     directions: usize,
@@ -228,14 +245,19 @@ impl TangentEstimator {
         let ext_len = points.len() + usize::from(scheme == Scheme::ChainMid);
         let hat = table(&|j| nominal.intrinsic_at(j), points.len());
         let ext = table(&|j| nominal.extension_at(j), ext_len);
+        let at = |j: usize, dir: &Direction| compliance_change(rod, &nominal, points[j], scale, j, dir);
         let lane_passes = (scheme == Scheme::Rk4).then(|| {
-            let at = |j: usize, dir: &Direction| compliance_change(rod, &nominal, points[j], scale, j, dir);
             if directions.len() <= 8 {
                 LanePasses::Eight(lane_chunks::<8>(directions, count, &at))
             } else {
                 LanePasses::Twelve(lane_chunks::<12>(directions, count, &at))
             }
         });
+        let single = if scheme == Scheme::Rk4 {
+            single_chunks(directions, count, &at)
+        } else {
+            Vec::new()
+        };
         Ok(Self {
             build: if nominal.fused() {
                 Build::detect()
@@ -243,10 +265,16 @@ impl TangentEstimator {
                 Build::Portable
             },
             tape: if lane_passes.is_some() {
-                lanes::Tape::new(nominal.segments())
+                double::Tape::new(nominal.segments())
             } else {
-                lanes::Tape::default()
+                double::Tape::default()
             },
+            tape32: if lane_passes.is_some() {
+                single::Tape::new(nominal.segments())
+            } else {
+                single::Tape::default()
+            },
+            single,
             nominal,
             chunks,
             lane_passes,
@@ -260,6 +288,7 @@ impl TangentEstimator {
     /// (the reference its lane pass is tested against).
     pub fn with_jets(mut self) -> Self {
         self.lane_passes = None;
+        self.single.clear();
         self
     }
 
@@ -287,6 +316,16 @@ impl TangentEstimator {
             Some(LanePasses::Eight(c)) => c.len(),
             Some(LanePasses::Twelve(c)) => c.len(),
             None => self.chunks.len(),
+        }
+    }
+
+    /// Passes per sample of the linearised covariance besides the shape's: `rk4`'s f32
+    /// lane passes (one per eight directions), else [`TangentEstimator::passes`].
+    pub(crate) fn covariance_passes(&self) -> usize {
+        if self.has_lanes() {
+            self.single.len()
+        } else {
+            self.passes()
         }
     }
 
@@ -340,22 +379,27 @@ impl TangentEstimator {
                 got: tangents.points(),
             });
         }
-        let g = self.nominal_shape(wrench, gravity, shape)?;
+        let g = self.nominal_shape(wrench, gravity, shape, false)?;
         self.tangents(wrench, g, tangents);
         Ok(())
     }
 
     /// The plain estimator's shape under `gravity` (the rod file's when `None`), its value
-    /// recorded for the lane passes when they run; the gravity the tangents are taken
-    /// under.
+    /// recorded for the lane passes when they run (in f32 for the covariance's when
+    /// `single`); the gravity the tangents are taken under.
     fn nominal_shape(
         &mut self,
         wrench: &BaseWrench,
         gravity: Option<DVec3>,
         shape: &mut RodShape,
+        single: bool,
     ) -> Result<DVec3, EstimateError> {
         if self.lane_passes.is_some() {
-            return self.nominal.estimate_recorded(wrench, gravity, shape, &mut self.tape);
+            return if single {
+                self.nominal.estimate_recorded(wrench, gravity, shape, &mut self.tape32)
+            } else {
+                self.nominal.estimate_recorded(wrench, gravity, shape, &mut self.tape)
+            };
         }
         match gravity {
             Some(g) => {
@@ -388,14 +432,11 @@ impl TangentEstimator {
         positions: &mut [DMat3],
         tip_rotation: &mut DMat3,
     ) -> Result<(), EstimateError> {
-        let g = self.nominal_shape(wrench, gravity, shape)?;
+        debug_assert!(self.has_lanes(), "estimate_outer is called only with the lane pass");
+        let g = self.nominal_shape(wrench, gravity, shape, true)?;
         positions.fill(DMat3::ZERO);
         *tip_rotation = DMat3::ZERO;
-        match &self.lane_passes {
-            Some(LanePasses::Eight(c)) => outer_lanes(self, c, g, positions, tip_rotation),
-            Some(LanePasses::Twelve(c)) => outer_lanes(self, c, g, positions, tip_rotation),
-            None => unreachable!("estimate_outer is called only with the lane pass"),
-        }
+        outer_lanes(self, g, positions, tip_rotation);
         Ok(())
     }
 
@@ -433,8 +474,8 @@ fn lane_chunks<const N: usize>(
         .chunks(N)
         .enumerate()
         .map(|(c, group)| {
-            let (mut force, mut moment) = (lanes::V::ZERO, lanes::V::ZERO);
-            let mut comp = vec![lanes::V::ZERO; count];
+            let (mut force, mut moment) = (double::V::ZERO, double::V::ZERO);
+            let mut comp = vec![double::V::ZERO; count];
             for (l, d) in group.iter().enumerate() {
                 force.set_lane(l, DVec3::new(d.wrench[0], d.wrench[1], d.wrench[2]));
                 moment.set_lane(l, DVec3::new(d.wrench[3], d.wrench[4], d.wrench[5]));
@@ -442,17 +483,84 @@ fn lane_chunks<const N: usize>(
                     v.set_lane(l, at(j, d));
                 }
             }
-            let zero = |l: &lanes::L<N>| l.0.iter().all(|x| *x == 0.0);
             LaneChunk {
                 first: c * N,
                 lanes: group.len(),
                 force,
                 moment,
-                stiff: !comp.iter().all(|v| zero(&v.x) && zero(&v.y) && zero(&v.z)),
+                stiff: !comp.iter().all(|v| v.is_zero()),
                 comp,
             }
         })
         .collect()
+}
+
+/// The covariance's f32 lane passes' seeds: eight directions a chunk, scaled to their
+/// largest ([`SingleChunk`]).
+fn single_chunks(directions: &[Direction], count: usize, at: &dyn Fn(usize, &Direction) -> DVec3) -> Vec<SingleChunk> {
+    directions
+        .chunks(SINGLE_LANES)
+        .map(|group| {
+            let seeds: Vec<(DVec3, DVec3, Vec<DVec3>)> = group
+                .iter()
+                .map(|d| {
+                    let w = d.wrench;
+                    let comp = (0..count).map(|j| at(j, d)).collect();
+                    (DVec3::new(w[0], w[1], w[2]), DVec3::new(w[3], w[4], w[5]), comp)
+                })
+                .collect();
+            let largest = seeds
+                .iter()
+                .flat_map(|(f, m, c)| {
+                    [f.abs().max_element(), m.abs().max_element()]
+                        .into_iter()
+                        .chain(c.iter().map(|v| v.abs().max_element()))
+                })
+                .fold(0.0, f64::max);
+            let scale = if largest > 0.0 && largest.is_finite() {
+                largest
+            } else {
+                1.0
+            };
+            let (mut force, mut moment) = (single::V::ZERO, single::V::ZERO);
+            let mut comp = vec![single::V::ZERO; count];
+            for (l, (f, m, c)) in seeds.iter().enumerate() {
+                force.set_lane(l, *f / scale);
+                moment.set_lane(l, *m / scale);
+                for (v, c) in comp.iter_mut().zip(c) {
+                    v.set_lane(l, *c / scale);
+                }
+            }
+            SingleChunk {
+                force,
+                moment,
+                stiff: !comp.iter().all(|v| v.is_zero()),
+                comp,
+                scale2: scale * scale,
+            }
+        })
+        .collect()
+}
+
+/// Where a tangent pass's lanes go: `rot dp` and `phi` of each lane into the tangent
+/// buffer.
+struct TangentOut<'a> {
+    positions: &'a mut [DVec3],
+    rotations: &'a mut [DVec3],
+    directions: usize,
+    first: usize,
+    count: usize,
+}
+
+impl double::Out for TangentOut<'_> {
+    #[inline(always)]
+    fn point<T: double::Lane>(&mut self, i: usize, rot: &DMat3, dp: &double::V<T>, phi: &double::V<T>) {
+        let base = i * self.directions + self.first;
+        for l in 0..self.count {
+            self.positions[base + l] = *rot * dp.lane(l);
+            self.rotations[base + l] = phi.lane(l);
+        }
+    }
 }
 
 /// `rk4`'s lane passes into `out`, from the value recorded by [`TangentEstimator::nominal_shape`].
@@ -462,61 +570,75 @@ fn run_lanes<const N: usize>(est: &TangentEstimator, chunks: &[LaneChunk<N>], gr
         out.positions[m] = DVec3::ZERO;
         out.rotations[m] = DVec3::ZERO;
     }
+    let weight = est.nominal.weight(gravity);
     for chunk in chunks {
-        let (law, load) = lane_inputs(est, chunk, gravity);
-        let (first, count) = (chunk.first, chunk.lanes);
-        let (positions, rotations) = (&mut out.positions, &mut out.rotations);
-        lanes::run_rk4(est.build, &law, &load, &est.tape, &mut |i, rot, dp, phi| {
-            let base = i * dirs + first;
-            for l in 0..count {
-                positions[base + l] = *rot * dp.lane(l);
-                rotations[base + l] = phi.lane(l);
-            }
-        });
-    }
-}
-
-/// The lane passes' law and load for one chunk.
-fn lane_inputs<'a, const N: usize>(
-    est: &'a TangentEstimator,
-    chunk: &'a LaneChunk<N>,
-    gravity: DVec3,
-) -> (lanes::Law<'a, N>, lanes::Load<N>) {
-    (
-        lanes::Law {
+        let law = double::Law {
             dcomp: &chunk.comp,
             stiff: chunk.stiff,
             ext: !est.ext.is_empty(),
-        },
-        lanes::Load {
+        };
+        let load = double::Load {
             dforce: chunk.force,
             dmoment: chunk.moment,
-            weight: est.nominal.weight(gravity),
+            weight,
             step: est.nominal.step(),
             segments: est.nominal.segments(),
-        },
-    )
+        };
+        let mut sink = TangentOut {
+            positions: &mut out.positions,
+            rotations: &mut out.rotations,
+            directions: dirs,
+            first: chunk.first,
+            count: chunk.lanes,
+        };
+        lanes::run_double(est.build, &law, &load, &est.tape, &mut sink);
+    }
 }
 
-/// `rk4`'s lane passes summed into `sum_d t_d t_d^T` per point (unused lanes are zero),
-/// from the value recorded by [`TangentEstimator::nominal_shape`].
-fn outer_lanes<const N: usize>(
-    est: &TangentEstimator,
-    chunks: &[LaneChunk<N>],
-    gravity: DVec3,
-    positions: &mut [DMat3],
-    tip_rotation: &mut DMat3,
-) {
-    let last = est.nominal.segments();
-    for chunk in chunks {
-        let (law, load) = lane_inputs(est, chunk, gravity);
-        lanes::run_rk4(est.build, &law, &load, &est.tape, &mut |i, rot, dp, phi| {
-            // The lanes are in the point's frame: F (sum dp dp^T) F^T in the base's axes.
-            positions[i] += *rot * lanes::outer_sum(dp) * rot.transpose();
-            if i == last {
-                *tip_rotation += lanes::outer_sum(phi);
-            }
-        });
+/// Where the covariance's lane passes go: `sum_l dp_l dp_l^T` of each point (turned to
+/// the base's axes) and `sum_l phi_l phi_l^T` of the tip, times the chunk's `scale²`.
+struct OuterOut<'a> {
+    positions: &'a mut [DMat3],
+    tip_rotation: &'a mut DMat3,
+    last: usize,
+    scale2: f64,
+}
+
+impl single::Out for OuterOut<'_> {
+    #[inline(always)]
+    fn point<T: single::Lane>(&mut self, i: usize, rot: &DMat3, dp: &single::V<T>, phi: &single::V<T>) {
+        // The lanes are in the point's frame: F (sum dp dp^T) F^T in the base's axes.
+        self.positions[i] += *rot * (single::outer_sum(dp) * self.scale2) * rot.transpose();
+        if i == self.last {
+            *self.tip_rotation += single::outer_sum(phi) * self.scale2;
+        }
+    }
+}
+
+/// `rk4`'s f32 lane passes summed into `sum_d t_d t_d^T` per point (unused lanes are
+/// zero), from the value recorded in f32 by [`TangentEstimator::nominal_shape`].
+fn outer_lanes(est: &TangentEstimator, gravity: DVec3, positions: &mut [DMat3], tip_rotation: &mut DMat3) {
+    let weight = est.nominal.weight(gravity).map(|w| w.as_vec3());
+    for chunk in &est.single {
+        let law = single::Law {
+            dcomp: &chunk.comp,
+            stiff: chunk.stiff,
+            ext: !est.ext.is_empty(),
+        };
+        let load = single::Load {
+            dforce: chunk.force,
+            dmoment: chunk.moment,
+            weight,
+            step: est.nominal.step() as f32,
+            segments: est.nominal.segments(),
+        };
+        let mut sink = OuterOut {
+            positions: &mut *positions,
+            tip_rotation: &mut *tip_rotation,
+            last: est.nominal.segments(),
+            scale2: chunk.scale2,
+        };
+        lanes::run_single(est.build, &law, &load, &est.tape32, &mut sink);
     }
 }
 

@@ -1,13 +1,51 @@
-//! What tests/uncertainty.rs and tests/uncertainty_linear.rs both compare with: Gaussian
-//! draws, a correlated covariance and its Cholesky factor, Frobenius distances, sample
-//! covariances, `J S J^T`, and the tip of a reference shape.
+//! What tests/uncertainty.rs, tests/uncertainty_linear.rs and tests/tangents.rs compare
+//! with: the rods of every kind, Gaussian draws, a correlated covariance and its Cholesky
+//! factor, Frobenius distances, sample covariances, `J S J^T`, and the tip of a reference
+//! shape.
 #![allow(dead_code)]
 
 use glam::{DMat3, DVec3};
 use rodshape::reference::reference_shape;
 use rodshape::rng::Rng;
 use rodshape::uncertainty::{Matrix6, rotation_vector};
-use rodshape::{BaseWrench, Rod};
+use rodshape::{BaseWrench, Profile, Rod};
+
+/// A rod of every kind the tangent passes are tested on: plain, heavy, curved, tapered
+/// (stations) and stretchable.
+pub fn rods() -> Vec<(&'static str, Rod)> {
+    let plain = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
+    vec![
+        ("plain", plain.clone()),
+        (
+            "heavy",
+            plain.clone().with_gravity(0.5, DVec3::new(0.0, -3.0, -9.81)).unwrap(),
+        ),
+        (
+            "curved",
+            plain
+                .clone()
+                .with_intrinsic(Profile::Uniform(0.5), Profile::Uniform(1.0), Profile::Uniform(-0.8))
+                .unwrap(),
+        ),
+        (
+            "tapered",
+            plain
+                .clone()
+                .with_stiffness(
+                    Profile::Stations(vec![1.4, 0.7]),
+                    Profile::Stations(vec![2.0, 1.0, 0.5]),
+                    Profile::Uniform(1.5),
+                )
+                .unwrap(),
+        ),
+        (
+            "cosserat",
+            plain
+                .with_extension(Some(Profile::Uniform(50.0)), Some(Profile::Uniform(30.0)), None)
+                .unwrap(),
+        ),
+    ]
+}
 
 pub fn gaussian(rng: &mut Rng) -> f64 {
     rng.normal()
