@@ -711,19 +711,23 @@ macro_rules! lane_pass {
                 let g = load.weight.is_some();
                 let h = load.step;
                 let (half, sixth) = (0.5 * h, h / 6.0);
-                let (dforce, dmoment) = (V::<T>::load(&load.dforce), V::<T>::load(&load.dmoment));
-                let (mut phi, mut dp, mut dm) = (V::ZERO, V::ZERO, if g { dmoment } else { V::ZERO });
+                // (The base loads' lanes are read from the seeds each step.)
+                let (mut phi, mut dp, mut dm) = (
+                    V::ZERO,
+                    V::ZERO,
+                    if g { V::<T>::load(&load.dmoment) } else { V::ZERO },
+                );
                 for (i, (sv, st)) in tape.stages.chunks_exact(4).zip(&tape.steps).enumerate() {
                     let j = 2 * i;
                     let k = Start {
                         phi,
                         dp,
                         dm,
-                        df: local_add::<F, T>(&st.start, dforce, V::ZERO),
+                        df: local_add::<F, T>(&st.start, V::<T>::load(&load.dforce), V::ZERO),
                         dmb: if g {
                             V::ZERO
                         } else {
-                            local_add::<F, T>(&st.start, dmoment, V::ZERO)
+                            local_add::<F, T>(&st.start, V::<T>::load(&load.dmoment), V::ZERO)
                         },
                     };
                     let f = st.f;
