@@ -872,7 +872,7 @@ pub(crate) mod single_x86 {
     /// (from the seeds, by [`Lane::load`]), which run only where the CPU has AVX2 and
     /// FMA: its operations are those instructions.
     #[derive(Clone, Copy, Debug)]
-    pub(crate) struct Ymm(__m256);
+    struct Ymm(__m256);
 
     impl Lane for Ymm {
         // SAFETY: all-zero bits are eight 0.0f32.
