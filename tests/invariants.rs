@@ -35,7 +35,12 @@ fn estimate(rod: &Rod, scheme: Scheme, n: usize, w: &BaseWrench) -> rodshape::Ro
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(200))]
+    // About a fifth of the cases are rejected (steps that resolve nothing): with proptest's
+    // default of 1024 rejects a run of PROPTEST_CASES=20000 aborted without a failure.
+    #![proptest_config(ProptestConfig {
+        max_global_rejects: 100_000,
+        ..ProptestConfig::with_cases(200)
+    })]
 
     /// The chains keep every link exactly l long (sum L); chain-mid's, rk4's,
     /// magnus4's and rk6's points are on an inextensible curve, so their chords sum

@@ -54,7 +54,12 @@ fn vec3(scale: f64) -> impl Strategy<Value = glam::DVec3> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(100))]
+    // Steps that resolve nothing are rejected (a fifth of the cases or so): with proptest's
+    // default of 1024 rejects a run of PROPTEST_CASES=20000 aborted without a failure.
+    #![proptest_config(ProptestConfig {
+        max_global_rejects: 100_000,
+        ..ProptestConfig::with_cases(100)
+    })]
 
     /// The published frames are rotations to f64 round-off (the quaternion is
     /// normalised and turned into a matrix in f64); the points are within its
@@ -90,11 +95,14 @@ proptest! {
         prop_assert!(max < 1e-6 * n as f64 * (1.0 + strain_bound * l), "tip {} max {}", tip, max);
     }
 
-    /// Isotropic symmetry to the f32 floor.
+    /// Isotropic symmetry to the f32 floor, where the steps turn by under 2 rad (as for
+    /// the f64 schemes, tests/invariants.rs: the round-off grows with the step's
+    /// rotation; found at 20 000 cases, one step of 16 rad).
     #[test]
     fn rotating_the_wrench_about_x_rotates_the_shape(
         gj in 0.2..5.0f64, ei in 0.2..5.0f64, n in 1usize..32, f in vec3(2.0), m in vec3(2.0), angle in -3.2..3.2f64,
     ) {
+        prop_assume!((m.length() + f.length()) / gj.min(ei) < 2.0 * n as f64);
         let rod = Rod::uniform(1.0, [gj, ei, ei]).unwrap();
         let q = DMat3::from_rotation_x(angle);
         let a = shape(&rod, Scheme::Magnus4F32, n, &BaseWrench::new(f, m));
