@@ -8,7 +8,7 @@ use rodshape::uncertainty::{Direction, TangentEstimator, rotation_vector};
 use rodshape::{BaseWrench, Estimator, Profile, Rod, RodShape, Scheme};
 
 mod uncertainty_support;
-use uncertainty_support::rods;
+use uncertainty_support::{gravities, rods};
 
 fn wrench() -> BaseWrench {
     BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0])
@@ -228,12 +228,7 @@ fn rk4_lane_pass_equals_the_jet_pass() {
                         if fused { e } else { e.portable() }
                     };
                     let (mut lanes, mut jets) = (build(false), build(true));
-                    // A sample's own gravity needs the rod's mass (the heavy rod).
-                    let mut gravities = vec![None];
-                    if rod.linear_density().is_some() {
-                        gravities.push(Some(DVec3::new(2.0, -9.0, 1.0)));
-                    }
-                    for gravity in gravities {
+                    for gravity in gravities(rod) {
                         let (mut s1, mut t1) = (lanes.new_shape(), lanes.new_tangents());
                         let (mut s2, mut t2) = (jets.new_shape(), jets.new_tangents());
                         match gravity {

@@ -113,11 +113,7 @@ fn rk4_f32_covariance_matches_the_f64_jet_pass() {
                         if fused { e } else { e.portable() }
                     };
                     let (mut lanes, mut jets) = (build(false), build(true));
-                    let mut gravities = vec![None];
-                    if rod.linear_density().is_some() {
-                        gravities.push(Some(DVec3::new(2.0, -9.0, 1.0)));
-                    }
-                    for gravity in gravities {
+                    for gravity in gravities(&rod) {
                         let (mut s1, mut c1) = (lanes.new_shape(), lanes.new_covariance());
                         let (mut s2, mut c2) = (jets.new_shape(), jets.new_covariance());
                         match gravity {

@@ -47,6 +47,16 @@ pub fn rods() -> Vec<(&'static str, Rod)> {
     ]
 }
 
+/// The gravities a rod's estimate is taken under: the rod file's (`None`) and, when the
+/// rod has a mass, a sample's own.
+pub fn gravities(rod: &Rod) -> Vec<Option<DVec3>> {
+    let mut g = vec![None];
+    if rod.linear_density().is_some() {
+        g.push(Some(DVec3::new(2.0, -9.0, 1.0)));
+    }
+    g
+}
+
 pub fn gaussian(rng: &mut Rng) -> f64 {
     rng.normal()
 }
