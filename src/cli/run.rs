@@ -604,6 +604,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let extras = daemon::Extras {
         uncertainty,
         base_pose: poses,
+        ..daemon::Extras::default()
     };
     let summary = daemon::run_with_extras(&rod, source, config, sinks, extras, stop)?;
     if let Some(viewer) = viewer {

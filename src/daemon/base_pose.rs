@@ -591,7 +591,10 @@ mod tests {
         });
         let (mut seen, mut last) = (0u64, 0.0);
         let t0 = Instant::now();
-        while t0.elapsed() < Duration::from_millis(200) {
+        // At least 200 ms and more than 10 poses taken: on a loaded machine the reader may
+        // find the writer mid-write for a long while (it then keeps the pose before), and
+        // how soon it takes ten is the scheduler's, not the slot's (up to 30 s).
+        while t0.elapsed() < Duration::from_millis(200) || (seen <= 10 && t0.elapsed() < Duration::from_secs(30)) {
             if let Some(p) = stream.newest() {
                 let c = p.t;
                 assert_eq!(

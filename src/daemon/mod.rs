@@ -99,17 +99,22 @@ pub enum DaemonError {
     Thread(&'static str),
 }
 
-/// Called on the estimating thread just before its loop, when set. A test hook:
-/// `tests/no_allocation.rs` marks the thread with it to count its allocations.
-#[doc(hidden)]
-pub static ESTIMATOR_LOOP_START: std::sync::OnceLock<fn()> = std::sync::OnceLock::new();
-
-/// Called on the estimating thread right after each estimate, inside its timed span (so
-/// what it spends counts as the estimate's compute time and cost), with the sample's
-/// number, when set. A test hook: `tests/daemon_cold_start.rs` makes the first estimates of
-/// a run slow with it, as a cold start's are, or every estimate (a real overload).
-#[doc(hidden)]
-pub static AFTER_ESTIMATE: std::sync::OnceLock<fn(u64)> = std::sync::OnceLock::new();
+/// Functions a run calls on its estimating thread, for tests that watch the thread from
+/// inside: passed per run in [`Extras::hooks`], so runs side by side in one process do not
+/// see each other's. Plain `fn` pointers: calling one allocates nothing.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Hooks {
+    /// Called just before the loop: `tests/it/no_allocation.rs` starts counting the thread's
+    /// allocations with it.
+    pub loop_start: Option<fn()>,
+    /// Called last, after the loop and the source's `finish`: where that count ends.
+    pub loop_end: Option<fn()>,
+    /// Called right after each estimate, inside its timed span (so what it spends counts as
+    /// the estimate's compute time and cost), with the sample's number:
+    /// `tests/it/daemon_cold_start.rs` makes the first estimates of a run slow with it, as a
+    /// cold start's are, or every estimate (a real overload).
+    pub after_estimate: Option<fn(u64)>,
+}
 
 /// Events the estimating thread reports (Copy: no allocation on the hot path).
 #[derive(Clone, Copy, Debug)]
@@ -211,6 +216,8 @@ pub struct Extras {
     /// `stale_gravity` (before the first it takes [`DaemonConfig::gravity`], else the rod
     /// file's). Needs the rod's mass.
     pub base_pose: Option<base_pose::BasePoseStream>,
+    /// Test hooks on the estimating thread (none by default).
+    pub hooks: Hooks,
 }
 
 /// [`run_with`] with the [`Extras`] a run asked for.
@@ -225,6 +232,7 @@ pub fn run_with_extras(
     let Extras {
         uncertainty,
         mut base_pose,
+        hooks,
     } = extras;
     config.validate()?;
     if let Some(u) = &uncertainty {
@@ -343,7 +351,7 @@ pub fn run_with_extras(
                 }
                 rec.internal.reserve_exact(internal_points);
                 let mut max_deviation: Option<f64> = None;
-                if let Some(hook) = ESTIMATOR_LOOP_START.get() {
+                if let Some(hook) = hooks.loop_start {
                     hook();
                 }
                 while !stop.load(Ordering::Acquire) {
@@ -407,7 +415,7 @@ pub fn run_with_extras(
                             (None, Some(g)) => est.estimate_with_gravity(&sample.wrench, g, shape),
                             (None, None) => est.estimate(&sample.wrench, shape),
                         };
-                        if let Some(hook) = AFTER_ESTIMATE.get() {
+                        if let Some(hook) = hooks.after_estimate {
                             hook(sample.sequence);
                         }
                         let t1 = Instant::now();
@@ -555,6 +563,9 @@ pub fn run_with_extras(
                 let counters = source.finish();
                 let poses = base_pose.as_mut().map(base_pose::BasePoseStream::finish);
                 shared.done.store(true, Ordering::Release);
+                if let Some(hook) = hooks.loop_end {
+                    hook();
+                }
                 (controller.current(), counters, max_deviation, feeds, poses)
             })
             .map_err(|_| DaemonError::Thread("estimating"))?

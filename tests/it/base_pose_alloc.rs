@@ -1,0 +1,83 @@
+//! The estimating thread allocates nothing with a live base pose (`--base-pose`, its
+//! slot read per sample; the in-process simulator sending the poses on the same thread)
+//! and the internal loads on (`--internal`, copied into the sinks' pooled records), with
+//! JSON lines and a recorder. The counting allocator follows tests/no_allocation.rs.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use rodshape::Scheme;
+use rodshape::daemon::base_pose::BasePoseStream;
+use rodshape::daemon::output::Clock;
+use rodshape::daemon::source::SimSource;
+use rodshape::daemon::{DaemonConfig, Extras, Hooks, Sink, run_with_extras};
+use rodshape::publish::JsonLines;
+use rodshape::recording::Recorder;
+use rodshape::scene::Scene;
+
+use crate::watched_alloc;
+use watched_alloc::Watch;
+
+/// This file's watch on the estimating threads of its runs.
+static WATCH: Watch = Watch::new();
+
+/// Hooks that count the estimating thread's allocations into [`WATCH`].
+fn watched() -> Hooks {
+    Hooks {
+        loop_start: Some(|| WATCH.start()),
+        loop_end: Some(|| WATCH.end()),
+        ..Hooks::default()
+    }
+}
+
+#[test]
+fn live_base_pose_and_internal_loads_allocate_nothing() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes");
+    let mut scene = Scene::from_file(&dir.join("bota-tilt.toml")).unwrap();
+    // A strain limit too: the loads feed both the flag and the records.
+    scene.rod = scene.rod.clone().with_section(Some(0.01), Some(1e-3)).unwrap();
+    let rod = scene.rod.clone();
+    let poses = BasePoseStream::udp("127.0.0.1:0".parse().unwrap()).unwrap();
+    let source = SimSource::new(scene, "tilt".into())
+        .unwrap()
+        .with_base_pose(poses.udp_address().unwrap())
+        .unwrap();
+    let clock = Clock::new();
+    let record = std::env::temp_dir().join(format!("rodshape-pose-alloc-{}.jsonl", std::process::id()));
+    let sinks: Vec<Box<dyn Sink>> = vec![
+        Box::new(JsonLines::new(std::io::sink(), clock)),
+        Box::new(Recorder::create(&record, &rod.to_toml_string(), 625_000.0, clock).unwrap()),
+    ];
+    let config = DaemonConfig {
+        duration: Some(Duration::from_secs(1)),
+        internal: true,
+        ..DaemonConfig::pinned(Scheme::Rk4, 16, 625_000.0)
+    };
+    let extras = Extras {
+        base_pose: Some(poses),
+        hooks: watched(),
+        ..Extras::default()
+    };
+    let summary = run_with_extras(
+        &rod,
+        Box::new(source),
+        config,
+        sinks,
+        extras,
+        Arc::new(AtomicBool::new(false)),
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(&record).unwrap();
+    let _ = std::fs::remove_file(&record);
+    assert!((WATCH.started() > 0 && WATCH.ended() == WATCH.started()));
+    let poses = summary.base_pose.unwrap();
+    assert!(summary.estimated > 500 && poses.accepted > 500, "{summary}");
+    let shape = text.lines().find(|l| l.contains("\"shape\"")).unwrap();
+    assert!(
+        shape.contains("\"internal\":[") && shape.contains("\"gravity\":["),
+        "{shape}"
+    );
+    assert_eq!(WATCH.allocated(), 0, "the estimating thread allocated; {summary}");
+}

@@ -1,0 +1,121 @@
+//! Cases and measures shared by the integration tests.
+#![allow(dead_code)]
+
+use glam::DVec3;
+use rodshape::reference::{DEFAULT_TOLERANCE, reference_shape};
+use rodshape::{BaseWrench, Estimator, Profile, Rod, RodShape, Scheme};
+
+/// The standard 3-D case (docs/MODEL.md), with anisotropic bending.
+pub fn anisotropic_rod() -> Rod {
+    Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap()
+}
+
+/// A 3-D wrench that bends the tip by about half the length.
+pub fn wrench_3d() -> BaseWrench {
+    BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0])
+}
+
+/// The anisotropic rod with a heavy self-weight.
+pub fn heavy_rod() -> Rod {
+    anisotropic_rod()
+        .with_gravity(0.5, DVec3::new(0.0, -3.0, -9.81))
+        .unwrap()
+}
+
+/// The anisotropic rod with intrinsic twist and curvature.
+pub fn curved_rod() -> Rod {
+    anisotropic_rod()
+        .with_intrinsic(Profile::Uniform(0.5), Profile::Uniform(1.0), Profile::Uniform(-0.8))
+        .unwrap()
+}
+
+/// A linearly tapered rod (two stations: smooth along the rod) with a tapered intrinsic curvature.
+pub fn tapered_rod() -> Rod {
+    anisotropic_rod()
+        .with_stiffness(
+            Profile::Stations(vec![1.4, 0.7]),
+            Profile::Stations(vec![2.0, 0.5]),
+            Profile::Stations(vec![3.0, 1.0]),
+        )
+        .unwrap()
+        .with_intrinsic(
+            Profile::Uniform(0.0),
+            Profile::Stations(vec![0.0, 1.5]),
+            Profile::Uniform(0.0),
+        )
+        .unwrap()
+}
+
+/// Shape by a scheme.
+pub fn shape(rod: &Rod, scheme: Scheme, segments: usize, w: &BaseWrench) -> RodShape {
+    let mut est = Estimator::new(rod, scheme, segments).unwrap();
+    let mut out = est.new_shape();
+    est.estimate(w, &mut out).unwrap();
+    out
+}
+
+/// The high-accuracy reference at the same points.
+pub fn reference(rod: &Rod, segments: usize, w: &BaseWrench) -> RodShape {
+    reference_shape(rod, w, segments, DEFAULT_TOLERANCE).unwrap().0
+}
+
+/// Tip error and worst position error along the rod, both divided by L.
+#[allow(unused_imports)]
+pub use rodshape::plan::shape_errors as errors;
+
+/// Largest entrywise difference of two shapes' frames.
+pub fn frame_error(a: &RodShape, b: &RodShape) -> f64 {
+    a.rotations
+        .iter()
+        .zip(&b.rotations)
+        .map(|(r, s)| (*r - *s).abs().to_cols_array().into_iter().fold(0.0, f64::max))
+        .fold(0.0, f64::max)
+}
+
+/// A scratch file in the temporary directory, `rodshape-{prefix}-{pid}-{name}`, removed
+/// when dropped; kept and named on stderr when the test is failing, to look at.
+pub struct ScratchFile(std::path::PathBuf);
+
+impl ScratchFile {
+    /// The file (not created).
+    pub fn new(prefix: &str, name: &str) -> Self {
+        Self(std::env::temp_dir().join(format!("rodshape-{prefix}-{}-{name}", std::process::id())))
+    }
+}
+
+impl std::ops::Deref for ScratchFile {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for ScratchFile {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for ScratchFile {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            if self.0.exists() {
+                eprintln!("kept {} for the failing test", self.0.display());
+            }
+        } else {
+            let _ = std::fs::remove_file(&self.0);
+        }
+    }
+}
+
+/// The DDS domain of the test holding `slot`: every test that talks DDS holds its own slot
+/// (ros2_interop 0 and 1, sinks_alloc 2, ros2_base_pose 3, ros2_source_alloc 4), so the
+/// tests of this one process never share a domain; the process id keeps concurrent runs of
+/// the suite apart and the default domain 0 free. At most 232, ROS 2's largest.
+pub fn dds_domain(slot: u16) -> u16 {
+    assert!(slot < DDS_SLOTS, "DDS slot {slot}: only {DDS_SLOTS} are shared out");
+    100 + (std::process::id() % 26) as u16 * DDS_SLOTS + slot
+}
+
+/// How many DDS slots `dds_domain` shares out.
+const DDS_SLOTS: u16 = 5;

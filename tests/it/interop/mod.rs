@@ -1,0 +1,81 @@
+//! The independent Python side of the interop tests: Cyclone DDS (`cyclonedds`) and the
+//! `mcap` reader, in a virtual environment `.ci/run` creates (target/interop-venv).
+#![allow(dead_code)]
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The venv `.ci/run` creates when it is missing.
+pub const VENV: &str = "target/interop-venv";
+
+/// How to make the venv.
+pub const HOW: &str = "create it with `python3 -m venv target/interop-venv && \
+     target/interop-venv/bin/pip install cyclonedds mcap zstandard` (what .ci/run does), \
+     or point RODSHAPE_INTEROP_PYTHON at a Python that has them";
+
+/// The Python with `cyclonedds` and `mcap`, or `None` (after saying so on stderr) when it
+/// is missing and `RODSHAPE_REQUIRE_CYCLONE` is not `1`; with it, a missing one panics.
+pub fn python(test: &str) -> Option<PathBuf> {
+    let path = std::env::var_os("RODSHAPE_INTEROP_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(VENV).join("bin/python"));
+    let works = path.is_file()
+        && Command::new(&path)
+            .args(["-c", "import cyclonedds.domain, mcap.reader, zstandard"])
+            .status()
+            .is_ok_and(|s| s.success());
+    if works {
+        return Some(path);
+    }
+    if std::env::var("RODSHAPE_REQUIRE_CYCLONE").is_ok_and(|v| v == "1") {
+        panic!(
+            "{} cannot import cyclonedds, mcap and zstandard, and RODSHAPE_REQUIRE_CYCLONE=1 requires \
+             the interop tests: {HOW}",
+            path.display()
+        );
+    }
+    let _ = writeln!(
+        std::io::stderr(),
+        "\n*** {test}: SKIPPED, the independent Python side did not run: {} cannot import cyclonedds, \
+         mcap and zstandard.\n*** To run it: {HOW}.\n\
+         *** (RODSHAPE_REQUIRE_CYCLONE=1, as .ci/run sets, makes this a failure.)\n",
+        path.display()
+    );
+    None
+}
+
+/// The script beside this file.
+pub fn script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/it/interop")
+        .join(name)
+}
+
+/// A Cyclone DDS configuration keeping everything on loopback: the `lo` interface only,
+/// multicast off, the one unicast peer 127.0.0.1. Returns the `CYCLONEDDS_URI` value.
+pub fn cyclone_config(dir: &Path) -> String {
+    let path = dir.join("cyclonedds.xml");
+    std::fs::write(
+        &path,
+        "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\"/></Interfaces>\
+         <AllowMulticast>false</AllowMulticast></General><Discovery><ParticipantIndex>auto</ParticipantIndex>\
+         <MaxAutoParticipantIndex>20</MaxAutoParticipantIndex>\
+         <Peers><Peer address=\"127.0.0.1\"/></Peers></Discovery></Domain></CycloneDDS>",
+    )
+    .unwrap();
+    format!("file://{}", path.display())
+}
+
+/// A ROS 2 domain for one test (`common::dds_domain`'s slot 0 or 1), as `ROS_DOMAIN_ID` takes it.
+pub fn domain(slot: u16) -> String {
+    crate::common::dds_domain(slot).to_string()
+}
+
+/// A fresh temporary directory.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rodshape-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}

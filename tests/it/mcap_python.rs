@@ -1,0 +1,136 @@
+//! A compressed MCAP recording read back by the independent Python `mcap` reader (the
+//! reader Foxglove publishes) as well as by `rodshape replay`: zstd chunks, the topics
+//! with their schemas, every raw sample with the field names of
+//! geometry_msgs/msg/WrenchStamped equal to the daemon's JSON lines, every shape's points,
+//! the base frame's transform; and the replay reproduces every shape bit for bit.
+//!
+//! Needs the Python venv of tests/interop/mod.rs; without it the Python part says so and
+//! skips, unless `RODSHAPE_REQUIRE_CYCLONE=1` (set by `.ci/run`).
+
+use crate::interop;
+
+use std::collections::HashMap;
+use std::process::Command;
+
+use glam::{DMat3, DQuat, DVec3};
+use serde_json::Value;
+
+fn f(v: &Value) -> Vec<f64> {
+    v.as_array().unwrap().iter().map(|c| c.as_f64().unwrap()).collect()
+}
+
+#[test]
+fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
+    let dir = interop::temp_dir("mcap-python");
+    let file = dir.join("run.mcap");
+    let calib = dir.join("calib.toml");
+    std::fs::write(
+        &calib,
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/calib/example-calib.toml"))
+            .unwrap()
+            .replace("[mounting]\n", "[mounting]\nframe = \"bota_ft\"\n"),
+    )
+    .unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+        .args(["run", "--scheme", "rk4", "--segments", "16", "--duration", "2"])
+        .args(["--format", "jsonl", "--stats-every", "0", "--calib"])
+        .arg(&calib)
+        .arg("--record")
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let lines: HashMap<u64, Value> = String::from_utf8(run.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .map(|v| (v["seq"].as_u64().unwrap(), v))
+        .collect();
+    assert!(lines.len() > 1000, "{} estimates", lines.len());
+
+    let replay = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+        .args(["replay", "--quiet"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&replay.stderr).into_owned() + &String::from_utf8_lossy(&replay.stdout);
+    assert!(replay.status.success(), "{said}");
+    let n = lines.len();
+    assert!(
+        said.contains(&format!("{n} of {n} published shapes reproduced bit for bit")),
+        "{said}"
+    );
+
+    let Some(python) = interop::python("mcap_python") else {
+        return;
+    };
+    let out = Command::new(python)
+        .arg(interop::script("read_mcap.py"))
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let m: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(m["compression"], serde_json::json!(["zstd"]), "every chunk compressed");
+    for (topic, schema, encoding) in [
+        ("/rodshape/header", "rodshape.RecordingHeader", "json"),
+        ("/wrench", "rodshape.WrenchStamped", "json"),
+        ("/shape", "rodshape.Shape", "json"),
+        ("/shape/scene", "foxglove.SceneUpdate", "json"),
+        ("/shape/tip", "foxglove.PoseInFrame", "json"),
+        ("/tf", "foxglove.FrameTransforms", "json"),
+    ] {
+        let t = &m["topics"][topic];
+        assert_eq!(
+            (t["schema"].as_str(), t["encoding"].as_str()),
+            (Some(schema), Some(encoding)),
+            "{topic}"
+        );
+    }
+    let wrenches = m["wrenches"].as_array().unwrap();
+    let shapes = m["shapes"].as_array().unwrap();
+    assert_eq!(wrenches.len(), lines.len(), "every raw sample");
+    assert_eq!(shapes.len(), lines.len(), "every shape");
+    for w in wrenches {
+        let line = &lines[&w["seq"].as_u64().unwrap()];
+        let expected = f(&line["wrench"]);
+        assert_eq!(f(&w["force"]), expected[..3].to_vec());
+        assert_eq!(f(&w["torque"]), expected[3..].to_vec());
+        assert_eq!(w["header"]["frame_id"], "base");
+        let stamp =
+            w["header"]["stamp"]["sec"].as_f64().unwrap() + w["header"]["stamp"]["nanosec"].as_f64().unwrap() * 1e-9;
+        let host = line["host_time"].as_f64().unwrap();
+        assert!((stamp - host).abs() < 1e-6, "stamp {stamp} vs host time {host}");
+        assert!((w["log_time"].as_f64().unwrap() * 1e-9 - host).abs() < 1e-6);
+    }
+    for s in shapes {
+        let line = &lines[&s["seq"].as_u64().unwrap()];
+        let expected: Vec<Vec<f64>> = line["positions"].as_array().unwrap().iter().map(f).collect();
+        let got: Vec<Vec<f64>> = s["positions"].as_array().unwrap().iter().map(f).collect();
+        assert_eq!(got, expected);
+    }
+    let tf = m["tf"].as_array().unwrap();
+    assert_eq!(tf.len(), 1);
+    assert_eq!(
+        (tf[0]["parent_frame_id"].as_str(), tf[0]["child_frame_id"].as_str()),
+        (Some("bota_ft"), Some("base"))
+    );
+    let t = &tf[0]["translation"];
+    assert_eq!(
+        [t["x"].as_f64(), t["y"].as_f64(), t["z"].as_f64()],
+        [Some(0.0), Some(0.0), Some(0.035)]
+    );
+    let r = &tf[0]["rotation"];
+    let q = DQuat::from_xyzw(
+        r["x"].as_f64().unwrap(),
+        r["y"].as_f64().unwrap(),
+        r["z"].as_f64().unwrap(),
+        r["w"].as_f64().unwrap(),
+    );
+    // v_sensor = Rᵀ v_base with the file's rows of R.
+    let rt = DMat3::from_cols_array_2d(&[[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]);
+    for i in 0..3 {
+        assert!((q * DVec3::AXES[i] - rt.col(i)).length() < 1e-12, "axis {i}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

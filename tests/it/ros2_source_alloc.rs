@@ -1,0 +1,137 @@
+//! `--sensor ros2:` in process: a WrenchStamped publisher (ros2-client, on `lo`) and the
+//! daemon's ROS 2 source; every message in the calibration's frame is estimated, exactly
+//! the number sent, and the estimating thread allocates nothing (DDS deserialises on the
+//! source's own reader thread). The counting allocator follows tests/no_allocation.rs.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use rodshape::daemon::output::Clock;
+use rodshape::daemon::{DaemonConfig, Extras, Hooks, accounting_holds, run_with_extras};
+use rodshape::ros2::msg::{Header, Time, Vector3, Wrench, WrenchStamped};
+use rodshape::ros2::{Network, Ros2Source};
+use rodshape::sensor::mounting::Mounting;
+use rodshape::{Rod, Scheme};
+use ros2_client::qos::{History, QosProfile, Reliability, WhenFull};
+use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions};
+
+use crate::watched_alloc;
+use watched_alloc::Watch;
+
+/// This file's watch on the estimating threads of its runs.
+static WATCH: Watch = Watch::new();
+
+/// Hooks that count the estimating thread's allocations into [`WATCH`].
+fn watched() -> Hooks {
+    Hooks {
+        loop_start: Some(|| WATCH.start()),
+        loop_end: Some(|| WATCH.end()),
+        ..Hooks::default()
+    }
+}
+
+fn message(frame: &str, i: usize, clock: &Clock) -> WrenchStamped {
+    let f = i as f64;
+    WrenchStamped {
+        header: Header {
+            stamp: Time::from_unix(clock.unix(Instant::now())),
+            frame_id: frame.into(),
+        },
+        wrench: Wrench {
+            force: Vector3 {
+                x: 0.0,
+                y: 0.5 + f * 1e-3,
+                z: 0.1,
+            },
+            torque: Vector3 {
+                x: 0.0,
+                y: -0.1,
+                z: 0.4,
+            },
+        },
+    }
+}
+
+#[test]
+fn every_ros2_message_is_estimated_without_allocating() {
+    let domain = crate::common::dds_domain(4);
+    let network = Network {
+        domain_id: domain,
+        interface: Some("lo".into()),
+    };
+    let clock = Clock::new();
+    let source = Ros2Source::open(
+        "/alloc_test/wrench",
+        &network,
+        "ft_sensor",
+        Mounting::IDENTITY,
+        clock,
+        1e-3,
+    )
+    .unwrap();
+
+    let dp = ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain)
+        .with_only_networks(["127.0.0.1".parse::<std::net::IpAddr>().unwrap()])
+        .build()
+        .unwrap();
+    let context = Context::from_domain_participant(dp).unwrap();
+    let mut node = context
+        .new_node(
+            NodeName::new("/test", "publisher").unwrap(),
+            NodeOptions::new().enable_rosout(false),
+        )
+        .unwrap();
+    let qos = QosProfile::subscription_default()
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_secs(1)),
+        })
+        .history(History::KeepLast { depth: 1000 });
+    let topic = node
+        .create_topic(
+            &Name::new("/alloc_test", "wrench").unwrap(),
+            MessageTypeName::new("geometry_msgs", "WrenchStamped"),
+            &qos,
+        )
+        .unwrap();
+    let publisher = node.create_publisher::<WrenchStamped>(&topic, None).unwrap();
+    // Matched once a probe in another frame arrives (it is counted there, not estimated).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut probes = 0;
+    while source.wrong_frame() == 0 {
+        assert!(Instant::now() < deadline, "the source never heard the publisher");
+        publisher.publish(message("probe", 0, &clock)).unwrap();
+        probes += 1;
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let daemon = {
+        let stop = Arc::clone(&stop);
+        std::thread::spawn(move || {
+            let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
+            let config = DaemonConfig {
+                stats_every: None,
+                ..DaemonConfig::pinned(Scheme::Rk4, 16, 500_000.0)
+            };
+            let extras = Extras {
+                hooks: watched(),
+                ..Extras::default()
+            };
+            run_with_extras(&rod, Box::new(source), config, Vec::new(), extras, stop).unwrap()
+        })
+    };
+    const N: usize = 500;
+    for i in 0..N {
+        publisher.publish(message("ft_sensor", i, &clock)).unwrap();
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    // Late probes still on the way are not estimated either; give the last messages time.
+    std::thread::sleep(Duration::from_secs(2));
+    stop.store(true, Ordering::Release);
+    let summary = daemon.join().unwrap();
+    assert!((WATCH.started() > 0 && WATCH.ended() == WATCH.started()));
+    assert!(accounting_holds(&summary), "{summary}");
+    assert_eq!(summary.decoded, N as u64, "{probes} probes sent; {summary}");
+    assert_eq!(summary.estimated, N as u64, "{summary}");
+    assert_eq!(WATCH.allocated(), 0, "the estimating thread allocated; {summary}");
+}

@@ -1,0 +1,266 @@
+//! The forward-mode tangents against independent references: central finite differences
+//! of the same scheme (the plain estimator, rebuilt for a stiffness change) for every
+//! scheme, and finite differences of the adaptive reference integrator for the continuum.
+
+use glam::{DMat3, DVec3};
+use rodshape::reference::reference_shape;
+use rodshape::uncertainty::{Direction, TangentEstimator, rotation_vector};
+use rodshape::{BaseWrench, Estimator, Profile, Rod, RodShape, Scheme};
+
+use crate::uncertainty_support;
+use uncertainty_support::{gravities, rods};
+
+fn wrench() -> BaseWrench {
+    BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0])
+}
+
+/// A shape moved along direction `d` (wrench component, then stiffness parameter) by `t`.
+fn moved(
+    rod: &Rod,
+    scheme: Scheme,
+    segments: usize,
+    w: &BaseWrench,
+    d: usize,
+    t: f64,
+    shape: &dyn Fn(&Rod, Scheme, usize, &BaseWrench) -> RodShape,
+) -> RodShape {
+    let mut a = w.to_array();
+    if d < 6 {
+        a[d] += t;
+        shape(rod, scheme, segments, &BaseWrench::from_array(a))
+    } else {
+        let mut k = rod.stiffness_parameters();
+        k[d - 6] += t;
+        shape(&rod.with_stiffness_parameters(&k).unwrap(), scheme, segments, w)
+    }
+}
+
+fn scheme_shape(rod: &Rod, scheme: Scheme, segments: usize, w: &BaseWrench) -> RodShape {
+    let mut est = Estimator::new(rod, scheme, segments).unwrap();
+    let mut out = est.new_shape();
+    est.estimate(w, &mut out).unwrap();
+    out
+}
+
+/// Central differences of positions and frames (rotation vectors in the point's own
+/// frame) along direction `d`.
+fn central(plus: &RodShape, minus: &RodShape, nominal: &RodShape, t: f64) -> (Vec<DVec3>, Vec<DVec3>) {
+    let dp = plus
+        .positions
+        .iter()
+        .zip(&minus.positions)
+        .map(|(a, b)| (*a - *b) / (2.0 * t))
+        .collect();
+    let dr = nominal
+        .rotations
+        .iter()
+        .zip(plus.rotations.iter().zip(&minus.rotations))
+        .map(|(r0, (a, b))| {
+            let inv: DMat3 = r0.transpose();
+            (rotation_vector(&(inv * *a)) - rotation_vector(&(inv * *b))) / (2.0 * t)
+        })
+        .collect();
+    (dp, dr)
+}
+
+/// The largest difference over the points, relative to the largest finite difference.
+fn relative(got: &[DVec3], want: &[DVec3]) -> f64 {
+    let scale = want.iter().map(|v| v.length()).fold(0.0, f64::max);
+    let err = got
+        .iter()
+        .zip(want)
+        .map(|(a, b)| (*a - *b).length())
+        .fold(0.0, f64::max);
+    err / scale.max(1e-300)
+}
+
+/// The tangents of every scheme along every direction (six wrench components, each
+/// stiffness parameter) agree with central differences of the same scheme to 1e-6
+/// relative, for a plain, heavy, curved, tapered and stretchable rod.
+#[test]
+fn tangents_match_finite_differences_of_the_same_scheme() {
+    let w = wrench();
+    let segments = 8;
+    let mut worst: f64 = 0.0;
+    for (name, rod) in rods() {
+        for scheme in Scheme::ALL {
+            // magnus4-f32's tangent is that of magnus4 (f32 rounding has no derivative):
+            // checked against magnus4's differences here, against its own below.
+            let reference = if scheme == Scheme::Magnus4F32 {
+                Scheme::Magnus4
+            } else {
+                scheme
+            };
+            let mut est = TangentEstimator::new(&rod, scheme, segments).unwrap();
+            let (mut shape, mut tan) = (est.new_shape(), est.new_tangents());
+            est.estimate(&w, &mut shape, &mut tan).unwrap();
+            let nominal = scheme_shape(&rod, reference, segments, &w);
+            assert_eq!(tan.directions(), 6 + rod.stiffness_parameters().len());
+            for d in 0..tan.directions() {
+                let t = 1e-5;
+                let plus = moved(&rod, reference, segments, &w, d, t, &scheme_shape);
+                let minus = moved(&rod, reference, segments, &w, d, -t, &scheme_shape);
+                let (dp, dr) = central(&plus, &minus, &nominal, t);
+                let got_p: Vec<DVec3> = (0..=segments).map(|i| tan.position(i, d)).collect();
+                let got_r: Vec<DVec3> = (0..=segments).map(|i| tan.rotation(i, d)).collect();
+                let (ep, er) = (relative(&got_p, &dp), relative(&got_r, &dr));
+                worst = worst.max(ep).max(er);
+                assert!(
+                    ep < 1e-6 && er < 1e-6,
+                    "{name} {}: direction {d}: positions off by {ep:.2e}, frames by {er:.2e} (relative)",
+                    scheme.name()
+                );
+            }
+        }
+    }
+    eprintln!("largest relative difference from central differences: {worst:.2e}");
+}
+
+/// magnus4-f32's tangents against its own central differences, with a step large
+/// enough for f32 rounding (1e-7 relative / 1e-2 step: agreement to ~1e-3).
+#[test]
+fn magnus4_f32_tangents_match_its_own_differences() {
+    let rod = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
+    let w = wrench();
+    let segments = 10;
+    let mut est = TangentEstimator::new(&rod, Scheme::Magnus4F32, segments).unwrap();
+    let (mut shape, mut tan) = (est.new_shape(), est.new_tangents());
+    est.estimate(&w, &mut shape, &mut tan).unwrap();
+    for d in 0..tan.directions() {
+        let t = 1e-2;
+        let plus = moved(&rod, Scheme::Magnus4F32, segments, &w, d, t, &scheme_shape);
+        let minus = moved(&rod, Scheme::Magnus4F32, segments, &w, d, -t, &scheme_shape);
+        let (dp, _) = central(&plus, &minus, &shape, t);
+        let got: Vec<DVec3> = (0..=segments).map(|i| tan.position(i, d)).collect();
+        let e = relative(&got, &dp);
+        assert!(e < 2e-3, "direction {d}: {e:.2e}");
+    }
+}
+
+/// The continuum: rk4 at 64 steps (its discretisation error ~1e-9 L) against central
+/// differences of the adaptive reference integrator (tolerance 1e-13), every direction.
+#[test]
+fn tangents_match_differences_of_the_adaptive_reference() {
+    let w = wrench();
+    let segments = 16;
+    let reference = |rod: &Rod, _: Scheme, n: usize, w: &BaseWrench| reference_shape(rod, w, n, 1e-13).unwrap().0;
+    for (name, rod) in rods() {
+        // The reference has no per-stage stiffness tables beyond the rod's own profile:
+        // every case applies.
+        let fine = 64;
+        let mut est = TangentEstimator::new(&rod, Scheme::Rk4, fine).unwrap();
+        let (mut shape, mut tan) = (est.new_shape(), est.new_tangents());
+        est.estimate(&w, &mut shape, &mut tan).unwrap();
+        let nominal = reference(&rod, Scheme::Rk4, segments, &w);
+        let mut worst: f64 = 0.0;
+        for d in 0..tan.directions() {
+            let t = 1e-4;
+            let plus = moved(&rod, Scheme::Rk4, segments, &w, d, t, &reference);
+            let minus = moved(&rod, Scheme::Rk4, segments, &w, d, -t, &reference);
+            let (dp, dr) = central(&plus, &minus, &nominal, t);
+            let stride = fine / segments;
+            let got_p: Vec<DVec3> = (0..=segments).map(|i| tan.position(i * stride, d)).collect();
+            let got_r: Vec<DVec3> = (0..=segments).map(|i| tan.rotation(i * stride, d)).collect();
+            let (ep, er) = (relative(&got_p, &dp), relative(&got_r, &dr));
+            worst = worst.max(ep).max(er);
+            assert!(
+                ep < 1e-6 && er < 1e-6,
+                "{name}: direction {d}: rk4/64 tangents off the reference's by {ep:.2e} (positions), {er:.2e} (frames)"
+            );
+        }
+        eprintln!("{name}: rk4/{fine} tangents vs the adaptive reference's differences: {worst:.2e}");
+    }
+}
+
+/// Bad input: a NaN wrench is refused with the estimator's error and the buffers stay
+/// untouched; a tangent buffer of another size is refused.
+#[test]
+fn bad_input_is_refused() {
+    let rod = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
+    let mut est = TangentEstimator::new(&rod, Scheme::Rk4, 8).unwrap();
+    let (mut shape, mut tan) = (est.new_shape(), est.new_tangents());
+    let before = tan.clone();
+    let nan = BaseWrench::from_array([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    assert!(est.estimate(&nan, &mut shape, &mut tan).is_err());
+    assert_eq!(tan, before);
+    let mut wrong = TangentEstimator::new(&rod, Scheme::Rk4, 4).unwrap().new_tangents();
+    let e = est.estimate(&wrench(), &mut shape, &mut wrong).unwrap_err();
+    assert!(e.to_string().contains("points"), "{e}");
+}
+
+/// `rk4`'s own tangent pass (the directions as SIMD lanes) against the generic jet pass
+/// of the same map, on every rod above and on one with many stations (several passes
+/// of twelve lanes), with eight lanes (the wrench alone) and twelve, on the fused and
+/// the portable build, and under a sample's own gravity: the same derivative to 1e-11.
+#[test]
+fn rk4_lane_pass_equals_the_jet_pass() {
+    let w = wrench();
+    let mut all = rods();
+    all.push((
+        "stations",
+        Rod::uniform(1.0, [0.7, 1.0, 1.5])
+            .unwrap()
+            .with_stiffness(
+                Profile::Stations(vec![1.4, 0.7, 0.9, 1.1, 0.6, 0.8, 1.0]),
+                Profile::Stations(vec![2.0, 1.0, 0.5, 0.7, 1.3, 0.9]),
+                Profile::Stations(vec![1.5, 1.2, 0.8, 1.6, 1.1]),
+            )
+            .unwrap(),
+    ));
+    let wrench_only: Vec<Direction> = (0..6)
+        .map(|i| Direction {
+            wrench: std::array::from_fn(|j| if i == j { 1.0 } else { 0.3 * j as f64 }),
+            stiffness: Vec::new(),
+        })
+        .collect();
+    let mut worst: f64 = 0.0;
+    for (name, rod) in &all {
+        for segments in [1, 5, 16] {
+            for fused in [true, false] {
+                for unit in [true, false] {
+                    let build = |jets: bool| {
+                        let e = if unit {
+                            TangentEstimator::new(rod, Scheme::Rk4, segments).unwrap()
+                        } else {
+                            TangentEstimator::with_directions(rod, Scheme::Rk4, segments, &wrench_only).unwrap()
+                        };
+                        let e = if jets { e.with_jets() } else { e };
+                        if fused { e } else { e.portable() }
+                    };
+                    let (mut lanes, mut jets) = (build(false), build(true));
+                    for gravity in gravities(rod) {
+                        let (mut s1, mut t1) = (lanes.new_shape(), lanes.new_tangents());
+                        let (mut s2, mut t2) = (jets.new_shape(), jets.new_tangents());
+                        match gravity {
+                            Some(g) => {
+                                lanes.estimate_with_gravity(&w, g, &mut s1, &mut t1).unwrap();
+                                jets.estimate_with_gravity(&w, g, &mut s2, &mut t2).unwrap();
+                            }
+                            None => {
+                                lanes.estimate(&w, &mut s1, &mut t1).unwrap();
+                                jets.estimate(&w, &mut s2, &mut t2).unwrap();
+                            }
+                        }
+                        assert_eq!(s1, s2, "{name}: the shape is the plain estimator's either way");
+                        for d in 0..t1.directions() {
+                            let along = |t: &rodshape::uncertainty::ShapeTangents, rot: bool| -> Vec<DVec3> {
+                                (0..=segments)
+                                    .map(|i| if rot { t.rotation(i, d) } else { t.position(i, d) })
+                                    .collect()
+                            };
+                            let ep = relative(&along(&t1, false), &along(&t2, false));
+                            let er = relative(&along(&t1, true), &along(&t2, true));
+                            worst = worst.max(ep).max(er);
+                            assert!(
+                                ep < 1e-11 && er < 1e-11,
+                                "{name} rk4/{segments} fused {fused} unit {unit} gravity {gravity:?} \
+                                 direction {d}: positions {ep:.2e}, frames {er:.2e} apart (relative)"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+    eprintln!("largest relative difference, lane pass from jet pass: {worst:.2e}");
+}
