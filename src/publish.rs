@@ -176,10 +176,7 @@ impl Sink for Udp {
                 self.errors += 1;
                 if self.first_error.is_none() {
                     // Said at once; the rest are counted.
-                    eprintln!(
-                        "rodshape: UDP to {}: {err} (further send errors are counted)",
-                        self.target
-                    );
+                    log::warn!("UDP to {}: {err} (further send errors are counted)", self.target);
                     self.first_error = Some(err.to_string());
                 }
             }

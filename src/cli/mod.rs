@@ -3,6 +3,7 @@
 mod bench;
 mod calib_edit;
 mod calibrate;
+mod logger;
 mod replay;
 mod ros;
 mod run;
@@ -59,6 +60,7 @@ enum Command {
 pub fn main() -> ExitCode {
     let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
     let cli = Cli::parse_from(&args);
+    logger::init();
     deprecation_notes(&args);
     let result = match cli.command {
         Command::Run(args) => run::run(*args),

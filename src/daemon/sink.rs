@@ -209,8 +209,8 @@ impl SinkFeed {
 /// Marks a sink failed and says so at once (not only in the summary: the user may
 /// want to stop); returns the message.
 fn failed(name: &str, counters: &SinkCounters, e: SinkError) -> String {
-    eprintln!(
-        "rodshape: {name} stopped: {e}; {} records written before it",
+    log::warn!(
+        "{name} stopped: {e}; {} records written before it",
         counters.written.load(Ordering::Relaxed)
     );
     counters.failed.store(true, Ordering::Release);

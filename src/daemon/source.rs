@@ -215,7 +215,7 @@ impl Source for SerialSource {
                 // The port went away or did not acknowledge the stop: keep what was
                 // counted before, and say so (frames after it are not counted).
                 Err(e) => {
-                    eprintln!("rodshape: closing the sensor: {e}");
+                    log::warn!("closing the sensor: {e}");
                     self.add_closed(counters);
                 }
             }
@@ -366,7 +366,7 @@ impl Source for AtiSource {
 
     fn finish(&mut self) -> SourceCounters {
         if let Err(e) = self.reader.stop() {
-            eprintln!("rodshape: stopping the ATI stream: {e}");
+            log::warn!("stopping the ATI stream: {e}");
         }
         self.counters()
     }

@@ -250,8 +250,8 @@ impl Source for Ros2Source {
         // Samples the reader handed on that were never taken.
         c.skipped = self.ring.len() as u64;
         if self.wrong_frame() > 0 {
-            eprintln!(
-                "rodshape: {}: {} messages in another frame than the calibration's were not used",
+            log::warn!(
+                "{}: {} messages in another frame than the calibration's were not used",
                 self.topic,
                 self.wrong_frame()
             );

@@ -1,0 +1,565 @@
+//! The estimating thread's work on one sample, as a struct a test drives without threads:
+//! [`Estimating::process`] takes a sample, the source it came from (for a simulated truth)
+//! and its feeds (the sinks' ends, the live base pose), and hands the estimate on. The
+//! thread around it ([`super::run_with_extras`]) only polls the source and calls it, sample
+//! by sample, oldest first.
+
+use std::time::{Duration, Instant};
+
+use crossbeam_queue::ArrayQueue;
+use glam::DVec3;
+
+use super::base_pose::BasePoseStream;
+use super::controller::Controller;
+use super::output::{ShapeRecord, Uncertainty, estimate_flags, flags};
+use super::overload::Overload;
+use super::sink::SinkFeed;
+use super::source::Source;
+use super::summary::Timing;
+use super::{DaemonConfig, DaemonError, Event, Hooks, Shared, UncertaintyConfig};
+use crate::estimator::{EstimateError, Estimator};
+use crate::internal::InternalLoad;
+use crate::rod::Rod;
+use crate::sensor::WrenchSample;
+use crate::shape::RodShape;
+use crate::uncertainty::{CovarianceEstimator, ShapeCovariance};
+use std::sync::atomic::Ordering;
+
+/// Room the estimate record needs for what the sinks want, known once they are started.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct RecordRoom {
+    /// Points of a simulated source's true shape (0: none wanted).
+    pub true_points: usize,
+    /// Every point's frame.
+    pub frames: bool,
+}
+
+/// One sample's feeds: where its estimate goes and the base pose it is estimated under.
+pub(crate) struct Feeds<'a> {
+    /// The sinks' ends (none in a test).
+    pub sinks: &'a mut [SinkFeed],
+    /// `--base-pose`: the newest base orientation, taken per sample without waiting.
+    pub base_pose: Option<&'a mut BasePoseStream>,
+}
+
+/// The covariance of each estimate (`--uncertainty`): one propagator per configuration of
+/// the front, each with its covariance buffer.
+struct Covariance {
+    propagators: Vec<CovarianceEstimator>,
+    covariances: Vec<ShapeCovariance>,
+    method: &'static str,
+    sources: u8,
+    max_tip_sigma: f64,
+}
+
+/// The internal loads along the shape, for the strain limit and `--internal`.
+struct Loads {
+    rod: Rod,
+    loads: Vec<InternalLoad>,
+    strain_limit: bool,
+    internal: bool,
+}
+
+/// Everything the estimating thread keeps from sample to sample, built once per run.
+pub(crate) struct Estimating {
+    estimators: Vec<Estimator>,
+    shapes: Vec<RodShape>,
+    covariance: Option<Covariance>,
+    loads: Option<Loads>,
+    /// A fixed base orientation's gravity (`DaemonConfig::gravity`).
+    gravity: Option<DVec3>,
+    /// Before the first base pose: the fixed orientation's gravity, else the rod file's.
+    fallback_gravity: DVec3,
+    max_pose_age: Duration,
+    budget_ns: f64,
+    controller: Controller,
+    overload: Overload,
+    room: RecordRoom,
+    /// Points of the longest configuration's shape.
+    max_points: usize,
+    rec: ShapeRecord,
+    max_deviation: Option<f64>,
+    after_estimate: Option<fn(u64)>,
+}
+
+impl Estimating {
+    /// The estimators (and with `uncertainty` the propagators) of every configuration of the
+    /// front, for a sensor of sample period `period` s. Checks the configuration first.
+    pub(crate) fn new(
+        rod: &Rod,
+        config: &DaemonConfig,
+        uncertainty: Option<&UncertaintyConfig>,
+        period: f64,
+        with_base_pose: bool,
+        hooks: Hooks,
+    ) -> Result<Self, DaemonError> {
+        config.validate()?;
+        let covariance = match uncertainty {
+            None => None,
+            Some(u) => {
+                u.validate()?;
+                let propagators: Vec<CovarianceEstimator> = config
+                    .front
+                    .iter()
+                    .map(|m| CovarianceEstimator::new(rod, m.scheme, m.segments, &u.sources, u.method))
+                    .collect::<Result<_, _>>()?;
+                let covariances = propagators.iter().map(CovarianceEstimator::new_covariance).collect();
+                let sources = propagators.first().map_or(0, |p| Uncertainty::source_bits(p.sources()));
+                Some(Covariance {
+                    propagators,
+                    covariances,
+                    method: u.method.name(),
+                    sources,
+                    max_tip_sigma: u.max_tip_sigma,
+                })
+            }
+        };
+        let estimators: Vec<Estimator> = config
+            .front
+            .iter()
+            .map(|m| Estimator::new(rod, m.scheme, m.segments))
+            .collect::<Result<_, _>>()?;
+        let shapes = estimators.iter().map(Estimator::new_shape).collect();
+        // A fixed base orientation's gravity needs the rod's mass; checked once, not per sample.
+        if (config.gravity.is_some() || with_base_pose) && rod.linear_density().is_none() {
+            return Err(EstimateError::NoMass.into());
+        }
+        let max_points = max_segments(config) + 1;
+        // The strain limit costs a pass over the points only when the rod file sets one, the
+        // internal loads only when asked for (`internal`).
+        let strain_limit = rod.section.and_then(|s| s.max_strain).is_some();
+        let loads = (strain_limit || config.internal).then(|| Loads {
+            rod: rod.clone(),
+            loads: vec![InternalLoad::default(); max_points],
+            strain_limit,
+            internal: config.internal,
+        });
+        let mut rec = ShapeRecord::with_capacity(max_points - 1);
+        if covariance.is_some() {
+            rec.position_covariances.reserve_exact(max_points);
+        }
+        if config.internal {
+            rec.internal.reserve_exact(max_points);
+        }
+        Ok(Self {
+            estimators,
+            shapes,
+            covariance,
+            loads,
+            gravity: config.gravity,
+            fallback_gravity: config.gravity.unwrap_or(rod.default_acceleration()),
+            max_pose_age: config.max_pose_age,
+            budget_ns: config.budget_ns,
+            controller: Controller::new(config.front.clone(), config.start, config.budget_ns, config.pinned),
+            // The measured cost of a sample, and whether to shed (overload.rs: judged only
+            // after the warm-up, from the median of the newest estimates).
+            overload: Overload::new(period * 1e9, config.budget_ns, config.ring_seconds * 1e9),
+            room: RecordRoom::default(),
+            max_points,
+            rec,
+            max_deviation: None,
+            after_estimate: hooks.after_estimate,
+        })
+    }
+
+    /// Makes room in the record for what the started sinks want (before the first sample).
+    pub(crate) fn reserve(&mut self, room: RecordRoom) {
+        self.room = room;
+        self.rec.true_positions.reserve_exact(room.true_points);
+        if room.frames {
+            self.rec.rotations.reserve_exact(self.max_points);
+        }
+    }
+
+    /// The configuration the controller is on.
+    pub(crate) fn current(&self) -> crate::plan::Measurement {
+        self.controller.current()
+    }
+
+    /// The largest distance between an estimated and a true tip so far (simulated sources).
+    pub(crate) fn max_deviation(&self) -> Option<f64> {
+        self.max_deviation
+    }
+
+    /// The newest estimate's record (as handed to the sinks).
+    #[cfg(test)]
+    pub(crate) fn record(&self) -> &ShapeRecord {
+        &self.rec
+    }
+
+    /// Sample `i` of the source's last poll, with `backlog` samples of that poll not yet
+    /// processed (itself included): its raw wrench to every sink that wants it, then shed
+    /// (only under real overload), or estimated and handed on. Counts into `shared`,
+    /// reports to `events`; returns the estimate's timings, `None` when shed or rejected.
+    /// Allocates nothing and never waits.
+    pub(crate) fn process(
+        &mut self,
+        source: &dyn Source,
+        sample: &WrenchSample,
+        i: usize,
+        backlog: usize,
+        feeds: &mut Feeds<'_>,
+        shared: &Shared,
+        events: &ArrayQueue<Event>,
+    ) -> Option<Timing> {
+        for f in feeds.sinks.iter() {
+            f.raw(sample);
+        }
+        // Shed the oldest only under real overload: when this read's backlog would not clear
+        // within the budget and the machine does not keep up with the sensor (a warm sample
+        // costs about its period: the median of the newest, after a warm-up of the run's
+        // first estimates); a backlog left by a pause or a cold start is cleared, not shed,
+        // unless it would take longer than the rings hold.
+        if let Some(shed) = self.overload.judge(backlog) {
+            shared.shed.fetch_add(1, Ordering::Relaxed);
+            let _ = events.push(Event::Shed {
+                seq: sample.sequence,
+                backlog,
+                keeping_up: shed.keeping_up,
+                cost_ns: shed.cost_ns,
+            });
+            return None;
+        }
+        let ci = self.controller.index();
+        let (gravity, pose_t, stale) = self.gravity_of(sample, feeds.base_pose.as_deref_mut());
+        let t0 = Instant::now();
+        let result = self.estimate(ci, sample, gravity);
+        if let Some(hook) = self.after_estimate {
+            hook(sample.sequence);
+        }
+        let t1 = Instant::now();
+        let compute_ns = (t1 - t0).as_nanos() as u64;
+        if let Err(e) = result {
+            let non_finite_shape = matches!(e, EstimateError::NonFiniteShape { .. });
+            let counter = if non_finite_shape {
+                &shared.non_finite_shape
+            } else {
+                &shared.rejected_wrench
+            };
+            counter.fetch_add(1, Ordering::Relaxed);
+            let _ = events.push(Event::Rejected {
+                seq: sample.sequence,
+                non_finite_shape,
+            });
+            return None;
+        }
+        let tip = self.fill_record(ci, source, sample, i, compute_ns, shared);
+        let mut bits = self.rec.flags;
+        let tip_sigma = self.covariance_of(ci, &mut bits, shared);
+        bits |= self.internal_loads(ci, sample, gravity);
+        // With a live base pose every record says the gravity it was estimated under (a
+        // replay needs it) and the orientation's time.
+        self.rec.gravity = if feeds.base_pose.is_some() { gravity } else { None };
+        self.rec.base_pose_t = pose_t;
+        if stale {
+            bits |= flags::STALE_GRAVITY;
+            shared.stale_gravity.fetch_add(1, Ordering::Relaxed);
+        }
+        // The deadline runs from the frame's arrival to its hand-off; the hand-off itself is
+        // a few ring pushes, counted in the estimate below.
+        let latency = t1.saturating_duration_since(sample.read_time).as_nanos() as u64;
+        if latency as f64 > self.budget_ns {
+            bits |= flags::DEADLINE_MISS;
+            self.rec.misses = shared.misses.fetch_add(1, Ordering::Relaxed) + 1;
+        } else {
+            self.rec.misses = shared.misses.load(Ordering::Relaxed);
+        }
+        self.rec.flags = bits;
+        for f in feeds.sinks.iter_mut() {
+            f.estimate(&self.rec);
+        }
+        let t2 = Instant::now();
+        shared.estimated.fetch_add(1, Ordering::Relaxed);
+        // The measured cost of this sample (its median over the newest judges the backlog: a
+        // preempted sample says nothing of the next ones).
+        self.overload.record((t2 - t0).as_nanos() as u64);
+        // The controller steps on compute time: a cheaper scheme shortens only that. A miss
+        // from arrival (a late wake-up, a long read) is flagged and counted above, and
+        // stepping down would not have prevented it.
+        if let Some(change) = self.controller.observe(compute_ns as f64) {
+            shared.changes.fetch_add(1, Ordering::Relaxed);
+            let _ = events.push(Event::Changed(change));
+        }
+        Some(Timing {
+            decoded_ns: 0,
+            estimated_ns: latency,
+            handed_ns: t2.saturating_duration_since(sample.read_time).as_nanos() as u64,
+            compute_ns,
+            flags: bits,
+            tip,
+            tip_sigma,
+        })
+    }
+
+    /// This sample's gravity: the newest base pose's (stale when too old or none yet), else
+    /// the fixed orientation's, else none (the rod file's); with the pose's time.
+    fn gravity_of(
+        &self,
+        sample: &WrenchSample,
+        base_pose: Option<&mut BasePoseStream>,
+    ) -> (Option<DVec3>, Option<f64>, bool) {
+        match base_pose {
+            Some(poses) => match poses.newest() {
+                Some(p) => (
+                    Some(p.gravity),
+                    Some(p.t),
+                    sample.read_time.saturating_duration_since(p.arrival) > self.max_pose_age,
+                ),
+                None => (Some(self.fallback_gravity), None, true),
+            },
+            None => (self.gravity, None, false),
+        }
+    }
+
+    /// The shape of configuration `ci` (with its covariance under `--uncertainty`).
+    fn estimate(&mut self, ci: usize, sample: &WrenchSample, gravity: Option<DVec3>) -> Result<(), EstimateError> {
+        let shape = &mut self.shapes[ci];
+        match (&mut self.covariance, gravity) {
+            (Some(c), Some(g)) => {
+                c.propagators[ci].estimate_with_gravity(&sample.wrench, g, shape, &mut c.covariances[ci])
+            }
+            (Some(c), None) => c.propagators[ci].estimate(&sample.wrench, shape, &mut c.covariances[ci]),
+            (None, Some(g)) => self.estimators[ci].estimate_with_gravity(&sample.wrench, g, shape),
+            (None, None) => self.estimators[ci].estimate(&sample.wrench, shape),
+        }
+    }
+
+    /// Copies the shape of configuration `ci` into the record, with the simulated truth and
+    /// the estimator's flags; returns the tip.
+    fn fill_record(
+        &mut self,
+        ci: usize,
+        source: &dyn Source,
+        sample: &WrenchSample,
+        i: usize,
+        compute_ns: u64,
+        shared: &Shared,
+    ) -> DVec3 {
+        // With --uncertainty the propagator's own estimator made the shape.
+        let est: &Estimator = match &self.covariance {
+            Some(c) => c.propagators[ci].estimator(),
+            None => &self.estimators[ci],
+        };
+        let (shape, rec) = (&self.shapes[ci], &mut self.rec);
+        rec.sample = *sample;
+        rec.scheme = est.scheme();
+        rec.segments = est.segments();
+        rec.compute_ns = compute_ns;
+        rec.positions.clear();
+        rec.positions.extend_from_slice(&shape.positions);
+        rec.tip_rotation = shape.tip_rotation();
+        if self.room.frames {
+            rec.rotations.clear();
+            rec.rotations.extend_from_slice(&shape.rotations);
+        }
+        let tip = shape.tip();
+        // A simulated truth that overflowed is not a truth to compare with.
+        rec.true_tip = source.true_tip(i).filter(|t| {
+            let ok = t.is_finite();
+            if !ok {
+                shared.non_finite_truth.fetch_add(1, Ordering::Relaxed);
+            }
+            ok
+        });
+        if let Some(t) = rec.true_tip {
+            let d = (t - tip).length();
+            self.max_deviation = Some(self.max_deviation.map_or(d, |m: f64| m.max(d)));
+        }
+        // The viewer's dashed true shape: the newest sample's of this read (the source keeps
+        // one shape; its tip per sample is `true_tip`). Copied for every sample, as any may be
+        // the one a decimated sink takes.
+        rec.true_positions.clear();
+        if self.room.true_points > 0
+            && let Some(truth) = source.true_shape()
+        {
+            rec.true_positions
+                .extend_from_slice(&truth[..truth.len().min(self.room.true_points)]);
+        }
+        rec.flags = estimate_flags(sample.status, &est.diagnostics());
+        tip
+    }
+
+    /// Under `--uncertainty`, the covariance of configuration `ci` into the record (flagged
+    /// unobservable above the threshold); returns `tip_sigma`, NaN without.
+    fn covariance_of(&mut self, ci: usize, bits: &mut u32, shared: &Shared) -> f64 {
+        let rec = &mut self.rec;
+        rec.uncertainty = None;
+        rec.position_covariances.clear();
+        let Some(c) = &self.covariance else {
+            return f64::NAN;
+        };
+        let cov = &c.covariances[ci];
+        let tip_sigma = cov.tip_sigma();
+        rec.position_covariances.extend_from_slice(&cov.positions);
+        rec.uncertainty = Some(Uncertainty {
+            method: c.method,
+            sources: c.sources,
+            tip_rotation_covariance: cov.tip_rotation,
+            tip_sigma,
+        });
+        // An infinite sigma (a sigma pass overflowed) is not observable either.
+        if tip_sigma.is_nan() || tip_sigma > c.max_tip_sigma {
+            *bits |= flags::UNOBSERVABLE;
+            shared.unobservable.fetch_add(1, Ordering::Relaxed);
+        }
+        tip_sigma
+    }
+
+    /// The internal loads along the shape of configuration `ci`, when the rod file sets a
+    /// strain limit or `--internal` asks for them; returns the strain-limit flag.
+    fn internal_loads(&mut self, ci: usize, sample: &WrenchSample, gravity: Option<DVec3>) -> u32 {
+        self.rec.internal.clear();
+        let Some(l) = &mut self.loads else {
+            return 0;
+        };
+        let shape = &self.shapes[ci];
+        let out = &mut l.loads[..shape.positions.len()];
+        let g = gravity.unwrap_or(l.rod.default_acceleration());
+        let mut bits = 0;
+        if crate::internal::internal_loads(&l.rod, &sample.wrench, g, shape, out).is_ok() {
+            if l.strain_limit && crate::internal::strain_excess(&l.rod, out).is_some() {
+                bits |= flags::STRAIN_LIMIT;
+            }
+            if l.internal {
+                self.rec.internal.extend_from_slice(out);
+            }
+        }
+        bits
+    }
+}
+
+/// The most segments of any configuration of the front.
+pub(crate) fn max_segments(config: &DaemonConfig) -> usize {
+    config.front.iter().map(|m| m.segments).max().unwrap_or(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Scheme;
+    use crate::daemon::source::{Log, SourceCounters};
+    use crate::wrench::BaseWrench;
+
+    /// A source that is only asked for its (absent) truth.
+    struct NoTruth;
+
+    impl Source for NoTruth {
+        fn poll(&mut self, _: Duration, _: &mut Vec<WrenchSample>, _: &Log) -> usize {
+            0
+        }
+        fn counters(&self) -> SourceCounters {
+            SourceCounters::default()
+        }
+        fn sample_period(&self) -> f64 {
+            1e-3
+        }
+        fn describe(&self) -> String {
+            "no truth".into()
+        }
+    }
+
+    fn estimating(rod: &Rod, config: &DaemonConfig) -> Estimating {
+        Estimating::new(rod, config, None, 1e-3, false, Hooks::default()).unwrap()
+    }
+
+    fn sample(w: [f64; 6], sequence: u64) -> WrenchSample {
+        let mut s = WrenchSample::at(Instant::now(), BaseWrench::from_array(w));
+        s.sequence = sequence;
+        s
+    }
+
+    /// One sample in, the estimator's own shape in the record, counted; no thread, no sink.
+    #[test]
+    fn a_sample_gives_the_estimators_shape_in_the_record() {
+        let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
+        let config = DaemonConfig::pinned(Scheme::Rk4, 16, 1e9);
+        let mut e = estimating(&rod, &config);
+        let (shared, events) = (Shared::default(), ArrayQueue::new(8));
+        let mut feeds = Feeds {
+            sinks: &mut [],
+            base_pose: None,
+        };
+        let w = [0.0, 0.3, 0.0, 0.0, 0.0, 0.2];
+        let timing = e
+            .process(&NoTruth, &sample(w, 7), 0, 1, &mut feeds, &shared, &events)
+            .expect("estimated");
+        let mut reference = Estimator::new(&rod, Scheme::Rk4, 16).unwrap();
+        let mut shape = reference.new_shape();
+        reference.estimate(&BaseWrench::from_array(w), &mut shape).unwrap();
+        let rec = e.record();
+        assert_eq!(rec.positions, shape.positions);
+        assert_eq!(rec.tip_rotation, shape.tip_rotation());
+        assert_eq!((rec.scheme, rec.segments, rec.sample.sequence), (Scheme::Rk4, 16, 7));
+        assert_eq!(rec.flags & flags::DEADLINE_MISS, 0);
+        assert!(rec.internal.is_empty() && rec.uncertainty.is_none() && rec.true_tip.is_none());
+        assert_eq!(timing.tip, shape.tip());
+        assert!(timing.tip_sigma.is_nan());
+        assert_eq!(shared.estimated.load(Ordering::Relaxed), 1);
+        assert!(events.is_empty());
+    }
+
+    /// A wrench that is not finite is counted and reported, never handed on.
+    #[test]
+    fn a_non_finite_wrench_is_rejected_and_counted() {
+        let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
+        let mut e = estimating(&rod, &DaemonConfig::pinned(Scheme::Rk4, 16, 1e9));
+        let (shared, events) = (Shared::default(), ArrayQueue::new(8));
+        let mut feeds = Feeds {
+            sinks: &mut [],
+            base_pose: None,
+        };
+        let bad = sample([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0], 3);
+        assert!(e.process(&NoTruth, &bad, 0, 1, &mut feeds, &shared, &events).is_none());
+        assert_eq!(shared.rejected_wrench.load(Ordering::Relaxed), 1);
+        assert_eq!(shared.estimated.load(Ordering::Relaxed), 0);
+        assert!(matches!(
+            events.pop(),
+            Some(Event::Rejected {
+                seq: 3,
+                non_finite_shape: false
+            })
+        ));
+    }
+
+    /// A budget no estimate meets: every sample is flagged a miss and counted, and the
+    /// record carries the running count.
+    #[test]
+    fn a_late_estimate_is_flagged_and_counted() {
+        let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
+        let mut e = estimating(&rod, &DaemonConfig::pinned(Scheme::Rk4, 16, 1e-3));
+        let (shared, events) = (Shared::default(), ArrayQueue::new(8));
+        let mut feeds = Feeds {
+            sinks: &mut [],
+            base_pose: None,
+        };
+        for k in 1..=3 {
+            let t = e.process(&NoTruth, &sample([0.0; 6], k), 0, 1, &mut feeds, &shared, &events);
+            assert_ne!(t.unwrap().flags & flags::DEADLINE_MISS, 0);
+            assert_eq!(e.record().misses, k);
+        }
+        assert_eq!(shared.misses.load(Ordering::Relaxed), 3);
+    }
+
+    /// `internal`: the internal loads of every point are in the record, the base's equal to
+    /// the measured wrench (the rod carries it there).
+    #[test]
+    fn internal_loads_fill_the_record_when_asked_for() {
+        let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
+        let config = DaemonConfig {
+            internal: true,
+            ..DaemonConfig::pinned(Scheme::Rk4, 8, 1e9)
+        };
+        let mut e = estimating(&rod, &config);
+        let (shared, events) = (Shared::default(), ArrayQueue::new(8));
+        let mut feeds = Feeds {
+            sinks: &mut [],
+            base_pose: None,
+        };
+        let w = [0.1, 0.2, -0.1, 0.0, 0.05, 0.1];
+        e.process(&NoTruth, &sample(w, 1), 0, 1, &mut feeds, &shared, &events)
+            .unwrap();
+        let rec = e.record();
+        assert_eq!(rec.internal.len(), 9);
+        assert!((rec.internal[0].force - DVec3::new(0.1, 0.2, -0.1)).length() < 1e-12);
+    }
+}
