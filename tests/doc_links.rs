@@ -405,7 +405,7 @@ fn the_checker_catches_what_it_must() {
     assert!(check_link(&root, readme, "#nope").is_some());
     // And passes what it must.
     assert_eq!(check_link(&root, readme, "docs/MODEL.md#frames-units-and-signs"), None);
-    assert_eq!(check_link(&root, model, "../README.md#limits-found-so-far"), None);
+    assert_eq!(check_link(&root, model, "limits.md#limits-found-so-far"), None);
     assert_eq!(check_link(&root, model, "#the-schemes"), None);
     assert_eq!(check_link(&root, readme, "https://example.invalid/x.md"), None);
     assert_eq!(check_link(&root, readme, "calib/"), None);
