@@ -1,7 +1,7 @@
 //! Time per sample of `Estimator::estimate`, every scheme, segments 2..1024, on
 //! The standard 3-D case (docs/MODEL.md) with anisotropic bending, with and without weight;
 //! and the portable build of the fused kernels (`estimate/portable/...`).
-//! `cargo bench --bench estimate`; results in README "What accuracy costs in time".
+//! `cargo bench --bench estimate`; results in docs/accuracy-and-time.md, "What accuracy costs in time".
 
 use std::hint::black_box;
 

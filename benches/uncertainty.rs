@@ -6,7 +6,7 @@
 //! (`Estimator::estimate`), on the standard 3-D case (docs/MODEL.md): rk4 at 4 (1e-3 L)
 //! and 16 (1e-6 L) steps, magnus4 at 10 (1e-6 L), chain-mid at 64, with the wrench's
 //! covariance (13 sigma passes) and with the stiffness's too (19).
-//! `cargo bench --bench uncertainty`; results in README "Uncertainty".
+//! `cargo bench --bench uncertainty`; results in docs/uncertainty.md.
 
 use std::hint::black_box;
 

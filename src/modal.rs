@@ -1,5 +1,5 @@
 //! The rod's first bending frequency: the estimator is quasi-static, so loads must
-//! vary well below it (README "Limits"). Offline (nalgebra), pure.
+//! vary well below it (docs/limits.md). Offline (nalgebra), pure.
 //!
 //! The clamped-free Euler-Bernoulli beam `rho A w_tt + (EI w'')'' = 0` by cubic Hermite
 //! finite elements (each element's `EI` at its centre, the mass consistent), in both

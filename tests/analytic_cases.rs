@@ -293,7 +293,7 @@ fn anisotropic_rod_under_pure_moment_conserves_moment_norm_and_energy() {
     assert!(spread < 1e-6, "chain-mid energy spread {spread:e}");
     // The paper's chain is explicit Euler on the material moment's motion: over 50
     // periods at 2e5 joints its energy drifts ~17% towards the pure-twist state
-    // (README "Limits"), so its order is measured over the first few periods.
+    // (docs/limits.md), so its order is measured over the first few periods.
     let short = Rod::uniform(10.0, k.to_array()).unwrap();
     assert!(periods(&shape(&short, Scheme::Rk4, 10_000, &w), m) >= 3.0);
     energy_order(&short, Scheme::Chain, 100_000);

@@ -44,7 +44,7 @@ fn assert_order(case: &str, rod: &Rod, w: &BaseWrench) {
         let expected = scheme.order() as f64;
         // The finest pair decides; it must be within 0.25 of the theoretical order.
         let (n, tip_err, tip_order, max_order) = *measured.last().unwrap();
-        // Shown with `cargo test --test convergence -- --nocapture` (README's table).
+        // Shown with `cargo test --test convergence -- --nocapture` (the table of docs/accuracy-and-time.md).
         eprintln!(
             "{case:12} {scheme:12} n {n:4}  tip error {tip_err:9.2e}  order tip {tip_order:.2} max {max_order:.2}"
         );

@@ -1,6 +1,6 @@
 //! `rodshape run --uncertainty` through the library, by either method: every JSON line
 //! carries the covariance the linear (or sigma-point) estimator gives for its wrench,
-//! `tip_sigma` and the `unobservable` flag follow README "Limits" (a rod under strong
+//! `tip_sigma` and the `unobservable` flag follow docs/limits.md (a rod under strong
 //! tension), and the estimating thread allocates nothing with the covariance on.
 
 use std::io::Write;
@@ -129,7 +129,7 @@ fn lines_of(method: Method) {
     let sigma = lines[0]["tip"]["sigma"].as_f64().unwrap();
     eprintln!("{}: sideways push: tip_sigma {sigma:.3e} m", method.name());
 
-    // Tension, P L²/EI = 40 (EI = 1, L = 1): README "Limits": a base-moment error moves
+    // Tension, P L²/EI = 40 (EI = 1, L = 1): docs/limits.md: a base-moment error moves
     // the tip by (cosh(sqrt(P/EI) L) - 1)/P per N·m, 6.9 m per N·m here, so 10 mN·m of
     // noise puts tip_sigma past 0.05 L: every sample is flagged. (At P L²/EI = 170 the
     // scene's own tip-load solve no longer finds the straight rod: that is how

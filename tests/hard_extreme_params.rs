@@ -105,7 +105,7 @@ fn stiffness_ratio_1e6_between_axes() {
 
 #[test]
 fn stiffness_ratio_1e6_with_a_large_moment_needs_steps_resolving_the_euler_top() {
-    // A real limit (README "Limits"): the material moment F^T m precesses like an
+    // A real limit (docs/limits.md): the material moment F^T m precesses like an
     // Euler top with frequency omega = |m| sqrt((1/k1 - 1/k3)(1/k2 - 1/k3)) per unit
     // length (k1 < k2 < k3 the stiffnesses about the axes other than the one m is
     // about... here m is about the stiffest axis). Here k = [1, 1e-3, 1e3], m_z = 100:
@@ -155,7 +155,7 @@ fn stiffness_ratio_1e6_along_the_rod() {
     // 4.9e-5, chain-mid 5.9e-7, rk4 1.3e-4 at 128 steps, and rk4 only first order
     // there (3.2e-5 at 512, 7.7e-6 at 2048, 1.7e-6 at 8192): the compliance 1/k
     // changes by 7800x within its first step (k/k' = 1e-6 m at the base), and RK4's
-    // Simpson weights put h/6 on the base value. README "Limits".
+    // Simpson weights put h/6 on the base value. docs/limits.md.
     let cases: [(Vec<f64>, [f64; 6]); 3] = [
         (vec![1e3, 1e-3], [1e-9, 1e-9, 1e-9, 1e-12, 1e-13, 1e-13]),
         (vec![1e-3, 1e3], [1e-4, 1e-4, 1e-4, 2e-6, 3e-4, 3e-4]),

@@ -47,7 +47,7 @@ fn moments_coiling_several_turns_follow_the_circle() {
         let kappa = m / 1.5;
         let w = BaseWrench::from_array([0.0, 0.0, 0.0, 0.0, 0.0, m]);
         // (scheme, segments, tolerance on the worst point / L): rk4 needs steps of a
-        // few tenths of a radian (README "Limits"), so its steps grow with the turns.
+        // few tenths of a radian (docs/limits.md), so its steps grow with the turns.
         let runs = [
             (Scheme::Chain, 20_000, 2.0 / 20_000.0),
             (Scheme::ChainExact, 20_000, 2.0 / 20_000.0),
@@ -104,7 +104,7 @@ fn joints_above_one_radian_give_the_exact_polygon() {
                 }
             }
             // chain-mid and rk4 at joint rotations > 1 rad: finite, orthonormal, no
-            // claim of accuracy (README "Limits": rk4 needs steps of a few tenths of a radian).
+            // claim of accuracy (docs/limits.md: rk4 needs steps of a few tenths of a radian).
             for scheme in [Scheme::ChainMid, Scheme::Rk4, Scheme::Rk4Quat] {
                 let s = shape(&rod, scheme, n, &w);
                 assert_sane(&s, &format!("{scheme} n={n} turns={turns}"));

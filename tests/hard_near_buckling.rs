@@ -8,7 +8,7 @@
 //! What the measurements show: the base-wrench-to-shape map is an initial value
 //! problem, so it is not singular at the Euler load (the tip-load-to-shape map is);
 //! its sensitivity to the base moment there is 4 L^2 / (pi^2 EI). It is under
-//! *tension* that the map amplifies: by cosh(sqrt(P/EI) L) / P (README "Limits").
+//! *tension* that the map amplifies: by cosh(sqrt(P/EI) L) / P (docs/limits.md).
 
 use std::f64::consts::PI;
 

@@ -1,7 +1,7 @@
 //! The per-sample covariance (src/uncertainty) against independent references:
 //! Monte Carlo through the adaptive reference integrator, the closed form of a
-//! small-deflection (Euler-Bernoulli) cantilever, and the tension case of README
-//! "Limits", where a base-moment error is amplified by `(cosh(sqrt(P/EI) L) - 1) / P`.
+//! small-deflection (Euler-Bernoulli) cantilever, and the tension case of
+//! docs/limits.md, where a base-moment error is amplified by `(cosh(sqrt(P/EI) L) - 1) / P`.
 
 use glam::{DMat3, DVec3};
 use rodshape::uncertainty::{
@@ -230,9 +230,9 @@ fn large_deflection_sigma_points_beat_linearisation() {
     assert!(sigma_point < linear, "{sigma_point} vs {linear}");
 }
 
-/// README "Limits": under tension `f_b = P e_x` a base-moment error moves the tip by
+/// docs/limits.md: under tension `f_b = P e_x` a base-moment error moves the tip by
 /// `(cosh(sqrt(P/EI) L) - 1) / P` per N·m; `tip_sigma` follows it, and passes 0.05 L
-/// (the daemon's default `--max-tip-sigma`) where the README says the shape is not observable.
+/// (the daemon's default `--max-tip-sigma`) where docs/limits.md says the shape is not observable.
 #[test]
 fn tension_amplifies_moment_noise_like_cosh() {
     let ei = 1.0;

@@ -22,7 +22,7 @@ pub mod flags {
     /// The surface strain somewhere along the rod exceeds the rod file's `[section] max_strain`.
     pub const STRAIN_LIMIT: u32 = 1 << 3;
     /// With `--uncertainty`: the tip's standard deviation (`tip_sigma`) exceeds
-    /// `--max-tip-sigma`: the shape is not observable from this wrench (README "Limits").
+    /// `--max-tip-sigma`: the shape is not observable from this wrench (docs/limits.md).
     pub const UNOBSERVABLE: u32 = 1 << 4;
     /// The live base pose (`--base-pose`) was older than `--max-pose-age-ms`, or none had
     /// come yet: the gravity may not be the base's now.

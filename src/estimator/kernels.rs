@@ -78,7 +78,7 @@ pub(crate) fn reorthonormalise(f: &DMat3) -> DMat3 {
     let w = u + v.cross(x);
     let lw = w.length();
     let y = w * lw.recip();
-    // A matrix far from any rotation (an RK4 step of many radians: README "Limits") can
+    // A matrix far from any rotation (an RK4 step of many radians: docs/limits.md) can
     // have lengths past f64's range, which would give zero axes, a finite frame that is
     // no rotation: NaN instead, so that the estimate is refused as not finite. Never
     // taken for a finite frame: the same bits.

@@ -4,8 +4,8 @@
 //!
 //! The client is `ros2-client` over RustDDS (pure Rust, RTPS on UDP): ROS 2 Jazzy and
 //! Kilted default to DDS (Fast DDS), and any DDS speaks RTPS, so `ros2 topic echo` and
-//! RViz see these topics with no bridge, router or extra package (README, "ROS 2 and
-//! Foxglove", says why not Zenoh).
+//! RViz see these topics with no bridge, router or extra package (docs/ros2-foxglove.md
+//! says why not Zenoh).
 //!
 //! Topic names are ROS names (`/rodshape/shape`); on the DDS wire they are `rt/rodshape/shape`
 //! with the type `nav_msgs::msg::dds_::Path_`, as every ROS 2 DDS middleware names them.

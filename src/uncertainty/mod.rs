@@ -216,7 +216,7 @@ impl CovarianceEstimator {
     }
 
     /// Passes of the scheme per sample (tangent passes count as one each; a tangent
-    /// pass costs several plain ones: README, "Uncertainty").
+    /// pass costs several plain ones: docs/uncertainty.md).
     pub fn passes(&self) -> usize {
         match self {
             Self::Linear(e) => e.passes(),
