@@ -8,6 +8,13 @@
 //!   or anywhere in a tracked `.rs` or `.toml` file, must exist too, relative to the
 //!   naming file or to the repository root.
 //!
+//! - The files a reader starts from are among those checked: README.md,
+//!   ARCHITECTURE.md, every Markdown file in `docs/` (the guide) and in `calib/`.
+//! - README.md is a front page: under 300 lines, with the two commands that work on a
+//!   fresh machine (the daemon on its simulated sensor; the tests, exactly what
+//!   `.ci/run` runs) and its "Conventions"; the guide's index (`docs/README.md`) links
+//!   every page of the guide.
+//!
 //! Web links (`https:` and the like) are not followed: tests resolve no hostnames.
 
 use std::collections::BTreeSet;
@@ -325,6 +332,79 @@ fn named_md_files(text: &str) -> Vec<&str> {
     out
 }
 
+/// The Markdown files a reader starts from: README.md, ARCHITECTURE.md, and every
+/// Markdown file in `docs/` and `calib/` (on disk, whatever git says).
+fn must_be_checked(root: &Path) -> Vec<PathBuf> {
+    let mut out = vec![PathBuf::from("README.md"), PathBuf::from("ARCHITECTURE.md")];
+    for dir in ["docs", "calib"] {
+        let mut found: Vec<PathBuf> = std::fs::read_dir(root.join(dir))
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .filter(|n| n.to_string_lossy().ends_with(".md"))
+            .map(|n| Path::new(dir).join(n))
+            .collect();
+        found.sort();
+        out.extend(found);
+    }
+    out
+}
+
+/// A Markdown text's indented lines (the README's commands), each without a trailing `# comment`.
+fn indented_commands(text: &str) -> Vec<&str> {
+    text.lines()
+        .filter_map(|l| l.strip_prefix("    "))
+        .map(|l| l.split(" #").next().unwrap_or(l).trim_end())
+        .collect()
+}
+
+#[test]
+fn the_readme_is_a_front_page() {
+    let root = root();
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let lines = readme.lines().count();
+    assert!(
+        lines < 300,
+        "README.md has {lines} lines: it is the front page (under 300); move detail into the guide, docs/"
+    );
+    // The two commands that work on a fresh machine, exactly.
+    let commands = indented_commands(&readme);
+    for command in ["cargo run --release -- run", "cargo test --workspace"] {
+        assert!(
+            commands.contains(&command),
+            "README.md lost its command `{command}` (an indented line of its own): {commands:?}"
+        );
+    }
+    // CI runs exactly the README's test command.
+    let ci = std::fs::read_to_string(root.join(".ci/run")).unwrap();
+    assert!(
+        ci.lines().any(|l| l.trim() == "cargo test --workspace"),
+        ".ci/run does not run the README's test command `cargo test --workspace`"
+    );
+    // The conventions stay on the front page.
+    assert!(
+        anchors(&readme).contains("conventions"),
+        "README.md lost its \"Conventions\" section"
+    );
+    // The guide's index links every page of the guide.
+    let index_path = Path::new("docs/README.md");
+    let index = std::fs::read_to_string(root.join(index_path)).unwrap();
+    let linked: BTreeSet<PathBuf> = prose_lines(&index)
+        .into_iter()
+        .flat_map(|(_, line)| link_targets(&split_code_spans(line).0))
+        .filter(|t| !is_web(t))
+        .filter_map(|t| normalise(&Path::new("docs").join(t.split('#').next().unwrap_or(""))))
+        .collect();
+    for page in must_be_checked(&root) {
+        if page.starts_with("docs") && page != index_path {
+            assert!(
+                linked.contains(&page),
+                "docs/README.md (the guide's index) does not link {}",
+                page.display()
+            );
+        }
+    }
+}
+
 #[test]
 fn every_doc_link_resolves_inside_the_repository() {
     let root = root();
@@ -337,6 +417,13 @@ fn every_doc_link_resolves_inside_the_repository() {
         markdown.iter().any(|p| p.as_path() == Path::new("README.md")),
         "no README.md among {files:?}"
     );
+    for must in must_be_checked(&root) {
+        assert!(
+            markdown.iter().any(|p| **p == must),
+            "{} is not among the checked Markdown files {markdown:?}",
+            must.display()
+        );
+    }
     let mut problems = Vec::new();
     let mut links = 0;
     for file in &markdown {
@@ -406,6 +493,39 @@ fn the_checker_catches_what_it_must() {
     // And passes what it must.
     assert_eq!(check_link(&root, readme, "docs/MODEL.md#frames-units-and-signs"), None);
     assert_eq!(check_link(&root, model, "limits.md#limits-found-so-far"), None);
+    // Inside the guide (docs/) links are relative to docs/: a link moved out of the
+    // README unchanged is caught.
+    let guide = Path::new("docs/rod-files.md");
+    assert_eq!(check_link(&root, guide, "MODEL.md#stretch-and-shear-cosserat"), None);
+    assert_eq!(check_link(&root, guide, "../calib/README.md#rod-files"), None);
+    assert_eq!(check_link(&root, guide, "#gravity-per-sample-a-base-that-tilts"), None);
+    assert!(
+        check_link(&root, guide, "docs/MODEL.md")
+            .unwrap()
+            .contains("does not exist")
+    );
+    assert!(
+        check_link(&root, guide, "calib/README.md")
+            .unwrap()
+            .contains("does not exist")
+    );
+    assert!(
+        check_link(&root, guide, "limits.md#no-such-limit")
+            .unwrap()
+            .contains("no heading")
+    );
+    assert!(
+        check_link(&root, guide, "../../shared/THEORY.md")
+            .unwrap()
+            .contains("outside")
+    );
+    assert_eq!(check_link(&root, readme, "docs/limits.md#limits-found-so-far"), None);
+    assert_eq!(check_link(&root, readme, "#conventions"), None);
+    // The front page's commands: indented lines, a trailing comment dropped.
+    assert_eq!(
+        indented_commands("x\n\n    cargo test --workspace\n    cargo run -- run   # a note\n"),
+        ["cargo test --workspace", "cargo run -- run"]
+    );
     assert_eq!(check_link(&root, model, "#the-schemes"), None);
     assert_eq!(check_link(&root, readme, "https://example.invalid/x.md"), None);
     assert_eq!(check_link(&root, readme, "calib/"), None);
