@@ -90,7 +90,7 @@ impl Scheme {
     }
 
     /// The order of convergence to the continuous rod, measured in
-    /// `tests/convergence.rs` (error ratio when the segment count doubles = 2^order).
+    /// `tests/it/convergence.rs` (error ratio when the segment count doubles = 2^order).
     pub const fn order(self) -> u32 {
         match self {
             Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => 1,

@@ -34,8 +34,11 @@ pub(crate) struct RecordRoom {
     pub frames: bool,
 }
 
-/// One sample's feeds: where its estimate goes and the base pose it is estimated under.
+/// One sample's feeds: where its estimate goes, the base pose it is estimated under and
+/// the source it came from (a simulated one knows the truth).
 pub(crate) struct Feeds<'a> {
+    /// The source of the sample (its `true_tip` and `true_shape`).
+    pub source: &'a dyn Source,
     /// The sinks' ends (none in a test).
     pub sinks: &'a mut [SinkFeed],
     /// `--base-pose`: the newest base orientation, taken per sample without waiting.
@@ -187,14 +190,13 @@ impl Estimating {
         &self.rec
     }
 
-    /// Sample `i` of the source's last poll, with `backlog` samples of that poll not yet
-    /// processed (itself included): its raw wrench to every sink that wants it, then shed
+    /// Sample `i` of the source's last poll (`feeds.source`), with `backlog` samples of that
+    /// poll not yet processed (itself included): its raw wrench to every sink that wants it, then shed
     /// (only under real overload), or estimated and handed on. Counts into `shared`,
     /// reports to `events`; returns the estimate's timings, `None` when shed or rejected.
     /// Allocates nothing and never waits.
     pub(crate) fn process(
         &mut self,
-        source: &dyn Source,
         sample: &WrenchSample,
         i: usize,
         backlog: usize,
@@ -243,7 +245,7 @@ impl Estimating {
             });
             return None;
         }
-        let tip = self.fill_record(ci, source, sample, i, compute_ns, shared);
+        let tip = self.fill_record(ci, feeds.source, sample, i, compute_ns, shared);
         let mut bits = self.rec.flags;
         let tip_sigma = self.covariance_of(ci, &mut bits, shared);
         bits |= self.internal_loads(ci, sample, gravity);
@@ -476,12 +478,13 @@ mod tests {
         let mut e = estimating(&rod, &config);
         let (shared, events) = (Shared::default(), ArrayQueue::new(8));
         let mut feeds = Feeds {
+            source: &NoTruth,
             sinks: &mut [],
             base_pose: None,
         };
         let w = [0.0, 0.3, 0.0, 0.0, 0.0, 0.2];
         let timing = e
-            .process(&NoTruth, &sample(w, 7), 0, 1, &mut feeds, &shared, &events)
+            .process(&sample(w, 7), 0, 1, &mut feeds, &shared, &events)
             .expect("estimated");
         let mut reference = Estimator::new(&rod, Scheme::Rk4, 16).unwrap();
         let mut shape = reference.new_shape();
@@ -505,11 +508,12 @@ mod tests {
         let mut e = estimating(&rod, &DaemonConfig::pinned(Scheme::Rk4, 16, 1e9));
         let (shared, events) = (Shared::default(), ArrayQueue::new(8));
         let mut feeds = Feeds {
+            source: &NoTruth,
             sinks: &mut [],
             base_pose: None,
         };
         let bad = sample([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0], 3);
-        assert!(e.process(&NoTruth, &bad, 0, 1, &mut feeds, &shared, &events).is_none());
+        assert!(e.process(&bad, 0, 1, &mut feeds, &shared, &events).is_none());
         assert_eq!(shared.rejected_wrench.load(Ordering::Relaxed), 1);
         assert_eq!(shared.estimated.load(Ordering::Relaxed), 0);
         assert!(matches!(
@@ -529,11 +533,12 @@ mod tests {
         let mut e = estimating(&rod, &DaemonConfig::pinned(Scheme::Rk4, 16, 1e-3));
         let (shared, events) = (Shared::default(), ArrayQueue::new(8));
         let mut feeds = Feeds {
+            source: &NoTruth,
             sinks: &mut [],
             base_pose: None,
         };
         for k in 1..=3 {
-            let t = e.process(&NoTruth, &sample([0.0; 6], k), 0, 1, &mut feeds, &shared, &events);
+            let t = e.process(&sample([0.0; 6], k), 0, 1, &mut feeds, &shared, &events);
             assert_ne!(t.unwrap().flags & flags::DEADLINE_MISS, 0);
             assert_eq!(e.record().misses, k);
         }
@@ -552,12 +557,12 @@ mod tests {
         let mut e = estimating(&rod, &config);
         let (shared, events) = (Shared::default(), ArrayQueue::new(8));
         let mut feeds = Feeds {
+            source: &NoTruth,
             sinks: &mut [],
             base_pose: None,
         };
         let w = [0.1, 0.2, -0.1, 0.0, 0.05, 0.1];
-        e.process(&NoTruth, &sample(w, 1), 0, 1, &mut feeds, &shared, &events)
-            .unwrap();
+        e.process(&sample(w, 1), 0, 1, &mut feeds, &shared, &events).unwrap();
         let rec = e.record();
         assert_eq!(rec.internal.len(), 9);
         assert!((rec.internal[0].force - DVec3::new(0.1, 0.2, -0.1)).length() < 1e-12);

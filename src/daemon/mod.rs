@@ -392,14 +392,12 @@ impl EstimatingThread {
             shared.crc_errors.store(faults.crc_errors, Ordering::Relaxed);
             shared.lost.store(faults.lost_samples, Ordering::Relaxed);
             let mut feeds = Feeds {
+                source: &*self.source,
                 sinks: &mut self.feeds,
                 base_pose: self.base_pose.as_mut(),
             };
             for (i, sample) in batch.iter().enumerate() {
-                let Some(mut timing) =
-                    self.estimating
-                        .process(&*self.source, sample, i, n - i, &mut feeds, shared, events)
-                else {
+                let Some(mut timing) = self.estimating.process(sample, i, n - i, &mut feeds, shared, events) else {
                     continue;
                 };
                 // A long read: wake the sinks on the way, so their rings drain meanwhile.

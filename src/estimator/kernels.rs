@@ -67,7 +67,7 @@ fn frame_derivative(f: &DMat3, th: DVec3) -> DMat3 {
 /// then y and z treated alike: `y = normalize(u + v x t)` with u, v the parts of y,
 /// z normal to the tangent t, `z = t x y`. Unlike Gram-Schmidt on y then z this
 /// commutes with rotations about the tangent, so an isotropic rod keeps its
-/// axial symmetry exactly (tests/invariants.rs).
+/// axial symmetry exactly (tests/it/invariants.rs).
 #[inline(always)]
 pub(crate) fn reorthonormalise(f: &DMat3) -> DMat3 {
     // `normalize()` written out (the same bits), to see the lengths.
@@ -188,7 +188,7 @@ fn joint_balance(theta: DVec3, kd: DVec3, hat: DVec3, b: DVec3) -> (DVec3, DMat3
 /// halving helps. Near the Euler joint's singularity (theta_n = +-pi/2, where the
 /// joint axes e_x and a_b align) and for joints turning more than about a radian,
 /// a plain Newton step can throw the angles far away (measured: residuals from 1e-2
-/// to 1e3 and a tip that jumps across the rod, tests/hard_large_deformation.rs);
+/// to 1e3 and a tip that jumps across the rod, tests/it/hard_large_deformation.rs);
 /// with the guard the result is never worse than eq. 34's, and the residual says how
 /// far from the exact balance it is. Where the Jacobian is singular the step is skipped.
 #[inline(always)]
@@ -202,11 +202,11 @@ pub const CORRECTOR_HALVINGS: usize = 4;
 #[inline(always)]
 fn exact_joint_steps<const STEPS: usize>(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, f64) {
     // A compliance that underflowed (stiffness near f64::MAX, found by
-    // tests/fuzz_long.rs) would make k_d infinite and the residual inf * 0 = NaN.
+    // tests/it/fuzz_long.rs) would make k_d infinite and the residual inf * 0 = NaN.
     let kd = kinv.recip().min(DVec3::splat(f64::MAX));
     // The balance is solved scaled by 1 / max|b| when |b| > 1 (k_d and b alike: the
     // Newton steps are the same): unscaled, g and |b| overflow for components above
-    // ~1.3e154 and the residual was inf / inf = NaN (found by tests/fuzz_long.rs).
+    // ~1.3e154 and the residual was inf / inf = NaN (found by tests/it/fuzz_long.rs).
     let s = b.abs().max_element();
     let inv = if s > 1.0 { s.recip() } else { 1.0 };
     let (kd_s, b_s) = (kd * inv, b * inv);

@@ -48,7 +48,7 @@
 //! On shapes made by [`crate::Scheme::Chain`] this recovers the chain's stiffness
 //! to round-off. On shapes of the continuous rod (`rk4`, [`reference`](mod@crate::reference), a
 //! real rod) the same formula is only first order in `1/n` (a few percent at
-//! n = 32, see `tests/identification.rs`): use it as a starting guess and
+//! n = 32, see `tests/it/identification.rs`): use it as a starting guess and
 //! [`profile_by_forward_fit`] where accuracy matters.
 //!
 //! **Identifiability.** Nothing is divided by a strain that is too small: a

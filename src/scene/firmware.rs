@@ -477,7 +477,7 @@ impl Firmware {
         }
         // The epsilon makes a clock standing exactly on a sample time count that sample as due.
         // Saturating: a clock at inf (or 1e300 s at a 1e-300 Hz rate) must not overflow
-        // (found by tests/fuzz_long.rs).
+        // (found by tests/it/fuzz_long.rs).
         let due = ((now - self.origin_time) / self.period + 1e-9).floor();
         let due = if due < 0.0 || due.is_nan() {
             0

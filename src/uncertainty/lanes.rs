@@ -24,8 +24,8 @@
 //!
 //! It is the derivative of the same discrete map as the jet pass (the stages, the sum,
 //! and the re-orthonormalisation of the frame, each differentiated exactly), not the
-//! integrated variational equation: `tests/tangents.rs` holds the f64 pass to 1e-11 of
-//! the jet pass for every rod the jet pass is tested on, and `tests/uncertainty_linear.rs`
+//! integrated variational equation: `tests/it/tangents.rs` holds the f64 pass to 1e-11 of
+//! the jet pass for every rod the jet pass is tested on, and `tests/it/uncertainty_linear.rs`
 //! the f32 pass's covariance to 2e-6 of the jet pass's.
 
 use glam::{DMat3, DVec3, Mat3, Vec3};

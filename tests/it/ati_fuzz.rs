@@ -1,7 +1,7 @@
 //! No datagram makes the ATI codec panic, hand on a non-finite wrench or lose count
 //! of a byte or a record; clean streams with gaps come out exactly, the gaps counted.
 //! The request parser and the XML parser take any input. `RODSHAPE_FUZZ_CASES` sets
-//! the cases per target (default 256), as for tests/fuzz_long.rs.
+//! the cases per target (default 256), as for tests/it/fuzz_long.rs.
 
 use proptest::prelude::*;
 use proptest::test_runner::Config;

@@ -427,7 +427,7 @@ fn the_daemon_estimates_and_records_every_ati_record() {
             duration: Some(Duration::from_secs_f64(1.5)),
             // 5 ms: the machine keeps up at 7 kHz, so nothing is shed, even the backlog of a
             // cold start (its slow first estimates are the daemon's warm-up, not judged as
-            // overload: once they shed the first ~80 samples here; tests/daemon_cold_start.rs).
+            // overload: once they shed the first ~80 samples here; tests/it/daemon_cold_start.rs).
             ..DaemonConfig::pinned(Scheme::Rk4, 16, 5e6)
         };
         let s = run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap();

@@ -1,7 +1,7 @@
 //! The estimating thread allocates nothing with a live base pose (`--base-pose`, its
 //! slot read per sample; the in-process simulator sending the poses on the same thread)
 //! and the internal loads on (`--internal`, copied into the sinks' pooled records), with
-//! JSON lines and a recorder. The counting allocator follows tests/no_allocation.rs.
+//! JSON lines and a recorder. The counting allocator follows tests/it/no_allocation.rs.
 
 use std::path::Path;
 use std::sync::Arc;

@@ -17,7 +17,7 @@ fn ladder(scheme: Scheme) -> [usize; 4] {
         Scheme::ChainMid => [32, 64, 128, 256],
         Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Magnus4 => [8, 16, 32, 64],
         Scheme::Rk6 => [4, 8, 16, 32],
-        // Above its round-off floor (about 1e-7 L per step): tests/single_precision.rs.
+        // Above its round-off floor (about 1e-7 L per step): tests/it/single_precision.rs.
         Scheme::Magnus4F32 => [2, 4, 8, 16],
     }
 }

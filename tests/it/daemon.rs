@@ -1,7 +1,7 @@
 //! The daemon end to end on simulated sensors in process: every sample
 //! accounted for, estimates that follow the true tip, flags and rejections
 //! counted, recordings that replay bit for bit. (Through a real pseudo-terminal:
-//! tests/daemon_pty.rs.)
+//! tests/it/daemon_pty.rs.)
 
 use std::path::Path;
 use std::process::Command;

@@ -172,7 +172,7 @@ fn lines_of(method: Method) {
             assert!((sigma / full - 1.0).abs() < 1e-3, "{sigma} vs {full}");
         }
         // The sigma points sit at sqrt(6) sigma (0.17 m of tip motion), where the map is
-        // no longer linear: 6% below the closed form (tests/uncertainty.rs checks it
+        // no longer linear: 6% below the closed form (tests/it/uncertainty.rs checks it
         // linear at 1 mN·m).
         Method::SigmaPoint => assert!(sigma < want && sigma > 0.9 * want, "{sigma} vs {want}"),
     }

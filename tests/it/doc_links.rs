@@ -557,3 +557,75 @@ fn the_checker_catches_what_it_must() {
     let lines = prose_lines("a\n\n    [x](code.md)\n```\n[y](fenced.md)\n```\nb [z](ok.md)\n");
     assert_eq!(lines.iter().map(|l| l.1).collect::<Vec<_>>(), ["a", "", "b [z](ok.md)"]);
 }
+
+/// Repository paths named in a text (`src/...`, `tests/...`, `benches/...`, `examples/...`,
+/// `firmware-sim/...`, `assets/...`, ending in a file extension): the source files the docs
+/// and comments point a reader to.
+fn named_sources(text: &str) -> Vec<&str> {
+    const TOPS: [&str; 6] = ["src/", "tests/", "benches/", "examples/", "firmware-sim/", "assets/"];
+    let bytes = text.as_bytes();
+    let path_char = |b: u8| b.is_ascii_alphanumeric() || b"_./-".contains(&b);
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < bytes.len() {
+        let starts = (i == 0 || !path_char(bytes[i - 1])) && TOPS.iter().any(|t| text[i..].starts_with(t));
+        if !starts {
+            i += 1;
+            continue;
+        }
+        let mut end = i;
+        while end < bytes.len() && path_char(bytes[end]) {
+            end += 1;
+        }
+        let name = text[i..end].trim_end_matches('.');
+        let file = name.rsplit('/').next().unwrap_or("");
+        if file.contains('.') && !matches!(bytes.get(end), Some(b'*' | b'{' | b'<')) {
+            out.push(name);
+        }
+        i = end.max(i + 1);
+    }
+    out
+}
+
+/// Every source file a document or a comment names exists: a test, module or example that
+/// moved leaves no stale path behind (`tests/daemon.rs` after the move to `tests/it/`).
+#[test]
+fn every_source_path_named_exists() {
+    let root = root();
+    let mut missing = Vec::new();
+    for file in tracked_files() {
+        let text_file = file.extension().is_some_and(|e| e == "md" || e == "rs" || e == "toml")
+            || file.as_path() == Path::new(".ci/run");
+        if !text_file || file.as_path() == Path::new("tests/it/doc_links.rs") {
+            continue;
+        }
+        let Ok(text) = std::fs::read_to_string(root.join(&file)) else {
+            continue;
+        };
+        for name in named_sources(&text) {
+            // Relative to the root, or (firmware-sim's own files) to the naming file's crate.
+            let crate_dir = if file.starts_with("firmware-sim") {
+                "firmware-sim"
+            } else {
+                ""
+            };
+            if !root.join(name).exists() && !root.join(crate_dir).join(name).exists() {
+                missing.push(format!("{}: {name}", file.display()));
+            }
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "named but not in the repository:\n{}",
+        missing.join("\n")
+    );
+}
+
+#[test]
+fn named_sources_finds_paths_and_skips_patterns() {
+    assert_eq!(
+        named_sources("see `tests/it/daemon.rs`, src/daemon/mod.rs. and tests/*.rs, tests/it/"),
+        ["tests/it/daemon.rs", "src/daemon/mod.rs"]
+    );
+    assert_eq!(named_sources("resrc/x.rs mysrc/y.rs"), Vec::<&str>::new());
+}

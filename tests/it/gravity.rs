@@ -108,7 +108,7 @@ fn the_rod_turned_about_its_tangent_is_the_shape_turned_back() {
     // An isotropic rod (GJ, EI, EI) whose base is turned by R about its tangent sees
     // gravity R^T g and the tip load R^T f: its shape in the base frame is the first
     // shape turned back, R^T p, frames R^T F R. Exact for the schemes that keep the
-    // axial symmetry (chain-mid, rk4, rk4-quat: tests/invariants.rs), to round-off.
+    // axial symmetry (chain-mid, rk4, rk4-quat: tests/it/invariants.rs), to round-off.
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0])
         .unwrap()
         .with_gravity(0.3, DVec3::ZERO)

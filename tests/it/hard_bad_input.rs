@@ -2,7 +2,7 @@
 //! wrenches and rod files; malformed TOML; sensor streams of random bytes,
 //! all-0xAA, all-zero, truncated frames and a valid CRC over a NaN payload; and
 //! the daemon fed such samples. Each gives a clear error or a flagged sample: no
-//! panic, no NaN published. (tests/bad_input.rs has the first cases; this file
+//! panic, no NaN published. (tests/it/bad_input.rs has the first cases; this file
 //! sweeps them.)
 
 use std::sync::Arc;

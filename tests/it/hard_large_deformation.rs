@@ -15,7 +15,7 @@ use rodshape::estimator::CORRECTOR_TOLERANCE;
 use rodshape::{BaseWrench, Estimator, Rod, RodShape, Scheme};
 
 /// Finite, frames orthonormal to round-off (the chains do not re-orthonormalise:
-/// their drift grows with n, tests/hard_long_chains.rs measures it).
+/// their drift grows with n, tests/it/hard_long_chains.rs measures it).
 fn assert_sane(s: &RodShape, label: &str) {
     assert!(s.is_finite(), "{label}: not finite");
     let e = s.max_orthonormality_error();

@@ -2,7 +2,7 @@
 //! Frames stay orthonormal (the drift is measured and bounded), the accuracy is
 //! the scheme's own order plus round-off accumulation, and nothing but the output
 //! buffer grows with n (the pass is one loop: no recursion, no per-joint allocation;
-//! tests/no_allocation.rs counts allocations).
+//! tests/it/no_allocation.rs counts allocations).
 
 use crate::common;
 

@@ -4,7 +4,7 @@
 //! geometry_msgs/msg/WrenchStamped equal to the daemon's JSON lines, every shape's points,
 //! the base frame's transform; and the replay reproduces every shape bit for bit.
 //!
-//! Needs the Python venv of tests/interop/mod.rs; without it the Python part says so and
+//! Needs the Python venv of tests/it/interop/mod.rs; without it the Python part says so and
 //! skips, unless `RODSHAPE_REQUIRE_CYCLONE=1` (set by `.ci/run`).
 
 use crate::interop;

@@ -8,7 +8,7 @@
 //! the unicast peer 127.0.0.1 (`CYCLONEDDS_URI`), the daemon to `lo` (`--ros2-interface lo`).
 //! Each test has its own ROS 2 domain.
 //!
-//! Needs the Python venv of tests/interop/mod.rs; without it the test says so and skips,
+//! Needs the Python venv of tests/it/interop/mod.rs; without it the test says so and skips,
 //! unless `RODSHAPE_REQUIRE_CYCLONE=1` (set by `.ci/run`).
 
 use crate::interop;

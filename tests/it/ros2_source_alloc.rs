@@ -1,7 +1,7 @@
 //! `--sensor ros2:` in process: a WrenchStamped publisher (ros2-client, on `lo`) and the
 //! daemon's ROS 2 source; every message in the calibration's frame is estimated, exactly
 //! the number sent, and the estimating thread allocates nothing (DDS deserialises on the
-//! source's own reader thread). The counting allocator follows tests/no_allocation.rs.
+//! source's own reader thread). The counting allocator follows tests/it/no_allocation.rs.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

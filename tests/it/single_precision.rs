@@ -96,7 +96,7 @@ proptest! {
     }
 
     /// Isotropic symmetry to the f32 floor, where the steps turn by under 2 rad (as for
-    /// the f64 schemes, tests/invariants.rs: the round-off grows with the step's
+    /// the f64 schemes, tests/it/invariants.rs: the round-off grows with the step's
     /// rotation; found at 20 000 cases, one step of 16 rad).
     #[test]
     fn rotating_the_wrench_about_x_rotates_the_shape(

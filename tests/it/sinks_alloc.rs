@@ -1,6 +1,6 @@
 //! With the ROS 2 and Foxglove sinks on (a Foxglove client connected and subscribed, the
 //! ROS 2 sink asking for every point's frame), the daemon still estimates every sample,
-//! and its estimating thread allocates nothing: the pattern of tests/no_allocation.rs
+//! and its estimating thread allocates nothing: the pattern of tests/it/no_allocation.rs
 //! (a counting allocator that counts on the marked thread only), in its own binary
 //! because the estimating-thread hook can be set once per process.
 

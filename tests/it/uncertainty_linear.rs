@@ -12,7 +12,7 @@ use rodshape::{BaseWrench, Rod, Scheme};
 use crate::uncertainty_support;
 use uncertainty_support::*;
 
-/// Euler-Bernoulli, small deflection, in base-wrench terms (tests/uncertainty.rs has the
+/// Euler-Bernoulli, small deflection, in base-wrench terms (tests/it/uncertainty.rs has the
 /// derivation): `y(s) = (m_z s²/2 - f_y s³/6) / EI_z`, `z(s) = -(m_y s²/2 + f_z s³/6) / EI_y`
 /// (for a tip load `(f, m)`: `f L³/3EI + m L²/2EI`); the tip rotation vector
 /// `(m_x L / GJ, (m_y L + f_z L²/2) / EI_y, (m_z L - f_y L²/2) / EI_z)`. At zero wrench

@@ -1,4 +1,4 @@
-//! What tests/uncertainty.rs, tests/uncertainty_linear.rs and tests/tangents.rs compare
+//! What tests/it/uncertainty.rs, tests/it/uncertainty_linear.rs and tests/it/tangents.rs compare
 //! with: the rods of every kind, Gaussian draws, a correlated covariance and its Cholesky
 //! factor, Frobenius distances, sample covariances, `J S J^T`, and the tip of a reference
 //! shape.
