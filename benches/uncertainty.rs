@@ -11,7 +11,8 @@
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use rodshape::uncertainty::{LinearEstimator, SigmaPointEstimator, Sources, TangentEstimator, diagonal};
+use rodshape::covariance::diagonal;
+use rodshape::uncertainty::{LinearEstimator, SigmaPointEstimator, Sources, TangentEstimator};
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
 
 fn bench(c: &mut Criterion) {

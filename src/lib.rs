@@ -15,6 +15,7 @@
 
 #![warn(missing_docs)]
 
+pub mod covariance;
 pub mod daemon;
 pub mod estimator;
 #[cfg(feature = "foxglove")]

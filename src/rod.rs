@@ -522,7 +522,7 @@ impl Rod {
         }
         if let Some(cov) = &k.covariance {
             let n = self.stiffness_parameters().len();
-            crate::uncertainty::check_covariance(cov, n).map_err(|problem| {
+            crate::covariance::check_covariance(cov, n).map_err(|problem| {
                 invalid(
                     "stiffness.covariance",
                     format!("{cov:?}"),

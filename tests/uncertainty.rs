@@ -4,9 +4,8 @@
 //! "Limits", where a base-moment error is amplified by `(cosh(sqrt(P/EI) L) - 1) / P`.
 
 use glam::{DMat3, DVec3};
-use rodshape::uncertainty::{
-    Matrix6, ShapeCovariance, SigmaPointEstimator, SigmaPointSettings, Sources, UncertaintyError, diagonal,
-};
+use rodshape::covariance::{Matrix6, diagonal};
+use rodshape::uncertainty::{ShapeCovariance, SigmaPointEstimator, SigmaPointSettings, Sources, UncertaintyError};
 use rodshape::{BaseWrench, Estimator, Profile, Rod, Scheme};
 
 use rodshape::rng::Rng;

@@ -5,8 +5,9 @@
 //! rejected input.
 
 use glam::DVec3;
+use rodshape::covariance::diagonal;
 use rodshape::uncertainty::{
-    CovarianceEstimator, LinearEstimator, Method, SigmaPointEstimator, Sources, TangentEstimator, diagonal,
+    CovarianceEstimator, LinearEstimator, Method, SigmaPointEstimator, Sources, TangentEstimator,
 };
 use rodshape::{BaseWrench, Profile, Rod, Scheme};
 

@@ -5,8 +5,9 @@
 //! points closer, measured and printed.
 
 use glam::{DMat3, DVec3};
+use rodshape::covariance::diagonal;
 use rodshape::rng::Rng;
-use rodshape::uncertainty::{CovarianceEstimator, LinearEstimator, Method, Sources, UncertaintyError, diagonal};
+use rodshape::uncertainty::{CovarianceEstimator, LinearEstimator, Method, Sources, UncertaintyError};
 use rodshape::{BaseWrench, Rod, Scheme};
 
 mod uncertainty_support;

@@ -92,7 +92,7 @@ pub(crate) fn parse_sigma(text: &str) -> Result<[f64; 6], String> {
 
 /// The wrench covariance of a calibration file's `[noise]`, in the base frame (`None`
 /// without the table).
-pub(crate) fn calibration_noise(path: &std::path::Path) -> anyhow::Result<Option<rodshape::uncertainty::Matrix6>> {
+pub(crate) fn calibration_noise(path: &std::path::Path) -> anyhow::Result<Option<rodshape::covariance::Matrix6>> {
     use anyhow::Context;
     use rodshape::sensor::mounting::{Calibration, Mounting};
     let c = Calibration::from_file(path).with_context(|| format!("calibration {}", path.display()))?;

@@ -135,7 +135,7 @@ pub struct NoiseTable {
 impl NoiseTable {
     /// The covariance (sensor axes), from whichever key is given; `None` when neither.
     pub fn matrix(&self) -> Option<[[f64; 6]; 6]> {
-        self.covariance.or_else(|| self.sigma.map(crate::uncertainty::diagonal))
+        self.covariance.or_else(|| self.sigma.map(crate::covariance::diagonal))
     }
 }
 
@@ -259,7 +259,7 @@ impl Calibration {
                     ));
                 }
                 (Some(c), None) => {
-                    crate::uncertainty::check_covariance6(&c).map_err(|problem| {
+                    crate::covariance::check_covariance6(&c).map_err(|problem| {
                         invalid(
                             "noise.covariance",
                             format!("{c:?}"),

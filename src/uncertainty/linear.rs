@@ -9,7 +9,8 @@
 use glam::{DMat3, DVec3};
 
 use super::tangent::{Direction, ShapeTangents, TangentEstimator};
-use super::{Method, ShapeCovariance, Sources, UncertaintyError, check_covariance, matrix};
+use super::{Method, ShapeCovariance, Sources, UncertaintyError, matrix};
+use crate::covariance::{check_covariance, to_matrix};
 use crate::estimator::{EstimateError, Estimator};
 use crate::rod::Rod;
 use crate::scheme::Scheme;
@@ -38,7 +39,7 @@ impl LinearEstimator {
         let mut directions = Vec::new();
         if let Some(w) = &sources.wrench {
             let rows: Vec<Vec<f64>> = w.iter().map(|r| r.to_vec()).collect();
-            let m = matrix::to_matrix(&rows).map_err(|problem| UncertaintyError::Covariance {
+            let m = to_matrix(&rows).map_err(|problem| UncertaintyError::Covariance {
                 what: "wrench covariance",
                 problem,
             })?;
@@ -55,7 +56,7 @@ impl LinearEstimator {
                 what: "stiffness covariance",
                 problem,
             })?;
-            for c in matrix::square_root_columns(&matrix::to_matrix(rows).expect("checked")) {
+            for c in matrix::square_root_columns(&to_matrix(rows).expect("checked")) {
                 directions.push(Direction {
                     wrench: [0.0; 6],
                     stiffness: c,

@@ -34,19 +34,15 @@ use glam::{DMat3, DQuat, DVec3};
 use thiserror::Error;
 
 pub use linear::LinearEstimator;
-pub use matrix::{
-    CovarianceProblem, PSD_TOLERANCE, SYMMETRY_TOLERANCE, check_covariance, check_covariance6, largest_eigenvalue,
-};
+pub use matrix::largest_eigenvalue;
 pub use tangent::{Direction, LANES, ShapeTangents, TangentEstimator};
 
+use crate::covariance::{CovarianceProblem, Matrix6, check_covariance, diagonal, to_matrix};
 use crate::estimator::{EstimateError, Estimator};
 use crate::rod::{Rod, RodError};
 use crate::scheme::Scheme;
 use crate::shape::RodShape;
 use crate::wrench::{BaseWrench, COMPONENT_NAMES};
-
-/// A 6 x 6 matrix as rows (a wrench covariance: rows and columns `fx, fy, fz, mx, my, mz`).
-pub type Matrix6 = [[f64; 6]; 6];
 
 /// What the covariance includes.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -95,15 +91,6 @@ impl Sources {
         }
         v
     }
-}
-
-/// The covariance with these standard deviations on its diagonal, zero elsewhere.
-pub fn diagonal(sigma: [f64; 6]) -> Matrix6 {
-    let mut m = [[0.0; 6]; 6];
-    for i in 0..6 {
-        m[i][i] = sigma[i] * sigma[i];
-    }
-    m
 }
 
 /// The spread and weights of the scaled unscented transform (Julier and Uhlmann;
@@ -457,7 +444,7 @@ impl SigmaPointEstimator {
         let wrench_columns = match &sources.wrench {
             Some(w) => {
                 let rows: Vec<Vec<f64>> = w.iter().map(|r| r.to_vec()).collect();
-                let m = matrix::to_matrix(&rows).map_err(|problem| UncertaintyError::Covariance {
+                let m = to_matrix(&rows).map_err(|problem| UncertaintyError::Covariance {
                     what: "wrench covariance",
                     problem,
                 })?;
@@ -472,7 +459,7 @@ impl SigmaPointEstimator {
                     what: "stiffness covariance",
                     problem,
                 })?;
-                matrix::square_root_columns(&matrix::to_matrix(rows).expect("checked"))
+                matrix::square_root_columns(&to_matrix(rows).expect("checked"))
             }
             None => Vec::new(),
         };

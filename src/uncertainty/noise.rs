@@ -1,7 +1,7 @@
 //! The sensor's noise from a recording of the unloaded rod: the mean (the bias), a
 //! linear drift, and the covariance of what is left (offline, for `rodshape calibrate tare`).
 
-use super::Matrix6;
+use crate::covariance::Matrix6;
 
 /// What an unloaded recording says about the sensor.
 #[derive(Clone, Debug, PartialEq)]

@@ -5,9 +5,10 @@
 #![allow(dead_code)]
 
 use glam::{DMat3, DVec3};
+use rodshape::covariance::Matrix6;
 use rodshape::reference::reference_shape;
 use rodshape::rng::Rng;
-use rodshape::uncertainty::{Matrix6, rotation_vector};
+use rodshape::uncertainty::rotation_vector;
 use rodshape::{BaseWrench, Profile, Rod};
 
 /// A rod of every kind the tangent passes are tested on: plain, heavy, curved, tapered
