@@ -17,6 +17,7 @@
 
 pub mod covariance;
 pub mod daemon;
+pub mod discrete;
 pub mod estimator;
 #[cfg(feature = "foxglove")]
 pub mod foxglove;

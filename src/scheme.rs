@@ -14,7 +14,7 @@ pub enum Scheme {
     /// eq. 34, joints at the start of each link. First order in 1/n.
     Chain,
     /// The same chain solving the exact joint balance of eq. 22 (joint axes of
-    /// eqs. 24-26) by [`crate::estimator::CORRECTOR_STEPS`] Newton steps from
+    /// eqs. 24-26) by [`crate::discrete::CORRECTOR_STEPS`] Newton steps from
     /// the eq. 34 value. First order as an approximation of the continuum.
     ChainExact,
     /// The chain whose joints are Cardan (gimbal) stacks `Rx Ry Rz` with a torsion

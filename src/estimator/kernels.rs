@@ -5,7 +5,9 @@
 use glam::{DMat3, DQuat, DVec3};
 
 use super::body::Madd;
-use super::law::{Compliance, Extension, Intrinsic, strain, tangent};
+use super::tape::{Rk4Slot, Rk4Step, Rk4Tape};
+use crate::discrete::law::{Compliance, Extension, Intrinsic, strain};
+use crate::discrete::{CORRECTOR_HALVINGS, CORRECTOR_STEPS};
 use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
 
@@ -51,6 +53,18 @@ pub(crate) fn exp_rotation(theta: DVec3) -> DMat3 {
 #[inline(always)]
 pub(crate) fn local(f: &DMat3, v: DVec3) -> DVec3 {
     DVec3::new(f.x_axis.dot(v), f.y_axis.dot(v), f.z_axis.dot(v))
+}
+
+/// The centreline rate in the base frame, `F v` with `v = e_x + C F^T n`
+/// (`C` the stretch and shear compliance at point `j`, `n` the internal force);
+/// `F e_x` when the rod neither stretches nor shears.
+#[inline(always)]
+pub(crate) fn tangent<E: Extension>(e: &E, j: usize, rot: &DMat3, n: DVec3) -> DVec3 {
+    if E::PRESENT {
+        *rot * (DVec3::X + e.at(j) * local(rot, n))
+    } else {
+        rot.x_axis
+    }
 }
 
 /// `F [theta x]`: the derivative of a frame along the rod, dF/ds (paper eq. 1).
@@ -148,14 +162,6 @@ fn links<E: Extension, const G: bool>(
     }
 }
 
-/// Newton steps taken by `chain-exact` from the eq. 34 value. Measured relative
-/// residuals (unit test `corrector_residual_by_steps`) on joints of a 3-D
-/// anisotropic case: at |theta| ~ 0.02 rad one step leaves 4e-8 and two reach
-/// round-off (docs/MODEL.md's figures); at ~0.1 rad two leave 3e-9 and three reach
-/// round-off; at ~0.3 rad three leave 5e-10. Three keeps every joint under
-/// [`super::CORRECTOR_TOLERANCE`] up to a few tenths of a radian per joint.
-pub const CORRECTOR_STEPS: usize = 3;
-
 /// The exact joint balance of eq. 22 in the joint's parent frame:
 /// `g(theta) = B(theta) diag(k_d) (theta - theta_hat) - b`, with the joint axes
 /// `B = [e_x, Rx(t) e_y, Rx(t) Ry(n) e_z]` (eqs. 24-26 without the parent frame)
@@ -195,9 +201,6 @@ fn joint_balance(theta: DVec3, kd: DVec3, hat: DVec3, b: DVec3) -> (DVec3, DMat3
 pub(crate) fn exact_joint(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, f64) {
     exact_joint_steps::<CORRECTOR_STEPS>(kinv, hat, b)
 }
-
-/// Most halvings of a Newton step that does not lower the residual (see `exact_joint` in `src/estimator/kernels.rs`).
-pub const CORRECTOR_HALVINGS: usize = 4;
 
 #[inline(always)]
 fn exact_joint_steps<const STEPS: usize>(kinv: DVec3, hat: DVec3, b: DVec3) -> (DVec3, f64) {
@@ -361,45 +364,6 @@ pub(crate) fn chain_mid<K: Compliance, H: Intrinsic, E: Extension, const G: bool
     }
 }
 
-/// Where [`rk4`] writes what `rk4`'s tangent pass (`uncertainty::lanes`) reads of one
-/// stage's value, in the axes of its step's first frame `F` (each vector `F^T` of the
-/// world one), each tape in its own precision: the stage's frame `F a`, the moment
-/// `tau` and its local `b = a^T tau`, the strain, the position (weightless), the
-/// internal force `n`, the position's rate `a v` and `v`, the compliance and the stretch
-/// and shear compliance at its sample point. [`rk4`] writes only what the tangent pass
-/// reads for the rod: the frame from the second stage on (the first's is I), the
-/// position without weight, the force and the position's rate with weight, the force,
-/// `v` and the stretch compliance with stretch.
-pub(crate) trait Rk4Slot {
-    /// The moment, its local, the strain and the compliance.
-    fn law(&mut self, tau: DVec3, b: DVec3, theta: DVec3, c: DVec3);
-    /// The stage's frame `a`.
-    fn frame(&mut self, a: &DMat3);
-    /// The position (weightless).
-    fn position(&mut self, p: DVec3);
-    /// The internal force and the position's rate (with weight).
-    fn weighted(&mut self, n: DVec3, kp: DVec3);
-    /// The internal force, `v` and the stretch and shear compliance (with stretch).
-    fn stretch(&mut self, n: DVec3, v: DVec3, e: DVec3);
-}
-
-/// What `rk4`'s tangent pass reads of one step's value: its first frame `F` and last
-/// `F q` (world), `q`, the base force in `F`'s axes, and the coefficients of the
-/// re-orthonormalisation's derivative (`uncertainty::lanes`: the rotation vector of
-/// `dq` along `da` is `(da_x . alpha + da_y . beta + da_z . gamma, da_x . zr, da_x . yr)`).
-#[derive(Clone, Copy, Debug, Default)]
-pub(crate) struct Rk4Step {
-    pub start: DMat3,
-    pub end: DMat3,
-    pub q: DMat3,
-    pub f: DVec3,
-    pub alpha: DVec3,
-    pub beta: DVec3,
-    pub gamma: DVec3,
-    pub zr: DVec3,
-    pub yr: DVec3,
-}
-
 impl Rk4Step {
     /// The step from `start` to `end` (`start q`, `q` the re-orthonormalisation of `a`).
     ///
@@ -430,41 +394,6 @@ impl Rk4Step {
     }
 }
 
-/// Where `rk4` records its value for the tangent pass, or nothing ([`NoRecord`]: the
-/// plain estimate, the recording compiled away).
-pub(crate) trait Rk4Record {
-    /// False for [`NoRecord`].
-    const ON: bool;
-    /// Where a stage is written.
-    type Slot: Rk4Slot;
-    /// Stage `k` (0..4) of step `i`, to be written (`None`: not recorded).
-    fn stage(&mut self, i: usize, k: usize) -> Option<&mut Self::Slot>;
-    /// Step `i`.
-    fn step(&mut self, i: usize, v: Rk4Step);
-}
-
-/// Records nothing.
-pub(crate) struct NoRecord;
-
-impl Rk4Slot for NoRecord {
-    fn law(&mut self, _: DVec3, _: DVec3, _: DVec3, _: DVec3) {}
-    fn frame(&mut self, _: &DMat3) {}
-    fn position(&mut self, _: DVec3) {}
-    fn weighted(&mut self, _: DVec3, _: DVec3) {}
-    fn stretch(&mut self, _: DVec3, _: DVec3, _: DVec3) {}
-}
-
-impl Rk4Record for NoRecord {
-    const ON: bool = false;
-    type Slot = NoRecord;
-    #[inline(always)]
-    fn stage(&mut self, _: usize, _: usize) -> Option<&mut NoRecord> {
-        None
-    }
-    #[inline(always)]
-    fn step(&mut self, _: usize, _: Rk4Step) {}
-}
-
 /// `[theta x]`.
 #[inline(always)]
 fn skew(t: DVec3) -> DMat3 {
@@ -491,7 +420,7 @@ struct Rk4Axes<'a, K, H, E> {
 /// `None` for I; position `p`, moment `m`), sample point `j`, arc length `s`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn rk4_rate<K: Compliance, H: Intrinsic, E: Extension, const G: bool, R: Rk4Record>(
+fn rk4_rate<K: Compliance, H: Intrinsic, E: Extension, const G: bool, R: Rk4Tape>(
     c: &Rk4Axes<K, H, E>,
     a: Option<&DMat3>,
     p: DVec3,
@@ -554,7 +483,7 @@ fn rk4_rate<K: Compliance, H: Intrinsic, E: Extension, const G: bool, R: Rk4Reco
 /// (`uncertainty::lanes`).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn rk4<K: Compliance, H: Intrinsic, E: Extension, const G: bool, const FMA: bool, R: Rk4Record>(
+pub(crate) fn rk4<K: Compliance, H: Intrinsic, E: Extension, const G: bool, const FMA: bool, R: Rk4Tape>(
     k: &K,
     hat: &H,
     e: &E,

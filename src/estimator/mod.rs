@@ -25,15 +25,15 @@
 
 pub(crate) mod body;
 pub(crate) mod kernels;
-pub(crate) mod law;
+pub(crate) mod tape;
 
 use glam::DVec3;
 use thiserror::Error;
 
-use kernels::NoRecord;
-pub use kernels::{CORRECTOR_HALVINGS, CORRECTOR_STEPS};
-use law::{ComplianceData, ExtensionData, IntrinsicData, NoExtension, NoIntrinsic};
+use tape::{NoTape, Rk4Tape};
 
+use crate::discrete::DiscreteRod;
+use crate::discrete::law::{self, ComplianceData, ExtensionData, IntrinsicData, NoExtension, NoIntrinsic};
 use crate::rod::Rod;
 use crate::scheme::Scheme;
 use crate::shape::RodShape;
@@ -146,23 +146,9 @@ impl Diagnostics {
 /// ```
 #[derive(Clone, Debug)]
 pub struct Estimator {
-    scheme: Scheme,
-    segments: usize,
-    length: f64,
-    /// Segment length (chains) or step (rk4), m.
-    step: f64,
-    compliance: ComplianceData,
-    intrinsic: IntrinsicData,
-    extension: ExtensionData,
-    /// Mass per link (chains) or per unit length (rk4), kg or kg/m; `None` when the
-    /// rod has no `[gravity]` table.
-    mass: Option<f64>,
-    /// The rod file's gravity (m/s², base frame), used by [`Estimator::estimate`].
-    default_gravity: DVec3,
-    /// The largest stretch or shear compliance, 1/N (0 for a Kirchhoff rod).
-    max_extension: f64,
-    /// Mass per unit length, kg/m (0 without `[gravity]`).
-    linear_density: f64,
+    /// The rod at the scheme's sample points, with its mass and the rod file's gravity
+    /// (used by [`Estimator::estimate`]).
+    rod: DiscreteRod,
     diagnostics: Diagnostics,
     /// True when the kernels run with fused multiply-add (x86-64 with FMA and AVX2,
     /// detected when built); false runs the portable kernels.
@@ -172,8 +158,8 @@ pub struct Estimator {
 /// The kernels that have a fused build, each behind a small wrapper so that it is
 /// compiled on its own: `portable` as plain x86-64 (or any target), `fused` with
 /// FMA and AVX2 enabled (`#[target_feature]`, the kernel inlined into it). A kernel
-/// declared `with rec: R` also takes the recorder of its value (`rk4`:
-/// `kernels::Rk4Record`, `NoRecord` for the plain estimate).
+/// declared `with rec: R` also takes the tape it writes its value on (`rk4`:
+/// `Rk4Tape`, `NoTape` for the plain estimate).
 macro_rules! kernel_builds {
     ($($name:ident => $($kernel:ident)::+ $(<$t:ty>)? $(, with $rec:ident: $r:ident)?;)*) => {
         mod portable {
@@ -183,7 +169,7 @@ macro_rules! kernel_builds {
                 #[allow(clippy::too_many_arguments)]
                 pub(super) fn $name<
                     K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool
-                    $(, $r: kernels::Rk4Record)?
+                    $(, $r: Rk4Tape)?
                 >(
                     k: &K, h: &H, e: &E, l: f64, w: DVec3, load: &BaseWrench, out: &mut RodShape,
                     $($rec: &mut $r)?
@@ -203,7 +189,7 @@ macro_rules! kernel_builds {
                 #[allow(clippy::too_many_arguments)]
                 pub(super) unsafe fn $name<
                     K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool
-                    $(, $r: kernels::Rk4Record)?
+                    $(, $r: Rk4Tape)?
                 >(
                     k: &K, h: &H, e: &E, l: f64, w: DVec3, load: &BaseWrench, out: &mut RodShape,
                     $($rec: &mut $r)?
@@ -217,32 +203,9 @@ macro_rules! kernel_builds {
 
 kernel_builds! {
     rk4 => kernels::rk4, with rec: R;
-    rk6 => body::body_rk<body::Butcher6>;
+    rk6 => body::body_rk<crate::discrete::tableau::Butcher6>;
     magnus4 => body::f64_passes::magnus4;
     magnus4_f32 => body::f32_passes::magnus4;
-}
-
-/// Arc lengths (m) at which `scheme` with `segments` steps of `step` evaluates the
-/// constitutive law, and the factor turning a continuous strain (rad/m) into the
-/// scheme's unit (the step for the chains, 1 for the integrators).
-pub(crate) fn sample_points(scheme: Scheme, segments: usize, step: f64) -> (Vec<f64>, f64) {
-    match scheme {
-        Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => {
-            ((0..segments).map(|i| i as f64 * step).collect(), step)
-        }
-        Scheme::ChainMid => ((0..segments).map(|i| (i as f64 + 0.5) * step).collect(), step),
-        Scheme::Rk4 | Scheme::Rk4Quat => ((0..=2 * segments).map(|j| j as f64 * 0.5 * step).collect(), 1.0),
-        Scheme::Rk6 => ((0..=6 * segments).map(|j| j as f64 * step / 6.0).collect(), 1.0),
-        Scheme::Magnus4 | Scheme::Magnus4F32 => {
-            let m = body::MAGNUS_POINTS.len();
-            (
-                (0..=m * segments)
-                    .map(|j| ((j / m) as f64 + body::MAGNUS_POINTS[j % m]) * step)
-                    .collect(),
-                1.0,
-            )
-        }
-    }
 }
 
 /// True when this CPU runs the fused kernels (x86-64 with FMA and AVX2).
@@ -271,34 +234,8 @@ impl Estimator {
                 mib: segments.saturating_mul(BYTES_PER_SEGMENT) >> 20,
             });
         }
-        let step = rod.length / segments as f64;
-        let (points, scale) = sample_points(scheme, segments, step);
-        // Where the stretch and shear are taken: at the joints (chains), at the link
-        // centres (chain-mid: the first half link's at l/4, then link j's at (j + 1) l),
-        // at the stages (rk4).
-        let extension_points: Vec<f64> = match scheme {
-            Scheme::ChainMid => std::iter::once(0.25 * step)
-                .chain((1..=segments).map(|i| i as f64 * step))
-                .collect(),
-            _ => points.clone(),
-        };
-        let mass = rod.linear_density().map(|rho| match scheme {
-            Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Magnus4 | Scheme::Magnus4F32 | Scheme::Rk6 => rho,
-            Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan | Scheme::ChainMid => rho * step,
-        });
-        let extension = ExtensionData::build(rod, &extension_points);
         Ok(Self {
-            scheme,
-            segments,
-            length: rod.length,
-            step,
-            compliance: ComplianceData::build(rod, &points, scale),
-            intrinsic: IntrinsicData::build(rod, &points, scale),
-            max_extension: extension.max_compliance(),
-            linear_density: rod.linear_density().unwrap_or(0.0),
-            extension,
-            mass,
-            default_gravity: rod.default_acceleration(),
+            rod: DiscreteRod::new(rod, scheme, segments),
             diagnostics: Diagnostics::default(),
             fused: fused_available(),
         })
@@ -317,72 +254,25 @@ impl Estimator {
         self
     }
 
-    /// Segment length (chains) or step (integrators), m.
-    pub(crate) fn step(&self) -> f64 {
-        self.step
-    }
-
-    /// The compliance at sample point `j`, in the scheme's unit (any `j` when uniform).
-    pub(crate) fn compliance_at(&self, j: usize) -> DVec3 {
-        match &self.compliance {
-            ComplianceData::Uniform(k) => k.0,
-            ComplianceData::Table(k) => k.0[j],
-        }
-    }
-
-    /// True when the compliance is one value for every sample point.
-    pub(crate) fn uniform_compliance(&self) -> bool {
-        matches!(self.compliance, ComplianceData::Uniform(_))
-    }
-
-    /// The intrinsic strain at sample point `j` (scheme's unit), `None` for a straight rod.
-    pub(crate) fn intrinsic_at(&self, j: usize) -> Option<DVec3> {
-        match &self.intrinsic {
-            IntrinsicData::None => None,
-            IntrinsicData::Uniform(h) => Some(h.0),
-            IntrinsicData::Table(h) => Some(h.0[j]),
-        }
-    }
-
-    /// The stretch and shear compliance at sample point `j` (1/N), `None` for a
-    /// Kirchhoff rod.
-    pub(crate) fn extension_at(&self, j: usize) -> Option<DVec3> {
-        match &self.extension {
-            ExtensionData::None => None,
-            ExtensionData::Uniform(e) => Some(e.0),
-            ExtensionData::Table(e) => Some(e.0[j]),
-        }
-    }
-
-    /// The largest stretch or shear compliance, 1/N (0 for a Kirchhoff rod).
-    pub(crate) fn max_extension(&self) -> f64 {
-        self.max_extension
-    }
-
-    /// The weight the kernels take under `gravity` (per link or per length; `None`
-    /// when zero or without mass), as [`Estimator::estimate`] does.
-    pub(crate) fn weight(&self, gravity: DVec3) -> Option<DVec3> {
-        self.mass.map(|m| gravity * m).filter(|w| *w != DVec3::ZERO)
-    }
-
-    /// The scheme's sample points (arc lengths, m) and its strain scale.
-    pub(crate) fn sample_points(&self) -> (Vec<f64>, f64) {
-        sample_points(self.scheme, self.segments, self.step)
+    /// The rod as this estimator's scheme discretises it: what the uncertainty's
+    /// passes read of the law at the sample points.
+    pub(crate) fn discrete(&self) -> &DiscreteRod {
+        &self.rod
     }
 
     /// The scheme.
     pub fn scheme(&self) -> Scheme {
-        self.scheme
+        self.rod.scheme
     }
 
     /// The number of segments (links or steps).
     pub fn segments(&self) -> usize {
-        self.segments
+        self.rod.segments
     }
 
     /// The rod length, m.
     pub fn length(&self) -> f64 {
-        self.length
+        self.rod.length
     }
 
     /// What the last estimate reported.
@@ -392,7 +282,7 @@ impl Estimator {
 
     /// A shape buffer sized for this estimator (the straight rod).
     pub fn new_shape(&self) -> RodShape {
-        RodShape::new(self.segments, self.length)
+        RodShape::new(self.rod.segments, self.rod.length)
     }
 
     /// Computes the shape for one base wrench into `out` (n + 1 points, base frame),
@@ -401,7 +291,7 @@ impl Estimator {
     /// A non-finite wrench component or a wrongly sized buffer returns an error
     /// and leaves `out` untouched. Allocates nothing.
     pub fn estimate(&mut self, wrench: &BaseWrench, out: &mut RodShape) -> Result<(), EstimateError> {
-        self.estimate_under(wrench, self.default_gravity, out, &mut NoRecord)
+        self.estimate_under(wrench, self.rod.default_gravity, out, &mut NoTape)
     }
 
     /// [`Estimator::estimate`] with this sample's gravity vector `g` (m/s², base frame):
@@ -420,49 +310,49 @@ impl Estimator {
                 gravity: gravity.to_array(),
             });
         }
-        if self.mass.is_none() {
+        if self.rod.mass.is_none() {
             return Err(EstimateError::NoMass);
         }
-        self.estimate_under(wrench, gravity, out, &mut NoRecord)
+        self.estimate_under(wrench, gravity, out, &mut NoTape)
     }
 
     /// [`Estimator::estimate`] (`gravity` `None`) or [`Estimator::estimate_with_gravity`],
-    /// `rk4` recording its value on `rec` for the tangent pass (`uncertainty::lanes`);
+    /// `rk4` writing its value on `tape` for its tangent pass (`uncertainty::lanes`);
     /// the gravity taken. The same shape, bit for bit.
-    pub(crate) fn estimate_recorded<R: kernels::Rk4Record>(
+    pub(crate) fn estimate_on_tape<R: Rk4Tape>(
         &mut self,
         wrench: &BaseWrench,
         gravity: Option<DVec3>,
         out: &mut RodShape,
-        rec: &mut R,
+        tape: &mut R,
     ) -> Result<DVec3, EstimateError> {
         let g = match gravity {
-            None => self.default_gravity,
+            None => self.rod.default_gravity,
             Some(g) => {
                 if !g.is_finite() {
                     return Err(EstimateError::NonFiniteGravity { gravity: g.to_array() });
                 }
-                if self.mass.is_none() {
+                if self.rod.mass.is_none() {
                     return Err(EstimateError::NoMass);
                 }
                 g
             }
         };
-        self.estimate_under(wrench, g, out, rec)?;
+        self.estimate_under(wrench, g, out, tape)?;
         Ok(g)
     }
 
     /// The rod file's gravity vector (m/s², base frame; zero without `[gravity]`).
     pub fn default_gravity(&self) -> DVec3 {
-        self.default_gravity
+        self.rod.default_gravity
     }
 
     /// True when the rod has a mass, so that [`Estimator::estimate_with_gravity`] applies.
     pub fn has_mass(&self) -> bool {
-        self.mass.is_some()
+        self.rod.mass.is_some()
     }
 
-    fn estimate_under<R: kernels::Rk4Record>(
+    fn estimate_under<R: Rk4Tape>(
         &mut self,
         wrench: &BaseWrench,
         gravity: DVec3,
@@ -470,7 +360,7 @@ impl Estimator {
         rec: &mut R,
     ) -> Result<(), EstimateError> {
         wrench.validate()?;
-        let expected = self.segments + 1;
+        let expected = self.rod.segments + 1;
         if out.positions.len() != expected || out.rotations.len() != expected {
             return Err(EstimateError::ShapeSize {
                 expected,
@@ -478,8 +368,8 @@ impl Estimator {
             });
         }
         // Weight per link or per length; the weightless kernels when it is zero.
-        let weight = self.mass.map(|m| gravity * m).filter(|w| *w != DVec3::ZERO);
-        self.diagnostics.max_joint_residual = match &self.compliance {
+        let weight = self.rod.weight(gravity);
+        self.diagnostics.max_joint_residual = match &self.rod.compliance {
             ComplianceData::Uniform(k) => self.with_compliance(k, weight, wrench, out, rec),
             ComplianceData::Table(k) => self.with_compliance(k, weight, wrench, out, rec),
         };
@@ -490,18 +380,19 @@ impl Estimator {
         }
         // Chords are never longer than the arc (1e-9: round-off); the arc of a rod that
         // stretches or shears is at most L (1 + c_max max|n|), |n| <= |f| + |q| L.
-        let reach = if self.max_extension > 0.0 {
-            let total_weight = weight.map_or(0.0, |_| gravity.length() * self.linear_density * self.length);
-            1.0 + self.max_extension * (wrench.force.length() + total_weight)
+        let d = &self.rod;
+        let reach = if d.max_extension > 0.0 {
+            let total_weight = weight.map_or(0.0, |_| gravity.length() * d.linear_density * d.length);
+            1.0 + d.max_extension * (wrench.force.length() + total_weight)
         } else {
             1.0
         };
-        self.diagnostics.unresolved = out.tip().length() > self.length * reach * (1.0 + 1e-9);
+        self.diagnostics.unresolved = out.tip().length() > d.length * reach * (1.0 + 1e-9);
         Ok(())
     }
 
     #[inline(always)]
-    fn with_compliance<K: law::Compliance, R: kernels::Rk4Record>(
+    fn with_compliance<K: law::Compliance, R: Rk4Tape>(
         &self,
         k: &K,
         weight: Option<DVec3>,
@@ -509,7 +400,7 @@ impl Estimator {
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
-        match &self.intrinsic {
+        match &self.rod.intrinsic {
             IntrinsicData::None => self.with_intrinsic(k, &NoIntrinsic, weight, w, out, rec),
             IntrinsicData::Uniform(h) => self.with_intrinsic(k, h, weight, w, out, rec),
             IntrinsicData::Table(h) => self.with_intrinsic(k, h, weight, w, out, rec),
@@ -518,7 +409,7 @@ impl Estimator {
 
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn with_intrinsic<K: law::Compliance, H: law::Intrinsic, R: kernels::Rk4Record>(
+    fn with_intrinsic<K: law::Compliance, H: law::Intrinsic, R: Rk4Tape>(
         &self,
         k: &K,
         h: &H,
@@ -527,7 +418,7 @@ impl Estimator {
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
-        match &self.extension {
+        match &self.rod.extension {
             ExtensionData::None => self.dispatch(k, h, &NoExtension, weight, w, out, rec),
             ExtensionData::Uniform(e) => self.dispatch(k, h, e, weight, w, out, rec),
             ExtensionData::Table(e) => self.dispatch(k, h, e, weight, w, out, rec),
@@ -538,7 +429,7 @@ impl Estimator {
     /// weight; the fused build of a kernel where the CPU has FMA and AVX2.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn dispatch<K: law::Compliance, H: law::Intrinsic, E: law::Extension, R: kernels::Rk4Record>(
+    fn dispatch<K: law::Compliance, H: law::Intrinsic, E: law::Extension, R: Rk4Tape>(
         &self,
         k: &K,
         h: &H,
@@ -549,7 +440,7 @@ impl Estimator {
         rec: &mut R,
     ) -> f64 {
         use kernels::{chain, chain_cardan, chain_exact, chain_mid, rk4_quat};
-        let l = self.step;
+        let l = self.rod.step;
         let z = DVec3::ZERO;
         let fused = self.fused;
         // The fused build where the CPU has it (checked when the estimator was
@@ -568,7 +459,7 @@ impl Estimator {
                 portable::$kernel::<K, H, E, $g $(, $r)?>(k, h, e, l, $q, w, out $(, $rec)?)
             }};
         }
-        match (self.scheme, weight) {
+        match (self.rod.scheme, weight) {
             (Scheme::Chain, None) => chain::<K, H, E, false>(k, h, e, l, z, w, out),
             (Scheme::Chain, Some(q)) => chain::<K, H, E, true>(k, h, e, l, q, w, out),
             (Scheme::ChainExact, None) => return chain_exact::<K, H, E, false>(k, h, e, l, z, w, out),

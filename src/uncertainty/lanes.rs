@@ -5,7 +5,7 @@
 //! the scheme as a value and its derivatives side by side, for every scheme. This pass
 //! is `rk4`'s alone and is written out by hand. The value is the plain kernel's own
 //! pass, which records what the derivative reads on a tape ([`double::Tape`],
-//! [`single::Tape`]; `Estimator::estimate_recorded`); this pass then steps the
+//! [`single::Tape`]; `Estimator::estimate_on_tape`); this pass then steps the
 //! derivative along several directions at once, each derivative component a bundle of
 //! lanes ([`double::Lane`], [`single::Lane`]), each step in the axes of its first frame
 //! like the value. The derivative of a step is linear in the derivative of the state,
@@ -30,7 +30,7 @@
 
 use glam::{DMat3, DVec3, Mat3, Vec3};
 
-use crate::estimator::kernels::{Rk4Record, Rk4Slot, Rk4Step};
+use crate::estimator::tape::{Rk4Slot, Rk4Step, Rk4Tape};
 
 /// Which build of the pass runs, chosen once from the CPU.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -485,7 +485,7 @@ macro_rules! lane_pass {
             }
 
             /// The plain pass's record of its value for the lane passes (`4 segments` stages,
-            /// `segments` steps; `Estimator::estimate_recorded`), sized once: the value is stepped
+            /// `segments` steps; `Estimator::estimate_on_tape`), sized once: the value is stepped
             /// once, by the plain kernel itself (so the published shape is the plain one, bit for
             /// bit), for every chunk of lanes, and the lanes read it from memory instead of
             /// competing for the vector registers with it.
@@ -510,7 +510,7 @@ macro_rules! lane_pass {
                 }
             }
 
-            impl Rk4Record for Tape {
+            impl Rk4Tape for Tape {
                 const ON: bool = true;
                 type Slot = Stage;
                 #[inline(always)]

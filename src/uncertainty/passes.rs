@@ -13,11 +13,10 @@
 use glam::DVec3;
 
 use super::jet::{M3, Q4, Real, V3};
-use crate::estimator::CORRECTOR_HALVINGS;
-use crate::estimator::CORRECTOR_STEPS;
-use crate::estimator::body::{
+use crate::discrete::tableau::{
     Butcher6, COS_SERIES, MAGNUS_POINTS, MAX_STAGES, SINC_SERIES, SQRT3_12, Tableau, hermite,
 };
+use crate::discrete::{CORRECTOR_HALVINGS, CORRECTOR_STEPS};
 use crate::scheme::Scheme;
 
 /// The constitutive law at the scheme's sample points.

@@ -16,6 +16,7 @@ use glam::{DMat3, DVec3};
 use super::jet::{Jet, M3, V3};
 use super::lanes::{self, Build, SINGLE_LANES, double, single};
 use super::passes::{self, Law, Load};
+use crate::discrete::DiscreteRod;
 use crate::estimator::{EstimateError, Estimator};
 use crate::rod::{Profile, Rod};
 use crate::scheme::Scheme;
@@ -198,11 +199,11 @@ impl TangentEstimator {
         directions: &[Direction],
     ) -> Result<Self, EstimateError> {
         let nominal = Estimator::new(rod, scheme, segments)?;
-        let (points, scale) = nominal.sample_points();
+        let (points, scale) = nominal.discrete().sample_points();
         let nk = rod.stiffness_parameters().len();
         // One compliance for all points only when every direction keeps it uniform.
         let profiled = nk > 3;
-        let count = if profiled || !nominal.uniform_compliance() {
+        let count = if profiled || !nominal.discrete().uniform_compliance() {
             points.len()
         } else {
             1
@@ -217,10 +218,10 @@ impl TangentEstimator {
             }
             let compliance = (0..count)
                 .map(|j| {
-                    let c = nominal.compliance_at(j);
+                    let c = nominal.discrete().compliance_at(j);
                     let mut d = [[0.0; LANES]; 3];
                     for (l, dir) in group.iter().enumerate() {
-                        let dc = compliance_change(rod, &nominal, points[j], scale, j, dir);
+                        let dc = compliance_change(rod, nominal.discrete(), points[j], scale, j, dir);
                         for a in 0..3 {
                             d[a][l] = dc[a];
                         }
@@ -243,9 +244,9 @@ impl TangentEstimator {
         };
         // chain-mid takes the stretch and shear at the link centres, one more than its joints.
         let ext_len = points.len() + usize::from(scheme == Scheme::ChainMid);
-        let hat = table(&|j| nominal.intrinsic_at(j), points.len());
-        let ext = table(&|j| nominal.extension_at(j), ext_len);
-        let at = |j: usize, dir: &Direction| compliance_change(rod, &nominal, points[j], scale, j, dir);
+        let hat = table(&|j| nominal.discrete().intrinsic_at(j), points.len());
+        let ext = table(&|j| nominal.discrete().extension_at(j), ext_len);
+        let at = |j: usize, dir: &Direction| compliance_change(rod, nominal.discrete(), points[j], scale, j, dir);
         let lane_passes = (scheme == Scheme::Rk4).then(|| {
             if directions.len() <= 8 {
                 LanePasses::Eight(lane_chunks::<8>(directions, count, &at))
@@ -396,9 +397,9 @@ impl TangentEstimator {
     ) -> Result<DVec3, EstimateError> {
         if self.lane_passes.is_some() {
             return if single {
-                self.nominal.estimate_recorded(wrench, gravity, shape, &mut self.tape32)
+                self.nominal.estimate_on_tape(wrench, gravity, shape, &mut self.tape32)
             } else {
-                self.nominal.estimate_recorded(wrench, gravity, shape, &mut self.tape)
+                self.nominal.estimate_on_tape(wrench, gravity, shape, &mut self.tape)
             };
         }
         match gravity {
@@ -454,7 +455,7 @@ impl TangentEstimator {
 /// The change of the compliance at sample point `j` (arc length `s`) along `dir`:
 /// `c = scale / k(s_j)`, so `dc = -(c² / scale) dk`, `dk` the profile of the direction's
 /// stiffness change at `s_j` (the profile is linear in its values); zero without one.
-fn compliance_change(rod: &Rod, nominal: &Estimator, s: f64, scale: f64, j: usize, dir: &Direction) -> DVec3 {
+fn compliance_change(rod: &Rod, nominal: &DiscreteRod, s: f64, scale: f64, j: usize, dir: &Direction) -> DVec3 {
     if dir.stiffness.len() != rod.stiffness_parameters().len() {
         return DVec3::ZERO;
     }
@@ -570,7 +571,7 @@ fn run_lanes<const N: usize>(est: &TangentEstimator, chunks: &[LaneChunk<N>], gr
         out.positions[m] = DVec3::ZERO;
         out.rotations[m] = DVec3::ZERO;
     }
-    let weight = est.nominal.weight(gravity);
+    let weight = est.nominal.discrete().weight(gravity);
     for chunk in chunks {
         let law = double::Law {
             dcomp: &chunk.comp,
@@ -581,7 +582,7 @@ fn run_lanes<const N: usize>(est: &TangentEstimator, chunks: &[LaneChunk<N>], gr
             dforce: chunk.force,
             dmoment: chunk.moment,
             weight,
-            step: est.nominal.step(),
+            step: est.nominal.discrete().step,
             segments: est.nominal.segments(),
         };
         let mut sink = TangentOut {
@@ -618,7 +619,7 @@ impl single::Out for OuterOut<'_> {
 /// `rk4`'s f32 lane passes summed into `sum_d t_d t_d^T` per point (unused lanes are
 /// zero), from the value recorded in f32 by [`TangentEstimator::nominal_shape`].
 fn outer_lanes(est: &TangentEstimator, gravity: DVec3, positions: &mut [DMat3], tip_rotation: &mut DMat3) {
-    let weight = est.nominal.weight(gravity).map(|w| w.as_vec3());
+    let weight = est.nominal.discrete().weight(gravity).map(|w| w.as_vec3());
     for chunk in &est.single {
         let law = single::Law {
             dcomp: &chunk.comp,
@@ -629,7 +630,7 @@ fn outer_lanes(est: &TangentEstimator, gravity: DVec3, positions: &mut [DMat3], 
             dforce: chunk.force,
             dmoment: chunk.moment,
             weight,
-            step: est.nominal.step() as f32,
+            step: est.nominal.discrete().step as f32,
             segments: est.nominal.segments(),
         };
         let mut sink = OuterOut {
@@ -665,18 +666,18 @@ fn profile_change(rod: &Rod, dk: &[f64], u: f64) -> DVec3 {
 
 /// The squared bounds of the body-frame moment and force (`body_bounds` in
 /// `src/estimator/body.rs`, the same formula).
-fn body_bounds(est: &Estimator, wrench: &BaseWrench, weight: DVec3) -> (f64, f64) {
-    let length = est.length();
+fn body_bounds(rod: &DiscreteRod, wrench: &BaseWrench, weight: DVec3) -> (f64, f64) {
+    let length = rod.length;
     let n = wrench.force.length() + weight.length() * length;
-    let m = wrench.moment.length() + n * length * (1.0 + est.max_extension() * n);
+    let m = wrench.moment.length() + n * length * (1.0 + rod.max_extension * n);
     (4.0 * m * m, 4.0 * n * n)
 }
 
 /// The jet passes (plain x86-64: without FMA contraction a fused build of the jets gained
 /// little and doubled their compile time).
 fn run_tangents(est: &TangentEstimator, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
-    let weight = est.nominal.weight(gravity);
-    let bounds = body_bounds(&est.nominal, wrench, weight.unwrap_or(DVec3::ZERO));
+    let weight = est.nominal.discrete().weight(gravity);
+    let bounds = body_bounds(est.nominal.discrete(), wrench, weight.unwrap_or(DVec3::ZERO));
     let w = wrench.to_array();
     let dirs = out.directions;
     for m in 0..dirs {
@@ -689,7 +690,7 @@ fn run_tangents(est: &TangentEstimator, wrench: &BaseWrench, gravity: DVec3, out
             force: V3::new(jet(0), jet(1), jet(2)),
             moment: V3::new(jet(3), jet(4), jet(5)),
             weight,
-            step: est.nominal.step(),
+            step: est.nominal.discrete().step,
             segments: est.nominal.segments(),
             bounds,
         };
@@ -734,7 +735,7 @@ fn frame_tangent(f: &DMat3, r: &M3<Lane>, l: usize) -> DVec3 {
 #[cfg(test)]
 pub(crate) fn value_shape(est: &TangentEstimator, wrench: &BaseWrench, out: &mut RodShape) {
     let gravity = est.nominal.default_gravity();
-    let weight = est.nominal.weight(gravity);
+    let weight = est.nominal.discrete().weight(gravity);
     let chunk = &est.chunks[0];
     let w = wrench.to_array();
     let jet = |i: usize| Lane::new(w[i], chunk.wrench[i]);
@@ -742,9 +743,9 @@ pub(crate) fn value_shape(est: &TangentEstimator, wrench: &BaseWrench, out: &mut
         force: V3::new(jet(0), jet(1), jet(2)),
         moment: V3::new(jet(3), jet(4), jet(5)),
         weight,
-        step: est.nominal.step(),
+        step: est.nominal.discrete().step,
         segments: est.nominal.segments(),
-        bounds: body_bounds(&est.nominal, wrench, weight.unwrap_or(DVec3::ZERO)),
+        bounds: body_bounds(est.nominal.discrete(), wrench, weight.unwrap_or(DVec3::ZERO)),
     };
     let law = Law {
         comp: &chunk.compliance,

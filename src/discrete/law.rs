@@ -3,7 +3,7 @@
 //! rod without intrinsic strain never adds it, and an inextensible, unshearable
 //! rod never computes a stretch or shear strain.
 
-use glam::{DMat3, DVec3};
+use glam::DVec3;
 
 /// Compliance (inverse stiffness, already scaled to the scheme's segment or step)
 /// at the scheme's sample point `j`.
@@ -76,18 +76,6 @@ impl Extension for TableExtension {
     #[inline(always)]
     fn max_compliance(&self) -> f64 {
         self.1
-    }
-}
-
-/// The centreline rate in the base frame, `F v` with `v = e_x + C F^T n`
-/// (`C` the stretch and shear compliance at point `j`, `n` the internal force);
-/// `F e_x` when the rod neither stretches nor shears.
-#[inline(always)]
-pub(crate) fn tangent<E: Extension>(e: &E, j: usize, rot: &DMat3, n: DVec3) -> DVec3 {
-    if E::PRESENT {
-        *rot * (DVec3::X + e.at(j) * super::kernels::local(rot, n))
-    } else {
-        rot.x_axis
     }
 }
 

@@ -1,0 +1,160 @@
+//! The discretised rod: where a scheme with a given number of segments evaluates the
+//! constitutive law (its sample points), the law at those points (compliance, intrinsic
+//! strain, stretch and shear, stored per point only for a profiled rod), the weight per
+//! link or per length, and the constants of the schemes' discrete maps (the tableaux,
+//! `chain-exact`'s Newton steps). The one description of the discrete map that the
+//! estimator's kernels (`estimator`) and the uncertainty's passes (`uncertainty`) both
+//! read, so that the two cannot drift apart.
+
+pub(crate) mod law;
+pub(crate) mod tableau;
+
+use glam::DVec3;
+
+use crate::rod::Rod;
+use crate::scheme::Scheme;
+use law::{ComplianceData, ExtensionData, IntrinsicData};
+
+/// Newton steps taken by `chain-exact` from the eq. 34 value. Measured relative
+/// residuals (unit test `corrector_residual_by_steps`) on joints of a 3-D
+/// anisotropic case: at |theta| ~ 0.02 rad one step leaves 4e-8 and two reach
+/// round-off (docs/MODEL.md's figures); at ~0.1 rad two leave 3e-9 and three reach
+/// round-off; at ~0.3 rad three leave 5e-10. Three keeps every joint under
+/// [`crate::estimator::CORRECTOR_TOLERANCE`] up to a few tenths of a radian per joint.
+pub const CORRECTOR_STEPS: usize = 3;
+
+/// Most halvings of a Newton step that does not lower the residual (the guard of `chain-exact`'s Newton steps, `exact_joint` in `src/estimator/kernels.rs`).
+pub const CORRECTOR_HALVINGS: usize = 4;
+
+/// Arc lengths (m) at which `scheme` with `segments` steps of `step` evaluates the
+/// constitutive law, and the factor turning a continuous strain (rad/m) into the
+/// scheme's unit (the step for the chains, 1 for the integrators).
+pub(crate) fn sample_points(scheme: Scheme, segments: usize, step: f64) -> (Vec<f64>, f64) {
+    match scheme {
+        Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan => {
+            ((0..segments).map(|i| i as f64 * step).collect(), step)
+        }
+        Scheme::ChainMid => ((0..segments).map(|i| (i as f64 + 0.5) * step).collect(), step),
+        Scheme::Rk4 | Scheme::Rk4Quat => ((0..=2 * segments).map(|j| j as f64 * 0.5 * step).collect(), 1.0),
+        Scheme::Rk6 => ((0..=6 * segments).map(|j| j as f64 * step / 6.0).collect(), 1.0),
+        Scheme::Magnus4 | Scheme::Magnus4F32 => {
+            let m = tableau::MAGNUS_POINTS.len();
+            (
+                (0..=m * segments)
+                    .map(|j| ((j / m) as f64 + tableau::MAGNUS_POINTS[j % m]) * step)
+                    .collect(),
+                1.0,
+            )
+        }
+    }
+}
+
+/// One rod discretised for one scheme and segment count: the law at the scheme's
+/// sample points and the mass per link or per length. Built once (with the
+/// estimator); read per sample by the kernels and by the uncertainty's passes.
+#[derive(Clone, Debug)]
+pub(crate) struct DiscreteRod {
+    /// The scheme.
+    pub scheme: Scheme,
+    /// Links (chains) or steps (integrators).
+    pub segments: usize,
+    /// The rod length, m.
+    pub length: f64,
+    /// Segment length (chains) or step (integrators), m.
+    pub step: f64,
+    /// The compliance at the sample points, in the scheme's unit.
+    pub compliance: ComplianceData,
+    /// The intrinsic strain at the sample points, in the scheme's unit.
+    pub intrinsic: IntrinsicData,
+    /// The stretch and shear compliance at the sample points (chain-mid: at its link
+    /// centres), 1/N.
+    pub extension: ExtensionData,
+    /// Mass per link (chains) or per unit length (integrators), kg or kg/m; `None` when
+    /// the rod has no `[gravity]` table.
+    pub mass: Option<f64>,
+    /// The rod file's gravity (m/s², base frame; zero without `[gravity]`).
+    pub default_gravity: DVec3,
+    /// The largest stretch or shear compliance, 1/N (0 for a Kirchhoff rod).
+    pub max_extension: f64,
+    /// Mass per unit length, kg/m (0 without `[gravity]`).
+    pub linear_density: f64,
+}
+
+impl DiscreteRod {
+    /// The law of `rod` at the sample points of `scheme` with `segments` (at least one)
+    /// segments; per-point tables only for a profiled rod.
+    pub(crate) fn new(rod: &Rod, scheme: Scheme, segments: usize) -> Self {
+        let step = rod.length / segments as f64;
+        let (points, scale) = sample_points(scheme, segments, step);
+        // Where the stretch and shear are taken: at the joints (chains), at the link
+        // centres (chain-mid: the first half link's at l/4, then link j's at (j + 1) l),
+        // at the stages (rk4).
+        let extension_points: Vec<f64> = match scheme {
+            Scheme::ChainMid => std::iter::once(0.25 * step)
+                .chain((1..=segments).map(|i| i as f64 * step))
+                .collect(),
+            _ => points.clone(),
+        };
+        let mass = rod.linear_density().map(|rho| match scheme {
+            Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Magnus4 | Scheme::Magnus4F32 | Scheme::Rk6 => rho,
+            Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan | Scheme::ChainMid => rho * step,
+        });
+        let extension = ExtensionData::build(rod, &extension_points);
+        Self {
+            scheme,
+            segments,
+            length: rod.length,
+            step,
+            compliance: ComplianceData::build(rod, &points, scale),
+            intrinsic: IntrinsicData::build(rod, &points, scale),
+            max_extension: extension.max_compliance(),
+            linear_density: rod.linear_density().unwrap_or(0.0),
+            extension,
+            mass,
+            default_gravity: rod.default_acceleration(),
+        }
+    }
+
+    /// The compliance at sample point `j`, in the scheme's unit (any `j` when uniform).
+    pub(crate) fn compliance_at(&self, j: usize) -> DVec3 {
+        match &self.compliance {
+            ComplianceData::Uniform(k) => k.0,
+            ComplianceData::Table(k) => k.0[j],
+        }
+    }
+
+    /// True when the compliance is one value for every sample point.
+    pub(crate) fn uniform_compliance(&self) -> bool {
+        matches!(self.compliance, ComplianceData::Uniform(_))
+    }
+
+    /// The intrinsic strain at sample point `j` (scheme's unit), `None` for a straight rod.
+    pub(crate) fn intrinsic_at(&self, j: usize) -> Option<DVec3> {
+        match &self.intrinsic {
+            IntrinsicData::None => None,
+            IntrinsicData::Uniform(h) => Some(h.0),
+            IntrinsicData::Table(h) => Some(h.0[j]),
+        }
+    }
+
+    /// The stretch and shear compliance at sample point `j` (1/N), `None` for a
+    /// Kirchhoff rod.
+    pub(crate) fn extension_at(&self, j: usize) -> Option<DVec3> {
+        match &self.extension {
+            ExtensionData::None => None,
+            ExtensionData::Uniform(e) => Some(e.0),
+            ExtensionData::Table(e) => Some(e.0[j]),
+        }
+    }
+
+    /// The weight the kernels take under `gravity` (per link or per length; `None`
+    /// when zero or without mass).
+    pub(crate) fn weight(&self, gravity: DVec3) -> Option<DVec3> {
+        self.mass.map(|m| gravity * m).filter(|w| *w != DVec3::ZERO)
+    }
+
+    /// The scheme's sample points (arc lengths, m) and its strain scale.
+    pub(crate) fn sample_points(&self) -> (Vec<f64>, f64) {
+        sample_points(self.scheme, self.segments, self.step)
+    }
+}
