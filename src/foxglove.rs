@@ -23,8 +23,8 @@ use foxglove::messages::{
 use foxglove::{Channel, Context, RawChannel, Schema, WebSocketServerHandle};
 use glam::{DMat3, DQuat, DVec3};
 
-use crate::daemon::output::{Clock, ShapeRecord, flags};
 use crate::daemon::{Sink, SinkError, SinkReport};
+use crate::output::{Clock, ShapeRecord, flags};
 
 /// The frame every shape is in.
 pub const BASE_FRAME: &str = "base";

@@ -24,6 +24,7 @@ pub mod foxglove;
 pub mod identify;
 pub mod internal;
 pub mod modal;
+pub mod output;
 pub mod plan;
 pub mod publish;
 pub mod recording;

@@ -7,10 +7,10 @@ use std::io::Write;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Instant;
 
-use crate::daemon::output::{Clock, ShapeRecord, estimate_json};
 use crate::daemon::{Sink, SinkError, SinkReport};
+use crate::output::{Clock, ShapeRecord, estimate_json};
 
-/// Every estimate as one JSON line (`daemon::output::estimate_json`) on a stream.
+/// Every estimate as one JSON line (`output::estimate_json`) on a stream.
 pub struct JsonLines<W: Write + Send> {
     name: &'static str,
     out: std::io::BufWriter<W>,

@@ -409,9 +409,9 @@ fn records_beyond_the_vector_s_capacity_are_shed_and_counted() {
 /// same reader: `seven_khz_real_time_and_buffered_...` above.)
 #[test]
 fn the_daemon_estimates_and_records_every_ati_record() {
-    use rodshape::daemon::output::Clock;
     use rodshape::daemon::source::AtiSource;
     use rodshape::daemon::{DaemonConfig, Sink, accounting_holds, run_with};
+    use rodshape::output::Clock;
     use rodshape::recording::Recorder;
     use std::sync::atomic::AtomicBool;
 

@@ -10,9 +10,9 @@ use std::time::Duration;
 
 use rodshape::Scheme;
 use rodshape::daemon::base_pose::BasePoseStream;
-use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::SimSource;
 use rodshape::daemon::{DaemonConfig, ESTIMATOR_LOOP_START, Sink, run_with_base_pose};
+use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
 use rodshape::recording::Recorder;
 use rodshape::scene::Scene;

@@ -275,8 +275,8 @@ impl rodshape::daemon::source::Source for BatchSource {
 }
 
 fn run_batches(source: BatchSource, budget_ns: f64) -> Summary {
-    use rodshape::daemon::output::Clock;
     use rodshape::daemon::{Sink, run_with};
+    use rodshape::output::Clock;
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
     let record = std::env::temp_dir().join(format!("rodshape-batches-{}-{budget_ns}.jsonl", std::process::id()));
     let recorder =

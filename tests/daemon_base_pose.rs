@@ -11,10 +11,10 @@ use std::time::Duration;
 
 use glam::DVec3;
 use rodshape::daemon::base_pose::BasePoseStream;
-use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::SimSource;
 use rodshape::daemon::{DaemonConfig, Sink, Summary, run_with, run_with_base_pose};
 use rodshape::internal::{InternalLoad, internal_loads};
+use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
 use rodshape::scene::Scene;
 use rodshape::scene::pose::BasePoseTable;

@@ -9,9 +9,9 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::{Log, Source, SourceCounters};
 use rodshape::daemon::{AFTER_ESTIMATE, COST_WINDOW, DaemonConfig, Sink, Summary, WARM_UP_ESTIMATES, run_with};
+use rodshape::output::Clock;
 use rodshape::recording::{Recorder, Recording};
 use rodshape::sensor::WrenchSample;
 use rodshape::{BaseWrench, Rod, Scheme};

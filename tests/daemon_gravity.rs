@@ -7,9 +7,9 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use glam::{DQuat, DVec3};
-use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::SimSource;
 use rodshape::daemon::{DaemonConfig, Sink, Summary, run, run_with};
+use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
 use rodshape::scene::load::LoadProgram;
 use rodshape::scene::{Effects, GravityEffect, Scene, SensorTable};

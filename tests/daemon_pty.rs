@@ -12,9 +12,9 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use glam::DVec3;
-use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::SerialSource;
 use rodshape::daemon::{DaemonConfig, Sink, Summary, run_with};
+use rodshape::output::Clock;
 use rodshape::recording::Recorder;
 use rodshape::scene::firmware::TruthSink;
 use rodshape::scene::pty::PtySimulator;

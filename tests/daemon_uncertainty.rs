@@ -8,9 +8,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::SimSource;
 use rodshape::daemon::{DaemonConfig, ESTIMATOR_LOOP_START, Sink, UncertaintyConfig, run_with_uncertainty};
+use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
 use rodshape::scene::Scene;
 use rodshape::uncertainty::{CovarianceEstimator, Method, Sources};

@@ -9,10 +9,10 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::{Log, Source, SourceCounters};
 use rodshape::daemon::{DaemonConfig, Sink, Summary, run_with};
 use rodshape::estimator::EstimateError;
+use rodshape::output::Clock;
 use rodshape::recording::Recorder;
 use rodshape::rng::Rng;
 use rodshape::sensor::bota::{self, BotaDecoder, BotaFrame};

@@ -12,9 +12,9 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use common::{anisotropic_rod, curved_rod, heavy_rod, tapered_rod};
-use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::SimSource;
 use rodshape::daemon::{DaemonConfig, Sink, run_with};
+use rodshape::output::Clock;
 use rodshape::recording::Recorder;
 use rodshape::scene::Scene;
 use rodshape::{BaseWrench, Estimator, RodShape, Scheme};

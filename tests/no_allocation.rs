@@ -99,9 +99,9 @@ fn estimate_allocates_nothing() {
 /// planner's front (so the controller switches configurations).
 #[test]
 fn daemon_estimator_thread_allocates_nothing() {
-    use rodshape::daemon::output::Clock;
     use rodshape::daemon::source::SimSource;
     use rodshape::daemon::{DaemonConfig, ESTIMATOR_LOOP_START, Sink, run_with};
+    use rodshape::output::Clock;
     use rodshape::plan::Measurement;
     use rodshape::publish::{JsonLines, Udp};
     use rodshape::recording::Recorder;

@@ -7,8 +7,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use rodshape::daemon::output::Clock;
 use rodshape::daemon::{DaemonConfig, ESTIMATOR_LOOP_START, accounting_holds, run};
+use rodshape::output::Clock;
 use rodshape::ros2::msg::{Header, Time, Vector3, Wrench, WrenchStamped};
 use rodshape::ros2::{Network, Ros2Source};
 use rodshape::sensor::mounting::Mounting;

@@ -11,10 +11,10 @@ use std::time::Duration;
 
 use glam::{DMat3, DVec3};
 use rodshape::Scheme;
-use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::SimSource;
 use rodshape::daemon::{DaemonConfig, ESTIMATOR_LOOP_START, Sink, accounting_holds, run_with};
 use rodshape::foxglove::{FoxgloveOptions, FoxgloveSink};
+use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
 use rodshape::recording::Recorder;
 use rodshape::ros2::{Network, Ros2Sink, Ros2SinkOptions};

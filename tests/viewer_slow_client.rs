@@ -7,7 +7,7 @@ use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
 use glam::DVec3;
-use rodshape::daemon::output::ShapeRecord;
+use rodshape::output::ShapeRecord;
 use rodshape::viewer::{Viewer, ViewerInfo};
 use tungstenite::Message;
 

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use rodshape::daemon::output::{ShapeRecord, estimate_flags, estimate_json, flags};
+use rodshape::output::{ShapeRecord, estimate_flags, estimate_json, flags};
 use rodshape::recording::RecordedShape;
 use rodshape::sensor::{SensorStatus, WrenchSample};
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};

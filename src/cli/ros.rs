@@ -6,9 +6,9 @@ use std::path::Path;
 
 use anyhow::{Context as _, bail};
 use rodshape::Rod;
-use rodshape::daemon::output::Clock;
 use rodshape::daemon::source::Source;
 use rodshape::foxglove::{FoxgloveOptions, FoxgloveSink};
+use rodshape::output::Clock;
 use rodshape::ros2::{self, Network, Ros2Sink, Ros2SinkOptions, Ros2Source};
 use rodshape::sensor::mounting::{Calibration, DEFAULT_SENSOR_FRAME, Mounting};
 

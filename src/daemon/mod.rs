@@ -21,7 +21,6 @@
 pub mod base_pose;
 pub mod config;
 mod controller;
-pub mod output;
 mod overload;
 mod realtime;
 pub mod sink;
@@ -37,7 +36,6 @@ use crossbeam_queue::ArrayQueue;
 
 pub use config::{ConfigError, DaemonConfig, UncertaintyConfig};
 pub use controller::{Change, Controller};
-use output::{ShapeRecord, Uncertainty, estimate_flags, flags};
 pub use overload::{COST_WINDOW, WARM_UP_ESTIMATES};
 pub use sink::{Sink, SinkError, SinkReport, SinkSummary};
 use source::{Log, Source};
@@ -45,6 +43,7 @@ pub use summary::{Percentiles, StageLatency, Summary};
 use summary::{Stages, Timing, us};
 
 use crate::estimator::{EstimateError, Estimator};
+use crate::output::{ShapeRecord, Uncertainty, estimate_flags, flags};
 use crate::rod::Rod;
 use crate::sensor::WrenchSample;
 

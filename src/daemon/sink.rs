@@ -14,8 +14,8 @@ use std::time::{Duration, Instant};
 use crossbeam_queue::ArrayQueue;
 use hdrhistogram::Histogram;
 
-use super::output::ShapeRecord;
 use super::summary::Percentiles;
+use crate::output::ShapeRecord;
 use crate::sensor::WrenchSample;
 
 /// Why a sink failed. The sink is then stopped (the run goes on) and the message reported.

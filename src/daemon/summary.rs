@@ -120,7 +120,7 @@ impl Stages {
         if !t.tip_sigma.is_nan() {
             self.max_tip_sigma = Some(self.max_tip_sigma.map_or(t.tip_sigma, |m| m.max(t.tip_sigma)));
         }
-        use super::output::flags;
+        use crate::output::flags;
         // Sensor status only: the estimate's own flags are counted apart.
         if t.flags
             & !(flags::DEADLINE_MISS

@@ -9,7 +9,7 @@
 //! Times are Unix seconds (`host_time` the host's estimate of when the sensor took the
 //! sample, `read_time` when the read delivering it returned), `sensor_time` the
 //! sensor's own clock in µs (wrapping at 2³², `null` when it has none). A shape line
-//! is a published JSON line (`daemon::output::estimate_json`) with its type first.
+//! is a published JSON line (`output::estimate_json`) with its type first.
 
 use std::fmt::Write as _;
 use std::io::{BufWriter, Write};
@@ -18,7 +18,7 @@ use std::path::Path;
 use serde_json::Value;
 
 use super::{RecordedShape, RecordedWrench, Recording, RecordingError};
-use crate::daemon::output::{Clock, ShapeRecord, estimate_json, wrench_json};
+use crate::output::{Clock, ShapeRecord, estimate_json, wrench_json};
 use crate::sensor::WrenchSample;
 
 /// The format name and version in the header.

@@ -23,7 +23,7 @@ use mcap::records::MessageHeader;
 use serde_json::{Value, json};
 
 use super::{RecordedShape, RecordedWrench, Recording, chain};
-use crate::daemon::output::{Clock, ShapeRecord, flags};
+use crate::output::{Clock, ShapeRecord, flags};
 use crate::sensor::WrenchSample;
 
 /// The frame every shape is in.
@@ -112,9 +112,9 @@ fn schema_scene_update() -> String {
     )
 }
 
-/// The names of an estimate's uncertainty sources (`daemon::output::Uncertainty::sources`).
+/// The names of an estimate's uncertainty sources (`output::Uncertainty::sources`).
 fn source_names(bits: u8) -> Vec<&'static str> {
-    use crate::daemon::output::Uncertainty;
+    use crate::output::Uncertainty;
     [(Uncertainty::WRENCH, "wrench"), (Uncertainty::STIFFNESS, "stiffness")]
         .into_iter()
         .filter(|(b, _)| bits & b != 0)

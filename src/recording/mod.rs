@@ -23,8 +23,8 @@ pub mod mcap;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use crate::daemon::output::{Clock, ShapeRecord};
 use crate::daemon::{Sink, SinkError, SinkReport};
+use crate::output::{Clock, ShapeRecord};
 use crate::sensor::WrenchSample;
 
 /// The format of a recording file, from its name: `.mcap` is MCAP, anything else JSON lines.

@@ -7,8 +7,8 @@ use ros2_client::{Context, Node};
 
 use super::msg::{self, Header, Pose, PoseStamped, Quaternion, Time, TransformStamped};
 use super::{BASE_FRAME, Network, Ros2Error};
-use crate::daemon::output::{Clock, ShapeRecord};
 use crate::daemon::{Sink, SinkError, SinkReport};
+use crate::output::{Clock, ShapeRecord};
 
 /// ROS 2's sensor-data QoS profile (`rmw_qos_profile_sensor_data`): best effort,
 /// volatile, keep the last 5.

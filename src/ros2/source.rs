@@ -17,8 +17,8 @@ use ros2_client::qos::{Durability, History, QosProfile, Reliability};
 
 use super::msg::WrenchStamped;
 use super::{Network, Ros2Error};
-use crate::daemon::output::Clock;
 use crate::daemon::source::{Log, Source, SourceCounters};
+use crate::output::Clock;
 use crate::sensor::mounting::Mounting;
 use crate::sensor::{SensorStatus, SensorWrench, WrenchSample};
 

@@ -42,7 +42,7 @@ pub use server::{
 pub use tap::{ViewerSink, ViewerTap};
 pub use update::ViewerUpdate;
 
-use crate::daemon::output::{Clock, ShapeRecord, flags};
+use crate::output::{Clock, ShapeRecord, flags};
 
 /// The page, embedded in the binary: plain JavaScript on a 2-D canvas, no external fetch.
 pub const PAGE: &str = include_str!("../../assets/viewer.html");

@@ -131,18 +131,18 @@ impl ViewerUpdate {
                     if k > 0 {
                         out.push(',');
                     }
-                    crate::daemon::output::push_number(out, *v);
+                    crate::output::push_number(out, *v);
                 }
                 out.push(']');
             }
             out.push_str("],\"tip_sigma\":");
-            crate::daemon::output::push_number(out, self.tip_sigma.unwrap_or(f64::NAN));
+            crate::output::push_number(out, self.tip_sigma.unwrap_or(f64::NAN));
         }
         out.push('}');
     }
 }
 
-use crate::daemon::output::push_vec;
+use crate::output::push_vec;
 
 pub(super) fn push_points(out: &mut String, points: &[DVec3]) {
     out.push('[');

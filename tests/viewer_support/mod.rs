@@ -11,7 +11,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use glam::DVec3;
-use rodshape::daemon::output::ShapeRecord;
+use rodshape::output::ShapeRecord;
 use rodshape::viewer::{Viewer, ViewerInfo};
 use tungstenite::client::IntoClientRequest;
 use tungstenite::http::HeaderValue;

@@ -1,5 +1,9 @@
-//! What the daemon publishes: one JSON object per estimate (stdout lines, UDP
-//! datagrams, recorder lines), written into a reused buffer without serde.
+//! The record of an estimate as the daemon hands it to every sink and as `replay`
+//! rebuilds it: [`ShapeRecord`] (with its [`Uncertainty`]), its [`flags`], the
+//! [`Clock`] that stamps it, and its JSON encoding (one object per estimate: stdout
+//! lines, UDP datagrams, recorder lines), written into a reused buffer without serde.
+//! The daemon fills it; the sinks (`publish`, `recording`, `viewer`, `foxglove`, `ros2`)
+//! read it, and none of them needs the daemon for it.
 
 use std::fmt::Write as _;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
