@@ -1,6 +1,6 @@
 //! Time per sample of the shape with its covariance, linear (`LinearEstimator::estimate`:
-//! the shape and one tangent pass) and sigma-point (`SigmaPointEstimator::estimate`),
-//! and of the tangents alone (`TangentEstimator::estimate`, the Jacobian along the six
+//! the shape and one sensitivity pass) and sigma-point (`SigmaPointEstimator::estimate`),
+//! and of the sensitivities alone (`SensitivityEstimator::estimate`, the Jacobian along the six
 //! wrench components and three stiffnesses; for rk4 its lane pass and the generic jet
 //! pass, `shape+tangents/jets`), beside the shape alone
 //! (`Estimator::estimate`), on the standard 3-D case (docs/MODEL.md): rk4 at 4 (1e-3 L)
@@ -12,7 +12,7 @@ use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use rodshape::covariance::diagonal;
-use rodshape::uncertainty::{LinearEstimator, SigmaPointEstimator, Sources, TangentEstimator};
+use rodshape::uncertainty::{LinearEstimator, SensitivityEstimator, SigmaPointEstimator, Sources};
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
 
 fn bench(c: &mut Criterion) {
@@ -50,14 +50,18 @@ fn bench(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("shape", n), &n, |b, _| {
             b.iter(|| est.estimate(black_box(&wrench), &mut shape).unwrap())
         });
-        let mut tangents = TangentEstimator::new(&rod, scheme, n).unwrap();
-        let (mut shape, mut tan) = (tangents.new_shape(), tangents.new_tangents());
+        let mut sensitivities = SensitivityEstimator::new(&rod, scheme, n).unwrap();
+        let (mut shape, mut tan) = (sensitivities.new_shape(), sensitivities.new_sensitivities());
         group.bench_with_input(BenchmarkId::new("shape+tangents", n), &n, |b, _| {
-            b.iter(|| tangents.estimate(black_box(&wrench), &mut shape, &mut tan).unwrap())
+            b.iter(|| {
+                sensitivities
+                    .estimate(black_box(&wrench), &mut shape, &mut tan)
+                    .unwrap()
+            })
         });
         if scheme == Scheme::Rk4 {
             // rk4's lane pass against the generic jet pass of the same map.
-            let mut jets = TangentEstimator::new(&rod, scheme, n).unwrap().with_jets();
+            let mut jets = SensitivityEstimator::new(&rod, scheme, n).unwrap().with_jets();
             group.bench_with_input(BenchmarkId::new("shape+tangents/jets", n), &n, |b, _| {
                 b.iter(|| jets.estimate(black_box(&wrench), &mut shape, &mut tan).unwrap())
             });

@@ -203,7 +203,7 @@ impl CovarianceCost {
 
 /// [`CovarianceCost`] of every scheme of [`Scheme::ALL`] at `segments`, measured on this
 /// machine over `wrenches` with the covariance of `sources` by `method`: the methods'
-/// costs differ by scheme (`rk4`'s tangent pass is its own, the others' the generic
+/// costs differ by scheme (`rk4`'s sensitivity pass is its own, the others' the generic
 /// jet pass; README "Uncertainty"), so the daemon plans each scheme with its own.
 pub fn covariance_costs(
     rod: &Rod,

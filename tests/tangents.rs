@@ -1,10 +1,10 @@
-//! The forward-mode tangents against independent references: central finite differences
+//! The forward-mode sensitivities against independent references: central finite differences
 //! of the same scheme (the plain estimator, rebuilt for a stiffness change) for every
 //! scheme, and finite differences of the adaptive reference integrator for the continuum.
 
 use glam::{DMat3, DVec3};
 use rodshape::reference::reference_shape;
-use rodshape::uncertainty::{Direction, TangentEstimator, rotation_vector};
+use rodshape::uncertainty::{Direction, SensitivityEstimator, rotation_vector};
 use rodshape::{BaseWrench, Estimator, Profile, Rod, RodShape, Scheme};
 
 mod uncertainty_support;
@@ -74,7 +74,7 @@ fn relative(got: &[DVec3], want: &[DVec3]) -> f64 {
     err / scale.max(1e-300)
 }
 
-/// The tangents of every scheme along every direction (six wrench components, each
+/// The sensitivities of every scheme along every direction (six wrench components, each
 /// stiffness parameter) agree with central differences of the same scheme to 1e-6
 /// relative, for a plain, heavy, curved, tapered and stretchable rod.
 #[test]
@@ -84,15 +84,15 @@ fn tangents_match_finite_differences_of_the_same_scheme() {
     let mut worst: f64 = 0.0;
     for (name, rod) in rods() {
         for scheme in Scheme::ALL {
-            // magnus4-f32's tangent is that of magnus4 (f32 rounding has no derivative):
+            // magnus4-f32's sensitivity is that of magnus4 (f32 rounding has no derivative):
             // checked against magnus4's differences here, against its own below.
             let reference = if scheme == Scheme::Magnus4F32 {
                 Scheme::Magnus4
             } else {
                 scheme
             };
-            let mut est = TangentEstimator::new(&rod, scheme, segments).unwrap();
-            let (mut shape, mut tan) = (est.new_shape(), est.new_tangents());
+            let mut est = SensitivityEstimator::new(&rod, scheme, segments).unwrap();
+            let (mut shape, mut tan) = (est.new_shape(), est.new_sensitivities());
             est.estimate(&w, &mut shape, &mut tan).unwrap();
             let nominal = scheme_shape(&rod, reference, segments, &w);
             assert_eq!(tan.directions(), 6 + rod.stiffness_parameters().len());
@@ -116,15 +116,15 @@ fn tangents_match_finite_differences_of_the_same_scheme() {
     eprintln!("largest relative difference from central differences: {worst:.2e}");
 }
 
-/// magnus4-f32's tangents against its own central differences, with a step large
+/// magnus4-f32's sensitivities against its own central differences, with a step large
 /// enough for f32 rounding (1e-7 relative / 1e-2 step: agreement to ~1e-3).
 #[test]
 fn magnus4_f32_tangents_match_its_own_differences() {
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
     let w = wrench();
     let segments = 10;
-    let mut est = TangentEstimator::new(&rod, Scheme::Magnus4F32, segments).unwrap();
-    let (mut shape, mut tan) = (est.new_shape(), est.new_tangents());
+    let mut est = SensitivityEstimator::new(&rod, Scheme::Magnus4F32, segments).unwrap();
+    let (mut shape, mut tan) = (est.new_shape(), est.new_sensitivities());
     est.estimate(&w, &mut shape, &mut tan).unwrap();
     for d in 0..tan.directions() {
         let t = 1e-2;
@@ -148,8 +148,8 @@ fn tangents_match_differences_of_the_adaptive_reference() {
         // The reference has no per-stage stiffness tables beyond the rod's own profile:
         // every case applies.
         let fine = 64;
-        let mut est = TangentEstimator::new(&rod, Scheme::Rk4, fine).unwrap();
-        let (mut shape, mut tan) = (est.new_shape(), est.new_tangents());
+        let mut est = SensitivityEstimator::new(&rod, Scheme::Rk4, fine).unwrap();
+        let (mut shape, mut tan) = (est.new_shape(), est.new_sensitivities());
         est.estimate(&w, &mut shape, &mut tan).unwrap();
         let nominal = reference(&rod, Scheme::Rk4, segments, &w);
         let mut worst: f64 = 0.0;
@@ -165,30 +165,32 @@ fn tangents_match_differences_of_the_adaptive_reference() {
             worst = worst.max(ep).max(er);
             assert!(
                 ep < 1e-6 && er < 1e-6,
-                "{name}: direction {d}: rk4/64 tangents off the reference's by {ep:.2e} (positions), {er:.2e} (frames)"
+                "{name}: direction {d}: rk4/64 sensitivities off the reference's by {ep:.2e} (positions), {er:.2e} (frames)"
             );
         }
-        eprintln!("{name}: rk4/{fine} tangents vs the adaptive reference's differences: {worst:.2e}");
+        eprintln!("{name}: rk4/{fine} sensitivities vs the adaptive reference's differences: {worst:.2e}");
     }
 }
 
 /// Bad input: a NaN wrench is refused with the estimator's error and the buffers stay
-/// untouched; a tangent buffer of another size is refused.
+/// untouched; a sensitivity buffer of another size is refused.
 #[test]
 fn bad_input_is_refused() {
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
-    let mut est = TangentEstimator::new(&rod, Scheme::Rk4, 8).unwrap();
-    let (mut shape, mut tan) = (est.new_shape(), est.new_tangents());
+    let mut est = SensitivityEstimator::new(&rod, Scheme::Rk4, 8).unwrap();
+    let (mut shape, mut tan) = (est.new_shape(), est.new_sensitivities());
     let before = tan.clone();
     let nan = BaseWrench::from_array([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]);
     assert!(est.estimate(&nan, &mut shape, &mut tan).is_err());
     assert_eq!(tan, before);
-    let mut wrong = TangentEstimator::new(&rod, Scheme::Rk4, 4).unwrap().new_tangents();
+    let mut wrong = SensitivityEstimator::new(&rod, Scheme::Rk4, 4)
+        .unwrap()
+        .new_sensitivities();
     let e = est.estimate(&wrench(), &mut shape, &mut wrong).unwrap_err();
     assert!(e.to_string().contains("points"), "{e}");
 }
 
-/// `rk4`'s own tangent pass (the directions as SIMD lanes) against the generic jet pass
+/// `rk4`'s own sensitivity pass (the directions as SIMD lanes) against the generic jet pass
 /// of the same map, on every rod above and on one with many stations (several passes
 /// of twelve lanes), with eight lanes (the wrench alone) and twelve, on the fused and
 /// the portable build, and under a sample's own gravity: the same derivative to 1e-11.
@@ -220,17 +222,17 @@ fn rk4_lane_pass_equals_the_jet_pass() {
                 for unit in [true, false] {
                     let build = |jets: bool| {
                         let e = if unit {
-                            TangentEstimator::new(rod, Scheme::Rk4, segments).unwrap()
+                            SensitivityEstimator::new(rod, Scheme::Rk4, segments).unwrap()
                         } else {
-                            TangentEstimator::with_directions(rod, Scheme::Rk4, segments, &wrench_only).unwrap()
+                            SensitivityEstimator::with_directions(rod, Scheme::Rk4, segments, &wrench_only).unwrap()
                         };
                         let e = if jets { e.with_jets() } else { e };
                         if fused { e } else { e.portable() }
                     };
                     let (mut lanes, mut jets) = (build(false), build(true));
                     for gravity in gravities(rod) {
-                        let (mut s1, mut t1) = (lanes.new_shape(), lanes.new_tangents());
-                        let (mut s2, mut t2) = (jets.new_shape(), jets.new_tangents());
+                        let (mut s1, mut t1) = (lanes.new_shape(), lanes.new_sensitivities());
+                        let (mut s2, mut t2) = (jets.new_shape(), jets.new_sensitivities());
                         match gravity {
                             Some(g) => {
                                 lanes.estimate_with_gravity(&w, g, &mut s1, &mut t1).unwrap();
@@ -243,7 +245,7 @@ fn rk4_lane_pass_equals_the_jet_pass() {
                         }
                         assert_eq!(s1, s2, "{name}: the shape is the plain estimator's either way");
                         for d in 0..t1.directions() {
-                            let along = |t: &rodshape::uncertainty::ShapeTangents, rot: bool| -> Vec<DVec3> {
+                            let along = |t: &rodshape::uncertainty::ShapeSensitivities, rot: bool| -> Vec<DVec3> {
                                 (0..=segments)
                                     .map(|i| if rot { t.rotation(i, d) } else { t.position(i, d) })
                                     .collect()

@@ -1,13 +1,13 @@
 //! The per-sample covariance allocates nothing, by either method: a counting global
 //! allocator sees zero allocations across many estimates with uncertainty on (sigma
-//! points; tangents and the linearised covariance), for every scheme, with wrench and
-//! stiffness sources, weight per sample, a tapered rod (two tangent passes) and
+//! points; sensitivities and the linearised covariance), for every scheme, with wrench and
+//! stiffness sources, weight per sample, a tapered rod (two sensitivity passes) and
 //! rejected input.
 
 use glam::DVec3;
 use rodshape::covariance::diagonal;
 use rodshape::uncertainty::{
-    CovarianceEstimator, LinearEstimator, Method, SigmaPointEstimator, Sources, TangentEstimator,
+    CovarianceEstimator, LinearEstimator, Method, SensitivityEstimator, SigmaPointEstimator, Sources,
 };
 use rodshape::{BaseWrench, Profile, Rod, Scheme};
 
@@ -101,7 +101,7 @@ fn tangent_and_linear_estimates_allocate_nothing() {
     for (rod, sources) in &rods {
         let n = rod.stiffness_parameters().len();
         for scheme in Scheme::ALL {
-            let mut tangents = TangentEstimator::new(rod, scheme, 32).unwrap();
+            let mut sensitivities = SensitivityEstimator::new(rod, scheme, 32).unwrap();
             let mut linear = LinearEstimator::new(rod, scheme, 32, sources).unwrap();
             let mut either = CovarianceEstimator::new(rod, scheme, 32, sources, Method::Linear).unwrap();
             assert_eq!(linear.directions(), 6 + n);
@@ -111,14 +111,14 @@ fn tangent_and_linear_estimates_allocate_nothing() {
                 Scheme::Rk4 => 12,
                 _ => rodshape::uncertainty::LANES,
             };
-            assert_eq!(tangents.passes(), (6 + n).div_ceil(lanes), "{scheme:?}");
-            let (mut shape, mut tan) = (tangents.new_shape(), tangents.new_tangents());
+            assert_eq!(sensitivities.passes(), (6 + n).div_ceil(lanes), "{scheme:?}");
+            let (mut shape, mut tan) = (sensitivities.new_shape(), sensitivities.new_sensitivities());
             let mut cov = linear.new_covariance();
             let before = allocations();
             let mut ok = 0;
             for i in 0..300 {
                 let w = &wrenches[i % 3];
-                ok += tangents.estimate(w, &mut shape, &mut tan).is_ok() as usize;
+                ok += sensitivities.estimate(w, &mut shape, &mut tan).is_ok() as usize;
                 ok += linear.estimate(w, &mut shape, &mut cov).is_ok() as usize;
                 ok += either.estimate(w, &mut shape, &mut cov).is_ok() as usize;
                 if linear.estimator().has_mass() {
@@ -126,7 +126,7 @@ fn tangent_and_linear_estimates_allocate_nothing() {
                     linear
                         .estimate_with_gravity(&wrenches[0], g, &mut shape, &mut cov)
                         .unwrap();
-                    tangents
+                    sensitivities
                         .estimate_with_gravity(&wrenches[0], g, &mut shape, &mut tan)
                         .unwrap();
                 }

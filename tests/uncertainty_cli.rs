@@ -358,7 +358,7 @@ fn shape_gives_the_covariance_keys_and_stiffness_covariance_flows_from_the_calib
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["uncertainty"]["sources"], serde_json::json!(["stiffness"]));
-    // Linear by default: the shape's pass and one tangent pass for the three stiffnesses.
+    // Linear by default: the shape's pass and one sensitivity pass for the three stiffnesses.
     assert_eq!(v["uncertainty"]["method"], "linear");
     assert_eq!(v["uncertainty"]["passes"], 2);
     std::fs::remove_dir_all(&d).unwrap();
@@ -427,7 +427,7 @@ fn recordings_with_uncertainty_carry_it_and_replay_bit_for_bit() {
     std::fs::remove_dir_all(&d).unwrap();
 }
 
-/// `shape --uncertainty` is linear by default (one tangent pass besides the shape's)
+/// `shape --uncertainty` is linear by default (one sensitivity pass besides the shape's)
 /// and agrees with `--uncertainty-method sigma-point` at small noise; an unknown method
 /// is refused with the names of the known ones.
 #[test]

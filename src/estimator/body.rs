@@ -18,8 +18,8 @@
 //! One step is `T::STAGES` evaluations of the per-stage function (`BodyRate::at`,
 //! generic over the law, weight and fused multiply-add), each stage's state built
 //! from the tableau's row; p is no stage input (nothing depends on it), so it is
-//! only summed. The quaternion is normalised once per step. Layout for reuse (the
-//! tangents of the uncertainty issue): the state is `(mu, nu, q)` plus p, the
+//! only summed. The quaternion is normalised once per step. The same layout as the
+//! uncertainty's sensitivity passes (`uncertainty::passes`): the state is `(mu, nu, q)` plus p, the
 //! stage derivative a `BodyRate`, the step a fold of stages over a tableau.
 
 use glam::{DMat3, DQuat, DVec3, DVec4, Mat3A, Quat, Vec3A, Vec4};

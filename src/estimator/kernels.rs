@@ -449,7 +449,7 @@ fn rk4_rate<K: Compliance, H: Intrinsic, E: Extension, const G: bool, R: Rk4Tape
     if R::ON
         && let Some(r) = rec.stage(c.step, idx)
     {
-        // Only what the tangent pass reads for this rod (the first stage's frame is I).
+        // Only what the sensitivity pass reads for this rod (the first stage's frame is I).
         r.law(tau, b, theta, c.k.at(j));
         if let Some(a) = a {
             r.frame(a);
@@ -479,7 +479,7 @@ fn rk4_rate<K: Compliance, H: Intrinsic, E: Extension, const G: bool, R: Rk4Tape
 /// `F^T` of the world ones, and the step ends at `F q`, `q` the re-orthonormalisation of
 /// `I + h/6 (k1 + 2 k2 + 2 k3 + k4)` (the same map as stepping `F` itself: the
 /// re-orthonormalisation is the same in any rotated axes; computed as that of `F a`, so
-/// that F's round-off does not compound). `rec` gets what the tangent pass reads
+/// that F's round-off does not compound). `rec` gets what the sensitivity pass reads
 /// (`uncertainty::lanes`).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]

@@ -317,7 +317,7 @@ impl Estimator {
     }
 
     /// [`Estimator::estimate`] (`gravity` `None`) or [`Estimator::estimate_with_gravity`],
-    /// `rk4` writing its value on `tape` for its tangent pass (`uncertainty::lanes`);
+    /// `rk4` writing its value on `tape` for its sensitivity pass (`uncertainty::lanes`);
     /// the gravity taken. The same shape, bit for bit.
     pub(crate) fn estimate_on_tape<R: Rk4Tape>(
         &mut self,
@@ -445,7 +445,7 @@ impl Estimator {
         let fused = self.fused;
         // The fused build where the CPU has it (checked when the estimator was
         // built), else the portable one.
-        // `rec: R` passes the recorder to a kernel that takes one (`kernel_builds`).
+        // `rec: R` passes the tape to a kernel that takes one (`kernel_builds`).
         macro_rules! pick {
             ($kernel:ident, $g:literal, $q:expr $(, $rec:ident: $r:ty)?) => {{
                 #[cfg(target_arch = "x86_64")]

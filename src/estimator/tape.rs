@@ -1,16 +1,16 @@
 //! The tape of the `rk4` kernel: the interface through which `rk4` writes the values of
-//! its stages and steps as it estimates, for its tangent pass to read
+//! its stages and steps as it estimates, for its sensitivity pass to read
 //! (`uncertainty::lanes` implements it on its own tapes, in f64 and in f32), and
 //! [`NoTape`], which writes nothing (the plain estimate: the writes compiled away).
 
 use glam::{DMat3, DVec3};
 
-/// Where `rk4` writes what `rk4`'s tangent pass (`uncertainty::lanes`) reads of one
+/// Where `rk4` writes what `rk4`'s sensitivity pass (`uncertainty::lanes`) reads of one
 /// stage's value, in the axes of its step's first frame `F` (each vector `F^T` of the
 /// world one), each tape in its own precision: the stage's frame `F a`, the moment
 /// `tau` and its local `b = a^T tau`, the strain, the position (weightless), the
 /// internal force `n`, the position's rate `a v` and `v`, the compliance and the stretch
-/// and shear compliance at its sample point. `rk4` writes only what the tangent pass
+/// and shear compliance at its sample point. `rk4` writes only what the sensitivity pass
 /// reads for the rod: the frame from the second stage on (the first's is I), the
 /// position without weight, the force and the position's rate with weight, the force,
 /// `v` and the stretch compliance with stretch.
@@ -27,7 +27,7 @@ pub(crate) trait Rk4Slot {
     fn stretch(&mut self, n: DVec3, v: DVec3, e: DVec3);
 }
 
-/// What `rk4`'s tangent pass reads of one step's value: its first frame `F` and last
+/// What `rk4`'s sensitivity pass reads of one step's value: its first frame `F` and last
 /// `F q` (world), `q`, the base force in `F`'s axes, and the coefficients of the
 /// re-orthonormalisation's derivative (`uncertainty::lanes`: the rotation vector of
 /// `dq` along `da` is `(da_x . alpha + da_y . beta + da_z . gamma, da_x . zr, da_x . yr)`).
@@ -44,20 +44,20 @@ pub(crate) struct Rk4Step {
     pub yr: DVec3,
 }
 
-/// Where `rk4` records its value for the tangent pass, or nothing ([`NoTape`]: the
-/// plain estimate, the recording compiled away).
+/// Where `rk4` writes its value for the sensitivity pass, or nothing ([`NoTape`]: the
+/// plain estimate, the writes compiled away).
 pub(crate) trait Rk4Tape {
     /// False for [`NoTape`].
     const ON: bool;
     /// Where a stage is written.
     type Slot: Rk4Slot;
-    /// Stage `k` (0..4) of step `i`, to be written (`None`: not recorded).
+    /// Stage `k` (0..4) of step `i`, to be written (`None`: not on this tape).
     fn stage(&mut self, i: usize, k: usize) -> Option<&mut Self::Slot>;
     /// Step `i`.
     fn step(&mut self, i: usize, v: Rk4Step);
 }
 
-/// Records nothing.
+/// Writes nothing: the plain estimate's tape.
 pub(crate) struct NoTape;
 
 impl Rk4Slot for NoTape {

@@ -1,6 +1,6 @@
 //! Forward-mode derivatives: a dual number ("jet") carrying a value and its derivative
 //! along `N` independent directions, and the small 3-vector, 3 x 3 matrix and quaternion
-//! types the tangent passes ([`super::tangent`]) are written with, generic over the
+//! types the sensitivity passes ([`super::sensitivity`]) are written with, generic over the
 //! scalar so that one pass serves `f64` (the plain map) and [`Jet`] (the map and its
 //! derivative).
 //!
@@ -10,7 +10,7 @@
 
 use std::ops::{Add, AddAssign, Mul, Neg, Sub, SubAssign};
 
-/// A scalar the tangent passes compute with: `f64`, or a [`Jet`] (value and derivatives).
+/// A scalar the sensitivity passes compute with: `f64`, or a [`Jet`] (value and derivatives).
 pub trait Real:
     Copy
     + Add<Output = Self>

@@ -1,5 +1,5 @@
-//! The tangent pass of `rk4` with the directions outermost, as SIMD lanes
-//! (docs/MODEL.md, "Uncertainty: tangents").
+//! The sensitivity pass of `rk4` with the directions outermost, as SIMD lanes
+//! (docs/MODEL.md, "Uncertainty: sensitivities").
 //!
 //! The jet pass (`uncertainty::passes` over [`super::jet::Jet`]) carries every scalar of
 //! the scheme as a value and its derivatives side by side, for every scheme. This pass
@@ -14,7 +14,7 @@
 //!
 //! The pass is written once (the `lane_pass!` macro) and built in two precisions:
 //! - [`double`]: f64 lanes, `[f64; N]` (8 lanes are one AVX-512 register, two AVX2
-//!   registers), for the sensitivities themselves ([`super::TangentEstimator`]);
+//!   registers), for the sensitivities themselves ([`super::SensitivityEstimator`]);
 //! - [`single`]: f32 lanes, eight a pass, in one 256-bit register ([`single_x86::Ymm`]:
 //!   twice the multiply-adds a cycle of f64 lanes, and with AVX-512VL thirty-two
 //!   registers for the pass's state), on a tape the kernel records in f32, for the
@@ -484,7 +484,7 @@ macro_rules! lane_pass {
                 pub yr: Vec3T,
             }
 
-            /// The plain pass's record of its value for the lane passes (`4 segments` stages,
+            /// The tape of the plain pass's value for the lane passes (`4 segments` stages,
             /// `segments` steps; `Estimator::estimate_on_tape`), sized once: the value is stepped
             /// once, by the plain kernel itself (so the published shape is the plain one, bit for
             /// bit), for every chunk of lanes, and the lanes read it from memory instead of
@@ -696,7 +696,7 @@ macro_rules! lane_pass {
             }
 
             /// The derivative of `rk4`'s pass along the lanes, from the value on `tape`,
-            /// each step in the axes of its first frame (docs/MODEL.md, "Uncertainty: tangents"):
+            /// each step in the axes of its first frame (docs/MODEL.md, "Uncertainty: sensitivities"):
             /// `out(i, F_i, F_i^T dp_i, phi_i)` for each point i = 1..=segments, with
             /// `dF_i = F_i [phi_i x]`. The lanes of a stage's frame are `L = F^T dF_stage`: `[phi x]`
             /// for the first stage (three lanes, not nine), and the step's end returns to three by

@@ -1,14 +1,14 @@
 //! The linearised covariance: `Sigma_p = J_w Sigma_w J_w^T + J_k Sigma_k J_k^T` per point
-//! from the tangents of the scheme's own pass (docs/MODEL.md, "Uncertainty: linear").
+//! from the sensitivities of the scheme's own pass (docs/MODEL.md, "Uncertainty: linear").
 //!
 //! With `Sigma = S S^T` (the columns `s_i` of the square root of each source's
 //! covariance, wrench and stiffness independent), `J Sigma J^T = sum_i (J s_i)(J s_i)^T`:
-//! the tangent passes are seeded with the columns `s_i` themselves, so they give `J s_i`
+//! the sensitivity passes are seeded with the columns `s_i` themselves, so they give `J s_i`
 //! directly and the covariance is a sum of outer products, with no Jacobian formed.
 
 use glam::{DMat3, DVec3};
 
-use super::tangent::{Direction, ShapeTangents, TangentEstimator};
+use super::sensitivity::{Direction, SensitivityEstimator, ShapeSensitivities};
 use super::{Method, ShapeCovariance, Sources, UncertaintyError, matrix};
 use crate::covariance::{check_covariance, to_matrix};
 use crate::estimator::{EstimateError, Estimator};
@@ -19,7 +19,7 @@ use crate::wrench::BaseWrench;
 
 /// The linearised propagation of the wrench and stiffness covariance through the
 /// scheme: an [`Estimator`] that also gives each point's position covariance and the
-/// tip frame's rotation covariance, from one tangent pass per [`super::LANES`] noise
+/// tip frame's rotation covariance, from one sensitivity pass per [`super::LANES`] noise
 /// directions. Build once; [`LinearEstimator::estimate`] allocates nothing.
 ///
 /// Exact for the discrete map to first order: where the shape is far from linear in
@@ -27,8 +27,8 @@ use crate::wrench::BaseWrench;
 /// variant ([`super::SigmaPointEstimator`]) keeps the second-order part.
 #[derive(Clone, Debug)]
 pub struct LinearEstimator {
-    tangents: TangentEstimator,
-    buffer: ShapeTangents,
+    sensitivities: SensitivityEstimator,
+    buffer: ShapeSensitivities,
     sources: Vec<&'static str>,
 }
 
@@ -63,10 +63,10 @@ impl LinearEstimator {
                 });
             }
         }
-        let tangents = TangentEstimator::with_directions(rod, scheme, segments, &directions)?;
+        let sensitivities = SensitivityEstimator::with_directions(rod, scheme, segments, &directions)?;
         Ok(Self {
-            buffer: tangents.new_tangents(),
-            tangents,
+            buffer: sensitivities.new_sensitivities(),
+            sensitivities,
             sources: sources.names(),
         })
     }
@@ -74,32 +74,32 @@ impl LinearEstimator {
     /// The same estimator with the generic f64 jet pass for every scheme, `rk4` included
     /// (the reference its f32 lane pass is tested against).
     pub fn with_jets(mut self) -> Self {
-        self.tangents = self.tangents.with_jets();
-        self.buffer = self.tangents.new_tangents();
+        self.sensitivities = self.sensitivities.with_jets();
+        self.buffer = self.sensitivities.new_sensitivities();
         self
     }
 
     /// The same estimator on the portable build (no fused multiply-add).
     pub fn portable(mut self) -> Self {
-        self.tangents = self.tangents.portable();
+        self.sensitivities = self.sensitivities.portable();
         self
     }
 
     /// The plain estimator (scheme, segments, the last sample's diagnostics).
     pub fn estimator(&self) -> &Estimator {
-        self.tangents.estimator()
+        self.sensitivities.estimator()
     }
 
     /// The independent noise directions (the rank of the wrench covariance plus that of
     /// the stiffness covariance).
     pub fn directions(&self) -> usize {
-        self.tangents.directions()
+        self.sensitivities.directions()
     }
 
-    /// Passes per sample: the shape's and one tangent pass per [`super::LANES`] directions
+    /// Passes per sample: the shape's and one sensitivity pass per [`super::LANES`] directions
     /// (`rk4`: one f32 lane pass per eight).
     pub fn passes(&self) -> usize {
-        1 + self.tangents.covariance_passes()
+        1 + self.sensitivities.covariance_passes()
     }
 
     /// The method, for the output.
@@ -114,17 +114,17 @@ impl LinearEstimator {
 
     /// A shape buffer sized for this estimator.
     pub fn new_shape(&self) -> RodShape {
-        self.tangents.new_shape()
+        self.sensitivities.new_shape()
     }
 
     /// A covariance buffer sized for this estimator.
     pub fn new_covariance(&self) -> ShapeCovariance {
-        ShapeCovariance::new(self.tangents.estimator().segments())
+        ShapeCovariance::new(self.sensitivities.estimator().segments())
     }
 
     /// The shape at `wrench` into `shape` and its covariance into `cov`, under the rod
     /// file's gravity. Errors as [`Estimator::estimate`] (then neither buffer is
-    /// touched). Tangents that overflow leave the shape valid and the covariance
+    /// touched). Sensitivities that overflow leave the shape valid and the covariance
     /// infinite ([`ShapeCovariance::is_finite`]).
     pub fn estimate(
         &mut self,
@@ -154,23 +154,23 @@ impl LinearEstimator {
         shape: &mut RodShape,
         cov: &mut ShapeCovariance,
     ) -> Result<(), EstimateError> {
-        let expected = self.tangents.estimator().segments() + 1;
+        let expected = self.sensitivities.estimator().segments() + 1;
         if cov.positions.len() != expected {
             return Err(EstimateError::ShapeSize {
                 expected,
                 got: cov.positions.len(),
             });
         }
-        if self.tangents.has_lanes() {
-            // rk4: summed straight from the lanes, no tangent buffer.
-            self.tangents
+        if self.sensitivities.has_lanes() {
+            // rk4: summed straight from the lanes, no sensitivity buffer.
+            self.sensitivities
                 .estimate_outer(wrench, gravity, shape, &mut cov.positions, &mut cov.tip_rotation)?;
         } else {
             match gravity {
                 Some(g) => self
-                    .tangents
+                    .sensitivities
                     .estimate_with_gravity(wrench, g, shape, &mut self.buffer)?,
-                None => self.tangents.estimate(wrench, shape, &mut self.buffer)?,
+                None => self.sensitivities.estimate(wrench, shape, &mut self.buffer)?,
             }
             let n = self.buffer.directions();
             for (i, out) in cov.positions.iter_mut().enumerate() {

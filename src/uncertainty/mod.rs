@@ -28,14 +28,14 @@ mod linear;
 mod matrix;
 pub mod noise;
 mod passes;
-pub mod tangent;
+pub mod sensitivity;
 
 use glam::{DMat3, DQuat, DVec3};
 use thiserror::Error;
 
 pub use linear::LinearEstimator;
 pub use matrix::largest_eigenvalue;
-pub use tangent::{Direction, LANES, ShapeTangents, TangentEstimator};
+pub use sensitivity::{Direction, LANES, SensitivityEstimator, ShapeSensitivities};
 
 use crate::covariance::{CovarianceProblem, Matrix6, check_covariance, diagonal, to_matrix};
 use crate::estimator::{EstimateError, Estimator};
@@ -123,7 +123,7 @@ impl Default for SigmaPointSettings {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Method {
     /// Linearised: `J Sigma J^T` with the Jacobian of the scheme's own pass by forward
-    /// mode ([`LinearEstimator`]); the default (one tangent pass for up to
+    /// mode ([`LinearEstimator`]); the default (one sensitivity pass for up to
     /// [`LANES`] noise directions).
     #[default]
     Linear,
@@ -202,7 +202,7 @@ impl CovarianceEstimator {
         }
     }
 
-    /// Passes of the scheme per sample (tangent passes count as one each; a tangent
+    /// Passes of the scheme per sample (sensitivity passes count as one each; a sensitivity
     /// pass costs several plain ones: README, "Uncertainty").
     pub fn passes(&self) -> usize {
         match self {

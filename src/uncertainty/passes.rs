@@ -3,11 +3,11 @@
 //! `body.rs`, without fused multiply-add), with a [`super::jet::Jet`] it is that map
 //! and its exact derivative along the jet's directions (forward mode: every branch the
 //! scheme takes is decided on the value, as the plain pass decides it, and each
-//! operation carries its own derivative, so the tangent is that of the discrete map,
+//! operation carries its own derivative, so the sensitivity is that of the discrete map,
 //! normalisations, projections, exponentials and Newton steps included).
 //!
-//! The plain kernels stay the hot path of the shape; these are the tangent path. A
-//! unit test in `tangent.rs` checks that the value part of a jet pass reproduces the
+//! The plain kernels stay the hot path of the shape; these are the sensitivity path. A
+//! unit test in `sensitivity.rs` checks that the value part of a jet pass reproduces the
 //! plain estimator's shape to round-off for every scheme (it is the same map).
 
 use glam::DVec3;
@@ -124,7 +124,7 @@ pub(crate) fn run<T: Real>(scheme: Scheme, law: &Law<T>, load: &Load<T>, out: &m
         Scheme::ChainMid => chain_mid(law, load, out),
         Scheme::Rk4 => rk4(law, load, out),
         Scheme::Rk4Quat => rk4_quat(law, load, out),
-        // magnus4-f32's tangent is that of the same scheme in f64 (f32 rounding has no derivative).
+        // magnus4-f32's sensitivity is that of the same scheme in f64 (f32 rounding has no derivative).
         Scheme::Magnus4 | Scheme::Magnus4F32 => magnus4(law, load, out),
         Scheme::Rk6 => body_rk::<Butcher6, T>(law, load, out),
     }

@@ -11,7 +11,7 @@ use rodshape::rng::Rng;
 use rodshape::uncertainty::rotation_vector;
 use rodshape::{BaseWrench, Profile, Rod};
 
-/// A rod of every kind the tangent passes are tested on: plain, heavy, curved, tapered
+/// A rod of every kind the sensitivity passes are tested on: plain, heavy, curved, tapered
 /// (stations) and stretchable.
 pub fn rods() -> Vec<(&'static str, Rod)> {
     let plain = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();

@@ -1,12 +1,12 @@
 //! The sensitivities of the estimated shape: the derivative of every point's position
 //! and frame with respect to the base wrench and the stiffness parameters, by forward
-//! mode through the scheme's own pass (docs/MODEL.md, "Uncertainty: tangents").
+//! mode through the scheme's own pass (docs/MODEL.md, "Uncertainty: sensitivities").
 //!
 //! One pass of `uncertainty::passes` (private) over [`Jet`]s with [`LANES`] derivative lanes gives
 //! the shape's derivative along up to [`LANES`] directions at once; more directions
 //! (a profiled rod's station values) take one more pass per [`LANES`]. A direction is a
 //! change of the wrench (6 numbers, base frame) and of the stiffness parameters
-//! ([`Rod::stiffness_parameters`]) together: [`TangentEstimator::new`] takes the unit
+//! ([`Rod::stiffness_parameters`]) together: [`SensitivityEstimator::new`] takes the unit
 //! directions (the Jacobian), the linearised covariance ([`super::LinearEstimator`])
 //! the columns of the covariance's square root (the Jacobian times them, which is all
 //! the covariance needs).
@@ -23,11 +23,11 @@ use crate::scheme::Scheme;
 use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
 
-/// Derivative lanes per tangent pass: the six wrench components and the three uniform
+/// Derivative lanes per sensitivity pass: the six wrench components and the three uniform
 /// stiffnesses in one pass.
 pub const LANES: usize = 9;
 
-/// The jet of a tangent pass.
+/// The jet of a sensitivity pass.
 type Lane = Jet<LANES>;
 
 /// One direction of change: of the base wrench (`fx .. mz`, N and N·m, base frame) and
@@ -41,9 +41,9 @@ pub struct Direction {
 }
 
 /// The derivatives of a shape along each direction, preallocated
-/// ([`TangentEstimator::new_tangents`]).
+/// ([`SensitivityEstimator::new_sensitivities`]).
 #[derive(Clone, Debug, PartialEq)]
-pub struct ShapeTangents {
+pub struct ShapeSensitivities {
     directions: usize,
     /// Point i's position derivative along direction d at `i * directions + d`, m per
     /// unit of the direction, base frame (zero at the clamped base).
@@ -55,8 +55,8 @@ pub struct ShapeTangents {
     pub rotations: Vec<DVec3>,
 }
 
-impl ShapeTangents {
-    /// Zero tangents for `segments + 1` points and `directions` directions.
+impl ShapeSensitivities {
+    /// Zero sensitivities for `segments + 1` points and `directions` directions.
     pub fn new(segments: usize, directions: usize) -> Self {
         Self {
             directions,
@@ -141,21 +141,21 @@ enum LanePasses {
 }
 
 /// An [`Estimator`] that also gives the derivative of the shape along chosen directions
-/// of the wrench and the stiffness. Build once; [`TangentEstimator::estimate`]
+/// of the wrench and the stiffness. Build once; [`SensitivityEstimator::estimate`]
 /// allocates nothing.
 ///
-/// `rk4` runs its own tangent pass with the directions as SIMD lanes; every other
-/// scheme (and `rk4` after [`TangentEstimator::with_jets`]) the generic jet pass. The
+/// `rk4` runs its own sensitivity pass with the directions as SIMD lanes; every other
+/// scheme (and `rk4` after [`SensitivityEstimator::with_jets`]) the generic jet pass. The
 /// two differentiate the same map.
 #[derive(Clone, Debug)]
-pub struct TangentEstimator {
+pub struct SensitivityEstimator {
     nominal: Estimator,
     chunks: Vec<Chunk>,
     lane_passes: Option<LanePasses>,
     /// The covariance's f32 lane passes (`rk4`; empty otherwise).
     single: Vec<SingleChunk>,
-    /// The lane passes' record of the value (sized once; empty without them), in f64
-    /// for the tangents and in f32 for the covariance.
+    /// The lane passes' tape of the value (sized once; empty without them), in f64
+    /// for the sensitivities and in f32 for the covariance.
     tape: double::Tape,
     tape32: single::Tape,
     hat: Vec<DVec3>,
@@ -164,9 +164,9 @@ pub struct TangentEstimator {
     build: Build,
 }
 
-impl TangentEstimator {
+impl SensitivityEstimator {
     /// The estimator with the unit directions: the six wrench components (`fx .. mz`)
-    /// then each stiffness parameter ([`Rod::stiffness_parameters`]): the tangents are
+    /// then each stiffness parameter ([`Rod::stiffness_parameters`]): the sensitivities are
     /// the Jacobian of the shape.
     pub fn new(rod: &Rod, scheme: Scheme, segments: usize) -> Result<Self, EstimateError> {
         let nk = rod.stiffness_parameters().len();
@@ -293,7 +293,7 @@ impl TangentEstimator {
         self
     }
 
-    /// The same estimator on the portable build (no fused multiply-add), shape and tangents.
+    /// The same estimator on the portable build (no fused multiply-add), shape and sensitivities.
     pub fn portable(mut self) -> Self {
         self.nominal = self.nominal.portable();
         self.build = Build::Portable;
@@ -310,7 +310,7 @@ impl TangentEstimator {
         self.directions
     }
 
-    /// Tangent passes per sample (one per [`LANES`] directions; `rk4`: one per 8 or 12),
+    /// Sensitivity passes per sample (one per [`LANES`] directions; `rk4`: one per 8 or 12),
     /// besides the shape's.
     pub fn passes(&self) -> usize {
         match &self.lane_passes {
@@ -321,7 +321,7 @@ impl TangentEstimator {
     }
 
     /// Passes per sample of the linearised covariance besides the shape's: `rk4`'s f32
-    /// lane passes (one per eight directions), else [`TangentEstimator::passes`].
+    /// lane passes (one per eight directions), else [`SensitivityEstimator::passes`].
     pub(crate) fn covariance_passes(&self) -> usize {
         if self.has_lanes() {
             self.single.len()
@@ -335,35 +335,35 @@ impl TangentEstimator {
         self.nominal.new_shape()
     }
 
-    /// A tangent buffer sized for this estimator.
-    pub fn new_tangents(&self) -> ShapeTangents {
-        ShapeTangents::new(self.nominal.segments(), self.directions)
+    /// A sensitivity buffer sized for this estimator.
+    pub fn new_sensitivities(&self) -> ShapeSensitivities {
+        ShapeSensitivities::new(self.nominal.segments(), self.directions)
     }
 
-    /// The shape at `wrench` (the plain estimator's, bit for bit) and its tangents,
+    /// The shape at `wrench` (the plain estimator's, bit for bit) and its sensitivities,
     /// under the rod file's gravity. Errors as [`Estimator::estimate`], or
-    /// [`EstimateError::ShapeSize`] for a tangent buffer of another size; then neither
-    /// buffer is touched. Tangents that overflow are left non-finite
-    /// ([`ShapeTangents::is_finite`]).
+    /// [`EstimateError::ShapeSize`] for a sensitivity buffer of another size; then neither
+    /// buffer is touched. Sensitivities that overflow are left non-finite
+    /// ([`ShapeSensitivities::is_finite`]).
     pub fn estimate(
         &mut self,
         wrench: &BaseWrench,
         shape: &mut RodShape,
-        tangents: &mut ShapeTangents,
+        sensitivities: &mut ShapeSensitivities,
     ) -> Result<(), EstimateError> {
-        self.estimate_under(wrench, None, shape, tangents)
+        self.estimate_under(wrench, None, shape, sensitivities)
     }
 
-    /// [`TangentEstimator::estimate`] with this sample's gravity vector (m/s², base
+    /// [`SensitivityEstimator::estimate`] with this sample's gravity vector (m/s², base
     /// frame), as [`Estimator::estimate_with_gravity`].
     pub fn estimate_with_gravity(
         &mut self,
         wrench: &BaseWrench,
         gravity: DVec3,
         shape: &mut RodShape,
-        tangents: &mut ShapeTangents,
+        sensitivities: &mut ShapeSensitivities,
     ) -> Result<(), EstimateError> {
-        self.estimate_under(wrench, Some(gravity), shape, tangents)
+        self.estimate_under(wrench, Some(gravity), shape, sensitivities)
     }
 
     fn estimate_under(
@@ -371,23 +371,23 @@ impl TangentEstimator {
         wrench: &BaseWrench,
         gravity: Option<DVec3>,
         shape: &mut RodShape,
-        tangents: &mut ShapeTangents,
+        sensitivities: &mut ShapeSensitivities,
     ) -> Result<(), EstimateError> {
         let expected = self.nominal.segments() + 1;
-        if tangents.directions != self.directions || tangents.positions.len() != expected * self.directions {
+        if sensitivities.directions != self.directions || sensitivities.positions.len() != expected * self.directions {
             return Err(EstimateError::ShapeSize {
                 expected,
-                got: tangents.points(),
+                got: sensitivities.points(),
             });
         }
         let g = self.nominal_shape(wrench, gravity, shape, false)?;
-        self.tangents(wrench, g, tangents);
+        self.sensitivities(wrench, g, sensitivities);
         Ok(())
     }
 
     /// The plain estimator's shape under `gravity` (the rod file's when `None`), its value
     /// recorded for the lane passes when they run (in f32 for the covariance's when
-    /// `single`); the gravity the tangents are taken under.
+    /// `single`); the gravity the sensitivities are taken under.
     fn nominal_shape(
         &mut self,
         wrench: &BaseWrench,
@@ -414,16 +414,16 @@ impl TangentEstimator {
         }
     }
 
-    /// True when the tangents come from `rk4`'s lane pass (then
-    /// [`TangentEstimator::estimate_outer`] sums straight from the lanes).
+    /// True when the sensitivities come from `rk4`'s lane pass (then
+    /// [`SensitivityEstimator::estimate_outer`] sums straight from the lanes).
     pub(crate) fn has_lanes(&self) -> bool {
         self.lane_passes.is_some()
     }
 
-    /// The shape and, for each point, `sum_d t_d t_d^T` of its position tangents, and of
-    /// the tip frame's rotation tangents, summed straight from the lanes (no tangent
+    /// The shape and, for each point, `sum_d t_d t_d^T` of its position sensitivities, and of
+    /// the tip frame's rotation sensitivities, summed straight from the lanes (no sensitivity
     /// buffer): the linearised covariance when the directions are the covariance's
-    /// square-root columns. Only with the lane pass ([`TangentEstimator::has_lanes`]);
+    /// square-root columns. Only with the lane pass ([`SensitivityEstimator::has_lanes`]);
     /// `positions` holds `segments + 1` matrices (checked by the caller).
     pub(crate) fn estimate_outer(
         &mut self,
@@ -441,13 +441,13 @@ impl TangentEstimator {
         Ok(())
     }
 
-    /// The tangent passes: `rk4`'s lane pass (fused where the CPU has FMA), else the jet
+    /// The sensitivity passes: `rk4`'s lane pass (fused where the CPU has FMA), else the jet
     /// pass.
-    fn tangents(&self, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
+    fn sensitivities(&self, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeSensitivities) {
         match &self.lane_passes {
             Some(LanePasses::Eight(c)) => run_lanes(self, c, gravity, out),
             Some(LanePasses::Twelve(c)) => run_lanes(self, c, gravity, out),
-            None => run_tangents(self, wrench, gravity, out),
+            None => run_sensitivities(self, wrench, gravity, out),
         }
     }
 }
@@ -543,9 +543,9 @@ fn single_chunks(directions: &[Direction], count: usize, at: &dyn Fn(usize, &Dir
         .collect()
 }
 
-/// Where a tangent pass's lanes go: `rot dp` and `phi` of each lane into the tangent
+/// Where a sensitivity pass's lanes go: `rot dp` and `phi` of each lane into the sensitivity
 /// buffer.
-struct TangentOut<'a> {
+struct SensitivityOut<'a> {
     positions: &'a mut [DVec3],
     rotations: &'a mut [DVec3],
     directions: usize,
@@ -553,7 +553,7 @@ struct TangentOut<'a> {
     count: usize,
 }
 
-impl double::Out for TangentOut<'_> {
+impl double::Out for SensitivityOut<'_> {
     #[inline(always)]
     fn point<T: double::Lane>(&mut self, i: usize, rot: &DMat3, dp: &double::V<T>, phi: &double::V<T>) {
         let base = i * self.directions + self.first;
@@ -564,8 +564,13 @@ impl double::Out for TangentOut<'_> {
     }
 }
 
-/// `rk4`'s lane passes into `out`, from the value recorded by [`TangentEstimator::nominal_shape`].
-fn run_lanes<const N: usize>(est: &TangentEstimator, chunks: &[LaneChunk<N>], gravity: DVec3, out: &mut ShapeTangents) {
+/// `rk4`'s lane passes into `out`, from the value recorded by [`SensitivityEstimator::nominal_shape`].
+fn run_lanes<const N: usize>(
+    est: &SensitivityEstimator,
+    chunks: &[LaneChunk<N>],
+    gravity: DVec3,
+    out: &mut ShapeSensitivities,
+) {
     let dirs = out.directions;
     for m in 0..dirs {
         out.positions[m] = DVec3::ZERO;
@@ -585,7 +590,7 @@ fn run_lanes<const N: usize>(est: &TangentEstimator, chunks: &[LaneChunk<N>], gr
             step: est.nominal.discrete().step,
             segments: est.nominal.segments(),
         };
-        let mut sink = TangentOut {
+        let mut sink = SensitivityOut {
             positions: &mut out.positions,
             rotations: &mut out.rotations,
             directions: dirs,
@@ -617,8 +622,8 @@ impl single::Out for OuterOut<'_> {
 }
 
 /// `rk4`'s f32 lane passes summed into `sum_d t_d t_d^T` per point (unused lanes are
-/// zero), from the value recorded in f32 by [`TangentEstimator::nominal_shape`].
-fn outer_lanes(est: &TangentEstimator, gravity: DVec3, positions: &mut [DMat3], tip_rotation: &mut DMat3) {
+/// zero), from the value recorded in f32 by [`SensitivityEstimator::nominal_shape`].
+fn outer_lanes(est: &SensitivityEstimator, gravity: DVec3, positions: &mut [DMat3], tip_rotation: &mut DMat3) {
     let weight = est.nominal.discrete().weight(gravity).map(|w| w.as_vec3());
     for chunk in &est.single {
         let law = single::Law {
@@ -675,7 +680,7 @@ fn body_bounds(rod: &DiscreteRod, wrench: &BaseWrench, weight: DVec3) -> (f64, f
 
 /// The jet passes (plain x86-64: without FMA contraction a fused build of the jets gained
 /// little and doubled their compile time).
-fn run_tangents(est: &TangentEstimator, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeTangents) {
+fn run_sensitivities(est: &SensitivityEstimator, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeSensitivities) {
     let weight = est.nominal.discrete().weight(gravity);
     let bounds = body_bounds(est.nominal.discrete(), wrench, weight.unwrap_or(DVec3::ZERO));
     let w = wrench.to_array();
@@ -710,7 +715,7 @@ fn run_tangents(est: &TangentEstimator, wrench: &BaseWrench, gravity: DVec3, out
                 let rv = r.value();
                 for l in 0..lanes {
                     positions[base + l] = DVec3::new(p.x.d[l], p.y.d[l], p.z.d[l]);
-                    rotations[base + l] = frame_tangent(&rv, r, l);
+                    rotations[base + l] = frame_sensitivity(&rv, r, l);
                 }
             },
         );
@@ -720,7 +725,7 @@ fn run_tangents(est: &TangentEstimator, wrench: &BaseWrench, gravity: DVec3, out
 /// The rotation vector `delta = vee(F^T dF)` of a frame's derivative along lane `l`, in
 /// the frame's own axes (the skew part: `F^T dF` is skew to round-off).
 #[inline(always)]
-fn frame_tangent(f: &DMat3, r: &M3<Lane>, l: usize) -> DVec3 {
+fn frame_sensitivity(f: &DMat3, r: &M3<Lane>, l: usize) -> DVec3 {
     let d = |c: &V3<Lane>| DVec3::new(c.x.d[l], c.y.d[l], c.z.d[l]);
     let (dx, dy, dz) = (d(&r.x), d(&r.y), d(&r.z));
     0.5 * DVec3::new(
@@ -730,10 +735,10 @@ fn frame_tangent(f: &DMat3, r: &M3<Lane>, l: usize) -> DVec3 {
     )
 }
 
-/// The value part of a jet pass at `wrench`, for the tests: the shape the tangent
+/// The value part of a jet pass at `wrench`, for the tests: the shape the sensitivity
 /// passes follow.
 #[cfg(test)]
-pub(crate) fn value_shape(est: &TangentEstimator, wrench: &BaseWrench, out: &mut RodShape) {
+pub(crate) fn value_shape(est: &SensitivityEstimator, wrench: &BaseWrench, out: &mut RodShape) {
     let gravity = est.nominal.default_gravity();
     let weight = est.nominal.discrete().weight(gravity);
     let chunk = &est.chunks[0];
@@ -798,19 +803,19 @@ mod tests {
     }
 
     /// The value part of every jet pass is the plain estimator's shape to round-off:
-    /// the tangent passes differentiate the same map the estimator computes.
+    /// the sensitivity passes differentiate the same map the estimator computes.
     #[test]
     fn value_part_is_the_plain_shape() {
         let w = BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]);
         for (name, rod) in rods() {
             for scheme in Scheme::ALL {
                 for fused in [true, false] {
-                    let mut est = TangentEstimator::new(&rod, scheme, 12).unwrap();
+                    let mut est = SensitivityEstimator::new(&rod, scheme, 12).unwrap();
                     if !fused {
                         est = est.portable();
                     }
                     let (mut shape, mut value) = (est.new_shape(), est.new_shape());
-                    let mut t = est.new_tangents();
+                    let mut t = est.new_sensitivities();
                     est.estimate(&w, &mut shape, &mut t).unwrap();
                     value_shape(&est, &w, &mut value);
                     let tol = if scheme == Scheme::Magnus4F32 { 1e-5 } else { 1e-13 };
