@@ -65,7 +65,7 @@ pub enum InternalError {
 }
 
 /// Internal loads at every point of `shape` (estimated for `wrench`, with the rod's
-/// weight under `gravity`, m/s² base frame; pass [`Rod::default_acceleration`] for the
+/// weight under `gravity`, m/s² base frame; pass [`Rod::default_gravity`] for the
 /// rod file's), into `out` (one entry per point).
 pub fn internal_loads(
     rod: &Rod,

@@ -663,7 +663,7 @@ impl Rod {
     }
 
     /// The gravitational acceleration of the rod file (m/s², base frame); zero without `[gravity]`.
-    pub fn default_acceleration(&self) -> DVec3 {
+    pub fn default_gravity(&self) -> DVec3 {
         self.gravity.map_or(DVec3::ZERO, |g| DVec3::from_array(g.acceleration))
     }
 

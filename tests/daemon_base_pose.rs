@@ -343,7 +343,7 @@ fn run_internal_publishes_the_internal_loads() {
             .collect();
         let wrench = BaseWrench::from_array(w.clone().try_into().unwrap());
         est.estimate(&wrench, &mut shape).unwrap();
-        internal_loads(&rod, &wrench, rod.default_acceleration(), &shape, &mut loads).unwrap();
+        internal_loads(&rod, &wrench, rod.default_gravity(), &shape, &mut loads).unwrap();
         let internal = v["internal"].as_array().unwrap();
         assert_eq!(internal.len(), 17);
         for (got, want) in internal.iter().zip(&loads) {

@@ -10,7 +10,7 @@ use rodshape::{BaseWrench, Estimator, Profile, Rod, RodShape, Scheme};
 
 fn loads(rod: &Rod, w: &BaseWrench, s: &RodShape) -> Vec<InternalLoad> {
     let mut out = vec![InternalLoad::default(); s.positions.len()];
-    internal_loads(rod, w, rod.default_acceleration(), s, &mut out).unwrap();
+    internal_loads(rod, w, rod.default_gravity(), s, &mut out).unwrap();
     out
 }
 

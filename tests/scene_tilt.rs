@@ -4,7 +4,7 @@
 
 use glam::DVec3;
 use rodshape::Estimator;
-use rodshape::scene::source::{Pace, SimulatedSource};
+use rodshape::scene::source::{Pace, SimulatedSensor};
 use rodshape::scene::{BaseTilt, Scene};
 use rodshape::sensor::mounting::Mounting;
 
@@ -19,7 +19,7 @@ fn tilting_base_turns_the_weight_and_the_estimate_follows_with_gravity_per_sampl
     let tilt = scene.base_tilt.unwrap();
     let rod = scene.rod.clone();
     let (scheme, segments) = (scene.scheme, scene.segments);
-    let mut src = SimulatedSource::new(scene.clone(), Mounting::IDENTITY, Pace::AsFastAsPossible).unwrap();
+    let mut src = SimulatedSensor::new(scene.clone(), Mounting::IDENTITY, Pace::AsFastAsPossible).unwrap();
     let mut est = Estimator::new(&rod, scheme, segments).unwrap();
     let mut with_g = est.new_shape();
     let mut fixed_g = est.new_shape();

@@ -196,7 +196,7 @@ fn replay(
         let mut loads_ok = false;
         if rod.section.and_then(|s| s.max_strain).is_some() || with_internal {
             loads.resize(shape.positions.len(), Default::default());
-            let g = gravity.unwrap_or(rod.default_acceleration());
+            let g = gravity.unwrap_or(rod.default_gravity());
             loads_ok = rodshape::internal::internal_loads(&rod, w, g, shape, &mut loads).is_ok();
             if loads_ok
                 && rod.section.and_then(|s| s.max_strain).is_some()

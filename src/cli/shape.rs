@@ -150,7 +150,7 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
             args.gravity.unwrap_or_default()
         )
     }
-    let gravity = args.gravity.unwrap_or_else(|| rod.default_acceleration());
+    let gravity = args.gravity.unwrap_or_else(|| rod.default_gravity());
     match args.gravity {
         Some(g) => estimator.estimate_with_gravity(&args.wrench, g, &mut shape)?,
         None => estimator.estimate(&args.wrench, &mut shape)?,

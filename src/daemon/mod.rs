@@ -256,7 +256,7 @@ pub fn run_with_extras(
     }
     let gravity = config.gravity;
     // Before the first base pose: the fixed orientation's gravity, else the rod file's.
-    let fallback_gravity = gravity.unwrap_or(rod.default_acceleration());
+    let fallback_gravity = gravity.unwrap_or(rod.default_gravity());
     let max_pose_age = config.max_pose_age;
     // The strain limit costs a pass over the points only when the rod file sets one, the
     // internal loads only when asked for (`internal`).
@@ -484,7 +484,7 @@ pub fn run_with_extras(
                         rec.internal.clear();
                         if let Some(r) = &loads_rod {
                             let out = &mut loads[..shape.positions.len()];
-                            let g = sample_gravity.unwrap_or(r.default_acceleration());
+                            let g = sample_gravity.unwrap_or(r.default_gravity());
                             if crate::internal::internal_loads(r, &sample.wrench, g, shape, out).is_ok() {
                                 if strain_limit && crate::internal::strain_excess(r, out).is_some() {
                                     bits |= flags::STRAIN_LIMIT;

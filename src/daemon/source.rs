@@ -5,7 +5,7 @@ use std::time::Duration;
 #[cfg(any(feature = "serial", feature = "ati"))]
 use std::time::Instant;
 
-use crate::scene::source::{Pace, SimulatedSource};
+use crate::scene::source::{Pace, SimulatedSensor};
 use crate::scene::{Scene, SceneError};
 #[cfg(feature = "serial")]
 use crate::sensor::serial::{ReaderConfig, ReaderCounters, ReaderError, SerialReader};
@@ -240,7 +240,7 @@ impl Source for SerialSource {
 
 /// A scene played in process at the sensor's rate (the daemon's embedded default).
 pub struct SimSource {
-    source: SimulatedSource,
+    source: SimulatedSensor,
     period: f64,
     name: String,
 }
@@ -251,7 +251,7 @@ impl SimSource {
         let period = Self::sample_period_of(&scene);
         let mounting = scene.mounting;
         Ok(Self {
-            source: SimulatedSource::new(scene, mounting, Pace::RealTime)?,
+            source: SimulatedSensor::new(scene, mounting, Pace::RealTime)?,
             period,
             name,
         })
@@ -260,7 +260,7 @@ impl SimSource {
 
 impl SimSource {
     /// Also publishes the scene's base orientations to `target` (a loopback address), as
-    /// `--base-pose udp://` reads them ([`SimulatedSource::with_base_pose`]).
+    /// `--base-pose udp://` reads them ([`SimulatedSensor::with_base_pose`]).
     pub fn with_base_pose(mut self, target: std::net::SocketAddr) -> Result<Self, SceneError> {
         self.source = self.source.with_base_pose(target)?;
         Ok(self)

@@ -111,7 +111,7 @@ impl DiscreteRod {
             linear_density: rod.linear_density().unwrap_or(0.0),
             extension,
             mass,
-            default_gravity: rod.default_acceleration(),
+            default_gravity: rod.default_gravity(),
         }
     }
 

@@ -19,7 +19,7 @@ use crate::scheme::Scheme;
 
 /// The stiffness model asked for.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Method {
+pub enum StiffnessModel {
     /// A profile along the rod ([`ProfileModel`]), by the forward fit over `rk4` (or, from
     /// full shapes with [`StiffnessRequest::scheme`] `chain`, the linear chain formula).
     Profile(ProfileModel),
@@ -37,7 +37,7 @@ pub struct StiffnessRequest<'a> {
     /// identify); false when it only carries the length (a starting guess is then made).
     pub has_prior: bool,
     /// The model.
-    pub method: Method,
+    pub model: StiffnessModel,
     /// `chain` or `rk4` [default: rk4, chain for per-joint].
     pub scheme: Option<Scheme>,
     /// Noise, thresholds, the forward map's steps.
@@ -89,14 +89,14 @@ pub fn fit_stiffness(
     let settings = request.settings;
     settings.validate()?;
     let unsupported = |why: String| IdentifyError::Unsupported(why);
-    let scheme = match (request.method, request.scheme) {
-        (Method::PerJoint, None | Some(Scheme::Chain)) => Scheme::Chain,
-        (Method::PerJoint, Some(s)) => {
+    let scheme = match (request.model, request.scheme) {
+        (StiffnessModel::PerJoint, None | Some(Scheme::Chain)) => Scheme::Chain,
+        (StiffnessModel::PerJoint, Some(s)) => {
             return Err(unsupported(format!(
                 "the per-joint model identifies the springs of the paper's chain (scheme chain); for the continuous rod ({s}) use the stations model"
             )));
         }
-        (Method::Profile(model), s) => {
+        (StiffnessModel::Profile(model), s) => {
             model.validate()?;
             match s {
                 None => Scheme::Rk4,
@@ -127,7 +127,7 @@ pub fn fit_stiffness(
     let mut start = request.prior.clone();
     if let Some(samples) = shapes {
         let segments = samples.first().map_or(0, |s| s.shape.segments());
-        let Method::Profile(model) = request.method else {
+        let StiffnessModel::Profile(model) = request.model else {
             let joints = joints(request.prior, samples, settings)?;
             return Ok(StiffnessFit {
                 result: FitResult::Joints(joints),
@@ -168,7 +168,7 @@ pub fn fit_stiffness(
             has_prior: request.has_prior,
         });
     }
-    let Method::Profile(model) = request.method else {
+    let StiffnessModel::Profile(model) = request.model else {
         unreachable!("per-joint without shapes was refused above")
     };
     let what = match data {

@@ -96,9 +96,10 @@ pub use joint::{
     joints_with,
 };
 pub use linear::profile_from_shapes;
-pub use method::{FitResult, IdentifiedRod, Method, StiffnessFit, StiffnessRequest, fit_stiffness};
+pub use method::{FitResult, IdentifiedRod, StiffnessFit, StiffnessModel, StiffnessRequest, fit_stiffness};
 pub use residuals::{
-    Measured, SampleResidual, Summary, interpolate_positions, rotation_angle_between, sample_residual, summarise,
+    Measured, ResidualSummary, SampleResidual, interpolate_positions, rotation_angle_between, sample_residual,
+    summarise,
 };
 
 /// Why an identification could not be run.

@@ -130,9 +130,9 @@ pub fn sample_residual(predicted: &RodShape, length: f64, measured: &Measured) -
     out
 }
 
-/// Summary of one residual over samples: RMS, largest, and the sample with the largest.
+/// The summary of one residual over samples: RMS, largest, and the sample with the largest.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Summary {
+pub struct ResidualSummary {
     /// RMS over the samples that have it.
     pub rms: f64,
     /// Largest value.
@@ -144,7 +144,7 @@ pub struct Summary {
 }
 
 /// Summarises one field of many sample residuals (`None` when no sample has it).
-pub fn summarise(values: impl IntoIterator<Item = Option<f64>>) -> Option<Summary> {
+pub fn summarise(values: impl IntoIterator<Item = Option<f64>>) -> Option<ResidualSummary> {
     let mut sum = 0.0;
     let mut count = 0;
     let mut max = (0.0, 0);
@@ -157,7 +157,7 @@ pub fn summarise(values: impl IntoIterator<Item = Option<f64>>) -> Option<Summar
             }
         }
     }
-    (count > 0).then(|| Summary {
+    (count > 0).then(|| ResidualSummary {
         rms: (sum / count as f64).sqrt(),
         max: max.0,
         worst_sample: max.1,

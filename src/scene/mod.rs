@@ -1,7 +1,7 @@
 //! Simulated sensors: a scene (rod, tip-load program, sensor effects) played as
 //! the firmware of a Bota or Robotiq sensor, on a pseudo-terminal
 //! ([`pty::PtySimulator`], what `firmware-sim` runs) or in-process without one
-//! ([`source::SimulatedSource`], the daemon's embedded default).
+//! ([`source::SimulatedSensor`], the daemon's embedded default).
 //!
 //! The true base wrench of each sample comes from the tip load by solving the
 //! small boundary problem `m_b = m_t + p_tip(w) x f_t (+ weight)` with a few
@@ -485,7 +485,7 @@ impl Scene {
     /// Gravity in the base frame at time `t` (s), m/s²: the rod's acceleration turned by
     /// the base tilt (zero when the rod has no weight).
     pub fn gravity_at(&self, t: f64) -> glam::DVec3 {
-        let g = self.rod.default_acceleration();
+        let g = self.rod.default_gravity();
         match &self.base_tilt {
             Some(tilt) => tilt.orientation_at(t).inverse() * g,
             None => g,

@@ -64,7 +64,7 @@ impl PoseSchedule {
             value,
             expected: expected.to_owned(),
         };
-        let g = scene.rod.default_acceleration();
+        let g = scene.rod.default_gravity();
         if scene.rod.active_gravity().is_none() || (g.length() - crate::rod::STANDARD_GRAVITY).abs() > 1e-9 {
             return Err(invalid(
                 "base_pose",

@@ -20,18 +20,18 @@ use crate::sensor::{AnyDecoder, FaultCounters, Protocol, WrenchSample, robotiq};
 /// How the simulated clock runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Pace {
-    /// Samples come at the sensor's rate in wall-clock time ([`SimulatedSource::next_sample`] sleeps).
+    /// Samples come at the sensor's rate in wall-clock time ([`SimulatedSensor::next_sample`] sleeps).
     RealTime,
     /// The clock jumps to the next sample at once: as fast as the caller asks.
     AsFastAsPossible,
 }
 
-/// Most samples one [`SimulatedSource::poll`] hands on (a burst of the scene's).
+/// Most samples one [`SimulatedSensor::poll`] hands on (a burst of the scene's).
 pub const MAX_BATCH: usize = 4096;
 
 /// A simulated sensor: every frame its firmware sends is decoded and handed on.
 #[derive(Debug)]
-pub struct SimulatedSource {
+pub struct SimulatedSensor {
     firmware: Firmware,
     decoder: AnyDecoder,
     mounting: Mounting,
@@ -47,7 +47,7 @@ pub struct SimulatedSource {
     truths: Arc<ArrayQueue<(u32, bool, DVec3)>>,
     /// The true tip of each sample of the last poll, in order.
     batch_truth: Vec<Option<DVec3>>,
-    /// Samples decoded but not yet handed on by [`SimulatedSource::next_sample`].
+    /// Samples decoded but not yet handed on by [`SimulatedSensor::next_sample`].
     pending: VecDeque<WrenchSample>,
     /// The base orientations it publishes (`[base_pose]`), when asked to.
     poses: Option<PosePublisher>,
@@ -86,7 +86,7 @@ impl PosePublisher {
     }
 }
 
-impl SimulatedSource {
+impl SimulatedSensor {
     /// Boots the scene's firmware and starts its stream. `mounting` is what the
     /// reader applies (usually the scene's own, so the samples are base wrenches).
     pub fn new(scene: Scene, mounting: Mounting, pace: Pace) -> Result<Self, SceneError> {
@@ -181,8 +181,8 @@ impl SimulatedSource {
 
     /// Advances the firmware until at least one frame is decoded (real time: sleeping
     /// until it is due) and appends every frame decoded, in order, to `out` (at most
-    /// its spare capacity; frames beyond it are counted in [`SimulatedSource::skipped`]).
-    /// Returns how many. Each sample's true tip is then [`SimulatedSource::true_tip`].
+    /// its spare capacity; frames beyond it are counted in [`SimulatedSensor::skipped`]).
+    /// Returns how many. Each sample's true tip is then [`SimulatedSensor::true_tip`].
     pub fn poll(&mut self, out: &mut Vec<WrenchSample>) -> usize {
         let before = out.len();
         self.batch_truth.clear();
@@ -245,7 +245,7 @@ impl SimulatedSource {
         }
     }
 
-    /// The true tip of sample `i` of the last [`SimulatedSource::poll`], base frame.
+    /// The true tip of sample `i` of the last [`SimulatedSensor::poll`], base frame.
     pub fn true_tip(&self, i: usize) -> Option<DVec3> {
         self.batch_truth.get(i).copied().flatten()
     }
@@ -311,7 +311,7 @@ mod tests {
                 phase: 0.0,
             };
             let scene = Scene::new(rod, sensor, load, Effects::default()).unwrap();
-            let mut src = SimulatedSource::new(scene, Mounting::IDENTITY, Pace::AsFastAsPossible).unwrap();
+            let mut src = SimulatedSensor::new(scene, Mounting::IDENTITY, Pace::AsFastAsPossible).unwrap();
             for i in 0..200 {
                 let s = src.next_sample();
                 assert_eq!(s.sequence, i);

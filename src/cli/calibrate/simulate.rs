@@ -58,7 +58,7 @@ pub(super) fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let full = [1.5 * kb / (l * l), 0.5 * kb / l];
     // The unloaded rod still carries its weight: its base wrench is the weight's.
     let unloaded = if args.unloaded {
-        weight_wrench(&rod, rod.default_acceleration())?
+        weight_wrench(&rod, rod.default_gravity())?
     } else {
         rodshape::BaseWrench::ZERO
     };

@@ -1,7 +1,7 @@
 //! `rodshape calibrate stiffness`: the rod's stiffness identified from a recording, written as a rod file.
 
 use super::*;
-use rodshape::identify::{FitResult, IdentifiedRod, Method, StiffnessRequest, fit_stiffness};
+use rodshape::identify::{FitResult, IdentifiedRod, StiffnessModel, StiffnessRequest, fit_stiffness};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub(super) enum Model {
@@ -122,18 +122,18 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
             bail!("not every sample has the same kind of data (full shape, tip or markers): choose one with --from")
         }
     };
-    let method = match args.model {
-        Model::Uniform => Method::Profile(ProfileModel::Uniform),
-        Model::Taper => Method::Profile(ProfileModel::Taper),
-        Model::Stations => Method::Profile(ProfileModel::Stations(usize::from(args.stations))),
-        Model::PerJoint => Method::PerJoint,
+    let model = match args.model {
+        Model::Uniform => StiffnessModel::Profile(ProfileModel::Uniform),
+        Model::Taper => StiffnessModel::Profile(ProfileModel::Taper),
+        Model::Stations => StiffnessModel::Profile(ProfileModel::Stations(usize::from(args.stations))),
+        Model::PerJoint => StiffnessModel::PerJoint,
     };
     let n = rec.samples.len();
     let source = args.recording.display();
     let request = StiffnessRequest {
         prior: &prior,
         has_prior,
-        method,
+        model,
         scheme: args.scheme,
         settings: &settings,
     };
@@ -189,9 +189,9 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
     }
     let mut text = format!(
         "# Calibrated by `rodshape calibrate stiffness` from {source} ({n} samples, model {}).\n# Uncertainties and residuals: see the command's report.\n{}{kept_note}",
-        match method {
-            Method::PerJoint => "per-joint".to_string(),
-            Method::Profile(model) => model.to_string(),
+        match model {
+            StiffnessModel::PerJoint => "per-joint".to_string(),
+            StiffnessModel::Profile(profile) => profile.to_string(),
         },
         match &rod.stiffness.covariance {
             Some(_) => format!(

@@ -60,7 +60,7 @@ pub(super) fn run(args: TareArgs) -> anyhow::Result<()> {
         let rod = crate::cli::read_rod(path)?;
         let gravity = match &args.gravity {
             Some(text) => parse_gravity(text)?,
-            None => rod.default_acceleration(),
+            None => rod.default_gravity(),
         };
         match rod.linear_density() {
             Some(rho) if rho > 0.0 => {
