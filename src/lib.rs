@@ -15,13 +15,16 @@
 
 #![warn(missing_docs)]
 
+pub mod covariance;
 pub mod daemon;
+pub mod discrete;
 pub mod estimator;
 #[cfg(feature = "foxglove")]
 pub mod foxglove;
 pub mod identify;
 pub mod internal;
 pub mod modal;
+pub mod output;
 pub mod plan;
 pub mod publish;
 pub mod recording;

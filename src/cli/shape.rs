@@ -92,7 +92,7 @@ pub(crate) fn parse_sigma(text: &str) -> Result<[f64; 6], String> {
 
 /// The wrench covariance of a calibration file's `[noise]`, in the base frame (`None`
 /// without the table).
-pub(crate) fn calibration_noise(path: &std::path::Path) -> anyhow::Result<Option<rodshape::uncertainty::Matrix6>> {
+pub(crate) fn calibration_noise(path: &std::path::Path) -> anyhow::Result<Option<rodshape::covariance::Matrix6>> {
     use anyhow::Context;
     use rodshape::sensor::mounting::{Calibration, Mounting};
     let c = Calibration::from_file(path).with_context(|| format!("calibration {}", path.display()))?;
@@ -150,7 +150,7 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
             args.gravity.unwrap_or_default()
         )
     }
-    let gravity = args.gravity.unwrap_or_else(|| rod.default_acceleration());
+    let gravity = args.gravity.unwrap_or_else(|| rod.default_gravity());
     match args.gravity {
         Some(g) => estimator.estimate_with_gravity(&args.wrench, g, &mut shape)?,
         None => estimator.estimate(&args.wrench, &mut shape)?,

@@ -11,7 +11,7 @@ use glam::DVec3;
 
 use super::base_pose::BasePoseStream;
 use super::controller::Controller;
-use super::output::{ShapeRecord, Uncertainty, estimate_flags, flags};
+use crate::output::{ShapeRecord, Uncertainty, estimate_flags, flags};
 use super::overload::Overload;
 use super::sink::SinkFeed;
 use super::source::Source;
@@ -150,7 +150,7 @@ impl Estimating {
             covariance,
             loads,
             gravity: config.gravity,
-            fallback_gravity: config.gravity.unwrap_or(rod.default_acceleration()),
+            fallback_gravity: config.gravity.unwrap_or(rod.default_gravity()),
             max_pose_age: config.max_pose_age,
             budget_ns: config.budget_ns,
             controller: Controller::new(config.front.clone(), config.start, config.budget_ns, config.pinned),
@@ -416,7 +416,7 @@ impl Estimating {
         };
         let shape = &self.shapes[ci];
         let out = &mut l.loads[..shape.positions.len()];
-        let g = gravity.unwrap_or(l.rod.default_acceleration());
+        let g = gravity.unwrap_or(l.rod.default_gravity());
         let mut bits = 0;
         if crate::internal::internal_loads(&l.rod, &sample.wrench, g, shape, out).is_ok() {
             if l.strain_limit && crate::internal::strain_excess(&l.rod, out).is_some() {

@@ -22,7 +22,6 @@ pub mod base_pose;
 pub mod config;
 mod controller;
 mod estimating;
-pub mod output;
 mod overload;
 mod realtime;
 pub mod sink;

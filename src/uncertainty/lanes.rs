@@ -1,11 +1,11 @@
-//! The tangent pass of `rk4` with the directions outermost, as SIMD lanes
-//! (docs/MODEL.md, "Uncertainty: tangents").
+//! The sensitivity pass of `rk4` with the directions outermost, as SIMD lanes
+//! (docs/MODEL.md, "Uncertainty: sensitivities").
 //!
 //! The jet pass (`uncertainty::passes` over [`super::jet::Jet`]) carries every scalar of
 //! the scheme as a value and its derivatives side by side, for every scheme. This pass
 //! is `rk4`'s alone and is written out by hand. The value is the plain kernel's own
 //! pass, which records what the derivative reads on a tape ([`double::Tape`],
-//! [`single::Tape`]; `Estimator::estimate_recorded`); this pass then steps the
+//! [`single::Tape`]; `Estimator::estimate_on_tape`); this pass then steps the
 //! derivative along several directions at once, each derivative component a bundle of
 //! lanes ([`double::Lane`], [`single::Lane`]), each step in the axes of its first frame
 //! like the value. The derivative of a step is linear in the derivative of the state,
@@ -14,7 +14,7 @@
 //!
 //! The pass is written once (the `lane_pass!` macro) and built in two precisions:
 //! - [`double`]: f64 lanes, `[f64; N]` (8 lanes are one AVX-512 register, two AVX2
-//!   registers), for the sensitivities themselves ([`super::TangentEstimator`]);
+//!   registers), for the sensitivities themselves ([`super::SensitivityEstimator`]);
 //! - [`single`]: f32 lanes, eight a pass, in one 256-bit register ([`single_x86::Ymm`]:
 //!   twice the multiply-adds a cycle of f64 lanes, and with AVX-512VL thirty-two
 //!   registers for the pass's state), on a tape the kernel records in f32, for the
@@ -30,7 +30,7 @@
 
 use glam::{DMat3, DVec3, Mat3, Vec3};
 
-use crate::estimator::kernels::{Rk4Record, Rk4Slot, Rk4Step};
+use crate::estimator::tape::{Rk4Slot, Rk4Step, Rk4Tape};
 
 /// Which build of the pass runs, chosen once from the CPU.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -484,8 +484,8 @@ macro_rules! lane_pass {
                 pub yr: Vec3T,
             }
 
-            /// The plain pass's record of its value for the lane passes (`4 segments` stages,
-            /// `segments` steps; `Estimator::estimate_recorded`), sized once: the value is stepped
+            /// The tape of the plain pass's value for the lane passes (`4 segments` stages,
+            /// `segments` steps; `Estimator::estimate_on_tape`), sized once: the value is stepped
             /// once, by the plain kernel itself (so the published shape is the plain one, bit for
             /// bit), for every chunk of lanes, and the lanes read it from memory instead of
             /// competing for the vector registers with it.
@@ -510,7 +510,7 @@ macro_rules! lane_pass {
                 }
             }
 
-            impl Rk4Record for Tape {
+            impl Rk4Tape for Tape {
                 const ON: bool = true;
                 type Slot = Stage;
                 #[inline(always)]
@@ -696,7 +696,7 @@ macro_rules! lane_pass {
             }
 
             /// The derivative of `rk4`'s pass along the lanes, from the value on `tape`,
-            /// each step in the axes of its first frame (docs/MODEL.md, "Uncertainty: tangents"):
+            /// each step in the axes of its first frame (docs/MODEL.md, "Uncertainty: sensitivities"):
             /// `out(i, F_i, F_i^T dp_i, phi_i)` for each point i = 1..=segments, with
             /// `dF_i = F_i [phi_i x]`. The lanes of a stage's frame are `L = F^T dF_stage`: `[phi x]`
             /// for the first stage (three lanes, not nine), and the step's end returns to three by

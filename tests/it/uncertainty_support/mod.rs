@@ -5,12 +5,13 @@
 #![allow(dead_code)]
 
 use glam::{DMat3, DVec3};
+use rodshape::covariance::Matrix6;
 use rodshape::reference::reference_shape;
 use rodshape::rng::Rng;
-use rodshape::uncertainty::{Matrix6, rotation_vector};
+use rodshape::uncertainty::rotation_vector;
 use rodshape::{BaseWrench, Profile, Rod};
 
-/// A rod of every kind the tangent passes are tested on: plain, heavy, curved, tapered
+/// A rod of every kind the sensitivity passes are tested on: plain, heavy, curved, tapered
 /// (stations) and stretchable.
 pub fn rods() -> Vec<(&'static str, Rod)> {
     let plain = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
