@@ -234,7 +234,9 @@ fn latency(args: LatencyArgs) -> anyhow::Result<()> {
         args.seconds
     );
     eprintln!("{header}");
-    let summary = daemon::run_with(&rod, source, config, sinks, Arc::new(AtomicBool::new(false)))?;
+    let summary = daemon::Daemon::new(config)
+        .with_sinks(sinks)
+        .run(&rod, source, Arc::new(AtomicBool::new(false)))?;
     let generated = match sim {
         Simulator::Pty(sim) => sim.stop()?.firmware.total().frames_generated,
         Simulator::Udp(sim) => sim.stop()?.records_delivered(),

@@ -601,12 +601,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         _ => None,
     };
     let source = sensor.open(wait_for_sensor, &stop, clock, poses_to)?;
-    let extras = daemon::Extras {
-        uncertainty,
-        base_pose: poses,
-        ..daemon::Extras::default()
-    };
-    let summary = daemon::run_with_extras(&rod, source, config, sinks, extras, stop)?;
+    let summary = daemon::Daemon::new(config)
+        .with_sinks(sinks)
+        .with_uncertainty(uncertainty)
+        .with_base_pose(poses)
+        .run(&rod, source, stop)?;
     if let Some(viewer) = viewer {
         super::viewer::finish(viewer);
     }

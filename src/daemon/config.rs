@@ -32,7 +32,7 @@ pub struct DaemonConfig {
     /// (`--base-orientation`); `None`: the rod file's `[gravity] acceleration`. Needs the
     /// rod's mass.
     pub gravity: Option<glam::DVec3>,
-    /// With a live base pose (`run_with_base_pose`, `--base-pose`): a sample whose newest
+    /// With a live base pose (`Daemon::with_base_pose`, `--base-pose`): a sample whose newest
     /// orientation arrived longer than this before the sample did is flagged
     /// `stale_gravity` (`--max-pose-age-ms`; default 100 ms).
     pub max_pose_age: Duration,
@@ -55,6 +55,14 @@ pub struct ConfigError {
 
 /// Longest `duration` or `stats_every` accepted, s (a century: larger values overflow timers).
 pub const MAX_SECONDS: f64 = 100.0 * 365.25 * 86400.0;
+
+/// rk4/16 pinned, a budget of 500 µs (half a 1 kHz sample period), no duration, no status
+/// line: what [`DaemonConfig::pinned`] makes of that configuration.
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        Self::pinned(Scheme::Rk4, 16, 500_000.0)
+    }
+}
 
 impl DaemonConfig {
     /// One pinned configuration and a budget; no duration, no status line.
@@ -126,7 +134,7 @@ impl DaemonConfig {
 }
 
 /// The per-sample covariance (`rodshape run --uncertainty`), given to
-/// [`super::run_with_uncertainty`]: every configuration of the front gets a
+/// [`super::Daemon::with_uncertainty`]: every configuration of the front gets a
 /// [`crate::uncertainty::CovarianceEstimator`] of `method` with these sources.
 #[derive(Clone, Debug, PartialEq)]
 pub struct UncertaintyConfig {

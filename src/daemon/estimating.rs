@@ -1,7 +1,7 @@
 //! The estimating thread's work on one sample, as a struct a test drives without threads:
 //! [`Estimating::process`] takes a sample, the source it came from (for a simulated truth)
 //! and its feeds (the sinks' ends, the live base pose), and hands the estimate on. The
-//! thread around it ([`super::run_with_extras`]) only polls the source and calls it, sample
+//! thread around it (`EstimatingThread`, in [`super`]) only polls the source and calls it, sample
 //! by sample, oldest first.
 
 use std::time::{Duration, Instant};
@@ -11,7 +11,6 @@ use glam::DVec3;
 
 use super::base_pose::BasePoseStream;
 use super::controller::Controller;
-use crate::output::{ShapeRecord, Uncertainty, estimate_flags, flags};
 use super::overload::Overload;
 use super::sink::SinkFeed;
 use super::source::Source;
@@ -19,6 +18,7 @@ use super::summary::Timing;
 use super::{DaemonConfig, DaemonError, Event, Hooks, Shared, UncertaintyConfig};
 use crate::estimator::{EstimateError, Estimator};
 use crate::internal::InternalLoad;
+use crate::output::{ShapeRecord, Uncertainty, estimate_flags, flags};
 use crate::rod::Rod;
 use crate::sensor::WrenchSample;
 use crate::shape::RodShape;
@@ -87,20 +87,18 @@ pub(crate) struct Estimating {
 
 impl Estimating {
     /// The estimators (and with `uncertainty` the propagators) of every configuration of the
-    /// front, for a sensor of sample period `period` s. Checks the configuration first.
+    /// front, for a sensor of sample period `period` s, of a configuration that
+    /// [`super::Daemon::validate`] passed.
     pub(crate) fn new(
         rod: &Rod,
         config: &DaemonConfig,
         uncertainty: Option<&UncertaintyConfig>,
         period: f64,
-        with_base_pose: bool,
         hooks: Hooks,
     ) -> Result<Self, DaemonError> {
-        config.validate()?;
         let covariance = match uncertainty {
             None => None,
             Some(u) => {
-                u.validate()?;
                 let propagators: Vec<CovarianceEstimator> = config
                     .front
                     .iter()
@@ -123,10 +121,6 @@ impl Estimating {
             .map(|m| Estimator::new(rod, m.scheme, m.segments))
             .collect::<Result<_, _>>()?;
         let shapes = estimators.iter().map(Estimator::new_shape).collect();
-        // A fixed base orientation's gravity needs the rod's mass; checked once, not per sample.
-        if (config.gravity.is_some() || with_base_pose) && rod.linear_density().is_none() {
-            return Err(EstimateError::NoMass.into());
-        }
         let max_points = max_segments(config) + 1;
         // The strain limit costs a pass over the points only when the rod file sets one, the
         // internal loads only when asked for (`internal`).
@@ -461,7 +455,7 @@ mod tests {
     }
 
     fn estimating(rod: &Rod, config: &DaemonConfig) -> Estimating {
-        Estimating::new(rod, config, None, 1e-3, false, Hooks::default()).unwrap()
+        Estimating::new(rod, config, None, 1e-3, Hooks::default()).unwrap()
     }
 
     fn sample(w: [f64; 6], sequence: u64) -> WrenchSample {

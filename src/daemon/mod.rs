@@ -1,7 +1,7 @@
 //! The real-time daemon: sensor in, shape out, every sample, within a per-sample budget.
 //!
 //! One thread reads, decodes, mounts and estimates, frame by frame in arrival
-//! order (the estimating thread, [`run`]): a burst of k frames gives k estimates,
+//! order (the estimating thread, [`Daemon::run`]): a burst of k frames gives k estimates,
 //! and there is no slot or hand-off between the port and the estimator. It hands
 //! each sample's raw wrench and its estimate to every [`Sink`] through the sink's
 //! own bounded lock-free ring ([`sink`]), and wakes each sink thread once per read.
@@ -142,63 +142,83 @@ const POLL_TIMEOUT: Duration = Duration::from_millis(50);
 /// A read that has not returned for this long is reported (a driver ignoring its timeout).
 const STALL_REPORT: Duration = Duration::from_secs(2);
 
-/// Runs the daemon with no sinks (see [`run_with`]).
-pub fn run(
-    rod: &Rod,
-    source: Box<dyn Source>,
-    config: DaemonConfig,
-    stop: Arc<AtomicBool>,
-) -> Result<Summary, DaemonError> {
-    run_with(rod, source, config, Vec::new(), stop)
+/// One run of the daemon, put together before it starts: what to run ([`DaemonConfig`]),
+/// where the estimates go (the sinks) and what else it computes or reads ([`Extras`]), each
+/// only when asked for. [`Daemon::validate`] checks it all at once (the command line checks
+/// nothing of it again); [`Daemon::run`] checks it and runs it on a source.
+#[derive(Default)]
+pub struct Daemon {
+    /// What to run: the budget, the planner's front, the duration, the gravity.
+    pub config: DaemonConfig,
+    /// Where the estimates go, each on its own thread (none: only the summary).
+    pub sinks: Vec<Box<dyn Sink>>,
+    /// The covariance, the live base pose and the test hooks.
+    pub extras: Extras,
 }
 
-/// Runs the daemon until `stop` is set or the duration ends and returns the
-/// summary (the log and the status line go through the `log` facade). Every decoded sample is
-/// estimated (or shed under overload, or rejected, each counted) and handed to
-/// each sink. For simulated sources the summary has the largest distance between
-/// the estimated and the true tip.
-pub fn run_with(
-    rod: &Rod,
-    source: Box<dyn Source>,
-    config: DaemonConfig,
-    sinks: Vec<Box<dyn Sink>>,
-    stop: Arc<AtomicBool>,
-) -> Result<Summary, DaemonError> {
-    run_with_extras(rod, source, config, sinks, Extras::default(), stop)
-}
+impl Daemon {
+    /// A run of `config` with no sinks and no extras.
+    pub fn new(config: DaemonConfig) -> Self {
+        Self {
+            config,
+            ..Self::default()
+        }
+    }
 
-/// [`run_with`], each sample estimated under the gravity of the newest base orientation
-/// of `base_pose` (`--base-pose`; see [`Extras::base_pose`]).
-pub fn run_with_base_pose(
-    rod: &Rod,
-    source: Box<dyn Source>,
-    config: DaemonConfig,
-    sinks: Vec<Box<dyn Sink>>,
-    base_pose: Option<base_pose::BasePoseStream>,
-    stop: Arc<AtomicBool>,
-) -> Result<Summary, DaemonError> {
-    let extras = Extras {
-        base_pose,
-        ..Extras::default()
-    };
-    run_with_extras(rod, source, config, sinks, extras, stop)
-}
+    /// These sinks too.
+    pub fn with_sinks(mut self, sinks: Vec<Box<dyn Sink>>) -> Self {
+        self.sinks.extend(sinks);
+        self
+    }
 
-/// [`run_with`], and with `uncertainty` each estimate also carries its covariance (see
-/// [`Extras::uncertainty`]).
-pub fn run_with_uncertainty(
-    rod: &Rod,
-    source: Box<dyn Source>,
-    config: DaemonConfig,
-    uncertainty: Option<UncertaintyConfig>,
-    sinks: Vec<Box<dyn Sink>>,
-    stop: Arc<AtomicBool>,
-) -> Result<Summary, DaemonError> {
-    let extras = Extras {
-        uncertainty,
-        ..Extras::default()
-    };
-    run_with_extras(rod, source, config, sinks, extras, stop)
+    /// With `uncertainty`, each estimate also carries its covariance ([`Extras::uncertainty`]).
+    pub fn with_uncertainty(mut self, uncertainty: Option<UncertaintyConfig>) -> Self {
+        self.extras.uncertainty = uncertainty;
+        self
+    }
+
+    /// With `base_pose`, each sample is estimated under the gravity of the newest base
+    /// orientation of the stream ([`Extras::base_pose`]).
+    pub fn with_base_pose(mut self, base_pose: Option<base_pose::BasePoseStream>) -> Self {
+        self.extras.base_pose = base_pose;
+        self
+    }
+
+    /// Test hooks on the estimating thread ([`Hooks`]).
+    pub fn with_hooks(mut self, hooks: Hooks) -> Self {
+        self.extras.hooks = hooks;
+        self
+    }
+
+    /// These extras (replacing any set before).
+    pub fn with_extras(mut self, extras: Extras) -> Self {
+        self.extras = extras;
+        self
+    }
+
+    /// Checks the configuration, the uncertainty's, and that `rod` has what they need (its
+    /// mass, for a fixed base orientation or a live base pose).
+    pub fn validate(&self, rod: &Rod) -> Result<(), DaemonError> {
+        self.config.validate()?;
+        if let Some(u) = &self.extras.uncertainty {
+            u.validate()?;
+        }
+        let weighs = self.config.gravity.is_some() || self.extras.base_pose.is_some();
+        if weighs && rod.linear_density().is_none() {
+            return Err(EstimateError::NoMass.into());
+        }
+        Ok(())
+    }
+
+    /// Runs the daemon on `rod` until `stop` is set or the duration ends and returns the
+    /// summary (the log and the status line go through the `log` facade). Every decoded
+    /// sample is estimated (or shed under overload, or rejected, each counted) and handed to
+    /// each sink. For simulated sources the summary has the largest distance between the
+    /// estimated and the true tip.
+    pub fn run(self, rod: &Rod, source: Box<dyn Source>, stop: Arc<AtomicBool>) -> Result<Summary, DaemonError> {
+        self.validate(rod)?;
+        run_validated(rod, source, self.config, self.sinks, self.extras, stop)
+    }
 }
 
 /// What a run computes or reads besides the shape, each only when asked for.
@@ -220,8 +240,8 @@ pub struct Extras {
     pub hooks: Hooks,
 }
 
-/// [`run_with`] with the [`Extras`] a run asked for.
-pub fn run_with_extras(
+/// Runs a [`Daemon`] that [`Daemon::validate`] passed.
+fn run_validated(
     rod: &Rod,
     source: Box<dyn Source>,
     config: DaemonConfig,
@@ -235,7 +255,7 @@ pub fn run_with_extras(
         hooks,
     } = extras;
     let period = source.sample_period();
-    let mut estimating = Estimating::new(rod, &config, uncertainty.as_ref(), period, base_pose.is_some(), hooks)?;
+    let mut estimating = Estimating::new(rod, &config, uncertainty.as_ref(), period, hooks)?;
     let max_points = estimating::max_segments(&config) + 1;
     let true_points = source.true_shape().map_or(0, <[_]>::len);
     let capacity = ring_capacity(period, config.ring_seconds);

@@ -31,6 +31,14 @@ fn scene(extra_sensor: &str, effects: &str) -> Scene {
 type Tips = Arc<Mutex<HashMap<u32, DVec3>>>;
 
 /// Starts the device on loopback, recording the true tip of every record by rdt_sequence.
+/// The simulated devices play 7 kHz on loopback in real time: one at a time, so two of
+/// these tests side by side do not starve each other's device (as one binary, the tests of
+/// this file would otherwise share the machine with each other and whatever runs beside).
+fn one_device_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static DEVICE: Mutex<()> = Mutex::new(());
+    DEVICE.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn start(scene: Scene) -> (UdpSimulator, Tips) {
     let tips: Tips = Arc::default();
     let mut dev = AtiDevice::new(scene).unwrap();
@@ -108,6 +116,7 @@ fn assert_accounted(c: &NetFtCounters, s: &UdpStats) -> (u64, u64) {
 
 #[test]
 fn seven_khz_real_time_and_buffered_every_record_accounted_and_the_tip_reproduced() {
+    let _device = one_device_at_a_time();
     for mode in [RdtMode::RealTime, RdtMode::Buffered] {
         let (sim, tips) = start(scene(
             "rate_hz = 7000\nrdt_buffer = 10\ncounts_per_force = 2000000\ncounts_per_torque = 5000000",
@@ -180,6 +189,7 @@ fn seven_khz_real_time_and_buffered_every_record_accounted_and_the_tip_reproduce
 
 #[test]
 fn a_device_that_reboots_is_asked_again_and_followed() {
+    let _device = one_device_at_a_time();
     let (sim, _) = start(scene("rate_hz = 1000", "[effects.reboot]\nat_s = 0.6\ndown_s = 0.6\n"));
     let mut c = config(&sim, RdtMode::RealTime);
     c.silence = Duration::from_millis(100);
@@ -225,6 +235,7 @@ fn a_device_that_reboots_is_asked_again_and_followed() {
 /// A fake device on a plain socket, scripted byte by byte.
 #[test]
 fn garbled_datagrams_are_counted_and_skipped_and_drop_sends_the_stop() {
+    let _device = one_device_at_a_time();
     let device = UdpSocket::bind("127.0.0.1:0").unwrap();
     device.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
     let mut config = NetFtConfig::new(device.local_addr().unwrap());
@@ -295,6 +306,7 @@ fn garbled_datagrams_are_counted_and_skipped_and_drop_sends_the_stop() {
 
 #[test]
 fn the_simulator_s_garbage_is_what_the_reader_rejects() {
+    let _device = one_device_at_a_time();
     let (sim, _) = start(scene(
         "rate_hz = 2000",
         "[effects.garbage]\nprobability = 0.05\nmax_len = 80\n",
@@ -324,6 +336,7 @@ fn the_simulator_s_garbage_is_what_the_reader_rejects() {
 
 #[test]
 fn every_effect_at_7khz_across_the_sequence_wrap() {
+    let _device = one_device_at_a_time();
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes/ati-faults.toml");
     let (sim, _) = start(Scene::from_file(&path).unwrap());
     let mut reader = NetFtReader::open(config(&sim, RdtMode::Buffered)).unwrap();
@@ -363,6 +376,7 @@ fn every_effect_at_7khz_across_the_sequence_wrap() {
 
 #[test]
 fn records_beyond_the_vector_s_capacity_are_shed_and_counted() {
+    let _device = one_device_at_a_time();
     let device = UdpSocket::bind("127.0.0.1:0").unwrap();
     device.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
     let mut config = NetFtConfig::new(device.local_addr().unwrap());
@@ -409,8 +423,9 @@ fn records_beyond_the_vector_s_capacity_are_shed_and_counted() {
 /// same reader: `seven_khz_real_time_and_buffered_...` above.)
 #[test]
 fn the_daemon_estimates_and_records_every_ati_record() {
+    let _device = one_device_at_a_time();
     use rodshape::daemon::source::AtiSource;
-    use rodshape::daemon::{DaemonConfig, Sink, accounting_holds, run_with};
+    use rodshape::daemon::{Daemon, DaemonConfig, Sink, accounting_holds};
     use rodshape::output::Clock;
     use rodshape::recording::Recorder;
     use std::sync::atomic::AtomicBool;
@@ -424,13 +439,17 @@ fn the_daemon_estimates_and_records_every_ati_record() {
         let sinks: Vec<Box<dyn Sink>> = vec![Box::new(recorder)];
         let source = AtiSource::open(config(&sim, mode)).unwrap();
         let config = DaemonConfig {
-            duration: Some(Duration::from_secs_f64(1.5)),
+            // 3 s: over 5000 records even when a loaded machine plays the device at half speed.
+            duration: Some(Duration::from_secs_f64(3.0)),
             // 5 ms: the machine keeps up at 7 kHz, so nothing is shed, even the backlog of a
             // cold start (its slow first estimates are the daemon's warm-up, not judged as
             // overload: once they shed the first ~80 samples here; tests/it/daemon_cold_start.rs).
             ..DaemonConfig::pinned(Scheme::Rk4, 16, 5e6)
         };
-        let s = run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap();
+        let s = Daemon::new(config)
+            .with_sinks(sinks)
+            .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+            .unwrap();
         eprintln!("{mode:?}: {s}");
         assert!(accounting_holds(&s), "{s}");
         assert_eq!(s.shed, 0, "{s}");

@@ -11,7 +11,7 @@ use std::time::Duration;
 use rodshape::Scheme;
 use rodshape::daemon::base_pose::BasePoseStream;
 use rodshape::daemon::source::SimSource;
-use rodshape::daemon::{DaemonConfig, Extras, Hooks, Sink, run_with_extras};
+use rodshape::daemon::{Daemon, DaemonConfig, Hooks, Sink};
 use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
 use rodshape::recording::Recorder;
@@ -55,20 +55,12 @@ fn live_base_pose_and_internal_loads_allocate_nothing() {
         internal: true,
         ..DaemonConfig::pinned(Scheme::Rk4, 16, 625_000.0)
     };
-    let extras = Extras {
-        base_pose: Some(poses),
-        hooks: watched(),
-        ..Extras::default()
-    };
-    let summary = run_with_extras(
-        &rod,
-        Box::new(source),
-        config,
-        sinks,
-        extras,
-        Arc::new(AtomicBool::new(false)),
-    )
-    .unwrap();
+    let summary = Daemon::new(config)
+        .with_sinks(sinks)
+        .with_base_pose(Some(poses))
+        .with_hooks(watched())
+        .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap();
     let text = std::fs::read_to_string(&record).unwrap();
     let _ = std::fs::remove_file(&record);
     assert!((WATCH.started() > 0 && WATCH.ended() == WATCH.started()));

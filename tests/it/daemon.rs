@@ -10,7 +10,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use rodshape::daemon::source::SimSource;
-use rodshape::daemon::{DaemonConfig, Summary, run};
+use rodshape::daemon::{Daemon, DaemonConfig, Summary};
 use rodshape::scene::Scene;
 use rodshape::{Rod, Scheme};
 
@@ -25,7 +25,9 @@ fn run_scene(scene_file: &str, seconds: f64) -> (Rod, Summary) {
         duration: Some(Duration::from_secs_f64(seconds)),
         ..DaemonConfig::pinned(Scheme::Rk4, 16, 625_000.0)
     };
-    let summary = run(&rod, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap();
+    let summary = Daemon::new(config)
+        .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap();
     (rod, summary)
 }
 
@@ -275,7 +277,7 @@ impl rodshape::daemon::source::Source for BatchSource {
 }
 
 fn run_batches(source: BatchSource, budget_ns: f64) -> Summary {
-    use rodshape::daemon::{Sink, run_with};
+    use rodshape::daemon::{Daemon, Sink};
     use rodshape::output::Clock;
     let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
     let record = std::env::temp_dir().join(format!("rodshape-batches-{}-{budget_ns}.jsonl", std::process::id()));
@@ -291,7 +293,10 @@ fn run_batches(source: BatchSource, budget_ns: f64) -> Summary {
         ring_seconds: 5.0,
         ..DaemonConfig::pinned(Scheme::Rk4, 16, budget_ns)
     };
-    let s = run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap();
+    let s = Daemon::new(config)
+        .with_sinks(sinks)
+        .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap();
     let _ = std::fs::remove_file(&record);
     assert!(rodshape::daemon::accounting_holds(&s), "{s}");
     assert_eq!(

@@ -12,7 +12,7 @@ use std::time::Duration;
 use glam::DVec3;
 use rodshape::daemon::base_pose::BasePoseStream;
 use rodshape::daemon::source::SimSource;
-use rodshape::daemon::{DaemonConfig, Sink, Summary, run_with, run_with_base_pose};
+use rodshape::daemon::{Daemon, DaemonConfig, Sink, Summary};
 use rodshape::internal::{InternalLoad, internal_loads};
 use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
@@ -59,10 +59,17 @@ fn run_scene(scene: Scene, live: bool, seconds: f64, dir: &Path) -> (Summary, Ve
             .unwrap()
             .with_base_pose(poses.udp_address().unwrap())
             .unwrap();
-        run_with_base_pose(&rod, Box::new(source), config, sinks, Some(poses), stop).unwrap()
+        Daemon::new(config)
+            .with_sinks(sinks)
+            .with_base_pose(Some(poses))
+            .run(&rod, Box::new(source), stop)
+            .unwrap()
     } else {
         let source = SimSource::new(scene, "tilt".into()).unwrap();
-        run_with(&rod, Box::new(source), config, sinks, stop).unwrap()
+        Daemon::new(config)
+            .with_sinks(sinks)
+            .run(&rod, Box::new(source), stop)
+            .unwrap()
     };
     let text = std::fs::read_to_string(&out).unwrap();
     let lines: Vec<Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();

@@ -10,7 +10,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use rodshape::daemon::source::{Log, Source, SourceCounters};
-use rodshape::daemon::{COST_WINDOW, DaemonConfig, Extras, Hooks, Sink, Summary, WARM_UP_ESTIMATES, run_with_extras};
+use rodshape::daemon::{COST_WINDOW, Daemon, DaemonConfig, Hooks, Sink, Summary, WARM_UP_ESTIMATES};
 use rodshape::output::Clock;
 use rodshape::recording::{Recorder, Recording};
 use rodshape::sensor::WrenchSample;
@@ -92,22 +92,14 @@ fn run(source: Stream, slow_below: u64, seconds: f64) -> (Summary, Recording) {
         ring_seconds: 5.0,
         ..DaemonConfig::pinned(Scheme::Rk4, 16, BUDGET_NS)
     };
-    let extras = Extras {
-        hooks: Hooks {
+    let s = Daemon::new(config)
+        .with_sinks(sinks)
+        .with_hooks(Hooks {
             after_estimate: Some(slow_estimate),
             ..Hooks::default()
-        },
-        ..Extras::default()
-    };
-    let s = run_with_extras(
-        &rod,
-        Box::new(source),
-        config,
-        sinks,
-        extras,
-        Arc::new(AtomicBool::new(false)),
-    )
-    .unwrap();
+        })
+        .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap();
     SLOW_BELOW.store(0, Ordering::Relaxed);
     eprintln!("{s}");
     let recording = rodshape::recording::read(&record).unwrap();

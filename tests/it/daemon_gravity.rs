@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use glam::{DQuat, DVec3};
 use rodshape::daemon::source::SimSource;
-use rodshape::daemon::{DaemonConfig, Sink, Summary, run, run_with};
+use rodshape::daemon::{Daemon, DaemonConfig, Sink, Summary};
 use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
 use rodshape::scene::load::LoadProgram;
@@ -45,7 +45,9 @@ fn run_for(rod: &Rod, scene: Scene, gravity: Option<DVec3>) -> Summary {
         gravity,
         ..DaemonConfig::pinned(Scheme::Rk4, 32, 625_000.0)
     };
-    run(rod, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap()
+    Daemon::new(config)
+        .run(rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap()
 }
 
 #[test]
@@ -67,7 +69,9 @@ fn a_turned_base_is_estimated_with_its_gravity() {
         gravity: Some(g_base),
         ..DaemonConfig::pinned(Scheme::Rk4, 32, 625_000.0)
     };
-    let e = run(&light, Box::new(source), config, Arc::new(AtomicBool::new(false))).unwrap_err();
+    let e = Daemon::new(config)
+        .run(&light, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap_err();
     assert!(e.to_string().contains("linear_density"), "{e}");
 }
 
@@ -95,7 +99,10 @@ fn surface_strain_past_max_strain_is_flagged() {
             duration: Some(Duration::from_millis(300)),
             ..DaemonConfig::pinned(Scheme::Rk4, 16, 625_000.0)
         };
-        let s = run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap();
+        let s = Daemon::new(config)
+            .with_sinks(sinks)
+            .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+            .unwrap();
         let text = std::fs::read_to_string(&out).unwrap();
         let lines: Vec<&str> = text.lines().filter(|l| l.contains("\"positions\"")).collect();
         assert!(lines.len() as u64 >= s.estimated.min(10) && !lines.is_empty(), "{s}");

@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use glam::DVec3;
 use rodshape::daemon::source::SerialSource;
-use rodshape::daemon::{DaemonConfig, Sink, Summary, run_with};
+use rodshape::daemon::{Daemon, DaemonConfig, Sink, Summary};
 use rodshape::output::Clock;
 use rodshape::recording::Recorder;
 use rodshape::scene::firmware::TruthSink;
@@ -61,14 +61,10 @@ fn config(seconds: f64) -> DaemonConfig {
 fn run_recorded(rod: &Rod, source: SerialSource, seconds: f64, record: &Path) -> Summary {
     let recorder = Recorder::create(record, &rod.to_toml_string(), BUDGET_NS, Clock::new()).unwrap();
     let sinks: Vec<Box<dyn Sink>> = vec![Box::new(recorder)];
-    run_with(
-        rod,
-        Box::new(source),
-        config(seconds),
-        sinks,
-        Arc::new(AtomicBool::new(false)),
-    )
-    .unwrap()
+    Daemon::new(config(seconds))
+        .with_sinks(sinks)
+        .run(rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap()
 }
 
 fn reader_config(port: &str) -> ReaderConfig {

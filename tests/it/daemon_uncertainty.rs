@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use rodshape::daemon::source::SimSource;
-use rodshape::daemon::{DaemonConfig, Extras, Hooks, Sink, UncertaintyConfig, run_with_extras, run_with_uncertainty};
+use rodshape::daemon::{Daemon, DaemonConfig, Hooks, Sink, UncertaintyConfig};
 use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
 use rodshape::scene::Scene;
@@ -69,20 +69,12 @@ fn run(force: [f64; 3], method: Method) -> (Vec<serde_json::Value>, rodshape::da
     let sinks: Vec<Box<dyn Sink>> = vec![Box::new(JsonLines::new(out.clone(), Clock::new()))];
     let source = SimSource::new(scene, "constant".into()).unwrap();
     // Every run's estimating thread is watched.
-    let extras = Extras {
-        uncertainty: Some(uncertainty),
-        hooks: watched(),
-        ..Extras::default()
-    };
-    let summary = run_with_extras(
-        &rod,
-        Box::new(source),
-        config,
-        sinks,
-        extras,
-        Arc::new(AtomicBool::new(false)),
-    )
-    .unwrap();
+    let summary = Daemon::new(config)
+        .with_sinks(sinks)
+        .with_uncertainty(Some(uncertainty))
+        .with_hooks(watched())
+        .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap();
     let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
     let lines = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     (lines, summary)
@@ -194,19 +186,19 @@ fn bad_uncertainty_configurations_are_refused() {
         (Sources::wrench_sigma(SIGMA), 0.0, "max_tip_sigma"),
         (Sources::wrench_sigma(SIGMA), f64::NAN, "max_tip_sigma"),
     ] {
-        let e = run_with_uncertainty(
-            &rod,
-            Box::new(SimSource::new(scene.clone(), "sine".into()).unwrap()),
-            DaemonConfig::pinned(Scheme::Rk4, 16, 1e9),
-            Some(UncertaintyConfig {
+        let e = Daemon::new(DaemonConfig::pinned(Scheme::Rk4, 16, 1e9))
+            .with_uncertainty(Some(UncertaintyConfig {
                 sources,
                 method: Method::Linear,
                 max_tip_sigma: max,
-            }),
-            Vec::new(),
-            Arc::new(AtomicBool::new(false)),
-        )
-        .unwrap_err();
+            }))
+            .with_sinks(Vec::new())
+            .run(
+                &rod,
+                Box::new(SimSource::new(scene.clone(), "sine".into()).unwrap()),
+                Arc::new(AtomicBool::new(false)),
+            )
+            .unwrap_err();
         assert!(e.to_string().contains(what), "{e}");
     }
 }

@@ -568,7 +568,7 @@ fn named_sources(text: &str) -> Vec<&str> {
     let mut out = Vec::new();
     let mut i = 0;
     while i < bytes.len() {
-        let starts = (i == 0 || !path_char(bytes[i - 1])) && TOPS.iter().any(|t| text[i..].starts_with(t));
+        let starts = (i == 0 || !path_char(bytes[i - 1])) && TOPS.iter().any(|t| bytes[i..].starts_with(t.as_bytes()));
         if !starts {
             i += 1;
             continue;

@@ -19,7 +19,7 @@ use foxglove::messages::{FrameTransforms, SceneUpdate};
 use glam::{DMat3, DVec3};
 use rodshape::Scheme;
 use rodshape::daemon::source::SimSource;
-use rodshape::daemon::{DaemonConfig, Sink, run_with};
+use rodshape::daemon::{Daemon, DaemonConfig, Sink};
 use rodshape::foxglove::{FoxgloveOptions, FoxgloveSink, topics};
 use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
@@ -131,7 +131,10 @@ fn a_foxglove_client_sees_the_daemons_shapes() {
     };
     let source = SimSource::new(scene, "bota-sine".into()).unwrap();
     let daemon = std::thread::spawn(move || {
-        run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap()
+        Daemon::new(config)
+            .with_sinks(sinks)
+            .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+            .unwrap()
     });
     let mut scenes: Vec<(u64, SceneUpdate)> = Vec::new();
     let (mut transforms, mut wrenches) = (0, Vec::new());

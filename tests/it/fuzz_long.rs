@@ -33,7 +33,7 @@ fn config() -> Config {
     Config {
         cases: cases(),
         // Long runs must not stop on proptest's global reject limit, and failures
-        // are reported with the regression seed in tests/fuzz_long.proptest-regressions.
+        // are reported with the regression seed in tests/it/fuzz_long.proptest-regressions.
         max_global_rejects: u32::MAX,
         ..Config::default()
     }

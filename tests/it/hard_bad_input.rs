@@ -10,7 +10,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use rodshape::daemon::source::{Log, Source, SourceCounters};
-use rodshape::daemon::{DaemonConfig, Sink, Summary, run_with};
+use rodshape::daemon::{Daemon, DaemonConfig, Sink, Summary};
 use rodshape::estimator::EstimateError;
 use rodshape::output::Clock;
 use rodshape::recording::Recorder;
@@ -287,7 +287,10 @@ fn a_valid_crc_over_a_nan_payload_is_counted_not_handed_on() {
 fn run_recorded(rod: &Rod, source: ListSource, config: DaemonConfig, record: &std::path::Path) -> Summary {
     let recorder = Recorder::create(record, &rod.to_toml_string(), config.budget_ns, Clock::new()).unwrap();
     let sinks: Vec<Box<dyn Sink>> = vec![Box::new(recorder)];
-    run_with(rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap()
+    Daemon::new(config)
+        .with_sinks(sinks)
+        .run(rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap()
 }
 
 /// A source that plays a fixed list of base wrenches, one every 2 ms, then nothing.

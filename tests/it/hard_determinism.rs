@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use common::{anisotropic_rod, curved_rod, heavy_rod, tapered_rod};
 use rodshape::daemon::source::SimSource;
-use rodshape::daemon::{DaemonConfig, Sink, run_with};
+use rodshape::daemon::{Daemon, DaemonConfig, Sink};
 use rodshape::output::Clock;
 use rodshape::recording::Recorder;
 use rodshape::scene::Scene;
@@ -96,7 +96,10 @@ fn the_daemons_published_shapes_are_rodshape_shapes_bit_for_bit() {
     };
     let recorder = Recorder::create(&record, &rod.to_toml_string(), 625_000.0, Clock::new()).unwrap();
     let sinks: Vec<Box<dyn Sink>> = vec![Box::new(recorder)];
-    let summary = run_with(&rod, Box::new(source), config, sinks, Arc::new(AtomicBool::new(false))).unwrap();
+    let summary = Daemon::new(config)
+        .with_sinks(sinks)
+        .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap();
     assert!(summary.estimated > 10, "{summary}");
     let text = std::fs::read_to_string(&record).unwrap();
     let shapes: Vec<serde_json::Value> = text

@@ -1,7 +1,7 @@
 //! `rodshape run --record FILE.mcap` then `rodshape replay FILE.mcap`: the MCAP
 //! recording holds every sample and every published shape, and the replay
 //! reproduces the published shapes bit for bit. (The writer's own round trip of
-//! exact samples is a unit test in src/daemon/mcap_record.rs.)
+//! exact samples is a unit test in src/recording/mcap.rs.)
 
 use std::collections::HashMap;
 use std::process::Command;

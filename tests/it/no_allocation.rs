@@ -100,7 +100,7 @@ fn estimate_allocates_nothing() {
 #[test]
 fn daemon_estimator_thread_allocates_nothing() {
     use rodshape::daemon::source::SimSource;
-    use rodshape::daemon::{DaemonConfig, Extras, Hooks, Sink, run_with_extras};
+    use rodshape::daemon::{Daemon, DaemonConfig, Hooks, Sink};
     use rodshape::output::Clock;
     use rodshape::plan::Measurement;
     use rodshape::publish::{JsonLines, Udp};
@@ -144,23 +144,15 @@ fn daemon_estimator_thread_allocates_nothing() {
     ];
     let source = SimSource::new(scene, "bota-sine".into()).unwrap();
     static WATCH: Watch = Watch::new();
-    let extras = Extras {
-        hooks: Hooks {
+    let summary = Daemon::new(config)
+        .with_sinks(sinks)
+        .with_hooks(Hooks {
             loop_start: Some(|| WATCH.start()),
             loop_end: Some(|| WATCH.end()),
             ..Hooks::default()
-        },
-        ..Extras::default()
-    };
-    let summary = run_with_extras(
-        &rod,
-        Box::new(source),
-        config,
-        sinks,
-        extras,
-        Arc::new(AtomicBool::new(false)),
-    )
-    .unwrap();
+        })
+        .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap();
     let _ = std::fs::remove_file(&record);
     assert!(summary.source.bursts > 10 && summary.estimated > 50, "{summary}");
     assert_eq!(summary.sink("recorder").unwrap().raw, summary.decoded, "{summary}");

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use rodshape::daemon::{DaemonConfig, Extras, Hooks, accounting_holds, run_with_extras};
+use rodshape::daemon::{Daemon, DaemonConfig, Hooks, accounting_holds};
 use rodshape::output::Clock;
 use rodshape::ros2::msg::{Header, Time, Vector3, Wrench, WrenchStamped};
 use rodshape::ros2::{Network, Ros2Source};
@@ -113,11 +113,11 @@ fn every_ros2_message_is_estimated_without_allocating() {
                 stats_every: None,
                 ..DaemonConfig::pinned(Scheme::Rk4, 16, 500_000.0)
             };
-            let extras = Extras {
-                hooks: watched(),
-                ..Extras::default()
-            };
-            run_with_extras(&rod, Box::new(source), config, Vec::new(), extras, stop).unwrap()
+            Daemon::new(config)
+                .with_sinks(Vec::new())
+                .with_hooks(watched())
+                .run(&rod, Box::new(source), stop)
+                .unwrap()
         })
     };
     const N: usize = 500;

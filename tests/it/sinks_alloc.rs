@@ -12,7 +12,7 @@ use std::time::Duration;
 use glam::{DMat3, DVec3};
 use rodshape::Scheme;
 use rodshape::daemon::source::SimSource;
-use rodshape::daemon::{DaemonConfig, Extras, Hooks, Sink, accounting_holds, run_with_extras};
+use rodshape::daemon::{Daemon, DaemonConfig, Hooks, Sink, accounting_holds};
 use rodshape::foxglove::{FoxgloveOptions, FoxgloveSink};
 use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
@@ -122,19 +122,11 @@ fn with_ros2_and_foxglove_every_sample_is_estimated_and_the_thread_allocates_not
         ..DaemonConfig::pinned(Scheme::Rk4, 16, 625_000.0)
     };
     let source = SimSource::new(scene, "bota-sine".into()).unwrap();
-    let extras = Extras {
-        hooks: watched(),
-        ..Extras::default()
-    };
-    let summary = run_with_extras(
-        &rod,
-        Box::new(source),
-        config,
-        sinks,
-        extras,
-        Arc::new(AtomicBool::new(false)),
-    )
-    .unwrap();
+    let summary = Daemon::new(config)
+        .with_sinks(sinks)
+        .with_hooks(watched())
+        .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap();
     let _ = std::fs::remove_file(&record);
     let received = client.join().unwrap();
     assert!(
