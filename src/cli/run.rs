@@ -377,8 +377,127 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         hz: args.ros2_hz,
         interface: args.ros2_interface.clone(),
     };
+    let checked = check(&args, &ros2)?;
+    let clock = Clock::new();
+    let mut sinks = local_sinks(&args, &checked, clock)?;
+    let stop = stop_on_ctrl_c()?;
+    push_bridges(&mut sinks, &args, &ros2, &checked, clock)?;
+    let mut viewer = start_viewer(&args, &checked)?;
+    if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
+        sinks.push(Box::new(ViewerSink::new(tap)));
+    }
+    let poses = base_pose_stream(&args, &ros2, checked.base_pose.as_ref(), checked.sensor.mounting())?;
+    let Checked {
+        sensor,
+        rod,
+        uncertainty,
+        wait_for_sensor,
+        config,
+        ..
+    } = checked;
+    // A simulated sensor with a tilting base plays the robot too: it publishes the base's
+    // orientation to the daemon's UDP stream.
+    let poses_to = match &sensor {
+        SensorSpec::Sim(scene, _) if scene.base_pose.is_some() => poses.as_ref().and_then(BasePoseStream::udp_address),
+        _ => None,
+    };
+    let source = sensor.open(wait_for_sensor, &stop, clock, poses_to)?;
+    let extras = daemon::Extras {
+        uncertainty,
+        base_pose: poses,
+        ..daemon::Extras::default()
+    };
+    let summary = daemon::run_with_extras(&rod, source, config, sinks, extras, stop)?;
+    if let Some(viewer) = viewer {
+        super::viewer::finish(viewer);
+    }
+    eprintln!("{summary}");
+    Ok(())
+}
+
+/// What `run` made of its arguments before opening anything: every flag checked, every
+/// address resolved and the plan made, so that a mistake fails the run at once.
+struct Checked {
+    sensor: SensorSpec,
+    rod: Rod,
+    /// `--base-pose`, parsed; the stream opens after the sinks.
+    base_pose: Option<BasePoseSpec>,
+    /// `--publish`, resolved.
+    udp: Option<std::net::SocketAddr>,
+    viewer_address: Option<rodshape::viewer::ViewerAddress>,
+    foxglove_address: Option<std::net::SocketAddr>,
+    uncertainty: Option<daemon::UncertaintyConfig>,
+    output: Output,
+    wait_for_sensor: Duration,
+    config: DaemonConfig,
+}
+
+/// Checks `run`'s arguments in the order they are said to be wrong (a bad address before
+/// the planner runs), reads the sensor's spec and the rod, and plans the daemon's start.
+fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked> {
+    let (sensor, rod) = sensor_and_rod(args, ros2)?;
+    if args.internal && rod.section.and_then(|s| s.radius).is_none() {
+        eprintln!(
+            "rodshape: no [section] radius in the rod file (nor --radius): internal loads without the surface strain"
+        );
+    }
+    // Checked before planning: a bad address or a rod without mass is said at once.
+    let base_pose = base_pose_spec(args, &rod)?;
+    let max_pose_age = match args.max_pose_age_ms {
+        ms if ms.is_finite() && ms > 0.0 && ms <= 3.6e6 => Duration::from_secs_f64(ms * 1e-3),
+        ms => bail!("--max-pose-age-ms {ms}: must be a positive number of milliseconds, at most an hour"),
+    };
+    say_bending_frequency(&rod);
+    // Every address is checked before the sensor is opened and the planner runs.
+    let udp = args.publish.as_deref().map(parse_udp).transpose()?;
+    if !(args.publish_hz.is_finite() && args.publish_hz > 0.0) {
+        bail!(
+            "--publish-hz {}: must be a positive number of datagrams a second",
+            args.publish_hz
+        );
+    }
+    let viewer_address = match &args.viewer {
+        Some(address) => Some(rodshape::viewer::ViewerAddress::resolve(address).context("--viewer")?),
+        None => None,
+    };
+    let foxglove_address = args.foxglove.as_deref().map(super::ros::foxglove_address).transpose()?;
+    let budget_ns = match args.budget_us {
+        Some(b) if b.is_finite() && b > 0.0 => b * 1e3,
+        Some(b) => bail!("--budget-us {b}: must be a positive number of microseconds"),
+        None => sensor.sample_period() * 0.5 * 1e9,
+    };
+    let uncertainty = uncertainty_config(args, &rod)?;
+    let start = start_plan(args, &rod, budget_ns, uncertainty.as_ref())?;
+    let output = args.format.unwrap_or(if std::io::stdout().is_terminal() {
+        Output::None
+    } else {
+        Output::Jsonl
+    });
+    let wait_for_sensor = match args.wait_for_sensor {
+        w if w.is_finite() && (0.0..=MAX_SECONDS).contains(&w) => Duration::from_secs_f64(w),
+        w => bail!("--wait-for-sensor {w}: must be 0 (do not wait) or a number of seconds"),
+    };
+    let config = daemon_config(args, &rod, budget_ns, start, max_pose_age)?;
+    config.validate()?;
+    Ok(Checked {
+        sensor,
+        rod,
+        base_pose,
+        udp,
+        viewer_address,
+        foxglove_address,
+        uncertainty,
+        output,
+        wait_for_sensor,
+        config,
+    })
+}
+
+/// The sensor of `--sensor` (without it, the built-in scene) and the rod: `--rod`'s, else
+/// the scene's, else the example rod; its section's radius replaced by `--radius`'s.
+fn sensor_and_rod(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<(SensorSpec, Rod)> {
     let (sensor, scene_rod) = match &args.sensor {
-        Some(spec) => parse_sensor(spec, args.calib.as_deref(), args.sinc, &ros2)?,
+        Some(spec) => parse_sensor(spec, args.calib.as_deref(), args.sinc, ros2)?,
         None => {
             let scene = default_scene()?;
             let rod = scene.rod.clone();
@@ -400,29 +519,25 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             .with_section(Some(r), rod.section.and_then(|s| s.max_strain))
             .with_context(|| format!("--radius {r}"))?,
     };
-    if args.internal && rod.section.and_then(|s| s.radius).is_none() {
-        eprintln!(
-            "rodshape: no [section] radius in the rod file (nor --radius): internal loads without the surface strain"
-        );
+    Ok((sensor, rod))
+}
+
+/// `--base-pose`, parsed; refused for a rod without mass (its gravity would change nothing).
+fn base_pose_spec(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<BasePoseSpec>> {
+    let Some(text) = &args.base_pose else {
+        return Ok(None);
+    };
+    let spec = BasePoseSpec::parse(text)?;
+    if rod.linear_density().is_none() {
+        bail!("--base-pose: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file");
     }
-    // Checked before planning: a bad address or a rod without mass is said at once.
-    let base_pose = match &args.base_pose {
-        None => None,
-        Some(text) => {
-            let spec = BasePoseSpec::parse(text)?;
-            if rod.linear_density().is_none() {
-                bail!(
-                    "--base-pose: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file"
-                );
-            }
-            Some(spec)
-        }
-    };
-    let max_pose_age = match args.max_pose_age_ms {
-        ms if ms.is_finite() && ms > 0.0 && ms <= 3.6e6 => Duration::from_secs_f64(ms * 1e-3),
-        ms => bail!("--max-pose-age-ms {ms}: must be a positive number of milliseconds, at most an hour"),
-    };
-    match rodshape::modal::first_bending_frequency(&rod) {
+    Ok(Some(spec))
+}
+
+/// Says on stderr the rod's first bending frequency, which the loads must stay well below
+/// for the quasi-static estimate to hold.
+fn say_bending_frequency(rod: &Rod) {
+    match rodshape::modal::first_bending_frequency(rod) {
         Some(f) => eprintln!(
             "rodshape: the rod's first bending frequency is {f:.3} Hz: the estimate is quasi-static, loads must vary well below it (under {:.3} Hz for 1%)",
             f / 10.0
@@ -431,62 +546,51 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             "rodshape: the rod's first bending frequency is unknown (no [gravity] linear_density in the rod file)"
         ),
     }
-    // Every address is checked before the sensor is opened and the planner runs.
-    let udp = args.publish.as_deref().map(parse_udp).transpose()?;
-    if !(args.publish_hz.is_finite() && args.publish_hz > 0.0) {
-        bail!(
-            "--publish-hz {}: must be a positive number of datagrams a second",
-            args.publish_hz
-        );
-    }
-    let viewer_address = match &args.viewer {
-        Some(address) => Some(rodshape::viewer::ViewerAddress::resolve(address).context("--viewer")?),
-        None => None,
-    };
-    let foxglove_address = args.foxglove.as_deref().map(super::ros::foxglove_address).transpose()?;
-    let period = sensor.sample_period();
-    let budget_ns = match args.budget_us {
-        Some(b) if b.is_finite() && b > 0.0 => b * 1e3,
-        Some(b) => bail!("--budget-us {b}: must be a positive number of microseconds"),
-        None => period * 0.5 * 1e9,
-    };
-    let uncertainty = uncertainty_config(&args, &rod)?;
+}
+
+/// The daemon's front, start index and whether it is pinned: `--scheme/--segments` as
+/// given, else the planner's choice for the budget and `--tip-error` (with the covariance's
+/// cost, measured, under `--uncertainty`).
+fn start_plan(
+    args: &RunArgs,
+    rod: &Rod,
+    budget_ns: f64,
+    uncertainty: Option<&daemon::UncertaintyConfig>,
+) -> anyhow::Result<(Vec<Measurement>, usize, bool)> {
     // The covariance's cost differs by scheme and method: measured, and the budget
     // planned for each scheme's.
-    let costs = match &uncertainty {
-        Some(u) => uncertainty_costs(&rod, u)?,
+    let costs = match uncertainty {
+        Some(u) => uncertainty_costs(rod, u)?,
         None => Vec::new(),
     };
-    let (front, start, pinned) = match (args.scheme, args.segments) {
-        (Some(scheme), Some(segments)) => {
-            let m = Measurement::unmeasured(scheme, segments);
-            (vec![m], 0, true)
-        }
-        _ => {
-            if !(args.tip_error.is_finite() && args.tip_error > 0.0 && args.tip_error < 1.0) {
-                bail!(
-                    "--tip-error {}: must be a tip error in (0, 1) as a fraction of the rod's length",
-                    args.tip_error
-                );
-            }
-            plan(&rod, budget_ns, args.tip_error, &costs)?
-        }
-    };
-    let output = args.format.unwrap_or(if std::io::stdout().is_terminal() {
-        Output::None
-    } else {
-        Output::Jsonl
-    });
-    let wait_for_sensor = match args.wait_for_sensor {
-        w if w.is_finite() && (0.0..=MAX_SECONDS).contains(&w) => Duration::from_secs_f64(w),
-        w => bail!("--wait-for-sensor {w}: must be 0 (do not wait) or a number of seconds"),
-    };
+    if let (Some(scheme), Some(segments)) = (args.scheme, args.segments) {
+        let m = Measurement::unmeasured(scheme, segments);
+        return Ok((vec![m], 0, true));
+    }
+    if !(args.tip_error.is_finite() && args.tip_error > 0.0 && args.tip_error < 1.0) {
+        bail!(
+            "--tip-error {}: must be a tip error in (0, 1) as a fraction of the rod's length",
+            args.tip_error
+        );
+    }
+    plan(rod, budget_ns, args.tip_error, &costs)
+}
+
+/// The daemon's configuration from the plan and the remaining flags, each checked
+/// (`--duration`, `--stats-every`, `--base-orientation`, in that order).
+fn daemon_config(
+    args: &RunArgs,
+    rod: &Rod,
+    budget_ns: f64,
+    (front, start, pinned): (Vec<Measurement>, usize, bool),
+    max_pose_age: Duration,
+) -> anyhow::Result<DaemonConfig> {
     let duration = match args.duration {
         Some(d) if d.is_finite() && d > 0.0 && d <= MAX_SECONDS => Some(Duration::from_secs_f64(d)),
         Some(d) => bail!("--duration {d}: must be a positive number of seconds, at most {MAX_SECONDS:e}"),
         None => None,
     };
-    let config = DaemonConfig {
+    Ok(DaemonConfig {
         budget_ns,
         front,
         start,
@@ -501,83 +605,115 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         ring_seconds: 1.0,
         stop_on_sink_error: args.stop_on_record_error,
         gravity: match &args.base_orientation {
-            Some(text) => Some(base_gravity(text, &rod)?),
+            Some(text) => Some(base_gravity(text, rod)?),
             None => None,
         },
         max_pose_age,
         internal: args.internal,
-    };
-    config.validate()?;
-    let clock = Clock::new();
+    })
+}
+
+/// The sinks that need no network stack: JSON lines on stdout, `--publish`'s datagrams and
+/// `--record`'s file (created here, so a refused path fails before the sensor opens).
+fn local_sinks(args: &RunArgs, checked: &Checked, clock: Clock) -> anyhow::Result<Vec<Box<dyn Sink>>> {
     let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
-    if output == Output::Jsonl {
+    if checked.output == Output::Jsonl {
         sinks.push(Box::new(JsonLines::stdout(clock)));
     }
-    if let Some(target) = udp {
-        let max_points = config.front.iter().map(|m| m.segments).max().unwrap_or(1) + 1;
+    if let Some(target) = checked.udp {
+        let max_points = checked.config.front.iter().map(|m| m.segments).max().unwrap_or(1) + 1;
         Udp::check_size(max_points).map_err(|e| anyhow::anyhow!("--publish: {e}"))?;
         sinks.push(Box::new(
             Udp::new(target, args.publish_hz, clock).context("--publish: cannot open a UDP socket")?,
         ));
     }
     if let Some(path) = &args.record {
-        refuse_inputs(path, &args)?;
-        let (frame, mounting) = super::ros::calibration(args.calib.as_deref(), sensor.mounting())?;
+        refuse_inputs(path, args)?;
+        let (frame, mounting) = super::ros::calibration(args.calib.as_deref(), checked.sensor.mounting())?;
         sinks.push(Box::new(
             Recorder::create_with(
                 path,
-                &rod.to_toml_string(),
-                budget_ns,
+                &checked.rod.to_toml_string(),
+                checked.config.budget_ns,
                 clock,
                 args.overwrite,
-                config.gravity,
+                checked.config.gravity,
             )
             .and_then(|r| r.with_frames(&frame, mounting.base_in_sensor()))
             .context("--record")?,
         ));
     }
+    Ok(sinks)
+}
+
+/// The flag Ctrl-C sets to end the run (after the last estimate, with the summary).
+fn stop_on_ctrl_c() -> anyhow::Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = Arc::clone(&stop);
         ctrlc::set_handler(move || stop.store(true, Ordering::Release)).context("cannot install the Ctrl-C handler")?;
     }
+    Ok(stop)
+}
+
+/// Adds the bridges' sinks to `sinks`: `--ros2`'s publisher, then `--foxglove`'s server.
+fn push_bridges(
+    sinks: &mut Vec<Box<dyn Sink>>,
+    args: &RunArgs,
+    ros2: &super::ros::Ros2Args,
+    checked: &Checked,
+    clock: Clock,
+) -> anyhow::Result<()> {
+    let sensor = &checked.sensor;
     if args.ros2 {
         let mounting = sensor.mounting();
         sinks.push(Box::new(super::ros::sink(
-            &ros2,
+            ros2,
             args.calib.as_deref(),
             mounting,
             clock,
         )?));
     }
-    if let Some(address) = foxglove_address {
+    if let Some(address) = checked.foxglove_address {
         sinks.push(Box::new(super::ros::foxglove(
             address,
             args.foxglove_hz,
-            &rod,
+            &checked.rod,
             &sensor.describe(),
             args.calib.as_deref(),
             sensor.mounting(),
             clock,
         )?));
     }
-    let mut viewer = match &viewer_address {
-        None => None,
-        Some(address) => Some(super::viewer::start(
-            address,
-            args.viewer_token.clone(),
-            &rod,
-            &sensor.describe(),
-            &config,
-        )?),
+    Ok(())
+}
+
+/// `--viewer`'s server, bound now (so a taken port fails the run before the sensor opens).
+fn start_viewer(args: &RunArgs, checked: &Checked) -> anyhow::Result<Option<rodshape::viewer::Viewer>> {
+    let Some(address) = &checked.viewer_address else {
+        return Ok(None);
     };
-    if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
-        sinks.push(Box::new(ViewerSink::new(tap)));
-    }
-    let poses = match base_pose {
+    let viewer = super::viewer::start(
+        address,
+        args.viewer_token.clone(),
+        &checked.rod,
+        &checked.sensor.describe(),
+        &checked.config,
+    )?;
+    Ok(Some(viewer))
+}
+
+/// The live stream of the base's orientation of `--base-pose`, opened (said on stderr for UDP).
+fn base_pose_stream(
+    args: &RunArgs,
+    ros2: &super::ros::Ros2Args,
+    spec: Option<&BasePoseSpec>,
+    mounting: Mounting,
+) -> anyhow::Result<Option<BasePoseStream>> {
+    Ok(match spec {
         None => None,
         Some(BasePoseSpec::Udp(address)) => {
-            let stream = BasePoseStream::udp(address)?;
+            let stream = BasePoseStream::udp(*address)?;
             eprintln!(
                 "rodshape: reading the base's orientation on {} (stale after {} ms)",
                 stream.describe(),
@@ -586,32 +722,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             Some(stream)
         }
         Some(BasePoseSpec::Ros2(topic)) => Some(super::ros::base_pose(
-            &ros2,
-            &topic,
+            ros2,
+            topic,
             args.calib.as_deref(),
-            sensor.mounting(),
+            mounting,
             args.base_frame.as_deref(),
             &args.world_frame,
         )?),
-    };
-    // A simulated sensor with a tilting base plays the robot too: it publishes the base's
-    // orientation to the daemon's UDP stream.
-    let poses_to = match &sensor {
-        SensorSpec::Sim(scene, _) if scene.base_pose.is_some() => poses.as_ref().and_then(BasePoseStream::udp_address),
-        _ => None,
-    };
-    let source = sensor.open(wait_for_sensor, &stop, clock, poses_to)?;
-    let extras = daemon::Extras {
-        uncertainty,
-        base_pose: poses,
-        ..daemon::Extras::default()
-    };
-    let summary = daemon::run_with_extras(&rod, source, config, sinks, extras, stop)?;
-    if let Some(viewer) = viewer {
-        super::viewer::finish(viewer);
-    }
-    eprintln!("{summary}");
-    Ok(())
+    })
 }
 
 /// `--uncertainty`'s sources and threshold; `None` without the flag (or `--wrench-sigma`).
