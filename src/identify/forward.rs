@@ -574,6 +574,70 @@ fn fit_subset(
         });
     }
     let m = model.parameter_count();
+    let Setup {
+        start,
+        mut reasons,
+        candidates,
+    } = set_up(rod, data, model, settings);
+    let rows: usize = subset.iter().map(|&i| data.rows[i]).sum();
+    let mut problem = Problem {
+        rod,
+        data,
+        subset,
+        model,
+        full: start.clone(),
+        active: Vec::new(),
+        rows,
+        max_evaluations: settings.max_evaluations,
+        evaluations: Cell::new(0),
+        failure: RefCell::new(None),
+        progress: RefCell::new(progress),
+    };
+    let jac0 = problem
+        .jacobian_of(&start, &candidates, rows)
+        .ok_or_else(|| problem.take_failure())?;
+    let kept = screen(&jac0, &candidates, settings, &mut reasons);
+    problem.active = kept.iter().map(|&c| candidates[c]).collect();
+    let (problem, converged) = solve(problem, settings)?;
+    // At the solution: check again, then the covariance of what is left.
+    let evaluation = evaluate(rod, data, subset, model, &problem.full)?;
+    let solved = problem.screen_at_solution(&evaluation, settings, reasons)?;
+    let (rms_position, max_position) = rms_and_max(&evaluation.position_errors);
+    let (rms_rotation, max_rotation) = rms_and_max(&evaluation.rotation_errors);
+    let fit = ProfileFit {
+        model,
+        components: solved.components(m),
+        stretch: settings.fit_stretch.then(|| solved.estimate(3 * m)),
+        condition_number: solved.overall,
+        residuals: FitResiduals {
+            rms_moment: None,
+            rms_position,
+            max_position,
+            rms_rotation,
+            max_rotation,
+        },
+        samples: subset.len(),
+        rejected: Vec::new(),
+        evaluations: problem.evaluations.get(),
+        converged,
+        covariance: solved.covariance_of_k(m),
+    };
+    Ok((fit, per_sample_rms(data, subset, &evaluation.rows)))
+}
+
+/// Where a fit starts: every parameter (`3 m` ln k, then ln EA with the stretch), the
+/// reasons already known for some to be left out, and the candidates for fitting.
+struct Setup {
+    start: Vec<f64>,
+    reasons: Vec<Option<NotIdentifiable>>,
+    /// Indices into `start`: every parameter but the twist's when no sample has an orientation.
+    candidates: Vec<usize>,
+}
+
+/// The fit's start from the rod's stiffness (sampled by the model, in logarithms) and the
+/// stretch's guess; without measured orientations the twist is not a candidate.
+fn set_up(rod: &Rod, data: &Prepared, model: ProfileModel, settings: &IdentifySettings) -> Setup {
+    let m = model.parameter_count();
     let k = &rod.stiffness;
     let extra = usize::from(settings.fit_stretch);
     let mut start: Vec<f64> = Vec::with_capacity(3 * m + extra);
@@ -591,184 +655,197 @@ fn fit_subset(
         }
         candidates.retain(|j| *j >= m);
     }
-    let rows: usize = subset.iter().map(|&i| data.rows[i]).sum();
-    let mut problem = Problem {
-        rod,
-        data,
-        subset,
-        model,
-        full: start.clone(),
-        active: Vec::new(),
-        rows,
-        max_evaluations: settings.max_evaluations,
-        evaluations: Cell::new(0),
-        failure: RefCell::new(None),
-        progress: RefCell::new(progress),
-    };
-    let failed = |p: &Problem| {
-        p.failure
+    Setup {
+        start,
+        reasons,
+        candidates,
+    }
+}
+
+/// Runs Levenberg-Marquardt over the problem's active parameters (none: nothing to run).
+/// Returns the problem at its solution and whether it converged (false: it ran out of
+/// patience); a failed forward map or a non-finite step is an error.
+fn solve<'a, 'p>(
+    problem: Problem<'a, 'p>,
+    settings: &IdentifySettings,
+) -> Result<(Problem<'a, 'p>, bool), IdentifyError> {
+    if problem.active.is_empty() {
+        return Ok((problem, true));
+    }
+    let patience = (settings.max_evaluations / (problem.active.len() + 1)).max(1);
+    let (problem, report) = LevenbergMarquardt::new()
+        .with_tol(1e-12)
+        .with_patience(patience)
+        .minimize(problem);
+    match report.termination {
+        TerminationReason::User(_) => Err(problem.take_failure()),
+        TerminationReason::LostPatience => Ok((problem, false)),
+        TerminationReason::Numerical(what) => Err(IdentifyError::ForwardMap(format!(
+            "Levenberg-Marquardt met a non-finite {what}"
+        ))),
+        _ => Ok((problem, true)),
+    }
+}
+
+/// The parameters at the solution and what the data identify of them, with how well.
+struct Solved {
+    /// Every parameter, ln k (then ln EA).
+    full: Vec<f64>,
+    /// Why each parameter not identified was left out.
+    reasons: Vec<Option<NotIdentifiable>>,
+    /// The identified parameters (indices into `full`), in the covariance's order.
+    identified: Vec<usize>,
+    /// The cluster-robust covariance of the identified parameters, when it can be had.
+    cov: Option<DMatrix<f64>>,
+    /// The column-scaled condition number of all identified parameters together.
+    overall: Option<f64>,
+    /// The same per component (twist, bend_y, bend_z), of its identified parameters.
+    per_component: [Option<f64>; 3],
+}
+
+impl Problem<'_, '_> {
+    /// The error the forward map left when it failed (a generic one when it left none).
+    fn take_failure(&self) -> IdentifyError {
+        self.failure
             .borrow_mut()
             .take()
             .unwrap_or_else(|| IdentifyError::ForwardMap("the forward map failed".into()))
-    };
-    let jac0 = problem
-        .jacobian_of(&start, &candidates, rows)
-        .ok_or_else(|| failed(&problem))?;
-    let kept = screen(&jac0, &candidates, settings, &mut reasons);
-    problem.active = kept.iter().map(|&c| candidates[c]).collect();
-    let mut converged = true;
-    if !problem.active.is_empty() {
-        let patience = (settings.max_evaluations / (problem.active.len() + 1)).max(1);
-        let (solved, report) = LevenbergMarquardt::new()
-            .with_tol(1e-12)
-            .with_patience(patience)
-            .minimize(problem);
-        problem = solved;
-        match report.termination {
-            TerminationReason::User(_) => return Err(failed(&problem)),
-            TerminationReason::LostPatience => converged = false,
-            TerminationReason::Numerical(what) => {
-                return Err(IdentifyError::ForwardMap(format!(
-                    "Levenberg-Marquardt met a non-finite {what}"
-                )));
-            }
-            _ => {}
-        }
     }
-    // At the solution: check again, then the covariance of what is left.
-    let full = problem.full.clone();
-    let fitted = problem.active.clone();
-    let evaluation = evaluate(rod, data, subset, model, &full)?;
-    let e = DVector::from_vec(evaluation.rows.clone());
-    let mut identified = Vec::new();
-    let mut cov = None;
-    let mut overall = None;
-    let mut per_component: [Option<f64>; 3] = [None; 3];
-    if !fitted.is_empty() {
-        let jac = problem
-            .jacobian_of(&full, &fitted, rows)
-            .ok_or_else(|| failed(&problem))?;
-        let kept = screen(&jac, &fitted, settings, &mut reasons);
-        identified = kept.iter().map(|&c| fitted[c]).collect::<Vec<_>>();
-        if !kept.is_empty() {
-            let jk = jac.select_columns(&kept);
-            let (norms, sv) = scaled_singular_values(&jk);
-            overall = Some(condition(&sv));
-            for (ci, slot) in per_component.iter_mut().enumerate() {
-                let cols: Vec<usize> = (0..kept.len()).filter(|&q| identified[q] / m == ci).collect();
-                if !cols.is_empty() {
-                    *slot = Some(condition(&scaled_singular_values(&jk.select_columns(&cols)).1));
-                }
-            }
-            let bread = normal_inverse(&jk, &norms);
-            let mut start_row = 0;
-            let clusters: Vec<(usize, usize)> = subset
-                .iter()
-                .map(|&i| {
-                    let c = (start_row, start_row + data.rows[i]);
-                    start_row = c.1;
-                    c
-                })
-                .collect();
-            cov = sandwich(&jk, &(-e.clone()), &bread, &clusters);
-        }
-    }
-    let components = Component::ALL.map(|c| {
-        let ci = c.index();
-        let parameters = (0..m)
-            .map(|q| {
-                let j = ci * m + q;
-                match identified.iter().position(|&x| x == j) {
-                    Some(pos) => {
-                        let value = full[j].exp();
-                        StiffnessEstimate::Identified {
-                            value,
-                            std_error: cov
-                                .as_ref()
-                                .map(|c: &DMatrix<f64>| value * c[(pos, pos)].max(0.0).sqrt()),
-                        }
+
+    /// Screens the fitted parameters again at the solution (`evaluation` is there) and
+    /// gives the kept ones their conditioning and their covariance, the samples its clusters.
+    fn screen_at_solution(
+        &self,
+        evaluation: &Evaluation,
+        settings: &IdentifySettings,
+        mut reasons: Vec<Option<NotIdentifiable>>,
+    ) -> Result<Solved, IdentifyError> {
+        let m = self.model.parameter_count();
+        let full = self.full.clone();
+        let fitted = &self.active;
+        let e = DVector::from_vec(evaluation.rows.clone());
+        let mut identified = Vec::new();
+        let mut cov = None;
+        let mut overall = None;
+        let mut per_component: [Option<f64>; 3] = [None; 3];
+        if !fitted.is_empty() {
+            let jac = self
+                .jacobian_of(&full, fitted, self.rows)
+                .ok_or_else(|| self.take_failure())?;
+            let kept = screen(&jac, fitted, settings, &mut reasons);
+            identified = kept.iter().map(|&c| fitted[c]).collect::<Vec<_>>();
+            if !kept.is_empty() {
+                let jk = jac.select_columns(&kept);
+                let (norms, sv) = scaled_singular_values(&jk);
+                overall = Some(condition(&sv));
+                for (ci, slot) in per_component.iter_mut().enumerate() {
+                    let cols: Vec<usize> = (0..kept.len()).filter(|&q| identified[q] / m == ci).collect();
+                    if !cols.is_empty() {
+                        *slot = Some(condition(&scaled_singular_values(&jk.select_columns(&cols)).1));
                     }
-                    None => StiffnessEstimate::NotIdentifiable(
-                        reasons[j]
-                            .clone()
-                            .unwrap_or(NotIdentifiable::Uninformative { information: 0.0 }),
-                    ),
                 }
-            })
-            .collect();
-        ComponentFit {
-            component: c,
-            parameters,
-            condition_number: per_component[ci],
+                let bread = normal_inverse(&jk, &norms);
+                cov = sandwich(&jk, &(-e.clone()), &bread, &clusters(self.data, self.subset));
+            }
         }
-    });
-    let stretch = settings.fit_stretch.then(|| {
-        let j = 3 * m;
-        match identified.iter().position(|&x| x == j) {
+        Ok(Solved {
+            full,
+            reasons,
+            identified,
+            cov,
+            overall,
+            per_component,
+        })
+    }
+}
+
+/// Each sample's rows of the subset's residual, as `(first, past the last)`: the clusters
+/// of the sandwich covariance.
+fn clusters(data: &Prepared, subset: &[usize]) -> Vec<(usize, usize)> {
+    let mut start_row = 0;
+    subset
+        .iter()
+        .map(|&i| {
+            let c = (start_row, start_row + data.rows[i]);
+            start_row = c.1;
+            c
+        })
+        .collect()
+}
+
+impl Solved {
+    /// Parameter `j`'s estimate: its value with its standard error (from the covariance
+    /// of ln k) when identified, else why not.
+    fn estimate(&self, j: usize) -> StiffnessEstimate {
+        match self.identified.iter().position(|&x| x == j) {
             Some(pos) => {
-                let value = full[j].exp();
+                let value = self.full[j].exp();
                 StiffnessEstimate::Identified {
                     value,
-                    std_error: cov
+                    std_error: self
+                        .cov
                         .as_ref()
                         .map(|c: &DMatrix<f64>| value * c[(pos, pos)].max(0.0).sqrt()),
                 }
             }
             None => StiffnessEstimate::NotIdentifiable(
-                reasons[j]
+                self.reasons[j]
                     .clone()
                     .unwrap_or(NotIdentifiable::Uninformative { information: 0.0 }),
             ),
         }
-    });
+    }
+
+    /// Twist, bend_y and bend_z: each one's `m` parameters and its condition number.
+    fn components(&self, m: usize) -> [ComponentFit; 3] {
+        Component::ALL.map(|c| {
+            let ci = c.index();
+            ComponentFit {
+                component: c,
+                parameters: (0..m).map(|q| self.estimate(ci * m + q)).collect(),
+                condition_number: self.per_component[ci],
+            }
+        })
+    }
+
+    /// The covariance of k (the `3 m` stiffness parameters, not the stretch) from that of
+    /// ln k: cov(k_a, k_b) = k_a k_b cov(ln k_a, ln k_b), symmetrised.
+    fn covariance_of_k(&self, m: usize) -> Option<Vec<Vec<f64>>> {
+        let full = &self.full;
+        self.cov.as_ref().map(|c: &DMatrix<f64>| {
+            let mut out = vec![vec![0.0; 3 * m]; 3 * m];
+            for (pa, &a) in self.identified.iter().enumerate() {
+                for (pb, &b) in self.identified.iter().enumerate() {
+                    if a < 3 * m && b < 3 * m {
+                        out[a][b] = full[a].exp() * full[b].exp() * 0.5 * (c[(pa, pb)] + c[(pb, pa)]);
+                    }
+                }
+            }
+            out
+        })
+    }
+}
+
+/// Each sample's RMS residual over its own rows.
+fn per_sample_rms(data: &Prepared, subset: &[usize], rows: &[f64]) -> Vec<f64> {
     let mut per_sample = Vec::with_capacity(subset.len());
     let mut start_row = 0;
     for &i in subset {
-        let r = &evaluation.rows[start_row..start_row + data.rows[i]];
+        let r = &rows[start_row..start_row + data.rows[i]];
         per_sample.push((r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64).sqrt());
         start_row += data.rows[i];
     }
-    let stat = |v: &[f64]| -> (Option<f64>, Option<f64>) {
-        if v.is_empty() {
-            (None, None)
-        } else {
-            let rms = (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
-            (Some(rms), Some(v.iter().copied().fold(0.0, f64::max)))
-        }
-    };
-    // The covariance of k from that of ln k: cov(k_a, k_b) = k_a k_b cov(ln k_a, ln k_b).
-    let covariance = cov.as_ref().map(|c: &DMatrix<f64>| {
-        let mut out = vec![vec![0.0; 3 * m]; 3 * m];
-        for (pa, &a) in identified.iter().enumerate() {
-            for (pb, &b) in identified.iter().enumerate() {
-                if a < 3 * m && b < 3 * m {
-                    out[a][b] = full[a].exp() * full[b].exp() * 0.5 * (c[(pa, pb)] + c[(pb, pa)]);
-                }
-            }
-        }
-        out
-    });
-    let (rms_position, max_position) = stat(&evaluation.position_errors);
-    let (rms_rotation, max_rotation) = stat(&evaluation.rotation_errors);
-    let fit = ProfileFit {
-        model,
-        components,
-        stretch,
-        condition_number: overall,
-        residuals: FitResiduals {
-            rms_moment: None,
-            rms_position,
-            max_position,
-            rms_rotation,
-            max_rotation,
-        },
-        samples: subset.len(),
-        rejected: Vec::new(),
-        evaluations: problem.evaluations.get(),
-        converged,
-        covariance,
-    };
-    Ok((fit, per_sample))
+    per_sample
+}
+
+/// The RMS and the largest of `v` (none of an empty `v`).
+fn rms_and_max(v: &[f64]) -> (Option<f64>, Option<f64>) {
+    if v.is_empty() {
+        (None, None)
+    } else {
+        let rms = (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+        (Some(rms), Some(v.iter().copied().fold(0.0, f64::max)))
+    }
 }
 
 #[cfg(test)]
