@@ -133,15 +133,7 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
     let (scheme, scheme_from) = pick(args.scheme, file.scheme, DEFAULT_SCHEME);
     let (segments, segments_from) = pick(args.segments, file.segments, DEFAULT_SEGMENTS);
     eprintln!("rodshape: scheme {scheme} ({scheme_from}), {segments} segments ({segments_from})");
-    match rodshape::modal::first_bending_frequency(&rod) {
-        Some(f) => eprintln!(
-            "rodshape: first bending frequency {f:.3} Hz (quasi-static: loads must vary well below it, under {:.3} Hz for a dynamic error under 1%)",
-            f / 10.0
-        ),
-        None => {
-            eprintln!("rodshape: first bending frequency unknown: the rod file has no mass ([gravity] linear_density)")
-        }
-    }
+    say_bending_frequency(&rod);
     let mut estimator = Estimator::new(&rod, scheme, segments)?;
     let mut shape = estimator.new_shape();
     if args.gravity.is_some() && rod.linear_density().is_none() {
@@ -157,69 +149,12 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
     }
     let diagnostics = estimator.diagnostics();
     let uncertainty = if args.uncertainty || args.wrench_sigma.is_some() {
-        let noise = match &args.calib {
-            Some(path) => calibration_noise(path)?,
-            None => None,
-        };
-        if args.calib.is_some() && noise.is_none() && args.wrench_sigma.is_none() {
-            eprintln!("rodshape: the calibration file has no [noise] table: the wrench is taken as exact");
-        }
-        let sources = Sources::gather(args.wrench_sigma, noise, &rod);
-        if sources.is_empty() {
-            bail!(
-                "--uncertainty: nothing is uncertain: give --wrench-sigma sfx,sfy,sfz,smx,smy,smz, a --calib file with [noise], \
-                 or a rod file with stiffness.covariance (rodshape calibrate stiffness writes it)"
-            );
-        }
-        let mut est = CovarianceEstimator::new(&rod, scheme, segments, &sources, args.uncertainty_method)?;
-        let mut cov = est.new_covariance();
-        let mut nominal = est.new_shape();
-        match args.gravity {
-            Some(g) => est.estimate_with_gravity(&args.wrench, g, &mut nominal, &mut cov)?,
-            None => est.estimate(&args.wrench, &mut nominal, &mut cov)?,
-        }
-        if !cov.is_finite() {
-            bail!(match est.method() {
-                Method::SigmaPoint =>
-                    "a sigma point of this wrench overflowed the integration: no covariance \
-                                       (the noise is too large for this wrench)",
-                Method::Linear => "the tangents of this wrench overflowed the integration: no covariance",
-            });
-        }
-        eprintln!(
-            "rodshape: uncertainty by {} ({} passes of {scheme}; sources {}): tip sigma {:.3e} m ({:.2e} L)",
-            match est.method() {
-                Method::SigmaPoint => "sigma points",
-                Method::Linear => "linearisation",
-            },
-            est.passes(),
-            est.sources().join(", "),
-            cov.tip_sigma(),
-            cov.tip_sigma() / rod.length
-        );
-        Some((
-            est.sources().to_vec(),
-            est.passes(),
-            est.directions(),
-            cov,
-            est.method(),
-        ))
+        Some(shape_uncertainty(&args, &rod, scheme, segments)?)
     } else {
         None
     };
     let internal = if args.internal {
-        let mut loads = vec![InternalLoad::default(); shape.positions.len()];
-        internal_loads(&rod, &args.wrench, gravity, &shape, &mut loads)?;
-        if rod.section.and_then(|s| s.radius).is_none() {
-            eprintln!("rodshape: no [section] radius in the rod file: internal loads without the surface strain");
-        }
-        if let Some(e) = strain_excess(&rod, &loads) {
-            eprintln!(
-                "rodshape: warning: surface strain {:.4} at s = {:.4} m exceeds the rod's max_strain {}",
-                e.strain, e.arc_length, e.limit
-            );
-        }
-        Some(loads)
+        Some(shape_internal_loads(&args, &rod, gravity, &shape)?)
     } else {
         None
     };
@@ -237,94 +172,232 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
         super::svg::write_shape_svg(path, &shape.positions, &title)?;
         eprintln!("rodshape: wrote {}", path.display());
     }
+    let result = ShapeResult {
+        scheme,
+        segments,
+        length: rod.length,
+        shape,
+        uncertainty,
+        internal,
+    };
     let mut stdout = std::io::stdout().lock();
-    let rows = |m: glam::DMat3| m.transpose().to_cols_array();
     match args.format {
-        Format::Json => {
-            let tip_rotation = shape.tip_rotation().transpose();
-            let mut doc = json!({
-                "scheme": scheme.name(),
-                "segments": segments,
-                "length": rod.length,
-                "positions": shape.positions.iter().map(|p| p.to_array()).collect::<Vec<_>>(),
-                "rotations": shape.rotations.iter().map(|r| rows(*r)).collect::<Vec<_>>(),
-                "tip": {
-                    "position": shape.tip().to_array(),
-                    "rotation": [tip_rotation.x_axis.to_array(), tip_rotation.y_axis.to_array(), tip_rotation.z_axis.to_array()],
-                },
-            });
-            if let Some((sources, passes, directions, cov, method)) = &uncertainty {
-                let m3 = |m: &glam::DMat3| {
-                    let r = m.transpose();
-                    [r.x_axis.to_array(), r.y_axis.to_array(), r.z_axis.to_array()]
-                };
-                doc["tip"]["position_covariance"] = json!(m3(&cov.tip_position()));
-                doc["tip"]["rotation_covariance"] = json!(m3(&cov.tip_rotation));
-                doc["tip"]["sigma"] = json!(cov.tip_sigma());
-                doc["position_covariances"] = cov.positions.iter().map(|c| json!(uncertainty::rows(c))).collect();
-                doc["uncertainty"] = json!({
-                    "method": method.name(),
-                    "sources": sources,
-                    "passes": passes,
-                    "directions": directions,
-                });
-            }
-            if let Some(loads) = &internal {
-                doc["internal"] = loads
-                    .iter()
-                    .map(|l| {
-                        json!({
-                            "s": l.arc_length,
-                            "force": l.force.to_array(),
-                            "moment": l.moment.to_array(),
-                            "axial_strain": l.axial_strain,
-                            "bending_strain": l.bending_strain,
-                            "surface_strain": l.surface_strain,
-                        })
-                    })
-                    .collect();
-            }
-            writeln!(stdout, "{doc}")?;
-        }
-        Format::Csv => {
-            write!(stdout, "i,s,x,y,z,r00,r01,r02,r10,r11,r12,r20,r21,r22")?;
-            if internal.is_some() {
-                write!(stdout, ",nx,ny,nz,mx,my,mz,axial_strain,bending_strain,surface_strain")?;
-            }
-            if uncertainty.is_some() {
-                write!(stdout, ",c00,c01,c02,c10,c11,c12,c20,c21,c22")?;
-            }
-            writeln!(stdout)?;
-            let l = rod.length / segments as f64;
-            for (i, (p, r)) in shape.positions.iter().zip(&shape.rotations).enumerate() {
-                write!(stdout, "{i},{},{},{},{}", l * i as f64, p.x, p.y, p.z)?;
-                for v in rows(*r) {
-                    write!(stdout, ",{v}")?;
-                }
-                if let Some(loads) = &internal {
-                    let x = &loads[i];
-                    for v in x.force.to_array().into_iter().chain(x.moment.to_array()) {
-                        write!(stdout, ",{v}")?;
-                    }
-                    let opt = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
-                    write!(
-                        stdout,
-                        ",{},{},{}",
-                        x.axial_strain,
-                        opt(x.bending_strain),
-                        opt(x.surface_strain)
-                    )?;
-                }
-                if let Some((_, _, _, cov, _)) = &uncertainty {
-                    for v in uncertainty::rows(&cov.positions[i]) {
-                        write!(stdout, ",{v}")?;
-                    }
-                }
-                writeln!(stdout)?;
-            }
-        }
+        Format::Json => writeln!(stdout, "{}", result.json())?,
+        Format::Csv => result.write_csv(&mut stdout)?,
     }
     Ok(())
+}
+
+/// Says on stderr the rod's first bending frequency, which the loads must vary well below
+/// for the quasi-static shape to hold.
+fn say_bending_frequency(rod: &rodshape::Rod) {
+    match rodshape::modal::first_bending_frequency(rod) {
+        Some(f) => eprintln!(
+            "rodshape: first bending frequency {f:.3} Hz (quasi-static: loads must vary well below it, under {:.3} Hz for a dynamic error under 1%)",
+            f / 10.0
+        ),
+        None => {
+            eprintln!("rodshape: first bending frequency unknown: the rod file has no mass ([gravity] linear_density)")
+        }
+    }
+}
+
+/// The shape's covariance and how it was had (`--uncertainty`).
+struct ShapeUncertainty {
+    sources: Vec<&'static str>,
+    passes: usize,
+    directions: usize,
+    cov: uncertainty::ShapeCovariance,
+    method: Method,
+}
+
+/// The covariance of the wrench's shape from the sources given (`--wrench-sigma`, the
+/// calibration's `[noise]`, the rod's stiffness covariance), its tip sigma said on stderr.
+fn shape_uncertainty(
+    args: &ShapeArgs,
+    rod: &rodshape::Rod,
+    scheme: Scheme,
+    segments: usize,
+) -> anyhow::Result<ShapeUncertainty> {
+    let noise = match &args.calib {
+        Some(path) => calibration_noise(path)?,
+        None => None,
+    };
+    if args.calib.is_some() && noise.is_none() && args.wrench_sigma.is_none() {
+        eprintln!("rodshape: the calibration file has no [noise] table: the wrench is taken as exact");
+    }
+    let sources = Sources::gather(args.wrench_sigma, noise, rod);
+    if sources.is_empty() {
+        bail!(
+            "--uncertainty: nothing is uncertain: give --wrench-sigma sfx,sfy,sfz,smx,smy,smz, a --calib file with [noise], \
+             or a rod file with stiffness.covariance (rodshape calibrate stiffness writes it)"
+        );
+    }
+    let mut est = CovarianceEstimator::new(rod, scheme, segments, &sources, args.uncertainty_method)?;
+    let mut cov = est.new_covariance();
+    let mut nominal = est.new_shape();
+    match args.gravity {
+        Some(g) => est.estimate_with_gravity(&args.wrench, g, &mut nominal, &mut cov)?,
+        None => est.estimate(&args.wrench, &mut nominal, &mut cov)?,
+    }
+    if !cov.is_finite() {
+        bail!(match est.method() {
+            Method::SigmaPoint =>
+                "a sigma point of this wrench overflowed the integration: no covariance \
+                                   (the noise is too large for this wrench)",
+            Method::Linear => "the tangents of this wrench overflowed the integration: no covariance",
+        });
+    }
+    eprintln!(
+        "rodshape: uncertainty by {} ({} passes of {scheme}; sources {}): tip sigma {:.3e} m ({:.2e} L)",
+        match est.method() {
+            Method::SigmaPoint => "sigma points",
+            Method::Linear => "linearisation",
+        },
+        est.passes(),
+        est.sources().join(", "),
+        cov.tip_sigma(),
+        cov.tip_sigma() / rod.length
+    );
+    Ok(ShapeUncertainty {
+        sources: est.sources().to_vec(),
+        passes: est.passes(),
+        directions: est.directions(),
+        cov,
+        method: est.method(),
+    })
+}
+
+/// The internal loads along the shape (`--internal`), warning on stderr without a radius
+/// and past the rod's max_strain.
+fn shape_internal_loads(
+    args: &ShapeArgs,
+    rod: &rodshape::Rod,
+    gravity: DVec3,
+    shape: &rodshape::RodShape,
+) -> anyhow::Result<Vec<InternalLoad>> {
+    let mut loads = vec![InternalLoad::default(); shape.positions.len()];
+    internal_loads(rod, &args.wrench, gravity, shape, &mut loads)?;
+    if rod.section.and_then(|s| s.radius).is_none() {
+        eprintln!("rodshape: no [section] radius in the rod file: internal loads without the surface strain");
+    }
+    if let Some(e) = strain_excess(rod, &loads) {
+        eprintln!(
+            "rodshape: warning: surface strain {:.4} at s = {:.4} m exceeds the rod's max_strain {}",
+            e.strain, e.arc_length, e.limit
+        );
+    }
+    Ok(loads)
+}
+
+/// What `rodshape shape` writes on stdout: the shape, with its covariance and internal
+/// loads when asked for.
+struct ShapeResult {
+    scheme: Scheme,
+    segments: usize,
+    /// The rod's length, m.
+    length: f64,
+    shape: rodshape::RodShape,
+    uncertainty: Option<ShapeUncertainty>,
+    internal: Option<Vec<InternalLoad>>,
+}
+
+/// A frame's rows, row-major.
+fn rows(m: glam::DMat3) -> [f64; 9] {
+    m.transpose().to_cols_array()
+}
+
+impl ShapeResult {
+    /// The one JSON object of `--format json`.
+    fn json(&self) -> serde_json::Value {
+        let shape = &self.shape;
+        let tip_rotation = shape.tip_rotation().transpose();
+        let mut doc = json!({
+            "scheme": self.scheme.name(),
+            "segments": self.segments,
+            "length": self.length,
+            "positions": shape.positions.iter().map(|p| p.to_array()).collect::<Vec<_>>(),
+            "rotations": shape.rotations.iter().map(|r| rows(*r)).collect::<Vec<_>>(),
+            "tip": {
+                "position": shape.tip().to_array(),
+                "rotation": [tip_rotation.x_axis.to_array(), tip_rotation.y_axis.to_array(), tip_rotation.z_axis.to_array()],
+            },
+        });
+        if let Some(u) = &self.uncertainty {
+            let m3 = |m: &glam::DMat3| {
+                let r = m.transpose();
+                [r.x_axis.to_array(), r.y_axis.to_array(), r.z_axis.to_array()]
+            };
+            let cov = &u.cov;
+            doc["tip"]["position_covariance"] = json!(m3(&cov.tip_position()));
+            doc["tip"]["rotation_covariance"] = json!(m3(&cov.tip_rotation));
+            doc["tip"]["sigma"] = json!(cov.tip_sigma());
+            doc["position_covariances"] = cov.positions.iter().map(|c| json!(uncertainty::rows(c))).collect();
+            doc["uncertainty"] = json!({
+                "method": u.method.name(),
+                "sources": u.sources,
+                "passes": u.passes,
+                "directions": u.directions,
+            });
+        }
+        if let Some(loads) = &self.internal {
+            doc["internal"] = loads
+                .iter()
+                .map(|l| {
+                    json!({
+                        "s": l.arc_length,
+                        "force": l.force.to_array(),
+                        "moment": l.moment.to_array(),
+                        "axial_strain": l.axial_strain,
+                        "bending_strain": l.bending_strain,
+                        "surface_strain": l.surface_strain,
+                    })
+                })
+                .collect();
+        }
+        doc
+    }
+
+    /// `--format csv`: a header, then one row per point.
+    fn write_csv(&self, stdout: &mut impl Write) -> std::io::Result<()> {
+        write!(stdout, "i,s,x,y,z,r00,r01,r02,r10,r11,r12,r20,r21,r22")?;
+        if self.internal.is_some() {
+            write!(stdout, ",nx,ny,nz,mx,my,mz,axial_strain,bending_strain,surface_strain")?;
+        }
+        if self.uncertainty.is_some() {
+            write!(stdout, ",c00,c01,c02,c10,c11,c12,c20,c21,c22")?;
+        }
+        writeln!(stdout)?;
+        let shape = &self.shape;
+        let l = self.length / self.segments as f64;
+        for (i, (p, r)) in shape.positions.iter().zip(&shape.rotations).enumerate() {
+            write!(stdout, "{i},{},{},{},{}", l * i as f64, p.x, p.y, p.z)?;
+            for v in rows(*r) {
+                write!(stdout, ",{v}")?;
+            }
+            if let Some(loads) = &self.internal {
+                let x = &loads[i];
+                for v in x.force.to_array().into_iter().chain(x.moment.to_array()) {
+                    write!(stdout, ",{v}")?;
+                }
+                let opt = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
+                write!(
+                    stdout,
+                    ",{},{},{}",
+                    x.axial_strain,
+                    opt(x.bending_strain),
+                    opt(x.surface_strain)
+                )?;
+            }
+            if let Some(u) = &self.uncertainty {
+                for v in uncertainty::rows(&u.cov.positions[i]) {
+                    write!(stdout, ",{v}")?;
+                }
+            }
+            writeln!(stdout)?;
+        }
+        Ok(())
+    }
 }
 
 /// The flag's value, else the rod file's, else the default, with where it came from.
