@@ -534,14 +534,30 @@ impl Scene {
 
     /// Checks every value; the error names the key and the value.
     pub fn validate(&self) -> Result<(), SceneError> {
-        let invalid = |key: &str, value: String, expected: &str| SceneError::Invalid {
-            key: key.to_owned(),
-            value,
-            expected: expected.to_owned(),
-        };
         if self.segments == 0 {
             return Err(invalid("segments", "0".into(), "must be 1 or more"));
         }
+        self.validate_sensor()?;
+        self.load.validate()?;
+        self.validate_ati()?;
+        if let Some(t) = &self.base_tilt {
+            self.validate_base_tilt(t)?;
+        }
+        if let Some(t) = self.base_pose {
+            pose::PoseSchedule::new(self, t, self.sensor.sample_period())?;
+        }
+        let e = &self.effects;
+        validate_channels(e)?;
+        validate_temperature(e)?;
+        validate_frame_faults(e)?;
+        if let Some(link) = e.link {
+            self.validate_link(link)?;
+        }
+        Ok(())
+    }
+
+    /// `[sensor]`'s sinc length and rate.
+    fn validate_sensor(&self) -> Result<(), SceneError> {
         let s = &self.sensor;
         if !(crate::sensor::bota::SINC_RANGE.0..=crate::sensor::bota::SINC_RANGE.1).contains(&s.sinc) {
             return Err(invalid(
@@ -557,147 +573,71 @@ impl Scene {
                 "must be in (0, 10000] Hz",
             ));
         }
-        self.load.validate()?;
-        self.validate_ati()?;
-        if let Some(t) = &self.base_tilt {
-            let axis = glam::DVec3::from_array(t.axis);
-            if !(axis.is_finite() && axis.length() > 0.0) {
-                return Err(invalid(
-                    "base_tilt.axis",
-                    format!("{:?}", t.axis),
-                    "must be three finite numbers, not all zero",
-                ));
-            }
-            for (key, v) in [
-                ("base_tilt.amplitude_deg", t.amplitude_deg),
-                ("base_tilt.frequency_hz", t.frequency_hz),
-                ("base_tilt.phase", t.phase),
-            ] {
-                if !v.is_finite() || (key == "base_tilt.frequency_hz" && v < 0.0) {
-                    return Err(invalid(key, v.to_string(), "must be finite (a frequency 0 or more)"));
-                }
-            }
-            if self.rod.active_gravity().is_none() {
-                return Err(invalid(
-                    "base_tilt",
-                    format!("{t:?}"),
-                    "a tilting base changes only the weight's direction: turn the weight on with [effects.gravity]",
-                ));
-            }
-        }
-        if let Some(t) = self.base_pose {
-            pose::PoseSchedule::new(self, t, self.sensor.sample_period())?;
-        }
-        let e = &self.effects;
-        let channels = [
-            ("effects.noise", e.noise, true),
-            ("effects.bias", e.bias, false),
-            ("effects.bias_drift", e.bias_drift, false),
-            ("effects.quantisation", e.quantisation, true),
-            ("effects.saturation", e.saturation, true),
-        ];
-        for (key, c, non_negative) in channels {
-            if let Some(c) = c {
-                for (sub, v) in [("force", c.force), ("moment", c.moment)] {
-                    if !v.iter().all(|x| x.is_finite() && (!non_negative || *x >= 0.0)) {
-                        return Err(invalid(
-                            &format!("{key}.{sub}"),
-                            format!("{v:?}"),
-                            if non_negative {
-                                "must be finite and 0 or more"
-                            } else {
-                                "must be finite"
-                            },
-                        ));
-                    }
-                }
-            }
-        }
-        if let Some(sat) = e.saturation
-            && sat.force.iter().chain(&sat.moment).any(|x| *x == 0.0)
-        {
+        Ok(())
+    }
+
+    /// `[base_tilt]`: a finite axis, finite numbers, and the weight on (the tilt turns only it).
+    fn validate_base_tilt(&self, t: &BaseTilt) -> Result<(), SceneError> {
+        let axis = glam::DVec3::from_array(t.axis);
+        if !(axis.is_finite() && axis.length() > 0.0) {
             return Err(invalid(
-                "effects.saturation",
-                format!("{sat:?}"),
-                "every channel's limit must be greater than 0",
+                "base_tilt.axis",
+                format!("{:?}", t.axis),
+                "must be three finite numbers, not all zero",
             ));
         }
-        if let Some(t) = e.temperature {
-            let d = t.drift_per_c;
-            let all_finite = t.start_c.is_finite()
-                && t.rise_c_per_s.is_finite()
-                && d.force.iter().chain(&d.moment).all(|x| x.is_finite());
-            if !all_finite {
-                return Err(invalid(
-                    "effects.temperature",
-                    format!("{t:?}"),
-                    "every value must be finite",
-                ));
+        for (key, v) in [
+            ("base_tilt.amplitude_deg", t.amplitude_deg),
+            ("base_tilt.frequency_hz", t.frequency_hz),
+            ("base_tilt.phase", t.phase),
+        ] {
+            if !v.is_finite() || (key == "base_tilt.frequency_hz" && v < 0.0) {
+                return Err(invalid(key, v.to_string(), "must be finite (a frequency 0 or more)"));
             }
         }
-        let probability = |key: &str, p: f64| {
-            if (0.0..=1.0).contains(&p) {
-                Ok(())
-            } else {
-                Err(invalid(key, p.to_string(), "must be a probability in [0, 1]"))
-            }
+        if self.rod.active_gravity().is_none() {
+            return Err(invalid(
+                "base_tilt",
+                format!("{t:?}"),
+                "a tilting base changes only the weight's direction: turn the weight on with [effects.gravity]",
+            ));
+        }
+        Ok(())
+    }
+
+    /// `[effects.link]`: for a serial sensor only, at a baud rate the protocol has and fast
+    /// enough to carry the sensor's frames.
+    fn validate_link(&self, link: LinkEffect) -> Result<(), SceneError> {
+        let s = &self.sensor;
+        let Ok(protocol) = crate::scene::serial_protocol(s.protocol) else {
+            return Err(invalid(
+                "effects.link",
+                format!("{link:?}"),
+                "is a serial line's effect: not for protocol = \"ati\" (UDP)",
+            ));
         };
-        if let Some(p) = e.dropped_frames {
-            probability("effects.dropped_frames.probability", p.probability)?;
-        }
-        if let Some(p) = e.bit_flips {
-            probability("effects.bit_flips.probability", p.probability)?;
-        }
-        if let Some(g) = e.garbage {
-            probability("effects.garbage.probability", g.probability)?;
-            if g.max_len == 0 || g.max_len > 4096 {
-                return Err(invalid(
-                    "effects.garbage.max_len",
-                    g.max_len.to_string(),
-                    "must be in 1..=4096 bytes",
-                ));
-            }
-        }
-        if let Some(b) = e.burst
-            && !(b.period_ms.is_finite() && b.period_ms > 0.0 && b.period_ms <= 1000.0)
-        {
+        let baud = link.baud.or(protocol.default_baud()).unwrap_or(0);
+        if protocol == Protocol::Bota && crate::sensor::bota::baud_code(baud).is_none() {
             return Err(invalid(
-                "effects.burst.period_ms",
-                b.period_ms.to_string(),
-                "must be in (0, 1000] ms",
+                "effects.link.baud",
+                baud.to_string(),
+                "must be a Bota baud rate: 9600, 57600, 115200, 230400 or 460800",
             ));
         }
-        if let Some(link) = e.link {
-            let Ok(protocol) = crate::scene::serial_protocol(s.protocol) else {
-                return Err(invalid(
-                    "effects.link",
-                    format!("{link:?}"),
-                    "is a serial line's effect: not for protocol = \"ati\" (UDP)",
-                ));
-            };
-            let baud = link.baud.or(protocol.default_baud()).unwrap_or(0);
-            if protocol == Protocol::Bota && crate::sensor::bota::baud_code(baud).is_none() {
-                return Err(invalid(
-                    "effects.link.baud",
-                    baud.to_string(),
-                    "must be a Bota baud rate: 9600, 57600, 115200, 230400 or 460800",
-                ));
-            }
-            if !(300..=10_000_000).contains(&baud) {
-                return Err(invalid(
-                    "effects.link.baud",
-                    baud.to_string(),
-                    "must be in 300..=10000000",
-                ));
-            }
-            let (len, period) = (protocol.frame_len(), s.sample_period());
-            if let Err(why) = check_link(len, period, baud) {
-                return Err(SceneError::Invalid {
-                    key: "effects.link".to_owned(),
-                    value: format!("{baud} baud with this sensor's rate"),
-                    expected: format!("a rate the line can carry: {why}; a real sensor could not stream this"),
-                });
-            }
+        if !(300..=10_000_000).contains(&baud) {
+            return Err(invalid(
+                "effects.link.baud",
+                baud.to_string(),
+                "must be in 300..=10000000",
+            ));
+        }
+        let (len, period) = (protocol.frame_len(), s.sample_period());
+        if let Err(why) = check_link(len, period, baud) {
+            return Err(SceneError::Invalid {
+                key: "effects.link".to_owned(),
+                value: format!("{baud} baud with this sensor's rate"),
+                expected: format!("a rate the line can carry: {why}; a real sensor could not stream this"),
+            });
         }
         Ok(())
     }
@@ -766,6 +706,110 @@ impl Scene {
         }
         Ok(())
     }
+}
+
+/// The error of a scene's value out of its range: the key, the value, what was expected.
+fn invalid(key: &str, value: String, expected: &str) -> SceneError {
+    SceneError::Invalid {
+        key: key.to_owned(),
+        value,
+        expected: expected.to_owned(),
+    }
+}
+
+/// The effects on the wrench's channels: finite numbers (0 or more for noise, quantisation
+/// and saturation), and no saturation limit of 0.
+fn validate_channels(e: &Effects) -> Result<(), SceneError> {
+    let channels = [
+        ("effects.noise", e.noise, true),
+        ("effects.bias", e.bias, false),
+        ("effects.bias_drift", e.bias_drift, false),
+        ("effects.quantisation", e.quantisation, true),
+        ("effects.saturation", e.saturation, true),
+    ];
+    for (key, c, non_negative) in channels {
+        if let Some(c) = c {
+            for (sub, v) in [("force", c.force), ("moment", c.moment)] {
+                if !v.iter().all(|x| x.is_finite() && (!non_negative || *x >= 0.0)) {
+                    return Err(invalid(
+                        &format!("{key}.{sub}"),
+                        format!("{v:?}"),
+                        if non_negative {
+                            "must be finite and 0 or more"
+                        } else {
+                            "must be finite"
+                        },
+                    ));
+                }
+            }
+        }
+    }
+    if let Some(sat) = e.saturation
+        && sat.force.iter().chain(&sat.moment).any(|x| *x == 0.0)
+    {
+        return Err(invalid(
+            "effects.saturation",
+            format!("{sat:?}"),
+            "every channel's limit must be greater than 0",
+        ));
+    }
+    Ok(())
+}
+
+/// `[effects.temperature]`: every value finite.
+fn validate_temperature(e: &Effects) -> Result<(), SceneError> {
+    if let Some(t) = e.temperature {
+        let d = t.drift_per_c;
+        let all_finite = t.start_c.is_finite()
+            && t.rise_c_per_s.is_finite()
+            && d.force.iter().chain(&d.moment).all(|x| x.is_finite());
+        if !all_finite {
+            return Err(invalid(
+                "effects.temperature",
+                format!("{t:?}"),
+                "every value must be finite",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The effects on the frames: probabilities in [0, 1], garbage of 1 to 4096 bytes, a
+/// burst's period in (0, 1000] ms.
+fn validate_frame_faults(e: &Effects) -> Result<(), SceneError> {
+    let probability = |key: &str, p: f64| {
+        if (0.0..=1.0).contains(&p) {
+            Ok(())
+        } else {
+            Err(invalid(key, p.to_string(), "must be a probability in [0, 1]"))
+        }
+    };
+    if let Some(p) = e.dropped_frames {
+        probability("effects.dropped_frames.probability", p.probability)?;
+    }
+    if let Some(p) = e.bit_flips {
+        probability("effects.bit_flips.probability", p.probability)?;
+    }
+    if let Some(g) = e.garbage {
+        probability("effects.garbage.probability", g.probability)?;
+        if g.max_len == 0 || g.max_len > 4096 {
+            return Err(invalid(
+                "effects.garbage.max_len",
+                g.max_len.to_string(),
+                "must be in 1..=4096 bytes",
+            ));
+        }
+    }
+    if let Some(b) = e.burst
+        && !(b.period_ms.is_finite() && b.period_ms > 0.0 && b.period_ms <= 1000.0)
+    {
+        return Err(invalid(
+            "effects.burst.period_ms",
+            b.period_ms.to_string(),
+            "must be in (0, 1000] ms",
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]
