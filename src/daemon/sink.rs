@@ -231,7 +231,7 @@ pub(crate) struct SinkThread {
 /// `internal_points` internal loads, and `max_points` position covariances
 /// `with_covariance`).
 pub(crate) fn start(
-    mut sink: Box<dyn Sink>,
+    sink: Box<dyn Sink>,
     capacity: usize,
     max_points: usize,
     true_points: usize,
@@ -250,21 +250,14 @@ pub(crate) fn start(
     // A decimated sink needs only a few records in flight.
     let pool = if period.is_some() { 64.min(capacity) } else { capacity };
     let ring: Arc<ArrayQueue<Item>> = Arc::new(ArrayQueue::new(capacity * if wants_raw { 2 } else { 1 }));
-    let free: Arc<ArrayQueue<Box<ShapeRecord>>> = Arc::new(ArrayQueue::new(pool));
-    for _ in 0..pool {
-        let mut e = ShapeRecord::with_capacity(max_points.saturating_sub(1));
-        if wants_true_shape {
-            e.true_positions.reserve_exact(true_points);
-        }
-        if wants_frames {
-            e.rotations.reserve_exact(max_points);
-        }
-        if with_covariance {
-            e.position_covariances.reserve_exact(max_points);
-        }
-        e.internal.reserve_exact(internal_points);
-        let _ = free.push(Box::new(e));
-    }
+    let room = RecordRoom {
+        max_points,
+        true_points: wants_true_shape.then_some(true_points),
+        frames: wants_frames,
+        covariance: with_covariance,
+        internal_points,
+    };
+    let free = room.pool(pool);
     let counters = Arc::new(SinkCounters::default());
     let done = Arc::new(AtomicBool::new(false));
     let handle = {
@@ -278,75 +271,18 @@ pub(crate) fn start(
         thread::Builder::new()
             .name(format!("rodshape-sink-{name}"))
             .spawn(move || {
-                let mut published =
-                    Histogram::<u64>::new_with_bounds(1, 600_000_000_000, 3).expect("valid histogram bounds");
-                let mut error: Option<String> = None;
-                let mut last_tick = Instant::now();
-                loop {
-                    let finishing = done.load(Ordering::Acquire);
-                    let mut any = false;
-                    while let Some(item) = ring.pop() {
-                        any = true;
-                        let result = match &item {
-                            Item::Raw(s) => {
-                                if error.is_none() {
-                                    sink.raw(s)
-                                } else {
-                                    Ok(())
-                                }
-                            }
-                            Item::ShapeRecord(e) => {
-                                let r = if error.is_none() { sink.estimate(e) } else { Ok(()) };
-                                if r.is_ok() && error.is_none() {
-                                    let ns = Instant::now().saturating_duration_since(e.sample.read_time).as_nanos();
-                                    published.saturating_record((ns as u64).max(1));
-                                }
-                                r
-                            }
-                        };
-                        if result.is_ok() && error.is_none() {
-                            counters.written.fetch_add(1, Ordering::Relaxed);
-                        }
-                        if let Item::ShapeRecord(e) = item {
-                            let _ = free.push(e);
-                        }
-                        if let Err(e) = result
-                            && error.is_none()
-                        {
-                            error = Some(failed(&name, &counters, e));
-                        }
-                        if last_tick.elapsed() >= TICK {
-                            break;
-                        }
-                    }
-                    if last_tick.elapsed() >= TICK {
-                        last_tick = Instant::now();
-                        if error.is_none()
-                            && let Err(e) = sink.tick(last_tick)
-                        {
-                            error = Some(failed(&name, &counters, e));
-                        }
-                    }
-                    if finishing && ring.is_empty() {
-                        break;
-                    }
-                    if !any {
-                        thread::park_timeout(TICK);
-                    }
+                SinkLoop {
+                    sink,
+                    name,
+                    ring,
+                    free,
+                    counters,
+                    done,
+                    published: Histogram::<u64>::new_with_bounds(1, 600_000_000_000, 3)
+                        .expect("valid histogram bounds"),
+                    error: None,
                 }
-                let report = if error.is_none() {
-                    match sink.finish() {
-                        Ok(r) => r,
-                        Err(e) => {
-                            error = Some(e.0);
-                            SinkReport::default()
-                        }
-                    }
-                } else {
-                    // Still close what can be closed; the first error is the one reported.
-                    sink.finish().unwrap_or_default()
-                };
-                (error, report, published)
+                .run()
             })
             .map_err(|_| super::DaemonError::Thread("sink"))?
     };
@@ -371,6 +307,152 @@ pub(crate) fn start(
             grace,
         },
     ))
+}
+
+/// The room a pooled estimate record is made with, so that copying an estimate into it
+/// never allocates on the estimating thread.
+struct RecordRoom {
+    /// Points of the longest configuration.
+    max_points: usize,
+    /// True points, for a sink that wants the true shape.
+    true_points: Option<usize>,
+    /// A frame per point, for a sink that wants them.
+    frames: bool,
+    /// A position covariance per point.
+    covariance: bool,
+    /// Internal loads.
+    internal_points: usize,
+}
+
+impl RecordRoom {
+    /// A pool of `size` records, each with this room.
+    fn pool(&self, size: usize) -> Arc<ArrayQueue<Box<ShapeRecord>>> {
+        let free: Arc<ArrayQueue<Box<ShapeRecord>>> = Arc::new(ArrayQueue::new(size));
+        for _ in 0..size {
+            let mut e = ShapeRecord::with_capacity(self.max_points.saturating_sub(1));
+            if let Some(true_points) = self.true_points {
+                e.true_positions.reserve_exact(true_points);
+            }
+            if self.frames {
+                e.rotations.reserve_exact(self.max_points);
+            }
+            if self.covariance {
+                e.position_covariances.reserve_exact(self.max_points);
+            }
+            e.internal.reserve_exact(self.internal_points);
+            let _ = free.push(Box::new(e));
+        }
+        free
+    }
+}
+
+/// A sink's thread: hands the ring's items to the sink, oldest first, returns each record
+/// to the pool, and ticks the sink at least every [`TICK`].
+struct SinkLoop {
+    sink: Box<dyn Sink>,
+    name: String,
+    ring: Arc<ArrayQueue<Item>>,
+    free: Arc<ArrayQueue<Box<ShapeRecord>>>,
+    counters: Arc<SinkCounters>,
+    done: Arc<AtomicBool>,
+    /// Frame arrival to the sink having written the estimate, ns.
+    published: Histogram<u64>,
+    /// The sink's first error: it is handed nothing more after it.
+    error: Option<String>,
+}
+
+impl SinkLoop {
+    /// Runs until told to finish with the ring empty, then finishes the sink; returns its
+    /// error (the first), its report and the publication latencies.
+    fn run(mut self) -> (Option<String>, SinkReport, Histogram<u64>) {
+        let mut last_tick = Instant::now();
+        loop {
+            let finishing = self.done.load(Ordering::Acquire);
+            let any = self.drain(last_tick);
+            if last_tick.elapsed() >= TICK {
+                last_tick = Instant::now();
+                if self.error.is_none()
+                    && let Err(e) = self.sink.tick(last_tick)
+                {
+                    self.error = Some(failed(&self.name, &self.counters, e));
+                }
+            }
+            if finishing && self.ring.is_empty() {
+                break;
+            }
+            if !any {
+                thread::park_timeout(TICK);
+            }
+        }
+        self.finish()
+    }
+
+    /// Writes the ring's items until it is empty or a tick is due; true when it held any.
+    fn drain(&mut self, last_tick: Instant) -> bool {
+        let mut any = false;
+        while let Some(item) = self.ring.pop() {
+            any = true;
+            self.write(item);
+            if last_tick.elapsed() >= TICK {
+                break;
+            }
+        }
+        any
+    }
+
+    /// Hands one item to the sink (unless it failed before), counts it written, times an
+    /// estimate's publication, and returns its record to the pool.
+    fn write(&mut self, item: Item) {
+        let result = match &item {
+            Item::Raw(s) => {
+                if self.error.is_none() {
+                    self.sink.raw(s)
+                } else {
+                    Ok(())
+                }
+            }
+            Item::ShapeRecord(e) => {
+                let r = if self.error.is_none() {
+                    self.sink.estimate(e)
+                } else {
+                    Ok(())
+                };
+                if r.is_ok() && self.error.is_none() {
+                    let ns = Instant::now().saturating_duration_since(e.sample.read_time).as_nanos();
+                    self.published.saturating_record((ns as u64).max(1));
+                }
+                r
+            }
+        };
+        if result.is_ok() && self.error.is_none() {
+            self.counters.written.fetch_add(1, Ordering::Relaxed);
+        }
+        if let Item::ShapeRecord(e) = item {
+            let _ = self.free.push(e);
+        }
+        if let Err(e) = result
+            && self.error.is_none()
+        {
+            self.error = Some(failed(&self.name, &self.counters, e));
+        }
+    }
+
+    /// Closes the sink: its report, or its error when it fails to close (a sink that
+    /// failed before is still closed, and its first error is the one reported).
+    fn finish(mut self) -> (Option<String>, SinkReport, Histogram<u64>) {
+        let report = if self.error.is_none() {
+            match self.sink.finish() {
+                Ok(r) => r,
+                Err(e) => {
+                    self.error = Some(e.0);
+                    SinkReport::default()
+                }
+            }
+        } else {
+            self.sink.finish().unwrap_or_default()
+        };
+        (self.error, report, self.published)
+    }
 }
 
 impl SinkThread {
