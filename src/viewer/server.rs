@@ -241,27 +241,67 @@ fn answer(mut stream: TcpStream, status: &str, message: &str) {
 /// The accepting thread: reads requests without blocking on any client, starts a
 /// thread for each one served, until `stop`.
 pub(crate) fn accept(listener: &TcpListener, shared: &Arc<Shared>) {
-    let active = Arc::new(Active {
-        by_client: Mutex::new(HashMap::new()),
-    });
-    let mut waiting: Waiting<Incoming> = Waiting::new(MAX_PENDING_PER_CLIENT, MAX_PENDING);
-    let mut handles: Vec<JoinHandle<()>> = Vec::new();
-    let mut fds: Vec<libc::pollfd> = Vec::with_capacity(MAX_PENDING + 1);
-    let mut buf = [0u8; 4096];
+    let mut acceptor = Acceptor {
+        listener,
+        shared,
+        active: Arc::new(Active {
+            by_client: Mutex::new(HashMap::new()),
+        }),
+        waiting: Waiting::new(MAX_PENDING_PER_CLIENT, MAX_PENDING),
+        handles: Vec::new(),
+        fds: Vec::with_capacity(MAX_PENDING + 1),
+        buf: [0u8; 4096],
+    };
     while !shared.stop.load(Ordering::Acquire) {
+        if !acceptor.poll() {
+            // EINTR: look again.
+            continue;
+        }
+        acceptor.read_requests();
+        if acceptor.fds[0].revents != 0 {
+            acceptor.accept_connections();
+        }
+        acceptor.time_out_requests();
+    }
+    shared.latest.changed.notify_all();
+    for h in acceptor.handles {
+        let _ = h.join();
+    }
+}
+
+/// What the accepting thread keeps from one turn to the next.
+struct Acceptor<'a> {
+    listener: &'a TcpListener,
+    shared: &'a Arc<Shared>,
+    active: Arc<Active>,
+    /// The connections whose request is being read, oldest first.
+    waiting: Waiting<Incoming>,
+    /// The threads serving connections let in.
+    handles: Vec<JoinHandle<()>>,
+    /// The listener's descriptor, then each waiting connection's, in `waiting`'s order.
+    fds: Vec<libc::pollfd>,
+    buf: [u8; 4096],
+}
+
+impl Acceptor<'_> {
+    /// Waits for the listener or a waiting connection to be readable, at most a [`TICK`]
+    /// and no later than the oldest request's deadline; false when interrupted.
+    fn poll(&mut self) -> bool {
+        let fds = &mut self.fds;
         fds.clear();
         fds.push(libc::pollfd {
-            fd: listener.as_raw_fd(),
+            fd: self.listener.as_raw_fd(),
             events: libc::POLLIN,
             revents: 0,
         });
-        fds.extend(waiting.iter().map(|c| libc::pollfd {
+        fds.extend(self.waiting.iter().map(|c| libc::pollfd {
             fd: c.stream.as_raw_fd(),
             events: libc::POLLIN,
             revents: 0,
         }));
         let now = Instant::now();
-        let wait = waiting
+        let wait = self
+            .waiting
             .oldest()
             .map_or(TICK, |t| (t + REQUEST_TIMEOUT).saturating_duration_since(now).min(TICK));
         // At least 1 ms: a deadline a fraction of a millisecond away is met on the next turn.
@@ -269,52 +309,35 @@ pub(crate) fn accept(listener: &TcpListener, shared: &Arc<Shared>) {
         // SAFETY: `fds` is a valid, initialised array of `fds.len()` pollfd structs
         // whose descriptors stay open for the call (owned by `listener` and `waiting`).
         let ready = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, wait_ms) };
-        if ready < 0 {
-            // EINTR: look again.
-            continue;
-        }
+        ready >= 0
+    }
 
-        // Requests with data (or a hang-up), newest first so that indices stay valid.
-        for i in (0..waiting.len()).rev() {
-            if fds[i + 1].revents == 0 {
+    /// Reads the requests with data (or a hang-up), newest first so that indices stay
+    /// valid: a complete one is dispatched, a closed or too long one dropped.
+    fn read_requests(&mut self) {
+        for i in (0..self.waiting.len()).rev() {
+            if self.fds[i + 1].revents == 0 {
                 continue;
             }
-            let Some(c) = waiting.get_mut(i) else { continue };
+            let Some(c) = self.waiting.get_mut(i) else { continue };
             let before = c.head.len();
-            let outcome = loop {
-                match c.stream.read(&mut buf) {
-                    Ok(0) => break Err(()),
-                    Ok(n) => {
-                        c.head.extend_from_slice(&buf[..n]);
-                        if c.head.len() > MAX_HEAD {
-                            break Ok(false);
-                        }
-                    }
-                    Err(e) if e.kind() == ErrorKind::WouldBlock => break Ok(false),
-                    Err(e) if e.kind() == ErrorKind::Interrupted => {}
-                    Err(_) => break Err(()),
-                }
-            };
-            let from = before.saturating_sub(3);
-            let end = c.head[from..]
-                .windows(4)
-                .position(|w| w == b"\r\n\r\n")
-                .map(|p| from + p + 4);
-            match (outcome, end) {
+            let open = read_available(c, &mut self.buf);
+            let end = head_end(&c.head, before);
+            match (open, end) {
                 (_, Some(end)) => {
-                    if let Some(c) = waiting.remove(i) {
-                        handles.retain(|h| !h.is_finished());
-                        if let Some(h) = dispatch(c, end, shared, &active) {
-                            handles.push(h);
+                    if let Some(c) = self.waiting.remove(i) {
+                        self.handles.retain(|h| !h.is_finished());
+                        if let Some(h) = dispatch(c, end, self.shared, &self.active) {
+                            self.handles.push(h);
                         }
                     }
                 }
-                (Err(()), None) => {
-                    waiting.remove(i);
+                (false, None) => {
+                    self.waiting.remove(i);
                 }
-                (Ok(_), None) if c.head.len() > MAX_HEAD => {
-                    if let Some(c) = waiting.remove(i) {
-                        Counters::add(&shared.counters.refused);
+                (true, None) if c.head.len() > MAX_HEAD => {
+                    if let Some(c) = self.waiting.remove(i) {
+                        Counters::add(&self.shared.counters.refused);
                         answer(
                             c.stream,
                             "431 Request Header Fields Too Large",
@@ -322,48 +345,51 @@ pub(crate) fn accept(listener: &TcpListener, shared: &Arc<Shared>) {
                         );
                     }
                 }
-                (Ok(_), None) => {}
+                (true, None) => {}
             }
         }
+    }
 
-        // New connections.
-        if fds[0].revents != 0 {
-            loop {
-                match listener.accept() {
-                    Ok((stream, peer)) => {
-                        if stream.set_nonblocking(true).is_err() {
-                            continue;
-                        }
-                        let c = Incoming {
-                            stream,
-                            client: client(peer),
-                            head: Vec::new(),
-                        };
-                        if let Some(old) = waiting.admit(c.client, Instant::now(), c) {
-                            Counters::add(&shared.counters.evicted);
-                            answer(
-                                old.stream,
-                                "503 Service Unavailable",
-                                "closed for a newer connection: too many incomplete requests",
-                            );
-                        }
+    /// Takes the new connections off the listener into `waiting`; past its limits the
+    /// oldest waiting one is closed for it.
+    fn accept_connections(&mut self) {
+        loop {
+            match self.listener.accept() {
+                Ok((stream, peer)) => {
+                    if stream.set_nonblocking(true).is_err() {
+                        continue;
                     }
-                    Err(e) if e.kind() == ErrorKind::Interrupted => {}
-                    Err(e) if e.kind() == ErrorKind::WouldBlock => break,
-                    // Out of descriptors and the like: the listener stays readable, so
-                    // wait a little rather than spin.
-                    Err(_) => {
-                        thread::sleep(Duration::from_millis(20));
-                        break;
+                    let c = Incoming {
+                        stream,
+                        client: client(peer),
+                        head: Vec::new(),
+                    };
+                    if let Some(old) = self.waiting.admit(c.client, Instant::now(), c) {
+                        Counters::add(&self.shared.counters.evicted);
+                        answer(
+                            old.stream,
+                            "503 Service Unavailable",
+                            "closed for a newer connection: too many incomplete requests",
+                        );
                     }
+                }
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                // Out of descriptors and the like: the listener stays readable, so
+                // wait a little rather than spin.
+                Err(_) => {
+                    thread::sleep(Duration::from_millis(20));
+                    break;
                 }
             }
         }
+    }
 
-        // Requests not complete in time.
+    /// Answers and closes the requests not complete within [`REQUEST_TIMEOUT`].
+    fn time_out_requests(&mut self) {
         let cutoff = Instant::now().checked_sub(REQUEST_TIMEOUT);
-        while let Some(c) = cutoff.and_then(|t| waiting.pop_older(t)) {
-            Counters::add(&shared.counters.timed_out);
+        while let Some(c) = cutoff.and_then(|t| self.waiting.pop_older(t)) {
+            Counters::add(&self.shared.counters.timed_out);
             answer(
                 c.stream,
                 "408 Request Timeout",
@@ -371,10 +397,35 @@ pub(crate) fn accept(listener: &TcpListener, shared: &Arc<Shared>) {
             );
         }
     }
-    shared.latest.changed.notify_all();
-    for h in handles {
-        let _ = h.join();
+}
+
+/// Appends what the connection has to read to its head, until it would block or the head
+/// is past [`MAX_HEAD`]; false when the connection is closed or failed.
+fn read_available(c: &mut Incoming, buf: &mut [u8]) -> bool {
+    loop {
+        match c.stream.read(buf) {
+            Ok(0) => return false,
+            Ok(n) => {
+                c.head.extend_from_slice(&buf[..n]);
+                if c.head.len() > MAX_HEAD {
+                    return true;
+                }
+            }
+            Err(e) if e.kind() == ErrorKind::WouldBlock => return true,
+            Err(e) if e.kind() == ErrorKind::Interrupted => {}
+            Err(_) => return false,
+        }
     }
+}
+
+/// The end of the head (past its blank line), looked for only where the bytes read after
+/// the first `before` can make one.
+fn head_end(head: &[u8], before: usize) -> Option<usize> {
+    let from = before.saturating_sub(3);
+    head[from..]
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .map(|p| from + p + 4)
 }
 
 /// A complete request (its head is `c.head[..end]`): refused here, or served by a new thread.
