@@ -69,22 +69,7 @@ impl Ros2Source {
         period: f64,
     ) -> Result<Self, Ros2Error> {
         let (ns, base) = super::split_topic(topic)?;
-        let context = super::context(network)?;
-        let mut node = super::node(&context, "/rodshape", "rodshape_source")?;
-        let dds = |e: &dyn std::fmt::Debug| Ros2Error::Dds(format!("{e:?}"));
-        let t = node
-            .create_topic(
-                &super::name(&ns, &base)?,
-                super::type_name("geometry_msgs", "WrenchStamped"),
-                &SUBSCRIPTION,
-            )
-            .map_err(|e| dds(&e))?;
-        let subscription: Subscription<WrenchStamped> = node.create_subscription(&t, None).map_err(|e| dds(&e))?;
-        let mut poll = Poll::new().map_err(|e| dds(&e))?;
-        let mut subscription = subscription;
-        poll.registry()
-            .register(&mut subscription, Token(0), Interest::READABLE)
-            .map_err(|e| dds(&e))?;
+        let subscribed = Subscribed::new(network, &ns, &base)?;
         let ring = Arc::new(ArrayQueue::new(RING));
         let messages = Arc::new(ArrayQueue::new(64));
         let counts = Arc::new(Counts::default());
@@ -95,95 +80,23 @@ impl Ros2Source {
         } else {
             format!("{ns}/{base}")
         };
-        let reader =
-            {
-                let (ring, messages, counts, stop, consumer) = (
-                    Arc::clone(&ring),
-                    Arc::clone(&messages),
-                    Arc::clone(&counts),
-                    Arc::clone(&stop),
-                    Arc::clone(&consumer),
-                );
-                let (frame, topic) = (frame.to_owned(), full.clone());
-                thread::Builder::new()
-                .name("rodshape-ros2-in".into())
-                .spawn(move || {
-                    let _keep = (context, node);
-                    let mut events = Events::with_capacity(4);
-                    let mut wrong: Vec<String> = Vec::new();
-                    let say = |m: String| messages.force_push(m);
-                    while !stop.load(Ordering::Acquire) {
-                        if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(50))) {
-                            if e.kind() != std::io::ErrorKind::Interrupted {
-                                say(format!("{topic}: waiting for messages failed: {e}"));
-                                thread::sleep(Duration::from_millis(50));
-                            }
-                        }
-                        let mut any = false;
-                        // Edge-triggered: take everything there is.
-                        loop {
-                            let (m, _info) = match subscription.take() {
-                                Ok(Some(x)) => x,
-                                Ok(None) => break,
-                                Err(e) => {
-                                    say(format!("{topic}: a message could not be read: {e:?}"));
-                                    continue;
-                                }
-                            };
-                            let read_time = Instant::now();
-                            counts.received.fetch_add(1, Ordering::Relaxed);
-                            if m.header.frame_id != frame {
-                                let n = counts.wrong_frame.fetch_add(1, Ordering::Relaxed) + 1;
-                                if !wrong.contains(&m.header.frame_id) {
-                                    say(format!(
-                                        "{topic}: a WrenchStamped in frame {:?}, but the calibration's sensor frame \
-                                         is {frame:?}: not used ({n} so far). Set `frame = {:?}` under [mounting] \
-                                         in the calibration file if that is the sensor, with its rotation and offset",
-                                        m.header.frame_id, m.header.frame_id
-                                    ));
-                                    wrong.push(m.header.frame_id.clone());
-                                }
-                                continue;
-                            }
-                            let unix = m.header.stamp.unix();
-                            let host_time = match clock.instant(unix) {
-                                Some(t) if m.header.stamp != super::msg::Time::default() => t.min(read_time),
-                                _ => {
-                                    if counts.unstamped.fetch_add(1, Ordering::Relaxed) == 0 {
-                                        say(format!(
-                                            "{topic}: a message stamped {}.{:09} s, which the host clock cannot \
-                                             place: using its arrival time (and for any other such message)",
-                                            m.header.stamp.sec, m.header.stamp.nanosec
-                                        ));
-                                    }
-                                    read_time
-                                }
-                            };
-                            let w = &m.wrench;
-                            let reading = SensorWrench::from_array([
-                                w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z,
-                            ]);
-                            let sample = WrenchSample {
-                                host_time,
-                                read_time,
-                                sensor_time_us: None,
-                                wrench: mounting.apply(&reading),
-                                status: SensorStatus(0),
-                                sequence: 0,
-                            };
-                            counts.bytes.fetch_add(96 + m.header.frame_id.len() as u64, Ordering::Relaxed);
-                            if ring.push(sample).is_err() {
-                                counts.ring_full.fetch_add(1, Ordering::Relaxed);
-                            }
-                            any = true;
-                        }
-                        if any && let Some(t) = consumer.get() {
-                            t.unpark();
-                        }
-                    }
-                })
-                .map_err(|e| Ros2Error::Dds(format!("cannot start the ROS 2 reader thread: {e}")))?
+        let reader = {
+            let reader = Reader {
+                ring: Arc::clone(&ring),
+                messages: Arc::clone(&messages),
+                counts: Arc::clone(&counts),
+                stop: Arc::clone(&stop),
+                consumer: Arc::clone(&consumer),
+                frame: frame.to_owned(),
+                topic: full.clone(),
+                mounting,
+                clock,
             };
+            thread::Builder::new()
+                .name("rodshape-ros2-in".into())
+                .spawn(move || reader.run(subscribed))
+                .map_err(|e| Ros2Error::Dds(format!("cannot start the ROS 2 reader thread: {e}")))?
+        };
         Ok(Self {
             ring,
             messages,
@@ -211,6 +124,166 @@ impl Ros2Source {
     /// Messages received in another frame than the calibration's (not used).
     pub fn wrong_frame(&self) -> u64 {
         self.counts.wrong_frame.load(Ordering::Relaxed)
+    }
+}
+
+/// The subscription to the topic, with the DDS participant and node it lives in (kept
+/// alive by the reader thread) and the poll it is registered with.
+struct Subscribed {
+    context: ros2_client::Context,
+    node: ros2_client::Node,
+    poll: Poll,
+    subscription: Subscription<WrenchStamped>,
+}
+
+impl Subscribed {
+    /// Joins DDS on `network` and subscribes to `ns`/`base` with [`SUBSCRIPTION`]'s QoS.
+    fn new(network: &Network, ns: &str, base: &str) -> Result<Self, Ros2Error> {
+        let context = super::context(network)?;
+        let mut node = super::node(&context, "/rodshape", "rodshape_source")?;
+        let dds = |e: &dyn std::fmt::Debug| Ros2Error::Dds(format!("{e:?}"));
+        let t = node
+            .create_topic(
+                &super::name(ns, base)?,
+                super::type_name("geometry_msgs", "WrenchStamped"),
+                &SUBSCRIPTION,
+            )
+            .map_err(|e| dds(&e))?;
+        let subscription: Subscription<WrenchStamped> = node.create_subscription(&t, None).map_err(|e| dds(&e))?;
+        let poll = Poll::new().map_err(|e| dds(&e))?;
+        let mut subscription = subscription;
+        poll.registry()
+            .register(&mut subscription, Token(0), Interest::READABLE)
+            .map_err(|e| dds(&e))?;
+        Ok(Self {
+            context,
+            node,
+            poll,
+            subscription,
+        })
+    }
+}
+
+/// The reader thread's state: what it hands samples and messages to, and how it makes
+/// a message a sample.
+struct Reader {
+    ring: Arc<ArrayQueue<WrenchSample>>,
+    messages: Arc<ArrayQueue<String>>,
+    counts: Arc<Counts>,
+    stop: Arc<AtomicBool>,
+    consumer: Arc<std::sync::OnceLock<thread::Thread>>,
+    /// The calibration's sensor frame: a message in another is not used.
+    frame: String,
+    topic: String,
+    mounting: Mounting,
+    clock: Clock,
+}
+
+impl Reader {
+    /// Takes the messages as they come until told to stop, waking the estimating thread
+    /// after each batch.
+    fn run(self, subscribed: Subscribed) {
+        let Subscribed {
+            context,
+            node,
+            mut poll,
+            mut subscription,
+        } = subscribed;
+        let _keep = (context, node);
+        let mut events = Events::with_capacity(4);
+        let mut wrong: Vec<String> = Vec::new();
+        while !self.stop.load(Ordering::Acquire) {
+            if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(50))) {
+                if e.kind() != std::io::ErrorKind::Interrupted {
+                    self.say(format!("{}: waiting for messages failed: {e}", self.topic));
+                    thread::sleep(Duration::from_millis(50));
+                }
+            }
+            let any = self.take_all(&mut subscription, &mut wrong);
+            if any && let Some(t) = self.consumer.get() {
+                t.unpark();
+            }
+        }
+    }
+
+    /// Hands a message on to `poll`'s log (the oldest one goes when it is full).
+    fn say(&self, m: String) {
+        self.messages.force_push(m);
+    }
+
+    /// Takes everything there is (the poll is edge-triggered) into the ring; `wrong` holds
+    /// the other frames said so far. True when any sample was handed on.
+    fn take_all(&self, subscription: &mut Subscription<WrenchStamped>, wrong: &mut Vec<String>) -> bool {
+        let mut any = false;
+        loop {
+            let (m, _info) = match subscription.take() {
+                Ok(Some(x)) => x,
+                Ok(None) => break,
+                Err(e) => {
+                    self.say(format!("{}: a message could not be read: {e:?}", self.topic));
+                    continue;
+                }
+            };
+            let read_time = Instant::now();
+            self.counts.received.fetch_add(1, Ordering::Relaxed);
+            if m.header.frame_id != self.frame {
+                self.wrong_frame(&m, wrong);
+                continue;
+            }
+            let sample = self.sample(&m, read_time);
+            self.counts
+                .bytes
+                .fetch_add(96 + m.header.frame_id.len() as u64, Ordering::Relaxed);
+            if self.ring.push(sample).is_err() {
+                self.counts.ring_full.fetch_add(1, Ordering::Relaxed);
+            }
+            any = true;
+        }
+        any
+    }
+
+    /// Counts a message in another frame than the calibration's, and says so once per frame.
+    fn wrong_frame(&self, m: &WrenchStamped, wrong: &mut Vec<String>) {
+        let (topic, frame) = (&self.topic, &self.frame);
+        let n = self.counts.wrong_frame.fetch_add(1, Ordering::Relaxed) + 1;
+        if !wrong.contains(&m.header.frame_id) {
+            self.say(format!(
+                "{topic}: a WrenchStamped in frame {:?}, but the calibration's sensor frame \
+                 is {frame:?}: not used ({n} so far). Set `frame = {:?}` under [mounting] \
+                 in the calibration file if that is the sensor, with its rotation and offset",
+                m.header.frame_id, m.header.frame_id
+            ));
+            wrong.push(m.header.frame_id.clone());
+        }
+    }
+
+    /// The message as a sample: its wrench mounted, its host time its stamp (no later than
+    /// its arrival), or its arrival when the stamp cannot be placed (said once).
+    fn sample(&self, m: &WrenchStamped, read_time: Instant) -> WrenchSample {
+        let unix = m.header.stamp.unix();
+        let host_time = match self.clock.instant(unix) {
+            Some(t) if m.header.stamp != super::msg::Time::default() => t.min(read_time),
+            _ => {
+                if self.counts.unstamped.fetch_add(1, Ordering::Relaxed) == 0 {
+                    self.say(format!(
+                        "{}: a message stamped {}.{:09} s, which the host clock cannot \
+                         place: using its arrival time (and for any other such message)",
+                        self.topic, m.header.stamp.sec, m.header.stamp.nanosec
+                    ));
+                }
+                read_time
+            }
+        };
+        let w = &m.wrench;
+        let reading = SensorWrench::from_array([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z]);
+        WrenchSample {
+            host_time,
+            read_time,
+            sensor_time_us: None,
+            wrench: self.mounting.apply(&reading),
+            status: SensorStatus(0),
+            sequence: 0,
+        }
     }
 }
 
