@@ -85,7 +85,6 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     replay(&args, rod, &wrenches, &published, mcap, gravity)
 }
 
-/// Recomputes every sample; checks the published shapes reproduce bit for bit.
 /// What differs between a recorded shape and its replay (empty: every published field is
 /// the same, bit for bit): positions, tip position and frame, the flags that do not
 /// depend on timing, the wrench the shape line carries.
@@ -143,6 +142,7 @@ fn differences(
     out
 }
 
+/// Recomputes every sample; checks the published shapes reproduce bit for bit.
 fn replay(
     args: &ReplayArgs,
     rod: Option<Rod>,
@@ -152,30 +152,23 @@ fn replay(
     gravity: Option<glam::DVec3>,
 ) -> anyhow::Result<()> {
     let rod = rod.context("the recording has no header with a rod; give --rod")?;
-    let mut estimators: HashMap<(Scheme, usize), (Estimator, rodshape::RodShape)> = HashMap::new();
+    let mut estimators: Estimators = HashMap::new();
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     let mut line = String::new();
-    let (mut computed, mut rejected, mut compared, mut identical) = (0u64, 0u64, 0u64, 0u64);
-    let mut first_difference: Option<String> = None;
+    let mut tally = Tally::default();
     let mut loads: Vec<rodshape::internal::InternalLoad> = Vec::new();
     let raw_seqs: std::collections::HashSet<u64> = wrenches.iter().map(|w| w.0).collect();
     // A published shape without its raw sample cannot be reproduced: it counts as different.
     let orphans = published.keys().filter(|s| !raw_seqs.contains(s)).count() as u64;
-    for (seq, w, status, host_time, sensor_time) in wrenches {
+    for sample in wrenches {
+        let (seq, w, status, host_time, _) = sample;
         let recorded = published.get(seq);
         let config = match (args.scheme, args.segments, recorded) {
             (Some(s), Some(n), _) => (s, n),
             (_, _, Some((s, r))) => (*s, r.segments),
             _ => (Scheme::Rk4, 32),
         };
-        let (est, shape) = match estimators.entry(config) {
-            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::hash_map::Entry::Vacant(e) => {
-                let est = Estimator::new(&rod, config.0, config.1)?;
-                let shape = est.new_shape();
-                e.insert((est, shape))
-            }
-        };
+        let (est, shape) = estimator_for(&mut estimators, &rod, config)?;
         // A run with a live base pose recorded each shape's gravity: that one, else the
         // run's fixed gravity, else the rod file's.
         let gravity = recorded
@@ -187,87 +180,182 @@ fn replay(
             None => est.estimate(w, shape),
         };
         if result.is_err() {
-            rejected += 1;
+            tally.rejected += 1;
             continue;
         }
-        computed += 1;
+        tally.computed += 1;
         let mut bits = estimate_flags(SensorStatus(*status), &est.diagnostics());
         let with_internal = recorded.is_some_and(|(_, r)| !r.internal.is_empty());
-        let mut loads_ok = false;
-        if rod.section.and_then(|s| s.max_strain).is_some() || with_internal {
-            loads.resize(shape.positions.len(), Default::default());
-            let g = gravity.unwrap_or(rod.default_acceleration());
-            loads_ok = rodshape::internal::internal_loads(&rod, w, g, shape, &mut loads).is_ok();
-            if loads_ok
-                && rod.section.and_then(|s| s.max_strain).is_some()
-                && rodshape::internal::strain_excess(&rod, &loads).is_some()
-            {
-                bits |= flags::STRAIN_LIMIT;
-            }
-        }
+        let (loads_ok, strain_flag) = replay_internal_loads(&rod, w, gravity, shape, &mut loads, with_internal);
+        bits |= strain_flag;
         if let Some((s, r)) = recorded
             && (*s, r.segments) == config
         {
-            compared += 1;
-            let mut diff = differences(r, shape, bits, w, mcap);
-            // The internal loads, when the run published them (`run --internal`).
-            let same = |a: &[f64; 10], b: &[f64; 10]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
-            let reproduced = loads_ok
-                && r.internal.len() == loads.len()
-                && r.internal
-                    .iter()
-                    .zip(&loads)
-                    .all(|(a, l)| same(a, &rodshape::recording::internal_numbers(l)));
-            if !r.internal.is_empty() && !reproduced {
-                diff.push("internal loads");
-            }
-            if diff.is_empty() {
-                identical += 1;
-            } else if first_difference.is_none() {
-                first_difference = Some(format!("seq {seq}: {} differ", diff.join(", ")));
-            }
+            let diff = differences_with_loads(r, shape, bits, w, mcap, loads_ok.then_some(&loads[..]));
+            tally.count_compared(*seq, &diff);
         }
         if !args.quiet {
-            let mut e = ShapeRecord::with_capacity(shape.segments());
-            e.sample = WrenchSample {
-                sensor_time_us: *sensor_time,
-                status: SensorStatus(*status),
-                sequence: *seq,
-                ..WrenchSample::at(Instant::now(), *w)
-            };
-            e.scheme = config.0;
-            e.segments = config.1;
-            e.positions.extend_from_slice(&shape.positions);
-            e.tip_rotation = shape.tip_rotation();
-            // What depended on when a base pose came is the run's, as recorded.
-            if recorded.is_some_and(|(_, r)| r.flags.iter().any(|f| f == "stale_gravity")) {
-                e.flags = bits | flags::STALE_GRAVITY;
-            } else {
-                e.flags = bits;
-            }
-            e.gravity = recorded.and_then(|(_, r)| r.gravity).map(glam::DVec3::from_array);
+            let e = replayed_record(sample, config, shape, bits, recorded);
             estimate_json(&mut line, &e, *host_time);
             writeln!(out, "{line}")?;
         }
     }
     out.flush()?;
-    eprintln!(
-        "rodshape replay: {} wrench samples, {computed} shapes computed, {rejected} rejected; \
-         {identical} of {} published shapes reproduced bit for bit (every published field)",
-        wrenches.len(),
-        compared + orphans
-    );
-    if orphans > 0 {
-        eprintln!("rodshape replay: {orphans} published shapes have no raw sample in the recording");
+    tally.conclude(wrenches.len(), orphans)
+}
+
+/// An estimator and its shape per configuration met in the recording.
+type Estimators = HashMap<(Scheme, usize), (Estimator, rodshape::RodShape)>;
+
+/// The estimator and shape of `config`, made the first time it is met.
+fn estimator_for<'e>(
+    estimators: &'e mut Estimators,
+    rod: &Rod,
+    config: (Scheme, usize),
+) -> anyhow::Result<&'e mut (Estimator, rodshape::RodShape)> {
+    Ok(match estimators.entry(config) {
+        std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+        std::collections::hash_map::Entry::Vacant(e) => {
+            let est = Estimator::new(rod, config.0, config.1)?;
+            let shape = est.new_shape();
+            e.insert((est, shape))
+        }
+    })
+}
+
+/// The internal loads along `shape` into `loads`, when the rod has a strain limit or the
+/// run published them (`published`): whether they were computed, and the strain-limit
+/// flag when they exceed the limit.
+fn replay_internal_loads(
+    rod: &Rod,
+    w: &BaseWrench,
+    gravity: Option<glam::DVec3>,
+    shape: &rodshape::RodShape,
+    loads: &mut Vec<rodshape::internal::InternalLoad>,
+    published: bool,
+) -> (bool, u32) {
+    let mut loads_ok = false;
+    let mut bits = 0;
+    if rod.section.and_then(|s| s.max_strain).is_some() || published {
+        loads.resize(shape.positions.len(), Default::default());
+        let g = gravity.unwrap_or(rod.default_acceleration());
+        loads_ok = rodshape::internal::internal_loads(rod, w, g, shape, loads).is_ok();
+        if loads_ok
+            && rod.section.and_then(|s| s.max_strain).is_some()
+            && rodshape::internal::strain_excess(rod, loads).is_some()
+        {
+            bits |= flags::STRAIN_LIMIT;
+        }
     }
-    if let Some(d) = &first_difference {
-        eprintln!("rodshape replay: first difference: {d}");
+    (loads_ok, bits)
+}
+
+/// [`differences`], and the internal loads when the run published them (`run --internal`):
+/// `loads` the replay's, `None` when they could not be computed.
+fn differences_with_loads(
+    recorded: &RecordedShape,
+    shape: &rodshape::RodShape,
+    flags: u32,
+    wrench: &BaseWrench,
+    mcap: bool,
+    loads: Option<&[rodshape::internal::InternalLoad]>,
+) -> Vec<&'static str> {
+    let mut diff = differences(recorded, shape, flags, wrench, mcap);
+    let same = |a: &[f64; 10], b: &[f64; 10]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+    let reproduced = loads.is_some_and(|loads| {
+        recorded.internal.len() == loads.len()
+            && recorded
+                .internal
+                .iter()
+                .zip(loads)
+                .all(|(a, l)| same(a, &rodshape::recording::internal_numbers(l)))
+    });
+    if !recorded.internal.is_empty() && !reproduced {
+        diff.push("internal loads");
     }
-    if identical != compared + orphans {
-        bail!(
-            "{} published shapes differ from their replay",
-            compared + orphans - identical
+    diff
+}
+
+/// The replayed estimate of a recorded sample as the daemon would publish it; what
+/// depended on when a base pose came (stale_gravity) and the gravity are the run's, as
+/// recorded.
+fn replayed_record(
+    sample: &(u64, BaseWrench, u16, f64, Option<u32>),
+    config: (Scheme, usize),
+    shape: &rodshape::RodShape,
+    bits: u32,
+    recorded: Option<&(Scheme, RecordedShape)>,
+) -> ShapeRecord {
+    let (seq, w, status, _, sensor_time) = sample;
+    let mut e = ShapeRecord::with_capacity(shape.segments());
+    e.sample = WrenchSample {
+        sensor_time_us: *sensor_time,
+        status: SensorStatus(*status),
+        sequence: *seq,
+        ..WrenchSample::at(Instant::now(), *w)
+    };
+    e.scheme = config.0;
+    e.segments = config.1;
+    e.positions.extend_from_slice(&shape.positions);
+    e.tip_rotation = shape.tip_rotation();
+    if recorded.is_some_and(|(_, r)| r.flags.iter().any(|f| f == "stale_gravity")) {
+        e.flags = bits | flags::STALE_GRAVITY;
+    } else {
+        e.flags = bits;
+    }
+    e.gravity = recorded.and_then(|(_, r)| r.gravity).map(glam::DVec3::from_array);
+    e
+}
+
+/// What the replay counted: shapes computed and rejected, published ones compared and
+/// reproduced, and the first that was not.
+#[derive(Default)]
+struct Tally {
+    computed: u64,
+    rejected: u64,
+    compared: u64,
+    identical: u64,
+    first_difference: Option<String>,
+}
+
+impl Tally {
+    /// Counts a published shape compared with its replay, `diff` what differs (empty: none).
+    fn count_compared(&mut self, seq: u64, diff: &[&str]) {
+        self.compared += 1;
+        if diff.is_empty() {
+            self.identical += 1;
+        } else if self.first_difference.is_none() {
+            self.first_difference = Some(format!("seq {seq}: {} differ", diff.join(", ")));
+        }
+    }
+
+    /// Says the summary on stderr; an error when a published shape (`orphans` of them
+    /// without their raw sample) was not reproduced.
+    fn conclude(&self, samples: usize, orphans: u64) -> anyhow::Result<()> {
+        let Self {
+            computed,
+            rejected,
+            compared,
+            identical,
+            ..
+        } = *self;
+        eprintln!(
+            "rodshape replay: {samples} wrench samples, {computed} shapes computed, {rejected} rejected; \
+             {identical} of {} published shapes reproduced bit for bit (every published field)",
+            compared + orphans
         );
+        if orphans > 0 {
+            eprintln!("rodshape replay: {orphans} published shapes have no raw sample in the recording");
+        }
+        if let Some(d) = &self.first_difference {
+            eprintln!("rodshape replay: first difference: {d}");
+        }
+        if identical != compared + orphans {
+            bail!(
+                "{} published shapes differ from their replay",
+                compared + orphans - identical
+            );
+        }
+        Ok(())
     }
-    Ok(())
 }
