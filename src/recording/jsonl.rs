@@ -132,102 +132,131 @@ pub fn parse(text: &str, path: &str) -> Result<Recording, RecordingError> {
             }
             Err(e) => return Err(bad(format!("not JSON ({e})"))),
         };
-        match v["type"].as_str() {
-            Some("header") => {
-                let version = v["version"].as_u64();
-                if v["format"].as_str() != Some(FORMAT) || version != Some(VERSION) {
-                    let mut m = String::new();
-                    let _ = write!(
-                        m,
-                        "a header of format {} version {}: this rodshape reads {FORMAT} version {VERSION}",
-                        v["format"], v["version"]
-                    );
-                    return Err(bad(m));
-                }
-                out.rod = v["rod"].as_str().map(str::to_owned);
-                out.budget_ns = v["budget_ns"].as_f64();
-                out.gravity = super::header_gravity(&v);
-            }
-            Some("wrench") => out.wrenches.push(RecordedWrench {
-                seq: v["seq"].as_u64().ok_or_else(|| bad("a wrench without `seq`".into()))?,
-                host_time: v["host_time"].as_f64().unwrap_or(f64::NAN),
-                sensor_time: v["sensor_time"].as_u64().map(|t| t as u32),
-                // A non-finite value was recorded as null: the daemon rejected that sample too.
-                wrench: numbers::<6>(&v, "wrench", true).map_err(bad)?,
-                status: v["status"].as_u64().unwrap_or(0) as u16,
-            }),
-            Some("shape") => {
-                let positions = v["positions"]
-                    .as_array()
-                    .ok_or_else(|| bad("a shape without `positions`".into()))?
-                    .iter()
-                    .map(|p| match p.as_array().map(Vec::as_slice) {
-                        Some([x, y, z]) => Ok([
-                            x.as_f64().unwrap_or(f64::NAN),
-                            y.as_f64().unwrap_or(f64::NAN),
-                            z.as_f64().unwrap_or(f64::NAN),
-                        ]),
-                        _ => Err(bad(format!("a position {p} is not [x, y, z]"))),
-                    })
-                    .collect::<Result<Vec<_>, _>>()?;
-                let tip = &v["tip"];
-                let tip_position = tip["position"]
-                    .as_array()
-                    .filter(|a| a.len() == 3)
-                    .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN)));
-                let tip_orientation = tip["rotation"]
-                    .as_array()
-                    .map(|rows| {
-                        rows.iter()
-                            .flat_map(|r| r.as_array().cloned().unwrap_or_default())
-                            .map(|x| x.as_f64().unwrap_or(f64::NAN))
-                            .collect()
-                    })
-                    .unwrap_or_default();
-                let flags = v["flags"]
-                    .as_array()
-                    .map(|a| a.iter().filter_map(|f| f.as_str().map(str::to_owned)).collect())
-                    .unwrap_or_default();
-                let wrench = if v["wrench"].is_null() {
-                    None
-                } else {
-                    Some(numbers::<6>(&v, "wrench", true).map_err(bad)?)
-                };
-                let gravity = v["gravity"]
-                    .as_array()
-                    .filter(|a| a.len() == 3)
-                    .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN)));
-                let internal = match v["internal"].as_array() {
-                    None => Vec::new(),
-                    Some(points) => points
-                        .iter()
-                        .map(|p| {
-                            super::internal_point(p, |x, i| x[i].as_f64())
-                                .ok_or_else(|| bad(format!("an internal load {p} is not what the format says")))
-                        })
-                        .collect::<Result<_, _>>()?,
-                };
-                out.shapes.push(RecordedShape {
-                    internal,
-                    gravity,
-                    tip_position,
-                    tip_orientation,
-                    flags,
-                    wrench,
-                    seq: v["seq"].as_u64().ok_or_else(|| bad("a shape without `seq`".into()))?,
-                    scheme: v["scheme"]
-                        .as_str()
-                        .ok_or_else(|| bad("a shape without `scheme`".into()))?
-                        .to_owned(),
-                    segments: v["segments"]
-                        .as_u64()
-                        .ok_or_else(|| bad("a shape without `segments`".into()))?
-                        as usize,
-                    positions,
-                });
-            }
-            other => return Err(bad(format!("unknown record type {other:?}"))),
-        }
+        read_record(&v, &mut out).map_err(bad)?;
     }
     Ok(out)
+}
+
+/// One line's record into `out`, by its type; the error says what is wrong with the line.
+fn read_record(v: &Value, out: &mut Recording) -> Result<(), String> {
+    match v["type"].as_str() {
+        Some("header") => read_header(v, out),
+        Some("wrench") => {
+            out.wrenches.push(wrench_record(v)?);
+            Ok(())
+        }
+        Some("shape") => {
+            out.shapes.push(shape_record(v)?);
+            Ok(())
+        }
+        other => Err(format!("unknown record type {other:?}")),
+    }
+}
+
+/// The header line: its format and version checked, its rod, budget and gravity into `out`.
+fn read_header(v: &Value, out: &mut Recording) -> Result<(), String> {
+    let version = v["version"].as_u64();
+    if v["format"].as_str() != Some(FORMAT) || version != Some(VERSION) {
+        let mut m = String::new();
+        let _ = write!(
+            m,
+            "a header of format {} version {}: this rodshape reads {FORMAT} version {VERSION}",
+            v["format"], v["version"]
+        );
+        return Err(m);
+    }
+    out.rod = v["rod"].as_str().map(str::to_owned);
+    out.budget_ns = v["budget_ns"].as_f64();
+    out.gravity = super::header_gravity(v);
+    Ok(())
+}
+
+/// A raw sample's line.
+fn wrench_record(v: &Value) -> Result<RecordedWrench, String> {
+    Ok(RecordedWrench {
+        seq: v["seq"].as_u64().ok_or_else(|| "a wrench without `seq`".to_owned())?,
+        host_time: v["host_time"].as_f64().unwrap_or(f64::NAN),
+        sensor_time: v["sensor_time"].as_u64().map(|t| t as u32),
+        // A non-finite value was recorded as null: the daemon rejected that sample too.
+        wrench: numbers::<6>(v, "wrench", true)?,
+        status: v["status"].as_u64().unwrap_or(0) as u16,
+    })
+}
+
+/// A published shape's line (its keys checked in the order the errors are said: the
+/// positions, the wrench, the internal loads, then seq, scheme and segments).
+fn shape_record(v: &Value) -> Result<RecordedShape, String> {
+    let positions = shape_positions(v)?;
+    let tip = &v["tip"];
+    let tip_position = three_numbers(&tip["position"]);
+    let tip_orientation = tip["rotation"]
+        .as_array()
+        .map(|rows| {
+            rows.iter()
+                .flat_map(|r| r.as_array().cloned().unwrap_or_default())
+                .map(|x| x.as_f64().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .unwrap_or_default();
+    let flags = v["flags"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|f| f.as_str().map(str::to_owned)).collect())
+        .unwrap_or_default();
+    let wrench = if v["wrench"].is_null() {
+        None
+    } else {
+        Some(numbers::<6>(v, "wrench", true)?)
+    };
+    let gravity = three_numbers(&v["gravity"]);
+    let internal = match v["internal"].as_array() {
+        None => Vec::new(),
+        Some(points) => points
+            .iter()
+            .map(|p| {
+                super::internal_point(p, |x, i| x[i].as_f64())
+                    .ok_or_else(|| format!("an internal load {p} is not what the format says"))
+            })
+            .collect::<Result<_, _>>()?,
+    };
+    Ok(RecordedShape {
+        internal,
+        gravity,
+        tip_position,
+        tip_orientation,
+        flags,
+        wrench,
+        seq: v["seq"].as_u64().ok_or_else(|| "a shape without `seq`".to_owned())?,
+        scheme: v["scheme"]
+            .as_str()
+            .ok_or_else(|| "a shape without `scheme`".to_owned())?
+            .to_owned(),
+        segments: v["segments"]
+            .as_u64()
+            .ok_or_else(|| "a shape without `segments`".to_owned())? as usize,
+        positions,
+    })
+}
+
+/// A shape's `positions`, each `[x, y, z]` (a coordinate not a number, null as recorded: NaN).
+fn shape_positions(v: &Value) -> Result<Vec<[f64; 3]>, String> {
+    v["positions"]
+        .as_array()
+        .ok_or_else(|| "a shape without `positions`".to_owned())?
+        .iter()
+        .map(|p| match p.as_array().map(Vec::as_slice) {
+            Some([x, y, z]) => Ok([
+                x.as_f64().unwrap_or(f64::NAN),
+                y.as_f64().unwrap_or(f64::NAN),
+                z.as_f64().unwrap_or(f64::NAN),
+            ]),
+            _ => Err(format!("a position {p} is not [x, y, z]")),
+        })
+        .collect()
+}
+
+/// An array of three numbers (one not a number: NaN); `None` when `v` is not an array of three.
+fn three_numbers(v: &Value) -> Option<[f64; 3]> {
+    v.as_array()
+        .filter(|a| a.len() == 3)
+        .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN)))
 }
