@@ -1,7 +1,7 @@
 //! `rodshape calibrate tare`: the sensor bias (and its spread) from an unloaded segment of a recording.
 
 use super::*;
-use rodshape::uncertainty::noise::estimate_noise;
+use rodshape::uncertainty::noise::{NoiseEstimate, estimate_noise};
 
 #[derive(Args, Debug)]
 pub(super) struct TareArgs {
@@ -48,98 +48,15 @@ pub(super) fn run(args: TareArgs) -> anyhow::Result<()> {
     let noise = estimate_noise(&times, &wrenches);
     let mean = noise.mean;
     let std = noise.sigma();
-    let names = rodshape::wrench::COMPONENT_NAMES;
     eprintln!(
         "rodshape: tare from samples {start}..{end} ({n}) of {}",
         args.recording.display()
     );
     // The unloaded rod's own weight is a real load, not a sensor bias.
     let mut mean = mean;
-    let mut weight_note = String::new();
-    if let Some(path) = &args.rod {
-        let rod = crate::cli::read_rod(path)?;
-        let gravity = match &args.gravity {
-            Some(text) => parse_gravity(text)?,
-            None => rod.default_acceleration(),
-        };
-        match rod.linear_density() {
-            Some(rho) if rho > 0.0 => {
-                let w = weight_wrench(&rod, gravity)?.to_array();
-                eprintln!(
-                    "rodshape: subtracting the rod's weight wrench at gravity {gravity} m/s² (base frame): {:?}",
-                    w.map(|v| (v * 1e9).round() / 1e9)
-                );
-                for k in 0..6 {
-                    mean[k] -= w[k];
-                }
-                weight_note = format!(
-                    "# The rod's own weight wrench {w:?} (at gravity {:?} m/s², from {}) is not part of the bias.\n",
-                    gravity.to_array(),
-                    path.display()
-                );
-            }
-            _ if args.gravity.is_some() => {
-                bail!(
-                    "--gravity: the rod file {} has no mass ([gravity] linear_density)",
-                    path.display()
-                )
-            }
-            _ => eprintln!(
-                "rodshape: the rod file {} has no mass: no weight to subtract",
-                path.display()
-            ),
-        }
-    }
-    for k in 0..6 {
-        eprintln!(
-            "  {:>2}  bias {:>+12.6e}  std {:>10.3e}  (std of the mean {:.1e})",
-            names[k],
-            mean[k],
-            std[k],
-            std[k] / (n as f64).sqrt()
-        );
-    }
-    let per = if times.iter().all(Option::is_some) {
-        "s"
-    } else {
-        "sample"
-    };
-    eprintln!(
-        "  drift removed (per {per}): {:?}",
-        noise.drift.map(|v| (v * 1e12).round() / 1e12)
-    );
-    if n < 3 {
-        eprintln!("rodshape: warning: fewer than three samples give no noise about a drift");
-    }
-    // Is it an unloaded rod? Its wrench must vary like noise, and, with a rod file, its
-    // variation and its mean (less the weight) must not be loads that bend the rod.
-    let mut doubts = Vec::new();
-    let ratio = noise.spread_ratio();
-    for k in 0..6 {
-        if ratio[k] > MAX_SPREAD_RATIO {
-            doubts.push(format!(
-                "{} varies {:.1} times more about its drift than sample-to-sample noise does (std {:.3e} against {:.3e}): the load changed during the recording",
-                names[k], ratio[k], std[k], noise.difference_sigma[k]
-            ));
-        }
-    }
-    if let Some(path) = &args.rod {
-        let rod = crate::cli::read_rod(path)?;
-        doubts.extend(load_doubts(&rod, &mean, &noise.covariance)?);
-    }
-    if !doubts.is_empty() {
-        eprintln!("rodshape: warning: this does not look like a recording of the unloaded rod:");
-        for d in &doubts {
-            eprintln!("  - {d}");
-        }
-        if !args.force {
-            bail!(
-                "refusing to write a tare from a loaded recording (nothing written); record the rod unloaded and still, \
-                 choose a quiet segment with --samples START..END, or give --force to write it anyway"
-            );
-        }
-        eprintln!("rodshape: --force: writing it anyway");
-    }
+    let weight_note = subtract_weight(&args, &mut mean)?;
+    say_bias(&mean, &std, n, &noise, times.iter().all(Option::is_some));
+    refuse_loaded(&args, unloaded_doubts(&args, &noise, &std, &mean)?)?;
     let file = TareFile {
         tare: Tare {
             bias: mean,
@@ -159,6 +76,117 @@ pub(super) fn run(args: TareArgs) -> anyhow::Result<()> {
     if let Some(path) = &args.calib {
         fold_into_calibration(path, &mean, (n >= 3).then_some(&noise.covariance))?;
     }
+    Ok(())
+}
+
+/// With `--rod` for a rod with mass, subtracts its weight wrench at the tare's gravity
+/// from `mean` (said on stderr); returns the tare file's line saying so (empty without).
+fn subtract_weight(args: &TareArgs, mean: &mut [f64; 6]) -> anyhow::Result<String> {
+    let mut weight_note = String::new();
+    let Some(path) = &args.rod else {
+        return Ok(weight_note);
+    };
+    let rod = crate::cli::read_rod(path)?;
+    let gravity = match &args.gravity {
+        Some(text) => parse_gravity(text)?,
+        None => rod.default_acceleration(),
+    };
+    match rod.linear_density() {
+        Some(rho) if rho > 0.0 => {
+            let w = weight_wrench(&rod, gravity)?.to_array();
+            eprintln!(
+                "rodshape: subtracting the rod's weight wrench at gravity {gravity} m/s² (base frame): {:?}",
+                w.map(|v| (v * 1e9).round() / 1e9)
+            );
+            for k in 0..6 {
+                mean[k] -= w[k];
+            }
+            weight_note = format!(
+                "# The rod's own weight wrench {w:?} (at gravity {:?} m/s², from {}) is not part of the bias.\n",
+                gravity.to_array(),
+                path.display()
+            );
+        }
+        _ if args.gravity.is_some() => {
+            bail!(
+                "--gravity: the rod file {} has no mass ([gravity] linear_density)",
+                path.display()
+            )
+        }
+        _ => eprintln!(
+            "rodshape: the rod file {} has no mass: no weight to subtract",
+            path.display()
+        ),
+    }
+    Ok(weight_note)
+}
+
+/// Says on stderr each component's bias and spread, the drift removed (per second when
+/// every sample is `timed`, else per sample) and when there are too few samples for noise.
+fn say_bias(mean: &[f64; 6], std: &[f64; 6], n: usize, noise: &NoiseEstimate, timed: bool) {
+    let names = rodshape::wrench::COMPONENT_NAMES;
+    for k in 0..6 {
+        eprintln!(
+            "  {:>2}  bias {:>+12.6e}  std {:>10.3e}  (std of the mean {:.1e})",
+            names[k],
+            mean[k],
+            std[k],
+            std[k] / (n as f64).sqrt()
+        );
+    }
+    let per = if timed { "s" } else { "sample" };
+    eprintln!(
+        "  drift removed (per {per}): {:?}",
+        noise.drift.map(|v| (v * 1e12).round() / 1e12)
+    );
+    if n < 3 {
+        eprintln!("rodshape: warning: fewer than three samples give no noise about a drift");
+    }
+}
+
+/// Why the recording may not be of the unloaded rod: its wrench must vary like noise, and,
+/// with a rod file, its variation and its mean (less the weight) must not be loads that
+/// bend the rod.
+fn unloaded_doubts(
+    args: &TareArgs,
+    noise: &NoiseEstimate,
+    std: &[f64; 6],
+    mean: &[f64; 6],
+) -> anyhow::Result<Vec<String>> {
+    let names = rodshape::wrench::COMPONENT_NAMES;
+    let mut doubts = Vec::new();
+    let ratio = noise.spread_ratio();
+    for k in 0..6 {
+        if ratio[k] > MAX_SPREAD_RATIO {
+            doubts.push(format!(
+                "{} varies {:.1} times more about its drift than sample-to-sample noise does (std {:.3e} against {:.3e}): the load changed during the recording",
+                names[k], ratio[k], std[k], noise.difference_sigma[k]
+            ));
+        }
+    }
+    if let Some(path) = &args.rod {
+        let rod = crate::cli::read_rod(path)?;
+        doubts.extend(load_doubts(&rod, mean, &noise.covariance)?);
+    }
+    Ok(doubts)
+}
+
+/// Says the `doubts` on stderr, and refuses to write the tare for them unless `--force`.
+fn refuse_loaded(args: &TareArgs, doubts: Vec<String>) -> anyhow::Result<()> {
+    if doubts.is_empty() {
+        return Ok(());
+    }
+    eprintln!("rodshape: warning: this does not look like a recording of the unloaded rod:");
+    for d in &doubts {
+        eprintln!("  - {d}");
+    }
+    if !args.force {
+        bail!(
+            "refusing to write a tare from a loaded recording (nothing written); record the rod unloaded and still, \
+             choose a quiet segment with --samples START..END, or give --force to write it anyway"
+        );
+    }
+    eprintln!("rodshape: --force: writing it anyway");
     Ok(())
 }
 
