@@ -371,50 +371,6 @@ fn parse_sensor(
     Ok((SensorSpec::Serial(Box::new(config)), None))
 }
 
-pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let ros2 = super::ros::Ros2Args {
-        namespace: args.ros2_namespace.clone(),
-        hz: args.ros2_hz,
-        interface: args.ros2_interface.clone(),
-    };
-    let checked = check(&args, &ros2)?;
-    let clock = Clock::new();
-    let mut sinks = local_sinks(&args, &checked, clock)?;
-    let stop = stop_on_ctrl_c()?;
-    push_bridges(&mut sinks, &args, &ros2, &checked, clock)?;
-    let mut viewer = start_viewer(&args, &checked)?;
-    if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
-        sinks.push(Box::new(ViewerSink::new(tap)));
-    }
-    let poses = base_pose_stream(&args, &ros2, checked.base_pose.as_ref(), checked.sensor.mounting())?;
-    let Checked {
-        sensor,
-        rod,
-        uncertainty,
-        wait_for_sensor,
-        config,
-        ..
-    } = checked;
-    // A simulated sensor with a tilting base plays the robot too: it publishes the base's
-    // orientation to the daemon's UDP stream.
-    let poses_to = match &sensor {
-        SensorSpec::Sim(scene, _) if scene.base_pose.is_some() => poses.as_ref().and_then(BasePoseStream::udp_address),
-        _ => None,
-    };
-    let source = sensor.open(wait_for_sensor, &stop, clock, poses_to)?;
-    let extras = daemon::Extras {
-        uncertainty,
-        base_pose: poses,
-        ..daemon::Extras::default()
-    };
-    let summary = daemon::run_with_extras(&rod, source, config, sinks, extras, stop)?;
-    if let Some(viewer) = viewer {
-        super::viewer::finish(viewer);
-    }
-    eprintln!("{summary}");
-    Ok(())
-}
-
 /// What `run` made of its arguments before opening anything: every flag checked, every
 /// address resolved and the plan made, so that a mistake fails the run at once.
 struct Checked {
@@ -730,6 +686,50 @@ fn base_pose_stream(
             &args.world_frame,
         )?),
     })
+}
+
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let ros2 = super::ros::Ros2Args {
+        namespace: args.ros2_namespace.clone(),
+        hz: args.ros2_hz,
+        interface: args.ros2_interface.clone(),
+    };
+    let checked = check(&args, &ros2)?;
+    let clock = Clock::new();
+    let mut sinks = local_sinks(&args, &checked, clock)?;
+    let stop = stop_on_ctrl_c()?;
+    push_bridges(&mut sinks, &args, &ros2, &checked, clock)?;
+    let mut viewer = start_viewer(&args, &checked)?;
+    if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
+        sinks.push(Box::new(ViewerSink::new(tap)));
+    }
+    let poses = base_pose_stream(&args, &ros2, checked.base_pose.as_ref(), checked.sensor.mounting())?;
+    let Checked {
+        sensor,
+        rod,
+        uncertainty,
+        wait_for_sensor,
+        config,
+        ..
+    } = checked;
+    // A simulated sensor with a tilting base plays the robot too: it publishes the base's
+    // orientation to the daemon's UDP stream.
+    let poses_to = match &sensor {
+        SensorSpec::Sim(scene, _) if scene.base_pose.is_some() => poses.as_ref().and_then(BasePoseStream::udp_address),
+        _ => None,
+    };
+    let source = sensor.open(wait_for_sensor, &stop, clock, poses_to)?;
+    let extras = daemon::Extras {
+        uncertainty,
+        base_pose: poses,
+        ..daemon::Extras::default()
+    };
+    let summary = daemon::run_with_extras(&rod, source, config, sinks, extras, stop)?;
+    if let Some(viewer) = viewer {
+        super::viewer::finish(viewer);
+    }
+    eprintln!("{summary}");
+    Ok(())
 }
 
 /// `--uncertainty`'s sources and threshold; `None` without the flag (or `--wrench-sigma`).
