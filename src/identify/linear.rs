@@ -123,94 +123,89 @@ fn fit_subset(
     settings: &IdentifySettings,
 ) -> (ProfileFit, Vec<f64>) {
     let n = geometry[0].len();
-    let l = rod.length / n as f64;
     let m = model.parameter_count();
-    let rows = use_samples.len() * n;
-    let clusters: Vec<(usize, usize)> = (0..use_samples.len()).map(|k| (k * n, (k + 1) * n)).collect();
+    let subset = Subset {
+        geometry,
+        weights,
+        use_samples,
+        model,
+        settings,
+        n,
+        l: rod.length / n as f64,
+        clusters: (0..use_samples.len()).map(|k| (k * n, (k + 1) * n)).collect(),
+    };
     let mut phi = vec![0.0; m];
-    let mut sum_sq = vec![0.0; use_samples.len()];
-    let mut total_sq = 0.0;
-    let mut total_rows = 0usize;
-    // The components are separate problems: the whole design is block diagonal, its
-    // singular values are those of the blocks.
-    let mut all_singular_values: Vec<f64> = Vec::new();
-    let mut covariance = vec![vec![0.0; 3 * m]; 3 * m];
-    let mut any_covariance = false;
-    let components = Component::ALL.map(|c| {
+    let mut totals = Totals {
+        sum_sq: vec![0.0; use_samples.len()],
+        total_sq: 0.0,
+        total_rows: 0,
+        all_singular_values: Vec::new(),
+        covariance: vec![vec![0.0; 3 * m]; 3 * m],
+        any_covariance: false,
+    };
+    let components = Component::ALL.map(|c| subset.fit_component(c, &mut phi, &mut totals));
+    let condition_number = (!totals.all_singular_values.is_empty()).then(|| condition(&totals.all_singular_values));
+    let per_sample: Vec<f64> = totals.sum_sq.iter().map(|s| (s / (3 * n) as f64).sqrt()).collect();
+    let fit = ProfileFit {
+        stretch: None,
+        model,
+        components,
+        condition_number,
+        residuals: FitResiduals {
+            rms_moment: (totals.total_rows > 0).then(|| (totals.total_sq / totals.total_rows as f64).sqrt()),
+            ..FitResiduals::default()
+        },
+        samples: use_samples.len(),
+        rejected: Vec::new(),
+        evaluations: 0,
+        converged: true,
+        covariance: totals.any_covariance.then_some(totals.covariance),
+    };
+    (fit, per_sample)
+}
+
+/// One subset's problem: per component, the local moments at the joints against their
+/// strains times the profile's basis, weighted.
+struct Subset<'a> {
+    geometry: &'a [Vec<JointGeometry>],
+    weights: &'a [f64],
+    use_samples: &'a [usize],
+    model: ProfileModel,
+    settings: &'a IdentifySettings,
+    /// Joints per sample.
+    n: usize,
+    /// Joint spacing, m.
+    l: f64,
+    /// Each sample's rows: the clusters of the sandwich covariance.
+    clusters: Vec<(usize, usize)>,
+}
+
+/// What the components' fits add up to. The components are separate problems: the whole
+/// design is block diagonal, its singular values are those of the blocks.
+struct Totals {
+    /// Per sample of the subset, its squared residuals (unweighted).
+    sum_sq: Vec<f64>,
+    total_sq: f64,
+    total_rows: usize,
+    all_singular_values: Vec<f64>,
+    /// The `3 m x 3 m` covariance of every parameter (zero where not identified).
+    covariance: Vec<Vec<f64>>,
+    any_covariance: bool,
+}
+
+impl Subset<'_> {
+    /// Component `c`'s fit: its parameters identified (with their standard errors) or why
+    /// not, adding its residuals, singular values and covariance to `totals`. `phi` is room
+    /// for the basis.
+    fn fit_component(&self, c: Component, phi: &mut [f64], totals: &mut Totals) -> ComponentFit {
         let ci = c.index();
-        let mut x = DMatrix::zeros(rows, m);
-        let mut y = DVector::zeros(rows);
-        // Sum of w phi_j^2 per column: the RMS strain seen by parameter j.
-        let mut support = vec![0.0; m];
-        for (k, &s) in use_samples.iter().enumerate() {
-            let sw = weights[s].sqrt();
-            for (i, g) in geometry[s].iter().enumerate() {
-                model.basis(i as f64 / n as f64, &mut phi);
-                let r = k * n + i;
-                for j in 0..m {
-                    x[(r, j)] = sw * phi[j] * g.angles[ci] / l;
-                    support[j] += weights[s] * phi[j] * phi[j];
-                }
-                y[r] = sw * g.moment[ci];
-            }
-        }
+        let m = self.model.parameter_count();
+        let (x, y, support) = self.design(ci, phi);
         let mut parameters: Vec<Option<StiffnessEstimate>> = vec![None; m];
-        let mut kept = Vec::new();
-        for j in 0..m {
-            let rms_strain = if support[j] > 0.0 {
-                x.column(j).norm() / support[j].sqrt()
-            } else {
-                0.0
-            };
-            if rms_strain >= settings.min_strain {
-                kept.push(j);
-            } else {
-                parameters[j] = Some(StiffnessEstimate::NotIdentifiable(NotIdentifiable::SmallStrain {
-                    rms_strain,
-                    min_strain: settings.min_strain,
-                }));
-            }
-        }
+        let kept = self.kept_by_strain(&x, &support, &mut parameters);
         let mut condition_number = None;
         if !kept.is_empty() {
-            let xk = x.select_columns(&kept);
-            let (norms, sv) = scaled_singular_values(&xk);
-            let cond = condition(&sv);
-            condition_number = Some(cond);
-            if cond.is_nan() || cond > settings.max_condition {
-                for &j in &kept {
-                    parameters[j] = Some(StiffnessEstimate::NotIdentifiable(NotIdentifiable::IllConditioned {
-                        condition_number: cond,
-                        max_condition: settings.max_condition,
-                    }));
-                }
-            } else {
-                let bread = normal_inverse(&xk, &norms);
-                let beta = &bread * (xk.transpose() * &y);
-                let e = &y - &xk * &beta;
-                let cov = sandwich(&xk, &e, &bread, &clusters);
-                if let Some(cov) = &cov {
-                    any_covariance = true;
-                    for (qa, &a) in kept.iter().enumerate() {
-                        for (qb, &b) in kept.iter().enumerate() {
-                            covariance[ci * m + a][ci * m + b] = cov[(qa, qb)];
-                        }
-                    }
-                }
-                for (q, &j) in kept.iter().enumerate() {
-                    parameters[j] = Some(StiffnessEstimate::Identified {
-                        value: beta[q],
-                        std_error: cov.as_ref().map(|c| c[(q, q)].max(0.0).sqrt()),
-                    });
-                }
-                for (k, &s) in use_samples.iter().enumerate() {
-                    let part = e.rows(k * n, n).norm_squared() / weights[s];
-                    sum_sq[k] += part;
-                    total_sq += part;
-                }
-                total_rows += rows;
-                all_singular_values.extend(sv);
-            }
+            condition_number = Some(self.solve(ci, (&x, &y), &kept, &mut parameters, totals));
         }
         ComponentFit {
             component: c,
@@ -220,23 +215,108 @@ fn fit_subset(
                 .collect(),
             condition_number,
         }
-    });
-    let condition_number = (!all_singular_values.is_empty()).then(|| condition(&all_singular_values));
-    let per_sample: Vec<f64> = sum_sq.iter().map(|s| (s / (3 * n) as f64).sqrt()).collect();
-    let fit = ProfileFit {
-        stretch: None,
-        model,
-        components,
-        condition_number,
-        residuals: FitResiduals {
-            rms_moment: (total_rows > 0).then(|| (total_sq / total_rows as f64).sqrt()),
-            ..FitResiduals::default()
-        },
-        samples: use_samples.len(),
-        rejected: Vec::new(),
-        evaluations: 0,
-        converged: true,
-        covariance: any_covariance.then_some(covariance),
-    };
-    (fit, per_sample)
+    }
+
+    /// Component `ci`'s weighted design and right-hand side, and per column the sum of
+    /// w phi_j^2: the RMS strain seen by parameter j.
+    fn design(&self, ci: usize, phi: &mut [f64]) -> (DMatrix<f64>, DVector<f64>, Vec<f64>) {
+        let (n, m) = (self.n, self.model.parameter_count());
+        let rows = self.use_samples.len() * n;
+        let mut x = DMatrix::zeros(rows, m);
+        let mut y = DVector::zeros(rows);
+        let mut support = vec![0.0; m];
+        for (k, &s) in self.use_samples.iter().enumerate() {
+            let sw = self.weights[s].sqrt();
+            for (i, g) in self.geometry[s].iter().enumerate() {
+                self.model.basis(i as f64 / n as f64, phi);
+                let r = k * n + i;
+                for j in 0..m {
+                    x[(r, j)] = sw * phi[j] * g.angles[ci] / self.l;
+                    support[j] += self.weights[s] * phi[j] * phi[j];
+                }
+                y[r] = sw * g.moment[ci];
+            }
+        }
+        (x, y, support)
+    }
+
+    /// The columns whose RMS strain reaches `min_strain`; the others are decided here, not
+    /// identifiable.
+    fn kept_by_strain(
+        &self,
+        x: &DMatrix<f64>,
+        support: &[f64],
+        parameters: &mut [Option<StiffnessEstimate>],
+    ) -> Vec<usize> {
+        let min_strain = self.settings.min_strain;
+        let mut kept = Vec::new();
+        for j in 0..support.len() {
+            let rms_strain = if support[j] > 0.0 {
+                x.column(j).norm() / support[j].sqrt()
+            } else {
+                0.0
+            };
+            if rms_strain >= min_strain {
+                kept.push(j);
+            } else {
+                parameters[j] = Some(StiffnessEstimate::NotIdentifiable(NotIdentifiable::SmallStrain {
+                    rms_strain,
+                    min_strain,
+                }));
+            }
+        }
+        kept
+    }
+
+    /// Least squares on the `kept` columns of `(x, y)`, unless ill-conditioned: decides
+    /// their parameters and adds to `totals`; returns the condition number.
+    fn solve(
+        &self,
+        ci: usize,
+        (x, y): (&DMatrix<f64>, &DVector<f64>),
+        kept: &[usize],
+        parameters: &mut [Option<StiffnessEstimate>],
+        totals: &mut Totals,
+    ) -> f64 {
+        let (n, m) = (self.n, self.model.parameter_count());
+        let max_condition = self.settings.max_condition;
+        let xk = x.select_columns(kept);
+        let (norms, sv) = scaled_singular_values(&xk);
+        let cond = condition(&sv);
+        if cond.is_nan() || cond > max_condition {
+            for &j in kept {
+                parameters[j] = Some(StiffnessEstimate::NotIdentifiable(NotIdentifiable::IllConditioned {
+                    condition_number: cond,
+                    max_condition,
+                }));
+            }
+            return cond;
+        }
+        let bread = normal_inverse(&xk, &norms);
+        let beta = &bread * (xk.transpose() * y);
+        let e = y - &xk * &beta;
+        let cov = sandwich(&xk, &e, &bread, &self.clusters);
+        if let Some(cov) = &cov {
+            totals.any_covariance = true;
+            for (qa, &a) in kept.iter().enumerate() {
+                for (qb, &b) in kept.iter().enumerate() {
+                    totals.covariance[ci * m + a][ci * m + b] = cov[(qa, qb)];
+                }
+            }
+        }
+        for (q, &j) in kept.iter().enumerate() {
+            parameters[j] = Some(StiffnessEstimate::Identified {
+                value: beta[q],
+                std_error: cov.as_ref().map(|c| c[(q, q)].max(0.0).sqrt()),
+            });
+        }
+        for (k, &s) in self.use_samples.iter().enumerate() {
+            let part = e.rows(k * n, n).norm_squared() / self.weights[s];
+            totals.sum_sq[k] += part;
+            totals.total_sq += part;
+        }
+        totals.total_rows += self.use_samples.len() * n;
+        totals.all_singular_values.extend(sv);
+        cond
+    }
 }
