@@ -29,32 +29,38 @@ pub(super) fn run(args: CheckArgs) -> anyhow::Result<()> {
     let recorded_segments = rec.shape(0)?.map(|s| s.segments());
     let scheme = args.scheme.or(file.scheme).unwrap_or(Scheme::Rk4);
     let segments = args.segments.or(file.segments).or(recorded_segments).unwrap_or(32);
+    let residuals = predicted_residuals(&rod, &rec, &bias, scheme, segments)?;
+    let n = rec.samples.len();
+    println!(
+        "rodshape: {} explains {} ({n} samples) with {scheme}, {segments} segments:",
+        args.rod.display(),
+        args.recording.display()
+    );
+    print_residuals(&residuals, rod.length);
+    Ok(())
+}
+
+/// Each sample's residual: the shape the rod predicts from its wrench (less the tare's
+/// `bias`) against what was measured (shape, tip pose, markers), with a progress bar.
+fn predicted_residuals(
+    rod: &Rod,
+    rec: &Recording,
+    bias: &[f64; 6],
+    scheme: Scheme,
+    segments: usize,
+) -> anyhow::Result<Vec<identify::SampleResidual>> {
     let marker_s = rec.header.marker_s.clone();
-    let mut est = Estimator::new(&rod, scheme, segments)?;
+    let mut est = Estimator::new(rod, scheme, segments)?;
     let mut predicted = est.new_shape();
     let n = rec.samples.len();
     let mut bar = Progress::new(Some(n as u64), "{bar:40} {pos}/{len} samples [{elapsed}]");
     let mut residuals = Vec::with_capacity(n);
     for i in 0..n {
-        est.estimate(&rec.wrench(i, &bias), &mut predicted)
+        est.estimate(&rec.wrench(i, bias), &mut predicted)
             .with_context(|| format!("line {}", rec.lines[i]))?;
         let shape = rec.shape(i)?;
         let sample = &rec.samples[i];
-        let markers: Option<Vec<glam::DVec3>> = sample
-            .markers
-            .as_ref()
-            .map(|m| m.iter().map(|p| glam::DVec3::from_array(*p)).collect());
-        if let (Some(m), s) = (&markers, &marker_s) {
-            let s = s.as_ref().context("markers need the header's \"marker_s\"")?;
-            if s.len() != m.len() {
-                bail!(
-                    "line {}: {} markers, the header's marker_s has {}",
-                    rec.lines[i],
-                    m.len(),
-                    s.len()
-                );
-            }
-        }
+        let markers = sample_markers(rec, i, marker_s.as_deref())?;
         let measured = Measured {
             shape: shape.as_ref(),
             tip_position: sample.tip.as_ref().map(|t| glam::DVec3::from_array(t.position)),
@@ -68,12 +74,32 @@ pub(super) fn run(args: CheckArgs) -> anyhow::Result<()> {
         bar.tick(i as u64 + 1, String::new());
     }
     bar.finish();
-    println!(
-        "rodshape: {} explains {} ({n} samples) with {scheme}, {segments} segments:",
-        args.rod.display(),
-        args.recording.display()
-    );
-    let l = rod.length;
+    Ok(residuals)
+}
+
+/// Sample `i`'s markers, as many as the header's arc lengths `marker_s` (which they need).
+fn sample_markers(rec: &Recording, i: usize, marker_s: Option<&[f64]>) -> anyhow::Result<Option<Vec<glam::DVec3>>> {
+    let markers: Option<Vec<glam::DVec3>> = rec.samples[i]
+        .markers
+        .as_ref()
+        .map(|m| m.iter().map(|p| glam::DVec3::from_array(*p)).collect());
+    if let Some(m) = &markers {
+        let s = marker_s.context("markers need the header's \"marker_s\"")?;
+        if s.len() != m.len() {
+            bail!(
+                "line {}: {} markers, the header's marker_s has {}",
+                rec.lines[i],
+                m.len(),
+                s.len()
+            );
+        }
+    }
+    Ok(markers)
+}
+
+/// The table of the residuals on stdout: per kind, its RMS, max and worst sample (and the
+/// RMS as a fraction of the length `l` for a position); a kind no sample has is left out.
+fn print_residuals(residuals: &[identify::SampleResidual], l: f64) {
     let rows: [(&str, &str, Vec<Option<f64>>, f64); 7] = [
         (
             "tip position",
@@ -135,5 +161,4 @@ pub(super) fn run(args: CheckArgs) -> anyhow::Result<()> {
             );
         }
     }
-    Ok(())
 }
