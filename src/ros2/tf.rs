@@ -112,116 +112,192 @@ impl Tree {
 /// base-pose stream.
 pub fn base_pose_stream(options: &TfOptions) -> Result<BasePoseStream, Ros2Error> {
     let (ns, base) = super::split_topic(&options.topic)?;
-    let context = super::context(&options.network)?;
-    let mut node = super::node(&context, "/rodshape", "rodshape_base_pose")?;
-    let dds = |e: &dyn std::fmt::Debug| Ros2Error::Dds(format!("{e:?}"));
-    let ty = || super::type_name("tf2_msgs", "TFMessage");
-    let moving = node
-        .create_topic(&super::name(&ns, &base)?, ty(), &TF)
-        .map_err(|e| dds(&e))?;
-    let fixed = node
-        .create_topic(&super::name("/", "tf_static")?, ty(), &TF_STATIC)
-        .map_err(|e| dds(&e))?;
-    let mut moving: Subscription<TFMessage> = node.create_subscription(&moving, None).map_err(|e| dds(&e))?;
-    let mut fixed: Subscription<TFMessage> = node.create_subscription(&fixed, None).map_err(|e| dds(&e))?;
-    let mut poll = Poll::new().map_err(|e| dds(&e))?;
-    poll.registry()
-        .register(&mut moving, Token(0), Interest::READABLE)
-        .map_err(|e| dds(&e))?;
-    poll.registry()
-        .register(&mut fixed, Token(1), Interest::READABLE)
-        .map_err(|e| dds(&e))?;
+    let subscribed = TfSubscriptions::new(&options.network, &ns, &base)?;
     let topic = if ns == "/" {
         format!("/{base}")
     } else {
         format!("{ns}/{base}")
     };
-    let (stream, mut input) = BasePoseStream::new(format!(
+    let (stream, input) = BasePoseStream::new(format!(
         "base poses from ROS 2 {topic} (frame {:?} in {:?})",
         options.frame, options.world
     ));
-    let stop = stream.stop_flag();
-    let (frame, world, base_in_frame) = (
-        options.frame.clone(),
-        options.world.clone(),
-        DQuat::from_mat3(&options.base_in_frame).normalize(),
-    );
+    let reader = TfReader {
+        stop: stream.stop_flag(),
+        frame: options.frame.clone(),
+        world: options.world.clone(),
+        base_in_frame: DQuat::from_mat3(&options.base_in_frame).normalize(),
+        topic,
+        input,
+        tree: Tree::default(),
+        said_missing: None,
+        all_fixed: false,
+    };
     let thread = thread::Builder::new()
         .name("rodshape-ros2-tf".into())
-        .spawn(move || {
-            let _keep = (context, node);
-            let mut events = Events::with_capacity(4);
-            let mut tree = Tree::default();
-            let mut said_missing: Option<String> = None;
-            let mut all_fixed = false;
-            while !stop.load(Ordering::Acquire) {
-                if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(50)))
-                    && e.kind() != std::io::ErrorKind::Interrupted
-                {
-                    input.say(format!("{topic}: waiting for transforms failed: {e}"));
-                    thread::sleep(Duration::from_millis(50));
-                }
-                let mut changed = false;
-                for (sub, is_fixed) in [(&mut fixed, true), (&mut moving, false)] {
-                    loop {
-                        let m = match sub.take() {
-                            Ok(Some((m, _))) => m,
-                            Ok(None) => break,
-                            Err(e) => {
-                                input.say(format!("{topic}: a TFMessage could not be read: {e:?}"));
-                                continue;
-                            }
-                        };
-                        let arrival = Instant::now();
-                        for t in m.transforms {
-                            let r = t.transform.rotation;
-                            let wxyz = [r.w, r.x, r.y, r.z];
-                            // Checked like a datagram; a bad one is counted when it is the base's own.
-                            let ours = t.child_frame_id == frame;
-                            match crate::daemon::base_pose::check(t.header.stamp.unix(), wxyz) {
-                                Ok((stamp, q)) => {
-                                    tree.hops.insert(
-                                        t.child_frame_id,
-                                        Hop {
-                                            parent: t.header.frame_id,
-                                            rotation: q,
-                                            stamp,
-                                            arrival,
-                                            fixed: is_fixed,
-                                        },
-                                    );
-                                    changed = true;
-                                }
-                                Err(e) if ours => {
-                                    input.reject(&format!("{topic}: the transform of {:?}: {e}", t.child_frame_id))
-                                }
-                                Err(_) => {}
-                            }
-                        }
-                    }
-                }
-                // A chain of fixed transforms only never goes stale: offered again each round.
-                if !changed && !all_fixed {
-                    continue;
-                }
-                match tree.chain(&frame, &world) {
-                    Ok((rotation, oldest)) => {
-                        said_missing = None;
-                        all_fixed = oldest.is_none();
-                        let (stamp, arrival) = oldest.unwrap_or((0.0, Instant::now()));
-                        let q = rotation * base_in_frame;
-                        input.offer(stamp, [q.w, q.x, q.y, q.z], arrival);
-                    }
-                    Err(why) => {
-                        all_fixed = false;
-                        if said_missing.as_deref() != Some(why.as_str()) {
-                            input.say(format!("{topic}: no orientation of {frame:?} in {world:?} yet: {why}"));
-                            said_missing = Some(why);
-                        }
-                    }
-                }
-            }
-        })
+        .spawn(move || reader.run(subscribed))
         .map_err(|e| Ros2Error::Dds(format!("cannot start the ROS 2 /tf reader thread: {e}")))?;
     Ok(stream.with_thread(thread))
+}
+
+/// The subscriptions to the moving and the fixed transforms, with the DDS participant and
+/// node they live in (kept alive by the reader thread) and the poll they are registered with.
+struct TfSubscriptions {
+    context: ros2_client::Context,
+    node: ros2_client::Node,
+    poll: Poll,
+    moving: Subscription<TFMessage>,
+    fixed: Subscription<TFMessage>,
+}
+
+impl TfSubscriptions {
+    /// Joins DDS on `network` and subscribes to `ns`/`base` (the moving transforms) and to
+    /// `/tf_static`, each with the QoS tf2 listens with.
+    fn new(network: &Network, ns: &str, base: &str) -> Result<Self, Ros2Error> {
+        let context = super::context(network)?;
+        let mut node = super::node(&context, "/rodshape", "rodshape_base_pose")?;
+        let dds = |e: &dyn std::fmt::Debug| Ros2Error::Dds(format!("{e:?}"));
+        let ty = || super::type_name("tf2_msgs", "TFMessage");
+        let moving = node
+            .create_topic(&super::name(ns, base)?, ty(), &TF)
+            .map_err(|e| dds(&e))?;
+        let fixed = node
+            .create_topic(&super::name("/", "tf_static")?, ty(), &TF_STATIC)
+            .map_err(|e| dds(&e))?;
+        let mut moving: Subscription<TFMessage> = node.create_subscription(&moving, None).map_err(|e| dds(&e))?;
+        let mut fixed: Subscription<TFMessage> = node.create_subscription(&fixed, None).map_err(|e| dds(&e))?;
+        let poll = Poll::new().map_err(|e| dds(&e))?;
+        poll.registry()
+            .register(&mut moving, Token(0), Interest::READABLE)
+            .map_err(|e| dds(&e))?;
+        poll.registry()
+            .register(&mut fixed, Token(1), Interest::READABLE)
+            .map_err(|e| dds(&e))?;
+        Ok(Self {
+            context,
+            node,
+            poll,
+            moving,
+            fixed,
+        })
+    }
+}
+
+/// The /tf reader thread's state: the tree of the newest hops, and where the chain's
+/// orientation goes.
+struct TfReader {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    /// The frame whose orientation is taken, and the world frame.
+    frame: String,
+    world: String,
+    /// The rod's base in `frame`.
+    base_in_frame: DQuat,
+    topic: String,
+    input: crate::daemon::base_pose::PoseInput,
+    tree: Tree,
+    /// The last reason said for having no chain (said again only when it changes).
+    said_missing: Option<String>,
+    /// True when the last chain had fixed hops only.
+    all_fixed: bool,
+}
+
+impl TfReader {
+    /// Takes the transforms as they come until told to stop, and offers the chain's
+    /// orientation each time a hop changed (each round for a chain of fixed hops only).
+    fn run(mut self, subscribed: TfSubscriptions) {
+        let TfSubscriptions {
+            context,
+            node,
+            mut poll,
+            mut moving,
+            mut fixed,
+        } = subscribed;
+        let _keep = (context, node);
+        let mut events = Events::with_capacity(4);
+        while !self.stop.load(Ordering::Acquire) {
+            if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(50)))
+                && e.kind() != std::io::ErrorKind::Interrupted
+            {
+                self.input
+                    .say(format!("{}: waiting for transforms failed: {e}", self.topic));
+                thread::sleep(Duration::from_millis(50));
+            }
+            let mut changed = false;
+            for (sub, is_fixed) in [(&mut fixed, true), (&mut moving, false)] {
+                changed |= self.take_all(sub, is_fixed);
+            }
+            // A chain of fixed transforms only never goes stale: offered again each round.
+            if !changed && !self.all_fixed {
+                continue;
+            }
+            self.offer_chain();
+        }
+    }
+
+    /// Takes every message there is on `sub` (the poll is edge-triggered) into the tree;
+    /// true when a hop changed. A bad transform is counted when it is the base's own.
+    fn take_all(&mut self, sub: &mut Subscription<TFMessage>, is_fixed: bool) -> bool {
+        let topic = &self.topic;
+        let mut changed = false;
+        loop {
+            let m = match sub.take() {
+                Ok(Some((m, _))) => m,
+                Ok(None) => break,
+                Err(e) => {
+                    self.input.say(format!("{topic}: a TFMessage could not be read: {e:?}"));
+                    continue;
+                }
+            };
+            let arrival = Instant::now();
+            for t in m.transforms {
+                let r = t.transform.rotation;
+                let wxyz = [r.w, r.x, r.y, r.z];
+                // Checked like a datagram; a bad one is counted when it is the base's own.
+                let ours = t.child_frame_id == self.frame;
+                match crate::daemon::base_pose::check(t.header.stamp.unix(), wxyz) {
+                    Ok((stamp, q)) => {
+                        self.tree.hops.insert(
+                            t.child_frame_id,
+                            Hop {
+                                parent: t.header.frame_id,
+                                rotation: q,
+                                stamp,
+                                arrival,
+                                fixed: is_fixed,
+                            },
+                        );
+                        changed = true;
+                    }
+                    Err(e) if ours => self
+                        .input
+                        .reject(&format!("{topic}: the transform of {:?}: {e}", t.child_frame_id)),
+                    Err(_) => {}
+                }
+            }
+        }
+        changed
+    }
+
+    /// Offers the chain's orientation from the frame up to the world, turned to the rod's
+    /// base; says why there is none (once per reason).
+    fn offer_chain(&mut self) {
+        match self.tree.chain(&self.frame, &self.world) {
+            Ok((rotation, oldest)) => {
+                self.said_missing = None;
+                self.all_fixed = oldest.is_none();
+                let (stamp, arrival) = oldest.unwrap_or((0.0, Instant::now()));
+                let q = rotation * self.base_in_frame;
+                self.input.offer(stamp, [q.w, q.x, q.y, q.z], arrival);
+            }
+            Err(why) => {
+                self.all_fixed = false;
+                if self.said_missing.as_deref() != Some(why.as_str()) {
+                    let (topic, frame, world) = (&self.topic, &self.frame, &self.world);
+                    self.input
+                        .say(format!("{topic}: no orientation of {frame:?} in {world:?} yet: {why}"));
+                    self.said_missing = Some(why);
+                }
+            }
+        }
+    }
 }
