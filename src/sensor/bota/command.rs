@@ -182,16 +182,28 @@ impl BotaCommand {
 
     /// Parses a complete command text (device side: what the simulator receives).
     pub fn parse(text: &str) -> Result<Self, BotaError> {
-        let bad = |reason: &str| BotaError::BadCommand {
-            text: text.to_owned(),
-            reason: reason.to_owned(),
-        };
         let mut chars = text.chars();
         let Some(letter) = chars.next() else {
             return Err(BotaError::UnknownCommand { text: String::new() });
         };
         let rest = chars.as_str();
-        let simple = match letter {
+        if let Some(cmd) = Self::without_fields(letter) {
+            return if rest.is_empty() {
+                Ok(cmd)
+            } else {
+                Err(bad_command(text, "this command takes no fields"))
+            };
+        }
+        match letter {
+            'c' | 'f' | 'b' => Self::parse_setup(text, letter, rest),
+            'm' => Self::parse_calibration_row(text, rest),
+            _ => Err(BotaError::UnknownCommand { text: text.to_owned() }),
+        }
+    }
+
+    /// The command of a letter that takes no fields.
+    fn without_fields(letter: char) -> Option<Self> {
+        match letter {
             'C' => Some(BotaCommand::ConfigMode),
             'R' => Some(BotaCommand::RunMode),
             'I' => Some(BotaCommand::SoftReset),
@@ -200,87 +212,99 @@ impl BotaCommand {
             'l' => Some(BotaCommand::Load),
             'w' => Some(BotaCommand::PrintConfig),
             _ => None,
-        };
-        if let Some(cmd) = simple {
-            return if rest.is_empty() {
-                Ok(cmd)
-            } else {
-                Err(bad("this command takes no fields"))
-            };
-        }
-        let flag = |s: &str| match s {
-            "0" => Ok(false),
-            "1" => Ok(true),
-            _ => Err(bad("a flag must be 0 or 1")),
-        };
-        let floats = |fields: &[&str]| -> Result<[f64; 6], BotaError> {
-            let mut v = [0.0; 6];
-            for (x, s) in v.iter_mut().zip(fields) {
-                *x = s
-                    .parse()
-                    .ok()
-                    .filter(|x: &f64| x.is_finite())
-                    .ok_or_else(|| bad("not a finite number"))?;
-            }
-            Ok(v)
-        };
-        match letter {
-            'c' | 'f' | 'b' => {
-                let fields: Vec<&str> = rest
-                    .strip_prefix(',')
-                    .ok_or_else(|| bad("expected ','"))?
-                    .split(',')
-                    .collect();
-                let want = if letter == 'b' { 6 } else { 4 };
-                if fields.len() != want {
-                    return Err(bad(&format!("expected {want} fields, found {}", fields.len())));
-                }
-                match letter {
-                    'c' => Ok(BotaCommand::CommSetup {
-                        temperature_compensation: flag(fields[0])?,
-                        calibration: flag(fields[1])?,
-                        format: if flag(fields[2])? {
-                            DataFormat::Csv
-                        } else {
-                            DataFormat::Binary
-                        },
-                        baud_code: fields[3]
-                            .parse()
-                            .ok()
-                            .filter(|c: &u8| usize::from(*c) < BAUD_RATES.len())
-                            .ok_or_else(|| bad("baud code must be 0..=4"))?,
-                    }),
-                    'f' => {
-                        let sinc: u16 = fields[0]
-                            .parse()
-                            .map_err(|_| bad("sinc length must be a whole number"))?;
-                        Ok(BotaCommand::FilterSetup {
-                            sinc,
-                            chop: flag(fields[1])?,
-                            fast: flag(fields[2])?,
-                            fir_disable: flag(fields[3])?,
-                        })
-                    }
-                    _ => Ok(BotaCommand::Offsets(floats(&fields)?)),
-                }
-            }
-            'm' => {
-                let (row, fields) = rest.split_once(',').ok_or_else(|| bad("expected m<row>,<6 values>"))?;
-                let row: u8 = row
-                    .parse()
-                    .ok()
-                    .filter(|r| *r < 6)
-                    .ok_or_else(|| bad("row must be 0..=5"))?;
-                let fields: Vec<&str> = fields.split(',').collect();
-                if fields.len() != 6 {
-                    return Err(bad(&format!("expected 6 values, found {}", fields.len())));
-                }
-                Ok(BotaCommand::CalibrationRow {
-                    row,
-                    values: floats(&fields)?,
-                })
-            }
-            _ => Err(BotaError::UnknownCommand { text: text.to_owned() }),
         }
     }
+
+    /// `c,...` (communication), `f,...` (filter) or `b,...` (offsets): `rest` is what
+    /// follows the letter.
+    fn parse_setup(text: &str, letter: char, rest: &str) -> Result<Self, BotaError> {
+        let bad = |reason: &str| bad_command(text, reason);
+        let flag = |s: &str| parse_flag(text, s);
+        let fields: Vec<&str> = rest
+            .strip_prefix(',')
+            .ok_or_else(|| bad("expected ','"))?
+            .split(',')
+            .collect();
+        let want = if letter == 'b' { 6 } else { 4 };
+        if fields.len() != want {
+            return Err(bad(&format!("expected {want} fields, found {}", fields.len())));
+        }
+        match letter {
+            'c' => Ok(BotaCommand::CommSetup {
+                temperature_compensation: flag(fields[0])?,
+                calibration: flag(fields[1])?,
+                format: if flag(fields[2])? {
+                    DataFormat::Csv
+                } else {
+                    DataFormat::Binary
+                },
+                baud_code: fields[3]
+                    .parse()
+                    .ok()
+                    .filter(|c: &u8| usize::from(*c) < BAUD_RATES.len())
+                    .ok_or_else(|| bad("baud code must be 0..=4"))?,
+            }),
+            'f' => {
+                let sinc: u16 = fields[0]
+                    .parse()
+                    .map_err(|_| bad("sinc length must be a whole number"))?;
+                Ok(BotaCommand::FilterSetup {
+                    sinc,
+                    chop: flag(fields[1])?,
+                    fast: flag(fields[2])?,
+                    fir_disable: flag(fields[3])?,
+                })
+            }
+            _ => Ok(BotaCommand::Offsets(parse_six(text, &fields)?)),
+        }
+    }
+
+    /// `m<row>,<6 values>`: one row of the calibration matrix; `rest` follows the `m`.
+    fn parse_calibration_row(text: &str, rest: &str) -> Result<Self, BotaError> {
+        let bad = |reason: &str| bad_command(text, reason);
+        let (row, fields) = rest.split_once(',').ok_or_else(|| bad("expected m<row>,<6 values>"))?;
+        let row: u8 = row
+            .parse()
+            .ok()
+            .filter(|r| *r < 6)
+            .ok_or_else(|| bad("row must be 0..=5"))?;
+        let fields: Vec<&str> = fields.split(',').collect();
+        if fields.len() != 6 {
+            return Err(bad(&format!("expected 6 values, found {}", fields.len())));
+        }
+        Ok(BotaCommand::CalibrationRow {
+            row,
+            values: parse_six(text, &fields)?,
+        })
+    }
+}
+
+/// The error of a command `text` that is not what its letter says, and why.
+fn bad_command(text: &str, reason: &str) -> BotaError {
+    BotaError::BadCommand {
+        text: text.to_owned(),
+        reason: reason.to_owned(),
+    }
+}
+
+/// A flag field of the command `text`: 0 or 1.
+fn parse_flag(text: &str, s: &str) -> Result<bool, BotaError> {
+    match s {
+        "0" => Ok(false),
+        "1" => Ok(true),
+        _ => Err(bad_command(text, "a flag must be 0 or 1")),
+    }
+}
+
+/// Six finite numbers, the fields of the command `text`.
+fn parse_six(text: &str, fields: &[&str]) -> Result<[f64; 6], BotaError> {
+    let mut v = [0.0; 6];
+    for (x, s) in v.iter_mut().zip(fields) {
+        *x = s
+            .parse()
+            .ok()
+            .filter(|x: &f64| x.is_finite())
+            .ok_or_else(|| bad_command(text, "not a finite number"))?;
+    }
+    Ok(v)
 }
