@@ -284,99 +284,9 @@ impl McapRecorder {
     /// One published estimate: the shape, the scene line strip and the tip pose.
     pub fn shape(&mut self, e: &ShapeRecord, unix: f64) -> Result<(), McapRecordError> {
         let tip = e.positions.last().copied().unwrap_or(DVec3::ZERO);
-        let points: Vec<Value> = e.positions.iter().map(|p| xyz(*p)).collect();
-        let names: Vec<&str> = flags::NAMES
-            .iter()
-            .filter(|(bit, _)| e.flags & bit != 0)
-            .map(|(_, n)| *n)
-            .collect();
-        let mut shape = json!({
-            "timestamp": stamp(unix), "frame_id": FRAME_ID, "seq": e.sample.sequence,
-            "scheme": e.scheme.name(), "segments": e.segments, "compute_ns": e.compute_ns,
-            "flags": names, "positions": points, "wrench": e.sample.wrench.to_array(),
-            "tip": {"position": xyz(tip), "orientation": quat(e.tip_rotation)},
-        });
-        if let Some(t) = e.true_tip {
-            shape["true_tip"] = xyz(t);
-        }
-        if let Some(u) = &e.uncertainty {
-            let rows = |m: &DMat3| crate::uncertainty::rows(m).to_vec();
-            shape["position_covariances"] = e.position_covariances.iter().map(|c| json!(rows(c))).collect();
-            shape["tip"]["position_covariance"] = json!(rows(e.position_covariances.last().unwrap_or(&DMat3::ZERO)));
-            shape["tip"]["rotation_covariance"] = json!(rows(&u.tip_rotation_covariance));
-            shape["tip"]["sigma"] = json!(u.tip_sigma.is_finite().then_some(u.tip_sigma));
-            shape["uncertainty"] = json!({"method": u.method, "sources": source_names(u.sources)});
-        }
-        if let Some(g) = e.gravity {
-            shape["gravity"] = xyz(g);
-            shape["base_pose_t"] = json!(e.base_pose_t);
-        }
-        if !e.internal.is_empty() {
-            shape["internal"] = e
-                .internal
-                .iter()
-                .map(|l| {
-                    json!({"s": l.arc_length, "force": xyz(l.force), "moment": xyz(l.moment),
-                        "axial_strain": l.axial_strain, "bending_strain": l.bending_strain,
-                        "surface_strain": l.surface_strain})
-                })
-                .collect();
-        }
+        let shape = shape_message(e, unix, tip);
         self.write(self.channels.shape, unix, &shape)?;
-        let identity = json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
-        let mut spheres = match e.true_tip {
-            Some(t) => vec![json!({
-                "pose": {"position": xyz(t), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-                "size": {"x": 0.02, "y": 0.02, "z": 0.02}, "color": {"r": 1.0, "g": 0.7, "b": 0.3, "a": 1.0},
-            })],
-            None => vec![],
-        };
-        // With --uncertainty: the 2-sigma ellipsoid of every point (a sphere primitive's
-        // size is its diameters along the axes of its pose), translucent.
-        if e.uncertainty.is_some() {
-            for (p, c) in e.positions.iter().zip(&e.position_covariances).skip(1) {
-                if let Some((axes, semi)) = crate::uncertainty::ellipsoid(c, 2.0) {
-                    let d = semi * 2.0;
-                    spheres.push(json!({
-                        "pose": {"position": xyz(*p), "orientation": quat(axes)},
-                        "size": {"x": d.x, "y": d.y, "z": d.z}, "color": {"r": 0.3, "g": 0.76, "b": 0.97, "a": 0.25},
-                    }));
-                }
-            }
-        }
-        // The base wrench as arrows from the base (force red, moment purple), 0.3 m per unit.
-        let w = e.sample.wrench.to_array();
-        let arrows: Vec<Value> = [
-            (DVec3::new(w[0], w[1], w[2]), [0.94, 0.33, 0.31]),
-            (DVec3::new(w[3], w[4], w[5]), [0.73, 0.41, 0.78]),
-        ]
-        .into_iter()
-        .filter(|(v, _)| v.length() > 1e-12)
-        .map(|(v, [r, g, b])| {
-            let length = 0.3 * v.length();
-            let q = DQuat::from_rotation_arc(DVec3::X, v.normalize());
-            json!({
-                "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": q.x, "y": q.y, "z": q.z, "w": q.w}},
-                "shaft_length": 0.8 * length, "shaft_diameter": 0.01,
-                "head_length": 0.2 * length, "head_diameter": 0.03,
-                "color": {"r": r, "g": g, "b": b, "a": 1.0},
-            })
-        })
-        .collect();
-        let scene = json!({
-            "deletions": [],
-            "entities": [{
-                "timestamp": stamp(unix), "frame_id": FRAME_ID, "id": "rod",
-                "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false, "metadata": [],
-                "arrows": arrows, "cubes": [], "spheres": spheres, "cylinders": [],
-                "lines": [{
-                    "type": 0, "pose": identity, "thickness": 0.01, "scale_invariant": false,
-                    "points": shape["positions"], "color": {"r": 0.3, "g": 0.76, "b": 0.97, "a": 1.0},
-                    "colors": [], "indices": [],
-                }],
-                "triangles": [], "texts": [], "models": [],
-            }],
-        });
+        let scene = scene_message(e, unix, &shape["positions"]);
         self.write(self.channels.scene, unix, &scene)?;
         let pose = json!({
             "timestamp": stamp(unix), "frame_id": FRAME_ID,
@@ -406,6 +316,121 @@ impl McapRecorder {
         }
         Ok(())
     }
+}
+
+/// The shape channel's message of an estimate (`tip` its last point): what the JSON line
+/// of the estimate holds, in Foxglove's field names.
+fn shape_message(e: &ShapeRecord, unix: f64, tip: DVec3) -> Value {
+    let points: Vec<Value> = e.positions.iter().map(|p| xyz(*p)).collect();
+    let names: Vec<&str> = flags::NAMES
+        .iter()
+        .filter(|(bit, _)| e.flags & bit != 0)
+        .map(|(_, n)| *n)
+        .collect();
+    let mut shape = json!({
+        "timestamp": stamp(unix), "frame_id": FRAME_ID, "seq": e.sample.sequence,
+        "scheme": e.scheme.name(), "segments": e.segments, "compute_ns": e.compute_ns,
+        "flags": names, "positions": points, "wrench": e.sample.wrench.to_array(),
+        "tip": {"position": xyz(tip), "orientation": quat(e.tip_rotation)},
+    });
+    if let Some(t) = e.true_tip {
+        shape["true_tip"] = xyz(t);
+    }
+    if let Some(u) = &e.uncertainty {
+        let rows = |m: &DMat3| crate::uncertainty::rows(m).to_vec();
+        shape["position_covariances"] = e.position_covariances.iter().map(|c| json!(rows(c))).collect();
+        shape["tip"]["position_covariance"] = json!(rows(e.position_covariances.last().unwrap_or(&DMat3::ZERO)));
+        shape["tip"]["rotation_covariance"] = json!(rows(&u.tip_rotation_covariance));
+        shape["tip"]["sigma"] = json!(u.tip_sigma.is_finite().then_some(u.tip_sigma));
+        shape["uncertainty"] = json!({"method": u.method, "sources": source_names(u.sources)});
+    }
+    if let Some(g) = e.gravity {
+        shape["gravity"] = xyz(g);
+        shape["base_pose_t"] = json!(e.base_pose_t);
+    }
+    if !e.internal.is_empty() {
+        shape["internal"] = e
+            .internal
+            .iter()
+            .map(|l| {
+                json!({"s": l.arc_length, "force": xyz(l.force), "moment": xyz(l.moment),
+                    "axial_strain": l.axial_strain, "bending_strain": l.bending_strain,
+                    "surface_strain": l.surface_strain})
+            })
+            .collect();
+    }
+    shape
+}
+
+/// The scene channel's message of an estimate: the rod as a line strip through `points`,
+/// the true tip and the uncertainty ellipsoids as spheres, the base wrench as arrows.
+fn scene_message(e: &ShapeRecord, unix: f64, points: &Value) -> Value {
+    let identity =
+        json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
+    let spheres = scene_spheres(e);
+    let arrows = wrench_arrows(e);
+    json!({
+        "deletions": [],
+        "entities": [{
+            "timestamp": stamp(unix), "frame_id": FRAME_ID, "id": "rod",
+            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false, "metadata": [],
+            "arrows": arrows, "cubes": [], "spheres": spheres, "cylinders": [],
+            "lines": [{
+                "type": 0, "pose": identity, "thickness": 0.01, "scale_invariant": false,
+                "points": points, "color": {"r": 0.3, "g": 0.76, "b": 0.97, "a": 1.0},
+                "colors": [], "indices": [],
+            }],
+            "triangles": [], "texts": [], "models": [],
+        }],
+    })
+}
+
+/// The scene's spheres: the true tip (a simulated source's), and with --uncertainty the
+/// 2-sigma ellipsoid of every point (a sphere primitive's size is its diameters along the
+/// axes of its pose), translucent.
+fn scene_spheres(e: &ShapeRecord) -> Vec<Value> {
+    let mut spheres = match e.true_tip {
+        Some(t) => vec![json!({
+            "pose": {"position": xyz(t), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+            "size": {"x": 0.02, "y": 0.02, "z": 0.02}, "color": {"r": 1.0, "g": 0.7, "b": 0.3, "a": 1.0},
+        })],
+        None => vec![],
+    };
+    if e.uncertainty.is_some() {
+        for (p, c) in e.positions.iter().zip(&e.position_covariances).skip(1) {
+            if let Some((axes, semi)) = crate::uncertainty::ellipsoid(c, 2.0) {
+                let d = semi * 2.0;
+                spheres.push(json!({
+                    "pose": {"position": xyz(*p), "orientation": quat(axes)},
+                    "size": {"x": d.x, "y": d.y, "z": d.z}, "color": {"r": 0.3, "g": 0.76, "b": 0.97, "a": 0.25},
+                }));
+            }
+        }
+    }
+    spheres
+}
+
+/// The base wrench as arrows from the base (force red, moment purple), 0.3 m per unit; none
+/// for a zero force or moment.
+fn wrench_arrows(e: &ShapeRecord) -> Vec<Value> {
+    let w = e.sample.wrench.to_array();
+    [
+        (DVec3::new(w[0], w[1], w[2]), [0.94, 0.33, 0.31]),
+        (DVec3::new(w[3], w[4], w[5]), [0.73, 0.41, 0.78]),
+    ]
+    .into_iter()
+    .filter(|(v, _)| v.length() > 1e-12)
+    .map(|(v, [r, g, b])| {
+        let length = 0.3 * v.length();
+        let q = DQuat::from_rotation_arc(DVec3::X, v.normalize());
+        json!({
+            "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": q.x, "y": q.y, "z": q.z, "w": q.w}},
+            "shaft_length": 0.8 * length, "shaft_diameter": 0.01,
+            "head_length": 0.2 * length, "head_diameter": 0.03,
+            "color": {"r": r, "g": g, "b": b, "a": 1.0},
+        })
+    })
+    .collect()
 }
 
 fn number(v: &Value, what: &str) -> Result<f64, String> {
