@@ -12,7 +12,7 @@ use glam::DVec3;
 use super::base_pose::BasePoseStream;
 use super::controller::Controller;
 use super::overload::Overload;
-use super::sink::SinkFeed;
+use super::sink::{RecordRoom, SinkFeed};
 use super::source::Source;
 use super::summary::Timing;
 use super::{DaemonConfig, DaemonError, Event, Hooks, Shared, UncertaintyConfig};
@@ -24,15 +24,6 @@ use crate::sensor::WrenchSample;
 use crate::shape::RodShape;
 use crate::uncertainty::{CovarianceEstimator, ShapeCovariance};
 use std::sync::atomic::Ordering;
-
-/// Room the estimate record needs for what the sinks want, known once they are started.
-#[derive(Clone, Copy, Debug, Default)]
-pub(crate) struct RecordRoom {
-    /// Points of a simulated source's true shape (0: none wanted).
-    pub true_points: usize,
-    /// Every point's frame.
-    pub frames: bool,
-}
 
 /// One sample's feeds: where its estimate goes, the base pose it is estimated under and
 /// the source it came from (a simulated one knows the truth).
@@ -77,9 +68,8 @@ pub(crate) struct Estimating {
     budget_ns: f64,
     controller: Controller,
     overload: Overload,
+    /// The room of `rec`: what the run and its sinks need.
     room: RecordRoom,
-    /// Points of the longest configuration's shape.
-    max_points: usize,
     rec: ShapeRecord,
     max_deviation: Option<f64>,
     after_estimate: Option<fn(u64)>,
@@ -131,13 +121,12 @@ impl Estimating {
             strain_limit,
             internal: config.internal,
         });
-        let mut rec = ShapeRecord::with_capacity(max_points - 1);
-        if covariance.is_some() {
-            rec.position_covariances.reserve_exact(max_points);
-        }
-        if config.internal {
-            rec.internal.reserve_exact(max_points);
-        }
+        let room = RecordRoom {
+            max_points,
+            covariance: covariance.is_some(),
+            internal_points: if config.internal { max_points } else { 0 },
+            ..RecordRoom::default()
+        };
         Ok(Self {
             estimators,
             shapes,
@@ -151,21 +140,22 @@ impl Estimating {
             // The measured cost of a sample, and whether to shed (overload.rs: judged only
             // after the warm-up, from the median of the newest estimates).
             overload: Overload::new(period * 1e9, config.budget_ns, config.ring_seconds * 1e9),
-            room: RecordRoom::default(),
-            max_points,
-            rec,
+            room,
+            rec: room.record(),
             max_deviation: None,
             after_estimate: hooks.after_estimate,
         })
     }
 
-    /// Makes room in the record for what the started sinks want (before the first sample).
-    pub(crate) fn reserve(&mut self, room: RecordRoom) {
-        self.room = room;
-        self.rec.true_positions.reserve_exact(room.true_points);
-        if room.frames {
-            self.rec.rotations.reserve_exact(self.max_points);
-        }
+    /// Makes room in the record for what the started sinks want, known once they are (before
+    /// the first sample): a simulated source's true shape of `true_points`, every point's frame.
+    pub(crate) fn reserve(&mut self, true_points: Option<usize>, frames: bool) {
+        self.room = RecordRoom {
+            true_points,
+            frames,
+            ..self.room
+        };
+        self.rec = self.room.record();
     }
 
     /// The configuration the controller is on.
@@ -365,11 +355,10 @@ impl Estimating {
         // one shape; its tip per sample is `true_tip`). Copied for every sample, as any may be
         // the one a decimated sink takes.
         rec.true_positions.clear();
-        if self.room.true_points > 0
+        if let Some(wanted) = self.room.true_points
             && let Some(truth) = source.true_shape()
         {
-            rec.true_positions
-                .extend_from_slice(&truth[..truth.len().min(self.room.true_points)]);
+            rec.true_positions.extend_from_slice(&truth[..truth.len().min(wanted)]);
         }
         rec.flags = estimate_flags(sample.status, &est.diagnostics());
         tip

@@ -37,7 +37,7 @@ use crossbeam_queue::ArrayQueue;
 
 pub use config::{ConfigError, DaemonConfig, UncertaintyConfig};
 pub use controller::{Change, Controller};
-use estimating::{Estimating, Feeds, RecordRoom};
+use estimating::{Estimating, Feeds};
 pub use overload::{COST_WINDOW, WARM_UP_ESTIMATES};
 pub use sink::{Sink, SinkError, SinkReport, SinkSummary};
 use source::{Log, Source};
@@ -274,14 +274,11 @@ fn run_validated(
         feeds.push(feed);
         sink_threads.push(thread);
     }
-    estimating.reserve(RecordRoom {
-        true_points: if feeds.iter().any(sink::SinkFeed::wants_true_shape) {
-            true_points
-        } else {
-            0
-        },
-        frames: feeds.iter().any(sink::SinkFeed::wants_frames),
-    });
+    let wants_true_shape = true_points > 0 && feeds.iter().any(sink::SinkFeed::wants_true_shape);
+    estimating.reserve(
+        wants_true_shape.then_some(true_points),
+        feeds.iter().any(sink::SinkFeed::wants_frames),
+    );
     let channels = Channels {
         shared: Arc::new(Shared::default()),
         events: Arc::new(ArrayQueue::new(256)),

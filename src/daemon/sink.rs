@@ -309,38 +309,45 @@ pub(crate) fn start(
     ))
 }
 
-/// The room a pooled estimate record is made with, so that copying an estimate into it
-/// never allocates on the estimating thread.
-struct RecordRoom {
+/// The room an estimate record is made with (the estimating thread's own, and each sink's
+/// pooled ones), so that filling it or copying an estimate into it never allocates on the
+/// estimating thread.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct RecordRoom {
     /// Points of the longest configuration.
-    max_points: usize,
-    /// True points, for a sink that wants the true shape.
-    true_points: Option<usize>,
-    /// A frame per point, for a sink that wants them.
-    frames: bool,
+    pub max_points: usize,
+    /// True points, when the true shape of a simulated source is wanted.
+    pub true_points: Option<usize>,
+    /// A frame per point, when they are wanted.
+    pub frames: bool,
     /// A position covariance per point.
-    covariance: bool,
+    pub covariance: bool,
     /// Internal loads.
-    internal_points: usize,
+    pub internal_points: usize,
 }
 
 impl RecordRoom {
+    /// An empty record with this room.
+    pub(crate) fn record(&self) -> ShapeRecord {
+        let mut e = ShapeRecord::with_capacity(self.max_points.saturating_sub(1));
+        if let Some(true_points) = self.true_points {
+            e.true_positions.reserve_exact(true_points);
+        }
+        if self.frames {
+            e.rotations.reserve_exact(self.max_points);
+        }
+        if self.covariance {
+            e.position_covariances.reserve_exact(self.max_points);
+        }
+        e.internal.reserve_exact(self.internal_points);
+        e
+    }
+
     /// A pool of `size` records, each with this room.
     fn pool(&self, size: usize) -> Arc<ArrayQueue<Box<ShapeRecord>>> {
         let free: Arc<ArrayQueue<Box<ShapeRecord>>> = Arc::new(ArrayQueue::new(size));
         for _ in 0..size {
-            let mut e = ShapeRecord::with_capacity(self.max_points.saturating_sub(1));
-            if let Some(true_points) = self.true_points {
-                e.true_positions.reserve_exact(true_points);
-            }
-            if self.frames {
-                e.rotations.reserve_exact(self.max_points);
-            }
-            if self.covariance {
-                e.position_covariances.reserve_exact(self.max_points);
-            }
-            e.internal.reserve_exact(self.internal_points);
-            let _ = free.push(Box::new(e));
+            let _ = free.push(Box::new(self.record()));
         }
         free
     }
