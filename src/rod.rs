@@ -478,12 +478,10 @@ impl Rod {
     }
 
     /// Checks every value; the error names the key and the value.
+    ///
+    /// The checks run in a fixed order (length, stiffness, section, intrinsic strain,
+    /// gravity, discretisation) so the first problem reported is always the same one.
     pub fn validate(&self) -> Result<(), RodError> {
-        let invalid = |key: &str, value: String, expected: &str| RodError::Invalid {
-            key: key.to_owned(),
-            value,
-            expected: expected.to_owned(),
-        };
         if !(self.length.is_finite() && self.length > 0.0) {
             return Err(invalid(
                 "length",
@@ -491,6 +489,25 @@ impl Rod {
                 "must be a finite length in metres greater than 0",
             ));
         }
+        self.validate_stiffness()?;
+        if let Some(sec) = &self.section {
+            validate_section(sec)?;
+        }
+        if let Some(h) = &self.intrinsic {
+            validate_intrinsic(h)?;
+        }
+        if let Some(g) = &self.gravity {
+            validate_gravity(g)?;
+        }
+        if let Some(Discretisation { segments: Some(0), .. }) = self.discretisation {
+            return Err(invalid("discretisation.segments", "0".into(), "must be 1 or more"));
+        }
+        Ok(())
+    }
+
+    /// Checks the stiffness block: bending and twist, then stretch and shear, then the
+    /// covariance, whose size depends on the profiles so it must come last.
+    fn validate_stiffness(&self) -> Result<(), RodError> {
         let k = &self.stiffness;
         for (key, p) in [
             ("stiffness.twist", &k.twist),
@@ -532,63 +549,6 @@ impl Rod {
                     ),
                 )
             })?;
-        }
-        if let Some(sec) = &self.section {
-            if let Some(r) = sec.radius
-                && !(r.is_finite() && r > 0.0)
-            {
-                return Err(invalid(
-                    "section.radius",
-                    r.to_string(),
-                    "must be a finite radius in metres greater than 0",
-                ));
-            }
-            if let Some(e) = sec.max_strain {
-                if !(e.is_finite() && e > 0.0) {
-                    return Err(invalid(
-                        "section.max_strain",
-                        e.to_string(),
-                        "must be a finite strain (dimensionless, 0.05 = 5%) greater than 0",
-                    ));
-                }
-                if sec.radius.is_none() {
-                    return Err(invalid(
-                        "section.max_strain",
-                        e.to_string(),
-                        "needs `section.radius`: the surface strain is taken at that radius",
-                    ));
-                }
-            }
-        }
-        if let Some(h) = &self.intrinsic {
-            for (key, p) in [
-                ("intrinsic.twist", &h.twist),
-                ("intrinsic.bend_y", &h.bend_y),
-                ("intrinsic.bend_z", &h.bend_z),
-            ] {
-                if !p.values().iter().all(|v| v.is_finite()) {
-                    return Err(invalid(key, p.describe(), "intrinsic strain must be finite (rad/m)"));
-                }
-            }
-        }
-        if let Some(g) = &self.gravity {
-            if !(g.linear_density.is_finite() && g.linear_density >= 0.0) {
-                return Err(invalid(
-                    "gravity.linear_density",
-                    g.linear_density.to_string(),
-                    "must be a finite mass per length in kg/m, 0 or more",
-                ));
-            }
-            if !g.acceleration.iter().all(|a| a.is_finite()) {
-                return Err(invalid(
-                    "gravity.acceleration",
-                    format!("{:?}", g.acceleration),
-                    "must be three finite numbers in m/s²",
-                ));
-            }
-        }
-        if let Some(Discretisation { segments: Some(0), .. }) = self.discretisation {
-            return Err(invalid("discretisation.segments", "0".into(), "must be 1 or more"));
         }
         Ok(())
     }
@@ -697,6 +657,79 @@ impl Rod {
         b.dedup();
         b
     }
+}
+
+/// The error for a rod value out of range, naming the key, the value and what was expected.
+fn invalid(key: &str, value: String, expected: &str) -> RodError {
+    RodError::Invalid {
+        key: key.to_owned(),
+        value,
+        expected: expected.to_owned(),
+    }
+}
+
+/// Checks the cross-section: a positive radius, and a positive strain limit that has a
+/// radius to be measured at.
+fn validate_section(sec: &Section) -> Result<(), RodError> {
+    if let Some(r) = sec.radius
+        && !(r.is_finite() && r > 0.0)
+    {
+        return Err(invalid(
+            "section.radius",
+            r.to_string(),
+            "must be a finite radius in metres greater than 0",
+        ));
+    }
+    if let Some(e) = sec.max_strain {
+        if !(e.is_finite() && e > 0.0) {
+            return Err(invalid(
+                "section.max_strain",
+                e.to_string(),
+                "must be a finite strain (dimensionless, 0.05 = 5%) greater than 0",
+            ));
+        }
+        if sec.radius.is_none() {
+            return Err(invalid(
+                "section.max_strain",
+                e.to_string(),
+                "needs `section.radius`: the surface strain is taken at that radius",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Checks that every intrinsic strain value is finite (it may have any sign).
+fn validate_intrinsic(h: &Intrinsic) -> Result<(), RodError> {
+    for (key, p) in [
+        ("intrinsic.twist", &h.twist),
+        ("intrinsic.bend_y", &h.bend_y),
+        ("intrinsic.bend_z", &h.bend_z),
+    ] {
+        if !p.values().iter().all(|v| v.is_finite()) {
+            return Err(invalid(key, p.describe(), "intrinsic strain must be finite (rad/m)"));
+        }
+    }
+    Ok(())
+}
+
+/// Checks self-weight: a finite, non-negative density and a finite acceleration.
+fn validate_gravity(g: &Gravity) -> Result<(), RodError> {
+    if !(g.linear_density.is_finite() && g.linear_density >= 0.0) {
+        return Err(invalid(
+            "gravity.linear_density",
+            g.linear_density.to_string(),
+            "must be a finite mass per length in kg/m, 0 or more",
+        ));
+    }
+    if !g.acceleration.iter().all(|a| a.is_finite()) {
+        return Err(invalid(
+            "gravity.acceleration",
+            format!("{:?}", g.acceleration),
+            "must be three finite numbers in m/s²",
+        ));
+    }
+    Ok(())
 }
 
 /// The world's gravity, m/s², along its -z (z up): what a base orientation turns into
