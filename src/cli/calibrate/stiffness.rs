@@ -103,6 +103,39 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
     let rec = read_recording(&args.recording)?;
     let bias = read_tare(args.tare.as_deref())?;
     let (prior, has_prior) = prior_rod(args.rod.as_deref(), &rec)?;
+    let settings = identify_settings(&args)?;
+    let from = choose_from(args.from, &rec)?;
+    let model = stiffness_model(&args);
+    let n = rec.samples.len();
+    let source = args.recording.display();
+    let request = StiffnessRequest {
+        prior: &prior,
+        has_prior,
+        model,
+        scheme: args.scheme,
+        settings: &settings,
+    };
+    let fit = fit_with_progress(&request, from, &rec, &bias)?;
+    let mut report = String::new();
+    writeln!(report, "rodshape: {n} samples from {source}: {}", fit.how)?;
+    match &fit.result {
+        FitResult::Profile(f) => report_fit(&mut report, f)?,
+        FitResult::Joints(j) => report_joints(&mut report, j)?,
+    }
+    // The report first: if no rod can be built, it says why.
+    eprint!("{report}");
+    let IdentifiedRod { rod, kept } = identified_rod(&fit, args.model)?;
+    let kept_note: String = kept.iter().map(|k| format!("# {k}.\n")).collect();
+    if !kept_note.is_empty() {
+        eprint!("rodshape: warning:\n{}", kept_note.replace("# ", "  "));
+    }
+    let mut text = rod_file_header(&source.to_string(), n, model, &rod, &kept_note);
+    text.push_str(&rod.to_toml_string());
+    write_out(args.out.as_deref(), &text, "rod file")
+}
+
+/// The identification settings from the command line, checked before any fitting starts.
+fn identify_settings(args: &StiffnessArgs) -> anyhow::Result<IdentifySettings> {
     let settings = IdentifySettings {
         position_sigma: args.position_sigma,
         rotation_sigma: args.rotation_sigma,
@@ -113,7 +146,12 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
         ..IdentifySettings::default()
     };
     settings.validate()?;
-    let from = match args.from {
+    Ok(settings)
+}
+
+/// What to fit to: `--from`, else the richest kind of data every sample has.
+fn choose_from(from: Option<From>, rec: &Recording) -> anyhow::Result<From> {
+    Ok(match from {
         Some(f) => f,
         None if rec.all_have_shapes() => From::Shape,
         None if rec.all_have_tips() => From::Tip,
@@ -121,22 +159,28 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
         None => {
             bail!("not every sample has the same kind of data (full shape, tip or markers): choose one with --from")
         }
-    };
-    let model = match args.model {
+    })
+}
+
+/// The library's stiffness model for `--model` (and `--stations`).
+fn stiffness_model(args: &StiffnessArgs) -> StiffnessModel {
+    match args.model {
         Model::Uniform => StiffnessModel::Profile(ProfileModel::Uniform),
         Model::Taper => StiffnessModel::Profile(ProfileModel::Taper),
         Model::Stations => StiffnessModel::Profile(ProfileModel::Stations(usize::from(args.stations))),
         Model::PerJoint => StiffnessModel::PerJoint,
-    };
+    }
+}
+
+/// Reads the chosen observations (tare subtracted) and runs the fit behind a progress
+/// spinner, so a long Levenberg-Marquardt run shows it is alive.
+fn fit_with_progress(
+    request: &StiffnessRequest<'_>,
+    from: From,
+    rec: &Recording,
+    bias: &[f64; 6],
+) -> anyhow::Result<identify::StiffnessFit> {
     let n = rec.samples.len();
-    let source = args.recording.display();
-    let request = StiffnessRequest {
-        prior: &prior,
-        has_prior,
-        model,
-        scheme: args.scheme,
-        settings: &settings,
-    };
     let mut bar = Progress::new(None, "{spinner} fitting: {msg} [{elapsed}]");
     let mut on_progress = |p: identify::Progress| {
         bar.tick(
@@ -146,48 +190,46 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
     };
     let fit = match from {
         From::Shape => {
-            let samples = rec.shape_samples(&bias)?;
-            fit_stiffness(&request, Observations::Shapes(&samples), &mut on_progress)
+            let samples = rec.shape_samples(bias)?;
+            fit_stiffness(request, Observations::Shapes(&samples), &mut on_progress)
         }
         From::Tip => {
-            let samples = rec.tip_samples(&bias)?;
-            fit_stiffness(&request, Observations::Tips(&samples), &mut on_progress)
+            let samples = rec.tip_samples(bias)?;
+            fit_stiffness(request, Observations::Tips(&samples), &mut on_progress)
         }
         From::Markers => {
-            let (arc_lengths, samples) = rec.marker_samples(&bias)?;
+            let (arc_lengths, samples) = rec.marker_samples(bias)?;
             let obs = Observations::Markers {
                 arc_lengths: &arc_lengths,
                 samples: &samples,
             };
-            fit_stiffness(&request, obs, &mut on_progress)
+            fit_stiffness(request, obs, &mut on_progress)
         }
     };
     bar.finish();
-    let fit = fit?;
-    let mut report = String::new();
-    writeln!(report, "rodshape: {n} samples from {source}: {}", fit.how)?;
-    match &fit.result {
-        FitResult::Profile(f) => report_fit(&mut report, f)?,
-        FitResult::Joints(j) => report_joints(&mut report, j)?,
-    }
-    // The report first: if no rod can be built, it says why.
-    eprint!("{report}");
-    let IdentifiedRod { rod, kept } = fit.rod().map_err(|e| match e {
+    Ok(fit?)
+}
+
+/// The rod file of the fit; when a quantity is not identified, the error says how to get
+/// a rod anyway (a prior rod file, or a coarser model for per-joint fits).
+fn identified_rod(fit: &identify::StiffnessFit, model: Model) -> anyhow::Result<IdentifiedRod> {
+    fit.rod().map_err(|e| match e {
         identify::IdentifyError::NotIdentified { .. } => anyhow::anyhow!(
             "{e}; give --rod FILE to keep its value for what the data do not identify{}",
-            if args.model == Model::PerJoint {
+            if model == Model::PerJoint {
                 ", or use --model uniform/taper"
             } else {
                 ""
             }
         ),
         e => e.into(),
-    })?;
-    let kept_note: String = kept.iter().map(|k| format!("# {k}.\n")).collect();
-    if !kept_note.is_empty() {
-        eprint!("rodshape: warning:\n{}", kept_note.replace("# ", "  "));
-    }
-    let mut text = format!(
+    })
+}
+
+/// The comment lines at the top of the calibrated rod file: where it came from, what was
+/// kept from the prior, and what its covariance means.
+fn rod_file_header(source: &str, n: usize, model: StiffnessModel, rod: &Rod, kept_note: &str) -> String {
+    format!(
         "# Calibrated by `rodshape calibrate stiffness` from {source} ({n} samples, model {}).\n# Uncertainties and residuals: see the command's report.\n{}{kept_note}",
         match model {
             StiffnessModel::PerJoint => "per-joint".to_string(),
@@ -201,9 +243,7 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
             ),
             None => String::new(),
         }
-    );
-    text.push_str(&rod.to_toml_string());
-    write_out(args.out.as_deref(), &text, "rod file")
+    )
 }
 
 fn fmt_estimate(e: &StiffnessEstimate) -> String {
