@@ -12,7 +12,7 @@
 
 use super::{
     Component, IdentifyError, IdentifySettings, JointEstimate, NotIdentifiable, Observations, ProfileFit, ProfileModel,
-    Progress, StiffnessEstimate, joints, profile_by_forward_fit, profile_from_shapes, rough_stiffness,
+    Progress, ShapeSample, StiffnessEstimate, joints, profile_by_forward_fit, profile_from_shapes, rough_stiffness,
 };
 use crate::rod::{Discretisation, Profile, Rod};
 use crate::scheme::Scheme;
@@ -86,8 +86,18 @@ pub fn fit_stiffness(
     data: Observations<'_>,
     on_progress: &mut dyn FnMut(Progress),
 ) -> Result<StiffnessFit, IdentifyError> {
-    let settings = request.settings;
-    settings.validate()?;
+    request.settings.validate()?;
+    let scheme = choose_scheme(request, data)?;
+    match data {
+        Observations::Shapes(samples) => fit_from_shapes(request, scheme, samples, on_progress),
+        _ => fit_from_tips_or_markers(request, data, on_progress),
+    }
+}
+
+/// The scheme the fit uses: the request's, or the default for the model; refuses the
+/// combinations no method supports, in a fixed order so the same request always gets
+/// the same error.
+fn choose_scheme(request: &StiffnessRequest<'_>, data: Observations<'_>) -> Result<Scheme, IdentifyError> {
     let unsupported = |why: String| IdentifyError::Unsupported(why);
     let scheme = match (request.model, request.scheme) {
         (StiffnessModel::PerJoint, None | Some(Scheme::Chain)) => Scheme::Chain,
@@ -109,65 +119,81 @@ pub fn fit_stiffness(
             }
         }
     };
-    if settings.fit_stretch && scheme == Scheme::Chain {
+    if request.settings.fit_stretch && scheme == Scheme::Chain {
         return Err(unsupported(
             "stretch is identified by the forward-map fit (scheme rk4), not by the linear chain formulas".into(),
         ));
     }
-    let shapes = match data {
-        Observations::Shapes(s) => Some(s),
-        _ => None,
-    };
-    if scheme == Scheme::Chain && shapes.is_none() {
+    if scheme == Scheme::Chain && !matches!(data, Observations::Shapes(_)) {
         return Err(unsupported(
             "the linear chain formulas (scheme chain, per-joint model) need full shapes; tip poses and markers use rk4"
                 .into(),
         ));
     }
+    Ok(scheme)
+}
+
+/// Fits full shapes: per-joint or a profile by the linear chain formulas, and for rk4 a
+/// forward-map fit started from that linear fit (it is close, so the fit converges fast).
+fn fit_from_shapes(
+    request: &StiffnessRequest<'_>,
+    scheme: Scheme,
+    samples: &[ShapeSample],
+    on_progress: &mut dyn FnMut(Progress),
+) -> Result<StiffnessFit, IdentifyError> {
+    let settings = request.settings;
     let mut start = request.prior.clone();
-    if let Some(samples) = shapes {
-        let segments = samples.first().map_or(0, |s| s.shape.segments());
-        let StiffnessModel::Profile(model) = request.model else {
-            let joints = joints(request.prior, samples, settings)?;
-            return Ok(StiffnessFit {
-                result: FitResult::Joints(joints),
-                how: format!(
-                    "full shapes, {segments} segments; model per-joint (chain, linear, exact for a chain of {segments} links)"
-                ),
-                discretisation: (Scheme::Chain, segments),
-                start,
-                has_prior: request.has_prior,
-            });
-        };
-        let linear = profile_from_shapes(request.prior, samples, model, settings)?;
-        if scheme == Scheme::Chain {
-            return Ok(StiffnessFit {
-                result: FitResult::Profile(Box::new(linear)),
-                how: format!(
-                    "full shapes, {segments} segments; model {model}; linear fit, chain convention (exact for a chain of {segments} links)"
-                ),
-                discretisation: (Scheme::Chain, segments),
-                start,
-                has_prior: request.has_prior,
-            });
-        }
-        if let Ok((from_linear, _)) = linear.apply_to(request.prior, true) {
-            start = from_linear;
-        }
-        let fit = profile_by_forward_fit(&start, data, model, settings, on_progress)?;
+    let segments = samples.first().map_or(0, |s| s.shape.segments());
+    let StiffnessModel::Profile(model) = request.model else {
+        let joints = joints(request.prior, samples, settings)?;
         return Ok(StiffnessFit {
-            result: FitResult::Profile(Box::new(fit)),
+            result: FitResult::Joints(joints),
             how: format!(
-                "full shapes, {segments} segments; model {model}; Levenberg-Marquardt over the rk4 map, started from the linear chain fit"
+                "full shapes, {segments} segments; model per-joint (chain, linear, exact for a chain of {segments} links)"
             ),
-            discretisation: (
-                Scheme::Rk4,
-                settings.segments.div_ceil(segments.max(1)) * segments.max(1),
+            discretisation: (Scheme::Chain, segments),
+            start,
+            has_prior: request.has_prior,
+        });
+    };
+    let linear = profile_from_shapes(request.prior, samples, model, settings)?;
+    if scheme == Scheme::Chain {
+        return Ok(StiffnessFit {
+            result: FitResult::Profile(Box::new(linear)),
+            how: format!(
+                "full shapes, {segments} segments; model {model}; linear fit, chain convention (exact for a chain of {segments} links)"
             ),
+            discretisation: (Scheme::Chain, segments),
             start,
             has_prior: request.has_prior,
         });
     }
+    if let Ok((from_linear, _)) = linear.apply_to(request.prior, true) {
+        start = from_linear;
+    }
+    let fit = profile_by_forward_fit(&start, Observations::Shapes(samples), model, settings, on_progress)?;
+    Ok(StiffnessFit {
+        result: FitResult::Profile(Box::new(fit)),
+        how: format!(
+            "full shapes, {segments} segments; model {model}; Levenberg-Marquardt over the rk4 map, started from the linear chain fit"
+        ),
+        discretisation: (
+            Scheme::Rk4,
+            settings.segments.div_ceil(segments.max(1)) * segments.max(1),
+        ),
+        start,
+        has_prior: request.has_prior,
+    })
+}
+
+/// Fits tip poses or markers by the forward map, started from the prior or, without one,
+/// from a rough uniform guess (without a prior, the prior's stiffness is only a placeholder).
+fn fit_from_tips_or_markers(
+    request: &StiffnessRequest<'_>,
+    data: Observations<'_>,
+    on_progress: &mut dyn FnMut(Progress),
+) -> Result<StiffnessFit, IdentifyError> {
+    let settings = request.settings;
     let StiffnessModel::Profile(model) = request.model else {
         unreachable!("per-joint without shapes was refused above")
     };
@@ -179,6 +205,7 @@ pub fn fit_stiffness(
         Observations::Markers { arc_lengths, .. } => format!("{} markers", arc_lengths.len()),
         Observations::Shapes(_) => unreachable!("handled above"),
     };
+    let mut start = request.prior.clone();
     if !request.has_prior {
         let guess = rough_stiffness(request.prior, &data).ok_or_else(|| IdentifyError::NoSamples {
             what: format!("{what} show no deflection: nothing to identify from"),
