@@ -173,46 +173,15 @@ fn latency(args: LatencyArgs) -> anyhow::Result<()> {
     }
     let (scene, name) = scene(&args)?;
     let rod = scene.rod.clone();
-    let mounting = scene.mounting;
-    let sinc = scene.sensor.sinc;
-    let (sim, source, period, link): (Simulator, Box<dyn Source>, f64, String) =
-        match rodshape::scene::serial_protocol(scene.sensor.protocol) {
-            Ok(protocol) => {
-                let firmware = Firmware::new(scene.clone())?;
-                let period = firmware.sample_period();
-                let sim = PtySimulator::start(firmware)?;
-                let mut reader = ReaderConfig::new(sim.slave_path(), protocol);
-                reader.baud = baud(&args, protocol);
-                reader.sinc = sinc;
-                reader.mounting = mounting;
-                let source = SerialSource::open(reader).context("the simulated sensor on its pty")?;
-                let link = format!(
-                    "{}{} on a pty at {} baud",
-                    protocol.name(),
-                    if protocol == Protocol::Bota {
-                        format!(" (sinc {sinc})")
-                    } else {
-                        String::new()
-                    },
-                    baud(&args, protocol)
-                );
-                (Simulator::Pty(sim), Box::new(source), period, link)
-            }
-            Err(_) => {
-                let period = 1.0 / scene.sensor.rate_hz;
-                let loopback = |port| std::net::SocketAddr::from(([127, 0, 0, 1], port));
-                let sim = UdpSimulator::start(AtiDevice::new(scene.clone())?, loopback(0), Some(loopback(0)))?;
-                let mut config = NetFtConfig::new(sim.udp_addr());
-                config.http_port = sim.http_addr().map_or(80, |a| a.port());
-                config.mounting = mounting;
-                if args.buffered {
-                    config.mode = RdtMode::Buffered;
-                }
-                let source = AtiSource::open(config).context("the simulated Net F/T on loopback")?;
-                let link = format!("ati over loopback UDP ({})", sim.udp_addr());
-                (Simulator::Udp(sim), Box::new(source), period, link)
-            }
-        };
+    let SimulatedLink {
+        sim,
+        source,
+        period,
+        link,
+    } = match rodshape::scene::serial_protocol(scene.sensor.protocol) {
+        Ok(protocol) => start_pty(&args, &scene, protocol)?,
+        Err(_) => start_udp(&args, &scene)?,
+    };
     let budget_ns = match args.budget_us {
         Some(b) if b.is_finite() && b > 0.0 => b * 1e3,
         Some(b) => bail!("--budget-us {b}: must be a positive number of microseconds"),
@@ -241,6 +210,74 @@ fn latency(args: LatencyArgs) -> anyhow::Result<()> {
         Simulator::Pty(sim) => sim.stop()?.firmware.total().frames_generated,
         Simulator::Udp(sim) => sim.stop()?.records_delivered(),
     };
+    print_latency(&args, &header, generated, &summary)
+}
+
+/// A running simulated sensor and the daemon's source reading it.
+struct SimulatedLink {
+    /// The simulator, kept to stop it and count what it sent.
+    sim: Simulator,
+    /// The daemon's source, connected to the simulator.
+    source: Box<dyn Source>,
+    /// The sensor's sample period, s.
+    period: f64,
+    /// The link, described for the header line.
+    link: String,
+}
+
+/// Starts the scene's firmware on a pty and opens the serial source on it.
+fn start_pty(args: &LatencyArgs, scene: &Scene, protocol: Protocol) -> anyhow::Result<SimulatedLink> {
+    let sinc = scene.sensor.sinc;
+    let firmware = Firmware::new(scene.clone())?;
+    let period = firmware.sample_period();
+    let sim = PtySimulator::start(firmware)?;
+    let mut reader = ReaderConfig::new(sim.slave_path(), protocol);
+    reader.baud = baud(args, protocol);
+    reader.sinc = sinc;
+    reader.mounting = scene.mounting;
+    let source = SerialSource::open(reader).context("the simulated sensor on its pty")?;
+    let link = format!(
+        "{}{} on a pty at {} baud",
+        protocol.name(),
+        if protocol == Protocol::Bota {
+            format!(" (sinc {sinc})")
+        } else {
+            String::new()
+        },
+        baud(args, protocol)
+    );
+    Ok(SimulatedLink {
+        sim: Simulator::Pty(sim),
+        source: Box::new(source),
+        period,
+        link,
+    })
+}
+
+/// Starts a simulated Net F/T on loopback UDP (and its HTTP page) and opens the ATI source on it.
+fn start_udp(args: &LatencyArgs, scene: &Scene) -> anyhow::Result<SimulatedLink> {
+    let period = 1.0 / scene.sensor.rate_hz;
+    let loopback = |port| std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    let sim = UdpSimulator::start(AtiDevice::new(scene.clone())?, loopback(0), Some(loopback(0)))?;
+    let mut config = NetFtConfig::new(sim.udp_addr());
+    config.http_port = sim.http_addr().map_or(80, |a| a.port());
+    config.mounting = scene.mounting;
+    if args.buffered {
+        config.mode = RdtMode::Buffered;
+    }
+    let source = AtiSource::open(config).context("the simulated Net F/T on loopback")?;
+    let link = format!("ati over loopback UDP ({})", sim.udp_addr());
+    Ok(SimulatedLink {
+        sim: Simulator::Udp(sim),
+        source: Box::new(source),
+        period,
+        link,
+    })
+}
+
+/// Prints the run's report on stdout: the header, the machine, the frame counts and the
+/// latency table; with `--out-dir`, writes the CSV and the CDF plot there too.
+fn print_latency(args: &LatencyArgs, header: &str, generated: u64, summary: &Summary) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
     writeln!(out, "{header}")?;
     writeln!(out, "machine: {}", machine())?;
@@ -277,7 +314,7 @@ fn latency(args: LatencyArgs) -> anyhow::Result<()> {
         writeln!(out, "{}", row(stage, &p))?;
     }
     if let Some(dir) = &args.out_dir {
-        write_out(dir, &summary, &header)?;
+        write_out(dir, summary, header)?;
         writeln!(
             out,
             "wrote {} and {}",
