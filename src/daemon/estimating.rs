@@ -1,9 +1,10 @@
 //! The estimating thread's work on one sample, as a struct a test drives without threads:
 //! [`Estimating::process`] takes a sample, the source it came from (for a simulated truth)
 //! and its feeds (the sinks' ends, the live base pose), and hands the estimate on. The
-//! thread around it (`EstimatingThread`, in [`super`]) only polls the source and calls it, sample
-//! by sample, oldest first.
+//! thread around it (`EstimatingThread`, in [`super`]) only polls the source and calls it,
+//! sample by sample, oldest first.
 
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use crossbeam_queue::ArrayQueue;
@@ -23,7 +24,6 @@ use crate::rod::Rod;
 use crate::sensor::WrenchSample;
 use crate::shape::RodShape;
 use crate::uncertainty::{CovarianceEstimator, ShapeCovariance};
-use std::sync::atomic::Ordering;
 
 /// One sample's feeds: where its estimate goes, the base pose it is estimated under and
 /// the source it came from (a simulated one knows the truth).
