@@ -11,7 +11,7 @@ use std::time::Duration;
 use rodshape::Scheme;
 use rodshape::daemon::base_pose::BasePoseStream;
 use rodshape::daemon::source::SimSource;
-use rodshape::daemon::{Daemon, DaemonConfig, Hooks, Sink};
+use rodshape::daemon::{Daemon, DaemonConfig, Sink};
 use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
 use rodshape::recording::Recorder;
@@ -22,15 +22,6 @@ use watched_alloc::Watch;
 
 /// This file's watch on the estimating threads of its runs.
 static WATCH: Watch = Watch::new();
-
-/// Hooks that count the estimating thread's allocations into [`WATCH`].
-fn watched() -> Hooks {
-    Hooks {
-        loop_start: Some(|| WATCH.start()),
-        loop_end: Some(|| WATCH.end()),
-        ..Hooks::default()
-    }
-}
 
 #[test]
 fn live_base_pose_and_internal_loads_allocate_nothing() {
@@ -58,12 +49,12 @@ fn live_base_pose_and_internal_loads_allocate_nothing() {
     let summary = Daemon::new(config)
         .with_sinks(sinks)
         .with_base_pose(Some(poses))
-        .with_hooks(watched())
+        .with_hooks(watched_alloc::watched_by!(WATCH))
         .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
         .unwrap();
     let text = std::fs::read_to_string(&record).unwrap();
     let _ = std::fs::remove_file(&record);
-    assert!((WATCH.started() > 0 && WATCH.ended() == WATCH.started()));
+    assert!(WATCH.saw_threads_end());
     let poses = summary.base_pose.unwrap();
     assert!(summary.estimated > 500 && poses.accepted > 500, "{summary}");
     let shape = text.lines().find(|l| l.contains("\"shape\"")).unwrap();

@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use rodshape::daemon::source::SimSource;
-use rodshape::daemon::{Daemon, DaemonConfig, Hooks, Sink, UncertaintyConfig};
+use rodshape::daemon::{Daemon, DaemonConfig, Sink, UncertaintyConfig};
 use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
 use rodshape::scene::Scene;
@@ -21,15 +21,6 @@ use watched_alloc::Watch;
 
 /// This file's watch on the estimating threads of its runs.
 static WATCH: Watch = Watch::new();
-
-/// Hooks that count the estimating thread's allocations into [`WATCH`].
-fn watched() -> Hooks {
-    Hooks {
-        loop_start: Some(|| WATCH.start()),
-        loop_end: Some(|| WATCH.end()),
-        ..Hooks::default()
-    }
-}
 
 /// A writer into shared memory (the JSON lines sink's stdout).
 #[derive(Clone, Default)]
@@ -72,7 +63,7 @@ fn run(force: [f64; 3], method: Method) -> (Vec<serde_json::Value>, rodshape::da
     let summary = Daemon::new(config)
         .with_sinks(sinks)
         .with_uncertainty(Some(uncertainty))
-        .with_hooks(watched())
+        .with_hooks(watched_alloc::watched_by!(WATCH))
         .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
         .unwrap();
     let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
@@ -91,7 +82,7 @@ fn json_lines_carry_the_covariance_and_unobservable_follows_tension() {
         lines_of(method);
     }
     // Neither method's runs allocated on their estimating thread.
-    assert!((WATCH.started() > 0 && WATCH.ended() == WATCH.started()));
+    assert!(WATCH.saw_threads_end());
     assert_eq!(WATCH.allocated(), 0, "the estimating thread allocated");
 }
 

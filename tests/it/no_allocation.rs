@@ -100,7 +100,7 @@ fn estimate_allocates_nothing() {
 #[test]
 fn daemon_estimator_thread_allocates_nothing() {
     use rodshape::daemon::source::SimSource;
-    use rodshape::daemon::{Daemon, DaemonConfig, Hooks, Sink};
+    use rodshape::daemon::{Daemon, DaemonConfig, Sink};
     use rodshape::output::Clock;
     use rodshape::plan::Measurement;
     use rodshape::publish::{JsonLines, Udp};
@@ -146,20 +146,13 @@ fn daemon_estimator_thread_allocates_nothing() {
     static WATCH: Watch = Watch::new();
     let summary = Daemon::new(config)
         .with_sinks(sinks)
-        .with_hooks(Hooks {
-            loop_start: Some(|| WATCH.start()),
-            loop_end: Some(|| WATCH.end()),
-            ..Hooks::default()
-        })
+        .with_hooks(watched_alloc::watched_by!(WATCH))
         .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
         .unwrap();
     let _ = std::fs::remove_file(&record);
     assert!(summary.source.bursts > 10 && summary.estimated > 50, "{summary}");
     assert_eq!(summary.sink("recorder").unwrap().raw, summary.decoded, "{summary}");
-    assert!(
-        (WATCH.started() > 0 && WATCH.ended() == WATCH.started()),
-        "the hook ran on the estimator thread"
-    );
+    assert!(WATCH.saw_threads_end(), "the hook ran on the estimator thread");
     assert!(summary.estimated > 50 && summary.changes >= 2, "{summary}");
     assert_eq!(WATCH.allocated(), 0, "the estimator thread allocated; {summary}");
 }

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use rodshape::daemon::{Daemon, DaemonConfig, Hooks, accounting_holds};
+use rodshape::daemon::{Daemon, DaemonConfig, accounting_holds};
 use rodshape::output::Clock;
 use rodshape::ros2::msg::{Header, Time, Vector3, Wrench, WrenchStamped};
 use rodshape::ros2::{Network, Ros2Source};
@@ -21,15 +21,6 @@ use watched_alloc::Watch;
 
 /// This file's watch on the estimating threads of its runs.
 static WATCH: Watch = Watch::new();
-
-/// Hooks that count the estimating thread's allocations into [`WATCH`].
-fn watched() -> Hooks {
-    Hooks {
-        loop_start: Some(|| WATCH.start()),
-        loop_end: Some(|| WATCH.end()),
-        ..Hooks::default()
-    }
-}
 
 fn message(frame: &str, i: usize, clock: &Clock) -> WrenchStamped {
     let f = i as f64;
@@ -115,7 +106,7 @@ fn every_ros2_message_is_estimated_without_allocating() {
             };
             Daemon::new(config)
                 .with_sinks(Vec::new())
-                .with_hooks(watched())
+                .with_hooks(watched_alloc::watched_by!(WATCH))
                 .run(&rod, Box::new(source), stop)
                 .unwrap()
         })
@@ -129,7 +120,7 @@ fn every_ros2_message_is_estimated_without_allocating() {
     std::thread::sleep(Duration::from_secs(2));
     stop.store(true, Ordering::Release);
     let summary = daemon.join().unwrap();
-    assert!((WATCH.started() > 0 && WATCH.ended() == WATCH.started()));
+    assert!(WATCH.saw_threads_end());
     assert!(accounting_holds(&summary), "{summary}");
     assert_eq!(summary.decoded, N as u64, "{probes} probes sent; {summary}");
     assert_eq!(summary.estimated, N as u64, "{summary}");

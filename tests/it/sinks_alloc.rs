@@ -12,7 +12,7 @@ use std::time::Duration;
 use glam::{DMat3, DVec3};
 use rodshape::Scheme;
 use rodshape::daemon::source::SimSource;
-use rodshape::daemon::{Daemon, DaemonConfig, Hooks, Sink, accounting_holds};
+use rodshape::daemon::{Daemon, DaemonConfig, Sink, accounting_holds};
 use rodshape::foxglove::{FoxgloveOptions, FoxgloveSink};
 use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
@@ -27,15 +27,6 @@ use watched_alloc::Watch;
 
 /// This file's watch on the estimating threads of its runs.
 static WATCH: Watch = Watch::new();
-
-/// Hooks that count the estimating thread's allocations into [`WATCH`].
-fn watched() -> Hooks {
-    Hooks {
-        loop_start: Some(|| WATCH.start()),
-        loop_end: Some(|| WATCH.end()),
-        ..Hooks::default()
-    }
-}
 
 #[test]
 fn with_ros2_and_foxglove_every_sample_is_estimated_and_the_thread_allocates_nothing() {
@@ -124,15 +115,12 @@ fn with_ros2_and_foxglove_every_sample_is_estimated_and_the_thread_allocates_not
     let source = SimSource::new(scene, "bota-sine".into()).unwrap();
     let summary = Daemon::new(config)
         .with_sinks(sinks)
-        .with_hooks(watched())
+        .with_hooks(watched_alloc::watched_by!(WATCH))
         .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
         .unwrap();
     let _ = std::fs::remove_file(&record);
     let received = client.join().unwrap();
-    assert!(
-        (WATCH.started() > 0 && WATCH.ended() == WATCH.started()),
-        "the hook ran on the estimating thread"
-    );
+    assert!(WATCH.saw_threads_end(), "the hook ran on the estimating thread");
     assert!(accounting_holds(&summary) && summary.source.bursts > 10, "{summary}");
     assert_eq!(summary.estimated, summary.decoded, "every sample estimated: {summary}");
     assert!(summary.estimated > 1000, "{summary}");

@@ -68,11 +68,29 @@ impl Watch {
         self.ended.load(Ordering::SeqCst)
     }
 
+    /// True when some thread was watched and every watched thread has ended.
+    pub fn saw_threads_end(&self) -> bool {
+        self.started() > 0 && self.ended() == self.started()
+    }
+
     /// What the ended threads allocated between their start and their end.
     pub fn allocated(&self) -> usize {
         self.allocated.load(Ordering::SeqCst)
     }
 }
+
+/// The daemon hooks that count a run's estimating thread into the `static` [`Watch`] named
+/// (plain `fn` pointers: the closures only name the static).
+macro_rules! watched_by {
+    ($watch:path) => {
+        rodshape::daemon::Hooks {
+            loop_start: Some(|| $watch.start()),
+            loop_end: Some(|| $watch.end()),
+            ..rodshape::daemon::Hooks::default()
+        }
+    };
+}
+pub(crate) use watched_by;
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
