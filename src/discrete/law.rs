@@ -5,6 +5,27 @@
 
 use glam::DVec3;
 
+use crate::number::Vector;
+
+/// The law at a scheme's sample points, as a pass reads it in its number `V`: the
+/// compliance (in `V`: a jet pass carries its derivative along the stiffness), the
+/// intrinsic strain and the stretch and shear compliance (constants), and the weight.
+/// [`Parts`] is the estimator's, resolved at compile time so that an effect the rod does
+/// not have costs nothing; `uncertainty` has one decided at run time (one pass per scheme).
+pub(crate) trait Law<V: Vector> {
+    /// `diag(k)^-1` at sample point `j`, in the scheme's unit.
+    fn compliance(&self, j: usize) -> V;
+    /// The intrinsic strain at `j` (scheme's unit); `None` for a straight rod.
+    fn intrinsic(&self, j: usize) -> Option<DVec3>;
+    /// The stretch and shear compliance `[1/EA, 1/GA_y, 1/GA_z]` at `j`, 1/N; `None` for
+    /// a Kirchhoff rod (`p' = F e_x`).
+    fn extension(&self, j: usize) -> Option<DVec3>;
+    /// The largest stretch or shear compliance over the rod, 1/N (0 when absent).
+    fn max_extension(&self) -> f64;
+    /// The weight per link (chains) or per length (integrators); `None` without.
+    fn weight(&self) -> Option<DVec3>;
+}
+
 /// Compliance (inverse stiffness, already scaled to the scheme's segment or step)
 /// at the scheme's sample point `j`.
 pub(crate) trait Compliance {
@@ -14,21 +35,145 @@ pub(crate) trait Compliance {
 
 /// Intrinsic strain (already scaled like the compliance) at sample point `j`.
 pub(crate) trait Intrinsic {
-    /// False for [`NoIntrinsic`]: the kernels then skip the addition at compile time.
-    const PRESENT: bool;
-    /// The intrinsic strain at sample point `j`.
-    fn at(&self, j: usize) -> DVec3;
+    /// The intrinsic strain at sample point `j`; `None` ([`NoIntrinsic`]) skips its
+    /// addition at compile time.
+    fn at(&self, j: usize) -> Option<DVec3>;
 }
 
 /// Stretch and shear compliance `[1/EA, 1/GA_y, 1/GA_z]` (1/N) at sample point `j`
 /// (Cosserat rod: the centreline rate `p' = F v`, `v = e_x + diag(EA, GA_y, GA_z)^-1 F^T n`).
 pub(crate) trait Extension {
-    /// False for [`NoExtension`]: the kernels then take `p' = F e_x` at compile time.
-    const PRESENT: bool;
-    /// The compliance at sample point `j`.
-    fn at(&self, j: usize) -> DVec3;
+    /// The compliance at sample point `j`; `None` ([`NoExtension`]) takes `p' = F e_x`
+    /// at compile time.
+    fn at(&self, j: usize) -> Option<DVec3>;
     /// The largest compliance over the rod, 1/N (0 when absent).
     fn max_compliance(&self) -> f64;
+}
+
+/// The weight a pass takes: [`NoWeight`] or [`Weighted`] (compile time), or an
+/// `Option<DVec3>` (run time).
+pub(crate) trait Weight {
+    /// The weight per link or per length, base frame; `None` without.
+    fn get(&self) -> Option<DVec3>;
+}
+
+/// A weightless rod (or zero gravity).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct NoWeight;
+
+/// A rod with this weight per link (chains) or per length (integrators).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Weighted(pub DVec3);
+
+impl Weight for NoWeight {
+    #[inline(always)]
+    fn get(&self) -> Option<DVec3> {
+        None
+    }
+}
+
+impl Weight for Weighted {
+    #[inline(always)]
+    fn get(&self) -> Option<DVec3> {
+        Some(self.0)
+    }
+}
+
+impl Weight for Option<DVec3> {
+    #[inline(always)]
+    fn get(&self) -> Option<DVec3> {
+        *self
+    }
+}
+
+/// The estimator's law: each part its own type, so that each combination is its own
+/// monomorphised pass.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Parts<'a, K, H, E, W> {
+    /// The compliance.
+    pub k: &'a K,
+    /// The intrinsic strain.
+    pub hat: &'a H,
+    /// The stretch and shear compliance.
+    pub ext: &'a E,
+    /// The weight.
+    pub weight: W,
+}
+
+impl<V: Vector, K: Compliance, H: Intrinsic, E: Extension, W: Weight> Law<V> for Parts<'_, K, H, E, W> {
+    #[inline(always)]
+    fn compliance(&self, j: usize) -> V {
+        V::cst(self.k.at(j))
+    }
+    #[inline(always)]
+    fn intrinsic(&self, j: usize) -> Option<DVec3> {
+        self.hat.at(j)
+    }
+    #[inline(always)]
+    fn extension(&self, j: usize) -> Option<DVec3> {
+        self.ext.at(j)
+    }
+    #[inline(always)]
+    fn max_extension(&self) -> f64 {
+        self.ext.max_compliance()
+    }
+    #[inline(always)]
+    fn weight(&self) -> Option<DVec3> {
+        self.weight.get()
+    }
+}
+
+/// The entry of a per-point table at `j`: none (empty), uniform (one) or `v[j]`.
+#[inline(always)]
+pub(crate) fn pick<X: Copy>(v: &[X], j: usize) -> Option<X> {
+    match v.len() {
+        0 => None,
+        1 => Some(v[0]),
+        _ => Some(v[j]),
+    }
+}
+
+/// A law decided at run time: each part a table that is empty (absent), one entry
+/// (uniform) or one per sample point; the compliance in the pass's number.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Tables<'a, V> {
+    /// The compliance: one entry (uniform) or one per point.
+    pub comp: &'a [V],
+    /// The intrinsic strain.
+    pub hat: &'a [DVec3],
+    /// The stretch and shear compliance.
+    pub ext: &'a [DVec3],
+    /// The largest stretch or shear compliance, 1/N.
+    pub max_ext: f64,
+    /// The weight.
+    pub weight: Option<DVec3>,
+}
+
+impl<V: Vector> Law<V> for Tables<'_, V> {
+    #[inline(always)]
+    fn compliance(&self, j: usize) -> V {
+        if self.comp.len() == 1 {
+            self.comp[0]
+        } else {
+            self.comp[j]
+        }
+    }
+    #[inline(always)]
+    fn intrinsic(&self, j: usize) -> Option<DVec3> {
+        pick(self.hat, j)
+    }
+    #[inline(always)]
+    fn extension(&self, j: usize) -> Option<DVec3> {
+        pick(self.ext, j)
+    }
+    #[inline(always)]
+    fn max_extension(&self) -> f64 {
+        self.max_ext
+    }
+    #[inline(always)]
+    fn weight(&self) -> Option<DVec3> {
+        self.weight
+    }
 }
 
 /// An inextensible, unshearable (Kirchhoff) rod.
@@ -44,10 +189,9 @@ pub(crate) struct UniformExtension(pub DVec3);
 pub(crate) struct TableExtension(pub Vec<DVec3>, pub f64);
 
 impl Extension for NoExtension {
-    const PRESENT: bool = false;
     #[inline(always)]
-    fn at(&self, _j: usize) -> DVec3 {
-        DVec3::ZERO
+    fn at(&self, _j: usize) -> Option<DVec3> {
+        None
     }
     #[inline(always)]
     fn max_compliance(&self) -> f64 {
@@ -56,10 +200,9 @@ impl Extension for NoExtension {
 }
 
 impl Extension for UniformExtension {
-    const PRESENT: bool = true;
     #[inline(always)]
-    fn at(&self, _j: usize) -> DVec3 {
-        self.0
+    fn at(&self, _j: usize) -> Option<DVec3> {
+        Some(self.0)
     }
     #[inline(always)]
     fn max_compliance(&self) -> f64 {
@@ -68,10 +211,9 @@ impl Extension for UniformExtension {
 }
 
 impl Extension for TableExtension {
-    const PRESENT: bool = true;
     #[inline(always)]
-    fn at(&self, j: usize) -> DVec3 {
-        self.0[j]
+    fn at(&self, j: usize) -> Option<DVec3> {
+        Some(self.0[j])
     }
     #[inline(always)]
     fn max_compliance(&self) -> f64 {
@@ -114,37 +256,23 @@ impl Compliance for TableCompliance {
 }
 
 impl Intrinsic for NoIntrinsic {
-    const PRESENT: bool = false;
     #[inline(always)]
-    fn at(&self, _j: usize) -> DVec3 {
-        DVec3::ZERO
+    fn at(&self, _j: usize) -> Option<DVec3> {
+        None
     }
 }
 
 impl Intrinsic for UniformIntrinsic {
-    const PRESENT: bool = true;
     #[inline(always)]
-    fn at(&self, _j: usize) -> DVec3 {
-        self.0
+    fn at(&self, _j: usize) -> Option<DVec3> {
+        Some(self.0)
     }
 }
 
 impl Intrinsic for TableIntrinsic {
-    const PRESENT: bool = true;
     #[inline(always)]
-    fn at(&self, j: usize) -> DVec3 {
-        self.0[j]
-    }
-}
-
-/// Strain from the local moment: `theta = theta_hat + diag(k)^-1 (F^T tau)`
-/// (docs/MODEL.md, the rod: eq. 15 solved for theta).
-#[inline(always)]
-pub(crate) fn strain<K: Compliance, H: Intrinsic>(k: &K, h: &H, j: usize, local_moment: DVec3) -> DVec3 {
-    if H::PRESENT {
-        h.at(j) + k.at(j) * local_moment
-    } else {
-        k.at(j) * local_moment
+    fn at(&self, j: usize) -> Option<DVec3> {
+        Some(self.0[j])
     }
 }
 

@@ -23,7 +23,7 @@ use law::{ComplianceData, ExtensionData, IntrinsicData};
 /// [`crate::estimator::CORRECTOR_TOLERANCE`] up to a few tenths of a radian per joint.
 pub const CORRECTOR_STEPS: usize = 3;
 
-/// Most halvings of a Newton step that does not lower the residual (the guard of `chain-exact`'s Newton steps, `exact_joint` in `src/estimator/kernels.rs`).
+/// Most halvings of a Newton step that does not lower the residual (the guard of `chain-exact`'s Newton steps, `exact_joint` in `src/passes/chain.rs`).
 pub const CORRECTOR_HALVINGS: usize = 4;
 
 /// Arc lengths (m) at which `scheme` with `segments` steps of `step` evaluates the

@@ -23,17 +23,18 @@
 //! assert!(shape.tip().y.abs() < 1e-12 && shape.tip().z.abs() < 1e-12);
 //! ```
 
-pub(crate) mod body;
-pub(crate) mod kernels;
 pub(crate) mod tape;
 
-use glam::DVec3;
+use glam::{DVec3, Vec3A};
 use thiserror::Error;
 
 use tape::{NoTape, Rk4Tape};
 
 use crate::discrete::DiscreteRod;
-use crate::discrete::law::{self, ComplianceData, ExtensionData, IntrinsicData, NoExtension, NoIntrinsic};
+use crate::discrete::law::{
+    self, ComplianceData, ExtensionData, IntrinsicData, Law, NoExtension, NoIntrinsic, NoWeight, Parts, Weighted,
+};
+use crate::passes::{self, Load};
 use crate::rod::Rod;
 use crate::scheme::Scheme;
 use crate::shape::RodShape;
@@ -155,26 +156,21 @@ pub struct Estimator {
     fused: bool,
 }
 
-/// The kernels that have a fused build, each behind a small wrapper so that it is
-/// compiled on its own: `portable` as plain x86-64 (or any target), `fused` with
-/// FMA and AVX2 enabled (`#[target_feature]`, the kernel inlined into it). A kernel
-/// declared `with rec: R` also takes the tape it writes its value on (`rk4`:
+/// The integrators' passes (`crate::passes`), each built twice behind a small wrapper so
+/// that it is compiled on its own: `portable` as plain x86-64 (or any target), `fused`
+/// with FMA and AVX2 enabled (`#[target_feature]`, the pass inlined into it, `FMA` on).
+/// A pass declared `with tape: T` also takes the tape it writes its value on (`rk4`:
 /// `Rk4Tape`, `NoTape` for the plain estimate).
-macro_rules! kernel_builds {
-    ($($name:ident => $($kernel:ident)::+ $(<$t:ty>)? $(, with $rec:ident: $r:ident)?;)*) => {
+macro_rules! fused_builds {
+    ($($name:ident => $($pass:ident)::+ [$v:ty] $(, with tape: $t:ident)?;)*) => {
         mod portable {
             use super::*;
             $(
                 #[inline(never)]
-                #[allow(clippy::too_many_arguments)]
-                pub(super) fn $name<
-                    K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool
-                    $(, $r: Rk4Tape)?
-                >(
-                    k: &K, h: &H, e: &E, l: f64, w: DVec3, load: &BaseWrench, out: &mut RodShape,
-                    $($rec: &mut $r)?
+                pub(super) fn $name<L: Law<$v> $(, $t: Rk4Tape)?>(
+                    law: &L, load: &Load<$v>, out: &mut RodShape $(, tape: &mut $t)?
                 ) {
-                    $($kernel)::+::<$($t,)? K, H, E, G, false $(, $r)?>(k, h, e, l, w, load, out $(, $rec)?)
+                    $($pass)::+::<$v, L, false, RodShape $(, $t)?>(law, load, out $(, tape as &mut $t)?)
                 }
             )*
         }
@@ -186,26 +182,21 @@ macro_rules! kernel_builds {
                 /// The CPU must have FMA and AVX2.
                 #[target_feature(enable = "fma,avx2")]
                 #[inline(never)]
-                #[allow(clippy::too_many_arguments)]
-                pub(super) unsafe fn $name<
-                    K: law::Compliance, H: law::Intrinsic, E: law::Extension, const G: bool
-                    $(, $r: Rk4Tape)?
-                >(
-                    k: &K, h: &H, e: &E, l: f64, w: DVec3, load: &BaseWrench, out: &mut RodShape,
-                    $($rec: &mut $r)?
+                pub(super) unsafe fn $name<L: Law<$v> $(, $t: Rk4Tape)?>(
+                    law: &L, load: &Load<$v>, out: &mut RodShape $(, tape: &mut $t)?
                 ) {
-                    $($kernel)::+::<$($t,)? K, H, E, G, true $(, $r)?>(k, h, e, l, w, load, out $(, $rec)?)
+                    $($pass)::+::<$v, L, true, RodShape $(, $t)?>(law, load, out $(, tape as &mut $t)?)
                 }
             )*
         }
     };
 }
 
-kernel_builds! {
-    rk4 => kernels::rk4, with rec: R;
-    rk6 => body::body_rk<crate::discrete::tableau::Butcher6>;
-    magnus4 => body::f64_passes::magnus4;
-    magnus4_f32 => body::f32_passes::magnus4;
+fused_builds! {
+    rk4 => passes::rk4::rk4[DVec3], with tape: T;
+    rk6 => passes::body::rk6[DVec3];
+    magnus4 => passes::body::magnus4[DVec3];
+    magnus4_f32 => passes::body::magnus4[Vec3A];
 }
 
 /// True when this CPU runs the fused kernels (x86-64 with FMA and AVX2).
@@ -412,72 +403,110 @@ impl Estimator {
     fn with_intrinsic<K: law::Compliance, H: law::Intrinsic, R: Rk4Tape>(
         &self,
         k: &K,
-        h: &H,
+        hat: &H,
         weight: Option<DVec3>,
         w: &BaseWrench,
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
         match &self.rod.extension {
-            ExtensionData::None => self.dispatch(k, h, &NoExtension, weight, w, out, rec),
-            ExtensionData::Uniform(e) => self.dispatch(k, h, e, weight, w, out, rec),
-            ExtensionData::Table(e) => self.dispatch(k, h, e, weight, w, out, rec),
+            ExtensionData::None => self.with_extension(k, hat, &NoExtension, weight, w, out, rec),
+            ExtensionData::Uniform(e) => self.with_extension(k, hat, e, weight, w, out, rec),
+            ExtensionData::Table(e) => self.with_extension(k, hat, e, weight, w, out, rec),
         }
     }
 
-    /// Dispatches to the scheme's kernel, monomorphised for the law and for
-    /// weight; the fused build of a kernel where the CPU has FMA and AVX2.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn dispatch<K: law::Compliance, H: law::Intrinsic, E: law::Extension, R: Rk4Tape>(
+    fn with_extension<K: law::Compliance, H: law::Intrinsic, E: law::Extension, R: Rk4Tape>(
         &self,
         k: &K,
-        h: &H,
-        e: &E,
+        hat: &H,
+        ext: &E,
         weight: Option<DVec3>,
         w: &BaseWrench,
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
-        use kernels::{chain, chain_cardan, chain_exact, chain_mid, rk4_quat};
-        let l = self.rod.step;
-        let z = DVec3::ZERO;
+        match weight {
+            None => self.dispatch(
+                &Parts {
+                    k,
+                    hat,
+                    ext,
+                    weight: NoWeight,
+                },
+                w,
+                out,
+                rec,
+            ),
+            Some(q) => self.dispatch(
+                &Parts {
+                    k,
+                    hat,
+                    ext,
+                    weight: Weighted(q),
+                },
+                w,
+                out,
+                rec,
+            ),
+        }
+    }
+
+    /// Runs the scheme's pass, monomorphised for the law (its parts and the weight); the
+    /// fused build of an integrator where the CPU has FMA and AVX2.
+    #[inline(always)]
+    fn dispatch<L: Law<DVec3> + Law<Vec3A>, R: Rk4Tape>(
+        &self,
+        law: &L,
+        w: &BaseWrench,
+        out: &mut RodShape,
+        tape: &mut R,
+    ) -> f64 {
+        use passes::chain::{chain, chain_cardan, chain_exact, chain_mid};
+        let load = Load {
+            force: w.force,
+            moment: w.moment,
+            step: self.rod.step,
+            segments: self.rod.segments,
+        };
+        out.positions[0] = DVec3::ZERO;
+        out.rotations[0] = glam::DMat3::IDENTITY;
         let fused = self.fused;
         // The fused build where the CPU has it (checked when the estimator was
         // built), else the portable one.
-        // `rec: R` passes the tape to a kernel that takes one (`kernel_builds`).
-        macro_rules! pick {
-            ($kernel:ident, $g:literal, $q:expr $(, $rec:ident: $r:ty)?) => {{
+        macro_rules! build {
+            ($pass:ident, $load:expr $(, $tape:ident)?) => {{
                 #[cfg(target_arch = "x86_64")]
                 if fused {
                     // SAFETY: `fused` is true only on a CPU with FMA and AVX2 (`fused_available`).
-                    unsafe { fused::$kernel::<K, H, E, $g $(, $r)?>(k, h, e, l, $q, w, out $(, $rec)?) }
+                    unsafe { fused::$pass(law, $load, out $(, $tape)?) }
                 } else {
-                    portable::$kernel::<K, H, E, $g $(, $r)?>(k, h, e, l, $q, w, out $(, $rec)?)
+                    portable::$pass(law, $load, out $(, $tape)?)
                 }
                 #[cfg(not(target_arch = "x86_64"))]
-                portable::$kernel::<K, H, E, $g $(, $r)?>(k, h, e, l, $q, w, out $(, $rec)?)
+                portable::$pass(law, $load, out $(, $tape)?)
             }};
         }
-        match (self.rod.scheme, weight) {
-            (Scheme::Chain, None) => chain::<K, H, E, false>(k, h, e, l, z, w, out),
-            (Scheme::Chain, Some(q)) => chain::<K, H, E, true>(k, h, e, l, q, w, out),
-            (Scheme::ChainExact, None) => return chain_exact::<K, H, E, false>(k, h, e, l, z, w, out),
-            (Scheme::ChainExact, Some(q)) => return chain_exact::<K, H, E, true>(k, h, e, l, q, w, out),
-            (Scheme::ChainCardan, None) => chain_cardan::<K, H, E, false>(k, h, e, l, z, w, out),
-            (Scheme::ChainCardan, Some(q)) => chain_cardan::<K, H, E, true>(k, h, e, l, q, w, out),
-            (Scheme::ChainMid, None) => chain_mid::<K, H, E, false>(k, h, e, l, z, w, out),
-            (Scheme::ChainMid, Some(q)) => chain_mid::<K, H, E, true>(k, h, e, l, q, w, out),
-            (Scheme::Rk4, None) => pick!(rk4, false, z, rec: R),
-            (Scheme::Rk4, Some(q)) => pick!(rk4, true, q, rec: R),
-            (Scheme::Rk4Quat, None) => rk4_quat::<K, H, E, false>(k, h, e, l, z, w, out),
-            (Scheme::Rk4Quat, Some(q)) => rk4_quat::<K, H, E, true>(k, h, e, l, q, w, out),
-            (Scheme::Magnus4, None) => pick!(magnus4, false, z),
-            (Scheme::Magnus4, Some(q)) => pick!(magnus4, true, q),
-            (Scheme::Rk6, None) => pick!(rk6, false, z),
-            (Scheme::Rk6, Some(q)) => pick!(rk6, true, q),
-            (Scheme::Magnus4F32, None) => pick!(magnus4_f32, false, z),
-            (Scheme::Magnus4F32, Some(q)) => pick!(magnus4_f32, true, q),
+        match self.rod.scheme {
+            Scheme::Chain => chain(law, &load, out),
+            Scheme::ChainExact => return chain_exact(law, &load, out),
+            Scheme::ChainCardan => chain_cardan(law, &load, out),
+            Scheme::ChainMid => chain_mid(law, &load, out),
+            Scheme::Rk4 => build!(rk4, &load, tape),
+            Scheme::Rk4Quat => passes::rk4::rk4_quat(law, &load, out),
+            Scheme::Magnus4 => build!(magnus4, &load),
+            Scheme::Rk6 => build!(rk6, &load),
+            Scheme::Magnus4F32 => {
+                let narrow = Load {
+                    force: w.force.as_vec3a(),
+                    moment: w.moment.as_vec3a(),
+                    step: load.step,
+                    segments: load.segments,
+                };
+                build!(magnus4_f32, &narrow)
+            }
         }
         0.0
     }

@@ -5,6 +5,9 @@
 
 use glam::{DMat3, DVec3};
 
+use crate::number::Mat;
+use crate::passes::reorthonormalise;
+
 /// Where `rk4` writes what `rk4`'s sensitivity pass (`uncertainty::lanes`) reads of one
 /// stage's value, in the axes of its step's first frame `F` (each vector `F^T` of the
 /// world one), each tape in its own precision: the stage's frame `F a`, the moment
@@ -42,6 +45,36 @@ pub(crate) struct Rk4Step {
     pub gamma: DVec3,
     pub zr: DVec3,
     pub yr: DVec3,
+}
+
+impl Rk4Step {
+    /// The step from `start` to `end` (`start q`, `q` the re-orthonormalisation of `a`).
+    ///
+    /// With `r = |a_x|` and `w = u + v x x` ([`reorthonormalise`]): `y . dx = y . da_x / r`
+    /// and `z . dx = z . da_x / r` (y and z are normal to x), and `z . dy = z . dw / |w|`
+    /// with `z . dw = z . da_y - y . da_z + (c_z y - c_y z + (z x v)_perp) . da_x / r`
+    /// (`c_y = x . a_y`, `c_z = x . a_z`, `_perp` the part normal to x).
+    #[inline(always)]
+    pub(crate) fn new(a: &DMat3, start: DMat3, end: DMat3, f: DVec3) -> Self {
+        let q = reorthonormalise(&Mat::<DVec3>::cst(a)).value();
+        let (x, y, z) = (q.x_axis, q.y_axis, q.z_axis);
+        let ir = a.x_axis.length().recip();
+        let (cy, cz) = (x.dot(a.y_axis), x.dot(a.z_axis));
+        let v = a.z_axis - x * cz;
+        let iw = (a.y_axis - x * cy + v.cross(x)).length().recip();
+        let zv = z.cross(v);
+        Self {
+            start,
+            end,
+            q,
+            f,
+            alpha: (y * cz - z * cy + zv - x * x.dot(zv)) * (ir * iw),
+            beta: z * iw,
+            gamma: y * -iw,
+            zr: z * -ir,
+            yr: y * ir,
+        }
+    }
 }
 
 /// Where `rk4` writes its value for the sensitivity pass, or nothing ([`NoTape`]: the

@@ -1,10 +1,12 @@
 //! The sensitivity pass of `rk4` with the directions outermost, as SIMD lanes
 //! (docs/MODEL.md, "Uncertainty: sensitivities").
 //!
-//! The jet pass (`uncertainty::passes` over [`super::jet::Jet`]) carries every scalar of
-//! the scheme as a value and its derivatives side by side, for every scheme. This pass
-//! is `rk4`'s alone and is written out by hand. The value is the plain kernel's own
-//! pass, which records what the derivative reads on a tape ([`double::Tape`],
+//! The jet pass (the scheme's own pass, `crate::passes`, over jets) carries every scalar
+//! of the scheme as a value and its derivatives side by side, for every scheme. This pass
+//! is `rk4`'s alone and is written out by hand: the one hand-specialised copy of a
+//! scheme's derivative, kept because it is several times faster than the jet pass
+//! (docs/accuracy-and-time.md). Its value is the generic `rk4` pass's own (the published
+//! shape, bit for bit), which records what the derivative reads on a tape ([`double::Tape`],
 //! [`single::Tape`]; `Estimator::estimate_on_tape`); this pass then steps the
 //! derivative along several directions at once, each derivative component a bundle of
 //! lanes ([`double::Lane`], [`single::Lane`]), each step in the axes of its first frame
@@ -17,7 +19,7 @@
 //!   registers), for the sensitivities themselves ([`super::SensitivityEstimator`]);
 //! - [`single`]: f32 lanes, eight a pass, in one 256-bit register ([`single_x86::Ymm`]:
 //!   twice the multiply-adds a cycle of f64 lanes, and with AVX-512VL thirty-two
-//!   registers for the pass's state), on a tape the kernel records in f32, for the
+//!   registers for the pass's state), on a tape the pass records in f32, for the
 //!   linearised covariance ([`super::LinearEstimator`]): a covariance to about 1e-6
 //!   relative (docs/MODEL.md, "Uncertainty: linear"), where its distance from Monte Carlo
 //!   is percents.
@@ -62,7 +64,7 @@ impl Build {
 }
 
 /// The lane pass in one precision: `$real` numbers, `$v3` and `$m3` the value's vectors
-/// and matrices on the tape, `$v3of` and `$m3of` rounding the kernel's f64 ones to them.
+/// and matrices on the tape, `$v3of` and `$m3of` rounding the pass's f64 ones to them.
 macro_rules! lane_pass {
     ($module:ident, $real:ty, $v3:ty, $m3:ty, $v3of:path, $m3of:path) => {
         #[allow(clippy::unnecessary_cast, reason = "the same code in f64 and f32")]
@@ -74,13 +76,13 @@ macro_rules! lane_pass {
             type Vec3T = $v3;
             type Mat3T = $m3;
 
-            /// The kernel's f64 vector in this pass's precision.
+            /// The value's f64 vector in this pass's precision.
             #[inline(always)]
             fn v3(v: &DVec3) -> Vec3T {
                 $v3of(*v)
             }
 
-            /// The kernel's f64 matrix in this pass's precision.
+            /// The value's f64 matrix in this pass's precision.
             #[inline(always)]
             fn m3(m: &DMat3) -> Mat3T {
                 $m3of(m)

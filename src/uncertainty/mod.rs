@@ -22,12 +22,10 @@
 //! assert!(cov.tip_sigma() > 0.0 && cov.tip_sigma() < 1e-3); // m
 //! ```
 
-pub mod jet;
 mod lanes;
 mod linear;
 mod matrix;
 pub mod noise;
-mod passes;
 pub mod sensitivity;
 
 use glam::{DMat3, DQuat, DVec3};

@@ -2,7 +2,7 @@
 //! and frame with respect to the base wrench and the stiffness parameters, by forward
 //! mode through the scheme's own pass (docs/MODEL.md, "Uncertainty: sensitivities").
 //!
-//! One pass of `uncertainty::passes` (private) over [`Jet`]s with [`LANES`] derivative lanes gives
+//! One pass of the scheme (`crate::passes`) over jets with [`LANES`] derivative lanes gives
 //! the shape's derivative along up to [`LANES`] directions at once; more directions
 //! (a profiled rod's station values) take one more pass per [`LANES`]. A direction is a
 //! change of the wrench (6 numbers, base frame) and of the stiffness parameters
@@ -13,11 +13,13 @@
 
 use glam::{DMat3, DVec3};
 
-use super::jet::{Jet, M3, V3};
 use super::lanes::{self, Build, SINGLE_LANES, double, single};
-use super::passes::{self, Law, Load};
 use crate::discrete::DiscreteRod;
+use crate::discrete::law::Tables;
 use crate::estimator::{EstimateError, Estimator};
+use crate::number::jet::{Jet, V3};
+use crate::number::{Mat, Vector};
+use crate::passes::{self, Load, Reader};
 use crate::rod::{Profile, Rod};
 use crate::scheme::Scheme;
 use crate::shape::RodShape;
@@ -669,48 +671,23 @@ fn profile_change(rod: &Rod, dk: &[f64], u: f64) -> DVec3 {
     DVec3::from_array(out)
 }
 
-/// The squared bounds of the body-frame moment and force (`body_bounds` in
-/// `src/estimator/body.rs`, the same formula).
-fn body_bounds(rod: &DiscreteRod, wrench: &BaseWrench, weight: DVec3) -> (f64, f64) {
-    let length = rod.length;
-    let n = wrench.force.length() + weight.length() * length;
-    let m = wrench.moment.length() + n * length * (1.0 + rod.max_extension * n);
-    (4.0 * m * m, 4.0 * n * n)
-}
-
 /// The jet passes (plain x86-64: without FMA contraction a fused build of the jets gained
 /// little and doubled their compile time).
 fn run_sensitivities(est: &SensitivityEstimator, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeSensitivities) {
-    let weight = est.nominal.discrete().weight(gravity);
-    let bounds = body_bounds(est.nominal.discrete(), wrench, weight.unwrap_or(DVec3::ZERO));
-    let w = wrench.to_array();
     let dirs = out.directions;
     for m in 0..dirs {
         out.positions[m] = DVec3::ZERO;
         out.rotations[m] = DVec3::ZERO;
     }
     for chunk in &est.chunks {
-        let jet = |i: usize| Lane::new(w[i], chunk.wrench[i]);
-        let load = Load {
-            force: V3::new(jet(0), jet(1), jet(2)),
-            moment: V3::new(jet(3), jet(4), jet(5)),
-            weight,
-            step: est.nominal.discrete().step,
-            segments: est.nominal.segments(),
-            bounds,
-        };
-        let law = Law {
-            comp: &chunk.compliance,
-            hat: &est.hat,
-            ext: &est.ext,
-        };
         let (first, lanes) = (chunk.first, chunk.lanes);
         let (positions, rotations) = (&mut out.positions, &mut out.rotations);
-        passes::run(
-            est.nominal.scheme(),
-            &law,
-            &load,
-            &mut |i, p: &V3<Lane>, r: &M3<Lane>| {
+        jet_pass(
+            est,
+            chunk,
+            wrench,
+            gravity,
+            &mut |i, p: &V3<Lane>, r: &Mat<V3<Lane>>| {
                 let base = i * dirs + first;
                 let rv = r.value();
                 for l in 0..lanes {
@@ -722,10 +699,37 @@ fn run_sensitivities(est: &SensitivityEstimator, wrench: &BaseWrench, gravity: D
     }
 }
 
+/// One jet pass of the scheme for `chunk`'s directions at `wrench` under `gravity`.
+fn jet_pass(
+    est: &SensitivityEstimator,
+    chunk: &Chunk,
+    wrench: &BaseWrench,
+    gravity: DVec3,
+    out: &mut Reader<V3<Lane>>,
+) {
+    let rod = est.nominal.discrete();
+    let w = wrench.to_array();
+    let jet = |i: usize| Lane::new(w[i], chunk.wrench[i]);
+    let load = Load {
+        force: V3::new(jet(0), jet(1), jet(2)),
+        moment: V3::new(jet(3), jet(4), jet(5)),
+        step: rod.step,
+        segments: rod.segments,
+    };
+    let law = Tables {
+        comp: &chunk.compliance,
+        hat: &est.hat,
+        ext: &est.ext,
+        max_ext: rod.max_extension,
+        weight: rod.weight(gravity),
+    };
+    passes::run_tables(est.nominal.scheme(), &law, &load, out);
+}
+
 /// The rotation vector `delta = vee(F^T dF)` of a frame's derivative along lane `l`, in
 /// the frame's own axes (the skew part: `F^T dF` is skew to round-off).
 #[inline(always)]
-fn frame_sensitivity(f: &DMat3, r: &M3<Lane>, l: usize) -> DVec3 {
+fn frame_sensitivity(f: &DMat3, r: &Mat<V3<Lane>>, l: usize) -> DVec3 {
     let d = |c: &V3<Lane>| DVec3::new(c.x.d[l], c.y.d[l], c.z.d[l]);
     let (dx, dy, dz) = (d(&r.x), d(&r.y), d(&r.z));
     0.5 * DVec3::new(
@@ -739,31 +743,15 @@ fn frame_sensitivity(f: &DMat3, r: &M3<Lane>, l: usize) -> DVec3 {
 /// passes follow.
 #[cfg(test)]
 pub(crate) fn value_shape(est: &SensitivityEstimator, wrench: &BaseWrench, out: &mut RodShape) {
-    let gravity = est.nominal.default_gravity();
-    let weight = est.nominal.discrete().weight(gravity);
-    let chunk = &est.chunks[0];
-    let w = wrench.to_array();
-    let jet = |i: usize| Lane::new(w[i], chunk.wrench[i]);
-    let load = Load {
-        force: V3::new(jet(0), jet(1), jet(2)),
-        moment: V3::new(jet(3), jet(4), jet(5)),
-        weight,
-        step: est.nominal.discrete().step,
-        segments: est.nominal.segments(),
-        bounds: body_bounds(est.nominal.discrete(), wrench, weight.unwrap_or(DVec3::ZERO)),
-    };
-    let law = Law {
-        comp: &chunk.compliance,
-        hat: &est.hat,
-        ext: &est.ext,
-    };
     out.positions[0] = DVec3::ZERO;
     out.rotations[0] = DMat3::IDENTITY;
-    passes::run(
-        est.nominal.scheme(),
-        &law,
-        &load,
-        &mut |i, p: &V3<Lane>, r: &M3<Lane>| {
+    let gravity = est.nominal.default_gravity();
+    jet_pass(
+        est,
+        &est.chunks[0],
+        wrench,
+        gravity,
+        &mut |i, p: &V3<Lane>, r: &Mat<V3<Lane>>| {
             out.positions[i] = p.value();
             out.rotations[i] = r.value();
         },
