@@ -34,7 +34,7 @@ use crate::discrete::DiscreteRod;
 use crate::discrete::law::{
     self, ComplianceData, ExtensionData, IntrinsicData, Law, NoExtension, NoIntrinsic, NoWeight, Parts, Weighted,
 };
-use crate::passes::{self, Load};
+use crate::passes::{self, Load, ShapePoints};
 use crate::rod::Rod;
 use crate::scheme::Scheme;
 use crate::shape::RodShape;
@@ -168,9 +168,9 @@ macro_rules! fused_builds {
             $(
                 #[inline(never)]
                 pub(super) fn $name<L: Law<$v> $(, $t: Rk4Tape)?>(
-                    law: &L, load: &Load<$v>, out: &mut RodShape $(, tape: &mut $t)?
+                    law: &L, load: &Load<$v>, out: &mut ShapePoints $(, tape: &mut $t)?
                 ) {
-                    $($pass)::+::<$v, L, false, RodShape $(, $t)?>(law, load, out $(, tape as &mut $t)?)
+                    $($pass)::+::<$v, L, false, ShapePoints $(, $t)?>(law, load, out $(, tape as &mut $t)?)
                 }
             )*
         }
@@ -183,9 +183,9 @@ macro_rules! fused_builds {
                 #[target_feature(enable = "fma,avx2")]
                 #[inline(never)]
                 pub(super) unsafe fn $name<L: Law<$v> $(, $t: Rk4Tape)?>(
-                    law: &L, load: &Load<$v>, out: &mut RodShape $(, tape: &mut $t)?
+                    law: &L, load: &Load<$v>, out: &mut ShapePoints $(, tape: &mut $t)?
                 ) {
-                    $($pass)::+::<$v, L, true, RodShape $(, $t)?>(law, load, out $(, tape as &mut $t)?)
+                    $($pass)::+::<$v, L, true, ShapePoints $(, $t)?>(law, load, out $(, tape as &mut $t)?)
                 }
             )*
         }
@@ -473,6 +473,7 @@ impl Estimator {
         };
         out.positions[0] = DVec3::ZERO;
         out.rotations[0] = glam::DMat3::IDENTITY;
+        let out = &mut ShapePoints::new(out, load.segments);
         let fused = self.fused;
         // The fused build where the CPU has it (checked when the estimator was
         // built), else the portable one.

@@ -177,6 +177,16 @@ impl<const N: usize> Real for Jet<N> {
     fn offset(self, a: f64) -> Self {
         self + a
     }
+    /// A constant adds to the value only.
+    #[inline(always)]
+    fn madd_cst<const FMA: bool>(self, a: Self, c: f64) -> Self {
+        self * a + c
+    }
+    /// A constant scales without its (zero) derivatives.
+    #[inline(always)]
+    fn madd_f<const FMA: bool>(self, a: f64, b: Self) -> Self {
+        self.scale(a) + b
+    }
 }
 
 /// A 3-vector of [`Real`]s (of jets: a vector and its derivatives).

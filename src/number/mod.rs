@@ -39,6 +39,16 @@ pub(crate) trait Real:
     fn madd<const FMA: bool>(self, a: Self, b: Self) -> Self;
     /// `self a` with a constant `a`.
     fn scale(self, a: f64) -> Self;
+    /// `self a + c` with a constant `c`, fused when `FMA`.
+    #[inline(always)]
+    fn madd_cst<const FMA: bool>(self, a: Self, c: f64) -> Self {
+        self.madd::<FMA>(a, Self::cst(c))
+    }
+    /// `self a + b` with a constant `a`, fused when `FMA`.
+    #[inline(always)]
+    fn madd_f<const FMA: bool>(self, a: f64, b: Self) -> Self {
+        self.madd::<FMA>(Self::cst(a), b)
+    }
     /// `self + a` with a constant `a`.
     #[inline(always)]
     fn offset(self, a: f64) -> Self {
@@ -223,7 +233,7 @@ impl<V: Vector> Quat<V> {
     pub(crate) fn madd_f<const FMA: bool>(&self, a: f64, b: &Self) -> Self {
         Self {
             v: self.v.madd_f::<FMA>(a, b.v),
-            w: self.w.madd::<FMA>(V::R::cst(a), b.w),
+            w: self.w.madd_f::<FMA>(a, b.w),
         }
     }
     /// `q s`.

@@ -185,8 +185,8 @@ fn exp_quat<V: Vector, const FMA: bool>(w: V) -> Quat<V> {
     let (c, s) = if y2.value() < 0.25 {
         let (mut c, mut s) = (V::R::cst(COS_SERIES[0]), V::R::cst(SINC_SERIES[0]));
         for (a, b) in COS_SERIES[1..].iter().zip(&SINC_SERIES[1..]) {
-            c = c.madd::<FMA>(y2, V::R::cst(*a));
-            s = s.madd::<FMA>(y2, V::R::cst(*b));
+            c = c.madd_cst::<FMA>(y2, *a);
+            s = s.madd_cst::<FMA>(y2, *b);
         }
         (c, s)
     } else {
@@ -216,7 +216,8 @@ fn hermite_at<V: Vector>(c: [f64; 4], h: f64, (y0, d0): (V, V), (y1, d1): (V, V)
 }
 
 /// `magnus4`'s RK4 on `(mu, nu)` over one step from arc length `s0`, sample points
-/// from `j0`: the four stage rates and the state at the step's end (clamped).
+/// from `j0`: the first and last stages' rates of `(mu, nu)` and the state at the
+/// step's end (clamped).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn magnus_rk4<V: Vector, L: Law<V>, const FMA: bool>(
@@ -226,7 +227,7 @@ fn magnus_rk4<V: Vector, L: Law<V>, const FMA: bool>(
     s0: f64,
     (mu, nu, q): (V, V, &Quat<V>),
     bound: (f64, f64),
-) -> ([Rate<V>; 4], V, V) {
+) -> ((V, V), (V, V), V, V) {
     const M: usize = MAGNUS_POINTS.len();
     let (h, half) = (load.step, 0.5 * load.step);
     let stage = |j: usize, s: f64, mu: V, nu: V, q: &Quat<V>| Rate::at::<L, FMA>(law, j, load.force, s, mu, nu, q);
@@ -259,7 +260,7 @@ fn magnus_rk4<V: Vector, L: Law<V>, const FMA: bool>(
         Some(_) => nu,
         None => clamp(sum(k1.nu, k2.nu, k3.nu, k4.nu, nu), bound.1),
     };
-    ([k1, k2, k3, k4], mu1, nu1)
+    ((k1.mu, k1.nu), (k4.mu, k4.nu), mu1, nu1)
 }
 
 /// `magnus4`: the frame advanced on the rotation group by the fourth-order Magnus step,
@@ -294,9 +295,10 @@ pub(crate) fn magnus4<V: Vector, L: Law<V>, const FMA: bool, O: Points<V> + ?Siz
     let mut p = V::cst(DVec3::ZERO);
     for i in 0..load.segments {
         let (j0, s0) = (M * i, i as f64 * h);
-        let ([k1, _, _, k4], mu1, nu1) = magnus_rk4::<V, L, FMA>(law, load, j0, s0, (mu, nu, &q), bound);
+        let ((k1_mu, k1_nu), (k4_mu, k4_nu), mu1, nu1) =
+            magnus_rk4::<V, L, FMA>(law, load, j0, s0, (mu, nu, &q), bound);
         let moment_at =
-            |c: [f64; 4], j: usize| strain::<V, L, FMA>(law, j, hermite_at(c, h, (mu, k1.mu), (mu1, k4.mu)));
+            |c: [f64; 4], j: usize| strain::<V, L, FMA>(law, j, hermite_at(c, h, (mu, k1_mu), (mu1, k4_mu)));
         let (g1, g2) = (moment_at(GAUSS_1, j0 + 3), moment_at(GAUSS_2, j0 + 5));
         let q1 = q.mul(&exp_quat::<V, FMA>(magnus_omega::<V, FMA>(h, g1, g2)));
         // Unit to round-off already; one Newton step keeps it there over millions of steps.
@@ -308,7 +310,7 @@ pub(crate) fn magnus4<V: Vector, L: Law<V>, const FMA: bool, O: Points<V> + ?Siz
             .rotation_unit();
         let nu_mid = match weight {
             Some(_) => force_in(&rot_mid, nu, s0 + half),
-            None => hermite_at(MID, h, (nu, k1.nu), (nu1, k4.nu)),
+            None => hermite_at(MID, h, (nu, k1_nu), (nu1, k4_nu)),
         };
         let d0 = body_tangent::<V, L, FMA>(law, j0, &rot, force_in(&rot, nu, s0));
         let dm = body_tangent::<V, L, FMA>(law, j0 + 4, &rot_mid, nu_mid);

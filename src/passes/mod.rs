@@ -56,12 +56,33 @@ pub(crate) trait Points<V: Vector> {
     }
 }
 
-/// The published shape: the values in f64 (the base point is the caller's).
-impl<V: Vector> Points<V> for RodShape {
+/// The published shape's points `1..=segments`, as slices of known length (so that the
+/// passes' stores need no bounds check of their own); the base point is the caller's.
+pub(crate) struct ShapePoints<'a> {
+    positions: &'a mut [DVec3],
+    rotations: &'a mut [glam::DMat3],
+}
+
+impl<'a> ShapePoints<'a> {
+    /// The points of `shape`, for a pass of `segments` segments.
+    ///
+    /// # Panics
+    /// If `shape` has fewer than `segments + 1` points (the estimator checks it first).
+    #[inline(always)]
+    pub(crate) fn new(shape: &'a mut RodShape, segments: usize) -> Self {
+        let (positions, rotations) = (&mut shape.positions[..=segments], &mut shape.rotations[..=segments]);
+        Self { positions, rotations }
+    }
+}
+
+/// The published shape: the values in f64.
+impl<V: Vector> Points<V> for ShapePoints<'_> {
     #[inline(always)]
     fn point(&mut self, i: usize, p: &V, rot: &Mat<V>) {
         self.positions[i] = p.value();
-        self.rotations[i] = rot.value();
+        // Column by column (the same bits as `rot.value()`, without a copy between).
+        let r = &mut self.rotations[i];
+        (r.x_axis, r.y_axis, r.z_axis) = (rot.x.value(), rot.y.value(), rot.z.value());
     }
     #[inline(always)]
     fn point_quat(&mut self, i: usize, p: &V, rot: &Mat<V>, q: &Quat<V>) {

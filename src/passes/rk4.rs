@@ -188,6 +188,34 @@ pub(crate) fn rk4<V: Vector, L: Law<V>, const FMA: bool, O: Points<V> + ?Sized, 
     }
 }
 
+/// [`rk4_quat`]'s derivatives of `(q, p, m)` at sample point `j`, arc length `s` (a
+/// function, not a closure: the four calls a step are inlined).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn quat_rate<V: Vector, L: Law<V>>(
+    law: &L,
+    load: &Load<V>,
+    weight: Option<V>,
+    q: &Quat<V>,
+    p: V,
+    m: V,
+    j: usize,
+    s: f64,
+) -> (Quat<V>, V, V) {
+    let (f, mb) = (load.force, load.moment);
+    let rot = q.rotation();
+    let tau = if weight.is_some() { m } else { mb - p.cross(f) };
+    let theta = strain::<V, L, false>(law, j, rot.local(tau));
+    let n = weight.map_or(f, |q| f - q.scale(s));
+    let dp = tangent::<V, L, false>(law, j, &rot, n);
+    let dm = if weight.is_some() {
+        n.cross(dp)
+    } else {
+        V::cst(DVec3::ZERO)
+    };
+    (q.rate(theta), dp, dm)
+}
+
 /// `rk4-quat`: the same continuous rod and RK4 as [`rk4`], the frame carried as a
 /// quaternion `q' = q (0, theta) / 2` instead of a matrix: 4 numbers to update per
 /// stage instead of 9, normalised after each step. The rotation matrix of a
@@ -197,44 +225,39 @@ pub(crate) fn rk4<V: Vector, L: Law<V>, const FMA: bool, O: Points<V> + ?Sized, 
 /// Portable only.
 #[inline(always)]
 pub(crate) fn rk4_quat<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(law: &L, load: &Load<V>, out: &mut O) {
-    let (f, mb) = (load.force, load.moment);
     let weight = law.weight().map(V::cst);
-    let rate = |q: &Quat<V>, p: V, m: V, j: usize, s: f64| -> (Quat<V>, V, V) {
-        let rot = q.rotation();
-        let tau = if weight.is_some() { m } else { mb - p.cross(f) };
-        let theta = strain::<V, L, false>(law, j, rot.local(tau));
-        let n = weight.map_or(f, |q| f - q.scale(s));
-        let dp = tangent::<V, L, false>(law, j, &rot, n);
-        let dm = if weight.is_some() {
-            n.cross(dp)
-        } else {
-            V::cst(DVec3::ZERO)
-        };
-        (q.rate(theta), dp, dm)
-    };
     let h = load.step;
     let (half, sixth) = (0.5 * h, h / 6.0);
     let mut q = Quat::identity();
     let mut p = V::cst(DVec3::ZERO);
-    let mut m = mb;
+    let mut m = load.moment;
     for i in 0..load.segments {
         let (j, s) = (2 * i, i as f64 * h);
-        let (q1, p1, m1) = rate(&q, p, m, j, s);
-        let (q2, p2, m2) = rate(
+        let (q1, p1, m1) = quat_rate(law, load, weight, &q, p, m, j, s);
+        let (q2, p2, m2) = quat_rate(
+            law,
+            load,
+            weight,
             &q1.madd_f::<false>(half, &q),
             p1.scale(half) + p,
             m1.scale(half) + m,
             j + 1,
             s + half,
         );
-        let (q3, p3, m3) = rate(
+        let (q3, p3, m3) = quat_rate(
+            law,
+            load,
+            weight,
             &q2.madd_f::<false>(half, &q),
             p2.scale(half) + p,
             m2.scale(half) + m,
             j + 1,
             s + half,
         );
-        let (q4, p4, m4) = rate(
+        let (q4, p4, m4) = quat_rate(
+            law,
+            load,
+            weight,
             &q3.madd_f::<false>(h, &q),
             p3.scale(h) + p,
             m3.scale(h) + m,
