@@ -3,6 +3,7 @@
 mod bench;
 mod calib_edit;
 mod calibrate;
+mod config_file;
 mod logger;
 mod replay;
 mod ros;
@@ -16,7 +17,7 @@ use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use clap::{Parser, Subcommand};
+use clap::{ArgMatches, CommandFactory, FromArgMatches, Parser, Subcommand};
 use rodshape::Rod;
 
 pub(crate) const CONVENTIONS: &str = "\
@@ -31,7 +32,7 @@ mounted (rotated, offset, sign-corrected) to this convention first.";
 /// Real-time shape estimation of elastic rods from a base force/torque sensor.
 #[derive(Parser, Debug)]
 #[command(name = "rodshape", version, about, after_long_help = CONVENTIONS)]
-struct Cli {
+pub(crate) struct Cli {
     #[command(subcommand)]
     command: Command,
 }
@@ -39,7 +40,8 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Run the real-time daemon: read a sensor (or a simulated one), estimate every sample, publish.
-    #[command(after_long_help = CONVENTIONS)]
+    /// A later option overrides an earlier one (and the command line a --config file's).
+    #[command(after_long_help = CONVENTIONS, args_override_self = true)]
     Run(Box<run::RunArgs>),
     /// Recompute the shapes of a recording made by `run --record` (and check the published ones).
     #[command(after_long_help = CONVENTIONS)]
@@ -59,10 +61,18 @@ enum Command {
 /// Runs the CLI; errors are printed with their causes, exit code 1.
 pub fn main() -> ExitCode {
     let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
-    let cli = Cli::parse_from(&args);
     logger::init();
+    let (cli, matches, file) = match parse(&args) {
+        Ok(parsed) => parsed,
+        Err(code) => return code,
+    };
     deprecation_notes(&args);
+    let run_matches = matches.subcommand_matches("run");
     let result = match cli.command {
+        Command::Run(args) if args.print_config => run_matches
+            .context("the run command's arguments")
+            .and_then(config_file::print)
+            .map(|text| print!("{text}")),
         Command::Run(args) => run::run(*args),
         Command::Replay(args) => replay::run(args),
         Command::Shape(args) => shape::run(args),
@@ -76,9 +86,86 @@ pub fn main() -> ExitCode {
         Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("rodshape: error: {e:#}");
+            if let (Some(file), Some(m)) = (&file, &file_free_matches(&args)) {
+                for origin in file.origins(&format!("{e:#}"), &|key| given(m, key)) {
+                    eprintln!("rodshape: {origin}");
+                }
+            }
             ExitCode::FAILURE
         }
     }
+}
+
+/// The command line parsed, with `run --config FILE`'s options put before the command
+/// line's; else the exit code (clap's for its own errors, 1 for the file's), said.
+fn parse(args: &[std::ffi::OsString]) -> Result<(Cli, ArgMatches, Option<config_file::ConfigFile>), ExitCode> {
+    let refuse = |e: anyhow::Error| {
+        eprintln!("rodshape: error: {e:#}");
+        ExitCode::FAILURE
+    };
+    let alone = file_free_matches(args);
+    let config = alone
+        .as_ref()
+        .and_then(|m| m.get_one::<std::path::PathBuf>("config").cloned());
+    let file = match config {
+        Some(path) => Some(config_file::ConfigFile::read(&path).map_err(refuse)?),
+        None => None,
+    };
+    let all = match &file {
+        Some(file) => config_file::with_file_args(args, file),
+        None => args.to_vec(),
+    };
+    let parsed = Cli::command()
+        .try_get_matches_from(&all)
+        .and_then(|m| Cli::from_arg_matches(&m).map(|cli| (cli, m)));
+    match parsed {
+        Ok((cli, matches)) => Ok((cli, matches, file)),
+        Err(e) => Err(clap_error(&e, file.as_ref(), alone.as_ref())),
+    }
+}
+
+/// Says clap's error `e`, naming the key and line of `file` it is about, if one is (exit
+/// code 1); else clap says it and exits as it does.
+fn clap_error(e: &clap::Error, file: Option<&config_file::ConfigFile>, alone: Option<&ArgMatches>) -> ExitCode {
+    let arg = match e.get(clap::error::ContextKind::InvalidArg) {
+        Some(clap::error::ContextValue::String(arg)) => Some(arg.as_str()),
+        _ => None,
+    };
+    let origin = file
+        .zip(arg)
+        .and_then(|(file, arg)| file.origin_of_arg(arg, &|key| alone.is_some_and(|m| given(m, key))));
+    match origin {
+        Some(origin) => {
+            let text = e.render().to_string();
+            let first = text.lines().next().unwrap_or_default();
+            eprintln!("rodshape: error: {origin}: {}", first.trim_start_matches("error: "));
+        }
+        None => {
+            let _ = e.print();
+            if let Some(file) = file
+                && e.use_stderr()
+            {
+                eprintln!(
+                    "rodshape: (the command line with the options of config {})",
+                    file.path.display()
+                );
+            }
+            return ExitCode::from(e.exit_code().clamp(0, 255) as u8);
+        }
+    }
+    ExitCode::FAILURE
+}
+
+/// The `run` command's matches from the command line alone (no file), parsed leniently:
+/// what it gives `--config`, and which options it sets itself.
+fn file_free_matches(args: &[std::ffi::OsString]) -> Option<ArgMatches> {
+    let matches = Cli::command().ignore_errors(true).try_get_matches_from(args).ok()?;
+    matches.subcommand_matches("run").cloned()
+}
+
+/// Whether the command line itself gives `run`'s option `key`.
+fn given(matches: &ArgMatches, key: &str) -> bool {
+    matches.value_source(key) == Some(clap::parser::ValueSource::CommandLine)
 }
 
 /// The `--scheme` parser: the names come from [`rodshape::Scheme::ALL`], so `--help` lists

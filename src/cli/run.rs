@@ -11,7 +11,7 @@ use clap::{Args, ValueEnum};
 use rodshape::daemon::base_pose::{BasePoseSpec, BasePoseStream};
 use rodshape::daemon::config::MAX_SECONDS;
 use rodshape::daemon::source::{AtiSource, SerialSource, SimSource, Source};
-use rodshape::daemon::{self, DaemonConfig, Sink};
+use rodshape::daemon::{self, ConfigError, DaemonConfig, Sink};
 use rodshape::output::Clock;
 use rodshape::plan::{Measurement, Plan, SAFETY, StartPlan, TimingOptions, design_wrenches};
 use rodshape::publish::{JsonLines, Udp};
@@ -30,6 +30,17 @@ use super::sweep::EXAMPLE_ROD;
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
+    /// Read the options from this TOML file (calib/example-run.toml, docs/deploying.md):
+    /// every option below is a key of its group, named as its flag (`--budget-us`:
+    /// `[budget] budget_us`), paths relative to the file. An option on the command line
+    /// overrides the file's.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Print the effective configuration (the --config file's options and the command
+    /// line's) as a file that --config reads back to the same run, and exit: nothing is
+    /// opened, planned or checked beyond the options' types.
+    #[arg(long)]
+    pub print_config: bool,
     /// The sensor: bota:PORT[@BAUD], robotiq:PORT, ati:IP[:PORT][,buffered][,http=PORT]
     /// (an ATI Net F/T or Axia over Ethernet), sim:SCENE.toml, or ros2:/TOPIC[@HZ]
     /// (a geometry_msgs/msg/WrenchStamped topic in the calibration's sensor frame; HZ, the
@@ -399,10 +410,6 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
     }
     // Checked before planning: a bad address or a rod without mass is said at once.
     let base_pose = base_pose_spec(args, &rod)?;
-    let max_pose_age = match args.max_pose_age_ms {
-        ms if ms.is_finite() && ms > 0.0 && ms <= 3.6e6 => Duration::from_secs_f64(ms * 1e-3),
-        ms => bail!("--max-pose-age-ms {ms}: must be a positive number of milliseconds, at most an hour"),
-    };
     say_bending_frequency(&rod);
     // Every address is checked before the sensor is opened and the planner runs.
     let udp = args.publish.as_deref().map(parse_udp).transpose()?;
@@ -417,13 +424,16 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
         None => None,
     };
     let foxglove_address = args.foxglove.as_deref().map(super::ros::foxglove_address).transpose()?;
-    let budget_ns = match args.budget_us {
-        Some(b) if b.is_finite() && b > 0.0 => b * 1e3,
-        Some(b) => bail!("--budget-us {b}: must be a positive number of microseconds"),
-        None => sensor.sample_period() * 0.5 * 1e9,
-    };
+    let budget_ns = args.budget_us.map_or(sensor.sample_period() * 0.5 * 1e9, |b| b * 1e3);
+    // The daemon configuration's own checks, before the planner runs (and again, with the
+    // plan's front, when the daemon starts: `Daemon::run`).
+    let mut config = daemon_config(args, &rod, budget_ns)?;
+    config.validate().map_err(|e| said_with_flag(&e, args))?;
     let uncertainty = uncertainty_config(args, &rod)?;
-    let start = start_plan(args, &rod, budget_ns, uncertainty.as_ref())?;
+    if let Some(u) = &uncertainty {
+        u.validate().map_err(|e| said_with_flag(&e, args))?;
+    }
+    (config.front, config.start, config.pinned) = start_plan(args, &rod, budget_ns, uncertainty.as_ref())?;
     let output = args.format.unwrap_or(if std::io::stdout().is_terminal() {
         Output::None
     } else {
@@ -433,8 +443,6 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
         w if w.is_finite() && (0.0..=MAX_SECONDS).contains(&w) => Duration::from_secs_f64(w),
         w => bail!("--wait-for-sensor {w}: must be 0 (do not wait) or a number of seconds"),
     };
-    let config = daemon_config(args, &rod, budget_ns, start, max_pose_age)?;
-    config.validate()?;
     Ok(Checked {
         sensor,
         rod,
@@ -532,30 +540,23 @@ fn start_plan(
     plan(rod, budget_ns, args.tip_error, &costs)
 }
 
-/// The daemon's configuration from the plan and the remaining flags, each checked
-/// (`--duration`, `--stats-every`, `--base-orientation`, in that order).
-fn daemon_config(
-    args: &RunArgs,
-    rod: &Rod,
-    budget_ns: f64,
-    (front, start, pinned): (Vec<Measurement>, usize, bool),
-    max_pose_age: Duration,
-) -> anyhow::Result<DaemonConfig> {
-    let duration = match args.duration {
-        Some(d) if d.is_finite() && d > 0.0 && d <= MAX_SECONDS => Some(Duration::from_secs_f64(d)),
-        Some(d) => bail!("--duration {d}: must be a positive number of seconds, at most {MAX_SECONDS:e}"),
-        None => None,
+/// The daemon's configuration from the flags, the plan's front left to be filled (the
+/// default's), for `DaemonConfig::validate` to check: the flags are only put in its
+/// units here (`--stats-every 0`: no status line), and `--base-orientation` read.
+fn daemon_config(args: &RunArgs, rod: &Rod, budget_ns: f64) -> anyhow::Result<DaemonConfig> {
+    // `shown` as the flag has it, `seconds` in the configuration's unit.
+    let seconds = |field, flag, shown: f64, seconds: f64| {
+        DaemonConfig::seconds(field, seconds).map_err(|e| anyhow::anyhow!("{flag} {shown}: daemon configuration: {e}"))
     };
     Ok(DaemonConfig {
         budget_ns,
-        front,
-        start,
-        pinned,
-        duration,
+        duration: args
+            .duration
+            .map(|d| seconds("duration", "--duration", d, d))
+            .transpose()?,
         stats_every: match args.stats_every {
             0.0 => None,
-            s if s.is_finite() && s > 0.0 && s <= MAX_SECONDS => Some(Duration::from_secs_f64(s)),
-            s => bail!("--stats-every {s}: must be 0 (never) or a positive number of seconds, at most {MAX_SECONDS:e}"),
+            s => Some(seconds("stats_every", "--stats-every", s, s)?),
         },
         realtime: args.realtime,
         ring_seconds: 1.0,
@@ -564,9 +565,35 @@ fn daemon_config(
             Some(text) => Some(base_gravity(text, rod)?),
             None => None,
         },
-        max_pose_age,
+        max_pose_age: seconds(
+            "max_pose_age",
+            "--max-pose-age-ms",
+            args.max_pose_age_ms,
+            args.max_pose_age_ms * 1e-3,
+        )?,
         internal: args.internal,
+        ..DaemonConfig::default()
     })
+}
+
+/// `validate`'s error, said with the flag (and the value) it comes from.
+fn said_with_flag(e: &ConfigError, args: &RunArgs) -> anyhow::Error {
+    let given = match e.field {
+        "budget_ns" => args.budget_us.map(|b| format!("--budget-us {b}")),
+        "duration" => args.duration.map(|d| format!("--duration {d}")),
+        "stats_every" => Some(format!("--stats-every {}", args.stats_every)),
+        "max_pose_age" => Some(format!("--max-pose-age-ms {}", args.max_pose_age_ms)),
+        "gravity" => args
+            .base_orientation
+            .as_ref()
+            .map(|q| format!("--base-orientation {q}")),
+        "max_tip_sigma" => args.max_tip_sigma.map(|s| format!("--max-tip-sigma {s}")),
+        _ => None,
+    };
+    match given {
+        Some(flag) => anyhow::anyhow!("{flag}: daemon configuration: {e}"),
+        None => anyhow::anyhow!("daemon configuration: {e}"),
+    }
 }
 
 /// The sinks that need no network stack: JSON lines on stdout, `--publish`'s datagrams and
@@ -723,7 +750,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         .with_sinks(sinks)
         .with_uncertainty(uncertainty)
         .with_base_pose(poses)
-        .run(&rod, source, stop)?;
+        .run(&rod, source, stop)
+        .map_err(|e| match e {
+            daemon::DaemonError::Config(c) => said_with_flag(&c, &args),
+            e => e.into(),
+        })?;
     if let Some(viewer) = viewer {
         super::viewer::finish(viewer);
     }
@@ -750,14 +781,11 @@ fn uncertainty_config(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<daemon
              (rodshape calibrate tare writes it), or a rod file with stiffness.covariance (rodshape calibrate stiffness writes it)"
         );
     }
-    let max_tip_sigma = args.max_tip_sigma.unwrap_or(0.05 * rod.length);
-    if !(max_tip_sigma.is_finite() && max_tip_sigma > 0.0) {
-        bail!("--max-tip-sigma {max_tip_sigma}: must be a positive length in metres");
-    }
+    // `UncertaintyConfig::validate` checks the threshold.
     Ok(Some(daemon::UncertaintyConfig {
         sources,
         method: args.uncertainty_method,
-        max_tip_sigma,
+        max_tip_sigma: args.max_tip_sigma.unwrap_or(0.05 * rod.length),
     }))
 }
 

@@ -56,6 +56,15 @@ pub struct ConfigError {
 /// Longest `duration` or `stats_every` accepted, s (a century: larger values overflow timers).
 pub const MAX_SECONDS: f64 = 100.0 * 365.25 * 86400.0;
 
+/// Longest `max_pose_age` accepted: an hour.
+const MAX_POSE_AGE: Duration = Duration::from_secs(3600);
+
+/// What `duration` and `stats_every` must be.
+const RUN_TIME_EXPECTED: &str = "must be more than 0 and at most a century";
+
+/// What `max_pose_age` must be.
+const POSE_AGE_EXPECTED: &str = "must be more than 0 and at most an hour";
+
 /// rk4/16 pinned, a budget of 500 µs (half a 1 kHz sample period), no duration, no status
 /// line: what [`DaemonConfig::pinned`] makes of that configuration.
 impl Default for DaemonConfig {
@@ -82,6 +91,21 @@ impl DaemonConfig {
             max_pose_age: super::base_pose::DEFAULT_MAX_AGE,
             internal: false,
         }
+    }
+
+    /// `seconds` as the [`Duration`] of `field` (`duration`, `stats_every` or
+    /// `max_pose_age`), for [`validate`](Self::validate) to check: a number of seconds as a
+    /// person writes it. One that no `Duration` holds (negative, not a number, beyond
+    /// `u64::MAX` seconds) is refused here, with the error `validate` gives that field.
+    pub fn seconds(field: &'static str, seconds: f64) -> Result<Duration, ConfigError> {
+        Duration::try_from_secs_f64(seconds).map_err(|_| ConfigError {
+            field,
+            value: format!("{seconds} s"),
+            expected: match field {
+                "max_pose_age" => POSE_AGE_EXPECTED,
+                _ => RUN_TIME_EXPECTED,
+            },
+        })
     }
 
     /// Checks every field; the daemon runs only a valid configuration.
@@ -111,7 +135,7 @@ impl DaemonConfig {
             if let Some(d) = d
                 && (d.is_zero() || d.as_secs_f64() > MAX_SECONDS)
             {
-                return err(field, format!("{d:?}"), "must be more than 0 and at most a century");
+                return err(field, format!("{d:?}"), RUN_TIME_EXPECTED);
             }
         }
         if let Some(g) = self.gravity
@@ -119,12 +143,8 @@ impl DaemonConfig {
         {
             return err("gravity", format!("{g}"), "must be three finite numbers in m/s²");
         }
-        if self.max_pose_age.is_zero() || self.max_pose_age > Duration::from_secs(3600) {
-            return err(
-                "max_pose_age",
-                format!("{:?}", self.max_pose_age),
-                "must be more than 0 and at most an hour",
-            );
+        if self.max_pose_age.is_zero() || self.max_pose_age > MAX_POSE_AGE {
+            return err("max_pose_age", format!("{:?}", self.max_pose_age), POSE_AGE_EXPECTED);
         }
         if !(self.ring_seconds.is_finite() && (1.0..=60.0).contains(&self.ring_seconds)) {
             return err("ring_seconds", self.ring_seconds.to_string(), "must be in [1, 60] s");

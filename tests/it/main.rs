@@ -88,6 +88,7 @@ mod cli_conventions;
 mod cli_shape;
 mod cli_svg;
 mod cli_sweep;
+mod config_file;
 
 // The live viewer.
 mod viewer_browser;

@@ -119,3 +119,47 @@ pub fn dds_domain(slot: u16) -> u16 {
 
 /// How many DDS slots `dds_domain` shares out.
 const DDS_SLOTS: u16 = 5;
+
+/// A scratch folder in the temporary directory, `rodshape-{prefix}-{pid}`, created empty and
+/// removed when dropped; kept and named on stderr when the test is failing, to look at.
+pub struct ScratchDir(std::path::PathBuf);
+
+impl ScratchDir {
+    /// The folder, created empty.
+    pub fn new(prefix: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("rodshape-{prefix}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Self(dir)
+    }
+}
+
+impl std::ops::Deref for ScratchDir {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for ScratchDir {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for ScratchDir {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("kept {} for the failing test", self.0.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+/// The `rodshape` binary, run from the repository's root.
+pub fn rodshape() -> std::process::Command {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_rodshape"));
+    cmd.current_dir(env!("CARGO_MANIFEST_DIR"));
+    cmd
+}
