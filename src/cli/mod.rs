@@ -20,14 +20,58 @@ use anyhow::Context;
 use clap::{ArgMatches, CommandFactory, FromArgMatches, Parser, Subcommand};
 use rodshape::Rod;
 
-pub(crate) const CONVENTIONS: &str = "\
+/// The conventions, a literal (for `concat!`): see [`CONVENTIONS`].
+macro_rules! conventions {
+    () => {
+        "\
 Units are SI: length m, force N, moment N·m, stiffness N·m².
 Base frame: origin at the clamped base point p0, x along the rod's tangent at the
 base, y and z its principal bending axes. Every shape is given in the base frame.
 The base wrench (fx,fy,fz,mx,my,mz) is the force and moment the rod applies to its
 base, in the base frame, the moment taken about p0. For a rod loaded only at its tip
 by (f_t, m_t): f = f_t and m = m_t + (p_tip - p0) x f_t. A sensor's reading must be
-mounted (rotated, offset, sign-corrected) to this convention first.";
+mounted (rotated, offset, sign-corrected) to this convention first."
+    };
+}
+
+pub(crate) const CONVENTIONS: &str = conventions!();
+
+/// What `rodshape` exits with (docs/deploying.md, "Exit codes"), so that a supervisor can
+/// tell a restart from a fix: `run`'s long help, after the conventions.
+const RUN_HELP: &str = concat!(
+    conventions!(),
+    "
+
+Exit codes: 0 a clean stop (Ctrl-C, SIGTERM, SIGHUP, the end of --duration); 1 bad
+configuration or input (a flag, a file, a key of --config); 2 the sensor never delivered
+(not found, or no sample before the run ended); 3 a recording error with
+--stop-on-record-error."
+);
+
+/// Exit code: bad configuration or input (and every error without a code of its own).
+pub(crate) const EXIT_BAD_INPUT: u8 = 1;
+/// Exit code: the sensor never delivered.
+pub(crate) const EXIT_NO_SENSOR: u8 = 2;
+/// Exit code: a recording error ended the run (`--stop-on-record-error`).
+pub(crate) const EXIT_RECORD_ERROR: u8 = 3;
+
+/// An error that ends `rodshape` with an exit code of its own; any
+/// other error exits with [`EXIT_BAD_INPUT`]. The codes are in `run --help` ([`RUN_HELP`]).
+#[derive(Debug, thiserror::Error)]
+#[error("{error:#}")]
+pub(crate) struct Exit {
+    pub code: u8,
+    pub error: anyhow::Error,
+}
+
+impl Exit {
+    pub fn new(code: u8, error: impl Into<anyhow::Error>) -> Self {
+        Self {
+            code,
+            error: error.into(),
+        }
+    }
+}
 
 /// Real-time shape estimation of elastic rods from a base force/torque sensor.
 #[derive(Parser, Debug)]
@@ -41,7 +85,7 @@ pub(crate) struct Cli {
 enum Command {
     /// Run the real-time daemon: read a sensor (or a simulated one), estimate every sample, publish.
     /// A later option overrides an earlier one (and the command line a --config file's).
-    #[command(after_long_help = CONVENTIONS, args_override_self = true)]
+    #[command(after_long_help = RUN_HELP, args_override_self = true)]
     Run(Box<run::RunArgs>),
     /// Recompute the shapes of a recording made by `run --record` (and check the published ones).
     #[command(after_long_help = CONVENTIONS)]
@@ -58,7 +102,8 @@ enum Command {
     Bench(bench::BenchArgs),
 }
 
-/// Runs the CLI; errors are printed with their causes, exit code 1.
+/// Runs the CLI; errors are printed with their causes, and the exit code says what kind
+/// of error ([`RUN_HELP`]).
 pub fn main() -> ExitCode {
     let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
     logger::init();
@@ -91,17 +136,17 @@ pub fn main() -> ExitCode {
                     eprintln!("rodshape: {origin}");
                 }
             }
-            ExitCode::FAILURE
+            ExitCode::from(e.downcast_ref::<Exit>().map_or(EXIT_BAD_INPUT, |x| x.code))
         }
     }
 }
 
 /// The command line parsed, with `run --config FILE`'s options put before the command
-/// line's; else the exit code (clap's for its own errors, 1 for the file's), said.
+/// line's; else the exit code (0 for `--help` and `--version`, 1 for an error, said).
 fn parse(args: &[std::ffi::OsString]) -> Result<(Cli, ArgMatches, Option<config_file::ConfigFile>), ExitCode> {
     let refuse = |e: anyhow::Error| {
         eprintln!("rodshape: error: {e:#}");
-        ExitCode::FAILURE
+        ExitCode::from(EXIT_BAD_INPUT)
     };
     let alone = file_free_matches(args);
     let config = alone
@@ -124,9 +169,14 @@ fn parse(args: &[std::ffi::OsString]) -> Result<(Cli, ArgMatches, Option<config_
     }
 }
 
-/// Says clap's error `e`, naming the key and line of `file` it is about, if one is (exit
-/// code 1); else clap says it and exits as it does.
+/// Says clap's error `e` (naming the key and line of `file` it is about, if one is) and
+/// gives the exit code: 0 after `--help` or `--version`, else 1 (not clap's own 2, which
+/// means here that the sensor never delivered).
 fn clap_error(e: &clap::Error, file: Option<&config_file::ConfigFile>, alone: Option<&ArgMatches>) -> ExitCode {
+    if e.exit_code() == 0 {
+        let _ = e.print();
+        return ExitCode::SUCCESS;
+    }
     let arg = match e.get(clap::error::ContextKind::InvalidArg) {
         Some(clap::error::ContextValue::String(arg)) => Some(arg.as_str()),
         _ => None,
@@ -142,18 +192,15 @@ fn clap_error(e: &clap::Error, file: Option<&config_file::ConfigFile>, alone: Op
         }
         None => {
             let _ = e.print();
-            if let Some(file) = file
-                && e.use_stderr()
-            {
+            if let Some(file) = file {
                 eprintln!(
                     "rodshape: (the command line with the options of config {})",
                     file.path.display()
                 );
             }
-            return ExitCode::from(e.exit_code().clamp(0, 255) as u8);
         }
     }
-    ExitCode::FAILURE
+    ExitCode::from(EXIT_BAD_INPUT)
 }
 
 /// The `run` command's matches from the command line alone (no file), parsed leniently:

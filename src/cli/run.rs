@@ -27,6 +27,7 @@ use rodshape::viewer::ViewerSink;
 use rodshape::{Rod, Scheme};
 
 use super::sweep::EXAMPLE_ROD;
+use super::{EXIT_NO_SENSOR, EXIT_RECORD_ERROR, Exit};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -252,7 +253,13 @@ impl SensorSpec {
                     None => Box::new(source),
                 }
             }
-            SensorSpec::Ati(config) => Box::new(AtiSource::open(*config)?),
+            SensorSpec::Ati(config) => {
+                let address = config.address;
+                let source = AtiSource::open(*config)
+                    .with_context(|| format!("the ATI sensor at {address}"))
+                    .map_err(|e| Exit::new(EXIT_NO_SENSOR, e))?;
+                Box::new(source)
+            }
             SensorSpec::Ros2(spec) => spec.open(clock)?,
             SensorSpec::Serial(config) => {
                 let start = std::time::Instant::now();
@@ -285,12 +292,13 @@ impl SensorSpec {
                         }
                         Err(e) => {
                             if wait.is_zero() {
-                                return Err(e.into());
+                                return Err(Exit::new(EXIT_NO_SENSOR, e).into());
                             }
-                            return Err(anyhow::Error::from(e).context(format!(
+                            let e = anyhow::Error::from(e).context(format!(
                                 "no sensor after waiting {:.0} s",
                                 start.elapsed().as_secs_f64()
-                            )));
+                            ));
+                            return Err(Exit::new(EXIT_NO_SENSOR, e).into());
                         }
                     }
                 }
@@ -759,6 +767,29 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         super::viewer::finish(viewer);
     }
     eprintln!("{summary}");
+    ending(&args, &summary)
+}
+
+/// How a run that ended is judged: a sink's failure under `--stop-on-record-error` (exit
+/// 3), no sample at all (exit 2), else a clean stop.
+fn ending(args: &RunArgs, summary: &daemon::Summary) -> anyhow::Result<()> {
+    if args.stop_on_record_error
+        && let Some(s) = summary.sinks.iter().find(|s| s.error.is_some())
+    {
+        let error = s.error.as_deref().unwrap_or_default();
+        let e = anyhow::anyhow!(
+            "the run stopped: the {} failed (--stop-on-record-error): {error}",
+            s.name
+        );
+        return Err(Exit::new(EXIT_RECORD_ERROR, e).into());
+    }
+    if summary.decoded == 0 {
+        let e = anyhow::anyhow!(
+            "the sensor never delivered a sample in {:.1} s",
+            summary.elapsed.as_secs_f64()
+        );
+        return Err(Exit::new(EXIT_NO_SENSOR, e).into());
+    }
     Ok(())
 }
 

@@ -298,8 +298,11 @@ fn a_full_disk_is_said_with_its_file_and_the_run_goes_on_or_stops_by_flag() {
         );
         if stop {
             assert!(stderr.contains("stopping: the recorder failed"), "{stderr}");
+            // Exit code 3: a recording error ended the run (docs/deploying.md, "Exit codes").
+            assert_eq!(out.status.code(), Some(3), "{stderr}");
+        } else {
+            assert!(out.status.success(), "{stderr}");
         }
-        assert!(out.status.success(), "{stderr}");
         // What was saved reads back and replays.
         let (ok, replayed) = replay(&record);
         assert!(ok, "{ext}: {replayed}");

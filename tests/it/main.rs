@@ -89,6 +89,7 @@ mod cli_shape;
 mod cli_svg;
 mod cli_sweep;
 mod config_file;
+mod exit_codes;
 
 // The live viewer.
 mod viewer_browser;
