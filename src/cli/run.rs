@@ -10,6 +10,7 @@ use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use rodshape::daemon::base_pose::{BasePoseSpec, BasePoseStream};
 use rodshape::daemon::config::MAX_SECONDS;
+use rodshape::daemon::notify::Notifier;
 use rodshape::daemon::source::{AtiSource, SerialSource, SimSource, Source};
 use rodshape::daemon::{self, ConfigError, DaemonConfig, Sink};
 use rodshape::output::Clock;
@@ -729,6 +730,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         hz: args.ros2_hz,
         interface: args.ros2_interface.clone(),
     };
+    // A `Type=notify` systemd unit's: the status until the daemon starts, then the daemon's.
+    let notify = Notifier::from_env();
+    let say = |status: &str| {
+        if let Some(n) = &notify {
+            let _ = n.status(status);
+        }
+    };
+    say("checking the configuration and planning");
     let checked = check(&args, &ros2)?;
     let clock = Clock::new();
     let mut sinks = local_sinks(&args, &checked, clock)?;
@@ -753,11 +762,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         SensorSpec::Sim(scene, _) if scene.base_pose.is_some() => poses.as_ref().and_then(BasePoseStream::udp_address),
         _ => None,
     };
+    say(&format!("opening the {}", sensor.describe()));
     let source = sensor.open(wait_for_sensor, &stop, clock, poses_to)?;
     let summary = daemon::Daemon::new(config)
         .with_sinks(sinks)
         .with_uncertainty(uncertainty)
         .with_base_pose(poses)
+        .with_notify(notify)
         .run(&rod, source, stop)
         .map_err(|e| match e {
             daemon::DaemonError::Config(c) => said_with_flag(&c, &args),

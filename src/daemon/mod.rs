@@ -16,12 +16,14 @@
 //! The calling thread prints the log, the status line and the summary, and ends
 //! the run on `stop` or after the duration. Modules: [`config`] (what to run, and its
 //! checks), [`source`] (where samples come from), [`sink`] (where they go), [`summary`]
-//! (status line and summary), `controller` (stepping along the planner's front).
+//! (status line and summary), `controller` (stepping along the planner's front),
+//! [`notify`] (systemd's readiness, status and watchdog).
 
 pub mod base_pose;
 pub mod config;
 mod controller;
 mod estimating;
+pub mod notify;
 mod overload;
 mod realtime;
 pub mod sink;
@@ -184,6 +186,13 @@ impl Daemon {
         self
     }
 
+    /// With `notify`, systemd hears when the run is ready, its status and, from the
+    /// estimating loop's progress, the watchdog's pings ([`Extras::notify`]).
+    pub fn with_notify(mut self, notify: Option<notify::Notifier>) -> Self {
+        self.extras.notify = notify;
+        self
+    }
+
     /// Test hooks on the estimating thread ([`Hooks`]).
     pub fn with_hooks(mut self, hooks: Hooks) -> Self {
         self.extras.hooks = hooks;
@@ -236,6 +245,11 @@ pub struct Extras {
     /// `stale_gravity` (before the first it takes [`DaemonConfig::gravity`], else the rod
     /// file's). Needs the rod's mass.
     pub base_pose: Option<base_pose::BasePoseStream>,
+    /// systemd's notifications (a `Type=notify` unit): `READY=1` at the first decoded
+    /// sample, `STATUS=` with each status line (every second when `stats_every` is `None`,
+    /// then not logged), `WATCHDOG=1` every half watchdog interval while the estimating
+    /// loop makes progress (none while it is stuck), `STOPPING=1` when the run ends.
+    pub notify: Option<notify::Notifier>,
     /// Test hooks on the estimating thread (none by default).
     pub hooks: Hooks,
 }
@@ -252,6 +266,7 @@ fn run_validated(
     let Extras {
         uncertainty,
         base_pose,
+        notify,
         hooks,
     } = extras;
     let period = source.sample_period();
@@ -288,7 +303,7 @@ fn run_validated(
     };
     let pose_counts = base_pose.as_ref().map(|p| (p.describe().to_owned(), p.counters()));
     let pose_messages = base_pose.as_ref().map(base_pose::BasePoseStream::message_queue);
-    log::info!(
+    let start_line = format!(
         "{}{} -> {}/{} (budget {} from arrival to the sinks{}){}",
         source.describe(),
         pose_counts.as_ref().map(|(d, _)| format!(", {d}")).unwrap_or_default(),
@@ -298,6 +313,7 @@ fn run_validated(
         if config.pinned { ", pinned" } else { "" },
         if config.realtime { ", real-time requested" } else { "" }
     );
+    log::info!("{start_line}");
     let thread = EstimatingThread {
         estimating,
         source,
@@ -313,6 +329,7 @@ fn run_validated(
         pose_messages,
         pose_counts: pose_counts.map(|(_, c)| c),
         stages: Stages::new(),
+        systemd: notify.map(|n| Systemd::new(n, start_line)),
     };
     reporter
         .run(&config, &sink_threads, &handle, &stop)
@@ -454,6 +471,68 @@ struct Reporter<'a> {
     pose_messages: Option<Arc<base_pose::PoseMessages>>,
     pose_counts: Option<Arc<base_pose::PoseCounters>>,
     stages: Stages,
+    systemd: Option<Systemd>,
+}
+
+/// What the calling thread tells systemd, and when it last did.
+struct Systemd {
+    notifier: notify::Notifier,
+    /// The run's start line, the status until the first status line.
+    start_line: String,
+    ready: bool,
+    /// The estimating thread's progress (`Shared::progress_ns`) at the last ping, and when.
+    pinged_progress: u64,
+    pinged_at: Option<Instant>,
+    /// A notification could not be sent (said once).
+    failed: bool,
+}
+
+impl Systemd {
+    fn new(notifier: notify::Notifier, start_line: String) -> Self {
+        Self {
+            notifier,
+            start_line,
+            ready: false,
+            pinged_progress: 0,
+            pinged_at: None,
+            failed: false,
+        }
+    }
+
+    /// Sends `state`; a failure is said once and the run goes on.
+    fn send(&mut self, state: &str) {
+        if let Err(e) = self.notifier.notify(state)
+            && !std::mem::replace(&mut self.failed, true)
+        {
+            log::warn!("cannot notify systemd ({e}); the run goes on");
+        }
+    }
+
+    /// `READY=1` at the first decoded sample; `WATCHDOG=1` when the estimating thread has
+    /// returned from its source since the last ping and half the watchdog interval has
+    /// passed: a loop stuck in a read or an estimate pings no more.
+    fn step(&mut self, shared: &Shared) {
+        if !self.ready && shared.decoded.load(Ordering::Relaxed) > 0 {
+            self.ready = true;
+            let state = format!("READY=1\nSTATUS={}", notify::one_line(&self.start_line));
+            self.send(&state);
+        }
+        let Some(interval) = self.notifier.watchdog() else {
+            return;
+        };
+        let progress = shared.progress_ns.load(Ordering::Relaxed);
+        let due = self.pinged_at.is_none_or(|t| t.elapsed() >= interval / 2);
+        if due && progress != self.pinged_progress {
+            self.send("WATCHDOG=1");
+            self.pinged_progress = progress;
+            self.pinged_at = Some(Instant::now());
+        }
+    }
+
+    fn status(&mut self, line: &str) {
+        let state = format!("STATUS={}", notify::one_line(line));
+        self.send(&state);
+    }
 }
 
 impl Reporter<'_> {
@@ -470,21 +549,31 @@ impl Reporter<'_> {
         let shared = &self.channels.shared;
         let mut last_status = Instant::now();
         let mut stall_reported = false;
+        // systemd's status follows the status line; without one, every second, unlogged.
+        let status_every = config
+            .stats_every
+            .or(self.systemd.as_ref().map(|_| Duration::from_secs(1)));
         loop {
             self.drain();
-            if let Some(every) = config.stats_every
+            if let Some(s) = self.systemd.as_mut() {
+                s.step(shared);
+            }
+            if let Some(every) = status_every
                 && last_status.elapsed() >= every
             {
-                log::info!(
-                    "{}",
-                    status_line(
-                        &self.stages,
-                        last_status.elapsed(),
-                        shared,
-                        sinks,
-                        self.pose_counts.as_deref()
-                    )
+                let line = status_line(
+                    &self.stages,
+                    last_status.elapsed(),
+                    shared,
+                    sinks,
+                    self.pose_counts.as_deref(),
                 );
+                if config.stats_every.is_some() {
+                    log::info!("{line}");
+                }
+                if let Some(s) = self.systemd.as_mut() {
+                    s.status(&line);
+                }
                 self.stages.reset_window();
                 last_status = Instant::now();
             }
@@ -516,6 +605,9 @@ impl Reporter<'_> {
             thread::sleep(Duration::from_millis(10));
         }
         stop.store(true, Ordering::Release);
+        if let Some(s) = self.systemd.as_mut() {
+            s.send("STOPPING=1\nSTATUS=stopping: flushing the sinks");
+        }
         self
     }
 
