@@ -4,6 +4,7 @@ mod bench;
 mod calib_edit;
 mod calibrate;
 mod config_file;
+mod generate;
 mod logger;
 mod replay;
 mod ros;
@@ -84,7 +85,8 @@ pub(crate) struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Run the real-time daemon: read a sensor (or a simulated one), estimate every sample, publish.
-    /// A later option overrides an earlier one (and the command line a --config file's).
+    ///
+    /// A later option overrides an earlier one, and the command line a --config file's.
     #[command(after_long_help = RUN_HELP, args_override_self = true)]
     Run(Box<run::RunArgs>),
     /// Recompute the shapes of a recording made by `run --record` (and check the published ones).
@@ -100,6 +102,10 @@ enum Command {
     Sweep(sweep::SweepArgs),
     /// Benchmarks of the real per-sample path (`bench latency`).
     Bench(bench::BenchArgs),
+    /// Print the shell completions of rodshape (bash, zsh or fish) on stdout.
+    Completions(generate::CompletionsArgs),
+    /// Write the man pages of rodshape and of each subcommand (roff) into a folder.
+    Man(generate::ManArgs),
 }
 
 /// Runs the CLI; errors are printed with their causes, and the exit code says what kind
@@ -124,6 +130,8 @@ pub fn main() -> ExitCode {
         Command::Calibrate(args) => calibrate::run(args),
         Command::Sweep(args) => sweep::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Completions(args) => generate::completions(&args),
+        Command::Man(args) => generate::man(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -89,6 +89,7 @@ mod cli_conventions;
 mod cli_shape;
 mod cli_svg;
 mod cli_sweep;
+mod completions_man;
 mod config_file;
 mod exit_codes;
 
