@@ -10,8 +10,9 @@ use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use rodshape::daemon::base_pose::{BasePoseSpec, BasePoseStream};
 use rodshape::daemon::config::MAX_SECONDS;
+use rodshape::daemon::notify::Notifier;
 use rodshape::daemon::source::{AtiSource, SerialSource, SimSource, Source};
-use rodshape::daemon::{self, DaemonConfig, Sink};
+use rodshape::daemon::{self, ConfigError, DaemonConfig, Sink};
 use rodshape::output::Clock;
 use rodshape::plan::{Measurement, Plan, SAFETY, StartPlan, TimingOptions, design_wrenches};
 use rodshape::publish::{JsonLines, Udp};
@@ -27,9 +28,21 @@ use rodshape::viewer::ViewerSink;
 use rodshape::{Rod, Scheme};
 
 use super::sweep::EXAMPLE_ROD;
+use super::{EXIT_NO_SENSOR, EXIT_RECORD_ERROR, Exit};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
+    /// Read the options from this TOML file (calib/example-run.toml, docs/deploying.md):
+    /// every option below is a key of its group, named as its flag (`--budget-us`:
+    /// `[budget] budget_us`), paths relative to the file. An option on the command line
+    /// overrides the file's.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Print the effective configuration (the --config file's options and the command
+    /// line's) as a file that --config reads back to the same run, and exit: nothing is
+    /// opened, planned or checked beyond the options' types.
+    #[arg(long)]
+    pub print_config: bool,
     /// The sensor: bota:PORT[@BAUD], robotiq:PORT, ati:IP[:PORT][,buffered][,http=PORT]
     /// (an ATI Net F/T or Axia over Ethernet), sim:SCENE.toml, or ros2:/TOPIC[@HZ]
     /// (a geometry_msgs/msg/WrenchStamped topic in the calibration's sensor frame; HZ, the
@@ -241,7 +254,13 @@ impl SensorSpec {
                     None => Box::new(source),
                 }
             }
-            SensorSpec::Ati(config) => Box::new(AtiSource::open(*config)?),
+            SensorSpec::Ati(config) => {
+                let address = config.address;
+                let source = AtiSource::open(*config)
+                    .with_context(|| format!("the ATI sensor at {address}"))
+                    .map_err(|e| Exit::new(EXIT_NO_SENSOR, e))?;
+                Box::new(source)
+            }
             SensorSpec::Ros2(spec) => spec.open(clock)?,
             SensorSpec::Serial(config) => {
                 let start = std::time::Instant::now();
@@ -274,12 +293,13 @@ impl SensorSpec {
                         }
                         Err(e) => {
                             if wait.is_zero() {
-                                return Err(e.into());
+                                return Err(Exit::new(EXIT_NO_SENSOR, e).into());
                             }
-                            return Err(anyhow::Error::from(e).context(format!(
+                            let e = anyhow::Error::from(e).context(format!(
                                 "no sensor after waiting {:.0} s",
                                 start.elapsed().as_secs_f64()
-                            )));
+                            ));
+                            return Err(Exit::new(EXIT_NO_SENSOR, e).into());
                         }
                     }
                 }
@@ -399,10 +419,6 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
     }
     // Checked before planning: a bad address or a rod without mass is said at once.
     let base_pose = base_pose_spec(args, &rod)?;
-    let max_pose_age = match args.max_pose_age_ms {
-        ms if ms.is_finite() && ms > 0.0 && ms <= 3.6e6 => Duration::from_secs_f64(ms * 1e-3),
-        ms => bail!("--max-pose-age-ms {ms}: must be a positive number of milliseconds, at most an hour"),
-    };
     say_bending_frequency(&rod);
     // Every address is checked before the sensor is opened and the planner runs.
     let udp = args.publish.as_deref().map(parse_udp).transpose()?;
@@ -417,13 +433,16 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
         None => None,
     };
     let foxglove_address = args.foxglove.as_deref().map(super::ros::foxglove_address).transpose()?;
-    let budget_ns = match args.budget_us {
-        Some(b) if b.is_finite() && b > 0.0 => b * 1e3,
-        Some(b) => bail!("--budget-us {b}: must be a positive number of microseconds"),
-        None => sensor.sample_period() * 0.5 * 1e9,
-    };
+    let budget_ns = args.budget_us.map_or(sensor.sample_period() * 0.5 * 1e9, |b| b * 1e3);
+    // The daemon configuration's own checks, before the planner runs (and again, with the
+    // plan's front, when the daemon starts: `Daemon::run`).
+    let mut config = daemon_config(args, &rod, budget_ns)?;
+    config.validate().map_err(|e| said_with_flag(&e, args))?;
     let uncertainty = uncertainty_config(args, &rod)?;
-    let start = start_plan(args, &rod, budget_ns, uncertainty.as_ref())?;
+    if let Some(u) = &uncertainty {
+        u.validate().map_err(|e| said_with_flag(&e, args))?;
+    }
+    (config.front, config.start, config.pinned) = start_plan(args, &rod, budget_ns, uncertainty.as_ref())?;
     let output = args.format.unwrap_or(if std::io::stdout().is_terminal() {
         Output::None
     } else {
@@ -433,8 +452,6 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
         w if w.is_finite() && (0.0..=MAX_SECONDS).contains(&w) => Duration::from_secs_f64(w),
         w => bail!("--wait-for-sensor {w}: must be 0 (do not wait) or a number of seconds"),
     };
-    let config = daemon_config(args, &rod, budget_ns, start, max_pose_age)?;
-    config.validate()?;
     Ok(Checked {
         sensor,
         rod,
@@ -532,30 +549,23 @@ fn start_plan(
     plan(rod, budget_ns, args.tip_error, &costs)
 }
 
-/// The daemon's configuration from the plan and the remaining flags, each checked
-/// (`--duration`, `--stats-every`, `--base-orientation`, in that order).
-fn daemon_config(
-    args: &RunArgs,
-    rod: &Rod,
-    budget_ns: f64,
-    (front, start, pinned): (Vec<Measurement>, usize, bool),
-    max_pose_age: Duration,
-) -> anyhow::Result<DaemonConfig> {
-    let duration = match args.duration {
-        Some(d) if d.is_finite() && d > 0.0 && d <= MAX_SECONDS => Some(Duration::from_secs_f64(d)),
-        Some(d) => bail!("--duration {d}: must be a positive number of seconds, at most {MAX_SECONDS:e}"),
-        None => None,
+/// The daemon's configuration from the flags, the plan's front left to be filled (the
+/// default's), for `DaemonConfig::validate` to check: the flags are only put in its
+/// units here (`--stats-every 0`: no status line), and `--base-orientation` read.
+fn daemon_config(args: &RunArgs, rod: &Rod, budget_ns: f64) -> anyhow::Result<DaemonConfig> {
+    // `shown` as the flag has it, `seconds` in the configuration's unit.
+    let seconds = |field, flag, shown: f64, seconds: f64| {
+        DaemonConfig::seconds(field, seconds).map_err(|e| anyhow::anyhow!("{flag} {shown}: daemon configuration: {e}"))
     };
     Ok(DaemonConfig {
         budget_ns,
-        front,
-        start,
-        pinned,
-        duration,
+        duration: args
+            .duration
+            .map(|d| seconds("duration", "--duration", d, d))
+            .transpose()?,
         stats_every: match args.stats_every {
             0.0 => None,
-            s if s.is_finite() && s > 0.0 && s <= MAX_SECONDS => Some(Duration::from_secs_f64(s)),
-            s => bail!("--stats-every {s}: must be 0 (never) or a positive number of seconds, at most {MAX_SECONDS:e}"),
+            s => Some(seconds("stats_every", "--stats-every", s, s)?),
         },
         realtime: args.realtime,
         ring_seconds: 1.0,
@@ -564,9 +574,35 @@ fn daemon_config(
             Some(text) => Some(base_gravity(text, rod)?),
             None => None,
         },
-        max_pose_age,
+        max_pose_age: seconds(
+            "max_pose_age",
+            "--max-pose-age-ms",
+            args.max_pose_age_ms,
+            args.max_pose_age_ms * 1e-3,
+        )?,
         internal: args.internal,
+        ..DaemonConfig::default()
     })
+}
+
+/// `validate`'s error, said with the flag (and the value) it comes from.
+fn said_with_flag(e: &ConfigError, args: &RunArgs) -> anyhow::Error {
+    let given = match e.field {
+        "budget_ns" => args.budget_us.map(|b| format!("--budget-us {b}")),
+        "duration" => args.duration.map(|d| format!("--duration {d}")),
+        "stats_every" => Some(format!("--stats-every {}", args.stats_every)),
+        "max_pose_age" => Some(format!("--max-pose-age-ms {}", args.max_pose_age_ms)),
+        "gravity" => args
+            .base_orientation
+            .as_ref()
+            .map(|q| format!("--base-orientation {q}")),
+        "max_tip_sigma" => args.max_tip_sigma.map(|s| format!("--max-tip-sigma {s}")),
+        _ => None,
+    };
+    match given {
+        Some(flag) => anyhow::anyhow!("{flag}: daemon configuration: {e}"),
+        None => anyhow::anyhow!("daemon configuration: {e}"),
+    }
 }
 
 /// The sinks that need no network stack: JSON lines on stdout, `--publish`'s datagrams and
@@ -694,6 +730,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         hz: args.ros2_hz,
         interface: args.ros2_interface.clone(),
     };
+    // A `Type=notify` systemd unit's: the status until the daemon starts, then the daemon's.
+    let notify = Notifier::from_env();
+    let say = |status: &str| {
+        if let Some(n) = &notify {
+            let _ = n.status(status);
+        }
+    };
+    say("checking the configuration and planning");
     let checked = check(&args, &ros2)?;
     let clock = Clock::new();
     let mut sinks = local_sinks(&args, &checked, clock)?;
@@ -718,16 +762,45 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         SensorSpec::Sim(scene, _) if scene.base_pose.is_some() => poses.as_ref().and_then(BasePoseStream::udp_address),
         _ => None,
     };
+    say(&format!("opening the {}", sensor.describe()));
     let source = sensor.open(wait_for_sensor, &stop, clock, poses_to)?;
     let summary = daemon::Daemon::new(config)
         .with_sinks(sinks)
         .with_uncertainty(uncertainty)
         .with_base_pose(poses)
-        .run(&rod, source, stop)?;
+        .with_notify(notify)
+        .run(&rod, source, stop)
+        .map_err(|e| match e {
+            daemon::DaemonError::Config(c) => said_with_flag(&c, &args),
+            e => e.into(),
+        })?;
     if let Some(viewer) = viewer {
         super::viewer::finish(viewer);
     }
     eprintln!("{summary}");
+    ending(&args, &summary)
+}
+
+/// How a run that ended is judged: a sink's failure under `--stop-on-record-error` (exit
+/// 3), no sample at all (exit 2), else a clean stop.
+fn ending(args: &RunArgs, summary: &daemon::Summary) -> anyhow::Result<()> {
+    if args.stop_on_record_error
+        && let Some(s) = summary.sinks.iter().find(|s| s.error.is_some())
+    {
+        let error = s.error.as_deref().unwrap_or_default();
+        let e = anyhow::anyhow!(
+            "the run stopped: the {} failed (--stop-on-record-error): {error}",
+            s.name
+        );
+        return Err(Exit::new(EXIT_RECORD_ERROR, e).into());
+    }
+    if summary.decoded == 0 {
+        let e = anyhow::anyhow!(
+            "the sensor never delivered a sample in {:.1} s",
+            summary.elapsed.as_secs_f64()
+        );
+        return Err(Exit::new(EXIT_NO_SENSOR, e).into());
+    }
     Ok(())
 }
 
@@ -750,14 +823,11 @@ fn uncertainty_config(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<daemon
              (rodshape calibrate tare writes it), or a rod file with stiffness.covariance (rodshape calibrate stiffness writes it)"
         );
     }
-    let max_tip_sigma = args.max_tip_sigma.unwrap_or(0.05 * rod.length);
-    if !(max_tip_sigma.is_finite() && max_tip_sigma > 0.0) {
-        bail!("--max-tip-sigma {max_tip_sigma}: must be a positive length in metres");
-    }
+    // `UncertaintyConfig::validate` checks the threshold.
     Ok(Some(daemon::UncertaintyConfig {
         sources,
         method: args.uncertainty_method,
-        max_tip_sigma,
+        max_tip_sigma: args.max_tip_sigma.unwrap_or(0.05 * rod.length),
     }))
 }
 

@@ -62,6 +62,7 @@ mod daemon_gravity;
 mod daemon_pty;
 mod daemon_uncertainty;
 mod scene_tilt;
+mod systemd_notify;
 
 // Sensors: the codecs and readers over real sockets and pseudo-terminals.
 mod ati_fuzz;
@@ -88,6 +89,9 @@ mod cli_conventions;
 mod cli_shape;
 mod cli_svg;
 mod cli_sweep;
+mod completions_man;
+mod config_file;
+mod exit_codes;
 
 // The live viewer.
 mod viewer_browser;
