@@ -790,6 +790,30 @@ mod tests {
         ]
     }
 
+    /// `rk4`'s lane pass reads its value off the tape the generic `rk4` pass writes while it
+    /// estimates: the shape it returns is the plain estimator's, bit for bit, for every rod
+    /// kind, fused and portable (the one hand-written derivative has no value of its own).
+    #[test]
+    fn lane_pass_value_is_the_plain_shape_bit_for_bit() {
+        let w = BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]);
+        for (name, rod) in rods() {
+            for fused in [true, false] {
+                let mut est = SensitivityEstimator::new(&rod, Scheme::Rk4, 12).unwrap();
+                let mut plain = Estimator::new(&rod, Scheme::Rk4, 12).unwrap();
+                if !fused {
+                    est = est.portable();
+                    plain = plain.portable();
+                }
+                assert!(est.lane_passes.is_some(), "{name}: rk4 runs its lane pass");
+                let (mut shape, mut want) = (est.new_shape(), plain.new_shape());
+                let mut t = est.new_sensitivities();
+                est.estimate(&w, &mut shape, &mut t).unwrap();
+                plain.estimate(&w, &mut want).unwrap();
+                assert_eq!(shape, want, "{name} fused {fused}");
+            }
+        }
+    }
+
     /// The value part of every jet pass is the plain estimator's shape to round-off:
     /// the sensitivity passes differentiate the same map the estimator computes.
     #[test]
