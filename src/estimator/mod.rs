@@ -23,17 +23,14 @@
 //! assert!(shape.tip().y.abs() < 1e-12 && shape.tip().z.abs() < 1e-12);
 //! ```
 
-pub(crate) mod tape;
-
 use glam::{DVec3, Vec3A};
 use thiserror::Error;
-
-use tape::{NoTape, Rk4Tape};
 
 use crate::discrete::DiscreteRod;
 use crate::discrete::law::{
     self, ComplianceData, ExtensionData, IntrinsicData, Law, NoExtension, NoIntrinsic, NoWeight, Parts, Weighted,
 };
+use crate::passes::tape::{NoTape, Rk4Tape};
 use crate::passes::{self, Load, ShapePoints};
 use crate::rod::Rod;
 use crate::scheme::Scheme;

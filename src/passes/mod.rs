@@ -23,14 +23,15 @@
 pub(crate) mod body;
 pub(crate) mod chain;
 pub(crate) mod rk4;
+pub(crate) mod tape;
 
 use glam::DVec3;
 
 use crate::discrete::law::{self, Law};
-use crate::estimator::tape::NoTape;
 use crate::number::{Mat, Quat, Real, Vector};
 use crate::scheme::Scheme;
 use crate::shape::RodShape;
+use tape::NoTape;
 
 /// The base wrench and the discretisation, in the pass's number.
 #[derive(Clone, Copy, Debug)]

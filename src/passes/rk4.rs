@@ -3,9 +3,9 @@
 
 use glam::DVec3;
 
+use super::tape::{Rk4Slot, Rk4Step, Rk4Tape};
 use super::{Load, Points, frame_derivative, reorthonormalise, skew, strain, tangent};
 use crate::discrete::law::Law;
-use crate::estimator::tape::{Rk4Slot, Rk4Step, Rk4Tape};
 use crate::number::{Mat, Quat, Vector};
 
 /// A step of [`rk4`] in the axes of its first frame: the law, the base force, the base

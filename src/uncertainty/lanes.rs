@@ -32,7 +32,7 @@
 
 use glam::{DMat3, DVec3, Mat3, Vec3};
 
-use crate::estimator::tape::{Rk4Slot, Rk4Step, Rk4Tape};
+use crate::passes::tape::{Rk4Slot, Rk4Step, Rk4Tape};
 
 /// Which build of the pass runs, chosen once from the CPU.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

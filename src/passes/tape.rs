@@ -5,8 +5,8 @@
 
 use glam::{DMat3, DVec3};
 
+use super::reorthonormalise;
 use crate::number::Mat;
-use crate::passes::reorthonormalise;
 
 /// Where `rk4` writes what `rk4`'s sensitivity pass (`uncertainty::lanes`) reads of one
 /// stage's value, in the axes of its step's first frame `F` (each vector `F^T` of the
