@@ -21,7 +21,7 @@
 
 use glam::DVec3;
 
-use super::{Load, Points, body_tangent, strain};
+use super::{Load, Points, body_centreline_rate, strain};
 use crate::discrete::law::Law;
 use crate::discrete::tableau::{
     Butcher6, COS_SERIES, MAGNUS_POINTS, MAX_STAGES, SINC_SERIES, SQRT3_12, Tableau, hermite,
@@ -312,9 +312,9 @@ pub(crate) fn magnus4<V: Vector, L: Law<V>, const FMA: bool, O: Points<V> + ?Siz
             Some(_) => force_in(&rot_mid, nu, s0 + half),
             None => hermite_at(MID, h, (nu, k1_nu), (nu1, k4_nu)),
         };
-        let d0 = body_tangent::<V, L, FMA>(law, j0, &rot, force_in(&rot, nu, s0));
-        let dm = body_tangent::<V, L, FMA>(law, j0 + 4, &rot_mid, nu_mid);
-        let d1 = body_tangent::<V, L, FMA>(law, j0 + M, &rot1, force_in(&rot1, nu1, s0 + h));
+        let d0 = body_centreline_rate::<V, L, FMA>(law, j0, &rot, force_in(&rot, nu, s0));
+        let dm = body_centreline_rate::<V, L, FMA>(law, j0 + 4, &rot_mid, nu_mid);
+        let d1 = body_centreline_rate::<V, L, FMA>(law, j0 + M, &rot1, force_in(&rot1, nu1, s0 + h));
         p = dm.madd_f::<FMA>(4.0, d0 + d1).madd_f::<FMA>(h / 6.0, p);
         (mu, nu, q, rot) = (mu1, nu1, q1, rot1);
         out.point_quat(i + 1, &p, &rot, &q);

@@ -6,7 +6,7 @@
 
 use glam::DVec3;
 
-use super::{Load, Points, pass_segment, strain, tangent};
+use super::{Load, Points, centreline_rate, pass_segment, strain};
 use crate::discrete::law::Law;
 use crate::discrete::{CORRECTOR_HALVINGS, CORRECTOR_STEPS};
 use crate::number::{Mat, Real, Vector};
@@ -85,7 +85,7 @@ fn links<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(
     for j in 0..load.segments {
         let tau = if weight.is_some() { m } else { mb - p.cross(f) };
         rot = rot.mul_mat(&joint(j, rot.local(tau)));
-        let d = tangent::<V, L, false>(law, j, &rot, if weight.is_some() { n } else { f }).scale(load.step);
+        let d = centreline_rate::<V, L, false>(law, j, &rot, if weight.is_some() { n } else { f }).scale(load.step);
         if let Some(w) = weight {
             pass_segment(&mut m, &mut n, d, w);
         }
@@ -252,7 +252,7 @@ pub(crate) fn chain_mid<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(law: &L, lo
         Some(wv) => f - V::cst(0.25 * wv),
         None => f,
     };
-    let mut joint = tangent::<V, L, false>(law, 0, &rot, first).scale(half);
+    let mut joint = centreline_rate::<V, L, false>(law, 0, &rot, first).scale(half);
     let (mut n, mut m) = (f, mb);
     if let Some(wv) = weight {
         pass_segment(&mut m, &mut n, joint, V::cst(0.5 * wv));
@@ -267,7 +267,7 @@ pub(crate) fn chain_mid<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(law: &L, lo
             Some(wv) => n - V::cst(0.5 * wv),
             None => f,
         };
-        let d = tangent::<V, L, false>(law, j + 1, &rot, nj).scale(half);
+        let d = centreline_rate::<V, L, false>(law, j + 1, &rot, nj).scale(half);
         out.point(j + 1, &(joint + d), &rot);
         // After the last joint this prepares a joint past the tip; it is not used.
         if weight.is_some() {

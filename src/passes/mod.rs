@@ -164,16 +164,16 @@ pub(crate) fn strain<V: Vector, L: Law<V>, const FMA: bool>(law: &L, j: usize, b
 /// and shear compliance at point `j`, `nu = F^T n` the internal force in the body
 /// frame); `F e_x` when the rod neither stretches nor shears.
 #[inline(always)]
-pub(crate) fn body_tangent<V: Vector, L: Law<V>, const FMA: bool>(law: &L, j: usize, rot: &Mat<V>, nu: V) -> V {
+pub(crate) fn body_centreline_rate<V: Vector, L: Law<V>, const FMA: bool>(law: &L, j: usize, rot: &Mat<V>, nu: V) -> V {
     match law.extension(j) {
         Some(c) => rot.mul_vec(nu.mul_cst_add::<FMA>(c, DVec3::X)),
         None => rot.x,
     }
 }
 
-/// [`body_tangent`] from the internal force `n` in the base frame.
+/// [`body_centreline_rate`] from the internal force `n` in the base frame.
 #[inline(always)]
-pub(crate) fn tangent<V: Vector, L: Law<V>, const FMA: bool>(law: &L, j: usize, rot: &Mat<V>, n: V) -> V {
+pub(crate) fn centreline_rate<V: Vector, L: Law<V>, const FMA: bool>(law: &L, j: usize, rot: &Mat<V>, n: V) -> V {
     match law.extension(j) {
         Some(c) => rot.mul_vec(rot.local(n).mul_cst_add::<FMA>(c, DVec3::X)),
         None => rot.x,

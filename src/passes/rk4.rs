@@ -4,7 +4,7 @@
 use glam::DVec3;
 
 use super::tape::{Rk4Slot, Rk4Step, Rk4Tape};
-use super::{Load, Points, frame_derivative, reorthonormalise, skew, strain, tangent};
+use super::{Load, Points, centreline_rate, frame_derivative, reorthonormalise, skew, strain};
 use crate::discrete::law::Law;
 use crate::number::{Mat, Quat, Vector};
 
@@ -207,7 +207,7 @@ fn quat_rate<V: Vector, L: Law<V>>(
     let tau = if weight.is_some() { m } else { mb - p.cross(f) };
     let theta = strain::<V, L, false>(law, j, rot.local(tau));
     let n = weight.map_or(f, |q| f - q.scale(s));
-    let dp = tangent::<V, L, false>(law, j, &rot, n);
+    let dp = centreline_rate::<V, L, false>(law, j, &rot, n);
     let dm = if weight.is_some() {
         n.cross(dp)
     } else {
