@@ -54,7 +54,18 @@ pub fn finish(viewer: Viewer) {
     drop(viewer);
     eprintln!(
         "rodshape: viewer served {} pages and {} streams; refused {} requests, timed out {}, \
-         closed {} incomplete for newer ones, turned {} away (busy)",
-        c.pages, c.streams, c.refused, c.timed_out, c.evicted, c.busy
+         closed {} incomplete for newer ones, turned {} away (busy), closed {} streams that read nothing \
+         for newer clients{}",
+        c.pages,
+        c.streams,
+        c.refused,
+        c.timed_out,
+        c.evicted,
+        c.busy,
+        c.stale_closed,
+        match c.accept_errors {
+            0 => String::new(),
+            n => format!(", {n} failed accepts (retried)"),
+        }
     );
 }

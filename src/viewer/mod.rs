@@ -18,7 +18,9 @@
 //! thread reads every request at once, so a slow client holds no thread: a request
 //! must be complete within [`REQUEST_TIMEOUT`], a client holds at most
 //! [`MAX_PENDING_PER_CLIENT`] incomplete ones, and at most [`MAX_CLIENTS`] are served
-//! at once ([`MAX_CLIENTS_PER_ADDRESS`] from one address).
+//! at once ([`MAX_CLIENTS_PER_ADDRESS`] from one address); past that a new client takes
+//! the place of one that has read nothing for [`STALE_AFTER`] (every stream is pinged
+//! each [`PING_EVERY`]).
 
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -30,14 +32,15 @@ use crossbeam_queue::ArrayQueue;
 
 use tungstenite::{Message, Utf8Bytes, WebSocket};
 
-mod access;
-mod server;
+pub(crate) mod access;
+pub(crate) mod server;
 mod tap;
 mod update;
 
 pub use access::{MAX_TOKEN_LEN, MIN_TOKEN_LEN, ViewerAddress, ViewerToken, token_required};
 pub use server::{
-    MAX_CLIENTS, MAX_CLIENTS_PER_ADDRESS, MAX_HEAD, MAX_PENDING, MAX_PENDING_PER_CLIENT, REQUEST_TIMEOUT, ViewerCounts,
+    MAX_CLIENTS, MAX_CLIENTS_PER_ADDRESS, MAX_HEAD, MAX_PENDING, MAX_PENDING_PER_CLIENT, PING_EVERY, REQUEST_TIMEOUT,
+    STALE_AFTER, ViewerCounts,
 };
 pub use tap::{ViewerSink, ViewerTap};
 pub use update::ViewerUpdate;
@@ -97,7 +100,7 @@ pub struct ViewerInfo {
 
 /// The newest frame's JSON, for the browsers' threads.
 #[derive(Default)]
-struct Latest {
+pub(crate) struct Latest {
     frame: Mutex<(u64, Option<Utf8Bytes>)>,
     changed: Condvar,
 }
@@ -191,7 +194,7 @@ impl Viewer {
         });
         let acceptor = thread::Builder::new()
             .name("rodshape-viewer-accept".into())
-            .spawn(move || server::accept(&listener, &shared));
+            .spawn(move || server::accept(&listener, &shared, "rodshape-viewer-client"));
         let acceptor = match acceptor {
             Ok(a) => a,
             Err(_) => {
@@ -302,12 +305,21 @@ fn distribute(
 }
 
 /// Sends the hello, then each newer frame; a frame published while this one was
-/// being sent is skipped for the newest. Ends on a write error or at stop.
-fn stream_frames(mut ws: WebSocket<TcpStream>, stop: &AtomicBool, latest: &Latest, hello: &str) {
+/// being sent is skipped for the newest. Pings every [`PING_EVERY`] and reads what the
+/// client sends (its pongs: the sign that it reads). Ends on a write error, when the
+/// client closes, or at stop.
+fn stream_frames(
+    mut ws: WebSocket<TcpStream>,
+    stop: &AtomicBool,
+    latest: &Latest,
+    hello: &str,
+    occupant: &server::Occupant,
+) {
     if ws.send(Message::text(hello)).is_err() {
         return;
     }
     let mut sent = 0u64;
+    let mut pinged = Instant::now();
     while !stop.load(Ordering::Acquire) {
         let next = {
             let Ok(guard) = latest.frame.lock() else {
@@ -326,20 +338,42 @@ fn stream_frames(mut ws: WebSocket<TcpStream>, stop: &AtomicBool, latest: &Lates
                 _ => None,
             }
         };
-        let result = match next {
-            Some((n, text)) => {
-                sent = n;
-                ws.send(Message::Text(text))
+        if let Some((n, text)) = next {
+            sent = n;
+            if ws.send(Message::Text(text)).is_err() {
+                return;
             }
-            // Keeps idle connections alive and finds closed ones.
-            None => ws.send(Message::Ping(Default::default())),
-        };
-        if result.is_err() {
+        }
+        // Keeps idle connections alive, finds closed ones, and asks for the pong that
+        // shows the client reads.
+        if pinged.elapsed() >= PING_EVERY {
+            pinged = Instant::now();
+            if ws.send(Message::Ping(Default::default())).is_err() {
+                return;
+            }
+        }
+        if !read_available(&mut ws, occupant) {
             return;
         }
     }
     let _ = ws.close(None);
     let _ = ws.flush();
+}
+
+/// Reads what the client has sent without waiting (each message a sign that it reads);
+/// false when the connection is closed or failed.
+fn read_available(ws: &mut WebSocket<TcpStream>, occupant: &server::Occupant) -> bool {
+    if ws.get_mut().set_nonblocking(true).is_err() {
+        return false;
+    }
+    let open = loop {
+        match ws.read() {
+            Ok(_) => occupant.saw_read(),
+            Err(tungstenite::Error::Io(e)) if e.kind() == std::io::ErrorKind::WouldBlock => break true,
+            Err(_) => break false,
+        }
+    };
+    ws.get_mut().set_nonblocking(false).is_ok() && open
 }
 #[cfg(test)]
 mod tests {

@@ -11,9 +11,17 @@
 //!   waiting (of that client, or of all), so a client that sends its request at
 //!   once is always read;
 //! - at most [`MAX_CLIENTS`] connections served at once (pages being sent and
-//!   streams), [`MAX_CLIENTS_PER_ADDRESS`] from one address; past that `503`.
+//!   streams), [`MAX_CLIENTS_PER_ADDRESS`] from one address; past that, a new client
+//!   takes the place of the one (of its address, or of all) that has read nothing for
+//!   longest, if that is [`STALE_AFTER`] or more (a stream pings its client every
+//!   [`PING_EVERY`]; a client that reads answers); else `503`;
+//! - an accept that fails (out of descriptors) is logged, counted, and retried after a
+//!   pause: the listener lives as long as the server.
+//!
+//! The same door serves the viewer and the Foxglove WebSocket server's front
+//! (`crate::foxglove`): what is let in and how it is served is a [`Door`].
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};
 use std::net::{IpAddr, Shutdown, SocketAddr, TcpListener, TcpStream};
 use std::os::fd::AsRawFd;
@@ -23,7 +31,7 @@ use std::thread::{self, JoinHandle};
 use std::time::{Duration, Instant};
 
 use tungstenite::WebSocket;
-use tungstenite::protocol::Role;
+use tungstenite::protocol::{Role, WebSocketConfig};
 
 use super::access::{Request, Route, Served, ViewerToken, route};
 use super::{Latest, PAGE, stream_frames};
@@ -46,8 +54,21 @@ pub const MAX_CLIENTS: usize = 16;
 /// Connections served at once from one client address at most.
 pub const MAX_CLIENTS_PER_ADDRESS: usize = 8;
 
+/// Time a stream may go without reading anything from its client before a newer
+/// client may take its place (when the limits are reached).
+pub const STALE_AFTER: Duration = Duration::from_secs(5);
+
+/// A stream pings its client this often (a client that reads answers with a pong).
+pub const PING_EVERY: Duration = Duration::from_secs(1);
+
 /// Time a write to a browser may block before the connection is dropped.
 const WRITE_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Pause after an accept that failed (out of descriptors: the listener stays readable).
+const ACCEPT_BACKOFF: Duration = Duration::from_millis(50);
+
+/// At most one warning of failed accepts in this time (the rest are counted).
+const ACCEPT_WARN_EVERY: Duration = Duration::from_secs(10);
 
 /// Longest wait of the accepting thread between looks at the stop flag.
 const TICK: Duration = Duration::from_millis(100);
@@ -68,16 +89,22 @@ pub struct ViewerCounts {
     pub evicted: u64,
     /// Requests turned away because as many clients were being served as allowed.
     pub busy: u64,
+    /// Streams closed for a newer client because they had read nothing for [`STALE_AFTER`].
+    pub stale_closed: u64,
+    /// Accepts that failed (out of descriptors and the like), each followed by a pause.
+    pub accept_errors: u64,
 }
 
 #[derive(Default)]
 pub(crate) struct Counters {
-    pages: AtomicU64,
-    streams: AtomicU64,
+    pub(crate) pages: AtomicU64,
+    pub(crate) streams: AtomicU64,
     refused: AtomicU64,
     timed_out: AtomicU64,
     evicted: AtomicU64,
     busy: AtomicU64,
+    stale_closed: AtomicU64,
+    accept_errors: AtomicU64,
 }
 
 impl Counters {
@@ -90,10 +117,12 @@ impl Counters {
             timed_out: g(&self.timed_out),
             evicted: g(&self.evicted),
             busy: g(&self.busy),
+            stale_closed: g(&self.stale_closed),
+            accept_errors: g(&self.accept_errors),
         }
     }
 
-    fn add(c: &AtomicU64) {
+    pub(crate) fn add(c: &AtomicU64) {
         c.fetch_add(1, Ordering::Relaxed);
     }
 }
@@ -166,42 +195,104 @@ impl<T> Waiting<T> {
     }
 }
 
-/// Connections being served, by client address, within the limits.
-struct Active {
-    by_client: Mutex<HashMap<IpAddr, usize>>,
+/// One connection being served: its client, and when it last showed that it reads.
+pub(crate) struct Occupant {
+    client: IpAddr,
+    epoch: Instant,
+    /// Milliseconds from `epoch` to the last sign that the client reads.
+    last_read_ms: AtomicU64,
+    /// Whether a newer client may take its place once it is stale.
+    evictable: bool,
+    /// The connection, to close it when its place is taken.
+    connection: Mutex<Option<TcpStream>>,
 }
 
-/// One connection being served; dropping it frees its place.
+impl Occupant {
+    /// Records that the client read (it answered, or sent, something).
+    pub(crate) fn saw_read(&self) {
+        let ms = self.epoch.elapsed().as_millis() as u64;
+        self.last_read_ms.fetch_max(ms, Ordering::Relaxed);
+    }
+
+    /// Time since the last sign that the client reads.
+    fn quiet_for(&self, now: Instant) -> Duration {
+        let last = self.epoch + Duration::from_millis(self.last_read_ms.load(Ordering::Relaxed));
+        now.saturating_duration_since(last)
+    }
+}
+
+/// Connections being served, within the limits.
+struct Active {
+    occupants: Mutex<Vec<Arc<Occupant>>>,
+}
+
+/// One connection's place; dropping it frees the place.
 struct Place {
     active: Arc<Active>,
-    client: IpAddr,
+    occupant: Arc<Occupant>,
 }
 
 impl Active {
-    fn enter(self: &Arc<Self>, client: IpAddr) -> Option<Place> {
-        let mut m = self.by_client.lock().ok()?;
-        let total: usize = m.values().sum();
-        let mine = m.get(&client).copied().unwrap_or(0);
-        if total >= MAX_CLIENTS || mine >= MAX_CLIENTS_PER_ADDRESS {
-            return None;
+    /// A place for a connection of `client`: within the limits, or taken from the stale
+    /// one (of `client` when it is at its limit, else of all) that has read nothing for
+    /// longest (closed, counted in `stale_closed`); `None` when there is none.
+    fn enter(
+        self: &Arc<Self>,
+        client: IpAddr,
+        stream: &TcpStream,
+        evictable: bool,
+        counters: &Counters,
+    ) -> Option<Place> {
+        let mut m = self.occupants.lock().ok()?;
+        let mine = m.iter().filter(|o| o.client == client).count();
+        if m.len() >= MAX_CLIENTS || mine >= MAX_CLIENTS_PER_ADDRESS {
+            let now = Instant::now();
+            let victim = m
+                .iter()
+                .enumerate()
+                .filter(|(_, o)| mine < MAX_CLIENTS_PER_ADDRESS || o.client == client)
+                .filter(|(_, o)| o.evictable && o.quiet_for(now) >= STALE_AFTER)
+                .max_by_key(|(_, o)| o.quiet_for(now))
+                .map(|(i, _)| i)?;
+            let old = m.swap_remove(victim);
+            if let Some(s) = old.connection.lock().ok().and_then(|mut c| c.take()) {
+                let _ = s.shutdown(Shutdown::Both);
+            }
+            Counters::add(&counters.stale_closed);
         }
-        *m.entry(client).or_default() += 1;
+        let epoch = Instant::now();
+        let occupant = Arc::new(Occupant {
+            client,
+            epoch,
+            last_read_ms: AtomicU64::new(0),
+            evictable,
+            connection: Mutex::new(stream.try_clone().ok()),
+        });
+        m.push(Arc::clone(&occupant));
         Some(Place {
             active: Arc::clone(self),
-            client,
+            occupant,
         })
+    }
+}
+
+impl Active {
+    /// Shuts down every connection served.
+    fn shut_down_all(&self) {
+        if let Ok(m) = self.occupants.lock() {
+            for o in m.iter() {
+                if let Some(s) = o.connection.lock().ok().and_then(|mut c| c.take()) {
+                    let _ = s.shutdown(Shutdown::Both);
+                }
+            }
+        }
     }
 }
 
 impl Drop for Place {
     fn drop(&mut self) {
-        if let Ok(mut m) = self.active.by_client.lock() {
-            if let Some(n) = m.get_mut(&self.client) {
-                *n -= 1;
-                if *n == 0 {
-                    m.remove(&self.client);
-                }
-            }
+        if let Ok(mut m) = self.active.occupants.lock() {
+            m.retain(|o| !Arc::ptr_eq(o, &self.occupant));
         }
     }
 }
@@ -213,7 +304,31 @@ struct Incoming {
     head: Vec<u8>,
 }
 
-/// What the accepting thread shares with the threads it starts.
+/// What a server behind the accepting thread lets in, and how it serves it.
+pub(crate) trait Door: Send + Sync + 'static {
+    /// Set when the server stops.
+    fn stop(&self) -> &AtomicBool;
+    /// What was done with the connections.
+    fn counters(&self) -> &Counters;
+    /// The decision on a complete request head.
+    fn route(&self, r: &Request) -> Route;
+    /// Whether a newer client may take the place of one of these that is stale.
+    fn evictable(&self) -> bool;
+    /// What a client turned away for the limits is told.
+    fn busy_message(&self) -> String;
+    /// Serves a connection let in, on its own thread: `head` is its request head, `rest`
+    /// the bytes read after it.
+    fn serve(&self, stream: TcpStream, route: Route, head: &[u8], rest: Vec<u8>, occupant: &Occupant);
+    /// Called when the accepting thread stops, before it joins the serving threads.
+    fn stopping(&self) {}
+    /// Whether the connections still served are shut down at stop (serving threads that
+    /// do not look at the stop flag end so).
+    fn shut_down_at_stop(&self) -> bool {
+        false
+    }
+}
+
+/// The viewer's door: its page and its stream of frames.
 pub(crate) struct Shared {
     pub(crate) stop: Arc<AtomicBool>,
     pub(crate) latest: Arc<Latest>,
@@ -222,6 +337,40 @@ pub(crate) struct Shared {
     pub(crate) served: Served,
     pub(crate) bound: SocketAddr,
     pub(crate) token: Option<ViewerToken>,
+}
+
+impl Door for Shared {
+    fn stop(&self) -> &AtomicBool {
+        &self.stop
+    }
+
+    fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    fn route(&self, r: &Request) -> Route {
+        route(r, &self.served, self.bound, self.token.as_ref())
+    }
+
+    fn evictable(&self) -> bool {
+        true
+    }
+
+    fn busy_message(&self) -> String {
+        format!(
+            "too many viewers: at most {MAX_CLIENTS} at once, {MAX_CLIENTS_PER_ADDRESS} from one address, \
+             each reading (a client that reads nothing for {} s gives its place to a new one)",
+            STALE_AFTER.as_secs()
+        )
+    }
+
+    fn serve(&self, stream: TcpStream, route: Route, _head: &[u8], rest: Vec<u8>, occupant: &Occupant) {
+        serve(stream, route, rest, self, occupant);
+    }
+
+    fn stopping(&self) {
+        self.latest.changed.notify_all();
+    }
 }
 
 /// Writes a short answer and closes; never blocks (the stream is non-blocking and
@@ -239,20 +388,22 @@ fn answer(mut stream: TcpStream, status: &str, message: &str) {
 }
 
 /// The accepting thread: reads requests without blocking on any client, starts a
-/// thread for each one served, until `stop`.
-pub(crate) fn accept(listener: &TcpListener, shared: &Arc<Shared>) {
+/// thread for each one served, until the door's `stop`.
+pub(crate) fn accept<D: Door>(listener: &TcpListener, door: &Arc<D>, thread_name: &str) {
     let mut acceptor = Acceptor {
         listener,
-        shared,
+        door,
+        thread_name,
         active: Arc::new(Active {
-            by_client: Mutex::new(HashMap::new()),
+            occupants: Mutex::new(Vec::with_capacity(MAX_CLIENTS)),
         }),
         waiting: Waiting::new(MAX_PENDING_PER_CLIENT, MAX_PENDING),
         handles: Vec::new(),
         fds: Vec::with_capacity(MAX_PENDING + 1),
         buf: [0u8; 4096],
+        accept_errors: AcceptErrors::default(),
     };
-    while !shared.stop.load(Ordering::Acquire) {
+    while !door.stop().load(Ordering::Acquire) {
         if !acceptor.poll() {
             // EINTR: look again.
             continue;
@@ -263,16 +414,45 @@ pub(crate) fn accept(listener: &TcpListener, shared: &Arc<Shared>) {
         }
         acceptor.time_out_requests();
     }
-    shared.latest.changed.notify_all();
+    door.stopping();
+    if door.shut_down_at_stop() {
+        acceptor.active.shut_down_all();
+    }
     for h in acceptor.handles {
         let _ = h.join();
     }
 }
 
+/// Failed accepts since the last warning.
+#[derive(Default)]
+struct AcceptErrors {
+    since_warning: u64,
+    warned: Option<Instant>,
+}
+
+impl AcceptErrors {
+    /// Counts a failed accept; warns on the first and then at most every [`ACCEPT_WARN_EVERY`].
+    fn note(&mut self, e: &std::io::Error, local: Option<SocketAddr>, counters: &Counters) {
+        Counters::add(&counters.accept_errors);
+        self.since_warning += 1;
+        if self.warned.is_none_or(|t| t.elapsed() >= ACCEPT_WARN_EVERY) {
+            let at = local.map_or_else(String::new, |a| format!(" on {a}"));
+            log::warn!(
+                "cannot accept a connection{at}: {e} ({} time(s) since the last warning); retrying every {} ms",
+                self.since_warning,
+                ACCEPT_BACKOFF.as_millis()
+            );
+            self.since_warning = 0;
+            self.warned = Some(Instant::now());
+        }
+    }
+}
+
 /// What the accepting thread keeps from one turn to the next.
-struct Acceptor<'a> {
+struct Acceptor<'a, D: Door> {
     listener: &'a TcpListener,
-    shared: &'a Arc<Shared>,
+    door: &'a Arc<D>,
+    thread_name: &'a str,
     active: Arc<Active>,
     /// The connections whose request is being read, oldest first.
     waiting: Waiting<Incoming>,
@@ -281,9 +461,10 @@ struct Acceptor<'a> {
     /// The listener's descriptor, then each waiting connection's, in `waiting`'s order.
     fds: Vec<libc::pollfd>,
     buf: [u8; 4096],
+    accept_errors: AcceptErrors,
 }
 
-impl Acceptor<'_> {
+impl<D: Door> Acceptor<'_, D> {
     /// Waits for the listener or a waiting connection to be readable, at most a [`TICK`]
     /// and no later than the oldest request's deadline; false when interrupted.
     fn poll(&mut self) -> bool {
@@ -327,7 +508,7 @@ impl Acceptor<'_> {
                 (_, Some(end)) => {
                     if let Some(c) = self.waiting.remove(i) {
                         self.handles.retain(|h| !h.is_finished());
-                        if let Some(h) = dispatch(c, end, self.shared, &self.active) {
+                        if let Some(h) = dispatch(c, end, self.door, &self.active, self.thread_name) {
                             self.handles.push(h);
                         }
                     }
@@ -337,7 +518,7 @@ impl Acceptor<'_> {
                 }
                 (true, None) if c.head.len() > MAX_HEAD => {
                     if let Some(c) = self.waiting.remove(i) {
-                        Counters::add(&self.shared.counters.refused);
+                        Counters::add(&self.door.counters().refused);
                         answer(
                             c.stream,
                             "431 Request Header Fields Too Large",
@@ -365,7 +546,7 @@ impl Acceptor<'_> {
                         head: Vec::new(),
                     };
                     if let Some(old) = self.waiting.admit(c.client, Instant::now(), c) {
-                        Counters::add(&self.shared.counters.evicted);
+                        Counters::add(&self.door.counters().evicted);
                         answer(
                             old.stream,
                             "503 Service Unavailable",
@@ -376,9 +557,11 @@ impl Acceptor<'_> {
                 Err(e) if e.kind() == ErrorKind::Interrupted => {}
                 Err(e) if e.kind() == ErrorKind::WouldBlock => break,
                 // Out of descriptors and the like: the listener stays readable, so
-                // wait a little rather than spin.
-                Err(_) => {
-                    thread::sleep(Duration::from_millis(20));
+                // wait a little rather than spin, and go on.
+                Err(e) => {
+                    self.accept_errors
+                        .note(&e, self.listener.local_addr().ok(), self.door.counters());
+                    thread::sleep(ACCEPT_BACKOFF);
                     break;
                 }
             }
@@ -389,7 +572,7 @@ impl Acceptor<'_> {
     fn time_out_requests(&mut self) {
         let cutoff = Instant::now().checked_sub(REQUEST_TIMEOUT);
         while let Some(c) = cutoff.and_then(|t| self.waiting.pop_older(t)) {
-            Counters::add(&self.shared.counters.timed_out);
+            Counters::add(&self.door.counters().timed_out);
             answer(
                 c.stream,
                 "408 Request Timeout",
@@ -429,44 +612,50 @@ fn head_end(head: &[u8], before: usize) -> Option<usize> {
 }
 
 /// A complete request (its head is `c.head[..end]`): refused here, or served by a new thread.
-fn dispatch(c: Incoming, end: usize, shared: &Arc<Shared>, active: &Arc<Active>) -> Option<JoinHandle<()>> {
+fn dispatch<D: Door>(
+    c: Incoming,
+    end: usize,
+    door: &Arc<D>,
+    active: &Arc<Active>,
+    thread_name: &str,
+) -> Option<JoinHandle<()>> {
     let Incoming {
         stream,
         client,
         mut head,
     } = c;
     let route = match Request::parse(&head[..end]) {
-        Some(r) => route(&r, &shared.served, shared.bound, shared.token.as_ref()),
+        Some(r) => door.route(&r),
         None => Route::Refuse("400 Bad Request", "not an HTTP/1.1 request".into()),
     };
     if let Route::Refuse(status, message) = &route {
-        Counters::add(&shared.counters.refused);
+        Counters::add(&door.counters().refused);
         answer(stream, status, message);
         return None;
     }
-    let Some(place) = active.enter(client) else {
-        Counters::add(&shared.counters.busy);
-        answer(
-            stream,
-            "503 Service Unavailable",
-            &format!("too many viewers: at most {MAX_CLIENTS} at once, {MAX_CLIENTS_PER_ADDRESS} from one address"),
-        );
+    let Some(place) = active.enter(client, &stream, door.evictable(), door.counters()) else {
+        Counters::add(&door.counters().busy);
+        answer(stream, "503 Service Unavailable", &door.busy_message());
         return None;
     };
     // Bytes after the head (a WebSocket client may send right after its request).
     let rest = head.split_off(end);
-    let shared = Arc::clone(shared);
+    let door = Arc::clone(door);
     thread::Builder::new()
-        .name("rodshape-viewer-client".into())
+        .name(thread_name.into())
         .spawn(move || {
-            let _place = place;
-            serve(stream, route, rest, &shared);
+            door.serve(stream, route, &head, rest, &place.occupant);
+            drop(place);
         })
         .ok()
 }
 
+/// The most bytes of a message a viewer's client may send (it has nothing to send but
+/// pongs and a close).
+const MAX_CLIENT_MESSAGE: usize = 4096;
+
 /// One connection let in: the page, or the WebSocket stream of frames.
-fn serve(mut stream: TcpStream, route: Route, rest: Vec<u8>, shared: &Shared) {
+fn serve(mut stream: TcpStream, route: Route, rest: Vec<u8>, shared: &Shared, occupant: &Occupant) {
     let configured = stream
         .set_nonblocking(false)
         .and_then(|_| stream.set_write_timeout(Some(WRITE_TIMEOUT)))
@@ -499,11 +688,15 @@ fn serve(mut stream: TcpStream, route: Route, rest: Vec<u8>, shared: &Shared) {
             .and_then(|_| stream.flush());
             if upgraded.is_ok() {
                 Counters::add(&shared.counters.streams);
+                let config = WebSocketConfig::default()
+                    .max_message_size(Some(MAX_CLIENT_MESSAGE))
+                    .max_frame_size(Some(MAX_CLIENT_MESSAGE));
                 stream_frames(
-                    WebSocket::from_partially_read(stream, rest, Role::Server, None),
+                    WebSocket::from_partially_read(stream, rest, Role::Server, Some(config)),
                     &shared.stop,
                     &shared.latest,
                     &shared.hello,
+                    occupant,
                 );
             }
         }

@@ -99,6 +99,7 @@ mod viewer_cli;
 mod viewer_origin;
 mod viewer_slow_client;
 mod viewer_slow_connections;
+mod viewer_stalled_clients;
 mod viewer_token;
 
 // The documents.
