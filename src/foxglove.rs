@@ -12,19 +12,31 @@
 //! The server runs on the SDK's own threads (a tokio runtime); the sink's thread
 //! encodes and hands each message to it, and a client that is slow or absent costs
 //! only this sink (the SDK drops for a client whose queue is full).
+//!
+//! Who is let in ([`front`]): a request must name a Host the server serves (the bound
+//! address, `localhost` on loopback); a browser page (a request with an Origin) only from
+//! the Foxglove app ([`FOXGLOVE_APP_ORIGINS`]) or an origin given in
+//! [`FoxgloveOptions::allow_origins`]; a client without an Origin (not a browser) is let in.
+//! At most [`MAX_CLIENTS`] clients at once ([`MAX_CLIENTS_PER_ADDRESS`] from one address);
+//! a failed accept is logged and retried, never the end of the server.
 
-use std::net::SocketAddr;
+use std::net::{SocketAddr, TcpListener};
 use std::sync::Arc;
+use std::thread::JoinHandle;
 
 use foxglove::messages::{
     ArrowPrimitive, Color, FrameTransform, FrameTransforms, KeyValuePair, LinePrimitive, Point3, Pose, PoseInFrame,
     Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3,
 };
-use foxglove::{Channel, Context, RawChannel, Schema, WebSocketServerHandle};
+use foxglove::{Channel, Context, RawChannel, Schema};
 use glam::{DMat3, DQuat, DVec3};
 
 use crate::daemon::{Sink, SinkError, SinkReport};
 use crate::output::{Clock, ShapeRecord, flags};
+pub use crate::viewer::{FOXGLOVE_APP_ORIGINS, MAX_CLIENTS, MAX_CLIENTS_PER_ADDRESS, ViewerCounts};
+
+mod front;
+pub use front::CLIENT_WRITE_TIMEOUT;
 
 /// The frame every shape is in.
 pub const BASE_FRAME: &str = "base";
@@ -72,12 +84,15 @@ pub struct FoxgloveOptions {
     pub max_rate_hz: f64,
     /// Shown to clients as the server's name.
     pub name: String,
+    /// Origins of browser pages let in besides the Foxglove app's (`--foxglove-allow-origin`),
+    /// each `http://` or `https://` then `HOST[:PORT]`.
+    pub allow_origins: Vec<String>,
 }
 
 /// The Foxglove WebSocket server as a [`Sink`] (see the module documentation).
 pub struct FoxgloveSink {
-    server: Option<WebSocketServerHandle>,
-    _context: Arc<Context>,
+    front: Arc<front::Front>,
+    accepting: Option<JoinHandle<()>>,
     scene: Channel<SceneUpdate>,
     tf: Channel<FrameTransforms>,
     tip: Channel<PoseInFrame>,
@@ -117,16 +132,20 @@ impl FoxgloveSink {
         };
         let wrench = json(topics::WRENCH, "rodshape.WrenchStamped", WRENCH_SCHEMA)?;
         let status = json(topics::STATUS, "rodshape.Status", STATUS_SCHEMA)?;
-        let server = context
-            .websocket_server()
-            .name(options.name.clone())
-            .bind(options.address.ip().to_string(), options.address.port())
-            .start_blocking()
-            .map_err(|e| err(e.to_string()))?;
-        let bound = SocketAddr::new(options.address.ip(), server.port());
+        let allowed = options
+            .allow_origins
+            .iter()
+            .map(|o| crate::viewer::allowed_origin(o).map_err(|m| err(format!("--foxglove-allow-origin: {m}"))))
+            .collect::<Result<Vec<_>, _>>()?;
+        let listener = TcpListener::bind(options.address).map_err(|e| err(e.to_string()))?;
+        let front = front::Front::start(&listener, Arc::clone(&context), options.name.clone(), allowed).map_err(err)?;
+        let bound = listener.local_addr().map_err(|e| err(e.to_string()))?;
+        let accepting = front
+            .spawn(listener)
+            .map_err(|e| err(format!("cannot start its thread: {e}")))?;
         Ok(Self {
-            server: Some(server),
-            _context: context,
+            front,
+            accepting: Some(accepting),
             scene,
             tf,
             tip,
@@ -143,6 +162,37 @@ impl FoxgloveSink {
     /// Where the server listens.
     pub fn address(&self) -> SocketAddr {
         self.bound
+    }
+
+    /// What was done with the connections so far (`pages` is always 0).
+    pub fn counts(&self) -> ViewerCounts {
+        self.front.counts()
+    }
+
+    /// The report's line on the connections.
+    fn connections_line(&self) -> String {
+        let c = self.counts();
+        let mut line = format!(
+            "Foxglove connections: {} served, {} refused (Host, Origin, not a WebSocket), {} turned away \
+             (at most {MAX_CLIENTS} at once, {MAX_CLIENTS_PER_ADDRESS} from one address), {} timed out, \
+             {} closed for newer ones",
+            c.streams, c.refused, c.busy, c.timed_out, c.evicted
+        );
+        if c.accept_errors > 0 {
+            line += &format!(", {} failed accepts (retried)", c.accept_errors);
+        }
+        if self.front.restarts() > 0 {
+            line += &format!(", the SDK's server started again {} time(s)", self.front.restarts());
+        }
+        line
+    }
+}
+
+impl Drop for FoxgloveSink {
+    fn drop(&mut self) {
+        if let Some(t) = self.accepting.take() {
+            self.front.stop(t);
+        }
     }
 }
 
@@ -360,14 +410,17 @@ impl Sink for FoxgloveSink {
     }
 
     fn finish(&mut self) -> Result<SinkReport, SinkError> {
-        if let Some(server) = self.server.take() {
-            server.stop().detach_all();
+        if let Some(t) = self.accepting.take() {
+            self.front.stop(t);
         }
         Ok(SinkReport {
-            lines: vec![format!(
-                "Foxglove WebSocket on ws://{}: {} estimates offered",
-                self.bound, self.sent
-            )],
+            lines: vec![
+                format!(
+                    "Foxglove WebSocket on ws://{}: {} estimates offered",
+                    self.bound, self.sent
+                ),
+                self.connections_line(),
+            ],
         })
     }
 }

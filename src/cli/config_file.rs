@@ -52,7 +52,7 @@ impl Kind {
 
 /// Every option of `run` as (group, key, kind), in the order `--print-config` writes
 /// them; the key is the option's clap id, its flag with `_` for `-`.
-pub(crate) const KEYS: [(&str, &str, Kind); 37] = [
+pub(crate) const KEYS: [(&str, &str, Kind); 38] = [
     ("sensor", "sensor", Kind::Sensor),
     ("sensor", "sinc", Kind::Integer),
     ("sensor", "wait_for_sensor", Kind::Number),
@@ -81,6 +81,7 @@ pub(crate) const KEYS: [(&str, &str, Kind); 37] = [
     ("ros2", "ros2_interface", Kind::Text),
     ("foxglove", "foxglove", Kind::Text),
     ("foxglove", "foxglove_hz", Kind::Number),
+    ("foxglove", "foxglove_allow_origin", Kind::Text),
     ("base_pose", "base_orientation", Kind::Numbers),
     ("base_pose", "base_pose", Kind::Text),
     ("base_pose", "max_pose_age_ms", Kind::Number),

@@ -133,10 +133,19 @@ pub fn foxglove_address(address: &str) -> anyhow::Result<SocketAddr> {
         .with_context(|| format!("--foxglove {address:?}: expected IP:PORT, e.g. 127.0.0.1:8765"))
 }
 
+/// `--foxglove ADDR`, `--foxglove-hz` and `--foxglove-allow-origin`.
+pub struct FoxgloveFlags<'a> {
+    /// Where to listen.
+    pub address: SocketAddr,
+    /// Messages a second per topic at most.
+    pub hz: f64,
+    /// Origins of browser pages let in besides the Foxglove app's.
+    pub allow_origins: &'a [String],
+}
+
 /// The Foxglove sink of `--foxglove ADDR`.
 pub fn foxglove(
-    addr: SocketAddr,
-    hz: f64,
+    flags: FoxgloveFlags<'_>,
     rod: &Rod,
     source: &str,
     calib: Option<&Path>,
@@ -146,12 +155,13 @@ pub fn foxglove(
     let (frame, mounting) = calibration(calib, mounting)?;
     let sink = FoxgloveSink::start(
         FoxgloveOptions {
-            address: addr,
+            address: flags.address,
             parent_frame: frame,
             base_in_parent: mounting.base_in_sensor(),
             rod_length: rod.length,
-            max_rate_hz: hz,
+            max_rate_hz: flags.hz,
             name: format!("rodshape: {source}"),
+            allow_origins: flags.allow_origins.to_vec(),
         },
         clock,
     )?;
@@ -161,7 +171,12 @@ pub fn foxglove(
             "rodshape: warning: the Foxglove server is reachable from other machines on {bound} (no authentication)"
         );
     }
-    eprintln!("rodshape: Foxglove WebSocket on ws://{bound} (Foxglove app: Open connection, Foxglove WebSocket)");
+    eprintln!(
+        "rodshape: Foxglove WebSocket on ws://{bound} (Foxglove app: Open connection, Foxglove WebSocket; \
+         at most {} clients at once, {} from one address)",
+        rodshape::foxglove::MAX_CLIENTS,
+        rodshape::foxglove::MAX_CLIENTS_PER_ADDRESS
+    );
     Ok(sink)
 }
 

@@ -171,6 +171,11 @@ pub struct RunArgs {
     /// Foxglove messages per second per topic at most.
     #[arg(long, default_value_t = 60.0)]
     foxglove_hz: f64,
+    /// Let browser pages of these origins (each http:// or https:// then HOST[:PORT],
+    /// comma-separated) reach --foxglove, besides the Foxglove app's
+    /// (https://app.foxglove.dev). Clients that send no Origin (not a browser) are let in.
+    #[arg(long, value_name = "ORIGIN[,ORIGIN...]", requires = "foxglove")]
+    foxglove_allow_origin: Option<String>,
     /// The token the viewer's page must present (`?token=TOKEN` in its URL): 16 to 256
     /// of A-Z a-z 0-9 - . _ ~ [default: none on loopback; off loopback one is generated
     /// and printed].
@@ -667,9 +672,18 @@ fn push_bridges(
         )?));
     }
     if let Some(address) = checked.foxglove_address {
+        let origins: Vec<String> = args
+            .foxglove_allow_origin
+            .iter()
+            .flat_map(|o| o.split(','))
+            .map(|o| o.trim().to_owned())
+            .collect();
         sinks.push(Box::new(super::ros::foxglove(
-            address,
-            args.foxglove_hz,
+            super::ros::FoxgloveFlags {
+                address,
+                hz: args.foxglove_hz,
+                allow_origins: &origins,
+            },
             &checked.rod,
             &sensor.describe(),
             args.calib.as_deref(),

@@ -103,18 +103,7 @@ impl ViewerAddress {
 
     /// The Host names and port a viewer bound from this address to `bound` serves.
     pub(crate) fn served(&self, bound: SocketAddr) -> Served {
-        let ip = bound.ip().to_canonical();
-        let mut names = vec![self.host.clone(), bound.ip().to_string(), ip.to_string()];
-        if ip.is_loopback() {
-            names.push("localhost".into());
-        }
-        names.sort();
-        names.dedup();
-        Served {
-            port: bound.port(),
-            names,
-            any_host: ip.is_unspecified(),
-        }
+        Served::new(Some(&self.host), bound)
     }
 }
 
@@ -183,6 +172,25 @@ pub(crate) struct Served {
 }
 
 impl Served {
+    /// What a server bound to `bound` serves: `host` (the name it was given, if any), the
+    /// bound address, and on loopback `localhost`, each with the bound port; any name when
+    /// bound to every interface.
+    pub(crate) fn new(host: Option<&str>, bound: SocketAddr) -> Self {
+        let ip = bound.ip().to_canonical();
+        let mut names = vec![bound.ip().to_string(), ip.to_string()];
+        names.extend(host.map(str::to_ascii_lowercase));
+        if ip.is_loopback() {
+            names.push("localhost".into());
+        }
+        names.sort();
+        names.dedup();
+        Served {
+            port: bound.port(),
+            names,
+            any_host: ip.is_unspecified(),
+        }
+    }
+
     /// `HOST:PORT` of the first name (what a refusal names).
     fn example(&self, bound: SocketAddr) -> String {
         if self.any_host {
@@ -289,30 +297,38 @@ fn presented_token(target: &str) -> Option<&str> {
         .map(|(_, v)| v)
 }
 
-/// The decision on one request (see the module's rules).
-pub(crate) fn route(r: &Request, served: &Served, bound: SocketAddr, token: Option<&ViewerToken>) -> Route {
-    const BAD: &str = "400 Bad Request";
-    const FORBIDDEN: &str = "403 Forbidden";
+const BAD: &str = "400 Bad Request";
+const FORBIDDEN: &str = "403 Forbidden";
+
+/// The request's Host when the method is GET and the Host is one `served` serves; else the
+/// refusal (`what` begins it: "this viewer serves http://").
+fn served_host<'a>(r: &'a Request, served: &Served, bound: SocketAddr, what: &str) -> Result<&'a str, Route> {
     if r.method != "GET" {
-        return Route::Refuse(
+        return Err(Route::Refuse(
             "405 Method Not Allowed",
             format!("only GET is served, not {}", r.method),
-        );
+        ));
     }
     let host = match (&r.host, r.hosts) {
         (Some(h), 1) => h,
-        (None, _) => return Route::Refuse(BAD, "a request needs a Host header".into()),
-        _ => return Route::Refuse(BAD, "a request has one Host header".into()),
+        (None, _) => return Err(Route::Refuse(BAD, "a request needs a Host header".into())),
+        _ => return Err(Route::Refuse(BAD, "a request has one Host header".into())),
     };
     if !served.serves(host) {
-        return Route::Refuse(
+        return Err(Route::Refuse(
             FORBIDDEN,
-            format!(
-                "this viewer serves http://{}/ and not Host {host:?}",
-                served.example(bound)
-            ),
-        );
+            format!("{what}{}/ and not Host {host:?}", served.example(bound)),
+        ));
     }
+    Ok(host)
+}
+
+/// The decision on one request (see the module's rules).
+pub(crate) fn route(r: &Request, served: &Served, bound: SocketAddr, token: Option<&ViewerToken>) -> Route {
+    let host = match served_host(r, served, bound, "this viewer serves http://") {
+        Ok(h) => h,
+        Err(refusal) => return refusal,
+    };
     if let Some(origin) = &r.origin {
         if !same_origin(origin, host) {
             return Route::Refuse(
@@ -343,6 +359,67 @@ pub(crate) fn route(r: &Request, served: &Served, bound: SocketAddr, token: Opti
             ),
         },
         _ => Route::Refuse("404 Not Found", "not found".into()),
+    }
+}
+
+/// The origins of the Foxglove app's web pages, let in by `--foxglove` without being named.
+pub const FOXGLOVE_APP_ORIGINS: [&str; 2] = ["https://app.foxglove.dev", "https://studio.foxglove.dev"];
+
+/// An origin as compared: trimmed, lower case, without a trailing `/`.
+fn normal_origin(origin: &str) -> String {
+    origin.trim().trim_end_matches('/').to_ascii_lowercase()
+}
+
+/// An origin a user lets in (`--foxglove-allow-origin`), checked: `http://` or `https://`
+/// then `HOST[:PORT]`, nothing after; as compared (lower case, no trailing `/`).
+pub fn allowed_origin(origin: &str) -> Result<String, String> {
+    let o = normal_origin(origin);
+    let authority = o
+        .strip_prefix("https://")
+        .or_else(|| o.strip_prefix("http://"))
+        .ok_or_else(|| {
+            format!("origin {origin:?}: expected http:// or https:// then HOST[:PORT], as a browser sends it")
+        })?;
+    let ok = !authority.is_empty()
+        && !authority.contains(['/', '?', '#', '@', '*', ' '])
+        && split_authority(authority).is_some_and(|(h, p)| !h.is_empty() && p.is_none_or(|p| p.parse::<u16>().is_ok()));
+    if !ok {
+        return Err(format!(
+            "origin {origin:?}: expected http:// or https:// then HOST[:PORT] and nothing after \
+             (several: comma-separated; no wildcard)"
+        ));
+    }
+    Ok(o)
+}
+
+/// The decision on a request to the Foxglove WebSocket server: a GET naming a Host it serves
+/// (as the viewer's); a browser page (a request with an Origin) only from the Foxglove app
+/// ([`FOXGLOVE_APP_ORIGINS`]) or an origin in `allowed` (each as [`allowed_origin`] gives it);
+/// a client without an Origin (not a browser) let in; any path, as a WebSocket upgrade.
+pub(crate) fn route_foxglove(r: &Request, served: &Served, bound: SocketAddr, allowed: &[String]) -> Route {
+    let host = match served_host(r, served, bound, "this Foxglove WebSocket server serves ws://") {
+        Ok(h) => h,
+        Err(refusal) => return refusal,
+    };
+    if let Some(origin) = &r.origin {
+        let o = normal_origin(origin);
+        if !(FOXGLOVE_APP_ORIGINS.contains(&o.as_str()) || allowed.contains(&o)) {
+            return Route::Refuse(
+                FORBIDDEN,
+                format!(
+                    "a browser page of {origin} is not let in: only the Foxglove app ({}) and the \
+                     origins given with --foxglove-allow-origin",
+                    FOXGLOVE_APP_ORIGINS.join(", ")
+                ),
+            );
+        }
+    }
+    match (&r.websocket_key, r.upgrade) {
+        (Some(key), true) => Route::Stream(key.clone()),
+        _ => Route::Refuse(
+            BAD,
+            format!("ws://{host}/ is a Foxglove WebSocket server: open it in the Foxglove app"),
+        ),
     }
 }
 
@@ -441,6 +518,50 @@ mod tests {
         }
         head += "Upgrade: websocket\r\nSec-WebSocket-Key: k\r\n\r\n";
         Request::parse(head.as_bytes()).unwrap()
+    }
+
+    #[test]
+    fn foxglove_lets_in_native_clients_and_its_app() {
+        let bound = addr("127.0.0.1:8765");
+        let served = Served::new(None, bound);
+        let mine = allowed_origin("HTTP://Lab-PC.local:3000/").unwrap();
+        assert_eq!(mine, "http://lab-pc.local:3000");
+        let go = |h: &str, o: Option<&str>| match route_foxglove(
+            &request("/", Some(h), o),
+            &served,
+            bound,
+            std::slice::from_ref(&mine),
+        ) {
+            Route::Stream(_) => "stream".to_owned(),
+            Route::Refuse(s, _) => s[..3].to_owned(),
+            Route::Page => "page".to_owned(),
+        };
+        for host in ["127.0.0.1:8765", "localhost:8765"] {
+            assert_eq!(go(host, None), "stream", "{host}");
+            assert_eq!(go(host, Some("https://app.foxglove.dev")), "stream");
+            assert_eq!(go(host, Some("https://app.foxglove.dev/")), "stream");
+            assert_eq!(go(host, Some("http://lab-pc.local:3000")), "stream");
+            for foreign in [
+                "http://evil.example",
+                "https://app.foxglove.dev.evil.example",
+                "null",
+                "http://app.foxglove.dev",
+            ] {
+                assert_eq!(go(host, Some(foreign)), "403", "{foreign}");
+            }
+        }
+        assert_eq!(go("evil.example:8765", None), "403");
+        assert_eq!(go("127.0.0.1:8766", None), "403");
+        for bad in [
+            "*",
+            "https://",
+            "ftp://x",
+            "https://a/b",
+            "https://a:99999",
+            "app.foxglove.dev",
+        ] {
+            assert!(allowed_origin(bad).is_err(), "{bad}");
+        }
     }
 
     #[test]

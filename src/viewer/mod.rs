@@ -37,7 +37,9 @@ pub(crate) mod server;
 mod tap;
 mod update;
 
-pub use access::{MAX_TOKEN_LEN, MIN_TOKEN_LEN, ViewerAddress, ViewerToken, token_required};
+pub use access::{
+    FOXGLOVE_APP_ORIGINS, MAX_TOKEN_LEN, MIN_TOKEN_LEN, ViewerAddress, ViewerToken, allowed_origin, token_required,
+};
 pub use server::{
     MAX_CLIENTS, MAX_CLIENTS_PER_ADDRESS, MAX_HEAD, MAX_PENDING, MAX_PENDING_PER_CLIENT, PING_EVERY, REQUEST_TIMEOUT,
     STALE_AFTER, ViewerCounts,

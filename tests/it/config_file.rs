@@ -43,6 +43,7 @@ const EVERY_OPTION: &[&str] = &[
     "--ros2-interface=lo",
     "--foxglove=127.0.0.1:0",
     "--foxglove-hz=10",
+    "--foxglove-allow-origin=http://lab-pc.local:3000",
     "--uncertainty",
     "--uncertainty-method=sigma-point",
     "--wrench-sigma=0.1,0.1,0.1,0.01,0.01,0.001",

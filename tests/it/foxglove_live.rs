@@ -80,6 +80,7 @@ fn a_foxglove_client_sees_the_daemons_shapes() {
             rod_length: rod.length,
             max_rate_hz: 100.0,
             name: "rodshape test".into(),
+            allow_origins: Vec::new(),
         },
         clock,
     )

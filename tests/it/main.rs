@@ -77,6 +77,7 @@ mod fuzz_long;
 mod refusals;
 
 // Recordings, ROS 2 and Foxglove, against independent implementations where one runs here.
+mod foxglove_access;
 mod foxglove_live;
 mod mcap_python;
 mod mcap_roundtrip;

@@ -58,6 +58,7 @@ fn with_ros2_and_foxglove_every_sample_is_estimated_and_the_thread_allocates_not
             rod_length: rod.length,
             max_rate_hz: 1000.0,
             name: "rodshape".into(),
+            allow_origins: Vec::new(),
         },
         clock,
     )
