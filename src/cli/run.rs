@@ -240,21 +240,25 @@ enum SensorSpec {
 impl SensorSpec {
     /// Opens the sensor, waiting up to `wait` for one that is not there yet (the same
     /// back-off as a reconnect), unless `stop` is set first.
-    /// A simulated sensor also publishes its base orientations to `poses_to`, when given.
+    /// A simulated sensor also publishes its base orientations to `poses_to`'s address,
+    /// when given, which then hears only the simulator.
     fn open(
         self,
         wait: Duration,
         stop: &AtomicBool,
         clock: Clock,
-        poses_to: Option<std::net::SocketAddr>,
+        poses_to: Option<(std::net::SocketAddr, &mut BasePoseStream)>,
     ) -> anyhow::Result<Box<dyn Source>> {
         Ok(match self {
             SensorSpec::Sim(scene, name) => {
                 let source = SimSource::new(*scene, name)?;
                 match poses_to {
-                    Some(to) => {
-                        eprintln!("rodshape: the simulator publishes its base orientation to udp://{to}");
-                        Box::new(source.with_base_pose(to)?)
+                    Some((to, poses)) => {
+                        let source = source.with_base_pose(to)?;
+                        let from = source.base_pose_sender()?;
+                        poses.hear_only(from)?;
+                        eprintln!("rodshape: the simulator publishes its base orientation to udp://{to} from {from}");
+                        Box::new(source)
                     }
                     None => Box::new(source),
                 }
@@ -715,11 +719,19 @@ fn base_pose_stream(
     ros2: &super::ros::Ros2Args,
     spec: Option<&BasePoseSpec>,
     mounting: Mounting,
+    simulator_sends: bool,
 ) -> anyhow::Result<Option<BasePoseStream>> {
     Ok(match spec {
         None => None,
-        Some(BasePoseSpec::Udp(address)) => {
-            let stream = BasePoseStream::udp(*address)?;
+        Some(BasePoseSpec::Udp(address, from)) => {
+            use rodshape::daemon::base_pose::Sender;
+            let sender = match from {
+                Some(f) => Sender::Named(*f),
+                // The simulator of the run sends them: heard once it is open.
+                None if simulator_sends => Sender::Later,
+                None => Sender::First,
+            };
+            let stream = BasePoseStream::udp(*address, sender)?;
             eprintln!(
                 "rodshape: reading the base's orientation on {} (stale after {} ms)",
                 stream.describe(),
@@ -761,7 +773,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
         sinks.push(Box::new(ViewerSink::new(tap)));
     }
-    let poses = base_pose_stream(&args, &ros2, checked.base_pose.as_ref(), checked.sensor.mounting())?;
+    let simulator_sends = matches!(&checked.sensor, SensorSpec::Sim(scene, _) if scene.base_pose.is_some());
+    let poses = base_pose_stream(
+        &args,
+        &ros2,
+        checked.base_pose.as_ref(),
+        checked.sensor.mounting(),
+        simulator_sends,
+    )?;
     let Checked {
         sensor,
         rod,
@@ -772,8 +791,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     } = checked;
     // A simulated sensor with a tilting base plays the robot too: it publishes the base's
     // orientation to the daemon's UDP stream.
-    let poses_to = match &sensor {
-        SensorSpec::Sim(scene, _) if scene.base_pose.is_some() => poses.as_ref().and_then(BasePoseStream::udp_address),
+    let mut poses = poses;
+    let poses_to = match (&sensor, poses.as_mut()) {
+        (SensorSpec::Sim(scene, _), Some(p)) if scene.base_pose.is_some() => p.udp_address().map(|a| (a, p)),
         _ => None,
     };
     say(&format!("opening the {}", sensor.describe()));

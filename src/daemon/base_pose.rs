@@ -7,6 +7,14 @@
 //!   (the base's orientation in a world with z up, `v_world = R v_base`), checked: finite
 //!   numbers, a unit quaternion within [`UNIT_TOLERANCE`]; anything else is counted and
 //!   said, never used.
+//! - Only one sender is heard ([`BasePoseSpec::Udp`]): the one named with
+//!   `udp://BIND?from=IP:PORT`, else the simulator of the same run, else the first that
+//!   sends a good pose (said); a datagram from any other is refused.
+//! - A time `t` may not go back (by more than nothing) nor run ahead of the host's clock:
+//!   a pose is refused when its `t` is before the last one used, or after it by more than
+//!   the host time since then plus [`MAX_AHEAD`]; after [`RESYNC_AFTER`] without a pose
+//!   used, the next good one is taken as the new start (a sender that restarted).
+//! - Each refusal is counted by its reason ([`PoseCounts`]) for the status line and the summary.
 //! - [`PoseInput`]: the reader thread's end (the UDP reader here, the ROS 2 `/tf` reader
 //!   in [`crate::ros2`]): checks an orientation, turns it into gravity in the base frame
 //!   (`R^T (0, 0, -9.81)` m/s², as `--base-orientation`), and writes it into the slot.
@@ -38,6 +46,13 @@ pub const DEFAULT_MAX_AGE: Duration = Duration::from_millis(100);
 /// wide enough for orientations printed with a few digits or computed in f32, narrow
 /// enough to refuse what is not a rotation (a vector, a zero, Euler angles).
 pub const UNIT_TOLERANCE: f64 = 1e-3;
+
+/// How far a pose's `t` may run ahead of the host's clock: at most the host time since
+/// the last pose used plus this, s.
+pub const MAX_AHEAD: f64 = 1.0;
+
+/// After this long without a pose used, the next good one starts the stream's time anew.
+pub const RESYNC_AFTER: Duration = Duration::from_secs(5);
 
 /// One base orientation as the estimating thread takes it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -74,6 +89,36 @@ pub enum PoseRejection {
         norm: f64,
         /// The quaternion given, w, x, y, z.
         orientation: [f64; 4],
+    },
+    /// A datagram from another sender than the stream's.
+    #[error("a datagram from {from}, not from the stream's sender ({sender}): refused")]
+    ForeignSender {
+        /// Who sent it.
+        from: SocketAddr,
+        /// The sender heard, as said.
+        sender: String,
+    },
+    /// A time before the last one used.
+    #[error("t = {t} is before the last pose used (t = {last}): a pose's time never goes back")]
+    WentBack {
+        /// The time given.
+        t: f64,
+        /// The last one used.
+        last: f64,
+    },
+    /// A time further ahead of the last one used than the host's clock went.
+    #[error(
+        "t = {t} is {ahead:.3} s past the last pose used (t = {last}) while the host's clock went {host:.3} s: refused (at most 1 s ahead)"
+    )]
+    Ahead {
+        /// The time given.
+        t: f64,
+        /// The last one used.
+        last: f64,
+        /// `t - last`, s.
+        ahead: f64,
+        /// Host time since the last one used, s.
+        host: f64,
     },
 }
 
@@ -144,8 +189,9 @@ pub enum BasePoseError {
 /// Where the base poses come from (`--base-pose`).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum BasePoseSpec {
-    /// `udp://IP:PORT`: JSON datagrams on a loopback address.
-    Udp(SocketAddr),
+    /// `udp://IP:PORT[?from=IP:PORT]`: JSON datagrams on a loopback address, from the
+    /// sender named (else from the first one heard).
+    Udp(SocketAddr, Option<SocketAddr>),
     /// `ros2:/TOPIC`: `tf2_msgs/msg/TFMessage` (`/tf`).
     Ros2(String),
 }
@@ -167,6 +213,25 @@ impl BasePoseSpec {
         let Some(rest) = text.strip_prefix("udp://") else {
             return Err(err("expected udp://127.0.0.1:PORT or ros2:/tf".into()));
         };
+        let (rest, from) = match rest.split_once('?') {
+            None => (rest, None),
+            Some((rest, query)) => {
+                let from = query
+                    .strip_prefix("from=")
+                    .ok_or_else(|| err(format!("{query:?}: the one option is ?from=IP:PORT (the sender heard)")))?;
+                let from: SocketAddr = from.parse().map_err(|_| {
+                    err(format!(
+                        "from={from}: expected the sender's IP:PORT, e.g. from=127.0.0.1:9871"
+                    ))
+                })?;
+                if !from.ip().is_loopback() || from.port() == 0 {
+                    return Err(err(format!(
+                        "from={from}: the sender is on this machine (a loopback address) and has a port"
+                    )));
+                }
+                (rest, Some(from))
+            }
+        };
         let addr: SocketAddr = match rest.parse() {
             Ok(a) => a,
             Err(_) => {
@@ -186,8 +251,27 @@ impl BasePoseSpec {
                 addr.ip()
             )));
         }
-        Ok(Self::Udp(addr))
+        Ok(Self::Udp(addr, from))
     }
+}
+
+/// Whom a UDP stream hears.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sender {
+    /// The first sender of a good pose, from then on.
+    First,
+    /// This one only (`?from=`).
+    Named(SocketAddr),
+    /// Nobody until [`BasePoseStream::hear_only`] names the sender (the simulator of the run).
+    Later,
+}
+
+/// The sender a stream hears, shared by the stream and its reader.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Heard {
+    Anyone,
+    Only(SocketAddr),
+    Nobody,
 }
 
 /// Words of the slot: t, w, x, y, z, gx, gy, gz, arrival (ns since the slot's epoch).
@@ -236,8 +320,35 @@ pub struct PoseCounters {
     pub received: AtomicU64,
     /// Orientations written into the slot.
     pub accepted: AtomicU64,
-    /// Orientations refused (see [`PoseRejection`]).
+    /// Orientations refused (see [`PoseRejection`]), all reasons.
     pub rejected: AtomicU64,
+    /// Of them: from another sender.
+    pub foreign: AtomicU64,
+    /// Of them: a time that went back.
+    pub went_back: AtomicU64,
+    /// Of them: a time ahead of the host's clock.
+    pub ahead: AtomicU64,
+    /// Of them: not a unit quaternion.
+    pub not_unit: AtomicU64,
+    /// Of them: malformed, NaN or infinite.
+    pub malformed: AtomicU64,
+}
+
+impl PoseCounters {
+    /// The counts so far.
+    pub fn snapshot(&self) -> PoseCounts {
+        let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        PoseCounts {
+            received: load(&self.received),
+            accepted: load(&self.accepted),
+            rejected: load(&self.rejected),
+            foreign: load(&self.foreign),
+            went_back: load(&self.went_back),
+            ahead: load(&self.ahead),
+            not_unit: load(&self.not_unit),
+            malformed: load(&self.malformed),
+        }
+    }
 }
 
 /// The counts at the end of a run.
@@ -247,8 +358,36 @@ pub struct PoseCounts {
     pub received: u64,
     /// Orientations used (written into the slot).
     pub accepted: u64,
-    /// Orientations refused.
+    /// Orientations refused, all reasons (the sum of the five below).
     pub rejected: u64,
+    /// Refused: from another sender than the stream's.
+    pub foreign: u64,
+    /// Refused: a time before the last one used.
+    pub went_back: u64,
+    /// Refused: a time ahead of the host's clock.
+    pub ahead: u64,
+    /// Refused: not a unit quaternion.
+    pub not_unit: u64,
+    /// Refused: malformed, NaN or infinite.
+    pub malformed: u64,
+}
+
+impl PoseCounts {
+    /// The refusals by reason, e.g. "3 from another sender, 1 time went back" ("" for none).
+    pub fn reasons(&self) -> String {
+        [
+            (self.foreign, "from another sender"),
+            (self.went_back, "time went back"),
+            (self.ahead, "time ahead of the host clock"),
+            (self.not_unit, "not a unit quaternion"),
+            (self.malformed, "malformed"),
+        ]
+        .iter()
+        .filter(|(n, _)| *n > 0)
+        .map(|(n, why)| format!("{n} {why}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+    }
 }
 
 /// Messages of the reader thread, printed by the daemon's reporting thread.
@@ -261,6 +400,12 @@ pub struct PoseInput {
     messages: Arc<PoseMessages>,
     last_said: Option<Instant>,
     first: bool,
+    /// The sender heard (UDP); shared with the stream (which may name it).
+    sender: Arc<std::sync::Mutex<Heard>>,
+    /// The sender the last pose used came from (a new one starts the time anew).
+    heard: Option<SocketAddr>,
+    /// The time and arrival of the last pose used.
+    last: Option<(f64, Instant)>,
 }
 
 impl PoseInput {
@@ -274,8 +419,36 @@ impl PoseInput {
         }
     }
 
-    /// A checked unit quaternion.
+    /// Whether `t`, arrived at `arrival`, follows the last pose used (see the module).
+    fn in_time(&self, t: f64, arrival: Instant) -> Result<(), PoseRejection> {
+        let Some((last, at)) = self.last else {
+            return Ok(());
+        };
+        let host = arrival.saturating_duration_since(at);
+        if host >= RESYNC_AFTER {
+            return Ok(());
+        }
+        let host = host.as_secs_f64();
+        if t < last {
+            return Err(PoseRejection::WentBack { t, last });
+        }
+        if t - last > host + MAX_AHEAD {
+            return Err(PoseRejection::Ahead {
+                t,
+                last,
+                ahead: t - last,
+                host,
+            });
+        }
+        Ok(())
+    }
+
+    /// A checked unit quaternion: used if its time follows the last one's.
     fn accept(&mut self, t: f64, q: DQuat, arrival: Instant) {
+        if let Err(e) = self.in_time(t, arrival) {
+            return self.reject(&e);
+        }
+        self.last = Some((t, arrival));
         let gravity = gravity_in_base(q);
         self.writer.write(&BasePose {
             t,
@@ -293,8 +466,32 @@ impl PoseInput {
         self.counters.accepted.fetch_add(1, Ordering::Relaxed);
     }
 
-    /// Counts a refused message and says why (the first, then at most once a second).
-    pub fn reject(&mut self, why: &dyn std::fmt::Display) {
+    /// Counts a refused pose by its reason and says why (the first, then at most once a second).
+    fn reject(&mut self, why: &PoseRejection) {
+        self.count_reason(why);
+        self.refuse(why);
+    }
+
+    /// [`PoseInput::reject`] of a pose described by `context` (e.g. the topic and frame).
+    pub fn reject_in(&mut self, context: &str, why: &PoseRejection) {
+        self.count_reason(why);
+        self.refuse(&format!("{context}: {why}"));
+    }
+
+    fn count_reason(&self, why: &PoseRejection) {
+        let c = &self.counters;
+        let reason = match why {
+            PoseRejection::ForeignSender { .. } => &c.foreign,
+            PoseRejection::WentBack { .. } => &c.went_back,
+            PoseRejection::Ahead { .. } => &c.ahead,
+            PoseRejection::NotUnit { .. } => &c.not_unit,
+            PoseRejection::Syntax(_) | PoseRejection::NonFinite { .. } => &c.malformed,
+        };
+        reason.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Counts a refusal in all and says it (the first, then at most once a second).
+    fn refuse(&mut self, why: &dyn std::fmt::Display) {
         let n = self.counters.rejected.fetch_add(1, Ordering::Relaxed) + 1;
         if self.last_said.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
             self.last_said = Some(Instant::now());
@@ -308,6 +505,47 @@ impl PoseInput {
         match parse_datagram(bytes) {
             Ok((t, q)) => self.accept(t, q, arrival),
             Err(e) => self.reject(&e),
+        }
+    }
+
+    /// A datagram of the UDP stream from `from`: refused unless `from` is the stream's
+    /// sender; with anyone heard yet ([`Sender::First`]), the first whose datagram is a good
+    /// pose becomes it.
+    pub fn datagram_from(&mut self, bytes: &[u8], from: SocketAddr, arrival: Instant) {
+        let heard = self.sender.lock().map_or(Heard::Nobody, |s| *s);
+        let foreign = |sender: String| PoseRejection::ForeignSender { from, sender };
+        match heard {
+            Heard::Only(sender) if sender == from => {
+                if self.heard != Some(from) {
+                    // Named after the poses of another were used: its time is not this one's.
+                    self.heard = Some(from);
+                    self.last = None;
+                }
+                self.datagram(bytes, arrival)
+            }
+            Heard::Only(sender) => {
+                self.counters.received.fetch_add(1, Ordering::Relaxed);
+                self.reject(&foreign(sender.to_string()))
+            }
+            Heard::Nobody => {
+                self.counters.received.fetch_add(1, Ordering::Relaxed);
+                self.reject(&foreign("none yet".into()))
+            }
+            Heard::Anyone => {
+                let before = self.counters.accepted.load(Ordering::Relaxed);
+                self.datagram(bytes, arrival);
+                if self.counters.accepted.load(Ordering::Relaxed) > before {
+                    self.heard = Some(from);
+                    if let Ok(mut s) = self.sender.lock() {
+                        if *s == Heard::Anyone {
+                            *s = Heard::Only(from);
+                        }
+                    }
+                    self.say(format!(
+                        "base poses are heard from {from} only from now on (name the sender with ?from=IP:PORT to fix it beforehand)"
+                    ));
+                }
+            }
         }
     }
 
@@ -328,6 +566,9 @@ pub struct BasePoseStream {
     thread: Option<JoinHandle<()>>,
     describe: String,
     udp: Option<SocketAddr>,
+    sender: Arc<std::sync::Mutex<Heard>>,
+    /// Whether the sender was named (`?from=`).
+    named: bool,
 }
 
 impl BasePoseStream {
@@ -342,6 +583,7 @@ impl BasePoseStream {
         });
         let counters = Arc::new(PoseCounters::default());
         let messages = Arc::new(ArrayQueue::new(64));
+        let sender = Arc::new(std::sync::Mutex::new(Heard::Anyone));
         let input = PoseInput {
             writer: PoseWriter {
                 slot: Arc::clone(&slot),
@@ -350,6 +592,9 @@ impl BasePoseStream {
             messages: Arc::clone(&messages),
             last_said: None,
             first: true,
+            sender: Arc::clone(&sender),
+            heard: None,
+            last: None,
         };
         (
             Self {
@@ -362,6 +607,8 @@ impl BasePoseStream {
                 thread: None,
                 describe: describe.into(),
                 udp: None,
+                sender,
+                named: false,
             },
             input,
         )
@@ -379,8 +626,8 @@ impl BasePoseStream {
     }
 
     /// Binds `address` (a loopback address; port 0: a free one) and reads its datagrams
-    /// on a thread of its own.
-    pub fn udp(address: SocketAddr) -> Result<Self, BasePoseError> {
+    /// on a thread of its own, heard from `from` only (see [`Sender`]).
+    pub fn udp(address: SocketAddr, from: Sender) -> Result<Self, BasePoseError> {
         if !address.ip().is_loopback() {
             return Err(BasePoseError::Spec {
                 given: format!("udp://{address}"),
@@ -396,8 +643,20 @@ impl BasePoseStream {
             .set_read_timeout(Some(Duration::from_millis(50)))
             .map_err(socket_err)?;
         let bound = socket.local_addr().map_err(socket_err)?;
-        let (mut stream, mut input) = Self::new(format!("base poses on udp://{bound}"));
+        let describe = match from {
+            Sender::Named(f) => format!("base poses on udp://{bound} from {f}"),
+            _ => format!("base poses on udp://{bound}"),
+        };
+        let (mut stream, mut input) = Self::new(describe);
         stream.udp = Some(bound);
+        stream.named = matches!(from, Sender::Named(_));
+        if let Ok(mut s) = stream.sender.lock() {
+            *s = match from {
+                Sender::First => Heard::Anyone,
+                Sender::Named(f) => Heard::Only(f),
+                Sender::Later => Heard::Nobody,
+            };
+        }
         let stop = stream.stop_flag();
         let thread = thread::Builder::new()
             .name("rodshape-base-pose".into())
@@ -405,8 +664,8 @@ impl BasePoseStream {
                 // A datagram is at most a few hundred bytes; a longer one is cut and refused.
                 let mut buf = [0u8; 2048];
                 while !stop.load(Ordering::Acquire) {
-                    match socket.recv(&mut buf) {
-                        Ok(n) => input.datagram(&buf[..n], Instant::now()),
+                    match socket.recv_from(&mut buf) {
+                        Ok((n, from)) => input.datagram_from(&buf[..n], from, Instant::now()),
                         Err(e)
                             if matches!(
                                 e.kind(),
@@ -433,6 +692,31 @@ impl BasePoseStream {
     /// The UDP address bound, when the stream is UDP (port 0 given: the one taken).
     pub fn udp_address(&self) -> Option<SocketAddr> {
         self.udp
+    }
+
+    /// Hears the UDP stream from `sender` only (the simulator of the same run, which sends
+    /// from a port of its own); refused when `?from=` named another.
+    pub fn hear_only(&mut self, sender: SocketAddr) -> Result<(), BasePoseError> {
+        let mut s = self
+            .sender
+            .lock()
+            .map_err(|_| BasePoseError::Thread("poisoned".into()))?;
+        match *s {
+            Heard::Only(named) if self.named && named != sender => Err(BasePoseError::Spec {
+                given: self.describe.clone(),
+                message: format!(
+                    "the simulator sends its base poses from {sender}, not from {named}: leave ?from= out with a simulated sensor"
+                ),
+            }),
+            _ => {
+                *s = Heard::Only(sender);
+                self.describe = format!(
+                    "{} from {sender}",
+                    self.describe.split(" from ").next().unwrap_or_default()
+                );
+                Ok(())
+            }
+        }
     }
 
     /// The newest orientation, or `None` before the first. Never waits, never allocates:
@@ -478,12 +762,7 @@ impl BasePoseStream {
 
     /// The counts so far.
     pub fn counts(&self) -> PoseCounts {
-        let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
-        PoseCounts {
-            received: load(&self.counters.received),
-            accepted: load(&self.counters.accepted),
-            rejected: load(&self.counters.rejected),
-        }
+        self.counters.snapshot()
     }
 
     /// Stops the reader thread and returns the final counts.
@@ -545,11 +824,18 @@ mod tests {
     fn specs_are_loopback_addresses_or_ros2_topics() {
         assert_eq!(
             BasePoseSpec::parse("udp://127.0.0.1:9870").unwrap(),
-            BasePoseSpec::Udp("127.0.0.1:9870".parse().unwrap())
+            BasePoseSpec::Udp("127.0.0.1:9870".parse().unwrap(), None)
         );
         assert_eq!(
             BasePoseSpec::parse("udp://[::1]:9870").unwrap(),
-            BasePoseSpec::Udp("[::1]:9870".parse().unwrap())
+            BasePoseSpec::Udp("[::1]:9870".parse().unwrap(), None)
+        );
+        assert_eq!(
+            BasePoseSpec::parse("udp://127.0.0.1:9870?from=127.0.0.1:9871").unwrap(),
+            BasePoseSpec::Udp(
+                "127.0.0.1:9870".parse().unwrap(),
+                Some("127.0.0.1:9871".parse().unwrap())
+            )
         );
         assert_eq!(
             BasePoseSpec::parse("ros2:/tf").unwrap(),
@@ -563,6 +849,10 @@ mod tests {
             ("udp://127.0.0.1", "a port number"),
             ("tcp://127.0.0.1:1", "expected udp://"),
             ("ros2:", "ros2:/TOPIC"),
+            ("udp://127.0.0.1:9870?to=127.0.0.1:1", "?from=IP:PORT"),
+            ("udp://127.0.0.1:9870?from=robot:1", "the sender's IP:PORT"),
+            ("udp://127.0.0.1:9870?from=10.0.0.1:1", "loopback"),
+            ("udp://127.0.0.1:9870?from=127.0.0.1:0", "has a port"),
         ] {
             let e = BasePoseSpec::parse(bad).unwrap_err().to_string();
             assert!(e.contains(says), "{bad}: {e}");
@@ -615,8 +905,70 @@ mod tests {
     }
 
     #[test]
+    fn a_time_that_goes_back_or_runs_ahead_is_refused() {
+        let (stream, mut input) = BasePoseStream::new("test");
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let id = [1.0, 0.0, 0.0, 0.0];
+        input.offer(10.0, id, at(0));
+        input.offer(10.1, id, at(100));
+        // Back; ahead of the host's 0.2 s by more than MAX_AHEAD; equal is not back.
+        input.offer(10.05, id, at(200));
+        input.offer(11.5, id, at(300));
+        input.offer(10.1, id, at(300));
+        input.offer(10.1 + MAX_AHEAD, id, at(400));
+        // After RESYNC_AFTER without a pose used, the next good one starts anew.
+        input.offer(0.5, id, at(400) + RESYNC_AFTER);
+        let c = stream.counts();
+        assert_eq!((c.received, c.accepted, c.rejected), (7, 5, 2), "{c:?}");
+        assert_eq!((c.went_back, c.ahead), (1, 1), "{c:?}");
+        assert_eq!(c.reasons(), "1 time went back, 1 time ahead of the host clock");
+        let said: Vec<String> = std::iter::from_fn(|| stream.messages().pop()).collect();
+        assert!(said.iter().any(|m| m.contains("t = 10.05 is before")), "{said:?}");
+    }
+
+    #[test]
+    fn a_named_sender_is_the_only_one_heard() {
+        let ours = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let other = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let named = ours.local_addr().unwrap();
+        let mut stream = BasePoseStream::udp("127.0.0.1:0".parse().unwrap(), Sender::Named(named)).unwrap();
+        let to = stream.udp_address().unwrap();
+        other.send_to(br#"{"t":999,"orientation":[0,1,0,0]}"#, to).unwrap();
+        ours.send_to(br#"{"t":1,"orientation":[1,0,0,0]}"#, to).unwrap();
+        ours.send_to(br#"{"t":2,"orientation":[0.9,0,0,0]}"#, to).unwrap();
+        let t0 = Instant::now();
+        while stream.counts().received < 3 && t0.elapsed() < Duration::from_secs(5) {
+            thread::sleep(Duration::from_millis(1));
+        }
+        assert_eq!(stream.newest().unwrap().t, 1.0);
+        let c = stream.finish();
+        assert_eq!((c.accepted, c.foreign, c.not_unit), (1, 1, 1), "{c:?}");
+        // A simulator named later: nobody heard before it.
+        let mut stream = BasePoseStream::udp("127.0.0.1:0".parse().unwrap(), Sender::Later).unwrap();
+        let to = stream.udp_address().unwrap();
+        other.send_to(br#"{"t":999,"orientation":[0,1,0,0]}"#, to).unwrap();
+        let t0 = Instant::now();
+        while stream.counts().received < 1 && t0.elapsed() < Duration::from_secs(5) {
+            thread::sleep(Duration::from_millis(1));
+        }
+        stream.hear_only(named).unwrap();
+        ours.send_to(br#"{"t":1,"orientation":[1,0,0,0]}"#, to).unwrap();
+        while stream.counts().received < 2 && t0.elapsed() < Duration::from_secs(5) {
+            thread::sleep(Duration::from_millis(1));
+        }
+        assert_eq!(stream.newest().unwrap().t, 1.0);
+        let c = stream.finish();
+        assert_eq!((c.accepted, c.foreign), (1, 1), "{c:?}");
+        // ?from= naming another than the simulator is refused.
+        let mut stream = BasePoseStream::udp("127.0.0.1:0".parse().unwrap(), Sender::Named(named)).unwrap();
+        let e = stream.hear_only(other.local_addr().unwrap()).unwrap_err().to_string();
+        assert!(e.contains("leave ?from= out"), "{e}");
+    }
+
+    #[test]
     fn the_udp_reader_takes_good_datagrams_and_counts_the_rest() {
-        let mut stream = BasePoseStream::udp("127.0.0.1:0".parse().unwrap()).unwrap();
+        let mut stream = BasePoseStream::udp("127.0.0.1:0".parse().unwrap(), Sender::First).unwrap();
         let to = stream.udp_address().unwrap();
         assert!(stream.newest().is_none());
         let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -638,13 +990,16 @@ mod tests {
             PoseCounts {
                 received: 3,
                 accepted: 1,
-                rejected: 2
+                rejected: 2,
+                not_unit: 1,
+                malformed: 1,
+                ..PoseCounts::default()
             }
         );
         let said: Vec<String> = std::iter::from_fn(|| stream.messages().pop()).collect();
         assert!(said.iter().any(|m| m.contains("rejected (1 so far)")), "{said:?}");
         assert!(
-            BasePoseStream::udp("10.0.0.1:9".parse().unwrap())
+            BasePoseStream::udp("10.0.0.1:9".parse().unwrap(), Sender::First)
                 .unwrap_err()
                 .to_string()
                 .contains("loopback")

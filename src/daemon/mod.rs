@@ -768,10 +768,15 @@ fn status_line(
         ));
     }
     if let Some(p) = poses {
+        let p = p.snapshot();
+        let reasons = match p.reasons() {
+            r if r.is_empty() => r,
+            r => format!(": {r}"),
+        };
         text.push_str(&format!(
-            " | base poses {} (rejected {}), stale gravity {}",
-            p.accepted.load(Ordering::Relaxed),
-            p.rejected.load(Ordering::Relaxed),
+            " | base poses {} (rejected {}{reasons}), stale gravity {}",
+            p.accepted,
+            p.rejected,
             load(&shared.stale_gravity)
         ));
     }

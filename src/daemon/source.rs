@@ -266,6 +266,11 @@ impl SimSource {
         Ok(self)
     }
 
+    /// The address the base orientations are sent from (`with_base_pose`).
+    pub fn base_pose_sender(&self) -> Result<std::net::SocketAddr, SceneError> {
+        self.source.base_pose_sender()
+    }
+
     /// The sample period a scene's sensor streams at, s.
     pub fn sample_period_of(scene: &Scene) -> f64 {
         scene.sensor.sample_period()

@@ -251,8 +251,15 @@ impl std::fmt::Display for Summary {
         if let Some(p) = &self.base_pose {
             writeln!(
                 f,
-                "  base poses: {} received, {} used, {} rejected; {} estimates flagged stale_gravity",
-                p.received, p.accepted, p.rejected, self.stale_gravity
+                "  base poses: {} received, {} used, {} rejected{}; {} estimates flagged stale_gravity",
+                p.received,
+                p.accepted,
+                p.rejected,
+                match p.reasons() {
+                    r if r.is_empty() => r,
+                    r => format!(" ({r})"),
+                },
+                self.stale_gravity
             )?;
         }
         line(f, "compute", &self.compute)?;

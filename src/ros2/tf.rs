@@ -270,7 +270,7 @@ impl TfReader {
                     }
                     Err(e) if ours => self
                         .input
-                        .reject(&format!("{topic}: the transform of {:?}: {e}", t.child_frame_id)),
+                        .reject_in(&format!("{topic}: the transform of {:?}", t.child_frame_id), &e),
                     Err(_) => {}
                 }
             }

@@ -169,6 +169,20 @@ impl SimulatedSensor {
         Ok(self)
     }
 
+    /// The address the base orientations are sent from (`with_base_pose`).
+    pub fn base_pose_sender(&self) -> Result<std::net::SocketAddr, SceneError> {
+        let p = self.poses.as_ref().ok_or_else(|| SceneError::Invalid {
+            key: "base_pose".into(),
+            value: "none".into(),
+            expected: "a simulator publishing its base poses (with_base_pose)".into(),
+        })?;
+        p.socket.local_addr().map_err(|e| SceneError::Io {
+            what: "base-pose socket",
+            path: p.target.to_string(),
+            message: e.to_string(),
+        })
+    }
+
     /// Base orientations sent and those the system refused (`with_base_pose`).
     pub fn base_poses_sent(&self) -> (u64, u64) {
         self.poses.as_ref().map_or((0, 0), |p| (p.sent, p.failed))

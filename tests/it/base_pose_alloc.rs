@@ -30,7 +30,11 @@ fn live_base_pose_and_internal_loads_allocate_nothing() {
     // A strain limit too: the loads feed both the flag and the records.
     scene.rod = scene.rod.clone().with_section(Some(0.01), Some(1e-3)).unwrap();
     let rod = scene.rod.clone();
-    let poses = BasePoseStream::udp("127.0.0.1:0".parse().unwrap()).unwrap();
+    let poses = BasePoseStream::udp(
+        "127.0.0.1:0".parse().unwrap(),
+        rodshape::daemon::base_pose::Sender::First,
+    )
+    .unwrap();
     let source = SimSource::new(scene, "tilt".into())
         .unwrap()
         .with_base_pose(poses.udp_address().unwrap())

@@ -54,7 +54,11 @@ fn run_scene(scene: Scene, live: bool, seconds: f64, dir: &Path) -> (Summary, Ve
     };
     let stop = Arc::new(AtomicBool::new(false));
     let summary = if live {
-        let poses = BasePoseStream::udp("127.0.0.1:0".parse().unwrap()).unwrap();
+        let poses = BasePoseStream::udp(
+            "127.0.0.1:0".parse().unwrap(),
+            rodshape::daemon::base_pose::Sender::First,
+        )
+        .unwrap();
         let source = SimSource::new(scene, "tilt".into())
             .unwrap()
             .with_base_pose(poses.udp_address().unwrap())

@@ -54,6 +54,7 @@ mod sinks_alloc;
 mod uncertainty_alloc;
 
 // The daemon end to end.
+mod base_pose_spoofing;
 mod bench_latency;
 mod daemon;
 mod daemon_base_pose;
