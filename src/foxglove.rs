@@ -13,7 +13,7 @@
 //! encodes and hands each message to it, and a client that is slow or absent costs
 //! only this sink (the SDK drops for a client whose queue is full).
 //!
-//! Who is let in ([`front`]): a request must name a Host the server serves (the bound
+//! Who is let in (`front`): a request must name a Host the server serves (the bound
 //! address, `localhost` on loopback); a browser page (a request with an Origin) only from
 //! the Foxglove app ([`FOXGLOVE_APP_ORIGINS`]) or an origin given in
 //! [`FoxgloveOptions::allow_origins`]; a client without an Origin (not a browser) is let in.

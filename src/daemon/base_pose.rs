@@ -472,7 +472,7 @@ impl PoseInput {
         self.refuse(why);
     }
 
-    /// [`PoseInput::reject`] of a pose described by `context` (e.g. the topic and frame).
+    /// `PoseInput::reject` of a pose described by `context` (e.g. the topic and frame).
     pub fn reject_in(&mut self, context: &str, why: &PoseRejection) {
         self.count_reason(why);
         self.refuse(&format!("{context}: {why}"));
