@@ -2,9 +2,9 @@
 //! constitutive law (its sample points), the law at those points (compliance, intrinsic
 //! strain, stretch and shear, stored per point only for a profiled rod), the weight per
 //! link or per length, and the constants of the schemes' discrete maps (the tableaux,
-//! `chain-exact`'s Newton steps). The one description of the discrete map that the
-//! estimator's kernels (`estimator`) and the uncertainty's passes (`uncertainty`) both
-//! read, so that the two cannot drift apart.
+//! `chain-exact`'s Newton steps). The one description of the discrete map, which the
+//! passes (`passes`) read in every number they are instantiated on (the estimator's and
+//! the uncertainty's).
 
 pub(crate) mod law;
 pub(crate) mod tableau;
@@ -51,7 +51,7 @@ pub(crate) fn sample_points(scheme: Scheme, segments: usize, step: f64) -> (Vec<
 
 /// One rod discretised for one scheme and segment count: the law at the scheme's
 /// sample points and the mass per link or per length. Built once (with the
-/// estimator); read per sample by the kernels and by the uncertainty's passes.
+/// estimator); read per sample by the passes.
 #[derive(Clone, Debug)]
 pub(crate) struct DiscreteRod {
     /// The scheme.
@@ -147,7 +147,7 @@ impl DiscreteRod {
         }
     }
 
-    /// The weight the kernels take under `gravity` (per link or per length; `None`
+    /// The weight the passes take under `gravity` (per link or per length; `None`
     /// when zero or without mass).
     pub(crate) fn weight(&self, gravity: DVec3) -> Option<DVec3> {
         self.mass.map(|m| gravity * m).filter(|w| *w != DVec3::ZERO)

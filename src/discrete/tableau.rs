@@ -1,7 +1,7 @@
 //! The constants of the body-frame schemes' discrete maps: the Runge-Kutta tableaux
 //! (`rk6`), the Magnus step's points and Hermite weights (`magnus4`, `magnus4-f32`), and
-//! the series of its exponential. What the estimator's kernels (`estimator::body`) and
-//! the uncertainty's passes (`uncertainty::passes`) both step by.
+//! the series of its exponential. What the body-frame passes (`passes::body`) step by, in
+//! every number.
 
 /// An explicit Runge-Kutta tableau whose nodes are multiples of `h / POINTS`.
 pub(crate) trait Tableau {

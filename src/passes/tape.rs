@@ -1,4 +1,4 @@
-//! The tape of the `rk4` kernel: the interface through which `rk4` writes the values of
+//! The tape of the `rk4` pass: the interface through which `rk4` writes the values of
 //! its stages and steps as it estimates, for its sensitivity pass to read
 //! (`uncertainty::lanes` implements it on its own tapes, in f64 and in f32), and
 //! [`NoTape`], which writes nothing (the plain estimate: the writes compiled away).
