@@ -4,13 +4,14 @@
 //! estimate runs under the forged gravity, and the summary counts the forged datagrams as
 //! refused, from another sender.
 
-use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
+
+use crate::common;
 
 #[test]
 fn a_forged_base_pose_from_another_process_is_refused_and_counted() {
@@ -19,32 +20,18 @@ fn a_forged_base_pose_from_another_process_is_refused_and_counted() {
     let record = dir.join("tilt.jsonl");
     let _ = std::fs::remove_file(&record);
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes/bota-tilt.toml");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+    let mut command = Command::new(env!("CARGO_BIN_EXE_rodshape"));
+    command
         .args(["run", "--duration", "3", "--format", "none", "--stats-every", "1"])
         .args(["--scheme", "rk4", "--segments", "16"])
         .arg(format!("--sensor=sim:{}", scene.display()))
         .args(["--base-pose", "udp://127.0.0.1:0", "--record"])
-        .arg(&record)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut stderr = BufReader::new(child.stderr.take().unwrap());
-    let mut said = String::new();
-    let mut line = String::new();
-    let mut port = None;
-    while stderr.read_line(&mut line).unwrap_or(0) > 0 {
-        said.push_str(&line);
-        if let Some(rest) = line.split("base poses on udp://127.0.0.1:").nth(1) {
-            port = rest
-                .split(|c: char| !c.is_ascii_digit())
-                .next()
-                .and_then(|p| p.parse::<u16>().ok());
-            break;
-        }
-        line.clear();
-    }
+        .arg(&record);
+    let (mut child, mut stderr, rest, mut said) = common::spawn_until(&mut command, "base poses on udp://127.0.0.1:");
+    let port = rest
+        .split(|c: char| !c.is_ascii_digit())
+        .next()
+        .and_then(|p| p.parse::<u16>().ok());
     let Some(port) = port else {
         let _ = child.kill();
         let _ = child.wait();

@@ -7,12 +7,14 @@
 //!   run may open (its limit lowered to five more than it has open), leave the server
 //!   serving: a failed accept is logged, counted in the summary and retried.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+
+use crate::common;
 
 /// A daemon with `--foxglove 127.0.0.1:0`, its stderr read on a thread.
 struct Run {
@@ -38,26 +40,9 @@ impl Run {
             }
             None => Command::new(bin),
         };
-        let mut child = command
-            .args(&args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut stderr = BufReader::new(child.stderr.take().unwrap());
-        let mut said = String::new();
-        let mut line = String::new();
-        let mut address = None;
-        while stderr.read_line(&mut line).unwrap_or(0) > 0 {
-            said.push_str(&line);
-            if let Some(rest) = line.split("Foxglove WebSocket on ws://").nth(1) {
-                address = rest.split([' ', '\n']).next().and_then(|a| a.parse().ok());
-                break;
-            }
-            line.clear();
-        }
-        let Some(address) = address else {
+        command.args(&args);
+        let (mut child, mut stderr, rest, said) = common::spawn_until(&mut command, "Foxglove WebSocket on ws://");
+        let Some(address) = rest.split([' ', '\n']).next().and_then(|a| a.parse().ok()) else {
             let _ = child.kill();
             let _ = child.wait();
             panic!("no Foxglove address said: {said}");

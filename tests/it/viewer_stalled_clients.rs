@@ -5,9 +5,9 @@
 //! clients that read keep theirs, and when every place is held by a reader a new client
 //! is turned away (503).
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufReader, Read, Write};
 use std::net::{SocketAddr, TcpStream};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
@@ -16,31 +16,18 @@ use std::time::{Duration, Instant};
 use rodshape::viewer::MAX_CLIENTS_PER_ADDRESS;
 use tungstenite::Message;
 
+use crate::common;
 use crate::viewer_support::{UPGRADE, frames, websocket};
 
 /// `rodshape run --viewer 127.0.0.1:0` and the address it serves.
 fn daemon() -> (Child, BufReader<std::process::ChildStderr>, SocketAddr) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+    let mut command = Command::new(env!("CARGO_BIN_EXE_rodshape"));
+    command
         .args(["run", "--scheme", "rk4", "--segments", "8", "--duration", "120"])
-        .args(["--format", "none", "--stats-every", "0", "--viewer", "127.0.0.1:0"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut stderr = BufReader::new(child.stderr.take().unwrap());
-    let (mut said, mut line) = (String::new(), String::new());
-    while stderr.read_line(&mut line).unwrap_or(0) > 0 {
-        said.push_str(&line);
-        if let Some(url) = line.split("viewer on http://").nth(1) {
-            let address = url.trim().trim_end_matches('/').parse().unwrap();
-            return (child, stderr, address);
-        }
-        line.clear();
-    }
-    let _ = child.kill();
-    let _ = child.wait();
-    panic!("no viewer address said: {said}");
+        .args(["--format", "none", "--stats-every", "0", "--viewer", "127.0.0.1:0"]);
+    let (child, stderr, url, _) = common::spawn_until(&mut command, "viewer on http://");
+    let address = url.trim().trim_end_matches('/').parse().unwrap();
+    (child, stderr, address)
 }
 
 /// A client that upgrades and then never reads, with as large a receive buffer as the

@@ -163,3 +163,39 @@ pub fn rodshape() -> std::process::Command {
     cmd.current_dir(env!("CARGO_MANIFEST_DIR"));
     cmd
 }
+
+/// A daemon started by `command` (stdin and stdout null, stderr piped), its stderr read
+/// until a line holds `marker`: the child, its stderr for the rest, what follows the
+/// marker on that line, and all it said so far. When the daemon ends first, it is reaped
+/// and the test fails with what it said.
+pub fn spawn_until(
+    command: &mut std::process::Command,
+    marker: &str,
+) -> (
+    std::process::Child,
+    std::io::BufReader<std::process::ChildStderr>,
+    String,
+    String,
+) {
+    use std::io::BufRead;
+    use std::process::Stdio;
+    let mut child = command
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let (mut said, mut line) = (String::new(), String::new());
+    while stderr.read_line(&mut line).unwrap_or(0) > 0 {
+        said.push_str(&line);
+        if let Some(rest) = line.split(marker).nth(1) {
+            let rest = rest.to_string();
+            return (child, stderr, rest, said);
+        }
+        line.clear();
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    panic!("no {marker:?} said: {said}");
+}
