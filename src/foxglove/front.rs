@@ -215,14 +215,10 @@ impl Door for Front {
             Ok(s) => s,
             Err(e) => {
                 log::warn!("Foxglove: cannot reach the SDK's server for a client: {e}");
-                let mut client = client;
-                let _ = client.set_nonblocking(true);
-                let body = format!("the Foxglove server is not reachable: {e}\n");
-                let _ = write!(
+                server::answer(
                     client,
-                    "HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain; charset=utf-8\r\n\
-                     Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
-                    body.len()
+                    "503 Service Unavailable",
+                    &format!("the Foxglove server is not reachable: {e}"),
                 );
                 return;
             }
@@ -251,12 +247,10 @@ impl Door for Front {
                 );
                 drop(inner);
                 let _ = self.connect_inner();
-                let body = "the Foxglove server did not answer: try again\n";
-                let _ = write!(
+                server::answer(
                     client,
-                    "HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain; charset=utf-8\r\n\
-                     Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
-                    body.len()
+                    "503 Service Unavailable",
+                    "the Foxglove server did not answer: try again",
                 );
                 return;
             }

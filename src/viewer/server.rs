@@ -375,7 +375,7 @@ impl Door for Shared {
 
 /// Writes a short answer and closes; never blocks (the stream is non-blocking and
 /// the answer fits in a fresh socket's buffer; what does not fit is dropped).
-fn answer(mut stream: TcpStream, status: &str, message: &str) {
+pub(crate) fn answer(mut stream: TcpStream, status: &str, message: &str) {
     let _ = stream.set_nonblocking(true);
     let body = format!("{message}\n");
     let text = format!(

@@ -22,6 +22,8 @@ struct Run {
     address: SocketAddr,
     said: Arc<Mutex<String>>,
     reader: Option<JoinHandle<()>>,
+    /// When its address was said.
+    started: Instant,
 }
 
 impl Run {
@@ -61,11 +63,17 @@ impl Run {
             address,
             said,
             reader: Some(reader),
+            started: Instant::now(),
         }
     }
 
     /// Ends the run as Ctrl-C does (SIGTERM); its exit status and all it said.
     fn end(mut self) -> (bool, String) {
+        // A run stopped before its sensor delivered a sample ends with exit code 2
+        // (docs/deploying.md), not cleanly: let the simulated sensor deliver first (it does
+        // within milliseconds; a second is the margin for a loaded machine).
+        let up = self.started.elapsed();
+        std::thread::sleep(Duration::from_secs(1).saturating_sub(up));
         assert_eq!(unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) }, 0);
         let status = self.child.wait().unwrap();
         if let Some(r) = self.reader.take() {
