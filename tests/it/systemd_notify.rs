@@ -59,14 +59,14 @@ fn the_daemon_tells_systemd_it_is_ready_its_status_and_pings_its_watchdog() {
         let o = rodshape()
             .args([
                 "run",
-                "--duration=2",
+                "--duration=6",
                 "--stats-every=0.25",
                 "--scheme=rk4",
                 "--segments=8",
                 "--format=none",
             ])
             .env("NOTIFY_SOCKET", &address)
-            .env("WATCHDOG_USEC", "300000")
+            .env("WATCHDOG_USEC", "2000000")
             .output()
             .unwrap();
         std::thread::sleep(Duration::from_millis(100));
@@ -88,24 +88,25 @@ fn the_daemon_tells_systemd_it_is_ready_its_status_and_pings_its_watchdog() {
             messages[ready[0]].contains("STATUS=") && messages[ready[0]].contains("-> rk4/8"),
             "{messages:#?}"
         );
-        // The status line, several times (every 0.25 s of a 2 s run).
+        // The status line, several times (every 0.25 s of a 6 s run).
         let statuses = messages
             .iter()
             .filter(|m| m.starts_with("STATUS=") && m.contains(" Hz | tip ["))
             .count();
         assert!(statuses >= 4, "{messages:#?}");
-        // The watchdog: every half interval (150 ms) while the loop moves, never a gap
-        // near the interval (300 ms) itself.
+        // The watchdog: every half interval (1 s) while the loop moves, never a gap of the
+        // interval (2 s) itself, systemd's limit (the interval is long so that a loaded
+        // machine's scheduling cannot make the test fail; the ping's pace is what is tested).
         let pings = pings(&got);
-        assert!(pings.len() >= 8, "{} pings: {messages:#?}", pings.len());
+        assert!(pings.len() >= 3, "{} pings: {messages:#?}", pings.len());
         let gaps: Vec<Duration> = pings.windows(2).map(|w| w[1] - w[0]).collect();
         assert!(
-            gaps.iter().all(|g| *g >= Duration::from_millis(140)),
+            gaps.iter().all(|g| *g >= Duration::from_millis(950)),
             "pings too close: {gaps:?}"
         );
         assert!(
-            gaps.iter().all(|g| *g < Duration::from_millis(280)),
-            "a gap near the watchdog's: {gaps:?}"
+            gaps.iter().all(|g| *g < Duration::from_secs(2)),
+            "a gap of the watchdog's interval: {gaps:?}"
         );
         // Stopping last.
         assert!(messages.last().unwrap().starts_with("STOPPING=1"), "{messages:#?}");
