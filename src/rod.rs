@@ -329,6 +329,88 @@ pub struct Rod {
     /// CLI defaults.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub discretisation: Option<Discretisation>,
+    /// Tendons and chambers (`[[actuator]]` tables), in file order: the order of the
+    /// values per sample (docs/MODEL.md, "Tendons and chambers").
+    #[serde(default, rename = "actuator", skip_serializing_if = "Vec::is_empty")]
+    pub actuators: Vec<Actuator>,
+}
+
+/// Most actuators a rod file may name (a tendon robot has 3 to 12; each is a term of
+/// every sample point's solve).
+pub const MAX_ACTUATORS: usize = 32;
+
+/// What an actuator is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActuatorKind {
+    /// A tendon routed parallel to the backbone at `offset`, ending at the tip; its
+    /// value is its tension, N (>= 0).
+    Tendon,
+    /// A pressure chamber: its value times `curvature` adds to the intrinsic strain
+    /// between `from` and `to`.
+    Chamber,
+}
+
+/// One `[[actuator]]` table of a rod file.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Actuator {
+    /// Its name (in JointState messages, records and the viewer); default `a0`, `a1`,
+    /// ... by position.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// `tendon` or `chamber`.
+    pub kind: ActuatorKind,
+    /// A tendon's offset from the centreline in the cross-section, `[y, z]`, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset: Option<[f64; 2]>,
+    /// A chamber's intrinsic strain per unit of its value, `[twist, bend_y, bend_z]`,
+    /// rad/m per unit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub curvature: Option<[f64; 3]>,
+    /// Where a chamber starts, m from the base (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from: Option<f64>,
+    /// Where a chamber ends, m from the base (default the rod's length).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub to: Option<f64>,
+}
+
+impl Actuator {
+    /// A tendon at `offset = [y, z]` m.
+    pub fn tendon(name: &str, offset: [f64; 2]) -> Self {
+        Self {
+            name: Some(name.to_owned()),
+            kind: ActuatorKind::Tendon,
+            offset: Some(offset),
+            curvature: None,
+            from: None,
+            to: None,
+        }
+    }
+
+    /// A chamber along the whole rod adding `curvature` (rad/m) per unit of its value.
+    pub fn chamber(name: &str, curvature: [f64; 3]) -> Self {
+        Self {
+            name: Some(name.to_owned()),
+            kind: ActuatorKind::Chamber,
+            offset: None,
+            curvature: Some(curvature),
+            from: None,
+            to: None,
+        }
+    }
+
+    /// The tendon's offset in the body frame, `[0, y, z]` (zero for a chamber).
+    pub fn offset_vector(&self) -> DVec3 {
+        let [y, z] = self.offset.unwrap_or([0.0, 0.0]);
+        DVec3::new(0.0, y, z)
+    }
+
+    /// A chamber's span, m: `from` (0) to `to` (`length`).
+    pub fn span(&self, length: f64) -> (f64, f64) {
+        (self.from.unwrap_or(0.0), self.to.unwrap_or(length))
+    }
 }
 
 impl Rod {
@@ -358,6 +440,7 @@ impl Rod {
             gravity: None,
             section: None,
             discretisation: None,
+            actuators: Vec::new(),
         };
         rod.validate()?;
         Ok(rod)
@@ -502,7 +585,109 @@ impl Rod {
         if let Some(Discretisation { segments: Some(0), .. }) = self.discretisation {
             return Err(invalid("discretisation.segments", "0".into(), "must be 1 or more"));
         }
+        self.validate_actuators()
+    }
+
+    /// Checks the `[[actuator]]` tables: each kind with its own keys, finite values,
+    /// a tendon inside the section's radius, a chamber's span inside the rod, names
+    /// unique.
+    fn validate_actuators(&self) -> Result<(), RodError> {
+        if self.actuators.len() > MAX_ACTUATORS {
+            return Err(invalid(
+                "actuator",
+                format!("{} tables", self.actuators.len()),
+                &format!("at most {MAX_ACTUATORS} actuators"),
+            ));
+        }
+        let radius = self.section.and_then(|s| s.radius);
+        for (i, a) in self.actuators.iter().enumerate() {
+            let key = |k: &str| format!("actuator[{i}].{k}");
+            let refuse = |k: &str, v: String, why: &str| Err(invalid(&key(k), v, why));
+            let name = self.actuator_name(i);
+            if name.is_empty() || name.len() > 64 || name.chars().any(|c| c.is_control() || c == ',') {
+                return refuse(
+                    "name",
+                    format!("{name:?}"),
+                    "must be 1 to 64 characters, no commas or control characters",
+                );
+            }
+            if let Some(j) = (0..i).find(|&j| self.actuator_name(j) == name) {
+                return refuse("name", format!("{name:?}"), &format!("is already actuator[{j}]'s name"));
+            }
+            match a.kind {
+                ActuatorKind::Tendon => {
+                    for (k, given) in [
+                        ("curvature", a.curvature.is_some()),
+                        ("from", a.from.is_some()),
+                        ("to", a.to.is_some()),
+                    ] {
+                        if given {
+                            return refuse(
+                                k,
+                                "given".into(),
+                                "a tendon has no such key (it runs from the base to the tip)",
+                            );
+                        }
+                    }
+                    let Some(off) = a.offset else {
+                        return refuse("offset", "missing".into(), "a tendon needs `offset = [y, z]` in m");
+                    };
+                    let r = DVec3::new(0.0, off[0], off[1]).length();
+                    if !r.is_finite() {
+                        return refuse("offset", format!("{off:?}"), "must be finite, in m");
+                    }
+                    if let Some(rad) = radius
+                        && r > rad
+                    {
+                        return refuse(
+                            "offset",
+                            format!("{off:?}"),
+                            &format!("is {r} m from the centreline, outside `section.radius` = {rad} m"),
+                        );
+                    }
+                }
+                ActuatorKind::Chamber => {
+                    if a.offset.is_some() {
+                        return refuse(
+                            "offset",
+                            "given".into(),
+                            "a chamber has no offset: give its `curvature` per unit of its value",
+                        );
+                    }
+                    let Some(c) = a.curvature else {
+                        return refuse(
+                            "curvature",
+                            "missing".into(),
+                            "a chamber needs `curvature = [twist, bend_y, bend_z]` in rad/m per unit",
+                        );
+                    };
+                    if !c.iter().all(|x| x.is_finite()) {
+                        return refuse("curvature", format!("{c:?}"), "must be finite, rad/m per unit");
+                    }
+                    let (from, to) = a.span(self.length);
+                    if !(from.is_finite() && to.is_finite() && 0.0 <= from && from < to && to <= self.length) {
+                        return refuse(
+                            "from",
+                            format!("{from} to {to}"),
+                            &format!("the span must satisfy 0 <= from < to <= length ({} m)", self.length),
+                        );
+                    }
+                }
+            }
+        }
         Ok(())
+    }
+
+    /// Actuator `i`'s name: its `name`, else `a<i>`.
+    pub fn actuator_name(&self, i: usize) -> String {
+        self.actuators[i].name.clone().unwrap_or_else(|| format!("a{i}"))
+    }
+
+    /// Adds an actuator (validated with the rest of the rod).
+    pub fn with_actuator(mut self, actuator: Actuator) -> Result<Self, RodError> {
+        self.actuators.push(actuator);
+        self.validate()?;
+        Ok(self)
     }
 
     /// Checks the stiffness block: bending and twist, then stretch and shear, then the

@@ -3,7 +3,7 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use anyhow::bail;
+use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use glam::DVec3;
 use rodshape::internal::{InternalLoad, internal_loads, strain_excess};
@@ -64,6 +64,27 @@ pub struct ShapeArgs {
     /// the base frame by its mounting (`--wrench-sigma` takes precedence).
     #[arg(long, value_name = "FILE")]
     calib: Option<PathBuf>,
+    /// The actuators' values v1,v2,... (one per `[[actuator]]` of the rod file, in file
+    /// order: a tendon's tension in N, a chamber's value in the unit its `curvature` is
+    /// per); the wrench is then the external loads the sensor measures.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_values, value_name = "V1,V2,...")]
+    actuation: Option<Values>,
+}
+
+/// Comma-separated numbers (`--actuation`).
+#[derive(Clone, Debug)]
+pub(crate) struct Values(pub Vec<f64>);
+
+/// Comma-separated numbers (each checked by the estimator against its actuator).
+pub(crate) fn parse_values(text: &str) -> Result<Values, String> {
+    text.split(',')
+        .map(str::trim)
+        .map(|part| {
+            part.parse::<f64>()
+                .map_err(|_| format!("{text:?}: {part:?} is not a number"))
+        })
+        .collect::<Result<_, _>>()
+        .map(Values)
 }
 
 /// An uncertainty method by name (`linear`, `sigma-point`).
@@ -143,9 +164,28 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
         )
     }
     let gravity = args.gravity.unwrap_or_else(|| rod.default_gravity());
-    match args.gravity {
-        Some(g) => estimator.estimate_with_gravity(&args.wrench, g, &mut shape)?,
-        None => estimator.estimate(&args.wrench, &mut shape)?,
+    match (&args.actuation, args.gravity) {
+        (Some(Values(values)), _) => {
+            if args.uncertainty || args.wrench_sigma.is_some() || args.internal {
+                bail!(
+                    "--actuation with --uncertainty or --internal is not built yet: the covariance and the internal                      loads of an actuated rod (docs/limits.md)"
+                )
+            }
+            estimator
+                .estimate_actuated(&args.wrench, args.gravity, values, &mut shape)
+                .with_context(|| format!("--actuation {}", join(values)))?;
+            say_actuation(&rod, values);
+        }
+        (None, _) if !rod.actuators.is_empty() => {
+            eprintln!(
+                "rodshape: the rod has {} actuators and no --actuation was given: every value taken as 0",
+                rod.actuators.len()
+            );
+            let zeros = vec![0.0; rod.actuators.len()];
+            estimator.estimate_actuated(&args.wrench, args.gravity, &zeros, &mut shape)?;
+        }
+        (None, Some(g)) => estimator.estimate_with_gravity(&args.wrench, g, &mut shape)?,
+        (None, None) => estimator.estimate(&args.wrench, &mut shape)?,
     }
     let diagnostics = estimator.diagnostics();
     let uncertainty = if args.uncertainty || args.wrench_sigma.is_some() {
@@ -186,6 +226,27 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
         Format::Csv => result.write_csv(&mut stdout)?,
     }
     Ok(())
+}
+
+/// `v1,v2,...`.
+fn join(values: &[f64]) -> String {
+    values.iter().map(f64::to_string).collect::<Vec<_>>().join(",")
+}
+
+/// Says on stderr the actuators' values by name.
+fn say_actuation(rod: &rodshape::Rod, values: &[f64]) {
+    let named: Vec<String> = values
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let unit = match rod.actuators[i].kind {
+                rodshape::rod::ActuatorKind::Tendon => " N",
+                rodshape::rod::ActuatorKind::Chamber => "",
+            };
+            format!("{} {v}{unit}", rod.actuator_name(i))
+        })
+        .collect();
+    eprintln!("rodshape: actuation {}", named.join(", "));
 }
 
 /// Says on stderr the rod's first bending frequency, which the loads must vary well below

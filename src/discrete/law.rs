@@ -24,6 +24,29 @@ pub(crate) trait Law<V: Vector> {
     fn max_extension(&self) -> f64;
     /// The weight per link (chains) or per length (integrators); `None` without.
     fn weight(&self) -> Option<DVec3>;
+    /// The tendons' offsets and this sample's tensions; `None` for a rod without tendons
+    /// (or with every tension zero).
+    fn tendons(&self) -> Option<Tendons<'_>>;
+}
+
+/// One tendon this sample: its offset in the cross-section (body frame, `[0, y, z]`, m)
+/// and its tension, N (> 0).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Tendon {
+    /// Offset from the centreline, body frame, m.
+    pub offset: DVec3,
+    /// Tension, N.
+    pub tension: f64,
+}
+
+/// The tendons a pass takes (docs/MODEL.md, "Tendons and chambers").
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Tendons<'a> {
+    /// The tendons with a tension this sample.
+    pub list: &'a [Tendon],
+    /// `1 / scale`: a strain in the scheme's unit times this is the strain per length
+    /// (the chains' unit is per link: `1 / l`; the integrators' `1`).
+    pub per_length: f64,
 }
 
 /// Compliance (inverse stiffness, already scaled to the scheme's segment or step)
@@ -98,6 +121,8 @@ pub(crate) struct Parts<'a, K, H, E, W> {
     pub ext: &'a E,
     /// The weight.
     pub weight: W,
+    /// The tendons (run time: a branch per sample point, not a build per combination).
+    pub tendons: Option<Tendons<'a>>,
 }
 
 impl<V: Vector, K: Compliance, H: Intrinsic, E: Extension, W: Weight> Law<V> for Parts<'_, K, H, E, W> {
@@ -120,6 +145,10 @@ impl<V: Vector, K: Compliance, H: Intrinsic, E: Extension, W: Weight> Law<V> for
     #[inline(always)]
     fn weight(&self) -> Option<DVec3> {
         self.weight.get()
+    }
+    #[inline(always)]
+    fn tendons(&self) -> Option<Tendons<'_>> {
+        self.tendons
     }
 }
 
@@ -147,6 +176,8 @@ pub(crate) struct Tables<'a, V> {
     pub max_ext: f64,
     /// The weight.
     pub weight: Option<DVec3>,
+    /// The tendons.
+    pub tendons: Option<Tendons<'a>>,
 }
 
 impl<V: Vector> Law<V> for Tables<'_, V> {
@@ -173,6 +204,10 @@ impl<V: Vector> Law<V> for Tables<'_, V> {
     #[inline(always)]
     fn weight(&self) -> Option<DVec3> {
         self.weight
+    }
+    #[inline(always)]
+    fn tendons(&self) -> Option<Tendons<'_>> {
+        self.tendons
     }
 }
 

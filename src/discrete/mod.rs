@@ -78,6 +78,86 @@ pub(crate) struct DiscreteRod {
     pub max_extension: f64,
     /// Mass per unit length, kg/m (0 without `[gravity]`).
     pub linear_density: f64,
+    /// The rod's actuators at the sample points; `None` without `[[actuator]]`.
+    pub actuation: Option<DiscreteActuation>,
+}
+
+/// One actuator at the scheme's sample points.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) enum DiscreteActuator {
+    /// A tendon at this body-frame offset `[0, y, z]`, m.
+    Tendon(DVec3),
+    /// A chamber adding `gain` (scheme's unit, per unit value) to the intrinsic strain
+    /// at the sample points `points`.
+    Chamber {
+        /// Intrinsic strain per unit value, scheme's unit.
+        gain: DVec3,
+        /// The sample points inside its span.
+        points: std::ops::Range<usize>,
+    },
+}
+
+/// The actuators of a rod at one scheme's sample points (docs/MODEL.md, "Tendons and
+/// chambers").
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct DiscreteActuation {
+    /// The actuators in file order.
+    pub actuators: Vec<DiscreteActuator>,
+    /// Their names (shared: an error naming one allocates nothing).
+    pub names: Vec<std::sync::Arc<str>>,
+    /// The rod's own intrinsic strain at every sample point (scheme's unit): what the
+    /// chambers add to.
+    pub intrinsic: Vec<DVec3>,
+    /// `1 / scale`: the scheme's strain to strain per length.
+    pub per_length: f64,
+    /// The largest bending or twist compliance, 1/(N·m²), and the largest stretch or
+    /// shear compliance, 1/N: the tendons' local solve contracts by about
+    /// `sum tau_i (|r_i|^2 k + c)`.
+    pub max_compliance: (f64, f64),
+    /// True when the rod has a chamber.
+    pub chambers: bool,
+}
+
+impl DiscreteActuation {
+    fn build(rod: &Rod, points: &[f64], scale: f64, max_extension: f64) -> Option<Self> {
+        if rod.actuators.is_empty() {
+            return None;
+        }
+        let actuators = rod
+            .actuators
+            .iter()
+            .map(|a| match a.kind {
+                crate::rod::ActuatorKind::Tendon => DiscreteActuator::Tendon(a.offset_vector()),
+                crate::rod::ActuatorKind::Chamber => {
+                    let (from, to) = a.span(rod.length);
+                    // Inside the span, ends included (round-off of the points' arc lengths:
+                    // 1e-12 of the length).
+                    let eps = 1e-12 * rod.length;
+                    let first = points.partition_point(|s| *s < from - eps);
+                    let end = points.partition_point(|s| *s <= to + eps);
+                    DiscreteActuator::Chamber {
+                        gain: DVec3::from_array(a.curvature.unwrap_or_default()) * scale,
+                        points: first..end.max(first),
+                    }
+                }
+            })
+            .collect();
+        let stiffest = points
+            .iter()
+            .map(|s| rod.stiffness_at(*s).min_element())
+            .fold(f64::INFINITY, f64::min);
+        Some(Self {
+            names: (0..rod.actuators.len()).map(|i| rod.actuator_name(i).into()).collect(),
+            chambers: rod
+                .actuators
+                .iter()
+                .any(|a| a.kind == crate::rod::ActuatorKind::Chamber),
+            actuators,
+            intrinsic: points.iter().map(|s| rod.intrinsic_at(*s) * scale).collect(),
+            per_length: 1.0 / scale,
+            max_compliance: (1.0 / stiffest, max_extension),
+        })
+    }
 }
 
 impl DiscreteRod {
@@ -109,6 +189,7 @@ impl DiscreteRod {
             intrinsic: IntrinsicData::build(rod, &points, scale),
             max_extension: extension.max_compliance(),
             linear_density: rod.linear_density().unwrap_or(0.0),
+            actuation: DiscreteActuation::build(rod, &points, scale, extension.max_compliance()),
             extension,
             mass,
             default_gravity: rod.default_gravity(),

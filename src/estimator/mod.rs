@@ -26,10 +26,10 @@
 use glam::{DVec3, Vec3A};
 use thiserror::Error;
 
-use crate::discrete::DiscreteRod;
 use crate::discrete::law::{
     self, ComplianceData, ExtensionData, IntrinsicData, Law, NoExtension, NoIntrinsic, NoWeight, Parts, Weighted,
 };
+use crate::discrete::{DiscreteActuator, DiscreteRod};
 use crate::passes::tape::{NoTape, Rk4Tape};
 use crate::passes::{self, Load, ShapePoints};
 use crate::rod::Rod;
@@ -94,12 +94,60 @@ pub enum EstimateError {
         "a gravity vector was given but the rod has no mass: add a [gravity] table with linear_density (kg/m) to the rod file"
     )]
     NoMass,
+    /// The actuation values of a sample cannot be used (the shape was not touched).
+    #[error("actuation: {0}")]
+    Actuation(#[from] ActuationError),
     /// The pass overflowed (absurd wrench or rod values): the shape in the
     /// buffer is not valid and must not be used.
     #[error("the shape is not finite (wrench {wrench:?} overflowed the integration); the shape buffer is invalid")]
     NonFiniteShape {
         /// The wrench that overflowed, `[fx, fy, fz, mx, my, mz]`.
         wrench: [f64; 6],
+    },
+}
+
+/// Why a sample's actuation values were refused.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum ActuationError {
+    /// Values given for a rod without `[[actuator]]` tables.
+    #[error("{got} actuation values given, but the rod file has no [[actuator]] tables")]
+    NoActuators {
+        /// Values given.
+        got: usize,
+    },
+    /// Not one value per actuator.
+    #[error("{got} values given for {expected} actuators (one per [[actuator]] table, in file order)")]
+    Count {
+        /// Actuators of the rod.
+        expected: usize,
+        /// Values given.
+        got: usize,
+    },
+    /// A value is NaN or infinite.
+    #[error("actuator {name}: value {value} is not finite")]
+    NonFinite {
+        /// The actuator's name.
+        name: std::sync::Arc<str>,
+        /// The value.
+        value: f64,
+    },
+    /// A tendon's tension is negative (a tendon only pulls).
+    #[error("tendon {name}: tension {value} N is negative (a tendon only pulls; a slack tendon is 0)")]
+    Negative {
+        /// The tendon's name.
+        name: std::sync::Arc<str>,
+        /// The value, N.
+        value: f64,
+    },
+    /// The tendons pull so hard for this rod that their local solve would not converge
+    /// (docs/MODEL.md, "Tendons and chambers").
+    #[error(
+        "the tendons' tensions give a contraction factor sum tau (|r|^2 / k_min + c_max) = {factor:.3} >= 0.5:          beyond what the tendons' local solve converges for (tensions near the rod's buckling load)"
+    )]
+    TooStrong {
+        /// The factor.
+        factor: f64,
     },
 }
 
@@ -151,6 +199,18 @@ pub struct Estimator {
     /// True when the kernels run with fused multiply-add (x86-64 with FMA and AVX2,
     /// detected when built); false runs the portable kernels.
     fused: bool,
+    /// This sample's tendons with a tension (capacity: the rod's tendons).
+    tendons: Vec<law::Tendon>,
+    /// This sample's intrinsic strain with the chambers' (one per sample point; empty
+    /// without chambers).
+    actuated: law::TableIntrinsic,
+}
+
+/// A sample's actuation as the passes take it: the tendons with a tension and the
+/// intrinsic strain with the chambers' (`None`: the rod's own).
+struct Actuated<'a> {
+    tendons: Option<law::Tendons<'a>>,
+    hat: Option<&'a law::TableIntrinsic>,
 }
 
 /// The integrators' passes (`crate::passes`), each built twice behind a small wrapper so
@@ -222,10 +282,21 @@ impl Estimator {
                 mib: segments.saturating_mul(BYTES_PER_SEGMENT) >> 20,
             });
         }
+        let rod = DiscreteRod::new(rod, scheme, segments);
+        let (tendons, points) = rod.actuation.as_ref().map_or((0, 0), |a| {
+            let tendons = a
+                .actuators
+                .iter()
+                .filter(|a| matches!(a, DiscreteActuator::Tendon(_)))
+                .count();
+            (tendons, if a.chambers { a.intrinsic.len() } else { 0 })
+        });
         Ok(Self {
-            rod: DiscreteRod::new(rod, scheme, segments),
+            rod,
             diagnostics: Diagnostics::default(),
             fused: fused_available(),
+            tendons: Vec::with_capacity(tendons),
+            actuated: law::TableIntrinsic(Vec::with_capacity(points)),
         })
     }
 
@@ -282,6 +353,124 @@ impl Estimator {
         self.estimate_under(wrench, self.rod.default_gravity, out, &mut NoTape)
     }
 
+    /// The number of actuators (`[[actuator]]` tables) the rod has: the values
+    /// [`Estimator::estimate_actuated`] takes.
+    pub fn actuators(&self) -> usize {
+        self.rod.actuation.as_ref().map_or(0, |a| a.actuators.len())
+    }
+
+    /// [`Estimator::estimate`] (`gravity` `None`) or [`Estimator::estimate_with_gravity`]
+    /// with this sample's actuation: one value per `[[actuator]]` of the rod, in file
+    /// order (a tendon's tension in N, a chamber's value in the unit its `curvature` is
+    /// per; docs/MODEL.md, "Tendons and chambers"). The base wrench is what the sensor
+    /// measures: the external loads only. No rebuild, no allocation. Bad values are an
+    /// [`EstimateError::Actuation`] and leave `out` untouched.
+    ///
+    /// One tendon at `y = 5 mm` pulled with 10 N, nothing touching the rod: the sensor
+    /// reads zero, and the rod curls into an arc of curvature `tau r / EI` towards it.
+    ///
+    /// ```
+    /// use rodshape::rod::Actuator;
+    /// use rodshape::{BaseWrench, Estimator, Rod, Scheme};
+    /// let rod = Rod::uniform(0.2, [0.05, 0.1, 0.1])?.with_actuator(Actuator::tendon("t1", [0.005, 0.0]))?;
+    /// let mut est = Estimator::new(&rod, Scheme::Rk4, 16)?;
+    /// let mut shape = est.new_shape();
+    /// est.estimate_actuated(&BaseWrench::from_array([0.0; 6]), None, &[10.0], &mut shape)?;
+    /// let kappa = 10.0 * 0.005 / 0.1; // 0.5 1/m
+    /// let (arc, tip) = (kappa * 0.2, shape.tip());
+    /// assert!((tip - glam::DVec3::new(arc.sin(), 1.0 - arc.cos(), 0.0) / kappa).length() < 1e-9);
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn estimate_actuated(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: Option<DVec3>,
+        actuation: &[f64],
+        out: &mut RodShape,
+    ) -> Result<(), EstimateError> {
+        let g = self.gravity_or_default(gravity)?;
+        self.actuate(actuation)?;
+        let result = self.estimate_under_actuated(wrench, g, out, &mut NoTape, true);
+        self.tendons.clear();
+        result
+    }
+
+    /// Checks this sample's actuation values and fills the tendons and the actuated
+    /// intrinsic strain (no allocation: the buffers have their capacity).
+    fn actuate(&mut self, values: &[f64]) -> Result<(), ActuationError> {
+        let Some(act) = &self.rod.actuation else {
+            return Err(ActuationError::NoActuators { got: values.len() });
+        };
+        if values.len() != act.actuators.len() {
+            return Err(ActuationError::Count {
+                expected: act.actuators.len(),
+                got: values.len(),
+            });
+        }
+        let name = |i: usize| act.names[i].clone();
+        for (i, v) in values.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(ActuationError::NonFinite {
+                    name: name(i),
+                    value: *v,
+                });
+            }
+            if *v < 0.0 && matches!(act.actuators[i], DiscreteActuator::Tendon(_)) {
+                return Err(ActuationError::Negative {
+                    name: name(i),
+                    value: *v,
+                });
+            }
+        }
+        let (k, c) = act.max_compliance;
+        let mut factor = 0.0;
+        self.tendons.clear();
+        for (a, v) in act.actuators.iter().zip(values) {
+            if let DiscreteActuator::Tendon(r) = a
+                && *v > 0.0
+            {
+                factor += v * (r.length_squared() * k + c);
+                self.tendons.push(law::Tendon {
+                    offset: *r,
+                    tension: *v,
+                });
+            }
+        }
+        if factor >= 0.5 {
+            self.tendons.clear();
+            return Err(ActuationError::TooStrong { factor });
+        }
+        if act.chambers {
+            let hat = &mut self.actuated.0;
+            hat.clear();
+            hat.extend_from_slice(&act.intrinsic);
+            for (a, v) in act.actuators.iter().zip(values) {
+                if let DiscreteActuator::Chamber { gain, points } = a {
+                    for h in &mut hat[points.clone()] {
+                        *h += *gain * *v;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The gravity of a sample: the rod file's (`None`) or the one given, checked.
+    fn gravity_or_default(&self, gravity: Option<DVec3>) -> Result<DVec3, EstimateError> {
+        match gravity {
+            None => Ok(self.rod.default_gravity),
+            Some(g) => {
+                if !g.is_finite() {
+                    return Err(EstimateError::NonFiniteGravity { gravity: g.to_array() });
+                }
+                if self.rod.mass.is_none() {
+                    return Err(EstimateError::NoMass);
+                }
+                Ok(g)
+            }
+        }
+    }
+
     /// [`Estimator::estimate`] with this sample's gravity vector `g` (m/s², base frame):
     /// for a base that turns relative to the world (gravity in the base frame is
     /// `R_base^T g_world`). No rebuild, no allocation. The rod must have a mass (a
@@ -293,15 +482,8 @@ impl Estimator {
         gravity: DVec3,
         out: &mut RodShape,
     ) -> Result<(), EstimateError> {
-        if !gravity.is_finite() {
-            return Err(EstimateError::NonFiniteGravity {
-                gravity: gravity.to_array(),
-            });
-        }
-        if self.rod.mass.is_none() {
-            return Err(EstimateError::NoMass);
-        }
-        self.estimate_under(wrench, gravity, out, &mut NoTape)
+        let g = self.gravity_or_default(Some(gravity))?;
+        self.estimate_under(wrench, g, out, &mut NoTape)
     }
 
     /// [`Estimator::estimate`] (`gravity` `None`) or [`Estimator::estimate_with_gravity`],
@@ -314,18 +496,7 @@ impl Estimator {
         out: &mut RodShape,
         tape: &mut R,
     ) -> Result<DVec3, EstimateError> {
-        let g = match gravity {
-            None => self.rod.default_gravity,
-            Some(g) => {
-                if !g.is_finite() {
-                    return Err(EstimateError::NonFiniteGravity { gravity: g.to_array() });
-                }
-                if self.rod.mass.is_none() {
-                    return Err(EstimateError::NoMass);
-                }
-                g
-            }
-        };
+        let g = self.gravity_or_default(gravity)?;
         self.estimate_under(wrench, g, out, tape)?;
         Ok(g)
     }
@@ -347,6 +518,18 @@ impl Estimator {
         out: &mut RodShape,
         rec: &mut R,
     ) -> Result<(), EstimateError> {
+        self.estimate_under_actuated(wrench, gravity, out, rec, false)
+    }
+
+    /// The estimate, with this sample's actuation ([`Estimator::actuate`]) when `actuated`.
+    fn estimate_under_actuated<R: Rk4Tape>(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: DVec3,
+        out: &mut RodShape,
+        rec: &mut R,
+        actuated: bool,
+    ) -> Result<(), EstimateError> {
         wrench.validate()?;
         let expected = self.rod.segments + 1;
         if out.positions.len() != expected || out.rotations.len() != expected {
@@ -357,9 +540,16 @@ impl Estimator {
         }
         // Weight per link or per length; the weightless kernels when it is zero.
         let weight = self.rod.weight(gravity);
+        let act = Actuated {
+            tendons: (actuated && !self.tendons.is_empty()).then(|| law::Tendons {
+                list: &self.tendons,
+                per_length: self.rod.actuation.as_ref().map_or(1.0, |a| a.per_length),
+            }),
+            hat: (actuated && !self.actuated.0.is_empty()).then_some(&self.actuated),
+        };
         self.diagnostics.max_joint_residual = match &self.rod.compliance {
-            ComplianceData::Uniform(k) => self.with_compliance(k, weight, wrench, out, rec),
-            ComplianceData::Table(k) => self.with_compliance(k, weight, wrench, out, rec),
+            ComplianceData::Uniform(k) => self.with_compliance(k, &act, weight, wrench, out, rec),
+            ComplianceData::Table(k) => self.with_compliance(k, &act, weight, wrench, out, rec),
         };
         if !out.is_finite() {
             return Err(EstimateError::NonFiniteShape {
@@ -371,7 +561,8 @@ impl Estimator {
         let d = &self.rod;
         let reach = if d.max_extension > 0.0 {
             let total_weight = weight.map_or(0.0, |_| gravity.length() * d.linear_density * d.length);
-            1.0 + d.max_extension * (wrench.force.length() + total_weight)
+            let pull: f64 = act.tendons.map_or(0.0, |t| t.list.iter().map(|t| t.tension).sum());
+            1.0 + d.max_extension * (wrench.force.length() + total_weight + pull)
         } else {
             1.0
         };
@@ -380,18 +571,25 @@ impl Estimator {
     }
 
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn with_compliance<K: law::Compliance, R: Rk4Tape>(
         &self,
         k: &K,
+        act: &Actuated,
         weight: Option<DVec3>,
         w: &BaseWrench,
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
+        // Chambers make the intrinsic strain a table of this sample (the profiled rod's
+        // build: no build of its own).
+        if let Some(h) = act.hat {
+            return self.with_intrinsic(k, h, act, weight, w, out, rec);
+        }
         match &self.rod.intrinsic {
-            IntrinsicData::None => self.with_intrinsic(k, &NoIntrinsic, weight, w, out, rec),
-            IntrinsicData::Uniform(h) => self.with_intrinsic(k, h, weight, w, out, rec),
-            IntrinsicData::Table(h) => self.with_intrinsic(k, h, weight, w, out, rec),
+            IntrinsicData::None => self.with_intrinsic(k, &NoIntrinsic, act, weight, w, out, rec),
+            IntrinsicData::Uniform(h) => self.with_intrinsic(k, h, act, weight, w, out, rec),
+            IntrinsicData::Table(h) => self.with_intrinsic(k, h, act, weight, w, out, rec),
         }
     }
 
@@ -401,15 +599,16 @@ impl Estimator {
         &self,
         k: &K,
         hat: &H,
+        act: &Actuated,
         weight: Option<DVec3>,
         w: &BaseWrench,
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
         match &self.rod.extension {
-            ExtensionData::None => self.with_extension(k, hat, &NoExtension, weight, w, out, rec),
-            ExtensionData::Uniform(e) => self.with_extension(k, hat, e, weight, w, out, rec),
-            ExtensionData::Table(e) => self.with_extension(k, hat, e, weight, w, out, rec),
+            ExtensionData::None => self.with_extension(k, hat, &NoExtension, act, weight, w, out, rec),
+            ExtensionData::Uniform(e) => self.with_extension(k, hat, e, act, weight, w, out, rec),
+            ExtensionData::Table(e) => self.with_extension(k, hat, e, act, weight, w, out, rec),
         }
     }
 
@@ -420,11 +619,13 @@ impl Estimator {
         k: &K,
         hat: &H,
         ext: &E,
+        act: &Actuated,
         weight: Option<DVec3>,
         w: &BaseWrench,
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
+        let tendons = act.tendons;
         match weight {
             None => self.dispatch(
                 &Parts {
@@ -432,6 +633,7 @@ impl Estimator {
                     hat,
                     ext,
                     weight: NoWeight,
+                    tendons,
                 },
                 w,
                 out,
@@ -443,6 +645,7 @@ impl Estimator {
                     hat,
                     ext,
                     weight: Weighted(q),
+                    tendons,
                 },
                 w,
                 out,

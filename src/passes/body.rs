@@ -21,7 +21,7 @@
 
 use glam::DVec3;
 
-use super::{Load, Points, body_centreline_rate, strain};
+use super::{Load, Points, body_centreline_rate, section};
 use crate::discrete::law::Law;
 use crate::discrete::tableau::{
     Butcher6, COS_SERIES, MAGNUS_POINTS, MAX_STAGES, SINC_SERIES, SQRT3_12, Tableau, hermite,
@@ -86,15 +86,17 @@ impl<V: Vector> Rate<V> {
     /// with weight (`w` per unit length) nu is `F^T (f - w s)`.
     #[inline(always)]
     fn at<L: Law<V>, const FMA: bool>(law: &L, j: usize, force: V, s: f64, mu: V, nu: V, q: &Quat<V>) -> Self {
-        let theta = strain::<V, L, FMA>(law, j, mu);
         let rot = q.rotation();
         let nu = match law.weight() {
             Some(w) => rot.local(V::cst(w).madd_f::<FMA>(-s, force)),
             None => nu,
         };
+        let (theta, _, pull) = section::<V, L, FMA>(law, j, mu, nu);
         let (dp, nu_x_v) = match law.extension(j) {
             Some(e) => {
-                let v = nu.mul_cst_add::<FMA>(e, DVec3::X);
+                // The backbone stretches under its own force; the section's balance
+                // takes the total.
+                let v = (nu - pull).mul_cst_add::<FMA>(e, DVec3::X);
                 (rot.mul_vec(v), nu.cross(v))
             }
             None => {
@@ -263,6 +265,18 @@ fn magnus_rk4<V: Vector, L: Law<V>, const FMA: bool>(
     ((k1.mu, k1.nu), (k4.mu, k4.nu), mu1, nu1)
 }
 
+/// The centreline rate `F v` at sample point `j` from the section's total body-frame
+/// moment and force: the backbone's force, less the tendons' pull, stretches it
+/// ([`section`], solved only for a rod with both tendons and stretch).
+#[inline(always)]
+fn backbone_rate<V: Vector, L: Law<V>, const FMA: bool>(law: &L, j: usize, rot: &Mat<V>, mu: V, nu: V) -> V {
+    let nu_b = match (law.tendons(), law.extension(j)) {
+        (Some(_), Some(_)) => nu - section::<V, L, FMA>(law, j, mu, nu).2,
+        _ => nu,
+    };
+    body_centreline_rate::<V, L, FMA>(law, j, rot, nu_b)
+}
+
 /// `magnus4`: the frame advanced on the rotation group by the fourth-order Magnus step,
 /// `F_(i+1) = F_i exp([Omega x])` with the strain at the step's two Gauss points, made
 /// explicit by the body-frame moment: `(mu, nu)` is advanced by classic RK4 (whose
@@ -297,14 +311,27 @@ pub(crate) fn magnus4<V: Vector, L: Law<V>, const FMA: bool, O: Points<V> + ?Siz
         let (j0, s0) = (M * i, i as f64 * h);
         let ((k1_mu, k1_nu), (k4_mu, k4_nu), mu1, nu1) =
             magnus_rk4::<V, L, FMA>(law, load, j0, s0, (mu, nu, &q), bound);
-        let moment_at =
-            |c: [f64; 4], j: usize| strain::<V, L, FMA>(law, j, hermite_at(c, h, (mu, k1_mu), (mu1, k4_mu)));
-        let (g1, g2) = (moment_at(GAUSS_1, j0 + 3), moment_at(GAUSS_2, j0 + 5));
+        let mu_at = |c: [f64; 4]| hermite_at(c, h, (mu, k1_mu), (mu1, k4_mu));
+        // The body force where only tendons read it (their tangent, with stretch and
+        // shear): interpolated like the moment; with weight, in the step's first frame
+        // (docs/MODEL.md: first order in that coupling alone).
+        let nu_at = |c: [f64; 4], at: f64| match weight {
+            Some(_) => force_in(&rot, nu, s0 + at * h),
+            None => hermite_at(c, h, (nu, k1_nu), (nu1, k4_nu)),
+        };
+        let moment_at = |c: [f64; 4], at: f64, j: usize| section::<V, L, FMA>(law, j, mu_at(c), nu_at(c, at)).0;
+        let (g1, g2) = (
+            moment_at(GAUSS_1, MAGNUS_POINTS[3], j0 + 3),
+            moment_at(GAUSS_2, MAGNUS_POINTS[5], j0 + 5),
+        );
         let q1 = q.mul(&exp_quat::<V, FMA>(magnus_omega::<V, FMA>(h, g1, g2)));
         // Unit to round-off already; one Newton step keeps it there over millions of steps.
         let q1 = q1.times(V::R::cst(1.5) - q1.length_squared().scale(0.5));
         let rot1 = q1.rotation_unit();
-        let (t1, t2) = (moment_at(HALF_1, j0 + 1), moment_at(HALF_2, j0 + 2));
+        let (t1, t2) = (
+            moment_at(HALF_1, MAGNUS_POINTS[1], j0 + 1),
+            moment_at(HALF_2, MAGNUS_POINTS[2], j0 + 2),
+        );
         let rot_mid = q
             .mul(&exp_quat::<V, FMA>(magnus_omega::<V, FMA>(half, t1, t2)))
             .rotation_unit();
@@ -312,9 +339,9 @@ pub(crate) fn magnus4<V: Vector, L: Law<V>, const FMA: bool, O: Points<V> + ?Siz
             Some(_) => force_in(&rot_mid, nu, s0 + half),
             None => hermite_at(MID, h, (nu, k1_nu), (nu1, k4_nu)),
         };
-        let d0 = body_centreline_rate::<V, L, FMA>(law, j0, &rot, force_in(&rot, nu, s0));
-        let dm = body_centreline_rate::<V, L, FMA>(law, j0 + 4, &rot_mid, nu_mid);
-        let d1 = body_centreline_rate::<V, L, FMA>(law, j0 + M, &rot1, force_in(&rot1, nu1, s0 + h));
+        let d0 = backbone_rate::<V, L, FMA>(law, j0, &rot, mu, force_in(&rot, nu, s0));
+        let dm = backbone_rate::<V, L, FMA>(law, j0 + 4, &rot_mid, mu_at(MID), nu_mid);
+        let d1 = backbone_rate::<V, L, FMA>(law, j0 + M, &rot1, mu1, force_in(&rot1, nu1, s0 + h));
         p = dm.madd_f::<FMA>(4.0, d0 + d1).madd_f::<FMA>(h / 6.0, p);
         (mu, nu, q, rot) = (mu1, nu1, q1, rot1);
         out.point_quat(i + 1, &p, &rot, &q);

@@ -6,7 +6,7 @@
 
 use glam::DVec3;
 
-use super::{Load, Points, centreline_rate, pass_segment, strain};
+use super::{Load, Points, centreline_rate, pass_segment, section};
 use crate::discrete::law::Law;
 use crate::discrete::{CORRECTOR_HALVINGS, CORRECTOR_STEPS};
 use crate::number::{Mat, Real, Vector};
@@ -63,19 +63,21 @@ pub(crate) fn exp_rotation<V: Vector>(theta: V) -> Mat<V> {
 /// `v = e_x + C F_{i+1}^T n_i`, the internal force `n_i` at the joint.
 #[inline(always)]
 pub(crate) fn chain<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(law: &L, load: &Load<V>, out: &mut O) {
-    links(law, load, out, |j, b| joint_rotation(strain::<V, L, false>(law, j, b)));
+    links(law, load, out, |_, theta, _| joint_rotation(theta));
 }
 
 /// The serial chain shared by [`chain`], [`chain_cardan`] and [`chain_exact`]: joint i at
 /// the start of link i, `F_(i+1) = F_i joint(i, F_i^T tau_i)`, `p_(i+1) = p_i + l F_(i+1) v`.
-/// `joint` maps a joint's index and local moment to its rotation (inlined: each
-/// chain is its own monomorphised loop).
+/// `joint` maps a joint's index, eq. 34's angles and the backbone's local moment
+/// ([`section`]: the local moment less the tendons') to its rotation (inlined: each
+/// chain is its own monomorphised loop). The link is stretched by the backbone's force,
+/// the tendons' pull (body axes) taken along the link.
 #[inline(always)]
 fn links<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(
     law: &L,
     load: &Load<V>,
     out: &mut O,
-    mut joint: impl FnMut(usize, V) -> Mat<V>,
+    mut joint: impl FnMut(usize, V, V) -> Mat<V>,
 ) {
     let (f, mb) = (load.force, load.moment);
     let weight = law.weight().map(V::cst);
@@ -84,8 +86,11 @@ fn links<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(
     let (mut n, mut m) = (f, mb);
     for j in 0..load.segments {
         let tau = if weight.is_some() { m } else { mb - p.cross(f) };
-        rot = rot.mul_mat(&joint(j, rot.local(tau)));
-        let d = centreline_rate::<V, L, false>(law, j, &rot, if weight.is_some() { n } else { f }).scale(load.step);
+        let nj = if weight.is_some() { n } else { f };
+        let (theta, mu_b, pull) = section::<V, L, false>(law, j, rot.local(tau), rot.local(nj));
+        rot = rot.mul_mat(&joint(j, theta, mu_b));
+        // The tendons run along the link: their pull in the link's frame.
+        let d = centreline_rate::<V, L, false>(law, j, &rot, nj - rot.mul_vec(pull)).scale(load.step);
         if let Some(w) = weight {
             pass_segment(&mut m, &mut n, d, w);
         }
@@ -188,7 +193,7 @@ fn exact_joint_steps<V: Vector, const STEPS: usize>(kinv: V, hat: DVec3, b: V) -
 #[inline(always)]
 pub(crate) fn chain_exact<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(law: &L, load: &Load<V>, out: &mut O) -> f64 {
     let mut worst: f64 = 0.0;
-    links(law, load, out, |j, b| {
+    links(law, load, out, |j, _, b| {
         let (theta, residual) = exact_joint(law.compliance(j), law.intrinsic(j).unwrap_or(DVec3::ZERO), b);
         worst = worst.max(residual);
         joint_rotation(theta)
@@ -219,7 +224,7 @@ pub(crate) fn cardan_joint<V: Vector>(kinv: V, hat: DVec3, b: V) -> (V, Mat<V>) 
 /// spring per axis, balanced exactly by [`cardan_joint`] (no iteration).
 #[inline(always)]
 pub(crate) fn chain_cardan<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(law: &L, load: &Load<V>, out: &mut O) {
-    links(law, load, out, |j, b| {
+    links(law, load, out, |j, _, b| {
         cardan_joint(law.compliance(j), law.intrinsic(j).unwrap_or(DVec3::ZERO), b).1
     });
 }
@@ -252,6 +257,12 @@ pub(crate) fn chain_mid<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(law: &L, lo
         Some(wv) => f - V::cst(0.25 * wv),
         None => f,
     };
+    // The first half link's backbone force: less the tendons' pull at the first joint
+    // (solved only for a rod with both tendons and stretch).
+    let first = match (law.tendons(), law.extension(0)) {
+        (Some(_), Some(_)) => first - section::<V, L, false>(law, 0, mb, first).2,
+        _ => first,
+    };
     let mut joint = centreline_rate::<V, L, false>(law, 0, &rot, first).scale(half);
     let (mut n, mut m) = (f, mb);
     if let Some(wv) = weight {
@@ -259,15 +270,19 @@ pub(crate) fn chain_mid<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(law: &L, lo
     }
     for j in 0..load.segments {
         let tau = if weight.is_some() { m } else { mb - joint.cross(f) };
-        let b = rot.local(tau);
-        let theta0 = strain::<V, L, false>(law, j, b);
-        let theta = strain::<V, L, false>(law, j, b - theta0.cross(b).scale(0.5));
+        let (b, nu) = (rot.local(tau), rot.local(if weight.is_some() { n } else { f }));
+        let theta0 = section::<V, L, false>(law, j, b, nu).0;
+        // The loads in the frame half-way through the joint: exp(-theta0 / 2) of them.
+        let half_way = |x: V| x - theta0.cross(x).scale(0.5);
+        let (theta, _, pull) = section::<V, L, false>(law, j, half_way(b), half_way(nu));
         rot = rot.mul_mat(&exp_rotation(theta));
+        // The tendons run along the link: their pull in the link's frame.
+        let pull = rot.mul_vec(pull);
         let nj = match weight {
             Some(wv) => n - V::cst(0.5 * wv),
             None => f,
         };
-        let d = centreline_rate::<V, L, false>(law, j + 1, &rot, nj).scale(half);
+        let d = centreline_rate::<V, L, false>(law, j + 1, &rot, nj - pull).scale(half);
         out.point(j + 1, &(joint + d), &rot);
         // After the last joint this prepares a joint past the tip; it is not used.
         if weight.is_some() {

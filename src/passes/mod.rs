@@ -160,6 +160,61 @@ pub(crate) fn strain<V: Vector, L: Law<V>, const FMA: bool>(law: &L, j: usize, b
     }
 }
 
+/// Most fixed-point steps of the tendons' local solve ([`section`]); the estimator
+/// refuses tensions whose contraction factor would need more (`estimator`: 0.5).
+pub(crate) const TENDON_STEPS: usize = 64;
+
+/// The section at sample point `j` from its total loads in the body frame, the moment
+/// `mu` and the force `nu` (docs/MODEL.md, "Tendons and chambers"): the strain `theta`,
+/// the backbone's moment `mu_b` and the tendons' pull `sum tau_i t_i` (body frame; zero
+/// without tendons), so that the backbone's force is `nu - pull`.
+///
+/// Without tendons, `theta = strain(mu)`, `mu_b = mu`. With tendons the backbone
+/// carries `mu_b = mu - sum tau_i r_i x t_i`, `nu_b = nu - sum tau_i t_i`, and each
+/// tendon's unit tangent `t_i = (v + u x r_i) / |v + u x r_i|` depends on the strain
+/// `u` (per length) and `v = e_x + C nu_b`: solved here by fixed-point steps from
+/// `t_i = e_x`, each accepted on the value, until the strain stops changing (a local
+/// solve at the point, never over the rod). The map contracts by about
+/// `sum tau_i (|r_i|^2 / k_min + C_max)`; the estimator refuses tensions that make it
+/// 0.5 or more, so [`TENDON_STEPS`] reach round-off. One tendon bending the rod in its
+/// own plane has `t = e_x` exactly: the first step is the solution.
+#[inline(always)]
+pub(crate) fn section<V: Vector, L: Law<V>, const FMA: bool>(law: &L, j: usize, mu: V, nu: V) -> (V, V, V) {
+    let zero = V::cst(DVec3::ZERO);
+    let Some(tendons) = law.tendons() else {
+        return (strain::<V, L, FMA>(law, j, mu), mu, zero);
+    };
+    let ext = law.extension(j);
+    // The tendons' moment and force on the section for the strain per length `u` and
+    // the centreline rate `v`.
+    let pull = |u: V, v: V| {
+        let (mut m, mut f) = (zero, zero);
+        for t in tendons.list {
+            let r = V::cst(t.offset);
+            let w = u.cross(r) + v;
+            let dir = w * w.length().recip();
+            f = dir.madd_f::<FMA>(t.tension, f);
+            m = r.cross(dir).madd_f::<FMA>(t.tension, m);
+        }
+        (m, f)
+    };
+    let e_x = V::cst(DVec3::X);
+    let (mut pm, mut pf) = pull(zero, e_x);
+    let mut theta = strain::<V, L, FMA>(law, j, mu - pm);
+    for _ in 0..TENDON_STEPS {
+        let v = ext.map_or(e_x, |c| (nu - pf).mul_cst_add::<FMA>(c, DVec3::X));
+        (pm, pf) = pull(theta.scale(tendons.per_length), v);
+        let next = strain::<V, L, FMA>(law, j, mu - pm);
+        let change = (next - theta).value().length();
+        theta = next;
+        // Stops at round-off (and on a NaN, which the estimator then refuses).
+        if change.is_nan() || change <= 1e-15 * theta.value().length() {
+            break;
+        }
+    }
+    (theta, mu - pm, pf)
+}
+
 /// The centreline rate in the base frame, `F v` with `v = e_x + C nu` (`C` the stretch
 /// and shear compliance at point `j`, `nu = F^T n` the internal force in the body
 /// frame); `F e_x` when the rod neither stretches nor shears.

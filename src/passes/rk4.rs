@@ -4,7 +4,7 @@
 use glam::DVec3;
 
 use super::tape::{Rk4Slot, Rk4Step, Rk4Tape};
-use super::{Load, Points, centreline_rate, frame_derivative, reorthonormalise, skew, strain};
+use super::{Load, Points, body_centreline_rate, frame_derivative, reorthonormalise, section, skew};
 use crate::discrete::law::Law;
 use crate::number::{Mat, Quat, Vector};
 
@@ -36,11 +36,12 @@ fn rate<V: Vector, L: Law<V>, const FMA: bool, T: Rk4Tape>(
     let weighted = c.law.weight().is_some();
     let tau = if weighted { m } else { c.mb - p.cross(c.f) };
     let b = a.map_or(tau, |a| a.local(tau));
-    let theta = strain::<V, L, FMA>(c.law, j, b);
     let n = if weighted { c.f - c.q.scale(s) } else { c.f };
+    let nl = a.map_or(n, |a| a.local(n));
+    let (theta, _, pull) = section::<V, L, FMA>(c.law, j, b, nl);
     let ext = c.law.extension(j);
     let v = match ext {
-        Some(e) => a.map_or(n, |a| a.local(n)).mul_cst_add::<FMA>(e, DVec3::X),
+        Some(e) => (nl - pull).mul_cst_add::<FMA>(e, DVec3::X),
         None => V::cst(DVec3::X),
     };
     let kp = match (ext, a) {
@@ -205,9 +206,10 @@ fn quat_rate<V: Vector, L: Law<V>>(
     let (f, mb) = (load.force, load.moment);
     let rot = q.rotation();
     let tau = if weight.is_some() { m } else { mb - p.cross(f) };
-    let theta = strain::<V, L, false>(law, j, rot.local(tau));
     let n = weight.map_or(f, |q| f - q.scale(s));
-    let dp = centreline_rate::<V, L, false>(law, j, &rot, n);
+    let nl = rot.local(n);
+    let (theta, _, pull) = section::<V, L, false>(law, j, rot.local(tau), nl);
+    let dp = body_centreline_rate::<V, L, false>(law, j, &rot, nl - pull);
     let dm = if weight.is_some() {
         n.cross(dp)
     } else {

@@ -722,6 +722,9 @@ fn jet_pass(
         ext: &est.ext,
         max_ext: rod.max_extension,
         weight: rod.weight(gravity),
+        // The covariance of an actuated rod is not built (docs/limits.md): refused
+        // before a pass runs.
+        tendons: None,
     };
     passes::run_tables(est.nominal.scheme(), &law, &load, out);
 }

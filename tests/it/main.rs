@@ -13,6 +13,7 @@ mod viewer_support;
 mod watched_alloc;
 
 // The estimator against exact solutions, references and invariants.
+mod actuation;
 mod analytic_cases;
 mod chain_cardan;
 mod chain_paper;
