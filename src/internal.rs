@@ -39,6 +39,20 @@ pub struct InternalLoad {
     pub bending_strain: Option<f64>,
     /// The largest normal strain on the surface, `|axial| + bending`; `None` without a radius.
     pub surface_strain: Option<f64>,
+    /// On an actuated rod ([`actuated_internal_loads`]), the backbone's share of `force`
+    /// and `moment` (the rest is the tendons'); the strains above are then the
+    /// backbone's. `None` on a passive rod, whose backbone carries everything.
+    pub backbone: Option<Backbone>,
+}
+
+/// The loads the backbone of an actuated rod carries through a cross-section
+/// (docs/MODEL.md, "Tendons and chambers").
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Backbone {
+    /// `n_b = n - sum tau_i t_i`, N, base frame.
+    pub force: DVec3,
+    /// `m_b = m - sum (F r_i) x tau_i t_i`, N·m about `p(s)`, base frame.
+    pub moment: DVec3,
 }
 
 /// Why internal loads could not be computed.
@@ -54,6 +68,9 @@ pub enum InternalError {
         /// The vector given.
         gravity: [f64; 3],
     },
+    /// The actuation values cannot be used.
+    #[error(transparent)]
+    Actuation(#[from] crate::discrete::ActuationError),
     /// The output does not have one entry per shape point, or the shape has no segment.
     #[error("internal loads: the shape has {points} points and the output {out} entries; they must match (at least 2)")]
     Size {
@@ -120,7 +137,84 @@ pub fn internal_loads(
             axial_strain,
             bending_strain,
             surface_strain: bending_strain.map(|b| b + axial_strain.abs()),
+            backbone: None,
         };
+    }
+    Ok(())
+}
+
+/// [`internal_loads`] of an actuated rod under this sample's `actuation` (one value per
+/// `[[actuator]]`, as [`crate::Estimator::estimate_actuated`] takes them): each point's
+/// total loads, the backbone's share ([`InternalLoad::backbone`], with the strains taken
+/// from it) and each tendon's force `tau_i t_i` (N, base frame) in `tendons`, one row of
+/// `rod.actuators.len()` per point (zero for a chamber). The tangents are solved at each
+/// point as the schemes solve them (`passes::section`) on the shape's own frames.
+/// Allocates (its tables), for offline use (`rodshape shape --internal`).
+pub fn actuated_internal_loads(
+    rod: &Rod,
+    wrench: &BaseWrench,
+    gravity: DVec3,
+    actuation: &[f64],
+    shape: &RodShape,
+    out: &mut [InternalLoad],
+    tendons: &mut [DVec3],
+) -> Result<(), InternalError> {
+    use crate::discrete::law::{Tables, Tendons};
+    use crate::discrete::{DiscreteActuation, DiscreteActuator};
+    internal_loads(rod, wrench, gravity, shape, out)?;
+    let points: Vec<f64> = out.iter().map(|l| l.arc_length).collect();
+    let count = rod.actuators.len();
+    if tendons.len() != points.len() * count {
+        return Err(InternalError::Size {
+            points: points.len(),
+            out: tendons.len() / count.max(1),
+        });
+    }
+    let max_extension = points
+        .iter()
+        .map(|s| rod.extension_compliance_at(*s).max_element())
+        .fold(0.0, f64::max);
+    let Some(act) = DiscreteActuation::build(rod, &points, 1.0, max_extension) else {
+        return Err(crate::discrete::ActuationError::NoActuators { got: actuation.len() }.into());
+    };
+    let (mut pulling, mut hat) = (Vec::new(), Vec::new());
+    act.fill(actuation, &mut pulling, &mut hat)?;
+    let radius = rod.section.and_then(|s| s.radius);
+    for (j, load) in out.iter_mut().enumerate() {
+        let s = load.arc_length;
+        let rot = shape.rotations[j];
+        let (comp, ext) = ([DVec3::ONE / rod.stiffness_at(s)], [rod.extension_compliance_at(s)]);
+        let own_hat = [rod.intrinsic_at(s)];
+        let law = Tables {
+            comp: &comp,
+            hat: if hat.is_empty() { &own_hat } else { &hat[j..=j] },
+            ext: if rod.has_extension() { &ext } else { &[] },
+            max_ext: ext[0].max_element(),
+            weight: None,
+            tendons: Some(Tendons {
+                list: &pulling,
+                per_length: 1.0,
+            }),
+        };
+        let (mu, nu) = (rot.transpose() * load.moment, rot.transpose() * load.force);
+        let (u, mu_b, pull) = crate::passes::section::<DVec3, _, false>(&law, 0, mu, nu);
+        let nu_b = nu - pull;
+        let v = DVec3::X + ext[0] * nu_b;
+        for (k, a) in act.actuators.iter().enumerate() {
+            tendons[j * count + k] = match a {
+                DiscreteActuator::Tendon(r) => rot * crate::passes::tendon_tangent(u, v, *r) * actuation[k],
+                DiscreteActuator::Chamber { .. } => DVec3::ZERO,
+            };
+        }
+        let k = rod.stiffness_at(s);
+        load.axial_strain = ext[0].x * nu_b.x;
+        let curvature = (mu_b.y / k.y).hypot(mu_b.z / k.z);
+        load.bending_strain = radius.map(|r| r * curvature);
+        load.surface_strain = load.bending_strain.map(|b| b + load.axial_strain.abs());
+        load.backbone = Some(Backbone {
+            force: rot * nu_b,
+            moment: rot * mu_b,
+        });
     }
     Ok(())
 }

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use glam::DVec3;
-use rodshape::internal::{InternalLoad, internal_loads, strain_excess};
+use rodshape::internal::{InternalLoad, actuated_internal_loads, internal_loads, strain_excess};
 use rodshape::uncertainty::{self, CovarianceEstimator, Method, Sources};
 use rodshape::{BaseWrench, Estimator, Scheme};
 use serde_json::json;
@@ -166,9 +166,9 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
     let gravity = args.gravity.unwrap_or_else(|| rod.default_gravity());
     match (&args.actuation, args.gravity) {
         (Some(Values(values)), _) => {
-            if args.uncertainty || args.wrench_sigma.is_some() || args.internal {
+            if args.uncertainty || args.wrench_sigma.is_some() {
                 bail!(
-                    "--actuation with --uncertainty or --internal is not built yet: the covariance and the internal                      loads of an actuated rod (docs/limits.md)"
+                    "--actuation with --uncertainty is not built yet: the covariance of an actuated rod (docs/MODEL.md, \"Tendons and chambers\")"
                 )
             }
             estimator
@@ -193,10 +193,16 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let internal = if args.internal {
-        Some(shape_internal_loads(&args, &rod, gravity, &shape)?)
+    let actuation = args
+        .actuation
+        .as_ref()
+        .map(|v| v.0.clone())
+        .or_else(|| (!rod.actuators.is_empty()).then(|| vec![0.0; rod.actuators.len()]));
+    let (internal, tendons) = if args.internal {
+        let (loads, tendons) = shape_internal_loads(&args, &rod, gravity, actuation.as_deref(), &shape)?;
+        (Some(loads), tendons)
     } else {
-        None
+        (None, None)
     };
     if scheme == Scheme::ChainExact && !diagnostics.corrector_converged() {
         eprintln!(
@@ -219,6 +225,13 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
         shape,
         uncertainty,
         internal,
+        tendons: tendons.map(|forces| {
+            let names = (0..rod.actuators.len())
+                .filter(|i| rod.actuators[*i].kind == rodshape::rod::ActuatorKind::Tendon)
+                .map(|i| (i, rod.actuator_name(i)))
+                .collect();
+            (names, rod.actuators.len(), forces)
+        }),
     };
     let mut stdout = std::io::stdout().lock();
     match args.format {
@@ -331,14 +344,27 @@ fn shape_uncertainty(
 
 /// The internal loads along the shape (`--internal`), warning on stderr without a radius
 /// and past the rod's max_strain.
+/// On an actuated rod also each tendon's force per point (`actuation` its values),
+/// `rod.actuators.len()` a row.
 fn shape_internal_loads(
     args: &ShapeArgs,
     rod: &rodshape::Rod,
     gravity: DVec3,
+    actuation: Option<&[f64]>,
     shape: &rodshape::RodShape,
-) -> anyhow::Result<Vec<InternalLoad>> {
+) -> anyhow::Result<(Vec<InternalLoad>, Option<Vec<DVec3>>)> {
     let mut loads = vec![InternalLoad::default(); shape.positions.len()];
-    internal_loads(rod, &args.wrench, gravity, shape, &mut loads)?;
+    let tendons = match actuation {
+        Some(values) => {
+            let mut tendons = vec![DVec3::ZERO; loads.len() * rod.actuators.len()];
+            actuated_internal_loads(rod, &args.wrench, gravity, values, shape, &mut loads, &mut tendons)?;
+            Some(tendons)
+        }
+        None => {
+            internal_loads(rod, &args.wrench, gravity, shape, &mut loads)?;
+            None
+        }
+    };
     if rod.section.and_then(|s| s.radius).is_none() {
         eprintln!("rodshape: no [section] radius in the rod file: internal loads without the surface strain");
     }
@@ -348,7 +374,7 @@ fn shape_internal_loads(
             e.strain, e.arc_length, e.limit
         );
     }
-    Ok(loads)
+    Ok((loads, tendons))
 }
 
 /// What `rodshape shape` writes on stdout: the shape, with its covariance and internal
@@ -361,6 +387,9 @@ struct ShapeResult {
     shape: rodshape::RodShape,
     uncertainty: Option<ShapeUncertainty>,
     internal: Option<Vec<InternalLoad>>,
+    /// With `--internal` on an actuated rod: the tendons (index, name), the actuators
+    /// per row, and each actuator's force per point (N, base frame).
+    tendons: Option<(Vec<(usize, String)>, usize, Vec<DVec3>)>,
 }
 
 /// A frame's rows, row-major.
@@ -415,6 +444,19 @@ impl ShapeResult {
                     })
                 })
                 .collect();
+            for (i, l) in loads.iter().enumerate() {
+                if let Some(b) = l.backbone {
+                    doc["internal"][i]["backbone"] =
+                        json!({"force": b.force.to_array(), "moment": b.moment.to_array()});
+                }
+                if let Some((names, row, forces)) = &self.tendons {
+                    let each: serde_json::Map<String, serde_json::Value> = names
+                        .iter()
+                        .map(|(k, name)| (name.clone(), json!(forces[i * row + k].to_array())))
+                        .collect();
+                    doc["internal"][i]["tendons"] = each.into();
+                }
+            }
         }
         doc
     }

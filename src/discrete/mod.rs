@@ -10,6 +10,7 @@ pub(crate) mod law;
 pub(crate) mod tableau;
 
 use glam::DVec3;
+use thiserror::Error;
 
 use crate::rod::Rod;
 use crate::scheme::Scheme;
@@ -82,6 +83,51 @@ pub(crate) struct DiscreteRod {
     pub actuation: Option<DiscreteActuation>,
 }
 
+/// Why a sample's actuation values were refused.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum ActuationError {
+    /// Values given for a rod without `[[actuator]]` tables.
+    #[error("{got} actuation values given, but the rod file has no [[actuator]] tables")]
+    NoActuators {
+        /// Values given.
+        got: usize,
+    },
+    /// Not one value per actuator.
+    #[error("{got} values given for {expected} actuators (one per [[actuator]] table, in file order)")]
+    Count {
+        /// Actuators of the rod.
+        expected: usize,
+        /// Values given.
+        got: usize,
+    },
+    /// A value is NaN or infinite.
+    #[error("actuator {name}: value {value} is not finite")]
+    NonFinite {
+        /// The actuator's name.
+        name: std::sync::Arc<str>,
+        /// The value.
+        value: f64,
+    },
+    /// A tendon's tension is negative (a tendon only pulls).
+    #[error("tendon {name}: tension {value} N is negative (a tendon only pulls; a slack tendon is 0)")]
+    Negative {
+        /// The tendon's name.
+        name: std::sync::Arc<str>,
+        /// The value, N.
+        value: f64,
+    },
+    /// The tendons pull so hard for this rod that their local solve would not converge
+    /// (docs/MODEL.md, "Tendons and chambers").
+    #[error(
+        "the tendons' tensions give a contraction factor sum tau (|r|^2 / k_min + c_max) = {factor:.3} >= 0.5:          beyond what the tendons' local solve converges for (tensions near the rod's buckling load)"
+    )]
+    TooStrong {
+        /// The factor.
+        factor: f64,
+    },
+}
+
 /// One actuator at the scheme's sample points.
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) enum DiscreteActuator {
@@ -119,7 +165,72 @@ pub(crate) struct DiscreteActuation {
 }
 
 impl DiscreteActuation {
-    fn build(rod: &Rod, points: &[f64], scale: f64, max_extension: f64) -> Option<Self> {
+    /// Checks a sample's values (one per actuator: finite, a tendon's not negative, the
+    /// tendons' contraction factor under 0.5) and fills `tendons` with those pulling and,
+    /// for a rod with chambers, `hat` with the intrinsic strain at every sample point.
+    /// Allocates nothing when the buffers have their capacity (the tendons, the points).
+    pub(crate) fn fill(
+        &self,
+        values: &[f64],
+        tendons: &mut Vec<law::Tendon>,
+        hat: &mut Vec<DVec3>,
+    ) -> Result<(), ActuationError> {
+        if values.len() != self.actuators.len() {
+            return Err(ActuationError::Count {
+                expected: self.actuators.len(),
+                got: values.len(),
+            });
+        }
+        let name = |i: usize| self.names[i].clone();
+        for (i, v) in values.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(ActuationError::NonFinite {
+                    name: name(i),
+                    value: *v,
+                });
+            }
+            if *v < 0.0 && matches!(self.actuators[i], DiscreteActuator::Tendon(_)) {
+                return Err(ActuationError::Negative {
+                    name: name(i),
+                    value: *v,
+                });
+            }
+        }
+        let (k, c) = self.max_compliance;
+        let mut factor = 0.0;
+        tendons.clear();
+        for (a, v) in self.actuators.iter().zip(values) {
+            if let DiscreteActuator::Tendon(r) = a
+                && *v > 0.0
+            {
+                factor += v * (r.length_squared() * k + c);
+                tendons.push(law::Tendon {
+                    offset: *r,
+                    tension: *v,
+                });
+            }
+        }
+        if factor >= 0.5 {
+            tendons.clear();
+            return Err(ActuationError::TooStrong { factor });
+        }
+        hat.clear();
+        if self.chambers {
+            hat.extend_from_slice(&self.intrinsic);
+            for (a, v) in self.actuators.iter().zip(values) {
+                if let DiscreteActuator::Chamber { gain, points } = a {
+                    for h in &mut hat[points.clone()] {
+                        *h += *gain * *v;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The actuators of `rod` at the arc lengths `points` (increasing), strains in the
+    /// unit `scale` (per length: 1).
+    pub(crate) fn build(rod: &Rod, points: &[f64], scale: f64, max_extension: f64) -> Option<Self> {
         if rod.actuators.is_empty() {
             return None;
         }

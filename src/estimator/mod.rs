@@ -26,6 +26,7 @@
 use glam::{DVec3, Vec3A};
 use thiserror::Error;
 
+pub use crate::discrete::ActuationError;
 use crate::discrete::law::{
     self, ComplianceData, ExtensionData, IntrinsicData, Law, NoExtension, NoIntrinsic, NoWeight, Parts, Weighted,
 };
@@ -103,51 +104,6 @@ pub enum EstimateError {
     NonFiniteShape {
         /// The wrench that overflowed, `[fx, fy, fz, mx, my, mz]`.
         wrench: [f64; 6],
-    },
-}
-
-/// Why a sample's actuation values were refused.
-#[derive(Debug, Error, Clone, PartialEq)]
-#[non_exhaustive]
-pub enum ActuationError {
-    /// Values given for a rod without `[[actuator]]` tables.
-    #[error("{got} actuation values given, but the rod file has no [[actuator]] tables")]
-    NoActuators {
-        /// Values given.
-        got: usize,
-    },
-    /// Not one value per actuator.
-    #[error("{got} values given for {expected} actuators (one per [[actuator]] table, in file order)")]
-    Count {
-        /// Actuators of the rod.
-        expected: usize,
-        /// Values given.
-        got: usize,
-    },
-    /// A value is NaN or infinite.
-    #[error("actuator {name}: value {value} is not finite")]
-    NonFinite {
-        /// The actuator's name.
-        name: std::sync::Arc<str>,
-        /// The value.
-        value: f64,
-    },
-    /// A tendon's tension is negative (a tendon only pulls).
-    #[error("tendon {name}: tension {value} N is negative (a tendon only pulls; a slack tendon is 0)")]
-    Negative {
-        /// The tendon's name.
-        name: std::sync::Arc<str>,
-        /// The value, N.
-        value: f64,
-    },
-    /// The tendons pull so hard for this rod that their local solve would not converge
-    /// (docs/MODEL.md, "Tendons and chambers").
-    #[error(
-        "the tendons' tensions give a contraction factor sum tau (|r|^2 / k_min + c_max) = {factor:.3} >= 0.5:          beyond what the tendons' local solve converges for (tensions near the rod's buckling load)"
-    )]
-    TooStrong {
-        /// The factor.
-        factor: f64,
     },
 }
 
@@ -401,58 +357,7 @@ impl Estimator {
         let Some(act) = &self.rod.actuation else {
             return Err(ActuationError::NoActuators { got: values.len() });
         };
-        if values.len() != act.actuators.len() {
-            return Err(ActuationError::Count {
-                expected: act.actuators.len(),
-                got: values.len(),
-            });
-        }
-        let name = |i: usize| act.names[i].clone();
-        for (i, v) in values.iter().enumerate() {
-            if !v.is_finite() {
-                return Err(ActuationError::NonFinite {
-                    name: name(i),
-                    value: *v,
-                });
-            }
-            if *v < 0.0 && matches!(act.actuators[i], DiscreteActuator::Tendon(_)) {
-                return Err(ActuationError::Negative {
-                    name: name(i),
-                    value: *v,
-                });
-            }
-        }
-        let (k, c) = act.max_compliance;
-        let mut factor = 0.0;
-        self.tendons.clear();
-        for (a, v) in act.actuators.iter().zip(values) {
-            if let DiscreteActuator::Tendon(r) = a
-                && *v > 0.0
-            {
-                factor += v * (r.length_squared() * k + c);
-                self.tendons.push(law::Tendon {
-                    offset: *r,
-                    tension: *v,
-                });
-            }
-        }
-        if factor >= 0.5 {
-            self.tendons.clear();
-            return Err(ActuationError::TooStrong { factor });
-        }
-        if act.chambers {
-            let hat = &mut self.actuated.0;
-            hat.clear();
-            hat.extend_from_slice(&act.intrinsic);
-            for (a, v) in act.actuators.iter().zip(values) {
-                if let DiscreteActuator::Chamber { gain, points } = a {
-                    for h in &mut hat[points.clone()] {
-                        *h += *gain * *v;
-                    }
-                }
-            }
-        }
-        Ok(())
+        act.fill(values, &mut self.tendons, &mut self.actuated.0)
     }
 
     /// The gravity of a sample: the rod file's (`None`) or the one given, checked.

@@ -191,8 +191,7 @@ pub(crate) fn section<V: Vector, L: Law<V>, const FMA: bool>(law: &L, j: usize, 
         let (mut m, mut f) = (zero, zero);
         for t in tendons.list {
             let r = V::cst(t.offset);
-            let w = u.cross(r) + v;
-            let dir = w * w.length().recip();
+            let dir = tendon_tangent(u, v, r);
             f = dir.madd_f::<FMA>(t.tension, f);
             m = r.cross(dir).madd_f::<FMA>(t.tension, m);
         }
@@ -213,6 +212,14 @@ pub(crate) fn section<V: Vector, L: Law<V>, const FMA: bool>(law: &L, j: usize, 
         }
     }
     (theta, mu - pm, pf)
+}
+
+/// A tendon's unit tangent in the body frame at the offset `r`, for the strain per length
+/// `u` and the centreline rate `v`: `(v + u x r) / |v + u x r|` (the tangent of `p + F r`).
+#[inline(always)]
+pub(crate) fn tendon_tangent<V: Vector>(u: V, v: V, r: V) -> V {
+    let w = u.cross(r) + v;
+    w * w.length().recip()
 }
 
 /// The centreline rate in the base frame, `F v` with `v = e_x + C nu` (`C` the stretch

@@ -602,3 +602,97 @@ fn shape_cli_takes_actuation_and_says_what_is_wrong() {
         assert!(err.contains(says), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn the_example_tendon_rod_does_what_the_readme_says() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/tendon-rod.toml");
+    let rod = Rod::from_toml_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    assert_eq!(rod.actuators.len(), 3);
+    let tip = estimate(&rod, Scheme::Rk4, 32, &BaseWrench::ZERO, &[10.0, 0.0, 0.0]).tip();
+    // README: "the arc of curvature tau r / EI = 0.357 1/m towards the tendon".
+    let kappa = 10.0 * 0.005 / 0.14;
+    assert!((kappa - 0.357f64).abs() < 1e-3);
+    assert!((tip - arc_tip(DVec3::new(0.0, 0.0, kappa), rod.length)).length() < 1e-12);
+    // The chamber over the distal half bends about -y there (towards +z), the base half
+    // straight (point 15 is the last whose steps end before the chamber's start).
+    let shape = estimate(&rod, Scheme::Rk4, 32, &BaseWrench::ZERO, &[0.0, 0.0, 1.0]);
+    assert!(shape.positions[15].length() > 0.0 && shape.positions[15].z.abs() < 1e-15);
+    assert!(shape.tip().z > 0.0);
+}
+
+#[test]
+fn internal_loads_split_into_the_backbone_and_each_tendon() {
+    use rodshape::internal::{InternalLoad, actuated_internal_loads};
+    // One tendon, nothing else: the total is zero everywhere; the backbone is compressed
+    // by the tension and bent by tau r; the tendon carries tau along the backbone's tangent.
+    let rod = backbone()
+        .with_actuator(Actuator::tendon("t1", [0.005, 0.0]))
+        .unwrap()
+        .with_actuator(Actuator::chamber("c1", [0.0, 0.3, 0.0]))
+        .unwrap();
+    let values = [10.0, 0.0];
+    let shape = estimate(&rod, Scheme::Rk4, 16, &BaseWrench::ZERO, &values);
+    let mut loads = vec![InternalLoad::default(); 17];
+    let mut tendons = vec![DVec3::ZERO; 17 * 2];
+    actuated_internal_loads(
+        &rod,
+        &BaseWrench::ZERO,
+        DVec3::ZERO,
+        &values,
+        &shape,
+        &mut loads,
+        &mut tendons,
+    )
+    .unwrap();
+    for (i, l) in loads.iter().enumerate() {
+        let rot = shape.rotations[i];
+        let b = l.backbone.unwrap();
+        assert!(
+            l.force.length() < 1e-12 && l.moment.length() < 1e-12,
+            "the total is zero"
+        );
+        assert!(
+            (tendons[2 * i] - rot.x_axis * 10.0).length() < 1e-9,
+            "{i}: {}",
+            tendons[2 * i]
+        );
+        assert_eq!(tendons[2 * i + 1], DVec3::ZERO, "a chamber pulls nothing");
+        assert!((b.force + rot.x_axis * 10.0).length() < 1e-9);
+        assert!((b.moment - rot.z_axis * (10.0 * 0.005)).length() < 1e-12);
+        let bending = l.bending_strain.unwrap();
+        assert!((bending - 0.01 * 10.0 * 0.005 / 0.14).abs() < 1e-12, "{bending}");
+    }
+    // Values are checked as the estimator checks them.
+    let e = actuated_internal_loads(
+        &rod,
+        &BaseWrench::ZERO,
+        DVec3::ZERO,
+        &[-1.0, 0.0],
+        &shape,
+        &mut loads,
+        &mut tendons,
+    );
+    assert!(e.unwrap_err().to_string().contains("negative"));
+    // The CLI prints both.
+    let path = crate::common::ScratchFile::new("actuation", "internal.toml");
+    std::fs::write(&path, rod.to_toml_string()).unwrap();
+    let out = crate::common::rodshape()
+        .args(["shape", "--rod"])
+        .arg(&*path)
+        .args([
+            "--wrench",
+            "0,0,0,0,0,0",
+            "--segments",
+            "16",
+            "--internal",
+            "--actuation",
+            "10,0",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let tip = &doc["internal"][16];
+    assert!((tip["backbone"]["moment"][2].as_f64().unwrap() - 0.05 * shape.rotations[16].z_axis.z).abs() < 1e-9);
+    assert!((tip["tendons"]["t1"][0].as_f64().unwrap() - 10.0 * shape.rotations[16].x_axis.x).abs() < 1e-9);
+}
