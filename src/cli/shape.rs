@@ -225,12 +225,13 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
         shape,
         uncertainty,
         internal,
-        tendons: tendons.map(|forces| {
-            let names = (0..rod.actuators.len())
+        tendons: tendons.map(|forces| TendonForces {
+            names: (0..rod.actuators.len())
                 .filter(|i| rod.actuators[*i].kind == rodshape::rod::ActuatorKind::Tendon)
                 .map(|i| (i, rod.actuator_name(i)))
-                .collect();
-            (names, rod.actuators.len(), forces)
+                .collect(),
+            row: rod.actuators.len(),
+            forces,
         }),
     };
     let mut stdout = std::io::stdout().lock();
@@ -387,9 +388,18 @@ struct ShapeResult {
     shape: rodshape::RodShape,
     uncertainty: Option<ShapeUncertainty>,
     internal: Option<Vec<InternalLoad>>,
-    /// With `--internal` on an actuated rod: the tendons (index, name), the actuators
-    /// per row, and each actuator's force per point (N, base frame).
-    tendons: Option<(Vec<(usize, String)>, usize, Vec<DVec3>)>,
+    /// With `--internal` on an actuated rod: each tendon's force per point.
+    tendons: Option<TendonForces>,
+}
+
+/// Each tendon's force along the rod (`shape --internal --actuation`).
+struct TendonForces {
+    /// The tendons: index among the actuators, name.
+    names: Vec<(usize, String)>,
+    /// Actuators per row of `forces`.
+    row: usize,
+    /// Each actuator's force per point, N, base frame.
+    forces: Vec<DVec3>,
 }
 
 /// A frame's rows, row-major.
@@ -449,10 +459,11 @@ impl ShapeResult {
                     doc["internal"][i]["backbone"] =
                         json!({"force": b.force.to_array(), "moment": b.moment.to_array()});
                 }
-                if let Some((names, row, forces)) = &self.tendons {
-                    let each: serde_json::Map<String, serde_json::Value> = names
+                if let Some(t) = &self.tendons {
+                    let each: serde_json::Map<String, serde_json::Value> = t
+                        .names
                         .iter()
-                        .map(|(k, name)| (name.clone(), json!(forces[i * row + k].to_array())))
+                        .map(|(k, name)| (name.clone(), json!(t.forces[i * t.row + k].to_array())))
                         .collect();
                     doc["internal"][i]["tendons"] = each.into();
                 }
