@@ -1,6 +1,6 @@
 //! `rodshape replay`: recompute the shapes of a recording made by `rodshape run --record`.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use clap::Args;
 use rodshape::output::{ShapeRecord, estimate_flags, estimate_json, flags};
-use rodshape::recording::RecordedShape;
+use rodshape::recording::{Item, RecordedShape, RecordedWrench};
 use rodshape::sensor::{SensorStatus, WrenchSample};
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
 
@@ -30,43 +30,106 @@ pub struct ReplayArgs {
     quiet: bool,
 }
 
-/// Recorded samples: seq, wrench, status, host time (Unix s), sensor time.
-type Wrenches = Vec<(u64, BaseWrench, u16, f64, Option<u32>)>;
-/// Published shapes by seq: their scheme and the shape as recorded.
-type Published = HashMap<u64, (Scheme, RecordedShape)>;
+/// Raw samples held while their published shape may still come: a shape follows its raw
+/// sample in the file, at most a recorder's ring later (the recorder writes raw samples
+/// first). At 64 bytes a sample, 4 MiB whatever the recording's length.
+const WINDOW: usize = 1 << 16;
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     let mut rod: Option<Rod> = match &args.rod {
         Some(p) => Some(super::read_rod(p)?),
         None => None,
     };
-    let recording = rodshape::recording::read(&args.recording)?;
+    let mut reader = rodshape::recording::Reader::open(&args.recording)?;
     let mcap = rodshape::recording::Format::of(&args.recording) == rodshape::recording::Format::Mcap;
-    if let Some(t) = &recording.truncated {
-        eprintln!("rodshape replay: {}: {t}", args.recording.display());
+    // The header comes first; a recording without one replays with --rod.
+    let mut first = reader.next_item()?;
+    let mut gravity = None;
+    if let Some(Item::Header {
+        rod: toml, gravity: g, ..
+    }) = &first
+    {
+        if rod.is_none()
+            && let Some(toml) = toml
+        {
+            rod = Some(Rod::from_toml_str(toml).context("the recording header's rod")?);
+        }
+        gravity = g.map(glam::DVec3::from_array);
+        first = reader.next_item()?;
     }
-    if rod.is_none() {
-        let toml = recording
-            .rod
-            .as_deref()
-            .context("the recording has no header with a rod; give --rod")?;
-        rod = Some(Rod::from_toml_str(toml).context("the recording header's rod")?);
+    let rod = rod.context("the recording has no header with a rod; give --rod")?;
+    if let Some(g) = gravity {
+        eprintln!("rodshape replay: the run fixed gravity at {g} m/s² (base frame); the replay uses it too");
     }
-    let wrenches: Wrenches = recording
-        .wrenches
-        .iter()
-        .map(|w| {
-            (
-                w.seq,
-                BaseWrench::from_array(w.wrench),
-                w.status,
-                w.host_time,
-                w.sensor_time,
-            )
-        })
-        .collect();
-    let mut published = Published::new();
-    for s in recording.shapes {
+    let stdout = std::io::stdout().lock();
+    let mut replay = Replay {
+        args: &args,
+        rod,
+        mcap,
+        gravity,
+        estimators: HashMap::new(),
+        out: std::io::BufWriter::new(stdout),
+        line: String::new(),
+        tally: Tally::default(),
+        loads: Vec::new(),
+        pending: VecDeque::new(),
+    };
+    let mut item = first;
+    while let Some(i) = item {
+        match i {
+            Item::Header { .. } => {}
+            Item::Wrench(w) => replay.wrench(w)?,
+            Item::Shape(s) => replay.shape(*s)?,
+        }
+        item = reader.next_item()?;
+    }
+    while let Some(w) = replay.pending.pop_front() {
+        replay.sample(&w, None)?;
+    }
+    replay.out.flush()?;
+    let shown = args.recording.display();
+    if let Some(t) = reader.truncated() {
+        eprintln!("rodshape replay: {shown}: {t}");
+    }
+    let damaged = reader.damage().cloned();
+    if let Some(d) = &damaged {
+        eprintln!("rodshape replay: {shown}: {d}");
+    }
+    replay.tally.conclude(damaged.is_some())
+}
+
+/// A replay under way: what it needs for each sample, and the raw samples whose shape may
+/// still come.
+struct Replay<'a> {
+    args: &'a ReplayArgs,
+    rod: Rod,
+    mcap: bool,
+    gravity: Option<glam::DVec3>,
+    estimators: Estimators,
+    out: std::io::BufWriter<std::io::StdoutLock<'static>>,
+    line: String,
+    tally: Tally,
+    loads: Vec<rodshape::internal::InternalLoad>,
+    pending: VecDeque<RecordedWrench>,
+}
+
+impl Replay<'_> {
+    /// A raw sample: held until its shape comes, or replayed without one when the window
+    /// is full.
+    fn wrench(&mut self, w: RecordedWrench) -> anyhow::Result<()> {
+        self.pending.push_back(w);
+        if self.pending.len() > WINDOW
+            && let Some(w) = self.pending.pop_front()
+        {
+            self.sample(&w, None)?;
+        }
+        Ok(())
+    }
+
+    /// A published shape: the raw samples before its own had none (shapes come in the order
+    /// of their samples), its own is replayed against it; a shape whose raw sample is not
+    /// held is counted (it cannot be reproduced).
+    fn shape(&mut self, s: RecordedShape) -> anyhow::Result<()> {
         let scheme: Scheme = s.scheme.parse()?;
         if s.segments > rodshape::estimator::MAX_SEGMENTS {
             bail!(
@@ -76,13 +139,66 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
                 rodshape::estimator::MAX_SEGMENTS
             );
         }
-        published.insert(s.seq, (scheme, s));
+        while self.pending.front().is_some_and(|w| w.seq < s.seq) {
+            let w = self.pending.pop_front().expect("a front");
+            self.sample(&w, None)?;
+        }
+        match self.pending.front() {
+            Some(w) if w.seq == s.seq => {
+                let w = self.pending.pop_front().expect("a front");
+                self.sample(&w, Some(&(scheme, s)))
+            }
+            _ => {
+                self.tally.orphans += 1;
+                Ok(())
+            }
+        }
     }
-    let gravity = recording.gravity.map(glam::DVec3::from_array);
-    if let Some(g) = gravity {
-        eprintln!("rodshape replay: the run fixed gravity at {g} m/s² (base frame); the replay uses it too");
+
+    /// Recomputes one sample; compares it with its published shape, if it has one.
+    fn sample(&mut self, sample: &RecordedWrench, recorded: Option<&(Scheme, RecordedShape)>) -> anyhow::Result<()> {
+        self.tally.samples += 1;
+        let w = BaseWrench::from_array(sample.wrench);
+        let config = match (self.args.scheme, self.args.segments, recorded) {
+            (Some(s), Some(n), _) => (s, n),
+            (_, _, Some((s, r))) => (*s, r.segments),
+            _ => (Scheme::Rk4, 32),
+        };
+        let (est, shape) = estimator_for(&mut self.estimators, &self.rod, config)?;
+        // A run with a live base pose recorded each shape's gravity: that one, else the
+        // run's fixed gravity, else the rod file's.
+        let gravity = recorded
+            .and_then(|(_, r)| r.gravity)
+            .map(glam::DVec3::from_array)
+            .or(self.gravity);
+        let result = match gravity {
+            Some(g) => est.estimate_with_gravity(&w, g, shape),
+            None => est.estimate(&w, shape),
+        };
+        if result.is_err() {
+            self.tally.rejected += 1;
+            return Ok(());
+        }
+        self.tally.computed += 1;
+        let mut bits = estimate_flags(SensorStatus(sample.status), &est.diagnostics());
+        let with_internal = recorded.is_some_and(|(_, r)| !r.internal.is_empty());
+        let (loads_ok, strain_flag) =
+            replay_internal_loads(&self.rod, &w, gravity, shape, &mut self.loads, with_internal);
+        bits |= strain_flag;
+        if let Some((s, r)) = recorded
+            && (*s, r.segments) == config
+        {
+            let loads = loads_ok.then_some(&self.loads[..]);
+            let diff = differences_with_loads(r, shape, bits, &w, self.mcap, loads);
+            self.tally.count_compared(sample.seq, &diff);
+        }
+        if !self.args.quiet {
+            let e = replayed_record(sample, config, shape, bits, recorded);
+            estimate_json(&mut self.line, &e, sample.host_time);
+            writeln!(self.out, "{}", self.line)?;
+        }
+        Ok(())
     }
-    replay(&args, rod, &wrenches, &published, mcap, gravity)
 }
 
 /// What differs between a recorded shape and its replay (empty: every published field is
@@ -140,68 +256,6 @@ fn differences(
         out.push("wrench");
     }
     out
-}
-
-/// Recomputes every sample; checks the published shapes reproduce bit for bit.
-fn replay(
-    args: &ReplayArgs,
-    rod: Option<Rod>,
-    wrenches: &Wrenches,
-    published: &Published,
-    mcap: bool,
-    gravity: Option<glam::DVec3>,
-) -> anyhow::Result<()> {
-    let rod = rod.context("the recording has no header with a rod; give --rod")?;
-    let mut estimators: Estimators = HashMap::new();
-    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
-    let mut line = String::new();
-    let mut tally = Tally::default();
-    let mut loads: Vec<rodshape::internal::InternalLoad> = Vec::new();
-    let raw_seqs: std::collections::HashSet<u64> = wrenches.iter().map(|w| w.0).collect();
-    // A published shape without its raw sample cannot be reproduced: it counts as different.
-    let orphans = published.keys().filter(|s| !raw_seqs.contains(s)).count() as u64;
-    for sample in wrenches {
-        let (seq, w, status, host_time, _) = sample;
-        let recorded = published.get(seq);
-        let config = match (args.scheme, args.segments, recorded) {
-            (Some(s), Some(n), _) => (s, n),
-            (_, _, Some((s, r))) => (*s, r.segments),
-            _ => (Scheme::Rk4, 32),
-        };
-        let (est, shape) = estimator_for(&mut estimators, &rod, config)?;
-        // A run with a live base pose recorded each shape's gravity: that one, else the
-        // run's fixed gravity, else the rod file's.
-        let gravity = recorded
-            .and_then(|(_, r)| r.gravity)
-            .map(glam::DVec3::from_array)
-            .or(gravity);
-        let result = match gravity {
-            Some(g) => est.estimate_with_gravity(w, g, shape),
-            None => est.estimate(w, shape),
-        };
-        if result.is_err() {
-            tally.rejected += 1;
-            continue;
-        }
-        tally.computed += 1;
-        let mut bits = estimate_flags(SensorStatus(*status), &est.diagnostics());
-        let with_internal = recorded.is_some_and(|(_, r)| !r.internal.is_empty());
-        let (loads_ok, strain_flag) = replay_internal_loads(&rod, w, gravity, shape, &mut loads, with_internal);
-        bits |= strain_flag;
-        if let Some((s, r)) = recorded
-            && (*s, r.segments) == config
-        {
-            let diff = differences_with_loads(r, shape, bits, w, mcap, loads_ok.then_some(&loads[..]));
-            tally.count_compared(*seq, &diff);
-        }
-        if !args.quiet {
-            let e = replayed_record(sample, config, shape, bits, recorded);
-            estimate_json(&mut line, &e, *host_time);
-            writeln!(out, "{line}")?;
-        }
-    }
-    out.flush()?;
-    tally.conclude(wrenches.len(), orphans)
 }
 
 /// An estimator and its shape per configuration met in the recording.
@@ -280,19 +334,18 @@ fn differences_with_loads(
 /// depended on when a base pose came (stale_gravity) and the gravity are the run's, as
 /// recorded.
 fn replayed_record(
-    sample: &(u64, BaseWrench, u16, f64, Option<u32>),
+    sample: &RecordedWrench,
     config: (Scheme, usize),
     shape: &rodshape::RodShape,
     bits: u32,
     recorded: Option<&(Scheme, RecordedShape)>,
 ) -> ShapeRecord {
-    let (seq, w, status, _, sensor_time) = sample;
     let mut e = ShapeRecord::with_capacity(shape.segments());
     e.sample = WrenchSample {
-        sensor_time_us: *sensor_time,
-        status: SensorStatus(*status),
-        sequence: *seq,
-        ..WrenchSample::at(Instant::now(), *w)
+        sensor_time_us: sample.sensor_time,
+        status: SensorStatus(sample.status),
+        sequence: sample.seq,
+        ..WrenchSample::at(Instant::now(), BaseWrench::from_array(sample.wrench))
     };
     e.scheme = config.0;
     e.segments = config.1;
@@ -311,6 +364,8 @@ fn replayed_record(
 /// reproduced, and the first that was not.
 #[derive(Default)]
 struct Tally {
+    samples: u64,
+    orphans: u64,
     computed: u64,
     rejected: u64,
     compared: u64,
@@ -330,9 +385,12 @@ impl Tally {
     }
 
     /// Says the summary on stderr; an error when a published shape (`orphans` of them
-    /// without their raw sample) was not reproduced.
-    fn conclude(&self, samples: usize, orphans: u64) -> anyhow::Result<()> {
+    /// without their raw sample) was not reproduced. In a `damaged` recording a shape whose
+    /// raw sample was in a skipped chunk is said, not an error.
+    fn conclude(&self, damaged: bool) -> anyhow::Result<()> {
         let Self {
+            samples,
+            orphans,
             computed,
             rejected,
             compared,
@@ -345,8 +403,15 @@ impl Tally {
             compared + orphans
         );
         if orphans > 0 {
-            eprintln!("rodshape replay: {orphans} published shapes have no raw sample in the recording");
+            let why = if damaged {
+                " (their raw samples were in what was skipped)"
+            } else {
+                ""
+            };
+            eprintln!("rodshape replay: {orphans} published shapes have no raw sample in the recording{why}");
         }
+        // A damaged file's orphans lost their raw sample to the damage: not a difference.
+        let orphans = if damaged { 0 } else { orphans };
         if let Some(d) = &self.first_difference {
             eprintln!("rodshape replay: first difference: {d}");
         }

@@ -12,12 +12,12 @@
 //! is a published JSON line (`output::estimate_json`) with its type first.
 
 use std::fmt::Write as _;
-use std::io::{BufWriter, Write};
+use std::io::{BufRead, BufWriter, Read, Write};
 use std::path::Path;
 
 use serde_json::Value;
 
-use super::{RecordedShape, RecordedWrench, Recording, RecordingError};
+use super::{Item, RecordedShape, RecordedWrench, Recording, RecordingError};
 use crate::output::{Clock, ShapeRecord, estimate_json, wrench_json};
 use crate::sensor::WrenchSample;
 
@@ -31,6 +31,7 @@ pub struct JsonlWriter {
     out: BufWriter<std::fs::File>,
     path: String,
     line: String,
+    too_long: u64,
 }
 
 impl JsonlWriter {
@@ -41,6 +42,7 @@ impl JsonlWriter {
             out: BufWriter::with_capacity(256 * 1024, file),
             path: shown,
             line: String::with_capacity(64 * 1024),
+            too_long: 0,
         };
         w.line = header.json().to_string();
         w.write_line()?;
@@ -49,7 +51,16 @@ impl JsonlWriter {
         Ok(w)
     }
 
+    /// Records longer than a reader takes ([`super::MAX_LINE_BYTES`]), not written.
+    pub fn too_long(&self) -> u64 {
+        self.too_long
+    }
+
     fn write_line(&mut self) -> Result<(), RecordingError> {
+        if self.line.len() as u64 >= super::MAX_LINE_BYTES {
+            self.too_long += 1;
+            return Ok(());
+        }
         self.out
             .write_all(self.line.as_bytes())
             .and_then(|()| self.out.write_all(b"\n"))
@@ -105,56 +116,95 @@ fn numbers<const N: usize>(v: &Value, key: &str, nulls_are_nan: bool) -> Result<
 /// record) is dropped and reported in [`Recording::truncated`]; a bad line before
 /// the end is an error.
 pub fn parse(text: &str, path: &str) -> Result<Recording, RecordingError> {
-    let mut out = Recording::default();
-    let mut offset = 0usize;
-    for (i, line) in text.split_inclusive('\n').enumerate() {
-        let n = i + 1;
-        let start = offset;
-        offset += line.len();
-        let complete = line.ends_with('\n');
-        let line = line.trim_end_matches(['\n', '\r']);
-        if line.trim().is_empty() {
-            continue;
-        }
-        let bad = |message: String| RecordingError::BadLine {
-            path: path.to_owned(),
-            line: n,
-            message,
-        };
-        let v: Value = match serde_json::from_str(line) {
-            Ok(v) => v,
-            Err(_) if !complete => {
-                out.truncated = Some(super::Truncation {
-                    bytes: (text.len() - start) as u64,
-                    after_host_time: out.wrenches.last().map(|w| w.host_time),
-                });
-                break;
-            }
-            Err(e) => return Err(bad(format!("not JSON ({e})"))),
-        };
-        read_record(&v, &mut out).map_err(bad)?;
-    }
-    Ok(out)
+    super::Reader::jsonl(text.as_bytes(), path).collect()
 }
 
-/// One line's record into `out`, by its type; the error says what is wrong with the line.
-fn read_record(v: &Value, out: &mut Recording) -> Result<(), String> {
+/// A JSON-lines recording read one line at a time (each at most
+/// [`super::MAX_LINE_BYTES`]: memory bounded whatever the file's length).
+pub(crate) struct JsonlItems<R> {
+    input: R,
+    path: String,
+    line: Vec<u8>,
+    number: usize,
+    truncated: Option<u64>,
+}
+
+impl<R: BufRead> JsonlItems<R> {
+    /// Reads `input`, the file at `path`.
+    pub(crate) fn new(input: R, path: &str) -> Self {
+        Self {
+            input,
+            path: path.to_owned(),
+            line: Vec::new(),
+            number: 0,
+            truncated: None,
+        }
+    }
+
+    /// Bytes of the incomplete last line of a cut file (known at its end).
+    pub(crate) fn truncated(&self) -> Option<u64> {
+        self.truncated
+    }
+
+    /// The next record; `None` at the end.
+    pub(crate) fn next_item(&mut self) -> Result<Option<Item>, RecordingError> {
+        loop {
+            self.line.clear();
+            self.number += 1;
+            let n = self.number;
+            let bad = |message: String| RecordingError::BadLine {
+                path: self.path.clone(),
+                line: n,
+                message,
+            };
+            let limit = super::MAX_LINE_BYTES;
+            let read = (&mut self.input)
+                .take(limit + 1)
+                .read_until(b'\n', &mut self.line)
+                .map_err(|e| RecordingError::Io {
+                    path: self.path.clone(),
+                    message: format!("cannot read: {e}"),
+                })?;
+            if read == 0 {
+                return Ok(None);
+            }
+            let complete = self.line.ends_with(b"\n");
+            if !complete && read as u64 > limit {
+                return Err(bad(format!(
+                    "longer than the limit of {limit} bytes ({} MiB) for one line: not a recording rodshape writes (damaged, or another file?)",
+                    limit >> 20
+                )));
+            }
+            let text = String::from_utf8_lossy(&self.line);
+            let text = text.trim_end_matches(['\n', '\r']);
+            if text.trim().is_empty() {
+                continue;
+            }
+            let v: Value = match serde_json::from_str(text) {
+                Ok(v) => v,
+                Err(_) if !complete => {
+                    self.truncated = Some(read as u64);
+                    return Ok(None);
+                }
+                Err(e) => return Err(bad(format!("not JSON ({e})"))),
+            };
+            return read_record(&v).map(Some).map_err(bad);
+        }
+    }
+}
+
+/// One line's record, by its type; the error says what is wrong with the line.
+fn read_record(v: &Value) -> Result<Item, String> {
     match v["type"].as_str() {
-        Some("header") => read_header(v, out),
-        Some("wrench") => {
-            out.wrenches.push(wrench_record(v)?);
-            Ok(())
-        }
-        Some("shape") => {
-            out.shapes.push(shape_record(v)?);
-            Ok(())
-        }
+        Some("header") => read_header(v),
+        Some("wrench") => Ok(Item::Wrench(wrench_record(v)?)),
+        Some("shape") => Ok(Item::Shape(Box::new(shape_record(v)?))),
         other => Err(format!("unknown record type {other:?}")),
     }
 }
 
-/// The header line: its format and version checked, its rod, budget and gravity into `out`.
-fn read_header(v: &Value, out: &mut Recording) -> Result<(), String> {
+/// The header line: its format and version checked, its rod, budget and gravity.
+fn read_header(v: &Value) -> Result<Item, String> {
     let version = v["version"].as_u64();
     if v["format"].as_str() != Some(FORMAT) || version != Some(VERSION) {
         let mut m = String::new();
@@ -165,10 +215,11 @@ fn read_header(v: &Value, out: &mut Recording) -> Result<(), String> {
         );
         return Err(m);
     }
-    out.rod = v["rod"].as_str().map(str::to_owned);
-    out.budget_ns = v["budget_ns"].as_f64();
-    out.gravity = super::header_gravity(v);
-    Ok(())
+    Ok(Item::Header {
+        rod: v["rod"].as_str().map(str::to_owned),
+        budget_ns: v["budget_ns"].as_f64(),
+        gravity: super::header_gravity(v),
+    })
 }
 
 /// A raw sample's line.

@@ -22,7 +22,8 @@ use glam::{DMat3, DQuat, DVec3};
 use mcap::records::MessageHeader;
 use serde_json::{Value, json};
 
-use super::{RecordedShape, RecordedWrench, Recording, chain};
+use super::mcap_reader::{Damage, McapReader, Source, Topic};
+use super::{Item, RecordedShape, RecordedWrench, Recording, chain};
 use crate::output::{Clock, ShapeRecord, flags};
 use crate::sensor::WrenchSample;
 
@@ -46,7 +47,7 @@ pub enum McapRecordError {
     BadMessage {
         /// The topic.
         topic: String,
-        /// Its position among the file's messages (0-based).
+        /// Its position among the file's header, raw sample and shape messages (0-based).
         index: usize,
         /// What was wrong.
         message: String,
@@ -163,6 +164,7 @@ pub struct McapRecorder {
     path: String,
     sequence: u32,
     buf: Vec<u8>,
+    too_long: u64,
 }
 
 impl McapRecorder {
@@ -217,6 +219,7 @@ impl McapRecorder {
             path: shown,
             sequence: 0,
             buf: Vec::with_capacity(16 * 1024),
+            too_long: 0,
         };
         let mut json = header.json();
         if let Some(o) = json.as_object_mut() {
@@ -234,6 +237,10 @@ impl McapRecorder {
             path: self.path.clone(),
             message: chain(&e),
         })?;
+        if self.buf.len() as u64 > super::MAX_LINE_BYTES {
+            self.too_long += 1;
+            return Ok(());
+        }
         self.sequence = self.sequence.wrapping_add(1);
         let header = MessageHeader {
             channel_id: channel,
@@ -293,6 +300,11 @@ impl McapRecorder {
             "pose": {"position": xyz(tip), "orientation": shape["tip"]["orientation"]},
         });
         self.write(self.channels.tip, unix, &pose)
+    }
+
+    /// Messages longer than a reader takes ([`super::MAX_LINE_BYTES`]), not written.
+    pub fn too_long(&self) -> u64 {
+        self.too_long
     }
 
     /// Ends the current chunk and flushes it to the file.
@@ -509,96 +521,55 @@ fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
     })
 }
 
-/// The MCAP magic at the start (and end) of a file.
-const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
-
-/// The end of the last whole top-level record (opcode, u64 length, body) in `bytes`,
-/// and whether the file is whole (its records end in the closing magic). Checks the
-/// data section's CRC (in its data-end record) and the summary section's (in the
-/// footer) where the writer computed them: a flipped byte anywhere is found.
-fn complete_prefix(bytes: &[u8]) -> Result<(usize, bool), String> {
-    const DATA_END: u8 = 0x0F;
-    const FOOTER: u8 = 0x02;
-    let crc32 = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
-    let mut at = MAGIC.len();
-    loop {
-        // The closing magic: a whole file.
-        if bytes.len() - at == MAGIC.len() && &bytes[at..] == MAGIC {
-            return Ok((bytes.len(), true));
-        }
-        let Some(head) = bytes.get(at..at + 9) else {
-            return Ok((at, false));
-        };
-        let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
-        let Some(end) = usize::try_from(len).ok().and_then(|l| (at + 9).checked_add(l)) else {
-            return Ok((at, false));
-        };
-        if end > bytes.len() {
-            return Ok((at, false));
-        }
-        let body = &bytes[at + 9..end];
-        if head[0] == DATA_END && body.len() >= 4 {
-            let saved = u32::from_le_bytes(body[..4].try_into().expect("4 bytes"));
-            let calculated = crc32.checksum(&bytes[..at]);
-            if saved != 0 && saved != calculated {
-                return Err(format!(
-                    "the data section's CRC fails (saved {saved:08X}, computed {calculated:08X}): the file is damaged"
-                ));
-            }
-        }
-        if head[0] == FOOTER && body.len() >= 20 {
-            let start = u64::from_le_bytes(body[..8].try_into().expect("8 bytes")) as usize;
-            let saved = u32::from_le_bytes(body[16..20].try_into().expect("4 bytes"));
-            // The summary CRC covers the summary section and the footer up to its CRC field.
-            if saved != 0 && start > 0 && start <= at {
-                let calculated = crc32.checksum(&bytes[start..at + 9 + 16]);
-                if saved != calculated {
-                    return Err(format!(
-                        "the summary section's CRC fails (saved {saved:08X}, computed {calculated:08X}): the file is damaged"
-                    ));
-                }
-            }
-        }
-        at = end;
-    }
+/// A recording's messages as [`Item`]s, in file order (other topics are skipped), read
+/// by [`McapReader`]: bounded, salvaging what a damaged file holds.
+pub(crate) struct McapItems<S> {
+    reader: McapReader<S>,
+    index: usize,
 }
 
-/// Reads a recording written by [`McapRecorder`] (other topics are ignored). Chunk
-/// CRCs are verified. A file cut anywhere (a crash, a kill, a full disk) reads:
-/// whatever its whole chunks hold is used and the cut is reported in
-/// [`Recording::truncated`].
-pub fn read_recording(bytes: &[u8], path: &str) -> Result<Recording, McapRecordError> {
-    let mut out = Recording::default();
-    let io = |message: String| McapRecordError::Io {
-        path: path.to_owned(),
-        message,
-    };
-    if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
-        return Err(io("not an MCAP file (no MCAP magic at its start)".into()));
+impl<S: Source> McapItems<S> {
+    /// Starts reading `src`, the file at `path`.
+    pub(crate) fn new(src: S, path: &str) -> Result<Self, McapRecordError> {
+        Ok(Self {
+            reader: McapReader::new(src, path)?,
+            index: 0,
+        })
     }
-    let (whole, finished) = complete_prefix(bytes).map_err(io)?;
-    let cut = !finished;
-    let options = mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs;
-    let stream = mcap::MessageStream::new_with_options(&bytes[..whole], options).map_err(|e| io(e.to_string()))?;
-    for (index, message) in stream.enumerate() {
-        let message = match message {
-            Ok(m) => m,
-            // A cut file ends without its data-end record: the stream's end, not damage.
-            Err(e) if cut && !matches!(e, mcap::McapError::BadChunkCrc { .. }) => break,
-            Err(e) => return Err(io(format!("message {index}: {e}"))),
+
+    /// The next header, raw sample or shape; `None` at the end.
+    pub(crate) fn next_item(&mut self) -> Result<Option<Item>, McapRecordError> {
+        let Some(m) = self.reader.next_message()? else {
+            return Ok(None);
         };
-        let topic = message.channel.topic.as_str();
-        if ![topics::HEADER, topics::WRENCH, topics::SHAPE].contains(&topic) {
-            continue;
-        }
+        let index = self.index;
+        self.index += 1;
+        let topic = match m.topic {
+            Topic::Header => topics::HEADER,
+            Topic::Wrench => topics::WRENCH,
+            _ => topics::SHAPE,
+        };
         let bad = |message: String| McapRecordError::BadMessage {
             topic: topic.to_owned(),
             index,
             message,
         };
-        let v: Value = serde_json::from_slice(&message.data).map_err(|e| bad(format!("not JSON: {e}")))?;
-        match topic {
-            topics::HEADER => {
+        if m.data.len() as u64 > super::MAX_LINE_BYTES {
+            return Err(bad(format!(
+                "{} bytes, more than the limit of {} bytes for one record: not read",
+                m.data.len(),
+                super::MAX_LINE_BYTES
+            )));
+        }
+        if m.encoding != "json" {
+            return Err(bad(format!(
+                "message encoding {:?}: this rodshape reads json",
+                m.encoding
+            )));
+        }
+        let v: Value = serde_json::from_slice(m.data).map_err(|e| bad(format!("not JSON: {e}")))?;
+        Ok(Some(match m.topic {
+            Topic::Header => {
                 let version = v["version"].as_u64();
                 if v["format"].as_str() != Some("rodshape-recording") || version != Some(1) {
                     return Err(bad(format!(
@@ -606,20 +577,44 @@ pub fn read_recording(bytes: &[u8], path: &str) -> Result<Recording, McapRecordE
                         v["format"], v["version"]
                     )));
                 }
-                out.rod = v["rod"].as_str().map(str::to_owned);
-                out.budget_ns = v["budget_ns"].as_f64();
-                out.gravity = super::header_gravity(&v);
+                Item::Header {
+                    rod: v["rod"].as_str().map(str::to_owned),
+                    budget_ns: v["budget_ns"].as_f64(),
+                    gravity: super::header_gravity(&v),
+                }
             }
-            topics::WRENCH => out.wrenches.push(parse_wrench(&v).map_err(bad)?),
-            _ => out.shapes.push(parse_shape(&v).map_err(bad)?),
-        }
+            Topic::Wrench => Item::Wrench(parse_wrench(&v).map_err(bad)?),
+            _ => Item::Shape(Box::new(parse_shape(&v).map_err(bad)?)),
+        }))
     }
-    if cut {
-        out.truncated = Some(super::Truncation {
-            bytes: (bytes.len() - whole) as u64,
-            after_host_time: out.wrenches.last().map(|w| w.host_time),
-        });
+
+    /// Bytes of the incomplete record a cut file ends in (known at its end).
+    pub(crate) fn truncated(&self) -> Option<u64> {
+        self.reader.truncated()
     }
+
+    /// What was found damaged and skipped.
+    pub(crate) fn damage(&self) -> &Damage {
+        self.reader.damage()
+    }
+}
+
+/// Reads a recording written by [`McapRecorder`] (other topics are ignored), within the
+/// limits of [`super::mcap_reader`]. Chunk CRCs are verified: a damaged chunk is skipped
+/// and reported in [`Recording::damage`], every other one used. A file cut anywhere (a
+/// crash, a kill, a full disk) reads: whatever its whole chunks hold is used and the cut
+/// is reported in [`Recording::truncated`].
+pub fn read_recording(bytes: &[u8], path: &str) -> Result<Recording, McapRecordError> {
+    let mut items = McapItems::new(bytes, path)?;
+    let mut out = Recording::default();
+    while let Some(item) = items.next_item()? {
+        out.take(item);
+    }
+    out.truncated = items.truncated().map(|bytes| super::Truncation {
+        bytes,
+        after_host_time: out.wrenches.last().map(|w| w.host_time),
+    });
+    out.damage = Some(items.damage().clone()).filter(Damage::any);
     Ok(out)
 }
 

@@ -12,6 +12,10 @@
 //! non-finite number is written `null` and reads back as NaN (a raw sample the
 //! daemon then rejected); nothing non-finite is ever written as a number.
 //!
+//! Both are read as a stream ([`Reader`]: one record at a time, in memory bounded whatever
+//! the file's length): a JSON line, or an MCAP message, is at most [`MAX_LINE_BYTES`]; MCAP's
+//! own limits are in [`mcap_reader`].
+//!
 //! [`Recorder`] is the daemon's recording sink: it records every raw sample and every
 //! estimate handed to it, and flushes once a second (a kill loses at most that).
 
@@ -19,6 +23,8 @@ pub mod calibration;
 pub mod jsonl;
 #[cfg(feature = "mcap")]
 pub mod mcap;
+#[cfg(feature = "mcap")]
+pub mod mcap_reader;
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -165,6 +171,157 @@ pub struct Recording {
     pub wrenches: Vec<RecordedWrench>,
     /// Published shapes, in file order.
     pub shapes: Vec<RecordedShape>,
+    /// What a damaged MCAP file lost (its bad chunks skipped, the rest used); `None`: no
+    /// damage found.
+    #[cfg(feature = "mcap")]
+    pub damage: Option<mcap_reader::Damage>,
+}
+
+impl Recording {
+    /// Takes in one record.
+    pub(crate) fn take(&mut self, item: Item) {
+        match item {
+            Item::Header {
+                rod,
+                budget_ns,
+                gravity,
+            } => {
+                self.rod = rod;
+                self.budget_ns = budget_ns;
+                self.gravity = gravity;
+            }
+            Item::Wrench(w) => self.wrenches.push(w),
+            Item::Shape(s) => self.shapes.push(*s),
+        }
+    }
+}
+
+/// The longest JSON line of a JSON-lines recording, and the longest JSON message of an
+/// MCAP one: 8 MiB (a shape of about 100 000 points; the recorder writes none longer, it
+/// counts them). A longer one is refused with a message, before it is parsed.
+pub const MAX_LINE_BYTES: u64 = 8 << 20;
+
+/// One record of a recording, as [`Reader`] reads it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Item {
+    /// The header: the rod file (TOML), the budget (ns), a fixed gravity (m/s²).
+    Header {
+        /// The rod file.
+        rod: Option<String>,
+        /// The budget, ns.
+        budget_ns: Option<f64>,
+        /// A fixed gravity of the run.
+        gravity: Option<[f64; 3]>,
+    },
+    /// A raw sample.
+    Wrench(RecordedWrench),
+    /// A published shape.
+    Shape(Box<RecordedShape>),
+}
+
+enum Items<'a> {
+    Jsonl(jsonl::JsonlItems<Box<dyn std::io::BufRead + 'a>>),
+    #[cfg(feature = "mcap")]
+    Mcap(Box<mcap::McapItems<std::fs::File>>),
+}
+
+/// Reads a recording of either format (by its name) one record at a time, in file order,
+/// in memory bounded whatever its length.
+pub struct Reader<'a> {
+    items: Items<'a>,
+    last_host_time: Option<f64>,
+    ended: bool,
+}
+
+impl Reader<'static> {
+    /// Opens `path`.
+    pub fn open(path: &Path) -> Result<Self, RecordingError> {
+        let shown = path.display().to_string();
+        let file = std::fs::File::open(path).map_err(|e| RecordingError::Io {
+            path: shown.clone(),
+            message: format!("cannot read: {e}"),
+        })?;
+        let items = match Format::of(path) {
+            #[cfg(feature = "mcap")]
+            Format::Mcap => Items::Mcap(Box::new(mcap::McapItems::new(file, &shown)?)),
+            #[cfg(not(feature = "mcap"))]
+            Format::Mcap => return Err(RecordingError::NoMcap { path: shown }),
+            Format::Jsonl => Items::Jsonl(jsonl::JsonlItems::new(
+                Box::new(std::io::BufReader::with_capacity(256 << 10, file)),
+                &shown,
+            )),
+        };
+        Ok(Self {
+            items,
+            last_host_time: None,
+            ended: false,
+        })
+    }
+}
+
+impl<'a> Reader<'a> {
+    /// Reads JSON lines from `text` (`path` names it in messages).
+    pub fn jsonl(text: &'a [u8], path: &str) -> Self {
+        Self {
+            items: Items::Jsonl(jsonl::JsonlItems::new(Box::new(text), path)),
+            last_host_time: None,
+            ended: false,
+        }
+    }
+
+    /// The next record; `None` at the end.
+    pub fn next_item(&mut self) -> Result<Option<Item>, RecordingError> {
+        if self.ended {
+            return Ok(None);
+        }
+        let item = match &mut self.items {
+            Items::Jsonl(j) => j.next_item()?,
+            #[cfg(feature = "mcap")]
+            Items::Mcap(m) => m.next_item()?,
+        };
+        match &item {
+            Some(Item::Wrench(w)) => self.last_host_time = Some(w.host_time),
+            None => self.ended = true,
+            _ => {}
+        }
+        Ok(item)
+    }
+
+    /// Where the file was cut, once read to its end (`None` before, or when it is whole).
+    pub fn truncated(&self) -> Option<Truncation> {
+        let bytes = match &self.items {
+            Items::Jsonl(j) => j.truncated(),
+            #[cfg(feature = "mcap")]
+            Items::Mcap(m) => m.truncated(),
+        };
+        bytes.map(|bytes| Truncation {
+            bytes,
+            after_host_time: self.last_host_time,
+        })
+    }
+
+    /// What a damaged MCAP file lost, so far (`None`: nothing found damaged).
+    #[cfg(feature = "mcap")]
+    pub fn damage(&self) -> Option<&mcap_reader::Damage> {
+        match &self.items {
+            Items::Mcap(m) => Some(m.damage()).filter(|d| d.any()),
+            Items::Jsonl(_) => None,
+        }
+    }
+
+    /// Reads everything that is left into a [`Recording`].
+    pub fn collect(mut self) -> Result<Recording, RecordingError> {
+        let mut out = Recording::default();
+        while let Some(item) = self.next_item()? {
+            out.take(item);
+        }
+        out.truncated = self.truncated();
+        #[cfg(feature = "mcap")]
+        {
+            out.damage = self.damage().cloned();
+        }
+        Ok(out)
+    }
 }
 
 /// An error with its causes ("I/O error from writing: No space left on device (os error 28)").
@@ -234,23 +391,10 @@ pub fn create_file(path: &Path, overwrite: bool) -> Result<std::fs::File, Record
     })
 }
 
-/// Reads a recording of either format (by its name).
+/// Reads a recording of either format (by its name) whole; [`Reader`] reads it one record
+/// at a time.
 pub fn read(path: &Path) -> Result<Recording, RecordingError> {
-    let shown = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| RecordingError::Io {
-        path: shown.clone(),
-        message: format!("cannot read: {e}"),
-    })?;
-    match Format::of(path) {
-        #[cfg(feature = "mcap")]
-        Format::Mcap => Ok(mcap::read_recording(&bytes, &shown)?),
-        #[cfg(not(feature = "mcap"))]
-        Format::Mcap => Err(RecordingError::NoMcap { path: shown }),
-        Format::Jsonl => {
-            let text = String::from_utf8_lossy(&bytes);
-            jsonl::parse(&text, &shown)
-        }
-    }
+    Reader::open(path)?.collect()
 }
 
 /// What a recording's header holds.
@@ -419,12 +563,22 @@ impl Sink for Recorder {
         if let Writer::Mcap(w) = &mut self.writer {
             w.finish().map_err(SinkError::new)?;
         }
-        Ok(SinkReport {
-            lines: vec![format!(
-                "recorded {} raw samples and {} shapes to {}",
-                self.raw, self.shapes, self.path
-            )],
-        })
+        let too_long = match &self.writer {
+            Writer::Jsonl(w) => w.too_long(),
+            #[cfg(feature = "mcap")]
+            Writer::Mcap(w) => w.too_long(),
+        };
+        let mut lines = vec![format!(
+            "recorded {} raw samples and {} shapes to {}",
+            self.raw, self.shapes, self.path
+        )];
+        if too_long > 0 {
+            lines.push(format!(
+                "{too_long} records not written: longer than the {} MiB a reader takes (shapes of too many points?)",
+                MAX_LINE_BYTES >> 20
+            ));
+        }
+        Ok(SinkReport { lines })
     }
 
     fn finish_within(&self) -> Duration {

@@ -356,8 +356,8 @@ fn a_stdout_nobody_reads_stalls_only_itself() {
 
 /// "Bit for bit" means every published field, and damage never passes as a clean
 /// replay: an edited tip in a JSON-lines recording fails the replay, and of random bit
-/// flips in an MCAP recording none passes unnoticed (a CRC fails, a field differs, or
-/// the file reads as cut and says so).
+/// flips in an MCAP recording none passes unnoticed (a CRC fails and the damage is said,
+/// a field differs, or the file reads as cut and says so).
 #[test]
 fn damage_never_passes_as_a_clean_replay() {
     let dir = temp_dir("damage");
@@ -398,7 +398,10 @@ fn damage_never_passes_as_a_clean_replay() {
         let path = dir.join(format!("flip{k}.mcap"));
         std::fs::write(&path, &flipped).unwrap();
         let (ok, stderr) = replay(&path);
-        if ok && !stderr.contains("the recording was cut") {
+        let said = ["the recording was cut", "the file is damaged", "CRC fails"]
+            .iter()
+            .any(|m| stderr.contains(m));
+        if ok && !said {
             unnoticed.push(at);
         }
     }

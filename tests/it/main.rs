@@ -75,7 +75,9 @@ mod serial_roundtrip;
 mod bad_input;
 mod faults;
 mod fuzz_long;
+mod recording_hostile;
 mod refusals;
+mod replay_memory;
 
 // Recordings, ROS 2 and Foxglove, against independent implementations where one runs here.
 mod foxglove_access;

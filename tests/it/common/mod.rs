@@ -199,3 +199,78 @@ pub fn spawn_until(
     let _ = child.wait();
     panic!("no {marker:?} said: {said}");
 }
+
+/// Runs `command` to its end (stdout and stderr piped and read): its output and its peak
+/// resident memory in bytes, the kernel's own high-water mark of that process (`VmHWM`),
+/// read when it stops at its exit under `ptrace` (its memory still there). Not `wait4`'s
+/// `ru_maxrss`: that counts the parent's memory the child had before its `exec`.
+pub fn output_and_peak_rss(command: &mut std::process::Command) -> (std::process::Output, u64) {
+    use std::io::Read;
+    use std::os::unix::process::{CommandExt, ExitStatusExt};
+    use std::process::Stdio;
+    // SAFETY: PTRACE_TRACEME is async-signal-safe, in the child before its exec.
+    unsafe {
+        command.pre_exec(|| {
+            if libc::ptrace(libc::PTRACE_TRACEME, 0, 0, 0) == -1 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    // Reaped by the waitpid loop below (a traced child: std's wait would not see its stops).
+    #[allow(clippy::zombie_processes)]
+    let mut child = command
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id() as libc::pid_t;
+    let (mut out, mut err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());
+    let stdout = std::thread::spawn(move || {
+        let mut v = Vec::new();
+        let _ = out.read_to_end(&mut v);
+        v
+    });
+    let stderr = std::thread::spawn(move || {
+        let mut v = Vec::new();
+        let _ = err.read_to_end(&mut v);
+        v
+    });
+    let mut peak = 0u64;
+    let mut status = 0;
+    loop {
+        // SAFETY: waiting for our own traced child, which nothing else waits for.
+        let r = unsafe { libc::waitpid(pid, &mut status, 0) };
+        assert_eq!(r, pid, "waitpid: {}", std::io::Error::last_os_error());
+        if libc::WIFEXITED(status) || libc::WIFSIGNALED(status) {
+            break;
+        }
+        let sig = libc::WSTOPSIG(status);
+        let mut pass = 0;
+        if status >> 16 == libc::PTRACE_EVENT_EXIT {
+            let text = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+            let kb = text
+                .lines()
+                .find_map(|l| l.strip_prefix("VmHWM:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+                .expect("VmHWM in /proc/PID/status");
+            peak = kb * 1024;
+        } else if sig == libc::SIGTRAP && status >> 16 == 0 && peak == 0 {
+            // The stop at its exec: stop it again at its exit.
+            // SAFETY: our stopped tracee.
+            unsafe { libc::ptrace(libc::PTRACE_SETOPTIONS, pid, 0, libc::PTRACE_O_TRACEEXIT) };
+        } else {
+            pass = sig;
+        }
+        // SAFETY: our stopped tracee, resumed with the signal it stopped for (if any).
+        unsafe { libc::ptrace(libc::PTRACE_CONT, pid, 0, pass) };
+    }
+    let output = std::process::Output {
+        status: std::process::ExitStatus::from_raw(status),
+        stdout: stdout.join().unwrap(),
+        stderr: stderr.join().unwrap(),
+    };
+    assert!(peak > 0, "no exit stop seen");
+    (output, peak)
+}
