@@ -19,6 +19,7 @@ pub mod covariance;
 pub mod daemon;
 pub mod discrete;
 pub mod estimator;
+pub mod files;
 #[cfg(feature = "foxglove")]
 pub mod foxglove;
 pub mod identify;

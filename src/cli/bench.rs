@@ -356,7 +356,7 @@ fn write_out(dir: &Path, summary: &Summary, title: &str) -> anyhow::Result<()> {
         }
     }
     let path = dir.join("latency.csv");
-    std::fs::write(&path, csv).with_context(|| format!("cannot write {}", path.display()))?;
+    rodshape::files::write_atomic(&path, csv.as_bytes()).with_context(|| format!("cannot write {}", path.display()))?;
     plot_cdf(&dir.join("latency_cdf.svg"), &summary.histograms, title)
 }
 

@@ -1,11 +1,12 @@
 //! Editing a sensor calibration file in place (`rodshape calibrate tare --calib FILE`):
 //! format-preserving (`toml_edit`: the user's comments, order and layout stay), the old
-//! file kept as `FILE.bak`, every changed key printed.
+//! file kept as a new backup (`FILE.bak`, else `FILE.bak.1`, ...: never one written
+//! over), the new one written atomically ([`rodshape::files`]), every changed key printed.
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
-use rodshape::sensor::mounting::Calibration;
+use anyhow::Context;
+use rodshape::sensor::mounting::{Calibration, TareSource};
 use toml_edit::{Array, DocumentMut, Item, Table, Value};
 
 /// One key set: its dotted name, what it was (as written) and what it is now.
@@ -28,6 +29,8 @@ pub struct Edits {
     pub tare_moment: Option<[f64; 3]>,
     /// `[noise] covariance`, sensor axes (replaces a `sigma` there).
     pub noise_covariance: Option<[[f64; 6]; 6]>,
+    /// `[tare_source]`: the recording the tare came from and the tare it was mounted with.
+    pub tare_source: Option<TareSource>,
 }
 
 fn number_array(values: &[f64]) -> Array {
@@ -116,26 +119,63 @@ pub fn edit_text(text: &str, edits: &Edits) -> anyhow::Result<(String, Vec<Chang
         let old = set(t, "covariance", value.clone());
         record(&mut changes, "noise.covariance", old, &value);
     }
+    if let Some(src) = &edits.tare_source {
+        let fresh = !doc.contains_key("tare_source");
+        let t = table(&mut doc, "tare_source")?;
+        if fresh {
+            t.decor_mut().set_prefix(
+                "\n# Written by `rodshape calibrate tare --calib`: the recording the [tare] comes from\n\
+                 # and the tare its wrenches were mounted with (a second run on it gives this file again).\n",
+            );
+        }
+        for (key, value) in [
+            ("recording", Value::from(src.recording.as_str())),
+            ("force", Value::Array(number_array(&src.force))),
+            ("moment", Value::Array(number_array(&src.moment))),
+        ] {
+            let old = set(t, key, value.clone());
+            record(&mut changes, &format!("tare_source.{key}"), old, &value);
+        }
+    }
     let out = doc.to_string();
     Calibration::from_toml_str(&out).context("the edited calibration does not check (a bug: nothing was written)")?;
     Ok((out, changes))
 }
 
-/// Edits the calibration file at `path` in place: the old file is kept as `path.bak`
-/// (replacing an older backup), then the new text is written. Returns the backup's path
-/// and the changes.
-pub fn edit_file(path: &Path, edits: &Edits) -> anyhow::Result<(PathBuf, Vec<Change>)> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+/// What [`edit_file`] did.
+#[derive(Debug)]
+pub struct Edited {
+    /// The backup of the old file; `None` when nothing changed (nothing written).
+    pub backup: Option<PathBuf>,
+    /// The keys set (a key set to the value it had is listed too).
+    pub changes: Vec<Change>,
+}
+
+/// Edits the calibration file at `path` in place: when the text changes, the old file is
+/// kept as a new backup ([`rodshape::files::create_backup`]: `path.bak`, else
+/// `path.bak.1`, ...), then the new text is written atomically. An unchanged text is not
+/// written at all.
+pub fn edit_file(path: &Path, edits: &Edits) -> anyhow::Result<Edited> {
+    use rodshape::files;
+    let text = files::read_to_string_bounded(path, files::MAX_SMALL_FILE)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     let (out, changes) = edit_text(&text, edits).with_context(|| format!("in {}", path.display()))?;
-    let mut backup = path.as_os_str().to_owned();
-    backup.push(".bak");
-    let backup = PathBuf::from(backup);
-    if backup == path {
-        bail!("{}: no backup name", path.display());
+    if out == text {
+        return Ok(Edited { backup: None, changes });
     }
-    std::fs::write(&backup, &text).with_context(|| format!("cannot write the backup {}", backup.display()))?;
-    std::fs::write(path, out).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok((backup, changes))
+    let backup = files::create_backup(path, text.as_bytes())
+        .with_context(|| format!("cannot keep a backup of {} (nothing written)", path.display()))?;
+    files::write_atomic(path, out.as_bytes()).with_context(|| {
+        format!(
+            "cannot write {} (it is as it was; its backup is {})",
+            path.display(),
+            backup.display()
+        )
+    })?;
+    Ok(Edited {
+        backup: Some(backup),
+        changes,
+    })
 }
 
 #[cfg(test)]
@@ -156,6 +196,7 @@ mod tests {
             tare_force: Some([1.5, -0.25, 3.0]),
             tare_moment: Some([0.001, 0.0, -0.002]),
             noise_covariance: Some(cov),
+            tare_source: None,
         };
         let (out, changes) = edit_text(FILE, &edits).unwrap();
         for comment in [

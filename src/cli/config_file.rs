@@ -110,7 +110,7 @@ pub(crate) fn flag(key: &str) -> String {
 }
 
 /// Largest configuration file read, bytes.
-const MAX_FILE: u64 = 1 << 20;
+const MAX_FILE: u64 = rodshape::files::MAX_SMALL_FILE;
 
 /// A configuration file, read: `run`'s arguments from it, and where each key was.
 #[derive(Debug)]
@@ -127,17 +127,8 @@ impl ConfigFile {
     /// Reads `path`: every key known and of its type, else an error naming the key and
     /// its line.
     pub fn read(path: &Path) -> anyhow::Result<Self> {
-        let size = std::fs::metadata(path)
-            .with_context(|| format!("cannot read config {}", path.display()))?
-            .len();
-        if size > MAX_FILE {
-            bail!(
-                "config {}: {} bytes, more than the {MAX_FILE} a configuration file may have",
-                path.display(),
-                size
-            );
-        }
-        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read config {}", path.display()))?;
+        let text = rodshape::files::read_to_string_bounded(path, MAX_FILE)
+            .with_context(|| format!("cannot read config {}", path.display()))?;
         Self::parse(path, &text)
     }
 

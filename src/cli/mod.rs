@@ -263,24 +263,27 @@ fn deprecation_notes(args: &[std::ffi::OsString]) {
     }
 }
 
-/// Largest rod file read, bytes: a rod with a station every 10 µm of a 10 m rod fits in it.
-pub const MAX_ROD_FILE: u64 = 16 << 20;
-
-/// Reads and validates a rod file.
+/// Reads and validates a rod file (at most `rodshape::files::MAX_ROD_FILE` bytes read).
 fn read_rod(path: &Path) -> anyhow::Result<Rod> {
-    let size = std::fs::metadata(path)
-        .with_context(|| format!("cannot read rod file {}", path.display()))?
-        .len();
-    if size > MAX_ROD_FILE {
+    let text = rodshape::files::read_to_string_bounded(path, rodshape::files::MAX_ROD_FILE)
+        .with_context(|| format!("cannot read rod file {}", path.display()))?;
+    Rod::from_toml_str(&text).with_context(|| format!("in {}", path.display()))
+}
+
+/// Refuses to write `output` (given as `flag`) when it is one of `inputs` (`(flag, path)`,
+/// a path not given `None`), by device and inode: a hard link, a symbolic link or another
+/// spelling of an input's path is that input, refused whatever `--overwrite` says.
+fn refuse_input_as_output(flag: &str, output: &Path, inputs: &[(&str, Option<&Path>)]) -> anyhow::Result<()> {
+    let given: Vec<(&str, &Path)> = inputs.iter().filter_map(|&(f, p)| Some((f, p?))).collect();
+    if let Some((input_flag, input)) = rodshape::files::same_as_input(output, &given) {
         anyhow::bail!(
-            "rod file {} is {} MiB: more than the limit of {} MiB for a rod file",
-            path.display(),
-            size >> 20,
-            MAX_ROD_FILE >> 20
+            "{flag} {}: that is the {input_flag} file this run reads ({}, the same file by device and inode); \
+             write to another file (nothing written)",
+            output.display(),
+            input.display()
         );
     }
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read rod file {}", path.display()))?;
-    Rod::from_toml_str(&text).with_context(|| format!("in {}", path.display()))
+    Ok(())
 }
 
 fn is_broken_pipe(e: &anyhow::Error) -> bool {

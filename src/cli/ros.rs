@@ -38,8 +38,7 @@ pub fn calibration(calib: Option<&Path>, fallback: Mounting) -> anyhow::Result<(
     let Some(path) = calib else {
         return Ok((DEFAULT_SENSOR_FRAME.to_owned(), fallback));
     };
-    let text = std::fs::read_to_string(path).with_context(|| format!("calibration {}", path.display()))?;
-    let c = Calibration::from_toml_str(&text).with_context(|| format!("calibration {}", path.display()))?;
+    let c = Calibration::from_file(path).with_context(|| format!("calibration {}", path.display()))?;
     let m = Mounting::from_calibration(&c)?;
     Ok((c.mounting.frame, m))
 }

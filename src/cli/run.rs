@@ -486,6 +486,15 @@ fn sensor_and_rod(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result
             (SensorSpec::Sim(Box::new(scene), "built-in scene".into()), Some(rod))
         }
     };
+    if let (SensorSpec::Sim(..), Some(path)) = (&sensor, &args.calib) {
+        // Read and checked all the same: a bad file is refused, not ignored.
+        Calibration::from_file(path).with_context(|| format!("calibration {}", path.display()))?;
+        eprintln!(
+            "rodshape: note: --calib {}: a simulated sensor is mounted by its scene ([sensor] calibration), \
+             not by this file; it gives only the sensor frame's name and the [noise] here",
+            path.display()
+        );
+    }
     let rod = match (&args.rod, scene_rod) {
         (Some(path), _) => super::read_rod(path)?,
         (None, Some(rod)) => rod,
@@ -629,7 +638,7 @@ fn local_sinks(args: &RunArgs, checked: &Checked, clock: Clock) -> anyhow::Resul
         ));
     }
     if let Some(path) = &args.record {
-        refuse_inputs(path, args)?;
+        refuse_inputs(path, args, &checked.sensor)?;
         let (frame, mounting) = super::ros::calibration(args.calib.as_deref(), checked.sensor.mounting())?;
         sinks.push(Box::new(
             Recorder::create_with(
@@ -892,32 +901,19 @@ fn uncertainty_costs(rod: &Rod, u: &daemon::UncertaintyConfig) -> anyhow::Result
     Ok(costs)
 }
 
-/// `--record` never writes over a file this run reads, `--overwrite` or not.
-fn refuse_inputs(record: &Path, args: &RunArgs) -> anyhow::Result<()> {
-    let Ok(target) = record.canonicalize() else {
-        return Ok(()); // a new file: nothing to protect
-    };
-    let scene = args
-        .sensor
-        .as_deref()
-        .and_then(|s| s.strip_prefix("sim:"))
-        .map(PathBuf::from);
-    let inputs = [
-        ("--rod", args.rod.clone()),
-        ("--calib", args.calib.clone()),
-        ("--sensor sim:", scene),
+/// `--record` never writes over a file this run reads, `--overwrite` or not: the rod,
+/// calibration and configuration files, and the scene's files (the scene, its rod and
+/// its calibration), compared by device and inode.
+fn refuse_inputs(record: &Path, args: &RunArgs, sensor: &SensorSpec) -> anyhow::Result<()> {
+    let mut inputs = vec![
+        ("--rod", args.rod.as_deref()),
+        ("--calib", args.calib.as_deref()),
+        ("--config", args.config.as_deref()),
     ];
-    for (flag, input) in inputs {
-        if let Some(input) = input
-            && input.canonicalize().is_ok_and(|p| p == target)
-        {
-            bail!(
-                "--record {}: that is the {flag} file this run reads; record to another file",
-                record.display()
-            );
-        }
+    if let SensorSpec::Sim(scene, _) = sensor {
+        inputs.extend(scene.files.iter().map(|p| ("--sensor sim:", Some(p.as_path()))));
     }
-    Ok(())
+    super::refuse_input_as_output("--record", record, &inputs)
 }
 
 /// `udp://HOST:PORT`, resolved once, here (a name that does not resolve is an error now,

@@ -165,6 +165,11 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
         );
     }
     if let Some(path) = &args.svg {
+        super::refuse_input_as_output(
+            "--svg",
+            path,
+            &[("--rod", Some(args.rod.as_path())), ("--calib", args.calib.as_deref())],
+        )?;
         let title = format!(
             "rodshape: {scheme}/{segments}, wrench [{}] (N, N·m); base black, tip red",
             args.wrench.to_array().map(|v| format!("{v}")).join(", ")

@@ -16,7 +16,8 @@ const VIEWS: [(&str, usize, usize, &str, &str); 3] = [
 /// Writes the centreline `positions` (base frame) as an SVG of three orthographic
 /// views at one common scale, the base and the tip marked.
 pub fn write_shape_svg(path: &Path, positions: &[DVec3], title: &str) -> anyhow::Result<()> {
-    let draw = || -> Result<(), Box<dyn std::error::Error>> {
+    let mut svg = String::new();
+    let mut draw = || -> Result<(), Box<dyn std::error::Error>> {
         let (mut lo, mut hi) = (DVec3::splat(f64::MAX), DVec3::splat(f64::MIN));
         for p in positions {
             lo = lo.min(*p);
@@ -25,7 +26,7 @@ pub fn write_shape_svg(path: &Path, positions: &[DVec3], title: &str) -> anyhow:
         // One scale for every view: the largest extent, with a margin.
         let half = 0.55 * (hi - lo).max_element().max(1e-9);
         let mid = 0.5 * (lo + hi);
-        let root = SVGBackend::new(path, (1260, 480)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (1260, 480)).into_drawing_area();
         root.fill(&WHITE)?;
         let root = root.titled(title, ("sans-serif", 20))?;
         let panels = root.split_evenly((1, 3));
@@ -56,5 +57,6 @@ pub fn write_shape_svg(path: &Path, positions: &[DVec3], title: &str) -> anyhow:
     };
     draw()
         .map_err(|e| anyhow::anyhow!("{e}"))
-        .with_context(|| format!("cannot write {}", path.display()))
+        .with_context(|| format!("cannot draw {}", path.display()))?;
+    rodshape::files::write_atomic(path, svg.as_bytes()).with_context(|| format!("cannot write {}", path.display()))
 }

@@ -147,7 +147,8 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let csv_path = dir.join("accuracy_vs_time.csv");
-        std::fs::write(&csv_path, csv(&rows, cov)).with_context(|| format!("cannot write {}", csv_path.display()))?;
+        rodshape::files::write_atomic(&csv_path, csv(&rows, cov).as_bytes())
+            .with_context(|| format!("cannot write {}", csv_path.display()))?;
         let svg_path = dir.join("accuracy_vs_time.svg");
         plot(&rows, &svg_path, &rod).with_context(|| format!("cannot write {}", svg_path.display()))?;
         eprintln!("rodshape: wrote {} and {}", svg_path.display(), csv_path.display());

@@ -300,9 +300,11 @@ impl Recording {
             let rec = super::read(path)?;
             return Self::from_daemon(&rec).map_err(|e| e.in_file(path));
         }
-        let text = std::fs::read_to_string(path).map_err(|source| SampleError::Read {
-            path: path.to_path_buf(),
-            source,
+        let text = crate::files::read_to_string_bounded(path, crate::files::MAX_SAMPLES_FILE).map_err(|source| {
+            SampleError::Read {
+                path: path.to_path_buf(),
+                source,
+            }
         })?;
         Self::parse(&text).map_err(|e| e.in_file(path))
     }

@@ -237,7 +237,7 @@ pub fn create_file(path: &Path, overwrite: bool) -> Result<std::fs::File, Record
 /// Reads a recording of either format (by its name).
 pub fn read(path: &Path) -> Result<Recording, RecordingError> {
     let shown = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| RecordingError::Io {
+    let bytes = crate::files::read_bounded(path, crate::files::MAX_RECORDING).map_err(|e| RecordingError::Io {
         path: shown.clone(),
         message: format!("cannot read: {e}"),
     })?;

@@ -421,10 +421,20 @@ pub struct Scene {
     pub base_pose: Option<pose::BasePoseTable>,
     /// The sensor effects.
     pub effects: Effects,
+    /// The files it was read from: the scene file, its rod file and its calibration
+    /// (none for a scene made in code); an output must be none of them.
+    pub files: Vec<PathBuf>,
 }
 
+/// Reads a scene's file (`what`: scene, rod or calibration), bounded by its limit
+/// ([`crate::files`]).
 fn read(what: &'static str, path: &Path) -> Result<String, SceneError> {
-    std::fs::read_to_string(path).map_err(|e| SceneError::Io {
+    let limit = if what == "rod file" {
+        crate::files::MAX_ROD_FILE
+    } else {
+        crate::files::MAX_SMALL_FILE
+    };
+    crate::files::read_to_string_bounded(path, limit).map_err(|e| SceneError::Io {
         what,
         path: path.display().to_string(),
         message: e.to_string(),
@@ -435,7 +445,9 @@ impl Scene {
     /// Reads a scene file; its paths are relative to the file's folder.
     pub fn from_file(path: &Path) -> Result<Self, SceneError> {
         let text = read("scene file", path)?;
-        Self::from_toml_str(&text, path.parent().unwrap_or(Path::new(".")))
+        let mut scene = Self::from_toml_str(&text, path.parent().unwrap_or(Path::new(".")))?;
+        scene.files.insert(0, path.to_path_buf());
+        Ok(scene)
     }
 
     /// Parses a scene; paths in it are relative to `dir`.
@@ -446,17 +458,22 @@ impl Scene {
             path: rod_path.display().to_string(),
             source,
         })?;
+        let mut files = vec![rod_path];
         let mounting = match &file.sensor.calibration {
             None => Mounting::IDENTITY,
             Some(p) => {
                 let p = dir.join(p);
-                Mounting::from_file(&p).map_err(|source| SceneError::Mounting {
+                let m = Mounting::from_file(&p).map_err(|source| SceneError::Mounting {
                     path: p.display().to_string(),
                     source,
-                })?
+                })?;
+                files.push(p);
+                m
             }
         };
-        Self::build(file, rod, mounting)
+        let mut scene = Self::build(file, rod, mounting)?;
+        scene.files = files;
+        Ok(scene)
     }
 
     /// A scene in code: a rod, a protocol, a load program, effects.
@@ -527,6 +544,7 @@ impl Scene {
             base_tilt: file.base_tilt,
             base_pose: file.base_pose,
             effects: file.effects,
+            files: Vec::new(),
         };
         scene.validate()?;
         Ok(scene)

@@ -154,6 +154,25 @@ pub struct Calibration {
     /// ATI counts per unit; absent: read from the device.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ati: Option<AtiTable>,
+    /// Where the `[tare]` came from (written by `rodshape calibrate tare --calib`); the
+    /// estimator does not read it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tare_source: Option<TareSource>,
+}
+
+/// The `[tare_source]` table `rodshape calibrate tare --calib` writes beside the `[tare]`
+/// it computed: the recording it came from and the tare that recording's wrenches were
+/// mounted with, so a second run on the same recording recovers the raw readings (and
+/// gives the same file) instead of applying the bias again.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TareSource {
+    /// A fingerprint of the recording's wrenches (`fnv1a64:` and 16 hex digits).
+    pub recording: String,
+    /// The force tare the recording was mounted with, N, sensor axes.
+    pub force: [f64; 3],
+    /// The moment tare the recording was mounted with, N·m, sensor axes.
+    pub moment: [f64; 3],
 }
 
 impl Calibration {
@@ -166,9 +185,11 @@ impl Calibration {
 
     /// Reads and validates a calibration file.
     pub fn from_file(path: &Path) -> Result<Self, MountingError> {
-        let text = std::fs::read_to_string(path).map_err(|e| MountingError::Io {
-            path: path.display().to_string(),
-            message: e.to_string(),
+        let text = crate::files::read_to_string_bounded(path, crate::files::MAX_SMALL_FILE).map_err(|e| {
+            MountingError::Io {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            }
         })?;
         Self::from_toml_str(&text)
     }
@@ -237,6 +258,14 @@ impl Calibration {
             ("mounting.offset", &m.offset),
             ("tare.force", &self.tare.force),
             ("tare.moment", &self.tare.moment),
+            (
+                "tare_source.force",
+                self.tare_source.as_ref().map_or(&[0.0; 3], |t| &t.force),
+            ),
+            (
+                "tare_source.moment",
+                self.tare_source.as_ref().map_or(&[0.0; 3], |t| &t.moment),
+            ),
         ] {
             if !finite(v) {
                 return Err(invalid(key, format!("{v:?}"), "must be three finite numbers"));

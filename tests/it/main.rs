@@ -74,6 +74,7 @@ mod serial_roundtrip;
 // Bad input and faults: clear errors, nothing lost, no panic.
 mod bad_input;
 mod faults;
+mod file_safety;
 mod fuzz_long;
 mod refusals;
 

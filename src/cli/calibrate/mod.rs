@@ -142,7 +142,8 @@ struct Tare {
 
 fn read_tare(path: Option<&Path>) -> anyhow::Result<[f64; 6]> {
     let Some(path) = path else { return Ok([0.0; 6]) };
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read tare file {}", path.display()))?;
+    let text = rodshape::files::read_to_string_bounded(path, rodshape::files::MAX_SMALL_FILE)
+        .with_context(|| format!("cannot read tare file {}", path.display()))?;
     let file: TareFile = toml::from_str(&text).with_context(|| format!("in tare file {}", path.display()))?;
     if !file.tare.bias.iter().all(|v| v.is_finite()) {
         bail!("tare file {}: bias {:?} is not finite", path.display(), file.tare.bias);
@@ -196,7 +197,8 @@ fn weight_wrench(rod: &Rod, gravity: glam::DVec3) -> anyhow::Result<rodshape::Ba
 fn write_out(path: Option<&Path>, text: &str, what: &str) -> anyhow::Result<()> {
     match path {
         Some(p) => {
-            std::fs::write(p, text).with_context(|| format!("cannot write {what} {}", p.display()))?;
+            rodshape::files::write_atomic(p, text.as_bytes())
+                .with_context(|| format!("cannot write {what} {}", p.display()))?;
             eprintln!("rodshape: {what} written to {}", p.display());
         }
         None => print!("{text}"),

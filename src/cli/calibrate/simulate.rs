@@ -39,6 +39,9 @@ pub(super) struct SimulateArgs {
 }
 
 pub(super) fn run(args: SimulateArgs) -> anyhow::Result<()> {
+    if let Some(out) = &args.out {
+        crate::cli::refuse_input_as_output("--out", out, &[("--rod", Some(args.rod.as_path()))])?;
+    }
     let rod = crate::cli::read_rod(&args.rod)?;
     if args.samples == 0 || args.markers == 0 {
         bail!("--samples and --markers must be 1 or more");

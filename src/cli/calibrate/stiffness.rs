@@ -100,6 +100,14 @@ fn prior_rod(rod: Option<&Path>, rec: &Recording) -> anyhow::Result<(Rod, bool)>
 }
 
 pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
+    if let Some(out) = &args.out {
+        let inputs = [
+            ("--recording", Some(args.recording.as_path())),
+            ("--rod", args.rod.as_deref()),
+            ("--tare", args.tare.as_deref()),
+        ];
+        crate::cli::refuse_input_as_output("--out", out, &inputs)?;
+    }
     let rec = read_recording(&args.recording)?;
     let bias = read_tare(args.tare.as_deref())?;
     let (prior, has_prior) = prior_rod(args.rod.as_deref(), &rec)?;

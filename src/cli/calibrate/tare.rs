@@ -16,8 +16,10 @@ pub(super) struct TareArgs {
     out: Option<PathBuf>,
     /// Also fold the bias into this sensor calibration file's `[tare]` and write the noise
     /// covariance as its `[noise] covariance` (sensor axes), edited in place (comments and
-    /// layout kept, the old file kept as FILE.bak, every change printed): the recording's
-    /// wrenches must have been mounted with this file.
+    /// layout kept, the old file kept as a new FILE.bak, FILE.bak.1, ..., the new one
+    /// written atomically, every change printed): the recording's wrenches must have been
+    /// mounted with this file. The file's `[tare_source]` records the recording and the
+    /// tare it was mounted with, so a second run on it gives the same file.
     #[arg(long)]
     calib: Option<PathBuf>,
     /// Write even when the recording does not look like an unloaded rod (its wrench varies
@@ -35,6 +37,20 @@ pub(super) struct TareArgs {
 }
 
 pub(super) fn run(args: TareArgs) -> anyhow::Result<()> {
+    let inputs = [
+        ("--recording", Some(args.recording.as_path())),
+        ("--rod", args.rod.as_deref()),
+    ];
+    if let Some(calib) = &args.calib {
+        crate::cli::refuse_input_as_output("--calib", calib, &inputs)?;
+    }
+    if let Some(out) = &args.out {
+        crate::cli::refuse_input_as_output(
+            "--out",
+            out,
+            &[inputs[0], inputs[1], ("--calib", args.calib.as_deref())],
+        )?;
+    }
     let rec = read_recording(&args.recording)?;
     let (start, end) = match &args.samples {
         Some(r) => parse_range(r, rec.samples.len())?,
@@ -74,7 +90,7 @@ pub(super) fn run(args: TareArgs) -> anyhow::Result<()> {
     );
     write_out(args.out.as_deref(), &text, "tare file")?;
     if let Some(path) = &args.calib {
-        fold_into_calibration(path, &mean, (n >= 3).then_some(&noise.covariance))?;
+        fold_into_calibration(path, &rec, &mean, (n >= 3).then_some(&noise.covariance))?;
     }
     Ok(())
 }
@@ -257,23 +273,75 @@ fn parse_gravity(text: &str) -> anyhow::Result<glam::DVec3> {
     Ok(glam::DVec3::new(v[0], v[1], v[2]))
 }
 
-/// The recorded wrenches were mounted with `path`'s tare t0 subtracted:
-/// `w = M(r - t0)`. A remaining base-frame bias `b` means the sensor's bias is
-/// `t0 + M^-1 b`, which is exactly the reading the mounting maps to `b`. The noise
-/// covariance of the mounted wrenches `C_b` is that of the readings `M^-1 C_b M^-T`.
-/// The file is edited in place (comments kept), the old one kept as `FILE.bak`.
-fn fold_into_calibration(path: &Path, bias: &[f64; 6], covariance: Option<&[[f64; 6]; 6]>) -> anyhow::Result<()> {
-    use rodshape::sensor::mounting::{Calibration, Mounting};
+/// A fingerprint of a recording: FNV-1a (64 bits) over every sample's time and wrench,
+/// bit for bit. It tells "the recording this tare was computed from" again; it is no
+/// protection against a forged file.
+fn fingerprint(rec: &Recording) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for s in &rec.samples {
+        let t = s.t.map_or(u64::MAX, f64::to_bits);
+        for v in std::iter::once(t).chain(s.wrench.iter().map(|w| w.to_bits())) {
+            for b in v.to_le_bytes() {
+                h ^= u64::from(b);
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+    }
+    format!("fnv1a64:{h:016x}")
+}
+
+/// The recorded wrenches were mounted with a tare t0: `w = M(r - t0)`. A remaining
+/// base-frame bias `b` means the sensor's bias is `t0 + M^-1 b`, which is exactly the
+/// reading the mounting maps to `b`: the tare comes from the raw readings `r`, not from
+/// the file's tare. t0 is `path`'s `[tare]`, unless its `[tare_source]` names this very
+/// recording: then it is the tare recorded there (the file was already tared from it,
+/// and a second run gives the same file). The noise covariance of the mounted wrenches
+/// `C_b` is that of the readings `M^-1 C_b M^-T`. The file is edited in place (comments
+/// kept), the old one kept as a new backup.
+fn fold_into_calibration(
+    path: &Path,
+    rec: &Recording,
+    bias: &[f64; 6],
+    covariance: Option<&[[f64; 6]; 6]>,
+) -> anyhow::Result<()> {
+    use rodshape::sensor::SensorWrench;
+    use rodshape::sensor::mounting::{Calibration, Mounting, TareSource};
     let calibration = Calibration::from_file(path).with_context(|| format!("calibration {}", path.display()))?;
-    let mounting = Mounting::from_calibration(&calibration)?;
+    let recording = fingerprint(rec);
+    let mut mounting = Mounting::from_calibration(&calibration)?;
+    if let Some(source) = calibration.tare_source.as_ref().filter(|s| s.recording == recording) {
+        eprintln!(
+            "rodshape: {} was tared from this recording before ([tare_source] {recording}): \
+             its wrenches were mounted with the tare recorded there, not the file's [tare]",
+            path.display()
+        );
+        mounting = mounting.with_tare(SensorWrench {
+            force: glam::DVec3::from_array(source.force),
+            moment: glam::DVec3::from_array(source.moment),
+        });
+    }
+    let mounted_with = mounting.tare();
     let sensor_bias = mounting.reading_for(&rodshape::BaseWrench::from_array(*bias));
     let sensor_noise = covariance.map(|c| mounting.sensor_covariance(c));
     let edits = crate::cli::calib_edit::Edits {
         tare_force: Some(sensor_bias.force.to_array()),
         tare_moment: Some(sensor_bias.moment.to_array()),
         noise_covariance: sensor_noise,
+        tare_source: Some(TareSource {
+            recording,
+            force: mounted_with.force.to_array(),
+            moment: mounted_with.moment.to_array(),
+        }),
     };
-    let (backup, changes) = crate::cli::calib_edit::edit_file(path, &edits)?;
+    let edited = crate::cli::calib_edit::edit_file(path, &edits)?;
+    let Some(backup) = edited.backup else {
+        eprintln!(
+            "rodshape: {} unchanged: it already holds this tare (nothing written)",
+            path.display()
+        );
+        return Ok(());
+    };
+    let changes = edited.changes;
     eprintln!(
         "rodshape: {} edited in place (sensor axes; the old file kept as {}):",
         path.display(),
