@@ -87,6 +87,30 @@ pub fn read_to_string_bounded(path: &Path, limit: u64) -> std::io::Result<String
     })
 }
 
+/// Longest TOML error message given as the parser renders it (with the line it quotes);
+/// past it, the line and column and the message only: a file of one 10 MB line must not
+/// be echoed back.
+pub const MAX_TOML_ERROR: usize = 2000;
+
+/// A TOML parse error of `text` for a message, bounded: as the parser renders it, or
+/// (past [`MAX_TOML_ERROR`] characters) `line L, column C: MESSAGE` without the quoted input.
+pub fn toml_error(text: &str, e: &toml::de::Error) -> String {
+    let shown = e.to_string();
+    if shown.len() <= MAX_TOML_ERROR {
+        return shown;
+    }
+    let message: String = e.message().chars().take(MAX_TOML_ERROR).collect();
+    match e.span() {
+        Some(span) => {
+            let before = &text.as_bytes()[..span.start.min(text.len())];
+            let line = 1 + before.iter().filter(|&&b| b == b'\n').count();
+            let column = 1 + before.iter().rev().take_while(|&&b| b != b'\n').count();
+            format!("TOML parse error at line {line}, column {column}: {message}")
+        }
+        None => format!("TOML parse error: {message}"),
+    }
+}
+
 /// A file's identity: its device and inode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct FileId {

@@ -123,6 +123,12 @@ impl Profile {
     }
 }
 
+/// Most stations a profile of a rod file may have: a station every 0.24 mm of a 1 m rod,
+/// far finer than a real rod's stiffness is known (`calibrate stiffness --model stations`
+/// fits at most 1000). Each station is a breakpoint the discretisations respect, so the
+/// planner's and the estimator's work grows with it.
+pub const MAX_STATIONS: usize = 4096;
+
 impl<'de> Deserialize<'de> for Profile {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         struct V;
@@ -145,6 +151,14 @@ impl<'de> Deserialize<'de> for Profile {
             fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Profile, A::Error> {
                 let mut values = Vec::new();
                 while let Some(x) = seq.next_element::<Number>()? {
+                    if values.len() == MAX_STATIONS {
+                        return Err(de::Error::custom(format!(
+                            "more than {MAX_STATIONS} stations: the most a profile may have (a station every \
+                             {:.2} mm of a 1 m rod; `calibrate stiffness` writes at most 1000); \
+                             resample the profile to fewer stations",
+                            1e3 / (MAX_STATIONS - 1) as f64
+                        )));
+                    }
                     values.push(x.0);
                 }
                 if values.len() < 2 {
@@ -334,7 +348,7 @@ pub struct Rod {
 impl Rod {
     /// Parses and validates a rod file.
     pub fn from_toml_str(text: &str) -> Result<Self, RodError> {
-        let rod: Rod = toml::from_str(text).map_err(|e| RodError::Syntax(e.to_string()))?;
+        let rod: Rod = toml::from_str(text).map_err(|e| RodError::Syntax(crate::files::toml_error(text, &e)))?;
         rod.validate()?;
         Ok(rod)
     }

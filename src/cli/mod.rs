@@ -286,6 +286,26 @@ fn refuse_input_as_output(flag: &str, output: &Path, inputs: &[(&str, Option<&Pa
     Ok(())
 }
 
+/// Runs `work`, saying on stderr that `what` is still running once it has taken more
+/// than a second, and again every second after (with the time so far), so a long step
+/// (planning a rod of many stations) is never silent.
+fn while_slow<T: Send>(what: &str, work: impl FnOnce() -> T + Send) -> T {
+    let started = std::time::Instant::now();
+    let (done, wait) = std::sync::mpsc::channel::<()>();
+    std::thread::scope(|scope| {
+        scope.spawn(move || {
+            while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) =
+                wait.recv_timeout(std::time::Duration::from_secs(1))
+            {
+                eprintln!("rodshape: {what}: {:.0} s so far", started.elapsed().as_secs_f64());
+            }
+        });
+        let out = work();
+        drop(done);
+        out
+    })
+}
+
 fn is_broken_pipe(e: &anyhow::Error) -> bool {
     e.downcast_ref::<std::io::Error>()
         .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)

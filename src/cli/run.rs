@@ -942,11 +942,13 @@ fn plan(
     let t0 = std::time::Instant::now();
     let StartPlan {
         front, choice, start, ..
-    } = if costs.is_empty() {
-        Plan::for_daemon(rod, budget_ns, tip_error)?
-    } else {
-        Plan::for_daemon_with_costs(rod, budget_ns, tip_error, costs)?
-    };
+    } = super::while_slow("planning", || {
+        if costs.is_empty() {
+            Plan::for_daemon(rod, budget_ns, tip_error)
+        } else {
+            Plan::for_daemon_with_costs(rod, budget_ns, tip_error, costs)
+        }
+    })?;
     eprintln!(
         "rodshape: planned in {:.2} s: {}/{} (tip error {:.1e} L, p99 {:.0} ns; budget {:.0} ns, safety x{SAFETY})",
         t0.elapsed().as_secs_f64(),

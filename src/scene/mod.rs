@@ -452,7 +452,8 @@ impl Scene {
 
     /// Parses a scene; paths in it are relative to `dir`.
     pub fn from_toml_str(text: &str, dir: &Path) -> Result<Self, SceneError> {
-        let file: SceneFile = toml::from_str(text).map_err(|e| SceneError::Syntax(e.to_string()))?;
+        let file: SceneFile =
+            toml::from_str(text).map_err(|e| SceneError::Syntax(crate::files::toml_error(text, &e)))?;
         let rod_path = dir.join(&file.rod);
         let rod = Rod::from_toml_str(&read("rod file", &rod_path)?).map_err(|source| SceneError::Rod {
             path: rod_path.display().to_string(),

@@ -178,7 +178,8 @@ pub struct TareSource {
 impl Calibration {
     /// Parses and validates a calibration file's text.
     pub fn from_toml_str(text: &str) -> Result<Self, MountingError> {
-        let c: Calibration = toml::from_str(text).map_err(|e| MountingError::Syntax(e.to_string()))?;
+        let c: Calibration =
+            toml::from_str(text).map_err(|e| MountingError::Syntax(crate::files::toml_error(text, &e)))?;
         c.validate()?;
         Ok(c)
     }

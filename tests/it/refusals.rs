@@ -88,3 +88,33 @@ fn a_recording_of_another_version_or_with_absurd_segments_is_refused() {
     std::fs::remove_file(&path).unwrap();
     assert!(!ok && err.contains("claims 1000000000 segments"), "{err}");
 }
+
+#[test]
+fn a_rod_of_more_stations_than_the_limit_is_refused_without_echoing_it() {
+    let stations = rodshape::rod::MAX_STATIONS;
+    let profile = |n: usize| vec!["1.0"; n].join(", ");
+    let path = temp("many-stations.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "length = 1.0\n[stiffness]\ntwist = 1.0\nbend_z = 1.0\nbend_y = [{}]\n",
+            profile(stations + 1)
+        ),
+    )
+    .unwrap();
+    let (ok, err) = rodshape(&["shape", "--rod", path.to_str().unwrap(), "--wrench", "0,1,0,0,0,0"]);
+    assert!(!ok && err.contains(&format!("more than {stations} stations")), "{err}");
+    assert!(err.len() < 3000, "the message echoes the file: {} bytes", err.len());
+    // The limit itself is a rod.
+    std::fs::write(
+        &path,
+        format!(
+            "length = 1.0\n[stiffness]\ntwist = 1.0\nbend_z = 1.0\nbend_y = [{}]\n",
+            profile(stations)
+        ),
+    )
+    .unwrap();
+    let (ok, err) = rodshape(&["shape", "--rod", path.to_str().unwrap(), "--wrench", "0,1,0,0,0,0"]);
+    std::fs::remove_file(&path).unwrap();
+    assert!(ok, "{err}");
+}
