@@ -278,8 +278,8 @@ impl SimSource {
 }
 
 impl Source for SimSource {
-    fn poll(&mut self, _timeout: Duration, out: &mut Vec<WrenchSample>, _log: &Log) -> usize {
-        self.source.poll(out)
+    fn poll(&mut self, timeout: Duration, out: &mut Vec<WrenchSample>, _log: &Log) -> usize {
+        self.source.poll(timeout, out)
     }
 
     fn counters(&self) -> SourceCounters {

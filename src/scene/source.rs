@@ -196,21 +196,33 @@ impl SimulatedSensor {
     /// Advances the firmware until at least one frame is decoded (real time: sleeping
     /// until it is due) and appends every frame decoded, in order, to `out` (at most
     /// its spare capacity; frames beyond it are counted in [`SimulatedSensor::skipped`]).
-    /// Returns how many. Each sample's true tip is then [`SimulatedSensor::true_tip`].
-    pub fn poll(&mut self, out: &mut Vec<WrenchSample>) -> usize {
+    /// Returns how many; 0 when none came within `timeout` (wall-clock time in real time,
+    /// simulated time as fast as possible: a scene that drops every frame never hangs
+    /// its caller). Each sample's true tip is then [`SimulatedSensor::true_tip`].
+    pub fn poll(&mut self, timeout: Duration, out: &mut Vec<WrenchSample>) -> usize {
         let before = out.len();
         self.batch_truth.clear();
+        let until = match self.pace {
+            Pace::RealTime => self.start.elapsed().as_secs_f64(),
+            Pace::AsFastAsPossible => self.clock,
+        } + timeout.as_secs_f64();
         loop {
             match self.pace {
                 Pace::RealTime => {
                     let due = self.firmware.next_deadline().min(self.next_pose_due());
                     let now = self.start.elapsed().as_secs_f64();
+                    if now >= until {
+                        return 0;
+                    }
                     if due > now {
-                        std::thread::sleep(Duration::from_secs_f64((due - now).min(0.1)));
+                        std::thread::sleep(Duration::from_secs_f64((due.min(until) - now).min(0.1)));
                     }
                     self.clock = self.start.elapsed().as_secs_f64();
                 }
                 Pace::AsFastAsPossible => {
+                    if self.clock >= until {
+                        return 0;
+                    }
                     self.clock = self.clock.max(self.firmware.next_deadline().min(self.next_pose_due()))
                 }
             }
@@ -264,14 +276,16 @@ impl SimulatedSensor {
         self.batch_truth.get(i).copied().flatten()
     }
 
-    /// The next sample, in order (frames decoded together wait their turn).
+    /// The next sample, in order (frames decoded together wait their turn); waits as
+    /// long as it takes (a scene that drops every frame never gives one: use
+    /// [`SimulatedSensor::poll`], which has a timeout).
     pub fn next_sample(&mut self) -> WrenchSample {
         loop {
             if let Some(s) = self.pending.pop_front() {
                 return s;
             }
             let mut batch = Vec::with_capacity(MAX_BATCH);
-            self.poll(&mut batch);
+            self.poll(Duration::from_secs(1), &mut batch);
             self.pending.extend(batch);
         }
     }

@@ -409,3 +409,44 @@ fn damage_never_passes_as_a_clean_replay() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A scene that drops every frame (issue 28 item 13): before, the estimating thread spun
+/// in the simulator's poll for ever and neither `--duration` nor SIGTERM ended the run.
+/// Now `--duration` ends it (exit 2: no sample ever came), and so does SIGTERM.
+#[test]
+fn a_scene_dropping_every_frame_still_ends() {
+    let dir = temp_dir("drop-all");
+    let scene = dir.join("drop-all.toml");
+    std::fs::write(
+        &scene,
+        format!(
+            "rod = \"{}/calib/example-rod.toml\"\n[sensor]\nprotocol = \"bota\"\n[load]\nkind = \"constant\"\n\
+             [effects.dropped_frames]\nprobability = 1.0\n",
+            env!("CARGO_MANIFEST_DIR")
+        ),
+    )
+    .unwrap();
+    let run = |duration: Option<&str>| {
+        let mut cmd = rodshape();
+        cmd.args(["run", "--output", "none", "--stats-every", "0"])
+            .arg(format!("--sensor=sim:{}", scene.display()));
+        if let Some(d) = duration {
+            cmd.args(["--duration", d]);
+        }
+        cmd.stdout(Stdio::null()).stderr(Stdio::piped());
+        cmd
+    };
+    let out = wait(run(Some("1")).spawn().unwrap());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("never delivered a sample"), "{stderr}");
+    // No --duration: SIGTERM ends it, with the summary.
+    let (child, mut rest, _, _) = crate::common::spawn_until(&mut run(None), "->");
+    signal(&child, libc::SIGTERM);
+    let out = wait(child);
+    let mut stderr = String::new();
+    rest.read_to_string(&mut stderr).unwrap();
+    assert!(stderr.contains("run summary"), "{stderr}");
+    assert_ne!(out.status.code(), None, "killed by the signal, not ended: {stderr}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
