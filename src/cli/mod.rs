@@ -44,7 +44,8 @@ const RUN_HELP: &str = concat!(
     "
 
 Exit codes: 0 a clean stop (Ctrl-C, SIGTERM, SIGHUP, the end of --duration); 1 bad
-configuration or input (a flag, a file, a key of --config); 2 the sensor never delivered
+configuration or input (a flag, a file, a key of --config; samples none of which could be
+estimated); 2 the sensor never delivered
 (not found, or no sample before the run ended); 3 a recording error with
 --stop-on-record-error."
 );

@@ -52,6 +52,11 @@ pub struct Ros2Spec {
     pub period: f64,
 }
 
+/// Slowest rate `--sensor ros2:/TOPIC@HZ` takes, Hz.
+const MIN_TOPIC_HZ: f64 = 0.1;
+/// Fastest rate `--sensor ros2:/TOPIC@HZ` takes, Hz (an ATI sensor streams at 7 kHz).
+const MAX_TOPIC_HZ: f64 = 20_000.0;
+
 impl Ros2Spec {
     pub fn parse(spec: &str, rest: &str, calib: Option<&Path>, args: &Ros2Args) -> anyhow::Result<Self> {
         let (topic, hz) = match rest.rsplit_once('@') {
@@ -61,6 +66,14 @@ impl Ros2Spec {
                     .ok()
                     .filter(|h: &f64| h.is_finite() && *h > 0.0)
                     .with_context(|| format!("--sensor {spec:?}: the rate {hz:?} is not a positive number of Hz"))?;
+                if !(MIN_TOPIC_HZ..=MAX_TOPIC_HZ).contains(&hz) {
+                    bail!(
+                        "--sensor {spec:?}: a rate of {hz} Hz is outside {MIN_TOPIC_HZ} to {MAX_TOPIC_HZ} Hz, \
+                         the rates a force/torque topic is published at (each sample's budget is its period: \
+                         {hz} Hz would give {:.3e} s)",
+                        1.0 / hz
+                    );
+                }
                 (topic, hz)
             }
             None => (rest, 1000.0),

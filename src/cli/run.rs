@@ -251,7 +251,12 @@ impl SensorSpec {
     ) -> anyhow::Result<Box<dyn Source>> {
         Ok(match self {
             SensorSpec::Sim(scene, name) => {
-                let source = SimSource::new(*scene, name)?;
+                let source = SimSource::new(*scene, name.clone()).with_context(|| {
+                    format!(
+                        "the simulator of scene {name} cannot make its own wrench (the scene's rod and load \
+                         give it, no sensor's reading)"
+                    )
+                })?;
                 match poses_to {
                     Some((to, poses)) => {
                         let source = source.with_base_pose(to)?;
@@ -387,6 +392,14 @@ fn parse_sensor(
             let baud: u32 = baud
                 .parse()
                 .with_context(|| format!("--sensor {spec:?}: baud {baud:?} is not a number"))?;
+            let rates = protocol.baud_rates();
+            if !rates.contains(&baud) {
+                let list: Vec<String> = rates.iter().map(u32::to_string).collect();
+                bail!(
+                    "--sensor {spec:?}: {protocol} sensors do not speak {baud} baud; they speak {}",
+                    list.join(", ")
+                );
+            }
             (port, baud)
         }
         None => (rest, protocol.default_baud().unwrap_or(0)),
@@ -825,7 +838,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
 }
 
 /// How a run that ended is judged: a sink's failure under `--stop-on-record-error` (exit
-/// 3), no sample at all (exit 2), else a clean stop.
+/// 3), no sample at all (exit 2), samples but no estimate (exit 1: a calibration or a scene
+/// to fix), else a clean stop.
 fn ending(args: &RunArgs, summary: &daemon::Summary) -> anyhow::Result<()> {
     if args.stop_on_record_error
         && let Some(s) = summary.sinks.iter().find(|s| s.error.is_some())
@@ -837,12 +851,30 @@ fn ending(args: &RunArgs, summary: &daemon::Summary) -> anyhow::Result<()> {
         );
         return Err(Exit::new(EXIT_RECORD_ERROR, e).into());
     }
+    let non_finite = summary.source.faults.non_finite;
+    if summary.decoded == 0 && non_finite > 0 {
+        bail!(
+            "nothing was estimated: every one of the sensor's {non_finite} frames was not finite once mounted \
+             (its calibration: [tare], [mounting], [ati] counts per unit; with a simulated sensor, the scene's)"
+        );
+    }
     if summary.decoded == 0 {
         let e = anyhow::anyhow!(
             "the sensor never delivered a sample in {:.1} s",
             summary.elapsed.as_secs_f64()
         );
         return Err(Exit::new(EXIT_NO_SENSOR, e).into());
+    }
+    if summary.estimated == 0 {
+        bail!(
+            "nothing was estimated: of {} samples, {} had a wrench that is not finite, {} a shape that overflowed, \
+             {} were shed. A wrench that is never finite is the calibration's ([ati] counts_per_force and \
+             counts_per_torque, [tare], [mounting]) or, with a simulated sensor, the scene's",
+            summary.decoded,
+            summary.rejected_wrench,
+            summary.non_finite_shape,
+            summary.shed
+        );
     }
     Ok(())
 }
@@ -948,7 +980,11 @@ fn plan(
         } else {
             Plan::for_daemon_with_costs(rod, budget_ns, tip_error, costs)
         }
-    })?;
+    })
+    .context(
+        "cannot plan the discretisation for this rod: the planner's design loads (not a sensor's reading) \
+         scale with the rod's stiffness and length",
+    )?;
     eprintln!(
         "rodshape: planned in {:.2} s: {}/{} (tip error {:.1e} L, p99 {:.0} ns; budget {:.0} ns, safety x{SAFETY})",
         t0.elapsed().as_secs_f64(),

@@ -91,6 +91,11 @@ impl NetFtConfig {
                  no host name is looked up",
             ));
         };
+        if address.port() == 0 {
+            return Err(bad(
+                "a port from 1 to 65535 (port 0 is no device's: the device streams from 49152 unless set otherwise)",
+            ));
+        }
         let mut config = Self::new(address);
         for opt in parts {
             match opt.trim() {

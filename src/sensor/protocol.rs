@@ -47,6 +47,15 @@ impl Protocol {
         }
     }
 
+    /// The baud rates the protocol's sensors speak (none for ATI, on Ethernet).
+    pub const fn baud_rates(self) -> &'static [u32] {
+        match self {
+            Protocol::Bota => &bota::BAUD_RATES,
+            Protocol::Robotiq => &[robotiq::BAUD],
+            Protocol::Ati => &[],
+        }
+    }
+
     /// Bytes of one data frame (an RDT record for ATI).
     pub const fn frame_len(self) -> usize {
         match self {

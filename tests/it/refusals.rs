@@ -118,3 +118,59 @@ fn a_rod_of_more_stations_than_the_limit_is_refused_without_echoing_it() {
     std::fs::remove_file(&path).unwrap();
     assert!(ok, "{err}");
 }
+
+/// Issue 28 item 15: what used to start, or end "0 estimated" with exit 0, or say a number
+/// without saying whose.
+#[test]
+fn absurd_sensors_and_calibrations_are_refused_and_said() {
+    let run = |extra: &[&str]| {
+        let mut args = vec!["run", "--output", "none", "--stats-every", "0", "--duration", "0.5"];
+        args.extend_from_slice(extra);
+        rodshape(&args)
+    };
+    for (sensor, said) in [
+        ("ati:127.0.0.1:0", "port from 1 to 65535"),
+        ("bota:/dev/ttyUSB9@12345", "do not speak 12345 baud"),
+        ("ros2:/w@1e9", "outside 0.1 to 20000 Hz"),
+    ] {
+        let (ok, err) = run(&["--sensor", sensor]);
+        assert!(!ok && err.contains(said), "{sensor}: {err}");
+    }
+    // --calib beside a simulated sensor: said that it does not mount it.
+    let calib = concat!(env!("CARGO_MANIFEST_DIR"), "/calib/example-calib.toml");
+    let (ok, err) = run(&["--calib", calib]);
+    assert!(
+        ok && err.contains("a simulated sensor is mounted by its scene"),
+        "{err}"
+    );
+    // A calibration that makes every reading non-finite: a non-zero exit saying so.
+    let tare = temp("tare-1e308.toml");
+    std::fs::write(
+        &tare,
+        "[mounting]\nsign = \"on-sensor\"\n[tare]\nforce = [1e308, 1e308, 1e308]\n",
+    )
+    .unwrap();
+    let scene = temp("tare-1e308-scene.toml");
+    std::fs::write(
+        &scene,
+        format!(
+            "rod = \"{ROD}\"\n[sensor]\nprotocol = \"bota\"\ncalibration = \"{}\"\n[load]\nkind = \"constant\"\n",
+            tare.display()
+        ),
+    )
+    .unwrap();
+    let (ok, err) = run(&[&format!("--sensor=sim:{}", scene.display())]);
+    assert!(!ok && err.contains("nothing was estimated"), "{err}");
+    // A rod so stiff the planner's design loads overflow: said to be the planner's.
+    let stiff = temp("stiff.toml");
+    std::fs::write(
+        &stiff,
+        "length = 1.0\n[stiffness]\ntwist = 1e308\nbend_y = 1e308\nbend_z = 1e308\n",
+    )
+    .unwrap();
+    let (ok, err) = run(&["--rod", stiff.to_str().unwrap()]);
+    assert!(!ok && err.contains("the planner's design loads"), "{err}");
+    for f in [tare, scene, stiff] {
+        std::fs::remove_file(f).unwrap();
+    }
+}
