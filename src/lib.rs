@@ -30,6 +30,7 @@ pub mod output;
 pub(crate) mod passes;
 pub mod plan;
 pub mod publish;
+pub mod ratelimit;
 pub mod recording;
 pub mod reference;
 pub mod rng;

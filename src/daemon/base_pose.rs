@@ -398,7 +398,8 @@ pub struct PoseInput {
     writer: PoseWriter,
     counters: Arc<PoseCounters>,
     messages: Arc<PoseMessages>,
-    last_said: Option<Instant>,
+    /// Refusals are said the first time, then at most once a second.
+    refusals: crate::ratelimit::RateLimited,
     first: bool,
     /// The sender heard (UDP); shared with the stream (which may name it).
     sender: Arc<std::sync::Mutex<Heard>>,
@@ -493,8 +494,8 @@ impl PoseInput {
     /// Counts a refusal in all and says it (the first, then at most once a second).
     fn refuse(&mut self, why: &dyn std::fmt::Display) {
         let n = self.counters.rejected.fetch_add(1, Ordering::Relaxed) + 1;
-        if self.last_said.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
-            self.last_said = Some(Instant::now());
+        if self.refusals.admit().is_some() {
+            let why = crate::ratelimit::cut(why.to_string(), 4 * crate::ratelimit::MAX_ECHO);
             self.say(format!("base pose rejected ({n} so far): {why}"));
         }
     }
@@ -590,7 +591,7 @@ impl BasePoseStream {
             },
             counters: Arc::clone(&counters),
             messages: Arc::clone(&messages),
-            last_said: None,
+            refusals: crate::ratelimit::RateLimited::new(Duration::from_secs(1)),
             first: true,
             sender: Arc::clone(&sender),
             heard: None,

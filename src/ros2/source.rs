@@ -191,7 +191,7 @@ impl Reader {
         } = subscribed;
         let _keep = (context, node);
         let mut events = Events::with_capacity(4);
-        let mut wrong: Vec<String> = Vec::new();
+        let mut wrong = crate::ratelimit::RateLimited::default();
         while !self.stop.load(Ordering::Acquire) {
             if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(50))) {
                 if e.kind() != std::io::ErrorKind::Interrupted {
@@ -211,9 +211,13 @@ impl Reader {
         self.messages.force_push(m);
     }
 
-    /// Takes everything there is (the poll is edge-triggered) into the ring; `wrong` holds
-    /// the other frames said so far. True when any sample was handed on.
-    fn take_all(&self, subscription: &mut Subscription<WrenchStamped>, wrong: &mut Vec<String>) -> bool {
+    /// Takes everything there is (the poll is edge-triggered) into the ring; `wrong` limits
+    /// how often a message in another frame is said. True when any sample was handed on.
+    fn take_all(
+        &self,
+        subscription: &mut Subscription<WrenchStamped>,
+        wrong: &mut crate::ratelimit::RateLimited,
+    ) -> bool {
         let mut any = false;
         loop {
             let (m, _info) = match subscription.take() {
@@ -242,18 +246,20 @@ impl Reader {
         any
     }
 
-    /// Counts a message in another frame than the calibration's, and says so once per frame.
-    fn wrong_frame(&self, m: &WrenchStamped, wrong: &mut Vec<String>) {
+    /// Counts a message in another frame than the calibration's, and says so: the first,
+    /// then at most once every few seconds with the count ([`crate::ratelimit`]; nothing
+    /// kept per frame, the frame's name cut to a few dozen characters).
+    fn wrong_frame(&self, m: &WrenchStamped, wrong: &mut crate::ratelimit::RateLimited) {
         let (topic, frame) = (&self.topic, &self.frame);
         let n = self.counts.wrong_frame.fetch_add(1, Ordering::Relaxed) + 1;
-        if !wrong.contains(&m.header.frame_id) {
+        if let Some(held) = wrong.admit() {
+            let theirs = crate::ratelimit::echo(&m.header.frame_id);
             self.say(format!(
-                "{topic}: a WrenchStamped in frame {:?}, but the calibration's sensor frame \
-                 is {frame:?}: not used ({n} so far). Set `frame = {:?}` under [mounting] \
-                 in the calibration file if that is the sensor, with its rotation and offset",
-                m.header.frame_id, m.header.frame_id
+                "{topic}: a WrenchStamped in frame {theirs}, but the calibration's sensor frame \
+                 is {frame:?}: not used ({n} so far{}). Set `frame` under [mounting] in the \
+                 calibration file to that frame if it is the sensor, with its rotation and offset",
+                crate::ratelimit::RateLimited::held_note(held)
             ));
-            wrong.push(m.header.frame_id.clone());
         }
     }
 

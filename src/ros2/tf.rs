@@ -45,6 +45,13 @@ const TF_STATIC: QosProfile = QosProfile::subscription_default()
 /// Most hops from the base frame up to the world frame.
 const MAX_HOPS: usize = 64;
 
+/// Most frames the tree keeps (a robot's has tens to hundreds); a new one past it is not
+/// kept, and said (at most every few seconds).
+const MAX_FRAMES: usize = 1024;
+
+/// Longest frame name kept, bytes (ROS frame ids are short names).
+const MAX_FRAME_NAME: usize = 256;
+
 /// Where the base's orientation is read from ROS 2.
 #[derive(Clone, Debug)]
 pub struct TfOptions {
@@ -131,6 +138,8 @@ pub fn base_pose_stream(options: &TfOptions) -> Result<BasePoseStream, Ros2Error
         input,
         tree: Tree::default(),
         said_missing: None,
+        missing: crate::ratelimit::RateLimited::default(),
+        crowded: crate::ratelimit::RateLimited::default(),
         all_fixed: false,
     };
     let thread = thread::Builder::new()
@@ -195,8 +204,12 @@ struct TfReader {
     topic: String,
     input: crate::daemon::base_pose::PoseInput,
     tree: Tree,
-    /// The last reason said for having no chain (said again only when it changes).
+    /// The last reason said for having no chain (said again only when it changes, and
+    /// then at most once every few seconds: the frames named come from the input).
     said_missing: Option<String>,
+    missing: crate::ratelimit::RateLimited,
+    /// Transforms not kept (past [`MAX_FRAMES`] or [`MAX_FRAME_NAME`]), said at most every few seconds.
+    crowded: crate::ratelimit::RateLimited,
     /// True when the last chain had fixed hops only.
     all_fixed: bool,
 }
@@ -255,6 +268,22 @@ impl TfReader {
                 // Checked like a datagram; a bad one is counted when it is the base's own.
                 let ours = t.child_frame_id == self.frame;
                 match crate::daemon::base_pose::check(t.header.stamp.unix(), wxyz) {
+                    Ok(_)
+                        if t.child_frame_id.len() > MAX_FRAME_NAME
+                            || t.header.frame_id.len() > MAX_FRAME_NAME
+                            || (self.tree.hops.len() >= MAX_FRAMES
+                                && !self.tree.hops.contains_key(&t.child_frame_id)) =>
+                    {
+                        if let Some(held) = self.crowded.admit() {
+                            self.input.say(format!(
+                                "{topic}: a transform of {} in {} not kept: at most {MAX_FRAMES} frames of at most \
+                                 {MAX_FRAME_NAME} bytes are{}",
+                                crate::ratelimit::echo(&t.child_frame_id),
+                                crate::ratelimit::echo(&t.header.frame_id),
+                                crate::ratelimit::RateLimited::held_note(held)
+                            ));
+                        }
+                    }
                     Ok((stamp, q)) => {
                         self.tree.hops.insert(
                             t.child_frame_id,
@@ -291,7 +320,8 @@ impl TfReader {
             }
             Err(why) => {
                 self.all_fixed = false;
-                if self.said_missing.as_deref() != Some(why.as_str()) {
+                if self.said_missing.as_deref() != Some(why.as_str()) && self.missing.admit().is_some() {
+                    let why = crate::ratelimit::cut(why, 4 * crate::ratelimit::MAX_ECHO);
                     let (topic, frame, world) = (&self.topic, &self.frame, &self.world);
                     self.input
                         .say(format!("{topic}: no orientation of {frame:?} in {world:?} yet: {why}"));

@@ -86,6 +86,7 @@ mod mcap_roundtrip;
 mod ros2_base_pose;
 mod ros2_cli_errors;
 mod ros2_interop;
+mod ros2_log_flood;
 
 // The command line.
 mod cli_conventions;

@@ -10,7 +10,7 @@ use glam::{DMat3, DQuat, DVec3};
 use rodshape::ros2::msg::{Header, Quaternion, TFMessage, Time, Transform, TransformStamped};
 use rodshape::ros2::{Network, TfOptions, base_pose_stream};
 use ros2_client::qos::{Durability, History, QosProfile, Reliability, WhenFull};
-use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions};
+use ros2_client::{MessageTypeName, Name};
 
 fn transform(parent: &str, child: &str, q: DQuat, stamp: f64) -> TransformStamped {
     TransformStamped {
@@ -48,17 +48,7 @@ fn the_base_orientation_is_composed_from_tf() {
     })
     .unwrap();
 
-    let dp = ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain)
-        .with_only_networks(["127.0.0.1".parse::<std::net::IpAddr>().unwrap()])
-        .build()
-        .unwrap();
-    let context = Context::from_domain_participant(dp).unwrap();
-    let mut node = context
-        .new_node(
-            NodeName::new("/test", "robot_state").unwrap(),
-            NodeOptions::new().enable_rosout(false),
-        )
-        .unwrap();
+    let (_context, mut node) = crate::common::ros2_node(domain, "robot_state");
     let reliable = QosProfile::subscription_default().reliability(Reliability::Reliable {
         when_full: WhenFull::Wait(Duration::from_secs(1)),
     });

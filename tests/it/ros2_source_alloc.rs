@@ -14,7 +14,7 @@ use rodshape::ros2::{Network, Ros2Source};
 use rodshape::sensor::mounting::Mounting;
 use rodshape::{Rod, Scheme};
 use ros2_client::qos::{History, QosProfile, Reliability, WhenFull};
-use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions};
+use ros2_client::{MessageTypeName, Name};
 
 use crate::watched_alloc;
 use watched_alloc::Watch;
@@ -62,17 +62,7 @@ fn every_ros2_message_is_estimated_without_allocating() {
     )
     .unwrap();
 
-    let dp = ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain)
-        .with_only_networks(["127.0.0.1".parse::<std::net::IpAddr>().unwrap()])
-        .build()
-        .unwrap();
-    let context = Context::from_domain_participant(dp).unwrap();
-    let mut node = context
-        .new_node(
-            NodeName::new("/test", "publisher").unwrap(),
-            NodeOptions::new().enable_rosout(false),
-        )
-        .unwrap();
+    let (_context, mut node) = crate::common::ros2_node(domain, "publisher");
     let qos = QosProfile::subscription_default()
         .reliability(Reliability::Reliable {
             when_full: WhenFull::Wait(Duration::from_secs(1)),

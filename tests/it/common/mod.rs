@@ -109,16 +109,17 @@ impl Drop for ScratchFile {
 }
 
 /// The DDS domain of the test holding `slot`: every test that talks DDS holds its own slot
-/// (ros2_interop 0 and 1, sinks_alloc 2, ros2_base_pose 3, ros2_source_alloc 4), so the
+/// (ros2_interop 0 and 1, sinks_alloc 2, ros2_base_pose 3, ros2_source_alloc 4,
+/// ros2_log_flood 5), so the
 /// tests of this one process never share a domain; the process id keeps concurrent runs of
 /// the suite apart and the default domain 0 free. At most 232, ROS 2's largest.
 pub fn dds_domain(slot: u16) -> u16 {
     assert!(slot < DDS_SLOTS, "DDS slot {slot}: only {DDS_SLOTS} are shared out");
-    100 + (std::process::id() % 26) as u16 * DDS_SLOTS + slot
+    100 + (std::process::id() % 22) as u16 * DDS_SLOTS + slot
 }
 
 /// How many DDS slots `dds_domain` shares out.
-const DDS_SLOTS: u16 = 5;
+const DDS_SLOTS: u16 = 6;
 
 /// A scratch folder in the temporary directory, `rodshape-{prefix}-{pid}`, created empty and
 /// removed when dropped; kept and named on stderr when the test is failing, to look at.
@@ -198,4 +199,21 @@ pub fn spawn_until(
     let _ = child.kill();
     let _ = child.wait();
     panic!("no {marker:?} said: {said}");
+}
+
+/// A ROS 2 node `/test/NAME` of the tests' own, on loopback only in DDS domain `domain`
+/// (without `/rosout`), and its context (keep both).
+pub fn ros2_node(domain: u16, name: &str) -> (ros2_client::Context, ros2_client::Node) {
+    let dp = ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain)
+        .with_only_networks(["127.0.0.1".parse::<std::net::IpAddr>().unwrap()])
+        .build()
+        .unwrap();
+    let context = ros2_client::Context::from_domain_participant(dp).unwrap();
+    let node = context
+        .new_node(
+            ros2_client::NodeName::new("/test", name).unwrap(),
+            ros2_client::NodeOptions::new().enable_rosout(false),
+        )
+        .unwrap();
+    (context, node)
 }
