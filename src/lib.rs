@@ -19,6 +19,7 @@ pub mod covariance;
 pub mod daemon;
 pub mod discrete;
 pub mod estimator;
+pub mod files;
 #[cfg(feature = "foxglove")]
 pub mod foxglove;
 pub mod identify;
@@ -29,6 +30,7 @@ pub mod output;
 pub(crate) mod passes;
 pub mod plan;
 pub mod publish;
+pub mod ratelimit;
 pub mod recording;
 pub mod reference;
 pub mod rng;

@@ -251,7 +251,12 @@ impl SensorSpec {
     ) -> anyhow::Result<Box<dyn Source>> {
         Ok(match self {
             SensorSpec::Sim(scene, name) => {
-                let source = SimSource::new(*scene, name)?;
+                let source = SimSource::new(*scene, name.clone()).with_context(|| {
+                    format!(
+                        "the simulator of scene {name} cannot make its own wrench (the scene's rod and load \
+                         give it, no sensor's reading)"
+                    )
+                })?;
                 match poses_to {
                     Some((to, poses)) => {
                         let source = source.with_base_pose(to)?;
@@ -387,6 +392,14 @@ fn parse_sensor(
             let baud: u32 = baud
                 .parse()
                 .with_context(|| format!("--sensor {spec:?}: baud {baud:?} is not a number"))?;
+            let rates = protocol.baud_rates();
+            if !rates.contains(&baud) {
+                let list: Vec<String> = rates.iter().map(u32::to_string).collect();
+                bail!(
+                    "--sensor {spec:?}: {protocol} sensors do not speak {baud} baud; they speak {}",
+                    list.join(", ")
+                );
+            }
             (port, baud)
         }
         None => (rest, protocol.default_baud().unwrap_or(0)),
@@ -486,6 +499,15 @@ fn sensor_and_rod(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result
             (SensorSpec::Sim(Box::new(scene), "built-in scene".into()), Some(rod))
         }
     };
+    if let (SensorSpec::Sim(..), Some(path)) = (&sensor, &args.calib) {
+        // Read and checked all the same: a bad file is refused, not ignored.
+        Calibration::from_file(path).with_context(|| format!("calibration {}", path.display()))?;
+        eprintln!(
+            "rodshape: note: --calib {}: a simulated sensor is mounted by its scene ([sensor] calibration), \
+             not by this file; it gives only the sensor frame's name and the [noise] here",
+            path.display()
+        );
+    }
     let rod = match (&args.rod, scene_rod) {
         (Some(path), _) => super::read_rod(path)?,
         (None, Some(rod)) => rod,
@@ -629,7 +651,7 @@ fn local_sinks(args: &RunArgs, checked: &Checked, clock: Clock) -> anyhow::Resul
         ));
     }
     if let Some(path) = &args.record {
-        refuse_inputs(path, args)?;
+        refuse_inputs(path, args, &checked.sensor)?;
         let (frame, mounting) = super::ros::calibration(args.calib.as_deref(), checked.sensor.mounting())?;
         sinks.push(Box::new(
             Recorder::create_with(
@@ -816,7 +838,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
 }
 
 /// How a run that ended is judged: a sink's failure under `--stop-on-record-error` (exit
-/// 3), no sample at all (exit 2), else a clean stop.
+/// 3), no sample at all (exit 2), samples but no estimate (exit 1: a calibration or a scene
+/// to fix), else a clean stop.
 fn ending(args: &RunArgs, summary: &daemon::Summary) -> anyhow::Result<()> {
     if args.stop_on_record_error
         && let Some(s) = summary.sinks.iter().find(|s| s.error.is_some())
@@ -828,12 +851,30 @@ fn ending(args: &RunArgs, summary: &daemon::Summary) -> anyhow::Result<()> {
         );
         return Err(Exit::new(EXIT_RECORD_ERROR, e).into());
     }
+    let non_finite = summary.source.faults.non_finite;
+    if summary.decoded == 0 && non_finite > 0 {
+        bail!(
+            "nothing was estimated: every one of the sensor's {non_finite} frames was not finite once mounted \
+             (its calibration: [tare], [mounting], [ati] counts per unit; with a simulated sensor, the scene's)"
+        );
+    }
     if summary.decoded == 0 {
         let e = anyhow::anyhow!(
             "the sensor never delivered a sample in {:.1} s",
             summary.elapsed.as_secs_f64()
         );
         return Err(Exit::new(EXIT_NO_SENSOR, e).into());
+    }
+    if summary.estimated == 0 {
+        bail!(
+            "nothing was estimated: of {} samples, {} had a wrench that is not finite, {} a shape that overflowed, \
+             {} were shed. A wrench that is never finite is the calibration's ([ati] counts_per_force and \
+             counts_per_torque, [tare], [mounting]) or, with a simulated sensor, the scene's",
+            summary.decoded,
+            summary.rejected_wrench,
+            summary.non_finite_shape,
+            summary.shed
+        );
     }
     Ok(())
 }
@@ -892,32 +933,19 @@ fn uncertainty_costs(rod: &Rod, u: &daemon::UncertaintyConfig) -> anyhow::Result
     Ok(costs)
 }
 
-/// `--record` never writes over a file this run reads, `--overwrite` or not.
-fn refuse_inputs(record: &Path, args: &RunArgs) -> anyhow::Result<()> {
-    let Ok(target) = record.canonicalize() else {
-        return Ok(()); // a new file: nothing to protect
-    };
-    let scene = args
-        .sensor
-        .as_deref()
-        .and_then(|s| s.strip_prefix("sim:"))
-        .map(PathBuf::from);
-    let inputs = [
-        ("--rod", args.rod.clone()),
-        ("--calib", args.calib.clone()),
-        ("--sensor sim:", scene),
+/// `--record` never writes over a file this run reads, `--overwrite` or not: the rod,
+/// calibration and configuration files, and the scene's files (the scene, its rod and
+/// its calibration), compared by device and inode.
+fn refuse_inputs(record: &Path, args: &RunArgs, sensor: &SensorSpec) -> anyhow::Result<()> {
+    let mut inputs = vec![
+        ("--rod", args.rod.as_deref()),
+        ("--calib", args.calib.as_deref()),
+        ("--config", args.config.as_deref()),
     ];
-    for (flag, input) in inputs {
-        if let Some(input) = input
-            && input.canonicalize().is_ok_and(|p| p == target)
-        {
-            bail!(
-                "--record {}: that is the {flag} file this run reads; record to another file",
-                record.display()
-            );
-        }
+    if let SensorSpec::Sim(scene, _) = sensor {
+        inputs.extend(scene.files.iter().map(|p| ("--sensor sim:", Some(p.as_path()))));
     }
-    Ok(())
+    super::refuse_input_as_output("--record", record, &inputs)
 }
 
 /// `udp://HOST:PORT`, resolved once, here (a name that does not resolve is an error now,
@@ -946,11 +974,17 @@ fn plan(
     let t0 = std::time::Instant::now();
     let StartPlan {
         front, choice, start, ..
-    } = if costs.is_empty() {
-        Plan::for_daemon(rod, budget_ns, tip_error)?
-    } else {
-        Plan::for_daemon_with_costs(rod, budget_ns, tip_error, costs)?
-    };
+    } = super::while_slow("planning", || {
+        if costs.is_empty() {
+            Plan::for_daemon(rod, budget_ns, tip_error)
+        } else {
+            Plan::for_daemon_with_costs(rod, budget_ns, tip_error, costs)
+        }
+    })
+    .context(
+        "cannot plan the discretisation for this rod: the planner's design loads (not a sensor's reading) \
+         scale with the rod's stiffness and length",
+    )?;
     eprintln!(
         "rodshape: planned in {:.2} s: {}/{} (tip error {:.1e} L, p99 {:.0} ns; budget {:.0} ns, safety x{SAFETY})",
         t0.elapsed().as_secs_f64(),

@@ -89,8 +89,14 @@ fn links<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(
         let nj = if weight.is_some() { n } else { f };
         let (theta, mu_b, pull) = section::<V, L, false>(law, j, rot.local(tau), rot.local(nj));
         rot = rot.mul_mat(&joint(j, theta, mu_b));
-        // The tendons run along the link: their pull in the link's frame.
-        let d = centreline_rate::<V, L, false>(law, j, &rot, nj - rot.mul_vec(pull)).scale(load.step);
+        // The tendons run along the link: their pull in the link's frame (a passive rod
+        // skips the product, which no compiler may drop: `F 0` is NaN for a NaN F).
+        let nj_b = if law.tendons().is_some() {
+            nj - rot.mul_vec(pull)
+        } else {
+            nj
+        };
+        let d = centreline_rate::<V, L, false>(law, j, &rot, nj_b).scale(load.step);
         if let Some(w) = weight {
             pass_segment(&mut m, &mut n, d, w);
         }
@@ -276,13 +282,18 @@ pub(crate) fn chain_mid<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(law: &L, lo
         let half_way = |x: V| x - theta0.cross(x).scale(0.5);
         let (theta, _, pull) = section::<V, L, false>(law, j, half_way(b), half_way(nu));
         rot = rot.mul_mat(&exp_rotation(theta));
-        // The tendons run along the link: their pull in the link's frame.
-        let pull = rot.mul_vec(pull);
         let nj = match weight {
             Some(wv) => n - V::cst(0.5 * wv),
             None => f,
         };
-        let d = centreline_rate::<V, L, false>(law, j + 1, &rot, nj - pull).scale(half);
+        // The tendons run along the link: their pull in the link's frame (skipped as in
+        // `links` for a passive rod).
+        let nj = if law.tendons().is_some() {
+            nj - rot.mul_vec(pull)
+        } else {
+            nj
+        };
+        let d = centreline_rate::<V, L, false>(law, j + 1, &rot, nj).scale(half);
         out.point(j + 1, &(joint + d), &rot);
         // After the last joint this prepares a joint past the tip; it is not used.
         if weight.is_some() {

@@ -75,6 +75,7 @@ mod serial_roundtrip;
 // Bad input and faults: clear errors, nothing lost, no panic.
 mod bad_input;
 mod faults;
+mod file_safety;
 mod fuzz_long;
 mod recording_hostile;
 mod refusals;
@@ -88,6 +89,7 @@ mod mcap_roundtrip;
 mod ros2_base_pose;
 mod ros2_cli_errors;
 mod ros2_interop;
+mod ros2_log_flood;
 
 // The command line.
 mod cli_conventions;
