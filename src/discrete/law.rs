@@ -121,8 +121,44 @@ pub(crate) struct Parts<'a, K, H, E, W> {
     pub ext: &'a E,
     /// The weight.
     pub weight: W,
-    /// The tendons (run time: a branch per sample point, not a build per combination).
-    pub tendons: Option<Tendons<'a>>,
+}
+
+/// The estimator's law for a sample whose tendons pull: `law` with `tendons`. Its own
+/// build of each pass (over the tables alone: `estimator`), so that the passes of a rod
+/// without tendons hold no trace of them.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct WithTendons<'a, L> {
+    /// The rest of the law.
+    pub law: L,
+    /// This sample's tendons.
+    pub tendons: Tendons<'a>,
+}
+
+impl<V: Vector, L: Law<V>> Law<V> for WithTendons<'_, L> {
+    #[inline(always)]
+    fn compliance(&self, j: usize) -> V {
+        self.law.compliance(j)
+    }
+    #[inline(always)]
+    fn intrinsic(&self, j: usize) -> Option<DVec3> {
+        self.law.intrinsic(j)
+    }
+    #[inline(always)]
+    fn extension(&self, j: usize) -> Option<DVec3> {
+        self.law.extension(j)
+    }
+    #[inline(always)]
+    fn max_extension(&self) -> f64 {
+        self.law.max_extension()
+    }
+    #[inline(always)]
+    fn weight(&self) -> Option<DVec3> {
+        self.law.weight()
+    }
+    #[inline(always)]
+    fn tendons(&self) -> Option<Tendons<'_>> {
+        Some(self.tendons)
+    }
 }
 
 impl<V: Vector, K: Compliance, H: Intrinsic, E: Extension, W: Weight> Law<V> for Parts<'_, K, H, E, W> {
@@ -148,7 +184,7 @@ impl<V: Vector, K: Compliance, H: Intrinsic, E: Extension, W: Weight> Law<V> for
     }
     #[inline(always)]
     fn tendons(&self) -> Option<Tendons<'_>> {
-        self.tendons
+        None
     }
 }
 

@@ -166,8 +166,8 @@ pub(crate) struct DiscreteActuation {
 
 impl DiscreteActuation {
     /// Checks a sample's values (one per actuator: finite, a tendon's not negative, the
-    /// tendons' contraction factor under 0.5) and fills `tendons` with those pulling and,
-    /// for a rod with chambers, `hat` with the intrinsic strain at every sample point.
+    /// tendons' contraction factor under 0.5) and fills `tendons` with those pulling and
+    /// `hat` with the intrinsic strain at every sample point (the chambers' added).
     /// Allocates nothing when the buffers have their capacity (the tendons, the points).
     pub(crate) fn fill(
         &self,
@@ -215,7 +215,9 @@ impl DiscreteActuation {
             return Err(ActuationError::TooStrong { factor });
         }
         hat.clear();
-        if self.chambers {
+        // Every actuated sample reads the intrinsic strain as a table (the estimator's
+        // build for tendons takes tables only).
+        {
             hat.extend_from_slice(&self.intrinsic);
             for (a, v) in self.actuators.iter().zip(values) {
                 if let DiscreteActuator::Chamber { gain, points } = a {

@@ -158,8 +158,44 @@ pub struct Estimator {
     /// This sample's tendons with a tension (capacity: the rod's tendons).
     tendons: Vec<law::Tendon>,
     /// This sample's intrinsic strain with the chambers' (one per sample point; empty
-    /// without chambers).
+    /// for a passive rod).
     actuated: law::TableIntrinsic,
+    /// A rod with tendons: its compliance and stretch and shear as tables, the one
+    /// representation the tendons' builds take.
+    tendon_tables: Option<TendonTables>,
+}
+
+/// The law of a rod with tendons as tables (`Estimator::with_tendons`).
+#[derive(Clone, Debug)]
+struct TendonTables {
+    comp: law::TableCompliance,
+    ext: Option<law::TableExtension>,
+}
+
+impl TendonTables {
+    fn new(rod: &DiscreteRod) -> Option<Self> {
+        let act = rod.actuation.as_ref()?;
+        if !act.actuators.iter().any(|a| matches!(a, DiscreteActuator::Tendon(_))) {
+            return None;
+        }
+        let points = act.intrinsic.len();
+        let comp = match &rod.compliance {
+            ComplianceData::Table(t) => t.clone(),
+            ComplianceData::Uniform(u) => law::TableCompliance(vec![u.0; points]),
+        };
+        // chain-mid reads its stretch at the link centres, one more than its joints.
+        let ext_points = if rod.scheme == Scheme::ChainMid {
+            points + 1
+        } else {
+            points
+        };
+        let ext = match &rod.extension {
+            ExtensionData::None => None,
+            ExtensionData::Table(t) => Some(t.clone()),
+            ExtensionData::Uniform(u) => Some(law::TableExtension(vec![u.0; ext_points], u.0.max_element())),
+        };
+        Some(Self { comp, ext })
+    }
 }
 
 /// A sample's actuation as the passes take it: the tendons with a tension and the
@@ -245,14 +281,16 @@ impl Estimator {
                 .iter()
                 .filter(|a| matches!(a, DiscreteActuator::Tendon(_)))
                 .count();
-            (tendons, if a.chambers { a.intrinsic.len() } else { 0 })
+            (tendons, a.intrinsic.len())
         });
+        let tendon_tables = TendonTables::new(&rod);
         Ok(Self {
             rod,
             diagnostics: Diagnostics::default(),
             fused: fused_available(),
             tendons: Vec::with_capacity(tendons),
             actuated: law::TableIntrinsic(Vec::with_capacity(points)),
+            tendon_tables,
         })
     }
 
@@ -452,9 +490,10 @@ impl Estimator {
             }),
             hat: (actuated && !self.actuated.0.is_empty()).then_some(&self.actuated),
         };
-        self.diagnostics.max_joint_residual = match &self.rod.compliance {
-            ComplianceData::Uniform(k) => self.with_compliance(k, &act, weight, wrench, out, rec),
-            ComplianceData::Table(k) => self.with_compliance(k, &act, weight, wrench, out, rec),
+        self.diagnostics.max_joint_residual = match (act.tendons, &self.tendon_tables, &self.rod.compliance) {
+            (Some(t), Some(tables), _) => self.with_tendons(t, tables, weight, wrench, out, rec),
+            (_, _, ComplianceData::Uniform(k)) => self.with_compliance(k, &act, weight, wrench, out, rec),
+            (_, _, ComplianceData::Table(k)) => self.with_compliance(k, &act, weight, wrench, out, rec),
         };
         if !out.is_finite() {
             return Err(EstimateError::NonFiniteShape {
@@ -475,6 +514,45 @@ impl Estimator {
         Ok(())
     }
 
+    /// A sample whose tendons pull: the passes built for [`law::WithTendons`] over the
+    /// tables (so that a rod's other builds hold no trace of the tendons).
+    #[inline(always)]
+    fn with_tendons<R: Rk4Tape>(
+        &self,
+        tendons: law::Tendons,
+        tables: &TendonTables,
+        weight: Option<DVec3>,
+        w: &BaseWrench,
+        out: &mut RodShape,
+        rec: &mut R,
+    ) -> f64 {
+        let (k, hat) = (&tables.comp, &self.actuated);
+        macro_rules! go {
+            ($ext:expr, $weight:expr) => {
+                self.dispatch(
+                    &law::WithTendons {
+                        law: Parts {
+                            k,
+                            hat,
+                            ext: $ext,
+                            weight: $weight,
+                        },
+                        tendons,
+                    },
+                    w,
+                    out,
+                    rec,
+                )
+            };
+        }
+        match (&tables.ext, weight) {
+            (None, None) => go!(&NoExtension, NoWeight),
+            (None, Some(q)) => go!(&NoExtension, Weighted(q)),
+            (Some(e), None) => go!(e, NoWeight),
+            (Some(e), Some(q)) => go!(e, Weighted(q)),
+        }
+    }
+
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn with_compliance<K: law::Compliance, R: Rk4Tape>(
@@ -489,12 +567,12 @@ impl Estimator {
         // Chambers make the intrinsic strain a table of this sample (the profiled rod's
         // build: no build of its own).
         if let Some(h) = act.hat {
-            return self.with_intrinsic(k, h, act, weight, w, out, rec);
+            return self.with_intrinsic(k, h, weight, w, out, rec);
         }
         match &self.rod.intrinsic {
-            IntrinsicData::None => self.with_intrinsic(k, &NoIntrinsic, act, weight, w, out, rec),
-            IntrinsicData::Uniform(h) => self.with_intrinsic(k, h, act, weight, w, out, rec),
-            IntrinsicData::Table(h) => self.with_intrinsic(k, h, act, weight, w, out, rec),
+            IntrinsicData::None => self.with_intrinsic(k, &NoIntrinsic, weight, w, out, rec),
+            IntrinsicData::Uniform(h) => self.with_intrinsic(k, h, weight, w, out, rec),
+            IntrinsicData::Table(h) => self.with_intrinsic(k, h, weight, w, out, rec),
         }
     }
 
@@ -504,16 +582,15 @@ impl Estimator {
         &self,
         k: &K,
         hat: &H,
-        act: &Actuated,
         weight: Option<DVec3>,
         w: &BaseWrench,
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
         match &self.rod.extension {
-            ExtensionData::None => self.with_extension(k, hat, &NoExtension, act, weight, w, out, rec),
-            ExtensionData::Uniform(e) => self.with_extension(k, hat, e, act, weight, w, out, rec),
-            ExtensionData::Table(e) => self.with_extension(k, hat, e, act, weight, w, out, rec),
+            ExtensionData::None => self.with_extension(k, hat, &NoExtension, weight, w, out, rec),
+            ExtensionData::Uniform(e) => self.with_extension(k, hat, e, weight, w, out, rec),
+            ExtensionData::Table(e) => self.with_extension(k, hat, e, weight, w, out, rec),
         }
     }
 
@@ -524,13 +601,11 @@ impl Estimator {
         k: &K,
         hat: &H,
         ext: &E,
-        act: &Actuated,
         weight: Option<DVec3>,
         w: &BaseWrench,
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
-        let tendons = act.tendons;
         match weight {
             None => self.dispatch(
                 &Parts {
@@ -538,7 +613,6 @@ impl Estimator {
                     hat,
                     ext,
                     weight: NoWeight,
-                    tendons,
                 },
                 w,
                 out,
@@ -550,7 +624,6 @@ impl Estimator {
                     hat,
                     ext,
                     weight: Weighted(q),
-                    tendons,
                 },
                 w,
                 out,
