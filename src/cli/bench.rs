@@ -1,5 +1,6 @@
 //! `rodshape bench latency`: the daemon's real per-sample path, end to end, against a
-//! sensor firmware on a pseudo-terminal, stage by stage.
+//! sensor firmware on a pseudo-terminal, stage by stage; `rodshape bench wakeup`: the
+//! machine's own wake-up floor beside it (`rodshape::daemon::wakeup`).
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -8,11 +9,12 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
-use clap::{Args, Subcommand};
+use clap::{Args, Subcommand, ValueEnum};
 use hdrhistogram::Histogram;
 use plotters::prelude::*;
 use rodshape::Scheme;
 use rodshape::daemon::source::{AtiSource, SerialSource, Source};
+use rodshape::daemon::wakeup::{self, Probe, Wakeup};
 use rodshape::daemon::{self, DaemonConfig, Percentiles, Sink, Summary};
 use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
@@ -40,6 +42,37 @@ enum BenchWhat {
     /// JSON line; p50/p99/p99.9/max from hdrhistogram, in µs.
     #[command(after_long_help = super::CONVENTIONS)]
     Latency(LatencyArgs),
+    /// The machine's own wake-up floor, cyclictest-like: a thread sleeping to absolute
+    /// deadlines one period apart (how late it wakes), and a UDP ping-pong on loopback
+    /// between two threads (a datagram's receive time minus its send time), each without and
+    /// with real time (SCHED_FIFO 50 and pinning to the last CPU, as `rodshape run
+    /// --realtime`; when not permitted it says so and measures the rest). Nothing of
+    /// rodshape's runs meanwhile: the floor that `bench latency`'s stages stand on.
+    /// p50/p99/p99.9/max from hdrhistogram, in µs.
+    Wakeup(WakeupArgs),
+}
+
+#[derive(Args, Debug)]
+struct WakeupArgs {
+    /// Seconds each of the four rows measures (the run takes four times this).
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
+    duration: f64,
+    /// The period between deadlines (and between datagrams), µs [default: 142.857, an ATI
+    /// Net F/T's 7 kHz].
+    #[arg(long, allow_negative_numbers = true)]
+    period_us: Option<f64>,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = WakeupFormat::Table)]
+    format: WakeupFormat,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+enum WakeupFormat {
+    /// Aligned columns, with the machine.
+    Table,
+    /// One object: period_us, duration_s, machine and rows (probe, realtime, scheduling,
+    /// fifo, cpu, p50_us, p99_us, p999_us, max_us, count, lost).
+    Json,
 }
 
 #[derive(Args, Debug)]
@@ -87,6 +120,7 @@ struct LatencyArgs {
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.what {
         BenchWhat::Latency(a) => latency(a),
+        BenchWhat::Wakeup(a) => wakeup(a),
     }
 }
 
@@ -298,11 +332,7 @@ fn print_latency(args: &LatencyArgs, header: &str, generated: u64, summary: &Sum
         sink.map_or(0, |s| s.estimates),
         sink.map_or(0, |s| s.dropped)
     )?;
-    writeln!(
-        out,
-        "{:<28} {:>9} {:>9} {:>9} {:>9} {:>9}",
-        "stage (from arrival)", "p50 us", "p99 us", "p99.9 us", "max us", "n"
-    )?;
+    writeln!(out, "{}", table_head("stage (from arrival)"))?;
     let rows = [
         ("compute (estimate alone)", summary.compute),
         ("decoded", summary.stages.decoded),
@@ -329,6 +359,14 @@ fn print_latency(args: &LatencyArgs, header: &str, generated: u64, summary: &Sum
 enum Simulator {
     Pty(PtySimulator),
     Udp(UdpSimulator),
+}
+
+/// The head of a latency table ([`row`]'s columns), `first` over the first.
+fn table_head(first: &str) -> String {
+    format!(
+        "{first:<28} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "p50 us", "p99 us", "p99.9 us", "max us", "n"
+    )
 }
 
 fn row(stage: &str, p: &Percentiles) -> String {
@@ -401,4 +439,106 @@ fn plot_cdf(path: &Path, histograms: &[(String, Histogram<u64>)], title: &str) -
         .draw()?;
     root.present()?;
     Ok(())
+}
+
+/// `rodshape bench wakeup`: each probe without and with real time, one after the other.
+fn wakeup(args: WakeupArgs) -> anyhow::Result<()> {
+    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 3600.0) {
+        bail!("--duration {}: must be a number of seconds in (0, 3600]", args.duration);
+    }
+    let period_us = args.period_us.unwrap_or(1e6 / 7000.0);
+    if !(period_us.is_finite() && (1.0..=1e6).contains(&period_us)) {
+        bail!("--period-us {period_us}: must be a number of microseconds in [1, 1000000]");
+    }
+    let (period, duration) = (
+        Duration::from_secs_f64(period_us * 1e-6),
+        Duration::from_secs_f64(args.duration),
+    );
+    let header = format!(
+        "rodshape bench wakeup: period {period_us:.3} us ({:.0} Hz); {} s a row",
+        1e6 / period_us,
+        args.duration
+    );
+    eprintln!("{header}");
+    let mut rows = Vec::new();
+    for probe in Probe::ALL {
+        for realtime in [false, true] {
+            rows.push(
+                wakeup::measure(probe, period, duration, realtime)
+                    .with_context(|| format!("the {} probe", probe.name()))?,
+            );
+        }
+    }
+    let machine = machine();
+    let mut out = std::io::stdout().lock();
+    match args.format {
+        WakeupFormat::Json => {
+            let rows: Vec<_> = rows
+                .iter()
+                .map(|w| {
+                    let p = &w.latency;
+                    serde_json::json!({
+                        "probe": w.probe.name(),
+                        "realtime": w.realtime.is_some(),
+                        "scheduling": scheduling(w),
+                        "fifo": w.realtime.as_ref().is_some_and(|r| r.fifo.is_ok()),
+                        "cpu": w.realtime.as_ref().and_then(|r| r.cpu),
+                        "p50_us": p.p50 / 1e3,
+                        "p99_us": p.p99 / 1e3,
+                        "p999_us": p.p999 / 1e3,
+                        "max_us": p.max / 1e3,
+                        "count": p.count,
+                        "lost": w.lost,
+                    })
+                })
+                .collect();
+            let doc = serde_json::json!({
+                "period_us": period_us,
+                "duration_s": args.duration,
+                "machine": machine,
+                "rows": rows,
+            });
+            writeln!(out, "{doc}")?;
+        }
+        WakeupFormat::Table => {
+            writeln!(out, "{header}")?;
+            writeln!(out, "machine: {machine}")?;
+            writeln!(out, "{}", table_head("probe, scheduling"))?;
+            for w in &rows {
+                writeln!(
+                    out,
+                    "{}",
+                    row(&format!("{}, {}", w.probe.name(), scheduling(w)), &w.latency)
+                )?;
+            }
+            writeln!(
+                out,
+                "sleep: how late past the deadline; udp: receive minus send, one way (the receiver real-time, the sender not)"
+            )?;
+            for w in &rows {
+                if let Some(rt) = w.realtime.as_ref().filter(|r| r.fifo.is_err() || r.cpu.is_none()) {
+                    writeln!(out, "note: {}: {rt}", w.probe.name())?;
+                }
+                if w.lost > 0 {
+                    writeln!(out, "note: {}: {} datagrams lost", w.probe.name(), w.lost)?;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The scheduling a probe's measured thread ran with, short: `normal`, `fifo 50 cpu 1`, ...
+fn scheduling(w: &Wakeup) -> String {
+    let Some(rt) = &w.realtime else {
+        return "normal".to_owned();
+    };
+    let fifo = match rt.fifo {
+        Ok(()) => format!("fifo {}", rodshape::daemon::realtime::FIFO_PRIORITY),
+        Err(_) => "no fifo".to_owned(),
+    };
+    match rt.cpu {
+        Some(cpu) => format!("{fifo} cpu {cpu}"),
+        None => format!("{fifo} unpinned"),
+    }
 }

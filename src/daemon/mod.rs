@@ -17,7 +17,8 @@
 //! the run on `stop` or after the duration. Modules: [`config`] (what to run, and its
 //! checks), [`source`] (where samples come from), [`sink`] (where they go), [`summary`]
 //! (status line and summary), `controller` (stepping along the planner's front),
-//! [`notify`] (systemd's readiness, status and watchdog).
+//! [`notify`] (systemd's readiness, status and watchdog), [`realtime`] (SCHED_FIFO and pinning),
+//! [`wakeup`] (the machine's own wake-up floor, `rodshape bench wakeup`).
 
 pub mod base_pose;
 pub mod config;
@@ -25,10 +26,11 @@ mod controller;
 mod estimating;
 pub mod notify;
 mod overload;
-mod realtime;
+pub mod realtime;
 pub mod sink;
 pub mod source;
 pub mod summary;
+pub mod wakeup;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};

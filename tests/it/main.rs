@@ -57,6 +57,7 @@ mod uncertainty_alloc;
 // The daemon end to end.
 mod base_pose_spoofing;
 mod bench_latency;
+mod bench_wakeup;
 mod daemon;
 mod daemon_base_pose;
 mod daemon_cold_start;
