@@ -370,7 +370,7 @@ impl Estimator {
     /// let mut est = Estimator::new(&rod, Scheme::Rk4, 16)?;
     /// let mut shape = est.new_shape();
     /// est.estimate_actuated(&BaseWrench::from_array([0.0; 6]), None, &[10.0], &mut shape)?;
-    /// let kappa = 10.0 * 0.005 / 0.1; // 0.5 1/m
+    /// let kappa: f64 = 10.0 * 0.005 / 0.1; // 0.5 1/m
     /// let (arc, tip) = (kappa * 0.2, shape.tip());
     /// assert!((tip - glam::DVec3::new(arc.sin(), 1.0 - arc.cos(), 0.0) / kappa).length() < 1e-9);
     /// # Ok::<(), Box<dyn std::error::Error>>(())
