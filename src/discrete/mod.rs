@@ -120,7 +120,8 @@ pub enum ActuationError {
     /// The tendons pull so hard for this rod that their local solve would not converge
     /// (docs/MODEL.md, "Tendons and chambers").
     #[error(
-        "the tendons' tensions give a contraction factor sum tau (|r|^2 / k_min + c_max) = {factor:.3} >= 0.5:          beyond what the tendons' local solve converges for (tensions near the rod's buckling load)"
+        "the tendons' tensions give a contraction factor sum tau (|r|^2 / k_min + c_max) = {factor:.3} >= 0.5: \
+         beyond what the tendons' local solve converges for (tensions near the rod's buckling load)"
     )]
     TooStrong {
         /// The factor.
@@ -160,8 +161,6 @@ pub(crate) struct DiscreteActuation {
     /// shear compliance, 1/N: the tendons' local solve contracts by about
     /// `sum tau_i (|r_i|^2 k + c)`.
     pub max_compliance: (f64, f64),
-    /// True when the rod has a chamber.
-    pub chambers: bool,
 }
 
 impl DiscreteActuation {
@@ -214,16 +213,14 @@ impl DiscreteActuation {
             tendons.clear();
             return Err(ActuationError::TooStrong { factor });
         }
-        hat.clear();
         // Every actuated sample reads the intrinsic strain as a table (the estimator's
         // build for tendons takes tables only).
-        {
-            hat.extend_from_slice(&self.intrinsic);
-            for (a, v) in self.actuators.iter().zip(values) {
-                if let DiscreteActuator::Chamber { gain, points } = a {
-                    for h in &mut hat[points.clone()] {
-                        *h += *gain * *v;
-                    }
+        hat.clear();
+        hat.extend_from_slice(&self.intrinsic);
+        for (a, v) in self.actuators.iter().zip(values) {
+            if let DiscreteActuator::Chamber { gain, points } = a {
+                for h in &mut hat[points.clone()] {
+                    *h += *gain * *v;
                 }
             }
         }
@@ -261,10 +258,6 @@ impl DiscreteActuation {
             .fold(f64::INFINITY, f64::min);
         Some(Self {
             names: (0..rod.actuators.len()).map(|i| rod.actuator_name(i).into()).collect(),
-            chambers: rod
-                .actuators
-                .iter()
-                .any(|a| a.kind == crate::rod::ActuatorKind::Chamber),
             actuators,
             intrinsic: points.iter().map(|s| rod.intrinsic_at(*s) * scale).collect(),
             per_length: 1.0 / scale,
