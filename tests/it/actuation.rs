@@ -20,6 +20,16 @@ fn backbone() -> Rod {
         .unwrap()
 }
 
+/// The backbone with a tendon `t1` at 5 mm towards +y and a chamber `c1` bending about y
+/// by `bend_y` rad/m per unit.
+fn tendon_and_chamber(bend_y: f64) -> Rod {
+    backbone()
+        .with_actuator(Actuator::tendon("t1", [0.005, 0.0]))
+        .unwrap()
+        .with_actuator(Actuator::chamber("c1", [0.0, bend_y, 0.0]))
+        .unwrap()
+}
+
 fn estimate(rod: &Rod, scheme: Scheme, n: usize, w: &BaseWrench, values: &[f64]) -> RodShape {
     let mut est = Estimator::new(rod, scheme, n).unwrap();
     let mut shape = est.new_shape();
@@ -454,11 +464,7 @@ fn a_chamber_over_part_of_the_rod_meets_the_reference() {
 
 #[test]
 fn bad_actuation_is_refused_and_the_shape_untouched() {
-    let rod = backbone()
-        .with_actuator(Actuator::tendon("t1", [0.005, 0.0]))
-        .unwrap()
-        .with_actuator(Actuator::chamber("c1", [0.0, 1.0, 0.0]))
-        .unwrap();
+    let rod = tendon_and_chamber(1.0);
     let mut est = Estimator::new(&rod, Scheme::Rk4, 16).unwrap();
     let mut shape = est.new_shape();
     est.estimate_actuated(&BaseWrench::ZERO, None, &[1.0, 1.0], &mut shape)
@@ -625,11 +631,7 @@ fn internal_loads_split_into_the_backbone_and_each_tendon() {
     use rodshape::internal::{InternalLoad, actuated_internal_loads};
     // One tendon, nothing else: the total is zero everywhere; the backbone is compressed
     // by the tension and bent by tau r; the tendon carries tau along the backbone's tangent.
-    let rod = backbone()
-        .with_actuator(Actuator::tendon("t1", [0.005, 0.0]))
-        .unwrap()
-        .with_actuator(Actuator::chamber("c1", [0.0, 0.3, 0.0]))
-        .unwrap();
+    let rod = tendon_and_chamber(0.3);
     let values = [10.0, 0.0];
     let shape = estimate(&rod, Scheme::Rk4, 16, &BaseWrench::ZERO, &values);
     let mut loads = vec![InternalLoad::default(); 17];
