@@ -18,6 +18,7 @@
 pub mod covariance;
 pub mod daemon;
 pub mod discrete;
+pub mod dynamics;
 pub mod estimator;
 pub mod files;
 #[cfg(feature = "foxglove")]

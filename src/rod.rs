@@ -17,6 +17,10 @@
 //! [section]                         # optional: for internal loads and strain
 //! radius = 0.01                     # m, outer radius of the cross-section
 //! max_strain = 0.3                  # optional, the material's strain limit
+//! [dynamics]                        # optional: the rod's motion (`run --dynamics`, moving scenes)
+//! damping = 1.1                     # 1/s, uniform drag on every element's velocity and spin
+//! linear_density = 0.1              # optional, kg/m; default [gravity] linear_density
+//! rotary_inertia = [2e-5, 1e-5, 1e-5] # optional, kg·m; default a solid circle of [section] radius
 //! [discretisation]                  # optional defaults for the CLI
 //! scheme = "rk4"
 //! segments = 32
@@ -312,6 +316,23 @@ impl Gravity {
     }
 }
 
+/// How the rod moves (`[dynamics]`): what a dynamic model of it needs beyond its
+/// stiffness (docs/MODEL.md, "Moving rods").
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Dynamics {
+    /// Uniform linear damping, 1/s (>= 0): a drag `-damping m v` on every element and
+    /// the same rate on its angular velocity (the uniform damper of PyElastica).
+    pub damping: f64,
+    /// Mass per unit length, kg/m (> 0); default `[gravity] linear_density`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub linear_density: Option<f64>,
+    /// Rotary inertia per unit length `rho [J, I_y, I_z]`, kg·m (each > 0); default a
+    /// solid circular section of `[section] radius`: `rho A r^2 [1/2, 1/4, 1/4]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotary_inertia: Option<[f64; 3]>,
+}
+
 /// Defaults for the CLI; both optional.
 #[derive(Clone, Copy, Debug, PartialEq, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -340,6 +361,9 @@ pub struct Rod {
     /// Cross-section (radius, strain limit); optional.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub section: Option<Section>,
+    /// How it moves; optional (only `run --dynamics` and moving scenes read it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dynamics: Option<Dynamics>,
     /// CLI defaults.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub discretisation: Option<Discretisation>,
@@ -453,6 +477,7 @@ impl Rod {
             intrinsic: None,
             gravity: None,
             section: None,
+            dynamics: None,
             discretisation: None,
             actuators: Vec::new(),
         };
@@ -595,6 +620,9 @@ impl Rod {
         }
         if let Some(g) = &self.gravity {
             validate_gravity(g)?;
+        }
+        if let Some(d) = &self.dynamics {
+            self.validate_dynamics(d)?;
         }
         if let Some(Discretisation { segments: Some(0), .. }) = self.discretisation {
             return Err(invalid("discretisation.segments", "0".into(), "must be 1 or more"));
@@ -910,6 +938,77 @@ fn validate_intrinsic(h: &Intrinsic) -> Result<(), RodError> {
         }
     }
     Ok(())
+}
+
+impl Rod {
+    /// Checks `[dynamics]`: a finite damping rate, a positive mass (here or in
+    /// `[gravity]`) and a positive rotary inertia (here or from `[section] radius`).
+    fn validate_dynamics(&self, d: &Dynamics) -> Result<(), RodError> {
+        if !(d.damping.is_finite() && d.damping >= 0.0) {
+            return Err(invalid(
+                "dynamics.damping",
+                d.damping.to_string(),
+                "must be a finite rate in 1/s, 0 or more",
+            ));
+        }
+        if let Some(rho) = d.linear_density
+            && !(rho.is_finite() && rho > 0.0)
+        {
+            return Err(invalid(
+                "dynamics.linear_density",
+                rho.to_string(),
+                "must be a finite mass per length in kg/m greater than 0",
+            ));
+        }
+        if let Some(j) = d.rotary_inertia
+            && !j.iter().all(|v| v.is_finite() && *v > 0.0)
+        {
+            return Err(invalid(
+                "dynamics.rotary_inertia",
+                format!("{j:?}"),
+                "must be three finite rotary inertias per length in kg·m, each greater than 0",
+            ));
+        }
+        if d.linear_density.or(self.linear_density()).is_none_or(|rho| rho <= 0.0) {
+            return Err(invalid(
+                "dynamics.linear_density",
+                "(absent)".into(),
+                "a moving rod needs its mass: give `linear_density` here or in [gravity]",
+            ));
+        }
+        if d.rotary_inertia.is_none() && self.section.and_then(|s| s.radius).is_none() {
+            return Err(invalid(
+                "dynamics.rotary_inertia",
+                "(absent)".into(),
+                "give `rotary_inertia` here or `[section] radius` (taken as a solid circular section)",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The `[dynamics]` table, when the rod file has one.
+    pub fn dynamics(&self) -> Option<&Dynamics> {
+        self.dynamics.as_ref()
+    }
+
+    /// Mass per length (kg/m) a moving rod has: `[dynamics] linear_density`, else
+    /// `[gravity] linear_density`.
+    pub fn moving_density(&self) -> Option<f64> {
+        self.dynamics
+            .and_then(|d| d.linear_density)
+            .or(self.linear_density())
+            .filter(|r| *r > 0.0)
+    }
+
+    /// Rotary inertia per length `rho [J, I_y, I_z]` (kg·m) of a moving rod:
+    /// `[dynamics] rotary_inertia`, else a solid circle of `[section] radius`.
+    pub fn rotary_inertia(&self) -> Option<DVec3> {
+        if let Some(j) = self.dynamics.and_then(|d| d.rotary_inertia) {
+            return Some(DVec3::from_array(j));
+        }
+        let (rho, r) = (self.moving_density()?, self.section?.radius?);
+        Some(rho * r * r * DVec3::new(0.5, 0.25, 0.25))
+    }
 }
 
 /// Checks self-weight: a finite, non-negative density and a finite acceleration.

@@ -19,7 +19,7 @@
 use std::time::{Duration, Instant};
 
 use super::firmware::{Truth, TruthSink, apply_effects};
-use super::solver::TipLoadSolver;
+use super::moving::TrueRod;
 use super::source::Pace;
 use super::{Protocol, Scene, SceneError};
 use crate::rng::Rng;
@@ -74,7 +74,7 @@ pub struct AtiStats {
 pub struct AtiDevice {
     truth: Option<TruthSink>,
     scene: Scene,
-    solver: TipLoadSolver,
+    solver: TrueRod,
     rng: Rng,
     scale: CountsPerUnit,
     period: f64,
@@ -110,7 +110,7 @@ impl AtiDevice {
             });
         }
         scene.validate()?;
-        let solver = TipLoadSolver::new(&scene.rod, scene.scheme, scene.segments)?;
+        let solver = TrueRod::new(&scene)?;
         let scale = CountsPerUnit::new(scene.sensor.counts_per_force, scene.sensor.counts_per_torque).map_err(|e| {
             SceneError::Invalid {
                 key: "sensor.counts_per_force".into(),
@@ -350,7 +350,7 @@ impl AtiDevice {
         let mut status = 0u32;
         // The weight turns with a tilting base ([base_tilt]), as for the serial sensors.
         let gravity = self.scene.gravity_at(t);
-        let wrench = match self.solver.solve_with_gravity(f_t, m_t, gravity) {
+        let wrench = match self.solver.wrench_at(&self.scene, t, (f_t, m_t), gravity) {
             Ok(w) => w,
             Err(_) => {
                 status |= SIM_INVALID_STATUS;

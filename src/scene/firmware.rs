@@ -8,7 +8,7 @@
 //! Robotiq: the Modbus start request and its reply, the stream at `rate_hz`,
 //! stopped by any 0xFF byte.
 
-use super::solver::TipLoadSolver;
+use super::moving::TrueRod;
 use super::{Scene, SceneError};
 use crate::rng::Rng;
 use crate::sensor::bota::{self, BotaAck, BotaCommand, BotaFrame, CommandCollector, DataFormat};
@@ -126,7 +126,7 @@ pub struct Firmware {
     truth: Option<TruthSink>,
     scene: Scene,
     protocol: Protocol,
-    solver: TipLoadSolver,
+    solver: TrueRod,
     rng: Rng,
     streaming: bool,
     /// Sample period, s.
@@ -156,7 +156,7 @@ pub struct Firmware {
 impl Firmware {
     /// The firmware for a scene; call [`Firmware::boot`] first.
     pub fn new(scene: Scene) -> Result<Self, SceneError> {
-        let solver = TipLoadSolver::new(&scene.rod, scene.scheme, scene.segments)?;
+        let solver = TrueRod::new(&scene)?;
         let protocol = crate::scene::serial_protocol(scene.sensor.protocol)?;
         let period = scene.sensor.sample_period();
         Ok(Self {
@@ -516,7 +516,7 @@ impl Firmware {
         let (f_t, m_t) = self.scene.load.at(t);
         let gravity = self.scene.gravity_at(t);
         let mut status = 0u16;
-        let wrench = match self.solver.solve_with_gravity(f_t, m_t, gravity) {
+        let wrench = match self.solver.wrench_at(&self.scene, t, (f_t, m_t), gravity) {
             Ok(w) => w,
             Err(_) => {
                 status |= SensorStatus::INVALID_MEASUREMENTS;

@@ -70,6 +70,40 @@ pub enum LoadProgram {
         #[serde(default)]
         phase: f64,
     },
+    /// A load held from the start, then taken away at once at `at_s` (a rod let go:
+    /// with `[dynamics]` it swings free; a quasi-static rod jumps straight).
+    Release {
+        /// Tip force held, N. Default 0.
+        #[serde(default)]
+        force: [f64; 3],
+        /// Tip moment held, N·m. Default 0.
+        #[serde(default)]
+        moment: [f64; 3],
+        /// When it is let go, s (>= 0).
+        at_s: f64,
+    },
+    /// `mean + amplitude sin(phi(t))` with the frequency swept linearly from `from_hz`
+    /// to `to_hz` over `duration_s`, then held at `to_hz` (the phase continuous).
+    Sweep {
+        /// Mean force, N. Default 0.
+        #[serde(default)]
+        mean_force: [f64; 3],
+        /// Mean moment, N·m. Default 0.
+        #[serde(default)]
+        mean_moment: [f64; 3],
+        /// Force amplitude, N. Default 0.
+        #[serde(default)]
+        amplitude_force: [f64; 3],
+        /// Moment amplitude, N·m. Default 0.
+        #[serde(default)]
+        amplitude_moment: [f64; 3],
+        /// Start frequency, Hz (>= 0).
+        from_hz: f64,
+        /// End frequency, Hz (>= 0).
+        to_hz: f64,
+        /// Sweep time, s (> 0).
+        duration_s: f64,
+    },
     /// Piecewise linear through keyframes (`[[load.keyframes]]`).
     Keyframes {
         /// At least one, in increasing time.
@@ -108,6 +142,31 @@ impl LoadProgram {
                 phase,
             } => {
                 let s = (std::f64::consts::TAU * frequency_hz * t + phase).sin();
+                (
+                    v(*mean_force) + v(*amplitude_force) * s,
+                    v(*mean_moment) + v(*amplitude_moment) * s,
+                )
+            }
+            LoadProgram::Release { force, moment, at_s } => {
+                if t < *at_s {
+                    (v(*force), v(*moment))
+                } else {
+                    (DVec3::ZERO, DVec3::ZERO)
+                }
+            }
+            LoadProgram::Sweep {
+                mean_force,
+                mean_moment,
+                amplitude_force,
+                amplitude_moment,
+                from_hz,
+                to_hz,
+                duration_s,
+            } => {
+                let swept = t.clamp(0.0, *duration_s);
+                let cycles =
+                    from_hz * swept + 0.5 * (to_hz - from_hz) * swept * swept / duration_s + to_hz * (t - swept);
+                let s = (std::f64::consts::TAU * cycles).sin();
                 (
                     v(*mean_force) + v(*amplitude_force) * s,
                     v(*mean_moment) + v(*amplitude_moment) * s,
@@ -192,6 +251,41 @@ impl LoadProgram {
                 }
                 Ok(())
             }
+            LoadProgram::Release { force, moment, at_s } => {
+                finite("force", force)?;
+                finite("moment", moment)?;
+                if !(at_s.is_finite() && *at_s >= 0.0) {
+                    return Err(invalid("at_s", at_s.to_string(), "must be a time in s, 0 or more"));
+                }
+                Ok(())
+            }
+            LoadProgram::Sweep {
+                mean_force,
+                mean_moment,
+                amplitude_force,
+                amplitude_moment,
+                from_hz,
+                to_hz,
+                duration_s,
+            } => {
+                finite("mean_force", mean_force)?;
+                finite("mean_moment", mean_moment)?;
+                finite("amplitude_force", amplitude_force)?;
+                finite("amplitude_moment", amplitude_moment)?;
+                for (key, hz) in [("from_hz", from_hz), ("to_hz", to_hz)] {
+                    if !(hz.is_finite() && *hz >= 0.0) {
+                        return Err(invalid(key, hz.to_string(), "must be 0 or more Hz"));
+                    }
+                }
+                if !(duration_s.is_finite() && *duration_s > 0.0) {
+                    return Err(invalid(
+                        "duration_s",
+                        duration_s.to_string(),
+                        "must be a time in s greater than 0",
+                    ));
+                }
+                Ok(())
+            }
             LoadProgram::Keyframes { keyframes } => {
                 if keyframes.is_empty() {
                     return Err(invalid("keyframes", "[]".into(), "needs at least one keyframe"));
@@ -235,6 +329,19 @@ mod tests {
         assert_eq!(k.at(0.25).0, DVec3::new(0.0, 0.0, 1.0));
         assert_eq!(k.at(-1.0).0, DVec3::ZERO);
         assert_eq!(k.at(9.0).0, DVec3::new(0.0, 0.0, 4.0));
+        let release: LoadProgram = toml::from_str("kind = \"release\"\nforce = [0, 0, 2]\nat_s = 1.0\n").unwrap();
+        assert_eq!(release.at(0.999).0, DVec3::new(0.0, 0.0, 2.0));
+        assert_eq!(release.at(1.0).0, DVec3::ZERO);
+        // The sweep's phase is the integral of its frequency: 2 pi (f0 t + (f1 - f0) t^2 / 2T),
+        // then f1 past the end; a quarter cycle past the end it is at its peak.
+        let sweep: LoadProgram = toml::from_str(
+            "kind = \"sweep\"\namplitude_force = [0, 0, 1]\nfrom_hz = 1.0\nto_hz = 3.0\nduration_s = 2.0\n",
+        )
+        .unwrap();
+        // At t = 2: 1 * 2 + 0.5 * 2 * 4 / 2 = 4 cycles; then 3 Hz: a quarter cycle in 1/12 s.
+        assert!(sweep.at(2.0).0.z.abs() < 1e-12);
+        assert!((sweep.at(2.0 + 1.0 / 12.0).0.z - 1.0).abs() < 1e-12);
+        assert!((sweep.at(0.25).0.z - (std::f64::consts::TAU * (0.25 + 0.5 * 2.0 * 0.0625 / 2.0)).sin()).abs() < 1e-15);
         let bad: Result<LoadProgram, _> = toml::from_str("kind = \"constant\"\nforse = [0, 0, 0]\n");
         assert!(bad.unwrap_err().to_string().contains("forse"));
     }

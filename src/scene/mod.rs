@@ -11,6 +11,7 @@
 pub mod ati;
 pub mod firmware;
 pub mod load;
+pub mod moving;
 pub mod pose;
 #[cfg(feature = "serial")]
 pub mod pty;
@@ -26,6 +27,7 @@ use thiserror::Error;
 
 pub use firmware::{Firmware, FirmwareStats, Truth, TruthSink};
 pub use load::LoadProgram;
+pub use moving::{SceneDynamics, TrueRod};
 pub use solver::TipLoadSolver;
 
 use crate::estimator::EstimateError;
@@ -388,6 +390,8 @@ struct SceneFile {
     #[serde(default)]
     base_pose: Option<pose::BasePoseTable>,
     #[serde(default)]
+    dynamics: Option<SceneDynamics>,
+    #[serde(default)]
     effects: Effects,
 }
 
@@ -419,11 +423,39 @@ pub struct Scene {
     pub base_tilt: Option<BaseTilt>,
     /// The simulated stream of base orientations (`[base_pose]`); `None`: none is published.
     pub base_pose: Option<pose::BasePoseTable>,
+    /// The rod moves (`[dynamics]`): its truth is a discrete Cosserat rod stepped in time
+    /// ([`moving::MovingRod`]); `None`: at rest under each sample's load.
+    pub dynamics: Option<SceneDynamics>,
     /// The sensor effects.
     pub effects: Effects,
     /// The files it was read from: the scene file, its rod file and its calibration
     /// (none for a scene made in code); an output must be none of them.
     pub files: Vec<PathBuf>,
+}
+
+/// The rod of a moving scene: the rod file's `[dynamics]` with the scene's damping where
+/// it gives one (a rod file without the table takes it from the scene), its mass from
+/// `[gravity]` kept (the scene takes the weight itself off unless `[effects.gravity]`).
+fn moving_rod(mut rod: Rod, d: &SceneDynamics, density: Option<f64>) -> Result<Rod, SceneError> {
+    let own = rod.dynamics;
+    let damping = d
+        .damping
+        .or(own.map(|o| o.damping))
+        .ok_or_else(|| SceneError::Invalid {
+            key: "dynamics.damping".into(),
+            value: "(absent)".into(),
+            expected: "needed when the rod file has no [dynamics] table (1/s)".into(),
+        })?;
+    rod.dynamics = Some(crate::rod::Dynamics {
+        damping,
+        linear_density: own.and_then(|o| o.linear_density).or(density).or(rod.linear_density()),
+        rotary_inertia: own.and_then(|o| o.rotary_inertia),
+    });
+    rod.validate().map_err(|source| SceneError::Rod {
+        path: "(scene [dynamics])".into(),
+        source,
+    })?;
+    Ok(rod)
 }
 
 /// Reads a scene's file (`what`: scene, rod or calibration), bounded by its limit
@@ -488,6 +520,7 @@ impl Scene {
             load,
             base_tilt: None,
             base_pose: None,
+            dynamics: None,
             effects,
         };
         Self::build(file, rod, Mounting::IDENTITY)
@@ -510,7 +543,20 @@ impl Scene {
         }
     }
 
+    /// The same scene with its rod moving (`[dynamics]`; the rod file's `[dynamics]`
+    /// table, or `dynamics.damping`, and its mass and section).
+    pub fn with_dynamics(mut self, dynamics: SceneDynamics) -> Result<Self, SceneError> {
+        let density = self.rod.linear_density();
+        self.rod = moving_rod(self.rod, &dynamics, density)?;
+        self.dynamics = Some(dynamics);
+        self.validate()?;
+        Ok(self)
+    }
+
     fn build(file: SceneFile, mut rod: Rod, mounting: Mounting) -> Result<Self, SceneError> {
+        if let Some(d) = &file.dynamics {
+            rod = moving_rod(rod, d, None)?;
+        }
         let gravity = file.effects.gravity.map(|g| {
             let from_rod = rod.gravity;
             (
@@ -544,6 +590,7 @@ impl Scene {
             load: file.load,
             base_tilt: file.base_tilt,
             base_pose: file.base_pose,
+            dynamics: file.dynamics,
             effects: file.effects,
             files: Vec::new(),
         };
@@ -555,6 +602,15 @@ impl Scene {
     pub fn validate(&self) -> Result<(), SceneError> {
         if self.segments == 0 {
             return Err(invalid("segments", "0".into(), "must be 1 or more"));
+        }
+        if let Some(d) = &self.dynamics
+            && !(crate::dynamics::MIN_ELEMENTS..=moving::MAX_ELEMENTS).contains(&d.elements)
+        {
+            return Err(invalid(
+                "dynamics.elements",
+                d.elements.to_string(),
+                &format!("must be {} to {}", crate::dynamics::MIN_ELEMENTS, moving::MAX_ELEMENTS),
+            ));
         }
         self.validate_sensor()?;
         self.load.validate()?;

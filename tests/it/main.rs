@@ -19,6 +19,7 @@ mod chain_cardan;
 mod chain_paper;
 mod convergence;
 mod cosserat;
+mod dynamics;
 mod gravity;
 mod internal_loads;
 mod invariants;

@@ -1,5 +1,6 @@
-//! The independent Python side of the interop tests: Cyclone DDS (`cyclonedds`) and the
-//! `mcap` reader, in a virtual environment `.ci/run` creates (target/interop-venv).
+//! The independent Python side of the interop tests: Cyclone DDS (`cyclonedds`), the
+//! `mcap` reader and PyElastica (`elastica`), in a virtual environment `.ci/run` creates
+//! (target/interop-venv).
 #![allow(dead_code)]
 
 use std::io::Write;
@@ -11,18 +12,29 @@ pub const VENV: &str = "target/interop-venv";
 
 /// How to make the venv.
 pub const HOW: &str = "create it with `python3 -m venv target/interop-venv && \
-     target/interop-venv/bin/pip install cyclonedds mcap zstandard` (what .ci/run does), \
+     target/interop-venv/bin/pip install cyclonedds mcap zstandard pyelastica` (what .ci/run does), \
      or point RODSHAPE_INTEROP_PYTHON at a Python that has them";
 
 /// The Python with `cyclonedds` and `mcap`, or `None` (after saying so on stderr) when it
 /// is missing and `RODSHAPE_REQUIRE_CYCLONE` is not `1`; with it, a missing one panics.
 pub fn python(test: &str) -> Option<PathBuf> {
+    python_with(test, "cyclonedds.domain, mcap.reader, zstandard")
+}
+
+/// The venv's Python with PyElastica (`elastica`), the dynamic Cosserat rod simulator the
+/// moving-rod tests compare with; as [`python`] when it is missing.
+pub fn pyelastica(test: &str) -> Option<PathBuf> {
+    python_with(test, "elastica")
+}
+
+/// The venv's Python when it imports `modules` (comma-separated, as `import` takes them).
+fn python_with(test: &str, modules: &str) -> Option<PathBuf> {
     let path = std::env::var_os("RODSHAPE_INTEROP_PYTHON")
         .map(PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(VENV).join("bin/python"));
     let works = path.is_file()
         && Command::new(&path)
-            .args(["-c", "import cyclonedds.domain, mcap.reader, zstandard"])
+            .args(["-c", &format!("import {modules}")])
             .status()
             .is_ok_and(|s| s.success());
     if works {
@@ -30,15 +42,14 @@ pub fn python(test: &str) -> Option<PathBuf> {
     }
     if std::env::var("RODSHAPE_REQUIRE_CYCLONE").is_ok_and(|v| v == "1") {
         panic!(
-            "{} cannot import cyclonedds, mcap and zstandard, and RODSHAPE_REQUIRE_CYCLONE=1 requires \
-             the interop tests: {HOW}",
+            "{} cannot import {modules}, and RODSHAPE_REQUIRE_CYCLONE=1 requires the interop tests: {HOW}",
             path.display()
         );
     }
     let _ = writeln!(
         std::io::stderr(),
-        "\n*** {test}: SKIPPED, the independent Python side did not run: {} cannot import cyclonedds, \
-         mcap and zstandard.\n*** To run it: {HOW}.\n\
+        "\n*** {test}: SKIPPED, the independent Python side did not run: {} cannot import {modules}.\n\
+         *** To run it: {HOW}.\n\
          *** (RODSHAPE_REQUIRE_CYCLONE=1, as .ci/run sets, makes this a failure.)\n",
         path.display()
     );

@@ -1,0 +1,125 @@
+"""The independent side of tests/it/dynamics.rs: a clamped-free rod in PyElastica.
+
+usage: pyelastica_rod.py PROGRAM ELEMENTS DT DURATION EVERY
+  PROGRAM  sine:F:HZ       tip force F sin(2 pi HZ t) along z, from rest, straight
+           release:F:T:C   tip force F along z held while settling T seconds with the
+                           damping rate C (velocities then zeroed, the clock reset),
+                           then removed at t = 0
+Rod: L = 1 m, EI = 1 N m^2, rho A = 0.1 kg/m, radius 0.02 m (E and rho from them),
+Poisson 0.5 (PyElastica's default), uniform damping DAMPING (1/s, env, default 1.1).
+Prints "t x y z" of the tip every EVERY steps.
+
+The clamp: rodshape's rod bends from the base point (a clamp region of half an element
+between the held base frame and element 0). PyElastica's OneEndFixedBC holds element 0's
+frame instead; the same clamp is built here from PyElastica's own parts: a first element
+of length DELTA (1e-9 m) ending at the base point, both its nodes and its frame held, so
+that PyElastica's first Voronoi region, of rest length (DELTA + h) / 2, is rodshape's.
+"""
+
+import os
+import sys
+
+import numpy as np
+import elastica as ea
+
+
+class Sim(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):
+    pass
+
+
+class TipForce(ea.NoForces):
+    """A tip force along z whose amplitude the program sets: `force(t)`."""
+
+    def __init__(self, program):
+        super().__init__()
+        self.program = program
+
+    def apply_forces(self, system, time=np.float64(0.0)):
+        system.external_forces[2, -1] += self.program.force(time)
+
+
+class Damper(ea.DamperBase):
+    """Uniform exact damping v <- exp(-c dt) v with a rate the program may change."""
+
+    def __init__(self, program, time_step, **kwargs):
+        super().__init__(**kwargs)
+        self.program = program
+        self.dt = time_step
+
+    def dampen_rates(self, system, time):
+        decay = np.exp(-self.program.damping * self.dt)
+        system.velocity_collection *= decay
+        system.omega_collection *= decay
+
+
+class Program:
+    def __init__(self, spec, damping):
+        kind, *args = spec.split(":")
+        self.kind = kind
+        self.args = [float(a) for a in args]
+        self.own_damping = damping
+        self.damping = damping
+        self.released = kind != "release"
+
+    def force(self, t):
+        if self.kind == "sine":
+            amplitude, hz = self.args
+            return amplitude * np.sin(2.0 * np.pi * hz * t)
+        return 0.0 if self.released else self.args[0]
+
+
+def main():
+    spec, elements, dt, duration, every = sys.argv[1:6]
+    elements, dt, duration, every = int(elements), float(dt), float(duration), int(every)
+    damping = float(os.environ.get("DAMPING", "1.1"))
+    length, ei, rho_a, radius = 1.0, 1.0, 0.1, 0.02
+    area = np.pi * radius**2
+    young = ei / (area * radius**2 / 4.0)
+    density = rho_a / area
+    sim = Sim()
+    delta = 1e-9
+    nodes = np.zeros((3, elements + 2))
+    nodes[0, 0] = -delta
+    nodes[0, 1:] = np.linspace(0.0, length, elements + 1)
+    rod = ea.CosseratRod.straight_rod(
+        elements + 1,
+        np.array([-delta, 0.0, 0.0]),
+        np.array([1.0, 0.0, 0.0]),
+        np.array([0.0, 1.0, 0.0]),
+        length + delta,
+        radius,
+        density,
+        youngs_modulus=young,
+        position=nodes,
+    )
+    sim.append(rod)
+    sim.constrain(rod).using(ea.FixedConstraint, constrained_position_idx=(0, 1), constrained_director_idx=(0,))
+    program = Program(spec, damping)
+    sim.add_forcing_to(rod).using(TipForce, program)
+    sim.dampen(rod).using(Damper, program=program, time_step=dt)
+    sim.finalize()
+    stepper = ea.PositionVerlet()
+    if program.kind == "release":
+        _, settle, rate = program.args
+        program.damping = rate
+        t = 0.0
+        for _ in range(int(round(settle / dt))):
+            t = stepper.step(sim, t, dt)
+        rod.velocity_collection[:] = 0.0
+        rod.omega_collection[:] = 0.0
+        program.damping = program.own_damping
+        program.released = True
+    out = sys.stdout
+    t = 0.0
+    steps = int(round(duration / dt))
+    tip = rod.position_collection[:, -1]
+    out.write(f"{t:.9f} {tip[0]:.12e} {tip[1]:.12e} {tip[2]:.12e}\n")
+    for k in range(1, steps + 1):
+        t = stepper.step(sim, t, dt)
+        if k % every == 0:
+            tip = rod.position_collection[:, -1]
+            out.write(f"{k * dt:.9f} {tip[0]:.12e} {tip[1]:.12e} {tip[2]:.12e}\n")
+
+
+if __name__ == "__main__":
+    main()
