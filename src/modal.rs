@@ -27,8 +27,20 @@ pub fn first_bending_frequency(rod: &Rod) -> Option<f64> {
 }
 
 fn first_frequency(length: f64, rho: f64, ei: impl Fn(f64) -> f64) -> Option<f64> {
+    let (k, m) = plane_matrices(length, rho, ei);
+    // K x = w^2 M x with M = L L^T: the symmetric L^-1 K L^-T has the same eigenvalues.
+    let l = m.cholesky()?.l();
+    let y = l.solve_lower_triangular(&k)?;
+    let c = l.solve_lower_triangular(&y.transpose())?;
+    let c = (&c + c.transpose()) * 0.5;
+    let lowest = c.symmetric_eigenvalues().iter().copied().fold(f64::INFINITY, f64::min);
+    (lowest > 0.0).then(|| lowest.sqrt() / (2.0 * std::f64::consts::PI))
+}
+
+/// The stiffness and consistent mass matrices of one bending plane: the degrees of
+/// freedom `(w, w')` at nodes `1..=ELEMENTS` (node 0 clamped), `h = L / ELEMENTS`.
+fn plane_matrices(length: f64, rho: f64, ei: impl Fn(f64) -> f64) -> (DMatrix<f64>, DMatrix<f64>) {
     let h = length / ELEMENTS as f64;
-    // Free degrees of freedom: (w, w') at nodes 1..=ELEMENTS (node 0 is clamped).
     let dofs = 2 * ELEMENTS;
     let mut k = DMatrix::<f64>::zeros(dofs, dofs);
     let mut m = DMatrix::<f64>::zeros(dofs, dofs);
@@ -58,13 +70,110 @@ fn first_frequency(length: f64, rho: f64, ei: impl Fn(f64) -> f64) -> Option<f64
             }
         }
     }
-    // K x = w^2 M x with M = L L^T: the symmetric L^-1 K L^-T has the same eigenvalues.
-    let l = m.cholesky()?.l();
+    (k, m)
+}
+
+/// The lowest bending modes of one plane of a clamped-free rod, mass-normalised
+/// (`phi^T M phi = 1`), with what a base-wrench observer needs of them
+/// ([`crate::dynamics::ModalObserver`]).
+#[derive(Clone, Debug)]
+pub struct PlaneModes {
+    /// Rod length, m.
+    pub length: f64,
+    /// Circular frequencies, rad/s, lowest first.
+    pub omega: Vec<f64>,
+    /// Each mode's `(w, w')` at the free nodes (`2 ELEMENTS` values).
+    pub shapes: Vec<Vec<f64>>,
+    /// `Gamma_k = int rho A phi_k ds` (the mode's share of the base force).
+    pub gamma: Vec<f64>,
+    /// `Lambda_k = int rho A s phi_k ds` (its share of the base moment).
+    pub lambda: Vec<f64>,
+    /// The static deflection `(w, w')` under a unit tip force, and under a unit tip moment.
+    pub unit_force: Vec<f64>,
+    /// See `unit_force`.
+    pub unit_moment: Vec<f64>,
+}
+
+impl PlaneModes {
+    /// Tip deflection and slope of a nodal vector.
+    pub fn tip(v: &[f64]) -> (f64, f64) {
+        (v[v.len() - 2], v[v.len() - 1])
+    }
+
+    /// The deflection `w(s)` and slope `w'(s)` of a nodal vector at arc length `s`,
+    /// cubic Hermite inside the element.
+    pub fn at(&self, v: &[f64], s: f64) -> (f64, f64) {
+        let h = self.length / ELEMENTS as f64;
+        let e = ((s / h).floor().max(0.0) as usize).min(ELEMENTS - 1);
+        let x = (s - e as f64 * h) / h;
+        let node = |i: usize| {
+            if i == 0 {
+                (0.0, 0.0)
+            } else {
+                (v[2 * (i - 1)], v[2 * (i - 1) + 1])
+            }
+        };
+        let ((w0, t0), (w1, t1)) = (node(e), node(e + 1));
+        let (x2, x3) = (x * x, x * x * x);
+        let w = w0 * (1.0 - 3.0 * x2 + 2.0 * x3)
+            + t0 * h * (x - 2.0 * x2 + x3)
+            + w1 * (3.0 * x2 - 2.0 * x3)
+            + t1 * h * (x3 - x2);
+        let slope = (w0 * (-6.0 * x + 6.0 * x2) + w1 * (6.0 * x - 6.0 * x2)) / h
+            + t0 * (1.0 - 4.0 * x + 3.0 * x2)
+            + t1 * (3.0 * x2 - 2.0 * x);
+        (w, slope)
+    }
+}
+
+/// The `count` lowest bending modes of the rod in the plane of stiffness component
+/// `component` (1: `bend_y`, deflection along z; 2: `bend_z`, along y), with mass
+/// `rho` per length; `None` when they cannot be computed (no positive stiffness).
+pub fn bending_modes(rod: &Rod, rho: f64, component: usize, count: usize) -> Option<PlaneModes> {
+    let length = rod.length;
+    let (k, m) = plane_matrices(length, rho, |s| rod.stiffness_at(s)[component]);
+    let l = m.clone().cholesky()?.l();
     let y = l.solve_lower_triangular(&k)?;
     let c = l.solve_lower_triangular(&y.transpose())?;
-    let c = (&c + c.transpose()) * 0.5;
-    let lowest = c.symmetric_eigenvalues().iter().copied().fold(f64::INFINITY, f64::min);
-    (lowest > 0.0).then(|| lowest.sqrt() / (2.0 * std::f64::consts::PI))
+    let eig = ((&c + c.transpose()) * 0.5).symmetric_eigen();
+    let mut order: Vec<usize> = (0..eig.eigenvalues.len()).collect();
+    order.sort_by(|a, b| eig.eigenvalues[*a].total_cmp(&eig.eigenvalues[*b]));
+    let lt = l.transpose();
+    // The rigid motions' nodal vectors: translation (w = 1, w' = 0), rotation (w = s, w' = 1).
+    let h = length / ELEMENTS as f64;
+    let dofs = 2 * ELEMENTS;
+    let translation = DMatrix::from_fn(dofs, 1, |r, _| if r % 2 == 0 { 1.0 } else { 0.0 });
+    let rotation = DMatrix::from_fn(dofs, 1, |r, _| if r % 2 == 0 { (r / 2 + 1) as f64 * h } else { 1.0 });
+    let (mut omega, mut shapes, mut gamma, mut lambda) = (vec![], vec![], vec![], vec![]);
+    for &i in order.iter().take(count) {
+        let value = eig.eigenvalues[i];
+        if value.is_nan() || value <= 0.0 {
+            return None;
+        }
+        // x = L^-T z is M-normalised when z is unit.
+        let phi = lt
+            .clone()
+            .solve_upper_triangular(&eig.eigenvectors.column(i).into_owned())?;
+        let mphi = &m * &phi;
+        omega.push(value.sqrt());
+        gamma.push(translation.dot(&mphi));
+        lambda.push(rotation.dot(&mphi));
+        shapes.push(phi.iter().copied().collect());
+    }
+    let static_under = |tip: usize| -> Option<Vec<f64>> {
+        let mut f = DMatrix::zeros(dofs, 1);
+        f[dofs - 2 + tip] = 1.0;
+        Some(k.clone().cholesky()?.solve(&f).iter().copied().collect())
+    };
+    Some(PlaneModes {
+        length,
+        omega,
+        shapes,
+        gamma,
+        lambda,
+        unit_force: static_under(0)?,
+        unit_moment: static_under(1)?,
+    })
 }
 
 #[cfg(test)]
@@ -98,6 +207,43 @@ mod tests {
             // Measured 1.1e-8 relative with 64 elements (the FE error falls as h^4).
             assert!((got / want - 1.0).abs() < 5e-8, "L {l}: {got} vs {want}");
         }
+    }
+
+    #[test]
+    fn modes_are_the_closed_form_beam_s_and_their_sums_complete() {
+        let rod = Rod::uniform(1.0, [1.0; 3]).unwrap();
+        let modes = bending_modes(&rod, 0.1, 1, 6).unwrap();
+        for (k, beta) in [1.875_104_07, 4.694_091_13, 7.854_757_44].into_iter().enumerate() {
+            let want = beta * beta * 10f64.sqrt();
+            assert!(
+                (modes.omega[k] / want - 1.0).abs() < 1e-6,
+                "mode {k}: {}",
+                modes.omega[k]
+            );
+        }
+        // Mode 1 of the clamped-free beam: phi(L)^2 rho A L = 4 (the closed form's tip value 2).
+        let (tip, _) = PlaneModes::tip(&modes.shapes[0]);
+        assert!((tip * tip * 0.1 - 4.0).abs() < 1e-6, "{tip}");
+        // Static tip deflection under a unit force: L^3 / 3 EI; its modal sum converges to it.
+        let (w, _) = PlaneModes::tip(&modes.unit_force);
+        assert!((w - 1.0 / 3.0).abs() < 1e-9);
+        let sum: f64 = (0..6)
+            .map(|k| PlaneModes::tip(&modes.shapes[k]).0.powi(2) / modes.omega[k].powi(2))
+            .sum();
+        assert!((sum / w - 1.0).abs() < 2e-3, "{sum}");
+        // Over all the discrete modes, sum_k Gamma_k phi_k(L) = 1 and sum_k Lambda_k
+        // phi_k(L) = L (a tip force's resultant and moment: sum_k phi_k phi_k^T M = I).
+        let all = bending_modes(&rod, 0.1, 1, 2 * ELEMENTS).unwrap();
+        let tips = all.shapes.iter().map(|v| PlaneModes::tip(v).0);
+        let g: f64 = all.gamma.iter().zip(tips.clone()).map(|(g, t)| g * t).sum();
+        let l: f64 = all.lambda.iter().zip(tips).map(|(l, t)| l * t).sum();
+        assert!((g - 1.0).abs() < 1e-9 && (l - 1.0).abs() < 1e-9, "{g} {l}");
+        // w = L s^2 / 2 - s^3 / 6, w' = L s - s^2 / 2 under the unit tip force.
+        let (w, slope) = modes.at(&modes.unit_force, 0.5);
+        assert!(
+            (w - (0.25 / 2.0 - 0.125 / 6.0)).abs() < 1e-9 && (slope - 0.375).abs() < 1e-9,
+            "{w} {slope}"
+        );
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! Rods that move (docs/MODEL.md, "Moving rods"): a discrete Cosserat rod stepped in
-//! time ([`CosseratRod`]), the simulator's truth for moving scenes.
+//! time ([`CosseratRod`]), the simulator's truth for moving scenes; and the moving shape
+//! estimated from the base wrench ([`ModalObserver`], `run --dynamics`).
 //!
 //! The discretisation is Gazzola et al.'s (R. Soc. open sci. 2018), the one PyElastica
 //! implements: `n + 1` nodes carry the mass and the velocity, `n` elements carry a frame,
@@ -11,11 +12,13 @@
 //! them with is the base wrench a sensor under it reads.
 //!
 //! Pure and allocation-free once built: every buffer is sized in
-//! [`CosseratRod::new`].
+//! [`CosseratRod::new`] and [`ModalObserver::new`].
 
 mod cosserat;
+mod observer;
 
 pub use cosserat::{CosseratRod, Loads, MIN_ELEMENTS};
+pub use observer::{MODES, ModalObserver};
 
 use thiserror::Error;
 

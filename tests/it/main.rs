@@ -20,6 +20,7 @@ mod chain_paper;
 mod convergence;
 mod cosserat;
 mod dynamics;
+mod dynamics_estimate;
 mod gravity;
 mod internal_loads;
 mod invariants;

@@ -1,0 +1,303 @@
+//! The moving shape from the base wrench (`run --dynamics`; docs/MODEL.md, "Moving
+//! rods"): a Kalman filter on the rod's lowest bending modes, fed by the measured base
+//! wrench, gives the inertial part of the deflection that the quasi-static shape puts
+//! in the wrong place; the published shape is the quasi-static one corrected by it.
+//!
+//! Per bending plane (deflection `w` along base z, from `bend_y`; along base y, from
+//! `bend_z`) the linear clamped-free rod, `N` mass-normalised modes `phi_k`, a uniform
+//! damping rate `c`, an unknown tip force `u` and tip moment `m` (each a random walk plus
+//! an integrated random walk):
+//!
+//! ```text
+//! q_k'' + c q_k' + omega_k^2 q_k = phi_k(L) u + phi_k'(L) m
+//! F = u - sum_k Gamma_k (q_k'' + c q_k')          base force (weight taken off)
+//! M = L u + m - sum_k Lambda_k (q_k'' + c q_k')   base moment, same plane
+//! ```
+//!
+//! (`Gamma_k`, `Lambda_k`: the mode's mass times 1 and times s.) The rod's deflection is
+//! `w = sum_k q_k phi_k + u r_F + m r_M` (the modes' and, for the modes above `N`, the
+//! static response: `r = w_static - sum_k phi_k phi_k(L) / omega_k^2`); the quasi-static
+//! estimate's is `w_qs = F w_F + (M - L F) w_M` (`w_F`, `w_M`: static deflections under a
+//! unit tip force and moment). The correction `w - w_qs` vanishes at rest. The filter's
+//! gain is the steady-state one, computed once (nalgebra); a sample costs two small
+//! matrix-vector products per plane and one pass over the shape's points, and allocates
+//! nothing.
+
+use glam::{DMat3, DQuat, DVec3};
+use nalgebra::{DMatrix, DVector};
+
+use super::DynamicsError;
+use crate::modal::{PlaneModes, bending_modes};
+use crate::rod::Rod;
+use crate::shape::RodShape;
+use crate::wrench::BaseWrench;
+
+/// Modes per plane the observer carries (eight: a release excites modes up to about the
+/// sixth, which a four-mode filter attributes to the lower ones; measured in
+/// tests/it/dynamics_estimate.rs).
+pub const MODES: usize = 8;
+/// Base-force noise the filter assumes, N (a 6-axis sensor's resolution order).
+const FORCE_NOISE: f64 = 1e-3;
+/// How fast the filter lets the tip load step, in multiples of omega_1 (with
+/// [`RAMP_RATE`], chosen on the simulator's sine at 1.5 f1 and release: a faster step
+/// follows a release better and a sine worse).
+const STEP_RATE: f64 = 3.0;
+/// How fast the tip load's rate of change may change, in multiples of omega_1.
+const RAMP_RATE: f64 = 10.0;
+
+/// One bending plane's filter and its tables at the shape's points.
+#[derive(Clone, Debug)]
+struct Plane {
+    /// Transition, row-major, `dim x dim` (`dim = 2 N + 4`: q, q', u, m, u', m').
+    a: Vec<f64>,
+    /// Steady-state gain, `dim x 2`.
+    k: Vec<f64>,
+    /// Measurement rows (F, M), `2 x dim`.
+    c: Vec<f64>,
+    x: Vec<f64>,
+    prior: Vec<f64>,
+    /// Per point: deflection and slope of each mode, then of r_F, r_M, w_F, w_M.
+    table: Vec<[f64; 2]>,
+    length: f64,
+}
+
+/// The modal observer of a rod (see the module's documentation).
+#[derive(Clone, Debug)]
+pub struct ModalObserver {
+    planes: [Plane; 2],
+    points: usize,
+    rho: f64,
+    length: f64,
+    /// The correction at each point (base frame) and the points' velocities.
+    offsets: Vec<DVec3>,
+    turns: Vec<DVec3>,
+    velocities: Vec<DVec3>,
+}
+
+impl ModalObserver {
+    /// The observer of a rod with `[dynamics]` for shapes of `segments` segments and a
+    /// sensor sampled every `period` seconds.
+    pub fn new(rod: &Rod, segments: usize, period: f64) -> Result<Self, DynamicsError> {
+        let dynamics = rod.dynamics().ok_or(DynamicsError::NoDynamics)?;
+        let rho = rod.moving_density().ok_or(DynamicsError::NoInertia)?;
+        if !(period.is_finite() && period > 0.0) {
+            return Err(DynamicsError::Step {
+                dt: period,
+                limit: f64::INFINITY,
+            });
+        }
+        let plane = |component| {
+            let modes = bending_modes(rod, rho, component, MODES).ok_or(DynamicsError::NoInertia)?;
+            Ok(Plane::new(&modes, dynamics.damping, period, segments))
+        };
+        let points = segments + 1;
+        Ok(Self {
+            planes: [plane(1)?, plane(2)?],
+            points,
+            rho,
+            length: rod.length,
+            offsets: vec![DVec3::ZERO; points],
+            turns: vec![DVec3::ZERO; points],
+            velocities: vec![DVec3::ZERO; points],
+        })
+    }
+
+    /// Takes one sample: the measured base wrench and the gravity it was measured
+    /// under (base frame; the weight of the straight rod is taken off).
+    pub fn update(&mut self, wrench: &BaseWrench, gravity: DVec3) {
+        let (f, m) = (wrench.force, wrench.moment);
+        let weight = self.rho * self.length;
+        let lever = 0.5 * self.rho * self.length * self.length;
+        // Plane 0: deflection along z (force f_z, moment -m_y); plane 1: along y (f_y, m_z).
+        let measured = [
+            (f.z - weight * gravity.z, -m.y - lever * gravity.z),
+            (f.y - weight * gravity.y, m.z - lever * gravity.y),
+        ];
+        for (p, y) in self.planes.iter_mut().zip(measured) {
+            p.update(y);
+        }
+        self.tabulate(measured);
+    }
+
+    /// The correction's size at the tip now, m: how far the quasi-static shape's tip is
+    /// from the moving rod's, as the filter sees it.
+    pub fn tip_correction(&self) -> f64 {
+        self.offsets[self.points - 1].length()
+    }
+
+    /// The largest correction along the rod now, m.
+    pub fn max_correction(&self) -> f64 {
+        self.offsets.iter().map(|d| d.length()).fold(0.0, f64::max)
+    }
+
+    /// Corrects a quasi-static shape (the positions moved, the frames turned by the
+    /// slope corrections) and writes the points' velocities (m/s, base frame).
+    pub fn correct(&self, shape: &mut RodShape, velocities: &mut [DVec3]) {
+        for i in 0..self.points.min(shape.positions.len()) {
+            shape.positions[i] += self.offsets[i];
+            let turn = self.turns[i];
+            if turn != DVec3::ZERO {
+                shape.rotations[i] = DMat3::from_quat(DQuat::from_scaled_axis(turn)) * shape.rotations[i];
+            }
+        }
+        let n = velocities.len().min(self.points);
+        velocities[..n].copy_from_slice(&self.velocities[..n]);
+    }
+
+    /// The correction, slope turns and velocities at the points from the state.
+    fn tabulate(&mut self, measured: [(f64, f64); 2]) {
+        for i in 0..self.points {
+            let (mut d, mut t, mut v) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+            for (p, plane) in self.planes.iter().enumerate() {
+                (d[p], t[p], v[p]) = plane.at(i, measured[p]);
+            }
+            self.offsets[i] = DVec3::new(0.0, d[1], d[0]);
+            // A slope w_z' turns about -y, a slope w_y' about +z.
+            self.turns[i] = DVec3::new(0.0, -t[0], t[1]);
+            self.velocities[i] = DVec3::new(0.0, v[1], v[0]);
+        }
+    }
+}
+
+impl Plane {
+    fn new(modes: &PlaneModes, damping: f64, period: f64, segments: usize) -> Self {
+        let n = modes.omega.len();
+        let dim = 2 * n + 4;
+        let length = modes.length;
+        let tip: Vec<(f64, f64)> = modes.shapes.iter().map(|v| PlaneModes::tip(v)).collect();
+        // Continuous model.
+        let mut ac = DMatrix::<f64>::zeros(dim, dim);
+        // The tip load changes at a rate that is itself a random walk.
+        ac[(2 * n, 2 * n + 2)] = 1.0;
+        ac[(2 * n + 1, 2 * n + 3)] = 1.0;
+        for k in 0..n {
+            ac[(k, n + k)] = 1.0;
+            ac[(n + k, k)] = -modes.omega[k].powi(2);
+            ac[(n + k, n + k)] = -damping;
+            ac[(n + k, 2 * n)] = tip[k].0;
+            ac[(n + k, 2 * n + 1)] = tip[k].1;
+        }
+        let a = (ac * period).exp();
+        // F and M in terms of the state: q'' + c q' = -omega^2 q + phi(L) u + phi'(L) m.
+        let mut c = DMatrix::<f64>::zeros(2, dim);
+        c[(0, 2 * n)] = 1.0;
+        c[(1, 2 * n)] = length;
+        c[(1, 2 * n + 1)] = 1.0;
+        for k in 0..n {
+            let w2 = modes.omega[k].powi(2);
+            for (row, share) in [(0, modes.gamma[k]), (1, modes.lambda[k])] {
+                c[(row, k)] += share * w2;
+                c[(row, 2 * n)] -= share * tip[k].0;
+                c[(row, 2 * n + 1)] -= share * tip[k].1;
+            }
+        }
+        let noise = DMatrix::from_diagonal(&DVector::from_vec(vec![
+            FORCE_NOISE.powi(2),
+            (FORCE_NOISE * length).powi(2),
+        ]));
+        // The tip load is a random walk (a step, a release) plus an integrated one (a
+        // load that keeps changing, a sine): their rates in multiples of omega_1.
+        let (step, ramp) = (STEP_RATE * modes.omega[0], RAMP_RATE * modes.omega[0]);
+        let mut q = DMatrix::<f64>::zeros(dim, dim);
+        q[(2 * n, 2 * n)] = (FORCE_NOISE * step).powi(2) * period;
+        q[(2 * n + 1, 2 * n + 1)] = (FORCE_NOISE * length * step).powi(2) * period;
+        q[(2 * n + 2, 2 * n + 2)] = (FORCE_NOISE * ramp * ramp).powi(2) * period;
+        q[(2 * n + 3, 2 * n + 3)] = (FORCE_NOISE * length * ramp * ramp).powi(2) * period;
+        let k = steady_gain(&a, &c, &q, &noise);
+        // Tables at the points s_i = i L / segments.
+        let residual = |unit: &[f64], which: usize| -> Vec<f64> {
+            let mut r = unit.to_vec();
+            for (kk, shape) in modes.shapes.iter().enumerate() {
+                let input = if which == 0 { tip[kk].0 } else { tip[kk].1 };
+                let scale = input / modes.omega[kk].powi(2);
+                for (ri, si) in r.iter_mut().zip(shape) {
+                    *ri -= scale * si;
+                }
+            }
+            r
+        };
+        let (r_f, r_m) = (residual(&modes.unit_force, 0), residual(&modes.unit_moment, 1));
+        let vectors: Vec<&[f64]> = modes
+            .shapes
+            .iter()
+            .map(|v| v.as_slice())
+            .chain([r_f.as_slice(), r_m.as_slice(), &modes.unit_force, &modes.unit_moment])
+            .collect();
+        let mut table = Vec::with_capacity((segments + 1) * vectors.len());
+        for i in 0..=segments {
+            let s = length * i as f64 / segments as f64;
+            for v in &vectors {
+                let (w, slope) = modes.at(v, s);
+                table.push([w, slope]);
+            }
+        }
+        let flat = |m: &DMatrix<f64>| {
+            (0..m.nrows())
+                .flat_map(|r| (0..m.ncols()).map(move |col| m[(r, col)]))
+                .collect()
+        };
+        Self {
+            a: flat(&a),
+            k: flat(&k),
+            c: flat(&c),
+            x: vec![0.0; dim],
+            prior: vec![0.0; dim],
+            table,
+            length,
+        }
+    }
+
+    /// Predict and correct with the measured (F, M).
+    fn update(&mut self, (f, m): (f64, f64)) {
+        let dim = self.x.len();
+        for r in 0..dim {
+            let row = &self.a[r * dim..(r + 1) * dim];
+            self.prior[r] = row.iter().zip(&self.x).map(|(a, x)| a * x).sum();
+        }
+        let predict = |row: &[f64]| -> f64 { row.iter().zip(&self.prior).map(|(c, x)| c * x).sum() };
+        let innovation = [f - predict(&self.c[..dim]), m - predict(&self.c[dim..])];
+        for r in 0..dim {
+            self.x[r] = self.prior[r] + self.k[2 * r] * innovation[0] + self.k[2 * r + 1] * innovation[1];
+        }
+    }
+
+    /// Correction, slope correction and velocity at point `i`, the plane's measured (F, M).
+    fn at(&self, i: usize, (f, m): (f64, f64)) -> (f64, f64, f64) {
+        let n = (self.x.len() - 4) / 2;
+        let row = &self.table[i * (n + 4)..(i + 1) * (n + 4)];
+        let (u, tip_moment) = (self.x[2 * n], self.x[2 * n + 1]);
+        let weights = (0..n)
+            .map(|k| self.x[k])
+            .chain([u, tip_moment, -f, -(m - self.length * f)]);
+        let (mut d, mut t) = (0.0, 0.0);
+        for (wgt, [w, slope]) in weights.zip(row) {
+            d += wgt * w;
+            t += wgt * slope;
+        }
+        let v = (0..n).map(|k| self.x[n + k] * row[k][0]).sum();
+        (d, t, v)
+    }
+}
+
+/// The steady-state Kalman gain of `x' = A x + w`, `y = C x + v` (covariances Q, R), by
+/// iterating the Riccati recursion to its fixed point.
+fn steady_gain(a: &DMatrix<f64>, c: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>) -> DMatrix<f64> {
+    let dim = a.nrows();
+    let mut p = DMatrix::<f64>::identity(dim, dim) * 1e-6;
+    let mut gain = DMatrix::<f64>::zeros(dim, c.nrows());
+    for _ in 0..200_000 {
+        let prior = a * &p * a.transpose() + q;
+        let s = c * &prior * c.transpose() + r;
+        let Some(s_inv) = s.try_inverse() else { break };
+        let next_gain = &prior * c.transpose() * s_inv;
+        let next = (DMatrix::identity(dim, dim) - &next_gain * c) * &prior;
+        let p_sym = (&next + next.transpose()) * 0.5;
+        let change = (&next_gain - &gain).abs().max();
+        gain = next_gain;
+        p = p_sym;
+        if change < 1e-13 * (1.0 + gain.abs().max()) {
+            break;
+        }
+    }
+    gain
+}

@@ -1,0 +1,116 @@
+//! The moving shape from the base wrench ([`rodshape::dynamics::ModalObserver`]) against
+//! the simulator's moving rod (a discrete Cosserat rod of 30 elements; tests/it/dynamics.rs
+//! checks it against PyElastica), sampled at 1 kHz: how much closer to the truth its tip
+//! is than the quasi-static estimate's, at f1, at 1.5 f1 and after a release.
+
+use glam::DVec3;
+use rodshape::dynamics::ModalObserver;
+use rodshape::estimator::Estimator;
+use rodshape::rod::Rod;
+use rodshape::scene::moving::MovingRod;
+use rodshape::scene::{Effects, LoadProgram, Scene, SceneDynamics, SensorTable};
+use rodshape::scheme::Scheme;
+use rodshape::wrench::BaseWrench;
+
+/// The issue's rod: L = 1 m, EI = 1 N·m², rho A = 0.1 kg/m (f1 = 1.7696 Hz), 5% damping
+/// in mode 1 (1.1 /s), a solid section of radius 2 cm.
+fn rod() -> Rod {
+    Rod::from_toml_str(
+        "length = 1.0\n[stiffness]\ntwist = 0.6666666666666666\nbend_y = 1.0\nbend_z = 1.0\n\
+         [section]\nradius = 0.02\n[dynamics]\ndamping = 1.1\nlinear_density = 0.1\n",
+    )
+    .unwrap()
+}
+
+const F1: f64 = 1.769_582_784_540_699_7;
+const RATE: f64 = 1000.0;
+
+/// Tip errors (RMS, max, in L) of the quasi-static and the dynamic estimate over
+/// `[from, to]` s of a scene playing `load`.
+fn errors(load: LoadProgram, from: f64, to: f64) -> ([f64; 2], [f64; 2], f64) {
+    let rod = rod();
+    let scene = Scene::new(rod.clone(), SensorTable::default(), load, Effects::default())
+        .unwrap()
+        .with_dynamics(SceneDynamics {
+            damping: None,
+            elements: 30,
+        })
+        .unwrap();
+    let mut truth = MovingRod::new(&scene, scene.dynamics.as_ref().unwrap()).unwrap();
+    let mut estimator = Estimator::new(&rod, Scheme::Rk4, 32).unwrap();
+    let mut observer = ModalObserver::new(&rod, 32, 1.0 / RATE).unwrap();
+    let mut shape = estimator.new_shape();
+    let mut velocities = vec![DVec3::ZERO; 33];
+    let (mut qs, mut dy) = ([0.0f64; 2], [0.0f64; 2]);
+    let (mut count, mut amplitude) = (0usize, 0.0f64);
+    let steps = (to * RATE).round() as usize;
+    for k in 1..=steps {
+        let t = k as f64 / RATE;
+        let wrench: BaseWrench = truth.at(&scene, t);
+        let true_tip = truth.shape().tip();
+        estimator.estimate(&wrench, &mut shape).unwrap();
+        let quasi_static = shape.tip();
+        observer.update(&wrench, DVec3::ZERO);
+        observer.correct(&mut shape, &mut velocities);
+        assert!(shape.is_finite());
+        if t >= from {
+            let (e_qs, e_dy) = ((quasi_static - true_tip).length(), (shape.tip() - true_tip).length());
+            qs = [qs[0] + e_qs * e_qs, qs[1].max(e_qs)];
+            dy = [dy[0] + e_dy * e_dy, dy[1].max(e_dy)];
+            amplitude = amplitude.max(true_tip.z.abs());
+            count += 1;
+        }
+    }
+    let rms = |a: [f64; 2]| [(a[0] / count as f64).sqrt(), a[1]];
+    (rms(qs), rms(dy), amplitude)
+}
+
+fn sine(hz: f64, amplitude: f64) -> LoadProgram {
+    LoadProgram::Sine {
+        mean_force: [0.0; 3],
+        mean_moment: [0.0; 3],
+        amplitude_force: [0.0, 0.0, amplitude],
+        amplitude_moment: [0.0; 3],
+        frequency_hz: hz,
+        phase: 0.0,
+    }
+}
+
+/// The quasi-static and the moving estimate's tip RMS errors, and the ratio, logged.
+fn ratio(name: &str, load: LoadProgram, from: f64, to: f64) -> f64 {
+    let (qs, dy, amplitude) = errors(load, from, to);
+    let r = qs[0] / dy[0];
+    eprintln!(
+        "{name}: tip amplitude {amplitude:.3} L; quasi-static RMS {:.2e} max {:.2e}; moving RMS {:.2e} max {:.2e} (L): {r:.1} times closer",
+        qs[0], qs[1], dy[0], dy[1]
+    );
+    r
+}
+
+fn release(force: f64) -> LoadProgram {
+    LoadProgram::Release {
+        force: [0.0, 0.0, force],
+        moment: [0.0; 3],
+        at_s: 1.0,
+    }
+}
+
+/// Small motions (tip amplitude 0.03 L), where the linear modal filter holds: at f1 and at
+/// 1.5 f1 at least five times closer (measured 22 and 9.8 times, 2026-12-23), after a
+/// release three (3.8).
+#[test]
+fn small_motions_are_several_times_closer_than_the_quasi_static_estimate() {
+    assert!(ratio("sine at f1, 0.03 L", sine(F1, 0.009), 4.0, 10.0) > 5.0);
+    assert!(ratio("sine at 1.5 f1, 0.03 L", sine(1.5 * F1, 0.09), 4.0, 10.0) > 5.0);
+    assert!(ratio("release from 0.03 L", release(0.1), 1.0, 5.0) > 3.0);
+}
+
+/// The issue's motions (tip amplitude 0.3 L): the correction is linear, the rod not, and
+/// the gain falls to 3.0, 2.1 and 2.2 times (measured 2026-12-23; the issue's target is 5,
+/// docs/limits.md says what is missing).
+#[test]
+fn large_motions_are_still_closer_than_the_quasi_static_estimate() {
+    assert!(ratio("sine at f1, 0.3 L", sine(F1, 0.09), 4.0, 10.0) > 2.5);
+    assert!(ratio("sine at 1.5 f1, 0.24 L", sine(1.5 * F1, 0.9), 4.0, 10.0) > 1.8);
+    assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 2.0);
+}
