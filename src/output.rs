@@ -31,6 +31,10 @@ pub mod flags {
     /// The live base pose (`--base-pose`) was older than `--max-pose-age-ms`, or none had
     /// come yet: the gravity may not be the base's now.
     pub const STALE_GRAVITY: u32 = 1 << 5;
+    /// The live base pose (`--base-pose`) turns fast enough that the acceleration its rotation
+    /// gives the rod, which the estimate does not model, may move the shape by more than 1%
+    /// of the rod's length (`rodshape::daemon::base_pose::rotating_base_limit`).
+    pub const ROTATING_BASE: u32 = 1 << 6;
     /// Sensor status: the sensor skipped samples.
     pub const APP_TOOK_TOO_LONG: u32 = 1 << 8;
     /// Sensor status: over range.
@@ -43,13 +47,14 @@ pub mod flags {
     pub const OTHER_STATUS: u32 = 1 << 12;
 
     /// Names, in output order.
-    pub const NAMES: [(u32, &str); 11] = [
+    pub const NAMES: [(u32, &str); 12] = [
         (DEADLINE_MISS, "deadline_miss"),
         (CORRECTOR_RESIDUAL, "corrector_residual"),
         (UNRESOLVED, "unresolved"),
         (STRAIN_LIMIT, "strain_limit"),
         (UNOBSERVABLE, "unobservable"),
         (STALE_GRAVITY, "stale_gravity"),
+        (ROTATING_BASE, "rotating_base"),
         (APP_TOOK_TOO_LONG, "app_took_too_long"),
         (OVERRANGE, "overrange"),
         (INVALID_MEASUREMENTS, "invalid_measurements"),

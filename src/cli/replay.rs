@@ -235,9 +235,15 @@ fn differences(
         out.push("tip rotation");
     }
     // deadline_miss and stale_gravity depend on the machine's timing (when a sample and a
-    // base pose arrived), unobservable on the run's --uncertainty sources (not in the
-    // recording): not published results to reproduce.
-    let replayable = |name: &str| !matches!(name, "deadline_miss" | "stale_gravity" | "unobservable");
+    // base pose arrived), rotating_base on the base poses (not in the recording),
+    // unobservable on the run's --uncertainty sources (not in the recording): not published
+    // results to reproduce.
+    let replayable = |name: &str| {
+        !matches!(
+            name,
+            "deadline_miss" | "stale_gravity" | "rotating_base" | "unobservable"
+        )
+    };
     let expected: Vec<&str> = flags::NAMES
         .iter()
         .filter(|(bit, name)| flags & bit != 0 && replayable(name))
@@ -331,8 +337,8 @@ fn differences_with_loads(
 }
 
 /// The replayed estimate of a recorded sample as the daemon would publish it; what
-/// depended on when a base pose came (stale_gravity) and the gravity are the run's, as
-/// recorded.
+/// depended on the base poses (stale_gravity, rotating_base) and the gravity are the run's,
+/// as recorded.
 fn replayed_record(
     sample: &RecordedWrench,
     config: (Scheme, usize),
@@ -351,10 +357,14 @@ fn replayed_record(
     e.segments = config.1;
     e.positions.extend_from_slice(&shape.positions);
     e.tip_rotation = shape.tip_rotation();
-    if recorded.is_some_and(|(_, r)| r.flags.iter().any(|f| f == "stale_gravity")) {
-        e.flags = bits | flags::STALE_GRAVITY;
-    } else {
-        e.flags = bits;
+    e.flags = bits;
+    for (bit, name) in [
+        (flags::STALE_GRAVITY, "stale_gravity"),
+        (flags::ROTATING_BASE, "rotating_base"),
+    ] {
+        if recorded.is_some_and(|(_, r)| r.flags.iter().any(|f| f == name)) {
+            e.flags |= bit;
+        }
     }
     e.gravity = recorded.and_then(|(_, r)| r.gravity).map(glam::DVec3::from_array);
     e

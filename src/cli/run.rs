@@ -116,12 +116,15 @@ pub struct RunArgs {
     #[arg(long, value_name = "W,X,Y,Z", allow_hyphen_values = true)]
     base_orientation: Option<String>,
     /// A live stream of the base's orientation in the world (world z up): udp://127.0.0.1:PORT
-    /// (JSON datagrams {"t": seconds, "orientation": [w, x, y, z]}; loopback only, an IP
-    /// address, port 0: a free one) or ros2:/tf (the transforms from --world-frame down to
-    /// --base-frame). Each sample takes the newest orientation's gravity, R^T (0, 0, -9.81)
-    /// m/s²; one older than --max-pose-age-ms (or none yet: then --base-orientation's or the
-    /// rod file's gravity) flags it stale_gravity. Needs the rod's mass. With --sensor sim:
-    /// and a scene with [base_pose], the simulator publishes its base orientation there.
+    /// (JSON datagrams {"t": seconds, "orientation": [w, x, y, z]}, optionally with
+    /// "acceleration": [ax, ay, az], the base's in the world frame, m/s², gravity not
+    /// included; loopback only, an IP address, port 0: a free one) or ros2:/tf (the
+    /// transforms from --world-frame down to --base-frame). Each sample takes the newest
+    /// pose's apparent gravity, R^T ((0, 0, -9.81) - a) m/s²; one older than
+    /// --max-pose-age-ms (or none yet: then --base-orientation's or the rod file's gravity)
+    /// flags it stale_gravity; a base turning fast enough to move the shape by 1% of L
+    /// flags it rotating_base. Needs the rod's mass. With --sensor sim: and a scene with
+    /// [base_pose], the simulator publishes its base orientation there.
     #[arg(long, value_name = "udp://127.0.0.1:PORT|ros2:/tf")]
     base_pose: Option<String>,
     /// A sample whose newest base pose arrived longer ago than this is flagged stale_gravity, ms.

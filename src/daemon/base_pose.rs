@@ -4,9 +4,11 @@
 //! turning robot flange is turned with it.
 //!
 //! - [`parse_datagram`]: the UDP stream's datagrams, `{"t": seconds, "orientation": [w, x, y, z]}`
-//!   (the base's orientation in a world with z up, `v_world = R v_base`), checked: finite
-//!   numbers, a unit quaternion within [`UNIT_TOLERANCE`]; anything else is counted and
-//!   said, never used.
+//!   (the base's orientation in a world with z up, `v_world = R v_base`), optionally with
+//!   `"acceleration": [ax, ay, az]` (the base's linear acceleration, world frame, m/s²,
+//!   gravity not included), checked: finite numbers, a unit quaternion within
+//!   [`UNIT_TOLERANCE`], an acceleration within [`MAX_ACCELERATION`]; anything else is
+//!   counted and said, never used.
 //! - Only one sender is heard ([`BasePoseSpec::Udp`]): the one named with
 //!   `udp://BIND?from=IP:PORT`, else the simulator of the same run, else the first that
 //!   sends a good pose (said); a datagram from any other is refused.
@@ -16,8 +18,11 @@
 //!   used, the next good one is taken as the new start (a sender that restarted).
 //! - Each refusal is counted by its reason ([`PoseCounts`]) for the status line and the summary.
 //! - [`PoseInput`]: the reader thread's end (the UDP reader here, the ROS 2 `/tf` reader
-//!   in [`crate::ros2`]): checks an orientation, turns it into gravity in the base frame
-//!   (`R^T (0, 0, -9.81)` m/s², as `--base-orientation`), and writes it into the slot.
+//!   in [`crate::ros2`]): checks an orientation, turns it into the apparent gravity in the
+//!   base frame (`R^T (g - a)` with `g = (0, 0, -9.81)` m/s²: `R^T g` as
+//!   `--base-orientation` without an acceleration), and writes it into the slot, with the
+//!   base's angular speed and acceleration estimated from the successive orientations
+//!   ([`Spin`]: the `rotating_base` flag, [`rotating_base_limit`]).
 //! - [`BasePoseStream`]: the estimating thread's end: [`BasePoseStream::newest`] reads the
 //!   slot without waiting and without allocating.
 //!
@@ -54,6 +59,47 @@ pub const MAX_AHEAD: f64 = 1.0;
 /// After this long without a pose used, the next good one starts the stream's time anew.
 pub const RESYNC_AFTER: Duration = Duration::from_secs(5);
 
+/// The largest base acceleration taken, m/s² (20 g): a robot's flange reaches a few g; a
+/// larger value is a unit mistake (mm/s²) or a broken sender, refused.
+pub const MAX_ACCELERATION: f64 = 20.0 * STANDARD_GRAVITY;
+
+/// The base's angular velocity is the rotation between two orientations at least this far
+/// apart in the poses' time, s: a finite difference over a short interval amplifies the
+/// orientations' noise (by 1/dt, and 1/dt² for the angular acceleration).
+pub const SPIN_INTERVAL: f64 = 0.01;
+
+/// The quasi-static error the base's unmodelled rotation may cause before a sample is
+/// flagged `rotating_base`, as a fraction of the rod's length.
+pub const ROTATION_ERROR: f64 = 0.01;
+
+/// The acceleration at the rod's far end due to the base's rotation, `(|dω/dt| + |ω|²) L`
+/// (m/s²), above which the quasi-static shape is wrong by more than [`ROTATION_ERROR`] x L
+/// (the `rotating_base` flag); infinite for a rod without mass.
+///
+/// A rotating base moves the rod's points (at rest relative to the base) with
+/// `dω/dt × r + ω × (ω × r)` on top of the base point's acceleration: a load per length of
+/// at most `ρA q s` with `q = |dω/dt| + |ω|²`, growing from zero at the base. The measured
+/// base wrench holds it, and the estimate, which does not model it, carries its resultant
+/// to the tip instead: in the linear (small deflection) cantilever a triangular load of
+/// tip value `ρA a` (`a = q L`) moves the tip by `11 ρA a L⁴ / (120 EI)`, the same load's
+/// base wrench put at the tip by `10 ρA a L⁴ / (120 EI)`: the estimate is wrong by
+/// `ρA a L⁴ / (120 EI)`, which is `ROTATION_ERROR L` at `a = 120 ROTATION_ERROR EI / (ρA L³)`
+/// (with the smallest bending stiffness along the rod).
+pub fn rotating_base_limit(rod: &crate::Rod) -> f64 {
+    let Some(density) = rod.linear_density().filter(|d| *d > 0.0) else {
+        return f64::INFINITY;
+    };
+    let ei = [0.0, 1.0]
+        .into_iter()
+        .chain(rod.breakpoints())
+        .map(|u| {
+            let k = rod.stiffness_at(u * rod.length);
+            k.y.min(k.z)
+        })
+        .fold(f64::INFINITY, f64::min);
+    120.0 * ROTATION_ERROR * ei / (density * rod.length.powi(3))
+}
+
 /// One base orientation as the estimating thread takes it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BasePose {
@@ -61,10 +107,24 @@ pub struct BasePose {
     pub t: f64,
     /// The base's orientation in the world (unit, w >= 0 not required).
     pub orientation: DQuat,
-    /// Gravity in the base frame, m/s².
+    /// The apparent gravity in the base frame, `R^T (g - a)`, m/s² (`R^T g` without an
+    /// acceleration).
     pub gravity: DVec3,
     /// When it arrived on this host.
     pub arrival: Instant,
+    /// The base's angular speed `|ω|`, rad/s, from the successive orientations ([`Spin`]).
+    pub angular_speed: f64,
+    /// The magnitude of the base's angular acceleration `|dω/dt|`, rad/s² ([`Spin`]).
+    pub angular_acceleration: f64,
+}
+
+impl BasePose {
+    /// The bound of the acceleration, m/s², that the base's rotation gives a point at
+    /// distance `reach` m from the base point (at rest relative to the base):
+    /// `(|dω/dt| + |ω|²) reach`.
+    pub fn rotation_acceleration(&self, reach: f64) -> f64 {
+        (self.angular_acceleration + self.angular_speed * self.angular_speed) * reach
+    }
 }
 
 /// Why a streamed orientation was not used.
@@ -74,6 +134,14 @@ pub enum PoseRejection {
     /// Not the datagram's JSON object.
     #[error("not {{\"t\": seconds, \"orientation\": [w, x, y, z]}}: {0}")]
     Syntax(String),
+    /// An acceleration that is not finite or beyond [`MAX_ACCELERATION`].
+    #[error(
+        "acceleration {acceleration:?} m/s²: not finite or beyond 20 g ({MAX_ACCELERATION} m/s²; world frame, m/s², gravity not included): refused"
+    )]
+    Acceleration {
+        /// The acceleration given, world frame.
+        acceleration: [f64; 3],
+    },
     /// A NaN or infinity (JSON has none; some senders write `NaN` anyway).
     #[error("a value is NaN or infinite (t = {t}, orientation {orientation:?}): refused")]
     NonFinite {
@@ -126,11 +194,15 @@ pub enum PoseRejection {
 struct Datagram {
     t: f64,
     orientation: [f64; 4],
+    #[serde(default)]
+    acceleration: [f64; 3],
 }
 
-/// Parses one datagram of the UDP stream: `{"t": seconds, "orientation": [w, x, y, z]}`
-/// (other keys are ignored). Returns the time and the unit quaternion (normalised).
-pub fn parse_datagram(bytes: &[u8]) -> Result<(f64, DQuat), PoseRejection> {
+/// Parses one datagram of the UDP stream: `{"t": seconds, "orientation": [w, x, y, z]}`,
+/// optionally with `"acceleration": [ax, ay, az]` (world frame, m/s², gravity not
+/// included; absent: zero); other keys are ignored. Returns the time, the unit quaternion
+/// (normalised) and the acceleration.
+pub fn parse_datagram(bytes: &[u8]) -> Result<(f64, DQuat, DVec3), PoseRejection> {
     let d: Datagram = serde_json::from_slice(bytes).map_err(|e| {
         let text = String::from_utf8_lossy(bytes);
         if text.contains("NaN") || text.contains("Infinity") {
@@ -142,7 +214,78 @@ pub fn parse_datagram(bytes: &[u8]) -> Result<(f64, DQuat), PoseRejection> {
             PoseRejection::Syntax(e.to_string())
         }
     })?;
-    check(d.t, d.orientation)
+    let (t, q) = check(d.t, d.orientation)?;
+    Ok((t, q, check_acceleration(d.acceleration)?))
+}
+
+/// Checks a base acceleration (world frame, m/s²): finite, within [`MAX_ACCELERATION`].
+pub fn check_acceleration(a: [f64; 3]) -> Result<DVec3, PoseRejection> {
+    let v = DVec3::from_array(a);
+    // (A NaN fails the comparison: refused too.)
+    if v.length() <= MAX_ACCELERATION {
+        Ok(v)
+    } else {
+        Err(PoseRejection::Acceleration { acceleration: a })
+    }
+}
+
+/// The apparent gravity in the base frame of a base at orientation `q` accelerating by `a`
+/// (world frame, m/s², gravity not included): `R^T (g - a)`, `g = (0, 0, -9.81)` m/s².
+/// A base accelerating up by `a` makes the rod heavier by `a / 9.81` of its weight; in free
+/// fall (`a = g`) it weighs nothing.
+pub fn apparent_gravity(q: DQuat, a: DVec3) -> DVec3 {
+    q.normalize().inverse() * (DVec3::new(0.0, 0.0, -STANDARD_GRAVITY) - a)
+}
+
+/// The base's angular velocity and acceleration from its successive orientations: finite
+/// differences over the poses' times, the velocity between two orientations at least
+/// [`SPIN_INTERVAL`] apart (the rotation between them over their interval, at their middle
+/// time), the acceleration between two such velocities. Zero until known (two, three
+/// orientations); started anew with the stream's time (a sender that restarted).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Spin {
+    /// The orientation the next velocity is taken from, and its time.
+    anchor: Option<(f64, DQuat)>,
+    /// The last velocity (base frame, rad/s) and its (middle) time.
+    rate: Option<(f64, DVec3)>,
+    speed: f64,
+    acceleration: f64,
+}
+
+impl Spin {
+    /// Takes the orientation `q` at time `t` (not before the last one's); returns the
+    /// angular speed (rad/s) and the magnitude of the angular acceleration (rad/s²).
+    pub fn update(&mut self, t: f64, q: DQuat) -> (f64, f64) {
+        let Some((t0, q0)) = self.anchor else {
+            self.anchor = Some((t, q));
+            return (self.speed, self.acceleration);
+        };
+        let dt = t - t0;
+        if dt >= SPIN_INTERVAL {
+            // The turn from the older orientation to this one, in the base frame, by the
+            // shorter way; its angle by atan2 (exact for small turns, unlike acos).
+            let mut turn = q0.inverse() * q;
+            if turn.w < 0.0 {
+                turn = -turn;
+            }
+            let v = DVec3::new(turn.x, turn.y, turn.z);
+            let sin = v.length();
+            let rotation = if sin > 0.0 {
+                v * (2.0 * sin.atan2(turn.w) / sin)
+            } else {
+                DVec3::ZERO
+            };
+            let omega = rotation / dt;
+            let middle = 0.5 * (t + t0);
+            if let Some((tp, wp)) = self.rate {
+                self.acceleration = (omega - wp).length() / (middle - tp);
+            }
+            self.rate = Some((middle, omega));
+            self.speed = omega.length();
+            self.anchor = Some((t, q));
+        }
+        (self.speed, self.acceleration)
+    }
 }
 
 /// Checks a time and a quaternion `[w, x, y, z]`: finite, norm 1 within [`UNIT_TOLERANCE`].
@@ -274,8 +417,9 @@ enum Heard {
     Nobody,
 }
 
-/// Words of the slot: t, w, x, y, z, gx, gy, gz, arrival (ns since the slot's epoch).
-const WORDS: usize = 9;
+/// Words of the slot: t, w, x, y, z, gx, gy, gz, arrival (ns since the slot's epoch),
+/// angular speed, angular acceleration.
+const WORDS: usize = 11;
 
 struct Slot {
     sequence: AtomicU64,
@@ -302,6 +446,8 @@ impl PoseWriter {
             pose.gravity.y.to_bits(),
             pose.gravity.z.to_bits(),
             arrival,
+            pose.angular_speed.to_bits(),
+            pose.angular_acceleration.to_bits(),
         ];
         let s = self.slot.sequence.load(Ordering::Relaxed);
         self.slot.sequence.store(s.wrapping_add(1), Ordering::Relaxed);
@@ -332,6 +478,8 @@ pub struct PoseCounters {
     pub not_unit: AtomicU64,
     /// Of them: malformed, NaN or infinite.
     pub malformed: AtomicU64,
+    /// Of them: an acceleration not finite or beyond 20 g.
+    pub acceleration: AtomicU64,
 }
 
 impl PoseCounters {
@@ -347,6 +495,7 @@ impl PoseCounters {
             ahead: load(&self.ahead),
             not_unit: load(&self.not_unit),
             malformed: load(&self.malformed),
+            acceleration: load(&self.acceleration),
         }
     }
 }
@@ -358,7 +507,7 @@ pub struct PoseCounts {
     pub received: u64,
     /// Orientations used (written into the slot).
     pub accepted: u64,
-    /// Orientations refused, all reasons (the sum of the five below).
+    /// Orientations refused, all reasons (the sum of the six below).
     pub rejected: u64,
     /// Refused: from another sender than the stream's.
     pub foreign: u64,
@@ -370,6 +519,8 @@ pub struct PoseCounts {
     pub not_unit: u64,
     /// Refused: malformed, NaN or infinite.
     pub malformed: u64,
+    /// Refused: an acceleration not finite or beyond 20 g.
+    pub acceleration: u64,
 }
 
 impl PoseCounts {
@@ -381,6 +532,7 @@ impl PoseCounts {
             (self.ahead, "time ahead of the host clock"),
             (self.not_unit, "not a unit quaternion"),
             (self.malformed, "malformed"),
+            (self.acceleration, "acceleration beyond 20 g"),
         ]
         .iter()
         .filter(|(n, _)| *n > 0)
@@ -407,15 +559,19 @@ pub struct PoseInput {
     heard: Option<SocketAddr>,
     /// The time and arrival of the last pose used.
     last: Option<(f64, Instant)>,
+    /// The base's rotation from the poses used.
+    spin: Spin,
 }
 
 impl PoseInput {
-    /// One orientation `[w, x, y, z]` at sender time `t`, arrived at `arrival`: checked, then
-    /// written into the slot (the newest holds), else counted and said.
-    pub fn offer(&mut self, t: f64, wxyz: [f64; 4], arrival: Instant) {
+    /// One orientation `[w, x, y, z]` at sender time `t` with the base's acceleration
+    /// (world frame, m/s², gravity not included; zero when not known), arrived at
+    /// `arrival`: checked, then written into the slot (the newest holds), else counted and
+    /// said.
+    pub fn offer(&mut self, t: f64, wxyz: [f64; 4], acceleration: [f64; 3], arrival: Instant) {
         self.counters.received.fetch_add(1, Ordering::Relaxed);
-        match check(t, wxyz) {
-            Ok((t, q)) => self.accept(t, q, arrival),
+        match check(t, wxyz).and_then(|(t, q)| Ok((t, q, check_acceleration(acceleration)?))) {
+            Ok((t, q, a)) => self.accept(t, q, a, arrival),
             Err(e) => self.reject(&e),
         }
     }
@@ -444,23 +600,33 @@ impl PoseInput {
         Ok(())
     }
 
-    /// A checked unit quaternion: used if its time follows the last one's.
-    fn accept(&mut self, t: f64, q: DQuat, arrival: Instant) {
+    /// A checked unit quaternion and acceleration: used if its time follows the last one's.
+    fn accept(&mut self, t: f64, q: DQuat, acceleration: DVec3, arrival: Instant) {
         if let Err(e) = self.in_time(t, arrival) {
             return self.reject(&e);
         }
+        // A stream that starts (anew: a new sender, a resync) has no rotation known yet.
+        if self
+            .last
+            .is_none_or(|(_, at)| arrival.saturating_duration_since(at) >= RESYNC_AFTER)
+        {
+            self.spin = Spin::default();
+        }
         self.last = Some((t, arrival));
-        let gravity = gravity_in_base(q);
+        let gravity = apparent_gravity(q, acceleration);
+        let (angular_speed, angular_acceleration) = self.spin.update(t, q);
         self.writer.write(&BasePose {
             t,
             orientation: q,
             gravity,
             arrival,
+            angular_speed,
+            angular_acceleration,
         });
         if self.first {
             self.first = false;
             self.say(format!(
-                "first base pose (t = {t}): orientation [{}, {}, {}, {}], gravity in the base frame {gravity} m/s²",
+                "first base pose (t = {t}): orientation [{}, {}, {}, {}], acceleration {acceleration} m/s² (world), apparent gravity in the base frame {gravity} m/s²",
                 q.w, q.x, q.y, q.z
             ));
         }
@@ -487,6 +653,7 @@ impl PoseInput {
             PoseRejection::Ahead { .. } => &c.ahead,
             PoseRejection::NotUnit { .. } => &c.not_unit,
             PoseRejection::Syntax(_) | PoseRejection::NonFinite { .. } => &c.malformed,
+            PoseRejection::Acceleration { .. } => &c.acceleration,
         };
         reason.fetch_add(1, Ordering::Relaxed);
     }
@@ -504,7 +671,7 @@ impl PoseInput {
     pub fn datagram(&mut self, bytes: &[u8], arrival: Instant) {
         self.counters.received.fetch_add(1, Ordering::Relaxed);
         match parse_datagram(bytes) {
-            Ok((t, q)) => self.accept(t, q, arrival),
+            Ok((t, q, a)) => self.accept(t, q, a, arrival),
             Err(e) => self.reject(&e),
         }
     }
@@ -596,6 +763,7 @@ impl BasePoseStream {
             sender: Arc::clone(&sender),
             heard: None,
             last: None,
+            spin: Spin::default(),
         };
         (
             Self {
@@ -742,6 +910,8 @@ impl BasePoseStream {
             orientation: DQuat::from_xyzw(f(2), f(3), f(4), f(1)),
             gravity: DVec3::new(f(5), f(6), f(7)),
             arrival: self.slot.epoch + Duration::from_nanos(v[8]),
+            angular_speed: f(9),
+            angular_acceleration: f(10),
         });
         self.last
     }
@@ -797,11 +967,11 @@ mod tests {
 
     #[test]
     fn datagrams_are_checked() {
-        let (t, q) = parse_datagram(br#"{"t": 1.5, "orientation": [1, 0, 0, 0], "frame": "flange"}"#).unwrap();
-        assert_eq!((t, q), (1.5, DQuat::IDENTITY));
+        let (t, q, a) = parse_datagram(br#"{"t": 1.5, "orientation": [1, 0, 0, 0], "frame": "flange"}"#).unwrap();
+        assert_eq!((t, q, a), (1.5, DQuat::IDENTITY, DVec3::ZERO));
         let h = std::f64::consts::FRAC_1_SQRT_2;
         let text = format!(r#"{{"t":0,"orientation":[{h},0,{h},0]}}"#);
-        let (_, q) = parse_datagram(text.as_bytes()).unwrap();
+        let (_, q, _) = parse_datagram(text.as_bytes()).unwrap();
         // A quarter turn about y: the world's -z is the base's +x.
         assert!((gravity_in_base(q) - DVec3::new(9.81, 0.0, 0.0)).length() < 1e-14);
         for (bad, says) in [
@@ -819,6 +989,86 @@ mod tests {
         // Within the tolerance: normalised.
         let (_, q) = check(0.0, [1.0005, 0.0, 0.0, 0.0]).unwrap();
         assert!((q.length() - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn accelerations_are_checked_and_make_the_apparent_gravity() {
+        let (_, q, a) =
+            parse_datagram(br#"{"t": 2, "orientation": [1, 0, 0, 0], "acceleration": [0, 0, 9.81]}"#).unwrap();
+        // Accelerating up by g: twice the weight, exactly.
+        assert_eq!(apparent_gravity(q, a), DVec3::new(0.0, 0.0, -2.0 * STANDARD_GRAVITY));
+        // Free fall: none.
+        assert_eq!(apparent_gravity(q, DVec3::new(0.0, 0.0, -9.81)), DVec3::ZERO);
+        // The acceleration is the world's: after a quarter turn about y the world's +x is the
+        // base's +z, and accelerating along it weighs the rod towards the base's -z.
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let quarter = DQuat::from_xyzw(0.0, h, 0.0, h);
+        let g = apparent_gravity(quarter, DVec3::new(2.0, 0.0, 0.0));
+        assert!((g - DVec3::new(9.81, 0.0, -2.0)).length() < 1e-14, "{g}");
+        assert_eq!(apparent_gravity(quarter, DVec3::ZERO), gravity_in_base(quarter));
+        assert!(check_acceleration([0.0, 0.0, MAX_ACCELERATION]).is_ok());
+        for (bad, says) in [
+            (
+                &br#"{"t":0,"orientation":[1,0,0,0],"acceleration":[0,0,197]}"#[..],
+                "beyond 20 g",
+            ),
+            (
+                br#"{"t":0,"orientation":[1,0,0,0],"acceleration":[1e300,1e300,0]}"#,
+                "beyond 20 g",
+            ),
+            (br#"{"t":0,"orientation":[1,0,0,0],"acceleration":[0,0]}"#, "not {"),
+            (br#"{"t":0,"orientation":[1,0,0,0],"acceleration":[0,NaN,0]}"#, "NaN"),
+        ] {
+            let e = parse_datagram(bad).unwrap_err().to_string();
+            assert!(e.contains(says), "{e}");
+        }
+        // Offered (the ROS 2 path): a NaN is refused as beyond, and counted so.
+        let (stream, mut input) = BasePoseStream::new("test");
+        let now = Instant::now();
+        input.offer(0.0, [1.0, 0.0, 0.0, 0.0], [f64::NAN, 0.0, 0.0], now);
+        input.offer(0.0, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 300.0], now);
+        input.offer(0.0, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 9.81], now);
+        let c = stream.counts();
+        assert_eq!((c.accepted, c.rejected, c.acceleration), (1, 2, 2), "{c:?}");
+        assert_eq!(c.reasons(), "2 acceleration beyond 20 g");
+    }
+
+    #[test]
+    fn the_spin_is_the_orientations_finite_differences() {
+        // A constant turn rate about an oblique axis, poses every 1 ms: the rate after the
+        // first interval, no angular acceleration.
+        let axis = DVec3::new(1.0, 2.0, 2.0) / 3.0;
+        let mut spin = Spin::default();
+        assert_eq!(spin.update(0.0, DQuat::IDENTITY), (0.0, 0.0));
+        let mut last = (0.0, 0.0);
+        for k in 1..=100 {
+            let t = k as f64 * 1e-3;
+            last = spin.update(t, DQuat::from_axis_angle(axis, 3.0 * t));
+        }
+        assert!((last.0 - 3.0).abs() < 1e-9 && last.1 < 1e-6, "{last:?}");
+        // A uniformly accelerated turn, angle 2.5 t², from a tilted start: 5 rad/s² (the
+        // differences are exact for a quadratic angle: the mean rate over an interval is the
+        // rate at its middle).
+        let start = DQuat::from_rotation_x(0.7);
+        let mut spin = Spin::default();
+        for k in 0..=200 {
+            let t = k as f64 * 1e-3;
+            last = spin.update(t, start * DQuat::from_axis_angle(axis, 2.5 * t * t));
+        }
+        assert!((last.1 - 5.0).abs() < 1e-6, "{last:?}");
+        // The rate at the middle of the last interval (10 to 11 ms: the times' rounding).
+        assert!((5.0 * 0.189..=5.0 * 0.195 + 1e-9).contains(&last.0), "{last:?}");
+        // A still base: nothing, whatever its orientation.
+        let mut spin = Spin::default();
+        for k in 0..100 {
+            last = spin.update(k as f64 * 1e-3, start);
+        }
+        assert_eq!(last, (0.0, 0.0));
+        // 1 m, 0.2 kg/m, EI = 1 N m²: 1.2 EI / (rho A L³) = 6 m/s²; no mass: never.
+        let rod = crate::Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
+        assert_eq!(rotating_base_limit(&rod), f64::INFINITY);
+        let rod = rod.with_gravity(0.2, DVec3::new(0.0, 0.0, -9.81)).unwrap();
+        assert!((rotating_base_limit(&rod) - 6.0).abs() < 1e-12);
     }
 
     #[test]
@@ -876,6 +1126,8 @@ mod tests {
                     orientation: DQuat::from_xyzw(c + 1.0, c + 2.0, c + 3.0, c),
                     gravity: DVec3::new(c + 4.0, c + 5.0, c + 6.0),
                     arrival: Instant::now(),
+                    angular_speed: c + 7.0,
+                    angular_acceleration: c + 8.0,
                 });
             }
             k
@@ -893,6 +1145,7 @@ mod tests {
                     [c, c + 1.0, c + 2.0, c + 3.0]
                 );
                 assert_eq!(p.gravity, DVec3::new(c + 4.0, c + 5.0, c + 6.0));
+                assert_eq!((p.angular_speed, p.angular_acceleration), (c + 7.0, c + 8.0));
                 assert!(c >= last, "the newest never goes back");
                 if c > last {
                     seen += 1;
@@ -911,15 +1164,15 @@ mod tests {
         let t0 = Instant::now();
         let at = |ms: u64| t0 + Duration::from_millis(ms);
         let id = [1.0, 0.0, 0.0, 0.0];
-        input.offer(10.0, id, at(0));
-        input.offer(10.1, id, at(100));
+        input.offer(10.0, id, [0.0; 3], at(0));
+        input.offer(10.1, id, [0.0; 3], at(100));
         // Back; ahead of the host's 0.2 s by more than MAX_AHEAD; equal is not back.
-        input.offer(10.05, id, at(200));
-        input.offer(11.5, id, at(300));
-        input.offer(10.1, id, at(300));
-        input.offer(10.1 + MAX_AHEAD, id, at(400));
+        input.offer(10.05, id, [0.0; 3], at(200));
+        input.offer(11.5, id, [0.0; 3], at(300));
+        input.offer(10.1, id, [0.0; 3], at(300));
+        input.offer(10.1 + MAX_AHEAD, id, [0.0; 3], at(400));
         // After RESYNC_AFTER without a pose used, the next good one starts anew.
-        input.offer(0.5, id, at(400) + RESYNC_AFTER);
+        input.offer(0.5, id, [0.0; 3], at(400) + RESYNC_AFTER);
         let c = stream.counts();
         assert_eq!((c.received, c.accepted, c.rejected), (7, 5, 2), "{c:?}");
         assert_eq!((c.went_back, c.ahead), (1, 1), "{c:?}");

@@ -65,6 +65,10 @@ pub(crate) struct Estimating {
     /// Before the first base pose: the fixed orientation's gravity, else the rod file's.
     fallback_gravity: DVec3,
     max_pose_age: Duration,
+    /// The rod's length, m, and the acceleration at its far end from the base's rotation
+    /// above which a sample is flagged `rotating_base`, m/s².
+    length: f64,
+    rotation_limit: f64,
     budget_ns: f64,
     controller: Controller,
     overload: Overload,
@@ -135,6 +139,8 @@ impl Estimating {
             gravity: config.gravity,
             fallback_gravity: config.gravity.unwrap_or(rod.default_gravity()),
             max_pose_age: config.max_pose_age,
+            length: rod.length,
+            rotation_limit: super::base_pose::rotating_base_limit(rod),
             budget_ns: config.budget_ns,
             controller: Controller::new(config.front.clone(), config.start, config.budget_ns, config.pinned),
             // The measured cost of a sample, and whether to shed (overload.rs: judged only
@@ -207,7 +213,7 @@ impl Estimating {
             return None;
         }
         let ci = self.controller.index();
-        let (gravity, pose_t, stale) = self.gravity_of(sample, feeds.base_pose.as_deref_mut());
+        let (gravity, pose_t, stale, rotating) = self.gravity_of(sample, feeds.base_pose.as_deref_mut());
         let t0 = Instant::now();
         let result = self.estimate(ci, sample, gravity);
         if let Some(hook) = self.after_estimate {
@@ -240,6 +246,10 @@ impl Estimating {
         if stale {
             bits |= flags::STALE_GRAVITY;
             shared.stale_gravity.fetch_add(1, Ordering::Relaxed);
+        }
+        if rotating {
+            bits |= flags::ROTATING_BASE;
+            shared.rotating_base.fetch_add(1, Ordering::Relaxed);
         }
         // The deadline runs from the frame's arrival to its hand-off; the hand-off itself is
         // a few ring pushes, counted in the estimate below.
@@ -278,22 +288,24 @@ impl Estimating {
     }
 
     /// This sample's gravity: the newest base pose's (stale when too old or none yet), else
-    /// the fixed orientation's, else none (the rod file's); with the pose's time.
+    /// the fixed orientation's, else none (the rod file's); with the pose's time, and whether
+    /// the base's rotation matters (`rotating_base`).
     fn gravity_of(
         &self,
         sample: &WrenchSample,
         base_pose: Option<&mut BasePoseStream>,
-    ) -> (Option<DVec3>, Option<f64>, bool) {
+    ) -> (Option<DVec3>, Option<f64>, bool, bool) {
         match base_pose {
             Some(poses) => match poses.newest() {
                 Some(p) => (
                     Some(p.gravity),
                     Some(p.t),
                     sample.read_time.saturating_duration_since(p.arrival) > self.max_pose_age,
+                    p.rotation_acceleration(self.length) > self.rotation_limit,
                 ),
-                None => (Some(self.fallback_gravity), None, true),
+                None => (Some(self.fallback_gravity), None, true, false),
             },
-            None => (self.gravity, None, false),
+            None => (self.gravity, None, false, false),
         }
     }
 

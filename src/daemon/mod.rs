@@ -71,6 +71,8 @@ struct Shared {
     lost: AtomicU64,
     /// Estimates flagged `stale_gravity` (a live base pose too old, or none yet).
     stale_gravity: AtomicU64,
+    /// Estimates flagged `rotating_base` (the live base pose turns fast).
+    rotating_base: AtomicU64,
     /// When the estimating thread last returned from its source, ns since the run's start.
     progress_ns: AtomicU64,
     /// Set by the estimating thread when it has stopped its source.
@@ -679,6 +681,7 @@ impl Reporter<'_> {
             unobservable: load(&shared.unobservable),
             max_tip_sigma: stages.max_tip_sigma,
             stale_gravity: load(&shared.stale_gravity),
+            rotating_base: load(&shared.rotating_base),
             base_pose: finished.base_pose,
             histograms,
         })
@@ -776,10 +779,11 @@ fn status_line(
             r => format!(": {r}"),
         };
         text.push_str(&format!(
-            " | base poses {} (rejected {}{reasons}), stale gravity {}",
+            " | base poses {} (rejected {}{reasons}), stale gravity {}, rotating base {}",
             p.accepted,
             p.rejected,
-            load(&shared.stale_gravity)
+            load(&shared.stale_gravity),
+            load(&shared.rotating_base)
         ));
     }
     for s in sinks {

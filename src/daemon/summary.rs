@@ -128,6 +128,7 @@ impl Stages {
                 | flags::UNRESOLVED
                 | flags::STRAIN_LIMIT
                 | flags::STALE_GRAVITY
+                | flags::ROTATING_BASE
                 | flags::UNOBSERVABLE)
             != 0
         {
@@ -203,6 +204,9 @@ pub struct Summary {
     /// Estimates flagged `stale_gravity`: the live base pose was older than the limit, or
     /// none had come yet (0 without `--base-pose`).
     pub stale_gravity: u64,
+    /// Estimates flagged `rotating_base`: the live base pose's rotation implies an unmodelled
+    /// acceleration that may move the shape by over 1% of the rod's length (0 without `--base-pose`).
+    pub rotating_base: u64,
     /// What the base-pose stream received, used and refused (`--base-pose`; else `None`).
     pub base_pose: Option<super::base_pose::PoseCounts>,
     /// The whole histograms (ns) behind the percentiles, by stage: `decoded`,
@@ -251,7 +255,7 @@ impl std::fmt::Display for Summary {
         if let Some(p) = &self.base_pose {
             writeln!(
                 f,
-                "  base poses: {} received, {} used, {} rejected{}; {} estimates flagged stale_gravity",
+                "  base poses: {} received, {} used, {} rejected{}; {} estimates flagged stale_gravity, {} rotating_base",
                 p.received,
                 p.accepted,
                 p.rejected,
@@ -259,7 +263,8 @@ impl std::fmt::Display for Summary {
                     r if r.is_empty() => r,
                     r => format!(" ({r})"),
                 },
-                self.stale_gravity
+                self.stale_gravity,
+                self.rotating_base
             )?;
         }
         line(f, "compute", &self.compute)?;

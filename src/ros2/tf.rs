@@ -316,7 +316,7 @@ impl TfReader {
                 self.all_fixed = oldest.is_none();
                 let (stamp, arrival) = oldest.unwrap_or((0.0, Instant::now()));
                 let q = rotation * self.base_in_frame;
-                self.input.offer(stamp, [q.w, q.x, q.y, q.z], arrival);
+                self.input.offer(stamp, [q.w, q.x, q.y, q.z], [0.0; 3], arrival);
             }
             Err(why) => {
                 self.all_fixed = false;

@@ -244,7 +244,7 @@ mod tests {
         assert_eq!(line, r#"{"t":0.25,"orientation":[1.0,0.0,0.0,0.0]}"#);
         assert_eq!(
             crate::daemon::base_pose::parse_datagram(line.as_bytes()).unwrap(),
-            (0.25, DQuat::IDENTITY)
+            (0.25, DQuat::IDENTITY, glam::DVec3::ZERO)
         );
     }
 }

@@ -21,6 +21,8 @@ use rodshape::scene::pose::BasePoseTable;
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
 use serde_json::Value;
 
+use crate::common::{daemon_json_lines, json_vec3 as vec3};
+
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("rodshape-base-pose-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -75,15 +77,8 @@ fn run_scene(scene: Scene, live: bool, seconds: f64, dir: &Path) -> (Summary, Ve
             .run(&rod, Box::new(source), stop)
             .unwrap()
     };
-    let text = std::fs::read_to_string(&out).unwrap();
-    let lines: Vec<Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    assert_eq!(summary.sink("file").unwrap().dropped, 0, "{summary}");
-    assert_eq!(lines.len() as u64, summary.estimated, "{summary}");
+    let lines = daemon_json_lines(&out, &summary, "file");
     (summary, lines)
-}
-
-fn vec3(v: &Value) -> DVec3 {
-    DVec3::new(v[0].as_f64().unwrap(), v[1].as_f64().unwrap(), v[2].as_f64().unwrap())
 }
 
 fn is_stale(line: &Value) -> bool {

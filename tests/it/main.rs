@@ -59,6 +59,7 @@ mod base_pose_spoofing;
 mod bench_latency;
 mod bench_wakeup;
 mod daemon;
+mod daemon_base_accel;
 mod daemon_base_pose;
 mod daemon_cold_start;
 mod daemon_gravity;

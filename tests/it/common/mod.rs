@@ -292,3 +292,22 @@ pub fn ros2_node(domain: u16, name: &str) -> (ros2_client::Context, ros2_client:
         .unwrap();
     (context, node)
 }
+
+/// The JSON lines a daemon run wrote into `path` through its sink `sink`: every estimate
+/// of the summary, none dropped.
+pub fn daemon_json_lines(
+    path: &std::path::Path,
+    summary: &rodshape::daemon::Summary,
+    sink: &str,
+) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(summary.sink(sink).unwrap().dropped, 0, "{summary}");
+    assert_eq!(lines.len() as u64, summary.estimated, "{summary}");
+    lines
+}
+
+/// A JSON array of three numbers.
+pub fn json_vec3(v: &serde_json::Value) -> DVec3 {
+    DVec3::new(v[0].as_f64().unwrap(), v[1].as_f64().unwrap(), v[2].as_f64().unwrap())
+}
