@@ -136,6 +136,11 @@ pub struct ShapeRecord {
     pub base_pose_t: Option<f64>,
     /// The internal loads at every point (`--internal`; else empty).
     pub internal: Vec<InternalLoad>,
+    /// The points' velocities, m/s, base frame (`--dynamics`; else empty).
+    pub velocities: Vec<DVec3>,
+    /// How far the moving estimate moved the quasi-static shape, at most along the rod, m
+    /// (`--dynamics`; else `None`).
+    pub dynamic_correction: Option<f64>,
     /// With `--uncertainty`, the covariance of this estimate; else `None` (and the
     /// buffers below are empty).
     pub uncertainty: Option<Uncertainty>,
@@ -193,6 +198,8 @@ impl ShapeRecord {
             gravity: None,
             base_pose_t: None,
             internal: Vec::new(),
+            velocities: Vec::new(),
+            dynamic_correction: None,
         }
     }
 
@@ -227,6 +234,9 @@ impl ShapeRecord {
         // Empty unless the run computes them, and then the pool's records have the room.
         self.internal.clear();
         self.internal.extend_from_slice(&other.internal);
+        self.velocities.clear();
+        self.velocities.extend_from_slice(&other.velocities);
+        self.dynamic_correction = other.dynamic_correction;
     }
 }
 
@@ -426,6 +436,18 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
     }
     if !e.internal.is_empty() {
         push_internal(out, &e.internal);
+    }
+    if let Some(c) = e.dynamic_correction {
+        out.push_str(",\"dynamic_correction\":");
+        push_number(out, c);
+        out.push_str(",\"velocities\":[");
+        for (i, v) in e.velocities.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            push_vec(out, *v);
+        }
+        out.push(']');
     }
     out.push('}');
 }

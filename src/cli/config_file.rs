@@ -52,7 +52,7 @@ impl Kind {
 
 /// Every option of `run` as (group, key, kind), in the order `--print-config` writes
 /// them; the key is the option's clap id, its flag with `_` for `-`.
-pub(crate) const KEYS: [(&str, &str, Kind); 38] = [
+pub(crate) const KEYS: [(&str, &str, Kind); 39] = [
     ("sensor", "sensor", Kind::Sensor),
     ("sensor", "sinc", Kind::Integer),
     ("sensor", "wait_for_sensor", Kind::Number),
@@ -60,6 +60,7 @@ pub(crate) const KEYS: [(&str, &str, Kind); 38] = [
     ("rod", "calib", Kind::Path),
     ("rod", "radius", Kind::Number),
     ("rod", "internal", Kind::Flag),
+    ("rod", "dynamics", Kind::Flag),
     ("budget", "budget_us", Kind::Number),
     ("budget", "tip_error", Kind::Number),
     ("budget", "scheme", Kind::Text),

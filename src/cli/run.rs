@@ -142,6 +142,12 @@ pub struct RunArgs {
     /// strain, in JSON lines and recordings (the keys of `rodshape shape --internal`).
     #[arg(long)]
     internal: bool,
+    /// Estimate the moving shape: each quasi-static shape corrected by a Kalman filter on
+    /// the rod's lowest bending modes fed by the base wrench, and every point's velocity
+    /// (m/s) and the correction (m, `dynamic_correction`) published in JSON lines. Needs
+    /// the rod file's [dynamics] table (docs/MODEL.md, "Moving rods").
+    #[arg(long)]
+    dynamics: bool,
     /// The section's outer radius, m, for the surface strain (--internal, and the
     /// strain_limit flag with [section] max_strain) [default: the rod file's [section] radius].
     #[arg(long, value_name = "M")]
@@ -442,6 +448,23 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
             "rodshape: no [section] radius in the rod file (nor --radius): internal loads without the surface strain"
         );
     }
+    if args.dynamics {
+        if rod.dynamics().is_none() {
+            bail!(
+                "--dynamics: the rod file has no [dynamics] table (its damping, and its mass in [dynamics] or \
+                 [gravity]; docs/MODEL.md, \"Moving rods\")"
+            );
+        }
+        if args.uncertainty {
+            bail!("--dynamics with --uncertainty: the covariance of the moving shape is not built yet");
+        }
+        if args.record.is_some() {
+            bail!(
+                "--dynamics with --record: a replay cannot recompute the moving shapes yet (the filter's state \
+                 runs over the whole stream)"
+            );
+        }
+    }
     // Checked before planning: a bad address or a rod without mass is said at once.
     let base_pose = base_pose_spec(args, &rod)?;
     say_bending_frequency(&rod);
@@ -615,6 +638,7 @@ fn daemon_config(args: &RunArgs, rod: &Rod, budget_ns: f64) -> anyhow::Result<Da
             args.max_pose_age_ms * 1e-3,
         )?,
         internal: args.internal,
+        dynamics: args.dynamics,
         ..DaemonConfig::default()
     })
 }

@@ -39,6 +39,10 @@ pub struct DaemonConfig {
     /// Compute the internal force, moment and surface strain at every point of every
     /// estimate and publish them (`--internal`; default off: no cost).
     pub internal: bool,
+    /// Estimate the moving shape (`--dynamics`; default off: no cost): each quasi-static
+    /// shape corrected by the rod's modal filter ([`crate::dynamics::ModalObserver`]), with
+    /// the points' velocities. Needs the rod file's `[dynamics]`.
+    pub dynamics: bool,
 }
 
 /// A configuration the daemon cannot run with.
@@ -90,6 +94,7 @@ impl DaemonConfig {
             gravity: None,
             max_pose_age: super::base_pose::DEFAULT_MAX_AGE,
             internal: false,
+            dynamics: false,
         }
     }
 

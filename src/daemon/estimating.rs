@@ -17,6 +17,7 @@ use super::sink::{RecordRoom, SinkFeed};
 use super::source::Source;
 use super::summary::Timing;
 use super::{DaemonConfig, DaemonError, Event, Hooks, Shared, UncertaintyConfig};
+use crate::dynamics::ModalObserver;
 use crate::estimator::{EstimateError, Estimator};
 use crate::internal::InternalLoad;
 use crate::output::{ShapeRecord, Uncertainty, estimate_flags, flags};
@@ -54,12 +55,22 @@ struct Loads {
     internal: bool,
 }
 
+/// The moving estimate (`--dynamics`): one modal filter per configuration of the front
+/// (their tables differ by the points), the state handed on when the configuration changes.
+struct Moving {
+    observers: Vec<ModalObserver>,
+    velocities: Vec<DVec3>,
+    /// The configuration whose filter holds the newest state.
+    current: usize,
+}
+
 /// Everything the estimating thread keeps from sample to sample, built once per run.
 pub(crate) struct Estimating {
     estimators: Vec<Estimator>,
     shapes: Vec<RodShape>,
     covariance: Option<Covariance>,
     loads: Option<Loads>,
+    moving: Option<Moving>,
     /// A fixed base orientation's gravity (`DaemonConfig::gravity`).
     gravity: Option<DVec3>,
     /// Before the first base pose: the fixed orientation's gravity, else the rod file's.
@@ -125,10 +136,23 @@ impl Estimating {
             strain_limit,
             internal: config.internal,
         });
+        let moving = match config.dynamics {
+            false => None,
+            true => Some(Moving {
+                observers: config
+                    .front
+                    .iter()
+                    .map(|m| ModalObserver::new(rod, m.segments, period))
+                    .collect::<Result<_, _>>()?,
+                velocities: vec![DVec3::ZERO; max_points],
+                current: config.start,
+            }),
+        };
         let room = RecordRoom {
             max_points,
             covariance: covariance.is_some(),
             internal_points: if config.internal { max_points } else { 0 },
+            velocities: moving.is_some(),
             ..RecordRoom::default()
         };
         Ok(Self {
@@ -136,6 +160,7 @@ impl Estimating {
             shapes,
             covariance,
             loads,
+            moving,
             gravity: config.gravity,
             fallback_gravity: config.gravity.unwrap_or(rod.default_gravity()),
             max_pose_age: config.max_pose_age,
@@ -235,6 +260,7 @@ impl Estimating {
             });
             return None;
         }
+        self.move_shape(ci, sample, gravity);
         let tip = self.fill_record(ci, feeds.source, sample, i, compute_ns, shared);
         let mut bits = self.rec.flags;
         let tip_sigma = self.covariance_of(ci, &mut bits, shared);
@@ -320,6 +346,34 @@ impl Estimating {
             (None, Some(g)) => self.estimators[ci].estimate_with_gravity(&sample.wrench, g, shape),
             (None, None) => self.estimators[ci].estimate(&sample.wrench, shape),
         }
+    }
+
+    /// With `--dynamics`: the sample into the modal filter, the shape of configuration `ci`
+    /// corrected by it and the points' velocities and the correction into the record.
+    fn move_shape(&mut self, ci: usize, sample: &WrenchSample, gravity: Option<DVec3>) {
+        self.rec.velocities.clear();
+        self.rec.dynamic_correction = None;
+        let Some(m) = &mut self.moving else {
+            return;
+        };
+        if m.current != ci {
+            let high = m.current.max(ci);
+            let (low, rest) = m.observers.split_at_mut(high);
+            let (from, to) = if m.current < ci {
+                (&low[m.current], &mut rest[0])
+            } else {
+                (&rest[0], &mut low[ci])
+            };
+            to.take_state(from);
+            m.current = ci;
+        }
+        let observer = &mut m.observers[ci];
+        observer.update(&sample.wrench, gravity.unwrap_or(self.fallback_gravity));
+        let shape = &mut self.shapes[ci];
+        let points = shape.positions.len();
+        observer.correct(shape, &mut m.velocities[..points]);
+        self.rec.velocities.extend_from_slice(&m.velocities[..points]);
+        self.rec.dynamic_correction = Some(observer.max_correction());
     }
 
     /// Copies the shape of configuration `ci` into the record, with the simulated truth and

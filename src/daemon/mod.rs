@@ -103,6 +103,9 @@ pub enum DaemonError {
     /// A thread could not be started.
     #[error("cannot start the {0} thread")]
     Thread(&'static str),
+    /// The moving estimate (`--dynamics`) could not be built.
+    #[error("--dynamics: {0}")]
+    Dynamics(#[from] crate::dynamics::DynamicsError),
 }
 
 /// Functions a run calls on its estimating thread, for tests that watch the thread from
@@ -289,6 +292,7 @@ fn run_validated(
             true_points,
             internal_points,
             uncertainty.is_some(),
+            config.dynamics,
         )?;
         feeds.push(feed);
         sink_threads.push(thread);

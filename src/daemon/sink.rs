@@ -229,7 +229,7 @@ pub(crate) struct SinkThread {
 /// Starts `sink` on its own thread with a ring of `capacity` items and a pool of
 /// estimate records with room for `max_points` points (and `true_points` true points,
 /// `internal_points` internal loads, and `max_points` position covariances
-/// `with_covariance`).
+/// `with_covariance` and velocities `with_velocities`).
 pub(crate) fn start(
     sink: Box<dyn Sink>,
     capacity: usize,
@@ -237,6 +237,7 @@ pub(crate) fn start(
     true_points: usize,
     internal_points: usize,
     with_covariance: bool,
+    with_velocities: bool,
 ) -> Result<(SinkFeed, SinkThread), super::DaemonError> {
     let name = sink.name().to_owned();
     let grace = sink.finish_within();
@@ -256,6 +257,7 @@ pub(crate) fn start(
         frames: wants_frames,
         covariance: with_covariance,
         internal_points,
+        velocities: with_velocities,
     };
     let free = room.pool(pool);
     let counters = Arc::new(SinkCounters::default());
@@ -324,6 +326,8 @@ pub(crate) struct RecordRoom {
     pub covariance: bool,
     /// Internal loads.
     pub internal_points: usize,
+    /// A velocity per point (`--dynamics`).
+    pub velocities: bool,
 }
 
 impl RecordRoom {
@@ -340,6 +344,9 @@ impl RecordRoom {
             e.position_covariances.reserve_exact(self.max_points);
         }
         e.internal.reserve_exact(self.internal_points);
+        if self.velocities {
+            e.velocities.reserve_exact(self.max_points);
+        }
         e
     }
 

@@ -119,6 +119,14 @@ impl ModalObserver {
         self.tabulate(measured);
     }
 
+    /// Takes the filter's state from another observer of the same rod (one for shapes of
+    /// another number of points), without allocating.
+    pub fn take_state(&mut self, other: &ModalObserver) {
+        for (p, q) in self.planes.iter_mut().zip(&other.planes) {
+            p.x.copy_from_slice(&q.x);
+        }
+    }
+
     /// The correction's size at the tip now, m: how far the quasi-static shape's tip is
     /// from the moving rod's, as the filter sees it.
     pub fn tip_correction(&self) -> f64 {

@@ -34,6 +34,7 @@ const EVERY_OPTION: &[&str] = &[
     "--base-frame=ft_sensor",
     "--world-frame=map",
     "--internal",
+    "--dynamics",
     "--radius=0.002",
     "--viewer=127.0.0.1:0",
     "--viewer-token=abcdefghijklmnop-0123",

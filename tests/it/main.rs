@@ -64,6 +64,7 @@ mod daemon;
 mod daemon_base_accel;
 mod daemon_base_pose;
 mod daemon_cold_start;
+mod daemon_dynamics;
 mod daemon_gravity;
 mod daemon_pty;
 mod daemon_uncertainty;

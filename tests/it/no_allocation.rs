@@ -134,6 +134,7 @@ fn daemon_estimator_thread_allocates_nothing() {
         gravity: None,
         max_pose_age: Duration::from_millis(100),
         internal: false,
+        dynamics: false,
     };
     let clock = Clock::new();
     let record = std::env::temp_dir().join(format!("rodshape-noalloc-{}.jsonl", std::process::id()));
@@ -152,6 +153,50 @@ fn daemon_estimator_thread_allocates_nothing() {
     let _ = std::fs::remove_file(&record);
     assert!(summary.source.bursts > 10 && summary.estimated > 50, "{summary}");
     assert_eq!(summary.sink("recorder").unwrap().raw, summary.decoded, "{summary}");
+    assert!(WATCH.saw_threads_end(), "the hook ran on the estimator thread");
+    assert!(summary.estimated > 50 && summary.changes >= 2, "{summary}");
+    assert_eq!(WATCH.allocated(), 0, "the estimator thread allocated; {summary}");
+}
+
+/// `--dynamics`: the modal filter per sample, its state handed on when the configuration
+/// changes, the velocities into every sink's record: no allocation on the estimating thread.
+#[test]
+fn daemon_estimator_thread_allocates_nothing_with_dynamics() {
+    use rodshape::daemon::source::SimSource;
+    use rodshape::daemon::{Daemon, DaemonConfig, Sink};
+    use rodshape::output::Clock;
+    use rodshape::plan::Measurement;
+    use rodshape::publish::{JsonLines, Udp};
+    use rodshape::scene::Scene;
+
+    let scene =
+        Scene::from_file(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes/moving-release.toml"))
+            .unwrap();
+    let rod = scene.rod.clone();
+    let m = |scheme, segments| Measurement::unmeasured(scheme, segments);
+    let config = DaemonConfig {
+        // Every sample misses: the controller steps down the front, the filter's state
+        // goes with it.
+        budget_ns: 1.0,
+        front: vec![m(Scheme::Rk4, 4), m(Scheme::ChainMid, 16), m(Scheme::Rk4, 32)],
+        start: 2,
+        pinned: false,
+        duration: Some(Duration::from_millis(1500)),
+        dynamics: true,
+        ..DaemonConfig::default()
+    };
+    let clock = Clock::new();
+    let sinks: Vec<Box<dyn Sink>> = vec![
+        Box::new(JsonLines::new(std::io::sink(), clock)),
+        Box::new(Udp::new("127.0.0.1:9".parse().unwrap(), 60.0, clock).unwrap()),
+    ];
+    let source = SimSource::new(scene, "moving-release".into()).unwrap();
+    static WATCH: Watch = Watch::new();
+    let summary = Daemon::new(config)
+        .with_sinks(sinks)
+        .with_hooks(watched_alloc::watched_by!(WATCH))
+        .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+        .unwrap();
     assert!(WATCH.saw_threads_end(), "the hook ran on the estimator thread");
     assert!(summary.estimated > 50 && summary.changes >= 2, "{summary}");
     assert_eq!(WATCH.allocated(), 0, "the estimator thread allocated; {summary}");

@@ -1,0 +1,90 @@
+//! `rodshape run --dynamics` through the real binary on the in-process simulator's moving
+//! rod (calib/scenes/moving-release.toml): the moving estimate's tip is closer to the
+//! truth than the quasi-static one after the release, every record carries the points'
+//! velocities and the correction, and what it cannot run with is refused with a reason.
+
+use std::process::Command;
+
+fn rodshape() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_rodshape"))
+}
+
+fn scene() -> String {
+    format!("sim:{}/calib/scenes/moving-release.toml", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The tip error RMS (m) after the release (sensor time past 1.05 s), and the records.
+fn run(dynamics: bool) -> (f64, Vec<serde_json::Value>) {
+    let mut cmd = rodshape();
+    cmd.args(["run", "--sensor", &scene(), "--scheme", "rk4", "--segments", "32"])
+        .args(["--duration", "2.5", "--format", "jsonl", "--stats-every", "0"]);
+    if dynamics {
+        cmd.arg("--dynamics");
+    }
+    let out = cmd.output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let records: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let (mut sum, mut n) = (0.0, 0);
+    for r in &records {
+        if r["sensor_time"].as_f64().unwrap() < 1.05e6 {
+            continue;
+        }
+        let (tip, truth) = (&r["tip"]["position"], &r["true_tip"]);
+        let d: f64 = (0..3)
+            .map(|i| (tip[i].as_f64().unwrap() - truth[i].as_f64().unwrap()).powi(2))
+            .sum();
+        sum += d;
+        n += 1;
+    }
+    assert!(n > 500, "{n} records after the release");
+    ((sum / n as f64).sqrt(), records)
+}
+
+#[test]
+fn the_moving_estimate_follows_the_released_rod_closer() {
+    let (quasi_static, plain) = run(false);
+    let (moving, records) = run(true);
+    eprintln!("tip RMS after the release: quasi-static {quasi_static:.3e} m, --dynamics {moving:.3e} m");
+    assert!(moving * 1.5 < quasi_static, "{moving} against {quasi_static}");
+    assert!(
+        plain
+            .iter()
+            .all(|r| r.get("velocities").is_none() && r.get("dynamic_correction").is_none())
+    );
+    let mut corrected = 0;
+    for r in &records {
+        assert_eq!(r["velocities"].as_array().unwrap().len(), 33);
+        let c = r["dynamic_correction"].as_f64().unwrap();
+        assert!(c.is_finite() && c >= 0.0);
+        if c > 0.01 {
+            corrected += 1;
+        }
+    }
+    assert!(corrected > 100, "{corrected} records corrected by more than 1 cm");
+}
+
+#[test]
+fn what_dynamics_cannot_run_with_is_refused() {
+    let refused = |args: &[&str], says: &str| {
+        let out = rodshape()
+            .args(["run", "--duration", "0.2", "--format", "none", "--dynamics"])
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(says), "{args:?}: {err}");
+    };
+    // The embedded scene's rod has no [dynamics] table.
+    refused(&[], "no [dynamics] table");
+    refused(&["--sensor", &scene(), "--uncertainty"], "not built yet");
+    let record = std::env::temp_dir().join(format!("rodshape-dynamics-{}.jsonl", std::process::id()));
+    refused(
+        &["--sensor", &scene(), "--record", record.to_str().unwrap()],
+        "a replay cannot",
+    );
+    assert!(!record.exists(), "nothing was written");
+}
