@@ -11,7 +11,7 @@ use clap::{Args, ValueEnum};
 use rodshape::daemon::base_pose::{BasePoseSpec, BasePoseStream};
 use rodshape::daemon::config::MAX_SECONDS;
 use rodshape::daemon::notify::Notifier;
-use rodshape::daemon::source::{AtiSource, SerialSource, SimSource, Source};
+use rodshape::daemon::source::{AtiSource, CsvSource, SerialSource, SimSource, Source, SourceEnd};
 use rodshape::daemon::{self, ConfigError, DaemonConfig, Sink};
 use rodshape::output::Clock;
 use rodshape::plan::{Measurement, Plan, SAFETY, StartPlan, TimingOptions, design_wrenches};
@@ -20,6 +20,7 @@ use rodshape::recording::Recorder;
 use rodshape::scene::load::LoadProgram;
 use rodshape::scene::{Effects, Scene, SensorTable};
 use rodshape::sensor::Protocol;
+use rodshape::sensor::csv::{CsvConfig, CsvError};
 use rodshape::sensor::mounting::Calibration;
 use rodshape::sensor::mounting::Mounting;
 use rodshape::sensor::netft::NetFtConfig;
@@ -44,9 +45,11 @@ pub struct RunArgs {
     #[arg(long)]
     pub print_config: bool,
     /// The sensor: bota:PORT[@BAUD], robotiq:PORT, ati:IP[:PORT][,buffered][,http=PORT]
-    /// (an ATI Net F/T or Axia over Ethernet), sim:SCENE.toml, or ros2:/TOPIC[@HZ]
+    /// (an ATI Net F/T or Axia over Ethernet), sim:SCENE.toml, ros2:/TOPIC[@HZ]
     /// (a geometry_msgs/msg/WrenchStamped topic in the calibration's sensor frame; HZ, the
-    /// rate to plan for, default 1000)
+    /// rate to plan for, default 1000), or csv:FILE[,realtime] (recorded rows t,fx,fy,fz,mx,my,mz:
+    /// s, N, N·m in the sensor frame, an optional header naming them; every row a sample, as
+    /// fast as estimated or, with realtime, at its t; the file's end ends the run)
     /// [default: a simulated Bota sensor at 800 Hz under calib/example-rod.toml, the tip swung sideways].
     #[arg(long)]
     sensor: Option<String>,
@@ -235,6 +238,8 @@ enum SensorSpec {
     Serial(Box<ReaderConfig>),
     Ati(Box<NetFtConfig>),
     Ros2(Box<super::ros::Ros2Spec>),
+    /// Opened when parsed (its first rows give the sample period), with its mounting and path.
+    Csv(Box<CsvSource>, Mounting, PathBuf),
 }
 
 impl SensorSpec {
@@ -276,6 +281,7 @@ impl SensorSpec {
                 Box::new(source)
             }
             SensorSpec::Ros2(spec) => spec.open(clock)?,
+            SensorSpec::Csv(source, ..) => source,
             SensorSpec::Serial(config) => {
                 let start = std::time::Instant::now();
                 let mut backoff = Duration::from_millis(100);
@@ -327,6 +333,7 @@ impl SensorSpec {
             SensorSpec::Serial(config) => format!("{} sensor on {}", config.protocol.name(), config.port),
             SensorSpec::Ati(config) => format!("ATI Net F/T at {}", config.address),
             SensorSpec::Ros2(spec) => spec.describe(),
+            SensorSpec::Csv(source, ..) => source.describe(),
         }
     }
 
@@ -337,6 +344,7 @@ impl SensorSpec {
             // Until the device says (its XML or --calib), the fastest it streams.
             SensorSpec::Ati(config) => 1.0 / config.rate_hz.unwrap_or(rodshape::sensor::ati::MAX_RATE_HZ),
             SensorSpec::Ros2(spec) => spec.period,
+            SensorSpec::Csv(source, ..) => source.sample_period(),
         }
     }
 
@@ -347,8 +355,40 @@ impl SensorSpec {
             SensorSpec::Serial(config) => config.mounting,
             SensorSpec::Ati(config) => config.mounting,
             SensorSpec::Ros2(spec) => spec.mounting,
+            SensorSpec::Csv(_, mounting, _) => *mounting,
         }
     }
+}
+
+/// `--sensor csv:FILE[,realtime]`, opened now (its header and first rows read, said on stderr):
+/// a file that cannot be opened or has no row is a sensor that is not there (exit 2), a bad
+/// line among its first rows a bad input.
+fn parse_csv(spec: &str, rest: &str, calib: Option<&Path>) -> anyhow::Result<SensorSpec> {
+    let mut config = CsvConfig::from_spec(rest).with_context(|| format!("--sensor {spec:?}"))?;
+    if let Some(path) = calib {
+        config.mounting = Mounting::from_file(path).with_context(|| format!("calibration {}", path.display()))?;
+    }
+    let (mounting, path) = (config.mounting, config.path.clone());
+    let source = CsvSource::open(config).map_err(|e| {
+        let code = match e {
+            CsvError::Open { .. } | CsvError::Empty { .. } => EXIT_NO_SENSOR,
+            _ => super::EXIT_BAD_INPUT,
+        };
+        Exit::new(code, anyhow::Error::from(e).context(format!("--sensor {spec:?}")))
+    })?;
+    let r = source.reader();
+    eprintln!(
+        "rodshape: {}: {}; sample period {:.6} s (the median interval of its first {} rows)",
+        r.describe(),
+        match (r.has_header(), r.ignored_columns()) {
+            (false, _) => "no header, columns t,fx,fy,fz,mx,my,mz".to_owned(),
+            (true, []) => "a header".to_owned(),
+            (true, ignored) => format!("a header; columns not read: {}", ignored.join(", ")),
+        },
+        r.sample_period(),
+        rodshape::sensor::csv::PERIOD_ROWS
+    );
+    Ok(SensorSpec::Csv(Box::new(source), mounting, path))
 }
 
 fn parse_sensor(
@@ -359,9 +399,13 @@ fn parse_sensor(
 ) -> anyhow::Result<(SensorSpec, Option<Rod>)> {
     let Some((kind, rest)) = spec.split_once(':') else {
         bail!(
-            "--sensor {spec:?}: expected bota:PORT[@BAUD], robotiq:PORT, ati:IP[:PORT], sim:SCENE.toml or ros2:/TOPIC[@HZ]"
+            "--sensor {spec:?}: expected bota:PORT[@BAUD], robotiq:PORT, ati:IP[:PORT], sim:SCENE.toml, ros2:/TOPIC[@HZ] \
+             or csv:FILE[,realtime]"
         );
     };
+    if kind == "csv" {
+        return Ok((parse_csv(spec, rest, calib)?, None));
+    }
     if kind == "ros2" {
         let spec = super::ros::Ros2Spec::parse(spec, rest, calib, ros2)?;
         return Ok((SensorSpec::Ros2(Box::new(spec)), None));
@@ -837,10 +881,18 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     ending(&args, &summary)
 }
 
-/// How a run that ended is judged: a sink's failure under `--stop-on-record-error` (exit
-/// 3), no sample at all (exit 2), samples but no estimate (exit 1: a calibration or a scene
-/// to fix), else a clean stop.
+/// How a run that ended is judged: a bad line of a `--sensor csv:` file (exit 1), a sink's
+/// failure under `--stop-on-record-error` (exit 3), no sample at all (exit 2), samples but
+/// no estimate (exit 1: a calibration or a scene to fix), else a clean stop (a `csv:`
+/// file's end among them).
 fn ending(args: &RunArgs, summary: &daemon::Summary) -> anyhow::Result<()> {
+    if let Some(SourceEnd::Failed(e)) = &summary.source_end {
+        bail!(
+            "the run stopped at a bad line of the sensor's file: {e}. The {} rows before it were read; \
+             mend the line (or cut the file before it) and run again",
+            summary.decoded
+        );
+    }
     if args.stop_on_record_error
         && let Some(s) = summary.sinks.iter().find(|s| s.error.is_some())
     {
@@ -944,6 +996,9 @@ fn refuse_inputs(record: &Path, args: &RunArgs, sensor: &SensorSpec) -> anyhow::
     ];
     if let SensorSpec::Sim(scene, _) = sensor {
         inputs.extend(scene.files.iter().map(|p| ("--sensor sim:", Some(p.as_path()))));
+    }
+    if let SensorSpec::Csv(_, _, path) = sensor {
+        inputs.push(("--sensor csv:", Some(path.as_path())));
     }
     super::refuse_input_as_output("--record", record, &inputs)
 }

@@ -362,6 +362,7 @@ struct Channels {
 struct Finished {
     config: crate::plan::Measurement,
     source: source::SourceCounters,
+    source_end: Option<source::SourceEnd>,
     max_tip_deviation: Option<f64>,
     base_pose: Option<base_pose::PoseCounts>,
 }
@@ -409,7 +410,8 @@ impl EstimatingThread {
         if let Some(hook) = self.hooks.loop_start {
             hook();
         }
-        while !stop.load(Ordering::Acquire) {
+        // Until stopped, or until the source ends by itself (a file's end or its bad row).
+        while !stop.load(Ordering::Acquire) && self.source.end().is_none() {
             batch.clear();
             self.source.poll(POLL_TIMEOUT, &mut batch, log);
             // What is in the batch counts, whatever a source says it delivered.
@@ -459,6 +461,7 @@ impl EstimatingThread {
         Finished {
             config: self.estimating.current(),
             source,
+            source_end: self.source.end().cloned(),
             max_tip_deviation: self.estimating.max_deviation(),
             base_pose,
         }
@@ -673,6 +676,7 @@ impl Reporter<'_> {
             },
             sinks,
             source: finished.source,
+            source_end: finished.source_end,
             max_tip_deviation: finished.max_tip_deviation,
             timings_dropped: load(&shared.timings_dropped),
             non_finite_truth: load(&shared.non_finite_truth),

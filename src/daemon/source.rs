@@ -1,5 +1,6 @@
 //! Where the daemon's samples come from: a sensor on a serial port (reopened
-//! with back-off when it goes away) or a simulated scene in process.
+//! with back-off when it goes away), a simulated scene in process, an ATI Net F/T, or a
+//! CSV file of recorded wrenches (whose end, or a bad row, ends the run: [`Source::end`]).
 
 use std::time::Duration;
 #[cfg(any(feature = "serial", feature = "ati"))]
@@ -28,6 +29,15 @@ pub struct SourceCounters {
     pub last_sensor_time_us: Option<u32>,
 }
 
+/// Why a source ended the run by itself (a sensor never does: it is reopened).
+#[derive(Clone, Debug, PartialEq)]
+pub enum SourceEnd {
+    /// Every sample was delivered (a file read to its end).
+    Exhausted,
+    /// A fault the run cannot go on after (a bad row of a file): the message says where.
+    Failed(String),
+}
+
 /// Where a source's messages go (faults, reconnects): a bounded queue the daemon
 /// prints from another thread, so the reading thread never writes to a terminal.
 pub type Log = crossbeam_queue::ArrayQueue<String>;
@@ -54,6 +64,11 @@ pub trait Source: Send {
     }
     /// The sensor's sample period, s.
     fn sample_period(&self) -> f64;
+    /// Set once the source will deliver nothing more (a file's end, or a bad row): the
+    /// daemon then ends the run, as at the end of its duration. Never for a sensor.
+    fn end(&self) -> Option<&SourceEnd> {
+        None
+    }
     /// A name for messages.
     fn describe(&self) -> String;
     /// For a simulated source, the true tip of sample `i` of the last poll (base frame).
@@ -382,5 +397,71 @@ impl Source for AtiSource {
 
     fn describe(&self) -> String {
         self.reader.describe()
+    }
+}
+
+/// A CSV file of recorded wrenches ([`crate::sensor::csv`]): every row a sample, its `t`
+/// the sensor time; the end of the file, or its first bad row, ends the run.
+pub struct CsvSource {
+    reader: crate::sensor::csv::CsvReader,
+    end: Option<SourceEnd>,
+}
+
+impl CsvSource {
+    /// Opens the file (its header and first rows read now: [`crate::sensor::csv::CsvReader::open`]).
+    pub fn open(config: crate::sensor::csv::CsvConfig) -> Result<Self, crate::sensor::csv::CsvError> {
+        Ok(Self {
+            reader: crate::sensor::csv::CsvReader::open(config)?,
+            end: None,
+        })
+    }
+
+    /// The reader, for what it found at open (its header).
+    pub fn reader(&self) -> &crate::sensor::csv::CsvReader {
+        &self.reader
+    }
+}
+
+impl Source for CsvSource {
+    fn poll(&mut self, timeout: Duration, out: &mut Vec<WrenchSample>, _log: &Log) -> usize {
+        use crate::sensor::csv::CsvState;
+        let n = match self.reader.poll(timeout, out) {
+            Ok(n) => n,
+            Err(e) => {
+                self.end = Some(SourceEnd::Failed(e.to_string()));
+                0
+            }
+        };
+        if self.end.is_none() && *self.reader.state() == CsvState::Ended {
+            self.end = Some(SourceEnd::Exhausted);
+        }
+        n
+    }
+
+    fn counters(&self) -> SourceCounters {
+        let c = self.reader.counters();
+        let us = |t: Option<f64>| t.map(crate::sensor::csv::sensor_time_us);
+        SourceCounters {
+            faults: FaultCounters {
+                bytes_received: c.bytes,
+                frames: c.rows,
+                ..FaultCounters::default()
+            },
+            first_sensor_time_us: us(c.first_t),
+            last_sensor_time_us: us(c.last_t),
+            ..SourceCounters::default()
+        }
+    }
+
+    fn sample_period(&self) -> f64 {
+        self.reader.sample_period()
+    }
+
+    fn describe(&self) -> String {
+        self.reader.describe()
+    }
+
+    fn end(&self) -> Option<&SourceEnd> {
+        self.end.as_ref()
     }
 }

@@ -189,6 +189,8 @@ pub struct Summary {
     pub sinks: Vec<SinkSummary>,
     /// The source's counters.
     pub source: SourceCounters,
+    /// Why the source ended the run, when it did (a file's end or its bad row).
+    pub source_end: Option<super::source::SourceEnd>,
     /// Largest distance between the estimated and the true tip (simulated sources), m.
     pub max_tip_deviation: Option<f64>,
     /// Timing records lost on their way to the histograms (the stats thread was behind).
@@ -305,6 +307,13 @@ impl std::fmt::Display for Summary {
             self.source.bursts,
             self.source.reconnects
         )?;
+        match &self.source_end {
+            Some(super::source::SourceEnd::Exhausted) => {
+                write!(f, "\n  the sensor's stream ended (the end of its file)")?
+            }
+            Some(super::source::SourceEnd::Failed(e)) => write!(f, "\n  the sensor's stream stopped: {e}")?,
+            None => {}
+        }
         if self.source.skipped > 0 {
             write!(f, "\n  {} frames decoded after the run stopped", self.source.skipped)?;
         }

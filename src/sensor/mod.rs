@@ -17,10 +17,13 @@
 //! - [`ati`] and [`netft`]: ATI Net F/T and Axia over UDP (RDT): the sans-I/O codec
 //!   of datagrams and the device's XML configuration, and the reader, a plain struct
 //!   polled by the caller's thread that hands on every record.
+//! - [`csv`]: a recorded wrench stream, the rows of a CSV file (`t,fx,fy,fz,mx,my,mz`),
+//!   read strictly and streamed, as fast as polled or in real time.
 
 pub mod ati;
 pub mod bota;
 pub mod counters;
+pub mod csv;
 mod framer;
 pub mod mounting;
 #[cfg(feature = "ati")]

@@ -70,6 +70,7 @@ mod systemd_notify;
 // Sensors: the codecs and readers over real sockets and pseudo-terminals.
 mod ati_fuzz;
 mod ati_roundtrip;
+mod csv_sensor;
 mod sensor_fuzz;
 mod serial_roundtrip;
 
