@@ -108,6 +108,9 @@ pub enum DaemonError {
     Dynamics(#[from] crate::dynamics::DynamicsError),
 }
 
+/// The estimating thread's stack, bytes.
+const ESTIMATING_STACK: usize = 8 << 20;
+
 /// Functions a run calls on its estimating thread, for tests that watch the thread from
 /// inside: passed per run in [`Extras::hooks`], so runs side by side in one process do not
 /// see each other's. Plain `fn` pointers: calling one allocates nothing.
@@ -393,8 +396,11 @@ impl EstimatingThread {
             Arc::clone(&channels.log),
             channels.start,
         );
+        // The main thread's 8 MiB, not a spawned thread's 2: an unoptimised build's passes
+        // (the actuated ones above all) need more than 2 MiB of stack.
         thread::Builder::new()
             .name("rodshape-estimate".into())
+            .stack_size(ESTIMATING_STACK)
             .spawn(move || self.run(&shared, &events, &timings, &log, start, &stop))
             .map_err(|_| DaemonError::Thread("estimating"))
     }

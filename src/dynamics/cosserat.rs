@@ -512,17 +512,24 @@ mod tests {
         assert!((1.7..2.4).contains(&order), "order {order}");
     }
 
-    #[test]
-    fn the_undamped_rod_s_energy_stays_bounded_over_a_million_steps() {
-        let mut r = CosseratRod::new(&rod(0.0, 0.02), 16).unwrap();
+    /// A 16-element rod damped at `damping`, settled under the tip force `f` and let go:
+    /// the rod and its energy then (the tip force gone).
+    fn released(damping: f64, f: DVec3) -> (CosseratRod, f64) {
+        let mut r = CosseratRod::new(&rod(damping, 0.02), 16).unwrap();
         let hold = Loads {
-            tip_force: DVec3::new(0.0, 0.02, 0.05),
+            tip_force: f,
             ..Loads::default()
         };
         r.settle(&hold, 20.0, 2.0);
-        // Released: the tip force is gone; the energy of the free rod is what it was.
+        let e0 = r.energy(&Loads::default());
+        (r, e0)
+    }
+
+    #[test]
+    fn the_undamped_rod_s_energy_stays_bounded_over_a_million_steps() {
+        // Released: the energy of the free rod stays what it was.
+        let (mut r, e0) = released(0.0, DVec3::new(0.0, 0.02, 0.05));
         let free = Loads::default();
-        let e0 = r.energy(&free);
         let dt = r.max_step();
         let (mut early, mut late) = (0.0f64, 0.0f64);
         for k in 0..1_000_000 {
@@ -546,14 +553,8 @@ mod tests {
 
     #[test]
     fn damping_takes_the_energy_at_its_rate() {
-        let mut r = CosseratRod::new(&rod(1.0, 0.02), 16).unwrap();
-        let hold = Loads {
-            tip_force: DVec3::new(0.0, 0.0, 0.05),
-            ..Loads::default()
-        };
-        r.settle(&hold, 20.0, 2.0);
+        let (mut r, e0) = released(1.0, DVec3::new(0.0, 0.0, 0.05));
         let free = Loads::default();
-        let e0 = r.energy(&free);
         r.advance(3.0, |_| free);
         let e = r.energy(&free);
         // Mode 1's energy decays like exp(-c t) (c << omega_1).

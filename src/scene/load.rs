@@ -115,6 +115,14 @@ fn v(a: [f64; 3]) -> DVec3 {
     DVec3::from_array(a)
 }
 
+/// `mean + amplitude s` of `[mean_force, mean_moment, amplitude_force, amplitude_moment]`.
+fn oscillation([mean_force, mean_moment, amplitude_force, amplitude_moment]: [&[f64; 3]; 4], s: f64) -> (DVec3, DVec3) {
+    (
+        v(*mean_force) + v(*amplitude_force) * s,
+        v(*mean_moment) + v(*amplitude_moment) * s,
+    )
+}
+
 impl LoadProgram {
     /// The tip force and moment at time `t` (s), base frame.
     pub fn at(&self, t: f64) -> (DVec3, DVec3) {
@@ -142,10 +150,7 @@ impl LoadProgram {
                 phase,
             } => {
                 let s = (std::f64::consts::TAU * frequency_hz * t + phase).sin();
-                (
-                    v(*mean_force) + v(*amplitude_force) * s,
-                    v(*mean_moment) + v(*amplitude_moment) * s,
-                )
+                oscillation([mean_force, mean_moment, amplitude_force, amplitude_moment], s)
             }
             LoadProgram::Release { force, moment, at_s } => {
                 if t < *at_s {
@@ -166,10 +171,9 @@ impl LoadProgram {
                 let swept = t.clamp(0.0, *duration_s);
                 let cycles =
                     from_hz * swept + 0.5 * (to_hz - from_hz) * swept * swept / duration_s + to_hz * (t - swept);
-                let s = (std::f64::consts::TAU * cycles).sin();
-                (
-                    v(*mean_force) + v(*amplitude_force) * s,
-                    v(*mean_moment) + v(*amplitude_moment) * s,
+                oscillation(
+                    [mean_force, mean_moment, amplitude_force, amplitude_moment],
+                    (std::f64::consts::TAU * cycles).sin(),
                 )
             }
             LoadProgram::Keyframes { keyframes: k } => {
@@ -201,6 +205,15 @@ impl LoadProgram {
             } else {
                 Err(invalid(key, format!("{a:?}"), "must be three finite numbers"))
             }
+        };
+        let oscillation_finite = |a: [&[f64; 3]; 4]| -> Result<(), SceneError> {
+            for (key, v) in ["mean_force", "mean_moment", "amplitude_force", "amplitude_moment"]
+                .into_iter()
+                .zip(a)
+            {
+                finite(key, v)?;
+            }
+            Ok(())
         };
         match self {
             LoadProgram::Constant { force, moment } => {
@@ -235,10 +248,7 @@ impl LoadProgram {
                 frequency_hz,
                 phase,
             } => {
-                finite("mean_force", mean_force)?;
-                finite("mean_moment", mean_moment)?;
-                finite("amplitude_force", amplitude_force)?;
-                finite("amplitude_moment", amplitude_moment)?;
+                oscillation_finite([mean_force, mean_moment, amplitude_force, amplitude_moment])?;
                 if !(frequency_hz.is_finite() && *frequency_hz >= 0.0) {
                     return Err(invalid(
                         "frequency_hz",
@@ -268,10 +278,7 @@ impl LoadProgram {
                 to_hz,
                 duration_s,
             } => {
-                finite("mean_force", mean_force)?;
-                finite("mean_moment", mean_moment)?;
-                finite("amplitude_force", amplitude_force)?;
-                finite("amplitude_moment", amplitude_moment)?;
+                oscillation_finite([mean_force, mean_moment, amplitude_force, amplitude_moment])?;
                 for (key, hz) in [("from_hz", from_hz), ("to_hz", to_hz)] {
                     if !(hz.is_finite() && *hz >= 0.0) {
                         return Err(invalid(key, hz.to_string(), "must be 0 or more Hz"));
