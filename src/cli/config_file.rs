@@ -52,7 +52,7 @@ impl Kind {
 
 /// Every option of `run` as (group, key, kind), in the order `--print-config` writes
 /// them; the key is the option's clap id, its flag with `_` for `-`.
-pub(crate) const KEYS: [(&str, &str, Kind); 38] = [
+pub(crate) const KEYS: [(&str, &str, Kind); 40] = [
     ("sensor", "sensor", Kind::Sensor),
     ("sensor", "sinc", Kind::Integer),
     ("sensor", "wait_for_sensor", Kind::Number),
@@ -65,6 +65,8 @@ pub(crate) const KEYS: [(&str, &str, Kind); 38] = [
     ("budget", "scheme", Kind::Text),
     ("budget", "segments", Kind::Integer),
     ("budget", "realtime", Kind::Flag),
+    ("budget", "cpu", Kind::Integer),
+    ("budget", "busy_poll", Kind::Flag),
     ("outputs", "format", Kind::Text),
     ("outputs", "publish", Kind::Text),
     ("outputs", "publish_hz", Kind::Number),

@@ -106,9 +106,21 @@ pub struct RunArgs {
     /// Print a status line on stderr every this many seconds (0: never).
     #[arg(long, default_value_t = 1.0)]
     stats_every: f64,
-    /// Ask for real-time priority (SCHED_FIFO) and pin the estimator thread to the last CPU.
+    /// Ask for real-time priority (SCHED_FIFO 50) for the estimating thread, pin it (to
+    /// --cpu, else the last CPU), lock the memory (mlockall) and set a 1 ns timer slack;
+    /// each refusal is said, not fatal. On a 2-core machine shared with the sensor's
+    /// simulator it can be worse than without (docs/daemon.md says when not to use it).
     #[arg(long)]
     realtime: bool,
+    /// Pin the estimating thread to this CPU (with or without --realtime); it must be one
+    /// this process may run on (its affinity mask).
+    #[arg(long, value_name = "N")]
+    cpu: Option<usize>,
+    /// ATI sensors: the estimating thread spins on the non-blocking RDT socket (recvmmsg,
+    /// SO_BUSY_POLL where permitted) instead of sleeping in poll, keeping a core busy; after
+    /// 100 ms without a datagram it sleeps in poll until the stream resumes.
+    #[arg(long)]
+    busy_poll: bool,
     /// The base's fixed orientation in the world, a unit quaternion w,x,y,z
     /// (`v_world = R v_base`, world z up): every sample's gravity in the base frame is
     /// `R^T (0, 0, -9.81)` m/s² instead of the rod file's acceleration. Needs the rod's
@@ -455,6 +467,13 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
         None => None,
     };
     let foxglove_address = args.foxglove.as_deref().map(super::ros::foxglove_address).transpose()?;
+    if args.busy_poll && !matches!(sensor, SensorSpec::Ati(_)) {
+        bail!(
+            "--busy-poll: only for an ATI sensor (--sensor ati:IP...): it spins on the RDT socket; \
+             this sensor is a {}",
+            sensor.describe()
+        );
+    }
     let budget_ns = args.budget_us.map_or(sensor.sample_period() * 0.5 * 1e9, |b| b * 1e3);
     // The daemon configuration's own checks, before the planner runs (and again, with the
     // plan's front, when the daemon starts: `Daemon::run`).
@@ -599,6 +618,8 @@ fn daemon_config(args: &RunArgs, rod: &Rod, budget_ns: f64) -> anyhow::Result<Da
             s => Some(seconds("stats_every", "--stats-every", s, s)?),
         },
         realtime: args.realtime,
+        cpu: args.cpu,
+        busy_poll: args.busy_poll,
         ring_seconds: 1.0,
         stop_on_sink_error: args.stop_on_record_error,
         gravity: match &args.base_orientation {
@@ -620,6 +641,7 @@ fn daemon_config(args: &RunArgs, rod: &Rod, budget_ns: f64) -> anyhow::Result<Da
 fn said_with_flag(e: &ConfigError, args: &RunArgs) -> anyhow::Error {
     let given = match e.field {
         "budget_ns" => args.budget_us.map(|b| format!("--budget-us {b}")),
+        "cpu" => args.cpu.map(|c| format!("--cpu {c}")),
         "duration" => args.duration.map(|d| format!("--duration {d}")),
         "stats_every" => Some(format!("--stats-every {}", args.stats_every)),
         "max_pose_age" => Some(format!("--max-pose-age-ms {}", args.max_pose_age_ms)),
@@ -818,6 +840,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         (SensorSpec::Sim(scene, _), Some(p)) if scene.base_pose.is_some() => p.udp_address().map(|a| (a, p)),
         _ => None,
     };
+    let floor = measure_floor(&config, sensor.sample_period());
     say(&format!("opening the {}", sensor.describe()));
     let source = sensor.open(wait_for_sensor, &stop, clock, poses_to)?;
     let summary = daemon::Daemon::new(config)
@@ -825,6 +848,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         .with_uncertainty(uncertainty)
         .with_base_pose(poses)
         .with_notify(notify)
+        .with_floor(floor)
         .run(&rod, source, stop)
         .map_err(|e| match e {
             daemon::DaemonError::Config(c) => said_with_flag(&c, &args),
@@ -835,6 +859,37 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     eprintln!("{summary}");
     ending(&args, &summary)
+}
+
+/// The machine's wake-up floor, measured before the sensor is opened (`wakeup::floor`:
+/// 300 ms of loopback datagrams a sample period apart, the receiver set up as the
+/// estimating thread will be); said on stderr, `None` when the probe could not run.
+fn measure_floor(config: &daemon::DaemonConfig, period: f64) -> Option<daemon::Percentiles> {
+    let period = Duration::try_from_secs_f64(period).unwrap_or(Duration::from_millis(1));
+    let measured = daemon::wakeup::Measured {
+        realtime: config.realtime,
+        cpu: config.cpu,
+        busy: config.busy_poll,
+    };
+    match daemon::wakeup::floor(period, measured) {
+        Ok(w) => {
+            let p = w.latency;
+            eprintln!(
+                "rodshape: the machine's floor (a datagram's wake-up on loopback, {} ms, the receiver as the \
+                 estimating thread): p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1} us",
+                daemon::wakeup::FLOOR_PROBE.as_millis(),
+                p.p50 / 1e3,
+                p.p99 / 1e3,
+                p.p999 / 1e3,
+                p.max / 1e3
+            );
+            Some(p)
+        }
+        Err(e) => {
+            eprintln!("rodshape: note: the machine's floor was not measured ({e})");
+            None
+        }
+    }
 }
 
 /// How a run that ended is judged: a sink's failure under `--stop-on-record-error` (exit

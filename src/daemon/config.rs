@@ -22,8 +22,19 @@ pub struct DaemonConfig {
     pub duration: Option<Duration>,
     /// Print a status line this often.
     pub stats_every: Option<Duration>,
-    /// Ask for real-time priority and pin the estimating thread to the last CPU.
+    /// Ask for real-time priority (SCHED_FIFO), lock the memory (`mlockall`), set a 1 ns
+    /// timer slack, and pin the estimating thread ([`cpu`](Self::cpu), else the last CPU).
+    /// Each refusal is said in the log, never fatal.
     pub realtime: bool,
+    /// Pin the estimating thread to this CPU (`--cpu`; with or without `realtime`); it must
+    /// be one of the process's affinity mask.
+    pub cpu: Option<usize>,
+    /// Spin on the source instead of sleeping in its poll (`--busy-poll`): the estimating
+    /// thread takes every datagram the moment it lands, at the price of a core kept busy.
+    /// When nothing comes for [`BUSY_SPIN_LIMIT`](super::BUSY_SPIN_LIMIT) (a stopped
+    /// sensor) it sleeps in the poll again, said in the log, and spins again at the next
+    /// sample.
+    pub busy_poll: bool,
     /// Each sink's ring holds this many seconds of samples at the sensor's rate (at least 1).
     pub ring_seconds: f64,
     /// End the run when a sink fails (a full disk under the recorder), instead of going on without it.
@@ -85,6 +96,8 @@ impl DaemonConfig {
             duration: None,
             stats_every: None,
             realtime: false,
+            cpu: None,
+            busy_poll: false,
             ring_seconds: 1.0,
             stop_on_sink_error: false,
             gravity: None,
@@ -145,6 +158,16 @@ impl DaemonConfig {
         }
         if self.max_pose_age.is_zero() || self.max_pose_age > MAX_POSE_AGE {
             return err("max_pose_age", format!("{:?}", self.max_pose_age), POSE_AGE_EXPECTED);
+        }
+        if let Some(cpu) = self.cpu
+            && super::realtime::check_cpu(cpu).is_err()
+        {
+            let allowed = super::realtime::cpu_list(&super::realtime::allowed_cpus());
+            return err(
+                "cpu",
+                format!("{cpu} (this process may run on {allowed})"),
+                "must be a CPU of the process's affinity mask",
+            );
         }
         if !(self.ring_seconds.is_finite() && (1.0..=60.0).contains(&self.ring_seconds)) {
             return err("ring_seconds", self.ring_seconds.to_string(), "must be in [1, 60] s");

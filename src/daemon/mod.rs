@@ -135,6 +135,8 @@ enum Event {
         /// The cost of a sample the backlog was judged by, ns.
         cost_ns: u64,
     },
+    /// `--busy-poll`: the spin stopped (nothing for [`BUSY_SPIN_LIMIT`]) or started again.
+    Spinning(bool),
 }
 
 /// Most samples one poll of the source may deliver (a read's worth of frames).
@@ -142,6 +144,11 @@ pub const MAX_BATCH: usize = 4096;
 
 /// How long the estimating thread waits in one poll of its source.
 const POLL_TIMEOUT: Duration = Duration::from_millis(50);
+
+/// `--busy-poll`: after this long without a sample the estimating thread stops spinning
+/// and sleeps in its source's poll (a stopped or unplugged sensor does not keep a core busy
+/// for nothing); the next sample starts the spin again. Both are said in the log.
+pub const BUSY_SPIN_LIMIT: Duration = Duration::from_millis(100);
 
 /// A read that has not returned for this long is reported (a driver ignoring its timeout).
 const STALL_REPORT: Duration = Duration::from_secs(2);
@@ -192,6 +199,12 @@ impl Daemon {
     /// estimating loop's progress, the watchdog's pings ([`Extras::notify`]).
     pub fn with_notify(mut self, notify: Option<notify::Notifier>) -> Self {
         self.extras.notify = notify;
+        self
+    }
+
+    /// With `floor`, the misses are said with the machine's floor beside them ([`Extras::floor`]).
+    pub fn with_floor(mut self, floor: Option<Percentiles>) -> Self {
+        self.extras.floor = floor;
         self
     }
 
@@ -254,6 +267,10 @@ pub struct Extras {
     pub notify: Option<notify::Notifier>,
     /// Test hooks on the estimating thread (none by default).
     pub hooks: Hooks,
+    /// The machine's wake-up floor, measured before the run ([`wakeup::floor`], as
+    /// `rodshape run` does at start-up): the status line and the summary say the misses
+    /// with its p99 beside them, `misses N (floor p99 X us)`.
+    pub floor: Option<Percentiles>,
 }
 
 /// Runs a [`Daemon`] that [`Daemon::validate`] passed.
@@ -270,6 +287,7 @@ fn run_validated(
         base_pose,
         notify,
         hooks,
+        floor,
     } = extras;
     let period = source.sample_period();
     let mut estimating = Estimating::new(rod, &config, uncertainty.as_ref(), period, hooks)?;
@@ -316,13 +334,20 @@ fn run_validated(
         if config.realtime { ", real-time requested" } else { "" }
     );
     log::info!("{start_line}");
+    if let Some(placement) = source.placement() {
+        log::info!("sensor: {placement}");
+    }
     let thread = EstimatingThread {
         estimating,
         source,
         feeds,
         base_pose,
         hooks,
-        realtime: config.realtime,
+        placement: realtime::Placement {
+            realtime: config.realtime,
+            cpu: config.cpu,
+        },
+        busy_poll: config.busy_poll,
     };
     let handle = thread.spawn(&channels, Arc::clone(&stop))?;
     let reporter = Reporter {
@@ -332,6 +357,7 @@ fn run_validated(
         pose_counts: pose_counts.map(|(_, c)| c),
         stages: Stages::new(),
         systemd: notify.map(|n| Systemd::new(n, start_line)),
+        floor,
     };
     reporter
         .run(&config, &sink_threads, &handle, &stop)
@@ -373,7 +399,8 @@ struct EstimatingThread {
     feeds: Vec<sink::SinkFeed>,
     base_pose: Option<base_pose::BasePoseStream>,
     hooks: Hooks,
-    realtime: bool,
+    placement: realtime::Placement,
+    busy_poll: bool,
 }
 
 impl EstimatingThread {
@@ -402,16 +429,34 @@ impl EstimatingThread {
         start: Instant,
         stop: &AtomicBool,
     ) -> Finished {
-        if self.realtime {
-            source::log(log, realtime::make_realtime());
+        if self.placement.realtime || self.placement.cpu.is_some() || self.busy_poll {
+            source::log(log, realtime::place(self.placement));
         }
+        // `--busy-poll`: spin on the source while it streams (`spinning`), sleep in its poll
+        // after BUSY_SPIN_LIMIT without a sample (`idle_since`).
+        let busy = self.busy_poll
+            && match self.source.busy_poll() {
+                Ok(what) => {
+                    source::log(log, what);
+                    true
+                }
+                Err(why) => {
+                    source::log(
+                        log,
+                        format!("busy-poll: not for this source ({why}); sleeping in its poll"),
+                    );
+                    false
+                }
+            };
+        let (mut spinning, mut idle_since) = (busy, None::<Instant>);
         let mut batch: Vec<WrenchSample> = Vec::with_capacity(MAX_BATCH);
         if let Some(hook) = self.hooks.loop_start {
             hook();
         }
         while !stop.load(Ordering::Acquire) {
             batch.clear();
-            self.source.poll(POLL_TIMEOUT, &mut batch, log);
+            let timeout = if spinning { Duration::ZERO } else { POLL_TIMEOUT };
+            self.source.poll(timeout, &mut batch, log);
             // What is in the batch counts, whatever a source says it delivered.
             let n = batch.len();
             let decoded_at = Instant::now();
@@ -420,7 +465,23 @@ impl EstimatingThread {
                 Ordering::Relaxed,
             );
             if n == 0 {
+                if spinning {
+                    let since = *idle_since.get_or_insert(decoded_at);
+                    if decoded_at.saturating_duration_since(since) >= BUSY_SPIN_LIMIT {
+                        spinning = false;
+                        let _ = events.push(Event::Spinning(false));
+                    } else {
+                        std::hint::spin_loop();
+                    }
+                }
                 continue;
+            }
+            if busy {
+                idle_since = None;
+                if !spinning {
+                    spinning = true;
+                    let _ = events.push(Event::Spinning(true));
+                }
             }
             shared.decoded.fetch_add(n as u64, Ordering::Relaxed);
             let faults = self.source.counters().faults;
@@ -474,6 +535,7 @@ struct Reporter<'a> {
     pose_counts: Option<Arc<base_pose::PoseCounters>>,
     stages: Stages,
     systemd: Option<Systemd>,
+    floor: Option<Percentiles>,
 }
 
 /// What the calling thread tells systemd, and when it last did.
@@ -569,6 +631,7 @@ impl Reporter<'_> {
                     shared,
                     sinks,
                     self.pose_counts.as_deref(),
+                    self.floor.as_ref(),
                 );
                 if config.stats_every.is_some() {
                     log::info!("{line}");
@@ -680,6 +743,7 @@ impl Reporter<'_> {
             max_tip_sigma: stages.max_tip_sigma,
             stale_gravity: load(&shared.stale_gravity),
             base_pose: finished.base_pose,
+            floor: self.floor,
             histograms,
         })
     }
@@ -731,6 +795,11 @@ fn report_events(events: &ArrayQueue<Event>, period: f64) {
                 keeping_up,
                 cost_ns,
             } => log::warn!("{}", shed_message(seq, backlog, keeping_up, cost_ns, period)),
+            Event::Spinning(true) => log::info!("busy-poll: the sensor streams again; spinning"),
+            Event::Spinning(false) => log::warn!(
+                "busy-poll: no sample for {} ms; sleeping in the poll until the sensor streams again",
+                BUSY_SPIN_LIMIT.as_millis()
+            ),
         }
     }
 }
@@ -741,12 +810,13 @@ fn status_line(
     shared: &Shared,
     sinks: &[sink::SinkThread],
     poses: Option<&base_pose::PoseCounters>,
+    floor: Option<&Percentiles>,
 ) -> String {
     let c = Percentiles::of(&stages.window[summary::COMPUTE]);
     let e = Percentiles::of(&stages.window[summary::HANDED]);
     let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
     let mut text = format!(
-        "{:.0} Hz | tip [{:+.3} {:+.3} {:+.3}] m | compute p50 {} p99 {} | arrival->sinks p50 {} p99 {} max {} | misses {} | shed {} | rejected {} | CRC errors {} | lost {}",
+        "{:.0} Hz | tip [{:+.3} {:+.3} {:+.3}] m | compute p50 {} p99 {} | arrival->sinks p50 {} p99 {} max {} | {} | shed {} | rejected {} | CRC errors {} | lost {}",
         stages.window_estimates as f64 / window.as_secs_f64().max(1e-9),
         stages.last_tip.x,
         stages.last_tip.y,
@@ -756,7 +826,7 @@ fn status_line(
         us(e.p50),
         us(e.p99),
         us(e.max),
-        load(&shared.misses),
+        summary::misses_with_floor(load(&shared.misses), floor),
         load(&shared.shed),
         load(&shared.rejected_wrench) + load(&shared.non_finite_shape),
         load(&shared.crc_errors),

@@ -60,6 +60,19 @@ pub trait Source: Send {
     fn true_tip(&self, _i: usize) -> Option<glam::DVec3> {
         None
     }
+    /// Readies the source for `--busy-poll` ([`super::DaemonConfig::busy_poll`]): the
+    /// estimating thread then calls [`Source::poll`] with a zero timeout in a spin, which
+    /// must return at once. `Ok`: what was set up, for the log; `Err`: why the source
+    /// cannot be spun on (the thread then sleeps in its poll as without the flag).
+    fn busy_poll(&mut self) -> Result<String, String> {
+        Err("only an ATI sensor's socket is spun on".to_owned())
+    }
+    /// Where the sensor's data comes from on this machine, for the start-up message: the
+    /// CPUs its interrupts go to, the process (and CPU) a simulator runs in. `None`: nothing
+    /// known.
+    fn placement(&self) -> Option<String> {
+        None
+    }
     /// For a simulated source, the true shape of the newest sample (base frame).
     fn true_shape(&self) -> Option<&[glam::DVec3]> {
         None
@@ -223,6 +236,19 @@ impl Source for SerialSource {
         self.closed
     }
 
+    fn placement(&self) -> Option<String> {
+        // A USB adapter's interrupts are its host controller's; a built-in port's its own.
+        let port = self.config.port.rsplit('/').next().unwrap_or_default();
+        let found: Vec<String> = [
+            super::realtime::interrupts_of(port, &[port]),
+            super::realtime::interrupts_of("USB host controller", &["xhci", "ehci", "ohci", "uhci"]),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        (!found.is_empty()).then(|| found.join("; "))
+    }
+
     fn sample_period(&self) -> f64 {
         // Robotiq streams at 100 Hz.
         self.config.sample_period_us().map_or(0.01, |us| us * 1e-6)
@@ -297,6 +323,10 @@ impl Source for SimSource {
 
     fn describe(&self) -> String {
         format!("simulated sensor ({})", self.name)
+    }
+
+    fn placement(&self) -> Option<String> {
+        Some("simulated in this process, on the estimating thread itself".to_owned())
     }
 
     fn true_tip(&self, i: usize) -> Option<glam::DVec3> {
@@ -383,4 +413,35 @@ impl Source for AtiSource {
     fn describe(&self) -> String {
         self.reader.describe()
     }
+
+    fn busy_poll(&mut self) -> Result<String, String> {
+        let kernel = match self.reader.set_busy_poll(BUSY_POLL_US) {
+            Ok(()) => format!("SO_BUSY_POLL {BUSY_POLL_US} us"),
+            Err(e) if e.raw_os_error() == Some(libc::EPERM) => "SO_BUSY_POLL refused (EPERM: raising it above \
+                 net.core.busy_read needs CAP_NET_ADMIN; the thread spins on the socket all the same)"
+                .to_owned(),
+            Err(e) => format!("SO_BUSY_POLL not set ({e}; the thread spins on the socket all the same)"),
+        };
+        Ok(format!("busy-poll: spinning on the RDT socket, recvmmsg; {kernel}"))
+    }
+
+    fn placement(&self) -> Option<String> {
+        let device = self.reader.config().address;
+        if device.ip().is_loopback() {
+            // Loopback has no interrupt: the sender's own system call runs the receive
+            // (softirq) on the sender's CPU, then wakes the reader.
+            let sender = super::realtime::udp_port_owner(device.port())
+                .unwrap_or_else(|| format!("the sender of port {} not found in /proc", device.port()));
+            Some(format!(
+                "loopback: no interrupt (each datagram is delivered in the sender's softirq, on the sender's CPU); {sender}"
+            ))
+        } else {
+            let nics = super::realtime::nic_interrupts();
+            (!nics.is_empty()).then(|| nics.join("; "))
+        }
+    }
 }
+
+#[cfg(feature = "ati")]
+/// What `--busy-poll` asks of the kernel for the RDT socket, µs (`SO_BUSY_POLL`).
+pub const BUSY_POLL_US: u32 = 50;

@@ -40,6 +40,16 @@ impl Percentiles {
     }
 }
 
+/// `misses N (floor p99 X us)`: the samples over the budget, with the p99 of the
+/// machine's own wake-up on a datagram beside them (`wakeup::floor`, measured at
+/// start-up), or `misses N (floor not measured)`.
+pub fn misses_with_floor(misses: u64, floor: Option<&Percentiles>) -> String {
+    match floor {
+        Some(f) => format!("misses {misses} (floor p99 {:.1} us)", f.p99 / 1e3),
+        None => format!("misses {misses} (floor not measured)"),
+    }
+}
+
 /// A latency in µs or ms, for people.
 pub fn us(ns: f64) -> String {
     if ns >= 1e6 {
@@ -205,6 +215,8 @@ pub struct Summary {
     pub stale_gravity: u64,
     /// What the base-pose stream received, used and refused (`--base-pose`; else `None`).
     pub base_pose: Option<super::base_pose::PoseCounts>,
+    /// The machine's wake-up floor measured before the run (`Extras::floor`), ns.
+    pub floor: Option<Percentiles>,
     /// The whole histograms (ns) behind the percentiles, by stage: `decoded`,
     /// `estimated`, `handed`, `compute`, and `written by NAME` for each sink.
     pub histograms: Vec<(String, Histogram<u64>)>,
@@ -245,8 +257,12 @@ impl std::fmt::Display for Summary {
         )?;
         writeln!(
             f,
-            "  deadline misses: {}; flagged by sensor status: {}; configuration changes: {}; final {}/{}",
-            self.misses, self.flagged, self.changes, self.final_config.0, self.final_config.1
+            "  deadline {}; flagged by sensor status: {}; configuration changes: {}; final {}/{}",
+            misses_with_floor(self.misses, self.floor.as_ref()),
+            self.flagged,
+            self.changes,
+            self.final_config.0,
+            self.final_config.1
         )?;
         if let Some(p) = &self.base_pose {
             writeln!(

@@ -15,6 +15,11 @@
 //!   receiver is the thread made real-time; the sender stays at normal priority and
 //!   unpinned, as a sensor's simulator in its own process.
 //!
+//! The measured thread may also spin ([`Measured::busy`]: the UDP receiver polls a
+//! non-blocking socket, as `rodshape run --busy-poll` does) or be pinned to a CPU of one's
+//! choice ([`Measured::cpu`]); [`floor`] is the short probe `rodshape run` measures at
+//! start-up, so its misses are said with the floor beside them.
+//!
 //! Memory is bounded (one fixed histogram a probe) whatever the duration.
 
 use std::io;
@@ -83,10 +88,55 @@ pub enum WakeupError {
     Thread(String),
 }
 
+/// How the measured thread runs: real time (SCHED_FIFO and pinning, as the daemon's
+/// `--realtime`), the CPU it is pinned to (`--cpu`), and, for the UDP probe's receiver,
+/// spinning on a non-blocking socket instead of blocking in `recv` (`--busy-poll`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Measured {
+    /// SCHED_FIFO and pinning (to `cpu`, else the last CPU).
+    pub realtime: bool,
+    /// The CPU to pin to.
+    pub cpu: Option<usize>,
+    /// The UDP receiver spins (ignored by the sleep probe).
+    pub busy: bool,
+}
+
+impl Measured {
+    /// Sets the calling thread up; what real time obtained, `None` when not asked for.
+    fn apply(self) -> Option<Realtime> {
+        if self.realtime {
+            return Some(realtime::request_on(self.cpu));
+        }
+        if let Some(cpu) = self.cpu {
+            // A refused pin leaves the probe unpinned; the daemon says its own refusal.
+            let _ = realtime::pin(cpu);
+        }
+        None
+    }
+}
+
 /// Runs `probe` for `duration`, deadlines `period` apart, the measured thread real-time
 /// when `realtime` (SCHED_FIFO and pinning, as the daemon's `--realtime`; what was
 /// granted is in [`Wakeup::realtime`]).
 pub fn measure(probe: Probe, period: Duration, duration: Duration, realtime: bool) -> Result<Wakeup, WakeupError> {
+    measure_as(
+        probe,
+        period,
+        duration,
+        Measured {
+            realtime,
+            ..Measured::default()
+        },
+    )
+}
+
+/// [`measure`], the measured thread set up as `measured` says.
+pub fn measure_as(
+    probe: Probe,
+    period: Duration,
+    duration: Duration,
+    measured: Measured,
+) -> Result<Wakeup, WakeupError> {
     if period.is_zero() || duration.is_zero() {
         return Err(WakeupError::Zero);
     }
@@ -94,12 +144,12 @@ pub fn measure(probe: Probe, period: Duration, duration: Duration, realtime: boo
     let (histogram, lost, granted) = match probe {
         Probe::Sleep => {
             let (h, rt) = spawn("wakeup-sleep", move || {
-                let rt = realtime.then(realtime::request);
+                let rt = measured.apply();
                 Ok((sleep_probe(period, duration), rt))
             })?;
             (h, 0, rt)
         }
-        Probe::Udp => udp_probe(period, duration, realtime)?,
+        Probe::Udp => udp_probe(period, duration, measured)?,
     };
     Ok(Wakeup {
         probe,
@@ -107,6 +157,18 @@ pub fn measure(probe: Probe, period: Duration, duration: Duration, realtime: boo
         latency: Percentiles::of(&histogram),
         lost,
     })
+}
+
+/// How long the daemon's start-up probe of the floor runs ([`floor`]).
+pub const FLOOR_PROBE: Duration = Duration::from_millis(300);
+
+/// The floor a run's misses are read against: the UDP probe for [`FLOOR_PROBE`], a
+/// datagram every sensor period (at most 1 ms apart), its receiver set up as the
+/// estimating thread will be (`measured`). `rodshape run` measures it once at start-up,
+/// before the sensor is opened: what a wake-up on a datagram costs on this machine now,
+/// with nothing of rodshape's running.
+pub fn floor(period: Duration, measured: Measured) -> Result<Wakeup, WakeupError> {
+    measure_as(Probe::Udp, period.min(Duration::from_millis(1)), FLOOR_PROBE, measured)
 }
 
 fn nanos(d: Duration) -> u64 {
@@ -182,7 +244,7 @@ fn spawn<T: Send + 'static>(
 fn udp_probe(
     period: u64,
     duration: u64,
-    realtime: bool,
+    measured: Measured,
 ) -> Result<(Histogram<u64>, u64, Option<Realtime>), WakeupError> {
     let sender = UdpSocket::bind("127.0.0.1:0")?;
     let receiver = UdpSocket::bind("127.0.0.1:0")?;
@@ -191,12 +253,13 @@ fn udp_probe(
     sender.set_read_timeout(Some(ECHO_TIMEOUT))?;
     // The receiver looks at `stop` at least this often.
     receiver.set_read_timeout(Some(Duration::from_millis(50)))?;
+    receiver.set_nonblocking(measured.busy)?;
     let stop = Arc::new(AtomicBool::new(false));
     let stopped = Arc::clone(&stop);
     let echoing = thread::Builder::new()
         .name("wakeup-udp".to_owned())
         .spawn(move || -> io::Result<(Histogram<u64>, Option<Realtime>)> {
-            let rt = realtime.then(realtime::request);
+            let rt = measured.apply();
             let mut h = histogram();
             let mut buf = [0u8; 16];
             while !stopped.load(Ordering::Acquire) {
@@ -208,6 +271,7 @@ fn udp_probe(
                         receiver.send(&buf[..8])?;
                     }
                     Ok(_) => {}
+                    Err(e) if e.kind() == io::ErrorKind::WouldBlock && measured.busy => std::hint::spin_loop(),
                     Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => {}
                     Err(e) => return Err(e),
                 }

@@ -230,7 +230,11 @@ pub struct NetFtReader {
     config: NetFtConfig,
     socket: UdpSocket,
     decoder: AtiDecoder,
+    /// [`RECV_BATCH`] slots of [`SLOT`] bytes: the datagrams of one `recvmmsg`.
     buf: Box<[u8]>,
+    /// The most records a datagram has held so far (at least 1): how many datagrams one
+    /// receive may take while the caller's vector has room for all their records.
+    max_records: usize,
     counters: NetFtCounters,
     sequence: u64,
     rate_hz: f64,
@@ -325,7 +329,8 @@ impl NetFtReader {
         let mut reader = Self {
             decoder,
             socket,
-            buf: vec![0u8; ati::MAX_DATAGRAM + 1].into_boxed_slice(),
+            buf: vec![0u8; SLOT * RECV_BATCH].into_boxed_slice(),
+            max_records: 1,
             counters: NetFtCounters {
                 receive_buffer,
                 ..NetFtCounters::default()
@@ -399,8 +404,8 @@ impl NetFtReader {
         wait_readable(&self.socket, timeout).map_err(io_err(self.config.address))
     }
 
-    /// Waits at most `timeout` for datagrams; decodes every record of every datagram
-    /// received, in order, mounts it, stamps it with the time its datagram was
+    /// Waits at most `timeout` for datagrams; decodes every record of the datagrams
+    /// received (up to [`RECV_BATCH`] a call; the rest wait for the next), in order, mounts it, stamps it with the time its datagram was
     /// received, and pushes it to `out`. Returns how many were pushed (0 after the
     /// timeout). Records beyond `out.capacity()` are counted shed, never pushed; a
     /// full `out` returns 0 at once (datagrams wait in the kernel's buffer).
@@ -469,16 +474,22 @@ impl NetFtReader {
         }
     }
 
-    /// Receives every datagram waiting, while `out` has room.
+    /// Receives the datagrams waiting, up to [`RECV_BATCH`] in one system call (`recvmmsg`
+    /// on Linux), as many as surely fit in `out`: one batch a call, so that a backlog's
+    /// first records are estimated while the rest wait in the kernel, not behind their
+    /// reading (each record's latency runs from the receive that delivered it).
     fn drain<T>(
         &mut self,
         out: &mut Vec<T>,
         make: impl Fn(WrenchSample, &ati::RdtRecord) -> T,
     ) -> Result<usize, NetFtError> {
         let mut pushed = 0;
-        while out.len() < out.capacity() {
-            let len = match self.socket.recv(&mut self.buf) {
-                Ok(len) => len,
+        while out.len() < out.capacity() && pushed == 0 {
+            let room = (out.capacity() - out.len()) / self.max_records;
+            let mut lens = [0usize; RECV_BATCH];
+            let wanted = room.clamp(1, RECV_BATCH);
+            let got = match recv_many(&self.socket, &mut self.buf, &mut lens[..wanted]) {
+                Ok(got) => got,
                 Err(e) if e.kind() == ErrorKind::WouldBlock => break,
                 Err(e) if e.kind() == ErrorKind::ConnectionRefused => {
                     self.counters.refused += 1;
@@ -487,6 +498,9 @@ impl NetFtReader {
                 Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                 Err(e) => return Err(io_err(self.config.address)(e)),
             };
+            if got == 0 {
+                break;
+            }
             let host_time = Instant::now();
             self.last_rx = host_time;
             self.last_reported = host_time;
@@ -496,31 +510,58 @@ impl NetFtReader {
                 counters,
                 sequence,
                 config,
+                max_records,
                 ..
             } = self;
-            decoder.push_datagram(&buf[..len], |f| {
-                let rdt = Some(f.record.rdt_sequence);
-                counters.first_rdt_sequence = counters.first_rdt_sequence.or(rdt);
-                counters.last_rdt_sequence = rdt;
-                if out.len() < out.capacity() {
-                    let sample = WrenchSample {
-                        host_time,
-                        read_time: host_time,
-                        sensor_time_us: None,
-                        wrench: config.mounting.apply(&f.frame.wrench),
-                        status: f.frame.status,
-                        sequence: *sequence,
-                    };
-                    out.push(make(sample, &f.record));
-                    *sequence += 1;
-                    counters.samples += 1;
-                    pushed += 1;
-                } else {
-                    counters.shed += 1;
-                }
-            });
+            for (slot, &len) in lens[..got].iter().enumerate() {
+                let datagram = &buf[slot * SLOT..slot * SLOT + len];
+                *max_records = (*max_records).max(len / ati::RECORD_LEN);
+                decoder.push_datagram(datagram, |f| {
+                    let rdt = Some(f.record.rdt_sequence);
+                    counters.first_rdt_sequence = counters.first_rdt_sequence.or(rdt);
+                    counters.last_rdt_sequence = rdt;
+                    if out.len() < out.capacity() {
+                        let sample = WrenchSample {
+                            host_time,
+                            read_time: host_time,
+                            sensor_time_us: None,
+                            wrench: config.mounting.apply(&f.frame.wrench),
+                            status: f.frame.status,
+                            sequence: *sequence,
+                        };
+                        out.push(make(sample, &f.record));
+                        *sequence += 1;
+                        counters.samples += 1;
+                        pushed += 1;
+                    } else {
+                        counters.shed += 1;
+                    }
+                });
+            }
         }
         Ok(pushed)
+    }
+
+    /// Asks the kernel to busy-poll the device's receive queue for up to `us` µs on a
+    /// receive (`SO_BUSY_POLL`, for `rodshape run --busy-poll`); raising it above
+    /// `net.core.busy_read` needs CAP_NET_ADMIN (else EPERM). It helps only on a NIC
+    /// whose driver polls (NAPI), not on loopback.
+    pub fn set_busy_poll(&self, us: u32) -> std::io::Result<()> {
+        #[cfg(target_os = "linux")]
+        {
+            let us = libc::c_int::try_from(us).unwrap_or(libc::c_int::MAX);
+            set_int_option(&self.socket, libc::SOL_SOCKET, libc::SO_BUSY_POLL, us)
+        }
+        #[cfg(not(target_os = "linux"))]
+        {
+            let _ = us;
+            Err(std::io::ErrorKind::Unsupported.into())
+        }
+    }
+
+    /// The address this host receives the device's datagrams on.
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        self.socket.local_addr().ok()
     }
 
     /// Sends the stop request; records still on the way are delivered by
@@ -593,22 +634,105 @@ impl Drop for NetFtReader {
     }
 }
 
+/// A slot of the receive buffer: the largest datagram and a byte (a longer one is cut
+/// to more than [`ati::MAX_DATAGRAM`] and refused by its length).
+const SLOT: usize = ati::MAX_DATAGRAM + 1;
+
+/// Most datagrams taken in one receive (buffered RDT, or a backlog after a pause).
+pub const RECV_BATCH: usize = 16;
+
+/// Receives up to `lens.len()` (at most [`RECV_BATCH`]) datagrams waiting on the
+/// non-blocking `socket` into `buf`'s [`SLOT`]-byte slots, their lengths into `lens`;
+/// returns how many (an error, `WouldBlock` included, when none).
+#[cfg(target_os = "linux")]
+fn recv_many(socket: &UdpSocket, buf: &mut [u8], lens: &mut [usize]) -> std::io::Result<usize> {
+    use std::os::fd::AsRawFd;
+    let n = lens.len().min(RECV_BATCH).min(buf.len() / SLOT);
+    // SAFETY: zeroed iovec and mmsghdr are valid (null pointers, zero lengths). Each of the
+    // first `n` iovecs points at its own SLOT bytes of `buf` (n * SLOT <= buf.len()), which
+    // stays mutably borrowed, unused elsewhere, for the call; each header names one iovec of
+    // the array, which outlives the call; recvmmsg writes at most `n` headers' msg_len and
+    // msg_flags and at most iov_len bytes into each slot. No name or control buffer is given.
+    let got = unsafe {
+        let mut iov: [libc::iovec; RECV_BATCH] = std::mem::zeroed();
+        let mut msgs: [libc::mmsghdr; RECV_BATCH] = std::mem::zeroed();
+        let base = buf.as_mut_ptr();
+        for (i, (v, m)) in iov.iter_mut().zip(msgs.iter_mut()).take(n).enumerate() {
+            v.iov_base = base.add(i * SLOT).cast();
+            v.iov_len = SLOT;
+            m.msg_hdr.msg_iov = v;
+            m.msg_hdr.msg_iovlen = 1;
+        }
+        let rc = libc::recvmmsg(
+            socket.as_raw_fd(),
+            msgs.as_mut_ptr(),
+            n as libc::c_uint,
+            libc::MSG_DONTWAIT,
+            std::ptr::null_mut(),
+        );
+        if rc < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        let got = rc as usize;
+        for (len, m) in lens.iter_mut().zip(&msgs[..got]) {
+            *len = (m.msg_len as usize).min(SLOT);
+        }
+        got
+    };
+    Ok(got)
+}
+
+/// One datagram a call where there is no `recvmmsg`.
+#[cfg(not(target_os = "linux"))]
+fn recv_many(socket: &UdpSocket, buf: &mut [u8], lens: &mut [usize]) -> std::io::Result<usize> {
+    match lens.first_mut() {
+        Some(len) => {
+            *len = socket.recv(&mut buf[..SLOT])?;
+            Ok(1)
+        }
+        None => Ok(0),
+    }
+}
+
+/// Sets an integer socket option.
+#[cfg(unix)]
+fn set_int_option(
+    socket: &UdpSocket,
+    level: libc::c_int,
+    name: libc::c_int,
+    value: libc::c_int,
+) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    let size = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
+    // SAFETY: the fd is an open socket; the option value points at a c_int of `size` bytes.
+    let rc = unsafe { libc::setsockopt(socket.as_raw_fd(), level, name, (&raw const value).cast(), size) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
 /// Asks for a receive buffer of `bytes` and returns what the kernel granted.
 fn set_receive_buffer(socket: &UdpSocket, bytes: usize) -> usize {
     #[cfg(unix)]
     {
         use std::os::fd::AsRawFd;
-        let fd = socket.as_raw_fd();
         let want = libc::c_int::try_from(bytes).unwrap_or(libc::c_int::MAX);
-        let size = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
-        // SAFETY: fd is an open socket; the option value points at a c_int of `size` bytes.
-        unsafe {
-            libc::setsockopt(fd, libc::SOL_SOCKET, libc::SO_RCVBUF, (&raw const want).cast(), size);
-        }
+        // Refused or not, what the kernel holds is read back below.
+        let _ = set_int_option(socket, libc::SOL_SOCKET, libc::SO_RCVBUF, want);
         let mut got: libc::c_int = 0;
-        let mut len = size;
-        // SAFETY: as above; `got` and `len` are valid for writes.
-        let rc = unsafe { libc::getsockopt(fd, libc::SOL_SOCKET, libc::SO_RCVBUF, (&raw mut got).cast(), &mut len) };
+        let mut len = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
+        // SAFETY: the fd is an open socket; `got` and `len` are valid for writes.
+        let rc = unsafe {
+            libc::getsockopt(
+                socket.as_raw_fd(),
+                libc::SOL_SOCKET,
+                libc::SO_RCVBUF,
+                (&raw mut got).cast(),
+                &mut len,
+            )
+        };
         if rc == 0 { usize::try_from(got).unwrap_or(0) } else { 0 }
     }
     #[cfg(not(unix))]

@@ -34,7 +34,7 @@ type Tips = Arc<Mutex<HashMap<u32, DVec3>>>;
 /// The simulated devices play 7 kHz on loopback in real time: one at a time, so two of
 /// these tests side by side do not starve each other's device (as one binary, the tests of
 /// this file would otherwise share the machine with each other and whatever runs beside).
-fn one_device_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+pub(crate) fn one_device_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     static DEVICE: Mutex<()> = Mutex::new(());
     DEVICE.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }

@@ -28,6 +28,8 @@ const EVERY_OPTION: &[&str] = &[
     "--duration=2.5",
     "--stats-every=0.25",
     "--realtime",
+    "--cpu=0",
+    "--busy-poll",
     "--base-orientation=0.7071067811865476,0,-0.7071067811865476,0",
     "--base-pose=udp://127.0.0.1:0",
     "--max-pose-age-ms=50",

@@ -58,6 +58,7 @@ mod uncertainty_alloc;
 mod base_pose_spoofing;
 mod bench_latency;
 mod bench_wakeup;
+mod busy_poll;
 mod daemon;
 mod daemon_base_pose;
 mod daemon_cold_start;

@@ -129,6 +129,8 @@ fn daemon_estimator_thread_allocates_nothing() {
         duration: Some(Duration::from_secs(1)),
         stats_every: None,
         realtime: false,
+        cpu: None,
+        busy_poll: false,
         ring_seconds: 1.0,
         stop_on_sink_error: false,
         gravity: None,
