@@ -60,6 +60,7 @@ mod uncertainty_alloc;
 mod base_pose_spoofing;
 mod bench_latency;
 mod bench_wakeup;
+mod busy_poll;
 mod daemon;
 mod daemon_base_accel;
 mod daemon_base_pose;
