@@ -66,7 +66,8 @@ struct Plane {
 pub struct ModalObserver {
     planes: [Plane; 2],
     points: usize,
-    rho: f64,
+    /// Mass per length of the weight the quasi-static estimate models, kg/m.
+    weight_density: f64,
     length: f64,
     /// The correction at each point (base frame) and the points' velocities.
     offsets: Vec<DVec3>,
@@ -80,6 +81,8 @@ impl ModalObserver {
     pub fn new(rod: &Rod, segments: usize, period: f64) -> Result<Self, DynamicsError> {
         let dynamics = rod.dynamics().ok_or(DynamicsError::NoDynamics)?;
         let rho = rod.moving_density().ok_or(DynamicsError::NoInertia)?;
+        // The weight the quasi-static estimate models (none without [gravity]).
+        let weight_density = rod.linear_density().unwrap_or(0.0);
         if !(period.is_finite() && period > 0.0) {
             return Err(DynamicsError::Step {
                 dt: period,
@@ -94,7 +97,7 @@ impl ModalObserver {
         Ok(Self {
             planes: [plane(1)?, plane(2)?],
             points,
-            rho,
+            weight_density,
             length: rod.length,
             offsets: vec![DVec3::ZERO; points],
             turns: vec![DVec3::ZERO; points],
@@ -103,11 +106,12 @@ impl ModalObserver {
     }
 
     /// Takes one sample: the measured base wrench and the gravity it was measured
-    /// under (base frame; the weight of the straight rod is taken off).
+    /// under (base frame; the weight of the straight rod, as the quasi-static estimate
+    /// models it from `[gravity]`, is taken off).
     pub fn update(&mut self, wrench: &BaseWrench, gravity: DVec3) {
         let (f, m) = (wrench.force, wrench.moment);
-        let weight = self.rho * self.length;
-        let lever = 0.5 * self.rho * self.length * self.length;
+        let weight = self.weight_density * self.length;
+        let lever = 0.5 * weight * self.length;
         // Plane 0: deflection along z (force f_z, moment -m_y); plane 1: along y (f_y, m_z).
         let measured = [
             (f.z - weight * gravity.z, -m.y - lever * gravity.z),
@@ -117,6 +121,17 @@ impl ModalObserver {
             p.update(y);
         }
         self.tabulate(measured);
+        // A wrench near f64's range can overflow the filter: it starts again from rest
+        // rather than move a shape by infinity (never a non-finite shape).
+        let finite = |v: &[DVec3]| v.iter().all(|d| d.is_finite());
+        if !(finite(&self.offsets) && finite(&self.turns) && finite(&self.velocities)) {
+            for p in &mut self.planes {
+                p.x.fill(0.0);
+            }
+            self.offsets.fill(DVec3::ZERO);
+            self.turns.fill(DVec3::ZERO);
+            self.velocities.fill(DVec3::ZERO);
+        }
     }
 
     /// Takes the filter's state from another observer of the same rod (one for shapes of
@@ -308,4 +323,62 @@ fn steady_gain(a: &DMatrix<f64>, c: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix
         }
     }
     gain
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    fn rod() -> Rod {
+        Rod::from_toml_str(
+            "length = 1.0\n[stiffness]\ntwist = 0.7\nbend_y = 1.0\nbend_z = 2.0\n[section]\nradius = 0.02\n\
+             [gravity]\nlinear_density = 0.1\n[dynamics]\ndamping = 1.1\n",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn at_rest_it_corrects_nothing() {
+        let mut o = ModalObserver::new(&rod(), 16, 1e-3).unwrap();
+        // A constant tip load and the weight: the filter settles on the static rod.
+        let g = DVec3::new(0.0, 0.0, -9.81);
+        let tip = DVec3::new(0.0, 0.2, -0.3);
+        let weight = 0.1 * g;
+        let w = BaseWrench {
+            force: tip + weight,
+            moment: DVec3::X.cross(tip) + 0.5 * DVec3::X.cross(weight),
+        };
+        for _ in 0..20_000 {
+            o.update(&w, g);
+        }
+        assert!(o.max_correction() < 1e-9, "{}", o.max_correction());
+    }
+
+    #[test]
+    fn no_finite_wrench_stream_moves_a_shape_to_a_non_finite_one() {
+        let mut o = ModalObserver::new(&rod(), 8, 1e-3).unwrap();
+        let mut rng = Rng::new(7);
+        let mut velocities = vec![DVec3::ZERO; 9];
+        for k in 0..20_000 {
+            // Ordinary wrenches, jumps, and now and then one near f64's range.
+            let scale = if k % 997 == 0 {
+                1e300
+            } else {
+                10f64.powf(rng.between(-3.0, 3.0))
+            };
+            let mut v = || DVec3::new(rng.normal(), rng.normal(), rng.normal()) * scale;
+            let w = BaseWrench {
+                force: v(),
+                moment: v(),
+            };
+            o.update(&w, DVec3::new(0.0, 0.0, -9.81));
+            let mut shape = RodShape::new(8, 1.0);
+            o.correct(&mut shape, &mut velocities);
+            assert!(
+                shape.is_finite() && velocities.iter().all(|v| v.is_finite()),
+                "sample {k}"
+            );
+        }
+    }
 }

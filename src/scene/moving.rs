@@ -17,6 +17,8 @@ use crate::wrench::BaseWrench;
 pub const DEFAULT_ELEMENTS: usize = 50;
 /// Most elements a moving scene's rod may have (each costs every step).
 pub const MAX_ELEMENTS: usize = 400;
+/// Most steps the start is settled with (about a second of a core for 50 elements).
+pub const MAX_SETTLE_STEPS: usize = 1_000_000;
 
 /// A scene's `[dynamics]` table: the rod moves.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
@@ -53,9 +55,11 @@ impl MovingRod {
             value: format!("(rod file, {} elements)", dynamics.elements),
             expected: e.to_string(),
         })?;
-        // Mode 1 critically damped for 40 / omega_1: the start is at rest to e^-40.
+        // Mode 1 critically damped for 40 / omega_1: the start is at rest to e^-40 (at
+        // most MAX_SETTLE_STEPS steps: a very soft rod starts less settled, not later).
         let omega = crate::modal::first_bending_frequency(&scene.rod).map_or(1.0, |f| std::f64::consts::TAU * f);
-        rod.settle(&loads_at(scene, 0.0), 2.0 * omega, 40.0 / omega);
+        let duration = (40.0 / omega).min(MAX_SETTLE_STEPS as f64 * rod.max_step());
+        rod.settle(&loads_at(scene, 0.0), 2.0 * omega, duration);
         let mut shape = RodShape::new(dynamics.elements, scene.rod.length);
         rod.write_shape(&mut shape);
         Ok(Self {
