@@ -17,10 +17,10 @@ use crate::rod::Rod;
 const ELEMENTS: usize = 64;
 
 /// The first bending frequency (Hz) of the rod clamped at its base, free at its tip,
-/// from its bending stiffness and `[gravity] linear_density`; `None` when the rod has
-/// no mass (no `[gravity]` table, or a zero density).
+/// from its bending stiffness and its mass per length (`[dynamics] linear_density`, else
+/// `[gravity] linear_density`); `None` when the rod has no mass.
 pub fn first_bending_frequency(rod: &Rod) -> Option<f64> {
-    let rho = rod.linear_density().filter(|r| *r > 0.0)?;
+    let rho = rod.moving_density()?;
     let in_plane = |component: usize| first_frequency(rod.length, rho, |s| rod.stiffness_at(s)[component]);
     let f = in_plane(1)?.min(in_plane(2)?);
     f.is_finite().then_some(f)

@@ -636,7 +636,7 @@ fn say_bending_frequency(rod: &Rod) {
             f / 10.0
         ),
         None => eprintln!(
-            "rodshape: the rod's first bending frequency is unknown (no [gravity] linear_density in the rod file)"
+            "rodshape: the rod's first bending frequency is unknown (no linear_density in the rod file's [gravity] or [dynamics])"
         ),
     }
 }

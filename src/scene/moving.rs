@@ -17,8 +17,9 @@ use crate::wrench::BaseWrench;
 pub const DEFAULT_ELEMENTS: usize = 50;
 /// Most elements a moving scene's rod may have (each costs every step).
 pub const MAX_ELEMENTS: usize = 400;
-/// Most steps the start is settled with (about a second of a core for 50 elements).
-pub const MAX_SETTLE_STEPS: usize = 1_000_000;
+/// Most steps the start is settled with (a quarter of a second of a core for 50
+/// elements; `calib/moving-rod.toml` settles in 1.6e5).
+pub const MAX_SETTLE_STEPS: usize = 200_000;
 
 /// A scene's `[dynamics]` table: the rod moves.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
