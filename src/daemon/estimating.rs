@@ -241,6 +241,10 @@ impl Estimating {
         let (gravity, pose_t, stale, rotating) = self.gravity_of(sample, feeds.base_pose.as_deref_mut());
         let t0 = Instant::now();
         let result = self.estimate(ci, sample, gravity);
+        // The moving estimate's filter is part of the estimate: timed with it.
+        if result.is_ok() {
+            self.move_shape(ci, sample, gravity);
+        }
         if let Some(hook) = self.after_estimate {
             hook(sample.sequence);
         }
@@ -260,7 +264,6 @@ impl Estimating {
             });
             return None;
         }
-        self.move_shape(ci, sample, gravity);
         let tip = self.fill_record(ci, feeds.source, sample, i, compute_ns, shared);
         let mut bits = self.rec.flags;
         let tip_sigma = self.covariance_of(ci, &mut bits, shared);

@@ -121,10 +121,13 @@ impl ModalObserver {
             p.update(y);
         }
         self.tabulate(measured);
-        // A wrench near f64's range can overflow the filter: it starts again from rest
-        // rather than move a shape by infinity (never a non-finite shape).
-        let finite = |v: &[DVec3]| v.iter().all(|d| d.is_finite());
-        if !(finite(&self.offsets) && finite(&self.turns) && finite(&self.velocities)) {
+        // A wrench far outside the linear filter's range (near f64's, at worst) would move
+        // the shape by more than the rod's length or turn it by more than a right angle
+        // (or overflow): the filter starts again from rest instead (never a non-finite
+        // shape, never one moved by more than it could be).
+        let within = |v: &[DVec3], bound: f64| v.iter().all(|d| d.is_finite() && d.length() <= bound);
+        let (length, right_angle) = (self.length, std::f64::consts::FRAC_PI_2);
+        if !(within(&self.offsets, length) && within(&self.turns, right_angle) && within(&self.velocities, f64::MAX)) {
             for p in &mut self.planes {
                 p.x.fill(0.0);
             }
