@@ -121,13 +121,13 @@ impl ModalObserver {
             p.update(y);
         }
         self.tabulate(measured);
-        // A wrench far outside the linear filter's range (near f64's, at worst) would move
-        // the shape by more than the rod's length or turn it by more than a right angle
-        // (or overflow): the filter starts again from rest instead (never a non-finite
-        // shape, never one moved by more than it could be).
+        // A wrench near f64's range overflows the filter, or makes a correction no rod
+        // could have (a thousand lengths, a million radians): the filter starts again from
+        // rest instead (never a non-finite shape). The bounds are far from any motion: a
+        // release's transient turns a frame's slope correction past a right angle.
         let within = |v: &[DVec3], bound: f64| v.iter().all(|d| d.is_finite() && d.length() <= bound);
-        let (length, right_angle) = (self.length, std::f64::consts::FRAC_PI_2);
-        if !(within(&self.offsets, length) && within(&self.turns, right_angle) && within(&self.velocities, f64::MAX)) {
+        if !(within(&self.offsets, 1e3 * self.length) && within(&self.turns, 1e6) && within(&self.velocities, f64::MAX))
+        {
             for p in &mut self.planes {
                 p.x.fill(0.0);
             }
