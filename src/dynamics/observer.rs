@@ -32,9 +32,9 @@ use crate::rod::Rod;
 use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
 
-/// Modes per plane the observer carries (eight: a release excites modes up to about the
-/// sixth, which a four-mode filter attributes to the lower ones; measured in
-/// tests/it/dynamics_estimate.rs).
+/// Modes per plane the observer carries (eight: a release excites the higher modes, which
+/// a four-mode filter attributes to the lower ones; on the simulator's small release,
+/// while tuning on 2026-12-23, four modes gained 6 times and eight 9).
 pub const MODES: usize = 8;
 /// Base-force noise the filter assumes, N (a 6-axis sensor's resolution order).
 const FORCE_NOISE: f64 = 1e-3;
