@@ -322,6 +322,16 @@ pub fn push_vec(out: &mut String, v: DVec3) {
 
 /// A wrench as six numbers; a non-finite value (possible only in a raw sample,
 /// which the estimator then rejects) is written `null`, so the line stays JSON.
+/// Vectors separated by commas (the brackets are the caller's).
+fn push_vecs(out: &mut String, vs: &[DVec3]) {
+    for (i, v) in vs.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        push_vec(out, *v);
+    }
+}
+
 fn push_wrench(out: &mut String, w: &BaseWrench) {
     out.push('[');
     for (i, v) in w.to_array().iter().enumerate() {
@@ -359,12 +369,7 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
         ",\"scheme\":\"{}\",\"segments\":{},\"compute_ns\":{},\"positions\":[",
         e.scheme, e.segments, e.compute_ns
     );
-    for (i, p) in e.positions.iter().enumerate() {
-        if i > 0 {
-            out.push(',');
-        }
-        push_vec(out, *p);
-    }
+    push_vecs(out, &e.positions);
     out.push_str("],\"tip\":{\"position\":");
     push_vec(out, *e.positions.last().unwrap_or(&DVec3::ZERO));
     out.push_str(",\"rotation\":[");
@@ -441,12 +446,7 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
         out.push_str(",\"dynamic_correction\":");
         push_number(out, c);
         out.push_str(",\"velocities\":[");
-        for (i, v) in e.velocities.iter().enumerate() {
-            if i > 0 {
-                out.push(',');
-            }
-            push_vec(out, *v);
-        }
+        push_vecs(out, &e.velocities);
         out.push(']');
     }
     out.push('}');

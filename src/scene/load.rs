@@ -194,17 +194,17 @@ impl LoadProgram {
 
     /// Checks every value; the error names the key and the value.
     pub fn validate(&self) -> Result<(), SceneError> {
-        let invalid = |key: &str, value: String, expected: &str| SceneError::Invalid {
-            key: format!("load.{key}"),
-            value,
-            expected: expected.to_owned(),
+        let duration = |d: f64| match d.is_finite() && d > 0.0 {
+            true => Ok(()),
+            false => Err(invalid(
+                "duration_s",
+                d.to_string(),
+                "must be a time in s greater than 0",
+            )),
         };
-        let finite = |key: &str, a: &[f64; 3]| {
-            if a.iter().all(|x| x.is_finite()) {
-                Ok(())
-            } else {
-                Err(invalid(key, format!("{a:?}"), "must be three finite numbers"))
-            }
+        let frequency = |key: &str, hz: f64| match hz.is_finite() && hz >= 0.0 {
+            true => Ok(()),
+            false => Err(invalid(key, hz.to_string(), "must be 0 or more Hz")),
         };
         let oscillation_finite = |a: [&[f64; 3]; 4]| -> Result<(), SceneError> {
             for (key, v) in ["mean_force", "mean_moment", "amplitude_force", "amplitude_moment"]
@@ -231,14 +231,7 @@ impl LoadProgram {
                 finite("from_moment", from_moment)?;
                 finite("to_force", to_force)?;
                 finite("to_moment", to_moment)?;
-                if !(duration_s.is_finite() && *duration_s > 0.0) {
-                    return Err(invalid(
-                        "duration_s",
-                        duration_s.to_string(),
-                        "must be a time in s greater than 0",
-                    ));
-                }
-                Ok(())
+                duration(*duration_s)
             }
             LoadProgram::Sine {
                 mean_force,
@@ -249,13 +242,7 @@ impl LoadProgram {
                 phase,
             } => {
                 oscillation_finite([mean_force, mean_moment, amplitude_force, amplitude_moment])?;
-                if !(frequency_hz.is_finite() && *frequency_hz >= 0.0) {
-                    return Err(invalid(
-                        "frequency_hz",
-                        frequency_hz.to_string(),
-                        "must be 0 or more Hz",
-                    ));
-                }
+                frequency("frequency_hz", *frequency_hz)?;
                 if !phase.is_finite() {
                     return Err(invalid("phase", phase.to_string(), "must be finite (rad)"));
                 }
@@ -279,39 +266,49 @@ impl LoadProgram {
                 duration_s,
             } => {
                 oscillation_finite([mean_force, mean_moment, amplitude_force, amplitude_moment])?;
-                for (key, hz) in [("from_hz", from_hz), ("to_hz", to_hz)] {
-                    if !(hz.is_finite() && *hz >= 0.0) {
-                        return Err(invalid(key, hz.to_string(), "must be 0 or more Hz"));
-                    }
-                }
-                if !(duration_s.is_finite() && *duration_s > 0.0) {
-                    return Err(invalid(
-                        "duration_s",
-                        duration_s.to_string(),
-                        "must be a time in s greater than 0",
-                    ));
-                }
-                Ok(())
+                frequency("from_hz", *from_hz)?;
+                frequency("to_hz", *to_hz)?;
+                duration(*duration_s)
             }
-            LoadProgram::Keyframes { keyframes } => {
-                if keyframes.is_empty() {
-                    return Err(invalid("keyframes", "[]".into(), "needs at least one keyframe"));
-                }
-                for (i, k) in keyframes.iter().enumerate() {
-                    finite(&format!("keyframes[{i}].force"), &k.force)?;
-                    finite(&format!("keyframes[{i}].moment"), &k.moment)?;
-                    if !k.t.is_finite() || (i > 0 && k.t <= keyframes[i - 1].t) {
-                        return Err(invalid(
-                            &format!("keyframes[{i}].t"),
-                            k.t.to_string(),
-                            "times must be finite and increasing",
-                        ));
-                    }
-                }
-                Ok(())
-            }
+            LoadProgram::Keyframes { keyframes } => validate_keyframes(keyframes),
         }
     }
+}
+
+/// A `load.` key's value outside what it can be.
+fn invalid(key: &str, value: String, expected: &str) -> SceneError {
+    SceneError::Invalid {
+        key: format!("load.{key}"),
+        value,
+        expected: expected.to_owned(),
+    }
+}
+
+/// Three finite numbers.
+fn finite(key: &str, a: &[f64; 3]) -> Result<(), SceneError> {
+    match a.iter().all(|x| x.is_finite()) {
+        true => Ok(()),
+        false => Err(invalid(key, format!("{a:?}"), "must be three finite numbers")),
+    }
+}
+
+/// At least one keyframe, finite, in increasing time.
+fn validate_keyframes(keyframes: &[Keyframe]) -> Result<(), SceneError> {
+    if keyframes.is_empty() {
+        return Err(invalid("keyframes", "[]".into(), "needs at least one keyframe"));
+    }
+    for (i, k) in keyframes.iter().enumerate() {
+        finite(&format!("keyframes[{i}].force"), &k.force)?;
+        finite(&format!("keyframes[{i}].moment"), &k.moment)?;
+        if !k.t.is_finite() || (i > 0 && k.t <= keyframes[i - 1].t) {
+            return Err(invalid(
+                &format!("keyframes[{i}].t"),
+                k.t.to_string(),
+                "times must be finite and increasing",
+            ));
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
