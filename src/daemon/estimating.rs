@@ -251,17 +251,7 @@ impl Estimating {
         let t1 = Instant::now();
         let compute_ns = (t1 - t0).as_nanos() as u64;
         if let Err(e) = result {
-            let non_finite_shape = matches!(e, EstimateError::NonFiniteShape { .. });
-            let counter = if non_finite_shape {
-                &shared.non_finite_shape
-            } else {
-                &shared.rejected_wrench
-            };
-            counter.fetch_add(1, Ordering::Relaxed);
-            let _ = events.push(Event::Rejected {
-                seq: sample.sequence,
-                non_finite_shape,
-            });
+            reject(&e, sample, shared, events);
             return None;
         }
         let tip = self.fill_record(ci, feeds.source, sample, i, compute_ns, shared);
@@ -485,6 +475,22 @@ impl Estimating {
 /// The most segments of any configuration of the front.
 pub(crate) fn max_segments(config: &DaemonConfig) -> usize {
     config.front.iter().map(|m| m.segments).max().unwrap_or(1)
+}
+
+/// A sample the estimator refused (a non-finite wrench, or a shape that came out non-finite):
+/// counted by its reason and reported.
+fn reject(e: &EstimateError, sample: &WrenchSample, shared: &Shared, events: &ArrayQueue<Event>) {
+    let non_finite_shape = matches!(e, EstimateError::NonFiniteShape { .. });
+    let counter = if non_finite_shape {
+        &shared.non_finite_shape
+    } else {
+        &shared.rejected_wrench
+    };
+    counter.fetch_add(1, Ordering::Relaxed);
+    let _ = events.push(Event::Rejected {
+        seq: sample.sequence,
+        non_finite_shape,
+    });
 }
 
 #[cfg(test)]

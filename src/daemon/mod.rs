@@ -447,20 +447,7 @@ impl EstimatingThread {
         }
         // `--busy-poll`: spin on the source while it streams (`spinning`), sleep in its poll
         // after BUSY_SPIN_LIMIT without a sample (`idle_since`).
-        let busy = self.busy_poll
-            && match self.source.busy_poll() {
-                Ok(what) => {
-                    source::log(log, what);
-                    true
-                }
-                Err(why) => {
-                    source::log(
-                        log,
-                        format!("busy-poll: not for this source ({why}); sleeping in its poll"),
-                    );
-                    false
-                }
-            };
+        let busy = self.busy_poll && self.busy_poll_source(log);
         let (mut spinning, mut idle_since) = (busy, None::<Instant>);
         let mut batch: Vec<WrenchSample> = Vec::with_capacity(MAX_BATCH);
         if let Some(hook) = self.hooks.loop_start {
@@ -501,26 +488,7 @@ impl EstimatingThread {
             let faults = self.source.counters().faults;
             shared.crc_errors.store(faults.crc_errors, Ordering::Relaxed);
             shared.lost.store(faults.lost_samples, Ordering::Relaxed);
-            let mut feeds = Feeds {
-                source: &*self.source,
-                sinks: &mut self.feeds,
-                base_pose: self.base_pose.as_mut(),
-            };
-            for (i, sample) in batch.iter().enumerate() {
-                let Some(mut timing) = self.estimating.process(sample, i, n - i, &mut feeds, shared, events) else {
-                    continue;
-                };
-                // A long read: wake the sinks on the way, so their rings drain meanwhile.
-                if i % 64 == 63 {
-                    for f in feeds.sinks.iter() {
-                        f.wake();
-                    }
-                }
-                timing.decoded_ns = decoded_at.saturating_duration_since(sample.read_time).as_nanos() as u64;
-                if timings.push(timing).is_err() {
-                    shared.timings_dropped.fetch_add(1, Ordering::Relaxed);
-                }
-            }
+            self.estimate_batch(&batch, decoded_at, shared, events, timings);
             for f in &self.feeds {
                 f.wake();
             }
@@ -537,6 +505,55 @@ impl EstimatingThread {
             source_end: self.source.end().cloned(),
             max_tip_deviation: self.estimating.max_deviation(),
             base_pose,
+        }
+    }
+
+    /// `--busy-poll`: whether the source can spin (said in the log either way).
+    fn busy_poll_source(&mut self, log: &Log) -> bool {
+        match self.source.busy_poll() {
+            Ok(what) => {
+                source::log(log, what);
+                true
+            }
+            Err(why) => {
+                source::log(
+                    log,
+                    format!("busy-poll: not for this source ({why}); sleeping in its poll"),
+                );
+                false
+            }
+        }
+    }
+
+    /// One poll's samples, oldest first: each estimated and handed on, its timing queued.
+    fn estimate_batch(
+        &mut self,
+        batch: &[WrenchSample],
+        decoded_at: Instant,
+        shared: &Shared,
+        events: &ArrayQueue<Event>,
+        timings: &ArrayQueue<Timing>,
+    ) {
+        let n = batch.len();
+        let mut feeds = Feeds {
+            source: &*self.source,
+            sinks: &mut self.feeds,
+            base_pose: self.base_pose.as_mut(),
+        };
+        for (i, sample) in batch.iter().enumerate() {
+            let Some(mut timing) = self.estimating.process(sample, i, n - i, &mut feeds, shared, events) else {
+                continue;
+            };
+            // A long read: wake the sinks on the way, so their rings drain meanwhile.
+            if i % 64 == 63 {
+                for f in feeds.sinks.iter() {
+                    f.wake();
+                }
+            }
+            timing.decoded_ns = decoded_at.saturating_duration_since(sample.read_time).as_nanos() as u64;
+            if timings.push(timing).is_err() {
+                shared.timings_dropped.fetch_add(1, Ordering::Relaxed);
+            }
         }
     }
 }

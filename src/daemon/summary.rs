@@ -252,6 +252,35 @@ fn line(f: &mut std::fmt::Formatter<'_>, name: &str, p: &Percentiles) -> std::fm
     )
 }
 
+/// One sink's lines: what it took, what it lost, when it wrote, its own report and error.
+fn sink_lines(f: &mut std::fmt::Formatter<'_>, k: &SinkSummary) -> std::fmt::Result {
+    let mut parts = Vec::new();
+    if k.raw + k.raw_dropped > 0 {
+        parts.push(format!("{} raw samples", k.raw));
+        if k.raw_dropped > 0 {
+            parts.push(format!("{} raw DROPPED (ring full)", k.raw_dropped));
+        }
+    }
+    parts.push(format!("{} estimates", k.estimates));
+    if k.decimated > 0 {
+        parts.push(format!("{} decimated", k.decimated));
+    }
+    if k.dropped > 0 {
+        parts.push(format!("{} DROPPED (ring full)", k.dropped));
+    }
+    writeln!(f, "  sink {}: {}", k.name, parts.join(", "))?;
+    if k.published.count > 0 {
+        line(f, &format!("  arrival -> written by {}", k.name), &k.published)?;
+    }
+    for l in &k.report.lines {
+        writeln!(f, "    {l}")?;
+    }
+    if let Some(e) = &k.error {
+        writeln!(f, "    error: {e}")?;
+    }
+    Ok(())
+}
+
 impl std::fmt::Display for Summary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let s = &self.source.faults;
@@ -290,30 +319,7 @@ impl std::fmt::Display for Summary {
         line(f, "arrival -> estimated", &self.stages.estimated)?;
         line(f, "arrival -> handed to sinks", &self.stages.handed)?;
         for k in &self.sinks {
-            let mut parts = Vec::new();
-            if k.raw + k.raw_dropped > 0 {
-                parts.push(format!("{} raw samples", k.raw));
-                if k.raw_dropped > 0 {
-                    parts.push(format!("{} raw DROPPED (ring full)", k.raw_dropped));
-                }
-            }
-            parts.push(format!("{} estimates", k.estimates));
-            if k.decimated > 0 {
-                parts.push(format!("{} decimated", k.decimated));
-            }
-            if k.dropped > 0 {
-                parts.push(format!("{} DROPPED (ring full)", k.dropped));
-            }
-            writeln!(f, "  sink {}: {}", k.name, parts.join(", "))?;
-            if k.published.count > 0 {
-                line(f, &format!("  arrival -> written by {}", k.name), &k.published)?;
-            }
-            for l in &k.report.lines {
-                writeln!(f, "    {l}")?;
-            }
-            if let Some(e) = &k.error {
-                writeln!(f, "    error: {e}")?;
-            }
+            sink_lines(f, k)?;
         }
         write!(
             f,

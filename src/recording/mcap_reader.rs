@@ -439,25 +439,31 @@ impl<S: Source> McapReader<S> {
                 self.body = body;
             }
             DATA_END => {
-                let mut body = [0u8; 4];
-                if claimed >= 4 {
-                    self.read_at(&mut body, at + 9)?;
-                }
-                let saved = u32::from_le_bytes(body);
-                if let Some(c) = self.crc.take() {
-                    let computed = c.finalize();
-                    if saved != 0 && saved != computed && !self.damage.any() {
-                        self.damage.outside_chunks = Some(format!(
-                            "the data section's CRC fails (saved {saved:08X}, computed {computed:08X}) though every chunk's holds: the damage is outside the chunks (an index), no message is lost"
-                        ));
-                    }
-                }
+                self.data_end(at, claimed)?;
                 self.at = end;
                 return self.summary();
             }
             _ => self.skip(at + 9, end)?,
         }
         self.at = end;
+        Ok(())
+    }
+
+    /// The data end record at `at`: its saved CRC of the data section against the computed one.
+    fn data_end(&mut self, at: u64, claimed: u64) -> Result<(), McapRecordError> {
+        let mut body = [0u8; 4];
+        if claimed >= 4 {
+            self.read_at(&mut body, at + 9)?;
+        }
+        let saved = u32::from_le_bytes(body);
+        if let Some(c) = self.crc.take() {
+            let computed = c.finalize();
+            if saved != 0 && saved != computed && !self.damage.any() {
+                self.damage.outside_chunks = Some(format!(
+                    "the data section's CRC fails (saved {saved:08X}, computed {computed:08X}) though every chunk's holds: the damage is outside the chunks (an index), no message is lost"
+                ));
+            }
+        }
         Ok(())
     }
 
