@@ -35,6 +35,9 @@ pub mod flags {
     /// gives the rod, which the estimate does not model, may move the shape by more than 1%
     /// of the rod's length (`rodshape::daemon::base_pose::rotating_base_limit`).
     pub const ROTATING_BASE: u32 = 1 << 6;
+    /// With `--error-estimate`: the estimate's own tip error (`error_estimate`) is above the
+    /// planned `--tip-error`: the sample is outside the loads the discretisation was planned for.
+    pub const INACCURATE: u32 = 1 << 7;
     /// Sensor status: the sensor skipped samples.
     pub const APP_TOOK_TOO_LONG: u32 = 1 << 8;
     /// Sensor status: over range.
@@ -47,7 +50,7 @@ pub mod flags {
     pub const OTHER_STATUS: u32 = 1 << 12;
 
     /// Names, in output order.
-    pub const NAMES: [(u32, &str); 12] = [
+    pub const NAMES: [(u32, &str); 13] = [
         (DEADLINE_MISS, "deadline_miss"),
         (CORRECTOR_RESIDUAL, "corrector_residual"),
         (UNRESOLVED, "unresolved"),
@@ -55,6 +58,7 @@ pub mod flags {
         (UNOBSERVABLE, "unobservable"),
         (STALE_GRAVITY, "stale_gravity"),
         (ROTATING_BASE, "rotating_base"),
+        (INACCURATE, "inaccurate"),
         (APP_TOOK_TOO_LONG, "app_took_too_long"),
         (OVERRANGE, "overrange"),
         (INVALID_MEASUREMENTS, "invalid_measurements"),
@@ -141,6 +145,9 @@ pub struct ShapeRecord {
     /// How far the moving estimate moved the quasi-static shape, at most along the rod, m
     /// (`--dynamics`; else `None`).
     pub dynamic_correction: Option<f64>,
+    /// The estimate's own tip error, m (`--error-estimate`; else `None`): the same scheme on a
+    /// second grid ([`crate::estimator::ErrorEstimator`]); infinite when that pass overflowed.
+    pub error_estimate: Option<f64>,
     /// With `--uncertainty`, the covariance of this estimate; else `None` (and the
     /// buffers below are empty).
     pub uncertainty: Option<Uncertainty>,
@@ -200,6 +207,7 @@ impl ShapeRecord {
             internal: Vec::new(),
             velocities: Vec::new(),
             dynamic_correction: None,
+            error_estimate: None,
         }
     }
 
@@ -237,6 +245,7 @@ impl ShapeRecord {
         self.velocities.clear();
         self.velocities.extend_from_slice(&other.velocities);
         self.dynamic_correction = other.dynamic_correction;
+        self.error_estimate = other.error_estimate;
     }
 }
 
@@ -441,6 +450,10 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
     }
     if !e.internal.is_empty() {
         push_internal(out, &e.internal);
+    }
+    if let Some(x) = e.error_estimate {
+        out.push_str(",\"error_estimate\":");
+        push_number(out, x);
     }
     if let Some(c) = e.dynamic_correction {
         out.push_str(",\"dynamic_correction\":");

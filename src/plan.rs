@@ -513,12 +513,13 @@ pub const SAFETY: f64 = 2.0;
 /// What the daemon starts with: the front it steps along and where on it it starts.
 #[derive(Clone, Debug)]
 pub struct StartPlan {
-    /// The front (the Pareto-optimal configurations), cheapest first, up to the chosen one.
+    /// The front (the Pareto-optimal configurations), cheapest first, up to the chosen one
+    /// (past it with error estimates: [`Plan::for_daemon_with`]).
     pub front: Vec<Measurement>,
     /// The chosen configuration: the cheapest reaching the asked tip error if it fits the
     /// budget with [`SAFETY`], else the most accurate that fits.
     pub choice: Measurement,
-    /// Its index in `front` (the last).
+    /// Its index in `front` (the last, but with error estimates).
     pub start: usize,
     /// True when the asked tip error is reached within the budget.
     pub reaches: bool,
@@ -549,18 +550,59 @@ impl Plan {
         tip_error: f64,
         costs: &[CovarianceCost],
     ) -> Result<StartPlan, PlanError> {
+        Self::for_daemon_with(rod, budget_ns, tip_error, costs, false)
+    }
+
+    /// [`Plan::for_daemon_with_costs`] (no covariance: `costs` empty), and with
+    /// `error_estimates` for a sample whose own error is estimated too
+    /// ([`Plan::with_error_estimates`]): the front then goes on past the choice to the finer
+    /// configurations that fit the budget, for inaccurate samples to step to.
+    pub fn for_daemon_with(
+        rod: &Rod,
+        budget_ns: f64,
+        tip_error: f64,
+        costs: &[CovarianceCost],
+        error_estimates: bool,
+    ) -> Result<StartPlan, PlanError> {
         positive("tip_error", tip_error)?;
         let least = costs.iter().map(CovarianceCost::factor).fold(f64::INFINITY, f64::min);
         let least = if least.is_finite() { least } else { 1.0 };
-        Plan::measure(
+        let least = if error_estimates { least * 1.5 } else { least };
+        let mut plan = Plan::measure(
             rod,
             &design_wrenches(rod),
             budget_ns / least,
             tip_error * 0.1,
             &TimingOptions::QUICK,
-        )?
-        .with_costs(costs)
-        .start(budget_ns, tip_error)
+        )?;
+        if !costs.is_empty() {
+            plan = plan.with_costs(costs);
+        }
+        if !error_estimates {
+            return plan.start(budget_ns, tip_error);
+        }
+        let plan = plan.with_error_estimates();
+        let mut start = plan.start(budget_ns, tip_error)?;
+        let last = start.front[start.start];
+        let finer = plan
+            .front()
+            .into_iter()
+            .filter(|m| m.tip_error < last.tip_error && m.ns_p99 > last.ns_p99 && m.ns_p99 * SAFETY <= budget_ns);
+        start.front.extend(finer);
+        Ok(start)
+    }
+
+    /// The plan with each measurement's times those of a sample whose own error is estimated
+    /// too ([`crate::estimator::ErrorEstimator`]): its second grid of `m` segments adds about
+    /// `m / n` of the estimate's `n` (a pass costs in proportion to its segments).
+    pub fn with_error_estimates(mut self) -> Self {
+        for m in &mut self.measurements {
+            let other = crate::estimator::ErrorEstimator::other_segments(m.scheme, m.segments);
+            let f = 1.0 + other as f64 / m.segments as f64;
+            m.ns_median *= f;
+            m.ns_p99 *= f;
+        }
+        self
     }
 
     /// The plan with each measurement's times multiplied by its scheme's

@@ -52,7 +52,7 @@ impl Kind {
 
 /// Every option of `run` as (group, key, kind), in the order `--print-config` writes
 /// them; the key is the option's clap id, its flag with `_` for `-`.
-pub(crate) const KEYS: [(&str, &str, Kind); 41] = [
+pub(crate) const KEYS: [(&str, &str, Kind); 42] = [
     ("sensor", "sensor", Kind::Sensor),
     ("sensor", "sinc", Kind::Integer),
     ("sensor", "wait_for_sensor", Kind::Number),
@@ -63,6 +63,7 @@ pub(crate) const KEYS: [(&str, &str, Kind); 41] = [
     ("rod", "dynamics", Kind::Flag),
     ("budget", "budget_us", Kind::Number),
     ("budget", "tip_error", Kind::Number),
+    ("budget", "error_estimate", Kind::Flag),
     ("budget", "scheme", Kind::Text),
     ("budget", "segments", Kind::Integer),
     ("budget", "realtime", Kind::Flag),

@@ -163,6 +163,12 @@ pub struct RunArgs {
     /// the rod file's [dynamics] table (docs/MODEL.md, "Moving rods").
     #[arg(long)]
     dynamics: bool,
+    /// Estimate every estimate's own tip error (m, `error_estimate`: the same scheme on a
+    /// second grid of half the segments, about half an estimate more; planned for), flag it
+    /// `inaccurate` above --tip-error, and step to a finer configuration within the budget
+    /// while samples are (docs/MODEL.md, "An estimate's own error").
+    #[arg(long)]
+    error_estimate: bool,
     /// The section's outer radius, m, for the surface strain (--internal, and the
     /// strain_limit flag with [section] max_strain) [default: the rod file's [section] radius].
     #[arg(long, value_name = "M")]
@@ -666,7 +672,7 @@ fn start_plan(
             args.tip_error
         );
     }
-    plan(rod, budget_ns, args.tip_error, &costs)
+    plan(rod, budget_ns, args.tip_error, &costs, args.error_estimate)
 }
 
 /// The daemon's configuration from the flags, the plan's front left to be filled (the
@@ -704,6 +710,7 @@ fn daemon_config(args: &RunArgs, rod: &Rod, budget_ns: f64) -> anyhow::Result<Da
         )?,
         internal: args.internal,
         dynamics: args.dynamics,
+        error_estimate: args.error_estimate.then_some(args.tip_error),
         ..DaemonConfig::default()
     })
 }
@@ -1107,16 +1114,13 @@ fn plan(
     budget_ns: f64,
     tip_error: f64,
     costs: &[rodshape::plan::CovarianceCost],
+    error_estimates: bool,
 ) -> anyhow::Result<(Vec<Measurement>, usize, bool)> {
     let t0 = std::time::Instant::now();
     let StartPlan {
         front, choice, start, ..
     } = super::while_slow("planning", || {
-        if costs.is_empty() {
-            Plan::for_daemon(rod, budget_ns, tip_error)
-        } else {
-            Plan::for_daemon_with_costs(rod, budget_ns, tip_error, costs)
-        }
+        Plan::for_daemon_with(rod, budget_ns, tip_error, costs, error_estimates)
     })
     .context(
         "cannot plan the discretisation for this rod: the planner's design loads (not a sensor's reading) \

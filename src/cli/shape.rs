@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use glam::DVec3;
+use rodshape::estimator::ErrorEstimator;
 use rodshape::internal::{InternalLoad, actuated_internal_loads, internal_loads, strain_excess};
 use rodshape::uncertainty::{self, CovarianceEstimator, Method, Sources};
 use rodshape::{BaseWrench, Estimator, Scheme};
@@ -69,6 +70,11 @@ pub struct ShapeArgs {
     /// per); the wrench is then the external loads the sensor measures.
     #[arg(long, allow_hyphen_values = true, value_parser = parse_values, value_name = "V1,V2,...")]
     actuation: Option<Values>,
+    /// The tip error, as a fraction of the length, above which the estimate is called
+    /// `inaccurate`: its own discretisation error, estimated by the same scheme on a second
+    /// grid (docs/MODEL.md, "An estimate's own error").
+    #[arg(long, default_value_t = 1e-6, value_name = "FRACTION")]
+    tip_error: f64,
 }
 
 /// Comma-separated numbers (`--actuation`).
@@ -164,29 +170,7 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
         )
     }
     let gravity = args.gravity.unwrap_or_else(|| rod.default_gravity());
-    match (&args.actuation, args.gravity) {
-        (Some(Values(values)), _) => {
-            if args.uncertainty || args.wrench_sigma.is_some() {
-                bail!(
-                    "--actuation with --uncertainty is not built yet: the covariance of an actuated rod (docs/MODEL.md, \"Tendons and chambers\")"
-                )
-            }
-            estimator
-                .estimate_actuated(&args.wrench, args.gravity, values, &mut shape)
-                .with_context(|| format!("--actuation {}", join(values)))?;
-            say_actuation(&rod, values);
-        }
-        (None, _) if !rod.actuators.is_empty() => {
-            eprintln!(
-                "rodshape: the rod has {} actuators and no --actuation was given: every value taken as 0",
-                rod.actuators.len()
-            );
-            let zeros = vec![0.0; rod.actuators.len()];
-            estimator.estimate_actuated(&args.wrench, args.gravity, &zeros, &mut shape)?;
-        }
-        (None, Some(g)) => estimator.estimate_with_gravity(&args.wrench, g, &mut shape)?,
-        (None, None) => estimator.estimate(&args.wrench, &mut shape)?,
-    }
+    estimate(&args, &rod, &mut estimator, &mut shape)?;
     let diagnostics = estimator.diagnostics();
     let uncertainty = if args.uncertainty || args.wrench_sigma.is_some() {
         Some(shape_uncertainty(&args, &rod, scheme, segments)?)
@@ -198,18 +182,14 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
         .as_ref()
         .map(|v| v.0.clone())
         .or_else(|| (!rod.actuators.is_empty()).then(|| vec![0.0; rod.actuators.len()]));
+    let error = estimated_error(&args, &rod, scheme, segments, actuation.as_deref(), &shape)?;
     let (internal, tendons) = if args.internal {
         let (loads, tendons) = shape_internal_loads(&args, &rod, gravity, actuation.as_deref(), &shape)?;
         (Some(loads), tendons)
     } else {
         (None, None)
     };
-    if scheme == Scheme::ChainExact && !diagnostics.corrector_converged() {
-        eprintln!(
-            "rodshape: warning: the chain-exact corrector left a joint residual of {:.1e} (near an Euler-joint singularity?)",
-            diagnostics.max_joint_residual
-        );
-    }
+    warn_corrector(scheme, &diagnostics);
     if let Some(path) = &args.svg {
         super::refuse_input_as_output(
             "--svg",
@@ -228,6 +208,7 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
         segments,
         length: rod.length,
         shape,
+        error,
         uncertainty,
         internal,
         tendons: tendons.map(|forces| TendonForces {
@@ -245,6 +226,101 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
         Format::Csv => result.write_csv(&mut stdout)?,
     }
     Ok(())
+}
+
+/// The estimate's own tip error (m; [`ErrorEstimator`]), said on stderr, and whether it
+/// is above `--tip-error` (then with a warning saying what resolves it).
+fn estimated_error(
+    args: &ShapeArgs,
+    rod: &rodshape::Rod,
+    scheme: Scheme,
+    segments: usize,
+    actuation: Option<&[f64]>,
+    shape: &rodshape::RodShape,
+) -> anyhow::Result<(f64, bool)> {
+    let target = args.tip_error;
+    if !(target.is_finite() && target > 0.0) {
+        bail!("--tip-error {target}: must be a positive fraction of the rod's length");
+    }
+    let mut errors = ErrorEstimator::new(rod, scheme, segments)?;
+    let e = errors.tip_error(&args.wrench, args.gravity, actuation.unwrap_or(&[]), shape)?;
+    let other = errors.other().segments();
+    eprintln!(
+        "rodshape: estimated tip error {e:.1e} m ({:.1e} L; {scheme}/{segments} against {scheme}/{other})",
+        e / rod.length
+    );
+    let inaccurate = e > target * rod.length;
+    if inaccurate {
+        eprintln!(
+            "rodshape: warning: inaccurate: above --tip-error {target:e} (L); more --segments, or a higher-order --scheme (rk4, rk6), bring it down"
+        );
+    }
+    Ok((e, inaccurate))
+}
+
+/// The shape of the command line's sample: its actuation (the values given, or zeros on an
+/// actuated rod), its gravity.
+fn estimate(
+    args: &ShapeArgs,
+    rod: &rodshape::Rod,
+    estimator: &mut Estimator,
+    shape: &mut rodshape::RodShape,
+) -> anyhow::Result<()> {
+    let (scheme, segments) = (estimator.scheme(), estimator.segments());
+    match (&args.actuation, args.gravity) {
+        (Some(Values(values)), _) => {
+            if args.uncertainty || args.wrench_sigma.is_some() {
+                bail!(
+                    "--actuation with --uncertainty is not built yet: the covariance of an actuated rod (docs/MODEL.md, \"Tendons and chambers\")"
+                )
+            }
+            estimator
+                .estimate_actuated(&args.wrench, args.gravity, values, shape)
+                .map_err(overflow(scheme, segments))
+                .with_context(|| format!("--actuation {}", join(values)))?;
+            say_actuation(rod, values);
+        }
+        (None, _) if !rod.actuators.is_empty() => {
+            eprintln!(
+                "rodshape: the rod has {} actuators and no --actuation was given: every value taken as 0",
+                rod.actuators.len()
+            );
+            let zeros = vec![0.0; rod.actuators.len()];
+            estimator
+                .estimate_actuated(&args.wrench, args.gravity, &zeros, shape)
+                .map_err(overflow(scheme, segments))?;
+        }
+        (None, Some(g)) => estimator
+            .estimate_with_gravity(&args.wrench, g, shape)
+            .map_err(overflow(scheme, segments))?,
+        (None, None) => estimator
+            .estimate(&args.wrench, shape)
+            .map_err(overflow(scheme, segments))?,
+    }
+    Ok(())
+}
+
+/// The estimator's error, with what to do when the pass overflowed: a load far beyond what
+/// the discretisation resolves.
+fn overflow(scheme: Scheme, segments: usize) -> impl Fn(rodshape::EstimateError) -> anyhow::Error {
+    move |e| {
+        match e {
+        rodshape::EstimateError::NonFiniteShape { .. } => anyhow::Error::new(e).context(format!(
+            "{scheme}/{segments} does not resolve this load: more --segments (each step must turn the rod by well under a radian), or a smaller load"
+        )),
+        e => e.into(),
+    }
+    }
+}
+
+/// Warns when `chain-exact`'s corrector did not converge.
+fn warn_corrector(scheme: Scheme, diagnostics: &rodshape::Diagnostics) {
+    if scheme == Scheme::ChainExact && !diagnostics.corrector_converged() {
+        eprintln!(
+            "rodshape: warning: the chain-exact corrector left a joint residual of {:.1e} (near an Euler-joint singularity?)",
+            diagnostics.max_joint_residual
+        );
+    }
 }
 
 /// `v1,v2,...`.
@@ -391,6 +467,8 @@ struct ShapeResult {
     /// The rod's length, m.
     length: f64,
     shape: rodshape::RodShape,
+    /// The estimate's own tip error (m), and whether it is above `--tip-error`.
+    error: (f64, bool),
     uncertainty: Option<ShapeUncertainty>,
     internal: Option<Vec<InternalLoad>>,
     /// With `--internal` on an actuated rod: each tendon's force per point.
@@ -427,6 +505,9 @@ impl ShapeResult {
                 "position": shape.tip().to_array(),
                 "rotation": [tip_rotation.x_axis.to_array(), tip_rotation.y_axis.to_array(), tip_rotation.z_axis.to_array()],
             },
+            // null when infinite (the second grid's pass overflowed).
+            "error_estimate": self.error.0,
+            "inaccurate": self.error.1,
         });
         if let Some(u) = &self.uncertainty {
             let m3 = |m: &glam::DMat3| {

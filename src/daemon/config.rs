@@ -54,6 +54,13 @@ pub struct DaemonConfig {
     /// shape corrected by the rod's modal filter ([`crate::dynamics::ModalObserver`]), with
     /// the points' velocities. Needs the rod file's `[dynamics]`.
     pub dynamics: bool,
+    /// Estimate each estimate's own tip error (`--error-estimate`; default off: it costs a
+    /// second pass of half the segments): published as `error_estimate` (m), and the sample
+    /// flagged `inaccurate` when it is above this fraction of the rod's length (the planned
+    /// `--tip-error`). The controller then steps up to the front's configurations past
+    /// `start` (finer ones the planner found within the budget), and back down when the
+    /// samples are accurate again.
+    pub error_estimate: Option<f64>,
 }
 
 /// A configuration the daemon cannot run with.
@@ -108,6 +115,7 @@ impl DaemonConfig {
             max_pose_age: super::base_pose::DEFAULT_MAX_AGE,
             internal: false,
             dynamics: false,
+            error_estimate: None,
         }
     }
 
@@ -172,6 +180,15 @@ impl DaemonConfig {
                 "cpu",
                 format!("{cpu} (this process may run on {allowed})"),
                 "must be a CPU of the process's affinity mask",
+            );
+        }
+        if let Some(t) = self.error_estimate
+            && !(t.is_finite() && t > 0.0 && t < 1.0)
+        {
+            return err(
+                "error_estimate",
+                t.to_string(),
+                "must be a tip error in (0, 1) of the length",
             );
         }
         if !(self.ring_seconds.is_finite() && (1.0..=60.0).contains(&self.ring_seconds)) {

@@ -1,5 +1,6 @@
 //! Which configuration the daemon runs: the planner's choice, stepped down
-//! after a run of deadline misses and back up when there is slack.
+//! after a run of deadline misses and back up when there is slack; with error estimates,
+//! stepped up past it while samples are inaccurate, and back when they are not.
 
 use crate::plan::Measurement;
 
@@ -10,7 +11,8 @@ pub struct Controller {
     front: Vec<Measurement>,
     /// Index into `front` of the configuration running now.
     current: usize,
-    /// Never steps above this index (the planner's choice for the budget).
+    /// Steps above this index (the planner's choice for the budget) only for inaccurate
+    /// samples ([`Controller::observe_error`]), up to the front's last.
     ceiling: usize,
     budget_ns: f64,
     /// Consecutive misses that trigger a step down.
@@ -21,6 +23,8 @@ pub struct Controller {
     slack: f64,
     misses_in_a_row: u32,
     calm_in_a_row: u32,
+    /// Samples in a row the next cheaper configuration would have kept accurate.
+    accurate_in_a_row: u32,
     pinned: bool,
 }
 
@@ -31,12 +35,15 @@ pub struct Change {
     pub from: Measurement,
     /// To this one.
     pub to: Measurement,
-    /// True when stepping down (after misses), false when stepping up.
+    /// True when stepping down, false when stepping up.
     pub down: bool,
+    /// Why: `"a run of deadline misses"`, `"sustained slack"`, `"an inaccurate sample"` or
+    /// `"accurate samples again"`.
+    pub why: &'static str,
 }
 
 impl Controller {
-    /// A controller starting at `front[start]`, never going above it.
+    /// A controller starting at `front[start]`, going above it only for inaccurate samples.
     /// `pinned` controllers never change (misses are still counted by the caller).
     pub fn new(front: Vec<Measurement>, start: usize, budget_ns: f64, pinned: bool) -> Self {
         assert!(start < front.len(), "the start is on the front");
@@ -50,6 +57,7 @@ impl Controller {
             slack: 0.25,
             misses_in_a_row: 0,
             calm_in_a_row: 0,
+            accurate_in_a_row: 0,
             pinned,
         }
     }
@@ -80,7 +88,7 @@ impl Controller {
             self.calm_in_a_row = 0;
             if self.misses_in_a_row >= self.miss_run && self.current > 0 {
                 self.misses_in_a_row = 0;
-                return Some(self.step(self.current - 1, true));
+                return Some(self.step(self.current - 1, true, "a run of deadline misses"));
             }
             return None;
         }
@@ -96,19 +104,52 @@ impl Controller {
             }
             if self.calm_in_a_row >= self.calm_run {
                 self.calm_in_a_row = 0;
-                return Some(self.step(self.current + 1, false));
+                return Some(self.step(self.current + 1, false, "sustained slack"));
             }
         }
         None
     }
 
-    fn step(&mut self, to: usize, down: bool) -> Change {
+    /// Records one sample's estimated tip error as a multiple `over` of the target (with
+    /// `--error-estimate`); returns a change to make, if any. Above the target, the next finer
+    /// configuration of the front at once (from the planner's choice or past it: not while
+    /// stepped down for time); past the choice, back down after a run of samples the cheaper
+    /// configuration would have kept within half the target (by the ratio of the two's
+    /// planned errors).
+    pub fn observe_error(&mut self, over: f64) -> Option<Change> {
+        if self.pinned {
+            return None;
+        }
+        if over > 1.0 {
+            self.accurate_in_a_row = 0;
+            if self.current >= self.ceiling && self.current + 1 < self.front.len() {
+                return Some(self.step(self.current + 1, false, "an inaccurate sample"));
+            }
+            return None;
+        }
+        if self.current > self.ceiling {
+            let ratio = self.front[self.current - 1].tip_error / self.front[self.current].tip_error;
+            if over * ratio < 0.5 {
+                self.accurate_in_a_row += 1;
+            } else {
+                self.accurate_in_a_row = 0;
+            }
+            if self.accurate_in_a_row >= self.calm_run {
+                self.accurate_in_a_row = 0;
+                return Some(self.step(self.current - 1, true, "accurate samples again"));
+            }
+        }
+        None
+    }
+
+    fn step(&mut self, to: usize, down: bool, why: &'static str) -> Change {
         let from = self.front[self.current];
         self.current = to;
         Change {
             from,
             to: self.front[to],
             down,
+            why,
         }
     }
 }
@@ -168,5 +209,34 @@ mod tests {
             assert_eq!(p.observe(1e6), None);
         }
         assert_eq!(p.current().segments, 8);
+    }
+
+    #[test]
+    fn inaccurate_samples_step_past_the_choice_and_accurate_ones_back() {
+        // The planner chose 8 segments; 16 is finer and within the budget.
+        let mut c = Controller::new(front(), 1, 2000.0, false);
+        assert_eq!(c.observe_error(0.5), None);
+        let up = c.observe_error(4.0).unwrap();
+        assert!(!up.down && up.to.segments == 16 && up.why == "an inaccurate sample");
+        // Nothing finer: still inaccurate, no change.
+        assert_eq!(c.observe_error(4.0), None);
+        // 8 segments' error is 16 times 16's: 0.01 * 16 is within half the target.
+        for _ in 1..c.calm_run {
+            assert_eq!(c.observe_error(0.01), None);
+        }
+        let back = c.observe_error(0.01).unwrap();
+        assert!(back.down && back.to.segments == 8 && back.why == "accurate samples again");
+        // At the choice, accurate samples change nothing; a sample whose cheaper
+        // configuration would not be accurate resets the run.
+        assert_eq!(c.observe_error(0.0), None);
+        c.observe_error(4.0).unwrap();
+        for _ in 1..c.calm_run {
+            c.observe_error(0.01);
+        }
+        assert_eq!(c.observe_error(0.05), None);
+        assert_eq!(c.index(), 2);
+        // Pinned: never.
+        let mut p = Controller::new(front(), 1, 2000.0, true);
+        assert_eq!(p.observe_error(10.0), None);
     }
 }

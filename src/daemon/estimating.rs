@@ -18,7 +18,7 @@ use super::source::Source;
 use super::summary::Timing;
 use super::{DaemonConfig, DaemonError, Event, Hooks, Shared, UncertaintyConfig};
 use crate::dynamics::ModalObserver;
-use crate::estimator::{EstimateError, Estimator};
+use crate::estimator::{ErrorEstimator, EstimateError, Estimator};
 use crate::internal::InternalLoad;
 use crate::output::{ShapeRecord, Uncertainty, estimate_flags, flags};
 use crate::rod::Rod;
@@ -57,6 +57,13 @@ struct Loads {
 
 /// The moving estimate (`--dynamics`): one modal filter per configuration of the front
 /// (their tables differ by the points), the state handed on when the configuration changes.
+/// With `--error-estimate`: every configuration's second grid, and the target.
+struct Errors {
+    estimators: Vec<ErrorEstimator>,
+    /// The planned tip error, m: above it a sample is `inaccurate`.
+    target: f64,
+}
+
 struct Moving {
     observers: Vec<ModalObserver>,
     velocities: Vec<DVec3>,
@@ -71,6 +78,7 @@ pub(crate) struct Estimating {
     covariance: Option<Covariance>,
     loads: Option<Loads>,
     moving: Option<Moving>,
+    errors: Option<Errors>,
     /// A fixed base orientation's gravity (`DaemonConfig::gravity`).
     gravity: Option<DVec3>,
     /// Before the first base pose: the fixed orientation's gravity, else the rod file's.
@@ -148,6 +156,17 @@ impl Estimating {
                 current: config.start,
             }),
         };
+        let errors = match config.error_estimate {
+            None => None,
+            Some(t) => Some(Errors {
+                estimators: config
+                    .front
+                    .iter()
+                    .map(|m| ErrorEstimator::new(rod, m.scheme, m.segments))
+                    .collect::<Result<_, _>>()?,
+                target: t * rod.length,
+            }),
+        };
         let room = RecordRoom {
             max_points,
             covariance: covariance.is_some(),
@@ -161,6 +180,7 @@ impl Estimating {
             covariance,
             loads,
             moving,
+            errors,
             gravity: config.gravity,
             fallback_gravity: config.gravity.unwrap_or(rod.default_gravity()),
             max_pose_age: config.max_pose_age,
@@ -241,10 +261,16 @@ impl Estimating {
         let (gravity, pose_t, stale, rotating) = self.gravity_of(sample, feeds.base_pose.as_deref_mut());
         let t0 = Instant::now();
         let result = self.estimate(ci, sample, gravity);
-        // The moving estimate's filter is part of the estimate: timed with it.
-        if result.is_ok() {
-            self.move_shape(ci, sample, gravity);
-        }
+        // The error estimate and the moving estimate's filter are part of the estimate:
+        // timed with it (the error is the quasi-static shape's, before the filter moves it).
+        let error = match result {
+            Ok(()) => {
+                let error = self.error_of(ci, sample, gravity);
+                self.move_shape(ci, sample, gravity);
+                error
+            }
+            Err(_) => None,
+        };
         if let Some(hook) = self.after_estimate {
             hook(sample.sequence);
         }
@@ -262,14 +288,8 @@ impl Estimating {
         // replay needs it) and the orientation's time.
         self.rec.gravity = if feeds.base_pose.is_some() { gravity } else { None };
         self.rec.base_pose_t = pose_t;
-        if stale {
-            bits |= flags::STALE_GRAVITY;
-            shared.stale_gravity.fetch_add(1, Ordering::Relaxed);
-        }
-        if rotating {
-            bits |= flags::ROTATING_BASE;
-            shared.rotating_base.fetch_add(1, Ordering::Relaxed);
-        }
+        bits |= condition_flags(stale, rotating, error, shared);
+        let error_change = error.and_then(|(e, target)| self.controller.observe_error(e / target));
         // The deadline runs from the frame's arrival to its hand-off; the hand-off itself is
         // a few ring pushes, counted in the estimate below.
         let latency = t1.saturating_duration_since(sample.read_time).as_nanos() as u64;
@@ -291,7 +311,7 @@ impl Estimating {
         // The controller steps on compute time: a cheaper scheme shortens only that. A miss
         // from arrival (a late wake-up, a long read) is flagged and counted above, and
         // stepping down would not have prevented it.
-        if let Some(change) = self.controller.observe(compute_ns as f64) {
+        if let Some(change) = error_change.or_else(|| self.controller.observe(compute_ns as f64)) {
             shared.changes.fetch_add(1, Ordering::Relaxed);
             let _ = events.push(Event::Changed(change));
         }
@@ -339,6 +359,18 @@ impl Estimating {
             (None, Some(g)) => self.estimators[ci].estimate_with_gravity(&sample.wrench, g, shape),
             (None, None) => self.estimators[ci].estimate(&sample.wrench, shape),
         }
+    }
+
+    /// With `--error-estimate`: the tip error of configuration `ci`'s shape of this sample,
+    /// m (into the record), with the target. A second grid that fails where the estimate
+    /// did not (it cannot for a checked sample) gives no estimate.
+    fn error_of(&mut self, ci: usize, sample: &WrenchSample, gravity: Option<DVec3>) -> Option<(f64, f64)> {
+        let errors = self.errors.as_mut()?;
+        let e = errors.estimators[ci]
+            .tip_error(&sample.wrench, gravity, &[], &self.shapes[ci])
+            .ok();
+        self.rec.error_estimate = e;
+        e.map(|e| (e, errors.target))
     }
 
     /// With `--dynamics`: the sample into the modal filter, the shape of configuration `ci`
@@ -475,6 +507,28 @@ impl Estimating {
 /// The most segments of any configuration of the front.
 pub(crate) fn max_segments(config: &DaemonConfig) -> usize {
     config.front.iter().map(|m| m.segments).max().unwrap_or(1)
+}
+
+/// The flags of the sample's conditions, counted: its gravity `stale`, its base `rotating`,
+/// its estimated error (with the target) above the target.
+fn condition_flags(stale: bool, rotating: bool, error: Option<(f64, f64)>, shared: &Shared) -> u32 {
+    let mut bits = 0;
+    if stale {
+        bits |= flags::STALE_GRAVITY;
+        shared.stale_gravity.fetch_add(1, Ordering::Relaxed);
+    }
+    if rotating {
+        bits |= flags::ROTATING_BASE;
+        shared.rotating_base.fetch_add(1, Ordering::Relaxed);
+    }
+    if let Some((e, target)) = error {
+        shared.max_error_estimate.fetch_max(e.to_bits(), Ordering::Relaxed);
+        if e > target {
+            bits |= flags::INACCURATE;
+            shared.inaccurate.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+    bits
 }
 
 /// A sample the estimator refused (a non-finite wrench, or a shape that came out non-finite):

@@ -73,6 +73,10 @@ struct Shared {
     stale_gravity: AtomicU64,
     /// Estimates flagged `rotating_base` (the live base pose turns fast).
     rotating_base: AtomicU64,
+    /// With `--error-estimate`: estimates flagged `inaccurate`, and the largest estimated
+    /// tip error (m, as f64 bits: non-negative numbers order as their bits).
+    inaccurate: AtomicU64,
+    max_error_estimate: AtomicU64,
     /// When the estimating thread last returned from its source, ns since the run's start.
     progress_ns: AtomicU64,
     /// Set by the estimating thread when it has stopped its source.
@@ -367,6 +371,7 @@ fn run_validated(
         stages: Stages::new(),
         systemd: notify.map(|n| Systemd::new(n, start_line)),
         floor,
+        error_estimate: config.error_estimate.is_some(),
     };
     reporter
         .run(&config, &sink_threads, &handle, &stop)
@@ -568,6 +573,8 @@ struct Reporter<'a> {
     stages: Stages,
     systemd: Option<Systemd>,
     floor: Option<Percentiles>,
+    /// `--error-estimate` is on (the summary says what it found).
+    error_estimate: bool,
 }
 
 /// What the calling thread tells systemd, and when it last did.
@@ -776,6 +783,10 @@ impl Reporter<'_> {
             max_tip_sigma: stages.max_tip_sigma,
             stale_gravity: load(&shared.stale_gravity),
             rotating_base: load(&shared.rotating_base),
+            errors: self.error_estimate.then(|| summary::ErrorCounts {
+                inaccurate: load(&shared.inaccurate),
+                max: f64::from_bits(load(&shared.max_error_estimate)),
+            }),
             base_pose: finished.base_pose,
             floor: self.floor,
             histograms,
@@ -809,11 +820,7 @@ fn report_events(events: &ArrayQueue<Event>, period: f64) {
                 c.from.segments,
                 c.to.scheme,
                 c.to.segments,
-                if c.down {
-                    "a run of deadline misses"
-                } else {
-                    "sustained slack"
-                }
+                c.why
             ),
             Event::Rejected { seq, non_finite_shape } => log::warn!(
                 "sample {seq} not published: {}",

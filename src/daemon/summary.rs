@@ -219,6 +219,8 @@ pub struct Summary {
     /// Estimates flagged `rotating_base`: the live base pose's rotation implies an unmodelled
     /// acceleration that may move the shape by over 1% of the rod's length (0 without `--base-pose`).
     pub rotating_base: u64,
+    /// With `--error-estimate`: the estimates flagged `inaccurate` and the largest estimated error.
+    pub errors: Option<ErrorCounts>,
     /// What the base-pose stream received, used and refused (`--base-pose`; else `None`).
     pub base_pose: Option<super::base_pose::PoseCounts>,
     /// The machine's wake-up floor measured before the run (`Extras::floor`), ns.
@@ -281,6 +283,16 @@ fn sink_lines(f: &mut std::fmt::Formatter<'_>, k: &SinkSummary) -> std::fmt::Res
     Ok(())
 }
 
+/// What `--error-estimate` found over a run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ErrorCounts {
+    /// Estimates whose estimated tip error was above the planned `--tip-error`.
+    pub inaccurate: u64,
+    /// The largest estimated tip error, m (0 before any estimate; infinite when a second
+    /// grid's pass overflowed).
+    pub max: f64,
+}
+
 impl std::fmt::Display for Summary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let s = &self.source.faults;
@@ -312,6 +324,13 @@ impl std::fmt::Display for Summary {
                 },
                 self.stale_gravity,
                 self.rotating_base
+            )?;
+        }
+        if let Some(e) = &self.errors {
+            writeln!(
+                f,
+                "  error estimate: {} estimates flagged inaccurate; largest estimated tip error {:.2e} m",
+                e.inaccurate, e.max
             )?;
         }
         line(f, "compute", &self.compute)?;

@@ -26,6 +26,9 @@
 use glam::{DVec3, Vec3A};
 use thiserror::Error;
 
+mod error;
+pub use error::ErrorEstimator;
+
 pub use crate::discrete::ActuationError;
 use crate::discrete::law::{
     self, ComplianceData, ExtensionData, IntrinsicData, Law, NoExtension, NoIntrinsic, NoWeight, Parts, Weighted,

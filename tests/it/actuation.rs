@@ -698,3 +698,33 @@ fn internal_loads_split_into_the_backbone_and_each_tendon() {
     assert!((tip["backbone"]["moment"][2].as_f64().unwrap() - 0.05 * shape.rotations[16].z_axis.z).abs() < 1e-9);
     assert!((tip["tendons"]["t1"][0].as_f64().unwrap() - 10.0 * shape.rotations[16].x_axis.x).abs() < 1e-9);
 }
+
+#[test]
+fn the_estimated_error_of_an_actuated_estimate_is_within_a_factor_of_3() {
+    // The second grid of `ErrorEstimator` takes the same tensions and chamber values
+    // (tests/it/error_estimate.rs: the passive rods).
+    let mut cases = 0;
+    for (case, rod, w, values) in mixed_cases() {
+        let exact = reference_tip(&rod, &w, &values, 1e-13);
+        for scheme in Scheme::DOUBLE {
+            for n in [4, 8, 16, 32, 64, 128, 256] {
+                let shape = estimate(&rod, scheme, n, &w, &values);
+                let truth = (shape.tip() - exact).length() / rod.length;
+                if !(1e-9..=1e-3).contains(&truth) {
+                    continue;
+                }
+                let estimated = rodshape::estimator::ErrorEstimator::new(&rod, scheme, n)
+                    .unwrap()
+                    .tip_error(&w, None, &values, &shape)
+                    .unwrap()
+                    / rod.length;
+                assert!(
+                    (truth / 3.0..=truth * 3.0).contains(&estimated),
+                    "{case}, {scheme} n = {n}: estimated {estimated:.3e} L, true {truth:.3e} L"
+                );
+                cases += 1;
+            }
+        }
+    }
+    assert!(cases > 20, "only {cases} cases in range");
+}

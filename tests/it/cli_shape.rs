@@ -239,3 +239,57 @@ fn internal_loads_gravity_and_the_first_bending_frequency() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a finite number"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `shape`'s `error_estimate` (m) and `inaccurate` against the reference's true error: a
+/// load the default discretisation resolves, and one it does not (issue 28 item 16: 3000 N
+/// on the example rod put rk4/32's tip 9% of L off with nothing said).
+#[test]
+fn shape_gives_its_own_error_and_says_when_it_is_inaccurate() {
+    use rodshape::reference::reference_shape;
+    let rod = Rod::from_toml_str(&std::fs::read_to_string(example()).unwrap()).unwrap();
+    for (wrench, inaccurate) in [("0,1,0,0,0,0.5", false), ("0,3000,0,0,0,0", true)] {
+        let out = rodshape(&["shape", "--rod", &example(), "--wrench", wrench, "--segments", "32"]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{stderr}");
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        // null: the second grid's pass overflowed, nothing bounds the error.
+        let estimated = doc["error_estimate"].as_f64().unwrap_or(f64::INFINITY);
+        assert_eq!(doc["inaccurate"], inaccurate, "{wrench}: {stderr}");
+        assert_eq!(stderr.contains("warning: inaccurate"), inaccurate, "{stderr}");
+        let w: Vec<f64> = wrench.split(',').map(|v| v.parse().unwrap()).collect();
+        let exact = reference_shape(&rod, &BaseWrench::from_array(w.try_into().unwrap()), 1, 1e-13)
+            .unwrap()
+            .0
+            .tip();
+        let tip: Vec<f64> = doc["tip"]["position"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let truth = (glam::DVec3::from_slice(&tip) - exact).length();
+        eprintln!("{wrench}: estimated {estimated:.3e} m, true {truth:.3e} m");
+        assert!(
+            estimated > truth / 3.0 && (inaccurate || estimated < truth * 3.0),
+            "{wrench}: estimated {estimated:e} m, true {truth:e} m"
+        );
+        assert_eq!(truth > 1e-6 * rod.length, inaccurate);
+    }
+    // With 64 segments the second grid (32) resolves the 3000 N: an estimate, not a bound.
+    let out = rodshape(&[
+        "shape",
+        "--rod",
+        &example(),
+        "--wrench",
+        "0,3000,0,0,0,0",
+        "--segments",
+        "64",
+    ]);
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["inaccurate"], true);
+    assert!(doc["error_estimate"].as_f64().is_some_and(|e| e > 1e-3), "{doc}");
+    // A load that overflows the pass itself: said with what resolves it.
+    let out = rodshape(&["shape", "--rod", &example(), "--wrench", "0,1e4,0,0,0,0"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("more --segments"), "{stderr}");
+}

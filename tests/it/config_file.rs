@@ -37,6 +37,7 @@ const EVERY_OPTION: &[&str] = &[
     "--world-frame=map",
     "--internal",
     "--dynamics",
+    "--error-estimate",
     "--radius=0.002",
     "--viewer=127.0.0.1:0",
     "--viewer-token=abcdefghijklmnop-0123",

@@ -95,8 +95,8 @@ fn estimate_allocates_nothing() {
 /// The daemon's estimating thread (which reads the simulated sensor, decodes,
 /// mounts, estimates and feeds every sink), from its first sample to the end of
 /// the run, allocates nothing: on a simulated sensor delivering 16 ms bursts, for
-/// a second, with JSON lines, a recorder and a decimated sink on, and the
-/// planner's front (so the controller switches configurations).
+/// a second, with JSON lines, a recorder and a decimated sink on, each estimate's
+/// error estimated, and the planner's front (so the controller switches configurations).
 #[test]
 fn daemon_estimator_thread_allocates_nothing() {
     use rodshape::daemon::source::SimSource;
@@ -137,6 +137,8 @@ fn daemon_estimator_thread_allocates_nothing() {
         max_pose_age: Duration::from_millis(100),
         internal: false,
         dynamics: false,
+        // Each estimate's own error, by every configuration's second grid.
+        error_estimate: Some(1e-6),
     };
     let clock = Clock::new();
     let record = std::env::temp_dir().join(format!("rodshape-noalloc-{}.jsonl", std::process::id()));
