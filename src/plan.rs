@@ -182,6 +182,33 @@ pub fn time_covariance(
     })
 }
 
+/// Median and p99 time per sample of a shape and its own error estimate
+/// ([`crate::estimator::ErrorEstimator`], the second grid's pass), ns, cycling through
+/// `wrenches`: [`time_estimator`]'s batches.
+pub fn time_error_estimate(
+    est: &mut Estimator,
+    errors: &mut crate::estimator::ErrorEstimator,
+    wrenches: &[BaseWrench],
+    options: &TimingOptions,
+) -> Result<(f64, f64), PlanError> {
+    if wrenches.is_empty() {
+        return Err(PlanError::Empty);
+    }
+    let mut shape = est.new_shape();
+    let (mut k, mut sum) = (0usize, 0.0);
+    let timed = time_batches(options, |count| {
+        for _ in 0..count {
+            let w = &wrenches[k % wrenches.len()];
+            est.estimate(w, &mut shape)?;
+            sum += errors.tip_error(w, None, &[], &shape)?;
+            k = k.wrapping_add(1);
+        }
+        Ok(())
+    });
+    std::hint::black_box(sum);
+    timed
+}
+
 /// What a sample with its covariance costs over the shape alone, for one scheme.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CovarianceCost {

@@ -52,6 +52,10 @@ pub struct SweepArgs {
     /// (N, N·m, base frame).
     #[arg(long, value_parser = super::shape::parse_sigma, default_value = "0.01,0.01,0.01,0.001,0.001,0.001")]
     wrench_sigma: [f64; 6],
+    /// Also time the shape with its own error estimate per sample (`run --error-estimate`:
+    /// the same scheme on a second grid): columns `error_median`, `error_p99` (ns).
+    #[arg(long)]
+    error_estimate: bool,
 }
 
 /// The time per sample with the covariance, by both methods, ns (median, p99).
@@ -130,15 +134,30 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let cov = covariance.as_deref();
+    let errors = if args.error_estimate {
+        let time = |m: &Measurement| -> anyhow::Result<(f64, f64)> {
+            let mut est = rodshape::Estimator::new(&rod, m.scheme, m.segments)?;
+            let mut errors = rodshape::estimator::ErrorEstimator::new(&rod, m.scheme, m.segments)?;
+            Ok(rodshape::plan::time_error_estimate(
+                &mut est,
+                &mut errors,
+                &wrenches,
+                &timing,
+            )?)
+        };
+        Some(rows.iter().map(time).collect::<anyhow::Result<Vec<_>>>()?)
+    } else {
+        None
+    };
+    let (cov, err) = (covariance.as_deref(), errors.as_deref());
     let text = match args.format {
-        Format::Table => table(&rows, cov),
-        Format::Csv => csv(&rows, cov),
+        Format::Table => table(&rows, cov, err),
+        Format::Csv => csv(&rows, cov, err),
         Format::Json => {
             let docs: Vec<_> = rows
                 .iter()
                 .enumerate()
-                .map(|(i, m)| row_json(m, cov.map(|c| &c[i])))
+                .map(|(i, m)| row_json(m, cov.map(|c| &c[i]), err.map(|e| e[i])))
                 .collect();
             serde_json::to_string_pretty(&docs)? + "\n"
         }
@@ -147,7 +166,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let csv_path = dir.join("accuracy_vs_time.csv");
-        rodshape::files::write_atomic(&csv_path, csv(&rows, cov).as_bytes())
+        rodshape::files::write_atomic(&csv_path, csv(&rows, cov, err).as_bytes())
             .with_context(|| format!("cannot write {}", csv_path.display()))?;
         let svg_path = dir.join("accuracy_vs_time.svg");
         plot(&rows, &svg_path, &rod).with_context(|| format!("cannot write {}", svg_path.display()))?;
@@ -156,7 +175,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn row_json(m: &Measurement, cov: Option<&CovarianceTimes>) -> serde_json::Value {
+fn row_json(m: &Measurement, cov: Option<&CovarianceTimes>, err: Option<(f64, f64)>) -> serde_json::Value {
     let mut v = json!({
         "scheme": m.scheme.name(), "segments": m.segments, "tip_error": m.tip_error,
         "max_error": m.max_error, "ns_median": m.ns_median, "ns_p99": m.ns_p99,
@@ -167,13 +186,20 @@ fn row_json(m: &Measurement, cov: Option<&CovarianceTimes>) -> serde_json::Value
         v["sigma_median"] = json!(c.sigma_point.0);
         v["sigma_p99"] = json!(c.sigma_point.1);
     }
+    if let Some((median, p99)) = err {
+        v["error_median"] = json!(median);
+        v["error_p99"] = json!(p99);
+    }
     v
 }
 
-fn csv(rows: &[Measurement], cov: Option<&[CovarianceTimes]>) -> String {
+fn csv(rows: &[Measurement], cov: Option<&[CovarianceTimes]>, err: Option<&[(f64, f64)]>) -> String {
     let mut s = String::from("scheme,segments,tip_error,max_error,ns_median,ns_p99");
     if cov.is_some() {
         s.push_str(",linear_median,linear_p99,sigma_median,sigma_p99");
+    }
+    if err.is_some() {
+        s.push_str(",error_median,error_p99");
     }
     s.push('\n');
     for (i, m) in rows.iter().enumerate() {
@@ -190,12 +216,15 @@ fn csv(rows: &[Measurement], cov: Option<&[CovarianceTimes]>) -> String {
                 c.linear.0, c.linear.1, c.sigma_point.0, c.sigma_point.1
             );
         }
+        if let Some(e) = err {
+            let _ = write!(s, ",{:.1},{:.1}", e[i].0, e[i].1);
+        }
         s.push('\n');
     }
     s
 }
 
-fn table(rows: &[Measurement], cov: Option<&[CovarianceTimes]>) -> String {
+fn table(rows: &[Measurement], cov: Option<&[CovarianceTimes]>, err: Option<&[(f64, f64)]>) -> String {
     let front = pareto_front(rows);
     let mut s = format!(
         "{:<12} {:>8} {:>11} {:>11} {:>12} {:>12}",
@@ -207,6 +236,9 @@ fn table(rows: &[Measurement], cov: Option<&[CovarianceTimes]>) -> String {
             " {:>13} {:>11} {:>12} {:>10}",
             "linear_median", "linear_p99", "sigma_median", "sigma_p99"
         );
+    }
+    if err.is_some() {
+        let _ = write!(s, " {:>12} {:>10}", "error_median", "error_p99");
     }
     s.push_str("  pareto (p99)\n");
     for (i, m) in rows.iter().enumerate() {
@@ -228,6 +260,9 @@ fn table(rows: &[Measurement], cov: Option<&[CovarianceTimes]>) -> String {
                 " {:>13.0} {:>11.0} {:>12.0} {:>10.0}",
                 c.linear.0, c.linear.1, c.sigma_point.0, c.sigma_point.1
             );
+        }
+        if let Some(e) = err {
+            let _ = write!(s, " {:>12.0} {:>10.0}", e[i].0, e[i].1);
         }
         let _ = writeln!(s, "  {}", if on_front { "*" } else { "" });
     }

@@ -77,3 +77,37 @@ fn sweep_rejects_zero_segments() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--segments contains 0"));
 }
+
+/// `sweep --error-estimate`: each row also has the time of a shape with its own error
+/// estimate (the columns `run --error-estimate` plans with), in every format.
+#[test]
+fn sweep_times_the_error_estimate_when_asked() {
+    let sweep = |format: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_rodshape"))
+            .args([
+                "sweep",
+                "--quick",
+                "--schemes",
+                "rk4",
+                "--segments",
+                "8,16",
+                "--error-estimate",
+            ])
+            .args(["--format", format])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let rows: Vec<serde_json::Value> = serde_json::from_str(&sweep("json")).unwrap();
+    assert_eq!(rows.len(), 2);
+    for row in &rows {
+        let (median, p99) = (
+            row["error_median"].as_f64().unwrap(),
+            row["error_p99"].as_f64().unwrap(),
+        );
+        assert!(median > 0.0 && p99 >= median, "{row}");
+    }
+    assert!(sweep("csv").starts_with("scheme,segments,tip_error,max_error,ns_median,ns_p99,error_median,error_p99\n"));
+    assert!(sweep("table").lines().next().unwrap().contains("error_median"));
+}
