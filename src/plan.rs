@@ -144,20 +144,30 @@ pub fn time_estimator(
     wrenches: &[BaseWrench],
     options: &TimingOptions,
 ) -> Result<(f64, f64), PlanError> {
+    let mut shape = est.new_shape();
+    let timed = time_wrenches(wrenches, options, |w| Ok(est.estimate(w, &mut shape)?));
+    std::hint::black_box(&shape);
+    timed
+}
+
+/// Median and p99 time per sample of `one` (one sample's work), ns, cycling through
+/// `wrenches`: [`time_batches`]'s batches.
+fn time_wrenches(
+    wrenches: &[BaseWrench],
+    options: &TimingOptions,
+    mut one: impl FnMut(&BaseWrench) -> Result<(), PlanError>,
+) -> Result<(f64, f64), PlanError> {
     if wrenches.is_empty() {
         return Err(PlanError::Empty);
     }
-    let mut shape = est.new_shape();
     let mut k = 0usize;
-    let timed = time_batches(options, |count| {
+    time_batches(options, |count| {
         for _ in 0..count {
-            est.estimate(&wrenches[k % wrenches.len()], &mut shape)?;
+            one(&wrenches[k % wrenches.len()])?;
             k = k.wrapping_add(1);
         }
         Ok(())
-    });
-    std::hint::black_box(&shape);
-    timed
+    })
 }
 
 /// Median and p99 time per sample of a shape and its covariance by either method
@@ -168,18 +178,8 @@ pub fn time_covariance(
     wrenches: &[BaseWrench],
     options: &TimingOptions,
 ) -> Result<(f64, f64), PlanError> {
-    if wrenches.is_empty() {
-        return Err(PlanError::Empty);
-    }
     let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
-    let mut k = 0usize;
-    time_batches(options, |count| {
-        for _ in 0..count {
-            est.estimate(&wrenches[k % wrenches.len()], &mut shape, &mut cov)?;
-            k = k.wrapping_add(1);
-        }
-        Ok(())
-    })
+    time_wrenches(wrenches, options, |w| Ok(est.estimate(w, &mut shape, &mut cov)?))
 }
 
 /// Median and p99 time per sample of a shape and its own error estimate
@@ -191,18 +191,10 @@ pub fn time_error_estimate(
     wrenches: &[BaseWrench],
     options: &TimingOptions,
 ) -> Result<(f64, f64), PlanError> {
-    if wrenches.is_empty() {
-        return Err(PlanError::Empty);
-    }
-    let mut shape = est.new_shape();
-    let (mut k, mut sum) = (0usize, 0.0);
-    let timed = time_batches(options, |count| {
-        for _ in 0..count {
-            let w = &wrenches[k % wrenches.len()];
-            est.estimate(w, &mut shape)?;
-            sum += errors.tip_error(w, None, &[], &shape)?;
-            k = k.wrapping_add(1);
-        }
+    let (mut shape, mut sum) = (est.new_shape(), 0.0);
+    let timed = time_wrenches(wrenches, options, |w| {
+        est.estimate(w, &mut shape)?;
+        sum += errors.tip_error(w, None, &[], &shape)?;
         Ok(())
     });
     std::hint::black_box(sum);
