@@ -303,13 +303,12 @@ fn estimate(
 /// The estimator's error, with what to do when the pass overflowed: a load far beyond what
 /// the discretisation resolves.
 fn overflow(scheme: Scheme, segments: usize) -> impl Fn(rodshape::EstimateError) -> anyhow::Error {
-    move |e| {
-        match e {
+    move |e| match e {
         rodshape::EstimateError::NonFiniteShape { .. } => anyhow::Error::new(e).context(format!(
-            "{scheme}/{segments} does not resolve this load: more --segments (each step must turn the rod by well under a radian), or a smaller load"
+            "{scheme}/{segments} does not resolve this load: more --segments (each step must turn \
+             the rod by well under a radian), or a smaller load"
         )),
         e => e.into(),
-    }
     }
 }
 

@@ -55,8 +55,6 @@ struct Loads {
     internal: bool,
 }
 
-/// The moving estimate (`--dynamics`): one modal filter per configuration of the front
-/// (their tables differ by the points), the state handed on when the configuration changes.
 /// With `--error-estimate`: every configuration's second grid, and the target.
 struct Errors {
     estimators: Vec<ErrorEstimator>,
@@ -64,6 +62,8 @@ struct Errors {
     target: f64,
 }
 
+/// The moving estimate (`--dynamics`): one modal filter per configuration of the front
+/// (their tables differ by the points), the state handed on when the configuration changes.
 struct Moving {
     observers: Vec<ModalObserver>,
     velocities: Vec<DVec3>,

@@ -2,11 +2,11 @@
 //! and Richardson's extrapolation of the two tips' difference by the scheme's order.
 //!
 //! With `n` segments a scheme of order `p` puts the tip `e_n ≈ C n^-p` from the continuous
-//! rod's. The same pass on `m` segments (`m = n / 2`, or `2 n` where half would be too coarse to follow the order) gives
-//! `tip_n - tip_m = e_n (1 - (n/m)^p)`, so `|e_n| ≈ |tip_n - tip_m| / |(n/m)^p - 1|`: an
-//! estimate of the error of *this* sample's shape, whatever its load, at the cost of a
-//! second pass of half the segments (about half the estimate again; `rodshape sweep`
-//! prints it). The scheme's round-off floor (`round_off · n · L`) is added, so that
+//! rod's. The same pass on `m` segments (`m = n / 2`, or `2 n` where half would be too
+//! coarse to follow the order) gives `tip_n - tip_m = e_n (1 - (n/m)^p)`, so
+//! `|e_n| ≈ |tip_n - tip_m| / |(n/m)^p - 1|`: an estimate of the error of *this* sample's
+//! shape, whatever its load, at the cost of a second pass of half the segments (about half
+//! the estimate again; `rodshape sweep --error-estimate` measures it). The scheme's round-off floor (`round_off · n · L`) is added, so that
 //! `magnus4-f32`'s floor is not reported as zero.
 //!
 //! ```
