@@ -40,6 +40,10 @@ pub mod flags {
     pub const INACCURATE: u32 = 1 << 7;
     /// Sensor status: the sensor skipped samples.
     pub const APP_TOOK_TOO_LONG: u32 = 1 << 8;
+    /// A rod with `[dynamics]`: the bound of the quasi-static shape's error from the rod's
+    /// motion (`dynamic_error`) is above `--max-dynamic-error`: the rod moves too fast for
+    /// its equilibrium to be its shape (`--dynamics` estimates the moving shape).
+    pub const DYNAMIC: u32 = 1 << 13;
     /// Sensor status: over range.
     pub const OVERRANGE: u32 = 1 << 9;
     /// Sensor status: invalid measurements (saturation, short, open circuit).
@@ -50,7 +54,7 @@ pub mod flags {
     pub const OTHER_STATUS: u32 = 1 << 12;
 
     /// Names, in output order.
-    pub const NAMES: [(u32, &str); 13] = [
+    pub const NAMES: [(u32, &str); 14] = [
         (DEADLINE_MISS, "deadline_miss"),
         (CORRECTOR_RESIDUAL, "corrector_residual"),
         (UNRESOLVED, "unresolved"),
@@ -59,6 +63,7 @@ pub mod flags {
         (STALE_GRAVITY, "stale_gravity"),
         (ROTATING_BASE, "rotating_base"),
         (INACCURATE, "inaccurate"),
+        (DYNAMIC, "dynamic"),
         (APP_TOOK_TOO_LONG, "app_took_too_long"),
         (OVERRANGE, "overrange"),
         (INVALID_MEASUREMENTS, "invalid_measurements"),
@@ -148,6 +153,10 @@ pub struct ShapeRecord {
     /// The estimate's own tip error, m (`--error-estimate`; else `None`): the same scheme on a
     /// second grid ([`crate::estimator::ErrorEstimator`]); infinite when that pass overflowed.
     pub error_estimate: Option<f64>,
+    /// A rod with `[dynamics]`: a bound of the quasi-static shape's error from the rod's
+    /// motion, m, from the modal filter (`crate::dynamics::DYNAMIC_ERROR_MARGIN` times its
+    /// largest correction); else `None`.
+    pub dynamic_error: Option<f64>,
     /// With `--uncertainty`, the covariance of this estimate; else `None` (and the
     /// buffers below are empty).
     pub uncertainty: Option<Uncertainty>,
@@ -208,6 +217,7 @@ impl ShapeRecord {
             velocities: Vec::new(),
             dynamic_correction: None,
             error_estimate: None,
+            dynamic_error: None,
         }
     }
 
@@ -246,6 +256,7 @@ impl ShapeRecord {
         self.velocities.extend_from_slice(&other.velocities);
         self.dynamic_correction = other.dynamic_correction;
         self.error_estimate = other.error_estimate;
+        self.dynamic_error = other.dynamic_error;
     }
 }
 
@@ -302,6 +313,20 @@ pub fn push_number(out: &mut String, v: f64) {
         let _ = write!(out, "{v:?}");
     } else {
         out.push_str("null");
+    }
+}
+
+/// The names of the bits set in `bits`, as JSON strings separated by commas.
+fn push_names(out: &mut String, bits: u32, names: &[(u32, &str)]) {
+    let mut first = true;
+    for (bit, name) in names {
+        if bits & bit != 0 {
+            if !first {
+                out.push(',');
+            }
+            first = false;
+            let _ = write!(out, "\"{name}\"");
+        }
     }
 }
 
@@ -399,16 +424,7 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
         push_number(out, u.tip_sigma);
     }
     out.push_str("},\"flags\":[");
-    let mut first = true;
-    for (bit, name) in flags::NAMES {
-        if e.flags & bit != 0 {
-            if !first {
-                out.push(',');
-            }
-            first = false;
-            let _ = write!(out, "\"{name}\"");
-        }
-    }
+    push_names(out, e.flags, &flags::NAMES);
     out.push(']');
     if let Some(u) = &e.uncertainty {
         out.push_str(",\"position_covariances\":[");
@@ -426,16 +442,11 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
             out.push(']');
         }
         let _ = write!(out, "],\"uncertainty\":{{\"method\":\"{}\",\"sources\":[", u.method);
-        let mut first = true;
-        for (bit, name) in [(Uncertainty::WRENCH, "wrench"), (Uncertainty::STIFFNESS, "stiffness")] {
-            if u.sources & bit != 0 {
-                if !first {
-                    out.push(',');
-                }
-                first = false;
-                let _ = write!(out, "\"{name}\"");
-            }
-        }
+        let sources = [
+            (Uncertainty::WRENCH.into(), "wrench"),
+            (Uncertainty::STIFFNESS.into(), "stiffness"),
+        ];
+        push_names(out, u.sources.into(), &sources);
         out.push_str("]}");
     }
     if let Some(t) = e.true_tip {
@@ -451,9 +462,11 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
     if !e.internal.is_empty() {
         push_internal(out, &e.internal);
     }
-    if let Some(x) = e.error_estimate {
-        out.push_str(",\"error_estimate\":");
-        push_number(out, x);
+    for (key, value) in [("error_estimate", e.error_estimate), ("dynamic_error", e.dynamic_error)] {
+        if let Some(x) = value {
+            let _ = write!(out, ",\"{key}\":");
+            push_number(out, x);
+        }
     }
     if let Some(c) = e.dynamic_correction {
         out.push_str(",\"dynamic_correction\":");

@@ -52,7 +52,7 @@ impl Kind {
 
 /// Every option of `run` as (group, key, kind), in the order `--print-config` writes
 /// them; the key is the option's clap id, its flag with `_` for `-`.
-pub(crate) const KEYS: [(&str, &str, Kind); 42] = [
+pub(crate) const KEYS: [(&str, &str, Kind); 43] = [
     ("sensor", "sensor", Kind::Sensor),
     ("sensor", "sinc", Kind::Integer),
     ("sensor", "wait_for_sensor", Kind::Number),
@@ -61,6 +61,7 @@ pub(crate) const KEYS: [(&str, &str, Kind); 42] = [
     ("rod", "radius", Kind::Number),
     ("rod", "internal", Kind::Flag),
     ("rod", "dynamics", Kind::Flag),
+    ("rod", "max_dynamic_error", Kind::Number),
     ("budget", "budget_us", Kind::Number),
     ("budget", "tip_error", Kind::Number),
     ("budget", "error_estimate", Kind::Flag),

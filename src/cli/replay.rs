@@ -236,12 +236,13 @@ fn differences(
     }
     // deadline_miss and stale_gravity depend on the machine's timing (when a sample and a
     // base pose arrived), rotating_base on the base poses (not in the recording),
-    // unobservable on the run's --uncertainty sources and inaccurate on its --tip-error (not
+    // unobservable on the run's --uncertainty sources, inaccurate on its --tip-error and
+    // dynamic on its --max-dynamic-error and the filter's state over the whole stream (not
     // in the recording): not published results to reproduce.
     let replayable = |name: &str| {
         !matches!(
             name,
-            "deadline_miss" | "stale_gravity" | "rotating_base" | "unobservable" | "inaccurate"
+            "deadline_miss" | "stale_gravity" | "rotating_base" | "unobservable" | "inaccurate" | "dynamic"
         )
     };
     let expected: Vec<&str> = flags::NAMES
@@ -338,7 +339,7 @@ fn differences_with_loads(
 
 /// The replayed estimate of a recorded sample as the daemon would publish it; what
 /// depended on the base poses (stale_gravity, rotating_base), the run's `--error-estimate`
-/// verdict (inaccurate) and the gravity are the run's, as recorded.
+/// and `dynamic_error` verdicts (inaccurate, dynamic) and the gravity are the run's, as recorded.
 fn replayed_record(
     sample: &RecordedWrench,
     config: (Scheme, usize),
@@ -362,6 +363,7 @@ fn replayed_record(
         (flags::STALE_GRAVITY, "stale_gravity"),
         (flags::ROTATING_BASE, "rotating_base"),
         (flags::INACCURATE, "inaccurate"),
+        (flags::DYNAMIC, "dynamic"),
     ] {
         if recorded.is_some_and(|(_, r)| r.flags.iter().any(|f| f == name)) {
             e.flags |= bit;

@@ -169,6 +169,12 @@ pub struct RunArgs {
     /// while samples are (docs/MODEL.md, "An estimate's own error").
     #[arg(long)]
     error_estimate: bool,
+    /// With a rod file's [dynamics] table: every estimate carries `dynamic_error` (m), a
+    /// bound of the quasi-static shape's error from the rod's motion (the modal filter of
+    /// --dynamics, run on every sample), and is flagged `dynamic` above this fraction of the
+    /// length (docs/MODEL.md, "Moving rods").
+    #[arg(long, default_value_t = 0.01, value_name = "FRACTION")]
+    max_dynamic_error: f64,
     /// The section's outer radius, m, for the surface strain (--internal, and the
     /// strain_limit flag with [section] max_strain) [default: the rod file's [section] radius].
     #[arg(long, value_name = "M")]
@@ -711,6 +717,7 @@ fn daemon_config(args: &RunArgs, rod: &Rod, budget_ns: f64) -> anyhow::Result<Da
         internal: args.internal,
         dynamics: args.dynamics,
         error_estimate: args.error_estimate.then_some(args.tip_error),
+        dynamic_error: rod.dynamics().is_some().then_some(args.max_dynamic_error),
         ..DaemonConfig::default()
     })
 }

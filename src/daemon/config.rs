@@ -61,6 +61,11 @@ pub struct DaemonConfig {
     /// `start` (finer ones the planner found within the budget), and back down when the
     /// samples are accurate again.
     pub error_estimate: Option<f64>,
+    /// A rod with `[dynamics]`: bound each estimate's quasi-static error from the rod's
+    /// motion (`dynamic_error`, m, from the modal filter, which then runs on every sample
+    /// with or without `dynamics`), and flag it `dynamic` above this fraction of the rod's
+    /// length (`--max-dynamic-error`, default 1%). `None`: no bound, no filter.
+    pub dynamic_error: Option<f64>,
 }
 
 /// A configuration the daemon cannot run with.
@@ -116,6 +121,7 @@ impl DaemonConfig {
             internal: false,
             dynamics: false,
             error_estimate: None,
+            dynamic_error: None,
         }
     }
 
@@ -189,6 +195,15 @@ impl DaemonConfig {
                 "error_estimate",
                 t.to_string(),
                 "must be a tip error in (0, 1) of the length",
+            );
+        }
+        if let Some(t) = self.dynamic_error
+            && !(t.is_finite() && t > 0.0)
+        {
+            return err(
+                "dynamic_error",
+                t.to_string(),
+                "must be a positive fraction of the length",
             );
         }
         if !(self.ring_seconds.is_finite() && (1.0..=60.0).contains(&self.ring_seconds)) {

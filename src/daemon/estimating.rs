@@ -62,9 +62,14 @@ struct Errors {
     target: f64,
 }
 
-/// The moving estimate (`--dynamics`): one modal filter per configuration of the front
+/// The moving estimate (`--dynamics`) and the bound of the quasi-static error from the rod's
+/// motion (a rod with `[dynamics]`): one modal filter per configuration of the front
 /// (their tables differ by the points), the state handed on when the configuration changes.
 struct Moving {
+    /// `--dynamics`: the published shape is the corrected one, with the velocities.
+    correct: bool,
+    /// `dynamic_error` above this (m) flags a sample `dynamic` (`None`: no bound published).
+    threshold: Option<f64>,
     observers: Vec<ModalObserver>,
     velocities: Vec<DVec3>,
     /// The configuration whose filter holds the newest state.
@@ -144,9 +149,11 @@ impl Estimating {
             strain_limit,
             internal: config.internal,
         });
-        let moving = match config.dynamics {
+        let moving = match config.dynamics || config.dynamic_error.is_some() {
             false => None,
             true => Some(Moving {
+                correct: config.dynamics,
+                threshold: config.dynamic_error.map(|t| t * rod.length),
                 observers: config
                     .front
                     .iter()
@@ -263,13 +270,12 @@ impl Estimating {
         let result = self.estimate(ci, sample, gravity);
         // The error estimate and the moving estimate's filter are part of the estimate:
         // timed with it (the error is the quasi-static shape's, before the filter moves it).
-        let error = match result {
+        let (error, dynamic) = match result {
             Ok(()) => {
                 let error = self.error_of(ci, sample, gravity);
-                self.move_shape(ci, sample, gravity);
-                error
+                (error, self.move_shape(ci, sample, gravity))
             }
-            Err(_) => None,
+            Err(_) => (None, None),
         };
         if let Some(hook) = self.after_estimate {
             hook(sample.sequence);
@@ -288,7 +294,7 @@ impl Estimating {
         // replay needs it) and the orientation's time.
         self.rec.gravity = if feeds.base_pose.is_some() { gravity } else { None };
         self.rec.base_pose_t = pose_t;
-        bits |= condition_flags(stale, rotating, error, shared);
+        bits |= condition_flags(stale, rotating, error, dynamic, shared);
         let error_change = error.and_then(|(e, target)| self.controller.observe_error(e / target));
         // The deadline runs from the frame's arrival to its hand-off; the hand-off itself is
         // a few ring pushes, counted in the estimate below.
@@ -373,14 +379,14 @@ impl Estimating {
         e.map(|e| (e, errors.target))
     }
 
-    /// With `--dynamics`: the sample into the modal filter, the shape of configuration `ci`
-    /// corrected by it and the points' velocities and the correction into the record.
-    fn move_shape(&mut self, ci: usize, sample: &WrenchSample, gravity: Option<DVec3>) {
+    /// With `--dynamics` or a `dynamic_error` bound: the sample into the modal filter; with
+    /// `--dynamics` the shape of configuration `ci` corrected by it and the points'
+    /// velocities and the correction into the record. Returns the bound and its threshold.
+    fn move_shape(&mut self, ci: usize, sample: &WrenchSample, gravity: Option<DVec3>) -> Option<(f64, f64)> {
         self.rec.velocities.clear();
         self.rec.dynamic_correction = None;
-        let Some(m) = &mut self.moving else {
-            return;
-        };
+        self.rec.dynamic_error = None;
+        let m = self.moving.as_mut()?;
         if m.current != ci {
             let high = m.current.max(ci);
             let (low, rest) = m.observers.split_at_mut(high);
@@ -394,11 +400,17 @@ impl Estimating {
         }
         let observer = &mut m.observers[ci];
         observer.update(&sample.wrench, gravity.unwrap_or(self.fallback_gravity));
-        let shape = &mut self.shapes[ci];
-        let points = shape.positions.len();
-        observer.correct(shape, &mut m.velocities[..points]);
-        self.rec.velocities.extend_from_slice(&m.velocities[..points]);
-        self.rec.dynamic_correction = Some(observer.max_correction());
+        if m.correct {
+            let shape = &mut self.shapes[ci];
+            let points = shape.positions.len();
+            observer.correct(shape, &mut m.velocities[..points]);
+            self.rec.velocities.extend_from_slice(&m.velocities[..points]);
+            self.rec.dynamic_correction = Some(observer.max_correction());
+        }
+        let threshold = m.threshold?;
+        let bound = observer.dynamic_error();
+        self.rec.dynamic_error = Some(bound);
+        Some((bound, threshold))
     }
 
     /// Copies the shape of configuration `ci` into the record, with the simulated truth and
@@ -510,9 +522,21 @@ pub(crate) fn max_segments(config: &DaemonConfig) -> usize {
 }
 
 /// The flags of the sample's conditions, counted: its gravity `stale`, its base `rotating`,
-/// its estimated error (with the target) above the target.
-fn condition_flags(stale: bool, rotating: bool, error: Option<(f64, f64)>, shared: &Shared) -> u32 {
+/// its estimated `error` above the target, its `dynamic` error bound above the threshold.
+fn condition_flags(
+    stale: bool,
+    rotating: bool,
+    error: Option<(f64, f64)>,
+    dynamic: Option<(f64, f64)>,
+    shared: &Shared,
+) -> u32 {
     let mut bits = 0;
+    if let Some((bound, threshold)) = dynamic
+        && bound > threshold
+    {
+        bits |= flags::DYNAMIC;
+        shared.dynamic.fetch_add(1, Ordering::Relaxed);
+    }
     if stale {
         bits |= flags::STALE_GRAVITY;
         shared.stale_gravity.fetch_add(1, Ordering::Relaxed);

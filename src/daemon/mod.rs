@@ -77,6 +77,8 @@ struct Shared {
     /// tip error (m, as f64 bits: non-negative numbers order as their bits).
     inaccurate: AtomicU64,
     max_error_estimate: AtomicU64,
+    /// With a `dynamic_error` bound: estimates flagged `dynamic`.
+    dynamic: AtomicU64,
     /// When the estimating thread last returned from its source, ns since the run's start.
     progress_ns: AtomicU64,
     /// Set by the estimating thread when it has stopped its source.
@@ -372,6 +374,7 @@ fn run_validated(
         systemd: notify.map(|n| Systemd::new(n, start_line)),
         floor,
         error_estimate: config.error_estimate.is_some(),
+        dynamic_error: config.dynamic_error.is_some(),
     };
     reporter
         .run(&config, &sink_threads, &handle, &stop)
@@ -575,6 +578,8 @@ struct Reporter<'a> {
     floor: Option<Percentiles>,
     /// `--error-estimate` is on (the summary says what it found).
     error_estimate: bool,
+    /// The `dynamic_error` bound is on (the summary counts the `dynamic` estimates).
+    dynamic_error: bool,
 }
 
 /// What the calling thread tells systemd, and when it last did.
@@ -787,6 +792,7 @@ impl Reporter<'_> {
                 inaccurate: load(&shared.inaccurate),
                 max: f64::from_bits(load(&shared.max_error_estimate)),
             }),
+            dynamic: self.dynamic_error.then(|| load(&shared.dynamic)),
             base_pose: finished.base_pose,
             floor: self.floor,
             histograms,

@@ -221,6 +221,8 @@ pub struct Summary {
     pub rotating_base: u64,
     /// With `--error-estimate`: the estimates flagged `inaccurate` and the largest estimated error.
     pub errors: Option<ErrorCounts>,
+    /// With the `dynamic_error` bound (a rod with `[dynamics]`): the estimates flagged `dynamic`.
+    pub dynamic: Option<u64>,
     /// What the base-pose stream received, used and refused (`--base-pose`; else `None`).
     pub base_pose: Option<super::base_pose::PoseCounts>,
     /// The machine's wake-up floor measured before the run (`Extras::floor`), ns.
@@ -293,6 +295,26 @@ pub struct ErrorCounts {
     pub max: f64,
 }
 
+impl Summary {
+    /// What `--error-estimate` and the `dynamic_error` bound found, when they ran.
+    fn error_lines(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if let Some(e) = &self.errors {
+            writeln!(
+                f,
+                "  error estimate: {} estimates flagged inaccurate; largest estimated tip error {:.2e} m",
+                e.inaccurate, e.max
+            )?;
+        }
+        if let Some(n) = self.dynamic {
+            writeln!(
+                f,
+                "  dynamic: {n} estimates flagged (dynamic_error above --max-dynamic-error)"
+            )?;
+        }
+        Ok(())
+    }
+}
+
 impl std::fmt::Display for Summary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let s = &self.source.faults;
@@ -326,13 +348,7 @@ impl std::fmt::Display for Summary {
                 self.rotating_base
             )?;
         }
-        if let Some(e) = &self.errors {
-            writeln!(
-                f,
-                "  error estimate: {} estimates flagged inaccurate; largest estimated tip error {:.2e} m",
-                e.inaccurate, e.max
-            )?;
-        }
+        self.error_lines(f)?;
         line(f, "compute", &self.compute)?;
         line(f, "arrival -> decoded", &self.stages.decoded)?;
         line(f, "arrival -> estimated", &self.stages.estimated)?;

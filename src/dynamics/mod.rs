@@ -18,7 +18,7 @@ mod cosserat;
 mod observer;
 
 pub use cosserat::{CosseratRod, Loads, MIN_ELEMENTS};
-pub use observer::{MODES, ModalObserver};
+pub use observer::{DYNAMIC_ERROR_MARGIN, MODES, ModalObserver};
 
 use thiserror::Error;
 

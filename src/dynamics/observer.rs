@@ -18,7 +18,9 @@
 //! `w = sum_k q_k phi_k + u r_F + m r_M` (the modes' and, for the modes above `N`, the
 //! static response: `r = w_static - sum_k phi_k phi_k(L) / omega_k^2`); the quasi-static
 //! estimate's is `w_qs = F w_F + (M - L F) w_M` (`w_F`, `w_M`: static deflections under a
-//! unit tip force and moment). The correction `w - w_qs` vanishes at rest. The filter's
+//! unit tip force and moment). The correction `w - w_qs` vanishes at rest, and the filter
+//! starts there: from its fixed point for the first sample's load (a run that starts with
+//! the rod loaded does not see a transient the rod never had). The filter's
 //! gain is the steady-state one, computed once (nalgebra); a sample costs two small
 //! matrix-vector products per plane and one pass over the shape's points, and allocates
 //! nothing.
@@ -52,6 +54,9 @@ struct Plane {
     a: Vec<f64>,
     /// Steady-state gain, `dim x 2`.
     k: Vec<f64>,
+    /// The filter's fixed point for a constant measurement y, `x = S y`: `dim x 2`,
+    /// `S = (I - (I - K C) A)^-1 K` (the rod at rest under the measured load).
+    rest: Vec<f64>,
     /// Measurement rows (F, M), `2 x dim`.
     c: Vec<f64>,
     x: Vec<f64>,
@@ -60,6 +65,10 @@ struct Plane {
     table: Vec<[f64; 2]>,
     length: f64,
 }
+
+/// How many times its largest correction the filter's bound of the quasi-static error is
+/// (`dynamic_error`): measured on the simulator's moving scenes (`tests/it/daemon_dynamics.rs`).
+pub const DYNAMIC_ERROR_MARGIN: f64 = 2.0;
 
 /// The modal observer of a rod (see the module's documentation).
 #[derive(Clone, Debug)]
@@ -73,6 +82,9 @@ pub struct ModalObserver {
     offsets: Vec<DVec3>,
     turns: Vec<DVec3>,
     velocities: Vec<DVec3>,
+    /// False until the first sample (and after a restart): the filter then starts from the
+    /// rod at rest under that sample's load, not from the straight rod.
+    started: bool,
 }
 
 impl ModalObserver {
@@ -102,6 +114,7 @@ impl ModalObserver {
             offsets: vec![DVec3::ZERO; points],
             turns: vec![DVec3::ZERO; points],
             velocities: vec![DVec3::ZERO; points],
+            started: false,
         })
     }
 
@@ -118,8 +131,12 @@ impl ModalObserver {
             (f.y - weight * gravity.y, m.z - lever * gravity.y),
         ];
         for (p, y) in self.planes.iter_mut().zip(measured) {
+            if !self.started {
+                p.rest_at(y);
+            }
             p.update(y);
         }
+        self.started = true;
         self.tabulate(measured);
         // A wrench near f64's range overflows the filter, or makes a correction no rod
         // could have (a thousand lengths, a million radians): the filter starts again from
@@ -131,6 +148,7 @@ impl ModalObserver {
             for p in &mut self.planes {
                 p.x.fill(0.0);
             }
+            self.started = false;
             self.offsets.fill(DVec3::ZERO);
             self.turns.fill(DVec3::ZERO);
             self.velocities.fill(DVec3::ZERO);
@@ -143,6 +161,7 @@ impl ModalObserver {
         for (p, q) in self.planes.iter_mut().zip(&other.planes) {
             p.x.copy_from_slice(&q.x);
         }
+        self.started = other.started;
     }
 
     /// The correction's size at the tip now, m: how far the quasi-static shape's tip is
@@ -154,6 +173,13 @@ impl ModalObserver {
     /// The largest correction along the rod now, m.
     pub fn max_correction(&self) -> f64 {
         self.offsets.iter().map(|d| d.length()).fold(0.0, f64::max)
+    }
+
+    /// A bound of the quasi-static shape's error now, m: [`DYNAMIC_ERROR_MARGIN`] times the
+    /// largest correction (the filter's own error is up to about half of it after a
+    /// release, docs/MODEL.md "Moving rods").
+    pub fn dynamic_error(&self) -> f64 {
+        DYNAMIC_ERROR_MARGIN * self.max_correction()
     }
 
     /// Corrects a quasi-static shape (the positions moved, the frames turned by the
@@ -230,6 +256,10 @@ impl Plane {
         q[(2 * n + 2, 2 * n + 2)] = (FORCE_NOISE * ramp * ramp).powi(2) * period;
         q[(2 * n + 3, 2 * n + 3)] = (FORCE_NOISE * length * ramp * ramp).powi(2) * period;
         let k = steady_gain(&a, &c, &q, &noise);
+        let identity = DMatrix::<f64>::identity(dim, dim);
+        let rest = (&identity - (&identity - &k * &c) * &a)
+            .try_inverse()
+            .map_or_else(|| DMatrix::zeros(dim, 2), |inv| inv * &k);
         // Tables at the points s_i = i L / segments.
         let residual = |unit: &[f64], which: usize| -> Vec<f64> {
             let mut r = unit.to_vec();
@@ -265,11 +295,19 @@ impl Plane {
         Self {
             a: flat(&a),
             k: flat(&k),
+            rest: flat(&rest),
             c: flat(&c),
             x: vec![0.0; dim],
             prior: vec![0.0; dim],
             table,
             length,
+        }
+    }
+
+    /// The rod at rest under the measured (F, M): the filter's fixed point for it.
+    fn rest_at(&mut self, (f, m): (f64, f64)) {
+        for (r, x) in self.x.iter_mut().enumerate() {
+            *x = self.rest[2 * r] * f + self.rest[2 * r + 1] * m;
         }
     }
 

@@ -38,6 +38,7 @@ const EVERY_OPTION: &[&str] = &[
     "--internal",
     "--dynamics",
     "--error-estimate",
+    "--max-dynamic-error=0.02",
     "--radius=0.002",
     "--viewer=127.0.0.1:0",
     "--viewer-token=abcdefghijklmnop-0123",

@@ -65,6 +65,35 @@ fn the_moving_estimate_follows_the_released_rod_closer() {
         }
     }
     assert!(corrected > 100, "{corrected} records corrected by more than 1 cm");
+    dynamic_flag_covers_the_quasi_static_error(&plain);
+}
+
+/// The `dynamic` flag (issue 27 item 2) on the quasi-static run's records (no `--dynamics`:
+/// the published tip is the quasi-static one, the rod file's `[dynamics]` gives every record
+/// its `dynamic_error`): at least 90% of the samples whose quasi-static error exceeds 1% L
+/// flagged, at most 10% of those within 0.1% L (L = 1 m here).
+fn dynamic_flag_covers_the_quasi_static_error(records: &[serde_json::Value]) {
+    let (mut large, mut large_flagged, mut small, mut small_flagged) = (0, 0, 0, 0);
+    for r in records {
+        let truth = (0..3)
+            .map(|i| (r["tip"]["position"][i].as_f64().unwrap() - r["true_tip"][i].as_f64().unwrap()).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let bound = r["dynamic_error"].as_f64().unwrap();
+        let flagged = r["flags"].as_array().unwrap().iter().any(|f| f == "dynamic");
+        assert_eq!(flagged, bound > 0.01, "{r}");
+        if truth > 0.01 {
+            large += 1;
+            large_flagged += flagged as usize;
+        } else if truth < 1e-3 {
+            small += 1;
+            small_flagged += flagged as usize;
+        }
+    }
+    let (covered, cried) = (large_flagged as f64 / large as f64, small_flagged as f64 / small as f64);
+    eprintln!("dynamic flag: {covered:.3} of {large} samples over 1% L flagged, {cried:.3} of {small} within 0.1% L");
+    assert!(large > 500 && small > 500, "{large} large, {small} small");
+    assert!(covered >= 0.9 && cried <= 0.1, "{covered} covered, {cried} cried wolf");
 }
 
 #[test]

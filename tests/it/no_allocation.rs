@@ -139,6 +139,7 @@ fn daemon_estimator_thread_allocates_nothing() {
         dynamics: false,
         // Each estimate's own error, by every configuration's second grid.
         error_estimate: Some(1e-6),
+        dynamic_error: None,
     };
     let clock = Clock::new();
     let record = std::env::temp_dir().join(format!("rodshape-noalloc-{}.jsonl", std::process::id()));
@@ -187,6 +188,8 @@ fn daemon_estimator_thread_allocates_nothing_with_dynamics() {
         pinned: false,
         duration: Some(Duration::from_millis(1500)),
         dynamics: true,
+        // The bound of the quasi-static error and its flag, from the same filter.
+        dynamic_error: Some(0.01),
         ..DaemonConfig::default()
     };
     let clock = Clock::new();
