@@ -430,11 +430,10 @@ fn parse_sensor(
     sinc: u16,
     ros2: &super::ros::Ros2Args,
 ) -> anyhow::Result<(SensorSpec, Option<Rod>)> {
+    const EXPECTED: &str = "expected bota:PORT[@BAUD], robotiq:PORT, ati:IP[:PORT], sim:SCENE.toml, ros2:/TOPIC[@HZ] \
+                            or csv:FILE[,realtime]";
     let Some((kind, rest)) = spec.split_once(':') else {
-        bail!(
-            "--sensor {spec:?}: expected bota:PORT[@BAUD], robotiq:PORT, ati:IP[:PORT], sim:SCENE.toml, ros2:/TOPIC[@HZ] \
-             or csv:FILE[,realtime]"
-        );
+        bail!("--sensor {spec:?}: {EXPECTED}");
     };
     if kind == "csv" {
         return Ok((parse_csv(spec, rest, calib)?, None));
@@ -460,7 +459,9 @@ fn parse_sensor(
         }
         return Ok((SensorSpec::Ati(Box::new(config)), None));
     }
-    let protocol: Protocol = kind.parse()?;
+    let Ok(protocol) = kind.parse::<Protocol>() else {
+        bail!("--sensor {spec:?}: no sensor kind {kind:?}; {EXPECTED}");
+    };
     if !protocol.is_serial() {
         bail!("--sensor {spec:?}: {protocol} is not a serial sensor: write ati:IP[:PORT]");
     }

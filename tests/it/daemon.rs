@@ -166,6 +166,11 @@ fn cli_runs_on_the_embedded_default_records_and_replays() {
 fn bad_arguments_are_clear_errors() {
     for (args, needle) in [
         (&["run", "--sensor", "usb0"][..], "expected bota:PORT"),
+        // An unknown kind names every kind there is, csv: and ros2: included.
+        (
+            &["run", "--sensor", "foo:bar"][..],
+            "no sensor kind \"foo\"; expected bota:PORT[@BAUD], robotiq:PORT, ati:IP[:PORT], sim:SCENE.toml, ros2:/TOPIC[@HZ] or csv:FILE[,realtime]",
+        ),
         (
             &[
                 "run",
