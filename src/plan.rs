@@ -201,6 +201,28 @@ pub fn time_error_estimate(
     timed
 }
 
+/// Median and p99 time per sample of a moving estimate (`run --dynamics`): the shape, the
+/// sample into the modal filter ([`crate::dynamics::ModalObserver`]) and the shape
+/// corrected by it, with the points' velocities, ns, cycling through `wrenches`.
+pub fn time_moving(
+    est: &mut Estimator,
+    observer: &mut crate::dynamics::ModalObserver,
+    gravity: glam::DVec3,
+    wrenches: &[BaseWrench],
+    options: &TimingOptions,
+) -> Result<(f64, f64), PlanError> {
+    let mut shape = est.new_shape();
+    let mut velocities = vec![glam::DVec3::ZERO; shape.positions.len()];
+    let timed = time_wrenches(wrenches, options, |w| {
+        est.estimate(w, &mut shape)?;
+        observer.update(w, gravity);
+        observer.correct(&mut shape, &mut velocities);
+        Ok(())
+    });
+    std::hint::black_box((&shape, &velocities));
+    timed
+}
+
 /// What a sample with its covariance costs over the shape alone, for one scheme.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CovarianceCost {

@@ -56,6 +56,11 @@ pub struct SweepArgs {
     /// the same scheme on a second grid): columns `error_median`, `error_p99` (ns).
     #[arg(long)]
     error_estimate: bool,
+    /// Also time the moving estimate per sample (`run --dynamics`: the shape, the modal
+    /// filter at a 1 kHz sensor's rate and the correction; the rod file needs [dynamics]):
+    /// columns `moving_median`, `moving_p99` (ns).
+    #[arg(long)]
+    dynamics: bool,
 }
 
 /// The time per sample with the covariance, by both methods, ns (median, p99).
@@ -134,30 +139,16 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let errors = if args.error_estimate {
-        let time = |m: &Measurement| -> anyhow::Result<(f64, f64)> {
-            let mut est = rodshape::Estimator::new(&rod, m.scheme, m.segments)?;
-            let mut errors = rodshape::estimator::ErrorEstimator::new(&rod, m.scheme, m.segments)?;
-            Ok(rodshape::plan::time_error_estimate(
-                &mut est,
-                &mut errors,
-                &wrenches,
-                &timing,
-            )?)
-        };
-        Some(rows.iter().map(time).collect::<anyhow::Result<Vec<_>>>()?)
-    } else {
-        None
-    };
-    let (cov, err) = (covariance.as_deref(), errors.as_deref());
+    let extra = extra_columns(&args, &rod, &rows, &wrenches, &timing)?;
+    let cov = covariance.as_deref();
     let text = match args.format {
-        Format::Table => table(&rows, cov, err),
-        Format::Csv => csv(&rows, cov, err),
+        Format::Table => table(&rows, cov, &extra),
+        Format::Csv => csv(&rows, cov, &extra),
         Format::Json => {
             let docs: Vec<_> = rows
                 .iter()
                 .enumerate()
-                .map(|(i, m)| row_json(m, cov.map(|c| &c[i]), err.map(|e| e[i])))
+                .map(|(i, m)| row_json(m, cov.map(|c| &c[i]), &extra, i))
                 .collect();
             serde_json::to_string_pretty(&docs)? + "\n"
         }
@@ -166,7 +157,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let csv_path = dir.join("accuracy_vs_time.csv");
-        rodshape::files::write_atomic(&csv_path, csv(&rows, cov, err).as_bytes())
+        rodshape::files::write_atomic(&csv_path, csv(&rows, cov, &extra).as_bytes())
             .with_context(|| format!("cannot write {}", csv_path.display()))?;
         let svg_path = dir.join("accuracy_vs_time.svg");
         plot(&rows, &svg_path, &rod).with_context(|| format!("cannot write {}", svg_path.display()))?;
@@ -175,7 +166,54 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn row_json(m: &Measurement, cov: Option<&CovarianceTimes>, err: Option<(f64, f64)>) -> serde_json::Value {
+/// The columns of `--error-estimate` and `--dynamics`: each a name (`error`, `moving`) and
+/// per row the median and p99 time per sample, ns.
+type Extra = Vec<(&'static str, Vec<(f64, f64)>)>;
+
+/// Times every row with its own error estimate and as a moving estimate, when asked.
+fn extra_columns(
+    args: &SweepArgs,
+    rod: &Rod,
+    rows: &[Measurement],
+    wrenches: &[rodshape::BaseWrench],
+    timing: &TimingOptions,
+) -> anyhow::Result<Extra> {
+    let mut extra = Extra::new();
+    if args.error_estimate {
+        let time = |m: &Measurement| -> anyhow::Result<(f64, f64)> {
+            let mut est = rodshape::Estimator::new(rod, m.scheme, m.segments)?;
+            let mut errors = rodshape::estimator::ErrorEstimator::new(rod, m.scheme, m.segments)?;
+            Ok(rodshape::plan::time_error_estimate(
+                &mut est,
+                &mut errors,
+                wrenches,
+                timing,
+            )?)
+        };
+        extra.push(("error", rows.iter().map(time).collect::<anyhow::Result<_>>()?));
+    }
+    if args.dynamics {
+        if rod.dynamics().is_none() {
+            anyhow::bail!("--dynamics: the rod file has no [dynamics] table (try --rod calib/moving-rod.toml)");
+        }
+        let time = |m: &Measurement| -> anyhow::Result<(f64, f64)> {
+            let mut est = rodshape::Estimator::new(rod, m.scheme, m.segments)?;
+            let mut observer = rodshape::dynamics::ModalObserver::new(rod, m.segments, 1e-3)?;
+            let g = rod.default_gravity();
+            Ok(rodshape::plan::time_moving(
+                &mut est,
+                &mut observer,
+                g,
+                wrenches,
+                timing,
+            )?)
+        };
+        extra.push(("moving", rows.iter().map(time).collect::<anyhow::Result<_>>()?));
+    }
+    Ok(extra)
+}
+
+fn row_json(m: &Measurement, cov: Option<&CovarianceTimes>, extra: &Extra, i: usize) -> serde_json::Value {
     let mut v = json!({
         "scheme": m.scheme.name(), "segments": m.segments, "tip_error": m.tip_error,
         "max_error": m.max_error, "ns_median": m.ns_median, "ns_p99": m.ns_p99,
@@ -186,20 +224,20 @@ fn row_json(m: &Measurement, cov: Option<&CovarianceTimes>, err: Option<(f64, f6
         v["sigma_median"] = json!(c.sigma_point.0);
         v["sigma_p99"] = json!(c.sigma_point.1);
     }
-    if let Some((median, p99)) = err {
-        v["error_median"] = json!(median);
-        v["error_p99"] = json!(p99);
+    for (name, times) in extra {
+        v[format!("{name}_median")] = json!(times[i].0);
+        v[format!("{name}_p99")] = json!(times[i].1);
     }
     v
 }
 
-fn csv(rows: &[Measurement], cov: Option<&[CovarianceTimes]>, err: Option<&[(f64, f64)]>) -> String {
+fn csv(rows: &[Measurement], cov: Option<&[CovarianceTimes]>, extra: &Extra) -> String {
     let mut s = String::from("scheme,segments,tip_error,max_error,ns_median,ns_p99");
     if cov.is_some() {
         s.push_str(",linear_median,linear_p99,sigma_median,sigma_p99");
     }
-    if err.is_some() {
-        s.push_str(",error_median,error_p99");
+    for (name, _) in extra {
+        let _ = write!(s, ",{name}_median,{name}_p99");
     }
     s.push('\n');
     for (i, m) in rows.iter().enumerate() {
@@ -216,15 +254,15 @@ fn csv(rows: &[Measurement], cov: Option<&[CovarianceTimes]>, err: Option<&[(f64
                 c.linear.0, c.linear.1, c.sigma_point.0, c.sigma_point.1
             );
         }
-        if let Some(e) = err {
-            let _ = write!(s, ",{:.1},{:.1}", e[i].0, e[i].1);
+        for (_, times) in extra {
+            let _ = write!(s, ",{:.1},{:.1}", times[i].0, times[i].1);
         }
         s.push('\n');
     }
     s
 }
 
-fn table(rows: &[Measurement], cov: Option<&[CovarianceTimes]>, err: Option<&[(f64, f64)]>) -> String {
+fn table(rows: &[Measurement], cov: Option<&[CovarianceTimes]>, extra: &Extra) -> String {
     let front = pareto_front(rows);
     let mut s = format!(
         "{:<12} {:>8} {:>11} {:>11} {:>12} {:>12}",
@@ -237,8 +275,8 @@ fn table(rows: &[Measurement], cov: Option<&[CovarianceTimes]>, err: Option<&[(f
             "linear_median", "linear_p99", "sigma_median", "sigma_p99"
         );
     }
-    if err.is_some() {
-        let _ = write!(s, " {:>12} {:>10}", "error_median", "error_p99");
+    for (name, _) in extra {
+        let _ = write!(s, " {:>13} {:>11}", format!("{name}_median"), format!("{name}_p99"));
     }
     s.push_str("  pareto (p99)\n");
     for (i, m) in rows.iter().enumerate() {
@@ -261,8 +299,8 @@ fn table(rows: &[Measurement], cov: Option<&[CovarianceTimes]>, err: Option<&[(f
                 c.linear.0, c.linear.1, c.sigma_point.0, c.sigma_point.1
             );
         }
-        if let Some(e) = err {
-            let _ = write!(s, " {:>12.0} {:>10.0}", e[i].0, e[i].1);
+        for (_, times) in extra {
+            let _ = write!(s, " {:>13.0} {:>11.0}", times[i].0, times[i].1);
         }
         let _ = writeln!(s, "  {}", if on_front { "*" } else { "" });
     }

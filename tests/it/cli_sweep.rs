@@ -111,3 +111,41 @@ fn sweep_times_the_error_estimate_when_asked() {
     assert!(sweep("csv").starts_with("scheme,segments,tip_error,max_error,ns_median,ns_p99,error_median,error_p99\n"));
     assert!(sweep("table").lines().next().unwrap().contains("error_median"));
 }
+
+/// `sweep --dynamics`: each row also has the time of the moving estimate (`run --dynamics`)
+/// on a rod with `[dynamics]`; a rod without is refused with what to use.
+#[test]
+fn sweep_times_the_moving_estimate_on_a_rod_that_moves() {
+    let sweep = |rod: &str| {
+        Command::new(env!("CARGO_BIN_EXE_rodshape"))
+            .args([
+                "sweep",
+                "--quick",
+                "--schemes",
+                "rk4",
+                "--segments",
+                "8,16",
+                "--dynamics",
+            ])
+            .args(["--format", "json", "--rod"])
+            .arg(format!("{}/calib/{rod}", env!("CARGO_MANIFEST_DIR")))
+            .output()
+            .unwrap()
+    };
+    let out = sweep("moving-rod.toml");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    for row in &rows {
+        let (median, p99) = (
+            row["moving_median"].as_f64().unwrap(),
+            row["moving_p99"].as_f64().unwrap(),
+        );
+        assert!(median > 0.0 && p99 >= median, "{row}");
+    }
+    let out = sweep("example-rod.toml");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("no [dynamics] table"),
+        "{stderr}"
+    );
+}
