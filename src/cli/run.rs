@@ -736,6 +736,8 @@ fn said_with_flag(e: &ConfigError, args: &RunArgs) -> anyhow::Error {
             .as_ref()
             .map(|q| format!("--base-orientation {q}")),
         "max_tip_sigma" => args.max_tip_sigma.map(|s| format!("--max-tip-sigma {s}")),
+        "dynamic_error" => Some(format!("--max-dynamic-error {}", args.max_dynamic_error)),
+        "error_estimate" => Some(format!("--error-estimate with --tip-error {}", args.tip_error)),
         _ => None,
     };
     match given {

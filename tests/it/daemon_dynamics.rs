@@ -97,6 +97,22 @@ fn dynamic_flag_covers_the_quasi_static_error(records: &[serde_json::Value]) {
 }
 
 #[test]
+fn a_bad_max_dynamic_error_is_refused_naming_the_flag() {
+    for bad in ["-1", "nan", "0"] {
+        let out = rodshape()
+            .args(["run", "--sensor", &scene(), "--duration", "0.2", "--format", "none"])
+            .arg(format!("--max-dynamic-error={bad}"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            out.status.code() == Some(1) && err.contains("--max-dynamic-error") && err.contains("positive fraction"),
+            "{bad}: {err}"
+        );
+    }
+}
+
+#[test]
 fn what_dynamics_cannot_run_with_is_refused() {
     let refused = |args: &[&str], says: &str| {
         let out = rodshape()
