@@ -261,13 +261,7 @@ fn shape_gives_its_own_error_and_says_when_it_is_inaccurate() {
             .unwrap()
             .0
             .tip();
-        let tip: Vec<f64> = doc["tip"]["position"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap())
-            .collect();
-        let truth = (glam::DVec3::from_slice(&tip) - exact).length();
+        let truth = (crate::common::json_vec3(&doc["tip"]["position"]) - exact).length();
         eprintln!("{wrench}: estimated {estimated:.3e} m, true {truth:.3e} m");
         assert!(
             estimated > truth / 3.0 && (inaccurate || estimated < truth * 3.0),
