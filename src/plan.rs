@@ -571,15 +571,7 @@ impl Plan {
     /// configurations are measured for errors down to a tenth of `tip_error` (so a cheaper
     /// one can be stepped to without a new measurement).
     pub fn for_daemon(rod: &Rod, budget_ns: f64, tip_error: f64) -> Result<StartPlan, PlanError> {
-        positive("tip_error", tip_error)?;
-        let plan = Plan::measure(
-            rod,
-            &design_wrenches(rod),
-            budget_ns,
-            tip_error * 0.1,
-            &TimingOptions::QUICK,
-        )?;
-        plan.start(budget_ns, tip_error)
+        Self::for_daemon_with(rod, budget_ns, tip_error, &[], false)
     }
 
     /// [`Plan::for_daemon`] for a sample that also carries its covariance: each scheme's

@@ -170,7 +170,7 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
         )
     }
     let gravity = args.gravity.unwrap_or_else(|| rod.default_gravity());
-    estimate(&args, &rod, &mut estimator, &mut shape)?;
+    estimate(&args, &rod, &mut estimator, &mut shape).map_err(|e| overflow(e, scheme, segments))?;
     let diagnostics = estimator.diagnostics();
     let uncertainty = if args.uncertainty || args.wrench_sigma.is_some() {
         Some(shape_uncertainty(&args, &rod, scheme, segments)?)
@@ -266,7 +266,6 @@ fn estimate(
     estimator: &mut Estimator,
     shape: &mut rodshape::RodShape,
 ) -> anyhow::Result<()> {
-    let (scheme, segments) = (estimator.scheme(), estimator.segments());
     match (&args.actuation, args.gravity) {
         (Some(Values(values)), _) => {
             if args.uncertainty || args.wrench_sigma.is_some() {
@@ -276,7 +275,6 @@ fn estimate(
             }
             estimator
                 .estimate_actuated(&args.wrench, args.gravity, values, shape)
-                .map_err(overflow(scheme, segments))
                 .with_context(|| format!("--actuation {}", join(values)))?;
             say_actuation(rod, values);
         }
@@ -286,30 +284,30 @@ fn estimate(
                 rod.actuators.len()
             );
             let zeros = vec![0.0; rod.actuators.len()];
-            estimator
-                .estimate_actuated(&args.wrench, args.gravity, &zeros, shape)
-                .map_err(overflow(scheme, segments))?;
+            estimator.estimate_actuated(&args.wrench, args.gravity, &zeros, shape)?;
         }
-        (None, Some(g)) => estimator
-            .estimate_with_gravity(&args.wrench, g, shape)
-            .map_err(overflow(scheme, segments))?,
-        (None, None) => estimator
-            .estimate(&args.wrench, shape)
-            .map_err(overflow(scheme, segments))?,
+        (None, Some(g)) => estimator.estimate_with_gravity(&args.wrench, g, shape)?,
+        (None, None) => estimator.estimate(&args.wrench, shape)?,
     }
     Ok(())
 }
 
-/// The estimator's error, with what to do when the pass overflowed: a load far beyond what
+/// The estimate's error, with what to do when the pass overflowed: a load far beyond what
 /// the discretisation resolves.
-fn overflow(scheme: Scheme, segments: usize) -> impl Fn(rodshape::EstimateError) -> anyhow::Error {
-    move |e| match e {
-        rodshape::EstimateError::NonFiniteShape { .. } => anyhow::Error::new(e).context(format!(
-            "{scheme}/{segments} does not resolve this load: more --segments (each step must turn \
-             the rod by well under a radian), or a smaller load"
-        )),
-        e => e.into(),
+fn overflow(e: anyhow::Error, scheme: Scheme, segments: usize) -> anyhow::Error {
+    let overflowed = e.chain().any(|c| {
+        matches!(
+            c.downcast_ref::<rodshape::EstimateError>(),
+            Some(rodshape::EstimateError::NonFiniteShape { .. })
+        )
+    });
+    if !overflowed {
+        return e;
     }
+    e.context(format!(
+        "{scheme}/{segments} does not resolve this load: more --segments (each step must turn \
+         the rod by well under a radian), or a smaller load"
+    ))
 }
 
 /// Warns when `chain-exact`'s corrector did not converge.

@@ -78,36 +78,40 @@ fn sweep_rejects_zero_segments() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--segments contains 0"));
 }
 
+/// `sweep --quick` on rk4/8 and rk4/16 with `extra` arguments.
+fn quick_sweep(extra: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_rodshape"))
+        .args(["sweep", "--quick", "--schemes", "rk4", "--segments", "8,16"])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+/// Each row's `{name}_median` and `{name}_p99`: positive, the tail above the median.
+fn assert_timed(rows: &[serde_json::Value], name: &str) {
+    assert_eq!(rows.len(), 2);
+    for row in rows {
+        let (median, p99) = (
+            row[format!("{name}_median")].as_f64().unwrap(),
+            row[format!("{name}_p99")].as_f64().unwrap(),
+        );
+        assert!(median > 0.0 && p99 >= median, "{row}");
+    }
+}
+
 /// `sweep --error-estimate`: each row also has the time of a shape with its own error
 /// estimate (the columns `run --error-estimate` plans with), in every format.
 #[test]
 fn sweep_times_the_error_estimate_when_asked() {
     let sweep = |format: &str| {
-        let out = Command::new(env!("CARGO_BIN_EXE_rodshape"))
-            .args([
-                "sweep",
-                "--quick",
-                "--schemes",
-                "rk4",
-                "--segments",
-                "8,16",
-                "--error-estimate",
-            ])
-            .args(["--format", format])
-            .output()
-            .unwrap();
+        let out = quick_sweep(&["--error-estimate", "--format", format]);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         String::from_utf8(out.stdout).unwrap()
     };
-    let rows: Vec<serde_json::Value> = serde_json::from_str(&sweep("json")).unwrap();
-    assert_eq!(rows.len(), 2);
-    for row in &rows {
-        let (median, p99) = (
-            row["error_median"].as_f64().unwrap(),
-            row["error_p99"].as_f64().unwrap(),
-        );
-        assert!(median > 0.0 && p99 >= median, "{row}");
-    }
+    assert_timed(
+        &serde_json::from_str::<Vec<serde_json::Value>>(&sweep("json")).unwrap(),
+        "error",
+    );
     assert!(sweep("csv").starts_with("scheme,segments,tip_error,max_error,ns_median,ns_p99,error_median,error_p99\n"));
     assert!(sweep("table").lines().next().unwrap().contains("error_median"));
 }
@@ -117,31 +121,15 @@ fn sweep_times_the_error_estimate_when_asked() {
 #[test]
 fn sweep_times_the_moving_estimate_on_a_rod_that_moves() {
     let sweep = |rod: &str| {
-        Command::new(env!("CARGO_BIN_EXE_rodshape"))
-            .args([
-                "sweep",
-                "--quick",
-                "--schemes",
-                "rk4",
-                "--segments",
-                "8,16",
-                "--dynamics",
-            ])
-            .args(["--format", "json", "--rod"])
-            .arg(format!("{}/calib/{rod}", env!("CARGO_MANIFEST_DIR")))
-            .output()
-            .unwrap()
+        let rod = format!("{}/calib/{rod}", env!("CARGO_MANIFEST_DIR"));
+        quick_sweep(&["--dynamics", "--format", "json", "--rod", &rod])
     };
     let out = sweep("moving-rod.toml");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let rows: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
-    for row in &rows {
-        let (median, p99) = (
-            row["moving_median"].as_f64().unwrap(),
-            row["moving_p99"].as_f64().unwrap(),
-        );
-        assert!(median > 0.0 && p99 >= median, "{row}");
-    }
+    assert_timed(
+        &serde_json::from_slice::<Vec<serde_json::Value>>(&out.stdout).unwrap(),
+        "moving",
+    );
     let out = sweep("example-rod.toml");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(

@@ -21,13 +21,7 @@ fn run(dynamics: bool) -> (f64, Vec<serde_json::Value>) {
     if dynamics {
         cmd.arg("--dynamics");
     }
-    let out = cmd.output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let records: Vec<serde_json::Value> = String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let records = crate::common::stdout_json_lines(&cmd.output().unwrap());
     let (mut sum, mut n) = (0.0, 0);
     for r in &records {
         if r["sensor_time"].as_f64().unwrap() < 1.05e6 {

@@ -15,7 +15,7 @@ use rodshape::publish::JsonLines;
 use rodshape::scene::Scene;
 use serde_json::Value;
 
-use crate::common::{ScratchFile, daemon_json_lines, json_vec3};
+use crate::common::{ScratchFile, daemon_json_lines, json_vec3, stdout_json_lines};
 
 fn scene() -> Scene {
     Scene::from_file(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes/bota-sine.toml")).unwrap()
@@ -160,12 +160,7 @@ fn the_cli_publishes_the_error_and_refuses_a_bad_target() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
-    let lines: Vec<Value> = String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines = stdout_json_lines(&out);
     assert!(
         !lines.is_empty()
             && lines

@@ -307,6 +307,15 @@ pub fn daemon_json_lines(
     lines
 }
 
+/// The JSON lines a command wrote on stdout (`run --format jsonl`), after checking it succeeded.
+pub fn stdout_json_lines(out: &std::process::Output) -> Vec<serde_json::Value> {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
 /// A JSON array of three numbers.
 pub fn json_vec3(v: &serde_json::Value) -> DVec3 {
     DVec3::new(v[0].as_f64().unwrap(), v[1].as_f64().unwrap(), v[2].as_f64().unwrap())
