@@ -1,7 +1,8 @@
 //! The constitutive law per sample point, monomorphised so that effects a rod
-//! does not have cost nothing: a uniform rod stores no per-point arrays, a
-//! rod without intrinsic strain never adds it, and an inextensible, unshearable
-//! rod never computes a stretch or shear strain.
+//! does not have cost nothing: a rod without intrinsic strain never adds it, and an
+//! inextensible, unshearable rod never computes a stretch or shear strain. The rod's
+//! own description ([`ComplianceData`] and the rest) stores a uniform rod's value once;
+//! the estimator's passes take every part as a table at the sample points.
 
 use glam::DVec3;
 
@@ -270,17 +271,6 @@ impl Extension for NoExtension {
     }
 }
 
-impl Extension for UniformExtension {
-    #[inline(always)]
-    fn at(&self, _j: usize) -> Option<DVec3> {
-        Some(self.0)
-    }
-    #[inline(always)]
-    fn max_compliance(&self) -> f64 {
-        self.0.max_element()
-    }
-}
-
 impl Extension for TableExtension {
     #[inline(always)]
     fn at(&self, j: usize) -> Option<DVec3> {
@@ -292,7 +282,7 @@ impl Extension for TableExtension {
     }
 }
 
-/// The same compliance everywhere.
+/// The same compliance everywhere (the estimator's passes take it as a table).
 #[derive(Clone, Debug)]
 pub(crate) struct UniformCompliance(pub DVec3);
 
@@ -312,13 +302,6 @@ pub(crate) struct UniformIntrinsic(pub DVec3);
 #[derive(Clone, Debug)]
 pub(crate) struct TableIntrinsic(pub Vec<DVec3>);
 
-impl Compliance for UniformCompliance {
-    #[inline(always)]
-    fn at(&self, _j: usize) -> DVec3 {
-        self.0
-    }
-}
-
 impl Compliance for TableCompliance {
     #[inline(always)]
     fn at(&self, j: usize) -> DVec3 {
@@ -330,13 +313,6 @@ impl Intrinsic for NoIntrinsic {
     #[inline(always)]
     fn at(&self, _j: usize) -> Option<DVec3> {
         None
-    }
-}
-
-impl Intrinsic for UniformIntrinsic {
-    #[inline(always)]
-    fn at(&self, _j: usize) -> Option<DVec3> {
-        Some(self.0)
     }
 }
 
@@ -417,7 +393,7 @@ impl ExtensionData {
     pub(crate) fn max_compliance(&self) -> f64 {
         match self {
             Self::None => 0.0,
-            Self::Uniform(e) => e.max_compliance(),
+            Self::Uniform(e) => e.0.max_element(),
             Self::Table(e) => e.max_compliance(),
         }
     }

@@ -163,28 +163,35 @@ pub struct Estimator {
     /// This sample's intrinsic strain with the chambers' (one per sample point; empty
     /// for a passive rod).
     actuated: law::TableIntrinsic,
-    /// A rod with tendons: its compliance and stretch and shear as tables, the one
-    /// representation the tendons' builds take.
-    tendon_tables: Option<TendonTables>,
+    /// The law as the passes take it: tables at the sample points (a uniform rod's
+    /// value repeated), so that each pass is built once per effect, not per layout.
+    tables: PassTables,
 }
 
-/// The law of a rod with tendons as tables (`Estimator::with_tendons`).
+/// The law of a rod as the estimator's passes take it: every part a table at the
+/// scheme's sample points, a uniform rod's value repeated. One layout per part (absent
+/// or a table) keeps each pass to one build per effect (intrinsic strain, stretch and
+/// shear, weight, tendons): eight builds of each pass, four more for tendons. Storing
+/// a uniform rod's value once was measured no faster: ARCHITECTURE.md, "The schemes,
+/// written once".
 #[derive(Clone, Debug)]
-struct TendonTables {
+struct PassTables {
     comp: law::TableCompliance,
+    hat: Option<law::TableIntrinsic>,
     ext: Option<law::TableExtension>,
 }
 
-impl TendonTables {
-    fn new(rod: &DiscreteRod) -> Option<Self> {
-        let act = rod.actuation.as_ref()?;
-        if !act.actuators.iter().any(|a| matches!(a, DiscreteActuator::Tendon(_))) {
-            return None;
-        }
-        let points = act.intrinsic.len();
+impl PassTables {
+    fn new(rod: &DiscreteRod) -> Self {
+        let points = rod.sample_points().0.len();
         let comp = match &rod.compliance {
             ComplianceData::Table(t) => t.clone(),
             ComplianceData::Uniform(u) => law::TableCompliance(vec![u.0; points]),
+        };
+        let hat = match &rod.intrinsic {
+            IntrinsicData::None => None,
+            IntrinsicData::Table(t) => Some(t.clone()),
+            IntrinsicData::Uniform(u) => Some(law::TableIntrinsic(vec![u.0; points])),
         };
         // chain-mid reads its stretch at the link centres, one more than its joints.
         let ext_points = if rod.scheme == Scheme::ChainMid {
@@ -197,7 +204,7 @@ impl TendonTables {
             ExtensionData::Table(t) => Some(t.clone()),
             ExtensionData::Uniform(u) => Some(law::TableExtension(vec![u.0; ext_points], u.0.max_element())),
         };
-        Some(Self { comp, ext })
+        Self { comp, hat, ext }
     }
 }
 
@@ -286,14 +293,14 @@ impl Estimator {
                 .count();
             (tendons, a.intrinsic.len())
         });
-        let tendon_tables = TendonTables::new(&rod);
+        let tables = PassTables::new(&rod);
         Ok(Self {
             rod,
             diagnostics: Diagnostics::default(),
             fused: fused_available(),
             tendons: Vec::with_capacity(tendons),
             actuated: law::TableIntrinsic(Vec::with_capacity(points)),
-            tendon_tables,
+            tables,
         })
     }
 
@@ -493,10 +500,11 @@ impl Estimator {
             }),
             hat: (actuated && !self.actuated.0.is_empty()).then_some(&self.actuated),
         };
-        self.diagnostics.max_joint_residual = match (act.tendons, &self.tendon_tables, &self.rod.compliance) {
-            (Some(t), Some(tables), _) => self.with_tendons(t, tables, weight, wrench, out, rec),
-            (_, _, ComplianceData::Uniform(k)) => self.with_compliance(k, &act, weight, wrench, out, rec),
-            (_, _, ComplianceData::Table(k)) => self.with_compliance(k, &act, weight, wrench, out, rec),
+        self.diagnostics.max_joint_residual = match (act.tendons, act.hat, &self.tables.hat) {
+            (Some(t), _, _) => self.with_tendons(t, weight, wrench, out, rec),
+            // Chambers make the intrinsic strain a table of this sample.
+            (None, Some(h), _) | (None, None, Some(h)) => self.with_intrinsic(h, weight, wrench, out, rec),
+            (None, None, None) => self.with_intrinsic(&NoIntrinsic, weight, wrench, out, rec),
         };
         if !out.is_finite() {
             return Err(EstimateError::NonFiniteShape {
@@ -517,19 +525,18 @@ impl Estimator {
         Ok(())
     }
 
-    /// A sample whose tendons pull: the passes built for [`law::WithTendons`] over the
-    /// tables (so that a rod's other builds hold no trace of the tendons).
+    /// A sample whose tendons pull: the passes built for [`law::WithTendons`] (so that
+    /// a rod's other builds hold no trace of the tendons).
     #[inline(always)]
     fn with_tendons<R: Rk4Tape>(
         &self,
         tendons: law::Tendons,
-        tables: &TendonTables,
         weight: Option<DVec3>,
         w: &BaseWrench,
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
-        let (k, hat) = (&tables.comp, &self.actuated);
+        let (k, hat) = (&self.tables.comp, &self.actuated);
         macro_rules! go {
             ($ext:expr, $weight:expr) => {
                 self.dispatch(
@@ -548,7 +555,7 @@ impl Estimator {
                 )
             };
         }
-        match (&tables.ext, weight) {
+        match (&self.tables.ext, weight) {
             (None, None) => go!(&NoExtension, NoWeight),
             (None, Some(q)) => go!(&NoExtension, Weighted(q)),
             (Some(e), None) => go!(e, NoWeight),
@@ -557,51 +564,23 @@ impl Estimator {
     }
 
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn with_compliance<K: law::Compliance, R: Rk4Tape>(
+    fn with_intrinsic<H: law::Intrinsic, R: Rk4Tape>(
         &self,
-        k: &K,
-        act: &Actuated,
-        weight: Option<DVec3>,
-        w: &BaseWrench,
-        out: &mut RodShape,
-        rec: &mut R,
-    ) -> f64 {
-        // Chambers make the intrinsic strain a table of this sample (the profiled rod's
-        // build: no build of its own).
-        if let Some(h) = act.hat {
-            return self.with_intrinsic(k, h, weight, w, out, rec);
-        }
-        match &self.rod.intrinsic {
-            IntrinsicData::None => self.with_intrinsic(k, &NoIntrinsic, weight, w, out, rec),
-            IntrinsicData::Uniform(h) => self.with_intrinsic(k, h, weight, w, out, rec),
-            IntrinsicData::Table(h) => self.with_intrinsic(k, h, weight, w, out, rec),
-        }
-    }
-
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn with_intrinsic<K: law::Compliance, H: law::Intrinsic, R: Rk4Tape>(
-        &self,
-        k: &K,
         hat: &H,
         weight: Option<DVec3>,
         w: &BaseWrench,
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
-        match &self.rod.extension {
-            ExtensionData::None => self.with_extension(k, hat, &NoExtension, weight, w, out, rec),
-            ExtensionData::Uniform(e) => self.with_extension(k, hat, e, weight, w, out, rec),
-            ExtensionData::Table(e) => self.with_extension(k, hat, e, weight, w, out, rec),
+        match &self.tables.ext {
+            None => self.with_extension(hat, &NoExtension, weight, w, out, rec),
+            Some(e) => self.with_extension(hat, e, weight, w, out, rec),
         }
     }
 
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn with_extension<K: law::Compliance, H: law::Intrinsic, E: law::Extension, R: Rk4Tape>(
+    fn with_extension<H: law::Intrinsic, E: law::Extension, R: Rk4Tape>(
         &self,
-        k: &K,
         hat: &H,
         ext: &E,
         weight: Option<DVec3>,
@@ -609,6 +588,7 @@ impl Estimator {
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
+        let k = &self.tables.comp;
         match weight {
             None => self.dispatch(
                 &Parts {
