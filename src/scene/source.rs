@@ -11,6 +11,9 @@ use crossbeam_queue::ArrayQueue;
 use glam::DVec3;
 
 use super::firmware::{Firmware, FirmwareStats, Truth, TruthSink};
+
+/// Bytes one poll of the firmware makes at most (`Firmware::set_chunk`): 1771 Bota frames.
+const CHUNK: usize = 64 * 1024;
 use super::{Scene, SceneError};
 use crate::sensor::bota::BotaCommand;
 use crate::sensor::mounting::Mounting;
@@ -99,7 +102,10 @@ impl SimulatedSensor {
                 truths.force_push((t.timestamp_us, t.sent, t.shape.tip()));
             })));
         }
-        let mut bytes = Vec::with_capacity(64 * 1024);
+        // The frames one poll makes fit the buffers (`Firmware::set_chunk`): the output
+        // holds a chunk of frames and a burst's held chunk with them.
+        let mut bytes = Vec::with_capacity(2 * CHUNK);
+        firmware.set_chunk(Some(CHUNK));
         firmware.boot(0.0, &mut bytes);
         match protocol {
             Protocol::Bota => {
