@@ -48,11 +48,11 @@ pub const CORRECTOR_TOLERANCE: f64 = 1e-9;
 /// (rk4 reaches 1e-6 L with 16; the chains need about 2.6e5 for it).
 pub const MAX_SEGMENTS: usize = 1 << 21;
 
-/// About what one segment takes in an estimator and its shape, bytes (the shape's
-/// point and frame, 96; the tables of a profiled rod at the scheme's sample points:
-/// up to six per segment (magnus4, rk6) of compliance, intrinsic strain and
-/// stretch and shear, 24 bytes each).
-pub const BYTES_PER_SEGMENT: usize = 96 + 6 * 3 * 24;
+/// About what one segment takes in an estimator and its shape at most, bytes (the
+/// shape's point and frame, 96; the law's tables at the scheme's sample points, up to
+/// six per segment (magnus4, rk6) of compliance, intrinsic strain and stretch and
+/// shear, 24 bytes each, held twice for a profiled rod: the rod's own and the passes').
+pub const BYTES_PER_SEGMENT: usize = 96 + 2 * 6 * 3 * 24;
 
 /// Why an estimator could not be built or an estimate not made.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -172,8 +172,8 @@ pub struct Estimator {
 /// scheme's sample points, a uniform rod's value repeated. One layout per part (absent
 /// or a table) keeps each pass to one build per effect (intrinsic strain, stretch and
 /// shear, weight, tendons): eight builds of each pass, four more for tendons. Storing
-/// a uniform rod's value once was measured no faster: ARCHITECTURE.md, "The schemes,
-/// written once".
+/// a uniform rod's value once was measured no faster: ARCHITECTURE.md, "Building and
+/// testing".
 #[derive(Clone, Debug)]
 struct PassTables {
     comp: law::TableCompliance,
@@ -271,8 +271,8 @@ fn fused_available() -> bool {
 }
 
 impl Estimator {
-    /// Builds the estimator: precomputes the compliance (and intrinsic strain)
-    /// at the scheme's sample points; stores per-point arrays only for tapered rods.
+    /// Builds the estimator: precomputes the law (compliance, intrinsic strain, stretch
+    /// and shear) at the scheme's sample points.
     pub fn new(rod: &Rod, scheme: Scheme, segments: usize) -> Result<Self, EstimateError> {
         if segments == 0 {
             return Err(EstimateError::ZeroSegments);

@@ -469,7 +469,12 @@ impl Firmware {
 
     /// The time of the next thing the firmware will do by itself, s.
     pub fn next_deadline(&self) -> f64 {
-        let mut t = self.sample_time(self.next_index);
+        // A full chunk (`set_chunk`) makes no frame until the burst or the line drains it.
+        let mut t = if self.has_room(&[]) {
+            self.sample_time(self.next_index)
+        } else {
+            f64::INFINITY
+        };
         if let Some(baud) = self.link_baud
             && !self.line.is_empty()
         {
@@ -775,6 +780,10 @@ mod tests {
                 assert!(out.len() <= 4096 + bota::FRAME_LEN, "{} bytes in one poll", out.len());
                 assert_eq!(out.capacity(), room, "the buffer grew");
                 decoder.push_slice(&out, |_| frames += 1);
+                // Behind, the next deadline is now, unless the chunk is full: then the
+                // burst's (no spinning on a full chunk).
+                let now = 5.0 + 1e-4 * polls as f64;
+                assert!(fw.has_room(&[]) || fw.next_deadline() > now, "burst {burst:?}");
                 polls += 1;
             }
             assert!(

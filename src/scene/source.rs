@@ -11,9 +11,6 @@ use crossbeam_queue::ArrayQueue;
 use glam::DVec3;
 
 use super::firmware::{Firmware, FirmwareStats, Truth, TruthSink};
-
-/// Bytes one poll of the firmware makes at most (`Firmware::set_chunk`): 1771 Bota frames.
-const CHUNK: usize = 64 * 1024;
 use super::{Scene, SceneError};
 use crate::sensor::bota::BotaCommand;
 use crate::sensor::mounting::Mounting;
@@ -31,6 +28,9 @@ pub enum Pace {
 
 /// Most samples one [`SimulatedSensor::poll`] hands on (a burst of the scene's).
 pub const MAX_BATCH: usize = 4096;
+
+/// Bytes one poll of the firmware makes at most (`Firmware::set_chunk`): 1771 Bota frames.
+const CHUNK: usize = 64 * 1024;
 
 /// A simulated sensor: every frame its firmware sends is decoded and handed on.
 #[derive(Debug)]
