@@ -1,8 +1,7 @@
 //! The constitutive law per sample point, monomorphised so that effects a rod
 //! does not have cost nothing: a rod without intrinsic strain never adds it, and an
-//! inextensible, unshearable rod never computes a stretch or shear strain. The rod's
-//! own description ([`ComplianceData`] and the rest) stores a uniform rod's value once;
-//! the estimator's passes take every part as a table at the sample points.
+//! inextensible, unshearable rod never computes a stretch or shear strain. Every part
+//! present is a table at the scheme's sample points (a uniform rod's value repeated).
 
 use glam::DVec3;
 
@@ -252,10 +251,6 @@ impl<V: Vector> Law<V> for Tables<'_, V> {
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct NoExtension;
 
-/// The same stretch and shear compliance everywhere.
-#[derive(Clone, Debug)]
-pub(crate) struct UniformExtension(pub DVec3);
-
 /// Stretch and shear compliance per sample point, and its largest component.
 #[derive(Clone, Debug)]
 pub(crate) struct TableExtension(pub Vec<DVec3>, pub f64);
@@ -282,10 +277,6 @@ impl Extension for TableExtension {
     }
 }
 
-/// The same compliance everywhere (the estimator's passes take it as a table).
-#[derive(Clone, Debug)]
-pub(crate) struct UniformCompliance(pub DVec3);
-
 /// Compliance per sample point (tapered rods).
 #[derive(Clone, Debug)]
 pub(crate) struct TableCompliance(pub Vec<DVec3>);
@@ -293,10 +284,6 @@ pub(crate) struct TableCompliance(pub Vec<DVec3>);
 /// A naturally straight rod.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct NoIntrinsic;
-
-/// The same intrinsic strain everywhere.
-#[derive(Clone, Debug)]
-pub(crate) struct UniformIntrinsic(pub DVec3);
 
 /// Intrinsic strain per sample point.
 #[derive(Clone, Debug)]
@@ -323,78 +310,30 @@ impl Intrinsic for TableIntrinsic {
     }
 }
 
-/// The compliance data of an estimator, chosen once when it is built.
-#[derive(Clone, Debug)]
-pub(crate) enum ComplianceData {
-    Uniform(UniformCompliance),
-    Table(TableCompliance),
-}
-
-/// The intrinsic-strain data of an estimator, chosen once when it is built.
-#[derive(Clone, Debug)]
-pub(crate) enum IntrinsicData {
-    None,
-    Uniform(UniformIntrinsic),
-    Table(TableIntrinsic),
-}
-
-impl ComplianceData {
-    /// `scale / k(s_j)` at the given sample points, stored only when the rod is tapered.
+impl TableCompliance {
+    /// `scale / k(s_j)` at the given sample points.
     pub(crate) fn build(rod: &crate::Rod, points: &[f64], scale: f64) -> Self {
-        if rod.has_uniform_stiffness() {
-            Self::Uniform(UniformCompliance(scale / rod.stiffness_at(0.0)))
-        } else {
-            Self::Table(TableCompliance(
-                points.iter().map(|s| scale / rod.stiffness_at(*s)).collect(),
-            ))
-        }
+        Self(points.iter().map(|s| scale / rod.stiffness_at(*s)).collect())
     }
 }
 
-impl IntrinsicData {
-    /// `scale * theta_hat(s_j)` at the given sample points; nothing when the rod has none.
-    pub(crate) fn build(rod: &crate::Rod, points: &[f64], scale: f64) -> Self {
-        if rod.active_intrinsic().is_none() {
-            Self::None
-        } else if rod.has_uniform_intrinsic() {
-            Self::Uniform(UniformIntrinsic(rod.intrinsic_at(0.0) * scale))
-        } else {
-            Self::Table(TableIntrinsic(
-                points.iter().map(|s| rod.intrinsic_at(*s) * scale).collect(),
-            ))
-        }
+impl TableIntrinsic {
+    /// `scale * theta_hat(s_j)` at the given sample points; `None` when the rod has none.
+    pub(crate) fn build(rod: &crate::Rod, points: &[f64], scale: f64) -> Option<Self> {
+        rod.active_intrinsic()?;
+        Some(Self(points.iter().map(|s| rod.intrinsic_at(*s) * scale).collect()))
     }
 }
 
-/// The stretch and shear data of an estimator, chosen once when it is built.
-#[derive(Clone, Debug)]
-pub(crate) enum ExtensionData {
-    None,
-    Uniform(UniformExtension),
-    Table(TableExtension),
-}
-
-impl ExtensionData {
+impl TableExtension {
     /// `[1/EA, 1/GA_y, 1/GA_z](s_j)` at the given sample points (0 for an absent
-    /// strain); nothing when the rod neither stretches nor shears.
-    pub(crate) fn build(rod: &crate::Rod, points: &[f64]) -> Self {
+    /// strain) and its largest component; `None` when the rod neither stretches nor shears.
+    pub(crate) fn build(rod: &crate::Rod, points: &[f64]) -> Option<Self> {
         if !rod.has_extension() {
-            Self::None
-        } else if rod.has_uniform_extension() {
-            Self::Uniform(UniformExtension(rod.extension_compliance_at(0.0)))
-        } else {
-            let table: Vec<DVec3> = points.iter().map(|s| rod.extension_compliance_at(*s)).collect();
-            let max = table.iter().map(|c| c.max_element()).fold(0.0, f64::max);
-            Self::Table(TableExtension(table, max))
+            return None;
         }
-    }
-
-    /// The largest compliance over the rod, 1/N (0 when absent): bounds the stretch.
-    pub(crate) fn max_compliance(&self) -> f64 {
-        match self {
-            Self::None => 0.0,
-            Self::Uniform(e) => e.0.max_element(),
-            Self::Table(e) => e.max_compliance(),
-        }
+        let table: Vec<DVec3> = points.iter().map(|s| rod.extension_compliance_at(*s)).collect();
+        let max = table.iter().map(|c| c.max_element()).fold(0.0, f64::max);
+        Some(Self(table, max))
     }
 }

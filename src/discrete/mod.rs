@@ -1,6 +1,6 @@
 //! The discretised rod: where a scheme with a given number of segments evaluates the
 //! constitutive law (its sample points), the law at those points (compliance, intrinsic
-//! strain, stretch and shear, stored per point only for a profiled rod), the weight per
+//! strain, stretch and shear, a table per point for every rod), the weight per
 //! link or per length, and the constants of the schemes' discrete maps (the tableaux,
 //! `chain-exact`'s Newton steps). The one description of the discrete map, which the
 //! passes (`passes`) read in every number they are instantiated on (the estimator's and
@@ -14,7 +14,7 @@ use thiserror::Error;
 
 use crate::rod::Rod;
 use crate::scheme::Scheme;
-use law::{ComplianceData, ExtensionData, IntrinsicData};
+use law::{TableCompliance, TableExtension, TableIntrinsic};
 
 /// Newton steps taken by `chain-exact` from the eq. 34 value. Measured relative
 /// residuals (unit test `corrector_residual_by_steps`) on joints of a 3-D
@@ -63,13 +63,17 @@ pub(crate) struct DiscreteRod {
     pub length: f64,
     /// Segment length (chains) or step (integrators), m.
     pub step: f64,
-    /// The compliance at the sample points, in the scheme's unit.
-    pub compliance: ComplianceData,
-    /// The intrinsic strain at the sample points, in the scheme's unit.
-    pub intrinsic: IntrinsicData,
+    /// The compliance at the sample points, in the scheme's unit (a uniform rod's value
+    /// repeated: one table layout keeps each pass to one build per effect).
+    pub compliance: TableCompliance,
+    /// True when the rod's stiffness is uniform (the jets then take its three values).
+    pub uniform_compliance: bool,
+    /// The intrinsic strain at the sample points, in the scheme's unit; `None` for a
+    /// naturally straight rod.
+    pub intrinsic: Option<TableIntrinsic>,
     /// The stretch and shear compliance at the sample points (chain-mid: at its link
-    /// centres), 1/N.
-    pub extension: ExtensionData,
+    /// centres), 1/N; `None` for a Kirchhoff rod.
+    pub extension: Option<TableExtension>,
     /// Mass per link (chains) or per unit length (integrators), kg or kg/m; `None` when
     /// the rod has no `[gravity]` table.
     pub mass: Option<f64>,
@@ -268,7 +272,7 @@ impl DiscreteActuation {
 
 impl DiscreteRod {
     /// The law of `rod` at the sample points of `scheme` with `segments` (at least one)
-    /// segments; per-point tables only for a profiled rod.
+    /// segments.
     pub(crate) fn new(rod: &Rod, scheme: Scheme, segments: usize) -> Self {
         let step = rod.length / segments as f64;
         let (points, scale) = sample_points(scheme, segments, step);
@@ -285,53 +289,39 @@ impl DiscreteRod {
             Scheme::Rk4 | Scheme::Rk4Quat | Scheme::Magnus4 | Scheme::Magnus4F32 | Scheme::Rk6 => rho,
             Scheme::Chain | Scheme::ChainExact | Scheme::ChainCardan | Scheme::ChainMid => rho * step,
         });
-        let extension = ExtensionData::build(rod, &extension_points);
+        let extension = TableExtension::build(rod, &extension_points);
+        let max_extension = extension.as_ref().map_or(0.0, |e| e.1);
         Self {
             scheme,
             segments,
             length: rod.length,
             step,
-            compliance: ComplianceData::build(rod, &points, scale),
-            intrinsic: IntrinsicData::build(rod, &points, scale),
-            max_extension: extension.max_compliance(),
+            compliance: TableCompliance::build(rod, &points, scale),
+            uniform_compliance: rod.has_uniform_stiffness(),
+            intrinsic: TableIntrinsic::build(rod, &points, scale),
+            max_extension,
             linear_density: rod.linear_density().unwrap_or(0.0),
-            actuation: DiscreteActuation::build(rod, &points, scale, extension.max_compliance()),
+            actuation: DiscreteActuation::build(rod, &points, scale, max_extension),
             extension,
             mass,
             default_gravity: rod.default_gravity(),
         }
     }
 
-    /// The compliance at sample point `j`, in the scheme's unit (any `j` when uniform).
+    /// The compliance at sample point `j`, in the scheme's unit.
     pub(crate) fn compliance_at(&self, j: usize) -> DVec3 {
-        match &self.compliance {
-            ComplianceData::Uniform(k) => k.0,
-            ComplianceData::Table(k) => k.0[j],
-        }
-    }
-
-    /// True when the compliance is one value for every sample point.
-    pub(crate) fn uniform_compliance(&self) -> bool {
-        matches!(self.compliance, ComplianceData::Uniform(_))
+        self.compliance.0[j]
     }
 
     /// The intrinsic strain at sample point `j` (scheme's unit), `None` for a straight rod.
     pub(crate) fn intrinsic_at(&self, j: usize) -> Option<DVec3> {
-        match &self.intrinsic {
-            IntrinsicData::None => None,
-            IntrinsicData::Uniform(h) => Some(h.0),
-            IntrinsicData::Table(h) => Some(h.0[j]),
-        }
+        self.intrinsic.as_ref().map(|h| h.0[j])
     }
 
     /// The stretch and shear compliance at sample point `j` (1/N), `None` for a
     /// Kirchhoff rod.
     pub(crate) fn extension_at(&self, j: usize) -> Option<DVec3> {
-        match &self.extension {
-            ExtensionData::None => None,
-            ExtensionData::Uniform(e) => Some(e.0),
-            ExtensionData::Table(e) => Some(e.0[j]),
-        }
+        self.extension.as_ref().map(|e| e.0[j])
     }
 
     /// The weight the passes take under `gravity` (per link or per length; `None`

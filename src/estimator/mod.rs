@@ -30,9 +30,7 @@ mod error;
 pub use error::ErrorEstimator;
 
 pub use crate::discrete::ActuationError;
-use crate::discrete::law::{
-    self, ComplianceData, ExtensionData, IntrinsicData, Law, NoExtension, NoIntrinsic, NoWeight, Parts, Weighted,
-};
+use crate::discrete::law::{self, Law, NoExtension, NoIntrinsic, NoWeight, Parts, Weighted};
 use crate::discrete::{DiscreteActuator, DiscreteRod};
 use crate::passes::tape::{NoTape, Rk4Tape};
 use crate::passes::{self, Load, ShapePoints};
@@ -51,8 +49,8 @@ pub const MAX_SEGMENTS: usize = 1 << 21;
 /// About what one segment takes in an estimator and its shape at most, bytes (the
 /// shape's point and frame, 96; the law's tables at the scheme's sample points, up to
 /// six per segment (magnus4, rk6) of compliance, intrinsic strain and stretch and
-/// shear, 24 bytes each, held twice for a profiled rod: the rod's own and the passes').
-pub const BYTES_PER_SEGMENT: usize = 96 + 2 * 6 * 3 * 24;
+/// shear, 24 bytes each).
+pub const BYTES_PER_SEGMENT: usize = 96 + 6 * 3 * 24;
 
 /// Why an estimator could not be built or an estimate not made.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -163,49 +161,6 @@ pub struct Estimator {
     /// This sample's intrinsic strain with the chambers' (one per sample point; empty
     /// for a passive rod).
     actuated: law::TableIntrinsic,
-    /// The law as the passes take it: tables at the sample points (a uniform rod's
-    /// value repeated), so that each pass is built once per effect, not per layout.
-    tables: PassTables,
-}
-
-/// The law of a rod as the estimator's passes take it: every part a table at the
-/// scheme's sample points, a uniform rod's value repeated. One layout per part (absent
-/// or a table) keeps each pass to one build per effect (intrinsic strain, stretch and
-/// shear, weight, tendons): eight builds of each pass, four more for tendons. Storing
-/// a uniform rod's value once was measured no faster: ARCHITECTURE.md, "Building and
-/// testing".
-#[derive(Clone, Debug)]
-struct PassTables {
-    comp: law::TableCompliance,
-    hat: Option<law::TableIntrinsic>,
-    ext: Option<law::TableExtension>,
-}
-
-impl PassTables {
-    fn new(rod: &DiscreteRod) -> Self {
-        let points = rod.sample_points().0.len();
-        let comp = match &rod.compliance {
-            ComplianceData::Table(t) => t.clone(),
-            ComplianceData::Uniform(u) => law::TableCompliance(vec![u.0; points]),
-        };
-        let hat = match &rod.intrinsic {
-            IntrinsicData::None => None,
-            IntrinsicData::Table(t) => Some(t.clone()),
-            IntrinsicData::Uniform(u) => Some(law::TableIntrinsic(vec![u.0; points])),
-        };
-        // chain-mid reads its stretch at the link centres, one more than its joints.
-        let ext_points = if rod.scheme == Scheme::ChainMid {
-            points + 1
-        } else {
-            points
-        };
-        let ext = match &rod.extension {
-            ExtensionData::None => None,
-            ExtensionData::Table(t) => Some(t.clone()),
-            ExtensionData::Uniform(u) => Some(law::TableExtension(vec![u.0; ext_points], u.0.max_element())),
-        };
-        Self { comp, hat, ext }
-    }
 }
 
 /// A sample's actuation as the passes take it: the tendons with a tension and the
@@ -293,14 +248,12 @@ impl Estimator {
                 .count();
             (tendons, a.intrinsic.len())
         });
-        let tables = PassTables::new(&rod);
         Ok(Self {
             rod,
             diagnostics: Diagnostics::default(),
             fused: fused_available(),
             tendons: Vec::with_capacity(tendons),
             actuated: law::TableIntrinsic(Vec::with_capacity(points)),
-            tables,
         })
     }
 
@@ -500,7 +453,7 @@ impl Estimator {
             }),
             hat: (actuated && !self.actuated.0.is_empty()).then_some(&self.actuated),
         };
-        self.diagnostics.max_joint_residual = match (act.tendons, act.hat, &self.tables.hat) {
+        self.diagnostics.max_joint_residual = match (act.tendons, act.hat, &self.rod.intrinsic) {
             (Some(t), _, _) => self.with_tendons(t, weight, wrench, out, rec),
             // Chambers make the intrinsic strain a table of this sample.
             (None, Some(h), _) | (None, None, Some(h)) => self.with_intrinsic(h, weight, wrench, out, rec),
@@ -536,7 +489,7 @@ impl Estimator {
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
-        let (k, hat) = (&self.tables.comp, &self.actuated);
+        let (k, hat) = (&self.rod.compliance, &self.actuated);
         macro_rules! go {
             ($ext:expr, $weight:expr) => {
                 self.dispatch(
@@ -555,7 +508,7 @@ impl Estimator {
                 )
             };
         }
-        match (&self.tables.ext, weight) {
+        match (&self.rod.extension, weight) {
             (None, None) => go!(&NoExtension, NoWeight),
             (None, Some(q)) => go!(&NoExtension, Weighted(q)),
             (Some(e), None) => go!(e, NoWeight),
@@ -572,7 +525,7 @@ impl Estimator {
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
-        match &self.tables.ext {
+        match &self.rod.extension {
             None => self.with_extension(hat, &NoExtension, weight, w, out, rec),
             Some(e) => self.with_extension(hat, e, weight, w, out, rec),
         }
@@ -588,7 +541,7 @@ impl Estimator {
         out: &mut RodShape,
         rec: &mut R,
     ) -> f64 {
-        let k = &self.tables.comp;
+        let k = &self.rod.compliance;
         match weight {
             None => self.dispatch(
                 &Parts {

@@ -205,7 +205,7 @@ impl SensitivityEstimator {
         let nk = rod.stiffness_parameters().len();
         // One compliance for all points only when every direction keeps it uniform.
         let profiled = nk > 3;
-        let count = if profiled || !nominal.discrete().uniform_compliance() {
+        let count = if profiled || !nominal.discrete().uniform_compliance {
             points.len()
         } else {
             1
