@@ -761,6 +761,7 @@ mod tests {
     /// estimating thread); with a burst too.
     #[test]
     fn a_chunk_spreads_a_catch_up_over_polls_and_loses_nothing() {
+        const CHUNK: usize = 4096;
         for burst in [None, Some(crate::scene::BurstEffect { period_ms: 20.0 })] {
             let effects = Effects {
                 burst,
@@ -770,25 +771,27 @@ mod tests {
             let mut out = Vec::with_capacity(8192);
             fw.boot(0.0, &mut out);
             fw.receive(b"R", 0.0, &mut out);
-            fw.set_chunk(Some(4096));
+            fw.set_chunk(Some(CHUNK));
             let (room, mut decoder, mut frames) = (out.capacity(), BotaDecoder::with_sample_period_us(1250.0), 0);
-            // 5 s behind at 800 Hz: 4000 frames due at once, 148 kB.
+            // 5 s behind: every frame of 5 s due at once (4000 at 800 Hz, 148 kB).
+            let due = (5.0 / fw.scene().sensor.sample_period()).round() as usize;
+            let fewest_polls = due * bota::FRAME_LEN / CHUNK;
             let mut polls = 0;
-            while frames < 4000 && polls < 10_000 {
+            while frames < due && polls < 10_000 {
+                let now = 5.0 + 1e-4 * polls as f64;
                 out.clear();
-                fw.poll(5.0 + 1e-4 * polls as f64, &mut out);
-                assert!(out.len() <= 4096 + bota::FRAME_LEN, "{} bytes in one poll", out.len());
+                fw.poll(now, &mut out);
+                assert!(out.len() <= CHUNK + bota::FRAME_LEN, "{} bytes in one poll", out.len());
                 assert_eq!(out.capacity(), room, "the buffer grew");
                 decoder.push_slice(&out, |_| frames += 1);
                 // Behind, the next deadline is now, unless the chunk is full: then the
                 // burst's (no spinning on a full chunk).
-                let now = 5.0 + 1e-4 * polls as f64;
                 assert!(fw.has_room(&[]) || fw.next_deadline() > now, "burst {burst:?}");
                 polls += 1;
             }
             assert!(
-                frames >= 4000 && polls > 30,
-                "{frames} frames in {polls} polls, burst {burst:?}"
+                frames >= due && polls >= fewest_polls,
+                "{frames} of {due} frames in {polls} polls, burst {burst:?}"
             );
             assert!(decoder.counters().is_clean(), "{}", decoder.counters());
             assert_eq!(fw.stats().last_stream.undelivered, 0);
