@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::Args;
+use rodshape::estimator::ErrorEstimator;
 use rodshape::output::{ShapeRecord, estimate_flags, estimate_json, flags};
 use rodshape::recording::{Item, RecordedShape, RecordedWrench};
 use rodshape::sensor::{SensorStatus, WrenchSample};
@@ -68,6 +69,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         mcap,
         gravity,
         estimators: HashMap::new(),
+        errors: HashMap::new(),
         out: std::io::BufWriter::new(stdout),
         line: String::new(),
         tally: Tally::default(),
@@ -106,6 +108,9 @@ struct Replay<'a> {
     mcap: bool,
     gravity: Option<glam::DVec3>,
     estimators: Estimators,
+    /// The second grids of the configurations whose shapes were published with their own
+    /// error (`run --error-estimate`), made the first time one is met.
+    errors: HashMap<(Scheme, usize), ErrorEstimator>,
     out: std::io::BufWriter<std::io::StdoutLock<'static>>,
     line: String,
     tally: Tally,
@@ -185,15 +190,25 @@ impl Replay<'_> {
         let (loads_ok, strain_flag) =
             replay_internal_loads(&self.rod, &w, gravity, shape, &mut self.loads, with_internal);
         bits |= strain_flag;
+        // The shape's own error, when the run published it: the same second grid, so the
+        // same number, bit for bit (docs/daemon.md, "--error-estimate").
+        let mut error = None;
         if let Some((s, r)) = recorded
             && (*s, r.segments) == config
         {
+            if r.error_estimate.is_some() {
+                error = error_of(&mut self.errors, &self.rod, config, &w, gravity, shape)?;
+            }
             let loads = loads_ok.then_some(&self.loads[..]);
-            let diff = differences_with_loads(r, shape, bits, &w, self.mcap, loads);
+            let mut diff = differences_with_loads(r, shape, bits, &w, self.mcap, loads);
+            if r.error_estimate.is_some() && !same_error(r.error_estimate.flatten(), error) {
+                diff.push("error estimate");
+            }
             self.tally.count_compared(sample.seq, &diff);
         }
         if !self.args.quiet {
-            let e = replayed_record(sample, config, shape, bits, recorded);
+            let mut e = replayed_record(sample, config, shape, bits, recorded);
+            e.error_estimate = error;
             estimate_json(&mut self.line, &e, sample.host_time);
             writeln!(self.out, "{}", self.line)?;
         }
@@ -263,6 +278,34 @@ fn differences(
         out.push("wrench");
     }
     out
+}
+
+/// The tip error of `shape` (configuration `config`'s estimate of `w` under `gravity`) by
+/// its second grid, as the daemon computes it; `None` where the daemon publishes none (the
+/// second grid refused the sample).
+fn error_of(
+    errors: &mut HashMap<(Scheme, usize), ErrorEstimator>,
+    rod: &Rod,
+    config: (Scheme, usize),
+    w: &BaseWrench,
+    gravity: Option<glam::DVec3>,
+    shape: &rodshape::RodShape,
+) -> anyhow::Result<Option<f64>> {
+    let e = match errors.entry(config) {
+        std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+        std::collections::hash_map::Entry::Vacant(e) => e.insert(ErrorEstimator::new(rod, config.0, config.1)?),
+    };
+    Ok(e.tip_error(w, gravity, &[], shape).ok())
+}
+
+/// Whether a published error (`None`: null, no bound) is the replay's (`None`: none;
+/// infinite: no bound), bit for bit.
+fn same_error(published: Option<f64>, replayed: Option<f64>) -> bool {
+    match (published, replayed) {
+        (Some(p), Some(r)) => p.to_bits() == r.to_bits(),
+        (None, Some(r)) => !r.is_finite(),
+        _ => false,
+    }
 }
 
 /// An estimator and its shape per configuration met in the recording.

@@ -270,6 +270,7 @@ fn shape_record(v: &Value) -> Result<RecordedShape, String> {
             .collect::<Result<_, _>>()?,
     };
     Ok(RecordedShape {
+        error_estimate: super::error_estimate(v.get("error_estimate"))?,
         internal,
         gravity,
         tip_position,

@@ -89,7 +89,7 @@ fn schema_wrench() -> String {
 
 fn schema_shape() -> String {
     format!(
-        r#"{{"title":"rodshape.Shape","description":"estimated centreline p_0..p_n, m, base frame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"seq":{{"type":"integer"}},"scheme":{{"type":"string"}},"segments":{{"type":"integer"}},"compute_ns":{{"type":"integer"}},"flags":{{"type":"array","items":{{"type":"string"}}}},"positions":{{"type":"array","items":{VEC3_SCHEMA}}},"wrench":{{"type":"array","items":{{"type":"number"}},"description":"fx, fy, fz, mx, my, mz of its sample"}},"tip":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}},"true_tip":{VEC3_SCHEMA},"gravity":{VEC3_SCHEMA},"base_pose_t":{{"type":["number","null"],"description":"the sender's time of the base orientation it was estimated under, s"}},"internal":{{"type":"array","description":"per point: arc length s (m), internal force (N) and moment (N·m) in the base frame, axial, bending and surface strain","items":{{"type":"object"}}}}}}}}"#
+        r#"{{"title":"rodshape.Shape","description":"estimated centreline p_0..p_n, m, base frame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"seq":{{"type":"integer"}},"scheme":{{"type":"string"}},"segments":{{"type":"integer"}},"compute_ns":{{"type":"integer"}},"flags":{{"type":"array","items":{{"type":"string"}}}},"positions":{{"type":"array","items":{VEC3_SCHEMA}}},"wrench":{{"type":"array","items":{{"type":"number"}},"description":"fx, fy, fz, mx, my, mz of its sample"}},"tip":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}},"true_tip":{VEC3_SCHEMA},"gravity":{VEC3_SCHEMA},"base_pose_t":{{"type":["number","null"],"description":"the sender's time of the base orientation it was estimated under, s"}},"error_estimate":{{"type":["number","null"],"description":"its own tip error (run --error-estimate), m; null: no bound"}},"internal":{{"type":"array","description":"per point: arc length s (m), internal force (N) and moment (N·m) in the base frame, axial, bending and surface strain","items":{{"type":"object"}}}}}}}}"#
     )
 }
 
@@ -360,6 +360,10 @@ fn shape_message(e: &ShapeRecord, unix: f64, tip: DVec3) -> Value {
         shape["gravity"] = xyz(g);
         shape["base_pose_t"] = json!(e.base_pose_t);
     }
+    if let Some(x) = e.error_estimate {
+        // Infinite (no bound) is null, as on the JSON lines.
+        shape["error_estimate"] = json!(x.is_finite().then_some(x));
+    }
     if !e.internal.is_empty() {
         shape["internal"] = e
             .internal
@@ -499,6 +503,7 @@ fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
             .filter(|a| a.len() == 6)
             .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN))),
         gravity: point(&v["gravity"]).ok(),
+        error_estimate: super::error_estimate(v.get("error_estimate"))?,
         internal: match v["internal"].as_array() {
             None => Vec::new(),
             Some(points) => points
@@ -681,6 +686,7 @@ mod tests {
                     wrench: Some(s.wrench.to_array()),
                     gravity: None,
                     internal: Vec::new(),
+                    error_estimate: None,
                 });
             }
         }

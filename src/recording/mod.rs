@@ -94,6 +94,23 @@ pub struct RecordedShape {
     /// The internal loads it carried (`--internal`), 10 numbers a point: `s`, force, moment,
     /// axial, bending and surface strain (NaN where null); empty when it carried none.
     pub internal: Vec<[f64; 10]>,
+    /// Its own tip error as published (`run --error-estimate`), m: `Some(None)` when it was
+    /// published as null (no bound: the second grid's pass overflowed), `None` when the run
+    /// published none.
+    pub error_estimate: Option<Option<f64>>,
+}
+
+/// A published `error_estimate` (`value` the shape's key; missing: `None`): a number, or
+/// null for no bound.
+pub(crate) fn error_estimate(value: Option<&serde_json::Value>) -> Result<Option<Option<f64>>, String> {
+    match value {
+        None => Ok(None),
+        Some(v) if v.is_null() => Ok(Some(None)),
+        Some(v) => v
+            .as_f64()
+            .map(|e| Some(Some(e)))
+            .ok_or_else(|| format!("a shape's `error_estimate` {v} is not a number")),
+    }
 }
 
 /// One point of a recorded `internal` array (`get`: a vector's component by index,

@@ -15,7 +15,7 @@ use rodshape::publish::JsonLines;
 use rodshape::scene::Scene;
 use serde_json::Value;
 
-use crate::common::{ScratchFile, daemon_json_lines, json_vec3, stdout_json_lines};
+use crate::common::{ScratchFile, daemon_json_lines, json_vec3, rodshape, stdout_json_lines};
 
 fn scene() -> Scene {
     Scene::from_file(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes/bota-sine.toml")).unwrap()
@@ -174,4 +174,93 @@ fn the_cli_publishes_the_error_and_refuses_a_bad_target() {
     };
     let e = bad.validate().unwrap_err();
     assert_eq!(e.field, "error_estimate", "{e}");
+}
+
+/// `run --error-estimate --record`, then `replay`: every published `error_estimate` is
+/// recomputed by the same second grid, bit for bit, in JSON lines and in MCAP; one changed
+/// in the file is a difference, said by name.
+#[test]
+fn replay_recomputes_each_error_estimate_bit_for_bit() {
+    let sensor = format!("sim:{}/calib/scenes/bota-sine.toml", env!("CARGO_MANIFEST_DIR"));
+    for format in ["jsonl", "mcap"] {
+        let record = ScratchFile::new("error-estimate-replay", &format!("run.{format}"));
+        let run = rodshape()
+            .args([
+                "run",
+                "--sensor",
+                &sensor,
+                "--scheme",
+                "rk4",
+                "--segments",
+                "4",
+                "--error-estimate",
+            ])
+            .args([
+                "--tip-error",
+                "1e-9",
+                "--duration",
+                "0.3",
+                "--format",
+                "none",
+                "--stats-every",
+                "0",
+            ])
+            .arg("--record")
+            .arg(&*record)
+            .output()
+            .unwrap();
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        let replay = rodshape().arg("replay").arg(&*record).output().unwrap();
+        let stderr = String::from_utf8_lossy(&replay.stderr);
+        let replayed = stdout_json_lines(&replay);
+        let published = replayed.iter().filter(|l| l.get("error_estimate").is_some()).count();
+        assert!(published > 100, "{format}: {published} replayed errors; {stderr}");
+        assert!(
+            stderr.contains(&format!(
+                "{published} of {published} published shapes reproduced bit for bit"
+            )),
+            "{format}: {stderr}"
+        );
+        assert!(
+            replayed
+                .iter()
+                .all(|l| l["error_estimate"].as_f64().is_some_and(|e| e > 0.0))
+        );
+        if format == "jsonl" {
+            // The same numbers as the run published.
+            let text = std::fs::read_to_string(&*record).unwrap();
+            let recorded: Vec<Value> = text
+                .lines()
+                .map(|l| serde_json::from_str::<Value>(l).unwrap())
+                .filter(|v| v.get("error_estimate").is_some())
+                .collect();
+            assert_eq!(recorded.len(), published);
+            for r in &recorded {
+                let again = replayed.iter().find(|l| l["seq"] == r["seq"]).unwrap();
+                assert_eq!(again["error_estimate"], r["error_estimate"], "seq {}", r["seq"]);
+            }
+            // One error changed in the file: that shape is not reproduced, and replay says why.
+            let mut changed = false;
+            let lines: Vec<String> = text
+                .lines()
+                .map(|l| {
+                    let mut v: Value = serde_json::from_str(l).unwrap();
+                    if !changed && let Some(e) = v.get("error_estimate").and_then(Value::as_f64) {
+                        changed = true;
+                        v["error_estimate"] = serde_json::json!(e * 2.0);
+                        return v.to_string();
+                    }
+                    l.to_owned()
+                })
+                .collect();
+            std::fs::write(&*record, lines.join("\n") + "\n").unwrap();
+            let replay = rodshape().args(["replay", "--quiet"]).arg(&*record).output().unwrap();
+            let stderr = String::from_utf8_lossy(&replay.stderr);
+            assert!(!replay.status.success(), "{stderr}");
+            assert!(
+                stderr.contains("error estimate differ") && stderr.contains("1 published shapes differ"),
+                "{stderr}"
+            );
+        }
+    }
 }
