@@ -133,32 +133,28 @@ fn without_the_flag_no_record_carries_an_error() {
     assert!(summary.errors.is_none() && !summary.to_string().contains("error estimate"));
 }
 
+/// `rodshape run` on bota-sine for 0.3 s, rk4/4 with `--error-estimate` and a `--tip-error`
+/// of 1e-9 (every sample inaccurate), without a status line.
+fn cli_run() -> std::process::Command {
+    let sensor = format!("sim:{}/calib/scenes/bota-sine.toml", env!("CARGO_MANIFEST_DIR"));
+    let mut run = rodshape();
+    run.args([
+        "run",
+        "--sensor",
+        &sensor,
+        "--scheme",
+        "rk4",
+        "--segments",
+        "4",
+        "--error-estimate",
+    ])
+    .args(["--tip-error", "1e-9", "--duration", "0.3", "--stats-every", "0"]);
+    run
+}
+
 #[test]
 fn the_cli_publishes_the_error_and_refuses_a_bad_target() {
-    let sensor = format!("sim:{}/calib/scenes/bota-sine.toml", env!("CARGO_MANIFEST_DIR"));
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rodshape"))
-        .args([
-            "run",
-            "--sensor",
-            &sensor,
-            "--scheme",
-            "rk4",
-            "--segments",
-            "4",
-            "--error-estimate",
-        ])
-        .args([
-            "--tip-error",
-            "1e-9",
-            "--duration",
-            "0.3",
-            "--format",
-            "jsonl",
-            "--stats-every",
-            "0",
-        ])
-        .output()
-        .unwrap();
+    let out = cli_run().args(["--format", "jsonl"]).output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     let lines = stdout_json_lines(&out);
     assert!(
@@ -181,30 +177,10 @@ fn the_cli_publishes_the_error_and_refuses_a_bad_target() {
 /// in the file is a difference, said by name.
 #[test]
 fn replay_recomputes_each_error_estimate_bit_for_bit() {
-    let sensor = format!("sim:{}/calib/scenes/bota-sine.toml", env!("CARGO_MANIFEST_DIR"));
     for format in ["jsonl", "mcap"] {
         let record = ScratchFile::new("error-estimate-replay", &format!("run.{format}"));
-        let run = rodshape()
-            .args([
-                "run",
-                "--sensor",
-                &sensor,
-                "--scheme",
-                "rk4",
-                "--segments",
-                "4",
-                "--error-estimate",
-            ])
-            .args([
-                "--tip-error",
-                "1e-9",
-                "--duration",
-                "0.3",
-                "--format",
-                "none",
-                "--stats-every",
-                "0",
-            ])
+        let run = cli_run()
+            .args(["--format", "none"])
             .arg("--record")
             .arg(&*record)
             .output()
