@@ -133,7 +133,10 @@ fn without_the_flag_no_record_carries_an_error() {
     assert!(summary.errors.is_none() && !summary.to_string().contains("error estimate"));
 }
 
-/// `rodshape run` on bota-sine for 0.3 s, rk4/4 with `--error-estimate` and a `--tip-error`
+/// How long `cli_run` runs, s.
+const CLI_RUN_S: f64 = 0.3;
+
+/// `rodshape run` on bota-sine for [`CLI_RUN_S`], rk4/4 with `--error-estimate` and a `--tip-error`
 /// of 1e-9 (every sample inaccurate), without a status line.
 fn cli_run() -> std::process::Command {
     let sensor = format!("sim:{}/calib/scenes/bota-sine.toml", env!("CARGO_MANIFEST_DIR"));
@@ -148,7 +151,8 @@ fn cli_run() -> std::process::Command {
         "4",
         "--error-estimate",
     ])
-    .args(["--tip-error", "1e-9", "--duration", "0.3", "--stats-every", "0"]);
+    .args(["--tip-error", "1e-9", "--stats-every", "0"])
+    .args(["--duration", &CLI_RUN_S.to_string()]);
     run
 }
 
@@ -190,7 +194,12 @@ fn replay_recomputes_each_error_estimate_bit_for_bit() {
         let stderr = String::from_utf8_lossy(&replay.stderr);
         let replayed = stdout_json_lines(&replay);
         let published = replayed.iter().filter(|l| l.get("error_estimate").is_some()).count();
-        assert!(published > 100, "{format}: {published} replayed errors; {stderr}");
+        // At least half the samples of the run at the scene's rate.
+        let samples = CLI_RUN_S / scene().sensor.sample_period();
+        assert!(
+            published as f64 > samples / 2.0,
+            "{format}: {published} replayed errors of {samples} samples; {stderr}"
+        );
         assert!(
             stderr.contains(&format!(
                 "{published} of {published} published shapes reproduced bit for bit"
