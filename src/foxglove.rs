@@ -24,12 +24,9 @@ use std::net::{SocketAddr, TcpListener};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
-use foxglove::messages::{
-    ArrowPrimitive, Color, FrameTransform, FrameTransforms, KeyValuePair, LinePrimitive, Point3, Pose, PoseInFrame,
-    Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3,
-};
+use foxglove::messages::{FrameTransforms, PoseInFrame, SceneUpdate};
 use foxglove::{Channel, Context, RawChannel, Schema};
-use glam::{DMat3, DQuat, DVec3};
+use glam::{DMat3, DVec3};
 
 use crate::daemon::{Sink, SinkError, SinkReport};
 use crate::output::{Clock, ShapeRecord, flags};
@@ -38,8 +35,8 @@ pub use crate::viewer::{FOXGLOVE_APP_ORIGINS, MAX_CLIENTS, MAX_CLIENTS_PER_ADDRE
 mod front;
 pub use front::CLIENT_WRITE_TIMEOUT;
 
-/// The frame every shape is in.
-pub const BASE_FRAME: &str = "base";
+pub use crate::foxglove_msgs::{BASE_FRAME, scene};
+use crate::foxglove_msgs::{frame_transforms, stamp, tip_pose};
 
 /// Topic names.
 pub mod topics {
@@ -196,139 +193,6 @@ impl Drop for FoxgloveSink {
     }
 }
 
-fn stamp(unix: f64) -> Timestamp {
-    let sec = unix.floor().clamp(0.0, u32::MAX as f64);
-    let nsec = ((unix - sec) * 1e9).round().clamp(0.0, 999_999_999.0);
-    Timestamp::new(sec as u32, nsec as u32)
-}
-
-fn v3(v: DVec3) -> Vector3 {
-    Vector3 { x: v.x, y: v.y, z: v.z }
-}
-
-fn quat(q: DQuat) -> Quaternion {
-    Quaternion {
-        x: q.x,
-        y: q.y,
-        z: q.z,
-        w: q.w,
-    }
-}
-
-fn pose(position: DVec3, rotation: DQuat) -> Pose {
-    Pose {
-        position: Some(v3(position)),
-        orientation: Some(quat(rotation)),
-    }
-}
-
-fn color(r: f64, g: f64, b: f64) -> Color {
-    Color { r, g, b, a: 1.0 }
-}
-
-/// An arrow from `from` along `dir` (a unit vector), `length` long.
-fn arrow(from: DVec3, dir: DVec3, length: f64, c: Color) -> ArrowPrimitive {
-    ArrowPrimitive {
-        pose: Some(pose(from, DQuat::from_rotation_arc(DVec3::X, dir))),
-        shaft_length: 0.8 * length,
-        shaft_diameter: 0.08 * length.max(0.05),
-        head_length: 0.2 * length,
-        head_diameter: 0.2 * length.max(0.05),
-        color: Some(c),
-    }
-}
-
-/// The scene of one estimate: entity `rod` (the centreline as a line strip, base
-/// and tip axes as red/green/blue arrows), entity `wrench` (the force, white, and
-/// the moment, purple, from the base, `L/4` per N or N·m, at most `L`); the
-/// entities' metadata carry the sample's `seq`.
-pub fn scene(e: &ShapeRecord, unix: f64, rod_length: f64) -> SceneUpdate {
-    let ts = Some(stamp(unix));
-    let identity = Some(pose(DVec3::ZERO, DQuat::IDENTITY));
-    let seq = vec![KeyValuePair {
-        key: "seq".into(),
-        value: e.sample.sequence.to_string(),
-    }];
-    let axis = 0.1 * rod_length;
-    let tip = e.positions.last().copied().unwrap_or(DVec3::ZERO);
-    let mut arrows = Vec::with_capacity(6);
-    for (origin, frame) in [(DVec3::ZERO, DMat3::IDENTITY), (tip, e.tip_rotation)] {
-        for (i, c) in [color(0.9, 0.2, 0.2), color(0.2, 0.8, 0.2), color(0.2, 0.4, 0.95)]
-            .into_iter()
-            .enumerate()
-        {
-            arrows.push(arrow(origin, frame.col(i).normalize(), axis, c));
-        }
-    }
-    let rod = SceneEntity {
-        timestamp: ts,
-        frame_id: BASE_FRAME.into(),
-        id: "rod".into(),
-        metadata: seq.clone(),
-        arrows,
-        lines: vec![LinePrimitive {
-            r#type: 0, // line strip
-            pose: identity,
-            thickness: 0.01 * rod_length,
-            scale_invariant: false,
-            points: e.positions.iter().map(|p| Point3 { x: p.x, y: p.y, z: p.z }).collect(),
-            color: Some(color(0.3, 0.76, 0.97)),
-            ..Default::default()
-        }],
-        // With --uncertainty: each point's 2-sigma ellipsoid (a sphere's size is its
-        // diameters along the axes of its pose), translucent.
-        spheres: if e.uncertainty.is_some() {
-            e.positions
-                .iter()
-                .zip(&e.position_covariances)
-                .skip(1)
-                .filter_map(|(p, c)| {
-                    let (axes, semi) = crate::uncertainty::ellipsoid(c, 2.0)?;
-                    let d = semi * 2.0;
-                    Some(SpherePrimitive {
-                        pose: Some(pose(*p, DQuat::from_mat3(&axes).normalize())),
-                        size: Some(Vector3 { x: d.x, y: d.y, z: d.z }),
-                        color: Some(Color {
-                            r: 0.3,
-                            g: 0.76,
-                            b: 0.97,
-                            a: 0.25,
-                        }),
-                    })
-                })
-                .collect()
-        } else {
-            Vec::new()
-        },
-        ..Default::default()
-    };
-    let w = e.sample.wrench;
-    let wrench_arrows = [(w.force, color(1.0, 1.0, 1.0)), (w.moment, color(0.73, 0.41, 0.78))]
-        .into_iter()
-        .filter(|(v, _)| v.length() > 1e-12 && v.is_finite())
-        .map(|(v, c)| {
-            arrow(
-                DVec3::ZERO,
-                v.normalize(),
-                (0.25 * rod_length * v.length()).min(rod_length),
-                c,
-            )
-        })
-        .collect();
-    let wrench = SceneEntity {
-        timestamp: ts,
-        frame_id: BASE_FRAME.into(),
-        id: "wrench".into(),
-        metadata: seq,
-        arrows: wrench_arrows,
-        ..Default::default()
-    };
-    SceneUpdate {
-        deletions: Vec::new(),
-        entities: vec![rod, wrench],
-    }
-}
-
 fn push_xyz(out: &mut Vec<u8>, v: DVec3) {
     use std::io::Write;
     let f = |x: f64| if x.is_finite() { format!("{x:?}") } else { "null".into() };
@@ -350,28 +214,16 @@ impl Sink for FoxgloveSink {
         let nanos = (unix.max(0.0) * 1e9) as u64;
         self.scene
             .log_with_time(&scene(e, unix, self.options.rod_length), nanos);
-        let (rotation, translation) = self.options.base_in_parent;
         self.tf.log_with_time(
-            &FrameTransforms {
-                transforms: vec![FrameTransform {
-                    timestamp: Some(stamp(unix)),
-                    parent_frame_id: self.options.parent_frame.clone(),
-                    child_frame_id: BASE_FRAME.into(),
-                    translation: Some(v3(translation)),
-                    rotation: Some(quat(DQuat::from_mat3(&rotation).normalize())),
-                }],
-            },
+            &frame_transforms(
+                &self.options.parent_frame,
+                BASE_FRAME,
+                self.options.base_in_parent,
+                unix,
+            ),
             nanos,
         );
-        let tip = e.positions.last().copied().unwrap_or(DVec3::ZERO);
-        self.tip.log_with_time(
-            &PoseInFrame {
-                timestamp: Some(stamp(unix)),
-                frame_id: BASE_FRAME.into(),
-                pose: Some(pose(tip, DQuat::from_mat3(&e.tip_rotation).normalize())),
-            },
-            nanos,
-        );
+        self.tip.log_with_time(&tip_pose(e, unix), nanos);
         let ts = stamp(unix);
         self.json.clear();
         let _ = write!(

@@ -23,9 +23,13 @@ pub mod estimator;
 pub mod files;
 #[cfg(feature = "foxglove")]
 pub mod foxglove;
+#[cfg(any(feature = "foxglove", feature = "mcap"))]
+pub mod foxglove_msgs;
 pub mod identify;
 pub mod internal;
 pub mod modal;
+#[cfg(any(feature = "ros2", feature = "mcap"))]
+pub mod msg;
 pub(crate) mod number;
 pub mod output;
 pub(crate) mod passes;

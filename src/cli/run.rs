@@ -16,7 +16,7 @@ use rodshape::daemon::{self, ConfigError, DaemonConfig, Sink};
 use rodshape::output::Clock;
 use rodshape::plan::{Measurement, Plan, SAFETY, StartPlan, TimingOptions, design_wrenches};
 use rodshape::publish::{JsonLines, Udp};
-use rodshape::recording::Recorder;
+use rodshape::recording::{RecordShapes, Recorder};
 use rodshape::scene::load::LoadProgram;
 use rodshape::scene::{Effects, Scene, SensorTable};
 use rodshape::sensor::Protocol;
@@ -93,6 +93,11 @@ pub struct RunArgs {
     /// powered later), retrying with back-off; 0: fail at once.
     #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
     wait_for_sensor: f64,
+    /// Which estimates --record keeps beside every raw sample: all (shed only under load,
+    /// before a raw sample would be lost), N Hz (at most N a second), or none; `rodshape
+    /// replay` recomputes every estimate from the raw samples either way.
+    #[arg(long, requires = "record", default_value = "all", value_name = "all|N Hz|none")]
+    record_shapes: RecordShapes,
     /// Let --record replace an existing file.
     #[arg(long, requires = "record")]
     overwrite: bool,
@@ -773,7 +778,8 @@ fn local_sinks(args: &RunArgs, checked: &Checked, clock: Clock) -> anyhow::Resul
                 checked.config.gravity,
             )
             .and_then(|r| r.with_frames(&frame, mounting.base_in_sensor()))
-            .context("--record")?,
+            .context("--record")?
+            .with_shapes(args.record_shapes),
         ));
     }
     Ok(sinks)

@@ -5,6 +5,12 @@
 //! thread, which never waits: when a ring is full the item is dropped and counted
 //! for that sink, so a slow sink (a stdout pipe nobody reads) costs only itself.
 //! Records come from a pool per sink, so the estimating thread allocates nothing.
+//!
+//! A sink that wants the raw samples (the recorder) has a second ring for them alone,
+//! [`RAW_RING_FACTOR`] times longer, and its thread writes them first: the raw stream is
+//! what a recording exists for. A sink that [`Sink::sheds_estimates`] lets estimates go
+//! under load instead (counted `shed`; `replay` recomputes them from the raw samples)
+//! before a raw sample would be dropped.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -54,6 +60,15 @@ pub trait Sink: Send {
     fn max_rate_hz(&self) -> Option<f64> {
         None
     }
+    /// False when the sink wants no estimates at all (`--record-shapes none`: raw only).
+    fn wants_estimates(&self) -> bool {
+        true
+    }
+    /// True when, under load, estimates may be shed (not written, counted) to keep every
+    /// raw sample (the recorder: `replay` recomputes them).
+    fn sheds_estimates(&self) -> bool {
+        false
+    }
     /// True when the sink wants the true shape of simulated sources in its estimates.
     fn wants_true_shape(&self) -> bool {
         false
@@ -88,10 +103,11 @@ pub trait Sink: Send {
 /// The longest a sink thread sleeps between two [`Sink::tick`]s.
 pub const TICK: Duration = Duration::from_millis(50);
 
-enum Item {
-    Raw(WrenchSample),
-    ShapeRecord(Box<ShapeRecord>),
-}
+/// A raw ring holds this many times a sink's estimate ring (8 s of samples by default).
+pub const RAW_RING_FACTOR: usize = 8;
+
+/// At most this many items in a ring: a second at 1 MHz.
+const MAX_RING: usize = 1 << 20;
 
 /// Counts a sink's runner keeps (atomics: read by the status line while running).
 #[derive(Debug, Default)]
@@ -106,6 +122,8 @@ pub struct SinkCounters {
     pub dropped: AtomicU64,
     /// Estimates not offered because of the sink's rate limit.
     pub decimated: AtomicU64,
+    /// Estimates shed under load to keep the raw samples ([`Sink::sheds_estimates`]).
+    pub shed: AtomicU64,
     /// Items the sink thread has written out (raw and estimates).
     pub written: AtomicU64,
     /// Set when the sink failed (it is then stopped; the run goes on unless told otherwise).
@@ -127,6 +145,10 @@ pub struct SinkSummary {
     pub dropped: u64,
     /// Estimates decimated away by its rate limit.
     pub decimated: u64,
+    /// Estimates shed under load to keep every raw sample.
+    pub shed: u64,
+    /// CPU time its thread took over the run (`None` where the system does not say).
+    pub cpu: Option<Duration>,
     /// Frame arrival to the sink having written the estimate, ns.
     pub published: Percentiles,
     /// The histogram behind `published`, ns.
@@ -139,11 +161,12 @@ pub struct SinkSummary {
 
 /// The estimating thread's end of one sink.
 pub(crate) struct SinkFeed {
-    ring: Arc<ArrayQueue<Item>>,
+    ring: Arc<ArrayQueue<Box<ShapeRecord>>>,
+    raw_ring: Option<Arc<ArrayQueue<WrenchSample>>>,
     free: Arc<ArrayQueue<Box<ShapeRecord>>>,
     counters: Arc<SinkCounters>,
     thread: thread::Thread,
-    wants_raw: bool,
+    wants_estimates: bool,
     wants_true_shape: bool,
     wants_frames: bool,
     period: Option<Duration>,
@@ -158,10 +181,10 @@ impl SinkFeed {
 
     /// Hands a raw sample on (when the sink wants them); never waits.
     pub(crate) fn raw(&self, s: &WrenchSample) {
-        if !self.wants_raw {
+        let Some(ring) = &self.raw_ring else {
             return;
-        }
-        if self.ring.push(Item::Raw(*s)).is_ok() {
+        };
+        if ring.push(*s).is_ok() {
             self.counters.raw.fetch_add(1, Ordering::Relaxed);
         } else {
             self.counters.raw_dropped.fetch_add(1, Ordering::Relaxed);
@@ -170,6 +193,9 @@ impl SinkFeed {
 
     /// Hands a copy of an estimate on (unless decimated); never waits, never allocates.
     pub(crate) fn estimate(&mut self, e: &ShapeRecord) {
+        if !self.wants_estimates {
+            return;
+        }
         if let Some(p) = self.period {
             let t = e.sample.host_time;
             if self.last.is_some_and(|l| t.saturating_duration_since(l) < p) {
@@ -183,15 +209,14 @@ impl SinkFeed {
             return;
         };
         rec.copy_from(e, self.wants_true_shape, self.wants_frames);
-        match self.ring.push(Item::ShapeRecord(rec)) {
+        match self.ring.push(rec) {
             Ok(()) => {
                 self.counters.estimates.fetch_add(1, Ordering::Relaxed);
             }
-            Err(Item::ShapeRecord(rec)) => {
+            Err(rec) => {
                 let _ = self.free.push(rec);
                 self.counters.dropped.fetch_add(1, Ordering::Relaxed);
             }
-            Err(Item::Raw(_)) => unreachable!("pushed an estimate"),
         }
     }
 
@@ -219,7 +244,7 @@ fn failed(name: &str, counters: &SinkCounters, e: SinkError) -> String {
 
 /// A sink running on its thread.
 pub(crate) struct SinkThread {
-    handle: JoinHandle<(Option<String>, SinkReport, Histogram<u64>)>,
+    handle: JoinHandle<SinkOutcome>,
     counters: Arc<SinkCounters>,
     done: Arc<AtomicBool>,
     name: String,
@@ -250,7 +275,10 @@ pub(crate) fn start(
         .map(|hz| Duration::from_secs_f64(1.0 / hz));
     // A decimated sink needs only a few records in flight.
     let pool = if period.is_some() { 64.min(capacity) } else { capacity };
-    let ring: Arc<ArrayQueue<Item>> = Arc::new(ArrayQueue::new(capacity * if wants_raw { 2 } else { 1 }));
+    let ring: Arc<ArrayQueue<Box<ShapeRecord>>> = Arc::new(ArrayQueue::new(capacity));
+    let raw_ring = wants_raw.then(|| Arc::new(ArrayQueue::new((capacity * RAW_RING_FACTOR).min(MAX_RING))));
+    let wants_estimates = sink.wants_estimates();
+    let sheds = sink.sheds_estimates();
     let room = RecordRoom {
         max_points,
         true_points: wants_true_shape.then_some(true_points),
@@ -264,8 +292,9 @@ pub(crate) fn start(
     let done = Arc::new(AtomicBool::new(false));
     let handle = {
         let name = name.clone();
-        let (ring, free, counters, done) = (
+        let (ring, raw_ring, free, counters, done) = (
             Arc::clone(&ring),
+            raw_ring.clone(),
             Arc::clone(&free),
             Arc::clone(&counters),
             Arc::clone(&done),
@@ -277,6 +306,8 @@ pub(crate) fn start(
                     sink,
                     name,
                     ring,
+                    raw_ring,
+                    sheds,
                     free,
                     counters,
                     done,
@@ -290,10 +321,11 @@ pub(crate) fn start(
     };
     let feed = SinkFeed {
         ring,
+        raw_ring,
         free,
         counters: Arc::clone(&counters),
         thread: handle.thread().clone(),
-        wants_raw,
+        wants_estimates,
         wants_true_shape,
         wants_frames,
         period,
@@ -360,12 +392,16 @@ impl RecordRoom {
     }
 }
 
-/// A sink's thread: hands the ring's items to the sink, oldest first, returns each record
-/// to the pool, and ticks the sink at least every [`TICK`].
+/// A sink's thread: hands the rings' items to the sink, oldest first (raw samples first,
+/// and each estimate after its own raw sample), returns each record to the pool, and ticks
+/// the sink at least every [`TICK`].
 struct SinkLoop {
     sink: Box<dyn Sink>,
     name: String,
-    ring: Arc<ArrayQueue<Item>>,
+    ring: Arc<ArrayQueue<Box<ShapeRecord>>>,
+    raw_ring: Option<Arc<ArrayQueue<WrenchSample>>>,
+    /// [`Sink::sheds_estimates`].
+    sheds: bool,
     free: Arc<ArrayQueue<Box<ShapeRecord>>>,
     counters: Arc<SinkCounters>,
     done: Arc<AtomicBool>,
@@ -376,9 +412,9 @@ struct SinkLoop {
 }
 
 impl SinkLoop {
-    /// Runs until told to finish with the ring empty, then finishes the sink; returns its
-    /// error (the first), its report and the publication latencies.
-    fn run(mut self) -> (Option<String>, SinkReport, Histogram<u64>) {
+    /// Runs until told to finish with the rings empty, then finishes the sink; returns its
+    /// error (the first), its report, the publication latencies and its thread's CPU time.
+    fn run(mut self) -> SinkOutcome {
         let mut last_tick = Instant::now();
         loop {
             let finishing = self.done.load(Ordering::Acquire);
@@ -391,7 +427,7 @@ impl SinkLoop {
                     self.error = Some(failed(&self.name, &self.counters, e));
                 }
             }
-            if finishing && self.ring.is_empty() {
+            if finishing && self.ring.is_empty() && self.raw_ring.as_ref().is_none_or(|r| r.is_empty()) {
                 break;
             }
             if !any {
@@ -401,12 +437,18 @@ impl SinkLoop {
         self.finish()
     }
 
-    /// Writes the ring's items until it is empty or a tick is due; true when it held any.
-    fn drain(&mut self, last_tick: Instant) -> bool {
+    /// Writes the raw samples waiting, until none is left or a tick is due; true when any.
+    fn drain_raw(&mut self, last_tick: Instant) -> bool {
+        let Some(raw) = self.raw_ring.clone() else {
+            return false;
+        };
         let mut any = false;
-        while let Some(item) = self.ring.pop() {
+        while let Some(s) = raw.pop() {
             any = true;
-            self.write(item);
+            if self.error.is_none() {
+                let r = self.sink.raw(&s);
+                self.done_one(r);
+            }
             if last_tick.elapsed() >= TICK {
                 break;
             }
@@ -414,46 +456,63 @@ impl SinkLoop {
         any
     }
 
-    /// Hands one item to the sink (unless it failed before), counts it written, times an
-    /// estimate's publication, and returns its record to the pool.
-    fn write(&mut self, item: Item) {
-        let result = match &item {
-            Item::Raw(s) => {
-                if self.error.is_none() {
-                    self.sink.raw(s)
-                } else {
-                    Ok(())
-                }
+    /// True when estimates are to be shed: the sink sheds them, and it is behind by more
+    /// than its estimate ring on the raw samples alone (an eighth of the raw ring), or its
+    /// estimate ring is three quarters full. So an estimate follows its raw sample by at
+    /// most about two rings of samples (`replay` holds 65536).
+    fn under_load(&self) -> bool {
+        self.sheds
+            && (self
+                .raw_ring
+                .as_ref()
+                .is_some_and(|r| r.len() > r.capacity() / RAW_RING_FACTOR)
+                || self.ring.len() > self.ring.capacity() / 4 * 3)
+    }
+
+    /// Writes the rings' items until both are empty or a tick is due; true when they held any.
+    fn drain(&mut self, last_tick: Instant) -> bool {
+        let mut any = self.drain_raw(last_tick);
+        while last_tick.elapsed() < TICK {
+            let Some(e) = self.ring.pop() else { break };
+            any = true;
+            // Its raw sample was pushed before it: written before it.
+            while self.drain_raw(last_tick) && last_tick.elapsed() < TICK {}
+            if self.under_load() {
+                self.counters.shed.fetch_add(1, Ordering::Relaxed);
+            } else {
+                self.write(&e);
             }
-            Item::ShapeRecord(e) => {
-                let r = if self.error.is_none() {
-                    self.sink.estimate(e)
-                } else {
-                    Ok(())
-                };
-                if r.is_ok() && self.error.is_none() {
-                    let ns = Instant::now().saturating_duration_since(e.sample.read_time).as_nanos();
-                    self.published.saturating_record((ns as u64).max(1));
-                }
-                r
-            }
-        };
-        if result.is_ok() && self.error.is_none() {
-            self.counters.written.fetch_add(1, Ordering::Relaxed);
-        }
-        if let Item::ShapeRecord(e) = item {
             let _ = self.free.push(e);
         }
-        if let Err(e) = result
-            && self.error.is_none()
-        {
-            self.error = Some(failed(&self.name, &self.counters, e));
+        any
+    }
+
+    /// Counts one item written, or the sink's first error.
+    fn done_one(&mut self, result: Result<(), SinkError>) {
+        match result {
+            Ok(()) => {
+                self.counters.written.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(e) => self.error = Some(failed(&self.name, &self.counters, e)),
         }
+    }
+
+    /// Hands one estimate to the sink (unless it failed before) and times its publication.
+    fn write(&mut self, e: &ShapeRecord) {
+        if self.error.is_some() {
+            return;
+        }
+        let r = self.sink.estimate(e);
+        if r.is_ok() {
+            let ns = Instant::now().saturating_duration_since(e.sample.read_time).as_nanos();
+            self.published.saturating_record((ns as u64).max(1));
+        }
+        self.done_one(r);
     }
 
     /// Closes the sink: its report, or its error when it fails to close (a sink that
     /// failed before is still closed, and its first error is the one reported).
-    fn finish(mut self) -> (Option<String>, SinkReport, Histogram<u64>) {
+    fn finish(mut self) -> SinkOutcome {
         let report = if self.error.is_none() {
             match self.sink.finish() {
                 Ok(r) => r,
@@ -465,8 +524,29 @@ impl SinkLoop {
         } else {
             self.sink.finish().unwrap_or_default()
         };
-        (self.error, report, self.published)
+        SinkOutcome {
+            error: self.error,
+            report,
+            published: self.published,
+            cpu: thread_cpu_time(),
+        }
     }
+}
+
+/// What a sink's thread hands back when it ends.
+struct SinkOutcome {
+    error: Option<String>,
+    report: SinkReport,
+    published: Histogram<u64>,
+    cpu: Option<Duration>,
+}
+
+/// The CPU time the calling thread has taken (user and system), if the system says.
+fn thread_cpu_time() -> Option<Duration> {
+    let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec, which `t` is.
+    let ok = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) } == 0;
+    (ok && t.tv_sec >= 0).then(|| Duration::new(t.tv_sec as u64, t.tv_nsec as u32))
 }
 
 impl SinkThread {
@@ -503,10 +583,15 @@ impl SinkThread {
             thread::sleep(Duration::from_millis(2));
         }
         let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
-        let (error, report, published) = if self.handle.is_finished() {
+        let (error, report, published, cpu) = if self.handle.is_finished() {
             match self.handle.join() {
-                Ok((e, r, h)) => (e, r, Some(h)),
-                Err(_) => (Some("the sink's thread panicked".into()), SinkReport::default(), None),
+                Ok(o) => (o.error, o.report, Some(o.published), o.cpu),
+                Err(_) => (
+                    Some("the sink's thread panicked".into()),
+                    SinkReport::default(),
+                    None,
+                    None,
+                ),
             }
         } else {
             let waiting = self.handle_len_hint();
@@ -517,6 +602,7 @@ impl SinkThread {
                 )),
                 SinkReport::default(),
                 None,
+                None,
             )
         };
         SinkSummary {
@@ -526,6 +612,8 @@ impl SinkThread {
             estimates: load(&self.counters.estimates),
             dropped: load(&self.counters.dropped),
             decimated: load(&self.counters.decimated),
+            shed: load(&self.counters.shed),
+            cpu,
             published: published.as_ref().map(Percentiles::of).unwrap_or_default(),
             published_histogram: published,
             error,
@@ -536,6 +624,97 @@ impl SinkThread {
     fn handle_len_hint(&self) -> u64 {
         let c = &self.counters;
         let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
-        (load(&c.raw) + load(&c.estimates)).saturating_sub(load(&c.written))
+        (load(&c.raw) + load(&c.estimates)).saturating_sub(load(&c.written) + load(&c.shed))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::BaseWrench;
+    use std::sync::Mutex;
+
+    /// A sink that takes a millisecond per estimate and writes raw samples at once,
+    /// keeping the order it was handed them.
+    struct Slow {
+        order: Arc<Mutex<Vec<(bool, u64)>>>,
+        sheds: bool,
+    }
+
+    impl Sink for Slow {
+        fn name(&self) -> &str {
+            "slow"
+        }
+        fn wants_raw(&self) -> bool {
+            true
+        }
+        fn sheds_estimates(&self) -> bool {
+            self.sheds
+        }
+        fn finish_within(&self) -> Duration {
+            Duration::from_secs(60)
+        }
+        fn raw(&mut self, s: &WrenchSample) -> Result<(), SinkError> {
+            self.order.lock().unwrap().push((true, s.sequence));
+            Ok(())
+        }
+        fn estimate(&mut self, e: &ShapeRecord) -> Result<(), SinkError> {
+            thread::sleep(Duration::from_millis(1));
+            self.order.lock().unwrap().push((false, e.sample.sequence));
+            Ok(())
+        }
+    }
+
+    /// Feeds `n` samples with their estimates as fast as it can to a [`Slow`] sink with a
+    /// ring of 4096 (raw ring 32768: every raw sample fits, whatever the scheduling).
+    fn feed(n: u64, sheds: bool) -> (SinkSummary, Vec<(bool, u64)>) {
+        let order = Arc::new(Mutex::new(Vec::new()));
+        let sink = Slow {
+            order: Arc::clone(&order),
+            sheds,
+        };
+        let (mut feed, thread) = start(Box::new(sink), 4096, 3, 0, 0, false, false).unwrap();
+        let mut e = ShapeRecord::with_capacity(2);
+        for i in 0..n {
+            e.sample = WrenchSample {
+                sequence: i,
+                ..WrenchSample::at(Instant::now(), BaseWrench::from_array([0.0; 6]))
+            };
+            feed.raw(&e.sample);
+            feed.estimate(&e);
+            feed.wake();
+        }
+        let summary = thread.join();
+        let order = order.lock().unwrap().clone();
+        (summary, order)
+    }
+
+    #[test]
+    fn under_load_a_shedding_sink_keeps_every_raw_sample_and_sheds_estimates() {
+        let n = 20_000;
+        let (k, order) = feed(n, true);
+        assert_eq!((k.raw, k.raw_dropped), (n, 0));
+        assert!(k.shed > 0, "{k:?}");
+        assert_eq!(k.estimates + k.dropped, n, "{k:?}");
+        let written: Vec<u64> = order.iter().filter(|(raw, _)| !raw).map(|(_, s)| *s).collect();
+        assert_eq!(written.len() as u64 + k.shed, k.estimates, "{k:?}");
+        // Every raw sample, in order, and each estimate after its own raw sample.
+        let raws: Vec<u64> = order.iter().filter(|(raw, _)| *raw).map(|(_, s)| *s).collect();
+        assert_eq!(raws, (0..n).collect::<Vec<_>>());
+        let mut seen = 0;
+        for (raw, s) in &order {
+            if *raw {
+                seen = s + 1;
+            } else {
+                assert!(*s < seen, "estimate {s} before its raw sample");
+            }
+        }
+    }
+
+    #[test]
+    fn a_sink_that_does_not_shed_writes_every_estimate_it_holds() {
+        let (k, order) = feed(500, false);
+        assert_eq!((k.raw, k.raw_dropped, k.shed, k.dropped), (500, 0, 0, 0), "{k:?}");
+        assert_eq!(order.iter().filter(|(raw, _)| !raw).count(), 500);
     }
 }

@@ -269,8 +269,23 @@ fn sink_lines(f: &mut std::fmt::Formatter<'_>, k: &SinkSummary) -> std::fmt::Res
     if k.decimated > 0 {
         parts.push(format!("{} decimated", k.decimated));
     }
+    if k.shed > 0 {
+        parts.push(format!("{} shed under load (the raw samples kept)", k.shed));
+    }
     if k.dropped > 0 {
         parts.push(format!("{} DROPPED (ring full)", k.dropped));
+    }
+    if let Some(cpu) = k.cpu {
+        let n = k.raw.max(k.estimates);
+        parts.push(format!(
+            "CPU {:.3} s{}",
+            cpu.as_secs_f64(),
+            if n > 0 {
+                format!(" ({} a sample)", us(cpu.as_nanos() as f64 / n as f64))
+            } else {
+                String::new()
+            }
+        ));
     }
     writeln!(f, "  sink {}: {}", k.name, parts.join(", "))?;
     if k.published.count > 0 {

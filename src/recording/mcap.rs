@@ -1,34 +1,39 @@
 //! Recordings as MCAP (`rodshape run --record FILE.mcap`), for Foxglove and for
 //! `rodshape replay` and `rodshape calibrate`. Chunks are zstd-compressed (readers
-//! decompress them; `mcap` and Foxglove do). Every message is JSON with a JSON-schema:
+//! decompress them; `mcap` and Foxglove do). The per-sample messages are binary: ROS 2's
+//! CDR for rodshape's own ([`super::cdr`]), protobuf for Foxglove's schemas
+//! ([`crate::foxglove_msgs`]); the header, once, is JSON:
 //!
-//! | topic | schema | what |
+//! | topic | schema (encoding) | what |
 //! |---|---|---|
-//! | `/rodshape/header` | `rodshape.RecordingHeader` | once: the rod (TOML), the budget, the start time |
-//! | `/wrench` | `rodshape.WrenchStamped` | every raw sample, laid out as geometry_msgs/msg/WrenchStamped (`header.stamp.sec`/`nanosec`, `header.frame_id`, `wrench.force`, `wrench.torque`), with seq, host time, sensor time, status |
-//! | `/shape` | `rodshape.Shape` | every published estimate: positions (base frame), scheme, segments, compute time, flags |
-//! | `/shape/scene` | `foxglove.SceneUpdate` | the centreline as a line strip, the base wrench as arrows, the true tip as a sphere, for the 3-D panel |
-//! | `/shape/tip` | `foxglove.PoseInFrame` | the tip pose |
-//! | `/tf` | `foxglove.FrameTransforms` | once at the start: the base frame in the sensor's frame (the calibration's mounting), when the recorder was given it |
+//! | `/rodshape/header` | `rodshape.RecordingHeader` (JSON) | once: the rod (TOML), the budget, the start time |
+//! | `/wrench` | `rodshape/msg/WrenchSample` (CDR) | every raw sample: `std_msgs/Header`, seq, host time, sensor time, status, `geometry_msgs/Wrench` |
+//! | `/shape` | `rodshape/msg/Shape` (CDR) | every recorded estimate: positions (base frame), scheme, segments, compute time, flags, and what the run published with it |
+//! | `/shape/scene` | `foxglove.SceneUpdate` (protobuf) | the centreline as a line strip, base and tip axes, the base wrench as arrows, the true tip as a sphere, for the 3-D panel |
+//! | `/shape/tip` | `foxglove.PoseInFrame` (protobuf) | the tip pose |
+//! | `/tf` | `foxglove.FrameTransforms` (protobuf) | once at the start: the base frame in the sensor's frame (the calibration's mounting), when the recorder was given it |
 //!
-//! Numbers are written so that they parse back to the same f64: a replay of the
-//! `/wrench` stream reproduces `/shape` bit for bit.
+//! Numbers are written as their bits: a replay of the `/wrench` stream reproduces `/shape`
+//! bit for bit. The reader also reads the JSON encoding of `/wrench` and `/shape` that
+//! rodshape wrote before 2026-12-24.
 
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::Path;
 
+use foxglove::Encode;
+use foxglove::messages::{FrameTransforms, PoseInFrame, SceneUpdate};
 use glam::{DMat3, DQuat, DVec3};
 use mcap::records::MessageHeader;
-use serde_json::{Value, json};
+use serde_json::Value;
 
 use super::mcap_reader::{Damage, McapReader, Source, Topic};
-use super::{Item, RecordedShape, RecordedWrench, Recording, chain};
-use crate::output::{Clock, ShapeRecord, flags};
+use super::{Item, RecordedShape, RecordedWrench, Recording, cdr, chain};
+use crate::output::{Clock, ShapeRecord};
 use crate::sensor::WrenchSample;
 
 /// The frame every shape is in.
-pub const FRAME_ID: &str = "base";
+pub const FRAME_ID: &str = crate::foxglove_msgs::BASE_FRAME;
 
 /// Why a recording could not be written or read.
 #[derive(Debug, thiserror::Error)]
@@ -70,78 +75,14 @@ pub mod topics {
     pub const TF: &str = "/tf";
 }
 
-const VEC3_SCHEMA: &str =
-    r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#;
-const TIME_SCHEMA: &str = r#"{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}}"#;
-const ROS_TIME_SCHEMA: &str =
-    r#"{"type":"object","properties":{"sec":{"type":"integer"},"nanosec":{"type":"integer"}}}"#;
-const QUAT_SCHEMA: &str = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}"#;
-
 fn schema_header() -> String {
     r#"{"title":"rodshape.RecordingHeader","type":"object","properties":{"format":{"type":"string"},"version":{"type":"integer"},"rod":{"type":"string","description":"rod file (TOML)"},"budget_ns":{"type":"number"},"start_unix":{"type":"number"}}}"#.to_owned()
-}
-
-fn schema_wrench() -> String {
-    format!(
-        r#"{{"title":"rodshape.WrenchStamped","description":"base wrench (what the rod applies to its base, base frame, moment about p0), N and N·m; laid out as geometry_msgs/msg/WrenchStamped","type":"object","properties":{{"header":{{"type":"object","properties":{{"stamp":{ROS_TIME_SCHEMA},"frame_id":{{"type":"string"}}}}}},"seq":{{"type":"integer"}},"host_time":{{"type":"number","description":"Unix s"}},"sensor_time":{{"type":["integer","null"]}},"status":{{"type":"integer"}},"wrench":{{"type":"object","properties":{{"force":{VEC3_SCHEMA},"torque":{VEC3_SCHEMA}}}}}}}}}"#
-    )
-}
-
-fn schema_shape() -> String {
-    format!(
-        r#"{{"title":"rodshape.Shape","description":"estimated centreline p_0..p_n, m, base frame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"seq":{{"type":"integer"}},"scheme":{{"type":"string"}},"segments":{{"type":"integer"}},"compute_ns":{{"type":"integer"}},"flags":{{"type":"array","items":{{"type":"string"}}}},"positions":{{"type":"array","items":{VEC3_SCHEMA}}},"wrench":{{"type":"array","items":{{"type":"number"}},"description":"fx, fy, fz, mx, my, mz of its sample"}},"tip":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}},"true_tip":{VEC3_SCHEMA},"gravity":{VEC3_SCHEMA},"base_pose_t":{{"type":["number","null"],"description":"the sender's time of the base orientation it was estimated under, s"}},"error_estimate":{{"type":["number","null"],"description":"its own tip error (run --error-estimate), m; null: no bound"}},"internal":{{"type":"array","description":"per point: arc length s (m), internal force (N) and moment (N·m) in the base frame, axial, bending and surface strain","items":{{"type":"object"}}}}}}}}"#
-    )
-}
-
-fn schema_pose_in_frame() -> String {
-    format!(
-        r#"{{"title":"foxglove.PoseInFrame","type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"pose":{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}}}}}}"#
-    )
-}
-
-fn schema_frame_transforms() -> String {
-    format!(
-        r#"{{"title":"foxglove.FrameTransforms","type":"object","properties":{{"transforms":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME_SCHEMA},"parent_frame_id":{{"type":"string"}},"child_frame_id":{{"type":"string"}},"translation":{VEC3_SCHEMA},"rotation":{QUAT_SCHEMA}}}}}}}}}}}"#
-    )
-}
-
-fn schema_scene_update() -> String {
-    let color = r#"{"type":"object","properties":{"r":{"type":"number"},"g":{"type":"number"},"b":{"type":"number"},"a":{"type":"number"}}}"#;
-    let pose = format!(r#"{{"type":"object","properties":{{"position":{VEC3_SCHEMA},"orientation":{QUAT_SCHEMA}}}}}"#);
-    format!(
-        r#"{{"title":"foxglove.SceneUpdate","type":"object","properties":{{"deletions":{{"type":"array"}},"entities":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME_SCHEMA},"frame_id":{{"type":"string"}},"id":{{"type":"string"}},"lifetime":{TIME_SCHEMA},"frame_locked":{{"type":"boolean"}},"metadata":{{"type":"array"}},"arrows":{{"type":"array"}},"cubes":{{"type":"array"}},"spheres":{{"type":"array","items":{{"type":"object","properties":{{"pose":{pose},"size":{VEC3_SCHEMA},"color":{color}}}}}}},"cylinders":{{"type":"array"}},"lines":{{"type":"array","items":{{"type":"object","properties":{{"type":{{"type":"integer","description":"0 line strip"}},"pose":{pose},"thickness":{{"type":"number"}},"scale_invariant":{{"type":"boolean"}},"points":{{"type":"array","items":{VEC3_SCHEMA}}},"color":{color},"colors":{{"type":"array"}},"indices":{{"type":"array"}}}}}}}},"triangles":{{"type":"array"}},"texts":{{"type":"array"}},"models":{{"type":"array"}}}}}}}}}}}}"#
-    )
-}
-
-/// The names of an estimate's uncertainty sources (`output::Uncertainty::sources`).
-fn source_names(bits: u8) -> Vec<&'static str> {
-    use crate::output::Uncertainty;
-    [(Uncertainty::WRENCH, "wrench"), (Uncertainty::STIFFNESS, "stiffness")]
-        .into_iter()
-        .filter(|(b, _)| bits & b != 0)
-        .map(|(_, n)| n)
-        .collect()
-}
-
-fn stamp(unix: f64) -> Value {
-    let sec = unix.floor();
-    let nsec = ((unix - sec) * 1e9).round().min(999_999_999.0);
-    json!({"sec": sec as i64, "nsec": nsec as u32})
-}
-
-fn xyz(v: DVec3) -> Value {
-    json!({"x": v.x, "y": v.y, "z": v.z})
 }
 
 /// The tip orientation as MCAP writes it (a unit quaternion from the rotation).
 pub fn quaternion(m: DMat3) -> [f64; 4] {
     let q = DQuat::from_mat3(&m).normalize();
     [q.x, q.y, q.z, q.w]
-}
-
-fn quat(m: DMat3) -> Value {
-    let q = DQuat::from_mat3(&m).normalize();
-    json!({"x": q.x, "y": q.y, "z": q.z, "w": q.w})
 }
 
 fn nanos(unix: f64) -> u64 {
@@ -157,6 +98,49 @@ struct Channels {
     tf: u16,
 }
 
+/// How a recording is compressed: zstd at [`Compression::level`] in chunks of
+/// [`Compression::chunk_bytes`] before compression (docs/daemon.md, "Recording", says how
+/// they were chosen).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Compression {
+    /// zstd's level (1 fastest).
+    pub level: u32,
+    /// A chunk's size before compression, bytes (the recorder also ends one every second).
+    pub chunk_bytes: u64,
+}
+
+impl Compression {
+    /// What the recorder uses.
+    pub const DEFAULT: Self = Self {
+        level: 1,
+        chunk_bytes: 1 << 20,
+    };
+}
+
+/// Each topic with its schema and message encoding, in the order of [`Channels`].
+fn channel_schemas() -> [(&'static str, foxglove::Schema, &'static str); 6] {
+    fn protobuf<T: Encode>() -> foxglove::Schema {
+        T::get_schema().expect("the foxglove crate's schemas carry their descriptors")
+    }
+    let ros2msg = |name: &str, text: String| foxglove::Schema::new(name, "ros2msg", text.into_bytes());
+    [
+        (
+            topics::HEADER,
+            foxglove::Schema::new("rodshape.RecordingHeader", "jsonschema", schema_header().into_bytes()),
+            "json",
+        ),
+        (
+            topics::WRENCH,
+            ros2msg(cdr::WRENCH_SAMPLE, cdr::wrench_sample_msg()),
+            "cdr",
+        ),
+        (topics::SHAPE, ros2msg(cdr::SHAPE, cdr::shape_msg()), "cdr"),
+        (topics::SCENE, protobuf::<SceneUpdate>(), "protobuf"),
+        (topics::TIP, protobuf::<PoseInFrame>(), "protobuf"),
+        (topics::TF, protobuf::<FrameTransforms>(), "protobuf"),
+    ]
+}
+
 /// Writes a recording as MCAP.
 pub struct McapRecorder {
     writer: Option<mcap::Writer<BufWriter<std::fs::File>>>,
@@ -165,6 +149,9 @@ pub struct McapRecorder {
     sequence: u32,
     buf: Vec<u8>,
     too_long: u64,
+    rod_length: Option<f64>,
+    wrench_msg: cdr::WrenchSampleMsg,
+    shape_msg: cdr::ShapeMsg,
 }
 
 impl McapRecorder {
@@ -181,11 +168,16 @@ impl McapRecorder {
             start_unix,
             gravity: None,
         };
-        Self::new(file, path, &header)
+        Self::new(file, path, &header, Compression::DEFAULT)
     }
 
-    /// Writes the header to `file`, the file at `path`.
-    pub fn new(file: std::fs::File, path: &Path, header: &super::Header<'_>) -> Result<Self, McapRecordError> {
+    /// Writes the header to `file`, the file at `path`, and compresses with `compression`.
+    pub fn new(
+        file: std::fs::File,
+        path: &Path,
+        header: &super::Header<'_>,
+        compression: Compression,
+    ) -> Result<Self, McapRecordError> {
         let start_unix = header.start_unix;
         let shown = path.display().to_string();
         let err = |e: &dyn std::error::Error| McapRecordError::Io {
@@ -194,24 +186,30 @@ impl McapRecorder {
         };
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            .compression_level(compression.level)
+            .chunk_size(Some(compression.chunk_bytes))
             .profile("")
             .library(concat!("rodshape ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
             .map_err(|e| err(&e))?;
         let none = BTreeMap::new();
-        let mut channel = |topic: &str, name: &str, schema: String| -> Result<u16, McapRecordError> {
-            let id = writer
-                .add_schema(name, "jsonschema", schema.as_bytes())
+        let mut ids = [0u16; 6];
+        for (id, (topic, schema, message_encoding)) in ids.iter_mut().zip(channel_schemas()) {
+            let schema = writer
+                .add_schema(&schema.name, &schema.encoding, &schema.data)
                 .map_err(|e| err(&e))?;
-            writer.add_channel(id, topic, "json", &none).map_err(|e| err(&e))
-        };
+            *id = writer
+                .add_channel(schema, topic, message_encoding, &none)
+                .map_err(|e| err(&e))?;
+        }
+        let [header_id, wrench, shape, scene, tip, tf] = ids;
         let channels = Channels {
-            header: channel(topics::HEADER, "rodshape.RecordingHeader", schema_header())?,
-            wrench: channel(topics::WRENCH, "rodshape.WrenchStamped", schema_wrench())?,
-            shape: channel(topics::SHAPE, "rodshape.Shape", schema_shape())?,
-            scene: channel(topics::SCENE, "foxglove.SceneUpdate", schema_scene_update())?,
-            tip: channel(topics::TIP, "foxglove.PoseInFrame", schema_pose_in_frame())?,
-            tf: channel(topics::TF, "foxglove.FrameTransforms", schema_frame_transforms())?,
+            header: header_id,
+            wrench,
+            shape,
+            scene,
+            tip,
+            tf,
         };
         let mut rec = Self {
             writer: Some(writer),
@@ -220,23 +218,24 @@ impl McapRecorder {
             sequence: 0,
             buf: Vec::with_capacity(16 * 1024),
             too_long: 0,
+            rod_length: crate::rod::Rod::from_toml_str(header.rod_toml).ok().map(|r| r.length),
+            wrench_msg: cdr::WrenchSampleMsg::default(),
+            shape_msg: cdr::ShapeMsg::default(),
         };
         let mut json = header.json();
         if let Some(o) = json.as_object_mut() {
             o.remove("type");
         }
-        rec.write(rec.channels.header, start_unix, &json)?;
+        rec.buf.clear();
+        serde_json::to_writer(&mut rec.buf, &json).map_err(|e| rec.encoding_failed("the header", e))?;
+        rec.write(rec.channels.header, start_unix)?;
         // On disk at once: a recording killed in its first second still has its header.
         rec.flush()?;
         Ok(rec)
     }
 
-    fn write(&mut self, channel: u16, unix: f64, value: &Value) -> Result<(), McapRecordError> {
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, value).map_err(|e| McapRecordError::Io {
-            path: self.path.clone(),
-            message: chain(&e),
-        })?;
+    /// Writes `self.buf` as one message on `channel` at `unix`.
+    fn write(&mut self, channel: u16, unix: f64) -> Result<(), McapRecordError> {
         if self.buf.len() as u64 > super::MAX_LINE_BYTES {
             self.too_long += 1;
             return Ok(());
@@ -259,17 +258,27 @@ impl McapRecorder {
             })
     }
 
+    fn encoding_failed(&self, what: &str, message: impl std::fmt::Display) -> McapRecordError {
+        McapRecordError::Io {
+            path: self.path.clone(),
+            message: format!("cannot encode {what}: {message}"),
+        }
+    }
+
+    /// Writes a Foxglove message (protobuf) on `channel` at `unix`.
+    fn write_protobuf<T: Encode>(&mut self, channel: u16, unix: f64, msg: &T) -> Result<(), McapRecordError> {
+        self.buf.clear();
+        msg.encode(&mut self.buf)
+            .map_err(|e| self.encoding_failed("a Foxglove message", e))?;
+        self.write(channel, unix)
+    }
+
     /// One raw sample.
     pub fn wrench(&mut self, s: &WrenchSample, clock: &Clock) -> Result<(), McapRecordError> {
         let unix = clock.unix(s.host_time);
-        let w = s.wrench.to_array();
-        let t = stamp(unix);
-        let msg = json!({
-            "header": {"stamp": {"sec": t["sec"], "nanosec": t["nsec"]}, "frame_id": FRAME_ID},
-            "seq": s.sequence, "host_time": unix, "sensor_time": s.sensor_time_us, "status": s.status.0,
-            "wrench": {"force": {"x": w[0], "y": w[1], "z": w[2]}, "torque": {"x": w[3], "y": w[4], "z": w[5]}},
-        });
-        self.write(self.channels.wrench, unix, &msg)
+        self.wrench_msg.fill(s, unix);
+        cdr::encode(&self.wrench_msg, &mut self.buf).map_err(|e| self.encoding_failed("a raw sample", e))?;
+        self.write(self.channels.wrench, unix)
     }
 
     /// The frame `child` (the base) in `parent` at `unix`, on `/tf`:
@@ -278,28 +287,28 @@ impl McapRecorder {
         &mut self,
         parent: &str,
         child: &str,
-        (rotation, translation): (DMat3, DVec3),
+        base_in_parent: (DMat3, DVec3),
         unix: f64,
     ) -> Result<(), McapRecordError> {
-        let msg = json!({"transforms": [{
-            "timestamp": stamp(unix), "parent_frame_id": parent, "child_frame_id": child,
-            "translation": xyz(translation), "rotation": quat(rotation),
-        }]});
-        self.write(self.channels.tf, unix, &msg)
+        let msg = crate::foxglove_msgs::frame_transforms(parent, child, base_in_parent, unix);
+        self.write_protobuf(self.channels.tf, unix, &msg)
     }
 
-    /// One published estimate: the shape, the scene line strip and the tip pose.
+    /// One published estimate: the shape, the scene and the tip pose.
     pub fn shape(&mut self, e: &ShapeRecord, unix: f64) -> Result<(), McapRecordError> {
-        let tip = e.positions.last().copied().unwrap_or(DVec3::ZERO);
-        let shape = shape_message(e, unix, tip);
-        self.write(self.channels.shape, unix, &shape)?;
-        let scene = scene_message(e, unix, &shape["positions"]);
-        self.write(self.channels.scene, unix, &scene)?;
-        let pose = json!({
-            "timestamp": stamp(unix), "frame_id": FRAME_ID,
-            "pose": {"position": xyz(tip), "orientation": shape["tip"]["orientation"]},
+        self.shape_msg.fill(e, unix);
+        cdr::encode(&self.shape_msg, &mut self.buf).map_err(|e| self.encoding_failed("a shape", e))?;
+        self.write(self.channels.shape, unix)?;
+        // The scene sized for the rod (its header's), or for the estimate's own length.
+        let length = self.rod_length.unwrap_or_else(|| {
+            e.positions
+                .windows(2)
+                .map(|w| w[0].distance(w[1]))
+                .sum::<f64>()
+                .max(1e-3)
         });
-        self.write(self.channels.tip, unix, &pose)
+        self.write_protobuf(self.channels.scene, unix, &crate::foxglove_msgs::scene(e, unix, length))?;
+        self.write_protobuf(self.channels.tip, unix, &crate::foxglove_msgs::tip_pose(e, unix))
     }
 
     /// Messages longer than a reader takes ([`super::MAX_LINE_BYTES`]), not written.
@@ -328,125 +337,6 @@ impl McapRecorder {
         }
         Ok(())
     }
-}
-
-/// The shape channel's message of an estimate (`tip` its last point): what the JSON line
-/// of the estimate holds, in Foxglove's field names.
-fn shape_message(e: &ShapeRecord, unix: f64, tip: DVec3) -> Value {
-    let points: Vec<Value> = e.positions.iter().map(|p| xyz(*p)).collect();
-    let names: Vec<&str> = flags::NAMES
-        .iter()
-        .filter(|(bit, _)| e.flags & bit != 0)
-        .map(|(_, n)| *n)
-        .collect();
-    let mut shape = json!({
-        "timestamp": stamp(unix), "frame_id": FRAME_ID, "seq": e.sample.sequence,
-        "scheme": e.scheme.name(), "segments": e.segments, "compute_ns": e.compute_ns,
-        "flags": names, "positions": points, "wrench": e.sample.wrench.to_array(),
-        "tip": {"position": xyz(tip), "orientation": quat(e.tip_rotation)},
-    });
-    if let Some(t) = e.true_tip {
-        shape["true_tip"] = xyz(t);
-    }
-    if let Some(u) = &e.uncertainty {
-        let rows = |m: &DMat3| crate::uncertainty::rows(m).to_vec();
-        shape["position_covariances"] = e.position_covariances.iter().map(|c| json!(rows(c))).collect();
-        shape["tip"]["position_covariance"] = json!(rows(e.position_covariances.last().unwrap_or(&DMat3::ZERO)));
-        shape["tip"]["rotation_covariance"] = json!(rows(&u.tip_rotation_covariance));
-        shape["tip"]["sigma"] = json!(u.tip_sigma.is_finite().then_some(u.tip_sigma));
-        shape["uncertainty"] = json!({"method": u.method, "sources": source_names(u.sources)});
-    }
-    if let Some(g) = e.gravity {
-        shape["gravity"] = xyz(g);
-        shape["base_pose_t"] = json!(e.base_pose_t);
-    }
-    if let Some(x) = e.error_estimate {
-        // Infinite (no bound) is null, as on the JSON lines.
-        shape["error_estimate"] = json!(x.is_finite().then_some(x));
-    }
-    if !e.internal.is_empty() {
-        shape["internal"] = e
-            .internal
-            .iter()
-            .map(|l| {
-                json!({"s": l.arc_length, "force": xyz(l.force), "moment": xyz(l.moment),
-                    "axial_strain": l.axial_strain, "bending_strain": l.bending_strain,
-                    "surface_strain": l.surface_strain})
-            })
-            .collect();
-    }
-    shape
-}
-
-/// The scene channel's message of an estimate: the rod as a line strip through `points`,
-/// the true tip and the uncertainty ellipsoids as spheres, the base wrench as arrows.
-fn scene_message(e: &ShapeRecord, unix: f64, points: &Value) -> Value {
-    let identity =
-        json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
-    let spheres = scene_spheres(e);
-    let arrows = wrench_arrows(e);
-    json!({
-        "deletions": [],
-        "entities": [{
-            "timestamp": stamp(unix), "frame_id": FRAME_ID, "id": "rod",
-            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false, "metadata": [],
-            "arrows": arrows, "cubes": [], "spheres": spheres, "cylinders": [],
-            "lines": [{
-                "type": 0, "pose": identity, "thickness": 0.01, "scale_invariant": false,
-                "points": points, "color": {"r": 0.3, "g": 0.76, "b": 0.97, "a": 1.0},
-                "colors": [], "indices": [],
-            }],
-            "triangles": [], "texts": [], "models": [],
-        }],
-    })
-}
-
-/// The scene's spheres: the true tip (a simulated source's), and with --uncertainty the
-/// 2-sigma ellipsoid of every point (a sphere primitive's size is its diameters along the
-/// axes of its pose), translucent.
-fn scene_spheres(e: &ShapeRecord) -> Vec<Value> {
-    let mut spheres = match e.true_tip {
-        Some(t) => vec![json!({
-            "pose": {"position": xyz(t), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-            "size": {"x": 0.02, "y": 0.02, "z": 0.02}, "color": {"r": 1.0, "g": 0.7, "b": 0.3, "a": 1.0},
-        })],
-        None => vec![],
-    };
-    if e.uncertainty.is_some() {
-        for (p, c) in e.positions.iter().zip(&e.position_covariances).skip(1) {
-            if let Some((axes, semi)) = crate::uncertainty::ellipsoid(c, 2.0) {
-                let d = semi * 2.0;
-                spheres.push(json!({
-                    "pose": {"position": xyz(*p), "orientation": quat(axes)},
-                    "size": {"x": d.x, "y": d.y, "z": d.z}, "color": {"r": 0.3, "g": 0.76, "b": 0.97, "a": 0.25},
-                }));
-            }
-        }
-    }
-    spheres
-}
-
-/// The base wrench as arrows from the base (force red, moment purple), 0.3 m per unit; none
-/// for a zero force or moment.
-fn wrench_arrows(e: &ShapeRecord) -> Vec<Value> {
-    let w = e.sample.wrench.to_array();
-    [
-        (DVec3::new(w[0], w[1], w[2]), [0.94, 0.33, 0.31]),
-        (DVec3::new(w[3], w[4], w[5]), [0.73, 0.41, 0.78]),
-    ]
-    .into_iter()
-    .filter(|(v, _)| v.length() > 1e-12)
-    .map(|(v, [r, g, b])| {
-        let length = 0.3 * v.length();
-        let q = DQuat::from_rotation_arc(DVec3::X, v.normalize());
-        json!({
-            "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": q.x, "y": q.y, "z": q.z, "w": q.w}},
-            "shaft_length": 0.8 * length, "shaft_diameter": 0.01,
-            "head_length": 0.2 * length, "head_diameter": 0.03,
-            "color": {"r": r, "g": g, "b": b, "a": 1.0},
-        })
-    })
-    .collect()
 }
 
 fn number(v: &Value, what: &str) -> Result<f64, String> {
@@ -526,6 +416,53 @@ fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
     })
 }
 
+fn recorded_wrench(m: cdr::WrenchSampleMsg) -> RecordedWrench {
+    let (f, t) = (m.wrench.force, m.wrench.torque);
+    RecordedWrench {
+        seq: m.seq,
+        host_time: m.host_time,
+        sensor_time: m.sensor_time.first().copied(),
+        wrench: [f.x, f.y, f.z, t.x, t.y, t.z],
+        status: m.status,
+    }
+}
+
+fn recorded_shape(m: cdr::ShapeMsg) -> RecordedShape {
+    let xyz = |p: &crate::msg::Point| [p.x, p.y, p.z];
+    let o = m.tip.orientation;
+    RecordedShape {
+        seq: m.seq,
+        scheme: m.scheme,
+        segments: m.segments as usize,
+        tip_position: Some(xyz(&m.tip.position)),
+        tip_orientation: vec![o.x, o.y, o.z, o.w],
+        positions: m.positions.iter().map(xyz).collect(),
+        flags: m.flags.into_iter().map(|f| f.into_owned()).collect(),
+        wrench: Some(m.wrench),
+        gravity: m.gravity.first().map(|g| [g.x, g.y, g.z]),
+        // Infinite: no bound (JSON's null).
+        error_estimate: m.error_estimate.first().map(|e| Some(*e).filter(|e| e.is_finite())),
+        internal: m
+            .internal
+            .iter()
+            .map(|l| {
+                [
+                    l.s,
+                    l.force.x,
+                    l.force.y,
+                    l.force.z,
+                    l.moment.x,
+                    l.moment.y,
+                    l.moment.z,
+                    l.axial_strain,
+                    l.bending_strain,
+                    l.surface_strain,
+                ]
+            })
+            .collect(),
+    }
+}
+
 /// A recording's messages as [`Item`]s, in file order (other topics are skipped), read
 /// by [`McapReader`]: bounded, salvaging what a damaged file holds.
 pub(crate) struct McapItems<S> {
@@ -566,9 +503,16 @@ impl<S: Source> McapItems<S> {
                 super::MAX_LINE_BYTES
             )));
         }
+        if m.encoding == "cdr" && matches!(m.topic, Topic::Wrench | Topic::Shape) {
+            return Ok(Some(if m.topic == Topic::Wrench {
+                Item::Wrench(recorded_wrench(cdr::decode(m.data).map_err(bad)?))
+            } else {
+                Item::Shape(Box::new(recorded_shape(cdr::decode(m.data).map_err(bad)?)))
+            }));
+        }
         if m.encoding != "json" {
             return Err(bad(format!(
-                "message encoding {:?}: this rodshape reads json",
+                "message encoding {:?}: this rodshape reads cdr and json",
                 m.encoding
             )));
         }
@@ -698,7 +642,7 @@ mod tests {
     }
 
     #[test]
-    fn a_non_finite_wrench_reads_back_as_nan() {
+    fn a_non_finite_wrench_reads_back_to_the_bit() {
         let dir = std::env::temp_dir().join(format!("rodshape-mcap-nan-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("nan.mcap");
@@ -715,8 +659,8 @@ mod tests {
         rec.finish().unwrap();
         let back = read_recording(&std::fs::read(&path).unwrap(), "nan.mcap").unwrap();
         let w = back.wrenches[0].wrench;
-        assert!(w[0].is_nan() && w[2].is_nan(), "{w:?}");
-        assert_eq!(w[1], 1.0);
+        assert!(w[0].is_nan(), "{w:?}");
+        assert_eq!((w[1], w[2]), (1.0, f64::INFINITY));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -20,6 +20,8 @@
 //! estimate handed to it, and flushes once a second (a kill loses at most that).
 
 pub mod calibration;
+#[cfg(feature = "mcap")]
+pub mod cdr;
 pub mod jsonl;
 #[cfg(feature = "mcap")]
 pub mod mcap;
@@ -448,6 +450,43 @@ pub(crate) fn header_gravity(v: &serde_json::Value) -> Option<[f64; 3]> {
     g.iter().all(|x| x.is_finite()).then_some(g)
 }
 
+/// Which estimates a recording keeps (`run --record-shapes`); every raw sample is always
+/// recorded, and `replay` recomputes every estimate from them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RecordShapes {
+    /// Every estimate (shed only under load, before a raw sample would be lost).
+    All,
+    /// At most this many a second (the rest decimated).
+    Rate(f64),
+    /// None: raw samples only.
+    None,
+}
+
+impl std::str::FromStr for RecordShapes {
+    type Err = String;
+
+    /// `all`, `none`, or a rate: `N`, `NHz` or `N Hz` (N > 0).
+    fn from_str(text: &str) -> Result<Self, String> {
+        let t = text.trim();
+        match t.to_ascii_lowercase().as_str() {
+            "all" => return Ok(Self::All),
+            "none" => return Ok(Self::None),
+            _ => {}
+        }
+        let number = t
+            .strip_suffix("Hz")
+            .or_else(|| t.strip_suffix("hz"))
+            .unwrap_or(t)
+            .trim();
+        match number.parse::<f64>() {
+            Ok(hz) if hz.is_finite() && hz > 0.0 => Ok(Self::Rate(hz)),
+            _ => Err(format!(
+                "{text:?}: expected all, none, or shapes a second (e.g. 100 or 100Hz, more than 0)"
+            )),
+        }
+    }
+}
+
 enum Writer {
     Jsonl(jsonl::JsonlWriter),
     #[cfg(feature = "mcap")]
@@ -462,6 +501,7 @@ pub struct Recorder {
     raw: u64,
     shapes: u64,
     last_flush: Instant,
+    keep: RecordShapes,
 }
 
 /// How often the recorder flushes to the file.
@@ -496,7 +536,12 @@ impl Recorder {
         let writer = match Format::of(path) {
             Format::Jsonl => Writer::Jsonl(jsonl::JsonlWriter::new(file, path, &header)?),
             #[cfg(feature = "mcap")]
-            Format::Mcap => Writer::Mcap(Box::new(mcap::McapRecorder::new(file, path, &header)?)),
+            Format::Mcap => Writer::Mcap(Box::new(mcap::McapRecorder::new(
+                file,
+                path,
+                &header,
+                mcap::Compression::DEFAULT,
+            )?)),
             #[cfg(not(feature = "mcap"))]
             Format::Mcap => {
                 return Err(RecordingError::NoMcap {
@@ -511,7 +556,14 @@ impl Recorder {
             raw: 0,
             shapes: 0,
             last_flush: Instant::now(),
+            keep: RecordShapes::All,
         })
+    }
+
+    /// Keeps `keep` of the estimates (every one by default).
+    pub fn with_shapes(mut self, keep: RecordShapes) -> Self {
+        self.keep = keep;
+        self
     }
 
     /// Records where the base frame sits: `base` in `parent` (MCAP: on `/tf`, for
@@ -545,6 +597,21 @@ impl Sink for Recorder {
     }
 
     fn wants_raw(&self) -> bool {
+        true
+    }
+
+    fn wants_estimates(&self) -> bool {
+        self.keep != RecordShapes::None
+    }
+
+    fn max_rate_hz(&self) -> Option<f64> {
+        match self.keep {
+            RecordShapes::Rate(hz) => Some(hz),
+            _ => None,
+        }
+    }
+
+    fn sheds_estimates(&self) -> bool {
         true
     }
 

@@ -13,7 +13,7 @@
 //! discovery and traffic to one interface (`lo`: unicast to 127.0.0.1 only, no multicast,
 //! since Linux's loopback has none).
 
-pub mod msg;
+pub use crate::msg;
 mod sink;
 mod source;
 mod tf;

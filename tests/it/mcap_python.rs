@@ -1,8 +1,10 @@
 //! A compressed MCAP recording read back by the independent Python `mcap` reader (the
-//! reader Foxglove publishes) as well as by `rodshape replay`: zstd chunks, the topics
-//! with their schemas, every raw sample with the field names of
-//! geometry_msgs/msg/WrenchStamped equal to the daemon's JSON lines, every shape's points,
-//! the base frame's transform; and the replay reproduces every shape bit for bit.
+//! reader Foxglove publishes), its binary messages decoded by Foxglove's own decoders
+//! (`mcap_ros2` from the file's `ros2msg` schemas, `mcap_protobuf` from its descriptors), as
+//! well as by `rodshape replay`: zstd chunks, the topics with their schemas, every raw
+//! sample equal to the daemon's JSON lines, every shape's points, the scene's line strip
+//! and the tip pose of each, the base frame's transform; and the replay reproduces every
+//! shape bit for bit.
 //!
 //! Needs the Python venv of tests/it/interop/mod.rs; without it the Python part says so and
 //! skips, unless `RODSHAPE_REQUIRE_CYCLONE=1` (set by `.ci/run`).
@@ -74,11 +76,11 @@ fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
     assert_eq!(m["compression"], serde_json::json!(["zstd"]), "every chunk compressed");
     for (topic, schema, encoding) in [
         ("/rodshape/header", "rodshape.RecordingHeader", "json"),
-        ("/wrench", "rodshape.WrenchStamped", "json"),
-        ("/shape", "rodshape.Shape", "json"),
-        ("/shape/scene", "foxglove.SceneUpdate", "json"),
-        ("/shape/tip", "foxglove.PoseInFrame", "json"),
-        ("/tf", "foxglove.FrameTransforms", "json"),
+        ("/wrench", "rodshape/msg/WrenchSample", "cdr"),
+        ("/shape", "rodshape/msg/Shape", "cdr"),
+        ("/shape/scene", "foxglove.SceneUpdate", "protobuf"),
+        ("/shape/tip", "foxglove.PoseInFrame", "protobuf"),
+        ("/tf", "foxglove.FrameTransforms", "protobuf"),
     ] {
         let t = &m["topics"][topic];
         assert_eq!(
@@ -100,14 +102,43 @@ fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
         let stamp =
             w["header"]["stamp"]["sec"].as_f64().unwrap() + w["header"]["stamp"]["nanosec"].as_f64().unwrap() * 1e-9;
         let host = line["host_time"].as_f64().unwrap();
+        assert_eq!(w["host_time"].as_f64(), Some(host), "host time to the bit");
         assert!((stamp - host).abs() < 1e-6, "stamp {stamp} vs host time {host}");
         assert!((w["log_time"].as_f64().unwrap() * 1e-9 - host).abs() < 1e-6);
     }
-    for s in shapes {
+    let (scenes, tips) = (m["scenes"].as_array().unwrap(), m["tips"].as_array().unwrap());
+    assert_eq!(
+        (scenes.len(), tips.len()),
+        (shapes.len(), shapes.len()),
+        "a scene and a tip per shape"
+    );
+    for ((s, scene), tip) in shapes.iter().zip(scenes).zip(tips) {
         let line = &lines[&s["seq"].as_u64().unwrap()];
         let expected: Vec<Vec<f64>> = line["positions"].as_array().unwrap().iter().map(f).collect();
         let got: Vec<Vec<f64>> = s["positions"].as_array().unwrap().iter().map(f).collect();
         assert_eq!(got, expected);
+        assert_eq!((&s["scheme"], &s["segments"]), (&line["scheme"], &line["segments"]));
+        assert_eq!(scene["seq"], s["seq"]);
+        assert_eq!(scene["frame_id"], "base");
+        let strip: Vec<Vec<f64>> = scene["points"].as_array().unwrap().iter().map(f).collect();
+        assert_eq!(strip, expected, "the scene's line strip is the shape");
+        // The simulated sensor's true tip: in the shape and as the scene's sphere.
+        let true_tip = f(&line["true_tip"]);
+        assert_eq!(
+            s["true_tip"][0].as_array().map(|_| f(&s["true_tip"][0])),
+            Some(true_tip.clone())
+        );
+        assert_eq!(f(&scene["spheres"][0]), true_tip);
+        assert_eq!(tip["frame_id"], "base");
+        assert_eq!(f(&tip["position"]), *expected.last().unwrap());
+        let q = f(&tip["orientation"]);
+        let frame = DMat3::from_quat(DQuat::from_xyzw(q[0], q[1], q[2], q[3]));
+        let rows: Vec<Vec<f64>> = line["tip"]["rotation"].as_array().unwrap().iter().map(f).collect();
+        for (i, r) in rows.iter().enumerate() {
+            for (j, x) in r.iter().enumerate() {
+                assert!((frame.col(j)[i] - x).abs() < 1e-12, "tip frame ({i}, {j})");
+            }
+        }
     }
     let tf = m["tf"].as_array().unwrap();
     assert_eq!(tf.len(), 1);

@@ -401,24 +401,24 @@ fn recordings_with_uncertainty_carry_it_and_replay_bit_for_bit() {
             assert_eq!(v["position_covariances"].as_array().unwrap().len(), 17, "{shape}");
             assert!(v["tip"]["sigma"].as_f64().unwrap() > 0.0);
         } else {
+            use foxglove::Decode;
             let bytes = std::fs::read(&path).unwrap();
             let mut scenes = 0;
             for m in mcap::MessageStream::new(&bytes).unwrap() {
                 let m = m.unwrap();
                 if m.channel.topic == "/shape/scene" {
-                    let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-                    let spheres = v["entities"][0]["spheres"].as_array().unwrap();
+                    let v = foxglove::messages::SceneUpdate::decode(&m.data[..]).unwrap();
+                    let spheres = &v.entities[0].spheres;
                     // One ellipsoid per point past the base (the simulated truth adds one).
-                    assert!(spheres.len() >= 16, "{v}");
-                    let size = &spheres.last().unwrap()["size"];
-                    assert!(
-                        size["x"].as_f64().unwrap() >= 0.0 && size["z"].as_f64().unwrap() > 0.0,
-                        "{v}"
-                    );
+                    assert!(spheres.len() >= 16, "{v:?}");
+                    let size = spheres.last().unwrap().size.unwrap();
+                    assert!(size.x >= 0.0 && size.z > 0.0, "{v:?}");
                     scenes += 1;
                 } else if m.channel.topic == "/shape" {
-                    let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-                    assert_eq!(v["position_covariances"].as_array().unwrap().len(), 17);
+                    let v: rodshape::recording::cdr::ShapeMsg = rodshape::recording::cdr::decode(&m.data).unwrap();
+                    assert_eq!(v.position_covariances.len(), 17 * 9);
+                    assert_eq!((v.tip_sigma.len(), v.tip_rotation_covariance.len()), (1, 9));
+                    assert!(v.tip_sigma[0] > 0.0);
                 }
             }
             assert!(scenes > 10);

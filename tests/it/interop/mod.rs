@@ -12,13 +12,16 @@ pub const VENV: &str = "target/interop-venv";
 
 /// How to make the venv.
 pub const HOW: &str = "create it with `python3 -m venv target/interop-venv && \
-     target/interop-venv/bin/pip install cyclonedds mcap zstandard pyelastica` (what .ci/run does), \
+     target/interop-venv/bin/pip install cyclonedds mcap zstandard pyelastica mcap-ros2-support mcap-protobuf-support` (what .ci/run does), \
      or point RODSHAPE_INTEROP_PYTHON at a Python that has them";
 
 /// The Python with `cyclonedds` and `mcap`, or `None` (after saying so on stderr) when it
 /// is missing and `RODSHAPE_REQUIRE_CYCLONE` is not `1`; with it, a missing one panics.
 pub fn python(test: &str) -> Option<PathBuf> {
-    python_with(test, "cyclonedds.domain, mcap.reader, zstandard")
+    python_with(
+        test,
+        "cyclonedds.domain, mcap.reader, zstandard, mcap_ros2.decoder, mcap_protobuf.decoder",
+    )
 }
 
 /// The venv's Python with PyElastica (`elastica`), the dynamic Cosserat rod simulator the
