@@ -9,8 +9,8 @@
 //! | `/rodshape/header` | `rodshape.RecordingHeader` (JSON) | once: the rod (TOML), the budget, the start time |
 //! | `/wrench` | `rodshape/msg/WrenchSample` (CDR) | every raw sample: `std_msgs/Header`, seq, host time, sensor time, status, `geometry_msgs/Wrench` |
 //! | `/shape` | `rodshape/msg/Shape` (CDR) | every recorded estimate: positions (base frame), scheme, segments, compute time, flags, and what the run published with it |
-//! | `/shape/scene` | `foxglove.SceneUpdate` (protobuf) | the centreline as a line strip, base and tip axes, the base wrench as arrows, the true tip as a sphere, for the 3-D panel |
-//! | `/shape/tip` | `foxglove.PoseInFrame` (protobuf) | the tip pose |
+//! | `/shape/scene` | `foxglove.SceneUpdate` (protobuf) | at most [`SCENE_HZ`] a second: the centreline as a line strip, base and tip axes, the base wrench as arrows, the true tip as a sphere, for the 3-D panel |
+//! | `/shape/tip` | `foxglove.PoseInFrame` (protobuf) | with each scene: the tip pose |
 //! | `/tf` | `foxglove.FrameTransforms` (protobuf) | once at the start: the base frame in the sensor's frame (the calibration's mounting), when the recorder was given it |
 //!
 //! Numbers are written as their bits: a replay of the `/wrench` stream reproduces `/shape`
@@ -58,6 +58,11 @@ pub enum McapRecordError {
         message: String,
     },
 }
+
+/// The scene and tip pose of the 3-D panel are recorded at most this many times a second
+/// (a display shows no more; `/shape` has every recorded estimate): at 7 kHz they were
+/// most of a recording's cost.
+pub const SCENE_HZ: f64 = 100.0;
 
 /// Topic names.
 pub mod topics {
@@ -152,6 +157,8 @@ pub struct McapRecorder {
     rod_length: Option<f64>,
     wrench_msg: cdr::WrenchSampleMsg,
     shape_msg: cdr::ShapeMsg,
+    /// The time of the last scene written, Unix s.
+    last_scene: Option<f64>,
 }
 
 impl McapRecorder {
@@ -221,6 +228,7 @@ impl McapRecorder {
             rod_length: crate::rod::Rod::from_toml_str(header.rod_toml).ok().map(|r| r.length),
             wrench_msg: cdr::WrenchSampleMsg::default(),
             shape_msg: cdr::ShapeMsg::default(),
+            last_scene: None,
         };
         let mut json = header.json();
         if let Some(o) = json.as_object_mut() {
@@ -294,11 +302,16 @@ impl McapRecorder {
         self.write_protobuf(self.channels.tf, unix, &msg)
     }
 
-    /// One published estimate: the shape, the scene and the tip pose.
+    /// One published estimate: the shape, and at most [`SCENE_HZ`] a second the scene and
+    /// the tip pose.
     pub fn shape(&mut self, e: &ShapeRecord, unix: f64) -> Result<(), McapRecordError> {
         self.shape_msg.fill(e, unix);
         cdr::encode(&self.shape_msg, &mut self.buf).map_err(|e| self.encoding_failed("a shape", e))?;
         self.write(self.channels.shape, unix)?;
+        if self.last_scene.is_some_and(|t| (unix - t).abs() < 1.0 / SCENE_HZ) {
+            return Ok(());
+        }
+        self.last_scene = Some(unix);
         // The scene sized for the rod (its header's), or for the estimate's own length.
         let length = self.rod_length.unwrap_or_else(|| {
             e.positions

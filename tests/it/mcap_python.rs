@@ -106,29 +106,33 @@ fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
         assert!((stamp - host).abs() < 1e-6, "stamp {stamp} vs host time {host}");
         assert!((w["log_time"].as_f64().unwrap() * 1e-9 - host).abs() < 1e-6);
     }
-    let (scenes, tips) = (m["scenes"].as_array().unwrap(), m["tips"].as_array().unwrap());
-    assert_eq!(
-        (scenes.len(), tips.len()),
-        (shapes.len(), shapes.len()),
-        "a scene and a tip per shape"
-    );
-    for ((s, scene), tip) in shapes.iter().zip(scenes).zip(tips) {
+    for s in shapes {
         let line = &lines[&s["seq"].as_u64().unwrap()];
         let expected: Vec<Vec<f64>> = line["positions"].as_array().unwrap().iter().map(f).collect();
         let got: Vec<Vec<f64>> = s["positions"].as_array().unwrap().iter().map(f).collect();
         assert_eq!(got, expected);
         assert_eq!((&s["scheme"], &s["segments"]), (&line["scheme"], &line["segments"]));
-        assert_eq!(scene["seq"], s["seq"]);
+        // The simulated sensor's true tip.
+        assert_eq!(f(&s["true_tip"][0]), f(&line["true_tip"]));
+    }
+    // The 3-D panel's scene and tip: at most SCENE_HZ a second (2 s: at most 201), each the
+    // shape of its sample.
+    let (scenes, tips) = (m["scenes"].as_array().unwrap(), m["tips"].as_array().unwrap());
+    let most = (2.0 * rodshape::recording::mcap::SCENE_HZ) as usize + 1;
+    assert!(
+        scenes.len() > most / 2 && scenes.len() <= most,
+        "{} scenes",
+        scenes.len()
+    );
+    assert_eq!(tips.len(), scenes.len(), "a tip pose with each scene");
+    for (scene, tip) in scenes.iter().zip(tips) {
+        let line = &lines[&scene["seq"].as_u64().unwrap()];
+        let expected: Vec<Vec<f64>> = line["positions"].as_array().unwrap().iter().map(f).collect();
         assert_eq!(scene["frame_id"], "base");
         let strip: Vec<Vec<f64>> = scene["points"].as_array().unwrap().iter().map(f).collect();
         assert_eq!(strip, expected, "the scene's line strip is the shape");
-        // The simulated sensor's true tip: in the shape and as the scene's sphere.
-        let true_tip = f(&line["true_tip"]);
-        assert_eq!(
-            s["true_tip"][0].as_array().map(|_| f(&s["true_tip"][0])),
-            Some(true_tip.clone())
-        );
-        assert_eq!(f(&scene["spheres"][0]), true_tip);
+        // The simulated sensor's true tip as the scene's sphere.
+        assert_eq!(f(&scene["spheres"][0]), f(&line["true_tip"]));
         assert_eq!(tip["frame_id"], "base");
         assert_eq!(f(&tip["position"]), *expected.last().unwrap());
         let q = f(&tip["orientation"]);
