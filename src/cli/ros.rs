@@ -233,3 +233,40 @@ pub fn base_pose(
     );
     Ok(stream)
 }
+
+/// `--base-imu ros2:/TOPIC`: the base's apparent gravity from an IMU on it at `rotation`
+/// (`v_base = R v_imu`), in frame `frame` (default: the first reading's), beside the
+/// orientation stream `poses` when there is one (the IMU's reading wins).
+pub fn base_imu(
+    args: &Ros2Args,
+    topic: &str,
+    frame: Option<&str>,
+    rotation: glam::DQuat,
+    poses: Option<rodshape::daemon::base_pose::BasePoseStream>,
+) -> anyhow::Result<rodshape::daemon::base_pose::BasePoseStream> {
+    ros2::split_topic(topic).with_context(|| format!("--base-imu ros2:{topic}"))?;
+    let options = ros2::ImuOptions {
+        network: args.network()?,
+        topic: topic.to_owned(),
+        frame: frame.map(str::to_owned),
+        imu_in_base: rotation,
+    };
+    let beside = poses.is_some();
+    let stream = ros2::base_imu_stream(&options, poses).context("--base-imu")?;
+    eprintln!(
+        "rodshape: reading the base's apparent gravity from the IMU on ROS 2 {topic} (frame {}, on the base at \
+         [{}, {}, {}, {}] w,x,y,z), domain {}{}",
+        frame.map_or_else(|| "the first reading's".to_owned(), |f| format!("{f:?}")),
+        rotation.w,
+        rotation.x,
+        rotation.y,
+        rotation.z,
+        options.network.domain_id,
+        if beside {
+            "; its readings win over the base pose's, which is used until the first"
+        } else {
+            ""
+        }
+    );
+    Ok(stream)
+}

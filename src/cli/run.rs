@@ -32,6 +32,7 @@ use super::sweep::EXAMPLE_ROD;
 use super::{EXIT_NO_SENSOR, EXIT_RECORD_ERROR, Exit};
 
 #[derive(Args, Debug)]
+#[command(group(clap::ArgGroup::new("live_base").args(["base_pose", "base_imu"]).multiple(true)))]
 pub struct RunArgs {
     /// Read the options from this TOML file (calib/example-run.toml, docs/deploying.md):
     /// every option below is a key of its group, named as its flag (`--budget-us`:
@@ -142,8 +143,26 @@ pub struct RunArgs {
     /// [base_pose], the simulator publishes its base orientation there.
     #[arg(long, value_name = "udp://127.0.0.1:PORT|ros2:/tf")]
     base_pose: Option<String>,
-    /// A sample whose newest base pose arrived longer ago than this is flagged stale_gravity, ms.
-    #[arg(long, default_value_t = 100.0, value_name = "MS", requires = "base_pose")]
+    /// An IMU fixed to the base: ros2:/TOPIC (sensor_msgs/msg/Imu). Its linear_acceleration
+    /// is the specific force f (IMU frame, +9.81 m/s² up at rest): each sample takes the
+    /// newest reading's apparent gravity -R f in the base frame (R: --imu-rotation), gravity
+    /// and the base's acceleration together, no orientation needed; its angular_velocity
+    /// flags rotating_base. With --base-pose too, the IMU's reading wins (the two are never
+    /// added; the pose's is used until the IMU's first reading). Stale as --base-pose's.
+    /// Needs the rod's mass.
+    #[arg(long, value_name = "ros2:/imu")]
+    base_imu: Option<String>,
+    /// The IMU's frame_id (with --base-imu); readings in another are refused and counted
+    /// [default: the first reading's].
+    #[arg(long, value_name = "FRAME", requires = "base_imu")]
+    imu_frame: Option<String>,
+    /// The IMU's orientation on the base (with --base-imu), a unit quaternion w,x,y,z
+    /// (v_base = R v_imu) [default: 1,0,0,0, the IMU's axes the base's].
+    #[arg(long, value_name = "W,X,Y,Z", allow_hyphen_values = true, requires = "base_imu")]
+    imu_rotation: Option<String>,
+    /// A sample whose newest base pose (or IMU reading) arrived longer ago than this is
+    /// flagged stale_gravity, ms.
+    #[arg(long, default_value_t = 100.0, value_name = "MS", requires = "live_base")]
     max_pose_age_ms: f64,
     /// ros2:/tf: the frame whose orientation is taken [default: the calibration's sensor
     /// frame (turned to the rod's base by the mounting); `base`: the rod's base itself].
@@ -498,6 +517,8 @@ struct Checked {
     rod: Rod,
     /// `--base-pose`, parsed; the stream opens after the sinks.
     base_pose: Option<BasePoseSpec>,
+    /// `--base-imu`'s topic and `--imu-rotation`, parsed; opened after the base pose.
+    base_imu: Option<(String, glam::DQuat)>,
     /// `--publish`, resolved.
     udp: Option<std::net::SocketAddr>,
     viewer_address: Option<rodshape::viewer::ViewerAddress>,
@@ -536,6 +557,7 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
     }
     // Checked before planning: a bad address or a rod without mass is said at once.
     let base_pose = base_pose_spec(args, &rod)?;
+    let base_imu = base_imu_spec(args, &rod)?;
     say_bending_frequency(&rod);
     // Every address is checked before the sensor is opened and the planner runs.
     let udp = args.publish.as_deref().map(parse_udp).transpose()?;
@@ -580,6 +602,7 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
         sensor,
         rod,
         base_pose,
+        base_imu,
         udp,
         viewer_address,
         foxglove_address,
@@ -638,6 +661,22 @@ fn base_pose_spec(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<BasePoseSp
         bail!("--base-pose: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file");
     }
     Ok(Some(spec))
+}
+
+/// `--base-imu` and `--imu-rotation`, parsed; refused for a rod without mass.
+fn base_imu_spec(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<(String, glam::DQuat)>> {
+    let Some(text) = &args.base_imu else {
+        return Ok(None);
+    };
+    let topic = rodshape::daemon::base_pose::parse_imu_spec(text)?;
+    let rotation = match &args.imu_rotation {
+        Some(q) => unit_quaternion("--imu-rotation", q)?,
+        None => glam::DQuat::IDENTITY,
+    };
+    if rod.linear_density().is_none() {
+        bail!("--base-imu: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file");
+    }
+    Ok(Some((topic, rotation)))
 }
 
 /// Says on stderr the rod's first bending frequency, which the loads must stay well below
@@ -913,6 +952,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         checked.sensor.mounting(),
         simulator_sends,
     )?;
+    let poses = match &checked.base_imu {
+        Some((topic, rotation)) => Some(super::ros::base_imu(
+            &ros2,
+            topic,
+            args.imu_frame.as_deref(),
+            *rotation,
+            poses,
+        )?),
+        None => poses,
+    };
     let Checked {
         sensor,
         rod,
@@ -1150,22 +1199,7 @@ fn plan(
 
 /// Gravity in the base frame from `--base-orientation w,x,y,z`: `R^T (0, 0, -9.81)`.
 fn base_gravity(text: &str, rod: &Rod) -> anyhow::Result<glam::DVec3> {
-    let v: Vec<f64> = text
-        .split(',')
-        .map(|p| p.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .ok()
-        .filter(|v: &Vec<f64>| v.len() == 4 && v.iter().all(|x| x.is_finite()))
-        .with_context(|| {
-            format!("--base-orientation {text:?}: expected four finite numbers w,x,y,z (a unit quaternion)")
-        })?;
-    let q = glam::DQuat::from_xyzw(v[1], v[2], v[3], v[0]);
-    if (q.length() - 1.0).abs() > 1e-6 {
-        bail!(
-            "--base-orientation {text:?}: |q| = {:.9}, a rotation's quaternion has norm 1 (within 1e-6)",
-            q.length()
-        );
-    }
+    let q = unit_quaternion("--base-orientation", text)?;
     if rod.linear_density().is_none() {
         bail!(
             "--base-orientation: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file"
@@ -1174,4 +1208,23 @@ fn base_gravity(text: &str, rod: &Rod) -> anyhow::Result<glam::DVec3> {
     let g = rodshape::rod::gravity_in_base(q);
     eprintln!("rodshape: base orientation {text}: gravity in the base frame {g} m/s²");
     Ok(g)
+}
+
+/// `flag`'s unit quaternion w,x,y,z (norm 1 within 1e-6; as given, not normalised).
+fn unit_quaternion(flag: &str, text: &str) -> anyhow::Result<glam::DQuat> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .ok()
+        .filter(|v: &Vec<f64>| v.len() == 4 && v.iter().all(|x| x.is_finite()))
+        .with_context(|| format!("{flag} {text:?}: expected four finite numbers w,x,y,z (a unit quaternion)"))?;
+    let q = glam::DQuat::from_xyzw(v[1], v[2], v[3], v[0]);
+    if (q.length() - 1.0).abs() > 1e-6 {
+        bail!(
+            "{flag} {text:?}: |q| = {:.9}, a rotation's quaternion has norm 1 (within 1e-6)",
+            q.length()
+        );
+    }
+    Ok(q)
 }

@@ -25,6 +25,15 @@
 //!   ([`Spin`]: the `rotating_base` flag, [`rotating_base_limit`]).
 //! - [`BasePoseStream`]: the estimating thread's end: [`BasePoseStream::newest`] reads the
 //!   slot without waiting and without allocating.
+//! - An IMU (`--base-imu`, the ROS 2 `sensor_msgs/msg/Imu` reader in [`crate::ros2`]): its
+//!   specific force `f` (what an accelerometer reads, `a - g` in the IMU's frame: +9.81 m/s²
+//!   up at rest) gives the apparent gravity in the base frame directly, `-R_base_imu f`
+//!   ([`imu_gravity`]), with no orientation; [`PoseInput::offer_imu`] checks it like a pose
+//!   (finite, within 20 g, its time, its frame by the reader) and writes it into a slot of
+//!   its own ([`BasePoseStream::imu_input`] beside an orientation stream). The IMU's newest
+//!   reading wins over the orientation's (it holds the gravity and the base's acceleration
+//!   together; the two are never added): the orientation stream's is used only until the
+//!   IMU's first reading.
 //!
 //! The slot is a sequence lock over atomic words: the writer (one thread) makes the
 //! sequence odd, writes, makes it even; the reader takes the words when the sequence
@@ -166,6 +175,37 @@ pub enum PoseRejection {
         /// The sender heard, as said.
         sender: String,
     },
+    /// An IMU's specific force beyond [`MAX_ACCELERATION`].
+    #[error(
+        "linear_acceleration {force:?} m/s²: beyond 20 g ({MAX_ACCELERATION} m/s²; the IMU's specific force, m/s², 9.81 up at rest): refused"
+    )]
+    SpecificForce {
+        /// The reading, IMU frame.
+        force: [f64; 3],
+    },
+    /// An IMU reading with a NaN or infinity.
+    #[error(
+        "a value is NaN or infinite (t = {t}, linear_acceleration {force:?}, angular_velocity {angular_velocity:?}): refused"
+    )]
+    ImuNonFinite {
+        /// The time given.
+        t: f64,
+        /// The specific force given, IMU frame.
+        force: [f64; 3],
+        /// The angular velocity given.
+        angular_velocity: [f64; 3],
+    },
+    /// An IMU reading that says it has no linear acceleration.
+    #[error("linear_acceleration_covariance[0] = -1: the IMU says it gives no linear acceleration: refused")]
+    NoAcceleration,
+    /// An IMU reading in another frame than the stream's.
+    #[error("frame_id {frame:?}, not the IMU's {expected:?}: refused")]
+    Frame {
+        /// The frame given.
+        frame: String,
+        /// The IMU's frame (named, or the first reading's).
+        expected: String,
+    },
     /// A time before the last one used.
     #[error("t = {t} is before the last pose used (t = {last}): a pose's time never goes back")]
     WentBack {
@@ -237,6 +277,15 @@ pub fn apparent_gravity(q: DQuat, a: DVec3) -> DVec3 {
     q.normalize().inverse() * (DVec3::new(0.0, 0.0, -STANDARD_GRAVITY) - a)
 }
 
+/// The apparent gravity in the base frame from an IMU's specific force `f` (its
+/// `linear_acceleration`, m/s², in its own frame: what an accelerometer reads, `a - g`, so
+/// +9.81 up at rest), for an IMU at `imu_in_base` on the base (`v_base = R v_imu`):
+/// `-R f`. At rest `f = -R^T g_base` and this is the base's gravity; accelerating up by
+/// `a` it reads `a + 9.81` up and the rod weighs `1 + a / 9.81` times its weight.
+pub fn imu_gravity(imu_in_base: DQuat, f: DVec3) -> DVec3 {
+    -(imu_in_base * f)
+}
+
 /// The base's angular velocity and acceleration from its successive orientations: finite
 /// differences over the poses' times, the velocity between two orientations at least
 /// [`SPIN_INTERVAL`] apart (the rotation between them over their interval, at their middle
@@ -286,6 +335,22 @@ impl Spin {
         }
         (self.speed, self.acceleration)
     }
+
+    /// Takes the angular velocity `omega` (rad/s, any frame fixed to the base) measured at
+    /// `t` (an IMU's gyro): the speed is its norm, the angular acceleration the difference
+    /// from the last velocity taken at least [`SPIN_INTERVAL`] before. Returns both.
+    pub fn update_rate(&mut self, t: f64, omega: DVec3) -> (f64, f64) {
+        self.speed = omega.length();
+        match self.rate {
+            Some((tp, _)) if t - tp < SPIN_INTERVAL => {}
+            Some((tp, wp)) => {
+                self.acceleration = (omega - wp).length() / (t - tp);
+                self.rate = Some((t, omega));
+            }
+            None => self.rate = Some((t, omega)),
+        }
+        (self.speed, self.acceleration)
+    }
 }
 
 /// Checks a time and a quaternion `[w, x, y, z]`: finite, norm 1 within [`UNIT_TOLERANCE`].
@@ -311,6 +376,14 @@ pub enum BasePoseError {
     /// The `--base-pose` text is not a stream this build reads.
     #[error("--base-pose {given:?}: {message}")]
     Spec {
+        /// What was given.
+        given: String,
+        /// What is wrong, and what is expected.
+        message: String,
+    },
+    /// The `--base-imu` text is not a stream this build reads.
+    #[error("--base-imu {given:?}: {message}")]
+    ImuSpec {
         /// What was given.
         given: String,
         /// What is wrong, and what is expected.
@@ -398,6 +471,17 @@ impl BasePoseSpec {
     }
 }
 
+/// Parses `--base-imu`: `ros2:/TOPIC` (`sensor_msgs/msg/Imu`); returns the topic.
+pub fn parse_imu_spec(text: &str) -> Result<String, BasePoseError> {
+    match text.strip_prefix("ros2:") {
+        Some(topic) if !topic.is_empty() => Ok(topic.to_owned()),
+        _ => Err(BasePoseError::ImuSpec {
+            given: text.to_owned(),
+            message: "expected ros2:/TOPIC, e.g. ros2:/imu (sensor_msgs/msg/Imu)".into(),
+        }),
+    }
+}
+
 /// Whom a UDP stream hears.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Sender {
@@ -425,6 +509,61 @@ struct Slot {
     sequence: AtomicU64,
     words: [AtomicU64; WORDS],
     epoch: Instant,
+}
+
+impl Slot {
+    fn new() -> Arc<Self> {
+        Arc::new(Self {
+            sequence: AtomicU64::new(0),
+            words: std::array::from_fn(|_| AtomicU64::new(0)),
+            epoch: Instant::now(),
+        })
+    }
+}
+
+/// The reading end of a slot, with the pose it read last.
+struct SlotReader {
+    slot: Arc<Slot>,
+    sequence: u64,
+    last: Option<BasePose>,
+}
+
+impl SlotReader {
+    fn new(slot: &Arc<Slot>) -> Self {
+        Self {
+            slot: Arc::clone(slot),
+            sequence: 0,
+            last: None,
+        }
+    }
+
+    /// The newest pose written, or `None` before the first. Never waits, never allocates:
+    /// a write in progress leaves the one read before.
+    fn newest(&mut self) -> Option<BasePose> {
+        let s1 = self.slot.sequence.load(Ordering::Acquire);
+        if s1 == self.sequence || s1 & 1 == 1 {
+            return self.last;
+        }
+        let mut v = [0u64; WORDS];
+        for (o, w) in v.iter_mut().zip(&self.slot.words) {
+            *o = w.load(Ordering::Relaxed);
+        }
+        fence(Ordering::Acquire);
+        if self.slot.sequence.load(Ordering::Relaxed) != s1 {
+            return self.last;
+        }
+        let f = |i: usize| f64::from_bits(v[i]);
+        self.sequence = s1;
+        self.last = Some(BasePose {
+            t: f(0),
+            orientation: DQuat::from_xyzw(f(2), f(3), f(4), f(1)),
+            gravity: DVec3::new(f(5), f(6), f(7)),
+            arrival: self.slot.epoch + Duration::from_nanos(v[8]),
+            angular_speed: f(9),
+            angular_acceleration: f(10),
+        });
+        self.last
+    }
 }
 
 /// The writing end of the slot (one thread: not `Clone`).
@@ -462,7 +601,7 @@ impl PoseWriter {
 /// What a base-pose reader has counted (atomics: read by the daemon while it runs).
 #[derive(Debug, Default)]
 pub struct PoseCounters {
-    /// Orientations received (datagrams, or transforms of the base frame).
+    /// Orientations received (datagrams, or transforms of the base frame), and IMU readings.
     pub received: AtomicU64,
     /// Orientations written into the slot.
     pub accepted: AtomicU64,
@@ -478,8 +617,10 @@ pub struct PoseCounters {
     pub not_unit: AtomicU64,
     /// Of them: malformed, NaN or infinite.
     pub malformed: AtomicU64,
-    /// Of them: an acceleration not finite or beyond 20 g.
+    /// Of them: an acceleration (or an IMU's specific force) not finite or beyond 20 g.
     pub acceleration: AtomicU64,
+    /// Of them: an IMU reading in another frame than the IMU's.
+    pub frame: AtomicU64,
 }
 
 impl PoseCounters {
@@ -496,6 +637,7 @@ impl PoseCounters {
             not_unit: load(&self.not_unit),
             malformed: load(&self.malformed),
             acceleration: load(&self.acceleration),
+            frame: load(&self.frame),
         }
     }
 }
@@ -503,11 +645,11 @@ impl PoseCounters {
 /// The counts at the end of a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct PoseCounts {
-    /// Orientations received.
+    /// Orientations (and IMU readings) received.
     pub received: u64,
     /// Orientations used (written into the slot).
     pub accepted: u64,
-    /// Orientations refused, all reasons (the sum of the six below).
+    /// Orientations refused, all reasons (the sum of the seven below).
     pub rejected: u64,
     /// Refused: from another sender than the stream's.
     pub foreign: u64,
@@ -519,8 +661,10 @@ pub struct PoseCounts {
     pub not_unit: u64,
     /// Refused: malformed, NaN or infinite.
     pub malformed: u64,
-    /// Refused: an acceleration not finite or beyond 20 g.
+    /// Refused: an acceleration (or an IMU's specific force) not finite or beyond 20 g.
     pub acceleration: u64,
+    /// Refused: an IMU reading in another frame than the IMU's.
+    pub frame: u64,
 }
 
 impl PoseCounts {
@@ -533,6 +677,7 @@ impl PoseCounts {
             (self.not_unit, "not a unit quaternion"),
             (self.malformed, "malformed"),
             (self.acceleration, "acceleration beyond 20 g"),
+            (self.frame, "another frame"),
         ]
         .iter()
         .filter(|(n, _)| *n > 0)
@@ -564,6 +709,25 @@ pub struct PoseInput {
 }
 
 impl PoseInput {
+    fn new(
+        slot: &Arc<Slot>,
+        counters: &Arc<PoseCounters>,
+        messages: &Arc<PoseMessages>,
+        sender: &Arc<std::sync::Mutex<Heard>>,
+    ) -> Self {
+        Self {
+            writer: PoseWriter { slot: Arc::clone(slot) },
+            counters: Arc::clone(counters),
+            messages: Arc::clone(messages),
+            refusals: crate::ratelimit::RateLimited::new(Duration::from_secs(1)),
+            first: true,
+            sender: Arc::clone(sender),
+            heard: None,
+            last: None,
+            spin: Spin::default(),
+        }
+    }
+
     /// One orientation `[w, x, y, z]` at sender time `t` with the base's acceleration
     /// (world frame, m/s², gravity not included; zero when not known), arrived at
     /// `arrival`: checked, then written into the slot (the newest holds), else counted and
@@ -602,6 +766,82 @@ impl PoseInput {
 
     /// A checked unit quaternion and acceleration: used if its time follows the last one's.
     fn accept(&mut self, t: f64, q: DQuat, acceleration: DVec3, arrival: Instant) {
+        let gravity = apparent_gravity(q, acceleration);
+        self.use_reading(
+            t,
+            arrival,
+            q,
+            gravity,
+            |spin| spin.update(t, q),
+            || {
+                format!(
+                    "first base pose (t = {t}): orientation [{}, {}, {}, {}], acceleration {acceleration} m/s² (world), apparent gravity in the base frame {gravity} m/s²",
+                    q.w, q.x, q.y, q.z
+                )
+            },
+        );
+    }
+
+    /// One IMU reading at sender time `t`: its specific force `force` (`linear_acceleration`,
+    /// m/s², IMU frame, +9.81 up at rest) and its angular velocity (rad/s; `None` when the
+    /// IMU gives none), for an IMU at `imu_in_base` on the base, arrived at `arrival`:
+    /// checked (finite, within [`MAX_ACCELERATION`], its time as a pose's), then its apparent
+    /// gravity [`imu_gravity`] written into the slot (orientation: identity, none is known),
+    /// else counted and said. The reader checks the frame ([`PoseRejection::Frame`], through
+    /// [`PoseInput::reject_in`]).
+    pub fn offer_imu(
+        &mut self,
+        t: f64,
+        force: [f64; 3],
+        angular_velocity: Option<[f64; 3]>,
+        imu_in_base: DQuat,
+        arrival: Instant,
+    ) {
+        self.counters.received.fetch_add(1, Ordering::Relaxed);
+        let omega = angular_velocity.unwrap_or_default();
+        if !t.is_finite() || !force.iter().chain(&omega).all(|v| v.is_finite()) {
+            return self.reject(&PoseRejection::ImuNonFinite {
+                t,
+                force,
+                angular_velocity: omega,
+            });
+        }
+        let f = DVec3::from_array(force);
+        if f.length() > MAX_ACCELERATION {
+            return self.reject(&PoseRejection::SpecificForce { force });
+        }
+        let gravity = imu_gravity(imu_in_base, f);
+        let omega = DVec3::from_array(omega);
+        self.use_reading(
+            t,
+            arrival,
+            DQuat::IDENTITY,
+            gravity,
+            |spin| match angular_velocity {
+                Some(_) => spin.update_rate(t, omega),
+                None => (0.0, 0.0),
+            },
+            || {
+                format!(
+                    "first IMU reading (t = {t}): specific force {f} m/s² (IMU frame), apparent gravity in the base frame {gravity} m/s²{}",
+                    if angular_velocity.is_some() { "" } else { "; no angular velocity (rotating_base not judged)" }
+                )
+            },
+        );
+    }
+
+    /// A checked reading (an orientation's or an IMU's apparent gravity): written into the
+    /// slot if its time follows the last one's, with the base's rotation from `spin`;
+    /// `first` said for the first one used.
+    fn use_reading(
+        &mut self,
+        t: f64,
+        arrival: Instant,
+        orientation: DQuat,
+        gravity: DVec3,
+        spin: impl FnOnce(&mut Spin) -> (f64, f64),
+        first: impl FnOnce() -> String,
+    ) {
         if let Err(e) = self.in_time(t, arrival) {
             return self.reject(&e);
         }
@@ -613,11 +853,10 @@ impl PoseInput {
             self.spin = Spin::default();
         }
         self.last = Some((t, arrival));
-        let gravity = apparent_gravity(q, acceleration);
-        let (angular_speed, angular_acceleration) = self.spin.update(t, q);
+        let (angular_speed, angular_acceleration) = spin(&mut self.spin);
         self.writer.write(&BasePose {
             t,
-            orientation: q,
+            orientation,
             gravity,
             arrival,
             angular_speed,
@@ -625,10 +864,7 @@ impl PoseInput {
         });
         if self.first {
             self.first = false;
-            self.say(format!(
-                "first base pose (t = {t}): orientation [{}, {}, {}, {}], acceleration {acceleration} m/s² (world), apparent gravity in the base frame {gravity} m/s²",
-                q.w, q.x, q.y, q.z
-            ));
+            self.say(first());
         }
         self.counters.accepted.fetch_add(1, Ordering::Relaxed);
     }
@@ -637,6 +873,12 @@ impl PoseInput {
     fn reject(&mut self, why: &PoseRejection) {
         self.count_reason(why);
         self.refuse(why);
+    }
+
+    /// Counts one message received that the reader refuses itself (with
+    /// [`PoseInput::reject_in`]: its frame, its bytes).
+    pub fn count_received(&self) {
+        self.counters.received.fetch_add(1, Ordering::Relaxed);
     }
 
     /// `PoseInput::reject` of a pose described by `context` (e.g. the topic and frame).
@@ -652,8 +894,12 @@ impl PoseInput {
             PoseRejection::WentBack { .. } => &c.went_back,
             PoseRejection::Ahead { .. } => &c.ahead,
             PoseRejection::NotUnit { .. } => &c.not_unit,
-            PoseRejection::Syntax(_) | PoseRejection::NonFinite { .. } => &c.malformed,
-            PoseRejection::Acceleration { .. } => &c.acceleration,
+            PoseRejection::Syntax(_)
+            | PoseRejection::NonFinite { .. }
+            | PoseRejection::ImuNonFinite { .. }
+            | PoseRejection::NoAcceleration => &c.malformed,
+            PoseRejection::Acceleration { .. } | PoseRejection::SpecificForce { .. } => &c.acceleration,
+            PoseRejection::Frame { .. } => &c.frame,
         };
         reason.fetch_add(1, Ordering::Relaxed);
     }
@@ -723,15 +969,16 @@ impl PoseInput {
     }
 }
 
-/// The estimating thread's end of a base-pose stream (and the reader thread it owns).
+/// The estimating thread's end of a base-pose stream (and the reader threads it owns).
 pub struct BasePoseStream {
-    slot: Arc<Slot>,
-    sequence: u64,
-    last: Option<BasePose>,
+    /// The orientations' slot (or the IMU's, for an IMU alone).
+    poses: SlotReader,
+    /// An IMU's beside the orientations' ([`BasePoseStream::imu_input`]): its newest wins.
+    imu: Option<SlotReader>,
     counters: Arc<PoseCounters>,
     messages: Arc<PoseMessages>,
     stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    threads: Vec<JoinHandle<()>>,
     describe: String,
     udp: Option<SocketAddr>,
     sender: Arc<std::sync::Mutex<Heard>>,
@@ -744,36 +991,19 @@ impl BasePoseStream {
     /// thread with the input, and hand it (and its stop flag, [`BasePoseStream::stop_flag`])
     /// back with [`BasePoseStream::with_thread`].
     pub fn new(describe: impl Into<String>) -> (Self, PoseInput) {
-        let slot = Arc::new(Slot {
-            sequence: AtomicU64::new(0),
-            words: std::array::from_fn(|_| AtomicU64::new(0)),
-            epoch: Instant::now(),
-        });
+        let slot = Slot::new();
         let counters = Arc::new(PoseCounters::default());
         let messages = Arc::new(ArrayQueue::new(64));
         let sender = Arc::new(std::sync::Mutex::new(Heard::Anyone));
-        let input = PoseInput {
-            writer: PoseWriter {
-                slot: Arc::clone(&slot),
-            },
-            counters: Arc::clone(&counters),
-            messages: Arc::clone(&messages),
-            refusals: crate::ratelimit::RateLimited::new(Duration::from_secs(1)),
-            first: true,
-            sender: Arc::clone(&sender),
-            heard: None,
-            last: None,
-            spin: Spin::default(),
-        };
+        let input = PoseInput::new(&slot, &counters, &messages, &sender);
         (
             Self {
-                slot,
-                sequence: 0,
-                last: None,
+                poses: SlotReader::new(&slot),
+                imu: None,
                 counters,
                 messages,
                 stop: Arc::new(AtomicBool::new(false)),
-                thread: None,
+                threads: Vec::new(),
                 describe: describe.into(),
                 udp: None,
                 sender,
@@ -783,14 +1013,27 @@ impl BasePoseStream {
         )
     }
 
-    /// The flag that tells the reader thread to end (set by [`BasePoseStream::finish`]).
+    /// The input of an IMU beside this stream's orientations: its readings go into a slot
+    /// of their own, counted and said with the orientations', and its newest reading wins
+    /// over the newest orientation ([`BasePoseStream::newest`]); `describe` is added to the
+    /// stream's. Start its reader thread with it and hand it back with
+    /// [`BasePoseStream::with_thread`]. A second call replaces the first's slot.
+    pub fn imu_input(&mut self, describe: &str) -> PoseInput {
+        let slot = Slot::new();
+        self.imu = Some(SlotReader::new(&slot));
+        self.describe = format!("{} and {describe}", self.describe);
+        let anyone = Arc::new(std::sync::Mutex::new(Heard::Anyone));
+        PoseInput::new(&slot, &self.counters, &self.messages, &anyone)
+    }
+
+    /// The flag that tells the reader threads to end (set by [`BasePoseStream::finish`]).
     pub fn stop_flag(&self) -> Arc<AtomicBool> {
         Arc::clone(&self.stop)
     }
 
-    /// Keeps the reader thread, to join it at the end.
+    /// Keeps a reader thread, to join it at the end.
     pub fn with_thread(mut self, thread: JoinHandle<()>) -> Self {
-        self.thread = Some(thread);
+        self.threads.push(thread);
         self
     }
 
@@ -888,32 +1131,14 @@ impl BasePoseStream {
         }
     }
 
-    /// The newest orientation, or `None` before the first. Never waits, never allocates:
-    /// a write in progress leaves the one read before.
+    /// The newest orientation (with an IMU beside it, the IMU's newest reading once there
+    /// is one: it wins), or `None` before the first. Never waits, never allocates: a write
+    /// in progress leaves the one read before.
     pub fn newest(&mut self) -> Option<BasePose> {
-        let s1 = self.slot.sequence.load(Ordering::Acquire);
-        if s1 == self.sequence || s1 & 1 == 1 {
-            return self.last;
+        match self.imu.as_mut().and_then(SlotReader::newest) {
+            Some(reading) => Some(reading),
+            None => self.poses.newest(),
         }
-        let mut v = [0u64; WORDS];
-        for (o, w) in v.iter_mut().zip(&self.slot.words) {
-            *o = w.load(Ordering::Relaxed);
-        }
-        fence(Ordering::Acquire);
-        if self.slot.sequence.load(Ordering::Relaxed) != s1 {
-            return self.last;
-        }
-        let f = |i: usize| f64::from_bits(v[i]);
-        self.sequence = s1;
-        self.last = Some(BasePose {
-            t: f(0),
-            orientation: DQuat::from_xyzw(f(2), f(3), f(4), f(1)),
-            gravity: DVec3::new(f(5), f(6), f(7)),
-            arrival: self.slot.epoch + Duration::from_nanos(v[8]),
-            angular_speed: f(9),
-            angular_acceleration: f(10),
-        });
-        self.last
     }
 
     /// The reader's messages not yet taken (for the log).
@@ -936,10 +1161,10 @@ impl BasePoseStream {
         self.counters.snapshot()
     }
 
-    /// Stops the reader thread and returns the final counts.
+    /// Stops the reader threads and returns the final counts.
     pub fn finish(&mut self) -> PoseCounts {
         self.stop.store(true, Ordering::Release);
-        if let Some(t) = self.thread.take() {
+        for t in self.threads.drain(..) {
             let _ = t.join();
         }
         self.counts()
@@ -1031,6 +1256,128 @@ mod tests {
         let c = stream.counts();
         assert_eq!((c.accepted, c.rejected, c.acceleration), (1, 2, 2), "{c:?}");
         assert_eq!(c.reasons(), "2 acceleration beyond 20 g");
+    }
+
+    #[test]
+    fn imu_readings_give_the_apparent_gravity_and_are_checked() {
+        let g = DVec3::new(0.0, 0.0, -STANDARD_GRAVITY);
+        // At rest with the base's axes: it reads +9.81 up, the rod weighs down.
+        assert_eq!(imu_gravity(DQuat::IDENTITY, -g), g);
+        // On a tilted base at rest it reads -R^T g: the orientation's gravity, R^T g.
+        let tilt = DQuat::from_axis_angle(DVec3::new(0.3, 1.0, 0.2).normalize(), 0.5);
+        let f = -(tilt.inverse() * g);
+        assert!((imu_gravity(DQuat::IDENTITY, f) - apparent_gravity(tilt, DVec3::ZERO)).length() < 1e-14);
+        // Mounted turned on the base (v_base = M v_imu), it reads M^T of that: the same gravity.
+        let m = DQuat::from_rotation_z(std::f64::consts::FRAC_PI_2) * DQuat::from_rotation_x(0.3);
+        let g_turned = imu_gravity(m, m.inverse() * f);
+        assert!(
+            (g_turned - apparent_gravity(tilt, DVec3::ZERO)).length() < 1e-14,
+            "{g_turned}"
+        );
+        // Accelerating up by g it reads 2 g up: the orientation path's R^T (g - a), twice the weight.
+        let a = DVec3::new(0.0, 0.0, STANDARD_GRAVITY);
+        assert_eq!(
+            imu_gravity(DQuat::IDENTITY, a - g),
+            apparent_gravity(DQuat::IDENTITY, a)
+        );
+        assert_eq!(imu_gravity(DQuat::IDENTITY, a - g), 2.0 * g);
+
+        let (mut stream, mut input) = BasePoseStream::new("imu");
+        let now = Instant::now();
+        let id = DQuat::IDENTITY;
+        input.offer_imu(1.0, [0.0, 0.0, 9.81], Some([0.0, 0.0, 0.5]), id, now);
+        let p = stream.newest().unwrap();
+        assert_eq!((p.t, p.gravity, p.orientation), (1.0, g, DQuat::IDENTITY));
+        assert_eq!((p.angular_speed, p.angular_acceleration), (0.5, 0.0));
+        input.offer_imu(1.001, [f64::NAN, 0.0, 9.81], None, id, now);
+        input.offer_imu(1.002, [0.0, 0.0, 197.0], None, id, now);
+        input.offer_imu(1.003, [150.0, -150.0, 0.0], None, id, now);
+        input.offer_imu(0.5, [0.0, 0.0, 9.81], None, id, now);
+        input.offer_imu(f64::INFINITY, [0.0, 0.0, 9.81], None, id, now);
+        input.offer_imu(1.004, [0.0, 0.0, 9.81], Some([0.0, f64::NAN, 0.0]), id, now);
+        input.offer_imu(1.0 + 2.0 * MAX_AHEAD, [0.0, 0.0, 9.81], None, id, now);
+        let c = stream.counts();
+        assert_eq!((c.received, c.accepted, c.rejected), (8, 1, 7), "{c:?}");
+        assert_eq!(
+            (c.malformed, c.acceleration, c.went_back, c.ahead),
+            (3, 2, 1, 1),
+            "{c:?}"
+        );
+        assert_eq!(
+            c.reasons(),
+            "1 time went back, 1 time ahead of the host clock, 3 malformed, 2 acceleration beyond 20 g"
+        );
+        // The last good one holds.
+        assert_eq!(stream.newest().unwrap().t, 1.0);
+        let said: Vec<String> = std::iter::from_fn(|| stream.messages().pop()).collect();
+        assert!(said[0].contains("first IMU reading (t = 1)"), "{said:?}");
+        assert!(said.iter().any(|m| m.contains("NaN or infinite")), "{said:?}");
+        // Without a gyro, no rotation is judged.
+        input.offer_imu(1.01, [0.0, 0.0, 9.81], None, id, now);
+        let p = stream.newest().unwrap();
+        assert_eq!((p.angular_speed, p.angular_acceleration), (0.0, 0.0));
+        // A frame refused by the reader is counted by its reason.
+        input.count_received();
+        let why = PoseRejection::Frame {
+            frame: "other".into(),
+            expected: "imu_link".into(),
+        };
+        input.reject_in("/imu", &why);
+        assert_eq!(stream.counts().frame, 1);
+        assert!(stream.counts().reasons().ends_with("1 another frame"));
+    }
+
+    #[test]
+    fn a_gyro_gives_the_spin() {
+        // omega = (0, 0, 3 t): the speed at once, the angular acceleration 3 rad/s² after
+        // SPIN_INTERVAL.
+        let mut spin = Spin::default();
+        let mut last = (0.0, 0.0);
+        for k in 0..=20 {
+            let t = k as f64 * 1e-3;
+            last = spin.update_rate(t, DVec3::new(0.0, 0.0, 3.0 * t));
+            if k < 10 {
+                assert_eq!(last.1, 0.0, "{k}");
+            }
+        }
+        assert!((last.0 - 0.06).abs() < 1e-12 && (last.1 - 3.0).abs() < 1e-9, "{last:?}");
+    }
+
+    #[test]
+    fn an_imu_beside_an_orientation_stream_wins_once_it_reads() {
+        let (mut stream, mut poses) = BasePoseStream::new("poses");
+        let mut imu = stream.imu_input("imu");
+        assert_eq!(stream.describe(), "poses and imu");
+        assert!(stream.newest().is_none());
+        let now = Instant::now();
+        let tilt = DQuat::from_rotation_x(0.6);
+        let wxyz = [tilt.w, tilt.x, tilt.y, tilt.z];
+        // Before the IMU's first reading: the orientation's gravity.
+        poses.offer(1.0, wxyz, [0.0; 3], now);
+        let p = stream.newest().unwrap();
+        assert_eq!((p.t, p.gravity), (1.0, apparent_gravity(tilt, DVec3::ZERO)));
+        // The IMU's reading wins, alone: not added to the orientation's gravity.
+        imu.offer_imu(50.0, [0.0, 0.0, 2.0 * 9.81], None, DQuat::IDENTITY, now);
+        let p = stream.newest().unwrap();
+        assert_eq!((p.t, p.gravity), (50.0, DVec3::new(0.0, 0.0, -2.0 * 9.81)));
+        // Newer orientations do not replace it; each stream's time is its own.
+        poses.offer(2.0, wxyz, [0.0, 0.0, 5.0], now);
+        assert_eq!(stream.newest().unwrap().t, 50.0);
+        imu.offer_imu(50.5, [0.0, 0.0, 9.81], None, DQuat::IDENTITY, now);
+        assert_eq!(stream.newest().unwrap().gravity, DVec3::new(0.0, 0.0, -9.81));
+        // Counted together.
+        imu.offer_imu(49.0, [0.0, 0.0, 9.81], None, DQuat::IDENTITY, now);
+        let c = stream.counts();
+        assert_eq!((c.received, c.accepted, c.went_back), (5, 4, 1), "{c:?}");
+    }
+
+    #[test]
+    fn imu_specs_are_ros2_topics() {
+        assert_eq!(parse_imu_spec("ros2:/imu").unwrap(), "/imu");
+        for bad in ["ros2:", "udp://127.0.0.1:1", "/imu"] {
+            let e = parse_imu_spec(bad).unwrap_err().to_string();
+            assert!(e.contains("--base-imu") && e.contains("ros2:/TOPIC"), "{e}");
+        }
     }
 
     #[test]

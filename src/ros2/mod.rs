@@ -1,6 +1,8 @@
 //! ROS 2 over DDS, without a ROS install: [`Ros2Sink`] publishes the shape, the tip,
 //! the base wrench and the base frame's static transform; [`Ros2Source`] feeds the
-//! daemon from a `geometry_msgs/msg/WrenchStamped` topic.
+//! daemon from a `geometry_msgs/msg/WrenchStamped` topic; [`base_pose_stream`] and
+//! [`base_imu_stream`] read the base's orientation (`/tf`) and an IMU on it
+//! (`sensor_msgs/msg/Imu`).
 //!
 //! The client is `ros2-client` over RustDDS (pure Rust, RTPS on UDP): ROS 2 Jazzy and
 //! Kilted default to DDS (Fast DDS), and any DDS speaks RTPS, so `ros2 topic echo` and
@@ -13,6 +15,7 @@
 //! discovery and traffic to one interface (`lo`: unicast to 127.0.0.1 only, no multicast,
 //! since Linux's loopback has none).
 
+mod imu;
 pub mod msg;
 mod sink;
 mod source;
@@ -23,6 +26,7 @@ use std::net::IpAddr;
 use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions};
 
+pub use imu::{ImuOptions, base_imu_stream, decode_imu};
 pub use sink::{Ros2Sink, Ros2SinkOptions};
 pub use source::Ros2Source;
 pub use tf::{TfOptions, base_pose_stream};

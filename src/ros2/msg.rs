@@ -194,6 +194,26 @@ pub struct TFMessage {
     pub transforms: Vec<TransformStamped>,
 }
 
+/// `sensor_msgs/msg/Imu`. A covariance's element 0 at -1 says that the quantity is not
+/// given (the ROS convention).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Imu {
+    /// Stamp and the IMU's frame.
+    pub header: Header,
+    /// The IMU's orientation estimate, if it makes one (not used by rodshape).
+    pub orientation: Quaternion,
+    /// Its covariance, row-major.
+    pub orientation_covariance: [f64; 9],
+    /// Angular velocity, rad/s, IMU frame.
+    pub angular_velocity: Vector3,
+    /// Its covariance, row-major.
+    pub angular_velocity_covariance: [f64; 9],
+    /// Linear acceleration, m/s², IMU frame: the specific force (+9.81 up at rest).
+    pub linear_acceleration: Vector3,
+    /// Its covariance, row-major.
+    pub linear_acceleration_covariance: [f64; 9],
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

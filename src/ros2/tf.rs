@@ -25,7 +25,7 @@ use ros2_client::qos::{Durability, History, QosProfile, Reliability, WhenFull};
 
 use super::msg::TFMessage;
 use super::{Network, Ros2Error};
-use crate::daemon::base_pose::BasePoseStream;
+use crate::daemon::base_pose::{BasePoseStream, PoseInput};
 
 /// `/tf` as tf2 listens: best effort matches tf2's reliable broadcasters too; deep.
 const TF: QosProfile = QosProfile::subscription_default()
@@ -112,6 +112,17 @@ impl Tree {
         Err(format!(
             "more than {MAX_HOPS} hops from {frame:?} without reaching {world:?} (a loop?)"
         ))
+    }
+}
+
+/// Waits up to 50 ms for `poll`'s subscriptions to be readable; a failure is said (waiting
+/// for `what` on `topic`) and waited out, so that a reader's loop never spins.
+pub(super) fn wait_readable(poll: &mut Poll, events: &mut Events, input: &PoseInput, topic: &str, what: &str) {
+    if let Err(e) = poll.poll(events, Some(Duration::from_millis(50)))
+        && e.kind() != std::io::ErrorKind::Interrupted
+    {
+        input.say(format!("{topic}: waiting for {what} failed: {e}"));
+        thread::sleep(Duration::from_millis(50));
     }
 }
 
@@ -202,7 +213,7 @@ struct TfReader {
     /// The rod's base in `frame`.
     base_in_frame: DQuat,
     topic: String,
-    input: crate::daemon::base_pose::PoseInput,
+    input: PoseInput,
     tree: Tree,
     /// The last reason said for having no chain (said again only when it changes, and
     /// then at most once every few seconds: the frames named come from the input).
@@ -228,13 +239,7 @@ impl TfReader {
         let _keep = (context, node);
         let mut events = Events::with_capacity(4);
         while !self.stop.load(Ordering::Acquire) {
-            if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(50)))
-                && e.kind() != std::io::ErrorKind::Interrupted
-            {
-                self.input
-                    .say(format!("{}: waiting for transforms failed: {e}", self.topic));
-                thread::sleep(Duration::from_millis(50));
-            }
+            wait_readable(&mut poll, &mut events, &self.input, &self.topic, "transforms");
             let mut changed = false;
             for (sub, is_fixed) in [(&mut fixed, true), (&mut moving, false)] {
                 changed |= self.take_all(sub, is_fixed);

@@ -1,6 +1,7 @@
 //! The estimating thread allocates nothing with a live base pose (`--base-pose`, its
 //! slot read per sample; the in-process simulator sending the poses on the same thread)
-//! and the internal loads on (`--internal`, copied into the sinks' pooled records), with
+//! and an IMU beside it (`--base-imu`, its slot read first; readings offered by a thread of
+//! the test) and the internal loads on (`--internal`, copied into the sinks' pooled records), with
 //! JSON lines and a recorder. The counting allocator follows tests/it/no_allocation.rs.
 
 use std::path::Path;
@@ -30,11 +31,24 @@ fn live_base_pose_and_internal_loads_allocate_nothing() {
     // A strain limit too: the loads feed both the flag and the records.
     scene.rod = scene.rod.clone().with_section(Some(0.01), Some(1e-3)).unwrap();
     let rod = scene.rod.clone();
-    let poses = BasePoseStream::udp(
+    let mut poses = BasePoseStream::udp(
         "127.0.0.1:0".parse().unwrap(),
         rodshape::daemon::base_pose::Sender::First,
     )
     .unwrap();
+    // An IMU beside it, reading 1.5 g up every millisecond (its newest wins).
+    let mut imu = poses.imu_input("test IMU");
+    let stop = poses.stop_flag();
+    let reader = std::thread::spawn(move || {
+        let t0 = std::time::Instant::now();
+        while !stop.load(std::sync::atomic::Ordering::Acquire) {
+            let now = std::time::Instant::now();
+            let t = (now - t0).as_secs_f64();
+            imu.offer_imu(t, [0.0, 0.0, 1.5 * 9.81], Some([0.0; 3]), glam::DQuat::IDENTITY, now);
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    });
+    let poses = poses.with_thread(reader);
     let source = SimSource::new(scene, "tilt".into())
         .unwrap()
         .with_base_pose(poses.udp_address().unwrap())
@@ -66,5 +80,9 @@ fn live_base_pose_and_internal_loads_allocate_nothing() {
         shape.contains("\"internal\":[") && shape.contains("\"gravity\":["),
         "{shape}"
     );
+    // The IMU's gravity was taken (read from its slot on the watched thread).
+    let last = text.lines().rev().find(|l| l.contains("\"shape\"")).unwrap();
+    let gravity = &serde_json::from_str::<serde_json::Value>(last).unwrap()["gravity"];
+    assert_eq!(*gravity, serde_json::json!([-0.0, -0.0, -1.5 * 9.81]), "{last}");
     assert_eq!(WATCH.allocated(), 0, "the estimating thread allocated; {summary}");
 }

@@ -26,7 +26,7 @@ const DENSITY: f64 = 0.2;
 
 /// The example rod (1 m, EI = 1 N m²) on a Bota sensor at 800 Hz with a constant tip load,
 /// weighing 0.2 kg/m under `gravity` (base frame; `None`: weightless), no sensor effect.
-fn scene(gravity: Option<DVec3>, tip_force: [f64; 3]) -> Scene {
+pub(crate) fn scene(gravity: Option<DVec3>, tip_force: [f64; 3]) -> Scene {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes");
     let mut text = format!(
         "rod = \"../example-rod.toml\"\nseed = 1\n[sensor]\nprotocol = \"bota\"\nsinc = 64\n\
@@ -42,7 +42,7 @@ fn scene(gravity: Option<DVec3>, tip_force: [f64; 3]) -> Scene {
 }
 
 /// The daemon's rod: the scene's, weighing the same under the world's gravity at rest.
-fn daemon_rod(scene: &Scene) -> Rod {
+pub(crate) fn daemon_rod(scene: &Scene) -> Rod {
     let g = DVec3::new(0.0, 0.0, -STANDARD_GRAVITY);
     match scene.rod.gravity {
         Some(_) => scene.rod.under_gravity(g),
@@ -54,15 +54,6 @@ fn daemon_rod(scene: &Scene) -> Rod {
 /// by this test from its own socket: `datagram(t)` at `t` s since the start (a sequence of
 /// datagrams per instant). Returns the summary and the JSON lines.
 fn run(scene: Scene, seconds: f64, name: &str, datagram: fn(f64) -> Vec<String>) -> (Summary, Vec<Value>) {
-    let rod = daemon_rod(&scene);
-    let out = ScratchFile::new("base-accel", &format!("{name}.jsonl"));
-    let sinks: Vec<Box<dyn Sink>> = vec![Box::new(
-        JsonLines::new(std::fs::File::create(&out).unwrap(), Clock::new()).named("file"),
-    )];
-    let config = DaemonConfig {
-        duration: Some(Duration::from_secs_f64(seconds)),
-        ..DaemonConfig::pinned(Scheme::Rk4, 32, 625_000.0)
-    };
     let poses = BasePoseStream::udp("127.0.0.1:0".parse().unwrap(), Sender::First).unwrap();
     let to = poses.udp_address().unwrap();
     let sending = Arc::new(AtomicBool::new(true));
@@ -79,14 +70,30 @@ fn run(scene: Scene, seconds: f64, name: &str, datagram: fn(f64) -> Vec<String>)
             }
         })
     };
+    let (summary, lines) = run_with(scene, seconds, name, poses);
+    sending.store(false, Ordering::Release);
+    robot.join().unwrap();
+    (summary, lines)
+}
+
+/// Runs `scene` for `seconds` (rk4/32 pinned) with the daemon's base poses from `poses`.
+/// Returns the summary and the JSON lines.
+pub(crate) fn run_with(scene: Scene, seconds: f64, name: &str, poses: BasePoseStream) -> (Summary, Vec<Value>) {
+    let rod = daemon_rod(&scene);
+    let out = ScratchFile::new("base-accel", &format!("{name}.jsonl"));
+    let sinks: Vec<Box<dyn Sink>> = vec![Box::new(
+        JsonLines::new(std::fs::File::create(&out).unwrap(), Clock::new()).named("file"),
+    )];
+    let config = DaemonConfig {
+        duration: Some(Duration::from_secs_f64(seconds)),
+        ..DaemonConfig::pinned(Scheme::Rk4, 32, 625_000.0)
+    };
     let source = SimSource::new(scene, "accel".into()).unwrap();
     let summary = Daemon::new(config)
         .with_sinks(sinks)
         .with_base_pose(Some(poses))
         .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
         .unwrap();
-    sending.store(false, Ordering::Release);
-    robot.join().unwrap();
     let lines = daemon_json_lines(&out, &summary, "file");
     (summary, lines)
 }
@@ -107,7 +114,7 @@ fn wrench(line: &Value) -> BaseWrench {
 }
 
 /// The lines estimated under a streamed pose (after the first had come).
-fn with_pose(lines: &[Value]) -> Vec<&Value> {
+pub(crate) fn with_pose(lines: &[Value]) -> Vec<&Value> {
     lines.iter().filter(|l| !l["base_pose_t"].is_null()).collect()
 }
 
@@ -115,7 +122,7 @@ fn with_pose(lines: &[Value]) -> Vec<&Value> {
 /// is the estimator's under that gravity for its wrench (to round-off: the same sum) and
 /// the truth's (the scene's rod under that gravity, to the f32 of the sensor's frames).
 /// Returns how many lines and the worst distance to the truth.
-fn check_apparent_gravity(lines: &[Value], rod: &Rod, want: DVec3) -> (usize, f64) {
+pub(crate) fn check_apparent_gravity(lines: &[Value], rod: &Rod, want: DVec3) -> (usize, f64) {
     let mut est = Estimator::new(rod, Scheme::Rk4, 32).unwrap();
     let mut shape = est.new_shape();
     let mut worst: f64 = 0.0;
@@ -136,7 +143,7 @@ fn check_apparent_gravity(lines: &[Value], rod: &Rod, want: DVec3) -> (usize, f6
 
 /// The largest tip distance to the truth of the same wrench estimated under the rod file's
 /// gravity (what the daemon did before the stream carried the acceleration).
-fn error_at_rest(lines: &[Value], rod: &Rod) -> f64 {
+pub(crate) fn error_at_rest(lines: &[Value], rod: &Rod) -> f64 {
     let mut est = Estimator::new(rod, Scheme::Rk4, 32).unwrap();
     let mut shape = est.new_shape();
     let mut worst: f64 = 0.0;
@@ -148,7 +155,7 @@ fn error_at_rest(lines: &[Value], rod: &Rod) -> f64 {
 }
 
 /// The scene of a rod weighing twice (under 2 g), the daemon's rod (under g), and 2 g.
-fn twice_the_weight() -> (Scene, Rod, DVec3) {
+pub(crate) fn twice_the_weight() -> (Scene, Rod, DVec3) {
     let twice = DVec3::new(0.0, 0.0, -2.0 * STANDARD_GRAVITY);
     let scene = scene(Some(twice), [0.0, 0.3, 0.0]);
     let rod = daemon_rod(&scene);

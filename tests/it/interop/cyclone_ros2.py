@@ -11,6 +11,13 @@ declared here as IDL structs with the type names ROS 2's DDS middlewares use.
         messages at RATE_HZ (reliable), message i carrying force (i, 2i, -i) / 1000 and
         torque (0.5, -0.25, i / 1e4) and the current time as its stamp; prints one JSON
         line per message sent.
+    python cyclone_ros2.py publish_imu TOPIC FRAME RATE_HZ FX FY FZ BAD WAIT_S
+        waits up to WAIT_S for a subscriber, prints "matched", then publishes
+        sensor_msgs/Imu readings at RATE_HZ (reliable) until its stdin closes: each with
+        the current time as its stamp, linear_acceleration (FX, FY, FZ) m/s², angular
+        velocity zero; with BAD = 1, after each good one five bad ones: a NaN, one of
+        25 g, one in another frame, one stamped 1 s earlier, one whose
+        linear_acceleration_covariance[0] is -1. Prints {"done": {kind: count}} at the end.
 
 The network comes from CYCLONEDDS_URI (the tests bind it to lo, multicast off, peer
 127.0.0.1), the domain from ROS_DOMAIN_ID.
@@ -25,7 +32,7 @@ from dataclasses import dataclass
 from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import float64, int32, sequence, uint32
+from cyclonedds.idl.types import array, float64, int32, sequence, uint32
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
@@ -112,6 +119,17 @@ class TransformStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TransformS
 @dataclass
 class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
     transforms: sequence[TransformStamped]
+
+
+@dataclass
+class Imu(IdlStruct, typename="sensor_msgs::msg::dds_::Imu_"):
+    header: Header
+    orientation: Quaternion
+    orientation_covariance: array[float64, 9]
+    angular_velocity: Vector3
+    angular_velocity_covariance: array[float64, 9]
+    linear_acceleration: Vector3
+    linear_acceleration_covariance: array[float64, 9]
 
 
 def xyz(v):
@@ -222,11 +240,74 @@ def publish(topic, frame, count, rate, wait):
     emit({"done": count})
 
 
+def stamp(t):
+    sec = int(t // 1)
+    return Time(sec=sec, nanosec=min(int((t - sec) * 1e9), 999999999))
+
+
+def imu(t, frame, f, covariance0=0.0):
+    return Imu(
+        header=Header(stamp=stamp(t), frame_id=frame),
+        orientation=Quaternion(0.0, 0.0, 0.0, 1.0),
+        orientation_covariance=[-1.0] + [0.0] * 8,
+        angular_velocity=Vector3(0.0, 0.0, 0.0),
+        angular_velocity_covariance=[0.0] * 9,
+        linear_acceleration=Vector3(*f),
+        linear_acceleration_covariance=[covariance0] + [0.0] * 8,
+    )
+
+
+def publish_imu(topic, frame, rate, f, bad, wait):
+    import threading
+
+    dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile,
+              Policy.History.KeepLast(1000))
+    writer = DataWriter(dp, Topic(dp, dds_name(topic), Imu), qos=qos)
+    deadline = time.monotonic() + wait
+    while not writer.get_matched_subscriptions():
+        if time.monotonic() > deadline:
+            emit({"error": "no subscriber matched within %s s" % wait})
+            sys.exit(2)
+        time.sleep(0.01)
+    emit("matched")
+    closed = threading.Event()
+    threading.Thread(target=lambda: (sys.stdin.read(), closed.set()), daemon=True).start()
+    sent = {"good": 0}
+    period = 1.0 / rate
+    start = time.monotonic()
+    i = 0
+    while not closed.is_set():
+        now = time.time()
+        writer.write(imu(now, frame, f))
+        sent["good"] += 1
+        if bad:
+            nan = float("nan")
+            for kind, m in [
+                ("nan", imu(now, frame, (f[0], nan, f[2]))),
+                ("25g", imu(now, frame, (0.0, 0.0, 25 * 9.80665))),
+                ("frame", imu(now, frame + "_other", f)),
+                ("went_back", imu(now - 1.0, frame, f)),
+                ("no_acceleration", imu(now, frame, f, covariance0=-1.0)),
+            ]:
+                writer.write(m)
+                sent[kind] = sent.get(kind, 0) + 1
+        i += 1
+        pause = start + i * period - time.monotonic()
+        if pause > 0:
+            time.sleep(pause)
+    emit({"done": sent})
+
+
 if __name__ == "__main__":
     mode = sys.argv[1]
     if mode == "subscribe":
         subscribe(sys.argv[2], int(sys.argv[3]), float(sys.argv[4]))
     elif mode == "publish":
         publish(sys.argv[2], sys.argv[3], int(sys.argv[4]), float(sys.argv[5]), float(sys.argv[6]))
+    elif mode == "publish_imu":
+        publish_imu(sys.argv[2], sys.argv[3], float(sys.argv[4]),
+                    (float(sys.argv[5]), float(sys.argv[6]), float(sys.argv[7])),
+                    sys.argv[8] == "1", float(sys.argv[9]))
     else:
         sys.exit("unknown mode " + mode)

@@ -1,0 +1,271 @@
+//! `--base-imu ros2:/imu`: the base's apparent gravity from an IMU on it
+//! (`sensor_msgs/msg/Imu`), into the daemon's base-pose slot ([`crate::daemon::base_pose`]).
+//!
+//! An IMU's `linear_acceleration` is its specific force `f = a - g` in its own frame (an
+//! IMU at rest reads +9.81 m/s² up), so the rod, fixed to the base with the IMU, sees the
+//! apparent gravity `-R_base_imu f` in the base frame ([`crate::daemon::base_pose::imu_gravity`]):
+//! gravity and the base's acceleration together, with no orientation needed. Its
+//! `angular_velocity` (rad/s) gives the base's rotation for the `rotating_base` flag (none
+//! when its covariance's element 0 is -1, the ROS convention for "not given"); its
+//! `orientation` is not used. Every reading is checked like a pose (finite, within 20 g, a
+//! time that does not go back nor run ahead) and its `frame_id` must be the IMU's: the one
+//! named ([`ImuOptions::frame`]), else the first reading's (said). Read on its own thread
+//! (DDS deserialises and allocates there), like the `/tf` reader.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread;
+use std::time::Instant;
+
+use glam::DQuat;
+use ros2_client::dds::Subscription;
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::qos::{Durability, History, QosProfile, Reliability};
+
+use super::msg::Imu;
+use super::{Network, Ros2Error};
+use crate::daemon::base_pose::{BasePoseStream, PoseInput, PoseRejection};
+
+/// Sensor data as ROS 2 publishes it: best effort matches reliable publishers too; a
+/// deep history so that a burst between two polls is not lost.
+const IMU: QosProfile = QosProfile::subscription_default()
+    .reliability(Reliability::BestEffort)
+    .durability(Durability::Volatile)
+    .history(History::KeepLast { depth: 256 });
+
+/// Longest frame name taken, bytes (ROS frame ids are short names).
+const MAX_FRAME_NAME: usize = 256;
+
+/// Where the IMU's readings are read from ROS 2.
+#[derive(Clone, Debug)]
+pub struct ImuOptions {
+    /// Domain and interface.
+    pub network: Network,
+    /// The topic (`/imu`).
+    pub topic: String,
+    /// The IMU's frame: readings in another are refused; `None`: the first reading's.
+    pub frame: Option<String>,
+    /// The IMU's orientation on the base (`v_base = R v_imu`; identity: the base's axes).
+    pub imu_in_base: DQuat,
+}
+
+/// Decodes one `sensor_msgs/msg/Imu` from its CDR bytes (little-endian, without the
+/// 4-byte encapsulation header), with the decoder the subscription uses: a malformed one is
+/// an error saying why.
+pub fn decode_imu(bytes: &[u8]) -> Result<Imu, String> {
+    use ros2_client::dds::rustdds::no_key::DeserializerAdapter;
+    use ros2_client::dds::rustdds::{CDRDeserializerAdapter, RepresentationIdentifier};
+    <CDRDeserializerAdapter<Imu> as DeserializerAdapter<Imu>>::from_bytes(bytes, RepresentationIdentifier::CDR_LE)
+        .map_err(|e| format!("not a sensor_msgs/msg/Imu: {e}"))
+}
+
+/// Subscribes to the IMU's topic and feeds its readings into `beside` (an orientation
+/// stream: the IMU's readings win, [`BasePoseStream::imu_input`]) or, without one, into a
+/// stream of its own.
+pub fn base_imu_stream(options: &ImuOptions, beside: Option<BasePoseStream>) -> Result<BasePoseStream, Ros2Error> {
+    let (ns, base) = super::split_topic(&options.topic)?;
+    let topic = if ns == "/" {
+        format!("/{base}")
+    } else {
+        format!("{ns}/{base}")
+    };
+    let describe = format!(
+        "IMU readings from ROS 2 {topic} (frame {})",
+        options
+            .frame
+            .as_ref()
+            .map_or_else(|| "the first reading's".to_owned(), |f| format!("{f:?}"))
+    );
+    let (stream, input) = match beside {
+        Some(mut stream) => {
+            let input = stream.imu_input(&describe);
+            (stream, input)
+        }
+        None => BasePoseStream::new(describe),
+    };
+    let context = super::context(&options.network)?;
+    let mut node = super::node(&context, "/rodshape", "rodshape_base_imu")?;
+    let dds = |e: &dyn std::fmt::Debug| Ros2Error::Dds(format!("{e:?}"));
+    let t = node
+        .create_topic(&super::name(&ns, &base)?, super::type_name("sensor_msgs", "Imu"), &IMU)
+        .map_err(|e| dds(&e))?;
+    let mut subscription: Subscription<Imu> = node.create_subscription(&t, None).map_err(|e| dds(&e))?;
+    let poll = Poll::new().map_err(|e| dds(&e))?;
+    poll.registry()
+        .register(&mut subscription, Token(0), Interest::READABLE)
+        .map_err(|e| dds(&e))?;
+    let reader = ImuReader {
+        stop: stream.stop_flag(),
+        frame: options.frame.clone(),
+        imu_in_base: options.imu_in_base.normalize(),
+        topic,
+        input,
+    };
+    let thread = thread::Builder::new()
+        .name("rodshape-ros2-imu".into())
+        .spawn(move || {
+            let _keep = (context, node);
+            reader.run(poll, subscription)
+        })
+        .map_err(|e| Ros2Error::Dds(format!("cannot start the ROS 2 IMU reader thread: {e}")))?;
+    Ok(stream.with_thread(thread))
+}
+
+/// The IMU reader thread's state.
+struct ImuReader {
+    stop: Arc<AtomicBool>,
+    /// The IMU's frame (named, or the first reading's once it came).
+    frame: Option<String>,
+    imu_in_base: DQuat,
+    topic: String,
+    input: PoseInput,
+}
+
+impl ImuReader {
+    /// Takes the readings as they come until told to stop.
+    fn run(mut self, mut poll: Poll, subscription: Subscription<Imu>) {
+        let mut events = Events::with_capacity(4);
+        while !self.stop.load(Ordering::Acquire) {
+            super::tf::wait_readable(&mut poll, &mut events, &self.input, &self.topic, "IMU readings");
+            // Every message there is (the poll is edge-triggered).
+            loop {
+                match subscription.take() {
+                    Ok(Some((m, _))) => self.reading(&m, Instant::now()),
+                    Ok(None) => break,
+                    Err(e) => {
+                        self.input.count_received();
+                        self.input
+                            .reject_in(&self.topic, &PoseRejection::Syntax(format!("{e:?}")));
+                    }
+                }
+            }
+        }
+    }
+
+    /// One reading: its frame checked here, the rest by the input.
+    fn reading(&mut self, m: &Imu, arrival: Instant) {
+        let frame = &m.header.frame_id;
+        match &self.frame {
+            Some(expected) if expected != frame => {
+                self.input.count_received();
+                let frame = crate::ratelimit::cut(frame.clone(), MAX_FRAME_NAME);
+                let why = PoseRejection::Frame {
+                    frame,
+                    expected: expected.clone(),
+                };
+                return self.input.reject_in(&self.topic, &why);
+            }
+            Some(_) => {}
+            None => {
+                let frame = crate::ratelimit::cut(frame.clone(), MAX_FRAME_NAME);
+                self.input.say(format!(
+                    "{}: the IMU's frame is {frame:?} (the first reading's; readings in another are refused: name it with --imu-frame)",
+                    self.topic
+                ));
+                self.frame = Some(frame);
+            }
+        }
+        if m.linear_acceleration_covariance[0] == -1.0 {
+            self.input.count_received();
+            return self.input.reject_in(&self.topic, &PoseRejection::NoAcceleration);
+        }
+        let v = |v: &super::msg::Vector3| [v.x, v.y, v.z];
+        let gyro = (m.angular_velocity_covariance[0] != -1.0).then(|| v(&m.angular_velocity));
+        self.input.offer_imu(
+            m.header.stamp.unix(),
+            v(&m.linear_acceleration),
+            gyro,
+            self.imu_in_base,
+            arrival,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An Imu's CDR bytes, little-endian, laid out by hand (CDR aligns each primitive to
+    /// its size from the start of the payload; strings are a u32 length with the NUL, then
+    /// the bytes; fixed arrays have no length).
+    fn bytes(frame: &str, f: [f64; 3]) -> Vec<u8> {
+        let mut b = Vec::new();
+        b.extend(1_765_000_000i32.to_le_bytes());
+        b.extend(250_000_000u32.to_le_bytes());
+        b.extend((frame.len() as u32 + 1).to_le_bytes());
+        b.extend(frame.as_bytes());
+        b.push(0);
+        while b.len() % 8 != 0 {
+            b.push(0);
+        }
+        let mut f64s = |vs: &[f64]| {
+            for v in vs {
+                b.extend(v.to_le_bytes());
+            }
+        };
+        f64s(&[0.1, 0.2, 0.3, 0.9]);
+        f64s(&[1.0; 9]);
+        f64s(&[0.5, -0.5, 0.25]);
+        f64s(&[2.0; 9]);
+        f64s(&f);
+        f64s(&[-1.0, 0.0, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 4.0]);
+        b
+    }
+
+    #[test]
+    fn imu_messages_decode_field_by_field() {
+        let m = decode_imu(&bytes("imu_link", [0.0, 0.0, 9.81])).unwrap();
+        assert_eq!(m.header.stamp.sec, 1_765_000_000);
+        assert_eq!(m.header.stamp.nanosec, 250_000_000);
+        assert_eq!(m.header.frame_id, "imu_link");
+        assert_eq!(
+            [m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w],
+            [0.1, 0.2, 0.3, 0.9]
+        );
+        assert_eq!(m.orientation_covariance, [1.0; 9]);
+        assert_eq!(
+            [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z],
+            [0.5, -0.5, 0.25]
+        );
+        assert_eq!(m.angular_velocity_covariance, [2.0; 9]);
+        assert_eq!(
+            [
+                m.linear_acceleration.x,
+                m.linear_acceleration.y,
+                m.linear_acceleration.z
+            ],
+            [0.0, 0.0, 9.81]
+        );
+        assert_eq!(m.linear_acceleration_covariance[0], -1.0);
+        assert_eq!(m.linear_acceleration_covariance[8], 4.0);
+        // A frame name of another length moves the padding: still found.
+        let m = decode_imu(&bytes("imu", [1.0, 2.0, 3.0])).unwrap();
+        assert_eq!(m.header.frame_id, "imu");
+        assert_eq!(m.linear_acceleration.z, 3.0);
+    }
+
+    #[test]
+    fn malformed_imu_messages_are_refused_with_a_message() {
+        let good = bytes("imu_link", [0.0, 0.0, 9.81]);
+        // Cut anywhere: an error, never a panic.
+        for n in 0..good.len() {
+            let e = decode_imu(&good[..n]).unwrap_err();
+            assert!(e.starts_with("not a sensor_msgs/msg/Imu: "), "{n}: {e}");
+        }
+        // A frame name longer than the message.
+        let mut long = good.clone();
+        long[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(decode_imu(&long).is_err());
+        // Not UTF-8.
+        let mut bad = good.clone();
+        bad[12] = 0xff;
+        let e = decode_imu(&bad).unwrap_err();
+        assert!(e.contains("not a sensor_msgs/msg/Imu"), "{e}");
+        // Every single byte flipped: decoded or refused, never a panic.
+        for i in 0..good.len() {
+            let mut b = good.clone();
+            b[i] ^= 0xa5;
+            let _ = decode_imu(&b);
+        }
+    }
+}

@@ -1,0 +1,175 @@
+//! `--base-imu ros2:/imu` against an independent DDS peer: Cyclone DDS (from the test
+//! virtual environment) publishes `sensor_msgs/msg/Imu` readings on `lo`, the daemon
+//! estimates every sample under the apparent gravity `-R_base_imu f` of the newest reading,
+//! end to end against the simulator's truth of a rod under that gravity. An IMU at rest on
+//! a tilted base (mounted turned on it) gives the UDP orientation path's gravity; one reading
+//! 2 g up gives twice the weight; bad readings are refused and counted by reason.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use glam::{DQuat, DVec3};
+use rodshape::Rod;
+use rodshape::daemon::Summary;
+use rodshape::daemon::base_pose::{BasePoseStream, STANDARD_GRAVITY, apparent_gravity, parse_datagram};
+use rodshape::ros2::{ImuOptions, Network, base_imu_stream};
+use rodshape::scene::Scene;
+use serde_json::Value;
+
+use crate::daemon_base_accel::{check_apparent_gravity, daemon_rod, error_at_rest, run_with, scene, twice_the_weight};
+use crate::interop;
+
+/// The Cyclone DDS publisher of IMU readings `f` (IMU frame, m/s²) at 200 Hz on `/imu`
+/// in frame `imu_link` (with five bad readings after each good one when `bad`), on the
+/// ROS 2 domain of `slot`, started once the stream's reader exists; its stdout once it
+/// matched the stream's reader. `None` when the venv is missing (and not required).
+struct Publisher {
+    child: Child,
+    lines: std::io::Lines<BufReader<std::process::ChildStdout>>,
+}
+
+impl Publisher {
+    fn start(test: &str, slot: u16, f: DVec3, bad: bool) -> Option<Self> {
+        let python = interop::python(test)?;
+        let dir = interop::temp_dir(test);
+        let mut child = Command::new(&python)
+            .arg(interop::script("cyclone_ros2.py"))
+            .args(["publish_imu", "/imu", "imu_link", "200"])
+            .args([f.x, f.y, f.z].map(|v| format!("{v:?}")))
+            .args([if bad { "1" } else { "0" }, "60"])
+            .env("CYCLONEDDS_URI", interop::cyclone_config(&dir))
+            .env("ROS_DOMAIN_ID", interop::domain(slot))
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+        assert_eq!(lines.next().unwrap().unwrap(), "\"matched\"");
+        Some(Self { child, lines })
+    }
+
+    /// Stops publishing (its stdin closed); what it sent, by kind.
+    fn stop(mut self) -> Value {
+        drop(self.child.stdin.take());
+        let last = self.lines.by_ref().map(|l| l.unwrap()).last().unwrap();
+        assert!(self.child.wait().unwrap().success());
+        serde_json::from_str::<Value>(&last).unwrap()["done"].clone()
+    }
+}
+
+/// The IMU stream on the domain of `slot` (frame named or the first reading's, mounted at
+/// `imu_in_base`), the publisher of `f`, and the stream once its first reading is in.
+fn imu_stream(
+    test: &str,
+    slot: u16,
+    frame: Option<&str>,
+    imu_in_base: DQuat,
+    f: DVec3,
+    bad: bool,
+) -> Option<(BasePoseStream, Publisher)> {
+    let options = ImuOptions {
+        network: Network {
+            domain_id: crate::common::dds_domain(slot),
+            interface: Some("lo".into()),
+        },
+        topic: "/imu".into(),
+        frame: frame.map(str::to_owned),
+        imu_in_base,
+    };
+    let mut stream = base_imu_stream(&options, None).unwrap();
+    let publisher = Publisher::start(test, slot, f, bad)?;
+    let t0 = Instant::now();
+    while stream.newest().is_none() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "no IMU reading: {stream:?}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    Some((stream, publisher))
+}
+
+/// Runs `scene` for 0.8 s on the IMU's `stream` (its `publisher` stopped after): every
+/// sample is estimated under the gravity `want` (its shape the estimator's under it, the
+/// truth's to the sensor's f32), which matters (the rod file's gravity is 1 cm off).
+/// Returns the summary and what the publisher sent.
+fn run_under(
+    scene: Scene,
+    rod: &Rod,
+    name: &str,
+    stream: BasePoseStream,
+    publisher: Publisher,
+    want: DVec3,
+) -> (Summary, Value) {
+    let (summary, lines) = run_with(scene, 0.8, name, stream);
+    let sent = publisher.stop();
+    eprintln!("{summary}\nsent {sent}");
+    let (n, worst) = check_apparent_gravity(&lines, rod, want);
+    eprintln!("{n} estimates under {want} m/s²: tip within {worst:.1e} m of the truth");
+    assert!(n > 300 && worst < 2e-6, "{n} {worst:e}: {summary}");
+    assert!(error_at_rest(&lines, rod) > 1e-2, "the IMU's gravity matters");
+    (summary, sent)
+}
+
+/// An IMU at rest on a tilted base, mounted turned on it: it reads `-M^T R^T g`, and every
+/// sample is estimated under the gravity the UDP orientation path gives the same tilt,
+/// `R^T g`, to round-off (its shape the estimator's under it, the truth's to the sensor's f32).
+#[test]
+fn an_imu_at_rest_on_a_tilted_base_gives_the_orientation_paths_gravity() {
+    let tilt = DQuat::from_axis_angle(DVec3::new(0.3, 1.0, 0.2).normalize(), 0.5);
+    // What the UDP path makes of this orientation.
+    let datagram = format!(
+        r#"{{"t":1,"orientation":[{:?},{:?},{:?},{:?}]}}"#,
+        tilt.w, tilt.x, tilt.y, tilt.z
+    );
+    let (_, q, a) = parse_datagram(datagram.as_bytes()).unwrap();
+    let want = apparent_gravity(q, a);
+    // The IMU on the base: x along the base's y, y along -x (a quarter turn about z),
+    // tipped by 0.3 rad about its x; it reads the specific force in its own axes.
+    let mounting = DQuat::from_rotation_z(std::f64::consts::FRAC_PI_2) * DQuat::from_rotation_x(0.3);
+    let f = mounting.inverse() * -want;
+    let Some((stream, publisher)) = imu_stream("ros2_base_imu_rest", 6, None, mounting, f, false) else {
+        return;
+    };
+    let scene = scene(Some(want), [0.0, 0.3, 0.0]);
+    let rod = daemon_rod(&scene);
+    let (summary, _) = run_under(scene, &rod, "imu-rest", stream, publisher, want);
+    let p = summary.base_pose.unwrap();
+    assert_eq!(p.rejected, 0, "{summary}");
+    assert!(p.accepted > 100, "{summary}");
+}
+
+/// An IMU reading 2 g up (the base accelerating up at g): twice the weight, to round-off;
+/// between the good readings, bad ones (a NaN, 25 g, another frame, a stamp 1 s back, no
+/// acceleration) are refused, each counted by its reason, none ever used.
+#[test]
+fn an_imu_reading_2g_up_doubles_the_weight_and_bad_readings_are_counted() {
+    let (scene, rod, twice) = twice_the_weight();
+    let f = DVec3::new(0.0, 0.0, 2.0 * STANDARD_GRAVITY);
+    let Some((stream, publisher)) = imu_stream("ros2_base_imu_2g", 7, Some("imu_link"), DQuat::IDENTITY, f, true)
+    else {
+        return;
+    };
+    let (summary, sent) = run_under(scene, &rod, "imu-2g", stream, publisher, twice);
+    let p = summary.base_pose.unwrap();
+    assert!(p.accepted > 50, "{summary}");
+    // Each bad kind refused under its reason (best effort: a reading may be lost, never
+    // taken for another kind); nothing else refused, nothing counted twice.
+    for (count, kinds) in [(p.malformed, 2), (p.acceleration, 1), (p.frame, 1), (p.went_back, 1)] {
+        assert!(count >= kinds * p.accepted / 2, "{summary}");
+    }
+    assert_eq!(
+        p.rejected,
+        p.malformed + p.acceleration + p.frame + p.went_back,
+        "{summary}"
+    );
+    assert_eq!(p.received, p.accepted + p.rejected, "{summary}");
+    assert!(p.received <= 6 * sent["good"].as_u64().unwrap(), "{summary}: {sent}");
+    let said = summary.to_string();
+    for reason in [
+        "malformed",
+        "acceleration beyond 20 g",
+        "another frame",
+        "time went back",
+    ] {
+        assert!(said.contains(reason), "{said}");
+    }
+}
