@@ -28,8 +28,13 @@ const DENSITY: f64 = 0.2;
 /// weighing 0.2 kg/m under `gravity` (base frame; `None`: weightless), no sensor effect.
 pub(crate) fn scene(gravity: Option<DVec3>, tip_force: [f64; 3]) -> Scene {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes");
+    Scene::from_toml_str(&scene_text("../example-rod.toml", gravity, tip_force), &dir).unwrap()
+}
+
+/// That scene's text, its rod file at `rod` (relative to the scene's folder, or absolute).
+pub(crate) fn scene_text(rod: &str, gravity: Option<DVec3>, tip_force: [f64; 3]) -> String {
     let mut text = format!(
-        "rod = \"../example-rod.toml\"\nseed = 1\n[sensor]\nprotocol = \"bota\"\nsinc = 64\n\
+        "rod = {rod:?}\nseed = 1\n[sensor]\nprotocol = \"bota\"\nsinc = 64\n\
          [load]\nkind = \"constant\"\nforce = {tip_force:?}\n"
     );
     if let Some(g) = gravity {
@@ -38,7 +43,7 @@ pub(crate) fn scene(gravity: Option<DVec3>, tip_force: [f64; 3]) -> Scene {
             g.to_array()
         );
     }
-    Scene::from_toml_str(&text, &dir).unwrap()
+    text
 }
 
 /// The daemon's rod: the scene's, weighing the same under the world's gravity at rest.

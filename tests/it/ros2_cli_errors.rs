@@ -1,4 +1,4 @@
-//! Bad ROS 2 and Foxglove settings stop `rodshape run` at once with a message naming the
+//! Bad ROS 2, Foxglove and IMU settings stop `rodshape run` at once with a message naming the
 //! setting and what would be right (no network traffic: each fails before a participant
 //! or a server exists).
 
@@ -59,4 +59,31 @@ fn bad_ros2_and_foxglove_settings_are_named() {
     let e = run(&["--ros2", "--calib", calib.to_str().unwrap()], &[]);
     let _ = std::fs::remove_file(&calib);
     assert!(e.contains("mounting.frame") && e.contains("\"a b\""), "{e}");
+}
+
+#[test]
+fn bad_base_imu_settings_are_named() {
+    let e = run(&["--base-imu", "tcp://127.0.0.1:1"], &[]);
+    assert!(
+        e.contains("--base-imu \"tcp://127.0.0.1:1\"") && e.contains("ros2:/TOPIC"),
+        "{e}"
+    );
+    // The built-in scene's rod has no mass: its gravity would change nothing.
+    let e = run(&["--base-imu", "ros2:/imu"], &[]);
+    assert!(e.contains("--base-imu: the rod has no mass"), "{e}");
+    let heavy = ["--sensor", "sim:calib/scenes/bota-tilt.toml", "--base-imu"];
+    let e = run(&[&heavy[..], &["ros2:/imu-1"]].concat(), &[]);
+    assert!(e.contains("--base-imu ros2:/imu-1"), "{e}");
+    let e = run(
+        &[&heavy[..], &["ros2:/imu", "--imu-rotation", "1,0,0,0.5"]].concat(),
+        &[],
+    );
+    assert!(
+        e.contains("--imu-rotation \"1,0,0,0.5\"") && e.contains("norm 1"),
+        "{e}"
+    );
+    let e = run(&[&heavy[..], &["ros2:/imu", "--imu-rotation", "1,0,0"]].concat(), &[]);
+    assert!(e.contains("four finite numbers"), "{e}");
+    let e = run(&["--imu-frame", "imu_link"], &[]);
+    assert!(e.contains("--base-imu"), "{e}");
 }
