@@ -235,7 +235,7 @@ pub fn base_pose(
 }
 
 /// `--base-imu ros2:/TOPIC`: the base's apparent gravity from an IMU on it at `rotation`
-/// (`v_base = R v_imu`), in frame `frame` (default: the first reading's), beside the
+/// (`v_base = R v_imu`), in frame `frame` (default: the first used reading's), beside the
 /// orientation stream `poses` when there is one (the IMU's reading wins).
 pub fn base_imu(
     args: &Ros2Args,
@@ -256,7 +256,7 @@ pub fn base_imu(
     eprintln!(
         "rodshape: reading the base's apparent gravity from the IMU on ROS 2 {topic} (frame {}, on the base at \
          [{}, {}, {}, {}] w,x,y,z), domain {}{}",
-        frame.map_or_else(|| "the first reading's".to_owned(), |f| format!("{f:?}")),
+        frame.map_or_else(|| "the first used reading's".to_owned(), |f| format!("{f:?}")),
         rotation.w,
         rotation.x,
         rotation.y,

@@ -153,7 +153,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "ros2:/imu")]
     base_imu: Option<String>,
     /// The IMU's frame_id (with --base-imu); readings in another are refused and counted
-    /// [default: the first reading's].
+    /// [default: the frame of the first reading used].
     #[arg(long, value_name = "FRAME", requires = "base_imu")]
     imu_frame: Option<String>,
     /// The IMU's orientation on the base (with --base-imu), a unit quaternion w,x,y,z

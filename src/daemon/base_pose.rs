@@ -195,6 +195,9 @@ pub enum PoseRejection {
         /// The angular velocity given.
         angular_velocity: [f64; 3],
     },
+    /// A message on an IMU's topic that does not decode as one (DDS's reason).
+    #[error("not a sensor_msgs/msg/Imu: {0}")]
+    NotImu(String),
     /// An IMU reading that says it has no linear acceleration.
     #[error("linear_acceleration_covariance[0] = -1: the IMU says it gives no linear acceleration: refused")]
     NoAcceleration,
@@ -788,7 +791,7 @@ impl PoseInput {
     /// checked (finite, within [`MAX_ACCELERATION`], its time as a pose's), then its apparent
     /// gravity [`imu_gravity`] written into the slot (orientation: identity, none is known),
     /// else counted and said. The reader checks the frame ([`PoseRejection::Frame`], through
-    /// [`PoseInput::reject_in`]).
+    /// [`PoseInput::reject_in`]). Returns whether it was used.
     pub fn offer_imu(
         &mut self,
         t: f64,
@@ -796,19 +799,21 @@ impl PoseInput {
         angular_velocity: Option<[f64; 3]>,
         imu_in_base: DQuat,
         arrival: Instant,
-    ) {
+    ) -> bool {
         self.counters.received.fetch_add(1, Ordering::Relaxed);
         let omega = angular_velocity.unwrap_or_default();
         if !t.is_finite() || !force.iter().chain(&omega).all(|v| v.is_finite()) {
-            return self.reject(&PoseRejection::ImuNonFinite {
+            self.reject(&PoseRejection::ImuNonFinite {
                 t,
                 force,
                 angular_velocity: omega,
             });
+            return false;
         }
         let f = DVec3::from_array(force);
         if f.length() > MAX_ACCELERATION {
-            return self.reject(&PoseRejection::SpecificForce { force });
+            self.reject(&PoseRejection::SpecificForce { force });
+            return false;
         }
         let gravity = imu_gravity(imu_in_base, f);
         let omega = DVec3::from_array(omega);
@@ -827,12 +832,12 @@ impl PoseInput {
                     if angular_velocity.is_some() { "" } else { "; no angular velocity (rotating_base not judged)" }
                 )
             },
-        );
+        )
     }
 
     /// A checked reading (an orientation's or an IMU's apparent gravity): written into the
     /// slot if its time follows the last one's, with the base's rotation from `spin`;
-    /// `first` said for the first one used.
+    /// `first` said for the first one used. Returns whether it was used.
     fn use_reading(
         &mut self,
         t: f64,
@@ -841,9 +846,10 @@ impl PoseInput {
         gravity: DVec3,
         spin: impl FnOnce(&mut Spin) -> (f64, f64),
         first: impl FnOnce() -> String,
-    ) {
+    ) -> bool {
         if let Err(e) = self.in_time(t, arrival) {
-            return self.reject(&e);
+            self.reject(&e);
+            return false;
         }
         // A stream that starts (anew: a new sender, a resync) has no rotation known yet.
         if self
@@ -867,6 +873,7 @@ impl PoseInput {
             self.say(first());
         }
         self.counters.accepted.fetch_add(1, Ordering::Relaxed);
+        true
     }
 
     /// Counts a refused pose by its reason and says why (the first, then at most once a second).
@@ -897,6 +904,7 @@ impl PoseInput {
             PoseRejection::Syntax(_)
             | PoseRejection::NonFinite { .. }
             | PoseRejection::ImuNonFinite { .. }
+            | PoseRejection::NotImu(_)
             | PoseRejection::NoAcceleration => &c.malformed,
             PoseRejection::Acceleration { .. } | PoseRejection::SpecificForce { .. } => &c.acceleration,
             PoseRejection::Frame { .. } => &c.frame,

@@ -9,7 +9,7 @@
 //! when its covariance's element 0 is -1, the ROS convention for "not given"); its
 //! `orientation` is not used. Every reading is checked like a pose (finite, within 20 g, a
 //! time that does not go back nor run ahead) and its `frame_id` must be the IMU's: the one
-//! named ([`ImuOptions::frame`]), else the first reading's (said). Read on its own thread
+//! named ([`ImuOptions::frame`]), else the first used reading's (said). Read on its own thread
 //! (DDS deserialises and allocates there), like the `/tf` reader.
 
 use std::sync::Arc;
@@ -43,7 +43,7 @@ pub struct ImuOptions {
     pub network: Network,
     /// The topic (`/imu`).
     pub topic: String,
-    /// The IMU's frame: readings in another are refused; `None`: the first reading's.
+    /// The IMU's frame: readings in another are refused; `None`: the first used reading's.
     pub frame: Option<String>,
     /// The IMU's orientation on the base (`v_base = R v_imu`; identity: the base's axes).
     pub imu_in_base: DQuat,
@@ -51,12 +51,12 @@ pub struct ImuOptions {
 
 /// Decodes one `sensor_msgs/msg/Imu` from its CDR bytes (little-endian, without the
 /// 4-byte encapsulation header), with the decoder the subscription uses: a malformed one is
-/// an error saying why.
-pub fn decode_imu(bytes: &[u8]) -> Result<Imu, String> {
+/// refused saying why ([`PoseRejection::NotImu`], as the reader counts it).
+pub fn decode_imu(bytes: &[u8]) -> Result<Imu, PoseRejection> {
     use ros2_client::dds::rustdds::no_key::DeserializerAdapter;
     use ros2_client::dds::rustdds::{CDRDeserializerAdapter, RepresentationIdentifier};
     <CDRDeserializerAdapter<Imu> as DeserializerAdapter<Imu>>::from_bytes(bytes, RepresentationIdentifier::CDR_LE)
-        .map_err(|e| format!("not a sensor_msgs/msg/Imu: {e}"))
+        .map_err(|e| PoseRejection::NotImu(e.to_string()))
 }
 
 /// Subscribes to the IMU's topic and feeds its readings into `beside` (an orientation
@@ -74,7 +74,7 @@ pub fn base_imu_stream(options: &ImuOptions, beside: Option<BasePoseStream>) -> 
         options
             .frame
             .as_ref()
-            .map_or_else(|| "the first reading's".to_owned(), |f| format!("{f:?}"))
+            .map_or_else(|| "the first used reading's".to_owned(), |f| format!("{f:?}"))
     );
     let (stream, input) = match beside {
         Some(mut stream) => {
@@ -114,7 +114,7 @@ pub fn base_imu_stream(options: &ImuOptions, beside: Option<BasePoseStream>) -> 
 /// The IMU reader thread's state.
 struct ImuReader {
     stop: Arc<AtomicBool>,
-    /// The IMU's frame (named, or the first reading's once it came).
+    /// The IMU's frame (named, or the first used reading's once there is one).
     frame: Option<String>,
     imu_in_base: DQuat,
     topic: String,
@@ -134,36 +134,29 @@ impl ImuReader {
                     Ok(None) => break,
                     Err(e) => {
                         self.input.count_received();
-                        self.input
-                            .reject_in(&self.topic, &PoseRejection::Syntax(format!("{e:?}")));
+                        self.input.reject_in(&self.topic, &PoseRejection::NotImu(e.to_string()));
                     }
                 }
             }
         }
     }
 
-    /// One reading: its frame checked here, the rest by the input.
+    /// One reading: its frame checked here (the first used gives the IMU's frame when none
+    /// is named), the rest by the input.
     fn reading(&mut self, m: &Imu, arrival: Instant) {
         let frame = &m.header.frame_id;
-        match &self.frame {
-            Some(expected) if expected != frame => {
-                self.input.count_received();
-                let frame = crate::ratelimit::cut(frame.clone(), MAX_FRAME_NAME);
-                let why = PoseRejection::Frame {
-                    frame,
-                    expected: expected.clone(),
-                };
-                return self.input.reject_in(&self.topic, &why);
-            }
-            Some(_) => {}
-            None => {
-                let frame = crate::ratelimit::cut(frame.clone(), MAX_FRAME_NAME);
-                self.input.say(format!(
-                    "{}: the IMU's frame is {frame:?} (the first reading's; readings in another are refused: name it with --imu-frame)",
-                    self.topic
-                ));
-                self.frame = Some(frame);
-            }
+        let expected = match &self.frame {
+            Some(expected) => Some(expected.as_str()),
+            None if frame.len() > MAX_FRAME_NAME => Some("a frame name of at most 256 bytes"),
+            None => None,
+        };
+        if let Some(expected) = expected.filter(|e| e != frame) {
+            self.input.count_received();
+            let why = PoseRejection::Frame {
+                frame: crate::ratelimit::cut(frame.clone(), MAX_FRAME_NAME),
+                expected: expected.to_owned(),
+            };
+            return self.input.reject_in(&self.topic, &why);
         }
         if m.linear_acceleration_covariance[0] == -1.0 {
             self.input.count_received();
@@ -171,13 +164,21 @@ impl ImuReader {
         }
         let v = |v: &super::msg::Vector3| [v.x, v.y, v.z];
         let gyro = (m.angular_velocity_covariance[0] != -1.0).then(|| v(&m.angular_velocity));
-        self.input.offer_imu(
+        let used = self.input.offer_imu(
             m.header.stamp.unix(),
             v(&m.linear_acceleration),
             gyro,
             self.imu_in_base,
             arrival,
         );
+        if used && self.frame.is_none() {
+            self.input.say(format!(
+                "{}: the IMU's frame is {frame:?} (the first reading's used; readings in another are refused: name \
+                 it with --imu-frame)",
+                self.topic
+            ));
+            self.frame = Some(frame.clone());
+        }
     }
 }
 
@@ -244,12 +245,54 @@ mod tests {
         assert_eq!(m.linear_acceleration.z, 3.0);
     }
 
+    /// The reader's own checks: the frame (the first used reading's), no acceleration.
+    #[test]
+    fn the_first_used_reading_names_the_frame() {
+        let (mut stream, input) = BasePoseStream::new("test");
+        let mut reader = ImuReader {
+            stop: stream.stop_flag(),
+            frame: None,
+            imu_in_base: DQuat::IDENTITY,
+            topic: "/imu".into(),
+            input,
+        };
+        // (The test bytes say they have no acceleration: given one here.)
+        let imu = |frame: &str, t: f64, f: [f64; 3]| {
+            let mut m = decode_imu(&bytes(frame, f)).unwrap();
+            m.header.stamp = super::super::msg::Time::from_unix(t);
+            m.linear_acceleration_covariance[0] = 0.0;
+            m
+        };
+        let now = Instant::now();
+        // A bad first reading does not choose the frame; a name too long is not taken.
+        reader.reading(&imu("wrong", 1.0, [f64::NAN, 0.0, 9.81]), now);
+        reader.reading(&imu(&"x".repeat(300), 1.0, [0.0, 0.0, 9.81]), now);
+        assert_eq!(reader.frame, None);
+        reader.reading(&imu("imu_link", 1.0, [0.0, 0.0, 9.81]), now);
+        assert_eq!(reader.frame.as_deref(), Some("imu_link"));
+        reader.reading(&imu("wrong", 1.1, [0.0, 0.0, 9.81]), now);
+        // No acceleration given: refused.
+        let mut none = imu("imu_link", 1.2, [0.0, 0.0, 9.81]);
+        none.linear_acceleration_covariance[0] = -1.0;
+        reader.reading(&none, now);
+        let c = stream.counts();
+        assert_eq!((c.received, c.accepted, c.malformed, c.frame), (5, 1, 2, 2), "{c:?}");
+        assert_eq!(stream.newest().unwrap().gravity, glam::DVec3::new(0.0, 0.0, -9.81));
+        let said: Vec<String> = std::iter::from_fn(|| stream.messages().pop()).collect();
+        assert!(
+            said.iter().any(|m| m.contains("the IMU's frame is \"imu_link\"")),
+            "{said:?}"
+        );
+        // The first refusal is said (then at most once a second): the NaN.
+        assert!(said[0].contains("NaN or infinite"), "{said:?}");
+    }
+
     #[test]
     fn malformed_imu_messages_are_refused_with_a_message() {
         let good = bytes("imu_link", [0.0, 0.0, 9.81]);
         // Cut anywhere: an error, never a panic.
         for n in 0..good.len() {
-            let e = decode_imu(&good[..n]).unwrap_err();
+            let e = decode_imu(&good[..n]).unwrap_err().to_string();
             assert!(e.starts_with("not a sensor_msgs/msg/Imu: "), "{n}: {e}");
         }
         // A frame name longer than the message.
@@ -259,7 +302,7 @@ mod tests {
         // Not UTF-8.
         let mut bad = good.clone();
         bad[12] = 0xff;
-        let e = decode_imu(&bad).unwrap_err();
+        let e = decode_imu(&bad).unwrap_err().to_string();
         assert!(e.contains("not a sensor_msgs/msg/Imu"), "{e}");
         // Every single byte flipped: decoded or refused, never a panic.
         for i in 0..good.len() {

@@ -25,7 +25,7 @@ use crate::daemon_base_accel::{
 use crate::interop;
 
 /// The Cyclone DDS publisher of IMU readings `f` (IMU frame, m/s²) at 200 Hz on `/imu`
-/// in frame `imu_link` (with five bad readings after each good one when `bad`), on the
+/// in frame `imu_link` (with six bad readings after each good one when `bad`), on the
 /// ROS 2 domain of `slot`, started once the reader exists; its stdout once it matched it.
 struct Publisher {
     child: Child,
@@ -174,7 +174,8 @@ fn an_imu_at_rest_on_a_tilted_base_gives_the_orientation_paths_gravity() {
 
 /// An IMU reading 2 g up (the base accelerating up at g): twice the weight, to round-off;
 /// between the good readings, bad ones (a NaN, 25 g, another frame, a stamp 1 s back, no
-/// acceleration) are refused, each counted by its reason, none ever used.
+/// acceleration, and a message cut after its header that DDS cannot decode) are refused,
+/// each counted by its reason, none ever used.
 #[test]
 fn an_imu_reading_2g_up_doubles_the_weight_and_bad_readings_are_counted() {
     let (scene, rod, twice) = twice_the_weight();
@@ -191,7 +192,7 @@ fn an_imu_reading_2g_up_doubles_the_weight_and_bad_readings_are_counted() {
     assert!(p.accepted > 50, "{summary}");
     // Each bad kind refused under its reason (best effort: a reading may be lost, never
     // taken for another kind); nothing else refused, nothing counted twice.
-    for (count, kinds) in [(p.malformed, 2), (p.acceleration, 1), (p.frame, 1), (p.went_back, 1)] {
+    for (count, kinds) in [(p.malformed, 3), (p.acceleration, 1), (p.frame, 1), (p.went_back, 1)] {
         assert!(count >= kinds * p.accepted / 2, "{summary}");
     }
     assert_eq!(
@@ -200,7 +201,7 @@ fn an_imu_reading_2g_up_doubles_the_weight_and_bad_readings_are_counted() {
         "{summary}"
     );
     assert_eq!(p.received, p.accepted + p.rejected, "{summary}");
-    assert!(p.received <= 6 * sent["good"].as_u64().unwrap(), "{summary}: {sent}");
+    assert!(p.received <= 7 * sent["good"].as_u64().unwrap(), "{summary}: {sent}");
     let said = summary.to_string();
     for reason in [
         "malformed",

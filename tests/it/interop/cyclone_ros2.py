@@ -15,9 +15,10 @@ declared here as IDL structs with the type names ROS 2's DDS middlewares use.
         waits up to WAIT_S for a subscriber, prints "matched", then publishes
         sensor_msgs/Imu readings at RATE_HZ (reliable) until its stdin closes: each with
         the current time as its stamp, linear_acceleration (FX, FY, FZ) m/s², angular
-        velocity zero; with BAD = 1, after each good one five bad ones: a NaN, one of
+        velocity zero; with BAD = 1, after each good one six bad ones: a NaN, one of
         25 g, one in another frame, one stamped 1 s earlier, one whose
-        linear_acceleration_covariance[0] is -1. Prints {"done": {kind: count}} at the end.
+        linear_acceleration_covariance[0] is -1, and (from another participant) one cut
+        after its header. Prints {"done": {kind: count}} at the end.
 
 The network comes from CYCLONEDDS_URI (the tests bind it to lo, multicast off, peer
 127.0.0.1), the domain from ROS_DOMAIN_ID.
@@ -119,6 +120,12 @@ class TransformStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TransformS
 @dataclass
 class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
     transforms: sequence[TransformStamped]
+
+
+@dataclass
+class CutImu(IdlStruct, typename="sensor_msgs::msg::dds_::Imu_"):
+    """A malformed Imu: its header alone, under the Imu's type name."""
+    header: Header
 
 
 @dataclass
@@ -264,8 +271,14 @@ def publish_imu(topic, frame, rate, f, bad, wait):
     qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile,
               Policy.History.KeepLast(1000))
     writer = DataWriter(dp, Topic(dp, dds_name(topic), Imu), qos=qos)
+    writers = [writer]
+    if bad:
+        # Another participant sends the malformed ones (one topic, one type per participant).
+        dp_cut = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
+        cut = DataWriter(dp_cut, Topic(dp_cut, dds_name(topic), CutImu), qos=qos)
+        writers.append(cut)
     deadline = time.monotonic() + wait
-    while not writer.get_matched_subscriptions():
+    while not all(w.get_matched_subscriptions() for w in writers):
         if time.monotonic() > deadline:
             emit({"error": "no subscriber matched within %s s" % wait})
             sys.exit(2)
@@ -292,6 +305,8 @@ def publish_imu(topic, frame, rate, f, bad, wait):
             ]:
                 writer.write(m)
                 sent[kind] = sent.get(kind, 0) + 1
+            cut.write(CutImu(header=Header(stamp=stamp(now), frame_id=frame)))
+            sent["cut"] = sent.get("cut", 0) + 1
         i += 1
         pause = start + i * period - time.monotonic()
         if pause > 0:
