@@ -437,8 +437,9 @@ impl SinkLoop {
         self.finish()
     }
 
-    /// Writes the raw samples waiting, until none is left or a tick is due; true when any.
-    fn drain_raw(&mut self, last_tick: Instant) -> bool {
+    /// Writes the raw samples waiting, until none is left or (with `last_tick`) a tick is
+    /// due; true when any.
+    fn drain_raw(&mut self, last_tick: Option<Instant>) -> bool {
         let Some(raw) = self.raw_ring.clone() else {
             return false;
         };
@@ -449,7 +450,7 @@ impl SinkLoop {
                 let r = self.sink.raw(&s);
                 self.done_one(r);
             }
-            if last_tick.elapsed() >= TICK {
+            if last_tick.is_some_and(|t| t.elapsed() >= TICK) {
                 break;
             }
         }
@@ -471,12 +472,13 @@ impl SinkLoop {
 
     /// Writes the rings' items until both are empty or a tick is due; true when they held any.
     fn drain(&mut self, last_tick: Instant) -> bool {
-        let mut any = self.drain_raw(last_tick);
+        let mut any = self.drain_raw(Some(last_tick));
         while last_tick.elapsed() < TICK {
             let Some(e) = self.ring.pop() else { break };
             any = true;
-            // Its raw sample was pushed before it: written before it.
-            while self.drain_raw(last_tick) && last_tick.elapsed() < TICK {}
+            // Its raw sample was pushed before it: every raw sample waiting is written
+            // before it, tick or not.
+            self.drain_raw(None);
             if self.under_load() {
                 self.counters.shed.fetch_add(1, Ordering::Relaxed);
             } else {
