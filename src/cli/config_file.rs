@@ -52,7 +52,7 @@ impl Kind {
 
 /// Every option of `run` as (group, key, kind), in the order `--print-config` writes
 /// them; the key is the option's clap id, its flag with `_` for `-`.
-pub(crate) const KEYS: [(&str, &str, Kind); 46] = [
+pub(crate) const KEYS: [(&str, &str, Kind); 47] = [
     ("sensor", "sensor", Kind::Sensor),
     ("sensor", "sinc", Kind::Integer),
     ("sensor", "wait_for_sensor", Kind::Number),
@@ -74,6 +74,7 @@ pub(crate) const KEYS: [(&str, &str, Kind); 46] = [
     ("outputs", "publish", Kind::Text),
     ("outputs", "publish_hz", Kind::Number),
     ("outputs", "record", Kind::Path),
+    ("outputs", "record_shapes", Kind::Text),
     ("outputs", "overwrite", Kind::Flag),
     ("outputs", "stop_on_record_error", Kind::Flag),
     ("outputs", "duration", Kind::Number),

@@ -21,6 +21,7 @@ const EVERY_OPTION: &[&str] = &[
     "--publish=udp://127.0.0.1:9",
     "--publish-hz=30",
     "--record=recordings/run.mcap",
+    "--record-shapes=100Hz",
     "--wait-for-sensor=5",
     "--overwrite",
     "--stop-on-record-error",
