@@ -14,6 +14,7 @@ use std::borrow::Cow;
 use byteorder::LittleEndian;
 use serde::{Deserialize, Serialize};
 
+use crate::internal::InternalLoad;
 use crate::msg::{Header, Point, Pose, Quaternion, Time, Vector3, Wrench};
 use crate::output::{ShapeRecord, Uncertainty, flags};
 use crate::sensor::WrenchSample;
@@ -214,6 +215,34 @@ fn set<T>(out: &mut Vec<T>, value: Option<T>) {
     out.extend(value);
 }
 
+impl InternalLoadMsg {
+    /// As recorded (a strain that is `None` is NaN).
+    pub fn of(l: &InternalLoad) -> Self {
+        Self {
+            s: l.arc_length,
+            force: v3(l.force),
+            moment: v3(l.moment),
+            axial_strain: l.axial_strain,
+            bending_strain: l.bending_strain.unwrap_or(f64::NAN),
+            surface_strain: l.surface_strain.unwrap_or(f64::NAN),
+        }
+    }
+
+    /// Read back (a NaN strain is `None`; the backbone's share is not recorded).
+    pub fn load(&self) -> InternalLoad {
+        let xyz = |v: &Vector3| glam::DVec3::new(v.x, v.y, v.z);
+        InternalLoad {
+            arc_length: self.s,
+            force: xyz(&self.force),
+            moment: xyz(&self.moment),
+            axial_strain: self.axial_strain,
+            bending_strain: Some(self.bending_strain).filter(|b| !b.is_nan()),
+            surface_strain: Some(self.surface_strain).filter(|b| !b.is_nan()),
+            backbone: None,
+        }
+    }
+}
+
 impl WrenchSampleMsg {
     /// Fills in `s` (at Unix time `unix`), keeping the room it has.
     pub fn fill(&mut self, s: &WrenchSample, unix: f64) {
@@ -268,14 +297,7 @@ impl ShapeMsg {
         set(&mut self.dynamic_correction, e.dynamic_correction);
         self.fill_uncertainty(e);
         self.internal.clear();
-        self.internal.extend(e.internal.iter().map(|l| InternalLoadMsg {
-            s: l.arc_length,
-            force: v3(l.force),
-            moment: v3(l.moment),
-            axial_strain: l.axial_strain,
-            bending_strain: l.bending_strain.unwrap_or(f64::NAN),
-            surface_strain: l.surface_strain.unwrap_or(f64::NAN),
-        }));
+        self.internal.extend(e.internal.iter().map(InternalLoadMsg::of));
         self.velocities.clear();
         self.velocities.extend(e.velocities.iter().map(|v| v3(*v)));
     }

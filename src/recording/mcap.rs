@@ -455,24 +455,7 @@ fn recorded_shape(m: cdr::ShapeMsg) -> RecordedShape {
         gravity: m.gravity.first().map(|g| [g.x, g.y, g.z]),
         // Infinite: no bound (JSON's null).
         error_estimate: m.error_estimate.first().map(|e| Some(*e).filter(|e| e.is_finite())),
-        internal: m
-            .internal
-            .iter()
-            .map(|l| {
-                [
-                    l.s,
-                    l.force.x,
-                    l.force.y,
-                    l.force.z,
-                    l.moment.x,
-                    l.moment.y,
-                    l.moment.z,
-                    l.axial_strain,
-                    l.bending_strain,
-                    l.surface_strain,
-                ]
-            })
-            .collect(),
+        internal: m.internal.iter().map(|l| super::internal_numbers(&l.load())).collect(),
     }
 }
 
