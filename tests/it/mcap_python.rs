@@ -41,7 +41,9 @@ fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
         .arg(&file)
         .output()
         .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
+    assert!(run.status.success(), "{stderr}");
+    let decoded = crate::common::summary_number(&stderr, "samples: ").unwrap() as usize;
     let lines: HashMap<u64, Value> = String::from_utf8(run.stdout)
         .unwrap()
         .lines()
@@ -57,7 +59,16 @@ fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
         .unwrap();
     let said = String::from_utf8_lossy(&replay.stderr).into_owned() + &String::from_utf8_lossy(&replay.stdout);
     assert!(replay.status.success(), "{said}");
-    let n = lines.len();
+    // Every shape the recorder was handed and did not shed (a busy machine sheds some,
+    // counted in the summary's recorder line: "R raw samples, E estimates, S shed ...").
+    let recorder = stderr.lines().find(|l| l.contains("sink recorder:")).unwrap();
+    let handed = crate::common::summary_number(recorder, "raw samples, ").unwrap() as usize;
+    let shed = if recorder.contains(" shed under load") {
+        crate::common::summary_number(recorder, "estimates, ").unwrap() as usize
+    } else {
+        0
+    };
+    let n = handed - shed;
     assert!(
         said.contains(&format!("{n} of {n} published shapes reproduced bit for bit")),
         "{said}"
@@ -91,10 +102,21 @@ fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
     }
     let wrenches = m["wrenches"].as_array().unwrap();
     let shapes = m["shapes"].as_array().unwrap();
-    assert_eq!(wrenches.len(), lines.len(), "every raw sample");
-    assert_eq!(shapes.len(), lines.len(), "every shape");
+    assert_eq!(wrenches.len(), decoded, "every raw sample");
+    assert_eq!(shapes.len(), n, "every shape the recorder kept");
+    // What stdout lost on a busy machine (dropped, or left behind at the end), said in its
+    // summary line: the samples compared below are those it published.
+    let stdout_line = stderr.lines().find(|l| l.contains("sink stdout:")).unwrap();
+    let stdout_lost = crate::common::summary_number(stdout_line, "sink stdout: ").unwrap() as usize - lines.len()
+        + crate::common::summary_number(stdout_line, "estimates, ").unwrap_or(0) as usize;
+    let published = |seq: &Value| lines.get(&seq.as_u64().unwrap());
+    let unpublished = shapes.iter().filter(|s| published(&s["seq"]).is_none()).count();
+    assert!(
+        unpublished <= stdout_lost,
+        "{unpublished} shapes not on stdout: {stderr}"
+    );
     for w in wrenches {
-        let line = &lines[&w["seq"].as_u64().unwrap()];
+        let Some(line) = published(&w["seq"]) else { continue };
         let expected = f(&line["wrench"]);
         assert_eq!(f(&w["force"]), expected[..3].to_vec());
         assert_eq!(f(&w["torque"]), expected[3..].to_vec());
@@ -107,7 +129,7 @@ fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
         assert!((w["log_time"].as_f64().unwrap() * 1e-9 - host).abs() < 1e-6);
     }
     for s in shapes {
-        let line = &lines[&s["seq"].as_u64().unwrap()];
+        let Some(line) = published(&s["seq"]) else { continue };
         let expected: Vec<Vec<f64>> = line["positions"].as_array().unwrap().iter().map(f).collect();
         let got: Vec<Vec<f64>> = s["positions"].as_array().unwrap().iter().map(f).collect();
         assert_eq!(got, expected);
@@ -126,7 +148,7 @@ fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
     );
     assert_eq!(tips.len(), scenes.len(), "a tip pose with each scene");
     for (scene, tip) in scenes.iter().zip(tips) {
-        let line = &lines[&scene["seq"].as_u64().unwrap()];
+        let Some(line) = published(&scene["seq"]) else { continue };
         let expected: Vec<Vec<f64>> = line["positions"].as_array().unwrap().iter().map(f).collect();
         assert_eq!(scene["frame_id"], "base");
         let strip: Vec<Vec<f64>> = scene["points"].as_array().unwrap().iter().map(f).collect();

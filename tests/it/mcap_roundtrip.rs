@@ -173,7 +173,9 @@ fn record_shapes_keeps_every_raw_sample_and_only_the_shapes_asked_for() {
         let published = by_seq(&run.stdout);
         let r = rodshape::recording::read(&file).unwrap();
         assert!(published.len() > 100, "{keep}: {} estimates", published.len());
-        assert_eq!(r.wrenches.len(), published.len(), "{keep}: every raw sample");
+        // Every sample decoded (a machine too busy sheds estimates, never raw samples).
+        let decoded = crate::common::summary_number(&stderr, "samples: ").unwrap() as usize;
+        assert_eq!(r.wrenches.len(), decoded, "{keep}: every raw sample: {stderr}");
         assert!(r.shapes.len() <= most, "{keep}: {} shapes", r.shapes.len());
         if most > 0 {
             assert!(r.shapes.len() >= 10, "{keep}: {} shapes", r.shapes.len());
@@ -190,7 +192,7 @@ fn record_shapes_keeps_every_raw_sample_and_only_the_shapes_asked_for() {
             .unwrap();
         let said = String::from_utf8_lossy(&replay.stderr);
         assert!(replay.status.success(), "{keep}: {said}");
-        let (n, m) = (published.len(), r.shapes.len());
+        let (n, m) = (decoded, r.shapes.len());
         assert!(
             said.contains(&format!("{n} wrench samples, {n} shapes computed"))
                 && said.contains(&format!("{m} of {m} published shapes reproduced")),

@@ -320,3 +320,12 @@ pub fn stdout_json_lines(out: &std::process::Output) -> Vec<serde_json::Value> {
 pub fn json_vec3(v: &serde_json::Value) -> DVec3 {
     DVec3::new(v[0].as_f64().unwrap(), v[1].as_f64().unwrap(), v[2].as_f64().unwrap())
 }
+
+/// The number a `rodshape run` summary (its stderr) gives right after `label` on the line
+/// that holds it ("samples: " gives the decoded count of "  samples: 1604 decoded = ...").
+pub fn summary_number(stderr: &str, label: &str) -> Option<u64> {
+    stderr.lines().find_map(|l| {
+        let rest = &l[l.find(label)? + label.len()..];
+        rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+    })
+}
