@@ -44,6 +44,10 @@ pub mod flags {
     /// motion (`dynamic_error`) is above `--max-dynamic-error`: the rod moves too fast for
     /// its equilibrium to be its shape (`--dynamics` estimates the moving shape).
     pub const DYNAMIC: u32 = 1 << 13;
+    /// Live actuation (`--actuation`): the newest actuators' values were older than
+    /// `--max-actuation-age-ms`, or none had come yet (then every value is taken as 0): the
+    /// shape may not be the actuated rod's now.
+    pub const STALE_ACTUATION: u32 = 1 << 14;
     /// Sensor status: over range.
     pub const OVERRANGE: u32 = 1 << 9;
     /// Sensor status: invalid measurements (saturation, short, open circuit).
@@ -54,7 +58,7 @@ pub mod flags {
     pub const OTHER_STATUS: u32 = 1 << 12;
 
     /// Names, in output order.
-    pub const NAMES: [(u32, &str); 14] = [
+    pub const NAMES: [(u32, &str); 15] = [
         (DEADLINE_MISS, "deadline_miss"),
         (CORRECTOR_RESIDUAL, "corrector_residual"),
         (UNRESOLVED, "unresolved"),
@@ -64,6 +68,7 @@ pub mod flags {
         (ROTATING_BASE, "rotating_base"),
         (INACCURATE, "inaccurate"),
         (DYNAMIC, "dynamic"),
+        (STALE_ACTUATION, "stale_actuation"),
         (APP_TOOK_TOO_LONG, "app_took_too_long"),
         (OVERRANGE, "overrange"),
         (INVALID_MEASUREMENTS, "invalid_measurements"),
@@ -143,6 +148,10 @@ pub struct ShapeRecord {
     /// The sender's time of the base orientation it was estimated under (`--base-pose`;
     /// `None` before the first).
     pub base_pose_t: Option<f64>,
+    /// The actuators' values it was estimated with, one per `[[actuator]]` in file order,
+    /// when the run reads live actuation (`--actuation`; zeros before the first values);
+    /// else empty (not published). Room for [`crate::rod::MAX_ACTUATORS`].
+    pub actuation: Vec<f64>,
     /// The internal loads at every point (`--internal`; else empty).
     pub internal: Vec<InternalLoad>,
     /// The points' velocities, m/s, base frame (`--dynamics`; else empty).
@@ -213,6 +222,7 @@ impl ShapeRecord {
             position_covariances: Vec::new(),
             gravity: None,
             base_pose_t: None,
+            actuation: Vec::with_capacity(crate::rod::MAX_ACTUATORS),
             internal: Vec::new(),
             velocities: Vec::new(),
             dynamic_correction: None,
@@ -249,6 +259,8 @@ impl ShapeRecord {
         }
         self.gravity = other.gravity;
         self.base_pose_t = other.base_pose_t;
+        self.actuation.clear();
+        self.actuation.extend_from_slice(&other.actuation);
         // Empty unless the run computes them, and then the pool's records have the room.
         self.internal.clear();
         self.internal.extend_from_slice(&other.internal);
@@ -458,6 +470,16 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
         push_vec(out, g);
         out.push_str(",\"base_pose_t\":");
         push_number(out, e.base_pose_t.unwrap_or(f64::NAN));
+    }
+    if !e.actuation.is_empty() {
+        out.push_str(",\"actuation\":[");
+        for (i, v) in e.actuation.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            push_number(out, *v);
+        }
+        out.push(']');
     }
     if !e.internal.is_empty() {
         push_internal(out, &e.internal);

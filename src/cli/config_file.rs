@@ -52,7 +52,7 @@ impl Kind {
 
 /// Every option of `run` as (group, key, kind), in the order `--print-config` writes
 /// them; the key is the option's clap id, its flag with `_` for `-`.
-pub(crate) const KEYS: [(&str, &str, Kind); 46] = [
+pub(crate) const KEYS: [(&str, &str, Kind); 48] = [
     ("sensor", "sensor", Kind::Sensor),
     ("sensor", "sinc", Kind::Integer),
     ("sensor", "wait_for_sensor", Kind::Number),
@@ -95,6 +95,8 @@ pub(crate) const KEYS: [(&str, &str, Kind); 46] = [
     ("base_pose", "base_imu", Kind::Text),
     ("base_pose", "imu_frame", Kind::Text),
     ("base_pose", "imu_rotation", Kind::Numbers),
+    ("actuation", "actuation", Kind::Text),
+    ("actuation", "max_actuation_age_ms", Kind::Number),
     ("uncertainty", "uncertainty", Kind::Flag),
     ("uncertainty", "uncertainty_method", Kind::Text),
     ("uncertainty", "wrench_sigma", Kind::Numbers),

@@ -176,7 +176,10 @@ impl Replay<'_> {
             .and_then(|(_, r)| r.gravity)
             .map(glam::DVec3::from_array)
             .or(self.gravity);
+        // A run with live actuation recorded each shape's values: estimated with them.
+        let actuation = recorded.map_or(&[][..], |(_, r)| &r.actuation[..]);
         let result = match gravity {
+            _ if !actuation.is_empty() => est.estimate_actuated(&w, gravity, actuation, shape),
             Some(g) => est.estimate_with_gravity(&w, g, shape),
             None => est.estimate(&w, shape),
         };
@@ -197,7 +200,7 @@ impl Replay<'_> {
             && (*s, r.segments) == config
         {
             if r.error_estimate.is_some() {
-                error = error_of(&mut self.errors, &self.rod, config, &w, gravity, shape)?;
+                error = error_of(&mut self.errors, &self.rod, config, (&w, gravity, actuation), shape)?;
             }
             let loads = loads_ok.then_some(&self.loads[..]);
             let mut diff = differences_with_loads(r, shape, bits, &w, self.mcap, loads);
@@ -249,15 +252,21 @@ fn differences(
     if !bits(&recorded.tip_orientation, &orientation) {
         out.push("tip rotation");
     }
-    // deadline_miss and stale_gravity depend on the machine's timing (when a sample and a
-    // base pose arrived), rotating_base on the base poses (not in the recording),
+    // deadline_miss, stale_gravity and stale_actuation depend on the machine's timing (when
+    // a sample and a base pose or the actuators' values arrived), rotating_base on the base poses (not in the recording),
     // unobservable on the run's --uncertainty sources, inaccurate on its --tip-error and
     // dynamic on its --max-dynamic-error and the filter's state over the whole stream (not
     // in the recording): not published results to reproduce.
     let replayable = |name: &str| {
         !matches!(
             name,
-            "deadline_miss" | "stale_gravity" | "rotating_base" | "unobservable" | "inaccurate" | "dynamic"
+            "deadline_miss"
+                | "stale_gravity"
+                | "rotating_base"
+                | "unobservable"
+                | "inaccurate"
+                | "dynamic"
+                | "stale_actuation"
         )
     };
     let expected: Vec<&str> = flags::NAMES
@@ -280,22 +289,22 @@ fn differences(
     out
 }
 
-/// The tip error of `shape` (configuration `config`'s estimate of `w` under `gravity`) by
+/// The tip error of `shape` (configuration `config`'s estimate of `w` under `gravity` with
+/// `actuation`, the `sample`) by
 /// its second grid, as the daemon computes it; `None` where the daemon publishes none (the
 /// second grid refused the sample).
 fn error_of(
     errors: &mut HashMap<(Scheme, usize), ErrorEstimator>,
     rod: &Rod,
     config: (Scheme, usize),
-    w: &BaseWrench,
-    gravity: Option<glam::DVec3>,
+    (w, gravity, actuation): (&BaseWrench, Option<glam::DVec3>, &[f64]),
     shape: &rodshape::RodShape,
 ) -> anyhow::Result<Option<f64>> {
     let e = match errors.entry(config) {
         std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
         std::collections::hash_map::Entry::Vacant(e) => e.insert(ErrorEstimator::new(rod, config.0, config.1)?),
     };
-    Ok(e.tip_error(w, gravity, &[], shape).ok())
+    Ok(e.tip_error(w, gravity, actuation, shape).ok())
 }
 
 /// Whether a published error (`None`: null, no bound) is the replay's (`None`: none;
@@ -381,7 +390,8 @@ fn differences_with_loads(
 }
 
 /// The replayed estimate of a recorded sample as the daemon would publish it; what
-/// depended on the base poses (stale_gravity, rotating_base), the run's `--error-estimate`
+/// depended on the base poses (stale_gravity, rotating_base) or the actuation's timing
+/// (stale_actuation), the run's `--error-estimate`
 /// and `dynamic_error` verdicts (inaccurate, dynamic) and the gravity are the run's, as recorded.
 fn replayed_record(
     sample: &RecordedWrench,
@@ -407,12 +417,16 @@ fn replayed_record(
         (flags::ROTATING_BASE, "rotating_base"),
         (flags::INACCURATE, "inaccurate"),
         (flags::DYNAMIC, "dynamic"),
+        (flags::STALE_ACTUATION, "stale_actuation"),
     ] {
         if recorded.is_some_and(|(_, r)| r.flags.iter().any(|f| f == name)) {
             e.flags |= bit;
         }
     }
     e.gravity = recorded.and_then(|(_, r)| r.gravity).map(glam::DVec3::from_array);
+    if let Some((_, r)) = recorded {
+        e.actuation.extend_from_slice(&r.actuation);
+    }
     e
 }
 

@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
+use rodshape::daemon::actuation::{ActuationSpec, ActuationStream};
 use rodshape::daemon::base_pose::{BasePoseSpec, BasePoseStream};
 use rodshape::daemon::config::MAX_SECONDS;
 use rodshape::daemon::notify::Notifier;
@@ -169,6 +170,22 @@ pub struct RunArgs {
     /// flagged stale_gravity, ms.
     #[arg(long, default_value_t = 100.0, value_name = "MS", requires = "live_base")]
     max_pose_age_ms: f64,
+    /// The actuators' values, live: udp://127.0.0.1:PORT[?from=IP:PORT] (JSON datagrams
+    /// {"t": seconds, "values": [v1, ...]}, one value per [[actuator]] of the rod file in
+    /// file order: a tendon's tension in N, a chamber's value in the unit its curvature is
+    /// per; loopback only, an IP address, port 0: a free one; only the sender named, else
+    /// the first of good values, is heard). Each sample is estimated with the newest values
+    /// and publishes them ("actuation"); one whose newest values are older than
+    /// --max-actuation-age-ms, or that comes before the first (estimated with every value
+    /// 0), is flagged stale_actuation. Datagrams not JSON, of the wrong length, with a value
+    /// not finite or a negative tension, whose t goes back or from another sender are
+    /// refused and counted. Needs a rod file with [[actuator]] tables.
+    #[arg(long, value_name = "udp://127.0.0.1:PORT")]
+    actuation: Option<String>,
+    /// A sample whose newest actuation values arrived longer ago than this is flagged
+    /// stale_actuation, ms.
+    #[arg(long, default_value_t = 100.0, value_name = "MS", requires = "actuation")]
+    max_actuation_age_ms: f64,
     /// ros2:/tf: the frame whose orientation is taken [default: the calibration's sensor
     /// frame (turned to the rod's base by the mounting); `base`: the rod's base itself].
     #[arg(long, value_name = "FRAME", requires = "base_pose")]
@@ -522,6 +539,8 @@ struct Checked {
     rod: Rod,
     /// `--base-pose`, parsed; the stream opens after the sinks.
     base_pose: Option<BasePoseSpec>,
+    /// `--actuation`, parsed; the stream opens after the sinks.
+    actuation: Option<ActuationSpec>,
     /// `--base-imu`'s topic and `--imu-rotation`, parsed; opened after the base pose.
     base_imu: Option<(String, glam::DQuat)>,
     /// `--publish`, resolved.
@@ -563,6 +582,7 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
     // Checked before planning: a bad address or a rod without mass is said at once.
     let base_pose = base_pose_spec(args, &rod)?;
     let base_imu = base_imu_spec(args, &rod)?;
+    let actuation = actuation_spec(args, &rod)?;
     say_bending_frequency(&rod);
     // Every address is checked before the sensor is opened and the planner runs.
     let udp = args.publish.as_deref().map(parse_udp).transpose()?;
@@ -608,6 +628,7 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
         rod,
         base_pose,
         base_imu,
+        actuation,
         udp,
         viewer_address,
         foxglove_address,
@@ -664,6 +685,39 @@ fn base_pose_spec(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<BasePoseSp
     let spec = BasePoseSpec::parse(text)?;
     if rod.linear_density().is_none() {
         bail!("--base-pose: the rod has no mass; add a [gravity] table with linear_density (kg/m) to the rod file");
+    }
+    Ok(Some(spec))
+}
+
+/// `--actuation`, parsed; refused for a rod without `[[actuator]]` tables, and with what
+/// the daemon cannot estimate an actuated rod with yet.
+fn actuation_spec(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<ActuationSpec>> {
+    let Some(text) = &args.actuation else {
+        return Ok(None);
+    };
+    let spec = ActuationSpec::parse(text)?;
+    if rod.actuators.is_empty() {
+        let file = match (&args.rod, &args.sensor) {
+            (Some(path), _) => path.display().to_string(),
+            (None, Some(s)) if s.starts_with("sim:") => format!("the rod file of scene {}", &s[4..]),
+            _ => "calib/example-rod.toml (the default rod)".into(),
+        };
+        bail!(
+            "--actuation: the rod file {file} has no [[actuator]] tables: name its tendons and chambers there \
+             (calib/README.md, \"[[actuator]]\"; calib/tendon-rod.toml is an example)"
+        );
+    }
+    let refuse = |what: &str| bail!("--actuation with {what}: not built yet for an actuated rod");
+    if args.uncertainty {
+        return refuse("--uncertainty (its covariance)");
+    }
+    if args.dynamics || rod.dynamics().is_some() {
+        return refuse("--dynamics or a rod file's [dynamics] (the moving estimate)");
+    }
+    if args.internal || rod.section.and_then(|s| s.max_strain).is_some() {
+        return refuse(
+            "--internal or a [section] max_strain (the daemon's internal loads; `rodshape shape --internal --actuation` gives one sample's)",
+        );
     }
     Ok(Some(spec))
 }
@@ -759,6 +813,12 @@ fn daemon_config(args: &RunArgs, rod: &Rod, budget_ns: f64) -> anyhow::Result<Da
             args.max_pose_age_ms,
             args.max_pose_age_ms * 1e-3,
         )?,
+        max_actuation_age: seconds(
+            "max_actuation_age",
+            "--max-actuation-age-ms",
+            args.max_actuation_age_ms,
+            args.max_actuation_age_ms * 1e-3,
+        )?,
         internal: args.internal,
         dynamics: args.dynamics,
         error_estimate: args.error_estimate.then_some(args.tip_error),
@@ -775,6 +835,7 @@ fn said_with_flag(e: &ConfigError, args: &RunArgs) -> anyhow::Error {
         "duration" => args.duration.map(|d| format!("--duration {d}")),
         "stats_every" => Some(format!("--stats-every {}", args.stats_every)),
         "max_pose_age" => Some(format!("--max-pose-age-ms {}", args.max_pose_age_ms)),
+        "max_actuation_age" => Some(format!("--max-actuation-age-ms {}", args.max_actuation_age_ms)),
         "gravity" => args
             .base_orientation
             .as_ref()
@@ -968,6 +1029,18 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         )?),
         None => poses,
     };
+    let actuation = match checked.actuation {
+        None => None,
+        Some(spec) => {
+            let stream = ActuationStream::udp(spec, &checked.rod)?;
+            eprintln!(
+                "rodshape: reading the actuators' values on {} (stale after {} ms)",
+                stream.describe(),
+                args.max_actuation_age_ms
+            );
+            Some(stream)
+        }
+    };
     let Checked {
         sensor,
         rod,
@@ -990,6 +1063,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         .with_sinks(sinks)
         .with_uncertainty(uncertainty)
         .with_base_pose(poses)
+        .with_actuation(actuation)
         .with_notify(notify)
         .with_floor(floor)
         .run(&rod, source, stop)

@@ -35,15 +35,12 @@
 //!   together; the two are never added): the orientation stream's is used only until the
 //!   IMU's first reading.
 //!
-//! The slot is a sequence lock over atomic words: the writer (one thread) makes the
-//! sequence odd, writes, makes it even; the reader takes the words when the sequence
-//! is even and unchanged across its read. A reader that meets a write in progress does
-//! not wait: it keeps the pose it read last (one update older, the newer one is read at
-//! the next sample). Safe Rust only: every word is an atomic.
+//! The slot is a sequence lock over atomic words (`daemon/slot.rs`): a reader that meets a
+//! write in progress does not wait, it keeps the pose it read last.
 
 use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering, fence};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::{self, JoinHandle};
 use std::time::{Duration, Instant};
 
@@ -432,46 +429,80 @@ impl BasePoseSpec {
         let Some(rest) = text.strip_prefix("udp://") else {
             return Err(err("expected udp://127.0.0.1:PORT or ros2:/tf".into()));
         };
-        let (rest, from) = match rest.split_once('?') {
-            None => (rest, None),
-            Some((rest, query)) => {
-                let from = query
-                    .strip_prefix("from=")
-                    .ok_or_else(|| err(format!("{query:?}: the one option is ?from=IP:PORT (the sender heard)")))?;
-                let from: SocketAddr = from.parse().map_err(|_| {
-                    err(format!(
-                        "from={from}: expected the sender's IP:PORT, e.g. from=127.0.0.1:9871"
-                    ))
-                })?;
-                if !from.ip().is_loopback() || from.port() == 0 {
-                    return Err(err(format!(
-                        "from={from}: the sender is on this machine (a loopback address) and has a port"
-                    )));
-                }
-                (rest, Some(from))
-            }
-        };
-        let addr: SocketAddr = match rest.parse() {
-            Ok(a) => a,
-            Err(_) => {
-                let host = rest.rsplit_once(':').map_or(rest, |(h, _)| h);
-                return Err(err(if host.parse::<IpAddr>().is_err() && !host.is_empty() {
-                    format!(
-                        "{host:?} is a name: give a loopback IP address (udp://127.0.0.1:PORT); nothing is looked up"
-                    )
-                } else {
-                    "expected udp://IP:PORT with a loopback IP address and a port number".into()
-                }));
-            }
-        };
-        if !addr.ip().is_loopback() {
-            return Err(err(format!(
-                "{} is not a loopback address: the base-pose stream is read on this machine only (127.0.0.1 or ::1)",
-                addr.ip()
-            )));
-        }
+        let (addr, from) = parse_udp(rest, "base-pose").map_err(err)?;
         Ok(Self::Udp(addr, from))
     }
+}
+
+/// Parses what follows `udp://` in a stream's address: `IP:PORT[?from=IP:PORT]`, both
+/// loopback IP addresses (no name: nothing is looked up; port 0 takes a free one), the
+/// sender with a port. `what` names the stream in the messages ("base-pose").
+pub fn parse_udp(rest: &str, what: &str) -> Result<(SocketAddr, Option<SocketAddr>), String> {
+    let (rest, from) = match rest.split_once('?') {
+        None => (rest, None),
+        Some((rest, query)) => {
+            let from = query
+                .strip_prefix("from=")
+                .ok_or_else(|| format!("{query:?}: the one option is ?from=IP:PORT (the sender heard)"))?;
+            let from: SocketAddr = from
+                .parse()
+                .map_err(|_| format!("from={from}: expected the sender's IP:PORT, e.g. from=127.0.0.1:9871"))?;
+            if !from.ip().is_loopback() || from.port() == 0 {
+                return Err(format!(
+                    "from={from}: the sender is on this machine (a loopback address) and has a port"
+                ));
+            }
+            (rest, Some(from))
+        }
+    };
+    let addr: SocketAddr = match rest.parse() {
+        Ok(a) => a,
+        Err(_) => {
+            let host = rest.rsplit_once(':').map_or(rest, |(h, _)| h);
+            return Err(if host.parse::<IpAddr>().is_err() && !host.is_empty() {
+                format!("{host:?} is a name: give a loopback IP address (udp://127.0.0.1:PORT); nothing is looked up")
+            } else {
+                "expected udp://IP:PORT with a loopback IP address and a port number".into()
+            });
+        }
+    };
+    if !addr.ip().is_loopback() {
+        return Err(format!(
+            "{} is not a loopback address: the {what} stream is read on this machine only (127.0.0.1 or ::1)",
+            addr.ip()
+        ));
+    }
+    Ok((addr, from))
+}
+
+/// Reads the datagrams of `socket` (with a read timeout set) on a thread named `name`
+/// until `stop`: each to `datagram` with its sender and arrival, a socket error to
+/// `error` (then a pause of 50 ms). A datagram longer than 4 KiB is cut (and refused by
+/// its parser: none is that long).
+pub(crate) fn spawn_udp_reader(
+    name: &str,
+    socket: UdpSocket,
+    stop: Arc<AtomicBool>,
+    mut datagram: impl FnMut(&[u8], SocketAddr, Instant) + Send + 'static,
+    mut error: impl FnMut(std::io::Error) + Send + 'static,
+) -> std::io::Result<JoinHandle<()>> {
+    thread::Builder::new().name(name.into()).spawn(move || {
+        let mut buf = [0u8; 4096];
+        while !stop.load(Ordering::Acquire) {
+            match socket.recv_from(&mut buf) {
+                Ok((n, from)) => datagram(&buf[..n], from, Instant::now()),
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut | std::io::ErrorKind::Interrupted
+                    ) => {}
+                Err(e) => {
+                    error(e);
+                    thread::sleep(Duration::from_millis(50));
+                }
+            }
+        }
+    })
 }
 
 /// Parses `--base-imu`: `ros2:/TOPIC` (`sensor_msgs/msg/Imu`); returns the topic.
@@ -508,60 +539,29 @@ enum Heard {
 /// angular speed, angular acceleration.
 const WORDS: usize = 11;
 
-struct Slot {
-    sequence: AtomicU64,
-    words: [AtomicU64; WORDS],
-    epoch: Instant,
-}
-
-impl Slot {
-    fn new() -> Arc<Self> {
-        Arc::new(Self {
-            sequence: AtomicU64::new(0),
-            words: std::array::from_fn(|_| AtomicU64::new(0)),
-            epoch: Instant::now(),
-        })
-    }
-}
-
 /// The reading end of a slot, with the pose it read last.
 struct SlotReader {
-    slot: Arc<Slot>,
-    sequence: u64,
+    slot: super::slot::SlotReader<WORDS>,
     last: Option<BasePose>,
 }
 
 impl SlotReader {
-    fn new(slot: &Arc<Slot>) -> Self {
-        Self {
-            slot: Arc::clone(slot),
-            sequence: 0,
-            last: None,
-        }
+    fn new(slot: super::slot::SlotReader<WORDS>) -> Self {
+        Self { slot, last: None }
     }
 
     /// The newest pose written, or `None` before the first. Never waits, never allocates:
     /// a write in progress leaves the one read before.
     fn newest(&mut self) -> Option<BasePose> {
-        let s1 = self.slot.sequence.load(Ordering::Acquire);
-        if s1 == self.sequence || s1 & 1 == 1 {
+        let Some(v) = self.slot.take() else {
             return self.last;
-        }
-        let mut v = [0u64; WORDS];
-        for (o, w) in v.iter_mut().zip(&self.slot.words) {
-            *o = w.load(Ordering::Relaxed);
-        }
-        fence(Ordering::Acquire);
-        if self.slot.sequence.load(Ordering::Relaxed) != s1 {
-            return self.last;
-        }
+        };
         let f = |i: usize| f64::from_bits(v[i]);
-        self.sequence = s1;
         self.last = Some(BasePose {
             t: f(0),
             orientation: DQuat::from_xyzw(f(2), f(3), f(4), f(1)),
             gravity: DVec3::new(f(5), f(6), f(7)),
-            arrival: self.slot.epoch + Duration::from_nanos(v[8]),
+            arrival: self.slot.instant(v[8]),
             angular_speed: f(9),
             angular_acceleration: f(10),
         });
@@ -571,14 +571,13 @@ impl SlotReader {
 
 /// The writing end of the slot (one thread: not `Clone`).
 struct PoseWriter {
-    slot: Arc<Slot>,
+    slot: super::slot::SlotWriter<WORDS>,
 }
 
 impl PoseWriter {
     fn write(&mut self, pose: &BasePose) {
-        let arrival = pose.arrival.saturating_duration_since(self.slot.epoch).as_nanos() as u64;
         let q = pose.orientation;
-        let values = [
+        self.slot.write(&[
             pose.t.to_bits(),
             q.w.to_bits(),
             q.x.to_bits(),
@@ -587,17 +586,10 @@ impl PoseWriter {
             pose.gravity.x.to_bits(),
             pose.gravity.y.to_bits(),
             pose.gravity.z.to_bits(),
-            arrival,
+            self.slot.instant_word(pose.arrival),
             pose.angular_speed.to_bits(),
             pose.angular_acceleration.to_bits(),
-        ];
-        let s = self.slot.sequence.load(Ordering::Relaxed);
-        self.slot.sequence.store(s.wrapping_add(1), Ordering::Relaxed);
-        fence(Ordering::Release);
-        for (w, v) in self.slot.words.iter().zip(values) {
-            w.store(v, Ordering::Relaxed);
-        }
-        self.slot.sequence.store(s.wrapping_add(2), Ordering::Release);
+        ]);
     }
 }
 
@@ -673,7 +665,7 @@ pub struct PoseCounts {
 impl PoseCounts {
     /// The refusals by reason, e.g. "3 from another sender, 1 time went back" ("" for none).
     pub fn reasons(&self) -> String {
-        [
+        reasons(&[
             (self.foreign, "from another sender"),
             (self.went_back, "time went back"),
             (self.ahead, "time ahead of the host clock"),
@@ -681,13 +673,19 @@ impl PoseCounts {
             (self.malformed, "malformed"),
             (self.acceleration, "acceleration beyond 20 g"),
             (self.frame, "another frame"),
-        ]
+        ])
+    }
+}
+
+/// Counts of refusals by reason as said: "3 from another sender, 1 time went back" (the
+/// reasons counted, in the order given; "" for none).
+pub(crate) fn reasons(counts: &[(u64, &str)]) -> String {
+    counts
         .iter()
         .filter(|(n, _)| *n > 0)
         .map(|(n, why)| format!("{n} {why}"))
         .collect::<Vec<_>>()
         .join(", ")
-    }
 }
 
 /// Messages of the reader thread, printed by the daemon's reporting thread.
@@ -713,13 +711,13 @@ pub struct PoseInput {
 
 impl PoseInput {
     fn new(
-        slot: &Arc<Slot>,
+        slot: super::slot::SlotWriter<WORDS>,
         counters: &Arc<PoseCounters>,
         messages: &Arc<PoseMessages>,
         sender: &Arc<std::sync::Mutex<Heard>>,
     ) -> Self {
         Self {
-            writer: PoseWriter { slot: Arc::clone(slot) },
+            writer: PoseWriter { slot },
             counters: Arc::clone(counters),
             messages: Arc::clone(messages),
             refusals: crate::ratelimit::RateLimited::new(Duration::from_secs(1)),
@@ -999,14 +997,14 @@ impl BasePoseStream {
     /// thread with the input, and hand it (and its stop flag, [`BasePoseStream::stop_flag`])
     /// back with [`BasePoseStream::with_thread`].
     pub fn new(describe: impl Into<String>) -> (Self, PoseInput) {
-        let slot = Slot::new();
+        let (writer, reader) = super::slot::slot();
         let counters = Arc::new(PoseCounters::default());
         let messages = Arc::new(ArrayQueue::new(64));
         let sender = Arc::new(std::sync::Mutex::new(Heard::Anyone));
-        let input = PoseInput::new(&slot, &counters, &messages, &sender);
+        let input = PoseInput::new(writer, &counters, &messages, &sender);
         (
             Self {
-                poses: SlotReader::new(&slot),
+                poses: SlotReader::new(reader),
                 imu: None,
                 counters,
                 messages,
@@ -1027,11 +1025,11 @@ impl BasePoseStream {
     /// stream's. Start its reader thread with it and hand it back with
     /// [`BasePoseStream::with_thread`]. A second call replaces the first's slot.
     pub fn imu_input(&mut self, describe: &str) -> PoseInput {
-        let slot = Slot::new();
-        self.imu = Some(SlotReader::new(&slot));
+        let (writer, reader) = super::slot::slot();
+        self.imu = Some(SlotReader::new(reader));
         self.describe = format!("{} and {describe}", self.describe);
         let anyone = Arc::new(std::sync::Mutex::new(Heard::Anyone));
-        PoseInput::new(&slot, &self.counters, &self.messages, &anyone)
+        PoseInput::new(writer, &self.counters, &self.messages, &anyone)
     }
 
     /// The flag that tells the reader threads to end (set by [`BasePoseStream::finish`]).
@@ -1078,29 +1076,17 @@ impl BasePoseStream {
             };
         }
         let stop = stream.stop_flag();
-        let thread = thread::Builder::new()
-            .name("rodshape-base-pose".into())
-            .spawn(move || {
-                // A datagram is at most a few hundred bytes; a longer one is cut and refused.
-                let mut buf = [0u8; 2048];
-                while !stop.load(Ordering::Acquire) {
-                    match socket.recv_from(&mut buf) {
-                        Ok((n, from)) => input.datagram_from(&buf[..n], from, Instant::now()),
-                        Err(e)
-                            if matches!(
-                                e.kind(),
-                                std::io::ErrorKind::WouldBlock
-                                    | std::io::ErrorKind::TimedOut
-                                    | std::io::ErrorKind::Interrupted
-                            ) => {}
-                        Err(e) => {
-                            input.say(format!("base pose socket: {e}"));
-                            thread::sleep(Duration::from_millis(50));
-                        }
-                    }
-                }
-            })
-            .map_err(|e| BasePoseError::Thread(e.to_string()))?;
+        let messages = stream.message_queue();
+        let thread = spawn_udp_reader(
+            "rodshape-base-pose",
+            socket,
+            stop,
+            move |bytes, from, arrival| input.datagram_from(bytes, from, arrival),
+            move |e| {
+                messages.force_push(format!("base pose socket: {e}"));
+            },
+        )
+        .map_err(|e| BasePoseError::Thread(e.to_string()))?;
         Ok(stream.with_thread(thread))
     }
 

@@ -47,6 +47,10 @@ pub struct DaemonConfig {
     /// orientation arrived longer than this before the sample did is flagged
     /// `stale_gravity` (`--max-pose-age-ms`; default 100 ms).
     pub max_pose_age: Duration,
+    /// With live actuation (`Extras::actuation`, `--actuation`): a sample whose newest
+    /// values arrived longer than this before the sample did (or that comes before the
+    /// first) is flagged `stale_actuation` (`--max-actuation-age-ms`; default 100 ms).
+    pub max_actuation_age: Duration,
     /// Compute the internal force, moment and surface strain at every point of every
     /// estimate and publish them (`--internal`; default off: no cost).
     pub internal: bool,
@@ -83,7 +87,7 @@ pub struct ConfigError {
 /// Longest `duration` or `stats_every` accepted, s (a century: larger values overflow timers).
 pub const MAX_SECONDS: f64 = 100.0 * 365.25 * 86400.0;
 
-/// Longest `max_pose_age` accepted: an hour.
+/// Longest `max_pose_age` (and `max_actuation_age`) accepted: an hour.
 const MAX_POSE_AGE: Duration = Duration::from_secs(3600);
 
 /// What `duration` and `stats_every` must be.
@@ -118,6 +122,7 @@ impl DaemonConfig {
             stop_on_sink_error: false,
             gravity: None,
             max_pose_age: super::base_pose::DEFAULT_MAX_AGE,
+            max_actuation_age: super::actuation::DEFAULT_MAX_AGE,
             internal: false,
             dynamics: false,
             error_estimate: None,
@@ -134,7 +139,7 @@ impl DaemonConfig {
             field,
             value: format!("{seconds} s"),
             expected: match field {
-                "max_pose_age" => POSE_AGE_EXPECTED,
+                "max_pose_age" | "max_actuation_age" => POSE_AGE_EXPECTED,
                 _ => RUN_TIME_EXPECTED,
             },
         })
@@ -177,6 +182,13 @@ impl DaemonConfig {
         }
         if self.max_pose_age.is_zero() || self.max_pose_age > MAX_POSE_AGE {
             return err("max_pose_age", format!("{:?}", self.max_pose_age), POSE_AGE_EXPECTED);
+        }
+        if self.max_actuation_age.is_zero() || self.max_actuation_age > MAX_POSE_AGE {
+            return err(
+                "max_actuation_age",
+                format!("{:?}", self.max_actuation_age),
+                POSE_AGE_EXPECTED,
+            );
         }
         if let Some(cpu) = self.cpu
             && super::realtime::check_cpu(cpu).is_err()

@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 use crossbeam_queue::ArrayQueue;
 use glam::DVec3;
 
+use super::actuation::ActuationStream;
 use super::base_pose::BasePoseStream;
 use super::controller::Controller;
 use super::overload::Overload;
@@ -35,6 +36,8 @@ pub(crate) struct Feeds<'a> {
     pub sinks: &'a mut [SinkFeed],
     /// `--base-pose`: the newest base orientation, taken per sample without waiting.
     pub base_pose: Option<&'a mut BasePoseStream>,
+    /// `--actuation`: the newest actuators' values, taken per sample without waiting.
+    pub actuation: Option<&'a mut ActuationStream>,
 }
 
 /// The covariance of each estimate (`--uncertainty`): one propagator per configuration of
@@ -89,6 +92,11 @@ pub(crate) struct Estimating {
     /// Before the first base pose: the fixed orientation's gravity, else the rod file's.
     fallback_gravity: DVec3,
     max_pose_age: Duration,
+    /// With live actuation: this sample's values (`actuators` of them; zeros before the
+    /// first), and how old they may be before the sample is `stale_actuation`.
+    actuation: [f64; crate::rod::MAX_ACTUATORS],
+    actuators: usize,
+    max_actuation_age: Duration,
     /// The rod's length, m, and the acceleration at its far end from the base's rotation
     /// above which a sample is flagged `rotating_base`, m/s².
     length: f64,
@@ -191,6 +199,9 @@ impl Estimating {
             gravity: config.gravity,
             fallback_gravity: config.gravity.unwrap_or(rod.default_gravity()),
             max_pose_age: config.max_pose_age,
+            actuation: [0.0; crate::rod::MAX_ACTUATORS],
+            actuators: 0,
+            max_actuation_age: config.max_actuation_age,
             length: rod.length,
             rotation_limit: super::base_pose::rotating_base_limit(rod),
             budget_ns: config.budget_ns,
@@ -266,6 +277,7 @@ impl Estimating {
         }
         let ci = self.controller.index();
         let (gravity, pose_t, stale, rotating) = self.gravity_of(sample, feeds.base_pose.as_deref_mut());
+        let stale_actuation = self.actuation_of(sample, feeds.actuation.as_deref_mut());
         let t0 = Instant::now();
         let result = self.estimate(ci, sample, gravity);
         // The error estimate and the moving estimate's filter are part of the estimate:
@@ -294,6 +306,12 @@ impl Estimating {
         // replay needs it) and the orientation's time.
         self.rec.gravity = if feeds.base_pose.is_some() { gravity } else { None };
         self.rec.base_pose_t = pose_t;
+        self.rec.actuation.clear();
+        self.rec.actuation.extend_from_slice(&self.actuation[..self.actuators]);
+        if stale_actuation {
+            bits |= flags::STALE_ACTUATION;
+            shared.stale_actuation.fetch_add(1, Ordering::Relaxed);
+        }
         bits |= condition_flags(stale, rotating, error, dynamic, shared);
         let error_change = error.and_then(|(e, target)| self.controller.observe_error(e / target));
         // The deadline runs from the frame's arrival to its hand-off; the hand-off itself is
@@ -354,9 +372,38 @@ impl Estimating {
         }
     }
 
-    /// The shape of configuration `ci` (with its covariance under `--uncertainty`).
+    /// With live actuation: this sample's values, the newest (zeros before the first),
+    /// and whether they are stale (too old, or none yet). Without: none, not stale.
+    fn actuation_of(&mut self, sample: &WrenchSample, stream: Option<&mut ActuationStream>) -> bool {
+        let Some(stream) = stream else {
+            self.actuators = 0;
+            return false;
+        };
+        self.actuators = stream.actuators();
+        match stream.newest() {
+            Some(n) => {
+                self.actuation[..n.values.len()].copy_from_slice(n.values);
+                sample.read_time.saturating_duration_since(n.arrival) > self.max_actuation_age
+            }
+            None => {
+                self.actuation[..self.actuators].fill(0.0);
+                true
+            }
+        }
+    }
+
+    /// The shape of configuration `ci` (with its covariance under `--uncertainty`; with
+    /// live actuation, actuated: [`super::Daemon::validate`] refuses the two together).
     fn estimate(&mut self, ci: usize, sample: &WrenchSample, gravity: Option<DVec3>) -> Result<(), EstimateError> {
         let shape = &mut self.shapes[ci];
+        if self.actuators > 0 {
+            return self.estimators[ci].estimate_actuated(
+                &sample.wrench,
+                gravity,
+                &self.actuation[..self.actuators],
+                shape,
+            );
+        }
         match (&mut self.covariance, gravity) {
             (Some(c), Some(g)) => {
                 c.propagators[ci].estimate_with_gravity(&sample.wrench, g, shape, &mut c.covariances[ci])
@@ -373,7 +420,12 @@ impl Estimating {
     fn error_of(&mut self, ci: usize, sample: &WrenchSample, gravity: Option<DVec3>) -> Option<(f64, f64)> {
         let errors = self.errors.as_mut()?;
         let e = errors.estimators[ci]
-            .tip_error(&sample.wrench, gravity, &[], &self.shapes[ci])
+            .tip_error(
+                &sample.wrench,
+                gravity,
+                &self.actuation[..self.actuators],
+                &self.shapes[ci],
+            )
             .ok();
         self.rec.error_estimate = e;
         e.map(|e| (e, errors.target))
@@ -617,6 +669,7 @@ mod tests {
             source: &NoTruth,
             sinks: &mut [],
             base_pose: None,
+            actuation: None,
         };
         let w = [0.0, 0.3, 0.0, 0.0, 0.0, 0.2];
         let timing = e
@@ -647,6 +700,7 @@ mod tests {
             source: &NoTruth,
             sinks: &mut [],
             base_pose: None,
+            actuation: None,
         };
         let bad = sample([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0], 3);
         assert!(e.process(&bad, 0, 1, &mut feeds, &shared, &events).is_none());
@@ -672,6 +726,7 @@ mod tests {
             source: &NoTruth,
             sinks: &mut [],
             base_pose: None,
+            actuation: None,
         };
         for k in 1..=3 {
             let t = e.process(&sample([0.0; 6], k), 0, 1, &mut feeds, &shared, &events);
@@ -696,6 +751,7 @@ mod tests {
             source: &NoTruth,
             sinks: &mut [],
             base_pose: None,
+            actuation: None,
         };
         let w = [0.1, 0.2, -0.1, 0.0, 0.05, 0.1];
         e.process(&sample(w, 1), 0, 1, &mut feeds, &shared, &events).unwrap();

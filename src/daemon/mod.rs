@@ -20,6 +20,7 @@
 //! [`notify`] (systemd's readiness, status and watchdog), [`realtime`] (SCHED_FIFO and pinning),
 //! [`wakeup`] (the machine's own wake-up floor, `rodshape bench wakeup`).
 
+pub mod actuation;
 pub mod base_pose;
 pub mod config;
 mod controller;
@@ -28,6 +29,7 @@ pub mod notify;
 mod overload;
 pub mod realtime;
 pub mod sink;
+mod slot;
 pub mod source;
 pub mod summary;
 pub mod wakeup;
@@ -73,6 +75,8 @@ struct Shared {
     stale_gravity: AtomicU64,
     /// Estimates flagged `rotating_base` (the live base pose turns fast).
     rotating_base: AtomicU64,
+    /// Estimates flagged `stale_actuation` (live actuation too old, or none yet).
+    stale_actuation: AtomicU64,
     /// With `--error-estimate`: estimates flagged `inaccurate`, and the largest estimated
     /// tip error (m, as f64 bits: non-negative numbers order as their bits).
     inaccurate: AtomicU64,
@@ -112,6 +116,10 @@ pub enum DaemonError {
     /// The moving estimate (`--dynamics`) could not be built.
     #[error("--dynamics: {0}")]
     Dynamics(#[from] crate::dynamics::DynamicsError),
+    /// Live actuation (`--actuation`) with what cannot take it yet, or for a rod that
+    /// does not match the stream.
+    #[error("--actuation: {0}")]
+    Actuation(String),
 }
 
 /// The estimating thread's stack, bytes.
@@ -202,6 +210,13 @@ impl Daemon {
         self
     }
 
+    /// With `actuation`, each sample is estimated with the newest actuators' values of the
+    /// stream ([`Extras::actuation`]).
+    pub fn with_actuation(mut self, actuation: Option<actuation::ActuationStream>) -> Self {
+        self.extras.actuation = actuation;
+        self
+    }
+
     /// With `base_pose`, each sample is estimated under the gravity of the newest base
     /// orientation of the stream ([`Extras::base_pose`]).
     pub fn with_base_pose(mut self, base_pose: Option<base_pose::BasePoseStream>) -> Self {
@@ -245,6 +260,40 @@ impl Daemon {
         if weighs && rod.linear_density().is_none() {
             return Err(EstimateError::NoMass.into());
         }
+        if let Some(a) = &self.extras.actuation {
+            self.validate_actuation(rod, a)?;
+        }
+        Ok(())
+    }
+
+    /// Live actuation needs a rod with the stream's actuators, and is not built yet with
+    /// the covariance, the moving estimate or the internal loads (theirs of an actuated rod
+    /// are computed off the estimating thread's fixed buffers: `rodshape shape --internal`).
+    fn validate_actuation(&self, rod: &Rod, a: &actuation::ActuationStream) -> Result<(), DaemonError> {
+        let refuse = |m: String| Err(DaemonError::Actuation(m));
+        if rod.actuators.len() != a.actuators() {
+            return refuse(format!(
+                "the stream reads {} values a datagram, the rod has {} [[actuator]] tables",
+                a.actuators(),
+                rod.actuators.len()
+            ));
+        }
+        if self.extras.uncertainty.is_some() {
+            return refuse("with --uncertainty: the covariance of an actuated rod is not built yet".into());
+        }
+        if self.config.dynamics || self.config.dynamic_error.is_some() {
+            return refuse(
+                "with a rod file's [dynamics] (or --dynamics): the moving estimate of an actuated rod is not built yet"
+                    .into(),
+            );
+        }
+        if self.config.internal || rod.section.and_then(|s| s.max_strain).is_some() {
+            return refuse(
+                "with --internal or a [section] max_strain: the daemon's internal loads of an actuated rod are not built yet \
+                 (rodshape shape --internal --actuation gives them for one sample)"
+                    .into(),
+            );
+        }
         Ok(())
     }
 
@@ -274,6 +323,13 @@ pub struct Extras {
     /// `stale_gravity` (before the first it takes [`DaemonConfig::gravity`], else the rod
     /// file's). Needs the rod's mass.
     pub base_pose: Option<base_pose::BasePoseStream>,
+    /// `--actuation`: each sample is estimated with the newest actuators' values of this
+    /// stream (one per `[[actuator]]` of the rod, in file order), taken from its slot per
+    /// sample without waiting or allocating, and carries them in its record. A sample whose
+    /// newest values arrived more than [`DaemonConfig::max_actuation_age`] before it, or
+    /// that comes before the first (estimated with every value 0), is flagged
+    /// `stale_actuation`.
+    pub actuation: Option<actuation::ActuationStream>,
     /// systemd's notifications (a `Type=notify` unit): `READY=1` at the first decoded
     /// sample, `STATUS=` with each status line (every second when `stats_every` is `None`,
     /// then not logged), `WATCHDOG=1` every half watchdog interval while the estimating
@@ -299,6 +355,7 @@ fn run_validated(
     let Extras {
         uncertainty,
         base_pose,
+        actuation,
         notify,
         hooks,
         floor,
@@ -338,10 +395,16 @@ fn run_validated(
     };
     let pose_counts = base_pose.as_ref().map(|p| (p.describe().to_owned(), p.counters()));
     let pose_messages = base_pose.as_ref().map(base_pose::BasePoseStream::message_queue);
+    let actuation_messages = actuation.as_ref().map(actuation::ActuationStream::message_queue);
+    let actuation_counts = actuation.as_ref().map(actuation::ActuationStream::counters);
     let start_line = format!(
-        "{}{} -> {}/{} (budget {} from arrival to the sinks{}){}",
+        "{}{}{} -> {}/{} (budget {} from arrival to the sinks{}){}",
         source.describe(),
         pose_counts.as_ref().map(|(d, _)| format!(", {d}")).unwrap_or_default(),
+        actuation
+            .as_ref()
+            .map(|a| format!(", {}", a.describe()))
+            .unwrap_or_default(),
         config.front[config.start].scheme,
         config.front[config.start].segments,
         us(config.budget_ns),
@@ -357,6 +420,7 @@ fn run_validated(
         source,
         feeds,
         base_pose,
+        actuation,
         hooks,
         placement: realtime::Placement {
             realtime: config.realtime,
@@ -369,6 +433,8 @@ fn run_validated(
         channels: &channels,
         period,
         pose_messages,
+        actuation_messages,
+        actuation_counts,
         pose_counts: pose_counts.map(|(_, c)| c),
         stages: Stages::new(),
         systemd: notify.map(|n| Systemd::new(n, start_line)),
@@ -408,6 +474,7 @@ struct Finished {
     source_end: Option<source::SourceEnd>,
     max_tip_deviation: Option<f64>,
     base_pose: Option<base_pose::PoseCounts>,
+    actuation: Option<actuation::ActuationCounts>,
 }
 
 /// The estimating thread's state: read, decode, mount, estimate, hand on.
@@ -416,6 +483,7 @@ struct EstimatingThread {
     source: Box<dyn Source>,
     feeds: Vec<sink::SinkFeed>,
     base_pose: Option<base_pose::BasePoseStream>,
+    actuation: Option<actuation::ActuationStream>,
     hooks: Hooks,
     placement: realtime::Placement,
     busy_poll: bool,
@@ -503,6 +571,7 @@ impl EstimatingThread {
         }
         let source = self.source.finish();
         let base_pose = self.base_pose.as_mut().map(base_pose::BasePoseStream::finish);
+        let actuation = self.actuation.as_mut().map(actuation::ActuationStream::finish);
         shared.done.store(true, Ordering::Release);
         if let Some(hook) = self.hooks.loop_end {
             hook();
@@ -513,6 +582,7 @@ impl EstimatingThread {
             source_end: self.source.end().cloned(),
             max_tip_deviation: self.estimating.max_deviation(),
             base_pose,
+            actuation,
         }
     }
 
@@ -547,6 +617,7 @@ impl EstimatingThread {
             source: &*self.source,
             sinks: &mut self.feeds,
             base_pose: self.base_pose.as_mut(),
+            actuation: self.actuation.as_mut(),
         };
         for (i, sample) in batch.iter().enumerate() {
             let Some(mut timing) = self.estimating.process(sample, i, n - i, &mut feeds, shared, events) else {
@@ -572,6 +643,8 @@ struct Reporter<'a> {
     channels: &'a Channels,
     period: f64,
     pose_messages: Option<Arc<base_pose::PoseMessages>>,
+    actuation_messages: Option<Arc<ArrayQueue<String>>>,
+    actuation_counts: Option<Arc<actuation::ActuationCounters>>,
     pose_counts: Option<Arc<base_pose::PoseCounters>>,
     stages: Stages,
     systemd: Option<Systemd>,
@@ -675,6 +748,7 @@ impl Reporter<'_> {
                     shared,
                     sinks,
                     self.pose_counts.as_deref(),
+                    self.actuation_counts.as_deref(),
                     self.floor.as_ref(),
                 );
                 if config.stats_every.is_some() {
@@ -726,7 +800,7 @@ impl Reporter<'_> {
         while let Some(line) = self.channels.log.pop() {
             log::warn!("{line}");
         }
-        if let Some(m) = &self.pose_messages {
+        for m in [&self.pose_messages, &self.actuation_messages].into_iter().flatten() {
             while let Some(line) = m.pop() {
                 log::warn!("{line}");
             }
@@ -794,6 +868,10 @@ impl Reporter<'_> {
             }),
             dynamic: self.dynamic_error.then(|| load(&shared.dynamic)),
             base_pose: finished.base_pose,
+            actuation: finished.actuation.map(|counts| summary::ActuationSummary {
+                counts,
+                stale: load(&shared.stale_actuation),
+            }),
             floor: self.floor,
             histograms,
         })
@@ -857,6 +935,7 @@ fn status_line(
     shared: &Shared,
     sinks: &[sink::SinkThread],
     poses: Option<&base_pose::PoseCounters>,
+    actuation: Option<&actuation::ActuationCounters>,
     floor: Option<&Percentiles>,
 ) -> String {
     let c = Percentiles::of(&stages.window[summary::COMPUTE]);
@@ -898,6 +977,19 @@ fn status_line(
             p.rejected,
             load(&shared.stale_gravity),
             load(&shared.rotating_base)
+        ));
+    }
+    if let Some(a) = actuation {
+        let a = a.snapshot();
+        let reasons = match a.reasons() {
+            r if r.is_empty() => r,
+            r => format!(": {r}"),
+        };
+        text.push_str(&format!(
+            " | actuation {} (rejected {}{reasons}), stale actuation {}",
+            a.accepted,
+            a.rejected,
+            load(&shared.stale_actuation)
         ));
     }
     for s in sinks {

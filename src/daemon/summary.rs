@@ -225,11 +225,24 @@ pub struct Summary {
     pub dynamic: Option<u64>,
     /// What the base-pose stream received, used and refused (`--base-pose`; else `None`).
     pub base_pose: Option<super::base_pose::PoseCounts>,
+    /// What the actuation stream received, used and refused, and the estimates flagged
+    /// `stale_actuation` (`--actuation`; else `None`).
+    pub actuation: Option<ActuationSummary>,
     /// The machine's wake-up floor measured before the run (`Extras::floor`), ns.
     pub floor: Option<Percentiles>,
     /// The whole histograms (ns) behind the percentiles, by stage: `decoded`,
     /// `estimated`, `handed`, `compute`, and `written by NAME` for each sink.
     pub histograms: Vec<(String, Histogram<u64>)>,
+}
+
+/// What a run's actuation stream did (`--actuation`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ActuationSummary {
+    /// The stream's counts.
+    pub counts: super::actuation::ActuationCounts,
+    /// Estimates flagged `stale_actuation`: the newest values were older than the limit, or
+    /// none had come yet.
+    pub stale: u64,
 }
 
 impl Summary {
@@ -361,6 +374,21 @@ impl std::fmt::Display for Summary {
                 },
                 self.stale_gravity,
                 self.rotating_base
+            )?;
+        }
+        if let Some(a) = &self.actuation {
+            let c = &a.counts;
+            writeln!(
+                f,
+                "  actuation: {} received, {} used, {} rejected{}; {} estimates flagged stale_actuation",
+                c.received,
+                c.accepted,
+                c.rejected,
+                match c.reasons() {
+                    r if r.is_empty() => r,
+                    r => format!(" ({r})"),
+                },
+                a.stale
             )?;
         }
         self.error_lines(f)?;

@@ -106,6 +106,7 @@ float64[] tip_rotation_covariance     # 9, row-major, rad²
 float64[] tip_sigma                   # m; inf: no bound
 rodshape/InternalLoad[] internal     # --internal
 geometry_msgs/Vector3[] velocities    # --dynamics: per point, m/s
+float64[] actuation                   # --actuation: the actuators' values used, file order
 ";
 
 const INTERNAL_LOAD_MSG: &str = "================================================================================
@@ -199,6 +200,9 @@ pub struct ShapeMsg {
     pub internal: Vec<InternalLoadMsg>,
     /// Velocities per point.
     pub velocities: Vec<Vector3>,
+    /// The actuators' values it was estimated with (`--actuation`; else none). Last: a
+    /// Shape recorded before it had none ([`decode_shape`]).
+    pub actuation: Vec<f64>,
 }
 
 fn v3(v: glam::DVec3) -> Vector3 {
@@ -278,6 +282,8 @@ impl ShapeMsg {
         }));
         self.velocities.clear();
         self.velocities.extend(e.velocities.iter().map(|v| v3(*v)));
+        self.actuation.clear();
+        self.actuation.extend_from_slice(&e.actuation);
     }
 
     fn fill_uncertainty(&mut self, e: &ShapeRecord) {
@@ -310,6 +316,18 @@ pub fn encode<T: Serialize>(value: &T, out: &mut Vec<u8>) -> Result<(), String> 
     out.clear();
     out.extend_from_slice(&ENCAPSULATION);
     cdr_encoding::to_writer::<T, LittleEndian, _>(&mut *out, value).map_err(|e| e.to_string())
+}
+
+/// Reads one `rodshape/msg/Shape`, also one recorded before its last field (`actuation`)
+/// was: such a message ends after `velocities`, and reads as one whose `actuation` is empty
+/// (the message padded to 4 bytes, then an empty sequence's length, 0).
+pub fn decode_shape(bytes: &[u8]) -> Result<ShapeMsg, String> {
+    decode(bytes).or_else(|e| {
+        let mut older = bytes.to_vec();
+        let body = older.len().saturating_sub(ENCAPSULATION.len());
+        older.resize(ENCAPSULATION.len() + body.next_multiple_of(4) + 4, 0);
+        decode(&older).map_err(|_| e)
+    })
 }
 
 /// Reads one CDR message: the encapsulation header (little- or big-endian plain CDR),
@@ -405,6 +423,36 @@ mod tests {
         long.extend([0; 8]);
         assert!(
             decode::<ShapeMsg>(&long)
+                .unwrap_err()
+                .contains("after the message's last field")
+        );
+    }
+
+    #[test]
+    fn a_shape_from_before_actuation_reads_with_none() {
+        let mut m = ShapeMsg {
+            scheme: "rk4".into(),
+            positions: vec![Point { x: 0.1, y: 0.2, z: 0.3 }; 2],
+            velocities: vec![Vector3 { x: 1.0, y: 2.0, z: 3.0 }],
+            actuation: vec![10.0, 0.0, 2.5],
+            ..Default::default()
+        };
+        let mut out = Vec::new();
+        encode(&m, &mut out).unwrap();
+        assert_eq!(decode_shape(&out).unwrap(), m);
+        // The same message as an older rodshape wrote it: without the last field (the
+        // sequence's length and its 3 numbers; `velocities` ends on 8 bytes).
+        m.actuation.clear();
+        encode(&m, &mut out).unwrap();
+        let older = &out[..out.len() - 4];
+        assert!(decode::<ShapeMsg>(older).is_err());
+        assert_eq!(decode_shape(older).unwrap(), m);
+        // Garbage stays refused, with the newer message's reason.
+        assert!(decode_shape(&out[..out.len() - 9]).is_err());
+        let mut long = out.clone();
+        long.extend([0; 8]);
+        assert!(
+            decode_shape(&long)
                 .unwrap_err()
                 .contains("after the message's last field")
         );

@@ -270,6 +270,7 @@ fn shape_record(v: &Value) -> Result<RecordedShape, String> {
             .collect::<Result<_, _>>()?,
     };
     Ok(RecordedShape {
+        actuation: super::actuation(&v["actuation"])?,
         error_estimate: super::error_estimate(v.get("error_estimate"))?,
         internal,
         gravity,

@@ -407,6 +407,7 @@ fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
             .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN))),
         gravity: point(&v["gravity"]).ok(),
         error_estimate: super::error_estimate(v.get("error_estimate"))?,
+        actuation: super::actuation(&v["actuation"])?,
         internal: match v["internal"].as_array() {
             None => Vec::new(),
             Some(points) => points
@@ -453,6 +454,7 @@ fn recorded_shape(m: cdr::ShapeMsg) -> RecordedShape {
         flags: m.flags.into_iter().map(|f| f.into_owned()).collect(),
         wrench: Some(m.wrench),
         gravity: m.gravity.first().map(|g| [g.x, g.y, g.z]),
+        actuation: m.actuation,
         // Infinite: no bound (JSON's null).
         error_estimate: m.error_estimate.first().map(|e| Some(*e).filter(|e| e.is_finite())),
         internal: m
@@ -520,7 +522,7 @@ impl<S: Source> McapItems<S> {
             return Ok(Some(if m.topic == Topic::Wrench {
                 Item::Wrench(recorded_wrench(cdr::decode(m.data).map_err(bad)?))
             } else {
-                Item::Shape(Box::new(recorded_shape(cdr::decode(m.data).map_err(bad)?)))
+                Item::Shape(Box::new(recorded_shape(cdr::decode_shape(m.data).map_err(bad)?)))
             }));
         }
         if m.encoding != "json" {
@@ -642,6 +644,7 @@ mod tests {
                     flags: Vec::new(),
                     wrench: Some(s.wrench.to_array()),
                     gravity: None,
+                    actuation: Vec::new(),
                     internal: Vec::new(),
                     error_estimate: None,
                 });

@@ -93,6 +93,9 @@ pub struct RecordedShape {
     /// The gravity it was estimated under (base frame, m/s²), when the run read a live
     /// base pose (`--base-pose`).
     pub gravity: Option<[f64; 3]>,
+    /// The actuators' values it was estimated with (`run --actuation`), one per
+    /// `[[actuator]]` in file order; empty when the run read none.
+    pub actuation: Vec<f64>,
     /// The internal loads it carried (`--internal`), 10 numbers a point: `s`, force, moment,
     /// axial, bending and surface strain (NaN where null); empty when it carried none.
     pub internal: Vec<[f64; 10]>,
@@ -112,6 +115,19 @@ pub(crate) fn error_estimate(value: Option<&serde_json::Value>) -> Result<Option
             .as_f64()
             .map(|e| Some(Some(e)))
             .ok_or_else(|| format!("a shape's `error_estimate` {v} is not a number")),
+    }
+}
+
+/// A published `actuation` (`value` the shape's key; missing: none): at most
+/// [`crate::rod::MAX_ACTUATORS`] numbers.
+pub(crate) fn actuation(value: &serde_json::Value) -> Result<Vec<f64>, String> {
+    match value {
+        serde_json::Value::Null => Ok(Vec::new()),
+        a => a
+            .as_array()
+            .filter(|a| a.len() <= crate::rod::MAX_ACTUATORS)
+            .and_then(|a| a.iter().map(serde_json::Value::as_f64).collect())
+            .ok_or_else(|| format!("a shape's `actuation` {a} is not at most 32 numbers")),
     }
 }
 

@@ -38,6 +38,8 @@ const EVERY_OPTION: &[&str] = &[
     "--base-imu=ros2:/imu",
     "--imu-frame=imu_link",
     "--imu-rotation=0,0,0,1",
+    "--actuation=udp://127.0.0.1:0",
+    "--max-actuation-age-ms=50",
     "--internal",
     "--dynamics",
     "--error-estimate",

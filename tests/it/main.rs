@@ -63,6 +63,7 @@ mod bench_latency;
 mod bench_wakeup;
 mod busy_poll;
 mod daemon;
+mod daemon_actuation;
 mod daemon_base_accel;
 mod daemon_base_pose;
 mod daemon_cold_start;

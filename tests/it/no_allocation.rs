@@ -135,6 +135,7 @@ fn daemon_estimator_thread_allocates_nothing() {
         stop_on_sink_error: false,
         gravity: None,
         max_pose_age: Duration::from_millis(100),
+        max_actuation_age: Duration::from_millis(100),
         internal: false,
         dynamics: false,
         // Each estimate's own error, by every configuration's second grid.
