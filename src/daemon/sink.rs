@@ -473,8 +473,9 @@ impl SinkLoop {
     /// Writes the rings' items until both are empty or a tick is due; true when they held any.
     fn drain(&mut self, last_tick: Instant) -> bool {
         let mut any = self.drain_raw(Some(last_tick));
-        while last_tick.elapsed() < TICK {
-            let Some(e) = self.ring.pop() else { break };
+        // At least one estimate whenever there is one, tick due or not: a thread that woke
+        // from a tick's park finds the tick due, and must still write.
+        while let Some(e) = self.ring.pop() {
             any = true;
             // Its raw sample was pushed before it: every raw sample waiting is written
             // before it, tick or not.
@@ -485,6 +486,9 @@ impl SinkLoop {
                 self.write(&e);
             }
             let _ = self.free.push(e);
+            if last_tick.elapsed() >= TICK {
+                break;
+            }
         }
         any
     }
@@ -711,6 +715,39 @@ mod tests {
                 assert!(*s < seen, "estimate {s} before its raw sample");
             }
         }
+    }
+
+    /// Estimates handed on without a wake (the end of a run) are written by the thread's
+    /// next tick: it wakes from its park with the tick due, and still writes.
+    #[test]
+    fn estimates_waiting_when_the_thread_wakes_on_its_tick_are_written() {
+        let order = Arc::new(Mutex::new(Vec::new()));
+        let sink = Slow {
+            order: Arc::clone(&order),
+            sheds: false,
+        };
+        let (mut feed, thread) = start(Box::new(sink), 1024, 3, 0, 0, false, false).unwrap();
+        thread::sleep(TICK / 2); // the thread parks on its empty rings
+        let mut e = ShapeRecord::with_capacity(2);
+        for i in 0..10 {
+            e.sample = WrenchSample {
+                sequence: i,
+                ..WrenchSample::at(Instant::now(), BaseWrench::from_array([0.0; 6]))
+            };
+            feed.raw(&e.sample);
+            feed.estimate(&e);
+        }
+        // No wake: the thread finds them when its park times out, the tick then due (it
+        // once parked again without writing, for as long as nothing woke it). A liveness
+        // bound, not a speed: 5 s for what takes one tick.
+        let until = Instant::now() + Duration::from_secs(5);
+        while order.lock().unwrap().len() < 20 && Instant::now() < until {
+            thread::sleep(TICK / 5);
+        }
+        assert_eq!(order.lock().unwrap().len(), 20, "written before the end of the run");
+        let k = thread.join();
+        assert_eq!((k.raw, k.estimates), (10, 10), "{k:?}");
+        assert!(k.error.is_none(), "{k:?}");
     }
 
     #[test]

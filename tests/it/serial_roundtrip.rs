@@ -26,12 +26,29 @@ fn start(text: &str) -> PtySimulator {
     PtySimulator::start(Firmware::new(scene(text)).unwrap()).unwrap()
 }
 
+/// Opens a port this test closed a moment ago. A process another test forks in that
+/// moment holds a copy of every descriptor until its exec closes them (O_CLOEXEC), and with
+/// it the port's exclusive lock: the open is retried while the error says so (a liveness
+/// bound of 10 s, not a speed).
+fn retrying_exclusive_lock<T, E: std::fmt::Display>(open: impl Fn() -> Result<T, E>) -> T {
+    let give_up = Instant::now() + Duration::from_secs(10);
+    loop {
+        match open() {
+            Ok(port) => return port,
+            Err(e) if e.to_string().contains("exclusive lock") && Instant::now() < give_up => {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+}
+
 /// Reads for `seconds` of wall time; checks every sample; returns the reader's final counts.
 fn read_for(sim: &PtySimulator, protocol: Protocol, seconds: f64) -> (u64, ReaderCounters) {
     let mut config = ReaderConfig::new(sim.slave_path(), protocol);
     // A safety net, not a threshold: a loaded machine may starve the reading thread for seconds.
     config.watchdog = Duration::from_secs(60);
-    let mut reader = SerialReader::open(config).unwrap();
+    let mut reader = retrying_exclusive_lock(|| SerialReader::open(config.clone()));
     let start = Instant::now();
     let mut received = 0u64;
     let mut last_sequence = None;
@@ -92,10 +109,11 @@ fn robotiq_leftover_frames(sim: &PtySimulator) -> u64 {
         );
         std::thread::sleep(Duration::from_millis(5));
     }
-    let mut port = serialport::new(sim.slave_path(), 19_200)
-        .timeout(Duration::from_millis(200))
-        .open()
-        .unwrap();
+    let mut port = retrying_exclusive_lock(|| {
+        serialport::new(sim.slave_path(), 19_200)
+            .timeout(Duration::from_millis(200))
+            .open()
+    });
     let mut decoder = RobotiqDecoder::new();
     let mut frames = 0;
     let mut buf = [0u8; 4096];
