@@ -3,7 +3,7 @@
 //!
 //! | topic | schema (encoding) | what |
 //! |---|---|---|
-//! | `/rodshape/scene` | `foxglove.SceneUpdate` (protobuf) | the centreline as a line strip, base and tip axes, the base force and moment as arrows |
+//! | `/rodshape/scene` | `foxglove.SceneUpdate` (protobuf, [`crate::foxglove_msgs::scene`]) | the centreline as a line strip, base and tip axes, the base force and moment as arrows, a simulated source's true tip |
 //! | `/tf` | `foxglove.FrameTransforms` (protobuf) | the base frame in the sensor's frame (the calibration's `frame`, default `ft_sensor`) |
 //! | `/rodshape/tip` | `foxglove.PoseInFrame` (protobuf) | the tip pose in `base` |
 //! | `/rodshape/wrench` | `rodshape.WrenchStamped` (JSON) | the base wrench, laid out as geometry_msgs/msg/WrenchStamped |
