@@ -306,12 +306,7 @@ impl Estimating {
         // replay needs it) and the orientation's time.
         self.rec.gravity = if feeds.base_pose.is_some() { gravity } else { None };
         self.rec.base_pose_t = pose_t;
-        self.rec.actuation.clear();
-        self.rec.actuation.extend_from_slice(&self.actuation[..self.actuators]);
-        if stale_actuation {
-            bits |= flags::STALE_ACTUATION;
-            shared.stale_actuation.fetch_add(1, Ordering::Relaxed);
-        }
+        bits |= self.record_actuation(stale_actuation, shared);
         bits |= condition_flags(stale, rotating, error, dynamic, shared);
         let error_change = error.and_then(|(e, target)| self.controller.observe_error(e / target));
         // The deadline runs from the frame's arrival to its hand-off; the hand-off itself is
@@ -390,6 +385,18 @@ impl Estimating {
                 true
             }
         }
+    }
+
+    /// Puts this sample's actuation values in the record; its flag (counted) when they
+    /// are `stale`.
+    fn record_actuation(&mut self, stale: bool, shared: &Shared) -> u32 {
+        self.rec.actuation.clear();
+        self.rec.actuation.extend_from_slice(&self.actuation[..self.actuators]);
+        if !stale {
+            return 0;
+        }
+        shared.stale_actuation.fetch_add(1, Ordering::Relaxed);
+        flags::STALE_ACTUATION
     }
 
     /// The shape of configuration `ci` (with its covariance under `--uncertainty`; with

@@ -365,22 +365,15 @@ fn run_validated(
     let max_points = estimating::max_segments(&config) + 1;
     let true_points = source.true_shape().map_or(0, <[_]>::len);
     let capacity = ring_capacity(period, config.ring_seconds);
-    let mut feeds = Vec::with_capacity(sinks.len());
-    let mut sink_threads = Vec::with_capacity(sinks.len());
-    for sink in sinks {
-        let internal_points = if config.internal { max_points } else { 0 };
-        let (feed, thread) = sink::start(
-            sink,
-            capacity,
-            max_points,
-            true_points,
-            internal_points,
-            uncertainty.is_some(),
-            config.dynamics,
-        )?;
-        feeds.push(feed);
-        sink_threads.push(thread);
-    }
+    let room = sink::RecordRoom {
+        max_points,
+        true_points: Some(true_points),
+        frames: false,
+        covariance: uncertainty.is_some(),
+        internal_points: if config.internal { max_points } else { 0 },
+        velocities: config.dynamics,
+    };
+    let (feeds, sink_threads) = start_sinks(sinks, capacity, room)?;
     let wants_true_shape = true_points > 0 && feeds.iter().any(sink::SinkFeed::wants_true_shape);
     estimating.reserve(
         wants_true_shape.then_some(true_points),
@@ -445,6 +438,22 @@ fn run_validated(
     reporter
         .run(&config, &sink_threads, &handle, &stop)
         .summary(handle, sink_threads)
+}
+
+/// Starts each sink on its thread, with rings of `capacity` and records with `room`.
+fn start_sinks(
+    sinks: Vec<Box<dyn Sink>>,
+    capacity: usize,
+    room: sink::RecordRoom,
+) -> Result<(Vec<sink::SinkFeed>, Vec<sink::SinkThread>), DaemonError> {
+    let mut feeds = Vec::with_capacity(sinks.len());
+    let mut threads = Vec::with_capacity(sinks.len());
+    for s in sinks {
+        let (feed, thread) = sink::start(s, capacity, room)?;
+        feeds.push(feed);
+        threads.push(thread);
+    }
+    Ok((feeds, threads))
 }
 
 /// How many items a sink's ring holds: `ring_seconds` of samples, at least 1024.

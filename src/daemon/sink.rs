@@ -252,17 +252,11 @@ pub(crate) struct SinkThread {
 }
 
 /// Starts `sink` on its own thread with a ring of `capacity` items and a pool of
-/// estimate records with room for `max_points` points (and `true_points` true points,
-/// `internal_points` internal loads, and `max_points` position covariances
-/// `with_covariance` and velocities `with_velocities`).
+/// estimate records with `room` (its true points and frames only if the sink wants them).
 pub(crate) fn start(
     sink: Box<dyn Sink>,
     capacity: usize,
-    max_points: usize,
-    true_points: usize,
-    internal_points: usize,
-    with_covariance: bool,
-    with_velocities: bool,
+    room: RecordRoom,
 ) -> Result<(SinkFeed, SinkThread), super::DaemonError> {
     let name = sink.name().to_owned();
     let grace = sink.finish_within();
@@ -280,12 +274,9 @@ pub(crate) fn start(
     let wants_estimates = sink.wants_estimates();
     let sheds = sink.sheds_estimates();
     let room = RecordRoom {
-        max_points,
-        true_points: wants_true_shape.then_some(true_points),
+        true_points: room.true_points.filter(|_| wants_true_shape),
         frames: wants_frames,
-        covariance: with_covariance,
-        internal_points,
-        velocities: with_velocities,
+        ..room
     };
     let free = room.pool(pool);
     let counters = Arc::new(SinkCounters::default());
@@ -679,7 +670,15 @@ mod tests {
             order: Arc::clone(&order),
             sheds,
         };
-        let (mut feed, thread) = start(Box::new(sink), 4096, 3, 0, 0, false, false).unwrap();
+        let (mut feed, thread) = start(
+            Box::new(sink),
+            4096,
+            RecordRoom {
+                max_points: 3,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let mut e = ShapeRecord::with_capacity(2);
         for i in 0..n {
             e.sample = WrenchSample {
@@ -726,7 +725,15 @@ mod tests {
             order: Arc::clone(&order),
             sheds: false,
         };
-        let (mut feed, thread) = start(Box::new(sink), 1024, 3, 0, 0, false, false).unwrap();
+        let (mut feed, thread) = start(
+            Box::new(sink),
+            1024,
+            RecordRoom {
+                max_points: 3,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         thread::sleep(TICK / 2); // the thread parks on its empty rings
         let mut e = ShapeRecord::with_capacity(2);
         for i in 0..10 {

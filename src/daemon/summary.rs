@@ -269,6 +269,26 @@ fn line(f: &mut std::fmt::Formatter<'_>, name: &str, p: &Percentiles) -> std::fm
     )
 }
 
+/// A live input stream's line (base poses, actuation): what it received, used and refused
+/// (`reasons`: the refusals by reason, empty when none), then what it `flagged`.
+fn stream_line(
+    f: &mut std::fmt::Formatter<'_>,
+    name: &str,
+    [received, used, rejected]: [u64; 3],
+    reasons: &str,
+    flagged: &str,
+) -> std::fmt::Result {
+    let reasons = if reasons.is_empty() {
+        String::new()
+    } else {
+        format!(" ({reasons})")
+    };
+    writeln!(
+        f,
+        "  {name}: {received} received, {used} used, {rejected} rejected{reasons}; {flagged}"
+    )
+}
+
 /// One sink's lines: what it took, what it lost, when it wrote, its own report and error.
 fn sink_lines(f: &mut std::fmt::Formatter<'_>, k: &SinkSummary) -> std::fmt::Result {
     let mut parts = Vec::new();
@@ -362,33 +382,27 @@ impl std::fmt::Display for Summary {
             self.final_config.1
         )?;
         if let Some(p) = &self.base_pose {
-            writeln!(
+            let flagged = format!(
+                "{} estimates flagged stale_gravity, {} rotating_base",
+                self.stale_gravity, self.rotating_base
+            );
+            stream_line(
                 f,
-                "  base poses: {} received, {} used, {} rejected{}; {} estimates flagged stale_gravity, {} rotating_base",
-                p.received,
-                p.accepted,
-                p.rejected,
-                match p.reasons() {
-                    r if r.is_empty() => r,
-                    r => format!(" ({r})"),
-                },
-                self.stale_gravity,
-                self.rotating_base
+                "base poses",
+                [p.received, p.accepted, p.rejected],
+                &p.reasons(),
+                &flagged,
             )?;
         }
         if let Some(a) = &self.actuation {
             let c = &a.counts;
-            writeln!(
+            let flagged = format!("{} estimates flagged stale_actuation", a.stale);
+            stream_line(
                 f,
-                "  actuation: {} received, {} used, {} rejected{}; {} estimates flagged stale_actuation",
-                c.received,
-                c.accepted,
-                c.rejected,
-                match c.reasons() {
-                    r if r.is_empty() => r,
-                    r => format!(" ({r})"),
-                },
-                a.stale
+                "actuation",
+                [c.received, c.accepted, c.rejected],
+                &c.reasons(),
+                &flagged,
             )?;
         }
         self.error_lines(f)?;
