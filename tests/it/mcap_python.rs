@@ -21,6 +21,9 @@ fn f(v: &Value) -> Vec<f64> {
     v.as_array().unwrap().iter().map(|c| c.as_f64().unwrap()).collect()
 }
 
+/// How long the recorded run lasts, s.
+const RUN_S: f64 = 2.0;
+
 #[test]
 fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
     let dir = interop::temp_dir("mcap-python");
@@ -34,7 +37,15 @@ fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
     )
     .unwrap();
     let run = Command::new(env!("CARGO_BIN_EXE_rodshape"))
-        .args(["run", "--scheme", "rk4", "--segments", "16", "--duration", "2"])
+        .args([
+            "run",
+            "--scheme",
+            "rk4",
+            "--segments",
+            "16",
+            "--duration",
+            &RUN_S.to_string(),
+        ])
         .args(["--format", "jsonl", "--stats-every", "0", "--calib"])
         .arg(&calib)
         .arg("--record")
@@ -137,10 +148,10 @@ fn a_compressed_recording_reads_back_in_python_and_replays_bit_for_bit() {
         // The simulated sensor's true tip.
         assert_eq!(f(&s["true_tip"][0]), f(&line["true_tip"]));
     }
-    // The 3-D panel's scene and tip: at most SCENE_HZ a second (2 s: at most 201), each the
-    // shape of its sample.
+    // The 3-D panel's scene and tip: at most SCENE_HZ a second (and one at the start), each
+    // the shape of its sample.
     let (scenes, tips) = (m["scenes"].as_array().unwrap(), m["tips"].as_array().unwrap());
-    let most = (2.0 * rodshape::recording::mcap::SCENE_HZ) as usize + 1;
+    let most = (RUN_S * rodshape::recording::mcap::SCENE_HZ) as usize + 1;
     assert!(
         scenes.len() > most / 2 && scenes.len() <= most,
         "{} scenes",

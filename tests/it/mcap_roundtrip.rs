@@ -150,13 +150,16 @@ fn a_recording_of_json_messages_from_before_still_reads() {
 fn record_shapes_keeps_every_raw_sample_and_only_the_shapes_asked_for() {
     let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("record-shapes-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    for (keep, name, most) in [("none", "none.jsonl", 0usize), ("20Hz", "rate.mcap", 21)] {
+    const RUN_S: f64 = 1.0;
+    const HZ: f64 = 20.0;
+    // At most HZ a second, and one at the start.
+    let at_rate = (RUN_S * HZ) as usize + 1;
+    let rate = format!("{HZ}Hz");
+    for (keep, name, most) in [("none", "none.jsonl", 0usize), (rate.as_str(), "rate.mcap", at_rate)] {
         let file = dir.join(name);
         let run = Command::new(env!("CARGO_BIN_EXE_rodshape"))
             .args([
                 "run",
-                "--duration",
-                "1",
                 "--format",
                 "jsonl",
                 "--stats-every",
@@ -164,6 +167,7 @@ fn record_shapes_keeps_every_raw_sample_and_only_the_shapes_asked_for() {
                 "--record-shapes",
                 keep,
             ])
+            .args(["--duration", &RUN_S.to_string()])
             .arg("--record")
             .arg(&file)
             .output()
@@ -178,11 +182,11 @@ fn record_shapes_keeps_every_raw_sample_and_only_the_shapes_asked_for() {
         assert_eq!(r.wrenches.len(), decoded, "{keep}: every raw sample: {stderr}");
         assert!(r.shapes.len() <= most, "{keep}: {} shapes", r.shapes.len());
         if most > 0 {
-            assert!(r.shapes.len() >= 10, "{keep}: {} shapes", r.shapes.len());
+            assert!(r.shapes.len() >= most / 2, "{keep}: {} shapes", r.shapes.len());
             let host = |seq: u64| r.wrenches.iter().find(|w| w.seq == seq).unwrap().host_time;
             for pair in r.shapes.windows(2) {
                 let gap = host(pair[1].seq) - host(pair[0].seq);
-                assert!(gap >= 0.05 - 1e-6, "{keep}: shapes {gap} s apart");
+                assert!(gap >= 1.0 / HZ - 1e-6, "{keep}: shapes {gap} s apart");
             }
         }
         let replay = Command::new(env!("CARGO_BIN_EXE_rodshape"))
