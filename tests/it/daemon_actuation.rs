@@ -91,7 +91,9 @@ fn run_and_actuate(dir: &ScratchDir, record: &Path, seconds: f64) -> String {
             .args(["--scheme", "rk4", "--segments", "32", "--format", "none"])
             .arg("--actuation")
             .arg(format!("udp://127.0.0.1:0?from={from}"))
-            .args(["--max-actuation-age-ms", "1000"])
+            // Staleness by age is not what these runs check (a loaded machine can hold the
+            // sender past any bound): only "none yet" flags a sample here.
+            .args(["--max-actuation-age-ms", "600000"])
             .arg("--publish")
             .arg(format!("udp://{}", published.local_addr().unwrap()))
             .arg("--record")
