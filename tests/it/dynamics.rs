@@ -162,7 +162,10 @@ fn a_sine_at_the_first_frequency_moves_it_as_pyelastica_does() {
 
 #[test]
 fn released_it_swings_as_pyelastica_s() {
-    against_pyelastica("dynamics::release", &format!("release:0.8:3.0:{}", 2.0 * OMEGA_1));
+    // Settled 1.5 s at the damping rate 2 w1: every mode's amplitude falls as exp(-w1 t) (mode
+    // 1 critically damped, times 1 + w1 t), to 1e-6 of the deflection; settled 3 s instead, the
+    // trajectory moved by 4e-8 L, and PyElastica's run took 9 s of CPU instead of 14.
+    against_pyelastica("dynamics::release", &format!("release:0.8:1.5:{}", 2.0 * OMEGA_1));
 }
 
 /// A scene file's path in calib/scenes.
