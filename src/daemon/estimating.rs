@@ -1,8 +1,9 @@
-//! The estimating thread's work on one sample, as a struct a test drives without threads:
-//! [`Estimating::process`] takes a sample, the source it came from (for a simulated truth)
-//! and its feeds (the sinks' ends, the live base pose), and hands the estimate on. The
-//! thread around it (`EstimatingThread`, in [`super`]) only polls the source and calls it,
-//! sample by sample, oldest first.
+//! The estimating thread's work on one sample: [`Estimating::process`] takes a sample, the
+//! source it came from (for a simulated truth) and its feeds (the sinks' ends, the live base
+//! pose), and hands the estimate on. The thread around it (`EstimatingThread`, in [`super`])
+//! only polls the source and calls it, sample by sample, oldest first. Its tests drive the
+//! daemon on a scripted source (tests/it/daemon_estimating.rs): in this crate's unit tests
+//! they would build the whole estimating path a second time for the unit-test harness.
 
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -235,12 +236,6 @@ impl Estimating {
     /// The largest distance between an estimated and a true tip so far (simulated sources).
     pub(crate) fn max_deviation(&self) -> Option<f64> {
         self.max_deviation
-    }
-
-    /// The newest estimate's record (as handed to the sinks).
-    #[cfg(test)]
-    pub(crate) fn record(&self) -> &ShapeRecord {
-        &self.rec
     }
 
     /// Sample `i` of the source's last poll (`feeds.source`), with `backlog` samples of that
@@ -628,142 +623,4 @@ fn reject(e: &EstimateError, sample: &WrenchSample, shared: &Shared, events: &Ar
         seq: sample.sequence,
         non_finite_shape,
     });
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::Scheme;
-    use crate::daemon::source::{Log, SourceCounters};
-    use crate::wrench::BaseWrench;
-
-    /// A source that is only asked for its (absent) truth.
-    struct NoTruth;
-
-    impl Source for NoTruth {
-        fn poll(&mut self, _: Duration, _: &mut Vec<WrenchSample>, _: &Log) -> usize {
-            0
-        }
-        fn counters(&self) -> SourceCounters {
-            SourceCounters::default()
-        }
-        fn sample_period(&self) -> f64 {
-            1e-3
-        }
-        fn describe(&self) -> String {
-            "no truth".into()
-        }
-    }
-
-    fn estimating(rod: &Rod, config: &DaemonConfig) -> Estimating {
-        Estimating::new(rod, config, None, 1e-3, Hooks::default()).unwrap()
-    }
-
-    fn sample(w: [f64; 6], sequence: u64) -> WrenchSample {
-        let mut s = WrenchSample::at(Instant::now(), BaseWrench::from_array(w));
-        s.sequence = sequence;
-        s
-    }
-
-    /// One sample in, the estimator's own shape in the record, counted; no thread, no sink.
-    #[test]
-    fn a_sample_gives_the_estimators_shape_in_the_record() {
-        let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
-        let config = DaemonConfig::pinned(Scheme::Rk4, 16, 1e9);
-        let mut e = estimating(&rod, &config);
-        let (shared, events) = (Shared::default(), ArrayQueue::new(8));
-        let mut feeds = Feeds {
-            source: &NoTruth,
-            sinks: &mut [],
-            base_pose: None,
-            actuation: None,
-        };
-        let w = [0.0, 0.3, 0.0, 0.0, 0.0, 0.2];
-        let timing = e
-            .process(&sample(w, 7), 0, 1, &mut feeds, &shared, &events)
-            .expect("estimated");
-        let mut reference = Estimator::new(&rod, Scheme::Rk4, 16).unwrap();
-        let mut shape = reference.new_shape();
-        reference.estimate(&BaseWrench::from_array(w), &mut shape).unwrap();
-        let rec = e.record();
-        assert_eq!(rec.positions, shape.positions);
-        assert_eq!(rec.tip_rotation, shape.tip_rotation());
-        assert_eq!((rec.scheme, rec.segments, rec.sample.sequence), (Scheme::Rk4, 16, 7));
-        assert_eq!(rec.flags & flags::DEADLINE_MISS, 0);
-        assert!(rec.internal.is_empty() && rec.uncertainty.is_none() && rec.true_tip.is_none());
-        assert_eq!(timing.tip, shape.tip());
-        assert!(timing.tip_sigma.is_nan());
-        assert_eq!(shared.estimated.load(Ordering::Relaxed), 1);
-        assert!(events.is_empty());
-    }
-
-    /// A wrench that is not finite is counted and reported, never handed on.
-    #[test]
-    fn a_non_finite_wrench_is_rejected_and_counted() {
-        let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
-        let mut e = estimating(&rod, &DaemonConfig::pinned(Scheme::Rk4, 16, 1e9));
-        let (shared, events) = (Shared::default(), ArrayQueue::new(8));
-        let mut feeds = Feeds {
-            source: &NoTruth,
-            sinks: &mut [],
-            base_pose: None,
-            actuation: None,
-        };
-        let bad = sample([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0], 3);
-        assert!(e.process(&bad, 0, 1, &mut feeds, &shared, &events).is_none());
-        assert_eq!(shared.rejected_wrench.load(Ordering::Relaxed), 1);
-        assert_eq!(shared.estimated.load(Ordering::Relaxed), 0);
-        assert!(matches!(
-            events.pop(),
-            Some(Event::Rejected {
-                seq: 3,
-                non_finite_shape: false
-            })
-        ));
-    }
-
-    /// A budget no estimate meets: every sample is flagged a miss and counted, and the
-    /// record carries the running count.
-    #[test]
-    fn a_late_estimate_is_flagged_and_counted() {
-        let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
-        let mut e = estimating(&rod, &DaemonConfig::pinned(Scheme::Rk4, 16, 1e-3));
-        let (shared, events) = (Shared::default(), ArrayQueue::new(8));
-        let mut feeds = Feeds {
-            source: &NoTruth,
-            sinks: &mut [],
-            base_pose: None,
-            actuation: None,
-        };
-        for k in 1..=3 {
-            let t = e.process(&sample([0.0; 6], k), 0, 1, &mut feeds, &shared, &events);
-            assert_ne!(t.unwrap().flags & flags::DEADLINE_MISS, 0);
-            assert_eq!(e.record().misses, k);
-        }
-        assert_eq!(shared.misses.load(Ordering::Relaxed), 3);
-    }
-
-    /// `internal`: the internal loads of every point are in the record, the base's equal to
-    /// the measured wrench (the rod carries it there).
-    #[test]
-    fn internal_loads_fill_the_record_when_asked_for() {
-        let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
-        let config = DaemonConfig {
-            internal: true,
-            ..DaemonConfig::pinned(Scheme::Rk4, 8, 1e9)
-        };
-        let mut e = estimating(&rod, &config);
-        let (shared, events) = (Shared::default(), ArrayQueue::new(8));
-        let mut feeds = Feeds {
-            source: &NoTruth,
-            sinks: &mut [],
-            base_pose: None,
-            actuation: None,
-        };
-        let w = [0.1, 0.2, -0.1, 0.0, 0.05, 0.1];
-        e.process(&sample(w, 1), 0, 1, &mut feeds, &shared, &events).unwrap();
-        let rec = e.record();
-        assert_eq!(rec.internal.len(), 9);
-        assert!((rec.internal[0].force - DVec3::new(0.1, 0.2, -0.1)).length() < 1e-12);
-    }
 }

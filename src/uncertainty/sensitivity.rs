@@ -416,10 +416,29 @@ impl SensitivityEstimator {
         }
     }
 
-    /// True when the sensitivities come from `rk4`'s lane pass (then
-    /// [`SensitivityEstimator::estimate_outer`] sums straight from the lanes).
-    pub(crate) fn has_lanes(&self) -> bool {
+    /// True when the sensitivities come from `rk4`'s lane pass (then the linearised
+    /// covariance sums straight from the lanes), false for the generic jet passes.
+    pub fn has_lanes(&self) -> bool {
         self.lane_passes.is_some()
+    }
+
+    /// The shape the sensitivity passes follow: the value part of the first jet pass at
+    /// `wrench` (the plain estimator's shape to round-off: tests/it/tangents.rs checks it).
+    /// `out` is one of [`SensitivityEstimator::new_shape`]'s.
+    pub fn value_shape(&self, wrench: &BaseWrench, out: &mut RodShape) {
+        out.positions[0] = DVec3::ZERO;
+        out.rotations[0] = DMat3::IDENTITY;
+        let gravity = self.nominal.default_gravity();
+        jet_pass(
+            self,
+            &self.chunks[0],
+            wrench,
+            gravity,
+            &mut |i, p: &V3<Lane>, r: &Mat<V3<Lane>>| {
+                out.positions[i] = p.value();
+                out.rotations[i] = r.value();
+            },
+        );
     }
 
     /// The shape and, for each point, `sum_d t_d t_d^T` of its position sensitivities, and of
@@ -740,110 +759,4 @@ fn frame_sensitivity(f: &DMat3, r: &Mat<V3<Lane>>, l: usize) -> DVec3 {
         f.x_axis.dot(dz) - f.z_axis.dot(dx),
         f.y_axis.dot(dx) - f.x_axis.dot(dy),
     )
-}
-
-/// The value part of a jet pass at `wrench`, for the tests: the shape the sensitivity
-/// passes follow.
-#[cfg(test)]
-pub(crate) fn value_shape(est: &SensitivityEstimator, wrench: &BaseWrench, out: &mut RodShape) {
-    out.positions[0] = DVec3::ZERO;
-    out.rotations[0] = DMat3::IDENTITY;
-    let gravity = est.nominal.default_gravity();
-    jet_pass(
-        est,
-        &est.chunks[0],
-        wrench,
-        gravity,
-        &mut |i, p: &V3<Lane>, r: &Mat<V3<Lane>>| {
-            out.positions[i] = p.value();
-            out.rotations[i] = r.value();
-        },
-    );
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn rods() -> Vec<(&'static str, Rod)> {
-        let plain = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
-        let heavy = plain.clone().with_gravity(0.5, DVec3::new(0.0, -3.0, -9.81)).unwrap();
-        let curved = plain
-            .clone()
-            .with_intrinsic(Profile::Uniform(0.5), Profile::Uniform(1.0), Profile::Uniform(-0.8))
-            .unwrap();
-        let tapered = plain
-            .clone()
-            .with_stiffness(
-                Profile::Stations(vec![1.4, 0.7]),
-                Profile::Stations(vec![2.0, 1.0, 0.5]),
-                Profile::Uniform(1.5),
-            )
-            .unwrap();
-        let cosserat = plain
-            .clone()
-            .with_extension(Some(Profile::Uniform(50.0)), Some(Profile::Uniform(30.0)), None)
-            .unwrap();
-        vec![
-            ("plain", plain),
-            ("heavy", heavy),
-            ("curved", curved),
-            ("tapered", tapered),
-            ("cosserat", cosserat),
-        ]
-    }
-
-    /// `rk4`'s lane pass reads its value off the tape the generic `rk4` pass writes while it
-    /// estimates: the shape it returns is the plain estimator's, bit for bit, for every rod
-    /// kind, fused and portable (the one hand-written derivative has no value of its own).
-    #[test]
-    fn lane_pass_value_is_the_plain_shape_bit_for_bit() {
-        let w = BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]);
-        for (name, rod) in rods() {
-            for fused in [true, false] {
-                let mut est = SensitivityEstimator::new(&rod, Scheme::Rk4, 12).unwrap();
-                let mut plain = Estimator::new(&rod, Scheme::Rk4, 12).unwrap();
-                if !fused {
-                    est = est.portable();
-                    plain = plain.portable();
-                }
-                assert!(est.lane_passes.is_some(), "{name}: rk4 runs its lane pass");
-                let (mut shape, mut want) = (est.new_shape(), plain.new_shape());
-                let mut t = est.new_sensitivities();
-                est.estimate(&w, &mut shape, &mut t).unwrap();
-                plain.estimate(&w, &mut want).unwrap();
-                assert_eq!(shape, want, "{name} fused {fused}");
-            }
-        }
-    }
-
-    /// The value part of every jet pass is the plain estimator's shape to round-off:
-    /// the sensitivity passes differentiate the same map the estimator computes.
-    #[test]
-    fn value_part_is_the_plain_shape() {
-        let w = BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]);
-        for (name, rod) in rods() {
-            for scheme in Scheme::ALL {
-                for fused in [true, false] {
-                    let mut est = SensitivityEstimator::new(&rod, scheme, 12).unwrap();
-                    if !fused {
-                        est = est.portable();
-                    }
-                    let (mut shape, mut value) = (est.new_shape(), est.new_shape());
-                    let mut t = est.new_sensitivities();
-                    est.estimate(&w, &mut shape, &mut t).unwrap();
-                    value_shape(&est, &w, &mut value);
-                    let tol = if scheme == Scheme::Magnus4F32 { 1e-5 } else { 1e-13 };
-                    for (a, b) in shape.positions.iter().zip(&value.positions) {
-                        assert!((*a - *b).length() < tol, "{name} {scheme:?} {fused}: {a} vs {b}");
-                    }
-                    for (a, b) in shape.rotations.iter().zip(&value.rotations) {
-                        let e = (*a - *b).to_cols_array().iter().fold(0.0f64, |m, x| m.max(x.abs()));
-                        assert!(e < tol, "{name} {scheme:?} {fused}: frames differ by {e:e}");
-                    }
-                    assert!(t.is_finite());
-                }
-            }
-        }
-    }
 }

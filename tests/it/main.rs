@@ -25,6 +25,7 @@ mod error_estimate;
 mod gravity;
 mod internal_loads;
 mod invariants;
+mod plan_measure;
 mod single_precision;
 
 // Hard cases: each family pushed to where the schemes must still hold or refuse.
@@ -69,6 +70,7 @@ mod daemon_base_pose;
 mod daemon_cold_start;
 mod daemon_dynamics;
 mod daemon_error_estimate;
+mod daemon_estimating;
 mod daemon_gravity;
 mod daemon_pty;
 mod daemon_uncertainty;

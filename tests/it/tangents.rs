@@ -266,3 +266,88 @@ fn rk4_lane_pass_equals_the_jet_pass() {
     }
     eprintln!("largest relative difference, lane pass from jet pass: {worst:.2e}");
 }
+
+// The value of the sensitivity passes (unit tests of `uncertainty::sensitivity` once: there
+// they built the sensitivity passes of every scheme a second time, for the unit-test harness).
+
+fn rod_kinds() -> Vec<(&'static str, Rod)> {
+    let plain = Rod::uniform(1.0, [0.7, 1.0, 1.5]).unwrap();
+    let heavy = plain.clone().with_gravity(0.5, DVec3::new(0.0, -3.0, -9.81)).unwrap();
+    let curved = plain
+        .clone()
+        .with_intrinsic(Profile::Uniform(0.5), Profile::Uniform(1.0), Profile::Uniform(-0.8))
+        .unwrap();
+    let tapered = plain
+        .clone()
+        .with_stiffness(
+            Profile::Stations(vec![1.4, 0.7]),
+            Profile::Stations(vec![2.0, 1.0, 0.5]),
+            Profile::Uniform(1.5),
+        )
+        .unwrap();
+    let cosserat = plain
+        .clone()
+        .with_extension(Some(Profile::Uniform(50.0)), Some(Profile::Uniform(30.0)), None)
+        .unwrap();
+    vec![
+        ("plain", plain),
+        ("heavy", heavy),
+        ("curved", curved),
+        ("tapered", tapered),
+        ("cosserat", cosserat),
+    ]
+}
+
+/// `rk4`'s lane pass reads its value off the tape the generic `rk4` pass writes while it
+/// estimates: the shape it returns is the plain estimator's, bit for bit, for every rod
+/// kind, fused and portable (the one hand-written derivative has no value of its own).
+#[test]
+fn lane_pass_value_is_the_plain_shape_bit_for_bit() {
+    let w = BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]);
+    for (name, rod) in rod_kinds() {
+        for fused in [true, false] {
+            let mut est = SensitivityEstimator::new(&rod, Scheme::Rk4, 12).unwrap();
+            let mut plain = Estimator::new(&rod, Scheme::Rk4, 12).unwrap();
+            if !fused {
+                est = est.portable();
+                plain = plain.portable();
+            }
+            assert!(est.has_lanes(), "{name}: rk4 runs its lane pass");
+            let (mut shape, mut want) = (est.new_shape(), plain.new_shape());
+            let mut t = est.new_sensitivities();
+            est.estimate(&w, &mut shape, &mut t).unwrap();
+            plain.estimate(&w, &mut want).unwrap();
+            assert_eq!(shape, want, "{name} fused {fused}");
+        }
+    }
+}
+
+/// The value part of every jet pass is the plain estimator's shape to round-off:
+/// the sensitivity passes differentiate the same map the estimator computes.
+#[test]
+fn value_part_is_the_plain_shape() {
+    let w = BaseWrench::from_array([0.0, 2.0, 0.5, 0.1, 0.3, 0.0]);
+    for (name, rod) in rod_kinds() {
+        for scheme in Scheme::ALL {
+            for fused in [true, false] {
+                let mut est = SensitivityEstimator::new(&rod, scheme, 12).unwrap();
+                if !fused {
+                    est = est.portable();
+                }
+                let (mut shape, mut value) = (est.new_shape(), est.new_shape());
+                let mut t = est.new_sensitivities();
+                est.estimate(&w, &mut shape, &mut t).unwrap();
+                est.value_shape(&w, &mut value);
+                let tol = if scheme == Scheme::Magnus4F32 { 1e-5 } else { 1e-13 };
+                for (a, b) in shape.positions.iter().zip(&value.positions) {
+                    assert!((*a - *b).length() < tol, "{name} {scheme:?} {fused}: {a} vs {b}");
+                }
+                for (a, b) in shape.rotations.iter().zip(&value.rotations) {
+                    let e = (*a - *b).to_cols_array().iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                    assert!(e < tol, "{name} {scheme:?} {fused}: frames differ by {e:e}");
+                }
+                assert!(t.is_finite());
+            }
+        }
+    }
+}
