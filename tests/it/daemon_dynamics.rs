@@ -13,6 +13,11 @@ fn scene() -> String {
     format!("sim:{}/calib/scenes/moving-release.toml", env!("CARGO_MANIFEST_DIR"))
 }
 
+/// Enough samples of a kind for its fractions and its RMS to mean something: a loaded
+/// machine's run gave 485 samples over 1% L (2026-12-24, three builds beside it), a less loaded
+/// one 1614.
+const MIN_SAMPLES: usize = 200;
+
 /// The tip error RMS (m) after the release (sensor time past 1.05 s), and the records.
 fn run(dynamics: bool) -> (f64, Vec<serde_json::Value>) {
     let mut cmd = rodshape();
@@ -34,7 +39,9 @@ fn run(dynamics: bool) -> (f64, Vec<serde_json::Value>) {
         sum += d;
         n += 1;
     }
-    assert!(n > 500, "{n} records after the release");
+    // 1.45 s after the release at 1 kHz; a simulator starved of CPU (the moving rod is
+    // stepped between samples, in the daemon's process) delivers fewer in the run's 2.5 s.
+    assert!(n > MIN_SAMPLES, "{n} records after the release");
     ((sum / n as f64).sqrt(), records)
 }
 
@@ -86,7 +93,10 @@ fn dynamic_flag_covers_the_quasi_static_error(records: &[serde_json::Value]) {
     }
     let (covered, cried) = (large_flagged as f64 / large as f64, small_flagged as f64 / small as f64);
     eprintln!("dynamic flag: {covered:.3} of {large} samples over 1% L flagged, {cried:.3} of {small} within 0.1% L");
-    assert!(large > 500 && small > 500, "{large} large, {small} small");
+    assert!(
+        large > MIN_SAMPLES && small > MIN_SAMPLES,
+        "{large} large, {small} small"
+    );
     assert!(covered >= 0.9 && cried <= 0.1, "{covered} covered, {cried} cried wolf");
 }
 
