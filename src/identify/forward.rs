@@ -9,6 +9,7 @@ use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt, TerminationRe
 use nalgebra as lm;
 use nalgebra::{DMatrix, DVector};
 
+use super::actuation::GainLayout;
 use super::linear::{condition, normal_inverse, sandwich, scaled_singular_values};
 use super::residuals::{interpolate_positions, rotation_vector};
 use super::{
@@ -156,7 +157,7 @@ pub fn profile_by_forward_fit(
 ) -> Result<ProfileFit, IdentifyError> {
     settings.validate()?;
     model.validate()?;
-    let data = Prepared::new(rod, observations, settings)?;
+    let data = Prepared::new(rod, observations, None, settings)?;
     let all: Vec<usize> = (0..observations.len()).collect();
     let (fit, per_sample) = fit_subset(rod, &data, &all, model, settings, progress)?;
     let Some(z) = settings.outlier_threshold else {
@@ -174,8 +175,11 @@ pub fn profile_by_forward_fit(
 }
 
 /// Observations checked and laid out for the residual function.
-struct Prepared<'a> {
+pub(super) struct Prepared<'a> {
     observations: Observations<'a>,
+    /// Each sample's actuation values (one per `[[actuator]]` of the rod), when the
+    /// samples were actuated.
+    actuation: Option<&'a [Vec<f64>]>,
     /// Forward-map steps.
     segments: usize,
     /// Steps of the forward map per measured segment (full shapes).
@@ -187,11 +191,25 @@ struct Prepared<'a> {
 }
 
 impl<'a> Prepared<'a> {
-    fn new(rod: &Rod, observations: Observations<'a>, settings: &IdentifySettings) -> Result<Self, IdentifyError> {
+    pub(super) fn new(
+        rod: &Rod,
+        observations: Observations<'a>,
+        actuation: Option<&'a [Vec<f64>]>,
+        settings: &IdentifySettings,
+    ) -> Result<Self, IdentifyError> {
         if observations.len() == 0 {
             return Err(IdentifyError::NoSamples {
                 what: "the fit has no samples of this kind".into(),
             });
+        }
+        if let Some(values) = actuation
+            && values.len() != observations.len()
+        {
+            return Err(IdentifyError::Unsupported(format!(
+                "{} samples but {} sets of actuation values: one set per sample",
+                observations.len(),
+                values.len()
+            )));
         }
         for i in 0..observations.len() {
             let (w, weight) = observations.wrench(i);
@@ -261,6 +279,7 @@ impl<'a> Prepared<'a> {
         };
         Ok(Self {
             observations,
+            actuation,
             segments,
             ratio,
             rows,
@@ -269,7 +288,16 @@ impl<'a> Prepared<'a> {
         })
     }
 
-    fn has_orientation(&self) -> bool {
+    pub(super) fn len(&self) -> usize {
+        self.observations.len()
+    }
+
+    /// Sample `i`'s actuation values (none for a passive fit).
+    pub(super) fn actuation(&self, i: usize) -> Option<&[f64]> {
+        self.actuation.map(|a| a[i].as_slice())
+    }
+
+    pub(super) fn has_orientation(&self) -> bool {
         match self.observations {
             Observations::Shapes(_) => true,
             Observations::Tips(s) => s.iter().any(|t| t.rotation.is_some()),
@@ -307,6 +335,35 @@ struct Evaluation {
     position_errors: Vec<f64>,
     /// Unnormalised rotation errors, rad.
     rotation_errors: Vec<f64>,
+}
+
+/// What a forward fit's parameters are; the residual model is the same for all.
+#[derive(Clone, Copy)]
+pub(super) enum Unknowns<'a> {
+    /// The stiffness profile, `ln k` (3 components x model parameters), then `ln EA`
+    /// with the stretch.
+    Stiffness(ProfileModel),
+    /// Actuator gains, each over its scale (`super::actuation`).
+    Gains(&'a GainLayout),
+}
+
+impl Unknowns<'_> {
+    /// The rod these parameter values describe.
+    fn trial_rod(&self, rod: &Rod, x: &[f64]) -> Result<Rod, IdentifyError> {
+        match self {
+            Unknowns::Stiffness(model) => rod_with(rod, *model, x),
+            Unknowns::Gains(layout) => layout.rod_with(rod, x),
+        }
+    }
+
+    /// The group parameter `j` belongs to, for the per-group condition numbers: the
+    /// stiffness component (the stretch is group 3), the actuator's place in the fit.
+    fn group(&self, j: usize) -> usize {
+        match self {
+            Unknowns::Stiffness(model) => j / model.parameter_count(),
+            Unknowns::Gains(layout) => layout.group(j),
+        }
+    }
 }
 
 /// Builds the rod with stiffness `exp(log_k)` (3 components x model parameters, then
@@ -367,10 +424,10 @@ fn evaluate(
     rod: &Rod,
     data: &Prepared,
     subset: &[usize],
-    model: ProfileModel,
-    log_k: &[f64],
+    unknowns: Unknowns,
+    x: &[f64],
 ) -> Result<Evaluation, IdentifyError> {
-    let trial = rod_with(rod, model, log_k)?;
+    let trial = unknowns.trial_rod(rod, x)?;
     let mut est =
         Estimator::new(&trial, Scheme::Rk4, data.segments).map_err(|e| IdentifyError::ForwardMap(e.to_string()))?;
     let mut shape = est.new_shape();
@@ -379,8 +436,11 @@ fn evaluate(
     let (sp, sr) = (data.position_sigma, data.rotation_sigma);
     for &i in subset {
         let (wrench, weight) = data.observations.wrench(i);
-        est.estimate(&wrench, &mut shape)
-            .map_err(|e| IdentifyError::ForwardMap(format!("sample {i}: {e}")))?;
+        match data.actuation(i) {
+            Some(values) => est.estimate_actuated(&wrench, None, values, &mut shape),
+            None => est.estimate(&wrench, &mut shape),
+        }
+        .map_err(|e| IdentifyError::ForwardMap(format!("sample {i}: {e}")))?;
         let sw = weight.sqrt();
         let position = |out: &mut Evaluation, predicted: DVec3, measured: DVec3| {
             let d = predicted - measured;
@@ -422,8 +482,8 @@ struct Problem<'a, 'p> {
     rod: &'a Rod,
     data: &'a Prepared<'a>,
     subset: &'a [usize],
-    model: ProfileModel,
-    /// All `3 m` parameters, `ln k`; the active ones are overwritten by `set_params`.
+    unknowns: Unknowns<'a>,
+    /// Every parameter; the active ones are overwritten by `set_params`.
     full: Vec<f64>,
     active: Vec<usize>,
     /// Residual rows of the subset.
@@ -437,7 +497,7 @@ struct Problem<'a, 'p> {
 impl Problem<'_, '_> {
     fn residuals_at(&self, full: &[f64]) -> Option<Vec<f64>> {
         self.evaluations.set(self.evaluations.get() + 1);
-        match evaluate(self.rod, self.data, self.subset, self.model, full) {
+        match evaluate(self.rod, self.data, self.subset, self.unknowns, full) {
             Ok(e) => Some(e.rows),
             Err(e) => {
                 *self.failure.borrow_mut() = Some(e);
@@ -574,17 +634,77 @@ fn fit_subset(
         });
     }
     let m = model.parameter_count();
+    let setup = set_up(rod, data, model, settings);
+    let Fitted {
+        solved,
+        evaluation,
+        residuals,
+        evaluations,
+        converged,
+    } = fit_from(
+        rod,
+        data,
+        subset,
+        Unknowns::Stiffness(model),
+        setup,
+        3,
+        settings,
+        progress,
+    )?;
+    let fit = ProfileFit {
+        model,
+        components: solved.components(m),
+        stretch: settings.fit_stretch.then(|| solved.estimate(3 * m)),
+        condition_number: solved.overall,
+        residuals,
+        samples: subset.len(),
+        rejected: Vec::new(),
+        evaluations,
+        converged,
+        covariance: solved.covariance_of_k(m),
+    };
+    Ok((fit, per_sample_rms(data, subset, &evaluation.rows)))
+}
+
+/// A forward fit at its solution.
+pub(super) struct Fitted {
+    /// The parameters and what the data identify of them.
+    pub(super) solved: Solved,
+    /// The residuals at the solution.
+    evaluation: Evaluation,
+    /// Their summary.
+    pub(super) residuals: FitResiduals,
+    /// Forward-map evaluations of the sample set.
+    pub(super) evaluations: usize,
+    /// Whether Levenberg-Marquardt converged.
+    pub(super) converged: bool,
+}
+
+/// The one forward fit: from `setup`, screen the candidates at the start, run
+/// Levenberg-Marquardt over those kept, screen again at the solution and take the
+/// cluster-robust covariance there (`groups`: how many groups [`Unknowns::group`] counts).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn fit_from(
+    rod: &Rod,
+    data: &Prepared,
+    subset: &[usize],
+    unknowns: Unknowns,
+    setup: Setup,
+    groups: usize,
+    settings: &IdentifySettings,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Fitted, IdentifyError> {
     let Setup {
         start,
         mut reasons,
         candidates,
-    } = set_up(rod, data, model, settings);
+    } = setup;
     let rows: usize = subset.iter().map(|&i| data.rows[i]).sum();
     let mut problem = Problem {
         rod,
         data,
         subset,
-        model,
+        unknowns,
         full: start.clone(),
         active: Vec::new(),
         rows,
@@ -600,15 +720,12 @@ fn fit_subset(
     problem.active = kept.iter().map(|&c| candidates[c]).collect();
     let (problem, converged) = solve(problem, settings)?;
     // At the solution: check again, then the covariance of what is left.
-    let evaluation = evaluate(rod, data, subset, model, &problem.full)?;
-    let solved = problem.screen_at_solution(&evaluation, settings, reasons)?;
+    let evaluation = evaluate(rod, data, subset, unknowns, &problem.full)?;
+    let solved = problem.screen_at_solution(&evaluation, settings, reasons, groups)?;
     let (rms_position, max_position) = rms_and_max(&evaluation.position_errors);
     let (rms_rotation, max_rotation) = rms_and_max(&evaluation.rotation_errors);
-    let fit = ProfileFit {
-        model,
-        components: solved.components(m),
-        stretch: settings.fit_stretch.then(|| solved.estimate(3 * m)),
-        condition_number: solved.overall,
+    Ok(Fitted {
+        solved,
         residuals: FitResiduals {
             rms_moment: None,
             rms_position,
@@ -616,22 +733,19 @@ fn fit_subset(
             rms_rotation,
             max_rotation,
         },
-        samples: subset.len(),
-        rejected: Vec::new(),
+        evaluation,
         evaluations: problem.evaluations.get(),
         converged,
-        covariance: solved.covariance_of_k(m),
-    };
-    Ok((fit, per_sample_rms(data, subset, &evaluation.rows)))
+    })
 }
 
 /// Where a fit starts: every parameter (`3 m` ln k, then ln EA with the stretch), the
 /// reasons already known for some to be left out, and the candidates for fitting.
-struct Setup {
-    start: Vec<f64>,
-    reasons: Vec<Option<NotIdentifiable>>,
+pub(super) struct Setup {
+    pub(super) start: Vec<f64>,
+    pub(super) reasons: Vec<Option<NotIdentifiable>>,
     /// Indices into `start`: every parameter but the twist's when no sample has an orientation.
-    candidates: Vec<usize>,
+    pub(super) candidates: Vec<usize>,
 }
 
 /// The fit's start from the rod's stiffness (sampled by the model, in logarithms) and the
@@ -688,19 +802,20 @@ fn solve<'a, 'p>(
 }
 
 /// The parameters at the solution and what the data identify of them, with how well.
-struct Solved {
-    /// Every parameter, ln k (then ln EA).
-    full: Vec<f64>,
+pub(super) struct Solved {
+    /// Every parameter (ln k then ln EA, or the gains over their scales).
+    pub(super) full: Vec<f64>,
     /// Why each parameter not identified was left out.
-    reasons: Vec<Option<NotIdentifiable>>,
+    pub(super) reasons: Vec<Option<NotIdentifiable>>,
     /// The identified parameters (indices into `full`), in the covariance's order.
     identified: Vec<usize>,
     /// The cluster-robust covariance of the identified parameters, when it can be had.
     cov: Option<DMatrix<f64>>,
     /// The column-scaled condition number of all identified parameters together.
-    overall: Option<f64>,
-    /// The same per component (twist, bend_y, bend_z), of its identified parameters.
-    per_component: [Option<f64>; 3],
+    pub(super) overall: Option<f64>,
+    /// The same per group ([`Unknowns::group`]: stiffness component, actuator), of its
+    /// identified parameters.
+    pub(super) per_group: Vec<Option<f64>>,
 }
 
 impl Problem<'_, '_> {
@@ -719,15 +834,15 @@ impl Problem<'_, '_> {
         evaluation: &Evaluation,
         settings: &IdentifySettings,
         mut reasons: Vec<Option<NotIdentifiable>>,
+        groups: usize,
     ) -> Result<Solved, IdentifyError> {
-        let m = self.model.parameter_count();
         let full = self.full.clone();
         let fitted = &self.active;
         let e = DVector::from_vec(evaluation.rows.clone());
         let mut identified = Vec::new();
         let mut cov = None;
         let mut overall = None;
-        let mut per_component: [Option<f64>; 3] = [None; 3];
+        let mut per_group: Vec<Option<f64>> = vec![None; groups];
         if !fitted.is_empty() {
             let jac = self
                 .jacobian_of(&full, fitted, self.rows)
@@ -738,8 +853,10 @@ impl Problem<'_, '_> {
                 let jk = jac.select_columns(&kept);
                 let (norms, sv) = scaled_singular_values(&jk);
                 overall = Some(condition(&sv));
-                for (ci, slot) in per_component.iter_mut().enumerate() {
-                    let cols: Vec<usize> = (0..kept.len()).filter(|&q| identified[q] / m == ci).collect();
+                for (g, slot) in per_group.iter_mut().enumerate() {
+                    let cols: Vec<usize> = (0..kept.len())
+                        .filter(|&q| self.unknowns.group(identified[q]) == g)
+                        .collect();
                     if !cols.is_empty() {
                         *slot = Some(condition(&scaled_singular_values(&jk.select_columns(&cols)).1));
                     }
@@ -754,7 +871,7 @@ impl Problem<'_, '_> {
             identified,
             cov,
             overall,
-            per_component,
+            per_group,
         })
     }
 }
@@ -774,26 +891,29 @@ fn clusters(data: &Prepared, subset: &[usize]) -> Vec<(usize, usize)> {
 }
 
 impl Solved {
-    /// Parameter `j`'s estimate: its value with its standard error (from the covariance
-    /// of ln k) when identified, else why not.
-    fn estimate(&self, j: usize) -> StiffnessEstimate {
+    /// Parameter `j`'s estimate: its value `value(x)` with its standard error (from the
+    /// covariance of x, `slope` the derivative of the value in x) when identified, else why not.
+    pub(super) fn estimate_by(&self, j: usize, value: impl Fn(f64) -> f64, slope: f64) -> StiffnessEstimate {
         match self.identified.iter().position(|&x| x == j) {
-            Some(pos) => {
-                let value = self.full[j].exp();
-                StiffnessEstimate::Identified {
-                    value,
-                    std_error: self
-                        .cov
-                        .as_ref()
-                        .map(|c: &DMatrix<f64>| value * c[(pos, pos)].max(0.0).sqrt()),
-                }
-            }
+            Some(pos) => StiffnessEstimate::Identified {
+                value: value(self.full[j]),
+                std_error: self
+                    .cov
+                    .as_ref()
+                    .map(|c: &DMatrix<f64>| slope.abs() * c[(pos, pos)].max(0.0).sqrt()),
+            },
             None => StiffnessEstimate::NotIdentifiable(
                 self.reasons[j]
                     .clone()
                     .unwrap_or(NotIdentifiable::Uninformative { information: 0.0 }),
             ),
         }
+    }
+
+    /// Stiffness parameter `j`'s estimate (k = exp x, so its error is k times x's).
+    fn estimate(&self, j: usize) -> StiffnessEstimate {
+        let k = self.full[j].exp();
+        self.estimate_by(j, f64::exp, k)
     }
 
     /// Twist, bend_y and bend_z: each one's `m` parameters and its condition number.
@@ -803,7 +923,7 @@ impl Solved {
             ComponentFit {
                 component: c,
                 parameters: (0..m).map(|q| self.estimate(ci * m + q)).collect(),
-                condition_number: self.per_component[ci],
+                condition_number: self.per_group[ci],
             }
         })
     }

@@ -78,6 +78,7 @@
 //!
 //! The module is pure: no I/O; long fits report progress through a callback.
 
+mod actuation;
 mod forward;
 mod joint;
 mod linear;
@@ -90,6 +91,7 @@ use crate::rod::{Profile, Rod};
 use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
 
+pub use actuation::{ActuationFit, ActuatorGainFit, GainLayout, fit_actuation};
 pub use forward::{Observations, Progress, profile_by_forward_fit, rough_stiffness};
 pub use joint::{
     JointBalance, JointEstimate, JointGeometry, cardan_axes, joint_angles, joint_geometry, joints, joints_from_shape,
@@ -230,6 +232,16 @@ pub enum NotIdentifiable {
     /// The data carry no orientation (marker or tip positions only): twist is not
     /// identified (it is held at the prior value).
     NoOrientation,
+    /// An actuator gain: the actuator's value is 0 in every sample, so nothing shows its gain.
+    NotActuated,
+    /// An actuator gain moves the predicted measurements by less than their noise:
+    /// changing it by its scale changes the fit by less than one standard deviation.
+    InsensitiveGain {
+        /// The norm of the Jacobian column in units of the gain's scale; under 1.
+        information: f64,
+        /// The scale, m (a tendon's offset) or rad/m per unit (a chamber's curvature).
+        scale: f64,
+    },
 }
 
 impl std::fmt::Display for NotIdentifiable {
@@ -249,6 +261,14 @@ impl std::fmt::Display for NotIdentifiable {
             } => write!(
                 f,
                 "not identifiable from these samples: condition number {condition_number:.2e} above {max_condition:.1e} (parameters act alike)"
+            ),
+            NotIdentifiable::NotActuated => write!(
+                f,
+                "not identifiable from these samples: the actuator's value is 0 in every sample (it was never actuated; held at the prior value)"
+            ),
+            NotIdentifiable::InsensitiveGain { information, scale } => write!(
+                f,
+                "not identifiable from these samples: changing it by {scale:.2e} moves the predictions by {information:.2e} noise standard deviations (held at the prior value)"
             ),
             NotIdentifiable::NoOrientation => {
                 write!(

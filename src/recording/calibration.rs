@@ -8,12 +8,15 @@
 //! {"t": 0.0, "wrench": [0, 1, 0, 0, 0, 0.5], "tip": {"position": [0.9, 0.3, 0], "rotation": [1,0,0, 0,1,0, 0,0,1]}}
 //! {"wrench": [...], "positions": [[0,0,0], ...], "rotations": [[1,0,0,0,1,0,0,0,1], ...]}
 //! {"wrench": [...], "markers": [[0.25,0,0], ...]}
+//! {"wrench": [...], "actuation": [10.0, 0.0, 1.5], "tip": {"position": [...]}}
 //! ```
 //!
 //! Units SI, everything in the base frame (docs/MODEL.md, frames and signs): `wrench` is
 //! `[fx, fy, fz, mx, my, mz]` the rod applies to its base, moment about p0. Rotations
 //! are row-major 3x3 (9 numbers) with the local axes as columns; a tip rotation may
 //! also be three rows `[[r00, r01, r02], [...], [...]]` as `rodshape shape` prints it.
+//! `actuation` is the sample's value of each `[[actuator]]` of the rod, in file order
+//! (a tendon's tension in N, a chamber's value in the unit its `curvature` is per).
 //! Unknown keys are errors (new keys come with a new version number).
 
 use std::path::{Path, PathBuf};
@@ -139,6 +142,22 @@ pub enum SampleError {
         /// The line, 1-based.
         line: usize,
     },
+    /// A sample without the actuation values asked for.
+    #[error("line {line}: no \"actuation\" (one value per [[actuator]] of the rod, in file order)")]
+    NoActuation {
+        /// The line, 1-based.
+        line: usize,
+    },
+    /// A sample whose actuation values are not one per actuator, or not finite.
+    #[error("line {line}: \"actuation\" {values:?}: {problem}")]
+    BadActuation {
+        /// The line, 1-based.
+        line: usize,
+        /// The values.
+        values: Vec<f64>,
+        /// What is wrong.
+        problem: String,
+    },
 }
 
 impl SampleError {
@@ -228,6 +247,10 @@ pub struct Sample {
     /// Relative weight (inverse variance), default 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub weight: Option<f64>,
+    /// The value of each `[[actuator]]` of the rod, in file order (a tendon's tension in
+    /// N, a chamber's value in the unit its `curvature` is per).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actuation: Option<Vec<f64>>,
 }
 
 /// A recording read from a file: header and samples, with their line numbers.
@@ -430,6 +453,30 @@ impl Recording {
                     rotation: tip.rotation.as_ref().map(Rotation::matrix),
                     weight: self.weight(i),
                 })
+            })
+            .collect()
+    }
+
+    /// Every sample's actuation values, `count` of them each (the rod's actuators), finite.
+    pub fn actuation(&self, count: usize) -> Result<Vec<Vec<f64>>, SampleError> {
+        (0..self.samples.len())
+            .map(|i| {
+                let line = self.lines[i];
+                let values = self.samples[i]
+                    .actuation
+                    .clone()
+                    .ok_or(SampleError::NoActuation { line })?;
+                let problem = if values.len() != count {
+                    format!(
+                        "{} values for the rod's {count} actuators (one per [[actuator]] table, in file order)",
+                        values.len()
+                    )
+                } else if !values.iter().all(|v| v.is_finite()) {
+                    "a value is not finite".into()
+                } else {
+                    return Ok(values);
+                };
+                Err(SampleError::BadActuation { line, values, problem })
             })
             .collect()
     }

@@ -37,6 +37,7 @@ mod hard_near_buckling;
 mod hard_near_straight;
 
 // Identification and calibration.
+mod calibrate_actuation;
 mod calibrate_cli;
 mod calibrate_stretch;
 mod identification;

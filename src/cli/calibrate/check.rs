@@ -7,7 +7,8 @@ pub(super) struct CheckArgs {
     /// Rod file to check.
     #[arg(long)]
     rod: PathBuf,
-    /// Recording (JSON lines) with shapes, tip poses or markers.
+    /// Recording (JSON lines) with shapes, tip poses or markers (and, for a rod with
+    /// `[[actuator]]` tables, each sample's `actuation`).
     #[arg(long)]
     recording: PathBuf,
     /// Scheme [default: the rod file's, else rk4].
@@ -55,9 +56,19 @@ fn predicted_residuals(
     let n = rec.samples.len();
     let mut bar = Progress::new(Some(n as u64), "{bar:40} {pos}/{len} samples [{elapsed}]");
     let mut residuals = Vec::with_capacity(n);
+    // A rod with actuators is predicted with each sample's actuation values (which it needs).
+    let actuation = if rod.actuators.is_empty() {
+        None
+    } else {
+        Some(rec.actuation(rod.actuators.len())?)
+    };
     for i in 0..n {
-        est.estimate(&rec.wrench(i, bias), &mut predicted)
-            .with_context(|| format!("line {}", rec.lines[i]))?;
+        let wrench = rec.wrench(i, bias);
+        match &actuation {
+            Some(a) => est.estimate_actuated(&wrench, None, &a[i], &mut predicted),
+            None => est.estimate(&wrench, &mut predicted),
+        }
+        .with_context(|| format!("line {}", rec.lines[i]))?;
         let shape = rec.shape(i)?;
         let sample = &rec.samples[i];
         let markers = sample_markers(rec, i, marker_s.as_deref())?;

@@ -1,6 +1,7 @@
 //! `rodshape calibrate`: tare, stiffness identification, checks, simulated recordings, one
 //! file per subcommand. Formats and a worked example: calib/IDENTIFICATION.md.
 
+mod actuation;
 mod check;
 mod simulate;
 mod stiffness;
@@ -26,6 +27,7 @@ use serde::{Deserialize, Serialize};
 use recording::Recording;
 
 /// Reads a recording; says so when it was cut (its complete records are used).
+use actuation::ActuationArgs;
 use check::CheckArgs;
 use simulate::SimulateArgs;
 use stiffness::StiffnessArgs;
@@ -53,6 +55,10 @@ enum CalibrateCommand {
     /// Identify the rod's stiffness from a recording; print it with uncertainties and write a rod file.
     #[command(after_long_help = crate::cli::CONVENTIONS)]
     Stiffness(StiffnessArgs),
+    /// Identify the actuators' gains (a tendon's offset, a chamber's curvature per unit) from an
+    /// actuated recording, the rod's stiffness held; print them with uncertainties and write a rod file.
+    #[command(after_long_help = crate::cli::CONVENTIONS)]
+    Actuation(ActuationArgs),
     /// How well a rod file explains a recording: tip, shape and marker residuals.
     #[command(after_long_help = crate::cli::CONVENTIONS)]
     Check(CheckArgs),
@@ -66,6 +72,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
     match args.command {
         CalibrateCommand::Tare(a) => tare::run(a),
         CalibrateCommand::Stiffness(a) => stiffness::run(a),
+        CalibrateCommand::Actuation(a) => actuation::run(a),
         CalibrateCommand::Check(a) => check::run(a),
         CalibrateCommand::Simulate(a) => simulate::run(a),
     }
@@ -192,6 +199,124 @@ fn weight_wrench(rod: &Rod, gravity: glam::DVec3) -> anyhow::Result<rodshape::Ba
         );
     }
     Ok(w)
+}
+
+/// The measurement noise and the forward map's steps, shared by the forward fits.
+#[derive(Args, Debug)]
+struct MeasurementNoise {
+    /// Standard deviation of measured positions, m.
+    #[arg(long, default_value_t = IdentifySettings::default().position_sigma)]
+    position_sigma: f64,
+    /// Standard deviation of measured orientations, rad.
+    #[arg(long, default_value_t = IdentifySettings::default().rotation_sigma)]
+    rotation_sigma: f64,
+    /// Steps of the rk4 forward map (at least).
+    #[arg(long, default_value_t = IdentifySettings::default().segments)]
+    segments: usize,
+}
+
+impl MeasurementNoise {
+    /// The default settings with these.
+    fn settings(&self) -> IdentifySettings {
+        IdentifySettings {
+            position_sigma: self.position_sigma,
+            rotation_sigma: self.rotation_sigma,
+            segments: self.segments,
+            ..IdentifySettings::default()
+        }
+    }
+}
+
+/// Reads the chosen observations (tare subtracted) and runs `fit` on them behind a
+/// progress spinner, so a long Levenberg-Marquardt run shows it is alive.
+fn fit_with_progress<T>(
+    n: usize,
+    from: stiffness::From,
+    rec: &Recording,
+    bias: &[f64; 6],
+    fit: impl FnOnce(Observations, &mut dyn FnMut(identify::Progress)) -> Result<T, identify::IdentifyError>,
+) -> anyhow::Result<T> {
+    use stiffness::From;
+    let mut bar = Progress::new(None, "{spinner} fitting: {msg} [{elapsed}]");
+    let mut on_progress = |p: identify::Progress| {
+        bar.tick(
+            p.evaluations as u64,
+            format!("{} evaluations of {} samples, cost {:.3e}", p.evaluations, n, p.cost),
+        );
+    };
+    let result = match from {
+        From::Shape => {
+            let samples = rec.shape_samples(bias)?;
+            fit(Observations::Shapes(&samples), &mut on_progress)
+        }
+        From::Tip => {
+            let samples = rec.tip_samples(bias)?;
+            fit(Observations::Tips(&samples), &mut on_progress)
+        }
+        From::Markers => {
+            let (arc_lengths, samples) = rec.marker_samples(bias)?;
+            let obs = Observations::Markers {
+                arc_lengths: &arc_lengths,
+                samples: &samples,
+            };
+            fit(obs, &mut on_progress)
+        }
+    };
+    bar.finish();
+    Ok(result?)
+}
+
+/// The condition-number line: each group's (a stiffness component, an actuator), then all together.
+fn report_conditions<'a>(
+    out: &mut String,
+    groups: impl Iterator<Item = (&'a str, Option<f64>)>,
+    overall: Option<f64>,
+) -> anyhow::Result<()> {
+    let cond: Vec<String> = groups
+        .map(|(name, k)| match k {
+            Some(k) => format!("{name} {k:.3}"),
+            None => format!("{name} -"),
+        })
+        .collect();
+    writeln!(
+        out,
+        "condition number (column-scaled): {}; all together {}",
+        cond.join(", "),
+        overall.map_or("-".into(), |k| format!("{k:.3}"))
+    )?;
+    Ok(())
+}
+
+/// The residual line of a forward or linear fit, and the fit's evaluations.
+fn report_residuals(
+    out: &mut String,
+    r: &identify::FitResiduals,
+    evaluations: usize,
+    converged: bool,
+) -> anyhow::Result<()> {
+    let mut parts = Vec::new();
+    if let Some(m) = r.rms_moment {
+        parts.push(format!("joint moment RMS {m:.3e} N·m"));
+    }
+    if let (Some(a), Some(b)) = (r.rms_position, r.max_position) {
+        parts.push(format!("position RMS {a:.3e} m, max {b:.3e} m"));
+    }
+    if let (Some(a), Some(b)) = (r.rms_rotation, r.max_rotation) {
+        parts.push(format!("orientation RMS {a:.3e} rad, max {b:.3e} rad"));
+    }
+    writeln!(out, "residuals: {}", parts.join("; "))?;
+    if evaluations > 0 {
+        writeln!(
+            out,
+            "fit: {evaluations} forward evaluations of the sample set, {}",
+            if converged {
+                "converged"
+            } else {
+                "NOT converged (evaluation budget spent)"
+            }
+        )?;
+    }
+    Ok(())
 }
 
 fn write_out(path: Option<&Path>, text: &str, what: &str) -> anyhow::Result<()> {

@@ -16,7 +16,7 @@ pub(super) enum Model {
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub(super) enum From {
+pub(crate) enum From {
     /// Full shapes (`positions` and `rotations`).
     Shape,
     /// Tip poses (`tip`).
@@ -50,18 +50,11 @@ pub(super) struct StiffnessArgs {
     /// Tare file (`calibrate tare`): its bias is subtracted from every wrench.
     #[arg(long)]
     tare: Option<PathBuf>,
-    /// Standard deviation of measured positions, m.
-    #[arg(long, default_value_t = IdentifySettings::default().position_sigma)]
-    position_sigma: f64,
-    /// Standard deviation of measured orientations, rad.
-    #[arg(long, default_value_t = IdentifySettings::default().rotation_sigma)]
-    rotation_sigma: f64,
+    #[command(flatten)]
+    noise: MeasurementNoise,
     /// Strain (rad/m) under which a component counts as not excited.
     #[arg(long, default_value_t = IdentifySettings::default().min_strain)]
     min_strain: f64,
-    /// Steps of the rk4 forward map (at least).
-    #[arg(long, default_value_t = IdentifySettings::default().segments)]
-    segments: usize,
     /// Drop samples whose residual is more than this many scaled MADs above the median, and refit once.
     #[arg(long)]
     reject_outliers: Option<f64>,
@@ -75,7 +68,7 @@ pub(super) struct StiffnessArgs {
 }
 
 /// The rod the identification starts from: the rod file, or the recording's length.
-fn prior_rod(rod: Option<&Path>, rec: &Recording) -> anyhow::Result<(Rod, bool)> {
+pub(super) fn prior_rod(rod: Option<&Path>, rec: &Recording) -> anyhow::Result<(Rod, bool)> {
     match rod {
         Some(p) => {
             let rod = crate::cli::read_rod(p)?;
@@ -123,7 +116,9 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
         scheme: args.scheme,
         settings: &settings,
     };
-    let fit = fit_with_progress(&request, from, &rec, &bias)?;
+    let fit = fit_with_progress(n, from, &rec, &bias, |obs, progress| {
+        fit_stiffness(&request, obs, progress)
+    })?;
     let mut report = String::new();
     writeln!(report, "rodshape: {n} samples from {source}: {}", fit.how)?;
     match &fit.result {
@@ -145,20 +140,17 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
 /// The identification settings from the command line, checked before any fitting starts.
 fn identify_settings(args: &StiffnessArgs) -> anyhow::Result<IdentifySettings> {
     let settings = IdentifySettings {
-        position_sigma: args.position_sigma,
-        rotation_sigma: args.rotation_sigma,
         min_strain: args.min_strain,
-        segments: args.segments,
         outlier_threshold: args.reject_outliers,
         fit_stretch: args.stretch,
-        ..IdentifySettings::default()
+        ..args.noise.settings()
     };
     settings.validate()?;
     Ok(settings)
 }
 
 /// What to fit to: `--from`, else the richest kind of data every sample has.
-fn choose_from(from: Option<From>, rec: &Recording) -> anyhow::Result<From> {
+pub(super) fn choose_from(from: Option<From>, rec: &Recording) -> anyhow::Result<From> {
     Ok(match from {
         Some(f) => f,
         None if rec.all_have_shapes() => From::Shape,
@@ -178,44 +170,6 @@ fn stiffness_model(args: &StiffnessArgs) -> StiffnessModel {
         Model::Stations => StiffnessModel::Profile(ProfileModel::Stations(usize::from(args.stations))),
         Model::PerJoint => StiffnessModel::PerJoint,
     }
-}
-
-/// Reads the chosen observations (tare subtracted) and runs the fit behind a progress
-/// spinner, so a long Levenberg-Marquardt run shows it is alive.
-fn fit_with_progress(
-    request: &StiffnessRequest<'_>,
-    from: From,
-    rec: &Recording,
-    bias: &[f64; 6],
-) -> anyhow::Result<identify::StiffnessFit> {
-    let n = rec.samples.len();
-    let mut bar = Progress::new(None, "{spinner} fitting: {msg} [{elapsed}]");
-    let mut on_progress = |p: identify::Progress| {
-        bar.tick(
-            p.evaluations as u64,
-            format!("{} evaluations of {} samples, cost {:.3e}", p.evaluations, n, p.cost),
-        );
-    };
-    let fit = match from {
-        From::Shape => {
-            let samples = rec.shape_samples(bias)?;
-            fit_stiffness(request, Observations::Shapes(&samples), &mut on_progress)
-        }
-        From::Tip => {
-            let samples = rec.tip_samples(bias)?;
-            fit_stiffness(request, Observations::Tips(&samples), &mut on_progress)
-        }
-        From::Markers => {
-            let (arc_lengths, samples) = rec.marker_samples(bias)?;
-            let obs = Observations::Markers {
-                arc_lengths: &arc_lengths,
-                samples: &samples,
-            };
-            fit_stiffness(request, obs, &mut on_progress)
-        }
-    };
-    bar.finish();
-    Ok(fit?)
 }
 
 /// The rod file of the fit; when a quantity is not identified, the error says how to get
@@ -280,43 +234,11 @@ fn report_fit(out: &mut String, fit: &ProfileFit) -> anyhow::Result<()> {
         writeln!(out, "stretch (N), value ± standard error:")?;
         writeln!(out, "  {:<21} {}", "stretch", fmt_estimate(e))?;
     }
-    let cond: Vec<String> = Component::ALL
+    let groups = Component::ALL
         .iter()
-        .map(|c| match fit.component(*c).condition_number {
-            Some(k) => format!("{} {k:.3}", c.name()),
-            None => format!("{} -", c.name()),
-        })
-        .collect();
-    writeln!(
-        out,
-        "condition number (column-scaled): {}; all together {}",
-        cond.join(", "),
-        fit.condition_number.map_or("-".into(), |k| format!("{k:.3}"))
-    )?;
-    let r = &fit.residuals;
-    let mut parts = Vec::new();
-    if let Some(m) = r.rms_moment {
-        parts.push(format!("joint moment RMS {m:.3e} N·m"));
-    }
-    if let (Some(a), Some(b)) = (r.rms_position, r.max_position) {
-        parts.push(format!("position RMS {a:.3e} m, max {b:.3e} m"));
-    }
-    if let (Some(a), Some(b)) = (r.rms_rotation, r.max_rotation) {
-        parts.push(format!("orientation RMS {a:.3e} rad, max {b:.3e} rad"));
-    }
-    writeln!(out, "residuals: {}", parts.join("; "))?;
-    if fit.evaluations > 0 {
-        writeln!(
-            out,
-            "fit: {} forward evaluations of the sample set, {}",
-            fit.evaluations,
-            if fit.converged {
-                "converged"
-            } else {
-                "NOT converged (evaluation budget spent)"
-            }
-        )?;
-    }
+        .map(|c| (c.name(), fit.component(*c).condition_number));
+    report_conditions(out, groups, fit.condition_number)?;
+    report_residuals(out, &fit.residuals, fit.evaluations, fit.converged)?;
     if !fit.rejected.is_empty() {
         writeln!(out, "outliers rejected (sample indices): {:?}", fit.rejected)?;
     }
