@@ -246,7 +246,8 @@ fn full_shapes_recover_a_tendon_and_a_chamber() {
 
 /// Refusals, each a clear error naming what is wrong, nothing written: a recording
 /// without actuation values, one with the wrong count, a rod without actuators, an
-/// actuator `--actuators` names that the rod does not have.
+/// actuator `--actuators` names that the rod does not have; and `calibrate stiffness`
+/// given actuated samples.
 #[test]
 fn bad_input_is_refused_clearly() {
     let passive_rod = scratch("passive.toml");
@@ -294,4 +295,11 @@ fn bad_input_is_refused_clearly() {
         assert!(!err.contains("panicked"), "{err}");
         assert!(!out.exists(), "{args} wrote {}", out.display());
     }
+    // The stiffness fit, which models a passive rod, refuses actuated samples.
+    let o = rodshape_words(&format!(
+        "calibrate stiffness --model uniform --rod calib/tendon-rod.toml --recording {actuated}"
+    ));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("line 2: the sample is actuated"), "{err}");
 }

@@ -102,6 +102,20 @@ pub(super) fn run(args: StiffnessArgs) -> anyhow::Result<()> {
         crate::cli::refuse_input_as_output("--out", out, &inputs)?;
     }
     let rec = read_recording(&args.recording)?;
+    // The stiffness fit models a passive rod: an actuated sample would be fitted as if
+    // its tendons were slack.
+    if let Some(i) = rec
+        .samples
+        .iter()
+        .position(|s| s.actuation.as_ref().is_some_and(|a| a.iter().any(|v| *v != 0.0)))
+    {
+        bail!(
+            "{}: line {}: the sample is actuated (its \"actuation\" is not all 0): identify the stiffness \
+             from samples with the actuators slack, then their gains with `calibrate actuation`",
+            args.recording.display(),
+            rec.lines[i]
+        );
+    }
     let bias = read_tare(args.tare.as_deref())?;
     let (prior, has_prior) = prior_rod(args.rod.as_deref(), &rec)?;
     let settings = identify_settings(&args)?;
