@@ -3,7 +3,7 @@
 //! rod's stiffness held (docs/MODEL.md, "Tendons and chambers"). The fit is the forward
 //! fit of [`profile_by_forward_fit`](super::profile_by_forward_fit) (one Levenberg-Marquardt,
 //! one residual model): only the parameters differ. A gain is fitted over its scale
-//! ([`GainLayout`]), so "not informative" means what it means for the stiffness: changing
+//! (`GainLayout`), so "not informative" means what it means for the stiffness: changing
 //! the gain by its scale moves the predictions by less than one noise standard deviation.
 
 use super::forward::{Fitted, Observations, Prepared, Progress, Setup, Unknowns, fit_from};
@@ -27,7 +27,7 @@ struct Gain {
 /// the section radius, else 1% of the rod's length), a chamber's curvature over its
 /// norm (else one radian over the rod per largest value recorded).
 #[derive(Clone, Debug, PartialEq)]
-pub struct GainLayout {
+pub(super) struct GainLayout {
     gains: Vec<Gain>,
 }
 

@@ -91,7 +91,7 @@ use crate::rod::{Profile, Rod};
 use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
 
-pub use actuation::{ActuationFit, ActuatorGainFit, GainLayout, fit_actuation};
+pub use actuation::{ActuationFit, ActuatorGainFit, fit_actuation};
 pub use forward::{Observations, Progress, profile_by_forward_fit, rough_stiffness};
 pub use joint::{
     JointBalance, JointEstimate, JointGeometry, cardan_axes, joint_angles, joint_geometry, joints, joints_from_shape,
