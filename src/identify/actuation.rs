@@ -160,26 +160,9 @@ impl ActuationFit {
     }
 }
 
-/// Fits the gains of the actuators `fit` (indices into the rod's `[[actuator]]` tables)
-/// from actuated samples: `actuation[i]` the values of sample `i` (one per actuator of
-/// the rod, file order), the observations as for the stiffness. The rod's stiffness,
-/// weight and the other actuators' gains are held; its gains of `fit` are the start.
-///
-/// An actuator whose value is 0 in every sample is not fitted
-/// ([`NotIdentifiable::NotActuated`]); a gain that moves the predictions by less than
-/// one noise standard deviation when changed by its scale is
-/// [`NotIdentifiable::InsensitiveGain`]; gains the data cannot tell apart are
-/// [`NotIdentifiable::IllConditioned`]. Standard errors are cluster-robust, as for the
-/// stiffness.
-pub fn fit_actuation(
-    rod: &Rod,
-    observations: Observations,
-    actuation: &[Vec<f64>],
-    fit: &[usize],
-    settings: &IdentifySettings,
-    progress: &mut dyn FnMut(Progress),
-) -> Result<ActuationFit, IdentifyError> {
-    settings.validate()?;
+/// The rod has actuators, `fit` names some of them, and every sample has one finite value
+/// per actuator.
+fn check_actuation(rod: &Rod, actuation: &[Vec<f64>], fit: &[usize]) -> Result<(), IdentifyError> {
     if rod.actuators.is_empty() {
         return Err(IdentifyError::Unsupported(
             "the rod file has no [[actuator]] tables: there is no gain to fit".into(),
@@ -214,6 +197,30 @@ pub fn fit_actuation(
             });
         }
     }
+    Ok(())
+}
+
+/// Fits the gains of the actuators `fit` (indices into the rod's `[[actuator]]` tables)
+/// from actuated samples: `actuation[i]` the values of sample `i` (one per actuator of
+/// the rod, file order), the observations as for the stiffness. The rod's stiffness,
+/// weight and the other actuators' gains are held; its gains of `fit` are the start.
+///
+/// An actuator whose value is 0 in every sample is not fitted
+/// ([`NotIdentifiable::NotActuated`]); a gain that moves the predictions by less than
+/// one noise standard deviation when changed by its scale is
+/// [`NotIdentifiable::InsensitiveGain`]; gains the data cannot tell apart are
+/// [`NotIdentifiable::IllConditioned`]. Standard errors are cluster-robust, as for the
+/// stiffness.
+pub fn fit_actuation(
+    rod: &Rod,
+    observations: Observations,
+    actuation: &[Vec<f64>],
+    fit: &[usize],
+    settings: &IdentifySettings,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<ActuationFit, IdentifyError> {
+    settings.validate()?;
+    check_actuation(rod, actuation, fit)?;
     let data = Prepared::new(rod, observations, Some(actuation), settings)?;
     let layout = GainLayout::new(rod, fit, actuation);
     let start = layout.start(rod);

@@ -56,20 +56,7 @@ pub(super) fn run(args: SimulateArgs) -> anyhow::Result<()> {
         crate::cli::refuse_input_as_output("--out", out, &[("--rod", Some(args.rod.as_path()))])?;
     }
     let rod = crate::cli::read_rod(&args.rod)?;
-    if args.samples == 0 || args.markers == 0 {
-        bail!("--samples and --markers must be 1 or more");
-    }
-    for (flag, v) in [("--noise", args.noise), ("--actuation-noise", args.actuation_noise)] {
-        if !(v.is_finite() && v >= 0.0) {
-            bail!("{flag} {v}: must be a finite fraction of full scale, 0 or more");
-        }
-    }
-    if rod.actuators.is_empty() && (args.actuate.is_some() || args.actuation_noise > 0.0) {
-        bail!(
-            "--actuate and --actuation-noise need a rod with [[actuator]] tables; {} has none",
-            args.rod.display()
-        );
-    }
+    check_args(&args, &rod)?;
     let mut rng = rodshape::rng::Rng::new(args.seed);
 
     // Full scale: forces up to 1.5 k/L^2, moments up to 0.5 k/L (bending of order L/2).
@@ -106,19 +93,7 @@ pub(super) fn run(args: SimulateArgs) -> anyhow::Result<()> {
             rodshape_recording: recording::VERSION,
             length: Some(l),
             marker_s: Some(marker_s.clone()),
-            source: Some(format!(
-                "rodshape calibrate simulate: {} ({}, {} segments), noise {} of full scale{}, seed {}",
-                args.rod.display(),
-                args.scheme,
-                args.segments,
-                args.noise,
-                if rod.actuators.is_empty() {
-                    String::new()
-                } else {
-                    format!(", actuation noise {} of full scale", args.actuation_noise)
-                },
-                args.seed
-            )),
+            source: Some(source(&args, &rod)),
         },
         ..Recording::default()
     };
@@ -169,6 +144,42 @@ pub(super) fn run(args: SimulateArgs) -> anyhow::Result<()> {
         full[1]
     );
     write_out(args.out.as_deref(), &rec.to_jsonl(), "recording")
+}
+
+/// The counts and noise levels of the command line, checked against the rod.
+fn check_args(args: &SimulateArgs, rod: &rodshape::Rod) -> anyhow::Result<()> {
+    if args.samples == 0 || args.markers == 0 {
+        bail!("--samples and --markers must be 1 or more");
+    }
+    for (flag, v) in [("--noise", args.noise), ("--actuation-noise", args.actuation_noise)] {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("{flag} {v}: must be a finite fraction of full scale, 0 or more");
+        }
+    }
+    if rod.actuators.is_empty() && (args.actuate.is_some() || args.actuation_noise > 0.0) {
+        bail!(
+            "--actuate and --actuation-noise need a rod with [[actuator]] tables; {} has none",
+            args.rod.display()
+        );
+    }
+    Ok(())
+}
+
+/// The recording header's `source`: what simulated it, with which noise and seed.
+fn source(args: &SimulateArgs, rod: &rodshape::Rod) -> String {
+    format!(
+        "rodshape calibrate simulate: {} ({}, {} segments), noise {} of full scale{}, seed {}",
+        args.rod.display(),
+        args.scheme,
+        args.segments,
+        args.noise,
+        if rod.actuators.is_empty() {
+            String::new()
+        } else {
+            format!(", actuation noise {} of full scale", args.actuation_noise)
+        },
+        args.seed
+    )
 }
 
 /// Each actuator's full scale: a tendon's tension, a chamber's value, that bends the rod
