@@ -15,7 +15,7 @@ use plotters::prelude::*;
 use rodshape::Scheme;
 use rodshape::daemon::source::{AtiSource, SerialSource, Source};
 use rodshape::daemon::wakeup::{self, Probe, Wakeup};
-use rodshape::daemon::{self, DaemonConfig, Percentiles, Sink, Summary};
+use rodshape::daemon::{self, DEFAULT_MAX_DYNAMIC_ERROR, DaemonConfig, Percentiles, Sink, Summary};
 use rodshape::output::Clock;
 use rodshape::publish::JsonLines;
 use rodshape::scene::ati::AtiDevice;
@@ -111,6 +111,11 @@ struct LatencyArgs {
     /// Per-sample budget from arrival to the sinks, µs [default: half the sample period].
     #[arg(long)]
     budget_us: Option<f64>,
+    /// Estimate the moving shape, as `run --dynamics` does (a rod file with `[dynamics]`,
+    /// e.g. `--scene calib/scenes/moving-release.toml`). A rod with `[dynamics]` runs its
+    /// modal filter on every sample either way, for `dynamic_error`, as the daemon does.
+    #[arg(long)]
+    dynamics: bool,
     /// Write latency.csv (each stage's histogram) and latency_cdf.svg (its CDF) into DIR.
     /// (Formerly --out, still accepted for one release.)
     #[arg(long, value_name = "DIR", alias = "out")]
@@ -207,6 +212,12 @@ fn latency(args: LatencyArgs) -> anyhow::Result<()> {
     }
     let (scene, name) = scene(&args)?;
     let rod = scene.rod.clone();
+    if args.dynamics && rod.dynamics().is_none() {
+        bail!(
+            "--dynamics: the scene's rod has no [dynamics] table (try --scene calib/scenes/moving-release.toml; \
+             docs/MODEL.md, \"Moving rods\")"
+        );
+    }
     let SimulatedLink {
         sim,
         source,
@@ -222,17 +233,26 @@ fn latency(args: LatencyArgs) -> anyhow::Result<()> {
         None => period * 0.5e9,
     };
     let (scheme, segments) = (args.scheme.unwrap_or(Scheme::Rk4), args.segments.unwrap_or(16));
+    // What `run` does on this rod: a rod with [dynamics] bounds every estimate's
+    // quasi-static error (its modal filter on every sample), at run's default of 1% L.
     let config = DaemonConfig {
         duration: Some(Duration::from_secs_f64(args.seconds)),
         stats_every: None,
+        dynamics: args.dynamics,
+        dynamic_error: rod.dynamics().is_some().then_some(DEFAULT_MAX_DYNAMIC_ERROR),
         ..DaemonConfig::pinned(scheme, segments, budget_ns)
     };
     let sinks: Vec<Box<dyn Sink>> = vec![Box::new(
         JsonLines::new(std::io::sink(), Clock::new()).named("json-lines"),
     )];
     let rate = 1.0 / period;
+    let estimate = match (args.dynamics, rod.dynamics().is_some()) {
+        (true, _) => ", the moving estimate (--dynamics)",
+        (false, true) => ", quasi-static with dynamic_error",
+        (false, false) => "",
+    };
     let header = format!(
-        "rodshape bench latency: {name}: {rate:.0} Hz, {link}; {scheme}/{segments}, budget {:.0} us; {} s",
+        "rodshape bench latency: {name}: {rate:.0} Hz, {link}; {scheme}/{segments}{estimate}, budget {:.0} us; {} s",
         budget_ns * 1e-3,
         args.seconds
     );

@@ -214,7 +214,7 @@ pub struct RunArgs {
     /// bound of the quasi-static shape's error from the rod's motion (the modal filter of
     /// --dynamics, run on every sample), and is flagged `dynamic` above this fraction of the
     /// length (docs/MODEL.md, "Moving rods").
-    #[arg(long, default_value_t = 0.01, value_name = "FRACTION")]
+    #[arg(long, default_value_t = rodshape::daemon::DEFAULT_MAX_DYNAMIC_ERROR, value_name = "FRACTION")]
     max_dynamic_error: f64,
     /// The section's outer radius, m, for the surface strain (--internal, and the
     /// strain_limit flag with [section] max_strain) [default: the rod file's [section] radius].

@@ -68,9 +68,14 @@ pub struct DaemonConfig {
     /// A rod with `[dynamics]`: bound each estimate's quasi-static error from the rod's
     /// motion (`dynamic_error`, m, from the modal filter, which then runs on every sample
     /// with or without `dynamics`), and flag it `dynamic` above this fraction of the rod's
-    /// length (`--max-dynamic-error`, default 1%). `None`: no bound, no filter.
+    /// length (`--max-dynamic-error`, default [`DEFAULT_MAX_DYNAMIC_ERROR`]). `None`: no
+    /// bound, no filter.
     pub dynamic_error: Option<f64>,
 }
+
+/// [`DaemonConfig::dynamic_error`]'s default: a sample is flagged `dynamic` when its
+/// quasi-static error may exceed 1% of the rod's length.
+pub const DEFAULT_MAX_DYNAMIC_ERROR: f64 = 0.01;
 
 /// A configuration the daemon cannot run with.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

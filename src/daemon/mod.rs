@@ -41,7 +41,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_queue::ArrayQueue;
 
-pub use config::{ConfigError, DaemonConfig, UncertaintyConfig};
+pub use config::{ConfigError, DEFAULT_MAX_DYNAMIC_ERROR, DaemonConfig, UncertaintyConfig};
 pub use controller::{Change, Controller};
 use estimating::{Estimating, Feeds};
 pub use overload::{COST_WINDOW, WARM_UP_ESTIMATES};

@@ -77,3 +77,19 @@ fn a_rate_the_line_cannot_carry_is_refused() {
         "{stderr}"
     );
 }
+
+/// `--dynamics` on the moving rod's scene: the moving estimate of every sample, what it
+/// costs in the table beside the quasi-static one (counts checked, never times); refused,
+/// naming the table, for a rod without `[dynamics]` (the default scene's).
+#[test]
+fn the_moving_estimate_is_benched_on_a_moving_rod_and_refused_on_a_still_one() {
+    let scene = format!("{}/calib/scenes/moving-release.toml", env!("CARGO_MANIFEST_DIR"));
+    let (ok, stdout, stderr) = bench(&["--scene", &scene, "--dynamics"]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("rk4/16, the moving estimate (--dynamics)"), "{stdout}");
+    let [made, decoded, estimated, shed, rejected] = counts(&stdout);
+    assert!(made > 0 && estimated > 0, "{stdout}");
+    assert_eq!(decoded, estimated + shed + rejected, "{stdout}");
+    let (ok, _, stderr) = bench(&["--dynamics"]);
+    assert!(!ok && stderr.contains("no [dynamics] table"), "{stderr}");
+}
