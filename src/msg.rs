@@ -214,6 +214,22 @@ pub struct Imu {
     pub linear_acceleration_covariance: [f64; 9],
 }
 
+/// `sensor_msgs/msg/JointState`: per joint, by name, its position, velocity and effort
+/// (each array empty or one per name). rodshape takes the actuators' values from `effort`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointState {
+    /// Stamp (and a frame, not used).
+    pub header: Header,
+    /// The joints' names.
+    pub name: Vec<String>,
+    /// Positions, rad or m.
+    pub position: Vec<f64>,
+    /// Velocities, rad/s or m/s.
+    pub velocity: Vec<f64>,
+    /// Efforts, N·m or N (a tendon's tension in N; a chamber's value in its unit).
+    pub effort: Vec<f64>,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -234,6 +234,25 @@ pub fn base_pose(
     Ok(stream)
 }
 
+/// `--actuation ros2:/TOPIC`: the actuators' values of `rod` from the joint states of `topic`.
+pub fn actuation(
+    args: &Ros2Args,
+    topic: &str,
+    rod: &rodshape::Rod,
+) -> anyhow::Result<rodshape::daemon::actuation::ActuationStream> {
+    let network = args.network()?;
+    let stream = ros2::actuation_stream(&network, topic, rod).context("--actuation")?;
+    eprintln!(
+        "rodshape: the actuators' values are the efforts of the joints named {} in ROS 2 {topic}, domain {}",
+        (0..rod.actuators.len())
+            .map(|i| rod.actuator_name(i))
+            .collect::<Vec<_>>()
+            .join(", "),
+        network.domain_id
+    );
+    Ok(stream)
+}
+
 /// `--base-imu ros2:/TOPIC`: the base's apparent gravity from an IMU on it at `rotation`
 /// (`v_base = R v_imu`), in frame `frame` (default: the first used reading's), beside the
 /// orientation stream `poses` when there is one (the IMU's reading wins).

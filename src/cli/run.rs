@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
-use rodshape::daemon::actuation::{ActuationSpec, ActuationStream};
+use rodshape::daemon::actuation::{ActuationSource, ActuationStream};
 use rodshape::daemon::base_pose::{BasePoseSpec, BasePoseStream};
 use rodshape::daemon::config::MAX_SECONDS;
 use rodshape::daemon::notify::Notifier;
@@ -174,13 +174,16 @@ pub struct RunArgs {
     /// {"t": seconds, "values": [v1, ...]}, one value per [[actuator]] of the rod file in
     /// file order: a tendon's tension in N, a chamber's value in the unit its curvature is
     /// per; loopback only, an IP address, port 0: a free one; only the sender named, else
-    /// the first of good values, is heard). Each sample is estimated with the newest values
-    /// and publishes them ("actuation"); one whose newest values are older than
-    /// --max-actuation-age-ms, or that comes before the first (estimated with every value
-    /// 0), is flagged stale_actuation. Datagrams not JSON, of the wrong length, with a value
-    /// not finite or a negative tension, whose t goes back or from another sender are
-    /// refused and counted. Needs a rod file with [[actuator]] tables.
-    #[arg(long, value_name = "udp://127.0.0.1:PORT")]
+    /// the first of good values, is heard) or ros2:/TOPIC (sensor_msgs/msg/JointState, on
+    /// --ros2-interface and ROS_DOMAIN_ID: each actuator's value is the effort of the joint
+    /// of its name, in any order; other joints are ignored; t is the header's stamp). Each
+    /// sample is estimated with the newest values and publishes them ("actuation"); one
+    /// whose newest values are older than --max-actuation-age-ms, or that comes before the
+    /// first (estimated with every value 0), is flagged stale_actuation. Values of the wrong
+    /// length (a message without one of the actuators, or not one effort per name), not
+    /// finite or a negative tension, whose t goes back, not JSON (not a JointState) or from
+    /// another sender are refused and counted. Needs a rod file with [[actuator]] tables.
+    #[arg(long, value_name = "udp://127.0.0.1:PORT|ros2:/TOPIC")]
     actuation: Option<String>,
     /// A sample whose newest actuation values arrived longer ago than this is flagged
     /// stale_actuation, ms.
@@ -540,7 +543,7 @@ struct Checked {
     /// `--base-pose`, parsed; the stream opens after the sinks.
     base_pose: Option<BasePoseSpec>,
     /// `--actuation`, parsed; the stream opens after the sinks.
-    actuation: Option<ActuationSpec>,
+    actuation: Option<ActuationSource>,
     /// `--base-imu`'s topic and `--imu-rotation`, parsed; opened after the base pose.
     base_imu: Option<(String, glam::DQuat)>,
     /// `--publish`, resolved.
@@ -691,11 +694,14 @@ fn base_pose_spec(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<BasePoseSp
 
 /// `--actuation`, parsed; refused for a rod without `[[actuator]]` tables, and with what
 /// the daemon cannot estimate an actuated rod with yet.
-fn actuation_spec(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<ActuationSpec>> {
+fn actuation_spec(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<ActuationSource>> {
     let Some(text) = &args.actuation else {
         return Ok(None);
     };
-    let spec = ActuationSpec::parse(text)?;
+    let spec = ActuationSource::parse(text)?;
+    if let ActuationSource::Ros2(topic) = &spec {
+        rodshape::ros2::split_topic(topic).with_context(|| format!("--actuation ros2:{topic}"))?;
+    }
     if rod.actuators.is_empty() {
         let file = match (&args.rod, &args.sensor) {
             (Some(path), _) => path.display().to_string(),
@@ -1029,10 +1035,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         )?),
         None => poses,
     };
-    let actuation = match checked.actuation {
+    let actuation = match &checked.actuation {
         None => None,
-        Some(spec) => {
-            let stream = ActuationStream::udp(spec, &checked.rod)?;
+        Some(source) => {
+            let stream = match source {
+                ActuationSource::Udp(spec) => ActuationStream::udp(*spec, &checked.rod)?,
+                ActuationSource::Ros2(topic) => super::ros::actuation(&ros2, topic, &checked.rod)?,
+            };
             eprintln!(
                 "rodshape: reading the actuators' values on {} (stale after {} ms)",
                 stream.describe(),

@@ -1,13 +1,19 @@
-//! The actuators' values, live (`rodshape run --actuation udp://127.0.0.1:PORT`): a stream
-//! of the tendons' tensions and the chambers' values, one per `[[actuator]]` of the rod
-//! file in file order, read on its own thread into one lock-free slot from which the
-//! estimating thread takes the newest for every sample (docs/MODEL.md, "Tendons and
-//! chambers": the sensor sees only the external loads; the actuation says the rest).
+//! The actuators' values, live (`rodshape run --actuation udp://127.0.0.1:PORT` or
+//! `--actuation ros2:/TOPIC`): a stream of the tendons' tensions and the chambers' values,
+//! one per `[[actuator]]` of the rod file, read on its own thread into one lock-free slot
+//! from which the estimating thread takes the newest for every sample (docs/MODEL.md,
+//! "Tendons and chambers": the sensor sees only the external loads; the actuation says the
+//! rest).
 //!
 //! - [`parse_datagram`]: the UDP stream's datagrams, `{"t": seconds, "values": [v1, ...]}`
-//!   (`t` the sender's time), checked against the rod: one value per actuator, every one
-//!   finite, a tendon's tension not negative; anything else is counted by its reason
-//!   ([`ActuationCounts`]) and said, never used.
+//!   (`t` the sender's time), checked against the rod: one value per actuator in file
+//!   order, every one finite, a tendon's tension not negative; anything else is counted by
+//!   its reason ([`ActuationCounts`]) and said, never used.
+//! - [`Actuators::from_joint_state`]: a ROS 2 `sensor_msgs/msg/JointState`'s `effort`, taken
+//!   by the actuators' names (in any order; joints not in the rod are ignored, said once),
+//!   checked the same way; a message without one of the rod's actuators, or whose `effort`
+//!   does not give one value per name, is refused. The reader is `crate::ros2`'s (behind
+//!   the `ros2` feature); it feeds the same [`ActuationInput`].
 //! - Only one sender is heard: the one named with `udp://IP:PORT?from=IP:PORT`, else the
 //!   first that sends good values (said); a datagram from any other is refused.
 //! - A time `t` may not go back: values whose `t` is before the last one used are refused;
@@ -84,6 +90,24 @@ pub enum ActuationRejection {
         /// The sender heard.
         sender: SocketAddr,
     },
+    /// A `JointState` without one of the rod's actuators among its `name`s.
+    #[error(
+        "no joint named {name:?} (an [[actuator]] of the rod file) among the message's names: refused (the names are the rod file's `name = ...`, default a0, a1, ...)"
+    )]
+    MissingJoint {
+        /// The actuator's name.
+        name: String,
+    },
+    /// A `JointState` whose `effort` does not give one value per name.
+    #[error(
+        "effort has {efforts} values for {names} names (one per name, the actuator's tension or chamber value): refused"
+    )]
+    Effort {
+        /// Names in the message.
+        names: usize,
+        /// Efforts in it.
+        efforts: usize,
+    },
 }
 
 #[derive(serde::Deserialize)]
@@ -118,6 +142,62 @@ impl Actuators {
         self.names.is_empty()
     }
 
+    /// Checks one value per actuator, in file order: every one finite, a tendon's tension
+    /// not negative.
+    fn check(&self, values: &[f64]) -> Result<(), ActuationRejection> {
+        if values.len() != self.len() {
+            return Err(ActuationRejection::Length {
+                expected: self.len(),
+                got: values.len(),
+            });
+        }
+        for (i, v) in values.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(ActuationRejection::NonFinite {
+                    what: format!("actuator {}'s value", self.names[i]),
+                });
+            }
+            if *v < 0.0 && self.tendon[i] {
+                return Err(ActuationRejection::Negative {
+                    name: self.names[i].clone(),
+                    value: *v,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The values of a ROS 2 `JointState`'s `effort`, taken by the actuators' names (in
+    /// whatever order the message lists them), in file order, checked as a datagram's
+    /// (joints not in the rod are ignored: [`Actuators::unknown`]). A name of the rod
+    /// listed twice is refused (which one is meant?).
+    pub fn from_joint_state(&self, names: &[String], efforts: &[f64]) -> Result<Vec<f64>, ActuationRejection> {
+        if efforts.len() != names.len() {
+            return Err(ActuationRejection::Effort {
+                names: names.len(),
+                efforts: efforts.len(),
+            });
+        }
+        let mut values = Vec::with_capacity(self.len());
+        for name in &self.names {
+            let mut at = names.iter().enumerate().filter(|(_, n)| *n == name).map(|(i, _)| i);
+            let Some(i) = at.next() else {
+                return Err(ActuationRejection::MissingJoint { name: name.clone() });
+            };
+            if at.next().is_some() {
+                return Err(ActuationRejection::Syntax(format!("the joint {name:?} is named twice")));
+            }
+            values.push(efforts[i]);
+        }
+        self.check(&values)?;
+        Ok(values)
+    }
+
+    /// The names among `names` that are none of the rod's actuators.
+    pub fn unknown<'a>(&'a self, names: &'a [String]) -> impl Iterator<Item = &'a String> {
+        names.iter().filter(|n| !self.names.contains(n))
+    }
+
     /// `name value unit, ...` for a message.
     fn describe(&self, values: &[f64]) -> String {
         self.names
@@ -145,25 +225,7 @@ pub fn parse_datagram(bytes: &[u8], actuators: &Actuators) -> Result<(f64, Vec<f
     if !d.t.is_finite() {
         return Err(ActuationRejection::NonFinite { what: "t".into() });
     }
-    if d.values.len() != actuators.len() {
-        return Err(ActuationRejection::Length {
-            expected: actuators.len(),
-            got: d.values.len(),
-        });
-    }
-    for (i, v) in d.values.iter().enumerate() {
-        if !v.is_finite() {
-            return Err(ActuationRejection::NonFinite {
-                what: format!("actuator {}'s value", actuators.names[i]),
-            });
-        }
-        if *v < 0.0 && actuators.tendon[i] {
-            return Err(ActuationRejection::Negative {
-                name: actuators.names[i].clone(),
-                value: *v,
-            });
-        }
-    }
+    actuators.check(&d.values)?;
     Ok((d.t, d.values))
 }
 
@@ -214,11 +276,36 @@ impl ActuationSpec {
         };
         let Some(rest) = text.strip_prefix("udp://") else {
             return Err(err(
-                "expected udp://127.0.0.1:PORT[?from=IP:PORT] (JSON datagrams {\"t\": s, \"values\": [...]})".into(),
+                "expected udp://127.0.0.1:PORT[?from=IP:PORT] (JSON datagrams {\"t\": s, \"values\": [...]}) or \
+                 ros2:/TOPIC (sensor_msgs/msg/JointState)"
+                    .into(),
             ));
         };
         let (address, from) = super::base_pose::parse_udp(rest, "actuation").map_err(err)?;
         Ok(Self { address, from })
+    }
+}
+
+/// Where the actuation values come from: `--actuation udp://...` or `--actuation ros2:/TOPIC`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ActuationSource {
+    /// JSON datagrams on a loopback UDP address.
+    Udp(ActuationSpec),
+    /// `sensor_msgs/msg/JointState` on a ROS 2 topic (`crate::ros2`, feature `ros2`).
+    Ros2(String),
+}
+
+impl ActuationSource {
+    /// Parses `ros2:/TOPIC` or what [`ActuationSpec::parse`] takes.
+    pub fn parse(text: &str) -> Result<Self, ActuationError> {
+        match text.strip_prefix("ros2:") {
+            Some("") => Err(ActuationError::Spec {
+                given: text.to_owned(),
+                message: "expected ros2:/TOPIC, e.g. ros2:/joint_states (sensor_msgs/msg/JointState)".into(),
+            }),
+            Some(topic) => Ok(Self::Ros2(topic.to_owned())),
+            None => ActuationSpec::parse(text).map(Self::Udp),
+        }
     }
 }
 
@@ -234,6 +321,7 @@ pub struct ActuationCounters {
     negative: AtomicU64,
     went_back: AtomicU64,
     foreign: AtomicU64,
+    missing: AtomicU64,
 }
 
 impl ActuationCounters {
@@ -250,6 +338,7 @@ impl ActuationCounters {
             negative: load(&self.negative),
             went_back: load(&self.went_back),
             foreign: load(&self.foreign),
+            missing: load(&self.missing),
         }
     }
 }
@@ -257,15 +346,16 @@ impl ActuationCounters {
 /// The counts of an actuation stream.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct ActuationCounts {
-    /// Datagrams received.
+    /// Datagrams (or messages) received.
     pub received: u64,
     /// Datagrams used (written into the slot).
     pub accepted: u64,
-    /// Datagrams refused, all reasons (the sum of the six below).
+    /// Datagrams refused, all reasons (the sum of the seven below).
     pub rejected: u64,
-    /// Refused: not the datagram's JSON.
+    /// Refused: not the datagram's JSON (not a decodable `JointState`, or one naming an
+    /// actuator twice).
     pub malformed: u64,
-    /// Refused: not one value per actuator.
+    /// Refused: not one value per actuator (a `JointState`: not one effort per name).
     pub length: u64,
     /// Refused: a NaN or infinity.
     pub non_finite: u64,
@@ -275,6 +365,8 @@ pub struct ActuationCounts {
     pub went_back: u64,
     /// Refused: from another sender.
     pub foreign: u64,
+    /// Refused: a `JointState` without one of the rod's actuators.
+    pub missing: u64,
 }
 
 impl ActuationCounts {
@@ -283,6 +375,7 @@ impl ActuationCounts {
         super::base_pose::reasons(&[
             (self.foreign, "from another sender"),
             (self.went_back, "time went back"),
+            (self.missing, "an actuator missing"),
             (self.length, "wrong length"),
             (self.non_finite, "not finite"),
             (self.negative, "negative tension"),
@@ -291,17 +384,22 @@ impl ActuationCounts {
     }
 }
 
-/// The reader thread's end: checks each datagram and writes the good values into the slot.
+/// The reader thread's end: checks each datagram (or message) and writes the good values
+/// into the slot.
 pub struct ActuationInput {
     writer: SlotWriter<WORDS>,
     actuators: Actuators,
     counters: Arc<ActuationCounters>,
     messages: Arc<ArrayQueue<String>>,
     refusals: crate::ratelimit::RateLimited,
-    /// The sender heard: named, or the first of good values.
+    /// The UDP sender heard: named, or the first of good values.
     sender: Option<SocketAddr>,
     /// The time and arrival of the last values used.
     last: Option<(f64, Instant)>,
+    /// Whether the joints not in the rod have been said (once).
+    unknown_said: bool,
+    /// Set when the stream stops.
+    stop: Arc<AtomicBool>,
 }
 
 impl ActuationInput {
@@ -309,54 +407,90 @@ impl ActuationInput {
     /// none named yet, the first of good values becomes it), good and not older than the
     /// last used; else counted by its reason and said (the first, then once a second).
     pub fn datagram_from(&mut self, bytes: &[u8], from: SocketAddr, arrival: Instant) {
-        self.counters.received.fetch_add(1, Ordering::Relaxed);
+        self.count_received();
         if let Some(sender) = self.sender
             && sender != from
         {
             return self.reject(&ActuationRejection::ForeignSender { from, sender });
         }
-        let checked = parse_datagram(bytes, &self.actuators).and_then(|(t, values)| match self.last {
-            Some((last, at)) if t < last && arrival.saturating_duration_since(at) < RESYNC_AFTER => {
-                Err(ActuationRejection::WentBack { t, last })
-            }
-            _ => Ok((t, values)),
-        });
-        let (t, values) = match checked {
-            Ok(v) => v,
+        let used = match parse_datagram(bytes, &self.actuators) {
+            Ok((t, values)) => self.offer(t, &values, arrival, &from),
             Err(e) => return self.reject(&e),
         };
+        if used && self.sender.is_none() {
+            self.sender = Some(from);
+            self.say(format!(
+                "actuation values are heard from {from} only from now on (name the sender with ?from=IP:PORT to fix it beforehand)"
+            ));
+        }
+    }
+
+    /// A ROS 2 `JointState` of `topic` stamped `t`, arrived at `arrival`: its `effort` by
+    /// the actuators' names ([`Actuators::from_joint_state`]), used if good and not older
+    /// than the last used; else counted by its reason and said. The names of joints not in
+    /// the rod are said once and ignored.
+    pub fn joint_state(&mut self, t: f64, names: &[String], efforts: &[f64], arrival: Instant, topic: &str) {
+        self.count_received();
+        if !self.unknown_said && self.actuators.unknown(names).next().is_some() {
+            self.unknown_said = true;
+            let unknown: Vec<&str> = self.actuators.unknown(names).map(String::as_str).collect();
+            let listed = crate::ratelimit::cut(unknown.join(", "), 4 * crate::ratelimit::MAX_ECHO);
+            self.say(format!(
+                "{topic}: joints that are no [[actuator]] of the rod file are ignored: {listed} (said once)"
+            ));
+        }
+        match self.actuators.from_joint_state(names, efforts) {
+            Ok(values) => {
+                self.offer(t, &values, arrival, &topic);
+            }
+            Err(e) => self.reject(&e),
+        }
+    }
+
+    /// Good values (one per actuator, file order) of time `t` from `from`: written into the
+    /// slot unless `t` goes back; says the first. Whether they were used.
+    fn offer(&mut self, t: f64, values: &[f64], arrival: Instant, from: &dyn std::fmt::Display) -> bool {
+        if let Some((last, at)) = self.last
+            && t < last
+            && arrival.saturating_duration_since(at) < RESYNC_AFTER
+        {
+            self.reject(&ActuationRejection::WentBack { t, last });
+            return false;
+        }
         let mut words = [0u64; WORDS];
         words[0] = t.to_bits();
         words[1] = self.writer.instant_word(arrival);
-        for (w, v) in words[2..].iter_mut().zip(&values) {
+        for (w, v) in words[2..].iter_mut().zip(values) {
             *w = v.to_bits();
         }
         self.writer.write(&words);
         if self.last.is_none() {
             self.say(format!(
                 "first actuation values (t = {t}) from {from}: {}",
-                self.actuators.describe(&values)
-            ));
-        }
-        if self.sender.is_none() {
-            self.sender = Some(from);
-            self.say(format!(
-                "actuation values are heard from {from} only from now on (name the sender with ?from=IP:PORT to fix it beforehand)"
+                self.actuators.describe(values)
             ));
         }
         self.last = Some((t, arrival));
         self.counters.accepted.fetch_add(1, Ordering::Relaxed);
+        true
     }
 
-    fn reject(&mut self, why: &ActuationRejection) {
+    /// Counts a datagram or message received (before it is checked).
+    pub fn count_received(&self) {
+        self.counters.received.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Counts a refusal by its reason and says it (the first, then once a second).
+    pub fn reject(&mut self, why: &ActuationRejection) {
         let c = &self.counters;
         let reason = match why {
             ActuationRejection::Syntax(_) => &c.malformed,
-            ActuationRejection::Length { .. } => &c.length,
+            ActuationRejection::Length { .. } | ActuationRejection::Effort { .. } => &c.length,
             ActuationRejection::NonFinite { .. } => &c.non_finite,
             ActuationRejection::Negative { .. } => &c.negative,
             ActuationRejection::WentBack { .. } => &c.went_back,
             ActuationRejection::ForeignSender { .. } => &c.foreign,
+            ActuationRejection::MissingJoint { .. } => &c.missing,
         };
         reason.fetch_add(1, Ordering::Relaxed);
         let n = c.rejected.fetch_add(1, Ordering::Relaxed) + 1;
@@ -365,8 +499,14 @@ impl ActuationInput {
         }
     }
 
-    fn say(&self, message: String) {
+    /// Queues a message for the daemon's reporting thread.
+    pub fn say(&self, message: String) {
         self.messages.force_push(message);
+    }
+
+    /// Whether the stream was told to stop (its reader thread ends).
+    pub fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Acquire)
     }
 }
 
@@ -392,13 +532,14 @@ pub struct ActuationStream {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
     describe: String,
-    address: SocketAddr,
+    address: Option<SocketAddr>,
 }
 
 impl ActuationStream {
-    /// Binds `spec`'s address and reads its datagrams on a thread of its own, checked
-    /// against `rod`'s actuators (refused for a rod without any).
-    pub fn udp(spec: ActuationSpec, rod: &Rod) -> Result<Self, ActuationError> {
+    /// A stream of `rod`'s actuators' values (refused for a rod without any) and the input
+    /// its reader feeds (start the reader's thread, then give it [`Self::with_thread`]);
+    /// `describe` says what it reads.
+    pub fn new(rod: &Rod, describe: String) -> Result<(Self, ActuationInput), ActuationError> {
         let actuators = Actuators::of(rod);
         if actuators.is_empty() || actuators.len() > MAX_ACTUATORS {
             return Err(ActuationError::Rod(format!(
@@ -406,46 +547,23 @@ impl ActuationStream {
                 actuators.len()
             )));
         }
-        let address = spec.address;
-        let socket_err = |e: std::io::Error| ActuationError::Socket {
-            address,
-            message: e.to_string(),
-        };
-        let socket = UdpSocket::bind(address).map_err(socket_err)?;
-        socket
-            .set_read_timeout(Some(Duration::from_millis(50)))
-            .map_err(socket_err)?;
-        let bound = socket.local_addr().map_err(socket_err)?;
         let (writer, reader) = super::slot::slot();
         let counters = Arc::new(ActuationCounters::default());
         let messages = Arc::new(ArrayQueue::new(64));
         let stop = Arc::new(AtomicBool::new(false));
-        let describe = match spec.from {
-            Some(f) => format!("actuation on udp://{bound} from {f}"),
-            None => format!("actuation on udp://{bound}"),
-        };
         let count = actuators.len();
-        let mut input = ActuationInput {
+        let input = ActuationInput {
             writer,
             actuators,
             counters: Arc::clone(&counters),
             messages: Arc::clone(&messages),
             refusals: crate::ratelimit::RateLimited::new(Duration::from_secs(1)),
-            sender: spec.from,
+            sender: None,
             last: None,
+            unknown_said: false,
+            stop: Arc::clone(&stop),
         };
-        let errors = Arc::clone(&messages);
-        let thread = super::base_pose::spawn_udp_reader(
-            "rodshape-actuation",
-            socket,
-            Arc::clone(&stop),
-            move |bytes, from, arrival| input.datagram_from(bytes, from, arrival),
-            move |e| {
-                errors.force_push(format!("actuation socket: {e}"));
-            },
-        )
-        .map_err(|e| ActuationError::Thread(e.to_string()))?;
-        Ok(Self {
+        let stream = Self {
             reader,
             count,
             values: [0.0; MAX_ACTUATORS],
@@ -453,10 +571,54 @@ impl ActuationStream {
             counters,
             messages,
             stop,
-            thread: Some(thread),
+            thread: None,
             describe,
-            address: bound,
-        })
+            address: None,
+        };
+        Ok((stream, input))
+    }
+
+    /// The stream with its reader thread (joined by [`Self::finish`]).
+    pub fn with_thread(mut self, thread: JoinHandle<()>) -> Self {
+        self.thread = Some(thread);
+        self
+    }
+
+    /// Binds `spec`'s address and reads its datagrams on a thread of its own, checked
+    /// against `rod`'s actuators (refused for a rod without any).
+    pub fn udp(spec: ActuationSpec, rod: &Rod) -> Result<Self, ActuationError> {
+        let address = spec.address;
+        let socket_err = |e: std::io::Error| ActuationError::Socket {
+            address,
+            message: e.to_string(),
+        };
+        // The rod first: a rod without actuators is said before any socket is bound.
+        let (stream, mut input) = Self::new(rod, String::new())?;
+        let socket = UdpSocket::bind(address).map_err(socket_err)?;
+        socket
+            .set_read_timeout(Some(Duration::from_millis(50)))
+            .map_err(socket_err)?;
+        let bound = socket.local_addr().map_err(socket_err)?;
+        let describe = match spec.from {
+            Some(f) => format!("actuation on udp://{bound} from {f}"),
+            None => format!("actuation on udp://{bound}"),
+        };
+        input.sender = spec.from;
+        let errors = stream.message_queue();
+        let thread = super::base_pose::spawn_udp_reader(
+            "rodshape-actuation",
+            socket,
+            Arc::clone(&stream.stop),
+            move |bytes, from, arrival| input.datagram_from(bytes, from, arrival),
+            move |e| {
+                errors.force_push(format!("actuation socket: {e}"));
+            },
+        )
+        .map_err(|e| ActuationError::Thread(e.to_string()))?;
+        let mut stream = stream.with_thread(thread);
+        stream.describe = describe;
+        stream.address = Some(bound);
+        Ok(stream)
     }
 
     /// The newest values written, or `None` before the first. Never waits, never
@@ -486,8 +648,8 @@ impl ActuationStream {
         &self.describe
     }
 
-    /// The UDP address bound (port 0 given: the one taken).
-    pub fn udp_address(&self) -> SocketAddr {
+    /// The UDP address bound (port 0 given: the one taken); `None` for a ROS 2 stream.
+    pub fn udp_address(&self) -> Option<SocketAddr> {
         self.address
     }
 
@@ -563,6 +725,87 @@ mod tests {
         }
     }
 
+    /// A `JointState`'s efforts by the actuators' names, in any order, extra joints
+    /// ignored; a missing actuator, efforts not one per name, a name twice, a NaN and a
+    /// negative tension refused.
+    #[test]
+    fn joint_states_are_taken_by_name() {
+        let a = Actuators::of(&tendon_rod());
+        let names = |n: &[&str]| n.iter().map(|s| (*s).to_owned()).collect::<Vec<_>>();
+        let all = names(&["elbow", "t2", "t1"]);
+        assert_eq!(a.from_joint_state(&all, &[7.0, 3.0, 10.0]).unwrap(), [10.0, 3.0]);
+        assert_eq!(a.unknown(&all).collect::<Vec<_>>(), ["elbow"]);
+        // An extra joint's NaN or negative effort is not the rod's business.
+        assert_eq!(a.from_joint_state(&all, &[f64::NAN, 0.0, 1.0]).unwrap(), [1.0, 0.0]);
+        for (n, e, says) in [
+            (names(&["elbow", "t1"]), &[0.0, 1.0][..], "no joint named \"t2\""),
+            (all.clone(), &[1.0, 2.0][..], "effort has 2 values for 3 names"),
+            (all.clone(), &[][..], "effort has 0 values for 3 names"),
+            (
+                all.clone(),
+                &[1.0, 2.0, 3.0, 4.0][..],
+                "effort has 4 values for 3 names",
+            ),
+            (
+                names(&["t1", "t2", "t1"]),
+                &[1.0, 2.0, 3.0][..],
+                "the joint \"t1\" is named twice",
+            ),
+            (all.clone(), &[0.0, f64::NAN, 1.0][..], "actuator t2's value is NaN"),
+            (
+                all.clone(),
+                &[0.0, 0.0, -2.0][..],
+                "tendon t1: tension -2 N is negative",
+            ),
+        ] {
+            let err = a.from_joint_state(&n, e).unwrap_err().to_string();
+            assert!(err.contains(says), "{n:?} {e:?}: {err}");
+        }
+    }
+
+    /// Through the input: counted by reason, the extra joints said once, time never back.
+    #[test]
+    fn joint_states_feed_the_slot_and_refusals_are_counted() {
+        let (mut stream, mut input) = ActuationStream::new(&tendon_rod(), "test".into()).unwrap();
+        let names: Vec<String> = ["t2", "wrist", "t1"].map(String::from).into();
+        let now = Instant::now();
+        input.joint_state(1.0, &names, &[0.5, 9.0, 4.0], now, "/joints");
+        input.joint_state(2.0, &names[..2], &[0.5, 9.0], now, "/joints");
+        input.joint_state(2.0, &names, &[0.5], now, "/joints");
+        input.joint_state(0.5, &names, &[1.0, 1.0, 1.0], now, "/joints");
+        input.joint_state(3.0, &names, &[0.5, 9.0, 8.0], now, "/joints");
+        let n = stream.newest().unwrap();
+        assert_eq!((n.t, n.values), (3.0, &[8.0, 0.5][..]));
+        let c = stream.counts();
+        assert_eq!((c.received, c.accepted, c.rejected), (5, 2, 3), "{c:?}");
+        assert_eq!(c.reasons(), "1 time went back, 1 an actuator missing, 1 wrong length");
+        let said: Vec<String> = std::iter::from_fn(|| stream.messages.pop()).collect();
+        let unknown = said.iter().filter(|m| m.contains("wrist")).count();
+        assert_eq!(unknown, 1, "{said:?}");
+        assert!(
+            said.iter()
+                .any(|m| m.contains("first actuation values (t = 1) from /joints: t1 4 N, t2 0.5 N"))
+        );
+        // The first refusal is said; the next ones within the second are not.
+        assert_eq!(said.iter().filter(|m| m.contains("rejected")).count(), 1, "{said:?}");
+    }
+
+    #[test]
+    fn sources_are_udp_or_ros2_topics() {
+        assert_eq!(
+            ActuationSource::parse("ros2:/joint_states").unwrap(),
+            ActuationSource::Ros2("/joint_states".into())
+        );
+        assert!(matches!(
+            ActuationSource::parse("udp://127.0.0.1:0").unwrap(),
+            ActuationSource::Udp(_)
+        ));
+        let e = ActuationSource::parse("ros2:").unwrap_err().to_string();
+        assert!(e.contains("expected ros2:/TOPIC"), "{e}");
+        let e = ActuationSource::parse("tcp://127.0.0.1:1").unwrap_err().to_string();
+        assert!(e.contains("expected udp://") && e.contains("or ros2:/TOPIC"), "{e}");
+    }
+
     #[test]
     fn specs_are_loopback_udp_addresses() {
         let s = ActuationSpec::parse("udp://127.0.0.1:9000?from=127.0.0.1:9001").unwrap();
@@ -589,19 +832,7 @@ mod tests {
 
     #[test]
     fn the_first_sender_is_the_only_one_heard_and_time_never_goes_back() {
-        let rod = tendon_rod();
-        let (writer, reader) = super::super::slot::slot();
-        let mut stream = ActuationStream::udp(ActuationSpec::parse("udp://127.0.0.1:0").unwrap(), &rod).unwrap();
-        stream.reader = reader;
-        let mut input = ActuationInput {
-            writer,
-            actuators: Actuators::of(&rod),
-            counters: Arc::clone(&stream.counters),
-            messages: stream.message_queue(),
-            refusals: crate::ratelimit::RateLimited::new(Duration::from_secs(1)),
-            sender: None,
-            last: None,
-        };
+        let (mut stream, mut input) = ActuationStream::new(&tendon_rod(), "test".into()).unwrap();
         let (a, b): (SocketAddr, SocketAddr) = ("127.0.0.1:7001".parse().unwrap(), "127.0.0.1:7002".parse().unwrap());
         let now = Instant::now();
         assert!(stream.newest().is_none());

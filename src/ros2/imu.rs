@@ -14,12 +14,9 @@
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::thread;
 use std::time::Instant;
 
 use glam::DQuat;
-use ros2_client::dds::Subscription;
-use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::qos::{Durability, History, QosProfile, Reliability};
 
 use super::msg::Imu;
@@ -64,11 +61,7 @@ pub fn decode_imu(bytes: &[u8]) -> Result<Imu, PoseRejection> {
 /// stream of its own.
 pub fn base_imu_stream(options: &ImuOptions, beside: Option<BasePoseStream>) -> Result<BasePoseStream, Ros2Error> {
     let (ns, base) = super::split_topic(&options.topic)?;
-    let topic = if ns == "/" {
-        format!("/{base}")
-    } else {
-        format!("{ns}/{base}")
-    };
+    let topic = super::topic_name(&ns, &base);
     let describe = format!(
         "IMU readings from ROS 2 {topic} (frame {})",
         options
@@ -83,17 +76,13 @@ pub fn base_imu_stream(options: &ImuOptions, beside: Option<BasePoseStream>) -> 
         }
         None => BasePoseStream::new(describe),
     };
-    let context = super::context(&options.network)?;
-    let mut node = super::node(&context, "/rodshape", "rodshape_base_imu")?;
-    let dds = |e: &dyn std::fmt::Debug| Ros2Error::Dds(format!("{e:?}"));
-    let t = node
-        .create_topic(&super::name(&ns, &base)?, super::type_name("sensor_msgs", "Imu"), &IMU)
-        .map_err(|e| dds(&e))?;
-    let mut subscription: Subscription<Imu> = node.create_subscription(&t, None).map_err(|e| dds(&e))?;
-    let poll = Poll::new().map_err(|e| dds(&e))?;
-    poll.registry()
-        .register(&mut subscription, Token(0), Interest::READABLE)
-        .map_err(|e| dds(&e))?;
+    let subscribed = super::subscribe::<Imu>(
+        &options.network,
+        "rodshape_base_imu",
+        (&ns, &base),
+        ("sensor_msgs", "Imu"),
+        &IMU,
+    )?;
     let reader = ImuReader {
         stop: stream.stop_flag(),
         frame: options.frame.clone(),
@@ -101,13 +90,7 @@ pub fn base_imu_stream(options: &ImuOptions, beside: Option<BasePoseStream>) -> 
         topic,
         input,
     };
-    let thread = thread::Builder::new()
-        .name("rodshape-ros2-imu".into())
-        .spawn(move || {
-            let _keep = (context, node);
-            reader.run(poll, subscription)
-        })
-        .map_err(|e| Ros2Error::Dds(format!("cannot start the ROS 2 IMU reader thread: {e}")))?;
+    let thread = super::spawn_reader("rodshape-ros2-imu", "IMU readings", subscribed, reader)?;
     Ok(stream.with_thread(thread))
 }
 
@@ -121,26 +104,30 @@ struct ImuReader {
     input: PoseInput,
 }
 
-impl ImuReader {
-    /// Takes the readings as they come until told to stop.
-    fn run(mut self, mut poll: Poll, subscription: Subscription<Imu>) {
-        let mut events = Events::with_capacity(4);
-        while !self.stop.load(Ordering::Acquire) {
-            super::tf::wait_readable(&mut poll, &mut events, &self.input, &self.topic, "IMU readings");
-            // Every message there is (the poll is edge-triggered).
-            loop {
-                match subscription.take() {
-                    Ok(Some((m, _))) => self.reading(&m, Instant::now()),
-                    Ok(None) => break,
-                    Err(e) => {
-                        self.input.count_received();
-                        self.input.reject_in(&self.topic, &PoseRejection::NotImu(e.to_string()));
-                    }
-                }
-            }
-        }
+impl super::Reader<Imu> for ImuReader {
+    fn topic(&self) -> &str {
+        &self.topic
     }
 
+    fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Acquire)
+    }
+
+    fn say(&self, message: String) {
+        self.input.say(message);
+    }
+
+    fn message(&mut self, m: &Imu, arrival: Instant) {
+        self.reading(m, arrival);
+    }
+
+    fn undecodable(&mut self, why: String) {
+        self.input.count_received();
+        self.input.reject_in(&self.topic, &PoseRejection::NotImu(why));
+    }
+}
+
+impl ImuReader {
     /// One reading: its frame checked here (the first used gives the IMU's frame when none
     /// is named), the rest by the input.
     fn reading(&mut self, m: &Imu, arrival: Instant) {

@@ -2,7 +2,8 @@
 //! the base wrench and the base frame's static transform; [`Ros2Source`] feeds the
 //! daemon from a `geometry_msgs/msg/WrenchStamped` topic; [`base_pose_stream`] and
 //! [`base_imu_stream`] read the base's orientation (`/tf`) and an IMU on it
-//! (`sensor_msgs/msg/Imu`).
+//! (`sensor_msgs/msg/Imu`); [`actuation_stream`] the actuators' values
+//! (`sensor_msgs/msg/JointState`).
 //!
 //! The client is `ros2-client` over RustDDS (pure Rust, RTPS on UDP): ROS 2 Jazzy and
 //! Kilted default to DDS (Fast DDS), and any DDS speaks RTPS, so `ros2 topic echo` and
@@ -16,17 +17,25 @@
 //! since Linux's loopback has none).
 
 mod imu;
+mod joint_state;
 pub use crate::msg;
 mod sink;
 mod source;
 mod tf;
 
 use std::net::IpAddr;
+use std::thread::JoinHandle;
+use std::time::Instant;
 
+use ros2_client::dds::Subscription;
 use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::qos::QosProfile;
 use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions};
+use serde::de::DeserializeOwned;
 
 pub use imu::{ImuOptions, base_imu_stream, decode_imu};
+pub use joint_state::{actuation_stream, decode_joint_state};
 pub use sink::{Ros2Sink, Ros2SinkOptions};
 pub use source::Ros2Source;
 pub use tf::{TfOptions, base_pose_stream};
@@ -66,6 +75,9 @@ pub enum Ros2Error {
     /// The DDS participant, node, topic, publisher or subscription could not be created.
     #[error("ROS 2 (DDS): {0}")]
     Dds(String),
+    /// The actuation stream cannot be made for this rod.
+    #[error(transparent)]
+    Actuation(#[from] crate::daemon::actuation::ActuationError),
 }
 
 /// The ROS 2 domain: `ROS_DOMAIN_ID`, 0 when unset or empty (as in ROS 2).
@@ -219,6 +231,99 @@ pub fn split_topic(topic: &str) -> Result<(String, String), Ros2Error> {
 
 pub(crate) fn type_name(package: &str, name: &str) -> MessageTypeName {
     MessageTypeName::new(package, name)
+}
+
+/// `namespace` + `base` as one topic name for messages (`/imu`, `/robot/joint_states`).
+pub(crate) fn topic_name(namespace: &str, base: &str) -> String {
+    if namespace == "/" {
+        format!("/{base}")
+    } else {
+        format!("{namespace}/{base}")
+    }
+}
+
+/// One topic subscribed by a node of its own, ready to be read on a reader's thread.
+pub(crate) struct Subscribed<M> {
+    /// The participant and the node, kept alive as long as the subscription.
+    pub keep: (Context, Node),
+    /// The subscription.
+    pub subscription: Subscription<M>,
+    /// Its readiness.
+    pub poll: Poll,
+}
+
+/// Subscribes the node `NAMESPACE/node` on `network` to `namespace`/`base`, of type
+/// `package/msg/message`, with `qos`, registered for reading with a poll of its own.
+pub(crate) fn subscribe<M: 'static + DeserializeOwned>(
+    network: &Network,
+    node_name: &str,
+    (namespace, base): (&str, &str),
+    (package, message): (&str, &str),
+    qos: &QosProfile,
+) -> Result<Subscribed<M>, Ros2Error> {
+    let context = context(network)?;
+    let mut node = node(&context, "/rodshape", node_name)?;
+    let dds = |e: &dyn std::fmt::Debug| Ros2Error::Dds(format!("{e:?}"));
+    let t = node
+        .create_topic(&name(namespace, base)?, type_name(package, message), qos)
+        .map_err(|e| dds(&e))?;
+    let mut subscription: Subscription<M> = node.create_subscription(&t, None).map_err(|e| dds(&e))?;
+    let poll = Poll::new().map_err(|e| dds(&e))?;
+    poll.registry()
+        .register(&mut subscription, Token(0), Interest::READABLE)
+        .map_err(|e| dds(&e))?;
+    Ok(Subscribed {
+        keep: (context, node),
+        subscription,
+        poll,
+    })
+}
+
+/// What a subscription's reader thread does with what it reads.
+pub(crate) trait Reader<M>: Send + 'static {
+    /// The topic read, for messages.
+    fn topic(&self) -> &str;
+    /// Whether to stop reading (the thread ends).
+    fn stopped(&self) -> bool;
+    /// Says a message (through the daemon's reporting thread).
+    fn say(&self, message: String);
+    /// One message, decoded, arrived at `arrival`.
+    fn message(&mut self, m: &M, arrival: Instant);
+    /// One message that could not be decoded, and why.
+    fn undecodable(&mut self, why: String);
+}
+
+/// Starts the thread `name` that waits for `subscribed`'s messages (`what`, for a message
+/// when waiting fails) and hands every one to `reader`, until it stops.
+pub(crate) fn spawn_reader<M: 'static + Send + DeserializeOwned, R: Reader<M>>(
+    name: &str,
+    what: &'static str,
+    subscribed: Subscribed<M>,
+    mut reader: R,
+) -> Result<JoinHandle<()>, Ros2Error> {
+    let run = move || {
+        let Subscribed {
+            keep: _keep,
+            subscription,
+            mut poll,
+        } = subscribed;
+        let mut events = Events::with_capacity(4);
+        while !reader.stopped() {
+            tf::wait_readable(&mut poll, &mut events, &|m| reader.say(m), reader.topic(), what);
+            // Every message there is (the poll is edge-triggered).
+            loop {
+                match subscription.take() {
+                    Ok(Some((m, _))) => reader.message(&m, Instant::now()),
+                    Ok(None) => break,
+                    Err(e) => reader.undecodable(e.to_string()),
+                }
+            }
+        }
+    };
+    std::thread::Builder::new()
+        .name(name.into())
+        .spawn(run)
+        .map_err(|e| Ros2Error::Dds(format!("cannot start the ROS 2 reader thread {name}: {e}")))
 }
 
 #[cfg(test)]

@@ -117,11 +117,11 @@ impl Tree {
 
 /// Waits up to 50 ms for `poll`'s subscriptions to be readable; a failure is said (waiting
 /// for `what` on `topic`) and waited out, so that a reader's loop never spins.
-pub(super) fn wait_readable(poll: &mut Poll, events: &mut Events, input: &PoseInput, topic: &str, what: &str) {
+pub(super) fn wait_readable(poll: &mut Poll, events: &mut Events, say: &dyn Fn(String), topic: &str, what: &str) {
     if let Err(e) = poll.poll(events, Some(Duration::from_millis(50)))
         && e.kind() != std::io::ErrorKind::Interrupted
     {
-        input.say(format!("{topic}: waiting for {what} failed: {e}"));
+        say(format!("{topic}: waiting for {what} failed: {e}"));
         thread::sleep(Duration::from_millis(50));
     }
 }
@@ -239,7 +239,13 @@ impl TfReader {
         let _keep = (context, node);
         let mut events = Events::with_capacity(4);
         while !self.stop.load(Ordering::Acquire) {
-            wait_readable(&mut poll, &mut events, &self.input, &self.topic, "transforms");
+            wait_readable(
+                &mut poll,
+                &mut events,
+                &|m| self.input.say(m),
+                &self.topic,
+                "transforms",
+            );
             let mut changed = false;
             for (sub, is_fixed) in [(&mut fixed, true), (&mut moving, false)] {
                 changed |= self.take_all(sub, is_fixed);

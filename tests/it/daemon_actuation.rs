@@ -30,14 +30,14 @@ use watched_alloc::Watch;
 
 /// The tendon robot's length, m, its first tendon's offset, m, and the bending stiffness
 /// it bends against (EI_z, N·m²), from calib/tendon-rod.toml.
-const LENGTH: f64 = 0.2;
+pub(crate) const LENGTH: f64 = 0.2;
 const OFFSET: f64 = 0.005;
 const EI: f64 = 0.14;
 /// The first tendon's tension the tests send, N.
-const TENSION: f64 = 10.0;
+pub(crate) const TENSION: f64 = 10.0;
 
 /// A scene: a Bota sensor at 800 Hz under the tendon robot, nothing touching it.
-fn scene_text() -> String {
+pub(crate) fn scene_text() -> String {
     let rod = Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/tendon-rod.toml");
     format!(
         "rod = {:?}\nseed = 1\n\n[sensor]\nprotocol = \"bota\"\nsinc = 64\n\n[load]\nkind = \"constant\"\n",
@@ -53,7 +53,7 @@ fn arc_point(s: f64) -> DVec3 {
     DVec3::new((k * s).sin(), 1.0 - (k * s).cos(), 0.0) / k
 }
 
-fn flags(line: &Value) -> Vec<&str> {
+pub(crate) fn flags(line: &Value) -> Vec<&str> {
     line["flags"]
         .as_array()
         .unwrap()
@@ -62,7 +62,7 @@ fn flags(line: &Value) -> Vec<&str> {
         .collect()
 }
 
-fn shape_lines(path: &Path) -> Vec<Value> {
+pub(crate) fn shape_lines(path: &Path) -> Vec<Value> {
     std::fs::read_to_string(path)
         .unwrap()
         .lines()
@@ -138,7 +138,7 @@ fn run_and_actuate(dir: &ScratchDir, record: &Path, seconds: f64) -> String {
 /// Checks every recorded shape: before the first values, zero actuation, straight and
 /// stale; after, the values sent, the closed-form arc and not stale. Returns how many of
 /// each.
-fn check_shapes(lines: &[Value]) -> (usize, usize) {
+pub(crate) fn check_shapes(lines: &[Value]) -> (usize, usize) {
     let (mut before, mut after) = (0, 0);
     for l in lines {
         let actuation: Vec<f64> = l["actuation"]
@@ -179,10 +179,7 @@ fn live_tendon_tension_curls_the_rod_into_its_arc_and_replays_bit_for_bit() {
     let (before, after) = check_shapes(&lines);
     assert!(before >= 1 && after > 100, "{before} before, {after} after: {said}");
     // The summary counts the refusals by reason, and the stale estimates.
-    let summary = said
-        .lines()
-        .find(|l| l.contains("actuation:") && l.contains("received"))
-        .unwrap_or_else(|| panic!("no actuation summary: {said}"));
+    let summary = actuation_summary(&said);
     for reason in [
         "1 from another sender",
         "1 time went back",
@@ -197,16 +194,24 @@ fn live_tendon_tension_curls_the_rod_into_its_arc_and_replays_bit_for_bit() {
         summary.contains(&format!("{before} estimates flagged stale_actuation")),
         "{summary}"
     );
-    // Every recorded shape is reproduced, bit for bit, with the recorded values.
-    let out = rodshape().arg("replay").arg(&record).arg("--quiet").output().unwrap();
+    replays_bit_for_bit(&record, lines.len());
+}
+
+/// The summary's actuation line of what a run said on stderr.
+pub(crate) fn actuation_summary(said: &str) -> &str {
+    said.lines()
+        .find(|l| l.contains("actuation:") && l.contains("received"))
+        .unwrap_or_else(|| panic!("no actuation summary: {said}"))
+}
+
+/// Every one of the `shapes` recorded shapes of `record` is reproduced by `rodshape
+/// replay`, bit for bit, with the recorded values.
+pub(crate) fn replays_bit_for_bit(record: &Path, shapes: usize) {
+    let out = rodshape().arg("replay").arg(record).arg("--quiet").output().unwrap();
     let text = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{text}");
     assert!(
-        text.contains(&format!(
-            "{} of {} published shapes reproduced",
-            lines.len(),
-            lines.len()
-        )),
+        text.contains(&format!("{shapes} of {shapes} published shapes reproduced")),
         "{text}"
     );
 }
@@ -276,7 +281,7 @@ fn live_actuation_allocates_nothing_on_the_estimating_thread() {
     let scene = Scene::from_toml_str(&scene_text(), &dir).unwrap();
     let rod = scene.rod.clone();
     let stream = ActuationStream::udp(ActuationSpec::parse("udp://127.0.0.1:0").unwrap(), &rod).unwrap();
-    let address = stream.udp_address();
+    let address = stream.udp_address().unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let sending = Arc::clone(&stop);
     let sender = std::thread::spawn(move || {

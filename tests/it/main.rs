@@ -96,6 +96,7 @@ mod foxglove_access;
 mod foxglove_live;
 mod mcap_python;
 mod mcap_roundtrip;
+mod ros2_actuation;
 mod ros2_base_imu;
 mod ros2_base_pose;
 mod ros2_cli_errors;

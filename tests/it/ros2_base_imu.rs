@@ -6,9 +6,8 @@
 //! stream the IMU's readings win over) gives the UDP orientation path's gravity; one
 //! reading 2 g up gives twice the weight; bad readings are refused and counted by reason.
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use glam::{DQuat, DVec3};
@@ -22,42 +21,16 @@ use crate::common::{ScratchDir, stdout_json_lines};
 use crate::daemon_base_accel::{
     check_apparent_gravity, daemon_rod, error_at_rest, run_with, scene_text, twice_the_weight,
 };
-use crate::interop;
+use crate::interop::{self, Publisher};
 
 /// The Cyclone DDS publisher of IMU readings `f` (IMU frame, m/s²) at 200 Hz on `/imu`
 /// in frame `imu_link` (with six bad readings after each good one when `bad`), on the
-/// ROS 2 domain of `slot`, started once the reader exists; its stdout once it matched it.
-struct Publisher {
-    child: Child,
-    lines: std::io::Lines<BufReader<std::process::ChildStdout>>,
-}
-
-impl Publisher {
-    fn start(python: &Path, test: &str, slot: u16, f: DVec3, bad: bool) -> Self {
-        let dir = interop::temp_dir(test);
-        let mut child = Command::new(python)
-            .arg(interop::script("cyclone_ros2.py"))
-            .args(["publish_imu", "/imu", "imu_link", "200"])
-            .args([f.x, f.y, f.z].map(|v| format!("{v:?}")))
-            .args([if bad { "1" } else { "0" }, "60"])
-            .env("CYCLONEDDS_URI", interop::cyclone_config(&dir))
-            .env("ROS_DOMAIN_ID", interop::domain(slot))
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-        assert_eq!(lines.next().unwrap().unwrap(), "\"matched\"");
-        Self { child, lines }
-    }
-
-    /// Stops publishing (its stdin closed); what it sent, by kind.
-    fn stop(mut self) -> Value {
-        drop(self.child.stdin.take());
-        let last = self.lines.by_ref().map(|l| l.unwrap()).last().unwrap();
-        assert!(self.child.wait().unwrap().success());
-        serde_json::from_str::<Value>(&last).unwrap()["done"].clone()
-    }
+/// ROS 2 domain of `slot`, started once the reader exists.
+fn publish_imu(python: &Path, test: &str, slot: u16, f: DVec3, bad: bool) -> Publisher {
+    let mut args = vec!["publish_imu".to_owned(), "/imu".into(), "imu_link".into(), "200".into()];
+    args.extend([f.x, f.y, f.z].map(|v| format!("{v:?}")));
+    args.extend([if bad { "1" } else { "0" }, "60"].map(String::from));
+    Publisher::start(python, test, slot, &args)
 }
 
 /// The IMU stream on the domain of `slot` (frame named or the first reading's, mounted at
@@ -81,7 +54,7 @@ fn imu_stream(
     };
     let python = interop::python(test)?;
     let mut stream = base_imu_stream(&options, None).unwrap();
-    let publisher = Publisher::start(&python, test, slot, f, bad);
+    let publisher = publish_imu(&python, test, slot, f, bad);
     let t0 = Instant::now();
     while stream.newest().is_none() {
         assert!(t0.elapsed() < Duration::from_secs(30), "no IMU reading: {stream:?}");
@@ -158,7 +131,7 @@ fn an_imu_at_rest_on_a_tilted_base_gives_the_orientation_paths_gravity() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let publisher = Publisher::start(&python, test, 6, f, false);
+    let publisher = publish_imu(&python, test, 6, f, false);
     let out = daemon.wait_with_output().unwrap();
     let sent = publisher.stop();
     let said = String::from_utf8_lossy(&out.stderr);

@@ -110,16 +110,22 @@ impl Drop for ScratchFile {
 
 /// The DDS domain of the test holding `slot`: every test that talks DDS holds its own slot
 /// (ros2_interop 0 and 1, sinks_alloc 2, ros2_base_pose 3, ros2_source_alloc 4,
-/// ros2_log_flood 5, ros2_base_imu 6 and 7), so the
+/// ros2_log_flood 5, ros2_base_imu 6 and 7, ros2_actuation 8), so the
 /// tests of this one process never share a domain; the process id keeps concurrent runs of
-/// the suite apart and the default domain 0 free. At most 232, ROS 2's largest.
+/// the suite apart (one of [`DDS_RUNS`]) and the default domain 0 free. At most 232, ROS 2's
+/// largest.
 pub fn dds_domain(slot: u16) -> u16 {
     assert!(slot < DDS_SLOTS, "DDS slot {slot}: only {DDS_SLOTS} are shared out");
-    100 + (std::process::id() % 16) as u16 * DDS_SLOTS + slot
+    100 + (std::process::id() % DDS_RUNS) as u16 * DDS_SLOTS + slot
 }
 
 /// How many DDS slots `dds_domain` shares out.
-const DDS_SLOTS: u16 = 8;
+const DDS_SLOTS: u16 = 9;
+
+/// How many concurrent runs of the suite `dds_domain` keeps apart (the largest domain,
+/// 100 + (DDS_RUNS - 1) * DDS_SLOTS + DDS_SLOTS - 1, within ROS 2's 232).
+const DDS_RUNS: u32 = 14;
+const _: () = assert!(100 + DDS_RUNS as u16 * DDS_SLOTS <= 233);
 
 /// A scratch folder in the temporary directory, `rodshape-{prefix}-{pid}`, created empty and
 /// removed when dropped; kept and named on stderr when the test is failing, to look at.

@@ -19,6 +19,12 @@ declared here as IDL structs with the type names ROS 2's DDS middlewares use.
         25 g, one in another frame, one stamped 1 s earlier, one whose
         linear_acceleration_covariance[0] is -1, and (from another participant) one cut
         after its header. Prints {"done": {kind: count}} at the end.
+    python cyclone_ros2.py publish_joint_state TOPIC RATE_HZ NAMES EFFORTS BAD WAIT_S
+        as publish_imu, sensor_msgs/JointState messages: the joints NAMES (comma-separated)
+        with the efforts EFFORTS (comma-separated), positions and no velocities; with
+        BAD = 1, after each good one six bad ones: the last joint missing, the effort one
+        short, the last effort NaN, the last effort -1, one stamped 1 s earlier, and (from
+        another participant) one cut after its header.
 
 The network comes from CYCLONEDDS_URI (the tests bind it to lo, multicast off, peer
 127.0.0.1), the domain from ROS_DOMAIN_ID.
@@ -120,6 +126,21 @@ class TransformStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TransformS
 @dataclass
 class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
     transforms: sequence[TransformStamped]
+
+
+@dataclass
+class JointState(IdlStruct, typename="sensor_msgs::msg::dds_::JointState_"):
+    header: Header
+    name: sequence[str]
+    position: sequence[float64]
+    velocity: sequence[float64]
+    effort: sequence[float64]
+
+
+@dataclass
+class CutJointState(IdlStruct, typename="sensor_msgs::msg::dds_::JointState_"):
+    """A malformed JointState: its header alone, under the JointState's type name."""
+    header: Header
 
 
 @dataclass
@@ -265,18 +286,55 @@ def imu(t, frame, f, covariance0=0.0):
 
 
 def publish_imu(topic, frame, rate, f, bad, wait):
+    nan = float("nan")
+
+    def messages(now):
+        yield "good", imu(now, frame, f)
+        if bad:
+            yield "nan", imu(now, frame, (f[0], nan, f[2]))
+            yield "25g", imu(now, frame, (0.0, 0.0, 25 * 9.80665))
+            yield "frame", imu(now, frame + "_other", f)
+            yield "went_back", imu(now - 1.0, frame, f)
+            yield "no_acceleration", imu(now, frame, f, covariance0=-1.0)
+
+    cut = (lambda now: CutImu(header=Header(stamp=stamp(now), frame_id=frame))) if bad else None
+    publish_until_closed(topic, Imu, CutImu, rate, messages, cut, wait)
+
+
+def publish_joint_state(topic, rate, names, efforts, bad, wait):
+    def joints(now, names, efforts):
+        return JointState(header=Header(stamp=stamp(now), frame_id=""), name=names,
+                          position=[0.0] * len(names), velocity=[], effort=efforts)
+
+    def messages(now):
+        yield "good", joints(now, names, efforts)
+        if bad:
+            yield "missing", joints(now, names[:-1], efforts[:-1])
+            yield "short", joints(now, names, efforts[:-1])
+            yield "nan", joints(now, names, efforts[:-1] + [float("nan")])
+            yield "negative", joints(now, names, efforts[:-1] + [-1.0])
+            yield "went_back", joints(now - 1.0, names, efforts)
+
+    cut = (lambda now: CutJointState(header=Header(stamp=stamp(now), frame_id=""))) if bad else None
+    publish_until_closed(topic, JointState, CutJointState, rate, messages, cut, wait)
+
+
+def publish_until_closed(topic, kind, cut_kind, rate, messages, cut, wait):
+    """Waits up to `wait` s for a subscriber, prints "matched", then writes the messages
+    of `messages(now)` at `rate` Hz (and, when `cut` is given, `cut(now)` from another
+    participant) until stdin closes; prints {"done": {kind: count}}."""
     import threading
 
     dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
     qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile,
               Policy.History.KeepLast(1000))
-    writer = DataWriter(dp, Topic(dp, dds_name(topic), Imu), qos=qos)
+    writer = DataWriter(dp, Topic(dp, dds_name(topic), kind), qos=qos)
     writers = [writer]
-    if bad:
+    if cut:
         # Another participant sends the malformed ones (one topic, one type per participant).
         dp_cut = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
-        cut = DataWriter(dp_cut, Topic(dp_cut, dds_name(topic), CutImu), qos=qos)
-        writers.append(cut)
+        cut_writer = DataWriter(dp_cut, Topic(dp_cut, dds_name(topic), cut_kind), qos=qos)
+        writers.append(cut_writer)
     deadline = time.monotonic() + wait
     while not all(w.get_matched_subscriptions() for w in writers):
         if time.monotonic() > deadline:
@@ -292,20 +350,11 @@ def publish_imu(topic, frame, rate, f, bad, wait):
     i = 0
     while not closed.is_set():
         now = time.time()
-        writer.write(imu(now, frame, f))
-        sent["good"] += 1
-        if bad:
-            nan = float("nan")
-            for kind, m in [
-                ("nan", imu(now, frame, (f[0], nan, f[2]))),
-                ("25g", imu(now, frame, (0.0, 0.0, 25 * 9.80665))),
-                ("frame", imu(now, frame + "_other", f)),
-                ("went_back", imu(now - 1.0, frame, f)),
-                ("no_acceleration", imu(now, frame, f, covariance0=-1.0)),
-            ]:
-                writer.write(m)
-                sent[kind] = sent.get(kind, 0) + 1
-            cut.write(CutImu(header=Header(stamp=stamp(now), frame_id=frame)))
+        for what, m in messages(now):
+            writer.write(m)
+            sent[what] = sent.get(what, 0) + 1
+        if cut:
+            cut_writer.write(cut(now))
             sent["cut"] = sent.get("cut", 0) + 1
         i += 1
         pause = start + i * period - time.monotonic()
@@ -324,5 +373,9 @@ if __name__ == "__main__":
         publish_imu(sys.argv[2], sys.argv[3], float(sys.argv[4]),
                     (float(sys.argv[5]), float(sys.argv[6]), float(sys.argv[7])),
                     sys.argv[8] == "1", float(sys.argv[9]))
+    elif mode == "publish_joint_state":
+        publish_joint_state(sys.argv[2], float(sys.argv[3]), sys.argv[4].split(","),
+                            [float(v) for v in sys.argv[5].split(",")], sys.argv[6] == "1",
+                            float(sys.argv[7]))
     else:
         sys.exit("unknown mode " + mode)

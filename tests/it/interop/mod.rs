@@ -3,9 +3,9 @@
 //! (target/interop-venv).
 #![allow(dead_code)]
 
-use std::io::Write;
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, Command, Stdio};
 
 /// The venv `.ci/run` creates when it is missing.
 pub const VENV: &str = "target/interop-venv";
@@ -81,7 +81,7 @@ pub fn cyclone_config(dir: &Path) -> String {
     format!("file://{}", path.display())
 }
 
-/// A ROS 2 domain for one test (`common::dds_domain`'s slot 0 or 1), as `ROS_DOMAIN_ID` takes it.
+/// A ROS 2 domain for one test (its `common::dds_domain` slot), as `ROS_DOMAIN_ID` takes it.
 pub fn domain(slot: u16) -> String {
     crate::common::dds_domain(slot).to_string()
 }
@@ -92,4 +92,39 @@ pub fn temp_dir(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
+}
+
+/// A publisher of cyclone_ros2.py (`publish_imu`, `publish_joint_state`) on the ROS 2
+/// domain of a test's slot, started once the reader exists: it has matched it.
+pub struct Publisher {
+    child: Child,
+    lines: std::io::Lines<BufReader<std::process::ChildStdout>>,
+}
+
+impl Publisher {
+    /// Runs cyclone_ros2.py with `args` (its mode first) on loopback, in the domain of
+    /// `slot`, and waits until it matched a subscriber.
+    pub fn start(python: &Path, test: &str, slot: u16, args: &[String]) -> Self {
+        let dir = temp_dir(test);
+        let mut child = Command::new(python)
+            .arg(script("cyclone_ros2.py"))
+            .args(args)
+            .env("CYCLONEDDS_URI", cyclone_config(&dir))
+            .env("ROS_DOMAIN_ID", domain(slot))
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+        assert_eq!(lines.next().unwrap().unwrap(), "\"matched\"");
+        Self { child, lines }
+    }
+
+    /// Stops publishing (its stdin closed); what it sent, by kind.
+    pub fn stop(mut self) -> serde_json::Value {
+        drop(self.child.stdin.take());
+        let last = self.lines.by_ref().map(|l| l.unwrap()).last().unwrap();
+        assert!(self.child.wait().unwrap().success());
+        serde_json::from_str::<serde_json::Value>(&last).unwrap()["done"].clone()
+    }
 }
