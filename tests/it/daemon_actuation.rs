@@ -258,18 +258,19 @@ fn actuation_is_refused_for_a_rod_without_actuators() {
         text.contains("--actuation: the rod file calib/example-rod.toml has no [[actuator]] tables"),
         "{text}"
     );
-    let out = rodshape()
-        .args([
-            "run",
-            "--rod",
-            "calib/tendon-rod.toml",
-            "--actuation",
-            "udp://localhost:9000",
-        ])
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && text.contains("is a name"), "{text}");
+    // Bad addresses and topics are refused before anything opens.
+    for (spec, says) in [
+        ("udp://localhost:9000", "is a name"),
+        ("ros2:/joint-states", "--actuation ros2:/joint-states"),
+        ("ros2:/joint-states", "letters, digits and _"),
+    ] {
+        let out = rodshape()
+            .args(["run", "--rod", "calib/tendon-rod.toml", "--actuation", spec])
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && text.contains(says), "{spec}: {text}");
+    }
 }
 
 /// This file's watch on the estimating thread of its run.
