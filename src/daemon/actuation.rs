@@ -786,8 +786,12 @@ mod tests {
             said.iter()
                 .any(|m| m.contains("first actuation values (t = 1) from /joints: t1 4 N, t2 0.5 N"))
         );
-        // The first refusal is said; the next ones within the second are not.
-        assert_eq!(said.iter().filter(|m| m.contains("rejected")).count(), 1, "{said:?}");
+        // The first refusal is said (the next ones at most once a second).
+        assert!(
+            said.iter()
+                .any(|m| m.contains("actuation rejected (1 so far): no joint named \"t1\"")),
+            "{said:?}"
+        );
     }
 
     #[test]

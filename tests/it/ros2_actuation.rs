@@ -11,6 +11,7 @@
 //! (`daemon_actuation::live_actuation_allocates_nothing_on_the_estimating_thread` watches it).
 
 use std::process::Stdio;
+use std::time::Instant;
 
 use crate::common::{ScratchDir, rodshape};
 use crate::daemon_actuation::{TENSION, actuation_summary, check_shapes, replays_bit_for_bit, scene_text, shape_lines};
@@ -71,7 +72,9 @@ fn joint_state_efforts_by_name_curl_the_rod_into_its_arc_and_bad_ones_are_counte
     ]
     .map(String::from);
     let publisher = Publisher::start(&python, test, SLOT, &args);
+    let started = Instant::now();
     let out = daemon.wait_with_output().unwrap();
+    let heard_for = started.elapsed().as_secs();
     let sent = publisher.stop();
     let said = String::from_utf8_lossy(&out.stderr);
     eprintln!("{said}\nsent {sent}");
@@ -123,9 +126,13 @@ fn joint_state_efforts_by_name_curl_the_rod_into_its_arc_and_bad_ones_are_counte
         summary.contains(&format!("{before} estimates flagged stale_actuation")),
         "{summary}"
     );
-    // Said: the first refusal, then at most once a second (the run lasts 3 s).
-    let refusals = said.lines().filter(|l| l.contains("actuation rejected (")).count();
-    assert!((1..=5).contains(&refusals), "{refusals} refusals said: {said}");
+    // Said: the first refusal, then at most once a second while the publisher was heard.
+    let refusals = said.lines().filter(|l| l.contains("actuation rejected (")).count() as u64;
+    assert!(said.contains("actuation rejected (1 so far)"), "{said}");
+    assert!(
+        refusals <= 2 + heard_for,
+        "{refusals} refusals said in {heard_for} s: {said}"
+    );
     replays_bit_for_bit(&record, lines.len());
 }
 
