@@ -57,6 +57,10 @@ pub mod flags {
     /// Sensor status bits not known here.
     pub const OTHER_STATUS: u32 = 1 << 12;
 
+    /// The flags a sensor's own status sets ([`super::status_flags`]); the others are the
+    /// estimate's and the live inputs'.
+    pub const SENSOR_STATUS: u32 =
+        APP_TOOK_TOO_LONG | OVERRANGE | INVALID_MEASUREMENTS | RAW_MEASUREMENTS | OTHER_STATUS;
     /// Names, in output order.
     pub const NAMES: [(u32, &str); 15] = [
         (DEADLINE_MISS, "deadline_miss"),

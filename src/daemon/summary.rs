@@ -131,17 +131,8 @@ impl Stages {
             self.max_tip_sigma = Some(self.max_tip_sigma.map_or(t.tip_sigma, |m| m.max(t.tip_sigma)));
         }
         use crate::output::flags;
-        // Sensor status only: the estimate's own flags are counted apart.
-        if t.flags
-            & !(flags::DEADLINE_MISS
-                | flags::CORRECTOR_RESIDUAL
-                | flags::UNRESOLVED
-                | flags::STRAIN_LIMIT
-                | flags::STALE_GRAVITY
-                | flags::ROTATING_BASE
-                | flags::UNOBSERVABLE)
-            != 0
-        {
+        // Sensor status only: the estimate's own flags and the live inputs' are counted apart.
+        if t.flags & flags::SENSOR_STATUS != 0 {
             self.total_flagged += 1;
         }
     }

@@ -194,6 +194,9 @@ fn live_tendon_tension_curls_the_rod_into_its_arc_and_replays_bit_for_bit() {
         summary.contains(&format!("{before} estimates flagged stale_actuation")),
         "{summary}"
     );
+    // Stale actuation is not the sensor's status (the simulated sensor's is always clean).
+    let by_status = crate::common::summary_number(&said, "flagged by sensor status: ");
+    assert_eq!(by_status, Some(0), "{said}");
     replays_bit_for_bit(&record, lines.len());
 }
 
