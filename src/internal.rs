@@ -149,7 +149,8 @@ pub fn internal_loads(
 /// from it) and each tendon's force `tau_i t_i` (N, base frame) in `tendons`, one row of
 /// `rod.actuators.len()` per point (zero for a chamber). The tangents are solved at each
 /// point as the schemes solve them (`passes::section`) on the shape's own frames.
-/// Allocates (its tables), for offline use (`rodshape shape --internal`).
+/// Allocates (its tables): for offline use (`rodshape shape --internal`); the daemon builds
+/// an [`ActuatedLoads`] once.
 pub fn actuated_internal_loads(
     rod: &Rod,
     wrench: &BaseWrench,
@@ -159,64 +160,106 @@ pub fn actuated_internal_loads(
     out: &mut [InternalLoad],
     tendons: &mut [DVec3],
 ) -> Result<(), InternalError> {
-    use crate::discrete::law::{Tables, Tendons};
-    use crate::discrete::{DiscreteActuation, DiscreteActuator};
-    internal_loads(rod, wrench, gravity, shape, out)?;
-    let points: Vec<f64> = out.iter().map(|l| l.arc_length).collect();
-    let count = rod.actuators.len();
-    if tendons.len() != points.len() * count {
-        return Err(InternalError::Size {
-            points: points.len(),
-            out: tendons.len() / count.max(1),
-        });
-    }
-    let max_extension = points
-        .iter()
-        .map(|s| rod.extension_compliance_at(*s).max_element())
-        .fold(0.0, f64::max);
-    let Some(act) = DiscreteActuation::build(rod, &points, 1.0, max_extension) else {
+    let Some(mut loads) = ActuatedLoads::new(rod, shape.positions.len()) else {
         return Err(crate::discrete::ActuationError::NoActuators { got: actuation.len() }.into());
     };
-    let (mut pulling, mut hat) = (Vec::new(), Vec::new());
-    act.fill(actuation, &mut pulling, &mut hat)?;
-    let radius = rod.section.and_then(|s| s.radius);
-    for (j, load) in out.iter_mut().enumerate() {
-        let s = load.arc_length;
-        let rot = shape.rotations[j];
-        let (comp, ext) = ([DVec3::ONE / rod.stiffness_at(s)], [rod.extension_compliance_at(s)]);
-        let own_hat = [rod.intrinsic_at(s)];
-        let law = Tables {
-            comp: &comp,
-            hat: if hat.is_empty() { &own_hat } else { &hat[j..=j] },
-            ext: if rod.has_extension() { &ext } else { &[] },
-            max_ext: ext[0].max_element(),
-            weight: None,
-            tendons: Some(Tendons {
-                list: &pulling,
-                per_length: 1.0,
-            }),
-        };
-        let (mu, nu) = (rot.transpose() * load.moment, rot.transpose() * load.force);
-        let (u, mu_b, pull) = crate::passes::section::<DVec3, _, false>(&law, 0, mu, nu);
-        let nu_b = nu - pull;
-        let v = DVec3::X + ext[0] * nu_b;
-        for (k, a) in act.actuators.iter().enumerate() {
-            tendons[j * count + k] = match a {
-                DiscreteActuator::Tendon(r) => rot * crate::passes::tendon_tangent(u, v, *r) * actuation[k],
-                DiscreteActuator::Chamber { .. } => DVec3::ZERO,
-            };
-        }
-        let k = rod.stiffness_at(s);
-        load.axial_strain = ext[0].x * nu_b.x;
-        let curvature = (mu_b.y / k.y).hypot(mu_b.z / k.z);
-        load.bending_strain = radius.map(|r| r * curvature);
-        load.surface_strain = load.bending_strain.map(|b| b + load.axial_strain.abs());
-        load.backbone = Some(Backbone {
-            force: rot * nu_b,
-            moment: rot * mu_b,
-        });
+    loads.compute(wrench, gravity, actuation, shape, out, tendons)
+}
+
+/// [`actuated_internal_loads`] for shapes of one point count, its tables built once:
+/// [`ActuatedLoads::compute`] allocates nothing (the daemon's `--internal` and strain limit
+/// on an actuated rod, one per configuration).
+#[derive(Clone, Debug)]
+pub struct ActuatedLoads {
+    rod: Rod,
+    act: crate::discrete::DiscreteActuation,
+    pulling: Vec<crate::discrete::law::Tendon>,
+    hat: Vec<DVec3>,
+}
+
+impl ActuatedLoads {
+    /// The actuators of `rod` at the `points` points of its shapes (equally spaced in arc
+    /// length, as the estimator's); `None` for a rod without actuators.
+    pub fn new(rod: &Rod, points: usize) -> Option<Self> {
+        let h = rod.length / points.saturating_sub(1).max(1) as f64;
+        let arcs: Vec<f64> = (0..points).map(|i| i as f64 * h).collect();
+        let max_extension = arcs
+            .iter()
+            .map(|s| rod.extension_compliance_at(*s).max_element())
+            .fold(0.0, f64::max);
+        let act = crate::discrete::DiscreteActuation::build(rod, &arcs, 1.0, max_extension)?;
+        Some(Self {
+            rod: rod.clone(),
+            pulling: Vec::with_capacity(act.actuators.len()),
+            hat: Vec::with_capacity(points),
+            act,
+        })
     }
-    Ok(())
+
+    /// [`actuated_internal_loads`] of the rod this was built for, on a shape of the point
+    /// count it was built for; without allocating.
+    pub fn compute(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: DVec3,
+        actuation: &[f64],
+        shape: &RodShape,
+        out: &mut [InternalLoad],
+        tendons: &mut [DVec3],
+    ) -> Result<(), InternalError> {
+        use crate::discrete::DiscreteActuator;
+        use crate::discrete::law::{Tables, Tendons};
+        let rod = &self.rod;
+        internal_loads(rod, wrench, gravity, shape, out)?;
+        let count = rod.actuators.len();
+        if out.len() != self.act.intrinsic.len() || tendons.len() != out.len() * count {
+            return Err(InternalError::Size {
+                points: out.len(),
+                out: tendons.len() / count.max(1),
+            });
+        }
+        let act = &self.act;
+        act.fill(actuation, &mut self.pulling, &mut self.hat)?;
+        let (pulling, hat) = (&self.pulling, &self.hat);
+        let radius = rod.section.and_then(|s| s.radius);
+        for (j, load) in out.iter_mut().enumerate() {
+            let s = load.arc_length;
+            let rot = shape.rotations[j];
+            let (comp, ext) = ([DVec3::ONE / rod.stiffness_at(s)], [rod.extension_compliance_at(s)]);
+            let own_hat = [rod.intrinsic_at(s)];
+            let law = Tables {
+                comp: &comp,
+                hat: if hat.is_empty() { &own_hat } else { &hat[j..=j] },
+                ext: if rod.has_extension() { &ext } else { &[] },
+                max_ext: ext[0].max_element(),
+                weight: None,
+                tendons: Some(Tendons {
+                    list: pulling,
+                    per_length: 1.0,
+                }),
+            };
+            let (mu, nu) = (rot.transpose() * load.moment, rot.transpose() * load.force);
+            let (u, mu_b, pull) = crate::passes::section::<DVec3, _, false>(&law, 0, mu, nu);
+            let nu_b = nu - pull;
+            let v = DVec3::X + ext[0] * nu_b;
+            for (k, a) in act.actuators.iter().enumerate() {
+                tendons[j * count + k] = match a {
+                    DiscreteActuator::Tendon(r) => rot * crate::passes::tendon_tangent(u, v, *r) * actuation[k],
+                    DiscreteActuator::Chamber { .. } => DVec3::ZERO,
+                };
+            }
+            let k = rod.stiffness_at(s);
+            load.axial_strain = ext[0].x * nu_b.x;
+            let curvature = (mu_b.y / k.y).hypot(mu_b.z / k.z);
+            load.bending_strain = radius.map(|r| r * curvature);
+            load.surface_strain = load.bending_strain.map(|b| b + load.axial_strain.abs());
+            load.backbone = Some(Backbone {
+                force: rot * nu_b,
+                moment: rot * mu_b,
+            });
+        }
+        Ok(())
+    }
 }
 
 /// Where a rod's surface strain goes past its `[section] max_strain`.

@@ -190,8 +190,13 @@ impl Replay<'_> {
         self.tally.computed += 1;
         let mut bits = estimate_flags(SensorStatus(sample.status), &est.diagnostics());
         let with_internal = recorded.is_some_and(|(_, r)| !r.internal.is_empty());
-        let (loads_ok, strain_flag) =
-            replay_internal_loads(&self.rod, &w, gravity, shape, &mut self.loads, with_internal);
+        let (loads_ok, strain_flag) = replay_internal_loads(
+            &self.rod,
+            (&w, gravity, actuation),
+            shape,
+            &mut self.loads,
+            with_internal,
+        );
         bits |= strain_flag;
         // The shape's own error, when the run published it: the same second grid, so the
         // same number, bit for bit (docs/daemon.md, "--error-estimate").
@@ -341,8 +346,7 @@ fn estimator_for<'e>(
 /// flag when they exceed the limit.
 fn replay_internal_loads(
     rod: &Rod,
-    w: &BaseWrench,
-    gravity: Option<glam::DVec3>,
+    (w, gravity, actuation): (&BaseWrench, Option<glam::DVec3>, &[f64]),
     shape: &rodshape::RodShape,
     loads: &mut Vec<rodshape::internal::InternalLoad>,
     published: bool,
@@ -350,9 +354,16 @@ fn replay_internal_loads(
     let mut loads_ok = false;
     let mut bits = 0;
     if rod.section.and_then(|s| s.max_strain).is_some() || published {
-        loads.resize(shape.positions.len(), Default::default());
+        let points = shape.positions.len();
+        loads.resize(points, Default::default());
         let g = gravity.unwrap_or(rod.default_gravity());
-        loads_ok = rodshape::internal::internal_loads(rod, w, g, shape, loads).is_ok();
+        loads_ok = if actuation.is_empty() {
+            rodshape::internal::internal_loads(rod, w, g, shape, loads).is_ok()
+        } else {
+            // As the daemon: the backbone's share under the recorded values.
+            let mut tendons = vec![glam::DVec3::ZERO; points * actuation.len()];
+            rodshape::internal::actuated_internal_loads(rod, w, g, actuation, shape, loads, &mut tendons).is_ok()
+        };
         if loads_ok
             && rod.section.and_then(|s| s.max_strain).is_some()
             && rodshape::internal::strain_excess(rod, loads).is_some()

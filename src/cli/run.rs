@@ -720,11 +720,6 @@ fn actuation_spec(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<ActuationS
     if args.dynamics || rod.dynamics().is_some() {
         return refuse("--dynamics or a rod file's [dynamics] (the moving estimate)");
     }
-    if args.internal || rod.section.and_then(|s| s.max_strain).is_some() {
-        return refuse(
-            "--internal or a [section] max_strain (the daemon's internal loads; `rodshape shape --internal --actuation` gives one sample's)",
-        );
-    }
     Ok(Some(spec))
 }
 

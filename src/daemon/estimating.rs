@@ -21,7 +21,7 @@ use super::summary::Timing;
 use super::{DaemonConfig, DaemonError, Event, Hooks, Shared, UncertaintyConfig};
 use crate::dynamics::ModalObserver;
 use crate::estimator::{ErrorEstimator, EstimateError, Estimator};
-use crate::internal::InternalLoad;
+use crate::internal::{ActuatedLoads, InternalLoad};
 use crate::output::{ShapeRecord, Uncertainty, estimate_flags, flags};
 use crate::rod::Rod;
 use crate::sensor::WrenchSample;
@@ -57,6 +57,30 @@ struct Loads {
     loads: Vec<InternalLoad>,
     strain_limit: bool,
     internal: bool,
+    /// An actuated rod's: the backbone's share of every configuration's shape (its strains
+    /// are the backbone's), built once; empty for a rod without actuators.
+    actuated: Vec<ActuatedLoads>,
+    /// Each tendon's force at every point (not published: the backbone's strains use them).
+    tendons: Vec<DVec3>,
+}
+
+impl Loads {
+    /// With a `[section] max_strain` or `--internal`: the buffers for the largest
+    /// configuration, and an actuated rod's tables for each of `shapes`.
+    fn new(rod: &Rod, config: &DaemonConfig, shapes: &[RodShape], max_points: usize) -> Option<Self> {
+        let strain_limit = rod.section.and_then(|s| s.max_strain).is_some();
+        (strain_limit || config.internal).then(|| Self {
+            rod: rod.clone(),
+            loads: vec![InternalLoad::default(); max_points],
+            strain_limit,
+            internal: config.internal,
+            actuated: shapes
+                .iter()
+                .filter_map(|s| ActuatedLoads::new(rod, s.positions.len()))
+                .collect(),
+            tendons: vec![DVec3::ZERO; max_points * rod.actuators.len()],
+        })
+    }
 }
 
 /// With `--error-estimate`: every configuration's second grid, and the target.
@@ -147,17 +171,11 @@ impl Estimating {
             .iter()
             .map(|m| Estimator::new(rod, m.scheme, m.segments))
             .collect::<Result<_, _>>()?;
-        let shapes = estimators.iter().map(Estimator::new_shape).collect();
+        let shapes: Vec<RodShape> = estimators.iter().map(Estimator::new_shape).collect();
         let max_points = max_segments(config) + 1;
         // The strain limit costs a pass over the points only when the rod file sets one, the
         // internal loads only when asked for (`internal`).
-        let strain_limit = rod.section.and_then(|s| s.max_strain).is_some();
-        let loads = (strain_limit || config.internal).then(|| Loads {
-            rod: rod.clone(),
-            loads: vec![InternalLoad::default(); max_points],
-            strain_limit,
-            internal: config.internal,
-        });
+        let loads = Loads::new(rod, config, &shapes, max_points);
         let moving = match config.dynamics || config.dynamic_error.is_some() {
             false => None,
             true => Some(Moving {
@@ -555,10 +573,20 @@ impl Estimating {
             return 0;
         };
         let shape = &self.shapes[ci];
-        let out = &mut l.loads[..shape.positions.len()];
+        let points = shape.positions.len();
+        let out = &mut l.loads[..points];
         let g = gravity.unwrap_or(l.rod.default_gravity());
         let mut bits = 0;
-        if crate::internal::internal_loads(&l.rod, &sample.wrench, g, shape, out).is_ok() {
+        // Live actuation: the backbone's share (the strains are the backbone's).
+        let computed = match l.actuated.get_mut(ci) {
+            Some(a) if self.actuators > 0 => {
+                let tendons = &mut l.tendons[..points * self.actuators];
+                let values = &self.actuation[..self.actuators];
+                a.compute(&sample.wrench, g, values, shape, out, tendons)
+            }
+            _ => crate::internal::internal_loads(&l.rod, &sample.wrench, g, shape, out),
+        };
+        if computed.is_ok() {
             if l.strain_limit && crate::internal::strain_excess(&l.rod, out).is_some() {
                 bits |= flags::STRAIN_LIMIT;
             }

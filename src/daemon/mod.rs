@@ -267,8 +267,8 @@ impl Daemon {
     }
 
     /// Live actuation needs a rod with the stream's actuators, and is not built yet with
-    /// the covariance, the moving estimate or the internal loads (theirs of an actuated rod
-    /// are computed off the estimating thread's fixed buffers: `rodshape shape --internal`).
+    /// the covariance or the moving estimate (the internal loads are the backbone's:
+    /// `internal::ActuatedLoads`).
     fn validate_actuation(&self, rod: &Rod, a: &actuation::ActuationStream) -> Result<(), DaemonError> {
         let refuse = |m: String| Err(DaemonError::Actuation(m));
         if rod.actuators.len() != a.actuators() {
@@ -284,13 +284,6 @@ impl Daemon {
         if self.config.dynamics || self.config.dynamic_error.is_some() {
             return refuse(
                 "with a rod file's [dynamics] (or --dynamics): the moving estimate of an actuated rod is not built yet"
-                    .into(),
-            );
-        }
-        if self.config.internal || rod.section.and_then(|s| s.max_strain).is_some() {
-            return refuse(
-                "with --internal or a [section] max_strain: the daemon's internal loads of an actuated rod are not built yet \
-                 (rodshape shape --internal --actuation gives them for one sample)"
                     .into(),
             );
         }

@@ -33,6 +33,8 @@ use watched_alloc::Watch;
 pub(crate) const LENGTH: f64 = 0.2;
 const OFFSET: f64 = 0.005;
 const EI: f64 = 0.14;
+/// The section's radius, m (calib/tendon-rod.toml).
+const RADIUS: f64 = 0.01;
 /// The first tendon's tension the tests send, N.
 pub(crate) const TENSION: f64 = 10.0;
 
@@ -94,6 +96,8 @@ fn run_and_actuate(dir: &ScratchDir, record: &Path, seconds: f64) -> String {
             // Staleness by age is not what these runs check (a loaded machine can hold the
             // sender past any bound): only "none yet" flags a sample here.
             .args(["--max-actuation-age-ms", "600000"])
+            // The backbone's loads in every line (the strains are the backbone's).
+            .arg("--internal")
             .arg("--publish")
             .arg(format!("udp://{}", published.local_addr().unwrap()))
             .arg("--record")
@@ -166,8 +170,29 @@ pub(crate) fn check_shapes(lines: &[Value]) -> (usize, usize) {
             }
             after += 1;
         }
+        check_internal(l, if after > 0 { TENSION * OFFSET / EI } else { 0.0 });
     }
     (before, after)
+}
+
+/// `--internal` on the actuated rod (when the line has them): the rod as a whole carries
+/// nothing (the sensor reads zero: the tendon's pull is internal), while its backbone bends
+/// with the arc's `curvature`, its surface strain `r k` at every point.
+fn check_internal(l: &Value, curvature: f64) {
+    let Some(internal) = l.get("internal") else {
+        return;
+    };
+    let internal = internal.as_array().unwrap();
+    assert_eq!(internal.len(), 33, "{l}");
+    for p in internal {
+        let total = json_vec3(&p["force"]).length() + json_vec3(&p["moment"]).length();
+        assert!(total < 1e-9, "the rod carries nothing: {p}");
+        let strain = p["bending_strain"].as_f64().unwrap();
+        assert!(
+            (strain - RADIUS * curvature).abs() < 1e-9 * RADIUS,
+            "bending strain {strain}: {p}"
+        );
+    }
 }
 
 #[test]
@@ -176,6 +201,10 @@ fn live_tendon_tension_curls_the_rod_into_its_arc_and_replays_bit_for_bit() {
     let record = dir.join("run.jsonl");
     let said = run_and_actuate(&dir, &record, 1.0);
     let lines = shape_lines(&record);
+    assert!(
+        lines.iter().all(|l| l.get("internal").is_some()),
+        "--internal in every line"
+    );
     let (before, after) = check_shapes(&lines);
     assert!(before >= 1 && after > 100, "{before} before, {after} after: {said}");
     // The summary counts the refusals by reason, and the stale estimates.
@@ -307,6 +336,8 @@ fn live_actuation_allocates_nothing_on_the_estimating_thread() {
     let config = DaemonConfig {
         duration: Some(Duration::from_secs(1)),
         error_estimate: Some(1e-3),
+        // The backbone's loads of the actuated rod, every sample.
+        internal: true,
         ..DaemonConfig::pinned(Scheme::Rk4, 16, 625_000.0)
     };
     let source = SimSource::new(scene, "tendon".into()).unwrap();
