@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
+use rodshape::scene::actuation::ActuationPublisher;
 use rodshape::scene::ati::AtiDevice;
 use rodshape::scene::pty::PtySimulator;
 use rodshape::scene::udp::UdpSimulator;
@@ -48,9 +49,15 @@ struct Args {
     #[arg(long)]
     seconds: Option<f64>,
     /// Write the truth of every sample (time, timestamp, sent, tip load, base wrench,
-    /// gravity in the base frame, shape points) to this CSV file.
+    /// gravity in the base frame, shape points, and with an `[actuation]` the values held)
+    /// to this CSV file.
     #[arg(long)]
     truth: Option<PathBuf>,
+    /// Bota and Robotiq: stream the scene's `[actuation]` setpoints to this loopback UDP
+    /// address, as `rodshape run --actuation udp://ADDR` reads them (`{"t": s, "values":
+    /// [...]}`, `t` on the sensor's clock).
+    #[arg(long, value_name = "IP:PORT")]
+    actuation_to: Option<std::net::SocketAddr>,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -74,13 +81,19 @@ fn main() -> std::process::ExitCode {
 /// and makes the exit code 1; it never stops the sensor).
 type TruthFile = Arc<Mutex<(std::io::BufWriter<std::fs::File>, Option<String>)>>;
 
-fn truth_sink(path: &PathBuf, segments: usize) -> anyhow::Result<(TruthSink, TruthFile)> {
+fn truth_sink(path: &PathBuf, scene: &Scene) -> anyhow::Result<(TruthSink, TruthFile)> {
     let file = std::fs::File::create(path).with_context(|| format!("cannot create truth file {}", path.display()))?;
     let out: TruthFile = Arc::new(Mutex::new((std::io::BufWriter::new(file), None)));
     let mut header =
         String::from("time_s,timestamp_us,sent,tip_fx,tip_fy,tip_fz,tip_mx,tip_my,tip_mz,fx,fy,fz,mx,my,mz,gx,gy,gz");
-    for i in 0..=segments {
+    for i in 0..=scene.segments {
         header.push_str(&format!(",x{i},y{i},z{i}"));
+    }
+    // The actuation values held, one column per actuator (by name), after the shape.
+    if scene.actuation.is_some() {
+        for i in 0..scene.rod.actuators.len() {
+            header.push_str(&format!(",{}", scene.rod.actuator_name(i)));
+        }
     }
     writeln!(out.lock().expect("fresh lock").0, "{header}")?;
     let file = Arc::clone(&out);
@@ -92,6 +105,9 @@ fn truth_sink(path: &PathBuf, segments: usize) -> anyhow::Result<(TruthSink, Tru
             }
             for p in &t.shape.positions {
                 line.push_str(&format!(",{:e},{:e},{:e}", p.x, p.y, p.z));
+            }
+            for v in t.actuation {
+                line.push_str(&format!(",{v:?}"));
             }
             // A failing side file must not stop the sensor; its first error is kept for the end.
             if let Ok(mut w) = out.lock()
@@ -121,19 +137,43 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     if scene.sensor.protocol == Protocol::Ati {
         scene.validate()?;
+        if args.actuation_to.is_some() {
+            anyhow::bail!(
+                "--actuation-to: streamed beside a Bota or Robotiq sensor only (an ATI scene's truth is actuated, \
+                 but its setpoints are not sent yet)"
+            );
+        }
         return run_ati(&args, scene);
     }
-    let segments = scene.segments;
+    let setpoints = match args.actuation_to {
+        None => None,
+        Some(to) => Some(ActuationPublisher::new(&scene, to).with_context(|| format!("--actuation-to {to}"))?),
+    };
     let protocol = scene.sensor.protocol;
-    let mut firmware = Firmware::new(scene)?;
     let mut truth_file = None;
-    if let Some(path) = &args.truth {
-        let (sink, file) = truth_sink(path, segments)?;
+    let truth = match &args.truth {
+        Some(path) => {
+            let (sink, file) = truth_sink(path, &scene)?;
+            truth_file = Some(file);
+            Some(sink)
+        }
+        None => None,
+    };
+    let mut firmware = Firmware::new(scene)?;
+    if let Some(sink) = truth {
         firmware.set_truth_sink(sink);
-        truth_file = Some(file);
     }
     let rate = 1.0 / firmware.sample_period();
-    let mut sim = PtySimulator::start(firmware)?;
+    if let Some(a) = &setpoints {
+        eprintln!(
+            "firmware-sim: actuation setpoints from udp {} to udp {} (rodshape: --actuation udp://{}?from={})",
+            a.local_addr()?,
+            args.actuation_to.expect("given"),
+            args.actuation_to.expect("given"),
+            a.local_addr()?
+        );
+    }
+    let mut sim = PtySimulator::start_with(firmware, setpoints)?;
     if let Some(link) = &args.link {
         sim = sim.with_symlink(link)?;
     }
@@ -169,6 +209,12 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     let s = sim.stop()?;
     let t = s.firmware.total();
+    if args.actuation_to.is_some() {
+        eprintln!(
+            "firmware-sim: {} actuation setpoints sent ({} refused by the system)",
+            s.setpoints.0, s.setpoints.1
+        );
+    }
     eprintln!(
         "firmware-sim: stopped: {} streams, {} frames generated ({} dropped, {} corrupted, {} garbage bytes), \
          {} bytes written, {} discarded",
@@ -204,11 +250,13 @@ fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
 
 /// The ATI Net F/T on UDP (RDT) and HTTP (`/netftapi2.xml`).
 fn run_ati(args: &Args, scene: Scene) -> anyhow::Result<()> {
-    let segments = scene.segments;
-    let mut device = AtiDevice::new(scene)?;
     let mut truth_file = None;
-    if let Some(path) = &args.truth {
-        let (sink, file) = truth_sink(path, segments)?;
+    let truth = match &args.truth {
+        Some(path) => Some(truth_sink(path, &scene)?),
+        None => None,
+    };
+    let mut device = AtiDevice::new(scene)?;
+    if let Some((sink, file)) = truth {
         device.set_truth_sink(sink);
         truth_file = Some(file);
     }

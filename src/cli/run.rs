@@ -320,22 +320,29 @@ impl SensorSpec {
     /// Opens the sensor, waiting up to `wait` for one that is not there yet (the same
     /// back-off as a reconnect), unless `stop` is set first.
     /// A simulated sensor also publishes its base orientations to `poses_to`'s address,
-    /// when given, which then hears only the simulator.
+    /// when given, which then hears only the simulator, and its actuation setpoints to
+    /// `actuation_to`'s.
     fn open(
         self,
         wait: Duration,
         stop: &AtomicBool,
         clock: Clock,
         poses_to: Option<(std::net::SocketAddr, &mut BasePoseStream)>,
+        actuation_to: Option<std::net::SocketAddr>,
     ) -> anyhow::Result<Box<dyn Source>> {
         Ok(match self {
             SensorSpec::Sim(scene, name) => {
-                let source = SimSource::new(*scene, name.clone()).with_context(|| {
+                let mut source = SimSource::new(*scene, name.clone()).with_context(|| {
                     format!(
                         "the simulator of scene {name} cannot make its own wrench (the scene's rod and load \
                          give it, no sensor's reading)"
                     )
                 })?;
+                if let Some(to) = actuation_to {
+                    let from;
+                    (source, from) = source.with_actuation(to)?;
+                    eprintln!("rodshape: the simulator sends its actuation setpoints to udp://{to} from {from}");
+                }
                 match poses_to {
                     Some((to, poses)) => {
                         let source = source.with_base_pose(to)?;
@@ -1056,9 +1063,22 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         (SensorSpec::Sim(scene, _), Some(p)) if scene.base_pose.is_some() => p.udp_address().map(|a| (a, p)),
         _ => None,
     };
+    // An actuated scene plays the actuators' controller too: it sends its setpoints to the
+    // daemon's actuation stream.
+    let actuation_to = match (&sensor, actuation.as_ref()) {
+        (SensorSpec::Sim(scene, _), Some(a)) if scene.actuation.is_some() => Some(a.udp_address()),
+        (SensorSpec::Sim(scene, name), None) if scene.actuation.is_some() => {
+            eprintln!(
+                "rodshape: note: scene {name} is actuated ([actuation]) but --actuation is not given: the \
+                 shapes are the passive rod's (--actuation udp://127.0.0.1:0 hears the simulator's setpoints)"
+            );
+            None
+        }
+        _ => None,
+    };
     let floor = measure_floor(&config, sensor.sample_period());
     say(&format!("opening the {}", sensor.describe()));
-    let source = sensor.open(wait_for_sensor, &stop, clock, poses_to)?;
+    let source = sensor.open(wait_for_sensor, &stop, clock, poses_to, actuation_to)?;
     let summary = daemon::Daemon::new(config)
         .with_sinks(sinks)
         .with_uncertainty(uncertainty)

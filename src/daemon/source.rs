@@ -312,6 +312,15 @@ impl SimSource {
         self.source.base_pose_sender()
     }
 
+    /// Also sends the scene's actuation setpoints (`[actuation]`) to `target` (a loopback
+    /// address), as `--actuation udp://` reads them ([`SimulatedSensor::with_actuation`]);
+    /// returns the address they are sent from.
+    pub fn with_actuation(mut self, target: std::net::SocketAddr) -> Result<(Self, std::net::SocketAddr), SceneError> {
+        self.source = self.source.with_actuation(target)?;
+        let from = self.source.actuation_sender()?;
+        Ok((self, from))
+    }
+
     /// The sample period a scene's sensor streams at, s.
     pub fn sample_period_of(scene: &Scene) -> f64 {
         scene.sensor.sample_period()

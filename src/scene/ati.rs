@@ -381,6 +381,7 @@ impl AtiDevice {
                 gravity,
                 wrench,
                 shape: self.solver.shape(),
+                actuation: self.solver.actuation(),
             });
         }
         if let Some(n) = &mut self.remaining {

@@ -109,6 +109,9 @@ pub struct Truth<'a> {
     pub wrench: BaseWrench,
     /// The true shape, base frame.
     pub shape: &'a crate::shape::RodShape,
+    /// The actuation values the truth was solved with, one per actuator of the rod
+    /// (the scene's `[actuation]` held at `time`; none without one).
+    pub actuation: &'a [f64],
 }
 
 /// Receives the [`Truth`] of every sample generated while streaming.
@@ -267,6 +270,11 @@ impl Firmware {
     /// The true shape of the last sample generated (base frame).
     pub fn last_shape(&self) -> &crate::shape::RodShape {
         self.solver.shape()
+    }
+
+    /// The actuation values of the last sample generated (none without an `[actuation]`).
+    pub fn last_actuation(&self) -> &[f64] {
+        self.solver.actuation()
     }
 
     /// Powers on at time `now` (s): Bota prints its boot text and, if the scene
@@ -467,6 +475,12 @@ impl Firmware {
             .is_none_or(|baud| crate::scene::check_link(len, period_s, baud).is_ok())
     }
 
+    /// The instant of the next sample the sensor makes, s (in the past while it does not
+    /// stream: the clock runs on at the next poll).
+    pub fn next_sample_time(&self) -> f64 {
+        self.sample_time(self.next_index)
+    }
+
     /// The time of the next thing the firmware will do by itself, s.
     pub fn next_deadline(&self) -> f64 {
         // A full chunk (`set_chunk`) makes no frame until the burst or the line drains it.
@@ -577,6 +591,7 @@ impl Firmware {
                 gravity,
                 wrench,
                 shape: self.solver.shape(),
+                actuation: self.solver.actuation(),
             });
         }
         if dropped {

@@ -8,6 +8,7 @@
 //! warm-started Newton steps around the estimator ([`solver::TipLoadSolver`]).
 //! Every sensor effect is off unless the scene file names it.
 
+pub mod actuation;
 pub mod ati;
 pub mod firmware;
 pub mod load;
@@ -15,6 +16,7 @@ pub mod moving;
 pub mod pose;
 #[cfg(feature = "serial")]
 pub mod pty;
+pub mod sender;
 pub mod solver;
 pub mod source;
 #[cfg(feature = "ati")]
@@ -392,6 +394,8 @@ struct SceneFile {
     #[serde(default)]
     dynamics: Option<SceneDynamics>,
     #[serde(default)]
+    actuation: Option<actuation::ActuationTable>,
+    #[serde(default)]
     effects: Effects,
 }
 
@@ -426,6 +430,10 @@ pub struct Scene {
     /// The rod moves (`[dynamics]`): its truth is a discrete Cosserat rod stepped in time
     /// ([`moving::MovingRod`]); `None`: at rest under each sample's load.
     pub dynamics: Option<SceneDynamics>,
+    /// The actuators' programs (`[actuation]`): the truth is the rod actuated with the values
+    /// held at each sample, and the simulator can stream them ([`actuation`]); `None`: the
+    /// passive rod.
+    pub actuation: Option<actuation::Actuation>,
     /// The sensor effects.
     pub effects: Effects,
     /// The files it was read from: the scene file, its rod file and its calibration
@@ -521,6 +529,7 @@ impl Scene {
             base_tilt: None,
             base_pose: None,
             dynamics: None,
+            actuation: None,
             effects,
         };
         Self::build(file, rod, Mounting::IDENTITY)
@@ -554,6 +563,9 @@ impl Scene {
     }
 
     fn build(file: SceneFile, mut rod: Rod, mounting: Mounting) -> Result<Self, SceneError> {
+        if file.actuation.is_some() {
+            not_moving_and_actuated(file.dynamics.is_some())?;
+        }
         if let Some(d) = &file.dynamics {
             rod = moving_rod(rod, d, None)?;
         }
@@ -580,6 +592,10 @@ impl Scene {
                     source,
                 })?;
         }
+        let actuation = file
+            .actuation
+            .map(|table| actuation::Actuation::from_table(table, &rod, file.sensor.sample_period()))
+            .transpose()?;
         let scene = Scene {
             rod,
             seed: file.seed,
@@ -591,6 +607,7 @@ impl Scene {
             base_tilt: file.base_tilt,
             base_pose: file.base_pose,
             dynamics: file.dynamics,
+            actuation,
             effects: file.effects,
             files: Vec::new(),
         };
@@ -611,6 +628,9 @@ impl Scene {
                 d.elements.to_string(),
                 &format!("must be {} to {}", crate::dynamics::MIN_ELEMENTS, moving::MAX_ELEMENTS),
             ));
+        }
+        if self.actuation.is_some() {
+            not_moving_and_actuated(self.dynamics.is_some())?;
         }
         self.validate_sensor()?;
         self.load.validate()?;
@@ -781,6 +801,18 @@ impl Scene {
         }
         Ok(())
     }
+}
+
+/// `[actuation]` with `[dynamics]`: refused.
+fn not_moving_and_actuated(moving: bool) -> Result<(), SceneError> {
+    if moving {
+        return Err(invalid(
+            "actuation",
+            "(with [dynamics])".into(),
+            "a moving rod is not actuated in the simulator: [actuation] plays on a rod at rest under each sample",
+        ));
+    }
+    Ok(())
 }
 
 /// The error of a scene's value out of its range: the key, the value, what was expected.

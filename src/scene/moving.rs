@@ -125,7 +125,8 @@ impl TrueRod {
     }
 
     /// The true base wrench of the sample at time `t` with tip load `(f_t, m_t)` and
-    /// `gravity` (the scene's programs at `t`).
+    /// `gravity` (the scene's programs at `t`), the rod actuated with the scene's values held
+    /// at `t` when it has an `[actuation]` ([`TrueRod::actuation`]).
     pub fn wrench_at(
         &mut self,
         scene: &Scene,
@@ -134,8 +135,24 @@ impl TrueRod {
         gravity: DVec3,
     ) -> Result<BaseWrench, EstimateError> {
         match self {
-            TrueRod::AtRest(solver) => solver.solve_with_gravity(f_t, m_t, gravity),
+            TrueRod::AtRest(solver) => match &scene.actuation {
+                None => solver.solve_with_gravity(f_t, m_t, gravity),
+                Some(a) => {
+                    let mut values = [0.0; crate::rod::MAX_ACTUATORS];
+                    solver.solve_actuated(f_t, m_t, gravity, a.held_at(t, &mut values))
+                }
+            },
+            // A moving scene has no `[actuation]` (`Scene::validate`).
             TrueRod::Moving(rod) => Ok(rod.at(scene, t)),
+        }
+    }
+
+    /// The actuation values the last sample's truth was solved with (none without an
+    /// `[actuation]`: the passive rod).
+    pub fn actuation(&self) -> &[f64] {
+        match self {
+            TrueRod::AtRest(solver) => solver.actuation(),
+            TrueRod::Moving(_) => &[],
         }
     }
 

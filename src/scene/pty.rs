@@ -17,6 +17,7 @@ use std::time::{Duration, Instant};
 use serialport::{SerialPort, TTYPort};
 
 use super::SceneError;
+use super::actuation::ActuationPublisher;
 use super::firmware::{Firmware, FirmwareStats};
 
 /// While this many bytes wait unread, new frames are not sent.
@@ -37,6 +38,8 @@ pub struct PtyStats {
     pub streaming: bool,
     /// Output produced but not yet written to the pty.
     pub pending_bytes: usize,
+    /// Actuation setpoints sent, and those the system refused (`start_with`).
+    pub setpoints: (u64, u64),
 }
 
 /// A firmware running on a pty, on its own thread. Stops when dropped.
@@ -56,6 +59,12 @@ fn pty_error(e: impl std::fmt::Display) -> SceneError {
 impl PtySimulator {
     /// Opens a pty pair and boots the firmware on it.
     pub fn start(firmware: Firmware) -> Result<Self, SceneError> {
+        Self::start_with(firmware, None)
+    }
+
+    /// [`PtySimulator::start`], the scene's actuation setpoints sent by `setpoints` on the
+    /// firmware's clock (each when due, before the frames of the same time).
+    pub fn start_with(firmware: Firmware, setpoints: Option<ActuationPublisher>) -> Result<Self, SceneError> {
         let (master, slave) = TTYPort::pair().map_err(pty_error)?;
         let slave_path = slave
             .name()
@@ -66,7 +75,7 @@ impl PtySimulator {
             let (stats, stop) = (Arc::clone(&stats), Arc::clone(&stop));
             std::thread::Builder::new()
                 .name("firmware-sim".into())
-                .spawn(move || run(firmware, master, slave, &stats, &stop))
+                .spawn(move || run(firmware, setpoints, master, slave, &stats, &stop))
                 .map_err(pty_error)?
         };
         Ok(Self {
@@ -135,6 +144,7 @@ impl Drop for PtySimulator {
 /// The firmware loop: read the host's bytes, advance the firmware, write its output.
 fn run(
     mut fw: Firmware,
+    mut setpoints: Option<ActuationPublisher>,
     mut master: TTYPort,
     slave: TTYPort,
     stats: &Mutex<PtyStats>,
@@ -150,7 +160,10 @@ fn run(
     fw.set_output_cap(Some(PENDING_CAP));
     fw.boot(0.0, &mut out);
     while !stop.load(Ordering::Relaxed) {
-        let wait = (fw.next_deadline() - secs()).clamp(0.0, MAX_WAIT.as_secs_f64());
+        let due = setpoints
+            .as_ref()
+            .map_or(f64::INFINITY, |a| a.next_send(fw.next_sample_time()));
+        let wait = (fw.next_deadline().min(due) - secs()).clamp(0.0, MAX_WAIT.as_secs_f64());
         master
             .set_timeout(Duration::from_secs_f64(wait).max(Duration::from_micros(50)))
             .map_err(pty_error)?;
@@ -159,7 +172,14 @@ fn run(
             Err(e) if matches!(e.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock) => {}
             Err(e) => return Err(pty_error(format!("reading the pty master: {e}"))),
         }
-        fw.poll(secs(), &mut out);
+        // A setpoint goes out after the frames of earlier instants (the previous setpoint's):
+        // those are written first, the setpoint at the next turn.
+        let now = secs();
+        let frames_until = match &mut setpoints {
+            Some(a) => a.publish_due(now, fw.next_sample_time()),
+            None => now,
+        };
+        fw.poll(frames_until, &mut out);
         // Published before the bytes go out, so a host that saw a reply sees the counts that led to it.
         *stats.lock().unwrap_or_else(|e| e.into_inner()) = PtyStats {
             firmware: fw.stats(),
@@ -167,6 +187,7 @@ fn run(
             bytes_discarded: discarded,
             streaming: fw.is_streaming(),
             pending_bytes: out.len(),
+            setpoints: setpoints.as_ref().map_or((0, 0), ActuationPublisher::counts),
         };
         if !out.is_empty() {
             master.set_timeout(Duration::ZERO).map_err(pty_error)?;

@@ -10,7 +10,7 @@
 use glam::{DMat3, DVec3};
 
 use crate::estimator::{EstimateError, Estimator};
-use crate::rod::Rod;
+use crate::rod::{MAX_ACTUATORS, Rod};
 use crate::scheme::Scheme;
 use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
@@ -39,6 +39,9 @@ pub struct TipLoadSolver {
     length: f64,
     warm: Option<DVec3>,
     residual: f64,
+    /// This sample's actuation values (the first `actuators`; none: the passive rod).
+    actuation: [f64; MAX_ACTUATORS],
+    actuators: usize,
 }
 
 impl TipLoadSolver {
@@ -57,12 +60,20 @@ impl TipLoadSolver {
             length: rod.length,
             warm: None,
             residual: 0.0,
+            actuation: [0.0; MAX_ACTUATORS],
+            actuators: 0,
         })
     }
 
     /// The shape of the last solved sample (base frame).
     pub fn shape(&self) -> &RodShape {
         &self.shape
+    }
+
+    /// The actuation values of the last solve (none for [`TipLoadSolver::solve`] and
+    /// [`TipLoadSolver::solve_with_gravity`]: the passive rod).
+    pub fn actuation(&self) -> &[f64] {
+        &self.actuation[..self.actuators]
     }
 
     /// The moment residual |r| (N·m) left by the last solve.
@@ -96,12 +107,15 @@ impl TipLoadSolver {
     ) -> Result<DVec3, EstimateError> {
         let w = BaseWrench::new(f_b, m);
         let out = if into_probe { &mut self.probe } else { &mut self.shape };
-        match self.density {
-            Some(_) => {
+        let gravity = self.density.map(|_| self.weight.map_or(DVec3::ZERO, |_| self.gravity));
+        match (gravity, self.actuators) {
+            (_, 1..) => {
+                let values = self.actuation;
                 self.estimator
-                    .estimate_with_gravity(&w, self.weight.map_or(DVec3::ZERO, |_| self.gravity), out)?
+                    .estimate_actuated(&w, gravity, &values[..self.actuators], out)?
             }
-            None => self.estimator.estimate(&w, out)?,
+            (Some(g), 0) => self.estimator.estimate_with_gravity(&w, g, out)?,
+            (None, 0) => self.estimator.estimate(&w, out)?,
         }
         let shape = if into_probe { &self.probe } else { &self.shape };
         let implied = m_t + shape.tip().cross(f_t) + self.weight_moment(shape);
@@ -117,6 +131,29 @@ impl TipLoadSolver {
     /// [`TipLoadSolver::solve`] with the rod's weight under `gravity` (m/s², base frame):
     /// a base that turns relative to the world. Without a mass the gravity is ignored.
     pub fn solve_with_gravity(&mut self, f_t: DVec3, m_t: DVec3, gravity: DVec3) -> Result<BaseWrench, EstimateError> {
+        self.solve_actuated(f_t, m_t, gravity, &[])
+    }
+
+    /// [`TipLoadSolver::solve_with_gravity`] with the rod's actuators at `values` (one per
+    /// `[[actuator]]`, file order; none: the passive rod): the sensor carries the external
+    /// loads only, the actuation bends the rod between them (docs/MODEL.md, "Tendons and
+    /// chambers"), so the tip the load acts at is the actuated rod's.
+    pub fn solve_actuated(
+        &mut self,
+        f_t: DVec3,
+        m_t: DVec3,
+        gravity: DVec3,
+        values: &[f64],
+    ) -> Result<BaseWrench, EstimateError> {
+        if values.len() > MAX_ACTUATORS {
+            return Err(crate::estimator::ActuationError::Count {
+                expected: self.estimator.actuators(),
+                got: values.len(),
+            }
+            .into());
+        }
+        self.actuation[..values.len()].copy_from_slice(values);
+        self.actuators = values.len();
         if !gravity.is_finite() {
             return Err(EstimateError::NonFiniteGravity {
                 gravity: gravity.to_array(),

@@ -10,7 +10,9 @@ use std::time::{Duration, Instant};
 use crossbeam_queue::ArrayQueue;
 use glam::DVec3;
 
+use super::actuation::ActuationPublisher;
 use super::firmware::{Firmware, FirmwareStats, Truth, TruthSink};
+use super::sender::LoopbackSender;
 use super::{Scene, SceneError};
 use crate::sensor::bota::BotaCommand;
 use crate::sensor::mounting::Mounting;
@@ -54,6 +56,8 @@ pub struct SimulatedSensor {
     pending: VecDeque<WrenchSample>,
     /// The base orientations it publishes (`[base_pose]`), when asked to.
     poses: Option<PosePublisher>,
+    /// The actuation setpoints it publishes (`[actuation]`), when asked to.
+    setpoints: Option<ActuationPublisher>,
 }
 
 /// The base orientations of a scene sent as UDP datagrams (`--base-pose`'s format) to one
@@ -61,30 +65,15 @@ pub struct SimulatedSensor {
 #[derive(Debug)]
 struct PosePublisher {
     schedule: super::pose::PoseSchedule,
-    socket: std::net::UdpSocket,
-    target: std::net::SocketAddr,
-    line: String,
-    sent: u64,
-    failed: u64,
+    sender: LoopbackSender,
 }
 
 impl PosePublisher {
     fn publish_due(&mut self, now: f64) {
-        let Self {
-            schedule,
-            socket,
-            target,
-            line,
-            sent,
-            failed,
-        } = self;
+        let Self { schedule, sender } = self;
         schedule.poll(now, |t, q| {
-            super::pose::datagram(line, t, q);
-            // Nobody listening (yet) is not the simulator's fault: counted.
-            match socket.send_to(line.as_bytes(), *target) {
-                Ok(_) => *sent += 1,
-                Err(_) => *failed += 1,
-            }
+            super::pose::datagram(&mut sender.line, t, q);
+            sender.send_line();
         });
     }
 }
@@ -135,6 +124,7 @@ impl SimulatedSensor {
             batch_truth: Vec::with_capacity(MAX_BATCH),
             pending: VecDeque::with_capacity(MAX_BATCH),
             poses: None,
+            setpoints: None,
         })
     }
 
@@ -146,31 +136,9 @@ impl SimulatedSensor {
         let scene = self.firmware.scene();
         let table = scene.base_pose.unwrap_or_default();
         let schedule = super::pose::PoseSchedule::new(scene, table, self.firmware.sample_period())?;
-        if !target.ip().is_loopback() {
-            return Err(SceneError::Invalid {
-                key: "base_pose".into(),
-                value: target.to_string(),
-                expected: "the simulated base poses go to a loopback address only".into(),
-            });
-        }
-        let io = |e: std::io::Error| SceneError::Io {
-            what: "base-pose socket",
-            path: target.to_string(),
-            message: e.to_string(),
-        };
-        let bind: std::net::SocketAddr = if target.is_ipv4() {
-            "127.0.0.1:0".parse().expect("an address")
-        } else {
-            "[::1]:0".parse().expect("an address")
-        };
-        let socket = std::net::UdpSocket::bind(bind).map_err(io)?;
         self.poses = Some(PosePublisher {
             schedule,
-            socket,
-            target,
-            line: String::with_capacity(256),
-            sent: 0,
-            failed: 0,
+            sender: LoopbackSender::bind(target, "base_pose", "base-pose socket")?,
         });
         Ok(self)
     }
@@ -182,21 +150,51 @@ impl SimulatedSensor {
             value: "none".into(),
             expected: "a simulator publishing its base poses (with_base_pose)".into(),
         })?;
-        p.socket.local_addr().map_err(|e| SceneError::Io {
+        p.sender.local_addr().map_err(|e| SceneError::Io {
             what: "base-pose socket",
-            path: p.target.to_string(),
+            path: p.sender.target().to_string(),
             message: e.to_string(),
         })
     }
 
     /// Base orientations sent and those the system refused (`with_base_pose`).
     pub fn base_poses_sent(&self) -> (u64, u64) {
-        self.poses.as_ref().map_or((0, 0), |p| (p.sent, p.failed))
+        self.poses.as_ref().map_or((0, 0), |p| p.sender.counts())
     }
 
-    /// When the next base orientation is due, s (infinite without a pose stream).
+    /// Also sends the scene's actuation setpoints (its `[actuation]`) as JSON datagrams to
+    /// `target`, a loopback address (what `rodshape run --actuation udp://...` reads), each
+    /// `lead_ms` before its instant on the simulator's clock.
+    pub fn with_actuation(mut self, target: std::net::SocketAddr) -> Result<Self, SceneError> {
+        self.setpoints = Some(ActuationPublisher::new(self.firmware.scene(), target)?);
+        Ok(self)
+    }
+
+    /// The address the actuation setpoints are sent from (`with_actuation`).
+    pub fn actuation_sender(&self) -> Result<std::net::SocketAddr, SceneError> {
+        let a = self.setpoints.as_ref().ok_or_else(|| SceneError::Invalid {
+            key: "actuation".into(),
+            value: "none".into(),
+            expected: "a simulator sending its actuation setpoints (with_actuation)".into(),
+        })?;
+        a.local_addr()
+    }
+
+    /// Actuation setpoints sent and those the system refused (`with_actuation`).
+    pub fn setpoints_sent(&self) -> (u64, u64) {
+        self.setpoints.as_ref().map_or((0, 0), ActuationPublisher::counts)
+    }
+
+    /// When the next base orientation or actuation setpoint is due, s (infinite without
+    /// those streams).
     fn next_pose_due(&self) -> f64 {
-        self.poses.as_ref().map_or(f64::INFINITY, |p| p.schedule.next_due())
+        let poses = self.poses.as_ref().map_or(f64::INFINITY, |p| p.schedule.next_due());
+        let next_sample = self.firmware.next_sample_time();
+        poses.min(
+            self.setpoints
+                .as_ref()
+                .map_or(f64::INFINITY, |a| a.next_send(next_sample)),
+        )
     }
 
     /// Advances the firmware until at least one frame is decoded (real time: sleeping
@@ -232,12 +230,18 @@ impl SimulatedSensor {
                     self.clock = self.clock.max(self.firmware.next_deadline().min(self.next_pose_due()))
                 }
             }
-            // The base orientations due go out before the frames of the same time.
+            // The base orientations and setpoints due go out before the frames of the same
+            // time; a setpoint after the frames of earlier instants (the previous setpoint's:
+            // handed on first, and estimated before the next poll).
             if let Some(p) = &mut self.poses {
                 p.publish_due(self.clock);
             }
+            let frames_until = match &mut self.setpoints {
+                Some(a) => a.publish_due(self.clock, self.firmware.next_sample_time()),
+                None => self.clock,
+            };
             self.bytes.clear();
-            self.firmware.poll(self.clock, &mut self.bytes);
+            self.firmware.poll(frames_until, &mut self.bytes);
             let read_time = Instant::now();
             for &b in &self.bytes {
                 let Some(frame) = self.decoder.push(b) else {

@@ -73,6 +73,7 @@ mod daemon_gravity;
 mod daemon_pty;
 mod daemon_uncertainty;
 mod scene_tilt;
+mod sim_actuation;
 mod systemd_notify;
 
 // Sensors: the codecs and readers over real sockets and pseudo-terminals.
