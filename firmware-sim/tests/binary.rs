@@ -126,3 +126,71 @@ fn a_non_finite_duration_is_refused_and_a_lost_truth_file_fails_the_run() {
         "{err}"
     );
 }
+
+/// `--actuation-to`: the scene's setpoints on their own socket, each the datagram
+/// `rodshape run --actuation udp://` reads, `t` on the sensor's clock; the truth file says
+/// the values held per sample; refused for a scene without `[actuation]` and for a
+/// non-loopback address.
+#[test]
+fn streams_an_actuated_scenes_setpoints_and_writes_their_truth() {
+    let dir = std::env::temp_dir().join(format!("firmware-sim-actuation-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let truth = dir.join("truth.csv");
+    let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../calib/scenes");
+    let listener = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    listener.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    let to = listener.local_addr().unwrap();
+    let status = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .arg("--scene")
+        .arg(scenes.join("tendon-sine.toml"))
+        .arg("--actuation-to")
+        .arg(to.to_string())
+        .arg("--truth")
+        .arg(&truth)
+        .args(["--seconds", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let scene = rodshape::scene::Scene::from_file(&scenes.join("tendon-sine.toml")).unwrap();
+    let actuators = rodshape::daemon::actuation::Actuators::of(&scene.rod);
+    let actuation = scene.actuation.unwrap();
+    let mut buf = [0u8; 4096];
+    let mut held = [0.0; rodshape::rod::MAX_ACTUATORS];
+    listener.set_nonblocking(true).unwrap();
+    let mut k = 0;
+    while let Ok((n, _)) = listener.recv_from(&mut buf) {
+        // The daemon's own parser; setpoint k at k / 100 s, its values the programs' there, exactly.
+        let (t, values) = rodshape::daemon::actuation::parse_datagram(&buf[..n], &actuators).unwrap();
+        assert_eq!(t, actuation.instant(k));
+        assert_eq!(values, actuation.setpoint(k, &mut held), "at {t}");
+        k += 1;
+    }
+    assert!(k >= 90, "{k} setpoints in 1 s at 100 Hz");
+    let text = std::fs::read_to_string(&truth).unwrap();
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().ends_with(",z32,t_y,t_z,tip_chamber"));
+    for row in lines {
+        let cells: Vec<f64> = row.split(',').map(|c| c.parse().unwrap()).collect();
+        assert_eq!(cells.len(), 18 + 33 * 3 + 3);
+        assert_eq!(cells[18 + 33 * 3..], *actuation.held_at(cells[0], &mut held), "{row}");
+    }
+    for (scene, to, says) in [
+        ("bota-sine.toml", "127.0.0.1:9", "[actuation]"),
+        ("tendon-sine.toml", "192.0.2.1:9", "loopback"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+            .arg("--scene")
+            .arg(scenes.join(scene))
+            .args(["--actuation-to", to, "--seconds", "1"])
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && text.contains("--actuation-to") && text.contains(says),
+            "{text}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
