@@ -1070,7 +1070,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     // An actuated scene plays the actuators' controller too: it sends its setpoints to the
     // daemon's actuation stream.
     let actuation_to = match (&sensor, actuation.as_ref()) {
-        (SensorSpec::Sim(scene, _), Some(a)) if scene.actuation.is_some() => Some(a.udp_address()),
+        (SensorSpec::Sim(scene, name), Some(a)) if scene.actuation.is_some() => {
+            if a.udp_address().is_none() {
+                eprintln!(
+                    "rodshape: note: scene {name} sends its actuators' setpoints over UDP only: with --actuation \
+                     ros2: the shapes use the topic's values, not the scene's"
+                );
+            }
+            a.udp_address()
+        }
         (SensorSpec::Sim(scene, name), None) if scene.actuation.is_some() => {
             eprintln!(
                 "rodshape: note: scene {name} is actuated ([actuation]) but --actuation is not given: the \

@@ -250,7 +250,7 @@ fn the_in_process_actuated_scene_allocates_nothing_on_the_estimating_thread() {
     let stream = ActuationStream::udp(ActuationSpec::parse("udp://127.0.0.1:0").unwrap(), &rod).unwrap();
     let (source, _) = SimSource::new(scene, "tendon-sine".into())
         .unwrap()
-        .with_actuation(stream.udp_address())
+        .with_actuation(stream.udp_address().unwrap())
         .unwrap();
     let config = DaemonConfig {
         duration: Some(Duration::from_secs(1)),
