@@ -1067,27 +1067,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         (SensorSpec::Sim(scene, _), Some(p)) if scene.base_pose.is_some() => p.udp_address().map(|a| (a, p)),
         _ => None,
     };
-    // An actuated scene plays the actuators' controller too: it sends its setpoints to the
-    // daemon's actuation stream.
-    let actuation_to = match (&sensor, actuation.as_ref()) {
-        (SensorSpec::Sim(scene, name), Some(a)) if scene.actuation.is_some() => {
-            if a.udp_address().is_none() {
-                eprintln!(
-                    "rodshape: note: scene {name} sends its actuators' setpoints over UDP only: with --actuation \
-                     ros2: the shapes use the topic's values, not the scene's"
-                );
-            }
-            a.udp_address()
-        }
-        (SensorSpec::Sim(scene, name), None) if scene.actuation.is_some() => {
-            eprintln!(
-                "rodshape: note: scene {name} is actuated ([actuation]) but --actuation is not given: the \
-                 shapes are the passive rod's (--actuation udp://127.0.0.1:0 hears the simulator's setpoints)"
-            );
-            None
-        }
-        _ => None,
-    };
+    let actuation_to = simulator_actuation_to(&sensor, actuation.as_ref());
     let floor = measure_floor(&config, sensor.sample_period());
     say(&format!("opening the {}", sensor.describe()));
     let source = sensor.open(wait_for_sensor, &stop, clock, poses_to, actuation_to)?;
@@ -1108,6 +1088,30 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     eprintln!("{summary}");
     ending(&args, &summary)
+}
+
+/// An actuated scene plays the actuators' controller too: where its setpoints go (the
+/// daemon's UDP actuation stream), said when they go nowhere.
+fn simulator_actuation_to(sensor: &SensorSpec, actuation: Option<&ActuationStream>) -> Option<std::net::SocketAddr> {
+    match (sensor, actuation) {
+        (SensorSpec::Sim(scene, name), Some(a)) if scene.actuation.is_some() => {
+            if a.udp_address().is_none() {
+                eprintln!(
+                    "rodshape: note: scene {name} sends its actuators' setpoints over UDP only: with --actuation \
+                     ros2: the shapes use the topic's values, not the scene's"
+                );
+            }
+            a.udp_address()
+        }
+        (SensorSpec::Sim(scene, name), None) if scene.actuation.is_some() => {
+            eprintln!(
+                "rodshape: note: scene {name} is actuated ([actuation]) but --actuation is not given: the \
+                 shapes are the passive rod's (--actuation udp://127.0.0.1:0 hears the simulator's setpoints)"
+            );
+            None
+        }
+        _ => None,
+    }
 }
 
 /// The machine's wake-up floor, measured before the sensor is opened (`wakeup::floor`:
