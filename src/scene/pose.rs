@@ -12,7 +12,7 @@ use serde::Deserialize;
 use super::{Scene, SceneError};
 
 /// `[base_pose]`: the scene publishes its base orientation (`rodshape run --sensor sim:`
-/// with `--base-pose udp://...` sends it there; firmware-sim to its `--base-pose`).
+/// with `--base-pose udp://...` sends it there; firmware-sim does not send base poses yet).
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BasePoseTable {
