@@ -164,12 +164,10 @@ fn run(args: Args) -> anyhow::Result<()> {
         firmware.set_truth_sink(sink);
     }
     let rate = 1.0 / firmware.sample_period();
-    if let Some(a) = &setpoints {
+    if let (Some(a), Some(to)) = (&setpoints, args.actuation_to) {
         eprintln!(
-            "firmware-sim: actuation setpoints from udp {} to udp {} (rodshape: --actuation udp://{}?from={})",
+            "firmware-sim: actuation setpoints from udp {} to udp {to} (rodshape: --actuation udp://{to}?from={})",
             a.local_addr()?,
-            args.actuation_to.expect("given"),
-            args.actuation_to.expect("given"),
             a.local_addr()?
         );
     }
