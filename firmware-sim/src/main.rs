@@ -53,9 +53,9 @@ struct Args {
     /// to this CSV file.
     #[arg(long)]
     truth: Option<PathBuf>,
-    /// Bota and Robotiq: stream the scene's `[actuation]` setpoints to this loopback UDP
-    /// address, as `rodshape run --actuation udp://ADDR` reads them (`{"t": s, "values":
-    /// [...]}`, `t` on the sensor's clock).
+    /// Stream the scene's `[actuation]` setpoints to this loopback UDP address, as
+    /// `rodshape run --actuation udp://ADDR` reads them (`{"t": s, "values": [...]}`, `t` on
+    /// the sensor's clock; an ATI device's while it streams).
     #[arg(long, value_name = "IP:PORT")]
     actuation_to: Option<std::net::SocketAddr>,
 }
@@ -137,18 +137,9 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     if scene.sensor.protocol == Protocol::Ati {
         scene.validate()?;
-        if args.actuation_to.is_some() {
-            anyhow::bail!(
-                "--actuation-to: streamed beside a Bota or Robotiq sensor only (an ATI scene's truth is actuated, \
-                 but its setpoints are not sent yet)"
-            );
-        }
         return run_ati(&args, scene);
     }
-    let setpoints = match args.actuation_to {
-        None => None,
-        Some(to) => Some(ActuationPublisher::new(&scene, to).with_context(|| format!("--actuation-to {to}"))?),
-    };
+    let setpoints = setpoints(&args, &scene)?;
     let protocol = scene.sensor.protocol;
     let mut truth_file = None;
     let truth = match &args.truth {
@@ -164,13 +155,6 @@ fn run(args: Args) -> anyhow::Result<()> {
         firmware.set_truth_sink(sink);
     }
     let rate = 1.0 / firmware.sample_period();
-    if let (Some(a), Some(to)) = (&setpoints, args.actuation_to) {
-        eprintln!(
-            "firmware-sim: actuation setpoints from udp {} to udp {to} (rodshape: --actuation udp://{to}?from={})",
-            a.local_addr()?,
-            a.local_addr()?
-        );
-    }
     let mut sim = PtySimulator::start_with(firmware, setpoints)?;
     if let Some(link) = &args.link {
         sim = sim.with_symlink(link)?;
@@ -247,12 +231,27 @@ fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
 }
 
 /// The ATI Net F/T on UDP (RDT) and HTTP (`/netftapi2.xml`).
+/// `--actuation-to`: the scene's setpoints sent there (said on stderr), for the pty runner
+/// and the ATI one alike.
+fn setpoints(args: &Args, scene: &Scene) -> anyhow::Result<Option<ActuationPublisher>> {
+    let Some(to) = args.actuation_to else {
+        return Ok(None);
+    };
+    let a = ActuationPublisher::new(scene, to).with_context(|| format!("--actuation-to {to}"))?;
+    let from = a.local_addr()?;
+    eprintln!(
+        "firmware-sim: actuation setpoints from udp {from} to udp {to} (rodshape: --actuation udp://{to}?from={from})"
+    );
+    Ok(Some(a))
+}
+
 fn run_ati(args: &Args, scene: Scene) -> anyhow::Result<()> {
     let mut truth_file = None;
     let truth = match &args.truth {
         Some(path) => Some(truth_sink(path, &scene)?),
         None => None,
     };
+    let setpoints = setpoints(args, &scene)?;
     let mut device = AtiDevice::new(scene)?;
     if let Some((sink, file)) = truth {
         device.set_truth_sink(sink);
@@ -260,7 +259,7 @@ fn run_ati(args: &Args, scene: Scene) -> anyhow::Result<()> {
     }
     let rate = 1.0 / device.sample_period();
     let http = args.http.unwrap_or(std::net::SocketAddr::new(args.listen.ip(), 0));
-    let sim = UdpSimulator::start(device, args.listen, Some(http))?;
+    let sim = UdpSimulator::start_with(device, args.listen, Some(http), setpoints)?;
     let http = sim.http_addr().expect("asked for");
     println!("{}", sim.udp_addr());
     println!("{http}");
@@ -291,6 +290,12 @@ fn run_ati(args: &Args, scene: Scene) -> anyhow::Result<()> {
     }
     let s = sim.stop()?;
     let d = s.device;
+    if args.actuation_to.is_some() {
+        eprintln!(
+            "firmware-sim: {} actuation setpoints sent ({} refused by the system)",
+            s.setpoints.0, s.setpoints.1
+        );
+    }
     eprintln!(
         "firmware-sim: stopped: {} starts, {} records generated ({} sent in {} datagrams, {} dropped, \
          {} saturated), {} garbage datagrams, {} reboots, {} datagrams not taken by the socket, \

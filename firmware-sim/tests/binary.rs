@@ -194,3 +194,61 @@ fn streams_an_actuated_scenes_setpoints_and_writes_their_truth() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--actuation-to` beside an ATI device: while a reader streams, the scene's setpoints go
+/// out in order, each exactly the program's (the daemon's own parser reads them).
+#[test]
+fn an_ati_device_streams_an_actuated_scenes_setpoints() {
+    use rodshape::sensor::netft::{NetFtConfig, NetFtReader};
+    let dir = std::env::temp_dir().join(format!("firmware-sim-ati-actuation-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../calib/scenes");
+    let text = std::fs::read_to_string(scenes.join("tendon-sine.toml"))
+        .unwrap()
+        .replace(
+            "rod = \"../tendon-rod.toml\"",
+            &format!("rod = {:?}", scenes.join("../tendon-rod.toml")),
+        )
+        .replace("protocol = \"bota\"\nsinc = 64", "protocol = \"ati\"\nrate_hz = 1000.0");
+    let scene_file = dir.join("tendon-ati.toml");
+    std::fs::write(&scene_file, &text).unwrap();
+    let listener = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .arg("--scene")
+        .arg(&scene_file)
+        .args(["--listen", "127.0.0.1:0", "--seconds", "3"])
+        .arg("--actuation-to")
+        .arg(listener.local_addr().unwrap().to_string())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let (mut udp, mut http) = (String::new(), String::new());
+    out.read_line(&mut udp).unwrap();
+    out.read_line(&mut http).unwrap();
+    let http: std::net::SocketAddr = http.trim().parse().unwrap();
+    let spec = format!("{},http={}", udp.trim(), http.port());
+    let mut reader = NetFtReader::open(NetFtConfig::from_spec(&spec).unwrap()).unwrap();
+    let mut samples = Vec::with_capacity(4096);
+    while samples.len() < 1000 {
+        reader.poll(Duration::from_secs(1), &mut samples).unwrap();
+    }
+    reader.close().unwrap();
+    assert!(child.wait().unwrap().success());
+    let scene = rodshape::scene::Scene::from_file(&scene_file).unwrap();
+    let actuators = rodshape::daemon::actuation::Actuators::of(&scene.rod);
+    let actuation = scene.actuation.unwrap();
+    let (mut buf, mut held) = ([0u8; 4096], [0.0; rodshape::rod::MAX_ACTUATORS]);
+    listener.set_nonblocking(true).unwrap();
+    let mut k = 0;
+    while let Ok((n, _)) = listener.recv_from(&mut buf) {
+        let (t, values) = rodshape::daemon::actuation::parse_datagram(&buf[..n], &actuators).unwrap();
+        assert_eq!(t, actuation.instant(k));
+        assert_eq!(values, actuation.setpoint(k, &mut held), "at {t}");
+        k += 1;
+    }
+    // A second of records streamed at 1 kHz: at least its 100 setpoints.
+    assert!(k >= 90, "{k} setpoints");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

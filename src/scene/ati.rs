@@ -216,6 +216,12 @@ impl AtiDevice {
         }
     }
 
+    /// The instant of the next record the device numbers, s (in the past while it does not
+    /// stream: the clock runs on when it starts).
+    pub fn next_sample_time(&self) -> f64 {
+        self.sample_time(self.next_index)
+    }
+
     /// The time of the next thing the device will do by itself, s.
     pub fn next_deadline(&self) -> f64 {
         let mut t = f64::INFINITY;

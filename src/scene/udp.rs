@@ -13,6 +13,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use super::SceneError;
+use super::actuation::ActuationPublisher;
 use super::ati::{AtiDevice, AtiStats};
 use crate::sensor::ati::{MAX_DATAGRAM, Request};
 use crate::sensor::netft::CONFIG_PATH;
@@ -37,6 +38,8 @@ pub struct UdpStats {
     pub streaming: bool,
     /// HTTP requests answered.
     pub http_requests: u64,
+    /// Actuation setpoints sent, and those the system refused (`start_with`).
+    pub setpoints: (u64, u64),
 }
 
 impl UdpStats {
@@ -64,6 +67,18 @@ impl UdpSimulator {
     /// Binds the RDT port at `udp` (port 0: any free one) and, if given, the HTTP
     /// server at `http`, and powers the device on.
     pub fn start(device: AtiDevice, udp: SocketAddr, http: Option<SocketAddr>) -> Result<Self, SceneError> {
+        Self::start_with(device, udp, http, None)
+    }
+
+    /// [`UdpSimulator::start`], the scene's actuation setpoints sent by `setpoints` on the
+    /// device's clock while it streams (each after the records of earlier instants, as the
+    /// pty runner does: [`super::pty::PtySimulator::start_with`]).
+    pub fn start_with(
+        device: AtiDevice,
+        udp: SocketAddr,
+        http: Option<SocketAddr>,
+        setpoints: Option<ActuationPublisher>,
+    ) -> Result<Self, SceneError> {
         let socket = UdpSocket::bind(udp).map_err(|e| sim_error(format!("cannot bind UDP {udp}: {e}")))?;
         let udp_addr = socket.local_addr().map_err(sim_error)?;
         let stats = Arc::new(Mutex::new(UdpStats::default()));
@@ -88,7 +103,7 @@ impl UdpSimulator {
             threads.push(
                 std::thread::Builder::new()
                     .name("firmware-sim udp".into())
-                    .spawn(move || run(device, &socket, &stats, &stop))
+                    .spawn(move || run(device, setpoints, &socket, &stats, &stop))
                     .map_err(sim_error)?,
             );
         }
@@ -145,14 +160,23 @@ impl Drop for UdpSimulator {
 }
 
 /// The device loop: requests in, the device advanced, datagrams out.
-fn run(mut dev: AtiDevice, socket: &UdpSocket, stats: &Mutex<UdpStats>, stop: &AtomicBool) -> Result<(), SceneError> {
+fn run(
+    mut dev: AtiDevice,
+    mut setpoints: Option<ActuationPublisher>,
+    socket: &UdpSocket,
+    stats: &Mutex<UdpStats>,
+    stop: &AtomicBool,
+) -> Result<(), SceneError> {
     let start = Instant::now();
     let secs = || start.elapsed().as_secs_f64();
     let mut buf = vec![0u8; MAX_DATAGRAM + 1];
     let mut peer: Option<SocketAddr> = None;
     let (mut written, mut failures, mut records_lost) = (0u64, 0u64, 0u64);
     while !stop.load(Ordering::Relaxed) {
-        let wait = (dev.next_deadline() - secs()).clamp(0.0, MAX_WAIT.as_secs_f64());
+        let due = setpoints
+            .as_ref()
+            .map_or(f64::INFINITY, |a| a.next_send(dev.next_sample_time()));
+        let wait = (dev.next_deadline().min(due) - secs()).clamp(0.0, MAX_WAIT.as_secs_f64());
         socket
             .set_read_timeout(Some(Duration::from_secs_f64(wait).max(Duration::from_micros(20))))
             .map_err(sim_error)?;
@@ -188,7 +212,14 @@ fn run(mut dev: AtiDevice, socket: &UdpSocket, stats: &Mutex<UdpStats>, stop: &A
         };
         match received {
             Some((n, _)) => dev.receive(&buf[..n], now, &mut send),
-            None => dev.poll(now, &mut send),
+            None => {
+                // A setpoint goes out after the records of earlier instants: those first.
+                let records_until = match &mut setpoints {
+                    Some(a) => a.publish_due(now, dev.next_sample_time()),
+                    None => now,
+                };
+                dev.poll(records_until, &mut send);
+            }
         }
         let mut st = stats.lock().unwrap_or_else(|e| e.into_inner());
         *st = UdpStats {
@@ -199,6 +230,7 @@ fn run(mut dev: AtiDevice, socket: &UdpSocket, stats: &Mutex<UdpStats>, stop: &A
             peer,
             streaming: dev.streaming().is_some(),
             http_requests: st.http_requests,
+            setpoints: setpoints.as_ref().map_or((0, 0), ActuationPublisher::counts),
         };
     }
     Ok(())
