@@ -160,9 +160,13 @@ fn run(
     fw.set_output_cap(Some(PENDING_CAP));
     fw.boot(0.0, &mut out);
     while !stop.load(Ordering::Relaxed) {
-        let due = setpoints
-            .as_ref()
-            .map_or(f64::INFINITY, |a| a.next_send(fw.next_sample_time()));
+        // While the firmware streams it wakes for the next setpoint too; stopped, setpoints go
+        // out at its MAX_WAIT wake-ups (a setpoint waiting for samples that are not coming
+        // would be due at once, every turn: a spin).
+        let due = match &setpoints {
+            Some(a) if fw.is_streaming() => a.next_send(fw.next_sample_time()),
+            _ => f64::INFINITY,
+        };
         let wait = (fw.next_deadline().min(due) - secs()).clamp(0.0, MAX_WAIT.as_secs_f64());
         master
             .set_timeout(Duration::from_secs_f64(wait).max(Duration::from_micros(50)))

@@ -173,9 +173,13 @@ fn run(
     let mut peer: Option<SocketAddr> = None;
     let (mut written, mut failures, mut records_lost) = (0u64, 0u64, 0u64);
     while !stop.load(Ordering::Relaxed) {
-        let due = setpoints
-            .as_ref()
-            .map_or(f64::INFINITY, |a| a.next_send(dev.next_sample_time()));
+        // While the device streams it wakes for the next setpoint too; stopped, setpoints go
+        // out at its MAX_WAIT wake-ups (a setpoint waiting for records that are not coming
+        // would be due at once, every turn: a spin).
+        let due = match &setpoints {
+            Some(a) if dev.streaming().is_some() => a.next_send(dev.next_sample_time()),
+            _ => f64::INFINITY,
+        };
         let wait = (dev.next_deadline().min(due) - secs()).clamp(0.0, MAX_WAIT.as_secs_f64());
         socket
             .set_read_timeout(Some(Duration::from_secs_f64(wait).max(Duration::from_micros(20))))
