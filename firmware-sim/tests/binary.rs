@@ -61,28 +61,11 @@ fn serves_a_reader_on_its_pty_and_writes_the_truth() {
 
 #[test]
 fn plays_an_ati_net_ft_on_loopback_udp_and_http() {
-    use rodshape::sensor::netft::{NetFtConfig, NetFtReader};
     let dir = std::env::temp_dir().join(format!("firmware-sim-ati-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let truth = dir.join("truth.csv");
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../calib/scenes/ati-7khz.toml");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
-        .arg("--scene")
-        .arg(&scene)
-        .args(["--listen", "127.0.0.1:0", "--seconds", "3"])
-        .arg("--truth")
-        .arg(&truth)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let (mut udp, mut http) = (String::new(), String::new());
-    out.read_line(&mut udp).unwrap();
-    out.read_line(&mut http).unwrap();
-    let http: std::net::SocketAddr = http.trim().parse().unwrap();
-    let spec = format!("{},http={}", udp.trim(), http.port());
-    let mut reader = NetFtReader::open(NetFtConfig::from_spec(&spec).unwrap()).unwrap();
+    let (mut child, mut reader) = start_ati(&scene, &["--seconds", "3", "--truth", truth.to_str().unwrap()]);
     assert_eq!(reader.sample_period(), 1.0 / 7000.0);
     let mut samples = Vec::with_capacity(8192);
     while samples.len() < 3500 {
@@ -199,7 +182,6 @@ fn streams_an_actuated_scenes_setpoints_and_writes_their_truth() {
 /// out in order, each exactly the program's (the daemon's own parser reads them).
 #[test]
 fn an_ati_device_streams_an_actuated_scenes_setpoints() {
-    use rodshape::sensor::netft::{NetFtConfig, NetFtReader};
     let dir = std::env::temp_dir().join(format!("firmware-sim-ati-actuation-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../calib/scenes");
@@ -213,23 +195,8 @@ fn an_ati_device_streams_an_actuated_scenes_setpoints() {
     let scene_file = dir.join("tendon-ati.toml");
     std::fs::write(&scene_file, &text).unwrap();
     let listener = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
-        .arg("--scene")
-        .arg(&scene_file)
-        .args(["--listen", "127.0.0.1:0", "--seconds", "3"])
-        .arg("--actuation-to")
-        .arg(listener.local_addr().unwrap().to_string())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let (mut udp, mut http) = (String::new(), String::new());
-    out.read_line(&mut udp).unwrap();
-    out.read_line(&mut http).unwrap();
-    let http: std::net::SocketAddr = http.trim().parse().unwrap();
-    let spec = format!("{},http={}", udp.trim(), http.port());
-    let mut reader = NetFtReader::open(NetFtConfig::from_spec(&spec).unwrap()).unwrap();
+    let to = listener.local_addr().unwrap().to_string();
+    let (mut child, mut reader) = start_ati(&scene_file, &["--seconds", "3", "--actuation-to", &to]);
     let mut samples = Vec::with_capacity(4096);
     while samples.len() < 1000 {
         reader.poll(Duration::from_secs(1), &mut samples).unwrap();
@@ -251,4 +218,29 @@ fn an_ati_device_streams_an_actuated_scenes_setpoints() {
     // A second of records streamed at 1 kHz: at least its 100 setpoints.
     assert!(k >= 90, "{k} setpoints");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Starts firmware-sim on an ATI `scene` (with `args`) and opens a Net F/T reader on the
+/// addresses it prints first (RDT, then HTTP): streaming starts.
+fn start_ati(scene: &Path, args: &[&str]) -> (std::process::Child, rodshape::sensor::netft::NetFtReader) {
+    use rodshape::sensor::netft::{NetFtConfig, NetFtReader};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .arg("--scene")
+        .arg(scene)
+        .args(["--listen", "127.0.0.1:0"])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let (mut udp, mut http) = (String::new(), String::new());
+    out.read_line(&mut udp).unwrap();
+    out.read_line(&mut http).unwrap();
+    let http: std::net::SocketAddr = http.trim().parse().unwrap();
+    let spec = format!("{},http={}", udp.trim(), http.port());
+    (
+        child,
+        NetFtReader::open(NetFtConfig::from_spec(&spec).unwrap()).unwrap(),
+    )
 }
