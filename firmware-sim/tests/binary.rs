@@ -215,8 +215,8 @@ fn an_ati_device_streams_an_actuated_scenes_setpoints() {
         assert_eq!(values, actuation.setpoint(k, &mut held), "at {t}");
         k += 1;
     }
-    // A second of records streamed at 1 kHz: at least its 100 setpoints.
-    assert!(k >= 90, "{k} setpoints");
+    // A second of records streamed (1000 at 1 kHz): at least 90% of that second's setpoints.
+    assert!(k as f64 >= 0.9 / actuation.period(), "{k} setpoints");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
