@@ -475,9 +475,9 @@ impl Estimating {
         if m.correct {
             let shape = &mut self.shapes[ci];
             let points = shape.positions.len();
-            observer.correct(shape, &mut m.velocities[..points]);
+            let moved = observer.correct(shape, &mut m.velocities[..points]);
             self.rec.velocities.extend_from_slice(&m.velocities[..points]);
-            self.rec.dynamic_correction = Some(observer.max_correction());
+            self.rec.dynamic_correction = Some(moved);
         }
         let threshold = m.threshold?;
         let bound = observer.dynamic_error();

@@ -14,9 +14,11 @@
 //! Pure and allocation-free once built: every buffer is sized in
 //! [`CosseratRod::new`] and [`ModalObserver::new`].
 
+mod correction;
 mod cosserat;
 mod observer;
 
+pub use correction::LoadCorrection;
 pub use cosserat::{CosseratRod, Loads, MIN_ELEMENTS};
 pub use observer::{DYNAMIC_ERROR_MARGIN, MODES, ModalObserver};
 

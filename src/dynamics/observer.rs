@@ -18,17 +18,22 @@
 //! `w = sum_k q_k phi_k + u r_F + m r_M` (the modes' and, for the modes above `N`, the
 //! static response: `r = w_static - sum_k phi_k phi_k(L) / omega_k^2`); the quasi-static
 //! estimate's is `w_qs = F w_F + (M - L F) w_M` (`w_F`, `w_M`: static deflections under a
-//! unit tip force and moment). The correction `w - w_qs` vanishes at rest, and the filter
-//! starts there: from its fixed point for the first sample's load (a run that starts with
-//! the rod loaded does not see a transient the rod never had). The filter's
-//! gain is the steady-state one, computed once (nalgebra); a sample costs two small
-//! matrix-vector products per plane and one pass over the shape's points, and allocates
-//! nothing.
+//! unit tip force and moment). Their difference `w - w_qs`, linear about the straight
+//! rod, is the size the bound `dynamic_error` is made of. The published shape is the
+//! quasi-static one moved by the modes' inertial and damping loads
+//! `-rho A sum_k phi_k (q_k'' + c q_k')`, linearised about the bent shape itself
+//! ([`LoadCorrection`]): about the straight rod it is `w - w_qs`, and at 0.3 L it follows
+//! the rod's frames and lever arms, where `w - w_qs` along the base axes does not. Both
+//! vanish at rest, and the filter starts there: from its fixed point for the first
+//! sample's load (a run that starts with the rod loaded does not see a transient the rod
+//! never had). The filter's gain is the steady-state one, computed once (nalgebra); a
+//! sample costs two small matrix-vector products per plane and two passes over the
+//! shape's points, and allocates nothing.
 
-use glam::{DMat3, DQuat, DVec3};
+use glam::DVec3;
 use nalgebra::{DMatrix, DVector};
 
-use super::DynamicsError;
+use super::{DynamicsError, LoadCorrection};
 use crate::modal::{PlaneModes, bending_modes};
 use crate::rod::Rod;
 use crate::shape::RodShape;
@@ -44,8 +49,12 @@ const FORCE_NOISE: f64 = 1e-3;
 /// [`RAMP_RATE`], chosen on the simulator's sine at 1.5 f1 and release: a faster step
 /// follows a release better and a sine worse).
 const STEP_RATE: f64 = 3.0;
-/// How fast the tip load's rate of change may change, in multiples of omega_1.
-const RAMP_RATE: f64 = 10.0;
+/// How fast the tip load's rate of change may change, in multiples of omega_1: 30
+/// follows the sines at f1 and 1.5 f1 (13 and 5.8 times closer than the quasi-static
+/// estimate at 0.3 L, against 7.0 and 2.2 with 10) but a release worse (1.6 times, 2.7
+/// with 10): the filter reads more of the ringing as a tip load that keeps changing
+/// (measured 2026-12-24, `cargo test --test it dynamics_estimate -- --nocapture`).
+const RAMP_RATE: f64 = 30.0;
 
 /// One bending plane's filter and its tables at the shape's points.
 #[derive(Clone, Debug)]
@@ -61,8 +70,12 @@ struct Plane {
     c: Vec<f64>,
     x: Vec<f64>,
     prior: Vec<f64>,
-    /// Per point: deflection and slope of each mode, then of r_F, r_M, w_F, w_M.
-    table: Vec<[f64; 2]>,
+    /// Per point: deflection of each mode, then of r_F, r_M, w_F, w_M.
+    table: Vec<f64>,
+    /// Per mode: `omega_k^2`, `phi_k(L)`, `phi_k'(L)` (its acceleration-load from the state).
+    drive: Vec<[f64; 3]>,
+    /// Per mode, this sample: `q_k'' + c q_k'` from the state.
+    accelerations: Vec<f64>,
     length: f64,
 }
 
@@ -77,11 +90,20 @@ pub struct ModalObserver {
     points: usize,
     /// Mass per length of the weight the quasi-static estimate models, kg/m.
     weight_density: f64,
+    /// Mass per length of the moving rod, kg/m.
+    density: f64,
     length: f64,
-    /// The correction at each point (base frame) and the points' velocities.
+    /// The shape's change under the inertial loads.
+    correction: LoadCorrection,
+    /// The linear correction at each point (base frame: the size `dynamic_error` is
+    /// made of), the inertial and damping load per length the filter sees there
+    /// (`-rho A (w'' + c w')`, base frame), the points' velocities.
     offsets: Vec<DVec3>,
-    turns: Vec<DVec3>,
+    loads: Vec<DVec3>,
     velocities: Vec<DVec3>,
+    /// The sample's measured base wrench and the gravity it was measured under.
+    wrench: BaseWrench,
+    gravity: DVec3,
     /// False until the first sample (and after a restart): the filter then starts from the
     /// rod at rest under that sample's load, not from the straight rod.
     started: bool,
@@ -110,10 +132,14 @@ impl ModalObserver {
             planes: [plane(1)?, plane(2)?],
             points,
             weight_density,
+            density: rho,
             length: rod.length,
+            correction: LoadCorrection::new(rod, segments),
             offsets: vec![DVec3::ZERO; points],
-            turns: vec![DVec3::ZERO; points],
+            loads: vec![DVec3::ZERO; points],
             velocities: vec![DVec3::ZERO; points],
+            wrench: BaseWrench::default(),
+            gravity: DVec3::ZERO,
             started: false,
         })
     }
@@ -137,20 +163,25 @@ impl ModalObserver {
             p.update(y);
         }
         self.started = true;
+        self.wrench = *wrench;
+        self.gravity = gravity;
         self.tabulate(measured);
         // A wrench near f64's range overflows the filter, or makes a correction no rod
         // could have (a thousand lengths, a million radians): the filter starts again from
         // rest instead (never a non-finite shape). The bounds are far from any motion: a
         // release's transient turns a frame's slope correction past a right angle.
         let within = |v: &[DVec3], bound: f64| v.iter().all(|d| d.is_finite() && d.length() <= bound);
-        if !(within(&self.offsets, 1e3 * self.length) && within(&self.turns, 1e6) && within(&self.velocities, f64::MAX))
+        if !(within(&self.offsets, 1e3 * self.length)
+            && within(&self.loads, f64::MAX)
+            && within(&self.velocities, f64::MAX))
         {
             for p in &mut self.planes {
                 p.x.fill(0.0);
+                p.accelerations.fill(0.0);
             }
             self.started = false;
             self.offsets.fill(DVec3::ZERO);
-            self.turns.fill(DVec3::ZERO);
+            self.loads.fill(DVec3::ZERO);
             self.velocities.fill(DVec3::ZERO);
         }
     }
@@ -182,30 +213,31 @@ impl ModalObserver {
         DYNAMIC_ERROR_MARGIN * self.max_correction()
     }
 
-    /// Corrects a quasi-static shape (the positions moved, the frames turned by the
-    /// slope corrections) and writes the points' velocities (m/s, base frame).
-    pub fn correct(&self, shape: &mut RodShape, velocities: &mut [DVec3]) {
-        for i in 0..self.points.min(shape.positions.len()) {
-            shape.positions[i] += self.offsets[i];
-            let turn = self.turns[i];
-            if turn != DVec3::ZERO {
-                shape.rotations[i] = DMat3::from_quat(DQuat::from_scaled_axis(turn)) * shape.rotations[i];
-            }
-        }
-        let n = velocities.len().min(self.points);
-        velocities[..n].copy_from_slice(&self.velocities[..n]);
+    /// Corrects a quasi-static shape into the moving rod's and writes the points'
+    /// velocities (m/s, base frame); returns the largest displacement of a point, m.
+    ///
+    /// The shape is the equilibrium under the measured base wrench (and the weight the
+    /// estimate models). The moving rod carries, besides, the inertial and damping loads
+    /// the filter sees, `-rho A (w'' + c w')` per length along the rod: the shape is
+    /// moved by what they change, linearised about the shape itself
+    /// ([`LoadCorrection`]).
+    pub fn correct(&self, shape: &mut RodShape, velocities: &mut [DVec3]) -> f64 {
+        let count = velocities.len().min(self.points);
+        velocities[..count].copy_from_slice(&self.velocities[..count]);
+        let weight = self.weight_density * self.gravity;
+        self.correction.apply(&self.wrench, weight, &self.loads, shape)
     }
 
-    /// The correction, slope turns and velocities at the points from the state.
+    /// The linear correction, the inertial loads and the velocities at the points from
+    /// the state.
     fn tabulate(&mut self, measured: [(f64, f64); 2]) {
         for i in 0..self.points {
-            let (mut d, mut t, mut v) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+            let (mut d, mut a, mut v) = ([0.0; 2], [0.0; 2], [0.0; 2]);
             for (p, plane) in self.planes.iter().enumerate() {
-                (d[p], t[p], v[p]) = plane.at(i, measured[p]);
+                (d[p], a[p], v[p]) = plane.at(i, measured[p]);
             }
             self.offsets[i] = DVec3::new(0.0, d[1], d[0]);
-            // A slope w_z' turns about -y, a slope w_y' about +z.
-            self.turns[i] = DVec3::new(0.0, -t[0], t[1]);
+            self.loads[i] = -self.density * DVec3::new(0.0, a[1], a[0]);
             self.velocities[i] = DVec3::new(0.0, v[1], v[0]);
         }
     }
@@ -283,8 +315,7 @@ impl Plane {
         for i in 0..=segments {
             let s = length * i as f64 / segments as f64;
             for v in &vectors {
-                let (w, slope) = modes.at(v, s);
-                table.push([w, slope]);
+                table.push(modes.at(v, s).0);
             }
         }
         let flat = |m: &DMatrix<f64>| {
@@ -300,6 +331,8 @@ impl Plane {
             x: vec![0.0; dim],
             prior: vec![0.0; dim],
             table,
+            drive: (0..n).map(|k| [modes.omega[k].powi(2), tip[k].0, tip[k].1]).collect(),
+            accelerations: vec![0.0; n],
             length,
         }
     }
@@ -323,9 +356,16 @@ impl Plane {
         for r in 0..dim {
             self.x[r] = self.prior[r] + self.k[2 * r] * innovation[0] + self.k[2 * r + 1] * innovation[1];
         }
+        // q'' + c q' = -omega^2 q + phi(L) u + phi'(L) m.
+        let n = self.drive.len();
+        let (u, m) = (self.x[2 * n], self.x[2 * n + 1]);
+        for (k, [w2, tip, slope]) in self.drive.iter().enumerate() {
+            self.accelerations[k] = -w2 * self.x[k] + tip * u + slope * m;
+        }
     }
 
-    /// Correction, slope correction and velocity at point `i`, the plane's measured (F, M).
+    /// The linear correction, the modes' `w'' + c w'` and the velocity at point `i`, the
+    /// plane's measured (F, M).
     fn at(&self, i: usize, (f, m): (f64, f64)) -> (f64, f64, f64) {
         let n = (self.x.len() - 4) / 2;
         let row = &self.table[i * (n + 4)..(i + 1) * (n + 4)];
@@ -333,13 +373,10 @@ impl Plane {
         let weights = (0..n)
             .map(|k| self.x[k])
             .chain([u, tip_moment, -f, -(m - self.length * f)]);
-        let (mut d, mut t) = (0.0, 0.0);
-        for (wgt, [w, slope]) in weights.zip(row) {
-            d += wgt * w;
-            t += wgt * slope;
-        }
-        let v = (0..n).map(|k| self.x[n + k] * row[k][0]).sum();
-        (d, t, v)
+        let d = weights.zip(row).map(|(wgt, w)| wgt * w).sum();
+        let a = (0..n).map(|k| self.accelerations[k] * row[k]).sum();
+        let v = (0..n).map(|k| self.x[n + k] * row[k]).sum();
+        (d, a, v)
     }
 }
 
@@ -413,8 +450,8 @@ mod tests {
                 force: v(),
                 moment: v(),
             };
-            o.update(&w, DVec3::new(0.0, 0.0, -9.81));
             let mut shape = RodShape::new(8, 1.0);
+            o.update(&w, DVec3::new(0.0, 0.0, -9.81));
             o.correct(&mut shape, &mut velocities);
             assert!(
                 shape.is_finite() && velocities.iter().all(|v| v.is_finite()),

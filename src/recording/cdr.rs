@@ -99,7 +99,7 @@ geometry_msgs/Vector3[] gravity       # with --base-pose: the gravity it used, m
 float64[] base_pose_t                 # the sender's time of that base pose, s
 float64[] error_estimate              # --error-estimate: its tip error, m; inf: no bound
 float64[] dynamic_error               # the bound of its quasi-static error, m
-float64[] dynamic_correction          # --dynamics: the tip correction, m
+float64[] dynamic_correction          # --dynamics: the largest correction along the rod, m
 string uncertainty_method             # --uncertainty; empty: none
 string[] uncertainty_sources
 float64[] position_covariances        # 9 per point, row-major, m²
