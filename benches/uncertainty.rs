@@ -6,6 +6,7 @@
 //! (`Estimator::estimate`), on the standard 3-D case (docs/MODEL.md): rk4 at 4 (1e-3 L)
 //! and 16 (1e-6 L) steps, magnus4 at 10 (1e-6 L), chain-mid at 64, with the wrench's
 //! covariance (13 sigma passes) and with the stiffness's too (19).
+//! An actuated rod's covariance beside its shape and a passive rod's (`actuated`).
 //! `cargo bench --bench uncertainty`; results in docs/uncertainty.md.
 
 use std::hint::black_box;
@@ -28,6 +29,7 @@ fn bench(c: &mut Criterion) {
             Sources {
                 wrench: Some(noise),
                 stiffness: None,
+                actuation: None,
             },
         ),
         (
@@ -35,6 +37,7 @@ fn bench(c: &mut Criterion) {
             Sources {
                 wrench: Some(noise),
                 stiffness: Some(stiffness),
+                actuation: None,
             },
         ),
     ];
@@ -84,11 +87,63 @@ fn bench(c: &mut Criterion) {
     }
 }
 
+/// An actuated rod (calib/tendon-rod.toml's: two tendons and a chamber over the outer
+/// half, values 10 N, 5 N, 1) under a 3-D wrench: the shape alone, its linear covariance
+/// with the wrench's noise, and with the values' noise too (`--actuation-sigma`), beside
+/// the same backbone without actuators (`passive/...`; rk4's f32 lane pass there, the
+/// jet pass on the actuated rod).
+fn actuated(c: &mut Criterion) {
+    use rodshape::rod::Actuator;
+    let backbone = Rod::uniform(0.2, [0.05, 0.1, 0.14]).unwrap();
+    let rod = backbone
+        .clone()
+        .with_actuator(Actuator::tendon("t_y", [0.005, 0.0]))
+        .unwrap()
+        .with_actuator(Actuator::tendon("t_z", [0.0, 0.005]))
+        .unwrap()
+        .with_actuator(Actuator {
+            from: Some(0.1),
+            ..Actuator::chamber("tip_chamber", [0.0, -0.5, 0.0])
+        })
+        .unwrap();
+    let wrench = BaseWrench::from_array([0.1, 0.2, -0.1, 0.01, -0.02, 0.01]);
+    let values = [10.0, 5.0, 1.0];
+    let wrench_noise = Sources::wrench_sigma([1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4]);
+    let both = wrench_noise.clone().with_actuation_sigma(Some(vec![0.2, 0.2, 0.1]));
+    for (scheme, n) in [(Scheme::Rk4, 16), (Scheme::Magnus4, 10)] {
+        let mut group = c.benchmark_group(format!("uncertainty-actuated/{scheme}"));
+        let mut est = Estimator::new(&rod, scheme, n).unwrap();
+        let mut shape = est.new_shape();
+        group.bench_with_input(BenchmarkId::new("shape", n), &n, |b, _| {
+            b.iter(|| {
+                est.estimate_actuated(black_box(&wrench), None, &values, &mut shape)
+                    .unwrap()
+            })
+        });
+        let mut passive = LinearEstimator::new(&backbone, scheme, n, &wrench_noise).unwrap();
+        let (mut shape, mut cov) = (passive.new_shape(), passive.new_covariance());
+        group.bench_with_input(BenchmarkId::new("passive/shape+covariance/wrench", n), &n, |b, _| {
+            b.iter(|| passive.estimate(black_box(&wrench), &mut shape, &mut cov).unwrap())
+        });
+        for (name, sources) in [("wrench", &wrench_noise), ("wrench+actuation", &both)] {
+            let mut est = LinearEstimator::new(&rod, scheme, n, sources).unwrap();
+            let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
+            group.bench_with_input(BenchmarkId::new(format!("shape+covariance/{name}"), n), &n, |b, _| {
+                b.iter(|| {
+                    est.estimate_actuated(black_box(&wrench), None, &values, &mut shape, &mut cov)
+                        .unwrap()
+                })
+            });
+        }
+        group.finish();
+    }
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default()
         .warm_up_time(std::time::Duration::from_millis(300))
         .measurement_time(std::time::Duration::from_secs(1));
-    targets = bench
+    targets = bench, actuated
 }
 criterion_main!(benches);

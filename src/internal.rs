@@ -237,6 +237,8 @@ impl ActuatedLoads {
                     list: pulling,
                     per_length: 1.0,
                 }),
+                dhat: &[],
+                dtension: &[],
             };
             let (mu, nu) = (rot.transpose() * load.moment, rot.transpose() * load.force);
             let (u, mu_b, pull) = crate::passes::section::<DVec3, _, false>(&law, 0, mu, nu);

@@ -182,7 +182,8 @@ pub struct ShapeRecord {
 pub struct Uncertainty {
     /// The method (`"linear"`, `"sigma-point"`).
     pub method: &'static str,
-    /// Sources included: bit 0 the wrench's noise, bit 1 the stiffness's uncertainty.
+    /// Sources included: bit 0 the wrench's noise, bit 1 the stiffness's uncertainty, bit 2
+    /// the actuation values' noise.
     pub sources: u8,
     /// The tip frame's rotation covariance, rad², tip axes.
     pub tip_rotation_covariance: DMat3,
@@ -196,13 +197,22 @@ impl Uncertainty {
     pub const WRENCH: u8 = 1;
     /// Bit of [`Uncertainty::sources`]: the stiffness's uncertainty.
     pub const STIFFNESS: u8 = 2;
+    /// Bit of [`Uncertainty::sources`]: the actuation values' noise.
+    pub const ACTUATION: u8 = 4;
+    /// Each source's bit and name, in the output's order.
+    pub const SOURCES: [(u8, &'static str); 3] = [
+        (Self::WRENCH, "wrench"),
+        (Self::STIFFNESS, "stiffness"),
+        (Self::ACTUATION, "actuation"),
+    ];
 
-    /// The bits of the sources named (`"wrench"`, `"stiffness"`).
+    /// The bits of the sources named (`"wrench"`, `"stiffness"`, `"actuation"`).
     pub fn source_bits(names: &[&str]) -> u8 {
-        names.iter().fold(0, |b, n| match *n {
-            "wrench" => b | Self::WRENCH,
-            "stiffness" => b | Self::STIFFNESS,
-            _ => b,
+        names.iter().fold(0, |b, n| {
+            b | Self::SOURCES
+                .iter()
+                .find(|(_, name)| name == n)
+                .map_or(0, |(bit, _)| *bit)
         })
     }
 }
@@ -458,10 +468,7 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
             out.push(']');
         }
         let _ = write!(out, "],\"uncertainty\":{{\"method\":\"{}\",\"sources\":[", u.method);
-        let sources = [
-            (Uncertainty::WRENCH.into(), "wrench"),
-            (Uncertainty::STIFFNESS.into(), "stiffness"),
-        ];
+        let sources = Uncertainty::SOURCES.map(|(bit, name)| (bit.into(), name));
         push_names(out, u.sources.into(), &sources);
         out.push_str("]}");
     }

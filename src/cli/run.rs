@@ -265,7 +265,8 @@ pub struct RunArgs {
     /// position covariance (m², base frame), the tip frame's rotation covariance (rad², tip
     /// axes) and `tip_sigma` (m, in the status line), propagated through the scheme by
     /// `--uncertainty-method` (the budget is planned for each scheme's measured cost), from
-    /// `--wrench-sigma` or the `--calib` file's `[noise]` and the rod file's `stiffness.covariance`.
+    /// `--wrench-sigma` or the `--calib` file's `[noise]`, the rod file's `stiffness.covariance`
+    /// and with `--actuation` `--actuation-sigma`.
     #[arg(long)]
     uncertainty: bool,
     /// How the covariance is propagated: `linear` (J Sigma J^T, the scheme's Jacobian by
@@ -278,6 +279,11 @@ pub struct RunArgs {
     /// frame; independent components), instead of the calibration's `[noise]`. Turns on `--uncertainty`.
     #[arg(long, value_parser = super::shape::parse_sigma, value_name = "SFX,SFY,SFZ,SMX,SMY,SMZ")]
     wrench_sigma: Option<[f64; 6]>,
+    /// Standard deviations of the actuators' values s1,s2,... (one per `[[actuator]]`, in
+    /// file order, each in its value's unit; one number for all) [default: 0]: the live
+    /// actuation's noise in the covariance. Turns on `--uncertainty`.
+    #[arg(long, allow_hyphen_values = true, value_parser = super::shape::parse_values, value_name = "S1,S2,...")]
+    actuation_sigma: Option<super::shape::Values>,
     /// With `--uncertainty`: flag an estimate `unobservable` when its `tip_sigma` exceeds this, m
     /// [default: 0.05 L].
     #[arg(long, value_name = "METRES")]
@@ -721,9 +727,6 @@ fn actuation_spec(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<ActuationS
         );
     }
     let refuse = |what: &str| bail!("--actuation with {what}: not built yet for an actuated rod");
-    if args.uncertainty {
-        return refuse("--uncertainty (its covariance)");
-    }
     if args.dynamics || rod.dynamics().is_some() {
         return refuse("--dynamics or a rod file's [dynamics] (the moving estimate)");
     }
@@ -1197,7 +1200,7 @@ fn ending(args: &RunArgs, summary: &daemon::Summary) -> anyhow::Result<()> {
 
 /// `--uncertainty`'s sources and threshold; `None` without the flag (or `--wrench-sigma`).
 fn uncertainty_config(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<daemon::UncertaintyConfig>> {
-    if !args.uncertainty && args.wrench_sigma.is_none() {
+    if !args.uncertainty && args.wrench_sigma.is_none() && args.actuation_sigma.is_none() {
         if args.max_tip_sigma.is_some() {
             bail!("--max-tip-sigma needs --uncertainty (or --wrench-sigma)");
         }
@@ -1207,11 +1210,16 @@ fn uncertainty_config(args: &RunArgs, rod: &Rod) -> anyhow::Result<Option<daemon
         Some(path) if args.wrench_sigma.is_none() => super::shape::calibration_noise(path)?,
         _ => None,
     };
-    let sources = rodshape::uncertainty::Sources::gather(args.wrench_sigma, noise, rod);
+    let sigma = super::shape::actuation_sigma(rod, args.actuation_sigma.as_ref())?;
+    if sigma.is_some() && args.actuation.is_none() {
+        bail!("--actuation-sigma needs --actuation (the live values it is the noise of)");
+    }
+    let sources = rodshape::uncertainty::Sources::gather(args.wrench_sigma, noise, rod).with_actuation_sigma(sigma);
     if sources.is_empty() {
         bail!(
             "--uncertainty: nothing is uncertain: give --wrench-sigma sfx,sfy,sfz,smx,smy,smz, a --calib file with [noise] \
-             (rodshape calibrate tare writes it), or a rod file with stiffness.covariance (rodshape calibrate stiffness writes it)"
+             (rodshape calibrate tare writes it), a rod file with stiffness.covariance (rodshape calibrate stiffness writes it), \
+             or with --actuation --actuation-sigma"
         );
     }
     // `UncertaintyConfig::validate` checks the threshold.

@@ -48,8 +48,8 @@ pub struct ShapeArgs {
     internal: bool,
     /// Also give the covariance of every point's position (m², base frame) and of the tip
     /// frame's rotation (rad², tip axes), by `--uncertainty-method` through the scheme,
-    /// from the sources given: `--wrench-sigma` or the `--calib` file's `[noise]`, and the rod
-    /// file's `stiffness.covariance`.
+    /// from the sources given: `--wrench-sigma` or the `--calib` file's `[noise]`, the rod
+    /// file's `stiffness.covariance`, and on an actuated rod `--actuation-sigma`.
     #[arg(long)]
     uncertainty: bool,
     /// How the covariance is propagated: `linear` (J Sigma J^T, the scheme's Jacobian by
@@ -70,6 +70,11 @@ pub struct ShapeArgs {
     /// per); the wrench is then the external loads the sensor measures.
     #[arg(long, allow_hyphen_values = true, value_parser = parse_values, value_name = "V1,V2,...")]
     actuation: Option<Values>,
+    /// Standard deviations of the actuators' values s1,s2,... (one per `[[actuator]]`, in
+    /// file order, each in its value's unit; one number for all) [default: 0]: the
+    /// actuation's noise in the covariance. Turns on `--uncertainty`.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_values, value_name = "S1,S2,...")]
+    actuation_sigma: Option<Values>,
     /// The tip error, as a fraction of the length, above which the estimate is called
     /// `inaccurate`: its own discretisation error, estimated by the same scheme on a second
     /// grid (docs/MODEL.md, "An estimate's own error").
@@ -91,6 +96,23 @@ pub(crate) fn parse_values(text: &str) -> Result<Values, String> {
         })
         .collect::<Result<_, _>>()
         .map(Values)
+}
+
+/// `--actuation-sigma`, checked against the rod: one number per actuator (one number: the
+/// same for all), each finite and not negative, on a rod with `[[actuator]]` tables.
+pub(crate) fn actuation_sigma(rod: &rodshape::Rod, given: Option<&Values>) -> anyhow::Result<Option<Vec<f64>>> {
+    let Some(Values(given)) = given else {
+        return Ok(None);
+    };
+    let sigma = match given.as_slice() {
+        [one] if !rod.actuators.is_empty() => vec![*one; rod.actuators.len()],
+        _ => given.clone(),
+    };
+    let sources = Sources::default().with_actuation_sigma(Some(sigma));
+    sources
+        .actuation_steps(rod)
+        .with_context(|| format!("--actuation-sigma {}", join(given)))?;
+    Ok(sources.actuation)
 }
 
 /// An uncertainty method by name (`linear`, `sigma-point`).
@@ -172,16 +194,16 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
     let gravity = args.gravity.unwrap_or_else(|| rod.default_gravity());
     estimate(&args, &rod, &mut estimator, &mut shape).map_err(|e| overflow(e, scheme, segments))?;
     let diagnostics = estimator.diagnostics();
-    let uncertainty = if args.uncertainty || args.wrench_sigma.is_some() {
-        Some(shape_uncertainty(&args, &rod, scheme, segments)?)
-    } else {
-        None
-    };
     let actuation = args
         .actuation
         .as_ref()
         .map(|v| v.0.clone())
         .or_else(|| (!rod.actuators.is_empty()).then(|| vec![0.0; rod.actuators.len()]));
+    let uncertainty = if args.uncertainty || args.wrench_sigma.is_some() || args.actuation_sigma.is_some() {
+        Some(shape_uncertainty(&args, &rod, scheme, segments, actuation.as_deref())?)
+    } else {
+        None
+    };
     let error = estimated_error(&args, &rod, scheme, segments, actuation.as_deref(), &shape)?;
     let (internal, tendons) = if args.internal {
         let (loads, tendons) = shape_internal_loads(&args, &rod, gravity, actuation.as_deref(), &shape)?;
@@ -268,11 +290,6 @@ fn estimate(
 ) -> anyhow::Result<()> {
     match (&args.actuation, args.gravity) {
         (Some(Values(values)), _) => {
-            if args.uncertainty || args.wrench_sigma.is_some() {
-                bail!(
-                    "--actuation with --uncertainty is not built yet: the covariance of an actuated rod (docs/MODEL.md, \"Tendons and chambers\")"
-                )
-            }
             estimator
                 .estimate_actuated(&args.wrench, args.gravity, values, shape)
                 .with_context(|| format!("--actuation {}", join(values)))?;
@@ -371,6 +388,7 @@ fn shape_uncertainty(
     rod: &rodshape::Rod,
     scheme: Scheme,
     segments: usize,
+    actuation: Option<&[f64]>,
 ) -> anyhow::Result<ShapeUncertainty> {
     let noise = match &args.calib {
         Some(path) => calibration_noise(path)?,
@@ -379,19 +397,21 @@ fn shape_uncertainty(
     if args.calib.is_some() && noise.is_none() && args.wrench_sigma.is_none() {
         eprintln!("rodshape: the calibration file has no [noise] table: the wrench is taken as exact");
     }
-    let sources = Sources::gather(args.wrench_sigma, noise, rod);
+    let sources = Sources::gather(args.wrench_sigma, noise, rod)
+        .with_actuation_sigma(actuation_sigma(rod, args.actuation_sigma.as_ref())?);
     if sources.is_empty() {
         bail!(
             "--uncertainty: nothing is uncertain: give --wrench-sigma sfx,sfy,sfz,smx,smy,smz, a --calib file with [noise], \
-             or a rod file with stiffness.covariance (rodshape calibrate stiffness writes it)"
+             a rod file with stiffness.covariance (rodshape calibrate stiffness writes it), or on an actuated rod --actuation-sigma"
         );
     }
     let mut est = CovarianceEstimator::new(rod, scheme, segments, &sources, args.uncertainty_method)?;
     let mut cov = est.new_covariance();
     let mut nominal = est.new_shape();
-    match args.gravity {
-        Some(g) => est.estimate_with_gravity(&args.wrench, g, &mut nominal, &mut cov)?,
-        None => est.estimate(&args.wrench, &mut nominal, &mut cov)?,
+    match (actuation, args.gravity) {
+        (Some(values), g) => est.estimate_actuated(&args.wrench, g, values, &mut nominal, &mut cov)?,
+        (None, Some(g)) => est.estimate_with_gravity(&args.wrench, g, &mut nominal, &mut cov)?,
+        (None, None) => est.estimate(&args.wrench, &mut nominal, &mut cov)?,
     }
     if !cov.is_finite() {
         bail!(match est.method() {

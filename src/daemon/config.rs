@@ -235,7 +235,8 @@ impl DaemonConfig {
 /// [`crate::uncertainty::CovarianceEstimator`] of `method` with these sources.
 #[derive(Clone, Debug, PartialEq)]
 pub struct UncertaintyConfig {
-    /// What is uncertain: the wrench's covariance (base frame) and the stiffness's.
+    /// What is uncertain: the wrench's covariance (base frame), the stiffness's and the
+    /// actuation values'.
     pub sources: crate::uncertainty::Sources,
     /// How the covariance is propagated (`--uncertainty-method`; default linear).
     pub method: crate::uncertainty::Method,
@@ -258,7 +259,7 @@ impl UncertaintyConfig {
             return Err(ConfigError {
                 field: "uncertainty.sources",
                 value: "none".into(),
-                expected: "needs a wrench covariance or a stiffness covariance",
+                expected: "needs a wrench covariance, a stiffness covariance or the actuation's standard deviations",
             });
         }
         Ok(())

@@ -413,16 +413,17 @@ impl Estimating {
     }
 
     /// The shape of configuration `ci` (with its covariance under `--uncertainty`; with
-    /// live actuation, actuated: [`super::Daemon::validate`] refuses the two together).
+    /// live actuation, actuated, the covariance that of the actuated rod).
     fn estimate(&mut self, ci: usize, sample: &WrenchSample, gravity: Option<DVec3>) -> Result<(), EstimateError> {
         let shape = &mut self.shapes[ci];
         if self.actuators > 0 {
-            return self.estimators[ci].estimate_actuated(
-                &sample.wrench,
-                gravity,
-                &self.actuation[..self.actuators],
-                shape,
-            );
+            let values = &self.actuation[..self.actuators];
+            return match &mut self.covariance {
+                Some(c) => {
+                    c.propagators[ci].estimate_actuated(&sample.wrench, gravity, values, shape, &mut c.covariances[ci])
+                }
+                None => self.estimators[ci].estimate_actuated(&sample.wrench, gravity, values, shape),
+            };
         }
         match (&mut self.covariance, gravity) {
             (Some(c), Some(g)) => {

@@ -267,7 +267,7 @@ impl Daemon {
     }
 
     /// Live actuation needs a rod with the stream's actuators, and is not built yet with
-    /// the covariance or the moving estimate (the internal loads are the backbone's:
+    /// the moving estimate (the internal loads are the backbone's:
     /// `internal::ActuatedLoads`).
     fn validate_actuation(&self, rod: &Rod, a: &actuation::ActuationStream) -> Result<(), DaemonError> {
         let refuse = |m: String| Err(DaemonError::Actuation(m));
@@ -277,9 +277,6 @@ impl Daemon {
                 a.actuators(),
                 rod.actuators.len()
             ));
-        }
-        if self.extras.uncertainty.is_some() {
-            return refuse("with --uncertainty: the covariance of an actuated rod is not built yet".into());
         }
         if self.config.dynamics || self.config.dynamic_error.is_some() {
             return refuse(

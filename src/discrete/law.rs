@@ -27,6 +27,19 @@ pub(crate) trait Law<V: Vector> {
     /// The tendons' offsets and this sample's tensions; `None` for a rod without tendons
     /// (or with every tension zero).
     fn tendons(&self) -> Option<Tendons<'_>>;
+    /// The derivative part of the intrinsic strain at `j` (a number whose value is zero):
+    /// a sensitivity pass's change of the chambers' values (`uncertainty::sensitivity`);
+    /// `None` (every law but that pass's) adds nothing.
+    #[inline(always)]
+    fn intrinsic_change(&self, _j: usize) -> Option<V> {
+        None
+    }
+    /// The derivative part of tendon `i`'s tension (`i` indexes [`Tendons::list`]; a
+    /// number whose value is zero), as [`Law::intrinsic_change`].
+    #[inline(always)]
+    fn tension_change(&self, _i: usize) -> Option<V::R> {
+        None
+    }
 }
 
 /// One tendon this sample: its offset in the cross-section (body frame, `[0, y, z]`, m)
@@ -201,7 +214,7 @@ pub(crate) fn pick<X: Copy>(v: &[X], j: usize) -> Option<X> {
 /// A law decided at run time: each part a table that is empty (absent), one entry
 /// (uniform) or one per sample point; the compliance in the pass's number.
 #[derive(Clone, Copy, Debug)]
-pub(crate) struct Tables<'a, V> {
+pub(crate) struct Tables<'a, V: Vector> {
     /// The compliance: one entry (uniform) or one per point.
     pub comp: &'a [V],
     /// The intrinsic strain.
@@ -214,6 +227,10 @@ pub(crate) struct Tables<'a, V> {
     pub weight: Option<DVec3>,
     /// The tendons.
     pub tendons: Option<Tendons<'a>>,
+    /// The intrinsic strain's derivative part per point (empty: none; one: uniform).
+    pub dhat: &'a [V],
+    /// Each tendon's tension's derivative part, as [`Tendons::list`] (empty: none).
+    pub dtension: &'a [V::R],
 }
 
 impl<V: Vector> Law<V> for Tables<'_, V> {
@@ -244,6 +261,14 @@ impl<V: Vector> Law<V> for Tables<'_, V> {
     #[inline(always)]
     fn tendons(&self) -> Option<Tendons<'_>> {
         self.tendons
+    }
+    #[inline(always)]
+    fn intrinsic_change(&self, j: usize) -> Option<V> {
+        pick(self.dhat, j)
+    }
+    #[inline(always)]
+    fn tension_change(&self, i: usize) -> Option<V::R> {
+        self.dtension.get(i).copied()
     }
 }
 

@@ -110,11 +110,11 @@ fn links<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(
 /// `B = [e_x, Rx(t) e_y, Rx(t) Ry(n) e_z]` (eqs. 24-26 without the parent frame)
 /// and `b = F^T tau`. Returns g and its Jacobian.
 #[inline(always)]
-fn joint_balance<V: Vector>(theta: V, kd: V, hat: DVec3, b: V) -> (V, Mat<V>) {
+fn joint_balance<V: Vector>(theta: V, kd: V, hat: V, b: V) -> (V, Mat<V>) {
     let (t, n, _) = theta.xyz();
     let (st, ct) = t.sin_cos();
     let (sn, cn) = n.sin_cos();
-    let (ux, uy, uz) = kd.mul_elem(theta.add_cst(-hat)).xyz();
+    let (ux, uy, uz) = kd.mul_elem(theta - hat).xyz();
     let (kx, ky, kz) = kd.xyz();
     let z = V::R::cst(0.0);
     let a_n = V::new(z, ct, st);
@@ -146,12 +146,12 @@ fn joint_balance<V: Vector>(theta: V, kd: V, hat: DVec3, b: V) -> (V, Mat<V>) {
 /// Each step is accepted or refused on the value of the residual, so a jet's derivative
 /// is that of the iterate the plain corrector returns.
 #[inline(always)]
-pub(crate) fn exact_joint<V: Vector>(kinv: V, hat: DVec3, b: V) -> (V, f64) {
+pub(crate) fn exact_joint<V: Vector>(kinv: V, hat: V, b: V) -> (V, f64) {
     exact_joint_steps::<V, CORRECTOR_STEPS>(kinv, hat, b)
 }
 
 #[inline(always)]
-fn exact_joint_steps<V: Vector, const STEPS: usize>(kinv: V, hat: DVec3, b: V) -> (V, f64) {
+fn exact_joint_steps<V: Vector, const STEPS: usize>(kinv: V, hat: V, b: V) -> (V, f64) {
     // A compliance that underflowed (stiffness near f64::MAX, found by
     // tests/it/fuzz_long.rs) would make k_d infinite and the residual inf * 0 = NaN.
     let cap = |x: V::R| {
@@ -167,7 +167,7 @@ fn exact_joint_steps<V: Vector, const STEPS: usize>(kinv: V, hat: DVec3, b: V) -
     let s = b.value().abs().max_element();
     let inv = if s > 1.0 { s.recip() } else { 1.0 };
     let (kd_s, b_s) = (kd.scale(inv), b.scale(inv));
-    let mut theta = kinv.madd_cst::<false>(b, hat);
+    let mut theta = kinv.madd::<false>(b, hat);
     let (mut g, mut jac) = joint_balance(theta, kd_s, hat, b_s);
     let mut norm = g.value().length();
     'steps: for _ in 0..STEPS {
@@ -194,13 +194,24 @@ fn exact_joint_steps<V: Vector, const STEPS: usize>(kinv: V, hat: DVec3, b: V) -
     (theta, residual)
 }
 
+/// The intrinsic strain of joint `j` in the pass's number (zero for a straight rod), with a
+/// sensitivity pass's change of the chambers' values ([`Law::intrinsic_change`]).
+#[inline(always)]
+fn joint_intrinsic<V: Vector, L: Law<V>>(law: &L, j: usize) -> V {
+    let hat = V::cst(law.intrinsic(j).unwrap_or(DVec3::ZERO));
+    match law.intrinsic_change(j) {
+        Some(d) => hat + d,
+        None => hat,
+    }
+}
+
 /// `chain-exact`: the chain of [`chain`] with the exact joint balance of eq. 22.
 /// Returns the largest relative joint residual.
 #[inline(always)]
 pub(crate) fn chain_exact<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(law: &L, load: &Load<V>, out: &mut O) -> f64 {
     let mut worst: f64 = 0.0;
     links(law, load, out, |j, _, b| {
-        let (theta, residual) = exact_joint(law.compliance(j), law.intrinsic(j).unwrap_or(DVec3::ZERO), b);
+        let (theta, residual) = exact_joint(law.compliance(j), joint_intrinsic(law, j), b);
         worst = worst.max(residual);
         joint_rotation(theta)
     });
@@ -215,14 +226,15 @@ pub(crate) fn chain_exact<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(law: &L, 
 /// depends only on the angles before it, so the angles follow one after another.
 /// Returns the angles and the joint rotation `R_J(theta)` (sines and cosines shared).
 #[inline(always)]
-pub(crate) fn cardan_joint<V: Vector>(kinv: V, hat: DVec3, b: V) -> (V, Mat<V>) {
+pub(crate) fn cardan_joint<V: Vector>(kinv: V, hat: V, b: V) -> (V, Mat<V>) {
     let (kx, ky, kz) = kinv.xyz();
     let (bx, by, bz) = b.xyz();
-    let t = (kx * bx).offset(hat.x);
+    let (hx, hy, hz) = hat.xyz();
+    let t = kx * bx + hx;
     let (st, ct) = t.sin_cos();
-    let n = (ky * (ct * by + st * bz)).offset(hat.y);
+    let n = (ky * (ct * by + st * bz)) + hy;
     let (sn, cn) = n.sin_cos();
-    let z = (kz * (sn * bx - st * cn * by + ct * cn * bz)).offset(hat.z);
+    let z = (kz * (sn * bx - st * cn * by + ct * cn * bz)) + hz;
     (V::new(t, n, z), joint_rotation_sc((st, ct), (sn, cn), z.sin_cos()))
 }
 
@@ -231,7 +243,7 @@ pub(crate) fn cardan_joint<V: Vector>(kinv: V, hat: DVec3, b: V) -> (V, Mat<V>) 
 #[inline(always)]
 pub(crate) fn chain_cardan<V: Vector, L: Law<V>, O: Points<V> + ?Sized>(law: &L, load: &Load<V>, out: &mut O) {
     links(law, load, out, |j, _, b| {
-        cardan_joint(law.compliance(j), law.intrinsic(j).unwrap_or(DVec3::ZERO), b).1
+        cardan_joint(law.compliance(j), joint_intrinsic(law, j), b).1
     });
 }
 

@@ -154,9 +154,14 @@ pub(crate) fn run_tables<V: Vector>(scheme: Scheme, law: &law::Tables<V>, load: 
 #[inline(always)]
 pub(crate) fn strain<V: Vector, L: Law<V>, const FMA: bool>(law: &L, j: usize, b: V) -> V {
     let k = law.compliance(j);
-    match law.intrinsic(j) {
+    let theta = match law.intrinsic(j) {
         Some(hat) => k.madd_cst::<FMA>(b, hat),
         None => k.mul_elem(b),
+    };
+    // A sensitivity pass's change of the chambers' values (zero value: theta unchanged).
+    match law.intrinsic_change(j) {
+        Some(d) => theta + d,
+        None => theta,
     }
 }
 
@@ -189,11 +194,16 @@ pub(crate) fn section<V: Vector, L: Law<V>, const FMA: bool>(law: &L, j: usize, 
     // the centreline rate `v`.
     let pull = |u: V, v: V| {
         let (mut m, mut f) = (zero, zero);
-        for t in tendons.list {
+        for (i, t) in tendons.list.iter().enumerate() {
             let r = V::cst(t.offset);
             let dir = tendon_tangent(u, v, r);
             f = dir.madd_f::<FMA>(t.tension, f);
             m = r.cross(dir).madd_f::<FMA>(t.tension, m);
+            // A sensitivity pass's change of the tension (zero value: the pull unchanged).
+            if let Some(d) = law.tension_change(i) {
+                f += dir * d;
+                m += r.cross(dir) * d;
+            }
         }
         (m, f)
     };

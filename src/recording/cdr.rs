@@ -319,7 +319,7 @@ impl ShapeMsg {
         };
         self.uncertainty_method = Cow::Borrowed(u.method);
         self.uncertainty_sources.extend(
-            [(Uncertainty::WRENCH, "wrench"), (Uncertainty::STIFFNESS, "stiffness")]
+            Uncertainty::SOURCES
                 .into_iter()
                 .filter(|(b, _)| u.sources & b != 0)
                 .map(|(_, n)| Cow::Borrowed(n)),

@@ -1,5 +1,7 @@
-//! The linearised covariance: `Sigma_p = J_w Sigma_w J_w^T + J_k Sigma_k J_k^T` per point
-//! from the sensitivities of the scheme's own pass (docs/MODEL.md, "Uncertainty: linear").
+//! The linearised covariance:
+//! `Sigma_p = J_w Sigma_w J_w^T + J_k Sigma_k J_k^T + J_a Sigma_a J_a^T` per point from
+//! the sensitivities of the scheme's own pass (the wrench, the stiffness and an actuated
+//! rod's actuation values; docs/MODEL.md, "Uncertainty: linear").
 //!
 //! With `Sigma = S S^T` (the columns `s_i` of the square root of each source's
 //! covariance, wrench and stiffness independent), `J Sigma J^T = sum_i (J s_i)(J s_i)^T`:
@@ -44,10 +46,7 @@ impl LinearEstimator {
                 problem,
             })?;
             for c in matrix::square_root_columns(&m) {
-                directions.push(Direction {
-                    wrench: std::array::from_fn(|i| c[i]),
-                    stiffness: Vec::new(),
-                });
+                directions.push(Direction::wrench(std::array::from_fn(|i| c[i])));
             }
         }
         if let Some(rows) = &sources.stiffness {
@@ -58,10 +57,19 @@ impl LinearEstimator {
             })?;
             for c in matrix::square_root_columns(&to_matrix(rows).expect("checked")) {
                 directions.push(Direction {
-                    wrench: [0.0; 6],
                     stiffness: c,
+                    ..Direction::wrench([0.0; 6])
                 });
             }
+        }
+        // Independent values: the square root of their covariance is diagonal.
+        for (i, sigma) in sources.actuation_steps(rod)? {
+            let mut a = vec![0.0; rod.actuators.len()];
+            a[i] = sigma;
+            directions.push(Direction {
+                actuation: a,
+                ..Direction::wrench([0.0; 6])
+            });
         }
         let sensitivities = SensitivityEstimator::with_directions(rod, scheme, segments, &directions)?;
         Ok(Self {
@@ -132,7 +140,7 @@ impl LinearEstimator {
         shape: &mut RodShape,
         cov: &mut ShapeCovariance,
     ) -> Result<(), EstimateError> {
-        self.estimate_under(wrench, None, shape, cov)
+        self.estimate_under(wrench, None, None, shape, cov)
     }
 
     /// [`LinearEstimator::estimate`] with this sample's gravity vector (m/s², base
@@ -144,13 +152,29 @@ impl LinearEstimator {
         shape: &mut RodShape,
         cov: &mut ShapeCovariance,
     ) -> Result<(), EstimateError> {
-        self.estimate_under(wrench, Some(gravity), shape, cov)
+        self.estimate_under(wrench, Some(gravity), None, shape, cov)
+    }
+
+    /// [`LinearEstimator::estimate`] (`gravity` `None`) or
+    /// [`LinearEstimator::estimate_with_gravity`] with this sample's actuation, as
+    /// [`Estimator::estimate_actuated`]: the sensitivities of the actuated rod, with the
+    /// actuators' standard deviations ([`Sources::actuation`]) among the directions.
+    pub fn estimate_actuated(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: Option<DVec3>,
+        actuation: &[f64],
+        shape: &mut RodShape,
+        cov: &mut ShapeCovariance,
+    ) -> Result<(), EstimateError> {
+        self.estimate_under(wrench, gravity, Some(actuation), shape, cov)
     }
 
     fn estimate_under(
         &mut self,
         wrench: &BaseWrench,
         gravity: Option<DVec3>,
+        actuation: Option<&[f64]>,
         shape: &mut RodShape,
         cov: &mut ShapeCovariance,
     ) -> Result<(), EstimateError> {
@@ -161,16 +185,20 @@ impl LinearEstimator {
                 got: cov.positions.len(),
             });
         }
-        if self.sensitivities.has_lanes() {
+        if self.sensitivities.has_lanes() && actuation.is_none() {
             // rk4: summed straight from the lanes, no sensitivity buffer.
             self.sensitivities
                 .estimate_outer(wrench, gravity, shape, &mut cov.positions, &mut cov.tip_rotation)?;
         } else {
-            match gravity {
-                Some(g) => self
+            match (gravity, actuation) {
+                (_, Some(values)) => {
+                    self.sensitivities
+                        .estimate_actuated(wrench, gravity, values, shape, &mut self.buffer)?
+                }
+                (Some(g), None) => self
                     .sensitivities
                     .estimate_with_gravity(wrench, g, shape, &mut self.buffer)?,
-                None => self.sensitivities.estimate(wrench, shape, &mut self.buffer)?,
+                (None, None) => self.sensitivities.estimate(wrench, shape, &mut self.buffer)?,
             }
             let n = self.buffer.directions();
             for (i, out) in cov.positions.iter_mut().enumerate() {

@@ -51,6 +51,10 @@ pub struct Sources {
     /// The covariance of the rod's stiffness parameters ([`Rod::stiffness_parameters`]),
     /// (N·m²)²; `None`: the stiffness is taken as exact.
     pub stiffness: Option<Vec<Vec<f64>>>,
+    /// The actuators' values' standard deviations, one per `[[actuator]]` in file order
+    /// (N for a tendon, a chamber's unit), independent; `None`: the values are exact.
+    /// Only on an actuated rod, with [`CovarianceEstimator::estimate_actuated`].
+    pub actuation: Option<Vec<f64>>,
 }
 
 impl Sources {
@@ -58,7 +62,7 @@ impl Sources {
     pub fn wrench_sigma(sigma: [f64; 6]) -> Self {
         Self {
             wrench: Some(diagonal(sigma)),
-            stiffness: None,
+            ..Self::default()
         }
     }
 
@@ -70,15 +74,52 @@ impl Sources {
         Self {
             wrench: wrench_sigma.map(diagonal).or(calibration_noise),
             stiffness: rod.stiffness.covariance.clone(),
+            actuation: None,
         }
+    }
+
+    /// The same sources with the actuators' standard deviations (`--actuation-sigma`).
+    pub fn with_actuation_sigma(mut self, sigma: Option<Vec<f64>>) -> Self {
+        self.actuation = sigma;
+        self
+    }
+
+    /// The actuation's standard deviations checked against `rod` (one per actuator, each
+    /// finite and not negative, on a rod with actuators): the actuators with a non-zero
+    /// one and it (none without [`Sources::actuation`]).
+    pub fn actuation_steps(&self, rod: &Rod) -> Result<Vec<(usize, f64)>, UncertaintyError> {
+        let Some(sigma) = &self.actuation else {
+            return Ok(Vec::new());
+        };
+        let bad = |problem: String| Err(UncertaintyError::ActuationSigma { problem });
+        if rod.actuators.is_empty() {
+            return bad("the rod has no [[actuator]] tables".into());
+        }
+        if sigma.len() != rod.actuators.len() {
+            return bad(format!(
+                "{} values for {} actuators (one per [[actuator]], in file order, or one for all)",
+                sigma.len(),
+                rod.actuators.len()
+            ));
+        }
+        for (i, v) in sigma.iter().enumerate() {
+            if !(v.is_finite() && *v >= 0.0) {
+                return bad(format!(
+                    "{}: {v} is not a standard deviation (finite, 0 or more)",
+                    rod.actuator_name(i)
+                ));
+            }
+        }
+        Ok(sigma.iter().copied().enumerate().filter(|(_, v)| *v > 0.0).collect())
     }
 
     /// True when nothing is uncertain (no source given).
     pub fn is_empty(&self) -> bool {
-        self.wrench.is_none() && self.stiffness.is_none()
+        self.wrench.is_none() && self.stiffness.is_none() && self.actuation.is_none()
     }
 
-    /// The names of the sources included (`"wrench"`, `"stiffness"`), for the output.
+    /// The names of the sources included (`"wrench"`, `"stiffness"`, `"actuation"`), for
+    /// the output.
     pub fn names(&self) -> Vec<&'static str> {
         let mut v = Vec::new();
         if self.wrench.is_some() {
@@ -86,6 +127,9 @@ impl Sources {
         }
         if self.stiffness.is_some() {
             v.push("stiffness");
+        }
+        if self.actuation.is_some() {
+            v.push("actuation");
         }
         v
     }
@@ -256,6 +300,22 @@ impl CovarianceEstimator {
         }
     }
 
+    /// The shape and its covariance with this sample's actuation (and gravity when
+    /// given), as [`LinearEstimator::estimate_actuated`].
+    pub fn estimate_actuated(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: Option<DVec3>,
+        actuation: &[f64],
+        shape: &mut RodShape,
+        cov: &mut ShapeCovariance,
+    ) -> Result<(), EstimateError> {
+        match self {
+            Self::Linear(e) => e.estimate_actuated(wrench, gravity, actuation, shape, cov),
+            Self::SigmaPoint(e) => e.estimate_actuated(wrench, gravity, actuation, shape, cov),
+        }
+    }
+
     /// The shape and its covariance under this sample's gravity, as
     /// [`SigmaPointEstimator::estimate_with_gravity`].
     pub fn estimate_with_gravity(
@@ -299,6 +359,12 @@ pub enum UncertaintyError {
         spread: f64,
         /// What the rod check said.
         reason: String,
+    },
+    /// The actuators' standard deviations do not fit the rod (`--actuation-sigma`).
+    #[error("actuation sigma: {problem}")]
+    ActuationSigma {
+        /// What is wrong with them.
+        problem: String,
     },
     /// Settings outside their range.
     #[error(
@@ -420,6 +486,12 @@ pub struct SigmaPointEstimator {
     wrench_steps: Vec<[f64; 6]>,
     /// The estimators of the stiffness sigma points, `+` and `-` of each direction.
     stiffness: Vec<Estimator>,
+    /// `(actuator, sqrt(n + lambda) sigma)` of each actuator with a standard deviation.
+    actuation_steps: Vec<(usize, f64)>,
+    /// Which actuators are tendons (a sigma point's tension below zero is a slack tendon: 0).
+    tendon: Vec<bool>,
+    /// A sigma point's actuation values (capacity: the actuators).
+    values: Vec<f64>,
     weight: f64,
     correction: f64,
     scratch: RodShape,
@@ -461,7 +533,8 @@ impl SigmaPointEstimator {
             }
             None => Vec::new(),
         };
-        let n = wrench_columns.len() + stiffness_columns.len();
+        let actuation = sources.actuation_steps(rod)?;
+        let n = wrench_columns.len() + stiffness_columns.len() + actuation.len();
         let SigmaPointSettings { alpha, beta, kappa } = settings;
         let valid = alpha.is_finite() && alpha > 0.0 && beta.is_finite() && beta >= 0.0 && kappa.is_finite();
         if !valid || (n > 0 && n as f64 + kappa <= 0.0) {
@@ -496,6 +569,13 @@ impl SigmaPointEstimator {
         }
         let weight = if n > 0 { 0.5 / (n as f64 + lambda) } else { 0.0 };
         Ok(Self {
+            actuation_steps: actuation.iter().map(|(i, s)| (*i, gamma * s)).collect(),
+            tendon: rod
+                .actuators
+                .iter()
+                .map(|a| a.kind == crate::rod::ActuatorKind::Tendon)
+                .collect(),
+            values: Vec::with_capacity(rod.actuators.len()),
             passes: nominal.clone(),
             scratch: nominal.new_shape(),
             points: vec![Moments::default(); segments + 1],
@@ -516,13 +596,13 @@ impl SigmaPointEstimator {
 
     /// Passes of the scheme per sample: `2 n + 1`.
     pub fn passes(&self) -> usize {
-        1 + 2 * self.wrench_steps.len() + self.stiffness.len()
+        1 + 2 * self.directions()
     }
 
     /// The independent noise directions `n` (the rank of the wrench covariance plus that
-    /// of the stiffness covariance).
+    /// of the stiffness covariance plus the actuators with a standard deviation).
     pub fn directions(&self) -> usize {
-        self.wrench_steps.len() + self.stiffness.len() / 2
+        self.wrench_steps.len() + self.stiffness.len() / 2 + self.actuation_steps.len()
     }
 
     /// The method, for the output.
@@ -555,7 +635,7 @@ impl SigmaPointEstimator {
         shape: &mut RodShape,
         cov: &mut ShapeCovariance,
     ) -> Result<(), EstimateError> {
-        self.estimate_under(wrench, None, shape, cov)
+        self.estimate_under(wrench, None, None, shape, cov)
     }
 
     /// [`SigmaPointEstimator::estimate`] with this sample's gravity vector (m/s², base
@@ -567,13 +647,30 @@ impl SigmaPointEstimator {
         shape: &mut RodShape,
         cov: &mut ShapeCovariance,
     ) -> Result<(), EstimateError> {
-        self.estimate_under(wrench, Some(gravity), shape, cov)
+        self.estimate_under(wrench, Some(gravity), None, shape, cov)
+    }
+
+    /// [`SigmaPointEstimator::estimate`] (`gravity` `None`) or
+    /// [`SigmaPointEstimator::estimate_with_gravity`] with this sample's actuation, as
+    /// [`Estimator::estimate_actuated`]; the actuators' standard deviations
+    /// ([`Sources::actuation`]) move one value a sigma point (a tendon's tension below
+    /// zero taken as 0: a slack tendon).
+    pub fn estimate_actuated(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: Option<DVec3>,
+        actuation: &[f64],
+        shape: &mut RodShape,
+        cov: &mut ShapeCovariance,
+    ) -> Result<(), EstimateError> {
+        self.estimate_under(wrench, gravity, Some(actuation), shape, cov)
     }
 
     fn estimate_under(
         &mut self,
         wrench: &BaseWrench,
         gravity: Option<DVec3>,
+        actuation: Option<&[f64]>,
         shape: &mut RodShape,
         cov: &mut ShapeCovariance,
     ) -> Result<(), EstimateError> {
@@ -584,7 +681,7 @@ impl SigmaPointEstimator {
                 got: cov.positions.len(),
             });
         }
-        run(&mut self.nominal, wrench, gravity, shape)?;
+        run(&mut self.nominal, wrench, (gravity, actuation), shape)?;
         self.points.iter_mut().for_each(|m| *m = Moments::default());
         self.rotation = Moments::default();
         let tip_inverse = shape.tip_rotation().transpose();
@@ -593,16 +690,30 @@ impl SigmaPointEstimator {
             for sign in [1.0, -1.0] {
                 let w = wrench.to_array();
                 let moved = BaseWrench::from_array(std::array::from_fn(|i| w[i] + sign * step[i]));
-                match run(&mut self.passes, &moved, gravity, &mut self.scratch) {
+                match run(&mut self.passes, &moved, (gravity, actuation), &mut self.scratch) {
                     Ok(()) => accumulate(shape, &self.scratch, &tip_inverse, &mut self.points, &mut self.rotation),
                     Err(_) => failed = true,
                 }
             }
         }
         for est in &mut self.stiffness {
-            match run(est, wrench, gravity, &mut self.scratch) {
+            match run(est, wrench, (gravity, actuation), &mut self.scratch) {
                 Ok(()) => accumulate(shape, &self.scratch, &tip_inverse, &mut self.points, &mut self.rotation),
                 Err(_) => failed = true,
+            }
+        }
+        for &(i, step) in &self.actuation_steps {
+            let Some(values) = actuation else { break };
+            for sign in [1.0, -1.0] {
+                self.values.clear();
+                self.values.extend_from_slice(values);
+                let v = values[i] + sign * step;
+                self.values[i] = if self.tendon[i] { v.max(0.0) } else { v };
+                let moved = Some(self.values.as_slice());
+                match run(&mut self.passes, wrench, (gravity, moved), &mut self.scratch) {
+                    Ok(()) => accumulate(shape, &self.scratch, &tip_inverse, &mut self.points, &mut self.rotation),
+                    Err(_) => failed = true,
+                }
             }
         }
         if failed {
@@ -620,12 +731,18 @@ impl SigmaPointEstimator {
     }
 }
 
-/// One pass, with the sample's gravity when given.
+/// One pass, with the sample's gravity and actuation when given.
 #[inline(always)]
-fn run(est: &mut Estimator, w: &BaseWrench, gravity: Option<DVec3>, out: &mut RodShape) -> Result<(), EstimateError> {
-    match gravity {
-        Some(g) => est.estimate_with_gravity(w, g, out),
-        None => est.estimate(w, out),
+fn run(
+    est: &mut Estimator,
+    w: &BaseWrench,
+    (gravity, actuation): (Option<DVec3>, Option<&[f64]>),
+    out: &mut RodShape,
+) -> Result<(), EstimateError> {
+    match (gravity, actuation) {
+        (_, Some(values)) => est.estimate_actuated(w, gravity, values, out),
+        (Some(g), None) => est.estimate_with_gravity(w, g, out),
+        (None, None) => est.estimate(w, out),
     }
 }
 

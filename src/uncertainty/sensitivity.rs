@@ -10,12 +10,21 @@
 //! directions (the Jacobian), the linearised covariance ([`super::LinearEstimator`])
 //! the columns of the covariance's square root (the Jacobian times them, which is all
 //! the covariance needs).
+//!
+//! On an actuated rod a direction may also change the actuators' values (a tendon's
+//! tension, a chamber's value): the jet pass runs the actuated law with the sample's
+//! tendons and chambers, and carries a value's change as the derivative part of the
+//! tension in the tendons' pull and of the intrinsic strain the chambers add to
+//! (`Law::tension_change`, `Law::intrinsic_change` in `discrete::law`): the same pass,
+//! differentiated. `rk4`'s lane pass has no tendons, so an actuated rod takes the jet
+//! pass on every scheme.
 
 use glam::{DMat3, DVec3};
 
 use super::lanes::{self, Build, SINGLE_LANES, double, single};
 use crate::discrete::DiscreteRod;
-use crate::discrete::law::Tables;
+use crate::discrete::law::{Tables, Tendon, Tendons};
+use crate::discrete::{DiscreteActuator, DiscreteRod as Discrete};
 use crate::estimator::{EstimateError, Estimator};
 use crate::number::jet::{Jet, V3};
 use crate::number::{Mat, Vector};
@@ -32,14 +41,28 @@ pub const LANES: usize = 9;
 /// The jet of a sensitivity pass.
 type Lane = Jet<LANES>;
 
-/// One direction of change: of the base wrench (`fx .. mz`, N and N·m, base frame) and
-/// of the stiffness parameters (N·m², [`Rod::stiffness_parameters`]' layout).
+/// One direction of change: of the base wrench (`fx .. mz`, N and N·m, base frame), of
+/// the stiffness parameters (N·m², [`Rod::stiffness_parameters`]' layout) and of the
+/// actuators' values (one per `[[actuator]]`, file order: N for a tendon, a chamber's unit).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Direction {
     /// The wrench's change.
     pub wrench: [f64; 6],
     /// The stiffness parameters' change (empty: none).
     pub stiffness: Vec<f64>,
+    /// The actuators' values' change (empty: none).
+    pub actuation: Vec<f64>,
+}
+
+impl Direction {
+    /// A change of the wrench alone.
+    pub fn wrench(wrench: [f64; 6]) -> Self {
+        Self {
+            wrench,
+            stiffness: Vec::new(),
+            actuation: Vec::new(),
+        }
+    }
 }
 
 /// The derivatives of a shape along each direction, preallocated
@@ -105,6 +128,32 @@ struct Chunk {
     /// The compliance at the sample points (one entry for a uniform rod) with its
     /// derivative along each lane.
     compliance: Vec<V3<Lane>>,
+    /// The derivative of the chambers' intrinsic strain at every sample point along each
+    /// lane (value zero; empty when no direction of the chunk changes a chamber).
+    dhat: Vec<V3<Lane>>,
+    /// The derivative of each tendon's tension along each lane, in the rod's tendon
+    /// order (value zero; empty when no direction of the chunk changes a tendon).
+    dtension: Vec<Lane>,
+}
+
+/// An actuated sample as the jet pass takes it: every tendon with its tension (a slack
+/// one too: its tension's derivative counts) and the intrinsic strain with the chambers'.
+#[derive(Clone, Debug)]
+struct ActuatedTables {
+    tendons: Vec<Tendon>,
+    hat: Vec<DVec3>,
+    per_length: f64,
+}
+
+impl ActuatedTables {
+    /// Room for `actuators` (none: empty) at `points` sample points, strains in the unit `scale`.
+    fn new(actuators: usize, points: usize, scale: f64) -> Self {
+        Self {
+            tendons: Vec::with_capacity(actuators),
+            hat: Vec::with_capacity(if actuators == 0 { 0 } else { points }),
+            per_length: 1.0 / scale,
+        }
+    }
 }
 
 /// Up to `N` directions done by one pass of `rk4`'s lane pass (`uncertainty::lanes`).
@@ -164,31 +213,29 @@ pub struct SensitivityEstimator {
     ext: Vec<DVec3>,
     directions: usize,
     build: Build,
+    /// An actuated rod's sample tables (capacity once; empty otherwise).
+    actuated: ActuatedTables,
 }
 
 impl SensitivityEstimator {
     /// The estimator with the unit directions: the six wrench components (`fx .. mz`)
-    /// then each stiffness parameter ([`Rod::stiffness_parameters`]): the sensitivities are
-    /// the Jacobian of the shape.
+    /// then each stiffness parameter ([`Rod::stiffness_parameters`]) then each actuator's
+    /// value: the sensitivities are the Jacobian of the shape.
     pub fn new(rod: &Rod, scheme: Scheme, segments: usize) -> Result<Self, EstimateError> {
-        let nk = rod.stiffness_parameters().len();
-        let mut dirs = Vec::with_capacity(6 + nk);
-        for i in 0..6 {
-            let mut w = [0.0; 6];
-            w[i] = 1.0;
-            dirs.push(Direction {
-                wrench: w,
-                stiffness: Vec::new(),
-            });
-        }
-        for i in 0..nk {
-            let mut k = vec![0.0; nk];
-            k[i] = 1.0;
-            dirs.push(Direction {
-                wrench: [0.0; 6],
-                stiffness: k,
-            });
-        }
+        let (nk, na) = (rod.stiffness_parameters().len(), rod.actuators.len());
+        let one = |i: usize, j: usize| if i == j { 1.0 } else { 0.0 };
+        let unit = |n: usize, i: usize| -> Vec<f64> { (0..n).map(|j| one(i, j)).collect() };
+        let mut dirs: Vec<Direction> = (0..6)
+            .map(|i| Direction::wrench(std::array::from_fn(|j| one(i, j))))
+            .collect();
+        dirs.extend((0..nk).map(|i| Direction {
+            stiffness: unit(nk, i),
+            ..Direction::wrench([0.0; 6])
+        }));
+        dirs.extend((0..na).map(|i| Direction {
+            actuation: unit(na, i),
+            ..Direction::wrench([0.0; 6])
+        }));
         Self::with_directions(rod, scheme, segments, &dirs)
     }
 
@@ -231,11 +278,14 @@ impl SensitivityEstimator {
                     V3::new(Jet::new(c.x, d[0]), Jet::new(c.y, d[1]), Jet::new(c.z, d[2]))
                 })
                 .collect();
+            let (dhat, dtension) = actuation_changes(nominal.discrete(), group, points.len());
             chunks.push(Chunk {
                 first: c * LANES,
                 lanes: group.len(),
                 wrench,
                 compliance,
+                dhat,
+                dtension,
             });
         }
         let table = |f: &dyn Fn(usize) -> Option<DVec3>, len: usize| -> Vec<DVec3> {
@@ -249,14 +299,16 @@ impl SensitivityEstimator {
         let hat = table(&|j| nominal.discrete().intrinsic_at(j), points.len());
         let ext = table(&|j| nominal.discrete().extension_at(j), ext_len);
         let at = |j: usize, dir: &Direction| compliance_change(rod, nominal.discrete(), points[j], scale, j, dir);
-        let lane_passes = (scheme == Scheme::Rk4).then(|| {
+        // rk4's lane pass has no tendons nor chambers: an actuated rod takes the jets.
+        let lanes = scheme == Scheme::Rk4 && rod.actuators.is_empty();
+        let lane_passes = lanes.then(|| {
             if directions.len() <= 8 {
                 LanePasses::Eight(lane_chunks::<8>(directions, count, &at))
             } else {
                 LanePasses::Twelve(lane_chunks::<12>(directions, count, &at))
             }
         });
-        let single = if scheme == Scheme::Rk4 {
+        let single = if lanes {
             single_chunks(directions, count, &at)
         } else {
             Vec::new()
@@ -281,6 +333,7 @@ impl SensitivityEstimator {
             nominal,
             chunks,
             lane_passes,
+            actuated: ActuatedTables::new(rod.actuators.len(), points.len(), scale),
             hat,
             ext,
             directions: directions.len(),
@@ -353,7 +406,7 @@ impl SensitivityEstimator {
         shape: &mut RodShape,
         sensitivities: &mut ShapeSensitivities,
     ) -> Result<(), EstimateError> {
-        self.estimate_under(wrench, None, shape, sensitivities)
+        self.estimate_under(wrench, passive(None), shape, sensitivities)
     }
 
     /// [`SensitivityEstimator::estimate`] with this sample's gravity vector (m/s², base
@@ -365,13 +418,36 @@ impl SensitivityEstimator {
         shape: &mut RodShape,
         sensitivities: &mut ShapeSensitivities,
     ) -> Result<(), EstimateError> {
-        self.estimate_under(wrench, Some(gravity), shape, sensitivities)
+        self.estimate_under(wrench, passive(Some(gravity)), shape, sensitivities)
+    }
+
+    /// [`SensitivityEstimator::estimate`] (`gravity` `None`) or
+    /// [`SensitivityEstimator::estimate_with_gravity`] with this sample's actuation, as
+    /// [`Estimator::estimate_actuated`]: the sensitivities are those of the actuated rod,
+    /// and a direction's `actuation` part is a change of the values.
+    pub fn estimate_actuated(
+        &mut self,
+        wrench: &BaseWrench,
+        gravity: Option<DVec3>,
+        actuation: &[f64],
+        shape: &mut RodShape,
+        sensitivities: &mut ShapeSensitivities,
+    ) -> Result<(), EstimateError> {
+        self.estimate_under(
+            wrench,
+            Sample {
+                gravity,
+                actuation: Some(actuation),
+            },
+            shape,
+            sensitivities,
+        )
     }
 
     fn estimate_under(
         &mut self,
         wrench: &BaseWrench,
-        gravity: Option<DVec3>,
+        sample: Sample,
         shape: &mut RodShape,
         sensitivities: &mut ShapeSensitivities,
     ) -> Result<(), EstimateError> {
@@ -382,21 +458,45 @@ impl SensitivityEstimator {
                 got: sensitivities.points(),
             });
         }
-        let g = self.nominal_shape(wrench, gravity, shape, false)?;
-        self.sensitivities(wrench, g, sensitivities);
+        let g = self.nominal_shape(wrench, sample, shape, false)?;
+        self.sensitivities(wrench, g, sample.actuation.is_some(), sensitivities);
         Ok(())
     }
 
-    /// The plain estimator's shape under `gravity` (the rod file's when `None`), its value
-    /// recorded for the lane passes when they run (in f32 for the covariance's when
-    /// `single`); the gravity the sensitivities are taken under.
+    /// The plain estimator's shape under the sample's gravity (the rod file's when `None`)
+    /// and actuation, its value recorded for the lane passes when they run (in f32 for the
+    /// covariance's when `single`), an actuated sample's tables filled for the jet passes;
+    /// the gravity the sensitivities are taken under.
     fn nominal_shape(
         &mut self,
         wrench: &BaseWrench,
-        gravity: Option<DVec3>,
+        sample: Sample,
         shape: &mut RodShape,
         single: bool,
     ) -> Result<DVec3, EstimateError> {
+        let gravity = sample.gravity;
+        if let Some(values) = sample.actuation {
+            self.nominal.estimate_actuated(wrench, gravity, values, shape)?;
+            let act = self
+                .nominal
+                .discrete()
+                .actuation
+                .as_ref()
+                .expect("checked by the estimate");
+            let t = &mut self.actuated;
+            act.fill(values, &mut t.tendons, &mut t.hat)
+                .expect("checked by the estimate");
+            t.tendons.clear();
+            for (a, v) in act.actuators.iter().zip(values) {
+                if let DiscreteActuator::Tendon(r) = a {
+                    t.tendons.push(Tendon {
+                        offset: *r,
+                        tension: *v,
+                    });
+                }
+            }
+            return Ok(gravity.unwrap_or_else(|| self.nominal.default_gravity()));
+        }
         if self.lane_passes.is_some() {
             return if single {
                 self.nominal.estimate_on_tape(wrench, gravity, shape, &mut self.tape32)
@@ -429,16 +529,14 @@ impl SensitivityEstimator {
         out.positions[0] = DVec3::ZERO;
         out.rotations[0] = DMat3::IDENTITY;
         let gravity = self.nominal.default_gravity();
-        jet_pass(
-            self,
-            &self.chunks[0],
-            wrench,
-            gravity,
-            &mut |i, p: &V3<Lane>, r: &Mat<V3<Lane>>| {
-                out.positions[i] = p.value();
-                out.rotations[i] = r.value();
-            },
-        );
+        jet_pass(self, &self.chunks[0], wrench, (gravity, None), &mut |i,
+                                                                       p: &V3<Lane>,
+                                                                       r: &Mat<
+            V3<Lane>,
+        >| {
+            out.positions[i] = p.value();
+            out.rotations[i] = r.value();
+        });
     }
 
     /// The shape and, for each point, `sum_d t_d t_d^T` of its position sensitivities, and of
@@ -455,7 +553,7 @@ impl SensitivityEstimator {
         tip_rotation: &mut DMat3,
     ) -> Result<(), EstimateError> {
         debug_assert!(self.has_lanes(), "estimate_outer is called only with the lane pass");
-        let g = self.nominal_shape(wrench, gravity, shape, true)?;
+        let g = self.nominal_shape(wrench, passive(gravity), shape, true)?;
         positions.fill(DMat3::ZERO);
         *tip_rotation = DMat3::ZERO;
         outer_lanes(self, g, positions, tip_rotation);
@@ -464,13 +562,78 @@ impl SensitivityEstimator {
 
     /// The sensitivity passes: `rk4`'s lane pass (fused where the CPU has FMA), else the jet
     /// pass.
-    fn sensitivities(&self, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeSensitivities) {
+    fn sensitivities(&self, wrench: &BaseWrench, gravity: DVec3, actuated: bool, out: &mut ShapeSensitivities) {
         match &self.lane_passes {
             Some(LanePasses::Eight(c)) => run_lanes(self, c, gravity, out),
             Some(LanePasses::Twelve(c)) => run_lanes(self, c, gravity, out),
-            None => run_sensitivities(self, wrench, gravity, out),
+            None => run_sensitivities(self, wrench, gravity, actuated.then_some(&self.actuated), out),
         }
     }
+}
+
+/// A sample's gravity (the rod file's when `None`) and actuation (`None`: passive).
+#[derive(Clone, Copy)]
+struct Sample<'a> {
+    gravity: Option<DVec3>,
+    actuation: Option<&'a [f64]>,
+}
+
+/// A passive sample under `gravity`.
+fn passive(gravity: Option<DVec3>) -> Sample<'static> {
+    Sample {
+        gravity,
+        actuation: None,
+    }
+}
+
+/// A chunk's derivatives of the actuated law along its directions' `actuation` parts:
+/// the chambers' intrinsic strain at each of the `points` sample points and each tendon's
+/// tension (empty when no direction changes one of them).
+fn actuation_changes(rod: &Discrete, group: &[Direction], points: usize) -> (Vec<V3<Lane>>, Vec<Lane>) {
+    let Some(act) = &rod.actuation else {
+        return (Vec::new(), Vec::new());
+    };
+    let moves = |kind: fn(&DiscreteActuator) -> bool| {
+        group.iter().any(|d| {
+            d.actuation
+                .iter()
+                .zip(&act.actuators)
+                .any(|(v, a)| *v != 0.0 && kind(a))
+        })
+    };
+    let is_tendon = |a: &DiscreteActuator| matches!(a, DiscreteActuator::Tendon(_));
+    let mut dhat = Vec::new();
+    if moves(|a| !matches!(a, DiscreteActuator::Tendon(_))) {
+        let mut d = vec![[[0.0; LANES]; 3]; points];
+        for (l, dir) in group.iter().enumerate() {
+            for (a, v) in act.actuators.iter().zip(&dir.actuation) {
+                if let DiscreteActuator::Chamber { gain, points } = a {
+                    for e in &mut d[points.clone()] {
+                        for (c, g) in e.iter_mut().zip(gain.to_array()) {
+                            c[l] += g * v;
+                        }
+                    }
+                }
+            }
+        }
+        dhat = d
+            .iter()
+            .map(|e| V3::new(Jet::new(0.0, e[0]), Jet::new(0.0, e[1]), Jet::new(0.0, e[2])))
+            .collect();
+    }
+    let mut dtension = Vec::new();
+    if moves(is_tendon) {
+        for (k, a) in act.actuators.iter().enumerate() {
+            if is_tendon(a) {
+                let mut d = [0.0; LANES];
+                for (l, dir) in group.iter().enumerate() {
+                    d[l] = dir.actuation.get(k).copied().unwrap_or(0.0);
+                }
+                dtension.push(Jet::new(0.0, d));
+            }
+        }
+    }
+    (dhat, dtension)
 }
 
 /// The change of the compliance at sample point `j` (arc length `s`) along `dir`:
@@ -692,7 +855,13 @@ fn profile_change(rod: &Rod, dk: &[f64], u: f64) -> DVec3 {
 
 /// The jet passes (plain x86-64: without FMA contraction a fused build of the jets gained
 /// little and doubled their compile time).
-fn run_sensitivities(est: &SensitivityEstimator, wrench: &BaseWrench, gravity: DVec3, out: &mut ShapeSensitivities) {
+fn run_sensitivities(
+    est: &SensitivityEstimator,
+    wrench: &BaseWrench,
+    gravity: DVec3,
+    actuated: Option<&ActuatedTables>,
+    out: &mut ShapeSensitivities,
+) {
     let dirs = out.directions;
     for m in 0..dirs {
         out.positions[m] = DVec3::ZERO;
@@ -705,7 +874,7 @@ fn run_sensitivities(est: &SensitivityEstimator, wrench: &BaseWrench, gravity: D
             est,
             chunk,
             wrench,
-            gravity,
+            (gravity, actuated),
             &mut |i, p: &V3<Lane>, r: &Mat<V3<Lane>>| {
                 let base = i * dirs + first;
                 let rv = r.value();
@@ -718,12 +887,14 @@ fn run_sensitivities(est: &SensitivityEstimator, wrench: &BaseWrench, gravity: D
     }
 }
 
-/// One jet pass of the scheme for `chunk`'s directions at `wrench` under `gravity`.
+/// One jet pass of the scheme for `chunk`'s directions at `wrench` under the sample's
+/// gravity, with its actuated tables when actuated (the law of
+/// [`Estimator::estimate_actuated`]).
 fn jet_pass(
     est: &SensitivityEstimator,
     chunk: &Chunk,
     wrench: &BaseWrench,
-    gravity: DVec3,
+    (gravity, actuated): (DVec3, Option<&ActuatedTables>),
     out: &mut Reader<V3<Lane>>,
 ) {
     let rod = est.nominal.discrete();
@@ -737,13 +908,16 @@ fn jet_pass(
     };
     let law = Tables {
         comp: &chunk.compliance,
-        hat: &est.hat,
+        hat: actuated.map_or(&est.hat, |a| &a.hat),
         ext: &est.ext,
         max_ext: rod.max_extension,
         weight: rod.weight(gravity),
-        // The covariance of an actuated rod is not built (docs/limits.md): refused
-        // before a pass runs.
-        tendons: None,
+        tendons: actuated.filter(|a| !a.tendons.is_empty()).map(|a| Tendons {
+            list: &a.tendons,
+            per_length: a.per_length,
+        }),
+        dhat: if actuated.is_some() { &chunk.dhat } else { &[] },
+        dtension: if actuated.is_some() { &chunk.dtension } else { &[] },
     };
     passes::run_tables(est.nominal.scheme(), &law, &load, out);
 }

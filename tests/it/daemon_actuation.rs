@@ -305,6 +305,25 @@ fn actuation_is_refused_for_a_rod_without_actuators() {
     }
 }
 
+/// Sends the values `[first(i), 1.5, 0.25]` to `address` every millisecond (the i-th at
+/// `t = i` ms) until `stop`.
+pub(crate) fn keep_sending(
+    address: SocketAddr,
+    stop: Arc<AtomicBool>,
+    first: fn(u64) -> f64,
+) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut i = 0u64;
+        while !stop.load(Ordering::Acquire) {
+            let text = format!(r#"{{"t": {}, "values": [{}, 1.5, 0.25]}}"#, i as f64 * 1e-3, first(i));
+            socket.send_to(text.as_bytes(), address).unwrap();
+            i += 1;
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    })
+}
+
 /// This file's watch on the estimating thread of its run.
 static WATCH: Watch = Watch::new();
 
@@ -314,19 +333,8 @@ fn live_actuation_allocates_nothing_on_the_estimating_thread() {
     let scene = Scene::from_toml_str(&scene_text(), &dir).unwrap();
     let rod = scene.rod.clone();
     let stream = ActuationStream::udp(ActuationSpec::parse("udp://127.0.0.1:0").unwrap(), &rod).unwrap();
-    let address = stream.udp_address().unwrap();
     let stop = Arc::new(AtomicBool::new(false));
-    let sending = Arc::clone(&stop);
-    let sender = std::thread::spawn(move || {
-        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-        let mut i = 0u64;
-        while !sending.load(Ordering::Acquire) {
-            let text = format!(r#"{{"t": {}, "values": [{}, 1.5, 0.25]}}"#, i as f64 * 1e-3, i % 7);
-            socket.send_to(text.as_bytes(), address).unwrap();
-            i += 1;
-            std::thread::sleep(Duration::from_millis(1));
-        }
-    });
+    let sender = keep_sending(stream.udp_address().unwrap(), Arc::clone(&stop), |i| (i % 7) as f64);
     let clock = Clock::new();
     let record = dir.join("alloc.jsonl");
     let sinks: Vec<Box<dyn Sink>> = vec![

@@ -57,6 +57,7 @@ mod no_allocation;
 mod ros2_source_alloc;
 mod sensor_alloc;
 mod sinks_alloc;
+mod uncertainty_actuated;
 mod uncertainty_alloc;
 
 // The daemon end to end.

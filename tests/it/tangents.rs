@@ -213,6 +213,8 @@ fn rk4_lane_pass_equals_the_jet_pass() {
         .map(|i| Direction {
             wrench: std::array::from_fn(|j| if i == j { 1.0 } else { 0.3 * j as f64 }),
             stiffness: Vec::new(),
+
+            actuation: Vec::new(),
         })
         .collect();
     let mut worst: f64 = 0.0;

@@ -27,6 +27,7 @@ fn small_deflection_cantilever_matches_euler_bernoulli_exactly() {
     let sources = Sources {
         wrench: Some(sigma_w),
         stiffness: None,
+        actuation: None,
     };
     let segments = 16;
     for scheme in [Scheme::Rk4, Scheme::Rk4Quat, Scheme::ChainMid] {
@@ -73,6 +74,7 @@ fn stiffness_covariance_of_a_small_deflection_is_exact() {
     let sources = Sources {
         wrench: None,
         stiffness: Some(cov_k),
+        actuation: None,
     };
     let mut est = SigmaPointEstimator::new(&rod, Scheme::Rk4, 16, &sources, Default::default()).unwrap();
     assert_eq!((est.passes(), est.directions()), (7, 3));
@@ -121,6 +123,7 @@ fn covariance_matches_monte_carlo_through_the_reference() {
             Sources {
                 wrench: Some(sigma_w),
                 stiffness: None,
+                actuation: None,
             },
         ),
         (
@@ -128,6 +131,7 @@ fn covariance_matches_monte_carlo_through_the_reference() {
             Sources {
                 wrench: Some(sigma_w),
                 stiffness: Some(cov_k.clone()),
+                actuation: None,
             },
         ),
     ] {
@@ -204,6 +208,7 @@ fn large_deflection_sigma_points_beat_linearisation() {
     let sources = Sources {
         wrench: Some(sigma_w),
         stiffness: None,
+        actuation: None,
     };
     let mut est = SigmaPointEstimator::new(&rod, Scheme::Rk4, 64, &sources, Default::default()).unwrap();
     let (mut shape, mut cov) = (est.new_shape(), est.new_covariance());
@@ -277,6 +282,7 @@ fn bad_covariances_are_refused() {
         &Sources {
             wrench: Some(w),
             stiffness: None,
+            actuation: None,
         },
         Default::default(),
     )
@@ -300,6 +306,7 @@ fn bad_covariances_are_refused() {
         &Sources {
             wrench: None,
             stiffness: Some(vec![vec![1.0]]),
+            actuation: None,
         },
         Default::default(),
     )
@@ -315,6 +322,7 @@ fn bad_covariances_are_refused() {
         &Sources {
             wrench: None,
             stiffness: Some(wide),
+            actuation: None,
         },
         Default::default(),
     )

@@ -44,6 +44,7 @@ fn cases() -> (Rod, Vec<(Rod, Sources)>, [BaseWrench; 3]) {
             let sources = Sources {
                 wrench: Some(diagonal([1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4])),
                 stiffness: Some(stiffness),
+                actuation: None,
             };
             (rod, sources)
         })

@@ -29,6 +29,7 @@ fn small_deflection_cantilever_matches_euler_bernoulli_for_every_scheme() {
     let sources = Sources {
         wrench: Some(sigma_w),
         stiffness: None,
+        actuation: None,
     };
     let segments = 16;
     for scheme in Scheme::ALL {
@@ -105,7 +106,11 @@ fn rk4_f32_covariance_matches_the_f64_jet_pass() {
             ("wrench x 1e30", Some(scaled(1e30)), None),
         ];
         for (what, wrench, stiffness) in cases {
-            let sources = Sources { wrench, stiffness };
+            let sources = Sources {
+                wrench,
+                stiffness,
+                actuation: None,
+            };
             for segments in [1, 5, 16] {
                 for fused in [true, false] {
                     let build = |jets: bool| {
@@ -166,6 +171,7 @@ fn linear_covariance_matches_monte_carlo_through_the_reference() {
     let sources = Sources {
         wrench: Some(sigma_w),
         stiffness: Some(cov_k),
+        actuation: None,
     };
     let mut estimates = Vec::new();
     for (scheme, segments) in [(Scheme::Rk4, 16), (Scheme::Magnus4, 10)] {
@@ -274,6 +280,7 @@ fn bad_covariances_are_refused_naming_the_source() {
         &Sources {
             wrench: Some(w),
             stiffness: None,
+            actuation: None,
         },
     )
     .unwrap_err();
@@ -295,6 +302,7 @@ fn bad_covariances_are_refused_naming_the_source() {
         &Sources {
             wrench: None,
             stiffness: Some(neg),
+            actuation: None,
         },
     )
     .unwrap_err();

@@ -244,6 +244,7 @@ fn load_doubts(rod: &Rod, bias: &[f64; 6], covariance: &[[f64; 6]; 6]) -> anyhow
     let sources = Sources {
         wrench: Some(*covariance),
         stiffness: None,
+        actuation: None,
     };
     if let Ok(mut est) = SigmaPointEstimator::new(rod, Scheme::Rk4, 32, &sources, Default::default()) {
         let mut cov = est.new_covariance();
