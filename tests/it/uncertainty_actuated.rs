@@ -23,7 +23,7 @@ use rodshape::uncertainty::{CovarianceEstimator, Method, SensitivityEstimator, S
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
 
 use crate::common::{ScratchDir, json_vec3, rodshape};
-use crate::daemon_actuation::{keep_sending, scene_text, shape_lines};
+use crate::daemon_actuation::{keep_sending, replays_bit_for_bit, scene_text, shape_lines};
 use crate::watched_alloc::{self, Watch};
 
 /// The backbone of tests/it/actuation.rs (0.2 m, EI_y 0.1, EI_z 0.14 N·m²).
@@ -361,6 +361,8 @@ fn run_with_uncertainty_and_live_actuation_records_finite_covariances() {
             "{l}"
         );
     }
+    // The shapes are the actuated estimator's: replayed bit for bit with the recorded values.
+    replays_bit_for_bit(&record, lines.len());
     // Without --actuation the values' noise has nothing to be the noise of.
     let out = run()
         .args(["--actuation-sigma", "0.2", "--duration", "0.2"])
