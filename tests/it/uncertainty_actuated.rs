@@ -265,6 +265,18 @@ fn bad_actuation_sigmas_are_errors_naming_the_flag() {
     assert!(sigma.is_some_and(|s| s > 0.0 && s.is_finite()), "{json}");
 }
 
+/// A recorded line of a run with wrench and actuation noise: a finite, non-zero tip sigma
+/// from both sources.
+fn check_covariance(l: &serde_json::Value) {
+    let sigma = l["tip"]["sigma"].as_f64().unwrap();
+    assert!(sigma.is_finite() && sigma > 0.0, "{l}");
+    assert_eq!(
+        l["uncertainty"]["sources"],
+        serde_json::json!(["wrench", "actuation"]),
+        "{l}"
+    );
+}
+
 /// This file's watch on the estimating thread of its run.
 static WATCH: Watch = Watch::new();
 
@@ -308,13 +320,7 @@ fn the_daemon_gives_an_actuated_rod_s_covariance_without_allocating() {
     let actuated: Vec<_> = lines.iter().filter(|l| l["actuation"][1] == 1.5).collect();
     assert!(actuated.len() > 100, "{} of {}", actuated.len(), lines.len());
     for l in &actuated {
-        let sigma = l["tip"]["sigma"].as_f64().unwrap();
-        assert!(sigma.is_finite() && sigma > 0.0, "{l}");
-        assert_eq!(
-            l["uncertainty"]["sources"],
-            serde_json::json!(["wrench", "actuation"]),
-            "{l}"
-        );
+        check_covariance(l);
         let covs = l["position_covariances"].as_array().unwrap();
         assert_eq!(covs.len(), 17);
         assert!(json_vec3(&l["tip"]["position"]).is_finite());
@@ -351,16 +357,8 @@ fn run_with_uncertainty_and_live_actuation_records_finite_covariances() {
     assert!(out.status.success(), "{text}");
     let lines = shape_lines(&record);
     assert!(lines.len() > 100, "{text}");
-    for l in &lines {
-        // No values came: every tendon at 0 N, whose tension's noise still bends the rod.
-        let sigma = l["tip"]["sigma"].as_f64().unwrap();
-        assert!(sigma.is_finite() && sigma > 0.0, "{l}");
-        assert_eq!(
-            l["uncertainty"]["sources"],
-            serde_json::json!(["wrench", "actuation"]),
-            "{l}"
-        );
-    }
+    // No values came: every tendon at 0 N, whose tension's noise still bends the rod.
+    lines.iter().for_each(check_covariance);
     // The shapes are the actuated estimator's: replayed bit for bit with the recorded values.
     replays_bit_for_bit(&record, lines.len());
     // Without --actuation the values' noise has nothing to be the noise of.
