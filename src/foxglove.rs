@@ -3,7 +3,7 @@
 //!
 //! | topic | schema (encoding) | what |
 //! |---|---|---|
-//! | `/rodshape/scene` | `foxglove.SceneUpdate` (protobuf, [`crate::foxglove_msgs::scene`]) | the centreline as a line strip, base and tip axes, the base force and moment as arrows, a simulated source's true tip |
+//! | `/rodshape/scene` | `foxglove.SceneUpdate` (protobuf, [`crate::foxglove_msgs::scene`]) | the centreline as a line strip, base and tip axes, the base force and moment as arrows, a simulated source's true tip; with live actuation each tendon's path and each chamber's span, labelled with its value ([`crate::foxglove_msgs::actuators`]) |
 //! | `/tf` | `foxglove.FrameTransforms` (protobuf) | the base frame in the sensor's frame (the calibration's `frame`, default `ft_sensor`) |
 //! | `/rodshape/tip` | `foxglove.PoseInFrame` (protobuf) | the tip pose in `base` |
 //! | `/rodshape/wrench` | `rodshape.WrenchStamped` (JSON) | the base wrench, laid out as geometry_msgs/msg/WrenchStamped |
@@ -100,6 +100,8 @@ pub struct FoxgloveSink {
     bound: SocketAddr,
     json: Vec<u8>,
     sent: u64,
+    /// With live actuation, the rod's actuators drawn in the scene.
+    actuators: Option<crate::actuator_view::ActuatorDrawing>,
 }
 
 impl FoxgloveSink {
@@ -153,7 +155,15 @@ impl FoxgloveSink {
             bound,
             json: Vec::with_capacity(1024),
             sent: 0,
+            actuators: None,
         })
+    }
+
+    /// Draws the actuators of a rod whose run reads live actuation (`run --actuation`) in
+    /// the scene: entity `actuators` ([`crate::foxglove_msgs::actuators`]) in every scene
+    /// whose estimate has their values.
+    pub fn draw_actuators(&mut self, actuators: crate::actuator_view::ActuatorDrawing) {
+        self.actuators = Some(actuators);
     }
 
     /// Where the server listens.
@@ -208,12 +218,22 @@ impl Sink for FoxgloveSink {
         Some(self.options.max_rate_hz)
     }
 
+    fn wants_frames(&self) -> bool {
+        // Each point's frame places the tendons' paths.
+        self.actuators.is_some()
+    }
+
     fn estimate(&mut self, e: &ShapeRecord) -> Result<(), SinkError> {
         use std::io::Write;
         let unix = self.clock.unix(e.sample.host_time);
         let nanos = (unix.max(0.0) * 1e9) as u64;
-        self.scene
-            .log_with_time(&scene(e, unix, self.options.rod_length), nanos);
+        let mut update = scene(e, unix, self.options.rod_length);
+        if let Some(drawing) = &self.actuators {
+            update
+                .entities
+                .extend(crate::foxglove_msgs::actuators(e, drawing, unix));
+        }
+        self.scene.log_with_time(&update, nanos);
         self.tf.log_with_time(
             &frame_transforms(
                 &self.options.parent_frame,

@@ -6,12 +6,15 @@
 //!   and tip axes as red/green/blue arrows, a simulated source's true tip as an orange
 //!   sphere, with `--uncertainty` every point's 2-sigma ellipsoid) and entity `wrench` (the
 //!   base force, white, and moment, purple, as arrows from the base).
+//! - [`actuators`]: entity `actuators` of an actuated rod's scene (`run --actuation`): each
+//!   tendon's path at its offset as a line strip, each chamber's span of the backbone as a
+//!   thick translucent strip, each labelled with its name and value.
 //! - [`tip_pose`]: `foxglove.PoseInFrame`, the tip pose in [`BASE_FRAME`].
 //! - [`frame_transforms`]: `foxglove.FrameTransforms`, the base frame in its parent.
 
 use foxglove::messages::{
     ArrowPrimitive, Color, FrameTransform, FrameTransforms, KeyValuePair, LinePrimitive, Point3, Pose, PoseInFrame,
-    Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3,
+    Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3,
 };
 use glam::{DMat3, DQuat, DVec3};
 
@@ -166,6 +169,75 @@ pub fn scene(e: &ShapeRecord, unix: f64, rod_length: f64) -> SceneUpdate {
         deletions: Vec::new(),
         entities: vec![rod, wrench],
     }
+}
+
+/// Colours of the actuators, by index (cycled).
+const ACTUATOR_COLORS: [(f64, f64, f64); 4] = [
+    (0.9, 0.45, 0.45),
+    (0.4, 0.85, 0.55),
+    (0.95, 0.8, 0.3),
+    (0.75, 0.5, 0.95),
+];
+
+/// Entity `actuators` of an estimate made with live actuation (its `actuation` one value
+/// per actuator of `drawing`, its frames at every point), stamped `unix` (s): one line per
+/// actuator (a tendon's path `p + R r` to the tip, `L/200` thick; a chamber's span of the
+/// backbone, `L/30` thick, translucent) and its label ([`ActuatorDrawing::label`]) at the
+/// line's last point, in the order of the rod file; metadata `seq`, and each actuator's
+/// name with its value. `None` when the estimate has no values or frames.
+///
+/// [`ActuatorDrawing::label`]: crate::actuator_view::ActuatorDrawing::label
+pub fn actuators(e: &ShapeRecord, drawing: &crate::actuator_view::ActuatorDrawing, unix: f64) -> Option<SceneEntity> {
+    if e.actuation.len() != drawing.actuators.len() || e.rotations.len() != e.positions.len() {
+        return None;
+    }
+    let length = drawing.rod_length;
+    let mut metadata = vec![KeyValuePair {
+        key: "seq".into(),
+        value: e.sample.sequence.to_string(),
+    }];
+    let (mut lines, mut texts) = (Vec::new(), Vec::new());
+    let mut points = Vec::new();
+    for (k, a) in drawing.actuators.iter().enumerate() {
+        points.clear();
+        drawing.points(k, &e.positions, &e.rotations, &mut points);
+        let (r, g, b) = ACTUATOR_COLORS[k % ACTUATOR_COLORS.len()];
+        let chamber = a.kind == crate::rod::ActuatorKind::Chamber;
+        let mut label = String::new();
+        drawing.label(k, e.actuation[k], &mut label);
+        if let Some(end) = points.last() {
+            texts.push(TextPrimitive {
+                pose: Some(pose(*end + DVec3::new(0.0, 0.0, 0.03 * length), DQuat::IDENTITY)),
+                billboard: true,
+                font_size: 14.0,
+                scale_invariant: true,
+                color: Some(color(r, g, b, 1.0)),
+                text: label,
+            });
+        }
+        lines.push(LinePrimitive {
+            r#type: 0, // line strip
+            pose: Some(pose(DVec3::ZERO, DQuat::IDENTITY)),
+            thickness: if chamber { length / 30.0 } else { length / 200.0 },
+            scale_invariant: false,
+            points: points.iter().map(|p| Point3 { x: p.x, y: p.y, z: p.z }).collect(),
+            color: Some(color(r, g, b, if chamber { 0.45 } else { 1.0 })),
+            ..Default::default()
+        });
+        metadata.push(KeyValuePair {
+            key: a.name.clone(),
+            value: format!("{:?}", e.actuation[k]),
+        });
+    }
+    Some(SceneEntity {
+        timestamp: Some(stamp(unix)),
+        frame_id: BASE_FRAME.into(),
+        id: "actuators".into(),
+        metadata,
+        lines,
+        texts,
+        ..Default::default()
+    })
 }
 
 /// The tip pose of an estimate in [`BASE_FRAME`], stamped `unix` (s).

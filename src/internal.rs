@@ -262,6 +262,15 @@ impl ActuatedLoads {
     }
 }
 
+/// The tendons of `rod` as `--internal` names each one's force (`"tendons": {NAME: ...}`):
+/// each tendon's index among the actuators, and its name; a chamber has no force of its own.
+pub fn tendon_names(rod: &Rod) -> Vec<(usize, String)> {
+    (0..rod.actuators.len())
+        .filter(|i| rod.actuators[*i].kind == crate::rod::ActuatorKind::Tendon)
+        .map(|i| (i, rod.actuator_name(i)))
+        .collect()
+}
+
 /// Where a rod's surface strain goes past its `[section] max_strain`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StrainExcess {

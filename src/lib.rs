@@ -15,6 +15,7 @@
 
 #![warn(missing_docs)]
 
+pub mod actuator_view;
 pub mod covariance;
 pub mod daemon;
 pub mod discrete;

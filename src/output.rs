@@ -158,6 +158,13 @@ pub struct ShapeRecord {
     pub actuation: Vec<f64>,
     /// The internal loads at every point (`--internal`; else empty).
     pub internal: Vec<InternalLoad>,
+    /// With `--internal` and live actuation: each actuator's force at every point, N, base
+    /// frame (`actuation.len()` a point, zero for a chamber; [`crate::internal::ActuatedLoads`]);
+    /// else empty.
+    pub tendon_forces: Vec<DVec3>,
+    /// The tendons named in `"tendons"` ([`crate::internal::tendon_names`]), when
+    /// `tendon_forces` holds their forces; else `None`.
+    pub tendon_names: Option<std::sync::Arc<[(usize, String)]>>,
     /// The points' velocities, m/s, base frame (`--dynamics`; else empty).
     pub velocities: Vec<DVec3>,
     /// How far the moving estimate moved the quasi-static shape, at most along the rod, m
@@ -228,6 +235,8 @@ impl ShapeRecord {
             base_pose_t: None,
             actuation: Vec::with_capacity(crate::rod::MAX_ACTUATORS),
             internal: Vec::new(),
+            tendon_forces: Vec::new(),
+            tendon_names: None,
             velocities: Vec::new(),
             dynamic_correction: None,
             error_estimate: None,
@@ -268,11 +277,27 @@ impl ShapeRecord {
         // Empty unless the run computes them, and then the pool's records have the room.
         self.internal.clear();
         self.internal.extend_from_slice(&other.internal);
+        self.tendon_forces.clear();
+        self.tendon_forces.extend_from_slice(&other.tendon_forces);
+        // A count on the shared names (allocates nothing).
+        self.tendon_names.clone_from(&other.tendon_names);
         self.velocities.clear();
         self.velocities.extend_from_slice(&other.velocities);
         self.dynamic_correction = other.dynamic_correction;
         self.error_estimate = other.error_estimate;
         self.dynamic_error = other.dynamic_error;
+    }
+}
+
+impl ShapeRecord {
+    /// Each tendon's force along the rod, when the record carries them (`--internal` with
+    /// live actuation).
+    pub fn tendons(&self) -> Option<TendonForces<'_>> {
+        self.tendon_names.as_deref().map(|names| TendonForces {
+            names,
+            row: self.actuation.len(),
+            forces: &self.tendon_forces,
+        })
     }
 }
 
@@ -486,7 +511,8 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
         out.push(']');
     }
     if !e.internal.is_empty() {
-        push_internal(out, &e.internal);
+        out.push_str(",\"internal\":");
+        push_internal(out, &e.internal, e.tendons());
     }
     for (key, value) in [("error_estimate", e.error_estimate), ("dynamic_error", e.dynamic_error)] {
         if let Some(x) = value {
@@ -504,10 +530,25 @@ pub fn estimate_json(out: &mut String, e: &ShapeRecord, host_time_unix: f64) {
     out.push('}');
 }
 
-/// `,"internal":[{"s", "force", "moment", "axial_strain", "bending_strain",
-/// "surface_strain"}, ...]`, the keys of `rodshape shape --internal` (null without a radius).
-fn push_internal(out: &mut String, loads: &[InternalLoad]) {
-    out.push_str(",\"internal\":[");
+/// Each tendon's force at every point of an actuated rod's internal loads (`--internal`
+/// with actuation: [`crate::internal::ActuatedLoads`]), as [`push_internal`] writes them.
+#[derive(Clone, Copy, Debug)]
+pub struct TendonForces<'a> {
+    /// The tendons: index among the actuators, name ([`crate::internal::tendon_names`]).
+    pub names: &'a [(usize, String)],
+    /// Actuators per point in `forces`.
+    pub row: usize,
+    /// Each actuator's force per point, N, base frame (`row` a point; zero for a chamber).
+    pub forces: &'a [DVec3],
+}
+
+/// The internal loads as JSON, `[{"s", "force", "moment", "axial_strain",
+/// "bending_strain", "surface_strain"}, ...]` (a strain null without a radius); on an
+/// actuated rod each point also has `"backbone": {"force", "moment"}` (its share) and, with
+/// `tendons`, `"tendons": {NAME: [x, y, z], ...}` (each tendon's force `tau t`): the one
+/// form of `rodshape shape --internal` and the daemon's `--internal`.
+pub fn push_internal(out: &mut String, loads: &[InternalLoad], tendons: Option<TendonForces<'_>>) {
+    out.push('[');
     for (i, l) in loads.iter().enumerate() {
         if i > 0 {
             out.push(',');
@@ -524,9 +565,44 @@ fn push_internal(out: &mut String, loads: &[InternalLoad]) {
         push_number(out, l.bending_strain.unwrap_or(f64::NAN));
         out.push_str(",\"surface_strain\":");
         push_number(out, l.surface_strain.unwrap_or(f64::NAN));
+        if let Some(b) = l.backbone {
+            out.push_str(",\"backbone\":{\"force\":");
+            push_vec(out, b.force);
+            out.push_str(",\"moment\":");
+            push_vec(out, b.moment);
+            out.push('}');
+        }
+        if let Some(t) = tendons.filter(|t| t.row > 0 && t.forces.len() >= (i + 1) * t.row) {
+            out.push_str(",\"tendons\":{");
+            for (k, (index, name)) in t.names.iter().enumerate() {
+                if k > 0 {
+                    out.push(',');
+                }
+                push_string(out, name);
+                out.push(':');
+                push_vec(out, t.forces[i * t.row + index]);
+            }
+            out.push('}');
+        }
         out.push('}');
     }
     out.push(']');
+}
+
+/// A JSON string (`"` and `\` escaped, control characters as `\u00XX`).
+pub fn push_string(out: &mut String, s: &str) {
+    out.push('"');
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if c.is_control() => {
+                let _ = write!(out, "\\u{:04x}", c as u32);
+            }
+            c => out.push(c),
+        }
+    }
+    out.push('"');
 }
 
 /// A raw sample as a recorder line:

@@ -74,6 +74,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         line: String::new(),
         tally: Tally::default(),
         loads: Vec::new(),
+        tendons: Vec::new(),
         pending: VecDeque::new(),
     };
     let mut item = first;
@@ -115,6 +116,8 @@ struct Replay<'a> {
     line: String,
     tally: Tally,
     loads: Vec<rodshape::internal::InternalLoad>,
+    /// Each actuator's force at every point of `loads` (an actuated run's).
+    tendons: Vec<glam::DVec3>,
     pending: VecDeque<RecordedWrench>,
 }
 
@@ -194,7 +197,7 @@ impl Replay<'_> {
             &self.rod,
             (&w, gravity, actuation),
             shape,
-            &mut self.loads,
+            (&mut self.loads, &mut self.tendons),
             with_internal,
         );
         bits |= strain_flag;
@@ -207,7 +210,13 @@ impl Replay<'_> {
             if r.error_estimate.is_some() {
                 error = error_of(&mut self.errors, &self.rod, config, (&w, gravity, actuation), shape)?;
             }
-            let loads = loads_ok.then_some(&self.loads[..]);
+            let names = rodshape::internal::tendon_names(&self.rod);
+            let tendons = (!actuation.is_empty()).then_some(rodshape::output::TendonForces {
+                names: &names,
+                row: actuation.len(),
+                forces: &self.tendons,
+            });
+            let loads = loads_ok.then_some((&self.loads[..], tendons));
             let mut diff = differences_with_loads(r, shape, bits, &w, self.mcap, loads);
             if r.error_estimate.is_some() && !same_error(r.error_estimate.flatten(), error) {
                 diff.push("error estimate");
@@ -348,7 +357,7 @@ fn replay_internal_loads(
     rod: &Rod,
     (w, gravity, actuation): (&BaseWrench, Option<glam::DVec3>, &[f64]),
     shape: &rodshape::RodShape,
-    loads: &mut Vec<rodshape::internal::InternalLoad>,
+    (loads, tendons): (&mut Vec<rodshape::internal::InternalLoad>, &mut Vec<glam::DVec3>),
     published: bool,
 ) -> (bool, u32) {
     let mut loads_ok = false;
@@ -360,9 +369,9 @@ fn replay_internal_loads(
         loads_ok = if actuation.is_empty() {
             rodshape::internal::internal_loads(rod, w, g, shape, loads).is_ok()
         } else {
-            // As the daemon: the backbone's share under the recorded values.
-            let mut tendons = vec![glam::DVec3::ZERO; points * actuation.len()];
-            rodshape::internal::actuated_internal_loads(rod, w, g, actuation, shape, loads, &mut tendons).is_ok()
+            // As the daemon: the backbone's share and the tendons' forces under the recorded values.
+            tendons.resize(points * actuation.len(), glam::DVec3::ZERO);
+            rodshape::internal::actuated_internal_loads(rod, w, g, actuation, shape, loads, tendons).is_ok()
         };
         if loads_ok
             && rod.section.and_then(|s| s.max_strain).is_some()
@@ -375,24 +384,33 @@ fn replay_internal_loads(
 }
 
 /// [`differences`], and the internal loads when the run published them (`run --internal`):
-/// `loads` the replay's, `None` when they could not be computed.
+/// `loads` the replay's (with the tendons' forces of an actuated run), `None` when they
+/// could not be computed.
 fn differences_with_loads(
     recorded: &RecordedShape,
     shape: &rodshape::RodShape,
     flags: u32,
     wrench: &BaseWrench,
     mcap: bool,
-    loads: Option<&[rodshape::internal::InternalLoad]>,
+    loads: Option<(
+        &[rodshape::internal::InternalLoad],
+        Option<rodshape::output::TendonForces<'_>>,
+    )>,
 ) -> Vec<&'static str> {
     let mut diff = differences(recorded, shape, flags, wrench, mcap);
     let same = |a: &[f64; 10], b: &[f64; 10]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
-    let reproduced = loads.is_some_and(|loads| {
+    let reproduced = loads.is_some_and(|(loads, tendons)| {
+        let actuated = rodshape::recording::internal_actuated_numbers(loads, tendons);
+        let bits =
+            |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
         recorded.internal.len() == loads.len()
             && recorded
                 .internal
                 .iter()
                 .zip(loads)
                 .all(|(a, l)| same(a, &rodshape::recording::internal_numbers(l)))
+            // An MCAP recording carries no backbone or tendons' forces to compare.
+            && (mcap || bits(&recorded.internal_actuated, &actuated))
     });
     if !recorded.internal.is_empty() && !reproduced {
         diff.push("internal loads");

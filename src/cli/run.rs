@@ -928,7 +928,7 @@ fn push_bridges(
             .flat_map(|o| o.split(','))
             .map(|o| o.trim().to_owned())
             .collect();
-        sinks.push(Box::new(super::ros::foxglove(
+        let mut sink = super::ros::foxglove(
             super::ros::FoxgloveFlags {
                 address,
                 hz: args.foxglove_hz,
@@ -939,7 +939,12 @@ fn push_bridges(
             args.calib.as_deref(),
             sensor.mounting(),
             clock,
-        )?));
+        )?;
+        // With live actuation the scene shows the tendons and chambers too.
+        if let Some(drawing) = live_actuators(checked) {
+            sink.draw_actuators(drawing);
+        }
+        sinks.push(Box::new(sink));
     }
     Ok(())
 }
@@ -996,6 +1001,12 @@ fn base_pose_stream(
     })
 }
 
+/// The actuators the live views draw: the rod's, when the run reads live actuation.
+fn live_actuators(checked: &Checked) -> Option<rodshape::actuator_view::ActuatorDrawing> {
+    checked.actuation.as_ref()?;
+    rodshape::actuator_view::ActuatorDrawing::of(&checked.rod)
+}
+
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let ros2 = super::ros::Ros2Args {
         namespace: args.ros2_namespace.clone(),
@@ -1016,7 +1027,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let stop = stop_on_ctrl_c()?;
     push_bridges(&mut sinks, &args, &ros2, &checked, clock)?;
     let mut viewer = start_viewer(&args, &checked)?;
-    if let Some(tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
+    if let Some(mut tap) = viewer.as_mut().and_then(|v| v.take_tap()) {
+        // With live actuation the page draws the tendons and chambers too.
+        if let Some(drawing) = live_actuators(&checked) {
+            let points = checked.config.front.iter().map(|m| m.segments).max().unwrap_or(1) + 1;
+            tap.draw_actuators(drawing, points);
+        }
         sinks.push(Box::new(ViewerSink::new(tap)));
     }
     let simulator_sends = matches!(&checked.sensor, SensorSpec::Sim(scene, _) if scene.base_pose.is_some());

@@ -212,10 +212,7 @@ pub fn run(args: ShapeArgs) -> anyhow::Result<()> {
         uncertainty,
         internal,
         tendons: tendons.map(|forces| TendonForces {
-            names: (0..rod.actuators.len())
-                .filter(|i| rod.actuators[*i].kind == rodshape::rod::ActuatorKind::Tendon)
-                .map(|i| (i, rod.actuator_name(i)))
-                .collect(),
+            names: rodshape::internal::tendon_names(&rod),
             row: rod.actuators.len(),
             forces,
         }),
@@ -524,33 +521,15 @@ impl ShapeResult {
             });
         }
         if let Some(loads) = &self.internal {
-            doc["internal"] = loads
-                .iter()
-                .map(|l| {
-                    json!({
-                        "s": l.arc_length,
-                        "force": l.force.to_array(),
-                        "moment": l.moment.to_array(),
-                        "axial_strain": l.axial_strain,
-                        "bending_strain": l.bending_strain,
-                        "surface_strain": l.surface_strain,
-                    })
-                })
-                .collect();
-            for (i, l) in loads.iter().enumerate() {
-                if let Some(b) = l.backbone {
-                    doc["internal"][i]["backbone"] =
-                        json!({"force": b.force.to_array(), "moment": b.moment.to_array()});
-                }
-                if let Some(t) = &self.tendons {
-                    let each: serde_json::Map<String, serde_json::Value> = t
-                        .names
-                        .iter()
-                        .map(|(k, name)| (name.clone(), json!(t.forces[i * t.row + k].to_array())))
-                        .collect();
-                    doc["internal"][i]["tendons"] = each.into();
-                }
-            }
+            // The daemon's own form (`output::push_internal`), read back as JSON.
+            let tendons = self.tendons.as_ref().map(|t| rodshape::output::TendonForces {
+                names: &t.names,
+                row: t.row,
+                forces: &t.forces,
+            });
+            let mut text = String::new();
+            rodshape::output::push_internal(&mut text, loads, tendons);
+            doc["internal"] = serde_json::from_str(&text).expect("push_internal writes JSON");
         }
         doc
     }

@@ -5,6 +5,7 @@
 //! daemon on a scripted source (tests/it/daemon_estimating.rs): in this crate's unit tests
 //! they would build the whole estimating path a second time for the unit-test harness.
 
+use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
@@ -60,8 +61,10 @@ struct Loads {
     /// An actuated rod's: the backbone's share of every configuration's shape (its strains
     /// are the backbone's), built once; empty for a rod without actuators.
     actuated: Vec<ActuatedLoads>,
-    /// Each tendon's force at every point (not published: the backbone's strains use them).
+    /// Each tendon's force at every point (published with `--internal`).
     tendons: Vec<DVec3>,
+    /// The tendons' names, shared with every record that carries their forces.
+    tendon_names: Arc<[(usize, String)]>,
 }
 
 impl Loads {
@@ -79,6 +82,7 @@ impl Loads {
                 .filter_map(|s| ActuatedLoads::new(rod, s.positions.len()))
                 .collect(),
             tendons: vec![DVec3::ZERO; max_points * rod.actuators.len()],
+            tendon_names: crate::internal::tendon_names(rod).into(),
         })
     }
 }
@@ -205,6 +209,11 @@ impl Estimating {
             max_points,
             covariance: covariance.is_some(),
             internal_points: if config.internal { max_points } else { 0 },
+            tendon_forces: if config.internal {
+                max_points * rod.actuators.len()
+            } else {
+                0
+            },
             velocities: moving.is_some(),
             ..RecordRoom::default()
         };
@@ -569,6 +578,7 @@ impl Estimating {
     /// strain limit or `--internal` asks for them; returns the strain-limit flag.
     fn internal_loads(&mut self, ci: usize, sample: &WrenchSample, gravity: Option<DVec3>) -> u32 {
         self.rec.internal.clear();
+        self.rec.tendon_forces.clear();
         let Some(l) = &mut self.loads else {
             return 0;
         };
@@ -577,10 +587,12 @@ impl Estimating {
         let out = &mut l.loads[..points];
         let g = gravity.unwrap_or(l.rod.default_gravity());
         let mut bits = 0;
-        // Live actuation: the backbone's share (the strains are the backbone's).
+        // Live actuation: the backbone's share (the strains are the backbone's) and each
+        // tendon's force.
+        let actuated = self.actuators > 0 && l.actuated.len() > ci;
+        let tendons = &mut l.tendons[..if actuated { points * self.actuators } else { 0 }];
         let computed = match l.actuated.get_mut(ci) {
-            Some(a) if self.actuators > 0 => {
-                let tendons = &mut l.tendons[..points * self.actuators];
+            Some(a) if actuated => {
                 let values = &self.actuation[..self.actuators];
                 a.compute(&sample.wrench, g, values, shape, out, tendons)
             }
@@ -592,6 +604,11 @@ impl Estimating {
             }
             if l.internal {
                 self.rec.internal.extend_from_slice(out);
+                self.rec.tendon_forces.extend_from_slice(tendons);
+                if actuated && self.rec.tendon_names.is_none() {
+                    // Once per record (a count on the shared names; no allocation).
+                    self.rec.tendon_names = Some(Arc::clone(&l.tendon_names));
+                }
             }
         }
         bits

@@ -364,6 +364,11 @@ fn run_validated(
         frames: false,
         covariance: uncertainty.is_some(),
         internal_points: if config.internal { max_points } else { 0 },
+        tendon_forces: if config.internal {
+            max_points * rod.actuators.len()
+        } else {
+            0
+        },
         velocities: config.dynamics,
     };
     let (feeds, sink_threads) = start_sinks(sinks, capacity, room)?;

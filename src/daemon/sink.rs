@@ -349,6 +349,8 @@ pub(crate) struct RecordRoom {
     pub covariance: bool,
     /// Internal loads.
     pub internal_points: usize,
+    /// Each actuator's force at every point of the internal loads (points times actuators).
+    pub tendon_forces: usize,
     /// A velocity per point (`--dynamics`).
     pub velocities: bool,
 }
@@ -367,6 +369,7 @@ impl RecordRoom {
             e.position_covariances.reserve_exact(self.max_points);
         }
         e.internal.reserve_exact(self.internal_points);
+        e.tendon_forces.reserve_exact(self.tendon_forces);
         if self.velocities {
             e.velocities.reserve_exact(self.max_points);
         }

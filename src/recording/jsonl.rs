@@ -269,7 +269,9 @@ fn shape_record(v: &Value) -> Result<RecordedShape, String> {
             })
             .collect::<Result<_, _>>()?,
     };
+    let internal_actuated = super::internal_actuated(v["internal"].as_array().map_or(&[], |a| &a[..]))?;
     Ok(RecordedShape {
+        internal_actuated,
         actuation: super::actuation(&v["actuation"])?,
         error_estimate: super::error_estimate(v.get("error_estimate"))?,
         internal,

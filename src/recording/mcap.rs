@@ -418,6 +418,8 @@ fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
                 })
                 .collect::<Result<_, _>>()?,
         },
+        // An older JSON-encoded shape (as the CDR message): no backbone or tendons' forces.
+        internal_actuated: Vec::new(),
         seq: v["seq"].as_u64().ok_or("no `seq`")?,
         scheme: v["scheme"].as_str().ok_or("no `scheme`")?.to_owned(),
         segments: v["segments"].as_u64().ok_or("no `segments`")? as usize,
@@ -458,6 +460,8 @@ fn recorded_shape(m: cdr::ShapeMsg) -> RecordedShape {
         // Infinite: no bound (JSON's null).
         error_estimate: m.error_estimate.first().map(|e| Some(*e).filter(|e| e.is_finite())),
         internal: m.internal.iter().map(|l| super::internal_numbers(&l.load())).collect(),
+        // The message does not carry the backbone's share or the tendons' forces.
+        internal_actuated: Vec::new(),
     }
 }
 
@@ -629,6 +633,7 @@ mod tests {
                     gravity: None,
                     actuation: Vec::new(),
                     internal: Vec::new(),
+                    internal_actuated: Vec::new(),
                     error_estimate: None,
                 });
             }

@@ -99,6 +99,11 @@ pub struct RecordedShape {
     /// The internal loads it carried (`--internal`), 10 numbers a point: `s`, force, moment,
     /// axial, bending and surface strain (NaN where null); empty when it carried none.
     pub internal: Vec<[f64; 10]>,
+    /// The actuated part of its internal loads (`--internal` with live actuation, in JSON
+    /// lines): per point the backbone's force and moment, then each tendon's force as
+    /// written ([`internal_actuated_numbers`]); empty when it carried none (an MCAP
+    /// recording does not record them).
+    pub internal_actuated: Vec<f64>,
     /// Its own tip error as published (`run --error-estimate`), m: `Some(None)` when it was
     /// published as null (no bound: the second grid's pass overflowed), `None` when the run
     /// published none.
@@ -148,6 +153,54 @@ pub(crate) fn internal_point(
     out[8] = n(&v["bending_strain"])?;
     out[9] = n(&v["surface_strain"])?;
     Some(out)
+}
+
+/// The actuated part of a recorded JSON `internal` array, as
+/// [`RecordedShape::internal_actuated`] holds it: per point its `backbone` force and
+/// moment, then each of its `tendons`' forces in the order written.
+pub(crate) fn internal_actuated(points: &[serde_json::Value]) -> Result<Vec<f64>, String> {
+    let mut out = Vec::new();
+    for p in points {
+        let mut vector = |v: &serde_json::Value| {
+            let a = v.as_array().filter(|a| a.len() == 3);
+            let a = a.ok_or_else(|| format!("an internal load's backbone or tendon {v} is not a 3-vector"))?;
+            for x in a {
+                out.push(if x.is_null() { Some(f64::NAN) } else { x.as_f64() }.ok_or("not a number")?);
+            }
+            Ok::<_, String>(())
+        };
+        if let Some(b) = p.get("backbone") {
+            vector(&b["force"])?;
+            vector(&b["moment"])?;
+        }
+        if let Some(t) = p.get("tendons") {
+            let t = t
+                .as_object()
+                .ok_or_else(|| format!("an internal load's tendons {t} is not an object"))?;
+            for v in t.values() {
+                vector(v)?;
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// [`RecordedShape::internal_actuated`] of internal loads as the daemon publishes them
+/// (`tendons` the forces it publishes with them, in its order).
+pub fn internal_actuated_numbers(
+    loads: &[crate::internal::InternalLoad],
+    tendons: Option<crate::output::TendonForces<'_>>,
+) -> Vec<f64> {
+    let mut out = Vec::new();
+    for (i, l) in loads.iter().enumerate() {
+        if let Some(b) = l.backbone {
+            out.extend(b.force.to_array().into_iter().chain(b.moment.to_array()));
+        }
+        if let Some(t) = tendons.filter(|t| t.row > 0 && t.forces.len() >= (i + 1) * t.row) {
+            out.extend(t.names.iter().flat_map(|(k, _)| t.forces[i * t.row + k].to_array()));
+        }
+    }
+    out
 }
 
 /// The 10 numbers of one internal load, as [`RecordedShape::internal`] holds them.

@@ -184,6 +184,7 @@ impl Viewer {
             clock: Clock::new(),
             last: None,
             last_seq: None,
+            actuators: false,
         };
         let shared = Arc::new(server::Shared {
             stop: Arc::clone(&stop),

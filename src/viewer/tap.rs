@@ -7,6 +7,7 @@ use crossbeam_queue::ArrayQueue;
 use glam::DVec3;
 
 use super::*;
+use crate::actuator_view::ActuatorDrawing;
 
 /// The publisher's end: offers the newest estimate, never waits.
 pub struct ViewerTap {
@@ -17,9 +18,27 @@ pub struct ViewerTap {
     pub(super) last: Option<Instant>,
     /// Sequence number of the last frame offered.
     pub(super) last_seq: Option<u64>,
+    /// An actuated rod's actuators, drawn in every frame that has their values.
+    pub(super) actuators: bool,
 }
 
 impl ViewerTap {
+    /// Draws the actuators of a rod whose run reads live actuation (`run --actuation`):
+    /// each frame with the sample's values shows them ([`crate::actuator_view`]), for
+    /// shapes of at most `points` points. Before the first offer.
+    pub fn draw_actuators(&mut self, actuators: ActuatorDrawing, points: usize) {
+        let actuators = Arc::new(actuators);
+        let mut frames = Vec::with_capacity(FRAME_POOL);
+        while let Some(f) = self.free.pop() {
+            frames.push(f);
+        }
+        for mut f in frames {
+            f.draw_actuators(&actuators, points);
+            let _ = self.free.push(f);
+        }
+        self.actuators = true;
+    }
+
     /// Hands the estimate (and the true shape of its sample, if known) to the viewer
     /// thread; replaces an unsent frame, or drops this one when the viewer holds every frame.
     pub fn offer(&mut self, e: &ShapeRecord, true_shape: Option<&[DVec3]>, misses: u64) {
@@ -58,6 +77,7 @@ impl ViewerTap {
         f.true_tip = e.true_tip;
         f.position_covariances.clear();
         f.tip_sigma = e.uncertainty.map(|u| u.tip_sigma);
+        f.set_actuators(e);
         if e.uncertainty.is_some() {
             // The page's points are all of the estimate's: the covariances come with them.
             f.position_covariances.extend_from_slice(&e.position_covariances);
@@ -93,6 +113,11 @@ impl crate::daemon::Sink for ViewerSink {
 
     fn wants_true_shape(&self) -> bool {
         true
+    }
+
+    fn wants_frames(&self) -> bool {
+        // Each point's frame places the tendons' paths.
+        self.tap.actuators
     }
 
     fn estimate(&mut self, e: &ShapeRecord) -> Result<(), crate::daemon::SinkError> {

@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 use glam::{DMat3, DVec3};
 
 use super::*;
+use crate::actuator_view::ActuatorDrawing;
 
 /// One frame for the page: an estimate and the counters of the overlay.
 #[derive(Clone, Debug)]
@@ -43,6 +44,14 @@ pub struct ViewerUpdate {
     pub position_covariances: Vec<DMat3>,
     /// With `--uncertainty`: the tip's standard deviation, m.
     pub tip_sigma: Option<f64>,
+    /// An actuated rod's actuators as drawn (`run --actuation`; else `None`).
+    pub actuators: Option<Arc<ActuatorDrawing>>,
+    /// The values the estimate was made with, one per actuator (empty: none drawn).
+    pub actuation: Vec<f64>,
+    /// Every actuator's points ([`ActuatorDrawing::points`]), one after the other.
+    pub actuator_points: Vec<DVec3>,
+    /// Where each actuator's points end in `actuator_points`.
+    pub actuator_ends: Vec<usize>,
 }
 
 impl ViewerUpdate {
@@ -64,7 +73,69 @@ impl ViewerUpdate {
             true_tip: None,
             position_covariances: Vec::with_capacity(points),
             tip_sigma: None,
+            actuators: None,
+            actuation: Vec::new(),
+            actuator_points: Vec::new(),
+            actuator_ends: Vec::new(),
         }
+    }
+
+    /// Draws `actuators` too, with the room for shapes of `points` points.
+    pub(super) fn draw_actuators(&mut self, actuators: &Arc<ActuatorDrawing>, points: usize) {
+        self.actuation.reserve_exact(actuators.actuators.len());
+        self.actuator_ends.reserve_exact(actuators.actuators.len());
+        self.actuator_points.reserve_exact(actuators.capacity(points));
+        self.actuators = Some(Arc::clone(actuators));
+    }
+
+    /// The actuators of the estimate `e` (with its values and frames), when it has them.
+    pub(super) fn set_actuators(&mut self, e: &ShapeRecord) {
+        self.actuation.clear();
+        self.actuator_points.clear();
+        self.actuator_ends.clear();
+        let Some(d) = self.actuators.as_deref() else {
+            return;
+        };
+        if e.actuation.len() != d.actuators.len() {
+            return;
+        }
+        self.actuation.extend_from_slice(&e.actuation);
+        for k in 0..d.actuators.len() {
+            d.points(k, &e.positions, &e.rotations, &mut self.actuator_points);
+            self.actuator_ends.push(self.actuator_points.len());
+        }
+    }
+
+    /// `,"actuators":[{"name", "kind", "value", "label", "points"}, ...]` when drawn.
+    fn push_actuators(&self, out: &mut String) {
+        let Some(d) = self.actuators.as_deref().filter(|_| !self.actuation.is_empty()) else {
+            return;
+        };
+        out.push_str(",\"actuators\":[");
+        let mut start = 0;
+        let mut label = String::new();
+        for (k, (a, end)) in d.actuators.iter().zip(&self.actuator_ends).enumerate() {
+            if k > 0 {
+                out.push(',');
+            }
+            out.push_str("{\"name\":");
+            crate::output::push_string(out, &a.name);
+            let kind = match a.kind {
+                crate::rod::ActuatorKind::Tendon => "tendon",
+                crate::rod::ActuatorKind::Chamber => "chamber",
+            };
+            let _ = write!(out, ",\"kind\":\"{kind}\",\"value\":");
+            crate::output::push_number(out, self.actuation[k]);
+            label.clear();
+            d.label(k, self.actuation[k], &mut label);
+            out.push_str(",\"label\":");
+            crate::output::push_string(out, &label);
+            out.push_str(",\"points\":");
+            push_points(out, &self.actuator_points[start..*end]);
+            out.push('}');
+            start = *end;
+        }
+        out.push(']');
     }
 
     /// The frame as the page's JSON message (numbers parse back to the same f64).
@@ -138,6 +209,7 @@ impl ViewerUpdate {
             out.push_str("],\"tip_sigma\":");
             crate::output::push_number(out, self.tip_sigma.unwrap_or(f64::NAN));
         }
+        self.push_actuators(out);
         out.push('}');
     }
 }

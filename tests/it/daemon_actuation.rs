@@ -177,13 +177,17 @@ pub(crate) fn check_shapes(lines: &[Value]) -> (usize, usize) {
 
 /// `--internal` on the actuated rod (when the line has them): the rod as a whole carries
 /// nothing (the sensor reads zero: the tendon's pull is internal), while its backbone bends
-/// with the arc's `curvature`, its surface strain `r k` at every point.
+/// with the arc's `curvature`, its surface strain `r k` at every point. Each tendon's force
+/// is its tension along its own tangent, which on the arc (`u x r` along the tangent) is the
+/// backbone's: `tau (cos k s, sin k s, 0)` for the pulled one, zero for the other; the
+/// backbone carries the rest, `-tau t` and the moment `-(R r) x tau t = (0, 0, tau r)`.
 fn check_internal(l: &Value, curvature: f64) {
     let Some(internal) = l.get("internal") else {
         return;
     };
     let internal = internal.as_array().unwrap();
     assert_eq!(internal.len(), 33, "{l}");
+    let tension = if curvature > 0.0 { TENSION } else { 0.0 };
     for p in internal {
         let total = json_vec3(&p["force"]).length() + json_vec3(&p["moment"]).length();
         assert!(total < 1e-9, "the rod carries nothing: {p}");
@@ -191,6 +195,30 @@ fn check_internal(l: &Value, curvature: f64) {
         assert!(
             (strain - RADIUS * curvature).abs() < 1e-9 * RADIUS,
             "bending strain {strain}: {p}"
+        );
+        let ks = curvature * p["s"].as_f64().unwrap();
+        let pulled = DVec3::new(ks.cos(), ks.sin(), 0.0) * tension;
+        let tendons = p["tendons"]
+            .as_object()
+            .unwrap_or_else(|| panic!("each tendon's force: {p}"));
+        assert_eq!(
+            tendons.keys().collect::<Vec<_>>(),
+            ["t_y", "t_z"],
+            "the tendons, not the chamber: {p}"
+        );
+        let error = (json_vec3(&tendons["t_y"]) - pulled).length();
+        assert!(error < 1e-9 * TENSION, "t_y's force {error:e} N off tau t: {p}");
+        assert_eq!(json_vec3(&tendons["t_z"]), DVec3::ZERO, "t_z is slack: {p}");
+        let backbone = &p["backbone"];
+        let error = (json_vec3(&backbone["force"]) + pulled).length();
+        assert!(
+            error < 1e-9 * TENSION,
+            "the backbone's force {error:e} N off -tau t: {p}"
+        );
+        let error = (json_vec3(&backbone["moment"]) - DVec3::new(0.0, 0.0, tension * OFFSET)).length();
+        assert!(
+            error < 1e-9 * TENSION * OFFSET,
+            "the backbone's moment {error:e} N·m off (0, 0, tau r): {p}"
         );
     }
 }
@@ -227,6 +255,22 @@ fn live_tendon_tension_curls_the_rod_into_its_arc_and_replays_bit_for_bit() {
     let by_status = crate::common::summary_number(&said, "flagged by sensor status: ");
     assert_eq!(by_status, Some(0), "{said}");
     replays_bit_for_bit(&record, lines.len());
+    // The replay compares the tendons' forces too: one changed in the last bit of one line
+    // is one shape not reproduced.
+    let text = std::fs::read_to_string(&record).unwrap();
+    let line = text.lines().rfind(|l| l.contains("\"tendons\":{\"t_y\":[")).unwrap();
+    let mut v: Value = serde_json::from_str(line).unwrap();
+    let x = v["internal"][32]["tendons"]["t_y"][0].as_f64().unwrap();
+    v["internal"][32]["tendons"]["t_y"][0] = f64::from_bits(x.to_bits() + 1).into();
+    let tampered = dir.join("tampered.jsonl");
+    std::fs::write(&tampered, text.replace(line, &v.to_string())).unwrap();
+    let out = rodshape().arg("replay").arg(&tampered).arg("--quiet").output().unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    let n = lines.len();
+    assert!(
+        said.contains(&format!("{} of {n} published shapes reproduced", n - 1)),
+        "{said}"
+    );
 }
 
 /// The summary's actuation line of what a run said on stderr.

@@ -32,6 +32,19 @@ use tungstenite::{Message, WebSocket};
 #[derive(Clone, Default)]
 struct Shared(Arc<Mutex<Vec<u8>>>);
 
+impl Shared {
+    /// The JSON lines written, by seq.
+    fn lines_by_seq(&self) -> std::collections::HashMap<u64, Value> {
+        let text = String::from_utf8(self.0.lock().unwrap().clone()).unwrap();
+        text.lines()
+            .map(|l| {
+                let j: Value = serde_json::from_str(l).unwrap();
+                (j["seq"].as_u64().unwrap(), j)
+            })
+            .collect()
+    }
+}
+
 impl Write for Shared {
     fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
         self.0.lock().unwrap().extend_from_slice(b);
@@ -177,14 +190,7 @@ fn a_foxglove_client_sees_the_daemons_shapes() {
         sink.error.is_none() && sink.decimated > 0,
         "decimated to 100 Hz: {summary}"
     );
-    let text = String::from_utf8(json.0.lock().unwrap().clone()).unwrap();
-    let lines: std::collections::HashMap<u64, Value> = text
-        .lines()
-        .map(|l| {
-            let j: Value = serde_json::from_str(l).unwrap();
-            (j["seq"].as_u64().unwrap(), j)
-        })
-        .collect();
+    let lines = json.lines_by_seq();
     assert!(scenes.len() >= 50 && transforms >= 10 && wrenches.len() >= 10);
     for (log_time, s) in &scenes {
         let rod = s.entities.iter().find(|e| e.id == "rod").unwrap();
@@ -223,6 +229,10 @@ fn a_foxglove_client_sees_the_daemons_shapes() {
         );
         let wrench = s.entities.iter().find(|e| e.id == "wrench").unwrap();
         assert!(!wrench.arrows.is_empty());
+        assert!(
+            s.entities.iter().all(|e| e.id != "actuators"),
+            "a passive rod: no actuators"
+        );
     }
     for w in &wrenches {
         let line = &lines[&w["seq"].as_u64().unwrap()];
@@ -238,4 +248,159 @@ fn a_foxglove_client_sees_the_daemons_shapes() {
         assert_eq!(got.to_vec(), expected);
         assert_eq!(w["header"]["frame_id"], "base");
     }
+}
+
+/// A run reading live actuation (the in-process simulator's setpoints for the tendon robot
+/// of calib/scenes/tendon-sine.toml): each scene carries entity `actuators`, each tendon's
+/// path a line strip at its offset along the shape (`p + R r`, checked against the library's
+/// estimate of the published wrench under the published values, whose points are the
+/// published ones bit for bit), the chamber's span, and each one's label with its value.
+#[test]
+fn a_foxglove_client_sees_the_tendons_of_a_live_actuated_run() {
+    use rodshape::actuator_view::ActuatorDrawing;
+    use rodshape::daemon::actuation::{ActuationSpec, ActuationStream};
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes/tendon-sine.toml");
+    let scene = Scene::from_file(&path).unwrap();
+    let rod = scene.rod.clone();
+    let clock = Clock::new();
+    let mut fox = FoxgloveSink::start(
+        FoxgloveOptions {
+            address: "127.0.0.1:0".parse().unwrap(),
+            parent_frame: "ft_sensor".into(),
+            base_in_parent: (DMat3::IDENTITY, DVec3::ZERO),
+            rod_length: rod.length,
+            max_rate_hz: 50.0,
+            name: "rodshape test".into(),
+            allow_origins: Vec::new(),
+        },
+        clock,
+    )
+    .unwrap();
+    fox.draw_actuators(ActuatorDrawing::of(&rod).unwrap());
+    let mut ws = connect(fox.address());
+    let mut scene_channel = None;
+    while scene_channel.is_none() {
+        if let Message::Text(t) = ws.read().unwrap() {
+            let j: Value = serde_json::from_str(&t).unwrap();
+            if j["op"] == "advertise" {
+                scene_channel = j["channels"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|c| c["topic"] == topics::SCENE)
+                    .cloned();
+            }
+        }
+    }
+    let subscribe = serde_json::json!({"op": "subscribe", "subscriptions": [
+        {"id": 1, "channelId": scene_channel.unwrap()["id"]},
+    ]});
+    ws.send(Message::Text(subscribe.to_string().into())).unwrap();
+
+    let stream = ActuationStream::udp(ActuationSpec::parse("udp://127.0.0.1:0").unwrap(), &rod).unwrap();
+    let (source, _) = SimSource::new(scene, "tendon-sine".into())
+        .unwrap()
+        .with_actuation(stream.udp_address().unwrap())
+        .unwrap();
+    let json = Shared::default();
+    let sinks: Vec<Box<dyn Sink>> = vec![Box::new(JsonLines::new(json.clone(), clock)), Box::new(fox)];
+    let config = DaemonConfig {
+        duration: Some(Duration::from_secs(2)),
+        stats_every: None,
+        ..DaemonConfig::pinned(Scheme::Rk4, 16, 625_000.0)
+    };
+    let daemon_rod = rod.clone();
+    let daemon = std::thread::spawn(move || {
+        Daemon::new(config)
+            .with_sinks(sinks)
+            .with_actuation(Some(stream))
+            .run(&daemon_rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+            .unwrap()
+    });
+    let mut scenes: Vec<SceneUpdate> = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while scenes.len() < 40 && Instant::now() < deadline {
+        let Ok(m) = ws.read() else { break };
+        let Message::Binary(b) = m else { continue };
+        scenes.push(SceneUpdate::decode(&b[13..]).unwrap());
+    }
+    let summary = daemon.join().unwrap();
+    let lines = json.lines_by_seq();
+    assert!(scenes.len() >= 40, "{} scenes: {summary}", scenes.len());
+    let mut est = rodshape::Estimator::new(&rod, Scheme::Rk4, 16).unwrap();
+    let mut shape = est.new_shape();
+    let mut pulled = 0;
+    for s in &scenes {
+        let entity = s
+            .entities
+            .iter()
+            .find(|e| e.id == "actuators")
+            .expect("the actuators' entity");
+        let meta = |key: &str| entity.metadata.iter().find(|k| k.key == key).unwrap().value.clone();
+        let seq: u64 = meta("seq").parse().unwrap();
+        let line = &lines[&seq];
+        let values: Vec<f64> = line["actuation"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let wrench: Vec<f64> = line["wrench"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let wrench = rodshape::BaseWrench::from_array(wrench.try_into().unwrap());
+        est.estimate_actuated(&wrench, None, &values, &mut shape).unwrap();
+        let published: Vec<DVec3> = line["positions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(crate::common::json_vec3)
+            .collect();
+        assert_eq!(
+            shape.positions, published,
+            "seq {seq}: the library's shape is the published one"
+        );
+        assert_eq!((entity.lines.len(), entity.texts.len()), (3, 3), "seq {seq}");
+        for (k, (strip, label)) in entity.lines.iter().zip(&entity.texts).enumerate() {
+            let name = rod.actuator_name(k);
+            assert_eq!(
+                meta(&name).parse::<f64>().unwrap(),
+                values[k],
+                "seq {seq}: {name}'s value"
+            );
+            let shown: f64 = label
+                .text
+                .strip_prefix(&format!("{name} "))
+                .unwrap()
+                .split_whitespace()
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap();
+            assert!((shown - values[k]).abs() <= 5e-4, "{:?} vs {}", label.text, values[k]);
+            let got: Vec<DVec3> = strip.points.iter().map(|p| DVec3::new(p.x, p.y, p.z)).collect();
+            let want: Vec<DVec3> = match rod.actuators[k].offset {
+                Some([y, z]) => shape
+                    .positions
+                    .iter()
+                    .zip(&shape.rotations)
+                    .map(|(p, f)| *p + *f * DVec3::new(0.0, y, z))
+                    .collect(),
+                // The chamber from 0.1 m: points 8 to 16 of 16 segments on 0.2 m.
+                None => shape.positions[8..].to_vec(),
+            };
+            assert_eq!(got.len(), want.len(), "seq {seq}: {name}");
+            for (g, w) in got.iter().zip(&want) {
+                assert!((*g - *w).length() < 1e-12, "seq {seq}: {name} at {g}, p + R r is {w}");
+            }
+            // The label at the line's last point (a little above it).
+            let at = label.pose.unwrap().position.unwrap();
+            assert!((DVec3::new(at.x, at.y, at.z) - *want.last().unwrap()).length() < 0.05 * rod.length);
+        }
+        pulled += usize::from(values[0] > 0.0);
+    }
+    assert!(pulled > 10, "{pulled} scenes with t_y pulled");
 }

@@ -65,6 +65,8 @@ struct Line {
     wrench: [f64; 6],
     /// With `--uncertainty`: the tip's position covariance, rows.
     tip_covariance: Option<[[f64; 3]; 3]>,
+    /// With `--actuation`: the actuators' values the shape was estimated with.
+    actuation: Vec<f64>,
 }
 
 /// What the daemon published, by seq.
@@ -121,6 +123,9 @@ fn start_daemon_with(port: u16, more: &[&str]) -> Daemon {
                     tip_covariance: v["tip"]
                         .get("position_covariance")
                         .map(|c| std::array::from_fn(|i| std::array::from_fn(|j| c[i][j].as_f64().unwrap()))),
+                    actuation: v["actuation"]
+                        .as_array()
+                        .map_or_else(Vec::new, |a| f64s(&Value::Array(a.clone()))),
                 };
                 published.lock().unwrap().insert(seq, line);
             }
@@ -322,6 +327,14 @@ impl Browser {
         );
     }
 
+    /// A screenshot of the page into the test output directory, as `name`.
+    fn screenshot(&mut self, name: &str) {
+        let shot = self.call("Page.captureScreenshot", json!({"format": "png"}));
+        let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+        std::fs::write(&path, decode_base64(shot["data"].as_str().unwrap())).unwrap();
+        eprintln!("screenshot: {}", path.display());
+    }
+
     /// The page's hook once `pred` holds of it.
     fn wait_hook(&mut self, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
         let t0 = Instant::now();
@@ -349,7 +362,9 @@ fn published(daemon: &Daemon, seq: u64) -> Line {
         }
         assert!(
             t0.elapsed() < Duration::from_secs(10),
-            "the daemon never published seq {seq}"
+            "the daemon never published seq {seq} ({} lines read, the newest {:?})",
+            daemon.published.lock().unwrap().len(),
+            daemon.published.lock().unwrap().keys().max()
         );
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -609,10 +624,7 @@ fn page_draws_the_two_sigma_ellipses() {
     assert!(hook["tip_sigma"].as_f64().unwrap() > 0.0, "{hook}");
     let overlay = browser.eval("document.getElementById('overlay').textContent");
     assert!(overlay.as_str().unwrap().contains("tip sigma"), "{overlay}");
-    let shot = browser.call("Page.captureScreenshot", json!({"format": "png"}));
-    let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("viewer_browser_ellipses.png");
-    std::fs::write(&path, decode_base64(shot["data"].as_str().unwrap())).unwrap();
-    eprintln!("screenshot: {}", path.display());
+    browser.screenshot("viewer_browser_ellipses.png");
 }
 
 #[test]
@@ -627,6 +639,10 @@ fn page_draws_what_the_daemon_publishes_and_reconnects() {
     let hook = browser.wait_hook("drew 30 frames", |h| h["frames"].as_u64().unwrap_or(0) >= 30);
     assert_matches_published(&hook, &daemon);
     assert_eq!(hook["scheme"], "rk4");
+    assert!(
+        hook["actuators"].is_null(),
+        "a passive rod's page draws no actuators: {hook}"
+    );
     // The DOM copy of the hook says the same.
     let dom = browser.eval("document.getElementById('hook').textContent");
     let dom: Value = serde_json::from_str(dom.as_str().unwrap()).unwrap();
@@ -727,4 +743,96 @@ fn page_presents_its_token() {
         "seq {seq}: drawn tip vs published tip"
     );
     assert_eq!(browser.eval("window.rodshapeConnected"), Value::Bool(true));
+}
+
+/// The tendon robot's scene (calib/scenes/tendon-sine.toml): two tendons and a chamber
+/// over the distal half, driven by the scene's program through the run's `--actuation`.
+const TENDON_SCENE: &str = "calib/scenes/tendon-sine.toml";
+
+/// A run reading live actuation: the page draws each tendon at its offset along the shape
+/// (`p + R r` at every point to the tip, checked against the published shape's own frames:
+/// the library's estimate of the published wrench under the published values, whose points
+/// are the published ones bit for bit), the chamber over its span, and labels each with
+/// the published value.
+#[test]
+fn page_draws_the_tendons_of_a_live_actuated_run() {
+    use rodshape::actuator_view::ActuatorDrawing;
+    let Some(chromium) = chromium() else { return };
+    let port = free_port();
+    let sensor = format!("sim:{TENDON_SCENE}");
+    let daemon = start_daemon_with(port, &["--sensor", &sensor, "--actuation", "udp://127.0.0.1:0"]);
+    let mut browser = Browser::launch(&chromium);
+    browser.call("Page.enable", json!({}));
+    browser.call("Page.navigate", json!({"url": format!("http://127.0.0.1:{port}/")}));
+    // Past the first setpoints: both tendons pulled (t_z ramps up from 0 over 1 s).
+    let hook = browser.wait_hook("drew the tendons pulled", |h| {
+        h["actuators"].as_array().is_some_and(|a| {
+            a.len() == 3 && a[0]["value"].as_f64().unwrap_or(0.0) > 0.0 && a[1]["value"].as_f64().unwrap_or(0.0) > 0.0
+        })
+    });
+    let seq = hook["seq"].as_u64().unwrap();
+    let line = published(&daemon, seq);
+    let rod = rodshape::scene::Scene::from_file(Path::new(TENDON_SCENE)).unwrap().rod;
+    let mut est = rodshape::Estimator::new(&rod, rodshape::Scheme::Rk4, 16).unwrap();
+    let mut shape = est.new_shape();
+    let wrench = rodshape::BaseWrench::from_array(line.wrench);
+    est.estimate_actuated(&wrench, None, &line.actuation, &mut shape)
+        .unwrap();
+    let points: Vec<[f64; 3]> = shape.positions.iter().map(|p| p.to_array()).collect();
+    assert_eq!(
+        points, line.positions,
+        "seq {seq}: the library's shape is the published one"
+    );
+    let drawn = hook["actuators"].as_array().unwrap();
+    let drawing = ActuatorDrawing::of(&rod).unwrap();
+    for (k, a) in drawn.iter().enumerate() {
+        let name = rod.actuator_name(k);
+        assert_eq!(a["name"], name.as_str(), "{a}");
+        let value = a["value"].as_f64().unwrap();
+        assert_eq!(
+            value, line.actuation[k],
+            "seq {seq}: {name}'s value is the published one"
+        );
+        // The label says the name and the published value (to its three decimals).
+        let label = a["label"].as_str().unwrap();
+        let shown: f64 = label
+            .strip_prefix(&format!("{name} "))
+            .and_then(|rest| rest.split_whitespace().next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("label {label:?}"));
+        assert!(
+            (shown - line.actuation[k]).abs() <= 5e-4,
+            "{label:?} vs {}",
+            line.actuation[k]
+        );
+        let px = f64s(&a["label_px"]);
+        assert!(
+            (0.0..1000.0).contains(&px[0]) && (0.0..700.0).contains(&px[1]),
+            "label on the canvas: {a}"
+        );
+        let got: Vec<[f64; 3]> = a["points"].as_array().unwrap().iter().map(vec3).collect();
+        let want: Vec<[f64; 3]> = match &drawing.actuators[k].kind {
+            rodshape::rod::ActuatorKind::Tendon => {
+                assert!(label.ends_with(" N"), "{label:?}");
+                let [y, z] = rod.actuators[k].offset.unwrap();
+                let r = glam::DVec3::new(0.0, y, z);
+                shape
+                    .positions
+                    .iter()
+                    .zip(&shape.rotations)
+                    .map(|(p, f)| (*p + *f * r).to_array())
+                    .collect()
+            }
+            // The chamber from 0.1 m: points 8 to 16 of 16 segments on 0.2 m.
+            rodshape::rod::ActuatorKind::Chamber => points[8..].to_vec(),
+        };
+        assert_eq!(got.len(), want.len(), "{name}: {a}");
+        for (g, w) in got.iter().zip(&want) {
+            let d = (0..3).map(|i| (g[i] - w[i]).powi(2)).sum::<f64>().sqrt();
+            assert!(d < 1e-12, "seq {seq}: {name} drawn at {g:?}, p + R r is {w:?}");
+        }
+    }
+    let overlay = browser.eval("document.getElementById('overlay').textContent");
+    assert!(overlay.as_str().unwrap().contains("actuation t_y "), "{overlay}");
+    browser.screenshot("viewer_browser_tendons.png");
 }
