@@ -353,6 +353,15 @@ impl Browser {
     }
 }
 
+/// Whether the daemon's stdout gave the line of the hook's seq (under load the stdout
+/// sink sheds lines its reader is too slow for: a frame drawn from a shed sample has
+/// nothing to compare with, so the tests wait for one that has).
+fn is_published(daemon: &Daemon, hook: &Value) -> bool {
+    hook["seq"]
+        .as_u64()
+        .is_some_and(|seq| daemon.published.lock().unwrap().contains_key(&seq))
+}
+
 /// The daemon's published line of this seq (waiting for it a little).
 fn published(daemon: &Daemon, seq: u64) -> Line {
     let t0 = Instant::now();
@@ -360,11 +369,13 @@ fn published(daemon: &Daemon, seq: u64) -> Line {
         if let Some(p) = daemon.published.lock().unwrap().get(&seq) {
             return p.clone();
         }
+        let (read, newest) = {
+            let p = daemon.published.lock().unwrap();
+            (p.len(), p.keys().max().copied())
+        };
         assert!(
             t0.elapsed() < Duration::from_secs(10),
-            "the daemon never published seq {seq} ({} lines read, the newest {:?})",
-            daemon.published.lock().unwrap().len(),
-            daemon.published.lock().unwrap().keys().max()
+            "the daemon never published seq {seq} ({read} lines read, the newest {newest:?})"
         );
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -511,7 +522,10 @@ fn check_axis_view(browser: &mut Browser, daemon: &Daemon, key: &str, view: &str
     let before = browser.wait_hook("drew", |_| true)["frames"].as_u64().unwrap();
     browser.press(key);
     let hook = browser.wait_hook(&format!("switched to the {view} view on '{key}'"), |h| {
-        h["view"] == view && h["fit"]["view"] == view && h["frames"].as_u64().unwrap_or(0) > before + 2
+        is_published(daemon, h)
+            && h["view"] == view
+            && h["fit"]["view"] == view
+            && h["frames"].as_u64().unwrap_or(0) > before + 2
     });
     assert_matches_published(&hook, daemon);
     assert_eq!(hook["ortho"], true, "{view} is orthographic: {hook}");
@@ -606,7 +620,10 @@ fn page_draws_the_two_sigma_ellipses() {
     browser.wait_hook("drew 10 frames", |h| h["frames"].as_u64().unwrap_or(0) >= 10);
     browser.press("t");
     let hook = browser.wait_hook("switched to the top view", |h| {
-        h["view"] == "top" && h["fit"]["view"] == "top" && h["ellipses"].as_u64().unwrap_or(0) == 16
+        is_published(&daemon, h)
+            && h["view"] == "top"
+            && h["fit"]["view"] == "top"
+            && h["ellipses"].as_u64().unwrap_or(0) == 16
     });
     let line = published(&daemon, hook["seq"].as_u64().unwrap());
     let c = line.tip_covariance.expect("the published line has the tip covariance");
@@ -636,7 +653,9 @@ fn page_draws_what_the_daemon_publishes_and_reconnects() {
     browser.call("Page.enable", json!({}));
     browser.call("Page.navigate", json!({"url": format!("http://127.0.0.1:{port}/")}));
 
-    let hook = browser.wait_hook("drew 30 frames", |h| h["frames"].as_u64().unwrap_or(0) >= 30);
+    let hook = browser.wait_hook("drew 30 frames", |h| {
+        is_published(&daemon, h) && h["frames"].as_u64().unwrap_or(0) >= 30
+    });
     assert_matches_published(&hook, &daemon);
     assert_eq!(hook["scheme"], "rk4");
     assert!(
@@ -680,7 +699,7 @@ fn page_draws_what_the_daemon_publishes_and_reconnects() {
     }
     browser.press("o");
     let hook = browser.wait_hook("went back to the orbit view on 'o'", |h| {
-        h["view"] == "orbit" && h["fit"]["view"] == "orbit"
+        is_published(&daemon, h) && h["view"] == "orbit" && h["fit"]["view"] == "orbit"
     });
     assert_eq!(hook["ortho"], false, "{hook}");
     assert_matches_published(&hook, &daemon);
@@ -698,7 +717,9 @@ fn page_draws_what_the_daemon_publishes_and_reconnects() {
     let daemon = start_daemon(port);
     let before = hook["frames"].as_u64().unwrap();
     let hook = browser.wait_hook("reconnected", |h| {
-        h["connections"].as_u64().unwrap_or(0) >= 2 && h["frames"].as_u64().unwrap_or(0) >= before + 30
+        is_published(&daemon, h)
+            && h["connections"].as_u64().unwrap_or(0) >= 2
+            && h["frames"].as_u64().unwrap_or(0) >= before + 30
     });
     assert_matches_published(&hook, &daemon);
 }
@@ -734,7 +755,7 @@ fn page_presents_its_token() {
         json!({"url": format!("http://127.0.0.1:{port}/?token={token}")}),
     );
     let hook = browser.wait_hook("drew 10 frames with its token", |h| {
-        h["frames"].as_u64().unwrap_or(0) >= 10
+        is_published(&daemon, h) && h["frames"].as_u64().unwrap_or(0) >= 10
     });
     let seq = hook["seq"].as_u64().unwrap();
     assert_eq!(
@@ -766,9 +787,12 @@ fn page_draws_the_tendons_of_a_live_actuated_run() {
     browser.call("Page.navigate", json!({"url": format!("http://127.0.0.1:{port}/")}));
     // Past the first setpoints: both tendons pulled (t_z ramps up from 0 over 1 s).
     let hook = browser.wait_hook("drew the tendons pulled", |h| {
-        h["actuators"].as_array().is_some_and(|a| {
-            a.len() == 3 && a[0]["value"].as_f64().unwrap_or(0.0) > 0.0 && a[1]["value"].as_f64().unwrap_or(0.0) > 0.0
-        })
+        is_published(&daemon, h)
+            && h["actuators"].as_array().is_some_and(|a| {
+                a.len() == 3
+                    && a[0]["value"].as_f64().unwrap_or(0.0) > 0.0
+                    && a[1]["value"].as_f64().unwrap_or(0.0) > 0.0
+            })
     });
     let seq = hook["seq"].as_u64().unwrap();
     let line = published(&daemon, seq);
