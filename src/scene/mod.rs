@@ -284,6 +284,41 @@ impl BaseTilt {
     }
 }
 
+/// `[base_motion]`: the base translates (an arm carrying the rod): its base point at
+/// `p(t) = amplitude sin(2 pi f t + phase)` along `axis` (the base frame at rest), so it
+/// accelerates by `a(t) = -(2 pi f)^2 p(t)` and the rod feels the apparent gravity
+/// `g - a(t)` (turned by a `[base_tilt]`: `R(t)^T (g - a(t))`; docs/MODEL.md, "Moving
+/// rods"). The simulator's truth (wrench and shape, the moving rod's with `[dynamics]`)
+/// includes it, and a `[base_pose]` stream carries the acceleration.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaseMotion {
+    /// Direction of the motion, the base frame at rest (any length but zero).
+    pub axis: [f64; 3],
+    /// Amplitude of the base point's position, m.
+    pub amplitude_m: f64,
+    /// Frequency, Hz (> 0).
+    pub frequency_hz: f64,
+    /// Phase, rad. Default 0: the base starts at its middle, at its fastest, unaccelerated.
+    #[serde(default)]
+    pub phase: f64,
+}
+
+impl BaseMotion {
+    /// The base point's acceleration at time `t` (s), m/s², the base frame at rest.
+    pub fn acceleration_at(&self, t: f64) -> glam::DVec3 {
+        let omega = std::f64::consts::TAU * self.frequency_hz;
+        let p = self.amplitude_m * (omega * t + self.phase).sin();
+        glam::DVec3::from_array(self.axis).normalize() * (-omega * omega * p)
+    }
+
+    /// The largest acceleration it reaches, m/s².
+    pub fn peak_acceleration(&self) -> f64 {
+        let omega = std::f64::consts::TAU * self.frequency_hz;
+        omega * omega * self.amplitude_m.abs()
+    }
+}
+
 /// `[effects.temperature]`: temperature rises linearly; readings drift with it.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -390,6 +425,8 @@ struct SceneFile {
     #[serde(default)]
     base_tilt: Option<BaseTilt>,
     #[serde(default)]
+    base_motion: Option<BaseMotion>,
+    #[serde(default)]
     base_pose: Option<pose::BasePoseTable>,
     #[serde(default)]
     dynamics: Option<SceneDynamics>,
@@ -425,6 +462,8 @@ pub struct Scene {
     pub load: LoadProgram,
     /// The base's tilting program; `None`: the base holds still.
     pub base_tilt: Option<BaseTilt>,
+    /// The base's translation program (`[base_motion]`); `None`: the base point holds still.
+    pub base_motion: Option<BaseMotion>,
     /// The simulated stream of base orientations (`[base_pose]`); `None`: none is published.
     pub base_pose: Option<pose::BasePoseTable>,
     /// The rod moves (`[dynamics]`): its truth is a discrete Cosserat rod stepped in time
@@ -527,6 +566,7 @@ impl Scene {
             sensor,
             load,
             base_tilt: None,
+            base_motion: None,
             base_pose: None,
             dynamics: None,
             actuation: None,
@@ -542,14 +582,20 @@ impl Scene {
         Ok(self)
     }
 
-    /// Gravity in the base frame at time `t` (s), m/s²: the rod's acceleration turned by
-    /// the base tilt (zero when the rod has no weight).
+    /// Gravity in the base frame at time `t` (s), m/s²: the rod's acceleration less the
+    /// base's (`[base_motion]`), turned by the base tilt (zero when the rod has no weight).
     pub fn gravity_at(&self, t: f64) -> glam::DVec3 {
-        let g = self.rod.default_gravity();
+        let g = self.rod.default_gravity() - self.base_acceleration_at(t);
         match &self.base_tilt {
             Some(tilt) => tilt.orientation_at(t).inverse() * g,
             None => g,
         }
+    }
+
+    /// The base point's acceleration at time `t` (s), m/s², the base frame at rest
+    /// (`[base_motion]`; zero without).
+    pub fn base_acceleration_at(&self, t: f64) -> glam::DVec3 {
+        self.base_motion.map_or(glam::DVec3::ZERO, |m| m.acceleration_at(t))
     }
 
     /// The same scene with its rod moving (`[dynamics]`; the rod file's `[dynamics]`
@@ -605,6 +651,7 @@ impl Scene {
             mounting,
             load: file.load,
             base_tilt: file.base_tilt,
+            base_motion: file.base_motion,
             base_pose: file.base_pose,
             dynamics: file.dynamics,
             actuation,
@@ -637,6 +684,9 @@ impl Scene {
         self.validate_ati()?;
         if let Some(t) = &self.base_tilt {
             self.validate_base_tilt(t)?;
+        }
+        if let Some(m) = &self.base_motion {
+            self.validate_base_motion(m)?;
         }
         if let Some(t) = self.base_pose {
             pose::PoseSchedule::new(self, t, self.sensor.sample_period())?;
@@ -673,14 +723,7 @@ impl Scene {
 
     /// `[base_tilt]`: a finite axis, finite numbers, and the weight on (the tilt turns only it).
     fn validate_base_tilt(&self, t: &BaseTilt) -> Result<(), SceneError> {
-        let axis = glam::DVec3::from_array(t.axis);
-        if !(axis.is_finite() && axis.length() > 0.0) {
-            return Err(invalid(
-                "base_tilt.axis",
-                format!("{:?}", t.axis),
-                "must be three finite numbers, not all zero",
-            ));
-        }
+        check_axis("base_tilt.axis", t.axis)?;
         for (key, v) in [
             ("base_tilt.amplitude_deg", t.amplitude_deg),
             ("base_tilt.frequency_hz", t.frequency_hz),
@@ -695,6 +738,37 @@ impl Scene {
                 "base_tilt",
                 format!("{t:?}"),
                 "a tilting base changes only the weight's direction: turn the weight on with [effects.gravity]",
+            ));
+        }
+        Ok(())
+    }
+
+    /// `[base_motion]`: a finite axis, finite numbers, a frequency above 0, an acceleration
+    /// a base-pose stream takes (20 g), and the weight on (the rod's mass is what it moves).
+    fn validate_base_motion(&self, m: &BaseMotion) -> Result<(), SceneError> {
+        check_axis("base_motion.axis", m.axis)?;
+        for (key, v) in [
+            ("base_motion.amplitude_m", m.amplitude_m),
+            ("base_motion.frequency_hz", m.frequency_hz),
+            ("base_motion.phase", m.phase),
+        ] {
+            if !v.is_finite() || (key == "base_motion.frequency_hz" && v <= 0.0) {
+                return Err(invalid(key, v.to_string(), "must be finite (a frequency above 0)"));
+            }
+        }
+        let limit = crate::daemon::base_pose::MAX_ACCELERATION;
+        if m.peak_acceleration() > limit {
+            return Err(invalid(
+                "base_motion",
+                format!("a peak acceleration of {:.1} m/s²", m.peak_acceleration()),
+                &format!("must be at most {limit} m/s² (20 g, what a base-pose stream takes)"),
+            ));
+        }
+        if self.rod.active_gravity().is_none() {
+            return Err(invalid(
+                "base_motion",
+                format!("{m:?}"),
+                "an accelerating base loads the rod through its mass: turn the weight on with [effects.gravity]",
             ));
         }
         Ok(())
@@ -801,6 +875,19 @@ impl Scene {
         }
         Ok(())
     }
+}
+
+/// An axis (`key`): three finite numbers, not all zero.
+fn check_axis(key: &str, axis: [f64; 3]) -> Result<(), SceneError> {
+    let v = glam::DVec3::from_array(axis);
+    if v.is_finite() && v.length() > 0.0 {
+        return Ok(());
+    }
+    Err(invalid(
+        key,
+        format!("{axis:?}"),
+        "must be three finite numbers, not all zero",
+    ))
 }
 
 /// `[actuation]` with `[dynamics]`: refused.

@@ -2,7 +2,9 @@
 //! driver publishes about its flange, sans-I/O. Each orientation is the scene's
 //! `[base_tilt]` at a sample instant, turned so that the world's z is up (the scene's
 //! gravity at rest points along -z): `rodshape run --base-pose` turns it back into the
-//! gravity the simulator's truth used, `R^T (0, 0, -9.81)`.
+//! gravity the simulator's truth used, `R^T (0, 0, -9.81)`. A scene whose base also
+//! translates (`[base_motion]`) sends the base point's acceleration too (world frame), so
+//! that the daemon's `R^T (g - a)` is the truth's apparent gravity.
 
 use std::fmt::Write as _;
 
@@ -27,6 +29,15 @@ pub struct BasePoseTable {
     /// The stream stops after this many seconds (a robot driver that hangs) [default: never].
     #[serde(default)]
     pub stall_after_s: Option<f64>,
+    /// Each datagram carries the base's acceleration (`[base_motion]`'s, world frame) when
+    /// the scene has one [default: true]; false: orientations only, as a robot driver that
+    /// publishes none (the daemon then estimates under the weight alone).
+    #[serde(default = "yes")]
+    pub acceleration: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn default_lead() -> f64 {
@@ -39,6 +50,7 @@ impl Default for BasePoseTable {
             rate_hz: None,
             lead_ms: default_lead(),
             stall_after_s: None,
+            acceleration: true,
         }
     }
 }
@@ -52,6 +64,8 @@ pub struct PoseSchedule {
     period: f64,
     lead: f64,
     stall_after: Option<f64>,
+    /// The datagrams carry the base's acceleration.
+    acceleration: bool,
     next: u64,
 }
 
@@ -105,6 +119,7 @@ impl PoseSchedule {
             period,
             lead: table.lead_ms * 1e-3,
             stall_after: table.stall_after_s,
+            acceleration: table.acceleration && scene.base_motion.is_some(),
             next: 0,
         })
     }
@@ -117,6 +132,13 @@ impl PoseSchedule {
         }
     }
 
+    /// The base point's acceleration in the world at time `t` (s), m/s² (gravity not
+    /// included): `rest_in_world a(t)`; `None` when the stream carries none.
+    pub fn acceleration_at(&self, t: f64) -> Option<DVec3> {
+        self.acceleration
+            .then(|| self.rest_in_world * self.scene.base_acceleration_at(t))
+    }
+
     /// When the next orientation is to be sent, s (infinite once the stream stalled).
     pub fn next_due(&self) -> f64 {
         let t = self.next as f64 * self.period;
@@ -126,25 +148,31 @@ impl PoseSchedule {
         (t - self.lead).max(0.0)
     }
 
-    /// Calls `send(t, orientation)` for every orientation due by `now`, oldest first.
-    pub fn poll(&mut self, now: f64, mut send: impl FnMut(f64, DQuat)) {
+    /// Calls `send(t, orientation, acceleration)` for every orientation due by `now`,
+    /// oldest first (the acceleration when the stream carries it).
+    pub fn poll(&mut self, now: f64, mut send: impl FnMut(f64, DQuat, Option<DVec3>)) {
         while self.next_due() <= now {
             let t = self.next as f64 * self.period;
             self.next += 1;
-            send(t, self.orientation_at(t));
+            send(t, self.orientation_at(t), self.acceleration_at(t));
         }
     }
 }
 
 /// One orientation as the daemon's UDP stream takes it, `{"t":..,"orientation":[w,x,y,z]}`,
-/// into `out` (replaced; no allocation once it has the room).
-pub fn datagram(out: &mut String, t: f64, q: DQuat) {
+/// with `"acceleration":[ax,ay,az]` when given, into `out` (replaced; no allocation once it
+/// has the room).
+pub fn datagram(out: &mut String, t: f64, q: DQuat, acceleration: Option<DVec3>) {
     out.clear();
     let _ = write!(
         out,
-        "{{\"t\":{t:?},\"orientation\":[{:?},{:?},{:?},{:?}]}}",
+        "{{\"t\":{t:?},\"orientation\":[{:?},{:?},{:?},{:?}]",
         q.w, q.x, q.y, q.z
     );
+    if let Some(a) = acceleration {
+        let _ = write!(out, ",\"acceleration\":[{:?},{:?},{:?}]", a.x, a.y, a.z);
+    }
+    out.push('}');
 }
 
 #[cfg(test)]
@@ -185,7 +213,10 @@ mod tests {
             let scene = scene(g);
             let mut s = PoseSchedule::new(&scene, BasePoseTable::default(), 1e-3).unwrap();
             let mut sent = Vec::new();
-            s.poll(0.0105, |t, q| sent.push((t, q)));
+            s.poll(0.0105, |t, q, a| {
+                assert_eq!(a, None, "no [base_motion]: no acceleration");
+                sent.push((t, q));
+            });
             // Sample instants 0, 1 ms, ... each 0.5 ms ahead: the one of 11 ms is due at 10.5 ms.
             assert_eq!(sent.len(), 12);
             for (k, (t, q)) in sent.iter().enumerate() {
@@ -203,10 +234,11 @@ mod tests {
             rate_hz: Some(100.0),
             lead_ms: 0.0,
             stall_after_s: Some(0.05),
+            acceleration: true,
         };
         let mut s = PoseSchedule::new(&scene, table, 1e-3).unwrap();
         let mut n = 0;
-        s.poll(10.0, |_, _| n += 1);
+        s.poll(10.0, |_, _, _| n += 1);
         assert_eq!(n, 6, "0, 10, ..., 50 ms");
         assert_eq!(s.next_due(), f64::INFINITY);
         for (t, key) in [
@@ -240,11 +272,54 @@ mod tests {
             .to_string();
         assert!(e.contains("9.81"), "{e}");
         let mut line = String::new();
-        datagram(&mut line, 0.25, DQuat::IDENTITY);
+        datagram(&mut line, 0.25, DQuat::IDENTITY, None);
         assert_eq!(line, r#"{"t":0.25,"orientation":[1.0,0.0,0.0,0.0]}"#);
         assert_eq!(
             crate::daemon::base_pose::parse_datagram(line.as_bytes()).unwrap(),
             (0.25, DQuat::IDENTITY, glam::DVec3::ZERO)
         );
+        let a = DVec3::new(0.5, -3.25, 1e-3);
+        datagram(&mut line, 0.25, DQuat::IDENTITY, Some(a));
+        assert_eq!(
+            line,
+            r#"{"t":0.25,"orientation":[1.0,0.0,0.0,0.0],"acceleration":[0.5,-3.25,0.001]}"#
+        );
+        assert_eq!(
+            crate::daemon::base_pose::parse_datagram(line.as_bytes()).unwrap(),
+            (0.25, DQuat::IDENTITY, a)
+        );
+    }
+
+    /// A base that tilts and translates: the stream's orientation and acceleration give back
+    /// the truth's apparent gravity `R(t)^T (g - a(t))`; without `acceleration` it carries none.
+    #[test]
+    fn the_acceleration_gives_back_the_scenes_apparent_gravity() {
+        use crate::daemon::base_pose::apparent_gravity;
+        use crate::scene::BaseMotion;
+        for g in [[0.0, 0.0, -9.81], [0.0, -9.81 * 0.6, 9.81 * 0.8]] {
+            let mut scene = scene(g);
+            scene.base_motion = Some(BaseMotion {
+                axis: [0.2, 1.0, -0.4],
+                amplitude_m: 0.3,
+                frequency_hz: 1.3,
+                phase: 0.4,
+            });
+            scene.validate().unwrap();
+            let mut s = PoseSchedule::new(&scene, BasePoseTable::default(), 1e-3).unwrap();
+            let mut n = 0;
+            s.poll(0.5, |t, q, a| {
+                let a = a.expect("the stream carries the acceleration");
+                let d = (apparent_gravity(q, a) - scene.gravity_at(t)).length();
+                assert!(d < 1e-13, "{g:?} at {t}: {d:e}");
+                n += 1;
+            });
+            assert!(n > 400 && scene.base_acceleration_at(0.1).length() > 1.0, "{n}");
+            let table = BasePoseTable {
+                acceleration: false,
+                ..BasePoseTable::default()
+            };
+            let mut s = PoseSchedule::new(&scene, table, 1e-3).unwrap();
+            s.poll(0.01, |_, _, a| assert_eq!(a, None));
+        }
     }
 }

@@ -71,8 +71,8 @@ struct PosePublisher {
 impl PosePublisher {
     fn publish_due(&mut self, now: f64) {
         let Self { schedule, sender } = self;
-        schedule.poll(now, |t, q| {
-            super::pose::datagram(&mut sender.line, t, q);
+        schedule.poll(now, |t, q, a| {
+            super::pose::datagram(&mut sender.line, t, q, a);
             sender.send_line();
         });
     }
@@ -232,13 +232,27 @@ impl SimulatedSensor {
             }
             // The base orientations and setpoints due go out before the frames of the same
             // time; a setpoint after the frames of earlier instants (the previous setpoint's:
-            // handed on first, and estimated before the next poll).
-            if let Some(p) = &mut self.poses {
-                p.publish_due(self.clock);
-            }
-            let frames_until = match &mut self.setpoints {
-                Some(a) => a.publish_due(self.clock, self.firmware.next_sample_time()),
+            // handed on first, and estimated before the next poll). With base poses a
+            // simulator that fell behind catches up an instant at a time (the poses due by
+            // the next sample, then its frame), so that each sample still meets its own
+            // instant's pose, not the newest of the whole catch-up.
+            let now = match &mut self.poses {
+                Some(p) => {
+                    let streaming = self.firmware.is_streaming();
+                    let next = if streaming {
+                        self.firmware.next_sample_time()
+                    } else {
+                        f64::INFINITY
+                    };
+                    let now = self.clock.min(next);
+                    p.publish_due(now);
+                    now
+                }
                 None => self.clock,
+            };
+            let frames_until = match &mut self.setpoints {
+                Some(a) => a.publish_due(now, self.firmware.next_sample_time()),
+                None => now,
             };
             self.bytes.clear();
             self.firmware.poll(frames_until, &mut self.bytes);

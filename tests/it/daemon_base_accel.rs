@@ -316,3 +316,83 @@ fn a_spinning_base_is_flagged_rotating_base_and_a_still_one_not() {
     assert!(lines.iter().all(|l| !flagged(l, "rotating_base")), "{summary}");
     assert_eq!(summary.rotating_base, 0);
 }
+
+/// The tip error (m) of the records estimated under their own instant's pose (its time within
+/// 0.4 ms: a simulator that fell behind catches up in a burst, its poses sent
+/// first), after `after` s of sensor time: RMS, largest, and how many.
+fn tip_error_after(lines: &[Value], after: f64) -> (f64, f64, usize) {
+    let (mut sum, mut worst, mut n) = (0.0, 0.0f64, 0);
+    for l in with_pose(lines) {
+        let t = l["sensor_time"].as_f64().unwrap() * 1e-6;
+        if t < after || (l["base_pose_t"].as_f64().unwrap() - t).abs() > 4e-4 {
+            continue;
+        }
+        let d = (vec3(&l["tip"]["position"]) - vec3(&l["true_tip"])).length();
+        sum += d * d;
+        worst = worst.max(d);
+        n += 1;
+    }
+    ((sum / n.max(1) as f64).sqrt(), worst, n)
+}
+
+/// The accelerating base's scene (calib/scenes/accelerating-base.toml: the moving rod on a
+/// base shaken sideways by 0.1 m at 1 Hz, 0.4 g at most) through the daemon, its simulator
+/// publishing the base pose as the robot would: with the acceleration on the stream every
+/// estimate is under the truth's apparent gravity `g - a` of its pose's instant, and the
+/// quasi-static tip error against the moving truth is several times smaller than with the
+/// orientations alone (the base's inertial load then read as a tip load).
+#[test]
+fn an_accelerating_scene_streams_its_acceleration_and_the_estimate_is_closer() {
+    use rodshape::scene::pose::BasePoseTable;
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes");
+    let run = |acceleration: bool| {
+        let mut scene = Scene::from_file(&dir.join("accelerating-base.toml")).unwrap();
+        scene.base_pose = Some(BasePoseTable {
+            acceleration,
+            ..scene.base_pose.unwrap()
+        });
+        let poses = BasePoseStream::udp("127.0.0.1:0".parse().unwrap(), Sender::First).unwrap();
+        let source = SimSource::new(scene.clone(), "shaken".into())
+            .unwrap()
+            .with_base_pose(poses.udp_address().unwrap())
+            .unwrap();
+        let out = ScratchFile::new("base-accel", &format!("shaken-{acceleration}.jsonl"));
+        let sinks: Vec<Box<dyn Sink>> = vec![Box::new(
+            JsonLines::new(std::fs::File::create(&out).unwrap(), Clock::new()).named("file"),
+        )];
+        let config = DaemonConfig {
+            duration: Some(Duration::from_secs_f64(2.0)),
+            ..DaemonConfig::pinned(Scheme::Rk4, 32, 625_000.0)
+        };
+        let summary = Daemon::new(config)
+            .with_sinks(sinks)
+            .with_base_pose(Some(poses))
+            .run(&scene.rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+            .unwrap();
+        let lines = daemon_json_lines(&out, &summary, "file");
+        // Each estimate's gravity is its pose's: the truth's apparent gravity at the pose's
+        // instant with the acceleration, the weight alone without.
+        for l in with_pose(&lines) {
+            let t = l["base_pose_t"].as_f64().unwrap();
+            let want = if acceleration {
+                scene.gravity_at(t)
+            } else {
+                DVec3::new(0.0, 0.0, -STANDARD_GRAVITY)
+            };
+            assert!((vec3(&l["gravity"]) - want).length() < 1e-12, "{want}: {l}");
+        }
+        (summary, lines)
+    };
+    let (with, with_lines) = run(true);
+    let (without, without_lines) = run(false);
+    let (rms, max, n) = tip_error_after(&with_lines, 0.2);
+    let (rms0, max0, n0) = tip_error_after(&without_lines, 0.2);
+    eprintln!(
+        "accelerating base, quasi-static tip error after 0.2 s, own poses: with the acceleration {rms:.2e} m RMS / {max:.2e} max \
+         ({n} estimates), orientations alone {rms0:.2e} / {max0:.2e} ({n0})"
+    );
+    // An idle machine pairs nearly every sample with its own pose (1811 of 1818, 2026-12-24);
+    // a loaded one fewer.
+    assert!(n > 200 && n0 > 200, "{n} {n0}: {with}\n{without}");
+    assert!(rms * 3.0 < rms0, "{rms:e} against {rms0:e}");
+}

@@ -253,3 +253,55 @@ fn a_moving_scene_s_mistakes_are_named() {
     let e = with("../moving-rod.toml", "[dynamics]\ndampning = 1.0\n");
     assert!(e.contains("dampning"), "{e}");
 }
+
+/// The accelerating base's scene (calib/scenes/accelerating-base.toml, its base point shaken
+/// sideways by 0.1 m at 1 Hz) played by the simulator's moving rod, against PyElastica's rod
+/// under the same weight and the uniform body force `-rho A a(t)` of the translating base
+/// (exactly the apparent gravity `g - a` in the base's frame): the tips within 1e-3 L over
+/// a second. 20 elements (the scene's 50 cost PyElastica 2.5 times the steps of CPU).
+#[test]
+fn the_accelerating_base_moves_the_scene_s_rod_as_pyelastica_s() {
+    use rodshape::scene::{Scene, SceneDynamics, TrueRod};
+    let Some(python) = interop::pyelastica("dynamics::accelerating_base") else {
+        return;
+    };
+    let scene = Scene::from_file(&scene_file("accelerating-base.toml")).unwrap();
+    let motion = scene.base_motion.expect("the scene's base moves");
+    let elements = 20;
+    let fewer = SceneDynamics {
+        elements,
+        ..scene.dynamics.unwrap()
+    };
+    let scene = scene.with_dynamics(fewer).unwrap();
+    let mut truth = TrueRod::new(&scene).unwrap();
+    let (dt, duration, every) = (5e-5, 1.0, 1000);
+    // Settled 1 s at the damping rate 2 w1 under the weight (the base is unaccelerated at
+    // t = 0): mode 1 at 1e-4 of its sag of 0.12 m, as the scene's rod settles it (40 / w1).
+    let program = format!(
+        "base:{}:{}:1.0:{}",
+        motion.amplitude_m,
+        motion.frequency_hz,
+        2.0 * OMEGA_1
+    );
+    assert_eq!(motion.axis, [0.0, 1.0, 0.0], "the script shakes along y");
+    let theirs = pyelastica_run(&python, &program, elements, dt, duration, every);
+    let (mut worst, mut sideways) = (0.0f64, 0.0f64);
+    for (t, tip) in &theirs {
+        let ours = if *t == 0.0 {
+            truth.shape().tip()
+        } else {
+            truth
+                .wrench_at(&scene, *t, scene.load.at(*t), scene.gravity_at(*t))
+                .unwrap();
+            truth.shape().tip()
+        };
+        worst = worst.max((ours - *tip).length());
+        sideways = sideways.max(tip.y.abs());
+    }
+    eprintln!(
+        "accelerating base: tip {sideways:.3} L sideways at most, largest gap to PyElastica {worst:.3e} L over {duration} s"
+    );
+    assert_eq!(theirs.len(), 1 + (duration / (dt * every as f64)).round() as usize);
+    assert!(sideways > 0.02, "the base's motion hardly moved the rod: {sideways}");
+    assert!(worst < 1e-3, "tip {worst:e} m from PyElastica's");
+}

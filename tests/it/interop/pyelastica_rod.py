@@ -5,6 +5,11 @@ usage: pyelastica_rod.py PROGRAM ELEMENTS DT DURATION EVERY
            release:F:T:C   tip force F along z held while settling T seconds with the
                            damping rate C (velocities then zeroed, the clock reset),
                            then removed at t = 0
+           base:A:HZ:T:C   no tip force; the weight (9.81 m/s^2 along -z) and a base
+                           translating along y, its position A sin(2 pi HZ t): in the
+                           base's frame the uniform body force rho A (g - a(t)) on every
+                           node, a(t) = -(2 pi HZ)^2 A sin(2 pi HZ t); settled T seconds
+                           at the damping rate C under the weight alone first
 Rod: L = 1 m, EI = 1 N m^2, rho A = 0.1 kg/m, radius 0.02 m (E and rho from them),
 Poisson 0.5 (PyElastica's default), uniform damping DAMPING (1/s, env, default 1.1).
 Prints "t x y z" of the tip every EVERY steps.
@@ -38,6 +43,17 @@ class TipForce(ea.NoForces):
         system.external_forces[2, -1] += self.program.force(time)
 
 
+class ApparentGravity(ea.NoForces):
+    """The body force m (g - a(t)) on every node: the weight and a translating base's inertia."""
+
+    def __init__(self, program):
+        super().__init__()
+        self.program = program
+
+    def apply_forces(self, system, time=np.float64(0.0)):
+        system.external_forces[:, :] += np.outer(self.program.apparent_gravity(time), system.mass)
+
+
 class Damper(ea.DamperBase):
     """Uniform exact damping v <- exp(-c dt) v with a rate the program may change."""
 
@@ -59,13 +75,23 @@ class Program:
         self.args = [float(a) for a in args]
         self.own_damping = damping
         self.damping = damping
-        self.released = kind != "release"
+        self.released = kind not in ("release", "base")
 
     def force(self, t):
         if self.kind == "sine":
             amplitude, hz = self.args
             return amplitude * np.sin(2.0 * np.pi * hz * t)
+        if self.kind == "base":
+            return 0.0
         return 0.0 if self.released else self.args[0]
+
+    def apparent_gravity(self, t):
+        if self.kind != "base":
+            return np.zeros(3)
+        amplitude, hz = self.args[0], self.args[1]
+        omega = 2.0 * np.pi * hz
+        a = -omega * omega * amplitude * np.sin(omega * t) if self.released else 0.0
+        return np.array([0.0, -a, -9.81])
 
 
 def main():
@@ -96,11 +122,13 @@ def main():
     sim.constrain(rod).using(ea.FixedConstraint, constrained_position_idx=(0, 1), constrained_director_idx=(0,))
     program = Program(spec, damping)
     sim.add_forcing_to(rod).using(TipForce, program)
+    if program.kind == "base":
+        sim.add_forcing_to(rod).using(ApparentGravity, program)
     sim.dampen(rod).using(Damper, program=program, time_step=dt)
     sim.finalize()
     stepper = ea.PositionVerlet()
-    if program.kind == "release":
-        _, settle, rate = program.args
+    if program.kind in ("release", "base"):
+        settle, rate = program.args[-2:]
         program.damping = rate
         t = 0.0
         for _ in range(int(round(settle / dt))):
