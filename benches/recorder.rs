@@ -69,7 +69,7 @@ fn bench(c: &mut Criterion) {
                 let file = std::fs::File::create(&path).unwrap();
                 let mut rec = McapRecorder::new(file, &path, &header, compression).unwrap();
                 for e in &records {
-                    rec.wrench(&e.sample, &clock).unwrap();
+                    rec.wrench(&e.sample, false, &clock).unwrap();
                     rec.shape(e, clock.unix(e.sample.host_time)).unwrap();
                 }
                 rec.finish().unwrap();

@@ -1,4 +1,10 @@
 //! `rodshape replay`: recompute the shapes of a recording made by `rodshape run --record`.
+//!
+//! A run with the moving estimate (`--dynamics`, or a rod with `[dynamics]` and its
+//! `dynamic_error`) is replayed with the same modal filter, stepped at the run's sample
+//! period (its start record) over the same samples in the same order: every sample the
+//! daemon estimated (those it shed are marked so in the recording, and skipped), each
+//! configuration's filter taking the state of the one before, as the daemon's do.
 
 use std::collections::{HashMap, VecDeque};
 use std::io::Write;
@@ -7,9 +13,10 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::Args;
+use rodshape::dynamics::ModalObserver;
 use rodshape::estimator::ErrorEstimator;
 use rodshape::output::{ShapeRecord, estimate_flags, estimate_json, flags};
-use rodshape::recording::{Item, RecordedShape, RecordedWrench};
+use rodshape::recording::{Item, RecordedShape, RecordedWrench, RunStart};
 use rodshape::sensor::{SensorStatus, WrenchSample};
 use rodshape::{BaseWrench, Estimator, Rod, Scheme};
 
@@ -68,6 +75,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         rod,
         mcap,
         gravity,
+        moving: None,
         estimators: HashMap::new(),
         errors: HashMap::new(),
         out: std::io::BufWriter::new(stdout),
@@ -80,6 +88,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     while let Some(i) = item {
         match i {
             Item::Header { .. } => {}
+            Item::Start(run) => replay.start(&run)?,
             Item::Wrench(w) => replay.wrench(w)?,
             Item::Shape(s) => replay.shape(*s)?,
         }
@@ -89,6 +98,12 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         replay.sample(&w, None)?;
     }
     replay.out.flush()?;
+    if let Some(m) = replay.moving.as_ref().filter(|m| m.shed > 0) {
+        eprintln!(
+            "rodshape replay: {} samples the run shed (overload: not estimated, not filtered) skipped",
+            m.shed
+        );
+    }
     let shown = args.recording.display();
     if let Some(t) = reader.truncated() {
         eprintln!("rodshape replay: {shown}: {t}");
@@ -107,6 +122,8 @@ struct Replay<'a> {
     rod: Rod,
     mcap: bool,
     gravity: Option<glam::DVec3>,
+    /// The run's moving estimate (its start record said it had one).
+    moving: Option<Moving>,
     estimators: Estimators,
     /// The second grids of the configurations whose shapes were published with their own
     /// error (`run --error-estimate`), made the first time one is met.
@@ -118,7 +135,109 @@ struct Replay<'a> {
     pending: VecDeque<RecordedWrench>,
 }
 
+/// The moving estimate of a run (`--dynamics`, or the `dynamic_error` of a rod with
+/// `[dynamics]`), replayed as the daemon ran it (src/daemon/estimating.rs, `move_shape`).
+struct Moving {
+    /// `--dynamics`: the shapes are corrected, with the points' velocities.
+    correct: bool,
+    /// `dynamic_error` above this (m) flags a sample `dynamic`; `None`: none published.
+    threshold: Option<f64>,
+    period: f64,
+    /// A filter per configuration met, and the one holding the newest state.
+    observers: HashMap<(Scheme, usize), ModalObserver>,
+    current: Option<(Scheme, usize)>,
+    velocities: Vec<glam::DVec3>,
+    /// The configuration and gravity of the last published shape: a sample whose shape was
+    /// not recorded was estimated with them (the controller's changes are rare).
+    last: Option<((Scheme, usize), Option<glam::DVec3>)>,
+    /// Samples the run shed (not estimated), skipped.
+    shed: u64,
+}
+
+/// What the moving estimate made of one sample: its bound and its correction.
+#[derive(Clone, Copy, Default)]
+struct Moved {
+    dynamic_error: Option<f64>,
+    dynamic_correction: Option<f64>,
+    flags: u32,
+}
+
+impl Moving {
+    /// The sample (its wrench estimated as `config` under `gravity`, the shape `shape`) into
+    /// the filter of `config` (the state taken from the last configuration's); with
+    /// `--dynamics` the shape corrected and the velocities into `self.velocities`.
+    fn step(
+        &mut self,
+        rod: &Rod,
+        config: (Scheme, usize),
+        (w, gravity): (&BaseWrench, glam::DVec3),
+        shape: &mut rodshape::RodShape,
+    ) -> anyhow::Result<Moved> {
+        if !self.observers.contains_key(&config) {
+            let o = ModalObserver::new(rod, config.1, self.period)
+                .context("the run's moving estimate (its start record) needs the rod's [dynamics]")?;
+            self.observers.insert(config, o);
+        }
+        if let Some(from) = self.current.filter(|c| *c != config) {
+            let previous = self.observers[&from].clone();
+            self.observers
+                .get_mut(&config)
+                .expect("made above")
+                .take_state(&previous);
+        }
+        self.current = Some(config);
+        let observer = self.observers.get_mut(&config).expect("made above");
+        observer.update(w, gravity);
+        let mut moved = Moved::default();
+        self.velocities.clear();
+        if self.correct {
+            let points = shape.positions.len();
+            self.velocities.resize(points, glam::DVec3::ZERO);
+            observer.correct(shape, &mut self.velocities);
+            moved.dynamic_correction = Some(observer.max_correction());
+        }
+        if let Some(threshold) = self.threshold {
+            let bound = observer.dynamic_error();
+            moved.dynamic_error = Some(bound);
+            if bound > threshold {
+                moved.flags = flags::DYNAMIC;
+            }
+        }
+        Ok(moved)
+    }
+}
+
 impl Replay<'_> {
+    /// The run's start record: with a moving estimate, the replay runs it too.
+    fn start(&mut self, run: &RunStart) -> anyhow::Result<()> {
+        let threshold = run.max_dynamic_error.map(|t| t * self.rod.length);
+        if !(run.dynamics || threshold.is_some()) {
+            return Ok(());
+        }
+        if self.rod.dynamics().is_none() {
+            bail!(
+                "the run estimated the moving shape (--dynamics or a rod file's [dynamics]), and this rod has no [dynamics] table: \
+                 replay with the recording's own rod (no --rod) or one with the table"
+            );
+        }
+        eprintln!(
+            "rodshape replay: the run's moving estimate ({}) replayed at its sample period {} s",
+            if run.dynamics { "--dynamics" } else { "dynamic_error" },
+            run.sample_period
+        );
+        self.moving = Some(Moving {
+            correct: run.dynamics,
+            threshold,
+            period: run.sample_period,
+            observers: HashMap::new(),
+            current: None,
+            velocities: Vec::new(),
+            last: None,
+            shed: 0,
+        });
+        Ok(())
+    }
+
     /// A raw sample: held until its shape comes, or replayed without one when the window
     /// is full.
     fn wrench(&mut self, w: RecordedWrench) -> anyhow::Result<()> {
@@ -160,22 +279,35 @@ impl Replay<'_> {
         }
     }
 
-    /// Recomputes one sample; compares it with its published shape, if it has one.
+    /// Recomputes one sample; compares it with its published shape, if it has one. A run's
+    /// shed sample is skipped when the run had a moving estimate (its filter did not take it).
     fn sample(&mut self, sample: &RecordedWrench, recorded: Option<&(Scheme, RecordedShape)>) -> anyhow::Result<()> {
         self.tally.samples += 1;
+        if sample.shed
+            && let Some(m) = &mut self.moving
+        {
+            m.shed += 1;
+            return Ok(());
+        }
         let w = BaseWrench::from_array(sample.wrench);
+        // A moving run's sample without its shape: the last shape's configuration and gravity.
+        let last = self.moving.as_ref().and_then(|m| m.last).filter(|_| recorded.is_none());
         let config = match (self.args.scheme, self.args.segments, recorded) {
             (Some(s), Some(n), _) => (s, n),
             (_, _, Some((s, r))) => (*s, r.segments),
-            _ => (Scheme::Rk4, 32),
+            _ => last.map_or((Scheme::Rk4, 32), |l| l.0),
         };
-        let (est, shape) = estimator_for(&mut self.estimators, &self.rod, config)?;
         // A run with a live base pose recorded each shape's gravity: that one, else the
         // run's fixed gravity, else the rod file's.
         let gravity = recorded
             .and_then(|(_, r)| r.gravity)
             .map(glam::DVec3::from_array)
+            .or(last.and_then(|l| l.1))
             .or(self.gravity);
+        if let (Some(m), Some((s, r))) = (&mut self.moving, recorded) {
+            m.last = Some(((*s, r.segments), gravity));
+        }
+        let (est, shape) = estimator_for(&mut self.estimators, &self.rod, config)?;
         // A run with live actuation recorded each shape's values: estimated with them.
         let actuation = recorded.map_or(&[][..], |(_, r)| &r.actuation[..]);
         let result = match gravity {
@@ -189,6 +321,25 @@ impl Replay<'_> {
         }
         self.tally.computed += 1;
         let mut bits = estimate_flags(SensorStatus(sample.status), &est.diagnostics());
+        let compared = recorded.filter(|(s, r)| (*s, r.segments) == config);
+        // The shape's own error, when the run published it: the same second grid on the
+        // quasi-static shape, so the same number, bit for bit (docs/daemon.md, "--error-estimate").
+        let error = match compared {
+            Some((_, r)) if r.error_estimate.is_some() => {
+                error_of(&mut self.errors, &self.rod, config, (&w, gravity, actuation), shape)?
+            }
+            _ => None,
+        };
+        let moved = match &mut self.moving {
+            Some(m) => Some(m.step(
+                &self.rod,
+                config,
+                (&w, gravity.unwrap_or(self.rod.default_gravity())),
+                shape,
+            )?),
+            None => None,
+        };
+        bits |= moved.map_or(0, |m| m.flags);
         let with_internal = recorded.is_some_and(|(_, r)| !r.internal.is_empty());
         let (loads_ok, strain_flag) = replay_internal_loads(
             &self.rod,
@@ -198,30 +349,54 @@ impl Replay<'_> {
             with_internal,
         );
         bits |= strain_flag;
-        // The shape's own error, when the run published it: the same second grid, so the
-        // same number, bit for bit (docs/daemon.md, "--error-estimate").
-        let mut error = None;
-        if let Some((s, r)) = recorded
-            && (*s, r.segments) == config
-        {
-            if r.error_estimate.is_some() {
-                error = error_of(&mut self.errors, &self.rod, config, (&w, gravity, actuation), shape)?;
-            }
+        let velocities = self.moving.as_ref().map_or(&[][..], |m| &m.velocities[..]);
+        if let Some((_, r)) = compared {
             let loads = loads_ok.then_some(&self.loads[..]);
-            let mut diff = differences_with_loads(r, shape, bits, &w, self.mcap, loads);
+            let mut diff = differences_with_loads(r, shape, (bits, moved.is_some()), &w, self.mcap, loads);
             if r.error_estimate.is_some() && !same_error(r.error_estimate.flatten(), error) {
                 diff.push("error estimate");
+            }
+            if let Some(m) = moved {
+                diff.extend(moving_differences(r, &m, velocities));
             }
             self.tally.count_compared(sample.seq, &diff);
         }
         if !self.args.quiet {
-            let mut e = replayed_record(sample, config, shape, bits, recorded);
+            let mut e = replayed_record(sample, config, shape, (bits, moved.is_some()), recorded);
             e.error_estimate = error;
+            if let Some(m) = moved {
+                e.dynamic_error = m.dynamic_error;
+                e.dynamic_correction = m.dynamic_correction;
+                e.velocities.extend_from_slice(velocities);
+            }
             estimate_json(&mut self.line, &e, sample.host_time);
             writeln!(self.out, "{}", self.line)?;
         }
         Ok(())
     }
+}
+
+/// What of the moving estimate differs between a recorded shape and its replay, bit for
+/// bit: its bound, its correction, the points' velocities.
+fn moving_differences(recorded: &RecordedShape, moved: &Moved, velocities: &[glam::DVec3]) -> Vec<&'static str> {
+    let same = |a: Option<f64>, b: Option<f64>| a.map(f64::to_bits) == b.map(f64::to_bits);
+    let mut out = Vec::new();
+    if !same(recorded.dynamic_error, moved.dynamic_error) {
+        out.push("dynamic error");
+    }
+    if !same(recorded.dynamic_correction, moved.dynamic_correction) {
+        out.push("dynamic correction");
+    }
+    let velocities_same = recorded.velocities.len() == velocities.len()
+        && recorded
+            .velocities
+            .iter()
+            .zip(velocities)
+            .all(|(a, b)| a.iter().zip(b.to_array()).all(|(x, y)| x.to_bits() == y.to_bits()));
+    if !velocities_same {
+        out.push("velocities");
+    }
+    out
 }
 
 /// What differs between a recorded shape and its replay (empty: every published field is
@@ -230,7 +405,7 @@ impl Replay<'_> {
 fn differences(
     recorded: &RecordedShape,
     shape: &rodshape::RodShape,
-    flags: u32,
+    (flags, moving): (u32, bool),
     wrench: &BaseWrench,
     mcap: bool,
 ) -> Vec<&'static str> {
@@ -259,20 +434,14 @@ fn differences(
     }
     // deadline_miss, stale_gravity and stale_actuation depend on the machine's timing (when
     // a sample and a base pose or the actuators' values arrived), rotating_base on the base poses (not in the recording),
-    // unobservable on the run's --uncertainty sources, inaccurate on its --tip-error and
-    // dynamic on its --max-dynamic-error and the filter's state over the whole stream (not
-    // in the recording): not published results to reproduce.
+    // unobservable on the run's --uncertainty sources, inaccurate on its --tip-error: not
+    // published results to reproduce. dynamic is the moving estimate's (replayed with it,
+    // `moving`, when the recording has the run's start record).
     let replayable = |name: &str| {
         !matches!(
             name,
-            "deadline_miss"
-                | "stale_gravity"
-                | "rotating_base"
-                | "unobservable"
-                | "inaccurate"
-                | "dynamic"
-                | "stale_actuation"
-        )
+            "deadline_miss" | "stale_gravity" | "rotating_base" | "unobservable" | "inaccurate" | "stale_actuation"
+        ) && (moving || name != "dynamic")
     };
     let expected: Vec<&str> = flags::NAMES
         .iter()
@@ -379,7 +548,7 @@ fn replay_internal_loads(
 fn differences_with_loads(
     recorded: &RecordedShape,
     shape: &rodshape::RodShape,
-    flags: u32,
+    flags: (u32, bool),
     wrench: &BaseWrench,
     mcap: bool,
     loads: Option<&[rodshape::internal::InternalLoad]>,
@@ -402,13 +571,14 @@ fn differences_with_loads(
 
 /// The replayed estimate of a recorded sample as the daemon would publish it; what
 /// depended on the base poses (stale_gravity, rotating_base) or the actuation's timing
-/// (stale_actuation), the run's `--error-estimate`
-/// and `dynamic_error` verdicts (inaccurate, dynamic) and the gravity are the run's, as recorded.
+/// (stale_actuation), the run's `--error-estimate` verdict (inaccurate), the `dynamic_error`
+/// verdict (dynamic) unless the moving estimate was replayed (`moving`) and the gravity are
+/// the run's, as recorded.
 fn replayed_record(
     sample: &RecordedWrench,
     config: (Scheme, usize),
     shape: &rodshape::RodShape,
-    bits: u32,
+    (bits, moving): (u32, bool),
     recorded: Option<&(Scheme, RecordedShape)>,
 ) -> ShapeRecord {
     let mut e = ShapeRecord::with_capacity(shape.segments());
@@ -430,7 +600,7 @@ fn replayed_record(
         (flags::DYNAMIC, "dynamic"),
         (flags::STALE_ACTUATION, "stale_actuation"),
     ] {
-        if recorded.is_some_and(|(_, r)| r.flags.iter().any(|f| f == name)) {
+        if !(moving && bit == flags::DYNAMIC) && recorded.is_some_and(|(_, r)| r.flags.iter().any(|f| f == name)) {
             e.flags |= bit;
         }
     }

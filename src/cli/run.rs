@@ -204,7 +204,8 @@ pub struct RunArgs {
     /// Estimate the moving shape: each quasi-static shape corrected by a Kalman filter on
     /// the rod's lowest bending modes fed by the base wrench, and every point's velocity
     /// (m/s) and the correction (m, `dynamic_correction`) published in JSON lines. Needs
-    /// the rod file's [dynamics] table (docs/MODEL.md, "Moving rods").
+    /// the rod file's [dynamics] table (docs/MODEL.md, "Moving rods"). With --record,
+    /// `replay` runs the same filter over the same samples and reproduces the moving shapes.
     #[arg(long)]
     dynamics: bool,
     /// Estimate every estimate's own tip error (m, `error_estimate`: the same scheme on a
@@ -581,12 +582,6 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
         }
         if args.uncertainty {
             bail!("--dynamics with --uncertainty: the covariance of the moving shape is not built yet");
-        }
-        if args.record.is_some() {
-            bail!(
-                "--dynamics with --record: a replay cannot recompute the moving shapes yet (the filter's state \
-                 runs over the whole stream)"
-            );
         }
     }
     // Checked before planning: a bad address or a rod without mass is said at once.

@@ -270,15 +270,17 @@ impl Estimating {
         shared: &Shared,
         events: &ArrayQueue<Event>,
     ) -> Option<Timing> {
-        for f in feeds.sinks.iter() {
-            f.raw(sample);
-        }
         // Shed the oldest only under real overload: when this read's backlog would not clear
         // within the budget and the machine does not keep up with the sensor (a warm sample
         // costs about its period: the median of the newest, after a warm-up of the run's
         // first estimates); a backlog left by a pause or a cold start is cleared, not shed,
-        // unless it would take longer than the rings hold.
-        if let Some(shed) = self.overload.judge(backlog) {
+        // unless it would take longer than the rings hold. The raw sample says it was shed
+        // (a replay must not run the moving estimate's filter on it either).
+        let shed = self.overload.judge(backlog);
+        for f in feeds.sinks.iter() {
+            f.raw(sample, shed.is_some());
+        }
+        if let Some(shed) = shed {
             shared.shed.fetch_add(1, Ordering::Relaxed);
             let _ = events.push(Event::Shed {
                 seq: sample.sequence,

@@ -45,7 +45,7 @@ pub use config::{ConfigError, DEFAULT_MAX_DYNAMIC_ERROR, DaemonConfig, Uncertain
 pub use controller::{Change, Controller};
 use estimating::{Estimating, Feeds};
 pub use overload::{COST_WINDOW, WARM_UP_ESTIMATES};
-pub use sink::{Sink, SinkError, SinkReport, SinkSummary};
+pub use sink::{RunStart, Sink, SinkError, SinkReport, SinkSummary};
 use source::{Log, Source};
 pub use summary::{Percentiles, StageLatency, Summary};
 use summary::{Stages, Timing, us};
@@ -366,7 +366,7 @@ fn run_validated(
         internal_points: if config.internal { max_points } else { 0 },
         velocities: config.dynamics,
     };
-    let (feeds, sink_threads) = start_sinks(sinks, capacity, room)?;
+    let (feeds, sink_threads) = start_sinks(sinks, capacity, room, &sink::RunStart::of(&config, period))?;
     let wants_true_shape = true_points > 0 && feeds.iter().any(sink::SinkFeed::wants_true_shape);
     estimating.reserve(
         wants_true_shape.then_some(true_points),
@@ -438,10 +438,15 @@ fn start_sinks(
     sinks: Vec<Box<dyn Sink>>,
     capacity: usize,
     room: sink::RecordRoom,
+    run: &sink::RunStart,
 ) -> Result<(Vec<sink::SinkFeed>, Vec<sink::SinkThread>), DaemonError> {
     let mut feeds = Vec::with_capacity(sinks.len());
     let mut threads = Vec::with_capacity(sinks.len());
-    for s in sinks {
+    for mut s in sinks {
+        s.begin(run).map_err(|e| DaemonError::Io {
+            what: format!("starting the {} sink", s.name()),
+            message: e.to_string(),
+        })?;
         let (feed, thread) = sink::start(s, capacity, room)?;
         feeds.push(feed);
         threads.push(thread);

@@ -43,6 +43,31 @@ pub struct SinkReport {
     pub lines: Vec<String>,
 }
 
+/// What a run is, told to each sink once before its first sample ([`Sink::begin`]): what
+/// a recording needs to recompute the run's estimates that no sample says.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RunStart {
+    /// The sensor's sample period the run estimates with, s (the moving estimate's filter
+    /// steps by it).
+    pub sample_period: f64,
+    /// `--dynamics`: the published shapes are the moving estimate's.
+    pub dynamics: bool,
+    /// A rod with `[dynamics]`: `dynamic_error` above this fraction of L flags an estimate
+    /// `dynamic` (`DaemonConfig::dynamic_error`); `None`: no bound published.
+    pub max_dynamic_error: Option<f64>,
+}
+
+impl RunStart {
+    /// What a run of `config` at the sample period `period` (s) is.
+    pub(crate) fn of(config: &super::DaemonConfig, period: f64) -> Self {
+        Self {
+            sample_period: period,
+            dynamics: config.dynamics,
+            max_dynamic_error: config.dynamic_error,
+        }
+    }
+}
+
 /// A consumer of the daemon's output, run on its own thread.
 ///
 /// Calls come in the order the estimating thread produced them: for each sample its
@@ -78,8 +103,15 @@ pub trait Sink: Send {
     fn wants_frames(&self) -> bool {
         false
     }
-    /// One raw sample as the source delivered it (before estimation).
-    fn raw(&mut self, _sample: &WrenchSample) -> Result<(), SinkError> {
+    /// The run is starting (called once, on the daemon's thread, before the sink's own
+    /// thread starts): what it is. An error stops the run before its first sample.
+    fn begin(&mut self, _run: &RunStart) -> Result<(), SinkError> {
+        Ok(())
+    }
+    /// One raw sample as the source delivered it (before estimation); `shed`: the daemon
+    /// shed it (overload: not estimated, so no estimate follows and the moving estimate's
+    /// filter did not take it).
+    fn raw(&mut self, _sample: &WrenchSample, _shed: bool) -> Result<(), SinkError> {
         Ok(())
     }
     /// One estimate.
@@ -162,7 +194,7 @@ pub struct SinkSummary {
 /// The estimating thread's end of one sink.
 pub(crate) struct SinkFeed {
     ring: Arc<ArrayQueue<Box<ShapeRecord>>>,
-    raw_ring: Option<Arc<ArrayQueue<WrenchSample>>>,
+    raw_ring: Option<Arc<ArrayQueue<(WrenchSample, bool)>>>,
     free: Arc<ArrayQueue<Box<ShapeRecord>>>,
     counters: Arc<SinkCounters>,
     thread: thread::Thread,
@@ -179,12 +211,13 @@ impl SinkFeed {
         self.wants_frames
     }
 
-    /// Hands a raw sample on (when the sink wants them); never waits.
-    pub(crate) fn raw(&self, s: &WrenchSample) {
+    /// Hands a raw sample on (when the sink wants them), `shed` when the daemon shed it;
+    /// never waits.
+    pub(crate) fn raw(&self, s: &WrenchSample, shed: bool) {
         let Some(ring) = &self.raw_ring else {
             return;
         };
-        if ring.push(*s).is_ok() {
+        if ring.push((*s, shed)).is_ok() {
             self.counters.raw.fetch_add(1, Ordering::Relaxed);
         } else {
             self.counters.raw_dropped.fetch_add(1, Ordering::Relaxed);
@@ -390,7 +423,7 @@ struct SinkLoop {
     sink: Box<dyn Sink>,
     name: String,
     ring: Arc<ArrayQueue<Box<ShapeRecord>>>,
-    raw_ring: Option<Arc<ArrayQueue<WrenchSample>>>,
+    raw_ring: Option<Arc<ArrayQueue<(WrenchSample, bool)>>>,
     /// [`Sink::sheds_estimates`].
     sheds: bool,
     free: Arc<ArrayQueue<Box<ShapeRecord>>>,
@@ -435,10 +468,10 @@ impl SinkLoop {
             return false;
         };
         let mut any = false;
-        while let Some(s) = raw.pop() {
+        while let Some((s, shed)) = raw.pop() {
             any = true;
             if self.error.is_none() {
-                let r = self.sink.raw(&s);
+                let r = self.sink.raw(&s, shed);
                 self.done_one(r);
             }
             if last_tick.is_some_and(|t| t.elapsed() >= TICK) {
@@ -651,7 +684,7 @@ mod tests {
         fn finish_within(&self) -> Duration {
             Duration::from_secs(60)
         }
-        fn raw(&mut self, s: &WrenchSample) -> Result<(), SinkError> {
+        fn raw(&mut self, s: &WrenchSample, _shed: bool) -> Result<(), SinkError> {
             self.order.lock().unwrap().push((true, s.sequence));
             Ok(())
         }
@@ -685,7 +718,7 @@ mod tests {
                 sequence: i,
                 ..WrenchSample::at(Instant::now(), BaseWrench::from_array([0.0; 6]))
             };
-            feed.raw(&e.sample);
+            feed.raw(&e.sample, false);
             feed.estimate(&e);
             feed.wake();
         }
@@ -741,7 +774,7 @@ mod tests {
                 sequence: i,
                 ..WrenchSample::at(Instant::now(), BaseWrench::from_array([0.0; 6]))
             };
-            feed.raw(&e.sample);
+            feed.raw(&e.sample, false);
             feed.estimate(&e);
         }
         // No wake: the thread finds them when its park times out, the tick then due (it

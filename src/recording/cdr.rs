@@ -80,6 +80,7 @@ float64 host_time           # Unix s, to the bit what the estimate used
 uint32[] sensor_time        # the sensor's own clock, µs; empty: none
 uint16 status               # the sensor's status bits
 geometry_msgs/Wrench wrench # NaN where the sample was not finite
+bool shed                   # the daemon shed it (overload): not estimated
 ";
 
 /// The definition of `rodshape/msg/Shape`.
@@ -135,6 +136,9 @@ pub struct WrenchSampleMsg {
     pub status: u16,
     /// The wrench.
     pub wrench: Wrench,
+    /// The daemon shed it (overload): not estimated. Last: a sample recorded before it had
+    /// none ([`decode_grown`]).
+    pub shed: bool,
 }
 
 /// `rodshape/msg/InternalLoad`.
@@ -248,8 +252,8 @@ impl InternalLoadMsg {
 }
 
 impl WrenchSampleMsg {
-    /// Fills in `s` (at Unix time `unix`), keeping the room it has.
-    pub fn fill(&mut self, s: &WrenchSample, unix: f64) {
+    /// Fills in `s` (at Unix time `unix`; `shed`: the daemon shed it), keeping the room it has.
+    pub fn fill(&mut self, s: &WrenchSample, shed: bool, unix: f64) {
         self.header.stamp = Time::from_unix(unix);
         if self.header.frame_id != super::mcap::FRAME_ID {
             self.header.frame_id = super::mcap::FRAME_ID.to_owned();
@@ -262,6 +266,7 @@ impl WrenchSampleMsg {
             force: v3(s.wrench.force),
             torque: v3(s.wrench.moment),
         };
+        self.shed = shed;
     }
 }
 
@@ -342,8 +347,15 @@ pub fn encode<T: Serialize>(value: &T, out: &mut Vec<u8>) -> Result<(), String> 
 
 /// Reads one `rodshape/msg/Shape`, also one recorded before its last field (`actuation`)
 /// was: such a message ends after `velocities`, and reads as one whose `actuation` is empty
-/// (the message padded to 4 bytes, then an empty sequence's length, 0).
+/// (the message padded to 4 bytes, then an empty sequence's length, 0). [`decode_grown`].
 pub fn decode_shape(bytes: &[u8]) -> Result<ShapeMsg, String> {
+    decode_grown(bytes)
+}
+
+/// Reads one message of a schema that grew by a last field (a sequence, or a `bool`), also
+/// one recorded before it did: such a message reads as one whose last field is empty or
+/// false (the message padded to 4 bytes, then 4 zero bytes).
+pub fn decode_grown<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, String> {
     decode(bytes).or_else(|e| {
         let mut older = bytes.to_vec();
         let body = older.len().saturating_sub(ENCAPSULATION.len());
@@ -393,6 +405,7 @@ mod tests {
         m.sensor_time = vec![7];
         m.status = 2;
         m.wrench.force.x = 1.0;
+        m.shed = true;
         let mut out = Vec::new();
         encode(&m, &mut out).unwrap();
         let mut expected = vec![0u8, 1, 0, 0];
@@ -409,8 +422,15 @@ mod tests {
         expected.extend([0; 6]); // to 8
         expected.extend(1.0f64.to_le_bytes());
         expected.extend([0; 40]);
+        expected.push(1); // shed
         assert_eq!(out, expected);
         assert_eq!(decode::<WrenchSampleMsg>(&out).unwrap(), m);
+        // Recorded before `shed` was: read as not shed.
+        let older = &out[..out.len() - 1];
+        assert_eq!(
+            decode_grown::<WrenchSampleMsg>(older).unwrap(),
+            WrenchSampleMsg { shed: false, ..m }
+        );
     }
 
     #[test]

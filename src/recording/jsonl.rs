@@ -2,14 +2,18 @@
 //!
 //! ```text
 //! {"type":"header","format":"rodshape-recording","version":1,"rod":"...TOML...","budget_ns":625000.0,"start_unix":1765000000.0}
+//! {"type":"start","sample_period":0.00125,"dynamics":false}
 //! {"type":"wrench","seq":0,"host_time":1765000000.001,"read_time":1765000000.0012,"sensor_time":1250,"wrench":[fx,fy,fz,mx,my,mz],"status":0}
 //! {"type":"shape","seq":0,"host_time":...,"sensor_time":1250,"wrench":[...],"scheme":"rk4","segments":16,...}
 //! ```
 //!
 //! Times are Unix seconds (`host_time` the host's estimate of when the sensor took the
 //! sample, `read_time` when the read delivering it returned), `sensor_time` the
-//! sensor's own clock in µs (wrapping at 2³², `null` when it has none). A shape line
-//! is a published JSON line (`output::estimate_json`) with its type first.
+//! sensor's own clock in µs (wrapping at 2³², `null` when it has none); a sample the
+//! daemon shed (overload: not estimated) has `"shed":true`. A shape line is a published
+//! JSON line (`output::estimate_json`) with its type first. The start line (what the
+//! daemon ran with: the sample period, `--dynamics`, the `max_dynamic_error` fraction of a
+//! rod with `[dynamics]`) comes right after the header when the daemon wrote the file.
 
 use std::fmt::Write as _;
 use std::io::{BufRead, BufWriter, Read, Write};
@@ -70,9 +74,19 @@ impl JsonlWriter {
             })
     }
 
-    /// One raw sample.
-    pub fn wrench(&mut self, s: &WrenchSample, clock: &Clock) -> Result<(), RecordingError> {
+    /// The run's start record (after the header).
+    pub fn start(&mut self, run: &super::RunStart) -> Result<(), RecordingError> {
+        self.line = super::start_json(run).to_string();
+        self.write_line()
+    }
+
+    /// One raw sample (`shed`: the daemon shed it, `"shed":true` on its line).
+    pub fn wrench(&mut self, s: &WrenchSample, shed: bool, clock: &Clock) -> Result<(), RecordingError> {
         wrench_json(&mut self.line, s, clock);
+        if shed {
+            self.line.pop();
+            self.line.push_str(",\"shed\":true}");
+        }
         self.write_line()
     }
 
@@ -197,6 +211,7 @@ impl<R: BufRead> JsonlItems<R> {
 fn read_record(v: &Value) -> Result<Item, String> {
     match v["type"].as_str() {
         Some("header") => read_header(v),
+        Some("start") => Ok(Item::Start(super::parse_start(v)?)),
         Some("wrench") => Ok(Item::Wrench(wrench_record(v)?)),
         Some("shape") => Ok(Item::Shape(Box::new(shape_record(v)?))),
         other => Err(format!("unknown record type {other:?}")),
@@ -231,6 +246,7 @@ fn wrench_record(v: &Value) -> Result<RecordedWrench, String> {
         // A non-finite value was recorded as null: the daemon rejected that sample too.
         wrench: numbers::<6>(v, "wrench", true)?,
         status: v["status"].as_u64().unwrap_or(0) as u16,
+        shed: v["shed"].as_bool().unwrap_or(false),
     })
 }
 
@@ -270,6 +286,9 @@ fn shape_record(v: &Value) -> Result<RecordedShape, String> {
             .collect::<Result<_, _>>()?,
     };
     Ok(RecordedShape {
+        dynamic_error: v["dynamic_error"].as_f64(),
+        dynamic_correction: v["dynamic_correction"].as_f64(),
+        velocities: super::velocities(&v["velocities"], |x, i| x[i].as_f64())?,
         actuation: super::actuation(&v["actuation"])?,
         error_estimate: super::error_estimate(v.get("error_estimate"))?,
         internal,

@@ -6,8 +6,8 @@
 //!
 //! | topic | schema (encoding) | what |
 //! |---|---|---|
-//! | `/rodshape/header` | `rodshape.RecordingHeader` (JSON) | once: the rod (TOML), the budget, the start time |
-//! | `/wrench` | `rodshape/msg/WrenchSample` (CDR) | every raw sample: `std_msgs/Header`, seq, host time, sensor time, status, `geometry_msgs/Wrench` |
+//! | `/rodshape/header` | `rodshape.RecordingHeader` (JSON) | once: the rod (TOML), the budget, the start time; then, when the daemon starts, `"type": "start"`: the sample period, `--dynamics`, `max_dynamic_error` |
+//! | `/wrench` | `rodshape/msg/WrenchSample` (CDR) | every raw sample: `std_msgs/Header`, seq, host time, sensor time, status, `geometry_msgs/Wrench`, whether the daemon shed it |
 //! | `/shape` | `rodshape/msg/Shape` (CDR) | every recorded estimate: positions (base frame), scheme, segments, compute time, flags, and what the run published with it |
 //! | `/shape/scene` | `foxglove.SceneUpdate` (protobuf) | at most [`SCENE_HZ`] a second: the centreline as a line strip, base and tip axes, the base wrench as arrows, the true tip as a sphere, for the 3-D panel |
 //! | `/shape/tip` | `foxglove.PoseInFrame` (protobuf) | with each scene: the tip pose |
@@ -281,10 +281,18 @@ impl McapRecorder {
         self.write(channel, unix)
     }
 
-    /// One raw sample.
-    pub fn wrench(&mut self, s: &WrenchSample, clock: &Clock) -> Result<(), McapRecordError> {
+    /// The run's start record, on the header's topic at `unix`.
+    pub fn start(&mut self, run: &super::RunStart, unix: f64) -> Result<(), McapRecordError> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, &super::start_json(run))
+            .map_err(|e| self.encoding_failed("the start record", e))?;
+        self.write(self.channels.header, unix)
+    }
+
+    /// One raw sample (`shed`: the daemon shed it).
+    pub fn wrench(&mut self, s: &WrenchSample, shed: bool, clock: &Clock) -> Result<(), McapRecordError> {
         let unix = clock.unix(s.host_time);
-        self.wrench_msg.fill(s, unix);
+        self.wrench_msg.fill(s, shed, unix);
         cdr::encode(&self.wrench_msg, &mut self.buf).map_err(|e| self.encoding_failed("a raw sample", e))?;
         self.write(self.channels.wrench, unix)
     }
@@ -380,6 +388,7 @@ fn parse_wrench(v: &Value) -> Result<RecordedWrench, String> {
         sensor_time: v["sensor_time"].as_u64().map(|t| t as u32),
         wrench: [f[0], f[1], f[2], t[0], t[1], t[2]],
         status: v["status"].as_u64().unwrap_or(0) as u16,
+        shed: v["shed"].as_bool().unwrap_or(false),
     })
 }
 
@@ -407,6 +416,9 @@ fn parse_shape(v: &Value) -> Result<RecordedShape, String> {
             .map(|a| std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN))),
         gravity: point(&v["gravity"]).ok(),
         error_estimate: super::error_estimate(v.get("error_estimate"))?,
+        dynamic_error: v["dynamic_error"].as_f64(),
+        dynamic_correction: v["dynamic_correction"].as_f64(),
+        velocities: super::velocities(&v["velocities"], |x, i| x[["x", "y", "z"][i]].as_f64())?,
         actuation: super::actuation(&v["actuation"])?,
         internal: match v["internal"].as_array() {
             None => Vec::new(),
@@ -438,6 +450,7 @@ fn recorded_wrench(m: cdr::WrenchSampleMsg) -> RecordedWrench {
         sensor_time: m.sensor_time.first().copied(),
         wrench: [f.x, f.y, f.z, t.x, t.y, t.z],
         status: m.status,
+        shed: m.shed,
     }
 }
 
@@ -458,6 +471,9 @@ fn recorded_shape(m: cdr::ShapeMsg) -> RecordedShape {
         // Infinite: no bound (JSON's null).
         error_estimate: m.error_estimate.first().map(|e| Some(*e).filter(|e| e.is_finite())),
         internal: m.internal.iter().map(|l| super::internal_numbers(&l.load())).collect(),
+        dynamic_error: m.dynamic_error.first().copied(),
+        dynamic_correction: m.dynamic_correction.first().copied(),
+        velocities: m.velocities.iter().map(|v| [v.x, v.y, v.z]).collect(),
     }
 }
 
@@ -503,7 +519,7 @@ impl<S: Source> McapItems<S> {
         }
         if m.encoding == "cdr" && matches!(m.topic, Topic::Wrench | Topic::Shape) {
             return Ok(Some(if m.topic == Topic::Wrench {
-                Item::Wrench(recorded_wrench(cdr::decode(m.data).map_err(bad)?))
+                Item::Wrench(recorded_wrench(cdr::decode_grown(m.data).map_err(bad)?))
             } else {
                 Item::Shape(Box::new(recorded_shape(cdr::decode_shape(m.data).map_err(bad)?)))
             }));
@@ -516,6 +532,7 @@ impl<S: Source> McapItems<S> {
         }
         let v: Value = serde_json::from_slice(m.data).map_err(|e| bad(format!("not JSON: {e}")))?;
         Ok(Some(match m.topic {
+            Topic::Header if v["type"] == "start" => Item::Start(super::parse_start(&v).map_err(bad)?),
             Topic::Header => {
                 let version = v["version"].as_u64();
                 if v["format"].as_str() != Some("rodshape-recording") || version != Some(1) {
@@ -581,9 +598,16 @@ mod tests {
         let clock = Clock::new();
         let t0 = Instant::now();
         let mut rec = McapRecorder::create(&path, "length = 1.0\n", 5e5, clock.unix(t0)).unwrap();
+        let start = super::super::RunStart {
+            sample_period: 1.25e-3,
+            dynamics: true,
+            max_dynamic_error: Some(0.01),
+        };
+        rec.start(&start, clock.unix(t0)).unwrap();
         let mut expected = Recording {
             rod: Some("length = 1.0\n".into()),
             budget_ns: Some(5e5),
+            start: Some(start),
             ..Default::default()
         };
         for i in 0..50u64 {
@@ -596,13 +620,14 @@ mod tests {
                     BaseWrench::from_array([0.1 * i as f64, 1.0 / 3.0, -2.5e-7, 1e-300, 0.0, -0.0]),
                 )
             };
-            rec.wrench(&s, &clock).unwrap();
+            rec.wrench(&s, i % 7 == 3, &clock).unwrap();
             expected.wrenches.push(RecordedWrench {
                 seq: i,
                 host_time: clock.unix(s.host_time),
                 sensor_time: s.sensor_time_us,
                 wrench: s.wrench.to_array(),
                 status: s.status.0,
+                shed: i % 7 == 3,
             });
             if i % 5 == 0 {
                 let mut e = ShapeRecord::with_capacity(2);
@@ -616,6 +641,16 @@ mod tests {
                 ]);
                 e.tip_rotation = DMat3::from_rotation_z(0.4);
                 e.true_tip = Some(DVec3::new(0.9, 0.3, -0.2));
+                if i % 10 == 0 {
+                    e.dynamic_error = Some(0.25 / 3.0);
+                    e.dynamic_correction = Some(1e-3 * i as f64);
+                    e.velocities.clear();
+                    e.velocities
+                        .extend([DVec3::ZERO, DVec3::new(0.0, 0.1, -1.0 / 3.0), DVec3::Z]);
+                } else {
+                    (e.dynamic_error, e.dynamic_correction) = (None, None);
+                    e.velocities.clear();
+                }
                 rec.shape(&e, clock.unix(s.host_time)).unwrap();
                 expected.shapes.push(RecordedShape {
                     seq: i,
@@ -630,6 +665,9 @@ mod tests {
                     actuation: Vec::new(),
                     internal: Vec::new(),
                     error_estimate: None,
+                    dynamic_error: e.dynamic_error,
+                    dynamic_correction: e.dynamic_correction,
+                    velocities: e.velocities.iter().map(|v| v.to_array()).collect(),
                 });
             }
         }
@@ -654,7 +692,7 @@ mod tests {
                 BaseWrench::from_array([f64::NAN, 1.0, f64::INFINITY, 0.0, 0.0, 0.0]),
             )
         };
-        rec.wrench(&s, &clock).unwrap();
+        rec.wrench(&s, false, &clock).unwrap();
         rec.finish().unwrap();
         let back = read_recording(&std::fs::read(&path).unwrap(), "nan.mcap").unwrap();
         let w = back.wrenches[0].wrench;

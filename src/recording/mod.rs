@@ -68,6 +68,9 @@ pub struct RecordedWrench {
     pub wrench: [f64; 6],
     /// Sensor status bits.
     pub status: u16,
+    /// The daemon shed it (overload): it was not estimated, and the moving estimate's
+    /// filter did not take it.
+    pub shed: bool,
 }
 
 /// A published shape read back.
@@ -103,6 +106,72 @@ pub struct RecordedShape {
     /// published as null (no bound: the second grid's pass overflowed), `None` when the run
     /// published none.
     pub error_estimate: Option<Option<f64>>,
+    /// Its bound of the quasi-static error from the rod's motion (a rod with `[dynamics]`),
+    /// m; `None` when the run published none.
+    pub dynamic_error: Option<f64>,
+    /// `--dynamics`: the largest correction of the quasi-static shape, m; `None` without.
+    pub dynamic_correction: Option<f64>,
+    /// `--dynamics`: the points' velocities, m/s, base frame; empty without.
+    pub velocities: Vec<[f64; 3]>,
+}
+
+/// What a run's start record says ([`Item::Start`]).
+pub use crate::daemon::RunStart;
+
+/// The start record as JSON (`type` first: JSON lines; MCAP takes it off and writes it on
+/// the header's topic).
+pub(crate) fn start_json(run: &RunStart) -> serde_json::Value {
+    let mut v = serde_json::json!({
+        "type": "start", "sample_period": run.sample_period, "dynamics": run.dynamics,
+    });
+    if let Some(t) = run.max_dynamic_error {
+        v["max_dynamic_error"] = serde_json::json!(t);
+    }
+    v
+}
+
+/// A start record read back: a sample period above 0 (a finite number), the rest optional.
+pub(crate) fn parse_start(v: &serde_json::Value) -> Result<RunStart, String> {
+    let sample_period = v["sample_period"]
+        .as_f64()
+        .filter(|p| p.is_finite() && *p > 0.0)
+        .ok_or_else(|| {
+            format!(
+                "a start record's `sample_period` {} is not a period above 0 s",
+                v["sample_period"]
+            )
+        })?;
+    let max_dynamic_error = match &v["max_dynamic_error"] {
+        serde_json::Value::Null => None,
+        t => Some(
+            t.as_f64()
+                .filter(|t| t.is_finite() && *t > 0.0)
+                .ok_or_else(|| format!("a start record's `max_dynamic_error` {t} is not a fraction above 0"))?,
+        ),
+    };
+    Ok(RunStart {
+        sample_period,
+        dynamics: v["dynamics"].as_bool().unwrap_or(false),
+        max_dynamic_error,
+    })
+}
+
+/// A shape's `velocities` (`get`: a vector's component by index, as each format writes
+/// it); empty when it has none.
+pub(crate) fn velocities(
+    v: &serde_json::Value,
+    get: impl Fn(&serde_json::Value, usize) -> Option<f64>,
+) -> Result<Vec<[f64; 3]>, String> {
+    match v.as_array() {
+        None => Ok(Vec::new()),
+        Some(points) => points
+            .iter()
+            .map(|p| {
+                let c = |i| get(p, i).ok_or_else(|| format!("a velocity {p} is not three numbers"));
+                Ok([c(0)?, c(1)?, c(2)?])
+            })
+            .collect(),
+    }
 }
 
 /// A published `error_estimate` (`value` the shape's key; missing: `None`): a number, or
@@ -202,6 +271,8 @@ pub struct Recording {
     /// The gravity every sample was estimated with (base frame, m/s²), when the run fixed
     /// one (`--base-orientation`); `None`: the rod file's.
     pub gravity: Option<[f64; 3]>,
+    /// The run's start record (its sample period and moving estimate), when it has one.
+    pub start: Option<RunStart>,
     /// Raw samples, in file order.
     pub wrenches: Vec<RecordedWrench>,
     /// Published shapes, in file order.
@@ -225,6 +296,7 @@ impl Recording {
                 self.budget_ns = budget_ns;
                 self.gravity = gravity;
             }
+            Item::Start(r) => self.start = Some(r),
             Item::Wrench(w) => self.wrenches.push(w),
             Item::Shape(s) => self.shapes.push(*s),
         }
@@ -248,6 +320,9 @@ pub enum Item {
         /// A fixed gravity of the run.
         gravity: Option<[f64; 3]>,
     },
+    /// The run's start, after the header: what the daemon ran with that no sample says
+    /// (the sample period, the moving estimate).
+    Start(RunStart),
     /// A raw sample.
     Wrench(RecordedWrench),
     /// A published shape.
@@ -631,12 +706,20 @@ impl Sink for Recorder {
         true
     }
 
-    fn raw(&mut self, s: &WrenchSample) -> Result<(), SinkError> {
+    fn begin(&mut self, run: &RunStart) -> Result<(), SinkError> {
+        match &mut self.writer {
+            Writer::Jsonl(w) => w.start(run).map_err(SinkError::new),
+            #[cfg(feature = "mcap")]
+            Writer::Mcap(w) => w.start(run, self.clock.unix(Instant::now())).map_err(SinkError::new),
+        }
+    }
+
+    fn raw(&mut self, s: &WrenchSample, shed: bool) -> Result<(), SinkError> {
         self.raw += 1;
         match &mut self.writer {
-            Writer::Jsonl(w) => w.wrench(s, &self.clock).map_err(SinkError::new),
+            Writer::Jsonl(w) => w.wrench(s, shed, &self.clock).map_err(SinkError::new),
             #[cfg(feature = "mcap")]
-            Writer::Mcap(w) => w.wrench(s, &self.clock).map_err(SinkError::new),
+            Writer::Mcap(w) => w.wrench(s, shed, &self.clock).map_err(SinkError::new),
         }
     }
 

@@ -3,7 +3,8 @@
 //! counted, right after the warm-up. The slow estimates are made slow by the daemon's
 //! `Hooks::after_estimate` (a sleep inside the estimate's timed span), so each sample's cost
 //! is at least the sleep whatever the machine's load: nothing here depends on how fast
-//! this machine is, only on sleeps lasting at least as long as asked.
+//! this machine is, only on sleeps lasting at least as long as asked. The recording marks
+//! the samples shed, and a moving estimate shed under overload replays bit for bit.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -34,12 +35,14 @@ fn slow_estimate(seq: u64) {
 }
 
 /// A sensor at 1 kHz whose first read delivers `first` samples at once (a backlog waiting
-/// when the run starts), then `reads` reads of `size` samples, one every `size` periods.
+/// when the run starts), then `reads` reads of `size` samples, one every `size` periods;
+/// the wrench constant, or (`moving`) swinging at 2 Hz as a moving rod's would.
 struct Stream {
     first: usize,
     reads: usize,
     size: usize,
     next: u64,
+    moving: bool,
 }
 
 impl Source for Stream {
@@ -55,9 +58,14 @@ impl Source for Stream {
             return 0;
         };
         let now = Instant::now();
-        let w = BaseWrench::from_array([0.0, 0.3, 0.0, 0.0, 0.0, 0.3]);
         let count = count.min(out.capacity() - out.len());
         for _ in 0..count {
+            let swing = if self.moving {
+                0.2 * (std::f64::consts::TAU * 2.0 * PERIOD * self.next as f64).sin()
+            } else {
+                0.0
+            };
+            let w = BaseWrench::from_array([0.0, 0.3 + swing, 0.0, 0.0, 0.0, 0.3 + 0.6 * swing]);
             out.push(WrenchSample {
                 sequence: self.next,
                 ..WrenchSample::at(now, w)
@@ -80,16 +88,32 @@ impl Source for Stream {
 /// Runs `source` with samples below `slow_below` slow, recorded; returns the summary and
 /// the recording (every raw sample is in it, whatever was shed).
 fn run(source: Stream, slow_below: u64, seconds: f64) -> (Summary, Recording) {
+    let record = std::env::temp_dir().join(format!("rodshape-cold-start-{}-{slow_below}.jsonl", std::process::id()));
+    let (s, recording) = run_recorded(source, slow_below, seconds, &record);
+    let _ = std::fs::remove_file(&record);
+    (s, recording)
+}
+
+/// [`run`], recorded into `record` (kept); a `moving` source's run has the moving estimate
+/// (`--dynamics`, and `dynamic_error` at 1% L) of `calib/moving-rod.toml`.
+fn run_recorded(source: Stream, slow_below: u64, seconds: f64, record: &std::path::Path) -> (Summary, Recording) {
     let _turn = TURN.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     SLOW_BELOW.store(slow_below, Ordering::Relaxed);
-    let rod = Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap();
-    let record = std::env::temp_dir().join(format!("rodshape-cold-start-{}-{slow_below}.jsonl", std::process::id()));
-    let recorder = Recorder::create(&record, &rod.to_toml_string(), BUDGET_NS, Clock::new()).unwrap();
+    let moving = source.moving;
+    let rod = if moving {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/moving-rod.toml");
+        Rod::from_toml_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    } else {
+        Rod::uniform(1.0, [0.7, 1.0, 1.0]).unwrap()
+    };
+    let recorder = Recorder::create(record, &rod.to_toml_string(), BUDGET_NS, Clock::new()).unwrap();
     let sinks: Vec<Box<dyn Sink>> = vec![Box::new(recorder)];
     let config = DaemonConfig {
         duration: Some(Duration::from_secs_f64(seconds)),
         // Rings of 5 s: the recorder keeps the whole run even on a loaded machine.
         ring_seconds: 5.0,
+        dynamics: moving,
+        dynamic_error: moving.then_some(0.01),
         ..DaemonConfig::pinned(Scheme::Rk4, 16, BUDGET_NS)
     };
     let s = Daemon::new(config)
@@ -102,12 +126,22 @@ fn run(source: Stream, slow_below: u64, seconds: f64) -> (Summary, Recording) {
         .unwrap();
     SLOW_BELOW.store(0, Ordering::Relaxed);
     eprintln!("{s}");
-    let recording = rodshape::recording::read(&record).unwrap();
-    let _ = std::fs::remove_file(&record);
+    let recording = rodshape::recording::read(record).unwrap();
     assert!(rodshape::daemon::accounting_holds(&s), "{s}");
     assert_eq!(s.sink("recorder").unwrap().raw, s.decoded, "{s}");
     assert_eq!(recording.wrenches.len() as u64, s.decoded, "{s}");
     assert_eq!(recording.shapes.len() as u64, s.estimated, "{s}");
+    // Every raw sample says whether the daemon shed it: exactly those without an estimate.
+    let estimated: std::collections::BTreeSet<u64> = recording.shapes.iter().map(|r| r.seq).collect();
+    for w in &recording.wrenches {
+        assert_eq!(w.shed, !estimated.contains(&w.seq), "sample {}: {s}", w.seq);
+    }
+    let start = recording.start.expect("the start record");
+    assert_eq!(start.sample_period, PERIOD);
+    assert_eq!(
+        (start.dynamics, start.max_dynamic_error),
+        (moving, moving.then_some(0.01))
+    );
     (s, recording)
 }
 
@@ -127,6 +161,7 @@ fn a_cold_start_with_a_backlog_is_cleared_not_shed() {
             reads: 30,
             size: 10,
             next: 0,
+            moving: false,
         },
         slow,
         2.0,
@@ -155,6 +190,7 @@ fn a_sustained_overload_from_the_start_is_shed_right_after_the_warm_up() {
             reads: reads as usize,
             size: size as usize,
             next: 0,
+            moving: false,
         },
         u64::MAX,
         3.0,
@@ -181,4 +217,65 @@ fn a_sustained_overload_from_the_start_is_shed_right_after_the_warm_up() {
     }
     assert!(s.shed >= (first - 2 - warm_up) + reads * (size - 2), "{s}");
     assert_eq!(s.shed, s.decoded - s.estimated, "{s}");
+}
+
+/// The moving estimate (`--dynamics`) under the same overload: the samples shed are marked
+/// shed in the recording, the filter took only the others, and `rodshape replay` runs the
+/// same filter over the same samples: every published shape (moved, with its velocities,
+/// correction and `dynamic_error`) reproduced bit for bit. A replay that filtered the shed
+/// samples too would move every shape after the first shed one.
+#[test]
+fn a_moving_estimate_shed_under_overload_replays_bit_for_bit() {
+    let record = std::env::temp_dir().join(format!("rodshape-cold-start-moving-{}.jsonl", std::process::id()));
+    let (s, recording) = run_recorded(
+        Stream {
+            first: 200,
+            reads: 30,
+            size: 10,
+            next: 0,
+            moving: true,
+        },
+        u64::MAX,
+        3.0,
+        &record,
+    );
+    assert!(s.shed > 100, "{s}");
+    let moved = recording
+        .shapes
+        .iter()
+        .filter(|r| r.dynamic_correction.is_some_and(|c| c > 1e-4) && r.velocities.len() == 17)
+        .count();
+    assert!(moved > 100, "{moved} shapes moved by the filter");
+    let replay = || {
+        std::process::Command::new(env!("CARGO_BIN_EXE_rodshape"))
+            .args(["replay", "--quiet"])
+            .arg(&record)
+            .output()
+            .unwrap()
+    };
+    let out = replay();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let n = recording.shapes.len();
+    assert!(
+        err.contains(&format!("{n} of {n} published shapes reproduced")),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!(
+            "{} samples the run shed (overload: not estimated, not filtered) skipped",
+            s.shed
+        )),
+        "{err}"
+    );
+    // Without the marks the replay filters the shed samples too, and its shapes are not the run's.
+    let unmarked = std::fs::read_to_string(&record).unwrap().replace(",\"shed\":true", "");
+    std::fs::write(&record, unmarked).unwrap();
+    let out = replay();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let _ = std::fs::remove_file(&record);
+    assert!(
+        !out.status.success() && err.contains("differ from their replay"),
+        "{err}"
+    );
 }

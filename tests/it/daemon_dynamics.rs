@@ -1,7 +1,9 @@
 //! `rodshape run --dynamics` through the real binary on the in-process simulator's moving
 //! rod (calib/scenes/moving-release.toml): the moving estimate's tip is closer to the
 //! truth than the quasi-static one after the release, every record carries the points'
-//! velocities and the correction, and what it cannot run with is refused with a reason.
+//! velocities and the correction, a recording of it (and of the `dynamic_error` of a run
+//! without `--dynamics`) replays bit for bit, and what it cannot run with is refused with a
+//! reason.
 
 use std::process::Command;
 
@@ -130,10 +132,72 @@ fn what_dynamics_cannot_run_with_is_refused() {
     // The embedded scene's rod has no [dynamics] table.
     refused(&[], "no [dynamics] table");
     refused(&["--sensor", &scene(), "--uncertainty"], "not built yet");
-    let record = std::env::temp_dir().join(format!("rodshape-dynamics-{}.jsonl", std::process::id()));
-    refused(
-        &["--sensor", &scene(), "--record", record.to_str().unwrap()],
-        "a replay cannot",
-    );
-    assert!(!record.exists(), "nothing was written");
+}
+
+/// `run --dynamics --record` (JSON lines and MCAP) on the released rod, and `run --record`
+/// without `--dynamics` (the rod's `[dynamics]` gives every estimate its `dynamic_error` and
+/// `dynamic` flag): `replay` runs the same filter over the same samples and reproduces every
+/// published shape bit for bit, its moved positions, velocities, correction, bound and flag.
+#[test]
+fn a_recorded_moving_estimate_replays_bit_for_bit() {
+    let dir = std::env::temp_dir().join(format!("rodshape-dynamics-replay-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    for (dynamics, ext) in [(true, "jsonl"), (true, "mcap"), (false, "jsonl")] {
+        let record = dir.join(format!("moving-{dynamics}.{ext}"));
+        let mut cmd = rodshape();
+        cmd.args(["run", "--sensor", &scene(), "--scheme", "rk4", "--segments", "16"])
+            .args([
+                "--duration",
+                "1.4",
+                "--format",
+                "none",
+                "--stats-every",
+                "0",
+                "--record",
+            ])
+            .arg(&record);
+        if dynamics {
+            cmd.arg("--dynamics");
+        }
+        let out = cmd.output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let rec = rodshape::recording::read(&record).unwrap();
+        let start = rec.start.expect("the start record");
+        assert_eq!((start.dynamics, start.max_dynamic_error), (dynamics, Some(0.01)));
+        // After the release at 1 s the filter moves the shapes and flags them.
+        let flagged = rec
+            .shapes
+            .iter()
+            .filter(|s| s.flags.iter().any(|f| f == "dynamic"))
+            .count();
+        let moved = rec
+            .shapes
+            .iter()
+            .filter(|s| s.dynamic_correction.is_some_and(|c| c > 0.01))
+            .count();
+        assert!(flagged > 50, "{dynamics} {ext}: {flagged} flagged dynamic");
+        assert_eq!(moved > 50, dynamics, "{dynamics} {ext}: {moved} moved by over 1 cm");
+        assert!(rec.shapes.iter().all(|s| s.dynamic_error.is_some()));
+        let replay = rodshape().args(["replay", "--quiet"]).arg(&record).output().unwrap();
+        let err = String::from_utf8_lossy(&replay.stderr);
+        assert!(replay.status.success(), "{dynamics} {ext}: {err}");
+        let n = rec.shapes.len();
+        assert!(n > 1000, "{n} shapes");
+        assert!(
+            err.contains(&format!("{n} of {n} published shapes reproduced")) && err.contains("moving estimate"),
+            "{dynamics} {ext}: {err}"
+        );
+    }
+    // The replayed JSON lines carry what the run published (a line after the release).
+    let replay = rodshape()
+        .arg("replay")
+        .arg(dir.join("moving-true.jsonl"))
+        .output()
+        .unwrap();
+    let lines = crate::common::stdout_json_lines(&replay);
+    let last = lines.last().unwrap();
+    assert_eq!(last["velocities"].as_array().unwrap().len(), 17, "{last}");
+    assert!(last["dynamic_correction"].as_f64().is_some() && last["dynamic_error"].as_f64().is_some());
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -44,7 +44,7 @@ fn mcap(path: &Path, n: u64) {
             sequence: i,
             ..WrenchSample::at(t0 + Duration::from_micros(i), BaseWrench::from_array(wrench(i)))
         };
-        rec.wrench(&s, &clock).unwrap();
+        rec.wrench(&s, false, &clock).unwrap();
         if i % 10_000 == 0 {
             rec.flush().unwrap();
         }
