@@ -52,7 +52,7 @@ impl Kind {
 
 /// Every option of `run` as (group, key, kind), in the order `--print-config` writes
 /// them; the key is the option's clap id, its flag with `_` for `-`.
-pub(crate) const KEYS: [(&str, &str, Kind); 49] = [
+pub(crate) const KEYS: [(&str, &str, Kind); 50] = [
     ("sensor", "sensor", Kind::Sensor),
     ("sensor", "sinc", Kind::Integer),
     ("sensor", "wait_for_sensor", Kind::Number),
@@ -101,6 +101,7 @@ pub(crate) const KEYS: [(&str, &str, Kind); 49] = [
     ("uncertainty", "uncertainty", Kind::Flag),
     ("uncertainty", "uncertainty_method", Kind::Text),
     ("uncertainty", "wrench_sigma", Kind::Numbers),
+    ("uncertainty", "actuation_sigma", Kind::Numbers),
     ("uncertainty", "max_tip_sigma", Kind::Number),
 ];
 

@@ -196,8 +196,7 @@ impl Moving {
         if self.correct {
             let points = shape.positions.len();
             self.velocities.resize(points, glam::DVec3::ZERO);
-            observer.correct(shape, &mut self.velocities);
-            moved.dynamic_correction = Some(observer.max_correction());
+            moved.dynamic_correction = Some(observer.correct(shape, &mut self.velocities));
         }
         if let Some(threshold) = self.threshold {
             let bound = observer.dynamic_error();

@@ -58,6 +58,7 @@ const EVERY_OPTION: &[&str] = &[
     "--uncertainty",
     "--uncertainty-method=sigma-point",
     "--wrench-sigma=0.1,0.1,0.1,0.01,0.01,0.001",
+    "--actuation-sigma=0.05,0.1",
     "--max-tip-sigma=0.01",
 ];
 
