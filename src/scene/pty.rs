@@ -56,6 +56,22 @@ fn pty_error(e: impl std::fmt::Display) -> SceneError {
     SceneError::Pty(e.to_string())
 }
 
+/// Marks a pty end close-on-exec. `TTYPort::pair` opens both without it (serialport
+/// 4.10), so a process spawned meanwhile by any thread of this one (a test running
+/// beside, a subprocess) kept the master open for its whole life: stopping the simulator
+/// then did not hang the slave up, and a reader never saw its sensor unplugged.
+fn close_on_exec(port: &TTYPort) -> Result<(), SceneError> {
+    use std::os::fd::AsRawFd;
+    let fd = port.as_raw_fd();
+    // SAFETY: fcntl on a descriptor this process owns (the port lives for the call), with
+    // F_GETFD / F_SETFD and an int argument: no memory is passed.
+    let flags = unsafe { libc::fcntl(fd, libc::F_GETFD) };
+    if flags < 0 || unsafe { libc::fcntl(fd, libc::F_SETFD, flags | libc::FD_CLOEXEC) } < 0 {
+        return Err(pty_error(std::io::Error::last_os_error()));
+    }
+    Ok(())
+}
+
 impl PtySimulator {
     /// Opens a pty pair and boots the firmware on it.
     pub fn start(firmware: Firmware) -> Result<Self, SceneError> {
@@ -66,6 +82,8 @@ impl PtySimulator {
     /// firmware's clock (each when due, before the frames of the same time).
     pub fn start_with(firmware: Firmware, setpoints: Option<ActuationPublisher>) -> Result<Self, SceneError> {
         let (master, slave) = TTYPort::pair().map_err(pty_error)?;
+        close_on_exec(&master)?;
+        close_on_exec(&slave)?;
         let slave_path = slave
             .name()
             .ok_or_else(|| SceneError::Pty("the pty slave has no path".into()))?;

@@ -299,6 +299,42 @@ fn unplugged_sensor_is_found_again() {
     std::fs::remove_file(&record).unwrap();
 }
 
+/// A process spawned while a simulated sensor runs (by any thread of the process: a test
+/// running beside, a subprocess) does not keep its pty open: stopping the simulator still
+/// unplugs the sensor for its reader. serialport's `TTYPort::pair` opens both ends without
+/// close-on-exec, so such a child kept the master open for its whole life, the slave was
+/// never hung up, and `unplugged_sensor_is_found_again` failed now and then (no reconnect:
+/// a Python peer or a `rodshape` of another test held the pty).
+#[test]
+fn a_process_spawned_meanwhile_does_not_keep_the_sensor_plugged_in() {
+    let (sim, _) = start(scene("bota-sine.toml"), None);
+    let mut child = Command::new("sleep").arg("30").spawn().unwrap();
+    let mut port = std::fs::File::open(sim.slave_path()).unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::Read;
+        let mut buf = [0u8; 4096];
+        // Frames until the master is closed, then end of file or EIO: the hang-up.
+        let end = loop {
+            match port.read(&mut buf) {
+                Ok(0) => break "end of file".to_string(),
+                Ok(_) => continue,
+                Err(e) => break e.to_string(),
+            }
+        };
+        let _ = tx.send(end);
+    });
+    std::thread::sleep(Duration::from_millis(200));
+    sim.stop().unwrap();
+    let seen = rx.recv_timeout(Duration::from_secs(10));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        seen.is_ok(),
+        "the reader never saw the sensor unplugged while a child process lived"
+    );
+}
+
 /// A sensor that is not there yet (plugged in a moment later) is waited for, with the
 /// reconnect's back-off, and then read.
 #[test]
