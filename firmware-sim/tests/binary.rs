@@ -137,20 +137,10 @@ fn streams_an_actuated_scenes_setpoints_and_writes_their_truth() {
         .unwrap();
     assert!(status.success());
     let scene = rodshape::scene::Scene::from_file(&scenes.join("tendon-sine.toml")).unwrap();
-    let actuators = rodshape::daemon::actuation::Actuators::of(&scene.rod);
+    let k = checked_setpoints(&listener, &scene);
     let actuation = scene.actuation.unwrap();
-    let mut buf = [0u8; 4096];
     let mut held = [0.0; rodshape::rod::MAX_ACTUATORS];
-    listener.set_nonblocking(true).unwrap();
-    let mut k = 0;
-    while let Ok((n, _)) = listener.recv_from(&mut buf) {
-        // The daemon's own parser; setpoint k at k / 100 s, its values the programs' there, exactly.
-        let (t, values) = rodshape::daemon::actuation::parse_datagram(&buf[..n], &actuators).unwrap();
-        assert_eq!(t, actuation.instant(k));
-        assert_eq!(values, actuation.setpoint(k, &mut held), "at {t}");
-        k += 1;
-    }
-    assert!(k >= 90, "{k} setpoints in 1 s at 100 Hz");
+    assert!(k as f64 >= 0.9 / actuation.period(), "{k} setpoints in 1 s");
     let text = std::fs::read_to_string(&truth).unwrap();
     let mut lines = text.lines();
     assert!(lines.next().unwrap().ends_with(",z32,t_y,t_z,tip_chamber"));
@@ -204,8 +194,19 @@ fn an_ati_device_streams_an_actuated_scenes_setpoints() {
     reader.close().unwrap();
     assert!(child.wait().unwrap().success());
     let scene = rodshape::scene::Scene::from_file(&scene_file).unwrap();
-    let actuators = rodshape::daemon::actuation::Actuators::of(&scene.rod);
+    let k = checked_setpoints(&listener, &scene);
     let actuation = scene.actuation.unwrap();
+    // A second of records streamed (1000 at 1 kHz): at least 90% of that second's setpoints.
+    assert!(k as f64 >= 0.9 / actuation.period(), "{k} setpoints");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The setpoint datagrams waiting on `listener`, each read with the daemon's own parser
+/// and checked: setpoint k at the scene's instant k, its values the programs' there,
+/// exactly. Returns how many.
+fn checked_setpoints(listener: &std::net::UdpSocket, scene: &rodshape::scene::Scene) -> u64 {
+    let actuators = rodshape::daemon::actuation::Actuators::of(&scene.rod);
+    let actuation = scene.actuation.as_ref().unwrap();
     let (mut buf, mut held) = ([0u8; 4096], [0.0; rodshape::rod::MAX_ACTUATORS]);
     listener.set_nonblocking(true).unwrap();
     let mut k = 0;
@@ -215,9 +216,7 @@ fn an_ati_device_streams_an_actuated_scenes_setpoints() {
         assert_eq!(values, actuation.setpoint(k, &mut held), "at {t}");
         k += 1;
     }
-    // A second of records streamed (1000 at 1 kHz): at least 90% of that second's setpoints.
-    assert!(k as f64 >= 0.9 / actuation.period(), "{k} setpoints");
-    std::fs::remove_dir_all(&dir).unwrap();
+    k
 }
 
 /// Starts firmware-sim on an ATI `scene` (with `args`) and opens a Net F/T reader on the
