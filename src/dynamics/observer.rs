@@ -195,13 +195,9 @@ impl ModalObserver {
         self.started = other.started;
     }
 
-    /// The correction's size at the tip now, m: how far the quasi-static shape's tip is
-    /// from the moving rod's, as the filter sees it.
-    pub fn tip_correction(&self) -> f64 {
-        self.offsets[self.points - 1].length()
-    }
-
-    /// The largest correction along the rod now, m.
+    /// The largest linear correction `w - w_qs` along the rod now, m (what
+    /// [`ModalObserver::dynamic_error`] is made of; the published correction is
+    /// [`ModalObserver::correct`]'s).
     pub fn max_correction(&self) -> f64 {
         self.offsets.iter().map(|d| d.length()).fold(0.0, f64::max)
     }
