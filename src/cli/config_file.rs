@@ -52,7 +52,7 @@ impl Kind {
 
 /// Every option of `run` as (group, key, kind), in the order `--print-config` writes
 /// them; the key is the option's clap id, its flag with `_` for `-`.
-pub(crate) const KEYS: [(&str, &str, Kind); 50] = [
+pub(crate) const KEYS: [(&str, &str, Kind); 51] = [
     ("sensor", "sensor", Kind::Sensor),
     ("sensor", "sinc", Kind::Integer),
     ("sensor", "wait_for_sensor", Kind::Number),
@@ -98,6 +98,7 @@ pub(crate) const KEYS: [(&str, &str, Kind); 50] = [
     ("base_pose", "imu_rotation", Kind::Numbers),
     ("actuation", "actuation", Kind::Text),
     ("actuation", "max_actuation_age_ms", Kind::Number),
+    ("actuation", "actuation_clock", Kind::Text),
     ("uncertainty", "uncertainty", Kind::Flag),
     ("uncertainty", "uncertainty_method", Kind::Text),
     ("uncertainty", "wrench_sigma", Kind::Numbers),

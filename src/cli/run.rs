@@ -12,6 +12,7 @@ use rodshape::daemon::actuation::{ActuationSource, ActuationStream};
 use rodshape::daemon::base_pose::{BasePoseSpec, BasePoseStream};
 use rodshape::daemon::config::MAX_SECONDS;
 use rodshape::daemon::notify::Notifier;
+use rodshape::daemon::setpoints::ActuationClock;
 use rodshape::daemon::source::{AtiSource, CsvSource, SerialSource, SimSource, Source, SourceEnd};
 use rodshape::daemon::{self, ConfigError, DaemonConfig, Sink};
 use rodshape::output::Clock;
@@ -177,9 +178,10 @@ pub struct RunArgs {
     /// the first of good values, is heard) or ros2:/TOPIC (sensor_msgs/msg/JointState, on
     /// --ros2-interface and ROS_DOMAIN_ID: each actuator's value is the effort of the joint
     /// of its name, in any order; other joints are ignored; t is the header's stamp). Each
-    /// sample is estimated with the newest values and publishes them ("actuation"); one
-    /// whose newest values are older than --max-actuation-age-ms, or that comes before the
-    /// first (estimated with every value 0), is flagged stale_actuation. Values of the wrong
+    /// sample is estimated with the newest values (or, --actuation-clock sensor, those in
+    /// effect at its own timestamp) and publishes them ("actuation"); one whose values are
+    /// older than --max-actuation-age-ms, or that comes before the first (estimated with
+    /// every value 0), is flagged stale_actuation. Values of the wrong
     /// length (a message without one of the actuators, or not one effort per name), not
     /// finite or a negative tension, whose t goes back, not JSON (not a JointState) or from
     /// another sender are refused and counted. Needs a rod file with [[actuator]] tables.
@@ -189,6 +191,9 @@ pub struct RunArgs {
     /// stale_actuation, ms.
     #[arg(long, default_value_t = 100.0, value_name = "MS", requires = "actuation")]
     max_actuation_age_ms: f64,
+    /// Which actuation values a sample is estimated with.
+    #[arg(long, value_enum, default_value_t = ClockArg::Arrival, requires = "actuation")]
+    actuation_clock: ClockArg,
     /// ros2:/tf: the frame whose orientation is taken [default: the calibration's sensor
     /// frame (turned to the rod's base by the mounting); `base`: the rod's base itself].
     #[arg(long, value_name = "FRAME", requires = "base_pose")]
@@ -299,6 +304,29 @@ enum Output {
     Jsonl,
     /// Nothing (status on stderr only).
     None,
+}
+
+/// `--actuation-clock`.
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+enum ClockArg {
+    /// The newest values received, whatever their t; stale when they arrived longer than
+    /// --max-actuation-age-ms before the sample.
+    Arrival,
+    /// Those in effect at the sample's own timestamp: t is on the sensor's clock (its µs
+    /// counter / 1e6, as sensor_time), each value holding from its t to the next one's, so
+    /// a controller may send its setpoints ahead; stale when older than
+    /// --max-actuation-age-ms on that clock. Needs a sensor with timestamps (Bota, a Bota
+    /// scene, csv:).
+    Sensor,
+}
+
+impl ClockArg {
+    fn clock(self) -> ActuationClock {
+        match self {
+            Self::Arrival => ActuationClock::Arrival,
+            Self::Sensor => ActuationClock::Sensor,
+        }
+    }
 }
 
 /// The built-in scene: a Bota sensor at 800 Hz under the example rod, the tip
@@ -436,6 +464,18 @@ impl SensorSpec {
             SensorSpec::Ati(config) => 1.0 / config.rate_hz.unwrap_or(rodshape::sensor::ati::MAX_RATE_HZ),
             SensorSpec::Ros2(spec) => spec.period,
             SensorSpec::Csv(source, ..) => source.sample_period(),
+        }
+    }
+
+    /// Whether its samples carry the sensor's own timestamps (`sensor_time`): a Bota's µs
+    /// counter, a CSV file's `t`; not a Robotiq's, an ATI's (RDT has a sequence number
+    /// only) nor a ROS 2 topic's (its stamps are the host's).
+    fn has_timestamps(&self) -> bool {
+        match self {
+            SensorSpec::Sim(scene, _) => scene.sensor.protocol == Protocol::Bota,
+            SensorSpec::Serial(config) => config.protocol == Protocol::Bota,
+            SensorSpec::Ati(_) | SensorSpec::Ros2(_) => false,
+            SensorSpec::Csv(..) => true,
         }
     }
 
@@ -594,6 +634,13 @@ fn check(args: &RunArgs, ros2: &super::ros::Ros2Args) -> anyhow::Result<Checked>
     let base_pose = base_pose_spec(args, &rod)?;
     let base_imu = base_imu_spec(args, &rod)?;
     let actuation = actuation_spec(args, &rod)?;
+    if args.actuation_clock == ClockArg::Sensor && !sensor.has_timestamps() {
+        bail!(
+            "--actuation-clock sensor: this sensor ({}) gives no timestamps of its own to put the actuation \
+             values on; use --actuation-clock arrival (the newest values)",
+            sensor.describe()
+        );
+    }
     say_bending_frequency(&rod);
     // Every address is checked before the sensor is opened and the planner runs.
     let udp = args.publish.as_deref().map(parse_udp).transpose()?;
@@ -825,6 +872,7 @@ fn daemon_config(args: &RunArgs, rod: &Rod, budget_ns: f64) -> anyhow::Result<Da
             args.max_actuation_age_ms,
             args.max_actuation_age_ms * 1e-3,
         )?,
+        actuation_clock: args.actuation_clock.clock(),
         internal: args.internal,
         dynamics: args.dynamics,
         error_estimate: args.error_estimate.then_some(args.tip_error),
@@ -1058,8 +1106,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 ActuationSource::Udp(spec) => ActuationStream::udp(*spec, &checked.rod)?,
                 ActuationSource::Ros2(topic) => super::ros::actuation(&ros2, topic, &checked.rod)?,
             };
+            let clock = match args.actuation_clock {
+                ClockArg::Arrival => "each sample takes the newest; stale",
+                ClockArg::Sensor => {
+                    "t on the sensor's clock: each sample takes those in effect at its timestamp; stale"
+                }
+            };
             eprintln!(
-                "rodshape: reading the actuators' values on {} (stale after {} ms)",
+                "rodshape: reading the actuators' values on {} ({clock} after {} ms)",
                 stream.describe(),
                 args.max_actuation_age_ms
             );

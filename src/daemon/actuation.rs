@@ -1,7 +1,9 @@
 //! The actuators' values, live (`rodshape run --actuation udp://127.0.0.1:PORT` or
 //! `--actuation ros2:/TOPIC`): a stream of the tendons' tensions and the chambers' values,
-//! one per `[[actuator]]` of the rod file, read on its own thread into one lock-free slot
-//! from which the estimating thread takes the newest for every sample (docs/MODEL.md,
+//! one per `[[actuator]]` of the rod file, read on its own thread and handed to the
+//! estimating thread through a bounded lock-free queue ([`super::setpoints`]); it takes,
+//! for every sample, the newest (`--actuation-clock arrival`) or those in effect at the
+//! sample's own timestamp (`--actuation-clock sensor`) (docs/MODEL.md,
 //! "Tendons and chambers": the sensor sees only the external loads; the actuation says the
 //! rest).
 //!
@@ -19,10 +21,11 @@
 //! - A time `t` may not go back: values whose `t` is before the last one used are refused;
 //!   after [`RESYNC_AFTER`] without values used, the next good ones start anew (a sender
 //!   that restarted).
-//! - [`ActuationStream::newest`]: the estimating thread's end, without waiting and without
-//!   allocating. Before the first values it is `None`: the daemon estimates with zero
-//!   actuation and flags the sample `stale_actuation`, as it does a sample whose newest
-//!   values arrived longer than `--max-actuation-age-ms` before it.
+//! - [`ActuationStream::newest`] and [`ActuationStream::in_effect_at`]: the estimating
+//!   thread's end, without waiting and without allocating. Before the first values (in
+//!   effect) they are `None`: the daemon estimates with zero actuation and flags the sample
+//!   `stale_actuation`, as it does a sample whose values are older than
+//!   `--max-actuation-age-ms` (since they arrived; on the sensor's clock, since their `t`).
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
@@ -33,15 +36,12 @@ use std::time::{Duration, Instant};
 use crossbeam_queue::ArrayQueue;
 
 pub use super::base_pose::RESYNC_AFTER;
-use super::slot::{SlotReader, SlotWriter};
+use super::setpoints::{InEffect, Setpoint, SetpointSender, Setpoints, setpoint_queue};
 use crate::rod::{ActuatorKind, MAX_ACTUATORS, Rod};
 
 /// A sample whose newest actuation values arrived longer ago than this is flagged
 /// `stale_actuation` (`--max-actuation-age-ms`).
 pub const DEFAULT_MAX_AGE: Duration = Duration::from_millis(100);
-
-/// Words of the slot: t, arrival (ns since the slot's epoch), the values.
-const WORDS: usize = 2 + MAX_ACTUATORS;
 
 /// Why a datagram of actuation values was not used.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -241,7 +241,7 @@ pub enum ActuationError {
         /// What is wrong, and what is expected.
         message: String,
     },
-    /// The rod has no actuators (or more than a slot holds).
+    /// The rod has no actuators (or more than [`MAX_ACTUATORS`]).
     #[error("--actuation: {0}")]
     Rod(String),
     /// The socket could not be bound or set up.
@@ -348,7 +348,7 @@ impl ActuationCounters {
 pub struct ActuationCounts {
     /// Datagrams (or messages) received.
     pub received: u64,
-    /// Datagrams used (written into the slot).
+    /// Datagrams used (handed to the estimating thread).
     pub accepted: u64,
     /// Datagrams refused, all reasons (the sum of the seven below).
     pub rejected: u64,
@@ -384,10 +384,10 @@ impl ActuationCounts {
     }
 }
 
-/// The reader thread's end: checks each datagram (or message) and writes the good values
-/// into the slot.
+/// The reader thread's end: checks each datagram (or message) and hands the good values to
+/// the estimating thread ([`super::setpoints`]).
 pub struct ActuationInput {
-    writer: SlotWriter<WORDS>,
+    sender_end: SetpointSender,
     actuators: Actuators,
     counters: Arc<ActuationCounters>,
     messages: Arc<ArrayQueue<String>>,
@@ -447,8 +447,8 @@ impl ActuationInput {
         }
     }
 
-    /// Good values (one per actuator, file order) of time `t` from `from`: written into the
-    /// slot unless `t` goes back; says the first. Whether they were used.
+    /// Good values (one per actuator, file order) of time `t` from `from`: handed on unless
+    /// `t` goes back; says the first. Whether they were used.
     fn offer(&mut self, t: f64, values: &[f64], arrival: Instant, from: &dyn std::fmt::Display) -> bool {
         if let Some((last, at)) = self.last
             && t < last
@@ -457,13 +457,8 @@ impl ActuationInput {
             self.reject(&ActuationRejection::WentBack { t, last });
             return false;
         }
-        let mut words = [0u64; WORDS];
-        words[0] = t.to_bits();
-        words[1] = self.writer.instant_word(arrival);
-        for (w, v) in words[2..].iter_mut().zip(values) {
-            *w = v.to_bits();
-        }
-        self.writer.write(&words);
+        let number = self.counters.accepted.load(Ordering::Relaxed);
+        self.sender_end.send(Setpoint::new(t, arrival, number, values));
         if self.last.is_none() {
             self.say(format!(
                 "first actuation values (t = {t}) from {from}: {}",
@@ -521,12 +516,23 @@ pub struct Newest<'a> {
     pub values: &'a [f64],
 }
 
+/// The values in effect at a sample's timestamp on the sensor's clock
+/// ([`ActuationStream::in_effect_at`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Held<'a> {
+    /// The values, their time and arrival.
+    pub values: Newest<'a>,
+    /// Seconds from their `t` to the sample's timestamp (0 or more).
+    pub age: f64,
+    /// Whether values were lost between these and the next ones taken (the estimating
+    /// thread fell [`super::setpoints::QUEUE`] behind): the ones in effect may be lost ones.
+    pub unsure: bool,
+}
+
 /// The estimating thread's end of an actuation stream (and the reader thread it owns).
 pub struct ActuationStream {
-    reader: SlotReader<WORDS>,
+    setpoints: Setpoints,
     count: usize,
-    values: [f64; MAX_ACTUATORS],
-    last: Option<(f64, Instant)>,
     counters: Arc<ActuationCounters>,
     messages: Arc<ArrayQueue<String>>,
     stop: Arc<AtomicBool>,
@@ -547,13 +553,13 @@ impl ActuationStream {
                 actuators.len()
             )));
         }
-        let (writer, reader) = super::slot::slot();
+        let (sender_end, setpoints) = setpoint_queue();
         let counters = Arc::new(ActuationCounters::default());
         let messages = Arc::new(ArrayQueue::new(64));
         let stop = Arc::new(AtomicBool::new(false));
         let count = actuators.len();
         let input = ActuationInput {
-            writer,
+            sender_end,
             actuators,
             counters: Arc::clone(&counters),
             messages: Arc::clone(&messages),
@@ -564,10 +570,8 @@ impl ActuationStream {
             stop: Arc::clone(&stop),
         };
         let stream = Self {
-            reader,
+            setpoints,
             count,
-            values: [0.0; MAX_ACTUATORS],
-            last: None,
             counters,
             messages,
             stop,
@@ -621,21 +625,37 @@ impl ActuationStream {
         Ok(stream)
     }
 
-    /// The newest values written, or `None` before the first. Never waits, never
-    /// allocates: a write in progress leaves the ones read before.
+    /// The newest values taken, or `None` before the first (`--actuation-clock arrival`).
+    /// Never waits, never allocates.
     pub fn newest(&mut self) -> Option<Newest<'_>> {
-        if let Some(words) = self.reader.take() {
-            for (v, w) in self.values.iter_mut().zip(&words[2..]) {
-                *v = f64::from_bits(*w);
-            }
-            self.last = Some((f64::from_bits(words[0]), self.reader.instant(words[1])));
-        }
-        let (t, arrival) = self.last?;
-        Some(Newest {
-            t,
-            arrival,
-            values: &self.values[..self.count],
+        let count = self.count;
+        self.setpoints.newest().map(|s| Newest {
+            t: s.t,
+            arrival: s.arrival,
+            values: &s.values[..count],
         })
+    }
+
+    /// The values in effect at a sample's timestamp `us` on the sensor's clock, or `None`
+    /// when none is yet (`--actuation-clock sensor`; [`Setpoints::in_effect_at`]). Never
+    /// waits, never allocates.
+    pub fn in_effect_at(&mut self, us: u32) -> Option<Held<'_>> {
+        let count = self.count;
+        self.setpoints.in_effect_at(us).map(
+            |InEffect {
+                 setpoint: s,
+                 age,
+                 unsure,
+             }| Held {
+                values: Newest {
+                    t: s.t,
+                    arrival: s.arrival,
+                    values: &s.values[..count],
+                },
+                age,
+                unsure,
+            },
+        )
     }
 
     /// The number of values per sample (the rod's actuators).
@@ -765,7 +785,7 @@ mod tests {
 
     /// Through the input: counted by reason, the extra joints said once, time never back.
     #[test]
-    fn joint_states_feed_the_slot_and_refusals_are_counted() {
+    fn joint_states_feed_the_stream_and_refusals_are_counted() {
         let (mut stream, mut input) = ActuationStream::new(&tendon_rod(), "test".into()).unwrap();
         let names: Vec<String> = ["t2", "wrist", "t1"].map(String::from).into();
         let now = Instant::now();

@@ -49,8 +49,13 @@ pub struct DaemonConfig {
     pub max_pose_age: Duration,
     /// With live actuation (`Extras::actuation`, `--actuation`): a sample whose newest
     /// values arrived longer than this before the sample did (or that comes before the
-    /// first) is flagged `stale_actuation` (`--max-actuation-age-ms`; default 100 ms).
+    /// first) is flagged `stale_actuation` (`--max-actuation-age-ms`; default 100 ms). On
+    /// the sensor's clock (`actuation_clock`), the age is from the values' `t` to the
+    /// sample's timestamp.
     pub max_actuation_age: Duration,
+    /// Which of the values taken a sample is estimated with: the newest, or those in effect
+    /// at its own timestamp (`--actuation-clock`; default the newest).
+    pub actuation_clock: super::setpoints::ActuationClock,
     /// Compute the internal force, moment and surface strain at every point of every
     /// estimate and publish them (`--internal`; default off: no cost).
     pub internal: bool,
@@ -128,6 +133,7 @@ impl DaemonConfig {
             gravity: None,
             max_pose_age: super::base_pose::DEFAULT_MAX_AGE,
             max_actuation_age: super::actuation::DEFAULT_MAX_AGE,
+            actuation_clock: super::setpoints::ActuationClock::Arrival,
             internal: false,
             dynamics: false,
             error_estimate: None,

@@ -16,6 +16,7 @@ use super::actuation::ActuationStream;
 use super::base_pose::BasePoseStream;
 use super::controller::Controller;
 use super::overload::Overload;
+use super::setpoints::ActuationClock;
 use super::sink::{RecordRoom, SinkFeed};
 use super::source::Source;
 use super::summary::Timing;
@@ -126,6 +127,7 @@ pub(crate) struct Estimating {
     actuation: [f64; crate::rod::MAX_ACTUATORS],
     actuators: usize,
     max_actuation_age: Duration,
+    actuation_clock: ActuationClock,
     /// The rod's length, m, and the acceleration at its far end from the base's rotation
     /// above which a sample is flagged `rotating_base`, m/s².
     length: f64,
@@ -230,6 +232,7 @@ impl Estimating {
             actuation: [0.0; crate::rod::MAX_ACTUATORS],
             actuators: 0,
             max_actuation_age: config.max_actuation_age,
+            actuation_clock: config.actuation_clock,
             length: rod.length,
             rotation_limit: super::base_pose::rotating_base_limit(rod),
             budget_ns: config.budget_ns,
@@ -391,24 +394,36 @@ impl Estimating {
         }
     }
 
-    /// With live actuation: this sample's values, the newest (zeros before the first),
-    /// and whether they are stale (too old, or none yet). Without: none, not stale.
+    /// With live actuation: this sample's values (zeros before the first), the newest or
+    /// those in effect at its timestamp (`actuation_clock`), and whether they are stale:
+    /// too old, none yet, unsure (values lost before the next ones), or on the sensor's
+    /// clock a sample without a timestamp. Without: none, not stale.
     fn actuation_of(&mut self, sample: &WrenchSample, stream: Option<&mut ActuationStream>) -> bool {
         let Some(stream) = stream else {
             self.actuators = 0;
             return false;
         };
         self.actuators = stream.actuators();
-        match stream.newest() {
-            Some(n) => {
-                self.actuation[..n.values.len()].copy_from_slice(n.values);
-                sample.read_time.saturating_duration_since(n.arrival) > self.max_actuation_age
-            }
-            None => {
-                self.actuation[..self.actuators].fill(0.0);
-                true
-            }
+        let max_age = self.max_actuation_age;
+        let (values, stale) = match (self.actuation_clock, sample.sensor_time_us) {
+            (ActuationClock::Sensor, Some(us)) => match stream.in_effect_at(us) {
+                Some(h) => (Some(h.values.values), h.unsure || h.age > max_age.as_secs_f64()),
+                None => (None, true),
+            },
+            (ActuationClock::Sensor, None) => (stream.newest().map(|n| n.values), true),
+            (ActuationClock::Arrival, _) => match stream.newest() {
+                Some(n) => (
+                    Some(n.values),
+                    sample.read_time.saturating_duration_since(n.arrival) > max_age,
+                ),
+                None => (None, true),
+            },
+        };
+        match values {
+            Some(v) => self.actuation[..v.len()].copy_from_slice(v),
+            None => self.actuation[..self.actuators].fill(0.0),
         }
+        stale
     }
 
     /// Puts this sample's actuation values in the record; its flag (counted) when they

@@ -28,6 +28,7 @@ mod estimating;
 pub mod notify;
 mod overload;
 pub mod realtime;
+pub mod setpoints;
 pub mod sink;
 mod slot;
 pub mod source;

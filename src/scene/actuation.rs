@@ -3,8 +3,15 @@
 //! setpoints at `rate_hz`, each held until the next (a zero-order hold), and each sent
 //! as a datagram `{"t": s, "values": [...]}` (what `rodshape run --actuation udp://` reads)
 //! `lead_ms` before the instant it applies from, but after the sensor's samples of earlier
-//! instants, `t` on the sensor's clock (seconds since the simulated sensor booted: a Bota
-//! frame's timestamp in µs is `t` × 1e6).
+//! instants (unless `hold_for_samples = false`), `t` on the sensor's clock (seconds since
+//! the simulated sensor booted: a Bota frame's timestamp in µs is `t` × 1e6).
+//!
+//! Held for the samples, a setpoint arrives after every sample of the one before it: a
+//! daemon estimating each sample with the newest values (`run --actuation-clock arrival`)
+//! has each sample's own. Not held, setpoints go out `lead_ms` ahead whatever the sensor's
+//! samples: a controller streaming its setpoints ahead, which a daemon follows on the
+//! sensor's clock (`run --actuation-clock sensor`: each sample with the values in effect
+//! at its timestamp).
 //!
 //! The truth of every sample is the rod under the scene's external loads and the values
 //! held at the sample's instant; the sensor sees only the external loads, as a real one
@@ -14,6 +21,7 @@
 //! [actuation]
 //! rate_hz = 100        # setpoints a second [default: 100, or the sensor's rate if lower]
 //! lead_ms = 0.5        # each sent this long before its instant [default 0.5]
+//! hold_for_samples = true  # but not before the samples of earlier instants [default true]
 //!
 //! [actuation.t_y]      # an actuator of the rod file, by name
 //! keyframes = [{ t = 0, value = 0 }, { t = 1, value = 8 }]   # linear between, held outside
@@ -165,6 +173,8 @@ pub(super) struct ActuationTable {
     rate_hz: Option<f64>,
     #[serde(default)]
     lead_ms: Option<f64>,
+    #[serde(default)]
+    hold_for_samples: Option<toml::Value>,
     #[serde(flatten)]
     programs: BTreeMap<String, toml::Value>,
 }
@@ -179,6 +189,8 @@ pub struct Actuation {
     pub rate_hz: f64,
     /// Each setpoint is sent this long before its instant, s.
     pub lead_s: f64,
+    /// But not before the sensor's samples of earlier instants are out.
+    pub hold_for_samples: bool,
 }
 
 impl Actuation {
@@ -201,7 +213,7 @@ impl Actuation {
                     &key,
                     "(a program)".into(),
                     &format!(
-                        "unknown key: `rate_hz`, `lead_ms` or an actuator of the rod file ({})",
+                        "unknown key: `rate_hz`, `lead_ms`, `hold_for_samples` or an actuator of the rod file ({})",
                         names.join(", ")
                     ),
                 ));
@@ -234,10 +246,22 @@ impl Actuation {
                 "must be 0 to 1000 ms (each setpoint is sent this long before its instant)",
             ));
         }
+        let hold_for_samples = match table.hold_for_samples {
+            None => true,
+            Some(toml::Value::Boolean(b)) => b,
+            Some(v) => {
+                return Err(invalid(
+                    "actuation.hold_for_samples",
+                    v.to_string(),
+                    "must be true or false (whether a setpoint waits for the sensor's samples of earlier instants)",
+                ));
+            }
+        };
         Ok(Self {
             programs,
             rate_hz,
             lead_s: lead_ms * 1e-3,
+            hold_for_samples,
         })
     }
 
@@ -303,25 +327,26 @@ impl ActuationSchedule {
     }
 
     /// When the next setpoint goes out, s, the sensor's next sample being of instant
-    /// `next_sample`: when due, or once that sample is made if it is of an earlier instant
-    /// ([`ActuationSchedule::poll`]).
+    /// `next_sample`: when due, or (held for the samples) once that sample is made if it is
+    /// of an earlier instant ([`ActuationSchedule::poll`]).
     pub fn next_send(&self, next_sample: f64) -> f64 {
-        if next_sample < self.next_instant() - INSTANT_GUARD {
+        if self.held_for(next_sample) {
             self.next_due().max(next_sample)
         } else {
             self.next_due()
         }
     }
 
-    /// Calls `send(t, values)` for every setpoint due by `now`, oldest first, but none before
-    /// the sensor's samples of an earlier instant are out (`next_sample`: the instant of the
-    /// sensor's next sample, s; those samples are the previous setpoint's, so they go first
-    /// on a simulator that fell behind). Returns up to when the sensor's samples are to be
-    /// made now: `now`, or just before the instant of the first setpoint held back.
+    /// Calls `send(t, values)` for every setpoint due by `now`, oldest first, but (held for
+    /// the samples) none before the sensor's samples of an earlier instant are out
+    /// (`next_sample`: the instant of the sensor's next sample, s; those samples are the
+    /// previous setpoint's, so they go first on a simulator that fell behind). Returns up to
+    /// when the sensor's samples are to be made now: `now`, or just before the instant of
+    /// the first setpoint held back.
     pub fn poll(&mut self, now: f64, next_sample: f64, mut send: impl FnMut(f64, &[f64])) -> f64 {
         while self.next_due() <= now {
             let t = self.next_instant();
-            if next_sample < t - INSTANT_GUARD {
+            if self.held_for(next_sample) {
                 return now.min(t - INSTANT_GUARD);
             }
             let k = self.next;
@@ -329,6 +354,12 @@ impl ActuationSchedule {
             send(t, self.actuation.setpoint(k, &mut self.values));
         }
         now
+    }
+
+    /// Whether the next setpoint waits for the sensor's next sample, of instant
+    /// `next_sample`: held for the samples, and that sample of an earlier instant.
+    fn held_for(&self, next_sample: f64) -> bool {
+        self.actuation.hold_for_samples && next_sample < self.next_instant() - INSTANT_GUARD
     }
 }
 
@@ -506,6 +537,17 @@ mod tests {
         assert!((schedule.next_send(0.04) - 0.038).abs() < 1e-12);
         assert_eq!(schedule.poll(0.0405, 0.04, |t, v| sent.push((t, v.to_vec()))), 0.0405);
         assert_eq!(sent.len(), 5);
+        // Not held for the samples: due is due, whatever the sensor's next sample.
+        let free = scene(
+            "[actuation]\nlead_ms = 50\nhold_for_samples = false\n[actuation.t_z]\nkeyframes = [{ t = 0, value = 1 }]\n",
+        )
+        .unwrap();
+        let mut schedule = ActuationSchedule::new(free.actuation.unwrap());
+        let mut ahead = Vec::new();
+        // At 0.5 ms, the sensor's first sample (0) not out yet: instants 0 to 50 ms go.
+        assert_eq!(schedule.poll(0.0005, 0.0, |t, _| ahead.push(t)), 0.0005);
+        assert_eq!(ahead.len(), 6, "{ahead:?}");
+        assert!((schedule.next_send(0.0) - 0.01).abs() < 1e-12);
         // A sensor slower than 100 Hz sets the default rate.
         let slow = Actuation::from_table(ActuationTable::default(), &s.rod, 1.0 / 40.0).unwrap();
         assert_eq!(slow.rate_hz, 40.0);
@@ -553,6 +595,11 @@ mod tests {
             ),
             ("[actuation]\nrate_hz = 0\n", "actuation.rate_hz", "(0, 10000]"),
             ("[actuation]\nlead_ms = -1\n", "actuation.lead_ms", "-1"),
+            (
+                "[actuation]\nhold_for_samples = 1\n",
+                "actuation.hold_for_samples",
+                "true or false",
+            ),
         ] {
             let e = err(actuation);
             assert!(e.contains(key) && e.contains(also), "{actuation:?}: {e}");

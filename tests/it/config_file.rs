@@ -41,6 +41,7 @@ const EVERY_OPTION: &[&str] = &[
     "--imu-rotation=0,0,0,1",
     "--actuation=udp://127.0.0.1:0",
     "--max-actuation-age-ms=50",
+    "--actuation-clock=sensor",
     "--internal",
     "--dynamics",
     "--error-estimate",

@@ -347,6 +347,32 @@ fn actuation_is_refused_for_a_rod_without_actuators() {
         let text = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success() && text.contains(says), "{spec}: {text}");
     }
+    // The sensor's clock needs a sensor that has one: a Robotiq's frames carry no timestamp.
+    let out = rodshape()
+        .args([
+            "run",
+            "--sensor",
+            "sim:calib/scenes/robotiq-ramp.toml",
+            "--rod",
+            "calib/tendon-rod.toml",
+        ])
+        .args([
+            "--actuation",
+            "udp://127.0.0.1:0",
+            "--actuation-clock",
+            "sensor",
+            "--duration",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success()
+            && text.contains("--actuation-clock sensor: this sensor")
+            && text.contains("no timestamps"),
+        "{text}"
+    );
 }
 
 /// Sends the values `[first(i), 1.5, 0.25]` to `address` every millisecond (the i-th at

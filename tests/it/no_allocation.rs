@@ -136,6 +136,7 @@ fn daemon_estimator_thread_allocates_nothing() {
         gravity: None,
         max_pose_age: Duration::from_millis(100),
         max_actuation_age: Duration::from_millis(100),
+        actuation_clock: Default::default(),
         internal: false,
         dynamics: false,
         // Each estimate's own error, by every configuration's second grid.

@@ -5,21 +5,28 @@
 //! UDP socket to `rodshape run --actuation udp://`.
 //!
 //! - Through the firmware simulator on a pty (what `firmware-sim --actuation-to` runs) and
-//!   the real `rodshape run` on it: every point of every shape against the true shape.
+//!   the real `rodshape run --actuation-clock sensor` on it, the setpoints streamed 200 ms
+//!   ahead of their instants (`hold_for_samples = false`), as a controller that plans
+//!   ahead would: every sample is estimated with the values of its own instant, whatever
+//!   the load of the machine, and every point of every shape is the actuated truth within
+//!   1e-5 L; none is flagged `stale_actuation` but those before the first values, the
+//!   default 100 ms age limit on the sensor's clock.
 //! - Through the in-process simulator (`--sensor sim:`), which sends its setpoints to the
-//!   daemon's own actuation port: every tip against the true tip; on the daemon's estimating
-//!   thread, where it runs, it allocates nothing.
+//!   daemon's own actuation port 0.5 ms ahead, after the samples of earlier instants, on
+//!   the arrival clock (each sample takes the newest values the reader thread had): every
+//!   tip against the true tip; on the daemon's estimating thread, where it runs, it
+//!   allocates nothing, on either clock.
 //!
-//! Which setpoint a sample is estimated with is the newest the daemon's reader thread had
-//! taken, as on a real robot: on a loaded machine a sample may come before its setpoint's
-//! datagram was taken (the previous one is used) or after the next one's (sent 0.5 ms ahead).
-//! So what is checked holds at any load: every shape estimated with its own instant's values
-//! is the actuated truth within 1e-5 L; every other one used exactly the values of another
-//! setpoint of the program, never going back, and is as far from its truth as that
-//! setpoint's own truth is (the sensor's wrench differs only by the tip's moment arm). How
-//! many had their own instant's values is printed. Staleness by age is not checked (a
-//! loaded machine can hold the sender past any bound): none but the samples before the
-//! first values is flagged `stale_actuation`.
+//! On the arrival clock, which setpoint a sample is estimated with is the newest the
+//! daemon's reader thread had taken, as on a real robot: on a loaded machine a sample may
+//! come before its setpoint's datagram was taken (the previous one is used) or after the
+//! next one's. So what is checked there holds at any load: every shape estimated with its
+//! own instant's values is the actuated truth within 1e-5 L; every other one used exactly
+//! the values of another setpoint of the program, never going back, and is as far from its
+//! truth as that setpoint's own truth is (the sensor's wrench differs only by the tip's
+//! moment arm). How many had their own instant's values is printed. Staleness by age is not
+//! checked there (a loaded machine can hold the sender past any bound): none but the
+//! samples before the first values is flagged `stale_actuation`.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -30,6 +37,7 @@ use std::time::Duration;
 use glam::DVec3;
 use rodshape::Scheme;
 use rodshape::daemon::actuation::{ActuationSpec, ActuationStream};
+use rodshape::daemon::setpoints::ActuationClock;
 use rodshape::daemon::source::SimSource;
 use rodshape::daemon::{Daemon, DaemonConfig, Sink};
 use rodshape::output::Clock;
@@ -127,15 +135,66 @@ fn judge(lines: &[Value], truths: &Truths, actuation: &Actuation, points: impl F
     own
 }
 
-/// The firmware on a pty, its setpoints to the real `rodshape run --actuation`: every point
-/// of every shape against the true shape.
+/// Judges every shape line on the sensor's clock: each one after the first values was
+/// estimated with the values of its own instant and is the actuated truth within 1e-5 L at
+/// every point; the stale ones all come before (estimated with zeros). Returns how many.
+fn judge_own_instants(lines: &[Value], truths: &Truths) -> usize {
+    let (mut before, mut worst): (usize, f64) = (0, 0.0);
+    for (i, l) in lines.iter().enumerate() {
+        let ts = l["sensor_time"].as_u64().unwrap() as u32;
+        let (truth, held) = truths.get(&ts).unwrap_or_else(|| panic!("no truth for {ts}: {l}"));
+        let used = floats(&l["actuation"]);
+        if stale(l) {
+            assert_eq!(before, i, "stale only before the first values: {l}");
+            assert_eq!(used, [0.0; 3], "{l}");
+            before += 1;
+            continue;
+        }
+        assert_eq!(
+            used, *held,
+            "sample {ts} not estimated with its own instant's values: {l}"
+        );
+        let points: Vec<DVec3> = l["positions"].as_array().unwrap().iter().map(json_vec3).collect();
+        assert_eq!(points.len(), truth.len());
+        let d = points
+            .iter()
+            .zip(truth)
+            .map(|(p, q)| (*p - *q).length())
+            .fold(0.0, f64::max);
+        assert!(d < TOLERANCE, "{d:e} m from the actuated truth: {l}");
+        worst = worst.max(d);
+    }
+    eprintln!(
+        "{} shapes: {before} before the first values, the rest with their own instant's values \
+         (within {worst:.1e} m of the actuated truth)",
+        lines.len()
+    );
+    assert!(
+        before * 10 < lines.len(),
+        "{before} of {} before the first values",
+        lines.len()
+    );
+    lines.len() - before
+}
+
+/// The scene with its setpoints streamed `lead_ms` ahead, not held for the samples.
+fn scene_ahead(lead_ms: f64) -> Scene {
+    let mut scene = scene();
+    let actuation = scene.actuation.as_mut().unwrap();
+    actuation.lead_s = lead_ms * 1e-3;
+    actuation.hold_for_samples = false;
+    scene
+}
+
+/// The firmware on a pty, its setpoints 200 ms ahead to the real `rodshape run --actuation
+/// --actuation-clock sensor`: every sample with its own instant's values, every point of
+/// every shape against the true shape.
 #[test]
 fn the_daemon_on_the_firmware_simulator_follows_the_actuated_truth() {
     let dir = ScratchDir::new("sim-actuation-pty");
     let link = dir.join("tty");
     let record = dir.join("run.jsonl");
-    let scene = scene();
-    let actuation = scene.actuation.clone().unwrap();
+    let scene = scene_ahead(200.0);
     // The daemon first: it binds its actuation port and waits for the sensor.
     let (mut child, mut stderr, rest, mut said) = spawn_until(
         rodshape()
@@ -143,11 +202,12 @@ fn the_daemon_on_the_firmware_simulator_follows_the_actuated_truth() {
             .arg(format!("bota:{}", link.display()))
             .args(["--wait-for-sensor", "120", "--scheme", "rk4", "--segments", "32"])
             .args(["--format", "none", "--actuation", "udp://127.0.0.1:0"])
-            .args(["--max-actuation-age-ms", "600000", "--duration", &SECONDS.to_string()])
+            .args(["--actuation-clock", "sensor", "--duration", &SECONDS.to_string()])
             .arg("--record")
             .arg(&record),
         "reading the actuators' values on actuation on udp://",
     );
+    assert!(rest.contains("on the sensor's clock"), "{rest}");
     let address = rest.split_whitespace().next().unwrap().parse().unwrap();
     let truths: Arc<Mutex<Truths>> = Arc::default();
     let mut firmware = Firmware::new(scene.clone()).unwrap();
@@ -175,9 +235,7 @@ fn the_daemon_on_the_firmware_simulator_follows_the_actuated_truth() {
         .collect();
     assert!(lines.len() > 500, "{} shapes: {said}", lines.len());
     let truths = truths.lock().unwrap();
-    judge(&lines, &truths, &actuation, |l| {
-        l["positions"].as_array().unwrap().iter().map(json_vec3).collect()
-    });
+    judge_own_instants(&lines, &truths);
     // The programs moved the rod: a passive rod under the same load would be far off.
     let (first, last) = (truths.values().next().unwrap(), truths.values().last().unwrap());
     assert!(
@@ -242,34 +300,47 @@ fn the_daemon_on_the_in_process_simulator_hears_its_setpoints() {
 static WATCH: Watch = Watch::new();
 
 /// The in-process simulator runs on the daemon's estimating thread: the actuated truth's
-/// solve and the setpoints' datagrams allocate nothing there either.
+/// solve and the setpoints' datagrams allocate nothing there either, nor the values' history
+/// on the sensor's clock (the setpoints 200 ms ahead).
 #[test]
 fn the_in_process_actuated_scene_allocates_nothing_on_the_estimating_thread() {
-    let scene = scene();
-    let rod = scene.rod.clone();
-    let stream = ActuationStream::udp(ActuationSpec::parse("udp://127.0.0.1:0").unwrap(), &rod).unwrap();
-    let (source, _) = SimSource::new(scene, "tendon-sine".into())
-        .unwrap()
-        .with_actuation(stream.udp_address().unwrap())
-        .unwrap();
-    let config = DaemonConfig {
-        duration: Some(Duration::from_secs(1)),
-        ..DaemonConfig::pinned(Scheme::Rk4, 32, 625_000.0)
-    };
-    let summary = Daemon::new(config)
-        .with_sinks(vec![
-            Box::new(JsonLines::new(std::io::sink(), Clock::new())) as Box<dyn Sink>
-        ])
-        .with_actuation(Some(stream))
-        .with_hooks(watched_alloc::watched_by!(WATCH))
-        .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
-        .unwrap();
-    assert!(WATCH.saw_threads_end());
-    let counts = summary.actuation.unwrap().counts;
-    assert!(
-        summary.estimated > 400 && counts.accepted > 50 && counts.rejected == 0,
-        "{summary}"
-    );
-    assert!(summary.max_tip_deviation.unwrap() < 1e-2 * LENGTH, "{summary}");
-    assert_eq!(WATCH.allocated(), 0, "the estimating thread allocated; {summary}");
+    for (clock, scene) in [
+        (ActuationClock::Arrival, scene()),
+        (ActuationClock::Sensor, scene_ahead(200.0)),
+    ] {
+        let rod = scene.rod.clone();
+        let stream = ActuationStream::udp(ActuationSpec::parse("udp://127.0.0.1:0").unwrap(), &rod).unwrap();
+        let (source, _) = SimSource::new(scene, "tendon-sine".into())
+            .unwrap()
+            .with_actuation(stream.udp_address().unwrap())
+            .unwrap();
+        let config = DaemonConfig {
+            duration: Some(Duration::from_secs(1)),
+            actuation_clock: clock,
+            ..DaemonConfig::pinned(Scheme::Rk4, 32, 625_000.0)
+        };
+        let summary = Daemon::new(config)
+            .with_sinks(vec![
+                Box::new(JsonLines::new(std::io::sink(), Clock::new())) as Box<dyn Sink>
+            ])
+            .with_actuation(Some(stream))
+            .with_hooks(watched_alloc::watched_by!(WATCH))
+            .run(&rod, Box::new(source), Arc::new(AtomicBool::new(false)))
+            .unwrap();
+        assert!(WATCH.saw_threads_end());
+        let counts = summary.actuation.unwrap().counts;
+        assert!(
+            summary.estimated > 400 && counts.accepted > 50 && counts.rejected == 0,
+            "{clock:?}: {summary}"
+        );
+        assert!(
+            summary.max_tip_deviation.unwrap() < 1e-2 * LENGTH,
+            "{clock:?}: {summary}"
+        );
+        assert_eq!(
+            WATCH.allocated(),
+            0,
+            "the estimating thread allocated ({clock:?}); {summary}"
+        );
+    }
 }
