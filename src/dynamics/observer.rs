@@ -6,7 +6,7 @@
 //! Per bending plane (deflection `w` along base z, from `bend_y`; along base y, from
 //! `bend_z`) the linear clamped-free rod, `N` mass-normalised modes `phi_k`, a uniform
 //! damping rate `c`, an unknown tip force `u` and tip moment `m` (each a random walk plus
-//! an integrated random walk):
+//! an integrated random walk, the moment's rates the force's times [`MOMENT_ARM`] L):
 //!
 //! ```text
 //! q_k'' + c q_k' + omega_k^2 q_k = phi_k(L) u + phi_k'(L) m
@@ -46,15 +46,24 @@ pub const MODES: usize = 8;
 /// Base-force noise the filter assumes, N (a 6-axis sensor's resolution order).
 const FORCE_NOISE: f64 = 1e-3;
 /// How fast the filter lets the tip load step, in multiples of omega_1 (with
-/// [`RAMP_RATE`], chosen on the simulator's sine at 1.5 f1 and release: a faster step
-/// follows a release better and a sine worse).
+/// [`RAMP_RATE`], chosen on the simulator's sine at 1.5 f1 and release; from 2 to 5 it
+/// changes neither by more than 3%).
 const STEP_RATE: f64 = 3.0;
 /// How fast the tip load's rate of change may change, in multiples of omega_1: 30
-/// follows the sines at f1 and 1.5 f1 (13 and 5.8 times closer than the quasi-static
-/// estimate at 0.3 L, against 7.0 and 2.2 with 10) but a release worse (1.6 times, 2.7
-/// with 10): the filter reads more of the ringing as a tip load that keeps changing
-/// (measured 2026-12-24, `cargo test --test it dynamics_estimate -- --nocapture`).
+/// follows the sines at f1 and 1.5 f1 (13 and 6.7 times closer than the quasi-static
+/// estimate at 0.3 L, against 7.0 and 2.2 with 10) but a release worse: the filter reads
+/// more of the ringing as a tip load that keeps changing (measured 2026-12-24,
+/// `cargo test --test it dynamics_estimate -- --nocapture`).
 const RAMP_RATE: f64 = 30.0;
+/// The tip moment's rates are the force's times this many lengths: the loads that change
+/// fast are expected near the tip (a force within a tenth of L of it; a payload, a
+/// contact at the tip). The base wrench alone cannot tell a tip load from the modes'
+/// inertial loads (a tip force and moment explain any base force and moment), so this
+/// prior is what splits them: with the moment as free as the force (1 L) a release was
+/// 1.6 times closer than the quasi-static estimate at 0.3 L and 2.3 at 0.03 L, with 0.1 L
+/// 2.2 and 3.2 (the sines no worse: 13 and 6.7 at 0.3 L, against 13 and 5.8), with 0.05 L
+/// 2.5 and 4.4 but the sine at 1.5 f1 and 0.24 L 4.0 (measured as above).
+const MOMENT_ARM: f64 = 0.1;
 
 /// One bending plane's filter and its tables at the shape's points.
 #[derive(Clone, Debug)]
@@ -280,9 +289,10 @@ impl Plane {
         let (step, ramp) = (STEP_RATE * modes.omega[0], RAMP_RATE * modes.omega[0]);
         let mut q = DMatrix::<f64>::zeros(dim, dim);
         q[(2 * n, 2 * n)] = (FORCE_NOISE * step).powi(2) * period;
-        q[(2 * n + 1, 2 * n + 1)] = (FORCE_NOISE * length * step).powi(2) * period;
+        let arm = MOMENT_ARM * length;
+        q[(2 * n + 1, 2 * n + 1)] = (FORCE_NOISE * arm * step).powi(2) * period;
         q[(2 * n + 2, 2 * n + 2)] = (FORCE_NOISE * ramp * ramp).powi(2) * period;
-        q[(2 * n + 3, 2 * n + 3)] = (FORCE_NOISE * length * ramp * ramp).powi(2) * period;
+        q[(2 * n + 3, 2 * n + 3)] = (FORCE_NOISE * arm * ramp * ramp).powi(2) * period;
         let k = steady_gain(&a, &c, &q, &noise);
         let identity = DMatrix::<f64>::identity(dim, dim);
         let rest = (&identity - (&identity - &k * &c) * &a)

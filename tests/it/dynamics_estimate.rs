@@ -96,24 +96,24 @@ fn release(force: f64) -> LoadProgram {
 }
 
 /// Small motions (tip amplitude 0.03 L), where the linear modal filter holds: at f1 and at
-/// 1.5 f1 at least five times closer (measured 25 and 17.5 times, 2026-12-24), after a
-/// release two (2.3: the filter reads part of the ringing as a changing tip load).
+/// 1.5 f1 at least five times closer (measured 25 and 26 times, 2026-12-24), after a
+/// release three (3.2: the filter reads part of the ringing as a changing tip load).
 #[test]
 fn small_motions_are_several_times_closer_than_the_quasi_static_estimate() {
     assert!(ratio("sine at f1, 0.03 L", sine(F1, 0.009), 4.0, 10.0) > 5.0);
     assert!(ratio("sine at 1.5 f1, 0.03 L", sine(1.5 * F1, 0.09), 4.0, 10.0) > 5.0);
-    assert!(ratio("release from 0.03 L", release(0.1), 1.0, 5.0) > 2.0);
+    assert!(ratio("release from 0.03 L", release(0.1), 1.0, 5.0) > 3.0);
 }
 
 /// The motions (tip amplitude 0.3 L), with the correction linearised about the
-/// bent shape: at f1 and at 1.5 f1 at least five times closer (measured 13.4 and 5.8,
+/// bent shape: at f1 and at 1.5 f1 at least five times closer (measured 13.1 and 6.7,
 /// 2026-12-24; 3.0 and 2.1 with the correction linear about the straight rod), after a
-/// release 1.6 (the target is 5: docs/limits.md says what is missing).
+/// release two (2.2; the target is 5: docs/limits.md says what is missing).
 #[test]
 fn large_motions_are_still_closer_than_the_quasi_static_estimate() {
     assert!(ratio("sine at f1, 0.3 L", sine(F1, 0.09), 4.0, 10.0) > 5.0);
     assert!(ratio("sine at 1.5 f1, 0.24 L", sine(1.5 * F1, 0.9), 4.0, 10.0) > 5.0);
-    assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 1.3);
+    assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 2.0);
 }
 
 /// The moving estimate's correction ([`rodshape::dynamics::LoadCorrection`]: an added load
