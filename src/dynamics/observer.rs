@@ -46,8 +46,8 @@ pub const MODES: usize = 8;
 /// Base-force noise the filter assumes, N (a 6-axis sensor's resolution order).
 const FORCE_NOISE: f64 = 1e-3;
 /// How fast the filter lets the tip load step, in multiples of omega_1 (with
-/// [`RAMP_RATE`], chosen on the simulator's sine at 1.5 f1 and release; from 2 to 5 it
-/// changes neither by more than 3%).
+/// [`RAMP_RATE`], chosen on the simulator's sine at 1.5 f1 and release; from 2 to 5 none
+/// of the six ratios `tests/it/dynamics_estimate.rs` measures moves by more than 3%).
 const STEP_RATE: f64 = 3.0;
 /// How fast the tip load's rate of change may change, in multiples of omega_1: 30
 /// follows the sines at f1 and 1.5 f1 (13 and 6.7 times closer than the quasi-static

@@ -1,7 +1,8 @@
 //! The moving shape from the base wrench ([`rodshape::dynamics::ModalObserver`]) against
 //! the simulator's moving rod (a discrete Cosserat rod of 30 elements; tests/it/dynamics.rs
-//! checks it against PyElastica), sampled at 1 kHz: how much closer to the truth its tip
-//! is than the quasi-static estimate's, at f1, at 1.5 f1 and after a release.
+//! checks it against PyElastica) and PyElastica's own (its base wrench and tip streamed by
+//! tests/it/interop/pyelastica_rod.py), sampled at 1 kHz: how much closer to the truth its
+//! tip is than the quasi-static estimate's, at f1, at 1.5 f1 and after a release.
 
 use glam::DVec3;
 use rodshape::dynamics::ModalObserver;
@@ -37,17 +38,28 @@ fn errors(load: LoadProgram, from: f64, to: f64) -> ([f64; 2], [f64; 2], f64) {
         })
         .unwrap();
     let mut truth = MovingRod::new(&scene, scene.dynamics.as_ref().unwrap()).unwrap();
+    let steps = (to * RATE).round() as usize;
+    judge(
+        (1..=steps).map(|k| {
+            let t = k as f64 / RATE;
+            let wrench: BaseWrench = truth.at(&scene, t);
+            (t, wrench, truth.shape().tip())
+        }),
+        from,
+    )
+}
+
+/// Tip errors (RMS, max, in L) of the quasi-static and the dynamic estimate, each sample
+/// `(t, base wrench, true tip)` at `RATE`, over those from `from` s on.
+fn judge(samples: impl Iterator<Item = (f64, BaseWrench, DVec3)>, from: f64) -> ([f64; 2], [f64; 2], f64) {
+    let rod = rod();
     let mut estimator = Estimator::new(&rod, Scheme::Rk4, 32).unwrap();
     let mut observer = ModalObserver::new(&rod, 32, 1.0 / RATE).unwrap();
     let mut shape = estimator.new_shape();
     let mut velocities = vec![DVec3::ZERO; 33];
     let (mut qs, mut dy) = ([0.0f64; 2], [0.0f64; 2]);
     let (mut count, mut amplitude) = (0usize, 0.0f64);
-    let steps = (to * RATE).round() as usize;
-    for k in 1..=steps {
-        let t = k as f64 / RATE;
-        let wrench: BaseWrench = truth.at(&scene, t);
-        let true_tip = truth.shape().tip();
+    for (t, wrench, true_tip) in samples {
         estimator.estimate(&wrench, &mut shape).unwrap();
         let quasi_static = shape.tip();
         observer.update(&wrench, DVec3::ZERO);
@@ -61,6 +73,7 @@ fn errors(load: LoadProgram, from: f64, to: f64) -> ([f64; 2], [f64; 2], f64) {
             count += 1;
         }
     }
+    assert!(count > 0);
     let rms = |a: [f64; 2]| [(a[0] / count as f64).sqrt(), a[1]];
     (rms(qs), rms(dy), amplitude)
 }
@@ -78,7 +91,10 @@ fn sine(hz: f64, amplitude: f64) -> LoadProgram {
 
 /// The quasi-static and the moving estimate's tip RMS errors, and the ratio, logged.
 fn ratio(name: &str, load: LoadProgram, from: f64, to: f64) -> f64 {
-    let (qs, dy, amplitude) = errors(load, from, to);
+    logged(name, errors(load, from, to))
+}
+
+fn logged(name: &str, (qs, dy, amplitude): ([f64; 2], [f64; 2], f64)) -> f64 {
     let r = qs[0] / dy[0];
     eprintln!(
         "{name}: tip amplitude {amplitude:.3} L; quasi-static RMS {:.2e} max {:.2e}; moving RMS {:.2e} max {:.2e} (L): {r:.1} times closer",
@@ -114,6 +130,89 @@ fn large_motions_are_still_closer_than_the_quasi_static_estimate() {
     assert!(ratio("sine at f1, 0.3 L", sine(F1, 0.09), 4.0, 10.0) > 5.0);
     assert!(ratio("sine at 1.5 f1, 0.24 L", sine(1.5 * F1, 0.9), 4.0, 10.0) > 5.0);
     assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 2.0);
+}
+
+/// PyElastica's base wrench and tip for `program` (`tests/it/interop/pyelastica_rod.py`,
+/// 25 elements, at `RATE`), `duration` s after its start (a release's settling not
+/// counted): `(t, base wrench, tip)` per sample after the first.
+fn pyelastica_stream(python: &std::path::Path, program: &str, duration: f64) -> Vec<(f64, BaseWrench, DVec3)> {
+    let dt = 4e-5;
+    let out = std::process::Command::new(python)
+        .arg(crate::interop::script("pyelastica_rod.py"))
+        .args([program, "25", &dt.to_string(), &duration.to_string()])
+        .arg(((1.0 / RATE) / dt).round().to_string())
+        .env("DAMPING", "1.1")
+        .env("WRENCH", "1")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "pyelastica_rod.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let rows: Vec<_> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            assert_eq!(v.len(), 10, "{l}");
+            let wrench = BaseWrench {
+                force: DVec3::new(v[4], v[5], v[6]),
+                moment: DVec3::new(v[7], v[8], v[9]),
+            };
+            (v[0], wrench, DVec3::new(v[1], v[2], v[3]))
+        })
+        .collect();
+    assert_eq!(rows.len(), (duration * RATE).round() as usize);
+    rows
+}
+
+/// The same estimates on PyElastica's own stream (an independent dynamic Cosserat rod,
+/// its base wrench from its internal loads at the clamp): the issue's motions, 0.3 L, at
+/// least five times closer at f1 and 1.5 f1, twice after a release, as on the simulator's.
+#[test]
+fn on_pyelastica_s_stream_the_issue_s_motions_are_closer_too() {
+    let Some(python) = crate::interop::pyelastica("dynamics_estimate::pyelastica") else {
+        return;
+    };
+    let omega_1 = 2.0 * std::f64::consts::PI * F1;
+    let cases = [
+        (
+            "PyElastica: sine at f1, 0.3 L",
+            format!("sine:0.09:{F1}"),
+            8.0,
+            4.0,
+            5.0,
+        ),
+        (
+            "PyElastica: sine at 1.5 f1, 0.24 L",
+            format!("sine:0.9:{}", 1.5 * F1),
+            8.0,
+            4.0,
+            5.0,
+        ),
+        // Settled 1.5 s at the damping rate 2 w1 under the load (tests/it/dynamics.rs).
+        (
+            "PyElastica: release from 0.3 L",
+            format!("release:1.0:1.5:{}", 2.0 * omega_1),
+            4.0,
+            0.0,
+            2.0,
+        ),
+    ];
+    let runs: Vec<_> = cases
+        .iter()
+        .map(|(_, program, duration, _, _)| {
+            let (python, program, duration) = (python.clone(), program.clone(), *duration);
+            std::thread::spawn(move || pyelastica_stream(&python, &program, duration))
+        })
+        .collect();
+    for ((name, _, _, from, floor), run) in cases.iter().zip(runs) {
+        let stream = run.join().unwrap();
+        let r = logged(name, judge(stream.into_iter(), *from));
+        assert!(r > *floor, "{name}: {r:.2} times closer, not more than {floor}");
+    }
 }
 
 /// The moving estimate's correction ([`rodshape::dynamics::LoadCorrection`]: an added load

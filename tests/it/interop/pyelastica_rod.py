@@ -12,7 +12,9 @@ usage: pyelastica_rod.py PROGRAM ELEMENTS DT DURATION EVERY
                            at the damping rate C under the weight alone first
 Rod: L = 1 m, EI = 1 N m^2, rho A = 0.1 kg/m, radius 0.02 m (E and rho from them),
 Poisson 0.5 (PyElastica's default), uniform damping DAMPING (1/s, env, default 1.1).
-Prints "t x y z" of the tip every EVERY steps.
+Prints "t x y z" of the tip every EVERY steps; with WRENCH=1 in the environment, each line
+then also has "fx fy fz mx my mz": the wrench the rod puts on its clamp (lab frame, moment
+about the base point), from the internal loads of the free part (below, `base_wrench`).
 
 The clamp: rodshape's rod bends from the base point (a clamp region of half an element
 between the held base frame and element 0). PyElastica's OneEndFixedBC holds element 0's
@@ -66,6 +68,28 @@ class Damper(ea.DamperBase):
         decay = np.exp(-self.program.damping * self.dt)
         system.velocity_collection *= decay
         system.omega_collection *= decay
+
+
+def base_wrench(rod):
+    """The wrench the rod puts on its clamp, from the internal loads of its free part.
+
+    The clamp holds nodes 0 and 1 (the base point) and element 0's frame; the free part is
+    nodes 2.. and elements 1... Its internal loads sum to the wrench the clamp puts on it
+    (the internal force of element 1 at node 1 and the couple of Voronoi region 0 on
+    element 1; every other internal load cancels in pairs), so the rod puts minus that on
+    the clamp: the force -sum of `internal_forces` over the free nodes, and about the base
+    point the moment -(sum of x_i x internal_forces_i + sum of the elements' internal
+    torques turned to the lab frame). The torques also hold PyElastica's rotational
+    transport terms, (J w / e) x w and the dilatation's: zero for a rod that bends in one
+    plane (J w along w) and of the order of the rod's tiny stretch rate otherwise.
+    """
+    x = rod.position_collection[:, 2:] - rod.position_collection[:, 1:2]
+    f = rod.internal_forces[:, 2:]
+    q = rod.director_collection[:, :, 1:]
+    torques = np.einsum("jik,jk->i", q, rod.internal_torques[:, 1:])
+    force = -f.sum(axis=1)
+    moment = -(np.cross(x, f, axis=0).sum(axis=1) + torques)
+    return np.concatenate([force, moment])
 
 
 class Program:
@@ -138,15 +162,22 @@ def main():
         program.damping = program.own_damping
         program.released = True
     out = sys.stdout
+    wrench = os.environ.get("WRENCH") == "1"
+
+    def line(t):
+        tip = rod.position_collection[:, -1]
+        text = f"{t:.9f} {tip[0]:.12e} {tip[1]:.12e} {tip[2]:.12e}"
+        if wrench:
+            text += "".join(f" {w:.12e}" for w in base_wrench(rod))
+        out.write(text + "\n")
+
     t = 0.0
     steps = int(round(duration / dt))
-    tip = rod.position_collection[:, -1]
-    out.write(f"{t:.9f} {tip[0]:.12e} {tip[1]:.12e} {tip[2]:.12e}\n")
+    line(t)
     for k in range(1, steps + 1):
         t = stepper.step(sim, t, dt)
         if k % every == 0:
-            tip = rod.position_collection[:, -1]
-            out.write(f"{k * dt:.9f} {tip[0]:.12e} {tip[1]:.12e} {tip[2]:.12e}\n")
+            line(k * dt)
 
 
 if __name__ == "__main__":
