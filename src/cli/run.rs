@@ -327,6 +327,14 @@ impl ClockArg {
             Self::Sensor => ActuationClock::Sensor,
         }
     }
+
+    /// What it means, for the start line: "..., stale after N ms".
+    fn says(self) -> &'static str {
+        match self {
+            Self::Arrival => "each sample takes the newest; stale",
+            Self::Sensor => "t on the sensor's clock: each sample takes those in effect at its timestamp; stale",
+        }
+    }
 }
 
 /// The built-in scene: a Bota sensor at 800 Hz under the example rod, the tip
@@ -1106,15 +1114,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 ActuationSource::Udp(spec) => ActuationStream::udp(*spec, &checked.rod)?,
                 ActuationSource::Ros2(topic) => super::ros::actuation(&ros2, topic, &checked.rod)?,
             };
-            let clock = match args.actuation_clock {
-                ClockArg::Arrival => "each sample takes the newest; stale",
-                ClockArg::Sensor => {
-                    "t on the sensor's clock: each sample takes those in effect at its timestamp; stale"
-                }
-            };
             eprintln!(
-                "rodshape: reading the actuators' values on {} ({clock} after {} ms)",
+                "rodshape: reading the actuators' values on {} ({} after {} ms)",
                 stream.describe(),
+                args.actuation_clock.says(),
                 args.max_actuation_age_ms
             );
             Some(stream)

@@ -3,8 +3,6 @@
 //! shape, to second order in the element length), and in motion it is PyElastica's
 //! (an independent dynamic Cosserat simulator, in the test venv beside Cyclone DDS).
 
-use std::process::Command;
-
 use glam::DVec3;
 use rodshape::dynamics::{CosseratRod, Loads};
 use rodshape::estimator::Estimator;
@@ -106,30 +104,9 @@ fn pyelastica_run(
     duration: f64,
     every: usize,
 ) -> Trajectory {
-    let out = Command::new(python)
-        .arg(interop::script("pyelastica_rod.py"))
-        .args([
-            program,
-            &n.to_string(),
-            &dt.to_string(),
-            &duration.to_string(),
-            &every.to_string(),
-        ])
-        .env("DAMPING", "1.1")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "pyelastica_rod.py: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| {
-            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
-            (v[0], DVec3::new(v[1], v[2], v[3]))
-        })
+    interop::pyelastica_rod(python, program, [n, every], [dt, duration], false)
+        .into_iter()
+        .map(|v| (v[0], DVec3::new(v[1], v[2], v[3])))
         .collect()
 }
 

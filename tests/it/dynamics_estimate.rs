@@ -137,26 +137,12 @@ fn large_motions_are_still_closer_than_the_quasi_static_estimate() {
 /// counted): `(t, base wrench, tip)` per sample after the first.
 fn pyelastica_stream(python: &std::path::Path, program: &str, duration: f64) -> Vec<(f64, BaseWrench, DVec3)> {
     let dt = 4e-5;
-    let out = std::process::Command::new(python)
-        .arg(crate::interop::script("pyelastica_rod.py"))
-        .args([program, "25", &dt.to_string(), &duration.to_string()])
-        .arg(((1.0 / RATE) / dt).round().to_string())
-        .env("DAMPING", "1.1")
-        .env("WRENCH", "1")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "pyelastica_rod.py: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).unwrap();
-    let rows: Vec<_> = text
-        .lines()
+    let every = ((1.0 / RATE) / dt).round() as usize;
+    let rows: Vec<_> = crate::interop::pyelastica_rod(python, program, [25, every], [dt, duration], true)
+        .into_iter()
         .skip(1)
-        .map(|l| {
-            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
-            assert_eq!(v.len(), 10, "{l}");
+        .map(|v| {
+            assert_eq!(v.len(), 10, "{v:?}");
             let wrench = BaseWrench {
                 force: DVec3::new(v[4], v[5], v[6]),
                 moment: DVec3::new(v[7], v[8], v[9]),

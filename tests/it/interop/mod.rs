@@ -30,6 +30,40 @@ pub fn pyelastica(test: &str) -> Option<PathBuf> {
     python_with(test, "elastica")
 }
 
+/// `pyelastica_rod.py PROGRAM ELEMENTS DT DURATION EVERY` (the moving-rod tests' rod, its
+/// damping 1.1 /s) run by `python`, with `WRENCH=1` when `wrench`: its lines, as numbers.
+pub fn pyelastica_rod(
+    python: &Path,
+    program: &str,
+    [elements, every]: [usize; 2],
+    [dt, duration]: [f64; 2],
+    wrench: bool,
+) -> Vec<Vec<f64>> {
+    let out = Command::new(python)
+        .arg(script("pyelastica_rod.py"))
+        .args([
+            program,
+            &elements.to_string(),
+            &dt.to_string(),
+            &duration.to_string(),
+            &every.to_string(),
+        ])
+        .env("DAMPING", "1.1")
+        .env("WRENCH", if wrench { "1" } else { "0" })
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "pyelastica_rod.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| l.split_whitespace().map(|x| x.parse().unwrap()).collect())
+        .collect()
+}
+
 /// The venv's Python when it imports `modules` (comma-separated, as `import` takes them).
 fn python_with(test: &str, modules: &str) -> Option<PathBuf> {
     let path = std::env::var_os("RODSHAPE_INTEROP_PYTHON")
