@@ -46,16 +46,6 @@ pub enum ActuationClock {
     Sensor,
 }
 
-impl ActuationClock {
-    /// `arrival` or `sensor`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Arrival => "arrival",
-            Self::Sensor => "sensor",
-        }
-    }
-}
-
 /// One set of values, as the reader took it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Setpoint {
