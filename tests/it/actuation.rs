@@ -589,12 +589,7 @@ fn shape_cli_takes_actuation_and_says_what_is_wrong() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stderr).contains("actuation t1 10 N"));
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let tip: Vec<f64> = doc["positions"][8]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let tip: Vec<f64> = crate::common::json_f64s(&doc["positions"][8]);
     let exact = arc_tip(DVec3::new(0.0, 0.0, 10.0 * 0.005 / 0.14), 0.2);
     assert!((DVec3::from_slice(&tip) - exact).length() < 1e-12);
     for (args, says) in [

@@ -39,31 +39,16 @@ fn json_has_the_documented_keys_and_matches_the_library() {
     let mut shape = est.new_shape();
     est.estimate(&BaseWrench::from_array([0.0, 1.0, 0.0, 0.0, 0.0, 0.5]), &mut shape)
         .unwrap();
-    let tip: Vec<f64> = doc["tip"]["position"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let tip: Vec<f64> = crate::common::json_f64s(&doc["tip"]["position"]);
     assert_eq!(tip, shape.tip().to_array());
     let r = shape.tip_rotation();
-    let row1: Vec<f64> = doc["tip"]["rotation"][1]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let row1: Vec<f64> = crate::common::json_f64s(&doc["tip"]["rotation"][1]);
     assert_eq!(
         row1,
         vec![r.x_axis.y, r.y_axis.y, r.z_axis.y],
         "rotation rows are row-major"
     );
-    let flat: Vec<f64> = rotations[32]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let flat: Vec<f64> = crate::common::json_f64s(&rotations[32]);
     assert_eq!(flat[3..6], row1[..]);
 }
 

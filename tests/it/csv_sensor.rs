@@ -150,12 +150,7 @@ fn without_a_header_the_seven_columns_in_order() {
         let p = e["positions"].as_array().unwrap();
         assert!((vec3(&p[p.len() - 1]) - DVec3::X).length() < 1e-12, "{e}");
     }
-    let w: Vec<f64> = e[10]["wrench"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let w: Vec<f64> = crate::common::json_f64s(&e[10]["wrench"]);
     assert_eq!(w, [0.0, 0.25, 0.0, 0.0, 0.0, 0.5]);
     assert_eq!(e[10]["sensor_time"], 100_000);
     assert!(said(&o).contains("no header"), "{}", said(&o));

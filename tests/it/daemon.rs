@@ -115,18 +115,8 @@ fn cli_runs_on_the_embedded_default_records_and_replays() {
         let seq = v["seq"].as_u64().unwrap();
         assert!(last_seq.is_none_or(|l| seq > l), "sequence goes forward");
         last_seq = Some(seq);
-        let tip: Vec<f64> = v["tip"]["position"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
-        let truth: Vec<f64> = v["true_tip"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
+        let tip: Vec<f64> = crate::common::json_f64s(&v["tip"]["position"]);
+        let truth: Vec<f64> = crate::common::json_f64s(&v["true_tip"]);
         let d = tip.iter().zip(&truth).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
         assert!(
             d < 1e-5,

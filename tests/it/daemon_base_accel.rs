@@ -109,12 +109,7 @@ fn flagged(line: &Value, flag: &str) -> bool {
 
 /// The line's wrench, as estimated.
 fn wrench(line: &Value) -> BaseWrench {
-    let w: Vec<f64> = line["wrench"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let w: Vec<f64> = crate::common::json_f64s(&line["wrench"]);
     BaseWrench::from_array(w.try_into().unwrap())
 }
 

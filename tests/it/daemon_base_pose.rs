@@ -341,12 +341,7 @@ fn run_internal_publishes_the_internal_loads() {
     let mut n = 0;
     for line in text.lines() {
         let v: Value = serde_json::from_str(line).unwrap();
-        let w: Vec<f64> = v["wrench"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
+        let w: Vec<f64> = crate::common::json_f64s(&v["wrench"]);
         let wrench = BaseWrench::from_array(w.clone().try_into().unwrap());
         est.estimate(&wrench, &mut shape).unwrap();
         internal_loads(&rod, &wrench, rod.default_gravity(), &shape, &mut loads).unwrap();

@@ -100,12 +100,7 @@ fn shapes(record: &Path) -> Vec<(u32, DVec3, Vec<String>, f64)> {
         .filter(|l| l.starts_with("{\"type\":\"shape\""))
         .map(|l| {
             let v: serde_json::Value = serde_json::from_str(l).unwrap();
-            let tip: Vec<f64> = v["tip"]["position"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|x| x.as_f64().unwrap())
-                .collect();
+            let tip: Vec<f64> = crate::common::json_f64s(&v["tip"]["position"]);
             let wrench = v["wrench"].as_array().unwrap();
             assert!(wrench.iter().all(|x| x.as_f64().is_some_and(f64::is_finite)), "{l}");
             let flags = v["flags"]

@@ -239,12 +239,7 @@ fn a_foxglove_client_sees_the_daemons_shapes() {
         let f = &w["wrench"]["force"];
         let t = &w["wrench"]["torque"];
         let got = [&f["x"], &f["y"], &f["z"], &t["x"], &t["y"], &t["z"]].map(|c| c.as_f64().unwrap());
-        let expected: Vec<f64> = line["wrench"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|c| c.as_f64().unwrap())
-            .collect();
+        let expected: Vec<f64> = crate::common::json_f64s(&line["wrench"]);
         assert_eq!(got.to_vec(), expected);
         assert_eq!(w["header"]["frame_id"], "base");
     }
@@ -339,18 +334,8 @@ fn a_foxglove_client_sees_the_tendons_of_a_live_actuated_run() {
         let meta = |key: &str| entity.metadata.iter().find(|k| k.key == key).unwrap().value.clone();
         let seq: u64 = meta("seq").parse().unwrap();
         let line = &lines[&seq];
-        let values: Vec<f64> = line["actuation"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap())
-            .collect();
-        let wrench: Vec<f64> = line["wrench"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap())
-            .collect();
+        let values: Vec<f64> = crate::common::json_f64s(&line["actuation"]);
+        let wrench: Vec<f64> = crate::common::json_f64s(&line["wrench"]);
         let wrench = rodshape::BaseWrench::from_array(wrench.try_into().unwrap());
         est.estimate_actuated(&wrench, None, &values, &mut shape).unwrap();
         let published: Vec<DVec3> = line["positions"]

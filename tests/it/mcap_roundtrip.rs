@@ -81,12 +81,7 @@ fn mcap_recording_replays_bit_for_bit() {
             .iter()
             .find(|w| w.seq == s.seq)
             .expect("its raw sample");
-        let pw: Vec<f64> = p["wrench"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
+        let pw: Vec<f64> = crate::common::json_f64s(&p["wrench"]);
         assert_eq!(w.wrench.to_vec(), pw, "seq {}", s.seq);
     }
 

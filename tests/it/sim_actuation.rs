@@ -49,7 +49,7 @@ use rodshape::scene::pty::PtySimulator;
 use rodshape::scene::{Firmware, Scene};
 use serde_json::Value;
 
-use crate::common::{ScratchDir, json_vec3, rodshape, spawn_until};
+use crate::common::{ScratchDir, json_f64s, json_vec3, rodshape, spawn_until};
 use crate::watched_alloc;
 use watched_alloc::Watch;
 
@@ -65,10 +65,6 @@ type Truths = BTreeMap<u32, (Vec<DVec3>, Vec<f64>)>;
 
 fn scene() -> Scene {
     Scene::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/scenes/tendon-sine.toml")).unwrap()
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
 }
 
 fn stale(line: &Value) -> bool {
@@ -89,7 +85,7 @@ fn judge(lines: &[Value], truths: &Truths, actuation: &Actuation, points: impl F
     for l in lines {
         let ts = l["sensor_time"].as_u64().unwrap() as u32;
         let (truth, held) = truths.get(&ts).unwrap_or_else(|| panic!("no truth for {ts}: {l}"));
-        let used = floats(&l["actuation"]);
+        let used = json_f64s(&l["actuation"]);
         if stale(l) {
             assert_eq!(own + off, 0, "stale only before the first values: {l}");
             assert_eq!(used, [0.0; 3], "{l}");
@@ -143,7 +139,7 @@ fn judge_own_instants(lines: &[Value], truths: &Truths) -> usize {
     for (i, l) in lines.iter().enumerate() {
         let ts = l["sensor_time"].as_u64().unwrap() as u32;
         let (truth, held) = truths.get(&ts).unwrap_or_else(|| panic!("no truth for {ts}: {l}"));
-        let used = floats(&l["actuation"]);
+        let used = json_f64s(&l["actuation"]);
         if stale(l) {
             assert_eq!(before, i, "stale only before the first values: {l}");
             assert_eq!(used, [0.0; 3], "{l}");

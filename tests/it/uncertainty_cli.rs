@@ -286,12 +286,7 @@ fn shape_gives_the_covariance_keys_and_stiffness_covariance_flows_from_the_calib
     assert_eq!(v["uncertainty"]["method"], "sigma-point");
     assert_eq!(v["uncertainty"]["sources"], serde_json::json!(["wrench"]));
     assert_eq!(v["uncertainty"]["passes"], 13);
-    let tip: Vec<f64> = v["position_covariances"][points - 1]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let tip: Vec<f64> = crate::common::json_f64s(&v["position_covariances"][points - 1]);
     for i in 0..3 {
         for j in 0..3 {
             assert_eq!(v["tip"]["position_covariance"][i][j].as_f64().unwrap(), tip[3 * i + j]);

@@ -322,6 +322,11 @@ pub fn stdout_json_lines(out: &std::process::Output) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// A JSON array of numbers.
+pub fn json_f64s(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+}
+
 /// A JSON array of three numbers.
 pub fn json_vec3(v: &serde_json::Value) -> DVec3 {
     DVec3::new(v[0].as_f64().unwrap(), v[1].as_f64().unwrap(), v[2].as_f64().unwrap())
