@@ -45,25 +45,34 @@ use crate::wrench::BaseWrench;
 pub const MODES: usize = 8;
 /// Base-force noise the filter assumes, N (a 6-axis sensor's resolution order).
 const FORCE_NOISE: f64 = 1e-3;
-/// How fast the filter lets the tip load step, in multiples of omega_1 (with
-/// [`RAMP_RATE`], chosen on the simulator's sine at 1.5 f1 and release; from 2 to 5 none
-/// of the six ratios `tests/it/dynamics_estimate.rs` measures moves by more than 3%).
-const STEP_RATE: f64 = 3.0;
-/// How fast the tip load's rate of change may change, in multiples of omega_1: 30
-/// follows the sines at f1 and 1.5 f1 (13 and 6.7 times closer than the quasi-static
-/// estimate at 0.3 L, against 7.0 and 2.2 with 10) but a release worse: the filter reads
-/// more of the ringing as a tip load that keeps changing (measured 2026-12-24,
-/// `cargo test --test it dynamics_estimate -- --nocapture`).
-const RAMP_RATE: f64 = 30.0;
+/// How fast the filter lets the tip load step, in multiples of omega_1. This and the
+/// next three were chosen together on the simulator's sines at f1 and 1.5 f1 and its
+/// releases, at 0.03 and 0.3 L (`cargo test --test it dynamics_estimate -- --nocapture`,
+/// 2026-12-24; the grid: docs/MODEL.md, "A release is what is left"). Each number below
+/// is the ratio "times closer than the quasi-static estimate" with that one constant
+/// changed: with 3 a release gains 5.6 and 2.7 times (0.03 and 0.3 L) against 6.0 and 2.8.
+const STEP_RATE: f64 = 10.0;
+/// How fast the tip load's rate of change may change, in multiples of omega_1: a fast
+/// ramp follows the sines and reads more of a release's ringing as a tip load that keeps
+/// changing. With 30 the sine at 1.5 f1 and 0.24 L gains 8.1 times (6.1 with 22), a
+/// release from 0.03 L 3.5 (6.0); with 15 that release 7.8 but that sine 4.0.
+const RAMP_RATE: f64 = 22.0;
 /// The tip moment's rates are the force's times this many lengths: the loads that change
-/// fast are expected near the tip (a force within a tenth of L of it; a payload, a
+/// fast are expected near the tip (a force within a fifth of L of it; a payload, a
 /// contact at the tip). The base wrench alone cannot tell a tip load from the modes'
 /// inertial loads (a tip force and moment explain any base force and moment), so this
-/// prior is what splits them: with the moment as free as the force (1 L) a release was
-/// 1.6 times closer than the quasi-static estimate at 0.3 L and 2.3 at 0.03 L, with 0.1 L
-/// 2.2 and 3.2 (the sines no worse: 13 and 6.7 at 0.3 L, against 13 and 5.8), with 0.05 L
-/// 2.5 and 4.4 but the sine at 1.5 f1 and 0.24 L 4.0 (measured as above).
-const MOMENT_ARM: f64 = 0.1;
+/// prior is part of what splits them: with the moment as free as the force (1 L) a
+/// release gains 3.4 and 2.1 times (0.03 and 0.3 L); with 0.1 L the sine at 1.5 f1 and
+/// 0.24 L 4.6.
+const MOMENT_ARM: f64 = 0.2;
+/// The base force's noise is this many times the base moment's per length. What the
+/// filter cannot explain is mostly the ringing of the modes above its [`MODES`], and that
+/// rings in the base force, not in the moment: a mode's moment arm `Lambda_k / Gamma_k`
+/// falls from 0.73 L (mode 1) to 0.04 L (mode 9) and on. After a release those modes
+/// carry a base force of the release's order for seconds (damped at the rate of mode 1)
+/// while they hardly move the tip; with 1 the filter reads more of it as a tip load that
+/// jumps from sample to sample (a release gains 4.1 and 2.5 times, against 6.0 and 2.8).
+const UNMODELLED_FORCE: f64 = 3.0;
 
 /// One bending plane's filter and its tables at the shape's points.
 #[derive(Clone, Debug)]
@@ -281,7 +290,7 @@ impl Plane {
             }
         }
         let noise = DMatrix::from_diagonal(&DVector::from_vec(vec![
-            FORCE_NOISE.powi(2),
+            (FORCE_NOISE * UNMODELLED_FORCE).powi(2),
             (FORCE_NOISE * length).powi(2),
         ]));
         // The tip load is a random walk (a step, a release) plus an integrated one (a

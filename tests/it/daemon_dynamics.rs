@@ -52,10 +52,9 @@ fn the_moving_estimate_follows_the_released_rod_closer() {
     let (quasi_static, plain) = run(false);
     let (moving, records) = run(true);
     eprintln!("tip RMS after the release: quasi-static {quasi_static:.3e} m, --dynamics {moving:.3e} m");
-    // 1.3 times closer here (2026-12-24: 3.5e-2 against 4.6e-2 m over 1.05 to 2.5 s; 1.5
-    // with the correction linear about the straight rod, which follows sines worse:
-    // tests/it/dynamics_estimate.rs).
-    assert!(moving * 1.15 < quasi_static, "{moving} against {quasi_static}");
+    // 2.8 times closer here (2026-12-24: 1.65e-2 against 4.55e-2 m over 1.05 to 2.5 s;
+    // 1.3 with the filter's earlier prior: tests/it/dynamics_estimate.rs).
+    assert!(moving * 2.0 < quasi_static, "{moving} against {quasi_static}");
     assert!(
         plain
             .iter()

@@ -111,25 +111,25 @@ fn release(force: f64) -> LoadProgram {
     }
 }
 
-/// Small motions (tip amplitude 0.03 L), where the linear modal filter holds: at f1 and at
-/// 1.5 f1 at least five times closer (measured 25 and 26 times, 2026-12-24), after a
-/// release three (3.2: the filter reads part of the ringing as a changing tip load).
+/// Small motions (tip amplitude 0.03 L), where the linear modal filter holds: at f1, at
+/// 1.5 f1 and after a release at least five times closer (measured 24.9, 21.0 and 6.0
+/// times, 2026-12-24).
 #[test]
-fn small_motions_are_several_times_closer_than_the_quasi_static_estimate() {
+fn small_motions_are_five_times_closer_than_the_quasi_static_estimate() {
     assert!(ratio("sine at f1, 0.03 L", sine(F1, 0.009), 4.0, 10.0) > 5.0);
     assert!(ratio("sine at 1.5 f1, 0.03 L", sine(1.5 * F1, 0.09), 4.0, 10.0) > 5.0);
-    assert!(ratio("release from 0.03 L", release(0.1), 1.0, 5.0) > 3.0);
+    assert!(ratio("release from 0.03 L", release(0.1), 1.0, 5.0) > 5.0);
 }
 
 /// The issue's motions (tip amplitude 0.3 L), with the correction linearised about the
-/// bent shape: at f1 and at 1.5 f1 at least five times closer (measured 13.1 and 6.7,
+/// bent shape: at f1 and at 1.5 f1 at least five times closer (measured 12.9 and 6.1,
 /// 2026-12-24; 3.0 and 2.1 with the correction linear about the straight rod), after a
-/// release two (2.2; the issue's target is 5: docs/limits.md says what is missing).
+/// release 2.5 (2.8; the issue's target is 5: docs/limits.md says what is missing).
 #[test]
 fn large_motions_are_still_closer_than_the_quasi_static_estimate() {
     assert!(ratio("sine at f1, 0.3 L", sine(F1, 0.09), 4.0, 10.0) > 5.0);
     assert!(ratio("sine at 1.5 f1, 0.24 L", sine(1.5 * F1, 0.9), 4.0, 10.0) > 5.0);
-    assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 2.0);
+    assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 2.5);
 }
 
 /// PyElastica's base wrench and tip for `program` (`tests/it/interop/pyelastica_rod.py`,
@@ -156,7 +156,8 @@ fn pyelastica_stream(python: &std::path::Path, program: &str, duration: f64) -> 
 
 /// The same estimates on PyElastica's own stream (an independent dynamic Cosserat rod,
 /// its base wrench from its internal loads at the clamp): the issue's motions, 0.3 L, at
-/// least five times closer at f1 and 1.5 f1, twice after a release, as on the simulator's.
+/// least five times closer at f1 and 1.5 f1, 2.5 times after a release, as on the
+/// simulator's (measured 12.3, 6.0 and 3.0, 2026-12-24).
 #[test]
 fn on_pyelastica_s_stream_the_issue_s_motions_are_closer_too() {
     let Some(python) = crate::interop::pyelastica("dynamics_estimate::pyelastica") else {
@@ -184,7 +185,7 @@ fn on_pyelastica_s_stream_the_issue_s_motions_are_closer_too() {
             format!("release:1.0:1.5:{}", 2.0 * omega_1),
             4.0,
             0.0,
-            2.0,
+            2.5,
         ),
     ];
     let runs: Vec<_> = cases
