@@ -785,14 +785,14 @@ fn page_draws_the_tendons_of_a_live_actuated_run() {
     let mut browser = Browser::launch(&chromium);
     browser.call("Page.enable", json!({}));
     browser.call("Page.navigate", json!({"url": format!("http://127.0.0.1:{port}/")}));
-    // Past the first setpoints: both tendons pulled (t_z ramps up from 0 over 1 s).
+    // Past the first setpoints: t_y pulled (2 to 10 N all along). Not t_z too: it pulls only
+    // from 0 to 3 s of the scene, and a browser that starts later on a loaded machine (a CI
+    // run beside a build, 2026-12-24) never saw it pulled; each value is checked below.
     let hook = browser.wait_hook("drew the tendons pulled", |h| {
         is_published(&daemon, h)
-            && h["actuators"].as_array().is_some_and(|a| {
-                a.len() == 3
-                    && a[0]["value"].as_f64().unwrap_or(0.0) > 0.0
-                    && a[1]["value"].as_f64().unwrap_or(0.0) > 0.0
-            })
+            && h["actuators"]
+                .as_array()
+                .is_some_and(|a| a.len() == 3 && a[0]["value"].as_f64().unwrap_or(0.0) > 0.0 && a[1]["value"].is_f64())
     });
     let seq = hook["seq"].as_u64().unwrap();
     let line = published(&daemon, seq);
