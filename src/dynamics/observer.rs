@@ -6,7 +6,8 @@
 //! Per bending plane (deflection `w` along base z, from `bend_y`; along base y, from
 //! `bend_z`) the linear clamped-free rod, `N` mass-normalised modes `phi_k`, a uniform
 //! damping rate `c`, an unknown tip force `u` and tip moment `m` (each a random walk plus
-//! an integrated random walk, the moment's rates the force's times [`MOMENT_ARM`] L):
+//! an integrated random walk, the moment's rates the force's times [`MOMENT_ARM`] L; the
+//! base force measured [`UNMODELLED_FORCE`] times as noisily as the moment per length):
 //!
 //! ```text
 //! q_k'' + c q_k' + omega_k^2 q_k = phi_k(L) u + phi_k'(L) m

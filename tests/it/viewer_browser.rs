@@ -788,7 +788,7 @@ fn page_draws_the_tendons_of_a_live_actuated_run() {
     // Past the first setpoints: t_y pulled (2 to 10 N all along). Not t_z too: it pulls only
     // from 0 to 3 s of the scene, and a browser that starts later on a loaded machine (a CI
     // run beside a build, 2026-12-24) never saw it pulled; each value is checked below.
-    let hook = browser.wait_hook("drew the tendons pulled", |h| {
+    let hook = browser.wait_hook("drew the tendons with t_y pulled", |h| {
         is_published(&daemon, h)
             && h["actuators"]
                 .as_array()
