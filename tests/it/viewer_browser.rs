@@ -344,8 +344,10 @@ impl Browser {
             if !hook.is_null() && pred(&hook) {
                 return hook;
             }
+            // 90 s: on two cores beside the moving-rod tests (three PyElastica processes)
+            // the actuated page once went 40 s without a frame the test could take.
             assert!(
-                t0.elapsed() < Duration::from_secs(40),
+                t0.elapsed() < Duration::from_secs(90),
                 "the page never {what}; last hook {hook}"
             );
             std::thread::sleep(Duration::from_millis(100));
