@@ -132,13 +132,9 @@ impl Setpoints {
     /// The newest values taken (`--actuation-clock arrival`); only it is kept.
     pub fn newest(&mut self) -> Option<&Setpoint> {
         while let Some(s) = self.queue.pop() {
-            if self.history.len() == HISTORY {
-                self.history.pop_front();
-            }
-            self.take(s);
+            self.history.clear();
+            self.history.push_back(s);
         }
-        let keep = self.history.len().saturating_sub(1);
-        self.history.drain(..keep);
         self.history.back()
     }
 
@@ -183,8 +179,9 @@ impl Setpoints {
         self.history.push_back(s);
     }
 
-    /// Values kept (for tests and the summary).
-    pub fn kept(&self) -> usize {
+    /// Values kept (the tests' view of the memory held).
+    #[cfg(test)]
+    fn kept(&self) -> usize {
         self.history.len()
     }
 }

@@ -23,7 +23,9 @@ fn rod() -> Rod {
     .unwrap()
 }
 
-const F1: f64 = 1.769_582_784_540_699_7;
+/// Its first bending frequency, Hz: Euler-Bernoulli's `beta_1^2 sqrt(EI / (rho A L^4)) / 2 pi`
+/// (`beta_1` the first root of `1 + cos b cosh b = 0`; EI / (rho A L^4) = 10 /s²).
+const F1: f64 = 1.875_104_068_711_961 * 1.875_104_068_711_961 * 3.162_277_660_168_379_5 / (2.0 * std::f64::consts::PI);
 const RATE: f64 = 1000.0;
 
 /// Tip errors (RMS, max, in L) of the quasi-static and the dynamic estimate over
