@@ -8,6 +8,13 @@
 //! Stretch, shear (Timoshenko), rotary inertia, tension and weight are not included:
 //! they lower (shear, rotary inertia, compression) or raise (tension) it by a few
 //! percent for slender rods.
+//!
+//! The moving estimate's modes ([`bending_modes`]) are the Timoshenko rod's where the
+//! rod file gives its shear and rotary inertia (its `[section] radius`, or `[stiffness]
+//! shear_y`, `shear_z` and `[dynamics] rotary_inertia`): the higher modes are what a
+//! release rings, and there they matter. On the moving test rod (1 m, radius 2 cm) they
+//! lower mode 4 by 2.8% and mode 8 by 10.2%; the elements' frequencies are within 8e-4
+//! of the continuous Timoshenko rod's (its frequency equation solved in the tests).
 
 use nalgebra::DMatrix;
 
@@ -37,27 +44,69 @@ fn first_frequency(length: f64, rho: f64, ei: impl Fn(f64) -> f64) -> Option<f64
     (lowest > 0.0).then(|| lowest.sqrt() / (2.0 * std::f64::consts::PI))
 }
 
-/// The stiffness and consistent mass matrices of one bending plane: the degrees of
-/// freedom `(w, w')` at nodes `1..=ELEMENTS` (node 0 clamped), `h = L / ELEMENTS`.
+/// The stiffness and consistent mass matrices of one Euler-Bernoulli bending plane: the
+/// degrees of freedom `(w, w')` at nodes `1..=ELEMENTS` (node 0 clamped), `h = L / ELEMENTS`.
 fn plane_matrices(length: f64, rho: f64, ei: impl Fn(f64) -> f64) -> (DMatrix<f64>, DMatrix<f64>) {
+    timoshenko_matrices(length, rho, |s| (ei(s), 0.0, 0.0))
+}
+
+/// The same for a Timoshenko plane: `section(s)` gives `(EI, 1 / GA, rho I)` at an
+/// element's centre (shear compliance and rotary inertia per length; zero for an
+/// Euler-Bernoulli rod). The slope degree of freedom is then the section's rotation. The
+/// stiffness is the shear-flexible cubic element's (Przemieniecki, "Theory of Matrix
+/// Structural Analysis", 1968: `Phi = 12 EI / (GA h^2)`, exact for a uniform element
+/// under end loads), the masses (translational and rotary) the consistent ones of its
+/// shear-dependent shape functions (Friedman and Kosmatka, Computers & Structures 47,
+/// 1993).
+fn timoshenko_matrices(
+    length: f64,
+    rho: f64,
+    section: impl Fn(f64) -> (f64, f64, f64),
+) -> (DMatrix<f64>, DMatrix<f64>) {
     let h = length / ELEMENTS as f64;
     let dofs = 2 * ELEMENTS;
     let mut k = DMatrix::<f64>::zeros(dofs, dofs);
     let mut m = DMatrix::<f64>::zeros(dofs, dofs);
     for e in 0..ELEMENTS {
-        let c = ei((e as f64 + 0.5) * h) / h.powi(3);
+        let (ei, shear_compliance, rotary) = section((e as f64 + 0.5) * h);
+        let phi = 12.0 * ei * shear_compliance / (h * h);
+        let c = ei / (h.powi(3) * (1.0 + phi));
         let ke = [
             [12.0, 6.0 * h, -12.0, 6.0 * h],
-            [6.0 * h, 4.0 * h * h, -6.0 * h, 2.0 * h * h],
+            [6.0 * h, (4.0 + phi) * h * h, -6.0 * h, (2.0 - phi) * h * h],
             [-12.0, -6.0 * h, 12.0, -6.0 * h],
-            [6.0 * h, 2.0 * h * h, -6.0 * h, 4.0 * h * h],
+            [6.0 * h, (2.0 - phi) * h * h, -6.0 * h, (4.0 + phi) * h * h],
         ];
-        let d = rho * h / 420.0;
+        // Consistent masses of the same (shear-dependent) shape functions; Phi = 0 gives
+        // the Euler-Bernoulli cubic's.
+        let (p, p2) = (phi, phi * phi);
+        let (t1, t2) = (
+            (35.0 * p2 + 77.0 * p + 44.0) * h / 4.0,
+            (35.0 * p2 + 63.0 * p + 26.0) * h / 4.0,
+        );
+        let (t3, t4) = (
+            (7.0 * p2 + 14.0 * p + 8.0) * h * h / 4.0,
+            (7.0 * p2 + 14.0 * p + 6.0) * h * h / 4.0,
+        );
+        let (t0, t5) = (70.0 * p2 + 147.0 * p + 78.0, 35.0 * p2 + 63.0 * p + 27.0);
+        let d = rho * h / (210.0 * (1.0 + p).powi(2));
         let me = [
-            [156.0, 22.0 * h, 54.0, -13.0 * h],
-            [22.0 * h, 4.0 * h * h, 13.0 * h, -3.0 * h * h],
-            [54.0, 13.0 * h, 156.0, -22.0 * h],
-            [-13.0 * h, -3.0 * h * h, -22.0 * h, 4.0 * h * h],
+            [t0, t1, t5, -t2],
+            [t1, t3, t2, -t4],
+            [t5, t2, t0, -t1],
+            [-t2, -t4, -t1, t3],
+        ];
+        let (u1, u2, u3) = (
+            (15.0 * p - 3.0) * h,
+            (10.0 * p2 + 5.0 * p + 4.0) * h * h,
+            (5.0 * p2 - 5.0 * p - 1.0) * h * h,
+        );
+        let r = rotary / (30.0 * (1.0 + p).powi(2) * h);
+        let re = [
+            [36.0, -u1, -36.0, -u1],
+            [-u1, u2, u1, u3],
+            [-36.0, u1, 36.0, u1],
+            [-u1, u3, u1, u2],
         ];
         for a in 0..4 {
             for b in 0..4 {
@@ -65,7 +114,7 @@ fn plane_matrices(length: f64, rho: f64, ei: impl Fn(f64) -> f64) -> (DMatrix<f6
                 let (ga, gb) = ((2 * e + a).checked_sub(2), (2 * e + b).checked_sub(2));
                 if let (Some(ga), Some(gb)) = (ga, gb) {
                     k[(ga, gb)] += c * ke[a][b];
-                    m[(ga, gb)] += d * me[a][b];
+                    m[(ga, gb)] += d * me[a][b] + r * re[a][b];
                 }
             }
         }
@@ -82,11 +131,13 @@ pub struct PlaneModes {
     pub length: f64,
     /// Circular frequencies, rad/s, lowest first.
     pub omega: Vec<f64>,
-    /// Each mode's `(w, w')` at the free nodes (`2 ELEMENTS` values).
+    /// Each mode's `(w, w')` at the free nodes (`2 ELEMENTS` values; for a rod that
+    /// shears, `w'` is the section's rotation).
     pub shapes: Vec<Vec<f64>>,
     /// `Gamma_k = int rho A phi_k ds` (the mode's share of the base force).
     pub gamma: Vec<f64>,
-    /// `Lambda_k = int rho A s phi_k ds` (its share of the base moment).
+    /// `Lambda_k = int rho A s phi_k ds` (its share of the base moment; plus `int rho I
+    /// psi_k ds` for a rod with rotary inertia, `psi_k` its section rotation).
     pub lambda: Vec<f64>,
     /// The static deflection `(w, w')` under a unit tip force, and under a unit tip moment.
     pub unit_force: Vec<f64>,
@@ -128,10 +179,18 @@ impl PlaneModes {
 
 /// The `count` lowest bending modes of the rod in the plane of stiffness component
 /// `component` (1: `bend_y`, deflection along z; 2: `bend_z`, along y), with mass
-/// `rho` per length; `None` when they cannot be computed (no positive stiffness).
+/// `rho` per length, its shear and rotary inertia as a moving rod has them (Timoshenko;
+/// Euler-Bernoulli for a rod without); `None` when they cannot be computed (no positive
+/// stiffness).
 pub fn bending_modes(rod: &Rod, rho: f64, component: usize, count: usize) -> Option<PlaneModes> {
     let length = rod.length;
-    let (k, m) = plane_matrices(length, rho, |s| rod.stiffness_at(s)[component]);
+    // Bending about body y (component 1) deflects along z: its shear is along z (axis
+    // 2), its rotary inertia about y (1); and the other way round.
+    let rotary = rod.rotary_inertia().map_or(0.0, |j| j[component]);
+    let (k, m) = timoshenko_matrices(length, rho, |s| {
+        let shear = crate::dynamics::shear_compliance(rod, s, 3 - component);
+        (rod.stiffness_at(s)[component], shear, rotary)
+    });
     let l = m.clone().cholesky()?.l();
     let y = l.solve_lower_triangular(&k)?;
     let c = l.solve_lower_triangular(&y.transpose())?;
@@ -244,6 +303,82 @@ mod tests {
             (w - (0.25 / 2.0 - 0.125 / 6.0)).abs() < 1e-9 && (slope - 0.375).abs() < 1e-9,
             "{w} {slope}"
         );
+    }
+
+    /// The continuous uniform Timoshenko cantilever's boundary determinant at circular
+    /// frequency `w`: `(w, psi, V, M)' = (psi + V / GA, M / EI, -rho A w^2 w, -V - rho I
+    /// w^2 psi)` from the clamp (`w = psi = 0`) by RK4, the free end's `V = M = 0`.
+    fn timoshenko_determinant(w: f64, ei: f64, ga: f64, rho: f64, rho_i: f64) -> f64 {
+        let rate = |y: [f64; 4]| {
+            [
+                y[1] + y[2] / ga,
+                y[3] / ei,
+                -rho * w * w * y[0],
+                -y[2] - rho_i * w * w * y[1],
+            ]
+        };
+        let end = |start: [f64; 4]| {
+            let (steps, mut y) = (4000, start);
+            let h = 1.0 / steps as f64;
+            let at = |y: [f64; 4], k: [f64; 4], c: f64| std::array::from_fn(|i| y[i] + c * k[i]);
+            for _ in 0..steps {
+                let k1 = rate(y);
+                let k2 = rate(at(y, k1, 0.5 * h));
+                let k3 = rate(at(y, k2, 0.5 * h));
+                let k4 = rate(at(y, k3, h));
+                y = std::array::from_fn(|i| y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]));
+            }
+            y
+        };
+        let (a, b) = (end([0.0, 0.0, 1.0, 0.0]), end([0.0, 0.0, 0.0, 1.0]));
+        a[2] * b[3] - a[3] * b[2]
+    }
+
+    #[test]
+    fn a_rod_that_shears_has_the_continuous_timoshenko_rod_s_modes() {
+        // The moving test rod: 1 m, EI = 1, rho A = 0.1, radius 2 cm (GA and rho I from it).
+        let rod = Rod::from_toml_str(
+            "length = 1.0\n[stiffness]\ntwist = 0.6666666666666666\nbend_y = 1.0\nbend_z = 1.0\n\
+             [section]\nradius = 0.02\n[dynamics]\ndamping = 1.1\nlinear_density = 0.1\n",
+        )
+        .unwrap();
+        let ga = 1.0 / crate::dynamics::shear_compliance(&rod, 0.5, 2);
+        let rho_i = rod.rotary_inertia().unwrap()[1];
+        let modes = bending_modes(&rod, 0.1, 1, 8).unwrap();
+        let euler = bending_modes(&Rod::uniform(1.0, [1.0; 3]).unwrap(), 0.1, 1, 8).unwrap();
+        // The roots of the determinant, bracketed on a 0.2% grid.
+        let det = |w: f64| timoshenko_determinant(w, 1.0, ga, 0.1, rho_i);
+        let mut roots = vec![];
+        let mut w = 5.0;
+        while roots.len() < 8 {
+            let next = w * 1.002;
+            if det(w).signum() != det(next).signum() {
+                let (mut lo, mut hi) = (w, next);
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    if det(lo).signum() == det(mid).signum() {
+                        lo = mid
+                    } else {
+                        hi = mid
+                    }
+                }
+                roots.push(0.5 * (lo + hi));
+            }
+            w = next;
+        }
+        for (k, &want) in roots.iter().enumerate() {
+            let got = modes.omega[k];
+            eprintln!(
+                "mode {}: {got:.4} rad/s, continuous {want:.4} ({:+.2e}); Euler-Bernoulli {:+.2}%",
+                k + 1,
+                got / want - 1.0,
+                100.0 * (want / euler.omega[k] - 1.0)
+            );
+            // Measured 2026-12-24: 3.9e-8 (mode 1) to 7.7e-4 (mode 8), the FE above.
+            assert!((got / want - 1.0).abs() < 1.5e-3, "mode {}: {got} vs {want}", k + 1);
+        }
+        // The shear lowers mode 8 by a tenth: this is not the Euler-Bernoulli rod.
+        assert!(roots[7] < 0.92 * euler.omega[7]);
     }
 
     #[test]

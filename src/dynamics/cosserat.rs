@@ -364,6 +364,13 @@ impl CosseratRod {
     }
 }
 
+/// The shear compliance `1 / GA` (1/N) along body axis `axis` (1: y, 2: z) at arc length
+/// `s` of the moving rod (the rod file's, else its circular section's); 0 when neither
+/// is known.
+pub(crate) fn shear_compliance(rod: &Rod, s: f64, axis: usize) -> f64 {
+    extension_stiffness(rod, s).map_or(0.0, |k| 1.0 / k[axis])
+}
+
 /// Stretch and shear stiffness `[EA, GA_y, GA_z]` (N) at arc length `s`: the rod file's
 /// where given, else a solid circular section's; `None` when neither is known.
 fn extension_stiffness(rod: &Rod, s: f64) -> Option<DVec3> {

@@ -19,6 +19,7 @@ mod cosserat;
 mod observer;
 
 pub use correction::LoadCorrection;
+pub(crate) use cosserat::shear_compliance;
 pub use cosserat::{CosseratRod, Loads, MIN_ELEMENTS};
 pub use observer::{DYNAMIC_ERROR_MARGIN, MODES, ModalObserver};
 

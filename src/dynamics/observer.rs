@@ -4,7 +4,8 @@
 //! in the wrong place; the published shape is the quasi-static one corrected by it.
 //!
 //! Per bending plane (deflection `w` along base z, from `bend_y`; along base y, from
-//! `bend_z`) the linear clamped-free rod, `N` mass-normalised modes `phi_k`, a uniform
+//! `bend_z`) the linear clamped-free rod (Timoshenko's, with the moving rod's shear and
+//! rotary inertia: [`bending_modes`]), `N` mass-normalised modes `phi_k`, a uniform
 //! damping rate `c`, an unknown tip force `u` and tip moment `m` (each a random walk plus
 //! an integrated random walk, the moment's rates the force's times [`MOMENT_ARM`] L; the
 //! base force measured [`UNMODELLED_FORCE`] times as noisily as the moment per length):
@@ -15,9 +16,10 @@
 //! M = L u + m - sum_k Lambda_k (q_k'' + c q_k')   base moment, same plane
 //! ```
 //!
-//! (`Gamma_k`, `Lambda_k`: the mode's mass times 1 and times s.) The rod's deflection is
-//! `w = sum_k q_k phi_k + u r_F + m r_M` (the modes' and, for the modes above `N`, the
-//! static response: `r = w_static - sum_k phi_k phi_k(L) / omega_k^2`); the quasi-static
+//! (`Gamma_k`, `Lambda_k`: the mode's mass times 1 and times s, plus its rotary
+//! inertia.) The rod's deflection is `w = sum_k q_k phi_k + u r_F + m r_M` (the modes'
+//! and, for the modes above `N`, the static response: `r = w_static - sum_k phi_k
+//! phi_k(L) / omega_k^2`); the quasi-static
 //! estimate's is `w_qs = F w_F + (M - L F) w_M` (`w_F`, `w_M`: static deflections under a
 //! unit tip force and moment). Their difference `w - w_qs`, linear about the straight
 //! rod, is the size the bound `dynamic_error` is made of. The published shape is the
@@ -49,9 +51,10 @@ const FORCE_NOISE: f64 = 1e-3;
 /// How fast the filter lets the tip load step, in multiples of omega_1. This and the
 /// next three were chosen together on the simulator's sines at f1 and 1.5 f1 and its
 /// releases, at 0.03 and 0.3 L (`cargo test --test it dynamics_estimate -- --nocapture`,
-/// 2026-12-24; the grid: docs/MODEL.md, "A release is what is left"). Each number below
-/// is the ratio "times closer than the quasi-static estimate" with that one constant
-/// changed: with 3 a release gains 5.6 and 2.7 times (0.03 and 0.3 L) against 6.0 and 2.8.
+/// 2026-12-24, with the Euler-Bernoulli modes of then; the grid: docs/MODEL.md, "A release
+/// is what is left"). Each number below is the ratio "times closer than the quasi-static
+/// estimate" with that one constant changed: with 3 a release gains 5.6 and 2.7 times
+/// (0.03 and 0.3 L) against 6.0 and 2.8 (6.5 and 2.9 with the Timoshenko modes).
 const STEP_RATE: f64 = 10.0;
 /// How fast the tip load's rate of change may change, in multiples of omega_1: a fast
 /// ramp follows the sines and reads more of a release's ringing as a tip load that keeps
