@@ -23,9 +23,11 @@ fn rod() -> Rod {
     .unwrap()
 }
 
-/// Its first bending frequency, Hz: Euler-Bernoulli's `beta_1^2 sqrt(EI / (rho A L^4)) / 2 pi`
-/// (`beta_1` the first root of `1 + cos b cosh b = 0`; EI / (rho A L^4) = 10 /s²).
-const F1: f64 = 1.875_104_068_711_961 * 1.875_104_068_711_961 * 3.162_277_660_168_379_5 / (2.0 * std::f64::consts::PI);
+/// Its first bending frequency, Hz, from the rod file (`rodshape::modal`'s elements:
+/// Euler-Bernoulli's `1.8751^2 sqrt(EI / rho A L^4) / 2 pi` within 1.1e-8, 1.77 Hz).
+fn f1() -> f64 {
+    rodshape::modal::first_bending_frequency(&rod()).expect("the rod has mass")
+}
 const RATE: f64 = 1000.0;
 
 /// Tip errors (RMS, max, in L) of the quasi-static and the dynamic estimate over
@@ -118,8 +120,8 @@ fn release(force: f64) -> LoadProgram {
 /// times, 2026-12-25; 24.9, 21.0 and 6.0 with Euler-Bernoulli modes).
 #[test]
 fn small_motions_are_five_times_closer_than_the_quasi_static_estimate() {
-    assert!(ratio("sine at f1, 0.03 L", sine(F1, 0.009), 4.0, 10.0) > 5.0);
-    assert!(ratio("sine at 1.5 f1, 0.03 L", sine(1.5 * F1, 0.09), 4.0, 10.0) > 5.0);
+    assert!(ratio("sine at f1, 0.03 L", sine(f1(), 0.009), 4.0, 10.0) > 5.0);
+    assert!(ratio("sine at 1.5 f1, 0.03 L", sine(1.5 * f1(), 0.09), 4.0, 10.0) > 5.0);
     assert!(ratio("release from 0.03 L", release(0.1), 1.0, 5.0) > 5.0);
 }
 
@@ -129,8 +131,8 @@ fn small_motions_are_five_times_closer_than_the_quasi_static_estimate() {
 /// release 2.5 (2.9; the issue's target is 5: docs/limits.md says what is missing).
 #[test]
 fn large_motions_are_still_closer_than_the_quasi_static_estimate() {
-    assert!(ratio("sine at f1, 0.3 L", sine(F1, 0.09), 4.0, 10.0) > 5.0);
-    assert!(ratio("sine at 1.5 f1, 0.24 L", sine(1.5 * F1, 0.9), 4.0, 10.0) > 5.0);
+    assert!(ratio("sine at f1, 0.3 L", sine(f1(), 0.09), 4.0, 10.0) > 5.0);
+    assert!(ratio("sine at 1.5 f1, 0.24 L", sine(1.5 * f1(), 0.9), 4.0, 10.0) > 5.0);
     assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 2.5);
 }
 
@@ -165,18 +167,18 @@ fn on_pyelastica_s_stream_the_issue_s_motions_are_closer_too() {
     let Some(python) = crate::interop::pyelastica("dynamics_estimate::pyelastica") else {
         return;
     };
-    let omega_1 = 2.0 * std::f64::consts::PI * F1;
+    let omega_1 = 2.0 * std::f64::consts::PI * f1();
     let cases = [
         (
             "PyElastica: sine at f1, 0.3 L",
-            format!("sine:0.09:{F1}"),
+            format!("sine:0.09:{}", f1()),
             8.0,
             4.0,
             5.0,
         ),
         (
             "PyElastica: sine at 1.5 f1, 0.24 L",
-            format!("sine:0.9:{}", 1.5 * F1),
+            format!("sine:0.9:{}", 1.5 * f1()),
             8.0,
             4.0,
             5.0,
