@@ -16,7 +16,7 @@
 //! lower mode 4 by 2.8% and mode 8 by 10.2%; the elements' frequencies are within 8e-4
 //! of the continuous Timoshenko rod's (its frequency equation solved in the tests).
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 
 use crate::rod::Rod;
 
@@ -35,13 +35,8 @@ pub fn first_bending_frequency(rod: &Rod) -> Option<f64> {
 
 fn first_frequency(length: f64, rho: f64, ei: impl Fn(f64) -> f64) -> Option<f64> {
     let (k, m) = plane_matrices(length, rho, ei);
-    // K x = w^2 M x with M = L L^T: the symmetric L^-1 K L^-T has the same eigenvalues.
-    let l = m.cholesky()?.l();
-    let y = l.solve_lower_triangular(&k)?;
-    let c = l.solve_lower_triangular(&y.transpose())?;
-    let c = (&c + c.transpose()) * 0.5;
-    let lowest = c.symmetric_eigenvalues().iter().copied().fold(f64::INFINITY, f64::min);
-    (lowest > 0.0).then(|| lowest.sqrt() / (2.0 * std::f64::consts::PI))
+    let (lowest, _) = lowest_modes(&k, &m, 1)?.into_iter().next()?;
+    Some(lowest / (2.0 * std::f64::consts::PI))
 }
 
 /// The stiffness and consistent mass matrices of one Euler-Bernoulli bending plane: the
@@ -191,30 +186,15 @@ pub fn bending_modes(rod: &Rod, rho: f64, component: usize, count: usize) -> Opt
         let shear = crate::dynamics::shear_compliance(rod, s, 3 - component);
         (rod.stiffness_at(s)[component], shear, rotary)
     });
-    let l = m.clone().cholesky()?.l();
-    let y = l.solve_lower_triangular(&k)?;
-    let c = l.solve_lower_triangular(&y.transpose())?;
-    let eig = ((&c + c.transpose()) * 0.5).symmetric_eigen();
-    let mut order: Vec<usize> = (0..eig.eigenvalues.len()).collect();
-    order.sort_by(|a, b| eig.eigenvalues[*a].total_cmp(&eig.eigenvalues[*b]));
-    let lt = l.transpose();
     // The rigid motions' nodal vectors: translation (w = 1, w' = 0), rotation (w = s, w' = 1).
     let h = length / ELEMENTS as f64;
     let dofs = 2 * ELEMENTS;
     let translation = DMatrix::from_fn(dofs, 1, |r, _| if r % 2 == 0 { 1.0 } else { 0.0 });
     let rotation = DMatrix::from_fn(dofs, 1, |r, _| if r % 2 == 0 { (r / 2 + 1) as f64 * h } else { 1.0 });
     let (mut omega, mut shapes, mut gamma, mut lambda) = (vec![], vec![], vec![], vec![]);
-    for &i in order.iter().take(count) {
-        let value = eig.eigenvalues[i];
-        if value.is_nan() || value <= 0.0 {
-            return None;
-        }
-        // x = L^-T z is M-normalised when z is unit.
-        let phi = lt
-            .clone()
-            .solve_upper_triangular(&eig.eigenvectors.column(i).into_owned())?;
+    for (w, phi) in lowest_modes(&k, &m, count)? {
         let mphi = &m * &phi;
-        omega.push(value.sqrt());
+        omega.push(w);
         gamma.push(translation.dot(&mphi));
         lambda.push(rotation.dot(&mphi));
         shapes.push(phi.iter().copied().collect());
@@ -232,6 +212,84 @@ pub fn bending_modes(rod: &Rod, rho: f64, component: usize, count: usize) -> Opt
         lambda,
         unit_force: static_under(0)?,
         unit_moment: static_under(1)?,
+    })
+}
+
+/// The `count` lowest eigenpairs `(omega, phi)` of `K phi = omega^2 M phi`, lowest
+/// first, each `phi` mass-normalised (`phi^T M phi = 1`); `None` when `M` is not positive
+/// definite or a frequency is not positive.
+fn lowest_modes(k: &DMatrix<f64>, m: &DMatrix<f64>, count: usize) -> Option<Vec<(f64, DVector<f64>)>> {
+    // K x = w^2 M x with M = L L^T: the symmetric L^-1 K L^-T has the same eigenvalues.
+    let l = m.clone().cholesky()?.l();
+    let y = l.solve_lower_triangular(k)?;
+    let c = l.solve_lower_triangular(&y.transpose())?;
+    let eig = ((&c + c.transpose()) * 0.5).symmetric_eigen();
+    let mut order: Vec<usize> = (0..eig.eigenvalues.len()).collect();
+    order.sort_by(|a, b| eig.eigenvalues[*a].total_cmp(&eig.eigenvalues[*b]));
+    let lt = l.transpose();
+    let mut modes = Vec::with_capacity(count);
+    for &i in order.iter().take(count) {
+        let value = eig.eigenvalues[i];
+        if value.is_nan() || value <= 0.0 {
+            return None;
+        }
+        // x = L^-T z is M-normalised when z is unit.
+        let phi = lt.solve_upper_triangular(&eig.eigenvectors.column(i).into_owned())?;
+        modes.push((value.sqrt(), phi));
+    }
+    Some(modes)
+}
+
+/// The lowest stretch modes of a clamped-free rod, mass-normalised, with what a
+/// base-force observer needs of them ([`crate::dynamics::ModalObserver`]): the axial
+/// motion `u_tt rho A = (EA u')'`, by linear elements (each element's `EA` at its centre,
+/// the mass consistent).
+#[derive(Clone, Debug)]
+pub struct AxialModes {
+    /// Rod length, m.
+    pub length: f64,
+    /// Circular frequencies, rad/s, lowest first.
+    pub omega: Vec<f64>,
+    /// Each mode's axial displacement at the free nodes (`ELEMENTS` values).
+    pub shapes: Vec<Vec<f64>>,
+    /// `Gamma_k = int rho A phi_k ds` (the mode's share of the base's axial force).
+    pub gamma: Vec<f64>,
+}
+
+/// The `count` lowest stretch modes of the moving rod (its stretch stiffness the rod
+/// file's `stretch`, else its circular section's), with mass `rho` per length; `None` for
+/// a rod that does not stretch (or without positive stiffness).
+pub fn axial_modes(rod: &Rod, rho: f64, count: usize) -> Option<AxialModes> {
+    let length = rod.length;
+    let h = length / ELEMENTS as f64;
+    let mut k = DMatrix::<f64>::zeros(ELEMENTS, ELEMENTS);
+    let mut m = DMatrix::<f64>::zeros(ELEMENTS, ELEMENTS);
+    for e in 0..ELEMENTS {
+        let compliance = crate::dynamics::shear_compliance(rod, (e as f64 + 0.5) * h, 0);
+        if !(compliance > 0.0 && compliance.is_finite()) {
+            return None;
+        }
+        let (c, d) = (1.0 / (compliance * h), rho * h / 6.0);
+        for (a, b, sign, mass) in [(0, 0, 1.0, 2.0), (0, 1, -1.0, 1.0), (1, 0, -1.0, 1.0), (1, 1, 1.0, 2.0)] {
+            // Global dof of node e + a, minus the clamped node 0.
+            if let (Some(ga), Some(gb)) = ((e + a).checked_sub(1), (e + b).checked_sub(1)) {
+                k[(ga, gb)] += sign * c;
+                m[(ga, gb)] += mass * d;
+            }
+        }
+    }
+    let translation = DMatrix::from_element(ELEMENTS, 1, 1.0);
+    let (mut omega, mut shapes, mut gamma) = (vec![], vec![], vec![]);
+    for (w, phi) in lowest_modes(&k, &m, count)? {
+        omega.push(w);
+        gamma.push(translation.dot(&(&m * &phi)));
+        shapes.push(phi.iter().copied().collect());
+    }
+    Some(AxialModes {
+        length,
+        omega,
+        shapes,
+        gamma,
     })
 }
 
@@ -332,6 +390,37 @@ mod tests {
         };
         let (a, b) = (end([0.0, 0.0, 1.0, 0.0]), end([0.0, 0.0, 0.0, 1.0]));
         a[2] * b[3] - a[3] * b[2]
+    }
+
+    /// The stretch modes of a uniform rod against the clamped-free bar's closed form,
+    /// `omega_k = (2 k - 1) pi / (2 L) sqrt(EA / rho A)` (`EA` from the section: the
+    /// bending stiffness's Young's modulus), and their masses' share: `sum_k Gamma_k
+    /// phi_k(L)` tends to 1 (a tip force's base force is all inertia at first).
+    #[test]
+    fn a_uniform_rod_s_stretch_modes_are_the_bar_s() {
+        let rod = Rod::from_toml_str(
+            "length = 0.8\n[stiffness]\ntwist = 0.7\nbend_y = 1.0\nbend_z = 1.0\n[section]\nradius = 0.02\n\
+             [dynamics]\ndamping = 1.0\nlinear_density = 0.1\n",
+        )
+        .unwrap();
+        let rho = 0.1;
+        let modes = axial_modes(&rod, rho, 4).expect("the rod stretches");
+        let r: f64 = 0.02;
+        let ea = 1.0 / (std::f64::consts::PI * r.powi(4) / 4.0) * std::f64::consts::PI * r * r;
+        for (k, w) in modes.omega.iter().enumerate() {
+            let exact = (2 * k + 1) as f64 * std::f64::consts::PI / (2.0 * 0.8) * (ea / rho).sqrt();
+            let error = (w / exact - 1.0).abs();
+            // Linear elements with consistent masses: about (beta h)^2 / 24 high.
+            assert!(error < 2e-3, "mode {}: {w} against {exact} ({error:.1e})", k + 1);
+            assert!(w / exact > 1.0, "mode {} not above the exact one", k + 1);
+        }
+        let share: f64 = (0..4)
+            .map(|k| modes.gamma[k] * modes.shapes[k][modes.shapes[k].len() - 1])
+            .sum();
+        assert!((0.85..1.0).contains(&share), "{share}");
+        // A rod without a section or a stretch stiffness does not stretch.
+        let stiff = Rod::from_toml_str("length = 1.0\n[stiffness]\ntwist = 1.0\nbend_y = 1.0\nbend_z = 1.0\n").unwrap();
+        assert!(axial_modes(&stiff, rho, 4).is_none());
     }
 
     #[test]

@@ -29,15 +29,28 @@
 //! the rod's frames and lever arms, where `w - w_qs` along the base axes does not. Both
 //! vanish at rest, and the filter starts there: from its fixed point for the first
 //! sample's load (a run that starts with the rod loaded does not see a transient the rod
-//! never had). The filter's gain is the steady-state one, computed once (nalgebra); a
-//! sample costs two small matrix-vector products per plane and two passes over the
-//! shape's points, and allocates nothing.
+//! never had).
+//!
+//! For a rod that stretches, a third filter of the same form reads the axial base force
+//! `F_x` with the rod's lowest [`AXIAL_MODES`] stretch modes ([`axial_modes`]) and one
+//! axial tip force `u_x`, its noise [`UNMODELLED_AXIAL`] times the force's: what it does
+//! not read as the tip's (the stretch modes' ringing, and the axial share of a bent rod's
+//! bending modes) is inertia, which the quasi-static shape took for an axial tip force,
+//! and which bends a bent rod. The published correction moves that part of `F_x` to the
+//! clamp (a load on the first segment), where it bends nothing. A release from 0.3 L rings
+//! the stretch modes (the test rod's first at 79 Hz) and bends the high modes' inertia
+//! into `F_x`: this makes it 4.1 times closer on the simulator, 5.0 on PyElastica (2.9
+//! and 3.2 without).
+//!
+//! Each filter's gain is the steady-state one, computed once (nalgebra); a sample costs
+//! two small matrix-vector products per filter and two passes over the shape's points,
+//! and allocates nothing.
 
 use glam::DVec3;
 use nalgebra::{DMatrix, DVector};
 
 use super::{DynamicsError, LoadCorrection};
-use crate::modal::{PlaneModes, bending_modes};
+use crate::modal::{AxialModes, PlaneModes, axial_modes, bending_modes};
 use crate::rod::Rod;
 use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
@@ -46,6 +59,18 @@ use crate::wrench::BaseWrench;
 /// a four-mode filter attributes to the lower ones; on the simulator's small release,
 /// while tuning on 2026-12-23, four modes gained 6 times and eight 9).
 pub const MODES: usize = 8;
+/// Stretch modes the observer carries (the moving test rod's are at 79, 237, 395 and
+/// 553 Hz).
+pub const AXIAL_MODES: usize = 4;
+/// The axial base force's noise, in multiples of [`FORCE_NOISE`]. Besides the stretch
+/// modes it carries what the bending modes of a bent rod put along its axis, which the
+/// filter does not model, and the filter's tip load is what the quasi-static shape keeps
+/// of it ([`ModalObserver::update`]). Chosen on the simulator's and PyElastica's motions
+/// at 0.3 L (`cargo test --test it dynamics_estimate -- --nocapture`, 2026-12-25): a
+/// release from 0.3 L comes 3.8, 3.9, 4.1 and 4.1 times closer with 30, 90, 300 and 1000
+/// (PyElastica's 4.4, 4.7, 5.0 and 5.0), the sine at f1 13.1, 12.7, 10.5 and 5.7 times
+/// (the sine at 1.5 f1 6.3, 6.4, 6.3 and 4.1).
+const UNMODELLED_AXIAL: f64 = 300.0;
 /// Base-force noise the filter assumes, N (a 6-axis sensor's resolution order).
 const FORCE_NOISE: f64 = 1e-3;
 /// How fast the filter lets the tip load step, in multiples of omega_1. This and the
@@ -78,27 +103,113 @@ const MOMENT_ARM: f64 = 0.2;
 /// jumps from sample to sample (a release gains 4.1 and 2.5 times, against 6.0 and 2.8).
 const UNMODELLED_FORCE: f64 = 3.0;
 
-/// One bending plane's filter and its tables at the shape's points.
+/// One channel group's filter (a bending plane: the base force and moment, a tip force
+/// and moment; or the stretch: the axial base force, an axial tip force) and its tables
+/// at the shape's points. With `N` modes and `J` tip-load inputs (as many as measured
+/// channels), the state is `(q, q', u, u')`, `dim = 2 N + 2 J`.
 #[derive(Clone, Debug)]
 struct Plane {
-    /// Transition, row-major, `dim x dim` (`dim = 2 N + 4`: q, q', u, m, u', m').
+    /// Transition, row-major, `dim x dim`.
     a: Vec<f64>,
-    /// Steady-state gain, `dim x 2`.
+    /// Steady-state gain, `dim x J`.
     k: Vec<f64>,
-    /// The filter's fixed point for a constant measurement y, `x = S y`: `dim x 2`,
+    /// The filter's fixed point for a constant measurement y, `x = S y`: `dim x J`,
     /// `S = (I - (I - K C) A)^-1 K` (the rod at rest under the measured load).
     rest: Vec<f64>,
-    /// Measurement rows (F, M), `2 x dim`.
+    /// Measurement rows, `J x dim`.
     c: Vec<f64>,
+    /// The measured channels in terms of the static tip load, `y = D u` (`J x J`, lower
+    /// triangular: the bending plane's `F = u`, `M = L u + m`).
+    direct: Vec<f64>,
     x: Vec<f64>,
     prior: Vec<f64>,
-    /// Per point: deflection of each mode, then of r_F, r_M, w_F, w_M.
+    /// Per point: deflection of each mode, then the residual `r_j` and the static
+    /// deflection `w_j` of each input.
     table: Vec<f64>,
-    /// Per mode: `omega_k^2`, `phi_k(L)`, `phi_k'(L)` (its acceleration-load from the state).
-    drive: Vec<[f64; 3]>,
+    /// Per mode: `omega_k^2`, then its generalized force per unit of each input.
+    drive: Vec<f64>,
     /// Per mode, this sample: `q_k'' + c q_k'` from the state.
     accelerations: Vec<f64>,
-    length: f64,
+    /// The static tip load of the measured channels, this sample (`D^-1 y`).
+    measured: Vec<f64>,
+    inputs: usize,
+}
+
+/// What a [`Plane`] is built from: the modes' frequencies, how each input drives them,
+/// each channel's share of their inertia, the channels' direct response to the inputs
+/// and their noise, each input's rate scale, and the tables at the shape's points.
+struct Spec {
+    omega: Vec<f64>,
+    /// The rod's lowest bending frequency, rad/s (the tip load's rates are its multiples).
+    omega_1: f64,
+    /// `N x J`: mode k's generalized force per unit input j.
+    drive: Vec<f64>,
+    /// `J x N`: channel r's inertial share of mode k (`Gamma_k`, `Lambda_k`).
+    shares: Vec<f64>,
+    direct: Vec<f64>,
+    noise: Vec<f64>,
+    rates: Vec<f64>,
+    /// Per point `i` (of `segments + 1`): each mode's deflection, then each input's static
+    /// deflection under its unit.
+    at_points: Vec<f64>,
+}
+
+impl Spec {
+    /// A bending plane's (deflection along z from `bend_y`, along y from `bend_z`).
+    fn bending(modes: &PlaneModes, omega_1: f64, segments: usize) -> Self {
+        let n = modes.omega.len();
+        let tip: Vec<(f64, f64)> = modes.shapes.iter().map(|v| PlaneModes::tip(v)).collect();
+        let vectors: Vec<&[f64]> = modes
+            .shapes
+            .iter()
+            .map(|v| v.as_slice())
+            .chain([modes.unit_force.as_slice(), &modes.unit_moment])
+            .collect();
+        let length = modes.length;
+        Self {
+            omega: modes.omega.clone(),
+            omega_1,
+            drive: tip.iter().flat_map(|t| [t.0, t.1]).collect(),
+            shares: modes.gamma.iter().chain(&modes.lambda).copied().collect(),
+            direct: vec![1.0, 0.0, length, 1.0],
+            noise: vec![FORCE_NOISE * UNMODELLED_FORCE, FORCE_NOISE * length],
+            rates: vec![1.0, MOMENT_ARM * length],
+            at_points: points(length, segments, |s| vectors.iter().map(|v| modes.at(v, s).0).collect()),
+        }
+        .checked(n, 2)
+    }
+
+    /// The stretch's (the axial force along base x). Only its tip load is used
+    /// ([`ModalObserver::update`]), so it has no tables at the points.
+    fn axial(modes: &AxialModes, omega_1: f64) -> Self {
+        let n = modes.omega.len();
+        Self {
+            omega: modes.omega.clone(),
+            omega_1,
+            drive: modes.shapes.iter().map(|v| v[v.len() - 1]).collect(),
+            shares: modes.gamma.clone(),
+            direct: vec![1.0],
+            noise: vec![FORCE_NOISE * UNMODELLED_AXIAL],
+            rates: vec![1.0],
+            at_points: Vec::new(),
+        }
+        .checked(n, 1)
+    }
+
+    fn checked(self, n: usize, j: usize) -> Self {
+        debug_assert_eq!(self.drive.len(), n * j);
+        debug_assert_eq!(self.shares.len(), j * n);
+        debug_assert_eq!(self.direct.len(), j * j);
+        self
+    }
+}
+
+/// `values(s)` at the points `s_i = i L / segments`, concatenated.
+fn points(length: f64, segments: usize, values: impl Fn(f64) -> Vec<f64>) -> Vec<f64> {
+    let segments = segments.max(1);
+    (0..=segments)
+        .flat_map(|i| values(length * i as f64 / segments as f64))
+        .collect()
 }
 
 /// How many times its largest correction the filter's bound of the quasi-static error is
@@ -109,6 +220,8 @@ pub const DYNAMIC_ERROR_MARGIN: f64 = 2.0;
 #[derive(Clone, Debug)]
 pub struct ModalObserver {
     planes: [Plane; 2],
+    /// The stretch's filter, for a rod that stretches.
+    axial: Option<Plane>,
     points: usize,
     /// Mass per length of the weight the quasi-static estimate models, kg/m.
     weight_density: f64,
@@ -145,13 +258,17 @@ impl ModalObserver {
                 limit: f64::INFINITY,
             });
         }
-        let plane = |component| {
-            let modes = bending_modes(rod, rho, component, MODES).ok_or(DynamicsError::NoInertia)?;
-            Ok(Plane::new(&modes, dynamics.damping, period, segments))
-        };
+        let modes = |component| bending_modes(rod, rho, component, MODES).ok_or(DynamicsError::NoInertia);
+        let bending = [modes(1)?, modes(2)?];
+        let plane = |m: &PlaneModes| Plane::new(&Spec::bending(m, m.omega[0], segments), dynamics.damping, period);
+        // The stretch, for a rod that stretches, its tip load's rates the slower plane's.
+        let omega_1 = bending[0].omega[0].min(bending[1].omega[0]);
+        let axial =
+            axial_modes(rod, rho, AXIAL_MODES).map(|m| Plane::new(&Spec::axial(&m, omega_1), dynamics.damping, period));
         let points = segments + 1;
         Ok(Self {
-            planes: [plane(1)?, plane(2)?],
+            planes: [plane(&bending[0]), plane(&bending[1])],
+            axial,
             points,
             weight_density,
             density: rho,
@@ -178,16 +295,24 @@ impl ModalObserver {
             (f.z - weight * gravity.z, -m.y - lever * gravity.z),
             (f.y - weight * gravity.y, m.z - lever * gravity.y),
         ];
-        for (p, y) in self.planes.iter_mut().zip(measured) {
-            if !self.started {
+        let started = self.started;
+        let step = |p: &mut Plane, y: &[f64]| {
+            if !started {
                 p.rest_at(y);
             }
             p.update(y);
+        };
+        for (p, (f, m)) in self.planes.iter_mut().zip(measured) {
+            step(p, &[f, m]);
+        }
+        if let Some(p) = &mut self.axial {
+            // The stretch: the axial force f_x.
+            step(p, &[f.x - weight * gravity.x]);
         }
         self.started = true;
         self.wrench = *wrench;
         self.gravity = gravity;
-        self.tabulate(measured);
+        self.tabulate();
         // A wrench near f64's range overflows the filter, or makes a correction no rod
         // could have (a thousand lengths, a million radians): the filter starts again from
         // rest instead (never a non-finite shape). The bounds are far from any motion: a
@@ -197,7 +322,7 @@ impl ModalObserver {
             && within(&self.loads, f64::MAX)
             && within(&self.velocities, f64::MAX))
         {
-            for p in &mut self.planes {
+            for p in self.planes.iter_mut().chain(&mut self.axial) {
                 p.x.fill(0.0);
                 p.accelerations.fill(0.0);
             }
@@ -212,6 +337,9 @@ impl ModalObserver {
     /// another number of points), without allocating.
     pub fn take_state(&mut self, other: &ModalObserver) {
         for (p, q) in self.planes.iter_mut().zip(&other.planes) {
+            p.x.copy_from_slice(&q.x);
+        }
+        if let (Some(p), Some(q)) = (&mut self.axial, &other.axial) {
             p.x.copy_from_slice(&q.x);
         }
         self.started = other.started;
@@ -248,94 +376,86 @@ impl ModalObserver {
 
     /// The linear correction, the inertial loads and the velocities at the points from
     /// the state.
-    fn tabulate(&mut self, measured: [(f64, f64); 2]) {
+    fn tabulate(&mut self) {
         for i in 0..self.points {
-            let (mut d, mut a, mut v) = ([0.0; 2], [0.0; 2], [0.0; 2]);
-            for (p, plane) in self.planes.iter().enumerate() {
-                (d[p], a[p], v[p]) = plane.at(i, measured[p]);
-            }
-            self.offsets[i] = DVec3::new(0.0, d[1], d[0]);
-            self.loads[i] = -self.density * DVec3::new(0.0, a[1], a[0]);
-            self.velocities[i] = DVec3::new(0.0, v[1], v[0]);
+            let [(dz, az, vz), (dy, ay, vy)] = [0, 1].map(|p| self.planes[p].at(i));
+            self.offsets[i] = DVec3::new(0.0, dy, dz);
+            self.loads[i] = -self.density * DVec3::new(0.0, ay, az);
+            self.velocities[i] = DVec3::new(0.0, vy, vz);
+        }
+        if let Some(p) = &self.axial {
+            // The axial force the stretch filter does not read as the tip's is the rod's
+            // inertia (its stretch modes and, bent, the bending modes' axial share): the
+            // quasi-static shape took it as an axial tip load, which bends a bent rod. It
+            // is moved to the clamp, where it bends nothing: a load on the first segment.
+            let h = self.length / (self.points - 1) as f64;
+            self.loads[0].x += p.unexplained() / (0.5 * h);
         }
     }
 }
 
 impl Plane {
-    fn new(modes: &PlaneModes, damping: f64, period: f64, segments: usize) -> Self {
-        let n = modes.omega.len();
-        let dim = 2 * n + 4;
-        let length = modes.length;
-        let tip: Vec<(f64, f64)> = modes.shapes.iter().map(|v| PlaneModes::tip(v)).collect();
+    fn new(spec: &Spec, damping: f64, period: f64) -> Self {
+        let (n, j) = (spec.omega.len(), spec.noise.len());
+        let dim = 2 * n + 2 * j;
+        let drive = |k: usize, i: usize| spec.drive[k * j + i];
         // Continuous model.
         let mut ac = DMatrix::<f64>::zeros(dim, dim);
-        // The tip load changes at a rate that is itself a random walk.
-        ac[(2 * n, 2 * n + 2)] = 1.0;
-        ac[(2 * n + 1, 2 * n + 3)] = 1.0;
+        for i in 0..j {
+            // The tip load changes at a rate that is itself a random walk.
+            ac[(2 * n + i, 2 * n + j + i)] = 1.0;
+        }
         for k in 0..n {
             ac[(k, n + k)] = 1.0;
-            ac[(n + k, k)] = -modes.omega[k].powi(2);
+            ac[(n + k, k)] = -spec.omega[k].powi(2);
             ac[(n + k, n + k)] = -damping;
-            ac[(n + k, 2 * n)] = tip[k].0;
-            ac[(n + k, 2 * n + 1)] = tip[k].1;
-        }
-        let a = (ac * period).exp();
-        // F and M in terms of the state: q'' + c q' = -omega^2 q + phi(L) u + phi'(L) m.
-        let mut c = DMatrix::<f64>::zeros(2, dim);
-        c[(0, 2 * n)] = 1.0;
-        c[(1, 2 * n)] = length;
-        c[(1, 2 * n + 1)] = 1.0;
-        for k in 0..n {
-            let w2 = modes.omega[k].powi(2);
-            for (row, share) in [(0, modes.gamma[k]), (1, modes.lambda[k])] {
-                c[(row, k)] += share * w2;
-                c[(row, 2 * n)] -= share * tip[k].0;
-                c[(row, 2 * n + 1)] -= share * tip[k].1;
+            for i in 0..j {
+                ac[(n + k, 2 * n + i)] = drive(k, i);
             }
         }
-        let noise = DMatrix::from_diagonal(&DVector::from_vec(vec![
-            (FORCE_NOISE * UNMODELLED_FORCE).powi(2),
-            (FORCE_NOISE * length).powi(2),
-        ]));
+        let a = (ac * period).exp();
+        // The channels in terms of the state: q'' + c q' = -omega^2 q + drive u.
+        let mut c = DMatrix::<f64>::zeros(j, dim);
+        for r in 0..j {
+            for i in 0..j {
+                c[(r, 2 * n + i)] = spec.direct[r * j + i];
+            }
+            for k in 0..n {
+                let share = spec.shares[r * n + k];
+                c[(r, k)] += share * spec.omega[k].powi(2);
+                for i in 0..j {
+                    c[(r, 2 * n + i)] -= share * drive(k, i);
+                }
+            }
+        }
+        let noise = DMatrix::from_diagonal(&DVector::from_iterator(j, spec.noise.iter().map(|v| v * v)));
         // The tip load is a random walk (a step, a release) plus an integrated one (a
-        // load that keeps changing, a sine): their rates in multiples of omega_1.
-        let (step, ramp) = (STEP_RATE * modes.omega[0], RAMP_RATE * modes.omega[0]);
+        // load that keeps changing, a sine): their rates in multiples of omega_1 (the
+        // rod's lowest bending mode's: the load's time scale is the motion's).
+        let (step, ramp) = (STEP_RATE * spec.omega_1, RAMP_RATE * spec.omega_1);
         let mut q = DMatrix::<f64>::zeros(dim, dim);
-        q[(2 * n, 2 * n)] = (FORCE_NOISE * step).powi(2) * period;
-        let arm = MOMENT_ARM * length;
-        q[(2 * n + 1, 2 * n + 1)] = (FORCE_NOISE * arm * step).powi(2) * period;
-        q[(2 * n + 2, 2 * n + 2)] = (FORCE_NOISE * ramp * ramp).powi(2) * period;
-        q[(2 * n + 3, 2 * n + 3)] = (FORCE_NOISE * arm * ramp * ramp).powi(2) * period;
+        for (i, rate) in spec.rates.iter().enumerate() {
+            q[(2 * n + i, 2 * n + i)] = (FORCE_NOISE * rate * step).powi(2) * period;
+            q[(2 * n + j + i, 2 * n + j + i)] = (FORCE_NOISE * rate * ramp * ramp).powi(2) * period;
+        }
         let k = steady_gain(&a, &c, &q, &noise);
         let identity = DMatrix::<f64>::identity(dim, dim);
         let rest = (&identity - (&identity - &k * &c) * &a)
             .try_inverse()
-            .map_or_else(|| DMatrix::zeros(dim, 2), |inv| inv * &k);
-        // Tables at the points s_i = i L / segments.
-        let residual = |unit: &[f64], which: usize| -> Vec<f64> {
-            let mut r = unit.to_vec();
-            for (kk, shape) in modes.shapes.iter().enumerate() {
-                let input = if which == 0 { tip[kk].0 } else { tip[kk].1 };
-                let scale = input / modes.omega[kk].powi(2);
-                for (ri, si) in r.iter_mut().zip(shape) {
-                    *ri -= scale * si;
-                }
+            .map_or_else(|| DMatrix::zeros(dim, j), |inv| inv * &k);
+        // Tables at the points: the modes, each input's residual (the static response of
+        // the modes above N: r = w_static - sum_k phi_k drive_k / omega_k^2) and its static
+        // deflection.
+        let width = n + j;
+        let mut table = Vec::with_capacity(spec.at_points.len() / width * (n + 2 * j));
+        for point in spec.at_points.chunks_exact(width) {
+            let (modes, statics) = point.split_at(n);
+            table.extend_from_slice(modes);
+            for (i, w) in statics.iter().enumerate() {
+                let modal: f64 = (0..n).map(|k| modes[k] * drive(k, i) / spec.omega[k].powi(2)).sum();
+                table.push(w - modal);
             }
-            r
-        };
-        let (r_f, r_m) = (residual(&modes.unit_force, 0), residual(&modes.unit_moment, 1));
-        let vectors: Vec<&[f64]> = modes
-            .shapes
-            .iter()
-            .map(|v| v.as_slice())
-            .chain([r_f.as_slice(), r_m.as_slice(), &modes.unit_force, &modes.unit_moment])
-            .collect();
-        let mut table = Vec::with_capacity((segments + 1) * vectors.len());
-        for i in 0..=segments {
-            let s = length * i as f64 / segments as f64;
-            for v in &vectors {
-                table.push(modes.at(v, s).0);
-            }
+            table.extend_from_slice(statics);
         }
         let flat = |m: &DMatrix<f64>| {
             (0..m.nrows())
@@ -347,51 +467,73 @@ impl Plane {
             k: flat(&k),
             rest: flat(&rest),
             c: flat(&c),
+            direct: spec.direct.clone(),
             x: vec![0.0; dim],
             prior: vec![0.0; dim],
             table,
-            drive: (0..n).map(|k| [modes.omega[k].powi(2), tip[k].0, tip[k].1]).collect(),
+            drive: (0..n)
+                .flat_map(|k| std::iter::once(spec.omega[k].powi(2)).chain((0..j).map(move |i| drive(k, i))))
+                .collect(),
             accelerations: vec![0.0; n],
-            length,
+            measured: vec![0.0; j],
+            inputs: j,
         }
     }
 
-    /// The rod at rest under the measured (F, M): the filter's fixed point for it.
-    fn rest_at(&mut self, (f, m): (f64, f64)) {
+    /// The rod at rest under the measured channels `y`: the filter's fixed point for them.
+    fn rest_at(&mut self, y: &[f64]) {
+        let j = self.inputs;
         for (r, x) in self.x.iter_mut().enumerate() {
-            *x = self.rest[2 * r] * f + self.rest[2 * r + 1] * m;
+            *x = self.rest[j * r..j * (r + 1)].iter().zip(y).map(|(s, y)| s * y).sum();
         }
     }
 
-    /// Predict and correct with the measured (F, M).
-    fn update(&mut self, (f, m): (f64, f64)) {
-        let dim = self.x.len();
+    /// Predict and correct with the measured channels `y`.
+    fn update(&mut self, y: &[f64]) {
+        let (dim, j) = (self.x.len(), self.inputs);
         for r in 0..dim {
             let row = &self.a[r * dim..(r + 1) * dim];
             self.prior[r] = row.iter().zip(&self.x).map(|(a, x)| a * x).sum();
         }
-        let predict = |row: &[f64]| -> f64 { row.iter().zip(&self.prior).map(|(c, x)| c * x).sum() };
-        let innovation = [f - predict(&self.c[..dim]), m - predict(&self.c[dim..])];
-        for r in 0..dim {
-            self.x[r] = self.prior[r] + self.k[2 * r] * innovation[0] + self.k[2 * r + 1] * innovation[1];
+        let mut innovation = [0.0; 2];
+        for (r, v) in innovation.iter_mut().enumerate().take(j) {
+            let row = &self.c[r * dim..(r + 1) * dim];
+            *v = y[r] - row.iter().zip(&self.prior).map(|(c, x)| c * x).sum::<f64>();
         }
-        // q'' + c q' = -omega^2 q + phi(L) u + phi'(L) m.
-        let n = self.drive.len();
-        let (u, m) = (self.x[2 * n], self.x[2 * n + 1]);
-        for (k, [w2, tip, slope]) in self.drive.iter().enumerate() {
-            self.accelerations[k] = -w2 * self.x[k] + tip * u + slope * m;
+        for r in 0..dim {
+            let gain = &self.k[j * r..j * (r + 1)];
+            self.x[r] = self.prior[r] + gain.iter().zip(&innovation).map(|(k, v)| k * v).sum::<f64>();
+        }
+        // q'' + c q' = -omega^2 q + drive u.
+        let n = self.accelerations.len();
+        for (k, row) in self.drive.chunks_exact(1 + j).enumerate() {
+            let load: f64 = row[1..].iter().zip(&self.x[2 * n..2 * n + j]).map(|(d, u)| d * u).sum();
+            self.accelerations[k] = -row[0] * self.x[k] + load;
+        }
+        // The static tip load the measured channels stand for (D lower triangular).
+        for (r, y) in y.iter().enumerate().take(j) {
+            let known: f64 = (0..r).map(|i| self.direct[r * j + i] * self.measured[i]).sum();
+            self.measured[r] = (y - known) / self.direct[r * j + r];
         }
     }
 
-    /// The linear correction, the modes' `w'' + c w'` and the velocity at point `i`, the
-    /// plane's measured (F, M).
-    fn at(&self, i: usize, (f, m): (f64, f64)) -> (f64, f64, f64) {
-        let n = (self.x.len() - 4) / 2;
-        let row = &self.table[i * (n + 4)..(i + 1) * (n + 4)];
-        let (u, tip_moment) = (self.x[2 * n], self.x[2 * n + 1]);
-        let weights = (0..n)
-            .map(|k| self.x[k])
-            .chain([u, tip_moment, -f, -(m - self.length * f)]);
+    /// The measured channel's static tip load less the filter's tip load (a one-channel
+    /// filter's).
+    fn unexplained(&self) -> f64 {
+        let n = self.accelerations.len();
+        self.measured[0] - self.x[2 * n]
+    }
+
+    /// The linear correction, the modes' `w'' + c w'` and the velocity at point `i`.
+    fn at(&self, i: usize) -> (f64, f64, f64) {
+        let (n, j) = (self.accelerations.len(), self.inputs);
+        let row = &self.table[i * (n + 2 * j)..(i + 1) * (n + 2 * j)];
+        let load = &self.x[2 * n..2 * n + j];
+        let weights = self.x[..n]
+            .iter()
+            .chain(load)
+            .copied()
+            .chain(self.measured.iter().map(|u| -u));
         let d = weights.zip(row).map(|(wgt, w)| wgt * w).sum();
         let a = (0..n).map(|k| self.accelerations[k] * row[k]).sum();
         let v = (0..n).map(|k| self.x[n + k] * row[k]).sum();
@@ -440,7 +582,7 @@ mod tests {
         let mut o = ModalObserver::new(&rod(), 16, 1e-3).unwrap();
         // A constant tip load and the weight: the filter settles on the static rod.
         let g = DVec3::new(0.0, 0.0, -9.81);
-        let tip = DVec3::new(0.0, 0.2, -0.3);
+        let tip = DVec3::new(0.15, 0.2, -0.3);
         let weight = 0.1 * g;
         let w = BaseWrench {
             force: tip + weight,
@@ -450,6 +592,11 @@ mod tests {
             o.update(&w, g);
         }
         assert!(o.max_correction() < 1e-9, "{}", o.max_correction());
+        // Nor does it load the rod: not along it either (the stretch filter's tip force is
+        // the measured axial force).
+        assert!(o.axial.is_some());
+        let largest = o.loads.iter().map(|l| l.length()).fold(0.0, f64::max);
+        assert!(largest < 1e-9, "{largest}");
     }
 
     #[test]

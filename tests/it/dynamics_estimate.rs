@@ -116,7 +116,7 @@ fn release(force: f64) -> LoadProgram {
 }
 
 /// Small motions (tip amplitude 0.03 L), where the linear modal filter holds: at f1, at
-/// 1.5 f1 and after a release at least five times closer (measured 26.9, 22.6 and 6.5
+/// 1.5 f1 and after a release at least five times closer (measured 26.7, 22.4 and 6.6
 /// times, 2026-12-25; 24.9, 21.0 and 6.0 with Euler-Bernoulli modes).
 #[test]
 fn small_motions_are_five_times_closer_than_the_quasi_static_estimate() {
@@ -126,14 +126,15 @@ fn small_motions_are_five_times_closer_than_the_quasi_static_estimate() {
 }
 
 /// The issue's motions (tip amplitude 0.3 L), with the correction linearised about the
-/// bent shape: at f1 and at 1.5 f1 at least five times closer (measured 13.4 and 6.2,
+/// bent shape: at f1 and at 1.5 f1 at least five times closer (measured 10.5 and 6.3,
 /// 2026-12-25; 3.0 and 2.1 with the correction linear about the straight rod), after a
-/// release 2.5 (2.9; the issue's target is 5: docs/limits.md says what is missing).
+/// release 3.5 (4.1, 2.9 before the axial force's filter; the issue's target is 5:
+/// docs/limits.md says what is missing).
 #[test]
 fn large_motions_are_still_closer_than_the_quasi_static_estimate() {
     assert!(ratio("sine at f1, 0.3 L", sine(f1(), 0.09), 4.0, 10.0) > 5.0);
     assert!(ratio("sine at 1.5 f1, 0.24 L", sine(1.5 * f1(), 0.9), 4.0, 10.0) > 5.0);
-    assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 2.5);
+    assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 3.5);
 }
 
 /// PyElastica's base wrench and tip for `program` (`tests/it/interop/pyelastica_rod.py`,
@@ -160,8 +161,8 @@ fn pyelastica_stream(python: &std::path::Path, program: &str, duration: f64) -> 
 
 /// The same estimates on PyElastica's own stream (an independent dynamic Cosserat rod,
 /// its base wrench from its internal loads at the clamp): the issue's motions, 0.3 L, at
-/// least five times closer at f1 and 1.5 f1, 2.5 times after a release, as on the
-/// simulator's (measured 12.8, 6.2 and 3.2, 2026-12-25).
+/// least five times closer at f1 and 1.5 f1, 4 times after a release (measured 10.1, 6.3
+/// and 5.0, 2026-12-25; the release 3.2 before the axial force's filter).
 #[test]
 fn on_pyelastica_s_stream_the_issue_s_motions_are_closer_too() {
     let Some(python) = crate::interop::pyelastica("dynamics_estimate::pyelastica") else {
@@ -189,7 +190,7 @@ fn on_pyelastica_s_stream_the_issue_s_motions_are_closer_too() {
             format!("release:1.0:1.5:{}", 2.0 * omega_1),
             4.0,
             0.0,
-            2.5,
+            4.0,
         ),
     ];
     let runs: Vec<_> = cases
