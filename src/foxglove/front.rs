@@ -303,7 +303,13 @@ mod tests {
         // The SDK's server stops (as its accept loop does at the first failed accept).
         let server = front.inner.lock().unwrap().server.take().unwrap();
         server.stop().wait_blocking();
-        handshake(address).unwrap();
+        // A client that reached the stopping server's backlog is told to try again (503)
+        // while the server starts again; the next try is served (a fresh clone's CI met the
+        // 503 once, 2026-12-25).
+        if let Err(e) = handshake(address) {
+            assert!(e.contains("503"), "{e}");
+            handshake(address).unwrap();
+        }
         assert_eq!(front.restarts(), 1);
         assert_ne!(front.inner.lock().unwrap().address, inner);
         assert_eq!(front.counts().streams, 2);
