@@ -246,8 +246,6 @@ fn lowest_modes(k: &DMatrix<f64>, m: &DMatrix<f64>, count: usize) -> Option<Vec<
 /// the mass consistent).
 #[derive(Clone, Debug)]
 pub struct AxialModes {
-    /// Rod length, m.
-    pub length: f64,
     /// Circular frequencies, rad/s, lowest first.
     pub omega: Vec<f64>,
     /// Each mode's axial displacement at the free nodes (`ELEMENTS` values).
@@ -260,8 +258,7 @@ pub struct AxialModes {
 /// file's `stretch`, else its circular section's), with mass `rho` per length; `None` for
 /// a rod that does not stretch (or without positive stiffness).
 pub fn axial_modes(rod: &Rod, rho: f64, count: usize) -> Option<AxialModes> {
-    let length = rod.length;
-    let h = length / ELEMENTS as f64;
+    let h = rod.length / ELEMENTS as f64;
     let mut k = DMatrix::<f64>::zeros(ELEMENTS, ELEMENTS);
     let mut m = DMatrix::<f64>::zeros(ELEMENTS, ELEMENTS);
     for e in 0..ELEMENTS {
@@ -285,12 +282,7 @@ pub fn axial_modes(rod: &Rod, rho: f64, count: usize) -> Option<AxialModes> {
         gamma.push(translation.dot(&(&m * &phi)));
         shapes.push(phi.iter().copied().collect());
     }
-    Some(AxialModes {
-        length,
-        omega,
-        shapes,
-        gamma,
-    })
+    Some(AxialModes { omega, shapes, gamma })
 }
 
 #[cfg(test)]
