@@ -1,5 +1,5 @@
-//! The shape's change under an added distributed load, linearised about the shape
-//! itself (the moving estimate's correction, docs/MODEL.md "Moving rods").
+//! The shape's change under an added distributed load, about the shape itself (the
+//! moving estimate's correction, docs/MODEL.md "Moving rods").
 
 use glam::{DMat3, DQuat, DVec3};
 
@@ -8,26 +8,30 @@ use crate::shape::RodShape;
 use crate::wrench::BaseWrench;
 
 /// What an added load per length along a rod, `dq(s)`, changes in its shape when the
-/// base wrench stays the measured one, to first order in `dq` but about the bent shape
-/// (not the straight rod: a frame turned by the deflection turns the change with it, and
-/// the internal force's lever arms move with the shape).
+/// base wrench stays the measured one, about the bent shape itself and to all orders in
+/// `dq` (a frame turned by the deflection turns the change with it, the internal force's
+/// lever arms move with the shape, and a large change shortens the rod as it bends it).
 ///
-/// With the base wrench held the load changes the internal force by `dn(s) = -int_0^s dq`;
-/// the change of the frame (a small turn `dtheta`, base frame), of the position `dp` and
-/// of the internal moment `dm` then follow from the rod's equations linearised about the
-/// shape, integrated from the clamp by Heun's rule over the shape's points:
+/// With the base wrench held the load changes the internal force to `n~ = n - int_0^s dq`.
+/// The moved rod's frame `R~ = Q R` (`Q` the turn from the shape's frame `R`), its
+/// position `p~` and internal moment `m~` follow from the rod's equations, written as
+/// their difference from the shape's own and integrated from the clamp by Heun's rule
+/// over the shape's points:
 ///
 /// ```text
-/// dtheta' = R C R^T (dm - dtheta x m)               (C: bending and twist compliance)
-/// dp'     = dtheta x p' + R E R^T (dn - dtheta x n) (E: stretch and shear compliance)
-/// dm'     = dn x p' + n x dp'                       (from m' = n x p')
+/// Q'  = [omega] Q,   omega = R~ C R~^T m~ - R~ C R^T m     (C: bending and twist compliance)
+/// p~' = Q p' + R~ E (R~^T n~ - R^T n)                      (E: stretch and shear compliance)
+/// m~' = n~ x p~'                                           (as m' = n x p')
 /// ```
 ///
-/// with `R`, `p'`, `n`, `m` the shape's own frame, tangent, internal force and moment
-/// (the moment by the trapezoidal rule from the base's). The constitutive law is the
-/// rod's linear one: a tendon's pull along its own tangent is held as it is (its change
-/// with the strain left out). About the straight rod it is the linear rod's static
-/// response to `dq`. Allocation-free once built.
+/// with `R`, `p`, `n`, `m` the shape's own frame, position, internal force and moment (the
+/// moment by the trapezoidal rule from the base's, as `m~`). A step takes the shape's own
+/// chord `p_(i+1) - p_i`, turned: what the quasi-static scheme resolved (its RK4 steps)
+/// stays resolved, and Heun's error is that of the change alone. To first order in `dq`
+/// it is the rod's equations linearised about the shape; about the straight rod, the
+/// linear rod's static response to `dq`. The constitutive law is the rod's linear one: a
+/// tendon's pull along its own tangent is held as it is (its change with the strain left
+/// out). Allocation-free once built.
 #[derive(Clone, Debug)]
 pub struct LoadCorrection {
     /// At each point: the bending and twist compliance `1 / [k_t, k_n, k_b]` and the
@@ -59,74 +63,83 @@ impl LoadCorrection {
             return 0.0;
         }
         let h = self.length / (self.compliance.len() - 1) as f64;
-        // Point i of the shape as it came, its internal moment integrated from the base's
-        // (m' = n x p' by the trapezoidal rule).
-        let node = |i: usize, shape: &RodShape, before: Option<&Node>| {
-            let (r, p) = (shape.rotations[i], shape.positions[i]);
-            let n = wrench.force - weight * (h * i as f64);
-            let tangent = r * (DVec3::X + self.extension[i] * (r.transpose() * n));
-            let m = before.map_or(wrench.moment, |b| b.m + 0.5 * (b.n + n).cross(p - b.p));
-            Node { r, p, tangent, n, m, i }
+        let force = |i: usize| wrench.force - weight * (h * i as f64);
+        let mut here = Moved {
+            i: 0,
+            turn: DMat3::IDENTITY,
+            m: wrench.moment,
+            moved_m: wrench.moment,
+            moved_n: wrench.force,
         };
-        let mut here = node(0, shape, None);
-        let (mut x, mut cumulative, mut largest) = (Tangent::default(), DVec3::ZERO, 0.0f64);
+        // The shape's own position and frame of the point before (the moved ones are in
+        // `shape`).
+        let (mut before, mut frame) = (shape.positions[0], shape.rotations[0]);
+        let (mut removed, mut largest) = (DVec3::ZERO, 0.0f64);
         for i in 1..points {
-            let next = node(i, shape, Some(&here));
-            let next_cumulative = cumulative + 0.5 * h * (loads[i - 1] + loads[i]);
-            let k1 = self.rate(&here, &x, -cumulative);
-            let k2 = self.rate(&next, &x.plus(h, &k1), -next_cumulative);
-            x = x.plus(0.5 * h, &k1.plus(1.0, &k2));
-            shape.positions[i] += x.p;
-            if x.theta != DVec3::ZERO {
-                shape.rotations[i] = DMat3::from_quat(DQuat::from_scaled_axis(x.theta)) * shape.rotations[i];
-            }
-            largest = largest.max(x.p.length());
-            (here, cumulative) = (next, next_cumulative);
+            let chord = shape.positions[i] - before;
+            before = shape.positions[i];
+            removed += 0.5 * h * (loads[i - 1] + loads[i]);
+            let (n0, n1) = (force(i - 1), force(i));
+            let moved_n = n1 - removed;
+            // The shape's own moment at the point (trapezoidal, as it is integrated below).
+            let m = here.m + 0.5 * (n0 + n1).cross(chord);
+            let (omega0, stretch0) = self.rate(&here, &frame, n0);
+            frame = shape.rotations[i];
+            // Heun's predictor, then the corrector.
+            let turn = rotation(h * omega0) * here.turn;
+            let step = 0.5 * (here.turn + turn) * chord + h * stretch0;
+            let predicted = Moved {
+                i,
+                turn,
+                m,
+                moved_m: here.moved_m + 0.5 * (here.moved_n + moved_n).cross(step),
+                moved_n,
+            };
+            let (omega1, stretch1) = self.rate(&predicted, &frame, n1);
+            let turn = rotation(0.5 * h * (omega0 + omega1)) * here.turn;
+            let step = 0.5 * (here.turn + turn) * chord + 0.5 * h * (stretch0 + stretch1);
+            let position = shape.positions[i - 1] + step;
+            largest = largest.max((position - shape.positions[i]).length());
+            shape.positions[i] = position;
+            shape.rotations[i] = turn * shape.rotations[i];
+            here = Moved {
+                turn,
+                moved_m: here.moved_m + 0.5 * (here.moved_n + moved_n).cross(step),
+                ..predicted
+            };
         }
         largest
     }
 
-    /// The derivative of the correction `x` at a point of the shape, with the change
-    /// `dn` of the internal force there (see [`LoadCorrection::apply`]).
-    fn rate(&self, at: &Node, x: &Tangent, dn: DVec3) -> Tangent {
-        let rt = at.r.transpose();
-        let theta = at.r * (self.compliance[at.i] * (rt * (x.m - x.theta.cross(at.m))));
-        let p = x.theta.cross(at.tangent) + at.r * (self.extension[at.i] * (rt * (dn - x.theta.cross(at.n))));
-        Tangent {
-            theta,
-            p,
-            m: dn.cross(at.tangent) + at.n.cross(p),
-        }
+    /// At a moved point with the shape's frame `frame` and internal force `n` there: the
+    /// moved frame's turn rate `omega` (base frame) and the change of its tangent's
+    /// stretch and shear, `R~ E (R~^T n~ - R^T n)` (see [`LoadCorrection::apply`]).
+    fn rate(&self, at: &Moved, frame: &DMat3, n: DVec3) -> (DVec3, DVec3) {
+        let moved = at.turn * *frame;
+        let (c, e) = (self.compliance[at.i], self.extension[at.i]);
+        let (moved_t, t) = (moved.transpose(), frame.transpose());
+        let omega = moved * (c * (moved_t * at.moved_m) - c * (t * at.m));
+        let stretch = moved * (e * (moved_t * at.moved_n - t * n));
+        (omega, stretch)
     }
 }
 
-/// A point of the quasi-static shape, as [`LoadCorrection::apply`] linearises about it:
-/// its frame, position, tangent `p'`, internal force and moment, and index.
-struct Node {
-    r: DMat3,
-    p: DVec3,
-    tangent: DVec3,
-    n: DVec3,
-    m: DVec3,
+/// The rotation by the rotation vector `v` (base frame).
+fn rotation(v: DVec3) -> DMat3 {
+    if v == DVec3::ZERO {
+        DMat3::IDENTITY
+    } else {
+        DMat3::from_quat(DQuat::from_scaled_axis(v))
+    }
+}
+
+/// A point of the moved rod, as [`LoadCorrection::apply`] integrates it: its index, the
+/// turn from the shape's frame, the shape's own internal moment, and the moved rod's
+/// internal moment and force.
+struct Moved {
     i: usize,
-}
-
-/// The correction at a point: the frame's small turn (base frame), the position's
-/// displacement and the internal moment's change.
-#[derive(Clone, Copy, Debug, Default)]
-struct Tangent {
-    theta: DVec3,
-    p: DVec3,
+    turn: DMat3,
     m: DVec3,
-}
-
-impl Tangent {
-    /// `self + scale * rate`.
-    fn plus(&self, scale: f64, rate: &Tangent) -> Tangent {
-        Tangent {
-            theta: self.theta + scale * rate.theta,
-            p: self.p + scale * rate.p,
-            m: self.m + scale * rate.m,
-        }
-    }
+    moved_m: DVec3,
+    moved_n: DVec3,
 }

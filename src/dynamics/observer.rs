@@ -24,9 +24,10 @@
 //! unit tip force and moment). Their difference `w - w_qs`, linear about the straight
 //! rod, is the size the bound `dynamic_error` is made of. The published shape is the
 //! quasi-static one moved by the modes' inertial and damping loads
-//! `-rho A sum_k phi_k (q_k'' + c q_k')`, linearised about the bent shape itself
-//! ([`LoadCorrection`]): about the straight rod it is `w - w_qs`, and at 0.3 L it follows
-//! the rod's frames and lever arms, where `w - w_qs` along the base axes does not. Both
+//! `-rho A sum_k phi_k (q_k'' + c q_k')`, about the bent shape itself and to all orders in
+//! the load ([`LoadCorrection`]): to first order about the straight rod it is `w - w_qs`,
+//! and at 0.3 L it follows the rod's frames and lever arms, where `w - w_qs` along the
+//! base axes does not. Both
 //! vanish at rest, and the filter starts there: from its fixed point for the first
 //! sample's load (a run that starts with the rod loaded does not see a transient the rod
 //! never had).
@@ -39,8 +40,8 @@
 //! and which bends a bent rod. The published correction moves that part of `F_x` to the
 //! clamp (a load on the first segment), where it bends nothing. A release from 0.3 L rings
 //! the stretch modes (the test rod's first at 79 Hz) and bends the high modes' inertia
-//! into `F_x`: this makes it 4.1 times closer on the simulator, 5.0 on PyElastica (2.9
-//! and 3.2 without).
+//! into `F_x`: this makes it 4.5 times closer on the simulator, 5.6 on PyElastica (2.9
+//! and 3.2 without it, when the correction was still linearised in the load).
 //!
 //! Each filter's gain is the steady-state one, computed once (nalgebra); a sample costs
 //! two small matrix-vector products per filter and two passes over the shape's points,
@@ -67,9 +68,9 @@ pub const AXIAL_MODES: usize = 4;
 /// filter does not model, and the filter's tip load is what the quasi-static shape keeps
 /// of it ([`ModalObserver::update`]). Chosen on the simulator's and PyElastica's motions
 /// at 0.3 L (`cargo test --test it dynamics_estimate -- --nocapture`, 2026-12-25): a
-/// release from 0.3 L comes 3.8, 3.9, 4.1 and 4.1 times closer with 30, 90, 300 and 1000
-/// (PyElastica's 4.4, 4.7, 5.0 and 5.0), the sine at f1 13.1, 12.7, 10.5 and 5.7 times
-/// (the sine at 1.5 f1 6.3, 6.4, 6.3 and 4.1).
+/// release from 0.3 L comes 4.1, 4.2, 4.5 and 4.5 times closer with 30, 90, 300 and 1000
+/// (PyElastica's 4.8, 5.15, 5.6 and 5.7), the sine at f1 15.0, 14.5, 11.7 and 5.9 times
+/// (the sine at 1.5 f1 6.6, 6.8, 6.7 and 4.3).
 const UNMODELLED_AXIAL: f64 = 300.0;
 /// Base-force noise the filter assumes, N (a 6-axis sensor's resolution order).
 const FORCE_NOISE: f64 = 1e-3;
@@ -365,8 +366,7 @@ impl ModalObserver {
     /// The shape is the equilibrium under the measured base wrench (and the weight the
     /// estimate models). The moving rod carries, besides, the inertial and damping loads
     /// the filter sees, `-rho A (w'' + c w')` per length along the rod: the shape is
-    /// moved by what they change, linearised about the shape itself
-    /// ([`LoadCorrection`]).
+    /// moved by what they change, about the shape itself ([`LoadCorrection`]).
     pub fn correct(&self, shape: &mut RodShape, velocities: &mut [DVec3]) -> f64 {
         let count = velocities.len().min(self.points);
         velocities[..count].copy_from_slice(&self.velocities[..count]);

@@ -116,8 +116,9 @@ fn release(force: f64) -> LoadProgram {
 }
 
 /// Small motions (tip amplitude 0.03 L), where the linear modal filter holds: at f1, at
-/// 1.5 f1 and after a release at least five times closer (measured 26.7, 22.4 and 6.6
-/// times, 2026-12-25; 24.9, 21.0 and 6.0 with Euler-Bernoulli modes).
+/// 1.5 f1 and after a release at least five times closer (measured 40.0, 30.6 and 6.5
+/// times, 2026-12-25; 26.7, 22.4 and 6.6 with the correction linearised in the load,
+/// 24.9, 21.0 and 6.0 with Euler-Bernoulli modes).
 #[test]
 fn small_motions_are_five_times_closer_than_the_quasi_static_estimate() {
     assert!(ratio("sine at f1, 0.03 L", sine(f1(), 0.009), 4.0, 10.0) > 5.0);
@@ -125,16 +126,17 @@ fn small_motions_are_five_times_closer_than_the_quasi_static_estimate() {
     assert!(ratio("release from 0.03 L", release(0.1), 1.0, 5.0) > 5.0);
 }
 
-/// The issue's motions (tip amplitude 0.3 L), with the correction linearised about the
-/// bent shape: at f1 and at 1.5 f1 at least five times closer (measured 10.5 and 6.3,
-/// 2026-12-25; 3.0 and 2.1 with the correction linear about the straight rod), after a
-/// release 3.5 (4.1, 2.9 before the axial force's filter; the issue's target is 5:
-/// docs/limits.md says what is missing).
+/// The issue's motions (tip amplitude 0.3 L), with the correction about the bent shape:
+/// at f1 and at 1.5 f1 at least five times closer (measured 11.7 and 6.7, 2026-12-25;
+/// 10.5 and 6.3 with the correction linearised in the load, 3.0 and 2.1 with it linear
+/// about the straight rod), after a release 4 (4.5; 4.1 with the correction linearised,
+/// 2.9 before the axial force's filter; the issue's target is 5: docs/limits.md says what
+/// is missing).
 #[test]
 fn large_motions_are_still_closer_than_the_quasi_static_estimate() {
     assert!(ratio("sine at f1, 0.3 L", sine(f1(), 0.09), 4.0, 10.0) > 5.0);
     assert!(ratio("sine at 1.5 f1, 0.24 L", sine(1.5 * f1(), 0.9), 4.0, 10.0) > 5.0);
-    assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 3.5);
+    assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 4.0);
 }
 
 /// PyElastica's base wrench and tip for `program` (`tests/it/interop/pyelastica_rod.py`,
@@ -161,8 +163,9 @@ fn pyelastica_stream(python: &std::path::Path, program: &str, duration: f64) -> 
 
 /// The same estimates on PyElastica's own stream (an independent dynamic Cosserat rod,
 /// its base wrench from its internal loads at the clamp): the issue's motions, 0.3 L, at
-/// least five times closer at f1 and 1.5 f1, 4 times after a release (measured 10.1, 6.3
-/// and 5.0, 2026-12-25; the release 3.2 before the axial force's filter).
+/// least five times closer at f1, at 1.5 f1 and after a release (measured 11.3, 6.7 and
+/// 5.6, 2026-12-25; 10.1, 6.3 and 5.0 with the correction linearised in the load, the
+/// release 3.2 before the axial force's filter).
 #[test]
 fn on_pyelastica_s_stream_the_issue_s_motions_are_closer_too() {
     let Some(python) = crate::interop::pyelastica("dynamics_estimate::pyelastica") else {
@@ -190,7 +193,7 @@ fn on_pyelastica_s_stream_the_issue_s_motions_are_closer_too() {
             format!("release:1.0:1.5:{}", 2.0 * omega_1),
             4.0,
             0.0,
-            4.0,
+            5.0,
         ),
     ];
     let runs: Vec<_> = cases
@@ -208,20 +211,18 @@ fn on_pyelastica_s_stream_the_issue_s_motions_are_closer_too() {
 }
 
 /// The moving estimate's correction ([`rodshape::dynamics::LoadCorrection`]: an added load
-/// per length, linearised about the bent shape) against the estimator's own weight, an
-/// independent formulation (the weight's internal force in closed form inside the scheme):
-/// a rod's shape under a 3-D base wrench and a weight, against the weightless shape under
-/// the same wrench corrected by that weight. The difference falls as the weight squared
-/// (first order exact), and the weight's own effect only as the weight.
+/// per length, about the bent shape) against the estimator's own weight, an independent
+/// formulation (the weight's internal force in closed form inside the scheme): a rod's shape
+/// under a 3-D base wrench and a weight, against the weightless shape under the same wrench
+/// corrected by that weight. What is left is the correction's own discretisation (Heun's
+/// rule on the change): it falls as the segment's length squared and grows only as the
+/// weight (a correction linearised in the load would leave a gap that grows as the weight
+/// squared, and does not fall with the segments).
 #[test]
-fn the_load_correction_is_first_order_exact_about_a_bent_shape() {
+fn the_load_correction_is_exact_about_a_bent_shape_but_for_its_second_order_steps() {
     let text = "length = 1.0\n[stiffness]\ntwist = 0.7\nbend_y = 1.0\nbend_z = 2.0\n";
     let weightless = Rod::from_toml_str(text).unwrap();
     let weighted = Rod::from_toml_str(&format!("{text}[gravity]\nlinear_density = 0.1\n")).unwrap();
-    let segments = 64;
-    let mut with = Estimator::new(&weighted, Scheme::Rk4, segments).unwrap();
-    let mut without = Estimator::new(&weightless, Scheme::Rk4, segments).unwrap();
-    let correction = rodshape::dynamics::LoadCorrection::new(&weightless, segments);
     // Bent well out of straight in 3-D (asserted below).
     let wrench = BaseWrench {
         force: DVec3::new(0.1, 0.4, -0.6),
@@ -234,27 +235,34 @@ fn the_load_correction_is_first_order_exact_about_a_bent_shape() {
             .map(|(p, q)| (*p - *q).length())
             .fold(0.0, f64::max)
     };
-    let (mut corrected, mut uncorrected) = (Vec::new(), Vec::new());
-    for k in 0..3 {
-        let g = DVec3::new(0.0, -1.0, -2.0) / 2f64.powi(k);
+    // The weight's effect on the shape, and the gap left after the correction.
+    let run = |segments: usize, scale: f64| {
+        let mut with = Estimator::new(&weighted, Scheme::Rk4, segments).unwrap();
+        let mut without = Estimator::new(&weightless, Scheme::Rk4, segments).unwrap();
+        let correction = rodshape::dynamics::LoadCorrection::new(&weightless, segments);
+        let g = DVec3::new(0.0, -1.0, -2.0) * scale;
         let (mut truth, mut shape) = (with.new_shape(), without.new_shape());
         with.estimate_with_gravity(&wrench, g, &mut truth).unwrap();
         without.estimate(&wrench, &mut shape).unwrap();
         assert!((shape.tip() - DVec3::X).length() > 0.2, "{}", shape.tip());
-        uncorrected.push(gap(&truth, &shape));
+        let effect = gap(&truth, &shape);
         let loads = vec![0.1 * g; segments + 1];
         let moved = correction.apply(&wrench, DVec3::ZERO, &loads, &mut shape);
-        assert!(moved > 0.5 * uncorrected[k as usize], "{moved}");
-        corrected.push(gap(&truth, &shape));
-    }
-    let order = |e: &[f64]| (e[1] / e[2]).log2();
+        assert!(moved > 0.5 * effect, "{moved}");
+        (effect, gap(&truth, &shape))
+    };
+    let by_segments: Vec<_> = [16, 32, 64].map(|n| run(n, 1.0).1).into();
+    let by_weight: Vec<_> = [1.0, 2.0, 4.0].map(|scale| run(64, scale)).into();
+    let order = |e: &[f64]| (e[1] / e[2]).log2().abs();
+    let gaps: Vec<f64> = by_weight.iter().map(|r| r.1).collect();
     eprintln!(
-        "weight's effect {uncorrected:?} (order {:.2}); after the correction {corrected:?} (order {:.2})",
-        order(&uncorrected),
-        order(&corrected)
+        "gap with 16, 32, 64 segments {by_segments:?} (order {:.2}); weight's effect and gap at 1, 2, 4 times \
+         the weight {by_weight:?} (order {:.2})",
+        order(&by_segments),
+        order(&gaps)
     );
-    assert!(uncorrected[2] > 1e-3, "{uncorrected:?}");
-    assert!((order(&uncorrected) - 1.0).abs() < 0.1, "{uncorrected:?}");
-    assert!((order(&corrected) - 2.0).abs() < 0.2, "{corrected:?}");
-    assert!(corrected[2] < 0.02 * uncorrected[2], "{corrected:?} {uncorrected:?}");
+    assert!((order(&by_segments) - 2.0).abs() < 0.1, "{by_segments:?}");
+    assert!((order(&gaps) - 1.0).abs() < 0.1, "{by_weight:?}");
+    let (effect, left) = by_weight[0];
+    assert!(effect > 5e-3 && left < 1e-3 * effect, "{by_weight:?}");
 }
