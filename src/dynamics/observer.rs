@@ -84,9 +84,13 @@ const FORCE_NOISE: f64 = 1e-3;
 const STEP_RATE: f64 = 10.0;
 /// How fast the tip load's rate of change may change, in multiples of omega_1: a fast
 /// ramp follows the sines and reads more of a release's ringing as a tip load that keeps
-/// changing. With 30 the sine at 1.5 f1 and 0.24 L gains 8.1 times (6.1 with 22), a
-/// release from 0.03 L 3.5 (6.0); with 15 that release 7.8 but that sine 4.0.
-const RAMP_RATE: f64 = 22.0;
+/// changing. Chosen again with the correction to all orders in the load (2026-12-25, the
+/// same command): the sine at 1.5 f1 and 0.24 L and the release from 0.3 L come 4.6 and
+/// 5.8 times closer with 16, 5.3 and 5.4 with 18, 5.6 and 5.2 with 19, 6.0 and 5.0 with
+/// 20, 6.7 and 4.5 with 22 (the value before) and 8.4 and 3.4 with 27 (the release from
+/// 0.03 L 8.3, 8.2, 7.9, 7.5, 6.5 and 4.3). 19 keeps both over the 5 (on
+/// PyElastica's stream 5.65 and 6.7).
+const RAMP_RATE: f64 = 19.0;
 /// The tip moment's rates are the force's times this many lengths: the loads that change
 /// fast are expected near the tip (a force within a fifth of L of it; a payload, a
 /// contact at the tip). The base wrench alone cannot tell a tip load from the modes'

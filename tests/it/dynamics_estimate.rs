@@ -116,9 +116,9 @@ fn release(force: f64) -> LoadProgram {
 }
 
 /// Small motions (tip amplitude 0.03 L), where the linear modal filter holds: at f1, at
-/// 1.5 f1 and after a release at least five times closer (measured 40.0, 30.6 and 6.5
-/// times, 2026-12-25; 26.7, 22.4 and 6.6 with the correction linearised in the load,
-/// 24.9, 21.0 and 6.0 with Euler-Bernoulli modes).
+/// 1.5 f1 and after a release at least five times closer (measured 40.1, 26.4 and 7.9
+/// times, 2026-12-25; 26.7, 22.4 and 6.6 with the correction linearised in the load and
+/// the tip load's ramp rate 22, 24.9, 21.0 and 6.0 with Euler-Bernoulli modes).
 #[test]
 fn small_motions_are_five_times_closer_than_the_quasi_static_estimate() {
     assert!(ratio("sine at f1, 0.03 L", sine(f1(), 0.009), 4.0, 10.0) > 5.0);
@@ -127,16 +127,15 @@ fn small_motions_are_five_times_closer_than_the_quasi_static_estimate() {
 }
 
 /// The issue's motions (tip amplitude 0.3 L), with the correction about the bent shape:
-/// at f1 and at 1.5 f1 at least five times closer (measured 11.7 and 6.7, 2026-12-25;
-/// 10.5 and 6.3 with the correction linearised in the load, 3.0 and 2.1 with it linear
-/// about the straight rod), after a release 4 (4.5; 4.1 with the correction linearised,
-/// 2.9 before the axial force's filter; the issue's target is 5: docs/limits.md says what
-/// is missing).
+/// at f1, at 1.5 f1 and after a release at least five times closer, the issue's target
+/// (measured 10.2, 5.6 and 5.2, 2026-12-25; 10.5, 6.3 and 4.1 with the correction
+/// linearised in the load and the tip load's ramp rate 22, the release 2.9 before the axial
+/// force's filter; the sines 3.0 and 2.1 with the correction linear about the straight rod).
 #[test]
-fn large_motions_are_still_closer_than_the_quasi_static_estimate() {
+fn the_issue_s_motions_are_five_times_closer_than_the_quasi_static_estimate() {
     assert!(ratio("sine at f1, 0.3 L", sine(f1(), 0.09), 4.0, 10.0) > 5.0);
     assert!(ratio("sine at 1.5 f1, 0.24 L", sine(1.5 * f1(), 0.9), 4.0, 10.0) > 5.0);
-    assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 4.0);
+    assert!(ratio("release from 0.3 L", release(1.0), 1.0, 5.0) > 5.0);
 }
 
 /// PyElastica's base wrench and tip for `program` (`tests/it/interop/pyelastica_rod.py`,
@@ -163,9 +162,9 @@ fn pyelastica_stream(python: &std::path::Path, program: &str, duration: f64) -> 
 
 /// The same estimates on PyElastica's own stream (an independent dynamic Cosserat rod,
 /// its base wrench from its internal loads at the clamp): the issue's motions, 0.3 L, at
-/// least five times closer at f1, at 1.5 f1 and after a release (measured 11.3, 6.7 and
-/// 5.6, 2026-12-25; 10.1, 6.3 and 5.0 with the correction linearised in the load, the
-/// release 3.2 before the axial force's filter).
+/// least five times closer at f1, at 1.5 f1 and after a release (measured 10.0, 5.65 and
+/// 6.7, 2026-12-25; 10.1, 6.3 and 5.0 with the correction linearised in the load and the
+/// tip load's ramp rate 22, the release 3.2 before the axial force's filter).
 #[test]
 fn on_pyelastica_s_stream_the_issue_s_motions_are_closer_too() {
     let Some(python) = crate::interop::pyelastica("dynamics_estimate::pyelastica") else {
