@@ -74,7 +74,8 @@ impl LoadCorrection {
         // The shape's own position and frame of the point before (the moved ones are in
         // `shape`).
         let (mut before, mut frame) = (shape.positions[0], shape.rotations[0]);
-        let (mut removed, mut largest) = (DVec3::ZERO, 0.0f64);
+        // The moved point's displacement from the shape's own, the load taken off so far.
+        let (mut shift, mut removed, mut largest) = (DVec3::ZERO, DVec3::ZERO, 0.0f64);
         for i in 1..points {
             let chord = shape.positions[i] - before;
             before = shape.positions[i];
@@ -87,7 +88,7 @@ impl LoadCorrection {
             frame = shape.rotations[i];
             // Heun's predictor, then the corrector.
             let turn = rotation(h * omega0) * here.turn;
-            let step = 0.5 * (here.turn + turn) * chord + h * stretch0;
+            let step = chord + chord_change(&here.turn, &turn, chord) + h * stretch0;
             let predicted = Moved {
                 i,
                 turn,
@@ -97,14 +98,14 @@ impl LoadCorrection {
             };
             let (omega1, stretch1) = self.rate(&predicted, &frame, n1);
             let turn = rotation(0.5 * h * (omega0 + omega1)) * here.turn;
-            let step = 0.5 * (here.turn + turn) * chord + 0.5 * h * (stretch0 + stretch1);
-            let position = shape.positions[i - 1] + step;
-            largest = largest.max((position - shape.positions[i]).length());
-            shape.positions[i] = position;
+            let change = chord_change(&here.turn, &turn, chord) + 0.5 * h * (stretch0 + stretch1);
+            shift += change;
+            largest = largest.max(shift.length());
+            shape.positions[i] += shift;
             shape.rotations[i] = turn * shape.rotations[i];
             here = Moved {
                 turn,
-                moved_m: here.moved_m + 0.5 * (here.moved_n + moved_n).cross(step),
+                moved_m: here.moved_m + 0.5 * (here.moved_n + moved_n).cross(chord + change),
                 ..predicted
             };
         }
@@ -122,6 +123,12 @@ impl LoadCorrection {
         let stretch = moved * (e * (moved_t * at.moved_n - t * n));
         (omega, stretch)
     }
+}
+
+/// What the turns `a` and `b` at a segment's ends change in its chord: the chord turned by
+/// their mean, less the chord (zero, exactly, where neither turns).
+fn chord_change(a: &DMat3, b: &DMat3, chord: DVec3) -> DVec3 {
+    (0.5 * (*a + *b) - DMat3::IDENTITY) * chord
 }
 
 /// The rotation by the rotation vector `v` (base frame).

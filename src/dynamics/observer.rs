@@ -40,8 +40,9 @@
 //! and which bends a bent rod. The published correction moves that part of `F_x` to the
 //! clamp (a load on the first segment), where it bends nothing. A release from 0.3 L rings
 //! the stretch modes (the test rod's first at 79 Hz) and bends the high modes' inertia
-//! into `F_x`: this makes it 4.5 times closer on the simulator, 5.6 on PyElastica (2.9
-//! and 3.2 without it, when the correction was still linearised in the load).
+//! into `F_x`: this made it 4.5 times closer on the simulator, 5.6 on PyElastica (2.9
+//! and 3.2 without it, when the correction was still linearised in the load; 5.2 and 6.7
+//! with the slower [`RAMP_RATE`] of now).
 //!
 //! Each filter's gain is the steady-state one, computed once (nalgebra); a sample costs
 //! two small matrix-vector products per filter and two passes over the shape's points,
@@ -67,10 +68,12 @@ pub const AXIAL_MODES: usize = 4;
 /// modes it carries what the bending modes of a bent rod put along its axis, which the
 /// filter does not model, and the filter's tip load is what the quasi-static shape keeps
 /// of it ([`ModalObserver::update`]). Chosen on the simulator's and PyElastica's motions
-/// at 0.3 L (`cargo test --test it dynamics_estimate -- --nocapture`, 2026-12-25): a
-/// release from 0.3 L comes 4.1, 4.2, 4.5 and 4.5 times closer with 30, 90, 300 and 1000
-/// (PyElastica's 4.8, 5.15, 5.6 and 5.7), the sine at f1 15.0, 14.5, 11.7 and 5.9 times
-/// (the sine at 1.5 f1 6.6, 6.8, 6.7 and 4.3).
+/// at 0.3 L (`cargo test --test it dynamics_estimate -- --nocapture`, 2026-12-25, with the
+/// tip load's ramp rate at 22): a release from 0.3 L comes 4.1, 4.2, 4.5 and 4.5 times
+/// closer with 30, 90, 300 and 1000 (PyElastica's 4.8, 5.15, 5.6 and 5.7), the sine at f1
+/// 15.0, 14.5, 11.7 and 5.9 times (the sine at 1.5 f1 6.6, 6.8, 6.7 and 4.3). With the
+/// ramp at 19, 200, 300 and 600 give the release 5.15, 5.2 and 5.2, the sine at f1 11.7,
+/// 10.2 and 6.9, the sine at 1.5 f1 5.8, 5.6 and 4.5.
 const UNMODELLED_AXIAL: f64 = 300.0;
 /// Base-force noise the filter assumes, N (a 6-axis sensor's resolution order).
 const FORCE_NOISE: f64 = 1e-3;
