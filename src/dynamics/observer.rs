@@ -27,10 +27,9 @@
 //! `-rho A sum_k phi_k (q_k'' + c q_k')`, about the bent shape itself and to all orders in
 //! the load ([`LoadCorrection`]): to first order about the straight rod it is `w - w_qs`,
 //! and at 0.3 L it follows the rod's frames and lever arms, where `w - w_qs` along the
-//! base axes does not. Both
-//! vanish at rest, and the filter starts there: from its fixed point for the first
-//! sample's load (a run that starts with the rod loaded does not see a transient the rod
-//! never had).
+//! base axes does not. Both vanish at rest, and the filter starts there: from its fixed
+//! point for the first sample's load (a run that starts with the rod loaded does not see
+//! a transient the rod never had).
 //!
 //! For a rod that stretches, a third filter of the same form reads the axial base force
 //! `F_x` with the rod's lowest [`AXIAL_MODES`] stretch modes ([`axial_modes`]) and one
