@@ -140,7 +140,7 @@ fn the_issue_s_motions_are_five_times_closer_than_the_quasi_static_estimate() {
 
 /// The rest of the issue's table: sines at 0.05, 0.3, 0.5 and 2 f1, tip amplitudes 0.27 to
 /// 0.30 L. The moving estimate is never further off than the quasi-static one (measured
-/// 1.08, 3.9, 7.4 and 1.8 times closer, 2026-12-25). At 0.05 f1 both are the simulator's
+/// 1.09, 3.9, 7.4 and 1.8 times closer, 2026-12-25). At 0.05 f1 both are the simulator's
 /// 30 elements against rk4/32 (3e-4 L RMS). At 2 f1 the error left is between 9 and 14 Hz,
 /// where the sine's third harmonic (10.6 Hz) meets mode 2 (11.1 Hz), and it falls with
 /// the amplitude (14.8 and 7.7 times closer with 0.25 and 1 N, about 0.03 and 0.11 L).
@@ -151,8 +151,9 @@ fn over_the_issue_s_other_sines_the_moving_estimate_is_never_further_off() {
         .iter()
         .map(|&(times, force)| {
             std::thread::spawn(move || {
-                // Over one period at least, from 4 s on.
-                let to = (4.0 + 1.0 / (times * f1())).max(10.0);
+                // Over half a period at least, from 4 s on (the rod answers each half
+                // period of a sine as the last, mirrored).
+                let to = (4.0 + 0.5 / (times * f1())).max(10.0);
                 ratio(&format!("sine at {times} f1"), sine(times * f1(), force), 4.0, to)
             })
         })
