@@ -110,6 +110,10 @@ const MOMENT_ARM: f64 = 0.2;
 /// jumps from sample to sample (a release gains 4.1 and 2.5 times, against 6.0 and 2.8).
 const UNMODELLED_FORCE: f64 = 3.0;
 
+/// The most channels a [`Plane`] reads (the bending plane's force and moment): its
+/// innovation is a stack array of this size.
+const MAX_CHANNELS: usize = 2;
+
 /// One channel group's filter (a bending plane: the base force and moment, a tip force
 /// and moment; or the stretch: the axial base force, an axial tip force) and its tables
 /// at the shape's points. With `N` modes and `J` tip-load inputs (as many as measured
@@ -403,6 +407,7 @@ impl ModalObserver {
 impl Plane {
     fn new(spec: &Spec, damping: f64, period: f64) -> Self {
         let (n, j) = (spec.omega.len(), spec.noise.len());
+        assert!(j <= MAX_CHANNELS, "a filter of {j} channels");
         let dim = 2 * n + 2 * j;
         let drive = |k: usize, i: usize| spec.drive[k * j + i];
         // Continuous model.
@@ -501,7 +506,7 @@ impl Plane {
             let row = &self.a[r * dim..(r + 1) * dim];
             self.prior[r] = row.iter().zip(&self.x).map(|(a, x)| a * x).sum();
         }
-        let mut innovation = [0.0; 2];
+        let mut innovation = [0.0; MAX_CHANNELS];
         for (r, v) in innovation.iter_mut().enumerate().take(j) {
             let row = &self.c[r * dim..(r + 1) * dim];
             *v = y[r] - row.iter().zip(&self.prior).map(|(c, x)| c * x).sum::<f64>();

@@ -52,9 +52,9 @@ fn the_moving_estimate_follows_the_released_rod_closer() {
     let (quasi_static, plain) = run(false);
     let (moving, records) = run(true);
     eprintln!("tip RMS after the release: quasi-static {quasi_static:.3e} m, --dynamics {moving:.3e} m");
-    // 3.7 times closer here (2026-12-25: 1.03e-2 against 3.79e-2 m over 1.05 to 2.5 s; 2.8
-    // before the axial force's filter; 1.3 with the filter's earlier prior:
-    // tests/it/dynamics_estimate.rs).
+    // 5.1 times closer here (2026-12-25: 8.39e-3 against 4.27e-2 m over 1.05 to 2.5 s; 3.7
+    // with the correction linearised in the load, 2.8 before the axial force's filter, 1.3
+    // with the filter's earlier prior: tests/it/dynamics_estimate.rs).
     assert!(moving * 2.0 < quasi_static, "{moving} against {quasi_static}");
     assert!(
         plain
